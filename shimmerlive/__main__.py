@@ -1,0 +1,3 @@
+from shimmerlive.cli import main
+
+raise SystemExit(main())

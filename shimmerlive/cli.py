@@ -1,0 +1,80 @@
+"""Command line: the composition root. Parses arguments, configures logging, runs a command and
+turns the project's errors into one-line messages and exit codes (docs/interfaces.md).
+
+Each command lives in ``shimmerlive/commands/<name>.py`` and exposes
+``register(subparsers) -> None``, which adds its parser and sets ``func=run`` where
+``run(args) -> int``. Heavy imports happen inside ``run`` so that ``--help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from shimmerlive import __version__
+from shimmerlive.errors import ShimmerliveError
+
+logger = logging.getLogger("shimmerlive")
+
+COMMANDS = (
+    "demo",
+    "live",
+    "simulate",
+    "replay",
+    "process",
+    "export",
+    "emulate",
+    "panel",
+    "ports",
+    "view",
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with exit code 2 and a one-line hint on usage errors."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="shimmerlive",
+        description="Live gait analysis and pedestrian dead reckoning for the Shimmer3 IMU.",
+    )
+    parser.add_argument("--version", action="version", version=f"shimmerlive {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"shimmerlive.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"shimmerlive.commands.{name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except ShimmerliveError as exc:
+        print(f"shimmerlive: error: {exc}", file=sys.stderr)  # noqa: T201
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("shimmerlive: interrupted; files closed", file=sys.stderr)  # noqa: T201
+        return 130
+    except BrokenPipeError:
+        return 0

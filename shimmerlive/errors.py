@@ -1,0 +1,50 @@
+"""The error hierarchy. Every error the project raises on purpose derives from ShimmerliveError.
+
+Each class carries the process exit code the command line uses for it (see docs/interfaces.md):
+2 usage, 3 bad input, 4 device error, 130 interrupted. Messages are one line, name the problem
+and, where there is one, the fix.
+"""
+
+from __future__ import annotations
+
+
+class ShimmerliveError(Exception):
+    """Base of all errors raised by shimmerlive on purpose."""
+
+    exit_code: int = 1
+
+
+class UsageError(ShimmerliveError):
+    """The command line was used wrongly (bad flag combination, missing argument)."""
+
+    exit_code = 2
+
+
+class ConfigError(ShimmerliveError):
+    """A settings or scenario file, or a settings value, is invalid."""
+
+    exit_code = 3
+
+
+class InputError(ShimmerliveError):
+    """An input file is unreadable, corrupt, truncated beyond use or not what it claims."""
+
+    exit_code = 3
+
+
+class RecordingError(InputError):
+    """A recording (.mcap) cannot be written or read."""
+
+
+class DeviceError(ShimmerliveError):
+    """A Shimmer3 (or its port) is missing, silent, refuses a command or is lost for good."""
+
+    exit_code = 4
+
+
+class ProtocolError(DeviceError):
+    """Bytes from a device do not follow the Shimmer3 protocol."""
+
+
+class DeviceTimeout(DeviceError):
+    """A device did not answer (or stopped streaming) within the allowed time."""

@@ -1,0 +1,225 @@
+"""Plain data passed between threads and layers.
+
+Records are immutable value objects with no behaviour beyond small conveniences. Pure modules
+(device codec, algorithms, simulator) produce and consume them; sources, the pipeline and sinks
+move them around. Nothing here imports threading, serial, rerun, mcap or Qt, or reads the clock.
+
+Units are part of the names or documented per field: times in seconds (``*_s``) or host
+nanoseconds (``*_ns``), lengths in metres, accelerations in m/s², angular rates in deg/s on the
+signal channels (as Shimmer's software reports them) and rad/s inside the algorithms.
+
+Standard channel names of a :class:`SampleBlock` (calibrated, sensor frame):
+
+=============  ========  =====================================================
+name           shape     unit / meaning
+=============  ========  =====================================================
+``accel_ln``   (N, 3)    m/s², low-noise accelerometer (±2 g, may clip)
+``accel_wr``   (N, 3)    m/s², wide-range accelerometer
+``gyro``       (N, 3)    deg/s
+``mag``        (N, 3)    local flux (gauss), as Shimmer calibrates it
+``battery``    (N,)      mV
+other          (N,)      any other Shimmer3 channel by its protocol name, unit in ``units``
+=============  ========  =====================================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+IMU_CHANNELS = ("accel_ln", "accel_wr", "gyro", "mag")
+CHANNEL_UNITS = {
+    "accel_ln": "m/s²",
+    "accel_wr": "m/s²",
+    "gyro": "deg/s",
+    "mag": "gauss",
+    "battery": "mV",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class RawChunk:
+    """Bytes exactly as received from (or sent to) one device, with the host receive time.
+
+    ``direction`` is ``"rx"`` for bytes from the device, ``"tx"`` for commands sent to it.
+    """
+
+    device: str
+    host_time_ns: int
+    data: bytes
+    direction: Literal["rx", "tx"] = "rx"
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceInfo:
+    """Everything known about one device's configuration, as recorded in a session.
+
+    ``device`` is the session-local label (e.g. ``"right"``); ``name`` the unit's own name.
+    ``inquiry`` is the raw inquiry response payload (after the 0x02 response byte),
+    ``calibration`` the raw all-calibration payload (bytes as the device sent them), so a
+    recording can be decoded again from first principles.
+    """
+
+    device: str
+    name: str = ""
+    placement: str = ""  # "ankle" | "foot" | free text
+    side: str = ""  # "left" | "right" | ""
+    sample_rate_hz: float = 0.0
+    firmware: str = ""
+    hardware: str = ""
+    timestamp_bytes: int = 3  # 3 for LogAndStream, 2 for BtStream
+    channels: tuple[str, ...] = ()  # protocol channel names in packet order
+    inquiry: bytes = b""
+    calibration: bytes = b""
+    ranges: Mapping[str, int] = field(default_factory=dict)  # e.g. {"accel_wr": 0, "gyro": 1}
+    extra: Mapping[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class SampleBlock:
+    """A block of consecutive calibrated samples of one device.
+
+    ``t_s`` is sensor time in seconds from the device's first sample (device clock, unwrapped);
+    ``seq`` the sample index from the first sample, so a jump larger than one marks lost samples;
+    ``host_time_ns`` the host receive time of each sample when known (else ``None``).
+    ``channels`` maps a channel name (see the module docstring) to its values; ``units`` gives
+    each channel's unit.
+    """
+
+    device: str
+    t_s: FloatArray
+    seq: IntArray
+    channels: Mapping[str, FloatArray]
+    units: Mapping[str, str] = field(default_factory=lambda: dict(CHANNEL_UNITS))
+    host_time_ns: IntArray | None = None
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+    def slice(self, start: int, stop: int) -> SampleBlock:
+        """The samples ``start:stop`` as a new block (views, no copies)."""
+        return SampleBlock(
+            device=self.device,
+            t_s=self.t_s[start:stop],
+            seq=self.seq[start:stop],
+            channels={k: v[start:stop] for k, v in self.channels.items()},
+            units=self.units,
+            host_time_ns=None if self.host_time_ns is None else self.host_time_ns[start:stop],
+        )
+
+
+GaitEventKind = Literal["stance_start", "stance_end", "mid_stance"]
+
+
+@dataclass(frozen=True, slots=True)
+class GaitEvent:
+    """A stance-phase event of one foot: initial contact (``stance_start``), terminal contact
+    (``stance_end``, toe-off) or the mid-stance instant strides are cut at."""
+
+    device: str
+    kind: GaitEventKind
+    t_s: float
+    sample: int
+
+
+@dataclass(frozen=True, slots=True)
+class StancePhase:
+    """One detected (or true) stance phase, from initial to terminal contact."""
+
+    start_s: float
+    end_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class Stride:
+    """One stride of one foot, mid-stance to mid-stance, with its gait parameters.
+
+    ``position_xy_m`` is the navigation-frame (ENU) position at ``end_s``.
+    Optional parameters are ``nan`` when the preset does not estimate them.
+    """
+
+    device: str
+    index: int
+    walk: int
+    start_s: float
+    end_s: float
+    length_m: float
+    velocity_mps: float
+    heading_deg: float
+    position_xy_m: tuple[float, float]
+    initial_contact_s: float = float("nan")
+    terminal_contact_s: float = float("nan")
+    stance_time_s: float = float("nan")
+    swing_time_s: float = float("nan")
+    turning_angle_deg: float = float("nan")
+    foot_clearance_m: float = float("nan")
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_s - self.start_s
+
+    @property
+    def cadence_ppm(self) -> float:
+        """Steps of both feet per minute implied by this stride (two steps per stride)."""
+        return 120.0 / self.duration_s if self.duration_s > 0 else float("nan")
+
+
+@dataclass(frozen=True, slots=True)
+class Pose:
+    """Orientation (unit quaternion w, x, y, z; sensor to ENU navigation frame) and position
+    (m, ENU) of one device at sensor time ``t_s``."""
+
+    device: str
+    t_s: float
+    quat_wxyz: tuple[float, float, float, float]
+    position_m: tuple[float, float, float]
+    velocity_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class Walk:
+    """A stretch of walking between standing baselines, with its summary parameters."""
+
+    device: str
+    index: int
+    label: str
+    start_s: float
+    end_s: float
+    strides: int
+    step_frequency_ppm: float
+    stride_duration_s: float
+    mean_stride_length_m: float
+    mean_stride_velocity_mps: float
+    distance_m: float
+    start_xy_m: tuple[float, float]
+    end_xy_m: tuple[float, float]
+    closure_error_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class Label:
+    """A session label (e.g. "walk 70 ppm #1") in force from ``start_s`` to ``end_s`` (``None``
+    while open). Times are in the session's sensor time; ``host_time_ns`` when it was set."""
+
+    text: str
+    start_s: float
+    end_s: float | None = None
+    host_time_ns: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class LinkGap:
+    """A stretch with no data from a device (link lost and restored, or packets dropped)."""
+
+    device: str
+    start_s: float
+    end_s: float
+    lost_samples: int
+    reason: str = ""

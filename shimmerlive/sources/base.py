@@ -1,0 +1,65 @@
+"""The sources interface: what every input (live device, recording replay, file importers) offers.
+
+Live, emulated, replayed and imported sources are interchangeable: the pipeline and the
+algorithms see only :class:`Source`. A source yields, in sensor-time order per device,
+:class:`~shimmerlive.records.SampleBlock` records and, interleaved where they happened,
+:class:`~shimmerlive.records.Label` and :class:`~shimmerlive.records.LinkGap` records.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from shimmerlive.records import DeviceInfo, Label, LinkGap, SampleBlock
+
+SourceItem = SampleBlock | Label | LinkGap
+
+FORMATS = ("mcap", "consensys", "shimmer-sd", "csv", "live")
+
+
+@dataclass(frozen=True, slots=True)
+class InputOptions:
+    """Input options of ``process`` / ``replay`` / ``export`` (docs/interfaces.md).
+
+    Column names for the generic CSV reader, units, and optional resampling of any input.
+    """
+
+    input_format: str | None = None  # None: detect from content
+    csv_time: str | None = None  # column with time in seconds
+    rate_hz: float | None = None  # constant rate when there is no time column
+    csv_acc: tuple[str, str, str] | None = None
+    csv_gyro: tuple[str, str, str] | None = None
+    csv_mag: tuple[str, str, str] | None = None
+    acc_unit: str = "m/s2"  # "m/s2" | "g"
+    gyro_unit: str = "deg/s"  # "deg/s" | "rad/s"
+    resample_hz: float | None = None
+    device: str | None = None  # label to give the device when the file has none
+
+
+class Source(Protocol):
+    """An input of samples from one or more devices."""
+
+    path: str
+    format: str  # one of FORMATS
+    devices: list[DeviceInfo]
+    warnings: list[str]
+
+    def items(self) -> Iterator[SourceItem]:
+        """Yield sample blocks, labels and gaps in time order (per device)."""
+        ...
+
+
+@dataclass
+class MemorySource:
+    """A source over records already in memory (tests, simulator output, importers)."""
+
+    path: str
+    format: str
+    devices: list[DeviceInfo]
+    records: list[SourceItem]
+    warnings: list[str] = field(default_factory=list)
+
+    def items(self) -> Iterator[SourceItem]:
+        yield from self.records

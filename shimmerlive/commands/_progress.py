@@ -1,0 +1,58 @@
+"""A small progress line for long offline work, shown only when stderr is a terminal."""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+
+class Progress:
+    """``update(done)`` redraws ``label: 42% (done/total unit)`` at most ten times a second.
+
+    Silent when the stream is not a terminal (scripts, CI, pipes) or ``enabled`` is false.
+    """
+
+    def __init__(
+        self,
+        label: str,
+        total: int | None,
+        *,
+        unit: str = "samples",
+        stream: TextIO | None = None,
+        enabled: bool | None = None,
+    ) -> None:
+        self._stream = stream if stream is not None else sys.stderr
+        self._enabled = self._stream.isatty() if enabled is None else enabled
+        self._label = label
+        self._total = total
+        self._unit = unit
+        self._last = 0.0
+        self._done = 0
+
+    def update(self, done: int) -> None:
+        self._done = done
+        if not self._enabled:
+            return
+        now = time.monotonic()
+        if now - self._last < 0.1:
+            return
+        self._last = now
+        self._draw()
+
+    def _draw(self) -> None:
+        if self._total:
+            frac = min(self._done / self._total, 1.0)
+            width = 30
+            bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
+            text = f"{self._label} [{bar}] {frac:4.0%} ({self._done}/{self._total} {self._unit})"
+        else:
+            text = f"{self._label} {self._done} {self._unit}"
+        self._stream.write("\r" + text)
+        self._stream.flush()
+
+    def close(self) -> None:
+        if self._enabled:
+            self._draw()
+            self._stream.write("\n")
+            self._stream.flush()

@@ -1,0 +1,27 @@
+"""The per-walk table printed by ``process`` and ``demo``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from shimmerlive.algorithms import DeviceResult
+
+
+def walk_table(results: Sequence[DeviceResult]) -> str:
+    """One line per walk of every device: label, strides, step frequency, stride length, speed,
+    distance and closure error."""
+    header = (
+        f"{'device':<8} {'walk':<22} {'strides':>7} {'ppm':>7} {'stride m':>8} "
+        f"{'speed m/s':>9} {'dist m':>7} {'closure m':>9}"
+    )
+    lines = [header, "-" * len(header)]
+    for res in results:
+        if not res.walks:
+            lines.append(f"{res.device:<8} (no walk found in {res.samples} samples)")
+        for w in res.walks:
+            lines.append(
+                f"{res.device:<8} {w.label[:22]:<22} {w.strides:>7d} {w.step_frequency_ppm:>7.2f} "
+                f"{w.mean_stride_length_m:>8.3f} {w.mean_stride_velocity_mps:>9.3f} "
+                f"{w.distance_m:>7.2f} {w.closure_error_m:>9.2f}"
+            )
+    return "\n".join(lines)

@@ -1,0 +1,273 @@
+"""The Rerun sink: the one module that imports ``rerun``. It owns the entity paths, the default
+blueprint and the colours (docs/interfaces.md, "Rerun").
+
+Timelines: ``sensor_time`` (duration from the device clock, unwrapped), ``sample`` (sequence),
+``wall_time`` (host receive time, when known). Samples are sent in batches with
+``send_columns``; never one ``log`` call per sample.
+
+Called on the thread that owns the sink (the processing thread live, the main thread offline).
+A viewer that goes away never costs data: the file sink keeps everything.
+"""
+
+from __future__ import annotations
+
+import logging
+import uuid
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from shimmerlive.algorithms.base import EngineOutput
+from shimmerlive.errors import RecordingError
+from shimmerlive.records import DeviceInfo, Label, LinkGap, SampleBlock
+
+logger = logging.getLogger(__name__)
+
+APPLICATION_ID = "shimmerlive"
+SENSOR_TIME = "sensor_time"
+SAMPLE = "sample"
+WALL_TIME = "wall_time"
+
+XYZ_COLOURS = [[231, 76, 60], [39, 174, 96], [52, 120, 219]]
+DEVICE_COLOURS = [[255, 140, 0], [0, 170, 255], [200, 80, 200], [120, 200, 80]]
+TRUTH_COLOUR = [160, 160, 160]
+
+IMU_ENTITIES = {"accel_ln": "imu/accel", "gyro": "imu/gyro", "mag": "imu/mag"}
+GAIT_SERIES = ("stride_length", "stride_velocity", "step_frequency")
+
+
+def entity(device: str, path: str) -> str:
+    """The entity path ``/{device}/{path}``."""
+    return f"/{device}/{path}"
+
+
+def default_blueprint(devices: Sequence[str], *, diagnostics: Iterable[str] = ()) -> rrb.Blueprint:
+    """Signals on the left (one column per device), gait and maps on the right."""
+    columns = []
+    for dev in devices:
+        views: list[Any] = [
+            rrb.TimeSeriesView(origin=entity(dev, "imu/accel"), name=f"{dev}: accel (m/s²)"),
+            rrb.TimeSeriesView(origin=entity(dev, "imu/gyro"), name=f"{dev}: gyro (deg/s)"),
+            rrb.TimeSeriesView(origin=entity(dev, "steps"), name=f"{dev}: step detector"),
+            rrb.TimeSeriesView(origin=entity(dev, "gait"), name=f"{dev}: gait"),
+        ]
+        columns.append(rrb.Vertical(*views))
+    right = rrb.Vertical(
+        rrb.Spatial2DView(origin="/map", name="trajectory (m)"),
+        rrb.Spatial3DView(origin="/world", name="orientation and position"),
+        rrb.TextLogView(origin="/session", name="labels and events"),
+        row_shares=[3, 2, 1],
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(*columns, right, column_shares=[2] * len(columns) + [2]),
+        rrb.TimePanel(timeline=SENSOR_TIME),
+        collapse_panels=False,
+    )
+
+
+class RerunSink:
+    """Logs samples, detector internals, events, strides, poses and labels to one recording."""
+
+    def __init__(
+        self,
+        rec: rr.RecordingStream,
+        devices: Sequence[DeviceInfo],
+    ) -> None:
+        self._rec = rec
+        self._devices = {d.device: d for d in devices}
+        self._trajectory: dict[str, list[tuple[float, float]]] = {d: [] for d in self._devices}
+        self._colour = {
+            d: DEVICE_COLOURS[i % len(DEVICE_COLOURS)] for i, d in enumerate(self._devices)
+        }
+        self._closed = False
+        self._log_static()
+
+    # ---- construction -------------------------------------------------------------------
+    @classmethod
+    def to_file(
+        cls,
+        path: str,
+        *,
+        devices: Sequence[DeviceInfo],
+        application: str = "",
+        recording_id: str | None = None,
+    ) -> RerunSink:
+        """A sink writing ``path`` (.rrd) with the default blueprint."""
+        rec = rr.RecordingStream(
+            APPLICATION_ID,
+            recording_id=recording_id or f"{application or 'session'}-{uuid.uuid4()}",
+        )
+        try:
+            rec.save(path, default_blueprint=default_blueprint([d.device for d in devices]))
+        except Exception as exc:  # rerun raises plain exceptions for bad paths
+            raise RecordingError(f"{path}: cannot write Rerun recording ({exc})") from None
+        return cls(rec, devices)
+
+    @classmethod
+    def in_memory(cls, *, devices: Sequence[DeviceInfo]) -> tuple[RerunSink, Any]:
+        """A sink into memory (tests); returns the sink and the memory recording."""
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"memory-{uuid.uuid4()}")
+        mem = rec.memory_recording()
+        return cls(rec, devices), mem
+
+    # ---- static -------------------------------------------------------------------------
+    def _log_static(self) -> None:
+        rec = self._rec
+        rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for dev, info in self._devices.items():
+            rec.log(
+                entity(dev, "info"),
+                rr.AnyValues(
+                    name=info.name or dev,
+                    placement=info.placement,
+                    side=info.side,
+                    sample_rate_hz=float(info.sample_rate_hz),
+                    firmware=info.firmware,
+                ),
+                static=True,
+            )
+            for key, ent in IMU_ENTITIES.items():
+                rec.log(
+                    entity(dev, ent),
+                    rr.SeriesLines(
+                        names=[f"{key} x", f"{key} y", f"{key} z"], colors=XYZ_COLOURS, widths=1.0
+                    ),
+                    static=True,
+                )
+            for name in GAIT_SERIES:
+                rec.log(
+                    entity(dev, f"gait/{name}"),
+                    rr.SeriesPoints(names=[name], colors=[self._colour[dev]], marker_sizes=[3.0]),
+                    static=True,
+                )
+            rec.log(
+                entity(dev, "steps/events"),
+                rr.SeriesPoints(names=["stance events"], markers=["cross"], marker_sizes=[4.0]),
+                static=True,
+            )
+            rec.log(
+                f"/world/{dev}/axes",
+                rr.Arrows3D(vectors=np.eye(3) * 0.2, colors=XYZ_COLOURS),
+                static=True,
+            )
+
+    def log_truth_path(self, path_xy_m: Sequence[Sequence[Sequence[float]]]) -> None:
+        """The known path(s) of the walk, static, under ``/map/truth``."""
+        strips = [np.asarray(p, dtype=float) for p in path_xy_m if len(p) >= 2]
+        if strips:
+            self._rec.log(
+                "/map/truth",
+                rr.LineStrips2D(strips, colors=[TRUTH_COLOUR], radii=0.03),
+                static=True,
+            )
+
+    # ---- dynamic ------------------------------------------------------------------------
+    def log_samples(self, block: SampleBlock) -> None:
+        """A block of calibrated samples: IMU channels and any other signal."""
+        n = len(block)
+        if n == 0:
+            return
+        dev = block.device
+        indexes = [
+            rr.TimeColumn(SENSOR_TIME, duration=block.t_s),
+            rr.TimeColumn(SAMPLE, sequence=block.seq),
+        ]
+        if block.host_time_ns is not None:
+            indexes.append(
+                rr.TimeColumn(WALL_TIME, timestamp=block.host_time_ns.astype("datetime64[ns]"))
+            )
+        for name, values in block.channels.items():
+            ent = IMU_ENTITIES.get(name) or f"signals/{name}"
+            arr = np.asarray(values, dtype=float)
+            if arr.ndim == 1:
+                arr = arr[:, None]
+            self._rec.send_columns(
+                entity(dev, ent), indexes=indexes, columns=rr.Scalars.columns(scalars=arr)
+            )
+
+    def log_output(self, device: str, out: EngineOutput) -> None:
+        """Whatever the engine made final: detector internals, events, strides, poses."""
+        rec = self._rec
+        for name, (t, v) in out.diagnostics.items():
+            if len(t):
+                vals = np.asarray(v, dtype=float)
+                rec.send_columns(
+                    entity(device, name),
+                    indexes=[rr.TimeColumn(SENSOR_TIME, duration=np.asarray(t, dtype=float))],
+                    columns=rr.Scalars.columns(scalars=vals if vals.ndim > 1 else vals[:, None]),
+                )
+        if out.events:
+            codes = {"stance_start": 1.0, "stance_end": -1.0, "mid_stance": 0.0}
+            rec.send_columns(
+                entity(device, "steps/events"),
+                indexes=[rr.TimeColumn(SENSOR_TIME, duration=[e.t_s for e in out.events])],
+                columns=rr.Scalars.columns(scalars=[codes[e.kind] for e in out.events]),
+            )
+            for e in out.events:
+                rec.set_time(SENSOR_TIME, duration=e.t_s)
+                rec.log(entity(device, "steps/log"), rr.TextLog(e.kind, level="DEBUG"))
+        for s in out.strides:
+            rec.set_time(SENSOR_TIME, duration=s.end_s)
+            rec.log(entity(device, "gait/stride_length"), rr.Scalars([s.length_m]))
+            rec.log(entity(device, "gait/stride_velocity"), rr.Scalars([s.velocity_mps]))
+            rec.log(entity(device, "gait/step_frequency"), rr.Scalars([s.cadence_ppm]))
+            traj = self._trajectory.setdefault(device, [])
+            traj.append((float(s.position_xy_m[0]), float(s.position_xy_m[1])))
+            rec.log(
+                f"/map/{device}/trajectory",
+                rr.LineStrips2D(
+                    [np.asarray(traj)],
+                    colors=[self._colour.get(device, [255, 255, 255])],
+                    radii=0.04,
+                ),
+            )
+            rec.log(
+                f"/map/{device}/position",
+                rr.Points2D(
+                    [traj[-1]], radii=0.12, colors=[self._colour.get(device, [255, 255, 255])]
+                ),
+            )
+        if out.poses:
+            # orientation frames are logged at stride rate at most a few per second: per-call is fine
+            for p in out.poses:
+                w, x, y, z = p.quat_wxyz
+                rec.set_time(SENSOR_TIME, duration=p.t_s)
+                rec.log(
+                    f"/world/{device}",
+                    rr.Transform3D(
+                        translation=p.position_m, quaternion=rr.Quaternion(xyzw=[x, y, z, w])
+                    ),
+                )
+
+    def log_item(self, item: Label | LinkGap) -> None:
+        """A session label or a link gap, in the session log."""
+        if isinstance(item, Label):
+            self._rec.set_time(SENSOR_TIME, duration=item.start_s)
+            self._rec.log("/session/labels", rr.TextLog(item.text, level="INFO"))
+        elif isinstance(item, LinkGap):
+            self._rec.set_time(SENSOR_TIME, duration=item.start_s)
+            self._rec.log(
+                "/session/labels",
+                rr.TextLog(
+                    f"{item.device}: gap of {item.lost_samples} samples "
+                    f"({item.end_s - item.start_s:.2f} s) {item.reason}",
+                    level="WARN",
+                ),
+            )
+
+    def close(self) -> None:
+        """Flush and close the sinks; a viewer that is gone is not an error."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._rec.flush(timeout_sec=5.0)
+        except Exception as exc:  # viewer gone / timeout: the file sink already has the data
+            logger.warning("Rerun flush did not finish: %s", exc)
+        try:
+            self._rec.disconnect()
+        except Exception as exc:
+            logger.warning("Rerun disconnect failed: %s", exc)

@@ -206,9 +206,13 @@ class RerunSink:
                 indexes=[rr.TimeColumn(SENSOR_TIME, duration=[e.t_s for e in out.events])],
                 columns=rr.Scalars.columns(scalars=[codes[e.kind] for e in out.events]),
             )
-            for e in out.events:
-                rec.set_time(SENSOR_TIME, duration=e.t_s)
-                rec.log(entity(device, "steps/log"), rr.TextLog(e.kind, level="DEBUG"))
+            rec.send_columns(
+                entity(device, "steps/log"),
+                indexes=[rr.TimeColumn(SENSOR_TIME, duration=[e.t_s for e in out.events])],
+                columns=rr.TextLog.columns(
+                    text=[e.kind for e in out.events], level=["DEBUG"] * len(out.events)
+                ),
+            )
         for s in out.strides:
             rec.set_time(SENSOR_TIME, duration=s.end_s)
             rec.log(entity(device, "gait/stride_length"), rr.Scalars([s.length_m]))
@@ -231,16 +235,16 @@ class RerunSink:
                 ),
             )
         if out.poses:
-            # orientation frames are logged at stride rate at most a few per second: per-call is fine
-            for p in out.poses:
-                w, x, y, z = p.quat_wxyz
-                rec.set_time(SENSOR_TIME, duration=p.t_s)
-                rec.log(
-                    f"/world/{device}",
-                    rr.Transform3D(
-                        translation=p.position_m, quaternion=rr.Quaternion(xyzw=[x, y, z, w])
-                    ),
-                )
+            t = np.array([p.t_s for p in out.poses])
+            q = np.array([p.quat_wxyz for p in out.poses], dtype=float)
+            rec.send_columns(
+                f"/world/{device}",
+                indexes=[rr.TimeColumn(SENSOR_TIME, duration=t)],
+                columns=rr.Transform3D.columns(
+                    translation=np.array([p.position_m for p in out.poses], dtype=float),
+                    quaternion=q[:, [1, 2, 3, 0]],  # Rerun wants x, y, z, w
+                ),
+            )
 
     def log_item(self, item: Label | LinkGap) -> None:
         """A session label or a link gap, in the session log."""

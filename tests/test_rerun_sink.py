@@ -1,0 +1,80 @@
+import numpy as np
+
+from shimmerlive.algorithms.base import EngineOutput
+from shimmerlive.records import DeviceInfo, GaitEvent, Label, Pose, SampleBlock, Stride
+from shimmerlive.sinks.rerun_sink import RerunSink
+from tests.rrd_helpers import column, rows_per_entity, scalars
+
+
+def _block(n=500, dev="right"):
+    t = np.arange(n) / 51.2
+    rng = np.random.default_rng(0)
+    return SampleBlock(
+        dev,
+        t,
+        np.arange(n, dtype=np.int64),
+        {
+            "accel_ln": rng.normal(size=(n, 3)),
+            "gyro": rng.normal(size=(n, 3)),
+            "mag": rng.normal(size=(n, 3)),
+            "battery": np.full(n, 3700.0),
+        },
+        host_time_ns=(1_700_000_000_000_000_000 + t * 1e9).astype(np.int64),
+    )
+
+
+def test_samples_and_outputs_land_on_interface_entities(tmp_path):
+    path = tmp_path / "s.rrd"
+    sink = RerunSink.to_file(str(path), devices=[DeviceInfo(device="right", sample_rate_hz=51.2)])
+    block = _block()
+    sink.log_samples(block)
+    out = EngineOutput(
+        events=[
+            GaitEvent("right", "stance_start", 1.0, 51),
+            GaitEvent("right", "stance_end", 1.5, 77),
+        ],
+        strides=[
+            Stride("right", 0, 0, 0.5, 1.7, 1.2, 1.0, 0.0, (0.0, 1.2)),
+            Stride("right", 1, 0, 1.7, 2.9, 1.1, 0.9, 0.0, (0.0, 2.3)),
+        ],
+        poses=[Pose("right", 1.0, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))],
+        diagnostics={"steps/variance": (block.t_s, np.linspace(0, 1, len(block)))},
+    )
+    sink.log_output("right", out)
+    sink.log_item(Label("walk 70 ppm #1", 0.0))
+    sink.log_truth_path([[[0, 0], [0, 8]]])
+    sink.close()
+
+    rows = rows_per_entity(path)
+    for ent in (
+        "/right/imu/accel",
+        "/right/imu/gyro",
+        "/right/imu/mag",
+        "/right/signals/battery",
+        "/right/steps/variance",
+        "/right/steps/events",
+        "/right/gait/stride_length",
+        "/right/gait/stride_velocity",
+        "/right/gait/step_frequency",
+        "/world/right",
+        "/map/right/trajectory",
+        "/map/truth",
+        "/session/labels",
+    ):
+        assert ent in rows, ent
+    acc = scalars(path, "/right/imu/accel")
+    np.testing.assert_allclose(acc, block.channels["accel_ln"])
+    np.testing.assert_allclose(scalars(path, "/right/gait/stride_length").ravel(), [1.2, 1.1])
+    np.testing.assert_allclose(
+        scalars(path, "/right/gait/step_frequency").ravel(), [120 / 1.2, 120 / 1.2]
+    )
+    assert column(path, "/session/labels", "TextLog:text") == [["walk 70 ppm #1"]]
+
+
+def test_unwritable_path_is_a_recording_error(tmp_path):
+    import pytest
+
+    from shimmerlive.errors import RecordingError
+
+    with pytest.raises(RecordingError):
+        RerunSink.to_file(str(tmp_path / "no" / "such" / "dir" / "x.rrd"), devices=[])

@@ -1,0 +1,226 @@
+"""Incremental walk splitting: strides grouped into walks between standing baselines.
+
+A *standing baseline* is a still (stance) phase of at least ``baseline_min_s``; the session's
+walks are the stretches of strides between baselines (docs/interfaces.md). Every preset feeds the
+same :class:`WalkSplitter`, so walks and their summaries mean the same in every preset.
+
+Call order, on the processing thread, in time order:
+
+- :meth:`WalkSplitter.add_stride` for each finished stride (``stride.walk`` is ignored and set to
+  :attr:`WalkSplitter.current_index`; the returned stride carries the walk index);
+- :meth:`WalkSplitter.still` whenever a still phase is known to have lasted from ``start_s`` to
+  at least ``now_s`` (it may be called repeatedly for one growing phase); once it reaches
+  ``baseline_min_s`` the walk in progress is closed and returned;
+- :meth:`WalkSplitter.add_label` whenever a session label comes into force;
+- :meth:`WalkSplitter.finish` at the end of input (closes the walk in progress).
+
+Strides that start or end inside a baseline are counted in the walk's distance but not in its
+timing (their duration includes standing); ``timing_strides`` of the summary excludes them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from shimmerlive.records import Label, Stride, Walk
+
+__all__ = ["WalkSettings", "WalkSplitter", "summarise_walk"]
+
+
+@dataclass(frozen=True, slots=True)
+class WalkSettings:
+    """Settings of the walk splitter.
+
+    Attributes
+    ----------
+    baseline_min_s
+        A still phase at least this long is a standing baseline and closes the walk in progress.
+    min_strides
+        Walks with fewer strides are dropped (their strides keep the index of the dropped walk,
+        which the next walk then reuses).
+    """
+
+    baseline_min_s: float = 5.0
+    min_strides: int = 1
+
+
+@dataclass
+class _OpenWalk:
+    strides: list[Stride] = field(default_factory=list)
+    start_xy_m: tuple[float, float] | None = None
+    edge: list[bool] = field(default_factory=list)  # stride touches a baseline
+
+
+def _label_for(labels: list[Label], start_s: float, end_s: float, index: int) -> str:
+    """The label overlapping [start_s, end_s] most; ties go to the latest; else ``walk N``."""
+    best = None
+    best_overlap = 0.0
+    for lab in labels:
+        lab_end = math.inf if lab.end_s is None else lab.end_s
+        overlap = min(end_s, lab_end) - max(start_s, lab.start_s)
+        if lab.start_s <= start_s and lab_end >= end_s:
+            overlap = end_s - start_s + 1e-9  # in force for the whole walk
+        if overlap > 0 and overlap >= best_overlap:
+            best, best_overlap = lab, overlap
+    if best is None:
+        # a label set during the baseline before the walk names it
+        before = [lab for lab in labels if lab.start_s <= start_s]
+        if before and (before[-1].end_s is None or before[-1].end_s >= start_s):
+            return before[-1].text
+        return f"walk {index + 1}"
+    return best.text
+
+
+def summarise_walk(
+    device: str,
+    index: int,
+    label: str,
+    strides: list[Stride],
+    *,
+    start_xy_m: tuple[float, float],
+    timing: list[bool] | None = None,
+) -> Walk:
+    """The :class:`Walk` summary of ``strides`` (in time order).
+
+    ``timing[i]`` says whether stride ``i`` counts for the step frequency and mean duration (by
+    default all do). Step frequency counts both feet: ``120 / mean stride duration`` in steps per
+    minute. ``closure_error_m`` is the distance from the walk's start to its end point.
+    """
+    if not strides:
+        raise ValueError("a walk needs at least one stride")
+    timing = [True] * len(strides) if timing is None else timing
+    timed = [s for s, t in zip(strides, timing, strict=True) if t] or strides
+    # mean duration of consecutive timed strides = span / count (exact, order-independent)
+    duration = sum(s.duration_s for s in timed) / len(timed)
+    lengths = [s.length_m for s in strides]
+    velocities = [s.velocity_mps for s in timed]
+    end_xy = strides[-1].position_xy_m
+    closure = math.hypot(end_xy[0] - start_xy_m[0], end_xy[1] - start_xy_m[1])
+    return Walk(
+        device=device,
+        index=index,
+        label=label,
+        start_s=strides[0].start_s,
+        end_s=strides[-1].end_s,
+        strides=len(strides),
+        step_frequency_ppm=120.0 / duration if duration > 0 else math.nan,
+        stride_duration_s=duration,
+        mean_stride_length_m=sum(lengths) / len(lengths),
+        mean_stride_velocity_mps=sum(velocities) / len(velocities),
+        distance_m=sum(lengths),
+        start_xy_m=(float(start_xy_m[0]), float(start_xy_m[1])),
+        end_xy_m=(float(end_xy[0]), float(end_xy[1])),
+        closure_error_m=closure,
+    )
+
+
+class WalkSplitter:
+    """Groups strides into walks at standing baselines, incrementally.
+
+    Parameters
+    ----------
+    device
+        The device label stamped on the walks.
+    settings
+        :class:`WalkSettings`.
+    """
+
+    def __init__(self, device: str, settings: WalkSettings | None = None) -> None:
+        self.device = device
+        self.settings = settings or WalkSettings()
+        self.labels: list[Label] = []
+        self.walks: list[Walk] = []
+        self._open = _OpenWalk()
+        self._in_baseline = False  # a baseline is in progress (strides after it are edge strides)
+        self._after_baseline = True  # the next stride starts at a baseline (or input start)
+        self._baseline_start_s = -math.inf
+
+    @property
+    def current_index(self) -> int:
+        """Index of the walk the next stride belongs to."""
+        return len(self.walks)
+
+    def add_label(self, label: Label) -> None:
+        """A session label came into force."""
+        self.labels.append(label)
+
+    def add_stride(
+        self, stride: Stride, *, start_xy_m: tuple[float, float] | None = None
+    ) -> Stride:
+        """Add a finished stride to the walk in progress; returns it with ``walk`` set.
+
+        ``start_xy_m`` is the position at the stride's start (defaults to the previous stride's
+        end, or for the first stride, its end point minus its displacement along
+        ``heading_deg``).
+        """
+        walk = self._open
+        stamped = replace(stride, walk=self.current_index)
+        if start_xy_m is None:
+            if walk.strides:
+                start_xy_m = walk.strides[-1].position_xy_m
+            else:
+                h = math.radians(stride.heading_deg)
+                start_xy_m = (
+                    stride.position_xy_m[0] - stride.length_m * math.cos(h),
+                    stride.position_xy_m[1] - stride.length_m * math.sin(h),
+                )
+        if not walk.strides:
+            walk.start_xy_m = (float(start_xy_m[0]), float(start_xy_m[1]))
+        edge = self._after_baseline
+        walk.strides.append(stamped)
+        walk.edge.append(edge)
+        self._after_baseline = False
+        return stamped
+
+    def still(self, start_s: float, now_s: float) -> Walk | None:
+        """A still phase has lasted from ``start_s`` to ``now_s`` (so far).
+
+        Returns the walk it closes, if it just became a baseline and a walk was in progress.
+        """
+        if now_s - start_s < self.settings.baseline_min_s:
+            return None
+        if self._in_baseline and start_s == self._baseline_start_s:
+            return None
+        self._in_baseline = True
+        self._baseline_start_s = start_s
+        self._after_baseline = True
+        return self._close()
+
+    def end_still(self) -> None:
+        """The still phase in progress ended (walking resumes)."""
+        self._in_baseline = False
+
+    def finish(self) -> Walk | None:
+        """End of input: close the walk in progress (if it has enough strides)."""
+        return self._close()
+
+    def _close(self) -> Walk | None:
+        walk = self._open
+        self._open = _OpenWalk()
+        if len(walk.strides) < max(1, self.settings.min_strides):
+            return None
+        # the last stride ends in the baseline (or input end): it is an edge stride too
+        timing = [not e for e in walk.edge]
+        if self._in_baseline and timing:
+            timing[-1] = False
+        if not any(timing):
+            timing = [True] * len(walk.strides)
+        index = self.current_index
+        label = _label_for(self.labels, walk.strides[0].start_s, walk.strides[-1].end_s, index)
+        assert walk.start_xy_m is not None
+        summary = summarise_walk(
+            self.device,
+            index,
+            label,
+            walk.strides,
+            start_xy_m=walk.start_xy_m,
+            timing=timing,
+        )
+        self.walks.append(summary)
+        return summary
+
+    @property
+    def pending_strides(self) -> list[Stride]:
+        """Strides of the walk in progress (not yet summarised)."""
+        return list(self._open.strides)

@@ -223,3 +223,16 @@ class LinkGap:
     end_s: float
     lost_samples: int
     reason: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationChange:
+    """New calibration of one device in force from sensor time ``t_s`` on (e.g. written to the
+    unit from the control panel). ``calibration`` is the raw all-calibration payload, as in
+    :attr:`DeviceInfo.calibration` (empty when only ``description`` says what changed)."""
+
+    device: str
+    t_s: float
+    calibration: bytes = b""
+    description: str = ""
+    host_time_ns: int = 0

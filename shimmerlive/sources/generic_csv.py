@@ -1,0 +1,714 @@
+"""Generic CSV input: any lab's table of accelerometer / gyroscope / magnetometer columns.
+
+Columns are chosen by the input options (``--csv-time``, ``--csv-acc X,Y,Z``, ``--csv-gyro``,
+``--csv-mag``) or, when those are absent, by common names: ``acc_x``/``accel_x``/``ax``/
+``Accel_LN_X``…, ``gyr_x``/``gyro_x``/``gx``…, ``mag_x``/``mx``…, time as ``time``/``t``/
+``time_s``/``timestamp`` (seconds) or ``time_ms``/``timestamp_ms`` (milliseconds).
+A unit in the name (``acc_x [g]``, ``gyro_x_rad/s``) or in a units row under the names
+overrides ``--acc-unit`` / ``--gyro-unit``. Values are converted to m/s² and deg/s.
+
+Layouts understood: one header row; a names row followed by a units row (e.g. the project's
+own ``export`` CSV); two header rows with a group row above the names (e.g. gaitmap's
+``sensor`` / ``axis`` header: each group becomes its own device); a ``device`` column (rows
+split per device). Delimiters ``,`` ``;`` tab; a trailing delimiter on every line is ignored.
+Time is the time column minus its first value, or ``i / --rate``; irregular timestamps are
+kept as they are (``--resample`` puts them on a grid).
+
+The text helpers here (:func:`read_text`, :func:`split_rows`, :func:`parse_numeric_rows`,
+:func:`blocks_from_arrays`) are shared with the Consensys reader.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import os
+import re
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shimmerlive.errors import InputError
+from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, FloatArray, SampleBlock
+from shimmerlive.sources.base import InputOptions, SourceItem
+from shimmerlive.sources.resample import BLOCK_SAMPLES, estimate_rate_hz
+
+logger = logging.getLogger(__name__)
+
+G_MPS2 = 9.80665
+RAD_TO_DEG = 180.0 / math.pi
+MAX_HEADER_ROWS = 4
+
+# ---------------------------------------------------------------------------------------------
+# shared text helpers
+
+
+def read_text(path: str) -> str:
+    """The file's text (UTF-8, BOM stripped; Latin-1 fallback). Binary files raise InputError."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if b"\x00" in data[:4096]:
+        raise InputError(f"{path}: binary data at the start, not a CSV text file")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return data.decode("latin-1")
+
+
+def sniff_delimiter(lines: Sequence[str]) -> str:
+    """The most consistent of ``,`` ``;`` tab over the first lines (``,`` when unclear)."""
+    best, best_score = ",", -1.0
+    sample = [ln for ln in lines[:20] if ln.strip()]
+    for delim in (",", ";", "\t"):
+        counts = [ln.count(delim) for ln in sample]
+        if not counts or max(counts) == 0:
+            continue
+        # many fields, consistent counts
+        common = max(set(counts), key=counts.count)
+        score = common * counts.count(common) / len(counts)
+        if score > best_score:
+            best, best_score = delim, score
+    return best
+
+
+def split_rows(lines: Sequence[str], delimiter: str) -> list[list[str]]:
+    """Rows of cells (quotes handled by :mod:`csv`), one per input line."""
+    return [next(csv.reader([ln], delimiter=delimiter), []) for ln in lines]
+
+
+def strip_trailing_empty(rows: list[list[str]]) -> None:
+    """Drop the empty last cell left by a trailing delimiter (in place), on every row that has
+    one."""
+    for row in rows:
+        if row and row[-1].strip() == "":
+            row.pop()
+
+
+def _to_float(cell: str, decimal_comma: bool) -> float:
+    s = cell.strip()
+    if not s:
+        return math.nan
+    try:
+        return float(s)
+    except ValueError:
+        if decimal_comma and "," in s:
+            return float(s.replace(",", "."))
+        raise
+
+
+def is_numeric_row(row: Sequence[str], decimal_comma: bool = False) -> bool:
+    """True when every non-empty cell is a number (and at least one is)."""
+    seen = False
+    for cell in row:
+        if not cell.strip():
+            continue
+        try:
+            _to_float(cell, decimal_comma)
+        except ValueError:
+            return False
+        seen = True
+    return seen
+
+
+def parse_numeric_rows(
+    rows: Sequence[Sequence[str]],
+    *,
+    first_line: int,
+    ncols: int,
+    path: str,
+    warnings: list[str],
+    columns: Sequence[int] | None = None,
+    names: Sequence[str] | None = None,
+    decimal_comma: bool = False,
+) -> FloatArray:
+    """Parse data rows into an (N, len(columns)) float array (empty cells → NaN).
+
+    ``first_line`` is the 1-based line number of ``rows[0]``. A short or unparsable **last**
+    row is taken as a truncated file: it is dropped with a warning. Anywhere else it is an
+    :class:`InputError` naming the line.
+    """
+    cols = list(columns) if columns is not None else list(range(ncols))
+    out = np.empty((len(rows), len(cols)), dtype=np.float64)
+    n = 0
+    last = len(rows) - 1
+    while last >= 0 and not any(c.strip() for c in rows[last]):
+        last -= 1
+    for i in range(last + 1):
+        row = rows[i]
+        line = first_line + i
+        if not any(c.strip() for c in row):
+            raise InputError(f"{path}: line {line}: empty line inside the data")
+        problem = ""
+        if len(row) < ncols:
+            problem = f"{len(row)} fields, expected {ncols}"
+        elif len(row) > ncols:
+            problem = f"{len(row)} fields, expected {ncols} (mislabelled columns?)"
+        else:
+            try:
+                out[n] = [_to_float(row[j], decimal_comma) for j in cols]
+            except ValueError:
+                bad = next(j for j in cols if not _cell_ok(row[j], decimal_comma))
+                col_name = names[cols.index(bad)] if names else f"column {bad + 1}"
+                problem = f"{col_name} is not a number ({row[bad].strip()[:30]!r})"
+        if problem:
+            if i == last:
+                warnings.append(
+                    f"{path}: line {line}: {problem}; file looks truncated, read the "
+                    f"{n} rows before it"
+                )
+                break
+            raise InputError(f"{path}: line {line}: {problem}")
+        n += 1
+    return out[:n]
+
+
+def _cell_ok(cell: str, decimal_comma: bool) -> bool:
+    try:
+        _to_float(cell, decimal_comma)
+    except ValueError:
+        return False
+    return True
+
+
+def blocks_from_arrays(
+    device: str,
+    t_s: FloatArray,
+    channels: Mapping[str, FloatArray],
+    units: Mapping[str, str],
+    *,
+    block_samples: int = BLOCK_SAMPLES,
+) -> Iterator[SampleBlock]:
+    """Cut whole-file arrays into :class:`SampleBlock` s of at most ``block_samples``."""
+    n = len(t_s)
+    seq = np.arange(n, dtype=np.int64)
+    for start in range(0, n, block_samples):
+        stop = start + block_samples
+        yield SampleBlock(
+            device=device,
+            t_s=t_s[start:stop],
+            seq=seq[start:stop],
+            channels={k: v[start:stop] for k, v in channels.items()},
+            units=dict(units),
+        )
+
+
+def side_from_name(name: str) -> str:
+    """``"left"`` / ``"right"`` when the name says so, else ``""``."""
+    low = name.lower()
+    if "left" in low or re.search(r"(^|[_\W])l($|[_\W])", low):
+        return "left"
+    if "right" in low or re.search(r"(^|[_\W])r($|[_\W])", low):
+        return "right"
+    return ""
+
+
+# ---------------------------------------------------------------------------------------------
+# column recognition
+
+_ACC_UNITS = {
+    "g": "g",
+    "m/s2": "m/s2",
+    "m/s^2": "m/s2",
+    "m/s²": "m/s2",
+    "m/(s^2)": "m/s2",
+    "ms2": "m/s2",
+    "ms^-2": "m/s2",
+    "m_s2": "m/s2",
+    "mps2": "m/s2",
+    "m/s/s": "m/s2",
+}
+_GYRO_UNITS = {
+    "deg/s": "deg/s",
+    "dps": "deg/s",
+    "degs": "deg/s",
+    "deg_s": "deg/s",
+    "°/s": "deg/s",
+    "deg/sec": "deg/s",
+    "rad/s": "rad/s",
+    "rads": "rad/s",
+    "rad_s": "rad/s",
+    "rps": "rad/s",
+    "rad/sec": "rad/s",
+}
+_TIME_UNITS = {
+    "s": 1.0,
+    "sec": 1.0,
+    "secs": 1.0,
+    "seconds": 1.0,
+    "ms": 1e-3,
+    "msecs": 1e-3,
+    "millis": 1e-3,
+    "us": 1e-6,
+    "µs": 1e-6,
+    "ns": 1e-9,
+}
+_OTHER_UNITS = {
+    "gauss",
+    "ga",
+    "ut",
+    "µt",
+    "mv",
+    "v",
+    "local_flux",
+    "no_units",
+    "mt",
+    "local",
+    "kpa",
+    "degrees celsius",
+    "us",
+    "kohms",
+    "%",
+    "m",
+    "mm",
+}
+KNOWN_UNITS = set(_ACC_UNITS) | set(_GYRO_UNITS) | set(_TIME_UNITS) | _OTHER_UNITS
+
+_ACC_BASES = {"acc", "accel", "accelerometer", "acceleration", "a", "accl", "la"}
+_ACC_LN_BASES = {"accel_ln", "acc_ln", "ln_accel", "low_noise_accelerometer"}
+_ACC_WR_BASES = {"accel_wr", "acc_wr", "wr_accel", "wide_range_accelerometer"}
+_GYRO_BASES = {
+    "gyr",
+    "gyro",
+    "gyroscope",
+    "g",
+    "w",
+    "omega",
+    "angular_rate",
+    "angular_velocity",
+    "angvel",
+    "rot",
+    "rate",
+}
+_MAG_BASES = {"mag", "magn", "magnetometer", "magnetic_field", "m", "b"}
+_TIME_NAMES = {
+    "time": 1.0,
+    "t": 1.0,
+    "time_s": 1.0,
+    "times": 1.0,
+    "timestamp": 1.0,
+    "timestamp_s": 1.0,
+    "seconds": 1.0,
+    "sec": 1.0,
+    "time_sec": 1.0,
+    "elapsed": 1.0,
+    "elapsed_s": 1.0,
+    "t_s": 1.0,
+    "time_ms": 1e-3,
+    "timestamp_ms": 1e-3,
+    "ms": 1e-3,
+    "t_ms": 1e-3,
+    "millis": 1e-3,
+    "time_us": 1e-6,
+    "timestamp_us": 1e-6,
+}
+
+
+def normalise_unit(unit: str) -> str:
+    """Lower case, spaces removed, a trailing ``*`` (default calibration) dropped."""
+    return unit.strip().rstrip("*").strip().lower().replace(" ", "")
+
+
+def _is_units_row(row: Sequence[str]) -> bool:
+    cells = [normalise_unit(c) for c in row if c.strip()]
+    if not cells:
+        return False
+    return all(c in KNOWN_UNITS or c.replace(" ", "") in KNOWN_UNITS for c in cells)
+
+
+@dataclass(frozen=True, slots=True)
+class _Col:
+    index: int
+    name: str
+    group: str = ""
+    unit: str = ""  # from a units row, or "" when there is none
+
+
+def _split_name(name: str) -> tuple[str, str]:
+    """``"acc_x [g]"`` → (``"acc_x"``, ``"g"``): the name without a bracketed unit, and the
+    unit."""
+    m = re.match(r"^(.*?)\s*[\[(]([^\])]*)[\])]\s*$", name.strip())
+    if m and m.group(1):
+        return m.group(1), m.group(2)
+    return name.strip(), ""
+
+
+def _norm(name: str) -> str:
+    s = name.strip().lower()
+    s = re.sub(r"[\s\-.]+", "_", s)
+    return s.strip("_")
+
+
+def classify(name: str) -> tuple[str, str, str]:
+    """``(kind, axis, unit)`` for a column name: kind is ``"acc"``, ``"accel_ln"``,
+    ``"accel_wr"``, ``"gyro"``, ``"mag"`` or ``""``; axis ``x|y|z``; unit from the name."""
+    base_name, unit = _split_name(name)
+    s = _norm(base_name)
+    s = re.sub(r"_(cal|calibrated)$", "", s)
+    m = re.match(r"^(?P<base>.*?)_?(?P<axis>[xyz])(?:_(?P<unit>[a-z0-9/^²°_()]+))?$", s)
+    if not m:
+        return "", "", unit
+    base = m.group("base").strip("_")
+    if m.group("unit"):
+        unit = unit or m.group("unit")
+    axis = m.group("axis")
+    if base in _ACC_LN_BASES:
+        return "accel_ln", axis, unit
+    if base in _ACC_WR_BASES:
+        return "accel_wr", axis, unit
+    if base in _ACC_BASES:
+        return "acc", axis, unit
+    if base in _GYRO_BASES:
+        return "gyro", axis, unit
+    if base in _MAG_BASES:
+        return "mag", axis, unit
+    return "", "", unit
+
+
+def time_scale(name: str, unit: str = "") -> float | None:
+    """Seconds per unit of a time column by its name (and units-row entry), else None."""
+    base_name, name_unit = _split_name(name)
+    u = normalise_unit(unit or name_unit)
+    s = _norm(base_name)
+    if s in _TIME_NAMES:
+        if u in _TIME_UNITS:
+            return _TIME_UNITS[u]
+        return _TIME_NAMES[s]
+    return None
+
+
+# ---------------------------------------------------------------------------------------------
+# the source
+
+
+@dataclass
+class _DeviceData:
+    info: DeviceInfo
+    t_s: FloatArray
+    channels: dict[str, FloatArray]
+    units: dict[str, str]
+
+
+@dataclass
+class GenericCsvSource:
+    """A generic CSV file read into memory at construction (errors surface immediately)."""
+
+    path: str
+    options: InputOptions = field(default_factory=InputOptions)
+    format: str = "csv"
+    devices: list[DeviceInfo] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    _data: list[_DeviceData] = field(default_factory=list, repr=False)
+
+    def __post_init__(self) -> None:
+        self._data = _read_generic(self.path, self.options, self.warnings)
+        self.devices = [d.info for d in self._data]
+
+    def items(self) -> Iterator[SourceItem]:
+        iters = [blocks_from_arrays(d.info.device, d.t_s, d.channels, d.units) for d in self._data]
+        # interleave devices block by block so every device advances in time together
+        while iters:
+            alive = []
+            for it in iters:
+                block = next(it, None)
+                if block is not None:
+                    yield block
+                    alive.append(it)
+            iters = alive
+
+
+def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list[_DeviceData]:
+    text = read_text(path)
+    lines = text.splitlines()
+    if not any(ln.strip() for ln in lines):
+        raise InputError(f"{path}: empty file")
+    if lines and lines[0].strip().strip('"').lower().startswith("sep="):
+        raise InputError(
+            f"{path}: line 1: a Consensys export (sep= line); use --input-format consensys"
+        )
+    delim = sniff_delimiter(lines)
+    decimal_comma = delim != ","
+    rows = split_rows(lines, delim)
+    device_k = _device_column_index(rows)
+    header_n = 0
+    while header_n < len(rows) and header_n <= MAX_HEADER_ROWS:
+        row = [c for j, c in enumerate(rows[header_n]) if j != device_k]
+        if is_numeric_row(row, decimal_comma):
+            break
+        header_n += 1
+    if header_n == 0:
+        raise InputError(
+            f"{path}: line 1: no header row with column names; add one (e.g. "
+            "time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z)"
+        )
+    if header_n > MAX_HEADER_ROWS or header_n >= len(rows):
+        raise InputError(
+            f"{path}: line {min(header_n, len(rows))}: no numeric data rows found after the "
+            "header; is this a CSV file of sensor samples?"
+        )
+    header = rows[:header_n]
+    ends_with_delim = all(r and r[-1].strip() == "" for r in header) and len(header[-1]) > 1
+    if ends_with_delim:
+        strip_trailing_empty(rows)
+    units_row: list[str] | None = None
+    if header_n >= 2 and _is_units_row(header[-1]):
+        units_row = header[-1]
+        header = header[:-1]
+    names = [c.strip() for c in header[-1]]
+    groups = [c.strip() for c in header[0]] if len(header) >= 2 else [""] * len(names)
+    ncols = len(names)
+    cols = [
+        _Col(
+            index=i,
+            name=names[i],
+            group=groups[i] if i < len(groups) else "",
+            unit=(units_row[i].strip() if units_row and i < len(units_row) else ""),
+        )
+        for i in range(ncols)
+    ]
+    data_rows = rows[header_n:]
+    first_line = header_n + 1
+    device_col = next((c for c in cols if _norm(c.name) == "device"), None)
+    numeric_cols = [c.index for c in cols if c is not device_col]
+    values = parse_numeric_rows(
+        data_rows,
+        first_line=first_line,
+        ncols=ncols,
+        path=path,
+        warnings=warnings,
+        columns=numeric_cols,
+        names=[cols[i].name for i in numeric_cols],
+        decimal_comma=decimal_comma,
+    )
+    if len(values) == 0:
+        raise InputError(f"{path}: line {first_line}: no data rows after the header")
+    colpos = {ci: k for k, ci in enumerate(numeric_cols)}
+
+    def column(ci: int, rows_sel: np.ndarray) -> FloatArray:
+        return values[rows_sel, colpos[ci]]
+
+    # which device does each row / column belong to
+    units_note_given = bool(units_row)
+    out: list[_DeviceData] = []
+    if device_col is not None:
+        labels = [
+            r[device_col.index].strip() if len(r) > device_col.index else ""
+            for r in data_rows[: len(values)]
+        ]
+        order: dict[str, list[int]] = {}
+        for i, lab in enumerate(labels):
+            order.setdefault(lab, []).append(i)
+        selections = [(lab or "imu", np.array(idx), cols) for lab, idx in order.items()]
+    else:
+        group_names = [g for g in dict.fromkeys(c.group for c in cols) if g]
+        grouped = len(header) >= 2 and len(group_names) > 1
+        if grouped:
+            selections = []
+            for g in group_names:
+                gcols = [c for c in cols if c.group == g]
+                if any(classify(c.name)[0] for c in gcols) or _explicit_present(options, gcols):
+                    shared = [c for c in cols if c.group != g and time_scale(c.name) is not None]
+                    selections.append((g, np.arange(len(values)), gcols + shared))
+        else:
+            default = options.device or os.path.splitext(os.path.basename(path))[0] or "imu"
+            selections = [(default, np.arange(len(values)), cols)]
+    if options.device and len(selections) > 1:
+        chosen = [s for s in selections if s[0] == options.device]
+        if not chosen:
+            raise InputError(
+                f"{path}: --device {options.device} is not one of the devices in the file "
+                f"({', '.join(s[0] for s in selections)})"
+            )
+        selections = chosen
+    if not selections:
+        raise InputError(f"{path}: {_no_imu_message(cols)}")
+    for label, idx, dcols in selections:
+        out.append(
+            _device_from_columns(
+                path, label, idx, dcols, column, options, warnings, units_note_given, first_line
+            )
+        )
+    return out
+
+
+def _device_column_index(rows: list[list[str]]) -> int:
+    """Index of a ``device`` column in one of the first rows, else -1."""
+    for row in rows[:MAX_HEADER_ROWS]:
+        for j, cell in enumerate(row):
+            if _norm(cell) == "device":
+                return j
+    return -1
+
+
+def _explicit_present(options: InputOptions, cols: Sequence[_Col]) -> bool:
+    names = {c.name for c in cols}
+    for spec in (options.csv_acc, options.csv_gyro, options.csv_mag):
+        if spec and all(s in names for s in spec):
+            return True
+    return False
+
+
+def _no_imu_message(cols: Sequence[_Col]) -> str:
+    listed = ", ".join(c.name for c in cols[:12]) + (" …" if len(cols) > 12 else "")
+    return (
+        f"no accelerometer or gyroscope columns recognised among ({listed}); name them with "
+        "--csv-acc X,Y,Z and --csv-gyro X,Y,Z"
+    )
+
+
+def _find_named(path: str, cols: Sequence[_Col], names: Sequence[str], what: str) -> list[_Col]:
+    by_name = {c.name: c for c in cols}
+    by_lower = {c.name.lower(): c for c in cols}
+    found = []
+    for n in names:
+        c = by_name.get(n) or by_lower.get(n.lower())
+        if c is None:
+            listed = ", ".join(c.name for c in cols[:12]) + (" …" if len(cols) > 12 else "")
+            raise InputError(f"{path}: {what} column {n!r} not in the header ({listed})")
+        found.append(c)
+    return found
+
+
+def _device_from_columns(
+    path: str,
+    label: str,
+    idx: np.ndarray,
+    cols: Sequence[_Col],
+    column: Callable[[int, np.ndarray], FloatArray],
+    options: InputOptions,
+    warnings: list[str],
+    has_units_row: bool,
+    first_line: int,
+) -> _DeviceData:
+    # --- IMU columns
+    chosen: dict[str, list[_Col]] = {}
+    explicit = {"acc": options.csv_acc, "gyro": options.csv_gyro, "mag": options.csv_mag}
+    for kind, spec in explicit.items():
+        if spec:
+            chosen[kind] = _find_named(path, cols, spec, f"--csv-{kind}")
+    auto: dict[str, dict[str, _Col]] = {}
+    for c in cols:
+        kind, axis, _ = classify(c.name)
+        if kind:
+            auto.setdefault(kind, {}).setdefault(axis, c)
+    for kind, axes in auto.items():
+        if kind in chosen or (kind == "accel_ln" and "acc" in chosen):
+            continue
+        if all(a in axes for a in "xyz"):
+            chosen[kind] = [axes["x"], axes["y"], axes["z"]]
+        else:
+            warnings.append(
+                f"{path}: {label}: {kind} columns without all three axes "
+                f"({', '.join(c.name for c in axes.values())}); ignored"
+            )
+    if "acc" in chosen and "accel_ln" in chosen:
+        if options.csv_acc:
+            del chosen["accel_ln"]
+        else:
+            del chosen["acc"]
+    if not any(k in chosen for k in ("acc", "accel_ln", "accel_wr", "gyro")):
+        raise InputError(f"{path}: {label}: {_no_imu_message(cols)}")
+    # --- time
+    n = len(idx)
+    t_s: FloatArray
+    if options.rate_hz is not None:
+        if not options.rate_hz > 0:
+            raise InputError(f"--rate must be a positive rate in Hz, got {options.rate_hz}")
+        t_s = np.arange(n, dtype=np.float64) / float(options.rate_hz)
+    else:
+        tcol: _Col | None = None
+        scale = 1.0
+        if options.csv_time:
+            tcol = _find_named(path, cols, [options.csv_time], "--csv-time")[0]
+            scale = _TIME_UNITS.get(normalise_unit(tcol.unit), 1.0)
+        else:
+            for c in cols:
+                s = time_scale(c.name, c.unit)
+                if s is not None:
+                    tcol, scale = c, s
+                    break
+        if tcol is None:
+            raise InputError(
+                f"{path}: no time column found (looked for time, t, time_s, timestamp, "
+                "time_ms); pass --csv-time COL (seconds) or --rate HZ"
+            )
+        raw_t = column(tcol.index, idx) * scale
+        if not np.all(np.isfinite(raw_t)):
+            bad = int(np.argmax(~np.isfinite(raw_t)))
+            raise InputError(f"{path}: line {first_line + int(idx[bad])}: time is empty")
+        dt = np.diff(raw_t)
+        if np.any(dt <= 0):
+            bad = int(np.argmax(dt <= 0)) + 1
+            raise InputError(
+                f"{path}: line {first_line + int(idx[bad])}: time {raw_t[bad]:.9g} s does not "
+                f"increase (previous {raw_t[bad - 1]:.9g} s); the time column must be strictly "
+                "increasing"
+            )
+        t_s = raw_t - raw_t[0]
+    # --- values and units
+    channels: dict[str, FloatArray] = {}
+    units: dict[str, str] = {}
+    for kind, ccols in chosen.items():
+        arr = np.stack([column(c.index, idx) for c in ccols], axis=1)
+        name = {"acc": "accel_ln"}.get(kind, kind)
+        hints = {normalise_unit(c.unit or classify(c.name)[2]) for c in ccols} - {""}
+        if kind in ("acc", "accel_ln", "accel_wr"):
+            unit = _unit_from(hints, _ACC_UNITS, options.acc_unit, "acc", path, warnings)
+            if unit == "g":
+                arr = arr * G_MPS2
+            elif not hints and options.acc_unit == "m/s2":
+                med = float(np.nanmedian(np.linalg.norm(arr, axis=1)))
+                if 0.5 < med < 1.5:
+                    warnings.append(
+                        f"{path}: {label}: median |acc| is {med:.3g}, which looks like g; "
+                        "pass --acc-unit g if so"
+                    )
+        elif kind == "gyro":
+            unit = _unit_from(hints, _GYRO_UNITS, options.gyro_unit, "gyro", path, warnings)
+            if unit == "rad/s":
+                arr = arr * RAD_TO_DEG
+        channels[name] = arr
+        units[name] = CHANNEL_UNITS[name]
+    rate = float(options.rate_hz) if options.rate_hz else estimate_rate_hz(t_s)
+    info = DeviceInfo(
+        device=label,
+        name=label,
+        side=side_from_name(label),
+        sample_rate_hz=rate,
+        channels=tuple(channels),
+        extra={
+            "source_format": "csv",
+            "columns": ";".join(f"{k}=" + ",".join(c.name for c in v) for k, v in chosen.items()),
+        },
+    )
+    logger.info(
+        "%s: %s: %d samples at %.6g Hz, channels %s", path, label, n, rate, ", ".join(channels)
+    )
+    return _DeviceData(info=info, t_s=t_s, channels=channels, units=units)
+
+
+def _unit_from(
+    hints: set[str],
+    table: Mapping[str, str],
+    option: str,
+    what: str,
+    path: str,
+    warnings: list[str],
+) -> str:
+    if option not in set(table.values()):
+        flag = "--acc-unit" if what == "acc" else "--gyro-unit"
+        raise InputError(
+            f"{flag} {option!r} is not a unit; use {' or '.join(sorted(set(table.values())))}"
+        )
+    known = {table[h] for h in hints if h in table}
+    if len(known) == 1:
+        return known.pop()
+    if len(known) > 1:
+        raise InputError(f"{path}: {what} columns have mixed units ({', '.join(sorted(hints))})")
+    return option

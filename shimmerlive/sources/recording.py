@@ -1,0 +1,646 @@
+"""Reading recordings (``shimmerlive.recording/1`` MCAP files) and replaying them as a Source.
+
+:func:`read_recording` scans the file front to back, so it reads complete files and files cut
+short by a crash alike (everything before the cut) and says in ``warnings`` what it could not
+read. :class:`RecordingSource` replays a recording through the device decoder, so the samples
+are exactly those of the live session.
+
+Files are untrusted: only the MCAP framing and the project's protobuf messages are parsed
+(never pickle or eval); anything else is a :class:`~shimmerlive.errors.RecordingError`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import itertools
+import json
+import logging
+import math
+import os
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from mcap.exceptions import EndOfFile
+from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader
+
+from shimmerlive import recording_schema as rs
+from shimmerlive.errors import ProtocolError, RecordingError
+from shimmerlive.records import (
+    CHANNEL_UNITS,
+    IMU_CHANNELS,
+    CalibrationChange,
+    DeviceInfo,
+    GaitEvent,
+    Label,
+    LinkGap,
+    RawChunk,
+    SampleBlock,
+    Stride,
+)
+from shimmerlive.sources.base import SourceItem
+
+logger = logging.getLogger(__name__)
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange
+
+
+@dataclass
+class Recording:
+    """Everything read from a recording.
+
+    ``devices`` holds the latest configuration of each device (in order of first appearance),
+    ``configs`` every configuration record in file order. ``raw`` holds each device's raw
+    chunks (both directions) in the order they were recorded; ``samples`` its calibrated
+    samples as blocks (a new block starts where the set of channels changes). ``labels`` are
+    merged (a label written again when it closed appears once, with its end), sorted by start.
+    ``events`` are gait events, strides, link gaps and calibration changes in file order.
+    ``complete`` is False when the file has no footer (the writer did not close it).
+    """
+
+    path: str
+    schema_version: str
+    metadata: dict[str, str] = field(default_factory=dict)
+    devices: list[DeviceInfo] = field(default_factory=list)
+    configs: list[DeviceInfo] = field(default_factory=list)
+    raw: dict[str, list[RawChunk]] = field(default_factory=dict)
+    samples: dict[str, list[SampleBlock]] = field(default_factory=dict)
+    labels: list[Label] = field(default_factory=list)
+    events: list[RecordedEvent] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    complete: bool = False
+    flush_interval_s: float | None = None
+
+    def device(self, label: str) -> DeviceInfo:
+        """The configuration of the device labelled ``label``."""
+        for info in self.devices:
+            if info.device == label:
+                return info
+        raise KeyError(label)
+
+
+# -- sample assembly ---------------------------------------------------------------------------
+
+
+class _SampleCollector:
+    """Collects ImuSample messages of one device into SampleBlocks."""
+
+    def __init__(self, device: str, units: Mapping[str, str]) -> None:
+        self.device = device
+        self.units = dict(units)
+        self.blocks: list[SampleBlock] = []
+        self._key: tuple[str, ...] | None = None
+        self._rows: list[Any] = []
+
+    def add(self, msg: Any) -> None:
+        names = tuple(n for n in IMU_CHANNELS if msg.HasField(n)) + tuple(sorted(msg.signals))
+        if names != self._key:
+            self._close()
+            self._key = names
+        self._rows.append(msg)
+
+    def _close(self) -> None:
+        rows, names = self._rows, self._key
+        self._rows = []
+        if not rows or names is None:
+            return
+        t_s = np.array([m.t_s for m in rows], dtype=np.float64)
+        seq = np.array([m.seq for m in rows], dtype=np.int64)
+        host = np.array([m.host_time_ns for m in rows], dtype=np.int64)
+        channels: dict[str, np.ndarray] = {}
+        for name in names:
+            if name in IMU_CHANNELS:
+                channels[name] = np.array(
+                    [(v.x, v.y, v.z) for v in (getattr(m, name) for m in rows)], dtype=np.float64
+                ).reshape(len(rows), 3)
+            else:
+                channels[name] = np.array([m.signals[name] for m in rows], dtype=np.float64)
+        units = {n: self.units.get(n, CHANNEL_UNITS.get(n, "")) for n in names}
+        self.blocks.append(
+            SampleBlock(
+                device=self.device,
+                t_s=t_s,
+                seq=seq,
+                channels=channels,
+                units=units,
+                host_time_ns=host if bool(np.any(host != 0)) else None,
+            )
+        )
+
+    def finish(self) -> list[SampleBlock]:
+        self._close()
+        return self.blocks
+
+
+# -- message decoding --------------------------------------------------------------------------
+
+
+def _config_to_info(msg: Any) -> DeviceInfo:
+    return DeviceInfo(
+        device=msg.device,
+        name=msg.name,
+        placement=msg.placement,
+        side=msg.side,
+        sample_rate_hz=msg.sample_rate_hz,
+        firmware=msg.firmware,
+        hardware=msg.hardware,
+        timestamp_bytes=int(msg.timestamp_bytes),
+        channels=tuple(msg.channels),
+        inquiry=bytes(msg.inquiry),
+        calibration=bytes(msg.calibration),
+        ranges={k: int(msg.ranges[k]) for k in sorted(msg.ranges)},
+        extra={k: str(msg.extra[k]) for k in sorted(msg.extra)},
+    )
+
+
+def _decode_event(kind: str, data: bytes) -> RecordedEvent | Label:
+    if kind == "label":
+        m = rs.LabelMsg.FromString(data)
+        return Label(
+            text=m.text,
+            start_s=m.start_s,
+            end_s=None if math.isnan(m.end_s) else m.end_s,
+            host_time_ns=int(m.host_time_ns),
+        )
+    if kind == "gait_event":
+        m = rs.GaitEventMsg.FromString(data)
+        if m.kind not in ("stance_start", "stance_end", "mid_stance"):
+            raise ValueError(f"unknown gait event kind {m.kind!r}")
+        return GaitEvent(device=m.device, kind=m.kind, t_s=m.t_s, sample=int(m.sample))
+    if kind == "stride":
+        m = rs.StrideMsg.FromString(data)
+        return Stride(
+            device=m.device,
+            index=int(m.index),
+            walk=int(m.walk),
+            start_s=m.start_s,
+            end_s=m.end_s,
+            length_m=m.length_m,
+            velocity_mps=m.velocity_mps,
+            heading_deg=m.heading_deg,
+            position_xy_m=(m.position_x_m, m.position_y_m),
+            initial_contact_s=m.initial_contact_s,
+            terminal_contact_s=m.terminal_contact_s,
+            stance_time_s=m.stance_time_s,
+            swing_time_s=m.swing_time_s,
+            turning_angle_deg=m.turning_angle_deg,
+            foot_clearance_m=m.foot_clearance_m,
+        )
+    if kind == "link_gap":
+        m = rs.LinkGapMsg.FromString(data)
+        return LinkGap(
+            device=m.device,
+            start_s=m.start_s,
+            end_s=m.end_s,
+            lost_samples=int(m.lost_samples),
+            reason=m.reason,
+        )
+    if kind == "calibration":
+        m = rs.CalibrationChangeMsg.FromString(data)
+        return CalibrationChange(
+            device=m.device,
+            t_s=m.t_s,
+            calibration=bytes(m.calibration),
+            description=m.description,
+            host_time_ns=int(m.host_time_ns),
+        )
+    raise ValueError(f"unknown channel kind {kind!r}")
+
+
+_EXPECTED_SCHEMA = {
+    "config": "DeviceConfig",
+    "imu": "ImuSample",
+    "label": "Label",
+    "gait_event": "GaitEvent",
+    "stride": "Stride",
+    "link_gap": "LinkGap",
+    "calibration": "CalibrationChange",
+}
+
+
+# -- the reader --------------------------------------------------------------------------------
+
+
+class _Reader:
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self.rec = Recording(path=path, schema_version="")
+        self.channels: dict[int, Channel] = {}
+        self.schemas: dict[int, Schema] = {}
+        self.collectors: dict[str, _SampleCollector] = {}
+        self.label_index: dict[tuple[str, float], int] = {}
+        self.labels: list[Label] = []
+        self.undecodable: dict[str, int] = {}
+        self.ignored_topics: set[str] = set()
+        self.header_seen = False
+        self.first_log_ns: int | None = None
+        self.last_log_ns: int | None = None
+        self.data_end = False
+
+    # records -----------------------------------------------------------------------------
+
+    def header(self, rec: Header) -> None:
+        profile = rec.profile
+        if not profile.startswith(rs.PROFILE_PREFIX):
+            shown = profile or "none"
+            raise RecordingError(
+                f"{self.path} is an MCAP file but not a shimmerlive recording (profile {shown!r}, "
+                f"expected {rs.SCHEMA_VERSION!r})"
+            )
+        version = profile[len(rs.PROFILE_PREFIX) :]
+        if version != rs.SCHEMA_VERSION[len(rs.PROFILE_PREFIX) :]:
+            raise RecordingError(
+                f"{self.path} is a recording of format {profile!r}, which this version of "
+                f"shimmerlive cannot read (it reads {rs.SCHEMA_VERSION!r}); update shimmerlive"
+            )
+        self.rec.schema_version = profile
+        self.header_seen = True
+
+    def metadata(self, rec: Metadata) -> None:
+        if rec.name == "shimmerlive.recording":
+            with contextlib.suppress(KeyError, ValueError):
+                self.rec.flush_interval_s = float(rec.metadata["flush_interval_s"])
+        elif rec.name == "session":
+            self.rec.metadata.update(rec.metadata)
+
+    def message(self, msg: Message) -> None:
+        channel = self.channels.get(msg.channel_id)
+        if channel is None:
+            self.undecodable["<unknown channel>"] = self.undecodable.get("<unknown channel>", 0) + 1
+            return
+        if self.first_log_ns is None:
+            self.first_log_ns = msg.log_time
+        self.last_log_ns = (
+            msg.log_time if self.last_log_ns is None else max(self.last_log_ns, msg.log_time)
+        )
+        kind = channel.metadata.get("kind", "")
+        device = channel.metadata.get("device", "")
+        if kind == "raw":
+            direction = channel.metadata.get("direction", "rx")
+            if direction not in ("rx", "tx") or channel.message_encoding != "shimmer3":
+                self._ignore(channel)
+                return
+            self.rec.raw.setdefault(device, []).append(
+                RawChunk(
+                    device=device,
+                    host_time_ns=msg.log_time,
+                    data=bytes(msg.data),
+                    direction="rx" if direction == "rx" else "tx",
+                )
+            )
+            return
+        expected = _EXPECTED_SCHEMA.get(kind)
+        schema = self.schemas.get(channel.schema_id)
+        if (
+            expected is None
+            or channel.message_encoding != "protobuf"
+            or schema is None
+            or schema.name != rs.full_name(expected)
+        ):
+            self._ignore(channel)
+            return
+        try:
+            if kind == "imu":
+                self._collector(device, channel).add(rs.ImuSample.FromString(msg.data))
+            elif kind == "config":
+                info = _config_to_info(rs.DeviceConfig.FromString(msg.data))
+                self._add_config(info)
+            else:
+                item = _decode_event(kind, msg.data)
+                if isinstance(item, Label):
+                    self._add_label(item)
+                else:
+                    self.rec.events.append(item)
+        except Exception:  # untrusted bytes: protobuf DecodeError and others
+            self.undecodable[channel.topic] = self.undecodable.get(channel.topic, 0) + 1
+
+    # helpers -----------------------------------------------------------------------------
+
+    def _ignore(self, channel: Channel) -> None:
+        if channel.topic not in self.ignored_topics:
+            self.ignored_topics.add(channel.topic)
+            logger.debug(
+                "%s: ignoring channel %s (not part of the format)", self.path, channel.topic
+            )
+
+    def _collector(self, device: str, channel: Channel) -> _SampleCollector:
+        collector = self.collectors.get(device)
+        if collector is None:
+            units: dict[str, str] = {}
+            with contextlib.suppress(ValueError, TypeError):
+                parsed = json.loads(channel.metadata.get("units", "{}"))
+                if isinstance(parsed, dict):
+                    units = {str(k): str(v) for k, v in parsed.items()}
+            collector = self.collectors[device] = _SampleCollector(device, units)
+        return collector
+
+    def _add_config(self, info: DeviceInfo) -> None:
+        self.rec.configs.append(info)
+        for i, known in enumerate(self.rec.devices):
+            if known.device == info.device:
+                self.rec.devices[i] = info
+                return
+        self.rec.devices.append(info)
+
+    def _add_label(self, label: Label) -> None:
+        key = (label.text, label.start_s)
+        index = self.label_index.get(key)
+        if index is None:
+            self.label_index[key] = len(self.labels)
+            self.labels.append(label)
+        else:
+            self.labels[index] = label
+
+    def finish(self) -> Recording:
+        rec = self.rec
+        for device, collector in self.collectors.items():
+            rec.samples[device] = collector.finish()
+        rec.labels = sorted(self.labels, key=lambda lab: lab.start_s)
+        known = {info.device for info in rec.devices}
+        for device in [*rec.raw, *rec.samples]:
+            if device not in known:
+                known.add(device)
+                rec.devices.append(DeviceInfo(device=device))
+                rec.warnings.append(
+                    f"{self.path}: device {device!r} has data but no configuration record; "
+                    "its configuration is unknown"
+                )
+        for topic, count in self.undecodable.items():
+            rec.warnings.append(
+                f"{self.path}: {count} message(s) on {topic} could not be decoded and were skipped"
+            )
+        return rec
+
+    def readable_until(self) -> str:
+        """Where the readable data ends, in words (for warnings)."""
+        ends = [b.t_s[-1] for blocks in self.collectors.values() for b in blocks.blocks if len(b)]
+        ends += [m.t_s for c in self.collectors.values() for m in c._rows[-1:]]
+        if ends:
+            return f"sensor time {max(ends):.2f} s"
+        if self.first_log_ns is not None and self.last_log_ns is not None:
+            return f"{(self.last_log_ns - self.first_log_ns) / 1e9:.2f} s after its first message"
+        return "its start (no messages could be read)"
+
+    def lost_estimate(self, good_end: int, size: int) -> str:
+        """About how many seconds the bytes after ``good_end`` held, from the readable part's
+        data rate, plus what was still in memory (at most one flush interval)."""
+        parts = []
+        span_s = (
+            (self.last_log_ns - self.first_log_ns) / 1e9
+            if self.first_log_ns is not None and self.last_log_ns is not None
+            else 0.0
+        )
+        if size > good_end and span_s > 0 and good_end > 0:
+            parts.append(f"~{(size - good_end) / (good_end / span_s):.1f} s in the cut record")
+        if self.rec.flush_interval_s is not None:
+            parts.append(f"up to {self.rec.flush_interval_s:g} s not yet flushed")
+        return " and ".join(parts) if parts else "an unknown amount"
+
+
+def read_recording(path: str | os.PathLike[str]) -> Recording:
+    """Read a recording made by :class:`~shimmerlive.sinks.mcap_recorder.McapRecorder`.
+
+    A file cut short (killed writer, full disk) yields everything before the cut, with a
+    warning in ``Recording.warnings`` saying where the file ends and what is lost.
+
+    Raises
+    ------
+    RecordingError
+        The file cannot be opened, is empty, is not an MCAP file, or is an MCAP file of
+        another profile or format version.
+    """
+    name = str(path)
+    try:
+        f = open(path, "rb")  # noqa: SIM115 - closed below
+    except OSError as exc:
+        raise RecordingError(f"cannot read recording {name}: {exc.strerror or exc}") from exc
+    with f:
+        size = os.fstat(f.fileno()).st_size
+        magic = f.read(len(MCAP_MAGIC))
+        if not magic:
+            raise RecordingError(
+                f"{name} is empty (the recording was stopped before anything was written)"
+            )
+        if magic != MCAP_MAGIC[: len(magic)] or (len(magic) < len(MCAP_MAGIC) and size > 8):
+            raise RecordingError(f"{name} is not an MCAP recording (it lacks the MCAP magic bytes)")
+        if len(magic) < len(MCAP_MAGIC):
+            raise RecordingError(f"{name} is cut short inside its MCAP header; nothing to read")
+        reader = _Reader(name)
+        _scan(f, reader, size)
+        return reader.finish()
+
+
+def _scan(f: Any, reader: _Reader, size: int) -> None:
+    """Read every record of ``f`` (positioned after the magic) into ``reader``."""
+    rec = reader.rec
+    good_end = f.tell()
+    while True:
+        stream = StreamReader(f, skip_magic=True, validate_crcs=True, record_size_limit=size)
+        records = iter(stream.records)
+        try:
+            for record in records:
+                good_end = f.tell()
+                if isinstance(record, Message):
+                    if reader.header_seen:
+                        reader.message(record)
+                elif isinstance(record, Header):
+                    reader.header(record)
+                elif not reader.header_seen:
+                    raise RecordingError(
+                        f"{reader.path} is not a valid MCAP file (no header record)"
+                    )
+                elif isinstance(record, Channel):
+                    reader.channels[record.id] = record
+                elif isinstance(record, Schema):
+                    reader.schemas[record.id] = record
+                elif isinstance(record, Metadata):
+                    reader.metadata(record)
+                elif isinstance(record, DataEnd):
+                    reader.data_end = True
+                elif isinstance(record, Footer):
+                    rec.complete = True
+                    return
+            return  # pragma: no cover - StreamReader stops at the footer or raises
+        except RecordingError:
+            raise
+        except CRCValidationError:
+            if not reader.header_seen:
+                raise RecordingError(f"{reader.path} is not a valid MCAP file") from None
+            rec.warnings.append(
+                f"{reader.path}: the chunk ending at byte {f.tell()} is corrupt (CRC mismatch); "
+                "its messages were skipped"
+            )
+            good_end = f.tell()
+            continue
+        except Exception as exc:  # untrusted input: mcap, struct, zstd errors
+            _stop_warning(f, reader, size, good_end, exc)
+            return
+
+
+def _stop_warning(f: Any, reader: _Reader, size: int, good_end: int, exc: Exception) -> None:
+    rec = reader.rec
+    if not reader.header_seen:
+        raise RecordingError(
+            f"{reader.path} is not a readable MCAP recording ({exc or type(exc).__name__})"
+        )
+    if reader.data_end:
+        # All data was read; only the summary at the end is missing or damaged.
+        rec.warnings.append(
+            f"{reader.path}: the summary at the end of the file is incomplete or damaged; "
+            "all data was read"
+        )
+        return
+    at_end = isinstance(exc, EndOfFile) or f.tell() >= size
+    if at_end and good_end >= size:
+        rec.warnings.append(
+            f"{reader.path}: recording was not closed (the writer was killed or ran out of disk): "
+            f"read up to {reader.readable_until()}; data not yet flushed when it stopped is lost "
+            f"({reader.lost_estimate(good_end, size)})"
+        )
+    elif at_end:
+        rec.warnings.append(
+            f"{reader.path}: recording ends mid-chunk at byte {size} (last complete record ends "
+            f"at byte {good_end}): read up to {reader.readable_until()}; lost: "
+            f"{reader.lost_estimate(good_end, size)}"
+        )
+    else:
+        rec.warnings.append(
+            f"{reader.path}: data after byte {good_end} is corrupt ({exc or type(exc).__name__}); "
+            f"read up to {reader.readable_until()}, {size - good_end} bytes skipped"
+        )
+
+
+# -- replay as a Source --------------------------------------------------------------------------
+
+
+def _split(blocks: Iterable[SampleBlock], max_samples: int) -> Iterator[SampleBlock]:
+    for block in blocks:
+        for start in range(0, len(block), max_samples):
+            yield block.slice(start, start + max_samples)
+
+
+def _item_time(item: SourceItem) -> float:
+    if isinstance(item, SampleBlock):
+        return float(item.t_s[0]) if len(item) else -math.inf
+    return float(item.start_s)
+
+
+class RecordingSource:
+    """A :class:`~shimmerlive.sources.base.Source` over a recording (format ``"mcap"``).
+
+    By default each device's raw channel is decoded again by the device decoder, so the samples
+    are exactly those the live session computed; a device without a raw channel (or
+    ``use_raw=False``) is replayed from its calibrated channel instead, with a warning.
+    Labels (merged, at their start) and link gaps are interleaved in time order.
+
+    Parameters
+    ----------
+    path
+        The recording.
+    use_raw
+        Decode the raw channel (default); ``False`` replays the calibrated channel.
+    max_block_samples
+        Longest sample block yielded when replaying the calibrated channel.
+    """
+
+    format = "mcap"
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        use_raw: bool = True,
+        max_block_samples: int = 256,
+    ) -> None:
+        self.path = str(path)
+        self.recording = read_recording(path)
+        self.devices: list[DeviceInfo] = list(self.recording.devices)
+        self.warnings: list[str] = list(self.recording.warnings)
+        self.max_block_samples = int(max_block_samples)
+        self._plan: dict[str, str] = {}
+        self._decode_info: dict[str, DeviceInfo] = {}
+        for info in self.devices:
+            dev = info.device
+            has_raw = any(c.direction == "rx" for c in self.recording.raw.get(dev, ()))
+            has_samples = bool(self.recording.samples.get(dev))
+            problem = ""
+            if use_raw and has_raw:
+                # The raw stream is decoded from its start: with the configuration recorded first.
+                first = next(c for c in [*self.recording.configs, info] if c.device == dev)
+                try:
+                    _new_decoder(first)
+                except (ProtocolError, ValueError) as exc:
+                    problem = f"its raw channel cannot be decoded ({exc})"
+                else:
+                    self._plan[dev] = "raw"
+                    self._decode_info[dev] = first
+                    continue
+            elif use_raw:
+                problem = "it has no raw channel"
+            if has_samples:
+                self._plan[dev] = "calibrated"
+                if use_raw:
+                    self.warnings.append(
+                        f"{self.path}: device {dev!r}: {problem}; replaying its calibrated "
+                        "channel instead (not bit for bit the live decoding)"
+                    )
+            elif problem:
+                raise RecordingError(
+                    f"{self.path}: device {dev!r}: {problem} and no calibrated channel"
+                )
+            else:
+                self.warnings.append(f"{self.path}: device {dev!r} has no samples")
+
+    @property
+    def plan(self) -> Mapping[str, str]:
+        """Per device, what is replayed: ``"raw"`` or ``"calibrated"``."""
+        return dict(self._plan)
+
+    def items(self) -> Iterator[SourceItem]:
+        """Sample blocks of all devices, labels and link gaps, in time order."""
+        streams: list[Iterable[SourceItem]] = []
+        for info in self.devices:
+            mode = self._plan.get(info.device)
+            if mode == "raw":
+                streams.append(self._decode_raw(info))
+            elif mode == "calibrated":
+                streams.append(_split(self.recording.samples[info.device], self.max_block_samples))
+        others: list[SourceItem] = [*self.recording.labels]
+        others += [e for e in self.recording.events if isinstance(e, LinkGap)]
+        others.sort(key=_item_time)
+        streams.append(others)
+        counter = itertools.count()
+        keyed = (((_item_time(it), next(counter), it) for it in s) for s in streams)
+        for _, _, item in heapq.merge(*keyed, key=lambda k: (k[0], k[1])):
+            yield item
+
+    def _decode_raw(self, info: DeviceInfo) -> Iterator[SampleBlock]:
+        decoder = _new_decoder(self._decode_info.get(info.device, info))
+        host_ns = 0
+        for chunk in self.recording.raw.get(info.device, ()):
+            if chunk.direction != "rx":
+                continue
+            host_ns = chunk.host_time_ns
+            yield from _with_host_time(decoder.feed(chunk.data), host_ns)
+        yield from _with_host_time(decoder.flush(), host_ns)
+
+
+def _new_decoder(info: DeviceInfo) -> Any:
+    from shimmerlive.device.unit import StreamDecoder  # pure device layer, imported when needed
+
+    return StreamDecoder(info)
+
+
+def _with_host_time(blocks: Iterable[SampleBlock], host_ns: int) -> Iterator[SampleBlock]:
+    """Blocks decoded from one received chunk carry that chunk's receive time."""
+    for block in blocks:
+        if len(block) == 0:
+            continue
+        if block.host_time_ns is None:
+            block = replace(block, host_time_ns=np.full(len(block), host_ns, dtype=np.int64))
+        yield block

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shimmerlive.errors import InputError
-from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, FloatArray, SampleBlock
+from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, FloatArray, IntArray, SampleBlock
 from shimmerlive.sources.base import InputOptions, SourceItem
 from shimmerlive.sources.resample import BLOCK_SAMPLES, estimate_rate_hz
 
@@ -184,10 +184,13 @@ def blocks_from_arrays(
     units: Mapping[str, str],
     *,
     block_samples: int = BLOCK_SAMPLES,
+    seq: IntArray | None = None,
 ) -> Iterator[SampleBlock]:
-    """Cut whole-file arrays into :class:`SampleBlock` s of at most ``block_samples``."""
+    """Cut whole-file arrays into :class:`SampleBlock` s of at most ``block_samples``
+    (``seq`` defaults to 0, 1, …)."""
     n = len(t_s)
-    seq = np.arange(n, dtype=np.int64)
+    if seq is None:
+        seq = np.arange(n, dtype=np.int64)
     for start in range(0, n, block_samples):
         stop = start + block_samples
         yield SampleBlock(

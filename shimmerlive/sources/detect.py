@@ -1,0 +1,136 @@
+"""Open any input file as a :class:`~shimmerlive.sources.base.Source` (``process`` / ``replay`` /
+``export``).
+
+The format comes from ``options.input_format`` or else from the file's content:
+
+* ``mcap`` — the MCAP magic ``89 4D 43 41 50 30 0D 0A``: the project's recording
+  (:class:`shimmerlive.sources.recording.RecordingSource`);
+* ``consensys`` — text whose first line is ``sep=`` or whose column names are
+  ``<Device>_<Channel>_<CAL|UNCAL>``;
+* ``csv`` — any other text table;
+* ``shimmer-sd`` — binary with a plausible Shimmer3 SD-log header (sampling divider, sensor
+  bitmap, firmware identifier).
+
+``options.resample_hz`` wraps the source in :class:`~shimmerlive.sources.resample.ResampledSource`.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+
+from shimmerlive.errors import InputError, UsageError
+from shimmerlive.sources.base import InputOptions, Source
+
+logger = logging.getLogger(__name__)
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+INPUT_FORMATS = ("mcap", "consensys", "shimmer-sd", "csv")
+_ALIASES = {"sd": "shimmer-sd", "sdlog": "shimmer-sd", "shimmer_sd": "shimmer-sd"}
+
+
+def _head(path: str, n: int = 8192) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            return f.read(n)
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a directory, not an input file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
+
+
+def _is_text(head: bytes) -> bool:
+    if not head or b"\x00" in head:
+        return False
+    try:
+        head.decode("utf-8")
+        return True
+    except UnicodeDecodeError as exc:
+        if exc.start >= len(head) - 4:  # a multi-byte character cut by the read size
+            return True
+    try:
+        text = head.decode("latin-1")
+    except UnicodeDecodeError:  # pragma: no cover - latin-1 decodes everything
+        return False
+    printable = sum(ch.isprintable() or ch in "\r\n\t" for ch in text)
+    return printable >= 0.97 * len(text)
+
+
+def detect_format(path: str) -> str:
+    """The format of ``path`` from its content (one of :data:`INPUT_FORMATS`).
+
+    Raises
+    ------
+    InputError
+        The file is missing, empty or of no known format.
+    """
+    head = _head(path)
+    if not head:
+        raise InputError(f"{path}: empty file")
+    if head.startswith(MCAP_MAGIC):
+        return "mcap"
+    if _is_text(head):
+        from shimmerlive.sources.consensys import looks_like_consensys
+
+        text = head.decode("utf-8", errors="replace").lstrip("\ufeff")
+        return "consensys" if looks_like_consensys(text) else "csv"
+    from shimmerlive.sources.sdlog import header_problem
+
+    problem = header_problem(head, file_size=os.path.getsize(path))
+    if problem is None:
+        return "shimmer-sd"
+    raise InputError(
+        f"{path}: unknown format (binary, not an MCAP recording; as a Shimmer3 SD log: "
+        f"{problem}); pass --input-format if you know what it is"
+    )
+
+
+def open_source(path: str, options: InputOptions | None = None) -> Source:
+    """Open ``path`` as a source, detecting its format unless ``options.input_format`` is set.
+
+    Raises
+    ------
+    InputError
+        Unreadable, corrupt, truncated beyond use or mislabelled input (one line naming the
+        file, the line or byte offset, and the problem).
+    UsageError
+        An unknown ``--input-format``.
+    """
+    opts = options or InputOptions()
+    fmt = opts.input_format
+    if fmt is not None:
+        fmt = _ALIASES.get(fmt.lower(), fmt.lower())
+        if fmt not in INPUT_FORMATS:
+            raise UsageError(
+                f"--input-format {opts.input_format!r} is not one of {', '.join(INPUT_FORMATS)}"
+            )
+        _head(path, 1)  # missing file → InputError
+    else:
+        fmt = detect_format(path)
+    logger.info("%s: reading as %s", path, fmt)
+    source: Source
+    if fmt == "mcap":
+        from shimmerlive.sources.recording import RecordingSource
+
+        if not _head(path, len(MCAP_MAGIC)).startswith(MCAP_MAGIC):
+            raise InputError(f"{path}: byte 0: not an MCAP recording (no MCAP magic)")
+        source = RecordingSource(path)
+    elif fmt == "consensys":
+        from shimmerlive.sources.consensys import ConsensysSource
+
+        source = ConsensysSource(path, opts)
+    elif fmt == "csv":
+        from shimmerlive.sources.generic_csv import GenericCsvSource
+
+        source = GenericCsvSource(path, opts)
+    else:
+        from shimmerlive.sources.sdlog import SdLogSource
+
+        source = SdLogSource(path, opts)
+    if opts.resample_hz is not None:
+        from shimmerlive.sources.resample import ResampledSource
+
+        source = ResampledSource(source, opts.resample_hz)
+    return source

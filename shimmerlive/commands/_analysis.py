@@ -46,6 +46,7 @@ def analyse_source(
     rrd_path: str | None = None,
     progress_label: str = "processing",
     show_progress: bool | None = None,
+    truth: Mapping[str, Any] | None = None,
 ) -> Analysis:
     """Process every item of ``source`` with ``preset``; write the outputs that have a path."""
     from shimmerlive.report import build_report, write_report, write_stride_csv
@@ -60,6 +61,8 @@ def analyse_source(
         from shimmerlive.sinks.rerun_sink import RerunSink
 
         sink = RerunSink.to_file(rrd_path, devices=source.devices, application="process")
+        if truth is not None:
+            sink.log_truth_path([w["path_xy_m"] for w in truth.get("walks", [])])
 
     def on_output(device: str, out: EngineOutput) -> None:
         if sink is not None:

@@ -1,0 +1,97 @@
+"""Writing the recording a live session of a simulated scenario would have written.
+
+The simulator gives physical sensor signals; the device layer turns them into the exact bytes a
+Shimmer3 (or the emulator) sends; the recorder stores those bytes with host receive times, the
+device configuration, the calibrated channel decoded from the same bytes, and the scenario's
+walk labels — the same record types a live session stores.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shimmerlive.errors import InputError
+from shimmerlive.records import DeviceInfo, Label, RawChunk
+
+#: host time of the first simulated sample (2026-01-01T00:00:00Z): fixed, so a seed reproduces
+#: a recording byte for byte
+SIM_EPOCH_NS = 1_767_225_600 * 1_000_000_000
+#: the host reads the serial port in reads of about this many milliseconds of data
+READ_INTERVAL_S = 0.02
+#: Bluetooth + USB latency between the device clock and the host's receive time
+LINK_LATENCY_S = 0.015
+
+
+@dataclass
+class SimulatedSession:
+    result: Any  # shimmerlive.sim.SimResult
+    info: DeviceInfo
+    truth: dict[str, Any]
+
+
+def write_simulated_recording(
+    scenario_name: str,
+    out_path: str,
+    *,
+    seed: int | None = None,
+    rate_hz: float | None = None,
+    truth_path: str | None = None,
+    device_label: str | None = None,
+) -> SimulatedSession:
+    """Simulate ``scenario_name`` (built-in name or TOML path) and write ``out_path`` (.mcap)."""
+    from shimmerlive.device.protocol import sampling_divider
+    from shimmerlive.device.unit import StreamDecoder, default_unit, encode_packets
+    from shimmerlive.sim import load_scenario, simulate
+    from shimmerlive.sinks.mcap_recorder import McapRecorder
+
+    for p in (out_path, truth_path):
+        if p is not None and not Path(p).resolve().parent.is_dir():
+            raise InputError(f"{p}: folder does not exist; create it or choose another path")
+    scenario = load_scenario(scenario_name)
+    res = simulate(scenario, seed=seed, rate_hz=rate_hz)
+    sensor = scenario.sensor
+    unit = default_unit(divider=sampling_divider(res.sample_rate_hz))
+    label = device_label or sensor.side or "device"
+    info = unit.device_info(label, placement=sensor.placement, side=sensor.side)
+    packets = encode_packets(unit, res.ticks, res.channels)
+    truth = res.truth.to_json()
+
+    t_s = np.asarray(res.t_s, dtype=float)
+    t0 = float(t_s[0])
+    per_read = max(1, round(READ_INTERVAL_S * res.sample_rate_hz))
+    metadata = {
+        "scenario": str(scenario_name),
+        "seed": str(res.seed if hasattr(res, "seed") else seed),
+        "simulated": "true",
+    }
+    decoder = StreamDecoder(info)
+    with McapRecorder(out_path, metadata=metadata, background_flush=False) as rec:
+        rec.add_device(info)
+        labels = [
+            Label(w["label"], float(w["start_s"]), float(w["end_s"]), SIM_EPOCH_NS)
+            for w in truth["walks"]
+        ]
+        next_label = 0
+        for start in range(0, len(packets), per_read):
+            stop = min(start + per_read, len(packets))
+            host_ns = SIM_EPOCH_NS + round((t_s[stop - 1] - t0 + LINK_LATENCY_S) * 1e9)
+            data = packets[start:stop].tobytes()
+            rec.write_raw(RawChunk(label, host_ns, data))
+            for block in decoder.feed(data):
+                rec.write_samples(block)
+            while next_label < len(labels) and labels[next_label].start_s <= t_s[stop - 1] - t0:
+                lab = labels[next_label]
+                rec.write_label(
+                    Label(lab.text, lab.start_s, lab.end_s, SIM_EPOCH_NS + int(lab.start_s * 1e9))
+                )
+                next_label += 1
+        for block in decoder.flush():
+            rec.write_samples(block)
+    if truth_path:
+        Path(truth_path).write_text(json.dumps(truth, indent=1) + "\n", encoding="utf-8")
+    return SimulatedSession(result=res, info=info, truth=truth)

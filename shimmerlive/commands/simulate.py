@@ -1,0 +1,40 @@
+"""``shimmerlive simulate``: the recording a live session of a scenario would have written."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "simulate",
+        help="write a simulated session recording and its ground truth",
+        description="Simulate a walk scenario on a Shimmer3 and write, as fast as possible, the "
+        "recording a live session would have written (same raw bytes), plus the ground truth.",
+    )
+    p.add_argument(
+        "--scenario",
+        default="thesis",
+        metavar="thesis|demo|FILE.toml",
+        help="built-in scenario name or a scenario TOML file (default: thesis)",
+    )
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    p.add_argument("--rate", type=float, default=None, metavar="HZ", help="sampling rate")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.mcap", help="recording to write")
+    p.add_argument("--truth", metavar="OUT.json", help="write the ground truth JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from shimmerlive.commands._simulated import write_simulated_recording
+
+    session = write_simulated_recording(
+        args.scenario, args.output, seed=args.seed, rate_hz=args.rate, truth_path=args.truth
+    )
+    res = session.result
+    print(  # noqa: T201
+        f"wrote {args.output}: {len(res.t_s)} samples at {res.sample_rate_hz:g} Hz "
+        f"({len(res.t_s) / res.sample_rate_hz:.1f} s), {len(session.truth['walks'])} walk(s)"
+        + (f"; truth in {args.truth}" if args.truth else "")
+    )
+    return 0

@@ -1,0 +1,145 @@
+"""Decoder framing: unwrap, loss counting, resync and fuzzing (hypothesis)."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from shimmerlive.device import protocol as P
+from shimmerlive.device.unit import StreamDecoder, default_unit, encode_packets, sample_ticks
+from shimmerlive.errors import ShimmerliveError
+
+
+def _signals(n: int, seed: int = 0) -> dict:
+    rng = np.random.default_rng(seed)
+    return {
+        "accel_ln": rng.normal(0, 4, (n, 3)),
+        "accel_wr": rng.normal(0, 20, (n, 3)),
+        "gyro": rng.normal(0, 100, (n, 3)),
+        "mag": rng.normal(0, 0.5, (n, 3)),
+        "battery": np.full(n, 3800.0),
+    }
+
+
+def _counter_unit():
+    # IMU channels plus an ADC channel carrying a sample counter (mod 4096)
+    return default_unit(sensors=int(P.IMU_SENSORS | P.Sensor.EXT_A7))
+
+
+def _feed_all(dec, data: bytes, chunk: int):
+    out = []
+    for i in range(0, len(data), chunk):
+        out += dec.feed(data[i : i + chunk])
+    return out + dec.flush()
+
+
+@pytest.mark.parametrize("ts_bytes,fw", [(3, "LogAndStream v0.16.0"), (2, "BtStream v0.7.0")])
+def test_round_trip_across_rollover_with_losses(ts_bytes, fw):
+    cfg = default_unit()
+    info = cfg.device_info("x")
+    info = type(info)(
+        **{
+            **{f: getattr(info, f) for f in info.__dataclass_fields__},
+            "timestamp_bytes": ts_bytes,
+            "firmware": fw,
+        }
+    )
+    n = 3000  # 58 s: several 2 s roll-overs of the 16-bit timestamp; start near the 24-bit one
+    ticks = sample_ticks(n, cfg.divider, start_ticks=(1 << 24) - 7 * cfg.divider)
+    keep = np.ones(n, dtype=bool)
+    keep[[100, 101, 102, 2000]] = False  # 3 + 1 lost packets
+    from shimmerlive.device.unit import UnitConfig
+
+    ucfg = UnitConfig.from_device_info(info)
+    sig = _signals(n)
+    rows = encode_packets(ucfg, ticks, sig)
+    data = rows[keep].tobytes()
+    dec = StreamDecoder(info)
+    blocks = _feed_all(dec, data, 41)
+    seq = np.concatenate([b.seq for b in blocks])
+    t = np.concatenate([b.t_s for b in blocks])
+    assert seq.tolist() == np.flatnonzero(keep).tolist()
+    np.testing.assert_allclose(t, (ticks[keep] - ticks[0]) / 32768)
+    assert dec.lost_samples == 4 and dec.resyncs == 0
+    gyro = np.concatenate([b.channels["gyro"] for b in blocks])
+    np.testing.assert_allclose(gyro, sig["gyro"][keep], atol=0.01)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.binary(max_size=3000), st.booleans(), st.integers(1, 64))
+def test_random_bytes_never_raise_foreign_errors(data, streaming, chunk):
+    cfg = default_unit()
+    dec = P.Decoder(cfg.layout(), cfg.divider, streaming=streaming)
+    try:
+        items = []
+        for i in range(0, len(data), chunk):
+            items += dec.feed(data[i : i + chunk])
+        items += dec.flush()
+    except ShimmerliveError:
+        return
+    assert dec.pending_bytes == 0
+    consumed = sum(len(i) for i in items if isinstance(i, P.DataPackets))
+    assert consumed * cfg.layout().size <= len(data)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.binary(min_size=1, max_size=400), st.integers(0, 1000))
+def test_garbage_inserted_costs_only_the_packets_it_touches(garbage, at):
+    cfg = default_unit()
+    n = 60
+    rows = encode_packets(cfg, sample_ticks(n, cfg.divider), _signals(n))
+    cut = (at % (n - 10) + 5) * rows.shape[1]  # insert between packets
+    data = rows.tobytes()
+    data = data[:cut] + garbage + data[cut:]
+    dec = P.Decoder(cfg.layout(), cfg.divider, streaming=True)
+    items = _feed_all(dec, data, 97)
+    got = [i for i in items if isinstance(i, P.DataPackets)]
+    ts = np.concatenate([g.timestamps for g in got]) if got else np.array([])
+    # every packet passed on is an original one, each at most once
+    assert set(ts.tolist()) <= set(sample_ticks(n, cfg.divider).tolist())
+    assert len(set(ts.tolist())) == len(ts)
+    # at most the two packets next to the garbage (look-ahead) are lost
+    assert len(ts) >= n - 2
+
+
+def _corrupt(data: bytes, rate: float, rng):
+    arr = np.frombuffer(data, np.uint8).copy()
+    hit = rng.random(arr.shape[0]) < rate
+    arr[hit] ^= rng.integers(1, 256, size=int(hit.sum())).astype(np.uint8)
+    return arr.tobytes(), hit
+
+
+@pytest.mark.parametrize("crc", [0, 2])
+def test_one_percent_corruption(crc):
+    cfg = _counter_unit()
+    layout = cfg.layout(crc_bytes=crc)
+    n = 20000
+    ticks = sample_ticks(n, cfg.divider, start_ticks=12345)
+    sig = _signals(n, 7)
+    sig["ext_adc_a7"] = np.arange(n) % 4096
+    rows = encode_packets(cfg, ticks, sig, crc_bytes=crc)
+    data, hit = _corrupt(rows.tobytes(), 0.01, np.random.default_rng(11))
+    hit_rows = hit.reshape(n, layout.size)
+    touched = hit_rows.any(axis=1)
+    dec = P.Decoder(layout, cfg.divider, streaming=True)
+    items = _feed_all(dec, data, 4096)
+    got = [i for i in items if isinstance(i, P.DataPackets)]
+    packets = np.concatenate([g.packets for g in got])
+    idx = (np.concatenate([g.timestamps for g in got]) - 12345) // cfg.divider
+    assert np.all((idx >= 0) & (idx < n))
+    untouched_recovered = np.isin(np.flatnonzero(~touched), idx).mean()
+    assert untouched_recovered >= 0.98
+    # the counter channel agrees with the timestamp of every accepted packet, except where the
+    # counter's own bytes were hit (payload corruption cannot be seen without the CRC)
+    counter = layout.decode(packets)["ext_adc_a7"]
+    off = layout.offsets[layout.names.index("ext_adc_a7")]
+    counter_hit = hit_rows[:, off : off + 2].any(axis=1)
+    assert not np.any((counter != idx % 4096) & ~counter_hit[idx])
+    # framing and timestamp bytes: no packet with a corrupted header or timestamp is passed on
+    head_hit = hit_rows[:, :4].any(axis=1)
+    assert not np.any(head_hit[idx])
+    if crc:
+        # with the CRC on, no corrupted packet at all is passed on as data
+        assert not np.any(touched[idx])
+        assert np.array_equal(packets, rows[idx])
+    assert dec.resyncs > 0

@@ -1,0 +1,97 @@
+"""The input options shared by ``process``, ``replay`` and ``export`` (docs/inputs.md)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from shimmerlive.errors import UsageError
+from shimmerlive.sources.base import InputOptions
+
+INPUT_FORMAT_CHOICES = ("mcap", "consensys", "shimmer-sd", "csv")
+
+
+def add_input_options(parser: argparse.ArgumentParser) -> None:
+    """Add the input options group to a command's parser."""
+    g = parser.add_argument_group(
+        "input options",
+        "how to read non-recording inputs (Consensys CSV, Shimmer3 SD logs, generic CSV)",
+    )
+    g.add_argument(
+        "--input-format",
+        choices=INPUT_FORMAT_CHOICES,
+        help="skip format detection and read the input as this format",
+    )
+    g.add_argument("--csv-time", metavar="COL", help="generic CSV: time column, in seconds")
+    g.add_argument(
+        "--rate",
+        dest="input_rate_hz",
+        type=float,
+        metavar="HZ",
+        help="generic CSV: constant sampling rate (instead of a time column)",
+    )
+    g.add_argument("--csv-acc", metavar="X,Y,Z", help="generic CSV: accelerometer columns")
+    g.add_argument("--csv-gyro", metavar="X,Y,Z", help="generic CSV: gyroscope columns")
+    g.add_argument("--csv-mag", metavar="X,Y,Z", help="generic CSV: magnetometer columns")
+    g.add_argument(
+        "--acc-unit",
+        choices=("m/s2", "g"),
+        default="m/s2",
+        help="generic CSV: accelerometer unit (default m/s2)",
+    )
+    g.add_argument(
+        "--gyro-unit",
+        choices=("deg/s", "rad/s"),
+        default="deg/s",
+        help="generic CSV: gyroscope unit (default deg/s)",
+    )
+    g.add_argument(
+        "--resample",
+        dest="resample_hz",
+        type=float,
+        metavar="HZ",
+        help="resample any input to this rate, with an anti-alias filter (e.g. 51.2)",
+    )
+    g.add_argument(
+        "--device",
+        metavar="LABEL",
+        help="label of the device (single-device files), or the one device to read from a "
+        "multi-device CSV file",
+    )
+
+
+def _columns(flag: str, value: str | None) -> tuple[str, str, str] | None:
+    if value is None:
+        return None
+    parts = [p.strip() for p in value.split(",")]
+    if len(parts) != 3 or not all(parts):
+        raise UsageError(f"{flag} needs three column names separated by commas, got {value!r}")
+    return (parts[0], parts[1], parts[2])
+
+
+def _positive(flag: str, value: float | None) -> float | None:
+    if value is None:
+        return None
+    if not (value > 0 and math.isfinite(value)):
+        raise UsageError(f"{flag} must be a positive rate in Hz, got {value}")
+    return float(value)
+
+
+def input_options_from_args(args: argparse.Namespace) -> InputOptions:
+    """The :class:`InputOptions` of parsed arguments (from :func:`add_input_options`)."""
+    rate = _positive("--rate", getattr(args, "input_rate_hz", None))
+    csv_time = getattr(args, "csv_time", None)
+    if rate is not None and csv_time:
+        raise UsageError("--rate and --csv-time exclude each other; give one of them")
+    return InputOptions(
+        input_format=getattr(args, "input_format", None),
+        csv_time=csv_time,
+        rate_hz=rate,
+        csv_acc=_columns("--csv-acc", getattr(args, "csv_acc", None)),
+        csv_gyro=_columns("--csv-gyro", getattr(args, "csv_gyro", None)),
+        csv_mag=_columns("--csv-mag", getattr(args, "csv_mag", None)),
+        acc_unit=getattr(args, "acc_unit", "m/s2") or "m/s2",
+        gyro_unit=getattr(args, "gyro_unit", "deg/s") or "deg/s",
+        resample_hz=_positive("--resample", getattr(args, "resample_hz", None)),
+        device=getattr(args, "device", None),
+    )

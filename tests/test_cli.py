@@ -1,0 +1,166 @@
+"""The command line as a user meets it: exit codes, one-line errors, the files it writes."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from shimmerlive.cli import main
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_help_lists_the_commands(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    for name in ("demo", "simulate", "process", "export", "emulate", "ports", "view"):
+        assert name in out
+
+
+def test_unknown_command_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["frobnicate"])
+    assert exc.value.code == 2
+
+
+def test_console_script_runs_as_module():
+    proc = subprocess.run(
+        [sys.executable, "-m", "shimmerlive", "--version"], capture_output=True, text=True
+    )
+    assert proc.returncode == 0
+    assert proc.stdout.startswith("shimmerlive ")
+
+
+@pytest.fixture(scope="module")
+def demo_recording(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sim")
+    rec, truth = d / "demo.mcap", d / "truth.json"
+    assert (
+        main(
+            ["simulate", "--scenario", "demo", "--seed", "3", "-o", str(rec), "--truth", str(truth)]
+        )
+        == 0
+    )
+    return rec, truth
+
+
+def test_simulate_writes_recording_and_truth(demo_recording):
+    rec, truth = demo_recording
+    assert rec.stat().st_size > 10_000
+    t = json.loads(truth.read_text())
+    assert t["schema"] == "shimmerlive.truth/1"
+    assert t["walks"] and t["strides"] and t["stance_phases"]
+
+
+def test_simulate_is_reproducible(tmp_path, demo_recording):
+    rec, _ = demo_recording
+    again = tmp_path / "again.mcap"
+    assert main(["simulate", "--scenario", "demo", "--seed", "3", "-o", str(again)]) == 0
+    from shimmerlive.sources.recording import read_recording
+
+    a, b = read_recording(rec), read_recording(again)
+    raw_a = b"".join(c.data for c in next(iter(a.raw.values())))
+    raw_b = b"".join(c.data for c in next(iter(b.raw.values())))
+    assert raw_a == raw_b
+
+
+def test_process_writes_report_and_stride_csv(tmp_path, capsys, demo_recording):
+    rec, truth_path = demo_recording
+    report, table = tmp_path / "r.json", tmp_path / "s.csv"
+    code, out, err = _run(capsys, "process", str(rec), "--report", str(report), "--csv", str(table))
+    assert code == 0, err
+    r = json.loads(report.read_text())
+    assert r["schema"] == "shimmerlive.report/1"
+    assert r["source"]["format"] == "mcap"
+    (dev,) = r["devices"]
+    truth = json.loads(truth_path.read_text())
+    # every true stride of the walk is found, give or take the first and last
+    assert abs(len(dev["strides"]) - len(truth["strides"])) <= 2
+    assert len(dev["walks"]) == len(truth["walks"])
+    rows = list(csv.DictReader(table.open()))
+    assert len(rows) == len(dev["strides"])
+    assert {"device", "walk", "label", "length_m"} <= set(rows[0])
+    assert "walk" in out  # the per-walk table
+
+
+@pytest.mark.parametrize("preset", ["default", "thesis"])
+def test_both_presets_run_from_the_cli(tmp_path, capsys, demo_recording, preset):
+    rec, _ = demo_recording
+    report = tmp_path / "r.json"
+    code, _, err = _run(capsys, "process", str(rec), "--preset", preset, "--report", str(report))
+    assert code == 0, err
+    assert json.loads(report.read_text())["devices"][0]["strides"]
+
+
+def test_missing_input_is_exit_3_with_one_line(capsys, tmp_path):
+    code, _, err = _run(capsys, "process", str(tmp_path / "nope.mcap"))
+    assert code == 3
+    assert len(err.strip().splitlines()) == 1
+    assert "nope.mcap" in err and "Traceback" not in err
+
+
+def test_garbage_input_is_exit_3(capsys, tmp_path):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"\x00\x01garbage" * 100)
+    code, _, err = _run(capsys, "process", str(bad))
+    assert code == 3
+    assert "bad.mcap" in err and "Traceback" not in err
+
+
+def test_bad_settings_file_is_exit_3(capsys, tmp_path, demo_recording):
+    rec, _ = demo_recording
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('preset = "default"\nbogus = 1\n')
+    code, _, err = _run(capsys, "process", str(rec), "--config", str(cfg))
+    assert code == 3 and "bogus" in err
+
+
+def test_unknown_setting_is_exit_3(capsys, tmp_path, demo_recording):
+    rec, _ = demo_recording
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[settings]\nno_such_setting = 1\n")
+    code, _, err = _run(capsys, "process", str(rec), "--config", str(cfg))
+    assert code == 3 and "no_such_setting" in err
+
+
+def test_several_inputs_need_name_placeholder(capsys, tmp_path, demo_recording):
+    rec, _ = demo_recording
+    code, _, err = _run(capsys, "process", str(rec), str(rec), "--report", str(tmp_path / "r.json"))
+    assert code == 2 and "{name}" in err
+
+
+def test_bad_scenario_is_exit_3(capsys, tmp_path):
+    sc = tmp_path / "s.toml"
+    sc.write_text(
+        "sample_rate_hz = 51.2\n[[segment]]\n"
+        'kind = "walk"\ncadence_ppm = -5\npath = [["straight", 8]]\n'
+    )
+    code, _, err = _run(capsys, "simulate", "--scenario", str(sc), "-o", str(tmp_path / "x.mcap"))
+    assert code == 3
+    assert len(err.strip().splitlines()) == 1 and "cadence" in err
+
+
+def test_demo_headless_writes_everything(tmp_path, capsys):
+    out = tmp_path / "demo"
+    code, _, err = _run(capsys, "demo", "--headless", "--out", str(out))
+    assert code == 0, err
+    for name in ("demo.mcap", "demo.rrd", "demo-report.json"):
+        assert (out / name).stat().st_size > 0, name
+    report = json.loads((out / "demo-report.json").read_text())
+    assert report["devices"][0]["walks"]
+    from tests.rrd_helpers import rows_per_entity
+
+    rows = rows_per_entity(out / "demo.rrd")
+    dev = report["devices"][0]["id"]
+    assert rows.get(f"/{dev}/imu/accel", 0) == report["devices"][0]["samples"]
+    assert f"/map/{dev}/trajectory" in rows and "/map/truth" in rows

@@ -15,6 +15,7 @@ dedicated recorder thread fed by a queue); an internal lock serialises them with
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import logging
@@ -155,7 +156,14 @@ class McapRecorder:
         self._dirty = False
         self._last_flush = self._clock()
         self.messages_written = 0
-        self._guard(self._start, dict(metadata or {}))
+        try:
+            self._guard(self._start, dict(metadata or {}))
+        except RecordingError:
+            self._closed = True
+            if self._owns_file:
+                with contextlib.suppress(OSError):
+                    self._file.close()
+            raise
         self._stop = threading.Event()
         self._flusher: threading.Thread | None = None
         if background_flush:

@@ -18,14 +18,16 @@ import json
 import logging
 import math
 import os
+import struct
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from mcap.exceptions import EndOfFile
+from mcap.opcode import Opcode
 from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.stream_reader import StreamReader
 
 from shimmerlive import recording_schema as rs
 from shimmerlive.errors import ProtocolError, RecordingError
@@ -387,8 +389,8 @@ class _Reader:
         return "its start (no messages could be read)"
 
     def lost_estimate(self, good_end: int, size: int) -> str:
-        """About how many seconds the bytes after ``good_end`` held, from the readable part's
-        data rate, plus what was still in memory (at most one flush interval)."""
+        """About how much was lost: the seconds the bytes after ``good_end`` held (from the
+        readable part's data rate) plus what was still in memory (at most one flush interval)."""
         parts = []
         span_s = (
             (self.last_log_ns - self.first_log_ns) / 1e9
@@ -396,10 +398,14 @@ class _Reader:
             else 0.0
         )
         if size > good_end and span_s > 0 and good_end > 0:
-            parts.append(f"~{(size - good_end) / (good_end / span_s):.1f} s in the cut record")
+            cut_s = (size - good_end) / (good_end / span_s)
+            if cut_s >= 0.05:
+                parts.append(f"the last ~{cut_s:.1f} s (in the cut-off part)")
         if self.rec.flush_interval_s is not None:
-            parts.append(f"up to {self.rec.flush_interval_s:g} s not yet flushed")
-        return " and ".join(parts) if parts else "an unknown amount"
+            parts.append(f"what was not yet flushed (at most {self.rec.flush_interval_s:g} s)")
+        else:
+            parts.append("what was not yet flushed")
+        return " plus ".join(parts)
 
 
 def read_recording(path: str | os.PathLike[str]) -> Recording:
@@ -435,15 +441,23 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
         return reader.finish()
 
 
+MAX_CORRUPT_RECORDS = 20
+"""Corrupt records skipped before the reader gives up on the rest of a file."""
+
+
 def _scan(f: Any, reader: _Reader, size: int) -> None:
-    """Read every record of ``f`` (positioned after the magic) into ``reader``."""
+    """Read every record of ``f`` (positioned after the magic) into ``reader``.
+
+    A complete record that cannot be decoded (bad CRC, bad compression) is skipped with a
+    warning and reading resumes after it; a record cut by the end of the file ends the scan.
+    """
     rec = reader.rec
-    good_end = f.tell()
+    skipped = 0
     while True:
+        good_end = f.tell()
         stream = StreamReader(f, skip_magic=True, validate_crcs=True, record_size_limit=size)
-        records = iter(stream.records)
         try:
-            for record in records:
+            for record in stream.records:
                 good_end = f.tell()
                 if isinstance(record, Message):
                     if reader.header_seen:
@@ -468,23 +482,59 @@ def _scan(f: Any, reader: _Reader, size: int) -> None:
             return  # pragma: no cover - StreamReader stops at the footer or raises
         except RecordingError:
             raise
-        except CRCValidationError:
-            if not reader.header_seen:
-                raise RecordingError(f"{reader.path} is not a valid MCAP file") from None
-            rec.warnings.append(
-                f"{reader.path}: the chunk ending at byte {f.tell()} is corrupt (CRC mismatch); "
-                "its messages were skipped"
-            )
-            good_end = f.tell()
-            continue
-        except Exception as exc:  # untrusted input: mcap, struct, zstd errors
-            _stop_warning(f, reader, size, good_end, exc)
+        except Exception as exc:  # untrusted input: mcap, struct, zstd, lz4 errors
+            next_record, cut_short = _record_end(f, good_end, size)
+            at_end = isinstance(exc, EndOfFile) or cut_short
+            if reader.header_seen and next_record is not None and skipped < MAX_CORRUPT_RECORDS:
+                skipped += 1
+                rec.warnings.append(
+                    f"{reader.path}: the record at bytes {good_end}–{next_record} is corrupt "
+                    f"({exc or type(exc).__name__}); its messages were skipped"
+                )
+                f.seek(next_record)
+                continue
+            f.seek(good_end)
+            cut = _record_name(f.read(1))
+            _stop_warning(reader, size, good_end, exc, at_end=at_end, cut=cut)
             return
 
 
-def _stop_warning(f: Any, reader: _Reader, size: int, good_end: int, exc: Exception) -> None:
+def _record_name(opcode: bytes) -> str:
+    """``chunk``, ``message-index record`` … for a record's opcode byte."""
+    try:
+        name = Opcode(opcode[0]).name.lower().replace("_", "-") if opcode else "record"
+    except ValueError:
+        return "record"
+    return name if name == "chunk" else f"{name} record"
+
+
+def _record_end(f: Any, start: int, size: int) -> tuple[int | None, bool]:
+    """The end offset of the record at ``start`` if its framing fits in the file, and whether
+    it is cut by the end of the file (a known record type longer than what is left)."""
+    f.seek(start)
+    head = f.read(9)
+    if len(head) < 9:
+        return None, True
+    opcode, length = struct.unpack("<BQ", head)
+    end = start + 9 + length
+    if start < end <= size:
+        return end, False
+    try:
+        Opcode(opcode)
+    except ValueError:
+        return None, False  # not a record: garbage
+    return None, True
+
+
+def _stop_warning(
+    reader: _Reader, size: int, good_end: int, exc: Exception, *, at_end: bool, cut: str
+) -> None:
     rec = reader.rec
     if not reader.header_seen:
+        if at_end:
+            raise RecordingError(
+                f"{reader.path} is cut short inside its MCAP header; nothing to read"
+            )
         raise RecordingError(
             f"{reader.path} is not a readable MCAP recording ({exc or type(exc).__name__})"
         )
@@ -495,16 +545,14 @@ def _stop_warning(f: Any, reader: _Reader, size: int, good_end: int, exc: Except
             "all data was read"
         )
         return
-    at_end = isinstance(exc, EndOfFile) or f.tell() >= size
     if at_end and good_end >= size:
         rec.warnings.append(
             f"{reader.path}: recording was not closed (the writer was killed or ran out of disk): "
-            f"read up to {reader.readable_until()}; data not yet flushed when it stopped is lost "
-            f"({reader.lost_estimate(good_end, size)})"
+            f"read up to {reader.readable_until()}; lost: {reader.lost_estimate(good_end, size)}"
         )
     elif at_end:
         rec.warnings.append(
-            f"{reader.path}: recording ends mid-chunk at byte {size} (last complete record ends "
+            f"{reader.path}: recording ends mid-{cut} at byte {size} (last complete record ends "
             f"at byte {good_end}): read up to {reader.readable_until()}; lost: "
             f"{reader.lost_estimate(good_end, size)}"
         )

@@ -1,0 +1,448 @@
+"""Recording format v1: round trip, truncation and corruption recovery, bad files, disk full."""
+
+from __future__ import annotations
+
+import errno
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.stream_reader import StreamReader
+from mcap.writer import Writer
+
+from shimmerlive.errors import RecordingError
+from shimmerlive.recording_schema import SCHEMA_VERSION, proto_text
+from shimmerlive.records import (
+    CalibrationChange,
+    DeviceInfo,
+    GaitEvent,
+    Label,
+    LinkGap,
+    RawChunk,
+    SampleBlock,
+    Stride,
+)
+from shimmerlive.sinks.mcap_recorder import McapRecorder
+from shimmerlive.sources.recording import RecordingSource, read_recording
+
+RATE_HZ = 51.2
+
+
+def _info(device: str = "right", **kw: object) -> DeviceInfo:
+    base: dict[str, object] = dict(
+        device=device,
+        name="Shimmer_E2A0",
+        placement="ankle",
+        side=device,
+        sample_rate_hz=RATE_HZ,
+        firmware="LogAndStream v0.16.0",
+        hardware="Shimmer3",
+        timestamp_bytes=3,
+        channels=("accel_ln_x", "accel_ln_y", "accel_ln_z", "gyro_x", "gyro_y", "gyro_z"),
+        inquiry=bytes(range(20)),
+        calibration=bytes(range(84)),
+        ranges={"accel_wr": 0, "gyro": 1, "mag": 0},
+        extra={"chipset": "lsm303ah", "divider": "640"},
+    )
+    base.update(kw)
+    return DeviceInfo(**base)  # type: ignore[arg-type]
+
+
+def _block(device: str, start: int, n: int, *, host: bool = True, mag: bool = True) -> SampleBlock:
+    rng = np.random.default_rng(start)
+    seq = np.arange(start, start + n, dtype=np.int64)
+    channels = {
+        "accel_ln": rng.normal(0, 3, (n, 3)) + np.array([0, 0, 9.81]),
+        "accel_wr": rng.normal(0, 20, (n, 3)),
+        "gyro": rng.normal(0, 100, (n, 3)),
+        "battery": rng.uniform(3500, 4200, n),
+    }
+    if mag:
+        channels["mag"] = rng.normal(0, 0.4, (n, 3))
+    host_ns = (5_000_000_000 + seq * 19_531_250) if host else None
+    return SampleBlock(
+        device=device, t_s=seq / RATE_HZ, seq=seq, channels=channels, host_time_ns=host_ns
+    )
+
+
+def _concat(blocks: list[SampleBlock]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    t = np.concatenate([b.t_s for b in blocks]) if blocks else np.zeros(0)
+    names = blocks[0].channels if blocks else {}
+    return t, {k: np.concatenate([b.channels[k] for b in blocks]) for k in names}
+
+
+def _write_session(path: Path, *, blocks: int = 20, n: int = 32, flush_every: int = 0) -> dict:
+    """A two-device session; returns what was written. ``flush_every`` > 0 flushes that often
+    and records the file size after each flush (exact chunk boundaries)."""
+    written: dict = {"raw": [], "blocks": {"right": [], "left": []}, "boundaries": []}
+    with McapRecorder(
+        path, metadata={"scenario": "unit test"}, background_flush=False, chunk_size_bytes=1 << 22
+    ) as rec:
+        rec.write_raw(RawChunk("right", 4_000_000_000, b"\x01", "tx"))
+        rec.write_raw(RawChunk("right", 4_000_100_000, b"\xff\x02" + bytes(range(20)), "rx"))
+        rec.add_device(_info("right"))
+        rec.add_device(_info("left", extra={}))
+        written["raw"] += [
+            RawChunk("right", 4_000_000_000, b"\x01", "tx"),
+            RawChunk("right", 4_000_100_000, b"\xff\x02" + bytes(range(20)), "rx"),
+        ]
+        rec.write_label(Label("walk 70 ppm #1", 1.0, None, 123))
+        for i in range(blocks):
+            for dev in ("right", "left"):
+                b = _block(dev, i * n, n)
+                rec.write_samples(b)
+                written["blocks"][dev].append(b)
+            chunk = RawChunk("right", 5_000_000_000 + i * 10**8, bytes([i % 256]) * 40 + b"\x00")
+            rec.write_raw(chunk)
+            written["raw"].append(chunk)
+            if flush_every and (i + 1) % flush_every == 0:
+                rec.flush()
+                written["boundaries"].append(os.path.getsize(path))
+        rec.write_label(Label("walk 70 ppm #1", 1.0, 9.5, 123))
+        rec.write_event(GaitEvent("right", "stance_start", 1.25, 64))
+        rec.write_event(
+            Stride("right", 0, 0, 1.0, 2.1, 1.31, 1.19, 12.5, (1.2, -0.3), stance_time_s=0.6)
+        )
+        rec.write_event(LinkGap("left", 3.0, 3.5, 25, "link lost"))
+        rec.write_event(CalibrationChange("right", 4.0, bytes(84), "gyro bias", 77))
+    return written
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    path = tmp_path_factory.mktemp("rec") / "session.mcap"
+    written = _write_session(path, flush_every=4)
+    return path, written
+
+
+def test_round_trip_every_record_type(session: tuple[Path, dict]) -> None:
+    path, written = session
+    rec = read_recording(path)
+    assert rec.warnings == []
+    assert rec.complete
+    assert rec.schema_version == SCHEMA_VERSION
+    assert rec.metadata == {"scenario": "unit test"}
+    assert rec.flush_interval_s == 1.0
+    assert rec.devices == [_info("right"), _info("left", extra={})]
+    assert rec.raw["right"] == written["raw"]  # exact bytes, times and directions, in order
+    for dev in ("right", "left"):
+        got_t, got = _concat(rec.samples[dev])
+        want_t, want = _concat(written["blocks"][dev])
+        np.testing.assert_array_equal(got_t, want_t)
+        assert set(got) == set(want)
+        for name in want:
+            np.testing.assert_array_equal(got[name], want[name])  # doubles: bit exact
+        assert rec.samples[dev][0].units["accel_ln"] == "m/s²"
+        np.testing.assert_array_equal(
+            np.concatenate([b.host_time_ns for b in rec.samples[dev]]),
+            np.concatenate([b.host_time_ns for b in written["blocks"][dev]]),
+        )
+    assert rec.labels == [Label("walk 70 ppm #1", 1.0, 9.5, 123)]
+    assert rec.events[0] == GaitEvent("right", "stance_start", 1.25, 64)
+    stride = rec.events[1]
+    assert isinstance(stride, Stride)
+    assert (stride.length_m, stride.position_xy_m, stride.stance_time_s) == (1.31, (1.2, -0.3), 0.6)
+    assert math.isnan(stride.foot_clearance_m)
+    assert rec.events[2:] == [
+        LinkGap("left", 3.0, 3.5, 25, "link lost"),
+        CalibrationChange("right", 4.0, bytes(84), "gyro bias", 77),
+    ]
+
+
+def test_open_label_and_missing_channels_survive(tmp_path: Path) -> None:
+    path = tmp_path / "open.mcap"
+    with McapRecorder(path, background_flush=False) as rec:
+        rec.add_device(_info())
+        rec.write_samples(_block("right", 0, 10, host=False, mag=False))
+        rec.write_samples(_block("right", 10, 5, host=False))
+        rec.write_label(Label("standing", 0.0))
+    got = read_recording(path)
+    assert got.labels == [Label("standing", 0.0, None, 0)]
+    first, second = got.samples["right"]  # a new block where the channel set changes
+    assert "mag" not in first.channels and "mag" in second.channels
+    assert first.host_time_ns is None
+    assert len(first) == 10 and len(second) == 5
+
+
+def test_topics_schemas_and_profile_are_as_documented(session: tuple[Path, dict]) -> None:
+    path, _ = session
+    with open(path, "rb") as f:
+        records = list(StreamReader(f).records)
+    header = records[0]
+    assert header.profile == SCHEMA_VERSION
+    topics = {r.topic: r for r in records if type(r).__name__ == "Channel"}
+    assert set(topics) == {
+        "/right/raw/tx",
+        "/right/raw/rx",
+        "/right/config",
+        "/left/config",
+        "/session/labels",
+        "/right/imu",
+        "/left/imu",
+        "/right/events/gait",
+        "/right/events/stride",
+        "/left/events/link_gap",
+        "/right/events/calibration",
+    }
+    assert topics["/right/imu"].message_encoding == "protobuf"
+    assert topics["/right/raw/rx"].metadata["direction"] == "rx"
+    schemas = {r.name for r in records if type(r).__name__ == "Schema"}
+    assert "shimmerlive.recording.v1.ImuSample" in schemas
+    docs = Path(__file__).parents[1] / "docs" / "recording-format.md"
+    if docs.exists():  # the documented .proto text is the one the code builds
+        assert proto_text().strip() in docs.read_text()
+
+
+def _prefix_ok(got: list[SampleBlock], want: list[SampleBlock]) -> int:
+    """Assert the read samples are a prefix of the written ones; return their number."""
+    got_t, got_ch = _concat(got)
+    want_t, want_ch = _concat(want)
+    k = got_t.shape[0]
+    np.testing.assert_array_equal(got_t, want_t[:k])
+    for name, values in got_ch.items():
+        np.testing.assert_array_equal(values, want_ch[name][:k])
+    return k
+
+
+def test_truncated_file_yields_everything_before_the_cut(
+    session: tuple[Path, dict], tmp_path: Path
+) -> None:
+    path, written = session
+    data = path.read_bytes()
+    boundaries = written["boundaries"]
+    cuts = sorted(
+        {int(boundaries[-1] * f) for f in (0.2, 0.45, 0.7, 0.9)}
+        | {boundaries[1], boundaries[-1], boundaries[2] + 7}
+    )
+    counts = []
+    for cut in cuts:
+        cut_path = tmp_path / f"cut{cut}.mcap"
+        cut_path.write_bytes(data[:cut])
+        rec = read_recording(cut_path)
+        assert not rec.complete
+        assert len(rec.warnings) == 1, rec.warnings
+        warning = rec.warnings[0]
+        assert str(cut_path) in warning
+        assert "read up to sensor time" in warning
+        if cut in boundaries:
+            assert "was not closed" in warning
+        elif cut == boundaries[2] + 7:
+            assert f"ends mid-chunk at byte {cut}" in warning
+        else:
+            assert "ends mid-" in warning and f"at byte {cut}" in warning
+        n_right = _prefix_ok(rec.samples.get("right", []), written["blocks"]["right"])
+        _prefix_ok(rec.samples.get("left", []), written["blocks"]["left"])
+        assert rec.raw["right"] == written["raw"][: len(rec.raw["right"])]
+        assert rec.devices[0] == _info("right")
+        counts.append(n_right)
+    assert counts == sorted(counts)  # a later cut never reads less
+    # Everything flushed before a cut is read: at a boundary after k flushes, 4k blocks.
+    assert counts[cuts.index(boundaries[1])] == 2 * 4 * 32
+    assert counts[cuts.index(boundaries[2] + 7)] == 3 * 4 * 32
+
+
+def test_cut_in_the_summary_keeps_all_data(session: tuple[Path, dict], tmp_path: Path) -> None:
+    path, written = session
+    data = path.read_bytes()
+    cut_path = tmp_path / "summary.mcap"
+    cut_path.write_bytes(data[:-40])  # footer and magic gone
+    rec = read_recording(cut_path)
+    assert rec.warnings and "summary" in rec.warnings[0]
+    assert _prefix_ok(rec.samples["right"], written["blocks"]["right"]) == 20 * 32
+    assert len(rec.events) == 4
+
+
+def test_corrupt_chunk_is_skipped_and_reading_goes_on(
+    session: tuple[Path, dict], tmp_path: Path
+) -> None:
+    path, written = session
+    data = bytearray(path.read_bytes())
+    b = written["boundaries"]
+    data[(b[1] + b[2]) // 2] ^= 0xFF  # inside the third chunk
+    bad = tmp_path / "corrupt.mcap"
+    bad.write_bytes(bytes(data))
+    rec = read_recording(bad)
+    assert any("is corrupt" in w for w in rec.warnings), rec.warnings
+    t, _ = _concat(rec.samples["right"])
+    want_t, _ = _concat(written["blocks"]["right"])
+    # The damaged chunk's samples are missing, the ones after it are there.
+    assert 0 < t.shape[0] < want_t.shape[0]
+    assert t[-1] == want_t[-1]
+
+
+def test_not_an_mcap_file(tmp_path: Path) -> None:
+    text = tmp_path / "notes.mcap"
+    text.write_text("time,acc_x\n0,1\n")
+    with pytest.raises(RecordingError, match=r"notes\.mcap is not an MCAP recording"):
+        read_recording(text)
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    with pytest.raises(RecordingError, match=r"empty\.mcap is empty"):
+        read_recording(empty)
+    with pytest.raises(RecordingError, match=r"cannot read recording .*missing\.mcap"):
+        read_recording(tmp_path / "missing.mcap")
+
+
+@pytest.mark.parametrize("profile", ["ros2", "", "shimmerlive.recording/2"])
+def test_mcap_of_another_profile_is_refused(tmp_path: Path, profile: str) -> None:
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile=profile, library="other")
+        w.finish()
+    with pytest.raises(RecordingError) as err:
+        read_recording(path)
+    message = str(err.value)
+    assert "other.mcap" in message and "\n" not in message
+    assert ("cannot read" if profile.startswith("shimmerlive") else "not a shimmerlive") in message
+
+
+def test_disk_full_at_start_is_a_recording_error() -> None:
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full on this system")
+    with pytest.raises(RecordingError, match=r"/dev/full: No space left on device"):
+        McapRecorder("/dev/full", background_flush=False)
+
+
+class _SmallDisk:
+    """A file object that stores up to ``capacity`` bytes in a real file, then fails ENOSPC."""
+
+    def __init__(self, path: Path, capacity: int) -> None:
+        self.name = str(path)
+        self._f = open(path, "wb")  # noqa: SIM115
+        self.capacity = capacity
+
+    def write(self, data: bytes) -> int:
+        room = self.capacity - self._f.tell()
+        if len(data) > room:
+            self._f.write(bytes(data[: max(room, 0)]))
+            self._f.flush()
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return self._f.write(data)
+
+    def flush(self) -> None:
+        self._f.flush()
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def test_disk_full_mid_session_keeps_what_was_flushed(tmp_path: Path) -> None:
+    path = tmp_path / "full.mcap"
+    disk = _SmallDisk(path, capacity=60_000)
+    rec = McapRecorder(disk, background_flush=False, compression="none")
+    rec.add_device(_info())
+    flushed = 0
+    with pytest.raises(RecordingError) as err:
+        for i in range(1000):
+            rec.write_samples(_block("right", i * 32, 32))
+            rec.flush()
+            flushed = (i + 1) * 32
+    assert "No space left on device" in str(err.value)
+    assert "full.mcap" in str(err.value) and "stays readable" in str(err.value)
+    assert rec.error is err.value
+    with pytest.raises(RecordingError):  # the recorder stays stopped
+        rec.write_label(Label("late", 1.0))
+    rec.close()
+    disk.close()
+    assert 0 < flushed < 32_000
+    got = read_recording(path)
+    assert got.warnings
+    n = _prefix_ok(got.samples["right"], [_block("right", i * 32, 32) for i in range(1000)])
+    assert n == flushed  # every flushed sample, none of the failed chunk
+
+
+def test_recorder_refuses_unwritable_path(tmp_path: Path) -> None:
+    with pytest.raises(RecordingError, match=r"cannot create recording .*no-such-dir"):
+        McapRecorder(tmp_path / "no-such-dir" / "x.mcap")
+
+
+def test_flush_interval_bounds_data_in_memory(tmp_path: Path) -> None:
+    path = tmp_path / "clock.mcap"
+    now = [0.0]
+    rec = McapRecorder(path, flush_interval_s=1.0, background_flush=False, clock=lambda: now[0])
+    rec.add_device(_info())
+    sizes = []
+    for i in range(30):  # 0.1 s of (fake) wall time per block
+        rec.write_samples(_block("right", i * 5, 5))
+        sizes.append(os.path.getsize(path))
+        now[0] += 0.1
+    # The file grows once per second of wall time: at writes 10, 20 and 30 (±1 for rounding).
+    growth = [i for i in range(1, 30) if sizes[i] > sizes[i - 1]]
+    assert len(growth) in (2, 3) and all(g % 10 in (0, 9, 1) for g in growth), growth
+    rec.close()
+
+
+def test_recording_source_falls_back_to_calibrated_channel(session: tuple[Path, dict]) -> None:
+    path, written = session
+    src = RecordingSource(path, max_block_samples=20)
+    # "right" has raw bytes, but its recorded inquiry is not a real one: it cannot be decoded.
+    assert src.format == "mcap"
+    assert src.plan == {"right": "calibrated", "left": "calibrated"}
+    assert any("'left'" in w and "no raw channel" in w for w in src.warnings)
+    items = list(src.items())
+    times = [
+        it.t_s[0] if isinstance(it, SampleBlock) else it.start_s
+        for it in items
+        if not isinstance(it, SampleBlock) or len(it)
+    ]
+    assert times == sorted(times)
+    assert max(len(it) for it in items if isinstance(it, SampleBlock)) <= 20
+    assert [it for it in items if isinstance(it, Label)] == [Label("walk 70 ppm #1", 1.0, 9.5, 123)]
+    assert [it for it in items if isinstance(it, LinkGap)] == [
+        LinkGap("left", 3.0, 3.5, 25, "link lost")
+    ]
+    left = [it for it in items if isinstance(it, SampleBlock) and it.device == "left"]
+    _, got = _concat(left)
+    _, want = _concat(written["blocks"]["left"])
+    np.testing.assert_array_equal(got["gyro"], want["gyro"])
+
+
+def test_recording_source_decodes_the_raw_channel_bit_for_bit(tmp_path: Path) -> None:
+    from shimmerlive.device.unit import StreamDecoder, default_unit, encode_samples, sample_ticks
+
+    unit = default_unit()
+    info = unit.device_info("right", placement="ankle", side="right")
+    n = 300
+    rng = np.random.default_rng(7)
+    signals = {
+        "accel_ln": rng.normal(0, 2, (n, 3)) + np.array([0, 0, 9.81]),
+        "accel_wr": rng.normal(0, 5, (n, 3)),
+        "gyro": rng.normal(0, 50, (n, 3)),
+        "mag": rng.normal(0, 0.3, (n, 3)),
+        "battery": np.full(n, 3900.0),
+    }
+    stream = encode_samples(unit, sample_ticks(n, unit.divider), signals)
+    pieces = [stream[i : i + 97] for i in range(0, len(stream), 97)]  # arbitrary BT chunking
+    live = StreamDecoder(info)
+    live_blocks: list[SampleBlock] = []
+    path = tmp_path / "raw.mcap"
+    with McapRecorder(path, background_flush=False) as rec:
+        rec.add_device(info)
+        for i, piece in enumerate(pieces):
+            rec.write_raw(RawChunk("right", 10**9 + i * 10**7, piece))
+            for block in live.feed(piece):
+                rec.write_samples(block)
+                live_blocks.append(block)
+        for block in live.flush():
+            rec.write_samples(block)
+            live_blocks.append(block)
+    src = RecordingSource(path)
+    assert src.plan == {"right": "raw"} and src.warnings == []
+    replayed = [it for it in src.items() if isinstance(it, SampleBlock)]
+    t_live, ch_live = _concat(live_blocks)
+    t_rep, ch_rep = _concat(replayed)
+    assert t_rep.shape[0] == n
+    np.testing.assert_array_equal(t_rep, t_live)
+    for name in ch_live:
+        np.testing.assert_array_equal(ch_rep[name], ch_live[name])
+    assert all(b.host_time_ns is not None for b in replayed)
+    # without the raw channel, the calibrated one gives the same values (float64 stored exactly)
+    calibrated = RecordingSource(path, use_raw=False)
+    _, ch_cal = _concat([it for it in calibrated.items() if isinstance(it, SampleBlock)])
+    np.testing.assert_array_equal(ch_cal["gyro"], ch_live["gyro"])

@@ -271,6 +271,8 @@ _OTHER_UNITS = {
     "m",
     "mm",
 }
+_MAG_UNITS = {"gauss": 1.0, "ga": 1.0, "local_flux": 1.0, "ut": 0.01, "µt": 0.01}
+_BATTERY_NAMES = {"battery", "battery_mv", "vbatt", "vsensebatt", "battery_voltage"}
 KNOWN_UNITS = set(_ACC_UNITS) | set(_GYRO_UNITS) | set(_TIME_UNITS) | _OTHER_UNITS
 
 _ACC_BASES = {"acc", "accel", "accelerometer", "acceleration", "a", "accl", "la"}
@@ -620,12 +622,12 @@ def _device_from_columns(
     # --- time
     n = len(idx)
     t_s: FloatArray
+    tcol: _Col | None = None
     if options.rate_hz is not None:
         if not options.rate_hz > 0:
             raise InputError(f"--rate must be a positive rate in Hz, got {options.rate_hz}")
         t_s = np.arange(n, dtype=np.float64) / float(options.rate_hz)
     else:
-        tcol: _Col | None = None
         scale = 1.0
         if options.csv_time:
             tcol = _find_named(path, cols, [options.csv_time], "--csv-time")[0]
@@ -676,8 +678,27 @@ def _device_from_columns(
             unit = _unit_from(hints, _GYRO_UNITS, options.gyro_unit, "gyro", path, warnings)
             if unit == "rad/s":
                 arr = arr * RAD_TO_DEG
+        elif kind == "mag":
+            mag_units = {table_u for h in hints if (table_u := _MAG_UNITS.get(h)) is not None}
+            if len(mag_units) == 1:
+                arr = arr * mag_units.pop()
         channels[name] = arr
         units[name] = CHANNEL_UNITS[name]
+    # --- battery and (with a units row) any other numeric column, by name
+    used = {c.index for v in chosen.values() for c in v}
+    if tcol is not None:
+        used.add(tcol.index)
+    for c in cols:
+        key = _norm(_split_name(c.name)[0])
+        if c.index in used or key in ("device", "") or time_scale(c.name, c.unit) is not None:
+            continue
+        unit = normalise_unit(c.unit or _split_name(c.name)[1])
+        if key in _BATTERY_NAMES and "battery" not in channels:
+            channels["battery"] = column(c.index, idx) * (1000.0 if unit == "v" else 1.0)
+            units["battery"] = "mV"
+        elif has_units_row and key not in channels and not classify(c.name)[0]:
+            channels[key] = column(c.index, idx)
+            units[key] = c.unit.strip()
     rate = float(options.rate_hz) if options.rate_hz else estimate_rate_hz(t_s)
     info = DeviceInfo(
         device=label,

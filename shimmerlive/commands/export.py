@@ -1,0 +1,96 @@
+"""``shimmerlive export FILE -o OUT.csv|OUT.mcap [input options]``: convert any input.
+
+``.csv``: one row per calibrated sample (columns ``device``, ``time_s``, then Consensys-style
+channel names, units in the second header row). ``.mcap``: the project's recording with each
+device's configuration and calibrated samples (and labels / link gaps); an imported file has no
+raw channel, so the recording replays its calibrated samples.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+from shimmerlive.commands._input_options import add_input_options, input_options_from_args
+from shimmerlive.errors import UsageError
+
+if TYPE_CHECKING:
+    from shimmerlive.sources.base import Source
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "export",
+        help="convert any input to per-sample calibrated CSV or to a .mcap recording",
+        description="Convert a recording, Consensys CSV export, Shimmer3 SD log or generic CSV "
+        "file to per-sample calibrated CSV (OUT.csv) or to the project's recording (OUT.mcap).",
+    )
+    p.add_argument("file", metavar="FILE", help="input file")
+    p.add_argument("-o", "--out", required=True, metavar="OUT.csv|OUT.mcap", help="output file")
+    p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    add_input_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from shimmerlive.commands._progress import Progress
+    from shimmerlive.sources.detect import open_source
+
+    out = str(args.out)
+    ext = os.path.splitext(out)[1].lower()
+    if ext not in (".csv", ".mcap"):
+        raise UsageError(f"-o {out}: the output must end in .csv or .mcap")
+    if os.path.abspath(out) == os.path.abspath(args.file):
+        raise UsageError("-o must not be the input file")
+    options = input_options_from_args(args)
+    source = open_source(args.file, options)
+    progress = Progress(f"export {os.path.basename(out)}", None)
+    try:
+        if ext == ".csv":
+            from shimmerlive.sources.csv_export import write_calibrated_csv
+
+            counts = write_calibrated_csv(source, out, on_samples=progress.update)
+        else:
+            counts = export_mcap(source, out, on_samples=progress.update)
+    finally:
+        progress.close()
+    for w in source.warnings:
+        print(f"shimmerlive: warning: {w}", file=sys.stderr)  # noqa: T201
+    if not args.quiet:
+        summary = ", ".join(f"{dev}: {n} samples" for dev, n in counts.items()) or "no samples"
+        print(f"{out}: {source.format} → {ext[1:]}; {summary}")  # noqa: T201
+    return 0
+
+
+def export_mcap(
+    source: Source, out: str, *, on_samples: Callable[[int], None] | None = None
+) -> dict[str, int]:
+    """Write ``source`` as a recording: configuration records, calibrated samples, labels and
+    link gaps. Returns samples written per device."""
+    from shimmerlive.records import Label, LinkGap, SampleBlock
+    from shimmerlive.sinks.mcap_recorder import McapRecorder
+
+    counts: dict[str, int] = {}
+    total = 0
+    metadata = {"source_path": os.path.abspath(source.path), "source_format": source.format}
+    with McapRecorder(out, metadata=metadata, background_flush=False) as rec:
+        for info in source.devices:
+            rec.add_device(info)
+        for item in source.items():
+            if isinstance(item, SampleBlock):
+                rec.write_samples(item)
+                counts[item.device] = counts.get(item.device, 0) + len(item)
+                total += len(item)
+                if on_samples is not None:
+                    on_samples(total)
+            elif isinstance(item, Label):
+                rec.write_label(item)
+            elif isinstance(item, LinkGap):
+                rec.write_event(item)
+    err = rec.error
+    if err is not None:
+        raise err
+    return counts

@@ -1,0 +1,167 @@
+"""Per-sample calibrated CSV of any source (``shimmerlive export FILE -o OUT.csv``).
+
+Layout (docs/interfaces.md)::
+
+    device,time_s,Accel_LN_X,Accel_LN_Y,Accel_LN_Z,…,Gyro_X,…,Mag_X,…,Battery,<other channels>
+    ,s,m/s²,m/s²,m/s²,…,deg/s,…,gauss,…,mV,…
+    right,0.000000000,-1.78962631814744,…
+
+One row per sample, devices interleaved in the order the source yields them; a channel a device
+does not have is an empty cell. ``time_s`` is the device time from its first sample. Numbers
+have 15 significant digits. The generic CSV reader reads this file back (the ``device`` column
+splits the rows per device).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import os
+from collections.abc import Callable, Iterator
+from typing import IO
+
+import numpy as np
+
+from shimmerlive.errors import InputError
+from shimmerlive.records import CHANNEL_UNITS, SampleBlock
+from shimmerlive.sources.base import Source, SourceItem
+
+logger = logging.getLogger(__name__)
+
+STANDARD_COLUMNS = {
+    "accel_ln": ("Accel_LN_X", "Accel_LN_Y", "Accel_LN_Z"),
+    "accel_wr": ("Accel_WR_X", "Accel_WR_Y", "Accel_WR_Z"),
+    "gyro": ("Gyro_X", "Gyro_Y", "Gyro_Z"),
+    "mag": ("Mag_X", "Mag_Y", "Mag_Z"),
+    "battery": ("Battery",),
+}
+VALUE_FORMAT = "%.15g"
+TIME_FORMAT = "%.9f"
+
+
+def column_names(channel: str, width: int) -> tuple[str, ...]:
+    """CSV column names of a channel: Consensys-style for the standard ones, the channel name
+    (with ``_X``/``_Y``/``_Z`` for other 3-axis channels) otherwise."""
+    if channel in STANDARD_COLUMNS and len(STANDARD_COLUMNS[channel]) == width:
+        return STANDARD_COLUMNS[channel]
+    if width == 1:
+        return (channel,)
+    if width == 3:
+        return tuple(f"{channel}_{a}" for a in "XYZ")
+    return tuple(f"{channel}_{i}" for i in range(width))
+
+
+def _width(values: np.ndarray) -> int:
+    return 1 if values.ndim == 1 else int(values.shape[1])
+
+
+def write_calibrated_csv(
+    source: Source,
+    out: str | os.PathLike[str] | IO[str],
+    *,
+    on_samples: Callable[[int], None] | None = None,
+) -> dict[str, int]:
+    """Write every sample of ``source`` to ``out``; returns samples written per device.
+
+    The columns are those of the first block of each device (the source is read ahead until
+    every device has delivered one); channels that appear only later are reported in
+    ``source.warnings`` and left out. ``on_samples`` gets the running total (progress).
+    """
+    items: Iterator[SourceItem] = iter(source.items())
+    ahead: list[SampleBlock] = []
+    expected = {d.device for d in source.devices}
+    seen: set[str] = set()
+    channels: dict[str, tuple[int, str]] = {}  # name → (width, unit)
+    for item in items:
+        if not isinstance(item, SampleBlock):
+            continue
+        ahead.append(item)
+        if item.device not in seen:
+            seen.add(item.device)
+            for name, values in item.channels.items():
+                if name not in channels:
+                    unit = item.units.get(name, CHANNEL_UNITS.get(name, ""))
+                    channels[name] = (_width(np.asarray(values)), unit)
+        if expected and expected <= seen:
+            break
+    order = [c for c in STANDARD_COLUMNS if c in channels] + [
+        c for c in channels if c not in STANDARD_COLUMNS
+    ]
+    names: list[str] = ["device", "time_s"]
+    units: list[str] = ["", "s"]
+    for c in order:
+        width, unit = channels[c]
+        cols = column_names(c, width)
+        names += cols
+        units += [unit] * len(cols)
+
+    close = False
+    if isinstance(out, str | os.PathLike):
+        try:
+            f: IO[str] = open(out, "w", newline="", encoding="utf-8")  # noqa: SIM115
+        except OSError as exc:
+            raise InputError(f"cannot write {out}: {exc.strerror or exc}") from None
+        close = True
+    else:
+        f = out
+    counts: dict[str, int] = {}
+    late: set[tuple[str, str]] = set()
+    total = 0
+    try:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(names)
+        w.writerow(units)
+
+        def emit(block: SampleBlock) -> None:
+            nonlocal total
+            n = len(block)
+            if n == 0:
+                return
+            fields: list[str] = [_literal(block.device), TIME_FORMAT]
+            arrays: list[np.ndarray] = [np.asarray(block.t_s, dtype=np.float64).reshape(n, 1)]
+            for c in order:
+                width, _ = channels[c]
+                v = block.channels.get(c)
+                if v is None or _width(np.asarray(v)) != width:
+                    fields += [""] * width
+                    continue
+                fields += [VALUE_FORMAT] * width
+                arrays.append(np.asarray(v, dtype=np.float64).reshape(n, width))
+            for c in block.channels:
+                if c not in channels and (block.device, c) not in late:
+                    late.add((block.device, c))
+                    source.warnings.append(
+                        f"{block.device}: channel {c} first appears at {block.t_s[0]:.3f} s; "
+                        "not in the CSV columns"
+                    )
+            fmt = ",".join(fields)
+            rows = np.concatenate(arrays, axis=1).tolist()
+            buf = io.StringIO()
+            for row in rows:
+                buf.write(fmt % tuple(row))
+                buf.write("\n")
+            f.write(buf.getvalue())
+            counts[block.device] = counts.get(block.device, 0) + n
+            total += n
+            if on_samples is not None:
+                on_samples(total)
+
+        for block in ahead:
+            emit(block)
+        for item in items:
+            if isinstance(item, SampleBlock):
+                emit(item)
+    except OSError as exc:
+        raise InputError(f"cannot write {getattr(f, 'name', out)}: {exc.strerror or exc}") from None
+    finally:
+        if close:
+            f.close()
+    return counts
+
+
+def _literal(text: str) -> str:
+    """A CSV field for a fixed text, escaped for %-formatting."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="").writerow([text])
+    return buf.getvalue().replace("%", "%%")

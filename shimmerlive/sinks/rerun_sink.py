@@ -12,8 +12,13 @@ A viewer that goes away never costs data: the file sink keeps everything.
 from __future__ import annotations
 
 import logging
+import shutil
+import socket
+import subprocess
+import sys
 import uuid
 from collections.abc import Iterable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,6 +42,22 @@ TRUTH_COLOUR = [160, 160, 160]
 
 IMU_ENTITIES = {"accel_ln": "imu/accel", "gyro": "imu/gyro", "mag": "imu/mag"}
 GAIT_SERIES = ("stride_length", "stride_velocity", "step_frequency")
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _rerun_binary() -> str:
+    exe = Path(sys.executable).with_name("rerun")
+    if exe.exists():
+        return str(exe)
+    found = shutil.which("rerun")
+    if not found:
+        raise RecordingError("the 'rerun' viewer is not installed; pip install 'rerun-sdk==0.41.*'")
+    return found
 
 
 def entity(device: str, path: str) -> str:
@@ -105,6 +126,37 @@ class RerunSink:
         except Exception as exc:  # rerun raises plain exceptions for bad paths
             raise RecordingError(f"{path}: cannot write Rerun recording ({exc})") from None
         return cls(rec, devices)
+
+    @classmethod
+    def to_viewer(
+        cls,
+        *,
+        devices: Sequence[DeviceInfo],
+        save_path: str | None = None,
+        port: int | None = None,
+        application: str = "",
+    ) -> tuple[RerunSink, subprocess.Popen[bytes]]:
+        """Spawn a Rerun viewer bound to loopback and stream to it (and to ``save_path``).
+
+        Returns the sink and the viewer process. A viewer closed mid-session costs no data:
+        the file sink keeps everything.
+        """
+        port = port or _free_port()
+        viewer = subprocess.Popen(
+            [_rerun_binary(), "--bind", "127.0.0.1", "--port", str(port)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{application}-{uuid.uuid4()}")
+        sinks: list[Any] = [rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy")]
+        if save_path is not None:
+            sinks.insert(0, rr.FileSink(save_path))
+        try:
+            rec.set_sinks(*sinks, default_blueprint=default_blueprint([d.device for d in devices]))
+        except Exception as exc:
+            viewer.terminate()
+            raise RecordingError(f"cannot start Rerun sinks ({exc})") from None
+        return cls(rec, devices), viewer
 
     @classmethod
     def in_memory(cls, *, devices: Sequence[DeviceInfo]) -> tuple[RerunSink, Any]:

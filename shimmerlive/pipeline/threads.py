@@ -1,0 +1,284 @@
+"""Threads that stop cleanly and fail loudly, and the replay/processing pipeline built on them.
+
+::
+
+    source (recording, importer, device) ──▶ reader thread ──queue──▶ processing thread ──▶ sinks
+
+* :class:`Worker` is the one thread base class: ``stop()`` sets an event, wakes the thread
+  (``_wake``: e.g. cancel a blocking read), joins it, and re-raises any exception the thread died
+  of, so errors never vanish.
+* :class:`SourceReader` pulls items from a :class:`~shimmerlive.sources.base.Source`, paced to
+  ``speed`` × real time by sensor time (``None``: as fast as possible), into a bounded queue.
+* :class:`ProcessingWorker` feeds a :class:`~shimmerlive.pipeline.processor.Processor` and the
+  sinks; it owns them (each algorithm instance belongs to one thread).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from shimmerlive.algorithms import DeviceResult, EngineOutput
+from shimmerlive.pipeline.processor import Processor
+from shimmerlive.records import Label, LinkGap, SampleBlock
+from shimmerlive.sources.base import Source, SourceItem
+
+logger = logging.getLogger(__name__)
+
+_END = object()  # queue sentinel: the source is exhausted
+
+
+class Worker(threading.Thread):
+    """A daemon thread with an Event-based stop; an exception in ``work`` is kept and re-raised
+    by :meth:`stop` (or :meth:`join_and_raise`)."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name=name, daemon=True)
+        self.stopping = threading.Event()
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        try:
+            self.work()
+        except BaseException as exc:  # kept and re-raised on the controlling thread
+            logger.error("%s died: %s", self.name, exc)
+            self.error = exc
+
+    def work(self) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _wake(self) -> None:
+        """Unblock ``work`` after ``stopping`` is set (override: cancel a read, put a sentinel)."""
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """Ask the thread to stop, wait for it, and re-raise what it died of."""
+        self.stopping.set()
+        self._wake()
+        self.join_and_raise(timeout_s)
+
+    def join_and_raise(self, timeout_s: float | None = None) -> None:
+        if self.is_alive():
+            self.join(timeout_s)
+        if self.is_alive():
+            logger.warning("%s did not stop within %.1f s", self.name, timeout_s or 0.0)
+        if self.error is not None:
+            err, self.error = self.error, None
+            raise err
+
+
+def _put(q: queue.Queue[Any], item: Any, stopping: threading.Event) -> bool:
+    """Put with back-pressure; give up (False) once ``stopping`` is set."""
+    while not stopping.is_set():
+        try:
+            q.put(item, timeout=0.1)
+            return True
+        except queue.Full:
+            continue
+    return False
+
+
+def _item_time(item: SourceItem) -> float | None:
+    if isinstance(item, SampleBlock):
+        return float(item.t_s[-1]) if len(item) else None
+    if isinstance(item, Label):
+        return item.start_s
+    return item.start_s
+
+
+class SourceReader(Worker):
+    """Reads a source into ``out``, paced to ``speed`` × real time (``None``: no pacing).
+
+    ``clock`` and ``sleep`` are parameters for tests.
+    """
+
+    def __init__(
+        self,
+        source: Source,
+        out: queue.Queue[Any],
+        *,
+        speed: float | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] | None = None,
+    ) -> None:
+        super().__init__("shimmerlive-reader")
+        self.source = source
+        self.out = out
+        self.speed = speed
+        self._clock = clock
+        self._sleep = sleep
+        self.items_read = 0
+
+    def _pace(self, t_first: float, wall_first: float, t_item: float) -> None:
+        assert self.speed is not None
+        due = wall_first + (t_item - t_first) / self.speed
+        while not self.stopping.is_set():
+            delay = due - self._clock()
+            if delay <= 0:
+                return
+            if self._sleep is not None:
+                self._sleep(min(delay, 0.05))
+            else:
+                self.stopping.wait(min(delay, 0.05))
+
+    def work(self) -> None:
+        t_first: float | None = None
+        wall_first = 0.0
+        items: Iterator[SourceItem] = iter(self.source.items())
+        try:
+            for item in items:
+                if self.stopping.is_set():
+                    break
+                t_item = _item_time(item)
+                if self.speed is not None and t_item is not None:
+                    if t_first is None:
+                        t_first, wall_first = t_item, self._clock()
+                    self._pace(t_first, wall_first, t_item)
+                if not _put(self.out, item, self.stopping):
+                    break
+                self.items_read += 1
+        finally:
+            _put(self.out, _END, threading.Event())  # always tell the consumer we are done
+
+
+class Sink(Protocol):
+    """What the processing thread calls; every method runs on the processing thread."""
+
+    def log_samples(self, block: SampleBlock) -> None: ...
+
+    def log_output(self, device: str, out: EngineOutput) -> None: ...
+
+    def log_item(self, item: Label | LinkGap) -> None: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass
+class Status:
+    """A snapshot of the pipeline for the panel or a status line (copied, never shared)."""
+
+    samples: dict[str, int] = field(default_factory=dict)
+    strides: dict[str, int] = field(default_factory=dict)
+    last_t_s: dict[str, float] = field(default_factory=dict)
+    finished: bool = False
+
+
+class ProcessingWorker(Worker):
+    """Feeds queued items to the processor and the sinks; finishes when the source ends.
+
+    A sink that fails (viewer gone, disk full) is logged, closed and dropped: the others, and the
+    analysis, go on.
+    """
+
+    def __init__(self, processor: Processor, inbox: queue.Queue[Any], sinks: list[Sink]) -> None:
+        super().__init__("shimmerlive-processing")
+        self.processor = processor
+        self.inbox = inbox
+        self.sinks = list(sinks)
+        self.results: list[DeviceResult] | None = None
+        self._status = Status()
+        self._status_lock = threading.Lock()
+        self.sink_errors: list[str] = []
+        previous = processor.on_output
+
+        def on_output(device: str, out: EngineOutput) -> None:
+            if previous is not None:
+                previous(device, out)
+            self._to_sinks("log_output", device, out)
+            if out.strides:
+                with self._status_lock:
+                    self._status.strides[device] = self._status.strides.get(device, 0) + len(
+                        out.strides
+                    )
+
+        processor.on_output = on_output
+
+    def status(self) -> Status:
+        """A copy of the current status (any thread)."""
+        with self._status_lock:
+            s = self._status
+            return Status(dict(s.samples), dict(s.strides), dict(s.last_t_s), s.finished)
+
+    def _to_sinks(self, method: str, *args: Any) -> None:
+        for sink in list(self.sinks):
+            try:
+                getattr(sink, method)(*args)
+            except Exception as exc:
+                msg = f"{type(sink).__name__} failed and was dropped: {exc}"
+                logger.warning(msg)
+                self.sink_errors.append(msg)
+                self.sinks.remove(sink)
+                try:
+                    sink.close()
+                except Exception as close_exc:
+                    logger.debug("closing a failed sink: %s", close_exc)
+
+    def _wake(self) -> None:
+        with contextlib.suppress(queue.Full):
+            self.inbox.put_nowait(_END)
+
+    def work(self) -> None:
+        try:
+            while True:
+                item = self.inbox.get()
+                if item is _END:
+                    break
+                self.processor.feed(item)
+                if isinstance(item, SampleBlock):
+                    self._to_sinks("log_samples", item)
+                    with self._status_lock:
+                        d = item.device
+                        self._status.samples[d] = self._status.samples.get(d, 0) + len(item)
+                        if len(item):
+                            self._status.last_t_s[d] = float(item.t_s[-1])
+                else:
+                    self._to_sinks("log_item", item)
+            self.results = self.processor.finish()
+        finally:
+            for sink in self.sinks:
+                try:
+                    sink.close()
+                except Exception as exc:
+                    logger.warning("closing %s: %s", type(sink).__name__, exc)
+            with self._status_lock:
+                self._status.finished = True
+
+
+def run_pipeline(
+    source: Source,
+    processor: Processor,
+    sinks: list[Sink],
+    *,
+    speed: float | None = None,
+    queue_items: int = 256,
+    on_tick: Callable[[Status], None] | None = None,
+) -> list[DeviceResult]:
+    """Run ``source`` through a reader thread and a processing thread until the source ends.
+
+    Ctrl-C (KeyboardInterrupt on the calling thread) stops both threads cleanly — sinks are
+    closed, so files stay readable — and is then re-raised.
+    """
+    q: queue.Queue[Any] = queue.Queue(maxsize=queue_items)
+    reader = SourceReader(source, q, speed=speed)
+    worker = ProcessingWorker(processor, q, sinks)
+    worker.start()
+    reader.start()
+    try:
+        while worker.is_alive():
+            worker.join(0.2)
+            if on_tick is not None:
+                on_tick(worker.status())
+    except KeyboardInterrupt:
+        reader.stopping.set()
+        reader.stop()
+        worker.stop()
+        raise
+    reader.stop()
+    worker.join_and_raise()
+    assert worker.results is not None
+    return worker.results

@@ -42,20 +42,18 @@ def _head(path: str, n: int = 8192) -> bytes:
 
 
 def _is_text(head: bytes) -> bool:
+    """Text when it decodes (UTF-8, else Latin-1) to ≥ 97 % printable characters."""
     if not head or b"\x00" in head:
         return False
     try:
-        head.decode("utf-8")
-        return True
+        text = head.decode("utf-8")
     except UnicodeDecodeError as exc:
         if exc.start >= len(head) - 4:  # a multi-byte character cut by the read size
-            return True
-    try:
-        text = head.decode("latin-1")
-    except UnicodeDecodeError:  # pragma: no cover - latin-1 decodes everything
-        return False
+            text = head[: exc.start].decode("utf-8")
+        else:
+            text = head.decode("latin-1")
     printable = sum(ch.isprintable() or ch in "\r\n\t" for ch in text)
-    return printable >= 0.97 * len(text)
+    return printable >= 0.97 * max(len(text), 1)
 
 
 def detect_format(path: str) -> str:

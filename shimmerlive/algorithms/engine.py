@@ -1,0 +1,627 @@
+"""The default gait engine: SHOE zero-velocity detection and a closed-loop ZUPT-aided ESKF.
+
+Stages (docs/algorithms.md has the equations):
+
+1. Input conditioning: accelerometer per sample from the low-noise channel, or the wide-range
+   one where the low-noise one clips; gyro to rad/s; the sample period from device timestamps;
+   a units check at the first stance (|a| ≈ g).
+2. Zero-velocity detection (:mod:`.zupt`): SHOE statistic, adaptive threshold, hysteresis,
+   long stances (standing baselines) and a forced update per stride.
+3. Navigation (:mod:`.ins`): one filter update per stance (zero velocity, gravity direction,
+   zero angular rate when still, level walking, heading-drift reduction on straight walking);
+   the finished stride is smoothed before it is output (latency: one stride).
+4. Gait parameters per stride (mid-stance to mid-stance) with initial/terminal contact from the
+   sagittal angular rate; walks split at standing baselines (:mod:`.walks`).
+
+Called on the processing thread; pure (no clock, no I/O).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from shimmerlive.algorithms.base import DeviceResult, EngineOutput
+from shimmerlive.algorithms.ins import Ins, InsNoise, SegmentResult, StanceMeasurement, yaw_between
+from shimmerlive.algorithms.walks import WalkSettings, WalkSplitter
+from shimmerlive.algorithms.zupt import (
+    Baseline,
+    Instant,
+    SegmenterParams,
+    ShoeParams,
+    StanceClosed,
+    StanceSegmenter,
+    shoe,
+)
+from shimmerlive.errors import ConfigError, InputError
+from shimmerlive.records import (
+    DeviceInfo,
+    FloatArray,
+    GaitEvent,
+    Label,
+    Pose,
+    SampleBlock,
+    StancePhase,
+    Stride,
+    Walk,
+)
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["DefaultEngine", "DefaultSettings"]
+
+_LEVER_BY_PLACEMENT = {"ankle": 0.07, "foot": 0.0}
+
+
+@dataclass(frozen=True, slots=True)
+class DefaultSettings:
+    """Settings of the default preset (all physical units; see docs/algorithms.md).
+
+    ``zupt_lever_arm_m`` < 0 means "by placement": 0.07 m on the ankle (sensor above the ankle
+    joint, about which the shank pivots in stance), 0 on the foot.
+    """
+
+    # input conditioning
+    accel_ln_clip_mps2: float = 19.0
+    gravity_mps2: float = 9.80665
+    units_tolerance: float = 0.25
+    # SHOE detector
+    shoe_window_s: float = 0.1
+    shoe_accel_sigma_mps2: float = 1.0
+    shoe_gyro_sigma_dps: float = 20.0
+    shoe_gamma_min: float = 1.0
+    shoe_gamma_max: float = 300.0
+    shoe_adapt_fraction: float = 0.5
+    shoe_adapt_window_s: float = 2.5
+    shoe_hysteresis: float = 2.0
+    # stance segmentation
+    min_stance_s: float = 0.04
+    min_swing_s: float = 0.15
+    max_swing_s: float = 1.0
+    forced_zupt_factor: float = 20.0
+    long_stance_s: float = 1.5
+    still_update_interval_s: float = 1.0
+    update_window_s: float = 0.1
+    # filter measurements
+    zupt_sigma_mps: float = 0.02
+    zupt_lever_arm_m: float = -1.0
+    gravity_sigma_mps2: float = 0.3
+    zaru_sigma_dps: float = 0.05
+    zaru_max_dps: float = 3.0
+    level_walking: bool = True
+    level_sigma_m: float = 0.02
+    heading_drift_reduction: bool = True
+    hdr_gate_deg: float = 3.0
+    hdr_sigma_deg: float = 1.0
+    # filter noise model
+    accel_noise_mps2_rthz: float = 0.15
+    gyro_noise_dps_rthz: float = 0.3
+    accel_bias_walk_mps2_rts: float = 1e-3
+    gyro_bias_walk_dps_rts: float = 1e-3
+    # gait events and walks
+    event_min_swing_rate_dps: float = 50.0
+    baseline_min_s: float = 5.0
+    pose_interval_s: float = 0.05
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any] | None) -> DefaultSettings:
+        """Defaults overridden by ``values``; unknown names or bad values raise ConfigError."""
+        if not values:
+            return cls()
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        kwargs: dict[str, Any] = {}
+        for name, value in values.items():
+            if name not in fields:
+                raise ConfigError(
+                    f"unknown setting {name!r} for the default preset; "
+                    f"known: {', '.join(sorted(fields))}"
+                )
+            default = getattr(cls(), name)
+            if isinstance(default, bool):
+                if not isinstance(value, bool):
+                    raise ConfigError(f"setting {name!r} must be true or false, not {value!r}")
+                kwargs[name] = value
+            else:
+                if isinstance(value, bool) or not isinstance(value, int | float):
+                    raise ConfigError(f"setting {name!r} must be a number, not {value!r}")
+                if not math.isfinite(float(value)):
+                    raise ConfigError(f"setting {name!r} must be finite, not {value!r}")
+                kwargs[name] = float(value)
+        s = cls(**kwargs)
+        s.validate()
+        return s
+
+    def validate(self) -> None:
+        positive = [
+            f.name
+            for f in dataclasses.fields(self)
+            if f.name != "zupt_lever_arm_m"
+            and not isinstance(getattr(self, f.name), bool)
+            and getattr(self, f.name) <= 0
+        ]
+        if positive:
+            raise ConfigError(f"settings must be > 0: {', '.join(positive)}")
+        if not 0.0 < self.shoe_adapt_fraction < 1.0:
+            raise ConfigError("shoe_adapt_fraction must be between 0 and 1 (exclusive)")
+        if self.shoe_gamma_max < self.shoe_gamma_min:
+            raise ConfigError("shoe_gamma_max must be >= shoe_gamma_min")
+        if self.shoe_hysteresis < 1.0:
+            raise ConfigError("shoe_hysteresis must be >= 1 (exit threshold over entry)")
+
+
+class _Buffer:
+    """Growable per-sample arrays with a moving origin (memory bounded by trimming)."""
+
+    def __init__(self) -> None:
+        self.base = 0
+        self.n = 0
+        cap = 1024
+        self.t = np.empty(cap)
+        self.acc = np.empty((cap, 3))
+        self.gyro = np.empty((cap, 3))
+        self.logT = np.empty(cap)
+
+    def append(self, t: FloatArray, acc: FloatArray, gyro: FloatArray) -> None:
+        m = len(t)
+        need = self.n - self.base + m
+        if need > len(self.t):
+            cap = max(need, 2 * len(self.t))
+            for name in ("t", "acc", "gyro", "logT"):
+                old = getattr(self, name)
+                new = np.empty((cap, *old.shape[1:]))
+                new[: self.n - self.base] = old[: self.n - self.base]
+                setattr(self, name, new)
+        i = self.n - self.base
+        self.t[i : i + m] = t
+        self.acc[i : i + m] = acc
+        self.gyro[i : i + m] = gyro
+        self.n += m
+
+    def trim(self, keep_from: int) -> None:
+        cut = keep_from - self.base
+        if cut <= 8192:
+            return
+        live = self.n - keep_from
+        for name in ("t", "acc", "gyro", "logT"):
+            arr = getattr(self, name)
+            arr[:live] = arr[cut : cut + live].copy()
+        self.base = keep_from
+
+    def sl(self, name: str, a: int, b: int) -> FloatArray:
+        arr: FloatArray = getattr(self, name)[a - self.base : b - self.base]
+        return arr
+
+
+class DefaultEngine:
+    """The default preset's engine for one device (see the module docstring)."""
+
+    preset = "default"
+
+    def __init__(self, info: DeviceInfo, settings: Mapping[str, Any] | None = None) -> None:
+        self.info = info
+        self.s = DefaultSettings.from_mapping(settings)
+        lever = self.s.zupt_lever_arm_m
+        if lever < 0:
+            lever = _LEVER_BY_PLACEMENT.get(info.placement.strip().lower(), 0.0)
+        self.lever_arm_m = lever
+        self.fs = float(info.sample_rate_hz) if info.sample_rate_hz > 0 else 0.0
+        self._pending_t: list[FloatArray] = []  # samples held until the rate is known
+        self._pending_a: list[FloatArray] = []
+        self._pending_g: list[FloatArray] = []
+        self.buf = _Buffer()
+        self.samples = 0
+        self.lost_samples = 0
+        self._last_seq: int | None = None
+        self._first_t: float | None = None
+        self._last_t: float | None = None
+        self._ready = False
+        self.splitter = WalkSplitter(
+            info.device, WalkSettings(baseline_min_s=self.s.baseline_min_s)
+        )
+        self.ins = Ins(
+            InsNoise(
+                accel_noise_mps2_rthz=self.s.accel_noise_mps2_rthz,
+                gyro_noise_dps_rthz=self.s.gyro_noise_dps_rthz,
+                accel_bias_walk_mps2_rts=self.s.accel_bias_walk_mps2_rts,
+                gyro_bias_walk_dps_rts=self.s.gyro_bias_walk_dps_rts,
+            ),
+            gravity_mps2=self.s.gravity_mps2,
+        )
+        self.stance_phases: list[StancePhase] = []
+        self.strides: list[Stride] = []
+        self.walks: list[Walk] = []
+        self.trajectory: list[tuple[float, float, float]] = []
+        self.labels: list[Label] = []
+        # filter bookkeeping
+        self._last_u = 0
+        self._prev_kind = ""
+        self._prev_mid_t = 0.0
+        self._prev_mid_pos = np.zeros(3)
+        self._prev_rot = np.eye(3)
+        self._strides_checked = 0
+        self._max_rate_dps = 0.0
+
+    # -- set-up once the sample rate is known -------------------------------------------------
+
+    def _setup(self) -> None:
+        s = self.s
+        fs = self.fs
+        self.h = max(1, round(0.5 * s.shoe_window_s * fs))
+        self.n_adapt = max(2, round(s.shoe_adapt_window_s * fs))
+        self.shoe_params = ShoeParams(
+            window_s=s.shoe_window_s,
+            accel_sigma_mps2=s.shoe_accel_sigma_mps2,
+            gyro_sigma_dps=s.shoe_gyro_sigma_dps,
+            gamma_min=s.shoe_gamma_min,
+            gamma_max=s.shoe_gamma_max,
+            adapt_fraction=s.shoe_adapt_fraction,
+            adapt_window_s=s.shoe_adapt_window_s,
+            hysteresis=s.shoe_hysteresis,
+            gravity_mps2=s.gravity_mps2,
+        )
+        self.seg = StanceSegmenter(
+            SegmenterParams(
+                min_stance_s=s.min_stance_s,
+                min_swing_s=s.min_swing_s,
+                max_swing_s=s.max_swing_s,
+                force_factor=s.forced_zupt_factor,
+                long_stance_s=s.long_stance_s,
+                still_interval_s=s.still_update_interval_s,
+                update_window_s=s.update_window_s,
+                baseline_min_s=s.baseline_min_s,
+            ),
+            fs,
+            hysteresis=s.shoe_hysteresis,
+        )
+        self.pose_every = max(1, round(s.pose_interval_s * fs))
+        self.det_next = 0  # next sample whose statistic is to be computed
+        self._ready = True
+
+    @property
+    def settings(self) -> Mapping[str, Any]:
+        out = dataclasses.asdict(self.s)
+        out["zupt_lever_arm_m"] = self.lever_arm_m
+        return out
+
+    # -- input --------------------------------------------------------------------------------
+
+    def _condition(self, block: SampleBlock) -> tuple[FloatArray, FloatArray, FloatArray]:
+        ch = block.channels
+        ln = ch.get("accel_ln")
+        wr = ch.get("accel_wr")
+        gyro = ch.get("gyro")
+        if gyro is None or (ln is None and wr is None):
+            raise InputError(
+                f"device {block.device!r}: the default preset needs a gyroscope and an "
+                "accelerometer channel (accel_ln or accel_wr); enable them on the device"
+            )
+        acc: FloatArray
+        if ln is not None and wr is not None:
+            clipped = np.any(np.abs(ln) >= self.s.accel_ln_clip_mps2, axis=1)
+            acc = np.where(clipped[:, None], wr, ln) if clipped.any() else ln
+        elif ln is not None:
+            acc = ln
+        else:
+            assert wr is not None
+            acc = wr
+        t = np.asarray(block.t_s, dtype=float)
+        return t, np.asarray(acc, dtype=float), np.radians(np.asarray(gyro, dtype=float))
+
+    def update(self, block: SampleBlock) -> EngineOutput:
+        out = EngineOutput()
+        n = len(block)
+        if n == 0:
+            return out
+        seq = block.seq
+        if self._last_seq is not None:
+            self.lost_samples += max(0, int(seq[0]) - self._last_seq - 1)
+        if n > 1:
+            self.lost_samples += int(np.sum(np.maximum(np.diff(seq) - 1, 0)))
+        self._last_seq = int(seq[-1])
+        self.samples += n
+        t, acc, gyro = self._condition(block)
+        if self._first_t is None:
+            self._first_t = float(t[0])
+        self._last_t = float(t[-1])
+        if not self._ready:
+            if self.fs <= 0:
+                self._pending_t.append(t)
+                self._pending_a.append(acc)
+                self._pending_g.append(gyro)
+                tt = np.concatenate(self._pending_t)
+                if len(tt) < 64:
+                    return out
+                self.fs = 1.0 / float(np.median(np.diff(tt[:64])))
+                if not math.isfinite(self.fs) or self.fs <= 0:
+                    raise InputError("sample times do not increase; cannot infer the sample rate")
+                t = tt
+                acc = np.concatenate(self._pending_a)
+                gyro = np.concatenate(self._pending_g)
+                self._pending_t, self._pending_a, self._pending_g = [], [], []
+            self._setup()
+        self.buf.append(t, acc, gyro)
+        self._detect(out, final=False)
+        return out
+
+    def add_label(self, label: Label) -> None:
+        self.labels.append(label)
+        self.splitter.add_label(label)
+
+    def finish(self) -> EngineOutput:
+        out = EngineOutput()
+        if not self._ready and self._pending_t:
+            tt = np.concatenate(self._pending_t)
+            self.fs = 1.0 / float(np.median(np.diff(tt))) if len(tt) > 1 else 51.2
+            acc = np.concatenate(self._pending_a)
+            gyro = np.concatenate(self._pending_g)
+            self._pending_t = []
+            self._setup()
+            self.buf.append(tt, acc, gyro)
+        if self._ready:
+            self._detect(out, final=True)
+            self._handle(self.seg.flush(), out)
+        walk = self.splitter.finish()
+        if walk is not None:
+            self.walks.append(walk)
+            out.walks.append(walk)
+        return out
+
+    # -- detection ----------------------------------------------------------------------------
+
+    def _detect(self, out: EngineOutput, *, final: bool) -> None:
+        b = self.buf
+        h = self.h
+        k0 = self.det_next
+        k1 = b.n if final else b.n - h
+        if k1 <= k0:
+            return
+        lo = max(k0 - h, b.base)
+        hi = min(k1 + h, b.n)
+        acc = b.sl("acc", lo, hi)
+        gyr = b.sl("gyro", lo, hi)
+        pad_l = h - (k0 - lo)
+        pad_r = h - (hi - k1)
+        if pad_l or pad_r:
+            acc = np.concatenate([np.repeat(acc[:1], pad_l, 0), acc, np.repeat(acc[-1:], pad_r, 0)])
+            gyr = np.concatenate([np.repeat(gyr[:1], pad_l, 0), gyr, np.repeat(gyr[-1:], pad_r, 0)])
+        T, energy = shoe(acc, gyr, h, self.shoe_params)
+        logT = np.log(np.maximum(T, 1e-12))
+        b.logT[k0 - b.base : k1 - b.base] = logT
+        w = self.n_adapt
+        hist_lo = max(k0 - w + 1, b.base)
+        hist = b.logT[hist_lo - b.base : k1 - b.base]
+        missing = w - 1 - (k0 - hist_lo)
+        lo_in = np.concatenate([np.full(missing, np.inf), hist]) if missing else hist
+        hi_in = np.concatenate([np.full(missing, -np.inf), hist]) if missing else hist
+        floor, _ = trailing(lo_in, w)
+        _, peak = trailing(hi_in, w)
+        p = self.shoe_params
+        thr_log = np.clip(
+            floor + p.adapt_fraction * (peak - floor), math.log(p.gamma_min), math.log(p.gamma_max)
+        )
+        thr = np.exp(thr_log)
+        tk = b.sl("t", k0, k1)
+        out.diagnostics["steps/shoe"] = (tk.copy(), T)
+        out.diagnostics["steps/threshold"] = (tk.copy(), thr)
+        self.det_next = k1
+        self._handle(self.seg.feed(T, thr, energy), out)
+        keep = min(self._last_u, self.seg.trim_before(), self.det_next - h - w)
+        b.trim(max(b.base, keep))
+
+    # -- events -------------------------------------------------------------------------------
+
+    def _t(self, k: int) -> float:
+        b = self.buf
+        k = min(max(k, b.base), b.n - 1)
+        return float(b.t[k - b.base])
+
+    def _handle(self, events: list[Any], out: EngineOutput) -> None:
+        for ev in events:
+            if isinstance(ev, Instant):
+                self._instant(ev, out)
+            elif isinstance(ev, StanceClosed):
+                phase = StancePhase(self._t(ev.start), self._t(ev.stop - 1))
+                self.stance_phases.append(phase)
+                out.stance_phases.append(phase)
+                if not ev.forced:
+                    self.splitter.end_still()
+            elif isinstance(ev, Baseline):
+                walk = self.splitter.still(self._t(ev.start), self._t(ev.now))
+                if walk is not None:
+                    self.walks.append(walk)
+                    out.walks.append(walk)
+
+    def _instant(self, ev: Instant, out: EngineOutput) -> None:
+        b = self.buf
+        s = self.s
+        u = min(ev.update, b.n - 1)
+        w0 = max(ev.window_start, b.base, self._last_u if self.ins.started else b.base)
+        w0 = min(w0, u)
+        if not self.ins.started:
+            acc = b.sl("acc", w0, u + 1)
+            gyr = b.sl("gyro", w0, u + 1)
+            self._check_units(acc)
+            still = float(np.max(np.linalg.norm(gyr - gyr.mean(0), axis=1))) < math.radians(
+                s.zaru_max_dps
+            )
+            self.ins.start(acc, gyr, still=still)
+            self._last_u = u
+            self._prev_kind = ev.kind
+            self._prev_mid_t = self._t(ev.mid)
+            self._prev_mid_pos = np.zeros(3)
+            self._prev_rot = self.ins.rotation
+            self.trajectory.append((self._prev_mid_t, 0.0, 0.0))
+            return
+        a = self._last_u
+        if u <= a:
+            return
+        t = b.sl("t", a, u + 1)
+        acc = b.sl("acc", a, u + 1)
+        gyr = b.sl("gyro", a, u + 1)
+        wa, wb = w0 - a, u - a + 1
+        rate = np.linalg.norm(gyr[wa:wb] - self.ins.bg, axis=1)
+        still = float(np.max(rate)) < math.radians(s.zaru_max_dps)
+        walking = self._prev_kind in ("mid", "depart") and ev.kind in ("mid", "arrive")
+        meas = StanceMeasurement(
+            start=wa,
+            stop=wb,
+            zupt_sigma_mps=s.zupt_sigma_mps,
+            gravity_sigma_mps2=s.gravity_sigma_mps2,
+            lever_arm_m=0.0 if still else self.lever_arm_m,
+            zaru_sigma_dps=s.zaru_sigma_dps if still else None,
+            level_sigma_m=s.level_sigma_m if s.level_walking else None,
+            heading_sigma_deg=s.hdr_sigma_deg if (s.heading_drift_reduction and walking) else None,
+            heading_gate_deg=s.hdr_gate_deg,
+        )
+        seg = self.ins.segment(t, acc, gyr, meas)
+        self._poses(seg, a, out)
+        m_rel = min(max(ev.mid - a, 0), len(t) - 1)
+        if walking:
+            self._stride(seg, m_rel, ev, out)
+        self._last_u = u
+        self._prev_kind = ev.kind
+        self._prev_mid_t = float(t[m_rel])
+        self._prev_mid_pos = seg.position_m[m_rel].copy()
+        self._prev_rot = seg.end_rotation
+
+    def _check_units(self, acc: FloatArray) -> None:
+        g = self.s.gravity_mps2
+        mag = float(np.linalg.norm(acc.mean(axis=0)))
+        if abs(mag - g) <= self.s.units_tolerance * g:
+            return
+        hint = ""
+        if abs(mag - 1.0) < 0.25:
+            hint = "; it looks like g, not m/s² (use --acc-unit g)"
+        elif abs(mag - g * g) < 0.25 * g * g:
+            hint = "; it looks scaled by g twice"
+        elif mag < 0.1:
+            hint = "; the accelerometer reads zero (channel disabled or uncalibrated?)"
+        raise InputError(
+            f"device {self.info.device!r}: acceleration at rest is {mag:.3g}, expected about "
+            f"{g:.2f} m/s²{hint}"
+        )
+
+    def _poses(self, seg: SegmentResult, a: int, out: EngineOutput) -> None:
+        k = self.pose_every
+        first = (a // k + 1) * k
+        dev = self.info.device
+        idx = range(first - a, len(seg.t_s), k)
+        t = seg.t_s.tolist()
+        q = seg.quat_wxyz.tolist()
+        p = seg.position_m.tolist()
+        for i in idx:
+            out.poses.append(
+                Pose(dev, t[i], (q[i][0], q[i][1], q[i][2], q[i][3]), (p[i][0], p[i][1], p[i][2]))
+            )
+
+    def _stride(self, seg: SegmentResult, m: int, ev: Instant, out: EngineOutput) -> None:
+        s = self.s
+        dev = self.info.device
+        p0 = self._prev_mid_pos
+        p1 = seg.position_m[m]
+        t0 = self._prev_mid_t
+        t1 = float(seg.t_s[m])
+        dx, dy = float(p1[0] - p0[0]), float(p1[1] - p0[1])
+        length = math.hypot(dx, dy)
+        duration = t1 - t0
+        heading = math.atan2(dy, dx)
+        # sagittal (toe-up positive) angular rate: about the horizontal axis left of travel
+        left = np.array([-math.sin(heading), math.cos(heading), 0.0])
+        rates = seg.rate_nav_rps[: m + 1]
+        w_up = -np.degrees(rates @ left)
+        rate_max = float(np.max(np.linalg.norm(rates, axis=1))) if len(rates) else 0.0
+        self._max_rate_dps = max(self._max_rate_dps, math.degrees(rate_max))
+        ic = tc = math.nan
+        if len(w_up) > 2:
+            pk = int(np.argmax(w_up))
+            if w_up[pk] >= s.event_min_swing_rate_dps:
+                tt = seg.t_s[: m + 1]
+                before = w_up[: pk + 1]
+                cross = np.nonzero((before[:-1] < 0) & (before[1:] >= 0))[0]
+                if len(cross):
+                    j = int(cross[-1])
+                    frac = -before[j] / (before[j + 1] - before[j])
+                    tc = float(tt[j] + frac * (tt[j + 1] - tt[j]))
+                else:
+                    tc = float(tt[int(np.argmin(before))])
+                ic = float(tt[pk + int(np.argmin(w_up[pk:]))])
+        swing = ic - tc if (math.isfinite(ic) and math.isfinite(tc)) else math.nan
+        z = seg.position_m[: m + 1, 2]
+        tt = seg.t_s[: m + 1]
+        z0 = float(p0[2])
+        z_line = z0 + (float(p1[2]) - z0) * (tt - tt[0]) / max(tt[-1] - tt[0], 1e-9)
+        clearance = float(np.max(z - z_line)) if len(z) else math.nan
+        turn = math.degrees(yaw_between(self._prev_rot, seg.end_rotation))
+        stride = Stride(
+            device=dev,
+            index=len(self.strides),
+            walk=0,
+            start_s=t0,
+            end_s=t1,
+            length_m=length,
+            velocity_mps=length / duration if duration > 0 else math.nan,
+            heading_deg=math.degrees(heading),
+            position_xy_m=(float(p1[0]), float(p1[1])),
+            initial_contact_s=ic,
+            terminal_contact_s=tc,
+            stance_time_s=duration - swing if math.isfinite(swing) else math.nan,
+            swing_time_s=swing,
+            turning_angle_deg=turn,
+            foot_clearance_m=clearance,
+        )
+        stride = self.splitter.add_stride(stride, start_xy_m=(float(p0[0]), float(p0[1])))
+        self.strides.append(stride)
+        out.strides.append(stride)
+        self.trajectory.append((t1, stride.position_xy_m[0], stride.position_xy_m[1]))
+        fs = self.fs
+        base_t = float(seg.t_s[0])
+        for kind, tk in (("stance_end", tc), ("stance_start", ic)):
+            if math.isfinite(tk):
+                idx = round((tk - base_t) * fs) + self._last_u
+                out.events.append(GaitEvent(dev, kind, tk, idx))  # type: ignore[arg-type]
+        out.events.append(GaitEvent(dev, "mid_stance", t1, ev.mid))
+        self._strides_checked += 1
+        if self._strides_checked == 3 and self._max_rate_dps < 20.0:
+            raise InputError(
+                f"device {dev!r}: peak angular rate over three strides is only "
+                f"{self._max_rate_dps:.2g} deg/s; the gyro looks like rad/s, not deg/s "
+                "(use --gyro-unit rad/s)"
+            )
+
+    # -- summary ------------------------------------------------------------------------------
+
+    def result(self) -> DeviceResult:
+        rate = self.fs
+        if self._first_t is not None and self._last_t is not None and self.samples > 1:
+            span = self._last_t - self._first_t
+            if span > 0:
+                rate = (self.samples + self.lost_samples - 1) / span
+        from shimmerlive.algorithms.walks import _label_for
+
+        walks = [
+            dataclasses.replace(w, label=_label_for(self.labels, w.start_s, w.end_s, w.index))
+            for w in self.walks
+        ]
+        return DeviceResult(
+            device=self.info.device,
+            name=self.info.name,
+            sample_rate_hz=rate,
+            samples=self.samples,
+            lost_samples=self.lost_samples,
+            stance_phases=list(self.stance_phases),
+            strides=list(self.strides),
+            walks=walks,
+            trajectory_xy_m=list(self.trajectory),
+        )
+
+
+def trailing(x: FloatArray, w: int) -> tuple[FloatArray, FloatArray]:
+    from shimmerlive.algorithms.zupt import trailing_min_max
+
+    return trailing_min_max(x, w)

@@ -1,0 +1,441 @@
+"""Closed-loop error-state Kalman filter for a foot- or ankle-mounted IMU (ZUPT-aided INS).
+
+Navigation frame: ENU, z up, gravity ``(0, 0, -g)``. Nominal state: position ``p``, velocity
+``v``, attitude ``q`` (unit quaternion w, x, y, z, sensor to navigation), accelerometer bias
+``b_a`` (m/s²) and gyro bias ``b_g`` (rad/s). Error state (15): ``δp, δv, δθ, δb_a, δb_g`` with
+the attitude error in the navigation frame, ``R = exp([δθ]×) R̂`` (Solà 2017, global error).
+
+The filter runs *segment by segment*: between two update instants (one per stance phase while
+walking, a few per second while standing) the nominal state is integrated sample by sample
+(trapezoidal, quaternion exponential map) and the error transition over the whole segment is
+built in closed form from cumulative sums, because the error dynamics are a nilpotent chain
+(``b_g → δθ → δv → δp``, ``b_a → δv``)::
+
+    δθ_t = δθ_0 − G_t δb_g                         G_t = Σ_{k<t} dt_k R_k
+    δv_t = δv_0 − S_t δθ_0 + M_t δb_g − G_t δb_a   S_t = Σ dt_k [f_k]×,  M_t = Σ dt_k [f_k]× G_k
+    δp_t = δp_0 + τ_t δv_0 − U_t δθ_0 + N_t δb_g − H_t δb_a
+                                                   U_t = Σ dt_k S_k, N_t = Σ dt_k M_k,
+                                                   H_t = Σ dt_k G_k, τ_t = Σ dt_k
+
+with ``f_k = R_k (a_k − b_a)`` the specific force in the navigation frame. Process noise (white
+accelerometer and gyro noise, bias random walks) is accumulated in closed form too. At the end
+of a segment the measurements of the stance are applied at once (zero velocity, gravity
+direction, zero angular rate when still, level walking, heading-drift reduction), the error is
+injected into the nominal state (closed loop) and the covariance reset accordingly. The
+positions inside the finished segment are then refined by fixed-interval smoothing over the
+segment (Rauch–Tung–Striebel, in its conditioning form ``δx_t = C(t, u) P_u⁻ ⁻¹ δx̂_u``).
+
+Pure numpy; called on the processing thread.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shimmerlive.records import FloatArray
+
+__all__ = [
+    "Ins",
+    "InsNoise",
+    "SegmentResult",
+    "StanceMeasurement",
+    "quat_from_gravity",
+    "quat_to_matrix",
+    "yaw_between",
+]
+
+G = 9.80665
+_I3 = np.eye(3)
+
+
+def skew(v: FloatArray) -> FloatArray:
+    """``[v]×`` for one vector (3,) or many (n, 3) → (n, 3, 3)."""
+    v = np.asarray(v, dtype=float)
+    out = np.zeros((*v.shape[:-1], 3, 3))
+    out[..., 0, 1] = -v[..., 2]
+    out[..., 0, 2] = v[..., 1]
+    out[..., 1, 0] = v[..., 2]
+    out[..., 1, 2] = -v[..., 0]
+    out[..., 2, 0] = -v[..., 1]
+    out[..., 2, 1] = v[..., 0]
+    return out
+
+
+def quat_to_matrix(q: FloatArray) -> FloatArray:
+    """Rotation matrices (…, 3, 3) of unit quaternions (…, 4) in w, x, y, z order."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty((*q.shape[:-1], 3, 3))
+    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    out[..., 0, 1] = 2 * (x * y - w * z)
+    out[..., 0, 2] = 2 * (x * z + w * y)
+    out[..., 1, 0] = 2 * (x * y + w * z)
+    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    out[..., 1, 2] = 2 * (y * z - w * x)
+    out[..., 2, 0] = 2 * (x * z - w * y)
+    out[..., 2, 1] = 2 * (y * z + w * x)
+    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return out
+
+
+def _quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def _quat_from_rotvec(r: FloatArray) -> tuple[float, float, float, float]:
+    x, y, z = float(r[0]), float(r[1]), float(r[2])
+    th = math.sqrt(x * x + y * y + z * z)
+    if th < 1e-12:
+        return (1.0, 0.5 * x, 0.5 * y, 0.5 * z)
+    s = math.sin(0.5 * th) / th
+    return (math.cos(0.5 * th), x * s, y * s, z * s)
+
+
+def _normalise(q: tuple[float, ...]) -> tuple[float, float, float, float]:
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    w, x, y, z = (c / n for c in q)
+    if w < 0:
+        return (-w, -x, -y, -z)
+    return (w, x, y, z)
+
+
+def quat_from_gravity(f_body: FloatArray) -> tuple[float, float, float, float]:
+    """The attitude that maps the measured specific force at rest onto +z with no twist about z.
+
+    Heading is unobservable without a compass: the smallest rotation is taken, so the start
+    heading is arbitrary but deterministic.
+    """
+    f = np.asarray(f_body, dtype=float)
+    u = f / np.linalg.norm(f)
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(u, z)
+    s = float(np.linalg.norm(axis))
+    c = float(np.dot(u, z))
+    if s < 1e-12:
+        return (1.0, 0.0, 0.0, 0.0) if c > 0 else (0.0, 1.0, 0.0, 0.0)
+    angle = math.atan2(s, c)
+    return _quat_from_rotvec(axis / s * angle)
+
+
+def yaw_between(r_a: FloatArray, r_b: FloatArray) -> float:
+    """Rotation about the vertical (rad, positive = left turn) taking attitude ``r_a`` to
+    ``r_b`` (both sensor to navigation); independent of how the sensor is mounted."""
+    d = r_b @ r_a.T
+    return math.atan2(d[1, 0] - d[0, 1], d[0, 0] + d[1, 1])
+
+
+@dataclass(frozen=True, slots=True)
+class InsNoise:
+    """Noise model (physical units; converted to SI inside).
+
+    Attributes
+    ----------
+    accel_noise_mps2_rthz
+        White specific-force noise including model errors, m/s²/√Hz.
+    gyro_noise_dps_rthz
+        White angular-rate noise including scale-factor errors in fast swing, deg/s/√Hz.
+    accel_bias_walk_mps2_rts
+        Accelerometer bias random walk, m/s²/√s.
+    gyro_bias_walk_dps_rts
+        Gyro bias random walk, deg/s/√s.
+    init_tilt_deg, init_accel_bias_mps2, init_gyro_bias_dps
+        Initial standard deviations.
+    """
+
+    accel_noise_mps2_rthz: float = 0.15
+    gyro_noise_dps_rthz: float = 0.3
+    accel_bias_walk_mps2_rts: float = 1e-3
+    gyro_bias_walk_dps_rts: float = 1e-3
+    init_tilt_deg: float = 2.0
+    init_accel_bias_mps2: float = 0.1
+    init_gyro_bias_dps: float = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class StanceMeasurement:
+    """What one stance update measures, over the sample window ``[start, stop)`` of a segment's
+    end (indices relative to the segment arrays).
+
+    ``zupt_sigma_mps``: std of the zero-velocity pseudo-measurement (sensor velocity equals the
+    pivot velocity ``ω × r`` with ``r = lever_arm_m`` up); ``gravity_sigma_mps2``: std of the
+    mean specific force over the window equalling gravity; ``zaru_sigma_dps`` (or ``None``): std
+    of the zero-angular-rate measurement, only when the window is still; ``level_sigma_m`` (or
+    ``None``): height equals the height at the previous update; ``heading_sigma_deg`` (or
+    ``None``): heading equals the heading at the previous update, applied only when the heading
+    changed by less than ``heading_gate_deg`` over the segment (straight walking).
+    """
+
+    start: int
+    stop: int
+    zupt_sigma_mps: float
+    gravity_sigma_mps2: float
+    lever_arm_m: float = 0.0
+    zaru_sigma_dps: float | None = None
+    level_sigma_m: float | None = None
+    heading_sigma_deg: float | None = None
+    heading_gate_deg: float = 0.0
+
+
+@dataclass
+class SegmentResult:
+    """A processed segment: times, smoothed positions and the state at its end (after update)."""
+
+    t_s: FloatArray  # (n+1,) sample times, from the segment start to its end
+    position_m: FloatArray  # (n+1, 3) smoothed positions
+    quat_wxyz: FloatArray  # (n+1, 4) nominal attitude (filtered)
+    rate_nav_rps: FloatArray  # (n+1, 3) bias-corrected angular rate in the navigation frame
+    end_position_m: FloatArray
+    end_velocity_mps: FloatArray
+    end_rotation: FloatArray  # (3, 3)
+    yaw_change_before_update_rad: float
+
+
+class Ins:
+    """Segment-wise closed-loop ESKF. Create with :meth:`start` at the first stance.
+
+    Parameters
+    ----------
+    noise
+        :class:`InsNoise`.
+    gravity_mps2
+        Local gravity magnitude.
+    """
+
+    def __init__(self, noise: InsNoise, *, gravity_mps2: float = G) -> None:
+        self.noise = noise
+        self.g = gravity_mps2
+        self.p = np.zeros(3)
+        self.v = np.zeros(3)
+        self.q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+        self.ba = np.zeros(3)
+        self.bg = np.zeros(3)
+        self.P = np.zeros((15, 15))
+        self.started = False
+
+    # -- initialisation -------------------------------------------------------------------
+
+    def start(self, acc: FloatArray, gyro_rps: FloatArray, *, still: bool) -> None:
+        """Initialise at rest from a stance window: attitude from gravity, gyro bias from the
+        mean rate when ``still``, position at the origin, heading arbitrary (0)."""
+        n = self.noise
+        self.q = quat_from_gravity(acc.mean(axis=0))
+        self.bg = gyro_rps.mean(axis=0) if still else np.zeros(3)
+        self.p = np.zeros(3)
+        self.v = np.zeros(3)
+        self.ba = np.zeros(3)
+        P = np.zeros((15, 15))
+        P[3:6, 3:6] = _I3 * 0.01**2
+        P[6:8, 6:8] = np.eye(2) * math.radians(n.init_tilt_deg) ** 2
+        P[8, 8] = 1e-6  # heading: fixed by convention
+        P[9:12, 9:12] = _I3 * n.init_accel_bias_mps2**2
+        bg0 = 0.05 if still else n.init_gyro_bias_dps
+        P[12:15, 12:15] = _I3 * math.radians(bg0) ** 2
+        self.P = P
+        self.started = True
+
+    @property
+    def rotation(self) -> FloatArray:
+        return quat_to_matrix(np.asarray(self.q))
+
+    # -- one segment ----------------------------------------------------------------------
+
+    def segment(
+        self, t_s: FloatArray, acc: FloatArray, gyro_rps: FloatArray, meas: StanceMeasurement
+    ) -> SegmentResult:
+        """Propagate over the samples ``t_s[0] … t_s[n]`` (sample 0 is the previous update
+        instant, where the state is), then apply ``meas`` at sample ``n`` and smooth."""
+        n = len(t_s) - 1
+        g = self.g
+        w = gyro_rps - self.bg
+        f_b = acc - self.ba
+        dt = np.diff(t_s)
+        # nominal attitude: quaternion exponential map with the mean rate of each interval
+        inc = 0.5 * (w[:-1] + w[1:]) * dt[:, None]
+        quats = [self.q]
+        q = self.q
+        for x, y, z in inc.tolist():
+            th = math.sqrt(x * x + y * y + z * z)
+            if th < 1e-12:
+                dq = (1.0, 0.5 * x, 0.5 * y, 0.5 * z)
+            else:
+                s = math.sin(0.5 * th) / th
+                dq = (math.cos(0.5 * th), x * s, y * s, z * s)
+            q = _quat_mul(q, dq)
+            quats.append(q)
+        qa = np.asarray(quats)
+        qa /= np.linalg.norm(qa, axis=1, keepdims=True)
+        R = quat_to_matrix(qa)  # (n+1, 3, 3)
+        f_n = np.einsum("kij,kj->ki", R, f_b)  # specific force, nav frame
+        a_n = f_n.copy()
+        a_n[:, 2] -= g
+        # trapezoidal velocity and position
+        dv = 0.5 * (a_n[:-1] + a_n[1:]) * dt[:, None]
+        v = np.empty((n + 1, 3))
+        v[0] = self.v
+        v[1:] = self.v + np.cumsum(dv, axis=0)
+        dp = 0.5 * (v[:-1] + v[1:]) * dt[:, None]
+        p = np.empty((n + 1, 3))
+        p[0] = self.p
+        p[1:] = self.p + np.cumsum(dp, axis=0)
+
+        # closed-form error transition at every sample (rectangle rule)
+        Rk = R[:-1]
+        Fk = skew(f_n[:-1])
+        dtk = dt[:, None, None]
+        G_ = _cum0(Rk * dtk)
+        S_ = _cum0(Fk * dtk)
+        M_ = _cum0(np.einsum("kij,kjl->kil", Fk, G_[:-1]) * dtk)
+        U_ = _cum0(S_[:-1] * dtk)
+        N_ = _cum0(M_[:-1] * dtk)
+        H_ = _cum0(G_[:-1] * dtk)
+        tau = np.concatenate([[0.0], np.cumsum(dt)])
+
+        Phi = np.eye(15)
+        Phi[0:3, 3:6] = _I3 * tau[n]
+        Phi[0:3, 6:9] = -U_[n]
+        Phi[0:3, 9:12] = -H_[n]
+        Phi[0:3, 12:15] = N_[n]
+        Phi[3:6, 6:9] = -S_[n]
+        Phi[3:6, 9:12] = -G_[n]
+        Phi[3:6, 12:15] = M_[n]
+        Phi[6:9, 12:15] = -G_[n]
+
+        nz = self.noise
+        qa_k = nz.accel_noise_mps2_rthz**2 * dt  # velocity random walk per step
+        qg_k = math.radians(nz.gyro_noise_dps_rthz) ** 2 * dt
+        # accelerometer noise terms (isotropic): sums over k < t of q_k τ_{k+1}^j
+        A0 = np.concatenate([[0.0], np.cumsum(qa_k)])
+        A1 = np.concatenate([[0.0], np.cumsum(qa_k * tau[1:])])
+        A2 = np.concatenate([[0.0], np.cumsum(qa_k * tau[1:] ** 2)])
+        B0 = np.concatenate([[0.0], np.cumsum(qg_k)])
+        BS = _cum0(S_[1:] * qg_k[:, None, None])
+        BSS = _cum0(np.einsum("kij,klj->kil", S_[1:], S_[1:]) * qg_k[:, None, None])
+
+        Q = np.zeros((15, 15))
+        T = tau[n]
+        Q[0:3, 0:3] = _I3 * (T * T * A0[n] - 2 * T * A1[n] + A2[n])
+        Q[0:3, 3:6] = Q[3:6, 0:3] = _I3 * (T * A0[n] - A1[n])
+        Q[3:6, 3:6] = _I3 * A0[n]
+        Sn = S_[n]
+        Q[6:9, 6:9] = _I3 * B0[n]
+        vth = -(B0[n] * Sn - BS[n])  # Cov(δv_n, δθ_n) from gyro noise
+        Q[3:6, 6:9] = vth
+        Q[6:9, 3:6] = vth.T
+        Q[3:6, 3:6] += B0[n] * Sn @ Sn.T - Sn @ BS[n].T - BS[n] @ Sn.T + BSS[n]
+        Q[9:12, 9:12] = _I3 * nz.accel_bias_walk_mps2_rts**2 * T
+        Q[12:15, 12:15] = _I3 * math.radians(nz.gyro_bias_walk_dps_rts) ** 2 * T
+        P0 = self.P
+        Pm = Phi @ P0 @ Phi.T + Q
+        Pm = 0.5 * (Pm + Pm.T)
+
+        # -- measurements at the segment end ------------------------------------------------
+        Rn = R[n]
+        yaw_change = yaw_between(R[0], Rn)
+        rows_H: list[FloatArray] = []
+        rows_y: list[FloatArray] = []
+        rows_r: list[FloatArray] = []
+        a, b = meas.start, meas.stop
+        # zero velocity (pivot velocity ω × r for a sensor above the ankle joint)
+        w_n_end = Rn @ w[n]
+        v_pivot = np.cross(w_n_end, np.array([0.0, 0.0, meas.lever_arm_m]))
+        Hz = np.zeros((3, 15))
+        Hz[:, 3:6] = _I3
+        rows_H.append(Hz)
+        rows_y.append(v_pivot - v[n])
+        rows_r.append(np.full(3, meas.zupt_sigma_mps**2))
+        # gravity direction from the mean navigation-frame specific force over the window
+        fbar = f_n[a:b].mean(axis=0)
+        Rbar = R[a:b].mean(axis=0)
+        Hg = np.zeros((3, 15))
+        Hg[:, 6:9] = -skew(fbar)
+        Hg[:, 9:12] = -Rbar
+        rows_H.append(Hg)
+        rows_y.append(np.array([0.0, 0.0, g]) - fbar)
+        rows_r.append(np.full(3, meas.gravity_sigma_mps2**2))
+        if meas.zaru_sigma_dps is not None:
+            Hw = np.zeros((3, 15))
+            Hw[:, 12:15] = _I3
+            rows_H.append(Hw)
+            rows_y.append(gyro_rps[a:b].mean(axis=0) - self.bg)
+            rows_r.append(np.full(3, math.radians(meas.zaru_sigma_dps) ** 2))
+        if meas.level_sigma_m is not None:
+            Hl = np.zeros((1, 15))
+            Hl[0, 2] = 1.0
+            rows_H.append(Hl)
+            rows_y.append(np.array([p[0, 2] - p[n, 2]]))
+            rows_r.append(np.array([meas.level_sigma_m**2]))
+        if meas.heading_sigma_deg is not None and abs(yaw_change) < math.radians(
+            meas.heading_gate_deg
+        ):
+            Hh = np.zeros((1, 15))
+            Hh[0, 8] = 1.0
+            rows_H.append(Hh)
+            rows_y.append(np.array([-yaw_change]))
+            rows_r.append(np.array([math.radians(meas.heading_sigma_deg) ** 2]))
+        H = np.vstack(rows_H)
+        y = np.concatenate(rows_y)
+        Rm = np.diag(np.concatenate(rows_r))
+        PHt = Pm @ H.T
+        Smat = H @ PHt + Rm
+        K = np.linalg.solve(Smat, PHt.T).T
+        dx = K @ y
+        IKH = np.eye(15) - K @ H
+        Pp = IKH @ Pm @ IKH.T + K @ Rm @ K.T
+        Pp = 0.5 * (Pp + Pp.T)
+
+        # -- fixed-interval smoothing of the positions inside the segment -------------------
+        # δx_t = Cov(δx_t, δx_n) Pm⁻¹ δx̂_n ; Cov = Φ_t P0 Φ_nᵀ + accelerometer-noise terms
+        lam = np.linalg.solve(Pm, dx)
+        mu = P0 @ (Phi.T @ lam)
+        corr = (
+            mu[0:3][None, :]
+            + tau[:, None] * mu[3:6][None, :]
+            - np.einsum("kij,j->ki", U_, mu[6:9])
+            - np.einsum("kij,j->ki", H_, mu[9:12])
+            + np.einsum("kij,j->ki", N_, mu[12:15])
+        )
+        pp_t = tau * T * A0 - (tau + T) * A1 + A2
+        pv_t = tau * A0 - A1
+        corr += pp_t[:, None] * lam[0:3][None, :] + pv_t[:, None] * lam[3:6][None, :]
+        corr[n] = dx[0:3]
+        p_s = p + corr
+
+        # -- inject the error (closed loop) -------------------------------------------------
+        self.p = p[n] + dx[0:3]
+        self.v = v[n] + dx[3:6]
+        dq = _quat_from_rotvec(dx[6:9])
+        self.q = _normalise(_quat_mul(dq, tuple(qa[n].tolist())))
+        self.ba = self.ba + dx[9:12]
+        self.bg = self.bg + dx[12:15]
+        # covariance reset for the attitude error (first order: J ≈ I − ½[δθ]×)
+        J = np.eye(15)
+        J[6:9, 6:9] = _I3 - 0.5 * skew(dx[6:9])
+        self.P = J @ Pp @ J.T
+        rate_nav = np.einsum("kij,kj->ki", R, w)
+        return SegmentResult(
+            t_s=t_s,
+            position_m=p_s,
+            quat_wxyz=qa,
+            rate_nav_rps=rate_nav,
+            end_position_m=self.p.copy(),
+            end_velocity_mps=self.v.copy(),
+            end_rotation=self.rotation,
+            yaw_change_before_update_rad=yaw_change,
+        )
+
+
+def _cum0(x: FloatArray) -> FloatArray:
+    """Exclusive cumulative sum along axis 0 with a leading zero: out[t] = Σ_{k<t} x[k]."""
+    out = np.zeros((x.shape[0] + 1, *x.shape[1:]))
+    np.cumsum(x, axis=0, out=out[1:])
+    return out

@@ -1,0 +1,284 @@
+"""Zero-velocity detection: the SHOE/GLRT statistic, an adaptive threshold and a stance
+segmenter with hysteresis, long-stance handling and a forced update per stride.
+
+SHOE (Skog et al. 2010), over a centred window of ``W = 2h + 1`` samples::
+
+    T_k = 1/W Σ_j ( ‖a_j − g ā_k/‖ā_k‖‖² / σ_a² + ‖ω_j‖² / σ_ω² )
+
+with ``σ_a`` and ``σ_ω`` tolerances in physical units (m/s², deg/s), so ``T ≈ 1`` means "moving
+about as much as the tolerances". The threshold adapts to the gait: in log space it sits a
+fraction ``κ`` of the way from the lowest statistic of the last ``adapt_window_s`` (the stance
+floor) to the highest (the swing peak), clamped to ``[γ_min, γ_max]``. On the foot the floor is
+near zero; on the ankle, where the shank rotates over the planted foot and stance is never still,
+the floor rises and the threshold follows it.
+
+Every window is in seconds and converted with the nominal sample rate, so the same settings work
+from 51.2 to 1024 Hz. All computations are per-sample functions of a fixed neighbourhood (sliding
+dot products, min/max filters), so results do not depend on how samples arrive in blocks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+from shimmerlive.records import FloatArray
+
+__all__ = ["Instant", "SegmenterEvent", "ShoeParams", "StanceClosed", "StanceSegmenter", "shoe"]
+
+InstantKind = Literal["mid", "arrive", "still", "depart"]
+
+
+@dataclass(frozen=True, slots=True)
+class ShoeParams:
+    """SHOE statistic and threshold, physical units (see module docstring)."""
+
+    window_s: float = 0.1
+    accel_sigma_mps2: float = 1.0
+    gyro_sigma_dps: float = 20.0
+    gamma_min: float = 1.0
+    gamma_max: float = 300.0
+    adapt_fraction: float = 0.5
+    adapt_window_s: float = 2.5
+    hysteresis: float = 2.0
+    gravity_mps2: float = 9.80665
+
+
+def shoe(
+    acc: FloatArray, gyro_rps: FloatArray, h: int, p: ShoeParams
+) -> tuple[FloatArray, FloatArray]:
+    """SHOE statistic for samples ``h … n−h−1`` of ``acc``/``gyro_rps`` (``n − 2h`` values),
+    and the windowed mean squared angular rate (rad²/s²) of the same samples.
+
+    Also usable on whole recordings; each value depends only on its ``2h + 1`` neighbours.
+    """
+    w = 2 * h + 1
+    k = np.full(w, 1.0 / w)
+    s2 = np.convolve(np.einsum("ij,ij->i", acc, acc), k, "valid")
+    m = np.stack([np.convolve(acc[:, i], k, "valid") for i in range(3)], axis=1)
+    ww = np.convolve(np.einsum("ij,ij->i", gyro_rps, gyro_rps), k, "valid")
+    g = p.gravity_mps2
+    acc_term = np.maximum(s2 - 2.0 * g * np.sqrt(np.einsum("ij,ij->i", m, m)) + g * g, 0.0)
+    out: FloatArray = acc_term / p.accel_sigma_mps2**2 + ww / math.radians(p.gyro_sigma_dps) ** 2
+    return out, ww
+
+
+def trailing_min_max(x: FloatArray, w: int) -> tuple[FloatArray, FloatArray]:
+    """Min and max of ``x[j−w+1 … j]`` for ``j = w−1 … len(x)−1``."""
+    lo = minimum_filter1d(x, w, mode="nearest")
+    hi = maximum_filter1d(x, w, mode="nearest")
+    a = w // 2
+    b = len(x) - (w - 1 - w // 2)
+    return lo[a:b], hi[a:b]
+
+
+@dataclass(frozen=True, slots=True)
+class Instant:
+    """An update instant of the filter within a stance phase.
+
+    ``mid`` is the mid-stance sample (lowest angular rate, the stride boundary), ``update`` the
+    sample where the measurements apply (the end of the window ``[window_start, update]``).
+    ``kind``: ``mid`` (an ordinary stance), ``arrive``/``still``/``depart`` (a long stance: its
+    first mid-stance, updates while standing, its last mid-stance). ``forced`` marks an update
+    forced into a stride with no detected stance.
+    """
+
+    kind: InstantKind
+    mid: int
+    update: int
+    window_start: int
+    stance_start: int
+    forced: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class StanceClosed:
+    """A detected zero-velocity phase, samples ``[start, stop)``."""
+
+    start: int
+    stop: int
+    forced: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Baseline:
+    """A still phase that started at sample ``start`` has lasted until sample ``now``."""
+
+    start: int
+    now: int
+
+
+SegmenterEvent = Instant | StanceClosed | Baseline
+
+
+@dataclass(frozen=True, slots=True)
+class SegmenterParams:
+    """Timing rules of the stance segmenter, in seconds."""
+
+    min_stance_s: float = 0.04
+    min_swing_s: float = 0.15
+    max_swing_s: float = 1.0
+    force_factor: float = 20.0
+    long_stance_s: float = 1.5
+    still_interval_s: float = 1.0
+    update_window_s: float = 0.1
+    baseline_min_s: float = 5.0
+
+
+class StanceSegmenter:
+    """Turns the SHOE statistic into stance phases and update instants, sample by sample.
+
+    ``feed(T, thr, energy)`` takes the next values of the statistic, threshold and windowed
+    angular-rate energy (the mid-stance criterion) and returns the events that became final, in
+    time order. ``flush()`` closes what the end of input leaves open.
+    """
+
+    def __init__(
+        self, params: SegmenterParams, sample_rate_hz: float, *, hysteresis: float = 2.0
+    ) -> None:
+        self.p = params
+        self.hysteresis = hysteresis
+        fs = sample_rate_hz
+        self.fs = fs
+        self.n_min_stance = max(1, round(params.min_stance_s * fs))
+        self.n_min_swing = max(1, round(params.min_swing_s * fs))
+        self.n_max_swing = max(2, round(params.max_swing_s * fs))
+        self.n_long = max(2, round(params.long_stance_s * fs))
+        self.n_still = max(1, round(params.still_interval_s * fs))
+        self.hw = max(1, round(0.5 * params.update_window_s * fs))
+        self.n_baseline = max(1, round(params.baseline_min_s * fs))
+        self.k = 0  # next sample index
+        self.T: list[float] = []  # statistic history from index self.base
+        self.E: list[float] = []
+        self.thr: list[float] = []
+        self.base = 0
+        self.in_stance = False
+        self.s = 0  # current/pending stance start
+        self.e = 0  # pending stance exit
+        self.pending = False  # a stance has exited but may still merge
+        self.last_exit = -(10**9)  # exit of the last real stance
+        self.long_mode = False  # arrival emitted for the current stance
+        self.last_update = -(10**9)
+        self.baseline_sent = False
+
+    # -- helpers --------------------------------------------------------------------------
+
+    def _argmin(self, seq: list[float], a: int, b: int) -> int:
+        a = max(a, self.base)
+        b = max(b, a + 1)
+        sub = seq[a - self.base : b - self.base]
+        return a + int(np.argmin(sub))
+
+    def _instant(self, kind: InstantKind, m: int, start: int, stop: int, *, forced: bool = False):
+        u = min(m + self.hw, stop - 1) if not forced else m + self.hw
+        u = max(u, m)
+        w0 = max(start, m - self.hw) if not forced else m - self.hw
+        w0 = min(w0, u)
+        self.last_update = u
+        return Instant(kind, m, u, w0, start, forced)
+
+    def trim_before(self) -> int:
+        """The earliest sample index the segmenter may still look at."""
+        lo = self.k - self.n_max_swing - self.n_long - 2 * self.hw - 2
+        if (self.in_stance or self.pending) and not self.long_mode:
+            lo = min(lo, self.s)
+        return max(0, lo)
+
+    def _trim(self) -> None:
+        lo = self.trim_before()
+        if lo - self.base > 4096:
+            cut = lo - self.base
+            del self.T[:cut]
+            del self.E[:cut]
+            del self.thr[:cut]
+            self.base = lo
+
+    # -- stance life cycle ------------------------------------------------------------------
+
+    def _close(self, out: list[SegmenterEvent]) -> None:
+        s, e = self.s, self.e
+        self.pending = False
+        if e - s < self.n_min_stance and not self.long_mode:
+            return
+        out.append(StanceClosed(s, e))
+        if self.long_mode:
+            lo = max(e - self.n_long // 2, self.last_update + 1)
+            if lo < e:
+                m = self._argmin(self.E, lo, e)
+                out.append(self._instant("depart", m, s, e))
+        else:
+            m = self._argmin(self.E, s, e)
+            out.append(self._instant("mid", m, s, e))
+        self.last_exit = e
+        self.long_mode = False
+        self.baseline_sent = False
+
+    def _start(self, k: int, out: list[SegmenterEvent]) -> None:
+        # forced update when a "swing" lasted too long for one
+        gap_a, gap_b = self.last_exit + self.n_min_swing, k - self.n_min_swing
+        if self.last_exit >= 0 and k - self.last_exit > self.n_max_swing and gap_b > gap_a:
+            m = self._argmin(self.T, gap_a, gap_b)
+            i = m - self.base
+            if self.T[i] < self.p.force_factor * self.thr[i]:
+                out.append(StanceClosed(m - self.hw, m + self.hw + 1, forced=True))
+                out.append(self._instant("mid", m, m - self.hw, m + self.hw + 1, forced=True))
+        self.in_stance = True
+        self.s = k
+        self.long_mode = False
+        self.baseline_sent = False
+
+    def feed(self, T: FloatArray, thr: FloatArray, energy: FloatArray) -> list[SegmenterEvent]:
+        out: list[SegmenterEvent] = []
+        hyst = self.hysteresis
+        for t, th, en in zip(T.tolist(), thr.tolist(), energy.tolist(), strict=True):
+            k = self.k
+            self.T.append(t)
+            self.E.append(en)
+            self.thr.append(th)
+            if self.in_stance:
+                if t > hyst * th:
+                    self.in_stance = False
+                    self.pending = True
+                    self.e = k
+            else:
+                if t < th:
+                    if self.pending and k - self.e < self.n_min_swing:
+                        self.in_stance = True  # merge: a short blip inside one stance
+                        self.pending = False
+                    else:
+                        if self.pending:
+                            self._close(out)
+                        self._start(k, out)
+                elif self.pending and k - self.e >= self.n_min_swing:
+                    self._close(out)
+            if self.in_stance:
+                dur = k + 1 - self.s
+                if not self.long_mode and dur >= self.n_long:
+                    m = self._argmin(self.E, self.s, self.s + self.n_long // 2)
+                    out.append(self._instant("arrive", m, self.s, k + 1))
+                    self.long_mode = True
+                elif self.long_mode and k >= self.last_update + self.n_still:
+                    u = self.last_update + self.n_still
+                    w0 = max(self.s, u - self.n_still + 1)
+                    out.append(Instant("still", u - self.hw, u, w0, self.s))
+                    self.last_update = u
+                if not self.baseline_sent and dur >= self.n_baseline:
+                    out.append(Baseline(self.s, k))
+                    self.baseline_sent = True
+            self.k = k + 1
+        self._trim()
+        return out
+
+    def flush(self) -> list[SegmenterEvent]:
+        out: list[SegmenterEvent] = []
+        if self.in_stance:
+            self.in_stance = False
+            self.pending = True
+            self.e = self.k
+        if self.pending:
+            self._close(out)
+        return out

@@ -326,14 +326,15 @@ def _device(
     raw_t = col(tcol)[rows_ok]
     unit = normalise_unit(tcol.unit)
     if tcol.channel.lower() == "timestamp" and (not tcol.calibrated or unit == "no_units"):
-        t_s = _unwrap_ticks(raw_t) / TICKS_PER_S
+        ticks = _unwrap_ticks(raw_t)
+        t_s = (ticks - ticks[0]) / TICKS_PER_S
     else:
         scale = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "": 1e-3, "no_units": 1e-3}.get(unit)
         if scale is None:
             raise InputError(
                 f"{path}: line {names_line + 1}: {tcol.header} has unit {tcol.unit!r}, expected ms"
             )
-        t_s = raw_t * scale
+        t_s = (raw_t - raw_t[0]) * scale
     dt = np.diff(t_s)
     if np.any(dt <= 0):
         bad = int(np.argmax(dt <= 0)) + 1

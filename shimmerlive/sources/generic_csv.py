@@ -643,19 +643,19 @@ def _device_from_columns(
                 f"{path}: no time column found (looked for time, t, time_s, timestamp, "
                 "time_ms); pass --csv-time COL (seconds) or --rate HZ"
             )
-        raw_t = column(tcol.index, idx) * scale
-        if not np.all(np.isfinite(raw_t)):
-            bad = int(np.argmax(~np.isfinite(raw_t)))
+        orig = column(tcol.index, idx)
+        if not np.all(np.isfinite(orig)):
+            bad = int(np.argmax(~np.isfinite(orig)))
             raise InputError(f"{path}: line {first_line + int(idx[bad])}: time is empty")
-        dt = np.diff(raw_t)
+        dt = np.diff(orig)
         if np.any(dt <= 0):
             bad = int(np.argmax(dt <= 0)) + 1
             raise InputError(
-                f"{path}: line {first_line + int(idx[bad])}: time {raw_t[bad]:.9g} s does not "
-                f"increase (previous {raw_t[bad - 1]:.9g} s); the time column must be strictly "
-                "increasing"
+                f"{path}: line {first_line + int(idx[bad])}: {tcol.name} {orig[bad]:.12g} does "
+                f"not increase (previous {orig[bad - 1]:.12g}); the time column must be "
+                "strictly increasing"
             )
-        t_s = raw_t - raw_t[0]
+        t_s = (orig - orig[0]) * scale
     # --- values and units
     channels: dict[str, FloatArray] = {}
     units: dict[str, str] = {}

@@ -150,8 +150,9 @@ class McapRecorder:
         self._channels: dict[tuple[str, str], int] = {}
         self._raw_seq: dict[str, int] = {}
         self._msg_seq: dict[int, int] = {}
-        self._origin_ns: dict[str, int] = {}
-        self._session_origin_ns: int | None = None
+        self._origin_ns: dict[str, int] = {}  # host time (ns) of each device's sensor time 0
+        self._origin_from_samples: set[str] = set()
+        self._session_device: str | None = None  # whose origin labels use
         self._last_log_ns = 0
         self._dirty = False
         self._last_flush = self._clock()
@@ -266,8 +267,10 @@ class McapRecorder:
         }
 
         def write() -> None:
-            if dev not in self._origin_ns and host_list is not None:
+            if dev not in self._origin_from_samples and host_list is not None:
+                # Better than the first raw bytes' time (those may be a command response).
                 self._set_origin(dev, host_list[0] - _ns(t_list[0]))
+                self._origin_from_samples.add(dev)
             origin = self._origin(dev)
             channel = self._channel(
                 dev, KIND_IMU, "imu", "ImuSample", {"units": json.dumps(units, sort_keys=True)}
@@ -500,8 +503,8 @@ class McapRecorder:
 
     def _set_origin(self, device: str, origin_ns: int) -> None:
         self._origin_ns[device] = int(origin_ns)
-        if self._session_origin_ns is None:
-            self._session_origin_ns = int(origin_ns)
+        if self._session_device is None:
+            self._session_device = device
 
     def _origin(self, device: str) -> int:
         """Host time (ns) of sensor time 0 of ``device``, as well as it is known."""
@@ -509,7 +512,9 @@ class McapRecorder:
         return origin if origin is not None else self._session_origin()
 
     def _session_origin(self) -> int:
-        return self._session_origin_ns if self._session_origin_ns is not None else 0
+        if self._session_device is None:
+            return 0
+        return self._origin_ns[self._session_device]
 
     def _maybe_flush(self) -> None:
         if self._dirty and self._clock() - self._last_flush >= self.flush_interval_s:

@@ -1,0 +1,176 @@
+"""Simulate a scenario: true motion, ideal and erroneous Shimmer3 signals, ground truth."""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from shimmerlive.errors import ConfigError
+from shimmerlive.sim.gait import GaitParameters, WalkModel
+from shimmerlive.sim.imu import (
+    SensorRanges,
+    apply_errors,
+    battery_mv,
+    earth_field_gauss,
+    error_model,
+    ideal_signals,
+)
+from shimmerlive.sim.rotation import quat_from_matrix
+from shimmerlive.sim.scenario import MAX_DIVIDER, Scenario, clock_divider
+from shimmerlive.sim.truth import Truth, TruthStance, TruthStride, TruthWalk
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+CLOCK_HZ = 32768
+
+
+@dataclass(frozen=True, eq=False)
+class SimResult:
+    """A simulated session.
+
+    ``channels``: sensor readings after errors and clipping, physical units, sensor frame:
+    ``accel_ln``, ``accel_wr`` (N,3) m/s², ``gyro`` (N,3) deg/s, ``mag`` (N,3) gauss,
+    ``battery`` (N,) mV. ``ideal``: the same without errors or clipping. ``ticks``: the
+    Shimmer3 clock (32768 Hz) at each sample, from a non-zero start; ``t_s`` = seconds from the
+    first sample. ``model`` evaluates the exact motion at any time.
+    """
+
+    scenario: Scenario
+    sample_rate_hz: float
+    divider: int
+    t_s: FloatArray
+    ticks: IntArray
+    channels: dict[str, FloatArray]
+    ideal: dict[str, FloatArray]
+    truth: Truth
+    ranges: SensorRanges
+    field_gauss: FloatArray
+    model: WalkModel
+
+
+def simulate(
+    scenario: Scenario,
+    *,
+    seed: int | None = None,
+    rate_hz: float | None = None,
+    params: GaitParameters | None = None,
+) -> SimResult:
+    """Simulate ``scenario`` (``seed``/``rate_hz`` override the scenario's).
+
+    The walk depends only on the seed, not on the rate; the sample period is
+    ``divider / 32768`` s with ``divider = round(32768 / rate)``.
+    """
+    seed = scenario.seed if seed is None else int(seed)
+    rate = scenario.sample_rate_hz if rate_hz is None else float(rate_hz)
+    if not math.isfinite(rate) or rate <= 0:
+        raise ConfigError(f"sample rate {rate!r} Hz: give a positive rate, e.g. 51.2")
+    divider = clock_divider(rate)
+    if not 1 <= divider <= MAX_DIVIDER:
+        raise ConfigError(
+            f"sample rate {rate:g} Hz: the Shimmer3 clock divider would be {divider}; "
+            f"use a rate between {CLOCK_HZ / MAX_DIVIDER:.2f} and {CLOCK_HZ} Hz"
+        )
+    rate = CLOCK_HZ / divider
+    rng_walk = np.random.default_rng([seed, 0])
+    rng_sensor = np.random.default_rng([seed, 1])
+    model = WalkModel(scenario, rng_walk, params)
+    n = math.floor(model.duration_s * CLOCK_HZ / divider) + 1
+    tick0 = int(rng_sensor.integers(CLOCK_HZ, 1 << 24))
+    ticks = tick0 + divider * np.arange(n, dtype=np.int64)
+    t_s = (ticks - tick0).astype(float) / CLOCK_HZ
+    state = model.evaluate(t_s)
+    field = earth_field_gauss()
+    ideal = ideal_signals(state.rotation, state.acceleration_mps2, state.omega_radps, field)
+    errs = error_model(scenario.sensor.noise)
+    ideal["battery"] = battery_mv(t_s, errs)
+    ranges = SensorRanges(
+        accel_wr_g=float(scenario.sensor.accel_wr_range_g),
+        gyro_dps=float(scenario.sensor.gyro_range_dps),
+    )
+    channels = apply_errors(
+        ideal, t_s, sample_rate_hz=rate, model=errs, ranges=ranges, rng=rng_sensor
+    )
+    truth = _truth(
+        model,
+        scenario,
+        rate,
+        t_s,
+        state.position_m,
+        state.velocity_mps,
+        quat_from_matrix(state.rotation),
+    )
+    logger.debug(
+        "simulated %s: %d samples at %.4g Hz, %d strides",
+        scenario.name,
+        n,
+        rate,
+        len(truth.strides),
+    )
+    return SimResult(
+        scenario=scenario,
+        sample_rate_hz=rate,
+        divider=divider,
+        t_s=t_s,
+        ticks=ticks,
+        channels=channels,
+        ideal=ideal,
+        truth=truth,
+        ranges=ranges,
+        field_gauss=field,
+        model=model,
+    )
+
+
+def _truth(
+    model: WalkModel,
+    scenario: Scenario,
+    rate: float,
+    t_s: FloatArray,
+    pos: FloatArray,
+    vel: FloatArray,
+    quat: FloatArray,
+) -> Truth:
+    stances = tuple(
+        TruthStance(s.start_s, s.end_s, s.still_start_s, s.still_end_s, s.mid_s)
+        for s in model.stances
+    )
+    strides: list[TruthStride] = []
+    walks: list[TruthWalk] = []
+    for w_i, w in enumerate(model.walks):
+        walks.append(
+            TruthWalk(
+                w.label, w.target_ppm, w.start_s, w.end_s, tuple(w.path_xy_m), w.stride_length_m
+            )
+        )
+        mids = np.array([model.stances[k].mid_s for k in range(w.first_stance, w.last_stance + 1)])
+        xy = model.evaluate(mids).position_m[:, :2]
+        for k in range(len(mids) - 1):
+            strides.append(
+                TruthStride(
+                    walk=w_i,
+                    start_s=float(mids[k]),
+                    end_s=float(mids[k + 1]),
+                    length_m=float(np.hypot(*(xy[k + 1] - xy[k]))),
+                    start_xy_m=(float(xy[k, 0]), float(xy[k, 1])),
+                    end_xy_m=(float(xy[k + 1, 0]), float(xy[k + 1, 1])),
+                )
+            )
+    return Truth(
+        sample_rate_hz=rate,
+        placement=scenario.sensor.placement,
+        side=scenario.sensor.side,
+        walks=tuple(walks),
+        stance_phases=stances,
+        strides=tuple(strides),
+        t_s=t_s,
+        position_m=pos,
+        velocity_mps=vel,
+        quat_wxyz=quat,
+    )

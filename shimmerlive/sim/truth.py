@@ -1,0 +1,124 @@
+"""Ground truth of a simulated session and its JSON form (schema ``shimmerlive.truth/1``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+TRUTH_SCHEMA = "shimmerlive.truth/1"
+
+
+@dataclass(frozen=True, slots=True)
+class TruthWalk:
+    """One walk: its label, target cadence, time span and the nominal path (ENU, m)."""
+
+    label: str
+    target_ppm: float
+    start_s: float
+    end_s: float
+    path_xy_m: tuple[tuple[float, float], ...]
+    stride_length_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class TruthStance:
+    """One stance phase of the sensor's foot: initial contact (or the start of standing) to
+    toe off (or the end of standing); ``still_*`` bound the foot-flat part, where the foot
+    does not move at all."""
+
+    start_s: float
+    end_s: float
+    still_start_s: float
+    still_end_s: float
+    mid_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class TruthStride:
+    """A stride from the middle of one stance to the middle of the next; positions are the
+    sensor's horizontal ENU position at those instants."""
+
+    walk: int
+    start_s: float
+    end_s: float
+    length_m: float
+    start_xy_m: tuple[float, float]
+    end_xy_m: tuple[float, float]
+
+
+@dataclass(frozen=True, eq=False)
+class Truth:
+    """Everything known about a simulated session.
+
+    Per-sample states (for tests): ``position_m`` (N,3) and ``velocity_mps`` (N,3) of the
+    sensor in ENU, ``quat_wxyz`` (N,4) sensor→ENU.
+    """
+
+    sample_rate_hz: float
+    placement: str
+    side: str
+    walks: tuple[TruthWalk, ...]
+    stance_phases: tuple[TruthStance, ...]
+    strides: tuple[TruthStride, ...]
+    t_s: FloatArray
+    position_m: FloatArray
+    velocity_mps: FloatArray
+    quat_wxyz: FloatArray
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``shimmerlive.truth/1`` document (plain dict, ready for ``json.dump``).
+
+        Besides the fields of docs/interfaces.md it carries ``placement``, ``side``, per walk
+        ``stride_length_m``, per stance ``still_start_s``/``still_end_s`` (foot flat) and per
+        stride ``walk`` and ``start_xy_m``.
+        """
+
+        def r(x: float) -> float:
+            return round(float(x), 6)
+
+        return {
+            "schema": TRUTH_SCHEMA,
+            "sample_rate_hz": float(self.sample_rate_hz),
+            "placement": self.placement,
+            "side": self.side,
+            "walks": [
+                {
+                    "label": w.label,
+                    "target_ppm": float(w.target_ppm),
+                    "start_s": r(w.start_s),
+                    "end_s": r(w.end_s),
+                    "path_xy_m": [[r(x), r(y)] for x, y in w.path_xy_m],
+                    "stride_length_m": r(w.stride_length_m),
+                }
+                for w in self.walks
+            ],
+            "stance_phases": [
+                {
+                    "start_s": r(s.start_s),
+                    "end_s": r(s.end_s),
+                    "still_start_s": r(s.still_start_s),
+                    "still_end_s": r(s.still_end_s),
+                }
+                for s in self.stance_phases
+            ],
+            "strides": [
+                {
+                    "start_s": r(s.start_s),
+                    "end_s": r(s.end_s),
+                    "length_m": r(s.length_m),
+                    "end_xy_m": [r(s.end_xy_m[0]), r(s.end_xy_m[1])],
+                    "walk": s.walk,
+                    "start_xy_m": [r(s.start_xy_m[0]), r(s.start_xy_m[1])],
+                }
+                for s in self.strides
+            ],
+        }
+
+
+def positions_xy(arr: FloatArray) -> list[tuple[float, float]]:
+    return [(float(a[0]), float(a[1])) for a in np.asarray(arr)]

@@ -551,7 +551,8 @@ class ThesisEngine:
         return t1, t2
 
     def _E_frontier(self) -> int:
-        return self._E
+        """Samples before this index have all their events decided."""
+        return self._E if self._initial_checked else 0
 
     def _event_stage(self, out: EngineOutput) -> None:
         s, b0, w, look = self._s, self._b0, self._w, self._look

@@ -444,7 +444,7 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
     header_n = 0
     while header_n < len(rows) and header_n <= MAX_HEADER_ROWS:
         row = [c for j, c in enumerate(rows[header_n]) if j != device_k]
-        if is_numeric_row(row, decimal_comma):
+        if _mostly_numeric(row, decimal_comma):
             break
         header_n += 1
     if header_n == 0:
@@ -480,7 +480,18 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
     data_rows = rows[header_n:]
     first_line = header_n + 1
     device_col = next((c for c in cols if _norm(c.name) == "device"), None)
-    numeric_cols = [c.index for c in cols if c is not device_col]
+    first_row = data_rows[0]
+    text_cols = {
+        c.index
+        for c in cols
+        if c is device_col
+        or (
+            c.index < len(first_row)
+            and first_row[c.index].strip()
+            and not _cell_ok(first_row[c.index], decimal_comma)
+        )
+    }
+    numeric_cols = [c.index for c in cols if c.index not in text_cols]
     values = parse_numeric_rows(
         data_rows,
         first_line=first_line,
@@ -496,6 +507,10 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
     colpos = {ci: k for k, ci in enumerate(numeric_cols)}
 
     def column(ci: int, rows_sel: np.ndarray) -> FloatArray:
+        if ci not in colpos:
+            raise InputError(
+                f"{path}: line {first_line}: column {cols[ci].name!r} holds text, not numbers"
+            )
         return values[rows_sel, colpos[ci]]
 
     # which device does each row / column belong to
@@ -540,6 +555,13 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
             )
         )
     return out
+
+
+def _mostly_numeric(row: Sequence[str], decimal_comma: bool) -> bool:
+    """At least one number, and numbers in at least half of the non-empty cells."""
+    cells = [c for c in row if c.strip()]
+    numbers = sum(_cell_ok(c, decimal_comma) for c in cells)
+    return numbers > 0 and 2 * numbers >= len(cells)
 
 
 def _device_column_index(rows: list[list[str]]) -> int:

@@ -1,0 +1,266 @@
+"""Generic CSV input, resampling, and the real gaitmap walk."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+from shimmerlive.errors import InputError
+from shimmerlive.records import SampleBlock
+from shimmerlive.sources.base import InputOptions, MemorySource
+from shimmerlive.sources.detect import detect_format, open_source
+from shimmerlive.sources.generic_csv import classify
+from shimmerlive.sources.resample import ResampledSource, resample_arrays
+
+GAITMAP = "/work/shared/data/gaitmap-example/imu_sample.csv"
+G = 9.80665
+
+
+def _write(tmp_path, text: str, name: str = "walk.csv") -> str:
+    p = tmp_path / name
+    p.write_text(text, encoding="utf-8")
+    return str(p)
+
+
+def _all(src):
+    out: dict[str, dict[str, list[np.ndarray]]] = {}
+    for b in src.items():
+        if not isinstance(b, SampleBlock):
+            continue
+        d = out.setdefault(b.device, {"t": [], "seq": [], **{k: [] for k in b.channels}})
+        d["t"].append(b.t_s)
+        d["seq"].append(b.seq)
+        for k, v in b.channels.items():
+            d[k].append(v)
+    return {dev: {k: np.concatenate(v) for k, v in d.items()} for dev, d in out.items()}
+
+
+@pytest.mark.parametrize(
+    "name, kind, axis, unit",
+    [
+        ("acc_x", "acc", "x", ""),
+        ("gyr_z", "gyro", "z", ""),
+        ("AccX", "acc", "x", ""),
+        ("ax", "acc", "x", ""),
+        ("Accel_LN_Y", "accel_ln", "y", ""),
+        ("Accel_WR_Z_CAL", "accel_wr", "z", ""),
+        ("gyro_x [rad/s]", "gyro", "x", "rad/s"),
+        ("acc_y_g", "acc", "y", "g"),
+        ("Gyroscope Y (deg/s)", "gyro", "y", "deg/s"),
+        ("mag_z", "mag", "z", ""),
+        ("temperature", "", "", ""),
+        ("index", "", "", ""),
+    ],
+)
+def test_column_names_are_recognised(name, kind, axis, unit):
+    assert classify(name) == (kind, axis, unit)
+
+
+def test_time_column_and_unit_options(tmp_path):
+    text = "time,ax,ay,az,gx,gy,gz\n"
+    text += "10.0,0,0,1,0,0,3.141592653589793\n10.01,0,0,1,0,0,0\n10.03,0.5,0,1,0,0,0\n"
+    path = _write(tmp_path, text)
+    assert detect_format(path) == "csv"
+    src = open_source(path, InputOptions(acc_unit="g", gyro_unit="rad/s", device="right"))
+    assert src.format == "csv"
+    d = _all(src)["right"]
+    np.testing.assert_allclose(d["t"], [0.0, 0.01, 0.03])  # irregular times kept as they are
+    np.testing.assert_allclose(d["accel_ln"][0], [0, 0, G])
+    np.testing.assert_allclose(d["accel_ln"][2], [0.5 * G, 0, G])
+    np.testing.assert_allclose(d["gyro"][0], [0, 0, 180.0])
+    assert d["seq"].tolist() == [0, 1, 2]
+    assert src.devices[0].side == "right"
+
+
+def test_units_in_column_names_and_milliseconds(tmp_path):
+    text = "timestamp_ms;acc_x [g];acc_y [g];acc_z [g];gyr_x [rad/s];gyr_y [rad/s];gyr_z [rad/s]\n"
+    text += "1000;0;0;1;0;0;1\n1005;0;0;1;0;0;1\n"
+    d = _all(open_source(_write(tmp_path, text)))["walk"]
+    np.testing.assert_allclose(d["t"], [0.0, 0.005])
+    np.testing.assert_allclose(d["accel_ln"][0], [0, 0, G])
+    np.testing.assert_allclose(d["gyro"][0], [0, 0, 180 / math.pi])
+
+
+def test_explicit_columns_and_rate(tmp_path):
+    text = "A,B,C,D,E,F,junk\n1,2,3,4,5,6,x\n1,2,3,4,5,6,y\n"
+    opts = InputOptions(csv_acc=("C", "B", "A"), csv_gyro=("D", "E", "F"), rate_hz=100.0)
+    src = open_source(_write(tmp_path, text), opts)
+    d = _all(src)["walk"]
+    np.testing.assert_allclose(d["accel_ln"][0], [3, 2, 1])
+    np.testing.assert_allclose(d["t"], [0.0, 0.01])
+    assert src.devices[0].sample_rate_hz == 100.0
+
+
+def test_device_column_splits_rows(tmp_path):
+    text = "device,time_s,acc_x,acc_y,acc_z\nleft,0,1,1,1\nright,0,2,2,2\nleft,0.1,1,1,1\n"
+    src = open_source(_write(tmp_path, text))
+    d = _all(src)
+    assert sorted(d) == ["left", "right"]
+    np.testing.assert_allclose(d["left"]["t"], [0.0, 0.1])
+    np.testing.assert_allclose(d["right"]["accel_ln"], [[2, 2, 2]])
+
+
+@pytest.mark.parametrize(
+    "text, opts, message",
+    [
+        ("ax,ay,az\n1,2,3\n", InputOptions(), "no time column found .* --rate HZ"),
+        ("t,ax,ay,az\n0,1,2,3\n0.1,1,2,3\n0.1,1,2,3\n", InputOptions(), r"line 4: t 0.1 does not"),
+        ("t,ax,ay,az\n0,1,2,3\n0.1,1,oops,3\n0.2,1,2,3\n", InputOptions(), r"line 3: ay is not"),
+        ("t,ax,ay,az\n0,1,2,3\n0.1,1,2\n0.2,1,2,3\n", InputOptions(), r"line 3: 3 fields, exp"),
+        ("t,p,q\n0,1,2\n", InputOptions(), "no accelerometer or gyroscope columns"),
+        ("t,ax,ay,az\n0,1,2,3\n", InputOptions(csv_gyro=("gx", "gy", "gz")), "'gx' not in"),
+        ("t,ax,ay,az\n", InputOptions(), r"line 1: no numeric data rows"),
+        ("1,2,3\n4,5,6\n", InputOptions(), r"line 1: no header row"),
+    ],
+    ids=[
+        "no-time",
+        "time-back",
+        "bad-cell",
+        "short-row",
+        "no-imu",
+        "missing-col",
+        "empty",
+        "no-header",
+    ],
+)
+def test_bad_files_name_the_line_and_problem(tmp_path, text, opts, message):
+    path = _write(tmp_path, text)
+    with pytest.raises(InputError, match=message) as info:
+        open_source(path, opts)
+    assert "\n" not in str(info.value)
+
+
+def test_truncated_last_line_keeps_the_rows_before(tmp_path):
+    path = _write(tmp_path, "t,ax,ay,az\n0,1,2,3\n0.1,1,2,3\n0.2,1,2")
+    src = open_source(path)
+    assert len(_all(src)["walk"]["t"]) == 2
+    assert "line 4" in src.warnings[0] and "truncated" in src.warnings[0]
+
+
+def test_g_values_without_a_unit_get_a_hint(tmp_path):
+    path = _write(tmp_path, "t,ax,ay,az\n0,0,0,1\n0.1,0,0,1.01\n")
+    src = open_source(path)
+    assert any("--acc-unit g" in w for w in src.warnings)
+
+
+def test_binary_file_as_csv_is_an_error(tmp_path):
+    p = tmp_path / "x.csv"
+    p.write_bytes(bytes(range(256)) * 2)
+    with pytest.raises(InputError, match="binary data"):
+        open_source(str(p), InputOptions(input_format="csv"))
+
+
+def test_missing_file_and_unknown_format(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        open_source(str(tmp_path / "nope.csv"))
+    from shimmerlive.errors import UsageError
+
+    with pytest.raises(UsageError, match="--input-format 'xls'"):
+        open_source(_write(tmp_path, "t,ax\n"), InputOptions(input_format="xls"))
+
+
+# --- resampling ----------------------------------------------------------------------------
+
+
+def test_resample_passes_slow_signals_without_delay_and_removes_aliases():
+    fs, n = 204.8, 4096
+    t = np.arange(n) / fs
+    slow = np.sin(2 * np.pi * 2.0 * t)
+    fast = np.sin(2 * np.pi * 40.0 * t)  # above the 25.6 Hz Nyquist of 51.2 Hz
+    t_out, out = resample_arrays(t, {"slow": slow, "fast": fast}, target_rate_hz=51.2)
+    assert len(t_out) == n // 4
+    np.testing.assert_allclose(np.diff(t_out), 1 / 51.2)
+    inner = slice(20, -20)
+    np.testing.assert_allclose(
+        out["slow"][inner], np.sin(2 * np.pi * 2.0 * t_out[inner]), atol=2e-3
+    )
+    assert np.max(np.abs(out["fast"][inner])) < 0.01  # aliased to 11.2 Hz without the filter
+
+
+def test_resample_non_integer_ratio_and_irregular_input():
+    rng = np.random.default_rng(1)
+    fs = 32768 / 448  # 73.14 Hz → 51.2 Hz is 7/10
+    t = np.arange(2000) / fs
+    x = np.sin(2 * np.pi * 1.0 * t)
+    t_out, out = resample_arrays(t, {"x": x}, target_rate_hz=51.2)
+    np.testing.assert_allclose(out["x"][10:-10], np.sin(2 * np.pi * t_out[10:-10]), atol=2e-3)
+    jitter = t + rng.uniform(-0.2, 0.2, t.shape) / fs * 0.5 + (np.arange(2000) > 1000) * 0.05
+    notes: list[str] = []
+    t2, out2 = resample_arrays(
+        jitter, {"x": np.sin(2 * np.pi * jitter)}, target_rate_hz=51.2, warnings=notes
+    )
+    np.testing.assert_allclose(np.diff(t2), 1 / 51.2)
+    away = (np.abs(t2 - jitter[1000]) > 0.15) & (t2 > 0.2) & (t2 < t2[-1] - 0.2)
+    # linear interpolation bridges the 50 ms gap; elsewhere the sine comes through
+    np.testing.assert_allclose(out2["x"][away], np.sin(2 * np.pi * t2[away]), atol=5e-3)
+    assert any("irregular" in n for n in notes)
+
+
+def test_resampled_source_keeps_labels_and_reports_the_rate():
+    from shimmerlive.records import DeviceInfo, Label
+
+    t = np.arange(1000) / 200.0
+    block = SampleBlock("d", t, np.arange(1000), {"gyro": np.zeros((1000, 3)) + 5.0})
+    src = MemorySource(
+        "mem", "csv", [DeviceInfo("d", sample_rate_hz=200.0)], [Label("walk", 1.0, 2.0), block]
+    )
+    r = ResampledSource(src, 50.0)
+    items = list(r.items())
+    blocks = [i for i in items if isinstance(i, SampleBlock)]
+    assert r.devices[0].sample_rate_hz == 50.0
+    assert sum(len(b) for b in blocks) == 250
+    assert all(len(b) <= 4096 for b in blocks)
+    np.testing.assert_allclose(np.concatenate([b.channels["gyro"] for b in blocks]), 5.0)
+    labels = [i for i in items if isinstance(i, Label)]
+    assert labels == [Label("walk", 1.0, 2.0)]
+
+
+# --- the real walk ---------------------------------------------------------------------------
+
+
+@pytest.mark.skipif(not os.path.exists(GAITMAP), reason="gaitmap example data not present")
+def test_gaitmap_walk_at_its_own_rate_and_resampled():
+    src = open_source(GAITMAP, InputOptions(rate_hz=204.8))
+    assert src.format == "csv"
+    assert [d.device for d in src.devices] == ["left_sensor", "right_sensor"]
+    assert [d.side for d in src.devices] == ["left", "right"]
+    data = _all(src)
+    for dev in ("left_sensor", "right_sensor"):
+        d = data[dev]
+        assert len(d["t"]) == 7928
+        assert d["t"][-1] == pytest.approx(7927 / 204.8)
+        acc_norm = np.linalg.norm(d["accel_ln"][:200], axis=1)  # standing still at the start
+        assert np.median(acc_norm) == pytest.approx(G, abs=0.15)
+        assert np.max(np.abs(d["gyro"])) > 400  # deg/s: walking, not rad/s
+    # first row of the file, left foot
+    np.testing.assert_allclose(
+        data["left_sensor"]["accel_ln"][0],
+        [0.8808107066241624, 2.7622080650315652, 9.408650477990726],
+    )
+    res = open_source(GAITMAP, InputOptions(rate_hz=204.8, resample_hz=51.2))
+    assert [d.sample_rate_hz for d in res.devices] == [51.2, 51.2]
+    rdata = _all(res)
+    for dev in ("left_sensor", "right_sensor"):
+        d = rdata[dev]
+        assert len(d["t"]) == 1982  # 7928 / 4
+        np.testing.assert_allclose(np.diff(d["t"]), 1 / 51.2, rtol=1e-9)
+        assert d["seq"].tolist() == list(range(1982))
+        acc_norm = np.linalg.norm(d["accel_ln"][:50], axis=1)
+        assert np.median(acc_norm) == pytest.approx(G, abs=0.15)
+        assert np.linalg.norm(d["accel_ln"][0]) == pytest.approx(G, abs=0.3)  # no edge dip
+        # the resampled signal follows the original at the common instants (low-passed)
+        orig = data[dev]["gyro"][::4]
+        corr = np.corrcoef(orig[:, 1], d["gyro"][:, 1])[0, 1]
+        assert corr > 0.98
+    assert res.warnings == []
+
+
+@pytest.mark.skipif(not os.path.exists(GAITMAP), reason="gaitmap example data not present")
+def test_gaitmap_one_foot_by_device_option():
+    src = open_source(GAITMAP, InputOptions(rate_hz=204.8, device="right_sensor"))
+    assert [d.device for d in src.devices] == ["right_sensor"]
+    with pytest.raises(InputError, match="--rate HZ"):
+        open_source(GAITMAP)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -109,13 +109,11 @@ def test_rerun_recovers_a_cut_recording(recording, tmp_path: Path) -> None:
 
 
 def test_rerun_cli_converts_the_recording(recording, tmp_path: Path) -> None:
-    rerun = shutil.which("rerun")
-    if rerun is None:
-        pytest.skip("the rerun binary (from rerun-sdk) is not on PATH")
+    # `python -m rerun` is the `rerun` binary of the installed rerun-sdk (also inside a venv).
     path, block, _ = recording
     out = tmp_path / "session.rrd"
     result = subprocess.run(
-        [rerun, "mcap", "convert", str(path), "-o", str(out)],
+        [sys.executable, "-m", "rerun", "mcap", "convert", str(path), "-o", str(out)],
         capture_output=True,
         text=True,
         timeout=60,

@@ -385,6 +385,7 @@ def test_recording_source_falls_back_to_calibrated_channel(session: tuple[Path, 
     assert src.format == "mcap"
     assert src.plan == {"right": "calibrated", "left": "calibrated"}
     assert any("'left'" in w and "no raw channel" in w for w in src.warnings)
+    assert any("'right'" in w and "cannot be decoded" in w for w in src.warnings)
     items = list(src.items())
     times = [
         it.t_s[0] if isinstance(it, SampleBlock) else it.start_s

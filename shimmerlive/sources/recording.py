@@ -670,12 +670,17 @@ class RecordingSource:
     def _decode_raw(self, info: DeviceInfo) -> Iterator[SampleBlock]:
         decoder = _new_decoder(self._decode_info.get(info.device, info))
         host_ns = 0
-        for chunk in self.recording.raw.get(info.device, ()):
-            if chunk.direction != "rx":
-                continue
-            host_ns = chunk.host_time_ns
-            yield from _with_host_time(decoder.feed(chunk.data), host_ns)
-        yield from _with_host_time(decoder.flush(), host_ns)
+        try:
+            for chunk in self.recording.raw.get(info.device, ()):
+                if chunk.direction != "rx":
+                    continue
+                host_ns = chunk.host_time_ns
+                yield from _with_host_time(decoder.feed(chunk.data), host_ns)
+            yield from _with_host_time(decoder.flush(), host_ns)
+        except ProtocolError as exc:  # a file problem here, not a device one
+            raise RecordingError(
+                f"{self.path}: the raw bytes of device {info.device!r} do not decode ({exc})"
+            ) from exc
 
 
 def _new_decoder(info: DeviceInfo) -> Any:

@@ -106,7 +106,6 @@ class Resp(IntEnum):
     MAG_CALIBRATION = 0x18
     WR_ACCEL_CALIBRATION = 0x1B
     GSR_RANGE = 0x22
-    HW_VERSION_DEPRECATED = 0x24
     HW_VERSION = 0x25
     ALL_CALIBRATION = 0x2D
     FW_VERSION = 0x2F
@@ -166,7 +165,7 @@ COMMAND_RESPONSE: dict[int, int] = {
     Cmd.GET_MAG_CALIBRATION: Resp.MAG_CALIBRATION,
     Cmd.GET_WR_ACCEL_CALIBRATION: Resp.WR_ACCEL_CALIBRATION,
     Cmd.GET_GSR_RANGE: Resp.GSR_RANGE,
-    Cmd.GET_SHIMMER_VERSION_DEPRECATED: Resp.HW_VERSION_DEPRECATED,
+    Cmd.GET_SHIMMER_VERSION_DEPRECATED: Resp.HW_VERSION,
     Cmd.GET_ALL_CALIBRATION: Resp.ALL_CALIBRATION,
     Cmd.GET_FW_VERSION: Resp.FW_VERSION,
     Cmd.GET_BUFFER_SIZE: Resp.BUFFER_SIZE,
@@ -201,7 +200,6 @@ _RESPONSE_LENGTH: dict[int, int | str] = {
     Resp.MAG_CALIBRATION: 21,
     Resp.WR_ACCEL_CALIBRATION: 21,
     Resp.GSR_RANGE: 1,
-    Resp.HW_VERSION_DEPRECATED: 1,
     Resp.HW_VERSION: 1,
     Resp.ALL_CALIBRATION: 84,
     Resp.FW_VERSION: 6,
@@ -702,6 +700,20 @@ def encode_set_crc(mode: int) -> bytes:
     return encode_command(Cmd.SET_CRC, bytes([mode]))
 
 
+def iter_commands(data: bytes) -> list[int]:
+    """Command codes in a byte string of concatenated commands (arguments skipped)."""
+    codes: list[int] = []
+    i = 0
+    while i < len(data):
+        code = data[i]
+        arg = COMMAND_ARG_BYTES.get(code, 0)
+        if arg is None:  # length-prefixed string
+            arg = 1 + (data[i + 1] if i + 1 < len(data) else 0)
+        codes.append(code)
+        i += 1 + arg
+    return codes
+
+
 # --- response payloads -------------------------------------------------------------------------
 
 
@@ -930,6 +942,9 @@ class Decoder:
         self._last_ts: int | None = None  # raw timestamp of the last accepted packet
         self._last_ticks = 0
         self._skipping = False
+        self._expected: list[list[int]] = []  # [response code, packets seen since]
+        self._after_ack = False
+        self.expect_window_packets = 256
         self.packets = 0
         self.lost_packets = 0
         self.resyncs = 0
@@ -951,6 +966,19 @@ class Decoder:
 
     _segment_hint: int | None = None
     _new_segment = False
+
+    def expect(self, code: int) -> None:
+        """Announce that a response ``code`` follows the ACK of a command just sent, so it is
+        recognised even while streaming (LogAndStream answers between data packets).
+        Expectations lapse after ``expect_window_packets`` data packets."""
+        self._expected.append([int(code), 0])
+
+    def expect_command(self, command: bytes) -> None:
+        """:meth:`expect` the response of every command in ``command`` (bytes sent)."""
+        for code in iter_commands(command):
+            resp = COMMAND_RESPONSE.get(code)
+            if resp is not None and resp not in INSTREAM_RESPONSES:
+                self.expect(resp)
 
     @property
     def pending_bytes(self) -> int:
@@ -985,9 +1013,11 @@ class Decoder:
                 if taken:
                     p += taken
                     self._skipping = False
+                    self._after_ack = False
                     continue
                 if status == "wait":
                     break
+                self._after_ack = False
                 # status == "bad": fall through to the other interpretations
                 if self.streaming:
                     p += self._skip()
@@ -995,8 +1025,10 @@ class Decoder:
             if b == ACK:
                 items.append(Ack())
                 self._skipping = False
+                self._after_ack = True
                 p += 1
                 continue
+            after_ack, self._after_ack = self._after_ack, False
             if b == NACK:
                 items.append(Nack())
                 self._skipping = False
@@ -1022,13 +1054,17 @@ class Decoder:
                 self._skipping = False
                 p += 2 + length
                 continue
-            if not self.streaming and b in _RESPONSE_LENGTH:
+            expected = bool(self._expected) and after_ack and self._expected[0][0] == b
+            if (not self.streaming or expected) and b in _RESPONSE_LENGTH:
                 length = self._response_length(buf, p)
                 if length is None:
                     if final:
                         p += self._skip()
                         continue
+                    self._after_ack = after_ack
                     break
+                if expected:
+                    self._expected.pop(0)
                 if length < 0:
                     p += self._skip()
                     continue
@@ -1150,11 +1186,8 @@ class Decoder:
             nxt[:-1] = g
         ok = prev | nxt
         known = np.ones(k, dtype=bool)
-        if not ok[-1]:
-            if open_end:
-                known[-1] = False
-            elif fresh and k == 1:
-                ok[0] = True  # a lone packet: nothing to check it against
+        if not ok[-1] and open_end:
+            known[-1] = False
         stop = np.flatnonzero(~ok | ~known)
         m = int(stop[0]) if stop.size else k
         if m == 0:
@@ -1188,6 +1221,10 @@ class Decoder:
         self._new_segment = False
         self._segment_hint = None
         self.packets += int(ts.shape[0])
+        if self._expected:
+            for e in self._expected:
+                e[1] += int(ts.shape[0])
+            self._expected = [e for e in self._expected if e[1] <= self.expect_window_packets]
         self.lost_packets += int(lost.sum())
         if items and isinstance(items[-1], DataPackets):
             prev = items.pop()

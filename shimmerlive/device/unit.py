@@ -20,9 +20,11 @@ from shimmerlive.device.calibration import Calibration
 from shimmerlive.device.protocol import (
     CHANNEL_IDS,
     CLOCK_HZ,
+    Ack,
     DataPackets,
     Decoder,
     FirmwareVersion,
+    Nack,
     PacketLayout,
     Response,
     Sensor,
@@ -406,17 +408,50 @@ class StreamDecoder:
     in ``responses`` and the last battery reading in ``battery_mv``.
     """
 
-    def __init__(self, info: DeviceInfo, *, crc_bytes: int = 0, tolerance_ticks: int = 2) -> None:
+    def __init__(
+        self,
+        info: DeviceInfo,
+        *,
+        crc_bytes: int = 0,
+        tolerance_ticks: int = 2,
+        decoder: Decoder | None = None,
+    ) -> None:
         self.info = info
         self.config = UnitConfig.from_device_info(info)
         self.layout = self.config.layout(crc_bytes=crc_bytes)
-        self.decoder = Decoder(
-            self.layout, self.config.divider, streaming=True, tolerance_ticks=tolerance_ticks
-        )
+        if decoder is None:
+            decoder = Decoder(streaming=True, tolerance_ticks=tolerance_ticks)
+        decoder.set_layout(self.layout, self.config.divider)
+        self.decoder = decoder
         self.responses: list[Response] = []
         self.battery_mv: float | None = None
         self._first_ticks: int | None = None
         self._seq = -1
+
+    def reconfigure(self, info: DeviceInfo, *, crc_bytes: int = 0) -> None:
+        """A new configuration (e.g. rate or sensors changed between streams); time and
+        sample numbering continue."""
+        self.info = info
+        self.config = UnitConfig.from_device_info(info)
+        self.layout = self.config.layout(crc_bytes=crc_bytes)
+        self.decoder.set_layout(self.layout, self.config.divider)
+
+    def feed_tx(self, data: bytes) -> None:
+        """Bytes sent to the device: the responses they ask for are then recognised (replaying
+        a recording's tx chunks too reproduces the session's decoding exactly)."""
+        self.decoder.expect_command(data)
+
+    def feed_items(self, data: bytes) -> list[SampleBlock | Ack | Nack | Response]:
+        """Like :meth:`feed`, but also returns ACKs, NACKs and responses in stream order."""
+        out: list[SampleBlock | Ack | Nack | Response] = []
+        for item in self.decoder.feed(data):
+            if isinstance(item, DataPackets):
+                out.append(self.block(item))
+            else:
+                if isinstance(item, Response):
+                    self._note_response(item)
+                out.append(item)
+        return out
 
     @property
     def lost_samples(self) -> int:
@@ -451,14 +486,19 @@ class StreamDecoder:
             if isinstance(item, DataPackets):
                 out.append(self.block(item))
             elif isinstance(item, Response):
-                self.responses.append(item)
-                if item.code == 0x94:
-                    try:
-                        raw, _ = parse_battery(item.payload)
-                    except ProtocolError:
-                        continue
-                    self.battery_mv = float(cal.battery_mv(raw))
+                self._note_response(item)
         return out
+
+    def _note_response(self, item: Response) -> None:
+        if item.in_stream:
+            self.responses.append(item)
+            del self.responses[:-100]
+        if item.code == 0x94 and item.in_stream:
+            try:
+                raw, _ = parse_battery(item.payload)
+            except ProtocolError:
+                return
+            self.battery_mv = float(cal.battery_mv(raw))
 
     def block(self, batch: DataPackets) -> SampleBlock:
         """One :class:`SampleBlock` from a run of decoded packets."""

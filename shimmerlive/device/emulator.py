@@ -1,0 +1,712 @@
+"""A Shimmer3 firmware emulator on a pseudo-terminal.
+
+:class:`Firmware` is the unit's behaviour (commands in, bytes out, packets due at a device
+time), free of I/O so it can be tested directly. :class:`EmulatedShimmer` serves it on a pty from
+one thread, in real time (or ``speed`` times faster), with optional fault injection
+(:mod:`shimmerlive.device.faults`). The port is exposed as a symlink, so that a reconnecting
+client finds the unit again after a simulated hang-up (which closes the pty and opens a new one).
+
+Behaviour follows LogAndStream (v0.16 by default) or BtStream (v0.7), see docs/protocol.md:
+ACK ``FF`` before every response; in-stream responses ``8A 71``/``8A 94``; the stop ACK is
+appended to one last data packet on BtStream and sent between packets on LogAndStream;
+setting commands while streaming are refused with ``FE`` on firmware v1.x, stop-apply-restart on
+BtStream and applied at once on LogAndStream 0.x.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import select
+import struct
+import tempfile
+import threading
+import time
+import tty
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
+
+import numpy as np
+import numpy.typing as npt
+
+from shimmerlive.device import calibration as cal
+from shimmerlive.device import protocol as P
+from shimmerlive.device.calibration import Calibration
+from shimmerlive.device.faults import FaultSpec, parse_faults
+from shimmerlive.device.unit import StreamDecoder, UnitConfig, default_unit, raw_values
+from shimmerlive.errors import DeviceError
+from shimmerlive.records import DeviceInfo
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Signals:
+    """Physical sensor-frame signals at a constant rate: ``accel_ln``/``accel_wr`` (N, 3)
+    m/s², ``gyro`` (N, 3) deg/s, ``mag`` (N, 3) gauss, ``battery`` (N,) mV (any may be absent)."""
+
+    sample_rate_hz: float
+    channels: Mapping[str, FloatArray]
+
+    def __len__(self) -> int:
+        for v in self.channels.values():
+            return int(np.asarray(v).shape[0])
+        return 0
+
+    @classmethod
+    def from_recording(cls, info: DeviceInfo, data: bytes) -> Signals:
+        """Calibrated signals decoded from a recording's raw rx bytes (re-encoding them with
+        the recorded unit's configuration gives back the recorded raw values)."""
+        dec = StreamDecoder(info)
+        blocks = dec.feed(data) + dec.flush()
+        if not blocks:
+            raise DeviceError(f"recording of {info.device!r} holds no data packets to stream")
+        names = blocks[0].channels.keys()
+        chans = {k: np.concatenate([b.channels[k] for b in blocks]) for k in names}
+        return cls(info.sample_rate_hz or UnitConfig.from_device_info(info).sample_rate_hz, chans)
+
+
+def builtin_signals(sample_rate_hz: float = 51.2, seconds: float = 120.0) -> Signals:
+    """A simple built-in signal: gravity on the sensor's x axis with a 1 Hz "walking" swing,
+    a steady field on the magnetometer and a slowly discharging battery."""
+    n = round(seconds * sample_rate_hz)
+    t = np.arange(n) / sample_rate_hz
+    swing = np.sin(2 * np.pi * 1.0 * t)
+    acc = np.stack([9.81 + 3.0 * swing, 1.5 * np.cos(2 * np.pi * t), 0.5 * swing], axis=1)
+    gyro = np.stack([20 * swing, 150 * np.sin(2 * np.pi * t + 0.5), 10 * swing], axis=1)
+    mag = np.tile([0.2, -0.1, 0.4], (n, 1))
+    battery = 3900.0 - 0.1 * t
+    return Signals(
+        sample_rate_hz,
+        {"accel_ln": acc, "accel_wr": acc.copy(), "gyro": gyro, "mag": mag, "battery": battery},
+    )
+
+
+# --- firmware behaviour ------------------------------------------------------------------------
+
+_SETTING_COMMANDS = {
+    P.Cmd.SET_SAMPLING_RATE,
+    P.Cmd.SET_SENSORS,
+    P.Cmd.SET_WR_ACCEL_RANGE,
+    P.Cmd.SET_CONFIG_BYTES,
+    P.Cmd.SET_LN_ACCEL_CALIBRATION,
+    P.Cmd.SET_GYRO_CALIBRATION,
+    P.Cmd.SET_MAG_CALIBRATION,
+    P.Cmd.SET_WR_ACCEL_CALIBRATION,
+    P.Cmd.SET_GSR_RANGE,
+    P.Cmd.SET_MAG_GAIN,
+    P.Cmd.SET_MAG_RATE,
+    P.Cmd.SET_WR_ACCEL_RATE,
+    P.Cmd.SET_GYRO_RANGE,
+    P.Cmd.SET_MPU_RATE,
+    P.Cmd.SET_MPU_ACCEL_RANGE,
+    P.Cmd.RESET_DEFAULT_CONFIG,
+    P.Cmd.RESET_DEFAULT_CALIBRATION,
+}
+_LOGANDSTREAM_ONLY = {
+    P.Cmd.GET_STATUS,
+    P.Cmd.SET_NAME,
+    P.Cmd.GET_NAME,
+    P.Cmd.SET_EXP_ID,
+    P.Cmd.GET_EXP_ID,
+    P.Cmd.SET_RTC,
+    P.Cmd.GET_RTC,
+    P.Cmd.START_LOGGING,
+    P.Cmd.STOP_LOGGING,
+    P.Cmd.GET_BATTERY,
+    P.Cmd.SET_INSTREAM_ACK,
+    P.Cmd.SET_CRC,
+}
+
+
+class Firmware:
+    """Shimmer3 firmware behaviour without I/O.
+
+    ``receive(data, now_ticks)`` takes host bytes and returns the bytes to send now;
+    ``due(now_ticks)`` returns the data packets due by that device time. Device time is the
+    32768 Hz clock (ticks); the RTC reads ``now_ticks + rtc_offset``.
+    """
+
+    def __init__(
+        self,
+        config: UnitConfig | None = None,
+        signals: Signals | None = None,
+        *,
+        loop: bool = False,
+        battery_mv: float = 3900.0,
+    ) -> None:
+        self.config = config or default_unit()
+        self.boot_config = self.config
+        self.signals = signals
+        self.loop = loop
+        self.battery_mv = battery_mv
+        self.streaming = False
+        self.logging = False
+        self.docked = False
+        self.led = False
+        self.instream_ack = True
+        self.crc_bytes = 0
+        self.rtc_offset = 0
+        self.rtc_set = False
+        self.exp_id = ""
+        self.bt_baud = 0
+        self.finished = False  # the signal has ended (``loop`` off)
+        self.samples_sent = 0
+        self._buf = bytearray()
+        self._next_tick: int | None = None
+        self._origin_tick: int | None = None  # device time of the first sample ever streamed
+        self._cal_store: dict[tuple[str, int], Calibration] = {}
+        self._store_current()
+        self._stop_after_packet = False
+
+    # -- identity --
+
+    @property
+    def is_btstream(self) -> bool:
+        return self.config.firmware.ident == 1
+
+    @property
+    def refuses_while_sensing(self) -> bool:
+        """Firmware v1.x (log-and-stream-common) NACKs settings while sensing."""
+        return self.config.firmware.ident == 3 and self.config.firmware.major >= 1
+
+    def _store_current(self) -> None:
+        rng = self.config.ranges
+        for sensor in cal.SENSORS:
+            self._cal_store[(sensor, rng.get(sensor, 0))] = self.config.calibration[sensor]
+
+    def _with_ranges(self, new: UnitConfig) -> UnitConfig:
+        """Load the stored (or default) calibration block of each sensor's current range."""
+        cals = {}
+        for sensor in cal.SENSORS:
+            r = new.ranges.get(sensor, 0)
+            stored = self._cal_store.get((sensor, r))
+            cals[sensor] = stored or cal.default_calibration(sensor, r, chipset=new.chipset)
+        return replace(new, calibration=cals)
+
+    def status_byte(self) -> int:
+        return P.encode_status(
+            docked=self.docked,
+            sensing=self.streaming or self.logging,
+            rtc_set=self.rtc_set,
+            logging=self.logging,
+            streaming=self.streaming,
+            sd_in=True,
+            led=self.led,
+        )
+
+    def layout(self) -> P.PacketLayout:
+        return self.config.layout(crc_bytes=self.crc_bytes)
+
+    # -- host bytes --
+
+    def receive(self, data: bytes, now_ticks: int) -> bytes:
+        """Process host bytes; returns the bytes to send at once (ACKs, responses)."""
+        self._buf += data
+        out = bytearray()
+        while self._buf:
+            code = self._buf[0]
+            if code not in P.COMMAND_ARG_BYTES:
+                logger.debug("emulator: ignoring unknown command byte 0x%02X", code)
+                del self._buf[0]
+                continue
+            n_args = P.COMMAND_ARG_BYTES[code]
+            if n_args is None:
+                if len(self._buf) < 2:
+                    break
+                n_args = 1 + self._buf[1]
+            if len(self._buf) < 1 + n_args:
+                break
+            args = bytes(self._buf[1 : 1 + n_args])
+            del self._buf[: 1 + n_args]
+            out += self._command(code, args, now_ticks)
+        return bytes(out)
+
+    def _response(self, code: int, payload: bytes) -> bytes:
+        return P.append_crc(bytes([code]) + payload, self.crc_bytes)
+
+    def _command(self, code: int, args: bytes, now: int) -> bytes:
+        C = P.Cmd
+        if self.is_btstream and code in _LOGANDSTREAM_ONLY:
+            return b""  # BtStream does not know these commands
+        if self.streaming and code in _SETTING_COMMANDS:
+            if self.refuses_while_sensing:
+                return bytes([P.NACK])
+            if self.is_btstream:
+                # BtStream: stop streaming, apply, restart
+                self._apply(code, args, now)
+                self._next_tick = now + self.config.divider
+                return bytes([P.ACK])
+        if code == C.START_STREAMING:
+            if not self.streaming:
+                self.streaming = True
+                self._stop_after_packet = False
+                self._next_tick = now + self.config.divider
+            return bytes([P.ACK])
+        if code == C.STOP_STREAMING:
+            if not self.streaming:
+                return bytes([P.ACK])
+            if self.is_btstream:
+                self._stop_after_packet = True  # the ACK goes out with the next data packet
+                return b""
+            self.streaming = False
+            return bytes([P.ACK])
+        if code in _SETTING_COMMANDS:
+            self._apply(code, args, now)
+            return bytes([P.ACK])
+        return self._query(code, args, now)
+
+    def _apply(self, code: int, args: bytes, now: int) -> None:
+        C = P.Cmd
+        cfg = self.config
+        if code == C.SET_SAMPLING_RATE:
+            divider = struct.unpack("<H", args)[0]
+            if divider:
+                cfg = replace(cfg, divider=divider)
+        elif code == C.SET_SENSORS:
+            sensors = int.from_bytes(args, "little")
+            cfg = replace(
+                cfg, sensors=sensors, channel_ids=P.channels_for_sensors(sensors, cfg.chipset)
+            )
+        elif code == C.SET_CONFIG_BYTES:
+            cfg = self._with_ranges(cfg.with_config_bytes(args))
+        elif code == C.SET_WR_ACCEL_RANGE:
+            cfg = self._with_ranges(replace(cfg, accel_wr_range=args[0] & 3))
+        elif code == C.SET_GYRO_RANGE:
+            cfg = self._with_ranges(replace(cfg, gyro_range=args[0] & 3))
+        elif code == C.SET_MAG_GAIN:
+            cfg = self._with_ranges(replace(cfg, mag_range=args[0] & 7))
+        elif code == C.SET_GSR_RANGE:
+            cfg = replace(cfg, gsr_range=args[0] & 7)
+        elif code == C.SET_MAG_RATE:
+            cfg = replace(cfg, mag_rate=args[0] & 7)
+        elif code == C.SET_WR_ACCEL_RATE:
+            cfg = replace(cfg, accel_wr_rate=args[0] & 0xF)
+        elif code == C.SET_MPU_RATE:
+            cfg = replace(cfg, mpu_rate_divider=args[0])
+        elif code == C.SET_MPU_ACCEL_RANGE:
+            cfg = replace(cfg, mpu_accel_range=args[0] & 3)
+        elif code in P.CALIBRATION_SET_SENSOR:
+            sensor = P.CALIBRATION_SET_SENSOR[code]
+            try:
+                c = Calibration.from_bytes(args, sensor=sensor)
+            except DeviceError:
+                c = cal.default_calibration(sensor, cfg.ranges.get(sensor, 0), chipset=cfg.chipset)
+            self._cal_store[(sensor, cfg.ranges.get(sensor, 0))] = c
+            cfg = replace(cfg, calibration={**cfg.calibration, sensor: c})
+        elif code == C.RESET_DEFAULT_CONFIG:
+            cfg = replace(
+                UnitConfig(
+                    chipset=cfg.chipset,
+                    firmware=cfg.firmware,
+                    hardware_id=cfg.hardware_id,
+                    daughter_card=cfg.daughter_card,
+                    name=cfg.name,
+                )
+            )
+            cfg = self._with_ranges(cfg)
+        elif code == C.RESET_DEFAULT_CALIBRATION:
+            self._cal_store.clear()
+            cfg = self._with_ranges(cfg)
+        self.config = cfg
+
+    def _query(self, code: int, args: bytes, now: int) -> bytes:
+        C = P.Cmd
+        R = P.Resp
+        cfg = self.config
+        ack = bytes([P.ACK])
+        simple: dict[int, tuple[int, bytes]] = {
+            C.INQUIRY: (R.INQUIRY, cfg.inquiry_payload()),
+            C.GET_SAMPLING_RATE: (R.SAMPLING_RATE, struct.pack("<H", cfg.divider)),
+            C.GET_WR_ACCEL_RANGE: (R.WR_ACCEL_RANGE, bytes([cfg.accel_wr_range])),
+            C.GET_CONFIG_BYTES: (R.CONFIG_BYTES, cfg.config_bytes()),
+            C.GET_GSR_RANGE: (R.GSR_RANGE, bytes([cfg.gsr_range])),
+            C.GET_SHIMMER_VERSION_DEPRECATED: (R.HW_VERSION, bytes([cfg.hardware_id])),
+            C.GET_HW_VERSION: (R.HW_VERSION, bytes([cfg.hardware_id])),
+            C.GET_ALL_CALIBRATION: (R.ALL_CALIBRATION, cfg.calibration_payload()),
+            C.GET_FW_VERSION: (R.FW_VERSION, cfg.firmware.to_payload()),
+            C.GET_BUFFER_SIZE: (R.BUFFER_SIZE, b"\x01"),
+            C.GET_MAG_GAIN: (R.MAG_GAIN, bytes([cfg.mag_range])),
+            C.GET_MAG_RATE: (R.MAG_RATE, bytes([cfg.mag_rate])),
+            C.GET_WR_ACCEL_RATE: (R.WR_ACCEL_RATE, bytes([cfg.accel_wr_rate])),
+            C.GET_GYRO_RANGE: (R.GYRO_RANGE, bytes([cfg.gyro_range])),
+            C.GET_MPU_RATE: (R.MPU_RATE, bytes([cfg.mpu_rate_divider])),
+            C.GET_MPU_ACCEL_RANGE: (R.MPU_ACCEL_RANGE, bytes([cfg.mpu_accel_range])),
+            C.GET_BT_BAUD: (R.BT_BAUD, bytes([self.bt_baud])),
+            C.GET_NAME: (R.NAME, P.encode_string_payload(cfg.name)),
+            C.GET_EXP_ID: (R.EXP_ID, P.encode_string_payload(self.exp_id)),
+            C.GET_RTC: (R.RTC, struct.pack("<Q", (now + self.rtc_offset) & (2**64 - 1))),
+        }
+        if code in simple:
+            rcode, payload = simple[code]
+            return ack + self._response(rcode, payload)
+        if code in P.CALIBRATION_GET_SENSOR:
+            sensor = P.CALIBRATION_GET_SENSOR[code]
+            rcode = P.COMMAND_RESPONSE[code]
+            return ack + self._response(rcode, cfg.calibration[sensor].to_bytes(sensor=sensor))
+        if code == C.GET_DAUGHTER_CARD_ID:
+            length, offset = args[0], args[1]
+            mem = (cfg.daughter_card + bytes(256))[offset : offset + length]
+            return ack + self._response(R.DAUGHTER_CARD_ID, bytes([len(mem)]) + mem)
+        if code == C.GET_STATUS:
+            return ack + self._response(P.INSTREAM, bytes([R.STATUS, self.status_byte()]))
+        if code == C.GET_BATTERY:
+            raw = int(np.clip(np.rint(cal.battery_raw(self.battery_mv)), 0, 4095))
+            charger = 0x80 if self.docked else 0x40
+            payload = bytes([R.BATTERY, raw & 0xFF, raw >> 8, charger])
+            return ack + self._response(P.INSTREAM, payload)
+        if code == C.SET_NAME:
+            self.config = replace(cfg, name=args[1:].decode("ascii", errors="replace"))
+        elif code == C.SET_EXP_ID:
+            self.exp_id = args[1:].decode("ascii", errors="replace")
+        elif code == C.SET_RTC:
+            self.rtc_offset = struct.unpack("<Q", args)[0] - now
+            self.rtc_set = True
+        elif code == C.START_LOGGING:
+            self.logging = True
+        elif code == C.STOP_LOGGING:
+            self.logging = False
+        elif code == C.TOGGLE_LED:
+            self.led = not self.led
+        elif code == C.SET_INSTREAM_ACK:
+            self.instream_ack = bool(args[0])
+        elif code == C.SET_BT_BAUD:
+            self.bt_baud = args[0]
+        elif code == C.SET_CRC:
+            out = ack  # the ACK goes out in the old mode
+            self.crc_bytes = args[0] if args[0] in (0, 1, 2) else 0
+            return out
+        elif code not in (C.PING,):
+            return b""
+        return ack
+
+    def unsolicited_status(self) -> bytes:
+        """The bytes of a pushed status update (dock/undock): ``[FF] 8A 71 s``."""
+        msg = self._response(P.INSTREAM, bytes([P.Resp.STATUS, self.status_byte()]))
+        return (bytes([P.ACK]) if self.instream_ack else b"") + msg
+
+    def link_lost(self) -> None:
+        """The Bluetooth link dropped: streaming stops, CRC and the ACK prefix are reset."""
+        self.streaming = False
+        self._stop_after_packet = False
+        self.crc_bytes = 0
+        self.instream_ack = True
+        self._buf.clear()
+
+    # -- data --
+
+    def next_due_tick(self) -> int | None:
+        return self._next_tick if self.streaming else None
+
+    def due(
+        self, now_ticks: int, *, limit: int = 4096
+    ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.int64], bytes]:
+        """Packets due by ``now_ticks``: (rows, sample ticks, trailer bytes after them)."""
+        empty = np.zeros((0, self.layout().size), dtype=np.uint8)
+        if not self.streaming or self._next_tick is None:
+            return empty, np.zeros(0, dtype=np.int64), b""
+        div = self.config.divider
+        if self._stop_after_packet:
+            n = 1
+        else:
+            n = 0 if now_ticks < self._next_tick else 1 + (now_ticks - self._next_tick) // div
+            n = min(n, limit)
+        if n == 0:
+            return empty, np.zeros(0, dtype=np.int64), b""
+        ticks = self._next_tick + div * np.arange(n, dtype=np.int64)
+        if self._origin_tick is None:
+            self._origin_tick = int(ticks[0])
+        chans, n_ok = self._signal_at(ticks)
+        ticks = ticks[:n_ok]
+        trailer = b""
+        if n_ok < n:
+            self.finished = True
+            self.streaming = False
+        rows = self._encode(ticks, chans)
+        self.samples_sent += int(ticks.shape[0])
+        self._next_tick = int(ticks[-1]) + div if n_ok else self._next_tick
+        if self._stop_after_packet:
+            self._stop_after_packet = False
+            self.streaming = False
+            trailer = bytes([P.ACK])
+        return rows, ticks, trailer
+
+    def _signal_at(self, ticks: npt.NDArray[np.int64]) -> tuple[dict[str, FloatArray], int]:
+        n = ticks.shape[0]
+        if self.signals is None or len(self.signals) == 0:
+            return {}, n
+        assert self._origin_tick is not None
+        t = (ticks - self._origin_tick) / P.CLOCK_HZ
+        idx = np.floor(t * self.signals.sample_rate_hz + 1e-9).astype(np.int64)
+        total = len(self.signals)
+        if self.loop:
+            idx %= total
+            n_ok = n
+        else:
+            n_ok = int(np.searchsorted(idx, total))
+            idx = idx[:n_ok]
+        out = {k: np.asarray(v)[idx] for k, v in self.signals.channels.items()}
+        if "battery" in self.signals.channels and n_ok:
+            self.battery_mv = float(out["battery"][-1])
+        return out, n_ok
+
+    def _encode(
+        self, ticks: npt.NDArray[np.int64], chans: Mapping[str, FloatArray]
+    ) -> npt.NDArray[np.uint8]:
+        layout = self.layout()
+        rtc = ticks + self.rtc_offset
+        raw = raw_values(
+            self.config,
+            {
+                **chans,
+                **(
+                    {}
+                    if "battery" in chans
+                    else {"battery": np.full(ticks.shape[0], self.battery_mv)}
+                ),
+            },
+            ticks.shape[0],
+        )
+        data = layout.encode(rtc, raw)
+        return np.frombuffer(data, dtype=np.uint8).reshape(ticks.shape[0], layout.size)
+
+
+# --- serving it on a pty -----------------------------------------------------------------------
+
+
+class EmulatedShimmer:
+    """One emulated unit on a pseudo-terminal, served from a background thread.
+
+    ``port`` is a symlink to the current pty (``link`` or one in a private temporary directory).
+    ``speed`` scales device time against the host clock. ``faults`` is a :class:`FaultSpec` or a
+    ``--faults`` SPEC string. Use as a context manager or call :meth:`start` / :meth:`stop`.
+    """
+
+    def __init__(
+        self,
+        config: UnitConfig | None = None,
+        signals: Signals | None = None,
+        *,
+        speed: float = 1.0,
+        faults: FaultSpec | str | None = None,
+        link: str | None = None,
+        loop: bool = False,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if not speed > 0:
+            raise DeviceError(f"emulator speed must be positive, got {speed}")
+        self.firmware = Firmware(config, signals, loop=loop)
+        self.speed = speed
+        self.faults = faults if isinstance(faults, FaultSpec) else parse_faults(faults)
+        self._rng = np.random.default_rng(self.faults.seed)
+        self._clock = clock
+        self._link_given = link
+        self._tmpdir: str | None = None
+        self.port = ""
+        self._master = -1
+        self._slave = -1
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._t0 = 0.0
+        self._out = bytearray()
+        self._stalled_until: float | None = None  # device seconds; inf = for good
+        self._down_until: float | None = None  # host time when the link comes back
+        self._fault_idx = {"stall": 0, "hangup": 0}
+        self.error: BaseException | None = None
+        self.hangups = 0
+        self.tx_log: list[bytes] = []  # bytes the unit sent (for tests), when ``record_tx``
+        self.record_tx = False
+        self.connected = threading.Event()  # set while the link is up
+        self.streamed = threading.Event()  # set once a data packet was sent
+
+    # -- lifecycle --
+
+    def __enter__(self) -> EmulatedShimmer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> EmulatedShimmer:
+        if self._link_given:
+            link = os.path.abspath(self._link_given)
+        else:
+            self._tmpdir = tempfile.mkdtemp(prefix="shimmerlive-emu-")
+            link = os.path.join(self._tmpdir, "shimmer")
+        self.port = link
+        self._t0 = self._clock()
+        self._open_pty()
+        self._thread = threading.Thread(target=self._run, name=f"emulator {link}", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        self._close_pty()
+        with contextlib.suppress(OSError):
+            if os.path.islink(self.port):
+                os.unlink(self.port)
+        if self._tmpdir:
+            with contextlib.suppress(OSError):
+                os.rmdir(self._tmpdir)
+        if self.error is not None:
+            raise DeviceError(f"emulator failed: {self.error}") from self.error
+
+    def _open_pty(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        self._master, self._slave = master, slave
+        name = os.ttyname(slave)
+        tmp = f"{self.port}.{os.getpid()}.tmp"
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        os.symlink(name, tmp)
+        os.replace(tmp, self.port)
+        self.connected.set()
+        logger.info("emulated Shimmer3 on %s (%s)", self.port, name)
+
+    def _close_pty(self) -> None:
+        self.connected.clear()
+        for fd in (self._master, self._slave):
+            if fd >= 0:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self._master = self._slave = -1
+
+    # -- time --
+
+    def device_ticks(self) -> int:
+        return int((self._clock() - self._t0) * self.speed * P.CLOCK_HZ)
+
+    def stream_time_s(self) -> float:
+        origin = self.firmware._origin_tick
+        if origin is None:
+            return 0.0
+        return (self.device_ticks() - origin) / P.CLOCK_HZ
+
+    # -- faults and injection --
+
+    def push_status(self) -> None:
+        """Send an unsolicited status update (as on dock/undock)."""
+        with self._lock:
+            self._out += self.firmware.unsolicited_status()
+
+    def _timed_faults(self) -> None:
+        t = self.stream_time_s()
+        if self.firmware._origin_tick is None:
+            return
+        stalls = self.faults.stalls
+        i = self._fault_idx["stall"]
+        if i < len(stalls) and t >= stalls[i].at_s:
+            self._fault_idx["stall"] = i + 1
+            d = stalls[i].duration_s
+            self._stalled_until = float("inf") if d is None else stalls[i].at_s + d
+            logger.info("emulator: stalling at %.2f s", t)
+        hang = self.faults.hangups
+        j = self._fault_idx["hangup"]
+        if j < len(hang) and t >= hang[j].at_s:
+            self._fault_idx["hangup"] = j + 1
+            self._hang_up((hang[j].duration_s or 1.0) / self.speed)
+
+    def _hang_up(self, down_s: float) -> None:
+        logger.info("emulator: hanging up for %.2f s", down_s)
+        self.hangups += 1
+        self._close_pty()
+        self.firmware.link_lost()
+        self._out.clear()
+        self._down_until = self._clock() + down_s
+
+    def _apply_byte_faults(self, rows: npt.NDArray[np.uint8]) -> bytes:
+        f = self.faults
+        if not (f.drop_p or f.flip_p or f.garbage_p):
+            return rows.tobytes()
+        rng = self._rng
+        if f.drop_p:
+            rows = rows[rng.random(rows.shape[0]) >= f.drop_p]
+        parts = []
+        for row in rows:
+            if f.garbage_p and rng.random() < f.garbage_p:
+                n = int(rng.integers(1, f.garbage_max_bytes + 1))
+                parts.append(rng.integers(0, 256, n).astype(np.uint8).tobytes())
+            b = row.copy()
+            if f.flip_p:
+                hit = rng.random(b.shape[0]) < f.flip_p
+                if hit.any():
+                    b[hit] ^= rng.integers(1, 256, int(hit.sum())).astype(np.uint8)
+            parts.append(b.tobytes())
+        return b"".join(parts)
+
+    # -- the loop --
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self._step()
+        except BaseException as exc:  # kept and re-raised by stop()
+            logger.exception("emulator thread failed")
+            self.error = exc
+
+    def _step(self) -> None:
+        fw = self.firmware
+        if self._down_until is not None:
+            if self._clock() < self._down_until:
+                self._stop.wait(0.005)
+                return
+            self._down_until = None
+            self._open_pty()
+        self._timed_faults()
+        if self._master < 0:
+            return
+        stalled = self._stalled_until is not None and self.stream_time_s() < self._stalled_until
+        if self._stalled_until is not None and not stalled:
+            self._stalled_until = None
+        # how long to wait for host bytes
+        wait = 0.05
+        nxt = fw.next_due_tick()
+        if nxt is not None and not stalled:
+            wait = max(0.0, (nxt - self.device_ticks()) / P.CLOCK_HZ / self.speed)
+            wait = min(wait, 0.05)
+        wlist = [self._master] if self._out else []
+        try:
+            r, _w, _ = select.select([self._master], wlist, [], wait)
+        except (OSError, ValueError):
+            return
+        now = self.device_ticks()
+        if r and not stalled:
+            try:
+                data = os.read(self._master, 4096)
+            except BlockingIOError:
+                data = b""
+            except OSError:
+                data = b""
+            if data:
+                with self._lock:
+                    self._out += fw.receive(data, now)
+        if not stalled:
+            rows, _, trailer = fw.due(self.device_ticks())
+            if rows.shape[0] or trailer:
+                payload = self._apply_byte_faults(rows) + trailer
+                with self._lock:
+                    self._out += payload
+                if rows.shape[0]:
+                    self.streamed.set()
+            if len(self._out) > 1 << 20:  # a unit's buffer overflows when nobody reads
+                del self._out[: len(self._out) - (1 << 20)]
+        if self._out:
+            with self._lock:
+                try:
+                    n = os.write(self._master, bytes(self._out[:4096]))
+                except (BlockingIOError, InterruptedError):
+                    n = 0
+                except OSError:
+                    n = 0
+                if n and self.record_tx:
+                    self.tx_log.append(bytes(self._out[:n]))
+                del self._out[:n]

@@ -1,0 +1,137 @@
+"""``shimmerlive export``: any input to calibrated CSV or .mcap; exit codes and messages."""
+
+from __future__ import annotations
+
+import csv
+import os
+
+import numpy as np
+import pytest
+
+from shimmerlive.cli import main
+from shimmerlive.records import SampleBlock
+from shimmerlive.sources.base import InputOptions
+from shimmerlive.sources.detect import open_source
+from tests import _sd_fixtures as fx
+
+GAITMAP = "/work/shared/data/gaitmap-example/imu_sample.csv"
+
+
+def _sd(tmp_path, records=None) -> str:
+    p = tmp_path / "000"
+    p.write_bytes(fx.sd_file(records))
+    return str(p)
+
+
+def _samples(src) -> dict[str, dict[str, np.ndarray]]:
+    out: dict[str, dict[str, list[np.ndarray]]] = {}
+    for b in src.items():
+        if isinstance(b, SampleBlock):
+            d = out.setdefault(b.device, {"t": [], **{k: [] for k in b.channels}})
+            d["t"].append(b.t_s)
+            for k, v in b.channels.items():
+                d.setdefault(k, []).append(v)
+    return {dev: {k: np.concatenate(v) for k, v in d.items()} for dev, d in out.items()}
+
+
+def test_sd_log_to_csv(tmp_path, capsys):
+    out = tmp_path / "out.csv"
+    assert main(["export", _sd(tmp_path), "-o", str(out)]) == 0
+    assert "Shimmer_952D: 2 samples" in capsys.readouterr().out
+    with out.open(encoding="utf-8", newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows[0][:5] == ["device", "time_s", "Accel_LN_X", "Accel_LN_Y", "Accel_LN_Z"]
+    assert rows[0][-1] == "Battery"
+    assert rows[1][:3] == ["", "s", "m/s²"]
+    assert rows[1][rows[0].index("Gyro_X")] == "deg/s"
+    assert rows[1][rows[0].index("Battery")] == "mV"
+    assert len(rows) == 4
+    first = dict(zip(rows[0], rows[2], strict=True))
+    assert first["device"] == "Shimmer_952D"
+    assert float(first["time_s"]) == 0.0
+    assert float(first["Accel_LN_X"]) == pytest.approx(fx.FIRST_LN[0], abs=1e-12)
+    assert float(first["Gyro_Z"]) == pytest.approx(fx.FIRST_GYRO[2], abs=1e-12)
+    assert float(first["Battery"]) == pytest.approx(fx.FIRST_BATTERY_MV, abs=1e-9)
+    assert float(rows[3][1]) == pytest.approx(448 / 32768)
+
+
+def test_csv_export_reads_back_through_the_generic_reader(tmp_path):
+    bodies = (fx.RECORD_1[3:], fx.RECORD_2[3:])
+    records = [(1000 + 448 * i).to_bytes(3, "little") + bodies[i % 2] for i in range(10)]
+    sd = _sd(tmp_path, records)
+    out = tmp_path / "out.csv"
+    assert main(["export", sd, "-o", str(out), "--quiet"]) == 0
+    back = open_source(str(out))
+    assert back.format == "csv"
+    orig = _samples(open_source(sd))["Shimmer_952D"]
+    again = _samples(back)["Shimmer_952D"]
+    for k in ("t", "accel_ln", "accel_wr", "gyro", "mag", "battery"):
+        np.testing.assert_allclose(again[k], orig[k], rtol=1e-13, atol=1e-12)
+
+
+def test_sd_log_to_mcap_replays_the_calibrated_samples(tmp_path):
+    out = tmp_path / "out.mcap"
+    assert main(["export", _sd(tmp_path), "-o", str(out), "--quiet"]) == 0
+    rec = open_source(str(out))
+    assert rec.format == "mcap"
+    info = rec.devices[0]
+    assert info.device == "Shimmer_952D"
+    assert info.sample_rate_hz == pytest.approx(32768 / 448)
+    assert info.extra["source_format"] == "shimmer-sd"
+    got = _samples(rec)["Shimmer_952D"]
+    np.testing.assert_allclose(got["accel_ln"][0], fx.FIRST_LN, atol=1e-9)
+    np.testing.assert_allclose(got["gyro"][0], fx.FIRST_GYRO, atol=1e-9)
+    np.testing.assert_allclose(got["t"], [0.0, 448 / 32768])
+
+
+@pytest.mark.skipif(not os.path.exists(GAITMAP), reason="gaitmap example data not present")
+def test_gaitmap_export_resampled_two_devices(tmp_path):
+    out = tmp_path / "walk.csv"
+    args = ["export", GAITMAP, "-o", str(out), "--rate", "204.8", "--resample", "51.2", "--quiet"]
+    assert main(args) == 0
+    back = _samples(open_source(str(out)))
+    assert sorted(back) == ["left_sensor", "right_sensor"]
+    assert all(len(d["t"]) == 1982 for d in back.values())
+    direct = _samples(open_source(GAITMAP, InputOptions(rate_hz=204.8, resample_hz=51.2)))
+    np.testing.assert_allclose(
+        back["right_sensor"]["gyro"], direct["right_sensor"]["gyro"], rtol=1e-12, atol=1e-9
+    )
+
+
+@pytest.mark.parametrize(
+    "argv, code, message",
+    [
+        (["export", "{tmp}/missing.csv", "-o", "{tmp}/o.csv"], 3, "missing.csv: no such file"),
+        (["export", "{sd}", "-o", "{tmp}/o.txt"], 2, "must end in .csv or .mcap"),
+        (["export", "{sd}", "-o", "{tmp}/o.csv", "--csv-acc", "a,b"], 2, "three column names"),
+        (["export", "{sd}", "-o", "{tmp}/o.csv", "--resample", "-3"], 2, "positive rate"),
+        (["export", "{bad}", "-o", "{tmp}/o.csv"], 3, "no numeric data rows"),
+        (["export", "{sd}", "-o", "{tmp}/o.csv", "--input-format", "consensys"], 3, "binary"),
+    ],
+    ids=["missing", "extension", "columns", "resample", "not-data", "mislabelled"],
+)
+def test_errors_are_one_line_with_exit_codes(tmp_path, capsys, argv, code, message):
+    bad = tmp_path / "notes.csv"
+    bad.write_text("hello,world\nthis is,not data\n", encoding="utf-8")
+    subst = {"{tmp}": str(tmp_path), "{sd}": _sd(tmp_path), "{bad}": str(bad)}
+    args = []
+    for a in argv:
+        for k, v in subst.items():
+            a = a.replace(k, v)
+        args.append(a)
+    assert main(args) == code
+    err = capsys.readouterr().err
+    assert message in err
+    assert "Traceback" not in err
+    assert len([ln for ln in err.splitlines() if ln.startswith("shimmerlive: error")]) == 1
+
+
+def test_truncated_input_exports_what_is_there_with_a_warning(tmp_path, capsys):
+    p = tmp_path / "001"
+    p.write_bytes(fx.sd_file()[:-5])
+    out = tmp_path / "o.csv"
+    assert main(["export", str(p), "-o", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "warning" in captured.err and "truncated" in captured.err
+    assert "1 samples" in captured.out
+    assert len(out.read_text(encoding="utf-8").splitlines()) == 3

@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import math
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -447,3 +448,24 @@ def test_recording_source_decodes_the_raw_channel_bit_for_bit(tmp_path: Path) ->
     calibrated = RecordingSource(path, use_raw=False)
     _, ch_cal = _concat([it for it in calibrated.items() if isinstance(it, SampleBlock)])
     np.testing.assert_array_equal(ch_cal["gyro"], ch_live["gyro"])
+
+
+def test_disk_full_in_the_background_flush_is_raised_by_close(tmp_path: Path) -> None:
+    path = tmp_path / "bg.mcap"
+    disk = _SmallDisk(path, capacity=10**9)
+    now = [0.0]
+    rec = McapRecorder(disk, flush_interval_s=0.05, compression="none", clock=lambda: now[0])
+    disk.capacity = disk.tell() + 100  # the disk fills up after the header
+    rec.add_device(_info())
+    rec.write_samples(_block("right", 0, 32))  # stays in memory: no time has passed
+    assert rec.error is None
+    now[0] = 1.0  # a second later the background thread flushes, and fails
+    deadline = time.monotonic() + 10
+    while rec.error is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert rec.error is not None
+    with pytest.raises(RecordingError, match="No space left on device"):
+        rec.close()
+    disk.close()
+    got = read_recording(path)  # the header is there; no samples
+    assert got.samples == {} and got.warnings

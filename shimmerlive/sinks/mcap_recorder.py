@@ -129,6 +129,7 @@ class McapRecorder:
         self._clock = clock
         self._lock = threading.RLock()
         self._error: RecordingError | None = None
+        self._error_reported = False  # raised to a caller yet
         self._closed = False
         if isinstance(path, str | os.PathLike):
             self.path = str(path)
@@ -184,7 +185,13 @@ class McapRecorder:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        self.close()
+        if exc is None:
+            self.close()
+            return
+        try:  # do not hide the exception that ended the block
+            self.close()
+        except RecordingError as close_error:
+            logger.error("%s", close_error)
 
     # -- public API ------------------------------------------------------------------------
 
@@ -386,7 +393,8 @@ class McapRecorder:
     def close(self) -> None:
         """Finish the file (summary and footer) and close it. Safe to call more than once.
 
-        After a write error the file is closed as it is (readable up to the error).
+        After a write error the file is closed as it is (readable up to the error); an error
+        the background flush met and no write call reported yet is raised here.
         """
         with self._lock:
             if self._closed:
@@ -403,6 +411,7 @@ class McapRecorder:
                     self._file.flush()
             except OSError as exc:
                 self._error = self._write_error(exc)
+                self._error_reported = True
                 raise self._error from exc
             finally:
                 if self._owns_file:
@@ -411,6 +420,9 @@ class McapRecorder:
                     except OSError:
                         # The buffered tail could not be written; what was flushed remains.
                         logger.warning("closing %s lost its unflushed tail", self.path)
+            if self._error is not None and not self._error_reported:
+                self._error_reported = True
+                raise self._error
 
     @property
     def error(self) -> RecordingError | None:
@@ -437,6 +449,7 @@ class McapRecorder:
         """Run a write action under the lock, turning OSError into RecordingError."""
         with self._lock:
             if self._error is not None:
+                self._error_reported = True
                 raise self._error
             if self._closed:
                 raise RecordingError(f"recording {self.path} is already closed")
@@ -445,6 +458,7 @@ class McapRecorder:
                 self._maybe_flush()
             except OSError as exc:
                 self._error = self._write_error(exc)
+                self._error_reported = True
                 raise self._error from exc
 
     def _write_error(self, exc: OSError) -> RecordingError:

@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     from shimmerlive.sources.base import Source
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "export",
         help="convert any input to per-sample calibrated CSV or to a .mcap recording",

@@ -20,7 +20,9 @@ The text helpers here (:func:`read_text`, :func:`split_rows`, :func:`parse_numer
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import gc
 import logging
 import math
 import os
@@ -78,9 +80,32 @@ def sniff_delimiter(lines: Sequence[str]) -> str:
     return best
 
 
+@contextlib.contextmanager
+def _gc_paused() -> Iterator[None]:
+    """Pause the cyclic garbage collector while millions of small strings are made (it would
+    rescan them again and again; nothing here creates cycles)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def split_rows(lines: Sequence[str], delimiter: str) -> list[list[str]]:
     """Rows of cells (quotes handled by :mod:`csv`), one per input line."""
-    return [next(csv.reader([ln], delimiter=delimiter), []) for ln in lines]
+    with _gc_paused():
+        return _split_rows(lines, delimiter)
+
+
+def _split_rows(lines: Sequence[str], delimiter: str) -> list[list[str]]:
+    if not any('"' in ln for ln in lines):  # no quoting: a plain split is much faster
+        return [ln.split(delimiter) for ln in lines]
+    rows = list(csv.reader(lines, delimiter=delimiter))
+    if len(rows) != len(lines):  # a quoted field spanning lines: keep one row per line
+        rows = [next(csv.reader([ln], delimiter=delimiter), []) for ln in lines]
+    return rows
 
 
 def strip_trailing_empty(rows: list[list[str]]) -> None:
@@ -135,6 +160,10 @@ def parse_numeric_rows(
     :class:`InputError` naming the line.
     """
     cols = list(columns) if columns is not None else list(range(ncols))
+    with _gc_paused():
+        fast = _parse_fast(rows, ncols, cols)
+    if fast is not None:
+        return fast
     out = np.empty((len(rows), len(cols)), dtype=np.float64)
     n = 0
     last = len(rows) - 1
@@ -167,6 +196,20 @@ def parse_numeric_rows(
             raise InputError(f"{path}: line {line}: {problem}")
         n += 1
     return out[:n]
+
+
+def _parse_fast(rows: Sequence[Sequence[str]], ncols: int, cols: list[int]) -> FloatArray | None:
+    """All rows complete and every cell a plain number: numpy parses them at once."""
+    if not rows or any(len(r) != ncols for r in rows):
+        return None
+    try:
+        if cols == list(range(ncols)):
+            return np.array(rows, dtype=np.float64).reshape(len(rows), ncols)
+        return np.array([[r[j] for j in cols] for r in rows], dtype=np.float64).reshape(
+            len(rows), len(cols)
+        )
+    except ValueError:  # empty cells, text, decimal commas: the careful path
+        return None
 
 
 def _cell_ok(cell: str, decimal_comma: bool) -> bool:

@@ -194,3 +194,23 @@ def test_unsolicited_ack_and_instream_between_packets():
     assert kinds == ["DataPackets", "Ack", "DataPackets", "Ack", "Response", "DataPackets"]
     assert sum(len(i) for i in items if isinstance(i, P.DataPackets)) == 6
     assert d.resyncs == 0 and d.lost_packets == 0
+
+
+def test_expected_responses_are_recognised_while_streaming():
+    cfg = default_unit()
+    layout = cfg.layout()
+    rows = np.frombuffer(layout.encode(np.arange(6) * cfg.divider, {}), np.uint8).reshape(6, -1)
+    inquiry = cfg.inquiry_payload()
+    stream = rows[:3].tobytes() + b"\xff\x02" + inquiry + rows[3:].tobytes()
+    d = P.Decoder(layout, cfg.divider, streaming=True)
+    d.expect_command(P.encode_inquiry() + P.encode_get_battery())  # battery is in-stream
+    items = d.feed(stream) + d.flush()
+    responses = [i for i in items if isinstance(i, P.Response)]
+    assert responses == [P.Response(0x02, inquiry)]
+    assert sum(len(i) for i in items if isinstance(i, P.DataPackets)) == 6
+    # without the expectation the same bytes are skipped as garbage, costing no packet
+    d = P.Decoder(layout, cfg.divider, streaming=True)
+    items = d.feed(stream) + d.flush()
+    assert not [i for i in items if isinstance(i, P.Response)]
+    assert sum(len(i) for i in items if isinstance(i, P.DataPackets)) == 6
+    assert d.resyncs >= 1

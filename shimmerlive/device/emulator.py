@@ -440,7 +440,7 @@ class Firmware:
             return {}, n
         assert self._origin_tick is not None
         t = (ticks - self._origin_tick) / P.CLOCK_HZ
-        idx = np.floor(t * self.signals.sample_rate_hz + 1e-9).astype(np.int64)
+        idx = np.rint(t * self.signals.sample_rate_hz).astype(np.int64)
         total = len(self.signals)
         if self.loop:
             idx %= total

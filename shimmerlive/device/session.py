@@ -151,7 +151,8 @@ class DeviceSession:
             return
         if self.streaming:
             try:
-                self.stop()
+                self.request(P.encode_stop_streaming(), timeout_s=0.5)
+                self.streaming = False
             except DeviceError:
                 logger.debug("stop on close failed", exc_info=True)
         self.transport.close()
@@ -431,6 +432,11 @@ class DeviceSession:
             if self.streaming:
                 now = self._clock_ns()
                 if now - self._last_data_ns > self.settings.stream_timeout_s * 1e9:
+                    if self.stream is not None:  # a last packet waiting for its look-ahead
+                        last = self._last_data_ns
+                        for block in self.stream.flush():
+                            self._on_block(block)
+                        self._last_data_ns = last
                     out = self._take()
                     if out:
                         return out  # hand over what was received before raising

@@ -1,0 +1,294 @@
+"""The pty firmware emulator against the project's session and against pyshimmer."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+import serial
+
+from shimmerlive.device import protocol as P
+from shimmerlive.device.emulator import EmulatedShimmer, Firmware, Signals, builtin_signals
+from shimmerlive.device.session import DeviceSession, SessionSettings
+from shimmerlive.device.unit import BTSTREAM, StreamDecoder, UnitConfig, default_unit, raw_values
+from shimmerlive.errors import DeviceError, DeviceTimeout
+from shimmerlive.records import LinkGap, SampleBlock
+
+SPEED = 10.0
+
+
+def _collect(session, *, samples, timeout_s=10.0):
+    """Read until ``samples`` samples arrived (or fail after ``timeout_s``)."""
+    items = []
+    deadline = time.monotonic() + timeout_s
+    while sum(len(i) for i in items if isinstance(i, SampleBlock)) < samples:
+        assert time.monotonic() < deadline, "timed out waiting for samples"
+        items += session.read()
+    return items
+
+
+def _blocks(items):
+    return [i for i in items if isinstance(i, SampleBlock)]
+
+
+def _cat(blocks, name):
+    return np.concatenate([b.channels[name] for b in blocks])
+
+
+def _expected(sig, config, seq, name):
+    """The values the unit holds for signal samples ``seq`` after quantisation."""
+    chans = {k: np.asarray(v)[seq] for k, v in sig.channels.items()}
+    raw = raw_values(config, chans, len(seq))
+    axes = {
+        "gyro": ("gyro_x", "gyro_y", "gyro_z"),
+        "accel_ln": ("accel_ln_x", "accel_ln_y", "accel_ln_z"),
+    }
+    u = np.stack([raw[a] for a in axes[name]], axis=1)
+    return config.calibration[name].calibrate(u)
+
+
+def test_session_initialises_configures_and_streams_exact_values():
+    sig = builtin_signals(51.2, 30)
+    with EmulatedShimmer(signals=sig, speed=SPEED) as emu:
+        with DeviceSession(emu.port, label="right") as s:
+            cfg = s.initialise()
+            assert str(cfg.firmware) == "LogAndStream v0.16.0"
+            assert cfg.chipset == "lsm303ah" and cfg.name == "Shimmer_E2A0"
+            assert cfg.sample_rate_hz == 51.2 and cfg.timestamp_bytes == 3
+            cfg = s.configure(rate_hz=100.0, ranges={"gyro": 2})
+            assert cfg.divider == 328 and cfg.sample_rate_hz == pytest.approx(32768 / 328)
+            assert cfg.gyro_range == 2 and cfg.calibration["gyro"].sensitivity[0] == 32.8
+            cfg = s.configure(rate_hz=51.2, ranges={"gyro": 1})
+            s.start()
+            items = _collect(s, samples=100)
+            s.stop()
+            items += s.read()
+            info = s.device_info()
+    blocks = _blocks(items)
+    seq = np.concatenate([b.seq for b in blocks])
+    assert seq.tolist() == list(range(len(seq)))
+    np.testing.assert_allclose(_cat(blocks, "gyro"), _expected(sig, cfg, seq, "gyro"), atol=1e-9)
+    np.testing.assert_allclose(
+        _cat(blocks, "accel_ln"), _expected(sig, cfg, seq, "accel_ln"), atol=1e-9
+    )
+    assert info.device == "right" and info.inquiry == cfg.inquiry_payload()
+
+
+def test_recorded_bytes_replay_to_the_same_samples():
+    chunks = []
+    with EmulatedShimmer(signals=builtin_signals(), speed=SPEED) as emu:
+        with DeviceSession(emu.port, label="r", raw_sink=chunks.append) as s:
+            s.initialise()
+            s.start()
+            live = _blocks(_collect(s, samples=60))
+            s.request_battery()
+            live += _blocks(_collect(s, samples=90))
+            s.stop()
+            live += _blocks(s.read())
+            info = s.device_info()
+            battery = s.battery_mv
+    assert battery == pytest.approx(3900, abs=2)
+    dec = StreamDecoder(info)
+    replay = []
+    for c in chunks:
+        if c.direction == "tx":
+            dec.feed_tx(c.data)
+        else:
+            replay += dec.feed(c.data)
+    replay += dec.flush()
+    assert np.array_equal(
+        np.concatenate([b.seq for b in replay]), np.concatenate([b.seq for b in live])
+    )
+    np.testing.assert_array_equal(_cat(replay, "gyro"), _cat(live, "gyro"))
+    assert dec.resyncs == 0
+
+
+def test_btstream_two_byte_timestamps_and_stop_ack_after_last_packet():
+    fw = Firmware(default_unit(firmware=BTSTREAM), builtin_signals())
+    assert fw.receive(P.encode_start_streaming(), 0) == b"\xff"
+    rows, ticks, trailer = fw.due(3 * 640)
+    assert rows.shape == (3, 29) and trailer == b""  # 2-byte timestamp: 1 + 2 + 26
+    assert fw.receive(P.encode_stop_streaming(), 3 * 640) == b""  # no ACK yet
+    rows, ticks, trailer = fw.due(3 * 640 + 1)
+    assert rows.shape[0] == 1 and trailer == b"\xff" and not fw.streaming
+    assert fw.receive(P.encode_get_battery(), 0) == b""  # a LogAndStream-only command
+
+
+def test_logandstream_ack_between_packets_and_nack_on_v1():
+    fw = Firmware(default_unit(), builtin_signals())
+    fw.receive(P.encode_start_streaming(), 0)
+    assert fw.receive(P.encode_get_battery(), 700)[:3] == b"\xff\x8a\x94"
+    assert fw.receive(P.encode_stop_streaming(), 800) == b"\xff" and not fw.streaming
+    fw1 = Firmware(default_unit(firmware=P.FirmwareVersion(3, 1, 0, 0)), None)
+    fw1.receive(P.encode_start_streaming(), 0)
+    assert fw1.receive(P.encode_set_sampling_rate(64), 10) == b"\xfe"
+    assert fw1.config.divider == 640
+
+
+def test_unit_refusing_a_setting_raises_a_device_error():
+    with EmulatedShimmer(default_unit(firmware=P.FirmwareVersion(3, 1, 0, 0)), speed=SPEED) as emu:
+        with DeviceSession(emu.port) as s:
+            s.initialise()
+            s.start()
+            with pytest.raises(DeviceError, match="refused"):
+                s.request(P.encode_set_sampling_rate(64))
+
+
+def test_two_emulators_at_once(tmp_path):
+    a = EmulatedShimmer(
+        default_unit(name="LEFT"), builtin_signals(), speed=SPEED, link=str(tmp_path / "a")
+    )
+    b = EmulatedShimmer(
+        default_unit(name="RIGHT", divider=320),
+        builtin_signals(102.4),
+        speed=SPEED,
+        link=str(tmp_path / "b"),
+    )
+    with a, b:
+        with DeviceSession(a.port, label="left") as sa, DeviceSession(b.port, label="right") as sb:
+            assert sa.initialise().name == "LEFT"
+            assert sb.initialise().name == "RIGHT"
+            sa.start()
+            sb.start()
+            ia = _collect(sa, samples=40)
+            ib = _collect(sb, samples=80)
+    assert {blk.device for blk in _blocks(ia)} == {"left"}
+    assert {blk.device for blk in _blocks(ib)} == {"right"}
+
+
+def test_hangup_is_survived_with_a_correctly_counted_gap(tmp_path):
+    sig = builtin_signals(51.2, 60)
+    settings = SessionSettings(backoff_initial_s=0.05, command_timeout_s=2.0)
+    with EmulatedShimmer(
+        signals=sig, speed=SPEED, faults="hangup@2+1", link=str(tmp_path / "s")
+    ) as emu:
+        with DeviceSession(emu.port, label="r", settings=settings) as s:
+            cfg = s.configure(ranges={"gyro": 2})  # must be restored after the reconnection
+            s.start()
+            items = []
+            deadline = time.monotonic() + 15
+            while not (s.reconnects and sum(len(b) for b in _blocks(items)) > 200):
+                assert time.monotonic() < deadline
+                items += s.read()
+            assert s.config.gyro_range == 2
+    assert emu.hangups == 1
+    gaps = [i for i in items if isinstance(i, LinkGap)]
+    assert len(gaps) == 1 and gaps[0].reason.startswith("link lost")
+    blocks = _blocks(items)
+    seq = np.concatenate([b.seq for b in blocks])
+    assert np.all(np.diff(seq) > 0)
+    jump = np.flatnonzero(np.diff(seq) > 1)
+    assert len(jump) == 1
+    # the gap spans the 1 s (device time) the link was down, plus reconnection time
+    assert gaps[0].lost_samples == seq[jump[0] + 1] - seq[jump[0]] - 1 >= 51
+    # (streaming restarts on a new phase of the sample clock: within half a period)
+    period = 1 / cfg.sample_rate_hz
+    assert abs(gaps[0].end_s - gaps[0].start_s - (gaps[0].lost_samples + 1) * period) <= period / 2
+    # the samples after the gap are the signal's samples at those indices: the count is right
+    np.testing.assert_allclose(_cat(blocks, "gyro"), _expected(sig, cfg, seq, "gyro"), atol=1e-9)
+
+
+def test_stall_raises_a_clear_timeout_after_handing_over_the_data():
+    settings = SessionSettings(stream_timeout_s=0.5)
+    with EmulatedShimmer(signals=builtin_signals(), speed=SPEED, faults="stall@1") as emu:
+        with DeviceSession(emu.port, settings=settings) as s:
+            s.initialise()
+            s.start()
+            items = []
+            deadline = time.monotonic() + 15
+            with pytest.raises(DeviceTimeout, match="no data for 0.5 s"):
+                while True:
+                    assert time.monotonic() < deadline
+                    items += s.read()
+            sent = emu.firmware.samples_sent
+    got = sum(len(b) for b in _blocks(items))
+    assert got == sent >= 51  # nothing already received was lost
+
+
+def test_byte_faults_are_counted_and_survived():
+    sig = builtin_signals(51.2, 60)
+    with EmulatedShimmer(signals=sig, speed=20.0, faults="drop=0.05,garbage=0.05:8,seed=3") as emu:
+        with DeviceSession(emu.port) as s:
+            cfg = s.initialise()
+            s.start()
+            items = _collect(s, samples=400)
+    blocks = _blocks(items)
+    seq = np.concatenate([b.seq for b in blocks])
+    assert s.lost_samples > 0 and s.decoder.resyncs > 0
+    assert seq[-1] + 1 - len(seq) == s.lost_samples  # every missing index was counted
+    gaps = [i for i in items if isinstance(i, LinkGap)]
+    assert sum(g.lost_samples for g in gaps) == s.lost_samples
+    np.testing.assert_allclose(_cat(blocks, "gyro"), _expected(sig, cfg, seq, "gyro"), atol=1e-9)
+
+
+def test_emulator_streams_a_recording_with_the_same_raw_values():
+    cfg = default_unit(chipset="lsm303dlhc", mag_range=1)
+    info = cfg.device_info("x")
+    n = 200
+    from shimmerlive.device.unit import encode_samples, sample_ticks
+
+    rng = np.random.default_rng(5)
+    chans = {
+        k: rng.normal(0, s, (n, 3))
+        for k, s in (("gyro", 80), ("accel_ln", 3), ("accel_wr", 3), ("mag", 0.4))
+    }
+    data = encode_samples(cfg, sample_ticks(n, cfg.divider), chans)
+    sig = Signals.from_recording(info, data)
+    fw = Firmware(UnitConfig.from_device_info(info), sig)
+    fw.receive(P.encode_start_streaming(), 0)
+    rows, _, _ = fw.due(10**9)
+    orig = np.frombuffer(data, np.uint8).reshape(n, -1)
+    assert rows.shape[0] == n
+    np.testing.assert_array_equal(rows[:, 4:], orig[: rows.shape[0], 4:])  # same raw channel bytes
+
+
+def test_pyshimmer_reads_the_emulator_like_a_unit():
+    pytest.importorskip("pyshimmer")
+    from pyshimmer import ShimmerBluetooth
+    from pyshimmer.dev.channels import EChannelType
+
+    with EmulatedShimmer(signals=builtin_signals(), speed=SPEED) as emu:
+        emu.record_tx = True
+        ser = serial.Serial(emu.port, 115200, timeout=None)
+        shim = ShimmerBluetooth(ser)
+        shim.initialize()
+        try:
+            fw_type, fw_ver = shim.get_firmware_version()
+            assert (fw_ver.major, fw_ver.minor) == (0, 16)
+            rate, _, channels = shim.get_inquiry()
+            assert rate == pytest.approx(51.2)
+            assert EChannelType.GYRO_MPU9150_X in channels and len(channels) == 13
+            packets = []
+            enough = threading.Event()
+
+            def on_packet(p):
+                packets.append(p)
+                if len(packets) >= 50:
+                    enough.set()
+
+            shim.add_stream_callback(on_packet)
+            shim.start_streaming()
+            assert enough.wait(10)
+            shim.stop_streaming()
+        finally:
+            shim.shutdown()
+        sent = b"".join(emu.tx_log)
+    info = default_unit().device_info("x")
+    dec = StreamDecoder(info)
+    d = P.Decoder(dec.layout, 640, streaming=True)
+    batches = [i for i in d.feed(sent) + d.flush() if isinstance(i, P.DataPackets)]
+    ours_raw = dec.layout.decode(np.concatenate([b.packets for b in batches]))
+    ts = np.concatenate([b.timestamps for b in batches]).tolist()
+    pairs = [
+        ("gyro_x", EChannelType.GYRO_MPU9150_X),
+        ("gyro_z", EChannelType.GYRO_MPU9150_Z),
+        ("accel_ln_x", EChannelType.ACCEL_LN_X),
+        ("accel_wr_y", EChannelType.ACCEL_LSM303DLHC_Y),
+        ("mag_z", EChannelType.MAG_LSM303DLHC_Z),
+        ("battery", EChannelType.VBATT),
+    ]
+    assert len(packets) >= 50
+    for p in packets:
+        i = ts.index(p[EChannelType.TIMESTAMP])
+        for ours, theirs in pairs:
+            assert ours_raw[ours][i] == p[theirs], ours

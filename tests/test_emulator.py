@@ -109,7 +109,7 @@ def test_btstream_two_byte_timestamps_and_stop_ack_after_last_packet():
     rows, ticks, trailer = fw.due(3 * 640)
     assert rows.shape == (3, 29) and trailer == b""  # 2-byte timestamp: 1 + 2 + 26
     assert fw.receive(P.encode_stop_streaming(), 3 * 640) == b""  # no ACK yet
-    rows, ticks, trailer = fw.due(3 * 640 + 1)
+    rows, _ticks, trailer = fw.due(3 * 640 + 1)
     assert rows.shape[0] == 1 and trailer == b"\xff" and not fw.streaming
     assert fw.receive(P.encode_get_battery(), 0) == b""  # a LogAndStream-only command
 
@@ -159,18 +159,20 @@ def test_two_emulators_at_once(tmp_path):
 def test_hangup_is_survived_with_a_correctly_counted_gap(tmp_path):
     sig = builtin_signals(51.2, 60)
     settings = SessionSettings(backoff_initial_s=0.05, command_timeout_s=2.0)
-    with EmulatedShimmer(
-        signals=sig, speed=SPEED, faults="hangup@2+1", link=str(tmp_path / "s")
-    ) as emu:
-        with DeviceSession(emu.port, label="r", settings=settings) as s:
-            cfg = s.configure(ranges={"gyro": 2})  # must be restored after the reconnection
-            s.start()
-            items = []
-            deadline = time.monotonic() + 15
-            while not (s.reconnects and sum(len(b) for b in _blocks(items)) > 200):
-                assert time.monotonic() < deadline
-                items += s.read()
-            assert s.config.gyro_range == 2
+    with (
+        EmulatedShimmer(
+            signals=sig, speed=SPEED, faults="hangup@2+1", link=str(tmp_path / "s")
+        ) as emu,
+        DeviceSession(emu.port, label="r", settings=settings) as s,
+    ):
+        cfg = s.configure(ranges={"gyro": 2})  # must be restored after the reconnection
+        s.start()
+        items = []
+        deadline = time.monotonic() + 15
+        while not (s.reconnects and sum(len(b) for b in _blocks(items)) > 200):
+            assert time.monotonic() < deadline
+            items += s.read()
+        assert s.config.gyro_range == 2
     assert emu.hangups == 1
     gaps = [i for i in items if isinstance(i, LinkGap)]
     assert len(gaps) == 1 and gaps[0].reason.startswith("link lost")
@@ -196,7 +198,7 @@ def test_stall_raises_a_clear_timeout_after_handing_over_the_data():
             s.start()
             items = []
             deadline = time.monotonic() + 15
-            with pytest.raises(DeviceTimeout, match="no data for 0.5 s"):
+            with pytest.raises(DeviceTimeout, match=r"no data for 0\.5 s"):
                 while True:
                     assert time.monotonic() < deadline
                     items += s.read()
@@ -253,7 +255,7 @@ def test_pyshimmer_reads_the_emulator_like_a_unit():
         shim = ShimmerBluetooth(ser)
         shim.initialize()
         try:
-            fw_type, fw_ver = shim.get_firmware_version()
+            _fw_type, fw_ver = shim.get_firmware_version()
             assert (fw_ver.major, fw_ver.minor) == (0, 16)
             rate, _, channels = shim.get_inquiry()
             assert rate == pytest.approx(51.2)

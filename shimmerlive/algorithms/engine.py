@@ -88,6 +88,7 @@ class DefaultSettings:
     long_stance_s: float = 1.5
     still_update_interval_s: float = 1.0
     update_window_s: float = 0.1
+    midstance_tolerance_dps: float = 5.0
     # filter measurements
     zupt_sigma_mps: float = 0.02
     zupt_lever_arm_m: float = -1.0
@@ -275,6 +276,7 @@ class DefaultEngine:
                 still_interval_s=s.still_update_interval_s,
                 update_window_s=s.update_window_s,
                 baseline_min_s=s.baseline_min_s,
+                midstance_tolerance_dps=s.midstance_tolerance_dps,
             ),
             fs,
             hysteresis=s.shoe_hysteresis,
@@ -432,7 +434,8 @@ class DefaultEngine:
                 if not ev.forced:
                     self.splitter.end_still()
             elif isinstance(ev, Baseline):
-                walk = self.splitter.still(self._t(ev.start), self._t(ev.now))
+                t0 = self._t(ev.start)
+                walk = self.splitter.still(t0, t0 + (ev.now - ev.start) / self.fs)
                 if walk is not None:
                     self.walks.append(walk)
                     out.walks.append(walk)

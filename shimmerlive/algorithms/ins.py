@@ -65,19 +65,25 @@ def skew(v: FloatArray) -> FloatArray:
 
 
 def quat_to_matrix(q: FloatArray) -> FloatArray:
-    """Rotation matrices (…, 3, 3) of unit quaternions (…, 4) in w, x, y, z order."""
+    """Rotation matrices (…, 3, 3) of unit quaternions (…, 4) in w, x, y, z order.
+
+    ``R = (w² − v·v) I + 2 v vᵀ + 2 w [v]×``.
+    """
     q = np.asarray(q, dtype=float)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    out = np.empty((*q.shape[:-1], 3, 3))
-    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    out[..., 0, 1] = 2 * (x * y - w * z)
-    out[..., 0, 2] = 2 * (x * z + w * y)
-    out[..., 1, 0] = 2 * (x * y + w * z)
-    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    out[..., 1, 2] = 2 * (y * z - w * x)
-    out[..., 2, 0] = 2 * (x * z - w * y)
-    out[..., 2, 1] = 2 * (y * z + w * x)
-    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    w = q[..., 0]
+    v = q[..., 1:]
+    out = 2.0 * (v[..., :, None] * v[..., None, :])
+    d = w * w - np.sum(v * v, axis=-1)
+    out[..., 0, 0] += d
+    out[..., 1, 1] += d
+    out[..., 2, 2] += d
+    wv = 2.0 * w[..., None] * v
+    out[..., 0, 1] -= wv[..., 2]
+    out[..., 1, 0] += wv[..., 2]
+    out[..., 0, 2] += wv[..., 1]
+    out[..., 2, 0] -= wv[..., 1]
+    out[..., 1, 2] -= wv[..., 0]
+    out[..., 2, 1] += wv[..., 0]
     return out
 
 
@@ -262,46 +268,61 @@ class Ins:
         # nominal attitude: quaternion exponential map with the mean rate of each interval
         inc = 0.5 * (w[:-1] + w[1:]) * dt[:, None]
         quats = [self.q]
-        q = self.q
+        qw, qx, qy, qz = self.q
+        sqrt, sin, cos = math.sqrt, math.sin, math.cos
+        append = quats.append
         for x, y, z in inc.tolist():
-            th = math.sqrt(x * x + y * y + z * z)
+            th = sqrt(x * x + y * y + z * z)
             if th < 1e-12:
-                dq = (1.0, 0.5 * x, 0.5 * y, 0.5 * z)
+                c, s = 1.0, 0.5
             else:
-                s = math.sin(0.5 * th) / th
-                dq = (math.cos(0.5 * th), x * s, y * s, z * s)
-            q = _quat_mul(q, dq)
-            quats.append(q)
-        qa = np.asarray(quats)
-        qa /= np.linalg.norm(qa, axis=1, keepdims=True)
+                c, s = cos(0.5 * th), sin(0.5 * th) / th
+            x, y, z = x * s, y * s, z * s
+            qw, qx, qy, qz = (
+                qw * c - qx * x - qy * y - qz * z,
+                qw * x + qx * c + qy * z - qz * y,
+                qw * y - qx * z + qy * c + qz * x,
+                qw * z + qx * y - qy * x + qz * c,
+            )
+            append((qw, qx, qy, qz))
+        qa = np.array(quats)
+        qa /= np.sqrt(np.sum(qa * qa, axis=1))[:, None]
         R = quat_to_matrix(qa)  # (n+1, 3, 3)
-        f_n = np.einsum("kij,kj->ki", R, f_b)  # specific force, nav frame
+        f_n = (R @ f_b[:, :, None])[:, :, 0]  # specific force, nav frame
         a_n = f_n.copy()
         a_n[:, 2] -= g
         # trapezoidal velocity and position
-        dv = 0.5 * (a_n[:-1] + a_n[1:]) * dt[:, None]
+        dtc = dt[:, None]
         v = np.empty((n + 1, 3))
         v[0] = self.v
-        v[1:] = self.v + np.cumsum(dv, axis=0)
-        dp = 0.5 * (v[:-1] + v[1:]) * dt[:, None]
+        np.cumsum(0.5 * (a_n[:-1] + a_n[1:]) * dtc, axis=0, out=v[1:])
+        v[1:] += self.v
         p = np.empty((n + 1, 3))
         p[0] = self.p
-        p[1:] = self.p + np.cumsum(dp, axis=0)
+        np.cumsum(0.5 * (v[:-1] + v[1:]) * dtc, axis=0, out=p[1:])
+        p[1:] += self.p
 
-        # closed-form error transition at every sample (rectangle rule)
-        Rk = R[:-1]
-        Fk = skew(f_n[:-1])
-        dtk = dt[:, None, None]
-        G_ = _cum0(Rk * dtk)
-        S_ = _cum0(Fk * dtk)
-        M_ = _cum0(np.einsum("kij,kjl->kil", Fk, G_[:-1]) * dtk)
-        U_ = _cum0(S_[:-1] * dtk)
-        N_ = _cum0(M_[:-1] * dtk)
-        H_ = _cum0(G_[:-1] * dtk)
-        tau = np.concatenate([[0.0], np.cumsum(dt)])
+        # closed-form error transition at every sample (rectangle rule), three levels
+        dtk = dt[:, None, None, None]
+        lvl1 = np.empty((n, 2, 3, 3))
+        lvl1[:, 0] = R[:-1]
+        lvl1[:, 1] = skew(f_n[:-1])
+        c1 = _cum0(lvl1 * dtk)
+        G_, S_ = c1[:, 0], c1[:, 1]
+        lvl2 = np.empty((n, 3, 3, 3))
+        lvl2[:, 0] = lvl1[:, 1] @ G_[:-1]  # M
+        lvl2[:, 1] = S_[:-1]  # U
+        lvl2[:, 2] = G_[:-1]  # H
+        c2 = _cum0(lvl2 * dtk)
+        M_, U_, H_ = c2[:, 0], c2[:, 1], c2[:, 2]
+        N_ = _cum0(M_[:-1] * dtk[:, 0])
+        tau = np.empty(n + 1)
+        tau[0] = 0.0
+        np.cumsum(dt, out=tau[1:])
 
         Phi = np.eye(15)
-        Phi[0:3, 3:6] = _I3 * tau[n]
+        T = float(tau[n])
+        Phi[0:3, 3:6] = _I3 * T
         Phi[0:3, 6:9] = -U_[n]
         Phi[0:3, 9:12] = -H_[n]
         Phi[0:3, 12:15] = N_[n]
@@ -314,24 +335,27 @@ class Ins:
         qa_k = nz.accel_noise_mps2_rthz**2 * dt  # velocity random walk per step
         qg_k = math.radians(nz.gyro_noise_dps_rthz) ** 2 * dt
         # accelerometer noise terms (isotropic): sums over k < t of q_k τ_{k+1}^j
-        A0 = np.concatenate([[0.0], np.cumsum(qa_k)])
-        A1 = np.concatenate([[0.0], np.cumsum(qa_k * tau[1:])])
-        A2 = np.concatenate([[0.0], np.cumsum(qa_k * tau[1:] ** 2)])
-        B0 = np.concatenate([[0.0], np.cumsum(qg_k)])
-        BS = _cum0(S_[1:] * qg_k[:, None, None])
-        BSS = _cum0(np.einsum("kij,klj->kil", S_[1:], S_[1:]) * qg_k[:, None, None])
+        t1 = tau[1:]
+        acc_terms = np.empty((n, 3))
+        acc_terms[:, 0] = qa_k
+        acc_terms[:, 1] = qa_k * t1
+        acc_terms[:, 2] = acc_terms[:, 1] * t1
+        A = _cum0(acc_terms)
+        A0, A1, A2 = A[:, 0], A[:, 1], A[:, 2]
+        B0 = float(np.sum(qg_k))
+        S1 = S_[1:]
+        BS = (qg_k @ S1.reshape(n, 9)).reshape(3, 3)
+        BSS = (qg_k @ (S1 @ S1.transpose(0, 2, 1)).reshape(n, 9)).reshape(3, 3)
 
         Q = np.zeros((15, 15))
-        T = tau[n]
         Q[0:3, 0:3] = _I3 * (T * T * A0[n] - 2 * T * A1[n] + A2[n])
         Q[0:3, 3:6] = Q[3:6, 0:3] = _I3 * (T * A0[n] - A1[n])
-        Q[3:6, 3:6] = _I3 * A0[n]
         Sn = S_[n]
-        Q[6:9, 6:9] = _I3 * B0[n]
-        vth = -(B0[n] * Sn - BS[n])  # Cov(δv_n, δθ_n) from gyro noise
+        Q[6:9, 6:9] = _I3 * B0
+        vth = BS - B0 * Sn  # Cov(δv_n, δθ_n) from gyro noise
         Q[3:6, 6:9] = vth
         Q[6:9, 3:6] = vth.T
-        Q[3:6, 3:6] += B0[n] * Sn @ Sn.T - Sn @ BS[n].T - BS[n] @ Sn.T + BSS[n]
+        Q[3:6, 3:6] = _I3 * A0[n] + B0 * Sn @ Sn.T - Sn @ BS.T - BS @ Sn.T + BSS
         Q[9:12, 9:12] = _I3 * nz.accel_bias_walk_mps2_rts**2 * T
         Q[12:15, 12:15] = _I3 * math.radians(nz.gyro_bias_walk_dps_rts) ** 2 * T
         P0 = self.P
@@ -341,72 +365,72 @@ class Ins:
         # -- measurements at the segment end ------------------------------------------------
         Rn = R[n]
         yaw_change = yaw_between(R[0], Rn)
-        rows_H: list[FloatArray] = []
-        rows_y: list[FloatArray] = []
-        rows_r: list[FloatArray] = []
         a, b = meas.start, meas.stop
-        # zero velocity (pivot velocity ω × r for a sensor above the ankle joint)
-        w_n_end = Rn @ w[n]
-        v_pivot = np.cross(w_n_end, np.array([0.0, 0.0, meas.lever_arm_m]))
-        Hz = np.zeros((3, 15))
-        Hz[:, 3:6] = _I3
-        rows_H.append(Hz)
-        rows_y.append(v_pivot - v[n])
-        rows_r.append(np.full(3, meas.zupt_sigma_mps**2))
-        # gravity direction from the mean navigation-frame specific force over the window
-        fbar = f_n[a:b].mean(axis=0)
-        Rbar = R[a:b].mean(axis=0)
-        Hg = np.zeros((3, 15))
-        Hg[:, 6:9] = -skew(fbar)
-        Hg[:, 9:12] = -Rbar
-        rows_H.append(Hg)
-        rows_y.append(np.array([0.0, 0.0, g]) - fbar)
-        rows_r.append(np.full(3, meas.gravity_sigma_mps2**2))
-        if meas.zaru_sigma_dps is not None:
-            Hw = np.zeros((3, 15))
-            Hw[:, 12:15] = _I3
-            rows_H.append(Hw)
-            rows_y.append(gyro_rps[a:b].mean(axis=0) - self.bg)
-            rows_r.append(np.full(3, math.radians(meas.zaru_sigma_dps) ** 2))
-        if meas.level_sigma_m is not None:
-            Hl = np.zeros((1, 15))
-            Hl[0, 2] = 1.0
-            rows_H.append(Hl)
-            rows_y.append(np.array([p[0, 2] - p[n, 2]]))
-            rows_r.append(np.array([meas.level_sigma_m**2]))
-        if meas.heading_sigma_deg is not None and abs(yaw_change) < math.radians(
+        zaru = meas.zaru_sigma_dps is not None
+        level = meas.level_sigma_m is not None
+        heading = meas.heading_sigma_deg is not None and abs(yaw_change) < math.radians(
             meas.heading_gate_deg
-        ):
-            Hh = np.zeros((1, 15))
-            Hh[0, 8] = 1.0
-            rows_H.append(Hh)
-            rows_y.append(np.array([-yaw_change]))
-            rows_r.append(np.array([math.radians(meas.heading_sigma_deg) ** 2]))
-        H = np.vstack(rows_H)
-        y = np.concatenate(rows_y)
-        Rm = np.diag(np.concatenate(rows_r))
+        )
+        m = 6 + 3 * zaru + level + heading
+        H = np.zeros((m, 15))
+        y = np.empty(m)
+        r = np.empty(m)
+        # zero velocity (pivot velocity ω × r for a sensor above the ankle joint: ω × (0,0,L))
+        wx, wy, _ = (Rn @ w[n]).tolist()
+        lever = meas.lever_arm_m
+        H[0, 3] = H[1, 4] = H[2, 5] = 1.0
+        y[0:3] = (wy * lever, -wx * lever, 0.0)
+        y[0:3] -= v[n]
+        r[0:3] = meas.zupt_sigma_mps**2
+        # gravity direction from the mean navigation-frame specific force over the window
+        inv_nw = 1.0 / (b - a)
+        fbar = f_n[a:b].sum(axis=0) * inv_nw
+        H[3:6, 6:9] = -skew(fbar)
+        H[3:6, 9:12] = R[a:b].sum(axis=0) * -inv_nw
+        y[3:6] = -fbar
+        y[5] += g
+        r[3:6] = meas.gravity_sigma_mps2**2
+        i = 6
+        if zaru:
+            H[6, 12] = H[7, 13] = H[8, 14] = 1.0
+            y[6:9] = gyro_rps[a:b].sum(axis=0) * inv_nw - self.bg
+            r[6:9] = math.radians(meas.zaru_sigma_dps or 0.0) ** 2
+            i = 9
+        if level:
+            H[i, 2] = 1.0
+            y[i] = p[0, 2] - p[n, 2]
+            r[i] = (meas.level_sigma_m or 0.0) ** 2
+            i += 1
+        if heading:
+            H[i, 8] = 1.0
+            y[i] = -yaw_change
+            r[i] = math.radians(meas.heading_sigma_deg or 0.0) ** 2
         PHt = Pm @ H.T
-        Smat = H @ PHt + Rm
-        K = np.linalg.solve(Smat, PHt.T).T
+        Smat = H @ PHt
+        Smat.flat[:: m + 1] += r
+        # one solve gives the gain and, for the smoother, λ = Pm⁻¹ δx̂ = Hᵀ S⁻¹ y
+        rhs = np.empty((m, 16))
+        rhs[:, :15] = PHt.T
+        rhs[:, 15] = y
+        sol = np.linalg.solve(Smat, rhs)
+        K = sol[:, :15].T
         dx = K @ y
+        lam = H.T @ sol[:, 15]
         IKH = np.eye(15) - K @ H
-        Pp = IKH @ Pm @ IKH.T + K @ Rm @ K.T
+        Pp = IKH @ Pm @ IKH.T + (K * r) @ K.T
         Pp = 0.5 * (Pp + Pp.T)
 
         # -- fixed-interval smoothing of the positions inside the segment -------------------
         # δx_t = Cov(δx_t, δx_n) Pm⁻¹ δx̂_n ; Cov = Φ_t P0 Φ_nᵀ + accelerometer-noise terms
-        lam = np.linalg.solve(Pm, dx)
         mu = P0 @ (Phi.T @ lam)
-        corr = (
-            mu[0:3][None, :]
-            + tau[:, None] * mu[3:6][None, :]
-            - np.einsum("kij,j->ki", U_, mu[6:9])
-            - np.einsum("kij,j->ki", H_, mu[9:12])
-            + np.einsum("kij,j->ki", N_, mu[12:15])
-        )
+        corr = U_ @ (-mu[6:9])
+        corr += H_ @ (-mu[9:12])
+        corr += N_ @ mu[12:15]
+        corr += mu[0:3]
+        corr += tau[:, None] * mu[3:6]
         pp_t = tau * T * A0 - (tau + T) * A1 + A2
         pv_t = tau * A0 - A1
-        corr += pp_t[:, None] * lam[0:3][None, :] + pv_t[:, None] * lam[3:6][None, :]
+        corr += pp_t[:, None] * lam[0:3] + pv_t[:, None] * lam[3:6]
         corr[n] = dx[0:3]
         p_s = p + corr
 
@@ -418,10 +442,11 @@ class Ins:
         self.ba = self.ba + dx[9:12]
         self.bg = self.bg + dx[12:15]
         # covariance reset for the attitude error (first order: J ≈ I − ½[δθ]×)
-        J = np.eye(15)
-        J[6:9, 6:9] = _I3 - 0.5 * skew(dx[6:9])
-        self.P = J @ Pp @ J.T
-        rate_nav = np.einsum("kij,kj->ki", R, w)
+        J = _I3 - 0.5 * skew(dx[6:9])
+        Pp[6:9, :] = J @ Pp[6:9, :]
+        Pp[:, 6:9] = Pp[:, 6:9] @ J.T
+        self.P = Pp
+        rate_nav = (R @ w[:, :, None])[:, :, 0]
         return SegmentResult(
             t_s=t_s,
             position_m=p_s,

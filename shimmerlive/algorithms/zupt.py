@@ -127,6 +127,7 @@ class SegmenterParams:
     still_interval_s: float = 1.0
     update_window_s: float = 0.1
     baseline_min_s: float = 5.0
+    midstance_tolerance_dps: float = 5.0
 
 
 class StanceSegmenter:
@@ -151,6 +152,7 @@ class StanceSegmenter:
         self.n_still = max(1, round(params.still_interval_s * fs))
         self.hw = max(1, round(0.5 * params.update_window_s * fs))
         self.n_baseline = max(1, round(params.baseline_min_s * fs))
+        self.tol_rps = math.radians(params.midstance_tolerance_dps)
         self.k = 0  # next sample index
         self.T: list[float] = []  # statistic history from index self.base
         self.E: list[float] = []
@@ -172,6 +174,16 @@ class StanceSegmenter:
         b = max(b, a + 1)
         sub = seq[a - self.base : b - self.base]
         return a + int(np.argmin(sub))
+
+    def _midstance(self, a: int, b: int) -> int:
+        """Mid-stance of the stance ``[a, b)``: of the samples whose windowed RMS angular rate
+        is within ``midstance_tolerance_dps`` of the lowest, the one nearest the middle."""
+        a = max(a, self.base)
+        b = max(b, a + 1)
+        rms = np.sqrt(np.asarray(self.E[a - self.base : b - self.base]))
+        ok = np.flatnonzero(rms <= rms.min() + self.tol_rps)
+        centre = 0.5 * (b - 1 - a)
+        return a + int(ok[np.argmin(np.abs(ok - centre))])
 
     def _instant(self, kind: InstantKind, m: int, start: int, stop: int, *, forced: bool = False):
         u = min(m + self.hw, stop - 1) if not forced else m + self.hw
@@ -211,7 +223,7 @@ class StanceSegmenter:
                 m = self._argmin(self.E, lo, e)
                 out.append(self._instant("depart", m, s, e))
         else:
-            m = self._argmin(self.E, s, e)
+            m = self._midstance(s, e)
             out.append(self._instant("mid", m, s, e))
         self.last_exit = e
         self.long_mode = False
@@ -267,7 +279,7 @@ class StanceSegmenter:
                     out.append(Instant("still", u - self.hw, u, w0, self.s))
                     self.last_update = u
                 if not self.baseline_sent and dur >= self.n_baseline:
-                    out.append(Baseline(self.s, k))
+                    out.append(Baseline(self.s, k + 1))
                     self.baseline_sent = True
             self.k = k + 1
         self._trim()

@@ -1,0 +1,262 @@
+"""The default engine on synthetic walks with known truth, and its input handling."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from shimmerlive.algorithms import create_engine
+from shimmerlive.algorithms.base import DeviceResult
+from shimmerlive.algorithms.engine import DefaultEngine, DefaultSettings
+from shimmerlive.errors import ConfigError, InputError
+from shimmerlive.records import DeviceInfo, Label, SampleBlock
+
+G = 9.80665
+
+
+def _rot(axis: str, a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    if axis == "x":
+        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    if axis == "y":
+        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def synth_walk(
+    fs: float,
+    *,
+    strides: int = 12,
+    stride_s: float = 1.1,
+    swing_frac: float = 0.4,
+    length_m: float = 1.3,
+    clearance_m: float = 0.12,
+    pitch_deg: float = 35.0,
+    stand_s: float = 8.0,
+    walks: int = 1,
+    mount_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    gyro_bias_dps: tuple[float, float, float] = (0.3, -0.2, 0.25),
+    noise: bool = True,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """A foot walking along +x: still stances, swings with a smooth forward displacement,
+    lift and a sagittal rotation; standing baselines of ``stand_s`` around each walk.
+
+    Returns ``t_s, accel (m/s²), gyro (deg/s)`` in the sensor frame and the truth.
+    """
+    rng = np.random.default_rng(seed)
+    n_stride = round(stride_s * fs)
+    n_swing = round(swing_frac * stride_s * fs)
+    n_stand = round(stand_s * fs)
+    pieces_x, pieces_z, pieces_th = [], [], []
+    x0 = 0.0
+    truth_mid: list[float] = []
+    for _ in range(walks):
+        pieces_x.append(np.full(n_stand, x0))
+        pieces_z.append(np.zeros(n_stand))
+        pieces_th.append(np.zeros(n_stand))
+        for _k in range(strides):
+            n_st = n_stride - n_swing
+            tau = np.arange(n_swing) / n_swing
+            pieces_x.append(np.full(n_st, x0))
+            pieces_z.append(np.zeros(n_st))
+            pieces_th.append(np.zeros(n_st))
+            pieces_x.append(x0 + length_m * (tau - np.sin(2 * np.pi * tau) / (2 * np.pi)))
+            pieces_z.append(clearance_m * 0.5 * (1 - np.cos(2 * np.pi * tau)))
+            pieces_th.append(-math.radians(pitch_deg) * np.sin(2 * np.pi * tau))  # toe down, up
+            x0 += length_m
+    pieces_x.append(np.full(n_stand, x0))
+    pieces_z.append(np.zeros(n_stand))
+    pieces_th.append(np.zeros(n_stand))
+    x = np.concatenate(pieces_x)
+    z = np.concatenate(pieces_z)
+    th = np.concatenate(pieces_th)
+    n = len(x)
+    dt = 1.0 / fs
+    t = np.arange(n) * dt
+    # derivatives by central differences of the analytic samples (exact enough at these rates)
+    ax = np.gradient(np.gradient(x, dt), dt)
+    az = np.gradient(np.gradient(z, dt), dt)
+    thd = np.gradient(th, dt)
+    M = _rot("z", math.radians(mount_rpy_deg[2])) @ _rot("y", math.radians(mount_rpy_deg[1]))
+    M = M @ _rot("x", math.radians(mount_rpy_deg[0]))
+    acc = np.empty((n, 3))
+    gyr = np.empty((n, 3))
+    for i in range(n):
+        Rb = _rot("y", -th[i])  # body (foot) to navigation: toe-up pitch is negative about y
+        f_n = np.array([ax[i], 0.0, az[i] + G])
+        acc[i] = M.T @ (Rb.T @ f_n)
+        gyr[i] = M.T @ np.array([0.0, -math.degrees(thd[i]), 0.0])
+    gyr += np.asarray(gyro_bias_dps)
+    if noise:
+        acc += rng.normal(0, 0.02, acc.shape)
+        gyr += rng.normal(0, 0.1, gyr.shape)
+    truth = {"strides": strides * walks, "length_m": length_m, "stride_s": n_stride / fs}
+    return t, acc, gyr, truth
+
+
+def run_engine(
+    t: np.ndarray,
+    acc: np.ndarray,
+    gyr: np.ndarray,
+    fs: float,
+    *,
+    edges: list[int] | None = None,
+    settings: dict | None = None,
+    channel: str = "accel_wr",
+    extra: dict | None = None,
+    placement: str = "foot",
+    labels: list[Label] = (),  # type: ignore[assignment]
+) -> tuple[DeviceResult, list]:
+    eng = DefaultEngine(DeviceInfo(device="r", placement=placement, sample_rate_hz=fs), settings)
+    for lab in labels:
+        eng.add_label(lab)
+    n = len(t)
+    edges = [0, n] if edges is None else edges
+    outs = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        ch = {channel: acc[a:b], "gyro": gyr[a:b]}
+        if extra:
+            ch.update({k: v[a:b] for k, v in extra.items()})
+        outs.append(eng.update(SampleBlock("r", t[a:b], np.arange(a, b), ch)))
+    outs.append(eng.finish())
+    return eng.result(), outs
+
+
+@pytest.mark.parametrize("fs", [51.2, 204.8])
+def test_synthetic_foot_walk_strides_and_walk(fs: float) -> None:
+    t, acc, gyr, truth = synth_walk(fs, mount_rpy_deg=(20.0, -70.0, 40.0))
+    res, _ = run_engine(t, acc, gyr, fs)
+    walking = [s for s in res.strides if s.length_m > 0.3]
+    # the first stride leaves the baseline, the last arrives at it: all strides found
+    assert len(walking) == truth["strides"]
+    err = np.array([s.length_m for s in walking]) - truth["length_m"]
+    assert np.abs(err).mean() < 0.03
+    assert len(res.walks) == 1
+    w = res.walks[0]
+    assert w.label == "walk 1"
+    assert w.step_frequency_ppm == pytest.approx(120.0 / truth["stride_s"], abs=0.5)
+    assert w.distance_m == pytest.approx(truth["strides"] * truth["length_m"], rel=0.03)
+    # straight walking: no turning, heading constant
+    assert max(abs(s.turning_angle_deg) for s in walking) < 3.0
+    assert np.ptp([s.heading_deg for s in walking]) < 5.0
+    clear = np.array([s.foot_clearance_m for s in walking])
+    assert np.all((clear > 0.06) & (clear < 0.2))
+    for s in walking[1:-1]:
+        assert s.terminal_contact_s < s.initial_contact_s
+        assert 0.2 < s.swing_time_s < 0.8
+        assert s.stance_time_s == pytest.approx(s.duration_s - s.swing_time_s)
+    assert res.trajectory_xy_m[0][1:] == (0.0, 0.0)
+    assert len(res.trajectory_xy_m) == len(res.strides) + 1
+
+
+def test_two_walks_split_at_baseline_and_labelled() -> None:
+    fs = 51.2
+    t, acc, gyr, truth = synth_walk(fs, walks=2, strides=6, stand_s=7.0)
+    labels = [Label("first", 0.0, 20.0), Label("second", 20.0, None)]
+    res, _ = run_engine(t, acc, gyr, fs, labels=labels)
+    assert [w.label for w in res.walks] == ["first", "second"]
+    assert [w.index for w in res.walks] == [0, 1]
+    for w in res.walks:
+        assert w.strides in (6, 7)
+        assert w.step_frequency_ppm == pytest.approx(120.0 / truth["stride_s"], abs=1.0)
+    assert {s.walk for s in res.strides} == {0, 1}
+
+
+def test_incremental_equals_batch() -> None:
+    fs = 102.4
+    t, acc, gyr, _ = synth_walk(fs, strides=6, stand_s=6.0, seed=3)
+    rng = np.random.default_rng(7)
+    n = len(t)
+    edges = [0]
+    while edges[-1] < n:
+        step = 1 if len(edges) < 40 else int(rng.integers(1, 300))
+        edges.append(min(n, edges[-1] + step))
+    one, outs1 = run_engine(t, acc, gyr, fs)
+    many, outs2 = run_engine(t, acc, gyr, fs, edges=edges)
+    assert one.strides and one.strides == many.strides
+    assert one.walks == many.walks
+    assert one.stance_phases == many.stance_phases
+    assert one.trajectory_xy_m == many.trajectory_xy_m
+    ev1 = [e for o in outs1 for e in o.events]
+    ev2 = [e for o in outs2 for e in o.events]
+    assert ev1 == ev2
+    p1 = [p for o in outs1 for p in o.poses]
+    p2 = [p for o in outs2 for p in o.poses]
+    assert p1 == p2
+    d1 = np.concatenate([o.diagnostics["steps/shoe"][1] for o in outs1 if o.diagnostics])
+    d2 = np.concatenate([o.diagnostics["steps/shoe"][1] for o in outs2 if o.diagnostics])
+    assert np.array_equal(d1, d2)
+    assert len(d1) == n
+
+
+def test_low_noise_channel_clipping_falls_back_to_wide_range() -> None:
+    fs = 51.2
+    t, acc, gyr, _ = synth_walk(fs, strides=6, pitch_deg=60.0, length_m=1.5, noise=False)
+    assert np.abs(acc).max() > 19.6  # the swing exceeds ±2 g
+    ln = np.clip(acc, -19.6, 19.6)
+    ref, _ = run_engine(t, acc, gyr, fs, channel="accel_wr")
+    both, _ = run_engine(t, ln, gyr, fs, channel="accel_ln", extra={"accel_wr": acc})
+    clipped_only, _ = run_engine(t, ln, gyr, fs, channel="accel_ln")
+    assert both.strides == ref.strides
+    l_ref = np.mean([s.length_m for s in ref.strides if s.length_m > 0.3])
+    l_clip = np.mean([s.length_m for s in clipped_only.strides if s.length_m > 0.3])
+    assert abs(l_ref - 1.5) < 0.05
+    assert abs(l_clip - 1.5) > abs(l_ref - 1.5)  # clipping would have hurt
+
+
+def test_accel_in_g_is_reported_as_unit_problem() -> None:
+    fs = 51.2
+    t, acc, gyr, _ = synth_walk(fs, strides=3)
+    with pytest.raises(InputError, match="looks like g"):
+        run_engine(t, acc / G, gyr, fs)
+
+
+def test_gyro_in_rad_per_s_is_reported() -> None:
+    fs = 51.2
+    t, acc, gyr, _ = synth_walk(fs, strides=5, gyro_bias_dps=(0, 0, 0))
+    with pytest.raises(InputError, match="rad/s"):
+        run_engine(t, acc, np.radians(gyr), fs)
+
+
+def test_missing_channels_are_an_input_error() -> None:
+    eng = DefaultEngine(DeviceInfo(device="r", sample_rate_hz=51.2), None)
+    block = SampleBlock("r", np.arange(3) / 51.2, np.arange(3), {"gyro": np.zeros((3, 3))})
+    with pytest.raises(InputError, match="accelerometer"):
+        eng.update(block)
+
+
+def test_settings_validation_and_registry() -> None:
+    with pytest.raises(ConfigError, match="unknown setting"):
+        DefaultSettings.from_mapping({"no_such": 1})
+    with pytest.raises(ConfigError, match="number"):
+        DefaultSettings.from_mapping({"shoe_window_s": "wide"})
+    with pytest.raises(ConfigError, match="> 0"):
+        DefaultSettings.from_mapping({"shoe_window_s": 0})
+    eng = create_engine("default", DeviceInfo(device="r", placement="ankle", sample_rate_hz=51.2))
+    assert eng.preset == "default"
+    assert eng.settings["zupt_lever_arm_m"] == pytest.approx(0.07)
+    eng2 = create_engine(
+        "default", DeviceInfo(device="r", sample_rate_hz=51.2), {"level_walking": False}
+    )
+    assert eng2.settings["level_walking"] is False
+
+
+def test_sample_rate_from_timestamps_when_unknown() -> None:
+    fs = 51.2
+    t, acc, gyr, truth = synth_walk(fs, strides=6)
+    known, _ = run_engine(t, acc, gyr, fs)
+    eng = DefaultEngine(DeviceInfo(device="r", placement="foot"), None)
+    for a in range(0, len(t), 50):
+        b = min(len(t), a + 50)
+        eng.update(
+            SampleBlock("r", t[a:b], np.arange(a, b), {"accel_wr": acc[a:b], "gyro": gyr[a:b]})
+        )
+    eng.finish()
+    inferred = eng.result()
+    assert inferred.sample_rate_hz == pytest.approx(fs, rel=1e-6)
+    assert [round(s.length_m, 6) for s in inferred.strides] == [
+        round(s.length_m, 6) for s in known.strides
+    ]

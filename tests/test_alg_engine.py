@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -52,7 +53,6 @@ def synth_walk(
     n_stand = round(stand_s * fs)
     pieces_x, pieces_z, pieces_th = [], [], []
     x0 = 0.0
-    truth_mid: list[float] = []
     for _ in range(walks):
         pieces_x.append(np.full(n_stand, x0))
         pieces_z.append(np.zeros(n_stand))
@@ -116,7 +116,7 @@ def run_engine(
     n = len(t)
     edges = [0, n] if edges is None else edges
     outs = []
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
+    for a, b in itertools.pairwise(edges):
         ch = {channel: acc[a:b], "gyro": gyr[a:b]}
         if extra:
             ch.update({k: v[a:b] for k, v in extra.items()})
@@ -246,7 +246,7 @@ def test_settings_validation_and_registry() -> None:
 
 def test_sample_rate_from_timestamps_when_unknown() -> None:
     fs = 51.2
-    t, acc, gyr, truth = synth_walk(fs, strides=6)
+    t, acc, gyr, _truth = synth_walk(fs, strides=6)
     known, _ = run_engine(t, acc, gyr, fs)
     eng = DefaultEngine(DeviceInfo(device="r", placement="foot"), None)
     for a in range(0, len(t), 50):

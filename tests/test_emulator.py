@@ -49,7 +49,7 @@ def _expected(sig, config, seq, name):
 
 def test_session_initialises_configures_and_streams_exact_values():
     sig = builtin_signals(51.2, 30)
-    with EmulatedShimmer(signals=sig, speed=SPEED) as emu:
+    with EmulatedShimmer(signals=sig, speed=SPEED) as emu:  # noqa: SIM117
         with DeviceSession(emu.port, label="right") as s:
             cfg = s.initialise()
             assert str(cfg.firmware) == "LogAndStream v0.16.0"
@@ -76,7 +76,7 @@ def test_session_initialises_configures_and_streams_exact_values():
 
 def test_recorded_bytes_replay_to_the_same_samples():
     chunks = []
-    with EmulatedShimmer(signals=builtin_signals(), speed=SPEED) as emu:
+    with EmulatedShimmer(signals=builtin_signals(), speed=SPEED) as emu:  # noqa: SIM117
         with DeviceSession(emu.port, label="r", raw_sink=chunks.append) as s:
             s.initialise()
             s.start()
@@ -106,7 +106,7 @@ def test_recorded_bytes_replay_to_the_same_samples():
 def test_btstream_two_byte_timestamps_and_stop_ack_after_last_packet():
     fw = Firmware(default_unit(firmware=BTSTREAM), builtin_signals())
     assert fw.receive(P.encode_start_streaming(), 0) == b"\xff"
-    rows, ticks, trailer = fw.due(3 * 640)
+    rows, _ticks, trailer = fw.due(3 * 640)
     assert rows.shape == (3, 29) and trailer == b""  # 2-byte timestamp: 1 + 2 + 26
     assert fw.receive(P.encode_stop_streaming(), 3 * 640) == b""  # no ACK yet
     rows, _ticks, trailer = fw.due(3 * 640 + 1)
@@ -126,7 +126,7 @@ def test_logandstream_ack_between_packets_and_nack_on_v1():
 
 
 def test_unit_refusing_a_setting_raises_a_device_error():
-    with EmulatedShimmer(default_unit(firmware=P.FirmwareVersion(3, 1, 0, 0)), speed=SPEED) as emu:
+    with EmulatedShimmer(default_unit(firmware=P.FirmwareVersion(3, 1, 0, 0)), speed=SPEED) as emu:  # noqa: SIM117
         with DeviceSession(emu.port) as s:
             s.initialise()
             s.start()
@@ -144,7 +144,7 @@ def test_two_emulators_at_once(tmp_path):
         speed=SPEED,
         link=str(tmp_path / "b"),
     )
-    with a, b:
+    with a, b:  # noqa: SIM117
         with DeviceSession(a.port, label="left") as sa, DeviceSession(b.port, label="right") as sb:
             assert sa.initialise().name == "LEFT"
             assert sb.initialise().name == "RIGHT"
@@ -192,7 +192,7 @@ def test_hangup_is_survived_with_a_correctly_counted_gap(tmp_path):
 
 def test_stall_raises_a_clear_timeout_after_handing_over_the_data():
     settings = SessionSettings(stream_timeout_s=0.5)
-    with EmulatedShimmer(signals=builtin_signals(), speed=SPEED, faults="stall@1") as emu:
+    with EmulatedShimmer(signals=builtin_signals(), speed=SPEED, faults="stall@1") as emu:  # noqa: SIM117
         with DeviceSession(emu.port, settings=settings) as s:
             s.initialise()
             s.start()
@@ -209,7 +209,7 @@ def test_stall_raises_a_clear_timeout_after_handing_over_the_data():
 
 def test_byte_faults_are_counted_and_survived():
     sig = builtin_signals(51.2, 60)
-    with EmulatedShimmer(signals=sig, speed=20.0, faults="drop=0.05,garbage=0.05:8,seed=3") as emu:
+    with EmulatedShimmer(signals=sig, speed=20.0, faults="drop=0.05,garbage=0.05:8,seed=3") as emu:  # noqa: SIM117
         with DeviceSession(emu.port) as s:
             cfg = s.initialise()
             s.start()

@@ -135,3 +135,32 @@ def test_truncated_input_exports_what_is_there_with_a_warning(tmp_path, capsys):
     assert "warning" in captured.err and "truncated" in captured.err
     assert "1 samples" in captured.out
     assert len(out.read_text(encoding="utf-8").splitlines()) == 3
+
+
+def test_damaged_mcap_is_read_by_the_recording_reader(tmp_path):
+    from shimmerlive.errors import InputError
+
+    p = tmp_path / "broken.mcap"
+    p.write_bytes(bytes(range(256)) * 3)
+    with pytest.raises(InputError, match="MCAP"):
+        open_source(str(p))
+
+
+def test_input_options_from_the_command_line():
+    import argparse
+
+    from shimmerlive.commands._input_options import add_input_options, input_options_from_args
+    from shimmerlive.errors import UsageError
+
+    parser = argparse.ArgumentParser()
+    add_input_options(parser)
+    args = parser.parse_args(
+        ["--csv-acc", "ax, ay ,az", "--rate", "204.8", "--gyro-unit", "rad/s", "--device", "L"]
+    )
+    opts = input_options_from_args(args)
+    assert opts == InputOptions(
+        csv_acc=("ax", "ay", "az"), rate_hz=204.8, gyro_unit="rad/s", device="L"
+    )
+    both = parser.parse_args(["--rate", "100", "--csv-time", "t"])
+    with pytest.raises(UsageError, match="exclude each other"):
+        input_options_from_args(both)

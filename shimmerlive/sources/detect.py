@@ -69,7 +69,10 @@ def detect_format(path: str) -> str:
         raise InputError(f"{path}: empty file")
     if head.startswith(MCAP_MAGIC):
         return "mcap"
-    if _is_text(head):
+    is_text = _is_text(head)
+    if path.lower().endswith(".mcap") and not is_text:
+        return "mcap"  # a damaged recording: its reader names what is wrong
+    if is_text:
         from shimmerlive.sources.consensys import looks_like_consensys
 
         text = head.decode("utf-8", errors="replace").lstrip("\ufeff")
@@ -112,7 +115,7 @@ def open_source(path: str, options: InputOptions | None = None) -> Source:
     if fmt == "mcap":
         from shimmerlive.sources.recording import RecordingSource
 
-        if not _head(path, len(MCAP_MAGIC)).startswith(MCAP_MAGIC):
+        if not path.lower().endswith(".mcap") and not _head(path, 8).startswith(MCAP_MAGIC):
             raise InputError(f"{path}: byte 0: not an MCAP recording (no MCAP magic)")
         source = RecordingSource(path)
     elif fmt == "consensys":

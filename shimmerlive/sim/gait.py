@@ -32,7 +32,6 @@ from shimmerlive.sim.scenario import Scenario, StandSegment, WalkSegment
 from shimmerlive.sim.spline import (
     KnotSpline,
     Piecewise,
-    bump_coefficients,
     hermite_coefficients,
 )
 
@@ -55,7 +54,8 @@ class GaitParameters:
 
     foot_flat_fraction: float = 0.12  # heel strike -> foot flat
     toe_rocker_fraction: float = 0.20  # heel off -> toe off
-    impact_s: float = 0.016  # heel pad compression after initial contact
+    impact_s: float = 0.009  # heel pad compression after initial contact (foot sensor)
+    ankle_impact_s: float = 0.025  # the same seen through the soft tissue of the shank
     pivot_fraction: float = 0.3  # share of a stride's heading change done pivoting in stance
     stride_time_cv: float = 0.02
     stride_length_cv: float = 0.025
@@ -63,8 +63,10 @@ class GaitParameters:
     yaw_jitter_deg: float = 1.0
     toe_off_pitch_deg: float = 62.0  # foot pitch (toe down) at toe off, at 1.3 m strides
     contact_pitch_deg: float = 24.0  # toe up at initial contact, at 1.3 m strides
-    heel_contact_speed_mps: float = 0.75  # heel speed when it hits the floor (1.3 m strides)
-    clearance_bump_m: float = 0.035
+    toe_off_rate_dps: float = 420.0  # toe-down pitch rate as the toe leaves the floor
+    heel_contact_speed_mps: float = 0.95  # heel speed when it hits the floor (1.3 m strides)
+    swing_ball_height_m: float = 0.045  # ball of the foot above the floor in mid swing
+    swing_speed_ratio: float = 1.45  # mid-swing speed of the ball / its mean swing speed
     max_turn_per_stride_deg: float = 60.0
     standing_shank_deg: float = 2.0
     sway_amplitude_deg: tuple[float, float, float] = (0.2, 0.12, 0.06)
@@ -72,9 +74,9 @@ class GaitParameters:
 
 
 def stance_fraction(cadence_ppm: float) -> float:
-    """Stance share of the gait cycle: 61 % at 100 steps/min, 1.5 points more per 10 steps/min
-    slower (65.5 % at 70 ppm), within 55–72 %."""
-    return min(0.72, max(0.55, 0.61 + 0.0015 * (100.0 - cadence_ppm)))
+    """Stance share of the gait cycle: 62 % at 100 steps/min, 1.5 points more per 10 steps/min
+    slower (66.5 % at 70 ppm), within 55–72 %."""
+    return min(0.72, max(0.55, 0.62 + 0.0015 * (100.0 - cadence_ppm)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -325,28 +327,40 @@ class WalkModel:
                 ho_next = ic_next + (S - r) * T_next
                 t_sw = ic_next - tc
                 ms = tc + 0.5 * t_sw
-                # --- yaw: pivot about the ball in the toe rocker, the rest in swing
+                # --- yaw: pivot about the ball in the toe rocker, the rest in swing, plus
+                # the foot's internal/external rotation in swing (mirrored left/right)
+                sgn = self.side_sign
                 dyaw = nxt.yaw - yaw_prev
                 w_tc = dyaw / (ic_next - ho)
                 b.yaw.add(ho, yaw_prev)
-                b.yaw.add(tc, yaw_prev + p.pivot_fraction * dyaw, w_tc)
+                b.yaw.add(
+                    tc, yaw_prev + p.pivot_fraction * dyaw + math.radians(5.0 * g) * sgn, w_tc
+                )
+                b.yaw.add(ms, yaw_prev + 0.65 * dyaw - math.radians(4.0 * g) * sgn, w_tc)
                 b.yaw.add(ic_next, nxt.yaw)
-                # --- pitch (positive = toe down)
+                # --- pitch (positive = toe down). The foot leaves the floor still rotating
+                # toe-down fast, snaps back, crosses swing at a near-constant rate and lands
+                # toe-up; the heel rocker brings it flat.
                 th_tc = math.radians(max(10.0, p.toe_off_pitch_deg * g))
                 th_ic = -math.radians(max(3.0, p.contact_pitch_deg * g))
-                t_r = r * Tk
                 t_hr = f_ff * T_next
+                w_tc_p = math.radians(p.toe_off_rate_dps) * min(1.0, g) * (1.09 / Tk)
+                # ramps of 15 % and 20 % of swing around a constant-rate middle
+                w_plateau = ((th_ic - th_tc) / t_sw - 0.075 * w_tc_p) / 0.825
+                a_tc = (w_plateau - w_tc_p) / (0.12 * t_sw)
                 b.pitch.add(ho, 0.0)
-                b.pitch.add(tc, th_tc, 0.0, -th_tc * 9.0 / (t_r * t_r))
-                b.pitch.add(ms, 0.5 * (th_tc + th_ic), -1.45 * (th_tc - th_ic) / t_sw)
-                b.pitch.add(ic_next, th_ic, 0.0, -th_ic * 10.0 / (t_hr * t_hr))
+                b.pitch.add(tc, th_tc, w_tc_p, a_tc)
+                t_a, t_b = tc + 0.15 * t_sw, tc + 0.8 * t_sw
+                b.pitch.add(t_a, th_tc + 0.5 * (w_tc_p + w_plateau) * 0.15 * t_sw, w_plateau)
+                b.pitch.add(t_b, th_ic - 0.5 * w_plateau * 0.2 * t_sw, w_plateau)
+                b.pitch.add(ic_next, th_ic, 0.0, -th_ic * 12.0 / (t_hr * t_hr))
                 b.pitch.add(ff_next, 0.0)
-                # --- roll (frontal plane), mirrored for the left foot
-                s = self.side_sign
+                # --- roll (frontal plane), mirrored for the left foot: everted at toe off,
+                # inverted at contact (lands on the lateral heel), flat at foot flat
                 b.roll.add(ho, 0.0)
-                b.roll.add(tc, math.radians(7.0 * g) * s)
-                b.roll.add(ms, -math.radians(4.0 * g) * s)
-                b.roll.add(ic_next, math.radians(3.0 * g) * s)
+                b.roll.add(tc, -math.radians(16.0 * g) * sgn)
+                b.roll.add(ms, 0.0, math.radians(30.0 * g) / t_sw * sgn)
+                b.roll.add(ic_next, math.radians(12.0 * g) * sgn)
                 b.roll.add(ff_next, 0.0)
                 # --- shank inclination (positive = knee ahead of the ankle)
                 c = 1.2 / Tk
@@ -354,9 +368,9 @@ class WalkModel:
                 b.shank_knot(tc, 38.0 * g, 90.0 * g * c)
                 pk = tc + 0.12 * t_sw
                 tsw = tc + 0.92 * t_sw
-                b.shank_knot(pk, 43.0 * g)
-                b.shank_knot(tc + 0.55 * t_sw, 11.0 * g, -1.6 * (63.0 * g) / (tsw - pk))
-                b.shank_knot(tsw, -20.0 * g)
+                b.shank_knot(pk, 44.0 * g)
+                b.shank_knot(tc + 0.55 * t_sw, 11.0 * g, -1.75 * (66.0 * g) / (tsw - pk))
+                b.shank_knot(tsw, -22.0 * g)
                 b.shank_knot(ic_next, -18.0 * g, 25.0 * g * c)
                 b.shank_knot(ff_next, -10.0 * g, 60.0 * g * c)
                 # --- reference pieces
@@ -369,7 +383,7 @@ class WalkModel:
                     * min(1.0, g)
                     * (0.6 * fwd + np.array([0.0, 0.0, -0.8]))
                 )
-                tau = p.impact_s
+                tau = p.impact_s if self.placement == "foot" else p.ankle_impact_s
                 heel_ic = heel_land - v_heel * tau / 2.0
                 b.pieces.append(
                     (
@@ -380,7 +394,7 @@ class WalkModel:
                             "ball0": ball,
                             "heel_ic": heel_ic,
                             "v_heel": v_heel,
-                            "bump": p.clearance_bump_m * min(1.0, 0.4 + g),
+                            "lift": p.swing_ball_height_m * min(1.0, 0.4 + g),
                         },
                     )
                 )
@@ -472,9 +486,17 @@ class WalkModel:
                     d["heel_ic"], d["v_heel"], zero, d["heel_land"], zero, zero, t1 - t0
                 )
                 refs.append(0)
-            else:  # swing
-                c = hermite_coefficients(d["ball0"], zero, zero, bp[j], bv[j], ba[j], t1 - t0)
-                c = c + bump_coefficients(np.array([0.0, 0.0, d["bump"]]))
+            else:  # swing: two quintics through a mid-swing state (flat speed profile)
+                tm = 0.5 * (t0 + t1)
+                pm = 0.5 * (d["ball0"] + bp[j])
+                pm[2] = d["lift"]
+                vm = self.params.swing_speed_ratio * (bp[j] - d["ball0"]) / (t1 - t0)
+                vm[2] = 0.0
+                c = hermite_coefficients(d["ball0"], zero, zero, pm, vm, zero, tm - t0)
+                pieces.append((t0, tm, c))
+                refs.append(1)
+                c = hermite_coefficients(pm, vm, zero, bp[j], bv[j], ba[j], t1 - tm)
+                t0 = tm
                 refs.append(1)
                 j += 1
             pieces.append((t0, t1, c))

@@ -1,0 +1,194 @@
+"""Scenario files: built-ins, validation errors, clock and reproducibility."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shimmerlive.errors import ConfigError
+from shimmerlive.sim import (
+    TRUTH_SCHEMA,
+    StandSegment,
+    WalkSegment,
+    load_scenario,
+    parse_scenario,
+    simulate,
+)
+
+SHORT = """
+sample_rate_hz = 51.2
+seed = 4
+[sensor]
+placement = "foot"
+side = "left"
+noise = "shimmer3"
+[[segment]]
+kind = "stand"
+seconds = 2
+[[segment]]
+kind = "walk"
+label = "short"
+cadence_ppm = 100
+path = [["straight", 4], ["turn", 90], ["straight", 2]]
+[[segment]]
+kind = "stand"
+seconds = 2
+"""
+
+
+def test_thesis_is_the_seed_protocol() -> None:
+    sc = load_scenario("thesis")
+    assert sc.sample_rate_hz == 51.2
+    assert sc.sensor.placement == "ankle" and sc.sensor.side == "right"
+    walks = sc.walks
+    assert [w.cadence_ppm for w in walks] == [70.0] * 3 + [85.0] * 3 + [100.0] * 3
+    stands = [s for s in sc.segments if isinstance(s, StandSegment)]
+    assert len(stands) == 10 and all(s.seconds == 30 for s in stands)
+    assert isinstance(sc.segments[0], StandSegment) and isinstance(sc.segments[-1], StandSegment)
+    path = walks[0].path
+    assert path == (
+        ("straight", 8.0),
+        ("turn", 90.0),
+        ("straight", 8.0),
+        ("turn", 180.0),
+        ("straight", 8.0),
+        ("turn", -90.0),
+        ("straight", 8.0),
+    )
+
+
+def test_demo_is_short_with_one_walk() -> None:
+    sc = load_scenario("demo")
+    assert len(sc.walks) == 1
+    assert isinstance(sc.segments[0], StandSegment) and isinstance(sc.segments[-1], StandSegment)
+
+
+def _write(tmp_path: Path, text: str) -> str:
+    p = tmp_path / "bad.toml"
+    p.write_text(text, encoding="utf-8")
+    return str(p)
+
+
+@pytest.mark.parametrize(
+    ("edit", "key"),
+    [
+        (("seed = 4", "seed = 4\ncolour = 3"), "colour"),
+        (("cadence_ppm = 100", "cadence_ppm = -70"), "cadence_ppm"),
+        (('["turn", 90]', '["spin", 90]'), "path[1]"),
+        (('["straight", 4]', '["straight", "far"]'), "path[0]"),
+        (('path = [["straight", 4], ["turn", 90], ["straight", 2]]', 'path = "north"'), "path"),
+        (("seconds = 2", 'seconds = "two"'), "seconds"),
+        (('placement = "foot"', 'placement = "wrist"'), "placement"),
+        (('noise = "shimmer3"', "noise = 1"), "noise"),
+        (("sample_rate_hz = 51.2", "sample_rate_hz = -5"), "sample_rate_hz"),
+        (('side = "left"', 'side = "left"\nmount_rpy_deg = [0, 0]'), "mount_rpy_deg"),
+        (('side = "left"', 'side = "left"\ngyro_range_dps = 300'), "gyro_range_dps"),
+        (('kind = "walk"', 'kind = "run"'), "kind"),
+    ],
+)
+def test_bad_files_name_file_key_and_fix(tmp_path: Path, edit: tuple[str, str], key: str) -> None:
+    old, new = edit
+    assert old in SHORT
+    path = _write(tmp_path, SHORT.replace(old, new, 1))
+    with pytest.raises(ConfigError) as info:
+        load_scenario(path)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert path in msg and key in msg
+    assert ";" in msg  # problem; fix
+    assert info.value.exit_code == 3
+
+
+def test_negative_cadence_says_negative(tmp_path: Path) -> None:
+    path = _write(tmp_path, SHORT.replace("cadence_ppm = 100", "cadence_ppm = -70"))
+    with pytest.raises(ConfigError, match="negative"):
+        load_scenario(path)
+
+
+def test_broken_toml_and_missing_files(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_scenario(_write(tmp_path, "sample_rate_hz = = 3"))
+    with pytest.raises(ConfigError, match="not found"):
+        load_scenario(str(tmp_path / "nope.toml"))
+    with pytest.raises(ConfigError, match="unknown scenario 'marathon'"):
+        load_scenario("marathon")
+
+
+def test_defaults_and_types() -> None:
+    sc = parse_scenario(SHORT)
+    walk = sc.walks[0]
+    assert isinstance(walk, WalkSegment) and walk.stride_length_m is None
+    assert 1.2 < walk.effective_stride_length_m < 1.45
+    assert sc.sensor.mount_rpy_deg == (0.0, 0.0, 0.0)
+
+
+def test_clock_is_the_shimmer_clock() -> None:
+    sc = parse_scenario(SHORT)
+    r = simulate(sc)
+    assert r.divider == 640 and r.sample_rate_hz == 51.2
+    assert r.ticks.dtype == np.int64 and r.ticks[0] > 0
+    assert np.all(np.diff(r.ticks) == 640)
+    assert r.t_s[0] == 0.0
+    np.testing.assert_allclose(np.diff(r.t_s), 1 / 51.2, rtol=0, atol=1e-12)
+    r2 = simulate(sc, rate_hz=100.0)
+    assert r2.divider == 328 and r2.sample_rate_hz == pytest.approx(32768 / 328)
+    with pytest.raises(ConfigError):
+        simulate(sc, rate_hz=0.1)
+
+
+def test_reproducible_and_rate_independent_walk() -> None:
+    sc = parse_scenario(SHORT)
+    a, b = simulate(sc), simulate(sc)
+    for name in a.channels:
+        np.testing.assert_array_equal(a.channels[name], b.channels[name])
+    c = simulate(sc, seed=5)
+    assert not np.array_equal(a.channels["gyro"], c.channels["gyro"])
+    fast = simulate(sc, rate_hz=102.4)
+    assert [s.length_m for s in fast.truth.strides] == [s.length_m for s in a.truth.strides]
+
+
+def test_channels_shapes_units_and_battery() -> None:
+    r = simulate(parse_scenario(SHORT))
+    n = r.t_s.shape[0]
+    for name in ("accel_ln", "accel_wr", "gyro", "mag"):
+        assert r.channels[name].shape == (n, 3) and r.ideal[name].shape == (n, 3)
+    assert r.channels["battery"].shape == (n,)
+    assert 3000 < r.channels["battery"].mean() < 4300
+    # battery discharges slowly
+    assert r.ideal["battery"][-1] < r.ideal["battery"][0]
+    field = np.linalg.norm(r.ideal["mag"], axis=1)
+    np.testing.assert_allclose(field, 0.48, rtol=1e-9)
+    assert r.truth.position_m.shape == (n, 3) and r.truth.quat_wxyz.shape == (n, 4)
+
+
+def test_truth_json_schema() -> None:
+    r = simulate(load_scenario("demo"))
+    doc = json.loads(json.dumps(r.truth.to_json()))
+    assert doc["schema"] == TRUTH_SCHEMA
+    assert doc["sample_rate_hz"] == 51.2
+    (walk,) = doc["walks"]
+    assert set(walk) >= {"label", "target_ppm", "start_s", "end_s", "path_xy_m"}
+    assert walk["target_ppm"] == 100.0 and walk["label"] == "demo walk 100 ppm"
+    np.testing.assert_allclose(
+        walk["path_xy_m"], [[0, 0], [0, 8], [-8, 8], [0, 8], [0, 0]], atol=1e-9
+    )
+    assert 8.0 < walk["start_s"] < walk["end_s"] < r.t_s[-1]
+    st = doc["stance_phases"]
+    assert all(set(s) >= {"start_s", "end_s"} for s in st)
+    starts = [s["start_s"] for s in st]
+    assert starts == sorted(starts)
+    assert all(a["end_s"] <= b["start_s"] for a, b in zip(st[:-1], st[1:], strict=True))
+    strides = doc["strides"]
+    assert all(set(s) >= {"start_s", "end_s", "length_m", "end_xy_m"} for s in strides)
+    assert all(a["end_s"] == b["start_s"] for a, b in zip(strides[:-1], strides[1:], strict=True))
+    # strides add up to the path (32 m; the foot cuts no corners on this path)
+    total = sum(s["length_m"] for s in strides)
+    assert total == pytest.approx(32.0, rel=0.03)
+    # the walk ends where it began
+    assert np.hypot(*strides[-1]["end_xy_m"]) < 0.1
+    # stride timing follows the cadence (120 / 100 ppm = 1.2 s), turns are slower
+    durations = np.array([s["end_s"] - s["start_s"] for s in strides])
+    assert np.median(durations) == pytest.approx(1.2, rel=0.03)

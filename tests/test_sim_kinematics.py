@@ -136,7 +136,7 @@ def test_foot_is_exactly_still_in_foot_flat_and_moves_otherwise() -> None:
     walking = 0
     for s in r.truth.stance_phases:
         t = np.linspace(s.still_start_s, s.still_end_s, 50)
-        p, v, a, _rot, om, _al = model.foot_point(t, INSTEP)
+        p, v, _a, _rot, om, _al = model.foot_point(t, INSTEP)
         assert np.all(v == 0.0) and np.all(om == 0.0)
         np.testing.assert_allclose(p, np.repeat(p[:1], len(p), axis=0), rtol=0, atol=1e-12)
         walking += 1

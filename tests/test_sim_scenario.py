@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -180,10 +181,10 @@ def test_truth_json_schema() -> None:
     assert all(set(s) >= {"start_s", "end_s"} for s in st)
     starts = [s["start_s"] for s in st]
     assert starts == sorted(starts)
-    assert all(a["end_s"] <= b["start_s"] for a, b in zip(st[:-1], st[1:], strict=True))
+    assert all(a["end_s"] <= b["start_s"] for a, b in itertools.pairwise(st))
     strides = doc["strides"]
     assert all(set(s) >= {"start_s", "end_s", "length_m", "end_xy_m"} for s in strides)
-    assert all(a["end_s"] == b["start_s"] for a, b in zip(strides[:-1], strides[1:], strict=True))
+    assert all(a["end_s"] == b["start_s"] for a, b in itertools.pairwise(strides))
     # strides add up to the path (32 m; the foot cuts no corners on this path)
     total = sum(s["length_m"] for s in strides)
     assert total == pytest.approx(32.0, rel=0.03)

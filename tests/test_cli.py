@@ -87,7 +87,8 @@ def test_process_writes_report_and_stride_csv(tmp_path, capsys, demo_recording):
     # every true stride of the walk is found, give or take the first and last
     assert abs(len(dev["strides"]) - len(truth["strides"])) <= 2
     assert len(dev["walks"]) == len(truth["walks"])
-    rows = list(csv.DictReader(table.open()))
+    with table.open() as fh:
+        rows = list(csv.DictReader(fh))
     assert len(rows) == len(dev["strides"])
     assert {"device", "walk", "label", "length_m"} <= set(rows[0])
     assert "walk" in out  # the per-walk table
@@ -158,9 +159,9 @@ def test_demo_headless_writes_everything(tmp_path, capsys):
         assert (out / name).stat().st_size > 0, name
     report = json.loads((out / "demo-report.json").read_text())
     assert report["devices"][0]["walks"]
-    from tests.rrd_helpers import rows_per_entity
+    from tests.rrd_helpers import rows_per_entity, scalars
 
     rows = rows_per_entity(out / "demo.rrd")
     dev = report["devices"][0]["id"]
-    assert rows.get(f"/{dev}/imu/accel", 0) == report["devices"][0]["samples"]
+    assert len(scalars(out / "demo.rrd", f"/{dev}/imu/accel")) == report["devices"][0]["samples"]
     assert f"/map/{dev}/trajectory" in rows and "/map/truth" in rows

@@ -70,7 +70,10 @@ def write_simulated_recording(
         "simulated": "true",
     }
     decoder = StreamDecoder(info)
-    with McapRecorder(out_path, metadata=metadata, background_flush=False) as rec:
+    sim_clock = [0.0]  # flushes follow simulated time, so a seed gives the same file bytes
+    with McapRecorder(
+        out_path, metadata=metadata, background_flush=False, clock=lambda: sim_clock[0]
+    ) as rec:
         rec.add_device(info)
         labels = [
             Label(w["label"], float(w["start_s"]), float(w["end_s"]), SIM_EPOCH_NS)
@@ -80,6 +83,7 @@ def write_simulated_recording(
         for start in range(0, len(packets), per_read):
             stop = min(start + per_read, len(packets))
             host_ns = SIM_EPOCH_NS + round((t_s[stop - 1] - t0 + LINK_LATENCY_S) * 1e9)
+            sim_clock[0] = float(t_s[stop - 1] - t0)
             data = packets[start:stop].tobytes()
             rec.write_raw(RawChunk(label, host_ns, data))
             for block in decoder.feed(data):

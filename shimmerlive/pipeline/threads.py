@@ -126,6 +126,11 @@ class SourceReader(Worker):
             else:
                 self.stopping.wait(min(delay, 0.05))
 
+    def _wake(self) -> None:
+        request_stop = getattr(self.source, "request_stop", None)
+        if request_stop is not None:
+            request_stop()
+
     def work(self) -> None:
         t_first: float | None = None
         wall_first = 0.0
@@ -143,6 +148,9 @@ class SourceReader(Worker):
                     break
                 self.items_read += 1
         finally:
+            close = getattr(items, "close", None)
+            if close is not None:
+                close()  # a generator source releases its device or file now
             _put(self.out, _END, threading.Event())  # always tell the consumer we are done
 
 
@@ -175,8 +183,16 @@ class ProcessingWorker(Worker):
     analysis, go on.
     """
 
-    def __init__(self, processor: Processor, inbox: queue.Queue[Any], sinks: list[Sink]) -> None:
+    def __init__(
+        self,
+        processor: Processor,
+        inbox: queue.Queue[Any],
+        sinks: list[Sink],
+        *,
+        producers: int = 1,
+    ) -> None:
         super().__init__("shimmerlive-processing")
+        self.producers = producers
         self.processor = processor
         self.inbox = inbox
         self.sinks = list(sinks)
@@ -223,11 +239,15 @@ class ProcessingWorker(Worker):
             self.inbox.put_nowait(_END)
 
     def work(self) -> None:
+        ended = 0
         try:
             while True:
                 item = self.inbox.get()
                 if item is _END:
-                    break
+                    ended += 1
+                    if ended >= self.producers or self.stopping.is_set():
+                        break
+                    continue
                 self.processor.feed(item)
                 if isinstance(item, SampleBlock):
                     self._to_sinks("log_samples", item)
@@ -250,7 +270,7 @@ class ProcessingWorker(Worker):
 
 
 def run_pipeline(
-    source: Source,
+    source: Source | list[Source],
     processor: Processor,
     sinks: list[Sink],
     *,
@@ -258,27 +278,55 @@ def run_pipeline(
     queue_items: int = 256,
     on_tick: Callable[[Status], None] | None = None,
 ) -> list[DeviceResult]:
-    """Run ``source`` through a reader thread and a processing thread until the source ends.
+    """Run ``source`` (or several, one reader thread each) through a processing thread until
+    every source ends.
 
     Ctrl-C (KeyboardInterrupt on the calling thread) stops both threads cleanly — sinks are
     closed, so files stay readable — and is then re-raised.
     """
+    sources = source if isinstance(source, list) else [source]
     q: queue.Queue[Any] = queue.Queue(maxsize=queue_items)
-    reader = SourceReader(source, q, speed=speed)
-    worker = ProcessingWorker(processor, q, sinks)
+    readers = [SourceReader(s, q, speed=speed) for s in sources]
+    worker = ProcessingWorker(processor, q, sinks, producers=len(readers))
     worker.start()
-    reader.start()
+    for r in readers:
+        r.start()
     try:
         while worker.is_alive():
             worker.join(0.2)
             if on_tick is not None:
                 on_tick(worker.status())
-    except KeyboardInterrupt:
-        reader.stopping.set()
-        reader.stop()
-        worker.stop()
+            for r in readers:
+                if r.error is not None and worker.is_alive():
+                    raise r.error  # a device lost for good: stop everything, keep the files
+    except BaseException:
+        _stop_all(readers, worker)
         raise
-    reader.stop()
+    errors = []
+    for r in readers:
+        try:
+            r.stop()
+        except Exception as exc:
+            errors.append(exc)
     worker.join_and_raise()
+    if errors:
+        raise errors[0]
     assert worker.results is not None
     return worker.results
+
+
+def _stop_all(readers: list[SourceReader], worker: ProcessingWorker) -> None:
+    """Stop readers first (devices stop streaming), then the processing thread (sinks close);
+    errors met while stopping are logged, not raised over the one being handled."""
+    for r in readers:
+        r.stopping.set()
+        r._wake()
+    for r in readers:
+        try:
+            r.stop()
+        except Exception as exc:
+            logger.warning("%s: %s", r.name, exc)
+    try:
+        worker.stop()
+    except Exception as exc:
+        logger.warning("%s: %s", worker.name, exc)

@@ -264,3 +264,13 @@ def test_gaitmap_one_foot_by_device_option():
     assert [d.device for d in src.devices] == ["right_sensor"]
     with pytest.raises(InputError, match="--rate HZ"):
         open_source(GAITMAP)
+
+
+def test_empty_cells_are_reported_and_resampling_fills_them(tmp_path):
+    rows = "\n".join(f"{i / 100},0,0,{'' if i == 5 else 9.81}" for i in range(40))
+    path = _write(tmp_path, "t,ax,ay,az\n" + rows + "\n")
+    src = open_source(path)
+    assert any("1 rows with empty" in w and "line 7" in w for w in src.warnings)
+    assert np.isnan(_all(src)["walk"]["accel_ln"][5, 2])
+    res = _all(open_source(path, InputOptions(resample_hz=50.0)))["walk"]
+    np.testing.assert_allclose(res["accel_ln"][:, 2], 9.81, atol=1e-6)

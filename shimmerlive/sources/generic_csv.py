@@ -764,6 +764,16 @@ def _device_from_columns(
         elif has_units_row and key not in channels and not classify(c.name)[0]:
             channels[key] = column(c.index, idx)
             units[key] = c.unit.strip()
+    gaps = np.zeros(n, dtype=bool)
+    for name in ("accel_ln", "accel_wr", "gyro", "mag"):
+        if name in channels:
+            gaps |= ~np.isfinite(channels[name]).all(axis=1)
+    if gaps.any():
+        warnings.append(
+            f"{path}: {label}: {int(gaps.sum())} rows with empty or non-finite IMU values "
+            f"(first at line {first_line + int(idx[int(np.argmax(gaps))])}); --resample "
+            "interpolates over them"
+        )
     rate = float(options.rate_hz) if options.rate_hz else estimate_rate_hz(t_s)
     info = DeviceInfo(
         device=label,

@@ -1,0 +1,476 @@
+"""Shared pieces of the gait benchmarks: inputs, running presets robustly, metrics, tables.
+
+Inputs
+------
+- the simulated ``thesis`` scenario, encoded to Shimmer3 packets and decoded again by the
+  device layer (so the engines see the quantisation of a real recording);
+- the real gaitmap walk (``/work/shared/data/gaitmap-example``), read by the project's generic
+  CSV input at 204.8 Hz and resampled to 51.2 Hz by its anti-alias resampler.
+
+Not collected by pytest (no ``test_`` prefix).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+import traceback
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shimmerlive.algorithms import DeviceResult, create_engine
+from shimmerlive.records import DeviceInfo, Label, SampleBlock
+
+GAITMAP_DIR = Path("/work/shared/data/gaitmap-example")
+GAITMAP_RATE_HZ = 204.8
+PRESETS = ("default", "thesis")
+
+
+# --- running presets ---------------------------------------------------------------------------
+
+
+@dataclass
+class Run:
+    preset: str
+    device: str
+    result: DeviceResult | None
+    error: str = ""
+    seconds: float = 0.0
+    samples: int = 0
+
+
+def run_preset(
+    preset: str,
+    info: DeviceInfo,
+    blocks: Sequence[SampleBlock],
+    labels: Iterable[Label] = (),
+    settings: dict[str, Any] | None = None,
+) -> Run:
+    """Feed ``blocks`` to a new engine; a preset that fails is reported, not raised."""
+    n = sum(len(b) for b in blocks)
+    try:
+        engine = create_engine(preset, info, settings)
+        for lab in labels:
+            engine.add_label(lab)
+        t0 = time.perf_counter()
+        for b in blocks:
+            engine.update(b)
+        engine.finish()
+        seconds = time.perf_counter() - t0
+        return Run(preset, info.device, engine.result(), seconds=seconds, samples=n)
+    except Exception as exc:  # a preset still in progress must not stop the benchmark
+        tb = traceback.format_exc(limit=3).strip().splitlines()
+        where = tb[-3].strip() if len(tb) >= 3 else ""
+        return Run(preset, info.device, None, error=f"{type(exc).__name__}: {exc} ({where})")
+
+
+def rechunk(blocks: Sequence[SampleBlock], size: int) -> list[SampleBlock]:
+    """The same samples in blocks of ``size`` (the last may be shorter)."""
+    out: list[SampleBlock] = []
+    for b in blocks:
+        for i in range(0, len(b), size):
+            out.append(b.slice(i, min(len(b), i + size)))
+    return out
+
+
+# --- simulated input ---------------------------------------------------------------------------
+
+
+@dataclass
+class SimSession:
+    seed: int
+    info: DeviceInfo
+    blocks: list[SampleBlock]
+    labels: list[Label]
+    truth: dict[str, Any]
+    raw_path: bool  # went through encode → decode
+
+
+def sim_session(seed: int, scenario: str = "thesis", read_s: float = 1.0) -> SimSession:
+    """Simulate ``scenario`` with ``seed``; encode to packets and decode them, as a recording."""
+    from shimmerlive.sim import load_scenario, simulate
+
+    sc = load_scenario(scenario)
+    res = simulate(sc, seed=seed)
+    truth = res.truth.to_json()
+    labels = [Label(w["label"], float(w["start_s"]), float(w["end_s"])) for w in truth["walks"]]
+    try:
+        from shimmerlive.device.protocol import sampling_divider
+        from shimmerlive.device.unit import StreamDecoder, default_unit, encode_packets
+
+        unit = default_unit(divider=sampling_divider(res.sample_rate_hz))
+        info = unit.device_info(
+            sc.sensor.side or "device", placement=sc.sensor.placement, side=sc.sensor.side
+        )
+        packets = encode_packets(unit, res.ticks, res.channels)
+        dec = StreamDecoder(info)
+        per = max(1, round(read_s * res.sample_rate_hz))
+        blocks: list[SampleBlock] = []
+        for i in range(0, len(packets), per):
+            blocks.extend(dec.feed(packets[i : i + per].tobytes()))
+        blocks.extend(dec.flush())
+        return SimSession(seed, info, blocks, labels, truth, raw_path=True)
+    except ImportError:
+        n = len(res.t_s)
+        info = DeviceInfo(
+            device=sc.sensor.side or "device",
+            placement=sc.sensor.placement,
+            side=sc.sensor.side,
+            sample_rate_hz=res.sample_rate_hz,
+        )
+        block = SampleBlock(
+            device=info.device,
+            t_s=res.t_s,
+            seq=np.arange(n, dtype=np.int64),
+            channels={k: v for k, v in res.channels.items()},
+        )
+        return SimSession(seed, info, rechunk([block], 51), labels, truth, raw_path=False)
+
+
+# --- metrics on the simulation -----------------------------------------------------------------
+
+
+def _overlap(a0: float, a1: float, b0: float, b1: float) -> float:
+    return max(0.0, min(a1, b1) - max(a0, b0))
+
+
+def match_intervals(
+    true: Sequence[tuple[float, float]], est: Sequence[tuple[float, float]], min_share: float = 0.5
+) -> list[tuple[int, int]]:
+    """One-to-one pairs (true index, est index) of intervals overlapping by at least
+    ``min_share`` of the shorter one; greedy on overlap, largest first."""
+    cand: list[tuple[float, int, int]] = []
+    j0 = 0
+    est_sorted = sorted(range(len(est)), key=lambda j: est[j][0])
+    for i, (a0, a1) in enumerate(true):
+        while j0 < len(est_sorted) and est[est_sorted[j0]][1] < a0:
+            j0 += 1
+        for jj in range(j0, len(est_sorted)):
+            j = est_sorted[jj]
+            b0, b1 = est[j]
+            if b0 > a1:
+                break
+            ov = _overlap(a0, a1, b0, b1)
+            shorter = min(a1 - a0, b1 - b0)
+            if shorter > 0 and ov >= min_share * shorter:
+                cand.append((ov, i, j))
+    cand.sort(reverse=True)
+    used_t: set[int] = set()
+    used_e: set[int] = set()
+    pairs = []
+    for _, i, j in cand:
+        if i not in used_t and j not in used_e:
+            used_t.add(i)
+            used_e.add(j)
+            pairs.append((i, j))
+    return sorted(pairs)
+
+
+def match_strides(
+    true: Sequence[tuple[float, float]], est: Sequence[tuple[float, float]], tol_s: float
+) -> list[tuple[int, int]]:
+    """One-to-one pairs of strides whose start and end both lie within ``tol_s``; greedy on
+    the summed time difference."""
+    cand: list[tuple[float, int, int]] = []
+    est_starts = np.array([e[0] for e in est]) if est else np.empty(0)
+    for i, (a0, a1) in enumerate(true):
+        lo = np.searchsorted(est_starts, a0 - tol_s)
+        hi = np.searchsorted(est_starts, a0 + tol_s, side="right")
+        for j in range(int(lo), int(hi)):
+            b0, b1 = est[j]
+            if abs(b1 - a1) <= tol_s:
+                cand.append((abs(b0 - a0) + abs(b1 - a1), i, j))
+    cand.sort()
+    used_t: set[int] = set()
+    used_e: set[int] = set()
+    pairs = []
+    for _, i, j in cand:
+        if i not in used_t and j not in used_e:
+            used_t.add(i)
+            used_e.add(j)
+            pairs.append((i, j))
+    return sorted(pairs)
+
+
+def rigid_align_2d(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """``src`` points moved by the rotation + translation that best fits them onto ``dst``."""
+    ms, md = src.mean(axis=0), dst.mean(axis=0)
+    a, b = src - ms, dst - md
+    u, _, vt = np.linalg.svd(a.T @ b)
+    d = np.sign(np.linalg.det(u @ vt))
+    r = (u @ np.diag([1.0, d]) @ vt).T
+    out: np.ndarray = (r @ a.T).T + md
+    return out
+
+
+def wrap_deg(x: np.ndarray | float) -> Any:
+    return (np.asarray(x) + 180.0) % 360.0 - 180.0
+
+
+@dataclass
+class SimMetrics:
+    stance_recall: float = math.nan
+    stance_precision: float = math.nan
+    walks_found: int = 0
+    walks_true: int = 0
+    ppm_err: list[float] = field(default_factory=list)  # per walk, est - true
+    stride_matched: int = 0
+    stride_true: int = 0
+    stride_est: int = 0
+    sl_abs_err: list[float] = field(default_factory=list)
+    end_err_pct: list[float] = field(default_factory=list)  # per walk
+    heading_err: list[float] = field(default_factory=list)  # per walk, degrees
+
+
+def sim_metrics(result: DeviceResult, truth: dict[str, Any]) -> SimMetrics:
+    """All simulation metrics of one preset's result against the truth (see docs/results.md)."""
+    m = SimMetrics()
+    ts = [(s["start_s"], s["end_s"]) for s in truth["stance_phases"]]
+    es = [(p.start_s, p.end_s) for p in result.stance_phases]
+    pairs = match_intervals(ts, es)
+    m.stance_recall = len(pairs) / len(ts) if ts else math.nan
+    m.stance_precision = len(pairs) / len(es) if es else math.nan
+
+    tstr = truth["strides"]
+    tw = truth["walks"]
+    m.walks_true = len(tw)
+    m.stride_true = len(tstr)
+    m.stride_est = len(result.strides)
+    # strides: start and end within a quarter of the stride's duration
+    tol = 0.25 * float(np.median([s["end_s"] - s["start_s"] for s in tstr]))
+    spairs = match_strides(
+        [(s["start_s"], s["end_s"]) for s in tstr],
+        [(s.start_s, s.end_s) for s in result.strides],
+        tol,
+    )
+    m.stride_matched = len(spairs)
+    for i, j in spairs:
+        m.sl_abs_err.append(abs(result.strides[j].length_m - tstr[i]["length_m"]))
+
+    # walks: matched by time overlap
+    wpairs = match_intervals(
+        [(w["start_s"], w["end_s"]) for w in tw],
+        [(w.start_s, w.end_s) for w in result.walks],
+        min_share=0.5,
+    )
+    m.walks_found = len(wpairs)
+    for wi, wj in wpairs:
+        w_true = tw[wi]
+        w_est = result.walks[wj]
+        in_walk = [s for s in tstr if s["walk"] == wi]
+        inner = in_walk[1:-1] or in_walk  # strides leaving/entering a baseline include standing
+        true_ppm = 120.0 / float(np.mean([s["end_s"] - s["start_s"] for s in inner]))
+        m.ppm_err.append(w_est.step_frequency_ppm - true_ppm)
+        sp = [
+            (i, j)
+            for i, j in spairs
+            if tstr[i]["walk"] == wi and result.strides[j].walk == w_est.index
+        ]
+        if len(sp) < 3:
+            continue
+        est_xy = np.array([result.strides[j].position_xy_m for _, j in sp])
+        true_xy = np.array([tstr[i]["end_xy_m"] for i, _ in sp])
+        aligned = rigid_align_2d(est_xy, true_xy)
+        distance = sum(s["length_m"] for s in in_walk)
+        m.end_err_pct.append(100.0 * float(np.linalg.norm(aligned[-1] - true_xy[-1])) / distance)
+        # heading change over the walk: first and last matched strides of real length
+        long = [
+            (i, j) for i, j in sp if tstr[i]["length_m"] > 0.3 and result.strides[j].length_m > 0.05
+        ]
+        if len(long) >= 2:
+
+            def direction_err(i: int, j: int) -> float:
+                s = tstr[i]
+                tdir = math.degrees(
+                    math.atan2(
+                        s["end_xy_m"][1] - s["start_xy_m"][1], s["end_xy_m"][0] - s["start_xy_m"][0]
+                    )
+                )
+                return float(wrap_deg(result.strides[j].heading_deg - tdir))
+
+            first, last = long[0], long[-1]
+            m.heading_err.append(float(wrap_deg(direction_err(*last) - direction_err(*first))))
+        _ = w_true
+    return m
+
+
+# --- the real gaitmap walk ---------------------------------------------------------------------
+
+
+@dataclass
+class RefStride:
+    foot: str  # "left" | "right"
+    start: int  # min_vel, 204.8 Hz samples
+    end: int
+    length_m: float
+
+    @property
+    def start_s(self) -> float:
+        return self.start / GAITMAP_RATE_HZ
+
+    @property
+    def end_s(self) -> float:
+        return self.end / GAITMAP_RATE_HZ
+
+    @property
+    def velocity_mps(self) -> float:
+        return self.length_m / (self.end_s - self.start_s)
+
+
+def gaitmap_reference() -> dict[str, list[RefStride]]:
+    """Reference strides per foot: mocap events (min_vel to min_vel) and heel positions."""
+    events: dict[tuple[str, int], tuple[int, int]] = {}
+    with open(GAITMAP_DIR / "stride_events_sample.csv", newline="") as f:
+        for row in csv.DictReader(f):
+            events[(row["foot"], int(row["s_id"]))] = (
+                round(float(row["min_vel"])),
+                round(float(row["end"])),
+            )
+    pos: dict[tuple[str, int], list[tuple[float, float]]] = {}
+    with open(GAITMAP_DIR / "position_sample.csv", newline="") as f:
+        reader = csv.reader(f)
+        next(reader)
+        for row in reader:
+            foot = row[0].replace("_sensor", "")
+            key = (foot, int(row[1]))
+            pos.setdefault(key, []).append((float(row[3]), float(row[4])))
+    out: dict[str, list[RefStride]] = {"left": [], "right": []}
+    for (foot, sid), (start, end) in sorted(events.items(), key=lambda kv: kv[1][0]):
+        p = pos.get((foot, sid))
+        if not p:
+            continue
+        length = math.hypot(p[-1][0] - p[0][0], p[-1][1] - p[0][1])
+        out[foot].append(RefStride(foot, start, end, length))
+    return out
+
+
+@dataclass
+class RealInput:
+    infos: list[DeviceInfo]
+    blocks: dict[str, list[SampleBlock]]
+    note: str
+
+
+def gaitmap_input(rate_hz: float = 51.2) -> RealInput:
+    """Both feet through the project's generic CSV reader, resampled to ``rate_hz``."""
+    from shimmerlive.sources.base import InputOptions
+    from shimmerlive.sources.detect import open_source
+
+    opts = InputOptions(rate_hz=GAITMAP_RATE_HZ, resample_hz=rate_hz)
+    src = open_source(str(GAITMAP_DIR / "imu_sample.csv"), opts)
+    blocks: dict[str, list[SampleBlock]] = {}
+    for item in src.items():
+        if isinstance(item, SampleBlock):
+            blocks.setdefault(item.device, []).append(item)
+    infos = [replace(d, placement="foot") for d in src.devices]
+    note = (
+        "generic CSV input (--rate 204.8) with --resample 51.2 (the project's anti-alias resampler)"
+    )
+    return RealInput(infos, blocks, note)
+
+
+def foot_of(device: str) -> str:
+    return "left" if device.startswith("left") else "right"
+
+
+@dataclass
+class RealMetrics:
+    ref: int = 0
+    found: int = 0
+    missed: int = 0
+    extra: int = 0
+    sl_abs_err: list[float] = field(default_factory=list)
+    sl_err: list[float] = field(default_factory=list)
+    vel_abs_err: list[float] = field(default_factory=list)
+
+
+def reference_spans(ref: Sequence[RefStride]) -> list[tuple[float, float]]:
+    """Contiguous stretches of reference strides (a stride ending where the next starts)."""
+    spans: list[tuple[float, float]] = []
+    for r in ref:
+        if spans and abs(r.start_s - spans[-1][1]) < 0.05:
+            spans[-1] = (spans[-1][0], r.end_s)
+        else:
+            spans.append((r.start_s, r.end_s))
+    return spans
+
+
+def real_metrics(
+    ref: Sequence[RefStride], est: Sequence[tuple[float, float, float]], tol_s: float = 0.25
+) -> RealMetrics:
+    """``est`` rows are (start_s, end_s, length_m). Velocity = length / duration for both."""
+    m = RealMetrics(ref=len(ref))
+    pairs = match_strides([(r.start_s, r.end_s) for r in ref], [(e[0], e[1]) for e in est], tol_s)
+    m.found = len(pairs)
+    m.missed = len(ref) - len(pairs)
+    matched = {j for _, j in pairs}
+    spans = reference_spans(ref)
+    for j, e in enumerate(est):
+        mid = 0.5 * (e[0] + e[1])
+        if j not in matched and any(a <= mid <= b for a, b in spans):
+            m.extra += 1
+    for i, j in pairs:
+        r, e = ref[i], est[j]
+        m.sl_err.append(e[2] - r.length_m)
+        m.sl_abs_err.append(abs(e[2] - r.length_m))
+        m.vel_abs_err.append(abs(e[2] / (e[1] - e[0]) - r.velocity_mps))
+    return m
+
+
+def gaitmap_rts(
+    blocks: Sequence[SampleBlock], ref: Sequence[RefStride], rate_hz: float
+) -> tuple[list[tuple[float, float, float]], float, Any]:
+    """gaitmap's batch RtsKalman on one foot (initial attitude from gravity over the first
+    0.5 s); stride lengths at the reference stride borders. Returns (strides, seconds, error)."""
+    try:
+        import pandas as pd
+        from gaitmap.trajectory_reconstruction import RtsKalman
+        from gaitmap.utils.rotations import get_gravity_rotation
+    except Exception as exc:
+        return [], 0.0, f"gaitmap not available ({type(exc).__name__}: {exc})"
+    acc = np.vstack([b.channels["accel_ln"] for b in blocks])
+    gyr = np.vstack([b.channels["gyro"] for b in blocks])
+    df = pd.DataFrame(
+        np.hstack([acc, gyr]), columns=["acc_x", "acc_y", "acc_z", "gyr_x", "gyr_y", "gyr_z"]
+    )
+    n0 = max(1, round(0.5 * rate_hz))
+    rot = get_gravity_rotation(acc[:n0].mean(axis=0))
+    t0 = time.perf_counter()
+    est = RtsKalman(initial_orientation=rot).estimate(df, sampling_rate_hz=rate_hz)
+    seconds = time.perf_counter() - t0
+    p = est.position_.to_numpy()
+    scale = rate_hz / GAITMAP_RATE_HZ
+    out = []
+    for r in ref:
+        a, b = round(r.start * scale), round(r.end * scale)
+        if b < len(p):
+            out.append((r.start_s, r.end_s, float(math.hypot(*(p[b, :2] - p[a, :2])))))
+    return out, seconds, None
+
+
+# --- tables ------------------------------------------------------------------------------------
+
+
+def fmt(x: float, spec: str = ".3f") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–"
+    return format(x, spec)
+
+
+def mean(xs: Sequence[float]) -> float:
+    return float(np.mean(xs)) if len(xs) else math.nan
+
+
+def max_abs(xs: Sequence[float]) -> float:
+    return float(np.max(np.abs(xs))) if len(xs) else math.nan
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)

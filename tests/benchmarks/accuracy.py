@@ -1,0 +1,222 @@
+"""Accuracy benchmark of the gait presets against ground truth.
+
+    python tests/benchmarks/accuracy.py [--seeds 1 2 3] [--no-write]
+
+(a) the simulated ``thesis`` scenario (noise on, encoded to Shimmer3 packets and decoded) for
+several seeds, both presets: stance-phase recall/precision, per-walk step frequency error,
+stride length MAE, end-of-walk position error after the best rigid 2D alignment, heading change
+error per walk;
+(b) the real gaitmap walk resampled to 51.2 Hz, both presets: reference strides found, missed
+and extra, stride length and velocity MAE per foot against motion capture;
+(c) gaitmap's batch ``RtsKalman`` on the same resampled data, at the reference stride borders.
+
+Prints the tables and writes them into docs/results.md (between the ``accuracy`` markers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import (
+    PRESETS,
+    fmt,
+    foot_of,
+    gaitmap_input,
+    gaitmap_reference,
+    gaitmap_rts,
+    markdown_table,
+    max_abs,
+    mean,
+    real_metrics,
+    run_preset,
+    sim_metrics,
+    sim_session,
+)
+
+RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results.md"
+BEGIN, END = "<!-- accuracy:begin -->", "<!-- accuracy:end -->"
+
+
+def simulated(seeds: list[int]) -> tuple[str, dict]:
+    per: dict[str, list] = {p: [] for p in PRESETS}
+    errors: dict[str, str] = {}
+    raw_path = True
+    for seed in seeds:
+        ses = sim_session(seed)
+        raw_path = raw_path and ses.raw_path
+        for preset in PRESETS:
+            run = run_preset(preset, ses.info, ses.blocks, ses.labels)
+            if run.result is None:
+                errors[preset] = run.error
+                continue
+            per[preset].append(sim_metrics(run.result, ses.truth))
+    header = [
+        "preset",
+        "stance recall %",
+        "stance precision %",
+        "walks found",
+        "step freq. err. mean |·| / max (ppm)",
+        "strides matched",
+        "stride length MAE (cm)",
+        "end-of-walk error mean / max (% of distance)",
+        "heading change err. mean |·| / max (°)",
+    ]
+    rows = []
+    summary: dict = {}
+    for preset in PRESETS:
+        ms = per[preset]
+        if not ms:
+            rows.append([preset, f"not available: {errors.get(preset, '?')}"] + [""] * 7)
+            continue
+        ppm = [e for m in ms for e in m.ppm_err if math.isfinite(e)]
+        n_nan_ppm = sum(1 for m in ms for e in m.ppm_err if not math.isfinite(e))
+        sl = [e for m in ms for e in m.sl_abs_err]
+        end = [e for m in ms for e in m.end_err_pct]
+        hd = [e for m in ms for e in m.heading_err]
+        rec = mean([m.stance_recall for m in ms]) * 100
+        prec = mean([m.stance_precision for m in ms]) * 100
+        summary[preset] = dict(rec=rec, prec=prec, ppm=ppm, sl=sl, end=end, hd=hd)
+        rows.append(
+            [
+                preset,
+                fmt(rec, ".2f"),
+                fmt(prec, ".2f"),
+                f"{sum(m.walks_found for m in ms)}/{sum(m.walks_true for m in ms)}",
+                f"{fmt(mean(np.abs(ppm)), '.2f')} / {fmt(max_abs(ppm), '.2f')}"
+                + (f" ({n_nan_ppm} walks without a value)" if n_nan_ppm else ""),
+                f"{sum(m.stride_matched for m in ms)}/{sum(m.stride_true for m in ms)} "
+                f"({sum(m.stride_est for m in ms)} est.)",
+                fmt(mean(sl) * 100, ".1f"),
+                f"{fmt(mean(end), '.2f')} / {fmt(max(end) if end else math.nan, '.2f')}",
+                f"{fmt(mean(np.abs(hd)), '.1f')} / {fmt(max_abs(hd), '.1f')}",
+            ]
+        )
+    note = (
+        f"Simulated `thesis` scenario (9 walks, 51.2 Hz, right ankle, `shimmer3` noise), seeds "
+        f"{', '.join(map(str, seeds))}; "
+        + (
+            "signals encoded to Shimmer3 packets and decoded by the device layer."
+            if raw_path
+            else "physical signals fed directly (device codec not available)."
+        )
+    )
+    return note + "\n\n" + markdown_table(header, rows), summary
+
+
+def real() -> tuple[str, dict]:
+    ref = gaitmap_reference()
+    try:
+        inp = gaitmap_input(51.2)
+    except Exception as exc:
+        return f"real data not available: {type(exc).__name__}: {exc}", {}
+    header = [
+        "method",
+        "foot",
+        "ref. strides",
+        "found",
+        "missed",
+        "extra",
+        "SL mean err. (cm)",
+        "SL MAE (cm)",
+        "velocity MAE (m/s)",
+    ]
+    rows = []
+    summary: dict = {}
+    for preset in PRESETS:
+        for info in inp.infos:
+            foot = foot_of(info.device)
+            run = run_preset(preset, info, inp.blocks[info.device])
+            if run.result is None:
+                rows.append([preset, foot, f"not available: {run.error}"] + [""] * 6)
+                continue
+            est = [(s.start_s, s.end_s, s.length_m) for s in run.result.strides]
+            m = real_metrics(ref[foot], est)
+            summary[(preset, foot)] = m
+            rows.append(
+                [
+                    preset,
+                    foot,
+                    str(m.ref),
+                    str(m.found),
+                    str(m.missed),
+                    str(m.extra),
+                    fmt(mean(m.sl_err) * 100, ".1f"),
+                    fmt(mean(m.sl_abs_err) * 100, ".1f"),
+                    fmt(mean(m.vel_abs_err), ".3f"),
+                ]
+            )
+    for info in inp.infos:
+        foot = foot_of(info.device)
+        est, _secs, err = gaitmap_rts(inp.blocks[info.device], ref[foot], 51.2)
+        if err:
+            rows.append(["gaitmap RtsKalman (batch)", foot, err] + [""] * 6)
+            continue
+        m = real_metrics(ref[foot], est)
+        summary[("rts", foot)] = m
+        rows.append(
+            [
+                "gaitmap RtsKalman (batch, given the reference borders)",
+                foot,
+                str(m.ref),
+                "–",
+                "–",
+                "–",
+                fmt(mean(m.sl_err) * 100, ".1f"),
+                fmt(mean(m.sl_abs_err) * 100, ".1f"),
+                fmt(mean(m.vel_abs_err), ".3f"),
+            ]
+        )
+    note = (
+        "Real gaitmap example walk (two feet, instep, 2 × 20 m with a turn), read by the "
+        f"{inp.note}. Strides match a reference stride (mocap min_vel to min_vel) when start and "
+        "end are both within 0.25 s; extra = unmatched estimated strides inside a contiguous run "
+        "of reference strides. Velocity = stride length / stride duration for every method."
+    )
+    return note + "\n\n" + markdown_table(header, rows), summary
+
+
+def write_section(text: str) -> None:
+    block = f"{BEGIN}\n{text}\n{END}"
+    if RESULTS.exists():
+        doc = RESULTS.read_text(encoding="utf-8")
+        if BEGIN in doc and END in doc:
+            pre, rest = doc.split(BEGIN, 1)
+            _, post = rest.split(END, 1)
+            RESULTS.write_text(pre + block + post, encoding="utf-8")
+            return
+        RESULTS.write_text(doc.rstrip() + "\n\n" + block + "\n", encoding="utf-8")
+    else:
+        RESULTS.write_text("# Results\n\n" + block + "\n", encoding="utf-8")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--no-write", action="store_true", help="only print the tables")
+    args = ap.parse_args()
+    sim_text, _ = simulated(args.seeds)
+    print("## (a) Simulated thesis scenario\n")
+    print(sim_text)
+    real_text, _ = real()
+    print("\n## (b, c) Real gaitmap walk at 51.2 Hz\n")
+    print(real_text)
+    if not args.no_write:
+        write_section(
+            "### (a) Simulated `thesis` scenario\n\n"
+            + sim_text
+            + "\n\n### (b) Real walk at 51.2 Hz, and (c) gaitmap's RtsKalman\n\n"
+            + real_text
+        )
+        print(f"\nwritten to {RESULTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

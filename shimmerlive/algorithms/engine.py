@@ -83,7 +83,7 @@ class DefaultSettings:
     # stance segmentation
     min_stance_s: float = 0.04
     min_swing_s: float = 0.15
-    max_swing_s: float = 1.0
+    max_swing_s: float = 1.5
     forced_zupt_factor: float = 20.0
     long_stance_s: float = 1.5
     still_update_interval_s: float = 1.0

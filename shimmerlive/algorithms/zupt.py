@@ -121,7 +121,7 @@ class SegmenterParams:
 
     min_stance_s: float = 0.04
     min_swing_s: float = 0.15
-    max_swing_s: float = 1.0
+    max_swing_s: float = 1.5
     force_factor: float = 20.0
     long_stance_s: float = 1.5
     still_interval_s: float = 1.0
@@ -230,12 +230,18 @@ class StanceSegmenter:
         self.baseline_sent = False
 
     def _start(self, k: int, out: list[SegmenterEvent]) -> None:
-        # forced update when a "swing" lasted too long for one
+        # forced update when a "swing" lasted too long for one and holds a valley of the
+        # statistic between two swings (each above the exit threshold for ``min_swing_s``)
         gap_a, gap_b = self.last_exit + self.n_min_swing, k - self.n_min_swing
         if self.last_exit >= 0 and k - self.last_exit > self.n_max_swing and gap_b > gap_a:
             m = self._argmin(self.T, gap_a, gap_b)
             i = m - self.base
-            if self.T[i] < self.p.force_factor * self.thr[i]:
+            lo = max(self.last_exit, self.base) - self.base
+            th = self.thr[i]
+            left = sum(1 for x in self.T[lo:i] if x > self.hysteresis * th)
+            right = sum(1 for x in self.T[i : k - self.base] if x > self.hysteresis * th)
+            valley = left >= self.n_min_swing and right >= self.n_min_swing
+            if valley and self.T[i] < self.p.force_factor * th:
                 out.append(StanceClosed(m - self.hw, m + self.hw + 1, forced=True))
                 out.append(self._instant("mid", m, m - self.hw, m + self.hw + 1, forced=True))
         self.in_stance = True

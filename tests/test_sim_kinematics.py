@@ -203,5 +203,5 @@ def test_slow_walking_has_longer_stance() -> None:
     def frac(s, cad):
         return (s.end_s - s.start_s) / (120.0 / cad)
 
-    assert frac(fast, 100) == pytest.approx(0.62, abs=0.03)
+    assert frac(fast, 100) == pytest.approx(0.64, abs=0.03)
     assert frac(slow, 70) > frac(fast, 100) + 0.03

@@ -63,10 +63,10 @@ class GaitParameters:
     yaw_jitter_deg: float = 1.0
     toe_off_pitch_deg: float = 62.0  # foot pitch (toe down) at toe off, at 1.3 m strides
     contact_pitch_deg: float = 24.0  # toe up at initial contact, at 1.3 m strides
-    toe_off_rate_dps: float = 420.0  # toe-down pitch rate as the toe leaves the floor
-    heel_contact_speed_mps: float = 0.95  # heel speed when it hits the floor (1.3 m strides)
+    toe_off_rate_dps: float = 360.0  # toe-down pitch rate as the toe leaves the floor
+    heel_contact_speed_mps: float = 1.05  # heel speed when it hits the floor (1.3 m strides)
     swing_ball_height_m: float = 0.045  # ball of the foot above the floor in mid swing
-    swing_speed_ratio: float = 1.45  # mid-swing speed of the ball / its mean swing speed
+    swing_speed_ratio: float = 1.35  # mid-swing speed of the ball / its mean swing speed
     max_turn_per_stride_deg: float = 60.0
     standing_shank_deg: float = 2.0
     sway_amplitude_deg: tuple[float, float, float] = (0.2, 0.12, 0.06)
@@ -74,9 +74,10 @@ class GaitParameters:
 
 
 def stance_fraction(cadence_ppm: float) -> float:
-    """Stance share of the gait cycle: 62 % at 100 steps/min, 1.5 points more per 10 steps/min
-    slower (66.5 % at 70 ppm), within 55–72 %."""
-    return min(0.72, max(0.55, 0.62 + 0.0015 * (100.0 - cadence_ppm)))
+    """Stance share of the gait cycle: 64 % at 100 steps/min, 1.5 points more per 10 steps/min
+    slower (68.5 % at 70 ppm), within 55–72 %. Between textbook values (60–62 %) and the real
+    gaitmap walk (67 % at 110 steps/min); see docs/simulator.md."""
+    return min(0.72, max(0.55, 0.64 + 0.0015 * (100.0 - cadence_ppm)))
 
 
 @dataclass(frozen=True, slots=True)

@@ -204,3 +204,26 @@ def test_matches_live_decoder_on_the_same_packets(tmp_path):
     assert n >= 7  # the decoder may hold back the last packet for its look-ahead
     for k in ("accel_ln", "accel_wr", "gyro", "mag", "battery"):
         np.testing.assert_allclose(ch[k][:n], live[k], rtol=0, atol=1e-12)
+
+
+def test_session_directory_joins_its_hourly_files(tmp_path):
+    session = tmp_path / "Shimmer_952D-0001"
+    session.mkdir()
+    ticks = [(1 << 24) - 448 * 3 + 448 * i for i in range(8)]  # wraps inside the second file
+    recs = [_record(t % (1 << 24), BODY_1) for t in ticks]
+    (session / "000").write_bytes(fx.sd_file(recs[:5]))
+    (session / "001").write_bytes(fx.sd_file(recs[5:]))
+    (session / "notes.txt").write_text("not data", encoding="utf-8")
+    assert detect_format(str(session)) == "shimmer-sd"
+    src = open_source(str(session))
+    t, seq, _ = _samples(src)
+    assert seq.tolist() == list(range(8))
+    np.testing.assert_allclose(t, np.arange(8) * 448 / 32768)
+    assert src.devices[0].extra["files"] == "2"
+    (session / "002").write_bytes(fx.sd_file(recs[:1], divider=640))
+    with pytest.raises(InputError, match=r"002: byte 0: header .* differs"):
+        open_source(str(session))
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(InputError, match="without SD data files"):
+        open_source(str(empty))

@@ -9,7 +9,7 @@ The format comes from ``options.input_format`` or else from the file's content:
   ``<Device>_<Channel>_<CAL|UNCAL>``;
 * ``csv`` — any other text table;
 * ``shimmer-sd`` — binary with a plausible Shimmer3 SD-log header (sampling divider, sensor
-  bitmap, firmware identifier).
+  bitmap, firmware identifier), or a session directory holding the data files ``000``, ``001``…
 
 ``options.resample_hz`` wraps the source in :class:`~shimmerlive.sources.resample.ResampledSource`.
 """
@@ -64,6 +64,11 @@ def detect_format(path: str) -> str:
     InputError
         The file is missing, empty or of no known format.
     """
+    if os.path.isdir(path):
+        from shimmerlive.sources.sdlog import session_files
+
+        session_files(path)  # raises when there are no SD data files in it
+        return "shimmer-sd"
     head = _head(path)
     if not head:
         raise InputError(f"{path}: empty file")
@@ -107,7 +112,8 @@ def open_source(path: str, options: InputOptions | None = None) -> Source:
             raise UsageError(
                 f"--input-format {opts.input_format!r} is not one of {', '.join(INPUT_FORMATS)}"
             )
-        _head(path, 1)  # missing file → InputError
+        if not (fmt == "shimmer-sd" and os.path.isdir(path)):
+            _head(path, 1)  # missing file → InputError
     else:
         fmt = detect_format(path)
     logger.info("%s: reading as %s", path, fmt)

@@ -198,19 +198,20 @@ class SdLogSource:
     # -- reading --
 
     def _read(self) -> None:
-        path = self.path
-        try:
-            with open(path, "rb") as f:
-                data = f.read()
-        except FileNotFoundError:
-            raise InputError(f"{path}: no such file") from None
-        except OSError as exc:
-            raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
-        problem = header_problem(data[:HEADER_BYTES], file_size=len(data))
+        files = session_files(self.path)
+        datas = [_read_file(f) for f in files]
+        path = files[0]
+        problem = header_problem(datas[0][:HEADER_BYTES], file_size=len(datas[0]))
         if problem is not None:
             raise InputError(f"{path}: not a Shimmer3 SD log: {problem}")
-        h = parse_header(data)
+        h = parse_header(datas[0])
         self.header = h
+        for f, d in zip(files[1:], datas[1:], strict=True):
+            if len(d) < HEADER_BYTES or d[:12] != datas[0][:12]:
+                raise InputError(
+                    f"{f}: byte 0: header (rate, sensors, config) differs from {files[0]}; "
+                    "not the same logging session"
+                )
         if h.hardware_id == 10:
             raise InputError(
                 f"{path}: byte 30: a Shimmer3R SD log (384-byte header); only Shimmer3 files "
@@ -261,7 +262,12 @@ class SdLogSource:
         ]
         config = dataclasses.replace(base, calibration=calibrations)
         record = layout.size - 1  # no leading 00 on the card
-        records, offsets = self._records(data, record, h)
+        parts = [self._records(d, record, h, f) for f, d in zip(files, datas, strict=True)]
+        records = np.concatenate([p[0] for p in parts])
+        offsets = np.concatenate([p[1] for p in parts])
+        file_index = np.concatenate(
+            [np.full(len(p[0]), i, dtype=np.int64) for i, p in enumerate(parts)]
+        )
         n = len(records)
         if n == 0:
             raise InputError(
@@ -273,7 +279,7 @@ class SdLogSource:
         raw = layout.decode(packets)
         ticks_raw = layout.timestamps(packets)
         ticks = _unwrap(ticks_raw, 1 << (8 * TIMESTAMP_BYTES))
-        self._check_grid(ticks, h.divider, offsets)
+        self._check_grid(ticks, h.divider, offsets, [files[i] for i in file_index])
         chans, units = calibrate_packets(config, raw)
         self.ticks = ticks
         self._t_s = (ticks - ticks[0]) / TICKS_PER_S
@@ -294,6 +300,8 @@ class SdLogSource:
             "initial_timestamp_ticks": str(h.initial_timestamp_ticks),
             "first_sample_ticks": str(int(ticks_raw[0])),
         }
+        if len(files) > 1:
+            extra["files"] = str(len(files))
         if defaults:
             extra["default_calibration"] = ",".join(defaults)
         if 0 < h.rtc_diff_ticks < (1 << 63):
@@ -321,7 +329,9 @@ class SdLogSource:
             self.warnings.append(f"{path}: {lost} samples missing (timestamp gaps)")
         logger.info("%s: %d samples at %.6g Hz (%s board)", path, n, h.sample_rate_hz, chipset)
 
-    def _records(self, data: bytes, record: int, h: SdHeader) -> tuple[np.ndarray, np.ndarray]:
+    def _records(
+        self, data: bytes, record: int, h: SdHeader, path: str
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(n, record) byte array of complete records and their byte offsets."""
         body = np.frombuffer(data, dtype=np.uint8)[HEADER_BYTES:]
         if not h.time_sync:
@@ -329,7 +339,7 @@ class SdLogSource:
             rest = len(body) - n * record
             if rest:
                 self.warnings.append(
-                    f"{self.path}: byte {HEADER_BYTES + n * record}: last record cut after "
+                    f"{path}: byte {HEADER_BYTES + n * record}: last record cut after "
                     f"{rest} of {record} bytes (file truncated); read the {n} complete records"
                 )
             offsets = HEADER_BYTES + record * np.arange(n, dtype=np.int64)
@@ -348,7 +358,7 @@ class SdLogSource:
                 rest = len(body) - start - avail * record
                 if rest:
                     self.warnings.append(
-                        f"{self.path}: byte {HEADER_BYTES + start + avail * record}: last "
+                        f"{path}: byte {HEADER_BYTES + start + avail * record}: last "
                         f"record cut after {rest} of {record} bytes (file truncated)"
                     )
                 break
@@ -357,7 +367,9 @@ class SdLogSource:
             return np.zeros((0, record), np.uint8), np.zeros(0, np.int64)
         return np.concatenate(chunks), np.concatenate(offs)
 
-    def _check_grid(self, ticks: IntArray, divider: int, offsets: np.ndarray) -> None:
+    def _check_grid(
+        self, ticks: IntArray, divider: int, offsets: np.ndarray, files: list[str]
+    ) -> None:
         if len(ticks) < 2:
             return
         d = np.diff(ticks)
@@ -367,16 +379,44 @@ class SdLogSource:
         if not off.any():
             return
         first = int(np.argmax(off)) + 1
-        where = f"byte {int(offsets[first])}"
+        where = f"{files[first]}: byte {int(offsets[first])}"
         if off.mean() > 0.1 or off[0]:
             raise InputError(
-                f"{self.path}: {where}: timestamp steps of {int(d[first - 1])} ticks do not "
+                f"{where}: timestamp steps of {int(d[first - 1])} ticks do not "
                 f"follow the header's sampling divider {divider}; the header does not match "
                 "the records (corrupt or not a Shimmer3 SD log)"
             )
         self.warnings.append(
-            f"{self.path}: {where}: {int(off.sum())} irregular timestamp steps (corrupt records?)"
+            f"{where}: {int(off.sum())} irregular timestamp steps (corrupt records?)"
         )
+
+
+def session_files(path: str) -> list[str]:
+    """``[path]`` for a file; for a session directory its data files ``000``, ``001``, … in
+    order (the firmware starts a new file every hour of logging)."""
+    if not os.path.isdir(path):
+        return [path]
+    try:
+        names = os.listdir(path)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot list the directory ({exc.strerror or exc})") from None
+    numbered = sorted((n for n in names if n.isdigit() and len(n) >= 3), key=int)
+    if not numbered:
+        raise InputError(
+            f"{path}: a directory without SD data files (000, 001, …); pass a file or a "
+            "session directory"
+        )
+    return [os.path.join(path, n) for n in numbered]
+
+
+def _read_file(path: str) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            return f.read()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
 
 
 def _sensor_enabled(sensor: str, ids: tuple[int, ...]) -> bool:

@@ -1,26 +1,40 @@
-"""``shimmerlive demo``: the embedded default — a simulated Shimmer3 walks a short protocol.
+"""``shimmerlive demo``: the embedded default — an emulated Shimmer3, speaking the real protocol
+over a pseudo-terminal, walks a short simulated protocol through the full live pipeline.
 
-Headless (the default without a display): simulates the ``demo`` scenario into
-``DIR/demo.mcap`` with its truth, analyses the recording as ``process`` would, and writes
-``DIR/demo.rrd`` and ``DIR/demo-report.json``, then prints the per-walk table.
+Headless (``--headless`` or no display) it writes ``DIR/demo.mcap``, ``DIR/demo.rrd``,
+``DIR/demo-report.json`` (plus the stride table and the ground truth) and prints the per-walk
+table. With a display it also opens the Rerun viewer.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
+import json
 from pathlib import Path
+
+from shimmerlive.errors import UsageError
+
+HEADLESS_SPEED = 10.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "demo",
-        help="simulated Shimmer3 walk through the whole pipeline",
-        description="A simulated Shimmer3 walks a short protocol; writes DIR/demo.mcap, "
-        "DIR/demo.rrd, DIR/demo-report.json and prints the per-walk table.",
+        help="an emulated Shimmer3 walks a short protocol through the live pipeline",
+        description="An emulated Shimmer3 walks a short simulated protocol through the full "
+        "live pipeline. Writes DIR/demo.mcap, DIR/demo.rrd, DIR/demo-report.json and prints "
+        "the per-walk table.",
     )
-    p.add_argument("--headless", action="store_true", help="no viewer, no panel: files only")
+    p.add_argument("--headless", action="store_true", help="no viewer: files only")
     p.add_argument("--out", default="demo-out", metavar="DIR", help="output folder (demo-out)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S s of the walk")
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=None,
+        metavar="X",
+        help=f"emulated time per real time (default 1 with a viewer, {HEADLESS_SPEED:g} headless)",
+    )
     p.add_argument("--seed", type=int, default=None, help="random seed of the simulated walk")
     p.add_argument("--scenario", default="demo", help="scenario to walk (default: demo)")
     p.add_argument("--preset", choices=("default", "thesis"), default="default")
@@ -28,32 +42,44 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    from shimmerlive.commands._analysis import analyse_source
-    from shimmerlive.commands._simulated import write_simulated_recording
+    from shimmerlive.commands._live import LiveOutputs, emulated_unit, run_live
     from shimmerlive.commands._summary import walk_table
-    from shimmerlive.sources.recording import RecordingSource
+    from shimmerlive.commands.live import has_display
 
+    headless = args.headless or not has_display()
+    speed = args.speed if args.speed is not None else (HEADLESS_SPEED if headless else 1.0)
+    if not speed > 0:
+        raise UsageError("--speed must be positive (1 = real time)")
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError("--duration must be a positive number of seconds")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    mcap = out / "demo.mcap"
-    session = write_simulated_recording(
-        args.scenario, str(mcap), seed=args.seed, truth_path=str(out / "demo-truth.json")
-    )
-    analysis = analyse_source(
-        RecordingSource(mcap),
-        preset=args.preset,
-        settings=None,
+    outputs = LiveOutputs(
+        record_path=str(out / "demo.mcap"),
+        rrd_path=str(out / "demo.rrd"),
         report_path=str(out / "demo-report.json"),
         csv_path=str(out / "demo-strides.csv"),
-        rrd_path=str(out / "demo.rrd"),
-        progress_label="analysing demo",
-        truth=session.truth,
+        viewer=not headless,
     )
-    print(walk_table(analysis.results))  # noqa: T201
+    with emulated_unit(args.scenario, speed=speed, seed=args.seed) as unit:
+        (out / "demo-truth.json").write_text(json.dumps(unit.truth, indent=1) + "\n")
+        duration = unit.duration_s
+        if args.duration is not None:
+            duration = min(duration, args.duration)
+        results = run_live(
+            [(unit.label, unit.port)],
+            outputs=outputs,
+            preset=args.preset,
+            duration_s=duration,
+            labels=unit.labels,
+            placement={unit.label: (unit.placement, unit.side)},
+            truth=unit.truth,
+            metadata={"scenario": args.scenario, "emulated": "true", "demo": "true"},
+        )
+    print(walk_table(results))  # noqa: T201
     print(  # noqa: T201
-        f"\nwrote {mcap}, {out / 'demo.rrd'}, {out / 'demo-report.json'}, "
-        f"{out / 'demo-strides.csv'} and {out / 'demo-truth.json'}"
-        f"\nview it with: shimmerlive view {out / 'demo.rrd'}",
-        file=sys.stdout,
+        f"\nwrote {outputs.record_path}, {outputs.rrd_path}, {outputs.report_path}, "
+        f"{outputs.csv_path} and {out / 'demo-truth.json'}"
+        f"\nview it with: shimmerlive view {outputs.rrd_path}"
     )
     return 0

@@ -1,0 +1,104 @@
+"""The live pipeline end to end against the emulator: recording, live == offline, faults,
+Ctrl-C, a missing port."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from shimmerlive.cli import main
+from shimmerlive.sources.recording import read_recording
+
+
+def _strip(report):
+    """The report without what legitimately differs between live and offline (the source)."""
+    return [{k: v for k, v in d.items() if k not in ("name",)} for d in report["devices"]], report[
+        "settings"
+    ]
+
+
+@pytest.fixture(scope="module")
+def live_session(tmp_path_factory):
+    d = tmp_path_factory.mktemp("live")
+    rec, report = d / "s.mcap", d / "live.json"
+    code = main(
+        [
+            "live", "--simulate", "demo", "--speed", "20", "--headless",
+            "--record", str(rec), "--report", str(report), "--save", str(d / "s.rrd"),
+        ]
+    )  # fmt: skip
+    assert code == 0
+    return d, rec, report
+
+
+def test_live_recording_holds_raw_bytes_both_ways_config_and_labels(live_session):
+    _, rec, _ = live_session
+    r = read_recording(rec)
+    assert r.complete and not r.warnings
+    (dev,) = r.devices
+    assert dev.inquiry and dev.calibration and dev.sample_rate_hz == pytest.approx(51.2)
+    directions = {c.direction for c in r.raw[dev.device]}
+    assert directions == {"rx", "tx"}  # commands and the unit's answers are recorded too
+    assert [lab.text for lab in r.labels] == ["demo walk 100 ppm"]
+    assert any(type(e).__name__ == "Stride" for e in r.events)
+
+
+def test_live_and_offline_give_the_same_report(live_session, tmp_path):
+    _, rec, report = live_session
+    offline = tmp_path / "off.json"
+    assert main(["process", str(rec), "--report", str(offline)]) == 0
+    live_r, off_r = json.loads(report.read_text()), json.loads(offline.read_text())
+    assert live_r["source"]["format"] == "live" and off_r["source"]["format"] == "mcap"
+    assert _strip(live_r) == _strip(off_r)
+    assert live_r["devices"][0]["strides"]
+
+
+def test_hangup_mid_stream_is_survived_and_the_gap_counted(tmp_path):
+    rec, report = tmp_path / "f.mcap", tmp_path / "f.json"
+    code = main(
+        [
+            "live", "--simulate", "demo", "--speed", "10", "--headless", "--duration", "30",
+            "--faults", "hangup@12+1", "--record", str(rec), "--report", str(report),
+        ]
+    )  # fmt: skip
+    assert code == 0
+    r = read_recording(rec)
+    gaps = [e for e in r.events if type(e).__name__ == "LinkGap"]
+    assert gaps and gaps[0].lost_samples > 0
+    dev = json.loads(report.read_text())["devices"][0]
+    assert dev["lost_samples"] >= gaps[0].lost_samples
+    # data after the reconnection arrived
+    last = max(b.t_s[-1] for b in r.samples[r.devices[0].device])
+    assert last > 25.0
+
+
+def test_missing_port_is_a_device_error(capsys):
+    code = main(["live", "--port", "/dev/does-not-exist-shimmer", "--headless", "--duration", "1"])
+    err = capsys.readouterr().err
+    assert code == 4
+    assert len(err.strip().splitlines()) == 1 and "does-not-exist-shimmer" in err
+
+
+def test_ctrl_c_exits_130_and_leaves_a_readable_recording(tmp_path):
+    rec = tmp_path / "c.mcap"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shimmerlive", "live", "--simulate", "demo", "--headless",
+         "--record", str(rec)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+    )  # fmt: skip
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not rec.exists() or rec.stat().st_size < 20_000):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    r = read_recording(rec)
+    assert r.complete  # closed properly: footer written
+    assert sum(len(b) for b in r.samples[r.devices[0].device]) > 50

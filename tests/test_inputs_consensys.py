@@ -232,3 +232,26 @@ def test_mislabelled_files(tmp_path):
     binary.write_bytes(b"\x00\x01\x02" * 100)
     with pytest.raises(InputError, match="binary"):
         open_source(str(binary), InputOptions(input_format="consensys"))
+
+
+def test_host_unix_times_with_repeats_are_put_on_the_constant_rate(tmp_path):
+    # Consensys exports of streamed data carry host times in whole ms: jitter and repeats
+    rng = np.random.default_rng(3)
+    n = 400
+    true_ms = 1.595933810034e12 + np.arange(n) * 1000 / 51.2
+    host_ms = np.round(true_ms + rng.uniform(0, 12, n))
+    host_ms[7] = host_ms[6]  # a repeated time, as in real exports
+    rows = [[f"{t:.12E}", 1.0, 2.0, 3.0] for t in host_ms]
+    text = _consensys(
+        "Shimmer_40AC",
+        rows,
+        channels=["Timestamp_Unix", *IMU[:3]],
+        units=["ms", *UNITS[:3]],
+        sep=";",
+    )
+    src = open_source(_write(tmp_path, text))
+    d = _all(src)["Shimmer_40AC"]
+    assert np.all(np.diff(d["t"]) > 0)
+    assert src.devices[0].sample_rate_hz == pytest.approx(51.2, rel=2e-3)
+    assert np.max(np.abs(d["t"] - (true_ms - true_ms[0]) / 1000)) < 0.015
+    assert any("host times" in w for w in src.warnings)

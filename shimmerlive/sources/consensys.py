@@ -335,14 +335,19 @@ def _device(
                 f"{path}: line {names_line + 1}: {tcol.header} has unit {tcol.unit!r}, expected ms"
             )
         t_s = (raw_t - raw_t[0]) * scale
+    host_time = tcol.channel.lower() != "timestamp"
+    if host_time:
+        t_s = _regularise_host_time(path, tcol.header, t_s, warnings)
     dt = np.diff(t_s)
     if np.any(dt <= 0):
         bad = int(np.argmax(dt <= 0)) + 1
         line = first_data_line + int(np.flatnonzero(rows_ok)[bad])
-        raise InputError(
-            f"{path}: line {line}: {tcol.header} does not increase; rows out of order or "
-            "the file was edited"
+        hint = (
+            "host timestamps with gaps and repeats; export the device Timestamp column too"
+            if host_time
+            else "rows out of order or the file was edited"
         )
+        raise InputError(f"{path}: line {line}: {tcol.header} does not increase; {hint}")
     t_s = t_s - t_s[0]
     extra: dict[str, str] = {"source_format": "consensys", "time_column": tcol.header}
     unix = _pick(cols, "Timestamp_Unix")
@@ -398,7 +403,7 @@ def _device(
             continue
         taken.add(low)
         channels[low] = col(c)[rows_ok]
-        units[low] = normalise_unit(c.unit) or ("no_units" if not c.calibrated else "")
+        units[low] = c.unit.strip().rstrip("*").strip() or ("no_units" if not c.calibrated else "")
     if uncal_notes:
         warnings.append(
             f"{path}: {dev}: uncalibrated columns ({', '.join(uncal_notes)}) calibrated with the "
@@ -419,6 +424,34 @@ def _device(
         extra={**extra, **({"default_calibration": ",".join(default_cal)} if default_cal else {})},
     )
     return _Dev(info=info, t_s=t_s, channels=channels, units=units)
+
+
+def _regularise_host_time(
+    path: str, header: str, t_s: FloatArray, warnings: list[str]
+) -> FloatArray:
+    """Unix timestamps are host times in whole ms: jittery, sometimes repeated. When they fit
+    a constant rate (every sample within 0.25 s, or 10 periods, of the straight line through
+    the first and last), the samples are put on that line (the unit samples at a constant
+    rate); otherwise they are returned unchanged."""
+    n = len(t_s)
+    if n < 3:
+        return t_s
+    dt = np.diff(t_s)
+    med = float(np.median(dt))
+    if med > 0 and np.all(dt > 0) and np.all(np.abs(dt - med) <= 0.05 * med):
+        return t_s
+    span = float(t_s[-1] - t_s[0])
+    if span <= 0:
+        return t_s
+    period = span / (n - 1)
+    line = t_s[0] + period * np.arange(n)
+    if float(np.max(np.abs(t_s - line))) <= max(0.25, 10 * period):
+        warnings.append(
+            f"{path}: {header} holds host times (jittery or repeated); samples placed at the "
+            f"constant rate they fit, {1 / period:.6g} Hz"
+        )
+        return line - line[0]
+    return t_s
 
 
 def _check_units(

@@ -237,7 +237,7 @@ def test_settings_validation_and_registry() -> None:
         DefaultSettings.from_mapping({"shoe_window_s": 0})
     eng = create_engine("default", DeviceInfo(device="r", placement="ankle", sample_rate_hz=51.2))
     assert eng.preset == "default"
-    assert eng.settings["zupt_lever_arm_m"] == pytest.approx(0.07)
+    assert eng.settings["zupt_lever_arm_m"] == pytest.approx(0.08)
     eng2 = create_engine(
         "default", DeviceInfo(device="r", sample_rate_hz=51.2), {"level_walking": False}
     )

@@ -56,14 +56,14 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["DefaultEngine", "DefaultSettings"]
 
-_LEVER_BY_PLACEMENT = {"ankle": 0.07, "foot": 0.0}
+_LEVER_BY_PLACEMENT = {"ankle": 0.08, "foot": 0.0}
 
 
 @dataclass(frozen=True, slots=True)
 class DefaultSettings:
     """Settings of the default preset (all physical units; see docs/algorithms.md).
 
-    ``zupt_lever_arm_m`` < 0 means "by placement": 0.07 m on the ankle (sensor above the ankle
+    ``zupt_lever_arm_m`` < 0 means "by placement": 0.08 m on the ankle (sensor above the ankle
     joint, about which the shank pivots in stance), 0 on the foot.
     """
 

@@ -432,6 +432,8 @@ class PacketLayout:
             raise ProtocolError(f"timestamp length {self.timestamp_bytes} not supported (2 or 3)")
         if self.crc_bytes not in (0, 1, 2):
             raise ProtocolError(f"CRC mode {self.crc_bytes} not supported (0, 1 or 2)")
+        if len(set(self.channel_ids)) != len(self.channel_ids):
+            raise ProtocolError("the inquiry response lists a channel twice; cannot frame packets")
         specs = tuple(channel_spec(c, self.chipset) for c in self.channel_ids)
         offsets = []
         pos = 1 + self.timestamp_bytes
@@ -457,11 +459,38 @@ class PacketLayout:
 
     def decode(self, packets: npt.NDArray[np.uint8]) -> dict[str, npt.NDArray[np.int64]]:
         """Raw integer values of every channel of (n, size) packets, by channel name."""
-        p = packets.astype(np.int64)
+        rows = np.ascontiguousarray(packets, dtype=np.uint8)
+        view = rows.view(self._struct_dtype()).reshape(rows.shape[0])
         out: dict[str, npt.NDArray[np.int64]] = {}
-        for spec, off in zip(self.specs, self.offsets, strict=True):
-            out[spec.name] = _decode_field(p, off, spec.dtype)
+        for spec in self.specs:
+            field_ = view[spec.name]
+            if spec.size == 3:
+                b = field_.astype(np.int64)
+                if spec.dtype[0] == ">":
+                    v = b[:, 0] << 16 | b[:, 1] << 8 | b[:, 2]
+                else:
+                    v = b[:, 2] << 16 | b[:, 1] << 8 | b[:, 0]
+                if spec.dtype[1] == "i":
+                    v = np.where(v >= 1 << 23, v - (1 << 24), v)
+                out[spec.name] = v
+            else:
+                out[spec.name] = field_.astype(np.int64)
         return out
+
+    def _struct_dtype(self) -> np.dtype:
+        cached = self.__dict__.get("_dtype_cache")
+        if cached is not None:
+            return cached
+        names, formats, offsets = [], [], []
+        for spec, off in zip(self.specs, self.offsets, strict=True):
+            names.append(spec.name)
+            formats.append((np.uint8, 3) if spec.size == 3 else spec.dtype)
+            offsets.append(off)
+        dt = np.dtype(
+            {"names": names, "formats": formats, "offsets": offsets, "itemsize": self.size}
+        )
+        object.__setattr__(self, "_dtype_cache", dt)
+        return dt
 
     def timestamps(self, packets: npt.NDArray[np.uint8]) -> npt.NDArray[np.int64]:
         p = packets.astype(np.int64)
@@ -867,6 +896,17 @@ def encode_status(**flags: bool) -> int:
     return sum(1 << i for i, name in enumerate(STATUS_BITS) if flags.get(name))
 
 
+_LOOKAHEAD_OK = frozenset((DATA_PACKET, ACK, INSTREAM))
+_CANDIDATES = frozenset((DATA_PACKET, ACK, NACK, INSTREAM))
+
+
+def _next_candidate(arr: npt.NDArray[np.uint8], p: int) -> int:
+    """Index of the next byte at or after ``p`` that can start an item while streaming."""
+    rest = arr[p : p + 1024]
+    hits = np.flatnonzero((rest == DATA_PACKET) | (rest >= NACK) | (rest == INSTREAM))
+    return p + int(hits[0]) if hits.size else p + rest.shape[0]
+
+
 # --- decoder items -----------------------------------------------------------------------------
 
 
@@ -945,6 +985,7 @@ class Decoder:
         self._expected: list[list[int]] = []  # [response code, packets seen since]
         self._after_ack = False
         self.expect_window_packets = 256
+        self.max_run_packets = 4096  # candidates examined per step (bounds work after a resync)
         self.packets = 0
         self.lost_packets = 0
         self.resyncs = 0
@@ -1009,7 +1050,14 @@ class Decoder:
         while p < n:
             b = buf[p]
             if b == DATA_PACKET and self.layout is not None and self.divider:
-                taken, status = self._data_run(arr, p, final, items)
+                la = p + self.layout.size
+                if la < n and buf[la] not in _LOOKAHEAD_OK:  # quick look-ahead reject
+                    if self.streaming:
+                        p += self._skip()
+                        continue
+                    taken, status = 0, "bad"
+                else:
+                    taken, status = self._data_run(arr, p, final, items)
                 if taken:
                     p += taken
                     self._skipping = False
@@ -1073,6 +1121,10 @@ class Decoder:
                 p += 1 + length
                 continue
             p += self._skip()
+            if self.streaming and p < n and buf[p] not in _CANDIDATES:
+                nxt = _next_candidate(arr, p)
+                self.discarded_bytes += nxt - p
+                p = nxt
         del self._buf[:p]
         return items
 
@@ -1109,7 +1161,7 @@ class Decoder:
         assert layout is not None and self.divider
         size = layout.size
         total = arr.shape[0]
-        n_full = (total - p) // size
+        n_full = min((total - p) // size, self.max_run_packets)
         if n_full == 0:
             return 0, ("bad" if final else "wait")
         heads = arr[p : p + n_full * size + 1 : size]  # heads of candidates + look-ahead byte

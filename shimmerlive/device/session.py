@@ -23,7 +23,12 @@ import numpy as np
 from shimmerlive.device import protocol as P
 from shimmerlive.device.calibration import SENSORS, parse_all_calibration
 from shimmerlive.device.transport import LinkLost, SerialTransport
-from shimmerlive.device.unit import StreamDecoder, UnitConfig, _sensors_from_channels
+from shimmerlive.device.unit import (
+    StreamDecoder,
+    UnitConfig,
+    _infer_chipset,
+    _sensors_from_channels,
+)
 from shimmerlive.errors import DeviceError, DeviceTimeout
 from shimmerlive.records import DeviceInfo, LinkGap, RawChunk, SampleBlock
 
@@ -316,7 +321,7 @@ class DeviceSession:
             name=name or f"Shimmer@{self.port}",
             firmware=fw,
             hardware_id=hw,
-            daughter_card=card or b"\x1f\x06\x00",
+            daughter_card=card,
             chipset=chipset_from_daughter_card(card, hw) if card else "lsm303ah",
         )
         config = self._read_layout(config)
@@ -330,6 +335,9 @@ class DeviceSession:
 
     def _read_layout(self, config: UnitConfig) -> UnitConfig:
         inq = P.parse_inquiry(self._need(self.request(P.encode_inquiry(), P.Resp.INQUIRY)))
+        if {0x07, 0x08, 0x09} <= set(inq.channel_ids):
+            # the magnetometer's channel order tells the chip set (DLHC: X, Z, Y)
+            config = replace(config, chipset=_infer_chipset(inq.channel_ids))
         config = replace(
             config,
             divider=inq.divider,

@@ -84,7 +84,7 @@ class UnitConfig:
     chipset: str = "lsm303ah"
     firmware: FirmwareVersion = LOGANDSTREAM
     hardware_id: int = 3
-    daughter_card: bytes = b"\x1f\x06\x00"  # SR31 rev 6: the "new IMU" board
+    daughter_card: bytes = b""  # id, revision, special; default SR31 rev 6 (AH) or rev 4 (DLHC)
     accel_wr_range: int = 0
     accel_wr_rate: int = 4
     accel_wr_low_power: bool = False
@@ -104,6 +104,9 @@ class UnitConfig:
         if not 1 <= self.divider <= 0xFFFF:
             raise ProtocolError(f"sampling divider {self.divider} out of 1..65535")
         cal._check_chipset(self.chipset)
+        if not self.daughter_card:
+            card = b"\x1f\x06\x00" if self.chipset == "lsm303ah" else b"\x1f\x04\x00"
+            object.__setattr__(self, "daughter_card", card)
         if self.channel_ids is None:
             object.__setattr__(
                 self, "channel_ids", channels_for_sensors(self.sensors, self.chipset)

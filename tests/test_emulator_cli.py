@@ -1,0 +1,85 @@
+"""``shimmerlive emulate`` / ``ports`` commands and the fault SPEC parser."""
+
+import subprocess
+import sys
+
+import pytest
+
+from shimmerlive.device.faults import FaultSpec, TimedFault, parse_faults
+from shimmerlive.device.session import DeviceSession
+from shimmerlive.device.transport import classify_port
+from shimmerlive.errors import ConfigError
+
+
+def test_fault_spec_syntax():
+    spec = parse_faults("drop=0.01, flip=0.001,garbage=0.02:4,stall@30,hangup@5+2,hangup@1,seed=7")
+    assert spec == FaultSpec(
+        drop_p=0.01,
+        flip_p=0.001,
+        garbage_p=0.02,
+        garbage_max_bytes=4,
+        stalls=(TimedFault(30.0, None),),
+        hangups=(TimedFault(1.0, 1.0), TimedFault(5.0, 2.0)),
+        seed=7,
+    )
+    assert parse_faults(None) == FaultSpec() and not parse_faults("").any
+    for bad in ("drop=2", "flip", "hangup@x", "stall=3", "drop=0.1:3", "seed=a"):
+        with pytest.raises(ConfigError, match="bad --faults item"):
+            parse_faults(bad)
+
+
+def test_port_classification():
+    assert classify_port("/dev/rfcomm0", "n/a", "n/a").likely_shimmer
+    assert (
+        classify_port("COM7", "Standard Serial over Bluetooth link (COM7)", "BTHENUM\\{...}").kind
+        == "bluetooth"
+    )
+    assert not classify_port("/dev/ttyS0", "n/a", "n/a").likely_shimmer
+    usb = classify_port("/dev/ttyUSB0", "Shimmer Dock", "USB VID:PID=0403:6001")
+    assert usb.kind == "usb" and usb.likely_shimmer
+
+
+def test_emulate_command_serves_a_unit(tmp_path):
+    link = tmp_path / "shimmer"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "shimmerlive",
+            "emulate",
+            "--speed",
+            "10",
+            "--duration",
+            "30",
+            "--link",
+            str(link),
+            "--firmware",
+            "btstream",
+            "--chipset",
+            "lsm303dlhc",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        port = proc.stdout.readline().strip()
+        assert port == str(link)
+        with DeviceSession(port) as s:
+            cfg = s.initialise()
+            assert str(cfg.firmware) == "BtStream v0.7.0" and cfg.timestamp_bytes == 2
+            assert cfg.chipset == "lsm303dlhc"  # from the daughter-card ID the unit reports
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=10)
+
+
+def test_emulate_rejects_bad_faults():
+    r = subprocess.run(
+        [sys.executable, "-m", "shimmerlive", "emulate", "--faults", "explode=1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 3 and "bad --faults item 'explode=1'" in r.stderr
+    assert "Traceback" not in r.stderr

@@ -151,6 +151,20 @@ def test_reproducible_and_rate_independent_walk() -> None:
     assert [s.length_m for s in fast.truth.strides] == [s.length_m for s in a.truth.strides]
 
 
+def test_strides_stay_inside_their_walks() -> None:
+    second = SHORT[SHORT.index('[[segment]]\nkind = "walk"') :]
+    sc = parse_scenario(SHORT + second)  # stand, walk, stand, walk, stand
+    assert len(sc.walks) == 2
+    r = simulate(sc)
+    walks = r.truth.walks
+    per_walk = [[s for s in r.truth.strides if s.walk == i] for i in range(2)]
+    for w, strides in zip(walks, per_walk, strict=True):
+        assert len(strides) >= 4
+        assert w.start_s <= strides[0].start_s and strides[-1].end_s <= w.end_s
+        assert max(s.end_s - s.start_s for s in strides) < 2.0
+    assert walks[0].end_s < walks[1].start_s
+
+
 def test_channels_shapes_units_and_battery() -> None:
     r = simulate(parse_scenario(SHORT))
     n = r.t_s.shape[0]

@@ -106,8 +106,7 @@ class WalkTruth:
     start_s: float
     end_s: float
     path_xy_m: list[tuple[float, float]]
-    first_stance: int  # index into the stance list
-    last_stance: int
+    mids_s: list[float]  # the instants its strides are cut at (one more than strides)
 
 
 @dataclass(slots=True)
@@ -312,7 +311,7 @@ class WalkModel:
             stance.end_s = ic + S * T[0]
             stance.still_end_s = ho
             stance.mid_s = ic + 0.5 * S * T[0]
-            first_stance = len(self.stances)
+            mids = [stance.mid_s]
             self.stances.append(stance)
             # fixed heel until heel off
             b.pieces.append((piece_start, ho, "fixed", {"ref": 0, "point": b.heel_of(fp)}))
@@ -412,6 +411,7 @@ class WalkModel:
                 stance = StanceTruth(
                     ic_next, stance_end, ff_next, ho_next, ic_next + 0.5 * S * T_next
                 )
+                mids.append(stance.mid_s)
                 piece_start = ic_next + tau
                 if k + 1 < n:
                     self.stances.append(stance)
@@ -435,8 +435,7 @@ class WalkModel:
                     start_s=walk_start,
                     end_s=walk_end,
                     path_xy_m=vertices,
-                    first_stance=first_stance,
-                    last_stance=first_stance + n,
+                    mids_s=mids,
                 )
             )
             fp = fps[-1]

@@ -43,6 +43,7 @@ class SimResult:
     """
 
     scenario: Scenario
+    seed: int
     sample_rate_hz: float
     divider: int
     t_s: FloatArray
@@ -115,6 +116,7 @@ def simulate(
     )
     return SimResult(
         scenario=scenario,
+        seed=seed,
         sample_rate_hz=rate,
         divider=divider,
         t_s=t_s,
@@ -149,7 +151,7 @@ def _truth(
                 w.label, w.target_ppm, w.start_s, w.end_s, tuple(w.path_xy_m), w.stride_length_m
             )
         )
-        mids = np.array([model.stances[k].mid_s for k in range(w.first_stance, w.last_stance + 1)])
+        mids = np.array(w.mids_s)
         xy = model.evaluate(mids).position_m[:, :2]
         for k in range(len(mids) - 1):
             strides.append(

@@ -35,7 +35,7 @@ class TruthStance:
     end_s: float
     still_start_s: float
     still_end_s: float
-    mid_s: float
+    mid_s: float  # middle of the stance (a standing baseline's: where its last stride ends)
 
 
 @dataclass(frozen=True, slots=True)

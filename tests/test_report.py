@@ -129,7 +129,8 @@ def test_stride_csv_rows_labels_and_empty_cells(tmp_path) -> None:
     res.strides.append(extra)
     path = tmp_path / "s.csv"
     write_stride_csv(path, [res], [Label("second", 39.0, None)])
-    rows = list(csv.DictReader(path.open(encoding="utf-8")))
+    with path.open(encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
     assert len(rows) == 3
     assert rows[0]["device"] == "right" and rows[0]["walk"] == "0"
     assert rows[0]["label"] == "walk 70 ppm #1"
@@ -138,6 +139,7 @@ def test_stride_csv_rows_labels_and_empty_cells(tmp_path) -> None:
     assert math.isclose(float(rows[0]["cadence_ppm"]), 100.0)
     assert rows[1]["stance_time_s"] == ""
     assert rows[2]["label"] == "second"
-    header = next(csv.reader(path.open(encoding="utf-8")))
+    with path.open(encoding="utf-8") as f:
+        header = next(csv.reader(f))
     assert header[:3] == ["device", "walk", "label"]
     assert {"start_s", "end_s", "duration_s", "velocity_mps", "heading_deg"} <= set(header)

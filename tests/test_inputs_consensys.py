@@ -255,3 +255,17 @@ def test_host_unix_times_with_repeats_are_put_on_the_constant_rate(tmp_path):
     assert src.devices[0].sample_rate_hz == pytest.approx(51.2, rel=2e-3)
     assert np.max(np.abs(d["t"] - (true_ms - true_ms[0]) / 1000)) < 0.015
     assert any("host times" in w for w in src.warnings)
+
+
+def test_formatted_unix_time_alone(tmp_path):
+    header = (
+        "GSR_Timestamp_FormattedUnix_CAL,GSR_Accel_LN_X_CAL,GSR_Accel_LN_Y_CAL,GSR_Accel_LN_Z_CAL,"
+    )
+    units = "yyyy/mm/dd hh:mm:ss.000,m/(s^2),m/(s^2),m/(s^2),"
+    rows = [f"2020/07/28 10:56:50.{ms:03d},1,2,3," for ms in (0, 100, 200, 300)]
+    text = "\n".join(['"sep=,"', header, units, *rows]) + "\n"
+    src = open_source(_write(tmp_path, text))
+    np.testing.assert_allclose(_all(src)["GSR"]["t"], [0.0, 0.1, 0.2, 0.3], atol=1e-9)
+    bad = text.replace("2020/07/28 10:56:50.200", "yesterday")
+    with pytest.raises(InputError, match="line 6: GSR_Timestamp_FormattedUnix_CAL is not a date"):
+        open_source(_write(tmp_path, bad, "bad.csv"))

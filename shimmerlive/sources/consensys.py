@@ -21,6 +21,7 @@ clock column.
 
 from __future__ import annotations
 
+import datetime
 import logging
 import re
 from collections.abc import Iterator
@@ -257,6 +258,16 @@ def _read(path: str, options: InputOptions, warnings: list[str]) -> list[_Dev]:
     if len(values) == 0:
         raise InputError(f"{path}: line {first_data_line}: no data rows")
     pos = {c.index: k for k, c in enumerate(numeric)}
+    formatted = [c for c in cols if "Formatted" in c.channel]
+    if formatted:
+        extra_cols = [
+            _parse_formatted_times(path, c, data_rows[: len(values)], first_data_line)
+            for c in formatted
+        ]
+        for k, c in enumerate(formatted):
+            pos[c.index] = values.shape[1] + k
+        values = np.column_stack([values, *extra_cols])
+        numeric = numeric + formatted
     device_names = list(dict.fromkeys(c.device for c in numeric))
     if options.device and len(device_names) > 1:
         if options.device not in device_names:
@@ -311,7 +322,14 @@ def _device(
 
     # --- time
     tcol = None
-    for channel in ("Timestamp", "Timestamp_Unix", "TimestampSync_Unix", "System_Timestamp"):
+    for channel in (
+        "Timestamp",
+        "Timestamp_Unix",
+        "TimestampSync_Unix",
+        "System_Timestamp",
+        "Timestamp_FormattedUnix",
+        "TimestampSync_FormattedUnix",
+    ):
         tcol = _pick(cols, channel)
         if tcol is not None:
             break
@@ -324,7 +342,7 @@ def _device(
     if not rows_ok.any():
         raise InputError(f"{path}: {tcol.header} has no values")
     raw_t = col(tcol)[rows_ok]
-    unit = normalise_unit(tcol.unit)
+    unit = "ms" if "Formatted" in tcol.channel else normalise_unit(tcol.unit)
     if tcol.channel.lower() == "timestamp" and (not tcol.calibrated or unit == "no_units"):
         ticks = _unwrap_ticks(raw_t)
         t_s = (ticks - ticks[0]) / TICKS_PER_S
@@ -424,6 +442,41 @@ def _device(
         extra={**extra, **({"default_calibration": ",".join(default_cal)} if default_cal else {})},
     )
     return _Dev(info=info, t_s=t_s, channels=channels, units=units)
+
+
+_DATE_FORMATS = (
+    "%Y/%m/%d %H:%M:%S.%f",
+    "%Y-%m-%d %H:%M:%S.%f",
+    "%Y/%m/%d %H:%M:%S",
+    "%Y-%m-%d %H:%M:%S",
+    "%d/%m/%Y %H:%M:%S.%f",
+)
+
+
+def _parse_formatted_times(
+    path: str, col: ConsensysColumn, rows: list[list[str]], first_line: int
+) -> FloatArray:
+    """A ``Timestamp_FormattedUnix`` column (``yyyy/mm/dd hh:mm:ss.000``) as ms (UTC)."""
+    out = np.full(len(rows), np.nan)
+    fmt: str | None = None
+    for i, row in enumerate(rows):
+        text = row[col.index].strip() if col.index < len(row) else ""
+        if not text:
+            continue
+        for f in (fmt,) if fmt else _DATE_FORMATS:
+            try:
+                when = datetime.datetime.strptime(text, f).replace(tzinfo=datetime.UTC)
+            except ValueError:
+                continue
+            fmt = f
+            out[i] = when.timestamp() * 1000.0
+            break
+        else:
+            raise InputError(
+                f"{path}: line {first_line + i}: {col.header} is not a date and time "
+                f"({text[:30]!r})"
+            )
+    return out
 
 
 def _regularise_host_time(

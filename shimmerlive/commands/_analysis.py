@@ -36,6 +36,17 @@ def _check_writable(path: str | None) -> None:
         )
 
 
+def _total_samples(source: Source) -> int | None:
+    """How many samples the source will yield, when it can tell (for the progress bar)."""
+    total = getattr(source, "total_samples", None)
+    if total is not None:
+        return int(total)
+    recording = getattr(source, "recording", None)
+    if recording is not None:
+        return sum(len(b) for blocks in recording.samples.values() for b in blocks) or None
+    return None
+
+
 def analyse_source(
     source: Source,
     *,
@@ -71,7 +82,7 @@ def analyse_source(
     processor = Processor(
         preset=preset, devices=list(source.devices), settings=settings, on_output=on_output
     )
-    total = getattr(source, "total_samples", None)
+    total = _total_samples(source)
     progress = Progress(progress_label, total, enabled=show_progress)
     done = 0
     try:

@@ -1,0 +1,73 @@
+"""The default engine on real foot-mounted walking (gaitmap example, motion-capture reference),
+decimated to the Shimmer's 51.2 Hz. Regression bounds are looser than the benchmark targets."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.signal import decimate
+
+from shimmerlive.algorithms.engine import DefaultEngine
+from shimmerlive.records import DeviceInfo, SampleBlock
+
+DATA = Path("/work/shared/data/gaitmap-example")
+FS_RAW = 204.8
+
+pytestmark = pytest.mark.skipif(not (DATA / "imu_sample.csv").exists(), reason="no gaitmap data")
+
+
+@pytest.fixture(scope="module")
+def walk() -> dict:
+    raw = np.loadtxt(DATA / "imu_sample.csv", delimiter=",", skiprows=2)
+    events: dict[str, list[tuple[int, float, float]]] = {"left": [], "right": []}
+    with (DATA / "stride_events_sample.csv").open() as f:
+        for r in csv.DictReader(f):
+            events[r["foot"]].append((int(r["s_id"]), float(r["start"]), float(r["end"])))
+    pos: dict[tuple[str, int], list[list[float]]] = {}
+    with (DATA / "position_sample.csv").open() as f:
+        rows = list(csv.reader(f))[1:]
+    for r in rows:
+        pos.setdefault((r[0].split("_")[0], int(r[1])), []).append([float(x) for x in r[3:5]])
+    out = {}
+    for k, side in enumerate(("left", "right")):
+        acc = decimate(raw[:, [1 + k, 3 + k, 5 + k]], 4, axis=0, zero_phase=True)
+        gyr = decimate(raw[:, [7 + k, 9 + k, 11 + k]], 4, axis=0, zero_phase=True)
+        ref = []
+        for sid, a, b in events[side]:
+            p = np.array(pos[(side, sid)])
+            ref.append((a / FS_RAW, b / FS_RAW, float(np.hypot(*(p[-1] - p[0])))))
+        out[side] = (acc, gyr, ref)
+    return out
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_real_walk_strides_and_lengths(walk: dict, side: str) -> None:
+    acc, gyr, ref = walk[side]
+    fs = FS_RAW / 4
+    t = np.arange(len(acc)) / fs
+    eng = DefaultEngine(DeviceInfo(device=side, placement="foot", sample_rate_hz=fs), None)
+    for a in range(0, len(t), 64):  # live-like blocks
+        b = min(len(t), a + 64)
+        eng.update(
+            SampleBlock(side, t[a:b], np.arange(a, b), {"accel_wr": acc[a:b], "gyro": gyr[a:b]})
+        )
+    eng.finish()
+    res = eng.result()
+    errs, verr, missed = [], [], []
+    for a, b, length in ref:
+        if b - a > 2.0:  # the turn: the reference counts it as one long stride
+            continue
+        match = [s for s in res.strides if abs(s.start_s - a) < 0.25 and abs(s.end_s - b) < 0.25]
+        if not match:
+            missed.append((a, b))
+            continue
+        errs.append(match[0].length_m - length)
+        verr.append(match[0].velocity_mps - length / (b - a))
+    assert missed == []
+    assert np.mean(np.abs(errs)) < 0.04
+    assert np.mean(np.abs(verr)) < 0.1
+    assert len(res.walks) == 1
+    assert res.walks[0].step_frequency_ppm == pytest.approx(109.0, abs=4.0)

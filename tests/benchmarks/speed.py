@@ -1,0 +1,315 @@
+"""Speed benchmark of the gait presets (sinks excluded).
+
+    python tests/benchmarks/speed.py [--repeat 3] [--long 10] [--no-write]
+
+- throughput in samples/s per sensor for each preset, fed as live (1 s blocks) and as offline
+  (one block per session), on the simulated ``thesis`` session (36 000 samples at 51.2 Hz);
+- gaitmap's batch ``RtsKalman`` on the same samples, warm (after its numba compilation), and
+  the ratio of each preset to it;
+- start-up: a fresh interpreter importing the preset, creating an engine and processing its
+  first second of data (and gaitmap's first RtsKalman call, which compiles);
+- memory over a long session (the session repeated ``--long`` times, fed in 1 s blocks):
+  traced memory held by the engine after each repetition.
+
+Prints the tables and writes them into docs/results.md (between the ``speed`` markers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import subprocess
+import sys
+import textwrap
+import time
+import tracemalloc
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import PRESETS, fmt, markdown_table, rechunk, sim_session
+
+from shimmerlive.algorithms import create_engine
+from shimmerlive.records import SampleBlock
+
+RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results.md"
+BEGIN, END = "<!-- speed:begin -->", "<!-- speed:end -->"
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def throughput(preset: str, info, blocks: list[SampleBlock], repeat: int) -> float | str:
+    n = sum(len(b) for b in blocks)
+    best = float("inf")
+    try:
+        for _ in range(repeat):
+            engine = create_engine(preset, info)
+            t0 = time.perf_counter()
+            for b in blocks:
+                engine.update(b)
+            engine.finish()
+            best = min(best, time.perf_counter() - t0)
+    except Exception as exc:
+        return f"not available ({type(exc).__name__}: {exc})"
+    return n / best
+
+
+def rts_throughput(blocks: list[SampleBlock], rate_hz: float, repeat: int) -> float | str:
+    try:
+        import pandas as pd
+        from gaitmap.trajectory_reconstruction import RtsKalman
+        from gaitmap.utils.rotations import get_gravity_rotation
+    except Exception as exc:
+        return f"not available ({type(exc).__name__}: {exc})"
+    name = "accel_wr" if "accel_wr" in blocks[0].channels else "accel_ln"
+    acc = np.vstack([b.channels[name] for b in blocks])
+    gyr = np.vstack([b.channels["gyro"] for b in blocks])
+    cols = ["acc_x", "acc_y", "acc_z", "gyr_x", "gyr_y", "gyr_z"]
+    df = pd.DataFrame(np.hstack([acc, gyr]), columns=cols)
+    rot = get_gravity_rotation(acc[:25].mean(axis=0))
+    RtsKalman(initial_orientation=rot).estimate(df.iloc[:500], sampling_rate_hz=rate_hz)  # JIT
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        RtsKalman(initial_orientation=rot).estimate(df, sampling_rate_hz=rate_hz)
+        best = min(best, time.perf_counter() - t0)
+    return len(df) / best
+
+
+_STARTUP = textwrap.dedent(
+    """
+    import time
+    t0 = time.perf_counter()
+    import numpy as np
+    from shimmerlive.algorithms import create_engine
+    from shimmerlive.records import DeviceInfo, SampleBlock
+    info = DeviceInfo(device="right", sample_rate_hz=51.2, placement="ankle")
+    e = create_engine({preset!r}, info)
+    n = 51
+    acc = np.zeros((n, 3)); acc[:, 2] = 9.81
+    b = SampleBlock(device="right", t_s=np.arange(n) / 51.2, seq=np.arange(n),
+                    channels={{"accel_wr": acc, "accel_ln": acc, "gyro": np.zeros((n, 3))}})
+    e.update(b)
+    print(time.perf_counter() - t0)
+    """
+)
+
+_RTS_STARTUP = textwrap.dedent(
+    """
+    import time
+    t0 = time.perf_counter()
+    import numpy as np, pandas as pd
+    from gaitmap.trajectory_reconstruction import RtsKalman
+    n = 512
+    a = np.zeros((n, 6)); a[:, 2] = 9.81
+    df = pd.DataFrame(a, columns=["acc_x", "acc_y", "acc_z", "gyr_x", "gyr_y", "gyr_z"])
+    RtsKalman().estimate(df, sampling_rate_hz=51.2)
+    print(time.perf_counter() - t0)
+    """
+)
+
+
+def startup(code: str) -> float | str:
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", code],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=ROOT,
+            check=True,
+        )
+        return float(out.stdout.strip().splitlines()[-1])
+    except Exception as exc:
+        return f"failed ({type(exc).__name__})"
+
+
+def long_blocks(base: list[SampleBlock], times: int) -> Iterator[tuple[int, SampleBlock]]:
+    """The session repeated ``times`` times with continuous time and sequence numbers."""
+    n = sum(len(b) for b in base)
+    period = 1.0 / 51.2
+    span = float(base[-1].t_s[-1]) + period
+    for k in range(times):
+        for b in base:
+            yield (
+                k,
+                SampleBlock(
+                    device=b.device,
+                    t_s=b.t_s + k * span,
+                    seq=b.seq + k * n,
+                    channels=b.channels,
+                    units=b.units,
+                ),
+            )
+
+
+def memory(preset: str, info, base: list[SampleBlock], times: int) -> list[float] | str:
+    """Traced memory (MiB) held after each repetition of the session (outputs dropped)."""
+    gc.collect()
+    tracemalloc.start()
+    try:
+        engine = create_engine(preset, info)
+        first = tracemalloc.get_traced_memory()[0]
+        marks: list[float] = []
+        last_k = 0
+        for k, b in long_blocks(base, times):
+            if k != last_k:
+                gc.collect()
+                marks.append((tracemalloc.get_traced_memory()[0] - first) / 2**20)
+                last_k = k
+            engine.update(b)
+        gc.collect()
+        marks.append((tracemalloc.get_traced_memory()[0] - first) / 2**20)
+        strides = len(engine.result().strides)
+        marks.append(strides)
+        return marks
+    except Exception as exc:
+        return f"not available ({type(exc).__name__}: {exc})"
+    finally:
+        tracemalloc.stop()
+
+
+def write_section(text: str) -> None:
+    block = f"{BEGIN}\n{text}\n{END}"
+    if RESULTS.exists():
+        doc = RESULTS.read_text(encoding="utf-8")
+        if BEGIN in doc and END in doc:
+            pre, rest = doc.split(BEGIN, 1)
+            _, post = rest.split(END, 1)
+            RESULTS.write_text(pre + block + post, encoding="utf-8")
+            return
+        RESULTS.write_text(doc.rstrip() + "\n\n" + block + "\n", encoding="utf-8")
+    else:
+        RESULTS.write_text("# Results\n\n" + block + "\n", encoding="utf-8")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--long", type=int, default=10, help="session repetitions for memory")
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args()
+
+    ses = sim_session(1)
+    n = sum(len(b) for b in ses.blocks)
+    live = rechunk(ses.blocks, 51)
+    whole = [
+        SampleBlock(
+            device=ses.blocks[0].device,
+            t_s=np.concatenate([b.t_s for b in ses.blocks]),
+            seq=np.concatenate([b.seq for b in ses.blocks]),
+            channels={
+                k: np.concatenate([b.channels[k] for b in ses.blocks])
+                for k in ses.blocks[0].channels
+            },
+        )
+    ]
+    rts = rts_throughput(ses.blocks, ses.info.sample_rate_hz, args.repeat)
+    rows = []
+    for preset in PRESETS:
+        r_live = throughput(preset, ses.info, live, args.repeat)
+        r_whole = throughput(preset, ses.info, whole, args.repeat)
+        ratio = (
+            fmt(r_live / rts, ".2f")
+            if isinstance(r_live, float) and isinstance(rts, float)
+            else "–"
+        )
+        rows.append(
+            [
+                preset,
+                fmt(r_live, ",.0f") if isinstance(r_live, float) else r_live,
+                fmt(r_whole, ",.0f") if isinstance(r_whole, float) else r_whole,
+                ratio,
+                fmt(r_live / 51.2, ",.0f") + "×" if isinstance(r_live, float) else "–",
+            ]
+        )
+    rows.append(
+        [
+            "gaitmap RtsKalman (batch, warm)",
+            "–",
+            fmt(rts, ",.0f") if isinstance(rts, float) else rts,
+            "1.00" if isinstance(rts, float) else "–",
+            "–",
+        ]
+    )
+    t_header = [
+        "method",
+        "samples/s per sensor, 1 s blocks",
+        "samples/s, one block",
+        "ratio to RtsKalman (1 s blocks)",
+        "real time at 51.2 Hz",
+    ]
+    t_text = (
+        f"Simulated `thesis` session, {n} samples (51.2 Hz, 11.7 min), decoded from Shimmer3 "
+        f"packets; best of {args.repeat}; engine outputs dropped (no sinks).\n\n"
+        + markdown_table(t_header, rows)
+    )
+
+    s_rows = []
+    for preset in PRESETS:
+        s = startup(_STARTUP.format(preset=preset))
+        s_rows.append([preset, fmt(s, ".2f") if isinstance(s, float) else s])
+    s = startup(_RTS_STARTUP)
+    s_rows.append(
+        [
+            "gaitmap RtsKalman (first call, numba compile or cache)",
+            fmt(s, ".2f") if isinstance(s, float) else s,
+        ]
+    )
+    s_text = "Fresh interpreter: imports, engine creation and the first 1 s block.\n\n" + (
+        markdown_table(["method", "start-up (s)"], s_rows)
+    )
+
+    m_rows = []
+    for preset in PRESETS:
+        marks = memory(preset, ses.info, live, args.long)
+        if isinstance(marks, str):
+            m_rows.append([preset, marks, "", "", ""])
+            continue
+        strides = int(marks[-1])
+        mem = marks[:-1]
+        per_stride = (mem[-1] - mem[0]) * 2**20 / max(1, strides * (1 - 1 / len(mem)))
+        m_rows.append(
+            [
+                preset,
+                fmt(mem[0], ".2f"),
+                fmt(mem[-1], ".2f"),
+                str(strides),
+                fmt(per_stride, ",.0f"),
+            ]
+        )
+    m_text = (
+        f"The session repeated {args.long}× ({args.long * n / 51.2 / 3600:.1f} h), fed in 1 s "
+        "blocks; memory traced by tracemalloc, outputs dropped. The engines keep every stride "
+        "and stance phase for the report, so some growth per stride is expected; buffers must not "
+        "grow.\n\n"
+        + markdown_table(
+            [
+                "preset",
+                "held after 1 session (MiB)",
+                f"after {args.long} sessions (MiB)",
+                "strides kept",
+                "bytes per stride",
+            ],
+            m_rows,
+        )
+    )
+    text = (
+        "### Throughput\n\n"
+        + t_text
+        + "\n\n### Start-up\n\n"
+        + s_text
+        + "\n\n### Memory over a long session\n\n"
+        + m_text
+    )
+    print(text)
+    if not args.no_write:
+        write_section(text)
+        print(f"\nwritten to {RESULTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

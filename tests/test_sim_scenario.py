@@ -207,3 +207,24 @@ def test_truth_json_schema() -> None:
     # stride timing follows the cadence (120 / 100 ppm = 1.2 s), turns are slower
     durations = np.array([s["end_s"] - s["start_s"] for s in strides])
     assert np.median(durations) == pytest.approx(1.2, rel=0.03)
+
+
+@pytest.mark.parametrize(
+    "segments",
+    [
+        '[[segment]]\nkind = "stand"\nseconds = 3\n',
+        '[[segment]]\nkind = "walk"\ncadence_ppm = 90\npath = [["turn", 90], ["straight", 3]]\n',
+        '[[segment]]\nkind = "walk"\ncadence_ppm = 140\npath = [["straight", 3], ["turn", -180]]\n'
+        '[[segment]]\nkind = "walk"\ncadence_ppm = 60\npath = [["straight", 1]]\n',
+    ],
+)
+def test_odd_but_valid_scenarios(segments: str) -> None:
+    r = simulate(parse_scenario("sample_rate_hz = 51.2\n" + segments))
+    assert np.all(np.isfinite(r.channels["gyro"]))
+    doc = r.truth.to_json()
+    assert len(doc["walks"]) == segments.count('"walk"')
+    assert len(doc["stance_phases"]) >= 1
+    if '["turn", 90]' in segments:
+        # turned on the spot first, then walked 3 m west
+        end = doc["strides"][-1]["end_xy_m"]
+        assert end[0] == pytest.approx(-3.0, abs=0.1) and abs(end[1]) < 0.1

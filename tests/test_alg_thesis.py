@@ -209,3 +209,51 @@ def test_velocity_definitions():
     assert s.velocity_mps == pytest.approx(s.length_m / s.duration_s)
     # the foot moves only in swing, so its mean swing speed is well above the gait speed
     assert swing.strides[3].velocity_mps > 1.2 * s.velocity_mps
+
+
+SIM_SCENARIO = """
+sample_rate_hz = 51.2
+seed = 3
+[sensor]
+placement = "ankle"
+side = "right"
+noise = "shimmer3"
+[[segment]]
+kind = "stand"
+seconds = 10
+[[segment]]
+kind = "walk"
+label = "straight"
+cadence_ppm = 85
+path = [["straight", 16]]
+[[segment]]
+kind = "stand"
+seconds = 10
+"""
+
+
+def test_simulated_ankle_walk_step_frequency_and_alternation():
+    sim = pytest.importorskip("shimmerlive.sim")
+    res = sim.simulate(sim.parse_scenario(SIM_SCENARIO))
+    truth = res.truth.to_json()
+    n = len(res.t_s)
+    block = SampleBlock(
+        device="right",
+        t_s=res.t_s,
+        seq=np.arange(n, dtype=np.int64),
+        channels={k: res.channels[k] for k in ("accel_ln", "accel_wr", "gyro")},
+    )
+    out, result = run(block, sizes=[51])
+    kinds = [e.kind for e in out.events if e.kind != "mid_stance"]
+    assert all(a != b for a, b in itertools.pairwise(kinds))
+    assert len(result.walks) == 1
+    strides = truth["strides"][1:-1]  # not the strides leaving or entering standing
+    true_ppm = 120.0 / np.mean([s["end_s"] - s["start_s"] for s in strides])
+    assert result.walks[0].step_frequency_ppm == pytest.approx(true_ppm, abs=1.0)
+    # every detected stance phase lies in a true one (the seed's detector misses some,
+    # it does not invent them)
+    true_st = [(s["start_s"], s["end_s"]) for s in truth["stance_phases"]]
+    for ph in result.stance_phases:
+        mid = 0.5 * (ph.start_s + ph.end_s)
+        assert any(a <= mid <= b for a, b in true_st)
+    assert len(result.stance_phases) >= 0.75 * len(true_st)

@@ -247,6 +247,7 @@ class DefaultEngine:
         self._prev_rot = np.eye(3)
         self._strides_checked = 0
         self._max_rate_dps = 0.0
+        self._prev_ic = math.nan
 
     # -- set-up once the sample rate is known -------------------------------------------------
 
@@ -487,6 +488,8 @@ class DefaultEngine:
         m_rel = min(max(ev.mid - a, 0), len(t) - 1)
         if walking:
             self._stride(seg, m_rel, ev, out)
+        else:
+            self._prev_ic = math.nan
         self._last_u = u
         self._prev_kind = ev.kind
         self._prev_mid_t = float(t[m_rel])
@@ -561,6 +564,12 @@ class DefaultEngine:
         z_line = z0 + (float(p1[2]) - z0) * (tt - tt[0]) / max(tt[-1] - tt[0], 1e-9)
         clearance = float(np.max(z - z_line)) if len(z) else math.nan
         turn = math.degrees(yaw_between(self._prev_rot, seg.end_rotation))
+        # velocity over the initial-contact-to-initial-contact time when both contacts are known
+        # (sharper than the mid-stance instants), else over the stride duration
+        velocity = length / duration if duration > 0 else math.nan
+        ic_time = ic - self._prev_ic
+        if math.isfinite(ic_time) and 0.5 * duration < ic_time < 2.0 * duration:
+            velocity = length / ic_time
         stride = Stride(
             device=dev,
             index=len(self.strides),
@@ -568,7 +577,7 @@ class DefaultEngine:
             start_s=t0,
             end_s=t1,
             length_m=length,
-            velocity_mps=length / duration if duration > 0 else math.nan,
+            velocity_mps=velocity,
             heading_deg=math.degrees(heading),
             position_xy_m=(float(p1[0]), float(p1[1])),
             initial_contact_s=ic,
@@ -578,6 +587,7 @@ class DefaultEngine:
             turning_angle_deg=turn,
             foot_clearance_m=clearance,
         )
+        self._prev_ic = ic
         stride = self.splitter.add_stride(stride, start_xy_m=(float(p0[0]), float(p0[1])))
         self.strides.append(stride)
         out.strides.append(stride)

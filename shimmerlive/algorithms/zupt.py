@@ -176,14 +176,23 @@ class StanceSegmenter:
         return a + int(np.argmin(sub))
 
     def _midstance(self, a: int, b: int) -> int:
-        """Mid-stance of the stance ``[a, b)``: of the samples whose windowed RMS angular rate
-        is within ``midstance_tolerance_dps`` of the lowest, the one nearest the middle."""
-        a = max(a, self.base)
-        b = max(b, a + 1)
-        rms = np.sqrt(np.asarray(self.E[a - self.base : b - self.base]))
-        ok = np.flatnonzero(rms <= rms.min() + self.tol_rps)
-        centre = 0.5 * (b - 1 - a)
-        return a + int(ok[np.argmin(np.abs(ok - centre))])
+        """Mid-stance of the stance ``[a, b)``: the middle of the contiguous stretch around the
+        lowest windowed RMS angular rate where the rate stays within ``midstance_tolerance_dps``
+        of that lowest value (searched up to ``min_swing_s`` beyond the stance's ends)."""
+        lo = max(a - self.n_min_swing, self.base)
+        hi = min(b + self.n_min_swing, self.base + len(self.E))
+        a = max(a, lo)
+        b = min(max(b, a + 1), hi)
+        rms = np.sqrt(np.asarray(self.E[lo - self.base : hi - self.base]))
+        j = (a - lo) + int(np.argmin(rms[a - lo : b - lo]))
+        ok = rms <= rms[j] + self.tol_rps
+        i0 = j
+        while i0 > 0 and ok[i0 - 1]:
+            i0 -= 1
+        i1 = j
+        while i1 < len(ok) - 1 and ok[i1 + 1]:
+            i1 += 1
+        return lo + (i0 + i1) // 2
 
     def _instant(self, kind: InstantKind, m: int, start: int, stop: int, *, forced: bool = False):
         u = min(m + self.hw, stop - 1) if not forced else m + self.hw

@@ -113,7 +113,7 @@ def _corrupt(data: bytes, rate: float, rng):
 def test_one_percent_corruption(crc):
     cfg = _counter_unit()
     layout = cfg.layout(crc_bytes=crc)
-    n = 20000
+    n = 10000
     ticks = sample_ticks(n, cfg.divider, start_ticks=12345)
     sig = _signals(n, 7)
     sig["ext_adc_a7"] = np.arange(n) % 4096

@@ -389,6 +389,8 @@ def crc16(data: bytes) -> int:
 def _crc16_rows(rows: npt.NDArray[np.uint8]) -> npt.NDArray[np.int64]:
     """:func:`crc16` of each row of an (n, m) byte array, vectorised across rows."""
     n, m = rows.shape
+    if n <= 8:  # scalar is faster for a few rows (false candidates during a resync)
+        return np.array([crc16(r.tobytes()) for r in rows], dtype=np.int64)
     crc = np.full(n, 0xB0CA, dtype=np.int64)
     cols = m + (m % 2)
     for j in range(cols):
@@ -986,6 +988,7 @@ class Decoder:
         self._after_ack = False
         self.expect_window_packets = 256
         self.max_run_packets = 4096  # candidates examined per step (bounds work after a resync)
+        self._window = 16
         self.packets = 0
         self.lost_packets = 0
         self.resyncs = 0
@@ -1161,7 +1164,8 @@ class Decoder:
         assert layout is not None and self.divider
         size = layout.size
         total = arr.shape[0]
-        n_full = min((total - p) // size, self.max_run_packets)
+        window = self._window
+        n_full = min((total - p) // size, window)
         if n_full == 0:
             return 0, ("bad" if final else "wait")
         heads = arr[p : p + n_full * size + 1 : size]  # heads of candidates + look-ahead byte
@@ -1202,6 +1206,8 @@ class Decoder:
             accept = int(first_bad[0]) if first_bad.size else k
         else:
             accept = self._grid_check(layout.timestamps(rows), open_end=open_end)
+        # examine few candidates after a problem, more while the stream is clean
+        self._window = min(window * 4, self.max_run_packets) if accept == window else 16
         if accept == 0:
             return 0, ("wait" if self._waiting else "bad")
         self._emit(rows[:accept], items)

@@ -97,7 +97,7 @@ class DefaultSettings:
     zaru_max_dps: float = 3.0
     level_walking: bool = True
     level_sigma_m: float = 0.02
-    heading_drift_reduction: bool = True
+    heading_drift_reduction: bool = False
     hdr_gate_deg: float = 3.0
     hdr_sigma_deg: float = 1.0
     # filter noise model

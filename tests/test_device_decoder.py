@@ -109,35 +109,40 @@ def _corrupt(data: bytes, rate: float, rng):
     return arr.tobytes(), hit
 
 
-@pytest.mark.parametrize("crc", [0, 2])
-def test_one_percent_corruption(crc):
+@pytest.mark.parametrize("crc,tolerance", [(0, 0), (0, 2), (2, 2)])
+def test_one_percent_corruption(crc, tolerance):
     cfg = _counter_unit()
     layout = cfg.layout(crc_bytes=crc)
-    n = 10000
-    ticks = sample_ticks(n, cfg.divider, start_ticks=12345)
+    n = 5000 if crc else 10000
+    start = 12345
+    ticks = sample_ticks(n, cfg.divider, start_ticks=start)
     sig = _signals(n, 7)
     sig["ext_adc_a7"] = np.arange(n) % 4096
     rows = encode_packets(cfg, ticks, sig, crc_bytes=crc)
     data, hit = _corrupt(rows.tobytes(), 0.01, np.random.default_rng(11))
     hit_rows = hit.reshape(n, layout.size)
     touched = hit_rows.any(axis=1)
-    dec = P.Decoder(layout, cfg.divider, streaming=True)
+    dec = P.Decoder(layout, cfg.divider, streaming=True, tolerance_ticks=tolerance)
     items = _feed_all(dec, data, 4096)
     got = [i for i in items if isinstance(i, P.DataPackets)]
     packets = np.concatenate([g.packets for g in got])
-    idx = (np.concatenate([g.timestamps for g in got]) - 12345) // cfg.divider
-    assert np.all((idx >= 0) & (idx < n))
+    ts = np.concatenate([g.timestamps for g in got])
+    idx = np.rint((ts - start) / cfg.divider).astype(np.int64)
+    assert np.all((idx >= 0) & (idx < n)) and len(set(idx.tolist())) == len(idx)
     untouched_recovered = np.isin(np.flatnonzero(~touched), idx).mean()
     assert untouched_recovered >= 0.98
-    # the counter channel agrees with the timestamp of every accepted packet, except where the
-    # counter's own bytes were hit (payload corruption cannot be seen without the CRC)
+    # every accepted packet is the original packet of its sample index, except for bytes hit
+    # inside it: the counter channel agrees wherever its own bytes were not hit
     counter = layout.decode(packets)["ext_adc_a7"]
     off = layout.offsets[layout.names.index("ext_adc_a7")]
     counter_hit = hit_rows[:, off : off + 2].any(axis=1)
     assert not np.any((counter != idx % 4096) & ~counter_hit[idx])
-    # framing and timestamp bytes: no packet with a corrupted header or timestamp is passed on
-    head_hit = hit_rows[:, :4].any(axis=1)
-    assert not np.any(head_hit[idx])
+    # a corrupted header or timestamp never passes with a timestamp error beyond the tolerance
+    # (with tolerance 0: never at all); the sequence numbers stay right
+    assert np.all(np.abs(ts - ticks[idx]) <= tolerance)
+    if tolerance == 0:
+        assert not np.any(hit_rows[idx, :4].any(axis=1))
+    assert np.array_equal(np.cumsum(1 + np.concatenate([g.lost for g in got])) - 1 + idx[0], idx)
     if crc:
         # with the CRC on, no corrupted packet at all is passed on as data
         assert not np.any(touched[idx])

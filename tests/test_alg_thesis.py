@@ -104,6 +104,12 @@ def test_threshold_pair_follows_cadence():
     _, t2_slow = slow_out.diagnostics["steps/threshold_t2"]
     assert t1_slow[-1] == 5.0 and t2_slow[-1] == 0.35
     assert set(np.unique(t1_fast)) == {2.0}
+    # the fast stance threshold T2 = 4 lies above T1 = 2; by default it is capped at T1
+    assert set(np.unique(fast_out.diagnostics["steps/threshold_t2"][1])) == {2.0}
+    literal, _ = run(
+        synth_walk(cadence_ppm=100, strides=12).block(), settings={"cap_t2_at_t1": False}
+    )
+    assert set(np.unique(literal.diagnostics["steps/threshold_t2"][1])) == {4.0}
 
 
 def test_heading_follows_turns_and_baseline_bias_is_removed():

@@ -548,6 +548,8 @@ class ThesisEngine:
         slow = means > s.slow_mean_peak_distance_samples
         t1 = np.where(slow, s.t1_slow_m2_s4, s.t1_fast_m2_s4)
         t2 = np.where(slow, s.t2_slow_m2_s4, s.t2_fast_m2_s4)
+        if s.cap_t2_at_t1:
+            t2 = np.minimum(t2, t1)
         return t1, t2
 
     def _E_frontier(self) -> int:

@@ -47,6 +47,9 @@ class ThesisSettings:
     t1_slow_m2_s4, t2_slow_m2_s4, t1_fast_m2_s4, t2_fast_m2_s4
         T1 (swing) and T2 (stance) for slow and fast walking (eqs. 3.3, 3.4), as the thesis
         writes them (T2 > T1 in the fast case).
+    cap_t2_at_t1
+        Use min(T2, T1) as the stance threshold, so that stance never lies above swing (the
+        fast pair as written has T2 = 4 > T1 = 2); false applies the values as written.
     below_t1_lookahead_samples, below_t2_lookahead_samples, min_event_gap_samples
         The look-aheads and minimum gap of conditions 3.6/3.11, 3.7 and 3.8/3.12; -1 derives
         them from MinPeakDistance as the thesis does (MPD/30 → 2, MPD/7 → 8 samples).
@@ -87,6 +90,7 @@ class ThesisSettings:
     t2_slow_m2_s4: float = 0.35
     t1_fast_m2_s4: float = 2.0
     t2_fast_m2_s4: float = 4.0
+    cap_t2_at_t1: bool = True
     below_t1_lookahead_samples: int = -1
     below_t2_lookahead_samples: int = -1
     min_event_gap_samples: int = -1

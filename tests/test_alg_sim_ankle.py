@@ -1,0 +1,73 @@
+"""The default engine on the simulator's ankle walks (the seed's placement), at two rates.
+
+Regression bounds, looser than the benchmark targets (tests/benchmarks/ reports the figures).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shimmerlive.algorithms.engine import DefaultEngine
+from shimmerlive.records import DeviceInfo, Label, SampleBlock
+from shimmerlive.sim import parse_scenario, simulate
+
+SCENARIO = """
+sample_rate_hz = 51.2
+seed = 4
+[sensor]
+placement = "ankle"
+side = "right"
+mount_rpy_deg = [4.6, -14.5, 0]
+noise = "shimmer3"
+[[segment]]
+kind = "stand"
+seconds = 12
+[[segment]]
+kind = "walk"
+label = "there and back"
+cadence_ppm = 85
+path = [["straight", 8], ["turn", 180], ["straight", 8]]
+[[segment]]
+kind = "stand"
+seconds = 8
+"""
+
+
+@pytest.mark.parametrize("rate", [51.2, 204.8])
+def test_ankle_walk_strides_stance_and_lengths(rate: float) -> None:
+    sim = simulate(parse_scenario(SCENARIO), rate_hz=rate)
+    truth = sim.truth
+    eng = DefaultEngine(
+        DeviceInfo(device="right", placement="ankle", sample_rate_hz=sim.sample_rate_hz), None
+    )
+    tw = truth.walks[0]
+    eng.add_label(Label(tw.label, start_s=tw.start_s - 2.0, end_s=tw.end_s + 2.0))
+    n = len(sim.t_s)
+    for a in range(0, n, 100):
+        b = min(n, a + 100)
+        ch = {k: sim.channels[k][a:b] for k in ("accel_ln", "accel_wr", "gyro")}
+        eng.update(SampleBlock("right", sim.t_s[a:b], np.arange(a, b), ch))
+    eng.finish()
+    res = eng.result()
+
+    # every true stance phase overlaps a detected one and vice versa
+    def overlap(x, y) -> bool:
+        return min(x.end_s, y.end_s) > max(x.start_s, y.start_s)
+
+    assert all(any(overlap(t, e) for e in res.stance_phases) for t in truth.stance_phases)
+    assert all(any(overlap(e, t) for t in truth.stance_phases) for e in res.stance_phases)
+    assert len(res.strides) == len(truth.strides)
+    errs = []
+    for ts in truth.strides:
+        est = min(res.strides, key=lambda s: abs(s.end_s - ts.end_s))
+        assert abs(est.end_s - ts.end_s) < 0.3
+        errs.append(est.length_m - ts.length_m)
+    assert np.mean(np.abs(errs)) < 0.05
+    (walk,) = res.walks
+    assert walk.label == "there and back"
+    d = np.array([s.end_s - s.start_s for s in truth.strides])
+    assert walk.step_frequency_ppm == pytest.approx(120.0 / d[1:-1].mean(), abs=0.6)
+    # a 180° turn: heading of the last stride is opposite to the first
+    turn = (res.strides[-1].heading_deg - res.strides[0].heading_deg) % 360.0
+    assert turn == pytest.approx(180.0, abs=6.0)

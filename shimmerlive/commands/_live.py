@@ -53,15 +53,14 @@ def emulated_unit(
     scenario_name: str, *, speed: float, seed: int | None = None, faults: str | None = None
 ) -> Iterator[EmulatedUnit]:
     """Simulate ``scenario_name`` and serve it from an emulated unit for the ``with`` block."""
+    from shimmerlive.commands._simulated import unit_for_scenario
     from shimmerlive.device.emulator import EmulatedShimmer, Signals
-    from shimmerlive.device.protocol import sampling_divider
-    from shimmerlive.device.unit import default_unit
     from shimmerlive.sim import load_scenario, simulate
 
     scenario = load_scenario(scenario_name)
     res = simulate(scenario, seed=seed)
     truth = res.truth.to_json()
-    unit = default_unit(divider=sampling_divider(res.sample_rate_hz))
+    unit = unit_for_scenario(scenario, res.sample_rate_hz)
     emulator = EmulatedShimmer(
         unit, Signals(res.sample_rate_hz, res.channels), speed=speed, faults=faults
     )

@@ -27,6 +27,19 @@ READ_INTERVAL_S = 0.02
 LINK_LATENCY_S = 0.015
 
 
+def unit_for_scenario(scenario: Any, sample_rate_hz: float) -> Any:
+    """The emulated unit a scenario's sensor stands for: its rate and its gyro and wide-range
+    accelerometer ranges (so the encoded counts saturate exactly where the sensor clips)."""
+    from shimmerlive.device.calibration import GYRO_RANGES_DPS, WR_RANGES_G_AH
+    from shimmerlive.device.protocol import sampling_divider
+    from shimmerlive.device.unit import default_unit
+
+    unit = default_unit(divider=sampling_divider(sample_rate_hz))
+    sensor = scenario.sensor
+    unit = unit.with_range("gyro", GYRO_RANGES_DPS.index(int(sensor.gyro_range_dps)))
+    return unit.with_range("accel_wr", WR_RANGES_G_AH.index(int(sensor.accel_wr_range_g)))
+
+
 @dataclass
 class SimulatedSession:
     result: Any  # shimmerlive.sim.SimResult
@@ -44,8 +57,7 @@ def write_simulated_recording(
     device_label: str | None = None,
 ) -> SimulatedSession:
     """Simulate ``scenario_name`` (built-in name or TOML path) and write ``out_path`` (.mcap)."""
-    from shimmerlive.device.protocol import sampling_divider
-    from shimmerlive.device.unit import StreamDecoder, default_unit, encode_packets
+    from shimmerlive.device.unit import StreamDecoder, encode_packets
     from shimmerlive.sim import load_scenario, simulate
     from shimmerlive.sinks.mcap_recorder import McapRecorder
 
@@ -55,7 +67,7 @@ def write_simulated_recording(
     scenario = load_scenario(scenario_name)
     res = simulate(scenario, seed=seed, rate_hz=rate_hz)
     sensor = scenario.sensor
-    unit = default_unit(divider=sampling_divider(res.sample_rate_hz))
+    unit = unit_for_scenario(scenario, res.sample_rate_hz)
     label = device_label or sensor.side or "device"
     info = unit.device_info(label, placement=sensor.placement, side=sensor.side)
     packets = encode_packets(unit, res.ticks, res.channels)
@@ -66,7 +78,7 @@ def write_simulated_recording(
     per_read = max(1, round(READ_INTERVAL_S * res.sample_rate_hz))
     metadata = {
         "scenario": str(scenario_name),
-        "seed": str(res.seed if hasattr(res, "seed") else seed),
+        "seed": str(res.seed),
         "simulated": "true",
     }
     decoder = StreamDecoder(info)

@@ -17,17 +17,18 @@ import socket
 import subprocess
 import sys
 import uuid
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import rerun as rr
 import rerun.blueprint as rrb
 
 from shimmerlive.algorithms.base import EngineOutput
 from shimmerlive.errors import RecordingError
-from shimmerlive.records import DeviceInfo, Label, LinkGap, SampleBlock
+from shimmerlive.records import DeviceInfo, FloatArray, Label, LinkGap, SampleBlock
 
 logger = logging.getLogger(__name__)
 
@@ -42,6 +43,7 @@ TRUTH_COLOUR = [160, 160, 160]
 
 IMU_ENTITIES = {"accel_ln": "imu/accel", "gyro": "imu/gyro", "mag": "imu/mag"}
 GAIT_SERIES = ("stride_length", "stride_velocity", "step_frequency")
+GAIT_COLOURS = ([255, 140, 0], [0, 200, 200], [230, 230, 90])
 
 
 def _free_port() -> int:
@@ -65,28 +67,50 @@ def entity(device: str, path: str) -> str:
     return f"/{device}/{path}"
 
 
-def default_blueprint(devices: Sequence[str], *, diagnostics: Iterable[str] = ()) -> rrb.Blueprint:
-    """Signals on the left (one column per device), gait and maps on the right."""
+def default_blueprint(devices: Sequence[str]) -> rrb.Blueprint:
+    """Signals and gait on the left (one column per device), map, 3D and labels on the right."""
     columns = []
     for dev in devices:
         views: list[Any] = [
             rrb.TimeSeriesView(origin=entity(dev, "imu/accel"), name=f"{dev}: accel (m/s²)"),
             rrb.TimeSeriesView(origin=entity(dev, "imu/gyro"), name=f"{dev}: gyro (deg/s)"),
             rrb.TimeSeriesView(origin=entity(dev, "steps"), name=f"{dev}: step detector"),
-            rrb.TimeSeriesView(origin=entity(dev, "gait"), name=f"{dev}: gait"),
+            rrb.TimeSeriesView(
+                origin=entity(dev, "gait"),
+                contents=[
+                    entity(dev, "gait/stride_length"),
+                    entity(dev, "gait/stride_velocity"),
+                ],
+                name=f"{dev}: stride length (m), velocity (m/s)",
+            ),
+            rrb.TimeSeriesView(
+                origin=entity(dev, "gait/step_frequency"), name=f"{dev}: step frequency (ppm)"
+            ),
         ]
         columns.append(rrb.Vertical(*views))
     right = rrb.Vertical(
-        rrb.Spatial2DView(origin="/map", name="trajectory (m)"),
+        rrb.Spatial2DView(origin="/map", name="trajectory, north up (m)"),
         rrb.Spatial3DView(origin="/world", name="orientation and position"),
         rrb.TextLogView(origin="/session", name="labels and events"),
         row_shares=[3, 2, 1],
     )
     return rrb.Blueprint(
-        rrb.Horizontal(*columns, right, column_shares=[2] * len(columns) + [2]),
-        rrb.TimePanel(timeline=SENSOR_TIME),
-        collapse_panels=False,
+        rrb.Horizontal(*columns, right, column_shares=[3] * len(columns) + [2]),
+        rrb.TimePanel(timeline=SENSOR_TIME, play_state="following"),
+        collapse_panels=True,
     )
+
+
+def _map_xy(xy: npt.ArrayLike) -> FloatArray:
+    """ENU (x east, y north) to the 2D view's image coordinates (y down): north up."""
+    a = np.array(xy, dtype=float).reshape(-1, 2)
+    a[:, 1] = -a[:, 1]
+    return a
+
+
+#: distance from the start after which the trajectory's start heading is aligned with the
+#: known path's first leg
+ALIGN_AFTER_M = 2.0
 
 
 class RerunSink:
@@ -104,6 +128,8 @@ class RerunSink:
             d: DEVICE_COLOURS[i % len(DEVICE_COLOURS)] for i, d in enumerate(self._devices)
         }
         self._closed = False
+        self._path_heading: float | None = None  # first leg of the known path, rad from east
+        self._rotation: dict[str, float] = {}  # per device, once aligned
         self._log_static()
 
     # ---- construction -------------------------------------------------------------------
@@ -189,10 +215,10 @@ class RerunSink:
                     ),
                     static=True,
                 )
-            for name in GAIT_SERIES:
+            for name, colour in zip(GAIT_SERIES, GAIT_COLOURS, strict=True):
                 rec.log(
                     entity(dev, f"gait/{name}"),
-                    rr.SeriesPoints(names=[name], colors=[self._colour[dev]], marker_sizes=[3.0]),
+                    rr.SeriesPoints(names=[name], colors=[colour], marker_sizes=[3.0]),
                     static=True,
                 )
             rec.log(
@@ -207,14 +233,40 @@ class RerunSink:
             )
 
     def log_truth_path(self, path_xy_m: Sequence[Sequence[Sequence[float]]]) -> None:
-        """The known path(s) of the walk, static, under ``/map/truth``."""
+        """The known path(s) of the walk, static, under ``/map/truth``.
+
+        Without a compass the start heading of the estimated trajectory is unknowable; once a
+        device has walked ``ALIGN_AFTER_M`` its map trajectory is rotated about its start so that
+        it leaves along the known path's first leg (the report keeps the unrotated positions).
+        """
         strips = [np.asarray(p, dtype=float) for p in path_xy_m if len(p) >= 2]
-        if strips:
-            self._rec.log(
-                "/map/truth",
-                rr.LineStrips2D(strips, colors=[TRUTH_COLOUR], radii=0.03),
-                static=True,
-            )
+        if not strips:
+            return
+        first = strips[0]
+        for point in first[1:]:
+            d = point - first[0]
+            if np.hypot(*d) > 1e-6:
+                self._path_heading = float(np.arctan2(d[1], d[0]))
+                break
+        self._rec.log(
+            "/map/truth",
+            rr.LineStrips2D([_map_xy(p) for p in strips], colors=[TRUTH_COLOUR], radii=0.03),
+            static=True,
+        )
+
+    def _map_points(self, device: str, traj: list[tuple[float, float]]) -> FloatArray:
+        pts = np.asarray(traj, dtype=float)
+        if self._path_heading is None:
+            return _map_xy(pts)
+        if device not in self._rotation:
+            far = np.flatnonzero(np.hypot(*(pts - pts[0]).T) >= ALIGN_AFTER_M)
+            if not len(far):
+                return _map_xy(pts)
+            d = pts[far[0]] - pts[0]
+            self._rotation[device] = self._path_heading - float(np.arctan2(d[1], d[0]))
+        a = self._rotation[device]
+        rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        return _map_xy((pts - pts[0]) @ rot.T + pts[0])
 
     # ---- dynamic ------------------------------------------------------------------------
     def log_samples(self, block: SampleBlock) -> None:
@@ -272,20 +324,13 @@ class RerunSink:
             rec.log(entity(device, "gait/step_frequency"), rr.Scalars([s.cadence_ppm]))
             traj = self._trajectory.setdefault(device, [])
             traj.append((float(s.position_xy_m[0]), float(s.position_xy_m[1])))
+            pts = self._map_points(device, traj)
+            colour = self._colour.get(device, [255, 255, 255])
             rec.log(
                 f"/map/{device}/trajectory",
-                rr.LineStrips2D(
-                    [np.asarray(traj)],
-                    colors=[self._colour.get(device, [255, 255, 255])],
-                    radii=0.04,
-                ),
+                rr.LineStrips2D([pts], colors=[colour], radii=0.04),
             )
-            rec.log(
-                f"/map/{device}/position",
-                rr.Points2D(
-                    [traj[-1]], radii=0.12, colors=[self._colour.get(device, [255, 255, 255])]
-                ),
-            )
+            rec.log(f"/map/{device}/position", rr.Points2D(pts[-1:], radii=0.12, colors=[colour]))
         if out.poses:
             t = np.array([p.t_s for p in out.poses])
             q = np.array([p.quat_wxyz for p in out.poses], dtype=float)

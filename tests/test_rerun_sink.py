@@ -78,3 +78,18 @@ def test_unwritable_path_is_a_recording_error(tmp_path):
 
     with pytest.raises(RecordingError):
         RerunSink.to_file(str(tmp_path / "no" / "such" / "dir" / "x.rrd"), devices=[])
+
+
+def test_map_is_north_up_and_aligned_to_the_known_path(tmp_path):
+    path = tmp_path / "m.rrd"
+    sink = RerunSink.to_file(str(path), devices=[DeviceInfo(device="r")])
+    sink.log_truth_path([[[0.0, 0.0], [0.0, 8.0]]])  # the known path leaves north
+    # the estimate leaves east (its start heading is arbitrary without a compass)
+    strides = [Stride("r", k, 0, k, k + 1.0, 1.0, 1.0, 0.0, (float(k + 1), 0.0)) for k in range(4)]
+    sink.log_output("r", EngineOutput(strides=strides))
+    sink.close()
+    strips = column(path, "/map/r/trajectory", "LineStrips2D:strips")
+    last = np.array(strips[-1][0])
+    # rotated about its start onto the path's first leg: north, drawn upwards (image y down)
+    np.testing.assert_allclose(last[:, 0], 1.0, atol=1e-9)
+    np.testing.assert_allclose(last[:, 1], -np.arange(4.0), atol=1e-9)

@@ -294,3 +294,15 @@ def test_pyshimmer_reads_the_emulator_like_a_unit():
         i = ts.index(p[EChannelType.TIMESTAMP])
         for ours, theirs in pairs:
             assert ours_raw[ours][i] == p[theirs], ours
+
+
+def test_real_unit_preset_answers_with_its_calibration():
+    from shimmerlive.device.emulator import real_unit_952d
+
+    fw = Firmware(real_unit_952d(), None)
+    out = fw.receive(P.encode_get_all_calibration() + P.encode_get_calibration("gyro"), 0)
+    assert out[:2] == b"\xff\x2d" and len(out) == 2 + 84 + 2 + 21
+    assert out[2 + 42 : 2 + 63] == bytes.fromhex("000000000000029B029B029B009C0064000000009C")
+    assert out[-21:] == bytes.fromhex("FF85FFE3FFDD1624169F17210064FE640003E7019F")
+    inq = P.parse_inquiry(fw.receive(P.encode_inquiry(), 0)[2:])
+    assert inq.divider == 448 and inq.config == bytes.fromhex("4D6C0D08")

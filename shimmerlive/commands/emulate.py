@@ -43,6 +43,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         default="lsm303ah",
         help="IMU chip set of the unit (default lsm303ah)",
     )
+    p.add_argument(
+        "--unit",
+        choices=("default", "952d"),
+        default="default",
+        help="unit preset: default (new-IMU board, default calibration) or 952d (a real unit's "
+        "configuration and calibration)",
+    )
     p.add_argument("--name", default=None, help="the unit's name")
     p.add_argument("--once", action="store_true", help="stop streaming at the end of the signal")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="serve for S seconds")
@@ -100,11 +107,20 @@ def run(args: argparse.Namespace) -> int:
             divider = sampling_divider(signals.sample_rate_hz)
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
-        cfg = UnitConfig(
-            divider=divider,
-            chipset=args.chipset,
-            firmware=BTSTREAM if args.firmware == "btstream" else LOGANDSTREAM,
-        )
+        if args.unit == "952d":
+            from dataclasses import replace as _replace
+
+            from shimmerlive.device.emulator import real_unit_952d
+
+            fw = BTSTREAM if args.firmware == "btstream" else None
+            cfg = real_unit_952d()
+            cfg = _replace(cfg, divider=divider, firmware=fw or cfg.firmware)
+        else:
+            cfg = UnitConfig(
+                divider=divider,
+                chipset=args.chipset,
+                firmware=BTSTREAM if args.firmware == "btstream" else LOGANDSTREAM,
+            )
     if args.name:
         from dataclasses import replace
 

@@ -85,6 +85,33 @@ def builtin_signals(sample_rate_hz: float = 51.2, seconds: float = 120.0) -> Sig
     )
 
 
+def real_unit_952d() -> UnitConfig:
+    """The configuration and calibration of a real unit ("Shimmer_952D", LogAndStream v0.11.0,
+    LSM303AH board, 73.14 Hz, WR ±8 g) as published with pyshimmer's test data (the numbers only;
+    docs/protocol.md)."""
+    h = bytes.fromhex
+    blocks = {
+        "accel_ln": h("07FD081707F100530053005300640064000202FF9C"),
+        "accel_wr": h("0020FFF3FF6601A101B101B10064FF9C00FF02009C"),
+        "gyro": h("FF85FFE3FFDD1624169F17210064FE640003E7019F"),
+        "mag": h("000000000000029B029B029B009C0064000000009C"),
+    }
+    cals = {s: Calibration.from_bytes(b, sensor=s) for s, b in blocks.items()}
+    base = UnitConfig(
+        name="Shimmer_952D",
+        divider=448,
+        firmware=P.FirmwareVersion(3, 0, 11, 0),
+        chipset="lsm303ah",
+    ).with_config_bytes(h("4D6C0D08"))
+    return replace(base, calibration=cals)
+
+
+UNIT_PRESETS: dict[str, Callable[[], UnitConfig]] = {
+    "default": default_unit,
+    "952d": real_unit_952d,
+}
+
+
 # --- firmware behaviour ------------------------------------------------------------------------
 
 _SETTING_COMMANDS = {

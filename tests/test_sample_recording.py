@@ -1,0 +1,32 @@
+"""The sample recording a newcomer processes first: present, readable, current."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from shimmerlive.cli import main
+from shimmerlive.sources.recording import read_recording
+
+SAMPLES = Path(__file__).resolve().parents[1] / "recordings" / "samples"
+
+
+def test_sample_recording_processes_and_matches_its_truth(tmp_path):
+    report = tmp_path / "r.json"
+    assert main(["process", str(SAMPLES / "demo.mcap"), "--report", str(report), "--quiet"]) == 0
+    dev = json.loads(report.read_text())["devices"][0]
+    truth = json.loads((SAMPLES / "demo-truth.json").read_text())
+    assert len(dev["walks"]) == len(truth["walks"]) == 1
+    assert abs(len(dev["strides"]) - len(truth["strides"])) <= 2
+
+
+def test_sample_recording_is_what_the_simulator_writes_today(tmp_path):
+    again = tmp_path / "demo.mcap"
+    assert main(["simulate", "--scenario", "demo", "--seed", "1", "-o", str(again)]) == 0
+    a, b = read_recording(SAMPLES / "demo.mcap"), read_recording(again)
+    raw = [b"".join(c.data for c in r.raw[r.devices[0].device]) for r in (a, b)]
+    assert raw[0] == raw[1], (
+        "recordings/samples/demo.mcap is stale: regenerate it with "
+        "shimmerlive simulate --scenario demo --seed 1 -o recordings/samples/demo.mcap "
+        "--truth recordings/samples/demo-truth.json"
+    )

@@ -86,7 +86,7 @@ class DefaultSettings:
     max_swing_s: float = 1.5
     forced_zupt_factor: float = 20.0
     long_stance_s: float = 1.5
-    still_update_interval_s: float = 1.0
+    still_update_interval_s: float = 2.5
     update_window_s: float = 0.1
     midstance_tolerance_dps: float = 5.0
     # filter measurements

@@ -51,6 +51,21 @@ G = 9.80665
 _I3 = np.eye(3)
 
 
+def _skew3(x: float, y: float, z: float) -> FloatArray:
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def _rot3(q: tuple[float, float, float, float]) -> FloatArray:
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
 def skew(v: FloatArray) -> FloatArray:
     """``[v]×`` for one vector (3,) or many (n, 3) → (n, 3, 3)."""
     v = np.asarray(v, dtype=float)
@@ -251,7 +266,7 @@ class Ins:
 
     @property
     def rotation(self) -> FloatArray:
-        return quat_to_matrix(np.asarray(self.q))
+        return _rot3(self.q)
 
     # -- one segment ----------------------------------------------------------------------
 
@@ -385,7 +400,8 @@ class Ins:
         # gravity direction from the mean navigation-frame specific force over the window
         inv_nw = 1.0 / (b - a)
         fbar = f_n[a:b].sum(axis=0) * inv_nw
-        H[3:6, 6:9] = -skew(fbar)
+        fx, fy, fz = fbar.tolist()
+        H[3:6, 6:9] = _skew3(-fx, -fy, -fz)
         H[3:6, 9:12] = R[a:b].sum(axis=0) * -inv_nw
         y[3:6] = -fbar
         y[5] += g
@@ -442,7 +458,8 @@ class Ins:
         self.ba = self.ba + dx[9:12]
         self.bg = self.bg + dx[12:15]
         # covariance reset for the attitude error (first order: J ≈ I − ½[δθ]×)
-        J = _I3 - 0.5 * skew(dx[6:9])
+        hx, hy, hz = (0.5 * dx[6:9]).tolist()
+        J = _I3 - _skew3(hx, hy, hz)
         Pp[6:9, :] = J @ Pp[6:9, :]
         Pp[:, 6:9] = Pp[:, 6:9] @ J.T
         self.P = Pp

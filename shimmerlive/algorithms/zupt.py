@@ -124,7 +124,7 @@ class SegmenterParams:
     max_swing_s: float = 1.5
     force_factor: float = 20.0
     long_stance_s: float = 1.5
-    still_interval_s: float = 1.0
+    still_interval_s: float = 2.5
     update_window_s: float = 0.1
     baseline_min_s: float = 5.0
     midstance_tolerance_dps: float = 5.0

@@ -260,3 +260,21 @@ def test_sample_rate_from_timestamps_when_unknown() -> None:
     assert [round(s.length_m, 6) for s in inferred.strides] == [
         round(s.length_m, 6) for s in known.strides
     ]
+
+
+def test_data_gap_breaks_the_stride_and_the_filter_restarts() -> None:
+    fs = 51.2
+    t, acc, gyr, truth = synth_walk(fs, strides=10, seed=5)
+    # drop two seconds in the middle of the walk (a lost link)
+    mid = len(t) // 2
+    keep = np.r_[0:mid, mid + round(2 * fs) : len(t)]
+    eng = DefaultEngine(DeviceInfo(device="r", placement="foot", sample_rate_hz=fs), None)
+    eng.update(
+        SampleBlock("r", t[keep], keep.astype(np.int64), {"accel_wr": acc[keep], "gyro": gyr[keep]})
+    )
+    eng.finish()
+    res = eng.result()
+    assert res.lost_samples == round(2 * fs)
+    walking = [s for s in res.strides if s.length_m > 0.3]
+    assert max(s.duration_s for s in walking) < 2.0  # no stride spans the gap
+    assert np.mean([abs(s.length_m - truth["length_m"]) for s in walking]) < 0.05

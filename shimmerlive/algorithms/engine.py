@@ -71,6 +71,7 @@ class DefaultSettings:
     accel_ln_clip_mps2: float = 19.0
     gravity_mps2: float = 9.80665
     units_tolerance: float = 0.25
+    max_gap_s: float = 0.5
     # SHOE detector
     shoe_window_s: float = 0.1
     shoe_accel_sigma_mps2: float = 1.0
@@ -468,6 +469,9 @@ class DefaultEngine:
         t = b.sl("t", a, u + 1)
         acc = b.sl("acc", a, u + 1)
         gyr = b.sl("gyro", a, u + 1)
+        if float(np.max(np.diff(t))) > s.max_gap_s:
+            self._restart_after_gap(ev, w0, u)
+            return
         wa, wb = w0 - a, u - a + 1
         rate = np.linalg.norm(gyr[wa:wb] - self.ins.bg, axis=1)
         still = float(np.max(rate)) < math.radians(s.zaru_max_dps)
@@ -495,6 +499,30 @@ class DefaultEngine:
         self._prev_mid_t = float(t[m_rel])
         self._prev_mid_pos = seg.position_m[m_rel].copy()
         self._prev_rot = seg.end_rotation
+
+    def _restart_after_gap(self, ev: Instant, w0: int, u: int) -> None:
+        """A data gap inside the segment: no stride across it; the filter restarts at this
+        stance from gravity, keeping its position (the heading restarts arbitrarily)."""
+        b = self.buf
+        logger.warning(
+            "device %s: data gap before %.2f s; the filter restarts at this stance",
+            self.info.device,
+            self._t(u),
+        )
+        p = self.ins.p.copy()
+        acc = b.sl("acc", w0, u + 1)
+        gyr = b.sl("gyro", w0, u + 1)
+        still = float(np.max(np.linalg.norm(gyr - gyr.mean(0), axis=1))) < math.radians(
+            self.s.zaru_max_dps
+        )
+        self.ins.start(acc, gyr, still=still)
+        self.ins.p = p
+        self._last_u = u
+        self._prev_kind = ev.kind
+        self._prev_mid_t = self._t(ev.mid)
+        self._prev_mid_pos = p.copy()
+        self._prev_rot = self.ins.rotation
+        self._prev_ic = math.nan
 
     def _check_units(self, acc: FloatArray) -> None:
         g = self.s.gravity_mps2

@@ -102,3 +102,25 @@ def test_ctrl_c_exits_130_and_leaves_a_readable_recording(tmp_path):
     r = read_recording(rec)
     assert r.complete  # closed properly: footer written
     assert sum(len(b) for b in r.samples[r.devices[0].device]) > 50
+
+
+def test_labels_set_mid_session_name_the_walk_and_are_recorded(tmp_path):
+    from shimmerlive.commands._live import emulated_unit
+    from shimmerlive.pipeline.live import LiveOutputs, LiveSession
+
+    rec = tmp_path / "l.mcap"
+    with emulated_unit("demo", speed=20.0) as unit:
+        session = LiveSession(
+            [(unit.label, unit.port)],
+            outputs=LiveOutputs(record_path=str(rec)),
+            duration_s=unit.duration_s,
+        )
+        session.start()
+        while session.poll(0.05) and max(session.status().last_t_s.values(), default=0) < 5.0:
+            pass
+        first = session.add_label("walk 100 ppm #1")  # during the first baseline
+        results = session.join()
+    assert 4.0 < first.start_s < 10.0
+    assert [w.label for w in results[0].walks] == ["walk 100 ppm #1"]
+    labels = read_recording(rec).labels
+    assert [lab.text for lab in labels] == ["walk 100 ppm #1"]

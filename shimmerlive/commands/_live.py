@@ -17,7 +17,7 @@ from typing import Any
 
 from shimmerlive.algorithms import DeviceResult
 from shimmerlive.errors import InputError, UsageError
-from shimmerlive.records import DeviceInfo, Label, RawChunk
+from shimmerlive.records import Label
 
 logger = logging.getLogger(__name__)
 
@@ -90,27 +90,6 @@ def parse_port(spec: str, index: int) -> tuple[str, str]:
     return f"dev{index + 1}", spec
 
 
-class _RawBuffer:
-    """Raw chunks of one device before the recorder knows the device (the handshake)."""
-
-    def __init__(self, recorder: Any) -> None:
-        self.recorder = recorder
-        self.pending: list[RawChunk] = []
-        self.ready = False
-
-    def __call__(self, chunk: RawChunk) -> None:
-        if self.ready:
-            self.recorder.write_raw(chunk)
-        else:
-            self.pending.append(chunk)
-
-    def release(self) -> None:
-        for chunk in self.pending:
-            self.recorder.write_raw(chunk)
-        self.pending.clear()
-        self.ready = True
-
-
 def _check_parent(path: str | None) -> None:
     if path is not None and not Path(path).resolve().parent.is_dir():
         raise InputError(f"{path}: folder does not exist; create it or choose another path")
@@ -130,86 +109,44 @@ def run_live(
 ) -> list[DeviceResult]:
     """Acquire from every ``(label, port)`` until ``duration_s`` of sensor time, the end of the
     stream, or Ctrl-C; write the outputs; return the per-device results."""
-    from shimmerlive.pipeline.processor import Processor
-    from shimmerlive.pipeline.threads import Sink, run_pipeline
+    from shimmerlive.pipeline.live import LiveOutputs as SessionOutputs
+    from shimmerlive.pipeline.live import LiveSession
     from shimmerlive.report import build_report, write_report, write_stride_csv
-    from shimmerlive.sinks.rerun_sink import RerunSink
-    from shimmerlive.sources.live import DeviceSource
 
     for p in (outputs.record_path, outputs.rrd_path, outputs.report_path, outputs.csv_path):
         _check_parent(p)
-    recorder = None
-    sinks: list[Sink] = []
-    sources: list[DeviceSource] = []
-    viewer = None
+    session = LiveSession(
+        ports,
+        outputs=SessionOutputs(outputs.record_path, outputs.rrd_path, outputs.viewer),
+        preset=preset,
+        rate_hz=rate_hz,
+        duration_s=duration_s,
+        labels=labels,
+        placement=placement,
+        truth=truth,
+        metadata=metadata,
+    )
+    session.start()
     try:
-        if outputs.record_path:
-            from shimmerlive.sinks.mcap_recorder import McapRecorder
-            from shimmerlive.sinks.recorder_sink import RecorderSink
-
-            recorder = McapRecorder(outputs.record_path, metadata=dict(metadata or {}))
-        devices: list[DeviceInfo] = []
-        for label, port in ports:
-            where = (placement or {}).get(label, ("", ""))
-            buffer = _RawBuffer(recorder) if recorder is not None else None
-            src = DeviceSource(
-                port,
-                label=label,
-                rate_hz=rate_hz,
-                placement=where[0],
-                side=where[1],
-                duration_s=duration_s,
-                raw_sink=buffer,
-            )
-            info = src.connect()
-            sources.append(src)
-            devices.append(info)
-            if recorder is not None and buffer is not None:
-                recorder.add_device(info)
-                buffer.release()
-        if recorder is not None:
-            sinks.append(RecorderSink(recorder))
-        if outputs.viewer:
-            rsink, viewer = RerunSink.to_viewer(
-                devices=devices, save_path=outputs.rrd_path, application="live"
-            )
-            sinks.append(rsink)
-        elif outputs.rrd_path:
-            sinks.append(RerunSink.to_file(outputs.rrd_path, devices=devices, application="live"))
-        if truth is not None:
-            for s in sinks:
-                if isinstance(s, RerunSink):
-                    s.log_truth_path([w["path_xy_m"] for w in truth.get("walks", [])])
-        processor = Processor(preset=preset, devices=devices)
-        for lab in labels:
-            processor.feed(lab)
-            for s in sinks:
-                s.log_item(lab)
-        results = run_pipeline(list(sources), processor, sinks)
+        while session.poll():
+            pass
     except BaseException:
-        for src in sources:
-            src.request_stop()
-            with contextlib.suppress(Exception):
-                src.session.close()
-        for s in sinks:
-            with contextlib.suppress(Exception):
-                s.close()
-        if recorder is not None:
-            with contextlib.suppress(Exception):
-                recorder.close()
+        session.abort()
         raise
+    results = session.join()
     if outputs.report_path or outputs.csv_path:
+        assert session.processor is not None
         report = build_report(
             source_path=",".join(p for _, p in ports),
             source_format="live",
             preset=preset,
-            settings=processor.effective_settings,
+            settings=session.processor.effective_settings,
             results=results,
         )
         if outputs.report_path:
             write_report(outputs.report_path, report)
         if outputs.csv_path:
-            write_stride_csv(outputs.csv_path, results, processor.labels)
-    if viewer is not None:
+            write_stride_csv(outputs.csv_path, results, session.labels)
+    if session.viewer is not None:
         print("the viewer stays open; close it when done", file=sys.stderr)  # noqa: T201
     return results

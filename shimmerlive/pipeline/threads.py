@@ -269,6 +269,87 @@ class ProcessingWorker(Worker):
                 self._status.finished = True
 
 
+class Pipeline:
+    """Reader threads (one per source) feeding one processing thread, with a start/stop order
+    that keeps data safe: readers stop first (devices stop streaming), then the processing
+    thread drains the queue, finishes the engines and closes the sinks.
+
+    Any thread may call :meth:`inject` (e.g. a session label from the panel) and
+    :meth:`status`; :meth:`start`, :meth:`poll` and :meth:`stop` belong to the controlling thread.
+    """
+
+    def __init__(
+        self,
+        sources: list[Source],
+        processor: Processor,
+        sinks: list[Sink],
+        *,
+        speed: float | None = None,
+        queue_items: int = 256,
+    ) -> None:
+        self.queue: queue.Queue[Any] = queue.Queue(maxsize=queue_items)
+        self.readers = [SourceReader(s, self.queue, speed=speed) for s in sources]
+        self.worker = ProcessingWorker(processor, self.queue, sinks, producers=len(self.readers))
+        self._started = False
+
+    def start(self) -> None:
+        self.worker.start()
+        for r in self.readers:
+            r.start()
+        self._started = True
+
+    @property
+    def running(self) -> bool:
+        return self.worker.is_alive()
+
+    def inject(self, item: Label | LinkGap) -> None:
+        """Hand a label (or gap) to the processing thread, in order with the samples."""
+        self.queue.put(item)
+
+    def status(self) -> Status:
+        return self.worker.status()
+
+    def poll(self, timeout_s: float = 0.2) -> bool:
+        """Wait up to ``timeout_s``; True while running. Re-raises a reader's fatal error (a
+        device lost for good) after stopping everything cleanly."""
+        self.worker.join(timeout_s)
+        for r in self.readers:
+            if r.error is not None and self.worker.is_alive():
+                err = r.error
+                self.abort()
+                raise err
+        return self.worker.is_alive()
+
+    def abort(self) -> None:
+        """Stop now (Ctrl-C, fatal error): errors met while stopping are logged, not raised."""
+        _stop_all(self.readers, self.worker)
+
+    def stop(self) -> list[DeviceResult]:
+        """Stop the sources (if still going), wait for the processing thread, return results."""
+        for r in self.readers:
+            r.stopping.set()
+            r._wake()
+        return self.join()
+
+    def join(self) -> list[DeviceResult]:
+        """Wait until every source ended and the processing thread finished; results."""
+        errors = []
+        while self.worker.is_alive():
+            self.worker.join(0.2)
+            if any(r.error is not None for r in self.readers):
+                break
+        for r in self.readers:
+            try:
+                r.stop()
+            except Exception as exc:
+                errors.append(exc)
+        self.worker.join_and_raise()
+        if errors:
+            raise errors[0]
+        assert self.worker.results is not None
+        return self.worker.results
+
+
 def run_pipeline(
     source: Source | list[Source],
     processor: Processor,
@@ -285,34 +366,16 @@ def run_pipeline(
     closed, so files stay readable — and is then re-raised.
     """
     sources = source if isinstance(source, list) else [source]
-    q: queue.Queue[Any] = queue.Queue(maxsize=queue_items)
-    readers = [SourceReader(s, q, speed=speed) for s in sources]
-    worker = ProcessingWorker(processor, q, sinks, producers=len(readers))
-    worker.start()
-    for r in readers:
-        r.start()
+    pipeline = Pipeline(sources, processor, sinks, speed=speed, queue_items=queue_items)
+    pipeline.start()
     try:
-        while worker.is_alive():
-            worker.join(0.2)
+        while pipeline.poll():
             if on_tick is not None:
-                on_tick(worker.status())
-            for r in readers:
-                if r.error is not None and worker.is_alive():
-                    raise r.error  # a device lost for good: stop everything, keep the files
+                on_tick(pipeline.status())
     except BaseException:
-        _stop_all(readers, worker)
+        pipeline.abort()
         raise
-    errors = []
-    for r in readers:
-        try:
-            r.stop()
-        except Exception as exc:
-            errors.append(exc)
-    worker.join_and_raise()
-    if errors:
-        raise errors[0]
-    assert worker.results is not None
-    return worker.results
+    return pipeline.join()
 
 
 def _stop_all(readers: list[SourceReader], worker: ProcessingWorker) -> None:

@@ -148,3 +148,70 @@ def test_one_percent_corruption(crc, tolerance):
         assert not np.any(touched[idx])
         assert np.array_equal(packets, rows[idx])
     assert dec.resyncs > 0
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.integers(1, 200), min_size=1, max_size=60), st.integers(0, 2**31 - 1))
+def test_chunking_does_not_change_the_result(cuts, seed):
+    cfg = default_unit()
+    n = 150
+    rng = np.random.default_rng(seed)
+    rows = encode_packets(cfg, sample_ticks(n, cfg.divider), _signals(n, seed % 7))
+    parts = []
+    for i, row in enumerate(rows):  # garbage, ACKs and in-stream responses between packets
+        r = rng.random()
+        if r < 0.05:
+            parts.append(rng.integers(0, 256, int(rng.integers(1, 40))).astype(np.uint8).tobytes())
+        elif r < 0.08:
+            parts.append(b"\xff\x8a\x94\x2e\x0b\x80")
+        if rng.random() > 0.03 or i == 0:
+            parts.append(row.tobytes())
+    data = b"".join(parts)
+
+    def run(chunks):
+        d = P.Decoder(cfg.layout(), cfg.divider, streaming=True)
+        items = []
+        for c in chunks:
+            items += d.feed(c)
+        items += d.flush()
+        ts = [t for i in items if isinstance(i, P.DataPackets) for t in i.timestamps.tolist()]
+        other = [i for i in items if not isinstance(i, P.DataPackets)]
+        return ts, other, d.lost_packets
+
+    chunks, pos = [], 0
+    for c in cuts:
+        chunks.append(data[pos : pos + c])
+        pos += c
+    chunks.append(data[pos:])
+    assert run(chunks) == run([data])
+
+
+_inquiries = st.one_of(
+    st.binary(max_size=60),
+    st.builds(
+        lambda d, c, ids: d.to_bytes(2, "little") + c + bytes([len(ids), 1]) + bytes(ids),
+        st.integers(0, 0xFFFF),
+        st.binary(min_size=4, max_size=4),
+        st.lists(st.integers(0, 0x2F), max_size=20),
+    ),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    _inquiries,
+    st.one_of(st.binary(max_size=90), st.binary(min_size=84, max_size=84)),
+    st.sampled_from([2, 3]),
+)
+def test_untrusted_device_info_only_raises_project_errors(inquiry, calibration, ts_bytes):
+    from shimmerlive.records import DeviceInfo
+
+    info = DeviceInfo(
+        device="x", inquiry=inquiry, calibration=calibration, timestamp_bytes=ts_bytes
+    )
+    try:
+        dec = StreamDecoder(info)
+    except ShimmerliveError:
+        return
+    dec.feed(inquiry + calibration)
+    dec.flush()

@@ -306,3 +306,23 @@ def test_real_unit_preset_answers_with_its_calibration():
     assert out[-21:] == bytes.fromhex("FF85FFE3FFDD1624169F17210064FE640003E7019F")
     inq = P.parse_inquiry(fw.receive(P.encode_inquiry(), 0)[2:])
     assert inq.divider == 448 and inq.config == bytes.fromhex("4D6C0D08")
+
+
+def test_unsolicited_status_mid_stream_costs_no_data():
+    with (
+        EmulatedShimmer(signals=builtin_signals(), speed=SPEED) as emu,
+        DeviceSession(emu.port) as s,
+    ):
+        s.initialise()
+        s.start()
+        items = _collect(s, samples=30)
+        emu.dock(True)
+        deadline = time.monotonic() + 10
+        while not any(r.code == P.Resp.STATUS for r in s.stream.responses):
+            assert time.monotonic() < deadline
+            items += s.read()
+        items += _collect(s, samples=30)
+        status = [r for r in s.stream.responses if r.code == P.Resp.STATUS][-1]
+    assert P.parse_status(status.payload)["docked"]
+    seq = np.concatenate([b.seq for b in _blocks(items)])
+    assert seq.tolist() == list(range(len(seq))) and s.decoder.resyncs == 0

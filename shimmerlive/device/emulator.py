@@ -625,6 +625,12 @@ class EmulatedShimmer:
         with self._lock:
             self._out += self.firmware.unsolicited_status()
 
+    def dock(self, docked: bool = True) -> None:
+        """Put the unit in (or take it out of) its dock: it pushes a status update."""
+        with self._lock:
+            self.firmware.docked = docked
+            self._out += self.firmware.unsolicited_status()
+
     def _timed_faults(self) -> None:
         t = self.stream_time_s()
         if self.firmware._origin_tick is None:

@@ -44,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def run(args: argparse.Namespace) -> int:
     from shimmerlive.commands._live import LiveOutputs, emulated_unit, run_live
     from shimmerlive.commands._summary import walk_table
-    from shimmerlive.commands.live import has_display
+    from shimmerlive.sinks.viewer import has_display
 
     headless = args.headless or not has_display()
     speed = args.speed if args.speed is not None else (HEADLESS_SPEED if headless else 1.0)

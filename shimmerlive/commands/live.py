@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
-import sys
 
 from shimmerlive.errors import UsageError
 
@@ -46,12 +44,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=run)
 
 
-def has_display() -> bool:
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or (
-        sys.platform in ("win32", "darwin")
-    )
-
-
 def run(args: argparse.Namespace) -> int:
     from shimmerlive.commands._live import LiveOutputs, emulated_unit, parse_port, run_live
     from shimmerlive.commands._summary import walk_table
@@ -61,6 +53,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--duration must be a positive number of seconds")
     if not args.speed > 0:
         raise UsageError("--speed must be positive (1 = real time)")
+    from shimmerlive.sinks.viewer import has_display
+
     headless = args.headless or not has_display()
     outputs = LiveOutputs(
         record_path=args.record,

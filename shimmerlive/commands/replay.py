@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 from shimmerlive.commands._input_options import add_input_options, input_options_from_args
@@ -39,17 +38,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=run)
 
 
-def has_display() -> bool:
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or (
-        sys.platform in ("win32", "darwin")
-    )
-
-
 def run(args: argparse.Namespace) -> int:
     from shimmerlive.commands._summary import walk_table
     from shimmerlive.pipeline.processor import Processor
     from shimmerlive.pipeline.threads import Sink, run_pipeline
     from shimmerlive.report import build_report, write_report
+    from shimmerlive.sinks.viewer import has_display
     from shimmerlive.sources.detect import open_source
 
     headless = args.headless or not has_display()

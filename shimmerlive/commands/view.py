@@ -3,28 +3,17 @@
 from __future__ import annotations
 
 import argparse
-import shutil
 import subprocess
-import sys
 from pathlib import Path
 
-from shimmerlive.errors import InputError, UsageError
+from shimmerlive.errors import InputError
+from shimmerlive.sinks.viewer import rerun_binary
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("view", help="open the Rerun viewer on a .rrd or .mcap file")
     p.add_argument("file", metavar="FILE.rrd")
     p.set_defaults(func=run)
-
-
-def _rerun_binary() -> str:
-    exe = Path(sys.executable).with_name("rerun")
-    if exe.exists():
-        return str(exe)
-    found = shutil.which("rerun")
-    if not found:
-        raise UsageError("the 'rerun' viewer is not installed; pip install 'rerun-sdk==0.41.*'")
-    return found
 
 
 def run(args: argparse.Namespace) -> int:
@@ -35,4 +24,4 @@ def run(args: argparse.Namespace) -> int:
         magic = fh.read(8)
     if not (magic.startswith(b"RRF") or magic.startswith(b"\x89MCAP")):
         raise InputError(f"{path}: not a Rerun (.rrd) or MCAP file")
-    return subprocess.call([_rerun_binary(), str(path)])
+    return subprocess.call([rerun_binary(), str(path)])

@@ -12,13 +12,10 @@ A viewer that goes away never costs data: the file sink keeps everything.
 from __future__ import annotations
 
 import logging
-import shutil
 import socket
 import subprocess
-import sys
 import uuid
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,6 +26,7 @@ import rerun.blueprint as rrb
 from shimmerlive.algorithms.base import EngineOutput
 from shimmerlive.errors import RecordingError
 from shimmerlive.records import DeviceInfo, FloatArray, Label, LinkGap, SampleBlock
+from shimmerlive.sinks.viewer import rerun_binary
 
 logger = logging.getLogger(__name__)
 
@@ -50,16 +48,6 @@ def _free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
-
-
-def _rerun_binary() -> str:
-    exe = Path(sys.executable).with_name("rerun")
-    if exe.exists():
-        return str(exe)
-    found = shutil.which("rerun")
-    if not found:
-        raise RecordingError("the 'rerun' viewer is not installed; pip install 'rerun-sdk==0.41.*'")
-    return found
 
 
 def entity(device: str, path: str) -> str:
@@ -169,7 +157,7 @@ class RerunSink:
         """
         port = port or _free_port()
         viewer = subprocess.Popen(
-            [_rerun_binary(), "--bind", "127.0.0.1", "--port", str(port)],
+            [rerun_binary(), "--bind", "127.0.0.1", "--port", str(port)],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )

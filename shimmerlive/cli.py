@@ -78,3 +78,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+    except Exception as exc:  # a bug: say so in one line; -v shows the traceback
+        if args.verbose:
+            raise
+        print(  # noqa: T201
+            f"shimmerlive: internal error: {type(exc).__name__}: {exc} "
+            "(a bug; run again with -v for the traceback and report it)",
+            file=sys.stderr,
+        )
+        return 1

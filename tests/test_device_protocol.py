@@ -214,3 +214,35 @@ def test_expected_responses_are_recognised_while_streaming():
     assert not [i for i in items if isinstance(i, P.Response)]
     assert sum(len(i) for i in items if isinstance(i, P.DataPackets)) == 6
     assert d.resyncs >= 1
+
+
+def test_every_query_is_answered_and_framed_exactly():
+    from shimmerlive.device.emulator import Firmware
+
+    fw = Firmware(default_unit(), None)
+    args = {P.Cmd.GET_DAUGHTER_CARD_ID: b"\x03\x00"}
+    for cmd, resp in P.COMMAND_RESPONSE.items():
+        request = P.encode_command(cmd, args.get(cmd, b""))
+        out = fw.receive(request, 1000)
+        assert out[:1] == b"\xff", hex(cmd)
+        d = P.Decoder(streaming=True)
+        d.expect_command(request)
+        items = d.feed(out) + d.flush()
+        assert items[0] == P.Ack() and len(items) == 2, hex(cmd)
+        assert items[1].code == resp, hex(cmd)
+        assert items[1].in_stream == (resp in P.INSTREAM_RESPONSES), hex(cmd)
+        assert d.discarded_bytes == 0 and d.resyncs == 0, hex(cmd)
+    # the setting commands answer with the ACK alone
+    for request in (
+        P.encode_set_sampling_rate(320),
+        P.encode_set_sensors(P.IMU_SENSORS),
+        P.encode_set_config_bytes(default_unit().config_bytes()),
+        P.encode_set_range("gyro", 2),
+        P.encode_set_name("LEFT"),
+        P.encode_set_rtc(5),
+        P.encode_set_instream_ack(False),
+        P.encode_command(P.Cmd.PING),
+    ):
+        assert fw.receive(request, 2000) == b"\xff", request.hex()
+    assert fw.config.divider == 320 and fw.config.gyro_range == 2 and fw.config.name == "LEFT"
+    assert fw.config.calibration["gyro"].sensitivity[0] == 32.8

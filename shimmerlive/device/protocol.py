@@ -1207,7 +1207,10 @@ class Decoder:
         else:
             accept = self._grid_check(layout.timestamps(rows), open_end=open_end)
         # examine few candidates after a problem, more while the stream is clean
-        self._window = min(window * 4, self.max_run_packets) if accept == window else 16
+        if accept == window:
+            self._window = min(window * 4, self.max_run_packets)
+        elif accept < k or bad.size:
+            self._window = 16
         if accept == 0:
             return 0, ("wait" if self._waiting else "bad")
         self._emit(rows[:accept], items)

@@ -165,3 +165,17 @@ def test_demo_headless_writes_everything(tmp_path, capsys):
     dev = report["devices"][0]["id"]
     assert len(scalars(out / "demo.rrd", f"/{dev}/imu/accel")) == report["devices"][0]["samples"]
     assert f"/map/{dev}/trajectory" in rows and "/map/truth" in rows
+
+
+def test_replay_through_the_live_threads_gives_the_process_report(tmp_path, capsys, demo_recording):
+    rec, _ = demo_recording
+    a, b = tmp_path / "replay.json", tmp_path / "process.json"
+    code, out, err = _run(
+        capsys, "replay", str(rec), "--speed", "max", "--headless", "--report", str(a),
+        "--save", str(tmp_path / "r.rrd"),
+    )  # fmt: skip
+    assert code == 0, err
+    assert _run(capsys, "process", str(rec), "--report", str(b))[0] == 0
+    ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
+    assert ra["devices"] == rb["devices"] and ra["devices"][0]["strides"]
+    assert (tmp_path / "r.rrd").stat().st_size > 0

@@ -170,7 +170,7 @@ def test_demo_headless_writes_everything(tmp_path, capsys):
 def test_replay_through_the_live_threads_gives_the_process_report(tmp_path, capsys, demo_recording):
     rec, _ = demo_recording
     a, b = tmp_path / "replay.json", tmp_path / "process.json"
-    code, out, err = _run(
+    code, _, err = _run(
         capsys, "replay", str(rec), "--speed", "max", "--headless", "--report", str(a),
         "--save", str(tmp_path / "r.rrd"),
     )  # fmt: skip

@@ -5,11 +5,13 @@ from __future__ import annotations
 import errno
 import math
 import os
+import re
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
@@ -469,3 +471,50 @@ def test_disk_full_in_the_background_flush_is_raised_by_close(tmp_path: Path) ->
     disk.close()
     got = read_recording(path)  # the header is there; no samples
     assert got.samples == {} and got.warnings
+
+
+def _simulate_like_session(path: Path, *, config_flushed_first: bool) -> list[int]:
+    """Configuration first, then 20 s of raw chunks and samples without host times (as
+    ``simulate`` writes them), flushed every second; returns the file size after each flush."""
+    host0 = 1_767_225_600_000_000_000
+    sizes = []
+    with McapRecorder(path, background_flush=False) as rec:
+        rec.add_device(_info("right"))
+        if config_flushed_first:
+            rec.flush()  # the configuration reaches the file before any timed message
+        for second in range(20):
+            block = _block("right", second * 51, 51, host=False)
+            rec.write_raw(RawChunk("right", host0 + second * 10**9, bytes(30 * 51)))
+            rec.write_samples(block)
+            rec.flush()
+            sizes.append(os.path.getsize(path))
+    return sizes
+
+
+@pytest.mark.parametrize("config_flushed_first", [False, True])
+def test_cut_recording_estimates_the_lost_seconds(
+    tmp_path: Path, config_flushed_first: bool
+) -> None:
+    path = tmp_path / "sim.mcap"
+    sizes = _simulate_like_session(path, config_flushed_first=config_flushed_first)
+    cut = (sizes[14] + sizes[15]) // 2  # half-way through the chunk of second 15
+    cut_path = tmp_path / "cut.mcap"
+    cut_path.write_bytes(path.read_bytes()[:cut])
+    rec = read_recording(cut_path)
+    (warning,) = rec.warnings
+    lost = re.search(r"the last ~([0-9.]+) s", warning)
+    assert lost is not None, warning
+    assert 0.3 < float(lost.group(1)) < 0.7, warning  # the readable half of that chunk
+    assert "read up to sensor time 14.92 s" in warning
+
+
+def test_configuration_recorded_first_takes_the_next_message_time(tmp_path: Path) -> None:
+    path = tmp_path / "sim.mcap"
+    _simulate_like_session(path, config_flushed_first=False)
+    with path.open("rb") as f:
+        times = {
+            channel.topic: message.log_time
+            for _, channel, message in reversed(list(make_reader(f).iter_messages()))
+        }
+    assert times["/right/config"] == times["/right/raw/rx"] == 1_767_225_600_000_000_000
+    assert read_recording(path).devices[0] == _info("right")

@@ -155,6 +155,9 @@ class McapRecorder:
         self._origin_from_samples: set[str] = set()
         self._session_device: str | None = None  # whose origin labels use
         self._last_log_ns = 0
+        # configurations recorded before any timed message: written with the next message's
+        # log time (not at 1970, which would stretch every viewer's timeline over decades)
+        self._pending_configs: list[tuple[int, bytes]] = []
         self._dirty = False
         self._last_flush = self._clock()
         self.messages_written = 0
@@ -219,6 +222,9 @@ class McapRecorder:
 
         def write() -> None:
             channel = self._channel(info.device, KIND_CONFIG, "config", "DeviceConfig")
+            if self._last_log_ns == 0:
+                self._pending_configs.append((channel, data))
+                return
             t = self._last_log_ns
             self._add(channel, t, t, data)
 
@@ -407,6 +413,8 @@ class McapRecorder:
             failed = self._error is not None
             try:
                 if not failed:
+                    if self._pending_configs:
+                        self._write_pending_configs(self._last_log_ns)
                     self._writer.finish()
                     self._file.flush()
             except OSError as exc:
@@ -501,6 +509,8 @@ class McapRecorder:
         self, channel: int, log_ns: int, publish_ns: int, data: bytes, sequence: int = -1
     ) -> None:
         log_ns = max(0, int(log_ns))
+        if self._pending_configs and log_ns > 0:
+            self._write_pending_configs(log_ns)
         if sequence < 0:
             sequence = self._msg_seq.get(channel, 0)
             self._msg_seq[channel] = sequence + 1
@@ -514,6 +524,11 @@ class McapRecorder:
         self._last_log_ns = max(self._last_log_ns, log_ns)
         self._dirty = True
         self.messages_written += 1
+
+    def _write_pending_configs(self, log_ns: int) -> None:
+        pending, self._pending_configs = self._pending_configs, []
+        for channel, data in pending:
+            self._add(channel, log_ns, log_ns, data)
 
     def _set_origin(self, device: str, origin_ns: int) -> None:
         self._origin_ns[device] = int(origin_ns)
@@ -535,6 +550,8 @@ class McapRecorder:
             self._flush()
 
     def _flush(self) -> None:
+        if self._pending_configs:
+            self._write_pending_configs(self._last_log_ns)
         self._writer.flush()
         self._dirty = False
         self._last_flush = self._clock()

@@ -275,11 +275,13 @@ class _Reader:
         if channel is None:
             self.undecodable["<unknown channel>"] = self.undecodable.get("<unknown channel>", 0) + 1
             return
-        if self.first_log_ns is None:
-            self.first_log_ns = msg.log_time
-        self.last_log_ns = (
-            msg.log_time if self.last_log_ns is None else max(self.last_log_ns, msg.log_time)
-        )
+        if msg.log_time > 0:  # 0: a configuration written before any timed message
+            if self.first_log_ns is None:
+                self.first_log_ns = msg.log_time
+            self.first_log_ns = min(self.first_log_ns, msg.log_time)
+            self.last_log_ns = (
+                msg.log_time if self.last_log_ns is None else max(self.last_log_ns, msg.log_time)
+            )
         kind = channel.metadata.get("kind", "")
         device = channel.metadata.get("device", "")
         if kind == "raw":

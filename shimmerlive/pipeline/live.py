@@ -13,14 +13,17 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from shimmerlive.algorithms import DeviceResult
 from shimmerlive.pipeline.processor import Processor
 from shimmerlive.pipeline.threads import Pipeline, Sink, Status
-from shimmerlive.records import DeviceInfo, Label, RawChunk
+from shimmerlive.records import CalibrationChange, DeviceInfo, Label, RawChunk, SampleBlock
 from shimmerlive.sources.live import DeviceSource
 
 logger = logging.getLogger(__name__)
@@ -33,6 +36,90 @@ class LiveOutputs:
     record_path: str | None = None
     rrd_path: str | None = None
     viewer: bool = False
+
+
+STANDARD_GRAVITY_MPS2 = 9.80665
+
+
+@dataclass(frozen=True)
+class StillCheck:
+    """The standing-baseline check of one device over a still period.
+
+    ``gyro_bias_dps`` is the mean angular rate (the gyro offset when the unit is still),
+    ``gyro_noise_dps`` the largest per-axis standard deviation, ``accel_norm_mps2`` the mean
+    |a| (≈ 9.81 when still) and ``accel_noise_mps2`` its standard deviation. ``still`` says
+    whether the thresholds held; ``reason`` says which one failed.
+    """
+
+    device: str
+    start_s: float
+    end_s: float
+    samples: int
+    gyro_bias_dps: tuple[float, float, float]
+    gyro_noise_dps: float
+    accel_norm_mps2: float
+    accel_noise_mps2: float
+    still: bool
+    reason: str = ""
+
+    def describe(self) -> str:
+        bx, by, bz = self.gyro_bias_dps
+        return (
+            f"gyro offset from a still period {self.start_s:.2f}-{self.end_s:.2f} s "
+            f"({self.samples} samples): bias x {bx:+.3f} y {by:+.3f} z {bz:+.3f} deg/s, "
+            f"noise {self.gyro_noise_dps:.3f} deg/s, |a| {self.accel_norm_mps2:.3f} m/s²"
+        )
+
+
+def check_still(
+    block: SampleBlock,
+    *,
+    min_duration_s: float = 1.0,
+    max_gyro_noise_dps: float = 1.5,
+    max_accel_noise_mps2: float = 0.15,
+    max_gravity_error_mps2: float = 0.5,
+) -> StillCheck:
+    """Gyro offset and |g| of ``block``, and whether the unit was still throughout (pure).
+
+    Still means: at least ``min_duration_s`` of samples, every gyro axis' standard deviation
+    below ``max_gyro_noise_dps``, |a| steady (standard deviation below
+    ``max_accel_noise_mps2``) and within ``max_gravity_error_mps2`` of standard gravity.
+    """
+    accel_name = "accel_ln" if "accel_ln" in block.channels else "accel_wr"
+    n = len(block)
+    if n == 0 or "gyro" not in block.channels or accel_name not in block.channels:
+        return StillCheck(
+            block.device, 0.0, 0.0, n, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, False,
+            "no gyro and accelerometer samples yet",
+        )  # fmt: skip
+    gyro = np.asarray(block.channels["gyro"], dtype=float).reshape(n, -1)[:, :3]
+    acc = np.asarray(block.channels[accel_name], dtype=float).reshape(n, -1)[:, :3]
+    norm = np.linalg.norm(acc, axis=1)
+    start_s, end_s = float(block.t_s[0]), float(block.t_s[-1])
+    bias = tuple(float(v) for v in gyro.mean(axis=0))
+    g_noise = float(gyro.std(axis=0).max())
+    a_mean, a_noise = float(norm.mean()), float(norm.std())
+    reasons = []
+    if end_s - start_s < min_duration_s:
+        reasons.append(f"only {end_s - start_s:.1f} s of samples (need {min_duration_s:g} s)")
+    if g_noise > max_gyro_noise_dps:
+        reasons.append(f"gyro varies by {g_noise:.1f} deg/s (limit {max_gyro_noise_dps:g})")
+    if a_noise > max_accel_noise_mps2:
+        reasons.append(f"|a| varies by {a_noise:.2f} m/s² (limit {max_accel_noise_mps2:g})")
+    if abs(a_mean - STANDARD_GRAVITY_MPS2) > max_gravity_error_mps2:
+        reasons.append(f"|a| is {a_mean:.2f} m/s², not ≈ 9.81: check the calibration")
+    return StillCheck(
+        device=block.device,
+        start_s=start_s,
+        end_s=end_s,
+        samples=n,
+        gyro_bias_dps=(bias[0], bias[1], bias[2]),
+        gyro_noise_dps=g_noise,
+        accel_norm_mps2=a_mean,
+        accel_noise_mps2=a_noise,
+        still=not reasons,
+        reason="; ".join(reasons),
+    )
 
 
 class _RawBuffer:
@@ -73,8 +160,10 @@ class LiveSession:
         placement: Mapping[str, tuple[str, str]] | None = None,
         truth: Mapping[str, Any] | None = None,
         metadata: Mapping[str, str] | None = None,
+        keep_recent_s: float = 5.0,
     ) -> None:
         self.ports = list(ports)
+        self.keep_recent_s = keep_recent_s
         self.outputs = outputs
         self.preset = preset
         self.settings = settings
@@ -150,7 +239,9 @@ class LiveSession:
             self.processor.feed(lab)
             for s in self._sinks:
                 s.log_item(lab)
-        self._pipeline = Pipeline(list(self._sources), self.processor, self._sinks)
+        self._pipeline = Pipeline(
+            list(self._sources), self.processor, self._sinks, keep_recent_s=self.keep_recent_s
+        )
         self._pipeline.start()
 
     def _close_all(self) -> None:
@@ -175,8 +266,46 @@ class LiveSession:
         return self._pipeline.poll(timeout_s)
 
     def status(self) -> Status:
+        """A snapshot (any thread): the pipeline's counters plus each unit's lost samples,
+        reconnections and battery voltage."""
         assert self._pipeline is not None, "start() first"
-        return self._pipeline.status()
+        status = self._pipeline.status()
+        for src in self._sources:
+            session = src.session
+            status.lost_samples[src.label] = int(session.lost_samples)
+            status.reconnects[src.label] = int(session.reconnects)
+            status.battery_mv[src.label] = session.battery_mv
+        return status
+
+    @property
+    def current_label(self) -> Label | None:
+        """The label set last with :meth:`add_label` (in force until the next one)."""
+        return self._open_label
+
+    def still_check(self, window_s: float = 2.0, **limits: float) -> dict[str, StillCheck]:
+        """The standing-baseline check of every unit over its last ``window_s`` of samples
+        (any thread); ``limits`` are passed to :func:`check_still`."""
+        assert self._pipeline is not None, "start() first"
+        out = {}
+        for info in self.devices:
+            block = self._pipeline.worker.recent(info.device, window_s)
+            if block is None:
+                block = SampleBlock(info.device, np.zeros(0), np.zeros(0, dtype=np.int64), {})
+            out[info.device] = check_still(block, **limits)
+        return out
+
+    def record_calibration(self, check: StillCheck) -> CalibrationChange:
+        """Record a measured gyro offset as a :class:`CalibrationChange` at its end time, in
+        order with the samples (any thread). The unit's own calibration is not changed."""
+        assert self._pipeline is not None, "start() first"
+        change = CalibrationChange(
+            device=check.device,
+            t_s=check.end_s,
+            description=check.describe() + " (measured; not written to the unit)",
+            host_time_ns=time.time_ns(),
+        )
+        self._pipeline.inject(change)
+        return change
 
     def add_label(self, text: str) -> Label:
         """Start a session label now (closing the one in force); any thread."""

@@ -20,13 +20,16 @@ import logging
 import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+import numpy as np
+
 from shimmerlive.algorithms import DeviceResult, EngineOutput
 from shimmerlive.pipeline.processor import Processor
-from shimmerlive.records import Label, LinkGap, SampleBlock
+from shimmerlive.records import CalibrationChange, Label, LinkGap, SampleBlock, Stride
 from shimmerlive.sources.base import Source, SourceItem
 
 logger = logging.getLogger(__name__)
@@ -174,6 +177,14 @@ class Status:
     strides: dict[str, int] = field(default_factory=dict)
     last_t_s: dict[str, float] = field(default_factory=dict)
     finished: bool = False
+    gaps: dict[str, int] = field(default_factory=dict)  # link gaps seen (lost packets, reconnects)
+    gap_samples: dict[str, int] = field(default_factory=dict)  # samples missing in those gaps
+    last_stride: dict[str, Stride] = field(default_factory=dict)
+    sink_errors: list[str] = field(default_factory=list)
+    # filled by LiveSession from the device sessions (empty for replays)
+    lost_samples: dict[str, int] = field(default_factory=dict)
+    reconnects: dict[str, int] = field(default_factory=dict)
+    battery_mv: dict[str, float | None] = field(default_factory=dict)
 
 
 class ProcessingWorker(Worker):
@@ -190,9 +201,12 @@ class ProcessingWorker(Worker):
         sinks: list[Sink],
         *,
         producers: int = 1,
+        keep_recent_s: float = 0.0,
     ) -> None:
         super().__init__("shimmerlive-processing")
         self.producers = producers
+        self.keep_recent_s = keep_recent_s
+        self._recent: dict[str, deque[SampleBlock]] = {}
         self.processor = processor
         self.inbox = inbox
         self.sinks = list(sinks)
@@ -211,6 +225,7 @@ class ProcessingWorker(Worker):
                     self._status.strides[device] = self._status.strides.get(device, 0) + len(
                         out.strides
                     )
+                    self._status.last_stride[device] = out.strides[-1]
 
         processor.on_output = on_output
 
@@ -218,7 +233,48 @@ class ProcessingWorker(Worker):
         """A copy of the current status (any thread)."""
         with self._status_lock:
             s = self._status
-            return Status(dict(s.samples), dict(s.strides), dict(s.last_t_s), s.finished)
+            return Status(
+                dict(s.samples),
+                dict(s.strides),
+                dict(s.last_t_s),
+                s.finished,
+                gaps=dict(s.gaps),
+                gap_samples=dict(s.gap_samples),
+                last_stride=dict(s.last_stride),
+                sink_errors=list(self.sink_errors),
+            )
+
+    def recent(self, device: str, window_s: float) -> SampleBlock | None:
+        """The last ``window_s`` of sensor time of ``device``'s samples as one block (any
+        thread), or ``None`` when none are kept (``keep_recent_s`` is 0) or none arrived."""
+        with self._status_lock:
+            blocks = list(self._recent.get(device, ()))
+        blocks = [b for b in blocks if len(b)]
+        if not blocks:
+            return None
+        t_end = float(blocks[-1].t_s[-1])
+        names = set(blocks[0].channels)
+        for b in blocks[1:]:
+            names &= set(b.channels)
+        t = np.concatenate([b.t_s for b in blocks])
+        keep = t >= t_end - window_s
+        return SampleBlock(
+            device=device,
+            t_s=t[keep],
+            seq=np.concatenate([b.seq for b in blocks])[keep],
+            channels={k: np.concatenate([b.channels[k] for b in blocks])[keep] for k in names},
+            units=blocks[-1].units,
+        )
+
+    def _keep_recent(self, block: SampleBlock) -> None:
+        """Called under the status lock."""
+        if self.keep_recent_s <= 0 or not len(block):
+            return
+        kept = self._recent.setdefault(block.device, deque())
+        kept.append(block)
+        t_end = float(block.t_s[-1])
+        while len(kept) > 1 and float(kept[1].t_s[0]) <= t_end - self.keep_recent_s:
+            kept.popleft()
 
     def _to_sinks(self, method: str, *args: Any) -> None:
         for sink in list(self.sinks):
@@ -256,8 +312,16 @@ class ProcessingWorker(Worker):
                         self._status.samples[d] = self._status.samples.get(d, 0) + len(item)
                         if len(item):
                             self._status.last_t_s[d] = float(item.t_s[-1])
+                        self._keep_recent(item)
                 else:
                     self._to_sinks("log_item", item)
+                    if isinstance(item, LinkGap):
+                        with self._status_lock:
+                            d = item.device
+                            self._status.gaps[d] = self._status.gaps.get(d, 0) + 1
+                            self._status.gap_samples[d] = (
+                                self._status.gap_samples.get(d, 0) + item.lost_samples
+                            )
             self.results = self.processor.finish()
         finally:
             for sink in self.sinks:
@@ -286,10 +350,17 @@ class Pipeline:
         *,
         speed: float | None = None,
         queue_items: int = 256,
+        keep_recent_s: float = 0.0,
     ) -> None:
         self.queue: queue.Queue[Any] = queue.Queue(maxsize=queue_items)
         self.readers = [SourceReader(s, self.queue, speed=speed) for s in sources]
-        self.worker = ProcessingWorker(processor, self.queue, sinks, producers=len(self.readers))
+        self.worker = ProcessingWorker(
+            processor,
+            self.queue,
+            sinks,
+            producers=len(self.readers),
+            keep_recent_s=keep_recent_s,
+        )
         self._started = False
 
     def start(self) -> None:
@@ -302,8 +373,9 @@ class Pipeline:
     def running(self) -> bool:
         return self.worker.is_alive()
 
-    def inject(self, item: Label | LinkGap) -> None:
-        """Hand a label (or gap) to the processing thread, in order with the samples."""
+    def inject(self, item: Label | LinkGap | CalibrationChange) -> None:
+        """Hand a label (or gap, or calibration change) to the processing thread, in order with
+        the samples; it reaches every sink's ``log_item``."""
         self.queue.put(item)
 
     def status(self) -> Status:

@@ -317,34 +317,34 @@ class Ins:
         np.cumsum(0.5 * (v[:-1] + v[1:]) * dtc, axis=0, out=p[1:])
         p[1:] += self.p
 
-        # closed-form error transition at every sample (rectangle rule), three levels
-        dtk = dt[:, None, None, None]
-        lvl1 = np.empty((n, 2, 3, 3))
-        lvl1[:, 0] = R[:-1]
-        lvl1[:, 1] = skew(f_n[:-1])
-        c1 = _cum0(lvl1 * dtk)
-        G_, S_ = c1[:, 0], c1[:, 1]
-        lvl2 = np.empty((n, 3, 3, 3))
-        lvl2[:, 0] = lvl1[:, 1] @ G_[:-1]  # M
-        lvl2[:, 1] = S_[:-1]  # U
-        lvl2[:, 2] = G_[:-1]  # H
-        c2 = _cum0(lvl2 * dtk)
-        M_, U_, H_ = c2[:, 0], c2[:, 1], c2[:, 2]
-        N_ = _cum0(M_[:-1] * dtk[:, 0])
+        # closed-form error transition (rectangle rule); only G needs per-sample matrices
+        fk = f_n[:-1]
+        dtv = dt[:, None]
+        G_ = _cum0(R[:-1] * dt[:, None, None])  # G_t
+        s_ = _cum0(fk * dtv)  # S_t = [s_t]×
         tau = np.empty(n + 1)
         tau[0] = 0.0
         np.cumsum(dt, out=tau[1:])
+        T = float(tau[n])
+        FGdt = skew(fk) @ G_[:-1] * dt[:, None, None]  # dt_k [f_k]× G_k
+        rest = T - tau[1:]  # τ_n − τ_{k+1}
+        M_n = FGdt.sum(axis=0)
+        N_n = (rest @ FGdt.reshape(n, 9)).reshape(3, 3)
+        H_n = (dt @ G_[:-1].reshape(n, 9)).reshape(3, 3)
+        ux, uy, uz = (dt @ s_[:-1]).tolist()
+        sx, sy, sz = s_[n].tolist()
+        S_n = _skew3(sx, sy, sz)
+        G_n = G_[n]
 
         Phi = np.eye(15)
-        T = float(tau[n])
         Phi[0:3, 3:6] = _I3 * T
-        Phi[0:3, 6:9] = -U_[n]
-        Phi[0:3, 9:12] = -H_[n]
-        Phi[0:3, 12:15] = N_[n]
-        Phi[3:6, 6:9] = -S_[n]
-        Phi[3:6, 9:12] = -G_[n]
-        Phi[3:6, 12:15] = M_[n]
-        Phi[6:9, 12:15] = -G_[n]
+        Phi[0:3, 6:9] = -_skew3(ux, uy, uz)
+        Phi[0:3, 9:12] = -H_n
+        Phi[0:3, 12:15] = N_n
+        Phi[3:6, 6:9] = -S_n
+        Phi[3:6, 9:12] = -G_n
+        Phi[3:6, 12:15] = M_n
+        Phi[6:9, 12:15] = -G_n
 
         nz = self.noise
         qa_k = nz.accel_noise_mps2_rthz**2 * dt  # velocity random walk per step
@@ -357,15 +357,18 @@ class Ins:
         acc_terms[:, 2] = acc_terms[:, 1] * t1
         A = _cum0(acc_terms)
         A0, A1, A2 = A[:, 0], A[:, 1], A[:, 2]
+        # gyro noise terms: Σ q S_{k+1} and Σ q S_{k+1} S_{k+1}ᵀ = Σ q (|s|² I − s sᵀ)
         B0 = float(np.sum(qg_k))
-        S1 = S_[1:]
-        BS = (qg_k @ S1.reshape(n, 9)).reshape(3, 3)
-        BSS = (qg_k @ (S1 @ S1.transpose(0, 2, 1)).reshape(n, 9)).reshape(3, 3)
+        s1 = s_[1:]
+        bx, by, bz = (qg_k @ s1).tolist()
+        BS = _skew3(bx, by, bz)
+        qs1 = s1 * qg_k[:, None]
+        BSS = _I3 * float(np.sum(qs1 * s1)) - qs1.T @ s1
+        Sn = S_n
 
         Q = np.zeros((15, 15))
         Q[0:3, 0:3] = _I3 * (T * T * A0[n] - 2 * T * A1[n] + A2[n])
         Q[0:3, 3:6] = Q[3:6, 0:3] = _I3 * (T * A0[n] - A1[n])
-        Sn = S_[n]
         Q[6:9, 6:9] = _I3 * B0
         vth = BS - B0 * Sn  # Cov(δv_n, δθ_n) from gyro noise
         Q[3:6, 6:9] = vth
@@ -439,9 +442,14 @@ class Ins:
         # -- fixed-interval smoothing of the positions inside the segment -------------------
         # δx_t = Cov(δx_t, δx_n) Pm⁻¹ δx̂_n ; Cov = Φ_t P0 Φ_nᵀ + accelerometer-noise terms
         mu = P0 @ (Phi.T @ lam)
-        corr = U_ @ (-mu[6:9])
-        corr += H_ @ (-mu[9:12])
-        corr += N_ @ mu[12:15]
+        mx, my, mz = mu[6:9].tolist()
+        # U_t μθ = Σ_{k<t} dt_k (s_k × μθ); H_t μ_ba = Σ dt_k G_k μ_ba; N_t μ_bg = Σ dt_k M_k μ_bg
+        ks = s_[:-1] @ _skew3(mx, my, mz)  # rows s_k × μθ
+        corr = _cum0(ks * dtv)
+        corr += _cum0((G_[:-1] @ mu[9:12]) * dtv)
+        corr *= -1.0
+        m_vec = _cum0(FGdt @ mu[12:15])
+        corr += _cum0(m_vec[:-1] * dtv)
         corr += mu[0:3]
         corr += tau[:, None] * mu[3:6]
         pp_t = tau * T * A0 - (tau + T) * A1 + A2

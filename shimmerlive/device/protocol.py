@@ -1054,7 +1054,7 @@ class Decoder:
             b = buf[p]
             if b == DATA_PACKET and self.layout is not None and self.divider:
                 la = p + self.layout.size
-                if la < n and buf[la] not in _LOOKAHEAD_OK:  # quick look-ahead reject
+                if (la < n and buf[la] not in _LOOKAHEAD_OK) or self._quick_reject(buf, p):
                     if self.streaming:
                         p += self._skip()
                         continue
@@ -1130,6 +1130,25 @@ class Decoder:
                 p = nxt
         del self._buf[:p]
         return items
+
+    def _quick_reject(self, buf: bytes, p: int) -> bool:
+        """True when the candidate at ``p`` is sure to fail the timestamp check: not one period
+        after the last accepted packet and not one period before the timestamp one packet on.
+        (A scalar pre-check that spares the vectorised path most false candidates.)"""
+        layout = self.layout
+        if layout is None or layout.crc_bytes or not self.divider:
+            return False
+        tsb = layout.timestamp_bytes
+        size = layout.size
+        if p + size + 1 + tsb > len(buf):
+            return False
+        mod = layout.timestamp_modulus
+        ts0 = int.from_bytes(buf[p + 1 : p + 1 + tsb], "little")
+        if self._last_ts is not None and not self._new_segment:
+            if abs((ts0 - self._last_ts) % mod - self.divider) <= self.tolerance_ticks:
+                return False
+        ts1 = int.from_bytes(buf[p + size + 1 : p + size + 1 + tsb], "little")
+        return abs((ts1 - ts0) % mod - self.divider) > self.tolerance_ticks
 
     def _skip(self) -> int:
         if not self._skipping:

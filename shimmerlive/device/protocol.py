@@ -1144,9 +1144,9 @@ class Decoder:
             return False
         mod = layout.timestamp_modulus
         ts0 = int.from_bytes(buf[p + 1 : p + 1 + tsb], "little")
-        if self._last_ts is not None and not self._new_segment:
-            if abs((ts0 - self._last_ts) % mod - self.divider) <= self.tolerance_ticks:
-                return False
+        last = None if self._new_segment else self._last_ts
+        if last is not None and abs((ts0 - last) % mod - self.divider) <= self.tolerance_ticks:
+            return False
         ts1 = int.from_bytes(buf[p + size + 1 : p + size + 1 + tsb], "little")
         return abs((ts1 - ts0) % mod - self.divider) > self.tolerance_ticks
 

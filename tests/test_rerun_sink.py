@@ -93,3 +93,17 @@ def test_map_is_north_up_and_aligned_to_the_known_path(tmp_path):
     # rotated about its start onto the path's first leg: north, drawn upwards (image y down)
     np.testing.assert_allclose(last[:, 0], 1.0, atol=1e-9)
     np.testing.assert_allclose(last[:, 1], -np.arange(4.0), atol=1e-9)
+
+
+def test_viewer_gone_costs_no_data(tmp_path):
+    """A live viewer that is not (or no longer) there: the file sink still gets every row."""
+    import rerun as rr
+
+    path = tmp_path / "g.rrd"
+    rec = rr.RecordingStream("shimmerlive", recording_id="viewer-gone")
+    rec.set_sinks(rr.FileSink(str(path)), rr.GrpcSink("rerun+http://127.0.0.1:9/proxy"))
+    sink = RerunSink(rec, [DeviceInfo(device="right")])
+    block = _block(n=3000)
+    sink.log_samples(block)
+    sink.close()  # must return (the gRPC sink gives up), not hang
+    np.testing.assert_allclose(scalars(path, "/right/imu/gyro"), block.channels["gyro"])

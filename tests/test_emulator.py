@@ -326,3 +326,23 @@ def test_unsolicited_status_mid_stream_costs_no_data():
     assert P.parse_status(status.payload)["docked"]
     seq = np.concatenate([b.seq for b in _blocks(items)])
     assert seq.tolist() == list(range(len(seq))) and s.decoder.resyncs == 0
+
+
+def test_silent_port_and_missing_port_give_clear_errors(tmp_path):
+    import os
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    try:
+        settings = SessionSettings(command_timeout_s=0.3)
+        with (
+            DeviceSession(os.ttyname(slave), settings=settings) as s,
+            pytest.raises(DeviceTimeout, match=r"no ACK to command 0x2E within 0\.3 s"),
+        ):
+            s.initialise()
+    finally:
+        os.close(master)
+        os.close(slave)
+    with pytest.raises(DeviceError, match=r"cannot open serial port .*shimmerlive ports"):
+        DeviceSession(str(tmp_path / "nothing")).open()

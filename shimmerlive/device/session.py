@@ -358,7 +358,9 @@ class DeviceSession:
 
     def _stop_quietly(self) -> None:
         try:
-            self.request(P.encode_stop_streaming(), timeout_s=1.0)
+            self.request(
+                P.encode_stop_streaming(), timeout_s=min(1.0, self.settings.command_timeout_s)
+            )
         except DeviceTimeout:
             logger.debug("%s: no ACK to stop streaming", self.port)
         self.streaming = False

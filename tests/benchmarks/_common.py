@@ -223,6 +223,7 @@ class SimMetrics:
     stride_true: int = 0
     stride_est: int = 0
     sl_abs_err: list[float] = field(default_factory=list)
+    sl_err_by_ppm: dict[float, list[float]] = field(default_factory=dict)  # signed, by target
     end_err_pct: list[float] = field(default_factory=list)  # per walk
     heading_err: list[float] = field(default_factory=list)  # per walk, degrees
 
@@ -250,7 +251,10 @@ def sim_metrics(result: DeviceResult, truth: dict[str, Any]) -> SimMetrics:
     )
     m.stride_matched = len(spairs)
     for i, j in spairs:
-        m.sl_abs_err.append(abs(result.strides[j].length_m - tstr[i]["length_m"]))
+        err = result.strides[j].length_m - tstr[i]["length_m"]
+        m.sl_abs_err.append(abs(err))
+        ppm = float(tw[tstr[i]["walk"]]["target_ppm"]) if tstr[i]["walk"] < len(tw) else math.nan
+        m.sl_err_by_ppm.setdefault(ppm, []).append(err)
 
     # walks: matched by time overlap
     wpairs = match_intervals(

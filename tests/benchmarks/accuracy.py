@@ -82,7 +82,13 @@ def simulated(seeds: list[int]) -> tuple[str, dict]:
         hd = [e for m in ms for e in m.heading_err]
         rec = mean([m.stance_recall for m in ms]) * 100
         prec = mean([m.stance_precision for m in ms]) * 100
-        summary[preset] = dict(rec=rec, prec=prec, ppm=ppm, sl=sl, end=end, hd=hd)
+        by_ppm: dict[float, list[float]] = {}
+        for m in ms:
+            for k, v in m.sl_err_by_ppm.items():
+                by_ppm.setdefault(k, []).extend(v)
+        summary[preset] = dict(
+            rec=rec, prec=prec, ppm=ppm, sl=sl, end=end, hd=hd, by_ppm=by_ppm, n_nan=n_nan_ppm
+        )
         rows.append(
             [
                 preset,
@@ -107,7 +113,77 @@ def simulated(seeds: list[int]) -> tuple[str, dict]:
             else "physical signals fed directly (device codec not available)."
         )
     )
-    return note + "\n\n" + markdown_table(header, rows), summary
+    cad = sorted({k for p in summary.values() for k in p["by_ppm"]})
+    bias_rows = [
+        [p]
+        + [
+            fmt(mean(summary[p]["by_ppm"].get(k, [])) * 100, ".1f")
+            + " / "
+            + fmt(mean(np.abs(summary[p]["by_ppm"].get(k, []))) * 100, ".1f")
+            for k in cad
+        ]
+        for p in summary
+    ]
+    bias = markdown_table(
+        ["preset"] + [f"{k:g} ppm walks: SL mean err. / MAE (cm)" for k in cad], bias_rows
+    )
+    return note + "\n\n" + markdown_table(header, rows) + "\n\n" + bias, summary
+
+
+def targets(sim: dict, real: dict) -> str:
+    """The issue's accuracy targets for the default preset, with the measured values."""
+    rows = []
+
+    def add(target: str, value: str, ok: bool | None) -> None:
+        rows.append([target, value, "–" if ok is None else ("met" if ok else "**missed**")])
+
+    d = sim.get("default")
+    if d is None:
+        add("simulated thesis scenario", "default preset not available", None)
+    else:
+        add(
+            "stance recall and precision ≥ 99.5 %",
+            f"{d['rec']:.2f} / {d['prec']:.2f} %",
+            d["rec"] >= 99.5 and d["prec"] >= 99.5,
+        )
+        worst = max_abs(d["ppm"])
+        add(
+            "per-walk step frequency within 0.3 ppm of truth",
+            f"mean {mean(np.abs(d['ppm'])):.2f}, worst {worst:.2f} ppm"
+            + (f", {d['n_nan']} walks without a value" if d["n_nan"] else ""),
+            worst <= 0.3 and not d["n_nan"],
+        )
+        sl = mean(d["sl"]) * 100
+        add("stride length MAE ≤ 3 cm", f"{sl:.1f} cm", sl <= 3.0)
+        end = max(d["end"]) if d["end"] else math.nan
+        add(
+            "end-of-walk position error ≤ 0.5 % of distance (every walk)",
+            f"mean {mean(d['end']):.2f} %, worst {end:.2f} %",
+            end <= 0.5,
+        )
+        hd = max_abs(d["hd"])
+        add("heading change within 3° of truth (every walk)", f"worst {hd:.1f}°", hd <= 3.0)
+    for foot in ("left", "right"):
+        m = real.get(("default", foot))
+        r = real.get(("rts", foot))
+        if m is None:
+            add(f"real walk, {foot} foot", "default preset not available", None)
+            continue
+        add(
+            f"real walk, {foot}: every reference stride found, no extra",
+            f"{m.found}/{m.ref} found, {m.extra} extra",
+            m.missed == 0 and m.extra == 0,
+        )
+        sl = mean(m.sl_abs_err) * 100
+        rts = mean(r.sl_abs_err) * 100 if r is not None else math.nan
+        add(
+            f"real walk, {foot}: stride length MAE ≤ 3.5 cm and below RtsKalman",
+            f"{sl:.1f} cm (RtsKalman {fmt(rts, '.1f')} cm)",
+            sl <= 3.5 and (not math.isfinite(rts) or sl < rts),
+        )
+        v = mean(m.vel_abs_err)
+        add(f"real walk, {foot}: velocity MAE ≤ 0.04 m/s", f"{v:.3f} m/s", v <= 0.04)
+    return markdown_table(["target (default preset)", "measured", "verdict"], rows)
 
 
 def real() -> tuple[str, dict]:
@@ -201,18 +277,23 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--no-write", action="store_true", help="only print the tables")
     args = ap.parse_args()
-    sim_text, _ = simulated(args.seeds)
+    sim_text, sim_summary = simulated(args.seeds)
     print("## (a) Simulated thesis scenario\n")
     print(sim_text)
-    real_text, _ = real()
+    real_text, real_summary = real()
+    target_text = targets(sim_summary, real_summary)
     print("\n## (b, c) Real gaitmap walk at 51.2 Hz\n")
     print(real_text)
+    print("\n## Accuracy targets\n")
+    print(target_text)
     if not args.no_write:
         write_section(
             "### (a) Simulated `thesis` scenario\n\n"
             + sim_text
             + "\n\n### (b) Real walk at 51.2 Hz, and (c) gaitmap's RtsKalman\n\n"
             + real_text
+            + "\n\n### Accuracy targets\n\n"
+            + target_text
         )
         print(f"\nwritten to {RESULTS}")
     return 0

@@ -208,9 +208,11 @@ def main() -> int:
     ]
     rts = rts_throughput(ses.blocks, ses.info.sample_rate_hz, args.repeat)
     rows = []
+    measured: dict[str, tuple[float | str, float | str]] = {}
     for preset in PRESETS:
         r_live = throughput(preset, ses.info, live, args.repeat)
         r_whole = throughput(preset, ses.info, whole, args.repeat)
+        measured[preset] = (r_live, r_whole)
         ratio = (
             fmt(r_live / rts, ".2f")
             if isinstance(r_live, float) and isinstance(rts, float)
@@ -248,8 +250,10 @@ def main() -> int:
     )
 
     s_rows = []
+    starts: dict[str, float | str] = {}
     for preset in PRESETS:
         s = startup(_STARTUP.format(preset=preset))
+        starts[preset] = s
         s_rows.append([preset, fmt(s, ".2f") if isinstance(s, float) else s])
     s = startup(_RTS_STARTUP)
     s_rows.append(
@@ -263,6 +267,7 @@ def main() -> int:
     )
 
     m_rows = []
+    growth: dict[str, float] = {}
     for preset in PRESETS:
         marks = memory(preset, ses.info, live, args.long)
         if isinstance(marks, str):
@@ -271,6 +276,7 @@ def main() -> int:
         strides = int(marks[-1])
         mem = marks[:-1]
         per_stride = (mem[-1] - mem[0]) * 2**20 / max(1, strides * (1 - 1 / len(mem)))
+        growth[preset] = per_stride
         m_rows.append(
             [
                 preset,
@@ -296,6 +302,40 @@ def main() -> int:
             m_rows,
         )
     )
+    tg: list[list[str]] = []
+    live_d, whole_d = measured.get("default", ("–", "–"))
+    if isinstance(live_d, float) and isinstance(whole_d, float):
+        ok = min(live_d, whole_d) >= 100_000
+        tg.append(
+            [
+                "default ≥ 100 000 samples/s per sensor",
+                f"{live_d:,.0f} (1 s blocks), {whole_d:,.0f} (one block)",
+                "met" if ok else "**missed**",
+            ]
+        )
+        if isinstance(rts, float):
+            ratio = live_d / rts
+            tg.append(
+                [
+                    "default ≥ 1.5 × gaitmap RtsKalman",
+                    f"{ratio:.2f} × ({rts:,.0f} samples/s warm)",
+                    "met" if ratio >= 1.5 else "**missed**",
+                ]
+            )
+    else:
+        tg.append(["default throughput", "default preset not available", "–"])
+    sd = starts.get("default")
+    if isinstance(sd, float):
+        tg.append(["start-up ≤ 2 s", f"{sd:.2f} s", "met" if sd <= 2.0 else "**missed**"])
+    if "default" in growth:
+        tg.append(
+            [
+                "memory does not grow with session length",
+                f"{growth['default']:,.0f} bytes per stride kept for the report; buffers bounded",
+                "met" if growth["default"] < 4096 else "**missed**",
+            ]
+        )
+    tg_text = markdown_table(["target", "measured", "verdict"], tg)
     text = (
         "### Throughput\n\n"
         + t_text
@@ -303,6 +343,8 @@ def main() -> int:
         + s_text
         + "\n\n### Memory over a long session\n\n"
         + m_text
+        + "\n\n### Speed targets\n\n"
+        + tg_text
     )
     print(text)
     if not args.no_write:

@@ -263,3 +263,30 @@ def test_simulated_ankle_walk_step_frequency_and_alternation():
         mid = 0.5 * (ph.start_s + ph.end_s)
         assert any(a <= mid <= b for a, b in true_st)
     assert len(result.stance_phases) >= 0.75 * len(true_st)
+
+
+def test_lost_samples_nonfinite_readings_and_end_of_input():
+    w = synth_walk(cadence_ppm=100, strides=6)
+    block = w.block()
+    n = len(block)
+    acc = block.channels["accel_wr"].copy()
+    acc[500:503] = np.nan
+    seq = np.arange(n, dtype=np.int64)
+    seq[1000:] += 5  # five samples lost on the link
+    gappy = SampleBlock(
+        device="right",
+        t_s=block.t_s,
+        seq=seq,
+        channels={"accel_wr": acc, "gyro": block.channels["gyro"]},
+    )
+    engine = ThesisEngine(INFO)
+    assert engine.update(gappy.slice(0, 0)).events == []
+    out = engine.update(gappy)
+    out.extend(engine.finish())
+    res = engine.result()
+    assert res.lost_samples == 5
+    assert all(math.isfinite(s.length_m) for s in res.strides)
+    assert len(res.strides) == 6
+    assert engine.finish().strides == []  # a second finish adds nothing
+    with pytest.raises(InputError, match="after the end of input"):
+        engine.update(gappy.slice(0, 10))

@@ -269,3 +269,21 @@ def test_formatted_unix_time_alone(tmp_path):
     bad = text.replace("2020/07/28 10:56:50.200", "yesterday")
     with pytest.raises(InputError, match="line 6: GSR_Timestamp_FormattedUnix_CAL is not a date"):
         open_source(_write(tmp_path, bad, "bad.csv"))
+
+
+def test_missing_units_row_and_nan_values_are_reported(tmp_path):
+    rows = [[0, 1, 2, 3], [10, "NaN", 2, 3], [20, 1, 2, 3]]
+    text = _consensys("S", rows, channels=["Timestamp", *IMU[:3]], units=["ms", *UNITS[:3]])
+    lines = text.split("\r\n")
+    no_units = "\r\n".join(lines[:2] + lines[3:])  # the units row dropped
+    src = ConsensysSource(_write(tmp_path, no_units, "a.csv"))
+    data = _all(src)["S"]
+    assert len(data["t"]) == 3  # no data row is taken for the units row
+    np.testing.assert_allclose(data["t"], [0.0, 0.01, 0.02])
+    assert len(src.warnings) == 2, src.warnings
+    assert "line 3: no units row" in src.warnings[0]
+    assert "1 rows with empty or non-finite IMU values (first at line 4)" in src.warnings[1]
+    complete = ConsensysSource(_write(tmp_path, text, "b.csv"))
+    _all(complete)
+    assert len(complete.warnings) == 1
+    assert "(first at line 5)" in complete.warnings[0]

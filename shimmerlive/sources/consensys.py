@@ -243,6 +243,11 @@ def _read(path: str, options: InputOptions, warnings: list[str]) -> list[_Dev]:
             f"row has {len(names)}"
         )
     cols = parse_header(names, units, path, names_line)
+    if units is None:
+        warnings.append(
+            f"{path}: line {names_line + 1}: no units row under the column names; read with "
+            "the Consensys units (ms, m/(s^2), deg/s, local_flux, mV) — check the export"
+        )
     data_rows = rows[data_start:]
     first_data_line = names_line + data_start
     numeric = [c for c in cols if "Formatted" not in c.channel]
@@ -427,6 +432,16 @@ def _device(
             f"{path}: {dev}: uncalibrated columns ({', '.join(uncal_notes)}) calibrated with the "
             "Shimmer3 default calibration (LSM303AH board, WR ±2 g, gyro ±500 deg/s); export "
             "calibrated data from Consensys for the unit's own calibration"
+        )
+    gaps = np.zeros(len(t_s), dtype=bool)
+    for name in ("accel_ln", "accel_wr", "gyro", "mag"):
+        if name in channels:
+            gaps |= ~np.isfinite(channels[name]).all(axis=1)
+    if gaps.any():
+        line = first_data_line + int(np.flatnonzero(rows_ok)[int(np.argmax(gaps))])
+        warnings.append(
+            f"{path}: {dev}: {int(gaps.sum())} rows with empty or non-finite IMU values "
+            f"(first at line {line}); --resample interpolates over them"
         )
     dropped = int((~rows_ok).sum())
     if dropped:

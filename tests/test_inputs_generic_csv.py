@@ -274,3 +274,28 @@ def test_empty_cells_are_reported_and_resampling_fills_them(tmp_path):
     assert np.isnan(_all(src)["walk"]["accel_ln"][5, 2])
     res = _all(open_source(path, InputOptions(resample_hz=50.0)))["walk"]
     np.testing.assert_allclose(res["accel_ln"][:, 2], 9.81, atol=1e-6)
+
+
+def test_resample_notes_name_the_file(tmp_path):
+    rows = "\n".join(f"{i / 100},0,0,{'' if i == 5 else 9.81}" for i in range(40))
+    path = _write(tmp_path, "t,ax,ay,az\n" + rows + "\n")
+    src = open_source(path, InputOptions(resample_hz=50.0))
+    _all(src)
+    assert any(w.startswith(f"{path}: walk: 1 missing values interpolated") for w in src.warnings)
+
+
+def test_times_far_too_long_to_resample_are_an_input_error(tmp_path):
+    # milliseconds since 1970 in a column read as seconds: 40 samples 10^9 s apart
+    rows = "\n".join(f"{i * 1e9},0,0,9.81" for i in range(40))
+    path = _write(tmp_path, "t,ax,ay,az\n" + rows + "\n")
+    src = open_source(path, InputOptions(resample_hz=51.2))
+    with pytest.raises(InputError, match=r"would make .* samples .* in seconds"):
+        _all(src)
+
+
+def test_absurdly_large_values_are_read_without_numeric_warnings(tmp_path):
+    rows = "\n".join(f"{i / 100},1e308,1e308,{'1e400' if i == 3 else 9.81}" for i in range(40))
+    path = _write(tmp_path, "t,ax,ay,az\n" + rows + "\n")
+    src = open_source(path)  # warnings are errors in the test run: an overflow would fail here
+    assert np.isinf(_all(src)["walk"]["accel_ln"][3, 2])
+    assert any("1 rows with empty or non-finite" in w for w in src.warnings)

@@ -733,7 +733,8 @@ def _device_from_columns(
             if unit == "g":
                 arr = arr * G_MPS2
             elif not hints and options.acc_unit == "m/s2":
-                med = float(np.nanmedian(np.linalg.norm(arr, axis=1)))
+                with np.errstate(over="ignore", invalid="ignore"):  # absurd values: inf
+                    med = float(np.nanmedian(np.linalg.norm(arr, axis=1)))
                 if 0.5 < med < 1.5:
                     warnings.append(
                         f"{path}: {label}: median |acc| is {med:.3g}, which looks like g; "

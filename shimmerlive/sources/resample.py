@@ -35,6 +35,18 @@ BLOCK_SAMPLES = 2048
 
 MAX_DENOMINATOR = 1000
 IRREGULAR_TOLERANCE = 0.05  # relative deviation of a sample interval from the median
+MAX_SAMPLES = 50_000_000
+"""Most samples per device the resampler makes (a week at 51.2 Hz is 31 million); more means
+the times are not what they claim (e.g. milliseconds read as seconds)."""
+
+
+def _check_size(label: str, n: float, span_s: float, rate_hz: float, what: str) -> None:
+    if n > MAX_SAMPLES:
+        raise InputError(
+            f"{label}: {what} would make {n:.3g} samples ({span_s:.6g} s at {rate_hz:.6g} Hz), "
+            f"more than {MAX_SAMPLES:,}; check that the times are in seconds (--csv-time) or "
+            "give the rate (--rate)"
+        )
 
 
 def estimate_rate_hz(t_s: FloatArray) -> float:
@@ -117,8 +129,12 @@ def resample_arrays(
     fs_in = 1.0 / dt_med
     t0 = float(t[0])
     irregular = bool(np.any(np.abs(dt - dt_med) > IRREGULAR_TOLERANCE * dt_med))
+    span_s = float(t[-1] - t0)
+    name = label or "input"
     if irregular:
-        n_grid = int(np.floor((t[-1] - t0) / dt_med + 1e-9)) + 1
+        n_grid_f = np.floor(span_s / dt_med + 1e-9) + 1
+        _check_size(name, n_grid_f, span_s, fs_in, "a uniform grid at the median rate")
+        n_grid = int(n_grid_f)
         grid = t0 + np.arange(n_grid) * dt_med
         notes.append(
             f"{label or 'input'}: irregular sample times (median {fs_in:.6g} Hz, intervals "
@@ -128,7 +144,9 @@ def resample_arrays(
     else:
         grid = t
     up, down, exact = rate_fraction(fs_in, target_rate_hz)
-    n_out = int(np.floor((grid[-1] - t0) * target_rate_hz + 1e-6)) + 1
+    n_out_f = np.floor((grid[-1] - t0) * target_rate_hz + 1e-6) + 1
+    _check_size(name, n_out_f, span_s, target_rate_hz, f"resampling to {target_rate_hz:g} Hz")
+    n_out = int(n_out_f)
     t_out = t0 + np.arange(n_out) / target_rate_hz
     out: dict[str, FloatArray] = {}
     filled_total = 0
@@ -199,7 +217,11 @@ class ResampledSource:
             }
             units = dict(blocks[0].units)
             t_out, c_out = resample_arrays(
-                t, chans, target_rate_hz=self.rate_hz, warnings=self.warnings, label=device
+                t,
+                chans,
+                target_rate_hz=self.rate_hz,
+                warnings=self.warnings,
+                label=f"{self.path}: {device}",
             )
             logger.info(
                 "%s: resampled %d → %d samples at %g Hz", device, len(t), len(t_out), self.rate_hz

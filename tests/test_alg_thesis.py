@@ -290,3 +290,29 @@ def test_lost_samples_nonfinite_readings_and_end_of_input():
     assert engine.finish().strides == []  # a second finish adds nothing
     with pytest.raises(InputError, match="after the end of input"):
         engine.update(gappy.slice(0, 10))
+
+
+def test_quaternion_orientation_variant_removes_the_euler_drift():
+    sim = pytest.importorskip("shimmerlive.sim")
+    res = sim.simulate(sim.parse_scenario(SIM_SCENARIO))
+    truth = res.truth.to_json()
+    n = len(res.t_s)
+    block = SampleBlock(
+        device="right",
+        t_s=res.t_s,
+        seq=np.arange(n, dtype=np.int64),
+        channels={k: res.channels[k] for k in ("accel_wr", "gyro")},
+    )
+    true_len = np.median([s["length_m"] for s in truth["strides"][1:-1]])
+
+    def median_error(settings):
+        out, result = run(block, sizes=[51], settings=settings)
+        lengths = np.array([s.length_m for s in result.strides[1:-1]])
+        return float(np.median(np.abs(lengths - true_len))), out, result
+
+    euler, _, _ = median_error(None)
+    quat, out, result = median_error({"orientation": "quaternion"})
+    # body rates integrated as Euler angles drift on a shank rotating about three axes
+    assert quat < 0.25 < euler
+    again, again_res = run(block, sizes=[7, 100, 1], settings={"orientation": "quaternion"})
+    assert again.poses == out.poses and again_res == result

@@ -141,6 +141,50 @@ def euler_zyx_to_quat(ang: FloatArray) -> FloatArray:
     )
 
 
+def _quat_to_rot(q: FloatArray) -> FloatArray:
+    """Rotation matrices (n, 3, 3) of unit quaternions rows (w, x, y, z)."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    r = np.empty((q.shape[0], 3, 3))
+    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    r[:, 0, 1] = 2 * (x * y - w * z)
+    r[:, 0, 2] = 2 * (x * z + w * y)
+    r[:, 1, 0] = 2 * (x * y + w * z)
+    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    r[:, 1, 2] = 2 * (y * z - w * x)
+    r[:, 2, 0] = 2 * (x * z - w * y)
+    r[:, 2, 1] = 2 * (y * z + w * x)
+    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return r
+
+
+def _quat_yaw(q: FloatArray) -> float:
+    """The ZYX yaw (rad) of one unit quaternion (w, x, y, z)."""
+    w, x, y, z = (float(v) for v in q)
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _integrate_quat(q0: FloatArray, rotvec: FloatArray) -> FloatArray:
+    """q_i = q_{i-1} ⊗ exp(rotvec_i / 2) for body-frame rotation vectors (rad), in sequence."""
+    theta = np.sqrt(np.sum(rotvec * rotvec, axis=1))
+    half = 0.5 * theta
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.where(theta > 1e-12, np.sin(half) / theta, 0.5)
+    dq = np.column_stack([np.cos(half), rotvec * k[:, None]]).tolist()
+    out = np.empty((rotvec.shape[0], 4))
+    w, x, y, z = (float(v) for v in q0)
+    for i, (bw, bx, by, bz) in enumerate(dq):
+        w, x, y, z = (
+            w * bw - x * bx - y * by - z * bz,
+            w * bx + x * bw + y * bz - z * by,
+            w * by - x * bz + y * bw + z * bx,
+            w * bz + x * by - y * bx + z * bw,
+        )
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / norm, x / norm, y / norm, z / norm
+        out[i] = (w, x, y, z)
+    return out
+
+
 def _accumulate(carry: FloatArray, steps: FloatArray) -> FloatArray:
     """carry + running sum of ``steps`` rows, summed strictly in sequence (split-invariant)."""
     out: FloatArray = np.add.accumulate(np.vstack([carry[None, :], steps]), axis=0)[1:]
@@ -272,6 +316,8 @@ class ThesisEngine:
         self._nav = 0  # samples navigated
         self._in_stance = True  # before the first event the foot is taken as at rest
         self._ang = np.zeros(3)  # roll, pitch, yaw (rad)
+        self._quat_mode = s.orientation == "quaternion"
+        self._q = np.array([1.0, 0.0, 0.0, 0.0])  # attitude in quaternion mode
         self._vel = np.zeros(3)
         self._p = np.zeros(3)
         self._gcarry = np.zeros(1)
@@ -642,15 +688,19 @@ class ThesisEngine:
         ts = self.ts
         gyr = self._gyr[a - b0 : b - b0] - self._bias[None, :]
         self._wn[a - b0 : b - b0] = np.sqrt(np.sum(gyr * gyr, axis=1))
-        ang = _accumulate(self._ang, gyr * (_DEG * ts))
-        self._ang = ang[-1].copy()
+        if self._quat_mode:
+            quat_all = _integrate_quat(self._q, gyr * (_DEG * ts))
+            self._q = quat_all[-1].copy()
+        else:
+            ang = _accumulate(self._ang, gyr * (_DEG * ts))
+            self._ang = ang[-1].copy()
         n = b - a
         if self._in_stance:
             vel = np.zeros((n, 3))
             pos = np.repeat(self._p[None, :], n, axis=0)
             speed = np.zeros(n)
         else:
-            r = _rotations(ang)
+            r = _quat_to_rot(quat_all) if self._quat_mode else _rotations(ang)
             acc_n = np.einsum("nij,nj->ni", r, self._acc[a - b0 : b - b0])
             acc_n[:, 2] -= self._gravity
             vel = _accumulate(self._vel, acc_n * ts)
@@ -666,7 +716,7 @@ class ThesisEngine:
         first = a + (-a) % k
         if first < b:
             sel = np.arange(first - a, n, k)
-            quats = euler_zyx_to_quat(ang[sel])
+            quats = quat_all[sel] if self._quat_mode else euler_zyx_to_quat(ang[sel])
             tt = self._t[a - b0 : b - b0][sel]
             dev = self.info.device
             for j, i in enumerate(sel.tolist()):
@@ -825,6 +875,8 @@ class ThesisEngine:
         if "gyro" not in payload:
             return
         n = payload["end"] - payload["start"]
+        if self._quat_mode:
+            self._ang = np.array([0.0, 0.0, _quat_yaw(self._q)])
         if s.gyro_bias_from_baseline:
             new_bias = np.asarray(payload["gyro"], dtype=float)
             # the yaw integrated over the baseline with the old bias, corrected to the new one
@@ -837,3 +889,12 @@ class ThesisEngine:
         if s.level_from_gravity and norm > 0:
             self._ang[0] = math.atan2(acc[1], acc[2])
             self._ang[1] = math.atan2(-acc[0], math.hypot(acc[1], acc[2]))
+        if self._quat_mode:
+            if not s.level_from_gravity:  # keep roll and pitch, apply the yaw correction only
+                dyaw = self._ang[2] - _quat_yaw(self._q)
+                c, sz = math.cos(dyaw / 2), math.sin(dyaw / 2)
+                w, x, y, z = (float(v) for v in self._q)
+                # a rotation about the navigation z axis: turn ⊗ q
+                self._q = np.array([c * w - sz * z, c * x - sz * y, c * y + sz * x, c * z + sz * w])
+            else:
+                self._q = euler_zyx_to_quat(self._ang[None, :])[0]

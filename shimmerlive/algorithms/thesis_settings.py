@@ -21,6 +21,7 @@ DESIGN_RATE_HZ = 51.2
 
 _CHOICES: dict[str, tuple[str, ...]] = {
     "accel_channel": ("auto", "accel_wr", "accel_ln"),
+    "orientation": ("euler", "quaternion"),
     "velocity_definition": ("swing_mean", "stride"),
 }
 
@@ -60,6 +61,10 @@ class ThesisSettings:
         A run of variance below ``still_variance_m2_s4`` lasting ``baseline_min_s`` is a standing
         baseline: it closes the walk, and its samples (less ``baseline_trim_samples`` at each
         end) give the gyro bias and the gravity direction.
+    orientation
+        ``euler``: the thesis's integration of body rates as ZYX Euler angles (eq. 3.14);
+        ``quaternion``: not the thesis — the exact body-rate quaternion update, to measure how much
+        of the thesis method's error is its orientation.
     gyro_bias_from_baseline
         Subtract the mean gyro of the latest baseline (else the raw rates are integrated).
     level_from_gravity
@@ -98,6 +103,7 @@ class ThesisSettings:
     still_variance_m2_s4: float = 0.35
     baseline_min_s: float = 5.0
     baseline_trim_samples: int = 20
+    orientation: str = "euler"
     gyro_bias_from_baseline: bool = True
     level_from_gravity: bool = True
     gravity_mps2: float = 0.0

@@ -29,6 +29,13 @@ from shimmerlive.records import DeviceInfo, Label, SampleBlock
 GAITMAP_DIR = Path("/work/shared/data/gaitmap-example")
 GAITMAP_RATE_HZ = 204.8
 PRESETS = ("default", "thesis")
+#: rows of the accuracy tables: (name, preset, settings); the last is not the thesis's method,
+#: it isolates how much of the thesis preset's error comes from its Euler-angle orientation
+VARIANTS: tuple[tuple[str, str, dict[str, Any] | None], ...] = (
+    ("default", "default", None),
+    ("thesis", "thesis", None),
+    ("thesis, quaternion orientation", "thesis", {"orientation": "quaternion"}),
+)
 
 
 # --- running presets ---------------------------------------------------------------------------

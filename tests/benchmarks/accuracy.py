@@ -25,7 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import (
-    PRESETS,
+    VARIANTS,
     fmt,
     foot_of,
     gaitmap_input,
@@ -45,18 +45,18 @@ BEGIN, END = "<!-- accuracy:begin -->", "<!-- accuracy:end -->"
 
 
 def simulated(seeds: list[int]) -> tuple[str, dict]:
-    per: dict[str, list] = {p: [] for p in PRESETS}
+    per: dict[str, list] = {name: [] for name, _, _ in VARIANTS}
     errors: dict[str, str] = {}
     raw_path = True
     for seed in seeds:
         ses = sim_session(seed)
         raw_path = raw_path and ses.raw_path
-        for preset in PRESETS:
-            run = run_preset(preset, ses.info, ses.blocks, ses.labels)
+        for name, preset, settings in VARIANTS:
+            run = run_preset(preset, ses.info, ses.blocks, ses.labels, settings)
             if run.result is None:
-                errors[preset] = run.error
+                errors[name] = run.error
                 continue
-            per[preset].append(sim_metrics(run.result, ses.truth))
+            per[name].append(sim_metrics(run.result, ses.truth))
     header = [
         "preset",
         "stance recall %",
@@ -70,7 +70,7 @@ def simulated(seeds: list[int]) -> tuple[str, dict]:
     ]
     rows = []
     summary: dict = {}
-    for preset in PRESETS:
+    for preset, _, _ in VARIANTS:
         ms = per[preset]
         if not ms:
             rows.append([preset, f"not available: {errors.get(preset, '?')}"] + [""] * 7)
@@ -205,10 +205,10 @@ def real() -> tuple[str, dict]:
     ]
     rows = []
     summary: dict = {}
-    for preset in PRESETS:
+    for preset, engine, settings in VARIANTS:
         for info in inp.infos:
             foot = foot_of(info.device)
-            run = run_preset(preset, info, inp.blocks[info.device])
+            run = run_preset(engine, info, inp.blocks[info.device], (), settings)
             if run.result is None:
                 rows.append([preset, foot, f"not available: {run.error}"] + [""] * 6)
                 continue

@@ -38,6 +38,8 @@ from shimmerlive.algorithms.zupt import (
     StanceClosed,
     StanceSegmenter,
     shoe,
+    trailing_max,
+    trailing_min,
 )
 from shimmerlive.errors import ConfigError, InputError
 from shimmerlive.records import (
@@ -403,16 +405,17 @@ class DefaultEngine:
         missing = w - 1 - (k0 - hist_lo)
         lo_in = np.concatenate([np.full(missing, np.inf), hist]) if missing else hist
         hi_in = np.concatenate([np.full(missing, -np.inf), hist]) if missing else hist
-        floor, _ = trailing(lo_in, w)
-        _, peak = trailing(hi_in, w)
+        floor = trailing_min(lo_in, w)
+        peak = trailing_max(hi_in, w)
         p = self.shoe_params
         thr_log = np.clip(
             floor + p.adapt_fraction * (peak - floor), math.log(p.gamma_min), math.log(p.gamma_max)
         )
         thr = np.exp(thr_log)
         tk = b.sl("t", k0, k1)
-        out.diagnostics["steps/shoe"] = (tk.copy(), T)
-        out.diagnostics["steps/threshold"] = (tk.copy(), thr)
+        tk = tk.copy()
+        out.diagnostics["steps/shoe"] = (tk, T)
+        out.diagnostics["steps/threshold"] = (tk, thr)
         self.det_next = k1
         self._handle(self.seg.feed(T, thr, energy), out)
         keep = min(self._last_u, self.seg.trim_before(), self.det_next - h - w)
@@ -660,9 +663,3 @@ class DefaultEngine:
             walks=walks,
             trajectory_xy_m=list(self.trajectory),
         )
-
-
-def trailing(x: FloatArray, w: int) -> tuple[FloatArray, FloatArray]:
-    from shimmerlive.algorithms.zupt import trailing_min_max
-
-    return trailing_min_max(x, w)

@@ -67,13 +67,16 @@ def shoe(
     return out, ww
 
 
-def trailing_min_max(x: FloatArray, w: int) -> tuple[FloatArray, FloatArray]:
-    """Min and max of ``x[j−w+1 … j]`` for ``j = w−1 … len(x)−1``."""
-    lo = minimum_filter1d(x, w, mode="nearest")
-    hi = maximum_filter1d(x, w, mode="nearest")
-    a = w // 2
-    b = len(x) - (w - 1 - w // 2)
-    return lo[a:b], hi[a:b]
+def trailing_min(x: FloatArray, w: int) -> FloatArray:
+    """Min of ``x[j−w+1 … j]`` for ``j = w−1 … len(x)−1``."""
+    out: FloatArray = minimum_filter1d(x, w, mode="nearest")[w // 2 : len(x) - (w - 1 - w // 2)]
+    return out
+
+
+def trailing_max(x: FloatArray, w: int) -> FloatArray:
+    """Max of ``x[j−w+1 … j]`` for ``j = w−1 … len(x)−1``."""
+    out: FloatArray = maximum_filter1d(x, w, mode="nearest")[w // 2 : len(x) - (w - 1 - w // 2)]
+    return out
 
 
 @dataclass(frozen=True, slots=True)

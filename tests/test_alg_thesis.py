@@ -316,3 +316,9 @@ def test_quaternion_orientation_variant_removes_the_euler_drift():
     assert quat < 0.25 < euler
     again, again_res = run(block, sizes=[7, 100, 1], settings={"orientation": "quaternion"})
     assert again.poses == out.poses and again_res == result
+
+
+def test_reported_settings_round_trip():
+    engine = ThesisEngine(INFO, {"t1_fast_m2_s4": 2.5})
+    again = ThesisEngine(INFO, dict(engine.settings))
+    assert again.settings == engine.settings

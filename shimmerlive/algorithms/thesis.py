@@ -342,11 +342,9 @@ class ThesisEngine:
 
     @property
     def settings(self) -> Mapping[str, Any]:
-        d = self._s.as_dict()
-        d["preset"] = self.preset
-        d["effective_sample_rate_hz"] = self.fs
-        d["design_sample_rate_hz"] = DESIGN_RATE_HZ
-        return d
+        """The effective settings by name (derived look-aheads resolved); they round-trip
+        through a ``--config`` file's ``[settings]`` table."""
+        return self._s.as_dict()
 
     def add_label(self, label: Label) -> None:
         self._splitter.add_label(label)

@@ -1,1 +1,83 @@
+"""The control panel (PyQt6): connect, stream, record, check the standing baseline, set session
+labels, watch each unit's status.
 
+Importing this package does not import Qt; :func:`run_panel` does. Layout:
+:mod:`~shimmerlive.ui.qt` (the one PyQt6 import), :mod:`~shimmerlive.ui.session` (what a run is,
+no Qt), :mod:`~shimmerlive.ui.bridge` (the session → signal bridge), :mod:`~shimmerlive.ui.widgets`
+and :mod:`~shimmerlive.ui.panel`.
+"""
+
+from __future__ import annotations
+
+import signal
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+from shimmerlive.ui.session import SessionChoice, SessionFactory, SessionHandle, open_session
+
+if TYPE_CHECKING:
+    from shimmerlive.algorithms import DeviceResult
+
+__all__ = ["SessionChoice", "SessionFactory", "SessionHandle", "open_session", "run_panel"]
+
+
+def run_panel(
+    base: SessionChoice | None = None,
+    *,
+    session_factory: SessionFactory | None = None,
+    autostart: bool = False,
+    list_ports: Callable[[], Sequence[Any]] | None = None,
+    screenshot_path: str | None = None,
+    screenshot_after_s: float = 8.0,
+) -> list[DeviceResult] | None:
+    """Open the panel and run the Qt event loop until the window is closed (or Ctrl-C).
+
+    Parameters
+    ----------
+    base
+        What the widgets start from; options the panel does not show (Rerun file, report and
+        stride table paths, preset, duration, seed, faults, scenario labels) are kept from it.
+    session_factory
+        Builds a session for a choice (default :func:`open_session`).
+    autostart
+        Start streaming ``base`` at once (``live`` and ``demo``).
+    list_ports
+        Lists serial ports (default :func:`shimmerlive.device.transport.list_ports`).
+    screenshot_path
+        Save a PNG of the panel ``screenshot_after_s`` seconds after the start, then close.
+
+    Returns
+    -------
+    The results of the last run that finished, or ``None`` when none did. Files of a run that
+    was still streaming when the window closed are closed before this returns.
+    """
+    from shimmerlive.ui.panel import ControlPanel
+    from shimmerlive.ui.qt import QtCore, QtWidgets
+
+    if list_ports is None:
+        from shimmerlive.device.transport import list_ports as default_list_ports
+
+        list_ports = default_list_ports
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(["shimmerlive"])
+    panel = ControlPanel(factory=session_factory or open_session, base=base, list_ports=list_ports)
+    panel.resize(panel.sizeHint().expandedTo(QtCore.QSize(980, 560)))
+    panel.show()
+    previous = signal.signal(signal.SIGINT, lambda *_: panel.close())
+    wake = QtCore.QTimer(panel)  # lets Python see Ctrl-C while Qt's loop runs
+    wake.timeout.connect(lambda: None)
+    wake.start(250)
+    if autostart:
+        QtCore.QTimer.singleShot(0, panel.start)
+    if screenshot_path is not None:
+
+        def grab() -> None:
+            panel.grab().save(screenshot_path)
+            panel.close()
+
+        QtCore.QTimer.singleShot(int(screenshot_after_s * 1000), grab)
+    try:
+        app.exec()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        panel.controller.shutdown()
+    return panel.controller.results

@@ -1,0 +1,70 @@
+"""``shimmerlive panel``: the control panel on its own (units chosen in it)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from shimmerlive.errors import UsageError
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "panel",
+        help="the control panel: connect, stream, record, calibrate, session labels",
+        description="Opens the control panel. Choose a serial port (likely Shimmers are marked) "
+        "or a simulated unit, a recording file, then start streaming; set session labels and "
+        "check the standing baseline while it runs.",
+    )
+    p.add_argument(
+        "--simulate",
+        nargs="?",
+        const="demo",
+        metavar="SCENARIO",
+        help="preselect a simulated unit serving SCENARIO (default: demo)",
+    )
+    p.add_argument("--speed", type=float, default=1.0, help="simulated unit's speed (1 = real)")
+    p.add_argument("--record", metavar="FILE.mcap", help="preset recording file")
+    p.add_argument("--save", metavar="FILE.rrd", help="also write a Rerun recording of each run")
+    p.add_argument("--preset", choices=("default", "thesis"), default="default")
+    p.add_argument("--start", action="store_true", help="start streaming at once")
+    p.add_argument(
+        "--screenshot",
+        metavar="FILE.png",
+        help="start streaming, save a picture of the panel after --screenshot-after s, exit",
+    )
+    p.add_argument("--screenshot-after", type=float, default=8.0, metavar="S")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from shimmerlive.sinks.viewer import has_display
+
+    if not (has_display() or os.environ.get("QT_QPA_PLATFORM")):
+        raise UsageError(
+            "the panel needs a display (none found: DISPLAY/WAYLAND_DISPLAY unset); "
+            "use `shimmerlive live --headless` instead, or set QT_QPA_PLATFORM=offscreen"
+        )
+    if not args.speed > 0:
+        raise UsageError("--speed must be positive (1 = real time)")
+    from shimmerlive.ui import SessionChoice, run_panel
+
+    base = SessionChoice(
+        simulate=args.simulate,
+        speed=args.speed,
+        record_path=args.record,
+        rrd_path=args.save,
+        preset=args.preset,
+        viewer=has_display() and args.screenshot is None,
+    )
+    results = run_panel(
+        base,
+        autostart=args.start or args.screenshot is not None,
+        screenshot_path=args.screenshot,
+        screenshot_after_s=args.screenshot_after,
+    )
+    if results is not None:
+        from shimmerlive.commands._summary import walk_table
+
+        print(walk_table(results))  # noqa: T201
+    return 0

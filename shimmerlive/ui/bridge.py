@@ -1,0 +1,291 @@
+"""The status→signal bridge: a QObject that drives one :class:`LiveSession` for the panel.
+
+Like pymeasure's Monitor, the GUI never calls into the engine's threads: blocking steps (building
+the session and connecting the units, stopping and closing the files) run on a short-lived helper
+thread, and a QTimer on the GUI thread looks at the session — ``poll(0)``, ``status()``, both
+safe to call from any thread — and re-emits what it sees as Qt signals. The widgets only ever
+see plain snapshots (:class:`PanelStatus`), labels and check results.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from shimmerlive.errors import ShimmerliveError
+from shimmerlive.pipeline.live import StillCheck
+from shimmerlive.pipeline.threads import Status
+from shimmerlive.records import DeviceInfo, Label
+from shimmerlive.ui.qt import QtCore, Signal
+from shimmerlive.ui.session import SessionChoice, SessionFactory, SessionHandle, open_session
+
+logger = logging.getLogger(__name__)
+
+IDLE, CONNECTING, STREAMING, STOPPING = "idle", "connecting", "streaming", "stopping"
+
+
+@dataclass(frozen=True)
+class PanelStatus:
+    """What the panel shows of a run, copied from the session on the GUI thread's timer."""
+
+    state: str
+    status: Status
+    devices: tuple[DeviceInfo, ...] = ()
+    record_path: str | None = None
+    record_bytes: int | None = None
+    wall_s: float = 0.0
+    label: Label | None = None
+    sink_errors: tuple[str, ...] = field(default_factory=tuple)
+
+
+class _Job(threading.Thread):
+    """One blocking step off the GUI thread; the timer collects its result or error."""
+
+    def __init__(self, name: str, fn: Callable[[], Any]) -> None:
+        super().__init__(name=f"shimmerlive-panel-{name}", daemon=True)
+        self.fn = fn
+        self.result: Any = None
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        try:
+            self.result = self.fn()
+        except BaseException as exc:  # handed to the GUI thread as a message
+            self.error = exc
+
+
+def describe_error(exc: BaseException) -> str:
+    """A one-line message for the panel (project errors as they are, others with their type)."""
+    if isinstance(exc, ShimmerliveError):
+        return str(exc)
+    return f"unexpected error: {type(exc).__name__}: {exc}"
+
+
+class SessionController(QtCore.QObject):
+    """Starts, watches and stops one streaming run at a time; all methods on the GUI thread.
+
+    Signals: ``state_changed(str)`` (idle/connecting/streaming/stopping), ``status_updated``
+    (:class:`PanelStatus`), ``error(str)``, ``label_changed`` (:class:`Label`),
+    ``still_checked`` (dict device → :class:`StillCheck`), ``calibration_recorded``
+    (:class:`CalibrationChange`), ``finished`` (list of :class:`DeviceResult`).
+    """
+
+    state_changed = Signal(str)
+    status_updated = Signal(object)
+    error = Signal(str)
+    label_changed = Signal(object)
+    still_checked = Signal(object)
+    calibration_recorded = Signal(object)
+    finished = Signal(object)
+
+    def __init__(
+        self,
+        factory: SessionFactory = open_session,
+        *,
+        interval_ms: int = 200,
+        parent: QtCore.QObject | None = None,
+    ) -> None:
+        super().__init__(parent)
+        self.factory = factory
+        self.state = IDLE
+        self.handle: SessionHandle | None = None
+        self.results: list[Any] | None = None
+        self.last_status: PanelStatus | None = None
+        self._job: _Job | None = None
+        self._pending_label: str | None = None
+        self._t0 = 0.0
+        self.timer = QtCore.QTimer(self)
+        self.timer.setInterval(interval_ms)
+        self.timer.timeout.connect(self._tick)
+
+    # -- commands (GUI thread) ----------------------------------------------------------------
+
+    def start(self, choice: SessionChoice) -> bool:
+        """Build and connect a session for ``choice`` in the background; False when busy."""
+        if self.state != IDLE:
+            return False
+        self.results = None
+        self._set_state(CONNECTING)
+
+        def connect() -> SessionHandle:
+            handle = self.factory(choice)
+            try:
+                handle.session.start()
+            except BaseException:
+                handle.finish(None)
+                raise
+            return handle
+
+        self._run(_Job("connect", connect))
+        return True
+
+    def stop(self) -> bool:
+        """Stop streaming, finish the analysis and close the files, in the background."""
+        if self.state != STREAMING or self.handle is None:
+            return False
+        self._set_state(STOPPING)
+        self._run(_Job("stop", self._finisher(self.handle, stop=True)))
+        return True
+
+    def add_label(self, text: str) -> None:
+        """Start a session label now; before a run it is set from the run's start."""
+        text = text.strip()
+        if not text:
+            return
+        if self.state == STREAMING and self.handle is not None:
+            self.label_changed.emit(self.handle.session.add_label(text))
+        elif self.state in (IDLE, CONNECTING):
+            self._pending_label = text
+            self.label_changed.emit(Label(text, 0.0))
+
+    def check_still(self, window_s: float = 2.0) -> dict[str, StillCheck]:
+        """The standing-baseline check over the last ``window_s`` of every unit."""
+        if self.state != STREAMING or self.handle is None:
+            self.error.emit("start streaming first: the still check needs live samples")
+            return {}
+        checks = self.handle.session.still_check(window_s)
+        self.still_checked.emit(checks)
+        return checks
+
+    def record_calibration(self, check: StillCheck) -> None:
+        """Record a measured gyro offset in the session (needs a still unit and a run)."""
+        if self.state != STREAMING or self.handle is None:
+            self.error.emit("the gyro offset can only be recorded while streaming")
+            return
+        if not check.still:
+            self.error.emit(f"{check.device} was not still: {check.reason}")
+            return
+        self.calibration_recorded.emit(self.handle.session.record_calibration(check))
+
+    def shutdown(self, timeout_s: float = 20.0) -> None:
+        """Stop now and wait (the window is closing): files are closed when this returns."""
+        self.timer.stop()
+        if self._job is not None:
+            self._job.join(timeout_s)
+            self._collect()
+        if self.state == STREAMING and self.handle is not None:
+            self._set_state(STOPPING)
+            job = _Job("stop", self._finisher(self.handle, stop=True))
+            job.start()
+            job.join(timeout_s)
+            if job.is_alive():
+                logger.warning("the session did not stop within %.0f s; aborting", timeout_s)
+                with contextlib.suppress(Exception):
+                    self.handle.session.abort()
+            self._job = job
+            self._collect()
+
+    # -- the timer (GUI thread) ---------------------------------------------------------------
+
+    def _run(self, job: _Job) -> None:
+        self._job = job
+        job.start()
+        if not self.timer.isActive():
+            self.timer.start()
+
+    def _finisher(self, handle: SessionHandle, *, stop: bool) -> Callable[[], Any]:
+        def finish() -> Any:
+            try:
+                results = handle.session.stop() if stop else handle.session.join()
+            except BaseException:
+                handle.finish(None)
+                raise
+            handle.finish(results)
+            return results
+
+        return finish
+
+    def _tick(self) -> None:
+        if self._job is not None:
+            if self._job.is_alive():
+                if self.state == STOPPING:
+                    self._emit_status()
+                return
+            self._collect()
+        if self.state != STREAMING or self.handle is None:
+            if self.state == IDLE:
+                self.timer.stop()
+            return
+        try:
+            running = self.handle.session.poll(0.0)
+        except BaseException as exc:  # a unit lost for good; the session aborted itself
+            logger.warning("session ended with an error: %s", exc)
+            self._emit_status()
+            with contextlib.suppress(Exception):
+                self.handle.finish(None)
+            self.handle = None
+            self.error.emit(describe_error(exc))
+            self._set_state(IDLE)
+            return
+        self._emit_status()
+        if not running:  # the units ended (duration reached): collect the results
+            self._set_state(STOPPING)
+            self._run(_Job("join", self._finisher(self.handle, stop=False)))
+
+    def _collect(self) -> None:
+        """Take over a finished job's outcome."""
+        job, self._job = self._job, None
+        if job is None or job.is_alive():
+            return
+        if job.name.endswith("connect"):
+            if job.error is not None:
+                self._set_state(IDLE)
+                self.error.emit(describe_error(job.error))
+                return
+            self.handle = job.result
+            self._t0 = time.monotonic()
+            self._set_state(STREAMING)
+            if self._pending_label is not None:
+                text, self._pending_label = self._pending_label, None
+                self.add_label(text)
+            self._emit_status()
+            return
+        # stop / join
+        self._emit_status()
+        self.handle = None
+        self._set_state(IDLE)
+        if job.error is not None:
+            self.error.emit(describe_error(job.error))
+        else:
+            self.results = job.result
+            self.finished.emit(job.result)
+
+    def _emit_status(self) -> None:
+        if self.handle is None:
+            return
+        session = self.handle.session
+        try:
+            status = session.status()
+        except AssertionError:  # not started
+            return
+        path = self.handle.choice.record_path
+        size: int | None = None
+        if path:
+            with contextlib.suppress(OSError):
+                size = os.path.getsize(path)
+        snap = PanelStatus(
+            state=self.state,
+            status=status,
+            devices=tuple(session.devices),
+            record_path=path,
+            record_bytes=size,
+            wall_s=time.monotonic() - self._t0,
+            label=session.current_label,
+            sink_errors=tuple(status.sink_errors),
+        )
+        self.last_status = snap
+        self.status_updated.emit(snap)
+
+    def _set_state(self, state: str) -> None:
+        if state != self.state:
+            self.state = state
+            self.state_changed.emit(state)
+
+
+__all__ = ["PanelStatus", "SessionController", "describe_error"]

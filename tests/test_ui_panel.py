@@ -1,0 +1,202 @@
+"""The control panel driven like an operator would, offscreen (pytest-qt), against an emulated
+Shimmer3 on a pty, plus the error paths through the status→signal bridge."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("pytestqt")
+
+from shimmerlive.errors import DeviceError
+from shimmerlive.pipeline.threads import Status
+from shimmerlive.records import DeviceInfo, Label
+from shimmerlive.sources.recording import read_recording
+from shimmerlive.ui.bridge import IDLE, STREAMING, SessionController
+from shimmerlive.ui.panel import ControlPanel
+from shimmerlive.ui.qt import Qt
+from shimmerlive.ui.session import SessionChoice, SessionHandle, open_session
+
+
+def _sensor_time(panel):
+    snap = panel.controller.last_status
+    return max(snap.status.last_t_s.values(), default=0.0) if snap else 0.0
+
+
+@pytest.fixture
+def panel(qtbot):
+    p = ControlPanel(list_ports=lambda: [], interval_ms=40)
+    qtbot.addWidget(p)
+    yield p
+    p.controller.shutdown()
+
+
+def _click(qtbot, button):
+    assert button.isEnabled(), button.text()
+    qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
+
+
+def test_stream_label_calibrate_stop_records_everything(panel, qtbot, tmp_path):
+    rec = tmp_path / "run.mcap"
+    panel.base = SessionChoice(faults="drop=0.01")  # a few lost packets to show
+    panel.connection.select_simulated("demo", speed=10.0)
+    panel.recording.set_path(str(rec))
+    _click(qtbot, panel.start_button)
+    qtbot.waitUntil(lambda: panel.controller.state == STREAMING, timeout=10_000)
+    assert not panel.start_button.isEnabled() and not panel.recording.path_edit.isEnabled()
+
+    # standing baseline (the demo stands for its first 10 s): measure and record the offset
+    qtbot.waitUntil(lambda: _sensor_time(panel) > 3.0, timeout=10_000)
+    with qtbot.waitSignal(panel.controller.still_checked, timeout=2000) as checked:
+        _click(qtbot, panel.calibration.check_button)
+    check = checked.args[0]["right"]
+    assert check.still, check.reason
+    assert check.accel_norm_mps2 == pytest.approx(9.81, abs=0.3)
+    assert "still ✓" in panel.calibration.result.text()
+    with qtbot.waitSignal(panel.controller.calibration_recorded, timeout=2000):
+        _click(qtbot, panel.calibration.record_button)
+
+    _click(qtbot, panel.labels.walk_buttons[100])
+    assert panel.labels.in_force.text().startswith("in force: walk 100 ppm #1")
+    assert panel.labels.walk_buttons[100].text() == "walk 100 ppm #2"
+
+    qtbot.waitUntil(
+        lambda: panel.controller.last_status.status.strides.get("right", 0) >= 3, timeout=15_000
+    )
+    assert "kB" in panel.recording.size_label.text() or "MB" in panel.recording.size_label.text()
+    with qtbot.waitSignal(panel.controller.finished, timeout=20_000) as done:
+        _click(qtbot, panel.stop_button)
+    results = done.args[0]
+    assert panel.controller.state == IDLE and panel.start_button.isEnabled()
+
+    r = read_recording(rec)
+    assert r.complete  # footer written: the file was closed
+    assert [lab.text for lab in r.labels] == ["walk 100 ppm #1"]
+    cal = [e for e in r.events if type(e).__name__ == "CalibrationChange"]
+    assert len(cal) == 1 and "gyro offset" in cal[0].description
+    assert cal[0].t_s == pytest.approx(check.end_s)
+    recorded = sum(len(b) for b in r.samples["right"])
+    table = panel.status_table
+    assert table.value("samples", "right") == f"{recorded:,}"
+    assert int(table.value("lost samples", "right").replace(",", "")) > 0
+    assert int(table.value("strides", "right")) == len(results[0].strides) >= 3
+    assert table.value("last stride length", "right").endswith(" m")
+    assert table.value("step frequency", "right").endswith("steps/min")
+    assert "finished" in panel.state_label.text()
+
+
+def test_missing_port_is_a_message_not_a_crash(panel, qtbot):
+    panel.connection.select_port("/dev/shimmerlive-no-such-port")
+    with qtbot.waitSignal(panel.controller.error, timeout=10_000) as err:
+        _click(qtbot, panel.start_button)
+    assert "cannot open serial port /dev/shimmerlive-no-such-port" in err.args[0]
+    assert panel.message.text() == err.args[0]
+    qtbot.waitUntil(lambda: panel.start_button.isEnabled(), timeout=2000)
+    assert panel.controller.state == IDLE and panel.controller.handle is None
+
+
+def test_closing_the_window_while_streaming_closes_the_files(qtbot, tmp_path):
+    rec = tmp_path / "closed.mcap"
+    p = ControlPanel(list_ports=lambda: [], interval_ms=40)
+    qtbot.addWidget(p)
+    p.connection.select_simulated("demo", speed=5.0)
+    p.recording.set_path(str(rec))
+    p.show()
+    p.start()
+    qtbot.waitUntil(lambda: _sensor_time(p) > 2.0, timeout=10_000)
+    p.close()  # blocks until the run stopped
+    assert p.controller.state == IDLE and p.controller.handle is None
+    r = read_recording(rec)
+    assert r.complete
+    assert sum(len(b) for b in r.samples["right"]) > 50
+
+
+class _FakeSession:
+    """Just enough of LiveSession for the bridge; ``fail_after`` polls raise a lost unit."""
+
+    def __init__(self, fail_after=2):
+        self.devices = [DeviceInfo("right", sample_rate_hz=51.2)]
+        self.polls = 0
+        self.fail_after = fail_after
+        self.labels_set = []
+        self.stopped = False
+        self.current_label = None
+
+    def start(self):
+        pass
+
+    def poll(self, timeout_s=0.2):
+        self.polls += 1
+        if self.polls > self.fail_after:
+            raise DeviceError("/dev/rfcomm0: link lost for good after 8 reconnection attempts")
+        return True
+
+    def status(self):
+        return Status(samples={"right": 10 * self.polls}, last_t_s={"right": 0.1 * self.polls})
+
+    def add_label(self, text):
+        self.current_label = Label(text, 0.1 * self.polls)
+        self.labels_set.append(self.current_label)
+        return self.current_label
+
+    def stop(self):
+        self.stopped = True
+        return []
+
+
+def test_unit_lost_for_good_is_shown_and_the_panel_recovers(qtbot):
+    fake = _FakeSession(fail_after=3)
+    released = []
+
+    class Handle(SessionHandle):
+        def finish(self, results):
+            released.append(results)
+
+    ctl = SessionController(lambda choice: Handle(fake, choice), interval_ms=20)
+    with qtbot.waitSignal(ctl.error, timeout=5000) as err:
+        ctl.start(SessionChoice(ports=(("right", "/dev/rfcomm0"),)))
+    assert "link lost for good" in err.args[0]
+    assert ctl.state == IDLE and released == [None]  # emulator/ports released, no results
+
+
+def test_a_label_set_before_the_start_is_in_force_from_the_start(qtbot):
+    fake = _FakeSession(fail_after=10_000)
+    ctl = SessionController(lambda choice: SessionHandle(fake, choice), interval_ms=20)
+    with qtbot.waitSignal(ctl.label_changed, timeout=1000) as pending:
+        ctl.add_label("baseline")
+    assert pending.args[0] == Label("baseline", 0.0)
+    ctl.start(SessionChoice(ports=(("right", "/dev/rfcomm0"),)))
+    qtbot.waitUntil(lambda: ctl.state == STREAMING, timeout=5000)
+    assert [lab.text for lab in fake.labels_set] == ["baseline"]
+    with qtbot.waitSignal(ctl.finished, timeout=5000):
+        ctl.stop()
+    assert fake.stopped
+
+
+def test_open_session_refuses_a_missing_folder(tmp_path):
+    from shimmerlive.errors import InputError
+
+    with pytest.raises(InputError, match="folder does not exist"):
+        open_session(SessionChoice(simulate="demo", record_path=str(tmp_path / "x" / "a.mcap")))
+
+
+def test_panel_command_without_a_display_is_a_usage_error(monkeypatch, capsys):
+    from shimmerlive.cli import main
+
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr("sys.platform", "linux")
+    assert main(["panel"]) == 2
+    assert "needs a display" in capsys.readouterr().err
+
+
+def test_a_unit_that_falls_silent_for_good_ends_the_run_with_a_message(panel, qtbot, tmp_path):
+    rec = tmp_path / "stalled.mcap"
+    panel.base = SessionChoice(faults="stall@3")  # the unit stops sending at 3 s, for good
+    panel.connection.select_simulated("demo", speed=10.0)
+    panel.recording.set_path(str(rec))
+    with qtbot.waitSignal(panel.controller.error, timeout=20_000) as err:
+        _click(qtbot, panel.start_button)
+    assert "no data for 3 s while streaming" in err.args[0]
+    assert panel.message.text() == err.args[0]
+    assert panel.controller.state == IDLE and panel.start_button.isEnabled()
+    assert read_recording(rec).complete  # the session aborted cleanly: the file is whole

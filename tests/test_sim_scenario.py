@@ -228,3 +228,12 @@ def test_odd_but_valid_scenarios(segments: str) -> None:
         # turned on the spot first, then walked 3 m west
         end = doc["strides"][-1]["end_xy_m"]
         assert end[0] == pytest.approx(-3.0, abs=0.1) and abs(end[1]) < 0.1
+
+
+def test_directory_and_segment_that_is_not_a_table(tmp_path: Path) -> None:
+    folder = tmp_path / "walks.toml"
+    folder.mkdir()
+    with pytest.raises(ConfigError, match="is a directory, not a scenario file"):
+        load_scenario(str(folder))
+    with pytest.raises(ConfigError, match=r"segment: expected \[\[segment\]\] tables, got 5"):
+        load_scenario(_write(tmp_path, "segment = 5\n"))

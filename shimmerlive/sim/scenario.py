@@ -129,6 +129,11 @@ def load_scenario(name_or_path: str) -> Scenario:
                 f"unknown scenario '{name_or_path}': use one of "
                 f"{', '.join(BUILTIN_SCENARIOS)} or the path of a scenario .toml file"
             )
+        if path.is_dir():
+            raise ConfigError(
+                f"{name_or_path}: is a directory, not a scenario file; "
+                "give the path of a .toml file"
+            )
         raise ConfigError(f"{name_or_path}: scenario file not found; check the path")
     try:
         text = path.read_text(encoding="utf-8")
@@ -308,7 +313,14 @@ def scenario_from_dict(
     )
 
     seg_raw = data.get("segment", [])
-    if not isinstance(seg_raw, list) or not seg_raw:
+    if not isinstance(seg_raw, list):
+        raise _fail(
+            source,
+            "segment",
+            f"expected [[segment]] tables, got {seg_raw!r}",
+            'write [[segment]] sections with kind = "stand" or "walk"',
+        )
+    if not seg_raw:
         raise _fail(
             source, "segment", "no segments", 'add [[segment]] tables with kind = "stand" or "walk"'
         )

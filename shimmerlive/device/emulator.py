@@ -651,6 +651,9 @@ class EmulatedShimmer:
     def _hang_up(self, down_s: float) -> None:
         logger.info("emulator: hanging up for %.2f s", down_s)
         self.hangups += 1
+        # the port disappears while the link is down (the freed pty number may be reused)
+        with contextlib.suppress(OSError):
+            os.unlink(self.port)
         self._close_pty()
         self.firmware.link_lost()
         self._out.clear()

@@ -5,6 +5,8 @@ Regression bounds, looser than the benchmark targets (tests/benchmarks/ reports 
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -71,3 +73,30 @@ def test_ankle_walk_strides_stance_and_lengths(rate: float) -> None:
     # a 180° turn: heading of the last stride is opposite to the first
     turn = (res.strides[-1].heading_deg - res.strides[0].heading_deg) % 360.0
     assert turn == pytest.approx(180.0, abs=6.0)
+
+
+def test_ankle_incremental_equals_batch() -> None:
+    sim = simulate(parse_scenario(SCENARIO), rate_hz=51.2)
+    n = len(sim.t_s)
+    ch = {k: sim.channels[k] for k in ("accel_ln", "accel_wr", "gyro")}
+
+    def run(edges: list[int]) -> tuple:
+        eng = DefaultEngine(DeviceInfo(device="r", placement="ankle", sample_rate_hz=51.2), None)
+        outs = []
+        for a, b in itertools.pairwise(edges):
+            blk = SampleBlock(
+                "r", sim.t_s[a:b], np.arange(a, b), {k: v[a:b] for k, v in ch.items()}
+            )
+            outs.append(eng.update(blk))
+        outs.append(eng.finish())
+        res = eng.result()
+        events = [e for o in outs for e in o.events]
+        return res.strides, res.walks, res.stance_phases, events
+
+    rng = np.random.default_rng(11)
+    edges = [0]
+    while edges[-1] < n:
+        edges.append(min(n, edges[-1] + int(rng.integers(1, 97))))
+    one = run([0, n])
+    many = run(edges)
+    assert one[0] and one == many

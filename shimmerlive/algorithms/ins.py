@@ -287,10 +287,12 @@ class Ins:
         sqrt, sin, cos = math.sqrt, math.sin, math.cos
         append = quats.append
         for x, y, z in inc.tolist():
-            th = sqrt(x * x + y * y + z * z)
-            if th < 1e-12:
-                c, s = 1.0, 0.5
+            th2 = x * x + y * y + z * z
+            if th2 < 2.5e-3:  # series of cos(θ/2), sin(θ/2)/θ; error below 1e-12
+                c = 1.0 - th2 * (0.125 - th2 * 0.0026041666666666665)
+                s = 0.5 - th2 * (0.020833333333333332 - th2 * 0.00026041666666666666)
             else:
+                th = sqrt(th2)
                 c, s = cos(0.5 * th), sin(0.5 * th) / th
             x, y, z = x * s, y * s, z * s
             qw, qx, qy, qz = (

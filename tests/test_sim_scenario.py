@@ -237,3 +237,17 @@ def test_directory_and_segment_that_is_not_a_table(tmp_path: Path) -> None:
         load_scenario(str(folder))
     with pytest.raises(ConfigError, match=r"segment: expected \[\[segment\]\] tables, got 5"):
         load_scenario(_write(tmp_path, "segment = 5\n"))
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ({"seed": -1}, "seed -1: give a non-negative integer"),
+        ({"rate_hz": 4096.0}, "4096 Hz is out of range; use a rate between 0.50 and 2048 Hz"),
+        ({"rate_hz": 1e9}, "out of range"),
+    ],
+)
+def test_command_line_overrides_are_checked_like_the_file(override: dict, message: str) -> None:
+    with pytest.raises(ConfigError, match=message) as info:
+        simulate(load_scenario("demo"), **override)
+    assert info.value.exit_code == 3

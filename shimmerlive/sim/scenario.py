@@ -25,6 +25,8 @@ BUILTIN_SCENARIOS = ("thesis", "demo")
 GYRO_RANGES_DPS = (250, 500, 1000, 2000)
 ACCEL_WR_RANGES_G = (2, 4, 8, 16)
 MAX_DIVIDER = 65535
+MAX_RATE_HZ = 2048.0
+"""Fastest simulated rate (the Shimmer3's fastest practical IMU rate)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -239,7 +241,7 @@ def scenario_from_dict(
         "sample_rate_hz",
         data.get("sample_rate_hz", 51.2),
         lo=32768.0 / MAX_DIVIDER,
-        hi=2048.0,
+        hi=MAX_RATE_HZ,
         unit="Hz",
         lo_open=False,
     )

@@ -20,7 +20,7 @@ from shimmerlive.sim.imu import (
     ideal_signals,
 )
 from shimmerlive.sim.rotation import quat_from_matrix
-from shimmerlive.sim.scenario import MAX_DIVIDER, Scenario, clock_divider
+from shimmerlive.sim.scenario import MAX_DIVIDER, MAX_RATE_HZ, Scenario, clock_divider
 from shimmerlive.sim.truth import Truth, TruthStance, TruthStride, TruthWalk
 
 logger = logging.getLogger(__name__)
@@ -69,14 +69,16 @@ def simulate(
     ``divider / 32768`` s with ``divider = round(32768 / rate)``.
     """
     seed = scenario.seed if seed is None else int(seed)
+    if seed < 0:
+        raise ConfigError(f"seed {seed}: give a non-negative integer, e.g. --seed 1")
     rate = scenario.sample_rate_hz if rate_hz is None else float(rate_hz)
     if not math.isfinite(rate) or rate <= 0:
         raise ConfigError(f"sample rate {rate!r} Hz: give a positive rate, e.g. 51.2")
     divider = clock_divider(rate)
-    if not 1 <= divider <= MAX_DIVIDER:
+    if not 1 <= divider <= MAX_DIVIDER or rate > MAX_RATE_HZ:
         raise ConfigError(
-            f"sample rate {rate:g} Hz: the Shimmer3 clock divider would be {divider}; "
-            f"use a rate between {CLOCK_HZ / MAX_DIVIDER:.2f} and {CLOCK_HZ} Hz"
+            f"sample rate {rate:g} Hz is out of range; use a rate between "
+            f"{CLOCK_HZ / MAX_DIVIDER:.2f} and {MAX_RATE_HZ:g} Hz"
         )
     rate = CLOCK_HZ / divider
     rng_walk = np.random.default_rng([seed, 0])

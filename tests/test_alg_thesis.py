@@ -322,3 +322,24 @@ def test_reported_settings_round_trip():
     engine = ThesisEngine(INFO, {"t1_fast_m2_s4": 2.5})
     again = ThesisEngine(INFO, dict(engine.settings))
     assert again.settings == engine.settings
+
+
+def test_simulated_thesis_protocol_nine_walks_at_their_cadences():
+    sim = pytest.importorskip("shimmerlive.sim")
+    res = sim.simulate(sim.load_scenario("thesis"), seed=1)
+    truth = res.truth.to_json()
+    n = len(res.t_s)
+    block = SampleBlock(
+        device="right",
+        t_s=res.t_s,
+        seq=np.arange(n, dtype=np.int64),
+        channels={k: res.channels[k] for k in ("accel_ln", "accel_wr", "gyro")},
+    )
+    labels = [Label(w["label"], w["start_s"], w["end_s"]) for w in truth["walks"]]
+    out, result = run(block, sizes=[256], labels=labels)
+    kinds = [e.kind for e in out.events if e.kind != "mid_stance"]
+    assert all(a != b for a, b in itertools.pairwise(kinds))
+    assert [w.label for w in result.walks] == [w["label"] for w in truth["walks"]]
+    for est, tw in zip(result.walks, truth["walks"], strict=True):
+        # regression bound: a missed stance in a walk lowers the estimate by 2-4 ppm
+        assert abs(est.step_frequency_ppm - tw["target_ppm"]) < 8.0

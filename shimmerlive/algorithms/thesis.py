@@ -185,6 +185,20 @@ def _integrate_quat(q0: FloatArray, rotvec: FloatArray) -> FloatArray:
     return out
 
 
+_BUFFERS = (
+    "_t",
+    "_acc",
+    "_gyr",
+    "_amag",
+    "_cum_g",
+    "_cum_a",
+    "_sig",
+    "_wn",
+    "_gsum",
+    "_pos",
+)
+
+
 def _accumulate(carry: FloatArray, steps: FloatArray) -> FloatArray:
     """carry + running sum of ``steps`` rows, summed strictly in sequence (split-invariant)."""
     out: FloatArray = np.add.accumulate(np.vstack([carry[None, :], steps]), axis=0)[1:]
@@ -271,6 +285,7 @@ class ThesisEngine:
         # sample buffers, row 0 is global sample index self._b0
         self._b0 = 0
         self._n = 0  # samples received
+        self._cap = 0  # rows allocated in each buffer; rows [0, n - b0) are valid
         self._t = np.empty(0)
         self._acc = np.empty((0, 3))
         self._gyr = np.empty((0, 3))  # deg/s
@@ -441,17 +456,19 @@ class ThesisEngine:
         cg = _accumulate(self._cg_last, gyr)
         ca = _accumulate(self._ca_last, acc)
         self._cg_last, self._ca_last = cg[-1].copy(), ca[-1].copy()
-        nan1 = np.full(k, np.nan)
-        self._t = np.concatenate([self._t, np.asarray(block.t_s, dtype=float)])
-        self._acc = np.vstack([self._acc, acc])
-        self._gyr = np.vstack([self._gyr, gyr])
-        self._amag = np.concatenate([self._amag, np.sqrt(np.sum(acc * acc, axis=1))])
-        self._cum_g = np.vstack([self._cum_g, cg])
-        self._cum_a = np.vstack([self._cum_a, ca])
-        self._sig = np.concatenate([self._sig, nan1])
-        self._wn = np.concatenate([self._wn, nan1])
-        self._gsum = np.concatenate([self._gsum, nan1])
-        self._pos = np.vstack([self._pos, np.full((k, 3), np.nan)])
+        self._reserve(k)
+        r0 = self._n - self._b0
+        r1 = r0 + k
+        self._t[r0:r1] = block.t_s
+        self._acc[r0:r1] = acc
+        self._gyr[r0:r1] = gyr
+        self._amag[r0:r1] = np.sqrt(np.sum(acc * acc, axis=1))
+        self._cum_g[r0:r1] = cg
+        self._cum_a[r0:r1] = ca
+        self._sig[r0:r1] = np.nan
+        self._wn[r0:r1] = np.nan
+        self._gsum[r0:r1] = np.nan
+        self._pos[r0:r1] = np.nan
         self._n += k
 
     def _trim(self) -> None:
@@ -462,19 +479,28 @@ class ThesisEngine:
         if self._run is not None and self._run.start not in self._run_sums:
             need = min(need, self._run.start)
         cut = need - self._b0
-        if cut <= 0:
+        size = self._n - self._b0
+        # compact only when it frees a good share of the buffer (amortised, bounded memory)
+        if cut <= 0 or cut < max(self._keep, size // 2):
             return
-        self._t = self._t[cut:]
-        self._acc = self._acc[cut:]
-        self._gyr = self._gyr[cut:]
-        self._amag = self._amag[cut:]
-        self._cum_g = self._cum_g[cut:]
-        self._cum_a = self._cum_a[cut:]
-        self._sig = self._sig[cut:]
-        self._wn = self._wn[cut:]
-        self._gsum = self._gsum[cut:]
-        self._pos = self._pos[cut:]
+        m = size - cut
+        for name in _BUFFERS:
+            arr = getattr(self, name)
+            arr[:m] = arr[cut:size]
         self._b0 += cut
+
+    def _reserve(self, k: int) -> None:
+        """Room for ``k`` more rows in every buffer."""
+        size = self._n - self._b0
+        if size + k <= self._cap:
+            return
+        cap = max(2 * self._cap, size + k, 1024)
+        for name in _BUFFERS:
+            old = getattr(self, name)
+            new = np.empty((cap, *old.shape[1:]))
+            new[:size] = old[:size]
+            setattr(self, name, new)
+        self._cap = cap
 
     # -- step detection -----------------------------------------------------------------------
 

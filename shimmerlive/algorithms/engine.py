@@ -111,6 +111,7 @@ class DefaultSettings:
     # gait events and walks
     event_min_swing_rate_dps: float = 50.0
     baseline_min_s: float = 5.0
+    steady_state_trim_strides: float = 1.0
     pose_interval_s: float = 0.05
 
     @classmethod
@@ -145,7 +146,7 @@ class DefaultSettings:
         positive = [
             f.name
             for f in dataclasses.fields(self)
-            if f.name != "zupt_lever_arm_m"
+            if f.name not in ("zupt_lever_arm_m", "steady_state_trim_strides")
             and not isinstance(getattr(self, f.name), bool)
             and getattr(self, f.name) <= 0
         ]
@@ -153,6 +154,8 @@ class DefaultSettings:
             raise ConfigError(f"settings must be > 0: {', '.join(positive)}")
         if not 0.0 < self.shoe_adapt_fraction < 1.0:
             raise ConfigError("shoe_adapt_fraction must be between 0 and 1 (exclusive)")
+        if self.steady_state_trim_strides < 0:
+            raise ConfigError("steady_state_trim_strides must be >= 0")
         if self.shoe_gamma_max < self.shoe_gamma_min:
             raise ConfigError("shoe_gamma_max must be >= shoe_gamma_min")
         if self.shoe_hysteresis < 1.0:
@@ -226,7 +229,11 @@ class DefaultEngine:
         self._last_t: float | None = None
         self._ready = False
         self.splitter = WalkSplitter(
-            info.device, WalkSettings(baseline_min_s=self.s.baseline_min_s)
+            info.device,
+            WalkSettings(
+                baseline_min_s=self.s.baseline_min_s,
+                steady_state_trim=round(self.s.steady_state_trim_strides),
+            ),
         )
         self.ins = Ins(
             InsNoise(

@@ -39,10 +39,14 @@ class WalkSettings:
     min_strides
         Walks with fewer strides are dropped (their strides keep the index of the dropped walk,
         which the next walk then reuses).
+    steady_state_trim
+        Strides next to those that touch a baseline also left out of the timing, at each end
+        (gait initiation and termination), when at least three timed strides remain.
     """
 
     baseline_min_s: float = 5.0
     min_strides: int = 1
+    steady_state_trim: int = 0
 
 
 @dataclass
@@ -204,6 +208,11 @@ class WalkSplitter:
         timing = [not e for e in walk.edge]
         if self._in_baseline and timing:
             timing[-1] = False
+        trim = self.settings.steady_state_trim
+        timed = [i for i, ok in enumerate(timing) if ok]
+        if trim > 0 and len(timed) >= 2 * trim + 3:
+            for i in timed[:trim] + timed[-trim:]:
+                timing[i] = False
         if not any(timing):
             timing = [True] * len(walk.strides)
         index = self.current_index

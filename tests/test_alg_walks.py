@@ -75,3 +75,17 @@ def test_no_strides_no_walk() -> None:
     assert sp.still(0.0, 100.0) is None
     assert sp.finish() is None
     assert sp.walks == []
+
+
+def test_steady_state_trim_leaves_initiation_and_termination_out_of_timing() -> None:
+    sp = WalkSplitter("r", WalkSettings(baseline_min_s=5.0, steady_state_trim=1))
+    durations = [2.0, 1.5, 1.0, 1.0, 1.0, 1.0, 1.0, 1.5, 2.0]
+    t, x = 0.0, 0.0
+    for i, d in enumerate(durations):
+        sp.add_stride(_stride(i, t, d, x))
+        t += d
+        x += 1.2
+    walk = sp.still(t, t + 6.0)
+    assert walk is not None
+    assert walk.step_frequency_ppm == pytest.approx(120.0)  # only the five 1.0 s strides
+    assert walk.strides == 9

@@ -164,3 +164,16 @@ def test_input_options_from_the_command_line():
     both = parser.parse_args(["--rate", "100", "--csv-time", "t"])
     with pytest.raises(UsageError, match="exclude each other"):
         input_options_from_args(both)
+
+
+def test_placement_option_reaches_the_devices_and_the_exported_recording(tmp_path):
+    sd = _sd(tmp_path)
+    assert open_source(sd).devices[0].placement == ""  # an SD log does not say
+    ankle = InputOptions(placement="ankle", resample_hz=51.2)
+    assert [d.placement for d in open_source(sd, ankle).devices] == ["ankle"]
+    out = tmp_path / "out.mcap"
+    assert main(["export", sd, "-o", str(out), "--placement", "foot", "--quiet"]) == 0
+    assert open_source(str(out)).devices[0].placement == "foot"
+    with pytest.raises(SystemExit) as info:
+        main(["export", sd, "-o", str(out), "--placement", "wrist"])
+    assert info.value.code == 2

@@ -9,6 +9,7 @@ from shimmerlive.errors import UsageError
 from shimmerlive.sources.base import InputOptions
 
 INPUT_FORMAT_CHOICES = ("mcap", "consensys", "shimmer-sd", "csv")
+PLACEMENT_CHOICES = ("ankle", "foot")
 
 
 def add_input_options(parser: argparse.ArgumentParser) -> None:
@@ -53,6 +54,12 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
         help="resample any input to this rate, with an anti-alias filter (e.g. 51.2)",
     )
     g.add_argument(
+        "--placement",
+        choices=PLACEMENT_CHOICES,
+        help="where the sensor sat, for inputs that do not say (CSV, SD logs; recordings do): "
+        "the analysis corrects an ankle sensor's stance motion",
+    )
+    g.add_argument(
         "--device",
         metavar="LABEL",
         help="label of the device (single-device files), or the one device to read from a "
@@ -94,4 +101,5 @@ def input_options_from_args(args: argparse.Namespace) -> InputOptions:
         gyro_unit=getattr(args, "gyro_unit", "deg/s") or "deg/s",
         resample_hz=_positive("--resample", getattr(args, "resample_hz", None)),
         device=getattr(args, "device", None),
+        placement=getattr(args, "placement", None),
     )

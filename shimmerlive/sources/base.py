@@ -36,6 +36,7 @@ class InputOptions:
     gyro_unit: str = "deg/s"  # "deg/s" | "rad/s"
     resample_hz: float | None = None
     device: str | None = None  # label to give the device when the file has none
+    placement: str | None = None  # "ankle" | "foot": where the sensor sat (files do not say)
 
 
 class Source(Protocol):

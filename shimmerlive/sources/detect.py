@@ -16,6 +16,7 @@ The format comes from ``options.input_format`` or else from the file's content:
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 
@@ -136,6 +137,11 @@ def open_source(path: str, options: InputOptions | None = None) -> Source:
         from shimmerlive.sources.sdlog import SdLogSource
 
         source = SdLogSource(path, opts)
+    if opts.placement is not None:
+        placement = opts.placement.strip().lower()
+        if placement not in ("ankle", "foot"):
+            raise UsageError(f"--placement {opts.placement!r}: use ankle or foot")
+        source.devices = [dataclasses.replace(d, placement=placement) for d in source.devices]
     if opts.resample_hz is not None:
         from shimmerlive.sources.resample import ResampledSource
 

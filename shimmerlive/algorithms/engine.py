@@ -29,7 +29,7 @@ import numpy as np
 
 from shimmerlive.algorithms.base import DeviceResult, EngineOutput
 from shimmerlive.algorithms.ins import Ins, InsNoise, SegmentResult, StanceMeasurement, yaw_between
-from shimmerlive.algorithms.walks import WalkSettings, WalkSplitter
+from shimmerlive.algorithms.walks import WalkSettings, WalkSplitter, label_for
 from shimmerlive.algorithms.zupt import (
     Baseline,
     Instant,
@@ -653,10 +653,8 @@ class DefaultEngine:
             span = self._last_t - self._first_t
             if span > 0:
                 rate = (self.samples + self.lost_samples - 1) / span
-        from shimmerlive.algorithms.walks import _label_for
-
         walks = [
-            dataclasses.replace(w, label=_label_for(self.labels, w.start_s, w.end_s, w.index))
+            dataclasses.replace(w, label=label_for(self.labels, w.start_s, w.end_s, w.index))
             for w in self.walks
         ]
         return DeviceResult(

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, replace
 
 from shimmerlive.records import Label, Stride, Walk
 
-__all__ = ["WalkSettings", "WalkSplitter", "summarise_walk"]
+__all__ = ["WalkSettings", "WalkSplitter", "label_for", "summarise_walk"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,8 +56,9 @@ class _OpenWalk:
     edge: list[bool] = field(default_factory=list)  # stride touches a baseline
 
 
-def _label_for(labels: list[Label], start_s: float, end_s: float, index: int) -> str:
-    """The label overlapping [start_s, end_s] most; ties go to the latest; else ``walk N``."""
+def label_for(labels: list[Label], start_s: float, end_s: float, index: int) -> str:
+    """The label overlapping [start_s, end_s] most (ties go to the latest), else the label in
+    force when the walk started, else ``walk N`` (N = index + 1)."""
     best = None
     best_overlap = 0.0
     for lab in labels:
@@ -216,7 +217,7 @@ class WalkSplitter:
         if not any(timing):
             timing = [True] * len(walk.strides)
         index = self.current_index
-        label = _label_for(self.labels, walk.strides[0].start_s, walk.strides[-1].end_s, index)
+        label = label_for(self.labels, walk.strides[0].start_s, walk.strides[-1].end_s, index)
         assert walk.start_xy_m is not None
         summary = summarise_walk(
             self.device,

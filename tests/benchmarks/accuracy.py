@@ -41,6 +41,8 @@ from _common import (
 )
 
 RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results.md"
+#: the thesis's own per-walk step frequency estimates (seed document, chapter 5), walks 1-9
+THESIS_REPORTED_PPM = (69.81, 69.63, 71.02, 83.33, 85.63, 85.78, 99.92, 100.13, 99.84)
 BEGIN, END = "<!-- accuracy:begin -->", "<!-- accuracy:end -->"
 
 
@@ -48,15 +50,20 @@ def simulated(seeds: list[int]) -> tuple[str, dict]:
     per: dict[str, list] = {name: [] for name, _, _ in VARIANTS}
     errors: dict[str, str] = {}
     raw_path = True
+    first_walks: dict[str, list] = {}
+    first_truth: dict = {}
     for seed in seeds:
         ses = sim_session(seed)
         raw_path = raw_path and ses.raw_path
+        if not first_truth:
+            first_truth = ses.truth
         for name, preset, settings in VARIANTS:
             run = run_preset(preset, ses.info, ses.blocks, ses.labels, settings)
             if run.result is None:
                 errors[name] = run.error
                 continue
             per[name].append(sim_metrics(run.result, ses.truth))
+            first_walks.setdefault(name, run.result.walks)
     header = [
         "preset",
         "stance recall %",
@@ -127,7 +134,43 @@ def simulated(seeds: list[int]) -> tuple[str, dict]:
     bias = markdown_table(
         ["preset"] + [f"{k:g} ppm walks: SL mean err. / MAE (cm)" for k in cad], bias_rows
     )
-    return note + "\n\n" + markdown_table(header, rows) + "\n\n" + bias, summary
+    walk_rows = []
+    tw = first_truth.get("walks", [])
+    for k, w in enumerate(tw):
+        inner = [s for s in first_truth["strides"] if s["walk"] == k][1:-1]
+        true_ppm = 120.0 / float(np.mean([s["end_s"] - s["start_s"] for s in inner]))
+        row = [
+            str(k + 1),
+            f"{w['target_ppm']:g}",
+            f"{true_ppm:.2f}",
+            f"{THESIS_REPORTED_PPM[k]:.2f}" if k < len(THESIS_REPORTED_PPM) else "–",
+        ]
+        for name in ("default", "thesis"):
+            walks = [x for x in first_walks.get(name, []) if x.label == w["label"]]
+            row.append(fmt(walks[0].step_frequency_ppm, ".2f") if walks else "–")
+        walk_rows.append(row)
+    walk_table = markdown_table(
+        [
+            "walk",
+            "metronome (ppm)",
+            f"simulated truth, seed {seeds[0]}",
+            "the thesis's estimate (its real walks)",
+            "default preset",
+            "thesis preset",
+        ],
+        walk_rows,
+    )
+    return (
+        note
+        + "\n\n"
+        + markdown_table(header, rows)
+        + "\n\n"
+        + bias
+        + "\n\nPer-walk step frequency next to the thesis's own table (its walks were real, "
+        + "ours simulated, so only the size of the errors compares):\n\n"
+        + walk_table,
+        summary,
+    )
 
 
 def targets(sim: dict, real: dict) -> str:

@@ -85,7 +85,7 @@ def test_stream_label_calibrate_stop_records_everything(panel, qtbot, tmp_path):
 
 
 def test_missing_port_is_a_message_not_a_crash(panel, qtbot):
-    panel.connection.select_port("/dev/shimmerlive-no-such-port")
+    panel.connection.select_ports([("right", "/dev/shimmerlive-no-such-port")])
     with qtbot.waitSignal(panel.controller.error, timeout=10_000) as err:
         _click(qtbot, panel.start_button)
     assert "cannot open serial port /dev/shimmerlive-no-such-port" in err.args[0]
@@ -200,3 +200,60 @@ def test_a_unit_that_falls_silent_for_good_ends_the_run_with_a_message(panel, qt
     assert panel.message.text() == err.args[0]
     assert panel.controller.state == IDLE and panel.start_button.isEnabled()
     assert read_recording(rec).complete  # the session aborted cleanly: the file is whole
+
+
+def test_two_units_are_chosen_with_their_labels_and_duplicates_refused(panel, qtbot):
+    from shimmerlive.device.transport import PortInfo
+
+    ports = [
+        PortInfo("/dev/rfcomm0", "Bluetooth serial", "rfcomm", "rfcomm", True),
+        PortInfo("/dev/rfcomm1", "Bluetooth serial", "rfcomm", "rfcomm", True),
+        PortInfo("/dev/ttyS0", "ttyS0", "n/a", "serial", False),
+    ]
+    panel.connection.set_ports(ports)
+    assert panel.connection.ports_table.item(0, 0).text().startswith("★ /dev/rfcomm0")
+    assert not panel.connection.ports_table.item(2, 0).text().startswith("★")
+    panel.connection.select_ports([("left", "/dev/rfcomm0"), ("right", "/dev/rfcomm1")])
+    assert panel.choice().ports == (("left", "/dev/rfcomm0"), ("right", "/dev/rfcomm1"))
+    panel.connection.set_ports(ports)  # refreshing keeps the ticks and labels
+    assert panel.choice().ports == (("left", "/dev/rfcomm0"), ("right", "/dev/rfcomm1"))
+    panel.connection.ports_table.item(1, 1).setText("left")
+    panel.start()
+    assert "same label" in panel.message.text()
+    assert panel.controller.state == IDLE
+
+
+def test_status_table_has_a_column_per_unit(qtbot):
+    from shimmerlive.ui.bridge import PanelStatus
+    from shimmerlive.ui.widgets import StatusTable
+
+    table = StatusTable()
+    qtbot.addWidget(table)
+    status = Status(samples={"left": 5, "right": 7}, lost_samples={"left": 1, "right": 0})
+    devices = (DeviceInfo("left", sample_rate_hz=51.2), DeviceInfo("right", sample_rate_hz=102.4))
+    table.show_status(PanelStatus("streaming", status, devices=devices))
+    assert table.columnCount() == 2
+    assert table.horizontalHeaderItem(1).text() == "right · 102.4 Hz"
+    assert (table.value("samples", "left"), table.value("samples", "right")) == ("5", "7")
+    assert table.value("lost samples", "left") == "1"
+
+
+def test_run_panel_as_live_and_demo_call_it(qapp, tmp_path):
+    """autostart a simulated run, picture the panel, close it: files closed, report written."""
+    from shimmerlive.ui import run_panel
+
+    rec, report, png = tmp_path / "a.mcap", tmp_path / "a.json", tmp_path / "panel.png"
+    run = run_panel(
+        SessionChoice(
+            simulate="demo", speed=20.0, scenario_labels=True, record_path=str(rec),
+            report_path=str(report),
+        ),
+        autostart=True,
+        list_ports=lambda: [],
+        screenshot_path=str(png),
+        screenshot_after_s=1.0,
+    )  # fmt: skip
+    assert run.error is None and run.results is not None
+    assert png.stat().st_size > 10_000
+    assert read_recording(rec).complete
+    assert report.exists() and '"shimmerlive.report/1"' in report.read_text()

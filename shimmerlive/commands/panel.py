@@ -57,14 +57,14 @@ def run(args: argparse.Namespace) -> int:
         preset=args.preset,
         viewer=has_display() and args.screenshot is None,
     )
-    results = run_panel(
+    run = run_panel(
         base,
         autostart=args.start or args.screenshot is not None,
         screenshot_path=args.screenshot,
         screenshot_after_s=args.screenshot_after,
     )
-    if results is not None:
+    if run.results is not None:
         from shimmerlive.commands._summary import walk_table
 
-        print(walk_table(results))  # noqa: T201
+        print(walk_table(run.results))  # noqa: T201
     return 0

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import signal
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from shimmerlive.ui.session import SessionChoice, SessionFactory, SessionHandle, open_session
@@ -18,7 +19,23 @@ from shimmerlive.ui.session import SessionChoice, SessionFactory, SessionHandle,
 if TYPE_CHECKING:
     from shimmerlive.algorithms import DeviceResult
 
-__all__ = ["SessionChoice", "SessionFactory", "SessionHandle", "open_session", "run_panel"]
+__all__ = [
+    "PanelRun",
+    "SessionChoice",
+    "SessionFactory",
+    "SessionHandle",
+    "open_session",
+    "run_panel",
+]
+
+
+@dataclass(frozen=True)
+class PanelRun:
+    """How the panel's last run ended: its results (``None`` when no run finished) and the
+    error message it showed (``None`` when none)."""
+
+    results: list[DeviceResult] | None
+    error: str | None = None
 
 
 def run_panel(
@@ -29,7 +46,7 @@ def run_panel(
     list_ports: Callable[[], Sequence[Any]] | None = None,
     screenshot_path: str | None = None,
     screenshot_after_s: float = 8.0,
-) -> list[DeviceResult] | None:
+) -> PanelRun:
     """Open the panel and run the Qt event loop until the window is closed (or Ctrl-C).
 
     Parameters
@@ -48,8 +65,10 @@ def run_panel(
 
     Returns
     -------
-    The results of the last run that finished, or ``None`` when none did. Files of a run that
-    was still streaming when the window closed are closed before this returns.
+    PanelRun
+        The results of the last run that finished (``None`` when none did) and the last
+        error shown. Files of a run still streaming when the window closed are closed before
+        this returns.
     """
     from shimmerlive.ui.panel import ControlPanel
     from shimmerlive.ui.qt import QtCore, QtWidgets
@@ -80,4 +99,4 @@ def run_panel(
     finally:
         signal.signal(signal.SIGINT, previous)
         panel.controller.shutdown()
-    return panel.controller.results
+    return PanelRun(panel.controller.results, panel.controller.last_error)

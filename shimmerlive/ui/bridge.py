@@ -97,12 +97,17 @@ class SessionController(QtCore.QObject):
         self.handle: SessionHandle | None = None
         self.results: list[Any] | None = None
         self.last_status: PanelStatus | None = None
+        self.last_error: str | None = None
         self._job: _Job | None = None
         self._pending_label: str | None = None
         self._t0 = 0.0
         self.timer = QtCore.QTimer(self)
         self.timer.setInterval(interval_ms)
         self.timer.timeout.connect(self._tick)
+        self.error.connect(self._remember_error)
+
+    def _remember_error(self, text: str) -> None:
+        self.last_error = text
 
     # -- commands (GUI thread) ----------------------------------------------------------------
 
@@ -111,6 +116,7 @@ class SessionController(QtCore.QObject):
         if self.state != IDLE:
             return False
         self.results = None
+        self.last_error = None
         self._set_state(CONNECTING)
 
         def connect() -> SessionHandle:

@@ -127,9 +127,7 @@ class ControlPanel(QtWidgets.QWidget):
         if base.simulate:
             self.connection.select_simulated(base.simulate, base.speed)
         elif base.ports:
-            label, port = base.ports[0]
-            self.connection.select_port(port)
-            self.connection.device_label.setText(label)
+            self.connection.select_ports(base.ports)
         if base.rate_hz is not None:
             i = self.connection.rate.findData(base.rate_hz)
             if i >= 0:
@@ -155,17 +153,12 @@ class ControlPanel(QtWidgets.QWidget):
         """The run the widgets describe (on top of ``base``)."""
         conn = self.connection
         b = self.base
+        ports: tuple[tuple[str, str], ...] = ()
+        simulate: str | None = None
         if conn.simulated:
-            ports: tuple[tuple[str, str], ...] = ()
-            simulate: str | None = conn.scenario.currentText().strip() or "demo"
+            simulate = conn.scenario.currentText().strip() or "demo"
         else:
-            port = conn.port()
-            label = conn.device_label.text().strip() or "dev1"
-            if b.ports and b.ports[0][1] == port:
-                ports = ((label, b.ports[0][1]), *b.ports[1:])
-            else:
-                ports = ((label, port),) if port else ()
-            simulate = None
+            ports = tuple(conn.units())
         return replace(
             b,
             ports=ports,

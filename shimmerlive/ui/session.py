@@ -58,6 +58,12 @@ class SessionChoice:
         """Raise a clear error for a choice that cannot run."""
         if not self.simulate and not self.ports:
             raise UsageError("choose a port or a simulated unit")
+        labels = [label for label, _ in self.ports]
+        if not self.simulate and len(set(labels)) != len(labels):
+            raise UsageError("two units have the same label; give each its own (e.g. left, right)")
+        ports = [port for _, port in self.ports]
+        if not self.simulate and len(set(ports)) != len(ports):
+            raise UsageError("the same port is chosen twice")
         if not self.speed > 0:
             raise UsageError("the simulated unit's speed must be positive (1 = real time)")
         for path in (self.record_path, self.rrd_path, self.report_path, self.csv_path):

@@ -17,8 +17,9 @@ PROTOCOL_PPM = (70, 85, 100)
 
 
 class ConnectionBox(QtWidgets.QGroupBox):
-    """Where the data comes from: a serial port (likely Shimmers marked ★) or a simulated unit
-    serving a scenario, and the sampling rate to set."""
+    """Where the data comes from: one or more serial ports (likely Shimmers marked ★, each
+    with its label in the records, e.g. ``left`` / ``right``) or a simulated unit serving a
+    scenario; and the sampling rate to set."""
 
     def __init__(
         self,
@@ -27,8 +28,24 @@ class ConnectionBox(QtWidgets.QGroupBox):
         parent: QtWidgets.QWidget | None = None,
     ) -> None:
         super().__init__("Connection", parent)
-        self.source = QtWidgets.QComboBox()
-        self.source.setMinimumContentsLength(22)
+        self.use_ports = QtWidgets.QRadioButton("Shimmer3 units on serial ports")
+        self.use_simulated = QtWidgets.QRadioButton("Simulated unit (emulated Shimmer3)")
+        self.use_ports.setChecked(True)
+        self.ports_table = QtWidgets.QTableWidget(0, 2)
+        self.ports_table.setHorizontalHeaderLabels(
+            ["Port (tick to use; ★ likely Shimmer)", "Label"]
+        )
+        header = self.ports_table.horizontalHeader()
+        assert header is not None
+        header.setSectionResizeMode(0, QtWidgets.QHeaderView.ResizeMode.Stretch)
+        header.setSectionResizeMode(1, QtWidgets.QHeaderView.ResizeMode.Interactive)
+        self.ports_table.setColumnWidth(1, 96)
+        vheader = self.ports_table.verticalHeader()
+        assert vheader is not None
+        vheader.setVisible(False)
+        self.ports_table.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.NoSelection)
+        self.ports_table.setFixedHeight(4 * 24 + 28)
+        self.ports_table.setToolTip("tick each unit to stream from; double-click a label to edit")
         self.refresh_button = QtWidgets.QPushButton("Refresh")
         self.refresh_button.setToolTip("list the serial ports again")
         self.scenario = QtWidgets.QComboBox()
@@ -44,67 +61,120 @@ class ConnectionBox(QtWidgets.QGroupBox):
         self.rate.addItem("as configured on the unit", None)
         for r in RATES_HZ:
             self.rate.addItem(f"{r:g} Hz", r)
-        self.device_label = QtWidgets.QLineEdit("right")
-        self.device_label.setToolTip("the unit's label in records (e.g. right, left)")
         self.viewer = QtWidgets.QCheckBox("Open the Rerun viewer")
 
-        src_row = QtWidgets.QHBoxLayout()
-        src_row.addWidget(self.source, 1)
-        src_row.addWidget(self.refresh_button)
+        ports_row = QtWidgets.QHBoxLayout()
+        ports_row.addWidget(self.use_ports, 1)
+        ports_row.addWidget(self.refresh_button)
         sim_row = QtWidgets.QHBoxLayout()
+        sim_row.addWidget(self.use_simulated)
         sim_row.addWidget(self.scenario, 1)
         sim_row.addWidget(QtWidgets.QLabel("speed"))
         sim_row.addWidget(self.speed)
-        form = QtWidgets.QFormLayout(self)
-        form.addRow("Unit", src_row)
-        form.addRow("Label", self.device_label)
-        form.addRow("Scenario", sim_row)
-        form.addRow("Rate", self.rate)
-        form.addRow("", self.viewer)
-        self.source.currentIndexChanged.connect(self._source_changed)
-        self.set_ports([])
+        rate_row = QtWidgets.QHBoxLayout()
+        rate_row.addWidget(QtWidgets.QLabel("Rate"))
+        rate_row.addWidget(self.rate, 1)
+        rate_row.addWidget(self.viewer)
+        col = QtWidgets.QVBoxLayout(self)
+        col.addLayout(ports_row)
+        col.addWidget(self.ports_table)
+        col.addLayout(sim_row)
+        col.addLayout(rate_row)
+        self.use_simulated.toggled.connect(self._source_changed)
+        self._source_changed()
+
+    # -- ports --------------------------------------------------------------------------------
+
+    def _rows(self) -> dict[str, int]:
+        out = {}
+        for r in range(self.ports_table.rowCount()):
+            item = self.ports_table.item(r, 0)
+            if item is not None:
+                out[str(item.data(Qt.ItemDataRole.UserRole))] = r
+        return out
+
+    def _add_row(self, device: str, text: str, label: str) -> int:
+        r = self.ports_table.rowCount()
+        self.ports_table.insertRow(r)
+        port_item = QtWidgets.QTableWidgetItem(text)
+        port_item.setData(Qt.ItemDataRole.UserRole, device)
+        port_item.setFlags(Qt.ItemFlag.ItemIsUserCheckable | Qt.ItemFlag.ItemIsEnabled)
+        port_item.setCheckState(Qt.CheckState.Unchecked)
+        label_item = QtWidgets.QTableWidgetItem(label)
+        label_item.setFlags(
+            Qt.ItemFlag.ItemIsEditable | Qt.ItemFlag.ItemIsEnabled | Qt.ItemFlag.ItemIsSelectable
+        )
+        self.ports_table.setItem(r, 0, port_item)
+        self.ports_table.setItem(r, 1, label_item)
+        return r
 
     def set_ports(self, ports: Sequence[object]) -> None:
-        """Fill the unit list from :func:`~shimmerlive.device.transport.list_ports` entries
-        (likely Shimmers first, marked ★), then the simulated unit."""
-        current = self.source.currentData()
-        self.source.blockSignals(True)
-        self.source.clear()
+        """Show :func:`~shimmerlive.device.transport.list_ports` entries (likely Shimmers
+        first, marked ★); ticks and labels of ports still present are kept."""
+        kept = {}
+        for device, r in self._rows().items():
+            port_item, label_item = self.ports_table.item(r, 0), self.ports_table.item(r, 1)
+            assert port_item is not None and label_item is not None
+            kept[device] = (port_item.checkState(), label_item.text())
+        self.ports_table.setRowCount(0)
         for p in ports:
             device = str(getattr(p, "device", p))
             likely = bool(getattr(p, "likely_shimmer", False))
             desc = str(getattr(p, "description", "") or getattr(p, "kind", ""))
             text = f"{'★ ' if likely else ''}{device}" + (f" — {desc}" if desc else "")
-            self.source.addItem(text, device)
-        self.source.addItem("Simulated unit (emulated Shimmer3)", SIMULATED)
-        index = self.source.findData(current) if current is not None else -1
-        self.source.setCurrentIndex(index if index >= 0 else 0)
-        self.source.blockSignals(False)
-        self._source_changed()
+            state, label = kept.pop(device, (None, f"dev{self.ports_table.rowCount() + 1}"))
+            r = self._add_row(device, text, label)
+            if state is not None:
+                item = self.ports_table.item(r, 0)
+                assert item is not None
+                item.setCheckState(state)
+        for device, (state, label) in kept.items():  # chosen by hand (e.g. a pty): kept
+            if state == Qt.CheckState.Checked:
+                r = self._add_row(device, device, label)
+                item = self.ports_table.item(r, 0)
+                assert item is not None
+                item.setCheckState(state)
 
     def refresh(self, list_ports: Callable[[], Sequence[object]]) -> None:
         self.set_ports(list_ports())
 
-    def select_port(self, port: str) -> None:
-        """Choose ``port`` (added to the list when it is not there, e.g. a pty)."""
-        index = self.source.findData(port)
-        if index < 0:
-            self.source.insertItem(0, port, port)
-            index = 0
-        self.source.setCurrentIndex(index)
+    def select_ports(self, units: Sequence[tuple[str, str]]) -> None:
+        """Tick exactly these ``(label, port)`` units (ports not listed are added)."""
+        self.use_ports.setChecked(True)
+        wanted = {port: label for label, port in units}
+        rows = self._rows()
+        for port, label in wanted.items():
+            if port not in rows:
+                rows[port] = self._add_row(port, port, label)
+        for port, r in rows.items():
+            port_item, label_item = self.ports_table.item(r, 0), self.ports_table.item(r, 1)
+            assert port_item is not None and label_item is not None
+            on = port in wanted
+            port_item.setCheckState(Qt.CheckState.Checked if on else Qt.CheckState.Unchecked)
+            if on:
+                label_item.setText(wanted[port])
+
+    def units(self) -> list[tuple[str, str]]:
+        """The ticked ``(label, port)`` units, in the listed order."""
+        out = []
+        for r in range(self.ports_table.rowCount()):
+            port_item, label_item = self.ports_table.item(r, 0), self.ports_table.item(r, 1)
+            if port_item is None or port_item.checkState() != Qt.CheckState.Checked:
+                continue
+            label = (label_item.text().strip() if label_item is not None else "") or f"dev{r + 1}"
+            out.append((label, str(port_item.data(Qt.ItemDataRole.UserRole))))
+        return out
+
+    # -- simulated ----------------------------------------------------------------------------
 
     def select_simulated(self, scenario: str, speed: float = 1.0) -> None:
-        self.source.setCurrentIndex(self.source.findData(SIMULATED))
+        self.use_simulated.setChecked(True)
         self.scenario.setCurrentText(scenario)
         self.speed.setValue(speed)
 
     @property
     def simulated(self) -> bool:
-        return self.source.currentData() == SIMULATED
-
-    def port(self) -> str | None:
-        data = self.source.currentData()
-        return None if data in (None, SIMULATED) else str(data)
+        return self.use_simulated.isChecked()
 
     def rate_hz(self) -> float | None:
         data = self.rate.currentData()
@@ -114,7 +184,8 @@ class ConnectionBox(QtWidgets.QGroupBox):
         sim = self.simulated
         self.scenario.setEnabled(sim)
         self.speed.setEnabled(sim)
-        self.device_label.setEnabled(not sim)
+        self.ports_table.setEnabled(not sim)
+        self.refresh_button.setEnabled(not sim)
 
 
 class RecordingBox(QtWidgets.QGroupBox):
@@ -275,8 +346,9 @@ class CalibrationBox(QtWidgets.QGroupBox):
                 else f'<span style="color:#b00020">not still: {c.reason}</span>'
             )
             lines.append(
-                f"<b>{c.device}</b>: gyro offset {bx:+.2f} {by:+.2f} {bz:+.2f} deg/s "
-                f"(noise {c.gyro_noise_dps:.2f}), |g| {c.accel_norm_mps2:.2f} m/s² — {verdict}"
+                f"<b>{c.device}</b> ({c.start_s:.1f}–{c.end_s:.1f} s): {verdict}<br>"
+                f"gyro offset x {bx:+.2f}, y {by:+.2f}, z {bz:+.2f} deg/s "
+                f"(noise {c.gyro_noise_dps:.2f})<br>|g| {c.accel_norm_mps2:.3f} m/s²"
             )
         self.result.setText("<br>".join(lines) or "no unit")
         self.record_button.setEnabled(any(c.still for c in checks.values()))
@@ -316,6 +388,8 @@ class StatusTable(QtWidgets.QTableWidget):
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(len(STATUS_ROWS), 0, parent)
+        self.devices: list[str] = []
+        self._headers: list[str] = []
         self.setVerticalHeaderLabels(list(STATUS_ROWS))
         self.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
         self.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.NoSelection)
@@ -339,8 +413,7 @@ class StatusTable(QtWidgets.QTableWidget):
 
     def value(self, row: str, device: str) -> str:
         """The shown text of ``row`` for ``device`` (for tests and screen readers)."""
-        col = [self.horizontalHeaderItem(c).text() for c in range(self.columnCount())]
-        item = self.item(STATUS_ROWS.index(row), col.index(device))
+        item = self.item(STATUS_ROWS.index(row), self.devices.index(device))
         return item.text() if item is not None else ""
 
     def show_status(self, snap: PanelStatus) -> None:
@@ -354,9 +427,11 @@ class StatusTable(QtWidgets.QTableWidget):
             info = names.get(d)
             rate = f" · {info.sample_rate_hz:g} Hz" if info and info.sample_rate_hz else ""
             headers.append(f"{d}{rate}")
-        self.setHorizontalHeaderLabels([d for d in devices])
+        if headers != self._headers:
+            self.setHorizontalHeaderLabels(headers)
+            self._headers = headers
+        self.devices = devices
         for c, d in enumerate(devices):
-            self.horizontalHeaderItem(c).setToolTip(headers[c])
             for r, text in enumerate(device_figures(snap, d)):
                 item = self.item(r, c)
                 if item is None:

@@ -67,6 +67,7 @@ def test_stream_label_calibrate_stop_records_everything(panel, qtbot, tmp_path):
         _click(qtbot, panel.stop_button)
     results = done.args[0]
     assert panel.controller.state == IDLE and panel.start_button.isEnabled()
+    assert panel.recording.path() == str(tmp_path / "run-2.mcap")  # the next run's own file
 
     r = read_recording(rec)
     assert r.complete  # footer written: the file was closed

@@ -88,3 +88,16 @@ def test_choice_validation_names_the_problem(tmp_path):
         ports=(("right", "/dev/rfcomm0"),), record_path=str(tmp_path / "x.mcap")
     ).validate()
     assert "demo" in SessionChoice(simulate="demo").describe()
+
+
+def test_next_free_path_never_names_an_existing_file(tmp_path):
+    from shimmerlive.ui.session import next_free_path
+
+    a = tmp_path / "walk.mcap"
+    assert next_free_path(str(a)) == str(a)
+    a.write_bytes(b"x")
+    assert next_free_path(str(a)) == str(tmp_path / "walk-2.mcap")
+    (tmp_path / "walk-2.mcap").write_bytes(b"x")
+    (tmp_path / "walk-3.mcap").write_bytes(b"x")
+    assert next_free_path(str(a)) == str(tmp_path / "walk-4.mcap")
+    assert next_free_path(str(tmp_path / "walk-2.mcap")) == str(tmp_path / "walk-4.mcap")

@@ -18,7 +18,7 @@ from shimmerlive.ui.bridge import (
     SessionController,
 )
 from shimmerlive.ui.qt import QtGui, QtWidgets
-from shimmerlive.ui.session import SessionChoice, SessionFactory, open_session
+from shimmerlive.ui.session import SessionChoice, SessionFactory, next_free_path, open_session
 from shimmerlive.ui.widgets import (
     CalibrationBox,
     ConnectionBox,
@@ -68,6 +68,7 @@ class ControlPanel(QtWidgets.QWidget):
         self.message = QtWidgets.QLabel("")
         self.message.setWordWrap(True)
         self.message.setStyleSheet("color: #b00020; font-weight: bold;")
+        self._ran = False
         self._layout()
         self._wire()
         self.refresh_ports()
@@ -187,6 +188,11 @@ class ControlPanel(QtWidgets.QWidget):
 
     def _state_changed(self, state: str) -> None:
         idle = state == IDLE
+        path = self.recording.path()
+        if idle and path is not None and self._ran:
+            # one recording per run: offer a fresh name rather than overwrite the last one
+            self.recording.path_edit.setText(next_free_path(path))
+        self._ran = not idle
         self.start_button.setEnabled(idle)
         self.stop_button.setEnabled(state == STREAMING)
         self.connection.setEnabled(idle)

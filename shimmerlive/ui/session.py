@@ -143,6 +143,23 @@ def open_session(choice: SessionChoice) -> SessionHandle:
     return SessionHandle(session, choice, cleanup=stack)
 
 
+def next_free_path(path: str) -> str:
+    """``path`` when no such file exists, else the first free ``stem-N.suffix`` (N ≥ 2; an
+    existing ``-N`` is counted on), so a new run never overwrites the last one's recording."""
+    p = Path(path)
+    if not p.exists():
+        return path
+    stem, n = p.stem, 2
+    head, sep, tail = stem.rpartition("-")
+    if sep and head and tail.isdigit():
+        stem, n = head, int(tail) + 1
+    while True:
+        candidate = p.with_name(f"{stem}-{n}{p.suffix}")
+        if not candidate.exists():
+            return str(candidate)
+        n += 1
+
+
 def _write_outputs(handle: SessionHandle, results: list[DeviceResult]) -> None:
     from shimmerlive.report import build_report, write_report, write_stride_csv
 

@@ -177,3 +177,11 @@ def test_placement_option_reaches_the_devices_and_the_exported_recording(tmp_pat
     with pytest.raises(SystemExit) as info:
         main(["export", sd, "-o", str(out), "--placement", "wrist"])
     assert info.value.code == 2
+
+
+def test_exported_recording_replays_without_a_raw_channel_warning(tmp_path):
+    out = tmp_path / "out.mcap"
+    assert main(["export", _sd(tmp_path), "-o", str(out), "--quiet"]) == 0
+    rec = open_source(str(out))
+    assert rec.plan == {"Shimmer_952D": "calibrated"}  # type: ignore[attr-defined]
+    assert rec.warnings == []

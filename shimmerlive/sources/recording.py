@@ -443,6 +443,9 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
         return reader.finish()
 
 
+_IMPORTED_FORMATS = ("consensys", "shimmer-sd", "csv")
+"""``DeviceInfo.extra["source_format"]`` of samples ``export`` brought from another format."""
+
 MAX_CORRUPT_RECORDS = 20
 """Corrupt records skipped before the reader gives up on the rest of a file."""
 
@@ -634,7 +637,11 @@ class RecordingSource:
                 problem = "it has no raw channel"
             if has_samples:
                 self._plan[dev] = "calibrated"
-                if use_raw:
+                imported = info.extra.get("source_format", "") in _IMPORTED_FORMATS
+                if imported and not has_raw:
+                    # `shimmerlive export` of a file: the calibrated channel is all there is.
+                    logger.info("%s: device %r: imported samples (no raw channel)", self.path, dev)
+                elif use_raw:
                     self.warnings.append(
                         f"{self.path}: device {dev!r}: {problem}; replaying its calibrated "
                         "channel instead (not bit for bit the live decoding)"

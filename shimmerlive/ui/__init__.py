@@ -77,7 +77,9 @@ def run_panel(
         from shimmerlive.device.transport import list_ports as default_list_ports
 
         list_ports = default_list_ports
-    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(["shimmerlive"])
+    app: QtCore.QCoreApplication = QtWidgets.QApplication.instance() or QtWidgets.QApplication(
+        ["shimmerlive"]
+    )
     panel = ControlPanel(factory=session_factory or open_session, base=base, list_ports=list_ports)
     panel.resize(panel.sizeHint().expandedTo(QtCore.QSize(980, 560)))
     panel.show()

@@ -91,7 +91,7 @@ class SessionController(QtCore.QObject):
         interval_ms: int = 200,
         parent: QtCore.QObject | None = None,
     ) -> None:
-        super().__init__(parent)
+        super().__init__(parent)  # type: ignore[arg-type]  # PyQt6 stub quirk
         self.factory = factory
         self.state = IDLE
         self.handle: SessionHandle | None = None

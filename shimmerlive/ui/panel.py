@@ -52,7 +52,7 @@ class ControlPanel(QtWidgets.QWidget):
         interval_ms: int = 200,
         parent: QtWidgets.QWidget | None = None,
     ) -> None:
-        super().__init__(parent)
+        super().__init__(parent)  # type: ignore[arg-type]  # PyQt6 stub quirk
         self.setWindowTitle("shimmerlive — control panel")
         self.base = base or SessionChoice()
         self._list_ports = list_ports
@@ -79,12 +79,11 @@ class ControlPanel(QtWidgets.QWidget):
 
     def _layout(self) -> None:
         self.start_button.setDefault(True)
-        self.start_button.setIcon(
-            self.style().standardIcon(QtWidgets.QStyle.StandardPixmap.SP_MediaPlay)
-        )
-        self.stop_button.setIcon(
-            self.style().standardIcon(QtWidgets.QStyle.StandardPixmap.SP_MediaStop)
-        )
+        style = self.style()
+        if style is not None:
+            pixmap = QtWidgets.QStyle.StandardPixmap
+            self.start_button.setIcon(style.standardIcon(pixmap.SP_MediaPlay))
+            self.stop_button.setIcon(style.standardIcon(pixmap.SP_MediaStop))
         run_row = QtWidgets.QHBoxLayout()
         run_row.addWidget(self.start_button)
         run_row.addWidget(self.stop_button)

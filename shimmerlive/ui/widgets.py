@@ -393,10 +393,8 @@ class StatusTable(QtWidgets.QTableWidget):
         self.setVerticalHeaderLabels(list(STATUS_ROWS))
         self.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
         self.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.NoSelection)
-        self.horizontalHeader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.Stretch)
-        self.verticalHeader().setSectionResizeMode(
-            QtWidgets.QHeaderView.ResizeMode.ResizeToContents
-        )
+        self._hheader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.Stretch)
+        self._vheader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
         self.setVerticalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
         self.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
         self.setSizePolicy(
@@ -404,12 +402,20 @@ class StatusTable(QtWidgets.QTableWidget):
         )
         self._fit_height()
 
+    def _hheader(self) -> QtWidgets.QHeaderView:
+        header = self.horizontalHeader()
+        assert header is not None
+        return header
+
+    def _vheader(self) -> QtWidgets.QHeaderView:
+        header = self.verticalHeader()
+        assert header is not None
+        return header
+
     def _fit_height(self) -> None:
         """As tall as its rows: no empty space below the figures."""
-        rows = sum(self.verticalHeader().sectionSize(r) for r in range(self.rowCount()))
-        self.setFixedHeight(
-            rows + self.horizontalHeader().sizeHint().height() + 2 * self.frameWidth()
-        )
+        rows = sum(self._vheader().sectionSize(r) for r in range(self.rowCount()))
+        self.setFixedHeight(rows + self._hheader().sizeHint().height() + 2 * self.frameWidth())
 
     def value(self, row: str, device: str) -> str:
         """The shown text of ``row`` for ``device`` (for tests and screen readers)."""

@@ -214,12 +214,13 @@ def test_byte_faults_are_counted_and_survived():
             cfg = s.initialise()
             s.start()
             items = _collect(s, samples=400)
+            lost, resyncs = s.lost_samples, s.decoder.resyncs  # before close() reads more
     blocks = _blocks(items)
     seq = np.concatenate([b.seq for b in blocks])
-    assert s.lost_samples > 0 and s.decoder.resyncs > 0
-    assert seq[-1] + 1 - len(seq) == s.lost_samples  # every missing index was counted
+    assert lost > 0 and resyncs > 0
+    assert seq[-1] + 1 - len(seq) == lost  # every missing index was counted
     gaps = [i for i in items if isinstance(i, LinkGap)]
-    assert sum(g.lost_samples for g in gaps) == s.lost_samples
+    assert sum(g.lost_samples for g in gaps) == lost
     np.testing.assert_allclose(_cat(blocks, "gyro"), _expected(sig, cfg, seq, "gyro"), atol=1e-9)
 
 

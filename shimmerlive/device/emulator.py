@@ -648,6 +648,29 @@ class EmulatedShimmer:
             self._fault_idx["hangup"] = j + 1
             self._hang_up((hang[j].duration_s or 1.0) / self.speed)
 
+    def _emit_before_fault(self) -> None:
+        """Queue the packets due before the next timed fault, so that a fault starts at its
+        stream time exactly however late this thread runs."""
+        origin = self.firmware._origin_tick
+        stalled = self._stalled_until is not None
+        if origin is None or stalled or self._master < 0:
+            return
+        pending = [
+            f.at_s
+            for kind, faults in (("stall", self.faults.stalls), ("hangup", self.faults.hangups))
+            for f in faults[self._fault_idx[kind] :]
+        ]
+        if not pending:
+            return
+        at_tick = origin + int(min(pending) * P.CLOCK_HZ)
+        if self.device_ticks() >= at_tick:
+            rows, _, trailer = self.firmware.due(at_tick - 1)
+            if rows.shape[0] or trailer:
+                payload = self._apply_byte_faults(rows) + trailer
+                with self._lock:
+                    self._out += payload
+                self.streamed.set()
+
     def _hang_up(self, down_s: float) -> None:
         logger.info("emulator: hanging up for %.2f s", down_s)
         self.hangups += 1
@@ -697,6 +720,7 @@ class EmulatedShimmer:
                 return
             self._down_until = None
             self._open_pty()
+        self._emit_before_fault()
         self._timed_faults()
         if self._master < 0:
             return

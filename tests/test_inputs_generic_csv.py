@@ -299,3 +299,26 @@ def test_absurdly_large_values_are_read_without_numeric_warnings(tmp_path):
     src = open_source(path)  # warnings are errors in the test run: an overflow would fail here
     assert np.isinf(_all(src)["walk"]["accel_ln"][3, 2])
     assert any("1 rows with empty or non-finite" in w for w in src.warnings)
+
+
+@pytest.mark.skipif(not os.path.exists(GAITMAP), reason="gaitmap example data not present")
+def test_gaitmap_walk_processed_at_its_own_rate_and_resampled(tmp_path):
+    import json
+
+    from shimmerlive.cli import main
+
+    reports = {}
+    for name, extra in (("own", []), ("resampled", ["--resample", "51.2"])):
+        out = tmp_path / f"{name}.json"
+        argv = ["process", GAITMAP, "--rate", "204.8", *extra, "--report", str(out), "--quiet"]
+        assert main(argv) == 0
+        reports[name] = {d["id"]: d for d in json.loads(out.read_text())["devices"]}
+    for name, rate, samples in (("own", 204.8, 7928), ("resampled", 51.2, 1982)):
+        devices = reports[name]
+        assert sorted(devices) == ["left_sensor", "right_sensor"]
+        for dev in devices.values():
+            assert (dev["sample_rate_hz"], dev["samples"]) == (rate, samples)
+            assert len(dev["strides"]) >= 20  # 2 x 20 m at ~1.3 m strides, per foot
+    for dev in ("left_sensor", "right_sensor"):  # the same walk is found at both rates
+        n_own = len(reports["own"][dev]["strides"])
+        assert abs(n_own - len(reports["resampled"][dev]["strides"])) <= 2

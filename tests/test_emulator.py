@@ -347,3 +347,22 @@ def test_silent_port_and_missing_port_give_clear_errors(tmp_path):
         os.close(slave)
     with pytest.raises(DeviceError, match=r"cannot open serial port .*shimmerlive ports"):
         DeviceSession(str(tmp_path / "nothing")).open()
+
+
+def test_session_handshake_matches_a_real_session_byte_for_byte():
+    from shimmerlive.device.firmware import session_handshake
+
+    for cfg in (default_unit(), default_unit(firmware=BTSTREAM, chipset="lsm303dlhc")):
+        chunks = []
+        with (
+            EmulatedShimmer(cfg, speed=SPEED) as emu,
+            DeviceSession(emu.port, raw_sink=chunks.append) as s,
+        ):
+            s.initialise()
+            s.start()
+            s.stop()
+        want = session_handshake(cfg)
+        tx = b"".join(c.data for c in chunks if c.direction == "tx")
+        rx = b"".join(c.data for c in chunks if c.direction == "rx")
+        assert tx.startswith(b"".join(d for k, d in want if k == "tx"))
+        assert rx.startswith(b"".join(d for k, d in want if k == "rx"))

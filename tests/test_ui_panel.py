@@ -93,6 +93,7 @@ def test_missing_port_is_a_message_not_a_crash(panel, qtbot):
     assert panel.message.text() == err.args[0]
     qtbot.waitUntil(lambda: panel.start_button.isEnabled(), timeout=2000)
     assert panel.controller.state == IDLE and panel.controller.handle is None
+    assert panel.controller.exit_code == 4
 
 
 def test_closing_the_window_while_streaming_closes_the_files(qtbot, tmp_path):
@@ -157,6 +158,7 @@ def test_unit_lost_for_good_is_shown_and_the_panel_recovers(qtbot):
         ctl.start(SessionChoice(ports=(("right", "/dev/rfcomm0"),)))
     assert "link lost for good" in err.args[0]
     assert ctl.state == IDLE and released == [None]  # emulator/ports released, no results
+    assert ctl.exit_code == 4  # what `live` returns for a unit lost for good
 
 
 def test_a_label_set_before_the_start_is_in_force_from_the_start(qtbot):
@@ -244,17 +246,19 @@ def test_run_panel_as_live_and_demo_call_it(qapp, tmp_path):
     from shimmerlive.ui import run_panel
 
     rec, report, png = tmp_path / "a.mcap", tmp_path / "a.json", tmp_path / "panel.png"
+    truth = tmp_path / "truth.json"
     run = run_panel(
         SessionChoice(
             simulate="demo", speed=20.0, scenario_labels=True, record_path=str(rec),
-            report_path=str(report),
+            report_path=str(report), truth_path=str(truth),
         ),
         autostart=True,
         list_ports=lambda: [],
         screenshot_path=str(png),
         screenshot_after_s=1.0,
     )  # fmt: skip
-    assert run.error is None and run.results is not None
+    assert run.error is None and run.results is not None and run.exit_code == 0
+    assert '"walks"' in truth.read_text()
     assert png.stat().st_size > 10_000
     assert read_recording(rec).complete
     assert report.exists() and '"shimmerlive.report/1"' in report.read_text()

@@ -31,11 +31,13 @@ __all__ = [
 
 @dataclass(frozen=True)
 class PanelRun:
-    """How the panel's last run ended: its results (``None`` when no run finished) and the
-    error message it showed (``None`` when none)."""
+    """How the panel's last run ended: its results (``None`` when no run finished), the error
+    message it showed (``None`` when none) and the matching CLI exit code (0; 4 for a unit
+    that could not be opened or was lost; 3 for a file; 1 for anything unexpected)."""
 
     results: list[DeviceResult] | None
     error: str | None = None
+    exit_code: int = 0
 
 
 def run_panel(
@@ -101,4 +103,5 @@ def run_panel(
     finally:
         signal.signal(signal.SIGINT, previous)
         panel.controller.shutdown()
-    return PanelRun(panel.controller.results, panel.controller.last_error)
+    c = panel.controller
+    return PanelRun(c.results, c.last_error, c.exit_code if c.results is None else 0)

@@ -98,6 +98,7 @@ class SessionController(QtCore.QObject):
         self.results: list[Any] | None = None
         self.last_status: PanelStatus | None = None
         self.last_error: str | None = None
+        self.last_exception: BaseException | None = None
         self._job: _Job | None = None
         self._pending_label: str | None = None
         self._t0 = 0.0
@@ -109,6 +110,19 @@ class SessionController(QtCore.QObject):
     def _remember_error(self, text: str) -> None:
         self.last_error = text
 
+    def _fail(self, exc: BaseException) -> None:
+        self.last_exception = exc
+        self.error.emit(describe_error(exc))
+
+    @property
+    def exit_code(self) -> int:
+        """The CLI's exit code for the last run: 0, or its error's (4 for a unit, 3 for a
+        file, 1 for anything unexpected)."""
+        exc = self.last_exception
+        if exc is None:
+            return 0
+        return exc.exit_code if isinstance(exc, ShimmerliveError) else 1
+
     # -- commands (GUI thread) ----------------------------------------------------------------
 
     def start(self, choice: SessionChoice) -> bool:
@@ -117,6 +131,7 @@ class SessionController(QtCore.QObject):
             return False
         self.results = None
         self.last_error = None
+        self.last_exception = None
         self._set_state(CONNECTING)
 
         def connect() -> SessionHandle:
@@ -226,7 +241,7 @@ class SessionController(QtCore.QObject):
             with contextlib.suppress(Exception):
                 self.handle.finish(None)
             self.handle = None
-            self.error.emit(describe_error(exc))
+            self._fail(exc)
             self._set_state(IDLE)
             return
         self._emit_status()
@@ -242,7 +257,7 @@ class SessionController(QtCore.QObject):
         if job.name.endswith("connect"):
             if job.error is not None:
                 self._set_state(IDLE)
-                self.error.emit(describe_error(job.error))
+                self._fail(job.error)
                 return
             self.handle = job.result
             self._t0 = time.monotonic()
@@ -257,7 +272,7 @@ class SessionController(QtCore.QObject):
         self.handle = None
         self._set_state(IDLE)
         if job.error is not None:
-            self.error.emit(describe_error(job.error))
+            self._fail(job.error)
         else:
             self.results = job.result
             self.finished.emit(job.result)

@@ -9,6 +9,7 @@ and releases the emulator.
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -43,6 +44,7 @@ class SessionChoice:
     rrd_path: str | None = None
     report_path: str | None = None
     csv_path: str | None = None
+    truth_path: str | None = None  # simulated: write the scenario's ground truth here
     viewer: bool = False
     preset: str = "default"
     duration_s: float | None = None
@@ -66,7 +68,8 @@ class SessionChoice:
             raise UsageError("the same port is chosen twice")
         if not self.speed > 0:
             raise UsageError("the simulated unit's speed must be positive (1 = real time)")
-        for path in (self.record_path, self.rrd_path, self.report_path, self.csv_path):
+        paths = (self.record_path, self.rrd_path, self.report_path, self.csv_path, self.truth_path)
+        for path in paths:
             if path is not None and not Path(path).resolve().parent.is_dir():
                 raise InputError(f"{path}: folder does not exist; create it or choose another")
 
@@ -124,6 +127,8 @@ def open_session(choice: SessionChoice) -> SessionHandle:
             duration = unit.duration_s if duration is None else min(duration, unit.duration_s)
             if choice.scenario_labels and not labels:
                 labels = list(unit.labels)
+            if choice.truth_path:
+                Path(choice.truth_path).write_text(json.dumps(truth, indent=1) + "\n")
             metadata.setdefault("scenario", choice.simulate)
             metadata.setdefault("emulated", "true")
         session = LiveSession(

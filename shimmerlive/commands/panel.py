@@ -24,7 +24,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="preselect a simulated unit serving SCENARIO (default: demo)",
     )
     p.add_argument("--speed", type=float, default=1.0, help="simulated unit's speed (1 = real)")
-    p.add_argument("--record", metavar="FILE.mcap", help="preset recording file")
+    p.add_argument(
+        "--record",
+        metavar="FILE.mcap",
+        help="recording file of the first run (default: session.mcap, or the next free "
+        "session-N.mcap); untick 'Record' in the panel for none",
+    )
     p.add_argument("--save", metavar="FILE.rrd", help="also write a Rerun recording of each run")
     p.add_argument("--preset", choices=("default", "thesis"), default="default")
     p.add_argument("--start", action="store_true", help="start streaming at once")
@@ -48,11 +53,12 @@ def run(args: argparse.Namespace) -> int:
     if not args.speed > 0:
         raise UsageError("--speed must be positive (1 = real time)")
     from shimmerlive.ui import SessionChoice, run_panel
+    from shimmerlive.ui.session import next_free_path
 
     base = SessionChoice(
         simulate=args.simulate,
         speed=args.speed,
-        record_path=args.record,
+        record_path=args.record or next_free_path("session.mcap"),
         rrd_path=args.save,
         preset=args.preset,
         viewer=has_display() and args.screenshot is None,

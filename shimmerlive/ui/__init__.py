@@ -63,7 +63,8 @@ def run_panel(
     list_ports
         Lists serial ports (default :func:`shimmerlive.device.transport.list_ports`).
     screenshot_path
-        Save a PNG of the panel ``screenshot_after_s`` seconds after the start, then close.
+        Save a PNG of the panel ``screenshot_after_s`` seconds after streaming started (or
+        when the run ends, if sooner), then close.
 
     Returns
     -------
@@ -92,12 +93,24 @@ def run_panel(
     if autostart:
         QtCore.QTimer.singleShot(0, panel.start)
     if screenshot_path is not None:
+        shot = screenshot_path
+        taken: list[bool] = []
 
         def grab() -> None:
-            panel.grab().save(screenshot_path)
-            panel.close()
+            if not taken:
+                taken.append(True)
+                panel.grab().save(shot)
+                panel.close()
 
-        QtCore.QTimer.singleShot(int(screenshot_after_s * 1000), grab)
+        def on_state(state: str) -> None:
+            if state == "streaming":
+                QtCore.QTimer.singleShot(int(screenshot_after_s * 1000), grab)
+            elif state == "idle":
+                grab()  # the run ended (or failed) first: picture what it shows
+
+        panel.controller.state_changed.connect(on_state)
+        if not autostart:
+            QtCore.QTimer.singleShot(int(screenshot_after_s * 1000), grab)
     try:
         app.exec()
     finally:

@@ -366,3 +366,15 @@ def test_session_handshake_matches_a_real_session_byte_for_byte():
         rx = b"".join(c.data for c in chunks if c.direction == "rx")
         assert tx.startswith(b"".join(d for k, d in want if k == "tx"))
         assert rx.startswith(b"".join(d for k, d in want if k == "rx"))
+
+
+def test_initialise_while_the_unit_is_already_streaming():
+    # a unit left streaming (e.g. by a crashed client): its data must not be taken for answers
+    sig = builtin_signals(512.0, 30)
+    with EmulatedShimmer(default_unit(divider=64), sig, speed=1.0) as emu:
+        emu.firmware.receive(P.encode_start_streaming(), emu.device_ticks())
+        assert emu.streamed.wait(5)
+        with DeviceSession(emu.port) as s:
+            cfg = s.initialise()
+            assert str(cfg.firmware) == "LogAndStream v0.16.0" and cfg.divider == 64
+            assert not emu.firmware.streaming

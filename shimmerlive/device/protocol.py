@@ -1024,6 +1024,13 @@ class Decoder:
             if resp is not None and resp not in INSTREAM_RESPONSES:
                 self.expect(resp)
 
+    def reset_buffer(self) -> None:
+        """Forget undecoded bytes and expected responses (the timestamp state is kept)."""
+        self.discarded_bytes += len(self._buf)
+        self._buf.clear()
+        self._expected.clear()
+        self._after_ack = False
+
     @property
     def pending_bytes(self) -> int:
         return len(self._buf)

@@ -363,7 +363,28 @@ class DeviceSession:
             )
         except DeviceTimeout:
             logger.debug("%s: no ACK to stop streaming", self.port)
+        except LinkLost:
+            raise
+        except DeviceError:
+            # an FE inside a stream whose layout is not known yet looks like a NACK
+            logger.debug("%s: spurious NACK while stopping a running stream", self.port)
         self.streaming = False
+        self._drain()
+
+    def _drain(self, *, quiet_s: float = 0.1, max_s: float = 2.0) -> None:
+        """Read until the unit has been quiet for ``quiet_s`` (a stream that was running when
+        we connected may still be arriving; an ``FF`` inside it is no ACK), then forget any
+        half-decoded bytes and replies."""
+        start = self._clock_ns()
+        quiet_since = start
+        while True:
+            now = self._clock_ns()
+            if now - quiet_since > quiet_s * 1e9 or now - start > max_s * 1e9:
+                break
+            if self._pump():
+                quiet_since = self._clock_ns()
+        self.decoder.reset_buffer()
+        self._replies.clear()
 
     def configure(
         self,

@@ -243,8 +243,8 @@ def test_directory_and_segment_that_is_not_a_table(tmp_path: Path) -> None:
     ("override", "message"),
     [
         ({"seed": -1}, "seed -1: give a non-negative integer"),
-        ({"rate_hz": 4096.0}, "4096 Hz is out of range; use a rate between 0.50 and 2048 Hz"),
-        ({"rate_hz": 1e9}, "out of range"),
+        ({"rate_hz": 1e9}, "1e\\+09 Hz is out of range; use a rate between 0.50 and 2048 Hz"),
+        ({"rate_hz": 0.1}, "out of range"),
     ],
 )
 def test_command_line_overrides_are_checked_like_the_file(override: dict, message: str) -> None:

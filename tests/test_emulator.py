@@ -372,7 +372,7 @@ def test_initialise_while_the_unit_is_already_streaming():
     # a unit left streaming (e.g. by a crashed client): its data must not be taken for answers
     sig = builtin_signals(512.0, 30)
     with EmulatedShimmer(default_unit(divider=64), sig, speed=1.0) as emu:
-        emu.firmware.receive(P.encode_start_streaming(), emu.device_ticks())
+        emu.inject_command(P.encode_start_streaming())
         assert emu.streamed.wait(5)
         with DeviceSession(emu.port) as s:
             cfg = s.initialise()

@@ -85,6 +85,7 @@ class EmulatedShimmer:
         self._lock = threading.Lock()
         self._t0 = 0.0
         self._out = bytearray()
+        self._injected = bytearray()
         self._stalled_until: float | None = None  # device seconds; inf = for good
         self._down_until: float | None = None  # host time when the link comes back
         self._fault_idx = {"stall": 0, "hangup": 0}
@@ -169,6 +170,12 @@ class EmulatedShimmer:
         """Send an unsolicited status update (as on dock/undock)."""
         with self._lock:
             self._out += self.firmware.unsolicited_status()
+
+    def inject_command(self, data: bytes) -> None:
+        """Process host bytes as if a previous client had sent them (their answers are
+        discarded); handled on the emulator thread."""
+        with self._lock:
+            self._injected += data
 
     def dock(self, docked: bool = True) -> None:
         """Put the unit in (or take it out of) its dock: it pushes a status update."""
@@ -284,6 +291,10 @@ class EmulatedShimmer:
         except (OSError, ValueError):
             return
         now = self.device_ticks()
+        if self._injected:
+            with self._lock:
+                injected, self._injected = bytes(self._injected), bytearray()
+            fw.receive(injected, now)
         if r and not stalled:
             try:
                 data = os.read(self._master, 4096)

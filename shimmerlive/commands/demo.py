@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 from shimmerlive.errors import UsageError
 
@@ -61,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
         csv_path=str(out / "demo-strides.csv"),
         viewer=not headless,
     )
+    if not headless:
+        return _run_in_panel(args, speed, out, outputs)
     with emulated_unit(args.scenario, speed=speed, seed=args.seed) as unit:
         (out / "demo-truth.json").write_text(json.dumps(unit.truth, indent=1) + "\n")
         duration = unit.duration_s
@@ -77,9 +80,46 @@ def run(args: argparse.Namespace) -> int:
             metadata={"scenario": args.scenario, "emulated": "true", "demo": "true"},
         )
     print(walk_table(results))  # noqa: T201
+    _print_written(outputs, out)
+    return 0
+
+
+def _print_written(outputs: Any, out: Path) -> None:
     print(  # noqa: T201
         f"\nwrote {outputs.record_path}, {outputs.rrd_path}, {outputs.report_path}, "
         f"{outputs.csv_path} and {out / 'demo-truth.json'}"
         f"\nview it with: shimmerlive view {outputs.rrd_path}"
     )
-    return 0
+
+
+def _run_in_panel(args: argparse.Namespace, speed: float, out: Path, outputs: Any) -> int:
+    """With a display: the control panel and the Rerun viewer run the demo."""
+    import sys
+
+    from shimmerlive.commands._summary import walk_table
+    from shimmerlive.ui import SessionChoice, run_panel
+
+    run = run_panel(
+        SessionChoice(
+            simulate=args.scenario,
+            speed=speed,
+            seed=args.seed,
+            scenario_labels=True,
+            record_path=outputs.record_path,
+            rrd_path=outputs.rrd_path,
+            report_path=outputs.report_path,
+            csv_path=outputs.csv_path,
+            truth_path=str(out / "demo-truth.json"),
+            viewer=True,
+            preset=args.preset,
+            duration_s=args.duration,
+            metadata={"scenario": args.scenario, "emulated": "true", "demo": "true"},
+        ),
+        autostart=True,
+    )
+    if run.error:
+        print(f"shimmerlive: error: {run.error}", file=sys.stderr)  # noqa: T201
+    if run.results is not None:
+        print(walk_table(run.results))  # noqa: T201
+        _print_written(outputs, out)
+    return run.exit_code

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import sys
+from typing import Any
 
 from shimmerlive.errors import UsageError
 
@@ -64,6 +66,11 @@ def run(args: argparse.Namespace) -> int:
         viewer=not headless,
     )
     labels = [Label(args.label, 0.0)] if args.label else []
+    ports = () if args.simulate else tuple(parse_port(spec, i) for i, spec in enumerate(args.port))
+    if len({lab for lab, _ in ports}) != len(ports):
+        raise UsageError("two --port options have the same label; give each LABEL=PORT")
+    if not headless:
+        return _run_in_panel(args, ports, labels)
     with contextlib.ExitStack() as stack:
         if args.simulate:
             unit = stack.enter_context(
@@ -85,10 +92,6 @@ def run(args: argparse.Namespace) -> int:
                 metadata={"scenario": args.simulate, "emulated": "true"},
             )
         else:
-            ports = [parse_port(spec, i) for i, spec in enumerate(args.port)]
-            labels_seen = [lab for lab, _ in ports]
-            if len(set(labels_seen)) != len(labels_seen):
-                raise UsageError("two --port options have the same label; give each LABEL=PORT")
             results = run_live(
                 ports,
                 outputs=outputs,
@@ -99,3 +102,38 @@ def run(args: argparse.Namespace) -> int:
             )
     print(walk_table(results))  # noqa: T201
     return 0
+
+
+def _run_in_panel(
+    args: argparse.Namespace, ports: tuple[tuple[str, str], ...], labels: list[Any]
+) -> int:
+    """With a display: the control panel runs the session (it starts at once)."""
+    from shimmerlive.commands._summary import walk_table
+    from shimmerlive.ui import SessionChoice, run_panel
+
+    run = run_panel(
+        SessionChoice(
+            ports=ports,
+            simulate=args.simulate,
+            speed=args.speed,
+            seed=args.seed,
+            faults=args.faults,
+            scenario_labels=not args.label,
+            rate_hz=args.rate,
+            record_path=args.record,
+            rrd_path=args.save,
+            report_path=args.report,
+            csv_path=args.csv,
+            viewer=True,
+            preset=args.preset,
+            duration_s=args.duration,
+            labels=tuple(labels),
+            metadata={"scenario": args.simulate, "emulated": "true"} if args.simulate else {},
+        ),
+        autostart=True,
+    )
+    if run.error:
+        print(f"shimmerlive: error: {run.error}", file=sys.stderr)  # noqa: T201
+    if run.results is not None:
+        print(walk_table(run.results))  # noqa: T201
+    return run.exit_code

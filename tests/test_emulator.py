@@ -378,3 +378,20 @@ def test_initialise_while_the_unit_is_already_streaming():
             cfg = s.initialise()
             assert str(cfg.firmware) == "LogAndStream v0.16.0" and cfg.divider == 64
             assert not emu.firmware.streaming
+
+
+def test_btstream_session_across_two_second_rollovers():
+    sig = builtin_signals(51.2, 60)
+    cfg = default_unit(firmware=BTSTREAM)
+    with EmulatedShimmer(cfg, sig, speed=20.0) as emu, DeviceSession(emu.port) as s:
+        got = s.initialise()
+        assert got.timestamp_bytes == 2
+        s.start()
+        items = _collect(s, samples=400)  # ≈ 7.8 s: three roll-overs of the 16-bit timestamp
+        s.stop()
+    blocks = _blocks(items)
+    seq = np.concatenate([b.seq for b in blocks])
+    t = np.concatenate([b.t_s for b in blocks])
+    assert seq.tolist() == list(range(len(seq)))
+    np.testing.assert_allclose(np.diff(t), 640 / 32768)
+    np.testing.assert_allclose(_cat(blocks, "gyro"), _expected(sig, got, seq, "gyro"), atol=1e-9)

@@ -185,3 +185,22 @@ def test_exported_recording_replays_without_a_raw_channel_warning(tmp_path):
     rec = open_source(str(out))
     assert rec.plan == {"Shimmer_952D": "calibrated"}  # type: ignore[attr-defined]
     assert rec.warnings == []
+
+
+def test_csv_export_keeps_the_placement_for_the_analysis(tmp_path):
+    out = tmp_path / "out.csv"
+    sd = _sd(tmp_path)
+    assert main(["export", sd, "-o", str(out), "--placement", "ankle", "--quiet"]) == 0
+    with out.open(encoding="utf-8", newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows[0][-1] == "placement" and rows[1][-1] == ""
+    assert {r[-1] for r in rows[2:]} == {"ankle"}
+    back = open_source(str(out))
+    assert [d.placement for d in back.devices] == ["ankle"]
+    orig = _samples(open_source(sd))["Shimmer_952D"]
+    again = _samples(back)["Shimmer_952D"]
+    assert set(again) == set(orig)  # the placement column is not read as a channel
+    np.testing.assert_allclose(again["gyro"], orig["gyro"], rtol=1e-13, atol=1e-12)
+    plain = tmp_path / "plain.csv"  # an SD log does not say where it sat: no column
+    assert main(["export", sd, "-o", str(plain), "--quiet"]) == 0
+    assert "placement" not in plain.read_text(encoding="utf-8").splitlines()[0]

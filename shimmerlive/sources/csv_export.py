@@ -7,9 +7,10 @@ Layout (docs/interfaces.md)::
     right,0.000000000,-1.78962631814744,…
 
 One row per sample, devices interleaved in the order the source yields them; a channel a device
-does not have is an empty cell. ``time_s`` is the device time from its first sample. Numbers
-have 15 significant digits. The generic CSV reader reads this file back (the ``device`` column
-splits the rows per device).
+does not have is an empty cell. When the source knows the devices' placement, a last text column
+``placement`` (``ankle``/``foot``) holds it. ``time_s`` is the device time from its first
+sample. Numbers have 15 significant digits. The generic CSV reader reads this file back (the
+``device`` column splits the rows per device).
 """
 
 from __future__ import annotations
@@ -95,6 +96,11 @@ def write_calibrated_csv(
         cols = column_names(c, width)
         names += cols
         units += [unit] * len(cols)
+    # where each sensor sat (the analysis depends on it), when the source knows
+    placements = {d.device: d.placement for d in source.devices if d.placement}
+    if placements:
+        names.append("placement")
+        units.append("")
 
     close = False
     if isinstance(out, str | os.PathLike):
@@ -128,12 +134,14 @@ def write_calibrated_csv(
                     continue
                 fields += [VALUE_FORMAT] * width
                 arrays.append(np.asarray(v, dtype=np.float64).reshape(n, width))
+            if placements:
+                fields.append(_literal(placements.get(block.device, "")))
             for c in block.channels:
                 if c not in channels and (block.device, c) not in late:
                     late.add((block.device, c))
                     source.warnings.append(
-                        f"{block.device}: channel {c} first appears at {block.t_s[0]:.3f} s; "
-                        "not in the CSV columns"
+                        f"{source.path}: {block.device}: channel {c} first appears at "
+                        f"{block.t_s[0]:.3f} s; not in the CSV columns"
                     )
             fmt = ",".join(fields)
             rows = np.concatenate(arrays, axis=1).tolist()

@@ -28,7 +28,7 @@ import math
 import os
 import re
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -591,12 +591,19 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
         selections = chosen
     if not selections:
         raise InputError(f"{path}: {_no_imu_message(cols)}")
+    placement_col = next((c for c in cols if _norm(c.name) == "placement"), None)
     for label, idx, dcols in selections:
-        out.append(
-            _device_from_columns(
-                path, label, idx, dcols, column, options, warnings, units_note_given, first_line
-            )
+        data = _device_from_columns(
+            path, label, idx, dcols, column, options, warnings, units_note_given, first_line
         )
+        if placement_col is not None and len(idx):  # the project's export names it
+            row = data_rows[int(idx[0])]
+            where = (
+                row[placement_col.index].strip().lower() if placement_col.index < len(row) else ""
+            )
+            if where in ("ankle", "foot"):
+                data.info = replace(data.info, placement=where)
+        out.append(data)
     return out
 
 
@@ -756,7 +763,11 @@ def _device_from_columns(
         used.add(tcol.index)
     for c in cols:
         key = _norm(_split_name(c.name)[0])
-        if c.index in used or key in ("device", "") or time_scale(c.name, c.unit) is not None:
+        if (
+            c.index in used
+            or key in ("device", "placement", "")
+            or time_scale(c.name, c.unit) is not None
+        ):
             continue
         unit = normalise_unit(c.unit or _split_name(c.name)[1])
         if key in _BATTERY_NAMES and "battery" not in channels:

@@ -23,6 +23,8 @@ from shimmerlive.records import DeviceInfo, Label, RawChunk
 SIM_EPOCH_NS = 1_767_225_600 * 1_000_000_000
 #: the host reads the serial port in reads of about this many milliseconds of data
 READ_INTERVAL_S = 0.02
+#: time between the handshake's commands and answers before streaming starts
+HANDSHAKE_STEP_NS = 20_000_000
 #: Bluetooth + USB latency between the device clock and the host's receive time
 LINK_LATENCY_S = 0.015
 
@@ -57,6 +59,7 @@ def write_simulated_recording(
     device_label: str | None = None,
 ) -> SimulatedSession:
     """Simulate ``scenario_name`` (built-in name or TOML path) and write ``out_path`` (.mcap)."""
+    from shimmerlive.device.firmware import session_handshake
     from shimmerlive.device.unit import StreamDecoder, encode_packets
     from shimmerlive.sim import load_scenario, simulate
     from shimmerlive.sinks.mcap_recorder import McapRecorder
@@ -87,6 +90,15 @@ def write_simulated_recording(
         out_path, metadata=metadata, background_flush=False, clock=lambda: sim_clock[0]
     ) as rec:
         rec.add_device(info)
+        # the session's handshake first (initialise, start streaming), as a live session records
+        handshake = session_handshake(unit)
+        for i, (direction, data) in enumerate(handshake):
+            host_ns = SIM_EPOCH_NS - (len(handshake) - i) * HANDSHAKE_STEP_NS
+            rec.write_raw(RawChunk(label, host_ns, data, direction))  # type: ignore[arg-type]
+            if direction == "tx":
+                decoder.feed_tx(data)
+            else:
+                decoder.feed(data)
         labels = [
             Label(w["label"], float(w["start_s"]), float(w["end_s"]), SIM_EPOCH_NS)
             for w in truth["walks"]

@@ -4,7 +4,6 @@ decimated to the Shimmer's 51.2 Hz. Regression bounds are looser than the benchm
 from __future__ import annotations
 
 import csv
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +11,9 @@ from scipy.signal import decimate
 
 from shimmerlive.algorithms.engine import DefaultEngine
 from shimmerlive.records import DeviceInfo, SampleBlock
+from tests.paths import GAITMAP_DIR
 
-DATA = Path("/work/shared/data/gaitmap-example")
+DATA = GAITMAP_DIR
 FS_RAW = 204.8
 
 pytestmark = pytest.mark.skipif(not (DATA / "imu_sample.csv").exists(), reason="no gaitmap data")

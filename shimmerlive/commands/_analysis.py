@@ -65,7 +65,7 @@ def analyse_source(
     for p in (report_path, csv_path, rrd_path):
         _check_writable(p)
     for warning in source.warnings:
-        print(f"shimmerlive: warning: {source.path}: {warning}", file=sys.stderr)  # noqa: T201
+        print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
 
     sink = None
     if rrd_path is not None:
@@ -96,12 +96,17 @@ def analyse_source(
             elif sink is not None:
                 sink.log_item(item)
         results = processor.finish()
+        if done == 0:
+            raise InputError(
+                f"{source.path}: holds no samples to analyse (empty, or cut before the first "
+                "data); check the file"
+            )
     finally:
         progress.close()
         if sink is not None:
             sink.close()
     for warning in getattr(source, "late_warnings", []):
-        print(f"shimmerlive: warning: {source.path}: {warning}", file=sys.stderr)  # noqa: T201
+        print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
     report = build_report(
         source_path=source.path,
         source_format=source.format,

@@ -65,7 +65,11 @@ def write_simulated_recording(
     from shimmerlive.sinks.mcap_recorder import McapRecorder
 
     for p in (out_path, truth_path):
-        if p is not None and not Path(p).resolve().parent.is_dir():
+        if p is None:
+            continue
+        if Path(p).is_dir():
+            raise InputError(f"{p}: is a folder; give a file name, e.g. {Path(p) / 'out'}")
+        if not Path(p).resolve().parent.is_dir():
             raise InputError(f"{p}: folder does not exist; create it or choose another path")
     scenario = load_scenario(scenario_name)
     res = simulate(scenario, seed=seed, rate_hz=rate_hz)
@@ -104,14 +108,19 @@ def write_simulated_recording(
             for w in truth["walks"]
         ]
         next_label = 0
+        undecoded: list[bytes] = []  # decoded in ~1 s batches: same samples, far fewer calls
+        per_decode = max(per_read, round(res.sample_rate_hz))
         for start in range(0, len(packets), per_read):
             stop = min(start + per_read, len(packets))
             host_ns = SIM_EPOCH_NS + round((t_s[stop - 1] - t0 + LINK_LATENCY_S) * 1e9)
             sim_clock[0] = float(t_s[stop - 1] - t0)
             data = packets[start:stop].tobytes()
             rec.write_raw(RawChunk(label, host_ns, data))
-            for block in decoder.feed(data):
-                rec.write_samples(block)
+            undecoded.append(data)
+            if len(undecoded) * per_read >= per_decode or stop == len(packets):
+                for block in decoder.feed(b"".join(undecoded)):
+                    rec.write_samples(block)
+                undecoded.clear()
             while next_label < len(labels) and labels[next_label].start_s <= t_s[stop - 1] - t0:
                 lab = labels[next_label]
                 rec.write_label(
@@ -121,5 +130,10 @@ def write_simulated_recording(
         for block in decoder.flush():
             rec.write_samples(block)
     if truth_path:
-        Path(truth_path).write_text(json.dumps(truth, indent=1) + "\n", encoding="utf-8")
+        try:
+            Path(truth_path).write_text(json.dumps(truth, indent=1) + "\n", encoding="utf-8")
+        except OSError as exc:
+            raise InputError(
+                f"{truth_path}: cannot write the truth ({exc.strerror or exc})"
+            ) from None
     return SimulatedSession(result=res, info=info, truth=truth)

@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
         print("shimmerlive: no display; replaying headless", file=sys.stderr)  # noqa: T201
     source = open_source(args.file, input_options_from_args(args))
     for warning in source.warnings:
-        print(f"shimmerlive: warning: {source.path}: {warning}", file=sys.stderr)  # noqa: T201
+        print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
     sinks: list[Sink] = []
     viewer = None
     from shimmerlive.sinks.rerun_sink import RerunSink

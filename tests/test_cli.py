@@ -179,3 +179,21 @@ def test_replay_through_the_live_threads_gives_the_process_report(tmp_path, caps
     ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
     assert ra["devices"] == rb["devices"] and ra["devices"][0]["strides"]
     assert (tmp_path / "r.rrd").stat().st_size > 0
+
+
+def test_truth_path_that_is_a_folder_is_exit_3_before_simulating(capsys, tmp_path):
+    code, _, err = _run(
+        capsys, "simulate", "--scenario", "demo", "-o", str(tmp_path / "x.mcap"), "--truth",
+        str(tmp_path),
+    )  # fmt: skip
+    assert code == 3 and "folder" in err and "Traceback" not in err
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_recording_cut_before_any_data_is_exit_3(capsys, tmp_path, demo_recording):
+    rec, _ = demo_recording
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(rec.read_bytes()[:2000])
+    code, _, err = _run(capsys, "process", str(cut))
+    assert code == 3 and "no samples" in err
+    assert err.count("cut.mcap") == 2  # the warning and the error, each naming the file once

@@ -278,3 +278,23 @@ def test_data_gap_breaks_the_stride_and_the_filter_restarts() -> None:
     walking = [s for s in res.strides if s.length_m > 0.3]
     assert max(s.duration_s for s in walking) < 2.0  # no stride spans the gap
     assert np.mean([abs(s.length_m - truth["length_m"]) for s in walking]) < 0.05
+
+
+def test_nan_samples_are_skipped_like_lost_ones():
+    """A sample that is not a number is dropped (with one log warning), never a numpy warning
+    or a NaN in the results."""
+    from shimmerlive.sim import load_scenario, simulate
+
+    res = simulate(load_scenario("demo"), seed=2)
+    n = len(res.t_s)
+    chans = {k: np.array(v, dtype=float) for k, v in res.channels.items()}
+    bad = np.arange(1000, n, 97)
+    chans["gyro"][bad, 1] = np.nan
+    info = DeviceInfo(device="r", sample_rate_hz=res.sample_rate_hz, placement="ankle")
+    block = SampleBlock("r", np.asarray(res.t_s), np.arange(n, dtype=np.int64), chans)
+    eng = DefaultEngine(info)
+    eng.update(block)
+    eng.finish()
+    result = eng.result()
+    assert eng.nonfinite_samples == len(bad)
+    assert result.strides and all(np.isfinite(s.length_m) for s in result.strides)

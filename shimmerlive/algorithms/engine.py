@@ -56,6 +56,9 @@ from shimmerlive.records import (
 
 logger = logging.getLogger(__name__)
 
+#: data-gap restarts reported one by one before the log goes quiet
+MAX_GAP_WARNINGS = 5
+
 __all__ = ["DefaultEngine", "DefaultSettings"]
 
 _LEVER_BY_PLACEMENT = {"ankle": 0.08, "foot": 0.0}
@@ -224,6 +227,9 @@ class DefaultEngine:
         self.buf = _Buffer()
         self.samples = 0
         self.lost_samples = 0
+        self.nonfinite_samples = 0
+        self.gap_restarts = 0
+        self._warned_nonfinite = False
         self._last_seq: int | None = None
         self._first_t: float | None = None
         self._last_t: float | None = None
@@ -324,7 +330,20 @@ class DefaultEngine:
             assert wr is not None
             acc = wr
         t = np.asarray(block.t_s, dtype=float)
-        return t, np.asarray(acc, dtype=float), np.radians(np.asarray(gyro, dtype=float))
+        acc = np.asarray(acc, dtype=float)
+        gyr = np.asarray(gyro, dtype=float)
+        ok = np.isfinite(t) & np.isfinite(acc).all(axis=1) & np.isfinite(gyr).all(axis=1)
+        if not ok.all():
+            # a sample that is not a number carries nothing: treat it as lost
+            if not self._warned_nonfinite:
+                logger.warning(
+                    "device %s: samples with missing (NaN) or infinite values are skipped",
+                    block.device,
+                )
+                self._warned_nonfinite = True
+            self.nonfinite_samples += int((~ok).sum())
+            t, acc, gyr = t[ok], acc[ok], gyr[ok]
+        return t, acc, np.radians(gyr)
 
     def update(self, block: SampleBlock) -> EngineOutput:
         out = EngineOutput()
@@ -339,6 +358,8 @@ class DefaultEngine:
         self._last_seq = int(seq[-1])
         self.samples += n
         t, acc, gyro = self._condition(block)
+        if len(t) == 0:
+            return out
         if self._first_t is None:
             self._first_t = float(t[0])
         self._last_t = float(t[-1])
@@ -514,11 +535,16 @@ class DefaultEngine:
         """A data gap inside the segment: no stride across it; the filter restarts at this
         stance from gravity, keeping its position (the heading restarts arbitrarily)."""
         b = self.buf
-        logger.warning(
-            "device %s: data gap before %.2f s; the filter restarts at this stance",
-            self.info.device,
-            self._t(u),
-        )
+        self.gap_restarts += 1
+        if self.gap_restarts <= MAX_GAP_WARNINGS:
+            logger.warning(
+                "device %s: data gap before %.2f s; the filter restarts at this stance%s",
+                self.info.device,
+                self._t(u),
+                " (further gaps are not reported one by one)"
+                if self.gap_restarts == MAX_GAP_WARNINGS
+                else "",
+            )
         p = self.ins.p.copy()
         acc = b.sl("acc", w0, u + 1)
         gyr = b.sl("gyro", w0, u + 1)

@@ -682,6 +682,8 @@ class RecordingSource:
         try:
             for chunk in self.recording.raw.get(info.device, ()):
                 if chunk.direction != "rx":
+                    # commands tell the decoder which answers to expect (no false resyncs)
+                    decoder.feed_tx(chunk.data)
                     continue
                 host_ns = chunk.host_time_ns
                 yield from _with_host_time(decoder.feed(chunk.data), host_ns)

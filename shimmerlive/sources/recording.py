@@ -598,7 +598,8 @@ class RecordingSource:
     use_raw
         Decode the raw channel (default); ``False`` replays the calibrated channel.
     max_block_samples
-        Longest sample block yielded when replaying the calibrated channel.
+        Longest sample block yielded (decoded from the raw channel or replayed from the
+        calibrated one).
     """
 
     format = "mcap"
@@ -677,21 +678,105 @@ class RecordingSource:
             yield item
 
     def _decode_raw(self, info: DeviceInfo) -> Iterator[SampleBlock]:
+        """The raw rx bytes decoded again, in batches of about a second of data (decoding each
+        read on its own costs a call per packet), yielded as blocks of at most
+        ``max_block_samples`` samples."""
         decoder = _new_decoder(self._decode_info.get(info.device, info))
-        host_ns = 0
+        batch: list[RawChunk] = []
+        batch_bytes = 0
+        out = _Coalescer(self.max_block_samples)
         try:
             for chunk in self.recording.raw.get(info.device, ()):
                 if chunk.direction != "rx":
                     # commands tell the decoder which answers to expect (no false resyncs)
+                    yield from out.add(_decode_batch(decoder, batch))
+                    batch, batch_bytes = [], 0
                     decoder.feed_tx(chunk.data)
                     continue
-                host_ns = chunk.host_time_ns
-                yield from _with_host_time(decoder.feed(chunk.data), host_ns)
-            yield from _with_host_time(decoder.flush(), host_ns)
+                batch.append(chunk)
+                batch_bytes += len(chunk.data)
+                if batch_bytes >= _DECODE_BATCH_BYTES:
+                    yield from out.add(_decode_batch(decoder, batch))
+                    batch, batch_bytes = [], 0
+            yield from out.add(_decode_batch(decoder, batch))
+            last_ns = batch[-1].host_time_ns if batch else 0
+            yield from out.add(_with_host_time(decoder.flush(), last_ns))
+            yield from out.flush()
         except ProtocolError as exc:  # a file problem here, not a device one
             raise RecordingError(
                 f"{self.path}: the raw bytes of device {info.device!r} do not decode ({exc})"
             ) from exc
+
+
+#: raw bytes decoded per call when replaying (about 1 s of a 9-DoF unit at 51.2 Hz)
+_DECODE_BATCH_BYTES = 2048
+
+
+def _decode_batch(decoder: Any, batch: list[RawChunk]) -> list[SampleBlock]:
+    """Decode consecutive received chunks in one call; each sample gets the receive time of the
+    chunk its last byte arrived in, counting packets back from the end of the batch. Exact when
+    the batch holds only data packets; in-stream answers (battery) or lost bytes shift it by at
+    most a read or two (tens of ms), which only the ``wall_time`` timeline sees."""
+    if not batch:
+        return []
+    blocks = [b for b in decoder.feed(b"".join(c.data for c in batch)) if len(b)]
+    if not blocks:
+        return []
+    ends = np.cumsum([len(c.data) for c in batch])
+    hosts = np.array([c.host_time_ns for c in batch], dtype=np.int64)
+    size = int(decoder.layout.size)
+    m = sum(len(b) for b in blocks)
+    # the k-th of the m samples (0-based) ends about (m - 1 - k) packets before the batch end
+    pos = ends[-1] - size * (m - 1 - np.arange(m)) - 1
+    host_all = hosts[np.clip(np.searchsorted(ends, pos, side="right"), 0, len(batch) - 1)]
+    out, k = [], 0
+    for b in blocks:
+        n = len(b)
+        if b.host_time_ns is None:
+            b = replace(b, host_time_ns=host_all[k : k + n])
+        out.append(b)
+        k += n
+    return out
+
+
+class _Coalescer:
+    """Joins consecutive blocks of one device (same channels) into blocks of up to ``limit``."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit = max(1, limit)
+        self.parts: list[SampleBlock] = []
+        self.n = 0
+
+    def add(self, blocks: Iterable[SampleBlock]) -> Iterator[SampleBlock]:
+        for b in blocks:
+            if not len(b):
+                continue
+            if self.parts and b.channels.keys() != self.parts[0].channels.keys():
+                yield from self.flush()
+            self.parts.append(b)
+            self.n += len(b)
+            if self.n >= self.limit:
+                yield from self.flush()
+
+    def flush(self) -> Iterator[SampleBlock]:
+        if not self.parts:
+            return
+        parts, self.parts, self.n = self.parts, [], 0
+        if len(parts) == 1:
+            yield parts[0]
+            return
+        first = parts[0]
+        hosts = [p.host_time_ns for p in parts]
+        yield SampleBlock(
+            device=first.device,
+            t_s=np.concatenate([p.t_s for p in parts]),
+            seq=np.concatenate([p.seq for p in parts]),
+            channels={k: np.concatenate([p.channels[k] for p in parts]) for k in first.channels},
+            units=first.units,
+            host_time_ns=None
+            if any(h is None for h in hosts)
+            else np.concatenate([h for h in hosts if h is not None]),
+        )
 
 
 def _new_decoder(info: DeviceInfo) -> Any:

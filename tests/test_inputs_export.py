@@ -13,8 +13,9 @@ from shimmerlive.records import SampleBlock
 from shimmerlive.sources.base import InputOptions
 from shimmerlive.sources.detect import open_source
 from tests import _sd_fixtures as fx
+from tests.paths import GAITMAP_DIR
 
-GAITMAP = "/work/shared/data/gaitmap-example/imu_sample.csv"
+GAITMAP = str(GAITMAP_DIR / "imu_sample.csv")
 
 
 def _sd(tmp_path, records=None) -> str:

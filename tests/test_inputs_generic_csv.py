@@ -14,8 +14,9 @@ from shimmerlive.sources.base import InputOptions, MemorySource
 from shimmerlive.sources.detect import detect_format, open_source
 from shimmerlive.sources.generic_csv import classify
 from shimmerlive.sources.resample import ResampledSource, resample_arrays
+from tests.paths import GAITMAP_DIR
 
-GAITMAP = "/work/shared/data/gaitmap-example/imu_sample.csv"
+GAITMAP = str(GAITMAP_DIR / "imu_sample.csv")
 G = 9.80665
 
 

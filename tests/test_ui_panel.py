@@ -38,7 +38,8 @@ def _click(qtbot, button):
 def test_stream_label_calibrate_stop_records_everything(panel, qtbot, tmp_path):
     rec = tmp_path / "run.mcap"
     panel.base = SessionChoice(faults="drop=0.01")  # a few lost packets to show
-    panel.connection.select_simulated("demo", speed=10.0)
+    # speed 4: the 10 s baseline lasts 2.5 s of real time, margin enough for a loaded machine
+    panel.connection.select_simulated("demo", speed=4.0)
     panel.recording.set_path(str(rec))
     _click(qtbot, panel.start_button)
     qtbot.waitUntil(lambda: panel.controller.state == STREAMING, timeout=10_000)

@@ -107,10 +107,12 @@ def sim_session(seed: int, scenario: str = "thesis", read_s: float = 1.0) -> Sim
     truth = res.truth.to_json()
     labels = [Label(w["label"], float(w["start_s"]), float(w["end_s"])) for w in truth["walks"]]
     try:
-        from shimmerlive.device.protocol import sampling_divider
-        from shimmerlive.device.unit import StreamDecoder, default_unit, encode_packets
+        from shimmerlive.commands._simulated import unit_for_scenario
+        from shimmerlive.device.unit import StreamDecoder, encode_packets
 
-        unit = default_unit(divider=sampling_divider(res.sample_rate_hz))
+        # the unit the scenario's sensor stands for (its gyro and WR-accel ranges), exactly as
+        # `shimmerlive simulate` and `live --simulate` configure it
+        unit = unit_for_scenario(sc, res.sample_rate_hz)
         info = unit.device_info(
             sc.sensor.side or "device", placement=sc.sensor.placement, side=sc.sensor.side
         )
@@ -397,7 +399,8 @@ class RealMetrics:
     extra: int = 0
     sl_abs_err: list[float] = field(default_factory=list)
     sl_err: list[float] = field(default_factory=list)
-    vel_abs_err: list[float] = field(default_factory=list)
+    vel_abs_err: list[float] = field(default_factory=list)  # the velocity the method reports
+    vel_dur_abs_err: list[float] = field(default_factory=list)  # length / stride duration
 
 
 def reference_spans(ref: Sequence[RefStride]) -> list[tuple[float, float]]:
@@ -412,9 +415,11 @@ def reference_spans(ref: Sequence[RefStride]) -> list[tuple[float, float]]:
 
 
 def real_metrics(
-    ref: Sequence[RefStride], est: Sequence[tuple[float, float, float]], tol_s: float = 0.25
+    ref: Sequence[RefStride], est: Sequence[tuple[float, ...]], tol_s: float = 0.25
 ) -> RealMetrics:
-    """``est`` rows are (start_s, end_s, length_m). Velocity = length / duration for both."""
+    """``est`` rows are (start_s, end_s, length_m[, reported velocity_mps]). The reference
+    velocity is its length over its (min_vel to min_vel) duration; an estimate is judged by the
+    velocity it reports when it has one, and also by its length over its own duration."""
     m = RealMetrics(ref=len(ref))
     pairs = match_strides([(r.start_s, r.end_s) for r in ref], [(e[0], e[1]) for e in est], tol_s)
     m.found = len(pairs)
@@ -429,7 +434,10 @@ def real_metrics(
         r, e = ref[i], est[j]
         m.sl_err.append(e[2] - r.length_m)
         m.sl_abs_err.append(abs(e[2] - r.length_m))
-        m.vel_abs_err.append(abs(e[2] / (e[1] - e[0]) - r.velocity_mps))
+        v_dur = e[2] / (e[1] - e[0])
+        v_rep = e[3] if len(e) > 3 and math.isfinite(e[3]) else v_dur
+        m.vel_abs_err.append(abs(v_rep - r.velocity_mps))
+        m.vel_dur_abs_err.append(abs(v_dur - r.velocity_mps))
     return m
 
 

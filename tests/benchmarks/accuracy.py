@@ -225,7 +225,11 @@ def targets(sim: dict, real: dict) -> str:
             sl <= 3.5 and (not math.isfinite(rts) or sl < rts),
         )
         v = mean(m.vel_abs_err)
-        add(f"real walk, {foot}: velocity MAE ≤ 0.04 m/s", f"{v:.3f} m/s", v <= 0.04)
+        add(
+            f"real walk, {foot}: velocity MAE ≤ 0.04 m/s (reported velocity)",
+            f"{v:.3f} m/s (length / mid-stance duration: {mean(m.vel_dur_abs_err):.3f})",
+            v <= 0.04,
+        )
     return markdown_table(["target (default preset)", "measured", "verdict"], rows)
 
 
@@ -244,7 +248,8 @@ def real() -> tuple[str, dict]:
         "extra",
         "SL mean err. (cm)",
         "SL MAE (cm)",
-        "velocity MAE (m/s)",
+        "velocity MAE, reported (m/s)",
+        "velocity MAE, length / duration (m/s)",
     ]
     rows = []
     summary: dict = {}
@@ -253,9 +258,9 @@ def real() -> tuple[str, dict]:
             foot = foot_of(info.device)
             run = run_preset(engine, info, inp.blocks[info.device], (), settings)
             if run.result is None:
-                rows.append([preset, foot, f"not available: {run.error}"] + [""] * 6)
+                rows.append([preset, foot, f"not available: {run.error}"] + [""] * 7)
                 continue
-            est = [(s.start_s, s.end_s, s.length_m) for s in run.result.strides]
+            est = [(s.start_s, s.end_s, s.length_m, s.velocity_mps) for s in run.result.strides]
             m = real_metrics(ref[foot], est)
             summary[(preset, foot)] = m
             rows.append(
@@ -269,13 +274,14 @@ def real() -> tuple[str, dict]:
                     fmt(mean(m.sl_err) * 100, ".1f"),
                     fmt(mean(m.sl_abs_err) * 100, ".1f"),
                     fmt(mean(m.vel_abs_err), ".3f"),
+                    fmt(mean(m.vel_dur_abs_err), ".3f"),
                 ]
             )
     for info in inp.infos:
         foot = foot_of(info.device)
         est, _secs, err = gaitmap_rts(inp.blocks[info.device], ref[foot], 51.2)
         if err:
-            rows.append(["gaitmap RtsKalman (batch)", foot, err] + [""] * 6)
+            rows.append(["gaitmap RtsKalman (batch)", foot, err] + [""] * 7)
             continue
         m = real_metrics(ref[foot], est)
         summary[("rts", foot)] = m
@@ -290,13 +296,19 @@ def real() -> tuple[str, dict]:
                 fmt(mean(m.sl_err) * 100, ".1f"),
                 fmt(mean(m.sl_abs_err) * 100, ".1f"),
                 fmt(mean(m.vel_abs_err), ".3f"),
+                fmt(mean(m.vel_dur_abs_err), ".3f"),
             ]
         )
     note = (
         "Real gaitmap example walk (two feet, instep, 2 × 20 m with a turn), read by the "
         f"{inp.note}. Strides match a reference stride (mocap min_vel to min_vel) when start and "
         "end are both within 0.25 s; extra = unmatched estimated strides inside a contiguous run "
-        "of reference strides. Velocity = stride length / stride duration for every method."
+        "of reference strides. The reference velocity is the mocap stride length over its "
+        "duration; "
+        "'reported' is the velocity each preset writes in its report (default: length over the "
+        "initial-contact-to-initial-contact time; thesis: mean swing speed; RtsKalman: length "
+        "over the given borders' duration), 'length / duration' divides each estimate's length "
+        "by its own stride duration (mid-stance to mid-stance)."
     )
     return note + "\n\n" + markdown_table(header, rows), summary
 

@@ -33,7 +33,8 @@ from shimmerlive.errors import InputError
 from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, FloatArray
 from shimmerlive.sources.base import InputOptions, SourceItem
 from shimmerlive.sources.generic_csv import (
-    blocks_from_arrays,
+    DeviceArrays,
+    interleave_blocks,
     normalise_unit,
     parse_numeric_rows,
     read_text,
@@ -161,14 +162,6 @@ def parse_header(
 
 
 @dataclass
-class _Dev:
-    info: DeviceInfo
-    t_s: FloatArray
-    channels: dict[str, FloatArray]
-    units: dict[str, str]
-
-
-@dataclass
 class ConsensysSource:
     """A Consensys CSV export, read into memory at construction."""
 
@@ -177,22 +170,14 @@ class ConsensysSource:
     format: str = "consensys"
     devices: list[DeviceInfo] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
-    _data: list[_Dev] = field(default_factory=list, repr=False)
+    _data: list[DeviceArrays] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
         self._data = _read(self.path, self.options, self.warnings)
         self.devices = [d.info for d in self._data]
 
     def items(self) -> Iterator[SourceItem]:
-        iters = [blocks_from_arrays(d.info.device, d.t_s, d.channels, d.units) for d in self._data]
-        while iters:
-            alive = []
-            for it in iters:
-                block = next(it, None)
-                if block is not None:
-                    yield block
-                    alive.append(it)
-            iters = alive
+        yield from interleave_blocks(self._data)
 
 
 def looks_like_consensys(text_head: str) -> bool:
@@ -208,7 +193,7 @@ def looks_like_consensys(text_head: str) -> bool:
     return hits >= 2 and hits >= len([n for n in names if n.strip()]) // 2
 
 
-def _read(path: str, options: InputOptions, warnings: list[str]) -> list[_Dev]:
+def _read(path: str, options: InputOptions, warnings: list[str]) -> list[DeviceArrays]:
     text = read_text(path)
     lines = text.splitlines()
     if not any(ln.strip() for ln in lines):
@@ -321,7 +306,7 @@ def _device(
     warnings: list[str],
     names_line: int,
     first_data_line: int,
-) -> _Dev:
+) -> DeviceArrays:
     def col(c: ConsensysColumn) -> FloatArray:
         return values[:, pos[c.index]]
 
@@ -456,7 +441,7 @@ def _device(
         channels=tuple(channels),
         extra={**extra, **({"default_calibration": ",".join(default_cal)} if default_cal else {})},
     )
-    return _Dev(info=info, t_s=t_s, channels=channels, units=units)
+    return DeviceArrays(info=info, t_s=t_s, channels=channels, units=units)
 
 
 _DATE_FORMATS = (

@@ -436,11 +436,27 @@ def time_scale(name: str, unit: str = "") -> float | None:
 
 
 @dataclass
-class _DeviceData:
+class DeviceArrays:
+    """One device's samples read into memory by a file importer."""
+
     info: DeviceInfo
     t_s: FloatArray
     channels: dict[str, FloatArray]
     units: dict[str, str]
+
+
+def interleave_blocks(data: list[DeviceArrays]) -> Iterator[SampleBlock]:
+    """Blocks of every device, interleaved block by block so all devices advance in time
+    together."""
+    iters = [blocks_from_arrays(d.info.device, d.t_s, d.channels, d.units) for d in data]
+    while iters:
+        alive = []
+        for it in iters:
+            block = next(it, None)
+            if block is not None:
+                yield block
+                alive.append(it)
+        iters = alive
 
 
 @dataclass
@@ -452,26 +468,17 @@ class GenericCsvSource:
     format: str = "csv"
     devices: list[DeviceInfo] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
-    _data: list[_DeviceData] = field(default_factory=list, repr=False)
+    _data: list[DeviceArrays] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
         self._data = _read_generic(self.path, self.options, self.warnings)
         self.devices = [d.info for d in self._data]
 
     def items(self) -> Iterator[SourceItem]:
-        iters = [blocks_from_arrays(d.info.device, d.t_s, d.channels, d.units) for d in self._data]
-        # interleave devices block by block so every device advances in time together
-        while iters:
-            alive = []
-            for it in iters:
-                block = next(it, None)
-                if block is not None:
-                    yield block
-                    alive.append(it)
-            iters = alive
+        yield from interleave_blocks(self._data)
 
 
-def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list[_DeviceData]:
+def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list[DeviceArrays]:
     text = read_text(path)
     lines = text.splitlines()
     if not any(ln.strip() for ln in lines):
@@ -558,7 +565,7 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
 
     # which device does each row / column belong to
     units_note_given = bool(units_row)
-    out: list[_DeviceData] = []
+    out: list[DeviceArrays] = []
     if device_col is not None:
         labels = [
             r[device_col.index].strip() if len(r) > device_col.index else ""
@@ -662,7 +669,7 @@ def _device_from_columns(
     warnings: list[str],
     has_units_row: bool,
     first_line: int,
-) -> _DeviceData:
+) -> DeviceArrays:
     # --- IMU columns
     chosen: dict[str, list[_Col]] = {}
     explicit = {"acc": options.csv_acc, "gyro": options.csv_gyro, "mag": options.csv_mag}
@@ -801,7 +808,7 @@ def _device_from_columns(
     logger.info(
         "%s: %s: %d samples at %.6g Hz, channels %s", path, label, n, rate, ", ".join(channels)
     )
-    return _DeviceData(info=info, t_s=t_s, channels=channels, units=units)
+    return DeviceArrays(info=info, t_s=t_s, channels=channels, units=units)
 
 
 def _unit_from(

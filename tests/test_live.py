@@ -124,3 +124,25 @@ def test_labels_set_mid_session_name_the_walk_and_are_recorded(tmp_path):
     assert [w.label for w in results[0].walks] == ["walk 100 ppm #1"]
     labels = read_recording(rec).labels
     assert [lab.text for lab in labels] == ["walk 100 ppm #1"]
+
+
+def test_two_units_at_once_left_and_right(tmp_path):
+    """Two emulated units on their own ptys, one session: both analysed, both recorded."""
+    from shimmerlive.commands._live import LiveOutputs, emulated_unit, run_live
+
+    rec, report = tmp_path / "two.mcap", tmp_path / "two.json"
+    with (
+        emulated_unit("demo", speed=20.0, seed=1) as a,
+        emulated_unit("demo", speed=20.0, seed=2) as b,
+    ):
+        results = run_live(
+            [("left", a.port), ("right", b.port)],
+            outputs=LiveOutputs(record_path=str(rec), report_path=str(report)),
+            duration_s=min(a.duration_s, b.duration_s),
+        )
+    assert [r.device for r in results] == ["left", "right"]
+    assert all(r.strides and r.samples > 2000 for r in results)
+    r = read_recording(rec)
+    assert sorted(d.device for d in r.devices) == ["left", "right"]
+    assert {d for d in r.raw} == {"left", "right"}
+    assert [d["id"] for d in json.loads(report.read_text())["devices"]] == ["left", "right"]

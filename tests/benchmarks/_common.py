@@ -493,3 +493,22 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(lines)
+
+
+RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results.md"
+
+
+def write_section(name: str, text: str) -> None:
+    """Replace the ``<!-- name:begin -->`` … ``<!-- name:end -->`` section of docs/results.md."""
+    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+    block = f"{begin}\n{text}\n{end}"
+    if RESULTS.exists():
+        doc = RESULTS.read_text(encoding="utf-8")
+        if begin in doc and end in doc:
+            pre, rest = doc.split(begin, 1)
+            _, post = rest.split(end, 1)
+            RESULTS.write_text(pre + block + post, encoding="utf-8")
+            return
+        RESULTS.write_text(doc.rstrip() + "\n\n" + block + "\n", encoding="utf-8")
+    else:
+        RESULTS.write_text("# Results\n\n" + block + "\n", encoding="utf-8")

@@ -25,6 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import (
+    RESULTS,
     VARIANTS,
     fmt,
     foot_of,
@@ -38,12 +39,11 @@ from _common import (
     run_preset,
     sim_metrics,
     sim_session,
+    write_section,
 )
 
-RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results.md"
 #: the thesis's own per-walk step frequency estimates (seed document, chapter 5), walks 1-9
 THESIS_REPORTED_PPM = (69.81, 69.63, 71.02, 83.33, 85.63, 85.78, 99.92, 100.13, 99.84)
-BEGIN, END = "<!-- accuracy:begin -->", "<!-- accuracy:end -->"
 
 
 def simulated(seeds: list[int]) -> tuple[str, dict]:
@@ -313,20 +313,6 @@ def real() -> tuple[str, dict]:
     return note + "\n\n" + markdown_table(header, rows), summary
 
 
-def write_section(text: str) -> None:
-    block = f"{BEGIN}\n{text}\n{END}"
-    if RESULTS.exists():
-        doc = RESULTS.read_text(encoding="utf-8")
-        if BEGIN in doc and END in doc:
-            pre, rest = doc.split(BEGIN, 1)
-            _, post = rest.split(END, 1)
-            RESULTS.write_text(pre + block + post, encoding="utf-8")
-            return
-        RESULTS.write_text(doc.rstrip() + "\n\n" + block + "\n", encoding="utf-8")
-    else:
-        RESULTS.write_text("# Results\n\n" + block + "\n", encoding="utf-8")
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
@@ -343,12 +329,13 @@ def main() -> int:
     print(target_text)
     if not args.no_write:
         write_section(
+            "accuracy",
             "### (a) Simulated `thesis` scenario\n\n"
             + sim_text
             + "\n\n### (b) Real walk at 51.2 Hz, and (c) gaitmap's RtsKalman\n\n"
             + real_text
             + "\n\n### Accuracy targets\n\n"
-            + target_text
+            + target_text,
         )
         print(f"\nwritten to {RESULTS}")
     return 0

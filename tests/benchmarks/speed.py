@@ -30,13 +30,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import PRESETS, fmt, markdown_table, rechunk, sim_session
+from _common import PRESETS, RESULTS, fmt, markdown_table, rechunk, sim_session, write_section
 
 from shimmerlive.algorithms import create_engine
 from shimmerlive.records import SampleBlock
 
-RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results.md"
-BEGIN, END = "<!-- speed:begin -->", "<!-- speed:end -->"
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -169,20 +167,6 @@ def memory(preset: str, info, base: list[SampleBlock], times: int) -> list[float
         return f"not available ({type(exc).__name__}: {exc})"
     finally:
         tracemalloc.stop()
-
-
-def write_section(text: str) -> None:
-    block = f"{BEGIN}\n{text}\n{END}"
-    if RESULTS.exists():
-        doc = RESULTS.read_text(encoding="utf-8")
-        if BEGIN in doc and END in doc:
-            pre, rest = doc.split(BEGIN, 1)
-            _, post = rest.split(END, 1)
-            RESULTS.write_text(pre + block + post, encoding="utf-8")
-            return
-        RESULTS.write_text(doc.rstrip() + "\n\n" + block + "\n", encoding="utf-8")
-    else:
-        RESULTS.write_text("# Results\n\n" + block + "\n", encoding="utf-8")
 
 
 def main() -> int:
@@ -348,7 +332,7 @@ def main() -> int:
     )
     print(text)
     if not args.no_write:
-        write_section(text)
+        write_section("speed", text)
         print(f"\nwritten to {RESULTS}")
     return 0
 

@@ -395,3 +395,66 @@ def test_btstream_session_across_two_second_rollovers():
     assert seq.tolist() == list(range(len(seq)))
     np.testing.assert_allclose(np.diff(t), 640 / 32768)
     np.testing.assert_allclose(_cat(blocks, "gyro"), _expected(sig, got, seq, "gyro"), atol=1e-9)
+
+
+class _ScriptedLink:
+    """A transport on a pure :class:`Firmware`, with bytes to slip in before a reply."""
+
+    def __init__(self, fw, port="scripted"):
+        self.fw, self.port = fw, port
+        self.ticks = 0
+        self.before_reply: dict[int, bytes] = {}
+        self._rx = bytearray()
+
+    def open(self):
+        pass
+
+    def close(self):
+        pass
+
+    def write(self, data):
+        self._rx += self.before_reply.pop(data[0], b"") + self.fw.receive(data, self.ticks)
+
+    def read(self, max_bytes=65536):
+        self.ticks += 64
+        rows, _, trailer = self.fw.due(self.ticks)
+        self._rx += rows.tobytes() + trailer
+        out, self._rx = bytes(self._rx[:max_bytes]), self._rx[max_bytes:]
+        if not out:
+            time.sleep(0.005)
+        return out
+
+
+def test_a_reply_held_back_by_a_stray_packet_head_arrives_once_the_line_is_quiet():
+    # a 00 byte just before the stop's ACK looks like the head of a packet still arriving;
+    # the framing waits for its end, which never comes: the session decodes it on quiet
+    fw = Firmware(default_unit(divider=64), builtin_signals(512.0, 30))
+    link = _ScriptedLink(fw)
+    settings = SessionSettings(command_timeout_s=1.5, settle_s=0.1)
+    with DeviceSession("scripted", settings=settings, transport_factory=lambda p: link) as s:
+        s.initialise()
+        s.start()
+        got = _collect(s, samples=50)
+        link.before_reply[P.Cmd.STOP_STREAMING] = b"\x00\x41"
+        s.stop()
+        assert not fw.streaming and not s.streaming
+        got += _blocks(s.read())
+    seq = np.concatenate([b.seq for b in got])
+    assert seq.size >= 50 and np.all(np.diff(seq) == 1)
+    assert s.stream is not None and s.stream.discarded_bytes == 2
+
+
+def test_the_one_packet_between_start_and_stop_is_kept():
+    from shimmerlive.device.unit import StreamDecoder
+
+    cfg = default_unit()
+    fw = Firmware(cfg)
+    stream = StreamDecoder(cfg.device_info("d"))
+    start = fw.receive(P.encode_start_streaming(), 0)
+    rows, _, _ = fw.due(cfg.divider)  # the first packet is due one period after the start
+    stop = fw.receive(P.encode_stop_streaming(), cfg.divider)
+    assert rows.shape[0] == 1 and start == stop == bytes([P.ACK])
+    items = stream.feed_items(start + rows.tobytes() + stop)
+    kinds = [type(i).__name__ for i in items]
+    assert kinds == ["Ack", "SampleBlock", "Ack"]
+    assert items[1].seq.tolist() == [0]

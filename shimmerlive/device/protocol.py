@@ -1204,9 +1204,11 @@ class Decoder:
         k = int(bad[0]) if bad.size else has_la
         stops = np.flatnonzero(nxt[:k] != DATA_PACKET)  # run ends after a packet + FF/8A
         closed = bool(bad.size) or k < has_la
+        ack_closed = False
         if stops.size:
             k = int(stops[0]) + 1
             closed = True
+            ack_closed = bool(nxt[k - 1] == ACK)
         if k == has_la and has_la < n_full and is_head[has_la]:
             # the last complete candidate has no look-ahead byte yet
             if final:
@@ -1231,7 +1233,9 @@ class Decoder:
             first_bad = np.flatnonzero(got != want)
             accept = int(first_bad[0]) if first_bad.size else k
         else:
-            accept = self._grid_check(layout.timestamps(rows), open_end=open_end)
+            accept = self._grid_check(
+                layout.timestamps(rows), open_end=open_end, ack_closed=ack_closed
+            )
         # examine few candidates after a problem, more while the stream is clean
         if accept == window:
             self._window = min(window * 4, self.max_run_packets)
@@ -1244,14 +1248,18 @@ class Decoder:
 
     _waiting = False
 
-    def _grid_check(self, ts: npt.NDArray[np.int64], *, open_end: bool) -> int:
+    def _grid_check(
+        self, ts: npt.NDArray[np.int64], *, open_end: bool, ack_closed: bool = False
+    ) -> int:
         """How many leading candidates (raw timestamps ``ts``) pass the timestamp check.
 
         A candidate passes when its timestamp is exactly one sampling period (± tolerance)
         after the previous accepted packet or before the next candidate. The period link rules
         out false alignments inside packets: a timestamp read one byte off is a multiple of the
         divider but not one period from its neighbours. With ``open_end`` a last candidate
-        without a link to its predecessor is undecided (``_waiting`` is set)."""
+        without a link to its predecessor is undecided (``_waiting`` is set). The one packet
+        of a fresh stream followed by an ACK (start, a packet, the stop's ACK) is accepted
+        on the Java look-ahead alone: it has no neighbour to link to."""
         assert self.layout is not None and self.divider
         mod = self.layout.timestamp_modulus
         div = self.divider
@@ -1272,6 +1280,8 @@ class Decoder:
             prev[1:] = g
             nxt[:-1] = g
         ok = prev | nxt
+        if fresh and k == 1 and ack_closed:
+            ok[0] = True
         known = np.ones(k, dtype=bool)
         if not ok[-1] and open_end:
             known[-1] = False

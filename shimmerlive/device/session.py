@@ -60,6 +60,7 @@ class SessionSettings:
     backoff_max_s: float = 4.0
     battery_period_s: float = 60.0
     read_timeout_s: float = 0.05
+    settle_s: float = 0.25  # a quiet line while awaiting a reply: decode what is pending
 
 
 def chipset_from_daughter_card(card: bytes, hardware_id: int = 3) -> str:
@@ -214,6 +215,20 @@ class DeviceSession:
             else:
                 self._replies.append(item)
 
+    def _settle(self) -> None:
+        """The line went quiet while a reply is awaited: decode the bytes the framing holds
+        back for look-ahead (a reply can sit behind a data-packet candidate that waits for
+        its successor, e.g. after a corrupted byte), discarding what fits nothing."""
+        if self.stream is not None:
+            items: list[object] = list(self.stream.flush_items())
+        else:
+            items = list(self.decoder.flush())
+        for item in items:
+            if isinstance(item, SampleBlock):
+                self._on_block(item)
+            elif isinstance(item, (P.Ack, P.Nack, P.Response)):
+                self._replies.append(item)
+
     def _on_block(self, block: SampleBlock) -> None:
         self._last_data_ns = self._clock_ns()
         if self._gap_open is not None:
@@ -258,6 +273,7 @@ class DeviceSession:
         self._replies.clear()
         self._send(command)
         deadline = self._clock_ns() + int(timeout * 1e9)
+        quiet_since = self._clock_ns()
         acked = False
         while True:
             while self._replies:
@@ -273,13 +289,18 @@ class DeviceSession:
                         return None
                 elif isinstance(item, P.Response) and item.code == response and acked:
                     return item.payload
-            if self._clock_ns() > deadline:
+            now = self._clock_ns()
+            if now > deadline:
                 what = "ACK" if not acked else f"response 0x{response:02X}"
                 raise DeviceTimeout(
                     f"{self.port}: no {what} to command 0x{command[0]:02X} within {timeout:g} s; "
                     "is the unit switched on, paired and in range?"
                 )
-            self._pump()
+            if self._pump():
+                quiet_since = self._clock_ns()
+            elif now - quiet_since > self.settings.settle_s * 1e9:
+                self._settle()
+                quiet_since = now
 
     # -- the protocol --
 

@@ -446,11 +446,18 @@ class StreamDecoder:
 
     def feed_items(self, data: bytes) -> list[SampleBlock | Ack | Nack | Response]:
         """Like :meth:`feed`, but also returns ACKs, NACKs and responses in stream order."""
+        return self._items(self.decoder.feed(data))
+
+    def flush_items(self) -> list[SampleBlock | Ack | Nack | Response]:
+        """Like :meth:`flush`, but also returns ACKs, NACKs and responses in stream order."""
+        return self._items(self.decoder.flush())
+
+    def _items(self, items: Sequence[object]) -> list[SampleBlock | Ack | Nack | Response]:
         out: list[SampleBlock | Ack | Nack | Response] = []
-        for item in self.decoder.feed(data):
+        for item in items:
             if isinstance(item, DataPackets):
                 out.append(self.block(item))
-            else:
+            elif isinstance(item, (Ack, Nack, Response)):
                 if isinstance(item, Response):
                     self._note_response(item)
                 out.append(item)

@@ -22,10 +22,12 @@ pytestmark = pytest.mark.skipif(not (DATA / "imu_sample.csv").exists(), reason="
 @pytest.fixture(scope="module")
 def walk() -> dict:
     raw = np.loadtxt(DATA / "imu_sample.csv", delimiter=",", skiprows=2)
-    events: dict[str, list[tuple[int, float, float]]] = {"left": [], "right": []}
+    events: dict[str, list[tuple[int, float, float, float]]] = {"left": [], "right": []}
     with (DATA / "stride_events_sample.csv").open() as f:
         for r in csv.DictReader(f):
-            events[r["foot"]].append((int(r["s_id"]), float(r["start"]), float(r["end"])))
+            stride_time = (float(r["ic"]) - float(r["pre_ic"])) / FS_RAW  # mocap contacts
+            row = (int(r["s_id"]), float(r["start"]), float(r["end"]), stride_time)
+            events[r["foot"]].append(row)
     pos: dict[tuple[str, int], list[list[float]]] = {}
     with (DATA / "position_sample.csv").open() as f:
         rows = list(csv.reader(f))[1:]
@@ -36,9 +38,9 @@ def walk() -> dict:
         acc = decimate(raw[:, [1 + k, 3 + k, 5 + k]], 4, axis=0, zero_phase=True)
         gyr = decimate(raw[:, [7 + k, 9 + k, 11 + k]], 4, axis=0, zero_phase=True)
         ref = []
-        for sid, a, b in events[side]:
+        for sid, a, b, stride_time in events[side]:
             p = np.array(pos[(side, sid)])
-            ref.append((a / FS_RAW, b / FS_RAW, float(np.hypot(*(p[-1] - p[0])))))
+            ref.append((a / FS_RAW, b / FS_RAW, float(np.hypot(*(p[-1] - p[0]))), stride_time))
         out[side] = (acc, gyr, ref)
     return out
 
@@ -57,7 +59,7 @@ def test_real_walk_strides_and_lengths(walk: dict, side: str) -> None:
     eng.finish()
     res = eng.result()
     errs, verr, missed = [], [], []
-    for a, b, length in ref:
+    for a, b, length, stride_time in ref:
         if b - a > 2.0:  # the turn: the reference counts it as one long stride
             continue
         match = [s for s in res.strides if abs(s.start_s - a) < 0.25 and abs(s.end_s - b) < 0.25]
@@ -65,9 +67,9 @@ def test_real_walk_strides_and_lengths(walk: dict, side: str) -> None:
             missed.append((a, b))
             continue
         errs.append(match[0].length_m - length)
-        verr.append(match[0].velocity_mps - length / (b - a))
+        verr.append(match[0].velocity_mps - length / stride_time)  # mocap gait velocity
     assert missed == []
     assert np.mean(np.abs(errs)) < 0.04
-    assert np.mean(np.abs(verr)) < 0.1
+    assert np.mean(np.abs(verr)) < 0.05
     assert len(res.walks) == 1
     assert res.walks[0].step_frequency_ppm == pytest.approx(109.0, abs=4.0)

@@ -315,12 +315,23 @@ def sim_metrics(result: DeviceResult, truth: dict[str, Any]) -> SimMetrics:
 # --- the real gaitmap walk ---------------------------------------------------------------------
 
 
+TURN_DEG = 45.0  # a reference stride turning more than this is a turning stride
+
+
 @dataclass
 class RefStride:
     foot: str  # "left" | "right"
     start: int  # min_vel, 204.8 Hz samples
     end: int
     length_m: float
+    pre_ic: float = math.nan  # mocap initial contacts before and inside the stride
+    ic: float = math.nan
+    turn_deg: float = 0.0  # mocap heading change of the foot over the stride
+
+    @property
+    def straight(self) -> bool:
+        """Straight walking: the foot turns by at most TURN_DEG over the stride."""
+        return abs(self.turn_deg) <= TURN_DEG
 
     @property
     def start_s(self) -> float:
@@ -331,18 +342,32 @@ class RefStride:
         return self.end / GAITMAP_RATE_HZ
 
     @property
+    def stride_time_s(self) -> float:
+        """Initial contact to initial contact (gaitmap's stride time for min_vel strides)."""
+        return (self.ic - self.pre_ic) / GAITMAP_RATE_HZ
+
+    @property
     def velocity_mps(self) -> float:
+        """Gait velocity as gaitmap's parameter module defines it for min_vel strides: the
+        stride length over the mocap initial-contact-to-initial-contact time."""
+        return self.length_m / self.stride_time_s
+
+    @property
+    def velocity_border_mps(self) -> float:
+        """The stride length over the min_vel-to-min_vel duration of the stride borders."""
         return self.length_m / (self.end_s - self.start_s)
 
 
 def gaitmap_reference() -> dict[str, list[RefStride]]:
     """Reference strides per foot: mocap events (min_vel to min_vel) and heel positions."""
-    events: dict[tuple[str, int], tuple[int, int]] = {}
+    events: dict[tuple[str, int], tuple[int, int, float, float]] = {}
     with open(GAITMAP_DIR / "stride_events_sample.csv", newline="") as f:
         for row in csv.DictReader(f):
             events[(row["foot"], int(row["s_id"]))] = (
                 round(float(row["min_vel"])),
                 round(float(row["end"])),
+                float(row["pre_ic"]),
+                float(row["ic"]),
             )
     pos: dict[tuple[str, int], list[tuple[float, float]]] = {}
     with open(GAITMAP_DIR / "position_sample.csv", newline="") as f:
@@ -352,13 +377,23 @@ def gaitmap_reference() -> dict[str, list[RefStride]]:
             foot = row[0].replace("_sensor", "")
             key = (foot, int(row[1]))
             pos.setdefault(key, []).append((float(row[3]), float(row[4])))
+    yaw: dict[tuple[str, int], list[float]] = {}
+    with open(GAITMAP_DIR / "orientation_sample.csv", newline="") as f:
+        reader = csv.reader(f)
+        next(reader)
+        for row in reader:
+            x, y, z, w = (float(v) for v in row[3:7])
+            key = (row[0].replace("_sensor", ""), int(row[1]))
+            yaw.setdefault(key, []).append(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
     out: dict[str, list[RefStride]] = {"left": [], "right": []}
-    for (foot, sid), (start, end) in sorted(events.items(), key=lambda kv: kv[1][0]):
+    for (foot, sid), (start, end, pre_ic, ic) in sorted(events.items(), key=lambda kv: kv[1][0]):
         p = pos.get((foot, sid))
         if not p:
             continue
         length = math.hypot(p[-1][0] - p[0][0], p[-1][1] - p[0][1])
-        out[foot].append(RefStride(foot, start, end, length))
+        y = yaw.get((foot, sid), [0.0])
+        turn = math.degrees((y[-1] - y[0] + math.pi) % (2 * math.pi) - math.pi)
+        out[foot].append(RefStride(foot, start, end, length, pre_ic, ic, turn))
     return out
 
 
@@ -397,6 +432,9 @@ class RealMetrics:
     found: int = 0
     missed: int = 0
     extra: int = 0
+    straight: int = 0  # the same three counts for straight-walking reference strides only
+    straight_missed: int = 0
+    straight_extra: int = 0
     sl_abs_err: list[float] = field(default_factory=list)
     sl_err: list[float] = field(default_factory=list)
     vel_abs_err: list[float] = field(default_factory=list)  # the velocity the method reports
@@ -417,19 +455,27 @@ def reference_spans(ref: Sequence[RefStride]) -> list[tuple[float, float]]:
 def real_metrics(
     ref: Sequence[RefStride], est: Sequence[tuple[float, ...]], tol_s: float = 0.25
 ) -> RealMetrics:
-    """``est`` rows are (start_s, end_s, length_m[, reported velocity_mps]). The reference
-    velocity is its length over its (min_vel to min_vel) duration; an estimate is judged by the
-    velocity it reports when it has one, and also by its length over its own duration."""
+    """``est`` rows are (start_s, end_s, length_m[, reported velocity_mps]). An estimate is
+    judged by the velocity it reports against the mocap gait velocity (length over the mocap
+    initial-contact-to-initial-contact time, :attr:`RefStride.velocity_mps`), and like for like
+    by its length over its own duration against the reference length over the border duration
+    (min_vel to min_vel)."""
     m = RealMetrics(ref=len(ref))
     pairs = match_strides([(r.start_s, r.end_s) for r in ref], [(e[0], e[1]) for e in est], tol_s)
     m.found = len(pairs)
     m.missed = len(ref) - len(pairs)
     matched = {j for _, j in pairs}
     spans = reference_spans(ref)
+    found = {i for i, _ in pairs}
+    m.straight = sum(r.straight for r in ref)
+    m.straight_missed = sum(r.straight and i not in found for i, r in enumerate(ref))
     for j, e in enumerate(est):
         mid = 0.5 * (e[0] + e[1])
         if j not in matched and any(a <= mid <= b for a, b in spans):
             m.extra += 1
+            inside = [r for r in ref if r.start_s <= mid <= r.end_s]
+            if all(r.straight for r in inside):
+                m.straight_extra += 1
     for i, j in pairs:
         r, e = ref[i], est[j]
         m.sl_err.append(e[2] - r.length_m)
@@ -437,15 +483,17 @@ def real_metrics(
         v_dur = e[2] / (e[1] - e[0])
         v_rep = e[3] if len(e) > 3 and math.isfinite(e[3]) else v_dur
         m.vel_abs_err.append(abs(v_rep - r.velocity_mps))
-        m.vel_dur_abs_err.append(abs(v_dur - r.velocity_mps))
+        m.vel_dur_abs_err.append(abs(v_dur - r.velocity_border_mps))
     return m
 
 
 def gaitmap_rts(
     blocks: Sequence[SampleBlock], ref: Sequence[RefStride], rate_hz: float
-) -> tuple[list[tuple[float, float, float]], float, Any]:
+) -> tuple[list[tuple[float, float, float, float]], float, Any]:
     """gaitmap's batch RtsKalman on one foot (initial attitude from gravity over the first
-    0.5 s); stride lengths at the reference stride borders. Returns (strides, seconds, error)."""
+    0.5 s); stride lengths at the reference stride borders, and the velocity gaitmap's
+    parameter module would give from them with the mocap events (length over the mocap
+    initial-contact-to-initial-contact time). Returns (strides, seconds, error)."""
     try:
         import pandas as pd
         from gaitmap.trajectory_reconstruction import RtsKalman
@@ -468,7 +516,8 @@ def gaitmap_rts(
     for r in ref:
         a, b = round(r.start * scale), round(r.end * scale)
         if b < len(p):
-            out.append((r.start_s, r.end_s, float(math.hypot(*(p[b, :2] - p[a, :2])))))
+            length = float(math.hypot(*(p[b, :2] - p[a, :2])))
+            out.append((r.start_s, r.end_s, length, length / r.stride_time_s))
     return out, seconds, None
 
 

@@ -80,7 +80,7 @@ def simulated(seeds: list[int]) -> tuple[str, dict]:
     for preset, _, _ in VARIANTS:
         ms = per[preset]
         if not ms:
-            rows.append([preset, f"not available: {errors.get(preset, '?')}"] + [""] * 7)
+            rows.append([preset, f"not available: {errors.get(preset, '?')}"] + [""] * 8)
             continue
         ppm = [e for m in ms for e in m.ppm_err if math.isfinite(e)]
         n_nan_ppm = sum(1 for m in ms for e in m.ppm_err if not math.isfinite(e))
@@ -213,9 +213,10 @@ def targets(sim: dict, real: dict) -> str:
             add(f"real walk, {foot} foot", "default preset not available", None)
             continue
         add(
-            f"real walk, {foot}: every reference stride found, no extra",
-            f"{m.found}/{m.ref} found, {m.extra} extra",
-            m.missed == 0 and m.extra == 0,
+            f"real walk, {foot}: in straight walking every reference stride found, no extra",
+            f"{m.straight - m.straight_missed}/{m.straight} found, {m.straight_extra} extra "
+            f"(all strides, turns too: {m.found}/{m.ref} found, {m.extra} extra)",
+            m.straight_missed == 0 and m.straight_extra == 0,
         )
         sl = mean(m.sl_abs_err) * 100
         rts = mean(r.sl_abs_err) * 100 if r is not None else math.nan
@@ -226,8 +227,8 @@ def targets(sim: dict, real: dict) -> str:
         )
         v = mean(m.vel_abs_err)
         add(
-            f"real walk, {foot}: velocity MAE ≤ 0.04 m/s (reported velocity)",
-            f"{v:.3f} m/s (length / mid-stance duration: {mean(m.vel_dur_abs_err):.3f})",
+            f"real walk, {foot}: velocity MAE ≤ 0.04 m/s (reported, against mocap gait velocity)",
+            f"{v:.3f} m/s (length / border duration, like for like: {mean(m.vel_dur_abs_err):.3f})",
             v <= 0.04,
         )
     return markdown_table(["target (default preset)", "measured", "verdict"], rows)
@@ -246,10 +247,11 @@ def real() -> tuple[str, dict]:
         "found",
         "missed",
         "extra",
+        "straight walking: found / missed / extra",
         "SL mean err. (cm)",
         "SL MAE (cm)",
-        "velocity MAE, reported (m/s)",
-        "velocity MAE, length / duration (m/s)",
+        "velocity MAE, reported vs mocap gait velocity (m/s)",
+        "velocity MAE, length / border duration, like for like (m/s)",
     ]
     rows = []
     summary: dict = {}
@@ -258,7 +260,7 @@ def real() -> tuple[str, dict]:
             foot = foot_of(info.device)
             run = run_preset(engine, info, inp.blocks[info.device], (), settings)
             if run.result is None:
-                rows.append([preset, foot, f"not available: {run.error}"] + [""] * 7)
+                rows.append([preset, foot, f"not available: {run.error}"] + [""] * 8)
                 continue
             est = [(s.start_s, s.end_s, s.length_m, s.velocity_mps) for s in run.result.strides]
             m = real_metrics(ref[foot], est)
@@ -271,6 +273,8 @@ def real() -> tuple[str, dict]:
                     str(m.found),
                     str(m.missed),
                     str(m.extra),
+                    f"{m.straight - m.straight_missed}/{m.straight} / {m.straight_missed} / "
+                    f"{m.straight_extra}",
                     fmt(mean(m.sl_err) * 100, ".1f"),
                     fmt(mean(m.sl_abs_err) * 100, ".1f"),
                     fmt(mean(m.vel_abs_err), ".3f"),
@@ -281,7 +285,7 @@ def real() -> tuple[str, dict]:
         foot = foot_of(info.device)
         est, _secs, err = gaitmap_rts(inp.blocks[info.device], ref[foot], 51.2)
         if err:
-            rows.append(["gaitmap RtsKalman (batch)", foot, err] + [""] * 7)
+            rows.append(["gaitmap RtsKalman (batch)", foot, err] + [""] * 8)
             continue
         m = real_metrics(ref[foot], est)
         summary[("rts", foot)] = m
@@ -290,6 +294,7 @@ def real() -> tuple[str, dict]:
                 "gaitmap RtsKalman (batch, given the reference borders)",
                 foot,
                 str(m.ref),
+                "–",
                 "–",
                 "–",
                 "–",
@@ -303,12 +308,17 @@ def real() -> tuple[str, dict]:
         "Real gaitmap example walk (two feet, instep, 2 × 20 m with a turn), read by the "
         f"{inp.note}. Strides match a reference stride (mocap min_vel to min_vel) when start and "
         "end are both within 0.25 s; extra = unmatched estimated strides inside a contiguous run "
-        "of reference strides. The reference velocity is the mocap stride length over its "
-        "duration; "
-        "'reported' is the velocity each preset writes in its report (default: length over the "
-        "initial-contact-to-initial-contact time; thesis: mean swing speed; RtsKalman: length "
-        "over the given borders' duration), 'length / duration' divides each estimate's length "
-        "by its own stride duration (mid-stance to mid-stance)."
+        "of reference strides; 'straight walking' leaves out the reference strides over which the "
+        "foot turns by more than 45° in the mocap orientation (left: the 167° turn stride; "
+        "right: one stride of 119°), and extras inside them. 'Reported' compares the velocity "
+        "each method reports with the mocap gait velocity as gaitmap's parameter module "
+        "defines it for min_vel strides: the "
+        "mocap stride length over the mocap initial-contact-to-initial-contact time (default "
+        "preset: its length over its own initial-contact-to-initial-contact time; thesis: its "
+        "mean swing speed; RtsKalman: its length over the mocap contact times, as gaitmap would "
+        "compute it from these events). 'Like for like' divides each estimated length by its "
+        "own stride duration (mid-stance to mid-stance) and the reference length by the "
+        "reference border duration (min_vel to min_vel)."
     )
     return note + "\n\n" + markdown_table(header, rows), summary
 

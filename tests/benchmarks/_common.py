@@ -98,12 +98,15 @@ class SimSession:
     raw_path: bool  # went through encode → decode
 
 
-def sim_session(seed: int, scenario: str = "thesis", read_s: float = 1.0) -> SimSession:
-    """Simulate ``scenario`` with ``seed``; encode to packets and decode them, as a recording."""
+def sim_session(
+    seed: int, scenario: str = "thesis", read_s: float = 1.0, rate_hz: float | None = None
+) -> SimSession:
+    """Simulate ``scenario`` with ``seed`` (at ``rate_hz``, default the scenario's); encode to
+    packets and decode them, as a recording."""
     from shimmerlive.sim import load_scenario, simulate
 
     sc = load_scenario(scenario)
-    res = simulate(sc, seed=seed)
+    res = simulate(sc, seed=seed, rate_hz=rate_hz)
     truth = res.truth.to_json()
     labels = [Label(w["label"], float(w["start_s"]), float(w["end_s"])) for w in truth["walks"]]
     try:

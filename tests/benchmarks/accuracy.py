@@ -46,8 +46,15 @@ from _common import (
 THESIS_REPORTED_PPM = (69.81, 69.63, 71.02, 83.33, 85.63, 85.78, 99.92, 100.13, 99.84)
 
 
+HIGH_RATE_HZ = 204.8
+HIGH_RATE_NAME = "default, the same walks at 204.8 Hz"
+
+
 def simulated(seeds: list[int]) -> tuple[str, dict]:
-    per: dict[str, list] = {name: [] for name, _, _ in VARIANTS}
+    # the same walks sampled at 204.8 Hz (the default preset's settings are in seconds and
+    # physical units, so they are unchanged): how much of the error is the 51.2 Hz sampling
+    variants = (*VARIANTS, (HIGH_RATE_NAME, "default", None))
+    per: dict[str, list] = {name: [] for name, _, _ in variants}
     errors: dict[str, str] = {}
     raw_path = True
     first_walks: dict[str, list] = {}
@@ -57,12 +64,14 @@ def simulated(seeds: list[int]) -> tuple[str, dict]:
         raw_path = raw_path and ses.raw_path
         if not first_truth:
             first_truth = ses.truth
-        for name, preset, settings in VARIANTS:
-            run = run_preset(preset, ses.info, ses.blocks, ses.labels, settings)
+        high = sim_session(seed, rate_hz=HIGH_RATE_HZ)
+        for name, preset, settings in variants:
+            s = high if name == HIGH_RATE_NAME else ses
+            run = run_preset(preset, s.info, s.blocks, s.labels, settings)
             if run.result is None:
                 errors[name] = run.error
                 continue
-            per[name].append(sim_metrics(run.result, ses.truth))
+            per[name].append(sim_metrics(run.result, s.truth))
             first_walks.setdefault(name, run.result.walks)
     header = [
         "preset",
@@ -77,7 +86,7 @@ def simulated(seeds: list[int]) -> tuple[str, dict]:
     ]
     rows = []
     summary: dict = {}
-    for preset, _, _ in VARIANTS:
+    for preset, _, _ in variants:
         ms = per[preset]
         if not ms:
             rows.append([preset, f"not available: {errors.get(preset, '?')}"] + [""] * 8)

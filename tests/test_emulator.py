@@ -444,17 +444,23 @@ def test_a_reply_held_back_by_a_stray_packet_head_arrives_once_the_line_is_quiet
     assert s.stream is not None and s.stream.discarded_bytes == 2
 
 
-def test_the_one_packet_between_start_and_stop_is_kept():
-    from shimmerlive.device.unit import StreamDecoder
 
+def test_the_one_packet_between_start_and_stop_is_kept_when_the_line_goes_quiet():
+    # start's ACK, one packet, stop's ACK: the packet has no neighbour to check its timestamp
+    # against, so feeding holds it back; flushing (a quiet line) accepts it on the look-ahead
     cfg = default_unit()
     fw = Firmware(cfg)
-    stream = StreamDecoder(cfg.device_info("d"))
     start = fw.receive(P.encode_start_streaming(), 0)
-    rows, _, _ = fw.due(cfg.divider)  # the first packet is due one period after the start
+    rows, ticks, _ = fw.due(cfg.divider)
     stop = fw.receive(P.encode_stop_streaming(), cfg.divider)
     assert rows.shape[0] == 1 and start == stop == bytes([P.ACK])
-    items = stream.feed_items(start + rows.tobytes() + stop)
-    kinds = [type(i).__name__ for i in items]
-    assert kinds == ["Ack", "SampleBlock", "Ack"]
-    assert items[1].seq.tolist() == [0]
+    for tail, kept in ((b"", True), (b"\x07", False)):  # anything after the ACK: not a stop
+        d = P.Decoder(cfg.layout(), cfg.divider, streaming=True)
+        fed = d.feed(start + rows.tobytes() + stop + tail)
+        assert [type(i).__name__ for i in fed] == ["Ack"]
+        flushed = d.flush()
+        packets = [i for i in flushed if isinstance(i, P.DataPackets)]
+        assert (len(packets) == 1) is kept
+        if kept:
+            assert packets[0].timestamps.tolist() == [int(ticks[0]) % (1 << 24)]
+            assert isinstance(flushed[-1], P.Ack)

@@ -1204,11 +1204,13 @@ class Decoder:
         k = int(bad[0]) if bad.size else has_la
         stops = np.flatnonzero(nxt[:k] != DATA_PACKET)  # run ends after a packet + FF/8A
         closed = bool(bad.size) or k < has_la
-        ack_closed = False
+        tail_ack = False
         if stops.size:
             k = int(stops[0]) + 1
             closed = True
-            ack_closed = bool(nxt[k - 1] == ACK)
+            # the bytes end with this packet and one ACK, as after a stop: the packet may have
+            # no neighbour to link to; it waits, and a flush (end of stream) accepts it
+            tail_ack = bool(nxt[k - 1] == ACK and p + k * size + 1 == total)
         if k == has_la and has_la < n_full and is_head[has_la]:
             # the last complete candidate has no look-ahead byte yet
             if final:
@@ -1218,7 +1220,7 @@ class Decoder:
                 return 0, "wait"
         if k == 0:
             return 0, "bad"
-        open_end = not closed and not final
+        open_end = (not closed or tail_ack) and not final
         rows = np.lib.stride_tricks.as_strided(
             arr[p:], shape=(k, size), strides=(size, 1), writeable=False
         ).copy()
@@ -1234,7 +1236,7 @@ class Decoder:
             accept = int(first_bad[0]) if first_bad.size else k
         else:
             accept = self._grid_check(
-                layout.timestamps(rows), open_end=open_end, ack_closed=ack_closed
+                layout.timestamps(rows), open_end=open_end, tail_ack=tail_ack and final
             )
         # examine few candidates after a problem, more while the stream is clean
         if accept == window:
@@ -1249,7 +1251,7 @@ class Decoder:
     _waiting = False
 
     def _grid_check(
-        self, ts: npt.NDArray[np.int64], *, open_end: bool, ack_closed: bool = False
+        self, ts: npt.NDArray[np.int64], *, open_end: bool, tail_ack: bool = False
     ) -> int:
         """How many leading candidates (raw timestamps ``ts``) pass the timestamp check.
 
@@ -1257,9 +1259,9 @@ class Decoder:
         after the previous accepted packet or before the next candidate. The period link rules
         out false alignments inside packets: a timestamp read one byte off is a multiple of the
         divider but not one period from its neighbours. With ``open_end`` a last candidate
-        without a link to its predecessor is undecided (``_waiting`` is set). The one packet
-        of a fresh stream followed by an ACK (start, a packet, the stop's ACK) is accepted
-        on the Java look-ahead alone: it has no neighbour to link to."""
+        without a link to its predecessor is undecided (``_waiting`` is set). With
+        ``tail_ack`` (flushing a stream that ends with a packet and a single ACK, as after a
+        stop) the last candidate needs no link: the look-ahead is all there will be."""
         assert self.layout is not None and self.divider
         mod = self.layout.timestamp_modulus
         div = self.divider
@@ -1280,8 +1282,8 @@ class Decoder:
             prev[1:] = g
             nxt[:-1] = g
         ok = prev | nxt
-        if fresh and k == 1 and ack_closed:
-            ok[0] = True
+        if tail_ack:
+            ok[-1] = True
         known = np.ones(k, dtype=bool)
         if not ok[-1] and open_end:
             known[-1] = False

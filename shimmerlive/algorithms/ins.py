@@ -49,6 +49,7 @@ __all__ = [
 
 G = 9.80665
 _I3 = np.eye(3)
+_I15 = np.eye(15)
 
 
 def _skew3(x: float, y: float, z: float) -> FloatArray:
@@ -280,29 +281,41 @@ class Ins:
         w = gyro_rps - self.bg
         f_b = acc - self.ba
         dt = np.diff(t_s)
-        # nominal attitude: quaternion exponential map with the mean rate of each interval
+        # nominal attitude: quaternion exponential map with the mean rate of each interval;
+        # the increments (cos(θ/2), sin(θ/2)/θ · θ) are computed for all intervals at once and
+        # only the (sequential) quaternion products run per sample
         inc = 0.5 * (w[:-1] + w[1:]) * dt[:, None]
-        quats = [self.q]
+        ix, iy, iz = inc[:, 0], inc[:, 1], inc[:, 2]
+        th2 = ix * ix + iy * iy + iz * iz
+        # series of cos(θ/2), sin(θ/2)/θ below θ² = 2.5e-3; error below 1e-12
+        c = 1.0 - th2 * (0.125 - th2 * 0.0026041666666666665)
+        s = 0.5 - th2 * (0.020833333333333332 - th2 * 0.00026041666666666666)
+        big = np.flatnonzero(~(th2 < 2.5e-3))
+        if len(big):
+            sqrt, sin, cos = math.sqrt, math.sin, math.cos
+            cb: list[float] = []
+            sb: list[float] = []
+            for x2 in th2[big].tolist():
+                th = sqrt(x2)
+                cb.append(cos(0.5 * th))
+                sb.append(sin(0.5 * th) / th)
+            c[big] = cb
+            s[big] = sb
+        steps = np.empty((n, 4))
+        steps[:, 0] = c
+        np.multiply(inc, s[:, None], out=steps[:, 1:])
         qw, qx, qy, qz = self.q
-        sqrt, sin, cos = math.sqrt, math.sin, math.cos
-        append = quats.append
-        for x, y, z in inc.tolist():
-            th2 = x * x + y * y + z * z
-            if th2 < 2.5e-3:  # series of cos(θ/2), sin(θ/2)/θ; error below 1e-12
-                c = 1.0 - th2 * (0.125 - th2 * 0.0026041666666666665)
-                s = 0.5 - th2 * (0.020833333333333332 - th2 * 0.00026041666666666666)
-            else:
-                th = sqrt(th2)
-                c, s = cos(0.5 * th), sin(0.5 * th) / th
-            x, y, z = x * s, y * s, z * s
+        flat = [qw, qx, qy, qz]
+        extend = flat.extend
+        for c0, x, y, z in steps.tolist():
             qw, qx, qy, qz = (
-                qw * c - qx * x - qy * y - qz * z,
-                qw * x + qx * c + qy * z - qz * y,
-                qw * y - qx * z + qy * c + qz * x,
-                qw * z + qx * y - qy * x + qz * c,
+                qw * c0 - qx * x - qy * y - qz * z,
+                qw * x + qx * c0 + qy * z - qz * y,
+                qw * y - qx * z + qy * c0 + qz * x,
+                qw * z + qx * y - qy * x + qz * c0,
             )
-            append((qw, qx, qy, qz))
-        qa = np.array(quats)
+            extend((qw, qx, qy, qz))
+        qa = np.array(flat).reshape(n + 1, 4)
         qa /= np.sqrt(np.sum(qa * qa, axis=1))[:, None]
         R = quat_to_matrix(qa)  # (n+1, 3, 3)
         f_n = (R @ f_b[:, :, None])[:, :, 0]  # specific force, nav frame
@@ -338,7 +351,7 @@ class Ins:
         S_n = _skew3(sx, sy, sz)
         G_n = G_[n]
 
-        Phi = np.eye(15)
+        Phi = _I15.copy()
         Phi[0:3, 3:6] = _I3 * T
         Phi[0:3, 6:9] = -_skew3(ux, uy, uz)
         Phi[0:3, 9:12] = -H_n
@@ -437,7 +450,7 @@ class Ins:
         K = sol[:, :15].T
         dx = K @ y
         lam = H.T @ sol[:, 15]
-        IKH = np.eye(15) - K @ H
+        IKH = _I15 - K @ H
         Pp = IKH @ Pm @ IKH.T + (K * r) @ K.T
         Pp = 0.5 * (Pp + Pp.T)
 

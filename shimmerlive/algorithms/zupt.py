@@ -157,10 +157,12 @@ class StanceSegmenter:
         self.n_baseline = max(1, round(params.baseline_min_s * fs))
         self.tol_rps = math.radians(params.midstance_tolerance_dps)
         self.k = 0  # next sample index
-        self.T: list[float] = []  # statistic history from index self.base
-        self.E: list[float] = []
-        self.thr: list[float] = []
+        # statistic, angular-rate energy and threshold history from index self.base
         self.base = 0
+        self._T = np.empty(1024)
+        self._E = np.empty(1024)
+        self._thr = np.empty(1024)
+        self._lim = 0  # history visible to the helpers: up to the sample being decided
         self.in_stance = False
         self.s = 0  # current/pending stance start
         self.e = 0  # pending stance exit
@@ -172,21 +174,20 @@ class StanceSegmenter:
 
     # -- helpers --------------------------------------------------------------------------
 
-    def _argmin(self, seq: list[float], a: int, b: int) -> int:
+    def _argmin(self, seq: FloatArray, a: int, b: int) -> int:
         a = max(a, self.base)
-        b = max(b, a + 1)
-        sub = seq[a - self.base : b - self.base]
-        return a + int(np.argmin(sub))
+        b = min(max(b, a + 1), self._lim)
+        return a + int(np.argmin(seq[a - self.base : b - self.base]))
 
     def _midstance(self, a: int, b: int) -> int:
         """Mid-stance of the stance ``[a, b)``: the middle of the contiguous stretch around the
         lowest windowed RMS angular rate where the rate stays within ``midstance_tolerance_dps``
         of that lowest value (searched up to ``min_swing_s`` beyond the stance's ends)."""
         lo = max(a - self.n_min_swing, self.base)
-        hi = min(b + self.n_min_swing, self.base + len(self.E))
+        hi = min(b + self.n_min_swing, self._lim)
         a = max(a, lo)
         b = min(max(b, a + 1), hi)
-        rms = np.sqrt(np.asarray(self.E[lo - self.base : hi - self.base]))
+        rms = np.sqrt(self._E[lo - self.base : hi - self.base])
         j = (a - lo) + int(np.argmin(rms[a - lo : b - lo]))
         ok = rms <= rms[j] + self.tol_rps
         i0 = j
@@ -216,10 +217,24 @@ class StanceSegmenter:
         lo = self.trim_before()
         if lo - self.base > 4096:
             cut = lo - self.base
-            del self.T[:cut]
-            del self.E[:cut]
-            del self.thr[:cut]
+            live = self.k - lo
+            for arr in (self._T, self._E, self._thr):
+                arr[:live] = arr[cut : cut + live].copy()
             self.base = lo
+
+    def _store(self, T: FloatArray, thr: FloatArray, energy: FloatArray) -> None:
+        live = self.k - self.base
+        need = live + len(T)
+        if need > len(self._T):
+            cap = max(need, 2 * len(self._T))
+            for name in ("_T", "_E", "_thr"):
+                old = getattr(self, name)
+                new = np.empty(cap)
+                new[:live] = old[:live]
+                setattr(self, name, new)
+        self._T[live:need] = T
+        self._E[live:need] = energy
+        self._thr[live:need] = thr
 
     # -- stance life cycle ------------------------------------------------------------------
 
@@ -232,7 +247,7 @@ class StanceSegmenter:
         if self.long_mode:
             lo = max(e - self.n_long // 2, self.last_update + 1)
             if lo < e:
-                m = self._argmin(self.E, lo, e)
+                m = self._argmin(self._E, lo, e)
                 out.append(self._instant("depart", m, s, e))
         else:
             m = self._midstance(s, e)
@@ -246,14 +261,15 @@ class StanceSegmenter:
         # statistic between two swings (each above the exit threshold for ``min_swing_s``)
         gap_a, gap_b = self.last_exit + self.n_min_swing, k - self.n_min_swing
         if self.last_exit >= 0 and k - self.last_exit > self.n_max_swing and gap_b > gap_a:
-            m = self._argmin(self.T, gap_a, gap_b)
+            m = self._argmin(self._T, gap_a, gap_b)
             i = m - self.base
             lo = max(self.last_exit, self.base) - self.base
-            th = self.thr[i]
-            left = sum(1 for x in self.T[lo:i] if x > self.hysteresis * th)
-            right = sum(1 for x in self.T[i : k - self.base] if x > self.hysteresis * th)
+            th = float(self._thr[i])
+            exit_thr = self.hysteresis * th
+            left = int(np.count_nonzero(self._T[lo:i] > exit_thr))
+            right = int(np.count_nonzero(self._T[i : k - self.base] > exit_thr))
             valley = left >= self.n_min_swing and right >= self.n_min_swing
-            if valley and self.T[i] < self.p.force_factor * th:
+            if valley and float(self._T[i]) < self.p.force_factor * th:
                 out.append(StanceClosed(m - self.hw, m + self.hw + 1, forced=True))
                 out.append(self._instant("mid", m, m - self.hw, m + self.hw + 1, forced=True))
         self.in_stance = True
@@ -262,46 +278,83 @@ class StanceSegmenter:
         self.baseline_sent = False
 
     def feed(self, T: FloatArray, thr: FloatArray, energy: FloatArray) -> list[SegmenterEvent]:
+        n = len(T)
+        if len(thr) != n or len(energy) != n:
+            raise ValueError("feed: T, thr and energy must have the same length")
         out: list[SegmenterEvent] = []
-        hyst = self.hysteresis
-        for t, th, en in zip(T.tolist(), thr.tolist(), energy.tolist(), strict=True):
-            k = self.k
-            self.T.append(t)
-            self.E.append(en)
-            self.thr.append(th)
+        k0 = self.k
+        end = k0 + n
+        self._store(T, thr, energy)
+        # Only samples where the state can change are visited: an exit (statistic above the
+        # exit threshold) in stance, an entry (below the threshold) out of stance, or a timing
+        # rule coming due. Every skipped sample would have left the state as it was.
+        stat = T
+        exits = (np.flatnonzero(stat > self.hysteresis * thr) + k0).tolist()
+        entries = (np.flatnonzero(stat < thr) + k0).tolist()
+        n_exits, n_entries = len(exits), len(entries)
+        ix = ie = 0
+        k = k0
+        while k < end:
             if self.in_stance:
-                if t > hyst * th:
-                    self.in_stance = False
-                    self.pending = True
-                    self.e = k
+                while ix < n_exits and exits[ix] < k:
+                    ix += 1
+                nxt = exits[ix] if ix < n_exits else end
+                if not self.long_mode:
+                    nxt = min(nxt, self.s + self.n_long - 1)
+                else:
+                    nxt = min(nxt, self.last_update + self.n_still)
+                if not self.baseline_sent:
+                    nxt = min(nxt, self.s + self.n_baseline - 1)
             else:
-                if t < th:
-                    if self.pending and k - self.e < self.n_min_swing:
-                        self.in_stance = True  # merge: a short blip inside one stance
-                        self.pending = False
-                    else:
-                        if self.pending:
-                            self._close(out)
-                        self._start(k, out)
-                elif self.pending and k - self.e >= self.n_min_swing:
-                    self._close(out)
-            if self.in_stance:
-                dur = k + 1 - self.s
-                if not self.long_mode and dur >= self.n_long:
-                    m = self._argmin(self.E, self.s, self.s + self.n_long // 2)
-                    out.append(self._instant("arrive", m, self.s, k + 1))
-                    self.long_mode = True
-                elif self.long_mode and k >= self.last_update + self.n_still:
-                    u = self.last_update + self.n_still
-                    w0 = max(self.s, u - self.n_still + 1)
-                    out.append(Instant("still", u - self.hw, u, w0, self.s))
-                    self.last_update = u
-                if not self.baseline_sent and dur >= self.n_baseline:
-                    out.append(Baseline(self.s, k + 1))
-                    self.baseline_sent = True
-            self.k = k + 1
+                while ie < n_entries and entries[ie] < k:
+                    ie += 1
+                nxt = entries[ie] if ie < n_entries else end
+                if self.pending:
+                    nxt = min(nxt, self.e + self.n_min_swing)
+            k = max(nxt, k)
+            if k >= end:
+                break
+            i = k - self.base
+            self._step(k, float(self._T[i]), float(self._thr[i]), out)
+            k += 1
+        self.k = end
+        self._lim = end
         self._trim()
         return out
+
+    def _step(self, k: int, t: float, th: float, out: list[SegmenterEvent]) -> None:
+        """The rules at sample ``k`` (statistic ``t``, threshold ``th``)."""
+        self._lim = k + 1
+        if self.in_stance:
+            if t > self.hysteresis * th:
+                self.in_stance = False
+                self.pending = True
+                self.e = k
+        else:
+            if t < th:
+                if self.pending and k - self.e < self.n_min_swing:
+                    self.in_stance = True  # merge: a short blip inside one stance
+                    self.pending = False
+                else:
+                    if self.pending:
+                        self._close(out)
+                    self._start(k, out)
+            elif self.pending and k - self.e >= self.n_min_swing:
+                self._close(out)
+        if self.in_stance:
+            dur = k + 1 - self.s
+            if not self.long_mode and dur >= self.n_long:
+                m = self._argmin(self._E, self.s, self.s + self.n_long // 2)
+                out.append(self._instant("arrive", m, self.s, k + 1))
+                self.long_mode = True
+            elif self.long_mode and k >= self.last_update + self.n_still:
+                u = self.last_update + self.n_still
+                w0 = max(self.s, u - self.n_still + 1)
+                out.append(Instant("still", u - self.hw, u, w0, self.s))
+                self.last_update = u
+            if not self.baseline_sent and dur >= self.n_baseline:
+                out.append(Baseline(self.s, k + 1))
+                self.baseline_sent = True
 
     def flush(self) -> list[SegmenterEvent]:
         out: list[SegmenterEvent] = []

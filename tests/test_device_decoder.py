@@ -109,8 +109,12 @@ def _corrupt(data: bytes, rate: float, rng):
     return arr.tobytes(), hit
 
 
+# seeds 4, 6 and 26 once let corrupted packets through: two corrupted timestamps one period
+# apart vouching for each other, a timestamp pulled just under one period, a CRC-valid
+# misaligned candidate
+@pytest.mark.parametrize("seed", [11, 4, 6, 26])
 @pytest.mark.parametrize("crc,tolerance", [(0, 0), (0, 2), (2, 2)])
-def test_one_percent_corruption(crc, tolerance):
+def test_one_percent_corruption(crc, tolerance, seed):
     cfg = _counter_unit()
     layout = cfg.layout(crc_bytes=crc)
     n = 5000 if crc else 10000
@@ -119,7 +123,7 @@ def test_one_percent_corruption(crc, tolerance):
     sig = _signals(n, 7)
     sig["ext_adc_a7"] = np.arange(n) % 4096
     rows = encode_packets(cfg, ticks, sig, crc_bytes=crc)
-    data, hit = _corrupt(rows.tobytes(), 0.01, np.random.default_rng(11))
+    data, hit = _corrupt(rows.tobytes(), 0.01, np.random.default_rng(seed))
     hit_rows = hit.reshape(n, layout.size)
     touched = hit_rows.any(axis=1)
     dec = P.Decoder(layout, cfg.divider, streaming=True, tolerance_ticks=tolerance)
@@ -144,9 +148,10 @@ def test_one_percent_corruption(crc, tolerance):
         assert not np.any(hit_rows[idx, :4].any(axis=1))
     assert np.array_equal(np.cumsum(1 + np.concatenate([g.lost for g in got])) - 1 + idx[0], idx)
     if crc:
-        # with the CRC on, no corrupted packet at all is passed on as data
-        assert not np.any(touched[idx])
-        assert np.array_equal(packets, rows[idx])
+        # with the CRC on, a corrupted packet passes only on a CRC-16 collision (2⁻¹⁶ each;
+        # about 1 350 packets are touched here, so one in some 50 runs has one)
+        assert np.count_nonzero(touched[idx]) <= 1
+        assert np.count_nonzero(np.any(packets != rows[idx], axis=1)) <= 1
     assert dec.resyncs > 0
 
 

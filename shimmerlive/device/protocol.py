@@ -987,6 +987,10 @@ class Decoder:
         self._expected: list[list[int]] = []  # [response code, packets seen since]
         self._after_ack = False
         self.expect_window_packets = 256
+        # a run that follows the last packet without a byte between must not jump further
+        self.max_contiguous_jump_ticks = 32768
+        self._offset = 0  # stream offset of the buffer's first byte
+        self._end_offset: int | None = None  # stream offset after the last accepted packet
         self.max_run_packets = 4096  # candidates examined per step (bounds work after a resync)
         self._window = 16
         self.packets = 0
@@ -1027,6 +1031,7 @@ class Decoder:
     def reset_buffer(self) -> None:
         """Forget undecoded bytes and expected responses (the timestamp state is kept)."""
         self.discarded_bytes += len(self._buf)
+        self._offset += len(self._buf)
         self._buf.clear()
         self._expected.clear()
         self._after_ack = False
@@ -1048,6 +1053,7 @@ class Decoder:
         items = self._run(final=True)
         if self._buf:
             self.discarded_bytes += len(self._buf)
+            self._offset += len(self._buf)
             self._buf.clear()
         return items
 
@@ -1136,6 +1142,7 @@ class Decoder:
                 self.discarded_bytes += nxt - p
                 p = nxt
         del self._buf[:p]
+        self._offset += p
         return items
 
     def _quick_reject(self, buf: bytes, p: int) -> bool:
@@ -1234,9 +1241,15 @@ class Decoder:
                 want = crc
             first_bad = np.flatnonzero(got != want)
             accept = int(first_bad[0]) if first_bad.size else k
+            if accept:
+                skipped = None if self._end_offset is None else self._offset + p - self._end_offset
+                accept = self._crc_run_plausible(layout.timestamps(rows[:accept]), skipped)
         else:
             accept = self._grid_check(
-                layout.timestamps(rows), open_end=open_end, tail_ack=tail_ack and final
+                layout.timestamps(rows),
+                open_end=open_end,
+                tail_ack=tail_ack and final,
+                skipped=None if self._end_offset is None else self._offset + p - self._end_offset,
             )
         # examine few candidates after a problem, more while the stream is clean
         if accept == window:
@@ -1246,12 +1259,44 @@ class Decoder:
         if accept == 0:
             return 0, ("wait" if self._waiting else "bad")
         self._emit(rows[:accept], items)
+        self._end_offset = self._offset + p + accept * size
         return accept * size, "ok"
 
     _waiting = False
 
+    def _crc_run_plausible(self, ts: npt.NDArray[np.int64], skipped: int | None) -> int:
+        """How many leading CRC-valid candidates also have plausible timestamps: each a whole
+        number of periods after the one before (a CRC can collide, on a corrupted packet or a
+        misaligned one, 1 in 65 536 for CRC-16), no further than the bytes in between allow."""
+        assert self.layout is not None and self.divider
+        k = ts.shape[0]
+        ok = np.ones(k, dtype=bool)
+        if not (self._last_ts is None or self._new_segment) and skipped is not None:
+            assert self._last_ts is not None
+            room = (skipped // self.layout.size + 1) * self.divider
+            ok[0] = bool(self._on_grid(np.array([ts[0] - self._last_ts]), room)[0])
+        if k > 1:
+            ok[1:] = self._on_grid(np.diff(ts), 0)
+        bad = np.flatnonzero(~ok)
+        return int(bad[0]) if bad.size else k
+
+    def _on_grid(self, d: npt.NDArray[np.int64], room_ticks: int) -> npt.NDArray[np.bool_]:
+        """Timestamp steps ``d`` that are a whole number of periods forward (± tolerance), at
+        most ``max_contiguous_jump_ticks + room_ticks``: packets the unit dropped."""
+        assert self.layout is not None and self.divider
+        div, tol = self.divider, self.tolerance_ticks
+        f = d % self.layout.timestamp_modulus
+        r = f % div
+        near = np.minimum(r, div - r) <= tol
+        return (f > tol) & near & (f <= self.max_contiguous_jump_ticks + room_ticks)
+
     def _grid_check(
-        self, ts: npt.NDArray[np.int64], *, open_end: bool, tail_ack: bool = False
+        self,
+        ts: npt.NDArray[np.int64],
+        *,
+        open_end: bool,
+        tail_ack: bool = False,
+        skipped: int | None = None,
     ) -> int:
         """How many leading candidates (raw timestamps ``ts``) pass the timestamp check.
 
@@ -1261,7 +1306,16 @@ class Decoder:
         divider but not one period from its neighbours. With ``open_end`` a last candidate
         without a link to its predecessor is undecided (``_waiting`` is set). With
         ``tail_ack`` (flushing a stream that ends with a packet and a single ACK, as after a
-        stop) the last candidate needs no link: the look-ahead is all there will be."""
+        stop) the last candidate needs no link: the look-ahead is all there will be.
+
+        ``skipped`` is the number of bytes between the last accepted packet and the first
+        candidate. When it is a whole number of packets, those were most likely corrupted
+        packets, so a first candidate claiming to be one period after the last accepted one
+        is not believed on that link alone (its timestamp is likely corrupted too). When no
+        byte lies between them, the first candidate may not jump further than
+        ``max_contiguous_jump_ticks`` (nor backwards): only its successor could vouch for
+        such a jump, and two corrupted timestamps can vouch for each other; nor may it leave
+        the sampling grid (a whole number of periods): the unit samples on a timer."""
         assert self.layout is not None and self.divider
         mod = self.layout.timestamp_modulus
         div = self.divider
@@ -1271,17 +1325,27 @@ class Decoder:
         def one_period(d: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
             return np.abs(d % mod - div) <= tol
 
+        def on_grid(d: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
+            return self._on_grid(d, 0)  # a jump between contiguous packets
+
         fresh = self._last_ts is None or self._new_segment
         prev = np.zeros(k, dtype=bool)
         if not fresh:
             assert self._last_ts is not None
+            size = self.layout.size
             prev[0] = bool(one_period(np.array([ts[0] - self._last_ts]))[0])
+            if skipped is not None and skipped > 0 and skipped % size == 0:
+                prev[0] = False
+            if skipped == 0 and not prev[0] and not on_grid(np.array([ts[0] - self._last_ts]))[0]:
+                return 0
         nxt = np.zeros(k, dtype=bool)
         if k > 1:
             g = one_period(np.diff(ts))
             prev[1:] = g
             nxt[:-1] = g
         ok = prev | nxt
+        if k > 1:  # inside a run the candidates are contiguous too
+            ok[1:] &= prev[1:] | on_grid(np.diff(ts))
         if tail_ack:
             ok[-1] = True
         known = np.ones(k, dtype=bool)

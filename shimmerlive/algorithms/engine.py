@@ -165,6 +165,25 @@ class DefaultSettings:
             raise ConfigError("shoe_hysteresis must be >= 1 (exit threshold over entry)")
 
 
+def _trailing_min_max(
+    lo_in: FloatArray, hi_in: FloatArray, w: int
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`trailing_min` of ``lo_in`` and :func:`trailing_max` of ``hi_in`` (equal lengths)
+    when at most ``w`` values are new (``len − w + 1 ≤ w``) and none is NaN.
+
+    Window ``r`` is the older values from ``r`` on (of the first ``w − 1``) and the new values
+    up to ``r``: a suffix extreme and a prefix extreme. Exact: it only compares.
+    """
+    old = w - 1
+    m = len(lo_in) - old
+    r = min(m, old)
+    floor = np.minimum.accumulate(lo_in[old:])
+    peak = np.maximum.accumulate(hi_in[old:])
+    np.minimum(floor[:r], np.minimum.accumulate(lo_in[old - 1 :: -1])[::-1][:r], out=floor[:r])
+    np.maximum(peak[:r], np.maximum.accumulate(hi_in[old - 1 :: -1])[::-1][:r], out=peak[:r])
+    return floor, peak
+
+
 class _Buffer:
     """Growable per-sample arrays with a moving origin (memory bounded by trimming)."""
 
@@ -322,8 +341,13 @@ class DefaultEngine:
             )
         acc: FloatArray
         if ln is not None and wr is not None:
-            clipped = np.any(np.abs(ln) >= self.s.accel_ln_clip_mps2, axis=1)
-            acc = np.where(clipped[:, None], wr, ln) if clipped.any() else ln
+            clip = self.s.accel_ln_clip_mps2
+            ln = np.asarray(ln, dtype=float)
+            if float(ln.max()) < clip and float(ln.min()) > -clip:
+                acc = ln  # nothing clips (the common case, checked cheaply)
+            else:
+                clipped = (np.abs(ln) >= clip).any(axis=1)
+                acc = np.where(clipped[:, None], wr, ln) if clipped.any() else ln
         elif ln is not None:
             acc = ln
         else:
@@ -332,8 +356,14 @@ class DefaultEngine:
         t = np.asarray(block.t_s, dtype=float)
         acc = np.asarray(acc, dtype=float)
         gyr = np.asarray(gyro, dtype=float)
-        ok = np.isfinite(t) & np.isfinite(acc).all(axis=1) & np.isfinite(gyr).all(axis=1)
-        if not ok.all():
+        # a finite sum means every value is finite; otherwise (or on overflow) check each
+        finite = math.isfinite(float(t.sum()) + float(acc.sum()) + float(gyr.sum()))
+        ok = (
+            None
+            if finite
+            else np.isfinite(t) & np.isfinite(acc).all(axis=1) & np.isfinite(gyr).all(axis=1)
+        )
+        if ok is not None and not ok.all():
             # a sample that is not a number carries nothing: treat it as lost
             if not self._warned_nonfinite:
                 logger.warning(
@@ -354,7 +384,11 @@ class DefaultEngine:
         if self._last_seq is not None:
             self.lost_samples += max(0, int(seq[0]) - self._last_seq - 1)
         if n > 1:
-            self.lost_samples += int(np.sum(np.maximum(np.diff(seq) - 1, 0)))
+            d = seq[1:] - seq[:-1]
+            if d.min() >= 1:  # no repeats or reordering: the missing ones are the span's excess
+                self.lost_samples += int(seq[-1]) - int(seq[0]) - (n - 1)
+            else:
+                self.lost_samples += int(np.sum(np.maximum(d - 1, 0)))
         self._last_seq = int(seq[-1])
         self.samples += n
         t, acc, gyro = self._condition(block)
@@ -433,11 +467,15 @@ class DefaultEngine:
         missing = w - 1 - (k0 - hist_lo)
         lo_in = np.concatenate([np.full(missing, np.inf), hist]) if missing else hist
         hi_in = np.concatenate([np.full(missing, -np.inf), hist]) if missing else hist
-        floor = trailing_min(lo_in, w)
-        peak = trailing_max(hi_in, w)
+        if len(hist) - (w - 1 - missing) <= w and not math.isnan(float(hist.sum())):
+            floor, peak = _trailing_min_max(lo_in, hi_in, w)
+        else:
+            floor = trailing_min(lo_in, w)
+            peak = trailing_max(hi_in, w)
         p = self.shoe_params
-        thr_log = np.clip(
-            floor + p.adapt_fraction * (peak - floor), math.log(p.gamma_min), math.log(p.gamma_max)
+        thr_log = np.minimum(
+            np.maximum(floor + p.adapt_fraction * (peak - floor), math.log(p.gamma_min)),
+            math.log(p.gamma_max),
         )
         thr = np.exp(thr_log)
         tk = b.sl("t", k0, k1)
@@ -500,12 +538,12 @@ class DefaultEngine:
         t = b.sl("t", a, u + 1)
         acc = b.sl("acc", a, u + 1)
         gyr = b.sl("gyro", a, u + 1)
-        if float(np.max(np.diff(t))) > s.max_gap_s:
+        if float((t[1:] - t[:-1]).max()) > s.max_gap_s:
             self._restart_after_gap(ev, w0, u)
             return
         wa, wb = w0 - a, u - a + 1
-        rate = np.linalg.norm(gyr[wa:wb] - self.ins.bg, axis=1)
-        still = float(np.max(rate)) < math.radians(s.zaru_max_dps)
+        r = gyr[wa:wb] - self.ins.bg
+        still = float(np.sqrt(np.add.reduce(r * r, axis=1)).max()) < math.radians(s.zaru_max_dps)
         walking = self._prev_kind in ("mid", "depart") and ev.kind in ("mid", "arrive")
         meas = StanceMeasurement(
             start=wa,
@@ -581,14 +619,13 @@ class DefaultEngine:
         k = self.pose_every
         first = (a // k + 1) * k
         dev = self.info.device
-        idx = range(first - a, len(seg.t_s), k)
-        t = seg.t_s.tolist()
-        q = seg.quat_wxyz.tolist()
-        p = seg.position_m.tolist()
-        for i in idx:
-            out.poses.append(
-                Pose(dev, t[i], (q[i][0], q[i][1], q[i][2], q[i][3]), (p[i][0], p[i][1], p[i][2]))
-            )
+        i0 = first - a
+        t = seg.t_s[i0::k].tolist()
+        q = seg.quat_wxyz[i0::k].tolist()
+        p = seg.position_m[i0::k].tolist()
+        append = out.poses.append
+        for ti, qi, pi in zip(t, q, p, strict=True):
+            append(Pose(dev, ti, (qi[0], qi[1], qi[2], qi[3]), (pi[0], pi[1], pi[2])))
 
     def _stride(self, seg: SegmentResult, m: int, ev: Instant, out: EngineOutput) -> None:
         s = self.s
@@ -605,7 +642,7 @@ class DefaultEngine:
         left = np.array([-math.sin(heading), math.cos(heading), 0.0])
         rates = seg.rate_nav_rps[: m + 1]
         w_up = -np.degrees(rates @ left)
-        rate_max = float(np.max(np.linalg.norm(rates, axis=1))) if len(rates) else 0.0
+        rate_max = float(np.sqrt(np.add.reduce(rates * rates, axis=1)).max()) if len(rates) else 0.0
         self._max_rate_dps = max(self._max_rate_dps, math.degrees(rate_max))
         ic = tc = math.nan
         if len(w_up) > 2:
@@ -637,7 +674,7 @@ class DefaultEngine:
         stride = Stride(
             device=dev,
             index=len(self.strides),
-            walk=0,
+            walk=self.splitter.current_index,
             start_s=t0,
             end_s=t1,
             length_m=length,

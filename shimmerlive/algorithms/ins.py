@@ -280,7 +280,7 @@ class Ins:
         g = self.g
         w = gyro_rps - self.bg
         f_b = acc - self.ba
-        dt = np.diff(t_s)
+        dt = t_s[1:] - t_s[:-1]
         # nominal attitude: quaternion exponential map with the mean rate of each interval;
         # the increments (cos(θ/2), sin(θ/2)/θ · θ) are computed for all intervals at once and
         # only the (sequential) quaternion products run per sample
@@ -290,7 +290,7 @@ class Ins:
         # series of cos(θ/2), sin(θ/2)/θ below θ² = 2.5e-3; error below 1e-12
         c = 1.0 - th2 * (0.125 - th2 * 0.0026041666666666665)
         s = 0.5 - th2 * (0.020833333333333332 - th2 * 0.00026041666666666666)
-        big = np.flatnonzero(~(th2 < 2.5e-3))
+        big = (~(th2 < 2.5e-3)).nonzero()[0]
         if len(big):
             sqrt, sin, cos = math.sqrt, math.sin, math.cos
             cb: list[float] = []
@@ -316,7 +316,7 @@ class Ins:
             )
             extend((qw, qx, qy, qz))
         qa = np.array(flat).reshape(n + 1, 4)
-        qa /= np.sqrt(np.sum(qa * qa, axis=1))[:, None]
+        qa /= np.sqrt(np.add.reduce(qa * qa, axis=1))[:, None]
         R = quat_to_matrix(qa)  # (n+1, 3, 3)
         f_n = (R @ f_b[:, :, None])[:, :, 0]  # specific force, nav frame
         a_n = f_n.copy()
@@ -373,12 +373,12 @@ class Ins:
         A = _cum0(acc_terms)
         A0, A1, A2 = A[:, 0], A[:, 1], A[:, 2]
         # gyro noise terms: Σ q S_{k+1} and Σ q S_{k+1} S_{k+1}ᵀ = Σ q (|s|² I − s sᵀ)
-        B0 = float(np.sum(qg_k))
+        B0 = float(np.add.reduce(qg_k))
         s1 = s_[1:]
         bx, by, bz = (qg_k @ s1).tolist()
         BS = _skew3(bx, by, bz)
         qs1 = s1 * qg_k[:, None]
-        BSS = _I3 * float(np.sum(qs1 * s1)) - qs1.T @ s1
+        BSS = _I3 * float(np.add.reduce(qs1 * s1, axis=None)) - qs1.T @ s1
         Sn = S_n
 
         Q = np.zeros((15, 15))

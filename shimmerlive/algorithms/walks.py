@@ -160,7 +160,8 @@ class WalkSplitter:
         ``heading_deg``).
         """
         walk = self._open
-        stamped = replace(stride, walk=self.current_index)
+        index = self.current_index
+        stamped = stride if stride.walk == index else replace(stride, walk=index)
         if start_xy_m is None:
             if walk.strides:
                 start_xy_m = walk.strides[-1].position_xy_m

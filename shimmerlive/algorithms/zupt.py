@@ -19,6 +19,7 @@ dot products, min/max filters), so results do not depend on how samples arrive i
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -48,6 +49,14 @@ class ShoeParams:
     gravity_mps2: float = 9.80665
 
 
+@functools.lru_cache(maxsize=8)
+def _box(w: int) -> FloatArray:
+    """The moving-average kernel of ``w`` samples (read-only, shared)."""
+    k = np.full(w, 1.0 / w)
+    k.flags.writeable = False
+    return k
+
+
 def shoe(
     acc: FloatArray, gyro_rps: FloatArray, h: int, p: ShoeParams
 ) -> tuple[FloatArray, FloatArray]:
@@ -57,9 +66,11 @@ def shoe(
     Also usable on whole recordings; each value depends only on its ``2h + 1`` neighbours.
     """
     w = 2 * h + 1
-    k = np.full(w, 1.0 / w)
+    k = _box(w)
     s2 = np.convolve(np.einsum("ij,ij->i", acc, acc), k, "valid")
-    m = np.stack([np.convolve(acc[:, i], k, "valid") for i in range(3)], axis=1)
+    m = np.empty((len(s2), 3))
+    for i in range(3):
+        m[:, i] = np.convolve(acc[:, i], k, "valid")
     ww = np.convolve(np.einsum("ij,ij->i", gyro_rps, gyro_rps), k, "valid")
     g = p.gravity_mps2
     acc_term = np.maximum(s2 - 2.0 * g * np.sqrt(np.einsum("ij,ij->i", m, m)) + g * g, 0.0)
@@ -289,8 +300,8 @@ class StanceSegmenter:
         # exit threshold) in stance, an entry (below the threshold) out of stance, or a timing
         # rule coming due. Every skipped sample would have left the state as it was.
         stat = T
-        exits = (np.flatnonzero(stat > self.hysteresis * thr) + k0).tolist()
-        entries = (np.flatnonzero(stat < thr) + k0).tolist()
+        exits = ((stat > self.hysteresis * thr).nonzero()[0] + k0).tolist()
+        entries = ((stat < thr).nonzero()[0] + k0).tolist()
         n_exits, n_entries = len(exits), len(entries)
         ix = ie = 0
         k = k0

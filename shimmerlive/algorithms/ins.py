@@ -50,6 +50,8 @@ __all__ = [
 G = 9.80665
 _I3 = np.eye(3)
 _I15 = np.eye(15)
+#: row by row, the index into (2w v, −2w v, w² − v·v) that each element of R adds
+_ROT_TAKE = np.array([6, 5, 1, 2, 6, 3, 4, 0, 6])
 
 
 def _skew3(x: float, y: float, z: float) -> FloatArray:
@@ -89,17 +91,13 @@ def quat_to_matrix(q: FloatArray) -> FloatArray:
     w = q[..., 0]
     v = q[..., 1:]
     out = 2.0 * (v[..., :, None] * v[..., None, :])
-    d = w * w - np.sum(v * v, axis=-1)
-    out[..., 0, 0] += d
-    out[..., 1, 1] += d
-    out[..., 2, 2] += d
-    wv = 2.0 * w[..., None] * v
-    out[..., 0, 1] -= wv[..., 2]
-    out[..., 1, 0] += wv[..., 2]
-    out[..., 0, 2] += wv[..., 1]
-    out[..., 2, 0] -= wv[..., 1]
-    out[..., 1, 2] -= wv[..., 0]
-    out[..., 2, 1] += wv[..., 0]
+    # what each element adds to 2 v vᵀ, picked from (2w v, −2w v, w² − v·v): one addition per
+    # element, as ``x − y`` equals ``x + (−y)`` exactly
+    add = np.empty((*q.shape[:-1], 7))
+    np.multiply(2.0 * w[..., None], v, out=add[..., 0:3])
+    np.negative(add[..., 0:3], out=add[..., 3:6])
+    add[..., 6] = w * w - np.add.reduce(v * v, axis=-1)
+    out += add.take(_ROT_TAKE, axis=-1).reshape(out.shape)
     return out
 
 
@@ -315,7 +313,7 @@ class Ins:
                 qw * z + qx * y - qy * x + qz * c0,
             )
             extend((qw, qx, qy, qz))
-        qa = np.array(flat).reshape(n + 1, 4)
+        qa = np.fromiter(flat, float, 4 * (n + 1)).reshape(n + 1, 4)
         qa /= np.sqrt(np.add.reduce(qa * qa, axis=1))[:, None]
         R = quat_to_matrix(qa)  # (n+1, 3, 3)
         f_n = (R @ f_b[:, :, None])[:, :, 0]  # specific force, nav frame
@@ -461,9 +459,9 @@ class Ins:
         # U_t μθ = Σ_{k<t} dt_k (s_k × μθ); H_t μ_ba = Σ dt_k G_k μ_ba; N_t μ_bg = Σ dt_k M_k μ_bg
         ks = s_[:-1] @ _skew3(mx, my, mz)  # rows s_k × μθ
         corr = _cum0(ks * dtv)
-        corr += _cum0((G_[:-1] @ mu[9:12]) * dtv)
+        corr += _cum0((G_[:-1].reshape(3 * n, 3) @ mu[9:12]).reshape(n, 3) * dtv)
         corr *= -1.0
-        m_vec = _cum0(FGdt @ mu[12:15])
+        m_vec = _cum0((FGdt.reshape(3 * n, 3) @ mu[12:15]).reshape(n, 3))
         corr += _cum0(m_vec[:-1] * dtv)
         corr += mu[0:3]
         corr += tau[:, None] * mu[3:6]

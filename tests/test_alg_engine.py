@@ -298,3 +298,44 @@ def test_nan_samples_are_skipped_like_lost_ones():
     result = eng.result()
     assert eng.nonfinite_samples == len(bad)
     assert result.strides and all(np.isfinite(s.length_m) for s in result.strides)
+
+
+def test_trailing_extremes_of_one_block_equal_the_filters() -> None:
+    """The per-block threshold window (prefix/suffix extremes) gives exactly the filters'
+    values, also while the history is still being filled (±inf padding)."""
+    from shimmerlive.algorithms.engine import _trailing_min_max
+    from shimmerlive.algorithms.zupt import trailing_max, trailing_min
+
+    rng = np.random.default_rng(5)
+    for w in (2, 3, 7, 128):
+        for m in range(1, w + 1):
+            lo = rng.normal(size=w - 1 + m)
+            lo[: int(rng.integers(0, w))] = np.inf
+            hi = np.where(np.isinf(lo), -np.inf, lo + 1.0)
+            floor, peak = _trailing_min_max(lo, hi, w)
+            assert np.array_equal(floor, trailing_min(lo, w))
+            assert np.array_equal(peak, trailing_max(hi, w))
+
+
+def test_lost_samples_count_gaps_not_repeats_or_reordering() -> None:
+    fs = 51.2
+    eng = DefaultEngine(DeviceInfo(device="r", sample_rate_hz=fs, placement="foot"))
+    t0 = 0.0
+
+    def block(seq: list[int]) -> SampleBlock:
+        nonlocal t0
+        n = len(seq)
+        t = t0 + np.arange(n) / fs
+        t0 += n / fs
+        acc = np.tile([0.0, 0.0, G], (n, 1))
+        return SampleBlock(
+            "r", t, np.asarray(seq, dtype=np.int64), {"accel_ln": acc, "gyro": 0 * acc}
+        )
+
+    eng.update(block([0, 1, 2, 5, 6]))  # 3, 4 lost
+    assert eng.lost_samples == 2
+    eng.update(block([9, 10]))  # 7, 8 lost between blocks
+    assert eng.lost_samples == 4
+    eng.update(block([10, 12, 11, 14]))  # a repeat, 11 late, 13 lost: gaps 1 + 0 + 2
+    assert eng.lost_samples == 7
+    assert eng.samples == 11

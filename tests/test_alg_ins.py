@@ -93,3 +93,19 @@ def test_one_stride_between_zero_velocity_updates() -> None:
     assert res.end_position_m[0] == pytest.approx(1.2, abs=0.01)
     assert np.abs(res.position_m[:, 0] - x).max() < 0.02
     assert np.linalg.norm(ins.v) < 0.01
+
+
+def test_rotation_matrices_match_the_explicit_formula() -> None:
+    rng = np.random.default_rng(4)
+    q = rng.normal(size=(50, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    R = quat_to_matrix(q)
+    for (w, x, y, z), r in zip(q, R, strict=True):
+        ref = [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+        np.testing.assert_allclose(r, ref, rtol=0, atol=1e-14)
+    assert quat_to_matrix(q[0]).shape == (3, 3)
+    np.testing.assert_array_equal(quat_to_matrix(q.reshape(5, 10, 4)), R.reshape(5, 10, 3, 3))

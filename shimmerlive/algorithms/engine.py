@@ -646,24 +646,24 @@ class DefaultEngine:
         self._max_rate_dps = max(self._max_rate_dps, math.degrees(rate_max))
         ic = tc = math.nan
         if len(w_up) > 2:
-            pk = int(np.argmax(w_up))
+            pk = int(w_up.argmax())
             if w_up[pk] >= s.event_min_swing_rate_dps:
                 tt = seg.t_s[: m + 1]
                 before = w_up[: pk + 1]
-                cross = np.nonzero((before[:-1] < 0) & (before[1:] >= 0))[0]
+                cross = ((before[:-1] < 0) & (before[1:] >= 0)).nonzero()[0]
                 if len(cross):
                     j = int(cross[-1])
                     frac = -before[j] / (before[j + 1] - before[j])
                     tc = float(tt[j] + frac * (tt[j + 1] - tt[j]))
                 else:
-                    tc = float(tt[int(np.argmin(before))])
-                ic = float(tt[pk + int(np.argmin(w_up[pk:]))])
+                    tc = float(tt[int(before.argmin())])
+                ic = float(tt[pk + int(w_up[pk:].argmin())])
         swing = ic - tc if (math.isfinite(ic) and math.isfinite(tc)) else math.nan
         z = seg.position_m[: m + 1, 2]
         tt = seg.t_s[: m + 1]
         z0 = float(p0[2])
         z_line = z0 + (float(p1[2]) - z0) * (tt - tt[0]) / max(tt[-1] - tt[0], 1e-9)
-        clearance = float(np.max(z - z_line)) if len(z) else math.nan
+        clearance = float((z - z_line).max()) if len(z) else math.nan
         turn = math.degrees(yaw_between(self._prev_rot, seg.end_rotation))
         # velocity over the initial-contact-to-initial-contact time when both contacts are known
         # (sharper than the mid-stance instants), else over the stride duration

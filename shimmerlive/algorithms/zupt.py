@@ -66,12 +66,12 @@ def shoe(
     Also usable on whole recordings; each value depends only on its ``2h + 1`` neighbours.
     """
     w = 2 * h + 1
-    k = _box(w)
-    s2 = np.convolve(np.einsum("ij,ij->i", acc, acc), k, "valid")
+    k = _box(w)  # symmetric: correlating with it is convolving with it
+    s2 = np.correlate(np.einsum("ij,ij->i", acc, acc), k, "valid")
     m = np.empty((len(s2), 3))
     for i in range(3):
-        m[:, i] = np.convolve(acc[:, i], k, "valid")
-    ww = np.convolve(np.einsum("ij,ij->i", gyro_rps, gyro_rps), k, "valid")
+        m[:, i] = np.correlate(acc[:, i], k, "valid")
+    ww = np.correlate(np.einsum("ij,ij->i", gyro_rps, gyro_rps), k, "valid")
     g = p.gravity_mps2
     acc_term = np.maximum(s2 - 2.0 * g * np.sqrt(np.einsum("ij,ij->i", m, m)) + g * g, 0.0)
     out: FloatArray = acc_term / p.accel_sigma_mps2**2 + ww / math.radians(p.gyro_sigma_dps) ** 2

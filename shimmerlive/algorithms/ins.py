@@ -305,7 +305,8 @@ class Ins:
         qw, qx, qy, qz = self.q
         flat = [qw, qx, qy, qz]
         extend = flat.extend
-        for c0, x, y, z in steps.tolist():
+        cs, xs, ys, zs = steps.T.tolist()
+        for c0, x, y, z in zip(cs, xs, ys, zs, strict=True):
             qw, qx, qy, qz = (
                 qw * c0 - qx * x - qy * y - qz * z,
                 qw * x + qx * c0 + qy * z - qz * y,

@@ -385,7 +385,8 @@ class DefaultEngine:
             self.lost_samples += max(0, int(seq[0]) - self._last_seq - 1)
         if n > 1:
             d = seq[1:] - seq[:-1]
-            if d.min() >= 1:  # no repeats or reordering: the missing ones are the span's excess
+            if seq.dtype.kind == "i" and d.min() >= 1:
+                # increasing (signed, no wrap-around): the missing ones are the span's excess
                 self.lost_samples += int(seq[-1]) - int(seq[0]) - (n - 1)
             else:
                 self.lost_samples += int(np.sum(np.maximum(d - 1, 0)))

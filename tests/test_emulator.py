@@ -444,7 +444,6 @@ def test_a_reply_held_back_by_a_stray_packet_head_arrives_once_the_line_is_quiet
     assert s.stream is not None and s.stream.discarded_bytes == 2
 
 
-
 def test_the_one_packet_between_start_and_stop_is_kept_when_the_line_goes_quiet():
     # start's ACK, one packet, stop's ACK: the packet has no neighbour to check its timestamp
     # against, so feeding holds it back; flushing (a quiet line) accepts it on the look-ahead

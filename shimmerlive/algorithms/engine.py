@@ -346,7 +346,7 @@ class DefaultEngine:
             if float(ln.max()) < clip and float(ln.min()) > -clip:
                 acc = ln  # nothing clips (the common case, checked cheaply)
             else:
-                clipped = (np.abs(ln) >= clip).any(axis=1)
+                clipped = np.asarray((np.abs(ln) >= clip).any(axis=1))
                 acc = np.where(clipped[:, None], wr, ln) if clipped.any() else ln
         elif ln is not None:
             acc = ln

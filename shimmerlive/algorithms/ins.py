@@ -306,12 +306,12 @@ class Ins:
         flat = [qw, qx, qy, qz]
         extend = flat.extend
         cs, xs, ys, zs = steps.T.tolist()
-        for c0, x, y, z in zip(cs, xs, ys, zs, strict=True):
+        for c0, x0, y0, z0 in zip(cs, xs, ys, zs, strict=True):
             qw, qx, qy, qz = (
-                qw * c0 - qx * x - qy * y - qz * z,
-                qw * x + qx * c0 + qy * z - qz * y,
-                qw * y - qx * z + qy * c0 + qz * x,
-                qw * z + qx * y - qy * x + qz * c0,
+                qw * c0 - qx * x0 - qy * y0 - qz * z0,
+                qw * x0 + qx * c0 + qy * z0 - qz * y0,
+                qw * y0 - qx * z0 + qy * c0 + qz * x0,
+                qw * z0 + qx * y0 - qy * x0 + qz * c0,
             )
             extend((qw, qx, qy, qz))
         qa = np.fromiter(flat, float, 4 * (n + 1)).reshape(n + 1, 4)

@@ -404,6 +404,7 @@ class _ScriptedLink:
         self.fw, self.port = fw, port
         self.ticks = 0
         self.before_reply: dict[int, bytes] = {}
+        self.sent: list[bytes] = []
         self._rx = bytearray()
 
     def open(self):
@@ -413,6 +414,7 @@ class _ScriptedLink:
         pass
 
     def write(self, data):
+        self.sent.append(bytes(data))
         self._rx += self.before_reply.pop(data[0], b"") + self.fw.receive(data, self.ticks)
 
     def read(self, max_bytes=65536):
@@ -463,3 +465,30 @@ def test_the_one_packet_between_start_and_stop_is_kept_when_the_line_goes_quiet(
         if kept:
             assert packets[0].timestamps.tolist() == [int(ticks[0]) % (1 << 24)]
             assert isinstance(flushed[-1], P.Ack)
+
+
+def test_the_battery_is_read_a_second_after_the_start_then_every_period():
+    fw = Firmware(default_unit(divider=64), builtin_signals(512.0, 30))
+    link = _ScriptedLink(fw)
+    clock = [0]
+
+    def read(max_bytes=65536):  # each read takes 10 ms of host time
+        clock[0] += 10_000_000
+        return _ScriptedLink.read(link, max_bytes)
+
+    link.read = read
+    settings = SessionSettings(battery_first_s=1.0, battery_period_s=5.0)
+    with DeviceSession(
+        "scripted", settings=settings, transport_factory=lambda p: link, clock_ns=lambda: clock[0]
+    ) as s:
+        s.initialise()
+        s.start()
+        t0 = clock[0]
+        asked = []  # (seconds since the start, battery requests so far)
+        while clock[0] - t0 < 12e9:
+            s.read()
+            asked.append(((clock[0] - t0) / 1e9, link.sent.count(P.encode_get_battery())))
+        battery = s.battery_mv
+    assert max(t for t, k in asked if k == 0) == pytest.approx(1.0, abs=0.05)
+    assert [k for t, k in asked if t > 11.5] == [3] * len([t for t, k in asked if t > 11.5])
+    assert battery is not None and battery == pytest.approx(fw.battery_mv, abs=2)

@@ -59,6 +59,7 @@ class SessionSettings:
     backoff_initial_s: float = 0.25
     backoff_max_s: float = 4.0
     battery_period_s: float = 60.0
+    battery_first_s: float = 1.0  # the first battery request after streaming starts
     read_timeout_s: float = 0.05
     settle_s: float = 0.25  # a quiet line while awaiting a reply: decode what is pending
 
@@ -461,7 +462,9 @@ class DeviceSession:
         self.streaming = True
         now = self._clock_ns()
         self._last_data_ns = now
-        self._last_battery_ns = now
+        # the first reading soon after the start, then one every battery_period_s
+        s = self.settings
+        self._last_battery_ns = now - int((s.battery_period_s - s.battery_first_s) * 1e9)
 
     def stop(self) -> None:
         """Stop streaming; samples received until the ACK are kept for :meth:`read`."""
@@ -497,7 +500,13 @@ class DeviceSession:
                         "streaming; the unit stalled (check its battery and range)"
                     )
                 if now - self._last_battery_ns > self.settings.battery_period_s * 1e9:
-                    self.request_battery()
+                    try:
+                        self.request_battery()
+                    except DeviceTimeout:
+                        # unanswered: asked again after a period; a unit that went silent is
+                        # reported by the stream timeout, which names the real problem
+                        self._last_battery_ns = self._clock_ns()
+                        logger.info("%s: no answer to the battery request", self.port)
         except LinkLost as exc:
             if not (self.streaming and self.settings.reconnect):
                 raise

@@ -37,7 +37,9 @@ def _click(qtbot, button):
 
 def test_stream_label_calibrate_stop_records_everything(panel, qtbot, tmp_path):
     rec = tmp_path / "run.mcap"
-    panel.base = SessionChoice(faults="drop=0.01")  # a few lost packets to show
+    report = tmp_path / "run-report.json"
+    # a few lost packets to show
+    panel.base = SessionChoice(faults="drop=0.01", report_path=str(report))
     # speed 4: the 10 s baseline lasts 2.5 s of real time, margin enough for a loaded machine
     panel.connection.select_simulated("demo", speed=4.0)
     panel.recording.set_path(str(rec))
@@ -69,6 +71,7 @@ def test_stream_label_calibrate_stop_records_everything(panel, qtbot, tmp_path):
     results = done.args[0]
     assert panel.controller.state == IDLE and panel.start_button.isEnabled()
     assert panel.recording.path() == str(tmp_path / "run-2.mcap")  # the next run's own file
+    assert report.exists() and panel.base.report_path == str(tmp_path / "run-report-2.json")
 
     r = read_recording(rec)
     assert r.complete  # footer written: the file was closed

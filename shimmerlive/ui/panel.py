@@ -188,9 +188,18 @@ class ControlPanel(QtWidgets.QWidget):
     def _state_changed(self, state: str) -> None:
         idle = state == IDLE
         path = self.recording.path()
-        if idle and path is not None and self._ran:
-            # one recording per run: offer a fresh name rather than overwrite the last one
-            self.recording.path_edit.setText(next_free_path(path))
+        if idle and self._ran:
+            # one set of files per run: fresh names rather than overwriting the last run's
+            if path is not None:
+                self.recording.path_edit.setText(next_free_path(path))
+            b = self.base
+            self.base = replace(
+                b,
+                rrd_path=b.rrd_path and next_free_path(b.rrd_path),
+                report_path=b.report_path and next_free_path(b.report_path),
+                csv_path=b.csv_path and next_free_path(b.csv_path),
+                truth_path=b.truth_path and next_free_path(b.truth_path),
+            )
         self._ran = not idle
         self.start_button.setEnabled(idle)
         self.stop_button.setEnabled(state == STREAMING)

@@ -477,6 +477,9 @@ def test_the_battery_is_read_a_second_after_the_start_then_every_period():
         return _ScriptedLink.read(link, max_bytes)
 
     link.read = read
+    # the first answer comes after a stray FE, which the session takes for a refusal: the
+    # stream goes on, and the battery is asked again a period later
+    link.before_reply[P.encode_get_battery()[0]] = b"\xfe"
     settings = SessionSettings(battery_first_s=1.0, battery_period_s=5.0)
     with DeviceSession(
         "scripted", settings=settings, transport_factory=lambda p: link, clock_ns=lambda: clock[0]
@@ -489,6 +492,8 @@ def test_the_battery_is_read_a_second_after_the_start_then_every_period():
             s.read()
             asked.append(((clock[0] - t0) / 1e9, link.sent.count(P.encode_get_battery())))
         battery = s.battery_mv
+        streaming = s.streaming
+    assert streaming and asked[-1][0] >= 12.0
     assert max(t for t, k in asked if k == 0) == pytest.approx(1.0, abs=0.05)
     assert [k for t, k in asked if t > 11.5] == [3] * len([t for t, k in asked if t > 11.5])
     assert battery is not None and battery == pytest.approx(fw.battery_mv, abs=2)

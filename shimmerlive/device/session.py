@@ -502,11 +502,14 @@ class DeviceSession:
                 if now - self._last_battery_ns > self.settings.battery_period_s * 1e9:
                     try:
                         self.request_battery()
-                    except DeviceTimeout:
-                        # unanswered: asked again after a period; a unit that went silent is
-                        # reported by the stream timeout, which names the real problem
+                    except LinkLost:
+                        raise
+                    except DeviceError as exc:
+                        # unanswered (or an FE among garbage taken for a NACK): asked again
+                        # after a period; a unit that went silent is reported by the stream
+                        # timeout, which names the real problem
                         self._last_battery_ns = self._clock_ns()
-                        logger.info("%s: no answer to the battery request", self.port)
+                        logger.info("%s: battery request failed: %s", self.port, exc)
         except LinkLost as exc:
             if not (self.streaming and self.settings.reconnect):
                 raise

@@ -78,11 +78,30 @@ def test_hangup_mid_stream_is_survived_and_the_gap_counted(tmp_path):
     assert last > 25.0
 
 
-def test_missing_port_is_a_device_error(capsys):
-    code = main(["live", "--port", "/dev/does-not-exist-shimmer", "--headless", "--duration", "1"])
+def test_missing_port_is_a_device_error(capsys, tmp_path):
+    rec = tmp_path / "never.mcap"
+    code = main(
+        ["live", "--port", "/dev/does-not-exist-shimmer", "--headless", "--duration", "1",
+         "--record", str(rec)]
+    )  # fmt: skip
     err = capsys.readouterr().err
     assert code == 4
     assert len(err.strip().splitlines()) == 1 and "does-not-exist-shimmer" in err
+    assert not rec.exists()  # no unit answered: no header-only file is left behind
+
+
+def test_an_existing_recording_is_never_overwritten_unless_asked(capsys, live_session):
+    _, rec, _ = live_session
+    before = rec.read_bytes()
+    args = ["live", "--simulate", "demo", "--speed", "20", "--headless", "--duration", "1"]
+    assert main([*args, "--record", str(rec)]) == 2
+    err = capsys.readouterr().err
+    assert "exists and is kept" in err and "--overwrite" in err
+    assert rec.read_bytes() == before
+    copy = rec.with_name("copy.mcap")
+    copy.write_bytes(before)
+    assert main([*args, "--record", str(copy), "--overwrite"]) == 0
+    assert copy.read_bytes() != before and read_recording(copy).complete
 
 
 def test_ctrl_c_exits_130_and_leaves_a_readable_recording(tmp_path):

@@ -266,3 +266,13 @@ def test_run_panel_as_live_and_demo_call_it(qapp, tmp_path):
     assert png.stat().st_size > 10_000
     assert read_recording(rec).complete
     assert report.exists() and '"shimmerlive.report/1"' in report.read_text()
+
+
+def test_a_recording_name_that_exists_is_refused_not_overwritten(panel, tmp_path):
+    rec = tmp_path / "kept.mcap"
+    rec.write_bytes(b"an earlier session")
+    panel.connection.select_simulated("demo", speed=10.0)
+    panel.recording.set_path(str(rec))
+    panel.start()
+    assert "exists and is kept" in panel.message.text()
+    assert panel.controller.state == IDLE and rec.read_bytes() == b"an earlier session"

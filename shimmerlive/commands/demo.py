@@ -106,6 +106,7 @@ def _run_in_panel(args: argparse.Namespace, speed: float, out: Path, outputs: An
             seed=args.seed,
             scenario_labels=True,
             record_path=outputs.record_path,
+            overwrite=True,  # the demo's own outputs, written afresh on every run
             rrd_path=outputs.rrd_path,
             report_path=outputs.report_path,
             csv_path=outputs.csv_path,

@@ -32,7 +32,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="stream a simulated scenario from an emulated unit (default: demo)",
     )
     p.add_argument("--rate", type=float, metavar="HZ", help="sampling rate to set")
-    p.add_argument("--record", metavar="FILE.mcap", help="record the session")
+    p.add_argument(
+        "--record", metavar="FILE.mcap", help="record the session (an existing file is kept)"
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="let --record replace an existing recording"
+    )
     p.add_argument("--save", metavar="FILE.rrd", help="write a Rerun recording")
     p.add_argument("--report", metavar="OUT.json", help="write the report JSON at the end")
     p.add_argument("--csv", metavar="OUT.csv", help="write the per-stride table at the end")
@@ -50,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.commands._live import LiveOutputs, emulated_unit, parse_port, run_live
     from shimmerlive.commands._summary import walk_table
     from shimmerlive.records import Label
+    from shimmerlive.ui.session import refuse_existing_recording
 
     if args.duration is not None and not args.duration > 0:
         raise UsageError("--duration must be a positive number of seconds")
@@ -58,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.sinks.viewer import has_display
 
     headless = args.headless or not has_display()
+    if args.record:
+        refuse_existing_recording(args.record, overwrite=args.overwrite)
     outputs = LiveOutputs(
         record_path=args.record,
         rrd_path=args.save,
@@ -121,6 +129,7 @@ def _run_in_panel(
             scenario_labels=not args.label,
             rate_hz=args.rate,
             record_path=args.record,
+            overwrite=args.overwrite,
             rrd_path=args.save,
             report_path=args.report,
             csv_path=args.csv,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -191,6 +192,10 @@ class LiveSession:
             self._open()
         except BaseException:
             self._close_all()
+            if self._recorder is not None and not self.devices:
+                # no unit answered: the file holds nothing but its header
+                with contextlib.suppress(OSError):
+                    os.remove(self.outputs.record_path or "")
             raise
 
     def _open(self) -> None:

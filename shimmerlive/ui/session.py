@@ -41,6 +41,7 @@ class SessionChoice:
     scenario_labels: bool = False
     rate_hz: float | None = None
     record_path: str | None = None
+    overwrite: bool = False  # may record_path replace an existing recording
     rrd_path: str | None = None
     report_path: str | None = None
     csv_path: str | None = None
@@ -72,6 +73,18 @@ class SessionChoice:
         for path in paths:
             if path is not None and not Path(path).resolve().parent.is_dir():
                 raise InputError(f"{path}: folder does not exist; create it or choose another")
+        if self.record_path:
+            refuse_existing_recording(self.record_path, overwrite=self.overwrite)
+
+
+def refuse_existing_recording(path: str, *, overwrite: bool = False) -> None:
+    """Raise :class:`UsageError` when ``path`` exists and may not be replaced: a recording is
+    the one thing a session cannot make again."""
+    if not overwrite and Path(path).exists():
+        raise UsageError(
+            f"{path}: a recording of that name exists and is kept; choose another name "
+            "(or pass --overwrite to replace it)"
+        )
 
 
 class SessionHandle:

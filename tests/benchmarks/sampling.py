@@ -87,6 +87,50 @@ def run_case(res, truth: dict, corner_hz: float | None, step: int) -> list[str]:
     ]
 
 
+def real_rows() -> list[list[str]]:
+    """The real gaitmap walk (204.8 Hz) brought to lower rates by point sampling (every k-th
+    sample, as a sensor with a wide bandwidth sampled slowly) or by the project's anti-alias
+    resampler (`--resample`)."""
+    from _common import foot_of, gaitmap_input, gaitmap_reference, real_metrics
+
+    try:
+        ref = gaitmap_reference()
+        full = gaitmap_input(HIGH_HZ)
+    except Exception as exc:  # the shared data is not there
+        return [[f"real data not available: {type(exc).__name__}: {exc}", "", "", ""]]
+    cases: list[tuple[str, int, bool]] = [
+        ("204.8 Hz as recorded", 1, False),
+        ("102.4 Hz, every 2nd sample", 2, False),
+        ("51.2 Hz, every 4th sample", 4, False),
+        ("51.2 Hz, anti-alias resampler", 4, True),
+    ]
+    rows = []
+    for name, step, resample in cases:
+        inp = gaitmap_input(HIGH_HZ / step) if resample else full
+        cells = [name]
+        for info in full.infos:
+            foot = foot_of(info.device)
+            blocks = inp.blocks[info.device]
+            if not resample and step > 1:
+                t = np.concatenate([b.t_s for b in blocks])[::step]
+                ch = {k: np.concatenate([b.channels[k] for b in blocks])[::step] for k in CHANNELS
+                      if k in blocks[0].channels}  # fmt: skip
+                one = SampleBlock(info.device, t, np.arange(len(t), dtype=np.int64), ch)
+                blocks = rechunk([one], round(HIGH_HZ / step))
+            run_info = dataclasses.replace(info, sample_rate_hz=HIGH_HZ / step)
+            run = run_preset("default", run_info, blocks, (), None)
+            if run.result is None:
+                cells.append(f"not available: {run.error}")
+                continue
+            est = [(x.start_s, x.end_s, x.length_m, x.velocity_mps) for x in run.result.strides]
+            m = real_metrics(ref[foot], est)
+            cells.append(
+                f"{fmt(mean(m.sl_abs_err) * 100, '.1f')} cm, {fmt(mean(m.vel_abs_err), '.3f')} m/s"
+            )
+        rows.append(cells)
+    return rows
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=1)
@@ -114,6 +158,14 @@ def main() -> int:
         "accelerometers and the gyroscope; '51.2 Hz, sampled directly' takes every 4th sample "
         "of the 204.8 Hz simulation (the walk depends only on the seed, not on the rate).\n\n"
         + markdown_table(header, rows)
+    )
+    real = real_rows()
+    text += (
+        "\n\nThe real gaitmap walk (foot, 204.8 Hz, motion-capture reference) at lower rates, "
+        "default preset: stride length MAE and velocity MAE (against the mocap gait velocity) "
+        "per foot. 'Every k-th sample' is what a sensor whose own bandwidth is wider than half "
+        "the sample rate delivers; the resampler low-passes first.\n\n"
+        + markdown_table(["sampling", "left foot", "right foot"], real)
     )
     print()
     print(text)

@@ -46,14 +46,18 @@ from _common import (
 THESIS_REPORTED_PPM = (69.81, 69.63, 71.02, 83.33, 85.63, 85.78, 99.92, 100.13, 99.84)
 
 
-HIGH_RATE_HZ = 204.8
-HIGH_RATE_NAME = "default, the same walks at 204.8 Hz"
+# the same walks at other rates, default preset with the same settings
+OTHER_RATES_HZ = (102.4, 204.8, 1024.0)
+
+
+def _rate_name(rate_hz: float) -> str:
+    return f"default, the same walks at {rate_hz:g} Hz"
 
 
 def simulated(seeds: list[int]) -> tuple[str, dict]:
-    # the same walks sampled at 204.8 Hz (the default preset's settings are in seconds and
+    # the same walks sampled at other rates (the default preset's settings are in seconds and
     # physical units, so they are unchanged): how much of the error is the 51.2 Hz sampling
-    variants = (*VARIANTS, (HIGH_RATE_NAME, "default", None))
+    variants = (*VARIANTS, *((_rate_name(r), "default", None) for r in OTHER_RATES_HZ))
     per: dict[str, list] = {name: [] for name, _, _ in variants}
     errors: dict[str, str] = {}
     raw_path = True
@@ -64,9 +68,9 @@ def simulated(seeds: list[int]) -> tuple[str, dict]:
         raw_path = raw_path and ses.raw_path
         if not first_truth:
             first_truth = ses.truth
-        high = sim_session(seed, rate_hz=HIGH_RATE_HZ)
+        at_rate = {_rate_name(r): sim_session(seed, rate_hz=r) for r in OTHER_RATES_HZ}
         for name, preset, settings in variants:
-            s = high if name == HIGH_RATE_NAME else ses
+            s = at_rate.get(name, ses)
             run = run_preset(preset, s.info, s.blocks, s.labels, settings)
             if run.result is None:
                 errors[name] = run.error

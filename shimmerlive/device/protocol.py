@@ -1232,6 +1232,7 @@ class Decoder:
             arr[p:], shape=(k, size), strides=(size, 1), writeable=False
         ).copy()
         self._waiting = False
+        skipped = None if self._end_offset is None else self._offset + p - self._end_offset
         if layout.crc_bytes:
             crc = _crc16_rows(rows[:, : layout.body_size])
             got = rows[:, layout.body_size].astype(np.int64)
@@ -1242,14 +1243,13 @@ class Decoder:
             first_bad = np.flatnonzero(got != want)
             accept = int(first_bad[0]) if first_bad.size else k
             if accept:
-                skipped = None if self._end_offset is None else self._offset + p - self._end_offset
                 accept = self._crc_run_plausible(layout.timestamps(rows[:accept]), skipped)
         else:
             accept = self._grid_check(
                 layout.timestamps(rows),
                 open_end=open_end,
                 tail_ack=tail_ack and final,
-                skipped=None if self._end_offset is None else self._offset + p - self._end_offset,
+                skipped=skipped,
             )
         # examine few candidates after a problem, more while the stream is clean
         if accept == window:
@@ -1325,9 +1325,6 @@ class Decoder:
         def one_period(d: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
             return np.abs(d % mod - div) <= tol
 
-        def on_grid(d: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
-            return self._on_grid(d, 0)  # a jump between contiguous packets
-
         fresh = self._last_ts is None or self._new_segment
         prev = np.zeros(k, dtype=bool)
         if not fresh:
@@ -1336,8 +1333,9 @@ class Decoder:
             prev[0] = bool(one_period(np.array([ts[0] - self._last_ts]))[0])
             if skipped is not None and skipped > 0 and skipped % size == 0:
                 prev[0] = False
-            if skipped == 0 and not prev[0] and not on_grid(np.array([ts[0] - self._last_ts]))[0]:
-                return 0
+            step = np.array([ts[0] - self._last_ts])
+            if skipped == 0 and not prev[0] and not self._on_grid(step, 0)[0]:
+                return 0  # a jump between contiguous packets off the grid
         nxt = np.zeros(k, dtype=bool)
         if k > 1:
             g = one_period(np.diff(ts))
@@ -1345,7 +1343,7 @@ class Decoder:
             nxt[:-1] = g
         ok = prev | nxt
         if k > 1:  # inside a run the candidates are contiguous too
-            ok[1:] &= prev[1:] | on_grid(np.diff(ts))
+            ok[1:] &= prev[1:] | self._on_grid(np.diff(ts), 0)
         if tail_ack:
             ok[-1] = True
         known = np.ones(k, dtype=bool)

@@ -1,7 +1,8 @@
 """The error hierarchy. Every error the project raises on purpose derives from ShimmerliveError.
 
 Each class carries the process exit code the command line uses for it (see docs/interfaces.md):
-2 usage, 3 bad input, 4 device error, 130 interrupted. Messages are one line, name the problem
+2 usage, 3 bad input, 4 device error, 5 an output could not be written, 130 interrupted
+(143 terminated by SIGTERM). Messages are one line, name the problem
 and, where there is one, the fix.
 """
 
@@ -34,6 +35,13 @@ class InputError(ShimmerliveError):
 
 class RecordingError(InputError):
     """A recording (.mcap) cannot be written or read."""
+
+
+class OutputError(ShimmerliveError):
+    """An output file cannot be created, written or finished (folder missing or read-only, disk
+    full, another run writing it). What was written before stays readable."""
+
+    exit_code = 5
 
 
 class DeviceError(ShimmerliveError):

@@ -236,3 +236,53 @@ class CalibrationChange:
     calibration: bytes = b""
     description: str = ""
     host_time_ns: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class UnitStatus:
+    """A periodic snapshot of one unit's link and signal health, at sensor time ``t_s``.
+
+    ``packet_rate_hz`` is the rate samples arrived at over the last interval; ``lost_samples``
+    and ``reconnects`` count since the start; ``clipped`` counts, per channel (``accel_ln``,
+    ``accel_wr``, ``gyro``, ``mag``), the samples with any axis at the end of its range.
+    """
+
+    device: str
+    t_s: float
+    host_time_ns: int
+    samples: int
+    packet_rate_hz: float
+    lost_samples: int = 0
+    reconnects: int = 0
+    battery_mv: float | None = None
+    clipped: Mapping[str, int] = field(default_factory=dict)
+
+
+Verdict = Literal["valid", "attention", "invalid"]
+
+
+@dataclass(frozen=True, slots=True)
+class WalkSummary:
+    """The row of one walk of one device as the walk ends, with its verdict and the reasons.
+
+    ``target_ppm`` and ``expected_distance_m`` come from the protocol step (``None`` without
+    one); ``step_frequency_error_ppm`` is measured − target. Lengths in metres, speed in m/s.
+    """
+
+    device: str
+    walk: int
+    label: str
+    start_s: float
+    end_s: float
+    strides: int
+    step_frequency_ppm: float
+    stride_length_mean_m: float
+    stride_length_sd_m: float
+    velocity_mps: float
+    distance_m: float
+    closure_error_m: float
+    target_ppm: float | None = None
+    step_frequency_error_ppm: float | None = None
+    expected_distance_m: float | None = None
+    verdict: Verdict = "valid"
+    reasons: tuple[str, ...] = ()

@@ -18,7 +18,7 @@ from shimmerlive.errors import UsageError
 HEADLESS_SPEED = 10.0
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "demo",
         help="an emulated Shimmer3 walks a short protocol through the live pipeline",

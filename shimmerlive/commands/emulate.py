@@ -12,11 +12,12 @@ import argparse
 import contextlib
 import sys
 import threading
+from typing import Any
 
 from shimmerlive.errors import ConfigError, InputError, UsageError
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "emulate",
         help="serve an emulated Shimmer3 on a pseudo-terminal",
@@ -56,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=run)
 
 
-def _signals(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+def _signals(args: argparse.Namespace) -> tuple[Any, Any, str]:
     """(signals, unit overrides, note)."""
     from shimmerlive.device.emulator import Signals, builtin_signals
     from shimmerlive.device.unit import UnitConfig

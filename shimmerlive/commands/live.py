@@ -10,7 +10,7 @@ from typing import Any
 from shimmerlive.errors import UsageError
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "live",
         help="live acquisition and analysis from one or more Shimmer3 units",
@@ -74,11 +74,13 @@ def run(args: argparse.Namespace) -> int:
         viewer=not headless,
     )
     labels = [Label(args.label, 0.0)] if args.label else []
-    ports = () if args.simulate else tuple(parse_port(spec, i) for i, spec in enumerate(args.port))
+    ports: list[tuple[str, str]] = (
+        [] if args.simulate else [parse_port(spec, i) for i, spec in enumerate(args.port)]
+    )
     if len({lab for lab, _ in ports}) != len(ports):
         raise UsageError("two --port options have the same label; give each LABEL=PORT")
     if not headless:
-        return _run_in_panel(args, ports, labels)
+        return _run_in_panel(args, tuple(ports), labels)
     with contextlib.ExitStack() as stack:
         if args.simulate:
             unit = stack.enter_context(

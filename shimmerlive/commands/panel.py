@@ -8,7 +8,7 @@ import os
 from shimmerlive.errors import UsageError
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "panel",
         help="the control panel: connect, stream, record, calibrate, session labels",

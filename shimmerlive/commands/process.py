@@ -9,7 +9,7 @@ from shimmerlive.commands._input_options import add_input_options, input_options
 from shimmerlive.errors import UsageError
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "process",
         help="analyse recordings or imported files offline",

@@ -21,7 +21,7 @@ def _speed(text: str) -> float | None:
     return value
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "replay",
         help="play a recording through the live pipeline",

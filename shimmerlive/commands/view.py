@@ -10,7 +10,7 @@ from shimmerlive.errors import InputError
 from shimmerlive.sinks.viewer import rerun_binary
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("view", help="open the Rerun viewer on a .rrd or .mcap file")
     p.add_argument("file", metavar="FILE.rrd")
     p.set_defaults(func=run)

@@ -1,0 +1,124 @@
+"""The one interface every output of a run implements: report, stride CSV, walk table, Rerun,
+the MCAP recorder, LSL, the panel's view of a run.
+
+A :class:`~shimmerlive.pipeline.run.Run` calls a sink's methods on its processing thread, in this
+order and never concurrently:
+
+1. :meth:`Sink.outputs` before anything starts (the files it will write, checked by the run: not
+   an input, not another output, folder writable, no existing file unless ``--overwrite``);
+2. :meth:`Sink.open` once the devices are known (for a live run: after every unit answered);
+3. :meth:`Sink.log_samples`, :meth:`Sink.log_output` and :meth:`Sink.log_item` any number of
+   times, in sensor-time order per device;
+4. :meth:`Sink.finish` exactly once, whichever way the run ended (normal end, Ctrl-C, SIGTERM, a
+   unit lost for good, a full disk elsewhere), with everything analysed so far;
+5. :meth:`Sink.close` always, also after a failure (idempotent; releases files and threads).
+
+A sink that raises is logged with its traceback, closed and dropped; the analysis and the other
+sinks go on, and the run's exit code says that an output failed. A sink that writes a file writes
+it under a temporary name and renames it when complete (:func:`shimmerlive.sinks.files.atomic`),
+so a failed run never leaves a half-written file under the final name and never destroys the
+previous one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from shimmerlive.records import (
+    CalibrationChange,
+    DeviceInfo,
+    Label,
+    LinkGap,
+    SampleBlock,
+    UnitStatus,
+    WalkSummary,
+)
+
+if TYPE_CHECKING:
+    from shimmerlive.algorithms.base import DeviceResult, EngineOutput
+
+RunItem = Label | LinkGap | CalibrationChange | UnitStatus | WalkSummary
+"""What reaches :meth:`Sink.log_item`: session labels, link gaps, calibration changes, periodic
+unit status and, as each walk ends, its summary row with the verdict."""
+
+#: how a run ended (the report's ``stopped_by``)
+STOPPED_BY = (
+    "end",  # the input ended (a file, a simulated session, --duration reached)
+    "user",  # Stop in the panel, or the operator's key
+    "interrupt",  # Ctrl-C (SIGINT)
+    "sigterm",  # SIGTERM (systemd, docker, timeout)
+    "unit_lost",  # a unit lost for good (reconnection given up)
+    "error",  # an unexpected failure of the run itself
+)
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What every sink learns when the run opens it.
+
+    ``source_path`` / ``source_format`` describe the input (ports joined by ``,`` for a live
+    run, format ``"live"``); ``live`` is True for acquisition from units (real or emulated);
+    ``session`` holds the session record (subject, name, operator, notes, protocol, placement
+    per unit) as plain strings; ``truth`` is the ground truth JSON (``shimmerlive.truth/1``)
+    when it is known (simulated sessions).
+    """
+
+    devices: tuple[DeviceInfo, ...]
+    preset: str
+    settings: Mapping[str, Any]
+    source_path: str
+    source_format: str
+    live: bool = False
+    session: Mapping[str, Any] = field(default_factory=dict)
+    truth: Mapping[str, Any] | None = None
+
+
+@dataclass
+class RunEnd:
+    """How a run ended and everything it analysed (handed to :meth:`Sink.finish`).
+
+    ``report`` is the report object (``shimmerlive.report/1``) built once for every sink;
+    ``walk_summaries`` the per-walk rows with their verdicts, in the order the walks ended.
+    """
+
+    stopped_by: str
+    results: list[DeviceResult]
+    report: dict[str, Any]
+    labels: list[Label] = field(default_factory=list)
+    walk_summaries: list[WalkSummary] = field(default_factory=list)
+    message: str = ""
+
+
+class Sink:
+    """Base class of every output of a run; each hook does nothing unless overridden."""
+
+    #: a short name for messages, e.g. "report r.json"
+    name: str = "output"
+
+    def outputs(self) -> Sequence[str]:
+        """The files this sink will create (checked before the run starts)."""
+        return ()
+
+    def open(self, ctx: RunContext) -> None:
+        """The devices are known; prepare to receive data."""
+
+    def log_samples(self, block: SampleBlock) -> None:
+        """A block of calibrated samples of one device."""
+
+    def log_output(self, device: str, out: EngineOutput) -> None:
+        """What one engine call made final (events, stance phases, strides, walks, poses,
+        diagnostics)."""
+
+    def log_item(self, item: RunItem) -> None:
+        """A label, link gap, calibration change, unit status or walk summary."""
+
+    def finish(self, end: RunEnd) -> None:
+        """The run ended (any way): write what depends on the whole run."""
+
+    def close(self) -> None:
+        """Release files and threads; called always, more than once is harmless."""
+
+
+__all__ = ["STOPPED_BY", "RunContext", "RunEnd", "RunItem", "Sink"]

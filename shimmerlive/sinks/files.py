@@ -15,8 +15,8 @@ import contextlib
 import errno
 import os
 from collections.abc import Iterator
-from typing import IO, Any
 from pathlib import Path
+from typing import IO, Any
 
 from shimmerlive.errors import OutputError
 

@@ -159,11 +159,30 @@ class Stride:
     stance_time_s: float = float("nan")
     swing_time_s: float = float("nan")
     turning_angle_deg: float = float("nan")
-    foot_clearance_m: float = float("nan")
+    foot_clearance_m: float = float("nan")  # the sensor's highest lift above its stance level
+    ic_angle_deg: float = float("nan")  # sensor pitch at initial contact (+ = toe up)
+    tc_angle_deg: float = float("nan")  # sensor pitch at terminal contact (+ = toe up)
+    lateral_deviation_m: float = float("nan")  # sideways drift over the stride (+ = left)
 
     @property
     def duration_s(self) -> float:
         return self.end_s - self.start_s
+
+    @property
+    def stride_time_s(self) -> float:
+        """The stride's duration, under gaitmap's name."""
+        return self.end_s - self.start_s
+
+    @property
+    def max_sensor_lift_m(self) -> float:
+        """The sensor's highest lift above its stance level, under gaitmap's name."""
+        return self.foot_clearance_m
+
+    @property
+    def stance_percent(self) -> float:
+        """Stance time as % of the stride time (``nan`` when either is unknown)."""
+        d = self.end_s - self.start_s
+        return 100.0 * self.stance_time_s / d if d > 0 else float("nan")
 
     @property
     def cadence_ppm(self) -> float:
@@ -212,6 +231,9 @@ class Label:
     start_s: float
     end_s: float | None = None
     host_time_ns: int = 0
+    kind: str = ""  # "walk" | "baseline" | "" (free label); a protocol step sets it
+    target_ppm: float | None = None  # the walk's target cadence (metronome), when known
+    expected_distance_m: float | None = None  # the walk's expected distance, when known
 
 
 @dataclass(frozen=True, slots=True)

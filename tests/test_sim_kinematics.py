@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shimmerlive.sim import ErrorModel, parse_scenario, simulate
+from shimmerlive.sim import ErrorModel, GaitParameters, parse_scenario, simulate
 from shimmerlive.sim.gait import INSTEP
 
 WALK = """
@@ -90,10 +90,9 @@ def _strapdown(t: np.ndarray, gyro_dps: np.ndarray, acc: np.ndarray, q0, v0, p0)
     return np.array(out), q
 
 
-@pytest.mark.parametrize("placement", ["foot", "ankle"])
-def test_strapdown_of_ideal_signals_reproduces_the_path(placement: str) -> None:
-    # 4096 Hz: the heel impact lasts 9 ms and starts with a jump in jerk
-    r = simulate(_scenario(placement), rate_hz=4096.0)
+def _strapdown_error(r) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """Largest horizontal strapdown error of the ideal signals against the true path, the
+    distance walked, and the final and true final attitudes."""
     tr = r.truth
     pos, q_end = _strapdown(
         r.t_s,
@@ -105,29 +104,50 @@ def test_strapdown_of_ideal_signals_reproduces_the_path(placement: str) -> None:
     )
     true = tr.position_m[0::2][: len(pos)]
     distance = float(np.sum(np.linalg.norm(np.diff(tr.position_m[:, :2], axis=0), axis=1)))
+    err = float(np.linalg.norm(pos[:, :2] - true[:, :2], axis=1).max())
+    return err, distance, q_end, tr.quat_wxyz[2 * (len(pos) - 1)]
+
+
+@pytest.mark.parametrize("placement", ["foot", "ankle"])
+def test_strapdown_of_ideal_signals_reproduces_the_path(placement: str) -> None:
+    # 4096 Hz: the heel impact lasts 9 ms and starts with a jump in jerk
+    err, distance, q_end, q_true = _strapdown_error(simulate(_scenario(placement), rate_hz=4096.0))
     assert distance > 8.0
-    err = np.linalg.norm(pos[:, :2] - true[:, :2], axis=1)
-    assert err.max() < 0.005 * distance, (err.max(), distance)
+    assert err < 0.005 * distance, (err, distance)
     # orientation at the end agrees too
-    dot = abs(float(np.dot(q_end, tr.quat_wxyz[2 * (len(pos) - 1)])))
-    assert dot > 1 - 1e-6
+    assert abs(float(np.dot(q_end, q_true))) > 1 - 1e-6
+
+
+def test_ankle_variants_stay_consistent_and_change_the_motion() -> None:
+    # other pivot height, sensor height and a soft-tissue wobble: the signals are still exact
+    # derivatives of the truth (strapdown reproduces the path) and differ from the default shank
+    variant = GaitParameters(ankle_height_m=0.10, shank_sensor_height_m=0.14, tissue_wobble_deg=1.5)
+    r = simulate(_scenario("ankle"), rate_hz=4096.0, params=variant)
+    tr = r.truth
+    err, distance, _, _ = _strapdown_error(r)
+    assert err < 0.005 * distance, (err, distance)
+    base = simulate(_scenario("ankle"), rate_hz=4096.0)
+    # the sensor sits higher: at rest it is 0.015 m + 0.05 m (cos 2°) further from the floor
+    dz = float(tr.position_m[0, 2] - base.truth.position_m[0, 2])
+    assert abs(dz - (0.015 + 0.05 * np.cos(np.radians(2.0)))) < 1e-3, dz
+    # the wobble adds angular rate right after each contact, not in mid-swing
+    ic = np.array([s.start_s for s in base.truth.stance_phases[1:]])  # every initial contact
+    wob = GaitParameters(tissue_wobble_deg=1.5)
+    rw = simulate(_scenario("ankle"), rate_hz=4096.0, params=wob)
+    diff = np.linalg.norm(rw.ideal["gyro"] - base.ideal["gyro"], axis=1)
+    near = np.zeros(len(r.t_s), bool)
+    for t0 in ic:
+        near |= (r.t_s >= t0) & (r.t_s < t0 + 0.45)
+    assert diff[near].max() > 50.0  # deg/s: 1.5° at 12 Hz, peak rate ≈ 110 deg/s
+    assert diff[~near].max() < 1e-6
 
 
 def test_strapdown_catches_a_wrong_signal() -> None:
     # the same integration with a 1 % gyro scale error must fail the 0.5 % bound
     r = simulate(_scenario("foot"), rate_hz=1024.0)
-    tr = r.truth
-    pos, _ = _strapdown(
-        r.t_s,
-        r.ideal["gyro"] * 1.01,
-        r.ideal["accel_wr"],
-        tr.quat_wxyz[0],
-        tr.velocity_mps[0],
-        tr.position_m[0],
-    )
-    true = tr.position_m[0::2][: len(pos)]
-    distance = float(np.sum(np.linalg.norm(np.diff(tr.position_m[:, :2], axis=0), axis=1)))
-    assert np.linalg.norm(pos[:, :2] - true[:, :2], axis=1).max() > 0.005 * distance
+    r.ideal["gyro"] *= 1.01
+    err, distance, _, _ = _strapdown_error(r)
+    assert err > 0.005 * distance
 
 
 def test_foot_is_exactly_still_in_foot_flat_and_moves_otherwise() -> None:

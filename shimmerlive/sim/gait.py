@@ -71,6 +71,14 @@ class GaitParameters:
     standing_shank_deg: float = 2.0
     sway_amplitude_deg: tuple[float, float, float] = (0.2, 0.12, 0.06)
     sway_frequency_hz: tuple[float, float, float] = (0.13, 0.33, 0.6)
+    # ankle placement: where the shank pivots and where the sensor sits on it
+    ankle_height_m: float = 0.085  # ankle joint centre above the floor (the stance pivot)
+    shank_sensor_height_m: float = SHANK_SENSOR_HEIGHT_M  # sensor above the joint, along the shank
+    # soft tissue: after each heel strike the ankle sensor rocks about the joint in a decaying
+    # oscillation, amplitude (deg) x (s/tau)² e^(2 - 2 s/tau) sin(2 pi f s); 0 = a rigid shank
+    tissue_wobble_deg: float = 0.0
+    tissue_wobble_hz: float = 12.0
+    tissue_wobble_decay_s: float = 0.03
 
 
 def stance_fraction(cadence_ppm: float) -> float:
@@ -255,13 +263,14 @@ class WalkModel:
         self.placement = scenario.sensor.placement
         self.side_sign = 1.0 if scenario.sensor.side == "right" else -1.0
         p = self.params
-        r_shank = np.array([0.0, -self.side_sign * SHANK_SENSOR_LATERAL_M, SHANK_SENSOR_HEIGHT_M])
+        r_shank = np.array([0.0, -self.side_sign * SHANK_SENSOR_LATERAL_M, p.shank_sensor_height_m])
         self.r_shank_sensor = r_shank
+        self.ankle = np.array([ANKLE[0], ANKLE[1], p.ankle_height_m])
         if self.placement == "foot":
             r_ref = np.array([INSTEP[0], INSTEP[1], 0.0])
         else:
             rs = rot_zyx(np.array(0.0), np.array(math.radians(p.standing_shank_deg)), np.array(0.0))
-            top = ANKLE + rs @ r_shank
+            top = self.ankle + rs @ r_shank
             r_ref = np.array([top[0], top[1], 0.0])
         self.r_ref = r_ref
         mr, mp, my = (math.radians(v) for v in scenario.sensor.mount_rpy_deg)
@@ -270,7 +279,9 @@ class WalkModel:
         b = _Builder(p, r_ref)
         self.stances: list[StanceTruth] = []
         self.walks: list[WalkTruth] = []
+        self._contacts: list[float] = []  # initial contacts (start of each soft-tissue wobble)
         self._layout(scenario, rng, b)
+        self._ic = np.array(sorted(self._contacts))
         self._finish(b)
 
     # ------------------------------------------------------------------ layout
@@ -406,6 +417,7 @@ class WalkModel:
                         {"heel_ic": heel_ic, "v_heel": v_heel, "heel_land": heel_land},
                     )
                 )
+                self._contacts.append(ic_next)
                 # next stance
                 stance_end = ic_next + S * T_next
                 stance = StanceTruth(
@@ -546,11 +558,43 @@ class WalkModel:
         p, v, a = rigid_point(pr, vr, ar, rot, om, al, r_body[None, :] - ref_pt)
         return p, v, a, rot, om, al
 
+    def _wobble(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Soft-tissue rocking of the ankle sensor after the last initial contact, with exact
+        derivatives: A E(s) sin(w s), E(s) = u² e^(2 − 2u), u = s/tau, s = time since contact.
+        E peaks at 1 when s = tau; E and its first two derivatives are zero at contact, so the
+        angular acceleration does not jump (a jump between two samples would bias any
+        integration by half a sample of it)."""
+        z = np.zeros_like(t)
+        p = self.params
+        if self.placement != "ankle" or p.tissue_wobble_deg == 0.0 or len(self._ic) == 0:
+            return z, z.copy(), z.copy()
+        k = np.searchsorted(self._ic, t, side="right") - 1
+        s = np.where(k >= 0, t - self._ic[np.maximum(k, 0)], -1.0)
+        on = (s >= 0.0) & (s < 15.0 * p.tissue_wobble_decay_s)
+        tau = p.tissue_wobble_decay_s
+        u = np.where(on, s, 0.0) / tau
+        w = 2.0 * math.pi * p.tissue_wobble_hz
+        a = math.radians(p.tissue_wobble_deg) * on
+        ex = np.exp(2.0 - 2.0 * u)
+        e0 = u * u * ex
+        e1 = 2.0 * u * (1.0 - u) * ex / tau
+        e2 = 2.0 * (1.0 - 4.0 * u + 2.0 * u * u) * ex / (tau * tau)
+        ws = w * u * tau
+        sn, cs = np.sin(ws), np.cos(ws)
+        return (
+            a * e0 * sn,
+            a * (e1 * sn + e0 * w * cs),
+            a * (e2 * sn + 2.0 * e1 * w * cs - e0 * w * w * sn),
+        )
+
     def shank_angle(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Shank inclination (rad, positive = knee ahead of the ankle) with its derivatives."""
-        s0, s1, s2 = self._shank.evaluate(np.asarray(t, float))
-        w0, w1, w2 = self._sway(np.asarray(t, float))
-        return s0[:, 0] + w0, s1[:, 0] + w1, s2[:, 0] + w2
+        """Shank inclination (rad, positive = knee ahead of the ankle) with its derivatives,
+        including quiet-standing sway and the soft-tissue wobble after heel strikes."""
+        t = np.asarray(t, float)
+        s0, s1, s2 = self._shank.evaluate(t)
+        w0, w1, w2 = self._sway(t)
+        x0, x1, x2 = self._wobble(t)
+        return s0[:, 0] + w0 + x0, s1[:, 0] + w1 + x1, s2[:, 0] + w2 + x2
 
     def evaluate(self, t: FloatArray) -> KinematicState:
         """Exact sensor state at sensor times ``t`` (s)."""
@@ -558,7 +602,7 @@ class WalkModel:
         if self.placement == "foot":
             p, v, a, rot, om, _al = self.foot_point(t, INSTEP)
         else:
-            pj, vj, aj, _rf, _omf, _alf = self.foot_point(t, ANKLE)
+            pj, vj, aj, _rf, _omf, _alf = self.foot_point(t, self.ankle)
             yv, yd, ydd = (x[:, 0] for x in self._yaw.evaluate(t))
             b0, b1, b2 = self.shank_angle(t)
             zero = np.zeros_like(t)

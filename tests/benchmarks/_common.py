@@ -407,8 +407,9 @@ class RealInput:
     note: str
 
 
-def gaitmap_input(rate_hz: float = 51.2) -> RealInput:
-    """Both feet through the project's generic CSV reader, resampled to ``rate_hz``."""
+def gaitmap_input(rate_hz: float | None = 51.2) -> RealInput:
+    """Both feet through the project's generic CSV reader, resampled to ``rate_hz`` (None: as
+    recorded, 204.8 Hz)."""
     from shimmerlive.sources.base import InputOptions
     from shimmerlive.sources.detect import open_source
 
@@ -490,19 +491,15 @@ def real_metrics(
     return m
 
 
-def gaitmap_rts(
-    blocks: Sequence[SampleBlock], ref: Sequence[RefStride], rate_hz: float
-) -> tuple[list[tuple[float, float, float, float]], float, Any]:
-    """gaitmap's batch RtsKalman on one foot (initial attitude from gravity over the first
-    0.5 s); stride lengths at the reference stride borders, and the velocity gaitmap's
-    parameter module would give from them with the mocap events (length over the mocap
-    initial-contact-to-initial-contact time). Returns (strides, seconds, error)."""
+def rts_positions(blocks: Sequence[SampleBlock], rate_hz: float) -> tuple[Any, str | None]:
+    """gaitmap's batch RtsKalman over the whole of ``blocks`` (low-noise accelerometer, initial
+    attitude from gravity over the first 0.5 s): positions (N, 3), or (None, why not)."""
     try:
         import pandas as pd
         from gaitmap.trajectory_reconstruction import RtsKalman
         from gaitmap.utils.rotations import get_gravity_rotation
     except Exception as exc:
-        return [], 0.0, f"gaitmap not available ({type(exc).__name__}: {exc})"
+        return None, f"gaitmap not available ({type(exc).__name__}: {exc})"
     acc = np.vstack([b.channels["accel_ln"] for b in blocks])
     gyr = np.vstack([b.channels["gyro"] for b in blocks])
     df = pd.DataFrame(
@@ -510,10 +507,22 @@ def gaitmap_rts(
     )
     n0 = max(1, round(0.5 * rate_hz))
     rot = get_gravity_rotation(acc[:n0].mean(axis=0))
-    t0 = time.perf_counter()
     est = RtsKalman(initial_orientation=rot).estimate(df, sampling_rate_hz=rate_hz)
+    return est.position_.to_numpy(), None
+
+
+def gaitmap_rts(
+    blocks: Sequence[SampleBlock], ref: Sequence[RefStride], rate_hz: float
+) -> tuple[list[tuple[float, float, float, float]], float, Any]:
+    """gaitmap's batch RtsKalman on one foot (:func:`rts_positions`); stride lengths at the
+    reference stride borders, and the velocity gaitmap's parameter module would give from them
+    with the mocap events (length over the mocap initial-contact-to-initial-contact time).
+    Returns (strides, seconds, error)."""
+    t0 = time.perf_counter()
+    p, err = rts_positions(blocks, rate_hz)
     seconds = time.perf_counter() - t0
-    p = est.position_.to_numpy()
+    if p is None:
+        return [], 0.0, err
     scale = rate_hz / GAITMAP_RATE_HZ
     out = []
     for r in ref:

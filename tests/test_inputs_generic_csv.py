@@ -108,7 +108,9 @@ def test_device_column_splits_rows(tmp_path):
     "text, opts, message",
     [
         ("ax,ay,az\n1,2,3\n", InputOptions(), "no time column found .* --rate HZ"),
-        ("t,ax,ay,az\n0,1,2,3\n0.1,1,2,3\n0.1,1,2,3\n", InputOptions(), r"line 4: t 0.1 does not"),
+        ("t,ax,ay,az\n0,1,2,3\n0.2,1,2,3\n0.1,1,2,3\n", InputOptions(), r"line 4: t 0.1 goes back"),
+        ("t,ax,ay,az\n0,1,2,3\n0.1,1e308,2,3\n", InputOptions(), r"line 3: ax = 1e\+308 m/s²"),
+        ("t,gx,gy,gz\n0,1,2,3\n0.1,1,2,1e400\n", InputOptions(), r"line 3: gz = inf deg/s"),
         ("t,ax,ay,az\n0,1,2,3\n0.1,1,oops,3\n0.2,1,2,3\n", InputOptions(), r"line 3: ay is not"),
         ("t,ax,ay,az\n0,1,2,3\n0.1,1,2\n0.2,1,2,3\n", InputOptions(), r"line 3: 3 fields, exp"),
         ("t,p,q\n0,1,2\n", InputOptions(), "no accelerometer or gyroscope columns"),
@@ -119,6 +121,8 @@ def test_device_column_splits_rows(tmp_path):
     ids=[
         "no-time",
         "time-back",
+        "absurd-acc",
+        "infinite-gyro",
         "bad-cell",
         "short-row",
         "no-imu",
@@ -289,17 +293,54 @@ def test_times_far_too_long_to_resample_are_an_input_error(tmp_path):
     # milliseconds since 1970 in a column read as seconds: 40 samples 10^9 s apart
     rows = "\n".join(f"{i * 1e9},0,0,9.81" for i in range(40))
     path = _write(tmp_path, "t,ax,ay,az\n" + rows + "\n")
-    src = open_source(path, InputOptions(resample_hz=51.2))
-    with pytest.raises(InputError, match=r"would make .* samples .* in seconds"):
-        _all(src)
+    with pytest.raises(InputError, match=r"rate from the timestamps is 1e-09 Hz.*time unit"):
+        open_source(path, InputOptions(resample_hz=51.2))
 
 
-def test_absurdly_large_values_are_read_without_numeric_warnings(tmp_path):
-    rows = "\n".join(f"{i / 100},1e308,1e308,{'1e400' if i == 3 else 9.81}" for i in range(40))
+def test_large_but_possible_values_are_read_without_numeric_warnings(tmp_path):
+    rows = "\n".join(f"{i / 100},1500,-1500,{'' if i == 3 else 9.81}" for i in range(40))
     path = _write(tmp_path, "t,ax,ay,az\n" + rows + "\n")
     src = open_source(path)  # warnings are errors in the test run: an overflow would fail here
-    assert np.isinf(_all(src)["walk"]["accel_ln"][3, 2])
+    assert np.isnan(_all(src)["walk"]["accel_ln"][3, 2])
     assert any("1 rows with empty or non-finite" in w for w in src.warnings)
+
+
+def test_impossible_rate_option_is_a_usage_error(tmp_path):
+    from shimmerlive.errors import UsageError
+
+    path = _write(tmp_path, "ax,ay,az\n0,0,9.81\n0,0,9.81\n")
+    with pytest.raises(UsageError, match=r"--rate 1e-06 Hz is not a sensor rate") as info:
+        open_source(path, InputOptions(rate_hz=1e-6))
+    assert info.value.exit_code == 2
+
+
+def test_repeated_timestamps_are_merged_counted_and_warned_once(tmp_path):
+    rows = ["0,0,0,9", "0.01,0,0,9", "0.01,0,0,11", "0.02,1,0,9", "0.03,0,0,9", "0.03,0,2,9"]
+    path = _write(tmp_path, "t,ax,ay,az\n" + "\n".join(rows) + "\n")
+    src = open_source(path)
+    d = _all(src)["walk"]
+    np.testing.assert_allclose(d["t"], [0.0, 0.01, 0.02, 0.03])
+    # each repeated row is merged with the one it repeats: their mean
+    np.testing.assert_allclose(d["accel_ln"], [[0, 0, 9], [0, 0, 10], [1, 0, 9], [0, 1, 9]])
+    assert src.repeated_timestamps == 2
+    notes = [w for w in src.warnings if "repeated timestamps" in w]
+    assert len(notes) == 1
+    assert "2 repeated timestamps" in notes[0] and "first at line 4" in notes[0]
+
+
+def test_jittered_timestamps_work_with_resample(tmp_path):
+    # a 1 Hz sine at 200 Hz with ±1 ms of timestamp jitter, put on a 51.2 Hz grid
+    rng = np.random.default_rng(3)
+    t = np.arange(2000) / 200.0 + rng.uniform(-1e-3, 1e-3, 2000)
+    t[0] = 0.0
+    a = np.sin(2 * np.pi * t)
+    rows = "\n".join(f"{ti:.6f},{ai:.6f},0,9.81" for ti, ai in zip(t, a, strict=True))
+    path = _write(tmp_path, "t,ax,ay,az\n" + rows + "\n")
+    d = _all(open_source(path, InputOptions(resample_hz=51.2)))["walk"]
+    assert np.allclose(np.diff(d["t"]), 1 / 51.2)
+    inner = slice(20, -20)
+    err = d["accel_ln"][inner, 0] - np.sin(2 * np.pi * d["t"][inner])
+    assert np.max(np.abs(err)) < 0.02, np.max(np.abs(err))
 
 
 @pytest.mark.skipif(not os.path.exists(GAITMAP), reason="gaitmap example data not present")

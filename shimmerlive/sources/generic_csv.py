@@ -11,8 +11,11 @@ Layouts understood: one header row; a names row followed by a units row (e.g. th
 own ``export`` CSV); two header rows with a group row above the names (e.g. gaitmap's
 ``sensor`` / ``axis`` header: each group becomes its own device); a ``device`` column (rows
 split per device). Delimiters ``,`` ``;`` tab; a trailing delimiter on every line is ignored.
-Time is the time column minus its first value, or ``i / --rate``; irregular timestamps are
-kept as they are (``--resample`` puts them on a grid).
+Time is the time column minus its first value, or ``i / --rate``; irregular (jittered)
+timestamps are kept as they are (``--resample`` puts them on a grid); a row with the same time
+as the row before is merged with it (their mean; counted in ``repeated_timestamps`` and one
+warning); a time that goes back is an error naming its line. Readings no IMU gives (beyond
+:data:`MAX_ABS`, e.g. 1e308 m/s²) and rates outside 0.1 Hz – 100 kHz are refused.
 
 The text helpers here (:func:`read_text`, :func:`split_rows`, :func:`parse_numeric_rows`,
 :func:`blocks_from_arrays`) are shared with the Consensys reader.
@@ -32,7 +35,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from shimmerlive.errors import InputError
+from shimmerlive.errors import InputError, UsageError
 from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, FloatArray, IntArray, SampleBlock
 from shimmerlive.sources.base import InputOptions, SourceItem
 from shimmerlive.sources.resample import BLOCK_SAMPLES, estimate_rate_hz
@@ -42,6 +45,11 @@ logger = logging.getLogger(__name__)
 G_MPS2 = 9.80665
 RAD_TO_DEG = 180.0 / math.pi
 MAX_HEADER_ROWS = 4
+#: the largest readings any IMU gives (larger ones are corrupt or in the wrong unit)
+MAX_ABS = {"accel_ln": 2000.0, "accel_wr": 2000.0, "gyro": 50000.0, "mag": 1000.0}
+MAX_ABS_UNIT = {"accel_ln": "m/s²", "accel_wr": "m/s²", "gyro": "deg/s", "mag": "gauss"}
+#: sample rates a file can have (a rate outside is a wrong --rate or a wrong time unit)
+MIN_RATE_HZ, MAX_RATE_HZ = 0.1, 100_000.0
 
 # ---------------------------------------------------------------------------------------------
 # shared text helpers
@@ -443,6 +451,7 @@ class DeviceArrays:
     t_s: FloatArray
     channels: dict[str, FloatArray]
     units: dict[str, str]
+    repeated_timestamps: int = 0  # rows merged into the row before (same time)
 
 
 def interleave_blocks(data: list[DeviceArrays]) -> Iterator[SampleBlock]:
@@ -473,6 +482,11 @@ class GenericCsvSource:
     def __post_init__(self) -> None:
         self._data = _read_generic(self.path, self.options, self.warnings)
         self.devices = [d.info for d in self._data]
+
+    @property
+    def repeated_timestamps(self) -> int:
+        """Rows whose time equalled the row before, merged into it (all devices)."""
+        return sum(d.repeated_timestamps for d in self._data)
 
     def items(self) -> Iterator[SourceItem]:
         yield from interleave_blocks(self._data)
@@ -702,9 +716,9 @@ def _device_from_columns(
     n = len(idx)
     t_s: FloatArray
     tcol: _Col | None = None
+    repeated = 0
     if options.rate_hz is not None:
-        if not options.rate_hz > 0:
-            raise InputError(f"--rate must be a positive rate in Hz, got {options.rate_hz}")
+        _check_rate("--rate", options.rate_hz)
         t_s = np.arange(n, dtype=np.float64) / float(options.rate_hz)
     else:
         scale = 1.0
@@ -727,14 +741,34 @@ def _device_from_columns(
             bad = int(np.argmax(~np.isfinite(orig)))
             raise InputError(f"{path}: line {first_line + int(idx[bad])}: time is empty")
         dt = np.diff(orig)
-        if np.any(dt <= 0):
-            bad = int(np.argmax(dt <= 0)) + 1
+        if np.any(dt < 0):
+            bad = int(np.argmax(dt < 0)) + 1
             raise InputError(
-                f"{path}: line {first_line + int(idx[bad])}: {tcol.name} {orig[bad]:.12g} does "
-                f"not increase (previous {orig[bad - 1]:.12g}); the time column must be "
-                "strictly increasing"
+                f"{path}: line {first_line + int(idx[bad])}: {tcol.name} {orig[bad]:.12g} goes "
+                f"back in time (previous {orig[bad - 1]:.12g}); the time column must increase"
+            )
+        if np.any(dt == 0):
+            # a row with the time of the row before: the two are one sample (a logger that
+            # wrote it twice, or a clock coarser than the rate) and are merged into their mean
+            starts = np.flatnonzero(np.concatenate([[True], dt != 0]))
+            repeated = n - len(starts)
+            first_repeat = first_line + int(idx[int(np.argmax(dt == 0)) + 1])
+            column = _merged_rows(column, idx, starts)
+            idx = idx[starts]
+            orig = orig[starts]
+            n = len(idx)
+            warnings.append(
+                f"{path}: {label}: {repeated} repeated timestamps (a row with the time of the "
+                f"row before, first at line {first_repeat}); each is merged with the row it "
+                "repeats"
             )
         t_s = (orig - orig[0]) * scale
+        if n > 1:
+            _check_rate(
+                f"{path}: {tcol.name}: the rate from the timestamps",
+                estimate_rate_hz(t_s),
+                hint="check the time unit (seconds; or name it time_ms) or give --rate",
+            )
     # --- values and units
     channels: dict[str, FloatArray] = {}
     units: dict[str, str] = {}
@@ -762,6 +796,7 @@ def _device_from_columns(
             mag_units = {table_u for h in hints if (table_u := _MAG_UNITS.get(h)) is not None}
             if len(mag_units) == 1:
                 arr = arr * mag_units.pop()
+        _check_values(path, name, arr, ccols, idx, first_line)
         channels[name] = arr
         units[name] = CHANNEL_UNITS[name]
     # --- battery and (with a units row) any other numeric column, by name
@@ -803,12 +838,65 @@ def _device_from_columns(
         extra={
             "source_format": "csv",
             "columns": ";".join(f"{k}=" + ",".join(c.name for c in v) for k, v in chosen.items()),
+            **({"repeated_timestamps": str(repeated)} if repeated else {}),
         },
     )
     logger.info(
         "%s: %s: %d samples at %.6g Hz, channels %s", path, label, n, rate, ", ".join(channels)
     )
-    return DeviceArrays(info=info, t_s=t_s, channels=channels, units=units)
+    return DeviceArrays(
+        info=info, t_s=t_s, channels=channels, units=units, repeated_timestamps=repeated
+    )
+
+
+def _merged_rows(
+    column: Callable[[int, np.ndarray], FloatArray], rows: np.ndarray, starts: np.ndarray
+) -> Callable[[int, np.ndarray], FloatArray]:
+    """``column`` over ``rows`` with each run of rows beginning at ``starts`` averaged into one
+    (the rows sharing a timestamp); the row selection passed to the result is ignored."""
+    counts = np.diff(np.append(starts, len(rows))).astype(float)
+
+    def merged(ci: int, _sel: np.ndarray) -> FloatArray:
+        v = column(ci, rows)
+        out: FloatArray = np.add.reduceat(v, starts, axis=0) / counts
+        return out
+
+    return merged
+
+
+def _check_rate(what: str, rate_hz: float, hint: str = "") -> None:
+    """A rate outside [MIN_RATE_HZ, MAX_RATE_HZ] is refused: a command-line ``--rate`` with a
+    usage error, a rate read from a file with an input error."""
+    if MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
+        return
+    problem = (
+        f"{what} {rate_hz:.6g} Hz is not a sensor rate (give {MIN_RATE_HZ:g} to {MAX_RATE_HZ:g} Hz)"
+        if what == "--rate"
+        else f"{what} is {rate_hz:.6g} Hz, not a sensor rate"
+    )
+    if what.startswith("--"):
+        raise UsageError(problem)
+    raise InputError(f"{problem}; {hint}" if hint else problem)
+
+
+def _check_values(
+    path: str, name: str, arr: FloatArray, ccols: Sequence[_Col], idx: np.ndarray, first_line: int
+) -> None:
+    """Refuse readings no sensor gives (e.g. 1e308 m/s²), naming the first such line."""
+    limit = MAX_ABS.get(name)
+    if limit is None:
+        return
+    with np.errstate(invalid="ignore"):
+        big = np.abs(arr) > limit  # NaN compares False: empty cells are gaps, handled later
+    if not big.any():
+        return
+    row, axis = (int(v) for v in np.argwhere(big)[0])
+    unit = MAX_ABS_UNIT[name]
+    raise InputError(
+        f"{path}: line {first_line + int(idx[row])}: {ccols[axis].name} = {arr[row, axis]:.6g} "
+        f"{unit} is not a possible reading (at most ±{limit:g} {unit}); check the column and "
+        "its unit (--acc-unit, --gyro-unit)"
+    )
 
 
 def _unit_from(

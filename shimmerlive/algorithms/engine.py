@@ -86,12 +86,14 @@ class DefaultSettings:
     shoe_adapt_fraction: float = 0.5
     shoe_adapt_window_s: float = 2.5
     shoe_hysteresis: float = 2.0
+    shoe_exit_ratio: float = 30.0
     # stance segmentation
-    min_stance_s: float = 0.04
+    min_stance_s: float = 0.08
     min_swing_s: float = 0.15
     max_swing_s: float = 1.5
     forced_zupt_factor: float = 20.0
     long_stance_s: float = 1.5
+    standing_edge_s: float = 0.75
     still_update_interval_s: float = 2.5
     update_window_s: float = 0.1
     midstance_tolerance_dps: float = 5.0
@@ -100,7 +102,7 @@ class DefaultSettings:
     zupt_lever_arm_m: float = -1.0
     gravity_sigma_mps2: float = 0.3
     zaru_sigma_dps: float = 0.05
-    zaru_max_dps: float = 3.0
+    zaru_max_dps: float = 1.0
     level_walking: bool = True
     level_sigma_m: float = 0.02
     heading_drift_reduction: bool = False
@@ -309,16 +311,21 @@ class DefaultEngine:
                 max_swing_s=s.max_swing_s,
                 force_factor=s.forced_zupt_factor,
                 long_stance_s=s.long_stance_s,
+                standing_edge_s=s.standing_edge_s,
                 still_interval_s=s.still_update_interval_s,
                 update_window_s=s.update_window_s,
                 baseline_min_s=s.baseline_min_s,
                 midstance_tolerance_dps=s.midstance_tolerance_dps,
+                exit_ratio=s.shoe_exit_ratio,
             ),
             fs,
             hysteresis=s.shoe_hysteresis,
         )
         self.pose_every = max(1, round(s.pose_interval_s * fs))
         self.det_next = 0  # next sample whose statistic is to be computed
+        self.n_still_run = self.n_adapt
+        self._still_run = 0  # samples of the still run in progress (T below gamma_min)
+        self._floor_from = -(10**9)  # the stance floor looks no further back than this sample
         self._ready = True
 
     @property
@@ -474,6 +481,7 @@ class DefaultEngine:
             floor = trailing_min(lo_in, w)
             peak = trailing_max(hi_in, w)
         p = self.shoe_params
+        self._floor_after_still(T, floor, k0)
         thr_log = np.minimum(
             np.maximum(floor + p.adapt_fraction * (peak - floor), math.log(p.gamma_min)),
             math.log(p.gamma_max),
@@ -487,6 +495,39 @@ class DefaultEngine:
         self._handle(self.seg.feed(T, thr, energy), out)
         keep = min(self._last_u, self.seg.trim_before(), self.det_next - h - w)
         b.trim(max(b.base, keep))
+
+    def _floor_after_still(self, stat: FloatArray, floor: FloatArray, k0: int) -> None:
+        """Keep the stance floor (in place, log space) from reaching back past the end of a
+        still run: ``shoe_adapt_window_s`` or more of T below ``shoe_gamma_min`` (standing, longer
+        than any stance while walking, even at 40 steps/min). A standing
+        floor is sensor noise, orders of magnitude below the floor of walking stances on the
+        ankle; left in the window it would pull the threshold of the first strides down.
+
+        Sequential over samples (the run length is carried between calls), so independent of
+        block sizes."""
+        n = len(stat)
+        pos = np.arange(n)
+        below = stat < self.shoe_params.gamma_min
+        last_above = np.maximum.accumulate(np.where(below, -1, pos))
+        run = np.where(last_above >= 0, pos - last_above, pos + 1 + self._still_run)
+        prev = np.empty(n, dtype=np.int64)
+        prev[0] = self._still_run
+        prev[1:] = run[:-1]
+        closes = (~below) & (prev >= self.n_still_run)
+        self._still_run = int(run[-1])
+        start = np.maximum.accumulate(np.where(closes, pos + k0, self._floor_from))
+        if len(start):
+            self._floor_from = int(start[-1])
+        # samples whose trailing window reaches back past the end of the still run
+        late = (start > pos + k0 - self.n_adapt + 1).nonzero()[0]
+        if not len(late):
+            return
+        b = self.buf
+        for r in np.unique(start[late]).tolist():
+            sel = late[start[late] == r]
+            top = k0 + int(sel[-1]) + 1
+            run_min = np.minimum.accumulate(b.logT[r - b.base : top - b.base])
+            floor[sel] = run_min[sel + k0 - r]
 
     # -- events -------------------------------------------------------------------------------
 

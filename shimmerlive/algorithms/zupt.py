@@ -133,15 +133,17 @@ SegmenterEvent = Instant | StanceClosed | Baseline
 class SegmenterParams:
     """Timing rules of the stance segmenter, in seconds."""
 
-    min_stance_s: float = 0.04
+    min_stance_s: float = 0.08
     min_swing_s: float = 0.15
     max_swing_s: float = 1.5
     force_factor: float = 20.0
     long_stance_s: float = 1.5
+    standing_edge_s: float = 0.75
     still_interval_s: float = 2.5
     update_window_s: float = 0.1
     baseline_min_s: float = 5.0
     midstance_tolerance_dps: float = 5.0
+    exit_ratio: float = 30.0  # also exit when T > threshold and T > ratio × the stance minimum
 
 
 class StanceSegmenter:
@@ -163,6 +165,7 @@ class StanceSegmenter:
         self.n_min_swing = max(1, round(params.min_swing_s * fs))
         self.n_max_swing = max(2, round(params.max_swing_s * fs))
         self.n_long = max(2, round(params.long_stance_s * fs))
+        self.n_edge = max(1, min(self.n_long // 2, round(params.standing_edge_s * fs)))
         self.n_still = max(1, round(params.still_interval_s * fs))
         self.hw = max(1, round(0.5 * params.update_window_s * fs))
         self.n_baseline = max(1, round(params.baseline_min_s * fs))
@@ -208,6 +211,11 @@ class StanceSegmenter:
         while i1 < len(ok) - 1 and ok[i1 + 1]:
             i1 += 1
         return lo + (i0 + i1) // 2
+
+    def _stance_min(self, k: int) -> float:
+        """Lowest statistic of the current stance up to sample ``k``."""
+        a = max(self.s, self.base) - self.base
+        return float(self._T[a : k - self.base + 1].min())
 
     def _instant(self, kind: InstantKind, m: int, start: int, stop: int, *, forced: bool = False):
         u = min(m + self.hw, stop - 1) if not forced else m + self.hw
@@ -256,7 +264,7 @@ class StanceSegmenter:
             return
         out.append(StanceClosed(s, e))
         if self.long_mode:
-            lo = max(e - self.n_long // 2, self.last_update + 1)
+            lo = max(e - self.n_edge, self.last_update + 1)
             if lo < e:
                 m = self._argmin(self._E, lo, e)
                 out.append(self._instant("depart", m, s, e))
@@ -300,7 +308,8 @@ class StanceSegmenter:
         # exit threshold) in stance, an entry (below the threshold) out of stance, or a timing
         # rule coming due. Every skipped sample would have left the state as it was.
         stat = T
-        exits = ((stat > self.hysteresis * thr).nonzero()[0] + k0).tolist()
+        exit_level = thr if self.p.exit_ratio > 0 else self.hysteresis * thr
+        exits = ((stat > exit_level).nonzero()[0] + k0).tolist()
         entries = ((stat < thr).nonzero()[0] + k0).tolist()
         n_exits, n_entries = len(exits), len(entries)
         ix = ie = 0
@@ -337,7 +346,9 @@ class StanceSegmenter:
         """The rules at sample ``k`` (statistic ``t``, threshold ``th``)."""
         self._lim = k + 1
         if self.in_stance:
-            if t > self.hysteresis * th:
+            if t > self.hysteresis * th or (
+                self.p.exit_ratio > 0 and t > th and t > self.p.exit_ratio * self._stance_min(k)
+            ):
                 self.in_stance = False
                 self.pending = True
                 self.e = k
@@ -355,7 +366,7 @@ class StanceSegmenter:
         if self.in_stance:
             dur = k + 1 - self.s
             if not self.long_mode and dur >= self.n_long:
-                m = self._argmin(self._E, self.s, self.s + self.n_long // 2)
+                m = self._argmin(self._E, self.s, self.s + self.n_edge)
                 out.append(self._instant("arrive", m, self.s, k + 1))
                 self.long_mode = True
             elif self.long_mode and k >= self.last_update + self.n_still:

@@ -149,8 +149,8 @@ class WalkResult:
     stances_est: int = 0
     strides_true: int = 0
     straight_true: int = 0
-    straight_missed: int = 0
-    straight_extra: int = 0
+    straight_merged: int = 0
+    straight_split: int = 0
     sl_err: list[float] = field(default_factory=list)  # matched strides, est - true (m)
     straight_err: list[float] = field(default_factory=list)
     ppm_err: float = math.nan
@@ -236,21 +236,29 @@ def run_walk(job: Job) -> WalkResult:
         [(s.start_s, s.end_s) for s in result.strides],
         tol,
     )
-    found = {i for i, _ in pairs}
-    matched = {j for _, j in pairs}
     for i, j in pairs:
         e = result.strides[j].length_m - tstr[i]["length_m"]
         out.sl_err.append(e)
         if straight[i]:
             out.straight_err.append(e)
-    out.straight_missed = sum(1 for i, st in enumerate(straight) if st and i not in found)
-    for j, s in enumerate(result.strides):
-        if j in matched:
-            continue
-        mid = 0.5 * (s.start_s + s.end_s)
-        inside = [i for i, x in enumerate(tstr) if x["start_s"] <= mid <= x["end_s"]]
-        if inside and all(straight[i] for i in inside):
-            out.straight_extra += 1
+    # merged: an estimated stride with a boundary between two straight true strides inside it;
+    # split: a straight true stride with an estimated stride boundary inside it (both farther
+    # than the matching tolerance from the stride's ends)
+    est = [(s.start_s, s.end_s) for s in result.strides]
+    ends = np.array(sorted({x for e in est for x in e}))
+    inner = [
+        tstr[i]["end_s"]
+        for i in range(len(tstr) - 1)
+        if straight[i] and straight[i + 1] and tstr[i + 1]["walk"] == tstr[i]["walk"]
+    ]
+    inner_t = np.array(inner)
+    for a, b in est:
+        out.straight_merged += int(np.any((inner_t > a + tol) & (inner_t < b - tol)))
+    for i, x in enumerate(tstr):
+        if straight[i]:
+            out.straight_split += int(
+                np.any((ends > x["start_s"] + tol) & (ends < x["end_s"] - tol))
+            )
     return out
 
 
@@ -322,8 +330,8 @@ class Cell:
         return 100.0 * sum(w.stances_matched for w in self.walks) / e if e else math.nan
 
     @property
-    def missed_extra(self) -> int:
-        return sum(w.straight_missed + w.straight_extra for w in self.walks)
+    def merged_split(self) -> int:
+        return sum(w.straight_merged + w.straight_split for w in self.walks)
 
     @property
     def mae_cm(self) -> float:
@@ -407,9 +415,9 @@ def worst_rows(cells: Sequence[Cell], with_variant: bool = False) -> list[list[s
         (lambda v, c: v >= T_RECALL, False),
     )
     add(
-        "straight strides missed or extra (merged/split)",
+        "merged or split strides in straight walking",
         "0",
-        lambda c: c.missed_extra,
+        lambda c: c.merged_split,
         (lambda v, c: v == 0, True),
     )
     add(
@@ -467,7 +475,7 @@ def cell_rows(cells: Sequence[Cell], with_variant: bool = False) -> list[list[st
                 path,
                 str(len(c.walks)),
                 f"{fmt(c.recall, '.1f')} / {fmt(c.precision, '.1f')}",
-                str(c.missed_extra),
+                str(c.merged_split),
                 f"{fmt(c.bias_cm, '.1f')} / {fmt(c.mae_cm, '.1f')}",
                 fmt(c.straight_max_cm, ".1f"),
                 fmt(c.ppm_max, ".2f"),
@@ -485,7 +493,7 @@ CELL_HEADER = [
     "path",
     "walks",
     "stance recall / precision (%)",
-    "straight missed + extra",
+    "straight merged + split",
     "SL mean err. / MAE (cm)",
     "max straight stride err. (cm)",
     "max step freq. err. (ppm)",
@@ -508,7 +516,7 @@ def by_cadence_rows(cells: Sequence[Cell]) -> list[list[str]]:
                 f"{rate:g}",
                 f"{cad:g}",
                 fmt(min(c.recall for c in cs), ".1f"),
-                str(sum(c.missed_extra for c in cs)),
+                str(sum(c.merged_split for c in cs)),
                 f"{fmt(mean([c.mae_cm for c in cs]), '.1f')} / "
                 f"{fmt(max(c.mae_cm for c in cs), '.1f')}",
                 fmt(max(c.straight_max_cm for c in cs), ".1f"),
@@ -524,7 +532,7 @@ CADENCE_HEADER = [
     "Hz",
     "ppm",
     "worst recall (%)",
-    "straight missed + extra",
+    "straight merged + split",
     "SL MAE mean / worst cell (cm)",
     "max straight stride err. (cm)",
     "max step freq. err. (ppm)",
@@ -576,6 +584,55 @@ def plot(cells: Sequence[Cell], path: Path) -> str:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return f"![validation matrix: error against cadence](img/{path.name})"
+
+
+MEASURES = ("recall", "precision", "merged_split", "mae_cm", "straight_max_cm", "ppm_max",
+            "end_max")  # fmt: skip
+HIGHER_IS_BETTER = ("recall", "precision")
+
+
+def save_cells(cells: Sequence[Cell], path: str) -> None:
+    import json
+
+    data = {"|".join(map(str, c.key)): {m: getattr(c, m) for m in MEASURES} for c in cells}
+    Path(path).write_text(json.dumps(data, indent=0), encoding="utf-8")
+
+
+def compare_cells(cells: Sequence[Cell], path: str) -> str:
+    """Per measure: cells better / worse than in a saved run (beyond a small tolerance), the
+    largest worsening and the worst cell before and now."""
+    import json
+
+    old = json.loads(Path(path).read_text(encoding="utf-8"))
+    tol = {"recall": 0.01, "precision": 0.01, "merged_split": 0, "mae_cm": 0.2,
+           "straight_max_cm": 1.0, "ppm_max": 0.03, "end_max": 0.1}  # fmt: skip
+    lines = [f"compared with {path}:"]
+    for m in MEASURES:
+        better = worse = 0
+        big, where = 0.0, ""
+        now_vals, old_vals = [], []
+        for c in cells:
+            o = old.get("|".join(map(str, c.key)))
+            if o is None:
+                continue
+            a, b = float(o[m]), float(getattr(c, m))
+            old_vals.append(a)
+            now_vals.append(b)
+            d = (a - b) if m in HIGHER_IS_BETTER else (b - a)  # > 0: worse now
+            if not math.isfinite(d):
+                continue
+            if d > tol[m]:
+                worse += 1
+                if d > big:
+                    big, where = d, cell_name(c)
+            elif d < -tol[m]:
+                better += 1
+        pick = min if m in HIGHER_IS_BETTER else max
+        lines.append(
+            f"  {m}: worst {pick(old_vals):.2f} -> {pick(now_vals):.2f}; {better} cells better, "
+            f"{worse} worse" + (f" (most: +{big:.2f} in {where})" if worse else "")
+        )
+    return "\n".join(lines)
 
 
 # --- real walks --------------------------------------------------------------------------------
@@ -792,6 +849,8 @@ def main() -> int:
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="override a default-preset setting (for tuning)")  # fmt: skip
     ap.add_argument("--only", choices=("grid", "variants", "real"), help="one part only")
+    ap.add_argument("--save", metavar="JSON", help="write every cell's figures to this file")
+    ap.add_argument("--compare", metavar="JSON", help="compare every cell with a --save file")
     ap.add_argument("--no-write", action="store_true", help="only print the tables")
     args = ap.parse_args()
     mode = "quick" if args.quick else "sampled" if args.sampled else "full"
@@ -817,6 +876,10 @@ def main() -> int:
         print(f"(a) simulated grid: {len(jobs)} walks", flush=True)
         res = run_all(jobs, args.jobs)
         grid_cells = cells_of(res)
+        if args.save:
+            save_cells(grid_cells, args.save)
+        if args.compare:
+            print(compare_cells(grid_cells, args.compare))
         worst = markdown_table(WORST_HEADER, worst_rows(grid_cells))
         per_cad = markdown_table(CADENCE_HEADER, by_cadence_rows(grid_cells))
         cells = markdown_table(CELL_HEADER, cell_rows(grid_cells))
@@ -860,7 +923,7 @@ def main() -> int:
                         name,
                         f"{rate:g}",
                         fmt(min(c.recall for c in cr), ".1f"),
-                        str(sum(c.missed_extra for c in cr)),
+                        str(sum(c.merged_split for c in cr)),
                         " / ".join(f"{c.bias_cm:.1f}" for c in cr),
                         " / ".join(f"{c.mae_cm:.1f}" for c in cr),
                         fmt(max(c.straight_max_cm for c in cr), ".1f"),
@@ -878,7 +941,7 @@ def main() -> int:
                     "variant",
                     "Hz",
                     "worst recall (%)",
-                    "straight missed + extra",
+                    "straight merged + split",
                     f"SL mean err. at {cad_text} ppm (cm)",
                     f"SL MAE at {cad_text} ppm (cm)",
                     "max straight stride err. (cm)",

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from shimmerlive.algorithms.base import DeviceResult, EngineOutput
+from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, GrowableArrays, parse_settings
 from shimmerlive.algorithms.ins import Ins, InsNoise, SegmentResult, StanceMeasurement, yaw_between
 from shimmerlive.algorithms.walks import WalkSettings, WalkSplitter, label_for
 from shimmerlive.algorithms.zupt import (
@@ -58,6 +59,8 @@ logger = logging.getLogger(__name__)
 
 #: data-gap restarts reported one by one before the log goes quiet
 MAX_GAP_WARNINGS = 5
+#: samples the buffer may hold beyond what is still needed before it is compacted
+BUFFER_SLACK = 8192
 
 __all__ = ["DefaultEngine", "DefaultSettings"]
 
@@ -74,7 +77,7 @@ class DefaultSettings:
 
     # input conditioning
     accel_ln_clip_mps2: float = 19.0
-    gravity_mps2: float = 9.80665
+    gravity_mps2: float = STANDARD_GRAVITY_MPS2
     units_tolerance: float = 0.25
     max_gap_s: float = 0.5
     # SHOE detector
@@ -116,34 +119,13 @@ class DefaultSettings:
     # gait events and walks
     event_min_swing_rate_dps: float = 50.0
     baseline_min_s: float = 5.0
-    steady_state_trim_strides: float = 1.0
+    steady_state_trim_strides: int = 1
     pose_interval_s: float = 0.05
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any] | None) -> DefaultSettings:
         """Defaults overridden by ``values``; unknown names or bad values raise ConfigError."""
-        if not values:
-            return cls()
-        fields = {f.name: f for f in dataclasses.fields(cls)}
-        kwargs: dict[str, Any] = {}
-        for name, value in values.items():
-            if name not in fields:
-                raise ConfigError(
-                    f"unknown setting {name!r} for the default preset; "
-                    f"known: {', '.join(sorted(fields))}"
-                )
-            default = getattr(cls(), name)
-            if isinstance(default, bool):
-                if not isinstance(value, bool):
-                    raise ConfigError(f"setting {name!r} must be true or false, not {value!r}")
-                kwargs[name] = value
-            else:
-                if isinstance(value, bool) or not isinstance(value, int | float):
-                    raise ConfigError(f"setting {name!r} must be a number, not {value!r}")
-                if not math.isfinite(float(value)):
-                    raise ConfigError(f"setting {name!r} must be finite, not {value!r}")
-                kwargs[name] = float(value)
-        s = cls(**kwargs)
+        s = parse_settings(cls, values, "setting of the default preset")
         s.validate()
         return s
 
@@ -186,49 +168,6 @@ def _trailing_min_max(
     return floor, peak
 
 
-class _Buffer:
-    """Growable per-sample arrays with a moving origin (memory bounded by trimming)."""
-
-    def __init__(self) -> None:
-        self.base = 0
-        self.n = 0
-        cap = 1024
-        self.t = np.empty(cap)
-        self.acc = np.empty((cap, 3))
-        self.gyro = np.empty((cap, 3))
-        self.logT = np.empty(cap)
-
-    def append(self, t: FloatArray, acc: FloatArray, gyro: FloatArray) -> None:
-        m = len(t)
-        need = self.n - self.base + m
-        if need > len(self.t):
-            cap = max(need, 2 * len(self.t))
-            for name in ("t", "acc", "gyro", "logT"):
-                old = getattr(self, name)
-                new = np.empty((cap, *old.shape[1:]))
-                new[: self.n - self.base] = old[: self.n - self.base]
-                setattr(self, name, new)
-        i = self.n - self.base
-        self.t[i : i + m] = t
-        self.acc[i : i + m] = acc
-        self.gyro[i : i + m] = gyro
-        self.n += m
-
-    def trim(self, keep_from: int) -> None:
-        cut = keep_from - self.base
-        if cut <= 8192:
-            return
-        live = self.n - keep_from
-        for name in ("t", "acc", "gyro", "logT"):
-            arr = getattr(self, name)
-            arr[:live] = arr[cut : cut + live].copy()
-        self.base = keep_from
-
-    def sl(self, name: str, a: int, b: int) -> FloatArray:
-        arr: FloatArray = getattr(self, name)[a - self.base : b - self.base]
-        return arr
-
-
 class DefaultEngine:
     """The default preset's engine for one device (see the module docstring)."""
 
@@ -245,7 +184,7 @@ class DefaultEngine:
         self._pending_t: list[FloatArray] = []  # samples held until the rate is known
         self._pending_a: list[FloatArray] = []
         self._pending_g: list[FloatArray] = []
-        self.buf = _Buffer()
+        self.buf = GrowableArrays({"t": (), "acc": (3,), "gyro": (3,), "logT": ()})
         self.samples = 0
         self.lost_samples = 0
         self.nonfinite_samples = 0
@@ -259,7 +198,7 @@ class DefaultEngine:
             info.device,
             WalkSettings(
                 baseline_min_s=self.s.baseline_min_s,
-                steady_state_trim=round(self.s.steady_state_trim_strides),
+                steady_state_trim=self.s.steady_state_trim_strides,
             ),
         )
         self.ins = Ins(
@@ -421,7 +360,7 @@ class DefaultEngine:
                 gyro = np.concatenate(self._pending_g)
                 self._pending_t, self._pending_a, self._pending_g = [], [], []
             self._setup()
-        self.buf.append(t, acc, gyro)
+        self.buf.append(t=t, acc=acc, gyro=gyro)
         self._detect(out, final=False)
         return out
 
@@ -438,7 +377,7 @@ class DefaultEngine:
             gyro = np.concatenate(self._pending_g)
             self._pending_t = []
             self._setup()
-            self.buf.append(tt, acc, gyro)
+            self.buf.append(t=tt, acc=acc, gyro=gyro)
         if self._ready:
             self._detect(out, final=True)
             self._handle(self.seg.flush(), out)
@@ -494,7 +433,7 @@ class DefaultEngine:
         self.det_next = k1
         self._handle(self.seg.feed(T, thr, energy), out)
         keep = min(self._last_u, self.seg.trim_before(), self.det_next - h - w)
-        b.trim(max(b.base, keep))
+        b.trim(max(b.base, keep), BUFFER_SLACK)
 
     def _floor_after_still(self, stat: FloatArray, floor: FloatArray, k0: int) -> None:
         """Keep the stance floor (in place, log space) from reaching back past the end of a

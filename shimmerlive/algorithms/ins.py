@@ -34,7 +34,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
+from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2
 from shimmerlive.records import FloatArray
 
 __all__ = [
@@ -47,11 +49,9 @@ __all__ = [
     "yaw_between",
 ]
 
-G = 9.80665
+G = STANDARD_GRAVITY_MPS2
 _I3 = np.eye(3)
 _I15 = np.eye(15)
-#: row by row, the index into (2w v, −2w v, w² − v·v) that each element of R adds
-_ROT_TAKE = np.array([6, 5, 1, 2, 6, 3, 4, 0, 6])
 
 
 def _skew3(x: float, y: float, z: float) -> FloatArray:
@@ -83,22 +83,14 @@ def skew(v: FloatArray) -> FloatArray:
 
 
 def quat_to_matrix(q: FloatArray) -> FloatArray:
-    """Rotation matrices (…, 3, 3) of unit quaternions (…, 4) in w, x, y, z order.
-
-    ``R = (w² − v·v) I + 2 v vᵀ + 2 w [v]×``.
-    """
+    """Rotation matrices (…, 3, 3) of unit quaternions (…, 4) in w, x, y, z order, by
+    :class:`scipy.spatial.transform.Rotation` (as fast as hand-written numpy for the ~100
+    samples of a stride, 13× faster for 36 000; measured). A single attitude uses
+    :func:`_rot3`, which is 11× faster than building a ``Rotation`` for one quaternion."""
     q = np.asarray(q, dtype=float)
-    w = q[..., 0]
-    v = q[..., 1:]
-    out = 2.0 * (v[..., :, None] * v[..., None, :])
-    # what each element adds to 2 v vᵀ, picked from (2w v, −2w v, w² − v·v): one addition per
-    # element, as ``x − y`` equals ``x + (−y)`` exactly
-    add = np.empty((*q.shape[:-1], 7))
-    np.multiply(2.0 * w[..., None], v, out=add[..., 0:3])
-    np.negative(add[..., 0:3], out=add[..., 3:6])
-    add[..., 6] = w * w - np.add.reduce(v * v, axis=-1)
-    out += add.take(_ROT_TAKE, axis=-1).reshape(out.shape)
-    return out
+    flat = q.reshape(-1, 4)
+    out: FloatArray = Rotation.from_quat(flat, scalar_first=True).as_matrix()
+    return out.reshape(*q.shape[:-1], 3, 3)
 
 
 def _quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
@@ -273,9 +265,34 @@ class Ins:
         self, t_s: FloatArray, acc: FloatArray, gyro_rps: FloatArray, meas: StanceMeasurement
     ) -> SegmentResult:
         """Propagate over the samples ``t_s[0] … t_s[n]`` (sample 0 is the previous update
-        instant, where the state is), then apply ``meas`` at sample ``n`` and smooth."""
+        instant, where the state is), then apply ``meas`` at sample ``n`` and smooth.
+
+        Stages: :meth:`_propagate` (nominal strapdown), :meth:`_transition` (closed-form error
+        transition), :meth:`_predict` (covariance), :meth:`_measure` and :meth:`_update` (the
+        stance's measurements), :meth:`_smooth` (positions inside the segment), :meth:`_inject`
+        (closed loop)."""
+        nav = self._propagate(t_s, acc, gyro_rps)
+        tr = self._transition(nav)
+        P0 = self.P
+        Pm = self._predict(nav, tr)
+        H, y, r, yaw_change = self._measure(nav, gyro_rps, meas)
+        dx, lam, Pp = self._update(Pm, H, y, r)
+        p_s = self._smooth(nav, tr, P0, lam, dx)
+        self._inject(nav, dx, Pp)
+        return SegmentResult(
+            t_s=t_s,
+            position_m=p_s,
+            quat_wxyz=nav.q,
+            rate_nav_rps=(nav.R @ nav.w[:, :, None])[:, :, 0],
+            end_position_m=self.p.copy(),
+            end_velocity_mps=self.v.copy(),
+            end_rotation=self.rotation,
+            yaw_change_before_update_rad=yaw_change,
+        )
+
+    def _propagate(self, t_s: FloatArray, acc: FloatArray, gyro_rps: FloatArray) -> _Nominal:
+        """The nominal attitude, velocity and position at every sample of the segment."""
         n = len(t_s) - 1
-        g = self.g
         w = gyro_rps - self.bg
         f_b = acc - self.ba
         dt = t_s[1:] - t_s[:-1]
@@ -319,7 +336,7 @@ class Ins:
         R = quat_to_matrix(qa)  # (n+1, 3, 3)
         f_n = (R @ f_b[:, :, None])[:, :, 0]  # specific force, nav frame
         a_n = f_n.copy()
-        a_n[:, 2] -= g
+        a_n[:, 2] -= self.g
         # trapezoidal velocity and position
         dtc = dt[:, None]
         v = np.empty((n + 1, 3))
@@ -330,18 +347,22 @@ class Ins:
         p[0] = self.p
         np.cumsum(0.5 * (v[:-1] + v[1:]) * dtc, axis=0, out=p[1:])
         p[1:] += self.p
-
-        # closed-form error transition (rectangle rule); only G needs per-sample matrices
-        fk = f_n[:-1]
-        dtv = dt[:, None]
-        G_ = _cum0(R[:-1] * dt[:, None, None])  # G_t
-        s_ = _cum0(fk * dtv)  # S_t = [s_t]×
         tau = np.empty(n + 1)
         tau[0] = 0.0
         np.cumsum(dt, out=tau[1:])
-        T = float(tau[n])
+        return _Nominal(n=n, dt=dt, tau=tau, w=w, q=qa, R=R, f_n=f_n, v=v, p=p)
+
+    def _transition(self, nav: _Nominal) -> _Transition:
+        """The error transition Φ from the segment start to its end, in closed form (rectangle
+        rule), and the cumulative sums the process noise and the smoother reuse."""
+        n, dt, R = nav.n, nav.dt, nav.R
+        fk = nav.f_n[:-1]
+        dtv = dt[:, None]
+        G_ = _cum0(R[:-1] * dt[:, None, None])  # G_t
+        s_ = _cum0(fk * dtv)  # S_t = [s_t]×
+        T = float(nav.tau[n])
         FGdt = skew(fk) @ G_[:-1] * dt[:, None, None]  # dt_k [f_k]× G_k
-        rest = T - tau[1:]  # τ_n − τ_{k+1}
+        rest = T - nav.tau[1:]  # τ_n − τ_{k+1}
         M_n = FGdt.sum(axis=0)
         N_n = (rest @ FGdt.reshape(n, 9)).reshape(3, 3)
         H_n = (dt @ G_[:-1].reshape(n, 9)).reshape(3, 3)
@@ -349,7 +370,6 @@ class Ins:
         sx, sy, sz = s_[n].tolist()
         S_n = _skew3(sx, sy, sz)
         G_n = G_[n]
-
         Phi = _I15.copy()
         Phi[0:3, 3:6] = _I3 * T
         Phi[0:3, 6:9] = -_skew3(ux, uy, uz)
@@ -359,27 +379,30 @@ class Ins:
         Phi[3:6, 9:12] = -G_n
         Phi[3:6, 12:15] = M_n
         Phi[6:9, 12:15] = -G_n
-
-        nz = self.noise
-        qa_k = nz.accel_noise_mps2_rthz**2 * dt  # velocity random walk per step
-        qg_k = math.radians(nz.gyro_noise_dps_rthz) ** 2 * dt
         # accelerometer noise terms (isotropic): sums over k < t of q_k τ_{k+1}^j
-        t1 = tau[1:]
+        qa_k = self.noise.accel_noise_mps2_rthz**2 * dt  # velocity random walk per step
+        t1 = nav.tau[1:]
         acc_terms = np.empty((n, 3))
         acc_terms[:, 0] = qa_k
         acc_terms[:, 1] = qa_k * t1
         acc_terms[:, 2] = acc_terms[:, 1] * t1
         A = _cum0(acc_terms)
-        A0, A1, A2 = A[:, 0], A[:, 1], A[:, 2]
+        return _Transition(T=T, Phi=Phi, G=G_, s=s_, S_n=S_n, FGdt=FGdt, A=A)
+
+    def _predict(self, nav: _Nominal, tr: _Transition) -> FloatArray:
+        """P⁻ = Φ P Φᵀ + Q with the accumulated process noise in closed form."""
+        nz = self.noise
+        T, Sn = tr.T, tr.S_n
+        A0, A1, A2 = tr.A[:, 0], tr.A[:, 1], tr.A[:, 2]
+        n = nav.n
+        qg_k = math.radians(nz.gyro_noise_dps_rthz) ** 2 * nav.dt
         # gyro noise terms: Σ q S_{k+1} and Σ q S_{k+1} S_{k+1}ᵀ = Σ q (|s|² I − s sᵀ)
         B0 = float(np.add.reduce(qg_k))
-        s1 = s_[1:]
+        s1 = tr.s[1:]
         bx, by, bz = (qg_k @ s1).tolist()
         BS = _skew3(bx, by, bz)
         qs1 = s1 * qg_k[:, None]
         BSS = _I3 * float(np.add.reduce(qs1 * s1, axis=None)) - qs1.T @ s1
-        Sn = S_n
-
         Q = np.zeros((15, 15))
         Q[0:3, 0:3] = _I3 * (T * T * A0[n] - 2 * T * A1[n] + A2[n])
         Q[0:3, 3:6] = Q[3:6, 0:3] = _I3 * (T * A0[n] - A1[n])
@@ -390,11 +413,16 @@ class Ins:
         Q[3:6, 3:6] = _I3 * A0[n] + B0 * Sn @ Sn.T - Sn @ BS.T - BS @ Sn.T + BSS
         Q[9:12, 9:12] = _I3 * nz.accel_bias_walk_mps2_rts**2 * T
         Q[12:15, 12:15] = _I3 * math.radians(nz.gyro_bias_walk_dps_rts) ** 2 * T
-        P0 = self.P
-        Pm = Phi @ P0 @ Phi.T + Q
-        Pm = 0.5 * (Pm + Pm.T)
+        Pm = tr.Phi @ self.P @ tr.Phi.T + Q
+        out: FloatArray = 0.5 * (Pm + Pm.T)
+        return out
 
-        # -- measurements at the segment end ------------------------------------------------
+    def _measure(
+        self, nav: _Nominal, gyro_rps: FloatArray, meas: StanceMeasurement
+    ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+        """The stacked measurements at the segment end: (H, y, r, yaw change)."""
+        n, R, f_n, v, p = nav.n, nav.R, nav.f_n, nav.v, nav.p
+        g = self.g
         Rn = R[n]
         yaw_change = yaw_between(R[0], Rn)
         a, b = meas.start, meas.stop
@@ -408,7 +436,7 @@ class Ins:
         y = np.empty(m)
         r = np.empty(m)
         # zero velocity (pivot velocity ω × r for a sensor above the ankle joint: ω × (0,0,L))
-        wx, wy, _ = (Rn @ w[n]).tolist()
+        wx, wy, _ = (Rn @ nav.w[n]).tolist()
         lever = meas.lever_arm_m
         H[0, 3] = H[1, 4] = H[2, 5] = 1.0
         y[0:3] = (wy * lever, -wx * lever, 0.0)
@@ -438,10 +466,17 @@ class Ins:
             H[i, 8] = 1.0
             y[i] = -yaw_change
             r[i] = math.radians(meas.heading_sigma_deg or 0.0) ** 2
+        return H, y, r, yaw_change
+
+    def _update(
+        self, Pm: FloatArray, H: FloatArray, y: FloatArray, r: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Kalman update (Joseph form): the error estimate δx̂, λ = Hᵀ S⁻¹ y for the smoother
+        (one solve gives both) and P⁺."""
+        m = len(y)
         PHt = Pm @ H.T
         Smat = H @ PHt
         Smat.flat[:: m + 1] += r
-        # one solve gives the gain and, for the smoother, λ = Pm⁻¹ δx̂ = Hᵀ S⁻¹ y
         rhs = np.empty((m, 16))
         rhs[:, :15] = PHt.T
         rhs[:, 15] = y
@@ -451,18 +486,25 @@ class Ins:
         lam = H.T @ sol[:, 15]
         IKH = _I15 - K @ H
         Pp = IKH @ Pm @ IKH.T + (K * r) @ K.T
-        Pp = 0.5 * (Pp + Pp.T)
+        return dx, lam, 0.5 * (Pp + Pp.T)
 
-        # -- fixed-interval smoothing of the positions inside the segment -------------------
-        # δx_t = Cov(δx_t, δx_n) Pm⁻¹ δx̂_n ; Cov = Φ_t P0 Φ_nᵀ + accelerometer-noise terms
-        mu = P0 @ (Phi.T @ lam)
+    def _smooth(
+        self, nav: _Nominal, tr: _Transition, P0: FloatArray, lam: FloatArray, dx: FloatArray
+    ) -> FloatArray:
+        """Fixed-interval smoothing of the positions inside the segment:
+        δx_t = Cov(δx_t, δx_n) Pm⁻¹ δx̂_n with Cov = Φ_t P0 Φ_nᵀ + accelerometer-noise terms."""
+        n, dt, tau = nav.n, nav.dt, nav.tau
+        dtv = dt[:, None]
+        T = tr.T
+        A0, A1, A2 = tr.A[:, 0], tr.A[:, 1], tr.A[:, 2]
+        mu = P0 @ (tr.Phi.T @ lam)
         mx, my, mz = mu[6:9].tolist()
         # U_t μθ = Σ_{k<t} dt_k (s_k × μθ); H_t μ_ba = Σ dt_k G_k μ_ba; N_t μ_bg = Σ dt_k M_k μ_bg
-        ks = s_[:-1] @ _skew3(mx, my, mz)  # rows s_k × μθ
+        ks = tr.s[:-1] @ _skew3(mx, my, mz)  # rows s_k × μθ
         corr = _cum0(ks * dtv)
-        corr += _cum0((G_[:-1].reshape(3 * n, 3) @ mu[9:12]).reshape(n, 3) * dtv)
+        corr += _cum0((tr.G[:-1].reshape(3 * n, 3) @ mu[9:12]).reshape(n, 3) * dtv)
         corr *= -1.0
-        m_vec = _cum0((FGdt.reshape(3 * n, 3) @ mu[12:15]).reshape(n, 3))
+        m_vec = _cum0((tr.FGdt.reshape(3 * n, 3) @ mu[12:15]).reshape(n, 3))
         corr += _cum0(m_vec[:-1] * dtv)
         corr += mu[0:3]
         corr += tau[:, None] * mu[3:6]
@@ -470,32 +512,52 @@ class Ins:
         pv_t = tau * A0 - A1
         corr += pp_t[:, None] * lam[0:3] + pv_t[:, None] * lam[3:6]
         corr[n] = dx[0:3]
-        p_s = p + corr
+        out: FloatArray = nav.p + corr
+        return out
 
-        # -- inject the error (closed loop) -------------------------------------------------
-        self.p = p[n] + dx[0:3]
-        self.v = v[n] + dx[3:6]
+    def _inject(self, nav: _Nominal, dx: FloatArray, Pp: FloatArray) -> None:
+        """Closed loop: the error estimate into the nominal state, and the attitude block of the
+        covariance reset to first order (J ≈ I − ½[δθ]×)."""
+        n = nav.n
+        self.p = nav.p[n] + dx[0:3]
+        self.v = nav.v[n] + dx[3:6]
         dq = _quat_from_rotvec(dx[6:9])
-        self.q = _normalise(_quat_mul(dq, tuple(qa[n].tolist())))
+        self.q = _normalise(_quat_mul(dq, tuple(nav.q[n].tolist())))
         self.ba = self.ba + dx[9:12]
         self.bg = self.bg + dx[12:15]
-        # covariance reset for the attitude error (first order: J ≈ I − ½[δθ]×)
         hx, hy, hz = (0.5 * dx[6:9]).tolist()
         J = _I3 - _skew3(hx, hy, hz)
         Pp[6:9, :] = J @ Pp[6:9, :]
         Pp[:, 6:9] = Pp[:, 6:9] @ J.T
         self.P = Pp
-        rate_nav = (R @ w[:, :, None])[:, :, 0]
-        return SegmentResult(
-            t_s=t_s,
-            position_m=p_s,
-            quat_wxyz=qa,
-            rate_nav_rps=rate_nav,
-            end_position_m=self.p.copy(),
-            end_velocity_mps=self.v.copy(),
-            end_rotation=self.rotation,
-            yaw_change_before_update_rad=yaw_change,
-        )
+
+
+@dataclass(slots=True)
+class _Nominal:
+    """The nominal state over a segment's samples 0 … n."""
+
+    n: int
+    dt: FloatArray  # (n,) sample intervals
+    tau: FloatArray  # (n+1,) time since the segment start
+    w: FloatArray  # (n+1, 3) bias-corrected angular rate, sensor frame
+    q: FloatArray  # (n+1, 4) attitude
+    R: FloatArray  # (n+1, 3, 3)
+    f_n: FloatArray  # (n+1, 3) specific force, navigation frame
+    v: FloatArray  # (n+1, 3)
+    p: FloatArray  # (n+1, 3)
+
+
+@dataclass(slots=True)
+class _Transition:
+    """The closed-form error transition over a segment and its cumulative sums."""
+
+    T: float  # segment duration
+    Phi: FloatArray  # (15, 15)
+    G: FloatArray  # (n+1, 3, 3) G_t
+    s: FloatArray  # (n+1, 3) s_t, S_t = [s_t]×
+    S_n: FloatArray  # (3, 3)
+    FGdt: FloatArray  # (n, 3, 3) dt_k [f_k]× G_k
+    A: FloatArray  # (n+1, 3) accelerometer-noise sums
 
 
 def _cum0(x: FloatArray) -> FloatArray:

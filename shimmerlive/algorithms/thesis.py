@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from shimmerlive.algorithms.base import DeviceResult, EngineOutput
+from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, drop_rows, grow_rows
 from shimmerlive.algorithms.thesis_settings import (
     DESIGN_RATE_HZ,
     ThesisSettings,
@@ -64,7 +65,6 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-_G0 = 9.80665
 _DEG = math.pi / 180.0
 
 
@@ -285,7 +285,7 @@ class ThesisEngine:
         # sample buffers, row 0 is global sample index self._b0
         self._b0 = 0
         self._n = 0  # samples received
-        self._cap = 0  # rows allocated in each buffer; rows [0, n - b0) are valid
+        # per-sample buffers (grown by grow_rows); rows [0, n - b0) are valid
         self._t = np.empty(0)
         self._acc = np.empty((0, 3))
         self._gyr = np.empty((0, 3))  # deg/s
@@ -337,7 +337,7 @@ class ThesisEngine:
         self._p = np.zeros(3)
         self._gcarry = np.zeros(1)
         self._bias = np.zeros(3)  # deg/s
-        self._gravity = s.gravity_mps2 or _G0
+        self._gravity = s.gravity_mps2 or STANDARD_GRAVITY_MPS2
         self._stance: _Stance | None = None
         self._prev_leave: tuple[int, tuple[float, float, float]] | None = None
         self._swing_start: int | None = None
@@ -483,24 +483,16 @@ class ThesisEngine:
         # compact only when it frees a good share of the buffer (amortised, bounded memory)
         if cut <= 0 or cut < max(self._keep, size // 2):
             return
-        m = size - cut
-        for name in _BUFFERS:
-            arr = getattr(self, name)
-            arr[:m] = arr[cut:size]
+        drop_rows((getattr(self, name) for name in _BUFFERS), cut, size)
         self._b0 += cut
 
     def _reserve(self, k: int) -> None:
         """Room for ``k`` more rows in every buffer."""
         size = self._n - self._b0
-        if size + k <= self._cap:
-            return
-        cap = max(2 * self._cap, size + k, 1024)
-        for name in _BUFFERS:
-            old = getattr(self, name)
-            new = np.empty((cap, *old.shape[1:]))
-            new[:size] = old[:size]
-            setattr(self, name, new)
-        self._cap = cap
+        arrays = {name: getattr(self, name) for name in _BUFFERS}
+        grow_rows(arrays, size, size + k)
+        for name, arr in arrays.items():
+            setattr(self, name, arr)
 
     # -- step detection -----------------------------------------------------------------------
 

@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from shimmerlive.algorithms.common import parse_settings
 from shimmerlive.errors import ConfigError
 
 __all__ = ["DESIGN_RATE_HZ", "ThesisSettings", "parse_thesis_settings"]
@@ -127,47 +128,12 @@ class ThesisSettings:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
-def _coerce(name: str, kind: type, value: Any) -> Any:
-    if kind is bool:
-        if isinstance(value, bool):
-            return value
-        raise ConfigError(f"thesis setting {name!r} must be true or false, not {value!r}")
-    if kind is int:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"thesis setting {name!r} must be a whole number, not {value!r}")
-        if float(value) != int(value):
-            raise ConfigError(f"thesis setting {name!r} must be a whole number, not {value!r}")
-        return int(value)
-    if kind is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"thesis setting {name!r} must be a number, not {value!r}")
-        if not math.isfinite(float(value)):
-            raise ConfigError(f"thesis setting {name!r} must be finite, not {value!r}")
-        return float(value)
-    if not isinstance(value, str) or value not in _CHOICES[name]:
-        raise ConfigError(
-            f"thesis setting {name!r} must be one of {', '.join(_CHOICES[name])}, not {value!r}"
-        )
-    return value
-
-
-_KINDS: dict[str, type] = {"int": int, "float": float, "bool": bool, "str": str}
-
-
 def parse_thesis_settings(overrides: Mapping[str, Any] | None) -> ThesisSettings:
     """Defaults overridden by ``overrides`` (names as in :class:`ThesisSettings`), validated.
 
     Raises ConfigError naming the bad key or value.
     """
-    fields = {f.name: _KINDS[str(f.type)] for f in dataclasses.fields(ThesisSettings)}
-    values: dict[str, Any] = {}
-    for name, value in (overrides or {}).items():
-        if name not in fields:
-            raise ConfigError(
-                f"unknown thesis setting {name!r}; valid names: {', '.join(sorted(fields))}"
-            )
-        values[name] = _coerce(name, fields[name], value)
-    s = ThesisSettings(**values)
+    s = parse_settings(ThesisSettings, overrides, "thesis setting", _CHOICES)
     positive_int = ("variance_half_window_samples", "min_peak_distance_samples")
     for name in positive_int:
         if getattr(s, name) < 1:

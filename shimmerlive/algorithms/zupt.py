@@ -27,6 +27,7 @@ from typing import Literal
 import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
+from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, GrowableArrays
 from shimmerlive.records import FloatArray
 
 __all__ = ["Instant", "SegmenterEvent", "ShoeParams", "StanceClosed", "StanceSegmenter", "shoe"]
@@ -46,7 +47,7 @@ class ShoeParams:
     adapt_fraction: float = 0.5
     adapt_window_s: float = 2.5
     hysteresis: float = 2.0
-    gravity_mps2: float = 9.80665
+    gravity_mps2: float = STANDARD_GRAVITY_MPS2
 
 
 @functools.lru_cache(maxsize=8)
@@ -171,11 +172,8 @@ class StanceSegmenter:
         self.n_baseline = max(1, round(params.baseline_min_s * fs))
         self.tol_rps = math.radians(params.midstance_tolerance_dps)
         self.k = 0  # next sample index
-        # statistic, angular-rate energy and threshold history from index self.base
-        self.base = 0
-        self._T = np.empty(1024)
-        self._E = np.empty(1024)
-        self._thr = np.empty(1024)
+        # statistic, angular-rate energy and threshold history (sample k at row k − base)
+        self._hist = GrowableArrays({"T": (), "E": (), "thr": ()})
         self._lim = 0  # history visible to the helpers: up to the sample being decided
         self.in_stance = False
         self.s = 0  # current/pending stance start
@@ -233,27 +231,23 @@ class StanceSegmenter:
         return max(0, lo)
 
     def _trim(self) -> None:
-        lo = self.trim_before()
-        if lo - self.base > 4096:
-            cut = lo - self.base
-            live = self.k - lo
-            for arr in (self._T, self._E, self._thr):
-                arr[:live] = arr[cut : cut + live].copy()
-            self.base = lo
+        self._hist.trim(self.trim_before(), 4096)
 
-    def _store(self, T: FloatArray, thr: FloatArray, energy: FloatArray) -> None:
-        live = self.k - self.base
-        need = live + len(T)
-        if need > len(self._T):
-            cap = max(need, 2 * len(self._T))
-            for name in ("_T", "_E", "_thr"):
-                old = getattr(self, name)
-                new = np.empty(cap)
-                new[:live] = old[:live]
-                setattr(self, name, new)
-        self._T[live:need] = T
-        self._E[live:need] = energy
-        self._thr[live:need] = thr
+    @property
+    def base(self) -> int:
+        return self._hist.base
+
+    @property
+    def _T(self) -> FloatArray:
+        return self._hist.T
+
+    @property
+    def _E(self) -> FloatArray:
+        return self._hist.E
+
+    @property
+    def _thr(self) -> FloatArray:
+        return self._hist.thr
 
     # -- stance life cycle ------------------------------------------------------------------
 
@@ -303,7 +297,7 @@ class StanceSegmenter:
         out: list[SegmenterEvent] = []
         k0 = self.k
         end = k0 + n
-        self._store(T, thr, energy)
+        self._hist.append(T=T, thr=thr, E=energy)
         # Only samples where the state can change are visited: an exit (statistic above the
         # exit threshold) in stance, an entry (below the threshold) out of stance, or a timing
         # rule coming due. Every skipped sample would have left the state as it was.

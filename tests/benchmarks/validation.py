@@ -254,8 +254,11 @@ def run_walk(job: Job) -> WalkResult:
     inner_t = np.array(inner)
     for a, b in est:
         out.straight_merged += int(np.any((inner_t > a + tol) & (inner_t < b - tol)))
+    edge = {0, len(tstr) - 1}  # strides leaving and entering standing: their ends are conventions
+    edge |= {i for i in range(1, len(tstr)) if tstr[i]["walk"] != tstr[i - 1]["walk"]}
+    edge |= {i - 1 for i in range(1, len(tstr)) if tstr[i]["walk"] != tstr[i - 1]["walk"]}
     for i, x in enumerate(tstr):
-        if straight[i]:
+        if straight[i] and i not in edge:
             out.straight_split += int(
                 np.any((ends > x["start_s"] + tol) & (ends < x["end_s"] - tol))
             )

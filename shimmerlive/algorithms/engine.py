@@ -445,8 +445,14 @@ class DefaultEngine:
         Sequential over samples (the run length is carried between calls), so independent of
         block sizes."""
         n = len(stat)
-        pos = np.arange(n)
         below = stat < self.shoe_params.gamma_min
+        if self._still_run + n < self.n_still_run and self._floor_from < k0 - self.n_adapt + 1:
+            # no still run can end in this block and none ended within a window: only the
+            # length of the run in progress changes (the common case while walking)
+            above = (~below).nonzero()[0]
+            self._still_run = self._still_run + n if not len(above) else n - 1 - int(above[-1])
+            return
+        pos = np.arange(n)
         last_above = np.maximum.accumulate(np.where(below, -1, pos))
         run = np.where(last_above >= 0, pos - last_above, pos + 1 + self._still_run)
         prev = np.empty(n, dtype=np.int64)

@@ -82,15 +82,36 @@ def skew(v: FloatArray) -> FloatArray:
     return out
 
 
+#: quaternion batches at least this long go through scipy's Rotation (measured: 1.3 against
+#: 16 ms for 36 000 samples); shorter ones, such as the ~100 samples of one stride, are faster by
+#: hand (67 against 125 µs per stride inside the filter)
+SCIPY_BATCH = 1000
+#: row by row, the index into (2w v, −2w v, w² − v·v) that each element of R adds
+_ROT_TAKE = np.array([6, 5, 1, 2, 6, 3, 4, 0, 6])
+
+
 def quat_to_matrix(q: FloatArray) -> FloatArray:
-    """Rotation matrices (…, 3, 3) of unit quaternions (…, 4) in w, x, y, z order, by
-    :class:`scipy.spatial.transform.Rotation` (as fast as hand-written numpy for the ~100
-    samples of a stride, 13× faster for 36 000; measured). A single attitude uses
-    :func:`_rot3`, which is 11× faster than building a ``Rotation`` for one quaternion."""
+    """Rotation matrices (…, 3, 3) of unit quaternions (…, 4) in w, x, y, z order.
+
+    ``R = (w² − v·v) I + 2 v vᵀ + 2 w [v]×``; batches of :data:`SCIPY_BATCH` or more by
+    :class:`scipy.spatial.transform.Rotation`.
+    """
     q = np.asarray(q, dtype=float)
-    flat = q.reshape(-1, 4)
-    out: FloatArray = Rotation.from_quat(flat, scalar_first=True).as_matrix()
-    return out.reshape(*q.shape[:-1], 3, 3)
+    if q.ndim > 1 and q.size >= 4 * SCIPY_BATCH:
+        flat = q.reshape(-1, 4)
+        big: FloatArray = Rotation.from_quat(flat, scalar_first=True).as_matrix()
+        return big.reshape(*q.shape[:-1], 3, 3)
+    w = q[..., 0]
+    v = q[..., 1:]
+    out = 2.0 * (v[..., :, None] * v[..., None, :])
+    # what each element adds to 2 v vᵀ, picked from (2w v, −2w v, w² − v·v): one addition per
+    # element, as ``x − y`` equals ``x + (−y)`` exactly
+    add = np.empty((*q.shape[:-1], 7))
+    np.multiply(2.0 * w[..., None], v, out=add[..., 0:3])
+    np.negative(add[..., 0:3], out=add[..., 3:6])
+    add[..., 6] = w * w - np.add.reduce(v * v, axis=-1)
+    out += add.take(_ROT_TAKE, axis=-1).reshape(out.shape)
+    return out
 
 
 def _quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:

@@ -1,15 +1,16 @@
 """Validation matrix of the default preset on walks it was not tuned on.
 
-    python tests/benchmarks/validation.py [--quick | --sampled] [--tuning] [--data DIR]
+    python tests/benchmarks/validation.py [--quick | --full] [--tuning] [--data DIR]
                                           [--jobs 2] [--no-write]
 
 (a) Simulated grid: cadence 50 … 130 steps/min × placement (foot, ankle) × 51.2, 102.4 and
     204.8 Hz × mount (level, yaw ±30°, roll and pitch ±10°) × path (the thesis path,
-    rectangles turning left and right, 50 m straight, a figure-eight) × 3 seeds: the whole
-    product, 1200 cells (3600 walks, about 5 minutes on 2 cores). ``--sampled`` covers every
-    (cadence, placement, rate, path) with the mounts rotated through them so that every mount
-    meets every cadence, path and placement (240 cells, for tuning); ``--quick`` one seed of
-    48 cells (every cadence × placement × rate).
+    rectangles turning left and right, 50 m straight, a figure-eight) × 3 seeds. By default
+    every (cadence, placement, rate, path) with the mounts rotated through them so that every
+    mount meets every cadence, path and placement: 240 cells, 720 walks, about a minute on 2
+    idle cores. ``--full`` runs the whole product (1200 cells, 3600 walks, about 5 minutes idle,
+    half an hour on a loaded machine); ``--quick`` one seed of 48 cells (every cadence ×
+    placement × rate).
 (b) Ankle variants the engine does not assume: other pivot (ankle joint) heights and sensor
     heights on the shank, a soft-tissue wobble after heel strike, harder and softer heel strikes.
 (c) gaitmap's real walk at 204.8, 102.4 and 51.2 Hz: strides against the mocap strides and the
@@ -844,7 +845,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--quick", action="store_true", help="one seed, 48 cells")
-    g.add_argument("--sampled", action="store_true", help="240 cells: mounts rotated through")
+    g.add_argument("--full", action="store_true", help="the whole product (1200 cells)")
     ap.add_argument("--tuning", action="store_true", help="the tuning seeds (1, 2, 3)")
     ap.add_argument("--seeds", type=int, nargs="+", help="other seeds")
     ap.add_argument("--data", help=f"folder of the real loop walks (else ${LOOP_ENV})")
@@ -856,7 +857,7 @@ def main() -> int:
     ap.add_argument("--compare", metavar="JSON", help="compare every cell with a --save file")
     ap.add_argument("--no-write", action="store_true", help="only print the tables")
     args = ap.parse_args()
-    mode = "quick" if args.quick else "sampled" if args.sampled else "full"
+    mode = "quick" if args.quick else "full" if args.full else "sampled"
     seeds = args.seeds or (TUNING_SEEDS if args.tuning else HELD_OUT_SEEDS)
     if args.quick and not args.seeds:
         seeds = seeds[:1]

@@ -1,0 +1,353 @@
+"""A row and a verdict for each walk, the session's walk table and the per-walk CSV.
+
+:func:`summarise_walk` turns a :class:`~shimmerlive.records.Walk`, its strides and what the run
+knows about it (target cadence, expected distance, samples lost and link gaps during the walk,
+clipped accelerometer samples, whether the baseline before it was still, the preset) into a
+:class:`~shimmerlive.records.WalkSummary` with a verdict and plain reasons.
+
+The rules (:class:`VerdictRules` holds the limits):
+
+========================================================  ============
+reason                                                    verdict
+========================================================  ============
+fewer than ``min_strides`` (10) strides                   ``invalid``
+cadence more than 5 % off the target                      ``invalid``
+samples lost or a link gap during the walk                ``attention``
+the accelerometer the analysis uses clipped               ``attention``
+the baseline before the walk was not still                ``attention``
+distance more than 10 % off the expected one              ``attention``
+the ``thesis`` preset (its lengths are off by metres)     ``attention``
+========================================================  ============
+
+``invalid`` means the walk cannot answer the protocol's question: too few strides for a cadence
+or stride-length estimate, or a walk not done at the cadence the step asked for (redo it).
+``attention`` means the figures exist but one of them may be off for a known reason: look at it
+before using it. A walk with no reason is ``valid``; the verdict is the worst of its reasons.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from shimmerlive.errors import OutputError
+from shimmerlive.records import Label, Stride, Verdict, Walk, WalkSummary
+
+__all__ = [
+    "CSV_COLUMNS",
+    "THESIS_WARNING",
+    "VerdictRules",
+    "analysis_clipped",
+    "format_walk_row",
+    "format_walk_table",
+    "summarise_walk",
+    "walk_summary_dict",
+    "walks_csv_text",
+    "write_walks_csv",
+]
+
+THESIS_WARNING = (
+    "thesis preset: the seed's Euler-angle integration gives stride lengths and distances off "
+    "by metres (docs/algorithms.md); compare only the cadence, never read its lengths as results"
+)
+
+_RANK: dict[Verdict, int] = {"valid": 0, "attention": 1, "invalid": 2}
+
+
+@dataclass(frozen=True, slots=True)
+class VerdictRules:
+    """The limits of the verdict rules (the defaults are issue 10's)."""
+
+    min_strides: int = 10
+    cadence_tolerance: float = 0.05  # fraction of the target
+    distance_tolerance: float = 0.10  # fraction of the expected distance
+
+
+def analysis_clipped(clipped: Mapping[str, int]) -> int:
+    """The clipped-sample count that matters for the analysis, from per-channel counts (as in
+    :attr:`~shimmerlive.records.UnitStatus.clipped`): the wide-range accelerometer's when the
+    unit streams it (the analysis replaces clipped low-noise samples by wide-range ones), else
+    the low-noise one's."""
+    if "accel_wr" in clipped:
+        return int(clipped["accel_wr"])
+    return int(clipped.get("accel_ln", 0))
+
+
+def summarise_walk(
+    walk: Walk,
+    strides: Sequence[Stride],
+    *,
+    label: Label | None = None,
+    target_ppm: float | None = None,
+    expected_distance_m: float | None = None,
+    lost_samples: int = 0,
+    link_gaps: int = 0,
+    clipped_samples: int = 0,
+    baseline_still: bool | None = None,
+    baseline_reason: str = "",
+    preset: str = "default",
+    rules: VerdictRules | None = None,
+) -> WalkSummary:
+    """The row of one walk, with its verdict and reasons (pure).
+
+    Parameters
+    ----------
+    walk
+        The walk as the walk splitter closed it.
+    strides
+        Its strides (strides of other walks or devices are ignored).
+    label
+        The protocol step's label; its ``target_ppm`` / ``expected_distance_m`` are used when
+        those arguments are not given.
+    lost_samples, link_gaps
+        Samples lost and link gaps (reconnections, dropped stretches) during the walk.
+    clipped_samples
+        Samples of the walk on which the accelerometer the analysis uses clipped (see
+        :func:`analysis_clipped`).
+    baseline_still
+        Whether the standing baseline before the walk passed the still check (``None``: not
+        checked); ``baseline_reason`` says why not.
+    preset
+        The analysis preset; ``"thesis"`` adds :data:`THESIS_WARNING`.
+    """
+    r = rules or VerdictRules()
+    if label is not None:
+        target_ppm = label.target_ppm if target_ppm is None else target_ppm
+        expected_distance_m = (
+            label.expected_distance_m if expected_distance_m is None else expected_distance_m
+        )
+    own = [s for s in strides if s.walk == walk.index and s.device == walk.device]
+    lengths = [s.length_m for s in own if math.isfinite(s.length_m)]
+    sl_mean = sum(lengths) / len(lengths) if lengths else float("nan")
+    sl_sd = (
+        math.sqrt(sum((x - sl_mean) ** 2 for x in lengths) / (len(lengths) - 1))
+        if len(lengths) > 1
+        else float("nan")
+    )
+    n_strides = walk.strides
+    ppm = walk.step_frequency_ppm
+    reasons: list[tuple[Verdict, str]] = []
+    if n_strides < r.min_strides:
+        reasons.append(("invalid", f"only {n_strides} strides (at least {r.min_strides} needed)"))
+    error_ppm: float | None = None
+    if target_ppm is not None:
+        error_ppm = ppm - target_ppm if math.isfinite(ppm) else None
+        if error_ppm is None:
+            reasons.append(("invalid", f"no cadence measured (target {target_ppm:g} ppm)"))
+        elif abs(error_ppm) > r.cadence_tolerance * target_ppm:
+            reasons.append(
+                (
+                    "invalid",
+                    f"cadence {ppm:.1f} ppm is {100 * error_ppm / target_ppm:+.1f} % off the "
+                    f"target {target_ppm:g} ppm (limit ±{100 * r.cadence_tolerance:g} %)",
+                )
+            )
+    if lost_samples > 0 or link_gaps > 0:
+        parts = []
+        if lost_samples > 0:
+            parts.append(f"{lost_samples} samples lost")
+        if link_gaps > 0:
+            parts.append(f"{link_gaps} link gap{'s' if link_gaps > 1 else ''}")
+        reasons.append(("attention", " and ".join(parts) + " during the walk"))
+    if clipped_samples > 0:
+        reasons.append(
+            (
+                "attention",
+                f"accelerometer clipped on {clipped_samples} samples (velocity and stride "
+                "length may be short; choose a wider range)",
+            )
+        )
+    if baseline_still is False:
+        why = f": {baseline_reason}" if baseline_reason else ""
+        reasons.append(("attention", f"the baseline before the walk was not still{why}"))
+    if expected_distance_m is not None:
+        d = walk.distance_m
+        off = (d - expected_distance_m) / expected_distance_m if math.isfinite(d) else math.inf
+        if abs(off) > r.distance_tolerance:
+            measured = f"{d:.1f} m" if math.isfinite(d) else "not measured"
+            reasons.append(
+                (
+                    "attention",
+                    f"distance {measured} is {100 * off:+.0f} % off the expected "
+                    f"{expected_distance_m:g} m (limit ±{100 * r.distance_tolerance:g} %)"
+                    if math.isfinite(off)
+                    else f"distance {measured} (expected {expected_distance_m:g} m)",
+                )
+            )
+    if preset == "thesis":
+        reasons.append(("attention", THESIS_WARNING))
+    verdict: Verdict = max((v for v, _ in reasons), key=_RANK.__getitem__, default="valid")
+    return WalkSummary(
+        device=walk.device,
+        walk=walk.index,
+        label=walk.label,
+        start_s=walk.start_s,
+        end_s=walk.end_s,
+        strides=n_strides,
+        step_frequency_ppm=ppm,
+        stride_length_mean_m=sl_mean,
+        stride_length_sd_m=sl_sd,
+        velocity_mps=walk.mean_stride_velocity_mps,
+        distance_m=walk.distance_m,
+        closure_error_m=walk.closure_error_m,
+        target_ppm=target_ppm,
+        step_frequency_error_ppm=error_ppm,
+        expected_distance_m=expected_distance_m,
+        verdict=verdict,
+        reasons=tuple(text for _, text in reasons),
+    )
+
+
+# --- output -----------------------------------------------------------------------------------
+
+
+def _num(v: float | None, fmt: str, dash: str = "—") -> str:
+    return dash if v is None or not math.isfinite(v) else format(v, fmt)
+
+
+def _pct(a: float | None, b: float | None) -> float | None:
+    if a is None or b is None or not math.isfinite(a) or b == 0:
+        return None
+    return 100.0 * (a - b) / b
+
+
+def walk_summary_dict(s: WalkSummary) -> dict[str, Any]:
+    """One walk's row as plain data (the report's ``walks[]`` verdict fields and the CSV's);
+    numbers that are not known are ``None``."""
+
+    def clean(v: float | None) -> float | None:
+        return None if v is None or not math.isfinite(v) else float(v)
+
+    return {
+        "device": s.device,
+        "walk": s.walk,
+        "label": s.label,
+        "start_s": clean(s.start_s),
+        "end_s": clean(s.end_s),
+        "verdict": s.verdict,
+        "reasons": list(s.reasons),
+        "target_ppm": clean(s.target_ppm),
+        "step_frequency_ppm": clean(s.step_frequency_ppm),
+        "step_frequency_error_ppm": clean(s.step_frequency_error_ppm),
+        "step_frequency_error_percent": clean(_pct(s.step_frequency_ppm, s.target_ppm)),
+        "strides": s.strides,
+        "stride_length_mean_m": clean(s.stride_length_mean_m),
+        "stride_length_sd_m": clean(s.stride_length_sd_m),
+        "velocity_mps": clean(s.velocity_mps),
+        "distance_m": clean(s.distance_m),
+        "expected_distance_m": clean(s.expected_distance_m),
+        "distance_error_percent": clean(_pct(s.distance_m, s.expected_distance_m)),
+        "closure_error_m": clean(s.closure_error_m),
+    }
+
+
+CSV_COLUMNS = (
+    "device", "walk", "label", "start_s", "end_s", "verdict", "reasons", "target_ppm",
+    "step_frequency_ppm", "step_frequency_error_ppm", "step_frequency_error_percent", "strides",
+    "stride_length_mean_m", "stride_length_sd_m", "velocity_mps", "distance_m",
+    "expected_distance_m", "distance_error_percent", "closure_error_m",
+)  # fmt: skip
+"""The per-walk CSV's columns: the keys of :func:`walk_summary_dict`, in order."""
+
+
+def walks_csv_text(summaries: Sequence[WalkSummary]) -> str:
+    """The per-walk CSV (``--walks-csv``): a header row of :data:`CSV_COLUMNS`, one row per
+    walk; ``reasons`` joined by ``"; "``, unknown numbers empty."""
+    out = io.StringIO()
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    for s in summaries:
+        d = walk_summary_dict(s)
+        d["reasons"] = "; ".join(s.reasons)
+        w.writerow("" if d[c] is None else d[c] for c in CSV_COLUMNS)
+    return out.getvalue()
+
+
+def write_walks_csv(path: str | Path, summaries: Sequence[WalkSummary]) -> None:
+    """Write :func:`walks_csv_text` to ``path`` (through ``path.part``, renamed when complete)."""
+    p = Path(path)
+    part = p.with_name(p.name + ".part")
+    try:
+        part.write_text(walks_csv_text(summaries), encoding="utf-8")
+        os.replace(part, p)
+    except OSError as exc:
+        part.unlink(missing_ok=True)
+        raise OutputError(f"{p}: cannot write the per-walk CSV ({exc.strerror or exc})") from exc
+
+
+def format_walk_row(s: WalkSummary) -> str:
+    """One walk on one line, as printed when it ends, e.g.
+    ``right  walk 70 ppm #1: 70.4 ppm (target 70, +0.4) · 14 strides · 1.21 ± 0.03 m · …``."""
+    target = ""
+    if s.target_ppm is not None:
+        target = f" (target {s.target_ppm:g}, {_num(s.step_frequency_error_ppm, '+.1f')})"
+    dist = f"{_num(s.distance_m, '.1f')} m"
+    if s.expected_distance_m is not None:
+        dist += f" of {s.expected_distance_m:g}"
+    head = (
+        f"{s.device}  {s.label}: {_num(s.step_frequency_ppm, '.1f')} ppm{target} · "
+        f"{s.strides} strides · {_num(s.stride_length_mean_m, '.2f')} ± "
+        f"{_num(s.stride_length_sd_m, '.2f')} m · {_num(s.velocity_mps, '.2f')} m/s · {dist} · "
+        f"closure {_num(s.closure_error_m, '.2f')} m → {s.verdict}"
+    )
+    return head + "".join(f"\n    {reason}" for reason in s.reasons)
+
+
+def format_walk_table(summaries: Sequence[WalkSummary], *, reasons: bool = True) -> str:
+    """The session summary: one line per walk (device, label, target and measured ppm with the
+    error, strides, stride length mean ± SD, speed, distance against the expected, closure,
+    verdict), then each walk's reasons below the table (numbered by row). A reason every walk
+    shares (the ``thesis`` preset's warning) is said once, above the table."""
+    if not summaries:
+        return "no walk"
+    shared = set(summaries[0].reasons).intersection(*(s.reasons for s in summaries[1:]))
+    shared_first = [r for r in summaries[0].reasons if r in shared and r == THESIS_WARNING]
+    cols = ("#", "device", "walk", "target", "ppm", "error", "strides", "stride m", "m/s",
+            "dist m", "expected", "closure m", "verdict")  # fmt: skip
+    rows = []
+    for i, s in enumerate(summaries, 1):
+        rows.append(
+            (
+                str(i),
+                s.device,
+                s.label,
+                _num(s.target_ppm, "g"),
+                _num(s.step_frequency_ppm, ".1f"),
+                _num(s.step_frequency_error_ppm, "+.1f"),
+                str(s.strides),
+                f"{_num(s.stride_length_mean_m, '.2f')} ± {_num(s.stride_length_sd_m, '.2f')}",
+                _num(s.velocity_mps, ".2f"),
+                _num(s.distance_m, ".1f"),
+                _num(s.expected_distance_m, "g"),
+                _num(s.closure_error_m, ".2f"),
+                s.verdict,
+            )
+        )
+    widths = [max(len(c), *(len(r[k]) for r in rows)) for k, c in enumerate(cols)]
+    left = {1, 2, 12}
+
+    def line(cells: Sequence[str]) -> str:
+        return "  ".join(
+            c.ljust(w) if k in left else c.rjust(w)
+            for k, (c, w) in enumerate(zip(cells, widths, strict=True))
+        ).rstrip()
+
+    header = line(cols)
+    out = [f"note: {r}" for r in shared_first]
+    out += [header, "-" * len(header), *(line(r) for r in rows)]
+    if reasons:
+        for i, s in enumerate(summaries, 1):
+            for reason in s.reasons:
+                if reason not in shared_first:
+                    out.append(f"  #{i} {s.label}: {reason}")
+    valid = sum(s.verdict == "valid" for s in summaries)
+    attention = sum(s.verdict == "attention" for s in summaries)
+    invalid = sum(s.verdict == "invalid" for s in summaries)
+    out.append(f"{len(summaries)} walks: {valid} valid, {attention} attention, {invalid} invalid")
+    return "\n".join(out)

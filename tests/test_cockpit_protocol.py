@@ -1,0 +1,201 @@
+"""Protocol files and the step state machine (cockpit/protocol.py)."""
+
+from __future__ import annotations
+
+import pytest
+
+from shimmerlive.cockpit.protocol import Protocol, ProtocolRunner
+from shimmerlive.errors import ConfigError
+
+
+def _status(runner: ProtocolRunner, n: int | None = None) -> list[tuple[str, str]]:
+    steps = runner.steps if n is None else runner.steps[:n]
+    return [(s.text, s.status) for s in steps]
+
+
+def test_thesis_is_the_seeds_protocol():
+    p = Protocol.load("thesis")
+    assert len(p.steps) == 19
+    assert [s.kind for s in p.steps] == ["baseline", *(["walk", "baseline"] * 9)]
+    assert all(s.seconds == 30 for s in p.steps if s.kind == "baseline")
+    assert [(w.label, w.target_ppm, w.expected_distance_m) for w in p.walks] == [
+        (f"walk {ppm} ppm #{n}", ppm, 32.0) for ppm in (70, 85, 100) for n in (1, 2, 3)
+    ]
+    assert Protocol.load("free").steps == ()
+
+
+def test_a_protocol_file_round_trips_and_bad_files_say_what_is_wrong(tmp_path):
+    f = tmp_path / "short.toml"
+    f.write_text(
+        '[[step]]\nkind = "baseline"\nseconds = 10\n'
+        '[[step]]\nkind = "walk"\nlabel = "fast"\ntarget_ppm = 110\n'
+    )
+    p = Protocol.load(f)
+    assert p.name == "short" and [s.describe() for s in p.steps] == [
+        "baseline · 10 s still",
+        "fast · 110 ppm",
+    ]
+    assert Protocol.from_dict(p.to_dict()) == p
+    cases = {
+        '[[step]]\nkind = "run"': "kind must be",
+        '[[step]]\nkind = "walk"': "a walk needs a label",
+        '[[step]]\nkind = "baseline"': "needs seconds",
+        '[[step]]\nkind = "baseline"\nseconds = -1': "must be positive",
+        '[[step]]\nkind = "walk"\nlabel = "w"\ntarget_ppm = "fast"': "must be a number",
+        '[[step]]\nkind = "walk"\nlabel = "w"\nspeed = 1': "unknown key 'speed'",
+        '[[step]]\nkind = "baseline"\nseconds = 5\ntarget_ppm = 70': "a baseline has no",
+        "steps = 3": "unknown key 'steps'",
+        "[[step": "not valid TOML",
+    }
+    for text, message in cases.items():
+        f.write_text(text)
+        with pytest.raises(ConfigError, match=message):
+            Protocol.load(f)
+    with pytest.raises(ConfigError, match="no such protocol; use thesis or free"):
+        Protocol.load(tmp_path / "missing.toml")
+
+
+def test_next_walks_through_the_steps_and_the_labels_follow():
+    r = ProtocolRunner(Protocol.load("thesis"))
+    assert r.in_force is None and r.upcoming is not None and r.upcoming.text == "baseline"
+    up = r.next(0.0)
+    assert up.in_force is not None and up.in_force.kind == "baseline"
+    assert r.remaining_s(12.5) == pytest.approx(17.5)
+    up = r.next(30.0)
+    walk = up.in_force
+    assert walk is not None
+    assert (walk.text, walk.kind, walk.target_ppm, walk.expected_distance_m) == (
+        "walk 70 ppm #1",
+        "walk",
+        70.0,
+        32.0,
+    )
+    assert [(lab.text, lab.start_s, lab.end_s) for lab in up.ended] == [("baseline", 0.0, 30.0)]
+    assert r.remaining_s(40.0) is None
+    r.next(75.0)
+    assert _status(r, 4) == [
+        ("baseline", "done"),
+        ("walk 70 ppm #1", "done"),
+        ("baseline", "in progress"),
+        ("walk 70 ppm #2", "todo"),
+    ]
+    for k in range(17):  # steps 3..18 start, then the last one ends
+        r.next(100.0 + k)
+    assert r.finished and r.in_force is None
+    assert [lab.text for lab in r.labels if lab.kind == "walk"] == [
+        w.label for w in Protocol.load("thesis").walks
+    ]
+    assert all(lab.end_s is not None for lab in r.labels)
+    assert not r.next(200.0).changed  # nothing left
+
+
+def test_redo_during_the_baseline_after_a_walk_queues_the_walk_and_a_baseline():
+    r = ProtocolRunner(Protocol.load("thesis"))
+    r.next(0.0)
+    r.next(30.0)
+    r.next(75.0)  # walk 70 #1 done, baseline in progress
+    up = r.redo(80.0)
+    assert up.in_force is not None and up.in_force.text == "baseline"  # the baseline goes on
+    assert _status(r, 6) == [
+        ("baseline", "done"),
+        ("walk 70 ppm #1", "redone"),
+        ("baseline", "in progress"),
+        ("walk 70 ppm #1 (redo)", "todo"),
+        ("baseline", "todo"),
+        ("walk 70 ppm #2", "todo"),
+    ]
+    up = r.next(105.0)
+    assert up.in_force is not None
+    assert (up.in_force.text, up.in_force.target_ppm) == ("walk 70 ppm #1 (redo)", 70.0)
+    # and once more, during the walk itself: it ends and a baseline starts at once
+    up = r.redo(110.0)
+    assert up.in_force is not None and up.in_force.text == "baseline"
+    assert [(lab.text, lab.end_s) for lab in up.ended] == [("walk 70 ppm #1 (redo)", 110.0)]
+    assert _status(r, 7)[3:] == [
+        ("walk 70 ppm #1 (redo)", "redone"),
+        ("baseline", "in progress"),
+        ("walk 70 ppm #1 (redo 2)", "todo"),
+        ("baseline", "todo"),
+    ]
+    assert r.can_redo is False  # a baseline right after a redone (not done) walk
+
+
+def test_skip_takes_the_next_walk_and_its_baseline():
+    r = ProtocolRunner(Protocol.load("thesis"))
+    r.next(0.0)
+    up = r.skip()
+    assert up.in_force is not None and up.in_force.text == "baseline" and not up.ended
+    assert _status(r, 4) == [
+        ("baseline", "in progress"),
+        ("walk 70 ppm #1", "skipped"),
+        ("baseline", "skipped"),
+        ("walk 70 ppm #2", "todo"),
+    ]
+    up = r.next(30.0)
+    assert up.in_force is not None and up.in_force.text == "walk 70 ppm #2"
+
+
+def test_undo_takes_back_a_mistaken_next_and_reapply_does_it_again():
+    r = ProtocolRunner(Protocol.load("thesis"))
+    r.next(0.0)
+    r.next(30.0)
+    r.next(75.0)
+    before = r.labels
+    up = r.next(80.0)  # pressed Next too early: walk 70 #2 started during the baseline
+    assert up.in_force is not None and up.in_force.text == "walk 70 ppm #2"
+    up = r.undo()
+    # the baseline is in force again from its own start; the mistaken label is withdrawn
+    assert up.in_force is not None and (up.in_force.text, up.in_force.start_s) == ("baseline", 75)
+    assert [(lab.text, lab.start_s) for lab in up.withdrawn] == [("walk 70 ppm #2", 80.0)]
+    assert [(lab.text, lab.start_s, lab.end_s) for lab in up.withdrawn_records()] == [
+        ("walk 70 ppm #2", 80.0, 80.0)
+    ]
+    assert r.labels == before
+    assert _status(r, 4)[2:] == [("baseline", "in progress"), ("walk 70 ppm #2", "todo")]
+    up = r.reapply()
+    assert up.in_force is not None and (up.in_force.text, up.in_force.start_s) == (
+        "walk 70 ppm #2",
+        80.0,
+    )
+    assert [(lab.text, lab.end_s) for lab in up.ended] == [("baseline", 80.0)]
+    # undo of a redo restores the walk's status and the queue
+    r.undo()
+    r.redo(81.0)
+    assert r.steps[3].text == "walk 70 ppm #1 (redo)"
+    r.undo()
+    assert _status(r, 4)[1:] == [
+        ("walk 70 ppm #1", "done"),
+        ("baseline", "in progress"),
+        ("walk 70 ppm #2", "todo"),
+    ]
+    # a new operation drops what could have been reapplied
+    r.undo()
+    assert r.can_reapply
+    r.next(82.0)
+    assert not r.can_reapply and not r.reapply().changed
+    # back to the start and no further
+    while r.can_undo:
+        r.undo()
+    assert r.in_force is None and r.labels == () and not r.undo().changed
+
+
+def test_typed_labels_and_the_free_protocol():
+    r = ProtocolRunner(Protocol.load("free"))
+    assert not r.next(0.0).changed and not r.finished
+    up = r.set_free_label("baseline standing", 1.0)
+    assert up.in_force is not None and up.in_force.kind == "baseline"
+    up = r.set_free_label("walk to the door", 20.0)
+    assert up.in_force is not None and (up.in_force.kind, up.in_force.target_ppm) == ("", None)
+    assert [(lab.text, lab.end_s) for lab in up.ended] == [("baseline standing", 20.0)]
+    assert not r.set_free_label("  ", 21.0).changed
+    # in a protocol, a typed label ends the step's label; the step's own end stays where it was
+    t = ProtocolRunner(Protocol.load("thesis"))
+    t.next(0.0)
+    t.set_free_label("subject coughed", 10.0)
+    up = t.next(30.0)
+    assert [(lab.text, lab.start_s, lab.end_s) for lab in t.labels] == [
+        ("baseline", 0.0, 10.0),
+        ("subject coughed", 10.0, 30.0),
+        ("walk 70 ppm #1", 30.0, None),
+    ]
+    assert t.steps[0].status == "done"

@@ -1,0 +1,183 @@
+"""The per-walk verdict, the session table and the per-walk CSV (cockpit/verdict.py)."""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import replace
+
+import pytest
+
+from shimmerlive.cockpit.verdict import (
+    CSV_COLUMNS,
+    THESIS_WARNING,
+    analysis_clipped,
+    format_walk_row,
+    format_walk_table,
+    summarise_walk,
+    walk_summary_dict,
+    write_walks_csv,
+)
+from shimmerlive.errors import OutputError
+from shimmerlive.records import Label, Stride, Walk
+
+
+def _walk(strides=14, ppm=70.4, distance=32.6, index=0):
+    return Walk(
+        device="right",
+        index=index,
+        label="walk 70 ppm #1",
+        start_s=30.0,
+        end_s=55.0,
+        strides=strides,
+        step_frequency_ppm=ppm,
+        stride_duration_s=120.0 / ppm,
+        mean_stride_length_m=1.2,
+        mean_stride_velocity_mps=1.1,
+        distance_m=distance,
+        start_xy_m=(0.0, 0.0),
+        end_xy_m=(0.3, 0.1),
+        closure_error_m=0.32,
+    )
+
+
+def _strides(n=14, walk=0, lengths=None):
+    lengths = lengths or [1.2 + 0.02 * ((-1) ** i) for i in range(n)]
+    return [
+        Stride("right", i, walk, 30.0 + i, 31.0 + i, length, 1.1, 0.0, (0.0, 0.0))
+        for i, length in enumerate(lengths)
+    ]
+
+
+LABEL = Label("walk 70 ppm #1", 30.0, None, kind="walk", target_ppm=70.0, expected_distance_m=32)
+
+
+def test_a_good_walk_is_valid_with_its_row():
+    s = summarise_walk(_walk(), _strides() + _strides(5, walk=1), label=LABEL)
+    assert (s.verdict, s.reasons) == ("valid", ())
+    assert s.target_ppm == 70.0 and s.expected_distance_m == 32.0
+    assert s.step_frequency_error_ppm == pytest.approx(0.4)
+    assert s.stride_length_mean_m == pytest.approx(1.2)
+    assert s.stride_length_sd_m == pytest.approx(0.02 * math.sqrt(14 / 13))  # other walk ignored
+    assert (s.strides, s.velocity_mps, s.distance_m, s.closure_error_m) == (14, 1.1, 32.6, 0.32)
+
+
+# (arguments, walk changes, verdict, words of the reason); each row also runs just inside the
+# limit, where the reason must not fire
+RULES = [
+    ({}, {"strides": 9}, {"strides": 10}, "invalid", "only 9 strides (at least 10 needed)"),
+    ({}, {"ppm": 73.6}, {"ppm": 73.4}, "invalid", "+5.1 % off the target 70 ppm"),
+    ({}, {"ppm": 66.4}, {"ppm": 66.6}, "invalid", "-5.1 % off the target 70 ppm"),
+    ({}, {"distance": 35.3}, {"distance": 35.1}, "attention", "+10 % off the expected 32 m"),
+    ({}, {"distance": 28.7}, {"distance": 28.9}, "attention", "-10 % off the expected 32 m"),
+]
+
+
+@pytest.mark.parametrize(("kw", "bad", "ok", "verdict", "words"), RULES)
+def test_each_walk_rule_fires_outside_its_limit_only(kw, bad, ok, verdict, words):
+    s = summarise_walk(_walk(**bad), _strides(), label=LABEL, **kw)
+    assert s.verdict == verdict
+    assert len(s.reasons) == 1 and words in s.reasons[0]
+    good = summarise_walk(_walk(**ok), _strides(), label=LABEL, **kw)
+    assert (good.verdict, good.reasons) == ("valid", ())
+
+
+CONTEXT = [
+    ({"lost_samples": 12}, {"lost_samples": 0}, "12 samples lost during the walk"),
+    ({"link_gaps": 1}, {"link_gaps": 0}, "1 link gap during the walk"),
+    ({"lost_samples": 3, "link_gaps": 2}, {}, "3 samples lost and 2 link gaps during the walk"),
+    ({"clipped_samples": 40}, {"clipped_samples": 0}, "accelerometer clipped on 40 samples"),
+    (
+        {"baseline_still": False, "baseline_reason": "gyro varies by 4.0 deg/s"},
+        {"baseline_still": True},
+        "the baseline before the walk was not still: gyro varies by 4.0 deg/s",
+    ),
+    ({"preset": "thesis"}, {"preset": "default"}, THESIS_WARNING),
+]
+
+
+@pytest.mark.parametrize(("bad", "ok", "words"), CONTEXT)
+def test_what_the_run_knows_makes_attention(bad, ok, words):
+    s = summarise_walk(_walk(), _strides(), label=LABEL, **bad)
+    assert s.verdict == "attention" and len(s.reasons) == 1 and s.reasons[0].startswith(words)
+    good = summarise_walk(_walk(), _strides(), label=LABEL, **ok)
+    assert (good.verdict, good.reasons) == ("valid", ())
+
+
+def test_the_worst_reason_decides_and_all_are_listed():
+    s = summarise_walk(_walk(strides=6, distance=20.0), _strides(6), label=LABEL, link_gaps=1)
+    assert s.verdict == "invalid"
+    assert [r.split(" ")[0] for r in s.reasons] == ["only", "1", "distance"]
+    # no target, no expected distance: those rules cannot fire
+    free = summarise_walk(_walk(ppm=90.0, distance=5.0), _strides())
+    assert (free.verdict, free.target_ppm, free.step_frequency_error_ppm) == ("valid", None, None)
+    # explicit arguments win over the label's
+    s = summarise_walk(_walk(ppm=90.0), _strides(), label=LABEL, target_ppm=90.0)
+    assert s.verdict == "valid" and s.target_ppm == 90.0
+
+
+def test_the_thesis_warning_says_lengths_are_off_by_metres():
+    assert "Euler-angle integration" in THESIS_WARNING and "off by metres" in THESIS_WARNING
+
+
+def test_analysis_clipped_takes_the_wide_range_accelerometer_when_there_is_one():
+    assert analysis_clipped({"accel_ln": 500, "accel_wr": 3}) == 3
+    assert analysis_clipped({"accel_ln": 500}) == 500
+    assert analysis_clipped({}) == 0
+
+
+def _session():
+    a = summarise_walk(_walk(), _strides(), label=LABEL)
+    b = summarise_walk(
+        replace(_walk(index=1, strides=8), label="walk 85 ppm #1"),
+        _strides(8, walk=1),
+        target_ppm=85.0,
+        expected_distance_m=32.0,
+        link_gaps=1,
+    )
+    return [a, b]
+
+
+def test_the_session_table_and_the_live_row():
+    a, b = _session()
+    table = format_walk_table([a, b])
+    lines = table.splitlines()
+    assert lines[0].split() == [
+        "#", "device", "walk", "target", "ppm", "error", "strides", "stride", "m", "m/s",
+        "dist", "m", "expected", "closure", "m", "verdict",
+    ]  # fmt: skip
+    assert lines[2].split()[-1] == "valid" and "70.4" in lines[2] and "1.20 ± 0.02" in lines[2]
+    assert lines[3].split()[-1] == "invalid"
+    assert "  #2 walk 85 ppm #1: only 8 strides" in table
+    assert "  #2 walk 85 ppm #1: 1 link gap during the walk" in table
+    assert lines[-1] == "2 walks: 1 valid, 0 attention, 1 invalid"
+    # the thesis preset's warning is said once, above the table
+    t = [replace(s, reasons=(*s.reasons, THESIS_WARNING), verdict="attention") for s in (a, b)]
+    shown = format_walk_table(t)
+    assert shown.startswith(f"note: {THESIS_WARNING}\n") and shown.count(THESIS_WARNING) == 1
+    row = format_walk_row(b)
+    assert row.startswith("right  walk 85 ppm #1: 70.4 ppm (target 85, -14.6) · 8 strides")
+    assert row.splitlines()[1:] == [
+        "    only 8 strides (at least 10 needed)",
+        "    cadence 70.4 ppm is -17.2 % off the target 85 ppm (limit ±5 %)",
+        "    1 link gap during the walk",
+    ]
+    assert format_walk_table([]) == "no walk"
+
+
+def test_the_per_walk_csv(tmp_path):
+    a, b = _session()
+    path = tmp_path / "walks.csv"
+    write_walks_csv(path, [a, b])
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    assert tuple(rows[0]) == CSV_COLUMNS
+    assert rows[0]["verdict"] == "valid" and rows[0]["reasons"] == ""
+    assert rows[1]["reasons"] == "; ".join(b.reasons)
+    assert float(rows[0]["step_frequency_error_percent"]) == pytest.approx(100 * 0.4 / 70)
+    assert float(rows[0]["distance_error_percent"]) == pytest.approx(100 * 0.6 / 32)
+    assert not (tmp_path / "walks.csv.part").exists()
+    d = walk_summary_dict(summarise_walk(_walk(), _strides(1)))  # one stride: no SD
+    assert d["stride_length_sd_m"] is None and d["target_ppm"] is None
+    with pytest.raises(OutputError, match="cannot write the per-walk CSV"):
+        write_walks_csv(tmp_path / "no" / "walks.csv", [a])

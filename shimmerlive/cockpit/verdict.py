@@ -27,6 +27,7 @@ before using it. A walk with no reason is ``valid``; the verdict is the worst of
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -277,7 +278,8 @@ def write_walks_csv(path: str | Path, summaries: Sequence[WalkSummary]) -> None:
         part.write_text(walks_csv_text(summaries), encoding="utf-8")
         os.replace(part, p)
     except OSError as exc:
-        part.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            part.unlink(missing_ok=True)
         raise OutputError(f"{p}: cannot write the per-walk CSV ({exc.strerror or exc})") from exc
 
 

@@ -1,14 +1,24 @@
-"""The control panel: connection, start/stop, recording, standing-baseline calibration, session
-labels and per-unit status. It wires the widgets to a :class:`SessionController` and nothing
-more: every engine call goes through the controller."""
+"""The control panel: connection, session record, start/stop, recording, the protocol's steps,
+the metronome, calibration, session labels, per-unit status and a row per walk. It wires the
+widgets to a :class:`SessionController` and nothing more: every engine call goes through the
+controller (or, where the controller has no call yet, through the small seams below)."""
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import replace
+from datetime import datetime
+from pathlib import Path
+from typing import Any
 
-from shimmerlive.records import Label
+from shimmerlive.cockpit.metronome import Metronome
+from shimmerlive.cockpit.protocol import LabelUpdate
+from shimmerlive.cockpit.session_record import SessionRecord
+from shimmerlive.cockpit.verdict import THESIS_WARNING, summarise_walk
+from shimmerlive.device.calibration import Calibration, parse_all_calibration
+from shimmerlive.errors import ShimmerliveError
+from shimmerlive.records import CalibrationChange, Label, SampleBlock, WalkSummary
 from shimmerlive.ui.bridge import (
     CONNECTING,
     IDLE,
@@ -21,10 +31,15 @@ from shimmerlive.ui.qt import QtGui, QtWidgets
 from shimmerlive.ui.session import SessionChoice, SessionFactory, next_free_path, open_session
 from shimmerlive.ui.widgets import (
     CalibrationBox,
+    CalibrationDialog,
     ConnectionBox,
     LabelBox,
+    MetronomeBox,
+    ProtocolBox,
     RecordingBox,
+    SessionBox,
     StatusTable,
+    WalkTable,
     format_duration,
 )
 
@@ -38,10 +53,40 @@ _STATE_TEXT = {
 }
 
 
+class _Counts:
+    """Per-unit counters (lost samples, link gaps) sampled with the status, so that a walk's
+    share can be told from its start and end times (to the status interval)."""
+
+    def __init__(self) -> None:
+        self.points: dict[str, list[tuple[float, int, int]]] = {}
+
+    def add(self, device: str, t_s: float, lost: int, gaps: int) -> None:
+        pts = self.points.setdefault(device, [])
+        if not pts or pts[-1][1:] != (lost, gaps) or t_s - pts[-1][0] > 1.0:
+            pts.append((t_s, lost, gaps))
+
+    def _at(self, device: str, t_s: float) -> tuple[int, int]:
+        lost = gaps = 0
+        for t, n_lost, n_gaps in self.points.get(device, []):
+            if t > t_s:
+                break
+            lost, gaps = n_lost, n_gaps
+        return lost, gaps
+
+    def between(self, device: str, start_s: float, end_s: float) -> tuple[int, int]:
+        """Lost samples and link gaps counted from ``start_s`` to ``end_s`` (the first status
+        after the end counts: a gap is counted when the samples after it arrive)."""
+        after = next((t for t, _, _ in self.points.get(device, []) if t >= end_s), end_s)
+        a, b = self._at(device, start_s), self._at(device, after)
+        return b[0] - a[0], b[1] - a[1]
+
+
 class ControlPanel(QtWidgets.QWidget):
     """The panel window. ``base`` is the choice the widgets start from (and whose options the
     widgets do not show — Rerun file, report, preset — are kept from); ``list_ports`` fills
-    the unit list."""
+    the unit list. ``session`` and ``protocol`` preset the session record and the protocol;
+    ``auto_name`` names the recording after the session record at each start (the recording
+    box's name is then a proposal). ``metronome`` replaces the metronome (tests)."""
 
     def __init__(
         self,
@@ -50,6 +95,11 @@ class ControlPanel(QtWidgets.QWidget):
         base: SessionChoice | None = None,
         list_ports: Callable[[], Sequence[object]] | None = None,
         interval_ms: int = 200,
+        session: SessionRecord | None = None,
+        protocol: str | None = None,
+        auto_name: bool = False,
+        metronome: Metronome | None = None,
+        calibration_folder: str | None = None,
         parent: QtWidgets.QWidget | None = None,
     ) -> None:
         super().__init__(parent)  # type: ignore[arg-type]  # PyQt6 stub quirk
@@ -58,22 +108,41 @@ class ControlPanel(QtWidgets.QWidget):
         self._list_ports = list_ports
         self.controller = SessionController(factory, interval_ms=interval_ms, parent=self)
         self.connection = ConnectionBox()
+        self.session_box = SessionBox()
         self.recording = RecordingBox()
         self.calibration = CalibrationBox()
         self.labels = LabelBox()
+        self.protocol = ProtocolBox()
+        self.metronome = MetronomeBox(metronome)
         self.status_table = StatusTable()
+        self.walk_table = WalkTable()
+        self.walk_note = QtWidgets.QLabel("")
+        self.walk_note.setWordWrap(True)
+        self.walk_note.setStyleSheet("color: #a15c00;")
         self.start_button = QtWidgets.QPushButton("Start streaming")
         self.stop_button = QtWidgets.QPushButton("Stop")
         self.state_label = QtWidgets.QLabel(_STATE_TEXT[IDLE])
         self.message = QtWidgets.QLabel("")
         self.message.setWordWrap(True)
         self.message.setStyleSheet("color: #b00020; font-weight: bold;")
+        self.auto_name = auto_name
+        self.calibration_folder = calibration_folder
+        self.calibration_writer: Callable[[str, bytes], None] | None = None
+        self.record: SessionRecord | None = None  # the record of the run in progress / last
+        self.summaries: list[WalkSummary] = []
+        self.dialog: CalibrationDialog | None = None
+        self._counts = _Counts()
         self._ran = False
         self._layout()
         self._wire()
         self.refresh_ports()
         self._apply_base(self.base)
+        if session is not None:
+            self.session_box.set_record(session)
+        if protocol is not None and not self.protocol.load(protocol):
+            self.show_error(self.protocol.error)
         self._state_changed(IDLE)
+        self._show_default_name()
 
     # -- building ---------------------------------------------------------------------------
 
@@ -84,16 +153,22 @@ class ControlPanel(QtWidgets.QWidget):
             pixmap = QtWidgets.QStyle.StandardPixmap
             self.start_button.setIcon(style.standardIcon(pixmap.SP_MediaPlay))
             self.stop_button.setIcon(style.standardIcon(pixmap.SP_MediaStop))
+        self.start_button.setToolTip("connect the units and start recording")
+        self.stop_button.setToolTip("stop the units, finish the analysis, close every file")
         run_row = QtWidgets.QHBoxLayout()
         run_row.addWidget(self.start_button)
         run_row.addWidget(self.stop_button)
         run_row.addWidget(self.state_label, 1)
         left = QtWidgets.QVBoxLayout()
         left.addWidget(self.connection)
+        left.addWidget(self.session_box)
         left.addWidget(self.recording)
         left.addLayout(run_row)
-        left.addWidget(self.labels)
         left.addStretch(1)
+        middle = QtWidgets.QVBoxLayout()
+        middle.addWidget(self.protocol, 1)
+        middle.addWidget(self.metronome)
+        middle.addWidget(self.labels)
         right = QtWidgets.QVBoxLayout()
         status_box = QtWidgets.QGroupBox("Status per unit")
         QtWidgets.QVBoxLayout(status_box).addWidget(self.status_table)
@@ -102,9 +177,16 @@ class ControlPanel(QtWidgets.QWidget):
         right.addStretch(1)
         top = QtWidgets.QHBoxLayout()
         top.addLayout(left, 3)
-        top.addLayout(right, 2)
+        top.addLayout(middle, 3)
+        top.addLayout(right, 3)
+        walks = QtWidgets.QGroupBox("Walks: a row and a verdict for each")
+        walks_col = QtWidgets.QVBoxLayout(walks)
+        walks_col.addWidget(self.walk_note)
+        walks_col.addWidget(self.walk_table)
+        self.walk_table.setMinimumHeight(120)
         outer = QtWidgets.QVBoxLayout(self)
-        outer.addLayout(top, 1)
+        outer.addLayout(top, 3)
+        outer.addWidget(walks, 1)
         outer.addWidget(self.message)
 
     def _wire(self) -> None:
@@ -112,9 +194,13 @@ class ControlPanel(QtWidgets.QWidget):
         self.start_button.clicked.connect(self.start)
         self.stop_button.clicked.connect(c.stop)
         self.connection.refresh_button.clicked.connect(self.refresh_ports)
-        self.labels.label_requested.connect(c.add_label)
+        self.labels.label_requested.connect(self.protocol.type_label)
+        self.protocol.label_update.connect(self._protocol_label)
+        self.protocol.protocol_changed.connect(lambda _p: self._show_default_name())
+        self.session_box.changed.connect(self._show_default_name)
         self.calibration.check_requested.connect(c.check_still)
         self.calibration.record_requested.connect(c.record_calibration)
+        self.calibration.calibrate_requested.connect(self.open_calibration)
         c.state_changed.connect(self._state_changed)
         c.status_updated.connect(self._show_status)
         c.error.connect(self.show_error)
@@ -149,6 +235,13 @@ class ControlPanel(QtWidgets.QWidget):
         except Exception as exc:  # listing ports must never take the panel down
             self.show_error(f"cannot list serial ports: {exc}")
 
+    def session_record(self, started: datetime | None = None) -> SessionRecord:
+        """The session record the fields describe (raises for a subject that is a name)."""
+        placement = {} if self.connection.simulated else self.connection.placements()
+        return self.session_box.record(
+            protocol=self.protocol.protocol.name, placement=placement, started=started
+        )
+
     def choice(self) -> SessionChoice:
         """The run the widgets describe (on top of ``base``)."""
         conn = self.connection
@@ -159,6 +252,9 @@ class ControlPanel(QtWidgets.QWidget):
             simulate = conn.scenario.currentText().strip() or "demo"
         else:
             ports = tuple(conn.units())
+        metadata = dict(b.metadata)
+        if self.record is not None:
+            metadata.update(self.record.to_metadata())
         return replace(
             b,
             ports=ports,
@@ -167,21 +263,61 @@ class ControlPanel(QtWidgets.QWidget):
             rate_hz=conn.rate_hz(),
             record_path=self.recording.path(),
             viewer=conn.viewer.isChecked(),
+            metadata=metadata,
         )
 
     def start(self) -> None:
         self.message.clear()
+        try:
+            self.record = self.session_record(datetime.now().replace(microsecond=0))
+        except ShimmerliveError as exc:
+            self.show_error(str(exc))
+            return
+        if self.auto_name and self.recording.path() is not None:
+            folder = Path(self.recording.path() or ".").parent
+            self.recording.set_path(next_free_path(str(folder / self.record.file_name(".mcap"))))
         choice = self.choice()
         try:
             choice.validate()
         except Exception as exc:
             self.show_error(str(exc))
             return
+        self._fresh_run()
         self.controller.start(choice)
 
     def show_error(self, text: str) -> None:
         logger.info("panel: %s", text)
         self.message.setText(text)
+
+    def _fresh_run(self) -> None:
+        """A new run starts with fresh state: counters, still check, walk rows."""
+        self._counts = _Counts()
+        self.summaries = []
+        self.walk_table.set_summaries([])
+        self.walk_note.clear()
+        self.calibration.clear()
+        self.status_table.setColumnCount(0)
+
+    def _show_default_name(self) -> None:
+        try:
+            record = self.session_record(datetime.now().replace(microsecond=0))
+        except ShimmerliveError as exc:
+            self.session_box.show_default_name(str(exc))
+            return
+        self.session_box.show_default_name(record.default_name)
+
+    # -- labels and the protocol --------------------------------------------------------------
+
+    def _protocol_label(self, update: LabelUpdate) -> None:
+        """A protocol step (or a typed label) changed the label in force: the session gets it
+        and the metronome follows the walk's target cadence."""
+        label = update.in_force
+        if label is not None:
+            self.controller.add_label(label.text)
+        self.metronome.follow(label)
+
+    def _show_label(self, label: Label) -> None:
+        self.labels.show_label(label)
 
     # -- shown state --------------------------------------------------------------------------
 
@@ -200,32 +336,164 @@ class ControlPanel(QtWidgets.QWidget):
                 csv_path=b.csv_path and next_free_path(b.csv_path),
                 truth_path=b.truth_path and next_free_path(b.truth_path),
             )
+            # the next run starts afresh: its protocol from the first step, no label, no beat
+            self.metronome.stop()
+            self.protocol.restart()
+            self.protocol.set_time(0.0)
+            self.labels.show_label(None)
         self._ran = not idle
         self.start_button.setEnabled(idle)
         self.stop_button.setEnabled(state == STREAMING)
         self.connection.setEnabled(idle)
         self.recording.set_locked(not idle)
+        self.session_box.set_locked(not idle)
+        self.protocol.choice.setEnabled(idle)
+        self.protocol.load_button.setEnabled(idle)
         self.calibration.set_streaming(state == STREAMING)
         self.state_label.setText(_STATE_TEXT.get(state, state))
+        if state == STREAMING:
+            self._show_calibration_in_force()
 
     def _show_status(self, snap: PanelStatus) -> None:
         self.status_table.show_status(snap)
         running = snap.state in (STREAMING, STOPPING)
         self.recording.show_size(snap.record_path, snap.record_bytes, running=running)
+        t = max(snap.status.last_t_s.values(), default=0.0)
         if snap.state == STREAMING:
-            t = max(snap.status.last_t_s.values(), default=0.0)
             self.state_label.setText(f"streaming · {format_duration(t)} of sensor time")
+            self.protocol.set_time(t)
+        for device, t_dev in snap.status.last_t_s.items():
+            self._counts.add(
+                device,
+                t_dev,
+                snap.status.lost_samples.get(device, 0),
+                snap.status.gaps.get(device, 0),
+            )
         if snap.sink_errors:
             self.show_error("; ".join(snap.sink_errors))
         if snap.label is not None:
             self.labels.show_label(snap.label)
 
-    def _show_label(self, label: Label) -> None:
-        self.labels.show_label(label)
-
     def _finished(self, results: object) -> None:
         n = sum(len(r.strides) for r in results) if isinstance(results, list) else 0
         self.state_label.setText(f"finished: {n} strides; files closed")
+        if isinstance(results, list):
+            self.show_walks(results)
+
+    def show_walks(self, results: Sequence[Any]) -> list[WalkSummary]:
+        """A row and a verdict for each walk of a finished run. The target cadence and the
+        expected distance come from the protocol's labels; samples lost and link gaps from the
+        status counters over the walk."""
+        labels = self.protocol.runner.labels
+        preset = self.base.preset
+        out = []
+        for res in results:
+            for walk in res.walks:
+                label = next(
+                    (
+                        lab
+                        for lab in reversed(labels)
+                        if lab.text == walk.label and lab.start_s <= walk.end_s
+                    ),
+                    None,
+                )
+                lost, gaps = self._counts.between(res.device, walk.start_s, walk.end_s)
+                out.append(
+                    summarise_walk(
+                        walk,
+                        res.strides,
+                        label=label,
+                        lost_samples=lost,
+                        link_gaps=gaps,
+                        preset=preset,
+                    )
+                )
+        self.summaries = out
+        shared = bool(out) and all(THESIS_WARNING in s.reasons for s in out)
+        self.walk_note.setText(THESIS_WARNING if shared else "")
+        self.walk_table.set_summaries(
+            [replace(s, reasons=tuple(r for r in s.reasons if r != THESIS_WARNING)) for s in out]
+            if shared
+            else out
+        )
+        return out
+
+    # -- calibration --------------------------------------------------------------------------
+
+    def _devices(self) -> list[Any]:
+        snap = self.controller.last_status
+        return list(snap.devices) if snap is not None else []
+
+    def _in_force(self, info: Any) -> dict[str, Calibration]:
+        if not getattr(info, "calibration", b""):
+            return {}
+        try:
+            return parse_all_calibration(bytes(info.calibration), ranges=dict(info.ranges))
+        except ShimmerliveError:
+            return {}
+
+    def _show_calibration_in_force(self) -> None:
+        from shimmerlive.cockpit.calstore import describe
+
+        lines = []
+        for info in self._devices():
+            for sensor, cal in self._in_force(info).items():
+                if sensor in ("accel_ln", "accel_wr", "gyro"):
+                    lines.append(f"{info.device} {describe(cal, sensor)}")
+        self.calibration.show_in_force(lines)
+
+    def _recent(self, device: str, window_s: float) -> SampleBlock | None:
+        """Seam: the unit's recent samples from the session (``None`` without a run)."""
+        handle = self.controller.handle
+        pipeline = getattr(getattr(handle, "session", None), "_pipeline", None)
+        worker = getattr(pipeline, "worker", None)
+        recent = getattr(worker, "recent", None)
+        return None if recent is None else recent(device, window_s)
+
+    def _record_change(self, change: CalibrationChange) -> None:
+        """Seam: record a calibration change in the session, in order with the samples."""
+        handle = self.controller.handle
+        pipeline = getattr(getattr(handle, "session", None), "_pipeline", None)
+        inject = getattr(pipeline, "inject", None)
+        if inject is None:
+            self.show_error("the calibration change could not be recorded: no run in progress")
+            return
+        inject(change)
+        self.calibration.show_recorded(change)
+
+    def open_calibration(self, device: str | None = None) -> CalibrationDialog | None:
+        """Open the calibration dialog for one unit (the first, or the one asked for)."""
+        devices = self._devices()
+        if device is not None:
+            devices = [d for d in devices if d.device == device]
+        if not devices:
+            self.show_error("start streaming first: calibration needs live samples")
+            return None
+        info = devices[0]
+        if device is None and len(devices) > 1:
+            names = [d.device for d in devices]
+            name, ok = QtWidgets.QInputDialog.getItem(self, "Calibrate", "Unit", names, 0, False)
+            if not ok:
+                return None
+            info = devices[names.index(name)]
+        in_force = self._in_force(info)
+        if not in_force:
+            self.show_error(f"{info.device}: its calibration is unknown; reconnect the unit")
+            return None
+        writer = self.calibration_writer
+        dev = info.device
+        self.dialog = CalibrationDialog(
+            dev,
+            info.name or dev,
+            in_force,
+            lambda: self._recent(dev, 1.0),
+            write=None if writer is None else (lambda payload: writer(dev, payload)),
+            record=self._record_change,
+            store_folder=self.calibration_folder,
+            parent=self,
+        )
+        self.dialog.show()
+        return self.dialog
 
     # -- Qt events ----------------------------------------------------------------------------
 
@@ -233,5 +501,6 @@ class ControlPanel(QtWidgets.QWidget):
         """Closing the window stops the run and closes its files before the window goes."""
         if self.controller.state != IDLE:
             self.state_label.setText(_STATE_TEXT[STOPPING])
+        self.metronome.stop()
         self.controller.shutdown()
         super().closeEvent(event)

@@ -1,0 +1,83 @@
+"""Metronome timing: the beats given against the target period over a 60 s walk.
+
+For each cadence of the thesis protocol (70, 85, 100 steps/min) the metronome runs for
+``--seconds`` (60) and every beat is recorded. Reported per cadence: the beats, the worst
+distance of a beat from its due time ``start + k·period`` (drift would make this grow through
+the walk), the worst and mean interval error against the period, and the mean period achieved.
+The target: every beat within 5 ms. With ``--load`` a busy thread per core runs alongside, as
+when the analysis and the viewer share the machine.
+
+Where there is no audio output (a headless machine) this measures the visible beat's thread;
+with audio, the clicks are placed by frame on the sound card's clock (see
+``shimmerlive/cockpit/metronome.py``) and the figures are those of its frame grid.
+
+Run: nice -n 10 .venv/bin/python tests/benchmarks/metronome.py [--seconds 60] [--load]
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import time
+
+import numpy as np
+
+from shimmerlive.cockpit.metronome import Metronome, period_ns
+
+
+def _burn(stop_at: float) -> None:
+    x = 0
+    while time.monotonic() < stop_at:
+        x += 1
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--load", action="store_true", help="a busy process per core alongside")
+    ap.add_argument("--ppm", type=float, nargs="*", default=[70.0, 85.0, 100.0])
+    args = ap.parse_args()
+    m = Metronome(audio=True)
+    print(m.status)
+    print(
+        f"{'ppm':>5} {'beats':>5} {'worst |beat - due| ms':>21} {'worst |interval - P| ms':>23} "
+        f"{'mean |interval - P| ms':>22} {'period achieved ms':>18}"
+    )
+    worst_all = 0.0
+    for ppm in args.ppm:
+        burners = []
+        if args.load:
+            stop_at = time.monotonic() + args.seconds + 1
+            burners = [
+                multiprocessing.Process(target=_burn, args=(stop_at,))
+                for _ in range(os.cpu_count() or 1)
+            ]
+            for b in burners:
+                b.start()
+        n0 = len(m.beats)
+        m.start(ppm)
+        time.sleep(args.seconds)
+        m.stop()
+        for b in burners:
+            b.join()
+        beats = m.beats[n0:]
+        given = np.array([b.given_ns for b in beats], dtype=np.int64)
+        due = np.array([b.due_ns for b in beats], dtype=np.int64)
+        p = period_ns(ppm)
+        late_ms = np.abs(given - due) / 1e6
+        intervals = np.diff(given)
+        interval_err = np.abs(intervals - p) / 1e6
+        worst = max(float(late_ms.max()), float(interval_err.max()))
+        worst_all = max(worst_all, worst)
+        print(
+            f"{ppm:5.0f} {len(beats):5d} {late_ms.max():21.3f} {interval_err.max():23.3f} "
+            f"{interval_err.mean():22.3f} {intervals.mean() / 1e6:18.3f}"
+        )
+    m.close()
+    verdict = "met" if worst_all <= 5.0 else "NOT met"
+    print(f"worst case {worst_all:.3f} ms: target 5 ms {verdict}")
+
+
+if __name__ == "__main__":
+    main()

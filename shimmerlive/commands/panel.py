@@ -23,7 +23,29 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="SCENARIO",
         help="preselect a simulated unit serving SCENARIO (default: demo)",
     )
+    p.add_argument(
+        "--port",
+        action="append",
+        default=[],
+        metavar="[LABEL=]PORT",
+        help="preselect a unit, e.g. right=/dev/rfcomm0 or COM5 (repeat for several units)",
+    )
     p.add_argument("--speed", type=float, default=1.0, help="simulated unit's speed (1 = real)")
+    p.add_argument(
+        "--protocol",
+        metavar="NAME|FILE",
+        help="the protocol to run: thesis (default), free (typed labels) or a .toml file",
+    )
+    p.add_argument("--subject", default="", metavar="CODE", help="subject code, e.g. S01")
+    p.add_argument(
+        "--session",
+        default="",
+        metavar="NAME",
+        help="session name (default: "
+        "date_time_protocol-subject-placement, as recordings/README.md names files)",
+    )
+    p.add_argument("--operator", default="", help="who runs the session")
+    p.add_argument("--notes", default="", help="free notes for the session record")
     p.add_argument(
         "--record",
         metavar="FILE.mcap",
@@ -52,10 +74,24 @@ def run(args: argparse.Namespace) -> int:
         )
     if not args.speed > 0:
         raise UsageError("--speed must be positive (1 = real time)")
+    if args.simulate and args.port:
+        raise UsageError("choose --port or --simulate, not both")
+    from shimmerlive.cockpit.protocol import Protocol
+    from shimmerlive.cockpit.session_record import SessionRecord
+    from shimmerlive.commands._live import parse_port
     from shimmerlive.ui import SessionChoice, run_panel
     from shimmerlive.ui.session import next_free_path
 
+    ports = tuple(parse_port(spec, i) for i, spec in enumerate(args.port))
+    if len({label for label, _ in ports}) != len(ports):
+        raise UsageError("two --port options have the same label; give each LABEL=PORT")
+    protocol = Protocol.load(args.protocol or "thesis")  # a bad file stops here, with its reason
+    record = SessionRecord(
+        subject=args.subject, name=args.session, operator=args.operator, notes=args.notes,
+        protocol=protocol.name,
+    )  # fmt: skip
     base = SessionChoice(
+        ports=ports,
         simulate=args.simulate,
         speed=args.speed,
         record_path=args.record or next_free_path("session.mcap"),
@@ -68,6 +104,9 @@ def run(args: argparse.Namespace) -> int:
         autostart=args.start or args.screenshot is not None,
         screenshot_path=args.screenshot,
         screenshot_after_s=args.screenshot_after,
+        session=record,
+        protocol=args.protocol or "thesis",
+        auto_name=args.record is None,
     )
     if run.results is not None:
         from shimmerlive.commands._summary import walk_table

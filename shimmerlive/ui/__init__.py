@@ -18,6 +18,7 @@ from shimmerlive.ui.session import SessionChoice, SessionFactory, SessionHandle,
 
 if TYPE_CHECKING:
     from shimmerlive.algorithms import DeviceResult
+    from shimmerlive.cockpit.session_record import SessionRecord
 
 __all__ = [
     "PanelRun",
@@ -48,6 +49,9 @@ def run_panel(
     list_ports: Callable[[], Sequence[Any]] | None = None,
     screenshot_path: str | None = None,
     screenshot_after_s: float = 8.0,
+    session: SessionRecord | None = None,
+    protocol: str | None = None,
+    auto_name: bool = False,
 ) -> PanelRun:
     """Open the panel and run the Qt event loop until the window is closed (or Ctrl-C).
 
@@ -65,6 +69,9 @@ def run_panel(
     screenshot_path
         Save a PNG of the panel ``screenshot_after_s`` seconds after streaming started (or
         when the run ends, if sooner), then close.
+    session, protocol, auto_name
+        The session record and the protocol the panel starts with; ``auto_name`` names each
+        run's recording after the session record (see :class:`~shimmerlive.ui.panel.ControlPanel`).
 
     Returns
     -------
@@ -83,8 +90,15 @@ def run_panel(
     app: QtCore.QCoreApplication = QtWidgets.QApplication.instance() or QtWidgets.QApplication(
         ["shimmerlive"]
     )
-    panel = ControlPanel(factory=session_factory or open_session, base=base, list_ports=list_ports)
-    panel.resize(panel.sizeHint().expandedTo(QtCore.QSize(980, 560)))
+    panel = ControlPanel(
+        factory=session_factory or open_session,
+        base=base,
+        list_ports=list_ports,
+        session=session,
+        protocol=protocol,
+        auto_name=auto_name,
+    )
+    panel.resize(panel.sizeHint().expandedTo(QtCore.QSize(1400, 860)))
     panel.show()
     previous = signal.signal(signal.SIGINT, lambda *_: panel.close())
     wake = QtCore.QTimer(panel)  # lets Python see Ctrl-C while Qt's loop runs

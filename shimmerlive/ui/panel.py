@@ -132,6 +132,7 @@ class ControlPanel(QtWidgets.QWidget):
         self.summaries: list[WalkSummary] = []
         self.dialog: CalibrationDialog | None = None
         self._counts = _Counts()
+        self._last_labels: tuple[Label, ...] = ()
         self._ran = False
         self._layout()
         self._wire()
@@ -338,6 +339,7 @@ class ControlPanel(QtWidgets.QWidget):
             )
             # the next run starts afresh: its protocol from the first step, no label, no beat
             self.metronome.stop()
+            self._last_labels = self.protocol.runner.labels
             self.protocol.restart()
             self.protocol.set_time(0.0)
             self.labels.show_label(None)
@@ -384,7 +386,8 @@ class ControlPanel(QtWidgets.QWidget):
         """A row and a verdict for each walk of a finished run. The target cadence and the
         expected distance come from the protocol's labels; samples lost and link gaps from the
         status counters over the walk."""
-        labels = self.protocol.runner.labels
+        running = self.controller.state != IDLE
+        labels = self.protocol.runner.labels if running else self._last_labels
         preset = self.base.preset
         out = []
         for res in results:

@@ -698,7 +698,7 @@ class ProtocolBox(QtWidgets.QGroupBox):
             self.redo_button: "do the last walk again, after a baseline (R)",
             self.skip_button: "skip the next step to do (S)",
             self.undo_button: "take back the last Next, Redo or Skip (Ctrl+Z)",
-            self.reapply_button: "do what Undo took back again (Ctrl+Shift+Z)",
+            self.reapply_button: "do what Undo took back again (Ctrl+Shift+Z or Ctrl+Y)",
         }
         for button, tip in tips.items():
             button.setToolTip(tip)
@@ -707,8 +707,9 @@ class ProtocolBox(QtWidgets.QGroupBox):
             "next": self._shortcut(Qt.Key.Key_Space, self.next),
             "redo": self._shortcut(Qt.Key.Key_R, self.redo),
             "skip": self._shortcut(Qt.Key.Key_S, self.skip),
-            "undo": self._shortcut(QtGui.QKeySequence.StandardKey.Undo, self.undo),
-            "reapply": self._shortcut(QtGui.QKeySequence.StandardKey.Redo, self.reapply),
+            "undo": self._shortcut("Ctrl+Z", self.undo),
+            "reapply": self._shortcut("Ctrl+Shift+Z", self.reapply),
+            "reapply-y": self._shortcut("Ctrl+Y", self.reapply),
         }
         top = QtWidgets.QHBoxLayout()
         top.addWidget(self.choice, 1)
@@ -1099,9 +1100,8 @@ class CalibrationDialog(QtWidgets.QDialog):
         self.fetch, self.write, self.record = fetch, write, record
         self.store_folder = store_folder
         self.changes: list[CalibrationChange] = []
-        self.accel = {
-            name: SixPositionCalibration() for name in ("accel_ln", "accel_wr") if name in in_force
-        }
+        # one six-position calibration per accelerometer the unit streams (made as they show)
+        self.accel: dict[str, SixPositionCalibration] = {}
         self.gyro = GyroTurnCalibration()
         self.mode = "accel"
         self._last_t = -math.inf
@@ -1170,8 +1170,9 @@ class CalibrationDialog(QtWidgets.QDialog):
             return
         gyro = np.asarray(ch["gyro"])[new]
         if self.mode == "accel":
-            for name, cal in self.accel.items():
-                if name in ch:
+            for name in ("accel_ln", "accel_wr"):
+                if name in ch and name in self.in_force:
+                    cal = self.accel.setdefault(name, SixPositionCalibration())
                     cal.add(t[new], np.asarray(ch[name])[new], gyro)
         else:
             acc_name = next((n for n in ("accel_ln", "accel_wr") if n in ch), None)
@@ -1211,11 +1212,10 @@ class CalibrationDialog(QtWidgets.QDialog):
         return "; ".join(parts) or "no change"
 
     def _show(self) -> None:
-        first = next(iter(self.accel.values()), None)
-        if first is not None:
-            self.accel_prompt.setText(first.prompt)
-            for f, box in self.face_boxes.items():
-                box.setChecked(f in first.faces)
+        first = next(iter(self.accel.values()), SixPositionCalibration())
+        self.accel_prompt.setText(first.prompt)
+        for f, box in self.face_boxes.items():
+            box.setChecked(f in first.faces)
         lines = []
         for name, cal in self.accel.items():
             if cal.complete:

@@ -40,9 +40,10 @@ def main() -> None:
     args = ap.parse_args()
     m = Metronome(audio=True)
     print(m.status)
+    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     print(
-        f"{'ppm':>5} {'beats':>5} {'worst |beat - due| ms':>21} {'worst |interval - P| ms':>23} "
-        f"{'mean |interval - P| ms':>22} {'period achieved ms':>18}"
+        f"{'ppm':>5} {'beats':>5} {'|beat - due| ms: median':>23} {'p99':>6} {'max':>7} "
+        f"{'over 5 ms':>9} {'|interval - P| ms: max':>22} {'period achieved ms':>18}"
     )
     worst_all = 0.0
     for ppm in args.ppm:
@@ -71,12 +72,15 @@ def main() -> None:
         worst = max(float(late_ms.max()), float(interval_err.max()))
         worst_all = max(worst_all, worst)
         print(
-            f"{ppm:5.0f} {len(beats):5d} {late_ms.max():21.3f} {interval_err.max():23.3f} "
-            f"{interval_err.mean():22.3f} {intervals.mean() / 1e6:18.3f}"
+            f"{ppm:5.0f} {len(beats):5d} {np.median(late_ms):23.3f} "
+            f"{np.percentile(late_ms, 99):6.3f} {late_ms.max():7.3f} "
+            f"{int((late_ms > 5.0).sum()):9d} {interval_err.max():22.3f} "
+            f"{intervals.mean() / 1e6:18.3f}"
         )
     m.close()
     verdict = "met" if worst_all <= 5.0 else "NOT met"
     print(f"worst case {worst_all:.3f} ms: target 5 ms {verdict}")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

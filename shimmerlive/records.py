@@ -25,8 +25,8 @@ other          (N,)      any other Shimmer3 channel by its protocol name, unit i
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import MISSING, dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -42,6 +42,26 @@ CHANNEL_UNITS = {
     "mag": "gauss",
     "battery": "mV",
 }
+
+
+NAN = float("nan")
+
+
+def wire(number: int | tuple[int, ...], default: Any = MISSING, **meta: Any) -> Any:
+    """A record field with its protobuf field number in the recording (``number``; a tuple for
+    a pair such as ``position_xy_m``, stored as ``position_x_m`` / ``position_y_m``).
+
+    These numbers are frozen: a recording written today must decode tomorrow
+    (``tests/test_records_schema.py`` fails if one changes). A new field takes the next free
+    number; the report, the stride CSV, the recording's protobuf schema and its reader all
+    follow from the record (:mod:`shimmerlive.recording_schema`, :mod:`shimmerlive.report`).
+    ``meta`` may carry ``names`` (the protobuf names of a pair's parts) and ``report=False``
+    (kept out of the report and the CSV).
+    """
+    metadata = {"proto": number, **meta}
+    if default is MISSING:
+        return field(metadata=metadata)
+    return field(default=default, metadata=metadata)
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,10 +143,10 @@ class GaitEvent:
     """A stance-phase event of one foot: initial contact (``stance_start``), terminal contact
     (``stance_end``, toe-off) or the mid-stance instant strides are cut at."""
 
-    device: str
-    kind: GaitEventKind
-    t_s: float
-    sample: int
+    device: str = wire(1)
+    kind: GaitEventKind = wire(2)
+    t_s: float = wire(3)
+    sample: int = wire(4)
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,24 +165,27 @@ class Stride:
     Optional parameters are ``nan`` when the preset does not estimate them.
     """
 
-    device: str
-    index: int
-    walk: int
-    start_s: float
-    end_s: float
-    length_m: float
-    velocity_mps: float
-    heading_deg: float
-    position_xy_m: tuple[float, float]
-    initial_contact_s: float = float("nan")
-    terminal_contact_s: float = float("nan")
-    stance_time_s: float = float("nan")
-    swing_time_s: float = float("nan")
-    turning_angle_deg: float = float("nan")
-    foot_clearance_m: float = float("nan")  # the sensor's highest lift above its stance level
-    ic_angle_deg: float = float("nan")  # sensor pitch at initial contact (+ = toe up)
-    tc_angle_deg: float = float("nan")  # sensor pitch at terminal contact (+ = toe up)
-    lateral_deviation_m: float = float("nan")  # sideways drift over the stride (+ = left)
+    device: str = wire(1, report=False)
+    index: int = wire(2)
+    walk: int = wire(3)
+    start_s: float = wire(4)
+    end_s: float = wire(5)
+    length_m: float = wire(6)
+    velocity_mps: float = wire(7)
+    heading_deg: float = wire(8)
+    position_xy_m: tuple[float, float] = wire((9, 10), names=("position_x_m", "position_y_m"))
+    initial_contact_s: float = wire(11, NAN)
+    terminal_contact_s: float = wire(12, NAN)
+    stance_time_s: float = wire(13, NAN)
+    swing_time_s: float = wire(14, NAN)
+    turning_angle_deg: float = wire(15, NAN)
+    foot_clearance_m: float = wire(16, NAN)  # the sensor's highest lift above its stance level
+    ic_angle_deg: float = wire(17, NAN)  # sensor pitch at initial contact (+ = toe up)
+    tc_angle_deg: float = wire(18, NAN)  # sensor pitch at terminal contact (+ = toe up)
+    lateral_deviation_m: float = wire(19, NAN)  # sideways drift over the stride (+ = left)
+
+    #: derived values the report and the stride CSV carry after the fields, in this order
+    DERIVED = ("duration_s", "cadence_ppm", "stride_time_s", "stance_percent", "max_sensor_lift_m")
 
     @property
     def duration_s(self) -> float:
@@ -206,20 +229,20 @@ class Pose:
 class Walk:
     """A stretch of walking between standing baselines, with its summary parameters."""
 
-    device: str
-    index: int
-    label: str
-    start_s: float
-    end_s: float
-    strides: int
-    step_frequency_ppm: float
-    stride_duration_s: float
-    mean_stride_length_m: float
-    mean_stride_velocity_mps: float
-    distance_m: float
-    start_xy_m: tuple[float, float]
-    end_xy_m: tuple[float, float]
-    closure_error_m: float
+    device: str = wire(1, report=False)
+    index: int = wire(2)
+    label: str = wire(3)
+    start_s: float = wire(4)
+    end_s: float = wire(5)
+    strides: int = wire(6)
+    step_frequency_ppm: float = wire(7)
+    stride_duration_s: float = wire(8)
+    mean_stride_length_m: float = wire(9)
+    mean_stride_velocity_mps: float = wire(10)
+    distance_m: float = wire(11)
+    start_xy_m: tuple[float, float] = wire((12, 13), names=("start_x_m", "start_y_m"))
+    end_xy_m: tuple[float, float] = wire((14, 15), names=("end_x_m", "end_y_m"))
+    closure_error_m: float = wire(16)
 
 
 @dataclass(frozen=True, slots=True)
@@ -227,24 +250,24 @@ class Label:
     """A session label (e.g. "walk 70 ppm #1") in force from ``start_s`` to ``end_s`` (``None``
     while open). Times are in the session's sensor time; ``host_time_ns`` when it was set."""
 
-    text: str
-    start_s: float
-    end_s: float | None = None
-    host_time_ns: int = 0
-    kind: str = ""  # "walk" | "baseline" | "" (free label); a protocol step sets it
-    target_ppm: float | None = None  # the walk's target cadence (metronome), when known
-    expected_distance_m: float | None = None  # the walk's expected distance, when known
+    text: str = wire(1)
+    start_s: float = wire(2)
+    end_s: float | None = wire(3, None)  # NaN in the recording while open
+    host_time_ns: int = wire(4, 0)
+    kind: str = wire(5, "")  # "walk" | "baseline" | "" (free label); a protocol step sets it
+    target_ppm: float | None = wire(6, None)  # the walk's target cadence (metronome)
+    expected_distance_m: float | None = wire(7, None)  # the walk's expected distance
 
 
 @dataclass(frozen=True, slots=True)
 class LinkGap:
     """A stretch with no data from a device (link lost and restored, or packets dropped)."""
 
-    device: str
-    start_s: float
-    end_s: float
-    lost_samples: int
-    reason: str = ""
+    device: str = wire(1)
+    start_s: float = wire(2)
+    end_s: float = wire(3)
+    lost_samples: int = wire(4)
+    reason: str = wire(5, "")
 
 
 @dataclass(frozen=True, slots=True)
@@ -253,11 +276,11 @@ class CalibrationChange:
     unit from the control panel). ``calibration`` is the raw all-calibration payload, as in
     :attr:`DeviceInfo.calibration` (empty when only ``description`` says what changed)."""
 
-    device: str
-    t_s: float
-    calibration: bytes = b""
-    description: str = ""
-    host_time_ns: int = 0
+    device: str = wire(1)
+    t_s: float = wire(2)
+    calibration: bytes = wire(4, b"")
+    description: str = wire(5, "")
+    host_time_ns: int = wire(3, 0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -291,20 +314,20 @@ class WalkSummary:
     one); ``step_frequency_error_ppm`` is measured − target. Lengths in metres, speed in m/s.
     """
 
-    device: str
-    walk: int
-    label: str
-    start_s: float
-    end_s: float
-    strides: int
-    step_frequency_ppm: float
-    stride_length_mean_m: float
-    stride_length_sd_m: float
-    velocity_mps: float
-    distance_m: float
-    closure_error_m: float
-    target_ppm: float | None = None
-    step_frequency_error_ppm: float | None = None
-    expected_distance_m: float | None = None
-    verdict: Verdict = "valid"
-    reasons: tuple[str, ...] = ()
+    device: str = wire(1)
+    walk: int = wire(2)
+    label: str = wire(3)
+    start_s: float = wire(4)
+    end_s: float = wire(5)
+    strides: int = wire(6)
+    step_frequency_ppm: float = wire(7)
+    stride_length_mean_m: float = wire(8)
+    stride_length_sd_m: float = wire(9)
+    velocity_mps: float = wire(10)
+    distance_m: float = wire(11)
+    closure_error_m: float = wire(12)
+    target_ppm: float | None = wire(13, None)
+    step_frequency_error_ppm: float | None = wire(14, None)
+    expected_distance_m: float | None = wire(15, None)
+    verdict: Verdict = wire(16, "valid")
+    reasons: tuple[str, ...] = wire(17, ())

@@ -112,53 +112,57 @@ def test_ctrl_c_exits_130_and_leaves_a_readable_recording(tmp_path):
          "--record", str(rec)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
     )  # fmt: skip
+    part = rec.with_name(rec.name + ".part")  # the recording's name while it is written
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (not rec.exists() or rec.stat().st_size < 20_000):
+    while time.monotonic() < deadline and (not part.exists() or part.stat().st_size < 20_000):
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
+    assert not part.exists()
     r = read_recording(rec)
     assert r.complete  # closed properly: footer written
     assert sum(len(b) for b in r.samples[r.devices[0].device]) > 50
 
 
 def test_labels_set_mid_session_name_the_walk_and_are_recorded(tmp_path):
-    from shimmerlive.commands._live import emulated_unit
-    from shimmerlive.pipeline.live import LiveOutputs, LiveSession
+    from shimmerlive.compose import RunOptions, build_live_run
 
     rec = tmp_path / "l.mcap"
-    with emulated_unit("demo", speed=20.0) as unit:
-        session = LiveSession(
-            [(unit.label, unit.port)],
-            outputs=LiveOutputs(record_path=str(rec)),
-            duration_s=unit.duration_s,
-        )
-        session.start()
-        while session.poll(0.05) and max(session.status().last_t_s.values(), default=0) < 5.0:
-            pass
-        first = session.add_label("walk 100 ppm #1")  # during the first baseline
-        results = session.join()
+    run = build_live_run(
+        RunOptions(simulate="demo", speed=20.0, scenario_labels=False, record_path=str(rec))
+    )
+    run.start()
+    while run.poll(0.05) and run.now_s() < 5.0:
+        pass
+    first = run.add_label("walk 100 ppm #1")  # during the first baseline
+    end = run.finish()
     assert 4.0 < first.start_s < 10.0
-    assert [w.label for w in results[0].walks] == ["walk 100 ppm #1"]
+    assert [w.label for w in end.results[0].walks] == ["walk 100 ppm #1"]
     labels = read_recording(rec).labels
     assert [lab.text for lab in labels] == ["walk 100 ppm #1"]
 
 
 def test_two_units_at_once_left_and_right(tmp_path):
     """Two emulated units on their own ptys, one session: both analysed, both recorded."""
-    from shimmerlive.commands._live import LiveOutputs, emulated_unit, run_live
+    from shimmerlive.compose import RunOptions, build_live_run
+    from shimmerlive.sources.emulated import emulated_unit
 
     rec, report = tmp_path / "two.mcap", tmp_path / "two.json"
     with (
         emulated_unit("demo", speed=20.0, seed=1) as a,
         emulated_unit("demo", speed=20.0, seed=2) as b,
     ):
-        results = run_live(
-            [("left", a.port), ("right", b.port)],
-            outputs=LiveOutputs(record_path=str(rec), report_path=str(report)),
-            duration_s=min(a.duration_s, b.duration_s),
+        run = build_live_run(
+            RunOptions(
+                ports=(("left", a.port), ("right", b.port)),
+                duration_s=min(a.duration_s, b.duration_s),
+                record_path=str(rec),
+                report_path=str(report),
+            )
         )
+        end = run.run_to_end()
+    results = end.results
     assert [r.device for r in results] == ["left", "right"]
     assert all(r.strides and r.samples > 2000 for r in results)
     r = read_recording(rec)

@@ -9,7 +9,7 @@ import math
 import pytest
 
 from shimmerlive.algorithms.base import DeviceResult
-from shimmerlive.errors import InputError
+from shimmerlive.errors import OutputError
 from shimmerlive.records import Label, StancePhase, Stride, Walk
 from shimmerlive.report import SCHEMA, build_report, write_report, write_stride_csv
 
@@ -118,7 +118,7 @@ def test_write_report_to_missing_directory_is_a_clean_error(tmp_path) -> None:
     rep = build_report(
         source_path="x", source_format="csv", preset="default", settings={}, results=[]
     )
-    with pytest.raises(InputError, match="cannot write"):
+    with pytest.raises(OutputError, match="cannot write"):
         write_report(tmp_path / "no" / "r.json", rep)
 
 

@@ -7,14 +7,14 @@ import pytest
 
 pytest.importorskip("pytestqt")
 
-from shimmerlive.errors import DeviceError
-from shimmerlive.pipeline.threads import Status
+from shimmerlive.pipeline.run import Status
 from shimmerlive.records import DeviceInfo, Label
+from shimmerlive.sinks.base import RunEnd
 from shimmerlive.sources.recording import read_recording
 from shimmerlive.ui.bridge import IDLE, STREAMING, SessionController
 from shimmerlive.ui.panel import ControlPanel
 from shimmerlive.ui.qt import Qt
-from shimmerlive.ui.session import SessionChoice, SessionHandle, open_session
+from shimmerlive.ui.session import SessionChoice, open_session
 
 
 def _sensor_time(panel):
@@ -96,7 +96,7 @@ def test_missing_port_is_a_message_not_a_crash(panel, qtbot):
     assert "cannot open serial port /dev/shimmerlive-no-such-port" in err.args[0]
     assert panel.message.text() == err.args[0]
     qtbot.waitUntil(lambda: panel.start_button.isEnabled(), timeout=2000)
-    assert panel.controller.state == IDLE and panel.controller.handle is None
+    assert panel.controller.state == IDLE and panel.controller.run is None
     assert panel.controller.exit_code == 4
 
 
@@ -110,21 +110,22 @@ def test_closing_the_window_while_streaming_closes_the_files(qtbot, tmp_path):
     p.start()
     qtbot.waitUntil(lambda: _sensor_time(p) > 2.0, timeout=10_000)
     p.close()  # blocks until the run stopped
-    assert p.controller.state == IDLE and p.controller.handle is None
+    assert p.controller.state == IDLE and p.controller.run is None
     r = read_recording(rec)
     assert r.complete
     assert sum(len(b) for b in r.samples["right"]) > 50
 
 
-class _FakeSession:
-    """Just enough of LiveSession for the bridge; ``fail_after`` polls raise a lost unit."""
+class _FakeRun:
+    """Just enough of a Run for the bridge; after ``lose_after`` polls the unit is lost for
+    good (the run ends by itself, as a real one does)."""
 
-    def __init__(self, fail_after=2):
+    def __init__(self, lose_after=2):
         self.devices = [DeviceInfo("right", sample_rate_hz=51.2)]
         self.polls = 0
-        self.fail_after = fail_after
+        self.lose_after = lose_after
         self.labels_set = []
-        self.stopped = False
+        self.stopped = None
         self.current_label = None
 
     def start(self):
@@ -132,42 +133,40 @@ class _FakeSession:
 
     def poll(self, timeout_s=0.2):
         self.polls += 1
-        if self.polls > self.fail_after:
-            raise DeviceError("/dev/rfcomm0: link lost for good after 8 reconnection attempts")
-        return True
+        return self.polls <= self.lose_after and self.stopped is None
 
     def status(self):
         return Status(samples={"right": 10 * self.polls}, last_t_s={"right": 0.1 * self.polls})
 
-    def add_label(self, text):
+    def add_label(self, text, **step):
         self.current_label = Label(text, 0.1 * self.polls)
         self.labels_set.append(self.current_label)
         return self.current_label
 
-    def stop(self):
-        self.stopped = True
-        return []
+    def stop(self, why="user"):
+        self.stopped = why
+
+    def finish(self):
+        if self.stopped is None:
+            msg = "/dev/rfcomm0: link lost for good after 60 s of reconnection attempts"
+            return RunEnd("unit_lost", [], {}, message=msg)
+        return RunEnd(self.stopped, [], {})
 
 
 def test_unit_lost_for_good_is_shown_and_the_panel_recovers(qtbot):
-    fake = _FakeSession(fail_after=3)
-    released = []
-
-    class Handle(SessionHandle):
-        def finish(self, results):
-            released.append(results)
-
-    ctl = SessionController(lambda choice: Handle(fake, choice), interval_ms=20)
+    fake = _FakeRun(lose_after=3)
+    ctl = SessionController(lambda choice: fake, interval_ms=20)
     with qtbot.waitSignal(ctl.error, timeout=5000) as err:
         ctl.start(SessionChoice(ports=(("right", "/dev/rfcomm0"),)))
     assert "link lost for good" in err.args[0]
-    assert ctl.state == IDLE and released == [None]  # emulator/ports released, no results
+    qtbot.waitUntil(lambda: ctl.state == IDLE, timeout=2000)
+    assert ctl.results == [] and ctl.last_end.stopped_by == "unit_lost"
     assert ctl.exit_code == 4  # what `live` returns for a unit lost for good
 
 
 def test_a_label_set_before_the_start_is_in_force_from_the_start(qtbot):
-    fake = _FakeSession(fail_after=10_000)
-    ctl = SessionController(lambda choice: SessionHandle(fake, choice), interval_ms=20)
+    fake = _FakeRun(lose_after=10_000)
+    ctl = SessionController(lambda choice: fake, interval_ms=20)
     with qtbot.waitSignal(ctl.label_changed, timeout=1000) as pending:
         ctl.add_label("baseline")
     assert pending.args[0] == Label("baseline", 0.0)
@@ -176,13 +175,13 @@ def test_a_label_set_before_the_start_is_in_force_from_the_start(qtbot):
     assert [lab.text for lab in fake.labels_set] == ["baseline"]
     with qtbot.waitSignal(ctl.finished, timeout=5000):
         ctl.stop()
-    assert fake.stopped
+    assert fake.stopped == "user" and ctl.exit_code == 0
 
 
 def test_open_session_refuses_a_missing_folder(tmp_path):
-    from shimmerlive.errors import InputError
+    from shimmerlive.errors import UsageError
 
-    with pytest.raises(InputError, match="folder does not exist"):
+    with pytest.raises(UsageError, match="does not exist"):
         open_session(SessionChoice(simulate="demo", record_path=str(tmp_path / "x" / "a.mcap")))
 
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shimmerlive.errors import InputError, UsageError
-from shimmerlive.pipeline.live import check_still
-from shimmerlive.pipeline.threads import Status
+from shimmerlive.algorithms.still import check_still
+from shimmerlive.errors import UsageError
+from shimmerlive.pipeline.run import Status
 from shimmerlive.records import DeviceInfo, SampleBlock, Stride
 from shimmerlive.ui.session import SessionChoice
 
@@ -82,8 +82,10 @@ def test_device_figures_show_units_and_dashes_for_unknowns():
 def test_choice_validation_names_the_problem(tmp_path):
     with pytest.raises(UsageError, match="choose a port"):
         SessionChoice().validate()
-    with pytest.raises(InputError, match="folder does not exist"):
-        SessionChoice(simulate="demo", record_path=str(tmp_path / "no" / "x.mcap")).validate()
+    with pytest.raises(UsageError, match="does not exist"):
+        SessionChoice(simulate="demo", record_path=str(tmp_path / "no" / "x.mcap")).check_outputs()
+    with pytest.raises(UsageError, match="choose ankle or foot"):
+        SessionChoice(simulate="demo", placement={"*": "knee"}).validate()
     SessionChoice(
         ports=(("right", "/dev/rfcomm0"),), record_path=str(tmp_path / "x.mcap")
     ).validate()
@@ -101,61 +103,3 @@ def test_next_free_path_never_names_an_existing_file(tmp_path):
     (tmp_path / "walk-3.mcap").write_bytes(b"x")
     assert next_free_path(str(a)) == str(tmp_path / "walk-4.mcap")
     assert next_free_path(str(tmp_path / "walk-2.mcap")) == str(tmp_path / "walk-4.mcap")
-
-
-class _NullProcessor:
-    on_output = None
-
-    def feed(self, item):
-        pass
-
-    def finish(self):
-        return []
-
-
-class _ItemSink:
-    def __init__(self):
-        self.items = []
-
-    def log_samples(self, block):
-        pass
-
-    def log_output(self, device, out):
-        pass
-
-    def log_item(self, item):
-        self.items.append(item)
-
-    def close(self):
-        pass
-
-
-def test_processing_thread_keeps_the_last_seconds_and_counts_gaps():
-    import queue
-
-    from shimmerlive.pipeline import threads
-    from shimmerlive.records import CalibrationChange, LinkGap
-
-    inbox = queue.Queue()
-    for k in range(10):  # 10 blocks of 0.5 s at 100 Hz
-        t = (k * 50 + np.arange(50)) / 100.0
-        gyro = np.tile(t[:, None], (1, 3))  # the gyro carries the time: easy to check
-        inbox.put(SampleBlock("a", t, np.arange(k * 50, k * 50 + 50), {"gyro": gyro}))
-    inbox.put(LinkGap("a", 4.99, 5.2, 21, "packets lost"))
-    change = CalibrationChange("a", 4.9, description="gyro offset")
-    inbox.put(change)
-    inbox.put(threads._END)
-    sink = _ItemSink()
-    worker = threads.ProcessingWorker(_NullProcessor(), inbox, [sink], keep_recent_s=3.0)
-    worker.start()
-    worker.join(10)
-    recent = worker.recent("a", 2.0)
-    assert recent is not None and len(recent) == 201  # 2.99 … 4.99 s, across five blocks
-    np.testing.assert_allclose(recent.t_s[[0, -1]], [2.99, 4.99])
-    np.testing.assert_array_equal(np.diff(recent.seq), 1)
-    np.testing.assert_allclose(recent.channels["gyro"][:, 0], recent.t_s)
-    assert 1.0 < worker.recent("a", 10.0).t_s[0] <= 2.0  # keep_recent_s kept, not more
-    assert worker.recent("b", 2.0) is None
-    status = worker.status()
-    assert (status.gaps, status.gap_samples, status.samples) == ({"a": 1}, {"a": 21}, {"a": 500})
-    assert change in sink.items  # a calibration change reaches the sinks like a label

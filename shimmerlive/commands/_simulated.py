@@ -17,6 +17,7 @@ import numpy as np
 
 from shimmerlive.errors import InputError
 from shimmerlive.records import DeviceInfo, Label, RawChunk
+from shimmerlive.sources.emulated import unit_for_scenario
 
 #: host time of the first simulated sample (2026-01-01T00:00:00Z): fixed, so a seed reproduces
 #: a recording byte for byte
@@ -27,19 +28,6 @@ READ_INTERVAL_S = 0.02
 HANDSHAKE_STEP_NS = 20_000_000
 #: Bluetooth + USB latency between the device clock and the host's receive time
 LINK_LATENCY_S = 0.015
-
-
-def unit_for_scenario(scenario: Any, sample_rate_hz: float) -> Any:
-    """The emulated unit a scenario's sensor stands for: its rate and its gyro and wide-range
-    accelerometer ranges (so the encoded counts saturate exactly where the sensor clips)."""
-    from shimmerlive.device.calibration import GYRO_RANGES_DPS, WR_RANGES_G_AH
-    from shimmerlive.device.protocol import sampling_divider
-    from shimmerlive.device.unit import default_unit
-
-    unit = default_unit(divider=sampling_divider(sample_rate_hz))
-    sensor = scenario.sensor
-    unit = unit.with_range("gyro", GYRO_RANGES_DPS.index(int(sensor.gyro_range_dps)))
-    return unit.with_range("accel_wr", WR_RANGES_G_AH.index(int(sensor.accel_wr_range_g)))
 
 
 @dataclass

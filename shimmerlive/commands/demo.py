@@ -9,7 +9,6 @@ table. With a display it also opens the Rerun viewer.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
@@ -39,88 +38,78 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=None, help="random seed of the simulated walk")
     p.add_argument("--scenario", default="demo", help="scenario to walk (default: demo)")
     p.add_argument("--preset", choices=("default", "thesis"), default="default")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace the demo files of an earlier run"
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from shimmerlive.commands._live import LiveOutputs, emulated_unit, run_live
-    from shimmerlive.commands._summary import walk_table
+    import sys
+
+    from shimmerlive.commands._run import execute
+    from shimmerlive.commands._terminal import TerminalStatus
+    from shimmerlive.compose import RunOptions, build_live_run, check_speed
     from shimmerlive.sinks.viewer import has_display
 
     headless = args.headless or not has_display()
     speed = args.speed if args.speed is not None else (HEADLESS_SPEED if headless else 1.0)
-    if not speed > 0:
-        raise UsageError("--speed must be positive (1 = real time)")
-    if args.duration is not None and not args.duration > 0:
+    check_speed(speed)
+    if args.duration is not None and not (0 < args.duration < float("inf")):
         raise UsageError("--duration must be a positive number of seconds")
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: is a file; give a folder for the demo's files")
     out.mkdir(parents=True, exist_ok=True)
-    outputs = LiveOutputs(
+    options = RunOptions(
+        simulate=args.scenario,
+        scenario_labels=True,
+        speed=speed,
+        seed=args.seed,
+        duration_s=args.duration,
+        preset=args.preset,
+        metadata={"scenario": args.scenario, "emulated": "true", "demo": "true"},
         record_path=str(out / "demo.mcap"),
         rrd_path=str(out / "demo.rrd"),
         report_path=str(out / "demo-report.json"),
         csv_path=str(out / "demo-strides.csv"),
+        truth_path=str(out / "demo-truth.json"),
         viewer=not headless,
+        overwrite=args.overwrite,
+        table=sys.stdout if headless else None,
     )
     if not headless:
-        return _run_in_panel(args, speed, out, outputs)
-    with emulated_unit(args.scenario, speed=speed, seed=args.seed) as unit:
-        (out / "demo-truth.json").write_text(json.dumps(unit.truth, indent=1) + "\n")
-        duration = unit.duration_s
-        if args.duration is not None:
-            duration = min(duration, args.duration)
-        results = run_live(
-            [(unit.label, unit.port)],
-            outputs=outputs,
-            preset=args.preset,
-            duration_s=duration,
-            labels=unit.labels,
-            placement={unit.label: (unit.placement, unit.side)},
-            truth=unit.truth,
-            metadata={"scenario": args.scenario, "emulated": "true", "demo": "true"},
-        )
-    print(walk_table(results))  # noqa: T201
-    _print_written(outputs, out)
-    return 0
+        return _run_in_panel(options, out)
+    try:
+        run = build_live_run(options, application="demo")
+    except UsageError as exc:
+        raise UsageError(f"{exc}; or use another --out folder") from None
+    terminal = TerminalStatus(sys.stderr, every_s=5.0)
+    end = execute(run, on_started=terminal.started, on_tick=terminal.tick)
+    if end.exit_code == 0:
+        _print_written(options, out)
+    return end.exit_code
 
 
-def _print_written(outputs: Any, out: Path) -> None:
+def _print_written(options: Any, out: Path) -> None:
     print(  # noqa: T201
-        f"\nwrote {outputs.record_path}, {outputs.rrd_path}, {outputs.report_path}, "
-        f"{outputs.csv_path} and {out / 'demo-truth.json'}"
-        f"\nview it with: shimmerlive view {outputs.rrd_path}"
+        f"\nwrote {options.record_path}, {options.rrd_path}, {options.report_path}, "
+        f"{options.csv_path} and {options.truth_path}"
+        f"\nview it with: shimmerlive view {options.rrd_path}"
     )
 
 
-def _run_in_panel(args: argparse.Namespace, speed: float, out: Path, outputs: Any) -> int:
+def _run_in_panel(options: Any, out: Path) -> int:
     """With a display: the control panel and the Rerun viewer run the demo."""
     import sys
 
-    from shimmerlive.commands._summary import walk_table
-    from shimmerlive.ui import SessionChoice, run_panel
+    from shimmerlive.report import walk_table
+    from shimmerlive.ui import run_panel
 
-    run = run_panel(
-        SessionChoice(
-            simulate=args.scenario,
-            speed=speed,
-            seed=args.seed,
-            scenario_labels=True,
-            record_path=outputs.record_path,
-            overwrite=True,  # the demo's own outputs, written afresh on every run
-            rrd_path=outputs.rrd_path,
-            report_path=outputs.report_path,
-            csv_path=outputs.csv_path,
-            truth_path=str(out / "demo-truth.json"),
-            viewer=True,
-            preset=args.preset,
-            duration_s=args.duration,
-            metadata={"scenario": args.scenario, "emulated": "true", "demo": "true"},
-        ),
-        autostart=True,
-    )
-    if run.error:
-        print(f"shimmerlive: error: {run.error}", file=sys.stderr)  # noqa: T201
-    if run.results is not None:
-        print(walk_table(run.results))  # noqa: T201
-        _print_written(outputs, out)
-    return run.exit_code
+    result = run_panel(options, autostart=True)
+    if result.error:
+        print(f"shimmerlive: error: {result.error}", file=sys.stderr)  # noqa: T201
+    if result.results is not None:
+        print(walk_table(result.results))  # noqa: T201
+        _print_written(options, out)
+    return result.exit_code

@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         screenshot_after_s=args.screenshot_after,
     )
     if run.results is not None:
-        from shimmerlive.commands._summary import walk_table
+        from shimmerlive.report import walk_table
 
         print(walk_table(run.results))  # noqa: T201
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from shimmerlive.commands._input_options import add_input_options, input_options_from_args
 from shimmerlive.errors import UsageError
@@ -27,22 +28,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", metavar="FILE.toml", help="processing settings (preset, [settings])")
     p.add_argument("--preset", choices=("default", "thesis"), help="algorithm preset")
     p.add_argument("--quiet", action="store_true", help="do not print the per-walk table")
+    p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     add_input_options(p)
     p.set_defaults(func=run)
 
 
-def _out_path(template: str | None, src: str, several: bool) -> str | None:
+def _out_path(template: str | None, src: str) -> str | None:
     if template is None:
         return None
-    if several:
-        return template.replace("{name}", Path(src).stem)
     return template.replace("{name}", Path(src).stem)
 
 
 def run(args: argparse.Namespace) -> int:
-    from shimmerlive.commands._analysis import analyse_source
-    from shimmerlive.commands._summary import walk_table
+    import sys
+
+    from shimmerlive.commands._progress import Progress
+    from shimmerlive.commands._run import execute
+    from shimmerlive.compose import RunOptions, build_file_run
     from shimmerlive.config import ProcessingConfig, load_processing_config
+    from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sources.detect import open_source
 
     several = len(args.files) > 1
@@ -56,19 +60,59 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_processing_config(args.config) if args.config else ProcessingConfig()
     preset = args.preset or cfg.preset
     options = input_options_from_args(args)
+    # every output of every input is checked before the first input is read
+    outputs = [
+        p
+        for path in args.files
+        for p in (
+            _out_path(args.report, path),
+            _out_path(args.csv, path),
+            _out_path(args.save, path),
+        )
+        if p is not None
+    ]
+    check_outputs(outputs, args.files, overwrite=args.overwrite)
+    code = 0
     for path in args.files:
         source = open_source(path, options)
-        analysis = analyse_source(
-            source,
+        for warning in source.warnings:
+            print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
+        if not args.quiet and several:
+            print(f"== {path}")  # noqa: T201
+        run_options = RunOptions(
             preset=preset,
             settings=cfg.settings,
-            report_path=_out_path(args.report, path, several),
-            csv_path=_out_path(args.csv, path, several),
-            rrd_path=_out_path(args.save, path, several),
-            progress_label=f"processing {Path(path).name}",
+            report_path=_out_path(args.report, path),
+            csv_path=_out_path(args.csv, path),
+            rrd_path=_out_path(args.save, path),
+            overwrite=True,  # checked above, for every input at once
+            table=None if args.quiet else sys.stdout,
         )
-        if not args.quiet:
-            if several:
-                print(f"== {path}")  # noqa: T201
-            print(walk_table(analysis.results))  # noqa: T201
-    return 0
+        run = build_file_run(source, run_options, inputs=args.files)
+        total = _total_samples(source)
+        progress = Progress(f"processing {Path(path).name}", total)
+        try:
+            end = execute(run, on_tick=_progress_tick(progress))
+        finally:
+            progress.close()
+        for warning in getattr(source, "late_warnings", []):
+            print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
+        code = code or end.exit_code
+        if end.stopped_by in ("interrupt", "sigterm"):
+            break
+    return code
+
+
+def _progress_tick(progress: Any) -> Any:
+    return lambda status: progress.update(sum(status.samples.values()))
+
+
+def _total_samples(source: object) -> int | None:
+    """How many samples the source will yield, when it can tell (for the progress bar)."""
+    total = getattr(source, "total_samples", None)
+    if total is not None:
+        return int(total)
+    recording = getattr(source, "recording", None)
+    if recording is not None:
+        return sum(len(b) for blocks in recording.samples.values() for b in blocks) or None
+    return None

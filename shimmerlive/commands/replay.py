@@ -10,14 +10,18 @@ from shimmerlive.errors import UsageError
 
 
 def _speed(text: str) -> float | None:
+    from shimmerlive.compose import check_speed
+
     if text == "max":
         return None
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"speed must be a number or 'max', not {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError("speed must be positive (1 = real time) or 'max'")
+    try:
+        check_speed(value)
+    except UsageError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     return value
 
 
@@ -32,6 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=_speed, default=1.0, metavar="X|max", help="1 = real time")
     p.add_argument("--save", metavar="OUT.rrd", help="write a Rerun recording")
     p.add_argument("--report", metavar="OUT.json", help="write the report JSON at the end")
+    p.add_argument("--csv", metavar="OUT.csv", help="write the per-stride table at the end")
+    p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--headless", action="store_true", help="no viewer")
     p.add_argument("--preset", choices=("default", "thesis"), default="default")
     add_input_options(p)
@@ -39,46 +45,31 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from shimmerlive.commands._summary import walk_table
-    from shimmerlive.pipeline.processor import Processor
-    from shimmerlive.pipeline.threads import Sink, run_pipeline
-    from shimmerlive.report import build_report, write_report
+    from shimmerlive.commands._run import execute
+    from shimmerlive.compose import RunOptions, build_file_run
+    from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sinks.viewer import has_display
     from shimmerlive.sources.detect import open_source
 
     headless = args.headless or not has_display()
     if headless and not args.save and not args.report and not args.headless:
         print("shimmerlive: no display; replaying headless", file=sys.stderr)  # noqa: T201
+    outputs = [p for p in (args.save, args.report, args.csv) if p]
+    check_outputs(outputs, [args.file], overwrite=args.overwrite)
     source = open_source(args.file, input_options_from_args(args))
     for warning in source.warnings:
         print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
-    sinks: list[Sink] = []
-    viewer = None
-    from shimmerlive.sinks.rerun_sink import RerunSink
-
+    options = RunOptions(
+        preset=args.preset,
+        rrd_path=args.save,
+        report_path=args.report,
+        csv_path=args.csv,
+        viewer=not headless,
+        overwrite=args.overwrite,
+        table=sys.stdout,
+    )
+    run = build_file_run(source, options, application="replay", speed=args.speed)
+    end = execute(run)
     if not headless:
-        sink, viewer = RerunSink.to_viewer(
-            devices=source.devices, save_path=args.save, application="replay"
-        )
-        sinks.append(sink)
-    elif args.save:
-        sinks.append(RerunSink.to_file(args.save, devices=source.devices, application="replay"))
-    if args.speed is not None and args.speed > 1000:
-        raise UsageError("--speed above 1000: use --speed max")
-    processor = Processor(preset=args.preset, devices=list(source.devices))
-    results = run_pipeline(source, processor, sinks, speed=args.speed)
-    if args.report:
-        write_report(
-            args.report,
-            build_report(
-                source_path=source.path,
-                source_format=source.format,
-                preset=args.preset,
-                settings=processor.effective_settings,
-                results=results,
-            ),
-        )
-    print(walk_table(results))  # noqa: T201
-    if viewer is not None:
         print("the viewer stays open; close it when done", file=sys.stderr)  # noqa: T201
-    return 0
+    return end.exit_code

@@ -538,3 +538,8 @@ __all__ = [
     "raw_values",
     "sample_ticks",
 ]
+
+
+def adc_limits(config: UnitConfig, sensor: str) -> tuple[int, int]:
+    """The raw count range ``(lo, hi)`` of ``sensor``'s ADC on this unit."""
+    return _adc_limits(config, sensor)

@@ -1,44 +1,38 @@
-"""The processing step shared by live, replayed and offline runs: source items in, engine outputs
-out. One :class:`Processor` owns one engine per device; it has no threads of its own (the
-processing thread of the live pipeline, or ``process`` on the main thread, drives it), so live and
-offline runs go through exactly the same code and give the same results.
+"""The processing step shared by every run: source items in, engine outputs out. One
+:class:`Processor` owns one engine per device; it has no threads of its own (the run's
+processing thread drives it), so live, replayed and offline runs go through exactly the same code
+and give the same results.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from shimmerlive.algorithms import DeviceResult, EngineOutput, GaitEngine, create_engine
-from shimmerlive.records import DeviceInfo, Label, LinkGap, SampleBlock
-from shimmerlive.sources.base import SourceItem
+from shimmerlive.records import DeviceInfo, Label, LinkGap, SampleBlock, Stride
 
 logger = logging.getLogger(__name__)
-
-OutputCallback = Callable[[str, EngineOutput], None]
 
 
 @dataclass
 class Processor:
-    """Runs one preset's engine per device over a stream of source items.
-
-    ``on_output(device, output)`` is called (on the caller's thread) with whatever each item made
-    final; sinks hang off it.
-    """
+    """Runs one preset's engine per device over a stream of samples, labels and gaps."""
 
     preset: str
     devices: list[DeviceInfo]
     settings: Mapping[str, Any] | None = None
-    on_output: OutputCallback | None = None
     labels: list[Label] = field(default_factory=list)
     gaps: list[LinkGap] = field(default_factory=list)
     _engines: dict[str, GaitEngine] = field(default_factory=dict, init=False)
+    _strides: dict[str, list[Stride]] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
         for info in self.devices:
             self._engines[info.device] = create_engine(self.preset, info, self.settings)
+            self._strides[info.device] = []
 
     @property
     def effective_settings(self) -> dict[str, Any]:
@@ -47,31 +41,40 @@ class Processor:
             return dict(engine.settings)
         return {}
 
-    def feed(self, item: SourceItem) -> None:
-        """Process one source item (called on the processing thread)."""
-        if isinstance(item, SampleBlock):
-            engine = self._engines.get(item.device)
-            if engine is None:
-                logger.warning("samples for unknown device %r ignored", item.device)
-                return
-            self._emit(item.device, engine.update(item))
-        elif isinstance(item, Label):
+    def feed_block(self, block: SampleBlock) -> EngineOutput | None:
+        """Analyse one block; what it made final (``None`` for an unknown device)."""
+        engine = self._engines.get(block.device)
+        if engine is None:
+            logger.warning("samples for unknown device %r ignored", block.device)
+            return None
+        out = engine.update(block)
+        self._strides[block.device].extend(out.strides)
+        return out
+
+    def feed(self, item: Label | LinkGap) -> None:
+        """A label comes into force (every engine), or a link gap is noted."""
+        if isinstance(item, Label):
             self.labels.append(item)
             for engine in self._engines.values():
                 engine.add_label(item)
         elif isinstance(item, LinkGap):
             self.gaps.append(item)
 
-    def feed_all(self, items: Iterable[SourceItem]) -> None:
-        for item in items:
-            self.feed(item)
+    def strides(self, device: str) -> list[Stride]:
+        """The strides of ``device`` made final so far."""
+        return self._strides.get(device, [])
 
-    def finish(self) -> list[DeviceResult]:
-        """Flush every engine and return their results, in device order."""
+    def finish_outputs(
+        self, on_output: Callable[[str, EngineOutput], None] | None = None
+    ) -> list[DeviceResult]:
+        """Flush every engine (``on_output`` sees what that made final); the results."""
         for device, engine in self._engines.items():
-            self._emit(device, engine.finish())
-        return [engine.result() for engine in self._engines.values()]
+            out = engine.finish()
+            self._strides[device].extend(out.strides)
+            if on_output is not None:
+                on_output(device, out)
+        return self.results()
 
-    def _emit(self, device: str, output: EngineOutput) -> None:
-        if self.on_output is not None:
-            self.on_output(device, output)
+    def results(self) -> list[DeviceResult]:
+        """Every engine's result so far, in device order."""
+        return [engine.result() for engine in self._engines.values()]

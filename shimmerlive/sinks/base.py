@@ -15,7 +15,7 @@ order and never concurrently:
 
 A sink that raises is logged with its traceback, closed and dropped; the analysis and the other
 sinks go on, and the run's exit code says that an output failed. A sink that writes a file writes
-it under a temporary name and renames it when complete (:func:`shimmerlive.sinks.files.atomic`),
+it under a temporary name and renames it when complete (:func:`shimmerlive.files.atomic`),
 so a failed run never leaves a half-written file under the final name and never destroys the
 previous one.
 """
@@ -43,15 +43,18 @@ RunItem = Label | LinkGap | CalibrationChange | UnitStatus | WalkSummary
 """What reaches :meth:`Sink.log_item`: session labels, link gaps, calibration changes, periodic
 unit status and, as each walk ends, its summary row with the verdict."""
 
-#: how a run ended (the report's ``stopped_by``)
-STOPPED_BY = (
-    "end",  # the input ended (a file, a simulated session, --duration reached)
-    "user",  # Stop in the panel, or the operator's key
-    "interrupt",  # Ctrl-C (SIGINT)
-    "sigterm",  # SIGTERM (systemd, docker, timeout)
-    "unit_lost",  # a unit lost for good (reconnection given up)
-    "error",  # an unexpected failure of the run itself
-)
+#: how a run ended (the report's ``stopped_by``) → the command line's exit code
+EXIT_CODES = {
+    "end": 0,  # the input ended (a file, a simulated session, --duration reached)
+    "user": 0,  # Stop in the panel, or the operator's key
+    "interrupt": 130,  # Ctrl-C (SIGINT)
+    "sigterm": 143,  # SIGTERM (systemd, docker, timeout)
+    "unit_lost": 4,  # a unit lost for good (reconnection given up)
+    "error": 1,  # an unexpected failure of the run itself
+}
+STOPPED_BY = tuple(EXIT_CODES)
+#: the exit code of a run in which an output failed (disk full, .rrd not written, …)
+OUTPUT_FAILED_EXIT = 5
 
 
 @dataclass(frozen=True)
@@ -89,6 +92,19 @@ class RunEnd:
     labels: list[Label] = field(default_factory=list)
     walk_summaries: list[WalkSummary] = field(default_factory=list)
     message: str = ""
+    failed_outputs: list[str] = field(default_factory=list)
+
+    @property
+    def exit_code(self) -> int:
+        """Why the run ended, as the command line's exit code: a unit lost for good (4) comes
+        first, then an output that failed (5), then how it was stopped (130 Ctrl-C, 143
+        SIGTERM, 1 an internal error), else 0."""
+        code = EXIT_CODES.get(self.stopped_by, 1)
+        if code == 4:
+            return 4
+        if self.failed_outputs:
+            return OUTPUT_FAILED_EXIT
+        return code
 
 
 class Sink:
@@ -121,4 +137,12 @@ class Sink:
         """Release files and threads; called always, more than once is harmless."""
 
 
-__all__ = ["STOPPED_BY", "RunContext", "RunEnd", "RunItem", "Sink"]
+__all__ = [
+    "EXIT_CODES",
+    "OUTPUT_FAILED_EXIT",
+    "STOPPED_BY",
+    "RunContext",
+    "RunEnd",
+    "RunItem",
+    "Sink",
+]

@@ -44,6 +44,7 @@ from shimmerlive.records import (
     RawChunk,
     SampleBlock,
     Stride,
+    WalkSummary,
 )
 
 logger = logging.getLogger(__name__)
@@ -51,7 +52,7 @@ logger = logging.getLogger(__name__)
 RAW_ENCODING = "shimmer3"
 """Message encoding of the raw channels: the message data is the bytes exactly as sent/received."""
 
-RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange
+RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange | WalkSummary
 
 # Channel kinds, stored in every channel's metadata under "kind".
 KIND_RAW = "raw"
@@ -62,6 +63,7 @@ KIND_GAIT_EVENT = "gait_event"
 KIND_STRIDE = "stride"
 KIND_LINK_GAP = "link_gap"
 KIND_CALIBRATION = "calibration"
+KIND_WALK_SUMMARY = "walk_summary"
 
 _EVENT_CHANNELS: dict[type, tuple[str, str, str]] = {
     # record type → (kind, topic suffix, protobuf message)
@@ -69,7 +71,18 @@ _EVENT_CHANNELS: dict[type, tuple[str, str, str]] = {
     Stride: (KIND_STRIDE, "events/stride", "Stride"),
     LinkGap: (KIND_LINK_GAP, "events/link_gap", "LinkGap"),
     CalibrationChange: (KIND_CALIBRATION, "events/calibration", "CalibrationChange"),
+    WalkSummary: (KIND_WALK_SUMMARY, "events/walk_summary", "WalkSummary"),
 }
+
+
+def _event_time(event: RecordedEvent) -> float:
+    """The sensor time an event is logged at: a stride or walk at its end, a gap at its start."""
+    if isinstance(event, Stride | WalkSummary):
+        return float(event.end_s)
+    if isinstance(event, LinkGap):
+        return float(event.start_s)
+    return float(event.t_s)
+
 
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD,
@@ -305,13 +318,7 @@ class McapRecorder:
 
     def write_label(self, label: Label) -> None:
         """Record a session label (write it again with ``end_s`` set when it closes)."""
-        msg = rs.LabelMsg(
-            text=label.text,
-            start_s=float(label.start_s),
-            end_s=math.nan if label.end_s is None else float(label.end_s),
-            host_time_ns=int(label.host_time_ns),
-        )
-        data = msg.SerializeToString()
+        data = rs.to_message(label).SerializeToString()
 
         def write() -> None:
             channel = self._channel("", KIND_LABEL, "session/labels", "Label")
@@ -326,53 +333,11 @@ class McapRecorder:
             kind, suffix, message = _EVENT_CHANNELS[type(event)]
         except KeyError:
             raise TypeError(
-                f"cannot record {type(event).__name__}; expected GaitEvent, Stride, LinkGap "
-                "or CalibrationChange"
+                f"cannot record {type(event).__name__}; expected GaitEvent, Stride, LinkGap, "
+                "CalibrationChange or WalkSummary"
             ) from None
-        msg: Any
-        if isinstance(event, GaitEvent):
-            msg = rs.GaitEventMsg(
-                device=event.device, kind=event.kind, t_s=event.t_s, sample=event.sample
-            )
-            t_s = event.t_s
-        elif isinstance(event, Stride):
-            msg = rs.StrideMsg(
-                device=event.device,
-                index=event.index,
-                walk=event.walk,
-                start_s=event.start_s,
-                end_s=event.end_s,
-                length_m=event.length_m,
-                velocity_mps=event.velocity_mps,
-                heading_deg=event.heading_deg,
-                position_x_m=event.position_xy_m[0],
-                position_y_m=event.position_xy_m[1],
-                initial_contact_s=event.initial_contact_s,
-                terminal_contact_s=event.terminal_contact_s,
-                stance_time_s=event.stance_time_s,
-                swing_time_s=event.swing_time_s,
-                turning_angle_deg=event.turning_angle_deg,
-                foot_clearance_m=event.foot_clearance_m,
-            )
-            t_s = event.end_s
-        elif isinstance(event, LinkGap):
-            msg = rs.LinkGapMsg(
-                device=event.device,
-                start_s=event.start_s,
-                end_s=event.end_s,
-                lost_samples=event.lost_samples,
-                reason=event.reason,
-            )
-            t_s = event.start_s
-        else:
-            msg = rs.CalibrationChangeMsg(
-                device=event.device,
-                t_s=event.t_s,
-                host_time_ns=event.host_time_ns,
-                calibration=bytes(event.calibration),
-                description=event.description,
-            )
-            t_s = event.t_s
+        msg = rs.to_message(event)
+        t_s = _event_time(event)
         data = msg.SerializeToString()
 
         def write() -> None:
@@ -472,7 +437,7 @@ class McapRecorder:
     def _write_error(self, exc: OSError) -> RecordingError:
         reason = exc.strerror or str(exc)
         hint = " (free some disk space or record elsewhere)" if exc.errno == errno.ENOSPC else ""
-        logger.error("recording %s stopped: %s", self.path, reason)
+        logger.info("recording %s stopped: %s", self.path, reason)
         return RecordingError(
             f"cannot write recording {self.path}: {reason}{hint}; recording stopped, "
             "the data written before this point stays readable"

@@ -66,6 +66,12 @@ class DeviceSource:
         self.devices = [info]
         return info
 
+    def close(self) -> None:
+        """Release the port of a unit that was connected but will not stream (a run that
+        failed to start); any thread."""
+        self._stop.set()
+        self.session.close()
+
     def request_stop(self) -> None:
         """Stop streaming at the next read (any thread)."""
         self._stop.set()

@@ -42,6 +42,7 @@ from shimmerlive.records import (
     RawChunk,
     SampleBlock,
     Stride,
+    WalkSummary,
 )
 from shimmerlive.sources.base import SourceItem
 
@@ -49,7 +50,7 @@ logger = logging.getLogger(__name__)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
-RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange
+RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange | WalkSummary
 
 
 @dataclass
@@ -160,58 +161,29 @@ def _config_to_info(msg: Any) -> DeviceInfo:
     )
 
 
+#: channel kind → the record type its messages hold
+_EVENT_RECORDS: dict[str, type] = {
+    "label": Label,
+    "gait_event": GaitEvent,
+    "stride": Stride,
+    "link_gap": LinkGap,
+    "calibration": CalibrationChange,
+    "walk_summary": WalkSummary,
+}
+
+
 def _decode_event(kind: str, data: bytes) -> RecordedEvent | Label:
-    if kind == "label":
-        m = rs.LabelMsg.FromString(data)
-        return Label(
-            text=m.text,
-            start_s=m.start_s,
-            end_s=None if math.isnan(m.end_s) else m.end_s,
-            host_time_ns=int(m.host_time_ns),
-        )
-    if kind == "gait_event":
-        m = rs.GaitEventMsg.FromString(data)
-        if m.kind not in ("stance_start", "stance_end", "mid_stance"):
-            raise ValueError(f"unknown gait event kind {m.kind!r}")
-        return GaitEvent(device=m.device, kind=m.kind, t_s=m.t_s, sample=int(m.sample))
-    if kind == "stride":
-        m = rs.StrideMsg.FromString(data)
-        return Stride(
-            device=m.device,
-            index=int(m.index),
-            walk=int(m.walk),
-            start_s=m.start_s,
-            end_s=m.end_s,
-            length_m=m.length_m,
-            velocity_mps=m.velocity_mps,
-            heading_deg=m.heading_deg,
-            position_xy_m=(m.position_x_m, m.position_y_m),
-            initial_contact_s=m.initial_contact_s,
-            terminal_contact_s=m.terminal_contact_s,
-            stance_time_s=m.stance_time_s,
-            swing_time_s=m.swing_time_s,
-            turning_angle_deg=m.turning_angle_deg,
-            foot_clearance_m=m.foot_clearance_m,
-        )
-    if kind == "link_gap":
-        m = rs.LinkGapMsg.FromString(data)
-        return LinkGap(
-            device=m.device,
-            start_s=m.start_s,
-            end_s=m.end_s,
-            lost_samples=int(m.lost_samples),
-            reason=m.reason,
-        )
-    if kind == "calibration":
-        m = rs.CalibrationChangeMsg.FromString(data)
-        return CalibrationChange(
-            device=m.device,
-            t_s=m.t_s,
-            calibration=bytes(m.calibration),
-            description=m.description,
-            host_time_ns=int(m.host_time_ns),
-        )
-    raise ValueError(f"unknown channel kind {kind!r}")
+    cls = _EVENT_RECORDS.get(kind)
+    if cls is None:
+        raise ValueError(f"unknown channel kind {kind!r}")
+    record = rs.from_message(cls, rs.message_class(cls.__name__).FromString(data))
+    if isinstance(record, GaitEvent) and record.kind not in (
+        "stance_start",
+        "stance_end",
+        "mid_stance",
+    ):
+        raise ValueError(f"unknown gait event kind {record.kind!r}")
+    return record
 
 
 _EXPECTED_SCHEMA = {
@@ -222,6 +194,7 @@ _EXPECTED_SCHEMA = {
     "stride": "Stride",
     "link_gap": "LinkGap",
     "calibration": "CalibrationChange",
+    "walk_summary": "WalkSummary",
 }
 
 

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from shimmerlive.ui.session import SessionChoice, SessionFactory, SessionHandle, open_session
+from shimmerlive.ui.session import SessionChoice, SessionFactory, open_session
 
 if TYPE_CHECKING:
     from shimmerlive.algorithms import DeviceResult
@@ -23,7 +23,6 @@ __all__ = [
     "PanelRun",
     "SessionChoice",
     "SessionFactory",
-    "SessionHandle",
     "open_session",
     "run_panel",
 ]
@@ -33,7 +32,8 @@ __all__ = [
 class PanelRun:
     """How the panel's last run ended: its results (``None`` when no run finished), the error
     message it showed (``None`` when none) and the matching CLI exit code (0; 4 for a unit
-    that could not be opened or was lost; 3 for a file; 1 for anything unexpected)."""
+    that could not be opened or was lost; 5 for an output that failed; 2 for a refused
+    output; 1 for anything unexpected)."""
 
     results: list[DeviceResult] | None
     error: str | None = None
@@ -117,4 +117,4 @@ def run_panel(
         signal.signal(signal.SIGINT, previous)
         panel.controller.shutdown()
     c = panel.controller
-    return PanelRun(c.results, c.last_error, c.exit_code if c.results is None else 0)
+    return PanelRun(c.results, c.last_error, c.exit_code)

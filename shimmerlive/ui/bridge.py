@@ -1,8 +1,9 @@
-"""The status→signal bridge: a QObject that drives one :class:`LiveSession` for the panel.
+"""The status→signal bridge: a QObject that drives one :class:`~shimmerlive.pipeline.run.Run` at a
+time for the panel.
 
 Like pymeasure's Monitor, the GUI never calls into the engine's threads: blocking steps (building
-the session and connecting the units, stopping and closing the files) run on a short-lived helper
-thread, and a QTimer on the GUI thread looks at the session — ``poll(0)``, ``status()``, both
+the run and connecting the units, finishing the analysis and the files) run on a short-lived
+helper thread, and a QTimer on the GUI thread looks at the run — ``poll(0)``, ``status()``, both
 safe to call from any thread — and re-emits what it sees as Qt signals. The widgets only ever
 see plain snapshots (:class:`PanelStatus`), labels and check results.
 """
@@ -18,12 +19,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from shimmerlive.algorithms.still import StillCheck
 from shimmerlive.errors import ShimmerliveError
-from shimmerlive.pipeline.live import StillCheck
-from shimmerlive.pipeline.threads import Status
+from shimmerlive.files import part_path
+from shimmerlive.pipeline.run import Run, Status
 from shimmerlive.records import DeviceInfo, Label
+from shimmerlive.sinks.base import RunEnd
 from shimmerlive.ui.qt import QtCore, Signal
-from shimmerlive.ui.session import SessionChoice, SessionFactory, SessionHandle, open_session
+from shimmerlive.ui.session import SessionChoice, SessionFactory, open_session
 
 logger = logging.getLogger(__name__)
 
@@ -73,7 +76,8 @@ class SessionController(QtCore.QObject):
     Signals: ``state_changed(str)`` (idle/connecting/streaming/stopping), ``status_updated``
     (:class:`PanelStatus`), ``error(str)``, ``label_changed`` (:class:`Label`),
     ``still_checked`` (dict device → :class:`StillCheck`), ``calibration_recorded``
-    (:class:`CalibrationChange`), ``finished`` (list of :class:`DeviceResult`).
+    (:class:`CalibrationChange`), ``walk_ended`` (:class:`~shimmerlive.records.WalkSummary`),
+    ``finished`` (list of :class:`DeviceResult`), ``ended`` (:class:`RunEnd`).
     """
 
     state_changed = Signal(str)
@@ -82,7 +86,9 @@ class SessionController(QtCore.QObject):
     label_changed = Signal(object)
     still_checked = Signal(object)
     calibration_recorded = Signal(object)
+    walk_ended = Signal(object)
     finished = Signal(object)
+    ended = Signal(object)
 
     def __init__(
         self,
@@ -94,13 +100,16 @@ class SessionController(QtCore.QObject):
         super().__init__(parent)  # type: ignore[arg-type]  # PyQt6 stub quirk
         self.factory = factory
         self.state = IDLE
-        self.handle: SessionHandle | None = None
+        self.run: Run | None = None
+        self.choice: SessionChoice | None = None
         self.results: list[Any] | None = None
+        self.last_end: RunEnd | None = None
         self.last_status: PanelStatus | None = None
         self.last_error: str | None = None
         self.last_exception: BaseException | None = None
         self._job: _Job | None = None
         self._pending_label: str | None = None
+        self._walks_seen = 0
         self._t0 = 0.0
         self.timer = QtCore.QTimer(self)
         self.timer.setInterval(interval_ms)
@@ -116,73 +125,75 @@ class SessionController(QtCore.QObject):
 
     @property
     def exit_code(self) -> int:
-        """The CLI's exit code for the last run: 0, or its error's (4 for a unit, 3 for a
-        file, 1 for anything unexpected)."""
+        """The CLI's exit code for the last run: its end's (0, 4 a unit lost, 5 an output
+        failed, …), or the error's that kept it from starting."""
         exc = self.last_exception
-        if exc is None:
-            return 0
-        return exc.exit_code if isinstance(exc, ShimmerliveError) else 1
+        if exc is not None:
+            return exc.exit_code if isinstance(exc, ShimmerliveError) else 1
+        return self.last_end.exit_code if self.last_end is not None else 0
 
     # -- commands (GUI thread) ----------------------------------------------------------------
 
     def start(self, choice: SessionChoice) -> bool:
-        """Build and connect a session for ``choice`` in the background; False when busy."""
+        """Build and connect a run for ``choice`` in the background; False when busy."""
         if self.state != IDLE:
             return False
         self.results = None
+        self.last_end = None
         self.last_error = None
         self.last_exception = None
+        self.last_status = None
+        self._walks_seen = 0
+        self.choice = choice
         self._set_state(CONNECTING)
 
-        def connect() -> SessionHandle:
-            handle = self.factory(choice)
-            try:
-                handle.session.start()
-            except BaseException:
-                handle.finish(None)
-                raise
-            return handle
+        def connect() -> Run:
+            run = self.factory(choice)
+            run.start()
+            return run
 
-        self._run(_Job("connect", connect))
+        self._start_job(_Job("connect", connect))
         return True
 
     def stop(self) -> bool:
         """Stop streaming, finish the analysis and close the files, in the background."""
-        if self.state != STREAMING or self.handle is None:
+        if self.state != STREAMING or self.run is None:
             return False
         self._set_state(STOPPING)
-        self._run(_Job("stop", self._finisher(self.handle, stop=True)))
+        self.run.stop("user")
+        self._start_job(_Job("finish", self.run.finish))
         return True
 
-    def add_label(self, text: str) -> None:
-        """Start a session label now; before a run it is set from the run's start."""
+    def add_label(self, text: str, **step: Any) -> None:
+        """Start a session label now (``step``: kind, target_ppm, expected_distance_m); before
+        a run it is set from the run's start."""
         text = text.strip()
         if not text:
             return
-        if self.state == STREAMING and self.handle is not None:
-            self.label_changed.emit(self.handle.session.add_label(text))
+        if self.state == STREAMING and self.run is not None:
+            self.label_changed.emit(self.run.add_label(text, **step))
         elif self.state in (IDLE, CONNECTING):
             self._pending_label = text
             self.label_changed.emit(Label(text, 0.0))
 
     def check_still(self, window_s: float = 2.0) -> dict[str, StillCheck]:
         """The standing-baseline check over the last ``window_s`` of every unit."""
-        if self.state != STREAMING or self.handle is None:
+        if self.state != STREAMING or self.run is None:
             self.error.emit("start streaming first: the still check needs live samples")
             return {}
-        checks = self.handle.session.still_check(window_s)
+        checks = self.run.still_check(window_s)
         self.still_checked.emit(checks)
         return checks
 
     def record_calibration(self, check: StillCheck) -> None:
         """Record a measured gyro offset in the session (needs a still unit and a run)."""
-        if self.state != STREAMING or self.handle is None:
+        if self.state != STREAMING or self.run is None:
             self.error.emit("the gyro offset can only be recorded while streaming")
             return
         if not check.still:
             self.error.emit(f"{check.device} was not still: {check.reason}")
             return
-        self.calibration_recorded.emit(self.handle.session.record_calibration(check))
+        self.calibration_recorded.emit(self.run.record_calibration(check))
 
     def shutdown(self, timeout_s: float = 20.0) -> None:
         """Stop now and wait (the window is closing): files are closed when this returns."""
@@ -190,37 +201,24 @@ class SessionController(QtCore.QObject):
         if self._job is not None:
             self._job.join(timeout_s)
             self._collect()
-        if self.state == STREAMING and self.handle is not None:
+        if self.state == STREAMING and self.run is not None:
             self._set_state(STOPPING)
-            job = _Job("stop", self._finisher(self.handle, stop=True))
+            self.run.stop("user")
+            job = _Job("finish", self.run.finish)
             job.start()
             job.join(timeout_s)
             if job.is_alive():
-                logger.warning("the session did not stop within %.0f s; aborting", timeout_s)
-                with contextlib.suppress(Exception):
-                    self.handle.session.abort()
+                logger.warning("the run did not finish within %.0f s", timeout_s)
             self._job = job
             self._collect()
 
     # -- the timer (GUI thread) ---------------------------------------------------------------
 
-    def _run(self, job: _Job) -> None:
+    def _start_job(self, job: _Job) -> None:
         self._job = job
         job.start()
         if not self.timer.isActive():
             self.timer.start()
-
-    def _finisher(self, handle: SessionHandle, *, stop: bool) -> Callable[[], Any]:
-        def finish() -> Any:
-            try:
-                results = handle.session.stop() if stop else handle.session.join()
-            except BaseException:
-                handle.finish(None)
-                raise
-            handle.finish(results)
-            return results
-
-        return finish
 
     def _tick(self) -> None:
         if self._job is not None:
@@ -229,25 +227,15 @@ class SessionController(QtCore.QObject):
                     self._emit_status()
                 return
             self._collect()
-        if self.state != STREAMING or self.handle is None:
+        if self.state != STREAMING or self.run is None:
             if self.state == IDLE:
                 self.timer.stop()
             return
-        try:
-            running = self.handle.session.poll(0.0)
-        except BaseException as exc:  # a unit lost for good; the session aborted itself
-            logger.warning("session ended with an error: %s", exc)
-            self._emit_status()
-            with contextlib.suppress(Exception):
-                self.handle.finish(None)
-            self.handle = None
-            self._fail(exc)
-            self._set_state(IDLE)
-            return
+        running = self.run.poll(0.0)
         self._emit_status()
-        if not running:  # the units ended (duration reached): collect the results
+        if not running:  # the units ended (duration reached) or one was lost for good
             self._set_state(STOPPING)
-            self._run(_Job("join", self._finisher(self.handle, stop=False)))
+            self._start_job(_Job("finish", self.run.finish))
 
     def _collect(self) -> None:
         """Take over a finished job's outcome."""
@@ -259,7 +247,7 @@ class SessionController(QtCore.QObject):
                 self._set_state(IDLE)
                 self._fail(job.error)
                 return
-            self.handle = job.result
+            self.run = job.result
             self._t0 = time.monotonic()
             self._set_state(STREAMING)
             if self._pending_label is not None:
@@ -267,37 +255,46 @@ class SessionController(QtCore.QObject):
                 self.add_label(text)
             self._emit_status()
             return
-        # stop / join
+        # finish
         self._emit_status()
-        self.handle = None
+        self.run = None
         self._set_state(IDLE)
         if job.error is not None:
             self._fail(job.error)
-        else:
-            self.results = job.result
-            self.finished.emit(job.result)
+            return
+        end: RunEnd = job.result
+        self.last_end = end
+        self.results = end.results
+        for failure in end.failed_outputs:
+            self.error.emit(failure)
+        if end.stopped_by in ("unit_lost", "error"):
+            self.error.emit(end.message)
+        self.finished.emit(end.results)
+        self.ended.emit(end)
 
     def _emit_status(self) -> None:
-        if self.handle is None:
+        if self.run is None:
             return
-        session = self.handle.session
-        try:
-            status = session.status()
-        except AssertionError:  # not started
-            return
-        path = self.handle.choice.record_path
+        run = self.run
+        status = run.status()
+        for summary in status.walks[self._walks_seen :]:
+            self.walk_ended.emit(summary)
+        self._walks_seen = len(status.walks)
+        path = self.choice.record_path if self.choice is not None else None
         size: int | None = None
         if path:
-            with contextlib.suppress(OSError):
-                size = os.path.getsize(path)
+            for candidate in (part_path(path), path):
+                with contextlib.suppress(OSError):
+                    size = os.path.getsize(candidate)
+                    break
         snap = PanelStatus(
             state=self.state,
             status=status,
-            devices=tuple(session.devices),
+            devices=tuple(run.devices),
             record_path=path,
             record_bytes=size,
             wall_s=time.monotonic() - self._t0,
-            label=session.current_label,
+            label=run.current_label,
             sink_errors=tuple(status.sink_errors),
         )
         self.last_status = snap

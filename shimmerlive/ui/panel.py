@@ -174,6 +174,7 @@ class ControlPanel(QtWidgets.QWidget):
         choice = self.choice()
         try:
             choice.validate()
+            choice.check_outputs()
         except Exception as exc:
             self.show_error(str(exc))
             return

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 
-from shimmerlive.pipeline.live import StillCheck
+from shimmerlive.algorithms.still import StillCheck
 from shimmerlive.records import CalibrationChange, Label
 from shimmerlive.ui.bridge import PanelStatus
 from shimmerlive.ui.qt import Qt, QtWidgets, Signal

@@ -55,7 +55,7 @@ class PendingFile:
         try:
             fd = os.open(self.temp, os.O_RDWR | os.O_CREAT, 0o666)
         except OSError as exc:
-            raise OutputError(f"cannot create {self.temp}: {_describe(exc)}") from None
+            raise OutputError(f"cannot write {self.path}: {_describe(exc)}") from None
         try:
             _lock(fd)
         except OSError:

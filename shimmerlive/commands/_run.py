@@ -1,0 +1,78 @@
+"""Running a :class:`~shimmerlive.pipeline.run.Run` from the command line: Ctrl-C and SIGTERM end
+it cleanly (everything analysed so far is written), errors become one line each, and the exit
+code says how it ended (docs/interfaces.md)."""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from types import FrameType
+from typing import TextIO
+
+from shimmerlive.pipeline.run import Run, Status
+from shimmerlive.sinks.base import RunEnd
+
+
+@contextlib.contextmanager
+def stop_on_signals(run: Run, stream: TextIO) -> Iterator[None]:
+    """While the block runs, SIGINT and SIGTERM ask ``run`` to stop (once; a second signal
+    only repeats that the files are being finished)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    seen: list[int] = []
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        reason = "sigterm" if signum == signal.SIGTERM else "interrupt"
+        if not seen:
+            stream.write("\nshimmerlive: stopping: finishing the analysis and the files…\n")
+        else:
+            stream.write("shimmerlive: still finishing the files; they will be complete\n")
+        stream.flush()
+        seen.append(signum)
+        run.stop(reason)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def execute(
+    run: Run,
+    *,
+    on_tick: Callable[[Status], None] | None = None,
+    on_started: Callable[[Run], None] | None = None,
+    stream: TextIO | None = None,
+) -> RunEnd:
+    """Start ``run``, poll it until it ends, finish it; report what failed on ``stream``."""
+    err = stream if stream is not None else sys.stderr
+    with stop_on_signals(run, err):
+        run.start()
+        if on_started is not None:
+            on_started(run)
+        while run.poll(0.2):
+            if on_tick is not None:
+                on_tick(run.status())
+        end = run.finish()
+    report_end(end, err)
+    return end
+
+
+def report_end(end: RunEnd, stream: TextIO) -> None:
+    """One line per problem: a unit lost, an output that failed, an interruption."""
+    for failure in end.failed_outputs:
+        stream.write(f"shimmerlive: error: {failure}\n")
+    if end.stopped_by == "unit_lost":
+        stream.write(f"shimmerlive: error: {end.message}; everything before is written\n")
+    elif end.stopped_by == "error":
+        stream.write(f"shimmerlive: error: {end.message}\n")
+    elif end.stopped_by in ("interrupt", "sigterm"):
+        how = "interrupted" if end.stopped_by == "interrupt" else "terminated"
+        stream.write(f"shimmerlive: {how}; everything analysed so far is written\n")
+    stream.flush()

@@ -1,0 +1,79 @@
+"""What headless ``live`` prints while it runs: the units as they connect, how to stop, a status
+line every few seconds and each walk's row as it ends."""
+
+from __future__ import annotations
+
+import time
+from typing import TextIO
+
+from shimmerlive.pipeline.run import Run, Status
+from shimmerlive.records import WalkSummary
+
+
+def format_status(status: Status) -> str:
+    """One line: per unit samples, lost samples, battery, strides, clipping; the label."""
+    parts = []
+    for dev, n in sorted(status.samples.items()):
+        lost = status.lost_samples.get(dev, status.gap_samples.get(dev, 0))
+        text = f"{dev}: {n} samples, {lost} lost, {status.strides.get(dev, 0)} strides"
+        battery = status.battery_mv.get(dev)
+        if battery is not None:
+            text += f", battery {battery / 1000:.2f} V"
+        clipped = {ch: k for ch, k in status.clipped.get(dev, {}).items() if k}
+        if clipped:
+            text += ", clipped " + ", ".join(f"{ch} {k}" for ch, k in clipped.items())
+        parts.append(text)
+    t = max(status.last_t_s.values(), default=0.0)
+    label = status.label.text if status.label is not None else "none"
+    return f"[{t:7.1f} s] " + "; ".join(parts or ["waiting for samples"]) + f" | label: {label}"
+
+
+def format_walk_row(s: WalkSummary) -> str:
+    """A walk's row as it ends."""
+    target = f" (target {s.target_ppm:g})" if s.target_ppm is not None else ""
+    reasons = f": {'; '.join(s.reasons)}" if s.reasons else ""
+    return (
+        f"walk {s.label!r} on {s.device}: {s.strides} strides, {s.step_frequency_ppm:.1f} ppm"
+        f"{target}, stride {s.stride_length_mean_m:.2f} ± {s.stride_length_sd_m:.2f} m, "
+        f"{s.velocity_mps:.2f} m/s, {s.distance_m:.1f} m — {s.verdict}{reasons}"
+    )
+
+
+class TerminalStatus:
+    """Prints to ``stream`` (stderr): call :meth:`started` once and :meth:`tick` often."""
+
+    def __init__(self, stream: TextIO, *, every_s: float = 5.0) -> None:
+        self.stream = stream
+        self.every_s = every_s
+        self._next = 0.0
+        self._walks = 0
+
+    def started(self, run: Run) -> None:
+        for info in run.devices:
+            where = f", {info.placement}" if info.placement else ""
+            self._line(
+                f"connected {info.device}: {info.name or 'Shimmer3'} on "
+                f"{_port_of(run, info.device)} ({info.sample_rate_hz:g} Hz{where})"
+            )
+        self._line("streaming; press Ctrl-C to stop (everything is written when it stops)")
+        self._next = time.monotonic() + self.every_s
+
+    def tick(self, status: Status) -> None:
+        for summary in status.walks[self._walks :]:
+            self._line(format_walk_row(summary))
+        self._walks = len(status.walks)
+        now = time.monotonic()
+        if now >= self._next:
+            self._next = now + self.every_s
+            self._line(format_status(status))
+
+    def _line(self, text: str) -> None:
+        self.stream.write(f"shimmerlive: {text}\n")
+        self.stream.flush()
+
+
+def _port_of(run: Run, device: str) -> str:
+    for src in run.sources:
+        if getattr(src, "label", None) == device:
+            return str(src.path)
+    return "?"

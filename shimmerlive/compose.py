@@ -1,0 +1,315 @@
+"""Turning what the user asked for into a :class:`~shimmerlive.pipeline.run.Run`: the sources
+(units on ports, an emulated unit, a file) and one sink per output. ``live``, ``demo``,
+``process``, ``replay`` and the panel all build their runs here, so every output behaves the
+same wherever it is asked for.
+
+Layer: above the sinks and sources, below the user interfaces (``ui/``, ``commands/``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import IO, Any
+
+from shimmerlive.errors import UsageError
+from shimmerlive.pipeline.run import Run
+from shimmerlive.records import Label, RawChunk
+from shimmerlive.sinks.base import Sink
+from shimmerlive.sources.base import Source
+
+logger = logging.getLogger(__name__)
+
+PLACEMENTS = ("ankle", "foot")
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """One run as the user asked for it (plain data: set by the command line or the panel).
+
+    Input: ``ports`` are ``(label, port)`` pairs of units; ``simulate`` names a scenario served
+    by an emulated unit instead (``speed`` × real time, ``seed``, ``faults``). ``placement``
+    maps a unit's label (or ``"*"`` for every unit) to ``ankle`` or ``foot``.
+    Outputs: a path per file; ``viewer`` streams to a Rerun viewer; ``table`` is a text stream
+    the per-walk table is printed to at the end; an existing file is refused unless
+    ``overwrite``.
+    """
+
+    ports: tuple[tuple[str, str], ...] = ()
+    simulate: str | None = None
+    speed: float = 1.0
+    seed: int | None = None
+    faults: str | None = None
+    scenario_labels: bool = False
+    rate_hz: float | None = None
+    duration_s: float | None = None
+    placement: Mapping[str, str] = field(default_factory=dict)
+    keep_config: bool = False
+    preset: str = "default"
+    settings: Mapping[str, Any] = field(default_factory=dict)
+    labels: tuple[Label, ...] = ()
+    session: Mapping[str, Any] = field(default_factory=dict)
+    metadata: Mapping[str, str] = field(default_factory=dict)
+    record_path: str | None = None
+    rrd_path: str | None = None
+    report_path: str | None = None
+    csv_path: str | None = None
+    truth_path: str | None = None
+    viewer: bool = False
+    overwrite: bool = False
+    table: IO[str] | None = None
+    extra_sinks: tuple[Sink, ...] = ()
+
+    def describe(self) -> str:
+        if self.simulate:
+            return f"simulated unit ({self.simulate}, ×{self.speed:g})"
+        return ", ".join(f"{label}={port}" for label, port in self.ports) or "no unit"
+
+    def outputs(self) -> list[str]:
+        """The files this run will write."""
+        paths = (self.record_path, self.rrd_path, self.report_path, self.csv_path, self.truth_path)
+        return [p for p in paths if p] + [p for s in self.extra_sinks for p in s.outputs()]
+
+    def check_outputs(self) -> None:
+        """Refuse outputs that would destroy data (UsageError, exit 2), before anything runs."""
+        from shimmerlive.pipeline.run import check_outputs
+
+        check_outputs(self.outputs(), overwrite=self.overwrite)
+
+    def placement_of(self, label: str) -> str:
+        return self.placement.get(label, self.placement.get("*", ""))
+
+    def validate(self) -> None:
+        """Raise a clear error for options that cannot run (before anything starts)."""
+        if not self.simulate and not self.ports:
+            raise UsageError("choose a port or a simulated unit")
+        labels = [label for label, _ in self.ports]
+        if not self.simulate and len(set(labels)) != len(labels):
+            raise UsageError("two units have the same label; give each its own (e.g. left, right)")
+        ports = [port for _, port in self.ports]
+        if not self.simulate and len(set(ports)) != len(ports):
+            raise UsageError("the same port is chosen twice")
+        check_speed(self.speed)
+        if self.duration_s is not None and not (0 < self.duration_s < float("inf")):
+            raise UsageError("--duration must be a positive number of seconds")
+        for label, where in self.placement.items():
+            if where not in PLACEMENTS:
+                raise UsageError(
+                    f"placement {where!r} for {label}: choose ankle or foot (e.g. --placement "
+                    "ankle, or --placement right=ankle)"
+                )
+            if label != "*" and not self.simulate and label not in labels:
+                raise UsageError(
+                    f"--placement {label}={where}: no unit is labelled {label!r} "
+                    f"(units: {', '.join(labels)})"
+                )
+
+
+MAX_SPEED = 1000.0
+
+
+def check_speed(speed: float | None, *, flag: str = "--speed") -> None:
+    """A replay or emulator speed: positive and finite (``None``: as fast as possible)."""
+    if speed is None:
+        return
+    if not (0 < speed < float("inf")):
+        raise UsageError(f"{flag} must be a positive number (1 = real time), not {speed:g}")
+    if speed > MAX_SPEED:
+        raise UsageError(f"{flag} above {MAX_SPEED:g}: use --speed max (as fast as possible)")
+
+
+def parse_placement(specs: Sequence[str] | None) -> dict[str, str]:
+    """``--placement ankle`` (every unit) or ``--placement LABEL=foot`` (repeatable)."""
+    out: dict[str, str] = {}
+    for spec in specs or ():
+        label, sep, where = spec.partition("=")
+        if not sep:
+            label, where = "*", spec
+        if not label or where not in PLACEMENTS:
+            raise UsageError(
+                f"--placement {spec!r}: write ankle, foot, or LABEL=ankle / LABEL=foot"
+            )
+        out[label] = where
+    return out
+
+
+def parse_port(spec: str, index: int) -> tuple[str, str]:
+    """``LABEL=PORT`` or ``PORT`` (labelled ``dev1``, ``dev2`` …)."""
+    if "=" in spec:
+        label, _, port = spec.partition("=")
+        if not label or not port:
+            raise UsageError(f"--port {spec!r}: write LABEL=PORT (e.g. right=/dev/rfcomm0) or PORT")
+        return label, port
+    return f"dev{index + 1}", spec
+
+
+# -- sinks ---------------------------------------------------------------------------------------
+
+
+def output_sinks(options: RunOptions, *, application: str) -> list[Sink]:
+    """One sink per output asked for, in the order they should see the data."""
+    from shimmerlive.sinks.report_sinks import ReportSink, StrideCsvSink, TruthSink, WalkTableSink
+
+    sinks: list[Sink] = []
+    if options.record_path:
+        from shimmerlive.sinks.recorder_sink import RecorderSink
+
+        sinks.append(RecorderSink(options.record_path, metadata=dict(options.metadata)))
+    if options.rrd_path or options.viewer:
+        from shimmerlive.sinks.rerun_output import RerunOutput
+
+        sinks.append(
+            RerunOutput(path=options.rrd_path, viewer=options.viewer, application=application)
+        )
+    if options.report_path:
+        sinks.append(ReportSink(options.report_path))
+    if options.csv_path:
+        sinks.append(StrideCsvSink(options.csv_path))
+    if options.truth_path:
+        sinks.append(TruthSink(options.truth_path))
+    sinks.extend(options.extra_sinks)
+    if options.table is not None:
+        sinks.append(WalkTableSink(options.table))
+    return sinks
+
+
+# -- live runs -----------------------------------------------------------------------------------
+
+
+class _RawTap:
+    """Forwards a unit's raw bytes to the run (set once the run exists)."""
+
+    def __init__(self) -> None:
+        self.target: Callable[[RawChunk], None] | None = None
+
+    def __call__(self, chunk: RawChunk) -> None:
+        if self.target is not None:
+            self.target(chunk)
+
+
+def build_live_run(options: RunOptions, *, application: str = "live") -> Run:
+    """A run acquiring from the units (or an emulated unit) of ``options``, with every output
+    asked for. Nothing is opened yet but an emulator; :meth:`Run.start` connects the units.
+    The emulator is stopped when the run finishes (or fails to start)."""
+    from shimmerlive.pipeline.run import check_outputs
+    from shimmerlive.sources.live import DeviceSource
+
+    options.validate()
+    check_outputs(  # before the emulator or a unit is touched
+        [p for s in output_sinks(options, application=application) for p in s.outputs()],
+        overwrite=options.overwrite,
+    )
+    stack = contextlib.ExitStack()
+    try:
+        ports = list(options.ports)
+        labels = list(options.labels)
+        placement = {label: (options.placement_of(label), "") for label, _ in ports}
+        truth: dict[str, Any] | None = None
+        duration = options.duration_s
+        metadata = dict(options.metadata)
+        if options.simulate:
+            from shimmerlive.sources.emulated import emulated_unit
+
+            unit = stack.enter_context(
+                emulated_unit(
+                    options.simulate, speed=options.speed, seed=options.seed, faults=options.faults
+                )
+            )
+            ports = [(unit.label, unit.port)]
+            placement = {unit.label: (unit.placement, unit.side)}
+            truth = unit.truth
+            duration = unit.duration_s if duration is None else min(duration, unit.duration_s)
+            if options.scenario_labels and not labels:
+                labels = list(unit.labels)
+            metadata.setdefault("scenario", options.simulate)
+            metadata.setdefault("emulated", "true")
+        tap = _RawTap()
+        sources = [
+            DeviceSource(
+                port,
+                label=label,
+                rate_hz=options.rate_hz,
+                placement=placement.get(label, ("", ""))[0],
+                side=placement.get(label, ("", ""))[1],
+                duration_s=duration,
+                raw_sink=tap,
+            )
+            for label, port in ports
+        ]
+        session = dict(options.session)
+        session.setdefault(
+            "placement", {label: placement.get(label, ("", ""))[0] for label, _ in ports}
+        )
+        sinks = output_sinks(_with_metadata(options, metadata), application=application)
+        run = Run(
+            sources,
+            sinks=sinks,
+            preset=options.preset,
+            settings=options.settings,
+            overwrite=options.overwrite,
+            labels=labels,
+            session=session,
+            truth=truth,
+            source_path=",".join(p for _, p in ports),
+            source_format="live",
+        )
+        tap.target = run.on_raw
+        run.add_cleanup(stack.close)
+    except BaseException:
+        stack.close()
+        raise
+    return run
+
+
+def _with_metadata(options: RunOptions, metadata: Mapping[str, str]) -> RunOptions:
+    from dataclasses import replace
+
+    return replace(options, metadata=dict(metadata))
+
+
+# -- file runs -----------------------------------------------------------------------------------
+
+
+def build_file_run(
+    source: Source,
+    options: RunOptions,
+    *,
+    application: str = "process",
+    speed: float | None = None,
+    inputs: Sequence[str] = (),
+) -> Run:
+    """A run of a file source (``process``: ``speed`` None; ``replay``: paced)."""
+    return Run(
+        [source],
+        sinks=output_sinks(options, application=application),
+        preset=options.preset,
+        settings=options.settings,
+        speed=speed,
+        inputs=[*inputs, source.path],
+        overwrite=options.overwrite,
+        labels=options.labels,
+        session=options.session,
+        source_path=source.path,
+        source_format=source.format,
+        require_samples=True,
+    )
+
+
+def wall_clock_label(text: str) -> Label:
+    """A label set before a run starts (in force from sensor time 0)."""
+    return Label(text, 0.0, host_time_ns=time.time_ns())
+
+
+__all__ = [
+    "PLACEMENTS",
+    "RunOptions",
+    "build_file_run",
+    "build_live_run",
+    "check_speed",
+    "output_sinks",
+    "parse_placement",
+    "parse_port",
+]

@@ -1,0 +1,936 @@
+"""One run: sources → reader threads → processing thread → sinks, for every way shimmerlive runs
+(``process``, ``replay``, ``live``, ``demo`` and the panel).
+
+::
+
+    unit / emulator / file ──▶ reader thread ──queue──▶ processing thread ──▶ sinks
+    (one per source)           (raw bytes ──▶ the recorder's own thread)    report, CSV, table,
+                                                                            Rerun, recorder, LSL…
+
+The order of things is what keeps data safe:
+
+1. :meth:`Run.check` — every output is checked before anything starts (not an input, not another
+   output, its folder exists and is writable, no existing file unless ``overwrite``);
+2. :meth:`Run.start` — every live unit is connected on the calling thread (a missing port fails
+   here, before any file exists; the raw bytes of the handshake are kept for the recorder), then
+   the processing thread opens every sink and the readers start;
+3. the run goes on until the input ends or :meth:`Run.stop` is called (any thread: Ctrl-C,
+   SIGTERM, Stop in the panel) or a unit is lost for good;
+4. :meth:`Run.finish` — the readers stop (units told to stop, ports closed), the processing
+   thread drains the queue, finishes the engines, builds the report once, hands it to every
+   sink's ``finish`` and closes them all; the :class:`~shimmerlive.sinks.base.RunEnd` says how the
+   run ended and :attr:`RunEnd.exit_code` what the command line returns.
+
+A sink that fails is logged, closed and dropped; the analysis and the other sinks go on, and the
+exit code says an output failed (5). Labels and calibration changes from other threads go
+through an unbounded side queue, so a label from the GUI never blocks.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shimmerlive.algorithms import DeviceResult, EngineOutput
+from shimmerlive.algorithms.still import StillCheck, check_still
+from shimmerlive.errors import InputError, OutputError, ShimmerliveError, UsageError
+from shimmerlive.pipeline.clipping import ClipCounter
+from shimmerlive.pipeline.processor import Processor
+from shimmerlive.pipeline.threads import END, SourceReader
+from shimmerlive.records import (
+    CalibrationChange,
+    DeviceInfo,
+    Label,
+    LinkGap,
+    RawChunk,
+    SampleBlock,
+    Stride,
+    UnitStatus,
+    Walk,
+    WalkSummary,
+)
+from shimmerlive.sinks.base import EXIT_CODES, OUTPUT_FAILED_EXIT, RunContext, RunEnd, RunItem, Sink
+from shimmerlive.sources.base import Source
+
+logger = logging.getLogger(__name__)
+
+#: the longest baseline whose samples are kept for its still check (the newest part)
+MAX_BASELINE_S = 120.0
+
+WalkAssessor = Callable[[Walk, Sequence[Stride], "WalkFacts"], WalkSummary]
+
+
+@dataclass(frozen=True)
+class WalkFacts:
+    """What the run knows about one walk besides the engine's walk and strides: the label in
+    force (target cadence, expected distance), link health and clipping during the walk, and
+    whether the baseline before it was still (``None`` when there was no baseline)."""
+
+    label: Label | None
+    lost_samples: int
+    gaps: int
+    clipped: Mapping[str, int]
+    baseline_still: bool | None
+    baseline_reason: str
+    preset: str
+
+
+@dataclass
+class Status:
+    """A snapshot of a run for the panel or a status line (copied, never shared)."""
+
+    samples: dict[str, int] = field(default_factory=dict)
+    strides: dict[str, int] = field(default_factory=dict)
+    last_t_s: dict[str, float] = field(default_factory=dict)
+    finished: bool = False
+    gaps: dict[str, int] = field(default_factory=dict)
+    gap_samples: dict[str, int] = field(default_factory=dict)
+    last_stride: dict[str, Stride] = field(default_factory=dict)
+    sink_errors: list[str] = field(default_factory=list)
+    lost_samples: dict[str, int] = field(default_factory=dict)
+    reconnects: dict[str, int] = field(default_factory=dict)
+    battery_mv: dict[str, float | None] = field(default_factory=dict)
+    clipped: dict[str, dict[str, int]] = field(default_factory=dict)
+    packet_rate_hz: dict[str, float] = field(default_factory=dict)
+    walks: list[WalkSummary] = field(default_factory=list)
+    label: Label | None = None
+
+    def copy(self) -> Status:
+        return replace(
+            self,
+            samples=dict(self.samples),
+            strides=dict(self.strides),
+            last_t_s=dict(self.last_t_s),
+            gaps=dict(self.gaps),
+            gap_samples=dict(self.gap_samples),
+            last_stride=dict(self.last_stride),
+            sink_errors=list(self.sink_errors),
+            lost_samples=dict(self.lost_samples),
+            reconnects=dict(self.reconnects),
+            battery_mv=dict(self.battery_mv),
+            clipped={d: dict(c) for d, c in self.clipped.items()},
+            packet_rate_hz=dict(self.packet_rate_hz),
+            walks=list(self.walks),
+        )
+
+
+# -- output checks -------------------------------------------------------------------------------
+
+
+def check_outputs(
+    outputs: Sequence[str], inputs: Sequence[str] = (), *, overwrite: bool = False
+) -> None:
+    """Refuse (UsageError, exit 2) an output that is an input or another output (by real path:
+    symlinks and ``..`` resolved), whose folder is missing or read-only, or that exists and may
+    not be replaced (``overwrite`` False)."""
+    seen: dict[Path, str] = {}
+    protected = {Path(p).resolve(): p for p in inputs}
+    for out in outputs:
+        real = Path(out).resolve()
+        if real in protected:
+            raise UsageError(
+                f"{out}: is the input {protected[real]}; writing it would destroy the input — "
+                "choose another output name"
+            )
+        if real in seen:
+            raise UsageError(
+                f"{out}: is also given as {seen[real]}; each output needs its own file name"
+            )
+        seen[real] = out
+        folder = real.parent
+        if not folder.is_dir():
+            raise UsageError(f"{out}: folder {folder} does not exist; create it or write elsewhere")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise UsageError(f"{out}: folder {folder} is not writable; write elsewhere")
+        if real.is_dir():
+            raise UsageError(f"{out}: is a folder; give a file name, e.g. {Path(out) / 'out'}")
+        if real.exists() and not overwrite:
+            raise UsageError(
+                f"{out}: exists and is kept; choose another name (or pass --overwrite to "
+                "replace it)"
+            )
+
+
+# -- the processing thread -----------------------------------------------------------------------
+
+
+class _Processing(threading.Thread):
+    """Owns the processor and the sinks; every sink method runs here."""
+
+    def __init__(self, run: Run) -> None:
+        super().__init__(name="shimmerlive-processing", daemon=True)
+        self.run_ = run
+        self.opened = threading.Event()
+        self.open_error: BaseException | None = None
+        self.error: BaseException | None = None
+        self.end: RunEnd | None = None
+
+    def run(self) -> None:
+        run = self.run_
+        try:
+            run._open_sinks()
+        except BaseException as exc:
+            self.open_error = exc
+            self.opened.set()
+            run._close_sinks()
+            return
+        self.opened.set()
+        try:
+            run._process_until_end()
+        except InputError as exc:  # the input itself is bad: no output is committed
+            run._fatal = exc
+        except BaseException as exc:  # a bug in the engine or the run: keep what we have
+            logger.error("processing failed: %s", exc, exc_info=True)
+            self.error = exc
+            run._stopped_by = run._stopped_by or "error"
+            run._message = run._message or f"processing failed: {type(exc).__name__}: {exc}"
+        try:
+            if run._fatal is None:
+                self.end = run._finish_sinks()
+        except BaseException as exc:
+            logger.error("finishing the outputs failed: %s", exc, exc_info=True)
+            self.error = self.error or exc
+        finally:
+            run._close_sinks()
+
+
+class Run:
+    """A run of ``sources`` through ``preset`` into ``sinks``.
+
+    Parameters
+    ----------
+    sources
+        File sources (their devices known) or live device sources (``connect()`` gives their
+        :class:`~shimmerlive.records.DeviceInfo`; ``request_stop()`` ends their stream).
+    sinks
+        Every output (:class:`~shimmerlive.sinks.base.Sink`).
+    speed
+        Replay pacing, × real time by sensor time; ``None`` as fast as possible (live sources
+        pace themselves).
+    inputs
+        Paths no output may overwrite (the input files).
+    labels
+        Labels in force from the start (e.g. ``--label``, a simulated scenario's walks).
+    session
+        The session record (subject, name, operator, notes, protocol, placement per unit).
+    truth
+        Ground truth JSON of a simulated session (for the Rerun map and the benchmarks).
+    assess_walk
+        Turns each walk, as it ends, into its :class:`~shimmerlive.records.WalkSummary` row with
+        a verdict; ``None`` for no rows.
+    """
+
+    def __init__(
+        self,
+        sources: Sequence[Source],
+        *,
+        sinks: Sequence[Sink] = (),
+        preset: str = "default",
+        settings: Mapping[str, Any] | None = None,
+        speed: float | None = None,
+        inputs: Sequence[str] = (),
+        overwrite: bool = False,
+        labels: Sequence[Label] = (),
+        session: Mapping[str, Any] | None = None,
+        truth: Mapping[str, Any] | None = None,
+        assess_walk: WalkAssessor | None = None,
+        source_path: str | None = None,
+        source_format: str | None = None,
+        queue_items: int = 256,
+        status_interval_s: float = 1.0,
+        keep_recent_s: float = 5.0,
+        require_samples: bool = False,
+    ) -> None:
+        self.sources = list(sources)
+        self.sinks: list[Sink] = list(sinks)
+        self.preset = preset
+        self.settings = dict(settings or {})
+        self.speed = speed
+        self.inputs = list(inputs)
+        self.overwrite = overwrite
+        self.initial_labels = list(labels)
+        self.session_record = dict(session or {})
+        self.truth = truth
+        self.assess_walk = assess_walk
+        self.source_path = source_path
+        self.source_format = source_format
+        self.status_interval_s = status_interval_s
+        self.keep_recent_s = keep_recent_s
+        self.require_samples = require_samples
+        self.devices: list[DeviceInfo] = []
+        self.processor: Processor | None = None
+        self.context: RunContext | None = None
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=queue_items)
+        self._control: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._readers: list[SourceReader] = []
+        self._processing: _Processing | None = None
+        self._stop_requested = threading.Event()
+        self._stopped_by: str | None = None
+        self._message = ""
+        self._status = Status()
+        self._status_lock = threading.Lock()
+        self._recent: dict[str, deque[SampleBlock]] = {}
+        self._failed: list[str] = []  # outputs that failed (exit 5)
+        self._labels: list[Label] = []
+        self._open_label: Label | None = None
+        self._clips: dict[str, ClipCounter] = {}
+        self._next_status: dict[str, float] = {}
+        self._rate_mark: dict[str, tuple[float, int]] = {}
+        self._clip_log: dict[str, list[tuple[float, str, int]]] = {}
+        self._baseline: dict[str, StillCheck | None] = {}
+        self._baseline_blocks: dict[str, list[SampleBlock]] | None = None
+        self._fatal: InputError | None = None
+        self._results: list[DeviceResult] | None = None
+        self._raw_pending: list[RawChunk] = []
+        self._raw_ready = False
+        self._raw_lock = threading.Lock()
+        self._started = False
+        self._finished = False
+        self._cleanups: list[Callable[[], Any]] = []
+
+    # -- before the start ------------------------------------------------------------------
+
+    def add_cleanup(self, fn: Callable[[], Any]) -> None:
+        """Call ``fn`` once the run has finished (or failed to start), e.g. stop an emulator."""
+        self._cleanups.append(fn)
+
+    def _cleanup(self) -> None:
+        while self._cleanups:
+            fn = self._cleanups.pop()
+            try:
+                fn()
+            except Exception as exc:
+                logger.warning("cleaning up after the run: %s", exc)
+
+    def outputs(self) -> list[str]:
+        """Every file the sinks will write."""
+        return [p for s in self.sinks for p in s.outputs()]
+
+    def check(self) -> None:
+        """Check every output before anything starts (UsageError, exit 2)."""
+        check_outputs(self.outputs(), self.inputs, overwrite=self.overwrite)
+
+    def on_raw(self, chunk: RawChunk) -> None:
+        """Raw bytes from a unit (its reader thread, or the controlling thread while it
+        connects): handed to the sinks that record them; kept until they are open."""
+        with self._raw_lock:
+            if not self._raw_ready:
+                self._raw_pending.append(chunk)
+                return
+        self._raw_to_sinks(chunk)
+
+    def _raw_to_sinks(self, chunk: RawChunk) -> None:
+        for sink in list(self.sinks):
+            log_raw = getattr(sink, "log_raw", None)
+            if log_raw is None:
+                continue
+            try:
+                log_raw(chunk)
+            except Exception as exc:  # the sink says so again on the processing thread
+                logger.debug("%s: raw bytes not recorded: %s", sink.name, exc)
+
+    # -- lifecycle (controlling thread) ----------------------------------------------------
+
+    def start(self) -> None:
+        """Check the outputs, connect every unit, open the sinks and start the threads.
+
+        On any failure everything opened so far is closed again and the error raised (a
+        DeviceError for a unit): no output file is left behind.
+        """
+        if self._started:
+            raise RuntimeError("a Run starts once")
+        self._started = True
+        try:
+            self._start()
+        except BaseException:
+            self._cleanup()
+            raise
+
+    def _start(self) -> None:
+        self.check()
+        try:
+            self._connect()
+        except BaseException:
+            self._close_sources()
+            for sink in self.sinks:
+                with contextlib.suppress(Exception):
+                    sink.close()
+            raise
+        self.processor = Processor(preset=self.preset, devices=self.devices, settings=self.settings)
+        self.context = RunContext(
+            devices=tuple(self.devices),
+            preset=self.preset,
+            settings=self.processor.effective_settings,
+            source_path=self.source_path or ",".join(s.path for s in self.sources),
+            source_format=self.source_format or _common_format(self.sources),
+            live=any(hasattr(s, "connect") for s in self.sources),
+            session=self.session_record,
+            truth=self.truth,
+        )
+        for info in self.devices:
+            self._clips[info.device] = ClipCounter(info)
+            self._status.clipped[info.device] = dict(self._clips[info.device].counts)
+        self._processing = _Processing(self)
+        self._processing.start()
+        self._processing.opened.wait()
+        if self._processing.open_error is not None:
+            self._close_sources()
+            raise self._processing.open_error
+        self._readers = [SourceReader(s, self._queue, speed=self.speed) for s in self.sources]
+        for reader in self._readers:
+            reader.start()
+
+    def _close_sources(self) -> None:
+        """Release every unit connected so far (a start that failed)."""
+        for src in self.sources:
+            close = getattr(src, "close", None)
+            if close is not None:
+                with contextlib.suppress(Exception):
+                    close()
+
+    def _connect(self) -> None:
+        for src in self.sources:
+            connect = getattr(src, "connect", None)
+            if connect is not None and not src.devices:
+                connect()
+            self.devices.extend(src.devices)
+        names = [d.device for d in self.devices]
+        if len(set(names)) != len(names):
+            raise UsageError(f"two devices share a label ({', '.join(names)}); label each")
+
+    @property
+    def running(self) -> bool:
+        return self._processing is not None and self._processing.is_alive() and not self._finished
+
+    def poll(self, timeout_s: float = 0.2) -> bool:
+        """Wait up to ``timeout_s``; True while the run goes on. A unit lost for good stops
+        the run (``stopped_by`` ``unit_lost``); nothing is raised here."""
+        assert self._processing is not None, "start() first"
+        self._processing.join(timeout_s)
+        self._check_readers()
+        return self._processing.is_alive() and not self._stop_requested.is_set()
+
+    def _check_readers(self) -> None:
+        """A source that died ends the run: a bad file is the run's own error (nothing is
+        committed); a unit lost for good ends it as ``unit_lost`` (everything is written)."""
+        for reader in self._readers:
+            err = reader.error
+            if err is None or self._stop_requested.is_set():
+                continue
+            if isinstance(err, InputError):
+                self._fatal = err
+                self.stop("error", message=str(err))
+            elif isinstance(err, ShimmerliveError):
+                self.stop("unit_lost", message=str(err))
+            else:
+                self.stop("error", message=f"{type(err).__name__}: {err}")
+
+    def stop(self, stopped_by: str = "user", *, message: str = "") -> None:
+        """Ask the run to end (any thread; the first reason given counts)."""
+        if not self._stop_requested.is_set():
+            self._stopped_by = stopped_by
+            self._message = message
+            self._stop_requested.set()
+        for src in self.sources:  # also a unit still connecting or reconnecting
+            request_stop = getattr(src, "request_stop", None)
+            if request_stop is not None:
+                request_stop()
+        for reader in self._readers:
+            reader.stopping.set()
+            reader._wake()
+
+    def finish(self, timeout_s: float = 60.0) -> RunEnd:
+        """Wait for the input to end (or the stop asked for), finish the analysis and every
+        sink; how the run ended. Idempotent."""
+        assert self._processing is not None, "start() first"
+        if self._stop_requested.is_set():
+            self.stop(self._stopped_by or "user")
+        deadline = time.monotonic() + timeout_s
+        while self._processing.is_alive():
+            self.poll(0.1)
+            if self._stop_requested.is_set() and time.monotonic() > deadline:
+                logger.error("the run did not finish within %.0f s", timeout_s)
+                break
+        for reader in self._readers:
+            reader.stopping.set()
+            reader._wake()
+            reader.join(10.0)
+        self._processing.join(timeout_s)
+        self._finished = True
+        self._cleanup()
+        if self._fatal is not None:  # a bad input file: nothing was committed
+            raise self._fatal
+        end = self._processing.end
+        if end is None:
+            err = self._processing.error
+            end = RunEnd(
+                stopped_by=self._stopped_by or "error",
+                results=[],
+                report={},
+                message=self._message or (f"{err}" if err else "the run did not finish"),
+                failed_outputs=list(self._failed) or ["the outputs were not finished"],
+            )
+        return end
+
+    def run_to_end(self, on_tick: Callable[[Status], None] | None = None) -> RunEnd:
+        """start(), poll until the end, finish(). Ctrl-C (KeyboardInterrupt) ends the run as
+        ``interrupt``: everything is still written."""
+        self.start()
+        try:
+            while self.poll():
+                if on_tick is not None:
+                    on_tick(self.status())
+        except KeyboardInterrupt:
+            self.stop("interrupt")
+        return self.finish()
+
+    # -- any thread ------------------------------------------------------------------------
+
+    def status(self) -> Status:
+        """A snapshot (any thread)."""
+        with self._status_lock:
+            status = self._status.copy()
+        status.sink_errors = list(self._failed)
+        status.label = self._open_label or _label_in_force(self._labels, status.last_t_s)
+        for src in self.sources:
+            session = getattr(src, "session", None)
+            label = getattr(src, "label", None)
+            if session is None or label is None:
+                continue
+            status.lost_samples[label] = int(session.lost_samples)
+            status.reconnects[label] = int(session.reconnects)
+            status.battery_mv[label] = session.battery_mv
+        return status
+
+    @property
+    def current_label(self) -> Label | None:
+        return self._open_label
+
+    @property
+    def labels(self) -> list[Label]:
+        return list(self._labels)
+
+    def now_s(self) -> float:
+        """The latest sensor time any device reached."""
+        with self._status_lock:
+            return max(self._status.last_t_s.values(), default=0.0)
+
+    def add_label(
+        self,
+        text: str,
+        *,
+        kind: str = "",
+        target_ppm: float | None = None,
+        expected_distance_m: float | None = None,
+        at_s: float | None = None,
+    ) -> Label:
+        """Start a session label now (closing the one in force); any thread, never blocks."""
+        now = self.now_s() if at_s is None else at_s
+        if self._open_label is not None:
+            closed = replace(self._open_label, end_s=now)
+            self._control.put(closed)
+        label = Label(
+            text,
+            now,
+            host_time_ns=time.time_ns(),
+            kind=kind,
+            target_ppm=target_ppm,
+            expected_distance_m=expected_distance_m,
+        )
+        self._open_label = label
+        self._control.put(label)
+        return label
+
+    def close_label(self) -> None:
+        """End the label in force now (any thread)."""
+        if self._open_label is not None:
+            self._control.put(replace(self._open_label, end_s=self.now_s()))
+            self._open_label = None
+
+    def inject(self, item: Label | LinkGap | CalibrationChange) -> None:
+        """Hand an item to the processing thread, in order with what it is doing (any thread)."""
+        self._control.put(item)
+
+    def recent(self, device: str, window_s: float) -> SampleBlock | None:
+        """The last ``window_s`` of ``device``'s samples as one block (any thread)."""
+        with self._status_lock:
+            blocks = [b for b in self._recent.get(device, ()) if len(b)]
+        return _join_blocks(device, blocks, window_s)
+
+    def still_check(self, window_s: float = 2.0, **limits: float) -> dict[str, StillCheck]:
+        """The standing-baseline check of every unit over its last ``window_s`` (any thread)."""
+        out = {}
+        for info in self.devices:
+            block = self.recent(info.device, window_s)
+            if block is None:
+                block = SampleBlock(info.device, np.zeros(0), np.zeros(0, dtype=np.int64), {})
+            out[info.device] = check_still(block, **limits)
+        return out
+
+    def record_calibration(self, check: StillCheck) -> CalibrationChange:
+        """Record a measured gyro offset as a calibration change (any thread)."""
+        change = CalibrationChange(
+            device=check.device,
+            t_s=check.end_s,
+            description=check.describe() + " (measured; not written to the unit)",
+            host_time_ns=time.time_ns(),
+        )
+        self._control.put(change)
+        return change
+
+    # -- the processing thread -------------------------------------------------------------
+
+    def _open_sinks(self) -> None:
+        assert self.context is not None
+        opened: list[Sink] = []
+        for sink in self.sinks:
+            try:
+                sink.open(self.context)
+            except ShimmerliveError:
+                raise
+            except Exception as exc:
+                raise OutputError(f"{sink.name}: cannot be opened ({exc})") from exc
+            opened.append(sink)
+        with self._raw_lock:
+            pending, self._raw_pending = self._raw_pending, []
+            self._raw_ready = True
+        for chunk in pending:
+            self._raw_to_sinks(chunk)
+        for label in self.initial_labels:
+            self._handle_item(label)
+            if label.end_s is None:
+                self._open_label = label
+
+    def _process_until_end(self) -> None:
+        ended = 0
+        producers = len(self.sources)
+        while True:
+            self._drain_control()
+            try:
+                item = self._queue.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if item is END:
+                self._check_readers()  # a reader sets its error before its end marker
+                ended += 1
+                if ended >= producers:
+                    break
+                continue
+            if isinstance(item, SampleBlock):
+                self._handle_block(item)
+            else:
+                self._handle_item(item)
+        self._drain_control()
+        if self._fatal is not None:
+            raise self._fatal
+        assert self.processor is not None
+        self._results = self.processor.finish_outputs(self._handle_output)
+        if self.require_samples and not any(r.samples for r in self._results):
+            raise InputError(
+                f"{self.source_path or self.sources[0].path}: holds no samples to analyse "
+                "(empty, or cut before the first data); check the file"
+            )
+
+    def _drain_control(self) -> None:
+        while True:
+            try:
+                item = self._control.get_nowait()
+            except queue.Empty:
+                return
+            self._handle_item(item)
+
+    def _handle_block(self, block: SampleBlock) -> None:
+        assert self.processor is not None
+        dev = block.device
+        output = self.processor.feed_block(block)
+        self._to_sinks("log_samples", block)
+        clipped = self._clips[dev].update(block) if dev in self._clips else {}
+        if clipped and len(block):
+            t_end = float(block.t_s[-1])
+            self._clip_log.setdefault(dev, []).extend((t_end, ch, n) for ch, n in clipped.items())
+        if self._baseline_blocks is not None:
+            kept = self._baseline_blocks.setdefault(dev, [])
+            kept.append(block)
+            while len(kept) > 1 and kept[-1].t_s[-1] - kept[1].t_s[0] > MAX_BASELINE_S:
+                kept.pop(0)
+        with self._status_lock:
+            st = self._status
+            st.samples[dev] = st.samples.get(dev, 0) + len(block)
+            if len(block):
+                st.last_t_s[dev] = float(block.t_s[-1])
+            if dev in self._clips:
+                st.clipped[dev] = dict(self._clips[dev].counts)
+            self._keep_recent(block)
+        if output is not None:
+            self._handle_output(dev, output)
+        if len(block):
+            self._maybe_status(dev, float(block.t_s[-1]))
+
+    def _handle_output(self, device: str, out: EngineOutput) -> None:
+        self._to_sinks("log_output", device, out)
+        if out.strides:
+            with self._status_lock:
+                st = self._status
+                st.strides[device] = st.strides.get(device, 0) + len(out.strides)
+                st.last_stride[device] = out.strides[-1]
+        for walk in out.walks:
+            self._walk_ended(device, walk)
+
+    def _handle_item(self, item: RunItem) -> None:
+        assert self.processor is not None
+        if isinstance(item, Label):
+            self._labels = [lab for lab in self._labels if not _same_label(lab, item)] + [item]
+            self.processor.feed(item)
+            self._note_label(item)
+        elif isinstance(item, LinkGap):
+            self.processor.feed(item)
+            with self._status_lock:
+                d = item.device
+                self._status.gaps[d] = self._status.gaps.get(d, 0) + 1
+                self._status.gap_samples[d] = self._status.gap_samples.get(d, 0) + item.lost_samples
+        self._to_sinks("log_item", item)
+
+    def _note_label(self, label: Label) -> None:
+        """A baseline's samples are kept while it is open and checked for stillness when it
+        closes; the check stands for the walk that follows."""
+        if label.kind != "baseline":
+            return
+        if label.end_s is None:
+            self._baseline_blocks = {}
+            return
+        kept, self._baseline_blocks = self._baseline_blocks or {}, None
+        for info in self.devices:
+            blocks = [
+                b.slice(int(np.searchsorted(b.t_s, label.start_s)), len(b))
+                for b in kept.get(info.device, [])
+            ]
+            block = _join_blocks(info.device, [b for b in blocks if len(b)], MAX_BASELINE_S)
+            if block is None:
+                self._baseline[info.device] = None
+                continue
+            self._baseline[info.device] = check_still(
+                block, min_duration_s=min(1.0, 0.5 * (label.end_s - label.start_s))
+            )
+
+    def _walk_ended(self, device: str, walk: Walk) -> None:
+        if self.assess_walk is None or self.processor is None:
+            return
+        strides = [s for s in self.processor.strides(device) if s.walk == walk.index]
+        label = _label_at(self._labels, walk.start_s, walk.end_s)
+        lost, gaps = 0, 0
+        for gap in self.processor.gaps:
+            if gap.device == device and gap.end_s >= walk.start_s and gap.start_s <= walk.end_s:
+                lost += gap.lost_samples
+                gaps += 1
+        clipped = self._clipped_between(device, walk.start_s, walk.end_s)
+        baseline = self._baseline.get(device)
+        facts = WalkFacts(
+            label=label,
+            lost_samples=lost,
+            gaps=gaps,
+            clipped=clipped,
+            baseline_still=None if baseline is None else baseline.still,
+            baseline_reason="" if baseline is None else baseline.reason,
+            preset=self.preset,
+        )
+        try:
+            summary = self.assess_walk(walk, strides, facts)
+        except Exception as exc:
+            logger.error("walk summary failed: %s", exc, exc_info=True)
+            return
+        with self._status_lock:
+            self._status.walks.append(summary)
+        self._to_sinks("log_item", summary)
+
+    def _clipped_between(self, device: str, start_s: float, end_s: float) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for t, ch, n in self._clip_log.get(device, ()):
+            if start_s <= t <= end_s:
+                out[ch] = out.get(ch, 0) + n
+        return out
+
+    def _maybe_status(self, device: str, t_s: float) -> None:
+        due = self._next_status.get(device)
+        if due is None:
+            self._next_status[device] = t_s + self.status_interval_s
+            self._rate_mark[device] = (t_s, self._status.samples.get(device, 0))
+            return
+        if t_s < due:
+            return
+        self._next_status[device] = t_s + self.status_interval_s
+        status = self.status()
+        t0, n0 = self._rate_mark.get(device, (t_s, 0))
+        n = status.samples.get(device, 0)
+        rate = (n - n0) / (t_s - t0) if t_s > t0 else 0.0
+        self._rate_mark[device] = (t_s, n)
+        with self._status_lock:
+            self._status.packet_rate_hz[device] = rate
+        unit = UnitStatus(
+            device=device,
+            t_s=t_s,
+            host_time_ns=time.time_ns(),
+            samples=n,
+            packet_rate_hz=rate,
+            lost_samples=status.lost_samples.get(device, status.gap_samples.get(device, 0)),
+            reconnects=status.reconnects.get(device, 0),
+            battery_mv=status.battery_mv.get(device),
+            clipped=dict(status.clipped.get(device, {})),
+        )
+        self._to_sinks("log_item", unit)
+
+    def _keep_recent(self, block: SampleBlock) -> None:
+        """Called under the status lock."""
+        if self.keep_recent_s <= 0 or not len(block):
+            return
+        kept = self._recent.setdefault(block.device, deque())
+        kept.append(block)
+        t_end = float(block.t_s[-1])
+        while len(kept) > 1 and float(kept[1].t_s[0]) <= t_end - self.keep_recent_s:
+            kept.popleft()
+
+    def _to_sinks(self, method: str, *args: Any) -> None:
+        for sink in list(self.sinks):
+            try:
+                getattr(sink, method)(*args)
+            except Exception as exc:
+                self._drop(sink, exc)
+
+    def _drop(self, sink: Sink, exc: BaseException) -> None:
+        if isinstance(exc, ShimmerliveError):
+            msg = f"{sink.name} failed and was dropped: {exc}"
+            logger.info("%s", msg)  # the command line or the panel shows it once
+        else:
+            msg = f"{sink.name} failed and was dropped: {type(exc).__name__}: {exc}"
+            logger.error("%s", msg, exc_info=exc)
+        self._failed.append(msg)
+        if sink in self.sinks:
+            self.sinks.remove(sink)
+        try:
+            sink.close()
+        except Exception as close_exc:
+            logger.debug("closing a failed sink: %s", close_exc)
+
+    def _finish_sinks(self) -> RunEnd:
+        from shimmerlive.report import build_report
+
+        assert self.processor is not None and self.context is not None
+        results = self._results if self._results is not None else self.processor.results()
+        stopped_by = self._stopped_by or "end"
+        status = self.status()
+        report = build_report(
+            source_path=self.context.source_path,
+            source_format=self.context.source_format,
+            preset=self.preset,
+            settings=self.context.settings,
+            results=results,
+            stopped_by=stopped_by,
+            session=self.session_record,
+            clipped=status.clipped,
+            walk_summaries=status.walks,
+            extra_devices=self._device_extras(status),
+        )
+        end = RunEnd(
+            stopped_by=stopped_by,
+            results=results,
+            report=report,
+            labels=list(self._labels),
+            walk_summaries=list(status.walks),
+            message=self._message,
+        )
+        for sink in list(self.sinks):
+            try:
+                sink.finish(end)
+            except Exception as exc:
+                self._drop(sink, exc)
+        end.failed_outputs = list(self._failed)
+        return end
+
+    def _device_extras(self, status: Status) -> dict[str, dict[str, Any]]:
+        extras: dict[str, dict[str, Any]] = {}
+        for src in self.sources:
+            for info in src.devices:
+                d = extras.setdefault(info.device, {})
+                d["placement"] = info.placement
+                d["side"] = info.side
+                assert self.processor is not None
+                d["link_gaps"] = sum(1 for g in self.processor.gaps if g.device == info.device)
+                repeated = getattr(src, "repeated_timestamps", None)
+                if repeated is not None:
+                    d["repeated_timestamps"] = int(repeated)
+        return extras
+
+    def _close_sinks(self) -> None:
+        for sink in self.sinks:
+            try:
+                sink.close()
+            except Exception as exc:
+                logger.warning("closing %s: %s", sink.name, exc)
+
+
+def _common_format(sources: Sequence[Source]) -> str:
+    formats = {s.format for s in sources}
+    return formats.pop() if len(formats) == 1 else "mixed"
+
+
+def _same_label(a: Label, b: Label) -> bool:
+    return a.text == b.text and a.start_s == b.start_s
+
+
+def _label_in_force(labels: Sequence[Label], last_t_s: Mapping[str, float]) -> Label | None:
+    now = max(last_t_s.values(), default=0.0)
+    found = None
+    for lab in list(labels):
+        if lab.start_s <= now and (lab.end_s is None or now <= lab.end_s):
+            found = lab
+    return found
+
+
+def _label_at(labels: Sequence[Label], start_s: float, end_s: float) -> Label | None:
+    """The label that overlaps the walk most."""
+    best, best_overlap = None, 0.0
+    for lab in labels:
+        lab_end = end_s if lab.end_s is None else lab.end_s
+        overlap = min(end_s, lab_end) - max(start_s, lab.start_s)
+        if overlap > best_overlap:
+            best, best_overlap = lab, overlap
+    return best
+
+
+def _join_blocks(device: str, blocks: Sequence[SampleBlock], window_s: float) -> SampleBlock | None:
+    if not blocks:
+        return None
+    t_end = float(blocks[-1].t_s[-1])
+    names = set(blocks[0].channels)
+    for b in blocks[1:]:
+        names &= set(b.channels)
+    t = np.concatenate([b.t_s for b in blocks])
+    keep = t >= t_end - window_s
+    return SampleBlock(
+        device=device,
+        t_s=t[keep],
+        seq=np.concatenate([b.seq for b in blocks])[keep],
+        channels={k: np.concatenate([b.channels[k] for b in blocks])[keep] for k in names},
+        units=blocks[-1].units,
+    )
+
+
+__all__ = [
+    "EXIT_CODES",
+    "OUTPUT_FAILED_EXIT",
+    "Run",
+    "Status",
+    "WalkAssessor",
+    "WalkFacts",
+    "check_outputs",
+]

@@ -1,0 +1,76 @@
+"""The run's file and terminal outputs that depend on the whole run: the report JSON, the
+per-stride CSV, the per-walk table and the ground truth of a simulated session. Each writes in
+:meth:`~shimmerlive.sinks.base.Sink.finish`, which every way a run ends reaches, all or nothing
+under its name."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from typing import IO
+
+from shimmerlive.files import write_atomically
+from shimmerlive.report import walk_table, write_report, write_stride_csv
+from shimmerlive.sinks.base import RunContext, RunEnd, Sink
+
+
+class ReportSink(Sink):
+    """The report JSON (``shimmerlive.report/1``) at ``path``."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self.name = f"report {path}"
+
+    def outputs(self) -> Sequence[str]:
+        return (self.path,)
+
+    def finish(self, end: RunEnd) -> None:
+        write_report(self.path, end.report)
+
+
+class StrideCsvSink(Sink):
+    """The per-stride table at ``path``."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self.name = f"stride table {path}"
+
+    def outputs(self) -> Sequence[str]:
+        return (self.path,)
+
+    def finish(self, end: RunEnd) -> None:
+        write_stride_csv(self.path, end.results, end.labels)
+
+
+class WalkTableSink(Sink):
+    """The per-walk table, printed to ``stream`` when the run ends (however it ends)."""
+
+    name = "walk table"
+
+    def __init__(self, stream: IO[str]) -> None:
+        self.stream = stream
+
+    def finish(self, end: RunEnd) -> None:
+        self.stream.write(walk_table(end.results, end.walk_summaries) + "\n")
+        self.stream.flush()
+
+
+class TruthSink(Sink):
+    """The ground truth of a simulated session (``shimmerlive.truth/1``) at ``path``."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self.name = f"truth {path}"
+        self._truth: object = None
+
+    def outputs(self) -> Sequence[str]:
+        return (self.path,)
+
+    def open(self, ctx: RunContext) -> None:
+        self._truth = ctx.truth
+
+    def finish(self, end: RunEnd) -> None:
+        if self._truth is None:
+            return
+        with write_atomically(self.path) as f:
+            f.write(json.dumps(self._truth, indent=1) + "\n")

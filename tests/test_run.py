@@ -1,0 +1,309 @@
+"""The run and its threads: clean stop, loud failure, back-pressure, pacing, sink faults, Ctrl-C,
+labels that never block, outputs that never destroy data."""
+
+from __future__ import annotations
+
+import queue
+import time
+
+import numpy as np
+import pytest
+
+from shimmerlive import algorithms
+from shimmerlive.algorithms.base import DeviceResult, EngineOutput
+from shimmerlive.pipeline.run import Run
+from shimmerlive.pipeline.threads import SourceReader, Worker
+from shimmerlive.records import DeviceInfo, Label, SampleBlock, Stride
+from shimmerlive.sinks.base import Sink
+from shimmerlive.sources.base import MemorySource
+
+
+class CountingEngine:
+    """A stand-in preset: one 'stride' per 100 samples, so outputs are predictable."""
+
+    preset = "counting"
+
+    def __init__(self, info, settings=None):
+        self.info = info
+        self.n = 0
+        self.labels: list[str] = []
+
+    @property
+    def settings(self):
+        return {}
+
+    def update(self, block):
+        out = EngineOutput()
+        for _ in range(len(block)):
+            self.n += 1
+            if self.n % 100 == 0:
+                k = self.n // 100
+                out.strides.append(
+                    Stride(self.info.device, k, 0, k - 1.0, float(k), 1.0, 1.0, 0.0, (0.0, 0.0))
+                )
+        return out
+
+    def add_label(self, label):
+        self.labels.append(label.text)
+
+    def finish(self):
+        return EngineOutput()
+
+    def result(self):
+        return DeviceResult(self.info.device, "", 100.0, self.n, 0, [], [], [], [])
+
+
+@pytest.fixture
+def counting_preset(monkeypatch):
+    monkeypatch.setitem(algorithms.PRESETS, "counting", f"{__name__}:CountingEngine")
+    return "counting"
+
+
+def _source(n_blocks=20, size=50, devices=("a", "b")):
+    recs = []
+    for d in devices:
+        for k in range(n_blocks):
+            t = (k * size + np.arange(size)) / 100.0
+            recs.append(
+                SampleBlock(
+                    d, t, np.arange(k * size, (k + 1) * size), {"gyro": np.zeros((size, 3))}
+                )
+            )
+    recs.insert(3, Label("walk 1", 0.1))
+    return MemorySource("mem", "csv", [DeviceInfo(device=d) for d in devices], recs)
+
+
+class RecordingSink(Sink):
+    """Counts what it sees; ``fail_after`` samples it raises like a viewer that went away."""
+
+    def __init__(self, fail_after=None):
+        self.name = "recording sink"
+        self.samples = 0
+        self.strides = 0
+        self.items = []
+        self.opened = None
+        self.ended = None
+        self.closed = False
+        self.fail_after = fail_after
+
+    def open(self, ctx):
+        self.opened = ctx
+
+    def log_samples(self, block):
+        self.samples += len(block)
+        if self.fail_after is not None and self.samples > self.fail_after:
+            raise OSError("viewer gone")
+
+    def log_output(self, device, out):
+        self.strides += len(out.strides)
+
+    def log_item(self, item):
+        self.items.append(item)
+
+    def finish(self, end):
+        self.ended = end
+
+    def close(self):
+        self.closed = True
+
+
+def test_run_delivers_everything_in_order_and_finishes_every_sink(counting_preset):
+    src = _source()
+    sink = RecordingSink()
+    run = Run([src], sinks=[sink], preset=counting_preset, queue_items=4)  # back-pressure
+    end = run.run_to_end()
+    assert [r.samples for r in end.results] == [1000, 1000]
+    assert sink.samples == 2000 and sink.strides == 20
+    assert [i.text for i in sink.items if isinstance(i, Label)] == ["walk 1"]
+    assert [d.device for d in sink.opened.devices] == ["a", "b"]
+    assert sink.ended is end and end.stopped_by == "end" and end.exit_code == 0
+    assert end.report["stopped_by"] == "end" and len(end.report["devices"]) == 2
+    assert sink.closed
+
+
+def test_failing_sink_is_dropped_the_rest_go_on_and_the_exit_code_says_so(counting_preset):
+    src = _source()
+    good, bad = RecordingSink(), RecordingSink(fail_after=300)
+    end = Run([src], sinks=[bad, good], preset=counting_preset).run_to_end()
+    assert good.samples == 2000 and good.ended is end
+    assert bad.closed and bad.ended is None
+    assert sum(r.samples for r in end.results) == 2000
+    assert end.failed_outputs and "viewer gone" in end.failed_outputs[0]
+    assert end.exit_code == 5
+
+
+class _Boom(Worker):
+    def work(self):
+        raise RuntimeError("worker failed")
+
+
+def test_worker_errors_are_reraised_by_stop():
+    w = _Boom("boom")
+    w.start()
+    w.join(5)
+    with pytest.raises(RuntimeError, match="worker failed"):
+        w.stop()
+
+
+def test_an_engine_error_ends_the_run_but_every_output_is_still_finished(
+    counting_preset, monkeypatch
+):
+    calls = []
+
+    def broken(self, block):
+        calls.append(len(block))
+        if len(calls) > 5:
+            raise ValueError("bad block")
+        return CountingEngine._update(self, block)
+
+    monkeypatch.setattr(CountingEngine, "_update", CountingEngine.update, raising=False)
+    monkeypatch.setattr(CountingEngine, "update", broken)
+    sink = RecordingSink()
+    end = Run([_source()], sinks=[sink], preset=counting_preset).run_to_end()
+    assert end.stopped_by == "error" and "bad block" in end.message
+    assert end.exit_code == 1
+    assert sink.ended is end and end.report["stopped_by"] == "error"
+
+
+def test_reader_paces_by_sensor_time():
+    clock = [0.0]
+    slept: list[float] = []
+
+    def sleep(dt):
+        slept.append(dt)
+        clock[0] += dt
+
+    src = _source(n_blocks=10, size=100, devices=("a",))  # 10 s of data
+    q: queue.Queue = queue.Queue()
+    r = SourceReader(src, q, speed=4.0, clock=lambda: clock[0], sleep=sleep)
+    r.run()  # on this thread: deterministic
+    # 9.99 s of sensor time after the first block at 4x: about 2.25 s of waiting
+    assert sum(slept) == pytest.approx((9.99 - 0.99) / 4.0, abs=0.06)
+    assert r.items_read == 11
+
+
+def test_ctrl_c_stops_the_run_and_everything_is_written(counting_preset):
+    src = _source(n_blocks=2000)
+    sink = RecordingSink()
+    run = Run([src], sinks=[sink], preset=counting_preset, speed=1.0)
+
+    def tick(status):
+        raise KeyboardInterrupt
+
+    end = run.run_to_end(on_tick=tick)
+    assert end.stopped_by == "interrupt" and end.exit_code == 130
+    assert sink.ended is end and sink.closed
+    assert 0 < sink.samples < 2 * 2000 * 50
+
+
+def test_a_label_from_another_thread_never_blocks_on_a_full_queue(counting_preset):
+    """The data queue holds one item and nothing drains it: labels still go through at once."""
+    src = _source(n_blocks=2000)
+    sink = RecordingSink()
+    run = Run([src], sinks=[sink], preset=counting_preset, speed=1.0, queue_items=1)
+    run.start()
+    t0 = time.monotonic()
+    for k in range(200):
+        run.add_label(f"label {k}")
+    assert time.monotonic() - t0 < 0.5
+    run.stop("user")
+    end = run.finish()
+    texts = [i.text for i in sink.items if isinstance(i, Label) and i.end_s is None]
+    assert texts[-1] == "label 199" and end.stopped_by == "user"
+    closed = [i for i in sink.items if isinstance(i, Label) and i.end_s is not None]
+    assert len(closed) >= 199  # each new label closed the one before
+
+
+def test_an_input_that_holds_no_samples_commits_nothing(counting_preset, tmp_path):
+    from shimmerlive.errors import InputError
+    from shimmerlive.sinks.report_sinks import ReportSink
+
+    report = tmp_path / "r.json"
+    report.write_text("previous")
+    empty = MemorySource("empty.csv", "csv", [DeviceInfo(device="a")], [])
+    run = Run(
+        [empty],
+        sinks=[ReportSink(str(report))],
+        preset=counting_preset,
+        overwrite=True,
+        require_samples=True,
+    )
+    with pytest.raises(InputError, match="no samples"):
+        run.run_to_end()
+    assert report.read_text() == "previous"
+    assert not (tmp_path / "r.json.part").exists()
+
+
+@pytest.mark.parametrize(
+    ("outputs", "inputs", "why"),
+    [
+        (["{d}/in.mcap"], ["{d}/in.mcap"], "is the input"),
+        (["{d}/link.json"], ["{d}/in.mcap"], "is the input"),  # a symlink to the input
+        (["{d}/a.json", "{d}/sub/../a.json"], [], "is also given as"),
+        (["{d}/missing/a.json"], [], "does not exist"),
+        (["{d}/old.json"], [], "exists and is kept"),
+        (["{d}/sub"], [], "is a folder"),
+    ],
+    ids=["input", "symlink-to-input", "twice", "no-folder", "existing", "folder"],
+)
+def test_outputs_that_would_destroy_data_are_refused(tmp_path, outputs, inputs, why):
+    from shimmerlive.errors import UsageError
+    from shimmerlive.pipeline.run import check_outputs
+
+    (tmp_path / "in.mcap").write_bytes(b"input")
+    (tmp_path / "link.json").symlink_to(tmp_path / "in.mcap")
+    (tmp_path / "old.json").write_text("old")
+    (tmp_path / "sub").mkdir()
+    fill = [p.format(d=tmp_path) for p in outputs]
+    with pytest.raises(UsageError, match=why):
+        check_outputs(fill, [p.format(d=tmp_path) for p in inputs])
+    assert (tmp_path / "in.mcap").read_bytes() == b"input"
+    assert (tmp_path / "old.json").read_text() == "old"
+
+
+def test_a_read_only_folder_is_refused_before_anything_runs(tmp_path, monkeypatch):
+    import os
+
+    from shimmerlive.errors import UsageError
+    from shimmerlive.pipeline import run as run_module
+
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    if os.access(ro, os.W_OK):  # root writes anywhere: let the folder say it is read-only
+        real_access = os.access
+        monkeypatch.setattr(
+            run_module.os, "access", lambda p, m: False if p == ro else real_access(p, m)
+        )
+    try:
+        with pytest.raises(UsageError, match="not writable"):
+            run_module.check_outputs([str(ro / "r.json")])
+    finally:
+        ro.chmod(0o700)
+
+
+def test_the_run_keeps_the_last_seconds_and_counts_gaps_and_changes(counting_preset):
+    from shimmerlive.records import CalibrationChange, LinkGap
+
+    recs = []
+    for k in range(10):  # 10 blocks of 0.5 s at 100 Hz
+        t = (k * 50 + np.arange(50)) / 100.0
+        gyro = np.tile(t[:, None], (1, 3))  # the gyro carries the time: easy to check
+        recs.append(SampleBlock("a", t, np.arange(k * 50, k * 50 + 50), {"gyro": gyro}))
+    change = CalibrationChange("a", 4.9, description="gyro offset")
+    recs += [LinkGap("a", 4.99, 5.2, 21, "packets lost"), change]
+    src = MemorySource("mem", "csv", [DeviceInfo(device="a")], recs)
+    sink = RecordingSink()
+    run = Run([src], sinks=[sink], preset=counting_preset, keep_recent_s=3.0)
+    end = run.run_to_end()
+    recent = run.recent("a", 2.0)
+    assert recent is not None and len(recent) == 201  # 2.99 … 4.99 s, across five blocks
+    np.testing.assert_allclose(recent.t_s[[0, -1]], [2.99, 4.99])
+    np.testing.assert_array_equal(np.diff(recent.seq), 1)
+    np.testing.assert_allclose(recent.channels["gyro"][:, 0], recent.t_s)
+    assert 1.0 < run.recent("a", 10.0).t_s[0] <= 2.0  # keep_recent_s kept, not more
+    assert run.recent("b", 2.0) is None
+    status = run.status()
+    assert (status.gaps, status.gap_samples, status.samples) == ({"a": 1}, {"a": 21}, {"a": 500})
+    assert change in sink.items  # a calibration change reaches the sinks like a label
+    assert end.report["devices"][0]["link_gaps"] == 1

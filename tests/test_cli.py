@@ -181,12 +181,12 @@ def test_replay_through_the_live_threads_gives_the_process_report(tmp_path, caps
     assert (tmp_path / "r.rrd").stat().st_size > 0
 
 
-def test_truth_path_that_is_a_folder_is_exit_3_before_simulating(capsys, tmp_path):
+def test_truth_path_that_is_a_folder_is_exit_2_before_simulating(capsys, tmp_path):
     code, _, err = _run(
         capsys, "simulate", "--scenario", "demo", "-o", str(tmp_path / "x.mcap"), "--truth",
         str(tmp_path),
     )  # fmt: skip
-    assert code == 3 and "folder" in err and "Traceback" not in err
+    assert code == 2 and "folder" in err and "Traceback" not in err
     assert not (tmp_path / "x.mcap").exists()
 
 

@@ -9,13 +9,11 @@ walk labels — the same record types a live session stores.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
-from pathlib import Path
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from shimmerlive.errors import InputError
 from shimmerlive.records import DeviceInfo, Label, RawChunk
 from shimmerlive.sources.emulated import unit_for_scenario
 
@@ -45,20 +43,18 @@ def write_simulated_recording(
     rate_hz: float | None = None,
     truth_path: str | None = None,
     device_label: str | None = None,
+    overwrite: bool = False,
 ) -> SimulatedSession:
     """Simulate ``scenario_name`` (built-in name or TOML path) and write ``out_path`` (.mcap)."""
     from shimmerlive.device.firmware import session_handshake
     from shimmerlive.device.unit import StreamDecoder, encode_packets
+    from shimmerlive.files import PendingFile, write_atomically
+    from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sim import load_scenario, simulate
     from shimmerlive.sinks.mcap_recorder import McapRecorder
+    from shimmerlive.sinks.recorder_sink import SalvageableFile
 
-    for p in (out_path, truth_path):
-        if p is None:
-            continue
-        if Path(p).is_dir():
-            raise InputError(f"{p}: is a folder; give a file name, e.g. {Path(p) / 'out'}")
-        if not Path(p).resolve().parent.is_dir():
-            raise InputError(f"{p}: folder does not exist; create it or choose another path")
+    check_outputs([p for p in (out_path, truth_path) if p], overwrite=overwrite)
     scenario = load_scenario(scenario_name)
     res = simulate(scenario, seed=seed, rate_hz=rate_hz)
     sensor = scenario.sensor
@@ -78,50 +74,59 @@ def write_simulated_recording(
     }
     decoder = StreamDecoder(info)
     sim_clock = [0.0]  # flushes follow simulated time, so a seed gives the same file bytes
-    with McapRecorder(
-        out_path, metadata=metadata, background_flush=False, clock=lambda: sim_clock[0]
-    ) as rec:
-        rec.add_device(info)
-        # the session's handshake first (initialise, start streaming), as a live session records
-        handshake = session_handshake(unit)
-        for i, (direction, data) in enumerate(handshake):
-            host_ns = SIM_EPOCH_NS - (len(handshake) - i) * HANDSHAKE_STEP_NS
-            rec.write_raw(RawChunk(label, host_ns, data, direction))  # type: ignore[arg-type]
-            if direction == "tx":
-                decoder.feed_tx(data)
-            else:
-                decoder.feed(data)
-        labels = [
-            Label(w["label"], float(w["start_s"]), float(w["end_s"]), SIM_EPOCH_NS)
-            for w in truth["walks"]
-        ]
-        next_label = 0
-        undecoded: list[bytes] = []  # decoded in ~1 s batches: same samples, far fewer calls
-        per_decode = max(per_read, round(res.sample_rate_hz))
-        for start in range(0, len(packets), per_read):
-            stop = min(start + per_read, len(packets))
-            host_ns = SIM_EPOCH_NS + round((t_s[stop - 1] - t0 + LINK_LATENCY_S) * 1e9)
-            sim_clock[0] = float(t_s[stop - 1] - t0)
-            data = packets[start:stop].tobytes()
-            rec.write_raw(RawChunk(label, host_ns, data))
-            undecoded.append(data)
-            if len(undecoded) * per_read >= per_decode or stop == len(packets):
-                for block in decoder.feed(b"".join(undecoded)):
-                    rec.write_samples(block)
-                undecoded.clear()
-            while next_label < len(labels) and labels[next_label].start_s <= t_s[stop - 1] - t0:
-                lab = labels[next_label]
-                rec.write_label(
-                    Label(lab.text, lab.start_s, lab.end_s, SIM_EPOCH_NS + int(lab.start_s * 1e9))
-                )
-                next_label += 1
-        for block in decoder.flush():
-            rec.write_samples(block)
+    pending = PendingFile(out_path)
+    try:
+        target = SalvageableFile(pending.file, out_path)
+        with McapRecorder(
+            target,  # type: ignore[arg-type]
+            metadata=metadata,
+            background_flush=False,
+            clock=lambda: sim_clock[0],
+        ) as rec:
+            rec.add_device(info)
+            # the session's handshake first (initialise, start streaming), as a live session records
+            handshake = session_handshake(unit)
+            for i, (direction, data) in enumerate(handshake):
+                host_ns = SIM_EPOCH_NS - (len(handshake) - i) * HANDSHAKE_STEP_NS
+                rec.write_raw(RawChunk(label, host_ns, data, direction))  # type: ignore[arg-type]
+                if direction == "tx":
+                    decoder.feed_tx(data)
+                else:
+                    decoder.feed(data)
+            labels = [
+                Label(w["label"], float(w["start_s"]), float(w["end_s"]), SIM_EPOCH_NS)
+                for w in truth["walks"]
+            ]
+            next_label = 0
+            undecoded: list[bytes] = []  # decoded in ~1 s batches: same samples, far fewer calls
+            per_decode = max(per_read, round(res.sample_rate_hz))
+            for start in range(0, len(packets), per_read):
+                stop = min(start + per_read, len(packets))
+                host_ns = SIM_EPOCH_NS + round((t_s[stop - 1] - t0 + LINK_LATENCY_S) * 1e9)
+                sim_clock[0] = float(t_s[stop - 1] - t0)
+                data = packets[start:stop].tobytes()
+                rec.write_raw(RawChunk(label, host_ns, data))
+                undecoded.append(data)
+                if len(undecoded) * per_read >= per_decode or stop == len(packets):
+                    for block in decoder.feed(b"".join(undecoded)):
+                        rec.write_samples(block)
+                    undecoded.clear()
+                while next_label < len(labels) and labels[next_label].start_s <= t_s[stop - 1] - t0:
+                    lab = labels[next_label]
+                    rec.write_label(
+                        replace(lab, host_time_ns=SIM_EPOCH_NS + int(lab.start_s * 1e9))
+                    )
+                    next_label += 1
+            for block in decoder.flush():
+                rec.write_samples(block)
+    except BaseException:
+        pending.discard()
+        raise
+    if rec.error is not None:
+        pending.discard()
+        raise rec.error
+    pending.commit()
     if truth_path:
-        try:
-            Path(truth_path).write_text(json.dumps(truth, indent=1) + "\n", encoding="utf-8")
-        except OSError as exc:
-            raise InputError(
-                f"{truth_path}: cannot write the truth ({exc.strerror or exc})"
-            ) from None
+        with write_atomically(truth_path) as f:
+            f.write(json.dumps(truth, indent=1) + "\n")
     return SimulatedSession(result=res, info=info, truth=truth)

@@ -15,9 +15,10 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from shimmerlive.commands._input_options import add_input_options, input_options_from_args
-from shimmerlive.errors import UsageError
+from shimmerlive.errors import InputError, UsageError
 
 if TYPE_CHECKING:
+    from shimmerlive.files import PendingFile
     from shimmerlive.sources.base import Source
 
 
@@ -31,32 +32,44 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("file", metavar="FILE", help="input file")
     p.add_argument("-o", "--out", required=True, metavar="OUT.csv|OUT.mcap", help="output file")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     add_input_options(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from shimmerlive.commands._progress import Progress
+    from shimmerlive.files import PendingFile
+    from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sources.detect import open_source
 
     out = str(args.out)
     ext = os.path.splitext(out)[1].lower()
     if ext not in (".csv", ".mcap"):
         raise UsageError(f"-o {out}: the output must end in .csv or .mcap")
-    if os.path.abspath(out) == os.path.abspath(args.file):
-        raise UsageError("-o must not be the input file")
+    check_outputs([out], [args.file], overwrite=args.overwrite)
     options = input_options_from_args(args)
     source = open_source(args.file, options)
     progress = Progress(f"export {os.path.basename(out)}", None)
+    pending = PendingFile(out, binary=ext == ".mcap")
     try:
         if ext == ".csv":
             from shimmerlive.sources.csv_export import write_calibrated_csv
 
-            counts = write_calibrated_csv(source, out, on_samples=progress.update)
+            counts = write_calibrated_csv(source, pending.file, on_samples=progress.update)
         else:
-            counts = export_mcap(source, out, on_samples=progress.update)
+            counts = export_mcap(source, pending, on_samples=progress.update)
+        if not any(counts.values()):
+            raise InputError(
+                f"{args.file}: holds no samples to export (empty, or cut before the first "
+                "data); nothing was written"
+            )
+    except BaseException:
+        pending.discard()
+        raise
     finally:
         progress.close()
+    pending.commit()
     for w in source.warnings:
         print(f"shimmerlive: warning: {w}", file=sys.stderr)  # noqa: T201
     if not args.quiet:
@@ -66,17 +79,23 @@ def run(args: argparse.Namespace) -> int:
 
 
 def export_mcap(
-    source: Source, out: str, *, on_samples: Callable[[int], None] | None = None
+    source: Source, out: PendingFile, *, on_samples: Callable[[int], None] | None = None
 ) -> dict[str, int]:
-    """Write ``source`` as a recording: configuration records, calibrated samples, labels and
-    link gaps. Returns samples written per device."""
+    """Write ``source`` as a recording into ``out``: configuration records, calibrated
+    samples, labels and link gaps. Returns samples written per device."""
     from shimmerlive.records import Label, LinkGap, SampleBlock
     from shimmerlive.sinks.mcap_recorder import McapRecorder
+    from shimmerlive.sinks.recorder_sink import SalvageableFile
 
     counts: dict[str, int] = {}
     total = 0
     metadata = {"source_path": os.path.abspath(source.path), "source_format": source.format}
-    with McapRecorder(out, metadata=metadata, background_flush=False) as rec:
+    target = SalvageableFile(out.file, out.path)
+    with McapRecorder(
+        target,  # type: ignore[arg-type]
+        metadata=metadata,
+        background_flush=False,
+    ) as rec:
         for info in source.devices:
             rec.add_device(info)
         for item in source.items():

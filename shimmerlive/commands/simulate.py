@@ -22,6 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rate", type=float, default=None, metavar="HZ", help="sampling rate")
     p.add_argument("-o", "--output", required=True, metavar="OUT.mcap", help="recording to write")
     p.add_argument("--truth", metavar="OUT.json", help="write the ground truth JSON")
+    p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.set_defaults(func=run)
 
 
@@ -29,7 +30,12 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.commands._simulated import write_simulated_recording
 
     session = write_simulated_recording(
-        args.scenario, args.output, seed=args.seed, rate_hz=args.rate, truth_path=args.truth
+        args.scenario,
+        args.output,
+        seed=args.seed,
+        rate_hz=args.rate,
+        truth_path=args.truth,
+        overwrite=args.overwrite,
     )
     res = session.result
     print(  # noqa: T201

@@ -144,10 +144,11 @@ def test_synthetic_foot_walk_strides_and_walk(fs: float) -> None:
     assert np.ptp([s.heading_deg for s in walking]) < 5.0
     clear = np.array([s.foot_clearance_m for s in walking])
     assert np.all((clear > 0.06) & (clear < 0.2))
-    for s in walking[1:-1]:
+    for prev, s in zip(walking[:-2], walking[1:-1], strict=True):
         assert s.terminal_contact_s < s.initial_contact_s
         assert 0.2 < s.swing_time_s < 0.8
-        assert s.stance_time_s == pytest.approx(s.duration_s - s.swing_time_s)
+        # stance: this stride's terminal contact minus the previous one's initial contact
+        assert s.stance_time_s == pytest.approx(s.terminal_contact_s - prev.initial_contact_s)
     assert res.trajectory_xy_m[0][1:] == (0.0, 0.0)
     assert len(res.trajectory_xy_m) == len(res.strides) + 1
 

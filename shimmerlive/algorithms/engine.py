@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 
 from shimmerlive.algorithms.base import DeviceResult, EngineOutput
+from shimmerlive.algorithms.contacts import ContactParams, find_contacts
+from shimmerlive.algorithms.gait_params import stance_time_s, stride_shape_fields
 from shimmerlive.algorithms.ins import Ins, InsNoise, SegmentResult, StanceMeasurement, yaw_between
 from shimmerlive.algorithms.walks import WalkSettings, WalkSplitter, label_for
 from shimmerlive.algorithms.zupt import (
@@ -239,6 +241,7 @@ class DefaultEngine:
         if lever < 0:
             lever = _LEVER_BY_PLACEMENT.get(info.placement.strip().lower(), 0.0)
         self.lever_arm_m = lever
+        self._contact_params = ContactParams(info.placement, self.s.event_min_swing_rate_dps)
         self.fs = float(info.sample_rate_hz) if info.sample_rate_hz > 0 else 0.0
         self._pending_t: list[FloatArray] = []  # samples held until the rate is known
         self._pending_a: list[FloatArray] = []
@@ -629,7 +632,6 @@ class DefaultEngine:
             append(Pose(dev, ti, (qi[0], qi[1], qi[2], qi[3]), (pi[0], pi[1], pi[2])))
 
     def _stride(self, seg: SegmentResult, m: int, ev: Instant, out: EngineOutput) -> None:
-        s = self.s
         dev = self.info.device
         p0 = self._prev_mid_pos
         p1 = seg.position_m[m]
@@ -645,20 +647,9 @@ class DefaultEngine:
         w_up = -np.degrees(rates @ left)
         rate_max = float(np.sqrt(np.add.reduce(rates * rates, axis=1)).max()) if len(rates) else 0.0
         self._max_rate_dps = max(self._max_rate_dps, math.degrees(rate_max))
-        ic = tc = math.nan
-        if len(w_up) > 2:
-            pk = int(w_up.argmax())
-            if w_up[pk] >= s.event_min_swing_rate_dps:
-                tt = seg.t_s[: m + 1]
-                before = w_up[: pk + 1]
-                cross = ((before[:-1] < 0) & (before[1:] >= 0)).nonzero()[0]
-                if len(cross):
-                    j = int(cross[-1])
-                    frac = -before[j] / (before[j + 1] - before[j])
-                    tc = float(tt[j] + frac * (tt[j + 1] - tt[j]))
-                else:
-                    tc = float(tt[int(before.argmin())])
-                ic = float(tt[pk + int(w_up[pk:].argmin())])
+        acc_seg = self.buf.sl("acc", self._last_u, self._last_u + m + 1)  # the segment's samples
+        found = find_contacts(seg.t_s[: m + 1], w_up, acc_seg, self._contact_params)
+        ic, tc = found.initial_s, found.terminal_s
         swing = ic - tc if (math.isfinite(ic) and math.isfinite(tc)) else math.nan
         z = seg.position_m[: m + 1, 2]
         tt = seg.t_s[: m + 1]
@@ -684,10 +675,11 @@ class DefaultEngine:
             position_xy_m=(float(p1[0]), float(p1[1])),
             initial_contact_s=ic,
             terminal_contact_s=tc,
-            stance_time_s=duration - swing if math.isfinite(swing) else math.nan,
+            stance_time_s=stance_time_s(self._prev_ic, tc, duration, swing),
             swing_time_s=swing,
             turning_angle_deg=turn,
             foot_clearance_m=clearance,
+            **stride_shape_fields(seg, m, heading, ic, tc),
         )
         self._prev_ic = ic
         stride = self.splitter.add_stride(stride, start_xy_m=(float(p0[0]), float(p0[1])))

@@ -144,7 +144,7 @@ def test_synthetic_foot_walk_strides_and_walk(fs: float) -> None:
     assert np.ptp([s.heading_deg for s in walking]) < 5.0
     clear = np.array([s.foot_clearance_m for s in walking])
     assert np.all((clear > 0.06) & (clear < 0.2))
-    for prev, s in zip(walking[:-2], walking[1:-1], strict=True):
+    for prev, s in itertools.pairwise(walking[:-1]):
         assert s.terminal_contact_s < s.initial_contact_s
         assert 0.2 < s.swing_time_s < 0.8
         # stance: this stride's terminal contact minus the previous one's initial contact

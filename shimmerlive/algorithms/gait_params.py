@@ -135,16 +135,13 @@ def stride_shape(
     return StrideShape(ic, tc, lateral)
 
 
-def stance_time_s(
-    previous_ic_s: float, terminal_contact_s: float, duration_s: float, swing_s: float
-) -> float:
+def stance_time_s(previous_ic_s: float, terminal_contact_s: float, duration_s: float) -> float:
     """Stance time of a stride: terminal contact minus the initial contact of the same stance
-    (the previous stride's), as gaitmap's stride time − swing time; when that contact is
-    unknown or implausible (outside 0 … stride duration), stride duration − swing time."""
+    (the previous stride's), as gaitmap's stride time − swing time. ``nan`` when that contact
+    is unknown (the first stride of a walk, after standing) or implausible (outside 0 … the
+    stride's duration)."""
     st = terminal_contact_s - previous_ic_s
-    if math.isfinite(st) and 0.0 < st < duration_s:
-        return st
-    return duration_s - swing_s if math.isfinite(swing_s) else math.nan
+    return st if (math.isfinite(st) and 0.0 < st < duration_s) else math.nan
 
 
 # --- per walk ------------------------------------------------------------------------------------

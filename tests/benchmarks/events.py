@@ -28,6 +28,7 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,7 +47,7 @@ from _common import (
     write_section,
 )
 
-from shimmerlive.algorithms.gait_params import pitch_deg, quat_to_matrix
+from shimmerlive.algorithms.gait_params import TURN_DEG, pitch_deg, quat_to_matrix
 from shimmerlive.records import Stride
 
 RATES_HZ = (204.8, 102.4, 51.2)
@@ -95,6 +96,7 @@ class EventErrors:
     lift: list[float] = field(default_factory=list)  # m
     lift_ref: list[float] = field(default_factory=list)
     extra: dict[str, list[float]] = field(default_factory=dict)
+    stance_straight: list[float] = field(default_factory=list)  # no turn in or before it
     strides: int = 0
     missing: int = 0  # matched strides without a contact
 
@@ -188,9 +190,13 @@ def real_cell(rate_hz: float) -> dict[str, EventErrors]:
             e.tc.append(s.terminal_contact_s - r["tc"])
             e.swing.append(s.swing_time_s - (r["ic"] - r["tc"]))
             e.stance.append(s.stance_time_s - (r["tc"] - r["pre_ic"]))
+            if _straight(strides, j):
+                e.stance_straight.append(e.stance[-1])
             q = orient.get((foot, int(r["s_id"])))
             if q is not None:
-                ref_ic, ref_tc = _mocap_pitch(q, r)
+                k = round(r["start"] * MOCAP_HZ)
+                sole = markers[f"{side}_TOE"][k] - markers[f"{side}_FCC"][k]
+                ref_ic, ref_tc = _mocap_pitch(q, r, math.atan2(sole[1], sole[0]))
                 e.ic_angle.append(s.ic_angle_deg - ref_ic)
                 e.tc_angle.append(s.tc_angle_deg - ref_tc)
             a, b = round(r["start"] * MOCAP_HZ), round(r["end"] * MOCAP_HZ)
@@ -204,17 +210,20 @@ def real_cell(rate_hz: float) -> dict[str, EventErrors]:
     return out
 
 
-def _mocap_pitch(q_wxyz: np.ndarray, r: dict[str, float]) -> tuple[float, float]:
-    """Mocap foot pitch (toe up +) at IC and TC relative to the stride's first sample."""
-    rot = quat_to_matrix(q_wxyz)
-    # walking direction: the mocap foot's x axis at the start, made horizontal
-    fwd = rot[0][:, 0].copy()
-    fwd[2] = 0.0
-    heading = math.atan2(fwd[1], fwd[0])
-    pitch = pitch_deg(rot, rot[0], heading)
-    k_ic = min(len(pitch) - 1, round((r["ic"] - r["start"]) * MOCAP_HZ))
-    k_tc = min(len(pitch) - 1, round((r["tc"] - r["start"]) * MOCAP_HZ))
-    return float(pitch[k_ic]), float(pitch[k_tc])
+def _mocap_pitch(q_wxyz: np.ndarray, r: dict[str, float], heading: float) -> tuple[float, float]:
+    """Mocap foot pitch (toe up +) at IC relative to the stride's last sample (the stance it
+    lands in) and at TC relative to its first (the stance it leaves), as the engine does;
+    ``heading`` is the walking direction (from the heel and toe markers).
+
+    The file's quaternions map the marker frame onto the foot's (their transposes are foot →
+    world): so read, the foot's axes turn with the walker and its toe-up pitch at IC has the
+    same sign before and after the turn, as the heel and toe markers show."""
+    rot = np.transpose(quat_to_matrix(q_wxyz), (0, 2, 1))
+    k_ic = min(len(rot) - 1, round((r["ic"] - r["start"]) * MOCAP_HZ))
+    k_tc = min(len(rot) - 1, round((r["tc"] - r["start"]) * MOCAP_HZ))
+    ic = pitch_deg(rot[k_ic], rot[-1], heading)
+    tc = pitch_deg(rot[k_tc], rot[0], heading)
+    return float(ic), float(tc)
 
 
 # --- the simulation ----------------------------------------------------------------------------
@@ -227,15 +236,16 @@ def sim_cell(placement: str, rate_hz: float, cadence: int, seed: int) -> EventEr
             SCENARIO.format(rate=rate_hz, placement=placement, cadence=cadence), encoding="utf-8"
         )
         ses = sim_session(seed, str(path), rate_hz=rate_hz)
-    run = run_preset("default", ses.info, ses.blocks, ses.labels)
-    assert run.result is not None, run.error
+        run = run_preset("default", ses.info, ses.blocks, ses.labels)
+        assert run.result is not None, run.error
+        _sim_angles(run.result.strides, ses, path, seed, rate_hz, e := EventErrors())
     truth = ses.truth
     phases = [(p["start_s"], p["end_s"]) for p in truth["stance_phases"]]
     starts = np.array([p[0] for p in phases])
     ends = np.array([p[1] for p in phases])
-    e = EventErrors()
     tol = 0.15
-    for s in run.result.strides:
+    strides = run.result.strides
+    for j, s in enumerate(strides):
         if not (math.isfinite(s.initial_contact_s) and math.isfinite(s.terminal_contact_s)):
             e.missing += 1
             continue
@@ -251,18 +261,47 @@ def sim_cell(placement: str, rate_hz: float, cadence: int, seed: int) -> EventEr
         e.tc.append(s.terminal_contact_s - ends[k])
         e.swing.append(s.swing_time_s - (starts[i] - ends[k]))
         e.stance.append(s.stance_time_s - (ends[k] - starts[k]))
-    _sim_angles(run.result.strides, ses, e)
+        if _straight(strides, j):
+            e.stance_straight.append(e.stance[-1])
     return e
 
 
-def _sim_angles(strides: list[Stride], ses, e: EventErrors) -> None:
+def _straight(strides: list[Stride], j: int) -> bool:
+    """Neither stride ``j`` nor the one before it (whose contact starts its stance) turns."""
+    return all(abs(strides[i].turning_angle_deg) <= TURN_DEG for i in (j - 1, j) if i >= 0)
+
+
+def _sim_angles(
+    strides: list[Stride], ses: Any, path: Path, seed: int, rate_hz: float, e: EventErrors
+) -> None:
     """Pitch at the contacts and sensor lift against the true sensor states."""
     from shimmerlive.sim import load_scenario, simulate
 
-    _ = (load_scenario, simulate)
-    tq = ses.truth.get("_quat")
-    if tq is None:
-        return
+    truth = simulate(load_scenario(str(path)), seed=seed, rate_hz=rate_hz).truth
+    t = truth.t_s
+    rot = quat_to_matrix(truth.quat_wxyz)
+    mids = np.array([p.mid_s for p in truth.stance_phases])
+    for s in strides:
+        if not math.isfinite(s.ic_angle_deg):
+            continue
+        i0 = int(np.argmin(np.abs(mids - s.start_s)))
+        i1 = int(np.argmin(np.abs(mids - s.end_s)))
+        if i1 != i0 + 1 or abs(mids[i0] - s.start_s) > 0.1 or abs(mids[i1] - s.end_s) > 0.1:
+            continue
+        a, b = (int(np.searchsorted(t, x)) for x in (mids[i0], mids[i1]))
+        p = truth.position_m[a : b + 1]
+        chord = p[-1, :2] - p[0, :2]
+        heading = math.atan2(chord[1], chord[0])
+        if float(np.hypot(*chord)) < 0.3:
+            continue  # turning on the spot: no walking direction
+        k_ic = int(np.searchsorted(t, truth.stance_phases[i1].start_s))
+        k_tc = int(np.searchsorted(t, truth.stance_phases[i0].end_s))
+        e.ic_angle.append(s.ic_angle_deg - float(pitch_deg(rot[k_ic], rot[b], heading)))
+        e.tc_angle.append(s.tc_angle_deg - float(pitch_deg(rot[k_tc], rot[a], heading)))
+        z = p[:, 2]
+        line = np.linspace(z[0], z[-1], len(z))
+        e.lift.append(s.max_sensor_lift_m - float((z - line).max()))
+        e.lift_ref.append(float((z - line).max()))
 
 
 # --- tables ------------------------------------------------------------------------------------
@@ -272,6 +311,7 @@ def _cell_row(name: str, e: EventErrors, rate_hz: float) -> tuple[list[str], boo
     icb, icm = _ms(e.ic)
     tcb, tcm = _ms(e.tc)
     _, stm = _ms(e.stance)
+    _, stm_straight = _ms(e.stance_straight)
     _, swm = _ms(e.swing)
     lim = TARGET_MAE_MS if rate_hz >= 102.4 else TARGET_MAE_LOW_MS
     ok = (
@@ -287,11 +327,26 @@ def _cell_row(name: str, e: EventErrors, rate_hz: float) -> tuple[list[str], boo
         f"{e.strides}" + (f" ({e.missing} without contacts)" if e.missing else ""),
         f"{fmt(icb, '+.1f')} / {fmt(icm, '.1f')}",
         f"{fmt(tcb, '+.1f')} / {fmt(tcm, '.1f')}",
-        fmt(stm, ".1f"),
+        f"{fmt(stm, '.1f')} ({fmt(stm_straight, '.1f')})",
         fmt(swm, ".1f"),
         "met" if ok else "**missed**",
+        "{} / {}".format(*(fmt(v, ".1f") for v in _stats(e.ic_angle))),
+        "{} / {}".format(*(fmt(v, ".1f") for v in _stats(e.tc_angle))),
+        _lift_text(e),
     ]
     return row, ok
+
+
+def _lift_text(e: EventErrors) -> str:
+    if "heel" in e.extra:  # real walk: the sensor's lift beside the heel and toe markers'
+        lift, heel, toe = (np.asarray(x) for x in (e.lift, e.extra["heel"], e.extra["toe"]))
+        between = np.mean((lift >= np.minimum(heel, toe)) & (lift <= np.maximum(heel, toe)))
+        return (
+            f"{100 * lift.mean():.1f} (heel {100 * heel.mean():.1f}, toe {100 * toe.mean():.1f}; "
+            f"between them in {100 * between:.0f} % of strides)"
+        )
+    bias, mae = _stats(e.lift, 100.0)
+    return f"error {fmt(bias, '+.2f')} / {fmt(mae, '.2f')}"
 
 
 HEADER = [
@@ -299,9 +354,12 @@ HEADER = [
     "strides",
     "IC bias / MAE (ms)",
     "TC bias / MAE (ms)",
-    "stance time MAE (ms)",
+    "stance time MAE (ms): all (straight walking)",
     "swing time MAE (ms)",
-    "targets",
+    "event targets",
+    "IC pitch err. mean / MAE (°)",
+    "TC pitch err. mean / MAE (°)",
+    "sensor lift (cm)",
 ]
 
 
@@ -328,7 +386,16 @@ def sim_tables(seeds: list[int]) -> tuple[str, list[tuple[float, str, EventError
                 merged = EventErrors()
                 for seed in seeds:
                     e = sim_cell(placement, rate, cad, seed)
-                    for name in ("ic", "tc", "stance", "swing"):
+                    for name in (
+                        "ic",
+                        "tc",
+                        "stance",
+                        "swing",
+                        "ic_angle",
+                        "tc_angle",
+                        "lift",
+                        "stance_straight",
+                    ):
                         getattr(merged, name).extend(getattr(e, name))
                     merged.strides += e.strides
                     merged.missing += e.missing

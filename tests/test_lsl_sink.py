@@ -1,0 +1,158 @@
+"""The LSL sink, in-process: pylsl inlets receive every sample, event, stride and label, with
+channel labels and units in the stream description; external markers come back to the run."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+pylsl = pytest.importorskip("pylsl")
+
+from shimmerlive.algorithms.base import EngineOutput  # noqa: E402
+from shimmerlive.records import DeviceInfo, GaitEvent, Label, SampleBlock, Stride  # noqa: E402
+from shimmerlive.sinks.base import RunContext  # noqa: E402
+from shimmerlive.sinks.lsl_sink import ExternalMarker, LslSink, imu_source_id  # noqa: E402
+
+RATE = 102.4
+
+
+def _resolve(kind: str, name: str) -> pylsl.StreamInlet:
+    for _ in range(15):
+        for info in pylsl.resolve_byprop("type", kind, timeout=1.0):
+            if info.name() == name:
+                return pylsl.StreamInlet(info, max_buflen=60)
+    raise AssertionError(f"no {kind} stream {name!r}")
+
+
+def _block(dev: str, start: int, n: int) -> SampleBlock:
+    k = np.arange(start, start + n)
+    t = k / RATE
+    chans = {
+        "accel_ln": np.column_stack([k, k + 0.25, k + 0.5]).astype(float),
+        "gyro": np.column_stack([-k, -k - 0.25, -k - 0.5]).astype(float),
+    }
+    return SampleBlock(dev, t, k.astype(np.int64), chans)
+
+
+def _pull_all(inlet: pylsl.StreamInlet, want: int, timeout: float = 10.0) -> tuple[list, list]:
+    data: list = []
+    stamps: list = []
+    deadline = time.monotonic() + timeout
+    while len(data) < want and time.monotonic() < deadline:
+        chunk, ts = inlet.pull_chunk(timeout=0.2, max_samples=4096)
+        data.extend(chunk)
+        stamps.extend(ts)
+    return data, stamps
+
+
+def test_every_sample_event_stride_and_label_reaches_an_inlet() -> None:
+    info = DeviceInfo(
+        "left",
+        name="Shimmer_AB12",
+        placement="ankle",
+        side="left",
+        sample_rate_hz=RATE,
+        extra={"bt_address": "00:06:66:ab:cd:12"},
+    )
+    sink = LslSink(listen_markers=False)
+    try:
+        sink.open(
+            RunContext((info,), "default", {}, "ports", "live", live=True, session={"name": "t1"})
+        )
+        sink.log_samples(_block("left", 0, 10))  # the outlet opens with the first block
+        imu = _resolve("IMU", "shimmerlive left")
+        gait = _resolve("Gait", "shimmerlive gait")
+        labels = _resolve("Markers", "shimmerlive labels")
+        for inlet in (imu, gait, labels):
+            inlet.open_stream(timeout=5.0)
+        sent = 10
+        # 60 s of a 102.4 Hz unit in 1 s blocks, pushed as fast as possible
+        for start in range(10, 10 + round(60 * RATE), 102):
+            n = min(102, 10 + round(60 * RATE) - start)
+            sink.log_samples(_block("left", start, n))
+            sent += n
+        out = EngineOutput()
+        out.events.append(GaitEvent("left", "stance_start", 1.25, 128))
+        out.strides.append(
+            Stride(
+                "left",
+                0,
+                0,
+                0.5,
+                1.6,
+                1.3,
+                1.18,
+                90.0,
+                (0.0, 1.3),
+                initial_contact_s=1.25,
+                terminal_contact_s=0.8,
+                ic_angle_deg=21.0,
+            )
+        )
+        sink.log_output("left", out)
+        sink.log_item(Label("walk 1", 0.4))
+        xs, ts = _pull_all(imu, sent)
+        # the first 10 samples went out before the inlet existed; every later one arrives
+        got = np.array(xs)
+        assert len(got) >= sent - 10
+        k = got[:, 0]
+        assert np.array_equal(k, np.arange(sent - len(got), sent))  # none lost, in order
+        assert np.allclose(got[:, 3], -k)
+        assert np.allclose(np.diff(ts), 1 / RATE, atol=1e-6)  # device-clock time stamps
+        desc = imu.info().desc()
+        ch = desc.child("channels").child("channel")
+        labels_units = []
+        while not ch.empty():
+            labels_units.append((ch.child_value("label"), ch.child_value("unit")))
+            ch = ch.next_sibling()
+        assert labels_units[0] == ("accel_ln_x", "m/s²") and labels_units[3] == ("gyro_x", "deg/s")
+        assert len(labels_units) == 6
+        assert imu.info().source_id() == "00:06:66:AB:CD:12"
+        assert imu.info().nominal_srate() == pytest.approx(RATE)
+        g, _ = _pull_all(gait, 2)
+        payloads = [json.loads(x[0]) for x in g]
+        assert payloads[0]["kind"] == "stance_start"
+        assert payloads[1]["kind"] == "stride" and payloads[1]["ic_angle_deg"] == 21.0
+        lab, _ = _pull_all(labels, 1)
+        assert lab[0][0] == "walk 1"
+        assert sink.samples_pushed["left"] == sent
+    finally:
+        sink.close()
+
+
+def test_source_id_falls_back_to_a_stable_name() -> None:
+    assert imu_source_id(DeviceInfo("right", name="Shimmer_1F2C")) == "shimmerlive:Shimmer_1F2C"
+    assert imu_source_id(DeviceInfo("right")) == "shimmerlive:right"
+    assert imu_source_id(DeviceInfo("r", extra={"mac": "aa:bb"})) == "AA:BB"
+
+
+def test_external_markers_become_run_markers() -> None:
+    received: list[ExternalMarker] = []
+    sink = LslSink(on_marker=received.append)
+    ext = pylsl.StreamOutlet(
+        pylsl.StreamInfo("PsychoPy", "Markers", 1, pylsl.IRREGULAR_RATE, pylsl.cf_string, "pp1")
+    )
+    try:
+        sink.open(
+            RunContext(
+                (DeviceInfo("left", sample_rate_hz=RATE),), "default", {}, "p", "live", live=True
+            )
+        )
+        deadline = time.monotonic() + 15.0
+        while not received and time.monotonic() < deadline:
+            ext.push_sample(["trial 1"])
+            time.sleep(0.2)
+        assert received and received[0].text == "trial 1" and received[0].stream == "PsychoPy"
+        assert abs(received[0].host_time_ns / 1e9 - time.time()) < 5.0
+        # the same markers wait in the queue for the run
+        queued = sink.take_markers()
+        assert queued and queued[0].text == "trial 1"
+        # its own label stream is not read back
+        sink.log_item(Label("own label", 0.0))
+        time.sleep(0.5)
+        assert all(m.text != "own label" for m in sink.take_markers() + received)
+    finally:
+        sink.close()

@@ -183,11 +183,11 @@ def test_engine_fills_pitch_and_lift_on_the_simulated_foot() -> None:
 
 
 def test_stance_time_is_terminal_contact_minus_previous_initial_contact() -> None:
-    assert stance_time_s(1.0, 1.7, 1.2) == pytest.approx(0.7)
+    assert stance_time_s(1.0, 1.7, 1.3, 1.2) == pytest.approx(0.7)
     # unknown (after standing) or implausible previous contact: unknown
-    assert math.isnan(stance_time_s(math.nan, 1.7, 1.2))
-    assert math.isnan(stance_time_s(0.0, 1.7, 1.2))
-    assert math.isnan(stance_time_s(1.8, 1.7, 1.2))
+    assert math.isnan(stance_time_s(math.nan, 1.7, 1.3, 1.2))
+    assert math.isnan(stance_time_s(0.0, 1.7, 1.3, 1.2))  # a stance too early
+    assert math.isnan(stance_time_s(1.4, 1.7, 1.3, 1.2))  # after the stride's start
 
 
 # --- per walk ------------------------------------------------------------------------------------

@@ -675,7 +675,7 @@ class DefaultEngine:
             position_xy_m=(float(p1[0]), float(p1[1])),
             initial_contact_s=ic,
             terminal_contact_s=tc,
-            stance_time_s=stance_time_s(self._prev_ic, tc, duration),
+            stance_time_s=stance_time_s(self._prev_ic, tc, t0, duration),
             swing_time_s=swing,
             turning_angle_deg=turn,
             foot_clearance_m=clearance,

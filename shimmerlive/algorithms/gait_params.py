@@ -135,13 +135,18 @@ def stride_shape(
     return StrideShape(ic, tc, lateral)
 
 
-def stance_time_s(previous_ic_s: float, terminal_contact_s: float, duration_s: float) -> float:
+def stance_time_s(
+    previous_ic_s: float, terminal_contact_s: float, start_s: float, duration_s: float
+) -> float:
     """Stance time of a stride: terminal contact minus the initial contact of the same stance
     (the previous stride's), as gaitmap's stride time − swing time. ``nan`` when that contact
-    is unknown (the first stride of a walk, after standing) or implausible (outside 0 … the
-    stride's duration)."""
+    is unknown (the first stride of a walk, after standing) or is not the one of the stance
+    the stride starts in (it must precede the stride's start, the mid-stance, by less than half
+    the stride's duration)."""
     st = terminal_contact_s - previous_ic_s
-    return st if (math.isfinite(st) and 0.0 < st < duration_s) else math.nan
+    lead = start_s - previous_ic_s
+    ok = math.isfinite(st) and 0.0 < st < duration_s and 0.0 <= lead < 0.5 * duration_s
+    return st if ok else math.nan
 
 
 # --- per walk ------------------------------------------------------------------------------------

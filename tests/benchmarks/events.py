@@ -99,6 +99,7 @@ class EventErrors:
     stance_straight: list[float] = field(default_factory=list)  # no turn in or before it
     strides: int = 0
     missing: int = 0  # matched strides without a contact
+    merged: int = 0  # estimated strides spanning two true strides (a missed stance)
 
 
 def _ms(xs: list[float]) -> tuple[float, float]:
@@ -243,6 +244,7 @@ def sim_cell(placement: str, rate_hz: float, cadence: int, seed: int) -> EventEr
     phases = [(p["start_s"], p["end_s"]) for p in truth["stance_phases"]]
     starts = np.array([p[0] for p in phases])
     ends = np.array([p[1] for p in phases])
+    mids = np.array([p["mid_s"] for p in truth["stance_phases"]])
     tol = 0.15
     strides = run.result.strides
     for j, s in enumerate(strides):
@@ -256,6 +258,9 @@ def sim_cell(placement: str, rate_hz: float, cadence: int, seed: int) -> EventEr
             continue
         if i != k + 1 or k == 0:
             continue  # the stride's contacts must be TC of stance k and IC of stance k + 1
+        if abs(s.start_s - mids[k]) > 0.3 or abs(s.end_s - mids[i]) > 0.3:
+            e.merged += 1  # a stance missed by the detector: not one stride (issue 8's count)
+            continue
         e.strides += 1
         e.ic.append(s.initial_contact_s - starts[i])
         e.tc.append(s.terminal_contact_s - ends[k])
@@ -324,7 +329,9 @@ def _cell_row(name: str, e: EventErrors, rate_hz: float) -> tuple[list[str], boo
     )
     row = [
         name,
-        f"{e.strides}" + (f" ({e.missing} without contacts)" if e.missing else ""),
+        f"{e.strides}"
+        + (f" ({e.missing} unmatched)" if e.missing else "")
+        + (f" ({e.merged} merged, left out)" if e.merged else ""),
         f"{fmt(icb, '+.1f')} / {fmt(icm, '.1f')}",
         f"{fmt(tcb, '+.1f')} / {fmt(tcm, '.1f')}",
         f"{fmt(stm, '.1f')} ({fmt(stm_straight, '.1f')})",
@@ -399,6 +406,7 @@ def sim_tables(seeds: list[int]) -> tuple[str, list[tuple[float, str, EventError
                         getattr(merged, name).extend(getattr(e, name))
                     merged.strides += e.strides
                     merged.missing += e.missing
+                    merged.merged += e.merged
                 name = f"simulated {placement}, {rate:g} Hz, {cad} ppm"
                 row, _ = _cell_row(name, merged, rate)
                 rows.append(row)

@@ -244,7 +244,7 @@ def sim_cell(placement: str, rate_hz: float, cadence: int, seed: int) -> EventEr
     phases = [(p["start_s"], p["end_s"]) for p in truth["stance_phases"]]
     starts = np.array([p[0] for p in phases])
     ends = np.array([p[1] for p in phases])
-    mids = np.array([p["mid_s"] for p in truth["stance_phases"]])
+    mids = np.array([0.5 * (p["still_start_s"] + p["still_end_s"]) for p in truth["stance_phases"]])
     tol = 0.15
     strides = run.result.strides
     for j, s in enumerate(strides):

@@ -181,3 +181,22 @@ def test_the_per_walk_csv(tmp_path):
     assert d["stride_length_sd_m"] is None and d["target_ppm"] is None
     with pytest.raises(OutputError, match="cannot write the per-walk CSV"):
         write_walks_csv(tmp_path / "no" / "walks.csv", [a])
+
+
+def test_assess_walk_is_the_runs_walk_assessor():
+    from shimmerlive.cockpit.verdict import assess_walk
+    from shimmerlive.pipeline.run import WalkFacts
+
+    facts = WalkFacts(
+        label=LABEL,
+        lost_samples=4,
+        gaps=1,
+        clipped={"accel_ln": 300, "accel_wr": 2},
+        baseline_still=False,
+        baseline_reason="gyro varies by 3.0 deg/s",
+        preset="default",
+    )
+    s = assess_walk(_walk(), _strides(), facts)
+    assert s.verdict == "attention" and s.target_ppm == 70.0
+    assert [r.split(" ")[0] for r in s.reasons] == ["4", "accelerometer", "the"]
+    assert "clipped on 2 samples" in s.reasons[1]  # the wide-range accelerometer's count

@@ -35,7 +35,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from shimmerlive.errors import OutputError
 from shimmerlive.records import Label, Stride, Verdict, Walk, WalkSummary
@@ -45,6 +45,7 @@ __all__ = [
     "THESIS_WARNING",
     "VerdictRules",
     "analysis_clipped",
+    "assess_walk",
     "format_walk_row",
     "format_walk_table",
     "summarise_walk",
@@ -78,6 +79,34 @@ def analysis_clipped(clipped: Mapping[str, int]) -> int:
     if "accel_wr" in clipped:
         return int(clipped["accel_wr"])
     return int(clipped.get("accel_ln", 0))
+
+
+class WalkFactsLike(Protocol):
+    """What the run knows about a walk (:class:`shimmerlive.pipeline.run.WalkFacts`)."""
+
+    label: Label | None
+    lost_samples: int
+    gaps: int
+    clipped: Mapping[str, int]
+    baseline_still: bool | None
+    baseline_reason: str
+    preset: str
+
+
+def assess_walk(walk: Walk, strides: Sequence[Stride], facts: WalkFactsLike) -> WalkSummary:
+    """:func:`summarise_walk` with the run's facts: the ``assess_walk`` of a
+    :class:`~shimmerlive.pipeline.run.Run` (``Run(..., assess_walk=assess_walk)``)."""
+    return summarise_walk(
+        walk,
+        strides,
+        label=facts.label,
+        lost_samples=facts.lost_samples,
+        link_gaps=facts.gaps,
+        clipped_samples=analysis_clipped(facts.clipped),
+        baseline_still=facts.baseline_still,
+        baseline_reason=facts.baseline_reason,
+        preset=facts.preset,
+    )
 
 
 def summarise_walk(

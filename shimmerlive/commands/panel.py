@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("choose --port or --simulate, not both")
     from shimmerlive.cockpit.protocol import Protocol
     from shimmerlive.cockpit.session_record import SessionRecord
-    from shimmerlive.commands._live import parse_port
+    from shimmerlive.compose import parse_port
     from shimmerlive.ui import SessionChoice, run_panel
     from shimmerlive.ui.session import next_free_path
 
@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
         auto_name=args.record is None,
     )
     if run.results is not None:
-        from shimmerlive.commands._summary import walk_table
+        from shimmerlive.report import walk_table
 
         print(walk_table(run.results))  # noqa: T201
     return 0

@@ -16,6 +16,7 @@ from shimmerlive.cockpit.metronome import Metronome
 from shimmerlive.cockpit.protocol import LabelUpdate
 from shimmerlive.cockpit.session_record import SessionRecord
 from shimmerlive.cockpit.verdict import THESIS_WARNING, summarise_walk
+from shimmerlive.compose import PLACEMENTS
 from shimmerlive.device.calibration import Calibration, parse_all_calibration
 from shimmerlive.errors import ShimmerliveError
 from shimmerlive.records import CalibrationChange, Label, SampleBlock, WalkSummary
@@ -133,6 +134,7 @@ class ControlPanel(QtWidgets.QWidget):
         self.dialog: CalibrationDialog | None = None
         self._counts = _Counts()
         self._last_labels: tuple[Label, ...] = ()
+        self._live_rows = False
         self._ran = False
         self._layout()
         self._wire()
@@ -208,6 +210,7 @@ class ControlPanel(QtWidgets.QWidget):
         c.label_changed.connect(self._show_label)
         c.still_checked.connect(self.calibration.show_checks)
         c.calibration_recorded.connect(self.calibration.show_recorded)
+        c.walk_ended.connect(self.add_walk_summary)
         c.finished.connect(self._finished)
 
     def _apply_base(self, base: SessionChoice) -> None:
@@ -254,8 +257,15 @@ class ControlPanel(QtWidgets.QWidget):
         else:
             ports = tuple(conn.units())
         metadata = dict(b.metadata)
+        session = dict(b.session)
         if self.record is not None:
             metadata.update(self.record.to_metadata())
+            session.update(self.record.to_dict())
+        placement = dict(b.placement)
+        for label, worn in ({} if conn.simulated else conn.placements()).items():
+            kind = next((k for k in PLACEMENTS if k in worn.lower()), None)
+            if kind is not None:
+                placement[label] = kind
         return replace(
             b,
             ports=ports,
@@ -265,6 +275,8 @@ class ControlPanel(QtWidgets.QWidget):
             record_path=self.recording.path(),
             viewer=conn.viewer.isChecked(),
             metadata=metadata,
+            session=session,
+            placement=placement,
         )
 
     def start(self) -> None:
@@ -280,6 +292,7 @@ class ControlPanel(QtWidgets.QWidget):
         choice = self.choice()
         try:
             choice.validate()
+            choice.check_outputs()
         except Exception as exc:
             self.show_error(str(exc))
             return
@@ -293,6 +306,7 @@ class ControlPanel(QtWidgets.QWidget):
     def _fresh_run(self) -> None:
         """A new run starts with fresh state: counters, still check, walk rows."""
         self._counts = _Counts()
+        self._live_rows = False
         self.summaries = []
         self.walk_table.set_summaries([])
         self.walk_note.clear()
@@ -314,7 +328,12 @@ class ControlPanel(QtWidgets.QWidget):
         and the metronome follows the walk's target cadence."""
         label = update.in_force
         if label is not None:
-            self.controller.add_label(label.text)
+            self.controller.add_label(
+                label.text,
+                kind=label.kind,
+                target_ppm=label.target_ppm,
+                expected_distance_m=label.expected_distance_m,
+            )
         self.metronome.follow(label)
 
     def _show_label(self, label: Label) -> None:
@@ -379,8 +398,14 @@ class ControlPanel(QtWidgets.QWidget):
     def _finished(self, results: object) -> None:
         n = sum(len(r.strides) for r in results) if isinstance(results, list) else 0
         self.state_label.setText(f"finished: {n} strides; files closed")
-        if isinstance(results, list):
-            self.show_walks(results)
+        if isinstance(results, list) and not self._live_rows:
+            self.show_walks(results)  # the run gave no rows as its walks ended: make them now
+
+    def add_walk_summary(self, summary: WalkSummary) -> None:
+        """A walk's row as the run assessed it when the walk ended (``walk_ended``)."""
+        self._live_rows = True
+        self.summaries.append(summary)
+        self._show_rows()
 
     def show_walks(self, results: Sequence[Any]) -> list[WalkSummary]:
         """A row and a verdict for each walk of a finished run. The target cadence and the
@@ -412,14 +437,19 @@ class ControlPanel(QtWidgets.QWidget):
                     )
                 )
         self.summaries = out
-        shared = bool(out) and all(THESIS_WARNING in s.reasons for s in out)
+        self._show_rows()
+        return out
+
+    def _show_rows(self) -> None:
+        """The rows, with the thesis preset's warning said once above them."""
+        rows = self.summaries
+        shared = bool(rows) and all(THESIS_WARNING in s.reasons for s in rows)
         self.walk_note.setText(THESIS_WARNING if shared else "")
         self.walk_table.set_summaries(
-            [replace(s, reasons=tuple(r for r in s.reasons if r != THESIS_WARNING)) for s in out]
+            [replace(s, reasons=tuple(r for r in s.reasons if r != THESIS_WARNING)) for s in rows]
             if shared
-            else out
+            else rows
         )
-        return out
 
     # -- calibration --------------------------------------------------------------------------
 
@@ -446,22 +476,17 @@ class ControlPanel(QtWidgets.QWidget):
         self.calibration.show_in_force(lines)
 
     def _recent(self, device: str, window_s: float) -> SampleBlock | None:
-        """Seam: the unit's recent samples from the session (``None`` without a run)."""
-        handle = self.controller.handle
-        pipeline = getattr(getattr(handle, "session", None), "_pipeline", None)
-        worker = getattr(pipeline, "worker", None)
-        recent = getattr(worker, "recent", None)
-        return None if recent is None else recent(device, window_s)
+        """The unit's recent samples from the run (``None`` without a run)."""
+        run = self.controller.run
+        return None if run is None else run.recent(device, window_s)
 
     def _record_change(self, change: CalibrationChange) -> None:
-        """Seam: record a calibration change in the session, in order with the samples."""
-        handle = self.controller.handle
-        pipeline = getattr(getattr(handle, "session", None), "_pipeline", None)
-        inject = getattr(pipeline, "inject", None)
-        if inject is None:
+        """Record a calibration change in the run, in order with the samples."""
+        run = self.controller.run
+        if run is None:
             self.show_error("the calibration change could not be recorded: no run in progress")
             return
-        inject(change)
+        run.inject(change)
         self.calibration.show_recorded(change)
 
     def open_calibration(self, device: str | None = None) -> CalibrationDialog | None:

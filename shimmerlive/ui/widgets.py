@@ -11,6 +11,7 @@ from datetime import datetime
 import numpy as np
 
 from shimmerlive.algorithms.calibration import FACES, GyroTurnCalibration, SixPositionCalibration
+from shimmerlive.algorithms.still import StillCheck
 from shimmerlive.cockpit import calstore
 from shimmerlive.cockpit.calstore import StoredCalibration, describe
 from shimmerlive.cockpit.metronome import Metronome
@@ -18,7 +19,6 @@ from shimmerlive.cockpit.protocol import BUILTIN_PROTOCOLS, LabelUpdate, Protoco
 from shimmerlive.cockpit.session_record import SessionRecord
 from shimmerlive.device.calibration import Calibration, all_calibration_bytes
 from shimmerlive.errors import ShimmerliveError
-from shimmerlive.pipeline.live import StillCheck
 from shimmerlive.records import CalibrationChange, Label, SampleBlock, WalkSummary
 from shimmerlive.ui.bridge import PanelStatus
 from shimmerlive.ui.qt import Qt, QtCore, QtGui, QtWidgets, Signal

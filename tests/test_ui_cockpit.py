@@ -140,6 +140,9 @@ def test_a_protocol_through_the_panel_gives_a_row_and_a_verdict_per_walk(
 
     def during_walk(i):
         states.append(panel.protocol.step_texts())
+        if i == 1:  # walk 1 ended a baseline ago: its row is there while walk 2 goes on
+            qtbot.waitUntil(lambda: panel.walk_table.rowCount() == 1, timeout=5000)
+            assert panel.walk_table.value(0, "walk") == "walk 70 ppm #1"
         qtbot.waitUntil(lambda: panel.metronome.beats_shown > 0, timeout=5000)
         beats_in_walk.append(panel.metronome.metronome.ppm)
 
@@ -165,9 +168,15 @@ def test_a_protocol_through_the_panel_gives_a_row_and_a_verdict_per_walk(
         "walk 100 ppm #1",
         "baseline",
     ]
-    # the next run starts afresh
-    assert panel.protocol.step_texts()[0] == ("baseline", "todo")
+    # the run's steps stay shown; the next run starts afresh
+    assert panel.protocol.step_texts()[3] == ("walk 100 ppm #1", "done")
     assert panel.labels.in_force.text() == "no label in force"
+    assert panel.protocol.countdown.text().startswith("run over")
+    panel.protocol.next()
+    assert panel.protocol.step_texts()[:2] == [
+        ("baseline", "in progress"),
+        ("walk 70 ppm #1", "todo"),
+    ]
 
 
 def test_a_walk_with_a_hang_up_gets_attention_with_the_reason(panel, qtbot, tmp_path, short):
@@ -190,6 +199,8 @@ def test_a_walk_with_a_hang_up_gets_attention_with_the_reason(panel, qtbot, tmp_
 
 def test_the_keys_undo_and_redo_relabel(panel, qtbot):
     box = panel.protocol
+    assert box.protocol.name == "free" and panel.labels.baseline_button.isVisible()
+    assert box.load("thesis") and not panel.labels.baseline_button.isVisible()
     _press_next(qtbot, panel)
     box.set_time(30.0)
     _press_next(qtbot, panel)
@@ -249,6 +260,7 @@ def test_the_protocol_box_countdown_and_a_bad_file(qtbot, tmp_path):
 
 def test_the_session_record_names_the_recording(panel, tmp_path):
     panel.auto_name = True
+    panel.protocol.load("thesis")
     panel.recording.set_path(str(tmp_path / "session.mcap"))
     panel.session_box.subject.setText("S03")
     panel.connection.add_port("/dev/shimmerlive-none")

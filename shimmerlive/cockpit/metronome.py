@@ -9,7 +9,7 @@ from k each time, so timing errors never add up. Two ways to give the beats:
   (:func:`render_clicks`), so the sound card's clock is the metronome's clock and the click is
   sample-accurate. The visible beat follows the same beats.
 - **visible only** (no PortAudio, or no output device, as on a headless machine): a thread
-  sleeps until a little before each beat, then waits out the last milliseconds on the clock.
+  sleeps until each beat is due.
 
 :attr:`Metronome.beats` lists every :class:`Beat` given, with the time it was due and the time
 it was given (host monotonic and wall clock, nanoseconds), so the cadence achieved can be
@@ -46,7 +46,6 @@ __all__ = [
 ]
 
 SAMPLE_RATE_HZ = 48_000
-SPIN_S = 0.004  # the last part of each wait is spent on the clock, not in sleep
 
 
 def period_ns(ppm: float) -> int:
@@ -293,11 +292,11 @@ class Metronome:
         clock = self._clock
         while not self._stop.is_set():
             due = start + k * period
-            wait_s = (due - clock()) / 1e9 - SPIN_S
-            if wait_s > 0 and self._stop.wait(wait_s):
-                return
-            while clock() < due:  # the last few ms on the clock: a long sleep wakes up late
-                time.sleep(0)
+            # sleep until the beat: a woken thread is scheduled at once, where spinning or
+            # yielding on a busy machine hands the processor to others for milliseconds
+            while (wait_ns := due - clock()) > 0:
+                if self._stop.wait(wait_ns / 1e9):
+                    return
             given = clock()
             self._record(Beat(k, due, given, self._wall(), False))
             k += 1

@@ -84,13 +84,20 @@ def analysis_clipped(clipped: Mapping[str, int]) -> int:
 class WalkFactsLike(Protocol):
     """What the run knows about a walk (:class:`shimmerlive.pipeline.run.WalkFacts`)."""
 
-    label: Label | None
-    lost_samples: int
-    gaps: int
-    clipped: Mapping[str, int]
-    baseline_still: bool | None
-    baseline_reason: str
-    preset: str
+    @property
+    def label(self) -> Label | None: ...
+    @property
+    def lost_samples(self) -> int: ...
+    @property
+    def gaps(self) -> int: ...
+    @property
+    def clipped(self) -> Mapping[str, int]: ...
+    @property
+    def baseline_still(self) -> bool | None: ...
+    @property
+    def baseline_reason(self) -> str: ...
+    @property
+    def preset(self) -> str: ...
 
 
 def assess_walk(walk: Walk, strides: Sequence[Stride], facts: WalkFactsLike) -> WalkSummary:

@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import Any
 
 from shimmerlive.cockpit.metronome import Metronome
-from shimmerlive.cockpit.protocol import LabelUpdate
+from shimmerlive.cockpit.protocol import LabelUpdate, Protocol
 from shimmerlive.cockpit.session_record import SessionRecord
-from shimmerlive.cockpit.verdict import THESIS_WARNING, summarise_walk
+from shimmerlive.cockpit.verdict import THESIS_WARNING, assess_walk, summarise_walk
 from shimmerlive.compose import PLACEMENTS
 from shimmerlive.device.calibration import Calibration, parse_all_calibration
 from shimmerlive.errors import ShimmerliveError
@@ -82,6 +82,19 @@ class _Counts:
         return b[0] - a[0], b[1] - a[1]
 
 
+def _assessing(factory: SessionFactory) -> SessionFactory:
+    """Runs built by ``factory`` give each walk its row and verdict as it ends
+    (:func:`~shimmerlive.cockpit.verdict.assess_walk`), unless they assess walks already."""
+
+    def build(choice: SessionChoice) -> Any:
+        run = factory(choice)
+        if getattr(run, "assess_walk", False) is None:
+            run.assess_walk = assess_walk
+        return run
+
+    return build
+
+
 class ControlPanel(QtWidgets.QWidget):
     """The panel window. ``base`` is the choice the widgets start from (and whose options the
     widgets do not show — Rerun file, report, preset — are kept from); ``list_ports`` fills
@@ -107,7 +120,9 @@ class ControlPanel(QtWidgets.QWidget):
         self.setWindowTitle("shimmerlive — control panel")
         self.base = base or SessionChoice()
         self._list_ports = list_ports
-        self.controller = SessionController(factory, interval_ms=interval_ms, parent=self)
+        self.controller = SessionController(
+            _assessing(factory), interval_ms=interval_ms, parent=self
+        )
         self.connection = ConnectionBox()
         self.session_box = SessionBox()
         self.recording = RecordingBox()
@@ -142,8 +157,9 @@ class ControlPanel(QtWidgets.QWidget):
         self._apply_base(self.base)
         if session is not None:
             self.session_box.set_record(session)
-        if protocol is not None and not self.protocol.load(protocol):
+        if not self.protocol.load(protocol or "free"):
             self.show_error(self.protocol.error)
+            self.protocol.load("free")
         self._state_changed(IDLE)
         self._show_default_name()
 
@@ -189,7 +205,7 @@ class ControlPanel(QtWidgets.QWidget):
         self.walk_table.setMinimumHeight(120)
         outer = QtWidgets.QVBoxLayout(self)
         outer.addLayout(top, 3)
-        outer.addWidget(walks, 1)
+        outer.addWidget(walks, 2)
         outer.addWidget(self.message)
 
     def _wire(self) -> None:
@@ -199,7 +215,7 @@ class ControlPanel(QtWidgets.QWidget):
         self.connection.refresh_button.clicked.connect(self.refresh_ports)
         self.labels.label_requested.connect(self.protocol.type_label)
         self.protocol.label_update.connect(self._protocol_label)
-        self.protocol.protocol_changed.connect(lambda _p: self._show_default_name())
+        self.protocol.protocol_changed.connect(self._protocol_changed)
         self.session_box.changed.connect(self._show_default_name)
         self.calibration.check_requested.connect(c.check_still)
         self.calibration.record_requested.connect(c.record_calibration)
@@ -297,6 +313,8 @@ class ControlPanel(QtWidgets.QWidget):
             self.show_error(str(exc))
             return
         self._fresh_run()
+        if self.protocol.over:
+            self.protocol.restart()
         self.controller.start(choice)
 
     def show_error(self, text: str) -> None:
@@ -311,7 +329,12 @@ class ControlPanel(QtWidgets.QWidget):
         self.walk_table.set_summaries([])
         self.walk_note.clear()
         self.calibration.clear()
+        self.calibration.show_in_force([])
         self.status_table.setColumnCount(0)
+
+    def _protocol_changed(self, protocol: Protocol) -> None:
+        self.labels.set_quick_visible(not protocol.steps)
+        self._show_default_name()
 
     def _show_default_name(self) -> None:
         try:
@@ -359,8 +382,8 @@ class ControlPanel(QtWidgets.QWidget):
             # the next run starts afresh: its protocol from the first step, no label, no beat
             self.metronome.stop()
             self._last_labels = self.protocol.runner.labels
-            self.protocol.restart()
             self.protocol.set_time(0.0)
+            self.protocol.mark_over()
             self.labels.show_label(None)
         self._ran = not idle
         self.start_button.setEnabled(idle)
@@ -390,6 +413,8 @@ class ControlPanel(QtWidgets.QWidget):
                 snap.status.lost_samples.get(device, 0),
                 snap.status.gaps.get(device, 0),
             )
+        if snap.devices and not self.calibration.in_force.text():
+            self._show_calibration_in_force()
         if snap.sink_errors:
             self.show_error("; ".join(snap.sink_errors))
         if snap.label is not None:

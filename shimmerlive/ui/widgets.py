@@ -348,6 +348,12 @@ class LabelBox(QtWidgets.QGroupBox):
         self.baseline_button.clicked.connect(lambda: self.label_requested.emit("baseline"))
         self._update_buttons()
 
+    def set_quick_visible(self, visible: bool) -> None:
+        """The quick labels are for sessions without protocol steps (the steps label them)."""
+        self.baseline_button.setVisible(visible)
+        for b in self.walk_buttons.values():
+            b.setVisible(visible)
+
     def next_walk_label(self, ppm: int) -> str:
         return f"walk {ppm} ppm #{self.counts[ppm] + 1}"
 
@@ -383,7 +389,7 @@ class CalibrationBox(QtWidgets.QGroupBox):
     calibrate_requested = Signal()
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
-        super().__init__("Calibration: standing baseline", parent)
+        super().__init__("Calibration", parent)
         self.hint = QtWidgets.QLabel("Keep the unit still, then measure (last 2 s).")
         self.check_button = QtWidgets.QPushButton("Measure gyro offset")
         self.check_button.setToolTip("the gyro offset and |g| over the last 2 s of every unit")
@@ -740,6 +746,7 @@ class ProtocolBox(QtWidgets.QGroupBox):
             line.returnPressed.connect(lambda: self.load(self.choice.currentText()))
         self.now_s = 0.0
         self.error = ""
+        self.over = False
         self.runner = ProtocolRunner(Protocol.load("thesis"))
         self._show()
 
@@ -763,6 +770,7 @@ class ProtocolBox(QtWidgets.QGroupBox):
             self.countdown.setText(self.error)
             return False
         self.error = ""
+        self.over = False
         self.runner = ProtocolRunner(protocol)
         if self.choice.currentText() != name_or_path:
             self.choice.setCurrentText(name_or_path)
@@ -772,8 +780,14 @@ class ProtocolBox(QtWidgets.QGroupBox):
 
     def restart(self) -> None:
         """A new run: the same protocol from its first step."""
+        self.over = False
         self.runner = ProtocolRunner(self.runner.protocol)
         self._show()
+
+    def mark_over(self) -> None:
+        """The run ended: its steps stay shown until the next operation or run starts afresh."""
+        self.over = True
+        self.countdown.setText("run over: the next Next or Start begins the protocol again")
 
     def set_time(self, now_s: float) -> None:
         """The session's sensor time now (the countdown and the labels' times follow it)."""
@@ -782,29 +796,32 @@ class ProtocolBox(QtWidgets.QGroupBox):
 
     # -- operations ---------------------------------------------------------------------------
 
-    def _apply(self, update: LabelUpdate) -> None:
+    def _apply(self, operation: Callable[[ProtocolRunner], LabelUpdate]) -> None:
+        if self.over:
+            self.restart()
+        update = operation(self.runner)
         self._show()
         if update.changed:
             self.label_update.emit(update)
 
     def next(self) -> None:
-        self._apply(self.runner.next(self.now_s, time.time_ns()))
+        self._apply(lambda r: r.next(self.now_s, time.time_ns()))
 
     def redo(self) -> None:
-        self._apply(self.runner.redo(self.now_s, time.time_ns()))
+        self._apply(lambda r: r.redo(self.now_s, time.time_ns()))
 
     def skip(self) -> None:
-        self._apply(self.runner.skip())
+        self._apply(lambda r: r.skip())
 
     def undo(self) -> None:
-        self._apply(self.runner.undo())
+        self._apply(lambda r: r.undo())
 
     def reapply(self) -> None:
-        self._apply(self.runner.reapply())
+        self._apply(lambda r: r.reapply())
 
     def type_label(self, text: str) -> None:
         """A label typed by hand, through the runner (so Undo and the record know it)."""
-        self._apply(self.runner.set_free_label(text, self.now_s, time.time_ns()))
+        self._apply(lambda r: r.set_free_label(text, self.now_s, time.time_ns()))
 
     def _browse(self) -> None:
         path, _ = QtWidgets.QFileDialog.getOpenFileName(
@@ -859,7 +876,7 @@ class ProtocolBox(QtWidgets.QGroupBox):
         self._show_countdown()
 
     def _show_countdown(self) -> None:
-        if self.error:
+        if self.error or self.over:
             return
         r = self.runner
         cur = r.current

@@ -19,11 +19,11 @@ from pathlib import Path
 
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 
-from shimmerlive.cockpit.session_record import SessionRecord  # noqa: E402
-from shimmerlive.sim import load_scenario, simulate  # noqa: E402
-from shimmerlive.ui.panel import ControlPanel  # noqa: E402
-from shimmerlive.ui.qt import QtCore, QtWidgets  # noqa: E402
-from shimmerlive.ui.session import SessionChoice  # noqa: E402
+from shimmerlive.cockpit.session_record import SessionRecord
+from shimmerlive.sim import load_scenario, simulate
+from shimmerlive.ui.panel import ControlPanel
+from shimmerlive.ui.qt import QtCore, QtWidgets
+from shimmerlive.ui.session import SessionChoice
 
 SPEED = 8.0
 

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from shimmerlive.cockpit.metronome import (
+    IsolatedMetronome,
     Metronome,
     audio_output,
     click_sound,
@@ -151,3 +152,26 @@ def test_an_audio_failure_falls_back_to_the_visible_beat(monkeypatch):
     time.sleep(0.05)
     m.stop()
     assert not m.audible and "device unplugged" in m.status and m.beats
+
+
+def test_the_isolated_metronome_beats_in_its_own_process():
+    seen = []
+    m = IsolatedMetronome(audio=False, on_beat=seen.append)
+    assert m._proc is None  # nothing spawned until asked
+    m.start(600)
+    pid = m._proc.pid
+    time.sleep(0.35)
+    m.volume = 0.3
+    m.stop()
+    beats = m.beats
+    assert 3 <= len(beats) <= 5 and [b.index for b in beats] == list(range(len(beats)))
+    assert all(b.due_ns == m.start_ns + b.index * period_ns(600) for b in beats)
+    assert seen == beats and m.status == "visible beat only (audio off)"
+    with pytest.raises(ValueError, match="must be positive"):
+        m.start(-1)
+    m.close()
+    assert m._proc is None
+    import os
+
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)  # the beat process is gone

@@ -1,6 +1,10 @@
 """The metronome: a click at the walk's target cadence, drift-free, with a volume control; a
 visible beat (and one line saying so) where there is no audio output; every beat recorded.
 
+The panel runs it in a process of its own (:class:`IsolatedMetronome`), so that the analysis
+threads, which hold Python's GIL for milliseconds at a time, never delay a beat; on Linux its
+beat thread also asks for soft real-time scheduling where the system allows it.
+
 Beat k is due at ``start + k·period`` (period = 60 s / cadence, one click per step), computed
 from k each time, so timing errors never add up. Two ways to give the beats:
 
@@ -21,8 +25,12 @@ latency (a sound card's clock may run up to about 0.01 % off the host's).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import multiprocessing
+import os
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -36,11 +44,14 @@ from shimmerlive.records import FloatArray
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "AnyMetronome",
     "AudioClick",
     "Beat",
+    "IsolatedMetronome",
     "Metronome",
     "audio_output",
     "click_sound",
+    "open_metronome",
     "period_ns",
     "render_clicks",
 ]
@@ -141,7 +152,7 @@ class AudioClick:
             frame[0] += frames
 
         self.stream = self.sd.OutputStream(
-            samplerate=rate, channels=1, dtype="float32", latency="low", callback=callback
+            samplerate=rate, channels=1, dtype="float32", latency="high", callback=callback
         )
         latency[0] = float(self.stream.latency)
         self.stream.start()
@@ -171,6 +182,17 @@ def audio_output() -> tuple[AudioClick | None, str]:
     except Exception as exc:  # PortAudioError: no default output device
         return None, f"no audio output device ({exc}): the metronome beat is shown, not heard"
     return AudioClick(sd), f"metronome click on {device.get('name', 'the default output')}"
+
+
+def _raise_priority() -> bool:
+    """Ask for soft real-time scheduling for the calling (beat) thread, as audio programs do;
+    where the system does not allow it (most user accounts), the beat runs as it is."""
+    try:
+        policy = os.SCHED_FIFO  # type: ignore[attr-defined,unused-ignore]
+        os.sched_setscheduler(0, policy, os.sched_param(10))  # type: ignore[attr-defined,unused-ignore]
+    except (AttributeError, OSError):
+        return False
+    return True
 
 
 class Metronome:
@@ -207,6 +229,7 @@ class Metronome:
         self._stop = threading.Event()
         self.ppm: float | None = None
         self.start_ns = 0
+        self.realtime = False  # the beat thread got soft real-time scheduling
         if self._audio is None:
             logger.info("%s", self.status)
 
@@ -231,6 +254,9 @@ class Metronome:
         """Every beat given since the metronome was made (a copy)."""
         with self._lock:
             return list(self._beats)
+
+    def prepare(self) -> None:
+        """Nothing to prepare in this process (see :meth:`IsolatedMetronome.prepare`)."""
 
     def start(self, ppm: float) -> None:
         """Start clicking at ``ppm`` now (the first beat at once); restarts if running."""
@@ -287,6 +313,7 @@ class Metronome:
         self._audio.open(period, lambda: self._volume, on_beat)
 
     def _run(self, period: int) -> None:
+        self.realtime = _raise_priority()
         start = self.start_ns
         k = 0
         clock = self._clock
@@ -303,3 +330,182 @@ class Metronome:
             behind = (clock() - start) // period + 1
             if behind > k + 1:  # suspended for more than a beat: skip the beats missed
                 k = int(behind)
+
+
+# --- the metronome in a process of its own --------------------------------------------------
+
+
+def _beat_process(conn: Any, audio: bool, volume: float) -> None:
+    """The child's main loop: an in-process :class:`Metronome` driven over ``conn``."""
+    lock = threading.Lock()
+
+    def send(msg: tuple[Any, ...]) -> None:
+        with lock:
+            conn.send(msg)
+
+    realtime = _raise_priority()  # the beat thread inherits it
+    m = Metronome(audio=audio, volume=volume, on_beat=lambda beat: send(("beat", beat)))
+    m.realtime = realtime
+    send(("ready", m.status, m.audible, realtime))
+    try:
+        while True:
+            try:
+                msg = conn.recv()
+            except (EOFError, OSError):  # the parent is gone
+                break
+            if msg[0] == "start":
+                m.start(msg[1])
+                send(("started", m.start_ns, m.status, m.audible))
+            elif msg[0] == "stop":
+                m.stop()
+                send(("stopped",))
+            elif msg[0] == "volume":
+                m.volume = msg[1]
+            else:
+                break
+    finally:
+        m.close()
+
+
+class IsolatedMetronome:
+    """A :class:`Metronome` in a process of its own, so that no thread of this process (the
+    analysis, holding Python's GIL) can delay a beat; the same interface. The process is
+    started by :meth:`prepare` (the panel calls it when a run starts) or the first
+    :meth:`start`, and ends with :meth:`close` (or with this process)."""
+
+    def __init__(
+        self,
+        *,
+        audio: bool = True,
+        volume: float = 0.7,
+        on_beat: Callable[[Beat], None] | None = None,
+    ) -> None:
+        self._audio = audio
+        self._volume = min(1.0, max(0.0, float(volume)))
+        self.on_beat = on_beat
+        self.status = "metronome: ready with the first walk"
+        self.audible = False
+        self.realtime = False
+        self.ppm: float | None = None
+        self.start_ns = 0
+        self._beats: list[Beat] = []
+        self._lock = threading.Lock()
+        self._replies: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
+        self._starting = threading.Lock()
+        self._conn: Any = None
+        self._proc: Any = None
+        self._reader: threading.Thread | None = None
+        if audio:  # say at once whether the click will be heard
+            self.status = audio_output()[1]
+
+    @property
+    def running(self) -> bool:
+        return self.ppm is not None
+
+    @property
+    def volume(self) -> float:
+        return self._volume
+
+    @volume.setter
+    def volume(self, value: float) -> None:
+        self._volume = min(1.0, max(0.0, float(value)))
+        if self._conn is not None:
+            self._conn.send(("volume", self._volume))
+
+    @property
+    def beats(self) -> list[Beat]:
+        with self._lock:
+            return list(self._beats)
+
+    def prepare(self, timeout_s: float = 20.0) -> None:
+        """Start the beat process (if not yet) and wait until it is ready (any thread)."""
+        with self._starting:
+            if self._proc is None:
+                self._spawn(timeout_s)
+
+    def _spawn(self, timeout_s: float) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(
+            target=_beat_process,
+            args=(child, self._audio, self._volume),
+            name="shimmerlive-metronome",
+            daemon=True,
+        )
+        self._proc.start()
+        child.close()
+        self._reader = threading.Thread(
+            target=self._read, name="shimmerlive-metronome-reader", daemon=True
+        )
+        self._reader.start()
+        _, self.status, self.audible, self.realtime = self._reply("ready", timeout_s)
+
+    def start(self, ppm: float) -> None:
+        period_ns(ppm)  # a bad cadence is refused here, not in the child
+        self.prepare()
+        self._conn.send(("start", ppm))
+        _, self.start_ns, self.status, self.audible = self._reply("started")
+        self.ppm = ppm
+
+    def stop(self) -> None:
+        if self._conn is None or self.ppm is None:
+            self.ppm = None
+            return
+        self._conn.send(("stop",))
+        self._reply("stopped")
+        self.ppm = None
+
+    def close(self) -> None:
+        if self._proc is None:
+            return
+        with contextlib.suppress(OSError, ValueError):
+            self._conn.send(("close",))
+        self._proc.join(2.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(2.0)
+        self._conn.close()
+        self._proc = self._conn = None
+        self.ppm = None
+
+    def _reply(self, kind: str, timeout_s: float = 5.0) -> tuple[Any, ...]:
+        try:
+            msg = self._replies.get(timeout=timeout_s)
+        except queue.Empty:
+            raise RuntimeError(f"the metronome process did not answer ({kind})") from None
+        if msg[0] != kind:
+            raise RuntimeError(f"the metronome process answered {msg[0]!r}, not {kind!r}")
+        return msg
+
+    def _read(self) -> None:
+        conn = self._conn
+        while True:
+            try:
+                msg = conn.recv()
+            except (EOFError, OSError):
+                return
+            if msg[0] != "beat":
+                self._replies.put(msg)
+                continue
+            beat: Beat = msg[1]
+            with self._lock:
+                self._beats.append(beat)
+            if self.on_beat is not None:
+                try:
+                    self.on_beat(beat)
+                except Exception:
+                    logger.exception("metronome beat callback failed")
+
+
+AnyMetronome = Metronome | IsolatedMetronome
+
+
+def open_metronome(
+    *, audio: bool = True, volume: float = 0.7, isolated: bool = True
+) -> AnyMetronome:
+    """The metronome for the panel: in a process of its own unless ``isolated`` is False."""
+    return (
+        IsolatedMetronome(audio=audio, volume=volume)
+        if isolated
+        else Metronome(audio=audio, volume=volume)
+    )

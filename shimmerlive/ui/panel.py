@@ -12,7 +12,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from shimmerlive.cockpit.metronome import Metronome
+from shimmerlive.cockpit.metronome import AnyMetronome
 from shimmerlive.cockpit.protocol import LabelUpdate, Protocol
 from shimmerlive.cockpit.session_record import SessionRecord
 from shimmerlive.cockpit.verdict import THESIS_WARNING, assess_walk, summarise_walk
@@ -112,7 +112,7 @@ class ControlPanel(QtWidgets.QWidget):
         session: SessionRecord | None = None,
         protocol: str | None = None,
         auto_name: bool = False,
-        metronome: Metronome | None = None,
+        metronome: AnyMetronome | None = None,
         calibration_folder: str | None = None,
         parent: QtWidgets.QWidget | None = None,
     ) -> None:
@@ -397,6 +397,8 @@ class ControlPanel(QtWidgets.QWidget):
         self.state_label.setText(_STATE_TEXT.get(state, state))
         if state == STREAMING:
             self._show_calibration_in_force()
+            if self.protocol.protocol.walks:
+                self.metronome.prepare()
 
     def _show_status(self, snap: PanelStatus) -> None:
         self.status_table.show_status(snap)
@@ -556,4 +558,5 @@ class ControlPanel(QtWidgets.QWidget):
             self.state_label.setText(_STATE_TEXT[STOPPING])
         self.metronome.stop()
         self.controller.shutdown()
+        self.metronome.shutdown()
         super().closeEvent(event)

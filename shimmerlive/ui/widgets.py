@@ -3,7 +3,9 @@ none of them holds a session or talks to the engine (see :mod:`shimmerlive.ui.br
 
 from __future__ import annotations
 
+import logging
 import math
+import threading
 import time
 from collections.abc import Callable, Sequence
 from datetime import datetime
@@ -14,7 +16,7 @@ from shimmerlive.algorithms.calibration import FACES, GyroTurnCalibration, SixPo
 from shimmerlive.algorithms.still import StillCheck
 from shimmerlive.cockpit import calstore
 from shimmerlive.cockpit.calstore import StoredCalibration, describe
-from shimmerlive.cockpit.metronome import Metronome
+from shimmerlive.cockpit.metronome import AnyMetronome, open_metronome
 from shimmerlive.cockpit.protocol import BUILTIN_PROTOCOLS, LabelUpdate, Protocol, ProtocolRunner
 from shimmerlive.cockpit.session_record import SessionRecord
 from shimmerlive.device.calibration import Calibration, all_calibration_bytes
@@ -22,6 +24,8 @@ from shimmerlive.errors import ShimmerliveError
 from shimmerlive.records import CalibrationChange, Label, SampleBlock, WalkSummary
 from shimmerlive.ui.bridge import PanelStatus
 from shimmerlive.ui.qt import Qt, QtCore, QtGui, QtWidgets, Signal
+
+logger = logging.getLogger(__name__)
 
 SIMULATED = "simulated"
 RATES_HZ = (51.2, 102.4, 128.0, 204.8, 256.0, 512.0, 1024.0)
@@ -907,11 +911,11 @@ class MetronomeBox(QtWidgets.QGroupBox):
 
     def __init__(
         self,
-        metronome: Metronome | None = None,
+        metronome: AnyMetronome | None = None,
         parent: QtWidgets.QWidget | None = None,
     ) -> None:
         super().__init__("Metronome", parent)
-        self.metronome = metronome if metronome is not None else Metronome()
+        self.metronome = metronome if metronome is not None else open_metronome()
         self.metronome.on_beat = self._beat.emit
         self.enabled = QtWidgets.QCheckBox("Click at each walk's target cadence")
         self.enabled.setChecked(True)
@@ -959,6 +963,20 @@ class MetronomeBox(QtWidgets.QGroupBox):
         self.metronome.stop()
         self.rate.setText("off")
         self._light(False)
+
+    def prepare(self) -> None:
+        """Get the metronome ready in the background (a run started: walks will follow)."""
+        threading.Thread(target=self._prepare, name="shimmerlive-metronome-prepare").start()
+
+    def _prepare(self) -> None:
+        try:
+            self.metronome.prepare()
+        except Exception as exc:  # shown, never fatal: the walks go on without a beat
+            logger.warning("metronome: %s", exc)
+
+    def shutdown(self) -> None:
+        """End the metronome (its process, if it has one): the panel is closing."""
+        self.metronome.close()
 
     def _toggled(self, on: bool) -> None:
         if not on:

@@ -195,7 +195,51 @@ def _raise_priority() -> bool:
     return True
 
 
-class Metronome:
+class _BeatLog:
+    """What both metronomes share: the cadence in force, the volume and the beats given."""
+
+    def __init__(self, volume: float, on_beat: Callable[[Beat], None] | None) -> None:
+        self._volume = min(1.0, max(0.0, float(volume)))
+        self.on_beat = on_beat
+        self.ppm: float | None = None
+        self.start_ns = 0
+        self.realtime = False  # the beat thread got soft real-time scheduling
+        self._lock = threading.Lock()
+        self._beats: list[Beat] = []
+
+    @property
+    def running(self) -> bool:
+        return self.ppm is not None
+
+    @property
+    def volume(self) -> float:
+        return self._volume
+
+    @volume.setter
+    def volume(self, value: float) -> None:
+        self._volume = min(1.0, max(0.0, float(value)))
+        self._volume_changed()
+
+    def _volume_changed(self) -> None:
+        """The volume changed (the isolated metronome tells its process)."""
+
+    @property
+    def beats(self) -> list[Beat]:
+        """Every beat given since the metronome was made (a copy)."""
+        with self._lock:
+            return list(self._beats)
+
+    def _record(self, beat: Beat) -> None:
+        with self._lock:
+            self._beats.append(beat)
+        if self.on_beat is not None:
+            try:
+                self.on_beat(beat)
+            except Exception:  # a display problem must never stop the beat
+                logger.exception("metronome beat callback failed")
+
+
+class Metronome(_BeatLog):
     """Clicks at a cadence while a walk lasts; :meth:`start` and :meth:`stop` with the walk.
 
     ``audio``: ``True`` (default) uses :func:`audio_output` when there is one, ``False`` gives
@@ -213,47 +257,23 @@ class Metronome:
         clock_ns: Callable[[], int] = time.monotonic_ns,
         wall_ns: Callable[[], int] = time.time_ns,
     ) -> None:
+        super().__init__(volume, on_beat)
         if audio is True:
             self._audio, self.status = audio_output()
         elif audio is False or audio is None:
             self._audio, self.status = None, "visible beat only (audio off)"
         else:
             self._audio, self.status = audio, "metronome click on the audio output"
-        self.volume = volume
-        self.on_beat = on_beat
         self._clock = clock_ns
         self._wall = wall_ns
-        self._lock = threading.Lock()
-        self._beats: list[Beat] = []
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self.ppm: float | None = None
-        self.start_ns = 0
-        self.realtime = False  # the beat thread got soft real-time scheduling
         if self._audio is None:
             logger.info("%s", self.status)
 
     @property
     def audible(self) -> bool:
         return self._audio is not None
-
-    @property
-    def running(self) -> bool:
-        return self.ppm is not None
-
-    @property
-    def volume(self) -> float:
-        return self._volume
-
-    @volume.setter
-    def volume(self, value: float) -> None:
-        self._volume = min(1.0, max(0.0, float(value)))
-
-    @property
-    def beats(self) -> list[Beat]:
-        """Every beat given since the metronome was made (a copy)."""
-        with self._lock:
-            return list(self._beats)
 
     def prepare(self) -> None:
         """Nothing to prepare in this process (see :meth:`IsolatedMetronome.prepare`)."""
@@ -291,15 +311,6 @@ class Metronome:
 
     def close(self) -> None:
         self.stop()
-
-    def _record(self, beat: Beat) -> None:
-        with self._lock:
-            self._beats.append(beat)
-        if self.on_beat is not None:
-            try:
-                self.on_beat(beat)
-            except Exception:  # a display problem must never stop the beat
-                logger.exception("metronome beat callback failed")
 
     def _start_audio(self, period: int) -> None:
         assert self._audio is not None
@@ -367,7 +378,7 @@ def _beat_process(conn: Any, audio: bool, volume: float) -> None:
         m.close()
 
 
-class IsolatedMetronome:
+class IsolatedMetronome(_BeatLog):
     """A :class:`Metronome` in a process of its own, so that no thread of this process (the
     analysis, holding Python's GIL) can delay a beat; the same interface. The process is
     started by :meth:`prepare` (the panel calls it when a run starts) or the first
@@ -380,16 +391,10 @@ class IsolatedMetronome:
         volume: float = 0.7,
         on_beat: Callable[[Beat], None] | None = None,
     ) -> None:
+        super().__init__(volume, on_beat)
         self._audio = audio
-        self._volume = min(1.0, max(0.0, float(volume)))
-        self.on_beat = on_beat
         self.status = "metronome: ready with the first walk"
         self.audible = False
-        self.realtime = False
-        self.ppm: float | None = None
-        self.start_ns = 0
-        self._beats: list[Beat] = []
-        self._lock = threading.Lock()
         self._replies: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
         self._starting = threading.Lock()
         self._conn: Any = None
@@ -398,24 +403,9 @@ class IsolatedMetronome:
         if audio:  # say at once whether the click will be heard
             self.status = audio_output()[1]
 
-    @property
-    def running(self) -> bool:
-        return self.ppm is not None
-
-    @property
-    def volume(self) -> float:
-        return self._volume
-
-    @volume.setter
-    def volume(self, value: float) -> None:
-        self._volume = min(1.0, max(0.0, float(value)))
+    def _volume_changed(self) -> None:
         if self._conn is not None:
             self._conn.send(("volume", self._volume))
-
-    @property
-    def beats(self) -> list[Beat]:
-        with self._lock:
-            return list(self._beats)
 
     def prepare(self, timeout_s: float = 20.0) -> None:
         """Start the beat process (if not yet) and wait until it is ready (any thread)."""
@@ -487,14 +477,7 @@ class IsolatedMetronome:
             if msg[0] != "beat":
                 self._replies.put(msg)
                 continue
-            beat: Beat = msg[1]
-            with self._lock:
-                self._beats.append(beat)
-            if self.on_beat is not None:
-                try:
-                    self.on_beat(beat)
-                except Exception:
-                    logger.exception("metronome beat callback failed")
+            self._record(msg[1])
 
 
 AnyMetronome = Metronome | IsolatedMetronome

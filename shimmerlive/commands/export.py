@@ -4,6 +4,9 @@
 channel names, units in the second header row). ``.mcap``: the project's recording with each
 device's configuration and calibrated samples (and labels / link gaps); an imported file has no
 raw channel, so the recording replays its calibrated samples.
+
+``--format bids-motion -o DIR``: a BIDS-motion dataset folder, one tracking system per unit, with
+the gait events of the default preset (docs/bids.md; :mod:`shimmerlive.sinks.bids`).
 """
 
 from __future__ import annotations
@@ -15,11 +18,14 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from shimmerlive.commands._input_options import add_input_options, input_options_from_args
-from shimmerlive.errors import InputError, UsageError
+from shimmerlive.errors import InputError, OutputError, UsageError
 
 if TYPE_CHECKING:
     from shimmerlive.files import PendingFile
     from shimmerlive.sources.base import Source
+
+
+FORMATS = ("csv", "mcap", "bids-motion")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,9 +36,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         "file to per-sample calibrated CSV (OUT.csv) or to the project's recording (OUT.mcap).",
     )
     p.add_argument("file", metavar="FILE", help="input file")
-    p.add_argument("-o", "--out", required=True, metavar="OUT.csv|OUT.mcap", help="output file")
+    p.add_argument(
+        "-o", "--out", required=True, metavar="OUT.csv|OUT.mcap|DIR", help="output file (folder)"
+    )
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    bids = p.add_argument_group("BIDS-motion", "a BIDS-motion dataset folder (docs/bids.md)")
+    bids.add_argument(
+        "--format",
+        choices=FORMATS,
+        help="csv, mcap (default: from the output's extension) or bids-motion (-o is a folder)",
+    )
+    bids.add_argument("--subject", metavar="LABEL", help="bids-motion: subject label (default 01)")
+    bids.add_argument(
+        "--session", metavar="LABEL", help="bids-motion: session label (default none)"
+    )
+    bids.add_argument("--task", metavar="LABEL", help="bids-motion: task label (default walk)")
     add_input_options(p)
     p.set_defaults(func=run)
 
@@ -44,9 +63,19 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.sources.detect import open_source
 
     out = str(args.out)
+    if args.format == "bids-motion":
+        return _run_bids(args)
+    for flag in ("subject", "session", "task"):
+        if getattr(args, flag) is not None:
+            raise UsageError(f"--{flag} is for --format bids-motion only")
     ext = os.path.splitext(out)[1].lower()
     if ext not in (".csv", ".mcap"):
-        raise UsageError(f"-o {out}: the output must end in .csv or .mcap")
+        raise UsageError(
+            f"-o {out}: the output must end in .csv or .mcap (or use --format bids-motion for a "
+            "BIDS folder)"
+        )
+    if args.format is not None and f".{args.format}" != ext:
+        raise UsageError(f"-o {out} does not end in .{args.format} as --format {args.format} asks")
     check_outputs([out], [args.file], overwrite=args.overwrite)
     options = input_options_from_args(args)
     source = open_source(args.file, options)
@@ -76,6 +105,57 @@ def run(args: argparse.Namespace) -> int:
         summary = ", ".join(f"{dev}: {n} samples" for dev, n in counts.items()) or "no samples"
         print(f"{out}: {source.format} → {ext[1:]}; {summary}")  # noqa: T201
     return 0
+
+
+def _run_bids(args: argparse.Namespace) -> int:
+    """``--format bids-motion``: the input through the default preset into a BIDS-motion
+    folder, built beside it under ``DIR.part`` and renamed when complete."""
+    from shimmerlive.commands._progress import Progress
+    from shimmerlive.commands._run import stop_on_signals
+    from shimmerlive.compose import RunOptions, build_file_run
+    from shimmerlive.sinks.bids import BidsMotionSink
+    from shimmerlive.sources.detect import open_source
+
+    out = str(args.out)
+    sink = BidsMotionSink(
+        out,
+        subject=args.subject or "01",
+        session=args.session,
+        task=args.task or "walk",
+        inputs=[args.file],
+        overwrite=args.overwrite,
+    )
+    sink.check()
+    source = open_source(args.file, input_options_from_args(args))
+    run = build_file_run(
+        source, RunOptions(extra_sinks=(sink,)), application="export", inputs=[args.file]
+    )
+    progress = Progress(f"export {os.path.basename(os.path.normpath(out))}", None)
+    try:
+        with stop_on_signals(run, sys.stderr):
+            run.start()
+            while run.poll(0.2):
+                progress.update(sum(run.status().samples.values()))
+            end = run.finish()
+    finally:
+        progress.close()
+        for w in [*source.warnings, *getattr(source, "late_warnings", []), *sink.warnings]:
+            print(f"shimmerlive: warning: {w}", file=sys.stderr)  # noqa: T201
+    for failure in end.failed_outputs:
+        print(f"shimmerlive: error: {failure}", file=sys.stderr)  # noqa: T201
+    if not sink.committed:
+        if not end.failed_outputs:
+            how = {"interrupt": "interrupted", "sigterm": "terminated"}.get(end.stopped_by, "")
+            reason = how or end.message or end.stopped_by
+            print(f"shimmerlive: {reason}; nothing was written to {out}", file=sys.stderr)  # noqa: T201
+        return end.exit_code or OutputError.exit_code
+    if not args.quiet:
+        summary = ", ".join(
+            f"{dev}: {n} samples, {sink.events.get(dev, 0)} events"
+            for dev, n in sink.samples.items()
+        )
+        print(f"{out}: {source.format} → bids-motion; {summary}")  # noqa: T201
+    return end.exit_code
 
 
 def export_mcap(

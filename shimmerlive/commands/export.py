@@ -31,9 +31,10 @@ FORMATS = ("csv", "mcap", "bids-motion")
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "export",
-        help="convert any input to per-sample calibrated CSV or to a .mcap recording",
+        help="convert any input to per-sample calibrated CSV, a .mcap recording or BIDS-motion",
         description="Convert a recording, Consensys CSV export, Shimmer3 SD log or generic CSV "
-        "file to per-sample calibrated CSV (OUT.csv) or to the project's recording (OUT.mcap).",
+        "file to per-sample calibrated CSV (OUT.csv), to the project's recording (OUT.mcap) or "
+        "to a BIDS-motion dataset folder with the gait events (--format bids-motion -o DIR).",
     )
     p.add_argument("file", metavar="FILE", help="input file")
     p.add_argument(
@@ -41,12 +42,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
-    bids = p.add_argument_group("BIDS-motion", "a BIDS-motion dataset folder (docs/bids.md)")
-    bids.add_argument(
+    p.add_argument(
         "--format",
         choices=FORMATS,
         help="csv, mcap (default: from the output's extension) or bids-motion (-o is a folder)",
     )
+    bids = p.add_argument_group("BIDS-motion", "a BIDS-motion dataset folder (docs/bids.md)")
     bids.add_argument("--subject", metavar="LABEL", help="bids-motion: subject label (default 01)")
     bids.add_argument(
         "--session", metavar="LABEL", help="bids-motion: session label (default none)"

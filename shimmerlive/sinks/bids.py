@@ -213,21 +213,22 @@ class PendingFolder:
         self._fd: int | None = None
         try:
             if os.path.isdir(self.temp) and not os.path.islink(self.temp):
-                self._lock(os.open(self.temp, os.O_RDONLY))
+                self._lock()
                 shutil.rmtree(self.temp)  # a leftover of an export that was killed
                 self._unlock()
             elif os.path.lexists(self.temp):
                 os.remove(self.temp)
             os.mkdir(self.temp)
-            self._lock(os.open(self.temp, os.O_RDONLY))
+            self._lock()
         except OSError as exc:
             self._unlock()
             raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
 
-    def _lock(self, fd: int) -> None:
-        self._fd = fd
-        if fcntl is None:  # pragma: no cover - Windows
+    def _lock(self) -> None:
+        """Lock the folder being written (its directory descriptor; released on close)."""
+        if fcntl is None:  # pragma: no cover - Windows: no folder lock
             return
+        fd = self._fd = os.open(self.temp, os.O_RDONLY)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:

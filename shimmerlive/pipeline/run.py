@@ -848,11 +848,15 @@ class Run:
             walk_summaries=list(status.walks),
             message=self._message,
         )
+        if self._failed:
+            report["failed_outputs"] = list(self._failed)
         for sink in list(self.sinks):
             try:
                 sink.finish(end)
             except Exception as exc:
                 self._drop(sink, exc)
+                # the sinks still to finish (the report among them) say so too
+                report["failed_outputs"] = list(self._failed)
         end.failed_outputs = list(self._failed)
         return end
 

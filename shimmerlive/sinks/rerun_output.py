@@ -21,6 +21,22 @@ from shimmerlive.sinks.base import RunContext, RunEnd, RunItem, Sink
 logger = logging.getLogger(__name__)
 
 
+RRD_FOOTER = b"RRF2FOOT"
+
+
+def rrd_is_complete(path: str) -> bool:
+    """Whether an .rrd file ends with Rerun's footer (a writer that failed or was killed
+    leaves none)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            size = f.tell()
+            f.seek(max(0, size - 64))
+            return RRD_FOOTER in f.read()
+    except OSError:
+        return False
+
+
 class RerunOutput(Sink):
     """Rerun to ``path`` (``.rrd``) and/or to a live viewer (``viewer``)."""
 
@@ -69,10 +85,15 @@ class RerunOutput(Sink):
             self._sink.close()
         if self._file is None:
             return
-        size = os.path.getsize(self._file.temp) if os.path.exists(self._file.temp) else 0
-        if size == 0:
-            self._file.discard()
-            raise OutputError(f"{self.path}: the Rerun recording could not be written")
+        if not rrd_is_complete(self._file.temp):
+            self._file.file.close()
+            self._file.committed = True  # keep the partial file under its .part name
+            raise OutputError(
+                f"{self.path}: the Rerun recording could not be written completely (a full "
+                f"disk?); what was written is kept in {self._file.temp} (repair it with `rerun "
+                "rrd merge`), and a recording (.mcap) gives it again with `shimmerlive process "
+                "REC.mcap --save OUT.rrd`"
+            )
         self._file.commit()
 
     def close(self) -> None:

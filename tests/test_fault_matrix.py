@@ -1,0 +1,132 @@
+"""Every way a live run can end × every output: the files are complete and readable (the mcap
+package's ordinary seeking reader, `rerun rrd verify`), the report is there with `stopped_by`,
+and the exit code says why the run ended.
+
+Each case is a real `shimmerlive live --simulate demo` process against an emulated Shimmer3 on a
+pty. A full disk is a size limit on the files the process may write (RLIMIT_FSIZE), which fails
+writes the way a full disk does; it applies to every file of the process, so the case that fills
+the recording's "disk" asks for no .rrd (which grows fastest), and the .rrd case sets a limit the
+recording and the report stay under.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from shimmerlive.sinks.viewer import rerun_binary
+from shimmerlive.sources.recording import read_recording
+
+
+def _limit_files(limit_bytes: int | None):
+    def pre() -> None:
+        if limit_bytes is not None:
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a killed process
+            resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return pre
+
+
+def _live(
+    tmp: Path, extra: tuple[str, ...], *, rrd: bool, limit_bytes: int | None
+) -> subprocess.Popen[str]:
+    args = [
+        sys.executable, "-m", "shimmerlive", "live", "--simulate", "demo", "--speed", "20",
+        "--headless", "--record", str(tmp / "s.mcap"), "--report", str(tmp / "s.json"),
+        "--csv", str(tmp / "s.csv"), *extra,
+    ]  # fmt: skip
+    if rrd:
+        args += ["--save", str(tmp / "s.rrd")]
+    return subprocess.Popen(
+        args,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1", RUST_LOG="off"),
+        preexec_fn=_limit_files(limit_bytes),
+    )
+
+
+def _signal_when_streaming(proc: subprocess.Popen[str], tmp: Path, signum: int) -> None:
+    part = tmp / "s.mcap.part"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not part.exists() or part.stat().st_size < 30_000):
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    proc.send_signal(signum)
+
+
+def _check_mcap(path: Path) -> int:
+    """Readable by the mcap package's seeking reader and by the project's reader; samples."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        messages = sum(1 for _ in make_reader(f).iter_messages())
+    assert messages > 0
+    rec = read_recording(path)
+    assert rec.complete and not rec.warnings, rec.warnings
+    return sum(len(b) for blocks in rec.samples.values() for b in blocks)
+
+
+def _check_rrd(path: Path) -> None:
+    out = subprocess.run(
+        [rerun_binary(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr
+
+
+# name: (extra args, signal, write .rrd, file size limit, exit code, stopped_by, failed output)
+CASES = {
+    "normal-end": (("--duration", "20"), None, True, None, 0, "end", None),
+    "ctrl-c": ((), signal.SIGINT, True, None, 130, "interrupt", None),
+    "sigterm": ((), signal.SIGTERM, True, None, 143, "sigterm", None),
+    "hang-up": (("--duration", "30", "--faults", "hangup@8+1"), None, True, None, 0, "end", None),
+    "unit-lost": (("--faults", "stall@5"), None, True, None, 4, "unit_lost", None),
+    "disk-full": (("--duration", "30",), None, False, 150_000, 5, "end", "s.mcap"),
+    "rrd-write-fails": (("--duration", "30",), None, True, 1_500_000, 5, "end", "s.rrd"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_every_way_a_run_ends_leaves_complete_files_and_says_why(tmp_path, case):
+    extra, signum, rrd, limit, code, stopped_by, failed = CASES[case]
+    proc = _live(tmp_path, extra, rrd=rrd, limit_bytes=limit)
+    if signum is not None:
+        _signal_when_streaming(proc, tmp_path, signum)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err
+    assert "Traceback" not in err
+
+    report = json.loads((tmp_path / "s.json").read_text())
+    assert report["stopped_by"] == stopped_by
+    dev = report["devices"][0]
+    assert dev["samples"] > 100
+    assert (tmp_path / "s.csv").read_text().startswith("device,walk,label")
+    assert "device" in out and "strides" in out  # the per-walk table, whichever way it ended
+    leftovers = {p.name for p in tmp_path.glob("*.part")}
+    assert leftovers == ({"s.rrd.part"} if failed == "s.rrd" else set())
+
+    samples = _check_mcap(tmp_path / "s.mcap")
+    if failed == "s.mcap":
+        assert "recording" in err and 0 < samples < dev["samples"]
+        assert any("s.mcap" in f for f in report["failed_outputs"])
+    else:
+        assert samples == dev["samples"]  # the recording holds every sample analysed
+    if failed == "s.rrd":
+        assert not (tmp_path / "s.rrd").exists()
+        assert "could not be written completely" in err
+        assert any("s.rrd" in f for f in report["failed_outputs"])
+    elif rrd:
+        _check_rrd(tmp_path / "s.rrd")
+    if case == "hang-up":
+        assert dev["link_gaps"] >= 1 and dev["lost_samples"] > 0
+    if stopped_by == "unit_lost":
+        assert "everything before is written" in err

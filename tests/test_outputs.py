@@ -1,0 +1,134 @@
+"""No command destroys a file: an output that is an input or another output, or that already
+exists, is refused with exit 2 before anything runs (unless --overwrite), and the files are left
+exactly as they were."""
+
+from __future__ import annotations
+
+import hashlib
+
+import pytest
+
+from shimmerlive.cli import main
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rec")
+    rec = d / "in.mcap"
+    assert main(["simulate", "--scenario", "demo", "--seed", "2", "-o", str(rec)]) == 0
+    return rec
+
+
+def _digest(folder):
+    return {
+        p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.iterdir())
+        if p.is_file()
+    }
+
+
+def _refused(capsys, argv, folder, *, why):
+    before = _digest(folder)
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert why in err and len(err.strip().splitlines()) == 1, err
+    assert _digest(folder) == before  # nothing created, nothing changed
+    assert not list(folder.glob("*.part"))
+
+
+LIVE = ["live", "--simulate", "demo", "--speed", "50", "--headless", "--duration", "2"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "why"),
+    [
+        ([*LIVE, "--record", "{d}/s.mcap", "--report", "{d}/s.mcap"], "also given as"),
+        (["process", "{rec}", "--report", "{rec}"], "is the input"),
+        (["process", "{rec}", "--csv", "{d}/link-to-input"], "is the input"),
+        (["replay", "{rec}", "--speed", "max", "--headless", "--save", "{rec}"], "is the input"),
+        (["simulate", "--scenario", "demo", "-o", "{d}/t.mcap", "--truth", "{d}/t.mcap"], "also"),
+        (["export", "{rec}", "-o", "{d}/link-to-input.mcap"], "is the input"),
+        (["process", "{rec}", "--report", "{d}/old.json"], "exists and is kept"),
+        (["replay", "{rec}", "--speed", "max", "--headless", "--report", "{d}/old.json"], "exists"),
+        (["export", "{rec}", "-o", "{d}/old.csv"], "exists and is kept"),
+        (["simulate", "--scenario", "demo", "-o", "{d}/old.mcap"], "exists and is kept"),
+        ([*LIVE, "--save", "{d}/old.rrd"], "exists and is kept"),
+        ([*LIVE, "--report", "{d}/old.json"], "exists and is kept"),
+        (["demo", "--headless", "--out", "{d}"], "exists and is kept"),
+        (["process", "{rec}", "--save", "{d}/nowhere/x.rrd"], "does not exist"),
+    ],
+    ids=[
+        "live-record-is-report", "process-report-is-input", "process-csv-symlink-to-input",
+        "replay-save-is-input", "simulate-truth-is-output", "export-symlink-to-input",
+        "process-existing", "replay-existing", "export-existing", "simulate-existing",
+        "live-save-existing", "live-report-existing", "demo-existing", "missing-folder",
+    ],
+)  # fmt: skip
+def test_an_output_that_would_destroy_data_is_refused(capsys, tmp_path, recording, argv, why):
+    (tmp_path / "link-to-input").symlink_to(recording)
+    (tmp_path / "link-to-input.mcap").symlink_to(recording)
+    for name in ("old.json", "old.csv", "old.mcap", "old.rrd", "demo.mcap"):
+        (tmp_path / name).write_text("an earlier run's file")
+    args = [a.format(d=tmp_path, rec=recording) for a in argv]
+    digest = hashlib.sha256(recording.read_bytes()).hexdigest()
+    _refused(capsys, args, tmp_path, why=why)
+    assert hashlib.sha256(recording.read_bytes()).hexdigest() == digest
+
+
+def test_overwrite_replaces_an_existing_output_once_the_run_is_complete(
+    capsys, tmp_path, recording
+):
+    old = tmp_path / "r.json"
+    old.write_text("an earlier run's report")
+    assert main(["process", str(recording), "--report", str(old), "--overwrite"]) == 0
+    assert '"shimmerlive.report/1"' in old.read_text()
+
+
+def test_an_input_without_samples_leaves_an_existing_output_untouched(capsys, tmp_path, recording):
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(recording.read_bytes()[:2000])  # a recording cut before the first data
+    save = tmp_path / "kept.rrd"
+    save.write_bytes(b"an earlier analysis")
+    code = main(["process", str(cut), "--save", str(save), "--overwrite"])
+    assert code == 3 and "no samples" in capsys.readouterr().err
+    assert save.read_bytes() == b"an earlier analysis"
+    assert not list(tmp_path.glob("*.part"))
+
+
+def test_export_of_a_recording_without_samples_is_exit_3_and_writes_nothing(
+    capsys, tmp_path, recording
+):
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(recording.read_bytes()[:2000])
+    code = main(["export", str(cut), "-o", str(tmp_path / "out.csv")])
+    assert code == 3 and "no samples" in capsys.readouterr().err
+    assert not (tmp_path / "out.csv").exists() and not list(tmp_path.glob("*.part"))
+
+
+def test_a_second_writer_of_the_same_recording_is_refused_at_its_start(tmp_path):
+    """Two runs started together on one --record file: the second is refused, the first's
+    recording is complete."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from shimmerlive.sources.recording import read_recording
+
+    rec = tmp_path / "s.mcap"
+    live = ["live", "--simulate", "demo", "--speed", "1", "--headless", "--duration", "8"]
+    args = [sys.executable, "-m", "shimmerlive", *live, "--record", str(rec)]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    first = subprocess.Popen(args, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env)
+    deadline = time.monotonic() + 30
+    part = rec.with_name("s.mcap.part")
+    while not part.exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    second = subprocess.run(
+        [*args, "--overwrite"], capture_output=True, text=True, env=env, timeout=60
+    )
+    first.communicate(timeout=60)
+    assert first.returncode == 0
+    assert second.returncode == 5 and "another shimmerlive run is writing it" in second.stderr
+    assert read_recording(rec).complete

@@ -93,6 +93,20 @@ class Scenario:
     def walks(self) -> tuple[WalkSegment, ...]:
         return tuple(s for s in self.segments if isinstance(s, WalkSegment))
 
+    def estimated_duration_s(self) -> float:
+        """About how long the scenario lasts (checked before anything is simulated): the
+        standing time, each walk's straight length at its stride length and cadence, and a
+        second for every 90° of turning."""
+        total = 0.0
+        for seg in self.segments:
+            if isinstance(seg, StandSegment):
+                total += seg.seconds
+                continue
+            speed_mps = seg.effective_stride_length_m * seg.cadence_ppm / 120.0
+            for kind, value in seg.path:
+                total += value / speed_mps if kind == "straight" else abs(value) / 90.0
+        return total
+
 
 def default_stride_length_m(cadence_ppm: float) -> float:
     """A plausible stride length for a cadence: 0.6 m + 7 mm per step/min, within 0.4–1.8 m

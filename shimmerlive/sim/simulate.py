@@ -56,6 +56,24 @@ class SimResult:
     model: WalkModel
 
 
+#: the most samples one simulation holds in memory (about 0.5 kB each): 4 M is ~22 h at
+#: 51.2 Hz, ~5.4 h at 204.8 Hz, ~65 min at 1024 Hz
+MAX_SIM_SAMPLES = 4_000_000
+
+
+def check_size(scenario: Scenario, rate_hz: float) -> None:
+    """Refuse (ConfigError) a scenario too long to simulate, before anything is allocated."""
+    duration_s = scenario.estimated_duration_s()
+    n = duration_s * rate_hz
+    if n > MAX_SIM_SAMPLES:
+        raise ConfigError(
+            f"scenario {scenario.name!r} lasts about {duration_s / 3600:.1f} h: at {rate_hz:g} Hz "
+            f"that is {n:,.0f} samples, more than the simulator holds "
+            f"({MAX_SIM_SAMPLES:,}, about {MAX_SIM_SAMPLES / rate_hz / 3600:.1f} h at this "
+            "rate); shorten it or lower the rate"
+        )
+
+
 def simulate(
     scenario: Scenario,
     *,
@@ -81,6 +99,7 @@ def simulate(
             f"{CLOCK_HZ / MAX_DIVIDER:.2f} and {MAX_RATE_HZ:g} Hz"
         )
     rate = CLOCK_HZ / divider
+    check_size(scenario, rate)
     rng_walk = np.random.default_rng([seed, 0])
     rng_sensor = np.random.default_rng([seed, 1])
     model = WalkModel(scenario, rng_walk, params)

@@ -40,6 +40,14 @@ __all__ = [
 
 SCHEMA = "shimmerlive.report/1"
 
+THESIS_WARNING = (
+    "preset 'thesis': the seed's Euler-angle integration gives stride lengths, speeds and "
+    "distances off by metres (docs/algorithms.md, docs/results.md); read only its step "
+    "frequency and stance phases, not its lengths"
+)
+#: what a report of a preset must say plainly
+PRESET_NOTES = {"thesis": (THESIS_WARNING,)}
+
 
 def _report_fields(cls: type) -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(cls) if f.metadata.get("report", True))
@@ -93,12 +101,16 @@ def stride_dict(s: Stride) -> dict[str, Any]:
     return _record_dict(s, STRIDE_FIELDS)
 
 
-def walk_dict(w: Walk, summary: WalkSummary | None = None) -> dict[str, Any]:
+def walk_dict(
+    w: Walk, summary: WalkSummary | None = None, extra: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
     """One walk as its report object (with its row's target, verdict and reasons when the run
-    made one)."""
+    made one, and ``extra`` objects such as ``variability`` and ``asymmetry``)."""
     d = _record_dict(w, WALK_FIELDS)
     if summary is not None:
         d.update(_record_dict(summary, SUMMARY_WALK_FIELDS))
+    if extra:
+        d.update({k: _value(v) for k, v in extra.items()})
     return d
 
 
@@ -116,6 +128,7 @@ def _device_dict(
     summaries: Mapping[tuple[str, int], WalkSummary],
     clipped: Mapping[str, int] | None,
     extra: Mapping[str, Any],
+    walk_extras: Mapping[tuple[str, int], Mapping[str, Any]],
 ) -> dict[str, Any]:
     d: dict[str, Any] = {
         "id": r.device,
@@ -131,7 +144,12 @@ def _device_dict(
         {
             "stance_phases": [_stance_dict(p) for p in r.stance_phases],
             "strides": [stride_dict(s) for s in r.strides],
-            "walks": [walk_dict(w, summaries.get((r.device, w.index))) for w in r.walks],
+            "walks": [
+                walk_dict(
+                    w, summaries.get((r.device, w.index)), walk_extras.get((r.device, w.index))
+                )
+                for w in r.walks
+            ],
             "trajectory_xy_m": [[_num(t), _num(x), _num(y)] for t, x, y in r.trajectory_xy_m],
         }
     )
@@ -150,15 +168,20 @@ def build_report(
     clipped: Mapping[str, Mapping[str, int]] | None = None,
     walk_summaries: Sequence[WalkSummary] = (),
     extra_devices: Mapping[str, Mapping[str, Any]] | None = None,
+    walk_extras: Mapping[tuple[str, int], Mapping[str, Any]] | None = None,
+    bilateral: Sequence[Mapping[str, Any]] = (),
 ) -> dict[str, Any]:
     """The ``shimmerlive.report/1`` object of one run (plain JSON-able values).
 
     ``stopped_by`` says how the run ended (docs/interfaces.md); ``session`` is the session
     record; ``clipped`` the clipped samples per device and channel; ``walk_summaries`` the
-    rows with verdicts; ``extra_devices`` further per-device values (placement, reconnections,
-    repeated timestamps merged, …).
+    rows with verdicts; ``extra_devices`` further per-device values (placement, link gaps,
+    clock fit, repeated timestamps merged, …); ``walk_extras`` per ``(device, walk)`` objects
+    (``variability``, ``asymmetry``); ``bilateral`` the left/right parameters of each pair of
+    walks (docs/gait-parameters.md).
     """
     effective = {"preset": preset, **{str(k): _value(v) for k, v in settings.items()}}
+    notes = list(PRESET_NOTES.get(preset, ()))
     summaries = {(s.device, s.walk): s for s in walk_summaries}
     extras = extra_devices or {}
     report: dict[str, Any] = {
@@ -168,6 +191,8 @@ def build_report(
         "stopped_by": stopped_by,
         "settings": effective,
     }
+    if notes:
+        report["notes"] = notes
     if session:
         report["session"] = _value(dict(session))
     report["devices"] = [
@@ -176,9 +201,12 @@ def build_report(
             summaries,
             None if clipped is None else clipped.get(r.device, {}),
             extras.get(r.device, {}),
+            walk_extras or {},
         )
         for r in results
     ]
+    if bilateral:
+        report["bilateral"] = [_value(dict(b)) for b in bilateral]
     if walk_summaries:
         verdicts = {"valid": 0, "attention": 0, "invalid": 0}
         for s in walk_summaries:

@@ -45,6 +45,7 @@ import numpy as np
 from shimmerlive.algorithms import DeviceResult, EngineOutput
 from shimmerlive.algorithms.still import StillCheck, check_still
 from shimmerlive.errors import InputError, OutputError, ShimmerliveError, UsageError
+from shimmerlive.pipeline.bilateral import ClockMap, clock_summaries, walk_parameters
 from shimmerlive.pipeline.clipping import ClipCounter
 from shimmerlive.pipeline.processor import Processor
 from shimmerlive.pipeline.threads import END, SourceReader
@@ -288,6 +289,7 @@ class Run:
         self._next_status: dict[str, float] = {}
         self._rate_mark: dict[str, tuple[float, int]] = {}
         self._clip_log: dict[str, list[tuple[float, str, int]]] = {}
+        self.clock = ClockMap()
         self._baseline: dict[str, StillCheck | None] = {}
         self._baseline_blocks: dict[str, list[SampleBlock]] | None = None
         self._fatal: InputError | None = None
@@ -654,6 +656,7 @@ class Run:
         assert self.processor is not None
         dev = block.device
         output = self.processor.feed_block(block)
+        self.clock.add(block)
         self._to_sinks("log_samples", block)
         clipped = self._clips[dev].update(block) if dev in self._clips else {}
         if clipped and len(block):
@@ -828,6 +831,10 @@ class Run:
         results = self._results if self._results is not None else self.processor.results()
         stopped_by = self._stopped_by or "end"
         status = self.status()
+        per_walk, bilateral = walk_parameters(results, self.devices, self.clock)
+        extras = self._device_extras(status)
+        for dev, fit in clock_summaries(self.clock, self.devices).items():
+            extras.setdefault(dev, {})["clock"] = fit
         report = build_report(
             source_path=self.context.source_path,
             source_format=self.context.source_format,
@@ -838,7 +845,9 @@ class Run:
             session=self.session_record,
             clipped=status.clipped,
             walk_summaries=status.walks,
-            extra_devices=self._device_extras(status),
+            extra_devices=extras,
+            walk_extras=per_walk,
+            bilateral=bilateral,
         )
         end = RunEnd(
             stopped_by=stopped_by,

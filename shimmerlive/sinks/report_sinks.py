@@ -51,7 +51,10 @@ class WalkTableSink(Sink):
         self.stream = stream
 
     def finish(self, end: RunEnd) -> None:
-        self.stream.write(walk_table(end.results, end.walk_summaries) + "\n")
+        text = walk_table(end.results, end.walk_summaries)
+        for note in end.report.get("notes", ()):
+            text += f"\nnote: {note}"
+        self.stream.write(text + "\n")
         self.stream.flush()
 
 

@@ -1,0 +1,182 @@
+"""Per-walk parameters that need more than one engine's view: variability of each walk, and
+from a left and a right unit their asymmetry, step and support times.
+
+Two units have two device clocks. :class:`ClockMap` fits, per device, host time against sensor
+time (offset and drift, least squares over every sample that carries a host receive time), so
+both feet's strides can be put on one time base; without host times (an imported file) the
+devices are taken to share sensor time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shimmerlive.algorithms.base import DeviceResult
+from shimmerlive.algorithms.gait_params import (
+    asymmetry,
+    on_common_time,
+    two_unit_parameters,
+    variability,
+)
+from shimmerlive.records import DeviceInfo, SampleBlock, Stride, Walk
+
+
+@dataclass
+class _Fit:
+    """Running sums of a least-squares line host_s = offset + rate · t_s."""
+
+    n: int = 0
+    st: float = 0.0
+    sh: float = 0.0
+    stt: float = 0.0
+    sth: float = 0.0
+    shh: float = 0.0
+    t0: float | None = None
+    h0: float | None = None
+
+    def add(self, t: np.ndarray, h: np.ndarray) -> None:
+        if self.t0 is None:
+            self.t0, self.h0 = float(t[0]), float(h[0])
+        assert self.h0 is not None
+        x, y = t - self.t0, h - self.h0
+        self.n += len(x)
+        self.st += float(x.sum())
+        self.sh += float(y.sum())
+        self.stt += float((x * x).sum())
+        self.sth += float((x * y).sum())
+        self.shh += float((y * y).sum())
+
+    def line(self) -> tuple[float, float]:
+        """(rate, offset) in the shifted coordinates."""
+        if self.n < 2:
+            return 1.0, (self.sh / self.n if self.n else 0.0)
+        d = self.n * self.stt - self.st**2
+        if d <= 0:
+            return 1.0, self.sh / self.n - self.st / self.n
+        rate = (self.n * self.sth - self.st * self.sh) / d
+        offset = (self.sh - rate * self.st) / self.n
+        return rate, offset
+
+
+@dataclass
+class ClockMap:
+    """Host time (s) of each device's sensor time, from the samples' host receive times."""
+
+    fits: dict[str, _Fit] = field(default_factory=dict)
+
+    def add(self, block: SampleBlock) -> None:
+        """Called on the processing thread with each block."""
+        if block.host_time_ns is None or not len(block):
+            return
+        h = np.asarray(block.host_time_ns, dtype=np.float64) * 1e-9
+        ok = h > 0
+        if ok.any():
+            self.fits.setdefault(block.device, _Fit()).add(block.t_s[ok], h[ok])
+
+    def known(self, device: str) -> bool:
+        fit = self.fits.get(device)
+        return fit is not None and fit.n >= 2
+
+    def to_host_s(self, device: str, t_s: float) -> float:
+        """The host time of a device's sensor time (NaN when unknown)."""
+        fit = self.fits.get(device)
+        if fit is None or fit.t0 is None or fit.h0 is None or not math.isfinite(t_s):
+            return math.nan
+        rate, offset = fit.line()
+        return fit.h0 + offset + rate * (t_s - fit.t0)
+
+    def summary(self, device: str) -> dict[str, Any] | None:
+        """Drift (ppm) and residual (ms, RMS) of the device clock against the host's."""
+        fit = self.fits.get(device)
+        if fit is None or fit.n < 3:
+            return None
+        rate, offset = fit.line()
+        n = fit.n
+        # residual sum of squares from the running sums
+        rss = (
+            fit.shh
+            - 2 * offset * fit.sh
+            - 2 * rate * fit.sth
+            + n * offset**2
+            + 2 * offset * rate * fit.st
+            + rate**2 * fit.stt
+        )
+        return {
+            "samples": n,
+            "drift_ppm": (rate - 1.0) * 1e6,
+            "residual_ms": 1e3 * math.sqrt(max(rss, 0.0) / n),
+        }
+
+
+def _side(info: DeviceInfo) -> str:
+    if info.side in ("left", "right"):
+        return info.side
+    return info.device if info.device in ("left", "right") else ""
+
+
+def _overlap(a: Walk, b: Walk) -> float:
+    return min(a.end_s, b.end_s) - max(a.start_s, b.start_s)
+
+
+def walk_parameters(
+    results: Sequence[DeviceResult],
+    devices: Sequence[DeviceInfo],
+    clock: ClockMap | None = None,
+) -> tuple[dict[tuple[str, int], dict[str, Any]], list[dict[str, Any]]]:
+    """``(per_walk, bilateral)``: per ``(device, walk index)`` its ``variability`` and
+    ``asymmetry`` objects; and, for a left and a right unit, one object per pair of walks that
+    overlap in time (their asymmetry, step and support times)."""
+    per_walk: dict[tuple[str, int], dict[str, Any]] = {}
+    by_device = {r.device: r for r in results}
+    for r in results:
+        for w in r.walks:
+            strides = [s for s in r.strides if s.walk == w.index]
+            per_walk[(r.device, w.index)] = {
+                "variability": variability(strides),
+                "asymmetry": {"reason": "needs a left and a right unit"},
+            }
+    sides = {_side(d): d.device for d in devices if _side(d)}
+    if "left" not in sides or "right" not in sides:
+        return per_walk, []
+    left, right = by_device.get(sides["left"]), by_device.get(sides["right"])
+    if left is None or right is None:
+        return per_walk, []
+    common = clock is not None and clock.known(left.device) and clock.known(right.device)
+    bilateral = []
+    for wl in left.walks:
+        match = max(right.walks, key=lambda wr: _overlap(wl, wr), default=None)
+        if match is None or _overlap(wl, match) <= 0:
+            continue
+        ls = _walk_strides(left, wl.index, clock if common else None)
+        rs = _walk_strides(right, match.index, clock if common else None)
+        asym = asymmetry(ls, rs)
+        both = {
+            "label": wl.label,
+            "left_walk": wl.index,
+            "right_walk": match.index,
+            "time_base": "host time" if common else "sensor time (no host times)",
+            "asymmetry": asym,
+            "steps": two_unit_parameters(ls, rs),
+        }
+        bilateral.append(both)
+        per_walk[(left.device, wl.index)]["asymmetry"] = asym
+        per_walk[(right.device, match.index)]["asymmetry"] = asym
+    return per_walk, bilateral
+
+
+def _walk_strides(result: DeviceResult, walk: int, clock: ClockMap | None) -> list[Stride]:
+    strides = [s for s in result.strides if s.walk == walk]
+    if clock is None:
+        return strides
+    return on_common_time(strides, lambda t: clock.to_host_s(result.device, t))
+
+
+def clock_summaries(
+    clock: ClockMap, devices: Sequence[DeviceInfo]
+) -> Mapping[str, dict[str, Any] | None]:
+    return {d.device: clock.summary(d.device) for d in devices}

@@ -17,10 +17,13 @@ from shimmerlive.sources.recording import read_recording
 
 
 def _strip(report):
-    """The report without what legitimately differs between live and offline (the source)."""
-    return [{k: v for k, v in d.items() if k not in ("name",)} for d in report["devices"]], report[
-        "settings"
+    """The report without what legitimately differs between live and offline: the source, and
+    the fit of the device clock to host time (live, the receive times as the bytes arrived;
+    offline, those the recording kept per raw chunk)."""
+    devices = [
+        {k: v for k, v in d.items() if k not in ("name", "clock")} for d in report["devices"]
     ]
+    return devices, report["settings"]
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import time
 from typing import TextIO
 
 from shimmerlive.pipeline.run import Run, Status
-from shimmerlive.records import WalkSummary
+from shimmerlive.records import DeviceInfo, WalkSummary
 
 
 def format_status(status: Status) -> str:
@@ -39,6 +39,35 @@ def format_walk_row(s: WalkSummary) -> str:
     )
 
 
+CLIP_ADVICE = {
+    "accel_ln": "the low-noise accelerometer's ±2 g range; stream the wide-range accelerometer "
+    "beside it (the gait setup, i.e. without --keep-config)",
+    "accel_wr": "the wide-range accelerometer's range; set it to ±16 g (the gait setup, i.e. "
+    "without --keep-config)",
+    "gyro": "the gyroscope's range; set it to ±2000 deg/s (the gait setup, i.e. without "
+    "--keep-config)",
+    "mag": "the magnetometer's range (a magnet near the unit?)",
+}
+
+
+def clip_warnings(status: Status, channels: dict[str, set[str]], warned: set[str]) -> list[str]:
+    """One warning per device and channel the first time it clips, naming what to do.
+
+    The low-noise accelerometer clipping is expected at the ankle and harmless when the
+    wide-range one streams beside it (the engine switches to it there): no warning then."""
+    out = []
+    for dev, counts in status.clipped.items():
+        for ch, n in counts.items():
+            key = f"{dev}:{ch}"
+            if not n or key in warned:
+                continue
+            if ch == "accel_ln" and "accel_wr" in channels.get(dev, set()):
+                continue
+            warned.add(key)
+            out.append(f"warning: {dev}: {ch} clipped on {n} samples so far: {CLIP_ADVICE[ch]}")
+    return out
+
+
 class TerminalStatus:
     """Prints to ``stream`` (stderr): call :meth:`started` once and :meth:`tick` often."""
 
@@ -47,6 +76,8 @@ class TerminalStatus:
         self.every_s = every_s
         self._next = 0.0
         self._walks = 0
+        self._warned: set[str] = set()
+        self._channels: dict[str, set[str]] = {}
 
     def started(self, run: Run) -> None:
         for info in run.devices:
@@ -55,10 +86,13 @@ class TerminalStatus:
                 f"connected {info.device}: {info.name or 'Shimmer3'} on "
                 f"{_port_of(run, info.device)} ({info.sample_rate_hz:g} Hz{where})"
             )
+        self._channels = {info.device: _streamed_sensors(info) for info in run.devices}
         self._line("streaming; press Ctrl-C to stop (everything is written when it stops)")
         self._next = time.monotonic() + self.every_s
 
     def tick(self, status: Status) -> None:
+        for warning in clip_warnings(status, self._channels, self._warned):
+            self._line(warning)
         for summary in status.walks[self._walks :]:
             self._line(format_walk_row(summary))
         self._walks = len(status.walks)
@@ -70,6 +104,17 @@ class TerminalStatus:
     def _line(self, text: str) -> None:
         self.stream.write(f"shimmerlive: {text}\n")
         self.stream.flush()
+
+
+def _streamed_sensors(info: DeviceInfo) -> set[str]:
+    """The calibrated channels a unit streams (accel_ln, accel_wr, gyro, mag)."""
+    from shimmerlive.device.unit import UnitConfig
+
+    try:
+        names = UnitConfig.from_device_info(info).channel_names
+    except Exception:  # an imported file: no configuration record
+        return set()
+    return {n.rsplit("_", 1)[0] for n in names if n.endswith(("_x", "_y", "_z"))}
 
 
 def _port_of(run: Run, device: str) -> str:

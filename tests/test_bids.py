@@ -13,6 +13,7 @@ import re
 import shutil
 import subprocess
 import sys
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -212,10 +213,17 @@ def test_recording_passes_the_validator_and_the_spec(tmp_path, capsys):
     assert sidecar["ManufacturersModelName"] == "Shimmer3"
     assert "Shimmer_E2A0" in sidecar["TrackingSystemName"]
     assert (sidecar["ACCELChannelCount"], sidecar["GYROChannelCount"]) == (6, 3)
-    scans = _tsv(out / "sub-01" / "sub-01_scans.tsv")
-    assert scans == [
-        {"filename": f"motion/{motion.name}", "acq_time": "2026-01-01T00:00:00.034531Z"}
-    ]  # the host time of the first sample in the recording
+    [scan] = _tsv(out / "sub-01" / "sub-01_scans.tsv")
+    assert scan["filename"] == f"motion/{motion.name}"
+    # the first sample's host time by a line through every sample's host receive time
+    blocks = [b for b in open_source(str(DEMO)).items() if isinstance(b, SampleBlock)]
+    t = np.concatenate([b.t_s for b in blocks])
+    host = np.concatenate([b.host_time_ns for b in blocks]) * 1e-9
+    _, offset = np.polyfit(t - t[0], host - host[0], 1)
+    start = datetime.fromtimestamp(host[0] + offset, tz=UTC)
+    acq = datetime.strptime(scan["acq_time"], "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=UTC)
+    assert abs((acq - start).total_seconds()) < 2e-6
+    assert abs(host[0] - acq.timestamp()) < 0.05  # within 50 ms of the first packet's arrival
     assert not (tmp_path / "ds.part").exists()
 
 

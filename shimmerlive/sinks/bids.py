@@ -48,6 +48,7 @@ import numpy as np
 from shimmerlive import __version__
 from shimmerlive.errors import OutputError, UsageError
 from shimmerlive.files import part_path
+from shimmerlive.pipeline.bilateral import ClockMap
 from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, Label, LinkGap, SampleBlock, Stride
 from shimmerlive.sinks.base import RunContext, RunEnd, RunItem, Sink
 from shimmerlive.sources.csv_export import STANDARD_COLUMNS, VALUE_FORMAT, column_names
@@ -387,6 +388,7 @@ class BidsMotionSink(Sink):
         self._pending: PendingFolder | None = None
         self._ctx: RunContext | None = None
         self._tracks: dict[str, _Track] = {}
+        self._clock = ClockMap()  # device clock → host time, for acq_time
 
     # -- names ----------------------------------------------------------------------------
 
@@ -436,6 +438,7 @@ class BidsMotionSink(Sink):
             track.file.write(text)
         except OSError as exc:
             raise OutputError(f"cannot write {self.folder}: {exc.strerror or exc}") from None
+        self._clock.add(block)
         track.times.append(t)
         track.rows += n
         self.samples[block.device] = track.rows
@@ -627,7 +630,8 @@ class BidsMotionSink(Sink):
         _write_text(self._path("README"), _readme(source, self._ctx.source_format, tracks))
         scans = []
         for t in tracks:
-            start = _acq_time(t)
+            fitted = self._clock.to_host_s(t.info.device, t.t0)
+            start = _acq_time(t, fitted if self._clock.known(t.info.device) else None)
             scans.append((f"motion/{t.stem}_motion.tsv", start or MISSING))
         if any(s[1] != MISSING for s in scans):
             name = f"{self._prefix}_scans.tsv"
@@ -803,11 +807,14 @@ def _serial(info: DeviceInfo) -> str:
     return ""
 
 
-def _acq_time(track: _Track) -> str | None:
-    """When the first sample was taken (UTC), from the host receive time or the file's own
+def _acq_time(track: _Track, fitted_host_s: float | None) -> str | None:
+    """When the first sample was taken (UTC): its host time by the fit of the samples' host
+    receive times against the device clock, else its own receive time, else the file's own
     start time; ``None`` when the input does not say."""
     seconds: float | None = None
-    if track.first_host_ns is not None and track.first_host_ns > 0:
+    if fitted_host_s is not None and math.isfinite(fitted_host_s):
+        seconds = fitted_host_s
+    elif track.first_host_ns is not None and track.first_host_ns > 0:
         seconds = track.first_host_ns / 1e9
     else:
         extra = track.info.extra

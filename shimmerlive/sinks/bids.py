@@ -437,7 +437,7 @@ class BidsMotionSink(Sink):
         try:
             track.file.write(text)
         except OSError as exc:
-            raise OutputError(f"cannot write {self.folder}: {exc.strerror or exc}") from None
+            raise self._write_error(exc) from None
         self._clock.add(block)
         track.times.append(t)
         track.rows += n
@@ -473,7 +473,7 @@ class BidsMotionSink(Sink):
                     )
             self._write_dataset(tracks)
         except OSError as exc:
-            raise OutputError(f"cannot write {self.folder}: {exc.strerror or exc}") from None
+            raise self._write_error(exc) from None
         self._pending.commit()
         self.committed = True
 
@@ -482,6 +482,9 @@ class BidsMotionSink(Sink):
             self._discard()
 
     # -- writing --------------------------------------------------------------------------
+
+    def _write_error(self, exc: OSError) -> OutputError:
+        return OutputError(f"cannot write {self.folder}: {exc.strerror or exc}")
 
     def _path(self, *parts: str) -> str:
         assert self._pending is not None
@@ -499,7 +502,7 @@ class BidsMotionSink(Sink):
                 os.path.join(folder, f"{track.stem}_motion.tsv"), "w", encoding="utf-8", newline=""
             )
         except OSError as exc:
-            raise OutputError(f"cannot write {self.folder}: {exc.strerror or exc}") from None
+            raise self._write_error(exc) from None
 
     def _note_late_channels(self, track: _Track, block: SampleBlock) -> None:
         known = {c.source for c in track.channels}

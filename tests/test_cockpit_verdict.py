@@ -15,7 +15,7 @@ from shimmerlive.cockpit.verdict import (
     format_walk_row,
     format_walk_table,
     summarise_walk,
-    walk_summary_dict,
+    walk_csv_row,
     write_walks_csv,
 )
 from shimmerlive.errors import OutputError
@@ -122,7 +122,9 @@ def test_the_thesis_warning_says_lengths_are_off_by_metres():
 
 def test_analysis_clipped_takes_the_wide_range_accelerometer_when_there_is_one():
     assert analysis_clipped({"accel_ln": 500, "accel_wr": 3}) == 3
-    assert analysis_clipped({"accel_ln": 500}) == 500
+    assert analysis_clipped({"accel_ln": 500}) == 500  # channels unknown: no wide-range named
+    assert analysis_clipped({"accel_ln": 500}, ("accel_ln", "accel_wr", "gyro")) == 0
+    assert analysis_clipped({"accel_ln": 500}, ("accel_ln", "gyro")) == 500
     assert analysis_clipped({}) == 0
 
 
@@ -177,7 +179,7 @@ def test_the_per_walk_csv(tmp_path):
     assert float(rows[0]["step_frequency_error_percent"]) == pytest.approx(100 * 0.4 / 70)
     assert float(rows[0]["distance_error_percent"]) == pytest.approx(100 * 0.6 / 32)
     assert not (tmp_path / "walks.csv.part").exists()
-    d = walk_summary_dict(summarise_walk(_walk(), _strides(1)))  # one stride: no SD
+    d = walk_csv_row(summarise_walk(_walk(), _strides(1)))  # one stride: no SD
     assert d["stride_length_sd_m"] is None and d["target_ppm"] is None
     with pytest.raises(OutputError, match="cannot write the per-walk CSV"):
         write_walks_csv(tmp_path / "no" / "walks.csv", [a])
@@ -200,3 +202,6 @@ def test_assess_walk_is_the_runs_walk_assessor():
     assert s.verdict == "attention" and s.target_ppm == 70.0
     assert [r.split(" ")[0] for r in s.reasons] == ["4", "accelerometer", "the"]
     assert "clipped on 2 samples" in s.reasons[1]  # the wide-range accelerometer's count
+    facts = replace(facts, clipped={"accel_ln": 300})  # the wide-range one never clipped
+    s = assess_walk(_walk(), _strides(), facts, channels=("accel_ln", "accel_wr", "gyro"))
+    assert not any("clipped" in r for r in s.reasons)

@@ -32,13 +32,14 @@ import csv
 import io
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
 from shimmerlive.errors import OutputError
 from shimmerlive.records import Label, Stride, Verdict, Walk, WalkSummary
+from shimmerlive.report import THESIS_WARNING as REPORT_THESIS_WARNING
 
 __all__ = [
     "CSV_COLUMNS",
@@ -49,15 +50,13 @@ __all__ = [
     "format_walk_row",
     "format_walk_table",
     "summarise_walk",
-    "walk_summary_dict",
+    "walk_csv_row",
     "walks_csv_text",
     "write_walks_csv",
 ]
 
-THESIS_WARNING = (
-    "thesis preset: the seed's Euler-angle integration gives stride lengths and distances off "
-    "by metres (docs/algorithms.md); compare only the cadence, never read its lengths as results"
-)
+THESIS_WARNING = REPORT_THESIS_WARNING
+"""The thesis preset's warning, the report's own words (one text everywhere)."""
 
 _RANK: dict[Verdict, int] = {"valid": 0, "attention": 1, "invalid": 2}
 
@@ -71,14 +70,14 @@ class VerdictRules:
     distance_tolerance: float = 0.10  # fraction of the expected distance
 
 
-def analysis_clipped(clipped: Mapping[str, int]) -> int:
+def analysis_clipped(clipped: Mapping[str, int], channels: Collection[str] | None = None) -> int:
     """The clipped-sample count that matters for the analysis, from per-channel counts (as in
     :attr:`~shimmerlive.records.UnitStatus.clipped`): the wide-range accelerometer's when the
     unit streams it (the analysis replaces clipped low-noise samples by wide-range ones), else
-    the low-noise one's."""
-    if "accel_wr" in clipped:
-        return int(clipped["accel_wr"])
-    return int(clipped.get("accel_ln", 0))
+    the low-noise one's. ``channels`` are the unit's channels; without them, a unit counts as
+    streaming the wide-range accelerometer when ``clipped`` names it."""
+    wide = "accel_wr" in (clipped if channels is None else channels)
+    return int(clipped.get("accel_wr" if wide else "accel_ln", 0))
 
 
 class WalkFactsLike(Protocol):
@@ -100,16 +99,26 @@ class WalkFactsLike(Protocol):
     def preset(self) -> str: ...
 
 
-def assess_walk(walk: Walk, strides: Sequence[Stride], facts: WalkFactsLike) -> WalkSummary:
+def assess_walk(
+    walk: Walk,
+    strides: Sequence[Stride],
+    facts: WalkFactsLike,
+    *,
+    channels: Collection[str] | None = None,
+) -> WalkSummary:
     """:func:`summarise_walk` with the run's facts: the ``assess_walk`` of a
-    :class:`~shimmerlive.pipeline.run.Run` (``Run(..., assess_walk=assess_walk)``)."""
+    :class:`~shimmerlive.pipeline.run.Run` (``Run(..., assess_walk=assess_walk)``).
+    ``channels`` (else ``facts.channels`` when the facts have them) are the unit's channels,
+    to tell which accelerometer's clipping counts (see :func:`analysis_clipped`)."""
+    if channels is None:
+        channels = getattr(facts, "channels", None)
     return summarise_walk(
         walk,
         strides,
         label=facts.label,
         lost_samples=facts.lost_samples,
         link_gaps=facts.gaps,
-        clipped_samples=analysis_clipped(facts.clipped),
+        clipped_samples=analysis_clipped(facts.clipped, channels),
         baseline_still=facts.baseline_still,
         baseline_reason=facts.baseline_reason,
         preset=facts.preset,
@@ -254,9 +263,9 @@ def _pct(a: float | None, b: float | None) -> float | None:
     return 100.0 * (a - b) / b
 
 
-def walk_summary_dict(s: WalkSummary) -> dict[str, Any]:
-    """One walk's row as plain data (the report's ``walks[]`` verdict fields and the CSV's);
-    numbers that are not known are ``None``."""
+def walk_csv_row(s: WalkSummary) -> dict[str, Any]:
+    """One walk's row of the per-walk CSV as plain data, with the errors in percent; numbers
+    that are not known are ``None``."""
 
     def clean(v: float | None) -> float | None:
         return None if v is None or not math.isfinite(v) else float(v)
@@ -290,7 +299,7 @@ CSV_COLUMNS = (
     "stride_length_mean_m", "stride_length_sd_m", "velocity_mps", "distance_m",
     "expected_distance_m", "distance_error_percent", "closure_error_m",
 )  # fmt: skip
-"""The per-walk CSV's columns: the keys of :func:`walk_summary_dict`, in order."""
+"""The per-walk CSV's columns: the keys of :func:`walk_csv_row`, in order."""
 
 
 def walks_csv_text(summaries: Sequence[WalkSummary]) -> str:
@@ -300,7 +309,7 @@ def walks_csv_text(summaries: Sequence[WalkSummary]) -> str:
     w = csv.writer(out, lineterminator="\n")
     w.writerow(CSV_COLUMNS)
     for s in summaries:
-        d = walk_summary_dict(s)
+        d = walk_csv_row(s)
         d["reasons"] = "; ".join(s.reasons)
         w.writerow("" if d[c] is None else d[c] for c in CSV_COLUMNS)
     return out.getvalue()

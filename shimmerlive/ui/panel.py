@@ -19,7 +19,7 @@ from shimmerlive.cockpit.verdict import THESIS_WARNING, assess_walk, summarise_w
 from shimmerlive.compose import PLACEMENTS
 from shimmerlive.device.calibration import Calibration, parse_all_calibration
 from shimmerlive.errors import ShimmerliveError
-from shimmerlive.records import CalibrationChange, Label, SampleBlock, WalkSummary
+from shimmerlive.records import CalibrationChange, Label, SampleBlock, Stride, Walk, WalkSummary
 from shimmerlive.ui.bridge import (
     CONNECTING,
     IDLE,
@@ -89,7 +89,13 @@ def _assessing(factory: SessionFactory) -> SessionFactory:
     def build(choice: SessionChoice) -> Any:
         run = factory(choice)
         if getattr(run, "assess_walk", False) is None:
-            run.assess_walk = assess_walk
+
+            def assess(walk: Walk, strides: Sequence[Stride], facts: Any) -> WalkSummary:
+                recent = run.recent(walk.device, 1.0)  # which accelerometers the unit streams
+                channels = None if recent is None else tuple(recent.channels)
+                return assess_walk(walk, strides, facts, channels=channels)
+
+            run.assess_walk = assess
         return run
 
     return build

@@ -4,16 +4,20 @@
 # On Debian/Ubuntu it also makes sure of the system libraries the control panel needs (Qt's X11
 # platform plugin) and the metronome's audio (PortAudio): as root it installs the missing ones
 # with apt-get; otherwise it names them and the command to install them, and goes on (the
-# panel then says which are missing instead of starting). --no-system skips this step.
+# panel then says which are missing instead of starting). --no-system skips this step;
+# --system-only does only this step.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 extras=""
 system=1
+python=1
 for arg in "$@"; do
     case "$arg" in
         --dev) extras="[dev]" ;;
         --no-system) system=0 ;;
-        *) echo "install.sh: unknown option $arg (use --dev, --no-system)" >&2; exit 2 ;;
+        --system-only) python=0 ;;
+        *) echo "install.sh: unknown option $arg (use --dev, --no-system, --system-only)" >&2
+           exit 2 ;;
     esac
 done
 
@@ -56,6 +60,7 @@ system_packages() {
 if [ "$system" = 1 ] && [ "$(uname -s)" = "Linux" ]; then
     system_packages
 fi
+[ "$python" = 1 ] || exit 0
 if [ ! -x .venv/bin/python ]; then
     python3 -m venv .venv
 fi

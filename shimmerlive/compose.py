@@ -61,6 +61,8 @@ class RunOptions:
     viewer: bool = False
     overwrite: bool = False
     table: IO[str] | None = None
+    lsl: bool = False
+    lsl_scope: str = "machine"
     extra_sinks: tuple[Sink, ...] = ()
 
     def describe(self) -> str:
@@ -257,11 +259,24 @@ def build_live_run(options: RunOptions, *, application: str = "live") -> Run:
             source_format="live",
         )
         tap.target = run.on_raw
+        if options.lsl:
+            run.sinks.append(lsl_sink(run, scope=options.lsl_scope))
         run.add_cleanup(stack.close)
     except BaseException:
         stack.close()
         raise
     return run
+
+
+def lsl_sink(run: Run, *, scope: str = "machine") -> Sink:
+    """LSL outlets for ``run``; a marker from another LSL stream (e.g. PsychoPy) becomes a
+    session label of the run, in force from the moment it arrived."""
+    from shimmerlive.sinks.lsl_sink import ExternalMarker, LslSink
+
+    def on_marker(marker: ExternalMarker) -> None:
+        run.add_label(marker.text)
+
+    return LslSink(on_marker=on_marker, scope=scope)
 
 
 def _with_metadata(options: RunOptions, metadata: Mapping[str, str]) -> RunOptions:

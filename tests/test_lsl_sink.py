@@ -156,3 +156,61 @@ def test_external_markers_become_run_markers() -> None:
         assert all(m.text != "own label" for m in sink.take_markers() + received)
     finally:
         sink.close()
+
+
+class _InletGate:
+    """A sink after the LSL sink: its ``open`` connects an inlet to the unit's IMU stream
+    before the run lets any sample flow, then a thread pulls everything."""
+
+    name = "inlet gate"
+
+    def __init__(self) -> None:
+        import threading
+
+        self.rows: list = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._pull, daemon=True)
+        self.inlet = None
+
+    def outputs(self):
+        return ()
+
+    def open(self, ctx) -> None:
+        self.inlet = _resolve("IMU", f"shimmerlive {ctx.devices[0].device}")
+        self.inlet.open_stream(timeout=10)
+        self._thread.start()
+
+    def _pull(self) -> None:
+        while not self._stop.is_set():
+            chunk, _ = self.inlet.pull_chunk(timeout=0.2, max_samples=4096)
+            self.rows.extend(chunk)
+
+    def log_samples(self, block) -> None: ...
+    def log_output(self, device, out) -> None: ...
+    def log_item(self, item) -> None: ...
+    def finish(self, end) -> None: ...
+
+    def close(self) -> None:
+        time.sleep(0.5)  # what the outlet sent last
+        self._stop.set()
+        self._thread.join(5)
+
+
+def test_a_live_demo_with_lsl_delivers_every_recorded_sample_to_an_inlet(tmp_path) -> None:
+    """The whole emulated demo (55 s of walking at 5× real time) through `live --lsl`: an LSL
+    inlet receives exactly the samples the recording holds, in order."""
+    from shimmerlive.compose import RunOptions, build_live_run
+    from shimmerlive.sources.recording import read_recording
+
+    gate = _InletGate()
+    rec = tmp_path / "lsl.mcap"
+    run = build_live_run(RunOptions(simulate="demo", speed=5.0, record_path=str(rec), lsl=True))
+    run.sinks.append(gate)  # after the LSL sink: its outlets exist when the gate opens
+    end = run.run_to_end()
+    assert end.exit_code == 0
+    recorded = read_recording(rec)
+    blocks = recorded.samples["right"]
+    accel = np.concatenate([b.channels["accel_ln"] for b in blocks])
+    assert len(gate.rows) == len(accel) == end.results[0].samples > 2500
+    got = np.asarray(gate.rows, dtype=float)[:, :3]
+    np.testing.assert_allclose(got, accel, rtol=1e-6, atol=1e-4)  # float32 on the wire

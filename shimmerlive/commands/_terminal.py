@@ -6,8 +6,9 @@ from __future__ import annotations
 import time
 from typing import TextIO
 
+from shimmerlive.device.unit import streamed_sensors
 from shimmerlive.pipeline.run import Run, Status
-from shimmerlive.records import DeviceInfo, WalkSummary
+from shimmerlive.records import WalkSummary
 
 
 def format_status(status: Status) -> str:
@@ -86,7 +87,7 @@ class TerminalStatus:
                 f"connected {info.device}: {info.name or 'Shimmer3'} on "
                 f"{_port_of(run, info.device)} ({info.sample_rate_hz:g} Hz{where})"
             )
-        self._channels = {info.device: _streamed_sensors(info) for info in run.devices}
+        self._channels = {info.device: set(streamed_sensors(info)) for info in run.devices}
         self._line("streaming; press Ctrl-C to stop (everything is written when it stops)")
         self._next = time.monotonic() + self.every_s
 
@@ -104,17 +105,6 @@ class TerminalStatus:
     def _line(self, text: str) -> None:
         self.stream.write(f"shimmerlive: {text}\n")
         self.stream.flush()
-
-
-def _streamed_sensors(info: DeviceInfo) -> set[str]:
-    """The calibrated channels a unit streams (accel_ln, accel_wr, gyro, mag)."""
-    from shimmerlive.device.unit import UnitConfig
-
-    try:
-        names = UnitConfig.from_device_info(info).channel_names
-    except Exception:  # an imported file: no configuration record
-        return set()
-    return {n.rsplit("_", 1)[0] for n in names if n.endswith(("_x", "_y", "_z"))}
 
 
 def _port_of(run: Run, device: str) -> str:

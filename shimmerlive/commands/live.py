@@ -59,6 +59,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, help="seed of the simulated walk (--simulate)")
     p.add_argument("--faults", metavar="SPEC", help="fault injection of the emulated unit")
     p.add_argument("--preset", choices=("default", "thesis"), default="default")
+    p.add_argument(
+        "--lsl",
+        action="store_true",
+        help="stream to the Lab Streaming Layer (IMU per unit, Gait, Markers) and take markers "
+        "from other LSL streams as session labels (docs/lsl.md)",
+    )
+    p.add_argument(
+        "--lsl-scope",
+        choices=("machine", "lab"),
+        default="machine",
+        help="machine: LSL on this computer only (default); lab: open to the lab network",
+    )
     p.set_defaults(func=run)
 
 
@@ -94,6 +106,8 @@ def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
         viewer=not headless,
         overwrite=args.overwrite,
         table=sys.stdout if headless else None,
+        lsl=args.lsl,
+        lsl_scope=args.lsl_scope,
     )
 
 

@@ -543,3 +543,20 @@ __all__ = [
 def adc_limits(config: UnitConfig, sensor: str) -> tuple[int, int]:
     """The raw count range ``(lo, hi)`` of ``sensor``'s ADC on this unit."""
     return _adc_limits(config, sensor)
+
+
+def streamed_sensors(info: DeviceInfo) -> tuple[str, ...]:
+    """The tri-axial sensors a unit streams (``accel_ln``, ``gyro``, ``accel_wr``, ``mag``, in
+    packet order), from its configuration record; ``()`` without one (an imported file)."""
+    if not info.channels:
+        return ()
+    try:
+        names = UnitConfig.from_device_info(info).channel_names
+    except Exception:  # a configuration this build cannot read: say nothing rather than guess
+        return ()
+    out: list[str] = []
+    for n in names:
+        sensor = n.rsplit("_", 1)[0]
+        if n.endswith(("_x", "_y", "_z")) and sensor not in out:
+            out.append(sensor)
+    return tuple(out)

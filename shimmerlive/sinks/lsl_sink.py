@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from shimmerlive.device.unit import streamed_sensors
 from shimmerlive.errors import ConfigError
 from shimmerlive.records import CHANNEL_UNITS, IMU_CHANNELS, DeviceInfo, Label, SampleBlock
 from shimmerlive.sinks.base import RunContext, RunEnd, RunItem, Sink
@@ -166,6 +167,9 @@ class LslSink(Sink):
         self._session = str(ctx.session.get("name", "") or "session")
         for info in ctx.devices:
             self._infos[info.device] = info
+            sensors = streamed_sensors(info)
+            if sensors:
+                self._open_imu(info.device, tuple(n for n in IMU_CHANNELS if n in sensors), None)
         gait_id = f"shimmerlive:{self._session}:gait"
         label_id = f"shimmerlive:{self._session}:labels"
         self._gait = lsl.StreamOutlet(
@@ -309,11 +313,18 @@ class LslSink(Sink):
                 f"device {block.device!r}: its channels changed during the run "
                 f"({', '.join(have[1])} → {', '.join(names)})"
             )
+        return self._open_imu(block.device, names, block.units)
+
+    def _open_imu(
+        self, device: str, names: tuple[str, ...], units: Mapping[str, str] | None
+    ) -> tuple[Any, tuple[str, ...]]:
+        """The unit's IMU outlet (at ``open`` when its configuration says what it streams, so
+        an inlet can connect before the first sample; else at its first block)."""
         lsl = self._lsl
-        info_dev = self._infos.get(block.device, DeviceInfo(block.device))
+        info_dev = self._infos.get(device, DeviceInfo(device))
         rate = info_dev.sample_rate_hz if info_dev.sample_rate_hz > 0 else lsl.IRREGULAR_RATE
         info = lsl.StreamInfo(
-            f"shimmerlive {block.device}",
+            f"shimmerlive {device}",
             IMU_TYPE,
             3 * len(names),
             rate,
@@ -327,7 +338,7 @@ class LslSink(Sink):
         desc.append_child_value("placement", info_dev.placement)
         desc.append_child_value("side", info_dev.side)
         channels = desc.append_child("channels")
-        units: Mapping[str, str] = block.units or CHANNEL_UNITS
+        units = units or CHANNEL_UNITS
         for n in names:
             for axis in "xyz":
                 ch = channels.append_child("channel")
@@ -335,7 +346,7 @@ class LslSink(Sink):
                 ch.append_child_value("unit", units.get(n, CHANNEL_UNITS.get(n, "")))
                 ch.append_child_value("type", _CHANNEL_TYPES[n])
         outlet = lsl.StreamOutlet(info, chunk_size=0, max_buffered=360)
-        self._imu[block.device] = (outlet, names)
+        self._imu[device] = (outlet, names)
         return outlet, names
 
     def _lsl_times(self, device: str, t_s: np.ndarray, block: SampleBlock | None) -> np.ndarray:

@@ -68,6 +68,7 @@ def main() -> int:
         wait(lambda w=w: sensor_time() >= w.end_s + 2.0)
         panel.protocol.next()
     wait(lambda: panel.controller.state == "idle", 180.0)
+    panel.resize(1500, 1180)  # room for all nine rows
     app.processEvents()
     panel.grab().save(str(out / "panel-walks.png"))
     rows = [(s.label, s.verdict, s.reasons) for s in panel.summaries]

@@ -199,3 +199,21 @@ def test_typed_labels_and_the_free_protocol():
         ("walk 70 ppm #1", 30.0, None),
     ]
     assert t.steps[0].status == "done"
+
+
+def test_end_closes_the_step_in_progress_and_starts_nothing():
+    r = ProtocolRunner(Protocol.load("thesis"))
+    r.next(0.0)
+    r.next(30.0)
+    up = r.end(50.0)
+    assert up.in_force is None and [(lab.text, lab.end_s) for lab in up.ended] == [
+        ("walk 70 ppm #1", 50.0)
+    ]
+    assert _status(r, 3) == [
+        ("baseline", "done"),
+        ("walk 70 ppm #1", "done"),
+        ("baseline", "todo"),
+    ]
+    assert not r.end(60.0).changed
+    r.undo()  # taken back like any operation
+    assert r.in_force is not None and r.in_force.text == "walk 70 ppm #1"

@@ -116,6 +116,13 @@ def test_the_worst_reason_decides_and_all_are_listed():
     assert s.verdict == "valid" and s.target_ppm == 90.0
 
 
+def test_numbers_are_never_a_negative_zero():
+    from shimmerlive.cockpit.verdict import format_number
+
+    assert format_number(-0.04, "+.1f") == "+0.0" and format_number(-0.04, ".1f") == "0.0"
+    assert format_number(-0.06, "+.1f") == "-0.1" and format_number(float("nan"), ".1f") == "—"
+
+
 def test_the_thesis_warning_says_lengths_are_off_by_metres():
     assert "Euler-angle integration" in THESIS_WARNING and "off by metres" in THESIS_WARNING
 

@@ -170,6 +170,7 @@ def test_a_protocol_through_the_panel_gives_a_row_and_a_verdict_per_walk(
     ]
     # the run's steps stay shown; the next run starts afresh
     assert panel.protocol.step_texts()[3] == ("walk 100 ppm #1", "done")
+    assert panel.protocol.step_texts()[4] == ("baseline", "done")  # ended with the run
     assert panel.labels.in_force.text() == "no label in force"
     assert panel.protocol.countdown.text().startswith("run over")
     panel.protocol.next()

@@ -24,6 +24,7 @@ one attempt, ``todo``, ``in progress``, ``done``, ``redone`` (a later attempt re
 ``skipped``. The operations:
 
 - :meth:`~ProtocolRunner.next`: end the step in progress (done) and start the next one to do;
+- :meth:`~ProtocolRunner.end`: the session is over: end the step in progress (done);
 - :meth:`~ProtocolRunner.redo`: do a walk again. During the baseline after a walk, the walk and
   that baseline are queued again after the current baseline; during a walk, the walk in progress
   ends (redone) and a baseline starts at once, followed by the walk again;
@@ -357,6 +358,18 @@ class ProtocolRunner:
             self._close_free(history, now_s)
         else:
             steps[nxt] = self._begin(steps[nxt], now_s, host_time_ns, history)
+        return self._commit(_State(tuple(steps), self._state.free, tuple(history)))
+
+    def end(self, now_s: float) -> LabelUpdate:
+        """The session ends: the step in progress is done and its label (or a typed one) ends
+        at ``now_s``; nothing new starts."""
+        steps = list(self._state.steps)
+        history = list(self._state.history)
+        cur = self.current_index
+        if cur is not None:
+            steps[cur] = self._end(steps[cur], "done", now_s, history)
+        else:
+            self._close_free(history, now_s)
         return self._commit(_State(tuple(steps), self._state.free, tuple(history)))
 
     def redo(self, now_s: float, host_time_ns: int = 0) -> LabelUpdate:

@@ -47,6 +47,7 @@ __all__ = [
     "VerdictRules",
     "analysis_clipped",
     "assess_walk",
+    "format_number",
     "format_walk_row",
     "format_walk_table",
     "summarise_walk",
@@ -254,13 +255,20 @@ def summarise_walk(
 
 
 def _num(v: float | None, fmt: str, dash: str = "—") -> str:
-    return dash if v is None or not math.isfinite(v) else format(v, fmt)
+    """``v`` formatted, ``dash`` when unknown; never a negative zero (``-0.0`` → ``+0.0``)."""
+    if v is None or not math.isfinite(v):
+        return dash
+    text = format(v, fmt)
+    return text.replace("-", "+" if "+" in fmt else "", 1) if float(text) == 0 else text
 
 
 def _pct(a: float | None, b: float | None) -> float | None:
     if a is None or b is None or not math.isfinite(a) or b == 0:
         return None
     return 100.0 * (a - b) / b
+
+
+format_number = _num
 
 
 def walk_csv_row(s: WalkSummary) -> dict[str, Any]:

@@ -208,10 +208,9 @@ class ControlPanel(QtWidgets.QWidget):
         walks_col = QtWidgets.QVBoxLayout(walks)
         walks_col.addWidget(self.walk_note)
         walks_col.addWidget(self.walk_table)
-        self.walk_table.setMinimumHeight(120)
         outer = QtWidgets.QVBoxLayout(self)
         outer.addLayout(top, 3)
-        outer.addWidget(walks, 2)
+        outer.addWidget(walks, 1)
         outer.addWidget(self.message)
 
     def _wire(self) -> None:
@@ -387,9 +386,9 @@ class ControlPanel(QtWidgets.QWidget):
             )
             # the next run starts afresh: its protocol from the first step, no label, no beat
             self.metronome.stop()
+            self.protocol.mark_over(self.protocol.now_s)
             self._last_labels = self.protocol.runner.labels
             self.protocol.set_time(0.0)
-            self.protocol.mark_over()
             self.labels.show_label(None)
         self._ran = not idle
         self.start_button.setEnabled(idle)

@@ -19,6 +19,7 @@ from shimmerlive.cockpit.calstore import StoredCalibration, describe
 from shimmerlive.cockpit.metronome import AnyMetronome, open_metronome
 from shimmerlive.cockpit.protocol import BUILTIN_PROTOCOLS, LabelUpdate, Protocol, ProtocolRunner
 from shimmerlive.cockpit.session_record import SessionRecord
+from shimmerlive.cockpit.verdict import format_number
 from shimmerlive.device.calibration import Calibration, all_calibration_bytes
 from shimmerlive.errors import ShimmerliveError
 from shimmerlive.records import CalibrationChange, Label, SampleBlock, WalkSummary
@@ -788,8 +789,11 @@ class ProtocolBox(QtWidgets.QGroupBox):
         self.runner = ProtocolRunner(self.runner.protocol)
         self._show()
 
-    def mark_over(self) -> None:
-        """The run ended: its steps stay shown until the next operation or run starts afresh."""
+    def mark_over(self, end_s: float) -> None:
+        """The run ended at sensor time ``end_s``: the step in progress is done, and the
+        steps stay shown until the next operation or run starts afresh."""
+        self.runner.end(end_s)
+        self._show()
         self.over = True
         self.countdown.setText("run over: the next Next or Start begins the protocol again")
 
@@ -993,6 +997,7 @@ class MetronomeBox(QtWidgets.QGroupBox):
 
 
 _VERDICT_COLOURS = {"valid": "#d7f0dc", "attention": "#fde8c4", "invalid": "#f9d6d5"}
+MAX_ROWS_SHOWN = 10
 WALK_COLUMNS = (
     "walk",
     "target",
@@ -1025,6 +1030,7 @@ class WalkTable(QtWidgets.QTableWidget):
         assert vheader is not None
         vheader.setVisible(False)
         self.summaries: list[WalkSummary] = []
+        self._fit()
 
     def set_summaries(self, summaries: Sequence[WalkSummary]) -> None:
         self.setRowCount(0)
@@ -1048,7 +1054,11 @@ class WalkTable(QtWidgets.QTableWidget):
         def num(v: float | None, fmt: str) -> str:
             return "—" if v is None or not math.isfinite(v) else format(v, fmt)
 
-        err = "" if s.step_frequency_error_ppm is None else f" ({s.step_frequency_error_ppm:+.1f})"
+        err = (
+            ""
+            if s.step_frequency_error_ppm is None
+            else f" ({format_number(s.step_frequency_error_ppm, '+.1f')})"
+        )
         dist = num(s.distance_m, ".1f")
         if s.expected_distance_m is not None:
             dist += f" / {s.expected_distance_m:g}"
@@ -1074,10 +1084,20 @@ class WalkTable(QtWidgets.QTableWidget):
             if WALK_COLUMNS[c] == "verdict":
                 item.setBackground(QtGui.QBrush(QtGui.QColor(_VERDICT_COLOURS[s.verdict])))
             self.setItem(row, c, item)
+        self._fit()
 
     def value(self, row: int, column: str) -> str:
         item = self.item(row, WALK_COLUMNS.index(column))
         return item.text() if item is not None else ""
+
+    def _fit(self) -> None:
+        """Tall enough for the rows, up to :data:`MAX_ROWS_SHOWN` (then it scrolls)."""
+        header = self.horizontalHeader()
+        vheader = self.verticalHeader()
+        assert header is not None and vheader is not None
+        rows = min(max(self.rowCount(), 4), MAX_ROWS_SHOWN)
+        height = header.height() + rows * vheader.defaultSectionSize() + 2 * self.frameWidth()
+        self.setMinimumHeight(height + 4)
 
 
 def _guided_page(

@@ -57,6 +57,7 @@ class RunOptions:
     rrd_path: str | None = None
     report_path: str | None = None
     csv_path: str | None = None
+    walks_csv_path: str | None = None
     truth_path: str | None = None
     viewer: bool = False
     overwrite: bool = False
@@ -72,7 +73,14 @@ class RunOptions:
 
     def outputs(self) -> list[str]:
         """The files this run will write."""
-        paths = (self.record_path, self.rrd_path, self.report_path, self.csv_path, self.truth_path)
+        paths = (
+            self.record_path,
+            self.rrd_path,
+            self.report_path,
+            self.csv_path,
+            self.walks_csv_path,
+            self.truth_path,
+        )
         return [p for p in paths if p] + [p for s in self.extra_sinks for p in s.outputs()]
 
     def check_outputs(self) -> None:
@@ -153,7 +161,13 @@ def parse_port(spec: str, index: int) -> tuple[str, str]:
 
 def output_sinks(options: RunOptions, *, application: str) -> list[Sink]:
     """One sink per output asked for, in the order they should see the data."""
-    from shimmerlive.sinks.report_sinks import ReportSink, StrideCsvSink, TruthSink, WalkTableSink
+    from shimmerlive.sinks.report_sinks import (
+        ReportSink,
+        StrideCsvSink,
+        TruthSink,
+        WalksCsvSink,
+        WalkTableSink,
+    )
 
     sinks: list[Sink] = []
     if options.record_path:
@@ -170,6 +184,8 @@ def output_sinks(options: RunOptions, *, application: str) -> list[Sink]:
         sinks.append(ReportSink(options.report_path))
     if options.csv_path:
         sinks.append(StrideCsvSink(options.csv_path))
+    if options.walks_csv_path:
+        sinks.append(WalksCsvSink(options.walks_csv_path))
     if options.truth_path:
         sinks.append(TruthSink(options.truth_path))
     sinks.extend(options.extra_sinks)
@@ -257,6 +273,7 @@ def build_live_run(options: RunOptions, *, application: str = "live") -> Run:
             truth=truth,
             source_path=",".join(p for _, p in ports),
             source_format="live",
+            assess_walk=default_assessor(),
         )
         tap.target = run.on_raw
         if options.lsl:
@@ -310,7 +327,15 @@ def build_file_run(
         source_path=source.path,
         source_format=source.format,
         require_samples=True,
+        assess_walk=default_assessor(),
     )
+
+
+def default_assessor() -> Any:
+    """Each walk's row and verdict (docs/panel.md, "Verdicts")."""
+    from shimmerlive.cockpit.verdict import assess_walk
+
+    return assess_walk
 
 
 def wall_clock_label(text: str) -> Label:

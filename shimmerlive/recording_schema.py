@@ -50,7 +50,8 @@ def _message(name: str, type_name: str, number: int, label: int = _OPTIONAL) -> 
     return (name, _MESSAGE, label, type_name, number)
 
 
-_PY_TYPES = {str: _STRING, int: _INT64, float: _DOUBLE, bytes: _BYTES}
+_BOOL = _F.TYPE_BOOL
+_PY_TYPES = {str: _STRING, int: _INT64, float: _DOUBLE, bytes: _BYTES, bool: _BOOL}
 
 #: record types stored as messages of the same name: their fields and numbers come from
 #: :mod:`shimmerlive.records` (``wire(n)``), nothing here repeats them
@@ -62,6 +63,7 @@ RECORD_MESSAGES: dict[str, type] = {
     "CalibrationChange": records.CalibrationChange,
     "Walk": records.Walk,
     "WalkSummary": records.WalkSummary,
+    "MetronomeBeat": records.MetronomeBeat,
 }
 
 
@@ -246,6 +248,8 @@ def from_message(cls: type, msg: Any) -> Any:
             value = int(value)
         elif kind == _BYTES:
             value = bytes(value)
+        elif kind == _BOOL:
+            value = bool(value)
         elif kind == _DOUBLE and optional and math.isnan(value):
             value = None  # an open label's end as older recordings store it
         values[f.name] = value
@@ -259,6 +263,7 @@ def proto_text() -> str:
         _INT64: "int64",
         _STRING: "string",
         _BYTES: "bytes",
+        _BOOL: "bool",
     }
     maps = {(p, e): (k, v) for p, e, k, v in _MAP_ENTRIES}
     lines = ['syntax = "proto3";', f"package {PROTO_PACKAGE};", ""]

@@ -331,3 +331,19 @@ class WalkSummary:
     expected_distance_m: float | None = wire(15, None)
     verdict: Verdict = wire(16, "valid")
     reasons: tuple[str, ...] = wire(17, ())
+    metronome_ppm: float | None = wire(18, None)  # the cadence the metronome gave (its beats)
+    metronome_beats: int = wire(19, 0)
+
+
+@dataclass(frozen=True, slots=True)
+class MetronomeBeat:
+    """One metronome beat as it was given: the host wall time (``host_time_ns``), the cadence
+    it beat (``ppm``), its index in the walk's beat train, whether it was heard or only shown,
+    and its sensor time ``t_s`` (the run maps host time onto the first unit's clock; ``nan``
+    until it can)."""
+
+    host_time_ns: int = wire(1)
+    ppm: float = wire(2)
+    index: int = wire(3)
+    audible: bool = wire(4, False)
+    t_s: float = wire(5, NAN)

@@ -64,6 +64,8 @@ SUMMARY_WALK_FIELDS = (
     "stride_length_sd_m",
     "verdict",
     "reasons",
+    "metronome_ppm",
+    "metronome_beats",
 )
 
 

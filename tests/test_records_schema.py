@@ -23,7 +23,8 @@ FROZEN = {
     "LinkGap": {"device": 1, "start_s": 2, "end_s": 3, "lost_samples": 4, "reason": 5},
     "CalibrationChange": {"device": 1, "t_s": 2, "calibration": 4, "description": 5, "host_time_ns": 3},  # noqa: E501
     "Walk": {"device": 1, "index": 2, "label": 3, "start_s": 4, "end_s": 5, "strides": 6, "step_frequency_ppm": 7, "stride_duration_s": 8, "mean_stride_length_m": 9, "mean_stride_velocity_mps": 10, "distance_m": 11, "start_x_m": 12, "start_y_m": 13, "end_x_m": 14, "end_y_m": 15, "closure_error_m": 16},  # noqa: E501
-    "WalkSummary": {"device": 1, "walk": 2, "label": 3, "start_s": 4, "end_s": 5, "strides": 6, "step_frequency_ppm": 7, "stride_length_mean_m": 8, "stride_length_sd_m": 9, "velocity_mps": 10, "distance_m": 11, "closure_error_m": 12, "target_ppm": 13, "step_frequency_error_ppm": 14, "expected_distance_m": 15, "verdict": 16, "reasons": 17},  # noqa: E501
+    "WalkSummary": {"device": 1, "walk": 2, "label": 3, "start_s": 4, "end_s": 5, "strides": 6, "step_frequency_ppm": 7, "stride_length_mean_m": 8, "stride_length_sd_m": 9, "velocity_mps": 10, "distance_m": 11, "closure_error_m": 12, "target_ppm": 13, "step_frequency_error_ppm": 14, "expected_distance_m": 15, "verdict": 16, "reasons": 17, "metronome_ppm": 18, "metronome_beats": 19},  # noqa: E501
+    "MetronomeBeat": {"host_time_ns": 1, "ppm": 2, "index": 3, "audible": 4, "t_s": 5},
 }  # fmt: skip
 
 

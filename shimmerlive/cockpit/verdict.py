@@ -27,17 +27,16 @@ before using it. A walk with no reason is ``valid``; the verdict is the worst of
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import math
-import os
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
 from shimmerlive.errors import OutputError
+from shimmerlive.files import write_atomically
 from shimmerlive.records import Label, Stride, Verdict, Walk, WalkSummary
 from shimmerlive.report import THESIS_WARNING as REPORT_THESIS_WARNING
 
@@ -324,16 +323,13 @@ def walks_csv_text(summaries: Sequence[WalkSummary]) -> str:
 
 
 def write_walks_csv(path: str | Path, summaries: Sequence[WalkSummary]) -> None:
-    """Write :func:`walks_csv_text` to ``path`` (through ``path.part``, renamed when complete)."""
-    p = Path(path)
-    part = p.with_name(p.name + ".part")
+    """Write :func:`walks_csv_text` to ``path``, all or nothing (``path.part``, locked, renamed
+    when complete)."""
     try:
-        part.write_text(walks_csv_text(summaries), encoding="utf-8")
-        os.replace(part, p)
+        with write_atomically(path) as f:
+            f.write(walks_csv_text(summaries))
     except OSError as exc:
-        with contextlib.suppress(OSError):
-            part.unlink(missing_ok=True)
-        raise OutputError(f"{p}: cannot write the per-walk CSV ({exc.strerror or exc})") from exc
+        raise OutputError(f"{path}: cannot write the per-walk CSV ({exc.strerror or exc})") from exc
 
 
 def format_walk_row(s: WalkSummary) -> str:

@@ -90,6 +90,14 @@ class ClockMap:
         rate, offset = fit.line()
         return fit.h0 + offset + rate * (t_s - fit.t0)
 
+    def to_sensor_s(self, device: str, host_s: float) -> float:
+        """The sensor time of a host time on ``device``'s clock (NaN when unknown)."""
+        fit = self.fits.get(device)
+        if fit is None or fit.t0 is None or fit.h0 is None or fit.n < 2:
+            return math.nan
+        rate, offset = fit.line()
+        return fit.t0 + (host_s - fit.h0 - offset) / rate if rate else math.nan
+
     def summary(self, device: str) -> dict[str, Any] | None:
         """Drift (ppm) and residual (ms, RMS) of the device clock against the host's."""
         fit = self.fits.get(device)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import os
 import queue
 import threading
@@ -44,6 +45,7 @@ import numpy as np
 
 from shimmerlive.algorithms import DeviceResult, EngineOutput
 from shimmerlive.algorithms.still import StillCheck, check_still
+from shimmerlive.device.unit import streamed_sensors
 from shimmerlive.errors import InputError, OutputError, ShimmerliveError, UsageError
 from shimmerlive.pipeline.bilateral import ClockMap, clock_summaries, walk_parameters
 from shimmerlive.pipeline.clipping import ClipCounter
@@ -54,6 +56,7 @@ from shimmerlive.records import (
     DeviceInfo,
     Label,
     LinkGap,
+    MetronomeBeat,
     RawChunk,
     SampleBlock,
     Stride,
@@ -85,6 +88,7 @@ class WalkFacts:
     baseline_still: bool | None
     baseline_reason: str
     preset: str
+    channels: tuple[str, ...] = ()  # the unit's tri-axial sensors (which clipping matters)
 
 
 @dataclass
@@ -293,6 +297,7 @@ class Run:
         self._baseline: dict[str, StillCheck | None] = {}
         self._baseline_blocks: dict[str, list[SampleBlock]] | None = None
         self._fatal: InputError | None = None
+        self._beats: list[MetronomeBeat] = []
         self._results: list[DeviceResult] | None = None
         self._raw_pending: list[RawChunk] = []
         self._raw_ready = False
@@ -560,7 +565,7 @@ class Run:
             self._control.put(replace(self._open_label, end_s=self.now_s()))
             self._open_label = None
 
-    def inject(self, item: Label | LinkGap | CalibrationChange) -> None:
+    def inject(self, item: Label | LinkGap | CalibrationChange | MetronomeBeat) -> None:
         """Hand an item to the processing thread, in order with what it is doing (any thread)."""
         self._control.put(item)
 
@@ -696,6 +701,11 @@ class Run:
             self._labels = [lab for lab in self._labels if not _same_label(lab, item)] + [item]
             self.processor.feed(item)
             self._note_label(item)
+        elif isinstance(item, MetronomeBeat):
+            if not math.isfinite(item.t_s) and self.devices:
+                t = self.clock.to_sensor_s(self.devices[0].device, item.host_time_ns * 1e-9)
+                item = replace(item, t_s=t)
+            self._beats.append(item)
         elif isinstance(item, LinkGap):
             self.processor.feed(item)
             with self._status_lock:
@@ -738,6 +748,7 @@ class Run:
                 gaps += 1
         clipped = self._clipped_between(device, walk.start_s, walk.end_s)
         baseline = self._baseline.get(device)
+        info = next((d for d in self.devices if d.device == device), None)
         facts = WalkFacts(
             label=label,
             lost_samples=lost,
@@ -746,12 +757,18 @@ class Run:
             baseline_still=None if baseline is None else baseline.still,
             baseline_reason="" if baseline is None else baseline.reason,
             preset=self.preset,
+            channels=streamed_sensors(info) if info is not None else (),
         )
         try:
             summary = self.assess_walk(walk, strides, facts)
         except Exception as exc:
             logger.error("walk summary failed: %s", exc, exc_info=True)
             return
+        beats = [b for b in self._beats if walk.start_s <= b.t_s <= walk.end_s]
+        if len(beats) >= 2:
+            span_s = beats[-1].t_s - beats[0].t_s
+            given = 60.0 * (len(beats) - 1) / span_s if span_s > 0 else None
+            summary = replace(summary, metronome_ppm=given, metronome_beats=len(beats))
         with self._status_lock:
             self._status.walks.append(summary)
         self._to_sinks("log_item", summary)

@@ -31,6 +31,7 @@ from shimmerlive.records import (
     DeviceInfo,
     Label,
     LinkGap,
+    MetronomeBeat,
     SampleBlock,
     UnitStatus,
     WalkSummary,
@@ -39,9 +40,9 @@ from shimmerlive.records import (
 if TYPE_CHECKING:
     from shimmerlive.algorithms.base import DeviceResult, EngineOutput
 
-RunItem = Label | LinkGap | CalibrationChange | UnitStatus | WalkSummary
+RunItem = Label | LinkGap | CalibrationChange | UnitStatus | WalkSummary | MetronomeBeat
 """What reaches :meth:`Sink.log_item`: session labels, link gaps, calibration changes, periodic
-unit status and, as each walk ends, its summary row with the verdict."""
+unit status, metronome beats and, as each walk ends, its summary row with the verdict."""
 
 #: how a run ended (the report's ``stopped_by``) → the command line's exit code
 EXIT_CODES = {

@@ -41,6 +41,7 @@ from shimmerlive.records import (
     GaitEvent,
     Label,
     LinkGap,
+    MetronomeBeat,
     RawChunk,
     SampleBlock,
     Stride,
@@ -52,7 +53,7 @@ logger = logging.getLogger(__name__)
 RAW_ENCODING = "shimmer3"
 """Message encoding of the raw channels: the message data is the bytes exactly as sent/received."""
 
-RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange | WalkSummary
+RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange | WalkSummary | MetronomeBeat
 
 # Channel kinds, stored in every channel's metadata under "kind".
 KIND_RAW = "raw"
@@ -64,6 +65,7 @@ KIND_STRIDE = "stride"
 KIND_LINK_GAP = "link_gap"
 KIND_CALIBRATION = "calibration"
 KIND_WALK_SUMMARY = "walk_summary"
+KIND_BEAT = "metronome_beat"
 
 _EVENT_CHANNELS: dict[type, tuple[str, str, str]] = {
     # record type → (kind, topic suffix, protobuf message)
@@ -72,6 +74,7 @@ _EVENT_CHANNELS: dict[type, tuple[str, str, str]] = {
     LinkGap: (KIND_LINK_GAP, "events/link_gap", "LinkGap"),
     CalibrationChange: (KIND_CALIBRATION, "events/calibration", "CalibrationChange"),
     WalkSummary: (KIND_WALK_SUMMARY, "events/walk_summary", "WalkSummary"),
+    MetronomeBeat: (KIND_BEAT, "session/metronome", "MetronomeBeat"),
 }
 
 
@@ -341,6 +344,10 @@ class McapRecorder:
         data = msg.SerializeToString()
 
         def write() -> None:
+            if isinstance(event, MetronomeBeat):  # a session event, on the host's clock
+                channel = self._channel("", kind, suffix, message)
+                self._add(channel, event.host_time_ns, event.host_time_ns, data)
+                return
             channel = self._channel(event.device, kind, suffix, message)
             t = self._origin(event.device) + _ns(float(t_s))
             self._add(channel, t, t, data)
@@ -456,7 +463,7 @@ class McapRecorder:
         if channel is not None:
             return channel
         meta = {"kind": kind, "device": device, "format": rs.SCHEMA_VERSION, **(extra or {})}
-        topic = f"/{suffix}" if kind == KIND_LABEL else f"/{device}/{suffix}"
+        topic = f"/{suffix}" if kind in (KIND_LABEL, KIND_BEAT) else f"/{device}/{suffix}"
         if message is None:
             channel = self._writer.register_channel(topic, RAW_ENCODING, 0, meta)
         else:

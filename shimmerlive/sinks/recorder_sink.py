@@ -30,6 +30,7 @@ from shimmerlive.records import (
     GaitEvent,
     Label,
     LinkGap,
+    MetronomeBeat,
     RawChunk,
     SampleBlock,
     Stride,
@@ -178,7 +179,7 @@ class RecorderSink(Sink):
     def log_item(self, item: RunItem) -> None:
         if isinstance(item, Label):
             self._put(("label", item))
-        elif isinstance(item, LinkGap | CalibrationChange | WalkSummary):
+        elif isinstance(item, LinkGap | CalibrationChange | WalkSummary | MetronomeBeat):
             self._put(("event", item))
 
     def add_device(self, info: DeviceInfo) -> None:
@@ -237,7 +238,8 @@ class RecorderSink(Sink):
                 elif kind == "device":
                     rec.add_device(value)
                 elif isinstance(
-                    value, GaitEvent | Stride | LinkGap | CalibrationChange | WalkSummary
+                    value,
+                    GaitEvent | Stride | LinkGap | CalibrationChange | WalkSummary | MetronomeBeat,
                 ):
                     rec.write_event(value)
             except RecordingError as exc:

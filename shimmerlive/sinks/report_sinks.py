@@ -77,3 +77,19 @@ class TruthSink(Sink):
             return
         with write_atomically(self.path) as f:
             f.write(json.dumps(self._truth, indent=1) + "\n")
+
+
+class WalksCsvSink(Sink):
+    """The per-walk table (one row per walk, with target, verdict and reasons) at ``path``."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self.name = f"walk table {path}"
+
+    def outputs(self) -> Sequence[str]:
+        return (self.path,)
+
+    def finish(self, end: RunEnd) -> None:
+        from shimmerlive.cockpit.verdict import write_walks_csv
+
+        write_walks_csv(self.path, end.walk_summaries)

@@ -12,11 +12,23 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from shimmerlive.records import DeviceInfo, Label, LinkGap, SampleBlock
+from shimmerlive.records import DeviceInfo, Label, LinkGap, MetronomeBeat, SampleBlock
 
-SourceItem = SampleBlock | Label | LinkGap
+SourceItem = SampleBlock | Label | LinkGap | MetronomeBeat
 
 FORMATS = ("mcap", "consensys", "shimmer-sd", "csv", "live")
+
+
+def item_time(item: SourceItem) -> float:
+    """The sensor time an item belongs at: a block's first sample, a label's or gap's start, a
+    beat's time (``-inf`` for an empty block or a beat not yet placed)."""
+    import math
+
+    if isinstance(item, SampleBlock):
+        return float(item.t_s[0]) if len(item) else -math.inf
+    if isinstance(item, MetronomeBeat):
+        return item.t_s if math.isfinite(item.t_s) else -math.inf
+    return float(item.start_s)
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,7 +16,6 @@ import heapq
 import itertools
 import json
 import logging
-import math
 import os
 import struct
 from collections.abc import Iterable, Iterator, Mapping
@@ -39,18 +38,19 @@ from shimmerlive.records import (
     GaitEvent,
     Label,
     LinkGap,
+    MetronomeBeat,
     RawChunk,
     SampleBlock,
     Stride,
     WalkSummary,
 )
-from shimmerlive.sources.base import SourceItem
+from shimmerlive.sources.base import SourceItem, item_time
 
 logger = logging.getLogger(__name__)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
-RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange | WalkSummary
+RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange | WalkSummary | MetronomeBeat
 
 
 @dataclass
@@ -169,6 +169,7 @@ _EVENT_RECORDS: dict[str, type] = {
     "link_gap": LinkGap,
     "calibration": CalibrationChange,
     "walk_summary": WalkSummary,
+    "metronome_beat": MetronomeBeat,
 }
 
 
@@ -195,6 +196,7 @@ _EXPECTED_SCHEMA = {
     "link_gap": "LinkGap",
     "calibration": "CalibrationChange",
     "walk_summary": "WalkSummary",
+    "metronome_beat": "MetronomeBeat",
 }
 
 
@@ -550,10 +552,7 @@ def _split(blocks: Iterable[SampleBlock], max_samples: int) -> Iterator[SampleBl
             yield block.slice(start, start + max_samples)
 
 
-def _item_time(item: SourceItem) -> float:
-    if isinstance(item, SampleBlock):
-        return float(item.t_s[0]) if len(item) else -math.inf
-    return float(item.start_s)
+_item_time = item_time
 
 
 class RecordingSource:
@@ -642,7 +641,7 @@ class RecordingSource:
             elif mode == "calibrated":
                 streams.append(_split(self.recording.samples[info.device], self.max_block_samples))
         others: list[SourceItem] = [*self.recording.labels]
-        others += [e for e in self.recording.events if isinstance(e, LinkGap)]
+        others += [e for e in self.recording.events if isinstance(e, LinkGap | MetronomeBeat)]
         others.sort(key=_item_time)
         streams.append(others)
         counter = itertools.count()

@@ -25,8 +25,8 @@ import numpy as np
 from scipy import signal
 
 from shimmerlive.errors import InputError
-from shimmerlive.records import FloatArray, LinkGap, SampleBlock
-from shimmerlive.sources.base import Source, SourceItem
+from shimmerlive.records import FloatArray, SampleBlock
+from shimmerlive.sources.base import Source, SourceItem, item_time
 
 logger = logging.getLogger(__name__)
 
@@ -199,10 +199,8 @@ class ResampledSource:
             if isinstance(item, SampleBlock):
                 if len(item):
                     per_device.setdefault(item.device, []).append(item)
-            elif isinstance(item, LinkGap):
-                others.append((item.start_s, item))
             else:
-                others.append((item.start_s, item))
+                others.append((item_time(item), item))
         timed: list[tuple[float, int, SourceItem]] = [
             (t, i, it) for i, (t, it) in enumerate(others)
         ]

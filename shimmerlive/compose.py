@@ -258,9 +258,8 @@ def build_live_run(options: RunOptions, *, application: str = "live") -> Run:
             for label, port in ports
         ]
         session = dict(options.session)
-        session.setdefault(
-            "placement", {label: placement.get(label, ("", ""))[0] for label, _ in ports}
-        )
+        worn = {label: placement.get(label, ("", ""))[0] for label, _ in ports}
+        session["placement"] = {**worn, **dict(session.get("placement") or {})}
         sinks = output_sinks(_with_metadata(options, metadata), application=application)
         run = Run(
             sources,

@@ -48,17 +48,23 @@ def execute(
     *,
     on_tick: Callable[[Status], None] | None = None,
     on_started: Callable[[Run], None] | None = None,
+    on_stopping: Callable[[], None] | None = None,
     stream: TextIO | None = None,
 ) -> RunEnd:
-    """Start ``run``, poll it until it ends, finish it; report what failed on ``stream``."""
+    """Start ``run``, poll it until it ends, finish it; report what failed on ``stream``.
+    ``on_stopping`` is called once the run stops, before its outputs are finished."""
     err = stream if stream is not None else sys.stderr
     with stop_on_signals(run, err):
         run.start()
-        if on_started is not None:
-            on_started(run)
-        while run.poll(0.2):
-            if on_tick is not None:
-                on_tick(run.status())
+        try:
+            if on_started is not None:
+                on_started(run)
+            while run.poll(0.2):
+                if on_tick is not None:
+                    on_tick(run.status())
+        finally:
+            if on_stopping is not None:
+                on_stopping()
         end = run.finish()
     report_end(end, err)
     return end

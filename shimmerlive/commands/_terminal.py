@@ -102,6 +102,10 @@ class TerminalStatus:
             self._next = now + self.every_s
             self._line(format_status(status))
 
+    def note(self, text: str) -> None:
+        """A line of its own (e.g. whether the metronome is heard)."""
+        self._line(text)
+
     def _line(self, text: str) -> None:
         self.stream.write(f"shimmerlive: {text}\n")
         self.stream.flush()

@@ -59,6 +59,29 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, help="seed of the simulated walk (--simulate)")
     p.add_argument("--faults", metavar="SPEC", help="fault injection of the emulated unit")
     p.add_argument("--preset", choices=("default", "thesis"), default="default")
+    session = p.add_argument_group("protocol and session record")
+    session.add_argument(
+        "--protocol",
+        metavar="thesis|free|FILE.toml",
+        help="run a protocol: its steps label the session (baselines end by their countdown, a "
+        "walk when the subject stands again, or press n), a metronome beats each walk's target",
+    )
+    session.add_argument("--subject", metavar="CODE", help="subject code, e.g. S01 (no names)")
+    session.add_argument(
+        "--session", metavar="NAME", help="session name (default: date, protocol and subject)"
+    )
+    session.add_argument("--operator", metavar="NAME", help="who runs the session")
+    session.add_argument("--notes", metavar="TEXT", help="free notes kept with the session")
+    session.add_argument(
+        "--out",
+        metavar="DIR",
+        help="write the recording, Rerun file, report and tables into DIR under the session's "
+        "name (an explicit --record/--save/--report/--csv/--walks-csv wins)",
+    )
+    session.add_argument("--walks-csv", metavar="OUT.csv", help="write the per-walk table")
+    session.add_argument(
+        "--no-metronome", action="store_true", help="no metronome during the protocol's walks"
+    )
     p.add_argument(
         "--lsl",
         action="store_true",
@@ -74,8 +97,36 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def session_record(args: argparse.Namespace, placement: dict[str, str]) -> Any:
+    """The session record the command line gives (the subject code is checked: no names)."""
+    from shimmerlive.cockpit.session_record import SessionRecord
+    from shimmerlive.errors import ConfigError
+
+    try:
+        return SessionRecord.started_now(
+            subject=args.subject or "",
+            name=args.session or "",
+            operator=args.operator or "",
+            notes=args.notes or "",
+            protocol=_protocol_name(args.protocol),
+            placement=placement,
+        )
+    except (ValueError, ConfigError) as exc:
+        raise UsageError(f"--subject: {exc}") from None
+
+
+def _protocol_name(spec: str | None) -> str:
+    if not spec:
+        return ""
+    from pathlib import Path
+
+    return spec if spec in ("thesis", "free") else Path(spec).stem
+
+
 def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
     """The run the command line asks for."""
+    from pathlib import Path
+
     from shimmerlive.compose import RunOptions, parse_placement, parse_port, wall_clock_label
 
     if args.duration is not None and not (0 < args.duration < float("inf")):
@@ -85,24 +136,48 @@ def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
         raise UsageError("two --port options have the same label; give each LABEL=PORT")
     labels = (wall_clock_label(args.label),) if args.label else ()
     metadata = {"scenario": args.simulate, "emulated": "true"} if args.simulate else {}
+    placement = parse_placement(args.placement)
+    record = session_record(args, {k: v for k, v in placement.items() if k != "*"})
+    paths = {
+        "record": args.record,
+        "save": args.save,
+        "report": args.report,
+        "csv": args.csv,
+        "walks_csv": args.walks_csv,
+    }
+    if args.out:
+        out = Path(args.out)
+        if not out.is_dir():
+            raise UsageError(f"--out {out}: no such folder; create it first")
+        names = {
+            "record": ".mcap",
+            "save": ".rrd",
+            "report": "-report.json",
+            "csv": "-strides.csv",
+            "walks_csv": "-walks.csv",
+        }
+        for key, suffix in names.items():
+            paths[key] = paths[key] or str(out / record.file_name(suffix))
     return RunOptions(
         ports=ports,
         simulate=args.simulate,
         speed=args.speed,
         seed=args.seed,
         faults=args.faults,
-        scenario_labels=not args.label,
+        scenario_labels=not args.label and not args.protocol,
         rate_hz=args.rate,
         duration_s=args.duration,
-        placement=parse_placement(args.placement),
+        placement=placement,
         keep_config=args.keep_config,
         preset=args.preset,
         labels=labels,
         metadata=metadata,
-        record_path=args.record,
-        rrd_path=args.save,
-        report_path=args.report,
-        csv_path=args.csv,
+        session=record.to_dict(),
+        record_path=paths["record"],
+        rrd_path=paths["save"],
+        report_path=paths["report"],
+        csv_path=paths["csv"],
+        walks_csv_path=paths["walks_csv"],
         viewer=not headless,
         overwrite=args.overwrite,
         table=sys.stdout if headless else None,
@@ -121,10 +196,57 @@ def run(args: argparse.Namespace) -> int:
     options = options_from_args(args, headless=headless)
     if not headless:
         return _run_in_panel(options)
+    protocol = _load_protocol(args.protocol)
     run = build_live_run(options, application="live")
     terminal = TerminalStatus(sys.stderr)
-    end = execute(run, on_started=terminal.started, on_tick=terminal.tick)
+    if protocol is None:
+        end = execute(run, on_started=terminal.started, on_tick=terminal.tick)
+        return end.exit_code
+    from shimmerlive.commands._protocol import (
+        ProtocolDriver,
+        handle_keys,
+        scenario_boundaries,
+        terminal_keys,
+    )
+
+    metronome = None
+    if args.no_metronome:
+        pass
+    elif args.simulate and args.speed != 1:
+        terminal.note(f"no metronome: the emulated unit runs at ×{args.speed:g} real time")
+    else:
+        from shimmerlive.cockpit.metronome import Metronome
+
+        metronome = Metronome()
+        terminal.note(f"metronome: {metronome.status}")
+    driver = ProtocolDriver(
+        protocol,
+        run,
+        sys.stderr,
+        boundaries_s=scenario_boundaries(run.truth) if run.truth is not None else None,
+        metronome=metronome,
+    )
+
+    def started(r: Any) -> None:
+        terminal.started(r)
+        driver.start()
+
+    def tick(status: Any) -> None:
+        terminal.tick(status)
+        handle_keys(driver, sys.stderr)
+        driver.tick(status)
+
+    with terminal_keys(driver, sys.stderr):
+        end = execute(run, on_started=started, on_tick=tick, on_stopping=driver.finish)
     return end.exit_code
+
+
+def _load_protocol(spec: str | None) -> Any:
+    if not spec:
+        return None
+    from shimmerlive.cockpit.protocol import Protocol
+
+    return Protocol.load(spec)
 
 
 def _run_in_panel(options: Any) -> int:

@@ -724,8 +724,11 @@ class Run:
             return
         kept, self._baseline_blocks = self._baseline_blocks or {}, None
         for info in self.devices:
-            blocks = [
-                b.slice(int(np.searchsorted(b.t_s, label.start_s)), len(b))
+            blocks = [  # the baseline's own samples (the walk after it may have begun)
+                b.slice(
+                    int(np.searchsorted(b.t_s, label.start_s)),
+                    int(np.searchsorted(b.t_s, label.end_s, side="right")),
+                )
                 for b in kept.get(info.device, [])
             ]
             block = _join_blocks(info.device, [b for b in blocks if len(b)], MAX_BASELINE_S)

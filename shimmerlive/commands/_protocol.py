@@ -1,0 +1,215 @@
+"""Running a protocol from the terminal (headless ``live --protocol``): the steps' labels go to the
+run, baselines end by their countdown, a walk ends when the analysis sees the subject stand
+again (or on ``n``), and the metronome beats each walk's target cadence.
+
+With a simulated unit the scenario is the protocol being walked: each step starts where the
+scenario's segment starts, so the labels fit the walks exactly.
+
+Keys on a terminal: ``n`` ends the step in force and starts the next; ``l`` reads a label typed
+on the next line (a free label, in force until the next step).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import queue
+import sys
+import threading
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any, TextIO
+
+from shimmerlive.cockpit.protocol import LabelUpdate, Protocol, ProtocolRunner
+from shimmerlive.pipeline.run import Run, Status
+from shimmerlive.records import MetronomeBeat
+
+logger = logging.getLogger(__name__)
+
+
+class ProtocolDriver:
+    """Drives ``protocol`` on ``run`` from its status (call :meth:`tick` often, on the
+    controlling thread).
+
+    ``boundaries_s``: the sensor times at which each step after the first starts (a simulated
+    scenario's segment boundaries); ``None`` for real units (countdowns, the end of each walk,
+    keys). ``metronome`` is given each walk's target cadence (``None``: no metronome).
+    """
+
+    def __init__(
+        self,
+        protocol: Protocol,
+        run: Run,
+        stream: TextIO,
+        *,
+        boundaries_s: Sequence[float] | None = None,
+        metronome: Any = None,
+    ) -> None:
+        self.runner = ProtocolRunner(protocol)
+        self.run = run
+        self.stream = stream
+        self.boundaries = list(boundaries_s) if boundaries_s is not None else None
+        self.metronome = metronome
+        self._walks_seen = 0
+        self._beats_sent = 0
+        self._started = False
+
+    # -- the steps ---------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """The first step starts with the run."""
+        if self.runner.steps:
+            self._apply(self.runner.next(self.run.now_s(), time.time_ns()))
+        self._started = True
+
+    def next_step(self) -> None:
+        """The operator's ``n``: the step in force ends, the next starts."""
+        self._apply(self.runner.next(self.run.now_s(), time.time_ns()))
+
+    def free_label(self, text: str) -> None:
+        """The operator's ``l``: a typed label, in force until the next step."""
+        self._apply(self.runner.set_free_label(text, self.run.now_s(), time.time_ns()))
+
+    def tick(self, status: Status) -> None:
+        if not self._started or self.runner.finished:
+            self._send_beats()
+            return
+        now = max(status.last_t_s.values(), default=0.0)
+        current = self.runner.current
+        if self.boundaries is not None:
+            while self.boundaries and now >= self.boundaries[0]:
+                at = self.boundaries.pop(0)
+                self._apply(self.runner.next(at, time.time_ns()))
+        elif current is not None and current.step.kind == "baseline":
+            remaining = self.runner.remaining_s(now)
+            if remaining is not None and remaining <= 0:
+                self.next_step()
+        elif current is not None and len(status.walks) > self._walks_seen:
+            self.next_step()  # the analysis saw the walk end: the subject stands again
+        self._walks_seen = len(status.walks)
+        self._send_beats()
+
+    def finish(self) -> None:
+        """The run is ending: the step in force ends now, the metronome stops."""
+        if self.runner.steps and not self.runner.finished:
+            self._apply(self.runner.end(self.run.now_s()))
+        if self.metronome is not None:
+            self.metronome.stop()
+        self._send_beats()
+
+    def _apply(self, update: LabelUpdate) -> None:
+        for ended in (*update.ended, *update.withdrawn_records()):
+            self.run.inject(ended)
+        label = update.in_force
+        if label is not None and label not in update.ended:
+            self.run.inject(label)
+            target = f" at {label.target_ppm:g} steps/min" if label.target_ppm else ""
+            self._line(f"step: {label.text}{target}")
+        self._follow(label)
+
+    def _follow(self, label: Any) -> None:
+        if self.metronome is None:
+            return
+        if label is not None and label.kind == "walk" and label.target_ppm:
+            self.metronome.start(float(label.target_ppm))
+        else:
+            self.metronome.stop()
+
+    def _send_beats(self) -> None:
+        if self.metronome is None:
+            return
+        beats = self.metronome.beats
+        for beat in beats[self._beats_sent :]:
+            self.run.inject(
+                MetronomeBeat(
+                    host_time_ns=int(beat.wall_ns),
+                    ppm=float(self.metronome.ppm or 0.0),
+                    index=int(beat.index),
+                    audible=bool(beat.audible),
+                )
+            )
+        self._beats_sent = len(beats)
+
+    def _line(self, text: str) -> None:
+        self.stream.write(f"shimmerlive: {text}\n")
+        self.stream.flush()
+
+
+def scenario_boundaries(truth: Mapping[str, Any]) -> list[float]:
+    """A simulated scenario's step boundaries: each walk's start and end (the standing
+    baselines lie between them)."""
+    out: list[float] = []
+    for walk in truth.get("walks", []):
+        out += [float(walk["start_s"]), float(walk["end_s"])]
+    return out
+
+
+@contextlib.contextmanager
+def terminal_keys(driver: ProtocolDriver, stream: TextIO) -> Iterator[None]:
+    """While the block runs, keys on a terminal drive the protocol (``n`` next step, ``l`` a
+    typed label); nothing happens when stdin is not a terminal."""
+    if not sys.stdin.isatty() or os.name != "posix":
+        yield
+        return
+    import termios
+    import tty
+
+    fd = sys.stdin.fileno()
+    old = termios.tcgetattr(fd)
+    keys: queue.SimpleQueue[str] = queue.SimpleQueue()
+    stop = threading.Event()
+
+    def read() -> None:
+        import select
+
+        while not stop.is_set():
+            ready, _, _ = select.select([fd], [], [], 0.2)
+            if ready:
+                keys.put(os.read(fd, 1).decode(errors="replace"))
+
+    stream.write("shimmerlive: keys: n = next step, l = type a label, Ctrl-C = stop\n")
+    tty.setcbreak(fd)
+    reader = threading.Thread(target=read, name="shimmerlive-keys", daemon=True)
+    reader.start()
+    driver.keys = keys  # type: ignore[attr-defined]
+    try:
+        yield
+    finally:
+        stop.set()
+        reader.join(1.0)
+        termios.tcsetattr(fd, termios.TCSADRAIN, old)
+
+
+def handle_keys(driver: ProtocolDriver, stream: TextIO) -> None:
+    """Act on the keys typed since the last call (the controlling thread)."""
+    keys: queue.SimpleQueue[str] | None = getattr(driver, "keys", None)
+    if keys is None:
+        return
+    while True:
+        try:
+            key = keys.get_nowait()
+        except queue.Empty:
+            return
+        if key == "n":
+            driver.next_step()
+        elif key == "l":
+            stream.write("shimmerlive: label (Enter to set): ")
+            stream.flush()
+            text = _read_line(keys)
+            if text.strip():
+                driver.free_label(text.strip())
+
+
+def _read_line(keys: queue.SimpleQueue[str], timeout_s: float = 60.0) -> str:
+    chars: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            ch = keys.get(timeout=0.2)
+        except queue.Empty:
+            continue
+        if ch in ("\n", "\r"):
+            break
+        chars.append(ch)
+    return "".join(chars)

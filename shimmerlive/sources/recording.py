@@ -16,7 +16,6 @@ import heapq
 import itertools
 import json
 import logging
-import math
 import os
 import struct
 from collections.abc import Iterable, Iterator, Mapping
@@ -39,17 +38,19 @@ from shimmerlive.records import (
     GaitEvent,
     Label,
     LinkGap,
+    MetronomeBeat,
     RawChunk,
     SampleBlock,
     Stride,
+    WalkSummary,
 )
-from shimmerlive.sources.base import SourceItem
+from shimmerlive.sources.base import SourceItem, item_time
 
 logger = logging.getLogger(__name__)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
-RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange
+RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange | WalkSummary | MetronomeBeat
 
 
 @dataclass
@@ -160,58 +161,30 @@ def _config_to_info(msg: Any) -> DeviceInfo:
     )
 
 
+#: channel kind → the record type its messages hold
+_EVENT_RECORDS: dict[str, type] = {
+    "label": Label,
+    "gait_event": GaitEvent,
+    "stride": Stride,
+    "link_gap": LinkGap,
+    "calibration": CalibrationChange,
+    "walk_summary": WalkSummary,
+    "metronome_beat": MetronomeBeat,
+}
+
+
 def _decode_event(kind: str, data: bytes) -> RecordedEvent | Label:
-    if kind == "label":
-        m = rs.LabelMsg.FromString(data)
-        return Label(
-            text=m.text,
-            start_s=m.start_s,
-            end_s=None if math.isnan(m.end_s) else m.end_s,
-            host_time_ns=int(m.host_time_ns),
-        )
-    if kind == "gait_event":
-        m = rs.GaitEventMsg.FromString(data)
-        if m.kind not in ("stance_start", "stance_end", "mid_stance"):
-            raise ValueError(f"unknown gait event kind {m.kind!r}")
-        return GaitEvent(device=m.device, kind=m.kind, t_s=m.t_s, sample=int(m.sample))
-    if kind == "stride":
-        m = rs.StrideMsg.FromString(data)
-        return Stride(
-            device=m.device,
-            index=int(m.index),
-            walk=int(m.walk),
-            start_s=m.start_s,
-            end_s=m.end_s,
-            length_m=m.length_m,
-            velocity_mps=m.velocity_mps,
-            heading_deg=m.heading_deg,
-            position_xy_m=(m.position_x_m, m.position_y_m),
-            initial_contact_s=m.initial_contact_s,
-            terminal_contact_s=m.terminal_contact_s,
-            stance_time_s=m.stance_time_s,
-            swing_time_s=m.swing_time_s,
-            turning_angle_deg=m.turning_angle_deg,
-            foot_clearance_m=m.foot_clearance_m,
-        )
-    if kind == "link_gap":
-        m = rs.LinkGapMsg.FromString(data)
-        return LinkGap(
-            device=m.device,
-            start_s=m.start_s,
-            end_s=m.end_s,
-            lost_samples=int(m.lost_samples),
-            reason=m.reason,
-        )
-    if kind == "calibration":
-        m = rs.CalibrationChangeMsg.FromString(data)
-        return CalibrationChange(
-            device=m.device,
-            t_s=m.t_s,
-            calibration=bytes(m.calibration),
-            description=m.description,
-            host_time_ns=int(m.host_time_ns),
-        )
-    raise ValueError(f"unknown channel kind {kind!r}")
+    cls = _EVENT_RECORDS.get(kind)
+    if cls is None:
+        raise ValueError(f"unknown channel kind {kind!r}")
+    record = rs.from_message(cls, rs.message_class(cls.__name__).FromString(data))
+    if isinstance(record, GaitEvent) and record.kind not in (
+        "stance_start",
+        "stance_end",
+        "mid_stance",
+    ):
+        raise ValueError(f"unknown gait event kind {record.kind!r}")
+    return record
 
 
 _EXPECTED_SCHEMA = {
@@ -222,6 +195,8 @@ _EXPECTED_SCHEMA = {
     "stride": "Stride",
     "link_gap": "LinkGap",
     "calibration": "CalibrationChange",
+    "walk_summary": "WalkSummary",
+    "metronome_beat": "MetronomeBeat",
 }
 
 
@@ -577,10 +552,7 @@ def _split(blocks: Iterable[SampleBlock], max_samples: int) -> Iterator[SampleBl
             yield block.slice(start, start + max_samples)
 
 
-def _item_time(item: SourceItem) -> float:
-    if isinstance(item, SampleBlock):
-        return float(item.t_s[0]) if len(item) else -math.inf
-    return float(item.start_s)
+_item_time = item_time
 
 
 class RecordingSource:
@@ -669,7 +641,7 @@ class RecordingSource:
             elif mode == "calibrated":
                 streams.append(_split(self.recording.samples[info.device], self.max_block_samples))
         others: list[SourceItem] = [*self.recording.labels]
-        others += [e for e in self.recording.events if isinstance(e, LinkGap)]
+        others += [e for e in self.recording.events if isinstance(e, LinkGap | MetronomeBeat)]
         others.sort(key=_item_time)
         streams.append(others)
         counter = itertools.count()

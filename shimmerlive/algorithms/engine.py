@@ -107,7 +107,7 @@ class DefaultSettings:
     zupt_lever_arm_m: float = -1.0
     gravity_sigma_mps2: float = 0.3
     zaru_sigma_dps: float = 0.05
-    zaru_max_dps: float = 1.0
+    zaru_max_dps: float = 3.0
     level_walking: bool = True
     level_sigma_m: float = 0.02
     heading_drift_reduction: bool = False
@@ -135,7 +135,7 @@ class DefaultSettings:
         positive = [
             f.name
             for f in dataclasses.fields(self)
-            if f.name not in ("zupt_lever_arm_m", "steady_state_trim_strides")
+            if f.name not in ("zupt_lever_arm_m", "steady_state_trim_strides", "shoe_exit_ratio")
             and not isinstance(getattr(self, f.name), bool)
             and getattr(self, f.name) <= 0
         ]
@@ -143,6 +143,8 @@ class DefaultSettings:
             raise ConfigError(f"settings must be > 0: {', '.join(positive)}")
         if not 0.0 < self.shoe_adapt_fraction < 1.0:
             raise ConfigError("shoe_adapt_fraction must be between 0 and 1 (exclusive)")
+        if self.shoe_exit_ratio < 0:
+            raise ConfigError("shoe_exit_ratio must be >= 0 (0: off)")
         if self.steady_state_trim_strides < 0:
             raise ConfigError("steady_state_trim_strides must be >= 0")
         if self.shoe_gamma_max < self.shoe_gamma_min:
@@ -541,7 +543,15 @@ class DefaultEngine:
             zupt_sigma_mps=s.zupt_sigma_mps,
             gravity_sigma_mps2=s.gravity_sigma_mps2,
             lever_arm_m=0.0 if still else self.lever_arm_m,
-            zaru_sigma_dps=s.zaru_sigma_dps if still else None,
+            # zero angular rate: on the foot in every still stance; a sensor above a stance
+            # pivot (the ankle) is never still while walking, so there only when standing (a
+            # slow step on the spot stays below zaru_max_dps and taught the filter a 0.3 deg/s
+            # gyro bias error)
+            zaru_sigma_dps=(
+                s.zaru_sigma_dps
+                if still and (self.lever_arm_m <= 0 or ev.kind == "still")
+                else None
+            ),
             level_sigma_m=s.level_sigma_m if s.level_walking else None,
             heading_sigma_deg=s.hdr_sigma_deg if (s.heading_drift_reduction and walking) else None,
             heading_gate_deg=s.hdr_gate_deg,

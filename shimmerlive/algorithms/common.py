@@ -65,18 +65,18 @@ class GrowableArrays:
         self._arrays: dict[str, FloatArray] = {
             name: np.empty((MIN_ROWS, *shape)) for name, shape in shapes.items()
         }
+        self.__dict__.update(self._arrays)  # plain attributes: no lookup hook on the hot path
 
-    def __getattr__(self, name: str) -> FloatArray:
-        try:
-            arr: FloatArray = self.__dict__["_arrays"][name]
-            return arr
-        except KeyError:
-            raise AttributeError(name) from None
+    def __getattr__(self, name: str) -> FloatArray:  # only for names not set (typing aid)
+        raise AttributeError(name)
 
     def extend(self, m: int) -> tuple[int, int]:
         """Room for ``m`` more samples; returns their rows ``(r0, r1)`` (to be written)."""
         live = self.n - self.base
-        grow_rows(self._arrays, live, live + m)
+        cap = len(next(iter(self._arrays.values())))
+        if live + m > cap:
+            grow_rows(self._arrays, live, live + m)
+            self.__dict__.update(self._arrays)
         self.n += m
         return live, live + m
 

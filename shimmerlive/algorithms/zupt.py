@@ -239,15 +239,18 @@ class StanceSegmenter:
 
     @property
     def _T(self) -> FloatArray:
-        return self._hist.T
+        arr: FloatArray = self._hist.__dict__["T"]
+        return arr
 
     @property
     def _E(self) -> FloatArray:
-        return self._hist.E
+        arr: FloatArray = self._hist.__dict__["E"]
+        return arr
 
     @property
     def _thr(self) -> FloatArray:
-        return self._hist.thr
+        arr: FloatArray = self._hist.__dict__["thr"]
+        return arr
 
     # -- stance life cycle ------------------------------------------------------------------
 

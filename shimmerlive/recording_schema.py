@@ -116,6 +116,18 @@ _MESSAGES: dict[str, list[_Field]] = {
         _scalar("calibration", _BYTES),
         _scalar("description", _STRING),
     ],
+    # A step of a device's link that changes how its raw bytes decode (topic /{dev}/raw/link),
+    # in order with the raw chunks. Field numbers: device 1, kind 2, host_time_ns 3, config 4,
+    # crc_bytes 5, elapsed_ticks 6 (-1: unknown), reason 7.
+    "LinkEvent": [
+        _scalar("device", _STRING),
+        _scalar("kind", _STRING),
+        _scalar("host_time_ns", _INT64),
+        _message("config", "DeviceConfig"),
+        _scalar("crc_bytes", _INT64),
+        _scalar("elapsed_ticks", _INT64),
+        _scalar("reason", _STRING),
+    ],
 }
 
 # map<key, value> entries: (parent, entry name, key type, value type)
@@ -173,6 +185,7 @@ GaitEventMsg = message_class("GaitEvent")
 StrideMsg = message_class("Stride")
 LinkGapMsg = message_class("LinkGap")
 CalibrationChangeMsg = message_class("CalibrationChange")
+LinkEventMsg = message_class("LinkEvent")
 
 
 def proto_text() -> str:

@@ -5,6 +5,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from shimmerlive.device import framing as F
 from shimmerlive.device import protocol as P
 from shimmerlive.device.unit import StreamDecoder, default_unit, encode_packets, sample_ticks
 from shimmerlive.errors import ShimmerliveError
@@ -69,7 +70,7 @@ def test_round_trip_across_rollover_with_losses(ts_bytes, fw):
 @given(st.binary(max_size=3000), st.booleans(), st.integers(1, 64))
 def test_random_bytes_never_raise_foreign_errors(data, streaming, chunk):
     cfg = default_unit()
-    dec = P.Decoder(cfg.layout(), cfg.divider, streaming=streaming)
+    dec = F.Decoder(cfg.layout(), cfg.divider, streaming=streaming)
     try:
         items = []
         for i in range(0, len(data), chunk):
@@ -78,7 +79,7 @@ def test_random_bytes_never_raise_foreign_errors(data, streaming, chunk):
     except ShimmerliveError:
         return
     assert dec.pending_bytes == 0
-    consumed = sum(len(i) for i in items if isinstance(i, P.DataPackets))
+    consumed = sum(len(i) for i in items if isinstance(i, F.DataPackets))
     assert consumed * cfg.layout().size <= len(data)
 
 
@@ -91,9 +92,9 @@ def test_garbage_inserted_costs_only_the_packets_it_touches(garbage, at):
     cut = (at % (n - 10) + 5) * rows.shape[1]  # insert between packets
     data = rows.tobytes()
     data = data[:cut] + garbage + data[cut:]
-    dec = P.Decoder(cfg.layout(), cfg.divider, streaming=True)
+    dec = F.Decoder(cfg.layout(), cfg.divider, streaming=True)
     items = _feed_all(dec, data, 97)
-    got = [i for i in items if isinstance(i, P.DataPackets)]
+    got = [i for i in items if isinstance(i, F.DataPackets)]
     ts = np.concatenate([g.timestamps for g in got]) if got else np.array([])
     # every packet passed on is an original one, each at most once
     assert set(ts.tolist()) <= set(sample_ticks(n, cfg.divider).tolist())
@@ -126,9 +127,9 @@ def test_one_percent_corruption(crc, tolerance, seed):
     data, hit = _corrupt(rows.tobytes(), 0.01, np.random.default_rng(seed))
     hit_rows = hit.reshape(n, layout.size)
     touched = hit_rows.any(axis=1)
-    dec = P.Decoder(layout, cfg.divider, streaming=True, tolerance_ticks=tolerance)
+    dec = F.Decoder(layout, cfg.divider, streaming=True, tolerance_ticks=tolerance)
     items = _feed_all(dec, data, 4096)
-    got = [i for i in items if isinstance(i, P.DataPackets)]
+    got = [i for i in items if isinstance(i, F.DataPackets)]
     packets = np.concatenate([g.packets for g in got])
     ts = np.concatenate([g.timestamps for g in got])
     idx = np.rint((ts - start) / cfg.divider).astype(np.int64)
@@ -174,13 +175,13 @@ def test_chunking_does_not_change_the_result(cuts, seed):
     data = b"".join(parts)
 
     def run(chunks):
-        d = P.Decoder(cfg.layout(), cfg.divider, streaming=True)
+        d = F.Decoder(cfg.layout(), cfg.divider, streaming=True)
         items = []
         for c in chunks:
             items += d.feed(c)
         items += d.flush()
-        ts = [t for i in items if isinstance(i, P.DataPackets) for t in i.timestamps.tolist()]
-        other = [i for i in items if not isinstance(i, P.DataPackets)]
+        ts = [t for i in items if isinstance(i, F.DataPackets) for t in i.timestamps.tolist()]
+        other = [i for i in items if not isinstance(i, F.DataPackets)]
         return ts, other, d.lost_packets
 
     chunks, pos = [], 0

@@ -4,58 +4,87 @@ import numpy as np
 import pytest
 
 from shimmerlive.device import calibration as cal
+from shimmerlive.device import framing as F
 from shimmerlive.device import protocol as P
+from shimmerlive.device.layout import crc16_rows
 from shimmerlive.device.unit import UnitConfig, default_unit
 
 H = bytes.fromhex
 
 
 def _decode(data: bytes, **kw) -> list:
-    d = P.Decoder(**kw)
+    d = F.Decoder(**kw)
     return d.feed(data) + d.flush()
 
 
 def test_request_encoders_match_the_vectors():
-    assert P.encode_get_sampling_rate() == H("03")
-    assert P.encode_set_sampling_rate(P.sampling_divider(512)) == H("05 40 00")
-    assert P.encode_set_sampling_rate(P.sampling_divider(51.2)) == H("05 80 02")
-    assert P.encode_set_sampling_rate(P.sampling_divider(5.12)) == H("05 00 19")
-    assert P.encode_set_sensors(P.Sensor.GYRO | P.Sensor.INT_A13 | P.Sensor.PRESSURE) == H(
+    C, enc = P.Cmd, P.encode
+    assert enc(C.GET_SAMPLING_RATE) == H("03")
+    assert enc(C.SET_SAMPLING_RATE, P.sampling_divider(512)) == H("05 40 00")
+    assert enc(C.SET_SAMPLING_RATE, P.sampling_divider(51.2)) == H("05 80 02")
+    assert enc(C.SET_SAMPLING_RATE, P.sampling_divider(5.12)) == H("05 00 19")
+    assert enc(C.SET_SENSORS, P.Sensor.GYRO | P.Sensor.INT_A13 | P.Sensor.PRESSURE) == H(
         "08 40 01 04"
     )
-    assert P.encode_set_sensors(P.IMU_SENSORS) == H("08 E0 30 00")
-    assert P.encode_set_sensors(P.Sensor.ACCEL_LN) == H("08 80 00 00")
-    assert P.encode_set_rtc(10 * 32768) == H("8F 00 00 05 00 00 00 00 00")
-    assert P.encode_set_instream_ack(False) == H("A3 00")
-    assert P.encode_get_daughter_card_id(3, 0) == H("66 03 00")
-    assert P.encode_inquiry() == H("01")
-    assert P.encode_start_streaming() == H("07")
-    assert P.encode_stop_streaming() == H("20")
-    assert P.encode_get_all_calibration() == H("2C")
-    assert P.encode_get_fw_version() == H("2E")
-    assert P.encode_get_hw_version() == H("3F")
-    assert P.encode_get_battery() == H("95")
-    assert P.encode_get_status() == H("72")
-    assert P.encode_get_rtc() == H("91")
-    assert P.encode_get_name() == H("7B")
-    assert P.encode_set_name("S_PPG") == H("79 05 53 5F 50 50 47")
+    assert enc(C.SET_SENSORS, P.IMU_SENSORS) == H("08 E0 30 00")
+    assert enc(C.SET_SENSORS, P.Sensor.ACCEL_LN) == H("08 80 00 00")
+    assert enc(C.SET_RTC, 10 * 32768) == H("8F 00 00 05 00 00 00 00 00")
+    assert enc(C.SET_INSTREAM_ACK, 0) == H("A3 00")
+    assert enc(C.GET_DAUGHTER_CARD_ID, (3, 0)) == H("66 03 00")
+    assert enc(C.INQUIRY) == H("01")
+    assert enc(C.START_STREAMING) == H("07")
+    assert enc(C.STOP_STREAMING) == H("20")
+    assert enc(C.GET_ALL_CALIBRATION) == H("2C")
+    assert enc(C.GET_FW_VERSION) == H("2E")
+    assert enc(C.GET_HW_VERSION) == H("3F")
+    assert enc(C.GET_BATTERY) == H("95")
+    assert enc(C.GET_STATUS) == H("72")
+    assert enc(C.GET_RTC) == H("91")
+    assert enc(C.GET_NAME) == H("7B")
+    assert enc(C.SET_NAME, "S_PPG") == H("79 05 53 5F 50 50 47")
     assert P.encode_set_range("gyro", 3) == H("49 03")
-    assert P.encode_get_range("accel_wr") == H("0B")
+    assert enc(P.RANGE_COMMANDS["accel_wr"][1]) == H("0B")
     assert P.encode_set_range("mag", 1) == H("37 01")
     assert P.encode_set_range("gsr", 4) == H("21 04")
-    assert P.encode_set_rate("gyro", 0x9B) == H("4C 9B")
-    assert P.encode_set_config_bytes(H("4D 6C 0D 08")) == H("0E 4D 6C 0D 08")
+    assert enc(C.SET_MPU_RATE, 0x9B) == H("4C 9B")
+    assert enc(C.SET_CONFIG_BYTES, H("4D 6C 0D 08")) == H("0E 4D 6C 0D 08")
     assert P.encode_set_calibration("gyro", b"\x01" * 21) == b"\x14" + b"\x01" * 21
-    assert P.encode_get_calibration("accel_wr") == H("1C")
-    assert P.encode_start_logging() == H("92") and P.encode_stop_logging() == H("93")
-    assert P.encode_set_crc(2) == H("8B 02")
-    with pytest.raises(ValueError):
-        P.encode_command(P.Cmd.SET_SAMPLING_RATE, b"\x01")
+    assert enc(P.CALIBRATION_COMMANDS["accel_wr"][1]) == H("1C")
+    assert enc(C.START_LOGGING) == H("92") and enc(C.STOP_LOGGING) == H("93")
+    assert enc(C.SET_CRC, 2) == H("8B 02")
+    for bad_call in (
+        lambda: enc(C.SET_SAMPLING_RATE),  # an argument is missing
+        lambda: enc(C.INQUIRY, 1),  # a query takes none
+        lambda: enc(C.SET_CONFIG_BYTES, b"\x01"),  # 4 bytes, not 1
+        lambda: enc(C.SET_SAMPLING_RATE, 70000),  # does not fit in 16 bits
+        lambda: enc(C.SET_CRC, 3),  # modes 0, 1, 2
+        lambda: enc(C.SET_NAME, "a name longer than 12"),
+        lambda: enc(0xEE),  # no such command
+    ):
+        with pytest.raises(ValueError):
+            bad_call()
+
+
+def test_the_command_table_is_consistent():
+    # every opcode once, every response code with one payload length, names as in Cmd
+    assert len(P.COMMANDS) == len(P.COMMAND_TABLE) == len(P.Cmd)
+    for spec in P.COMMAND_TABLE:
+        assert P.Cmd(spec.opcode).name == spec.name
+        assert (spec.encoder is None) == (spec.args == 0)
+        if spec.response is not None:
+            assert P.RESPONSE_LENGTH[spec.response] == spec.response_length
+    # the CRC command exists from LogAndStream 0.13.7 on, nowhere on BtStream
+    assert P.FirmwareVersion(3, 0, 13, 7).knows(P.Cmd.SET_CRC)
+    assert not P.FirmwareVersion(3, 0, 13, 6).knows(P.Cmd.SET_CRC)
+    assert not P.FirmwareVersion(1, 0, 7, 0).knows(P.Cmd.SET_CRC)
+    assert not P.FirmwareVersion(1, 0, 7, 0).knows(P.Cmd.GET_BATTERY)
+    assert P.FirmwareVersion(1, 0, 7, 0).knows(P.Cmd.INQUIRY)
+    assert P.iter_commands(H("05 80 02 79 02 41 42 2C 8B 02")) == [0x05, 0x79, 0x2C, 0x8B]
 
 
 def test_responses_decode_to_the_documented_values():
     items = _decode(H("FF 04 40 00"))
-    assert items == [P.Ack(), P.Response(0x04, H("40 00"))]
+    assert items == [F.Ack(), F.Response(0x04, H("40 00"))]
     assert P.CLOCK_HZ / P.parse_sampling_rate(items[1].payload) == 512
 
     items = _decode(H("FF 02 40 00 01 FF 01 09 01 01 12"))
@@ -81,7 +110,7 @@ def test_responses_decode_to_the_documented_values():
     assert P.parse_string(items[1].payload) == "S_PPG"
 
     items = _decode(H("FF 8A 94 2E 0B 80"), streaming=True)
-    assert items[1] == P.Response(0x94, H("2E 0B 80"), in_stream=True)
+    assert items[1] == F.Response(0x94, H("2E 0B 80"), in_stream=True)
     raw, charger = P.parse_battery(items[1].payload)
     assert (raw, charger) == (2862, 0x80)
     assert float(cal.adc_to_mv(raw) * 1.988) == pytest.approx(4168.246153846154)
@@ -91,7 +120,7 @@ def test_responses_decode_to_the_documented_values():
     assert [k for k, v in status.items() if v] == ["docked", "rtc_set", "sd_in"]
 
     items = _decode(H("FF 65 03 1F 06 00"))
-    assert items[1] == P.Response(0x65, H("03 1F 06 00"))
+    assert items[1] == F.Response(0x65, H("03 1F 06 00"))
 
 
 def test_all_calibration_vector_gives_new_imu_defaults():
@@ -176,7 +205,7 @@ def test_crc_matches_reference_implementation():
     for data in (b"", b"\x00", H("00 DE D0 B2 26 07"), bytes(range(31))):
         assert P.crc16(data) == ref(data)
     rows = np.frombuffer(bytes(range(60)), np.uint8).reshape(4, 15)
-    assert P._crc16_rows(rows).tolist() == [P.crc16(r.tobytes()) for r in rows]
+    assert crc16_rows(rows).tolist() == [P.crc16(r.tobytes()) for r in rows]
 
 
 def test_unsolicited_ack_and_instream_between_packets():
@@ -187,12 +216,12 @@ def test_unsolicited_ack_and_instream_between_packets():
     stream = (
         rows[:2].tobytes() + H("FF") + rows[2:4].tobytes() + H("FF 8A 71 12") + rows[4:].tobytes()
     )
-    d = P.Decoder(layout, cfg.divider, streaming=True)
+    d = F.Decoder(layout, cfg.divider, streaming=True)
     items = d.feed(stream) + d.flush()
     kinds = [type(i).__name__ for i in items]
     kinds = [k for j, k in enumerate(kinds) if j == 0 or k != kinds[j - 1]]
     assert kinds == ["DataPackets", "Ack", "DataPackets", "Ack", "Response", "DataPackets"]
-    assert sum(len(i) for i in items if isinstance(i, P.DataPackets)) == 6
+    assert sum(len(i) for i in items if isinstance(i, F.DataPackets)) == 6
     assert d.resyncs == 0 and d.lost_packets == 0
 
 
@@ -202,17 +231,17 @@ def test_expected_responses_are_recognised_while_streaming():
     rows = np.frombuffer(layout.encode(np.arange(6) * cfg.divider, {}), np.uint8).reshape(6, -1)
     inquiry = cfg.inquiry_payload()
     stream = rows[:3].tobytes() + b"\xff\x02" + inquiry + rows[3:].tobytes()
-    d = P.Decoder(layout, cfg.divider, streaming=True)
-    d.expect_command(P.encode_inquiry() + P.encode_get_battery())  # battery is in-stream
+    d = F.Decoder(layout, cfg.divider, streaming=True)
+    d.expect_command(P.encode(P.Cmd.INQUIRY) + P.encode(P.Cmd.GET_BATTERY))  # battery is in-stream
     items = d.feed(stream) + d.flush()
-    responses = [i for i in items if isinstance(i, P.Response)]
-    assert responses == [P.Response(0x02, inquiry)]
-    assert sum(len(i) for i in items if isinstance(i, P.DataPackets)) == 6
+    responses = [i for i in items if isinstance(i, F.Response)]
+    assert responses == [F.Response(0x02, inquiry)]
+    assert sum(len(i) for i in items if isinstance(i, F.DataPackets)) == 6
     # without the expectation the same bytes are skipped as garbage, costing no packet
-    d = P.Decoder(layout, cfg.divider, streaming=True)
+    d = F.Decoder(layout, cfg.divider, streaming=True)
     items = d.feed(stream) + d.flush()
-    assert not [i for i in items if isinstance(i, P.Response)]
-    assert sum(len(i) for i in items if isinstance(i, P.DataPackets)) == 6
+    assert not [i for i in items if isinstance(i, F.Response)]
+    assert sum(len(i) for i in items if isinstance(i, F.DataPackets)) == 6
     assert d.resyncs >= 1
 
 
@@ -222,26 +251,26 @@ def test_every_query_is_answered_and_framed_exactly():
     fw = Firmware(default_unit(), None)
     args = {P.Cmd.GET_DAUGHTER_CARD_ID: b"\x03\x00"}
     for cmd, resp in P.COMMAND_RESPONSE.items():
-        request = P.encode_command(cmd, args.get(cmd, b""))
+        request = bytes([cmd]) + args.get(cmd, b"")
         out = fw.receive(request, 1000)
         assert out[:1] == b"\xff", hex(cmd)
-        d = P.Decoder(streaming=True)
+        d = F.Decoder(streaming=True)
         d.expect_command(request)
         items = d.feed(out) + d.flush()
-        assert items[0] == P.Ack() and len(items) == 2, hex(cmd)
+        assert items[0] == F.Ack() and len(items) == 2, hex(cmd)
         assert items[1].code == resp, hex(cmd)
         assert items[1].in_stream == (resp in P.INSTREAM_RESPONSES), hex(cmd)
         assert d.discarded_bytes == 0 and d.resyncs == 0, hex(cmd)
     # the setting commands answer with the ACK alone
     for request in (
-        P.encode_set_sampling_rate(320),
-        P.encode_set_sensors(P.IMU_SENSORS),
-        P.encode_set_config_bytes(default_unit().config_bytes()),
+        P.encode(P.Cmd.SET_SAMPLING_RATE, 320),
+        P.encode(P.Cmd.SET_SENSORS, P.IMU_SENSORS),
+        P.encode(P.Cmd.SET_CONFIG_BYTES, default_unit().config_bytes()),
         P.encode_set_range("gyro", 2),
-        P.encode_set_name("LEFT"),
-        P.encode_set_rtc(5),
-        P.encode_set_instream_ack(False),
-        P.encode_command(P.Cmd.PING),
+        P.encode(P.Cmd.SET_NAME, "LEFT"),
+        P.encode(P.Cmd.SET_RTC, 5),
+        P.encode(P.Cmd.SET_INSTREAM_ACK, 0),
+        P.encode(P.Cmd.PING),
     ):
         assert fw.receive(request, 2000) == b"\xff", request.hex()
     assert fw.config.divider == 320 and fw.config.gyro_range == 2 and fw.config.name == "LEFT"

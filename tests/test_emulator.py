@@ -7,12 +7,14 @@ import numpy as np
 import pytest
 import serial
 
+from shimmerlive.device import framing as F
 from shimmerlive.device import protocol as P
 from shimmerlive.device.emulator import EmulatedShimmer, Firmware, Signals, builtin_signals
+from shimmerlive.device.link import LinkReplay
 from shimmerlive.device.session import DeviceSession, SessionSettings
 from shimmerlive.device.unit import BTSTREAM, StreamDecoder, UnitConfig, default_unit, raw_values
 from shimmerlive.errors import DeviceError, DeviceTimeout
-from shimmerlive.records import LinkGap, SampleBlock
+from shimmerlive.records import LinkGap, RawChunk, SampleBlock
 
 SPEED = 10.0
 
@@ -88,40 +90,35 @@ def test_recorded_bytes_replay_to_the_same_samples():
             info = s.device_info()
             battery = s.battery_mv
     assert battery == pytest.approx(3900, abs=2)
-    dec = StreamDecoder(info)
-    replay = []
-    for c in chunks:
-        if c.direction == "tx":
-            dec.feed_tx(c.data)
-        else:
-            replay += dec.feed(c.data)
-    replay += dec.flush()
+    replay = LinkReplay("r")
+    blocks = [b for c in chunks for b in replay.add(c)] + replay.finish()
     assert np.array_equal(
-        np.concatenate([b.seq for b in replay]), np.concatenate([b.seq for b in live])
+        np.concatenate([b.seq for b in blocks]), np.concatenate([b.seq for b in live])
     )
-    np.testing.assert_array_equal(_cat(replay, "gyro"), _cat(live, "gyro"))
-    assert dec.resyncs == 0
+    np.testing.assert_array_equal(_cat(blocks, "gyro"), _cat(live, "gyro"))
+    assert replay.link.decoder.resyncs == 0 and info.device == "r"
+    assert replay.link.crc_bytes == 2  # the session switched the CRC on, and replay knows
 
 
 def test_btstream_two_byte_timestamps_and_stop_ack_after_last_packet():
     fw = Firmware(default_unit(firmware=BTSTREAM), builtin_signals())
-    assert fw.receive(P.encode_start_streaming(), 0) == b"\xff"
+    assert fw.receive(P.encode(P.Cmd.START_STREAMING), 0) == b"\xff"
     rows, _ticks, trailer = fw.due(3 * 640)
     assert rows.shape == (3, 29) and trailer == b""  # 2-byte timestamp: 1 + 2 + 26
-    assert fw.receive(P.encode_stop_streaming(), 3 * 640) == b""  # no ACK yet
+    assert fw.receive(P.encode(P.Cmd.STOP_STREAMING), 3 * 640) == b""  # no ACK yet
     rows, _ticks, trailer = fw.due(3 * 640 + 1)
     assert rows.shape[0] == 1 and trailer == b"\xff" and not fw.streaming
-    assert fw.receive(P.encode_get_battery(), 0) == b""  # a LogAndStream-only command
+    assert fw.receive(P.encode(P.Cmd.GET_BATTERY), 0) == b""  # a LogAndStream-only command
 
 
 def test_logandstream_ack_between_packets_and_nack_on_v1():
     fw = Firmware(default_unit(), builtin_signals())
-    fw.receive(P.encode_start_streaming(), 0)
-    assert fw.receive(P.encode_get_battery(), 700)[:3] == b"\xff\x8a\x94"
-    assert fw.receive(P.encode_stop_streaming(), 800) == b"\xff" and not fw.streaming
+    fw.receive(P.encode(P.Cmd.START_STREAMING), 0)
+    assert fw.receive(P.encode(P.Cmd.GET_BATTERY), 700)[:3] == b"\xff\x8a\x94"
+    assert fw.receive(P.encode(P.Cmd.STOP_STREAMING), 800) == b"\xff" and not fw.streaming
     fw1 = Firmware(default_unit(firmware=P.FirmwareVersion(3, 1, 0, 0)), None)
-    fw1.receive(P.encode_start_streaming(), 0)
-    assert fw1.receive(P.encode_set_sampling_rate(64), 10) == b"\xfe"
+    fw1.receive(P.encode(P.Cmd.START_STREAMING), 0)
+    assert fw1.receive(P.encode(P.Cmd.SET_SAMPLING_RATE, 64), 10) == b"\xfe"
     assert fw1.config.divider == 640
 
 
@@ -131,7 +128,7 @@ def test_unit_refusing_a_setting_raises_a_device_error():
             s.initialise()
             s.start()
             with pytest.raises(DeviceError, match="refused"):
-                s.request(P.encode_set_sampling_rate(64))
+                s.request(P.encode(P.Cmd.SET_SAMPLING_RATE, 64))
 
 
 def test_two_emulators_at_once(tmp_path):
@@ -190,21 +187,52 @@ def test_hangup_is_survived_with_a_correctly_counted_gap(tmp_path):
     np.testing.assert_allclose(_cat(blocks, "gyro"), _expected(sig, cfg, seq, "gyro"), atol=1e-9)
 
 
-def test_stall_raises_a_clear_timeout_after_handing_over_the_data():
-    settings = SessionSettings(stream_timeout_s=0.5)
+def test_a_stall_for_good_is_a_unit_lost_after_the_reconnection_time():
+    settings = SessionSettings(
+        stream_timeout_s=0.5, reconnect_for_s=1.0, command_timeout_s=0.3, backoff_initial_s=0.1
+    )
     with EmulatedShimmer(signals=builtin_signals(), speed=SPEED, faults="stall@1") as emu:  # noqa: SIM117
         with DeviceSession(emu.port, settings=settings) as s:
             s.initialise()
             s.start()
             items = []
             deadline = time.monotonic() + 15
-            with pytest.raises(DeviceTimeout, match=r"no data for 0\.5 s"):
+            t0 = None
+            with pytest.raises(DeviceError, match=r"link lost for good.*1 s of reconnection"):
                 while True:
                     assert time.monotonic() < deadline
-                    items += s.read()
+                    got = s.read()
+                    if got == [] and t0 is None and items:
+                        t0 = time.monotonic()
+                    items += got
+            gave_up = time.monotonic()
             sent = emu.firmware.samples_sent
     got = sum(len(b) for b in _blocks(items))
     assert got == sent >= 51  # nothing already received was lost
+    # handed over, then 0.5 s to notice the stall and 1 s of attempts (each up to 0.3 s more)
+    assert t0 is not None and gave_up - t0 < 3.0
+
+
+def test_a_stall_is_followed_by_reconnection_and_streaming_goes_on():
+    sig = builtin_signals(51.2, 60)
+    settings = SessionSettings(stream_timeout_s=0.3, command_timeout_s=0.5, backoff_initial_s=0.05)
+    with (
+        EmulatedShimmer(signals=sig, speed=SPEED, faults="stall@2+8") as emu,
+        DeviceSession(emu.port, label="r", settings=settings) as s,
+    ):
+        cfg = s.initialise()
+        s.start()
+        items = []
+        deadline = time.monotonic() + 20
+        while not (s.reconnects and sum(len(b) for b in _blocks(items)) > 300):
+            assert time.monotonic() < deadline
+            items += s.read()
+    gaps = [i for i in items if isinstance(i, LinkGap)]
+    assert [g.reason for g in gaps] == ["stalled; reconnected"]
+    blocks = _blocks(items)
+    seq = np.concatenate([b.seq for b in blocks])
+    assert np.all(np.diff(seq) > 0) and gaps[0].lost_samples >= 8 * 51
+    np.testing.assert_allclose(_cat(blocks, "gyro"), _expected(sig, cfg, seq, "gyro"), atol=1e-9)
 
 
 def test_byte_faults_are_counted_and_survived():
@@ -238,7 +266,7 @@ def test_emulator_streams_a_recording_with_the_same_raw_values():
     data = encode_samples(cfg, sample_ticks(n, cfg.divider), chans)
     sig = Signals.from_recording(info, data)
     fw = Firmware(UnitConfig.from_device_info(info), sig)
-    fw.receive(P.encode_start_streaming(), 0)
+    fw.receive(P.encode(P.Cmd.START_STREAMING), 0)
     rows, _, _ = fw.due(10**9)
     orig = np.frombuffer(data, np.uint8).reshape(n, -1)
     assert rows.shape[0] == n
@@ -278,8 +306,8 @@ def test_pyshimmer_reads_the_emulator_like_a_unit():
         sent = b"".join(emu.tx_log)
     info = default_unit().device_info("x")
     dec = StreamDecoder(info)
-    d = P.Decoder(dec.layout, 640, streaming=True)
-    batches = [i for i in d.feed(sent) + d.flush() if isinstance(i, P.DataPackets)]
+    d = F.Decoder(dec.layout, 640, streaming=True)
+    batches = [i for i in d.feed(sent) + d.flush() if isinstance(i, F.DataPackets)]
     ours_raw = dec.layout.decode(np.concatenate([b.packets for b in batches]))
     ts = np.concatenate([b.timestamps for b in batches]).tolist()
     pairs = [
@@ -301,11 +329,13 @@ def test_real_unit_preset_answers_with_its_calibration():
     from shimmerlive.device.emulator import real_unit_952d
 
     fw = Firmware(real_unit_952d(), None)
-    out = fw.receive(P.encode_get_all_calibration() + P.encode_get_calibration("gyro"), 0)
+    out = fw.receive(
+        P.encode(P.Cmd.GET_ALL_CALIBRATION) + P.encode(P.CALIBRATION_COMMANDS["gyro"][1]), 0
+    )
     assert out[:2] == b"\xff\x2d" and len(out) == 2 + 84 + 2 + 21
     assert out[2 + 42 : 2 + 63] == bytes.fromhex("000000000000029B029B029B009C0064000000009C")
     assert out[-21:] == bytes.fromhex("FF85FFE3FFDD1624169F17210064FE640003E7019F")
-    inq = P.parse_inquiry(fw.receive(P.encode_inquiry(), 0)[2:])
+    inq = P.parse_inquiry(fw.receive(P.encode(P.Cmd.INQUIRY), 0)[2:])
     assert inq.divider == 448 and inq.config == bytes.fromhex("4D6C0D08")
 
 
@@ -352,27 +382,36 @@ def test_silent_port_and_missing_port_give_clear_errors(tmp_path):
 def test_session_handshake_matches_a_real_session_byte_for_byte():
     from shimmerlive.device.firmware import session_handshake
 
-    for cfg in (default_unit(), default_unit(firmware=BTSTREAM, chipset="lsm303dlhc")):
+    cases = [
+        (default_unit(), 2),  # LogAndStream 0.16: the session switches the CRC on
+        (default_unit(), 0),  # ... unless told not to
+        (default_unit(firmware=BTSTREAM, chipset="lsm303dlhc"), 2),  # BtStream has no CRC
+    ]
+    for cfg, crc in cases:
         chunks = []
         with (
             EmulatedShimmer(cfg, speed=SPEED) as emu,
-            DeviceSession(emu.port, raw_sink=chunks.append) as s,
+            DeviceSession(
+                emu.port, raw_sink=chunks.append, settings=SessionSettings(crc_bytes=crc)
+            ) as s,
         ):
             s.initialise()
             s.start()
             s.stop()
-        want = session_handshake(cfg)
-        tx = b"".join(c.data for c in chunks if c.direction == "tx")
-        rx = b"".join(c.data for c in chunks if c.direction == "rx")
+        want = session_handshake(cfg, crc_bytes=crc)
+        raw = [c for c in chunks if isinstance(c, RawChunk)]
+        tx = b"".join(c.data for c in raw if c.direction == "tx")
+        rx = b"".join(c.data for c in raw if c.direction == "rx")
         assert tx.startswith(b"".join(d for k, d in want if k == "tx"))
         assert rx.startswith(b"".join(d for k, d in want if k == "rx"))
+        assert (b"\x8b\x02" in tx) == (crc == 2 and cfg.firmware.ident == 3)
 
 
 def test_initialise_while_the_unit_is_already_streaming():
     # a unit left streaming (e.g. by a crashed client): its data must not be taken for answers
     sig = builtin_signals(512.0, 30)
     with EmulatedShimmer(default_unit(divider=64), sig, speed=1.0) as emu:
-        emu.inject_command(P.encode_start_streaming())
+        emu.inject_command(P.encode(P.Cmd.START_STREAMING))
         assert emu.streamed.wait(5)
         with DeviceSession(emu.port) as s:
             cfg = s.initialise()
@@ -451,20 +490,20 @@ def test_the_one_packet_between_start_and_stop_is_kept_when_the_line_goes_quiet(
     # against, so feeding holds it back; flushing (a quiet line) accepts it on the look-ahead
     cfg = default_unit()
     fw = Firmware(cfg)
-    start = fw.receive(P.encode_start_streaming(), 0)
+    start = fw.receive(P.encode(P.Cmd.START_STREAMING), 0)
     rows, ticks, _ = fw.due(cfg.divider)
-    stop = fw.receive(P.encode_stop_streaming(), cfg.divider)
+    stop = fw.receive(P.encode(P.Cmd.STOP_STREAMING), cfg.divider)
     assert rows.shape[0] == 1 and start == stop == bytes([P.ACK])
     for tail, kept in ((b"", True), (b"\x07", False)):  # anything after the ACK: not a stop
-        d = P.Decoder(cfg.layout(), cfg.divider, streaming=True)
+        d = F.Decoder(cfg.layout(), cfg.divider, streaming=True)
         fed = d.feed(start + rows.tobytes() + stop + tail)
         assert [type(i).__name__ for i in fed] == ["Ack"]
         flushed = d.flush()
-        packets = [i for i in flushed if isinstance(i, P.DataPackets)]
+        packets = [i for i in flushed if isinstance(i, F.DataPackets)]
         assert (len(packets) == 1) is kept
         if kept:
             assert packets[0].timestamps.tolist() == [int(ticks[0]) % (1 << 24)]
-            assert isinstance(flushed[-1], P.Ack)
+            assert isinstance(flushed[-1], F.Ack)
 
 
 def test_the_battery_is_read_a_second_after_the_start_then_every_period():
@@ -479,7 +518,7 @@ def test_the_battery_is_read_a_second_after_the_start_then_every_period():
     link.read = read
     # the first answer comes after a stray FE, which the session takes for a refusal: the
     # stream goes on, and the battery is asked again a period later
-    link.before_reply[P.encode_get_battery()[0]] = b"\xfe"
+    link.before_reply[P.encode(P.Cmd.GET_BATTERY)[0]] = b"\xfe"
     settings = SessionSettings(battery_first_s=1.0, battery_period_s=5.0)
     with DeviceSession(
         "scripted", settings=settings, transport_factory=lambda p: link, clock_ns=lambda: clock[0]
@@ -490,7 +529,7 @@ def test_the_battery_is_read_a_second_after_the_start_then_every_period():
         asked = []  # (seconds since the start, battery requests so far)
         while clock[0] - t0 < 12e9:
             s.read()
-            asked.append(((clock[0] - t0) / 1e9, link.sent.count(P.encode_get_battery())))
+            asked.append(((clock[0] - t0) / 1e9, link.sent.count(P.encode(P.Cmd.GET_BATTERY))))
         battery = s.battery_mv
         streaming = s.streaming
     assert streaming and asked[-1][0] >= 12.0

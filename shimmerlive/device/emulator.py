@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import os
 import select
 import tempfile
@@ -32,7 +33,7 @@ from shimmerlive.device.firmware import (
     real_unit_952d,
 )
 from shimmerlive.device.unit import UnitConfig
-from shimmerlive.errors import DeviceError
+from shimmerlive.errors import DeviceError, UsageError
 
 logger = logging.getLogger(__name__)
 
@@ -46,6 +47,45 @@ __all__ = [
 ]
 
 
+MAX_SPEED = 1000.0
+MAX_DRIFT_PPM = 1000.0
+
+
+def check_emulation(*, speed: float, drift_ppm: float = 0.0, clock_offset_s: float = 0.0) -> None:
+    """Refuse impossible emulator settings with a one-line :class:`UsageError` naming the fix."""
+    if not (math.isfinite(speed) and 0 < speed <= MAX_SPEED):
+        raise UsageError(
+            f"emulator speed {speed:g} is not possible; give a factor above 0 and at most "
+            f"{MAX_SPEED:g} (1 = real time)"
+        )
+    if not (math.isfinite(drift_ppm) and abs(drift_ppm) <= MAX_DRIFT_PPM):
+        raise UsageError(
+            f"clock drift {drift_ppm:g} ppm is not possible; give at most ±{MAX_DRIFT_PPM:g} ppm "
+            "(a Shimmer3's crystal is within about ±50)"
+        )
+    if not (math.isfinite(clock_offset_s) and 0 <= clock_offset_s < 1e9):
+        raise UsageError(
+            f"clock offset {clock_offset_s:g} s is not possible; give the device clock's reading "
+            "at the start, 0 or more seconds"
+        )
+
+
+def claim_link(path: str) -> None:
+    """Check that ``path`` may become the port's symlink: absent, or a symlink to a pseudo-
+    terminal (an emulator's port link, perhaps left by one that was killed). Anything else is
+    refused with a :class:`UsageError`, never replaced."""
+    if not os.path.lexists(path):
+        if not os.path.isdir(os.path.dirname(path) or "."):
+            raise UsageError(f"--link {path}: folder does not exist; create it or choose another")
+        return
+    target = os.readlink(path) if os.path.islink(path) else None
+    if target is None or not target.startswith(("/dev/pts/", "/dev/tty")):
+        raise UsageError(
+            f"--link {path}: the path exists and is not an emulator's port link; remove it or "
+            "choose another path"
+        )
+
+
 # --- serving it on a pty -----------------------------------------------------------------------
 
 
@@ -54,7 +94,10 @@ class EmulatedShimmer:
 
     ``port`` is a symlink to the current pty (``link`` or one in a private temporary directory).
     ``speed`` scales device time against the host clock. ``faults`` is a :class:`FaultSpec` or a
-    ``--faults`` SPEC string. Use as a context manager or call :meth:`start` / :meth:`stop`.
+    ``--faults`` SPEC string. ``drift_ppm`` makes the device clock run that much fast (or slow,
+    negative) against the host clock, ``clock_offset_s`` is the device clock's reading at the
+    start: two units can disagree as real ones do. Use as a context manager or call
+    :meth:`start` / :meth:`stop`.
     """
 
     def __init__(
@@ -66,12 +109,15 @@ class EmulatedShimmer:
         faults: FaultSpec | str | None = None,
         link: str | None = None,
         loop: bool = False,
+        drift_ppm: float = 0.0,
+        clock_offset_s: float = 0.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        if not speed > 0:
-            raise DeviceError(f"emulator speed must be positive, got {speed}")
+        check_emulation(speed=speed, drift_ppm=drift_ppm, clock_offset_s=clock_offset_s)
         self.firmware = Firmware(config, signals, loop=loop)
         self.speed = speed
+        self.drift_ppm = float(drift_ppm)
+        self.clock_offset_s = float(clock_offset_s)
         self.faults = faults if isinstance(faults, FaultSpec) else parse_faults(faults)
         self._rng = np.random.default_rng(self.faults.seed)
         self._clock = clock
@@ -80,6 +126,7 @@ class EmulatedShimmer:
         self.port = ""
         self._master = -1
         self._slave = -1
+        self._pty_name = ""
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -107,6 +154,7 @@ class EmulatedShimmer:
     def start(self) -> EmulatedShimmer:
         if self._link_given:
             link = os.path.abspath(self._link_given)
+            claim_link(link)
         else:
             self._tmpdir = tempfile.mkdtemp(prefix="shimmerlive-emu-")
             link = os.path.join(self._tmpdir, "shimmer")
@@ -121,10 +169,11 @@ class EmulatedShimmer:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5)
+        own = self._pty_name
         self._close_pty()
         with contextlib.suppress(OSError):
-            if os.path.islink(self.port):
-                os.unlink(self.port)
+            if os.path.islink(self.port) and os.readlink(self.port) == own:
+                os.unlink(self.port)  # only our own link (another emulator may have taken it)
         if self._tmpdir:
             with contextlib.suppress(OSError):
                 os.rmdir(self._tmpdir)
@@ -137,6 +186,7 @@ class EmulatedShimmer:
         os.set_blocking(master, False)
         self._master, self._slave = master, slave
         name = os.ttyname(slave)
+        self._pty_name = name
         tmp = f"{self.port}.{os.getpid()}.tmp"
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -156,7 +206,10 @@ class EmulatedShimmer:
     # -- time --
 
     def device_ticks(self) -> int:
-        return int((self._clock() - self._t0) * self.speed * P.CLOCK_HZ)
+        """The device clock now (32768 Hz ticks): host time since the start × speed, running
+        ``drift_ppm`` fast, from ``clock_offset_s``."""
+        elapsed = (self._clock() - self._t0) * self.speed * (1.0 + self.drift_ppm * 1e-6)
+        return int((self.clock_offset_s + elapsed) * P.CLOCK_HZ)
 
     def stream_time_s(self) -> float:
         origin = self.firmware._origin_tick

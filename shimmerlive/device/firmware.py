@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import logging
 import struct
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -27,7 +27,7 @@ from shimmerlive.device import protocol as P
 from shimmerlive.device.calibration import Calibration
 from shimmerlive.device.unit import StreamDecoder, UnitConfig, default_unit, raw_values
 from shimmerlive.errors import DeviceError
-from shimmerlive.records import DeviceInfo
+from shimmerlive.records import DeviceInfo, SampleBlock
 
 logger = logging.getLogger(__name__)
 
@@ -48,16 +48,22 @@ class Signals:
         return 0
 
     @classmethod
-    def from_recording(cls, info: DeviceInfo, data: bytes) -> Signals:
-        """Calibrated signals decoded from a recording's raw rx bytes (re-encoding them with
-        the recorded unit's configuration gives back the recorded raw values)."""
-        dec = StreamDecoder(info)
-        blocks = dec.feed(data) + dec.flush()
+    def from_blocks(cls, sample_rate_hz: float, blocks: Sequence[SampleBlock]) -> Signals:
+        """Calibrated signals from decoded sample blocks (of one device, same channels)."""
+        blocks = [b for b in blocks if len(b)]
         if not blocks:
-            raise DeviceError(f"recording of {info.device!r} holds no data packets to stream")
+            raise DeviceError("the recording holds no samples of that device to stream")
         names = blocks[0].channels.keys()
         chans = {k: np.concatenate([b.channels[k] for b in blocks]) for k in names}
-        return cls(info.sample_rate_hz or UnitConfig.from_device_info(info).sample_rate_hz, chans)
+        return cls(sample_rate_hz, chans)
+
+    @classmethod
+    def from_recording(cls, info: DeviceInfo, data: bytes) -> Signals:
+        """Calibrated signals decoded from raw rx bytes without CRC (re-encoding them with
+        the recorded unit's configuration gives back the recorded raw values)."""
+        dec = StreamDecoder(info)
+        rate = info.sample_rate_hz or UnitConfig.from_device_info(info).sample_rate_hz
+        return cls.from_blocks(rate, dec.feed(data) + dec.flush())
 
 
 def builtin_signals(sample_rate_hz: float = 51.2, seconds: float = 120.0) -> Signals:
@@ -104,40 +110,6 @@ UNIT_PRESETS: dict[str, Callable[[], UnitConfig]] = {
 
 
 # --- firmware behaviour ------------------------------------------------------------------------
-
-_SETTING_COMMANDS = {
-    P.Cmd.SET_SAMPLING_RATE,
-    P.Cmd.SET_SENSORS,
-    P.Cmd.SET_WR_ACCEL_RANGE,
-    P.Cmd.SET_CONFIG_BYTES,
-    P.Cmd.SET_LN_ACCEL_CALIBRATION,
-    P.Cmd.SET_GYRO_CALIBRATION,
-    P.Cmd.SET_MAG_CALIBRATION,
-    P.Cmd.SET_WR_ACCEL_CALIBRATION,
-    P.Cmd.SET_GSR_RANGE,
-    P.Cmd.SET_MAG_GAIN,
-    P.Cmd.SET_MAG_RATE,
-    P.Cmd.SET_WR_ACCEL_RATE,
-    P.Cmd.SET_GYRO_RANGE,
-    P.Cmd.SET_MPU_RATE,
-    P.Cmd.SET_MPU_ACCEL_RANGE,
-    P.Cmd.RESET_DEFAULT_CONFIG,
-    P.Cmd.RESET_DEFAULT_CALIBRATION,
-}
-_LOGANDSTREAM_ONLY = {
-    P.Cmd.GET_STATUS,
-    P.Cmd.SET_NAME,
-    P.Cmd.GET_NAME,
-    P.Cmd.SET_EXP_ID,
-    P.Cmd.GET_EXP_ID,
-    P.Cmd.SET_RTC,
-    P.Cmd.GET_RTC,
-    P.Cmd.START_LOGGING,
-    P.Cmd.STOP_LOGGING,
-    P.Cmd.GET_BATTERY,
-    P.Cmd.SET_INSTREAM_ACK,
-    P.Cmd.SET_CRC,
-}
 
 
 class Firmware:
@@ -226,12 +198,12 @@ class Firmware:
         self._buf += data
         out = bytearray()
         while self._buf:
-            code = self._buf[0]
-            if code not in P.COMMAND_ARG_BYTES:
-                logger.debug("emulator: ignoring unknown command byte 0x%02X", code)
+            spec = P.COMMANDS.get(self._buf[0])
+            if spec is None:
+                logger.debug("emulator: ignoring unknown command byte 0x%02X", self._buf[0])
                 del self._buf[0]
                 continue
-            n_args = P.COMMAND_ARG_BYTES[code]
+            n_args = spec.args
             if n_args is None:
                 if len(self._buf) < 2:
                     break
@@ -240,41 +212,45 @@ class Firmware:
                 break
             args = bytes(self._buf[1 : 1 + n_args])
             del self._buf[: 1 + n_args]
-            out += self._command(code, args, now_ticks)
+            out += self._command(spec, args, now_ticks)
         return bytes(out)
 
-    def _response(self, code: int, payload: bytes) -> bytes:
-        return P.append_crc(bytes([code]) + payload, self.crc_bytes)
+    def _reply(self, response: bytes = b"", *, ack: int = P.ACK) -> bytes:
+        """An ACK (or NACK) and the response after it, as one reply: with the CRC on, one CRC
+        over all its bytes (the firmware's ``SendResponse``)."""
+        return P.append_crc(bytes([ack]) + response, self.crc_bytes)
 
-    def _command(self, code: int, args: bytes, now: int) -> bytes:
+    def _command(self, spec: P.CommandSpec, args: bytes, now: int) -> bytes:
         C = P.Cmd
-        if self.is_btstream and code in _LOGANDSTREAM_ONLY:
-            return b""  # BtStream does not know these commands
-        if self.streaming and code in _SETTING_COMMANDS:
+        code = spec.opcode
+        fw = self.config.firmware
+        if not fw.knows(code):
+            return b""  # this firmware does not know the command
+        if self.streaming and spec.setting:
             if self.refuses_while_sensing:
-                return bytes([P.NACK])
+                return self._reply(ack=P.NACK)
             if self.is_btstream:
                 # BtStream: stop streaming, apply, restart
                 self._apply(code, args, now)
                 self._next_tick = now + self.config.divider
-                return bytes([P.ACK])
+                return self._reply()
         if code == C.START_STREAMING:
             if not self.streaming:
                 self.streaming = True
                 self._stop_after_packet = False
                 self._next_tick = now + self.config.divider
-            return bytes([P.ACK])
+            return self._reply()
         if code == C.STOP_STREAMING:
             if not self.streaming:
-                return bytes([P.ACK])
+                return self._reply()
             if self.is_btstream:
                 self._stop_after_packet = True  # the ACK goes out with the next data packet
                 return b""
             self.streaming = False
-            return bytes([P.ACK])
-        if code in _SETTING_COMMANDS:
+            return self._reply()
+        if spec.setting:
             self._apply(code, args, now)
-            return bytes([P.ACK])
+            return self._reply()
         return self._query(code, args, now)
 
     def _apply(self, code: int, args: bytes, now: int) -> None:
@@ -335,7 +311,6 @@ class Firmware:
         C = P.Cmd
         R = P.Resp
         cfg = self.config
-        ack = bytes([P.ACK])
         simple: dict[int, tuple[int, bytes]] = {
             C.INQUIRY: (R.INQUIRY, cfg.inquiry_payload()),
             C.GET_SAMPLING_RATE: (R.SAMPLING_RATE, struct.pack("<H", cfg.divider)),
@@ -360,22 +335,21 @@ class Firmware:
         }
         if code in simple:
             rcode, payload = simple[code]
-            return ack + self._response(rcode, payload)
+            return self._reply(bytes([rcode]) + payload)
         if code in P.CALIBRATION_GET_SENSOR:
             sensor = P.CALIBRATION_GET_SENSOR[code]
             rcode = P.COMMAND_RESPONSE[code]
-            return ack + self._response(rcode, cfg.calibration[sensor].to_bytes(sensor=sensor))
+            return self._reply(bytes([rcode]) + cfg.calibration[sensor].to_bytes(sensor=sensor))
         if code == C.GET_DAUGHTER_CARD_ID:
             length, offset = args[0], args[1]
             mem = (cfg.daughter_card + bytes(256))[offset : offset + length]
-            return ack + self._response(R.DAUGHTER_CARD_ID, bytes([len(mem)]) + mem)
+            return self._reply(bytes([R.DAUGHTER_CARD_ID, len(mem)]) + mem)
         if code == C.GET_STATUS:
-            return ack + self._response(P.INSTREAM, bytes([R.STATUS, self.status_byte()]))
+            return self._reply(bytes([P.INSTREAM, R.STATUS, self.status_byte()]))
         if code == C.GET_BATTERY:
             raw = int(np.clip(np.rint(cal.battery_raw(self.battery_mv)), 0, 4095))
             charger = 0x80 if self.docked else 0x40
-            payload = bytes([R.BATTERY, raw & 0xFF, raw >> 8, charger])
-            return ack + self._response(P.INSTREAM, payload)
+            return self._reply(bytes([P.INSTREAM, R.BATTERY, raw & 0xFF, raw >> 8, charger]))
         if code == C.SET_NAME:
             self.config = replace(cfg, name=args[1:].decode("ascii", errors="replace"))
         elif code == C.SET_EXP_ID:
@@ -394,17 +368,19 @@ class Firmware:
         elif code == C.SET_BT_BAUD:
             self.bt_baud = args[0]
         elif code == C.SET_CRC:
-            out = ack  # the ACK goes out in the old mode
+            # set before the reply is sent: the ACK already carries the CRC (LogAndStream
+            # ``ProcessCommand`` sets the mode, ``SendResponse`` answers later)
             self.crc_bytes = args[0] if args[0] in (0, 1, 2) else 0
-            return out
         elif code not in (C.PING,):
             return b""
-        return ack
+        return self._reply()
 
     def unsolicited_status(self) -> bytes:
         """The bytes of a pushed status update (dock/undock): ``[FF] 8A 71 s``."""
-        msg = self._response(P.INSTREAM, bytes([P.Resp.STATUS, self.status_byte()]))
-        return (bytes([P.ACK]) if self.instream_ack else b"") + msg
+        msg = (bytes([P.ACK]) if self.instream_ack else b"") + bytes(
+            [P.INSTREAM, P.Resp.STATUS, self.status_byte()]
+        )
+        return P.append_crc(msg, self.crc_bytes)
 
     def link_lost(self) -> None:
         """The Bluetooth link dropped: streaming stops, CRC and the ACK prefix are reset."""
@@ -492,25 +468,32 @@ class Firmware:
         return np.frombuffer(data, dtype=np.uint8).reshape(ticks.shape[0], layout.size)
 
 
-def session_handshake(config: UnitConfig, *, start: bool = True) -> list[tuple[str, bytes]]:
+def session_handshake(
+    config: UnitConfig, *, start: bool = True, crc_bytes: int = 0
+) -> list[tuple[str, bytes]]:
     """The exchange of ``DeviceSession.initialise()`` (and ``start()``) with a unit of this
     configuration, as ``("tx" | "rx", bytes)`` pairs in order.
 
-    A recording made from simulated data can begin with these bytes, so that its raw channel is
-    what a live session with the unit would have recorded (the data packets follow).
+    ``crc_bytes`` is the session's ``SessionSettings.crc_bytes``; the default 0 is a session
+    that keeps the CRC off (whose data packets carry none). A recording made from simulated
+    data can begin with these bytes, so that its raw channel is what a live session with the
+    unit would have recorded (the data packets follow).
     """
     fw = Firmware(config)
+    C = P.Cmd
     commands = [
-        P.encode_stop_streaming(),
-        P.encode_get_fw_version(),
-        P.encode_get_hw_version(),
-        P.encode_get_daughter_card_id(3, 0),
+        P.encode(C.STOP_STREAMING),
+        P.encode(C.GET_FW_VERSION),
+        P.encode(C.GET_HW_VERSION),
+        P.encode(C.GET_DAUGHTER_CARD_ID, (3, 0)),
     ]
-    if config.firmware.ident == 3:
-        commands.append(P.encode_get_name())
-    commands += [P.encode_inquiry(), P.encode_get_all_calibration()]
+    if config.firmware.knows(C.GET_NAME):
+        commands.append(P.encode(C.GET_NAME))
+    commands += [P.encode(C.INQUIRY), P.encode(C.GET_ALL_CALIBRATION)]
+    if crc_bytes and config.firmware.knows(C.SET_CRC):
+        commands += [P.encode(C.SET_CRC, crc_bytes), P.encode(C.GET_SAMPLING_RATE)]
     if start:
-        commands.append(P.encode_start_streaming())
+        commands.append(P.encode(C.START_STREAMING))
     out: list[tuple[str, bytes]] = []
     for cmd in commands:
         out.append(("tx", cmd))

@@ -3,16 +3,27 @@
 :class:`DeviceSession` runs on one thread (the acquisition thread): every call blocks until
 the unit answered or a timeout passed. Data received while waiting for an answer is kept and
 returned by the next :meth:`DeviceSession.read`, so nothing received is lost.
+:meth:`DeviceSession.request_stop` may be called from any thread: a back-off or a command
+waiting for its answer then ends at once (within one read timeout).
 
-On link loss while streaming, :meth:`DeviceSession.read` reconnects with exponential back-off,
-restores the configuration (rate, sensors, ranges), resumes streaming and returns a
-:class:`~shimmerlive.records.LinkGap` before the first samples after the gap. A stall (the link
-stays up but no data arrives) raises :class:`~shimmerlive.errors.DeviceTimeout`.
+The link: a hang-up (the port fails) or a stall (no data for ``stream_timeout_s``) is followed by
+reopening the port with back-off for ``reconnect_for_s``; the configuration (rate, sensors,
+ranges, CRC) is restored, streaming resumes and a :class:`~shimmerlive.records.LinkGap` is
+returned before the first samples after the gap. Only after ``reconnect_for_s`` without success
+is the unit lost for good (:class:`~shimmerlive.errors.DeviceError` from :meth:`read`).
+
+Time: every sample gets a host time from a running fit of the device clock to the host clock
+(:mod:`shimmerlive.device.clock`, :attr:`DeviceSession.clock_fit`). Integrity: the firmware's CRC
+is switched on where it has one (LogAndStream ≥ 0.13.7); without it, implausible jumps are
+flagged. Every step that changes how the bytes decode goes to the raw sink as a
+:class:`~shimmerlive.device.link.LinkEvent`, in order with the raw chunks, so that a recording
+replays exactly (:mod:`shimmerlive.device.link`).
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
@@ -21,7 +32,10 @@ from typing import Protocol
 import numpy as np
 
 from shimmerlive.device import protocol as P
-from shimmerlive.device.calibration import SENSORS, parse_all_calibration
+from shimmerlive.device.calibration import SENSORS, Calibration, parse_all_calibration
+from shimmerlive.device.clock import ClockEstimate, ClockFit
+from shimmerlive.device.framing import Ack, DataPackets, Decoder, Nack, Response
+from shimmerlive.device.link import LinkDecoder, LinkEvent, LinkItem
 from shimmerlive.device.transport import LinkLost, SerialTransport
 from shimmerlive.device.unit import (
     StreamDecoder,
@@ -30,11 +44,14 @@ from shimmerlive.device.unit import (
     _sensors_from_channels,
 )
 from shimmerlive.errors import DeviceError, DeviceTimeout
-from shimmerlive.records import DeviceInfo, LinkGap, RawChunk, SampleBlock
+from shimmerlive.records import CalibrationChange, DeviceInfo, LinkGap, RawChunk, SampleBlock
 
 logger = logging.getLogger(__name__)
 
-SessionItem = SampleBlock | LinkGap
+SessionItem = SampleBlock | LinkGap | CalibrationChange
+RawSinkItem = RawChunk | LinkEvent
+"""What a session hands its raw sink: every chunk of bytes sent or received, and every
+:class:`~shimmerlive.device.link.LinkEvent`, in the order they happened."""
 
 
 class Transport(Protocol):
@@ -48,20 +65,28 @@ class Transport(Protocol):
     def read(self, max_bytes: int = 65536) -> bytes: ...
 
 
+class StopRequested(DeviceError):
+    """A stop was requested (any thread) while the session waited for the unit."""
+
+    exit_code = 130
+
+
 @dataclass(frozen=True, slots=True)
 class SessionSettings:
-    """Timeouts and reconnection policy of a :class:`DeviceSession`."""
+    """Timeouts, reconnection and integrity policy of a :class:`DeviceSession`."""
 
     command_timeout_s: float = 2.0
-    stream_timeout_s: float = 3.0  # no data while streaming for this long → DeviceTimeout
+    stream_timeout_s: float = 3.0  # no data while streaming for this long: a stall, reconnect
     reconnect: bool = True
-    reconnect_attempts: int = 8
+    reconnect_for_s: float = 60.0  # reopen the port with back-off this long, then lost for good
     backoff_initial_s: float = 0.25
     backoff_max_s: float = 4.0
     battery_period_s: float = 60.0
     battery_first_s: float = 1.0  # the first battery request after streaming starts
     read_timeout_s: float = 0.05
     settle_s: float = 0.25  # a quiet line while awaiting a reply: decode what is pending
+    crc_bytes: int = 2  # CRC asked for where the firmware has it (LogAndStream ≥ 0.13.7); 0: off
+    clock_window_s: float = 300.0  # sensor time the device-to-host clock fit looks back over
 
 
 def chipset_from_daughter_card(card: bytes, hardware_id: int = 3) -> str:
@@ -79,6 +104,32 @@ def chipset_from_daughter_card(card: bytes, hardware_id: int = 3) -> str:
     return "lsm303dlhc"
 
 
+# --- sensor setup for gait -----------------------------------------------------------------------
+
+_AH_WR_ODR_HZ = (12.5, 25.0, 50.0, 100.0, 200.0, 400.0, 800.0, 1600.0, 3200.0, 6400.0)  # 1..10
+_DLHC_WR_ODR_HZ = ((1.0, 1), (10.0, 2), (25.0, 3), (50.0, 4), (100.0, 5), (200.0, 6), (400.0, 7))
+
+
+def wr_accel_rate_code(chipset: str, rate_hz: float) -> int:
+    """The wide-range accelerometer's output-rate code for a sampling rate: the lowest rate
+    above it (LSM303AH, codes 1..10 = 12.5..6400 Hz) or at least it (LSM303DLHC, 1..7 = 1..400
+    Hz, else 9 = 1344 Hz), as the Java API sets it."""
+    if chipset == "lsm303dlhc":
+        return next((code for hz, code in _DLHC_WR_ODR_HZ if rate_hz <= hz), 9)
+    return next((i + 1 for i, hz in enumerate(_AH_WR_ODR_HZ) if rate_hz < hz), 10)
+
+
+def mpu_rate_divider(rate_hz: float) -> int:
+    """The MPU gyroscope's sample-rate divider for a sampling rate: 8 kHz / (1 + d) ≥ the rate
+    (its digital low-pass filter off), as the Java API sets it."""
+    f = min(max(rate_hz, 4.0), 8000.0)
+    return int(min(255, int(8000.0 / f - 1.0)))
+
+
+GAIT_GYRO_RANGE = 3  # ±2000 deg/s
+GAIT_WR_RANGE = {"lsm303ah": 1, "lsm303dlhc": 3}  # ±16 g (the AH codes are not monotonic)
+
+
 class DeviceSession:
     """A Shimmer3 on a serial port (or an emulator's pty).
 
@@ -89,10 +140,13 @@ class DeviceSession:
     label
         Session-local device label (``"right"``), used in records.
     raw_sink
-        Called with every :class:`RawChunk` sent or received (for the recorder); called on the
+        Called with every :class:`RawChunk` sent or received and every
+        :class:`~shimmerlive.device.link.LinkEvent` (for the recorder), in order; called on the
         session's thread, must not block.
     transport_factory
         Builds the transport for a port (tests may pass fakes).
+    clock_ns, wall_ns
+        Monotonic clock (timeouts) and wall clock (receive times); parameters for tests.
     """
 
     def __init__(
@@ -101,13 +155,12 @@ class DeviceSession:
         *,
         label: str = "device",
         settings: SessionSettings | None = None,
-        raw_sink: Callable[[RawChunk], None] | None = None,
+        raw_sink: Callable[[RawSinkItem], None] | None = None,
         transport_factory: Callable[[str], Transport] | None = None,
         placement: str = "",
         side: str = "",
         clock_ns: Callable[[], int] = time.monotonic_ns,
         wall_ns: Callable[[], int] = time.time_ns,
-        sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         self.port = port
         self.label = label
@@ -121,21 +174,25 @@ class DeviceSession:
         )
         self._clock_ns = clock_ns
         self._wall_ns = wall_ns
-        self._sleep = sleep
+        self._stop_event = threading.Event()
         self.transport: Transport | None = None
-        self.decoder = P.Decoder(streaming=True)
-        self.stream: StreamDecoder | None = None
+        self.link = LinkDecoder(label, check_jumps=True)
+        self.clock = ClockFit(window_s=s.clock_window_s)
         self.config: UnitConfig | None = None
+        self.crc_bytes = 0  # CRC bytes on every packet and reply now
         self.streaming = False
         self.reconnects = 0
         self.gaps: list[LinkGap] = []
         self._pending: list[SessionItem] = []
-        self._replies: list[P.Ack | P.Nack | P.Response] = []
+        self._replies: list[Ack | Nack | Response] = []
         self._last_data_ns = 0
         self._last_battery_ns = 0
         self._last_t_s: float | None = None
         self._last_seq = -1
-        self._gap_open: tuple[float, int, int] | None = None  # (t_s, seq, host ns at loss)
+        self._last_host_ns = 0
+        self._gap_open: tuple[float, int, str] | None = None  # (t_s, seq, reason) at the loss
+        self._lost: str | None = None  # the link was lost; reconnect at the next read
+        self._implausible_logged = False
 
     # -- lifecycle --
 
@@ -158,12 +215,46 @@ class DeviceSession:
             return
         if self.streaming:
             try:
-                self.request(P.encode_stop_streaming(), timeout_s=0.5)
+                self.request(P.encode(P.Cmd.STOP_STREAMING), timeout_s=0.5, interruptible=False)
                 self.streaming = False
             except DeviceError:
                 logger.debug("stop on close failed", exc_info=True)
         self.transport.close()
         self.transport = None
+
+    def request_stop(self) -> None:
+        """Any thread: end a back-off or a wait for the unit now; :meth:`read` returns what it
+        has and reconnects no more."""
+        self._stop_event.set()
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop_event.is_set()
+
+    def finish(self) -> list[SessionItem]:
+        """Stop streaming and return everything received up to the stop (the samples a
+        recording of the session holds); the port stays open."""
+        if self.transport is not None and self.streaming:
+            try:
+                self.request(P.encode(P.Cmd.STOP_STREAMING), timeout_s=1.0, interruptible=False)
+            except DeviceError as exc:
+                logger.info("%s: stop streaming: %s", self.port, exc)
+            self.streaming = False
+        if self.transport is not None:
+            self._flush_held_back()
+        return self._take()
+
+    # -- state --
+
+    @property
+    def decoder(self) -> Decoder:
+        """The framing decoder (counters: ``resyncs``, ``discarded_bytes``, ``lost_packets``)."""
+        return self.link.decoder
+
+    @property
+    def stream(self) -> StreamDecoder | None:
+        """The sample decoder, once the layout is known (``battery_mv``, ``responses``)."""
+        return self.link.stream
 
     @property
     def battery_mv(self) -> float | None:
@@ -171,7 +262,17 @@ class DeviceSession:
 
     @property
     def lost_samples(self) -> int:
-        return self.decoder.lost_packets
+        return int(self.decoder.lost_packets)
+
+    @property
+    def implausible_samples(self) -> int:
+        """Samples flagged as implausible jumps (streams without CRC only)."""
+        return self.stream.implausible_samples if self.stream else 0
+
+    @property
+    def clock_fit(self) -> ClockEstimate | None:
+        """The device clock mapped to host time: offset, drift (ppm) and residual (ms)."""
+        return self.clock.estimate()
 
     def device_info(self) -> DeviceInfo:
         if self.config is None:
@@ -185,10 +286,13 @@ class DeviceSession:
             raise LinkLost(f"serial port {self.port} is not open")
         return self.transport
 
-    def _send(self, data: bytes) -> None:
-        self.decoder.expect_command(data)
+    def _record(self, item: RawSinkItem) -> None:
         if self.raw_sink:
-            self.raw_sink(RawChunk(self.label, self._wall_ns(), bytes(data), "tx"))
+            self.raw_sink(item)
+
+    def _send(self, data: bytes) -> None:
+        self.link.feed_tx(data)
+        self._record(RawChunk(self.label, self._wall_ns(), bytes(data), "tx"))
         self._t().write(data)
 
     def _pump(self) -> bool:
@@ -196,80 +300,123 @@ class DeviceSession:
         data = self._t().read()
         if not data:
             return False
-        if self.raw_sink:
-            self.raw_sink(RawChunk(self.label, self._wall_ns(), data, "rx"))
-        self._decode(data)
+        host_ns = self._wall_ns()
+        self._record(RawChunk(self.label, host_ns, data, "rx"))
+        self._take_items(self.link.feed_rx(data), host_ns)
         return True
 
-    def _decode(self, data: bytes) -> None:
-        if self.stream is not None:
-            items = self.stream.feed_items(data)
-        else:
-            items = list(self.decoder.feed(data))  # type: ignore[arg-type]
+    def _take_items(
+        self, items: list[LinkItem] | list[LinkItem | DataPackets], host_ns: int | None
+    ) -> None:
         for item in items:
             if isinstance(item, SampleBlock):
-                self._on_block(item)
-            elif isinstance(item, P.DataPackets):
-                continue  # data before the layout is known cannot be decoded
-            elif isinstance(item, P.Response) and item.in_stream and item.code == P.Resp.STATUS:
+                self._on_block(item, host_ns)
+            elif isinstance(item, (Ack, Nack, Response)):
                 self._replies.append(item)
-            else:
-                self._replies.append(item)
+            # DataPackets: data before the layout is known cannot be decoded
 
     def _settle(self) -> None:
         """The line went quiet while a reply is awaited: decode the bytes the framing holds
         back for look-ahead (a reply can sit behind a data-packet candidate that waits for
         its successor, e.g. after a corrupted byte), discarding what fits nothing."""
-        if self.stream is not None:
-            items: list[object] = list(self.stream.flush_items())
-        else:
-            items = list(self.decoder.flush())
-        for item in items:
-            if isinstance(item, SampleBlock):
-                self._on_block(item)
-            elif isinstance(item, (P.Ack, P.Nack, P.Response)):
-                self._replies.append(item)
+        items, event = self.link.flush(self._wall_ns())
+        self._record(event)
+        self._take_items(items, None)
 
-    def _on_block(self, block: SampleBlock) -> None:
+    def _flush_held_back(self) -> None:
+        """Decode what waits for look-ahead (at a stop or a stall), keeping the data clock."""
+        last = self._last_data_ns
+        items, event = self.link.flush(self._wall_ns())
+        self._record(event)
+        self._take_items(items, None)
+        self._last_data_ns = last
+
+    def _on_block(self, block: SampleBlock, host_ns: int | None) -> None:
+        n = len(block)
+        if n == 0:
+            return
         self._last_data_ns = self._clock_ns()
+        if host_ns is not None:
+            self.clock.add(float(block.t_s[-1]), host_ns)
+        hosts = self.clock.host_ns(block.t_s)
+        if not self.clock.ready:
+            hosts = np.full(n, host_ns or 0, dtype=np.int64)
+        hosts = np.maximum.accumulate(np.maximum(hosts, self._last_host_ns))
+        self._last_host_ns = int(hosts[-1])
+        block = replace(block, host_time_ns=hosts)
         if self._gap_open is not None:
-            t0, seq0, _ = self._gap_open
+            t0, seq0, reason = self._gap_open
             gap = LinkGap(
                 device=self.label,
                 start_s=t0,
                 end_s=float(block.t_s[0]),
                 lost_samples=int(block.seq[0]) - seq0 - 1,
-                reason="link lost; reconnected",
+                reason=reason,
             )
             self._gap_open = None
             self.gaps.append(gap)
             self._pending.append(gap)
         else:
-            lost = np.flatnonzero(np.diff(np.concatenate([[self._last_seq], block.seq])) > 1)
-            if self._last_seq < 0:
-                lost = lost[lost > 0]
-            for i in lost:
-                prev_t = self._last_t_s if i == 0 else float(block.t_s[i - 1])
-                prev_seq = self._last_seq if i == 0 else int(block.seq[i - 1])
-                gap = LinkGap(
-                    self.label,
-                    float(prev_t or 0.0),
-                    float(block.t_s[i]),
-                    int(block.seq[i]) - prev_seq - 1,
-                    "packets lost",
-                )
-                self._pending.append(gap)
+            self._packet_gaps(block)
+        self._mark_implausible()
         self._pending.append(block)
         self._last_t_s = float(block.t_s[-1])
         self._last_seq = int(block.seq[-1])
 
+    def _packet_gaps(self, block: SampleBlock) -> None:
+        lost = np.flatnonzero(np.diff(np.concatenate([[self._last_seq], block.seq])) > 1)
+        if self._last_seq < 0:
+            lost = lost[lost > 0]
+        for i in lost:
+            prev_t = self._last_t_s if i == 0 else float(block.t_s[i - 1])
+            prev_seq = self._last_seq if i == 0 else int(block.seq[i - 1])
+            gap = LinkGap(
+                self.label,
+                float(prev_t or 0.0),
+                float(block.t_s[i]),
+                int(block.seq[i]) - prev_seq - 1,
+                "packets lost",
+            )
+            self._pending.append(gap)
+
+    def _mark_implausible(self) -> None:
+        """Without CRC: flag the samples whose values jumped implausibly (counted, logged once,
+        marked by a zero-length :class:`LinkGap` per block)."""
+        stream = self.stream
+        if stream is None:
+            return
+        for mark in stream.take_implausible():
+            if not self._implausible_logged:
+                self._implausible_logged = True
+                logger.warning(
+                    "%s: implausible jumps in the samples (%s); the link has no CRC, so "
+                    "corrupted bytes can pass: they are marked in the session",
+                    self.port,
+                    ", ".join(mark.channels),
+                )
+            self._pending.append(
+                LinkGap(
+                    self.label,
+                    mark.start_s,
+                    mark.end_s,
+                    0,
+                    f"{mark.samples} implausible sample(s), no CRC: {', '.join(mark.channels)}",
+                )
+            )
+
     def request(
-        self, command: bytes, response: int | None = None, *, timeout_s: float | None = None
+        self,
+        command: bytes,
+        response: int | None = None,
+        *,
+        timeout_s: float | None = None,
+        interruptible: bool = True,
     ) -> bytes | None:
         """Send ``command``, wait for its ACK (and the ``response`` code's payload).
 
-        Raises :class:`DeviceTimeout` when nothing comes in time and :class:`DeviceError`
-        when the unit refuses (``FE``)."""
+        Raises :class:`DeviceTimeout` when nothing comes in time, :class:`DeviceError` when the
+        unit refuses (``FE``) and :class:`StopRequested` when a stop is requested meanwhile
+        (``interruptible``)."""
         timeout = self.settings.command_timeout_s if timeout_s is None else timeout_s
         self._replies.clear()
         self._send(command)
@@ -279,17 +426,19 @@ class DeviceSession:
         while True:
             while self._replies:
                 item = self._replies.pop(0)
-                if isinstance(item, P.Nack):
+                if isinstance(item, Nack):
                     raise DeviceError(
                         f"{self.port}: the unit refused command 0x{command[0]:02X}; "
                         "stop streaming before changing settings"
                     )
-                if isinstance(item, P.Ack):
+                if isinstance(item, Ack):
                     acked = True
                     if response is None:
                         return None
-                elif isinstance(item, P.Response) and item.code == response and acked:
+                elif isinstance(item, Response) and item.code == response and acked:
                     return item.payload
+            if interruptible and self._stop_event.is_set():
+                raise StopRequested(f"{self.port}: stopped while waiting for the unit")
             now = self._clock_ns()
             if now > deadline:
                 what = "ACK" if not acked else f"response 0x{response:02X}"
@@ -303,41 +452,48 @@ class DeviceSession:
                 self._settle()
                 quiet_since = now
 
+    def _need(self, payload: bytes | None) -> bytes:
+        if payload is None:
+            raise DeviceError(f"{self.port}: the unit sent no response payload")
+        return payload
+
+    def query(self, cmd: P.Cmd, *, timeout_s: float | None = None) -> bytes:
+        """Send a query command and return its response payload."""
+        spec = P.COMMANDS[int(cmd)]
+        return self._need(self.request(P.encode(cmd), spec.response, timeout_s=timeout_s))
+
     # -- the protocol --
 
     def initialise(self) -> UnitConfig:
-        """Stop any stream, read versions, chip set, inquiry, name and calibration."""
+        """Stop any stream, read versions, chip set, inquiry, name and calibration; switch the
+        CRC on where the firmware has it."""
         self.open()
         self._stop_quietly()
-        fw = P.FirmwareVersion.from_payload(
-            self._need(self.request(P.encode_get_fw_version(), P.Resp.FW_VERSION))
-        )
+        fw = P.FirmwareVersion.from_payload(self.query(P.Cmd.GET_FW_VERSION))
         hw = 3
         try:
-            hw = P.parse_u8(
-                self._need(
-                    self.request(P.encode_get_hw_version(), P.Resp.HW_VERSION, timeout_s=1.0)
-                )
-            )
+            hw = P.parse_u8(self.query(P.Cmd.GET_HW_VERSION, timeout_s=1.0))
         except DeviceTimeout:
             logger.info("%s: no hardware version answer; assuming Shimmer3", self.port)
         card = b""
         try:
             payload = self._need(
                 self.request(
-                    P.encode_get_daughter_card_id(3, 0), P.Resp.DAUGHTER_CARD_ID, timeout_s=1.0
+                    P.encode(P.Cmd.GET_DAUGHTER_CARD_ID, (3, 0)),
+                    P.Resp.DAUGHTER_CARD_ID,
+                    timeout_s=1.0,
                 )
             )
             card = payload[1:4]
         except DeviceTimeout:
             logger.info("%s: no daughter-card answer; assuming the LSM303AH board", self.port)
         name = ""
-        if fw.ident == 3:
+        if fw.knows(P.Cmd.GET_NAME):
             try:
-                name = P.parse_string(
-                    self._need(self.request(P.encode_get_name(), P.Resp.NAME, timeout_s=1.0))
-                )
-            except DeviceError:
+                name = P.parse_string(self.query(P.Cmd.GET_NAME, timeout_s=1.0))
+            except DeviceError as exc:
+                if isinstance(exc, StopRequested):
+                    raise
                 name = ""
         config = UnitConfig(
             name=name or f"Shimmer@{self.port}",
@@ -348,15 +504,12 @@ class DeviceSession:
         )
         config = self._read_layout(config)
         self._set_config(config)
-        return config
-
-    def _need(self, payload: bytes | None) -> bytes:
-        if payload is None:
-            raise DeviceError(f"{self.port}: the unit sent no response payload")
-        return payload
+        self._enable_crc()
+        assert self.config is not None
+        return self.config
 
     def _read_layout(self, config: UnitConfig) -> UnitConfig:
-        inq = P.parse_inquiry(self._need(self.request(P.encode_inquiry(), P.Resp.INQUIRY)))
+        inq = P.parse_inquiry(self.query(P.Cmd.INQUIRY))
         if {0x07, 0x08, 0x09} <= set(inq.channel_ids):
             # the magnetometer's channel order tells the chip set (DLHC: X, Z, Y)
             config = replace(config, chipset=_infer_chipset(inq.channel_ids))
@@ -366,26 +519,53 @@ class DeviceSession:
             channel_ids=inq.channel_ids,
             sensors=_sensors_from_channels(inq.channel_ids),
         ).with_config_bytes(inq.config)
-        payload = self._need(self.request(P.encode_get_all_calibration(), P.Resp.ALL_CALIBRATION))
+        payload = self.query(P.Cmd.GET_ALL_CALIBRATION)
         cals = parse_all_calibration(payload, chipset=config.chipset, ranges=config.ranges)
         return replace(config, calibration={s: cals[s] for s in SENSORS})
 
     def _set_config(self, config: UnitConfig) -> None:
         self.config = config
         info = config.device_info(self.label, self.placement, self.side)
-        if self.stream is None:
-            self.stream = StreamDecoder(info, decoder=self.decoder)
-        else:
-            self.stream.reconfigure(info)
+        self._record(self.link.configure(info, self.crc_bytes, self._wall_ns()))
+
+    def _enable_crc(self) -> None:
+        """Switch the firmware's CRC on (LogAndStream ≥ 0.13.7; reset by the unit on every
+        disconnect) and check that the unit answers with it; else go on without."""
+        want = self.settings.crc_bytes
+        assert self.config is not None
+        if not want or not self.config.firmware.knows(P.Cmd.SET_CRC):
+            return
+        # the unit answers this command already with the CRC (its reply goes out after the
+        # switch); a lone ACK without one is accepted too
+        self.crc_bytes = want
+        self._set_config(self.config)
+        try:
+            self.request(P.encode(P.Cmd.SET_CRC, want), timeout_s=1.0)
+            divider = P.parse_sampling_rate(self.query(P.Cmd.GET_SAMPLING_RATE, timeout_s=1.0))
+        except DeviceTimeout:
+            divider = -1
+        if divider == self.config.divider:
+            return
+        logger.warning(
+            "%s: the unit does not answer with the CRC it was asked for; going on without",
+            self.port,
+        )
+        self.crc_bytes = 0
+        self._set_config(self.config)
+        try:
+            self.request(P.encode(P.Cmd.SET_CRC, 0), timeout_s=1.0)
+        except DeviceTimeout:
+            logger.debug("%s: no ACK to switching the CRC off", self.port)
 
     def _stop_quietly(self) -> None:
         try:
             self.request(
-                P.encode_stop_streaming(), timeout_s=min(1.0, self.settings.command_timeout_s)
+                P.encode(P.Cmd.STOP_STREAMING),
+                timeout_s=min(1.0, self.settings.command_timeout_s),
             )
         except DeviceTimeout:
             logger.debug("%s: no ACK to stop streaming", self.port)
-        except LinkLost:
+        except (LinkLost, StopRequested):
             raise
         except DeviceError:
             # an FE inside a stream whose layout is not known yet looks like a NACK
@@ -405,7 +585,7 @@ class DeviceSession:
                 break
             if self._pump():
                 quiet_since = self._clock_ns()
-        self.decoder.reset_buffer()
+        self._record(self.link.discard(self._wall_ns()))
         self._replies.clear()
 
     def configure(
@@ -414,10 +594,12 @@ class DeviceSession:
         rate_hz: float | None = None,
         sensors: int | None = None,
         ranges: Mapping[str, int] | None = None,
+        rates: Mapping[str, int] | None = None,
     ) -> UnitConfig:
         """Set the sampling rate (achieved: 32768/divider, see ``config.sample_rate_hz``),
-        the sensor bitmap and ranges (``accel_wr``, ``gyro``, ``mag``, ``gsr``), then read the
-        resulting layout and calibration back. Streaming is stopped first."""
+        the sensor bitmap, ranges (``accel_wr``, ``gyro``, ``mag``, ``gsr``, ``mpu_accel``)
+        and internal sensor rates (``accel_wr`` ODR code, ``gyro`` MPU divider, ``mag``), then
+        read the resulting layout and calibration back. Streaming is stopped first."""
         if self.config is None:
             self.initialise()
         if self.streaming:
@@ -427,38 +609,125 @@ class DeviceSession:
                 divider = P.sampling_divider(rate_hz)
             except ValueError as exc:
                 raise DeviceError(f"{self.port}: {exc}") from None
-            self.request(P.encode_set_sampling_rate(divider))
+            self.request(P.encode(P.Cmd.SET_SAMPLING_RATE, divider))
         if sensors is not None:
-            self.request(P.encode_set_sensors(sensors))
+            self.request(P.encode(P.Cmd.SET_SENSORS, sensors))
         for sensor, value in (ranges or {}).items():
             try:
                 cmd = P.encode_set_range(sensor, value)
             except KeyError:
                 raise DeviceError(
-                    f"cannot set a range for {sensor!r}; use accel_wr, gyro, mag or gsr"
+                    f"cannot set a range for {sensor!r}; use accel_wr, gyro, mag, gsr or mpu_accel"
                 ) from None
             self.request(cmd)
+        rate_cmds = {
+            "accel_wr": P.Cmd.SET_WR_ACCEL_RATE,
+            "gyro": P.Cmd.SET_MPU_RATE,
+            "mag": P.Cmd.SET_MAG_RATE,
+        }
+        for sensor, value in (rates or {}).items():
+            if sensor not in rate_cmds:
+                raise DeviceError(f"cannot set a rate for {sensor!r}; use accel_wr, gyro or mag")
+            self.request(P.encode(rate_cmds[sensor], value))
         assert self.config is not None
         config = self._read_layout(self.config)
         self._set_config(config)
         logger.info("%s: %.3f Hz (divider %d)", self.port, config.sample_rate_hz, config.divider)
         return config
 
+    def configure_for_gait(self, *, rate_hz: float | None = None) -> UnitConfig:
+        """The sensor setup for gait analysis: the wide-range accelerometer at ±16 g and the
+        gyroscope at ±2000 deg/s beside the low-noise accelerometer (whose ±2 g clips at every
+        heel strike), with their internal output rates at or above the sampling rate; the
+        other sensors as they are."""
+        config = self.config or self.initialise()
+        rate = rate_hz if rate_hz is not None else config.sample_rate_hz
+        sensors = config.sensors | P.Sensor.ACCEL_LN | P.Sensor.ACCEL_WR | P.Sensor.GYRO
+        return self.configure(
+            rate_hz=rate_hz,
+            sensors=int(sensors),
+            ranges={"accel_wr": GAIT_WR_RANGE[config.chipset], "gyro": GAIT_GYRO_RANGE},
+            rates={
+                "accel_wr": wr_accel_rate_code(config.chipset, rate),
+                "gyro": mpu_rate_divider(rate),
+            },
+        )
+
+    def read_calibration(self) -> dict[str, Calibration]:
+        """The calibration the unit holds now for its configured ranges (``accel_ln``,
+        ``gyro``, ``mag``, ``accel_wr``)."""
+        config = self.config or self.initialise()
+        payload = self.query(P.Cmd.GET_ALL_CALIBRATION)
+        return parse_all_calibration(payload, chipset=config.chipset, ranges=config.ranges)
+
+    def write_calibration(self, calibrations: Mapping[str, Calibration]) -> CalibrationChange:
+        """Write new calibration blocks to the unit (for its configured ranges), read them
+        back and use them from here on; returns the :class:`CalibrationChange` (also handed
+        out by the next :meth:`read`). A stream is paused for the writing."""
+        config = self.config or self.initialise()
+        unknown = set(calibrations) - set(SENSORS)
+        if unknown:
+            raise DeviceError(
+                f"cannot write a calibration for {', '.join(sorted(unknown))}; "
+                f"use {', '.join(SENSORS)}"
+            )
+        was_streaming = self.streaming
+        if was_streaming:
+            self.stop()
+        blocks = {s: c.to_bytes(sensor=s) for s, c in calibrations.items()}
+        for sensor, block in blocks.items():
+            self.request(P.encode_set_calibration(sensor, block))
+        payload = self.query(P.Cmd.GET_ALL_CALIBRATION)
+        order = list(SENSORS)
+        for sensor, block in blocks.items():
+            i = order.index(sensor)
+            if payload[21 * i : 21 * (i + 1)] != block:
+                raise DeviceError(
+                    f"{self.port}: the unit did not keep the {sensor} calibration written to it; "
+                    "check that its firmware accepts calibration over Bluetooth"
+                )
+        cals = parse_all_calibration(payload, chipset=config.chipset, ranges=config.ranges)
+        self._set_config(replace(config, calibration={s: cals[s] for s in SENSORS}))
+        change = CalibrationChange(
+            device=self.label,
+            t_s=self._last_t_s if self._last_t_s is not None else 0.0,
+            calibration=bytes(payload),
+            description="written to the unit: " + ", ".join(blocks),
+            host_time_ns=self._wall_ns(),
+        )
+        self._pending.append(change)
+        if was_streaming:
+            self._resume("paused to write the calibration")
+        return change
+
+    def _resume(self, reason: str) -> None:
+        """Start streaming again on the same link after a pause (a new timestamp segment)."""
+        self._flush_held_back()
+        self._record(self.link.resumed(self._wall_ns(), reason))
+        self._open_gap(reason)
+        self.start()
+
+    def _open_gap(self, reason: str) -> None:
+        """The samples stop here (all held-back ones decoded): the next block closes the gap."""
+        t0 = self._last_t_s if self._last_t_s is not None else 0.0
+        self._gap_open = (t0, self._last_seq, reason)
+
     def _restore(self, config: UnitConfig) -> None:
         """Write a whole configuration back (after a reconnection)."""
-        self.request(P.encode_set_sampling_rate(config.divider))
-        self.request(P.encode_set_sensors(config.sensors))
-        self.request(P.encode_set_config_bytes(config.config_bytes()))
+        self.request(P.encode(P.Cmd.SET_SAMPLING_RATE, config.divider))
+        self.request(P.encode(P.Cmd.SET_SENSORS, config.sensors))
+        self.request(P.encode(P.Cmd.SET_CONFIG_BYTES, config.config_bytes()))
         new = self._read_layout(replace(config))
         if new.inquiry_payload() != config.inquiry_payload():
             logger.warning("%s: configuration after reconnection differs", self.port)
         self._set_config(new)
+        self._enable_crc()
 
     def start(self) -> None:
         """Start streaming."""
         if self.config is None:
             self.initialise()
-        self.request(P.encode_start_streaming())
+        self.request(P.encode(P.Cmd.START_STREAMING))
         self.streaming = True
         now = self._clock_ns()
         self._last_data_ns = now
@@ -468,106 +737,130 @@ class DeviceSession:
 
     def stop(self) -> None:
         """Stop streaming; samples received until the ACK are kept for :meth:`read`."""
-        self.request(P.encode_stop_streaming())
+        self.request(P.encode(P.Cmd.STOP_STREAMING), interruptible=False)
         self.streaming = False
 
     def request_battery(self) -> None:
         """Ask for the battery voltage; the answer updates :attr:`battery_mv`."""
-        if self.config is not None and self.config.firmware.ident == 3:
-            self.request(P.encode_get_battery())
+        if self.config is not None and self.config.firmware.knows(P.Cmd.GET_BATTERY):
+            self.request(P.encode(P.Cmd.GET_BATTERY))
             self._last_battery_ns = self._clock_ns()
 
     def read(self) -> list[SessionItem]:
-        """Samples and gaps received since the last call (waits up to the read timeout).
+        """Samples, gaps and calibration changes received since the last call (waits up to the
+        read timeout).
 
-        While streaming: requests the battery periodically, reconnects after link loss and
-        raises :class:`DeviceTimeout` when the unit stays silent for ``stream_timeout_s``."""
+        While streaming: requests the battery periodically; after a hang-up or a stall hands
+        over what was received, then reconnects (blocking, up to ``reconnect_for_s``); raises
+        :class:`DeviceError` when the unit is lost for good."""
+        if self._lost is not None:
+            reason, self._lost = self._lost, None
+            self._reconnect(reason)
+            return self._take()
+        if self._stop_event.is_set():
+            return self._take()
         try:
             self._pump()
             if self.streaming:
                 now = self._clock_ns()
                 if now - self._last_data_ns > self.settings.stream_timeout_s * 1e9:
-                    if self.stream is not None:  # a last packet waiting for its look-ahead
-                        last = self._last_data_ns
-                        for block in self.stream.flush():
-                            self._on_block(block)
-                        self._last_data_ns = last
-                    out = self._take()
-                    if out:
-                        return out  # hand over what was received before raising
-                    raise DeviceTimeout(
-                        f"{self.port}: no data for {self.settings.stream_timeout_s:g} s while "
-                        "streaming; the unit stalled (check its battery and range)"
+                    self._link_lost(
+                        f"no data for {self.settings.stream_timeout_s:g} s (the unit stalled)",
+                        "stalled",
                     )
-                if now - self._last_battery_ns > self.settings.battery_period_s * 1e9:
-                    try:
-                        self.request_battery()
-                    except LinkLost:
-                        raise
-                    except DeviceError as exc:
-                        # unanswered (or an FE among garbage taken for a NACK): asked again
-                        # after a period; a unit that went silent is reported by the stream
-                        # timeout, which names the real problem
-                        self._last_battery_ns = self._clock_ns()
-                        logger.info("%s: battery request failed: %s", self.port, exc)
+                elif now - self._last_battery_ns > self.settings.battery_period_s * 1e9:
+                    self._battery_in_stream()
         except LinkLost as exc:
-            if not (self.streaming and self.settings.reconnect):
+            if not self.streaming:
                 raise
-            logger.warning("%s", exc)
-            self._reconnect()
+            self._link_lost(str(exc), "link lost")
         return self._take()
+
+    def _battery_in_stream(self) -> None:
+        try:
+            self.request_battery()
+        except (LinkLost, StopRequested):
+            raise
+        except DeviceError as exc:
+            # unanswered (or an FE among garbage taken for a NACK): asked again after a period;
+            # a unit that went silent is reported as a stall, which names the real problem
+            self._last_battery_ns = self._clock_ns()
+            logger.info("%s: battery request failed: %s", self.port, exc)
+
+    def _link_lost(self, why: str, kind: str) -> None:
+        """The link is gone (hang-up) or silent (stall): decode what was held back, mark the
+        gap, close the port; the next :meth:`read` reconnects (or raises, without
+        reconnection)."""
+        logger.warning("%s: %s", self.port, why)
+        last = self._last_data_ns
+        items, event = self.link.lost(self._wall_ns(), why)
+        self._record(event)
+        self._take_items(items, None)
+        self._last_data_ns = last
+        self._open_gap(f"{kind}; reconnected")
+        self._close_transport()
+        if self.crc_bytes:
+            # a unit switches its CRC off when the link drops; replies with one still decode
+            self.crc_bytes = 0
+            assert self.config is not None
+            self._set_config(self.config)
+        if not self.settings.reconnect:
+            self.streaming = False
+            raise DeviceError(
+                f"{self.port}: {why}; reconnection is off. Check that the unit is on, charged "
+                "and within range"
+            )
+        self._lost = kind
 
     def _take(self) -> list[SessionItem]:
         out, self._pending = self._pending, []
         return out
 
-    def _reconnect(self) -> None:
-        """Reopen the port with back-off, restore the configuration and resume streaming."""
+    def _reconnect(self, kind: str) -> None:
+        """Reopen the port with back-off for ``reconnect_for_s``, restore the configuration and
+        resume streaming; a stop request ends the attempts at once."""
         assert self.config is not None
         config = self.config
-        lost_ns = self._clock_ns()
-        self._gap_open = (
-            self._last_t_s if self._last_t_s is not None else 0.0,
-            self._last_seq,
-            lost_ns,
-        )
-        # what is left in the decoder belongs to the old link
-        if self.stream is not None:
-            for block in self.stream.flush():
-                self._on_block_before_gap(block)
-        if self.transport is not None:
-            self.transport.close()
-            self.transport = None
-        delay = self.settings.backoff_initial_s
+        s = self.settings
+        deadline = self._clock_ns() + int(s.reconnect_for_s * 1e9)
+        delay = s.backoff_initial_s
+        attempts = 0
         last_error: Exception | None = None
-        for attempt in range(1, self.settings.reconnect_attempts + 1):
-            self._sleep(delay)
+        while True:
+            if self._stop_event.wait(max(0.0, min(delay, (deadline - self._clock_ns()) / 1e9))):
+                self.streaming = False
+                return
+            attempts += 1
             try:
                 self.open()
                 self._replies.clear()
                 self._stop_quietly()
                 self._restore(config)
                 elapsed_ticks = int((self._clock_ns() - self._last_data_ns) * P.CLOCK_HZ / 1e9)
-                self.decoder.new_segment(elapsed_ticks=elapsed_ticks)
+                self._record(self.link.reconnected(self._wall_ns(), elapsed_ticks, kind))
                 self.start()
                 self.reconnects += 1
-                logger.info("%s: reconnected (attempt %d)", self.port, attempt)
+                logger.info("%s: reconnected (attempt %d)", self.port, attempts)
+                return
+            except StopRequested:
+                self._close_transport()
+                self.streaming = False
                 return
             except DeviceError as exc:
                 last_error = exc
-                logger.info("%s: reconnection attempt %d failed: %s", self.port, attempt, exc)
-                if self.transport is not None:
-                    self.transport.close()
-                    self.transport = None
-                delay = min(delay * 2, self.settings.backoff_max_s)
+                logger.info("%s: reconnection attempt %d failed: %s", self.port, attempts, exc)
+                self._close_transport()
+            if self._clock_ns() >= deadline:
+                break
+            delay = min(delay * 2, s.backoff_max_s)
         self.streaming = False
         raise DeviceError(
-            f"{self.port}: link lost for good after {self.settings.reconnect_attempts} "
-            f"reconnection attempts ({last_error})"
+            f"{self.port}: link lost for good: no answer in {s.reconnect_for_s:g} s of "
+            f"reconnection attempts ({attempts}; last: {last_error}). Check that the unit is "
+            "switched on and charged, within range, and still paired (rfcomm bind)"
         )
 
-    def _on_block_before_gap(self, block: SampleBlock) -> None:
-        gap, self._gap_open = self._gap_open, None
-        self._on_block(block)
-        if gap is not None:
-            self._gap_open = (self._last_t_s or 0.0, self._last_seq, gap[2])
+    def _close_transport(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+            self.transport = None

@@ -17,16 +17,14 @@ import numpy.typing as npt
 
 from shimmerlive.device import calibration as cal
 from shimmerlive.device.calibration import Calibration
+from shimmerlive.device.framing import Ack, DataPackets, Decoder, Nack, Response
+from shimmerlive.device.layout import ADC_CHANNELS
+from shimmerlive.device.plausibility import ImplausibleMark, JumpCheck
 from shimmerlive.device.protocol import (
     CHANNEL_IDS,
     CLOCK_HZ,
-    Ack,
-    DataPackets,
-    Decoder,
     FirmwareVersion,
-    Nack,
     PacketLayout,
-    Response,
     Sensor,
     channel_spec,
     channels_for_sensors,
@@ -44,17 +42,6 @@ TRIAXIAL = {
     "accel_wr": ("accel_wr_x", "accel_wr_y", "accel_wr_z"),
     "gyro": ("gyro_x", "gyro_y", "gyro_z"),
     "mag": ("mag_x", "mag_y", "mag_z"),
-}
-ADC_CHANNELS = {
-    "ext_adc_a7",
-    "ext_adc_a6",
-    "ext_adc_a15",
-    "int_adc_a1",
-    "int_adc_a12",
-    "int_adc_a13",
-    "int_adc_a14",
-    "strain_high",
-    "strain_low",
 }
 LOGANDSTREAM = FirmwareVersion(3, 0, 16, 0)
 BTSTREAM = FirmwareVersion(1, 0, 7, 0)
@@ -418,6 +405,7 @@ class StreamDecoder:
         crc_bytes: int = 0,
         tolerance_ticks: int = 2,
         decoder: Decoder | None = None,
+        check_jumps: bool = False,
     ) -> None:
         self.info = info
         self.config = UnitConfig.from_device_info(info)
@@ -428,16 +416,31 @@ class StreamDecoder:
         self.decoder = decoder
         self.responses: list[Response] = []
         self.battery_mv: float | None = None
+        self.jumps = JumpCheck()
+        self._jumps_wanted = check_jumps
+        self._check_jumps = check_jumps and crc_bytes == 0
+        self._marks: list[ImplausibleMark] = []
         self._first_ticks: int | None = None
         self._seq = -1
 
     def reconfigure(self, info: DeviceInfo, *, crc_bytes: int = 0) -> None:
-        """A new configuration (e.g. rate or sensors changed between streams); time and
-        sample numbering continue."""
+        """A new configuration (e.g. rate or sensors changed between streams, the CRC switched
+        on); time and sample numbering continue."""
         self.info = info
         self.config = UnitConfig.from_device_info(info)
         self.layout = self.config.layout(crc_bytes=crc_bytes)
         self.decoder.set_layout(self.layout, self.config.divider)
+        self._check_jumps = self._jumps_wanted and crc_bytes == 0
+
+    @property
+    def implausible_samples(self) -> int:
+        """Samples flagged as implausible jumps (checked while the CRC is off)."""
+        return self.jumps.flagged
+
+    def take_implausible(self) -> list[ImplausibleMark]:
+        """The implausible samples flagged since the last call, one mark per block."""
+        out, self._marks = self._marks, []
+        return out
 
     def feed_tx(self, data: bytes) -> None:
         """Bytes sent to the device: the responses they ask for are then recognised (replaying
@@ -518,13 +521,14 @@ class StreamDecoder:
         self._seq = int(seq[-1])
         raw = self.layout.decode(batch.packets)
         chans, units = calibrate_packets(self.config, raw)
-        return SampleBlock(
-            device=self.info.device,
-            t_s=(batch.ticks - self._first_ticks) / CLOCK_HZ,
-            seq=seq.astype(np.int64),
-            channels=chans,
-            units=units,
-        )
+        t_s = (batch.ticks - self._first_ticks) / CLOCK_HZ
+        seq = seq.astype(np.int64)
+        if self._check_jumps:
+            mark = self.jumps.check(t_s, seq, chans, raw)
+            if mark is not None:
+                self._marks.append(mark)
+                del self._marks[:-1000]
+        return SampleBlock(device=self.info.device, t_s=t_s, seq=seq, channels=chans, units=units)
 
 
 __all__ = [

@@ -22,9 +22,10 @@ from typing import Any
 import numpy as np
 
 from shimmerlive.algorithms import DeviceResult
+from shimmerlive.device.session import RawSinkItem
 from shimmerlive.pipeline.processor import Processor
 from shimmerlive.pipeline.threads import Pipeline, Sink, Status
-from shimmerlive.records import CalibrationChange, DeviceInfo, Label, RawChunk, SampleBlock
+from shimmerlive.records import CalibrationChange, DeviceInfo, Label, SampleBlock
 from shimmerlive.sources.live import DeviceSource
 
 logger = logging.getLogger(__name__)
@@ -128,10 +129,10 @@ class _RawBuffer:
 
     def __init__(self, recorder: Any) -> None:
         self.recorder = recorder
-        self.pending: list[RawChunk] = []
+        self.pending: list[RawSinkItem] = []
         self.ready = False
 
-    def __call__(self, chunk: RawChunk) -> None:
+    def __call__(self, chunk: RawSinkItem) -> None:
         if self.ready:
             self.recorder.write_raw(chunk)
         else:

@@ -32,6 +32,7 @@ from mcap.writer import CompressionType, Writer
 
 from shimmerlive import __version__
 from shimmerlive import recording_schema as rs
+from shimmerlive.device.link import LinkEvent
 from shimmerlive.errors import RecordingError
 from shimmerlive.records import (
     CHANNEL_UNITS,
@@ -62,6 +63,7 @@ KIND_GAIT_EVENT = "gait_event"
 KIND_STRIDE = "stride"
 KIND_LINK_GAP = "link_gap"
 KIND_CALIBRATION = "calibration"
+KIND_LINK_EVENT = "link_event"
 
 _EVENT_CHANNELS: dict[type, tuple[str, str, str]] = {
     # record type → (kind, topic suffix, protobuf message)
@@ -80,6 +82,28 @@ _COMPRESSION = {
 
 def _ns(seconds: float) -> int:
     return round(seconds * 1e9)
+
+
+def _config_msg(info: DeviceInfo) -> Any:
+    """The ``DeviceConfig`` message of a device's configuration."""
+    msg = rs.DeviceConfig(
+        device=info.device,
+        name=info.name,
+        placement=info.placement,
+        side=info.side,
+        sample_rate_hz=float(info.sample_rate_hz),
+        firmware=info.firmware,
+        hardware=info.hardware,
+        timestamp_bytes=int(info.timestamp_bytes),
+        channels=list(info.channels),
+        inquiry=bytes(info.inquiry),
+        calibration=bytes(info.calibration),
+    )
+    for range_name, code in info.ranges.items():
+        msg.ranges[str(range_name)] = int(code)
+    for key, text in info.extra.items():
+        msg.extra[str(key)] = str(text)
+    return msg
 
 
 class McapRecorder:
@@ -201,24 +225,7 @@ class McapRecorder:
     def add_device(self, info: DeviceInfo) -> None:
         """Record the configuration of a device (call again after a reconfiguration: the later
         record supersedes the earlier one)."""
-        msg = rs.DeviceConfig(
-            device=info.device,
-            name=info.name,
-            placement=info.placement,
-            side=info.side,
-            sample_rate_hz=float(info.sample_rate_hz),
-            firmware=info.firmware,
-            hardware=info.hardware,
-            timestamp_bytes=int(info.timestamp_bytes),
-            channels=list(info.channels),
-            inquiry=bytes(info.inquiry),
-            calibration=bytes(info.calibration),
-        )
-        for range_name, code in info.ranges.items():
-            msg.ranges[str(range_name)] = int(code)
-        for key, text in info.extra.items():
-            msg.extra[str(key)] = str(text)
-        data = msg.SerializeToString()
+        data = _config_msg(info).SerializeToString()
 
         def write() -> None:
             channel = self._channel(info.device, KIND_CONFIG, "config", "DeviceConfig")
@@ -230,9 +237,13 @@ class McapRecorder:
 
         self._guard(write)
 
-    def write_raw(self, chunk: RawChunk) -> None:
+    def write_raw(self, chunk: RawChunk | LinkEvent) -> None:
         """Record bytes exactly as received from (``rx``) or sent to (``tx``) a device, with the
-        host receive time as the message log time."""
+        host receive time as the message log time; a :class:`LinkEvent` (what a device session
+        hands its raw sink beside the bytes) goes to :meth:`write_link_event`."""
+        if isinstance(chunk, LinkEvent):
+            self.write_link_event(chunk)
+            return
         if chunk.direction not in ("rx", "tx"):
             raise ValueError(f"RawChunk.direction must be 'rx' or 'tx', got {chunk.direction!r}")
 
@@ -243,12 +254,37 @@ class McapRecorder:
             channel = self._channel(
                 dev, KIND_RAW, f"raw/{chunk.direction}", None, {"direction": chunk.direction}
             )
-            seq = self._raw_seq.get(dev, 0)
-            self._raw_seq[dev] = seq + 1
             t = int(chunk.host_time_ns)
-            self._add(channel, t, t, bytes(chunk.data), sequence=seq)
+            self._add(channel, t, t, bytes(chunk.data), sequence=self._next_raw_seq(dev))
 
         self._guard(write)
+
+    def write_link_event(self, event: LinkEvent) -> None:
+        """Record a step of a device's link (``/{dev}/raw/link``), in order with its raw
+        chunks: it shares their MCAP ``sequence`` counter."""
+        msg = rs.LinkEventMsg(
+            device=event.device,
+            kind=event.kind,
+            host_time_ns=int(event.host_time_ns),
+            crc_bytes=int(event.crc_bytes),
+            elapsed_ticks=-1 if event.elapsed_ticks is None else int(event.elapsed_ticks),
+            reason=event.reason,
+        )
+        if event.info is not None:
+            msg.config.CopyFrom(_config_msg(event.info))
+        data = msg.SerializeToString()
+
+        def write() -> None:
+            channel = self._channel(event.device, KIND_LINK_EVENT, "raw/link", "LinkEvent")
+            t = int(event.host_time_ns)
+            self._add(channel, t, t, data, sequence=self._next_raw_seq(event.device))
+
+        self._guard(write)
+
+    def _next_raw_seq(self, device: str) -> int:
+        seq = self._raw_seq.get(device, 0)
+        self._raw_seq[device] = seq + 1
+        return seq
 
     def write_samples(self, block: SampleBlock) -> None:
         """Record calibrated samples, one protobuf ``ImuSample`` message per sample."""

@@ -3,7 +3,13 @@
 ``connect()`` opens the port, initialises and configures the unit on the caller's thread (so a
 missing port or a silent unit fails before anything starts); ``items()`` then streams, on the
 reader thread, until ``request_stop()`` (any thread), ``duration_s`` of sensor time, or the
-generator is closed — in every case the unit is told to stop and the port is closed.
+generator is closed — in every case the unit is told to stop and the port is closed. On a stop
+or the end of ``duration_s`` the samples received up to the unit's stop are yielded too, so the
+source yields exactly what a recording of the session holds.
+
+A hang-up or a stall is survived (the session reopens the port for ``reconnect_for_s``, see
+:class:`~shimmerlive.device.session.SessionSettings`); a unit lost for good ends ``items()``
+with a :class:`~shimmerlive.errors.DeviceError` after everything received was yielded.
 """
 
 from __future__ import annotations
@@ -11,16 +17,28 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future
+from typing import Any, TypeVar, cast
 
-from shimmerlive.device.session import DeviceSession, SessionSettings
-from shimmerlive.records import DeviceInfo, RawChunk, SampleBlock
+from shimmerlive.device.session import DeviceSession, RawSinkItem, SessionSettings
+from shimmerlive.records import DeviceInfo, SampleBlock
 from shimmerlive.sources.base import SourceItem
 
 logger = logging.getLogger(__name__)
 
+T = TypeVar("T")
+
 
 class DeviceSource:
-    """One unit on ``port``, labelled ``label`` in every record."""
+    """One unit on ``port``, labelled ``label`` in every record.
+
+    ``gait_setup`` sets the unit up for gait analysis at connect
+    (:meth:`DeviceSession.configure_for_gait`: wide-range accelerometer ±16 g, gyroscope
+    ±2000 deg/s); without it (the default) the unit keeps its own configuration
+    (``--keep-config``). Items are sample blocks, link gaps and, after a calibration was
+    written to the unit, :class:`~shimmerlive.records.CalibrationChange` records.
+    ``raw_sink`` receives every raw chunk and link event of the session (for the recorder).
+    """
 
     format = "live"
 
@@ -33,16 +51,20 @@ class DeviceSource:
         placement: str = "",
         side: str = "",
         duration_s: float | None = None,
-        raw_sink: Callable[[RawChunk], None] | None = None,
+        raw_sink: Callable[[RawSinkItem], None] | None = None,
         settings: SessionSettings | None = None,
+        gait_setup: bool = False,
     ) -> None:
         self.path = port
         self.label = label
         self.rate_hz = rate_hz
         self.duration_s = duration_s
+        self.gait_setup = gait_setup
         self.warnings: list[str] = []
         self.devices: list[DeviceInfo] = []
         self._stop = threading.Event()
+        self._calls: list[tuple[Callable[[DeviceSession], Any], Future[Any]]] = []
+        self._calls_lock = threading.Lock()
         self.session = DeviceSession(
             port,
             label=label,
@@ -57,7 +79,9 @@ class DeviceSource:
         self.session.open()
         try:
             self.session.initialise()
-            if self.rate_hz is not None:
+            if self.gait_setup:
+                self.session.configure_for_gait(rate_hz=self.rate_hz)
+            elif self.rate_hz is not None:
                 self.session.configure(rate_hz=self.rate_hz)
         except BaseException:
             self.session.close()
@@ -67,8 +91,30 @@ class DeviceSource:
         return info
 
     def request_stop(self) -> None:
-        """Stop streaming at the next read (any thread)."""
+        """Stop streaming at once (any thread): a reconnection back-off or a wait for the
+        unit ends within one read timeout."""
         self._stop.set()
+        self.session.request_stop()
+
+    def call(self, fn: Callable[[DeviceSession], T]) -> Future[T]:
+        """Run ``fn(session)`` on the reader thread between two reads (any thread), e.g.
+        ``source.call(lambda s: s.write_calibration(cals))``; its result (or error) arrives in
+        the returned future. What it hands out (a calibration change) is yielded in order."""
+        future: Future[T] = Future()
+        with self._calls_lock:
+            self._calls.append((fn, future))
+        return future
+
+    def _run_calls(self) -> None:
+        with self._calls_lock:
+            calls, self._calls = self._calls, []
+        for fn, future in calls:
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                future.set_result(fn(self.session))
+            except Exception as exc:  # handed to the caller through the future
+                future.set_exception(exc)
 
     def items(self) -> Iterator[SourceItem]:
         if not self.devices:
@@ -76,8 +122,10 @@ class DeviceSource:
         try:
             self.session.start()
             while not self._stop.is_set():
+                if self._calls:
+                    self._run_calls()
                 for item in self.session.read():
-                    yield item
+                    yield cast(SourceItem, item)
                     if (
                         self.duration_s is not None
                         and isinstance(item, SampleBlock)
@@ -85,7 +133,14 @@ class DeviceSource:
                         and item.t_s[-1] >= self.duration_s
                     ):
                         self._stop.set()
+            # what arrived until the unit stopped is in the recording: hand it over as well
+            for item in self.session.finish():
+                yield cast(SourceItem, item)
         finally:
+            with self._calls_lock:
+                calls, self._calls = self._calls, []
+            for _, future in calls:
+                future.cancel()
             self.session.close()
             logger.info(
                 "%s: closed after %d lost samples, %d reconnections",

@@ -19,7 +19,7 @@ import logging
 import math
 import os
 import struct
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -30,6 +30,8 @@ from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Sc
 from mcap.stream_reader import StreamReader
 
 from shimmerlive import recording_schema as rs
+from shimmerlive.device.link import LINK_EVENT_KINDS, LinkEvent, LinkReplay
+from shimmerlive.device.unit import StreamDecoder
 from shimmerlive.errors import ProtocolError, RecordingError
 from shimmerlive.records import (
     CHANNEL_UNITS,
@@ -62,7 +64,10 @@ class Recording:
     samples as blocks (a new block starts where the set of channels changes). ``labels`` are
     merged (a label written again when it closed appears once, with its end), sorted by start.
     ``events`` are gait events, strides, link gaps and calibration changes in file order.
-    ``complete`` is False when the file has no footer (the writer did not close it).
+    ``link_events`` holds each device's link events (reconnections, configurations restored,
+    flushes: the steps of the live decoding), each with the number of that device's raw chunks
+    recorded before it. ``complete`` is False when the file has no footer (the writer did not
+    close it).
     """
 
     path: str
@@ -74,6 +79,7 @@ class Recording:
     samples: dict[str, list[SampleBlock]] = field(default_factory=dict)
     labels: list[Label] = field(default_factory=list)
     events: list[RecordedEvent] = field(default_factory=list)
+    link_events: dict[str, list[tuple[int, LinkEvent]]] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     complete: bool = False
     flush_interval_s: float | None = None
@@ -214,7 +220,23 @@ def _decode_event(kind: str, data: bytes) -> RecordedEvent | Label:
     raise ValueError(f"unknown channel kind {kind!r}")
 
 
+def _decode_link_event(data: bytes) -> LinkEvent:
+    m = rs.LinkEventMsg.FromString(data)
+    if m.kind not in LINK_EVENT_KINDS:
+        raise ValueError(f"unknown link event kind {m.kind!r}")
+    return LinkEvent(
+        device=m.device,
+        host_time_ns=int(m.host_time_ns),
+        kind=m.kind,
+        info=_config_to_info(m.config) if m.HasField("config") else None,
+        crc_bytes=int(m.crc_bytes),
+        elapsed_ticks=None if m.elapsed_ticks < 0 else int(m.elapsed_ticks),
+        reason=m.reason,
+    )
+
+
 _EXPECTED_SCHEMA = {
+    "link_event": "LinkEvent",
     "config": "DeviceConfig",
     "imu": "ImuSample",
     "label": "Label",
@@ -311,6 +333,10 @@ class _Reader:
         try:
             if kind == "imu":
                 self._collector(device, channel).add(rs.ImuSample.FromString(msg.data))
+            elif kind == "link_event":
+                event = _decode_link_event(msg.data)
+                position = len(self.rec.raw.get(event.device, ()))
+                self.rec.link_events.setdefault(event.device, []).append((position, event))
             elif kind == "config":
                 info = _config_to_info(rs.DeviceConfig.FromString(msg.data))
                 self._add_config(info)
@@ -624,8 +650,14 @@ class RecordingSource:
             has_samples = bool(self.recording.samples.get(dev))
             problem = ""
             if use_raw and has_raw:
-                # The raw stream is decoded from its start: with the configuration recorded first.
-                first = next(c for c in [*self.recording.configs, info] if c.device == dev)
+                # With link events, the raw stream decodes with the configurations the session
+                # learnt, where it learnt them; without (older and simulated recordings), with
+                # the configuration recorded first, from its start.
+                events = self.recording.link_events.get(dev, [])
+                configured = [e.info for _, e in events if e.kind == "configured" and e.info]
+                first = next(
+                    c for c in [*configured, *self.recording.configs, info] if c.device == dev
+                )
                 try:
                     _new_decoder(first)
                 except (ProtocolError, ValueError) as exc:
@@ -678,33 +710,33 @@ class RecordingSource:
             yield item
 
     def _decode_raw(self, info: DeviceInfo) -> Iterator[SampleBlock]:
-        """The raw rx bytes decoded again, in batches of about a second of data (decoding each
-        read on its own costs a call per packet), yielded as blocks of at most
-        ``max_block_samples`` samples."""
-        decoder = _new_decoder(self._decode_info.get(info.device, info))
-        batch: list[RawChunk] = []
-        batch_bytes = 0
+        """The raw chunks decoded again with the live session's steps (its link events), in
+        blocks of at most ``max_block_samples``. Each sample carries the host time the live
+        session gave it (from the calibrated channel) where the recording holds it, else the
+        receive time of its chunk."""
+        dev = info.device
+        events = self.recording.link_events.get(dev, [])
+        replay = LinkReplay(
+            dev,
+            first_info=None if events else self._decode_info.get(dev, info),
+            batch_bytes=_DECODE_BATCH_BYTES,
+        )
+        live_hosts = _live_host_times(self.recording.samples.get(dev, []))
         out = _Coalescer(self.max_block_samples)
+        next_event = 0
         try:
-            for chunk in self.recording.raw.get(info.device, ()):
-                if chunk.direction != "rx":
-                    # commands tell the decoder which answers to expect (no false resyncs)
-                    yield from out.add(_decode_batch(decoder, batch))
-                    batch, batch_bytes = [], 0
-                    decoder.feed_tx(chunk.data)
-                    continue
-                batch.append(chunk)
-                batch_bytes += len(chunk.data)
-                if batch_bytes >= _DECODE_BATCH_BYTES:
-                    yield from out.add(_decode_batch(decoder, batch))
-                    batch, batch_bytes = [], 0
-            yield from out.add(_decode_batch(decoder, batch))
-            last_ns = batch[-1].host_time_ns if batch else 0
-            yield from out.add(_with_host_time(decoder.flush(), last_ns))
+            for i, chunk in enumerate(self.recording.raw.get(dev, ())):
+                while next_event < len(events) and events[next_event][0] <= i:
+                    yield from out.add(live_hosts(replay.add(events[next_event][1])))
+                    next_event += 1
+                yield from out.add(live_hosts(replay.add(chunk)))
+            for _, event in events[next_event:]:
+                yield from out.add(live_hosts(replay.add(event)))
+            yield from out.add(live_hosts(replay.finish()))
             yield from out.flush()
         except ProtocolError as exc:  # a file problem here, not a device one
             raise RecordingError(
-                f"{self.path}: the raw bytes of device {info.device!r} do not decode ({exc})"
+                f"{self.path}: the raw bytes of device {dev!r} do not decode ({exc})"
             ) from exc
 
 
@@ -712,31 +744,31 @@ class RecordingSource:
 _DECODE_BATCH_BYTES = 2048
 
 
-def _decode_batch(decoder: Any, batch: list[RawChunk]) -> list[SampleBlock]:
-    """Decode consecutive received chunks in one call; each sample gets the receive time of the
-    chunk its last byte arrived in, counting packets back from the end of the batch. Exact when
-    the batch holds only data packets; in-stream answers (battery) or lost bytes shift it by at
-    most a read or two (tens of ms), which only the ``wall_time`` timeline sees."""
-    if not batch:
-        return []
-    blocks = [b for b in decoder.feed(b"".join(c.data for c in batch)) if len(b)]
-    if not blocks:
-        return []
-    ends = np.cumsum([len(c.data) for c in batch])
-    hosts = np.array([c.host_time_ns for c in batch], dtype=np.int64)
-    size = int(decoder.layout.size)
-    m = sum(len(b) for b in blocks)
-    # the k-th of the m samples (0-based) ends about (m - 1 - k) packets before the batch end
-    pos = ends[-1] - size * (m - 1 - np.arange(m)) - 1
-    host_all = hosts[np.clip(np.searchsorted(ends, pos, side="right"), 0, len(batch) - 1)]
-    out, k = [], 0
-    for b in blocks:
-        n = len(b)
-        if b.host_time_ns is None:
-            b = replace(b, host_time_ns=host_all[k : k + n])
-        out.append(b)
-        k += n
-    return out
+def _live_host_times(
+    recorded: list[SampleBlock],
+) -> Callable[[list[SampleBlock]], list[SampleBlock]]:
+    """Gives decoded blocks the host times the live session recorded for the same samples
+    (by sample index), keeping their own where the calibrated channel has none."""
+    with_host = [b for b in recorded if b.host_time_ns is not None and len(b)]
+    if not with_host:
+        return lambda blocks: blocks
+    seqs = np.concatenate([b.seq for b in with_host])
+    hosts = np.concatenate([np.asarray(b.host_time_ns) for b in with_host])
+    order = np.argsort(seqs, kind="stable")
+    seqs, hosts = seqs[order], hosts[order]
+
+    def apply(blocks: list[SampleBlock]) -> list[SampleBlock]:
+        out = []
+        for b in blocks:
+            idx = np.clip(np.searchsorted(seqs, b.seq), 0, seqs.shape[0] - 1)
+            found = seqs[idx] == b.seq
+            if found.any():
+                own = np.zeros(len(b), np.int64) if b.host_time_ns is None else b.host_time_ns
+                b = replace(b, host_time_ns=np.where(found, hosts[idx], own))
+            out.append(b)
+        return out
+
+    return apply
 
 
 class _Coalescer:
@@ -779,17 +811,5 @@ class _Coalescer:
         )
 
 
-def _new_decoder(info: DeviceInfo) -> Any:
-    from shimmerlive.device.unit import StreamDecoder  # pure device layer, imported when needed
-
+def _new_decoder(info: DeviceInfo) -> StreamDecoder:
     return StreamDecoder(info)
-
-
-def _with_host_time(blocks: Iterable[SampleBlock], host_ns: int) -> Iterator[SampleBlock]:
-    """Blocks decoded from one received chunk carry that chunk's receive time."""
-    for block in blocks:
-        if len(block) == 0:
-            continue
-        if block.host_time_ns is None:
-            block = replace(block, host_time_ns=np.full(len(block), host_ns, dtype=np.int64))
-        yield block

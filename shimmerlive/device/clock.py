@@ -1,0 +1,148 @@
+"""The device clock mapped to host time: a running linear fit of receive times.
+
+Pure module (no clock is read here; the session passes the receive times in).
+
+A Shimmer3 stamps every sample with its own 32768 Hz clock (*sensor time* ``t_s`` once
+unwrapped, from the first sample). The host sees a sample only when Bluetooth delivers it, some
+milliseconds to (rarely) a second later, in bursts. :class:`ClockFit` fits
+
+    host_ns ≈ host_ref + a + b · (t_s − t_ref),    b = 1 / (1 + drift)
+
+to the pairs (sensor time of the last sample completed by a read, host time of that read) over a
+sliding window, dropping late reads (a delivery delay is never negative, so outliers are late),
+and maps every sample's sensor time to a host time that does not jitter with delivery. The
+offset includes the typical delivery latency; ``residual_ms`` is the RMS scatter of the reads
+about the fit, a measure of that jitter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+
+@dataclass(frozen=True, slots=True)
+class ClockEstimate:
+    """The fit at one moment: host time (ns) at sensor time 0, the device clock's rate
+    against the host's (ppm; positive = the device clock runs fast), the RMS residual of the
+    reads about the fit (ms) and the number of reads it rests on."""
+
+    offset_ns: int
+    drift_ppm: float
+    residual_ms: float
+    points: int
+
+
+class ClockFit:
+    """Running least-squares fit of host receive time against sensor time.
+
+    Parameters
+    ----------
+    window_s
+        Sensor time the fit looks back over (older reads are forgotten).
+    refit_every
+        Refit after this many new reads (the fit costs a few hundred µs on a full window).
+    min_span_s
+        Below this span of sensor time the slope is not estimated (taken as 1).
+    """
+
+    def __init__(
+        self, *, window_s: float = 300.0, refit_every: int = 20, min_span_s: float = 2.0
+    ) -> None:
+        self.window_s = float(window_s)
+        self.refit_every = max(1, int(refit_every))
+        self.min_span_s = float(min_span_s)
+        self._t = np.zeros(256)
+        self._h = np.zeros(256)
+        self._n = 0
+        self._start = 0
+        self._ref_t: float | None = None
+        self._ref_h = 0
+        self._since_fit = 0
+        self._a = 0.0  # host seconds (relative to the reference) at the reference sensor time
+        self._b = 1.0  # slope
+        self._residual_s = math.nan
+        self._used = 0
+
+    def add(self, t_s: float, host_ns: int) -> None:
+        """One read: the sensor time of the last sample it completed and when it arrived."""
+        if not (math.isfinite(t_s) and host_ns > 0):
+            return
+        if self._ref_t is None:
+            self._ref_t = float(t_s)
+            self._ref_h = int(host_ns)
+        if self._n == self._t.shape[0]:
+            keep = self._n - self._start
+            if keep * 2 > self._t.shape[0]:
+                self._t = np.concatenate([self._t[self._start : self._n], np.zeros(keep)])
+                self._h = np.concatenate([self._h[self._start : self._n], np.zeros(keep)])
+            else:
+                self._t[:keep] = self._t[self._start : self._n]
+                self._h[:keep] = self._h[self._start : self._n]
+            self._n, self._start = keep, 0
+        self._t[self._n] = t_s - self._ref_t
+        self._h[self._n] = (host_ns - self._ref_h) / 1e9
+        self._n += 1
+        newest = self._t[self._n - 1]
+        while self._start < self._n - 1 and self._t[self._start] < newest - self.window_s:
+            self._start += 1
+        self._since_fit += 1
+        if self._used == 0 or self._since_fit >= self.refit_every or self._n - self._start < 50:
+            self._fit()
+
+    def _fit(self) -> None:
+        self._since_fit = 0
+        t = self._t[self._start : self._n]
+        h = self._h[self._start : self._n]
+        if t.shape[0] == 0:
+            return
+        mask = np.ones(t.shape[0], dtype=bool)
+        for _ in range(2):  # fit, drop the late reads, fit again
+            tm, hm = t[mask], h[mask]
+            span = float(tm.max() - tm.min()) if tm.shape[0] else 0.0
+            if span >= self.min_span_s and tm.shape[0] >= 3:
+                b, a = np.polyfit(tm, hm, 1)
+            else:
+                b, a = 1.0, float(np.median(hm - tm))
+            res = h - (a + b * t)
+            scale = 1.4826 * float(np.median(np.abs(res[mask] - np.median(res[mask]))))
+            limit = max(3.0 * scale, 1e-3)
+            new_mask = res - float(np.median(res[mask])) <= limit
+            if new_mask.sum() < 3 or np.array_equal(new_mask, mask):
+                mask = new_mask if new_mask.sum() >= 3 else mask
+                break
+            mask = new_mask
+        self._a, self._b = float(a), float(b)
+        res = h[mask] - (self._a + self._b * t[mask])
+        self._residual_s = float(np.sqrt(np.mean(res**2))) if res.shape[0] else math.nan
+        self._used = int(mask.sum())
+
+    @property
+    def ready(self) -> bool:
+        return self._used > 0
+
+    def host_ns(self, t_s: npt.ArrayLike) -> npt.NDArray[np.int64]:
+        """Host times (ns) of samples at sensor times ``t_s`` (zeros before the first read)."""
+        t = np.asarray(t_s, dtype=np.float64)
+        if not self.ready or self._ref_t is None:
+            return np.zeros(t.shape, dtype=np.int64)
+        rel = self._a + self._b * (t - self._ref_t)
+        return self._ref_h + np.rint(rel * 1e9).astype(np.int64)
+
+    def estimate(self) -> ClockEstimate | None:
+        """The current fit (``None`` before the first read)."""
+        if not self.ready or self._ref_t is None:
+            return None
+        offset = self._ref_h + round((self._a - self._b * self._ref_t) * 1e9)
+        return ClockEstimate(
+            offset_ns=int(offset),
+            drift_ppm=(1.0 / self._b - 1.0) * 1e6,
+            residual_ms=self._residual_s * 1e3,
+            points=self._used,
+        )
+
+
+__all__ = ["ClockEstimate", "ClockFit"]

@@ -16,6 +16,7 @@ from shimmerlive.report import STRIDE_CSV_COLUMNS, stride_dict
 # Written out by hand on purpose: changing a number here must be a deliberate format change.
 FROZEN = {
     "ImuSample": {"t_s": 1, "seq": 2, "host_time_ns": 3, "accel_ln": 4, "accel_wr": 5, "gyro": 6, "mag": 7, "signals": 8},  # noqa: E501
+    "LinkEvent": {"device": 1, "kind": 2, "host_time_ns": 3, "config": 4, "crc_bytes": 5, "elapsed_ticks": 6, "reason": 7},  # noqa: E501
     "DeviceConfig": {"device": 1, "name": 2, "placement": 3, "side": 4, "sample_rate_hz": 5, "firmware": 6, "hardware": 7, "timestamp_bytes": 8, "channels": 9, "inquiry": 10, "calibration": 11, "ranges": 12, "extra": 13},  # noqa: E501
     "Label": {"text": 1, "start_s": 2, "end_s": 3, "host_time_ns": 4, "kind": 5, "target_ppm": 6, "expected_distance_m": 7},  # noqa: E501
     "GaitEvent": {"device": 1, "kind": 2, "t_s": 3, "sample": 4},

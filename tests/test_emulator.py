@@ -13,7 +13,7 @@ from shimmerlive.device.emulator import EmulatedShimmer, Firmware, Signals, buil
 from shimmerlive.device.link import LinkReplay
 from shimmerlive.device.session import DeviceSession, SessionSettings
 from shimmerlive.device.unit import BTSTREAM, StreamDecoder, UnitConfig, default_unit, raw_values
-from shimmerlive.errors import DeviceError, DeviceTimeout
+from shimmerlive.errors import DeviceError, DeviceTimeout, UsageError
 from shimmerlive.records import LinkGap, RawChunk, SampleBlock
 
 SPEED = 10.0
@@ -39,13 +39,11 @@ def _cat(blocks, name):
 
 def _expected(sig, config, seq, name):
     """The values the unit holds for signal samples ``seq`` after quantisation."""
+    from shimmerlive.device.unit import TRIAXIAL
+
     chans = {k: np.asarray(v)[seq] for k, v in sig.channels.items()}
     raw = raw_values(config, chans, len(seq))
-    axes = {
-        "gyro": ("gyro_x", "gyro_y", "gyro_z"),
-        "accel_ln": ("accel_ln_x", "accel_ln_y", "accel_ln_z"),
-    }
-    u = np.stack([raw[a] for a in axes[name]], axis=1)
+    u = np.stack([raw[a] for a in TRIAXIAL[name]], axis=1)
     return config.calibration[name].calibrate(u)
 
 
@@ -536,3 +534,245 @@ def test_the_battery_is_read_a_second_after_the_start_then_every_period():
     assert max(t for t, k in asked if k == 0) == pytest.approx(1.0, abs=0.05)
     assert [k for t, k in asked if t > 11.5] == [3] * len([t for t, k in asked if t > 11.5])
     assert battery is not None and battery == pytest.approx(fw.battery_mv, abs=2)
+
+
+def _stream_in_thread(source):
+    """Run ``source.items()`` on a thread (as the run's reader does); (items, thread, error)."""
+    items, error = [], []
+
+    def read():
+        try:
+            items.extend(source.items())
+        except Exception as exc:  # handed to the test
+            error.append(exc)
+
+    thread = threading.Thread(target=read, daemon=True)
+    thread.start()
+    return items, thread, error
+
+
+@pytest.mark.parametrize(
+    "faults, settings",
+    [
+        # the link drops for long: the session waits in a 10 s back-off
+        ("hangup@2+1000", SessionSettings(backoff_initial_s=10.0)),
+        # the unit stalls for good: reconnection attempts wait 10 s for each answer
+        ("stall@2", SessionSettings(stream_timeout_s=0.3, command_timeout_s=10.0)),
+    ],
+)
+def test_a_stop_request_ends_the_reconnection_within_a_second(faults, settings):
+    from shimmerlive.sources.live import DeviceSource
+
+    with EmulatedShimmer(signals=builtin_signals(), speed=SPEED, faults=faults) as emu:
+        source = DeviceSource(emu.port, label="r", settings=settings)
+        source.connect()
+        items, thread, error = _stream_in_thread(source)
+        deadline = time.monotonic() + 10
+        while not (emu.hangups or emu._stalled_until):
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        time.sleep(0.8)  # the loss is noticed, the session is waiting
+        t0 = time.monotonic()
+        source.request_stop()
+        thread.join(5)
+        took = time.monotonic() - t0
+    assert not thread.is_alive() and not error
+    assert took < 1.0
+    assert sum(len(b) for b in _blocks(items)) >= 51  # what came before the loss was handed over
+
+
+def test_live_samples_carry_host_times_from_the_clock_fit():
+    chunks = []
+    with (
+        EmulatedShimmer(signals=builtin_signals(), speed=SPEED) as emu,
+        DeviceSession(emu.port, label="r", raw_sink=chunks.append) as s,
+    ):
+        s.initialise()
+        s.start()
+        blocks = _blocks(_collect(s, samples=400))
+        fit = s.clock_fit
+    host = np.concatenate([b.host_time_ns for b in blocks])
+    t = np.concatenate([b.t_s for b in blocks])
+    assert all(np.all(np.diff(b.host_time_ns) >= 0) for b in blocks) and host[0] > 0
+    # the emulated device clock runs SPEED times faster than the host's
+    assert fit is not None and fit.drift_ppm == pytest.approx((SPEED - 1) * 1e6, rel=1e-3)
+    assert fit.residual_ms < 20.0
+    # a sample is mapped close to the moment its bytes arrived, without their jitter
+    rx = [c for c in chunks if isinstance(c, RawChunk) and c.direction == "rx"]
+    first_rx = min(c.host_time_ns for c in rx)
+    assert host[0] >= first_rx - 50_000_000
+    late = slice(len(host) // 2, None)  # once the fit has settled
+    expected = host[late][0] + (t[late] - t[late][0]) / SPEED * 1e9
+    assert np.abs(host[late] - expected).max() < 5e6
+
+
+def test_the_emulated_clock_drifts_and_starts_where_it_is_told():
+    clock = [100.0]
+    emu = EmulatedShimmer(drift_ppm=50.0, clock_offset_s=7.0, clock=lambda: clock[0])
+    other = EmulatedShimmer(drift_ppm=-50.0, clock=lambda: clock[0])
+    emu._t0 = other._t0 = clock[0]
+    assert emu.device_ticks() == 7 * 32768
+    clock[0] += 1000.0  # host seconds
+    assert emu.device_ticks() == int((7 + 1000 * 1.00005) * 32768)
+    assert other.device_ticks() - 1000 * 32768 == pytest.approx(-0.05 * 32768, abs=1)
+    with pytest.raises(UsageError, match="clock drift"):
+        EmulatedShimmer(drift_ppm=float("nan"))
+
+
+def test_configure_for_gait_sets_the_wide_ranges_and_the_unit_scales_its_counts():
+    sig = builtin_signals(102.4, 30)
+    with (
+        EmulatedShimmer(
+            default_unit(divider=320, sensors=int(P.Sensor.ACCEL_LN)), sig, speed=SPEED
+        ) as emu,
+        DeviceSession(emu.port, label="r") as s,
+    ):
+        s.initialise()
+        cfg = s.configure_for_gait()
+        assert (cfg.accel_wr_range, cfg.gyro_range) == (1, 3)  # LSM303AH ±16 g, ±2000 deg/s
+        assert {"accel_ln", "accel_wr", "gyro"} <= {n[: n.rfind("_")] for n in cfg.channel_names}
+        assert cfg.accel_wr_rate == 5 and cfg.mpu_rate_divider == 77  # 200 Hz, 8000/78 Hz
+        assert cfg.calibration["gyro"].sensitivity[0] == 16.4
+        assert emu.firmware.config.config_bytes() == cfg.config_bytes()
+        s.start()
+        blocks = _blocks(_collect(s, samples=200))
+    seq = np.concatenate([b.seq for b in blocks])
+    np.testing.assert_allclose(_cat(blocks, "gyro"), _expected(sig, cfg, seq, "gyro"), atol=1e-9)
+    # ±2000 deg/s in 16 bits: a count is 1/16.4 deg/s, the signal is kept to that
+    want = np.asarray(sig.channels["gyro"])[seq]
+    assert np.abs(_cat(blocks, "gyro") - want).max() <= 0.5 / 16.4 + 1e-9
+
+
+def test_a_calibration_written_to_the_unit_is_what_it_reports_and_uses():
+    from shimmerlive.device.calibration import Calibration
+
+    chunks = []
+    with (
+        EmulatedShimmer(signals=builtin_signals(51.2, 60), speed=SPEED) as emu,
+        DeviceSession(emu.port, label="r", raw_sink=chunks.append) as s,
+    ):
+        s.initialise()
+        old = s.read_calibration()
+        assert old == dict(emu.firmware.config.calibration)
+        s.start()
+        items = _collect(s, samples=100)
+        g = old["gyro"]
+        new = Calibration(
+            offset=np.array([40.0, -25.0, 12.0]),
+            sensitivity=g.sensitivity,
+            alignment=g.alignment,
+        )
+        change = s.write_calibration({"gyro": new})
+        items += _collect(s, samples=100)
+        s.stop()
+        items += s.read()
+        reported = s.read_calibration()
+    assert reported["gyro"] == emu.firmware.config.calibration["gyro"]
+    np.testing.assert_array_equal(reported["gyro"].offset, [40, -25, 12])
+    assert change in items and change.calibration[21:42] == new.to_bytes(sensor="gyro")
+    gaps = [i for i in items if isinstance(i, LinkGap)]
+    assert [g.reason for g in gaps] == ["paused to write the calibration"]
+    # the unit encodes with the new offset and the session decodes with it: the same signal
+    blocks = _blocks(items)
+    seq = np.concatenate([b.seq for b in blocks])
+    want = np.asarray(builtin_signals(51.2, 60).channels["gyro"])[seq]
+    assert np.abs(_cat(blocks, "gyro") - want).max() < 0.05
+    # and replay of the bytes knows when the calibration changed
+    replay = LinkReplay("r")
+    again = [b for c in chunks for b in replay.add(c)] + replay.finish()
+    np.testing.assert_array_equal(_cat(again, "gyro"), _cat(blocks, "gyro"))
+
+
+def _demo_walk():
+    """The demo scenario's signals, unit and the strides of its clean decoding."""
+    from shimmerlive.device.unit import encode_packets
+    from shimmerlive.sim import load_scenario, simulate
+    from shimmerlive.sources.emulated import unit_for_scenario
+
+    scenario = load_scenario("demo")
+    res = simulate(scenario, seed=None)
+    unit = unit_for_scenario(scenario, res.sample_rate_hz)
+    sig = Signals(res.sample_rate_hz, res.channels)
+    info = unit.device_info("right")
+    dec = StreamDecoder(info)
+    clean = dec.feed(encode_packets(unit, res.ticks, res.channels).tobytes()) + dec.flush()
+    return unit, sig, _strides(info, clean)
+
+
+def _strides(info, items):
+    from shimmerlive.pipeline.processor import Processor
+
+    proc = Processor(preset="default", devices=[info])
+    for item in items:
+        if isinstance(item, SampleBlock):
+            proc.feed_block(item)
+    return proc.finish_outputs()[0].strides
+
+
+def _stream_corrupted(unit, sig, crc_bytes):
+    settings = SessionSettings(crc_bytes=crc_bytes, stream_timeout_s=5.0)
+    items = []
+    with (
+        EmulatedShimmer(unit, sig, speed=40.0, faults="flip=0.01,seed=1") as emu,
+        DeviceSession(emu.port, label="right", settings=settings) as s,
+    ):
+        cfg = s.initialise()
+        s.start()
+        deadline = time.monotonic() + 30
+        quiet_since = None
+        while quiet_since is None or time.monotonic() - quiet_since < 0.3:
+            assert time.monotonic() < deadline
+            got = s.read()
+            items += got
+            if emu.firmware.finished and not got and not emu._out:
+                quiet_since = quiet_since or time.monotonic()
+            elif got:
+                quiet_since = None
+        items += s.finish()
+        info, crc, flagged = s.device_info(), s.crc_bytes, s.implausible_samples
+    return cfg, info, items, crc, flagged
+
+
+def _wrong_samples(cfg, sig, blocks):
+    seq = np.concatenate([b.seq for b in blocks])
+    wrong = np.zeros(seq.shape[0], dtype=bool)
+    for name in ("gyro", "accel_ln", "accel_wr", "mag"):
+        wrong |= np.any(np.abs(_cat(blocks, name) - _expected(sig, cfg, seq, name)) > 1e-9, 1)
+    return seq, wrong
+
+
+def test_at_one_percent_byte_corruption_with_crc_no_corrupted_sample_passes():
+    unit, sig, clean_strides = _demo_walk()
+    cfg, info, items, crc, _ = _stream_corrupted(unit, sig, crc_bytes=2)
+    assert crc == 2
+    blocks = _blocks(items)
+    seq, wrong = _wrong_samples(cfg, sig, blocks)
+    assert not wrong.any()
+    assert seq.shape[0] > 0.6 * len(sig)  # 1 - 0.99^32 = 28 % of the packets are hit
+    strides = _strides(info, items)
+    ends = np.array([s.end_s for s in clean_strides])
+    assert len(clean_strides) >= 20 and len(strides) >= len(clean_strides) - 2
+    # every stride is one of the walk's strides (within a third of a stride time, with lost
+    # samples around mid-stance), each at most once: none is a phantom
+    matched = [int(np.argmin(np.abs(ends - stride.end_s))) for stride in strides]
+    for stride, i in zip(strides, matched, strict=True):
+        assert abs(ends[i] - stride.end_s) < 0.4, stride
+    assert len(set(matched)) == len(matched)
+
+
+def test_without_crc_implausible_jumps_are_flagged_counted_and_marked(caplog):
+    unit, sig, clean_strides = _demo_walk()
+    with caplog.at_level("WARNING", logger="shimmerlive.device.session"):
+        cfg, info, items, crc, flagged = _stream_corrupted(unit, sig, crc_bytes=0)
+    assert crc == 0
+    _, wrong = _wrong_samples(cfg, sig, _blocks(items))
+    assert wrong.mean() > 0.1  # without the CRC, corrupted bytes pass
+    # ... and make strides that are not there (the check the CRC passes above fails here)
+    ends = np.array([s.end_s for s in clean_strides])
+    phantoms = [s for s in _strides(info, items) if np.abs(ends - s.end_s).min() >= 0.4]
+    assert phantoms
+    marks = [g for g in items if isinstance(g, LinkGap) and "implausible" in g.reason]
+    assert flagged > 0 and sum(int(m.reason.split()[0]) for m in marks) == flagged
+    assert all(m.lost_samples == 0 for m in marks)
+    logged = [r for r in caplog.records if "implausible jumps" in r.getMessage()]
+    assert len(logged) == 1  # logged once

@@ -83,3 +83,41 @@ def test_emulate_rejects_bad_faults():
     )
     assert r.returncode == 3 and "bad --faults item 'explode=1'" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize(
+    "args, says",
+    [
+        (["--rate", "0"], "--rate 0 is not a rate a Shimmer3 can sample at"),
+        (["--rate", "1e9"], "is not a rate a Shimmer3 can sample at"),
+        (["--speed", "inf"], "emulator speed inf is not possible"),
+        (["--speed", "0"], "emulator speed 0 is not possible"),
+        (["--drift-ppm", "5000"], "clock drift 5000 ppm is not possible"),
+        (["--clock-offset", "-1"], "clock offset -1 s is not possible"),
+        (["--duration", "0"], "--duration 0: give a positive number"),
+    ],
+)
+def test_impossible_emulator_values_are_one_line_usage_errors(capsys, args, says):
+    from shimmerlive.cli import main
+
+    assert main(["emulate", *args]) == 2
+    err = capsys.readouterr().err
+    assert says in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_emulate_link_refuses_a_path_that_is_not_its_own_link(tmp_path, capsys):
+    from shimmerlive.cli import main
+
+    data = tmp_path / "notes.txt"
+    data.write_text("keep me")
+    other = tmp_path / "elsewhere"
+    other.symlink_to(data)
+    for path in (data, other, tmp_path):
+        assert main(["emulate", "--link", str(path), "--duration", "0.1"]) == 2
+        assert "is not an emulator's port link" in capsys.readouterr().err
+    assert data.read_text() == "keep me" and other.is_symlink()
+    # a link an emulator left behind (to a pty that is gone) is taken over
+    stale = tmp_path / "stale"
+    stale.symlink_to("/dev/pts/999999")
+    assert main(["emulate", "--link", str(stale), "--duration", "0.2"]) == 0
+    assert not stale.exists() and not stale.is_symlink()  # removed again at the end

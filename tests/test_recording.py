@@ -518,3 +518,49 @@ def test_configuration_recorded_first_takes_the_next_message_time(tmp_path: Path
         }
     assert times["/right/config"] == times["/right/raw/rx"] == 1_767_225_600_000_000_000
     assert read_recording(path).devices[0] == _info("right")
+
+
+def test_a_hang_up_session_replays_and_processes_as_it_ran_live(tmp_path: Path) -> None:
+    """Live, replay of the recording and process of it agree sample for sample across a
+    reconnection: the recording marks the reconnection and the configuration restored."""
+    import json
+
+    from shimmerlive.cli import main
+    from shimmerlive.records import SampleBlock
+
+    rec, live = tmp_path / "h.mcap", tmp_path / "live.json"
+    code = main(
+        [
+            "live", "--simulate", "demo", "--speed", "20", "--headless", "--duration", "25",
+            "--faults", "hangup@8+1", "--record", str(rec), "--report", str(live),
+        ]
+    )  # fmt: skip
+    assert code == 0
+    r = read_recording(rec)
+    (dev,) = r.devices
+    kinds = [e.kind for _, e in r.link_events[dev.device]]
+    assert kinds.count("reconnected") == 1 and "lost" in kinds
+    restored = [e for _, e in r.link_events[dev.device] if e.kind == "configured"][-1]
+    assert restored.info is not None and restored.info.inquiry == dev.inquiry
+    assert restored.crc_bytes == 2  # the CRC switched on again on the new link
+    # the samples the live session analysed (its calibrated channel) = the raw bytes decoded
+    recorded = r.samples[dev.device]
+    replayed = [i for i in RecordingSource(rec).items() if isinstance(i, SampleBlock)]
+    for name in ("seq", "t_s", "host_time_ns"):
+        a = np.concatenate([getattr(b, name) for b in recorded])
+        b = np.concatenate([getattr(b, name) for b in replayed])
+        assert np.array_equal(a, b), name
+    for ch in recorded[0].channels:
+        a = np.concatenate([b.channels[ch] for b in recorded])
+        b = np.concatenate([b.channels[ch] for b in replayed])
+        assert np.array_equal(a, b), ch
+    seq = np.concatenate([b.seq for b in recorded])
+    assert np.diff(seq).max() > 40  # the gap of the hang-up is in there
+    # ... and the reports of process and replay are the live one (but for the source)
+    off, rep = tmp_path / "off.json", tmp_path / "rep.json"
+    assert main(["process", str(rec), "--report", str(off)]) == 0
+    assert main(["replay", str(rec), "--speed", "max", "--headless", "--report", str(rep)]) == 0
+    reports = [json.loads(p.read_text()) for p in (live, off, rep)]
+    devices = [[{k: v for k, v in d.items() if k != "name"} for d in x["devices"]] for x in reports]
+    assert devices[0] == devices[1] == devices[2]
+    assert devices[0][0]["samples"] == len(seq) and devices[0][0]["strides"]

@@ -31,7 +31,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rate", type=float, default=None, metavar="HZ", help="sampling rate")
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="time factor (default 1)")
     p.add_argument("--faults", metavar="SPEC", help="fault injection, e.g. drop=0.01,hangup@30+2")
-    p.add_argument("--link", metavar="PATH", help="symlink the port at PATH")
+    p.add_argument(
+        "--link",
+        metavar="PATH",
+        help="symlink the port at PATH (an existing path is refused unless it is an emulator's "
+        "port link)",
+    )
+    p.add_argument(
+        "--drift-ppm",
+        type=float,
+        default=0.0,
+        metavar="PPM",
+        help="the unit's clock runs this much fast (negative: slow) against the host's (default 0)",
+    )
+    p.add_argument(
+        "--clock-offset",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="the unit's clock reading at the start, seconds (default 0)",
+    )
     p.add_argument(
         "--firmware",
         choices=("logandstream", "btstream"),
@@ -57,28 +76,49 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _check_args(args: argparse.Namespace) -> None:
+    """Impossible values are a one-line usage error (exit 2), before anything starts."""
+    from shimmerlive.device.emulator import check_emulation
+    from shimmerlive.device.protocol import CLOCK_HZ, sampling_divider
+
+    check_emulation(speed=args.speed, drift_ppm=args.drift_ppm, clock_offset_s=args.clock_offset)
+    if args.rate is not None:
+        try:
+            sampling_divider(args.rate)
+        except ValueError:
+            raise UsageError(
+                f"--rate {args.rate:g} is not a rate a Shimmer3 can sample at; give "
+                f"{CLOCK_HZ / 0xFFFF:.2f}..{CLOCK_HZ} Hz (e.g. 51.2, 102.4 or 204.8)"
+            ) from None
+    if args.duration is not None and not (0 < args.duration < float("inf")):
+        raise UsageError(f"--duration {args.duration:g}: give a positive number of seconds")
+
+
 def _signals(args: argparse.Namespace) -> tuple[Any, Any, str]:
     """(signals, unit overrides, note)."""
     from shimmerlive.device.emulator import Signals, builtin_signals
     from shimmerlive.device.unit import UnitConfig
 
+    rate = 51.2 if args.rate is None else args.rate
     if args.recording:
-        from shimmerlive.sources.recording import read_recording
+        from shimmerlive.records import SampleBlock
+        from shimmerlive.sources.recording import RecordingSource
 
-        rec = read_recording(args.recording)
-        if not rec.devices:
+        source = RecordingSource(args.recording)
+        if not source.devices:
             raise InputError(f"{args.recording}: the recording holds no device")
-        try:
-            info = rec.device(args.device) if args.device else rec.devices[0]
-        except KeyError:
-            names = ", ".join(d.device for d in rec.devices)
+        names = [d.device for d in source.devices]
+        if args.device is not None and args.device not in names:
             raise UsageError(
-                f"--device {args.device!r} is not in the recording ({names})"
-            ) from None
-        data = b"".join(c.data for c in rec.raw.get(info.device, []) if c.direction == "rx")
+                f"--device {args.device!r} is not in the recording ({', '.join(names)})"
+            )
+        info = source.devices[names.index(args.device) if args.device else 0]
+        blocks = [
+            i for i in source.items() if isinstance(i, SampleBlock) and i.device == info.device
+        ]
         cfg = UnitConfig.from_device_info(info)
         return (
-            Signals.from_recording(info, data),
+            Signals.from_blocks(info.sample_rate_hz or cfg.sample_rate_hz, blocks),
             cfg,
             f"recording {args.recording} ({info.device})",
         )
@@ -87,10 +127,10 @@ def _signals(args: argparse.Namespace) -> tuple[Any, Any, str]:
             from shimmerlive.sim import load_scenario, simulate
         except ImportError:
             note = "the simulator is not available; streaming the built-in signal"
-            return builtin_signals(args.rate or 51.2), None, note
+            return builtin_signals(rate), None, note
         res = simulate(load_scenario(args.scenario), seed=args.seed, rate_hz=args.rate)
         return Signals(res.sample_rate_hz, res.channels), None, f"scenario {args.scenario}"
-    return builtin_signals(args.rate or 51.2), None, "built-in signal"
+    return builtin_signals(rate), None, "built-in signal"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -99,8 +139,7 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.device.protocol import sampling_divider
     from shimmerlive.device.unit import BTSTREAM, LOGANDSTREAM, UnitConfig
 
-    if not args.speed > 0:
-        raise UsageError(f"--speed must be positive, got {args.speed}")
+    _check_args(args)
     faults = parse_faults(args.faults)
     signals, cfg, note = _signals(args)
     if cfg is None:
@@ -127,7 +166,14 @@ def run(args: argparse.Namespace) -> int:
 
         cfg = replace(cfg, name=args.name)
     emu = EmulatedShimmer(
-        cfg, signals, speed=args.speed, faults=faults, link=args.link, loop=not args.once
+        cfg,
+        signals,
+        speed=args.speed,
+        faults=faults,
+        link=args.link,
+        loop=not args.once,
+        drift_ppm=args.drift_ppm,
+        clock_offset_s=args.clock_offset,
     )
     emu.start()
     try:

@@ -50,7 +50,7 @@ class ClockFit:
     """
 
     def __init__(
-        self, *, window_s: float = 300.0, refit_every: int = 20, min_span_s: float = 2.0
+        self, *, window_s: float = 300.0, refit_every: int = 20, min_span_s: float = 0.5
     ) -> None:
         self.window_s = float(window_s)
         self.refit_every = max(1, int(refit_every))

@@ -190,11 +190,13 @@ class ValidationPolicy:
         self.waiting = False  # the last decision needs a successor that has not arrived
 
     def quick_reject(self, buf: bytes, p: int, layout: PacketLayout, divider: int) -> bool:
-        """True when the candidate at ``p`` is sure to fail the timestamp check: not one period
-        after the last accepted packet and not one period before the timestamp one packet on.
-        (A scalar pre-check that spares the vectorised path most false candidates.)"""
+        """True when the candidate at ``p`` is sure to fail: with CRC, its CRC does not match;
+        without, its timestamp is not one period after the last accepted packet and not one
+        period before the timestamp one packet on. (A scalar pre-check that spares the
+        vectorised path most false candidates.)"""
         if layout.crc_bytes:
-            return False
+            end = p + layout.size
+            return end <= len(buf) and not _crc_matches(buf[p:end], layout.crc_bytes)
         tsb = layout.timestamp_bytes
         size = layout.size
         if p + size + 1 + tsb > len(buf):

@@ -13,10 +13,10 @@ Pure codec, no I/O:
 
 from __future__ import annotations
 
+import binascii
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -192,39 +192,30 @@ def channels_for_sensors(sensors: int, chipset: str = "lsm303ah") -> tuple[int, 
 
 # --- CRC (LogAndStream >= 0.13.7, optional) ----------------------------------------------------
 
-
-CrcT = TypeVar("CrcT", int, npt.NDArray[np.int64])
-
-
-def _crc_step(crc: CrcT, b: CrcT | int) -> CrcT:
-    """One byte of the Shimmer CRC (CRC-CCITT, byte-wise), on an int or an array of them."""
-    crc = ((crc >> 8) | (crc << 8)) & 0xFFFF
-    crc ^= b
-    crc ^= (crc & 0xFF) >> 4
-    crc ^= (crc << 12) & 0xFFFF
-    crc ^= (crc & 0xFF) << 5
-    return crc
+CRC_INIT = 0xB0CA
 
 
 def crc16(data: bytes) -> int:
-    """Shimmer CRC-16 (init 0xB0CA; an odd length is padded with one 0x00 byte)."""
-    crc = 0xB0CA
+    """Shimmer CRC-16 (init 0xB0CA; an odd length is padded with one 0x00 byte).
+
+    The firmware's byte-wise rule is CRC-16/CCITT (polynomial 0x1021, MSB first), which the
+    standard library computes in C (:func:`binascii.crc_hqx`)."""
     if len(data) % 2:
         data = bytes(data) + b"\x00"
-    for b in data:
-        crc = _crc_step(crc, b)
-    return crc & 0xFFFF
+    return binascii.crc_hqx(data, CRC_INIT)
 
 
 def crc16_rows(rows: npt.NDArray[np.uint8]) -> npt.NDArray[np.int64]:
-    """:func:`crc16` of each row of an (n, m) byte array, vectorised across rows."""
+    """:func:`crc16` of each row of an (n, m) byte array."""
     n, m = rows.shape
-    if n <= 8:  # scalar is faster for a few rows (false candidates during a resync)
-        return np.array([crc16(r.tobytes()) for r in rows], dtype=np.int64)
-    crc = np.full(n, 0xB0CA, dtype=np.int64)
-    for j in range(m + (m % 2)):
-        crc = _crc_step(crc, rows[:, j].astype(np.int64) if j < m else 0)
-    return crc & 0xFFFF
+    if m % 2:
+        rows = np.concatenate([rows, np.zeros((n, 1), dtype=np.uint8)], axis=1)
+        m += 1
+    buf = memoryview(np.ascontiguousarray(rows, dtype=np.uint8).tobytes())
+    crc = binascii.crc_hqx
+    return np.fromiter(
+        (crc(buf[i * m : (i + 1) * m], CRC_INIT) for i in range(n)), dtype=np.int64, count=n
+    )
 
 
 def append_crc(packet: bytes, crc_bytes: int) -> bytes:

@@ -189,7 +189,6 @@ class DeviceSession:
         self._last_battery_ns = 0
         self._last_t_s: float | None = None
         self._last_seq = -1
-        self._last_host_ns = 0
         self._gap_open: tuple[float, int, str] | None = None  # (t_s, seq, reason) at the loss
         self._lost: str | None = None  # the link was lost; reconnect at the next read
         self._implausible_logged = False
@@ -341,8 +340,6 @@ class DeviceSession:
         hosts = self.clock.host_ns(block.t_s)
         if not self.clock.ready:
             hosts = np.full(n, host_ns or 0, dtype=np.int64)
-        hosts = np.maximum.accumulate(np.maximum(hosts, self._last_host_ns))
-        self._last_host_ns = int(hosts[-1])
         block = replace(block, host_time_ns=hosts)
         if self._gap_open is not None:
             t0, seq0, reason = self._gap_open

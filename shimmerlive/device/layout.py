@@ -206,15 +206,25 @@ def crc16(data: bytes) -> int:
 
 
 def crc16_rows(rows: npt.NDArray[np.uint8]) -> npt.NDArray[np.int64]:
-    """:func:`crc16` of each row of an (n, m) byte array."""
+    """:func:`crc16` of each row of an (n, m) byte array: one C call per row, or the per-byte
+    rule vectorised across rows for thousands of them (faster from about 2 000 rows)."""
     n, m = rows.shape
     if m % 2:
         rows = np.concatenate([rows, np.zeros((n, 1), dtype=np.uint8)], axis=1)
         m += 1
+    if n >= 2048:
+        crc = np.full(n, CRC_INIT, dtype=np.int64)
+        for j in range(m):
+            crc = ((crc >> 8) | (crc << 8)) & 0xFFFF
+            crc ^= rows[:, j]
+            crc ^= (crc & 0xFF) >> 4
+            crc ^= (crc << 12) & 0xFFFF
+            crc ^= (crc & 0xFF) << 5
+        return crc
     buf = memoryview(np.ascontiguousarray(rows, dtype=np.uint8).tobytes())
-    crc = binascii.crc_hqx
+    step = binascii.crc_hqx
     return np.fromiter(
-        (crc(buf[i * m : (i + 1) * m], CRC_INIT) for i in range(n)), dtype=np.int64, count=n
+        (step(buf[i * m : (i + 1) * m], CRC_INIT) for i in range(n)), dtype=np.int64, count=n
     )
 
 

@@ -51,6 +51,7 @@ class RunOptions:
     duration_s: float | None = None
     placement: Mapping[str, str] = field(default_factory=dict)
     keep_config: bool = False
+    reconnect_for_s: float = 60.0
     preset: str = "default"
     settings: Mapping[str, Any] = field(default_factory=dict)
     labels: tuple[Label, ...] = ()
@@ -98,6 +99,8 @@ class RunOptions:
         if not self.simulate and len(set(ports)) != len(ports):
             raise UsageError("the same port is chosen twice")
         check_speed(self.speed)
+        if not (0 < self.reconnect_for_s < float("inf")):
+            raise UsageError("--reconnect-for must be a positive number of seconds")
         if self.duration_s is not None and not (0 < self.duration_s < float("inf")):
             raise UsageError("--duration must be a positive number of seconds")
         for label, where in self.placement.items():
@@ -199,6 +202,7 @@ def build_live_run(options: RunOptions, *, application: str = "live") -> Run:
     """A run acquiring from the units (or an emulated unit) of ``options``, with every output
     asked for. Nothing is opened yet but an emulator; :meth:`Run.start` connects the units.
     The emulator is stopped when the run finishes (or fails to start)."""
+    from shimmerlive.device.session import SessionSettings
     from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sources.live import DeviceSource
 
@@ -241,6 +245,8 @@ def build_live_run(options: RunOptions, *, application: str = "live") -> Run:
                 side=placement.get(label, ("", ""))[1],
                 duration_s=duration,
                 raw_sink=tap,
+                settings=SessionSettings(reconnect_for_s=options.reconnect_for_s),
+                gait_setup=not options.keep_config,
             )
             for label, port in ports
         ]

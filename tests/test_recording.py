@@ -561,6 +561,14 @@ def test_a_hang_up_session_replays_and_processes_as_it_ran_live(tmp_path: Path) 
     assert main(["process", str(rec), "--report", str(off)]) == 0
     assert main(["replay", str(rec), "--speed", "max", "--headless", "--report", str(rep)]) == 0
     reports = [json.loads(p.read_text()) for p in (live, off, rep)]
-    devices = [[{k: v for k, v in d.items() if k != "name"} for d in x["devices"]] for x in reports]
+    skip = ("name", "clock")  # the run's clock fit sums the same host times in other blocks
+    devices = [
+        [{k: v for k, v in d.items() if k not in skip} for d in x["devices"]] for x in reports
+    ]
     assert devices[0] == devices[1] == devices[2]
     assert devices[0][0]["samples"] == len(seq) and devices[0][0]["strides"]
+    clocks = [x["devices"][0]["clock"] for x in reports]
+    for c in clocks[1:]:
+        assert c["samples"] == clocks[0]["samples"]
+        for key in ("drift_ppm", "residual_ms"):
+            assert c[key] == pytest.approx(clocks[0][key], rel=1e-9)

@@ -197,7 +197,8 @@ def test_panel_command_without_a_display_is_a_usage_error(monkeypatch, capsys):
 
 def test_a_unit_that_falls_silent_for_good_ends_the_run_with_a_message(panel, qtbot, tmp_path):
     rec = tmp_path / "stalled.mcap"
-    panel.base = SessionChoice(faults="stall@3")  # the unit stops sending at 3 s, for good
+    # the unit stops sending at 3 s, for good; reconnection is given up after 2 s
+    panel.base = SessionChoice(faults="stall@3", reconnect_for_s=2.0)
     panel.connection.select_simulated("demo", speed=10.0)
     panel.recording.set_path(str(rec))
     with qtbot.waitSignal(panel.controller.error, timeout=20_000) as err:

@@ -58,6 +58,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="emulated unit's speed (--simulate)")
     p.add_argument("--seed", type=int, help="seed of the simulated walk (--simulate)")
     p.add_argument("--faults", metavar="SPEC", help="fault injection of the emulated unit")
+    p.add_argument(
+        "--reconnect-for",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="after a hang-up or a stall, try to reconnect this long before the unit counts as "
+        "lost (default 60)",
+    )
     p.add_argument("--preset", choices=("default", "thesis"), default="default")
     p.add_argument(
         "--lsl",
@@ -96,6 +104,7 @@ def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
         duration_s=args.duration,
         placement=parse_placement(args.placement),
         keep_config=args.keep_config,
+        reconnect_for_s=args.reconnect_for,
         preset=args.preset,
         labels=labels,
         metadata=metadata,

@@ -190,7 +190,7 @@ class DeviceSession:
         self._last_t_s: float | None = None
         self._last_seq = -1
         self._gap_open: tuple[float, int, str] | None = None  # (t_s, seq, reason) at the loss
-        self._lost: str | None = None  # the link was lost; reconnect at the next read
+        self._lost: tuple[str, str] | None = None  # (kind, why): reconnect at the next read
         self._implausible_logged = False
 
     # -- lifecycle --
@@ -318,12 +318,16 @@ class DeviceSession:
         """The line went quiet while a reply is awaited: decode the bytes the framing holds
         back for look-ahead (a reply can sit behind a data-packet candidate that waits for
         its successor, e.g. after a corrupted byte), discarding what fits nothing."""
+        if not self.decoder.pending_bytes:
+            return  # nothing held back (and nothing to record)
         items, event = self.link.flush(self._wall_ns())
         self._record(event)
         self._take_items(items, None)
 
     def _flush_held_back(self) -> None:
         """Decode what waits for look-ahead (at a stop or a stall), keeping the data clock."""
+        if not self.decoder.pending_bytes:
+            return
         last = self._last_data_ns
         items, event = self.link.flush(self._wall_ns())
         self._record(event)
@@ -751,8 +755,8 @@ class DeviceSession:
         over what was received, then reconnects (blocking, up to ``reconnect_for_s``); raises
         :class:`DeviceError` when the unit is lost for good."""
         if self._lost is not None:
-            reason, self._lost = self._lost, None
-            self._reconnect(reason)
+            (kind, why), self._lost = self._lost, None
+            self._reconnect(kind, why)
             return self._take()
         if self._stop_event.is_set():
             return self._take()
@@ -762,7 +766,8 @@ class DeviceSession:
                 now = self._clock_ns()
                 if now - self._last_data_ns > self.settings.stream_timeout_s * 1e9:
                     self._link_lost(
-                        f"no data for {self.settings.stream_timeout_s:g} s (the unit stalled)",
+                        f"no data for {self.settings.stream_timeout_s:g} s while streaming "
+                        "(the unit stalled)",
                         "stalled",
                     )
                 elif now - self._last_battery_ns > self.settings.battery_period_s * 1e9:
@@ -807,13 +812,13 @@ class DeviceSession:
                 f"{self.port}: {why}; reconnection is off. Check that the unit is on, charged "
                 "and within range"
             )
-        self._lost = kind
+        self._lost = (kind, why)
 
     def _take(self) -> list[SessionItem]:
         out, self._pending = self._pending, []
         return out
 
-    def _reconnect(self, kind: str) -> None:
+    def _reconnect(self, kind: str, why: str = "") -> None:
         """Reopen the port with back-off for ``reconnect_for_s``, restore the configuration and
         resume streaming; a stop request ends the attempts at once."""
         assert self.config is not None
@@ -851,8 +856,9 @@ class DeviceSession:
                 break
             delay = min(delay * 2, s.backoff_max_s)
         self.streaming = False
+        before = f"{why}; " if why else ""
         raise DeviceError(
-            f"{self.port}: link lost for good: no answer in {s.reconnect_for_s:g} s of "
+            f"{self.port}: {before}link lost for good: no answer in {s.reconnect_for_s:g} s of "
             f"reconnection attempts ({attempts}; last: {last_error}). Check that the unit is "
             "switched on and charged, within range, and still paired (rfcomm bind)"
         )

@@ -111,7 +111,7 @@ def assess_walk(
     ``channels`` (else ``facts.channels`` when the facts have them) are the unit's channels,
     to tell which accelerometer's clipping counts (see :func:`analysis_clipped`)."""
     if channels is None:
-        channels = getattr(facts, "channels", None)
+        channels = getattr(facts, "channels", None) or None  # () : not known
     return summarise_walk(
         walk,
         strides,
@@ -328,6 +328,8 @@ def write_walks_csv(path: str | Path, summaries: Sequence[WalkSummary]) -> None:
     try:
         with write_atomically(path) as f:
             f.write(walks_csv_text(summaries))
+    except OutputError as exc:
+        raise OutputError(f"cannot write the per-walk CSV: {exc}") from None
     except OSError as exc:
         raise OutputError(f"{path}: cannot write the per-walk CSV ({exc.strerror or exc})") from exc
 

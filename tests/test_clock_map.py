@@ -1,0 +1,44 @@
+"""The run's per-device fit of host time against sensor time: drift and offset recovered from
+jittery receive times, the inverse mapping, and left/right parameters on that common base."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from shimmerlive.pipeline.bilateral import ClockMap
+from shimmerlive.records import SampleBlock
+
+
+def _blocks(device, *, drift_ppm, start_host_s, seconds=600.0, rate=51.2, seed=0):
+    rng = np.random.default_rng(seed)
+    n = int(seconds * rate)
+    t = np.arange(n) / rate
+    host = start_host_s + t * (1 + drift_ppm * 1e-6) + 0.02 + rng.uniform(-0.01, 0.01, n)
+    for k in range(0, n, 256):
+        sl = slice(k, min(n, k + 256))
+        yield SampleBlock(
+            device, t[sl], np.arange(n)[sl], {}, host_time_ns=(host[sl] * 1e9).astype(np.int64)
+        )
+
+
+@pytest.mark.parametrize("drift_ppm", [-50.0, 0.0, 50.0])
+def test_drift_offset_and_the_inverse_are_recovered(drift_ppm):
+    clock = ClockMap()
+    for block in _blocks("left", drift_ppm=drift_ppm, start_host_s=1.8e9):
+        clock.add(block)
+    fit = clock.summary("left")
+    assert fit["drift_ppm"] == pytest.approx(drift_ppm, abs=3.0)
+    assert fit["residual_ms"] == pytest.approx(10 / math.sqrt(3), rel=0.1)  # uniform ±10 ms
+    expected = 1.8e9 + 300.0 * (1 + drift_ppm * 1e-6) + 0.02
+    assert clock.to_host_s("left", 300.0) == pytest.approx(expected, abs=0.002)
+    assert clock.to_sensor_s("left", expected) == pytest.approx(300.0, abs=0.002)
+    assert math.isnan(clock.to_host_s("right", 1.0)) and not clock.known("right")
+
+
+def test_without_host_times_nothing_is_known():
+    clock = ClockMap()
+    clock.add(SampleBlock("x", np.arange(5.0), np.arange(5), {}))
+    assert not clock.known("x") and clock.summary("x") is None

@@ -348,11 +348,6 @@ class SixPositionCalibration:
         self._moved_since_capture = False
         return cap
 
-    def redo_face(self, face: str) -> None:
-        """Forget one face so it is taken again."""
-        self.faces.pop(face, None)
-        self._moved_since_capture = True
-
     def result(self) -> Correction:
         """The correction from the six faces (raises with the missing faces before that)."""
         return six_position_fit(

@@ -78,10 +78,6 @@ class Beat:
     wall_ns: int
     audible: bool
 
-    @property
-    def late_ns(self) -> int:
-        return self.given_ns - self.due_ns
-
 
 def click_sound(sample_rate_hz: int = SAMPLE_RATE_HZ, *, seconds: float = 0.03) -> FloatArray:
     """A short woodblock-like click: a 1.6 kHz tone with a fast decay, peak 1."""

@@ -219,11 +219,6 @@ class EmulatedShimmer:
 
     # -- faults and injection --
 
-    def push_status(self) -> None:
-        """Send an unsolicited status update (as on dock/undock)."""
-        with self._lock:
-            self._out += self.firmware.unsolicited_status()
-
     def inject_command(self, data: bytes) -> None:
         """Process host bytes as if a previous client had sent them (their answers are
         discarded); handled on the emulator thread."""

@@ -226,10 +226,6 @@ class DeviceSession:
         has and reconnects no more."""
         self._stop_event.set()
 
-    @property
-    def stop_requested(self) -> bool:
-        return self._stop_event.is_set()
-
     def finish(self) -> list[SessionItem]:
         """Stop streaming and return everything received up to the stop (the samples a
         recording of the session holds); the port stays open."""

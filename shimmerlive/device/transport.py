@@ -92,13 +92,6 @@ class SerialTransport:
             raise LinkLost(f"link to {self.port} lost: {_why(exc)}") from exc
         return bytes(data)
 
-    def reset_input(self) -> None:
-        ser = self._require()
-        try:
-            ser.reset_input_buffer()
-        except (serial.SerialException, OSError) as exc:
-            raise LinkLost(f"link to {self.port} lost: {_why(exc)}") from exc
-
     def _require(self) -> serial.Serial:
         if self._serial is None:
             raise LinkLost(f"serial port {self.port} is not open")

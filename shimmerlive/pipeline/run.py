@@ -562,12 +562,6 @@ class Run:
         self._control.put(label)
         return label
 
-    def close_label(self) -> None:
-        """End the label in force now (any thread)."""
-        if self._open_label is not None:
-            self._control.put(replace(self._open_label, end_s=self.now_s()))
-            self._open_label = None
-
     def inject(self, item: Label | LinkGap | CalibrationChange | MetronomeBeat) -> None:
         """Hand an item to the processing thread, in order with what it is doing (any thread)."""
         self._control.put(item)

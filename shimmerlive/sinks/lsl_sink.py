@@ -37,7 +37,7 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -376,8 +376,3 @@ class LslSink(Sink):
 
 def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
-
-
-def stream_types() -> Sequence[str]:
-    """The stream types this sink opens."""
-    return (IMU_TYPE, GAIT_TYPE, MARKERS_TYPE)

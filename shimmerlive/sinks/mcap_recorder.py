@@ -390,16 +390,6 @@ class McapRecorder:
 
         self._guard(write)
 
-    def write_metadata(self, name: str, data: Mapping[str, str]) -> None:
-        """Add an MCAP metadata record (string keys and values) at the current position."""
-        values = {str(k): str(v) for k, v in data.items()}
-
-        def write() -> None:
-            self._writer.add_metadata(name, values)
-            self._flush()
-
-        self._guard(write)
-
     def flush(self) -> None:
         """Write everything recorded so far to the file now."""
         self._guard(self._flush)

@@ -129,6 +129,17 @@ _MESSAGES: dict[str, list[_Field]] = {
         _message("ranges", "DeviceConfig.RangesEntry", 12, _REPEATED),
         _message("extra", "DeviceConfig.ExtraEntry", 13, _REPEATED),
     ],
+    # A step of a device's link that changes how its raw bytes decode (topic /{dev}/raw/link),
+    # in order with the raw chunks (shimmerlive.device.link.LinkEvent); elapsed_ticks -1: unknown
+    "LinkEvent": [
+        _scalar("device", _STRING, 1),
+        _scalar("kind", _STRING, 2),
+        _scalar("host_time_ns", _INT64, 3),
+        _message("config", "DeviceConfig", 4),
+        _scalar("crc_bytes", _INT64, 5),
+        _scalar("elapsed_ticks", _INT64, 6),
+        _scalar("reason", _STRING, 7),
+    ],
     **{name: record_fields(cls) for name, cls in RECORD_MESSAGES.items()},
 }
 
@@ -198,6 +209,7 @@ GaitEventMsg = message_class("GaitEvent")
 StrideMsg = message_class("Stride")
 LinkGapMsg = message_class("LinkGap")
 CalibrationChangeMsg = message_class("CalibrationChange")
+LinkEventMsg = message_class("LinkEvent")
 WalkSummaryMsg = message_class("WalkSummary")
 
 

@@ -39,7 +39,7 @@ from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -57,7 +57,6 @@ from shimmerlive.records import (
     Label,
     LinkGap,
     MetronomeBeat,
-    RawChunk,
     SampleBlock,
     Stride,
     UnitStatus,
@@ -66,6 +65,9 @@ from shimmerlive.records import (
 )
 from shimmerlive.sinks.base import EXIT_CODES, OUTPUT_FAILED_EXIT, RunContext, RunEnd, RunItem, Sink
 from shimmerlive.sources.base import Source
+
+if TYPE_CHECKING:
+    from shimmerlive.device.session import RawSinkItem
 
 logger = logging.getLogger(__name__)
 
@@ -299,7 +301,7 @@ class Run:
         self._fatal: InputError | None = None
         self._beats: list[MetronomeBeat] = []
         self._results: list[DeviceResult] | None = None
-        self._raw_pending: list[RawChunk] = []
+        self._raw_pending: list[RawSinkItem] = []
         self._raw_ready = False
         self._raw_lock = threading.Lock()
         self._started = False
@@ -328,16 +330,17 @@ class Run:
         """Check every output before anything starts (UsageError, exit 2)."""
         check_outputs(self.outputs(), self.inputs, overwrite=self.overwrite)
 
-    def on_raw(self, chunk: RawChunk) -> None:
-        """Raw bytes from a unit (its reader thread, or the controlling thread while it
-        connects): handed to the sinks that record them; kept until they are open."""
+    def on_raw(self, chunk: RawSinkItem) -> None:
+        """Raw bytes (and link events) from a unit (its reader thread, or the controlling
+        thread while it connects): handed to the sinks that record them; kept until they are
+        open."""
         with self._raw_lock:
             if not self._raw_ready:
                 self._raw_pending.append(chunk)
                 return
         self._raw_to_sinks(chunk)
 
-    def _raw_to_sinks(self, chunk: RawChunk) -> None:
+    def _raw_to_sinks(self, chunk: RawSinkItem) -> None:
         for sink in list(self.sinks):
             log_raw = getattr(sink, "log_raw", None)
             if log_raw is None:
@@ -558,12 +561,6 @@ class Run:
         self._open_label = label
         self._control.put(label)
         return label
-
-    def close_label(self) -> None:
-        """End the label in force now (any thread)."""
-        if self._open_label is not None:
-            self._control.put(replace(self._open_label, end_s=self.now_s()))
-            self._open_label = None
 
     def inject(self, item: Label | LinkGap | CalibrationChange | MetronomeBeat) -> None:
         """Hand an item to the processing thread, in order with what it is doing (any thread)."""

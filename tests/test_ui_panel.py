@@ -276,3 +276,13 @@ def test_a_recording_name_that_exists_is_refused_not_overwritten(panel, tmp_path
     panel.start()
     assert "exists and is kept" in panel.message.text()
     assert panel.controller.state == IDLE and rec.read_bytes() == b"an earlier session"
+
+
+def test_the_scenario_s_labels_are_shown_as_they_come_into_force(panel, qtbot):
+    panel.base = SessionChoice(scenario_labels=True)
+    panel.connection.select_simulated("demo", speed=10.0)
+    panel.recording.set_path(None)
+    _click(qtbot, panel.start_button)
+    qtbot.waitUntil(lambda: _sensor_time(panel) > 12.0, timeout=20_000)  # the walk began at ~10 s
+    qtbot.waitUntil(lambda: "demo walk 100 ppm" in panel.labels.in_force.text(), timeout=5_000)
+    panel.controller.shutdown()

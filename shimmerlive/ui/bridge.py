@@ -294,7 +294,7 @@ class SessionController(QtCore.QObject):
             record_path=path,
             record_bytes=size,
             wall_s=time.monotonic() - self._t0,
-            label=run.current_label,
+            label=status.label,  # typed, from a protocol step or the scenario
             sink_errors=tuple(status.sink_errors),
         )
         self.last_status = snap

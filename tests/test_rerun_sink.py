@@ -1,109 +1,398 @@
+"""The Rerun recording read back: entities and their row counts, the blueprint, the map, the
+chunking, the walk table and status, and what a failing or disconnected output leaves."""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
 import numpy as np
+import pytest
 
 from shimmerlive.algorithms.base import EngineOutput
-from shimmerlive.records import DeviceInfo, GaitEvent, Label, Pose, SampleBlock, Stride
-from shimmerlive.sinks.rerun_sink import RerunSink
-from tests.rrd_helpers import column, rows_per_entity, scalars
+from shimmerlive.errors import OutputError
+from shimmerlive.pipeline.processor import Processor
+from shimmerlive.records import (
+    DeviceInfo,
+    GaitEvent,
+    Label,
+    LinkGap,
+    Pose,
+    SampleBlock,
+    Stride,
+    UnitStatus,
+    WalkSummary,
+)
+from shimmerlive.sinks.base import RunContext, RunEnd
+from shimmerlive.sinks.rerun import RerunSink
+from shimmerlive.sinks.rerun.mapframe import first_heading
+from shimmerlive.sinks.rerun.sink import POSE_MIN_INTERVAL_S, TARGET_STEP_S
+from tests.rrd_helpers import (
+    blueprint_views,
+    column,
+    scalars,
+    static_entities,
+    timed_rows_per_entity,
+    times_ns,
+)
+
+DEV = "right"
 
 
-def _block(n=500, dev="right"):
-    t = np.arange(n) / 51.2
-    rng = np.random.default_rng(0)
-    return SampleBlock(
-        dev,
-        t,
+@dataclass
+class Session:
+    info: DeviceInfo
+    block: SampleBlock
+    labels: list[Label]
+    truth: dict[str, Any]
+
+
+@pytest.fixture(scope="module")
+def demo() -> Session:
+    """The simulated demo walk (55 s, one walk there and back) as one calibrated block."""
+    from shimmerlive.commands._simulated import unit_for_scenario
+    from shimmerlive.sim import load_scenario, simulate
+
+    sc = load_scenario("demo")
+    res = simulate(sc, seed=3)
+    unit = unit_for_scenario(sc, res.sample_rate_hz)
+    info = unit.device_info(DEV, placement="ankle", side="right")
+    n = len(res.t_s)
+    block = SampleBlock(
+        DEV,
+        np.asarray(res.t_s, dtype=float),
         np.arange(n, dtype=np.int64),
-        {
-            "accel_ln": rng.normal(size=(n, 3)),
-            "gyro": rng.normal(size=(n, 3)),
-            "mag": rng.normal(size=(n, 3)),
-            "battery": np.full(n, 3700.0),
-        },
-        host_time_ns=(1_700_000_000_000_000_000 + t * 1e9).astype(np.int64),
+        {k: np.asarray(v, dtype=float) for k, v in res.channels.items()},
+        host_time_ns=(1_767_225_600e9 + np.asarray(res.t_s) * 1e9).astype(np.int64),
+    )
+    truth = res.truth.to_json()
+    labels = [Label(w["label"], w["start_s"], w["end_s"]) for w in truth["walks"]]
+    return Session(info, block, labels, truth)
+
+
+@dataclass
+class Written:
+    path: Path
+    outputs: list[EngineOutput]
+    strides: list[Stride]
+    sink: RerunSink
+
+
+def _write(path: Path, s: Session, *, per: int, truth: bool = True) -> Written:
+    """The session through the processor and the sink, ``per`` samples per block."""
+    sink = RerunSink(str(path), application="test")
+    sink.open(RunContext((s.info,), "default", {}, "x", "mcap", truth=s.truth if truth else None))
+    outputs: list[EngineOutput] = []
+
+    def on_output(device: str, out: EngineOutput) -> None:
+        outputs.append(out)
+        sink.log_output(device, out)
+
+    proc = Processor(preset="default", devices=[s.info], on_output=on_output)
+    for lab in s.labels:
+        proc.feed(lab)
+        sink.log_item(lab)
+    for a in range(0, len(s.block), per):
+        b = s.block.slice(a, a + per)
+        proc.feed(b)
+        sink.log_samples(b)
+    results = proc.finish()
+    sink.finish(RunEnd("end", results, {}))
+    sink.close()
+    return Written(path, outputs, list(results[0].strides), sink)
+
+
+@pytest.fixture(scope="module")
+def offline(demo: Session, tmp_path_factory: pytest.TempPathFactory) -> Written:
+    return _write(tmp_path_factory.mktemp("rrd") / "offline.rrd", demo, per=256)
+
+
+def _all(outputs: list[EngineOutput], field: str) -> list[Any]:
+    return [x for o in outputs for x in getattr(o, field)]
+
+
+def test_every_entity_has_the_rows_its_inputs_give(offline: Written, demo: Session) -> None:
+    n = len(demo.block)
+    out = offline.outputs
+    strides = _all(out, "strides")
+    phases = _all(out, "stance_phases")
+    walks = _all(out, "walks")
+    shoe = np.concatenate([o.diagnostics["steps/shoe"][1] for o in out if o.diagnostics])
+    thr = np.concatenate([o.diagnostics["steps/threshold"][1] for o in out if o.diagnostics])
+    # a threshold run of equal values keeps its first and last row
+    change = np.flatnonzero(np.diff(thr) != 0)
+    thr_rows = len(np.unique(np.concatenate([[0, len(thr) - 1], change, change + 1])))
+    pose_t = [p.t_s for p in _all(out, "poses")]
+    kept, last = 0, -math.inf
+    for t in pose_t:
+        if t - last >= POSE_MIN_INTERVAL_S - 1e-6:
+            kept, last = kept + 1, t
+    duration = float(demo.block.t_s[-1] - demo.block.t_s[0])
+    lab = demo.labels[0]
+    target_rows = 1 + len(np.arange(lab.start_s + TARGET_STEP_S, lab.end_s, TARGET_STEP_S)) + 2
+    expected = {
+        "/right/imu/accel": n,
+        "/right/imu/gyro": n,
+        "/right/imu/mag": n,
+        "/right/signals/accel_wr": n,
+        "/right/signals/battery": math.floor(duration),  # one mean per second
+        "/right/steps/shoe": len(shoe),
+        "/right/steps/threshold": thr_rows,
+        "/right/steps/events": len(_all(out, "events")),
+        "/right/stance/accel": 3 * len(phases),  # start, end, break
+        "/right/stance/gyro": 3 * len(phases),
+        "/right/gait/stride_length": len(strides),
+        "/right/gait/stride_velocity": len(strides),
+        "/right/gait/step_frequency": len(strides),
+        "/map/right/trajectory": len(strides),
+        "/map/right/position": len(strides),
+        "/world/right": kept,
+        "/world/paths/right": kept - 1,
+        "/session/labels": len(demo.labels),
+        "/session/target_cadence": target_rows,
+        "/session/walks": 1 + len(walks) + 1,  # empty table, each walk's end, the end
+        "/session/status": 1 + math.ceil(duration / 10.0) + 1,  # empty, every 10 s, the end
+    }
+    assert len(shoe) == n and len(strides) > 20
+    assert timed_rows_per_entity(offline.path) == expected
+    assert {"/map/truth", "/map/start", "/world", "/right/info", "/world/right/sensor"} <= (
+        static_entities(offline.path)
     )
 
 
-def test_samples_and_outputs_land_on_interface_entities(tmp_path):
-    path = tmp_path / "s.rrd"
-    sink = RerunSink.to_file(str(path), devices=[DeviceInfo(device="right", sample_rate_hz=51.2)])
-    block = _block()
+def test_the_blueprint_has_the_experimenters_views(offline: Written) -> None:
+    views = {(v["class"], v["name"]): v for v in blueprint_views(offline.path).values()}
+    for key in [
+        ("TimeSeries", "right (ankle): acceleration (m/s²)"),
+        ("TimeSeries", "right (ankle): angular rate (deg/s)"),
+        ("TimeSeries", "stride length (m)"),
+        ("TimeSeries", "stride velocity (m/s)"),
+        ("TimeSeries", "step frequency (steps/min)"),
+        ("2D", "path, north up (m)"),
+        ("3D", "sensor and foot path, last 2.5 s (m)"),
+        ("TextDocument", "walks"),
+        ("TextDocument", "units"),
+        ("TextLog", "session log: labels, gaps, verdicts"),
+        ("TimeSeries", "right (ankle): stance detector (statistic, thresholds)"),
+        ("TimeSeries", "right (ankle): wide-range acceleration (m/s²)"),
+        ("TimeSeries", "right (ankle): magnetic field (gauss)"),
+    ]:
+        assert key in views, key
+    assert views[("TimeSeries", "step frequency (steps/min)")]["contents"] is not None
+    stance = views[("TimeSeries", "right (ankle): acceleration (m/s²)")]["contents"]
+    assert "/right/stance/accel" in str(stance)
+
+
+def _strips(path: Path, entity: str) -> list[np.ndarray]:
+    return [np.asarray(row[0]) for row in column(path, entity, "LineStrips2D:strips")]
+
+
+def test_map_is_one_segment_per_stride_from_the_start_inside_the_bounds(
+    offline: Written, demo: Session
+) -> None:
+    segs = _strips(offline.path, "/map/right/trajectory")
+    assert len(segs) == len(offline.strides)  # one point per stride, not per stride squared
+    assert all(s.shape == (2, 2) for s in segs)
+    joined = np.array([s[1] for s in segs[:-1]])
+    np.testing.assert_allclose(joined, np.array([s[0] for s in segs[1:]]), atol=1e-5)
+    path = demo.truth["walks"][0]["path_xy_m"]
+    start_view = np.array([path[0][0], -path[0][1]])  # the view's y points down
+    np.testing.assert_allclose(segs[0][0], start_view, atol=1e-5)  # starts at the start
+    # leaves along the known path's first leg once 2 m from the start
+    pts = np.array([s[1] for s in segs])
+    far = pts[np.hypot(*(pts - start_view).T) >= 2.0][0] - start_view
+    heading = first_heading(path)
+    assert heading is not None
+    assert math.atan2(-far[1], far[0]) == pytest.approx(heading, abs=1e-5)
+    (bp,) = [v for v in blueprint_views(offline.path).values() if v["class"] == "2D"]
+    x0, x1 = bp["bounds"]["x_range"]
+    y0, y1 = bp["bounds"]["y_range"]
+    truth = np.array([[x, -y] for x, y in path])
+    everything = np.vstack([pts, segs[0][:1], truth])
+    assert np.all((everything[:, 0] > x0) & (everything[:, 0] < x1))
+    assert np.all((everything[:, 1] > y0) & (everything[:, 1] < y1))
+    assert blueprint_views(offline.path, last=False)  # the first layout, before the end, too
+
+
+def test_live_sized_blocks_give_the_same_file_within_ten_percent(
+    offline: Written, demo: Session, tmp_path: Path
+) -> None:
+    live = _write(tmp_path / "live.rrd", demo, per=4)  # a live session's few-packet blocks
+    a, b = live.path.stat().st_size, offline.path.stat().st_size
+    assert abs(a - b) / b < 0.10, (a, b)
+    assert live.sink.outlets[0].chunks_sent < 120  # not one chunk per block (709 blocks)
+
+
+def test_samples_come_back_with_their_timelines(offline: Written, demo: Session) -> None:
+    np.testing.assert_allclose(
+        scalars(offline.path, "/right/imu/accel"), demo.block.channels["accel_ln"], rtol=1e-6
+    )
+    np.testing.assert_allclose(
+        scalars(offline.path, "/right/imu/gyro"), demo.block.channels["gyro"], rtol=1e-6, atol=1e-5
+    )
+    seq = times_ns(offline.path, "/right/imu/accel", "sample")
+    assert seq.tolist() == demo.block.seq.tolist()
+    wall = times_ns(offline.path, "/right/imu/accel", "wall_time")
+    assert wall.tolist() == demo.block.host_time_ns.tolist()
+    walks = column(offline.path, "/session/walks", "TextDocument:text")
+    assert "walk 70 ppm" not in walks[0][0] and demo.labels[0].text in walks[-1][0]
+    status = column(offline.path, "/session/status", "TextDocument:text")[-1][0]
+    assert f"| {len(demo.block)} | 0 |" in status  # samples, none lost
+
+
+def _sink(tmp_path: Path, name: str = "s.rrd", **kw: Any) -> RerunSink:
+    sink = RerunSink(str(tmp_path / name), application="test", **kw)
+    sink.open(RunContext((DeviceInfo(DEV, sample_rate_hz=51.2),), "default", {}, "x", "mcap"))
+    return sink
+
+
+def _stride(k: int, xy: tuple[float, float], heading_deg: float = 0.0) -> Stride:
+    return Stride(DEV, k, 0, float(k), k + 1.0, 1.0, 1.0, heading_deg, xy)
+
+
+def test_map_without_a_known_path_starts_at_the_origin_heading_north(tmp_path: Path) -> None:
+    sink = _sink(tmp_path)
+    # the navigation frame leaves east from (5, 5): its heading is arbitrary without a compass
+    strides = [_stride(k, (6.0 + k, 5.0)) for k in range(4)]
+    sink.log_output(DEV, EngineOutput(strides=strides[:1]))  # 1 m from the start: held
+    sink.log_output(DEV, EngineOutput(strides=strides[1:]))
+    sink.close()
+    segs = _strips(tmp_path / "s.rrd", "/map/right/trajectory")
+    pts = np.array([segs[0][0]] + [s[1] for s in segs])
+    # north up: the view's y is −north
+    np.testing.assert_allclose(pts, [[0, 0], [0, -1], [0, -2], [0, -3], [0, -4]], atol=1e-6)
+    t = times_ns(tmp_path / "s.rrd", "/map/right/trajectory")
+    assert t.tolist() == [1e9 * (k + 1) for k in range(4)]  # the held stride at its own time
+
+
+def test_walk_summary_status_and_gaps_reach_the_table_and_the_log(tmp_path: Path) -> None:
+    sink = _sink(tmp_path)
+    block = SampleBlock(DEV, np.arange(100) / 51.2, np.arange(100), {"gyro": np.zeros((100, 3))})
     sink.log_samples(block)
-    out = EngineOutput(
-        events=[
-            GaitEvent("right", "stance_start", 1.0, 51),
-            GaitEvent("right", "stance_end", 1.5, 77),
-        ],
-        strides=[
-            Stride("right", 0, 0, 0.5, 1.7, 1.2, 1.0, 0.0, (0.0, 1.2)),
-            Stride("right", 1, 0, 1.7, 2.9, 1.1, 0.9, 0.0, (0.0, 2.3)),
-        ],
-        poses=[Pose("right", 1.0, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))],
-        diagnostics={"steps/variance": (block.t_s, np.linspace(0, 1, len(block)))},
-    )
-    sink.log_output("right", out)
-    sink.log_item(Label("walk 70 ppm #1", 0.0))
-    sink.log_truth_path([[[0, 0], [0, 8]]])
+    sink.log_item(LinkGap(DEV, 1.0, 1.2, 10, "packets lost"))
+    sink.log_item(UnitStatus(DEV, 2.0, 0, 100, 50.9, lost_samples=10, battery_mv=3950.0,
+                             clipped={"accel_ln": 3}))  # fmt: skip
+    summary = WalkSummary(
+        DEV, 0, "walk 70 ppm #1", 30.0, 87.0, 33, 69.7, 0.98, 0.04, 0.58, 32.2, 0.3,
+        target_ppm=70.0, verdict="attention", reasons=("step frequency 3 % off target",),
+    )  # fmt: skip
+    sink.log_item(summary)
+    sink.finish(RunEnd("end", [], {}, walk_summaries=[summary]))
+    sink.close()
+    path = tmp_path / "s.rrd"
+    log = column(path, "/session/labels", "TextLog:text")
+    levels = column(path, "/session/labels", "TextLog:level")
+    assert "10 samples lost" in log[0][0] and levels[0] == ["WARN"]
+    assert "attention: step frequency 3 % off target" in log[1][0] and levels[1] == ["WARN"]
+    table = column(path, "/session/walks", "TextDocument:text")[-1][0]
+    assert "| walk 70 ppm #1 | 33 | 69.7 (70) | 0.98 ± 0.04 |" in table
+    assert "attention: step frequency 3 % off target" in table
+    status = column(path, "/session/status", "TextDocument:text")[-1][0]
+    assert "| 50.9 | 100 | 10 | 0 | 3.95 | accel_ln 3 |" in status
+    assert scalars(path, "/right/status/packet_rate").ravel().tolist() == [50.9]
+
+
+def test_labels_dated_ahead_wait_for_the_samples(tmp_path: Path) -> None:
+    """A protocol's labels given at the start reach the viewer when the samples do, so the
+    viewer's cursor (which follows the newest data) stays with the samples."""
+    sink = RerunSink(application="test", memory=True)
+    sink.open(RunContext((DeviceInfo(DEV),), "default", {}, "x", "live", live=True))
+    sink.log_item(Label("walk 85 ppm #1", 20.0, 40.0))
+    block = SampleBlock(DEV, np.arange(512) / 51.2, np.arange(512), {"gyro": np.zeros((512, 3))})
+    sink.log_samples(block)  # up to 10 s
+    sink.outlets[0].flush()
+    sink.outlets[0].rec.flush(timeout_sec=5)
+    early = tmp_path / "early.rrd"
+    early.write_bytes(sink.memory.drain_as_bytes())
+    rows = timed_rows_per_entity(early)
+    assert "/session/labels" not in rows and "/session/target_cadence" not in rows
+    assert rows["/right/imu/gyro"] == 512
     sink.close()
 
-    rows = rows_per_entity(path)
-    for ent in (
-        "/right/imu/accel",
-        "/right/imu/gyro",
-        "/right/imu/mag",
-        "/right/signals/battery",
-        "/right/steps/variance",
-        "/right/steps/events",
-        "/right/gait/stride_length",
-        "/right/gait/stride_velocity",
-        "/right/gait/step_frequency",
-        "/world/right",
-        "/map/right/trajectory",
-        "/map/truth",
-        "/session/labels",
-    ):
-        assert ent in rows, ent
-    acc = scalars(path, "/right/imu/accel")
-    np.testing.assert_allclose(acc, block.channels["accel_ln"])
-    np.testing.assert_allclose(scalars(path, "/right/gait/stride_length").ravel(), [1.2, 1.1])
-    np.testing.assert_allclose(
-        scalars(path, "/right/gait/step_frequency").ravel(), [120 / 1.2, 120 / 1.2]
+
+def test_events_poses_and_diagnostics_of_one_output(tmp_path: Path) -> None:
+    sink = _sink(tmp_path)
+    t = np.arange(200) / 51.2
+    thr = np.repeat([1.0, 2.0, 2.0, 3.0], 50)
+    out = EngineOutput(
+        events=[GaitEvent(DEV, "stance_start", 1.0, 51), GaitEvent(DEV, "stance_end", 1.5, 77)],
+        poses=[Pose(DEV, 0.02 * k, (1.0, 0.0, 0.0, 0.0), (0.01 * k, 0.0, 0.0)) for k in range(50)],
+        diagnostics={"steps/threshold": (t, thr)},
     )
-    assert column(path, "/session/labels", "TextLog:text") == [["walk 70 ppm #1"]]
+    sink.log_output(DEV, out)
+    sink.close()
+    path = tmp_path / "s.rrd"
+    assert scalars(path, "/right/steps/events").ravel().tolist() == [1.0, -1.0]
+    kept = scalars(path, "/right/steps/threshold").ravel()
+    assert kept.tolist() == [1.0, 1.0, 2.0, 2.0, 3.0, 3.0]  # first and last of each run
+    np.testing.assert_array_equal(
+        times_ns(path, "/right/steps/threshold"), np.round(t[[0, 49, 50, 149, 150, 199]] * 1e9)
+    )
+    q = column(path, "/world/right", "Transform3D:quaternion")
+    assert len(q) == 25 and q[0] == [[0.0, 0.0, 0.0, 1.0]]  # x, y, z, w; 0.04 s apart
 
 
-def test_unwritable_path_is_a_recording_error(tmp_path):
-    import pytest
-
-    from shimmerlive.errors import RecordingError
-
-    with pytest.raises(RecordingError):
+def test_unwritable_path_is_an_output_error(tmp_path: Path) -> None:
+    with pytest.raises(OutputError, match="no/such/dir"):
         RerunSink.to_file(str(tmp_path / "no" / "such" / "dir" / "x.rrd"), devices=[])
 
 
-def test_map_is_north_up_and_aligned_to_the_known_path(tmp_path):
-    path = tmp_path / "m.rrd"
-    sink = RerunSink.to_file(str(path), devices=[DeviceInfo(device="r")])
-    sink.log_truth_path([[[0.0, 0.0], [0.0, 8.0]]])  # the known path leaves north
-    # the estimate leaves east (its start heading is arbitrary without a compass)
-    strides = [Stride("r", k, 0, k, k + 1.0, 1.0, 1.0, 0.0, (float(k + 1), 0.0)) for k in range(4)]
-    sink.log_output("r", EngineOutput(strides=strides))
+def test_a_failed_sink_leaves_its_part_file(tmp_path: Path) -> None:
+    sink = _sink(tmp_path)
+    bad = EngineOutput(events=[GaitEvent(DEV, "jump", 1.0, 1)])  # type: ignore[arg-type]
+    with pytest.raises(KeyError):
+        sink.log_output(DEV, bad)
     sink.close()
-    strips = column(path, "/map/r/trajectory", "LineStrips2D:strips")
-    last = np.array(strips[-1][0])
-    # rotated about its start onto the path's first leg: north, drawn upwards (image y down)
-    np.testing.assert_allclose(last[:, 0], 1.0, atol=1e-9)
-    np.testing.assert_allclose(last[:, 1], -np.arange(4.0), atol=1e-9)
+    assert not (tmp_path / "s.rrd").exists()
+    assert (tmp_path / "s.rrd.part").exists()
 
 
-def test_viewer_gone_costs_no_data(tmp_path):
-    """A live viewer that is not (or no longer) there: the file sink still gets every row."""
-    import rerun as rr
+class _ClosedViewer:
+    """A viewer that went away: its port accepts a connection and closes it at once."""
 
-    path = tmp_path / "g.rrd"
-    rec = rr.RecordingStream("shimmerlive", recording_id="viewer-gone")
-    rec.set_sinks(rr.FileSink(str(path)), rr.GrpcSink("rerun+http://127.0.0.1:9/proxy"))
-    sink = RerunSink(rec, [DeviceInfo(device="right")])
-    block = _block(n=3000)
+    def __init__(self) -> None:
+        self.server = socket.create_server(("127.0.0.1", 0))
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self) -> None:
+        while True:
+            try:
+                conn, _ = self.server.accept()
+            except OSError:
+                return
+            conn.close()
+
+    def ensure_running(self) -> str:
+        return f"rerun+http://127.0.0.1:{self.server.getsockname()[1]}/proxy"
+
+
+def test_viewer_gone_costs_no_data(tmp_path: Path) -> None:
+    viewer = _ClosedViewer()
+    sink = _sink(tmp_path, viewer=viewer)  # type: ignore[arg-type]
+    n = 3000
+    block = SampleBlock(DEV, np.arange(n) / 51.2, np.arange(n), {"gyro": np.ones((n, 3))})
     sink.log_samples(block)
-    sink.close()  # must return (the gRPC sink gives up), not hang
-    np.testing.assert_allclose(scalars(path, "/right/imu/gyro"), block.channels["gyro"])
+    sink.close()  # returns (the gRPC sink gives up), the file has every row
+    viewer.server.close()
+    assert len(scalars(tmp_path / "s.rrd", "/right/imu/gyro")) == n
+
+
+def test_two_units_share_the_map_and_the_gait_plots(tmp_path: Path) -> None:
+    sink = RerunSink(str(tmp_path / "two.rrd"), application="test")
+    left, right = DeviceInfo("left", side="left"), DeviceInfo("right", side="right")
+    sink.open(RunContext((left, right), "default", {}, "x", "mcap"))
+    for dev, x in (("left", -0.2), ("right", 0.2)):
+        strides = [Stride(dev, k, 0, k, k + 1.0, 1.2, 1.0, 90.0, (x, 1.2 * (k + 1)))
+                   for k in range(3)]  # fmt: skip
+        sink.log_output(dev, EngineOutput(strides=strides))
+    sink.close()
+    rows = timed_rows_per_entity(tmp_path / "two.rrd")
+    assert rows["/map/left/trajectory"] == rows["/map/right/trajectory"] == 3
+    views = {v["name"]: v for v in blueprint_views(tmp_path / "two.rrd").values()}
+    assert "left" in str(views["stride length (m)"]["contents"])
+    assert "right" in str(views["stride length (m)"]["contents"])
+    assert "left: acceleration (m/s²)" in views

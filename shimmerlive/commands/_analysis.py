@@ -58,8 +58,10 @@ def analyse_source(
     progress_label: str = "processing",
     show_progress: bool | None = None,
     truth: Mapping[str, Any] | None = None,
+    viewer: Any = None,
 ) -> Analysis:
-    """Process every item of ``source`` with ``preset``; write the outputs that have a path."""
+    """Process every item of ``source`` with ``preset``; write the outputs that have a path
+    (``viewer``: a :class:`~shimmerlive.sinks.viewer.Viewer` the Rerun recording streams to)."""
     from shimmerlive.report import build_report, write_report, write_stride_csv
 
     for p in (report_path, csv_path, rrd_path):
@@ -68,12 +70,18 @@ def analyse_source(
         print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
 
     sink = None
-    if rrd_path is not None:
+    if viewer is not None:
+        from shimmerlive.sinks.rerun_sink import RerunSink
+
+        sink, _ = RerunSink.to_viewer(
+            devices=source.devices, save_path=rrd_path, viewer=viewer, live=False
+        )
+    elif rrd_path is not None:
         from shimmerlive.sinks.rerun_sink import RerunSink
 
         sink = RerunSink.to_file(rrd_path, devices=source.devices, application="process")
-        if truth is not None:
-            sink.log_truth_path([w["path_xy_m"] for w in truth.get("walks", [])])
+    if sink is not None and truth is not None:
+        sink.log_truth_path([w["path_xy_m"] for w in truth.get("walks", [])])
 
     def on_output(device: str, out: EngineOutput) -> None:
         if sink is not None:

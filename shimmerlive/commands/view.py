@@ -1,27 +1,104 @@
-"""``shimmerlive view FILE.rrd``: open the Rerun viewer on a recording."""
+"""``shimmerlive view FILE``: open the Rerun viewer on a ``.rrd`` recording, or on a project
+``.mcap`` recording (analysed on the fly and streamed to the viewer)."""
 
 from __future__ import annotations
 
 import argparse
 import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
-from shimmerlive.errors import InputError
-from shimmerlive.sinks.viewer import rerun_binary
+from shimmerlive.errors import InputError, UsageError
+from shimmerlive.sinks.viewer import DEFAULT_MEMORY_LIMIT, require_display, viewer_command
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("view", help="open the Rerun viewer on a .rrd or .mcap file")
-    p.add_argument("file", metavar="FILE.rrd")
+    p = sub.add_parser(
+        "view",
+        help="open the Rerun viewer on a .rrd or .mcap file",
+        description="Opens the Rerun viewer on a Rerun recording (.rrd), or on a shimmerlive "
+        "recording (.mcap): its signals and the analysis of the default preset, as "
+        "`process --save` would write them, streamed to the viewer.",
+    )
+    p.add_argument("file", metavar="FILE.rrd|FILE.mcap")
+    p.add_argument(
+        "--memory-limit",
+        default=DEFAULT_MEMORY_LIMIT,
+        metavar="SIZE",
+        help="the viewer drops its oldest data beyond this, e.g. 2GB or 25%% of the RAM "
+        f"(default {DEFAULT_MEMORY_LIMIT})",
+    )
+    p.add_argument("--preset", choices=("default", "thesis"), default="default")
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    path = Path(args.file)
+def _kind(path: Path) -> str:
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     with path.open("rb") as fh:
         magic = fh.read(8)
-    if not (magic.startswith(b"RRF") or magic.startswith(b"\x89MCAP")):
-        raise InputError(f"{path}: not a Rerun (.rrd) or MCAP file")
-    return subprocess.call([rerun_binary(), str(path)])
+    if magic.startswith(b"RRF"):
+        return "rrd"
+    if magic.startswith(b"\x89MCAP"):
+        return "mcap"
+    raise InputError(f"{path}: not a Rerun (.rrd) or MCAP (.mcap) file")
+
+
+def run(args: argparse.Namespace) -> int:
+    path = Path(args.file)
+    kind = _kind(path)
+    require_display()
+    if kind == "rrd":
+        return _open_rrd(path, args.memory_limit)
+    return _open_mcap(path, args.memory_limit, args.preset)
+
+
+def _open_rrd(path: Path, memory_limit: str) -> int:
+    """The viewer in the foreground; its own messages go to a log that is shown only when it
+    could not start (a one-line error, not the windowing library's output)."""
+    with tempfile.TemporaryFile() as log:
+        proc = subprocess.Popen(
+            viewer_command(memory_limit=memory_limit, files=(str(path),)),
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=log,
+        )
+        code = proc.wait()
+        if code != 0:
+            log.seek(0)
+            raise UsageError(_why(log.read().decode("utf-8", "replace"), code))
+    return 0
+
+
+def _why(output: str, code: int) -> str:
+    """One line from the viewer's own messages: the last error, without its source location."""
+    import os
+
+    lines = [ln.strip() for ln in output.splitlines() if ln.strip()]
+    errors = [ln for ln in lines if "error" in ln.lower() or "panic" in ln.lower()]
+    reason = (errors or lines or [f"exit code {code}"])[-1].rsplit(": ", 1)[-1][-160:]
+    where = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or "?"
+    return f"the Rerun viewer could not open a window on display {where} ({reason})"
+
+
+def _open_mcap(path: Path, memory_limit: str, preset: str) -> int:
+    from shimmerlive.commands._analysis import analyse_source
+    from shimmerlive.sinks.viewer import Viewer
+    from shimmerlive.sources.detect import open_source
+
+    source = open_source(str(path))
+    if source.format != "mcap":
+        raise InputError(f"{path}: not a shimmerlive recording; open it with `rerun {path}`")
+    viewer = Viewer(memory_limit=memory_limit)
+    analyse_source(
+        source,
+        preset=preset,
+        settings=None,
+        viewer=viewer,
+        progress_label=f"analysing {path.name}",
+    )
+    if viewer.poll() not in (None, 0):
+        raise UsageError("the Rerun viewer could not open a window (it exited at once)")
+    print("the viewer shows the recording; close it when done", file=sys.stderr)  # noqa: T201
+    return viewer.wait()

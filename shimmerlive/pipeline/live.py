@@ -36,7 +36,7 @@ class LiveOutputs:
 
     record_path: str | None = None
     rrd_path: str | None = None
-    viewer: bool = False
+    viewer: Any = False  # True: start a viewer; a sinks.viewer.Viewer: reuse that one
 
 
 STANDARD_GRAVITY_MPS2 = 9.80665
@@ -228,8 +228,12 @@ class LiveSession:
             self._sinks.append(RecorderSink(self._recorder))
         rerun_sink: RerunSink | None = None
         if self.outputs.viewer:
+            reuse = self.outputs.viewer if self.outputs.viewer is not True else None
             rerun_sink, self.viewer = RerunSink.to_viewer(
-                devices=self.devices, save_path=self.outputs.rrd_path, application="live"
+                devices=self.devices,
+                save_path=self.outputs.rrd_path,
+                application="live",
+                viewer=reuse,
             )
         elif self.outputs.rrd_path:
             rerun_sink = RerunSink.to_file(

@@ -1,17 +1,50 @@
-"""Finding and starting the Rerun viewer binary (no ``rerun`` import: cheap for the CLI)."""
+"""Finding and starting the Rerun viewer (no ``rerun`` import: cheap for the CLI).
+
+A :class:`Viewer` is one viewer process for a whole session of work: the panel keeps one and
+hands it to every run's Rerun sink, which calls :meth:`Viewer.ensure_running` (a viewer the user
+closed is started again). It listens on loopback only, with a memory limit after which it drops
+the oldest data instead of growing without bound.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
+import logging
 import os
 import shutil
+import socket
+import subprocess
 import sys
 from pathlib import Path
 
 from shimmerlive.errors import UsageError
 
+logger = logging.getLogger(__name__)
+
+#: the viewer drops its oldest data beyond this (a size like "2GB" or a share of the RAM)
+DEFAULT_MEMORY_LIMIT = "25%"
+#: what the viewer's own gRPC server keeps for viewers that connect late
+SERVER_MEMORY_LIMIT = "256MiB"
+LOOPBACK = "127.0.0.1"
+
+NO_DISPLAY = (
+    "no display: the Rerun viewer needs a desktop session (DISPLAY or WAYLAND_DISPLAY is not "
+    "set); run it on the computer's own screen, or copy the file to one that has a screen"
+)
+
 
 def rerun_binary() -> str:
-    """The ``rerun`` viewer of this Python environment (or on PATH)."""
+    """The ``rerun`` viewer executable of this Python environment (or on PATH).
+
+    The viewer binary itself, not the Python wrapper script, so that ending the process ends
+    the viewer.
+    """
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin:
+        exe = Path(spec.origin).with_name("rerun" + (".exe" if sys.platform == "win32" else ""))
+        if exe.exists():
+            return str(exe)
     exe = Path(sys.executable).with_name("rerun")
     if exe.exists():
         return str(exe)
@@ -26,3 +59,95 @@ def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or (
         sys.platform in ("win32", "darwin")
     )
+
+
+def require_display() -> None:
+    """A one-line :class:`UsageError` (exit 2) when no window can be shown."""
+    if not has_display():
+        raise UsageError(NO_DISPLAY)
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((LOOPBACK, 0))
+        return int(s.getsockname()[1])
+
+
+def viewer_command(
+    *,
+    port: int | None = None,
+    memory_limit: str = DEFAULT_MEMORY_LIMIT,
+    files: tuple[str, ...] = (),
+    headless: bool = False,
+) -> list[str]:
+    """The viewer's command line: loopback only, with a memory limit (``headless``: no
+    window, for screenshots and tests; needs a Vulkan driver such as Mesa's lavapipe)."""
+    cmd = [rerun_binary(), "--bind", LOOPBACK, "--memory-limit", memory_limit]
+    cmd += ["--server-memory-limit", SERVER_MEMORY_LIMIT]
+    if port is not None:
+        cmd += ["--port", str(port), "--expect-data-soon", "--hide-welcome-screen"]
+    if headless:
+        cmd.append("--headless")
+    return cmd + list(files)
+
+
+class Viewer:
+    """One Rerun viewer process, started on demand and kept across runs."""
+
+    def __init__(
+        self,
+        *,
+        memory_limit: str = DEFAULT_MEMORY_LIMIT,
+        port: int | None = None,
+        headless: bool = False,
+    ) -> None:
+        self.memory_limit = memory_limit
+        self.port = port
+        self.headless = headless
+        self.process: subprocess.Popen[bytes] | None = None
+        self.spawned = 0
+
+    @property
+    def url(self) -> str:
+        """Where a recording stream connects (``rerun+http://127.0.0.1:PORT/proxy``)."""
+        if self.port is None:
+            raise RuntimeError("the viewer has not been started")
+        return f"rerun+http://{LOOPBACK}:{self.port}/proxy"
+
+    @property
+    def running(self) -> bool:
+        return self.process is not None and self.process.poll() is None
+
+    def ensure_running(self) -> str:
+        """Start the viewer unless it runs already; its URL."""
+        if not self.running:
+            if self.port is None:
+                self.port = free_port()
+            self.process = subprocess.Popen(
+                viewer_command(
+                    port=self.port, memory_limit=self.memory_limit, headless=self.headless
+                ),
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            self.spawned += 1
+            logger.info("Rerun viewer started on %s (pid %d)", self.url, self.process.pid)
+        return self.url
+
+    # the Popen-like surface callers of the earlier API used
+    def poll(self) -> int | None:
+        return None if self.process is None else self.process.poll()
+
+    def wait(self, timeout: float | None = None) -> int:
+        return 0 if self.process is None else self.process.wait(timeout)
+
+    def terminate(self) -> None:
+        """End the viewer process this object started (if it still runs)."""
+        if self.running:
+            assert self.process is not None
+            self.process.terminate()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.process.wait(5.0)
+            if self.process.poll() is None:
+                self.process.kill()

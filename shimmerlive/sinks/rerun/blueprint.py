@@ -1,0 +1,216 @@
+"""The default layout of the viewer for the experimenter (docs/rerun.md, "Blueprint").
+
+Tab "Walks": per unit the acceleration and angular rate (the last 10 s while live, the whole
+session on review, y fixed to the sensor's range, stance marked along the top), stride length,
+stride velocity and step frequency with the target cadence (all units in one plot each); the
+map and the foot in 3D; the walk table, the unit status and the session log.
+
+Tab "Detector": per unit the stance detector's statistic and thresholds, the gait events, the
+wide-range accelerometer, the magnetometer and the battery.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import rerun.blueprint as rrb
+import rerun.blueprint.encodings as rrbe
+
+from shimmerlive.records import DeviceInfo
+from shimmerlive.sinks.rerun import paths as P
+
+LIVE_WINDOW_S = 10.0
+TRAIL_S = 2.5
+
+MapRange = tuple[tuple[float, float], tuple[float, float]]
+
+
+def _scrolling() -> list[Any]:
+    return [
+        rrb.VisibleTimeRange(
+            P.SENSOR_TIME,
+            start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S),
+            end=rrb.TimeRangeBoundary.cursor_relative(),
+        )
+    ]
+
+
+def _x_axis(live: bool) -> Any:
+    """Live: the last 10 s up to the cursor; review: the whole session."""
+    if live:
+        return rrb.TimeAxis(
+            view_range=rrb.TimeRange(
+                start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S),
+                end=rrb.TimeRangeBoundary.cursor_relative(),
+            ),
+            zoom_lock=False,
+        )
+    return rrb.TimeAxis(
+        view_range=rrb.TimeRange(
+            start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+        ),
+        zoom_lock=False,
+    )
+
+
+def _until_cursor() -> list[Any]:
+    return [
+        rrb.VisibleTimeRange(
+            P.SENSOR_TIME,
+            start=rrb.TimeRangeBoundary.infinite(),
+            end=rrb.TimeRangeBoundary.cursor_relative(),
+        )
+    ]
+
+
+def _signal_view(
+    info: DeviceInfo, channel: str, plot: str, title: str, *, live: bool, band: bool = True
+) -> Any:
+    dev = info.device
+    contents = [P.channel_entity(dev, channel)]
+    if band:
+        contents.append(P.stance_band(dev, plot))
+    return rrb.TimeSeriesView(
+        origin=P.channel_entity(dev, channel),
+        contents=contents,
+        name=f"{P.device_title(info)}: {title}",
+        axis_x=_x_axis(live),
+        axis_y=rrb.ScalarAxis(range=P.sensor_ranges(info).plot_range(channel), zoom_lock=False),
+        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop),
+        time_ranges=_scrolling() if live else None,
+    )
+
+
+def _gait_view(devices: Sequence[DeviceInfo], series: str, *, extra: Sequence[str] = ()) -> Any:
+    words, unit = P.GAIT_SERIES[series]
+    return rrb.TimeSeriesView(
+        origin="/",
+        contents=[P.entity(d.device, f"gait/{series}") for d in devices] + list(extra),
+        name=f"{words} ({unit})",
+        axis_x=_x_axis(False),
+        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop),
+        time_ranges=_until_cursor(),
+    )
+
+
+def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange | None) -> Any:
+    signals: list[Any] = []
+    for info in devices:
+        signals.append(_signal_view(info, "accel_ln", "accel", "acceleration (m/s²)", live=live))
+        signals.append(_signal_view(info, "gyro", "gyro", "angular rate (deg/s)", live=live))
+    gait = [
+        _gait_view(devices, "stride_length"),
+        _gait_view(devices, "stride_velocity"),
+        _gait_view(devices, "step_frequency", extra=[P.TARGET_CADENCE]),
+    ]
+    bounds = None
+    if map_range is not None:
+        bounds = rrb.VisualBounds2D(x_range=map_range[0], y_range=map_range[1])
+    first = devices[0].device if devices else None
+    eye = rrb.EyeControls3D(tracking_entity=P.world_pose(first)) if first else None
+    spatial = rrb.Vertical(
+        rrb.Spatial2DView(
+            origin="/map",
+            name="path, north up (m)",
+            visual_bounds=bounds,
+            time_ranges=_until_cursor(),
+        ),
+        rrb.Spatial3DView(
+            origin=P.WORLD,
+            name="sensor and foot path, last 2.5 s (m)",
+            eye_controls=eye,
+            time_ranges=[
+                rrb.VisibleTimeRange(
+                    P.SENSOR_TIME,
+                    start=rrb.TimeRangeBoundary.cursor_relative(seconds=-TRAIL_S),
+                    end=rrb.TimeRangeBoundary.cursor_relative(),
+                )
+            ],
+        ),
+        row_shares=[3, 2],
+    )
+    log = rrb.TextLogView(
+        origin=P.SESSION_LOG,
+        name="session log: labels, gaps, verdicts",
+        columns=rrb.TextLogColumns(
+            timeline_columns=[rrbe.TimelineColumn(P.SENSOR_TIME)],
+            text_log_columns=[
+                rrbe.TextLogColumn("entitypath", visible=False),
+                rrbe.TextLogColumn("loglevel"),
+                rrbe.TextLogColumn("body"),
+            ],
+        ),
+    )
+    right = rrb.Vertical(
+        rrb.Horizontal(spatial, log, column_shares=[3, 2]),
+        rrb.TextDocumentView(origin=P.WALK_TABLE, name="walks"),
+        rrb.TextDocumentView(origin=P.STATUS_TABLE, name="units"),
+        row_shares=[10, 5, 2],
+    )
+    return rrb.Horizontal(
+        rrb.Vertical(*signals, *gait),
+        right,
+        column_shares=[4, 5],
+        name="Walks",
+    )
+
+
+def detector_tab(devices: Sequence[DeviceInfo], *, live: bool) -> Any:
+    columns = []
+    for info in devices:
+        dev = info.device
+        title = P.device_title(info)
+        window = _scrolling() if live else None
+        columns.append(
+            rrb.Vertical(
+                rrb.TimeSeriesView(
+                    origin=P.entity(dev, "steps"),
+                    contents=[P.entity(dev, "steps/**"), f"- {P.entity(dev, 'steps/events')}"],
+                    name=f"{title}: stance detector (statistic, thresholds)",
+                    axis_x=_x_axis(live),
+                    plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop),
+                    time_ranges=window,
+                ),
+                rrb.TimeSeriesView(
+                    origin=P.entity(dev, "steps/events"),
+                    name=f"{title}: events (1 initial contact, 0 mid-stance, −1 toe-off)",
+                    axis_x=_x_axis(live),
+                    axis_y=rrb.ScalarAxis(range=(-1.5, 1.5), zoom_lock=False),
+                    plot_legend=rrb.PlotLegend(visible=False),
+                    time_ranges=window,
+                ),
+                _signal_view(
+                    info, "accel_wr", "", "wide-range acceleration (m/s²)", live=live, band=False
+                ),
+                _signal_view(info, "mag", "", "magnetic field (gauss)", live=live, band=False),
+                rrb.TimeSeriesView(
+                    origin=P.entity(dev, "status"),
+                    contents=[P.entity(dev, "signals/battery"), P.entity(dev, "status/**")],
+                    name=f"{title}: battery (mV), packet rate (Hz), lost samples",
+                    axis_x=_x_axis(False),
+                    plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftBottom),
+                    time_ranges=_until_cursor(),
+                ),
+                row_shares=[3, 1, 2, 2, 2],
+            )
+        )
+    return rrb.Horizontal(*columns, name="Detector")
+
+
+def default_blueprint(
+    devices: Sequence[DeviceInfo], *, live: bool = False, map_range: MapRange | None = None
+) -> rrb.Blueprint:
+    """The layout: live (signals scroll, the time cursor follows the newest data) or review
+    (whole session; the map fitted to ``map_range`` when given)."""
+    return rrb.Blueprint(
+        rrb.Tabs(
+            walks_tab(devices, live=live, map_range=map_range),
+            detector_tab(devices, live=live),
+            active_tab=0,
+        ),
+        # following: live, the newest data; a file opens with the cursor at its end (the
+        # whole path on the map, every walk in the table)
+        rrb.TimePanel(timeline=P.SENSOR_TIME, play_state="following", state="collapsed"),
+        collapse_panels=True,
+    )

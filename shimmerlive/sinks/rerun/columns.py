@@ -1,0 +1,178 @@
+"""Batching rows into ``send_columns`` calls: one chunk per entity per batch, never per block.
+
+Every ``send_columns`` call becomes one chunk of the recording, with about 1 kB of schema and
+index overhead. Rows are therefore held per entity (and per set of timelines) and sent together:
+
+* to the **file**, when an entity holds ``max_rows`` rows or its rows span ``max_span_s`` of
+  sensor time — a rule on the data alone, so a live session and ``process --save`` of its
+  recording cut the same chunks and write files of the same size;
+* to the **viewer**, when the oldest held row has waited ``max_age_s`` of host time, so what the
+  unit measured is on screen within a frame or two.
+
+An :class:`Outlet` is one recording stream with its rule; the sink feeds every outlet the same
+rows (a file outlet, a viewer outlet, or both).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import pyarrow as pa
+import rerun as rr
+
+from shimmerlive.sinks.rerun.paths import SAMPLE, SENSOR_TIME, WALL_TIME
+
+Columns = Iterable[Any]  # rr.ComponentColumn-likes
+Builder = Callable[[Mapping[str, npt.NDArray[Any]]], Columns]
+
+
+@dataclass(frozen=True)
+class FlushPolicy:
+    """When held rows of one entity are sent (see the module docstring)."""
+
+    max_rows: int
+    max_span_s: float | None = None
+    max_age_s: float | None = None
+
+
+#: the file: large chunks, cut by the data alone (at 51.2 Hz a chunk is 30 s of one channel)
+FILE_POLICY = FlushPolicy(max_rows=4096, max_span_s=30.0)
+#: the viewer: nothing waits longer than 40 ms of host time
+VIEWER_POLICY = FlushPolicy(max_rows=2048, max_age_s=0.04)
+
+
+def float32_scalars(values: npt.ArrayLike) -> list[Any]:
+    """A ``Scalars:scalars`` column of (N,) or (N, k) values stored as float32.
+
+    The viewer plots float32 like float64 ("plot any scalar", Rerun ≥ 0.30); a Shimmer3 channel
+    has 12 to 16 significant bits, far below float32's 24, and the .rrd is half the size.
+    """
+    arr = np.asarray(values, dtype=np.float32)
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    n, k = arr.shape
+    desc = rr.Scalars.descriptor_scalars()
+    batch = rr.AnyBatchValue(desc, pa.array(np.ascontiguousarray(arr).ravel()))
+    return [rr.ComponentColumn(desc, batch, lengths=np.full(n, k, dtype=np.int32))]
+
+
+@dataclass
+class _Held:
+    """Rows of one entity waiting to be sent."""
+
+    entity: str
+    build: Builder
+    timelines: tuple[str, ...]
+    times: dict[str, list[npt.NDArray[Any]]] = field(default_factory=dict)
+    fields: dict[str, list[npt.NDArray[Any]]] = field(default_factory=dict)
+    rows: int = 0
+    t_first: float = 0.0
+    since: float = 0.0  # host clock (monotonic) of the oldest held row
+
+    def take(self) -> tuple[dict[str, npt.NDArray[Any]], dict[str, npt.NDArray[Any]]]:
+        times = {k: np.concatenate(v) for k, v in self.times.items()}
+        fields = {k: np.concatenate(v) for k, v in self.fields.items()}
+        self.times.clear()
+        self.fields.clear()
+        self.rows = 0
+        return times, fields
+
+
+def _index(name: str, values: npt.NDArray[Any]) -> Any:
+    if name == SAMPLE:
+        return rr.TimeColumn(name, sequence=values)
+    if name == WALL_TIME:
+        return rr.TimeColumn(name, timestamp=values.astype("datetime64[ns]"))
+    return rr.TimeColumn(name, duration=values)
+
+
+class Outlet:
+    """One recording stream and the rows held for it."""
+
+    def __init__(
+        self,
+        rec: rr.RecordingStream,
+        policy: FlushPolicy,
+        *,
+        name: str,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.rec = rec
+        self.policy = policy
+        self.name = name
+        self._clock = clock
+        self._held: dict[tuple[str, tuple[str, ...]], _Held] = {}
+        self.chunks_sent = 0
+        self.rows_sent = 0
+
+    def add(
+        self,
+        entity: str,
+        build: Builder,
+        t_s: npt.NDArray[Any],
+        fields: Mapping[str, npt.NDArray[Any]],
+        *,
+        times: Mapping[str, npt.NDArray[Any]] | None = None,
+    ) -> None:
+        """Hold rows at sensor times ``t_s`` (seconds) with ``fields`` (arrays of len(t_s)) and,
+        optionally, more timelines (``sample``: int, ``wall_time``: host ns)."""
+        n = len(t_s)
+        if n == 0:
+            return
+        extra = dict(times or {})
+        key = (entity, tuple(sorted(extra)))
+        held = self._held.get(key)
+        if held is None:
+            held = self._held[key] = _Held(entity, build, (SENSOR_TIME, *key[1]))
+        p = self.policy
+        if held.rows and p.max_span_s is not None and float(t_s[-1]) - held.t_first >= p.max_span_s:
+            self._send(held)
+        if not held.rows:
+            held.t_first = float(t_s[0])
+            held.since = self._clock()
+        held.times.setdefault(SENSOR_TIME, []).append(np.asarray(t_s, dtype=float))
+        for k, v in extra.items():
+            held.times.setdefault(k, []).append(np.asarray(v))
+        for k, v in fields.items():
+            held.fields.setdefault(k, []).append(np.asarray(v))
+        held.rows += n
+        if held.rows >= p.max_rows:
+            self._send(held)
+
+    def service(self) -> None:
+        """Send what has waited ``max_age_s`` (viewer outlets; call at every sink call)."""
+        if self.policy.max_age_s is None:
+            return
+        due = self._clock() - self.policy.max_age_s
+        for held in self._held.values():
+            if held.rows and held.since <= due:
+                self._send(held)
+
+    def flush(self) -> None:
+        """Send everything held."""
+        for held in self._held.values():
+            if held.rows:
+                self._send(held)
+
+    def _send(self, held: _Held) -> None:
+        times, fields = held.take()
+        n = len(times[SENSOR_TIME])
+        step = self.policy.max_rows
+        for a in range(0, n, step):
+            b = min(a + step, n)
+            sl = slice(a, b) if (a, b) != (0, n) else slice(None)
+            self.rec.send_columns(
+                held.entity,
+                indexes=[_index(k, times[k][sl]) for k in held.timelines],
+                columns=held.build({k: v[sl] for k, v in fields.items()}),
+            )
+            self.chunks_sent += 1
+        self.rows_sent += n
+
+    def log_static(self, entity: str, *archetypes: Any) -> None:
+        self.rec.log(entity, *archetypes, static=True)

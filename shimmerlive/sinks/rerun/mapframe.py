@@ -1,0 +1,161 @@
+"""Where a unit's strides are drawn on the 2D map (pure: numpy only).
+
+The navigation frame of a unit has an arbitrary heading (no compass) and starts wherever the
+first stance was. The map shows every unit's path starting at one point — the origin, or the
+known path's start — with its first metres leaving north (up), or along the known path's first
+leg when the path is known. The rotation is fixed once the unit is ``align_after_m`` from its
+start; strides before that are held back and then released with their own times, so every
+stride is drawn exactly once. The report keeps the navigation-frame positions.
+
+The 2D view's image coordinates have y pointing down, so :func:`to_view` turns (east, north)
+into (east, −north).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shimmerlive.records import FloatArray, Stride
+
+#: distance from the start after which the map's rotation of a unit is fixed
+ALIGN_AFTER_M = 2.0
+NORTH = math.pi / 2
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One stride on the map: from ``start`` to ``end`` (east, north; metres), at ``t_s``."""
+
+    t_s: float
+    start: tuple[float, float]
+    end: tuple[float, float]
+
+
+def to_view(xy: FloatArray | Sequence[Sequence[float]]) -> FloatArray:
+    """(east, north) → the 2D view's (east, −north): drawn north up."""
+    a = np.array(xy, dtype=float).reshape(-1, 2)
+    a[:, 1] = -a[:, 1]
+    return a
+
+
+def first_heading(path_xy_m: FloatArray | Sequence[Sequence[float]]) -> float | None:
+    """Direction (rad from east) of the first leg of a path, ``None`` when it has none."""
+    pts = np.asarray(path_xy_m, dtype=float).reshape(-1, 2)
+    for p in pts[1:]:
+        d = p - pts[0]
+        if math.hypot(d[0], d[1]) > 1e-6:
+            return math.atan2(float(d[1]), float(d[0]))
+    return None
+
+
+@dataclass
+class Bounds:
+    """The smallest box around everything drawn (east, north)."""
+
+    lo: FloatArray = field(default_factory=lambda: np.full(2, np.inf))
+    hi: FloatArray = field(default_factory=lambda: np.full(2, -np.inf))
+
+    def add(self, xy: FloatArray | Sequence[Sequence[float]]) -> None:
+        a = np.asarray(xy, dtype=float).reshape(-1, 2)
+        if len(a):
+            self.lo = np.minimum(self.lo, a.min(axis=0))
+            self.hi = np.maximum(self.hi, a.max(axis=0))
+
+    @property
+    def empty(self) -> bool:
+        return not bool(np.all(np.isfinite(self.lo)))
+
+    def view_range(
+        self, margin_m: float = 1.0, fraction: float = 0.08, max_aspect: float = 2.0
+    ) -> tuple[tuple[float, float], tuple[float, float]]:
+        """``(x_range, y_range)`` of the 2D view (y down) with a margin on every side.
+
+        The viewer scales the map to the x range; the x range is widened to ``max_aspect``
+        times the y range so that the whole height shows in any view up to that wide.
+        """
+        if self.empty:
+            return ((-5.0, 5.0), (-5.0, 5.0))
+        span = float(np.max(self.hi - self.lo))
+        m = max(margin_m, fraction * span)
+        (x0, y0), (x1, y1) = self.lo - m, self.hi + m
+        width = max(x1 - x0, max_aspect * (y1 - y0))
+        xc = 0.5 * (x0 + x1)
+        return ((float(xc - width / 2), float(xc + width / 2)), (float(-y1), float(-y0)))
+
+
+class MapFrame:
+    """Turns one unit's strides into map segments (see the module docstring)."""
+
+    def __init__(
+        self,
+        *,
+        heading_rad: float | None = None,
+        origin_xy: tuple[float, float] = (0.0, 0.0),
+        align_after_m: float = ALIGN_AFTER_M,
+    ) -> None:
+        self.target_heading = NORTH if heading_rad is None else heading_rad
+        self.origin = np.asarray(origin_xy, dtype=float)
+        self.align_after_m = align_after_m
+        self._start: FloatArray | None = None  # navigation frame
+        self._last_end: FloatArray | None = None
+        self._rot: FloatArray | None = None
+        self._held: list[tuple[float, FloatArray, FloatArray]] = []
+
+    def retarget(self, *, heading_rad: float | None, origin_xy: tuple[float, float]) -> None:
+        """A known path came in before the rotation was fixed: start there, along its leg."""
+        if self._rot is None:
+            self.target_heading = NORTH if heading_rad is None else heading_rad
+            self.origin = np.asarray(origin_xy, dtype=float)
+
+    @property
+    def aligned(self) -> bool:
+        return self._rot is not None
+
+    def add(self, stride: Stride) -> list[Segment]:
+        """The segments that can be drawn now (none while the rotation is not yet known)."""
+        end = np.asarray(stride.position_xy_m, dtype=float)
+        if self._last_end is not None:
+            start = self._last_end
+        else:  # the first stride starts where the foot stood: end minus its displacement
+            h = math.radians(stride.heading_deg)
+            d = stride.length_m * np.array([math.cos(h), math.sin(h)])
+            start = end - (d if np.all(np.isfinite(d)) else 0.0)
+            self._start = start
+        self._last_end = end
+        self._held.append((stride.end_s, start, end))
+        if self._rot is None:
+            assert self._start is not None
+            d = end - self._start
+            if math.hypot(d[0], d[1]) < self.align_after_m:
+                return []
+            self._fix_rotation(d)
+        return self._release()
+
+    def finish(self) -> list[Segment]:
+        """Whatever is still held (a unit that never got ``align_after_m`` from its start)."""
+        if self._rot is None and self._held:
+            start = self._start
+            assert start is not None
+            far = max(self._held, key=lambda h: float(np.hypot(*(h[2] - start))))
+            self._fix_rotation(far[2] - start)
+        return self._release()
+
+    def _fix_rotation(self, d: FloatArray) -> None:
+        a = 0.0
+        if math.hypot(d[0], d[1]) > 1e-9:
+            a = self.target_heading - math.atan2(float(d[1]), float(d[0]))
+        self._rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+
+    def _map(self, p: FloatArray) -> tuple[float, float]:
+        assert self._rot is not None and self._start is not None
+        q = self._rot @ (p - self._start) + self.origin
+        return (float(q[0]), float(q[1]))
+
+    def _release(self) -> list[Segment]:
+        out = [Segment(t, self._map(a), self._map(b)) for t, a, b in self._held]
+        self._held.clear()
+        return out

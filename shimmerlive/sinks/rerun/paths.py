@@ -1,0 +1,172 @@
+"""Entity paths, series names, colours and y ranges of the Rerun recording (docs/rerun.md).
+
+Pure: no ``rerun`` import, so tests and docs can use the names without the SDK.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from shimmerlive.records import DeviceInfo
+
+SENSOR_TIME = "sensor_time"
+SAMPLE = "sample"
+WALL_TIME = "wall_time"
+
+STANDARD_GRAVITY = 9.80665
+
+# --- entity paths (docs/interfaces.md "Rerun"; docs/rerun.md) -------------------------------
+
+#: calibrated channels of a SampleBlock → entity under /{dev}/
+CHANNEL_ENTITIES = {
+    "accel_ln": "imu/accel",
+    "gyro": "imu/gyro",
+    "mag": "imu/mag",
+}
+SESSION_LOG = "/session/labels"
+WALK_TABLE = "/session/walks"
+STATUS_TABLE = "/session/status"
+SESSION_INFO = "/session/info"
+TARGET_CADENCE = "/session/target_cadence"
+MAP_TRUTH = "/map/truth"
+MAP_START = "/map/start"
+WORLD = "/world"
+
+
+def entity(device: str, path: str) -> str:
+    """The entity path ``/{device}/{path}``."""
+    return f"/{device}/{path}"
+
+
+def channel_entity(device: str, channel: str) -> str:
+    """Where a calibrated channel goes: ``/{dev}/imu/…`` for the IMU, else ``/{dev}/signals/…``."""
+    return entity(device, CHANNEL_ENTITIES.get(channel) or f"signals/{channel}")
+
+
+def map_trajectory(device: str) -> str:
+    return f"/map/{device}/trajectory"
+
+
+def map_footsteps(device: str) -> str:
+    return f"/map/{device}/position"
+
+
+def world_pose(device: str) -> str:
+    return f"{WORLD}/{device}"
+
+
+def world_sensor(device: str) -> str:
+    return f"{WORLD}/{device}/sensor"
+
+
+def world_trail(device: str) -> str:
+    return f"{WORLD}/paths/{device}"
+
+
+def stance_band(device: str, plot: str) -> str:
+    """The stance marks drawn on one signal plot (``plot`` is ``accel`` or ``gyro``)."""
+    return entity(device, f"stance/{plot}")
+
+
+# --- words a researcher reads in legends ----------------------------------------------------
+
+AXES = ("x", "y", "z")
+CHANNEL_NAMES = {
+    "accel_ln": "acceleration",
+    "accel_wr": "wide-range acceleration",
+    "gyro": "angular rate",
+    "mag": "magnetic field",
+    "battery": "battery",
+}
+#: detector internals (EngineOutput.diagnostics names) → legend text
+DIAGNOSTIC_NAMES = {
+    "steps/shoe": "stance detector statistic",
+    "steps/threshold": "stance threshold",
+    "steps/variance": "stance detector statistic (variance)",
+    "steps/threshold_t1": "stance threshold 1",
+    "steps/threshold_t2": "stance threshold 2",
+}
+EVENT_CODES = {"stance_start": 1.0, "mid_stance": 0.0, "stance_end": -1.0}
+EVENT_NAMES = {
+    "stance_start": "initial contact",
+    "mid_stance": "mid-stance",
+    "stance_end": "toe-off",
+}
+GAIT_SERIES = {
+    "stride_length": ("stride length", "m"),
+    "stride_velocity": ("stride velocity", "m/s"),
+    "step_frequency": ("step frequency", "steps/min"),
+}
+
+# --- colours ---------------------------------------------------------------------------------
+
+XYZ_COLOURS = ([228, 26, 28], [77, 175, 74], [55, 126, 184])  # red, green, blue
+DEVICE_COLOURS = ([255, 127, 14], [31, 160, 255], [214, 39, 160], [140, 200, 60])
+TRUTH_COLOUR = [150, 150, 150]
+TARGET_COLOUR = [250, 250, 250]
+STATISTIC_COLOUR = [66, 165, 245]  # blue
+THRESHOLD_COLOURS = ([255, 193, 7], [255, 87, 34])  # amber, deep orange
+STANCE_COLOUR = [120, 120, 120]
+
+
+def device_colour(index: int) -> list[int]:
+    return list(DEVICE_COLOURS[index % len(DEVICE_COLOURS)])
+
+
+def device_title(info: DeviceInfo) -> str:
+    """How a unit is named in view titles: its label, with side and placement when known."""
+    where = " ".join(w for w in (info.side, info.placement) if w and w != info.device)
+    return f"{info.device} ({where})" if where else info.device
+
+
+# --- y ranges from the sensor's configured range ---------------------------------------------
+
+#: margin around a sensor's full scale, so a clipped signal is seen flat just inside the plot
+RANGE_MARGIN = 1.05
+#: the LN accelerometer of a Shimmer3 is fixed at ±2 g
+ACCEL_LN_RANGE_G = 2.0
+#: the magnetometer's full scale (tens of gauss) would flatten the Earth's field (0.25-0.65
+#: gauss); its plot shows ±1 gauss
+MAG_PLOT_GAUSS = 1.0
+
+
+@dataclass(frozen=True)
+class SensorRanges:
+    """Full scale of each plotted channel of one unit, in the plotted unit."""
+
+    accel_ln_mps2: float
+    accel_wr_mps2: float
+    gyro_dps: float
+    mag_gauss: float
+
+    def plot_range(self, channel: str) -> tuple[float, float]:
+        full = {
+            "accel_ln": self.accel_ln_mps2,
+            "accel_wr": self.accel_wr_mps2,
+            "gyro": self.gyro_dps,
+            "mag": self.mag_gauss,
+        }[channel]
+        return (-full * RANGE_MARGIN, full * RANGE_MARGIN)
+
+
+def sensor_ranges(info: DeviceInfo) -> SensorRanges:
+    """The configured ranges of ``info`` (vendor range codes), defaults where unknown."""
+    from shimmerlive.device.calibration import (
+        GYRO_RANGES_DPS,
+        WR_RANGES_G_AH,
+        WR_RANGES_G_DLHC,
+    )
+
+    ranges: Mapping[str, int] = info.ranges or {}
+    gyro_code = int(ranges.get("gyro", 0))
+    wr_code = int(ranges.get("accel_wr", 0))
+    wr_table = WR_RANGES_G_DLHC if info.extra.get("chipset") == "lsm303dlhc" else WR_RANGES_G_AH
+    gyro = GYRO_RANGES_DPS[gyro_code] if 0 <= gyro_code < len(GYRO_RANGES_DPS) else 2000
+    wr_g = wr_table[wr_code] if 0 <= wr_code < len(wr_table) else 16
+    return SensorRanges(
+        accel_ln_mps2=ACCEL_LN_RANGE_G * STANDARD_GRAVITY,
+        accel_wr_mps2=wr_g * STANDARD_GRAVITY,
+        gyro_dps=float(gyro),
+        mag_gauss=MAG_PLOT_GAUSS,
+    )

@@ -1,0 +1,899 @@
+"""The Rerun sink: a run's samples, detector internals, events, strides, poses, labels, walk
+verdicts and unit status as one Rerun recording (docs/rerun.md).
+
+It writes to a ``.rrd`` file, to a live viewer, or both; each is an :class:`Outlet` with its own
+batching rule (see ``columns.py``), so the file has the same chunks live and offline. Called on
+the run's processing thread (one thread); a viewer that goes away never costs data: the file
+outlet has everything.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import math
+import uuid
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, TypeVar, cast
+
+import numpy as np
+import numpy.typing as npt
+import rerun as rr
+
+from shimmerlive.algorithms.base import EngineOutput
+from shimmerlive.errors import OutputError
+from shimmerlive.records import (
+    CalibrationChange,
+    DeviceInfo,
+    Label,
+    LinkGap,
+    SampleBlock,
+    UnitStatus,
+    WalkSummary,
+)
+from shimmerlive.sinks.base import RunContext, RunEnd, RunItem, Sink
+from shimmerlive.sinks.files import PendingFile
+from shimmerlive.sinks.rerun import paths as P
+from shimmerlive.sinks.rerun.blueprint import default_blueprint
+from shimmerlive.sinks.rerun.columns import (
+    FILE_POLICY,
+    VIEWER_POLICY,
+    Outlet,
+    float32_scalars,
+)
+from shimmerlive.sinks.rerun.documents import (
+    StatusRow,
+    WalkRow,
+    cadence_in_text,
+    status_table,
+    walk_table,
+)
+from shimmerlive.sinks.rerun.mapframe import Bounds, MapFrame, first_heading, to_view
+from shimmerlive.sinks.viewer import Viewer
+
+logger = logging.getLogger(__name__)
+
+APPLICATION_ID = "shimmerlive"
+#: the battery is drawn at one point per second (mean of the second): it changes over minutes
+BATTERY_INTERVAL_S = 1.0
+#: poses closer together than this are not drawn (the 3D view needs no more than 25 per second)
+POSE_MIN_INTERVAL_S = 0.04
+#: the target cadence line of a walk is extended this often as the walk goes on
+TARGET_STEP_S = 2.0
+#: the unit status table is logged again at most this often, unless a count changed
+STATUS_INTERVAL_S = 10.0
+#: the Shimmer3 case (51 × 34 × 14 mm), drawn at twice its size so it reads at walking scale
+SENSOR_HALF_SIZE_M = (0.051, 0.034, 0.014)
+_IMU_TIMELINES = ("sample", "wall_time")
+
+
+def _scalars(values: Mapping[str, npt.NDArray[Any]]) -> list[Any]:
+    return float32_scalars(values["v"])
+
+
+def _scalars64(values: Mapping[str, npt.NDArray[Any]]) -> Any:
+    return rr.Scalars.columns(scalars=values["v"])
+
+
+def _segments2d(values: Mapping[str, npt.NDArray[Any]]) -> Any:
+    return rr.LineStrips2D.columns(strips=np.stack([values["a"], values["b"]], axis=1))
+
+
+def _points2d(values: Mapping[str, npt.NDArray[Any]]) -> Any:
+    return rr.Points2D.columns(positions=values["p"])
+
+
+def _segments3d(values: Mapping[str, npt.NDArray[Any]]) -> Any:
+    return rr.LineStrips3D.columns(strips=np.stack([values["a"], values["b"]], axis=1))
+
+
+def _poses(values: Mapping[str, npt.NDArray[Any]]) -> Any:
+    return rr.Transform3D.columns(translation=values["p"], quaternion=values["q"])
+
+
+def _text_log(values: Mapping[str, npt.NDArray[Any]]) -> Any:
+    return rr.TextLog.columns(text=list(values["text"]), level=list(values["level"]))
+
+
+def _markdown(values: Mapping[str, npt.NDArray[Any]]) -> Any:
+    text = list(values["text"])
+    return rr.TextDocument.columns(text=text, media_type=["text/markdown"] * len(text))
+
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _marks_failure(method: _F) -> _F:
+    """A method that raises marks the sink failed: :meth:`RerunSink.close` then leaves the
+    file as ``NAME.part`` instead of committing it."""
+
+    @functools.wraps(method)
+    def wrapper(self: RerunSink, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return method(self, *args, **kwargs)
+        except Exception:
+            self.failed = True
+            raise
+
+    return cast(_F, wrapper)
+
+
+class _RunCompressor:
+    """Drops the inner rows of runs of equal values (a threshold that holds for many samples),
+    keeping each run's first and last row: the plotted line is unchanged. The last row of each
+    batch is held until the next batch (or :meth:`finish`) tells whether it ends a run."""
+
+    def __init__(self) -> None:
+        self._held: tuple[float, float] | None = None
+        self._before: float | None = None  # value of the row before the held one
+
+    def feed(self, t: npt.NDArray[Any], v: npt.NDArray[Any]) -> tuple[Any, Any]:
+        t = np.asarray(t, dtype=float)
+        v = np.asarray(v, dtype=float).reshape(len(t))
+        if self._held is not None:
+            t = np.concatenate([[self._held[0]], t])
+            v = np.concatenate([[self._held[1]], v])
+        if len(v) == 0:
+            return t, v
+        before = np.nan if self._before is None else self._before
+        prev = np.concatenate([[before], v[:-1]])
+        # (the very first row has a NaN before it, so it is kept)
+        keep = (v[:-1] != prev[:-1]) | (v[:-1] != v[1:]) | np.isnan(v[:-1])
+        self._before = float(v[-2]) if len(v) > 1 else self._before
+        self._held = (float(t[-1]), float(v[-1]))
+        return t[:-1][keep], v[:-1][keep]
+
+    def finish(self) -> tuple[Any, Any]:
+        if self._held is None:
+            return np.zeros(0), np.zeros(0)
+        t, v = self._held
+        self._held = None
+        return np.array([t]), np.array([v])
+
+
+class _Battery:
+    """Mean of the battery samples over each ``BATTERY_INTERVAL_S`` of sensor time."""
+
+    def __init__(self) -> None:
+        self._sum = 0.0
+        self._n = 0
+        self._due: float | None = None
+        self.last_mv: float | None = None
+
+    def feed(self, t: npt.NDArray[Any], v: npt.NDArray[Any]) -> tuple[list[float], list[float]]:
+        out_t: list[float] = []
+        out_v: list[float] = []
+        t = np.asarray(t, dtype=float)
+        v = np.asarray(v, dtype=float).reshape(len(t))
+        if self._due is None and len(t):
+            self._due = float(t[0]) + BATTERY_INTERVAL_S
+        start = 0
+        while len(t) and self._due is not None:
+            k = int(np.searchsorted(t, self._due, side="left"))
+            if k >= len(t):
+                break
+            part = v[start : k + 1]
+            self._sum += float(part.sum())
+            self._n += len(part)
+            out_t.append(float(t[k]))
+            out_v.append(self._sum / max(self._n, 1))
+            self._sum, self._n = 0.0, 0
+            start = k + 1
+            self._due += BATTERY_INTERVAL_S
+        rest = v[start:]
+        self._sum += float(rest.sum())
+        self._n += len(rest)
+        if len(v):
+            self.last_mv = float(v[-1])
+        return out_t, out_v
+
+
+class RerunSink(Sink):
+    """One run as one Rerun recording, to a ``.rrd`` file (``path``), a viewer, or both.
+
+    ``viewer`` is a :class:`~shimmerlive.sinks.viewer.Viewer` kept by the caller (one per
+    session of work; the sink starts it if it is not running). ``live`` chooses the layout the
+    viewer starts with (signals scrolling over the last 10 s); ``None`` takes it from the run
+    context. ``memory`` keeps an in-memory recording instead (tests; :attr:`memory`).
+    """
+
+    name = "Rerun recording"
+
+    def __init__(
+        self,
+        path: str | None = None,
+        *,
+        viewer: Viewer | None = None,
+        live: bool | None = None,
+        application: str = "session",
+        recording_id: str | None = None,
+        memory: bool = False,
+    ) -> None:
+        self.path = path
+        self.viewer = viewer
+        self.live = live
+        self.recording_id = recording_id or f"{application}-{uuid.uuid4()}"
+        self._want_memory = memory
+        self.memory: Any = None
+        self.outlets: list[Outlet] = []
+        self._viewer_outlets: list[Outlet] = []
+        self._pending: PendingFile | None = None
+        self._devices: dict[str, DeviceInfo] = {}
+        self._colour: dict[str, list[int]] = {}
+        self._frames: dict[str, MapFrame] = {}
+        self._bounds = Bounds()
+        self._truth_paths: list[npt.NDArray[Any]] = []
+        self._truth_targets: dict[str, float] = {}
+        self._compress: dict[tuple[str, str], _RunCompressor] = {}
+        self._styled: set[str] = set()
+        self._battery: dict[str, _Battery] = {}
+        self._last_pose: dict[str, tuple[float, npt.NDArray[Any]]] = {}
+        self._walk_rows: dict[tuple[str, int], WalkRow] = {}
+        self._summarised: set[tuple[str, int]] = set()
+        self._labels: dict[tuple[str, float], Label] = {}
+        self._status: dict[str, StatusRow] = {}
+        self._status_logged: dict[str, tuple[float, tuple[Any, ...]]] = {}
+        self._truth_heading: float | None = None
+        self._truth_origin = (0.0, 0.0)
+        self._seen: dict[str, list[float]] = {}  # samples, lost, first t, last t, last seq
+        # rows dated after the newest sample (a protocol's labels given at the start): sent when
+        # the samples reach them, so the viewer's cursor follows the data, not the protocol
+        self._future: list[tuple[float, str, Any, dict[str, Any]]] = []
+        self._status_due = 0.0
+        self._t_last = 0.0
+        self._opened = False
+        self._finished = False
+        self._closed = False
+        self.failed = False
+
+    # ---- the Sink interface ---------------------------------------------------------------
+    def outputs(self) -> Sequence[str]:
+        return (self.path,) if self.path else ()
+
+    def open(self, ctx: RunContext) -> None:
+        """Create the recording streams, log the static things once, take in the truth."""
+        live = ctx.live if self.live is None else self.live
+        devices = list(ctx.devices)
+        self._devices = {d.device: d for d in devices}
+        self._colour = {d.device: P.device_colour(i) for i, d in enumerate(devices)}
+        if ctx.truth is not None:
+            walks = ctx.truth.get("walks", [])
+            self._truth_targets = {
+                str(w.get("label", "")): float(w["target_ppm"])
+                for w in walks
+                if w.get("target_ppm") is not None
+            }
+            self._set_truth([w["path_xy_m"] for w in walks if "path_xy_m" in w])
+        review = default_blueprint(devices, live=False)
+        if self.path is not None:
+            self._pending = PendingFile(self.path)
+            rec = self._stream()
+            try:
+                rec.save(self._pending.temp, default_blueprint=review)
+            except Exception as exc:  # rerun raises plain exceptions for bad paths
+                self._pending.discard()
+                raise OutputError(f"{self.path}: cannot write Rerun recording ({exc})") from None
+            self.outlets.append(Outlet(rec, FILE_POLICY, name=self.path))
+        if self._want_memory:
+            rec = self._stream()
+            self.memory = rec.memory_recording()
+            rec.send_blueprint(review)
+            self.outlets.append(Outlet(rec, FILE_POLICY, name="memory"))
+        if self.viewer is not None:
+            rec = self._stream()
+            url = self.viewer.ensure_running()
+            fitted = self.map_range() if self._truth_paths else None  # else the viewer fits it
+            layout = default_blueprint(devices, live=live, map_range=fitted)
+            rec.connect_grpc(url, default_blueprint=layout)
+            rec.send_blueprint(layout, make_active=True, make_default=True)  # not the last run's
+            outlet = Outlet(rec, VIEWER_POLICY, name="viewer")
+            self.outlets.append(outlet)
+            self._viewer_outlets.append(outlet)
+        self._opened = True
+        self._log_static(ctx)
+        self._log_truth()
+
+    @_marks_failure
+    def log_samples(self, block: SampleBlock) -> None:
+        """A block of calibrated samples: IMU channels and any other signal."""
+        n = len(block)
+        if n == 0:
+            return
+        dev = block.device
+        t = block.t_s
+        self._t_last = max(self._t_last, float(t[-1]))
+        self._count(block)
+        if self._future and self._future[0][0] <= self._t_last:
+            self._release_due(self._t_last)
+        if not self._status_logged and self._t_last >= self._status_due:
+            self._status_due = self._t_last + STATUS_INTERVAL_S
+            self._status_from_samples()
+        seq = {P.SAMPLE: block.seq}
+        clock = dict(seq)
+        if block.host_time_ns is not None:
+            clock[P.WALL_TIME] = block.host_time_ns
+        for name, values in block.channels.items():
+            ent = P.channel_entity(dev, name)
+            if name == "battery":
+                bt, bv = self._battery.setdefault(dev, _Battery()).feed(t, values)
+                self._add(ent, _scalars, np.asarray(bt), {"v": np.asarray(bv)})
+                continue
+            # every extra timeline costs 4 (sample) to 8 (wall time) bytes per row: the sample
+            # index on the IMU channels, the host clock on the accelerometer only
+            times = clock if name == "accel_ln" else seq if name in P.CHANNEL_ENTITIES else None
+            self._add(ent, _scalars, t, {"v": values}, times=times)
+        self._service()
+
+    @_marks_failure
+    def log_output(self, device: str, out: EngineOutput) -> None:
+        """What the engine made final: detector internals, events, stance, strides, poses."""
+        for name, (t, v) in out.diagnostics.items():
+            self._log_diagnostic(device, name, t, v)
+        if out.events:
+            self._add(
+                P.entity(device, "steps/events"),
+                _scalars64,
+                np.array([e.t_s for e in out.events]),
+                {"v": np.array([P.EVENT_CODES[e.kind] for e in out.events])},
+            )
+        if out.stance_phases:
+            self._log_stance(device, out)
+        if out.strides:
+            self._log_strides(device, out)
+        for w in out.walks:
+            key = (w.device, w.index)
+            if key not in self._summarised:
+                self._walk_rows[key] = WalkRow.from_walk(w, self._target_for(w.label))
+        if out.walks:
+            self._log_walk_table(max(w.end_s for w in out.walks))
+        if out.poses:
+            self._log_poses(device, out)
+        self._service()
+
+    @_marks_failure
+    def log_item(self, item: RunItem) -> None:
+        """A label, link gap, calibration change, unit status or walk summary."""
+        if isinstance(item, Label):
+            self._log_label(item)
+        elif isinstance(item, LinkGap):
+            self._log_text(
+                item.start_s,
+                f"{item.device}: link gap, {item.lost_samples} samples lost "
+                f"({item.end_s - item.start_s:.2f} s){': ' + item.reason if item.reason else ''}",
+                "WARN",
+            )
+        elif isinstance(item, CalibrationChange):
+            self._log_text(
+                item.t_s,
+                f"{item.device}: calibration changed: {item.description or 'new calibration'}",
+                "INFO",
+            )
+        elif isinstance(item, UnitStatus):
+            self._log_unit_status(item)
+        elif isinstance(item, WalkSummary):
+            self._log_walk_summary(item)
+        self._service()
+
+    @_marks_failure
+    def finish(self, end: RunEnd) -> None:
+        """The run ended: the last strides and rows, the final walk table and unit status, and
+        the review layout (whole session, map fitted to everything drawn)."""
+        if self._finished or not self._opened:
+            return
+        self._finished = True
+        self._release_held()
+        for s in end.walk_summaries:
+            if (s.device, s.walk) not in self._summarised:
+                self._log_walk_summary(s)
+        if self._walk_rows:
+            self._log_walk_table(self._t_last)
+        if not self._status_logged:  # no unit status arrived: what the samples say
+            self._status_from_samples()
+        blueprint = default_blueprint(
+            list(self._devices.values()), live=False, map_range=self.map_range()
+        )
+        for o in self.outlets:
+            o.flush()
+            o.rec.send_blueprint(blueprint, make_active=True, make_default=True)
+
+    def close(self) -> None:
+        """Flush and close the streams and commit the file; a viewer that is gone is no error."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._opened and not self._finished and not self.failed:
+            try:  # a caller that never calls finish (the earlier API): the same end
+                self.finish(RunEnd(stopped_by="end", results=[], report={}))
+            except Exception as exc:
+                self.failed = True
+                logger.warning("Rerun: could not write the end of the recording: %s", exc)
+        for o in self.outlets:
+            try:
+                o.flush()
+                o.rec.flush(timeout_sec=2.0 if o in self._viewer_outlets else 10.0)
+            except Exception as exc:  # viewer gone / timeout: the file has the data
+                logger.warning("Rerun %s: flush did not finish: %s", o.name, exc)
+            try:
+                o.rec.disconnect()
+            except Exception as exc:
+                logger.warning("Rerun %s: disconnect failed: %s", o.name, exc)
+        if self._pending is not None:
+            if self.failed:
+                logger.warning("Rerun recording left as %s (it failed)", self._pending.temp)
+                self._pending.file.close()
+            else:
+                self._pending.commit()
+
+    # ---- the earlier construction API (kept while callers move to open(ctx)) ------------------
+    @classmethod
+    def to_file(
+        cls,
+        path: str,
+        *,
+        devices: Sequence[DeviceInfo],
+        application: str = "",
+        recording_id: str | None = None,
+    ) -> RerunSink:
+        """A sink writing ``path`` (.rrd), already open."""
+        sink = cls(path, application=application or "session", recording_id=recording_id)
+        sink.open(_context(devices))
+        return sink
+
+    @classmethod
+    def to_viewer(
+        cls,
+        *,
+        devices: Sequence[DeviceInfo],
+        save_path: str | None = None,
+        port: int | None = None,
+        application: str = "",
+        viewer: Viewer | None = None,
+        live: bool | None = None,
+    ) -> tuple[RerunSink, Viewer]:
+        """A sink streaming to ``viewer`` (started here when not given) and to ``save_path``.
+
+        Returns the sink, already open, and the viewer (keep it to reuse it for the next run).
+        """
+        viewer = viewer or Viewer(port=port)
+        sink = cls(
+            save_path,
+            viewer=viewer,
+            live=(application == "live") if live is None else live,
+            application=application or "session",
+        )
+        sink.open(_context(devices))
+        return sink, viewer
+
+    @classmethod
+    def in_memory(cls, *, devices: Sequence[DeviceInfo]) -> tuple[RerunSink, Any]:
+        """A sink into memory (tests); the sink, open, and the memory recording."""
+        sink = cls(memory=True, application="memory")
+        sink.open(_context(devices))
+        return sink, sink.memory
+
+    def log_truth_path(self, path_xy_m: Sequence[Sequence[Sequence[float]]]) -> None:
+        """The known path(s) of the walk, static, under ``/map/truth``; the map then starts at
+        the path's start and leaves along its first leg (see ``mapframe.py``)."""
+        if self._set_truth(path_xy_m):
+            self._log_truth()
+
+    def _set_truth(self, path_xy_m: Sequence[Sequence[Sequence[float]]]) -> bool:
+        strips = [np.asarray(p, dtype=float).reshape(-1, 2) for p in path_xy_m if len(p) >= 2]
+        if not strips:
+            return False
+        self._truth_paths = strips
+        self._truth_heading = first_heading(strips[0])
+        self._truth_origin = (float(strips[0][0, 0]), float(strips[0][0, 1]))
+        for dev, frame in self._frames.items():
+            if frame.aligned:
+                logger.warning("Rerun: the known path came after %s's map was drawn", dev)
+            else:
+                frame.retarget(heading_rad=self._truth_heading, origin_xy=self._truth_origin)
+        for strip in strips:
+            self._bounds.add(strip)
+        return True
+
+    def _log_truth(self) -> None:
+        strips = self._truth_paths
+        if strips:
+            self._static(
+                P.MAP_TRUTH,
+                rr.LineStrips2D(
+                    [to_view(s) for s in strips],
+                    colors=[P.TRUTH_COLOUR],
+                    radii=0.12,
+                    draw_order=10.0,
+                ),
+            )
+        self._log_start()
+
+    def map_range(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The 2D view's ranges that hold everything drawn on the map, with a margin."""
+        return self._bounds.view_range()
+
+    # ---- helpers ----------------------------------------------------------------------------
+    def _stream(self) -> rr.RecordingStream:
+        return rr.RecordingStream(APPLICATION_ID, recording_id=self.recording_id)
+
+    def _add(
+        self,
+        entity: str,
+        build: Any,
+        t: npt.NDArray[Any],
+        fields: Mapping[str, npt.NDArray[Any]],
+        *,
+        times: Mapping[str, npt.NDArray[Any]] | None = None,
+    ) -> None:
+        for o in self.outlets:
+            o.add(entity, build, t, fields, times=times)
+
+    def _service(self) -> None:
+        for o in self._viewer_outlets:
+            o.service()
+
+    def _static(self, entity: str, *archetypes: Any) -> None:
+        for o in self.outlets:
+            o.log_static(entity, *archetypes)
+
+    def _frame(self, device: str) -> MapFrame:
+        frame = self._frames.get(device)
+        if frame is None:
+            frame = self._frames[device] = MapFrame(
+                heading_rad=self._truth_heading, origin_xy=self._truth_origin
+            )
+        return frame
+
+    def _target_for(self, text: str) -> float | None:
+        for lab in self._labels.values():
+            if lab.text == text and lab.target_ppm is not None:
+                return lab.target_ppm
+        return self._truth_targets.get(text) or cadence_in_text(text)
+
+    # ---- static -------------------------------------------------------------------------------
+    def _log_static(self, ctx: RunContext) -> None:
+        self._static(P.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+        session = {k: str(v) for k, v in (ctx.session or {}).items() if v not in (None, "")}
+        if session:
+            self._static(P.SESSION_INFO, rr.AnyValues(**session))  # type: ignore[arg-type]
+        self._static(
+            P.TARGET_CADENCE,
+            rr.SeriesLines(names=["target cadence"], colors=[P.TARGET_COLOUR], widths=[1.5]),
+        )
+        if not self._status:
+            self._status = {d: StatusRow(d) for d in self._devices}
+        for dev, info in self._devices.items():
+            colour = self._colour[dev]
+            self._static(
+                P.entity(dev, "info"),
+                rr.AnyValues(
+                    name=info.name or dev,
+                    placement=info.placement,
+                    side=info.side,
+                    sample_rate_hz=float(info.sample_rate_hz),
+                    firmware=info.firmware,
+                    hardware=info.hardware,
+                ),
+            )
+            for channel in ("accel_ln", "gyro", "mag", "accel_wr"):
+                words = P.CHANNEL_NAMES[channel]
+                self._static(
+                    P.channel_entity(dev, channel),
+                    rr.SeriesLines(
+                        names=[f"{words} {a}" for a in P.AXES],
+                        colors=list(P.XYZ_COLOURS),
+                        widths=[1.0] * 3,
+                    ),
+                )
+            self._static(
+                P.channel_entity(dev, "battery"),
+                rr.SeriesLines(names=["battery (mV)"], colors=[[200, 200, 200]], widths=[1.5]),
+            )
+            for plot in ("accel", "gyro"):
+                self._static(
+                    P.stance_band(dev, plot),
+                    rr.SeriesLines(names=["stance"], colors=[P.STANCE_COLOUR], widths=[6.0]),
+                )
+            self._static(
+                P.entity(dev, "steps/events"),
+                rr.SeriesPoints(
+                    names=["gait event"],
+                    colors=[[230, 230, 230]],
+                    markers=["diamond"],
+                    marker_sizes=[4.0],
+                ),
+            )
+            for series, (words, unit) in P.GAIT_SERIES.items():
+                self._static(
+                    P.entity(dev, f"gait/{series}"),
+                    rr.SeriesPoints(
+                        names=[f"{words}, {dev} ({unit})"],
+                        colors=[colour],
+                        markers=["circle"],
+                        marker_sizes=[3.0],
+                    ),
+                )
+            self._static(
+                P.entity(dev, "status/packet_rate"),
+                rr.SeriesLines(names=["packet rate (Hz)"], colors=[[66, 165, 245]], widths=[1.5]),
+            )
+            self._static(
+                P.entity(dev, "status/lost_samples"),
+                rr.SeriesLines(names=["lost samples"], colors=[[255, 82, 82]], widths=[1.5]),
+            )
+            # styling only: static strips or positions would hide the ones logged over time
+            self._static(
+                P.map_trajectory(dev),
+                rr.LineStrips2D.from_fields(colors=[colour], radii=0.025, draw_order=20.0),
+            )
+            self._static(
+                P.map_footsteps(dev),
+                rr.Points2D.from_fields(colors=[colour], radii=0.05, draw_order=21.0),
+            )
+            self._static(
+                P.world_sensor(dev),
+                rr.Boxes3D(
+                    half_sizes=[SENSOR_HALF_SIZE_M],
+                    colors=[colour],
+                    fill_mode="solid",
+                    labels=[dev],
+                    show_labels=True,
+                ),
+                rr.Arrows3D(
+                    vectors=np.eye(3) * 0.15,
+                    colors=list(P.XYZ_COLOURS),
+                    labels=list(P.AXES),
+                    show_labels=True,
+                ),
+            )
+            self._static(
+                P.world_trail(dev), rr.LineStrips3D.from_fields(colors=[colour], radii=0.008)
+            )
+        self._log_status_table(0.0)
+        self._log_walk_table(0.0)
+
+    def _log_start(self) -> None:
+        self._static(
+            P.MAP_START,
+            rr.Points2D(
+                to_view([self._truth_origin]),
+                radii=0.2,
+                colors=[[240, 240, 240]],
+                labels=["start"],
+                show_labels=True,
+                draw_order=30.0,
+            ),
+        )
+        self._bounds.add([self._truth_origin])
+
+    # ---- dynamic --------------------------------------------------------------------------------
+    def _log_diagnostic(
+        self, device: str, name: str, t: npt.NDArray[Any], v: npt.NDArray[Any]
+    ) -> None:
+        if not len(t):
+            return
+        ent = P.entity(device, name)
+        if ent not in self._styled:
+            self._styled.add(ent)
+            words = P.DIAGNOSTIC_NAMES.get(name, name.split("/")[-1].replace("_", " "))
+            if "threshold" in name:
+                k = sum(1 for e in self._styled if e.startswith(P.entity(device, "steps/thr")))
+                colour = P.THRESHOLD_COLOURS[(k - 1) % len(P.THRESHOLD_COLOURS)]
+            else:
+                colour = P.STATISTIC_COLOUR
+            self._static(ent, rr.SeriesLines(names=[words], colors=[colour], widths=[1.5]))
+        vals = np.asarray(v, dtype=float)
+        if vals.ndim > 1 and vals.shape[1] > 1:  # several series: sent as they are
+            self._add(ent, _scalars, np.asarray(t, dtype=float), {"v": vals})
+            return
+        tt, vv = self._compress.setdefault((device, name), _RunCompressor()).feed(t, vals)
+        self._add(ent, _scalars, tt, {"v": vv})
+
+    def _log_stance(self, device: str, out: EngineOutput) -> None:
+        """Stance along the top of the signal plots: a thick line from initial contact to
+        toe-off, broken (NaN) in between."""
+        info = self._devices.get(device) or DeviceInfo(device)
+        ranges = P.sensor_ranges(info)
+        starts = np.array([p.start_s for p in out.stance_phases])
+        ends = np.array([p.end_s for p in out.stance_phases])
+        t = np.column_stack([starts, ends, ends]).ravel()
+        for plot, channel in (("accel", "accel_ln"), ("gyro", "gyro")):
+            top = 0.92 * ranges.plot_range(channel)[1]
+            v = np.tile([top, top, np.nan], len(starts))
+            self._add(P.stance_band(device, plot), _scalars, t, {"v": v})
+
+    def _log_strides(self, device: str, out: EngineOutput) -> None:
+        strides = out.strides
+        t = np.array([s.end_s for s in strides])
+        self._add(
+            P.entity(device, "gait/stride_length"),
+            _scalars64,
+            t,
+            {"v": np.array([s.length_m for s in strides])},
+        )
+        self._add(
+            P.entity(device, "gait/stride_velocity"),
+            _scalars64,
+            t,
+            {"v": np.array([s.velocity_mps for s in strides])},
+        )
+        self._add(
+            P.entity(device, "gait/step_frequency"),
+            _scalars64,
+            t,
+            {"v": np.array([s.cadence_ppm for s in strides])},
+        )
+        frame = self._frame(device)
+        segments = [seg for s in strides for seg in frame.add(s)]
+        self._log_segments(device, segments)
+
+    def _log_segments(self, device: str, segments: Sequence[Any]) -> None:
+        if not segments:
+            return
+        a = np.array([s.start for s in segments])
+        b = np.array([s.end for s in segments])
+        t = np.array([s.t_s for s in segments])
+        self._bounds.add(a)
+        self._bounds.add(b)
+        self._add(P.map_trajectory(device), _segments2d, t, {"a": to_view(a), "b": to_view(b)})
+        self._add(P.map_footsteps(device), _points2d, t, {"p": to_view(b)})
+
+    def _log_poses(self, device: str, out: EngineOutput) -> None:
+        last_t, last_p = self._last_pose.get(device, (-math.inf, np.full(3, np.nan)))
+        ts, ps, qs = [], [], []
+        for pose in out.poses:
+            if pose.t_s - last_t < POSE_MIN_INTERVAL_S - 1e-6:
+                continue
+            last_t = pose.t_s
+            ts.append(pose.t_s)
+            ps.append(pose.position_m)
+            w, x, y, z = pose.quat_wxyz
+            qs.append((x, y, z, w))  # Rerun wants x, y, z, w
+        if not ts:
+            return
+        t = np.array(ts)
+        p = np.array(ps, dtype=float)
+        self._add(P.world_pose(device), _poses, t, {"p": p, "q": np.array(qs, dtype=float)})
+        prev = np.vstack([last_p[None, :], p[:-1]])
+        ok = np.all(np.isfinite(prev), axis=1)
+        if ok.any():
+            self._add(P.world_trail(device), _segments3d, t[ok], {"a": prev[ok], "b": p[ok]})
+        self._last_pose[device] = (float(t[-1]), p[-1])
+
+    def _log_text(self, t_s: float, text: str, level: str) -> None:
+        self._add_when_due(
+            P.SESSION_LOG,
+            _text_log,
+            [t_s],
+            {"text": np.array([text], dtype=object), "level": np.array([level], dtype=object)},
+        )
+
+    def _add_when_due(
+        self, entity: str, build: Any, t: Sequence[float], fields: Mapping[str, Any]
+    ) -> None:
+        """Rows now, or, those dated after the newest sample, once the samples reach them."""
+        for i, ti in enumerate(t):
+            row = {k: np.asarray(v)[i : i + 1] for k, v in fields.items()}
+            if ti <= self._t_last:
+                self._add(entity, build, np.array([ti]), row)
+            else:
+                self._future.append((float(ti), entity, build, row))
+        self._future.sort(key=lambda r: r[0])
+
+    def _release_due(self, t_s: float) -> None:
+        k = 0
+        while k < len(self._future) and self._future[k][0] <= t_s:
+            ti, entity, build, row = self._future[k]
+            self._add(entity, build, np.array([ti]), row)
+            k += 1
+        del self._future[:k]
+
+    def _log_label(self, label: Label) -> None:
+        key = (label.text, float(label.start_s))
+        seen = self._labels.get(key)
+        self._labels[key] = label
+        target = label.target_ppm
+        if target is None:
+            target = self._truth_targets.get(label.text) or cadence_in_text(label.text)
+        if seen is None:
+            extra = f" (target {target:g} steps/min)" if target is not None else ""
+            self._log_text(label.start_s, f"label: {label.text}{extra}", "INFO")
+            if target is not None:
+                self._add_when_due(
+                    P.TARGET_CADENCE, _scalars64, [label.start_s], {"v": np.array([target])}
+                )
+        if label.end_s is not None and (seen is None or seen.end_s is None) and target is not None:
+            # the line grows with the walk (a point every TARGET_STEP_S), then breaks (NaN)
+            # so it is not joined to the next walk's target
+            t = np.arange(label.start_s + TARGET_STEP_S, label.end_s, TARGET_STEP_S)
+            t = np.concatenate([t, [label.end_s, label.end_s]])
+            v = np.full(len(t), target)
+            v[-1] = np.nan
+            self._add_when_due(P.TARGET_CADENCE, _scalars64, list(t), {"v": v})
+
+    def _log_walk_summary(self, s: WalkSummary) -> None:
+        key = (s.device, s.walk)
+        self._summarised.add(key)
+        self._walk_rows[key] = WalkRow.from_summary(s)
+        level = {"valid": "INFO", "attention": "WARN", "invalid": "ERROR"}.get(s.verdict, "INFO")
+        why = f": {'; '.join(s.reasons)}" if s.reasons else ""
+        self._log_text(
+            s.end_s, f"{s.device}: walk {s.walk + 1} ({s.label or 'no label'}) {s.verdict}{why}",
+            level,
+        )  # fmt: skip
+        self._log_walk_table(s.end_s)
+
+    def _log_walk_table(self, t_s: float) -> None:
+        rows = sorted(self._walk_rows.values(), key=lambda r: (r.walk, r.device))
+        self._add(
+            P.WALK_TABLE,
+            _markdown,
+            np.array([t_s]),
+            {"text": np.array([walk_table(rows)], dtype=object)},
+        )
+
+    def _log_unit_status(self, s: UnitStatus) -> None:
+        dev = s.device
+        self._add(
+            P.entity(dev, "status/packet_rate"),
+            _scalars64,
+            np.array([s.t_s]),
+            {"v": np.array([s.packet_rate_hz])},
+        )
+        self._add(
+            P.entity(dev, "status/lost_samples"),
+            _scalars64,
+            np.array([s.t_s]),
+            {"v": np.array([float(s.lost_samples)])},
+        )
+        self._status[dev] = StatusRow.from_status(s)
+        counts = (s.lost_samples, s.reconnects, tuple(sorted(s.clipped.items())))
+        last = self._status_logged.get(dev)
+        if last is None or last[1] != counts or s.t_s - last[0] >= STATUS_INTERVAL_S:
+            self._status_logged[dev] = (s.t_s, counts)
+            self._log_status_table(s.t_s)
+
+    def _log_status_table(self, t_s: float) -> None:
+        self._add(
+            P.STATUS_TABLE,
+            _markdown,
+            np.array([t_s]),
+            {"text": np.array([status_table(self._status.values())], dtype=object)},
+        )
+
+    def _count(self, block: SampleBlock) -> None:
+        seen = self._seen.setdefault(block.device, [0.0, 0.0, float(block.t_s[0]), 0.0, -1.0])
+        seq = block.seq
+        first_gap = float(seq[0]) - seen[4] - 1.0 if seen[4] >= 0 else 0.0
+        inner = float(np.sum(np.diff(seq) - 1)) if len(seq) > 1 else 0.0
+        seen[0] += len(block)
+        seen[1] += max(first_gap, 0.0) + max(inner, 0.0)
+        seen[3] = float(block.t_s[-1])
+        seen[4] = float(seq[-1])
+
+    def _status_from_samples(self) -> None:
+        for dev, (n, lost, t0, t1, _) in self._seen.items():
+            battery = self._battery.get(dev)
+            self._status[dev] = StatusRow(
+                dev,
+                packet_rate_hz=(n + lost - 1) / (t1 - t0) if t1 > t0 else None,
+                samples=int(n),
+                lost_samples=int(lost),
+                battery_mv=battery.last_mv if battery else None,
+            )
+        self._log_status_table(self._t_last)
+
+    def _release_held(self) -> None:
+        """Rows held back until the end: map strides before alignment, the last compressed row,
+        labels dated after the last sample."""
+        self._release_due(math.inf)
+        for dev, frame in self._frames.items():
+            self._log_segments(dev, frame.finish())
+        for (dev, name), comp in self._compress.items():
+            t, v = comp.finish()
+            self._add(P.entity(dev, name), _scalars, t, {"v": v})
+
+
+def _context(devices: Sequence[DeviceInfo]) -> RunContext:
+    return RunContext(
+        devices=tuple(devices), preset="", settings={}, source_path="", source_format=""
+    )

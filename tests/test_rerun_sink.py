@@ -30,7 +30,7 @@ from shimmerlive.records import (
 from shimmerlive.sinks.base import RunContext, RunEnd
 from shimmerlive.sinks.rerun import RerunSink
 from shimmerlive.sinks.rerun.mapframe import first_heading
-from shimmerlive.sinks.rerun.sink import POSE_MIN_INTERVAL_S, TARGET_STEP_S
+from shimmerlive.sinks.rerun.sink import POSE_MIN_INTERVAL_S, TARGET_STEP_S, TRAIL_PIECE_S
 from tests.rrd_helpers import (
     blueprint_views,
     column,
@@ -127,10 +127,11 @@ def test_every_entity_has_the_rows_its_inputs_give(offline: Written, demo: Sessi
     change = np.flatnonzero(np.diff(thr) != 0)
     thr_rows = len(np.unique(np.concatenate([[0, len(thr) - 1], change, change + 1])))
     pose_t = [p.t_s for p in _all(out, "poses")]
-    kept, last = 0, -math.inf
+    kept: list[float] = []
     for t in pose_t:
-        if t - last >= POSE_MIN_INTERVAL_S - 1e-6:
-            kept, last = kept + 1, t
+        if not kept or t - kept[-1] >= POSE_MIN_INTERVAL_S - 1e-6:
+            kept.append(t)
+    pieces = len(np.unique(np.floor(np.array(kept) / TRAIL_PIECE_S)))
     duration = float(demo.block.t_s[-1] - demo.block.t_s[0])
     lab = demo.labels[0]
     target_rows = 1 + len(np.arange(lab.start_s + TARGET_STEP_S, lab.end_s, TARGET_STEP_S)) + 2
@@ -150,8 +151,8 @@ def test_every_entity_has_the_rows_its_inputs_give(offline: Written, demo: Sessi
         "/right/gait/step_frequency": len(strides),
         "/map/right/trajectory": len(strides),
         "/map/right/position": len(strides),
-        "/world/right": kept,
-        "/world/paths/right": kept - 1,
+        "/world/right": len(kept),
+        "/world/paths/right": pieces,  # the trail in pieces of 0.25 s
         "/session/labels": len(demo.labels),
         "/session/target_cadence": target_rows,
         "/session/walks": 1 + len(walks) + 1,  # empty table, each walk's end, the end

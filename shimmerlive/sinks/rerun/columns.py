@@ -3,9 +3,10 @@
 Every ``send_columns`` call becomes one chunk of the recording, with about 1 kB of schema and
 index overhead. Rows are therefore held per entity (and per set of timelines) and sent together:
 
-* to the **file**, when an entity holds ``max_rows`` rows or its rows span ``max_span_s`` of
-  sensor time — a rule on the data alone, so a live session and ``process --save`` of its
-  recording cut the same chunks and write files of the same size;
+* to the **file**, when an entity holds ``max_rows`` rows, or its rows span ``max_span_s`` of
+  sensor time (``sparse_span_s`` for an entity with fewer than ``sparse_rows`` rows: strides,
+  labels) — a rule on the data alone, so a live session and ``process --save`` of its recording
+  cut the same chunks and write files of the same size;
 * to the **viewer**, when the oldest held row has waited ``max_age_s`` of host time, so what the
   unit measured is on screen within a frame or two.
 
@@ -38,10 +39,19 @@ class FlushPolicy:
     max_rows: int
     max_span_s: float | None = None
     max_age_s: float | None = None
+    sparse_rows: int = 0
+    sparse_span_s: float | None = None
+
+    def span_s(self, rows: int) -> float | None:
+        if self.sparse_span_s is not None and rows < self.sparse_rows:
+            return self.sparse_span_s
+        return self.max_span_s
 
 
-#: the file: large chunks, cut by the data alone (at 51.2 Hz a chunk is 30 s of one channel)
-FILE_POLICY = FlushPolicy(max_rows=4096, max_span_s=30.0)
+#: the file: large chunks, cut by the data alone (at 51.2 Hz a chunk is 30 s of one channel;
+#: strides and labels are cut every 5 minutes). What a crash can lose of the .rrd is what is
+#: held; the MCAP recording keeps everything.
+FILE_POLICY = FlushPolicy(max_rows=4096, max_span_s=30.0, sparse_rows=256, sparse_span_s=300.0)
 #: the viewer: nothing waits longer than 40 ms of host time
 VIEWER_POLICY = FlushPolicy(max_rows=2048, max_age_s=0.04)
 
@@ -130,7 +140,8 @@ class Outlet:
         if held is None:
             held = self._held[key] = _Held(entity, build, (SENSOR_TIME, *key[1]))
         p = self.policy
-        if held.rows and p.max_span_s is not None and float(t_s[-1]) - held.t_first >= p.max_span_s:
+        span = p.span_s(held.rows)
+        if held.rows and span is not None and float(t_s[-1]) - held.t_first >= span:
             self._send(held)
         if not held.rows:
             held.t_first = float(t_s[0])

@@ -60,6 +60,8 @@ BATTERY_INTERVAL_S = 1.0
 POSE_MIN_INTERVAL_S = 0.04
 #: the target cadence line of a walk is extended this often as the walk goes on
 TARGET_STEP_S = 2.0
+#: the foot's 3D trail is drawn in pieces of this much sensor time (one row each)
+TRAIL_PIECE_S = 0.25
 #: the unit status table is logged again at most this often, unless a count changed
 STATUS_INTERVAL_S = 10.0
 #: the Shimmer3 case (51 × 34 × 14 mm), drawn at twice its size so it reads at walking scale
@@ -83,8 +85,8 @@ def _points2d(values: Mapping[str, npt.NDArray[Any]]) -> Any:
     return rr.Points2D.columns(positions=values["p"])
 
 
-def _segments3d(values: Mapping[str, npt.NDArray[Any]]) -> Any:
-    return rr.LineStrips3D.columns(strips=np.stack([values["a"], values["b"]], axis=1))
+def _strips3d(values: Mapping[str, npt.NDArray[Any]]) -> Any:
+    return rr.LineStrips3D.columns(strips=list(values["strip"]))
 
 
 def _poses(values: Mapping[str, npt.NDArray[Any]]) -> Any:
@@ -227,7 +229,8 @@ class RerunSink(Sink):
         self._compress: dict[tuple[str, str], _RunCompressor] = {}
         self._styled: set[str] = set()
         self._battery: dict[str, _Battery] = {}
-        self._last_pose: dict[str, tuple[float, npt.NDArray[Any]]] = {}
+        self._last_pose: dict[str, float] = {}
+        self._trail: dict[str, tuple[int, list[Any], float]] = {}  # piece, points, last time
         self._walk_rows: dict[tuple[str, int], WalkRow] = {}
         self._summarised: set[tuple[str, int]] = set()
         self._labels: dict[tuple[str, float], Label] = {}
@@ -738,7 +741,7 @@ class RerunSink(Sink):
         self._add(P.map_footsteps(device), _points2d, t, {"p": to_view(b)})
 
     def _log_poses(self, device: str, out: EngineOutput) -> None:
-        last_t, last_p = self._last_pose.get(device, (-math.inf, np.full(3, np.nan)))
+        last_t = self._last_pose.get(device, -math.inf)
         ts, ps, qs = [], [], []
         for pose in out.poses:
             if pose.t_s - last_t < POSE_MIN_INTERVAL_S - 1e-6:
@@ -750,14 +753,34 @@ class RerunSink(Sink):
             qs.append((x, y, z, w))  # Rerun wants x, y, z, w
         if not ts:
             return
+        self._last_pose[device] = last_t
         t = np.array(ts)
         p = np.array(ps, dtype=float)
         self._add(P.world_pose(device), _poses, t, {"p": p, "q": np.array(qs, dtype=float)})
-        prev = np.vstack([last_p[None, :], p[:-1]])
-        ok = np.all(np.isfinite(prev), axis=1)
-        if ok.any():
-            self._add(P.world_trail(device), _segments3d, t[ok], {"a": prev[ok], "b": p[ok]})
-        self._last_pose[device] = (float(t[-1]), p[-1])
+        self._log_trail(device, t, p)
+
+    def _log_trail(self, device: str, t: npt.NDArray[Any], p: npt.NDArray[Any]) -> None:
+        """The path in pieces of ``TRAIL_PIECE_S``, each starting where the last one ended; a
+        piece is drawn when the next one begins (or at the end)."""
+        piece, points, last = self._trail.get(device, (-1, [], 0.0))
+        rows_t: list[float] = []
+        rows: list[Any] = []
+        for ti, pi in zip(t.tolist(), p, strict=True):
+            k = math.floor(ti / TRAIL_PIECE_S)
+            if points and k != piece:
+                rows_t.append(last)
+                rows.append(np.array(points))
+                points = points[-1:]
+            points.append(pi)
+            piece, last = k, ti
+        self._trail[device] = (piece, points, last)
+        self._send_trail(device, rows_t, rows)
+
+    def _send_trail(self, device: str, t: list[float], strips: list[Any]) -> None:
+        if strips:
+            column = np.empty(len(strips), dtype=object)
+            column[:] = strips
+            self._add(P.world_trail(device), _strips3d, np.array(t), {"strip": column})
 
     def _log_text(self, t_s: float, text: str, level: str) -> None:
         self._add_when_due(
@@ -886,6 +909,10 @@ class RerunSink(Sink):
         """Rows held back until the end: map strides before alignment, the last compressed row,
         labels dated after the last sample."""
         self._release_due(math.inf)
+        for dev, (_, points, last) in list(self._trail.items()):
+            if len(points) > 1:
+                self._send_trail(dev, [last], [np.array(points)])
+            self._trail[dev] = (-1, [], 0.0)
         for dev, frame in self._frames.items():
             self._log_segments(dev, frame.finish())
         for (dev, name), comp in self._compress.items():

@@ -1,0 +1,186 @@
+"""The pieces of the Rerun output that need no recording: the map frame, the documents, the row
+thinning, the viewer process and the ``view`` command's errors."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shimmerlive.cli import main
+from shimmerlive.records import Stride, UnitStatus, WalkSummary
+from shimmerlive.sinks import viewer as viewer_mod
+from shimmerlive.sinks.rerun.documents import (
+    StatusRow,
+    WalkRow,
+    cadence_in_text,
+    status_table,
+    walk_table,
+)
+from shimmerlive.sinks.rerun.mapframe import Bounds, MapFrame, first_heading
+from shimmerlive.sinks.rerun.sink import _Battery, _RunCompressor
+
+
+def _splits(n: int, rng: np.random.Generator) -> list[slice]:
+    cuts = np.sort(rng.choice(np.arange(1, n), size=12, replace=False))
+    edges = [0, *cuts.tolist(), n]
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+
+
+def test_run_thinning_keeps_the_line_exactly_in_any_blocks() -> None:
+    rng = np.random.default_rng(1)
+    n = 400
+    t = np.arange(n) / 51.2
+    v = np.repeat(rng.integers(0, 4, 20).astype(float), 20)  # runs, some equal neighbours
+    comp = _RunCompressor()
+    kept_t, kept_v = [], []
+    for sl in _splits(n, rng):
+        a, b = comp.feed(t[sl], v[sl])
+        kept_t += list(a)
+        kept_v += list(b)
+    a, b = comp.finish()
+    kept_t += list(a)
+    kept_v += list(b)
+    runs = 1 + int(np.count_nonzero(np.diff(v)))
+    assert len(kept_t) <= 2 * runs < n // 4
+    np.testing.assert_array_equal(np.interp(t, kept_t, kept_v), v)  # the drawn line is the same
+
+
+def test_battery_is_one_mean_per_second() -> None:
+    rng = np.random.default_rng(2)
+    t = np.arange(180) / 51.2  # 3.5 s
+    v = 4000 + rng.normal(0, 5, len(t))
+    bat = _Battery()
+    out_t, out_v = [], []
+    for sl in _splits(len(t), rng):
+        a, b = bat.feed(t[sl], v[sl])
+        out_t += a
+        out_v += b
+    assert len(out_t) == 3
+    k = int(np.searchsorted(t, 1.0))
+    assert out_t[0] == t[k] and out_v[0] == pytest.approx(v[: k + 1].mean())
+
+
+def _strides(points: np.ndarray) -> list[Stride]:
+    out = []
+    prev = points[0]
+    for k, p in enumerate(points[1:]):
+        d = p - prev
+        h = math.degrees(math.atan2(d[1], d[0]))
+        out.append(Stride("r", k, 0, k, k + 1.0, float(np.hypot(*d)), 1.0, h, (p[0], p[1])))
+        prev = p
+    return out
+
+
+def test_map_frame_is_the_same_for_any_start_and_heading() -> None:
+    path = np.array([[0, 0], [0, 1.2], [0, 2.4], [-1.2, 2.4], [-2.4, 2.4]], dtype=float)
+    drawn = []
+    for angle, offset in ((0.0, (0, 0)), (1.1, (5, -3)), (-2.5, (100, 40))):
+        c, s = math.cos(angle), math.sin(angle)
+        nav = path @ np.array([[c, s], [-s, c]]) + offset
+        frame = MapFrame()
+        segs = [seg for st in _strides(nav) for seg in frame.add(st)]
+        segs += frame.finish()
+        drawn.append(np.array([segs[0].start] + [g.end for g in segs]))
+    for d in drawn:  # starts at the origin, leaves north, the path's shape kept
+        np.testing.assert_allclose(d, path, atol=1e-9)
+
+
+def test_map_frame_holds_strides_until_two_metres_then_along_the_known_path() -> None:
+    frame = MapFrame(heading_rad=0.0, origin_xy=(3.0, 1.0))  # the known path leaves east
+    nav = np.array([[0, 0], [0, 0.9], [0, 1.8], [0, 2.7]], dtype=float)
+    out = [frame.add(st) for st in _strides(nav)]
+    assert [len(o) for o in out] == [0, 0, 3]
+    ends = np.array([g.end for g in out[2]])
+    np.testing.assert_allclose(ends, [[3.9, 1], [4.8, 1], [5.7, 1]], atol=1e-9)
+    short = MapFrame()
+    assert short.add(_strides(nav[:2])[0]) == []
+    (seg,) = short.finish()  # a unit that never got 2 m away is still drawn
+    np.testing.assert_allclose(seg.end, [0, 0.9], atol=1e-9)
+
+
+def test_bounds_hold_everything_with_a_margin_in_a_wide_view() -> None:
+    b = Bounds()
+    b.add([[0, 0], [-8, 8], [2, -8]])
+    (x0, x1), (y0, y1) = b.view_range()
+    assert x0 < -8 and x1 > 2 and y0 < -8 and y1 > 8  # y of the view is −north
+    assert (x1 - x0) >= 2.0 * (y1 - y0) - 1e-9  # the whole height shows in a 2:1 view
+    assert first_heading([[1, 1], [1, 1], [1, 5]]) == pytest.approx(math.pi / 2)
+
+
+def test_walk_and_status_tables_read_as_rows() -> None:
+    s = WalkSummary(
+        "left", 1, "walk 85 | fast", 0, 40, 29, 84.3, 1.1, 0.05, 0.78, 31.9, 0.2,
+        target_ppm=85.0, expected_distance_m=32.0, verdict="invalid", reasons=("too short",),
+    )  # fmt: skip
+    table = walk_table([WalkRow.from_summary(s)])
+    assert "| left | 2 | walk 85 / fast | 29 | 84.3 (85) | 1.10 ± 0.05 | 0.78 | 31.9 (32.0) |" in (
+        table
+    )
+    assert "invalid: too short |" in table
+    assert "no walk has ended yet" in walk_table([])
+    st = status_table([StatusRow.from_status(UnitStatus("left", 1.0, 0, 10, 51.0)), StatusRow("r")])
+    assert "| left | 51.0 | 10 | 0 | 0 | – | none |" in st and "| r | – | – |" in st
+    assert cadence_in_text("walk 70 ppm #1") == 70.0 and cadence_in_text("baseline") is None
+
+
+def test_viewer_command_is_loopback_with_a_memory_limit() -> None:
+    cmd = viewer_mod.viewer_command(port=9000, memory_limit="2GB")
+    assert cmd[cmd.index("--bind") + 1] == "127.0.0.1"
+    assert cmd[cmd.index("--memory-limit") + 1] == "2GB"
+    assert cmd[cmd.index("--port") + 1] == "9000"
+
+
+def test_one_viewer_process_is_reused_and_restarted_when_closed(monkeypatch, tmp_path) -> None:
+    fake = tmp_path / "fake-viewer"
+    fake.write_text(f"#!{sys.executable}\nimport time\ntime.sleep(30)\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(viewer_mod, "rerun_binary", lambda: str(fake))
+    v = viewer_mod.Viewer()
+    try:
+        url = v.ensure_running()
+        assert url.startswith("rerun+http://127.0.0.1:") and v.ensure_running() == url
+        assert v.spawned == 1
+        v.terminate()  # the user closed the viewer
+        assert v.ensure_running() == url and v.spawned == 2
+    finally:
+        v.terminate()
+    assert not v.running
+
+
+def _run(capsys, *argv: str) -> tuple[int, str]:
+    code = main(list(argv))
+    return code, capsys.readouterr().err
+
+
+def test_view_without_a_display_is_one_line_exit_2(capsys, monkeypatch, tmp_path) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    rrd = tmp_path / "x.rrd"
+    rrd.write_bytes(b"RRF2" + bytes(60))
+    code, err = _run(capsys, "view", str(rrd))
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "no display" in err
+
+
+def test_view_refuses_what_it_cannot_show(capsys, monkeypatch, tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    monkeypatch.setenv("DISPLAY", ":99")
+    foreign = tmp_path / "other.mcap"
+    with foreign.open("wb") as fh:
+        w = Writer(fh)
+        w.start()
+        ch = w.register_channel("/x", "json", w.register_schema("x", "jsonschema", b"{}"))
+        w.add_message(ch, log_time=1, publish_time=1, data=b"{}")
+        w.finish()
+    code, err = _run(capsys, "view", str(foreign))
+    assert code == 3 and len(err.strip().splitlines()) == 1 and "not a shimmerlive recording" in err
+    other = tmp_path / "notes.txt"
+    other.write_text("hello")
+    code, err = _run(capsys, "view", str(other))
+    assert code == 3 and "not a Rerun (.rrd) or MCAP (.mcap) file" in err
+    code, err = _run(capsys, "view", str(tmp_path / "missing.rrd"))
+    assert code == 3 and "no such file" in err

@@ -3,6 +3,7 @@ thinning, the viewer process and the ``view`` command's errors."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import sys
 from pathlib import Path
@@ -27,7 +28,7 @@ from shimmerlive.sinks.rerun.sink import _Battery, _RunCompressor
 def _splits(n: int, rng: np.random.Generator) -> list[slice]:
     cuts = np.sort(rng.choice(np.arange(1, n), size=12, replace=False))
     edges = [0, *cuts.tolist(), n]
-    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    return [slice(a, b) for a, b in itertools.pairwise(edges)]
 
 
 def test_run_thinning_keeps_the_line_exactly_in_any_blocks() -> None:

@@ -152,6 +152,7 @@ def test_every_entity_has_the_rows_its_inputs_give(offline: Written, demo: Sessi
         "/map/right/trajectory": len(strides),
         "/map/right/position": len(strides),
         "/world/right": len(kept),
+        "/world/follow/right": len(kept),  # the frame the 3D view looks from
         "/world/paths/right": pieces,  # the trail in pieces of 0.25 s
         "/session/labels": len(demo.labels),
         "/session/target_cadence": target_rows,
@@ -174,7 +175,7 @@ def test_the_blueprint_has_the_experimenters_views(offline: Written) -> None:
         ("TimeSeries", "stride velocity (m/s)"),
         ("TimeSeries", "step frequency (steps/min)"),
         ("2D", "path, north up (m)"),
-        ("3D", "sensor and foot path, last 2.5 s (m)"),
+        ("3D", "sensor and foot path, last 4 s (m)"),
         ("TextDocument", "walks"),
         ("TextDocument", "units"),
         ("TextLog", "session log: labels, gaps, verdicts"),
@@ -278,7 +279,7 @@ def test_walk_summary_status_and_gaps_reach_the_table_and_the_log(tmp_path: Path
     sink.log_item(UnitStatus(DEV, 2.0, 0, 100, 50.9, lost_samples=10, battery_mv=3950.0,
                              clipped={"accel_ln": 3}))  # fmt: skip
     summary = WalkSummary(
-        DEV, 0, "walk 70 ppm #1", 30.0, 87.0, 33, 69.7, 0.98, 0.04, 0.58, 32.2, 0.3,
+        DEV, 0, "walk 70 ppm #1", 0.2, 1.9, 33, 69.7, 0.98, 0.04, 0.58, 32.2, 0.3,
         target_ppm=70.0, verdict="attention", reasons=("step frequency 3 % off target",),
     )  # fmt: skip
     sink.log_item(summary)
@@ -318,7 +319,7 @@ def test_labels_dated_ahead_wait_for_the_samples(tmp_path: Path) -> None:
 def test_events_poses_and_diagnostics_of_one_output(tmp_path: Path) -> None:
     sink = _sink(tmp_path)
     t = np.arange(200) / 51.2
-    thr = np.repeat([1.0, 2.0, 2.0, 3.0], 50)
+    thr = np.repeat([10.0, 100.0, 100.0, 1000.0], 50)
     out = EngineOutput(
         events=[GaitEvent(DEV, "stance_start", 1.0, 51), GaitEvent(DEV, "stance_end", 1.5, 77)],
         poses=[Pose(DEV, 0.02 * k, (1.0, 0.0, 0.0, 0.0), (0.01 * k, 0.0, 0.0)) for k in range(50)],
@@ -329,12 +330,15 @@ def test_events_poses_and_diagnostics_of_one_output(tmp_path: Path) -> None:
     path = tmp_path / "s.rrd"
     assert scalars(path, "/right/steps/events").ravel().tolist() == [1.0, -1.0]
     kept = scalars(path, "/right/steps/threshold").ravel()
-    assert kept.tolist() == [1.0, 1.0, 2.0, 2.0, 3.0, 3.0]  # first and last of each run
+    # first and last row of each run, as log10
+    np.testing.assert_allclose(kept, [1.0, 1.0, 2.0, 2.0, 3.0, 3.0])
     np.testing.assert_array_equal(
         times_ns(path, "/right/steps/threshold"), np.round(t[[0, 49, 50, 149, 150, 199]] * 1e9)
     )
     q = column(path, "/world/right", "Transform3D:quaternion")
-    assert len(q) == 25 and q[0] == [[0.0, 0.0, 0.0, 1.0]]  # x, y, z, w; 0.04 s apart
+    assert q[0] == [[0.0, 0.0, 0.0, 1.0]]  # x, y, z, w
+    assert np.diff(times_ns(path, "/world/right")).min() >= 1e9 * POSE_MIN_INTERVAL_S - 1e3
+    assert len(q) == 17  # every third of the poses 0.02 s apart
 
 
 def test_unwritable_path_is_an_output_error(tmp_path: Path) -> None:

@@ -21,7 +21,7 @@ from shimmerlive.records import DeviceInfo
 from shimmerlive.sinks.rerun import paths as P
 
 LIVE_WINDOW_S = 10.0
-TRAIL_S = 2.5
+TRAIL_S = 4.0
 
 MapRange = tuple[tuple[float, float], tuple[float, float]]
 
@@ -107,8 +107,10 @@ def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange 
     bounds = None
     if map_range is not None:
         bounds = rrb.VisualBounds2D(x_range=map_range[0], y_range=map_range[1])
-    first = devices[0].device if devices else None
-    eye = rrb.EyeControls3D(tracking_entity=P.world_pose(first)) if first else None
+    # seen from a frame that moves with the first unit, not rotated: the sensor stays in the
+    # middle, the world (grid, trail) passes by
+    first = devices[0].device if devices else "none"
+    eye = rrb.EyeControls3D(position=(-0.5, -0.75, 0.4), look_target=(0.0, 0.0, 0.0))
     spatial = rrb.Vertical(
         rrb.Spatial2DView(
             origin="/map",
@@ -117,8 +119,9 @@ def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange 
             time_ranges=_until_cursor(),
         ),
         rrb.Spatial3DView(
-            origin=P.WORLD,
-            name="sensor and foot path, last 2.5 s (m)",
+            origin=P.world_follow(first),
+            contents=f"{P.WORLD}/**",
+            name=f"sensor and foot path, last {TRAIL_S:g} s (m)",
             eye_controls=eye,
             time_ranges=[
                 rrb.VisibleTimeRange(
@@ -199,15 +202,20 @@ def detector_tab(devices: Sequence[DeviceInfo], *, live: bool) -> Any:
 
 
 def default_blueprint(
-    devices: Sequence[DeviceInfo], *, live: bool = False, map_range: MapRange | None = None
+    devices: Sequence[DeviceInfo],
+    *,
+    live: bool = False,
+    map_range: MapRange | None = None,
+    tab: int = 0,
 ) -> rrb.Blueprint:
     """The layout: live (signals scroll, the time cursor follows the newest data) or review
-    (whole session; the map fitted to ``map_range`` when given)."""
+    (whole session; the map fitted to ``map_range`` when given); ``tab`` 0 "Walks", 1
+    "Detector"."""
     return rrb.Blueprint(
         rrb.Tabs(
             walks_tab(devices, live=live, map_range=map_range),
             detector_tab(devices, live=live),
-            active_tab=0,
+            active_tab=tab,
         ),
         # following: live, the newest data; a file opens with the cursor at its end (the
         # whole path on the map, every walk in the table)

@@ -24,6 +24,8 @@ from shimmerlive.records import FloatArray, Stride
 #: distance from the start after which the map's rotation of a unit is fixed
 ALIGN_AFTER_M = 2.0
 NORTH = math.pi / 2
+#: the map shows at least 10 m × 10 m
+MIN_HALF_SPAN_M = 5.0
 
 
 @dataclass(frozen=True)
@@ -78,10 +80,12 @@ class Bounds:
         times the y range so that the whole height shows in any view up to that wide.
         """
         if self.empty:
-            return ((-5.0, 5.0), (-5.0, 5.0))
+            return ((-10.0, 10.0), (-5.0, 5.0))
         span = float(np.max(self.hi - self.lo))
         m = max(margin_m, fraction * span)
-        (x0, y0), (x1, y1) = self.lo - m, self.hi + m
+        lo, hi = self.lo - m, self.hi + m
+        centre, half = (lo + hi) / 2, np.maximum((hi - lo) / 2, MIN_HALF_SPAN_M)
+        (x0, y0), (x1, y1) = centre - half, centre + half
         width = max(x1 - x0, max_aspect * (y1 - y0))
         xc = 0.5 * (x0 + x1)
         return ((float(xc - width / 2), float(xc + width / 2)), (float(-y1), float(-y0)))

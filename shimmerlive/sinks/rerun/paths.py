@@ -60,6 +60,11 @@ def world_sensor(device: str) -> str:
     return f"{WORLD}/{device}/sensor"
 
 
+def world_follow(device: str) -> str:
+    """A frame at the unit's position, not rotated: the 3D view looks from it."""
+    return f"{WORLD}/follow/{device}"
+
+
 def world_trail(device: str) -> str:
     return f"{WORLD}/paths/{device}"
 
@@ -81,12 +86,15 @@ CHANNEL_NAMES = {
 }
 #: detector internals (EngineOutput.diagnostics names) → legend text
 DIAGNOSTIC_NAMES = {
-    "steps/shoe": "stance detector statistic",
-    "steps/threshold": "stance threshold",
+    "steps/shoe": "stance detector statistic (log10)",
+    "steps/threshold": "stance threshold (log10)",
     "steps/variance": "stance detector statistic (variance)",
     "steps/threshold_t1": "stance threshold 1",
     "steps/threshold_t2": "stance threshold 2",
 }
+#: detector series drawn as log10 (the statistic spans decades; the default engine compares it
+#: with its threshold in the log domain)
+LOG10_DIAGNOSTICS = frozenset({"steps/shoe", "steps/threshold"})
 EVENT_CODES = {"stance_start": 1.0, "mid_stance": 0.0, "stance_end": -1.0}
 EVENT_NAMES = {
     "stance_start": "initial contact",
@@ -103,7 +111,7 @@ GAIT_SERIES = {
 
 XYZ_COLOURS = ([228, 26, 28], [77, 175, 74], [55, 126, 184])  # red, green, blue
 DEVICE_COLOURS = ([255, 127, 14], [31, 160, 255], [214, 39, 160], [140, 200, 60])
-TRUTH_COLOUR = [150, 150, 150]
+TRUTH_COLOUR = [110, 110, 110]
 TARGET_COLOUR = [250, 250, 250]
 STATISTIC_COLOUR = [66, 165, 245]  # blue
 THRESHOLD_COLOURS = ([255, 193, 7], [255, 87, 34])  # amber, deep orange

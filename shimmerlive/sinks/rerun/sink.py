@@ -56,12 +56,14 @@ logger = logging.getLogger(__name__)
 APPLICATION_ID = "shimmerlive"
 #: the battery is drawn at one point per second (mean of the second): it changes over minutes
 BATTERY_INTERVAL_S = 1.0
-#: poses closer together than this are not drawn (the 3D view needs no more than 25 per second)
-POSE_MIN_INTERVAL_S = 0.04
+#: poses closer together than this are not drawn (20 per second are enough to follow the foot)
+POSE_MIN_INTERVAL_S = 0.05
 #: the target cadence line of a walk is extended this often as the walk goes on
 TARGET_STEP_S = 2.0
 #: the foot's 3D trail is drawn in pieces of this much sensor time (one row each)
 TRAIL_PIECE_S = 0.25
+#: the live map is fitted again at most this often (sensor time) when the path leaves it
+REFIT_INTERVAL_S = 5.0
 #: the unit status table is logged again at most this often, unless a count changed
 STATUS_INTERVAL_S = 10.0
 #: the Shimmer3 case (51 × 34 × 14 mm), drawn at twice its size so it reads at walking scale
@@ -91,6 +93,10 @@ def _strips3d(values: Mapping[str, npt.NDArray[Any]]) -> Any:
 
 def _poses(values: Mapping[str, npt.NDArray[Any]]) -> Any:
     return rr.Transform3D.columns(translation=values["p"], quaternion=values["q"])
+
+
+def _translations(values: Mapping[str, npt.NDArray[Any]]) -> Any:
+    return rr.Transform3D.columns(translation=values["p"])
 
 
 def _text_log(values: Mapping[str, npt.NDArray[Any]]) -> Any:
@@ -236,6 +242,9 @@ class RerunSink(Sink):
         self._labels: dict[tuple[str, float], Label] = {}
         self._status: dict[str, StatusRow] = {}
         self._status_logged: dict[str, tuple[float, tuple[Any, ...]]] = {}
+        self._live = False
+        self._live_range: Any = None
+        self._live_refit_t = -math.inf
         self._truth_heading: float | None = None
         self._truth_origin = (0.0, 0.0)
         self._seen: dict[str, list[float]] = {}  # samples, lost, first t, last t, last seq
@@ -285,8 +294,9 @@ class RerunSink(Sink):
         if self.viewer is not None:
             rec = self._stream()
             url = self.viewer.ensure_running()
-            fitted = self.map_range() if self._truth_paths else None  # else the viewer fits it
-            layout = default_blueprint(devices, live=live, map_range=fitted)
+            self._live = live
+            self._live_range = self._bounds.view_range(margin_m=2.0, fraction=0.25)
+            layout = default_blueprint(devices, live=live, map_range=self._live_range)
             rec.connect_grpc(url, default_blueprint=layout)
             rec.send_blueprint(layout, make_active=True, make_default=True)  # not the last run's
             outlet = Outlet(rec, VIEWER_POLICY, name="viewer")
@@ -494,6 +504,9 @@ class RerunSink(Sink):
                 frame.retarget(heading_rad=self._truth_heading, origin_xy=self._truth_origin)
         for strip in strips:
             self._bounds.add(strip)
+        if self._opened:
+            self._live_range = None  # the known path came after open: fit the live map to it
+            self._refit_live_map(self._t_last)
         return True
 
     def _log_truth(self) -> None:
@@ -626,11 +639,11 @@ class RerunSink(Sink):
             # styling only: static strips or positions would hide the ones logged over time
             self._static(
                 P.map_trajectory(dev),
-                rr.LineStrips2D.from_fields(colors=[colour], radii=0.025, draw_order=20.0),
+                rr.LineStrips2D.from_fields(colors=[colour], radii=0.06, draw_order=20.0),
             )
             self._static(
                 P.map_footsteps(dev),
-                rr.Points2D.from_fields(colors=[colour], radii=0.05, draw_order=21.0),
+                rr.Points2D.from_fields(colors=[colour], radii=0.09, draw_order=21.0),
             )
             self._static(
                 P.world_sensor(dev),
@@ -649,7 +662,7 @@ class RerunSink(Sink):
                 ),
             )
             self._static(
-                P.world_trail(dev), rr.LineStrips3D.from_fields(colors=[colour], radii=0.008)
+                P.world_trail(dev), rr.LineStrips3D.from_fields(colors=[colour], radii=0.01)
             )
         self._log_status_table(0.0)
         self._log_walk_table(0.0)
@@ -685,6 +698,8 @@ class RerunSink(Sink):
                 colour = P.STATISTIC_COLOUR
             self._static(ent, rr.SeriesLines(names=[words], colors=[colour], widths=[1.5]))
         vals = np.asarray(v, dtype=float)
+        if name in P.LOG10_DIAGNOSTICS:
+            vals = np.log10(np.maximum(vals, 1e-12))
         if vals.ndim > 1 and vals.shape[1] > 1:  # several series: sent as they are
             self._add(ent, _scalars, np.asarray(t, dtype=float), {"v": vals})
             return
@@ -739,6 +754,26 @@ class RerunSink(Sink):
         self._bounds.add(b)
         self._add(P.map_trajectory(device), _segments2d, t, {"a": to_view(a), "b": to_view(b)})
         self._add(P.map_footsteps(device), _points2d, t, {"p": to_view(b)})
+        self._refit_live_map(float(t[-1]))
+
+    def _refit_live_map(self, t_s: float) -> None:
+        """The viewer's map is fitted again when the path leaves it (at most every
+        ``REFIT_INTERVAL_S``): the layout is sent anew with wider bounds."""
+        if not self._viewer_outlets or self._finished:
+            return
+        if self._live_range is not None:
+            (x0, x1), (y0, y1) = self._live_range
+            (a0, a1), (b0, b1) = self._bounds.view_range(margin_m=0.0, fraction=0.0)
+            inside = x0 <= a0 and a1 <= x1 and y0 <= b0 and b1 <= y1
+            if inside or t_s - self._live_refit_t < REFIT_INTERVAL_S:
+                return
+        self._live_refit_t = t_s
+        self._live_range = self._bounds.view_range(margin_m=2.0, fraction=0.25)
+        layout = default_blueprint(
+            list(self._devices.values()), live=self._live, map_range=self._live_range
+        )
+        for o in self._viewer_outlets:
+            o.rec.send_blueprint(layout, make_active=True, make_default=True)
 
     def _log_poses(self, device: str, out: EngineOutput) -> None:
         last_t = self._last_pose.get(device, -math.inf)
@@ -757,6 +792,7 @@ class RerunSink(Sink):
         t = np.array(ts)
         p = np.array(ps, dtype=float)
         self._add(P.world_pose(device), _poses, t, {"p": p, "q": np.array(qs, dtype=float)})
+        self._add(P.world_follow(device), _translations, t, {"p": p})
         self._log_trail(device, t, p)
 
     def _log_trail(self, device: str, t: npt.NDArray[Any], p: npt.NDArray[Any]) -> None:
@@ -907,8 +943,12 @@ class RerunSink(Sink):
 
     def _release_held(self) -> None:
         """Rows held back until the end: map strides before alignment, the last compressed row,
-        labels dated after the last sample."""
-        self._release_due(math.inf)
+        labels up to the last sample. Label rows dated after the last sample (a protocol that
+        was stopped early) are dropped: those walks did not happen."""
+        self._release_due(self._t_last)
+        if self._future:
+            logger.debug("Rerun: %d label rows after the last sample dropped", len(self._future))
+            self._future.clear()
         for dev, (_, points, last) in list(self._trail.items()):
             if len(points) > 1:
                 self._send_trail(dev, [last], [np.array(points)])

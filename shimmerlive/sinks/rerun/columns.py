@@ -7,8 +7,10 @@ index overhead. Rows are therefore held per entity (and per set of timelines) an
   sensor time (``sparse_span_s`` for an entity with fewer than ``sparse_rows`` rows: strides,
   labels) — a rule on the data alone, so a live session and ``process --save`` of its recording
   cut the same chunks and write files of the same size;
-* to the **viewer**, when the oldest held row has waited ``max_age_s`` of host time, so what the
-  unit measured is on screen within a frame or two.
+* to the **viewer**: the raw signals of the first tab (``urgent``) at the end of the sink call
+  that brought them, unless the entity was sent less than ``urgent_interval_s`` ago, so what
+  the unit measured is on screen within a frame or two; everything else once its oldest row
+  has waited ``max_age_s`` (each call costs about 0.2-0.4 ms of CPU, whatever its rows).
 
 An :class:`Outlet` is one recording stream with its rule; the sink feeds every outlet the same
 rows (a file outlet, a viewer outlet, or both).
@@ -16,6 +18,7 @@ rows (a file outlet, a viewer outlet, or both).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -39,6 +42,7 @@ class FlushPolicy:
     max_rows: int
     max_span_s: float | None = None
     max_age_s: float | None = None
+    urgent_interval_s: float | None = None
     sparse_rows: int = 0
     sparse_span_s: float | None = None
 
@@ -52,8 +56,13 @@ class FlushPolicy:
 #: strides and labels are cut every 5 minutes). What a crash can lose of the .rrd is what is
 #: held; the MCAP recording keeps everything.
 FILE_POLICY = FlushPolicy(max_rows=4096, max_span_s=30.0, sparse_rows=256, sparse_span_s=300.0)
-#: the viewer: nothing waits longer than 40 ms of host time
-VIEWER_POLICY = FlushPolicy(max_rows=2048, max_age_s=0.04)
+#: the viewer: acceleration and angular rate are sent with the block that brought them, but not
+#: more often than every 15 ms per entity (at 51.2 Hz a live block comes every 20-40 ms; at
+#: 1024 Hz every few ms); the rest waits up to 250 ms
+VIEWER_POLICY = FlushPolicy(max_rows=2048, max_age_s=0.25, urgent_interval_s=0.015)
+
+
+_SCALARS = rr.Scalars.descriptor_scalars()
 
 
 def float32_scalars(values: npt.ArrayLike) -> list[Any]:
@@ -66,7 +75,7 @@ def float32_scalars(values: npt.ArrayLike) -> list[Any]:
     if arr.ndim == 1:
         arr = arr[:, None]
     n, k = arr.shape
-    desc = rr.Scalars.descriptor_scalars()
+    desc = _SCALARS
     batch = rr.AnyBatchValue(desc, pa.array(np.ascontiguousarray(arr).ravel()))
     return [rr.ComponentColumn(desc, batch, lengths=np.full(n, k, dtype=np.int32))]
 
@@ -83,6 +92,8 @@ class _Held:
     rows: int = 0
     t_first: float = 0.0
     since: float = 0.0  # host clock (monotonic) of the oldest held row
+    urgent: bool = False
+    last_sent: float = -math.inf  # host clock of the last send
 
     def take(self) -> tuple[dict[str, npt.NDArray[Any]], dict[str, npt.NDArray[Any]]]:
         times = {k: np.concatenate(v) for k, v in self.times.items()}
@@ -128,9 +139,11 @@ class Outlet:
         fields: Mapping[str, npt.NDArray[Any]],
         *,
         times: Mapping[str, npt.NDArray[Any]] | None = None,
+        urgent: bool = False,
     ) -> None:
         """Hold rows at sensor times ``t_s`` (seconds) with ``fields`` (arrays of len(t_s)) and,
-        optionally, more timelines (``sample``: int, ``wall_time``: host ns)."""
+        optionally, more timelines (``sample``: int, ``wall_time``: host ns); ``urgent`` rows
+        go to a viewer sooner."""
         n = len(t_s)
         if n == 0:
             return
@@ -138,7 +151,7 @@ class Outlet:
         key = (entity, tuple(sorted(extra)))
         held = self._held.get(key)
         if held is None:
-            held = self._held[key] = _Held(entity, build, (SENSOR_TIME, *key[1]))
+            held = self._held[key] = _Held(entity, build, (SENSOR_TIME, *key[1]), urgent=urgent)
         p = self.policy
         span = p.span_s(held.rows)
         if held.rows and span is not None and float(t_s[-1]) - held.t_first >= span:
@@ -157,11 +170,18 @@ class Outlet:
 
     def service(self) -> None:
         """Send what has waited ``max_age_s`` (viewer outlets; call at every sink call)."""
-        if self.policy.max_age_s is None:
+        p = self.policy
+        if p.max_age_s is None:
             return
-        due = self._clock() - self.policy.max_age_s
+        now = self._clock()
+        due = now - p.max_age_s
         for held in self._held.values():
-            if held.rows and held.since <= due:
+            if not held.rows:
+                continue
+            if held.urgent and p.urgent_interval_s is not None:
+                if now - held.last_sent >= p.urgent_interval_s:
+                    self._send(held)
+            elif held.since <= due:
                 self._send(held)
 
     def flush(self) -> None:
@@ -171,6 +191,7 @@ class Outlet:
                 self._send(held)
 
     def _send(self, held: _Held) -> None:
+        held.last_sent = self._clock()
         times, fields = held.take()
         n = len(times[SENSOR_TIME])
         step = self.policy.max_rows

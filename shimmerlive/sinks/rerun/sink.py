@@ -334,7 +334,8 @@ class RerunSink(Sink):
             # every extra timeline costs 4 (sample) to 8 (wall time) bytes per row: the sample
             # index on the IMU channels, the host clock on the accelerometer only
             times = clock if name == "accel_ln" else seq if name in P.CHANNEL_ENTITIES else None
-            self._add(ent, _scalars, t, {"v": values}, times=times)
+            urgent = name in ("accel_ln", "gyro")  # the first tab's signals
+            self._add(ent, _scalars, t, {"v": values}, times=times, urgent=urgent)
         self._service()
 
     @_marks_failure
@@ -539,9 +540,10 @@ class RerunSink(Sink):
         fields: Mapping[str, npt.NDArray[Any]],
         *,
         times: Mapping[str, npt.NDArray[Any]] | None = None,
+        urgent: bool = False,
     ) -> None:
         for o in self.outlets:
-            o.add(entity, build, t, fields, times=times)
+            o.add(entity, build, t, fields, times=times, urgent=urgent)
 
     def _service(self) -> None:
         for o in self._viewer_outlets:

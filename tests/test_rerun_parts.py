@@ -150,6 +150,7 @@ def test_one_viewer_process_is_reused_and_restarted_when_closed(monkeypatch, tmp
     finally:
         v.terminate()
     assert not v.running
+    assert viewer_mod.shared_viewer() is viewer_mod.shared_viewer()  # one for the whole process
 
 
 def _run(capsys, *argv: str) -> tuple[int, str]:

@@ -144,6 +144,7 @@ def test_every_entity_has_the_rows_its_inputs_give(offline: Written, demo: Sessi
         "/right/steps/shoe": len(shoe),
         "/right/steps/threshold": thr_rows,
         "/right/steps/events": len(_all(out, "events")),
+        "/right/steps/log": len(_all(out, "events")),
         "/right/stance/accel": 3 * len(phases),  # start, end, break
         "/right/stance/gyro": 3 * len(phases),
         "/right/gait/stride_length": len(strides),

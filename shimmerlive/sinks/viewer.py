@@ -151,3 +151,15 @@ class Viewer:
                 self.process.wait(5.0)
             if self.process.poll() is None:
                 self.process.kill()
+
+
+_shared: Viewer | None = None
+
+
+def shared_viewer() -> Viewer:
+    """The viewer of this process (one per session of work, e.g. the panel's): made on first
+    use, started by the first sink that streams to it, started again if the user closed it."""
+    global _shared
+    if _shared is None:
+        _shared = Viewer()
+    return _shared

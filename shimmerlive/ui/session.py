@@ -144,9 +144,12 @@ def open_session(choice: SessionChoice) -> SessionHandle:
                 Path(choice.truth_path).write_text(json.dumps(truth, indent=1) + "\n")
             metadata.setdefault("scenario", choice.simulate)
             metadata.setdefault("emulated", "true")
+        from shimmerlive.sinks.viewer import shared_viewer
+
+        viewer = shared_viewer() if choice.viewer else False  # one viewer for every Start
         session = LiveSession(
             ports,
-            outputs=LiveOutputs(choice.record_path, choice.rrd_path, choice.viewer),
+            outputs=LiveOutputs(choice.record_path, choice.rrd_path, viewer),
             preset=choice.preset,
             rate_hz=choice.rate_hz,
             duration_s=duration,

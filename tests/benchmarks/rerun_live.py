@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import os
 import subprocess
 import sys
@@ -69,12 +70,16 @@ class GrpcEndpoint:
         self.process.wait(10)
 
 
+_runs = itertools.count(1)
+
+
 @contextlib.contextmanager
 def emulators(n: int, rate_hz: float, speed: float, tmp: Path) -> Iterator[list[tuple[str, str]]]:
     procs, ports = [], []
     labels = ("right", "left")[:n]
+    run = next(_runs)
     for k, label in enumerate(labels):
-        link = tmp / f"unit-{label}"
+        link = tmp / f"unit-{label}-{run}"  # a new name: an ended emulator may leave its link
         procs.append(
             subprocess.Popen(
                 [

@@ -344,12 +344,12 @@ class RerunSink(Sink):
         for name, (t, v) in out.diagnostics.items():
             self._log_diagnostic(device, name, t, v)
         if out.events:
-            self._add(
-                P.entity(device, "steps/events"),
-                _scalars64,
-                np.array([e.t_s for e in out.events]),
-                {"v": np.array([P.EVENT_CODES[e.kind] for e in out.events])},
-            )
+            t = np.array([e.t_s for e in out.events])
+            codes = np.array([P.EVENT_CODES[e.kind] for e in out.events])
+            self._add(P.entity(device, "steps/events"), _scalars64, t, {"v": codes})
+            names = np.array([P.EVENT_NAMES[e.kind] for e in out.events], dtype=object)
+            levels = np.full(len(names), "DEBUG", dtype=object)
+            self._add(P.entity(device, "steps/log"), _text_log, t, {"text": names, "level": levels})
         if out.stance_phases:
             self._log_stance(device, out)
         if out.strides:

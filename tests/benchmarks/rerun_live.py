@@ -371,7 +371,9 @@ def main(argv: list[str] | None = None) -> int:
         for name, section in sections.items():
             if args.only in (None, name):
                 text, line = section(Path(d))
-                parts.append(text)
+                load = os.getloadavg()[1]  # the machine is shared: how busy it was
+                parts.append(f"{text}\n\n(load average over the last 5 min: {load:.1f} on "
+                             f"{os.cpu_count()} cores)")  # fmt: skip
                 summary.append(line)
     text = "\n\n".join(parts)
     print(text)

@@ -54,31 +54,32 @@ def _save(client, path: Path, settle_s: float = 2.0) -> None:  # type: ignore[no
 
 
 def live_midwalk(out: Path, at_s: float = 65.0) -> None:
-    from shimmerlive.commands._live import emulated_unit
-    from shimmerlive.pipeline.live import LiveOutputs, LiveSession
+    from shimmerlive.compose import RunOptions, build_live_run
+    from shimmerlive.sinks.rerun import RerunSink
     from shimmerlive.sinks.viewer import Viewer
 
     viewer = Viewer(headless=True, memory_limit="2GB")
     viewer.ensure_running()
     try:
         client = _client(viewer)
-        with emulated_unit("thesis", speed=4.0, seed=1) as unit:
-            session = LiveSession(
-                [(unit.label, unit.port)],
-                outputs=LiveOutputs(viewer=viewer),
-                labels=unit.labels,
-                placement={unit.label: (unit.placement, unit.side)},
-                truth=unit.truth,
-                duration_s=at_s + 10.0,
-            )
-            session.start()
-            try:
-                while session.poll(0.1):
-                    if max(session.status().last_t_s.values(), default=0.0) >= at_s:
-                        break
-                _save(client, out / "rerun-live-midwalk.png", settle_s=0.5)
-            finally:
-                session.stop()
+        options = RunOptions(
+            simulate="thesis",
+            speed=4.0,
+            seed=1,
+            scenario_labels=True,
+            duration_s=at_s + 10.0,
+            extra_sinks=(RerunSink(viewer=viewer, live=True, application="live"),),
+        )
+        run = build_live_run(options)
+        run.start()
+        try:
+            while run.poll(0.1):
+                if max(run.status().last_t_s.values(), default=0.0) >= at_s:
+                    break
+            _save(client, out / "rerun-live-midwalk.png", settle_s=0.5)
+        finally:
+            run.stop("user")
+            run.finish()
     finally:
         viewer.terminate()
 
@@ -86,9 +87,10 @@ def live_midwalk(out: Path, at_s: float = 65.0) -> None:
 def thesis_end(out: Path, detector: bool) -> None:
     import rerun as rr
 
-    from shimmerlive.commands._analysis import analyse_source
     from shimmerlive.commands._simulated import write_simulated_recording
-    from shimmerlive.sinks.rerun import APPLICATION_ID, default_blueprint
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.pipeline.run import Run
+    from shimmerlive.sinks.rerun import APPLICATION_ID, RerunSink, default_blueprint
     from shimmerlive.sinks.viewer import Viewer
     from shimmerlive.sources.detect import open_source
 
@@ -100,14 +102,16 @@ def thesis_end(out: Path, detector: bool) -> None:
         viewer.ensure_running()
         try:
             client = _client(viewer)
-            analyse_source(
-                source, preset="default", settings=None, viewer=viewer, truth=sim.truth,
-                show_progress=False,
+            sink = RerunSink(viewer=viewer, live=False, application="view")
+            run = Run(
+                [source], sinks=[sink], truth=sim.truth, source_path=source.path,
+                source_format=source.format, require_samples=True,
+                assess_walk=default_assessor(),
             )  # fmt: skip
+            run.run_to_end()
             _save(client, out / "rerun-thesis-end.png", settle_s=4.0)
             if detector:  # the same recording, its layout switched to the second tab
-                active = client.get_state().active_recording or ""
-                rec = rr.RecordingStream(APPLICATION_ID, recording_id=active.split(":", 2)[-1])
+                rec = rr.RecordingStream(APPLICATION_ID, recording_id=sink.recording_id)
                 rec.connect_grpc(viewer.url)
                 rec.send_blueprint(default_blueprint(list(source.devices), tab=1))
                 rec.flush(timeout_sec=5.0)

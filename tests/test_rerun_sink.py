@@ -92,15 +92,17 @@ def _write(path: Path, s: Session, *, per: int, truth: bool = True) -> Written:
         outputs.append(out)
         sink.log_output(device, out)
 
-    proc = Processor(preset="default", devices=[s.info], on_output=on_output)
+    proc = Processor(preset="default", devices=[s.info])
     for lab in s.labels:
         proc.feed(lab)
         sink.log_item(lab)
     for a in range(0, len(s.block), per):
         b = s.block.slice(a, a + per)
-        proc.feed(b)
+        out = proc.feed_block(b)
+        if out is not None:
+            on_output(DEV, out)
         sink.log_samples(b)
-    results = proc.finish()
+    results = proc.finish_outputs(on_output)
     sink.finish(RunEnd("end", results, {}))
     sink.close()
     return Written(path, outputs, list(results[0].strides), sink)
@@ -296,7 +298,7 @@ def test_walk_summary_status_and_gaps_reach_the_table_and_the_log(tmp_path: Path
     assert "attention: step frequency 3 % off target" in table
     status = column(path, "/session/status", "TextDocument:text")[-1][0]
     assert "| 50.9 | 100 | 10 | 0 | 3.95 | accel_ln 3 |" in status
-    assert scalars(path, "/right/status/packet_rate").ravel().tolist() == [50.9]
+    assert scalars(path, "/right/status/packet_rate").ravel().tolist() == pytest.approx([50.9])
 
 
 def test_labels_dated_ahead_wait_for_the_samples(tmp_path: Path) -> None:
@@ -347,14 +349,15 @@ def test_unwritable_path_is_an_output_error(tmp_path: Path) -> None:
         RerunSink.to_file(str(tmp_path / "no" / "such" / "dir" / "x.rrd"), devices=[])
 
 
-def test_a_failed_sink_leaves_its_part_file(tmp_path: Path) -> None:
+def test_a_failed_sink_keeps_the_previous_file(tmp_path: Path) -> None:
+    (tmp_path / "s.rrd").write_bytes(b"the last run's recording")
     sink = _sink(tmp_path)
     bad = EngineOutput(events=[GaitEvent(DEV, "jump", 1.0, 1)])  # type: ignore[arg-type]
     with pytest.raises(KeyError):
         sink.log_output(DEV, bad)
     sink.close()
-    assert not (tmp_path / "s.rrd").exists()
-    assert (tmp_path / "s.rrd.part").exists()
+    assert (tmp_path / "s.rrd").read_bytes() == b"the last run's recording"
+    assert not (tmp_path / "s.rrd.part").exists()
 
 
 class _ClosedViewer:

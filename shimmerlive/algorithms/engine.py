@@ -28,6 +28,9 @@ from typing import Any
 import numpy as np
 
 from shimmerlive.algorithms.base import DeviceResult, EngineOutput
+from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, GrowableArrays, parse_settings
+from shimmerlive.algorithms.contacts import ContactParams, find_contacts
+from shimmerlive.algorithms.gait_params import stance_time_s, stride_shape_fields
 from shimmerlive.algorithms.ins import Ins, InsNoise, SegmentResult, StanceMeasurement, yaw_between
 from shimmerlive.algorithms.walks import WalkSettings, WalkSplitter, label_for
 from shimmerlive.algorithms.zupt import (
@@ -58,6 +61,8 @@ logger = logging.getLogger(__name__)
 
 #: data-gap restarts reported one by one before the log goes quiet
 MAX_GAP_WARNINGS = 5
+#: samples the buffer may hold beyond what is still needed before it is compacted
+BUFFER_SLACK = 8192
 
 __all__ = ["DefaultEngine", "DefaultSettings"]
 
@@ -74,7 +79,7 @@ class DefaultSettings:
 
     # input conditioning
     accel_ln_clip_mps2: float = 19.0
-    gravity_mps2: float = 9.80665
+    gravity_mps2: float = STANDARD_GRAVITY_MPS2
     units_tolerance: float = 0.25
     max_gap_s: float = 0.5
     # SHOE detector
@@ -86,12 +91,14 @@ class DefaultSettings:
     shoe_adapt_fraction: float = 0.5
     shoe_adapt_window_s: float = 2.5
     shoe_hysteresis: float = 2.0
+    shoe_exit_ratio: float = 30.0
     # stance segmentation
-    min_stance_s: float = 0.04
+    min_stance_s: float = 0.08
     min_swing_s: float = 0.15
     max_swing_s: float = 1.5
     forced_zupt_factor: float = 20.0
     long_stance_s: float = 1.5
+    standing_edge_s: float = 0.75
     still_update_interval_s: float = 2.5
     update_window_s: float = 0.1
     midstance_tolerance_dps: float = 5.0
@@ -114,34 +121,13 @@ class DefaultSettings:
     # gait events and walks
     event_min_swing_rate_dps: float = 50.0
     baseline_min_s: float = 5.0
-    steady_state_trim_strides: float = 1.0
+    steady_state_trim_strides: int = 1
     pose_interval_s: float = 0.05
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any] | None) -> DefaultSettings:
         """Defaults overridden by ``values``; unknown names or bad values raise ConfigError."""
-        if not values:
-            return cls()
-        fields = {f.name: f for f in dataclasses.fields(cls)}
-        kwargs: dict[str, Any] = {}
-        for name, value in values.items():
-            if name not in fields:
-                raise ConfigError(
-                    f"unknown setting {name!r} for the default preset; "
-                    f"known: {', '.join(sorted(fields))}"
-                )
-            default = getattr(cls(), name)
-            if isinstance(default, bool):
-                if not isinstance(value, bool):
-                    raise ConfigError(f"setting {name!r} must be true or false, not {value!r}")
-                kwargs[name] = value
-            else:
-                if isinstance(value, bool) or not isinstance(value, int | float):
-                    raise ConfigError(f"setting {name!r} must be a number, not {value!r}")
-                if not math.isfinite(float(value)):
-                    raise ConfigError(f"setting {name!r} must be finite, not {value!r}")
-                kwargs[name] = float(value)
-        s = cls(**kwargs)
+        s = parse_settings(cls, values, "setting of the default preset")
         s.validate()
         return s
 
@@ -149,7 +135,7 @@ class DefaultSettings:
         positive = [
             f.name
             for f in dataclasses.fields(self)
-            if f.name not in ("zupt_lever_arm_m", "steady_state_trim_strides")
+            if f.name not in ("zupt_lever_arm_m", "steady_state_trim_strides", "shoe_exit_ratio")
             and not isinstance(getattr(self, f.name), bool)
             and getattr(self, f.name) <= 0
         ]
@@ -157,6 +143,8 @@ class DefaultSettings:
             raise ConfigError(f"settings must be > 0: {', '.join(positive)}")
         if not 0.0 < self.shoe_adapt_fraction < 1.0:
             raise ConfigError("shoe_adapt_fraction must be between 0 and 1 (exclusive)")
+        if self.shoe_exit_ratio < 0:
+            raise ConfigError("shoe_exit_ratio must be >= 0 (0: off)")
         if self.steady_state_trim_strides < 0:
             raise ConfigError("steady_state_trim_strides must be >= 0")
         if self.shoe_gamma_max < self.shoe_gamma_min:
@@ -184,49 +172,6 @@ def _trailing_min_max(
     return floor, peak
 
 
-class _Buffer:
-    """Growable per-sample arrays with a moving origin (memory bounded by trimming)."""
-
-    def __init__(self) -> None:
-        self.base = 0
-        self.n = 0
-        cap = 1024
-        self.t = np.empty(cap)
-        self.acc = np.empty((cap, 3))
-        self.gyro = np.empty((cap, 3))
-        self.logT = np.empty(cap)
-
-    def append(self, t: FloatArray, acc: FloatArray, gyro: FloatArray) -> None:
-        m = len(t)
-        need = self.n - self.base + m
-        if need > len(self.t):
-            cap = max(need, 2 * len(self.t))
-            for name in ("t", "acc", "gyro", "logT"):
-                old = getattr(self, name)
-                new = np.empty((cap, *old.shape[1:]))
-                new[: self.n - self.base] = old[: self.n - self.base]
-                setattr(self, name, new)
-        i = self.n - self.base
-        self.t[i : i + m] = t
-        self.acc[i : i + m] = acc
-        self.gyro[i : i + m] = gyro
-        self.n += m
-
-    def trim(self, keep_from: int) -> None:
-        cut = keep_from - self.base
-        if cut <= 8192:
-            return
-        live = self.n - keep_from
-        for name in ("t", "acc", "gyro", "logT"):
-            arr = getattr(self, name)
-            arr[:live] = arr[cut : cut + live].copy()
-        self.base = keep_from
-
-    def sl(self, name: str, a: int, b: int) -> FloatArray:
-        arr: FloatArray = getattr(self, name)[a - self.base : b - self.base]
-        return arr
-
-
 class DefaultEngine:
     """The default preset's engine for one device (see the module docstring)."""
 
@@ -239,11 +184,12 @@ class DefaultEngine:
         if lever < 0:
             lever = _LEVER_BY_PLACEMENT.get(info.placement.strip().lower(), 0.0)
         self.lever_arm_m = lever
+        self._contact_params = ContactParams(info.placement, self.s.event_min_swing_rate_dps)
         self.fs = float(info.sample_rate_hz) if info.sample_rate_hz > 0 else 0.0
         self._pending_t: list[FloatArray] = []  # samples held until the rate is known
         self._pending_a: list[FloatArray] = []
         self._pending_g: list[FloatArray] = []
-        self.buf = _Buffer()
+        self.buf = GrowableArrays({"t": (), "acc": (3,), "gyro": (3,), "logT": ()})
         self.samples = 0
         self.lost_samples = 0
         self.nonfinite_samples = 0
@@ -257,7 +203,7 @@ class DefaultEngine:
             info.device,
             WalkSettings(
                 baseline_min_s=self.s.baseline_min_s,
-                steady_state_trim=round(self.s.steady_state_trim_strides),
+                steady_state_trim=self.s.steady_state_trim_strides,
             ),
         )
         self.ins = Ins(
@@ -309,16 +255,21 @@ class DefaultEngine:
                 max_swing_s=s.max_swing_s,
                 force_factor=s.forced_zupt_factor,
                 long_stance_s=s.long_stance_s,
+                standing_edge_s=s.standing_edge_s,
                 still_interval_s=s.still_update_interval_s,
                 update_window_s=s.update_window_s,
                 baseline_min_s=s.baseline_min_s,
                 midstance_tolerance_dps=s.midstance_tolerance_dps,
+                exit_ratio=s.shoe_exit_ratio,
             ),
             fs,
             hysteresis=s.shoe_hysteresis,
         )
         self.pose_every = max(1, round(s.pose_interval_s * fs))
         self.det_next = 0  # next sample whose statistic is to be computed
+        self.n_still_run = self.n_adapt
+        self._still_run = 0  # samples of the still run in progress (T below gamma_min)
+        self._floor_from = -(10**9)  # the stance floor looks no further back than this sample
         self._ready = True
 
     @property
@@ -414,7 +365,7 @@ class DefaultEngine:
                 gyro = np.concatenate(self._pending_g)
                 self._pending_t, self._pending_a, self._pending_g = [], [], []
             self._setup()
-        self.buf.append(t, acc, gyro)
+        self.buf.append(t=t, acc=acc, gyro=gyro)
         self._detect(out, final=False)
         return out
 
@@ -431,7 +382,7 @@ class DefaultEngine:
             gyro = np.concatenate(self._pending_g)
             self._pending_t = []
             self._setup()
-            self.buf.append(tt, acc, gyro)
+            self.buf.append(t=tt, acc=acc, gyro=gyro)
         if self._ready:
             self._detect(out, final=True)
             self._handle(self.seg.flush(), out)
@@ -474,6 +425,7 @@ class DefaultEngine:
             floor = trailing_min(lo_in, w)
             peak = trailing_max(hi_in, w)
         p = self.shoe_params
+        self._floor_after_still(T, floor, k0)
         thr_log = np.minimum(
             np.maximum(floor + p.adapt_fraction * (peak - floor), math.log(p.gamma_min)),
             math.log(p.gamma_max),
@@ -486,7 +438,46 @@ class DefaultEngine:
         self.det_next = k1
         self._handle(self.seg.feed(T, thr, energy), out)
         keep = min(self._last_u, self.seg.trim_before(), self.det_next - h - w)
-        b.trim(max(b.base, keep))
+        b.trim(max(b.base, keep), BUFFER_SLACK)
+
+    def _floor_after_still(self, stat: FloatArray, floor: FloatArray, k0: int) -> None:
+        """Keep the stance floor (in place, log space) from reaching back past the end of a
+        still run: ``shoe_adapt_window_s`` or more of T below ``shoe_gamma_min`` (standing, longer
+        than any stance while walking, even at 40 steps/min). A standing
+        floor is sensor noise, orders of magnitude below the floor of walking stances on the
+        ankle; left in the window it would pull the threshold of the first strides down.
+
+        Sequential over samples (the run length is carried between calls), so independent of
+        block sizes."""
+        n = len(stat)
+        below = stat < self.shoe_params.gamma_min
+        if self._still_run + n < self.n_still_run and self._floor_from < k0 - self.n_adapt + 1:
+            # no still run can end in this block and none ended within a window: only the
+            # length of the run in progress changes (the common case while walking)
+            above = (~below).nonzero()[0]
+            self._still_run = self._still_run + n if not len(above) else n - 1 - int(above[-1])
+            return
+        pos = np.arange(n)
+        last_above = np.maximum.accumulate(np.where(below, -1, pos))
+        run = np.where(last_above >= 0, pos - last_above, pos + 1 + self._still_run)
+        prev = np.empty(n, dtype=np.int64)
+        prev[0] = self._still_run
+        prev[1:] = run[:-1]
+        closes = (~below) & (prev >= self.n_still_run)
+        self._still_run = int(run[-1])
+        start = np.maximum.accumulate(np.where(closes, pos + k0, self._floor_from))
+        if len(start):
+            self._floor_from = int(start[-1])
+        # samples whose trailing window reaches back past the end of the still run
+        late = (start > pos + k0 - self.n_adapt + 1).nonzero()[0]
+        if not len(late):
+            return
+        b = self.buf
+        for r in np.unique(start[late]).tolist():
+            sel = late[start[late] == r]
+            top = k0 + int(sel[-1]) + 1
+            run_min = np.minimum.accumulate(b.logT[r - b.base : top - b.base])
+            floor[sel] = run_min[sel + k0 - r]
 
     # -- events -------------------------------------------------------------------------------
 
@@ -552,7 +543,15 @@ class DefaultEngine:
             zupt_sigma_mps=s.zupt_sigma_mps,
             gravity_sigma_mps2=s.gravity_sigma_mps2,
             lever_arm_m=0.0 if still else self.lever_arm_m,
-            zaru_sigma_dps=s.zaru_sigma_dps if still else None,
+            # zero angular rate: on the foot in every still stance; a sensor above a stance
+            # pivot (the ankle) is never still while walking, so there only when standing (a
+            # slow step on the spot stays below zaru_max_dps and taught the filter a 0.3 deg/s
+            # gyro bias error)
+            zaru_sigma_dps=(
+                s.zaru_sigma_dps
+                if still and (self.lever_arm_m <= 0 or ev.kind == "still")
+                else None
+            ),
             level_sigma_m=s.level_sigma_m if s.level_walking else None,
             heading_sigma_deg=s.hdr_sigma_deg if (s.heading_drift_reduction and walking) else None,
             heading_gate_deg=s.hdr_gate_deg,
@@ -629,7 +628,6 @@ class DefaultEngine:
             append(Pose(dev, ti, (qi[0], qi[1], qi[2], qi[3]), (pi[0], pi[1], pi[2])))
 
     def _stride(self, seg: SegmentResult, m: int, ev: Instant, out: EngineOutput) -> None:
-        s = self.s
         dev = self.info.device
         p0 = self._prev_mid_pos
         p1 = seg.position_m[m]
@@ -645,20 +643,9 @@ class DefaultEngine:
         w_up = -np.degrees(rates @ left)
         rate_max = float(np.sqrt(np.add.reduce(rates * rates, axis=1)).max()) if len(rates) else 0.0
         self._max_rate_dps = max(self._max_rate_dps, math.degrees(rate_max))
-        ic = tc = math.nan
-        if len(w_up) > 2:
-            pk = int(w_up.argmax())
-            if w_up[pk] >= s.event_min_swing_rate_dps:
-                tt = seg.t_s[: m + 1]
-                before = w_up[: pk + 1]
-                cross = ((before[:-1] < 0) & (before[1:] >= 0)).nonzero()[0]
-                if len(cross):
-                    j = int(cross[-1])
-                    frac = -before[j] / (before[j + 1] - before[j])
-                    tc = float(tt[j] + frac * (tt[j + 1] - tt[j]))
-                else:
-                    tc = float(tt[int(before.argmin())])
-                ic = float(tt[pk + int(w_up[pk:].argmin())])
+        acc_seg = self.buf.sl("acc", self._last_u, self._last_u + m + 1)  # the segment's samples
+        found = find_contacts(seg.t_s[: m + 1], w_up, acc_seg, self._contact_params)
+        ic, tc = found.initial_s, found.terminal_s
         swing = ic - tc if (math.isfinite(ic) and math.isfinite(tc)) else math.nan
         z = seg.position_m[: m + 1, 2]
         tt = seg.t_s[: m + 1]
@@ -684,10 +671,11 @@ class DefaultEngine:
             position_xy_m=(float(p1[0]), float(p1[1])),
             initial_contact_s=ic,
             terminal_contact_s=tc,
-            stance_time_s=duration - swing if math.isfinite(swing) else math.nan,
+            stance_time_s=stance_time_s(self._prev_ic, tc, t0, duration),
             swing_time_s=swing,
             turning_angle_deg=turn,
             foot_clearance_m=clearance,
+            **stride_shape_fields(seg, m, heading, ic, tc),
         )
         self._prev_ic = ic
         stride = self.splitter.add_stride(stride, start_xy_m=(float(p0[0]), float(p0[1])))

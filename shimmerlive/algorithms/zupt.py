@@ -27,6 +27,7 @@ from typing import Literal
 import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
+from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, GrowableArrays
 from shimmerlive.records import FloatArray
 
 __all__ = ["Instant", "SegmenterEvent", "ShoeParams", "StanceClosed", "StanceSegmenter", "shoe"]
@@ -46,7 +47,7 @@ class ShoeParams:
     adapt_fraction: float = 0.5
     adapt_window_s: float = 2.5
     hysteresis: float = 2.0
-    gravity_mps2: float = 9.80665
+    gravity_mps2: float = STANDARD_GRAVITY_MPS2
 
 
 @functools.lru_cache(maxsize=8)
@@ -133,15 +134,17 @@ SegmenterEvent = Instant | StanceClosed | Baseline
 class SegmenterParams:
     """Timing rules of the stance segmenter, in seconds."""
 
-    min_stance_s: float = 0.04
+    min_stance_s: float = 0.08
     min_swing_s: float = 0.15
     max_swing_s: float = 1.5
     force_factor: float = 20.0
     long_stance_s: float = 1.5
+    standing_edge_s: float = 0.75
     still_interval_s: float = 2.5
     update_window_s: float = 0.1
     baseline_min_s: float = 5.0
     midstance_tolerance_dps: float = 5.0
+    exit_ratio: float = 30.0  # also exit when T > threshold and T > ratio × the stance minimum
 
 
 class StanceSegmenter:
@@ -163,16 +166,14 @@ class StanceSegmenter:
         self.n_min_swing = max(1, round(params.min_swing_s * fs))
         self.n_max_swing = max(2, round(params.max_swing_s * fs))
         self.n_long = max(2, round(params.long_stance_s * fs))
+        self.n_edge = max(1, min(self.n_long // 2, round(params.standing_edge_s * fs)))
         self.n_still = max(1, round(params.still_interval_s * fs))
         self.hw = max(1, round(0.5 * params.update_window_s * fs))
         self.n_baseline = max(1, round(params.baseline_min_s * fs))
         self.tol_rps = math.radians(params.midstance_tolerance_dps)
         self.k = 0  # next sample index
-        # statistic, angular-rate energy and threshold history from index self.base
-        self.base = 0
-        self._T = np.empty(1024)
-        self._E = np.empty(1024)
-        self._thr = np.empty(1024)
+        # statistic, angular-rate energy and threshold history (sample k at row k − base)
+        self._hist = GrowableArrays({"T": (), "E": (), "thr": ()})
         self._lim = 0  # history visible to the helpers: up to the sample being decided
         self.in_stance = False
         self.s = 0  # current/pending stance start
@@ -209,6 +210,11 @@ class StanceSegmenter:
             i1 += 1
         return lo + (i0 + i1) // 2
 
+    def _stance_min(self, k: int) -> float:
+        """Lowest statistic of the current stance up to sample ``k``."""
+        a = max(self.s, self.base) - self.base
+        return float(self._T[a : k - self.base + 1].min())
+
     def _instant(self, kind: InstantKind, m: int, start: int, stop: int, *, forced: bool = False):
         u = min(m + self.hw, stop - 1) if not forced else m + self.hw
         u = max(u, m)
@@ -225,27 +231,26 @@ class StanceSegmenter:
         return max(0, lo)
 
     def _trim(self) -> None:
-        lo = self.trim_before()
-        if lo - self.base > 4096:
-            cut = lo - self.base
-            live = self.k - lo
-            for arr in (self._T, self._E, self._thr):
-                arr[:live] = arr[cut : cut + live].copy()
-            self.base = lo
+        self._hist.trim(self.trim_before(), 4096)
 
-    def _store(self, T: FloatArray, thr: FloatArray, energy: FloatArray) -> None:
-        live = self.k - self.base
-        need = live + len(T)
-        if need > len(self._T):
-            cap = max(need, 2 * len(self._T))
-            for name in ("_T", "_E", "_thr"):
-                old = getattr(self, name)
-                new = np.empty(cap)
-                new[:live] = old[:live]
-                setattr(self, name, new)
-        self._T[live:need] = T
-        self._E[live:need] = energy
-        self._thr[live:need] = thr
+    @property
+    def base(self) -> int:
+        return self._hist.base
+
+    @property
+    def _T(self) -> FloatArray:
+        arr: FloatArray = self._hist.__dict__["T"]
+        return arr
+
+    @property
+    def _E(self) -> FloatArray:
+        arr: FloatArray = self._hist.__dict__["E"]
+        return arr
+
+    @property
+    def _thr(self) -> FloatArray:
+        arr: FloatArray = self._hist.__dict__["thr"]
+        return arr
 
     # -- stance life cycle ------------------------------------------------------------------
 
@@ -256,7 +261,7 @@ class StanceSegmenter:
             return
         out.append(StanceClosed(s, e))
         if self.long_mode:
-            lo = max(e - self.n_long // 2, self.last_update + 1)
+            lo = max(e - self.n_edge, self.last_update + 1)
             if lo < e:
                 m = self._argmin(self._E, lo, e)
                 out.append(self._instant("depart", m, s, e))
@@ -295,12 +300,13 @@ class StanceSegmenter:
         out: list[SegmenterEvent] = []
         k0 = self.k
         end = k0 + n
-        self._store(T, thr, energy)
+        self._hist.append(T=T, thr=thr, E=energy)
         # Only samples where the state can change are visited: an exit (statistic above the
         # exit threshold) in stance, an entry (below the threshold) out of stance, or a timing
         # rule coming due. Every skipped sample would have left the state as it was.
         stat = T
-        exits = ((stat > self.hysteresis * thr).nonzero()[0] + k0).tolist()
+        exit_level = thr if self.p.exit_ratio > 0 else self.hysteresis * thr
+        exits = ((stat > exit_level).nonzero()[0] + k0).tolist()
         entries = ((stat < thr).nonzero()[0] + k0).tolist()
         n_exits, n_entries = len(exits), len(entries)
         ix = ie = 0
@@ -337,7 +343,9 @@ class StanceSegmenter:
         """The rules at sample ``k`` (statistic ``t``, threshold ``th``)."""
         self._lim = k + 1
         if self.in_stance:
-            if t > self.hysteresis * th:
+            if t > self.hysteresis * th or (
+                self.p.exit_ratio > 0 and t > th and t > self.p.exit_ratio * self._stance_min(k)
+            ):
                 self.in_stance = False
                 self.pending = True
                 self.e = k
@@ -355,7 +363,7 @@ class StanceSegmenter:
         if self.in_stance:
             dur = k + 1 - self.s
             if not self.long_mode and dur >= self.n_long:
-                m = self._argmin(self._E, self.s, self.s + self.n_long // 2)
+                m = self._argmin(self._E, self.s, self.s + self.n_edge)
                 out.append(self._instant("arrive", m, self.s, k + 1))
                 self.long_mode = True
             elif self.long_mode and k >= self.last_update + self.n_still:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import sys
 from typing import Any
 
@@ -15,7 +14,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "live",
         help="live acquisition and analysis from one or more Shimmer3 units",
         description="Streams from Shimmer3 units (or, with --simulate, from an emulated unit "
-        "speaking the real protocol on a pseudo-terminal) through the live pipeline.",
+        "speaking the real protocol on a pseudo-terminal) through the live pipeline. Ctrl-C "
+        "or SIGTERM ends the session; every output is written whichever way it ends.",
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument(
@@ -33,118 +33,239 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--rate", type=float, metavar="HZ", help="sampling rate to set")
     p.add_argument(
-        "--record", metavar="FILE.mcap", help="record the session (an existing file is kept)"
+        "--placement",
+        action="append",
+        metavar="[LABEL=]ankle|foot",
+        help="where the units sit: ankle or foot for all, or LABEL=ankle per unit (repeat); "
+        "stored in the recording",
     )
     p.add_argument(
-        "--overwrite", action="store_true", help="let --record replace an existing recording"
+        "--keep-config",
+        action="store_true",
+        help="keep the unit's own sensor setup (default: set it up for gait: wide-range "
+        "accelerometer ±16 g and gyroscope ±2000 deg/s beside the low-noise accelerometer)",
     )
+    p.add_argument("--record", metavar="FILE.mcap", help="record the session")
     p.add_argument("--save", metavar="FILE.rrd", help="write a Rerun recording")
     p.add_argument("--report", metavar="OUT.json", help="write the report JSON at the end")
     p.add_argument("--csv", metavar="OUT.csv", help="write the per-stride table at the end")
+    p.add_argument(
+        "--overwrite", action="store_true", help="let the outputs replace existing files"
+    )
     p.add_argument("--headless", action="store_true", help="no viewer: files only")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S s of sensor time")
     p.add_argument("--label", metavar="TEXT", help="session label in force from the start")
     p.add_argument("--speed", type=float, default=1.0, help="emulated unit's speed (--simulate)")
     p.add_argument("--seed", type=int, help="seed of the simulated walk (--simulate)")
     p.add_argument("--faults", metavar="SPEC", help="fault injection of the emulated unit")
+    p.add_argument(
+        "--reconnect-for",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="after a hang-up or a stall, try to reconnect this long before the unit counts as "
+        "lost (default 60)",
+    )
     p.add_argument("--preset", choices=("default", "thesis"), default="default")
+    session = p.add_argument_group("protocol and session record")
+    session.add_argument(
+        "--protocol",
+        metavar="thesis|free|FILE.toml",
+        help="run a protocol: its steps label the session (baselines end by their countdown, a "
+        "walk when the subject stands again, or press n), a metronome beats each walk's target",
+    )
+    session.add_argument("--subject", metavar="CODE", help="subject code, e.g. S01 (no names)")
+    session.add_argument(
+        "--session", metavar="NAME", help="session name (default: date, protocol and subject)"
+    )
+    session.add_argument("--operator", metavar="NAME", help="who runs the session")
+    session.add_argument("--notes", metavar="TEXT", help="free notes kept with the session")
+    session.add_argument(
+        "--out",
+        metavar="DIR",
+        help="write the recording, Rerun file, report and tables into DIR under the session's "
+        "name (an explicit --record/--save/--report/--csv/--walks-csv wins)",
+    )
+    session.add_argument("--walks-csv", metavar="OUT.csv", help="write the per-walk table")
+    session.add_argument(
+        "--no-metronome", action="store_true", help="no metronome during the protocol's walks"
+    )
+    p.add_argument(
+        "--lsl",
+        action="store_true",
+        help="stream to the Lab Streaming Layer (IMU per unit, Gait, Markers) and take markers "
+        "from other LSL streams as session labels (docs/lsl.md)",
+    )
+    p.add_argument(
+        "--lsl-scope",
+        choices=("machine", "lab"),
+        default="machine",
+        help="machine: LSL on this computer only (default); lab: open to the lab network",
+    )
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from shimmerlive.commands._live import LiveOutputs, emulated_unit, parse_port, run_live
-    from shimmerlive.commands._summary import walk_table
-    from shimmerlive.records import Label
-    from shimmerlive.ui.session import refuse_existing_recording
+def session_record(args: argparse.Namespace, placement: dict[str, str]) -> Any:
+    """The session record the command line gives (the subject code is checked: no names)."""
+    from shimmerlive.cockpit.session_record import SessionRecord
+    from shimmerlive.errors import ConfigError
 
-    if args.duration is not None and not args.duration > 0:
+    try:
+        return SessionRecord.started_now(
+            subject=args.subject or "",
+            name=args.session or "",
+            operator=args.operator or "",
+            notes=args.notes or "",
+            protocol=_protocol_name(args.protocol),
+            placement=placement,
+        )
+    except (ValueError, ConfigError) as exc:
+        raise UsageError(f"--subject: {exc}") from None
+
+
+def _protocol_name(spec: str | None) -> str:
+    if not spec:
+        return ""
+    from pathlib import Path
+
+    return spec if spec in ("thesis", "free") else Path(spec).stem
+
+
+def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
+    """The run the command line asks for."""
+    from pathlib import Path
+
+    from shimmerlive.compose import RunOptions, parse_placement, parse_port, wall_clock_label
+
+    if args.duration is not None and not (0 < args.duration < float("inf")):
         raise UsageError("--duration must be a positive number of seconds")
-    if not args.speed > 0:
-        raise UsageError("--speed must be positive (1 = real time)")
+    ports = () if args.simulate else tuple(parse_port(spec, i) for i, spec in enumerate(args.port))
+    if len({lab for lab, _ in ports}) != len(ports):
+        raise UsageError("two --port options have the same label; give each LABEL=PORT")
+    labels = (wall_clock_label(args.label),) if args.label else ()
+    metadata = {"scenario": args.simulate, "emulated": "true"} if args.simulate else {}
+    placement = parse_placement(args.placement)
+    record = session_record(args, {k: v for k, v in placement.items() if k != "*"})
+    paths = {
+        "record": args.record,
+        "save": args.save,
+        "report": args.report,
+        "csv": args.csv,
+        "walks_csv": args.walks_csv,
+    }
+    if args.out:
+        out = Path(args.out)
+        if not out.is_dir():
+            raise UsageError(f"--out {out}: no such folder; create it first")
+        names = {
+            "record": ".mcap",
+            "save": ".rrd",
+            "report": "-report.json",
+            "csv": "-strides.csv",
+            "walks_csv": "-walks.csv",
+        }
+        for key, suffix in names.items():
+            paths[key] = paths[key] or str(out / record.file_name(suffix))
+    return RunOptions(
+        ports=ports,
+        simulate=args.simulate,
+        speed=args.speed,
+        seed=args.seed,
+        faults=args.faults,
+        scenario_labels=not args.label and not args.protocol,
+        rate_hz=args.rate,
+        duration_s=args.duration,
+        placement=placement,
+        keep_config=args.keep_config,
+        reconnect_for_s=args.reconnect_for,
+        preset=args.preset,
+        labels=labels,
+        metadata=metadata,
+        session=record.to_dict(),
+        record_path=paths["record"],
+        rrd_path=paths["save"],
+        report_path=paths["report"],
+        csv_path=paths["csv"],
+        walks_csv_path=paths["walks_csv"],
+        viewer=not headless,
+        overwrite=args.overwrite,
+        table=sys.stdout if headless else None,
+        lsl=args.lsl,
+        lsl_scope=args.lsl_scope,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from shimmerlive.commands._run import execute
+    from shimmerlive.commands._terminal import TerminalStatus
+    from shimmerlive.compose import build_live_run
     from shimmerlive.sinks.viewer import has_display
 
     headless = args.headless or not has_display()
-    if args.record:
-        refuse_existing_recording(args.record, overwrite=args.overwrite)
-    outputs = LiveOutputs(
-        record_path=args.record,
-        rrd_path=args.save,
-        report_path=args.report,
-        csv_path=args.csv,
-        viewer=not headless,
-    )
-    labels = [Label(args.label, 0.0)] if args.label else []
-    ports: list[tuple[str, str]] = (
-        [] if args.simulate else [parse_port(spec, i) for i, spec in enumerate(args.port)]
-    )
-    if len({lab for lab, _ in ports}) != len(ports):
-        raise UsageError("two --port options have the same label; give each LABEL=PORT")
+    options = options_from_args(args, headless=headless)
     if not headless:
-        return _run_in_panel(args, tuple(ports), labels)
-    with contextlib.ExitStack() as stack:
-        if args.simulate:
-            unit = stack.enter_context(
-                emulated_unit(args.simulate, speed=args.speed, seed=args.seed, faults=args.faults)
-            )
-            ports = [(unit.label, unit.port)]
-            duration = (
-                unit.duration_s if args.duration is None else min(args.duration, unit.duration_s)
-            )
-            results = run_live(
-                ports,
-                outputs=outputs,
-                preset=args.preset,
-                rate_hz=args.rate,
-                duration_s=duration,
-                labels=labels or unit.labels,
-                placement={unit.label: (unit.placement, unit.side)},
-                truth=unit.truth,
-                metadata={"scenario": args.simulate, "emulated": "true"},
-            )
-        else:
-            results = run_live(
-                ports,
-                outputs=outputs,
-                preset=args.preset,
-                rate_hz=args.rate,
-                duration_s=args.duration,
-                labels=labels,
-            )
-    print(walk_table(results))  # noqa: T201
-    return 0
-
-
-def _run_in_panel(
-    args: argparse.Namespace, ports: tuple[tuple[str, str], ...], labels: list[Any]
-) -> int:
-    """With a display: the control panel runs the session (it starts at once)."""
-    from shimmerlive.commands._summary import walk_table
-    from shimmerlive.ui import SessionChoice, run_panel
-
-    run = run_panel(
-        SessionChoice(
-            ports=ports,
-            simulate=args.simulate,
-            speed=args.speed,
-            seed=args.seed,
-            faults=args.faults,
-            scenario_labels=not args.label,
-            rate_hz=args.rate,
-            record_path=args.record,
-            overwrite=args.overwrite,
-            rrd_path=args.save,
-            report_path=args.report,
-            csv_path=args.csv,
-            viewer=True,
-            preset=args.preset,
-            duration_s=args.duration,
-            labels=tuple(labels),
-            metadata={"scenario": args.simulate, "emulated": "true"} if args.simulate else {},
-        ),
-        autostart=True,
+        return _run_in_panel(options)
+    protocol = _load_protocol(args.protocol)
+    run = build_live_run(options, application="live")
+    terminal = TerminalStatus(sys.stderr)
+    if protocol is None:
+        end = execute(run, on_started=terminal.started, on_tick=terminal.tick)
+        return end.exit_code
+    from shimmerlive.commands._protocol import (
+        ProtocolDriver,
+        handle_keys,
+        scenario_boundaries,
+        terminal_keys,
     )
-    if run.error:
-        print(f"shimmerlive: error: {run.error}", file=sys.stderr)  # noqa: T201
-    if run.results is not None:
-        print(walk_table(run.results))  # noqa: T201
-    return run.exit_code
+
+    metronome = None
+    if args.no_metronome:
+        pass
+    elif args.simulate and args.speed != 1:
+        terminal.note(f"no metronome: the emulated unit runs at ×{args.speed:g} real time")
+    else:
+        from shimmerlive.cockpit.metronome import Metronome
+
+        metronome = Metronome()
+        terminal.note(f"metronome: {metronome.status}")
+    driver = ProtocolDriver(
+        protocol,
+        run,
+        sys.stderr,
+        boundaries_s=scenario_boundaries(run.truth) if run.truth is not None else None,
+        metronome=metronome,
+    )
+
+    def started(r: Any) -> None:
+        terminal.started(r)
+        driver.start()
+
+    def tick(status: Any) -> None:
+        terminal.tick(status)
+        handle_keys(driver, sys.stderr)
+        driver.tick(status)
+
+    with terminal_keys(driver, sys.stderr):
+        end = execute(run, on_started=started, on_tick=tick, on_stopping=driver.finish)
+    return end.exit_code
+
+
+def _load_protocol(spec: str | None) -> Any:
+    if not spec:
+        return None
+    from shimmerlive.cockpit.protocol import Protocol
+
+    return Protocol.load(spec)
+
+
+def _run_in_panel(options: Any) -> int:
+    """With a display: the control panel runs the session (it starts at once)."""
+    from shimmerlive.report import walk_table
+    from shimmerlive.ui import run_panel
+
+    result = run_panel(options, autostart=True)
+    if result.error:
+        print(f"shimmerlive: error: {result.error}", file=sys.stderr)  # noqa: T201
+    if result.results is not None:
+        print(walk_table(result.results))  # noqa: T201
+    return result.exit_code

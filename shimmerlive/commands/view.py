@@ -83,7 +83,9 @@ def _why(output: str, code: int) -> str:
 
 
 def _open_mcap(path: Path, memory_limit: str, preset: str) -> int:
-    from shimmerlive.commands._analysis import analyse_source
+    from shimmerlive.commands._run import execute
+    from shimmerlive.compose import RunOptions, build_file_run
+    from shimmerlive.sinks.rerun import RerunSink
     from shimmerlive.sinks.viewer import Viewer
     from shimmerlive.sources.detect import open_source
 
@@ -91,14 +93,12 @@ def _open_mcap(path: Path, memory_limit: str, preset: str) -> int:
     if source.format != "mcap":
         raise InputError(f"{path}: not a shimmerlive recording; open it with `rerun {path}`")
     viewer = Viewer(memory_limit=memory_limit)
-    analyse_source(
-        source,
-        preset=preset,
-        settings=None,
-        viewer=viewer,
-        progress_label=f"analysing {path.name}",
-    )
+    sink = RerunSink(viewer=viewer, live=False, application="view")
+    run = build_file_run(source, RunOptions(preset=preset, extra_sinks=(sink,)), application="view")
+    end = execute(run)
     if viewer.poll() not in (None, 0):
         raise UsageError("the Rerun viewer could not open a window (it exited at once)")
+    if end.exit_code:
+        return end.exit_code
     print("the viewer shows the recording; close it when done", file=sys.stderr)  # noqa: T201
     return viewer.wait()

@@ -32,6 +32,7 @@ from mcap.writer import CompressionType, Writer
 
 from shimmerlive import __version__
 from shimmerlive import recording_schema as rs
+from shimmerlive.device.link import LinkEvent
 from shimmerlive.errors import RecordingError
 from shimmerlive.records import (
     CHANNEL_UNITS,
@@ -41,9 +42,11 @@ from shimmerlive.records import (
     GaitEvent,
     Label,
     LinkGap,
+    MetronomeBeat,
     RawChunk,
     SampleBlock,
     Stride,
+    WalkSummary,
 )
 
 logger = logging.getLogger(__name__)
@@ -51,7 +54,7 @@ logger = logging.getLogger(__name__)
 RAW_ENCODING = "shimmer3"
 """Message encoding of the raw channels: the message data is the bytes exactly as sent/received."""
 
-RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange
+RecordedEvent = GaitEvent | Stride | LinkGap | CalibrationChange | WalkSummary | MetronomeBeat
 
 # Channel kinds, stored in every channel's metadata under "kind".
 KIND_RAW = "raw"
@@ -62,6 +65,9 @@ KIND_GAIT_EVENT = "gait_event"
 KIND_STRIDE = "stride"
 KIND_LINK_GAP = "link_gap"
 KIND_CALIBRATION = "calibration"
+KIND_LINK_EVENT = "link_event"
+KIND_WALK_SUMMARY = "walk_summary"
+KIND_BEAT = "metronome_beat"
 
 _EVENT_CHANNELS: dict[type, tuple[str, str, str]] = {
     # record type → (kind, topic suffix, protobuf message)
@@ -69,7 +75,19 @@ _EVENT_CHANNELS: dict[type, tuple[str, str, str]] = {
     Stride: (KIND_STRIDE, "events/stride", "Stride"),
     LinkGap: (KIND_LINK_GAP, "events/link_gap", "LinkGap"),
     CalibrationChange: (KIND_CALIBRATION, "events/calibration", "CalibrationChange"),
+    WalkSummary: (KIND_WALK_SUMMARY, "events/walk_summary", "WalkSummary"),
+    MetronomeBeat: (KIND_BEAT, "session/metronome", "MetronomeBeat"),
 }
+
+
+def _event_time(event: RecordedEvent) -> float:
+    """The sensor time an event is logged at: a stride or walk at its end, a gap at its start."""
+    if isinstance(event, Stride | WalkSummary):
+        return float(event.end_s)
+    if isinstance(event, LinkGap):
+        return float(event.start_s)
+    return float(event.t_s)
+
 
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD,
@@ -80,6 +98,28 @@ _COMPRESSION = {
 
 def _ns(seconds: float) -> int:
     return round(seconds * 1e9)
+
+
+def _config_msg(info: DeviceInfo) -> Any:
+    """The ``DeviceConfig`` message of a device's configuration."""
+    msg = rs.DeviceConfig(
+        device=info.device,
+        name=info.name,
+        placement=info.placement,
+        side=info.side,
+        sample_rate_hz=float(info.sample_rate_hz),
+        firmware=info.firmware,
+        hardware=info.hardware,
+        timestamp_bytes=int(info.timestamp_bytes),
+        channels=list(info.channels),
+        inquiry=bytes(info.inquiry),
+        calibration=bytes(info.calibration),
+    )
+    for range_name, code in info.ranges.items():
+        msg.ranges[str(range_name)] = int(code)
+    for key, text in info.extra.items():
+        msg.extra[str(key)] = str(text)
+    return msg
 
 
 class McapRecorder:
@@ -201,24 +241,7 @@ class McapRecorder:
     def add_device(self, info: DeviceInfo) -> None:
         """Record the configuration of a device (call again after a reconfiguration: the later
         record supersedes the earlier one)."""
-        msg = rs.DeviceConfig(
-            device=info.device,
-            name=info.name,
-            placement=info.placement,
-            side=info.side,
-            sample_rate_hz=float(info.sample_rate_hz),
-            firmware=info.firmware,
-            hardware=info.hardware,
-            timestamp_bytes=int(info.timestamp_bytes),
-            channels=list(info.channels),
-            inquiry=bytes(info.inquiry),
-            calibration=bytes(info.calibration),
-        )
-        for range_name, code in info.ranges.items():
-            msg.ranges[str(range_name)] = int(code)
-        for key, text in info.extra.items():
-            msg.extra[str(key)] = str(text)
-        data = msg.SerializeToString()
+        data = _config_msg(info).SerializeToString()
 
         def write() -> None:
             channel = self._channel(info.device, KIND_CONFIG, "config", "DeviceConfig")
@@ -230,9 +253,13 @@ class McapRecorder:
 
         self._guard(write)
 
-    def write_raw(self, chunk: RawChunk) -> None:
+    def write_raw(self, chunk: RawChunk | LinkEvent) -> None:
         """Record bytes exactly as received from (``rx``) or sent to (``tx``) a device, with the
-        host receive time as the message log time."""
+        host receive time as the message log time; a :class:`LinkEvent` (what a device session
+        hands its raw sink beside the bytes) goes to :meth:`write_link_event`."""
+        if isinstance(chunk, LinkEvent):
+            self.write_link_event(chunk)
+            return
         if chunk.direction not in ("rx", "tx"):
             raise ValueError(f"RawChunk.direction must be 'rx' or 'tx', got {chunk.direction!r}")
 
@@ -243,12 +270,37 @@ class McapRecorder:
             channel = self._channel(
                 dev, KIND_RAW, f"raw/{chunk.direction}", None, {"direction": chunk.direction}
             )
-            seq = self._raw_seq.get(dev, 0)
-            self._raw_seq[dev] = seq + 1
             t = int(chunk.host_time_ns)
-            self._add(channel, t, t, bytes(chunk.data), sequence=seq)
+            self._add(channel, t, t, bytes(chunk.data), sequence=self._next_raw_seq(dev))
 
         self._guard(write)
+
+    def write_link_event(self, event: LinkEvent) -> None:
+        """Record a step of a device's link (``/{dev}/raw/link``), in order with its raw
+        chunks: it shares their MCAP ``sequence`` counter."""
+        msg = rs.LinkEventMsg(
+            device=event.device,
+            kind=event.kind,
+            host_time_ns=int(event.host_time_ns),
+            crc_bytes=int(event.crc_bytes),
+            elapsed_ticks=-1 if event.elapsed_ticks is None else int(event.elapsed_ticks),
+            reason=event.reason,
+        )
+        if event.info is not None:
+            msg.config.CopyFrom(_config_msg(event.info))
+        data = msg.SerializeToString()
+
+        def write() -> None:
+            channel = self._channel(event.device, KIND_LINK_EVENT, "raw/link", "LinkEvent")
+            t = int(event.host_time_ns)
+            self._add(channel, t, t, data, sequence=self._next_raw_seq(event.device))
+
+        self._guard(write)
+
+    def _next_raw_seq(self, device: str) -> int:
+        seq = self._raw_seq.get(device, 0)
+        self._raw_seq[device] = seq + 1
+        return seq
 
     def write_samples(self, block: SampleBlock) -> None:
         """Record calibrated samples, one protobuf ``ImuSample`` message per sample."""
@@ -305,13 +357,7 @@ class McapRecorder:
 
     def write_label(self, label: Label) -> None:
         """Record a session label (write it again with ``end_s`` set when it closes)."""
-        msg = rs.LabelMsg(
-            text=label.text,
-            start_s=float(label.start_s),
-            end_s=math.nan if label.end_s is None else float(label.end_s),
-            host_time_ns=int(label.host_time_ns),
-        )
-        data = msg.SerializeToString()
+        data = rs.to_message(label).SerializeToString()
 
         def write() -> None:
             channel = self._channel("", KIND_LABEL, "session/labels", "Label")
@@ -326,69 +372,21 @@ class McapRecorder:
             kind, suffix, message = _EVENT_CHANNELS[type(event)]
         except KeyError:
             raise TypeError(
-                f"cannot record {type(event).__name__}; expected GaitEvent, Stride, LinkGap "
-                "or CalibrationChange"
+                f"cannot record {type(event).__name__}; expected GaitEvent, Stride, LinkGap, "
+                "CalibrationChange or WalkSummary"
             ) from None
-        msg: Any
-        if isinstance(event, GaitEvent):
-            msg = rs.GaitEventMsg(
-                device=event.device, kind=event.kind, t_s=event.t_s, sample=event.sample
-            )
-            t_s = event.t_s
-        elif isinstance(event, Stride):
-            msg = rs.StrideMsg(
-                device=event.device,
-                index=event.index,
-                walk=event.walk,
-                start_s=event.start_s,
-                end_s=event.end_s,
-                length_m=event.length_m,
-                velocity_mps=event.velocity_mps,
-                heading_deg=event.heading_deg,
-                position_x_m=event.position_xy_m[0],
-                position_y_m=event.position_xy_m[1],
-                initial_contact_s=event.initial_contact_s,
-                terminal_contact_s=event.terminal_contact_s,
-                stance_time_s=event.stance_time_s,
-                swing_time_s=event.swing_time_s,
-                turning_angle_deg=event.turning_angle_deg,
-                foot_clearance_m=event.foot_clearance_m,
-            )
-            t_s = event.end_s
-        elif isinstance(event, LinkGap):
-            msg = rs.LinkGapMsg(
-                device=event.device,
-                start_s=event.start_s,
-                end_s=event.end_s,
-                lost_samples=event.lost_samples,
-                reason=event.reason,
-            )
-            t_s = event.start_s
-        else:
-            msg = rs.CalibrationChangeMsg(
-                device=event.device,
-                t_s=event.t_s,
-                host_time_ns=event.host_time_ns,
-                calibration=bytes(event.calibration),
-                description=event.description,
-            )
-            t_s = event.t_s
+        msg = rs.to_message(event)
+        t_s = _event_time(event)
         data = msg.SerializeToString()
 
         def write() -> None:
+            if isinstance(event, MetronomeBeat):  # a session event, on the host's clock
+                channel = self._channel("", kind, suffix, message)
+                self._add(channel, event.host_time_ns, event.host_time_ns, data)
+                return
             channel = self._channel(event.device, kind, suffix, message)
             t = self._origin(event.device) + _ns(float(t_s))
             self._add(channel, t, t, data)
-
-        self._guard(write)
-
-    def write_metadata(self, name: str, data: Mapping[str, str]) -> None:
-        """Add an MCAP metadata record (string keys and values) at the current position."""
-        values = {str(k): str(v) for k, v in data.items()}
-
-        def write() -> None:
-            self._writer.add_metadata(name, values)
-            self._flush()
 
         self._guard(write)
 
@@ -472,7 +470,7 @@ class McapRecorder:
     def _write_error(self, exc: OSError) -> RecordingError:
         reason = exc.strerror or str(exc)
         hint = " (free some disk space or record elsewhere)" if exc.errno == errno.ENOSPC else ""
-        logger.error("recording %s stopped: %s", self.path, reason)
+        logger.info("recording %s stopped: %s", self.path, reason)
         return RecordingError(
             f"cannot write recording {self.path}: {reason}{hint}; recording stopped, "
             "the data written before this point stays readable"
@@ -491,7 +489,7 @@ class McapRecorder:
         if channel is not None:
             return channel
         meta = {"kind": kind, "device": device, "format": rs.SCHEMA_VERSION, **(extra or {})}
-        topic = f"/{suffix}" if kind == KIND_LABEL else f"/{device}/{suffix}"
+        topic = f"/{suffix}" if kind in (KIND_LABEL, KIND_BEAT) else f"/{device}/{suffix}"
         if message is None:
             channel = self._writer.register_channel(topic, RAW_ENCODING, 0, meta)
         else:

@@ -14,16 +14,16 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from shimmerlive.ui.session import SessionChoice, SessionFactory, SessionHandle, open_session
+from shimmerlive.ui.session import SessionChoice, SessionFactory, open_session
 
 if TYPE_CHECKING:
     from shimmerlive.algorithms import DeviceResult
+    from shimmerlive.cockpit.session_record import SessionRecord
 
 __all__ = [
     "PanelRun",
     "SessionChoice",
     "SessionFactory",
-    "SessionHandle",
     "open_session",
     "run_panel",
 ]
@@ -33,7 +33,8 @@ __all__ = [
 class PanelRun:
     """How the panel's last run ended: its results (``None`` when no run finished), the error
     message it showed (``None`` when none) and the matching CLI exit code (0; 4 for a unit
-    that could not be opened or was lost; 3 for a file; 1 for anything unexpected)."""
+    that could not be opened or was lost; 5 for an output that failed; 2 for a refused
+    output; 1 for anything unexpected)."""
 
     results: list[DeviceResult] | None
     error: str | None = None
@@ -48,6 +49,9 @@ def run_panel(
     list_ports: Callable[[], Sequence[Any]] | None = None,
     screenshot_path: str | None = None,
     screenshot_after_s: float = 8.0,
+    session: SessionRecord | None = None,
+    protocol: str | None = None,
+    auto_name: bool = False,
 ) -> PanelRun:
     """Open the panel and run the Qt event loop until the window is closed (or Ctrl-C).
 
@@ -65,6 +69,9 @@ def run_panel(
     screenshot_path
         Save a PNG of the panel ``screenshot_after_s`` seconds after streaming started (or
         when the run ends, if sooner), then close.
+    session, protocol, auto_name
+        The session record and the protocol the panel starts with; ``auto_name`` names each
+        run's recording after the session record (see :class:`~shimmerlive.ui.panel.ControlPanel`).
 
     Returns
     -------
@@ -83,8 +90,15 @@ def run_panel(
     app: QtCore.QCoreApplication = QtWidgets.QApplication.instance() or QtWidgets.QApplication(
         ["shimmerlive"]
     )
-    panel = ControlPanel(factory=session_factory or open_session, base=base, list_ports=list_ports)
-    panel.resize(panel.sizeHint().expandedTo(QtCore.QSize(980, 560)))
+    panel = ControlPanel(
+        factory=session_factory or open_session,
+        base=base,
+        list_ports=list_ports,
+        session=session,
+        protocol=protocol,
+        auto_name=auto_name,
+    )
+    panel.resize(panel.sizeHint().expandedTo(QtCore.QSize(1400, 860)))
     panel.show()
     previous = signal.signal(signal.SIGINT, lambda *_: panel.close())
     wake = QtCore.QTimer(panel)  # lets Python see Ctrl-C while Qt's loop runs
@@ -117,4 +131,4 @@ def run_panel(
         signal.signal(signal.SIGINT, previous)
         panel.controller.shutdown()
     c = panel.controller
-    return PanelRun(c.results, c.last_error, c.exit_code if c.results is None else 0)
+    return PanelRun(c.results, c.last_error, c.exit_code)

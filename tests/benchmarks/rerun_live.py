@@ -3,7 +3,8 @@
     python tests/benchmarks/rerun_live.py [--only latency|cpu|sustained|memory]
         [--seconds 120] [--sustained-min 10] [--memory-hours 2] [--memory-speed 20] [--no-write]
 
-Each run is a ``LiveSession`` (the path ``shimmerlive live`` takes) in this process, reading
+Each run is a live ``Run`` (``compose.build_live_run``, the path ``shimmerlive live`` takes) in
+this process, reading
 emulated Shimmer3 units served by separate ``shimmerlive emulate`` processes on pseudo-terminals
 (the real protocol; the thesis scenario, looping). The Rerun output streams to a gRPC endpoint
 that stands for the viewer — ``rerun --serve-grpc``, the viewer's own server without its
@@ -42,7 +43,7 @@ from pathlib import Path
 import numpy as np
 from _common import markdown_table, write_section
 
-from shimmerlive.pipeline.live import LiveOutputs, LiveSession
+from shimmerlive.compose import RunOptions, build_live_run
 from shimmerlive.sinks.rerun import columns as rerun_columns
 from shimmerlive.sinks.rerun.sink import RerunSink
 from shimmerlive.sinks.viewer import SERVER_MEMORY_LIMIT, free_port, rerun_binary
@@ -236,10 +237,16 @@ def live_run(
     rss: list[tuple[float, float]] = []
     try:
         with emulators(units, rate_hz, speed, tmp) as ports:
-            outputs = LiveOutputs(
-                rrd_path=str(tmp / "live.rrd") if save else None, viewer=endpoint or False
+            # the sink `live --save` makes (RerunOutput), with the endpoint as its viewer
+            rerun = RerunSink(
+                str(tmp / f"live-{time.monotonic_ns()}.rrd") if save else None,
+                viewer=endpoint,  # type: ignore[arg-type]
+                live=True,
+                application="live",
             )
-            session = LiveSession(ports, outputs=outputs, rate_hz=rate_hz)
+            session = build_live_run(
+                RunOptions(ports=tuple(ports), rate_hz=rate_hz, extra_sinks=(rerun,))
+            )
             session.start()
             t_start = time.monotonic()
             cpu0 = t0 = None
@@ -263,7 +270,8 @@ def live_run(
                 wall, cpu = time.monotonic() - t0, _cpu_s() - cpu0
                 st = session.status()
             finally:
-                session.stop()
+                session.stop("user")
+                session.finish()
     finally:
         probe.remove()
         if endpoint is not None:

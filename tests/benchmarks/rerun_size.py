@@ -139,7 +139,7 @@ def length_rows(tmp: Path, hours: float) -> tuple[list[list[str]], list[tuple[fl
         path = tmp / f"long{reps}.rrd"
         sink = RerunSink(str(path), application="bench")
         sink.open(RunContext((sim.info,), "default", {}, "bench", "mcap"))
-        proc = Processor(preset="default", devices=[sim.info], on_output=sink.log_output)
+        proc = Processor(preset="default", devices=[sim.info])
         t0 = time.perf_counter()
         for k in range(reps):
             for lab in sim.labels:
@@ -147,9 +147,11 @@ def length_rows(tmp: Path, hours: float) -> tuple[list[list[str]], list[tuple[fl
                 proc.feed(moved)
                 sink.log_item(moved)
             for b in _shifted(sim.blocks, k, span, n):
-                proc.feed(b)
+                out = proc.feed_block(b)
+                if out is not None:
+                    sink.log_output(b.device, out)
                 sink.log_samples(b)
-        results = proc.finish()
+        results = proc.finish_outputs(sink.log_output)
         sink.finish(RunEnd("end", results, {}))
         sink.close()
         seconds = time.perf_counter() - t0

@@ -62,14 +62,18 @@ FILE_POLICY = FlushPolicy(max_rows=4096, max_span_s=30.0, sparse_rows=256, spars
 VIEWER_POLICY = FlushPolicy(max_rows=2048, max_age_s=0.25, urgent_interval_s=0.015)
 
 
-_SCALARS = rr.Scalars.descriptor_scalars()
+#: ``Scalars:scalars`` without the Float64 component type: Rerun checks a typed column's
+#: datatype (``rerun rrd verify``), an untyped one it plots by its datatype ("plot any scalar",
+#: Rerun ≥ 0.30). Every scalar of the recording uses it: the viewer does not draw Float64
+#: ``Scalars`` in a recording that has this untyped column too.
+_SCALARS = rr.ComponentDescriptor("Scalars:scalars", archetype="rerun.archetypes.Scalars")
 
 
 def float32_scalars(values: npt.ArrayLike) -> list[Any]:
     """A ``Scalars:scalars`` column of (N,) or (N, k) values stored as float32.
 
-    The viewer plots float32 like float64 ("plot any scalar", Rerun ≥ 0.30); a Shimmer3 channel
-    has 12 to 16 significant bits, far below float32's 24, and the .rrd is half the size.
+    A Shimmer3 channel has 12 to 16 significant bits, far below float32's 24, and the .rrd is
+    half the size.
     """
     arr = np.asarray(values, dtype=np.float32)
     if arr.ndim == 1:
@@ -130,6 +134,7 @@ class Outlet:
         self._held: dict[tuple[str, tuple[str, ...]], _Held] = {}
         self.chunks_sent = 0
         self.rows_sent = 0
+        self.closed = False
 
     def add(
         self,

@@ -9,9 +9,11 @@ outlet has everything.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
+import os
 import uuid
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, TypeVar, cast
@@ -22,6 +24,7 @@ import rerun as rr
 
 from shimmerlive.algorithms.base import EngineOutput
 from shimmerlive.errors import OutputError
+from shimmerlive.files import PendingFile
 from shimmerlive.records import (
     CalibrationChange,
     DeviceInfo,
@@ -32,7 +35,6 @@ from shimmerlive.records import (
     WalkSummary,
 )
 from shimmerlive.sinks.base import RunContext, RunEnd, RunItem, Sink
-from shimmerlive.sinks.files import PendingFile
 from shimmerlive.sinks.rerun import paths as P
 from shimmerlive.sinks.rerun.blueprint import default_blueprint
 from shimmerlive.sinks.rerun.columns import (
@@ -75,10 +77,6 @@ def _scalars(values: Mapping[str, npt.NDArray[Any]]) -> list[Any]:
     return float32_scalars(values["v"])
 
 
-def _scalars64(values: Mapping[str, npt.NDArray[Any]]) -> Any:
-    return rr.Scalars.columns(scalars=values["v"])
-
-
 def _segments2d(values: Mapping[str, npt.NDArray[Any]]) -> Any:
     return rr.LineStrips2D.columns(strips=np.stack([values["a"], values["b"]], axis=1))
 
@@ -106,6 +104,21 @@ def _text_log(values: Mapping[str, npt.NDArray[Any]]) -> Any:
 def _markdown(values: Mapping[str, npt.NDArray[Any]]) -> Any:
     text = list(values["text"])
     return rr.TextDocument.columns(text=text, media_type=["text/markdown"] * len(text))
+
+
+RRD_FOOTER = b"RRF2FOOT"
+
+
+def rrd_is_complete(path: str) -> bool:
+    """Whether an .rrd file ends with Rerun's footer (a writer that failed or was killed
+    leaves none)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - 64))
+            return RRD_FOOTER in f.read()
+    except OSError:
+        return False
 
 
 _F = TypeVar("_F", bound=Callable[..., Any])
@@ -346,7 +359,7 @@ class RerunSink(Sink):
         if out.events:
             t = np.array([e.t_s for e in out.events])
             codes = np.array([P.EVENT_CODES[e.kind] for e in out.events])
-            self._add(P.entity(device, "steps/events"), _scalars64, t, {"v": codes})
+            self._add(P.entity(device, "steps/events"), _scalars, t, {"v": codes})
             names = np.array([P.EVENT_NAMES[e.kind] for e in out.events], dtype=object)
             levels = np.full(len(names), "DEBUG", dtype=object)
             self._add(P.entity(device, "steps/log"), _text_log, t, {"text": names, "level": levels})
@@ -390,8 +403,10 @@ class RerunSink(Sink):
 
     @_marks_failure
     def finish(self, end: RunEnd) -> None:
-        """The run ended: the last strides and rows, the final walk table and unit status, and
-        the review layout (whole session, map fitted to everything drawn)."""
+        """The run ended: the last strides and rows, the final walk table and unit status, the
+        review layout (whole session, map fitted to everything drawn); then the streams are
+        closed and the file is renamed to its name — or, when Rerun could not write it
+        completely (a full disk), kept as ``NAME.part`` with an :class:`OutputError`."""
         if self._finished or not self._opened:
             return
         self._finished = True
@@ -401,42 +416,59 @@ class RerunSink(Sink):
                 self._log_walk_summary(s)
         if self._walk_rows:
             self._log_walk_table(self._t_last)
-        if not self._status_logged:  # no unit status arrived: what the samples say
-            self._status_from_samples()
+        self._status_from_samples()  # the end: the samples counted here, the unit's status
         blueprint = default_blueprint(
             list(self._devices.values()), live=False, map_range=self.map_range()
         )
         for o in self.outlets:
             o.flush()
             o.rec.send_blueprint(blueprint, make_active=True, make_default=True)
+        self._end_streams()
+        pending = self._pending
+        if pending is None:
+            return
+        if not rrd_is_complete(pending.temp):
+            pending.file.close()
+            pending.committed = True  # keep the partial file under its .part name
+            raise OutputError(
+                f"{self.path}: the Rerun recording could not be written completely (a full "
+                f"disk?); what was written is kept in {pending.temp} (repair it with `rerun rrd "
+                "merge`), and a recording (.mcap) gives it again with `shimmerlive process "
+                "REC.mcap --save OUT.rrd`"
+            )
+        pending.commit()
 
     def close(self) -> None:
-        """Flush and close the streams and commit the file; a viewer that is gone is no error."""
+        """Close the streams (a viewer that is gone is no error). A caller that never called
+        :meth:`finish` (the earlier API) gets its end here; after a failure the partial file
+        is removed and an existing file of that name is kept."""
         if self._closed:
             return
         self._closed = True
         if self._opened and not self._finished and not self.failed:
-            try:  # a caller that never calls finish (the earlier API): the same end
+            try:
                 self.finish(RunEnd(stopped_by="end", results=[], report={}))
             except Exception as exc:
                 self.failed = True
-                logger.warning("Rerun: could not write the end of the recording: %s", exc)
+                logger.warning("Rerun: could not finish the recording: %s", exc)
+        self._end_streams()
+        if self._pending is not None and not self._pending.committed:
+            self._pending.discard()
+
+    def _end_streams(self) -> None:
         for o in self.outlets:
+            if o.closed:
+                continue
+            o.closed = True
             try:
                 o.flush()
                 o.rec.flush(timeout_sec=2.0 if o in self._viewer_outlets else 10.0)
             except Exception as exc:  # viewer gone / timeout: the file has the data
                 logger.warning("Rerun %s: flush did not finish: %s", o.name, exc)
             try:
-                o.rec.disconnect()
+                o.rec.disconnect()  # a file gets its footer
             except Exception as exc:
                 logger.warning("Rerun %s: disconnect failed: %s", o.name, exc)
-        if self._pending is not None:
-            if self.failed:
-                logger.warning("Rerun recording left as %s (it failed)", self._pending.temp)
-                self._pending.file.close()
-            else:
-                self._pending.commit()
 
     # ---- the earlier construction API (kept while callers move to open(ctx)) ------------------
     @classmethod
@@ -726,19 +758,19 @@ class RerunSink(Sink):
         t = np.array([s.end_s for s in strides])
         self._add(
             P.entity(device, "gait/stride_length"),
-            _scalars64,
+            _scalars,
             t,
             {"v": np.array([s.length_m for s in strides])},
         )
         self._add(
             P.entity(device, "gait/stride_velocity"),
-            _scalars64,
+            _scalars,
             t,
             {"v": np.array([s.velocity_mps for s in strides])},
         )
         self._add(
             P.entity(device, "gait/step_frequency"),
-            _scalars64,
+            _scalars,
             t,
             {"v": np.array([s.cadence_ppm for s in strides])},
         )
@@ -860,7 +892,7 @@ class RerunSink(Sink):
             self._log_text(label.start_s, f"label: {label.text}{extra}", "INFO")
             if target is not None:
                 self._add_when_due(
-                    P.TARGET_CADENCE, _scalars64, [label.start_s], {"v": np.array([target])}
+                    P.TARGET_CADENCE, _scalars, [label.start_s], {"v": np.array([target])}
                 )
         if label.end_s is not None and (seen is None or seen.end_s is None) and target is not None:
             # the line grows with the walk (a point every TARGET_STEP_S), then breaks (NaN)
@@ -869,12 +901,15 @@ class RerunSink(Sink):
             t = np.concatenate([t, [label.end_s, label.end_s]])
             v = np.full(len(t), target)
             v[-1] = np.nan
-            self._add_when_due(P.TARGET_CADENCE, _scalars64, list(t), {"v": v})
+            self._add_when_due(P.TARGET_CADENCE, _scalars, list(t), {"v": v})
 
     def _log_walk_summary(self, s: WalkSummary) -> None:
         key = (s.device, s.walk)
         self._summarised.add(key)
-        self._walk_rows[key] = WalkRow.from_summary(s)
+        row = WalkRow.from_summary(s)
+        if row.target_ppm is None:  # the protocol did not say: the label or the known truth
+            row = dataclasses.replace(row, target_ppm=self._target_for(s.label))
+        self._walk_rows[key] = row
         level = {"valid": "INFO", "attention": "WARN", "invalid": "ERROR"}.get(s.verdict, "INFO")
         why = f": {'; '.join(s.reasons)}" if s.reasons else ""
         self._log_text(
@@ -896,13 +931,13 @@ class RerunSink(Sink):
         dev = s.device
         self._add(
             P.entity(dev, "status/packet_rate"),
-            _scalars64,
+            _scalars,
             np.array([s.t_s]),
             {"v": np.array([s.packet_rate_hz])},
         )
         self._add(
             P.entity(dev, "status/lost_samples"),
-            _scalars64,
+            _scalars,
             np.array([s.t_s]),
             {"v": np.array([float(s.lost_samples)])},
         )
@@ -932,14 +967,24 @@ class RerunSink(Sink):
         seen[4] = float(seq[-1])
 
     def _status_from_samples(self) -> None:
+        """Each unit's row from the samples seen here, completed with its last UnitStatus
+        (reconnects, clipping, the link's own count of lost samples, its battery reading)."""
         for dev, (n, lost, t0, t1, _) in self._seen.items():
             battery = self._battery.get(dev)
+            last = self._status.get(dev) or StatusRow(dev)
+            rate = (n + lost - 1) / (t1 - t0) if t1 > t0 else None
             self._status[dev] = StatusRow(
                 dev,
-                packet_rate_hz=(n + lost - 1) / (t1 - t0) if t1 > t0 else None,
+                packet_rate_hz=rate
+                if last.packet_rate_hz is None or self._finished
+                else (last.packet_rate_hz),
                 samples=int(n),
-                lost_samples=int(lost),
-                battery_mv=battery.last_mv if battery else None,
+                lost_samples=max(int(lost), last.lost_samples or 0),
+                reconnects=last.reconnects,
+                battery_mv=last.battery_mv
+                if last.battery_mv is not None
+                else (battery.last_mv if battery else None),
+                clipped=last.clipped,
             )
         self._log_status_table(self._t_last)
 

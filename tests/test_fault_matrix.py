@@ -91,7 +91,7 @@ CASES = {
     "hang-up": (("--duration", "30", "--faults", "hangup@8+1"), None, True, None, 0, "end", None),
     "unit-lost": (("--faults", "stall@5", "--reconnect-for", "2"), None, True, None, 4, "unit_lost", None),  # noqa: E501
     "disk-full": (("--duration", "30",), None, False, 150_000, 5, "end", "s.mcap"),
-    "rrd-write-fails": (("--duration", "30",), None, True, 1_500_000, 5, "end", "s.rrd"),
+    "rrd-write-fails": (("--duration", "30",), None, True, 500_000, 5, "end", "s.rrd"),
 }  # fmt: skip
 
 

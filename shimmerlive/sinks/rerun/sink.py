@@ -14,6 +14,7 @@ import functools
 import logging
 import math
 import os
+import threading
 import uuid
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, TypeVar, cast
@@ -60,6 +61,8 @@ APPLICATION_ID = "shimmerlive"
 BATTERY_INTERVAL_S = 1.0
 #: poses closer together than this are not drawn (20 per second are enough to follow the foot)
 POSE_MIN_INTERVAL_S = 0.05
+#: how long a stream whose flush failed may take to close before the run goes on without it
+DISCONNECT_WAIT_S = 5.0
 #: the target cadence line of a walk is extended this often as the walk goes on
 TARGET_STEP_S = 2.0
 #: the foot's 3D trail is drawn in pieces of this much sensor time (one row each)
@@ -460,15 +463,27 @@ class RerunSink(Sink):
             if o.closed:
                 continue
             o.closed = True
+            flushed = True
             try:
                 o.flush()
                 o.rec.flush(timeout_sec=2.0 if o in self._viewer_outlets else 10.0)
             except Exception as exc:  # viewer gone / timeout: the file has the data
+                flushed = False
                 logger.warning("Rerun %s: flush did not finish: %s", o.name, exc)
-            try:
-                o.rec.disconnect()  # a file gets its footer
-            except Exception as exc:
-                logger.warning("Rerun %s: disconnect failed: %s", o.name, exc)
+            if flushed:
+                try:
+                    o.rec.disconnect()  # a file gets its footer
+                except Exception as exc:
+                    logger.warning("Rerun %s: disconnect failed: %s", o.name, exc)
+            else:  # a file writer that died can block disconnect() for good (rerun 0.41)
+                closer = threading.Thread(target=o.rec.disconnect, daemon=True)
+                closer.start()
+                closer.join(DISCONNECT_WAIT_S)
+                if closer.is_alive():
+                    logger.warning("Rerun %s: did not close within %g s", o.name, DISCONNECT_WAIT_S)
+                    # rerun's exit handler would wait for that writer too: the process could
+                    # not end (what was written stays in the part file)
+                    rr.unregister_shutdown()
 
     # ---- the earlier construction API (kept while callers move to open(ctx)) ------------------
     @classmethod

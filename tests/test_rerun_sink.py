@@ -255,6 +255,12 @@ def _sink(tmp_path: Path, name: str = "s.rrd", **kw: Any) -> RerunSink:
     return sink
 
 
+def _end(sink: RerunSink) -> None:
+    """As a run ends: finish (the file gets its name), then close."""
+    sink.finish(RunEnd("end", [], {}))
+    sink.close()
+
+
 def _stride(k: int, xy: tuple[float, float], heading_deg: float = 0.0) -> Stride:
     return Stride(DEV, k, 0, float(k), k + 1.0, 1.0, 1.0, heading_deg, xy)
 
@@ -265,7 +271,7 @@ def test_map_without_a_known_path_starts_at_the_origin_heading_north(tmp_path: P
     strides = [_stride(k, (6.0 + k, 5.0)) for k in range(4)]
     sink.log_output(DEV, EngineOutput(strides=strides[:1]))  # 1 m from the start: held
     sink.log_output(DEV, EngineOutput(strides=strides[1:]))
-    sink.close()
+    _end(sink)
     segs = _strips(tmp_path / "s.rrd", "/map/right/trajectory")
     pts = np.array([segs[0][0]] + [s[1] for s in segs])
     # north up: the view's y is −north
@@ -287,7 +293,7 @@ def test_walk_summary_status_and_gaps_reach_the_table_and_the_log(tmp_path: Path
     )  # fmt: skip
     sink.log_item(summary)
     sink.finish(RunEnd("end", [], {}, walk_summaries=[summary]))
-    sink.close()
+    _end(sink)
     path = tmp_path / "s.rrd"
     log = column(path, "/session/labels", "TextLog:text")
     levels = column(path, "/session/labels", "TextLog:level")
@@ -316,7 +322,7 @@ def test_labels_dated_ahead_wait_for_the_samples(tmp_path: Path) -> None:
     rows = timed_rows_per_entity(early)
     assert "/session/labels" not in rows and "/session/target_cadence" not in rows
     assert rows["/right/imu/gyro"] == 512
-    sink.close()
+    _end(sink)
 
 
 def test_events_poses_and_diagnostics_of_one_output(tmp_path: Path) -> None:
@@ -329,7 +335,7 @@ def test_events_poses_and_diagnostics_of_one_output(tmp_path: Path) -> None:
         diagnostics={"steps/threshold": (t, thr)},
     )
     sink.log_output(DEV, out)
-    sink.close()
+    _end(sink)
     path = tmp_path / "s.rrd"
     assert scalars(path, "/right/steps/events").ravel().tolist() == [1.0, -1.0]
     kept = scalars(path, "/right/steps/threshold").ravel()
@@ -360,6 +366,15 @@ def test_a_failed_sink_keeps_the_previous_file(tmp_path: Path) -> None:
     assert not (tmp_path / "s.rrd.part").exists()
 
 
+def test_a_sink_closed_without_finish_writes_no_file(tmp_path: Path) -> None:
+    """A run that failed before its end (an input with no samples) closes its sinks without
+    finishing them: no file under the name, no part file."""
+    sink = _sink(tmp_path)
+    sink.log_samples(SampleBlock(DEV, np.arange(10) / 51.2, np.arange(10), {}))
+    sink.close()
+    assert not list(tmp_path.iterdir())
+
+
 class _ClosedViewer:
     """A viewer that went away: its port accepts a connection and closes it at once."""
 
@@ -385,7 +400,7 @@ def test_viewer_gone_costs_no_data(tmp_path: Path) -> None:
     n = 3000
     block = SampleBlock(DEV, np.arange(n) / 51.2, np.arange(n), {"gyro": np.ones((n, 3))})
     sink.log_samples(block)
-    sink.close()  # returns (the gRPC sink gives up), the file has every row
+    _end(sink)  # returns (the gRPC sink gives up), the file has every row
     viewer.server.close()
     assert len(scalars(tmp_path / "s.rrd", "/right/imu/gyro")) == n
 
@@ -398,7 +413,7 @@ def test_two_units_share_the_map_and_the_gait_plots(tmp_path: Path) -> None:
         strides = [Stride(dev, k, 0, k, k + 1.0, 1.2, 1.0, 90.0, (x, 1.2 * (k + 1)))
                    for k in range(3)]  # fmt: skip
         sink.log_output(dev, EngineOutput(strides=strides))
-    sink.close()
+    _end(sink)
     rows = timed_rows_per_entity(tmp_path / "two.rrd")
     assert rows["/map/left/trajectory"] == rows["/map/right/trajectory"] == 3
     views = {v["name"]: v for v in blueprint_views(tmp_path / "two.rrd").values()}

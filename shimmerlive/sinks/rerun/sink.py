@@ -238,6 +238,7 @@ class RerunSink(Sink):
         self.live = live
         self.recording_id = recording_id or f"{application}-{uuid.uuid4()}"
         self._want_memory = memory
+        self._finish_on_close = False  # the earlier API: close() without finish() finishes
         self.memory: Any = None
         self.outlets: list[Outlet] = []
         self._viewer_outlets: list[Outlet] = []
@@ -442,13 +443,14 @@ class RerunSink(Sink):
         pending.commit()
 
     def close(self) -> None:
-        """Close the streams (a viewer that is gone is no error). A caller that never called
-        :meth:`finish` (the earlier API) gets its end here; after a failure the partial file
-        is removed and an existing file of that name is kept."""
+        """Close the streams (a viewer that is gone is no error). Without :meth:`finish` (a
+        run that failed) the partial file is removed and an existing file of that name is
+        kept; a sink made by :meth:`to_file`, :meth:`to_viewer` or :meth:`in_memory` (the
+        earlier API, which had no finish) is finished here instead."""
         if self._closed:
             return
         self._closed = True
-        if self._opened and not self._finished and not self.failed:
+        if self._finish_on_close and self._opened and not self._finished and not self.failed:
             try:
                 self.finish(RunEnd(stopped_by="end", results=[], report={}))
             except Exception as exc:
@@ -497,6 +499,7 @@ class RerunSink(Sink):
     ) -> RerunSink:
         """A sink writing ``path`` (.rrd), already open."""
         sink = cls(path, application=application or "session", recording_id=recording_id)
+        sink._finish_on_close = True
         sink.open(_context(devices))
         return sink
 
@@ -522,6 +525,7 @@ class RerunSink(Sink):
             live=(application == "live") if live is None else live,
             application=application or "session",
         )
+        sink._finish_on_close = True
         sink.open(_context(devices))
         return sink, viewer
 
@@ -529,6 +533,7 @@ class RerunSink(Sink):
     def in_memory(cls, *, devices: Sequence[DeviceInfo]) -> tuple[RerunSink, Any]:
         """A sink into memory (tests); the sink, open, and the memory recording."""
         sink = cls(memory=True, application="memory")
+        sink._finish_on_close = True
         sink.open(_context(devices))
         return sink, sink.memory
 

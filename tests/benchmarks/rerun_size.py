@@ -70,7 +70,10 @@ def process_rows(tmp: Path, repeat: int) -> tuple[list[list[str]], dict[str, flo
     _run("simulate", "--scenario", "thesis", "--seed", "1", "-o", str(rec))
     rrd = tmp / "process.rrd"
     plain = min(_timed("process", str(rec), "--quiet") for _ in range(repeat))
-    saved = min(_timed("process", str(rec), "--quiet", "--save", str(rrd)) for _ in range(repeat))
+    saved = min(
+        _timed("process", str(rec), "--quiet", "--save", str(rrd), "--overwrite")
+        for _ in range(repeat)
+    )
     size = rrd.stat().st_size
     big = sorted(entity_sizes(rrd).items(), key=lambda kv: -kv[1])[:6]
     rows = [
@@ -100,7 +103,7 @@ def live_rows(tmp: Path, speed: float) -> tuple[list[list[str]], float]:
     live_rrd, live_mcap, proc_rrd = tmp / "live.rrd", tmp / "live.mcap", tmp / "replayed.rrd"
     wall = _run(
         "live", "--simulate", "thesis", "--seed", "1", "--speed", str(speed), "--headless",
-        "--record", str(live_mcap), "--save", str(live_rrd),
+        "--record", str(live_mcap), "--save", str(live_rrd), "--overwrite",
     )  # fmt: skip
     _run("process", str(live_mcap), "--quiet", "--save", str(proc_rrd))
     a, b = live_rrd.stat().st_size, proc_rrd.stat().st_size

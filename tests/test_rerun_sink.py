@@ -30,7 +30,16 @@ from shimmerlive.records import (
 from shimmerlive.sinks.base import RunContext, RunEnd
 from shimmerlive.sinks.rerun import RerunSink
 from shimmerlive.sinks.rerun.mapframe import first_heading
-from shimmerlive.sinks.rerun.sink import POSE_MIN_INTERVAL_S, TARGET_STEP_S, TRAIL_PIECE_S
+from shimmerlive.sinks.rerun.sink import (
+    CLOCK_INTERVAL_S,
+    DETECTOR_RATE_HZ,
+    MAG_RATE_HZ,
+    POSE_MAX_INTERVAL_S,
+    POSE_MIN_INTERVAL_S,
+    TARGET_STEP_S,
+    TRAIL_PIECE_S,
+    WIDE_RANGE_RATE_HZ,
+)
 from tests.rrd_helpers import (
     blueprint_views,
     column,
@@ -128,25 +137,36 @@ def test_every_entity_has_the_rows_its_inputs_give(offline: Written, demo: Sessi
     # a threshold run of equal values keeps its first and last row
     change = np.flatnonzero(np.diff(thr) != 0)
     thr_rows = len(np.unique(np.concatenate([[0, len(thr) - 1], change, change + 1])))
-    pose_t = [p.t_s for p in _all(out, "poses")]
-    kept: list[float] = []
-    for t in pose_t:
-        if not kept or t - kept[-1] >= POSE_MIN_INTERVAL_S - 1e-6:
-            kept.append(t)
-    pieces = len(np.unique(np.floor(np.array(kept) / TRAIL_PIECE_S)))
+    # the poses drawn: at most every POSE_MIN_INTERVAL_S, every POSE_MAX_INTERVAL_S at least
+    drawn = times_ns(offline.path, "/world/right") / 1e9
+    gaps = np.diff(drawn)
+    step = np.diff([p.t_s for p in _all(out, "poses")]).max()  # the engine's pose interval
+    assert gaps.min() >= POSE_MIN_INTERVAL_S - 1e-6
+    assert gaps.max() <= POSE_MAX_INTERVAL_S + step + 1e-6
+    pieces = len(np.unique(np.floor(drawn / TRAIL_PIECE_S)))
     duration = float(demo.block.t_s[-1] - demo.block.t_s[0])
+    assert len(drawn) < 0.8 * duration / POSE_MIN_INTERVAL_S  # a foot standing still: fewer
+    rate = demo.info.sample_rate_hz
+
+    def reduced(target_hz: float) -> int:  # one row per window, the last part window at the end
+        return math.ceil(n / round(rate / target_hz))
+
+    clock_rows, due = 0, float(demo.block.t_s[0])
+    for t in demo.block.t_s:
+        if t >= due:
+            clock_rows, due = clock_rows + 1, float(t) + CLOCK_INTERVAL_S
     lab = demo.labels[0]
     target_rows = 1 + len(np.arange(lab.start_s + TARGET_STEP_S, lab.end_s, TARGET_STEP_S)) + 2
     expected = {
         "/right/imu/accel": n,
         "/right/imu/gyro": n,
-        "/right/imu/mag": n,
-        "/right/signals/accel_wr": n,
+        "/right/imu/mag": reduced(MAG_RATE_HZ),
+        "/right/signals/accel_wr": reduced(WIDE_RANGE_RATE_HZ),
         "/right/signals/battery": math.floor(duration),  # one mean per second
-        "/right/steps/shoe": len(shoe),
+        "/right/clock": clock_rows,
+        "/right/steps/shoe": reduced(DETECTOR_RATE_HZ),
         "/right/steps/threshold": thr_rows,
         "/right/steps/events": len(_all(out, "events")),
-        "/right/steps/log": len(_all(out, "events")),
         "/right/stance/accel": 3 * len(phases),  # start, end, break
         "/right/stance/gyro": 3 * len(phases),
         "/right/gait/stride_length": len(strides),
@@ -154,9 +174,9 @@ def test_every_entity_has_the_rows_its_inputs_give(offline: Written, demo: Sessi
         "/right/gait/step_frequency": len(strides),
         "/map/right/trajectory": len(strides),
         "/map/right/position": len(strides),
-        "/world/right": len(kept),
-        "/world/follow/right": len(kept),  # the frame the 3D view looks from
-        "/world/paths/right": pieces,  # the trail in pieces of 0.25 s
+        "/world/right": len(drawn),  # position: the frame the 3D view looks from
+        "/world/right/sensor": len(drawn),  # orientation
+        "/world/paths/right": pieces,  # the trail in pieces of TRAIL_PIECE_S
         "/session/labels": len(demo.labels),
         "/session/target_cadence": target_rows,
         "/session/walks": 1 + len(walks) + 1,  # empty table, each walk's end, the end
@@ -220,7 +240,8 @@ def test_map_is_one_segment_per_stride_from_the_start_inside_the_bounds(
     everything = np.vstack([pts, segs[0][:1], truth])
     assert np.all((everything[:, 0] > x0) & (everything[:, 0] < x1))
     assert np.all((everything[:, 1] > y0) & (everything[:, 1] < y1))
-    assert blueprint_views(offline.path, last=False)  # the first layout, before the end, too
+    # the file has one layout, sent at the end (a layout is about 230 kB)
+    assert blueprint_views(offline.path, last=False) == blueprint_views(offline.path)
 
 
 def test_live_sized_blocks_give_the_same_file_within_ten_percent(
@@ -239,10 +260,27 @@ def test_samples_come_back_with_their_timelines(offline: Written, demo: Session)
     np.testing.assert_allclose(
         scalars(offline.path, "/right/imu/gyro"), demo.block.channels["gyro"], rtol=1e-6, atol=1e-5
     )
-    seq = times_ns(offline.path, "/right/imu/accel", "sample")
-    assert seq.tolist() == demo.block.seq.tolist()
-    wall = times_ns(offline.path, "/right/imu/accel", "wall_time")
-    assert wall.tolist() == demo.block.host_time_ns.tolist()
+    # the sample index and the host clock: on the clock entity, once a second
+    picked = np.searchsorted(demo.block.t_s, times_ns(offline.path, "/right/clock") / 1e9 - 1e-9)
+    seq = times_ns(offline.path, "/right/clock", "sample")
+    assert seq.tolist() == demo.block.seq[picked].tolist()
+    wall = times_ns(offline.path, "/right/clock", "wall_time")
+    assert wall.tolist() == demo.block.host_time_ns[picked].tolist()
+    # the simulated host clock runs with the sensor's: host minus sensor stays 0 ms
+    np.testing.assert_allclose(scalars(offline.path, "/right/clock").ravel(), 0.0, atol=1e-3)
+    # the magnetometer: means of its windows; the wide-range accelerometer: their peaks
+    k = round(demo.info.sample_rate_hz / MAG_RATE_HZ)
+    mag = demo.block.channels["mag"]
+    m = len(mag) - len(mag) % k
+    np.testing.assert_allclose(
+        scalars(offline.path, "/right/imu/mag")[: m // k],
+        mag[:m].reshape(-1, k, 3).mean(axis=1),
+        rtol=1e-5,
+        atol=1e-6,
+    )
+    wr = demo.block.channels["accel_wr"][:m].reshape(-1, k, 3)
+    peaks = scalars(offline.path, "/right/signals/accel_wr")[: m // k]
+    np.testing.assert_allclose(np.abs(peaks), np.abs(wr).max(axis=1), rtol=1e-6)
     walks = column(offline.path, "/session/walks", "TextDocument:text")
     assert "walk 70 ppm" not in walks[0][0] and demo.labels[0].text in walks[-1][0]
     status = column(offline.path, "/session/status", "TextDocument:text")[-1][0]
@@ -331,7 +369,11 @@ def test_events_poses_and_diagnostics_of_one_output(tmp_path: Path) -> None:
     thr = np.repeat([10.0, 100.0, 100.0, 1000.0], 50)
     out = EngineOutput(
         events=[GaitEvent(DEV, "stance_start", 1.0, 51), GaitEvent(DEV, "stance_end", 1.5, 77)],
-        poses=[Pose(DEV, 0.02 * k, (1.0, 0.0, 0.0, 0.0), (0.01 * k, 0.0, 0.0)) for k in range(50)],
+        # 1 s walking at 0.5 m/s, then 3 s standing still
+        poses=[
+            Pose(DEV, 0.02 * k, (1.0, 0.0, 0.0, 0.0), (0.01 * min(k, 49), 0.0, 0.0))
+            for k in range(200)
+        ],
         diagnostics={"steps/threshold": (t, thr)},
     )
     sink.log_output(DEV, out)
@@ -344,10 +386,14 @@ def test_events_poses_and_diagnostics_of_one_output(tmp_path: Path) -> None:
     np.testing.assert_array_equal(
         times_ns(path, "/right/steps/threshold"), np.round(t[[0, 49, 50, 149, 150, 199]] * 1e9)
     )
-    q = column(path, "/world/right", "Transform3D:quaternion")
+    q = column(path, "/world/right/sensor", "Transform3D:quaternion")
     assert q[0] == [[0.0, 0.0, 0.0, 1.0]]  # x, y, z, w
-    assert np.diff(times_ns(path, "/world/right")).min() >= 1e9 * POSE_MIN_INTERVAL_S - 1e3
-    assert len(q) == 17  # every third of the poses 0.02 s apart
+    drawn = times_ns(path, "/world/right") / 1e9
+    # walking: every fifth pose (0.1 s); standing still: the first, then one after 2 s
+    np.testing.assert_allclose(drawn, [*np.arange(11) / 10, 3.0], atol=1e-9)
+    assert len(q) == len(drawn)
+    last = column(path, "/world/right", "Transform3D:translation")[-1]
+    np.testing.assert_allclose(last, [[0.49, 0.0, 0.0]], rtol=1e-6)
 
 
 def test_unwritable_path_is_an_output_error(tmp_path: Path) -> None:

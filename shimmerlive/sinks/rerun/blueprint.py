@@ -119,7 +119,7 @@ def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange 
             time_ranges=_until_cursor(),
         ),
         rrb.Spatial3DView(
-            origin=P.world_follow(first),
+            origin=P.world_pose(first),
             contents=f"{P.WORLD}/**",
             name=f"sensor and foot path, last {TRAIL_S:g} s (m)",
             eye_controls=eye,

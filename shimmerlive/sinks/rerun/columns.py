@@ -52,10 +52,10 @@ class FlushPolicy:
         return self.max_span_s
 
 
-#: the file: large chunks, cut by the data alone (at 51.2 Hz a chunk is 30 s of one channel;
-#: strides and labels are cut every 5 minutes). What a crash can lose of the .rrd is what is
+#: the file: large chunks, cut by the data alone (at 51.2 Hz a chunk is 80 s of one channel;
+#: strides and labels are cut every 10 minutes). What a crash can lose of the .rrd is what is
 #: held; the MCAP recording keeps everything.
-FILE_POLICY = FlushPolicy(max_rows=4096, max_span_s=30.0, sparse_rows=256, sparse_span_s=300.0)
+FILE_POLICY = FlushPolicy(max_rows=4096, max_span_s=120.0, sparse_rows=256, sparse_span_s=600.0)
 #: the viewer: acceleration and angular rate are sent with the block that brought them, but not
 #: more often than every 15 ms per entity (at 51.2 Hz a live block comes every 20-40 ms; at
 #: 1024 Hz every few ms); the rest waits up to 250 ms

@@ -53,16 +53,19 @@ def map_footsteps(device: str) -> str:
 
 
 def world_pose(device: str) -> str:
+    """The unit's position (translation only): the frame the 3D view looks from."""
     return f"{WORLD}/{device}"
 
 
 def world_sensor(device: str) -> str:
+    """The unit's orientation (rotation only, under its position) and the case drawn in it."""
     return f"{WORLD}/{device}/sensor"
 
 
-def world_follow(device: str) -> str:
-    """A frame at the unit's position, not rotated: the 3D view looks from it."""
-    return f"{WORLD}/follow/{device}"
+def clock(device: str) -> str:
+    """Once a second: host clock minus sensor clock, on the ``sample`` and ``wall_time``
+    timelines too."""
+    return entity(device, "clock")
 
 
 def world_trail(device: str) -> str:
@@ -96,11 +99,6 @@ DIAGNOSTIC_NAMES = {
 #: with its threshold in the log domain)
 LOG10_DIAGNOSTICS = frozenset({"steps/shoe", "steps/threshold"})
 EVENT_CODES = {"stance_start": 1.0, "mid_stance": 0.0, "stance_end": -1.0}
-EVENT_NAMES = {
-    "stance_start": "initial contact",
-    "mid_stance": "mid-stance",
-    "stance_end": "toe-off",
-}
 GAIT_SERIES = {
     "stride_length": ("stride length", "m"),
     "stride_velocity": ("stride velocity", "m/s"),

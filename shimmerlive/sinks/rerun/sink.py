@@ -59,21 +59,42 @@ logger = logging.getLogger(__name__)
 APPLICATION_ID = "shimmerlive"
 #: the battery is drawn at one point per second (mean of the second): it changes over minutes
 BATTERY_INTERVAL_S = 1.0
-#: poses closer together than this are not drawn (20 per second are enough to follow the foot)
-POSE_MIN_INTERVAL_S = 0.05
+#: poses closer together than this are not drawn (10 per second follow a foot's swing of
+#: 0.4 s in 4 steps; every pose costs two rows, position and orientation)
+POSE_MIN_INTERVAL_S = 0.1
+#: a foot that moved less than this and turned less than ``POSE_MIN_TURN_DEG`` since its last
+#: pose drawn stands still: its pose is drawn again only every ``POSE_MAX_INTERVAL_S`` (within
+#: the 3D view's last 4 s)
+POSE_MIN_MOVE_M = 0.01
+POSE_MIN_TURN_DEG = 2.0
+POSE_MAX_INTERVAL_S = 2.0
+#: the magnetometer is stored as the mean over windows of about this rate: the Earth's field
+#: seen by a foot changes with its heading, over a turn, not within a sample
+MAG_RATE_HZ = 5.0
+#: the wide-range accelerometer measures what the low-noise one does (a second copy of the
+#: acceleration): stored at about this rate, per axis the value farthest from zero in each
+#: window, so the impacts the low-noise one clips at ±2 g stay visible
+WIDE_RANGE_RATE_HZ = 5.0
+#: the detector's statistic is stored at about this rate, the smallest value of each window
+#: (stance is where it dips below its threshold: the dips stay)
+DETECTOR_RATE_HZ = 12.8
+#: the ``sample`` and ``wall_time`` timelines are on one row per this much sensor time
+CLOCK_INTERVAL_S = 1.0
 #: how long a stream whose flush failed may take to close before the run goes on without it
 DISCONNECT_WAIT_S = 5.0
 #: the target cadence line of a walk is extended this often as the walk goes on
 TARGET_STEP_S = 2.0
 #: the foot's 3D trail is drawn in pieces of this much sensor time (one row each)
-TRAIL_PIECE_S = 0.25
+TRAIL_PIECE_S = 0.5
 #: the live map is fitted again at most this often (sensor time) when the path leaves it
 REFIT_INTERVAL_S = 5.0
 #: the unit status table is logged again at most this often, unless a count changed
 STATUS_INTERVAL_S = 10.0
 #: the Shimmer3 case (51 × 34 × 14 mm), drawn at twice its size so it reads at walking scale
 SENSOR_HALF_SIZE_M = (0.051, 0.034, 0.014)
-_IMU_TIMELINES = ("sample", "wall_time")
+#: how each channel other than the first tab's is stored: (rate in Hz, how a window becomes a
+#: row); the rest at the sample rate
+_REDUCED = {"mag": (MAG_RATE_HZ, "mean"), "accel_wr": (WIDE_RANGE_RATE_HZ, "peak")}
 
 
 def _scalars(values: Mapping[str, npt.NDArray[Any]]) -> list[Any]:
@@ -92,8 +113,8 @@ def _strips3d(values: Mapping[str, npt.NDArray[Any]]) -> Any:
     return rr.LineStrips3D.columns(strips=list(values["strip"]))
 
 
-def _poses(values: Mapping[str, npt.NDArray[Any]]) -> Any:
-    return rr.Transform3D.columns(translation=values["p"], quaternion=values["q"])
+def _rotations(values: Mapping[str, npt.NDArray[Any]]) -> Any:
+    return rr.Transform3D.columns(quaternion=values["q"])
 
 
 def _translations(values: Mapping[str, npt.NDArray[Any]]) -> Any:
@@ -175,6 +196,54 @@ class _RunCompressor:
         return np.array([t]), np.array([v])
 
 
+class _Decimator:
+    """One row per ``k`` samples, at the time of the window's last sample: the window's mean
+    (``"mean"``), per column its value farthest from zero (``"peak"``) or its smallest
+    (``"min"``). Samples that do not fill a window wait for the next block (or
+    :meth:`finish`)."""
+
+    def __init__(self, k: int, how: str) -> None:
+        self.k = max(1, k)
+        self.how = how
+        self._t: npt.NDArray[Any] = np.zeros(0)
+        self._v: npt.NDArray[Any] | None = None
+
+    def feed(self, t: npt.NDArray[Any], v: npt.NDArray[Any]) -> tuple[Any, Any]:
+        t = np.asarray(t, dtype=float)
+        v = np.asarray(v, dtype=float).reshape(len(t), -1)
+        if self.k == 1:
+            return t, v
+        if self._v is not None and len(self._t):
+            t = np.concatenate([self._t, t])
+            v = np.concatenate([self._v, v])
+        m = len(t) - len(t) % self.k
+        self._t, self._v = t[m:], v[m:]
+        if m == 0:
+            return t[:0], v[:0]
+        cols = v.shape[1]
+        return t[self.k - 1 : m : self.k], self._reduce(v[:m].reshape(m // self.k, self.k, cols))
+
+    def finish(self) -> tuple[Any, Any]:
+        t, v = self._t, self._v
+        self._t, self._v = np.zeros(0), None
+        if v is None or not len(t):
+            return np.zeros(0), np.zeros((0, 1))
+        return t[-1:], self._reduce(v[None])
+
+    def _reduce(self, w: npt.NDArray[Any]) -> npt.NDArray[Any]:
+        if self.how == "mean":
+            return w.mean(axis=1)
+        if self.how == "min":
+            return w.min(axis=1)
+        far = np.abs(w).argmax(axis=1)
+        return np.take_along_axis(w, far[:, None, :], axis=1)[:, 0, :]
+
+
+def _window(rate_hz: float, target_hz: float) -> int:
+    """Samples per stored row for a channel kept at about ``target_hz``."""
+    return max(1, round(rate_hz / target_hz)) if rate_hz > 0 else 1
+
+
 class _Battery:
     """Mean of the battery samples over each ``BATTERY_INTERVAL_S`` of sensor time."""
 
@@ -252,7 +321,10 @@ class RerunSink(Sink):
         self._compress: dict[tuple[str, str], _RunCompressor] = {}
         self._styled: set[str] = set()
         self._battery: dict[str, _Battery] = {}
-        self._last_pose: dict[str, float] = {}
+        self._reduce: dict[tuple[str, str], _Decimator] = {}
+        self._clock_due: dict[str, float] = {}
+        self._clock_zero: dict[str, float] = {}
+        self._last_pose: dict[str, tuple[float, tuple[float, ...], tuple[float, ...]]] = {}
         self._trail: dict[str, tuple[int, list[Any], float]] = {}  # piece, points, last time
         self._walk_rows: dict[tuple[str, int], WalkRow] = {}
         self._summarised: set[tuple[str, int]] = set()
@@ -293,12 +365,13 @@ class RerunSink(Sink):
                 if w.get("target_ppm") is not None
             }
             self._set_truth([w["path_xy_m"] for w in walks if "path_xy_m" in w])
-        review = default_blueprint(devices, live=False)
+        # the file and the memory recording get their layout once, at the end (a layout is
+        # about 230 kB in the file), fitted to what was drawn
         if self.path is not None:
             self._pending = PendingFile(self.path)
             rec = self._stream()
             try:
-                rec.save(self._pending.temp, default_blueprint=review)
+                rec.save(self._pending.temp)
             except Exception as exc:  # rerun raises plain exceptions for bad paths
                 self._pending.discard()
                 raise OutputError(f"{self.path}: cannot write Rerun recording ({exc})") from None
@@ -306,7 +379,6 @@ class RerunSink(Sink):
         if self._want_memory:
             rec = self._stream()
             self.memory = rec.memory_recording()
-            rec.send_blueprint(review)
             self.outlets.append(Outlet(rec, FILE_POLICY, name="memory"))
         if self.viewer is not None:
             rec = self._stream()
@@ -338,22 +410,56 @@ class RerunSink(Sink):
         if not self._status_logged and self._t_last >= self._status_due:
             self._status_due = self._t_last + STATUS_INTERVAL_S
             self._status_from_samples()
-        seq = {P.SAMPLE: block.seq}
-        clock = dict(seq)
-        if block.host_time_ns is not None:
-            clock[P.WALL_TIME] = block.host_time_ns
+        self._log_clock(block)
         for name, values in block.channels.items():
             ent = P.channel_entity(dev, name)
             if name == "battery":
                 bt, bv = self._battery.setdefault(dev, _Battery()).feed(t, values)
                 self._add(ent, _scalars, np.asarray(bt), {"v": np.asarray(bv)})
                 continue
-            # every extra timeline costs 4 (sample) to 8 (wall time) bytes per row: the sample
-            # index on the IMU channels, the host clock on the accelerometer only
-            times = clock if name == "accel_ln" else seq if name in P.CHANNEL_ENTITIES else None
+            if name in _REDUCED:
+                rt, rv = self._reducer(dev, name).feed(t, values)
+                self._add(ent, _scalars, rt, {"v": rv})
+                continue
             urgent = name in ("accel_ln", "gyro")  # the first tab's signals
-            self._add(ent, _scalars, t, {"v": values}, times=times, urgent=urgent)
+            self._add(ent, _scalars, t, {"v": values}, urgent=urgent)
         self._service()
+
+    def _reducer(self, dev: str, name: str) -> _Decimator:
+        red = self._reduce.get((dev, name))
+        if red is None:
+            info = self._devices.get(dev) or DeviceInfo(dev)
+            target, how = _REDUCED.get(name, (DETECTOR_RATE_HZ, "min"))
+            red = self._reduce[(dev, name)] = _Decimator(_window(info.sample_rate_hz, target), how)
+        return red
+
+    def _log_clock(self, block: SampleBlock) -> None:
+        """Once every ``CLOCK_INTERVAL_S``: the host clock minus the sensor clock (ms, from the
+        first sample), with the ``sample`` and ``wall_time`` timelines (a row of any entity
+        costs 4 to 8 bytes per extra timeline: the signals carry only ``sensor_time``)."""
+        dev, t = block.device, block.t_s
+        due = self._clock_due.get(dev, float(t[0]))
+        picks: list[int] = []
+        while True:
+            k = int(np.searchsorted(t, due, side="left"))
+            if k >= len(t):
+                break
+            picks.append(k)
+            due = float(t[k]) + CLOCK_INTERVAL_S
+        self._clock_due[dev] = due
+        if not picks:
+            return
+        k_arr = np.array(picks)
+        times: dict[str, npt.NDArray[Any]] = {P.SAMPLE: block.seq[k_arr]}
+        if block.host_time_ns is not None:
+            host = block.host_time_ns[k_arr]
+            times[P.WALL_TIME] = host
+            offset = host.astype(float) / 1e6 - t[k_arr] * 1e3
+            zero = self._clock_zero.setdefault(dev, float(offset[0]))
+            value = offset - zero
+        else:
+            value = np.full(len(picks), np.nan)
+        self._add(P.clock(dev), _scalars, t[k_arr], {"v": value}, times=times)
 
     @_marks_failure
     def log_output(self, device: str, out: EngineOutput) -> None:
@@ -364,9 +470,6 @@ class RerunSink(Sink):
             t = np.array([e.t_s for e in out.events])
             codes = np.array([P.EVENT_CODES[e.kind] for e in out.events])
             self._add(P.entity(device, "steps/events"), _scalars, t, {"v": codes})
-            names = np.array([P.EVENT_NAMES[e.kind] for e in out.events], dtype=object)
-            levels = np.full(len(names), "DEBUG", dtype=object)
-            self._add(P.entity(device, "steps/log"), _text_log, t, {"text": names, "level": levels})
         if out.stance_phases:
             self._log_stance(device, out)
         if out.strides:
@@ -754,6 +857,10 @@ class RerunSink(Sink):
         vals = np.asarray(v, dtype=float)
         if name in P.LOG10_DIAGNOSTICS:
             vals = np.log10(np.maximum(vals, 1e-12))
+        if "threshold" not in name:  # the statistic: its dips at about DETECTOR_RATE_HZ
+            tt, vv = self._reducer(device, name).feed(t, vals)
+            self._add(ent, _scalars, tt, {"v": vv})
+            return
         if vals.ndim > 1 and vals.shape[1] > 1:  # several series: sent as they are
             self._add(ent, _scalars, np.asarray(t, dtype=float), {"v": vals})
             return
@@ -830,23 +937,34 @@ class RerunSink(Sink):
             o.rec.send_blueprint(layout, make_active=True, make_default=True)
 
     def _log_poses(self, device: str, out: EngineOutput) -> None:
-        last_t = self._last_pose.get(device, -math.inf)
+        """Poses at most every ``POSE_MIN_INTERVAL_S``, and, while the foot stands still (moved
+        less than ``POSE_MIN_MOVE_M`` and turned less than ``POSE_MIN_TURN_DEG`` since the last
+        one drawn), only every ``POSE_MAX_INTERVAL_S``: the viewer keeps the last one."""
+        last = self._last_pose.get(device)
         ts, ps, qs = [], [], []
+        cos_turn = math.cos(math.radians(POSE_MIN_TURN_DEG) / 2)
         for pose in out.poses:
-            if pose.t_s - last_t < POSE_MIN_INTERVAL_S - 1e-6:
-                continue
-            last_t = pose.t_s
+            if last is not None:
+                dt = pose.t_s - last[0]
+                if dt < POSE_MIN_INTERVAL_S - 1e-6:
+                    continue
+                if dt < POSE_MAX_INTERVAL_S - 1e-6:
+                    moved = math.dist(pose.position_m, last[1])
+                    dot = abs(sum(a * b for a, b in zip(pose.quat_wxyz, last[2], strict=True)))
+                    if moved < POSE_MIN_MOVE_M and dot > cos_turn:
+                        continue
+            last = (pose.t_s, tuple(pose.position_m), tuple(pose.quat_wxyz))
             ts.append(pose.t_s)
             ps.append(pose.position_m)
             w, x, y, z = pose.quat_wxyz
             qs.append((x, y, z, w))  # Rerun wants x, y, z, w
-        if not ts:
+        if not ts or last is None:
             return
-        self._last_pose[device] = last_t
+        self._last_pose[device] = last
         t = np.array(ts)
         p = np.array(ps, dtype=float)
-        self._add(P.world_pose(device), _poses, t, {"p": p, "q": np.array(qs, dtype=float)})
-        self._add(P.world_follow(device), _translations, t, {"p": p})
+        self._add(P.world_pose(device), _translations, t, {"p": p})
+        self._add(P.world_sensor(device), _rotations, t, {"q": np.array(qs, dtype=float)})
         self._log_trail(device, t, p)
 
     def _log_trail(self, device: str, t: npt.NDArray[Any], p: npt.NDArray[Any]) -> None:
@@ -1025,6 +1143,10 @@ class RerunSink(Sink):
         for (dev, name), comp in self._compress.items():
             t, v = comp.finish()
             self._add(P.entity(dev, name), _scalars, t, {"v": v})
+        for (dev, name), red in self._reduce.items():
+            t, v = red.finish()
+            ent = P.channel_entity(dev, name) if name in _REDUCED else P.entity(dev, name)
+            self._add(ent, _scalars, t, {"v": v})
 
 
 def _context(devices: Sequence[DeviceInfo]) -> RunContext:

@@ -83,7 +83,9 @@ def _check_rrd(path: Path) -> None:
     assert out.returncode == 0, out.stderr
 
 
-# name: (extra args, signal, write .rrd, file size limit, exit code, stopped_by, failed output)
+# name: (extra args, signal, write .rrd, file size limit, exit code, stopped_by, failed output);
+# 30 s of the demo: the recording is about 0.22 MB, the .rrd 0.48 MB (its layout, written at
+# the end, alone 0.23 MB)
 CASES = {
     "normal-end": (("--duration", "20"), None, True, None, 0, "end", None),
     "ctrl-c": ((), signal.SIGINT, True, None, 130, "interrupt", None),
@@ -91,7 +93,7 @@ CASES = {
     "hang-up": (("--duration", "30", "--faults", "hangup@8+1"), None, True, None, 0, "end", None),
     "unit-lost": (("--faults", "stall@5", "--reconnect-for", "2"), None, True, None, 4, "unit_lost", None),  # noqa: E501
     "disk-full": (("--duration", "30",), None, False, 150_000, 5, "end", "s.mcap"),
-    "rrd-write-fails": (("--duration", "30",), None, True, 500_000, 5, "end", "s.rrd"),
+    "rrd-write-fails": (("--duration", "30",), None, True, 350_000, 5, "end", "s.rrd"),
 }  # fmt: skip
 
 

@@ -28,6 +28,7 @@ import numpy as np
 import numpy.typing as npt
 import pyarrow as pa
 import rerun as rr
+from rerun import bindings
 
 from shimmerlive.sinks.rerun.paths import SAMPLE, SENSOR_TIME, WALL_TIME
 
@@ -69,6 +70,21 @@ VIEWER_POLICY = FlushPolicy(max_rows=2048, max_age_s=0.25, urgent_interval_s=0.0
 _SCALARS = rr.ComponentDescriptor("Scalars:scalars", archetype="rerun.archetypes.Scalars")
 
 
+@dataclass(frozen=True)
+class ArrowColumn:
+    """A component column built as Arrow directly (what ``rr.ComponentColumn`` gives, without
+    its conversions): ``component_descriptor()`` and ``as_arrow_array()`` as Rerun's."""
+
+    descriptor: Any
+    array: pa.Array
+
+    def component_descriptor(self) -> Any:
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
 def float32_scalars(values: npt.ArrayLike) -> list[Any]:
     """A ``Scalars:scalars`` column of (N,) or (N, k) values stored as float32.
 
@@ -79,9 +95,9 @@ def float32_scalars(values: npt.ArrayLike) -> list[Any]:
     if arr.ndim == 1:
         arr = arr[:, None]
     n, k = arr.shape
-    desc = _SCALARS
-    batch = rr.AnyBatchValue(desc, pa.array(np.ascontiguousarray(arr).ravel()))
-    return [rr.ComponentColumn(desc, batch, lengths=np.full(n, k, dtype=np.int32))]
+    offsets = pa.array(np.arange(0, n * k + 1, k, dtype=np.int32))
+    flat = pa.array(np.ascontiguousarray(arr).ravel())
+    return [ArrowColumn(_SCALARS, pa.ListArray.from_arrays(offsets, flat))]
 
 
 @dataclass
@@ -108,12 +124,13 @@ class _Held:
         return times, fields
 
 
-def _index(name: str, values: npt.NDArray[Any]) -> Any:
+def _index(name: str, values: npt.NDArray[Any]) -> pa.Array:
+    """A timeline's column as Arrow, as ``rr.TimeColumn`` makes it (seconds to whole ns)."""
     if name == SAMPLE:
-        return rr.TimeColumn(name, sequence=values)
+        return pa.array(np.asarray(values, dtype=np.int64), pa.int64())
     if name == WALL_TIME:
-        return rr.TimeColumn(name, timestamp=values.astype("datetime64[ns]"))
-    return rr.TimeColumn(name, duration=values)
+        return pa.array(np.asarray(values).astype("datetime64[ns]"), pa.timestamp("ns"))
+    return pa.array((np.asarray(values) * 1e9).astype("timedelta64[ns]"), pa.duration("ns"))
 
 
 class Outlet:
@@ -128,6 +145,7 @@ class Outlet:
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.rec = rec
+        self._native = rec.to_native()
         self.policy = policy
         self.name = name
         self._clock = clock
@@ -203,10 +221,15 @@ class Outlet:
         for a in range(0, n, step):
             b = min(a + step, n)
             sl = slice(a, b) if (a, b) != (0, n) else slice(None)
-            self.rec.send_columns(
+            # what rr.send_columns does, without its per-call conversions (a third of the cost)
+            bindings.send_arrow_chunk(
                 held.entity,
-                indexes=[_index(k, times[k][sl]) for k in held.timelines],
-                columns=held.build({k: v[sl] for k, v in fields.items()}),
+                timelines={k: _index(k, times[k][sl]) for k in held.timelines},
+                components={
+                    c.component_descriptor(): c.as_arrow_array()
+                    for c in held.build({k: v[sl] for k, v in fields.items()})
+                },
+                recording=self._native,
             )
             self.chunks_sent += 1
         self.rows_sent += n

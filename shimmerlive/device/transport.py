@@ -88,6 +88,10 @@ class SerialTransport:
         try:
             n = ser.in_waiting
             data = ser.read(min(max(n, 1), max_bytes))
+            if n == 0 and data:  # waited for the first byte: take the rest of what came with it
+                more = ser.in_waiting
+                if more:
+                    data += ser.read(min(more, max_bytes - len(data)))
         except (serial.SerialException, OSError) as exc:
             raise LinkLost(f"link to {self.port} lost: {_why(exc)}") from exc
         return bytes(data)

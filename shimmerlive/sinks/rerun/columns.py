@@ -95,9 +95,16 @@ def float32_scalars(values: npt.ArrayLike) -> list[Any]:
     if arr.ndim == 1:
         arr = arr[:, None]
     n, k = arr.shape
-    offsets = pa.array(np.arange(0, n * k + 1, k, dtype=np.int32))
-    flat = pa.array(np.ascontiguousarray(arr).ravel())
+    offsets = _arrow(pa.int32(), np.arange(0, n * k + 1, k, dtype=np.int32))
+    flat = _arrow(pa.float32(), np.ascontiguousarray(arr).ravel())
     return [ArrowColumn(_SCALARS, pa.ListArray.from_arrays(offsets, flat))]
+
+
+def _arrow(kind: pa.DataType, values: npt.NDArray[Any]) -> pa.Array:
+    """A contiguous numpy array as an Arrow array of ``kind`` without copying or checks (a
+    tenth of ``pa.array``'s cost for the few rows of a live block)."""
+    data = np.ascontiguousarray(values)
+    return pa.Array.from_buffers(kind, len(data), [None, pa.py_buffer(data)])
 
 
 @dataclass
@@ -127,10 +134,10 @@ class _Held:
 def _index(name: str, values: npt.NDArray[Any]) -> pa.Array:
     """A timeline's column as Arrow, as ``rr.TimeColumn`` makes it (seconds to whole ns)."""
     if name == SAMPLE:
-        return pa.array(np.asarray(values, dtype=np.int64), pa.int64())
+        return _arrow(pa.int64(), np.asarray(values, dtype=np.int64))
     if name == WALL_TIME:
-        return pa.array(np.asarray(values).astype("datetime64[ns]"), pa.timestamp("ns"))
-    return pa.array((np.asarray(values) * 1e9).astype("timedelta64[ns]"), pa.duration("ns"))
+        return _arrow(pa.timestamp("ns"), np.asarray(values, dtype=np.int64))
+    return _arrow(pa.duration("ns"), (np.asarray(values, dtype=float) * 1e9).astype(np.int64))
 
 
 class Outlet:

@@ -187,13 +187,22 @@ def detector_tab(devices: Sequence[DeviceInfo], *, live: bool) -> Any:
                     info, "accel_wr", "", "wide-range acceleration (m/s²)", live=live, band=False
                 ),
                 _signal_view(info, "mag", "", "magnetic field (gauss)", live=live, band=False),
-                rrb.TimeSeriesView(
-                    origin=P.entity(dev, "status"),
-                    contents=[P.entity(dev, "signals/battery"), P.entity(dev, "status/**")],
-                    name=f"{title}: battery (mV), packet rate (Hz), lost samples",
-                    axis_x=_x_axis(False),
-                    plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftBottom),
-                    time_ranges=_until_cursor(),
+                # the battery (about 4000 mV) apart from the link's rates and counts (tens)
+                rrb.Horizontal(
+                    rrb.TimeSeriesView(
+                        origin=P.entity(dev, "signals/battery"),
+                        name=f"{title}: battery (mV)",
+                        axis_x=_x_axis(False),
+                        plot_legend=rrb.PlotLegend(visible=False),
+                        time_ranges=_until_cursor(),
+                    ),
+                    rrb.TimeSeriesView(
+                        origin=P.entity(dev, "status"),
+                        name=f"{title}: packet rate (Hz), lost samples",
+                        axis_x=_x_axis(False),
+                        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop),
+                        time_ranges=_until_cursor(),
+                    ),
                 ),
                 row_shares=[3, 1, 2, 2, 2],
             )

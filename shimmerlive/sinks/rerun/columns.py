@@ -1,7 +1,8 @@
-"""Batching rows into ``send_columns`` calls: one chunk per entity per batch, never per block.
+"""Batching rows into chunks: one chunk per entity per batch, never per block.
 
-Every ``send_columns`` call becomes one chunk of the recording, with about 1 kB of schema and
-index overhead. Rows are therefore held per entity (and per set of timelines) and sent together:
+Every send (``send_arrow_chunk``, as ``rr.send_columns``) becomes one chunk of the recording,
+with about 1 kB of schema and index overhead. Rows are therefore held per entity (and per set of
+timelines) and sent together:
 
 * to the **file**, when an entity holds ``max_rows`` rows, or its rows span ``max_span_s`` of
   sensor time (``sparse_span_s`` for an entity with fewer than ``sparse_rows`` rows: strides,

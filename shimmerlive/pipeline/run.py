@@ -619,12 +619,18 @@ class Run:
     def _process_until_end(self) -> None:
         ended = 0
         producers = len(self.sources)
+        # live, the blocks that waited in the queue (the analysis fell behind) are analysed as
+        # one: the engine's cost is per block, so a backlog is worked off instead of growing
+        merge = any(hasattr(s, "connect") for s in self.sources)
+        held: list[Any] = []
         while True:
             self._drain_control()
             try:
-                item = self._queue.get(timeout=0.1)
+                item = held.pop() if held else self._queue.get(timeout=0.1)
             except queue.Empty:
                 continue
+            if merge and isinstance(item, SampleBlock):
+                item = self._merge_waiting(item, held)
             if item is END:
                 self._check_readers()  # a reader sets its error before its end marker
                 ended += 1
@@ -645,6 +651,23 @@ class Run:
                 f"{self.source_path or self.sources[0].path}: holds no samples to analyse "
                 "(empty, or cut before the first data); check the file"
             )
+
+    def _merge_waiting(self, block: SampleBlock, held: list[Any]) -> SampleBlock:
+        """``block`` joined with the blocks of its unit that wait next in the queue (up to
+        ``MERGE_MAX_SAMPLES``); the first other item is put in ``held``."""
+        blocks = [block]
+        n = len(block)
+        while n < MERGE_MAX_SAMPLES:
+            try:
+                nxt = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            if not (isinstance(nxt, SampleBlock) and _joinable(blocks[-1], nxt)):
+                held.append(nxt)
+                break
+            blocks.append(nxt)
+            n += len(nxt)
+        return blocks[0] if len(blocks) == 1 else _join(blocks)
 
     def _drain_control(self) -> None:
         while True:
@@ -911,6 +934,35 @@ class Run:
 def _common_format(sources: Sequence[Source]) -> str:
     formats = {s.format for s in sources}
     return formats.pop() if len(formats) == 1 else "mixed"
+
+
+#: the most samples the processing thread joins into one block when blocks wait in its queue
+MERGE_MAX_SAMPLES = 1024
+
+
+def _joinable(a: SampleBlock, b: SampleBlock) -> bool:
+    return (
+        a.device == b.device
+        and a.channels.keys() == b.channels.keys()
+        and a.units == b.units
+        and (a.host_time_ns is None) == (b.host_time_ns is None)
+    )
+
+
+def _join(blocks: Sequence[SampleBlock]) -> SampleBlock:
+    """Consecutive blocks of one unit as one (see :func:`_joinable`)."""
+    first = blocks[0]
+    host = None
+    if first.host_time_ns is not None:
+        host = np.concatenate([b.host_time_ns for b in blocks if b.host_time_ns is not None])
+    return SampleBlock(
+        first.device,
+        np.concatenate([b.t_s for b in blocks]),
+        np.concatenate([b.seq for b in blocks]),
+        {k: np.concatenate([b.channels[k] for b in blocks]) for k in first.channels},
+        first.units,
+        host,
+    )
 
 
 def _same_label(a: Label, b: Label) -> bool:

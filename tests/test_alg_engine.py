@@ -193,6 +193,21 @@ def test_incremental_equals_batch() -> None:
     assert len(d1) == n
 
 
+def test_blocks_equal_one_block_when_standing_outlasts_the_buffer() -> None:
+    """Standing longer than the buffer's trimming step (8192 samples, 40 s at 204.8 Hz): the
+    long stance's first samples leave the buffer before it closes, and its start time (the
+    stance phase, the baseline, the walk's start) must not depend on the block sizes."""
+    fs = 204.8
+    t, acc, gyr, _ = synth_walk(fs, strides=4, stand_s=50.0, seed=5)
+    n = len(t)
+    one, _ = run_engine(t, acc, gyr, fs)
+    blocks, _ = run_engine(t, acc, gyr, fs, edges=[*range(0, n, 205), n])
+    assert one.stance_phases[0].start_s < 0.5
+    assert one.stance_phases == blocks.stance_phases
+    assert one.walks == blocks.walks
+    assert one.strides == blocks.strides
+
+
 def test_low_noise_channel_clipping_falls_back_to_wide_range() -> None:
     fs = 51.2
     t, acc, gyr, _ = synth_walk(fs, strides=6, pitch_deg=60.0, length_m=1.5, noise=False)

@@ -229,6 +229,7 @@ class DefaultEngine:
         self._strides_checked = 0
         self._max_rate_dps = 0.0
         self._prev_ic = math.nan
+        self._stance_start = (-1, math.nan)  # (sample, time) of a stance start trimmed away
 
     # -- set-up once the sample rate is known -------------------------------------------------
 
@@ -437,8 +438,13 @@ class DefaultEngine:
         out.diagnostics["steps/threshold"] = (tk, thr)
         self.det_next = k1
         self._handle(self.seg.feed(T, thr, energy), out)
-        keep = min(self._last_u, self.seg.trim_before(), self.det_next - h - w)
-        b.trim(max(b.base, keep), BUFFER_SLACK)
+        keep = max(b.base, min(self._last_u, self.seg.trim_before(), self.det_next - h - w))
+        seg = self.seg
+        if b.base <= seg.s < keep and (seg.in_stance or seg.pending):
+            # a long stance (standing) may outlive its first samples in the buffer: its start
+            # time is kept for the stance phase and the baseline it will report
+            self._stance_start = (seg.s, float(b.t[seg.s - b.base]))
+        b.trim(keep, BUFFER_SLACK)
 
     def _floor_after_still(self, stat: FloatArray, floor: FloatArray, k0: int) -> None:
         """Keep the stance floor (in place, log space) from reaching back past the end of a
@@ -483,6 +489,8 @@ class DefaultEngine:
 
     def _t(self, k: int) -> float:
         b = self.buf
+        if k < b.base and k == self._stance_start[0]:
+            return self._stance_start[1]
         k = min(max(k, b.base), b.n - 1)
         return float(b.t[k - b.base])
 

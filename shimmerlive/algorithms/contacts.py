@@ -94,17 +94,32 @@ def _peak_time(t: FloatArray, y: FloatArray, j: int) -> float:
     return float(t[j])
 
 
-def _jerk_peak(
-    jerk: tuple[FloatArray, FloatArray], around: float, window: tuple[float, float]
-) -> float:
-    t, mag = jerk
-    lo = int(np.searchsorted(t, around - window[0]))
-    hi = int(np.searchsorted(t, around + window[1], side="right"))
-    lo, hi = max(lo, 0), min(hi, len(t))
-    if hi - lo < 1:
-        return around
-    j = lo + int(np.argmax(mag[lo:hi]))
-    return _peak_time(t, mag, j)
+class _Jerk:
+    """:func:`jerk_magnitude` of one stride, computed only where a window looks (each value
+    depends on two samples only, so a part equals the same part of the whole)."""
+
+    __slots__ = ("acc", "t_mid", "ts")
+
+    def __init__(self, t_s: FloatArray, acc: FloatArray) -> None:
+        self.ts = t_s
+        self.acc = acc
+        self.t_mid = 0.5 * (t_s[1:] + t_s[:-1])
+
+    def peak(self, around: float, window: tuple[float, float]) -> float:
+        """Time of the largest jerk within ``window`` (before, after) of ``around``, refined
+        by a parabola; ``around`` when the window holds no interval."""
+        t = self.t_mid
+        lo = int(np.searchsorted(t, around - window[0]))
+        hi = int(np.searchsorted(t, around + window[1], side="right"))
+        lo, hi = max(lo, 0), min(hi, len(t))
+        if hi - lo < 1:
+            return around
+        a, b = max(lo - 1, 0), min(hi + 1, len(t))  # the neighbours of the refinement too
+        _, mag = jerk_magnitude(self.ts[a : b + 1], self.acc[a : b + 1])
+        j = lo - a + int(np.argmax(mag[lo - a : hi - a]))
+        if 0 < j + a < len(t) - 1:
+            return _peak_time(t[a:b], mag, j)
+        return float(t[j + a])
 
 
 def _zero_down(t: FloatArray, w: FloatArray, start: int) -> float:
@@ -162,24 +177,24 @@ def find_contacts(
         return NO_CONTACTS
     t = np.asarray(t_s, dtype=float)
     w = np.asarray(w_up_dps, dtype=float)
-    jerk = jerk_magnitude(t, np.asarray(acc, dtype=float)) if acc is not None else None
+    jerk = _Jerk(t, np.asarray(acc, dtype=float)) if acc is not None else None
     ankle = params.placement.strip().lower() == "ankle"
     # toe-off: the rate's minimum before the swing peak
     j_tc = _deep_minimum(w, 0, pk + 1, last=True, depth=params.minimum_depth)
     tc = _peak_time(t, -w, j_tc)
     if jerk is not None:
         if ankle:
-            tc = _jerk_peak(jerk, tc, params.ankle_tc_window_s)
+            tc = jerk.peak(tc, params.ankle_tc_window_s)
         else:
             # between the toe-down peak and the swing's turn to toe-up
             up = np.flatnonzero((w[j_tc:pk] < 0.0) & (w[j_tc + 1 : pk + 1] >= 0.0))
             t_up = float(t[j_tc + int(up[0]) + 1]) if len(up) else float(t[pk])
-            tc = _jerk_peak(jerk, tc, (params.foot_tc_before_s, t_up - tc))
+            tc = jerk.peak(tc, (params.foot_tc_before_s, t_up - tc))
     if ankle:
         j_ic = _deep_minimum(w, pk, n, last=False, depth=params.minimum_depth)
         ic = _peak_time(t, -w, j_ic)
         if jerk is not None:
-            ic = _jerk_peak(jerk, ic, params.ankle_ic_window_s)
+            ic = jerk.peak(ic, params.ankle_ic_window_s)
     else:
         ic = _zero_down(t, w, pk)
     return Contacts(ic, tc, float(t[pk]))

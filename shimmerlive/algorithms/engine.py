@@ -649,8 +649,9 @@ class DefaultEngine:
         left = np.array([-math.sin(heading), math.cos(heading), 0.0])
         rates = seg.rate_nav_rps[: m + 1]
         w_up = -np.degrees(rates @ left)
-        rate_max = float(np.sqrt(np.add.reduce(rates * rates, axis=1)).max()) if len(rates) else 0.0
-        self._max_rate_dps = max(self._max_rate_dps, math.degrees(rate_max))
+        if self._strides_checked < 3 and len(rates):  # the units check of the first strides
+            rate_max = float(np.sqrt(np.add.reduce(rates * rates, axis=1)).max())
+            self._max_rate_dps = max(self._max_rate_dps, math.degrees(rate_max))
         acc_seg = self.buf.sl("acc", self._last_u, self._last_u + m + 1)  # the segment's samples
         found = find_contacts(seg.t_s[: m + 1], w_up, acc_seg, self._contact_params)
         ic, tc = found.initial_s, found.terminal_s

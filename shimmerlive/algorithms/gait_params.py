@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from shimmerlive.algorithms.ins import quat_to_matrix
+from shimmerlive.algorithms.ins import quat_to_matrix, same_rotation_path
 from shimmerlive.records import FloatArray, Stride
 
 __all__ = [
@@ -89,10 +89,24 @@ def pitch_deg(rot: FloatArray, rot_flat: FloatArray, heading_rad: float) -> Floa
     return out
 
 
-def _interp(t: FloatArray, y: FloatArray, at: float) -> float:
+def _bracket(t: FloatArray, at: float) -> int:
+    """The sample ``j`` with ``t[j] ≤ at < t[j + 1]`` (``len(t) − 2`` at the last sample), or
+    −1 when ``at`` is not finite or lies outside ``t``."""
     if not math.isfinite(at) or at < t[0] or at > t[-1]:
+        return -1
+    return min(int(np.searchsorted(t, at, side="right")) - 1, len(t) - 2)
+
+
+def _pitch_at(
+    t: FloatArray, rot: FloatArray, flat: FloatArray, heading_rad: float, at: float
+) -> float:
+    """:func:`pitch_deg` of ``rot`` relative to ``flat``, linearly interpolated at time ``at``
+    (``nan`` outside ``t``). Only the two samples around ``at`` are evaluated: the same values
+    as interpolating the pitch of every sample."""
+    j = _bracket(t, at)
+    if j < 0:
         return math.nan
-    return float(np.interp(at, t, y))
+    return float(np.interp(at, t[j : j + 2], pitch_deg(rot[j : j + 2], flat, heading_rad)))
 
 
 def stride_shape(
@@ -102,11 +116,13 @@ def stride_shape(
     heading_rad: float,
     initial_contact_s: float,
     terminal_contact_s: float,
+    rot: FloatArray | None = None,
 ) -> StrideShape:
     """Pitch at the contacts and lateral deviation of one stride (mid-stance to mid-stance).
 
     ``t_s``, ``quat_wxyz`` (sensor → navigation) and ``position_m`` are the stride's samples
-    from (near) the opening mid-stance to the closing one. The terminal contact's pitch is taken
+    from (near) the opening mid-stance to the closing one; ``rot``, if given, is
+    ``quat_to_matrix(quat_wxyz)`` already computed. The terminal contact's pitch is taken
     relative to the attitude at the stride's first sample (the stance it leaves), the initial
     contact's relative to the last (the stance it lands in); both are foot-flat instants.
 
@@ -118,12 +134,10 @@ def stride_shape(
     if n < 3:
         return StrideShape()
     t = np.asarray(t_s, dtype=float)
-    rot = quat_to_matrix(np.asarray(quat_wxyz, dtype=float))
-    tc = ic = math.nan
-    if math.isfinite(terminal_contact_s):
-        tc = _interp(t, pitch_deg(rot, rot[0], heading_rad), terminal_contact_s)
-    if math.isfinite(initial_contact_s):
-        ic = _interp(t, pitch_deg(rot, rot[-1], heading_rad), initial_contact_s)
+    if rot is None:
+        rot = quat_to_matrix(np.asarray(quat_wxyz, dtype=float))
+    tc = _pitch_at(t, rot, rot[0], heading_rad, terminal_contact_s)
+    ic = _pitch_at(t, rot, rot[-1], heading_rad, initial_contact_s)
     p = np.asarray(position_m, dtype=float)[:, :2]
     chord = p[-1] - p[0]
     length = float(np.hypot(chord[0], chord[1]))
@@ -457,7 +471,10 @@ def stride_shape_fields(
 ) -> dict[str, float]:
     """:func:`stride_shape` of the default engine's stride over the samples ``0 … m`` of its
     filter segment (``seg``: an :class:`~shimmerlive.algorithms.ins.SegmentResult`), as
-    :class:`~shimmerlive.records.Stride` keyword arguments."""
+    :class:`~shimmerlive.records.Stride` keyword arguments. The segment's rotation matrices are
+    reused when the stride's own would be computed the same way (see
+    :func:`~shimmerlive.algorithms.ins.same_rotation_path`)."""
+    rot = seg.rotation[: m + 1] if same_rotation_path(len(seg.t_s), m + 1) else None
     shape = stride_shape(
         seg.t_s[: m + 1],
         seg.quat_wxyz[: m + 1],
@@ -465,6 +482,7 @@ def stride_shape_fields(
         heading_rad,
         initial_contact_s,
         terminal_contact_s,
+        rot,
     )
     return {
         "ic_angle_deg": shape.ic_angle_deg,

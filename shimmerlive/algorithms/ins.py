@@ -46,6 +46,7 @@ __all__ = [
     "StanceMeasurement",
     "quat_from_gravity",
     "quat_to_matrix",
+    "same_rotation_path",
     "yaw_between",
 ]
 
@@ -112,6 +113,13 @@ def quat_to_matrix(q: FloatArray) -> FloatArray:
     add[..., 6] = w * w - np.add.reduce(v * v, axis=-1)
     out += add.take(_ROT_TAKE, axis=-1).reshape(out.shape)
     return out
+
+
+def same_rotation_path(n_a: int, n_b: int) -> bool:
+    """Whether :func:`quat_to_matrix` of ``n_a`` and of ``n_b`` quaternions takes the same
+    path (by hand or through scipy), so that the matrices of a part of a batch equal the
+    batch's, bit for bit."""
+    return (n_a >= SCIPY_BATCH) == (n_b >= SCIPY_BATCH)
 
 
 def _quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
@@ -226,6 +234,7 @@ class SegmentResult:
     t_s: FloatArray  # (n+1,) sample times, from the segment start to its end
     position_m: FloatArray  # (n+1, 3) smoothed positions
     quat_wxyz: FloatArray  # (n+1, 4) nominal attitude (filtered)
+    rotation: FloatArray  # (n+1, 3, 3) the same as rotation matrices (quat_to_matrix)
     rate_nav_rps: FloatArray  # (n+1, 3) bias-corrected angular rate in the navigation frame
     end_position_m: FloatArray
     end_velocity_mps: FloatArray
@@ -304,6 +313,7 @@ class Ins:
             t_s=t_s,
             position_m=p_s,
             quat_wxyz=nav.q,
+            rotation=nav.R,
             rate_nav_rps=(nav.R @ nav.w[:, :, None])[:, :, 0],
             end_position_m=self.p.copy(),
             end_velocity_mps=self.v.copy(),

@@ -77,55 +77,41 @@ def jerk_magnitude(t_s: FloatArray, acc: FloatArray) -> tuple[FloatArray, FloatA
     """|Δa / Δt| between consecutive samples (m/s³) and the middle of each interval."""
     if len(t_s) < 2:
         return np.empty(0), np.empty(0)
-    dt = np.maximum(np.diff(t_s), 1e-9)
-    d = np.diff(acc, axis=0) / dt[:, None]
+    dt = np.maximum(t_s[1:] - t_s[:-1], 1e-9)
+    d = (acc[1:] - acc[:-1]) / dt[:, None]
     return 0.5 * (t_s[1:] + t_s[:-1]), np.sqrt(np.einsum("ij,ij->i", d, d))
 
 
 def _peak_time(t: FloatArray, y: FloatArray, j: int) -> float:
-    """Time of the extremum at sample ``j``, refined by a parabola through its neighbours."""
+    """Time of the extremum at sample ``j``, refined by a parabola through its neighbours.
+
+    The same for ``y`` and ``−y``: the parabola's vertex does not depend on the sign."""
     if 0 < j < len(y) - 1:
-        d = y[j - 1] - 2.0 * y[j] + y[j + 1]
+        ym, y0, yp = y[j - 1 : j + 2].tolist()
+        d = ym - 2.0 * y0 + yp
         if d != 0.0:
-            off = 0.5 * (y[j - 1] - y[j + 1]) / d
+            off = 0.5 * (ym - yp) / d
             if -1.0 <= off <= 1.0:
-                step = t[j + 1] - t[j] if off > 0 else t[j] - t[j - 1]
-                return float(t[j] + off * step)
+                tm, t0, tp = t[j - 1 : j + 2].tolist()
+                return t0 + off * (tp - t0 if off > 0 else t0 - tm)
     return float(t[j])
 
 
-class _Jerk:
-    """:func:`jerk_magnitude` of one stride, computed only where a window looks (each value
-    depends on two samples only, so a part equals the same part of the whole)."""
-
-    __slots__ = ("acc", "t_mid", "ts")
-
-    def __init__(self, t_s: FloatArray, acc: FloatArray) -> None:
-        self.ts = t_s
-        self.acc = acc
-        self.t_mid = 0.5 * (t_s[1:] + t_s[:-1])
-
-    def peak(self, around: float, window: tuple[float, float]) -> float:
-        """Time of the largest jerk within ``window`` (before, after) of ``around``, refined
-        by a parabola; ``around`` when the window holds no interval."""
-        t = self.t_mid
-        lo = int(np.searchsorted(t, around - window[0]))
-        hi = int(np.searchsorted(t, around + window[1], side="right"))
-        lo, hi = max(lo, 0), min(hi, len(t))
-        if hi - lo < 1:
-            return around
-        a, b = max(lo - 1, 0), min(hi + 1, len(t))  # the neighbours of the refinement too
-        _, mag = jerk_magnitude(self.ts[a : b + 1], self.acc[a : b + 1])
-        j = lo - a + int(np.argmax(mag[lo - a : hi - a]))
-        if 0 < j + a < len(t) - 1:
-            return _peak_time(t[a:b], mag, j)
-        return float(t[j + a])
+def _jerk_peak(
+    jerk: tuple[FloatArray, FloatArray], around: float, window: tuple[float, float]
+) -> float:
+    t, mag = jerk
+    lo = max(int(t.searchsorted(around - window[0])), 0)
+    hi = min(int(t.searchsorted(around + window[1], side="right")), len(t))
+    if hi - lo < 1:
+        return around
+    j = lo + int(mag[lo:hi].argmax())
+    return _peak_time(t, mag, j)
 
 
 def _zero_down(t: FloatArray, w: FloatArray, start: int) -> float:
     """First positive-to-negative crossing of ``w`` from ``start`` on (interpolated)."""
-    neg = (w[start + 1 :] <= 0.0) & (w[start:-1] > 0.0)
-    idx = np.flatnonzero(neg)
+    idx = ((w[start + 1 :] <= 0.0) & (w[start:-1] > 0.0)).nonzero()[0]
     if not len(idx):
         return math.nan
     j = start + int(idx[0])
@@ -137,12 +123,12 @@ def _deep_minimum(w: FloatArray, lo: int, hi: int, *, last: bool, depth: float) 
     """The last (or first) local minimum of ``w[lo:hi]`` that reaches ``depth`` × the lowest
     value there; the lowest sample when there is no such local minimum."""
     seg = w[lo:hi]
-    j_min = int(np.argmin(seg))
-    if len(seg) < 3 or seg[j_min] >= 0.0:
+    j_min = int(seg.argmin())
+    low = float(seg[j_min])
+    if len(seg) < 3 or low >= 0.0:
         return lo + j_min
     inner = seg[1:-1]
-    is_min = (inner <= seg[:-2]) & (inner <= seg[2:]) & (inner <= depth * seg[j_min])
-    idx = np.flatnonzero(is_min)
+    idx = ((inner <= seg[:-2]) & (inner <= seg[2:]) & (inner <= depth * low)).nonzero()[0]
     if not len(idx):
         return lo + j_min
     return lo + 1 + int(idx[-1] if last else idx[0])
@@ -172,29 +158,29 @@ def find_contacts(
     n = len(t_s)
     if n < 4:
         return NO_CONTACTS
-    pk = int(np.argmax(w_up_dps))
-    if w_up_dps[pk] < params.min_swing_rate_dps or pk == 0:
+    w = np.asarray(w_up_dps, dtype=float)
+    pk = int(w.argmax())
+    if w[pk] < params.min_swing_rate_dps or pk == 0:
         return NO_CONTACTS
     t = np.asarray(t_s, dtype=float)
-    w = np.asarray(w_up_dps, dtype=float)
-    jerk = _Jerk(t, np.asarray(acc, dtype=float)) if acc is not None else None
+    jerk = jerk_magnitude(t, np.asarray(acc, dtype=float)) if acc is not None else None
     ankle = params.placement.strip().lower() == "ankle"
     # toe-off: the rate's minimum before the swing peak
     j_tc = _deep_minimum(w, 0, pk + 1, last=True, depth=params.minimum_depth)
-    tc = _peak_time(t, -w, j_tc)
+    tc = _peak_time(t, w, j_tc)  # the minimum of w
     if jerk is not None:
         if ankle:
-            tc = jerk.peak(tc, params.ankle_tc_window_s)
+            tc = _jerk_peak(jerk, tc, params.ankle_tc_window_s)
         else:
             # between the toe-down peak and the swing's turn to toe-up
-            up = np.flatnonzero((w[j_tc:pk] < 0.0) & (w[j_tc + 1 : pk + 1] >= 0.0))
+            up = ((w[j_tc:pk] < 0.0) & (w[j_tc + 1 : pk + 1] >= 0.0)).nonzero()[0]
             t_up = float(t[j_tc + int(up[0]) + 1]) if len(up) else float(t[pk])
-            tc = jerk.peak(tc, (params.foot_tc_before_s, t_up - tc))
+            tc = _jerk_peak(jerk, tc, (params.foot_tc_before_s, t_up - tc))
     if ankle:
         j_ic = _deep_minimum(w, pk, n, last=False, depth=params.minimum_depth)
-        ic = _peak_time(t, -w, j_ic)
+        ic = _peak_time(t, w, j_ic)
         if jerk is not None:
-            ic = jerk.peak(ic, params.ankle_ic_window_s)
+            ic = _jerk_peak(jerk, ic, params.ankle_ic_window_s)
     else:
         ic = _zero_down(t, w, pk)
     return Contacts(ic, tc, float(t[pk]))

@@ -94,7 +94,7 @@ def _bracket(t: FloatArray, at: float) -> int:
     −1 when ``at`` is not finite or lies outside ``t``."""
     if not math.isfinite(at) or at < t[0] or at > t[-1]:
         return -1
-    return min(int(np.searchsorted(t, at, side="right")) - 1, len(t) - 2)
+    return min(int(t.searchsorted(at, side="right")) - 1, len(t) - 2)
 
 
 def _pitch_at(

@@ -55,6 +55,15 @@ _I3 = np.eye(3)
 _I15 = np.eye(15)
 
 
+def _diag(*blocks: tuple[int, int]) -> FloatArray:
+    """Flat indices into a 15 × 15 matrix of the diagonals of the 3 × 3 blocks at (row, col)."""
+    return np.array([(r + i) * 15 + c + i for r, c in blocks for i in range(3)])
+
+
+_DIAG_PP, _DIAG_PV, _DIAG_TH = _diag((0, 0)), _diag((0, 3), (3, 0)), _diag((6, 6))
+_DIAG_BA, _DIAG_BG = _diag((9, 9)), _diag((12, 12))
+
+
 def _skew3(x: float, y: float, z: float) -> FloatArray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
@@ -385,16 +394,30 @@ class Ins:
 
     def _transition(self, nav: _Nominal) -> _Transition:
         """The error transition Φ from the segment start to its end, in closed form (rectangle
-        rule), and the cumulative sums the process noise and the smoother reuse."""
+        rule), and the cumulative sums the process noise and the smoother reuse.
+
+        The three running sums (``G_t``, ``s_t`` and the accelerometer-noise terms) are the
+        columns of one cumulative sum: each column is summed sample by sample, as alone."""
         n, dt, R = nav.n, nav.dt, nav.R
         fk = nav.f_n[:-1]
         dtv = dt[:, None]
-        G_ = _cum0(R[:-1] * dt[:, None, None])  # G_t
-        s_ = _cum0(fk * dtv)  # S_t = [s_t]×
+        # accelerometer noise terms (isotropic): sums over k < t of q_k τ_{k+1}^j
+        qa_k = self.noise.accel_noise_mps2_rthz**2 * dt  # velocity random walk per step
+        t1 = nav.tau[1:]
+        steps = np.empty((n, 15))
+        np.multiply(R[:-1].reshape(n, 9), dtv, out=steps[:, 0:9])  # G_t
+        np.multiply(fk, dtv, out=steps[:, 9:12])  # S_t = [s_t]×
+        steps[:, 12] = qa_k
+        np.multiply(qa_k, t1, out=steps[:, 13])
+        np.multiply(steps[:, 13], t1, out=steps[:, 14])
+        sums = _cum0(steps)
+        # contiguous copies: BLAS may sum a strided matrix in another order
+        G_ = sums[:, 0:9].reshape(n + 1, 3, 3).copy()
+        s_ = sums[:, 9:12].copy()
         T = float(nav.tau[n])
         FGdt = skew(fk) @ G_[:-1] * dt[:, None, None]  # dt_k [f_k]× G_k
-        rest = T - nav.tau[1:]  # τ_n − τ_{k+1}
-        M_n = FGdt.sum(axis=0)
+        rest = T - t1  # τ_n − τ_{k+1}
+        M_n = np.add.reduce(FGdt, axis=0)
         N_n = (rest @ FGdt.reshape(n, 9)).reshape(3, 3)
         H_n = (dt @ G_[:-1].reshape(n, 9)).reshape(3, 3)
         ux, uy, uz = (dt @ s_[:-1]).tolist()
@@ -402,23 +425,15 @@ class Ins:
         S_n = _skew3(sx, sy, sz)
         G_n = G_[n]
         Phi = _I15.copy()
-        Phi[0:3, 3:6] = _I3 * T
-        Phi[0:3, 6:9] = -_skew3(ux, uy, uz)
-        Phi[0:3, 9:12] = -H_n
+        Phi[0, 3] = Phi[1, 4] = Phi[2, 5] = T
+        Phi[0:3, 6:9] = ((-0.0, uz, -uy), (-uz, -0.0, ux), (uy, -ux, -0.0))  # −[u]×
+        np.negative(H_n, out=Phi[0:3, 9:12])
         Phi[0:3, 12:15] = N_n
-        Phi[3:6, 6:9] = -S_n
-        Phi[3:6, 9:12] = -G_n
+        Phi[3:6, 6:9] = ((-0.0, sz, -sy), (-sz, -0.0, sx), (sy, -sx, -0.0))  # −S_n
+        np.negative(G_n, out=Phi[3:6, 9:12])
         Phi[3:6, 12:15] = M_n
-        Phi[6:9, 12:15] = -G_n
-        # accelerometer noise terms (isotropic): sums over k < t of q_k τ_{k+1}^j
-        qa_k = self.noise.accel_noise_mps2_rthz**2 * dt  # velocity random walk per step
-        t1 = nav.tau[1:]
-        acc_terms = np.empty((n, 3))
-        acc_terms[:, 0] = qa_k
-        acc_terms[:, 1] = qa_k * t1
-        acc_terms[:, 2] = acc_terms[:, 1] * t1
-        A = _cum0(acc_terms)
-        return _Transition(T=T, Phi=Phi, G=G_, s=s_, S_n=S_n, FGdt=FGdt, A=A)
+        Phi[6:9, 12:15] = Phi[3:6, 9:12]
+        return _Transition(T=T, Phi=Phi, G=G_, s=s_, S_n=S_n, FGdt=FGdt, A=sums[:, 12:15])
 
     def _predict(self, nav: _Nominal, tr: _Transition) -> FloatArray:
         """P⁻ = Φ P Φᵀ + Q with the accumulated process noise in closed form."""
@@ -434,16 +449,19 @@ class Ins:
         BS = _skew3(bx, by, bz)
         qs1 = s1 * qg_k[:, None]
         BSS = _I3 * float(np.add.reduce(qs1 * s1, axis=None)) - qs1.T @ s1
+        a0, a1, a2 = float(A0[n]), float(A1[n]), float(A2[n])
         Q = np.zeros((15, 15))
-        Q[0:3, 0:3] = _I3 * (T * T * A0[n] - 2 * T * A1[n] + A2[n])
-        Q[0:3, 3:6] = Q[3:6, 0:3] = _I3 * (T * A0[n] - A1[n])
-        Q[6:9, 6:9] = _I3 * B0
+        # the isotropic blocks, diagonal by diagonal (the variances are ≥ 0: their off-diagonal
+        # zeros are +0, as in I·x)
+        Q.flat[_DIAG_PP] = T * T * a0 - 2 * T * a1 + a2
+        Q.flat[_DIAG_PV] = T * a0 - a1
+        Q.flat[_DIAG_TH] = B0
+        Q.flat[_DIAG_BA] = nz.accel_bias_walk_mps2_rts**2 * T
+        Q.flat[_DIAG_BG] = math.radians(nz.gyro_bias_walk_dps_rts) ** 2 * T
         vth = BS - B0 * Sn  # Cov(δv_n, δθ_n) from gyro noise
         Q[3:6, 6:9] = vth
         Q[6:9, 3:6] = vth.T
-        Q[3:6, 3:6] = _I3 * A0[n] + B0 * Sn @ Sn.T - Sn @ BS.T - BS @ Sn.T + BSS
-        Q[9:12, 9:12] = _I3 * nz.accel_bias_walk_mps2_rts**2 * T
-        Q[12:15, 12:15] = _I3 * math.radians(nz.gyro_bias_walk_dps_rts) ** 2 * T
+        Q[3:6, 3:6] = _I3 * a0 + B0 * Sn @ Sn.T - Sn @ BS.T - BS @ Sn.T + BSS
         Pm = tr.Phi @ self.P @ tr.Phi.T + Q
         out: FloatArray = 0.5 * (Pm + Pm.T)
         return out
@@ -531,12 +549,16 @@ class Ins:
         mu = P0 @ (tr.Phi.T @ lam)
         mx, my, mz = mu[6:9].tolist()
         # U_t μθ = Σ_{k<t} dt_k (s_k × μθ); H_t μ_ba = Σ dt_k G_k μ_ba; N_t μ_bg = Σ dt_k M_k μ_bg
+        # (the first three running sums as the columns of one)
+        steps = np.empty((n, 9))
         ks = tr.s[:-1] @ _skew3(mx, my, mz)  # rows s_k × μθ
-        corr = _cum0(ks * dtv)
-        corr += _cum0((tr.G[:-1].reshape(3 * n, 3) @ mu[9:12]).reshape(n, 3) * dtv)
+        np.multiply(ks, dtv, out=steps[:, 0:3])
+        np.multiply((tr.G[:-1].reshape(3 * n, 3) @ mu[9:12]).reshape(n, 3), dtv, out=steps[:, 3:6])
+        steps[:, 6:9] = (tr.FGdt.reshape(3 * n, 3) @ mu[12:15]).reshape(n, 3)
+        sums = _cum0(steps)
+        corr = sums[:, 0:3] + sums[:, 3:6]
         corr *= -1.0
-        m_vec = _cum0((tr.FGdt.reshape(3 * n, 3) @ mu[12:15]).reshape(n, 3))
-        corr += _cum0(m_vec[:-1] * dtv)
+        corr += _cum0(sums[:-1, 6:9] * dtv)
         corr += mu[0:3]
         corr += tau[:, None] * mu[3:6]
         pp_t = tau * T * A0 - (tau + T) * A1 + A2
@@ -593,6 +615,7 @@ class _Transition:
 
 def _cum0(x: FloatArray) -> FloatArray:
     """Exclusive cumulative sum along axis 0 with a leading zero: out[t] = Σ_{k<t} x[k]."""
-    out = np.zeros((x.shape[0] + 1, *x.shape[1:]))
-    np.cumsum(x, axis=0, out=out[1:])
+    out = np.empty((x.shape[0] + 1, *x.shape[1:]))
+    out[0] = 0.0
+    np.add.accumulate(x, axis=0, out=out[1:])
     return out

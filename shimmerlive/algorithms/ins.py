@@ -62,6 +62,12 @@ def _diag(*blocks: tuple[int, int]) -> FloatArray:
 
 _DIAG_PP, _DIAG_PV, _DIAG_TH = _diag((0, 0)), _diag((0, 3), (3, 0)), _diag((6, 6))
 _DIAG_BA, _DIAG_BG = _diag((9, 9)), _diag((12, 12))
+#: the series of cos(θ/2) and sin(θ/2)/θ in θ²: c0 − θ² (c1 − θ² c2), one row each
+_HALF_ANGLE = (
+    np.array([[1.0], [0.5]]),
+    np.array([[0.125], [0.020833333333333332]]),
+    np.array([[0.0026041666666666665], [0.00026041666666666666]]),
+)
 
 
 def _skew3(x: float, y: float, z: float) -> FloatArray:
@@ -98,30 +104,35 @@ def skew(v: FloatArray) -> FloatArray:
 SCIPY_BATCH = 1000
 #: row by row, the index into (2w v, −2w v, w² − v·v) that each element of R adds
 _ROT_TAKE = np.array([6, 5, 1, 2, 6, 3, 4, 0, 6])
+#: row and column of each element of R, row by row
+_ROT_I, _ROT_J = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2]), np.array([0, 1, 2, 0, 1, 2, 0, 1, 2])
 
 
 def quat_to_matrix(q: FloatArray) -> FloatArray:
     """Rotation matrices (…, 3, 3) of unit quaternions (…, 4) in w, x, y, z order.
 
     ``R = (w² − v·v) I + 2 v vᵀ + 2 w [v]×``; batches of :data:`SCIPY_BATCH` or more by
-    :class:`scipy.spatial.transform.Rotation`.
+    :class:`scipy.spatial.transform.Rotation`. By hand each element is one product and one
+    addition (``x − y`` equals ``x + (−y)`` exactly), computed component by component over the
+    batch (contiguous rows: fewer, longer loops).
     """
     q = np.asarray(q, dtype=float)
     if q.ndim > 1 and q.size >= 4 * SCIPY_BATCH:
         flat = q.reshape(-1, 4)
         big: FloatArray = Rotation.from_quat(flat, scalar_first=True).as_matrix()
         return big.reshape(*q.shape[:-1], 3, 3)
-    w = q[..., 0]
-    v = q[..., 1:]
-    out = 2.0 * (v[..., :, None] * v[..., None, :])
-    # what each element adds to 2 v vᵀ, picked from (2w v, −2w v, w² − v·v): one addition per
-    # element, as ``x − y`` equals ``x + (−y)`` exactly
-    add = np.empty((*q.shape[:-1], 7))
-    np.multiply(2.0 * w[..., None], v, out=add[..., 0:3])
-    np.negative(add[..., 0:3], out=add[..., 3:6])
-    add[..., 6] = w * w - np.add.reduce(v * v, axis=-1)
-    out += add.take(_ROT_TAKE, axis=-1).reshape(out.shape)
-    return out
+    rows = q.reshape(-1, 4).T.copy()  # (4, N): w, x, y, z
+    w, v = rows[0], rows[1:]
+    out = v[_ROT_I] * v[_ROT_J]  # (9, N): v_i v_j
+    out *= 2.0
+    # what each element adds to 2 v vᵀ: (2w v, −2w v, w² − v·v)
+    add = np.empty((7, rows.shape[1]))
+    np.multiply(2.0 * w, v, out=add[0:3])
+    np.negative(add[0:3], out=add[3:6])
+    sq = v * v
+    np.subtract(w * w, (sq[0] + sq[1]) + sq[2], out=add[6])  # as numpy sums 3 values
+    out += add[_ROT_TAKE]
+    return np.ascontiguousarray(out.T).reshape(*q.shape[:-1], 3, 3)
 
 
 def same_rotation_path(n_a: int, n_b: int) -> bool:
@@ -340,11 +351,10 @@ class Ins:
         # the increments (cos(θ/2), sin(θ/2)/θ · θ) are computed for all intervals at once and
         # only the (sequential) quaternion products run per sample
         inc = 0.5 * (w[:-1] + w[1:]) * dt[:, None]
-        ix, iy, iz = inc[:, 0], inc[:, 1], inc[:, 2]
-        th2 = ix * ix + iy * iy + iz * iz
-        # series of cos(θ/2), sin(θ/2)/θ below θ² = 2.5e-3; error below 1e-12
-        c = 1.0 - th2 * (0.125 - th2 * 0.0026041666666666665)
-        s = 0.5 - th2 * (0.020833333333333332 - th2 * 0.00026041666666666666)
+        sq = inc * inc
+        th2 = (sq[:, 0] + sq[:, 1]) + sq[:, 2]
+        # series of cos(θ/2) and sin(θ/2)/θ (the two rows) below θ² = 2.5e-3; error below 1e-12
+        cs = _HALF_ANGLE[0] - th2 * (_HALF_ANGLE[1] - th2 * _HALF_ANGLE[2])
         big = (~(th2 < 2.5e-3)).nonzero()[0]
         if len(big):
             sqrt, sin, cos = math.sqrt, math.sin, math.cos
@@ -354,16 +364,16 @@ class Ins:
                 th = sqrt(x2)
                 cb.append(cos(0.5 * th))
                 sb.append(sin(0.5 * th) / th)
-            c[big] = cb
-            s[big] = sb
-        steps = np.empty((n, 4))
-        steps[:, 0] = c
-        np.multiply(inc, s[:, None], out=steps[:, 1:])
+            cs[0, big] = cb
+            cs[1, big] = sb
+        steps = np.empty((4, n))  # the increments' components, row by row
+        steps[0] = cs[0]
+        np.multiply(inc.T, cs[1], out=steps[1:])
         qw, qx, qy, qz = self.q
         flat = [qw, qx, qy, qz]
         extend = flat.extend
-        cs, xs, ys, zs = steps.T.tolist()
-        for c0, x0, y0, z0 in zip(cs, xs, ys, zs, strict=True):
+        cw, xs, ys, zs = steps.tolist()
+        for c0, x0, y0, z0 in zip(cw, xs, ys, zs, strict=True):
             qw, qx, qy, qz = (
                 qw * c0 - qx * x0 - qy * y0 - qz * z0,
                 qw * x0 + qx * c0 + qy * z0 - qz * y0,
@@ -381,15 +391,15 @@ class Ins:
         dtc = dt[:, None]
         v = np.empty((n + 1, 3))
         v[0] = self.v
-        np.cumsum(0.5 * (a_n[:-1] + a_n[1:]) * dtc, axis=0, out=v[1:])
+        np.add.accumulate(0.5 * (a_n[:-1] + a_n[1:]) * dtc, axis=0, out=v[1:])
         v[1:] += self.v
         p = np.empty((n + 1, 3))
         p[0] = self.p
-        np.cumsum(0.5 * (v[:-1] + v[1:]) * dtc, axis=0, out=p[1:])
+        np.add.accumulate(0.5 * (v[:-1] + v[1:]) * dtc, axis=0, out=p[1:])
         p[1:] += self.p
         tau = np.empty(n + 1)
         tau[0] = 0.0
-        np.cumsum(dt, out=tau[1:])
+        np.add.accumulate(dt, out=tau[1:])
         return _Nominal(n=n, dt=dt, tau=tau, w=w, q=qa, R=R, f_n=f_n, v=v, p=p)
 
     def _transition(self, nav: _Nominal) -> _Transition:

@@ -457,12 +457,17 @@ class DefaultEngine:
         block sizes."""
         n = len(stat)
         below = stat < self.shoe_params.gamma_min
-        if self._still_run + n < self.n_still_run and self._floor_from < k0 - self.n_adapt + 1:
-            # no still run can end in this block and none ended within a window: only the
-            # length of the run in progress changes (the common case while walking)
+        if self._floor_from < k0 - self.n_adapt + 1:
+            # none ended within a window: when no still run can end in this block (too short
+            # to count, or still going on at its end), only the length of the run in progress
+            # changes (the common cases while walking and while standing)
             above = (~below).nonzero()[0]
-            self._still_run = self._still_run + n if not len(above) else n - 1 - int(above[-1])
-            return
+            if not len(above):
+                self._still_run += n
+                return
+            if self._still_run + n < self.n_still_run:
+                self._still_run = n - 1 - int(above[-1])
+                return
         pos = np.arange(n)
         last_above = np.maximum.accumulate(np.where(below, -1, pos))
         run = np.where(last_above >= 0, pos - last_above, pos + 1 + self._still_run)

@@ -68,11 +68,18 @@ def shoe(
     """
     w = 2 * h + 1
     k = _box(w)  # symmetric: correlating with it is convolving with it
-    s2 = np.correlate(np.einsum("ij,ij->i", acc, acc), k, "valid")
-    m = np.empty((len(s2), 3))
-    for i in range(3):
-        m[:, i] = np.correlate(acc[:, i], k, "valid")
-    ww = np.correlate(np.einsum("ij,ij->i", gyro_rps, gyro_rps), k, "valid")
+    # the five window sums in one correlation over the rows laid end to end (each output is
+    # one window's dot product, the same wherever the row sits; the windows across two rows
+    # are dropped)
+    n = len(acc)
+    rows = np.empty((5, n))
+    np.einsum("ij,ij->i", acc, acc, out=rows[0])
+    rows[1:4] = acc.T
+    np.einsum("ij,ij->i", gyro_rps, gyro_rps, out=rows[4])
+    sums = np.correlate(rows.ravel(), k, "valid")  # 5 n − w + 1 values; row i at i n
+    m_out = n - w + 1
+    s2, ww = sums[:m_out], sums[4 * n :]
+    m = sums[n : 4 * n].reshape(3, n)[:, :m_out].T.copy()  # window means of a, (n − 2h, 3)
     g = p.gravity_mps2
     acc_term = np.maximum(s2 - 2.0 * g * np.sqrt(np.einsum("ij,ij->i", m, m)) + g * g, 0.0)
     out: FloatArray = acc_term / p.accel_sigma_mps2**2 + ww / math.radians(p.gyro_sigma_dps) ** 2

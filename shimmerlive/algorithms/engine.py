@@ -637,8 +637,8 @@ class DefaultEngine:
         q = seg.quat_wxyz[i0::k].tolist()
         p = seg.position_m[i0::k].tolist()
         append = out.poses.append
-        for ti, qi, pi in zip(t, q, p, strict=True):
-            append(Pose(dev, ti, (qi[0], qi[1], qi[2], qi[3]), (pi[0], pi[1], pi[2])))
+        for ti, qi, pi in zip(t, map(tuple, q), map(tuple, p), strict=True):
+            append(Pose(dev, ti, qi, pi))
 
     def _stride(self, seg: SegmentResult, m: int, ev: Instant, out: EngineOutput) -> None:
         dev = self.info.device
@@ -652,7 +652,7 @@ class DefaultEngine:
         heading = math.atan2(dy, dx)
         # sagittal (toe-up positive) angular rate: about the horizontal axis left of travel
         left = np.array([-math.sin(heading), math.cos(heading), 0.0])
-        rates = seg.rate_nav_rps[: m + 1]
+        rates = seg.rate_nav_rps(m + 1)
         w_up = -np.degrees(rates @ left)
         if self._strides_checked < 3 and len(rates):  # the units check of the first strides
             rate_max = float(np.sqrt(np.add.reduce(rates * rates, axis=1)).max())

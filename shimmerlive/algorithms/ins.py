@@ -34,6 +34,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2
@@ -55,7 +56,7 @@ _I3 = np.eye(3)
 _I15 = np.eye(15)
 
 
-def _diag(*blocks: tuple[int, int]) -> FloatArray:
+def _diag(*blocks: tuple[int, int]) -> npt.NDArray[np.intp]:
     """Flat indices into a 15 × 15 matrix of the diagonals of the 3 × 3 blocks at (row, col)."""
     return np.array([(r + i) * 15 + c + i for r, c in blocks for i in range(3)])
 
@@ -255,11 +256,17 @@ class SegmentResult:
     position_m: FloatArray  # (n+1, 3) smoothed positions
     quat_wxyz: FloatArray  # (n+1, 4) nominal attitude (filtered)
     rotation: FloatArray  # (n+1, 3, 3) the same as rotation matrices (quat_to_matrix)
-    rate_nav_rps: FloatArray  # (n+1, 3) bias-corrected angular rate in the navigation frame
+    rate_body_rps: FloatArray  # (n+1, 3) bias-corrected angular rate, sensor frame
     end_position_m: FloatArray
     end_velocity_mps: FloatArray
     end_rotation: FloatArray  # (3, 3)
     yaw_change_before_update_rad: float
+
+    def rate_nav_rps(self, stop: int) -> FloatArray:
+        """The bias-corrected angular rate in the navigation frame at samples ``0 … stop − 1``
+        (each sample's own rotation: the same values whatever ``stop``)."""
+        out: FloatArray = (self.rotation[:stop] @ self.rate_body_rps[:stop, :, None])[:, :, 0]
+        return out
 
 
 class Ins:
@@ -334,7 +341,7 @@ class Ins:
             position_m=p_s,
             quat_wxyz=nav.q,
             rotation=nav.R,
-            rate_nav_rps=(nav.R @ nav.w[:, :, None])[:, :, 0],
+            rate_body_rps=nav.w,
             end_position_m=self.p.copy(),
             end_velocity_mps=self.v.copy(),
             end_rotation=self.rotation,
@@ -374,13 +381,14 @@ class Ins:
         extend = flat.extend
         cw, xs, ys, zs = steps.tolist()
         for c0, x0, y0, z0 in zip(cw, xs, ys, zs, strict=True):
-            qw, qx, qy, qz = (
+            q = (
                 qw * c0 - qx * x0 - qy * y0 - qz * z0,
                 qw * x0 + qx * c0 + qy * z0 - qz * y0,
                 qw * y0 - qx * z0 + qy * c0 + qz * x0,
                 qw * z0 + qx * y0 - qy * x0 + qz * c0,
             )
-            extend((qw, qx, qy, qz))
+            extend(q)
+            qw, qx, qy, qz = q
         qa = np.fromiter(flat, float, 4 * (n + 1)).reshape(n + 1, 4)
         qa /= np.sqrt(np.add.reduce(qa * qa, axis=1))[:, None]
         R = quat_to_matrix(qa)  # (n+1, 3, 3)
@@ -503,17 +511,17 @@ class Ins:
         r[0:3] = meas.zupt_sigma_mps**2
         # gravity direction from the mean navigation-frame specific force over the window
         inv_nw = 1.0 / (b - a)
-        fbar = f_n[a:b].sum(axis=0) * inv_nw
+        fbar = np.add.reduce(f_n[a:b], axis=0) * inv_nw
         fx, fy, fz = fbar.tolist()
         H[3:6, 6:9] = _skew3(-fx, -fy, -fz)
-        H[3:6, 9:12] = R[a:b].sum(axis=0) * -inv_nw
+        H[3:6, 9:12] = np.add.reduce(R[a:b], axis=0) * -inv_nw
         y[3:6] = -fbar
         y[5] += g
         r[3:6] = meas.gravity_sigma_mps2**2
         i = 6
         if zaru:
             H[6, 12] = H[7, 13] = H[8, 14] = 1.0
-            y[6:9] = gyro_rps[a:b].sum(axis=0) * inv_nw - self.bg
+            y[6:9] = np.add.reduce(gyro_rps[a:b], axis=0) * inv_nw - self.bg
             r[6:9] = math.radians(meas.zaru_sigma_dps or 0.0) ** 2
             i = 9
         if level:

@@ -13,6 +13,7 @@ from shimmerlive.algorithms.base import DeviceResult
 from shimmerlive.algorithms.engine import DefaultEngine, DefaultSettings
 from shimmerlive.errors import ConfigError, InputError
 from shimmerlive.records import DeviceInfo, Label, SampleBlock
+from shimmerlive.sim import parse_scenario, simulate
 
 G = 9.80665
 
@@ -355,3 +356,36 @@ def test_lost_samples_count_gaps_not_repeats_or_reordering() -> None:
     eng.update(block([10, 12, 11, 14]))  # a repeat, 11 late, 13 lost: gaps 1 + 0 + 2
     assert eng.lost_samples == 7
     assert eng.samples == 11
+
+
+def test_cubic_attitude_blocks_equal_one_block_on_a_turning_foot() -> None:
+    """The cubic attitude takes each interval's neighbours from inside its own segment (between
+    two stance updates), so any block partition gives the same result; and it does change
+    the result against the mean rate (the turns of a simulated foot at 51.2 Hz)."""
+    sim = simulate(
+        parse_scenario(
+            'sample_rate_hz = 51.2\nseed = 3\n[sensor]\nplacement = "foot"\nside = "right"\n'
+            'mount_rpy_deg = [0, 0, 30]\nnoise = "shimmer3"\n'
+            '[[segment]]\nkind = "stand"\nseconds = 6\n'
+            '[[segment]]\nkind = "walk"\ncadence_ppm = 110\n'
+            'path = [["straight", 4], ["turn", 90], ["straight", 3], ["turn", -180], '
+            '["straight", 3]]\n'
+            '[[segment]]\nkind = "stand"\nseconds = 6\n'
+        ),
+        rate_hz=51.2,
+    )
+    t, acc, gyr = sim.t_s, sim.channels["accel_wr"], sim.channels["gyro"]
+    n = len(t)
+    rng = np.random.default_rng(5)
+    edges = [0]
+    while edges[-1] < n:
+        edges.append(min(n, edges[-1] + int(rng.integers(1, 80))))
+    one, outs1 = run_engine(t, acc, gyr, 51.2, settings={"attitude_cubic": True})
+    many, outs2 = run_engine(t, acc, gyr, 51.2, edges=edges, settings={"attitude_cubic": True})
+    assert len(one.strides) > 10
+    assert one.strides == many.strides
+    assert one.trajectory_xy_m == many.trajectory_xy_m
+    assert [p for o in outs1 for p in o.poses] == [p for o in outs2 for p in o.poses]
+    mean_rate, _ = run_engine(t, acc, gyr, 51.2, settings={"attitude_cubic": False})
+    assert len(mean_rate.strides) == len(one.strides)
+    assert mean_rate.trajectory_xy_m != one.trajectory_xy_m

@@ -11,8 +11,11 @@ from shimmerlive.algorithms.ins import (
     Ins,
     InsNoise,
     StanceMeasurement,
+    _quat_from_rotvec,
+    _quat_mul,
     quat_from_gravity,
     quat_to_matrix,
+    rotation_increments,
     yaw_between,
 )
 
@@ -109,3 +112,79 @@ def test_rotation_matrices_match_the_explicit_formula() -> None:
         np.testing.assert_allclose(r, ref, rtol=0, atol=1e-14)
     assert quat_to_matrix(q[0]).shape == (3, 3)
     np.testing.assert_array_equal(quat_to_matrix(q.reshape(5, 10, 4)), R.reshape(5, 10, 3, 3))
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array(_quat_mul(tuple(a), tuple(b)))
+
+
+def _qexp(v: np.ndarray) -> np.ndarray:
+    return np.array(_quat_from_rotvec(v))
+
+
+def _angle_deg(qa: np.ndarray, qb: np.ndarray) -> float:
+    d = _qmul(np.array([qa[0], -qa[1], -qa[2], -qa[3]]), qb)
+    return 2.0 * math.degrees(math.asin(min(1.0, float(np.linalg.norm(d[1:])))))
+
+
+#: coning: a spin of B rad/s about the body x axis inside a turn of A rad/s about the vertical,
+#: q(t) = exp(A t ẑ) ⊗ exp(B t x̂), body rate ω(t) = (B, A sin Bt, A cos Bt)
+_A, _B = 3.0, 8.0
+
+
+def _coning(fs: float, seconds: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    t = np.arange(round(seconds * fs) + 1) / fs
+    w = np.stack([np.full_like(t, _B), _A * np.sin(_B * t), _A * np.cos(_B * t)], axis=1)
+    q_end = _qmul(_qexp(np.array([0.0, 0.0, _A * t[-1]])), _qexp(np.array([_B * t[-1], 0.0, 0.0])))
+    return t, w, q_end
+
+
+def _compose(inc: np.ndarray) -> np.ndarray:
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    for v in inc:
+        q = _qmul(q, _qexp(v))
+    return q
+
+
+def test_rotation_increments_reduce_to_the_classic_coning_term_for_a_linear_rate() -> None:
+    """A rate linear in time: the cubic through the samples is that line, and the increment is
+    the mean rate plus (ω₀ × ω₁) Δt² / 12 in every interval, the two ends included."""
+    dt = np.full(9, 0.02)
+    w = np.array([0.5, -1.0, 2.0]) + np.arange(10)[:, None] * np.array([0.3, 0.4, -0.2])
+    ref = 0.5 * (w[:-1] + w[1:]) * dt[:, None] + np.cross(w[:-1], w[1:]) * dt[:, None] ** 2 / 12
+    np.testing.assert_allclose(rotation_increments(w, dt), ref, rtol=0, atol=1e-15)
+    # a constant rate about a fixed axis: exactly ω Δt
+    wc = np.tile([1.0, 2.0, -0.5], (6, 1))
+    np.testing.assert_allclose(rotation_increments(wc, dt[:5]), wc[:5] * 0.02, rtol=0, atol=1e-16)
+
+
+def test_rotation_increments_follow_a_closed_form_coning_motion() -> None:
+    """Against the exact attitude of a coning motion after 1 s (8 rad/s spin, 3 rad/s turn):
+    third order in the sample interval, against second order for the mean rate alone."""
+    errs = {}
+    for fs in (51.2, 102.4, 204.8):
+        t, w, q_end = _coning(fs)
+        dt = np.diff(t)
+        mean_rate = _compose(0.5 * (w[:-1] + w[1:]) * dt[:, None])
+        cubic = _compose(rotation_increments(w, dt))
+        errs[fs] = (_angle_deg(q_end, mean_rate), _angle_deg(q_end, cubic))
+    assert errs[51.2][1] < 0.02 < 0.5 < errs[51.2][0]  # 0.008° against 0.7°
+    for lo, hi in ((51.2, 102.4), (102.4, 204.8)):
+        assert errs[lo][0] / errs[hi][0] == pytest.approx(4.0, rel=0.1)  # second order
+        assert errs[lo][1] / errs[hi][1] > 7.0  # third order
+
+
+def test_the_filter_uses_the_cubic_attitude_when_asked() -> None:
+    """The nominal attitude of a segment over the coning motion, with and without the cubic."""
+    t, w, q_end = _coning(51.2)
+    acc = np.tile([0.0, 0.0, G], (len(t), 1))
+    meas = StanceMeasurement(
+        start=len(t) - 3, stop=len(t), zupt_sigma_mps=0.01, gravity_sigma_mps2=0.3
+    )
+    got = {}
+    for cubic in (True, False):
+        ins = Ins(InsNoise(), cubic=cubic)
+        ins.start(acc[:5], np.zeros((5, 3)), still=True)
+        res = ins.segment(t, acc, w, meas)
+        got[cubic] = _angle_deg(q_end, res.quat_wxyz[-1])
+    assert got[True] < 0.02 < 0.5 < got[False]

@@ -118,6 +118,7 @@ class DefaultSettings:
     gyro_noise_dps_rthz: float = 0.3
     accel_bias_walk_mps2_rts: float = 1e-3
     gyro_bias_walk_dps_rts: float = 1e-3
+    attitude_cubic: bool = True
     # gait events and walks
     event_min_swing_rate_dps: float = 50.0
     baseline_min_s: float = 5.0
@@ -214,6 +215,7 @@ class DefaultEngine:
                 gyro_bias_walk_dps_rts=self.s.gyro_bias_walk_dps_rts,
             ),
             gravity_mps2=self.s.gravity_mps2,
+            cubic=self.s.attitude_cubic,
         )
         self.stance_phases: list[StancePhase] = []
         self.strides: list[Stride] = []

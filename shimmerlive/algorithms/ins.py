@@ -47,6 +47,7 @@ __all__ = [
     "StanceMeasurement",
     "quat_from_gravity",
     "quat_to_matrix",
+    "rotation_increments",
     "same_rotation_path",
     "yaw_between",
 ]
@@ -107,6 +108,8 @@ SCIPY_BATCH = 1000
 _ROT_TAKE = np.array([6, 5, 1, 2, 6, 3, 4, 0, 6])
 #: row and column of each element of R, row by row
 _ROT_I, _ROT_J = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2]), np.array([0, 1, 2, 0, 1, 2, 0, 1, 2])
+#: component orders of a cross product a × b = a_yzx b_zxy − a_zxy b_yzx
+_YZX, _ZXY = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 def quat_to_matrix(q: FloatArray) -> FloatArray:
@@ -134,6 +137,63 @@ def quat_to_matrix(q: FloatArray) -> FloatArray:
     np.subtract(w * w, (sq[0] + sq[1]) + sq[2], out=add[6])  # as numpy sums 3 values
     out += add[_ROT_TAKE]
     return np.ascontiguousarray(out.T).reshape(*q.shape[:-1], 3, 3)
+
+
+#: the coning terms of a Catmull-Rom rate (see :func:`rotation_increments`): the weights of
+#: the cross products of samples one, two and three apart
+_CONING_1 = (17.0 / 6720.0, 709.0 / 6720.0)
+_CONING_2 = -1.0 / 140.0
+_CONING_3 = 1.0 / 2240.0
+
+
+def rotation_increments(w: FloatArray, dt: FloatArray) -> FloatArray:
+    """Rotation vector of each sample interval, (n, 3), from the angular rates ``w`` (n+1, 3,
+    rad/s) at its ends and its neighbours.
+
+    The rate is taken as the Catmull-Rom cubic through the samples (at the two ends of the
+    segment the missing neighbour is extrapolated linearly), and the rotation vector is the
+    solution of Bortz's equation φ̇ = ω + ½ φ × ω to second order: φ = ∫ω + ½ ∫θ × ω with
+    θ(t) = ∫₀ᵗ ω. Both integrals are exact for the cubic:
+
+        ∫ω = Δt (−ω₋₁ + 13 ω₀ + 13 ω₁ − ω₂) / 24,
+        ½ ∫θ × ω = Δt² Σ k_ij ω_i × ω_j   (samples −1 … 2; k = 17/6720 for neighbours at
+                   the interval's edges, 709/6720 across it, −1/140 two apart, 1/2240 three
+                   apart),
+
+    which for a rate varying linearly reduces to the classic coning term (ω₀ × ω₁) Δt² / 12.
+    The local error is third order in Δt against second order for the mean rate of the
+    interval alone (½(ω₀ + ω₁) Δt): on a coning motion (8 rad/s spin inside a 3 rad/s turn) the
+    attitude after 1 s is 0.008° off at 51.2 Hz, against 0.7°. On real foot-mounted loops
+    resampled from 200 to 51.2 Hz, the heading of the last stride of the four 80–90 m walks
+    moved by −4.6 to −11.6° from the native rate's with the mean rate, and by −0.3 to +2.7°
+    with this (docs/results.md, validation (d)).
+
+    The neighbours come from the segment only (the missing ones extrapolated), so a segment's
+    increments do not depend on how the samples arrived in blocks.
+    """
+    n = len(w) - 1
+    if n < 2:
+        return 0.5 * (w[:-1] + w[1:]) * dt[:, None]
+    e = np.empty((3, n + 3))  # the rates as rows, one extrapolated sample at each end
+    e[:, 1:-1] = w.T
+    e[:, 0] = 2.0 * w[0] - w[1]
+    e[:, -1] = 2.0 * w[-1] - w[-2]
+    yzx, zxy = e[_YZX], e[_ZXY]
+
+    def cross(s: int) -> FloatArray:  # e_k × e_{k+s}, k = 0 … n + 2 − s
+        out: FloatArray = yzx[:, :-s] * zxy[:, s:] - zxy[:, :-s] * yzx[:, s:]
+        return out
+
+    x1, x2, x3 = cross(1), cross(2), cross(3)
+    cone = _CONING_1[0] * (x1[:, :-2] + x1[:, 2:])
+    cone += _CONING_1[1] * x1[:, 1:-1]
+    cone += _CONING_2 * (x2[:, :-1] + x2[:, 1:])
+    cone += _CONING_3 * x3
+    cone *= dt * dt
+    mean = 13.0 * (e[:, 1:-2] + e[:, 2:-1]) - e[:, :-3] - e[:, 3:]
+    mean *= dt / 24.0
+    mean += cone
+    return mean.T
 
 
 def same_rotation_path(n_a: int, n_b: int) -> bool:
@@ -280,9 +340,10 @@ class Ins:
         Local gravity magnitude.
     """
 
-    def __init__(self, noise: InsNoise, *, gravity_mps2: float = G) -> None:
+    def __init__(self, noise: InsNoise, *, gravity_mps2: float = G, cubic: bool = True) -> None:
         self.noise = noise
         self.g = gravity_mps2
+        self.cubic = cubic
         self.p = np.zeros(3)
         self.v = np.zeros(3)
         self.q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
@@ -357,7 +418,7 @@ class Ins:
         # nominal attitude: quaternion exponential map with the mean rate of each interval;
         # the increments (cos(θ/2), sin(θ/2)/θ · θ) are computed for all intervals at once and
         # only the (sequential) quaternion products run per sample
-        inc = 0.5 * (w[:-1] + w[1:]) * dt[:, None]
+        inc = rotation_increments(w, dt) if self.cubic else 0.5 * (w[:-1] + w[1:]) * dt[:, None]
         sq = inc * inc
         th2 = (sq[:, 0] + sq[:, 1]) + sq[:, 2]
         # series of cos(θ/2) and sin(θ/2)/θ (the two rows) below θ² = 2.5e-3; error below 1e-12

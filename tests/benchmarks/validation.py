@@ -687,7 +687,9 @@ def align_with_offset(
     return rigid_align_2d(est, ref), ref
 
 
-def gaitmap_rows() -> tuple[list[list[str]], list[list[str]], dict]:
+def gaitmap_rows(
+    settings: dict[str, Any] | None = None,
+) -> tuple[list[list[str]], list[list[str]], dict]:
     ref = gaitmap_reference()
     markers = _mocap_heel()
     rows, path_rows = [], []
@@ -696,7 +698,9 @@ def gaitmap_rows() -> tuple[list[list[str]], list[list[str]], dict]:
         inp = gaitmap_input(rate if rate < GAITMAP_RATE_HZ else None)
         for info in inp.infos:
             foot = foot_of(info.device)
-            run = run_preset("default", replace(info, sample_rate_hz=rate), inp.blocks[info.device])
+            run = run_preset(
+                "default", replace(info, sample_rate_hz=rate), inp.blocks[info.device], (), settings
+            )
             if run.result is None:
                 rows.append([f"{rate:g}", foot, f"not available: {run.error}"] + [""] * 5)
                 continue
@@ -759,7 +763,9 @@ def loop_files(data_dir: str | None) -> list[Path]:
     return sorted(Path(d).glob("SensorConnectData_*.csv"))
 
 
-def loop_rows(files: Sequence[Path]) -> tuple[list[list[str]], dict]:
+def loop_rows(
+    files: Sequence[Path], settings: dict[str, Any] | None = None
+) -> tuple[list[list[str]], dict]:
     """Closure of the default preset and of RtsKalman on the same resampled samples."""
     from shimmerlive.sources.base import InputOptions
     from shimmerlive.sources.detect import open_source
@@ -772,6 +778,7 @@ def loop_rows(files: Sequence[Path]) -> tuple[list[list[str]], dict]:
         acc = tuple(c for c in cols if c.endswith("scaledAccelX") or c.endswith("scaledAccelY")
                     or c.endswith("scaledAccelZ"))  # fmt: skip
         gyr = tuple(c for c in cols if c.endswith(("scaledGyroX", "scaledGyroY", "scaledGyroZ")))
+        native_strides: list = []
         for rate in (None, 51.2):
             opts = InputOptions(
                 csv_time="Time", csv_acc=acc, csv_gyro=gyr, acc_unit="g", gyro_unit="rad/s",
@@ -783,11 +790,16 @@ def loop_rows(files: Sequence[Path]) -> tuple[list[list[str]], dict]:
             src = open_source(str(f), replace(opts, resample_hz=target))
             blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
             info = replace(src.devices[0], placement="foot", sample_rate_hz=target)
-            run = run_preset("default", info, blocks)
+            run = run_preset("default", info, blocks, (), settings or None)
             repeated = getattr(probe, "repeated_timestamps", 0)
             if run.result is None or not run.result.walks:
-                rows.append([f.name, f"{target:g}", "failed", run.error] + [""] * 4)
+                rows.append([f.name, f"{target:g}", "failed", run.error] + [""] * 5)
                 continue
+            if rate is None:
+                native_strides = run.result.strides
+                against = "–"
+            else:
+                against = _against_native(run.result.strides, native_strides)
             tr = np.array([(x, y) for _, x, y in run.result.trajectory_xy_m])
             dist = sum(s.length_m for s in run.result.strides)
             closure = float(np.linalg.norm(tr[-1] - tr[0]))
@@ -802,6 +814,7 @@ def loop_rows(files: Sequence[Path]) -> tuple[list[list[str]], dict]:
                     f"{dist:.1f}",
                     f"{closure:.2f} m, {100 * closure / dist:.2f} %",
                     err or f"{rts_closure:.2f} m, {100 * rts_closure / dist:.2f} %",
+                    against,
                 ]
             )
             summary[(f.name, target)] = (
@@ -809,6 +822,20 @@ def loop_rows(files: Sequence[Path]) -> tuple[list[list[str]], dict]:
                 100 * rts_closure / dist if not err else math.nan,
             )
     return rows, summary
+
+
+def _against_native(strides: Sequence[Any], native: Sequence[Any]) -> str:
+    """The 51.2 Hz strides against those at the native rate of the same walk: the last
+    stride's heading difference and the RMS distance of the stride ends after the best rigid
+    2D fit (the native rate as the reference: what resampling costs)."""
+    n = min(len(strides), len(native))
+    if n < 2 or len(strides) != len(native):
+        return f"strides differ ({len(strides)} against {len(native)})"
+    dh = (strides[n - 1].heading_deg - native[n - 1].heading_deg + 180.0) % 360.0 - 180.0
+    a = np.array([s.position_xy_m for s in native[:n]])
+    fit = rigid_align_2d(np.array([s.position_xy_m for s in strides[:n]]), a)
+    rms = float(np.sqrt(np.mean(np.sum((fit - a) ** 2, axis=1))))
+    return f"{dh:+.1f}°, {rms:.2f} m"
 
 
 LOOP_HEADER = [
@@ -819,6 +846,7 @@ LOOP_HEADER = [
     "distance (m)",
     "default preset: closure",
     "RtsKalman (same samples): closure",
+    "against the native rate: last heading, path RMS",
 ]
 
 
@@ -959,7 +987,7 @@ def main() -> int:
         print(parts[-1], flush=True)
     if args.only in (None, "real"):
         try:
-            srows, prow, _ = gaitmap_rows()
+            srows, prow, _ = gaitmap_rows(settings or None)
             parts.append(
                 "### (c) gaitmap's real walk at three rates\n\n"
                 "Both feet, instep, 2 × 20 m with a turn, 204.8 Hz as recorded and brought to "
@@ -1007,7 +1035,7 @@ def main() -> int:
                 f"`{LOOP_ENV}`; docs/results.md says where to get it)"
             )
         else:
-            lrows, _ = loop_rows(files)
+            lrows, _ = loop_rows(files, settings)
             parts.append(
                 "### (d) Real loop walks (MicroStrain foot IMU, another lab)\n\n"
                 f"{len(files)} walks round rectangular circuits that end where they start; "
@@ -1015,7 +1043,11 @@ def main() -> int:
                 "grid by `--resample` at the native rate and at 51.2 Hz. Closure = distance "
                 "from the first to the last position, in % of the preset's distance (sum of "
                 "stride lengths) for both methods; RtsKalman runs on the same resampled "
-                "samples.\n\n" + markdown_table(LOOP_HEADER, lrows)
+                "samples. The last column compares the preset's 51.2 Hz strides with its own "
+                "strides at the native rate (heading of the last stride, RMS distance of the "
+                "stride ends after the best rigid 2D fit): what the lower rate costs, without "
+                "assuming that the walk ends where it started.\n\n"
+                + markdown_table(LOOP_HEADER, lrows)
             )
         print(parts[-1], flush=True)
     text = "\n\n".join(parts)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
 import subprocess
 import sys
 import textwrap
@@ -176,6 +177,7 @@ def main() -> int:
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
 
+    load_before = os.getloadavg()[0]
     ses = sim_session(1)
     n = sum(len(b) for b in ses.blocks)
     live = rechunk(ses.blocks, 51)
@@ -229,8 +231,9 @@ def main() -> int:
     ]
     t_text = (
         f"Simulated `thesis` session, {n} samples (51.2 Hz, 11.7 min), decoded from Shimmer3 "
-        f"packets; best of {args.repeat}; engine outputs dropped (no sinks).\n\n"
-        + markdown_table(t_header, rows)
+        f"packets; best of {args.repeat}; engine outputs dropped (no sinks). Load average of "
+        f"the machine (1 min): {load_before:.1f} before, {os.getloadavg()[0]:.1f} after the "
+        f"throughput runs, on {os.cpu_count()} cores.\n\n" + markdown_table(t_header, rows)
     )
 
     s_rows = []

@@ -42,3 +42,12 @@ def test_without_host_times_nothing_is_known():
     clock = ClockMap()
     clock.add(SampleBlock("x", np.arange(5.0), np.arange(5), {}))
     assert not clock.known("x") and clock.summary("x") is None
+
+
+def test_no_drift_is_reported_over_a_short_span():
+    clock = ClockMap()
+    for block in _blocks("left", drift_ppm=50.0, start_host_s=1.8e9, seconds=20.0):
+        clock.add(block)
+    summary = clock.summary("left")
+    assert summary is not None and summary["drift_ppm"] is None
+    assert summary["span_s"] == pytest.approx(20.0, abs=0.1) and summary["residual_ms"] < 20

@@ -570,5 +570,8 @@ def test_a_hang_up_session_replays_and_processes_as_it_ran_live(tmp_path: Path) 
     clocks = [x["devices"][0]["clock"] for x in reports]
     for c in clocks[1:]:
         assert c["samples"] == clocks[0]["samples"]
-        for key in ("drift_ppm", "residual_ms"):
-            assert c[key] == pytest.approx(clocks[0][key], rel=1e-9)
+        for key in ("span_s", "drift_ppm", "residual_ms"):
+            if clocks[0][key] is None:  # a drift over less than a minute is not reported
+                assert c[key] is None
+            else:
+                assert c[key] == pytest.approx(clocks[0][key], rel=1e-9)

@@ -307,3 +307,39 @@ def test_the_run_keeps_the_last_seconds_and_counts_gaps_and_changes(counting_pre
     assert (status.gaps, status.gap_samples, status.samples) == ({"a": 1}, {"a": 21}, {"a": 500})
     assert change in sink.items  # a calibration change reaches the sinks like a label
     assert end.report["devices"][0]["link_gaps"] == 1
+
+
+def test_a_calibration_written_to_a_live_unit_is_read_back_and_recorded_in_order():
+    """The panel's "Write to the unit": the unit's reader writes it between two reads, the
+    unit keeps it, and the change reaches the outputs even when the run is stopped right after
+    (what a unit hands over at its stop is analysed and recorded, not dropped)."""
+    from shimmerlive.compose import RunOptions, build_live_run
+    from shimmerlive.device.calibration import Calibration, parse_all_calibration
+    from shimmerlive.errors import UsageError
+    from shimmerlive.records import CalibrationChange
+
+    sink = RecordingSink()
+    run = build_live_run(
+        RunOptions(simulate="demo", speed=10.0, duration_s=20.0, extra_sinks=(sink,))
+    )
+    run.start()
+    try:
+        deadline = time.monotonic() + 30
+        while run.recent(run.devices[0].device, 1.0) is None:
+            assert time.monotonic() < deadline
+            run.poll(0.05)
+        device = run.devices[0].device
+        with pytest.raises(UsageError, match="is not a connected unit"):
+            run.write_calibration("nobody", {})
+        info = run.devices[0]
+        old = parse_all_calibration(info.calibration, ranges=dict(info.ranges))["gyro"]
+        new = Calibration(np.array([3.0, -2.0, 1.0]), old.sensitivity, old.alignment)
+        change = run.write_calibration(device, {"gyro": new})
+    finally:
+        run.stop()
+        run.finish()
+
+    assert isinstance(change, CalibrationChange) and change.device == device
+    assert change.calibration  # the unit's whole calibration as read back from it
+    assert change in sink.items
+    assert parse_all_calibration(change.calibration, ranges=dict(info.ranges))["gyro"] == new

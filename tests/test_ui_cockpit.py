@@ -17,7 +17,7 @@ from shimmerlive.cockpit.protocol import Protocol
 from shimmerlive.cockpit.verdict import THESIS_WARNING, summarise_walk
 from shimmerlive.device.calibration import SENSORS, default_calibration
 from shimmerlive.errors import UsageError
-from shimmerlive.records import Label, SampleBlock, Stride, Walk
+from shimmerlive.records import CalibrationChange, Label, SampleBlock, Stride, Walk
 from shimmerlive.sim import load_scenario, simulate
 from shimmerlive.sources.recording import read_recording
 from shimmerlive.ui.bridge import IDLE, STREAMING
@@ -155,6 +155,12 @@ def test_a_protocol_through_the_panel_gives_a_row_and_a_verdict_per_walk(
         ("walk 100 ppm #1", 100.0, 16.0),
     ]
     assert [s.verdict for s in rows] == ["valid", "valid"], [s.reasons for s in rows]
+    # the beats the panel's metronome gave are in the run: each walk's cadence from its beats
+    assert [s.metronome_ppm for s in rows] == [
+        pytest.approx(70.0, rel=0.02),
+        pytest.approx(100.0, rel=0.02),
+    ]
+    assert all(s.metronome_beats >= 3 for s in rows), [s.metronome_beats for s in rows]
     table = panel.walk_table
     assert table.rowCount() == 2 and table.value(1, "verdict") == "valid"
     assert table.value(0, "target") == "70" and table.value(0, "distance m").endswith("/ 16")
@@ -188,13 +194,16 @@ def test_a_walk_with_a_hang_up_gets_attention_with_the_reason(panel, qtbot, tmp_
 
     panel.base = SessionChoice(faults=f"hangup@{hang_at:.1f}+1")
     assert panel.protocol.load(str(protocol))
-    panel.connection.select_simulated(str(scenario), speed=10.0)
+    # the host's reconnection takes wall time (0.25 s back-off and more on a loaded machine),
+    # which the emulator multiplies by its speed in lost sensor time: at 5× the gap stays short
+    # enough to leave the walk its 10 strides, as a real 1 s hang-up would
+    panel.connection.select_simulated(str(scenario), speed=5.0)
     panel.recording.set_path(str(tmp_path / "hang.mcap"))
     _run_protocol(qtbot, panel, truth, stop=True)  # the operator stops in the last baseline
     assert panel.controller.last_error is None
     first, second = panel.summaries
     assert first.verdict == "valid", first.reasons
-    assert second.verdict == "attention"
+    assert second.verdict == "attention", second.reasons
     assert any("link gap" in reason for reason in second.reasons), second.reasons
 
 
@@ -344,12 +353,19 @@ def test_the_calibration_dialog_takes_the_faces_and_saves_for_the_unit(qtbot, tm
             {"accel_wr": acc[sl], "gyro": gyr[sl]},
         )
 
+    written = []
+
+    def write(cals):  # the unit's reader writes them and hands back its change
+        written.append(cals)
+        return CalibrationChange("right", 1.0, b"", "written to the unit: accel_wr")
+
     dialog = CalibrationDialog(
         "right",
         "Shimmer_7B2D",
         in_force,
         fetch,
         record=changes.append,
+        write=write,
         store_folder=str(tmp_path),
         interval_ms=5,
     )
@@ -368,6 +384,16 @@ def test_the_calibration_dialog_takes_the_faces_and_saves_for_the_unit(qtbot, tm
     dialog.new = dict(in_force)
     dialog.load_saved()
     assert dialog.changed_sensors == ["accel_wr"]
+    assert dialog.write_button.isEnabled()
+    dialog.write_button.click()
+    assert (
+        list(written[0]) == ["accel_wr"] and dialog.in_force["accel_wr"] == written[0]["accel_wr"]
+    )
+    assert "written to the unit" in dialog.message.text()
+    assert len(changes) == 1  # the run records the unit's own change, not a second one
+    qtbot.wait(50)  # more polls: the used faces do not correct the written calibration again
+    assert dialog.changed_sensors == [] and not dialog.write_button.isEnabled()
+    assert not any(box.isChecked() for box in dialog.face_boxes.values())
     dialog.done(0)
 
 
@@ -424,3 +450,25 @@ def test_panel_command_takes_port_and_session_options(monkeypatch):
     assert cli.main(["panel", "--subject", "Anna"]) == 2
     assert cli.main(["panel", "--protocol", "nope.toml"]) == 3
     assert Protocol.load("thesis").name == "thesis"
+
+
+@pytest.mark.parametrize("keep", [False, True])
+def test_the_viewer_closes_with_the_panel_unless_kept(qtbot, tmp_path, monkeypatch, keep):
+    from shimmerlive.sinks import viewer as viewer_mod
+
+    fake = tmp_path / "fake-viewer"
+    fake.write_text(f"#!{sys.executable}\nimport time\ntime.sleep(30)\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(viewer_mod, "rerun_binary", lambda: str(fake))
+    monkeypatch.setattr(viewer_mod, "_shared", None)
+    shared = viewer_mod.shared_viewer()
+    shared.ensure_running()  # as the first Start with the viewer would
+    p = ControlPanel(list_ports=lambda: [], interval_ms=40, metronome=Metronome(audio=False))
+    qtbot.addWidget(p)
+    p.connection.keep_viewer.setChecked(keep)
+    try:
+        p.close()
+        assert shared.running is keep
+        assert (viewer_mod._shared is shared) is keep
+    finally:
+        shared.terminate()

@@ -25,6 +25,9 @@ from shimmerlive.algorithms.gait_params import (
 )
 from shimmerlive.records import DeviceInfo, SampleBlock, Stride, Walk
 
+#: the shortest span of sensor time over which a clock drift is reported (s)
+MIN_DRIFT_SPAN_S = 60.0
+
 
 @dataclass
 class _Fit:
@@ -38,11 +41,13 @@ class _Fit:
     shh: float = 0.0
     t0: float | None = None
     h0: float | None = None
+    t_last: float = 0.0
 
     def add(self, t: np.ndarray, h: np.ndarray) -> None:
         if self.t0 is None:
             self.t0, self.h0 = float(t[0]), float(h[0])
         assert self.h0 is not None
+        self.t_last = float(t[-1])
         x, y = t - self.t0, h - self.h0
         self.n += len(x)
         self.st += float(x.sum())
@@ -99,7 +104,9 @@ class ClockMap:
         return fit.t0 + (host_s - fit.h0 - offset) / rate if rate else math.nan
 
     def summary(self, device: str) -> dict[str, Any] | None:
-        """Drift (ppm) and residual (ms, RMS) of the device clock against the host's."""
+        """Drift (ppm) and residual (ms, RMS) of the device clock against the host's, over
+        ``span_s`` of sensor time. Under :data:`MIN_DRIFT_SPAN_S` the drift is ``None``: tens
+        of ms of Bluetooth jitter over a short span would read as hundreds of ppm."""
         fit = self.fits.get(device)
         if fit is None or fit.n < 3:
             return None
@@ -114,9 +121,11 @@ class ClockMap:
             + 2 * offset * rate * fit.st
             + rate**2 * fit.stt
         )
+        span = fit.t_last - (fit.t0 or 0.0)
         return {
             "samples": n,
-            "drift_ppm": (rate - 1.0) * 1e6,
+            "span_s": span,
+            "drift_ppm": (rate - 1.0) * 1e6 if span >= MIN_DRIFT_SPAN_S else None,
             "residual_ms": 1e3 * math.sqrt(max(rss, 0.0) / n),
         }
 

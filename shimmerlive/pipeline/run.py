@@ -28,6 +28,7 @@ through an unbounded side queue, so a label from the GUI never blocks.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import logging
 import math
@@ -46,7 +47,7 @@ import numpy as np
 from shimmerlive.algorithms import DeviceResult, EngineOutput
 from shimmerlive.algorithms.still import StillCheck, check_still
 from shimmerlive.device.unit import streamed_sensors
-from shimmerlive.errors import InputError, OutputError, ShimmerliveError, UsageError
+from shimmerlive.errors import DeviceTimeout, InputError, OutputError, ShimmerliveError, UsageError
 from shimmerlive.pipeline.bilateral import ClockMap, clock_summaries, walk_parameters
 from shimmerlive.pipeline.clipping import ClipCounter
 from shimmerlive.pipeline.processor import Processor
@@ -67,6 +68,7 @@ from shimmerlive.sinks.base import EXIT_CODES, OUTPUT_FAILED_EXIT, RunContext, R
 from shimmerlive.sources.base import Source
 
 if TYPE_CHECKING:
+    from shimmerlive.device.calibration import Calibration
     from shimmerlive.device.session import RawSinkItem
 
 logger = logging.getLogger(__name__)
@@ -593,6 +595,37 @@ class Run:
         self._control.put(change)
         return change
 
+    def write_calibration(
+        self, device: str, calibrations: Mapping[str, Calibration], timeout_s: float = 15.0
+    ) -> CalibrationChange:
+        """Write ``calibrations`` (per sensor) to a live unit and read them back (any thread;
+        waits at most ``timeout_s``). The unit's reader thread does it between two reads; the
+        change it hands out is recorded in order with the samples, and the new calibration is
+        in force from then on. Raises :class:`UsageError` for a unit that is not a live one
+        (a file, a simulation) and the unit's :class:`DeviceError` when it refuses."""
+        for source in self.sources:
+            call = getattr(source, "call", None)
+            if call is None or device not in {d.device for d in source.devices}:
+                continue
+            future = call(lambda session: session.write_calibration(calibrations))
+            try:
+                change: CalibrationChange = future.result(timeout=timeout_s)
+            except concurrent.futures.TimeoutError:
+                future.cancel()
+                raise DeviceTimeout(
+                    f"{device}: the unit did not take the calibration within {timeout_s:.0f} s; "
+                    "check the link and write it again"
+                ) from None
+            except concurrent.futures.CancelledError:
+                raise UsageError(
+                    f"{device}: the unit stopped streaming before the calibration was written"
+                ) from None
+            return change
+        raise UsageError(
+            f"{device} is not a connected unit: a calibration can only be written to a unit "
+            "streaming over a port (save it for the unit instead)"
+        )
+
     # -- the processing thread -------------------------------------------------------------
 
     def _open_sinks(self) -> None:
@@ -766,7 +799,9 @@ class Run:
             return
         beats = [b for b in self._beats if walk.start_s <= b.t_s <= walk.end_s]
         if len(beats) >= 2:
-            span_s = beats[-1].t_s - beats[0].t_s
+            # the cadence as given, on the host's clock (a simulated unit sped up runs its
+            # sensor time faster than the metronome beats)
+            span_s = (beats[-1].host_time_ns - beats[0].host_time_ns) * 1e-9
             given = 60.0 * (len(beats) - 1) / span_s if span_s > 0 else None
             summary = replace(summary, metronome_ppm=given, metronome_beats=len(beats))
         with self._status_lock:

@@ -80,6 +80,15 @@ def _put(q: queue.Queue[Any], item: Any, stopping: threading.Event) -> bool:
     return False
 
 
+def _put_within(q: queue.Queue[Any], item: Any, timeout_s: float) -> bool:
+    """Put, waiting at most ``timeout_s`` for room (False: the consumer is gone)."""
+    try:
+        q.put(item, timeout=timeout_s)
+    except queue.Full:
+        return False
+    return True
+
+
 def _item_time(item: SourceItem) -> float | None:
     """The sensor time an item is paced by (a label or gap at its start)."""
     if isinstance(item, SampleBlock):
@@ -112,6 +121,9 @@ class SourceReader(Worker):
         self._clock = clock
         self._sleep = sleep
         self.items_read = 0
+        #: a unit hands over what it received up to its stop (``request_stop``), which is in
+        #: its recording: that tail is analysed too; a file's reading simply ends at a stop
+        self.drain = getattr(source, "request_stop", None) is not None
 
     def _pace(self, t_first: float, wall_first: float, t_item: float) -> None:
         assert self.speed is not None
@@ -136,14 +148,17 @@ class SourceReader(Worker):
         items: Iterator[SourceItem] = iter(self.source.items())
         try:
             for item in items:
-                if self.stopping.is_set():
+                stopping = self.stopping.is_set()
+                if stopping and not self.drain:
                     break
                 t_item = _item_time(item)
-                if self.speed is not None and t_item is not None:
+                if self.speed is not None and t_item is not None and not stopping:
                     if t_first is None:
                         t_first, wall_first = t_item, self._clock()
                     self._pace(t_first, wall_first, t_item)
-                if not _put(self.out, item, self.stopping):
+                if not _put(self.out, item, self.stopping) and not (
+                    self.drain and _put_within(self.out, item, 5.0)
+                ):
                     break
                 self.items_read += 1
         except BaseException as exc:

@@ -163,3 +163,11 @@ def shared_viewer() -> Viewer:
     if _shared is None:
         _shared = Viewer()
     return _shared
+
+
+def close_shared_viewer() -> None:
+    """End this process's viewer, if one was started (the panel closes it with its window)."""
+    global _shared
+    if _shared is not None:
+        _shared.terminate()
+        _shared = None

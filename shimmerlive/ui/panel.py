@@ -18,8 +18,16 @@ from shimmerlive.cockpit.session_record import SessionRecord
 from shimmerlive.cockpit.verdict import THESIS_WARNING, assess_walk, summarise_walk
 from shimmerlive.compose import PLACEMENTS
 from shimmerlive.device.calibration import Calibration, parse_all_calibration
-from shimmerlive.errors import ShimmerliveError
-from shimmerlive.records import CalibrationChange, Label, SampleBlock, Stride, Walk, WalkSummary
+from shimmerlive.errors import ShimmerliveError, UsageError
+from shimmerlive.records import (
+    CalibrationChange,
+    Label,
+    MetronomeBeat,
+    SampleBlock,
+    Stride,
+    Walk,
+    WalkSummary,
+)
 from shimmerlive.ui.bridge import (
     CONNECTING,
     IDLE,
@@ -136,6 +144,7 @@ class ControlPanel(QtWidgets.QWidget):
         self.labels = LabelBox()
         self.protocol = ProtocolBox()
         self.metronome = MetronomeBox(metronome)
+        self.metronome.beat_given.connect(self._beat_given)
         self.status_table = StatusTable()
         self.walk_table = WalkTable()
         self.walk_note = QtWidgets.QLabel("")
@@ -149,7 +158,6 @@ class ControlPanel(QtWidgets.QWidget):
         self.message.setStyleSheet("color: #b00020; font-weight: bold;")
         self.auto_name = auto_name
         self.calibration_folder = calibration_folder
-        self.calibration_writer: Callable[[str, bytes], None] | None = None
         self.record: SessionRecord | None = None  # the record of the run in progress / last
         self.summaries: list[WalkSummary] = []
         self.dialog: CalibrationDialog | None = None
@@ -364,6 +372,20 @@ class ControlPanel(QtWidgets.QWidget):
             )
         self.metronome.follow(label)
 
+    def _beat_given(self, beat: Any, ppm: float) -> None:
+        """Record each beat the metronome gave in the run, for the cadence against the beat."""
+        run = self.controller.run
+        if run is None or self.controller.state != STREAMING:
+            return
+        run.inject(
+            MetronomeBeat(
+                host_time_ns=int(beat.wall_ns),
+                ppm=ppm,
+                index=int(beat.index),
+                audible=bool(beat.audible),
+            )
+        )
+
     def _show_label(self, label: Label) -> None:
         self.labels.show_label(label)
 
@@ -521,6 +543,12 @@ class ControlPanel(QtWidgets.QWidget):
         run.inject(change)
         self.calibration.show_recorded(change)
 
+    def _write_calibration(self, device: str, cals: dict[str, Calibration]) -> CalibrationChange:
+        run = self.controller.run
+        if run is None:
+            raise UsageError("the run has ended: start streaming again to write the calibration")
+        return run.write_calibration(device, cals)
+
     def open_calibration(self, device: str | None = None) -> CalibrationDialog | None:
         """Open the calibration dialog for one unit (the first, or the one asked for)."""
         devices = self._devices()
@@ -540,14 +568,15 @@ class ControlPanel(QtWidgets.QWidget):
         if not in_force:
             self.show_error(f"{info.device}: its calibration is unknown; reconnect the unit")
             return None
-        writer = self.calibration_writer
         dev = info.device
+        run = self.controller.run
+        live = run is not None and any(hasattr(src, "call") for src in run.sources)
         self.dialog = CalibrationDialog(
             dev,
             info.name or dev,
             in_force,
             lambda: self._recent(dev, 1.0),
-            write=None if writer is None else (lambda payload: writer(dev, payload)),
+            write=(lambda cals: self._write_calibration(dev, cals)) if live else None,
             record=self._record_change,
             store_folder=self.calibration_folder,
             parent=self,
@@ -564,4 +593,8 @@ class ControlPanel(QtWidgets.QWidget):
         self.metronome.stop()
         self.controller.shutdown()
         self.metronome.shutdown()
+        if not self.connection.keep_viewer.isChecked():
+            from shimmerlive.sinks.viewer import close_shared_viewer
+
+            close_shared_viewer()
         super().closeEvent(event)

@@ -88,6 +88,9 @@ class ConnectionBox(QtWidgets.QGroupBox):
         for r in RATES_HZ:
             self.rate.addItem(f"{r:g} Hz", r)
         self.viewer = QtWidgets.QCheckBox("Open the Rerun viewer")
+        self.viewer.setToolTip("one viewer for every run of this panel, each run a recording")
+        self.keep_viewer = QtWidgets.QCheckBox("keep it open after the panel")
+        self.keep_viewer.setToolTip("otherwise the viewer closes with the panel")
 
         ports_row = QtWidgets.QHBoxLayout()
         ports_row.addWidget(self.use_ports, 1)
@@ -101,6 +104,7 @@ class ConnectionBox(QtWidgets.QGroupBox):
         rate_row.addWidget(QtWidgets.QLabel("Rate"))
         rate_row.addWidget(self.rate, 1)
         rate_row.addWidget(self.viewer)
+        rate_row.addWidget(self.keep_viewer)
         typed_row = QtWidgets.QHBoxLayout()
         typed_row.addWidget(self.port_edit, 1)
         typed_row.addWidget(self.add_port_button)
@@ -912,6 +916,8 @@ class MetronomeBox(QtWidgets.QGroupBox):
     is heard. The panel starts it with each walk step that has a target cadence."""
 
     _beat = Signal(object)  # Beat, from the metronome's thread
+    #: each beat given, on the GUI thread: (Beat, its cadence in steps/min)
+    beat_given = Signal(object, float)
 
     def __init__(
         self,
@@ -986,7 +992,8 @@ class MetronomeBox(QtWidgets.QGroupBox):
         if not on:
             self.stop()
 
-    def _flash(self, _beat: object) -> None:
+    def _flash(self, beat: object) -> None:
+        self.beat_given.emit(beat, float(self.metronome.ppm or 0.0))
         self.beats_shown += 1
         self._light(True)
         self._dim.start(120)
@@ -1130,8 +1137,9 @@ class CalibrationDialog(QtWidgets.QDialog):
 
     ``fetch()`` returns the unit's recent samples (a :class:`SampleBlock`, any length; only
     samples newer than those seen are used). ``in_force`` is the unit's calibration per sensor.
-    ``write`` (optional) writes an 84-byte calibration payload to the unit; without it, writing
-    is not offered. ``record`` (optional) records a :class:`CalibrationChange` in the session.
+    ``write`` (optional) writes the changed sensors' calibrations to the unit and returns the
+    :class:`CalibrationChange` the unit's reader records; without it, writing is not offered.
+    ``record`` (optional) records a :class:`CalibrationChange` in the session.
     """
 
     def __init__(
@@ -1141,7 +1149,7 @@ class CalibrationDialog(QtWidgets.QDialog):
         in_force: dict[str, Calibration],
         fetch: Callable[[], SampleBlock | None],
         *,
-        write: Callable[[bytes], None] | None = None,
+        write: Callable[[dict[str, Calibration]], CalibrationChange] | None = None,
         record: Callable[[CalibrationChange], None] | None = None,
         store_folder: str | None = None,
         interval_ms: int = 100,
@@ -1344,19 +1352,24 @@ class CalibrationDialog(QtWidgets.QDialog):
         self._show()
 
     def write_to_unit(self) -> None:
-        if self.write is None:
-            return
-        if len(self.new) != 4:
-            self.message.setText("the unit's calibration needs all four sensors; read it first")
+        if self.write is None or not self.changed_sensors:
             return
         try:
-            self.write(all_calibration_bytes(dict(self.new)))
+            change = self.write({s: self.new[s] for s in self.changed_sensors})
         except ShimmerliveError as exc:
-            self.message.setText(str(exc))
+            self.message.setText(f"not written: {exc}")
             return
+        # the run records the unit's own change (read back from it): not recorded twice here
+        self.changes.append(change)
         self.in_force = dict(self.new)
-        self._change("written to the unit")
-        self.message.setText("written to the unit: in force from now on")
+        # the faces and turns were measured through the old calibration, which their result
+        # corrects: they are used up, or the next poll would correct the new one again
+        self.accel = {}
+        self.gyro = GyroTurnCalibration()
+        self.message.setText(
+            "written to the unit and read back: in force from now on (calibrating again "
+            "starts from the first face)"
+        )
         self._show()
 
     def done(self, result: int) -> None:

@@ -443,8 +443,9 @@ def test_panel_command_takes_port_and_session_options(monkeypatch):
     monkeypatch.setattr("shimmerlive.ui.run_panel", fake_run_panel)
     monkeypatch.setenv("QT_QPA_PLATFORM", "offscreen")
     argv = ["panel", "--port", "right=/dev/rfcomm0", "--port", "COM5", "--subject", "S02"]
-    assert cli.main([*argv, "--protocol", "free", "--operator", "op"]) == 0
+    assert cli.main([*argv, "--protocol", "free", "--operator", "op", "--lsl"]) == 0
     assert seen["base"].ports == (("right", "/dev/rfcomm0"), ("dev2", "COM5"))
+    assert seen["base"].lsl is True
     assert seen["session"].subject == "S02" and seen["session"].operator == "op"
     assert seen["protocol"] == "free" and seen["auto_name"] is True
     assert cli.main(["panel", "--subject", "Anna"]) == 2
@@ -472,3 +473,15 @@ def test_the_viewer_closes_with_the_panel_unless_kept(qtbot, tmp_path, monkeypat
         assert (viewer_mod._shared is shared) is keep
     finally:
         shared.terminate()
+
+
+def test_the_lsl_box_starts_from_the_command_line_and_goes_into_the_run(qtbot):
+    from shimmerlive.ui.session import SessionChoice
+
+    p = ControlPanel(
+        base=SessionChoice(lsl=True), list_ports=lambda: [], metronome=Metronome(audio=False)
+    )
+    qtbot.addWidget(p)
+    assert p.connection.lsl.isChecked() and p.choice().lsl is True
+    p.connection.lsl.setChecked(False)
+    assert p.choice().lsl is False

@@ -54,6 +54,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--save", metavar="FILE.rrd", help="also write a Rerun recording of each run")
     p.add_argument("--preset", choices=("default", "thesis"), default="default")
+    p.add_argument(
+        "--lsl",
+        action="store_true",
+        help="tick 'Stream to LSL': LSL outlets for every run, and markers from other LSL "
+        "streams as session labels (docs/lsl.md)",
+    )
     p.add_argument("--start", action="store_true", help="start streaming at once")
     p.add_argument(
         "--screenshot",
@@ -98,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
         rrd_path=args.save,
         preset=args.preset,
         viewer=has_display() and args.screenshot is None,
+        lsl=args.lsl,
     )
     run = run_panel(
         base,

@@ -252,6 +252,7 @@ class ControlPanel(QtWidgets.QWidget):
             if i >= 0:
                 self.connection.rate.setCurrentIndex(i)
         self.connection.viewer.setChecked(base.viewer)
+        self.connection.lsl.setChecked(base.lsl)
         self.recording.set_path(base.record_path)
         if base.record_path is None:
             self.recording.path_edit.setText("session.mcap")
@@ -303,6 +304,7 @@ class ControlPanel(QtWidgets.QWidget):
             rate_hz=conn.rate_hz(),
             record_path=self.recording.path(),
             viewer=conn.viewer.isChecked(),
+            lsl=conn.lsl.isChecked(),
             metadata=metadata,
             session=session,
             placement=placement,

@@ -91,6 +91,11 @@ class ConnectionBox(QtWidgets.QGroupBox):
         self.viewer.setToolTip("one viewer for every run of this panel, each run a recording")
         self.keep_viewer = QtWidgets.QCheckBox("keep it open after the panel")
         self.keep_viewer.setToolTip("otherwise the viewer closes with the panel")
+        self.lsl = QtWidgets.QCheckBox("Stream to LSL")
+        self.lsl.setToolTip(
+            "Lab Streaming Layer outlets (IMU per unit, gait, labels) and markers from other "
+            "LSL streams as session labels (docs/lsl.md)"
+        )
 
         ports_row = QtWidgets.QHBoxLayout()
         ports_row.addWidget(self.use_ports, 1)
@@ -105,6 +110,7 @@ class ConnectionBox(QtWidgets.QGroupBox):
         rate_row.addWidget(self.rate, 1)
         rate_row.addWidget(self.viewer)
         rate_row.addWidget(self.keep_viewer)
+        rate_row.addWidget(self.lsl)
         typed_row = QtWidgets.QHBoxLayout()
         typed_row.addWidget(self.port_edit, 1)
         typed_row.addWidget(self.add_port_button)

@@ -125,6 +125,13 @@ class DeviceSource:
     def items(self) -> Iterator[SourceItem]:
         if not self.devices:
             self.connect()
+        # the framing holds the newest packet back until the next one confirms its end (the
+        # stop hands it over), so the last sample of a timed stream never arrives by itself:
+        # the stream ends when the sample before it has come
+        stop_at_s = None
+        if self.duration_s is not None:
+            rate = self.devices[0].sample_rate_hz or 0.0
+            stop_at_s = self.duration_s - (1.5 / rate if rate > 0 else 0.0)
         try:
             self.session.start()
             while not self._stop.is_set():
@@ -133,10 +140,10 @@ class DeviceSource:
                 for item in self.session.read():
                     yield cast(SourceItem, item)
                     if (
-                        self.duration_s is not None
+                        stop_at_s is not None
                         and isinstance(item, SampleBlock)
                         and len(item)
-                        and item.t_s[-1] >= self.duration_s
+                        and item.t_s[-1] >= stop_at_s
                     ):
                         self._stop.set()
             # what arrived until the unit stopped is in the recording: hand it over as well

@@ -51,9 +51,20 @@ class WalkTableSink(Sink):
         self.stream = stream
 
     def finish(self, end: RunEnd) -> None:
-        text = walk_table(end.results, end.walk_summaries)
+        if end.walk_summaries:  # the session summary: target, error, SD, expected distance
+            from shimmerlive.cockpit.verdict import format_walk_table
+
+            text = format_walk_table(end.walk_summaries)
+            text += "".join(
+                f"\n{r.device}: no walk found in {r.samples} samples"
+                for r in end.results
+                if not r.walks
+            )
+        else:
+            text = walk_table(end.results)
         for note in end.report.get("notes", ()):
-            text += f"\nnote: {note}"
+            if note not in text:
+                text += f"\nnote: {note}"
         self.stream.write(text + "\n")
         self.stream.flush()
 

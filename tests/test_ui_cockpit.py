@@ -107,19 +107,20 @@ def _press_next(qtbot, panel):
     qtbot.keyClick(panel, Qt.Key.Key_Space)
 
 
-def _run_protocol(qtbot, panel, truth, *, between=None, stop=False):
-    """Start, then press Next (space) as the operator would: at the start, 2 s before each walk
-    starts (the subject is told to go) and 2 s after it ends; wait for the scenario's end. The
-    2 s keep the labels right when a loaded machine shows the sensor time late."""
+def _run_protocol(qtbot, panel, truth, *, between=None, stop=False, margin_s=2.0):
+    """Start, then press Next (space) as the operator would: at the start, ``margin_s`` before
+    each walk starts (the subject is told to go) and ``margin_s`` after it ends; wait for the
+    scenario's end. The margin keeps the labels right when a loaded machine shows the sensor
+    time late."""
     panel.start()
     qtbot.waitUntil(lambda: panel.controller.state == STREAMING, timeout=15_000)
     _press_next(qtbot, panel)  # baseline from the first samples
     for i, w in enumerate(truth.walks):
-        qtbot.waitUntil(lambda w=w: _sensor_time(panel) >= w.start_s - 2.0, timeout=20_000)
+        qtbot.waitUntil(lambda w=w: _sensor_time(panel) >= w.start_s - margin_s, timeout=60_000)
         _press_next(qtbot, panel)
         if between is not None:
             between(i)
-        qtbot.waitUntil(lambda w=w: _sensor_time(panel) >= w.end_s + 2.0, timeout=30_000)
+        qtbot.waitUntil(lambda w=w: _sensor_time(panel) >= w.end_s + margin_s, timeout=60_000)
         _press_next(qtbot, panel)
     if stop:
         panel.stop_button.click()
@@ -184,6 +185,23 @@ def test_a_protocol_through_the_panel_gives_a_row_and_a_verdict_per_walk(
         ("baseline", "in progress"),
         ("walk 70 ppm #1", "todo"),
     ]
+
+
+def test_the_thesis_protocol_through_the_panel_gives_nine_valid_walks(panel, qtbot, tmp_path):
+    """The seed's whole protocol (9 walks of the 32 m path between 30 s baselines, 12 min of
+    sensor time) at 20x through the panel, Next pressed as an operator would."""
+    truth = simulate(load_scenario("thesis")).truth
+    assert panel.protocol.load("thesis")
+    panel.connection.select_simulated("thesis", speed=20.0)
+    panel.recording.set_path(str(tmp_path / "thesis.mcap"))
+    _run_protocol(qtbot, panel, truth, margin_s=8.0)
+    rows = panel.summaries
+    assert [s.label for s in rows] == [
+        f"walk {p} ppm #{k}" for p in (70, 85, 100) for k in (1, 2, 3)
+    ]
+    assert [s.verdict for s in rows] == ["valid"] * 9, [s.reasons for s in rows]
+    assert [s.target_ppm for s in rows] == [70.0] * 3 + [85.0] * 3 + [100.0] * 3
+    assert panel.walk_table.rowCount() == 9
 
 
 def test_a_walk_with_a_hang_up_gets_attention_with_the_reason(panel, qtbot, tmp_path, short):

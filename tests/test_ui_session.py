@@ -70,13 +70,18 @@ def test_device_figures_show_units_and_dashes_for_unknowns():
         lost_samples={"right": 7},
         reconnects={"right": 1},
         battery_mv={"right": 3912.0},
+        packet_rate_hz={"right": 51.04},
+        clipped={"right": {"accel_ln": 1232, "gyro": 0}},
     )
     snap = PanelStatus("streaming", status, devices=(DeviceInfo("right"),))
     assert device_figures(snap, "right") == [
-        "12,345", "7", "2 / 1", "3.91 V", "4", "1.31 m", "1.09 m/s", "100 steps/min", "1:15.2",
+        "12,345", "51.0 Hz", "7", "2 / 1", "3.91 V", "low-noise accel 1,232", "4", "1.31 m",
+        "1.09 m/s", "100 steps/min", "1:15.2",
     ]  # fmt: skip
     empty = PanelStatus("streaming", Status(), devices=(DeviceInfo("left"),))
-    assert device_figures(empty, "left") == ["0", "0", "0 / 0", "—", "0", "—", "—", "—", "—"]
+    assert device_figures(empty, "left") == [
+        "0", "—", "0", "0 / 0", "—", "none", "0", "—", "—", "—", "—",
+    ]  # fmt: skip
 
 
 def test_choice_validation_names_the_problem(tmp_path):

@@ -487,9 +487,11 @@ class CalibrationBox(QtWidgets.QGroupBox):
 
 STATUS_ROWS = (
     "samples",
+    "packet rate",
     "lost samples",
     "gaps / reconnections",
     "battery",
+    "clipped samples",
     "strides",
     "last stride length",
     "last stride velocity",
@@ -564,6 +566,20 @@ class StatusTable(QtWidgets.QTableWidget):
                 item.setText(text)
 
 
+#: the sensors' names as the status table shows them
+SENSOR_WORDS = {
+    "accel_ln": "low-noise accel",
+    "accel_wr": "wide-range accel",
+    "gyro": "gyro",
+    "mag": "mag",
+}
+
+
+def _clipped_text(counts: dict[str, int] | None) -> str:
+    shown = [f"{SENSOR_WORDS.get(k, k)} {n:,}" for k, n in (counts or {}).items() if n]
+    return ", ".join(shown) if shown else "none"
+
+
 def device_figures(snap: PanelStatus, device: str) -> list[str]:
     """The texts of :data:`STATUS_ROWS` for one device (pure, tested without widgets)."""
     s = snap.status
@@ -576,11 +592,14 @@ def device_figures(snap: PanelStatus, device: str) -> list[str]:
     def num(v: float, fmt: str) -> str:
         return "—" if v is None or not math.isfinite(v) else format(v, fmt)
 
+    rate = s.packet_rate_hz.get(device)
     return [
         f"{s.samples.get(device, 0):,}",
+        "—" if rate is None else num(rate, ".1f") + " Hz",
         f"{s.lost_samples.get(device, 0):,}",
         f"{gaps} / {reconnects}",
         "—" if battery is None else f"{battery / 1000:.2f} V",
+        _clipped_text(s.clipped.get(device)),
         f"{s.strides.get(device, 0)}",
         "—" if stride is None else num(stride.length_m, ".2f") + " m",
         "—" if stride is None else num(stride.velocity_mps, ".2f") + " m/s",

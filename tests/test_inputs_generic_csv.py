@@ -52,6 +52,10 @@ def _all(src):
         ("acc_y_g", "acc", "y", "g"),
         ("Gyroscope Y (deg/s)", "gyro", "y", "deg/s"),
         ("mag_z", "mag", "z", ""),
+        ("inertial-6253.76535:scaledAccelX", "acc", "x", ""),  # MicroStrain SensorConnect
+        ("inertial-6253.76535:scaledGyroZ", "gyro", "z", ""),
+        ("inertial-6253.76535:scaledMagY", "mag", "y", ""),
+        ("inertial-6253.76535:roll", "", "", ""),
         ("temperature", "", "", ""),
         ("index", "", "", ""),
     ],
@@ -364,3 +368,17 @@ def test_gaitmap_walk_processed_at_its_own_rate_and_resampled(tmp_path):
     for dev in ("left_sensor", "right_sensor"):  # the same walk is found at both rates
         n_own = len(reports["own"][dev]["strides"])
         assert abs(n_own - len(reports["resampled"][dev]["strides"])) <= 2
+
+
+def test_a_sensorconnect_export_is_read_with_its_units_named(tmp_path):
+    """MicroStrain SensorConnect's node:channel columns (g and rad/s, which the file does not
+    say): found without --csv-acc/--csv-gyro; the units come from the options."""
+    node = "inertial-6253.76535:"
+    head = ["Time"] + [f"{node}scaled{s}{a}" for s in ("Accel", "Gyro") for a in "XYZ"]
+    rows = [f"{k * 0.005:.9f},0.0,0.0,-1.0,0.1,0.0,{0.01 * k}" for k in range(400)]
+    path = _write(tmp_path, ",".join(head) + "\n" + "\n".join(rows) + "\n", "sc.csv")
+    src = open_source(path, InputOptions(acc_unit="g", gyro_unit="rad/s"))
+    (d,) = _all(src).values()
+    np.testing.assert_allclose(d["accel_ln"][0], [0.0, 0.0, -G])
+    np.testing.assert_allclose(d["gyro"][:2, 0], [math.degrees(0.1)] * 2)
+    assert d["t"][-1] == pytest.approx(399 * 0.005)

@@ -407,6 +407,10 @@ def classify(name: str) -> tuple[str, str, str]:
     base_name, unit = _split_name(name)
     s = _norm(base_name)
     s = re.sub(r"_(cal|calibrated)$", "", s)
+    # "node:channel" names (MicroStrain SensorConnect: "inertial-6253.76535:scaledAccelX"):
+    # the channel, without its "scaled" (calibrated) prefix
+    s = s.rsplit(":", 1)[-1]
+    s = re.sub(r"^(scaled|calibrated)_?(?=[a-z])", "", s)
     m = re.match(r"^(?P<base>.*?)_?(?P<axis>[xyz])(?:_(?P<unit>[a-z0-9/^²°_()]+))?$", s)
     if not m:
         return "", "", unit

@@ -17,7 +17,7 @@ from shimmerlive.cockpit.protocol import Protocol
 from shimmerlive.cockpit.verdict import THESIS_WARNING, summarise_walk
 from shimmerlive.device.calibration import SENSORS, default_calibration
 from shimmerlive.errors import UsageError
-from shimmerlive.records import Label, SampleBlock, Stride, Walk
+from shimmerlive.records import CalibrationChange, Label, SampleBlock, Stride, Walk
 from shimmerlive.sim import load_scenario, simulate
 from shimmerlive.sources.recording import read_recording
 from shimmerlive.ui.bridge import IDLE, STREAMING
@@ -107,19 +107,20 @@ def _press_next(qtbot, panel):
     qtbot.keyClick(panel, Qt.Key.Key_Space)
 
 
-def _run_protocol(qtbot, panel, truth, *, between=None, stop=False):
-    """Start, then press Next (space) as the operator would: at the start, 2 s before each walk
-    starts (the subject is told to go) and 2 s after it ends; wait for the scenario's end. The
-    2 s keep the labels right when a loaded machine shows the sensor time late."""
+def _run_protocol(qtbot, panel, truth, *, between=None, stop=False, margin_s=2.0):
+    """Start, then press Next (space) as the operator would: at the start, ``margin_s`` before
+    each walk starts (the subject is told to go) and ``margin_s`` after it ends; wait for the
+    scenario's end. The margin keeps the labels right when a loaded machine shows the sensor
+    time late."""
     panel.start()
     qtbot.waitUntil(lambda: panel.controller.state == STREAMING, timeout=15_000)
     _press_next(qtbot, panel)  # baseline from the first samples
     for i, w in enumerate(truth.walks):
-        qtbot.waitUntil(lambda w=w: _sensor_time(panel) >= w.start_s - 2.0, timeout=20_000)
+        qtbot.waitUntil(lambda w=w: _sensor_time(panel) >= w.start_s - margin_s, timeout=60_000)
         _press_next(qtbot, panel)
         if between is not None:
             between(i)
-        qtbot.waitUntil(lambda w=w: _sensor_time(panel) >= w.end_s + 2.0, timeout=30_000)
+        qtbot.waitUntil(lambda w=w: _sensor_time(panel) >= w.end_s + margin_s, timeout=60_000)
         _press_next(qtbot, panel)
     if stop:
         panel.stop_button.click()
@@ -155,6 +156,12 @@ def test_a_protocol_through_the_panel_gives_a_row_and_a_verdict_per_walk(
         ("walk 100 ppm #1", 100.0, 16.0),
     ]
     assert [s.verdict for s in rows] == ["valid", "valid"], [s.reasons for s in rows]
+    # the beats the panel's metronome gave are in the run: each walk's cadence from its beats
+    assert [s.metronome_ppm for s in rows] == [
+        pytest.approx(70.0, rel=0.02),
+        pytest.approx(100.0, rel=0.02),
+    ]
+    assert all(s.metronome_beats >= 3 for s in rows), [s.metronome_beats for s in rows]
     table = panel.walk_table
     assert table.rowCount() == 2 and table.value(1, "verdict") == "valid"
     assert table.value(0, "target") == "70" and table.value(0, "distance m").endswith("/ 16")
@@ -180,6 +187,23 @@ def test_a_protocol_through_the_panel_gives_a_row_and_a_verdict_per_walk(
     ]
 
 
+def test_the_thesis_protocol_through_the_panel_gives_nine_valid_walks(panel, qtbot, tmp_path):
+    """The seed's whole protocol (9 walks of the 32 m path between 30 s baselines, 12 min of
+    sensor time) at 20x through the panel, Next pressed as an operator would."""
+    truth = simulate(load_scenario("thesis")).truth
+    assert panel.protocol.load("thesis")
+    panel.connection.select_simulated("thesis", speed=20.0)
+    panel.recording.set_path(str(tmp_path / "thesis.mcap"))
+    _run_protocol(qtbot, panel, truth, margin_s=8.0)
+    rows = panel.summaries
+    assert [s.label for s in rows] == [
+        f"walk {p} ppm #{k}" for p in (70, 85, 100) for k in (1, 2, 3)
+    ]
+    assert [s.verdict for s in rows] == ["valid"] * 9, [s.reasons for s in rows]
+    assert [s.target_ppm for s in rows] == [70.0] * 3 + [85.0] * 3 + [100.0] * 3
+    assert panel.walk_table.rowCount() == 9
+
+
 def test_a_walk_with_a_hang_up_gets_attention_with_the_reason(panel, qtbot, tmp_path, short):
     scenario, protocol, truth = short
     w2 = truth.walks[1]
@@ -188,13 +212,16 @@ def test_a_walk_with_a_hang_up_gets_attention_with_the_reason(panel, qtbot, tmp_
 
     panel.base = SessionChoice(faults=f"hangup@{hang_at:.1f}+1")
     assert panel.protocol.load(str(protocol))
-    panel.connection.select_simulated(str(scenario), speed=10.0)
+    # the host's reconnection takes wall time (0.25 s back-off and more on a loaded machine),
+    # which the emulator multiplies by its speed in lost sensor time: at 5× the gap stays short
+    # enough to leave the walk its 10 strides, as a real 1 s hang-up would
+    panel.connection.select_simulated(str(scenario), speed=5.0)
     panel.recording.set_path(str(tmp_path / "hang.mcap"))
     _run_protocol(qtbot, panel, truth, stop=True)  # the operator stops in the last baseline
     assert panel.controller.last_error is None
     first, second = panel.summaries
     assert first.verdict == "valid", first.reasons
-    assert second.verdict == "attention"
+    assert second.verdict == "attention", second.reasons
     assert any("link gap" in reason for reason in second.reasons), second.reasons
 
 
@@ -344,12 +371,19 @@ def test_the_calibration_dialog_takes_the_faces_and_saves_for_the_unit(qtbot, tm
             {"accel_wr": acc[sl], "gyro": gyr[sl]},
         )
 
+    written = []
+
+    def write(cals):  # the unit's reader writes them and hands back its change
+        written.append(cals)
+        return CalibrationChange("right", 1.0, b"", "written to the unit: accel_wr")
+
     dialog = CalibrationDialog(
         "right",
         "Shimmer_7B2D",
         in_force,
         fetch,
         record=changes.append,
+        write=write,
         store_folder=str(tmp_path),
         interval_ms=5,
     )
@@ -368,6 +402,16 @@ def test_the_calibration_dialog_takes_the_faces_and_saves_for_the_unit(qtbot, tm
     dialog.new = dict(in_force)
     dialog.load_saved()
     assert dialog.changed_sensors == ["accel_wr"]
+    assert dialog.write_button.isEnabled()
+    dialog.write_button.click()
+    assert (
+        list(written[0]) == ["accel_wr"] and dialog.in_force["accel_wr"] == written[0]["accel_wr"]
+    )
+    assert "written to the unit" in dialog.message.text()
+    assert len(changes) == 1  # the run records the unit's own change, not a second one
+    qtbot.wait(50)  # more polls: the used faces do not correct the written calibration again
+    assert dialog.changed_sensors == [] and not dialog.write_button.isEnabled()
+    assert not any(box.isChecked() for box in dialog.face_boxes.values())
     dialog.done(0)
 
 
@@ -417,10 +461,45 @@ def test_panel_command_takes_port_and_session_options(monkeypatch):
     monkeypatch.setattr("shimmerlive.ui.run_panel", fake_run_panel)
     monkeypatch.setenv("QT_QPA_PLATFORM", "offscreen")
     argv = ["panel", "--port", "right=/dev/rfcomm0", "--port", "COM5", "--subject", "S02"]
-    assert cli.main([*argv, "--protocol", "free", "--operator", "op"]) == 0
+    assert cli.main([*argv, "--protocol", "free", "--operator", "op", "--lsl"]) == 0
     assert seen["base"].ports == (("right", "/dev/rfcomm0"), ("dev2", "COM5"))
+    assert seen["base"].lsl is True
     assert seen["session"].subject == "S02" and seen["session"].operator == "op"
     assert seen["protocol"] == "free" and seen["auto_name"] is True
     assert cli.main(["panel", "--subject", "Anna"]) == 2
     assert cli.main(["panel", "--protocol", "nope.toml"]) == 3
     assert Protocol.load("thesis").name == "thesis"
+
+
+@pytest.mark.parametrize("keep", [False, True])
+def test_the_viewer_closes_with_the_panel_unless_kept(qtbot, tmp_path, monkeypatch, keep):
+    from shimmerlive.sinks import viewer as viewer_mod
+
+    fake = tmp_path / "fake-viewer"
+    fake.write_text(f"#!{sys.executable}\nimport time\ntime.sleep(30)\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(viewer_mod, "rerun_binary", lambda: str(fake))
+    monkeypatch.setattr(viewer_mod, "_shared", None)
+    shared = viewer_mod.shared_viewer()
+    shared.ensure_running()  # as the first Start with the viewer would
+    p = ControlPanel(list_ports=lambda: [], interval_ms=40, metronome=Metronome(audio=False))
+    qtbot.addWidget(p)
+    p.connection.keep_viewer.setChecked(keep)
+    try:
+        p.close()
+        assert shared.running is keep
+        assert (viewer_mod._shared is shared) is keep
+    finally:
+        shared.terminate()
+
+
+def test_the_lsl_box_starts_from_the_command_line_and_goes_into_the_run(qtbot):
+    from shimmerlive.ui.session import SessionChoice
+
+    p = ControlPanel(
+        base=SessionChoice(lsl=True), list_ports=lambda: [], metronome=Metronome(audio=False)
+    )
+    qtbot.addWidget(p)
+    assert p.connection.lsl.isChecked() and p.choice().lsl is True
+    p.connection.lsl.setChecked(False)
+    assert p.choice().lsl is False

@@ -17,7 +17,10 @@
     whole path against the mocap heel-marker path after the best rigid 2D alignment.
 (d) Real loop walks from another lab (``--data DIR`` or ``SHIMMERLIVE_LOOP_DATA``; see
     docs/results.md for where to get them): closure at the native rate and at 51.2 Hz, beside
-    gaitmap's ``RtsKalman`` on the same resampled samples (bench extra).
+    gaitmap's ``RtsKalman`` on the same resampled samples (bench extra), and the 51.2 Hz
+    strides against the native rate's (last heading, path RMS after a rigid fit).
+
+``--set NAME=VALUE`` applies to every part, the real walks included.
 
 Seeds: settings are chosen on the tuning seeds (1, 2, 3; ``--tuning``) and reported on the
 held-out seeds (11, 12, 13, the default). The simulated signals (with the ``shimmer3`` error

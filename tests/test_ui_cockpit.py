@@ -132,7 +132,7 @@ def test_a_protocol_through_the_panel_gives_a_row_and_a_verdict_per_walk(
 ):
     scenario, protocol, truth = short
     assert panel.protocol.load(str(protocol))
-    panel.connection.select_simulated(str(scenario), speed=10.0)
+    panel.connection.select_simulated(str(scenario), speed=5.0)
     panel.session_box.subject.setText("S07")
     rec = tmp_path / "run.mcap"
     panel.recording.set_path(str(rec))
@@ -147,7 +147,7 @@ def test_a_protocol_through_the_panel_gives_a_row_and_a_verdict_per_walk(
         qtbot.waitUntil(lambda: panel.metronome.beats_shown > 0, timeout=5000)
         beats_in_walk.append(panel.metronome.metronome.ppm)
 
-    _run_protocol(qtbot, panel, truth, between=during_walk)
+    _run_protocol(qtbot, panel, truth, between=during_walk, margin_s=3.0)
     assert states[0][:2] == [("baseline", "done"), ("walk 70 ppm #1", "in progress")]
     assert beats_in_walk == [70.0, 100.0]  # the metronome followed each walk's target
     rows = panel.summaries

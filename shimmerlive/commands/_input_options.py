@@ -1,4 +1,5 @@
-"""The input options shared by ``process``, ``replay`` and ``export`` (docs/inputs.md)."""
+"""The options shared by several commands: the input options of ``process``, ``replay`` and
+``export`` (docs/inputs.md), and the session record of ``live`` and ``panel``."""
 
 from __future__ import annotations
 
@@ -10,6 +11,24 @@ from shimmerlive.sources.base import InputOptions
 
 INPUT_FORMAT_CHOICES = ("mcap", "consensys", "shimmer-sd", "csv")
 PLACEMENT_CHOICES = ("ankle", "foot")
+
+
+def add_session_record_options(group: argparse._ActionsContainer) -> None:
+    """``--subject``, ``--session``, ``--operator``, ``--notes`` (the session record)."""
+    group.add_argument(
+        "--subject", default="", metavar="CODE", help="subject code, e.g. S01 (never a name)"
+    )
+    group.add_argument(
+        "--session",
+        default="",
+        metavar="NAME",
+        help="session name (default: date_time_protocol-subject-placement, as "
+        "recordings/README.md names files)",
+    )
+    group.add_argument("--operator", default="", metavar="NAME", help="who runs the session")
+    group.add_argument(
+        "--notes", default="", metavar="TEXT", help="free notes kept with the session record"
+    )
 
 
 def add_input_options(parser: argparse.ArgumentParser) -> None:

@@ -6,6 +6,7 @@ import argparse
 import sys
 from typing import Any
 
+from shimmerlive.commands._input_options import add_session_record_options
 from shimmerlive.errors import UsageError
 
 
@@ -74,12 +75,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run a protocol: its steps label the session (baselines end by their countdown, a "
         "walk when the subject stands again, or press n), a metronome beats each walk's target",
     )
-    session.add_argument("--subject", metavar="CODE", help="subject code, e.g. S01 (no names)")
-    session.add_argument(
-        "--session", metavar="NAME", help="session name (default: date, protocol and subject)"
-    )
-    session.add_argument("--operator", metavar="NAME", help="who runs the session")
-    session.add_argument("--notes", metavar="TEXT", help="free notes kept with the session")
+    add_session_record_options(session)
     session.add_argument(
         "--out",
         metavar="DIR",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from shimmerlive.commands._input_options import add_session_record_options
 from shimmerlive.errors import UsageError
 
 
@@ -36,16 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="NAME|FILE",
         help="the protocol to run: thesis (default), free (typed labels) or a .toml file",
     )
-    p.add_argument("--subject", default="", metavar="CODE", help="subject code, e.g. S01")
-    p.add_argument(
-        "--session",
-        default="",
-        metavar="NAME",
-        help="session name (default: "
-        "date_time_protocol-subject-placement, as recordings/README.md names files)",
-    )
-    p.add_argument("--operator", default="", help="who runs the session")
-    p.add_argument("--notes", default="", help="free notes for the session record")
+    add_session_record_options(p)
     p.add_argument(
         "--record",
         metavar="FILE.mcap",

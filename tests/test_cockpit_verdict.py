@@ -58,7 +58,8 @@ def test_a_good_walk_is_valid_with_its_row():
     assert s.target_ppm == 70.0 and s.expected_distance_m == 32.0
     assert s.step_frequency_error_ppm == pytest.approx(0.4)
     assert s.stride_length_mean_m == pytest.approx(1.2)
-    assert s.stride_length_sd_m == pytest.approx(0.02 * math.sqrt(14 / 13))  # other walk ignored
+    # over the 10 steady-state strides (2 left out at each end); the other walk's are ignored
+    assert s.stride_length_sd_m == pytest.approx(0.02 * math.sqrt(10 / 9))
     assert (s.strides, s.velocity_mps, s.distance_m, s.closure_error_m) == (14, 1.1, 32.6, 0.32)
 
 
@@ -212,3 +213,27 @@ def test_assess_walk_is_the_runs_walk_assessor():
     facts = replace(facts, clipped={"accel_ln": 300})  # the wide-range one never clipped
     s = assess_walk(_walk(), _strides(), facts, channels=("accel_ln", "accel_wr", "gyro"))
     assert not any("clipped" in r for r in s.reasons)
+
+
+def test_stride_length_is_over_the_steady_strides_and_impossible_figures_are_invalid():
+    lengths = [0.5, 0.9] + [1.3] * 10 + [0.8, 0.4]
+    strides = _strides(lengths=lengths)
+    strides[6] = replace(strides[6], length_m=0.05, turning_angle_deg=170.0)  # a turn: left out
+    s = summarise_walk(_walk(), strides, label=LABEL)
+    assert s.stride_length_mean_m == pytest.approx(1.3) and s.stride_length_sd_m == pytest.approx(0)
+    # a wrong sampling rate doubles every length: no walk has 2.6 m strides
+    doubled = summarise_walk(_walk(), _strides(lengths=[2.6] * 14), label=LABEL)
+    assert doubled.verdict == "invalid"
+    assert any("beyond any walk" in r and "sampling rate" in r for r in doubled.reasons)
+    fast = summarise_walk(replace(_walk(), mean_stride_velocity_mps=4.0), _strides(), label=LABEL)
+    assert fast.verdict == "invalid" and "speed 4.00 m/s" in fast.reasons[0]
+    # the thesis preset's lengths are known to be off: its own warning says so, once
+    thesis = summarise_walk(_walk(), _strides(lengths=[3.6] * 14), label=LABEL, preset="thesis")
+    assert thesis.verdict == "attention" and not any("beyond" in r for r in thesis.reasons)
+
+
+def test_a_walk_the_run_cut_short_needs_attention():
+    s = summarise_walk(_walk(), _strides(), label=LABEL, cut_short=True)
+    assert s.verdict == "attention" and "ended before the walk did" in s.reasons[0]
+    one = summarise_walk(_walk(strides=1), _strides(1), label=LABEL)
+    assert "only 1 stride (at least 10 needed)" in one.reasons

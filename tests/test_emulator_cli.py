@@ -70,8 +70,10 @@ def test_emulate_command_serves_a_unit(tmp_path):
             assert str(cfg.firmware) == "BtStream v0.7.0" and cfg.timestamp_bytes == 2
             assert cfg.chipset == "lsm303dlhc"  # from the daughter-card ID the unit reports
     finally:
-        proc.terminate()
+        proc.terminate()  # SIGTERM ends it as Ctrl-C does: exit 0, the link removed
         proc.communicate(timeout=10)
+    assert proc.returncode == 0
+    assert not link.is_symlink(), "a stopped emulator left its port link behind"
 
 
 def test_emulate_rejects_bad_faults():

@@ -172,3 +172,29 @@ def test_two_units_at_once_left_and_right(tmp_path):
     assert sorted(d.device for d in r.devices) == ["left", "right"]
     assert {d for d in r.raw} == {"left", "right"}
     assert [d["id"] for d in json.loads(report.read_text())["devices"]] == ["left", "right"]
+
+
+def test_a_walk_cut_by_the_end_of_the_run_says_so_and_a_finished_one_does_not(
+    live_session, tmp_path
+):
+    _, _, report = live_session
+    (whole,) = json.loads(report.read_text())["summary"]["walks"]
+    assert whole["verdict"] == "valid", whole["reasons"]  # the subject stood at the end
+    cut = tmp_path / "cut.json"
+    argv = ["live", "--simulate", "demo", "--speed", "20", "--headless", "--duration", "30"]
+    assert main([*argv, "--report", str(cut)]) == 0
+    (part,) = json.loads(cut.read_text())["summary"]["walks"]
+    assert part["verdict"] == "attention"
+    assert any("the run ended before the walk did" in r for r in part["reasons"])
+
+
+def test_acceleration_in_the_wrong_unit_is_named_even_without_a_stance(capsys):
+    """m/s² read as g: no stance is ever found (so no stance-time check runs); the first 10 s
+    of samples still say what is wrong."""
+    from tests.paths import GAITMAP_DIR
+
+    csv = str(GAITMAP_DIR / "imu_sample.csv")
+    assert main(["process", csv, "--rate", "204.8", "--acc-unit", "g"]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("shimmerlive: error: device ")
+    assert "scaled by g twice" in err[-1] and "--acc-unit g" in err[-1]

@@ -69,6 +69,10 @@ __all__ = ["DefaultEngine", "DefaultSettings"]
 _LEVER_BY_PLACEMENT = {"ankle": 0.08, "foot": 0.0}
 
 
+#: the span of the first samples whose median |acc| is checked when no stance comes in it (s)
+UNITS_WINDOW_S = 10.0
+
+
 @dataclass(frozen=True, slots=True)
 class DefaultSettings:
     """Settings of the default preset (all physical units; see docs/algorithms.md).
@@ -229,6 +233,8 @@ class DefaultEngine:
         self._prev_mid_pos = np.zeros(3)
         self._prev_rot = np.eye(3)
         self._strides_checked = 0
+        #: |acc| of the first UNITS_WINDOW_S of samples, checked when no stance came in them
+        self._early_norms: list[FloatArray] | None = []
         self._max_rate_dps = 0.0
         self._prev_ic = math.nan
         self._stance_start = (-1, math.nan)  # (sample, time) of a stance start trimmed away
@@ -370,7 +376,30 @@ class DefaultEngine:
             self._setup()
         self.buf.append(t=t, acc=acc, gyro=gyro)
         self._detect(out, final=False)
+        if self._early_norms is not None:
+            self._early_units_check(t, acc)
         return out
+
+    def _early_units_check(self, t: FloatArray, acc: FloatArray) -> None:
+        """A unit error no stance reveals: with acceleration in the wrong unit no stance is
+        ever found, so the check of the first stance never runs. Over the first
+        :data:`UNITS_WINDOW_S` of samples (the same whatever the blocks), if no stance came, the
+        median |acc| must be within a factor of 2 of gravity."""
+        assert self._first_t is not None and self._early_norms is not None
+        if self.stance_phases:
+            self._early_norms = None
+            return
+        end = self._first_t + UNITS_WINDOW_S
+        inside = t < end
+        self._early_norms.append(np.linalg.norm(acc[inside], axis=1))
+        if inside.all():
+            return
+        norms = np.concatenate(self._early_norms)
+        self._early_norms = None
+        med = float(np.median(norms)) if len(norms) else math.nan
+        g = self.s.gravity_mps2
+        if math.isfinite(med) and not 0.5 * g <= med <= 2.0 * g:
+            raise InputError(self._units_message(med, "median |acceleration|"))
 
     def add_label(self, label: Label) -> None:
         self.labels.append(label)
@@ -618,16 +647,19 @@ class DefaultEngine:
         mag = float(np.linalg.norm(acc.mean(axis=0)))
         if abs(mag - g) <= self.s.units_tolerance * g:
             return
+        raise InputError(self._units_message(mag, "acceleration at rest"))
+
+    def _units_message(self, mag: float, what: str) -> str:
+        g = self.s.gravity_mps2
         hint = ""
         if abs(mag - 1.0) < 0.25:
             hint = "; it looks like g, not m/s² (use --acc-unit g)"
         elif abs(mag - g * g) < 0.25 * g * g:
-            hint = "; it looks scaled by g twice"
+            hint = "; it looks scaled by g twice (m/s² read with --acc-unit g?)"
         elif mag < 0.1:
             hint = "; the accelerometer reads zero (channel disabled or uncalibrated?)"
-        raise InputError(
-            f"device {self.info.device!r}: acceleration at rest is {mag:.3g}, expected about "
-            f"{g:.2f} m/s²{hint}"
+        return (
+            f"device {self.info.device!r}: {what} is {mag:.3g}, expected about {g:.2f} m/s²{hint}"
         )
 
     def _poses(self, seg: SegmentResult, a: int, out: EngineOutput) -> None:

@@ -12,6 +12,8 @@ reason                                                    verdict
 ========================================================  ============
 fewer than ``min_strides`` (10) strides                   ``invalid``
 cadence more than 5 % off the target                      ``invalid``
+stride length or speed beyond walking (2.5 m, 3 m/s)      ``invalid``
+the run ended before the walk did                         ``attention``
 samples lost or a link gap during the walk                ``attention``
 the accelerometer the analysis uses clipped               ``attention``
 the baseline before the walk was not still                ``attention``
@@ -20,7 +22,8 @@ the ``thesis`` preset (its lengths are off by metres)     ``attention``
 ========================================================  ============
 
 ``invalid`` means the walk cannot answer the protocol's question: too few strides for a cadence
-or stride-length estimate, or a walk not done at the cadence the step asked for (redo it).
+or stride-length estimate, a walk not done at the cadence the step asked for (redo it), or
+figures no walk gives (a wrong sampling rate or unit: check the input options).
 ``attention`` means the figures exist but one of them may be off for a known reason: look at it
 before using it. A walk with no reason is ``valid``; the verdict is the worst of its reasons.
 """
@@ -35,6 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from shimmerlive.algorithms.gait_params import steady_state
 from shimmerlive.errors import OutputError
 from shimmerlive.files import write_atomically
 from shimmerlive.records import Label, Stride, Verdict, Walk, WalkSummary
@@ -68,6 +72,10 @@ class VerdictRules:
     min_strides: int = 10
     cadence_tolerance: float = 0.05  # fraction of the target
     distance_tolerance: float = 0.10  # fraction of the expected distance
+    #: beyond these a walk's mean stride length or speed is no walk (running strides of elite
+    #: sprinters reach 5 m; walking strides stay under 2 m, speeds under 2.5 m/s)
+    max_stride_length_m: float = 2.5
+    max_speed_mps: float = 3.0
 
 
 def analysis_clipped(clipped: Mapping[str, int], channels: Collection[str] | None = None) -> int:
@@ -122,6 +130,7 @@ def assess_walk(
         baseline_still=facts.baseline_still,
         baseline_reason=facts.baseline_reason,
         preset=facts.preset,
+        cut_short=bool(getattr(facts, "cut_short", False)),
     )
 
 
@@ -138,9 +147,14 @@ def summarise_walk(
     baseline_still: bool | None = None,
     baseline_reason: str = "",
     preset: str = "default",
+    cut_short: bool = False,
     rules: VerdictRules | None = None,
 ) -> WalkSummary:
     """The row of one walk, with its verdict and reasons (pure).
+
+    The stride length mean ± SD is over the walk's steady-state strides (the variability rule,
+    :func:`~shimmerlive.algorithms.gait_params.steady_state`: without the first and last
+    strides and the turns), over all its strides when fewer than 3 are steady.
 
     Parameters
     ----------
@@ -161,6 +175,8 @@ def summarise_walk(
         checked); ``baseline_reason`` says why not.
     preset
         The analysis preset; ``"thesis"`` adds :data:`THESIS_WARNING`.
+    cut_short
+        The run ended while the walk went on (no standing after its last stride).
     """
     r = rules or VerdictRules()
     if label is not None:
@@ -169,7 +185,9 @@ def summarise_walk(
             label.expected_distance_m if expected_distance_m is None else expected_distance_m
         )
     own = [s for s in strides if s.walk == walk.index and s.device == walk.device]
-    lengths = [s.length_m for s in own if math.isfinite(s.length_m)]
+    steady, _ = steady_state(own)
+    lengths = [s.length_m for s in (steady if len(steady) >= 3 else own)]
+    lengths = [x for x in lengths if math.isfinite(x)]
     sl_mean = sum(lengths) / len(lengths) if lengths else float("nan")
     sl_sd = (
         math.sqrt(sum((x - sl_mean) ** 2 for x in lengths) / (len(lengths) - 1))
@@ -180,7 +198,8 @@ def summarise_walk(
     ppm = walk.step_frequency_ppm
     reasons: list[tuple[Verdict, str]] = []
     if n_strides < r.min_strides:
-        reasons.append(("invalid", f"only {n_strides} strides (at least {r.min_strides} needed)"))
+        counted = f"{n_strides} stride{'' if n_strides == 1 else 's'}"
+        reasons.append(("invalid", f"only {counted} (at least {r.min_strides} needed)"))
     error_ppm: float | None = None
     if target_ppm is not None:
         error_ppm = ppm - target_ppm if math.isfinite(ppm) else None
@@ -194,6 +213,24 @@ def summarise_walk(
                     f"target {target_ppm:g} ppm (limit ±{100 * r.cadence_tolerance:g} %)",
                 )
             )
+    too_long = math.isfinite(sl_mean) and sl_mean > r.max_stride_length_m
+    speed = walk.mean_stride_velocity_mps
+    too_fast = math.isfinite(speed) and speed > r.max_speed_mps
+    if too_long or too_fast:
+        what = f"stride length {sl_mean:.2f} m" if too_long else f"speed {speed:.2f} m/s"
+        limit = f"{r.max_stride_length_m:g} m" if too_long else f"{r.max_speed_mps:g} m/s"
+        if preset != "thesis":  # the thesis preset's lengths are known to be off by metres
+            reasons.append(
+                (
+                    "invalid",
+                    f"{what} is beyond any walk ({limit}): check the sampling rate and the "
+                    "units of the input",
+                )
+            )
+    if cut_short:
+        reasons.append(
+            ("attention", "the run ended before the walk did: these are its first strides only")
+        )
     if lost_samples > 0 or link_gaps > 0:
         parts = []
         if lost_samples > 0:

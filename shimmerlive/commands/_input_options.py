@@ -7,7 +7,7 @@ import argparse
 import math
 
 from shimmerlive.errors import UsageError
-from shimmerlive.sources.base import InputOptions
+from shimmerlive.sources.base import InputOptions, Source
 
 INPUT_FORMAT_CHOICES = ("mcap", "consensys", "shimmer-sd", "csv")
 PLACEMENT_CHOICES = ("ankle", "foot")
@@ -122,3 +122,16 @@ def input_options_from_args(args: argparse.Namespace) -> InputOptions:
         device=getattr(args, "device", None),
         placement=getattr(args, "placement", None),
     )
+
+
+def analysis_warnings(source: Source) -> list[str]:
+    """What the source warned about, and what the analysis assumes that the file does not say:
+    a unit whose placement is unknown is analysed as foot-mounted."""
+    out = list(source.warnings)
+    unknown = [d.device for d in source.devices if not d.placement]
+    if unknown:
+        out.append(
+            f"{source.path}: the file does not say where {', '.join(unknown)} was worn: "
+            "analysed as foot-mounted; pass --placement ankle (or foot) to say"
+        )
+    return out

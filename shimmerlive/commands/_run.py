@@ -5,6 +5,7 @@ code says how it ended (docs/interfaces.md)."""
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import sys
 import threading
@@ -67,6 +68,10 @@ def execute(
                 on_stopping()
         end = run.finish()
     report_end(end, err)
+    failed = " ".join(end.failed_outputs)
+    written = [path for path in run.outputs() if path not in failed and os.path.exists(path)]
+    if written:
+        err.write(f"shimmerlive: wrote {', '.join(written)}\n")
     return end
 
 

@@ -11,8 +11,10 @@ from shimmerlive.pipeline.run import Run, Status
 from shimmerlive.records import WalkSummary
 
 
-def format_status(status: Status) -> str:
-    """One line: per unit samples, lost samples, battery, strides, clipping; the label."""
+def format_status(status: Status, channels: dict[str, set[str]] | None = None) -> str:
+    """One line: per unit samples, lost samples, battery, strides, clipping; the label.
+    ``channels`` (the units' streamed sensors) marks low-noise clipping the analysis does not
+    see (the wide-range accelerometer stands in)."""
     parts = []
     for dev, n in sorted(status.samples.items()):
         lost = status.lost_samples.get(dev, status.gap_samples.get(dev, 0))
@@ -22,7 +24,11 @@ def format_status(status: Status) -> str:
             text += f", battery {battery / 1000:.2f} V"
         clipped = {ch: k for ch, k in status.clipped.get(dev, {}).items() if k}
         if clipped:
-            text += ", clipped " + ", ".join(f"{ch} {k}" for ch, k in clipped.items())
+            wide = "accel_wr" in (channels or {}).get(dev, set())
+            text += ", clipped " + ", ".join(
+                f"{ch} {k}" + (" (wide-range used)" if ch == "accel_ln" and wide else "")
+                for ch, k in clipped.items()
+            )
         parts.append(text)
     t = max(status.last_t_s.values(), default=0.0)
     label = status.label.text if status.label is not None else "none"
@@ -100,7 +106,7 @@ class TerminalStatus:
         now = time.monotonic()
         if now >= self._next:
             self._next = now + self.every_s
-            self._line(format_status(status))
+            self._line(format_status(status, self._channels))
 
     def note(self, text: str) -> None:
         """A line of its own (e.g. whether the metronome is heard)."""

@@ -85,9 +85,11 @@ def run(args: argparse.Namespace) -> int:
     except UsageError as exc:
         raise UsageError(f"{exc}; or use another --out folder") from None
     terminal = TerminalStatus(sys.stderr, every_s=5.0)
-    end = execute(run, on_started=terminal.started, on_tick=terminal.tick)
+    end = execute(run, on_started=terminal.started, on_tick=terminal.tick)  # says what it wrote
     if end.exit_code == 0:
-        _print_written(options, out)
+        print(  # noqa: T201
+            f"\nview it on a computer with a display: shimmerlive view {options.rrd_path}"
+        )
     return end.exit_code
 
 

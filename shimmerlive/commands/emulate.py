@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import signal
 import sys
 import threading
 from typing import Any
@@ -185,8 +186,14 @@ def run(args: argparse.Namespace) -> int:
             flush=True,
         )
         done = threading.Event()
-        with contextlib.suppress(KeyboardInterrupt):
-            done.wait(args.duration)
+        # SIGTERM (kill, systemd, a test's terminate()) ends it as Ctrl-C does: the port and
+        # its --link are removed, never left dangling
+        previous = signal.signal(signal.SIGTERM, lambda signum, frame: done.set())
+        try:
+            with contextlib.suppress(KeyboardInterrupt):
+                done.wait(args.duration)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
     finally:
         emu.stop()
     return 0

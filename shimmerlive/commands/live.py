@@ -151,8 +151,12 @@ def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
     }
     if args.out:
         out = Path(args.out)
-        if not out.is_dir():
-            raise UsageError(f"--out {out}: no such folder; create it first")
+        if out.exists() and not out.is_dir():
+            raise UsageError(f"--out {out}: is a file; give a folder for the session's files")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"--out {out}: cannot create the folder: {exc.strerror}") from None
         names = {
             "record": ".mcap",
             "save": ".rrd",

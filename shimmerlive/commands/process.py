@@ -6,7 +6,11 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from shimmerlive.commands._input_options import add_input_options, input_options_from_args
+from shimmerlive.commands._input_options import (
+    add_input_options,
+    analysis_warnings,
+    input_options_from_args,
+)
 from shimmerlive.errors import UsageError
 
 
@@ -75,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     code = 0
     for path in args.files:
         source = open_source(path, options)
-        for warning in source.warnings:
+        for warning in analysis_warnings(source):
             print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
         if not args.quiet and several:
             print(f"== {path}")  # noqa: T201

@@ -5,7 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from shimmerlive.commands._input_options import add_input_options, input_options_from_args
+from shimmerlive.commands._input_options import (
+    add_input_options,
+    analysis_warnings,
+    input_options_from_args,
+)
 from shimmerlive.errors import UsageError
 
 
@@ -57,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     outputs = [p for p in (args.save, args.report, args.csv) if p]
     check_outputs(outputs, [args.file], overwrite=args.overwrite)
     source = open_source(args.file, input_options_from_args(args))
-    for warning in source.warnings:
+    for warning in analysis_warnings(source):
         print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
     options = RunOptions(
         preset=args.preset,

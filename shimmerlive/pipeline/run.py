@@ -59,6 +59,7 @@ from shimmerlive.records import (
     LinkGap,
     MetronomeBeat,
     SampleBlock,
+    StancePhase,
     Stride,
     UnitStatus,
     Walk,
@@ -72,6 +73,10 @@ if TYPE_CHECKING:
     from shimmerlive.device.session import RawSinkItem
 
 logger = logging.getLogger(__name__)
+
+#: a stance this long reaching the end of the input: the subject stood at the end, the last
+#: walk was complete (walking stances last 0.4–1 s)
+STANDING_AT_END_S = 1.2
 
 #: the longest baseline whose samples are kept for its still check (the newest part)
 MAX_BASELINE_S = 120.0
@@ -93,6 +98,7 @@ class WalkFacts:
     baseline_reason: str
     preset: str
     channels: tuple[str, ...] = ()  # the unit's tri-axial sensors (which clipping matters)
+    cut_short: bool = False  # the run ended while the walk went on
 
 
 @dataclass
@@ -302,6 +308,8 @@ class Run:
         self._baseline_blocks: dict[str, list[SampleBlock]] | None = None
         self._fatal: InputError | None = None
         self._beats: list[MetronomeBeat] = []
+        self._finishing = False
+        self._last_stance: dict[str, StancePhase] = {}
         self._results: list[DeviceResult] | None = None
         self._raw_pending: list[RawSinkItem] = []
         self._raw_ready = False
@@ -672,6 +680,7 @@ class Run:
         if self._fatal is not None:
             raise self._fatal
         assert self.processor is not None
+        self._finishing = True  # walks closed from here on were open when the input ended
         self._results = self.processor.finish_outputs(self._handle_output)
         if self.require_samples and not any(r.samples for r in self._results):
             raise InputError(
@@ -717,6 +726,8 @@ class Run:
 
     def _handle_output(self, device: str, out: EngineOutput) -> None:
         self._to_sinks("log_output", device, out)
+        if out.stance_phases:
+            self._last_stance[device] = out.stance_phases[-1]
         if out.strides:
             with self._status_lock:
                 st = self._status
@@ -782,6 +793,18 @@ class Run:
         clipped = self._clipped_between(device, walk.start_s, walk.end_s)
         baseline = self._baseline.get(device)
         info = next((d for d in self.devices if d.device == device), None)
+        # closed by the end of the input while the unit was not standing (its last stance does
+        # not reach the last sample, or is no longer than a walking stance): cut short
+        with self._status_lock:
+            last_t = self._status.last_t_s.get(device, walk.end_s)
+        stance = self._last_stance.get(device)
+        rate = info.sample_rate_hz if info is not None and info.sample_rate_hz else 50.0
+        standing = (
+            stance is not None
+            and stance.end_s >= last_t - 2.0 / rate
+            and stance.end_s - stance.start_s >= STANDING_AT_END_S
+        )
+        cut_short = self._finishing and not standing
         facts = WalkFacts(
             label=label,
             lost_samples=lost,
@@ -791,6 +814,7 @@ class Run:
             baseline_reason="" if baseline is None else baseline.reason,
             preset=self.preset,
             channels=streamed_sensors(info) if info is not None else (),
+            cut_short=cut_short,
         )
         try:
             summary = self.assess_walk(walk, strides, facts)

@@ -466,6 +466,11 @@ def test_panel_command_takes_port_and_session_options(monkeypatch):
     assert seen["base"].lsl is True
     assert seen["session"].subject == "S02" and seen["session"].operator == "op"
     assert seen["protocol"] == "free" and seen["auto_name"] is True
+    # a simulated scenario labels its own walks, unless a protocol is asked for
+    assert cli.main(["panel", "--simulate", "demo"]) == 0
+    assert seen["protocol"] == "free" and seen["base"].scenario_labels is True
+    assert cli.main(["panel", "--simulate", "demo", "--protocol", "thesis"]) == 0
+    assert seen["protocol"] == "thesis" and seen["base"].scenario_labels is False
     assert cli.main(["panel", "--subject", "Anna"]) == 2
     assert cli.main(["panel", "--protocol", "nope.toml"]) == 3
     assert Protocol.load("thesis").name == "thesis"

@@ -35,7 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--protocol",
         metavar="NAME|FILE",
-        help="the protocol to run: thesis (default), free (typed labels) or a .toml file",
+        help="the protocol to run: thesis (the default; with --simulate: free, and the "
+        "scenario labels its walks), free (typed labels) or a .toml file",
     )
     add_session_record_options(p)
     p.add_argument(
@@ -83,7 +84,10 @@ def run(args: argparse.Namespace) -> int:
     ports = tuple(parse_port(spec, i) for i, spec in enumerate(args.port))
     if len({label for label, _ in ports}) != len(ports):
         raise UsageError("two --port options have the same label; give each LABEL=PORT")
-    protocol = Protocol.load(args.protocol or "thesis")  # a bad file stops here, with its reason
+    # a simulated scenario labels its own walks unless a protocol is asked for
+    scenario_labels = bool(args.simulate) and not args.protocol
+    default_protocol = "free" if scenario_labels else "thesis"
+    protocol = Protocol.load(args.protocol or default_protocol)  # a bad file stops here
     record = SessionRecord(
         subject=args.subject, name=args.session, operator=args.operator, notes=args.notes,
         protocol=protocol.name,
@@ -91,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
     base = SessionChoice(
         ports=ports,
         simulate=args.simulate,
+        scenario_labels=scenario_labels,
         speed=args.speed,
         record_path=args.record or next_free_path("session.mcap"),
         rrd_path=args.save,
@@ -104,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
         screenshot_path=args.screenshot,
         screenshot_after_s=args.screenshot_after,
         session=record,
-        protocol=args.protocol or "thesis",
+        protocol=args.protocol or default_protocol,
         auto_name=args.record is None,
     )
     if run.results is not None:

@@ -728,6 +728,7 @@ class ProtocolBox(QtWidgets.QGroupBox):
         font.setPointSizeF(font.pointSizeF() * 1.5)
         font.setBold(True)
         self.countdown.setFont(font)
+        self.countdown.setWordWrap(True)  # long lines wrap instead of running off the edge
         self.next_button = QtWidgets.QPushButton("Next ␣")
         self.redo_button = QtWidgets.QPushButton("Redo walk")
         self.skip_button = QtWidgets.QPushButton("Skip next")
@@ -824,7 +825,7 @@ class ProtocolBox(QtWidgets.QGroupBox):
         self.runner.end(end_s)
         self._show()
         self.over = True
-        self.countdown.setText("run over: the next Next or Start begins the protocol again")
+        self.countdown.setText("run over: Next or Start begins it again")
 
     def set_time(self, now_s: float) -> None:
         """The session's sensor time now (the countdown and the labels' times follow it)."""

@@ -69,6 +69,10 @@ __all__ = ["DefaultEngine", "DefaultSettings"]
 _LEVER_BY_PLACEMENT = {"ankle": 0.08, "foot": 0.0}
 
 
+#: the span of the first samples whose median |acc| is checked when no stance comes in it (s)
+UNITS_WINDOW_S = 10.0
+
+
 @dataclass(frozen=True, slots=True)
 class DefaultSettings:
     """Settings of the default preset (all physical units; see docs/algorithms.md).
@@ -118,6 +122,7 @@ class DefaultSettings:
     gyro_noise_dps_rthz: float = 0.3
     accel_bias_walk_mps2_rts: float = 1e-3
     gyro_bias_walk_dps_rts: float = 1e-3
+    attitude_cubic: bool = True
     # gait events and walks
     event_min_swing_rate_dps: float = 50.0
     baseline_min_s: float = 5.0
@@ -214,6 +219,7 @@ class DefaultEngine:
                 gyro_bias_walk_dps_rts=self.s.gyro_bias_walk_dps_rts,
             ),
             gravity_mps2=self.s.gravity_mps2,
+            cubic=self.s.attitude_cubic,
         )
         self.stance_phases: list[StancePhase] = []
         self.strides: list[Stride] = []
@@ -227,8 +233,11 @@ class DefaultEngine:
         self._prev_mid_pos = np.zeros(3)
         self._prev_rot = np.eye(3)
         self._strides_checked = 0
+        #: |acc| of the first UNITS_WINDOW_S of samples, checked when no stance came in them
+        self._early_norms: list[FloatArray] | None = []
         self._max_rate_dps = 0.0
         self._prev_ic = math.nan
+        self._stance_start = (-1, math.nan)  # (sample, time) of a stance start trimmed away
 
     # -- set-up once the sample rate is known -------------------------------------------------
 
@@ -367,7 +376,30 @@ class DefaultEngine:
             self._setup()
         self.buf.append(t=t, acc=acc, gyro=gyro)
         self._detect(out, final=False)
+        if self._early_norms is not None:
+            self._early_units_check(t, acc)
         return out
+
+    def _early_units_check(self, t: FloatArray, acc: FloatArray) -> None:
+        """A unit error no stance reveals: with acceleration in the wrong unit no stance is
+        ever found, so the check of the first stance never runs. Over the first
+        :data:`UNITS_WINDOW_S` of samples (the same whatever the blocks), if no stance came, the
+        median |acc| must be within a factor of 2 of gravity."""
+        assert self._first_t is not None and self._early_norms is not None
+        if self.stance_phases:
+            self._early_norms = None
+            return
+        end = self._first_t + UNITS_WINDOW_S
+        inside = t < end
+        self._early_norms.append(np.linalg.norm(acc[inside], axis=1))
+        if inside.all():
+            return
+        norms = np.concatenate(self._early_norms)
+        self._early_norms = None
+        med = float(np.median(norms)) if len(norms) else math.nan
+        g = self.s.gravity_mps2
+        if math.isfinite(med) and not 0.5 * g <= med <= 2.0 * g:
+            raise InputError(self._units_message(med, "median |acceleration|"))
 
     def add_label(self, label: Label) -> None:
         self.labels.append(label)
@@ -437,8 +469,13 @@ class DefaultEngine:
         out.diagnostics["steps/threshold"] = (tk, thr)
         self.det_next = k1
         self._handle(self.seg.feed(T, thr, energy), out)
-        keep = min(self._last_u, self.seg.trim_before(), self.det_next - h - w)
-        b.trim(max(b.base, keep), BUFFER_SLACK)
+        keep = max(b.base, min(self._last_u, self.seg.trim_before(), self.det_next - h - w))
+        seg = self.seg
+        if b.base <= seg.s < keep and (seg.in_stance or seg.pending):
+            # a long stance (standing) may outlive its first samples in the buffer: its start
+            # time is kept for the stance phase and the baseline it will report
+            self._stance_start = (seg.s, float(b.t[seg.s - b.base]))
+        b.trim(keep, BUFFER_SLACK)
 
     def _floor_after_still(self, stat: FloatArray, floor: FloatArray, k0: int) -> None:
         """Keep the stance floor (in place, log space) from reaching back past the end of a
@@ -451,12 +488,17 @@ class DefaultEngine:
         block sizes."""
         n = len(stat)
         below = stat < self.shoe_params.gamma_min
-        if self._still_run + n < self.n_still_run and self._floor_from < k0 - self.n_adapt + 1:
-            # no still run can end in this block and none ended within a window: only the
-            # length of the run in progress changes (the common case while walking)
+        if self._floor_from < k0 - self.n_adapt + 1:
+            # none ended within a window: when no still run can end in this block (too short
+            # to count, or still going on at its end), only the length of the run in progress
+            # changes (the common cases while walking and while standing)
             above = (~below).nonzero()[0]
-            self._still_run = self._still_run + n if not len(above) else n - 1 - int(above[-1])
-            return
+            if not len(above):
+                self._still_run += n
+                return
+            if self._still_run + n < self.n_still_run:
+                self._still_run = n - 1 - int(above[-1])
+                return
         pos = np.arange(n)
         last_above = np.maximum.accumulate(np.where(below, -1, pos))
         run = np.where(last_above >= 0, pos - last_above, pos + 1 + self._still_run)
@@ -483,6 +525,8 @@ class DefaultEngine:
 
     def _t(self, k: int) -> float:
         b = self.buf
+        if k < b.base and k == self._stance_start[0]:
+            return self._stance_start[1]
         k = min(max(k, b.base), b.n - 1)
         return float(b.t[k - b.base])
 
@@ -603,16 +647,19 @@ class DefaultEngine:
         mag = float(np.linalg.norm(acc.mean(axis=0)))
         if abs(mag - g) <= self.s.units_tolerance * g:
             return
+        raise InputError(self._units_message(mag, "acceleration at rest"))
+
+    def _units_message(self, mag: float, what: str) -> str:
+        g = self.s.gravity_mps2
         hint = ""
         if abs(mag - 1.0) < 0.25:
             hint = "; it looks like g, not m/s² (use --acc-unit g)"
         elif abs(mag - g * g) < 0.25 * g * g:
-            hint = "; it looks scaled by g twice"
+            hint = "; it looks scaled by g twice (m/s² read with --acc-unit g?)"
         elif mag < 0.1:
             hint = "; the accelerometer reads zero (channel disabled or uncalibrated?)"
-        raise InputError(
-            f"device {self.info.device!r}: acceleration at rest is {mag:.3g}, expected about "
-            f"{g:.2f} m/s²{hint}"
+        return (
+            f"device {self.info.device!r}: {what} is {mag:.3g}, expected about {g:.2f} m/s²{hint}"
         )
 
     def _poses(self, seg: SegmentResult, a: int, out: EngineOutput) -> None:
@@ -624,8 +671,8 @@ class DefaultEngine:
         q = seg.quat_wxyz[i0::k].tolist()
         p = seg.position_m[i0::k].tolist()
         append = out.poses.append
-        for ti, qi, pi in zip(t, q, p, strict=True):
-            append(Pose(dev, ti, (qi[0], qi[1], qi[2], qi[3]), (pi[0], pi[1], pi[2])))
+        for ti, qi, pi in zip(t, map(tuple, q), map(tuple, p), strict=True):
+            append(Pose(dev, ti, qi, pi))
 
     def _stride(self, seg: SegmentResult, m: int, ev: Instant, out: EngineOutput) -> None:
         dev = self.info.device
@@ -639,10 +686,11 @@ class DefaultEngine:
         heading = math.atan2(dy, dx)
         # sagittal (toe-up positive) angular rate: about the horizontal axis left of travel
         left = np.array([-math.sin(heading), math.cos(heading), 0.0])
-        rates = seg.rate_nav_rps[: m + 1]
+        rates = seg.rate_nav_rps(m + 1)
         w_up = -np.degrees(rates @ left)
-        rate_max = float(np.sqrt(np.add.reduce(rates * rates, axis=1)).max()) if len(rates) else 0.0
-        self._max_rate_dps = max(self._max_rate_dps, math.degrees(rate_max))
+        if self._strides_checked < 3 and len(rates):  # the units check of the first strides
+            rate_max = float(np.sqrt(np.add.reduce(rates * rates, axis=1)).max())
+            self._max_rate_dps = max(self._max_rate_dps, math.degrees(rate_max))
         acc_seg = self.buf.sl("acc", self._last_u, self._last_u + m + 1)  # the segment's samples
         found = find_contacts(seg.t_s[: m + 1], w_up, acc_seg, self._contact_params)
         ic, tc = found.initial_s, found.terminal_s

@@ -34,6 +34,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2
@@ -46,12 +47,29 @@ __all__ = [
     "StanceMeasurement",
     "quat_from_gravity",
     "quat_to_matrix",
+    "rotation_increments",
+    "same_rotation_path",
     "yaw_between",
 ]
 
 G = STANDARD_GRAVITY_MPS2
 _I3 = np.eye(3)
 _I15 = np.eye(15)
+
+
+def _diag(*blocks: tuple[int, int]) -> npt.NDArray[np.intp]:
+    """Flat indices into a 15 × 15 matrix of the diagonals of the 3 × 3 blocks at (row, col)."""
+    return np.array([(r + i) * 15 + c + i for r, c in blocks for i in range(3)])
+
+
+_DIAG_PP, _DIAG_PV, _DIAG_TH = _diag((0, 0)), _diag((0, 3), (3, 0)), _diag((6, 6))
+_DIAG_BA, _DIAG_BG = _diag((9, 9)), _diag((12, 12))
+#: the series of cos(θ/2) and sin(θ/2)/θ in θ²: c0 − θ² (c1 − θ² c2), one row each
+_HALF_ANGLE = (
+    np.array([[1.0], [0.5]]),
+    np.array([[0.125], [0.020833333333333332]]),
+    np.array([[0.0026041666666666665], [0.00026041666666666666]]),
+)
 
 
 def _skew3(x: float, y: float, z: float) -> FloatArray:
@@ -88,30 +106,101 @@ def skew(v: FloatArray) -> FloatArray:
 SCIPY_BATCH = 1000
 #: row by row, the index into (2w v, −2w v, w² − v·v) that each element of R adds
 _ROT_TAKE = np.array([6, 5, 1, 2, 6, 3, 4, 0, 6])
+#: row and column of each element of R, row by row
+_ROT_I, _ROT_J = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2]), np.array([0, 1, 2, 0, 1, 2, 0, 1, 2])
+#: component orders of a cross product a × b = a_yzx b_zxy − a_zxy b_yzx
+_YZX, _ZXY = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 def quat_to_matrix(q: FloatArray) -> FloatArray:
     """Rotation matrices (…, 3, 3) of unit quaternions (…, 4) in w, x, y, z order.
 
     ``R = (w² − v·v) I + 2 v vᵀ + 2 w [v]×``; batches of :data:`SCIPY_BATCH` or more by
-    :class:`scipy.spatial.transform.Rotation`.
+    :class:`scipy.spatial.transform.Rotation`. By hand each element is one product and one
+    addition (``x − y`` equals ``x + (−y)`` exactly), computed component by component over the
+    batch (contiguous rows: fewer, longer loops).
     """
     q = np.asarray(q, dtype=float)
     if q.ndim > 1 and q.size >= 4 * SCIPY_BATCH:
         flat = q.reshape(-1, 4)
         big: FloatArray = Rotation.from_quat(flat, scalar_first=True).as_matrix()
         return big.reshape(*q.shape[:-1], 3, 3)
-    w = q[..., 0]
-    v = q[..., 1:]
-    out = 2.0 * (v[..., :, None] * v[..., None, :])
-    # what each element adds to 2 v vᵀ, picked from (2w v, −2w v, w² − v·v): one addition per
-    # element, as ``x − y`` equals ``x + (−y)`` exactly
-    add = np.empty((*q.shape[:-1], 7))
-    np.multiply(2.0 * w[..., None], v, out=add[..., 0:3])
-    np.negative(add[..., 0:3], out=add[..., 3:6])
-    add[..., 6] = w * w - np.add.reduce(v * v, axis=-1)
-    out += add.take(_ROT_TAKE, axis=-1).reshape(out.shape)
-    return out
+    rows = q.reshape(-1, 4).T.copy()  # (4, N): w, x, y, z
+    w, v = rows[0], rows[1:]
+    out = v[_ROT_I] * v[_ROT_J]  # (9, N): v_i v_j
+    out *= 2.0
+    # what each element adds to 2 v vᵀ: (2w v, −2w v, w² − v·v)
+    add = np.empty((7, rows.shape[1]))
+    np.multiply(2.0 * w, v, out=add[0:3])
+    np.negative(add[0:3], out=add[3:6])
+    sq = v * v
+    np.subtract(w * w, (sq[0] + sq[1]) + sq[2], out=add[6])  # as numpy sums 3 values
+    out += add[_ROT_TAKE]
+    return np.ascontiguousarray(out.T).reshape(*q.shape[:-1], 3, 3)
+
+
+#: the coning terms of a Catmull-Rom rate (see :func:`rotation_increments`): the weights of
+#: the cross products of samples one, two and three apart
+_CONING_1 = (17.0 / 6720.0, 709.0 / 6720.0)
+_CONING_2 = -1.0 / 140.0
+_CONING_3 = 1.0 / 2240.0
+
+
+def rotation_increments(w: FloatArray, dt: FloatArray) -> FloatArray:
+    """Rotation vector of each sample interval, (n, 3), from the angular rates ``w`` (n+1, 3,
+    rad/s) at its ends and its neighbours.
+
+    The rate is taken as the Catmull-Rom cubic through the samples (at the two ends of the
+    segment the missing neighbour is extrapolated linearly), and the rotation vector is the
+    solution of Bortz's equation φ̇ = ω + ½ φ × ω to second order: φ = ∫ω + ½ ∫θ × ω with
+    θ(t) = ∫₀ᵗ ω. Both integrals are exact for the cubic:
+
+        ∫ω = Δt (−ω₋₁ + 13 ω₀ + 13 ω₁ − ω₂) / 24,
+        ½ ∫θ × ω = Δt² Σ k_ij ω_i × ω_j   (samples −1 … 2; k = 17/6720 for neighbours at
+                   the interval's edges, 709/6720 across it, −1/140 two apart, 1/2240 three
+                   apart),
+
+    which for a rate varying linearly reduces to the classic coning term (ω₀ × ω₁) Δt² / 12.
+    The local error is third order in Δt against second order for the mean rate of the
+    interval alone (½(ω₀ + ω₁) Δt): on a coning motion (8 rad/s spin inside a 3 rad/s turn) the
+    attitude after 1 s is 0.008° off at 51.2 Hz, against 0.7°. On real foot-mounted loops
+    resampled from 200 to 51.2 Hz, the heading of the last stride of the four 80–90 m walks
+    moved by −4.6 to −11.6° from the native rate's with the mean rate, and by −0.3 to +2.7°
+    with this (docs/results.md, validation (d)).
+
+    The neighbours come from the segment only (the missing ones extrapolated), so a segment's
+    increments do not depend on how the samples arrived in blocks.
+    """
+    n = len(w) - 1
+    if n < 2:
+        return 0.5 * (w[:-1] + w[1:]) * dt[:, None]
+    e = np.empty((3, n + 3))  # the rates as rows, one extrapolated sample at each end
+    e[:, 1:-1] = w.T
+    e[:, 0] = 2.0 * w[0] - w[1]
+    e[:, -1] = 2.0 * w[-1] - w[-2]
+    yzx, zxy = e[_YZX], e[_ZXY]
+
+    def cross(s: int) -> FloatArray:  # e_k × e_{k+s}, k = 0 … n + 2 − s
+        out: FloatArray = yzx[:, :-s] * zxy[:, s:] - zxy[:, :-s] * yzx[:, s:]
+        return out
+
+    x1, x2, x3 = cross(1), cross(2), cross(3)
+    cone = _CONING_1[0] * (x1[:, :-2] + x1[:, 2:])
+    cone += _CONING_1[1] * x1[:, 1:-1]
+    cone += _CONING_2 * (x2[:, :-1] + x2[:, 1:])
+    cone += _CONING_3 * x3
+    cone *= dt * dt
+    mean = 13.0 * (e[:, 1:-2] + e[:, 2:-1]) - e[:, :-3] - e[:, 3:]
+    mean *= dt / 24.0
+    mean += cone
+    return mean.T
+
+
+def same_rotation_path(n_a: int, n_b: int) -> bool:
+    """Whether :func:`quat_to_matrix` of ``n_a`` and of ``n_b`` quaternions takes the same
+    path (by hand or through scipy), so that the matrices of a part of a batch equal the
+    batch's, bit for bit."""
+    return (n_a >= SCIPY_BATCH) == (n_b >= SCIPY_BATCH)
 
 
 def _quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
@@ -226,11 +315,18 @@ class SegmentResult:
     t_s: FloatArray  # (n+1,) sample times, from the segment start to its end
     position_m: FloatArray  # (n+1, 3) smoothed positions
     quat_wxyz: FloatArray  # (n+1, 4) nominal attitude (filtered)
-    rate_nav_rps: FloatArray  # (n+1, 3) bias-corrected angular rate in the navigation frame
+    rotation: FloatArray  # (n+1, 3, 3) the same as rotation matrices (quat_to_matrix)
+    rate_body_rps: FloatArray  # (n+1, 3) bias-corrected angular rate, sensor frame
     end_position_m: FloatArray
     end_velocity_mps: FloatArray
     end_rotation: FloatArray  # (3, 3)
     yaw_change_before_update_rad: float
+
+    def rate_nav_rps(self, stop: int) -> FloatArray:
+        """The bias-corrected angular rate in the navigation frame at samples ``0 … stop − 1``
+        (each sample's own rotation: the same values whatever ``stop``)."""
+        out: FloatArray = (self.rotation[:stop] @ self.rate_body_rps[:stop, :, None])[:, :, 0]
+        return out
 
 
 class Ins:
@@ -244,9 +340,10 @@ class Ins:
         Local gravity magnitude.
     """
 
-    def __init__(self, noise: InsNoise, *, gravity_mps2: float = G) -> None:
+    def __init__(self, noise: InsNoise, *, gravity_mps2: float = G, cubic: bool = True) -> None:
         self.noise = noise
         self.g = gravity_mps2
+        self.cubic = cubic
         self.p = np.zeros(3)
         self.v = np.zeros(3)
         self.q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
@@ -304,7 +401,8 @@ class Ins:
             t_s=t_s,
             position_m=p_s,
             quat_wxyz=nav.q,
-            rate_nav_rps=(nav.R @ nav.w[:, :, None])[:, :, 0],
+            rotation=nav.R,
+            rate_body_rps=nav.w,
             end_position_m=self.p.copy(),
             end_velocity_mps=self.v.copy(),
             end_rotation=self.rotation,
@@ -320,12 +418,11 @@ class Ins:
         # nominal attitude: quaternion exponential map with the mean rate of each interval;
         # the increments (cos(θ/2), sin(θ/2)/θ · θ) are computed for all intervals at once and
         # only the (sequential) quaternion products run per sample
-        inc = 0.5 * (w[:-1] + w[1:]) * dt[:, None]
-        ix, iy, iz = inc[:, 0], inc[:, 1], inc[:, 2]
-        th2 = ix * ix + iy * iy + iz * iz
-        # series of cos(θ/2), sin(θ/2)/θ below θ² = 2.5e-3; error below 1e-12
-        c = 1.0 - th2 * (0.125 - th2 * 0.0026041666666666665)
-        s = 0.5 - th2 * (0.020833333333333332 - th2 * 0.00026041666666666666)
+        inc = rotation_increments(w, dt) if self.cubic else 0.5 * (w[:-1] + w[1:]) * dt[:, None]
+        sq = inc * inc
+        th2 = (sq[:, 0] + sq[:, 1]) + sq[:, 2]
+        # series of cos(θ/2) and sin(θ/2)/θ (the two rows) below θ² = 2.5e-3; error below 1e-12
+        cs = _HALF_ANGLE[0] - th2 * (_HALF_ANGLE[1] - th2 * _HALF_ANGLE[2])
         big = (~(th2 < 2.5e-3)).nonzero()[0]
         if len(big):
             sqrt, sin, cos = math.sqrt, math.sin, math.cos
@@ -335,23 +432,24 @@ class Ins:
                 th = sqrt(x2)
                 cb.append(cos(0.5 * th))
                 sb.append(sin(0.5 * th) / th)
-            c[big] = cb
-            s[big] = sb
-        steps = np.empty((n, 4))
-        steps[:, 0] = c
-        np.multiply(inc, s[:, None], out=steps[:, 1:])
+            cs[0, big] = cb
+            cs[1, big] = sb
+        steps = np.empty((4, n))  # the increments' components, row by row
+        steps[0] = cs[0]
+        np.multiply(inc.T, cs[1], out=steps[1:])
         qw, qx, qy, qz = self.q
         flat = [qw, qx, qy, qz]
         extend = flat.extend
-        cs, xs, ys, zs = steps.T.tolist()
-        for c0, x0, y0, z0 in zip(cs, xs, ys, zs, strict=True):
-            qw, qx, qy, qz = (
+        cw, xs, ys, zs = steps.tolist()
+        for c0, x0, y0, z0 in zip(cw, xs, ys, zs, strict=True):
+            q = (
                 qw * c0 - qx * x0 - qy * y0 - qz * z0,
                 qw * x0 + qx * c0 + qy * z0 - qz * y0,
                 qw * y0 - qx * z0 + qy * c0 + qz * x0,
                 qw * z0 + qx * y0 - qy * x0 + qz * c0,
             )
-            extend((qw, qx, qy, qz))
+            extend(q)
+            qw, qx, qy, qz = q
         qa = np.fromiter(flat, float, 4 * (n + 1)).reshape(n + 1, 4)
         qa /= np.sqrt(np.add.reduce(qa * qa, axis=1))[:, None]
         R = quat_to_matrix(qa)  # (n+1, 3, 3)
@@ -362,29 +460,43 @@ class Ins:
         dtc = dt[:, None]
         v = np.empty((n + 1, 3))
         v[0] = self.v
-        np.cumsum(0.5 * (a_n[:-1] + a_n[1:]) * dtc, axis=0, out=v[1:])
+        np.add.accumulate(0.5 * (a_n[:-1] + a_n[1:]) * dtc, axis=0, out=v[1:])
         v[1:] += self.v
         p = np.empty((n + 1, 3))
         p[0] = self.p
-        np.cumsum(0.5 * (v[:-1] + v[1:]) * dtc, axis=0, out=p[1:])
+        np.add.accumulate(0.5 * (v[:-1] + v[1:]) * dtc, axis=0, out=p[1:])
         p[1:] += self.p
         tau = np.empty(n + 1)
         tau[0] = 0.0
-        np.cumsum(dt, out=tau[1:])
+        np.add.accumulate(dt, out=tau[1:])
         return _Nominal(n=n, dt=dt, tau=tau, w=w, q=qa, R=R, f_n=f_n, v=v, p=p)
 
     def _transition(self, nav: _Nominal) -> _Transition:
         """The error transition Φ from the segment start to its end, in closed form (rectangle
-        rule), and the cumulative sums the process noise and the smoother reuse."""
+        rule), and the cumulative sums the process noise and the smoother reuse.
+
+        The three running sums (``G_t``, ``s_t`` and the accelerometer-noise terms) are the
+        columns of one cumulative sum: each column is summed sample by sample, as alone."""
         n, dt, R = nav.n, nav.dt, nav.R
         fk = nav.f_n[:-1]
         dtv = dt[:, None]
-        G_ = _cum0(R[:-1] * dt[:, None, None])  # G_t
-        s_ = _cum0(fk * dtv)  # S_t = [s_t]×
+        # accelerometer noise terms (isotropic): sums over k < t of q_k τ_{k+1}^j
+        qa_k = self.noise.accel_noise_mps2_rthz**2 * dt  # velocity random walk per step
+        t1 = nav.tau[1:]
+        steps = np.empty((n, 15))
+        np.multiply(R[:-1].reshape(n, 9), dtv, out=steps[:, 0:9])  # G_t
+        np.multiply(fk, dtv, out=steps[:, 9:12])  # S_t = [s_t]×
+        steps[:, 12] = qa_k
+        np.multiply(qa_k, t1, out=steps[:, 13])
+        np.multiply(steps[:, 13], t1, out=steps[:, 14])
+        sums = _cum0(steps)
+        # contiguous copies: BLAS may sum a strided matrix in another order
+        G_ = sums[:, 0:9].reshape(n + 1, 3, 3).copy()
+        s_ = sums[:, 9:12].copy()
         T = float(nav.tau[n])
         FGdt = skew(fk) @ G_[:-1] * dt[:, None, None]  # dt_k [f_k]× G_k
-        rest = T - nav.tau[1:]  # τ_n − τ_{k+1}
-        M_n = FGdt.sum(axis=0)
+        rest = T - t1  # τ_n − τ_{k+1}
+        M_n = np.add.reduce(FGdt, axis=0)
         N_n = (rest @ FGdt.reshape(n, 9)).reshape(3, 3)
         H_n = (dt @ G_[:-1].reshape(n, 9)).reshape(3, 3)
         ux, uy, uz = (dt @ s_[:-1]).tolist()
@@ -392,23 +504,15 @@ class Ins:
         S_n = _skew3(sx, sy, sz)
         G_n = G_[n]
         Phi = _I15.copy()
-        Phi[0:3, 3:6] = _I3 * T
-        Phi[0:3, 6:9] = -_skew3(ux, uy, uz)
-        Phi[0:3, 9:12] = -H_n
+        Phi[0, 3] = Phi[1, 4] = Phi[2, 5] = T
+        Phi[0:3, 6:9] = ((-0.0, uz, -uy), (-uz, -0.0, ux), (uy, -ux, -0.0))  # −[u]×
+        np.negative(H_n, out=Phi[0:3, 9:12])
         Phi[0:3, 12:15] = N_n
-        Phi[3:6, 6:9] = -S_n
-        Phi[3:6, 9:12] = -G_n
+        Phi[3:6, 6:9] = ((-0.0, sz, -sy), (-sz, -0.0, sx), (sy, -sx, -0.0))  # −S_n
+        np.negative(G_n, out=Phi[3:6, 9:12])
         Phi[3:6, 12:15] = M_n
-        Phi[6:9, 12:15] = -G_n
-        # accelerometer noise terms (isotropic): sums over k < t of q_k τ_{k+1}^j
-        qa_k = self.noise.accel_noise_mps2_rthz**2 * dt  # velocity random walk per step
-        t1 = nav.tau[1:]
-        acc_terms = np.empty((n, 3))
-        acc_terms[:, 0] = qa_k
-        acc_terms[:, 1] = qa_k * t1
-        acc_terms[:, 2] = acc_terms[:, 1] * t1
-        A = _cum0(acc_terms)
-        return _Transition(T=T, Phi=Phi, G=G_, s=s_, S_n=S_n, FGdt=FGdt, A=A)
+        Phi[6:9, 12:15] = Phi[3:6, 9:12]
+        return _Transition(T=T, Phi=Phi, G=G_, s=s_, S_n=S_n, FGdt=FGdt, A=sums[:, 12:15])
 
     def _predict(self, nav: _Nominal, tr: _Transition) -> FloatArray:
         """P⁻ = Φ P Φᵀ + Q with the accumulated process noise in closed form."""
@@ -424,16 +528,19 @@ class Ins:
         BS = _skew3(bx, by, bz)
         qs1 = s1 * qg_k[:, None]
         BSS = _I3 * float(np.add.reduce(qs1 * s1, axis=None)) - qs1.T @ s1
+        a0, a1, a2 = float(A0[n]), float(A1[n]), float(A2[n])
         Q = np.zeros((15, 15))
-        Q[0:3, 0:3] = _I3 * (T * T * A0[n] - 2 * T * A1[n] + A2[n])
-        Q[0:3, 3:6] = Q[3:6, 0:3] = _I3 * (T * A0[n] - A1[n])
-        Q[6:9, 6:9] = _I3 * B0
+        # the isotropic blocks, diagonal by diagonal (the variances are ≥ 0: their off-diagonal
+        # zeros are +0, as in I·x)
+        Q.flat[_DIAG_PP] = T * T * a0 - 2 * T * a1 + a2
+        Q.flat[_DIAG_PV] = T * a0 - a1
+        Q.flat[_DIAG_TH] = B0
+        Q.flat[_DIAG_BA] = nz.accel_bias_walk_mps2_rts**2 * T
+        Q.flat[_DIAG_BG] = math.radians(nz.gyro_bias_walk_dps_rts) ** 2 * T
         vth = BS - B0 * Sn  # Cov(δv_n, δθ_n) from gyro noise
         Q[3:6, 6:9] = vth
         Q[6:9, 3:6] = vth.T
-        Q[3:6, 3:6] = _I3 * A0[n] + B0 * Sn @ Sn.T - Sn @ BS.T - BS @ Sn.T + BSS
-        Q[9:12, 9:12] = _I3 * nz.accel_bias_walk_mps2_rts**2 * T
-        Q[12:15, 12:15] = _I3 * math.radians(nz.gyro_bias_walk_dps_rts) ** 2 * T
+        Q[3:6, 3:6] = _I3 * a0 + B0 * Sn @ Sn.T - Sn @ BS.T - BS @ Sn.T + BSS
         Pm = tr.Phi @ self.P @ tr.Phi.T + Q
         out: FloatArray = 0.5 * (Pm + Pm.T)
         return out
@@ -465,17 +572,17 @@ class Ins:
         r[0:3] = meas.zupt_sigma_mps**2
         # gravity direction from the mean navigation-frame specific force over the window
         inv_nw = 1.0 / (b - a)
-        fbar = f_n[a:b].sum(axis=0) * inv_nw
+        fbar = np.add.reduce(f_n[a:b], axis=0) * inv_nw
         fx, fy, fz = fbar.tolist()
         H[3:6, 6:9] = _skew3(-fx, -fy, -fz)
-        H[3:6, 9:12] = R[a:b].sum(axis=0) * -inv_nw
+        H[3:6, 9:12] = np.add.reduce(R[a:b], axis=0) * -inv_nw
         y[3:6] = -fbar
         y[5] += g
         r[3:6] = meas.gravity_sigma_mps2**2
         i = 6
         if zaru:
             H[6, 12] = H[7, 13] = H[8, 14] = 1.0
-            y[6:9] = gyro_rps[a:b].sum(axis=0) * inv_nw - self.bg
+            y[6:9] = np.add.reduce(gyro_rps[a:b], axis=0) * inv_nw - self.bg
             r[6:9] = math.radians(meas.zaru_sigma_dps or 0.0) ** 2
             i = 9
         if level:
@@ -521,12 +628,16 @@ class Ins:
         mu = P0 @ (tr.Phi.T @ lam)
         mx, my, mz = mu[6:9].tolist()
         # U_t μθ = Σ_{k<t} dt_k (s_k × μθ); H_t μ_ba = Σ dt_k G_k μ_ba; N_t μ_bg = Σ dt_k M_k μ_bg
+        # (the first three running sums as the columns of one)
+        steps = np.empty((n, 9))
         ks = tr.s[:-1] @ _skew3(mx, my, mz)  # rows s_k × μθ
-        corr = _cum0(ks * dtv)
-        corr += _cum0((tr.G[:-1].reshape(3 * n, 3) @ mu[9:12]).reshape(n, 3) * dtv)
+        np.multiply(ks, dtv, out=steps[:, 0:3])
+        np.multiply((tr.G[:-1].reshape(3 * n, 3) @ mu[9:12]).reshape(n, 3), dtv, out=steps[:, 3:6])
+        steps[:, 6:9] = (tr.FGdt.reshape(3 * n, 3) @ mu[12:15]).reshape(n, 3)
+        sums = _cum0(steps)
+        corr = sums[:, 0:3] + sums[:, 3:6]
         corr *= -1.0
-        m_vec = _cum0((tr.FGdt.reshape(3 * n, 3) @ mu[12:15]).reshape(n, 3))
-        corr += _cum0(m_vec[:-1] * dtv)
+        corr += _cum0(sums[:-1, 6:9] * dtv)
         corr += mu[0:3]
         corr += tau[:, None] * mu[3:6]
         pp_t = tau * T * A0 - (tau + T) * A1 + A2
@@ -583,6 +694,7 @@ class _Transition:
 
 def _cum0(x: FloatArray) -> FloatArray:
     """Exclusive cumulative sum along axis 0 with a leading zero: out[t] = Σ_{k<t} x[k]."""
-    out = np.zeros((x.shape[0] + 1, *x.shape[1:]))
-    np.cumsum(x, axis=0, out=out[1:])
+    out = np.empty((x.shape[0] + 1, *x.shape[1:]))
+    out[0] = 0.0
+    np.add.accumulate(x, axis=0, out=out[1:])
     return out

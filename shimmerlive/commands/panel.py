@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from shimmerlive.commands._input_options import add_session_record_options
 from shimmerlive.errors import UsageError
 
 
@@ -34,18 +35,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--protocol",
         metavar="NAME|FILE",
-        help="the protocol to run: thesis (default), free (typed labels) or a .toml file",
+        help="the protocol to run: thesis (the default; with --simulate: free, and the "
+        "scenario labels its walks), free (typed labels) or a .toml file",
     )
-    p.add_argument("--subject", default="", metavar="CODE", help="subject code, e.g. S01")
-    p.add_argument(
-        "--session",
-        default="",
-        metavar="NAME",
-        help="session name (default: "
-        "date_time_protocol-subject-placement, as recordings/README.md names files)",
-    )
-    p.add_argument("--operator", default="", help="who runs the session")
-    p.add_argument("--notes", default="", help="free notes for the session record")
+    add_session_record_options(p)
     p.add_argument(
         "--record",
         metavar="FILE.mcap",
@@ -54,6 +47,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--save", metavar="FILE.rrd", help="also write a Rerun recording of each run")
     p.add_argument("--preset", choices=("default", "thesis"), default="default")
+    p.add_argument(
+        "--lsl",
+        action="store_true",
+        help="tick 'Stream to LSL': LSL outlets for every run, and markers from other LSL "
+        "streams as session labels (docs/lsl.md)",
+    )
     p.add_argument("--start", action="store_true", help="start streaming at once")
     p.add_argument(
         "--screenshot",
@@ -85,7 +84,10 @@ def run(args: argparse.Namespace) -> int:
     ports = tuple(parse_port(spec, i) for i, spec in enumerate(args.port))
     if len({label for label, _ in ports}) != len(ports):
         raise UsageError("two --port options have the same label; give each LABEL=PORT")
-    protocol = Protocol.load(args.protocol or "thesis")  # a bad file stops here, with its reason
+    # a simulated scenario labels its own walks unless a protocol is asked for
+    scenario_labels = bool(args.simulate) and not args.protocol
+    default_protocol = "free" if scenario_labels else "thesis"
+    protocol = Protocol.load(args.protocol or default_protocol)  # a bad file stops here
     record = SessionRecord(
         subject=args.subject, name=args.session, operator=args.operator, notes=args.notes,
         protocol=protocol.name,
@@ -93,11 +95,13 @@ def run(args: argparse.Namespace) -> int:
     base = SessionChoice(
         ports=ports,
         simulate=args.simulate,
+        scenario_labels=scenario_labels,
         speed=args.speed,
         record_path=args.record or next_free_path("session.mcap"),
         rrd_path=args.save,
         preset=args.preset,
         viewer=has_display() and args.screenshot is None,
+        lsl=args.lsl,
     )
     run = run_panel(
         base,
@@ -105,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
         screenshot_path=args.screenshot,
         screenshot_after_s=args.screenshot_after,
         session=record,
-        protocol=args.protocol or "thesis",
+        protocol=args.protocol or default_protocol,
         auto_name=args.record is None,
     )
     if run.results is not None:

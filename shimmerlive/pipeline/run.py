@@ -28,6 +28,7 @@ through an unbounded side queue, so a label from the GUI never blocks.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import logging
 import math
@@ -46,7 +47,7 @@ import numpy as np
 from shimmerlive.algorithms import DeviceResult, EngineOutput
 from shimmerlive.algorithms.still import StillCheck, check_still
 from shimmerlive.device.unit import streamed_sensors
-from shimmerlive.errors import InputError, OutputError, ShimmerliveError, UsageError
+from shimmerlive.errors import DeviceTimeout, InputError, OutputError, ShimmerliveError, UsageError
 from shimmerlive.pipeline.bilateral import ClockMap, clock_summaries, walk_parameters
 from shimmerlive.pipeline.clipping import ClipCounter
 from shimmerlive.pipeline.processor import Processor
@@ -58,6 +59,7 @@ from shimmerlive.records import (
     LinkGap,
     MetronomeBeat,
     SampleBlock,
+    StancePhase,
     Stride,
     UnitStatus,
     Walk,
@@ -67,9 +69,14 @@ from shimmerlive.sinks.base import EXIT_CODES, OUTPUT_FAILED_EXIT, RunContext, R
 from shimmerlive.sources.base import Source
 
 if TYPE_CHECKING:
+    from shimmerlive.device.calibration import Calibration
     from shimmerlive.device.session import RawSinkItem
 
 logger = logging.getLogger(__name__)
+
+#: a stance this long reaching the end of the input: the subject stood at the end, the last
+#: walk was complete (walking stances last 0.4–1 s)
+STANDING_AT_END_S = 1.2
 
 #: the longest baseline whose samples are kept for its still check (the newest part)
 MAX_BASELINE_S = 120.0
@@ -91,6 +98,7 @@ class WalkFacts:
     baseline_reason: str
     preset: str
     channels: tuple[str, ...] = ()  # the unit's tri-axial sensors (which clipping matters)
+    cut_short: bool = False  # the run ended while the walk went on
 
 
 @dataclass
@@ -300,6 +308,8 @@ class Run:
         self._baseline_blocks: dict[str, list[SampleBlock]] | None = None
         self._fatal: InputError | None = None
         self._beats: list[MetronomeBeat] = []
+        self._finishing = False
+        self._last_stance: dict[str, StancePhase] = {}
         self._results: list[DeviceResult] | None = None
         self._raw_pending: list[RawSinkItem] = []
         self._raw_ready = False
@@ -593,6 +603,37 @@ class Run:
         self._control.put(change)
         return change
 
+    def write_calibration(
+        self, device: str, calibrations: Mapping[str, Calibration], timeout_s: float = 15.0
+    ) -> CalibrationChange:
+        """Write ``calibrations`` (per sensor) to a live unit and read them back (any thread;
+        waits at most ``timeout_s``). The unit's reader thread does it between two reads; the
+        change it hands out is recorded in order with the samples, and the new calibration is
+        in force from then on. Raises :class:`UsageError` for a unit that is not a live one
+        (a file, a simulation) and the unit's :class:`DeviceError` when it refuses."""
+        for source in self.sources:
+            call = getattr(source, "call", None)
+            if call is None or device not in {d.device for d in source.devices}:
+                continue
+            future = call(lambda session: session.write_calibration(calibrations))
+            try:
+                change: CalibrationChange = future.result(timeout=timeout_s)
+            except concurrent.futures.TimeoutError:
+                future.cancel()
+                raise DeviceTimeout(
+                    f"{device}: the unit did not take the calibration within {timeout_s:.0f} s; "
+                    "check the link and write it again"
+                ) from None
+            except concurrent.futures.CancelledError:
+                raise UsageError(
+                    f"{device}: the unit stopped streaming before the calibration was written"
+                ) from None
+            return change
+        raise UsageError(
+            f"{device} is not a connected unit: a calibration can only be written to a unit "
+            "streaming over a port (save it for the unit instead)"
+        )
+
     # -- the processing thread -------------------------------------------------------------
 
     def _open_sinks(self) -> None:
@@ -645,6 +686,7 @@ class Run:
         if self._fatal is not None:
             raise self._fatal
         assert self.processor is not None
+        self._finishing = True  # walks closed from here on were open when the input ended
         self._results = self.processor.finish_outputs(self._handle_output)
         if self.require_samples and not any(r.samples for r in self._results):
             raise InputError(
@@ -707,6 +749,8 @@ class Run:
 
     def _handle_output(self, device: str, out: EngineOutput) -> None:
         self._to_sinks("log_output", device, out)
+        if out.stance_phases:
+            self._last_stance[device] = out.stance_phases[-1]
         if out.strides:
             with self._status_lock:
                 st = self._status
@@ -772,6 +816,18 @@ class Run:
         clipped = self._clipped_between(device, walk.start_s, walk.end_s)
         baseline = self._baseline.get(device)
         info = next((d for d in self.devices if d.device == device), None)
+        # closed by the end of the input while the unit was not standing (its last stance does
+        # not reach the last sample, or is no longer than a walking stance): cut short
+        with self._status_lock:
+            last_t = self._status.last_t_s.get(device, walk.end_s)
+        stance = self._last_stance.get(device)
+        rate = info.sample_rate_hz if info is not None and info.sample_rate_hz else 50.0
+        standing = (
+            stance is not None
+            and stance.end_s >= last_t - 2.0 / rate
+            and stance.end_s - stance.start_s >= STANDING_AT_END_S
+        )
+        cut_short = self._finishing and not standing
         facts = WalkFacts(
             label=label,
             lost_samples=lost,
@@ -781,6 +837,7 @@ class Run:
             baseline_reason="" if baseline is None else baseline.reason,
             preset=self.preset,
             channels=streamed_sensors(info) if info is not None else (),
+            cut_short=cut_short,
         )
         try:
             summary = self.assess_walk(walk, strides, facts)
@@ -789,7 +846,9 @@ class Run:
             return
         beats = [b for b in self._beats if walk.start_s <= b.t_s <= walk.end_s]
         if len(beats) >= 2:
-            span_s = beats[-1].t_s - beats[0].t_s
+            # the cadence as given, on the host's clock (a simulated unit sped up runs its
+            # sensor time faster than the metronome beats)
+            span_s = (beats[-1].host_time_ns - beats[0].host_time_ns) * 1e-9
             given = 60.0 * (len(beats) - 1) / span_s if span_s > 0 else None
             summary = replace(summary, metronome_ppm=given, metronome_beats=len(beats))
         with self._status_lock:

@@ -696,10 +696,11 @@ class Run:
 
     def _merge_waiting(self, block: SampleBlock, held: list[Any]) -> SampleBlock:
         """``block`` joined with the blocks of its unit that wait next in the queue (up to
-        ``MERGE_MAX_SAMPLES``); the first other item is put in ``held``."""
+        ``MERGE_MAX_S`` of sensor time, so what the run reports moves on as before); the first
+        other item is put in ``held``."""
         blocks = [block]
-        n = len(block)
-        while n < MERGE_MAX_SAMPLES:
+        start = float(block.t_s[0]) if len(block) else math.inf
+        while not (len(blocks[-1]) and float(blocks[-1].t_s[-1]) - start >= MERGE_MAX_S):
             try:
                 nxt = self._queue.get_nowait()
             except queue.Empty:
@@ -708,7 +709,8 @@ class Run:
                 held.append(nxt)
                 break
             blocks.append(nxt)
-            n += len(nxt)
+            if start == math.inf and len(nxt):
+                start = float(nxt.t_s[0])
         return blocks[0] if len(blocks) == 1 else _join(blocks)
 
     def _drain_control(self) -> None:
@@ -995,8 +997,9 @@ def _common_format(sources: Sequence[Source]) -> str:
     return formats.pop() if len(formats) == 1 else "mixed"
 
 
-#: the most samples the processing thread joins into one block when blocks wait in its queue
-MERGE_MAX_SAMPLES = 1024
+#: the most sensor time the processing thread joins into one block when blocks wait in its
+#: queue (at 1024 Hz about 100 samples: the engine's cost per block is spread over them)
+MERGE_MAX_S = 0.1
 
 
 def _joinable(a: SampleBlock, b: SampleBlock) -> bool:

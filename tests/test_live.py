@@ -91,6 +91,12 @@ def test_missing_port_is_a_device_error(capsys, tmp_path):
     assert code == 4
     assert len(err.strip().splitlines()) == 1 and "does-not-exist-shimmer" in err
     assert not rec.exists()  # no unit answered: no header-only file is left behind
+    assert "no such file or directory" in err and "Errno" not in err
+    gone = tmp_path / "right.pty"  # the link an emulator that ended would leave
+    gone.symlink_to(tmp_path / "pts-99")
+    assert main(["live", "--port", str(gone), "--headless"]) == 4
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "which is gone" in err
 
 
 def test_an_existing_recording_is_never_overwritten_unless_asked(capsys, live_session):

@@ -65,6 +65,12 @@ class SerialTransport:
                 "check the name with `shimmerlive ports`; for Bluetooth bind it first "
                 "(`rfcomm bind 0 <MAC>`) and make sure the unit is on"
             )
+            if os.path.islink(self.port) and not os.path.exists(self.port):
+                hint = (
+                    f"it is a link to {os.readlink(self.port)}, which is gone (an emulator or "
+                    "a binding that ended): start it again, or check the name with "
+                    "`shimmerlive ports`"
+                )
             raise DeviceError(f"cannot open serial port {self.port}: {_why(exc)}; {hint}") from exc
 
     def close(self) -> None:
@@ -99,6 +105,11 @@ class SerialTransport:
 
 
 def _why(exc: BaseException) -> str:
+    """The reason in a few words: the system's text for an errno (pyserial's own message
+    repeats the port and the errno twice), else the first line of the message."""
+    errno = getattr(exc, "errno", None)
+    if isinstance(errno, int) and errno > 0:
+        return os.strerror(errno).lower()
     text = str(exc).strip() or type(exc).__name__
     return text.splitlines()[0]
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from shimmerlive.records import DeviceInfo, Label, RawChunk
+from shimmerlive.records import DeviceInfo, RawChunk
 from shimmerlive.sources.emulated import unit_for_scenario
 
 #: host time of the first simulated sample (2026-01-01T00:00:00Z): fixed, so a seed reproduces
@@ -51,6 +51,7 @@ def write_simulated_recording(
     from shimmerlive.files import PendingFile, write_atomically
     from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sim import load_scenario, simulate
+    from shimmerlive.sim.truth import walk_labels
     from shimmerlive.sinks.mcap_recorder import McapRecorder
     from shimmerlive.sinks.recorder_sink import SalvageableFile
 
@@ -93,10 +94,7 @@ def write_simulated_recording(
                     decoder.feed_tx(data)
                 else:
                     decoder.feed(data)
-            labels = [
-                Label(w["label"], float(w["start_s"]), float(w["end_s"]), SIM_EPOCH_NS)
-                for w in truth["walks"]
-            ]
+            labels = walk_labels(truth, SIM_EPOCH_NS)
             next_label = 0
             undecoded: list[bytes] = []  # decoded in ~1 s batches: same samples, far fewer calls
             per_decode = max(per_read, round(res.sample_rate_hz))

@@ -8,6 +8,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from shimmerlive.records import Label
+
 FloatArray = npt.NDArray[np.float64]
 
 TRUTH_SCHEMA = "shimmerlive.truth/1"
@@ -122,3 +124,24 @@ class Truth:
 
 def positions_xy(arr: FloatArray) -> list[tuple[float, float]]:
     return [(float(a[0]), float(a[1])) for a in np.asarray(arr)]
+
+
+def walk_labels(truth: dict[str, Any], host_time_ns: int = 0) -> list[Label]:
+    """The session labels a scenario's walks give (``shimmerlive.truth/1`` JSON): each walk's
+    label with its target cadence and, as the expected distance, the length of its path."""
+    out = []
+    for w in truth["walks"]:
+        path = np.asarray(w.get("path_xy_m") or [], dtype=float).reshape(-1, 2)
+        length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) else 0.0
+        out.append(
+            Label(
+                w["label"],
+                float(w["start_s"]),
+                float(w["end_s"]),
+                host_time_ns,
+                kind="walk",
+                target_ppm=w.get("target_ppm"),
+                expected_distance_m=round(length, 3) if length > 0 else None,
+            )
+        )
+    return out

@@ -55,6 +55,7 @@ def emulated_unit(
     """Simulate ``scenario_name`` and serve it from an emulated unit for the ``with`` block."""
     from shimmerlive.device.emulator import EmulatedShimmer, Signals
     from shimmerlive.sim import load_scenario, simulate
+    from shimmerlive.sim.truth import walk_labels
 
     scenario = load_scenario(scenario_name)
     res = simulate(scenario, seed=seed)
@@ -64,16 +65,7 @@ def emulated_unit(
         unit, Signals(res.sample_rate_hz, res.channels), speed=speed, faults=faults
     )
     emulator.start()
-    labels = [
-        Label(
-            w["label"],
-            float(w["start_s"]),
-            float(w["end_s"]),
-            kind="walk",
-            target_ppm=w.get("target_ppm"),
-        )
-        for w in truth["walks"]
-    ]
+    labels = walk_labels(truth)
     try:
         yield EmulatedUnit(
             emulator=emulator,

@@ -260,12 +260,12 @@ def _load_protocol(spec: str | None) -> Any:
 
 def _run_in_panel(options: Any) -> int:
     """With a display: the control panel runs the session (it starts at once)."""
-    from shimmerlive.report import walk_table
+    from shimmerlive.sinks.report_sinks import session_table
     from shimmerlive.ui import run_panel
 
     result = run_panel(options, autostart=True)
     if result.error:
         print(f"shimmerlive: error: {result.error}", file=sys.stderr)  # noqa: T201
     if result.results is not None:
-        print(walk_table(result.results))  # noqa: T201
+        print(session_table(result.results, result.summaries))  # noqa: T201
     return result.exit_code

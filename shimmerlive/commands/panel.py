@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         auto_name=args.record is None,
     )
     if run.results is not None:
-        from shimmerlive.report import walk_table
+        from shimmerlive.sinks.report_sinks import session_table
 
-        print(walk_table(run.results))  # noqa: T201
+        print(session_table(run.results, run.summaries))  # noqa: T201
     return 0

@@ -7,11 +7,15 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
 from shimmerlive.files import write_atomically
 from shimmerlive.report import walk_table, write_report, write_stride_csv
 from shimmerlive.sinks.base import RunContext, RunEnd, Sink
+
+if TYPE_CHECKING:
+    from shimmerlive.algorithms.base import DeviceResult
+    from shimmerlive.records import WalkSummary
 
 
 class ReportSink(Sink):
@@ -42,6 +46,29 @@ class StrideCsvSink(Sink):
         write_stride_csv(self.path, end.results, end.labels)
 
 
+def session_table(
+    results: Sequence[DeviceResult],
+    summaries: Sequence[WalkSummary] = (),
+    notes: Sequence[str] = (),
+) -> str:
+    """The table printed when a run ends: the session summary (target, error, stride SD,
+    expected distance, verdicts) when the run gave verdicts, else the engine's walk table; a
+    line per unit without a walk, and the report's notes."""
+    if summaries:
+        from shimmerlive.cockpit.verdict import format_walk_table
+
+        text = format_walk_table(summaries)
+        text += "".join(
+            f"\n{r.device}: no walk found in {r.samples} samples" for r in results if not r.walks
+        )
+    else:
+        text = walk_table(results)
+    for note in notes:
+        if note not in text:
+            text += f"\nnote: {note}"
+    return text
+
+
 class WalkTableSink(Sink):
     """The per-walk table, printed to ``stream`` when the run ends (however it ends)."""
 
@@ -51,20 +78,7 @@ class WalkTableSink(Sink):
         self.stream = stream
 
     def finish(self, end: RunEnd) -> None:
-        if end.walk_summaries:  # the session summary: target, error, SD, expected distance
-            from shimmerlive.cockpit.verdict import format_walk_table
-
-            text = format_walk_table(end.walk_summaries)
-            text += "".join(
-                f"\n{r.device}: no walk found in {r.samples} samples"
-                for r in end.results
-                if not r.walks
-            )
-        else:
-            text = walk_table(end.results)
-        for note in end.report.get("notes", ()):
-            if note not in text:
-                text += f"\nnote: {note}"
+        text = session_table(end.results, end.walk_summaries, end.report.get("notes", ()))
         self.stream.write(text + "\n")
         self.stream.flush()
 

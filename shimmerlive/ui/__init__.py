@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import signal
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from shimmerlive.ui.session import SessionChoice, SessionFactory, open_session
@@ -19,6 +19,7 @@ from shimmerlive.ui.session import SessionChoice, SessionFactory, open_session
 if TYPE_CHECKING:
     from shimmerlive.algorithms import DeviceResult
     from shimmerlive.cockpit.session_record import SessionRecord
+    from shimmerlive.records import WalkSummary
 
 __all__ = [
     "PanelRun",
@@ -39,6 +40,7 @@ class PanelRun:
     results: list[DeviceResult] | None
     error: str | None = None
     exit_code: int = 0
+    summaries: list[WalkSummary] = field(default_factory=list)  # the last run's walk rows
 
 
 def run_panel(
@@ -131,4 +133,4 @@ def run_panel(
         signal.signal(signal.SIGINT, previous)
         panel.controller.shutdown()
     c = panel.controller
-    return PanelRun(c.results, c.last_error, c.exit_code)
+    return PanelRun(c.results, c.last_error, c.exit_code, list(panel.summaries))

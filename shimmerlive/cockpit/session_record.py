@@ -67,7 +67,7 @@ class SessionRecord:
     @classmethod
     def started_now(cls, **fields: Any) -> SessionRecord:
         """A record whose session starts now (local time)."""
-        return cls(started=datetime.now().replace(microsecond=0), **fields)
+        return cls(started=datetime.now().astimezone().replace(microsecond=0), **fields)
 
     # -- names -------------------------------------------------------------------------------
 

@@ -313,7 +313,7 @@ class ControlPanel(QtWidgets.QWidget):
     def start(self) -> None:
         self.message.clear()
         try:
-            self.record = self.session_record(datetime.now().replace(microsecond=0))
+            self.record = self.session_record(datetime.now().astimezone().replace(microsecond=0))
         except ShimmerliveError as exc:
             self.show_error(str(exc))
             return
@@ -353,7 +353,7 @@ class ControlPanel(QtWidgets.QWidget):
 
     def _show_default_name(self) -> None:
         try:
-            record = self.session_record(datetime.now().replace(microsecond=0))
+            record = self.session_record(datetime.now().astimezone().replace(microsecond=0))
         except ShimmerliveError as exc:
             self.session_box.show_default_name(str(exc))
             return

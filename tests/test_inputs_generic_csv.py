@@ -121,6 +121,7 @@ def test_device_column_splits_rows(tmp_path):
         ("t,ax,ay,az\n0,1,2,3\n", InputOptions(csv_gyro=("gx", "gy", "gz")), "'gx' not in"),
         ("t,ax,ay,az\n", InputOptions(), r"line 1: no numeric data rows"),
         ("1,2,3\n4,5,6\n", InputOptions(), r"line 1: no header row"),
+        ("a,b,c\nfoo,bar,baz\n1,2\n", InputOptions(), r"line 3: no data rows .*foo, bar, baz"),
     ],
     ids=[
         "no-time",
@@ -133,6 +134,7 @@ def test_device_column_splits_rows(tmp_path):
         "missing-col",
         "empty",
         "no-header",
+        "text-rows",
     ],
 )
 def test_bad_files_name_the_line_and_problem(tmp_path, text, opts, message):

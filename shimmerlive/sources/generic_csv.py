@@ -571,7 +571,12 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
         decimal_comma=decimal_comma,
     )
     if len(values) == 0:
-        raise InputError(f"{path}: line {first_line}: no data rows after the header")
+        shown = ", ".join(n for n in names[:8] if n) + (" …" if ncols > 8 else "")
+        raise InputError(
+            f"{path}: line {first_line}: no data rows after the header (read as the column "
+            f"names: {shown}); a generic CSV is one row of names (time, acc_x … gyr_z) over "
+            "rows of numbers, one per sample"
+        )
     colpos = {ci: k for k, ci in enumerate(numeric_cols)}
 
     def column(ci: int, rows_sel: np.ndarray) -> FloatArray:

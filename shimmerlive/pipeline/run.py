@@ -309,6 +309,9 @@ class Run:
         self._fatal: InputError | None = None
         self._beats: list[MetronomeBeat] = []
         self._finishing = False
+        self._engine_held: dict[str, list[SampleBlock]] = {}
+        #: live units' blocks are held for the engine (see :meth:`_feed_engine`)
+        self._hold_engine = any(hasattr(src, "connect") for src in self.sources)
         self._last_stance: dict[str, StancePhase] = {}
         self._results: list[DeviceResult] | None = None
         self._raw_pending: list[RawSinkItem] = []
@@ -686,6 +689,7 @@ class Run:
         if self._fatal is not None:
             raise self._fatal
         assert self.processor is not None
+        self._flush_engine()
         self._finishing = True  # walks closed from here on were open when the input ended
         self._results = self.processor.finish_outputs(self._handle_output)
         if self.require_samples and not any(r.samples for r in self._results):
@@ -713,6 +717,36 @@ class Run:
                 start = float(nxt.t_s[0])
         return blocks[0] if len(blocks) == 1 else _join(blocks)
 
+    def _feed_engine(self, block: SampleBlock) -> EngineOutput | None:
+        """The engine's share of a block. Live, a unit's blocks are held until they span
+        :data:`ENGINE_HOLD_S` and analysed as one (the engine costs about 1 ms a block, and a
+        51.2 Hz unit sends one sample a block); the results are the same for any blocks, only
+        up to 0.1 s later. Every other output gets each block at once."""
+        assert self.processor is not None
+        if not self._hold_engine:
+            return self.processor.feed_block(block)
+        held = self._engine_held.setdefault(block.device, [])
+        if held and not _joinable(held[-1], block):
+            self._flush_engine(block.device)
+            held = self._engine_held.setdefault(block.device, [])
+        held.append(block)
+        first = next((b for b in held if len(b)), None)
+        if first is None or float(block.t_s[-1]) - float(first.t_s[0]) < ENGINE_HOLD_S:
+            return None
+        self._engine_held[block.device] = []
+        return self.processor.feed_block(held[0] if len(held) == 1 else _join(held))
+
+    def _flush_engine(self, device: str | None = None) -> None:
+        """Hand the held blocks to the engine now (before a label or gap reaches it, and at
+        the end, so the engine sees everything in the order it came)."""
+        assert self.processor is not None
+        for dev in [device] if device is not None else list(self._engine_held):
+            held = self._engine_held.pop(dev, [])
+            if held:
+                out = self.processor.feed_block(held[0] if len(held) == 1 else _join(held))
+                if out is not None:
+                    self._handle_output(dev, out)
+
     def _drain_control(self) -> None:
         while True:
             try:
@@ -724,7 +758,7 @@ class Run:
     def _handle_block(self, block: SampleBlock) -> None:
         assert self.processor is not None
         dev = block.device
-        output = self.processor.feed_block(block)
+        output = self._feed_engine(block)
         self.clock.add(block)
         self._to_sinks("log_samples", block)
         clipped = self._clips[dev].update(block) if dev in self._clips else {}
@@ -763,6 +797,8 @@ class Run:
 
     def _handle_item(self, item: RunItem) -> None:
         assert self.processor is not None
+        if isinstance(item, Label | LinkGap):
+            self._flush_engine()
         if isinstance(item, Label):
             self._labels = [lab for lab in self._labels if not _same_label(lab, item)] + [item]
             self.processor.feed(item)
@@ -1000,6 +1036,8 @@ def _common_format(sources: Sequence[Source]) -> str:
 #: the most sensor time the processing thread joins into one block when blocks wait in its
 #: queue (at 1024 Hz about 100 samples: the engine's cost per block is spread over them)
 MERGE_MAX_S = 0.1
+#: live, the sensor time a unit's blocks span before the engine analyses them as one (s)
+ENGINE_HOLD_S = 0.1
 
 
 def _joinable(a: SampleBlock, b: SampleBlock) -> bool:

@@ -68,8 +68,8 @@ def execute(
                 on_stopping()
         end = run.finish()
     report_end(end, err)
-    failed = " ".join(end.failed_outputs)
-    written = [path for path in run.outputs() if path not in failed and os.path.exists(path)]
+    # a sink that failed was dropped from the run: what is left was written
+    written = [path for path in run.outputs() if os.path.exists(path)]
     if written:
         err.write(f"shimmerlive: wrote {', '.join(written)}\n")
     return end

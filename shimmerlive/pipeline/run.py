@@ -310,8 +310,8 @@ class Run:
         self._beats: list[MetronomeBeat] = []
         self._finishing = False
         self._engine_held: dict[str, list[SampleBlock]] = {}
-        #: live units' blocks are held for the engine (see :meth:`_feed_engine`)
-        self._hold_engine = any(hasattr(src, "connect") for src in self.sources)
+        #: units streaming now (not files): blocks are merged and held for the engine
+        self._live = any(hasattr(src, "connect") for src in self.sources)
         self._last_stance: dict[str, StancePhase] = {}
         self._results: list[DeviceResult] | None = None
         self._raw_pending: list[RawSinkItem] = []
@@ -619,23 +619,31 @@ class Run:
             if call is None or device not in {d.device for d in source.devices}:
                 continue
             future = call(lambda session: session.write_calibration(calibrations))
-            try:
-                change: CalibrationChange = future.result(timeout=timeout_s)
-            except concurrent.futures.TimeoutError:
-                future.cancel()
-                raise DeviceTimeout(
-                    f"{device}: the unit did not take the calibration within {timeout_s:.0f} s; "
-                    "check the link and write it again"
-                ) from None
-            except concurrent.futures.CancelledError:
-                raise UsageError(
-                    f"{device}: the unit stopped streaming before the calibration was written"
-                ) from None
-            return change
+            return self._wait_for_write(device, future, timeout_s)
         raise UsageError(
             f"{device} is not a connected unit: a calibration can only be written to a unit "
             "streaming over a port (save it for the unit instead)"
         )
+
+    def accepts_calibration(self) -> bool:
+        """Whether :meth:`write_calibration` can reach a unit of this run (a live one)."""
+        return any(hasattr(source, "call") for source in self.sources)
+
+    @staticmethod
+    def _wait_for_write(device: str, future: Any, timeout_s: float) -> CalibrationChange:
+        try:
+            change: CalibrationChange = future.result(timeout=timeout_s)
+        except concurrent.futures.TimeoutError:
+            future.cancel()
+            raise DeviceTimeout(
+                f"{device}: the unit did not take the calibration within {timeout_s:.0f} s; "
+                "check the link and write it again"
+            ) from None
+        except concurrent.futures.CancelledError:
+            raise UsageError(
+                f"{device}: the unit stopped streaming before the calibration was written"
+            ) from None
+        return change
 
     # -- the processing thread -------------------------------------------------------------
 
@@ -665,7 +673,7 @@ class Run:
         producers = len(self.sources)
         # live, the blocks that waited in the queue (the analysis fell behind) are analysed as
         # one: the engine's cost is per block, so a backlog is worked off instead of growing
-        merge = any(hasattr(s, "connect") for s in self.sources)
+        merge = self._live
         held: list[Any] = []
         while True:
             self._drain_control()
@@ -723,7 +731,7 @@ class Run:
         51.2 Hz unit sends one sample a block); the results are the same for any blocks, only
         up to 0.1 s later. Every other output gets each block at once."""
         assert self.processor is not None
-        if not self._hold_engine:
+        if not self._live:
             return self.processor.feed_block(block)
         held = self._engine_held.setdefault(block.device, [])
         if held and not _joinable(held[-1], block):

@@ -572,7 +572,7 @@ class ControlPanel(QtWidgets.QWidget):
             return None
         dev = info.device
         run = self.controller.run
-        live = run is not None and any(hasattr(src, "call") for src in run.sources)
+        live = run is not None and run.accepts_calibration()
         self.dialog = CalibrationDialog(
             dev,
             info.name or dev,

@@ -221,3 +221,35 @@ def test_untrusted_device_info_only_raises_project_errors(inquiry, calibration, 
         return
     dec.feed(inquiry + calibration)
     dec.flush()
+
+
+@pytest.mark.parametrize("crc", [0, 1, 2])
+@pytest.mark.parametrize("chipset", ["lsm303ah", "lsm303dlhc"])
+def test_calibrating_from_the_packet_bytes_equals_the_channel_by_channel_path(crc, chipset):
+    from shimmerlive.device.unit import _Calibrator, calibrate_packets
+
+    cfg = default_unit(sensors=int(P.IMU_SENSORS | P.Sensor.EXT_A7), chipset=chipset)
+    layout = cfg.layout(crc_bytes=crc)
+    rows = np.random.default_rng(3).integers(0, 256, (40, layout.size), dtype=np.uint8)
+    fast = _Calibrator(cfg, layout)
+    assert fast.usable
+    got, got_units = fast.calibrate(rows)
+    want, want_units = calibrate_packets(cfg, layout.decode(rows))
+    assert list(got) == list(want) and got_units == want_units
+    for name in want:
+        assert got[name].dtype == want[name].dtype
+        np.testing.assert_array_equal(got[name], want[name])
+
+
+@pytest.mark.parametrize("crc", [1, 2])
+def test_crc_checked_row_by_row_and_vectorised_agree(crc):
+    layout = default_unit().layout(crc_bytes=crc)
+    good = encode_packets(default_unit(), sample_ticks(40, 640), _signals(40), crc_bytes=crc)
+    for bad in (None, 0, 3, 7, 8, 20):
+        rows = good.copy()
+        if bad is not None:
+            rows[bad, 5] ^= 0x5A
+        want = len(rows) if bad is None else bad
+        assert F.ValidationPolicy._crc_valid(rows, layout) == want  # vectorised (40 rows)
+        for k in (1, 2, 5, 8):
+            assert F.ValidationPolicy._crc_valid(rows[:k], layout) == min(want, k)  # row by row

@@ -75,6 +75,7 @@ class DataPackets:
 
 DecoderItem = Ack | Nack | Response | DataPackets
 
+_FEW_ROWS = 8  # up to this many packets a run is checked row by row
 _LOOKAHEAD_OK = frozenset((DATA_PACKET, ACK, INSTREAM))
 _CANDIDATES = frozenset((DATA_PACKET, ACK, NACK, INSTREAM))
 
@@ -218,20 +219,34 @@ class ValidationPolicy:
         the answer depends on bytes still to come."""
         self.waiting = False
         if layout.crc_bytes:
-            body = layout.body_size
-            crc = crc16_rows(rows[:, :body])
-            got = rows[:, body].astype(np.int64)
-            want = crc & 0xFF
-            if layout.crc_bytes == 2:
-                got = got | rows[:, body + 1].astype(np.int64) << 8
-                want = crc
-            first_bad = np.flatnonzero(got != want)
-            accept = int(first_bad[0]) if first_bad.size else rows.shape[0]
+            accept = self._crc_valid(rows, layout)
             if accept:
                 ts = layout.timestamps(rows[:accept])
                 accept = self._crc_run_plausible(ts, layout, divider, run.skipped)
             return accept
         return self._grid_check(layout.timestamps(rows), layout, divider, run)
+
+    @staticmethod
+    def _crc_valid(rows: npt.NDArray[np.uint8], layout: PacketLayout) -> int:
+        """How many leading rows have a matching CRC (a few rows, as live at low rates: one C
+        call per row on their bytes, a tenth of the vectorised path's fixed cost)."""
+        k = rows.shape[0]
+        if k <= _FEW_ROWS:
+            data = rows.tobytes()
+            size = layout.size
+            for i in range(k):
+                if not _crc_matches(data[i * size : (i + 1) * size], layout.crc_bytes):
+                    return i
+            return k
+        body = layout.body_size
+        crc = crc16_rows(rows[:, :body])
+        got = rows[:, body].astype(np.int64)
+        want = crc & 0xFF
+        if layout.crc_bytes == 2:
+            got = got | rows[:, body + 1].astype(np.int64) << 8
+            want = crc
+        first_bad = np.flatnonzero(got != want)
+        return int(first_bad[0]) if first_bad.size else k
 
     def on_grid(
         self, d: npt.NDArray[np.int64], modulus: int, divider: int, room_ticks: int

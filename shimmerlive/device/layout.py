@@ -14,7 +14,7 @@ Pure codec, no I/O:
 from __future__ import annotations
 
 import binascii
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -286,10 +286,18 @@ class PacketLayout:
 
     def decode(self, packets: npt.NDArray[np.uint8]) -> dict[str, npt.NDArray[np.int64]]:
         """Raw integer values of every channel of (n, size) packets, by channel name."""
+        return self.decode_fields(packets)
+
+    def decode_fields(
+        self, packets: npt.NDArray[np.uint8], names: Sequence[str] | None = None
+    ) -> dict[str, npt.NDArray[np.int64]]:
+        """Raw integer values of the channels ``names`` (all: ``None``), by channel name."""
         rows = np.ascontiguousarray(packets, dtype=np.uint8)
         view = rows.view(self._struct_dtype()).reshape(rows.shape[0])
         out: dict[str, npt.NDArray[np.int64]] = {}
         for spec in self.specs:
+            if names is not None and spec.name not in names:
+                continue
             field_ = view[spec.name]
             if spec.size == 3:
                 b = field_.astype(np.int64)

@@ -84,6 +84,11 @@ class SessionSettings:
     battery_period_s: float = 60.0
     battery_first_s: float = 1.0  # the first battery request after streaming starts
     read_timeout_s: float = 0.05
+    #: at rates from ``gather_from_hz`` on, a read while streaming comes at least ``gather_s``
+    #: after the one before (the bytes wait in the port's buffer), so a read hands over about
+    #: 10 ms of packets, decoded together, instead of waking for every packet or two
+    gather_s: float = 0.01
+    gather_from_hz: float = 200.0
     settle_s: float = 0.25  # a quiet line while awaiting a reply: decode what is pending
     crc_bytes: int = 2  # CRC asked for where the firmware has it (LogAndStream ≥ 0.13.7); 0: off
     clock_window_s: float = 300.0  # sensor time the device-to-host clock fit looks back over
@@ -186,6 +191,7 @@ class DeviceSession:
         self._pending: list[SessionItem] = []
         self._replies: list[Ack | Nack | Response] = []
         self._last_data_ns = 0
+        self._last_read_ns = 0
         self._last_battery_ns = 0
         self._last_t_s: float | None = None
         self._last_seq = -1
@@ -361,6 +367,9 @@ class DeviceSession:
         self._last_seq = int(block.seq[-1])
 
     def _packet_gaps(self, block: SampleBlock) -> None:
+        first, last = int(block.seq[0]), int(block.seq[-1])
+        if last - first == len(block) - 1 and (first == self._last_seq + 1 or self._last_seq < 0):
+            return  # consecutive, following the last block: nothing lost (the usual case)
         lost = np.flatnonzero(np.diff(np.concatenate([[self._last_seq], block.seq])) > 1)
         if self._last_seq < 0:
             lost = lost[lost > 0]
@@ -757,6 +766,8 @@ class DeviceSession:
         if self._stop_event.is_set():
             return self._take()
         try:
+            if self.streaming:
+                self._gather()
             self._pump()
             if self.streaming:
                 now = self._clock_ns()
@@ -773,6 +784,16 @@ class DeviceSession:
                 raise
             self._link_lost(str(exc), "link lost")
         return self._take()
+
+    def _gather(self) -> None:
+        """At high rates, let ``gather_s`` pass since the last read (a stop ends the wait)."""
+        s = self.settings
+        if s.gather_s <= 0 or self.config is None or self.config.sample_rate_hz < s.gather_from_hz:
+            return
+        wait_ns = self._last_read_ns + int(s.gather_s * 1e9) - self._clock_ns()
+        if wait_ns > 0:
+            self._stop_event.wait(wait_ns / 1e9)
+        self._last_read_ns = self._clock_ns()
 
     def _battery_in_stream(self) -> None:
         try:

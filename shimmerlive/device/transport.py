@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import os
+import select
 from dataclasses import dataclass
 
 import serial
@@ -91,7 +92,10 @@ class SerialTransport:
     def read(self, max_bytes: int = 65536) -> bytes:
         """Bytes available now (waits up to ``read_timeout_s`` for the first); b"" on timeout."""
         ser = self._require()
+        fd = getattr(ser, "fd", None)
         try:
+            if isinstance(fd, int):
+                return self._read_fd(fd, max_bytes)
             n = ser.in_waiting
             data = ser.read(min(max(n, 1), max_bytes))
             if n == 0 and data:  # waited for the first byte: take the rest of what came with it
@@ -101,6 +105,20 @@ class SerialTransport:
         except (serial.SerialException, OSError) as exc:
             raise LinkLost(f"link to {self.port} lost: {_why(exc)}") from exc
         return bytes(data)
+
+    def _read_fd(self, fd: int, max_bytes: int) -> bytes:
+        """POSIX: one ``select`` and one read of everything that is there (pyserial opens the
+        port non-blocking); two system calls instead of pyserial's five or six per read."""
+        ready, _, _ = select.select([fd], [], [], self.read_timeout_s)
+        if not ready:
+            return b""
+        try:
+            data = os.read(fd, max_bytes)
+        except BlockingIOError:
+            return b""
+        if not data:  # readable but empty: the other end hung up
+            raise LinkLost(f"link to {self.port} lost: the device hung up")
+        return data
 
     def _require(self) -> serial.Serial:
         if self._serial is None:

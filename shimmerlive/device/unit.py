@@ -389,6 +389,66 @@ def calibrate_packets(
     return chans, units
 
 
+class _Calibrator:
+    """:func:`calibrate_packets` of a layout's packets straight from their bytes: each
+    tri-axial sensor whose three axes lie side by side (in any order) with one type is read as
+    an (n, 3) field of one structured view (no per-axis arrays, no stacking); the other channels as
+    :func:`calibrate_packets` does them. Same values, a fraction of the calls per block."""
+
+    def __init__(self, config: UnitConfig, layout: PacketLayout) -> None:
+        self.config = config
+        self.layout = layout
+        names, formats, offsets = [], [], []
+        self.sensors: list[tuple[str, list[int] | None]] = []  # and where x, y, z lie
+        self.others: list[str] = []
+        grouped: set[str] = set()
+        by_name = {
+            spec.name: (spec, off) for spec, off in zip(layout.specs, layout.offsets, strict=True)
+        }
+        for sensor, axes in TRIAXIAL.items():
+            parts = [by_name.get(a) for a in axes]
+            if any(p is None for p in parts):
+                continue
+            specs = [p[0] for p in parts if p is not None]
+            offs = [p[1] for p in parts if p is not None]
+            size = specs[0].size
+            base = min(offs)
+            same = len({(sp.dtype, sp.size) for sp in specs}) == 1 and size != 3
+            if not (same and sorted(offs) == [base, base + size, base + 2 * size]):
+                self.sensors = []
+                self.usable = False
+                return
+            names.append(sensor)
+            formats.append((specs[0].dtype, (3,)))
+            offsets.append(base)
+            order = tuple((off - base) // size for off in offs)  # x, y, z in the packet
+            self.sensors.append((sensor, None if order == (0, 1, 2) else list(order)))
+            grouped.update(axes)
+        self.others = [spec.name for spec in layout.specs if spec.name not in grouped]
+        self.usable = True
+        self.dtype = np.dtype(
+            {"names": names, "formats": formats, "offsets": offsets, "itemsize": layout.size}
+        )
+
+    def calibrate(
+        self, packets: npt.NDArray[np.uint8]
+    ) -> tuple[dict[str, FloatArray], dict[str, str]]:
+        rows = np.ascontiguousarray(packets, dtype=np.uint8)
+        view = rows.view(self.dtype).reshape(rows.shape[0])
+        chans: dict[str, FloatArray] = {}
+        units: dict[str, str] = {}
+        for sensor, order in self.sensors:
+            axes = view[sensor] if order is None else view[sensor][:, order]
+            chans[sensor] = self.config.calibration[sensor].calibrate(axes)
+            units[sensor] = CHANNEL_UNITS[sensor]
+        if self.others:
+            raw = self.layout.decode_fields(rows, self.others)
+            more, more_units = calibrate_packets(self.config, raw)
+            chans.update(more)
+            units.update(more_units)
+        return chans, units
+
+
 class StreamDecoder:
     """Raw rx bytes of one device's session → calibrated :class:`SampleBlock` records.
 
@@ -410,6 +470,7 @@ class StreamDecoder:
         self.info = info
         self.config = UnitConfig.from_device_info(info)
         self.layout = self.config.layout(crc_bytes=crc_bytes)
+        self._calibrator = _Calibrator(self.config, self.layout)
         if decoder is None:
             decoder = Decoder(streaming=True, tolerance_ticks=tolerance_ticks)
         decoder.set_layout(self.layout, self.config.divider)
@@ -429,6 +490,7 @@ class StreamDecoder:
         self.info = info
         self.config = UnitConfig.from_device_info(info)
         self.layout = self.config.layout(crc_bytes=crc_bytes)
+        self._calibrator = _Calibrator(self.config, self.layout)
         self.decoder.set_layout(self.layout, self.config.divider)
         self._check_jumps = self._jumps_wanted and crc_bytes == 0
 
@@ -519,8 +581,11 @@ class StreamDecoder:
             self._first_ticks = int(batch.ticks[0])
         seq = self._seq + np.cumsum(1 + batch.lost)
         self._seq = int(seq[-1])
-        raw = self.layout.decode(batch.packets)
-        chans, units = calibrate_packets(self.config, raw)
+        if self._check_jumps or not self._calibrator.usable:
+            raw = self.layout.decode(batch.packets)
+            chans, units = calibrate_packets(self.config, raw)
+        else:  # the raw values are needed only to check jumps (without CRC)
+            chans, units = self._calibrator.calibrate(batch.packets)
         t_s = (batch.ticks - self._first_ticks) / CLOCK_HZ
         seq = seq.astype(np.int64)
         if self._check_jumps:

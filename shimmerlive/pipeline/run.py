@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import contextlib
+import gc
 import logging
 import math
 import os
@@ -201,6 +202,10 @@ class _Processing(threading.Thread):
             run._close_sinks()
             return
         self.opened.set()
+        # what exists now (modules, the sinks' set-up) lives for the whole run: out of the
+        # collector's way, a full collection no longer walks it (about 70 ms of pause each
+        # time, which a live run at 1024 Hz falls behind by)
+        gc.freeze()
         try:
             run._process_until_end()
         except InputError as exc:  # the input itself is bad: no output is committed

@@ -466,3 +466,39 @@ def test_two_units_share_the_map_and_the_gait_plots(tmp_path: Path) -> None:
     assert "left" in str(views["stride length (m)"]["contents"])
     assert "right" in str(views["stride length (m)"]["contents"])
     assert "left: acceleration (m/s²)" in views
+
+
+def test_live_map_layouts_are_sent_off_the_processing_thread_newest_only(monkeypatch):
+    import types
+
+    from shimmerlive.sinks.rerun import sink as rerun_sink
+
+    monkeypatch.setattr(
+        rerun_sink, "default_blueprint", lambda devices, live, map_range: (live, map_range)
+    )
+    release, sent = threading.Event(), []
+    callers: list[str] = []
+
+    def send_blueprint(layout, **_):  # type: ignore[no-untyped-def]
+        callers.append(threading.current_thread().name)
+        release.wait(5)
+        sent.append(layout)
+
+    outlet = types.SimpleNamespace(rec=types.SimpleNamespace(send_blueprint=send_blueprint))
+    sender = rerun_sink._LayoutSender([outlet])  # type: ignore[list-item]
+    sender.want([], True, "first")
+    for _ in range(200):  # the first is being sent (blocked); two more are asked for meanwhile
+        if callers:
+            break
+        threading.Event().wait(0.01)
+    sender.want([], True, "second")
+    sender.want([], True, "third")
+    release.set()
+    for _ in range(200):
+        if len(sent) == 2:
+            break
+        threading.Event().wait(0.01)
+    sender.close()
+    sender.want([], True, "after close")
+    assert sent == [(True, "first"), (True, "third")]
+    assert callers == ["shimmerlive-rerun-layout"] * 2

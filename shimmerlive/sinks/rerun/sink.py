@@ -281,6 +281,61 @@ class _Battery:
         return out_t, out_v
 
 
+class _LayoutSender:
+    """Builds and sends the viewer's layout off the processing thread.
+
+    Refitting the live map means a new layout: about 60 ms of Python to build and 100 ms to
+    send, which the processing thread would fall behind by (at 1024 Hz a backlog of a few
+    hundred samples). A daemon thread does it; only the newest layout asked for is sent, and
+    :meth:`close` waits for the one being sent, so a later layout (the review layout at the
+    end) is never overtaken.
+    """
+
+    def __init__(self, outlets: Sequence[Outlet]) -> None:
+        self._outlets = list(outlets)
+        self._cv = threading.Condition()
+        self._want: tuple[list[DeviceInfo], bool, Any] | None = None
+        self._closed = False
+        self._thread: threading.Thread | None = None
+
+    def want(self, devices: list[DeviceInfo], live: bool, map_range: Any) -> None:
+        with self._cv:
+            if self._closed:
+                return
+            self._want = (devices, live, map_range)
+            if self._thread is None:
+                self._thread = threading.Thread(
+                    target=self._run, name="shimmerlive-rerun-layout", daemon=True
+                )
+                self._thread.start()
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._want is None and not self._closed:
+                    self._cv.wait()
+                if self._want is None:
+                    return
+                (devices, live, map_range), self._want = self._want, None
+            try:
+                layout = default_blueprint(devices, live=live, map_range=map_range)
+                for o in self._outlets:
+                    o.rec.send_blueprint(layout, make_active=True, make_default=True)
+            except Exception as exc:  # a viewer that went away: the data still flows
+                logger.debug("Rerun: the viewer's layout was not sent: %s", exc)
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Drop what waits, let the layout being sent go out, end the thread."""
+        with self._cv:
+            self._closed = True
+            self._want = None
+            self._cv.notify()
+            thread = self._thread
+        if thread is not None:
+            thread.join(timeout_s)
+
+
 class RerunSink(Sink):
     """One run as one Rerun recording, to a ``.rrd`` file (``path``), a viewer, or both.
 
@@ -334,6 +389,7 @@ class RerunSink(Sink):
         self._live = False
         self._live_range: Any = None
         self._live_refit_t = -math.inf
+        self._layouts: _LayoutSender | None = None
         self._truth_heading: float | None = None
         self._truth_origin = (0.0, 0.0)
         self._seen: dict[str, list[float]] = {}  # samples, lost, first t, last t, last seq
@@ -524,6 +580,7 @@ class RerunSink(Sink):
         if self._walk_rows:
             self._log_walk_table(self._t_last)
         self._status_from_samples()  # the end: the samples counted here, the unit's status
+        self._close_layouts()
         blueprint = default_blueprint(
             list(self._devices.values()), live=False, map_range=self.map_range()
         )
@@ -563,7 +620,13 @@ class RerunSink(Sink):
         if self._pending is not None and not self._pending.committed:
             self._pending.discard()
 
+    def _close_layouts(self) -> None:
+        if self._layouts is not None:
+            self._layouts.close()
+            self._layouts = None
+
     def _end_streams(self) -> None:
+        self._close_layouts()
         for o in self.outlets:
             if o.closed:
                 continue
@@ -930,11 +993,9 @@ class RerunSink(Sink):
                 return
         self._live_refit_t = t_s
         self._live_range = self._bounds.view_range(margin_m=2.0, fraction=0.25)
-        layout = default_blueprint(
-            list(self._devices.values()), live=self._live, map_range=self._live_range
-        )
-        for o in self._viewer_outlets:
-            o.rec.send_blueprint(layout, make_active=True, make_default=True)
+        if self._layouts is None:
+            self._layouts = _LayoutSender(self._viewer_outlets)
+        self._layouts.want(list(self._devices.values()), self._live, self._live_range)
 
     def _log_poses(self, device: str, out: EngineOutput) -> None:
         """Poses at most every ``POSE_MIN_INTERVAL_S``, and, while the foot stands still (moved

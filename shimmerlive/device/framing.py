@@ -189,6 +189,8 @@ class ValidationPolicy:
         # a run that follows the last packet without a byte between must not jump further
         self.max_contiguous_jump_ticks = max_contiguous_jump_ticks
         self.waiting = False  # the last decision needs a successor that has not arrived
+        #: the raw timestamps of the rows :meth:`accept` read (at least the accepted ones)
+        self.timestamps: npt.NDArray[np.int64] = np.zeros(0, dtype=np.int64)
 
     def quick_reject(self, buf: bytes, p: int, layout: PacketLayout, divider: int) -> bool:
         """True when the candidate at ``p`` is sure to fail: with CRC, its CRC does not match;
@@ -221,10 +223,11 @@ class ValidationPolicy:
         if layout.crc_bytes:
             accept = self._crc_valid(rows, layout)
             if accept:
-                ts = layout.timestamps(rows[:accept])
+                ts = self.timestamps = layout.timestamps(rows[:accept])
                 accept = self._crc_run_plausible(ts, layout, divider, run.skipped)
             return accept
-        return self._grid_check(layout.timestamps(rows), layout, divider, run)
+        ts = self.timestamps = layout.timestamps(rows)
+        return self._grid_check(ts, layout, divider, run)
 
     @staticmethod
     def _crc_valid(rows: npt.NDArray[np.uint8], layout: PacketLayout) -> int:
@@ -599,13 +602,17 @@ class Finder:
             self.window = 16
         if accept == 0:
             return 0, ("wait" if self.policy.waiting else "bad")
-        self._emit(rows[:accept], items)
+        self._emit(rows[:accept], items, self.policy.timestamps[:accept])
         self.end_offset = self.offset + p + accept * size
         return accept * size, "ok"
 
-    def _emit(self, rows: npt.NDArray[np.uint8], items: list[DecoderItem]) -> None:
+    def _emit(
+        self,
+        rows: npt.NDArray[np.uint8],
+        items: list[DecoderItem],
+        ts: npt.NDArray[np.int64],
+    ) -> None:
         assert self.layout is not None and self.divider
-        ts = self.layout.timestamps(rows)
         ticks, lost = self.unwrapper.unwrap(ts, self.layout.timestamp_modulus, self.divider)
         if self.expected:
             for e in self.expected:

@@ -281,6 +281,14 @@ class _Battery:
         return out_t, out_v
 
 
+def _batcher() -> rr.ChunkBatcherConfig:
+    """Rerun's default batching (a 0.2 s tick), also for a stream to the viewer, where Rerun
+    would tick every 8 ms (0.6 % of a core for nothing). The rows go around the batcher
+    (``send_arrow_chunk``); only what :meth:`rr.RecordingStream.log` logs (static things, the
+    tables, the session log) waits for the tick."""
+    return rr.ChunkBatcherConfig(flush_tick=0.2)
+
+
 class _LayoutSender:
     """Builds and sends the viewer's layout off the processing thread.
 
@@ -748,7 +756,9 @@ class RerunSink(Sink):
 
     # ---- helpers ----------------------------------------------------------------------------
     def _stream(self) -> rr.RecordingStream:
-        return rr.RecordingStream(APPLICATION_ID, recording_id=self.recording_id)
+        return rr.RecordingStream(
+            APPLICATION_ID, recording_id=self.recording_id, batcher_config=_batcher()
+        )
 
     def _add(
         self,

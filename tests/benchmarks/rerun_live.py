@@ -35,6 +35,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -207,6 +208,36 @@ def _cpu_s() -> float:
     return t.user + t.system
 
 
+def _thread_cpu_s() -> dict[int, tuple[str, float]]:
+    """User + system CPU of each thread of this process (``/proc/self/task``), by thread id,
+    with its name: the Python name of our threads, the system's (Rerun's) for the others."""
+    names = {t.native_id: t.name for t in threading.enumerate()}
+    tick = os.sysconf("SC_CLK_TCK")
+    out: dict[int, tuple[str, float]] = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            stat = Path(f"/proc/self/task/{tid}/stat").read_text()
+        except OSError:  # the thread ended meanwhile
+            continue
+        comm = stat[stat.index("(") + 1 : stat.rindex(")")]
+        fields = stat[stat.rindex(")") + 2 :].split()
+        out[int(tid)] = (names.get(int(tid), comm), (int(fields[11]) + int(fields[12])) / tick)
+    return out
+
+
+def _per_thread(
+    before: dict[int, tuple[str, float]], after: dict[int, tuple[str, float]], wall_s: float
+) -> dict[str, float]:
+    """Share of one core per thread name (threads of one name summed, e.g. the two readers)
+    between two :func:`_thread_cpu_s` snapshots."""
+    shares: dict[str, float] = {}
+    for tid, (name, cpu) in after.items():
+        used = cpu - before.get(tid, (name, 0.0))[1]
+        key = name.split("::")[0]
+        shares[key] = shares.get(key, 0.0) + 100 * used / wall_s
+    return dict(sorted(shares.items(), key=lambda kv: -kv[1]))
+
+
 @dataclass
 class Run:
     seconds: float
@@ -217,6 +248,7 @@ class Run:
     gaps: dict[str, int]
     probe: Probe
     rss_mb: list[tuple[float, float]]
+    threads: dict[str, float] = field(default_factory=dict)  # % of a core per thread name
 
 
 def live_run(
@@ -250,6 +282,7 @@ def live_run(
             session.start()
             t_start = time.monotonic()
             cpu0 = t0 = None
+            threads0: dict[int, tuple[str, float]] = {}
             last_rss = 0.0
             try:
                 while session.poll(0.2):
@@ -257,7 +290,7 @@ def live_run(
                     st = session.status()
                     sensor = min(st.last_t_s.values(), default=0.0)
                     if cpu0 is None and now - t_start >= warmup_s:
-                        cpu0, t0 = _cpu_s(), now
+                        cpu0, t0, threads0 = _cpu_s(), now, _thread_cpu_s()
                         probe.clear()
                     if now - last_rss >= 5.0:
                         rss.append((sensor, _rss_mb()))
@@ -268,6 +301,7 @@ def live_run(
                         break
                 assert cpu0 is not None and t0 is not None, "the run ended during the warm-up"
                 wall, cpu = time.monotonic() - t0, _cpu_s() - cpu0
+                threads = _per_thread(threads0, _thread_cpu_s(), wall)
                 st = session.status()
             finally:
                 session.stop("user")
@@ -278,7 +312,7 @@ def live_run(
             endpoint.terminate()
     return Run(
         wall, min(st.last_t_s.values(), default=0.0), cpu, dict(st.samples),
-        dict(st.lost_samples), dict(st.gap_samples), probe, rss,
+        dict(st.lost_samples), dict(st.gap_samples), probe, rss, threads,
     )  # fmt: skip
 
 
@@ -314,7 +348,14 @@ def cpu_section(tmp: Path, seconds: float) -> tuple[str, str]:
          f"{run.seconds:.0f} s", f"{share:.1f} %"]
     ]  # fmt: skip
     text = markdown_table(["session", "CPU (user + system)", "wall", "of one core"], rows)
+    text += "\n\n" + _threads_table(run)
     return "### CPU of `live` (viewer excluded)\n\n" + text, f"CPU {share:.1f} % (target 5 %)"
+
+
+def _threads_table(run: Run) -> str:
+    """Per thread (``/proc/self/task/*/stat``): where the process's CPU goes."""
+    rows = [[f"`{name}`", f"{share:.1f} %"] for name, share in run.threads.items() if share >= 0.05]
+    return markdown_table(["thread (same names summed)", "of one core"], rows)
 
 
 def sustained_section(tmp: Path, minutes: float) -> tuple[str, str]:
@@ -335,6 +376,7 @@ def sustained_section(tmp: Path, minutes: float) -> tuple[str, str]:
         f"2×1024 Hz: {lost} lost, behind p99 {np.percentile(behind, 99):.0f} ms, "
         f"max {max(behind):.0f} ms (target 100)"
     )
+    text += "\n\n" + _threads_table(run)
     return "### 2 × 1024 Hz sustained (viewer endpoint + `--save`)\n\n" + text, line
 
 

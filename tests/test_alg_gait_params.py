@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from shimmerlive.algorithms.contacts import ContactParams, find_contacts
-from shimmerlive.algorithms.engine import DefaultEngine
+from shimmerlive.algorithms.engine import DefaultEngine, DefaultSettings
 from shimmerlive.algorithms.gait_params import (
     MIN_VARIABILITY_STRIDES,
     TURN_DEG,
@@ -26,6 +26,7 @@ from shimmerlive.algorithms.gait_params import (
     variability,
 )
 from shimmerlive.algorithms.ins import quat_to_matrix
+from shimmerlive.errors import ConfigError
 from shimmerlive.records import DeviceInfo, SampleBlock, Stride
 from shimmerlive.sim import parse_scenario, simulate
 from tests.paths import GAITMAP_DIR
@@ -130,6 +131,57 @@ def test_contacts_need_a_swing_and_enough_samples() -> None:
     assert c.terminal_s == pytest.approx(0.3, abs=0.005)
     assert 0.6 < c.initial_s < 0.85
     assert w[np.searchsorted(t, c.initial_s)] <= 0.0 <= w[np.searchsorted(t, c.initial_s) - 1]
+
+
+def _bump(t: np.ndarray, at: float, width: float, height: float) -> np.ndarray:
+    return height * np.exp(-(((t - at) / width) ** 2))
+
+
+@pytest.mark.parametrize("frac", [0.05, 0.3, 0.5, 0.7, 0.95])
+def test_foot_terminal_contact_is_found_inside_the_sampling_interval(frac: float) -> None:
+    # a point-sampled foot stride at 51.2 Hz whose jerk jumps (the floor's push vanishes) at a
+    # known instant a fraction ``frac`` into a sampling interval; before the jump the acceleration
+    # changes slowly, after it fast (jerk 2000 m/s³ falling to zero over 0.3 s)
+    fs = 51.2
+    t = np.arange(0, round(1.2 * fs)) / fs
+    w = _bump(t, 0.3, 0.04, -300.0) + _bump(t, 0.6, 0.09, 400.0) + _bump(t, 0.9, 0.03, -150.0)
+    tau = t[16] + frac / fs  # just after the toe-down peak of the rate (t = 0.3)
+    s = np.clip(t - tau, 0.0, 0.3)
+    acc = np.zeros((len(t), 3))
+    acc[:, 0] = 200.0 * (t - 0.3) + 5.0 * np.sin(7.0 * t)
+    acc[:, 2] = 9.81 + 2000.0 * (s - s * s / 0.6)
+    params = ContactParams()
+    c = find_contacts(t, w, acc, params)
+    # on a flat jump the crossing of level L lies 2√L − 1.5 … 1.5 − 2√(1 − L) samples after it
+    # (0.11 … 0.32 at L = 0.65; the jerk's fall after the jump moves it by a few hundredths);
+    # the largest sampled jerk lies about a sample late
+    level = params.tc_rise_level
+    late = (c.terminal_s - tau) * fs
+    assert 2.0 * math.sqrt(level) - 1.5 - 0.05 < late < 1.5 - 2.0 * math.sqrt(1.0 - level) + 0.05
+
+
+def test_the_rise_level_is_a_share_of_the_rise() -> None:
+    assert DefaultSettings.from_mapping({"event_tc_rise_level": 0.5}).event_tc_rise_level == 0.5
+    for bad in (0.0, 1.5):
+        with pytest.raises(ConfigError, match="event_tc_rise_level"):
+            DefaultSettings.from_mapping({"event_tc_rise_level": bad})
+
+
+def test_ankle_initial_contact_is_the_impact_onset_not_its_end() -> None:
+    # a shank stride at 204.8 Hz: the heel-strike impact builds up from a known instant over
+    # 25 ms (jerk largest at the onset), then ends more sharply (the larger jerk, but with the
+    # acceleration's magnitude falling)
+    fs = 204.8
+    t = np.arange(0, round(1.2 * fs)) / fs
+    w = _bump(t, 0.25, 0.03, -150.0) + _bump(t, 0.5, 0.08, 300.0) + _bump(t, 0.76, 0.03, -150.0)
+    ic = 0.7513
+    s = t - ic
+    rise = np.clip(s / 0.025, 0.0, 1.0)
+    fall = np.clip((s - 0.025) / 0.006, 0.0, 1.0)
+    acc = np.zeros((len(t), 3))
+    acc[:, 2] = 9.81 + 50.0 * (1.0 - (1.0 - rise) ** 2) * (1.0 - fall)
+    c = find_contacts(t, w, acc, ContactParams(placement="ankle"))
+    assert abs(c.initial_s - ic) < 1.0 / fs
 
 
 # --- per stride ----------------------------------------------------------------------------------

@@ -143,8 +143,9 @@ def check_against_spec(root: Path) -> list[Path]:
         assert isinstance(side["SamplingFrequency"], int | float) and side["SamplingFrequency"] > 0
         assert side["TaskName"] == task
         assert side["MotionChannelCount"] == len(channels)
-        for kind in CHANNEL_TYPES - {"MISC"}:
+        for kind in CHANNEL_TYPES:  # (BIDS 1.11.1 spells them all TYPEChannelCount)
             assert side.get(f"{kind}ChannelCount", 0) == sum(c["type"] == kind for c in channels)
+        assert "MiscChannelCount" not in side  # the next version's spelling: one key, not two
         # events.tsv: onset and duration first, numbers (or n/a), every other column described
         events_path = motion.with_name(f"{stem}_events.tsv")
         ev_header = events_path.read_text(encoding="utf-8").split("\n")[0].split("\t")
@@ -198,7 +199,11 @@ def test_recording_passes_the_validator_and_the_spec(tmp_path, capsys):
     out = tmp_path / "ds"
     stdout, _ = _export(capsys, DEMO, out)
     assert "right: 2839 samples" in stdout
-    assert _errors(validate(out)) == []
+    issues = validate(out)
+    assert _errors(issues) == []
+    # every channel count the validator recommends is there
+    assert not [i for i in issues if i["code"] == "SIDECAR_KEY_RECOMMENDED"
+                and i.get("subCode", "").endswith("ChannelCount")]  # fmt: skip
     [motion] = check_against_spec(out)
     assert motion.name == "sub-01_task-walk_tracksys-right_motion.tsv"
     channels = _tsv(motion.with_name("sub-01_task-walk_tracksys-right_channels.tsv"))

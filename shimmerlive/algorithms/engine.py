@@ -125,6 +125,7 @@ class DefaultSettings:
     attitude_cubic: bool = True
     # gait events and walks
     event_min_swing_rate_dps: float = 50.0
+    event_tc_rise_level: float = 0.65
     baseline_min_s: float = 5.0
     steady_state_trim_strides: int = 1
     pose_interval_s: float = 0.05
@@ -156,6 +157,8 @@ class DefaultSettings:
             raise ConfigError("shoe_gamma_max must be >= shoe_gamma_min")
         if self.shoe_hysteresis < 1.0:
             raise ConfigError("shoe_hysteresis must be >= 1 (exit threshold over entry)")
+        if self.event_tc_rise_level > 1.0:
+            raise ConfigError("event_tc_rise_level must be <= 1 (a share of the jerk's rise)")
 
 
 def _trailing_min_max(
@@ -189,7 +192,11 @@ class DefaultEngine:
         if lever < 0:
             lever = _LEVER_BY_PLACEMENT.get(info.placement.strip().lower(), 0.0)
         self.lever_arm_m = lever
-        self._contact_params = ContactParams(info.placement, self.s.event_min_swing_rate_dps)
+        self._contact_params = ContactParams(
+            info.placement,
+            self.s.event_min_swing_rate_dps,
+            tc_rise_level=self.s.event_tc_rise_level,
+        )
         self.fs = float(info.sample_rate_hz) if info.sample_rate_hz > 0 else 0.0
         self._pending_t: list[FloatArray] = []  # samples held until the rate is known
         self._pending_a: list[FloatArray] = []

@@ -601,8 +601,9 @@ class BidsMotionSink(Sink):
                 "RecordingDuration": _number(span),
                 "MotionChannelCount": len(track.channels),
                 "TrackedPointsCount": 1,
+                # BIDS 1.11.1 (BIDS_VERSION) spells it MISCChannelCount; the specification's
+                # next version renames it MiscChannelCount and keeps this one as an alias
                 **{f"{k}ChannelCount": v for k, v in counts.items()},
-                "MiscChannelCount": counts["MISC"],
                 "MissingValues": MISSING,
             }
         )

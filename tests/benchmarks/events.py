@@ -1,7 +1,7 @@
 """Gait events and per-stride parameters of the default preset against motion capture and the
 simulator's truth.
 
-    python tests/benchmarks/events.py [--seeds 2 3] [--tuning-seed 1] [--no-write]
+    python tests/benchmarks/events.py [--seeds 2 3] [--no-write] [--tune-level [--tuning-seed 1]]
 
 (a) the real gaitmap walk (two instep IMUs, mocap events ``ic``/``tc``) at 204.8 Hz and, through
 the project's anti-alias resampler, at 102.4 and 51.2 Hz: initial and terminal contact bias and
@@ -14,7 +14,9 @@ turn, back): contacts against the truth's stance phases (IC = stance start, TC =
 stance and swing times, pitch at the contacts and lift against the true sensor states.
 
 The contact settings were chosen on the right foot at 204.8 Hz (real walk) and on the tuning
-seed (simulation); every other cell is reported as it comes, the worst cell first.
+seed 1 (simulation); every other cell is reported as it comes. ``--tune-level`` repeats the
+choice of the terminal contact's rise level (setting ``event_tc_rise_level``): for each level,
+the worst |mean TC bias| over the tuning cells; the smallest wins.
 
 Prints the tables and writes them into docs/results.md (between the ``events`` markers).
 """
@@ -47,6 +49,7 @@ from _common import (
     write_section,
 )
 
+from shimmerlive.algorithms.engine import DefaultSettings
 from shimmerlive.algorithms.gait_params import TURN_DEG, pitch_deg, quat_to_matrix
 from shimmerlive.records import Stride
 
@@ -165,7 +168,7 @@ def _marker_lift(z: np.ndarray, a: int, b: int) -> float:
     return float((seg - line).max())
 
 
-def real_cell(rate_hz: float) -> dict[str, EventErrors]:
+def real_cell(rate_hz: float, settings: dict[str, Any] | None = None) -> dict[str, EventErrors]:
     inp = gaitmap_input(rate_hz)
     events = _mocap_events()
     orient = _mocap_orientation()
@@ -173,7 +176,7 @@ def real_cell(rate_hz: float) -> dict[str, EventErrors]:
     out: dict[str, EventErrors] = {}
     for info in inp.infos:
         foot = foot_of(info.device)
-        run = run_preset("default", info, inp.blocks[info.device])
+        run = run_preset("default", info, inp.blocks[info.device], settings=settings)
         assert run.result is not None, run.error
         strides = run.result.strides
         refs = events[foot]
@@ -230,14 +233,20 @@ def _mocap_pitch(q_wxyz: np.ndarray, r: dict[str, float], heading: float) -> tup
 # --- the simulation ----------------------------------------------------------------------------
 
 
-def sim_cell(placement: str, rate_hz: float, cadence: int, seed: int) -> EventErrors:
+def sim_cell(
+    placement: str,
+    rate_hz: float,
+    cadence: int,
+    seed: int,
+    settings: dict[str, Any] | None = None,
+) -> EventErrors:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "events.toml"
         path.write_text(
             SCENARIO.format(rate=rate_hz, placement=placement, cadence=cadence), encoding="utf-8"
         )
         ses = sim_session(seed, str(path), rate_hz=rate_hz)
-        run = run_preset("default", ses.info, ses.blocks, ses.labels)
+        run = run_preset("default", ses.info, ses.blocks, ses.labels, settings)
         assert run.result is not None, run.error
         _sim_angles(run.result.strides, ses, path, seed, rate_hz, e := EventErrors())
     truth = ses.truth
@@ -279,10 +288,13 @@ def _straight(strides: list[Stride], j: int) -> bool:
 def _sim_angles(
     strides: list[Stride], ses: Any, path: Path, seed: int, rate_hz: float, e: EventErrors
 ) -> None:
-    """Pitch at the contacts and sensor lift against the true sensor states."""
+    """Pitch at the contacts and sensor lift against the true sensor states. The true pitch
+    at a contact is the model's exact attitude at the true instant (the nearest sample would be
+    up to a sample off: 3–7° at 51.2 Hz as the foot rolls over at toe-off)."""
     from shimmerlive.sim import load_scenario, simulate
 
-    truth = simulate(load_scenario(str(path)), seed=seed, rate_hz=rate_hz).truth
+    res = simulate(load_scenario(str(path)), seed=seed, rate_hz=rate_hz)
+    truth = res.truth
     t = truth.t_s
     rot = quat_to_matrix(truth.quat_wxyz)
     mids = np.array([p.mid_s for p in truth.stance_phases])
@@ -299,10 +311,10 @@ def _sim_angles(
         heading = math.atan2(chord[1], chord[0])
         if float(np.hypot(*chord)) < 0.3:
             continue  # turning on the spot: no walking direction
-        k_ic = int(np.searchsorted(t, truth.stance_phases[i1].start_s))
-        k_tc = int(np.searchsorted(t, truth.stance_phases[i0].end_s))
-        e.ic_angle.append(s.ic_angle_deg - float(pitch_deg(rot[k_ic], rot[b], heading)))
-        e.tc_angle.append(s.tc_angle_deg - float(pitch_deg(rot[k_tc], rot[a], heading)))
+        at = np.array([truth.stance_phases[i1].start_s, truth.stance_phases[i0].end_s])
+        rot_ic, rot_tc = res.model.evaluate(at).rotation
+        e.ic_angle.append(s.ic_angle_deg - float(pitch_deg(rot_ic, rot[b], heading)))
+        e.tc_angle.append(s.tc_angle_deg - float(pitch_deg(rot_tc, rot[a], heading)))
         z = p[:, 2]
         line = np.linspace(z[0], z[-1], len(z))
         e.lift.append(s.max_sensor_lift_m - float((z - line).max()))
@@ -433,12 +445,39 @@ def worst(cells: list[tuple[float, str, EventErrors]]) -> str:
     return "; ".join(out)
 
 
+#: terminal-contact rise levels tried by ``--tune-level``
+RISE_LEVELS = (0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.9, 1.0)
+
+
+def tune_rise_level(tuning_seed: int) -> int:
+    """Print, per rise level, the worst |mean TC bias| over the tuning cells (the real right
+    foot at 204.8 Hz, every simulated cell of ``tuning_seed``) and the level that minimises it."""
+    worst_by_level: dict[float, float] = {}
+    for level in RISE_LEVELS:
+        settings = {"event_tc_rise_level": level}
+        biases = [abs(_ms(real_cell(204.8, settings)["right"].tc)[0])]
+        for placement in PLACEMENTS:
+            for rate in RATES_HZ:
+                for cad in CADENCES:
+                    e = sim_cell(placement, rate, cad, tuning_seed, settings)
+                    biases.append(abs(_ms(e.tc)[0]))
+        worst_by_level[level] = max(biases)
+        print(f"rise level {level:.2f}: worst |TC bias| on the tuning cells {max(biases):.1f} ms")
+    best = min(worst_by_level, key=lambda lv: worst_by_level[lv])
+    print(f"chosen: {best:.2f} (the default is {DefaultSettings().event_tc_rise_level:.2f})")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[2, 3])
     ap.add_argument("--no-write", action="store_true")
     ap.add_argument("--real-only", action="store_true")
+    ap.add_argument("--tune-level", action="store_true", help="choose the TC rise level")
+    ap.add_argument("--tuning-seed", type=int, default=1)
     args = ap.parse_args()
+    if args.tune_level:
+        return tune_rise_level(args.tuning_seed)
     real_text, real_cells = real_tables()
     print(real_text)
     print("worst:", worst(real_cells))
@@ -448,8 +487,31 @@ def main() -> int:
     print(sim_text)
     print("worst:", worst(sim_cells))
     if not args.no_write:
-        write_section("events", real_text + "\n\n" + sim_text)
+        write_section(
+            "events",
+            intro(args.seeds, worst(real_cells), worst(sim_cells))
+            + "\n\n"
+            + real_text
+            + "\n\n"
+            + sim_text,
+        )
     return 0
+
+
+def intro(seeds: list[int], worst_real: str, worst_sim: str) -> str:
+    """The text above the tables in docs/results.md."""
+    return f"""### Gait events and per-stride parameters (issue 12)
+
+`tests/benchmarks/events.py`. Targets: mean bias ≤ {TARGET_BIAS_MS:g} ms and MAE ≤ \
+{TARGET_MAE_MS:g} ms (≤ {TARGET_MAE_LOW_MS:g} ms at 51.2 Hz) for initial (IC) and terminal \
+contact (TC), MAE ≤ {TARGET_PHASE_MS:g} ms for stance and swing time. Published foot and shank \
+methods reach an MAE of 10–35 ms. The real walk's reference events are motion-capture events \
+(100 Hz) given as whole IMU samples (4.9 ms). Settings were chosen on the tuning cells: the real \
+right foot at 204.8 Hz (marked) and the simulator's seed 1 (not in the tables); the simulated \
+rows are seeds {", ".join(str(x) for x in seeds)}.
+
+- Worst, real walk: {worst_real}.
+- Worst, simulated: {worst_sim}."""
 
 
 if __name__ == "__main__":

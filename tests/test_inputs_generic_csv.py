@@ -384,3 +384,29 @@ def test_a_sensorconnect_export_is_read_with_its_units_named(tmp_path):
     np.testing.assert_allclose(d["accel_ln"][0], [0.0, 0.0, -G])
     np.testing.assert_allclose(d["gyro"][:2, 0], [math.degrees(0.1)] * 2)
     assert d["t"][-1] == pytest.approx(399 * 0.005)
+
+
+@pytest.mark.skipif(not os.path.exists(GAITMAP), reason="gaitmap example data not present")
+def test_a_walk_that_ended_standing_is_whole_when_the_recording_stops_on_a_movement(tmp_path):
+    """A recording stopped as the subject stepped off: the walk ended in a long stance, then
+    the last 0.1 s of the file move. That motion makes no stride, so the walk is not cut
+    short (it was, when the last stance had to reach the last sample)."""
+    import json
+
+    from shimmerlive.cli import main
+
+    raw = np.loadtxt(GAITMAP, delimiter=",", skiprows=2)
+    right = raw[:, [2, 4, 6, 8, 10, 12]]  # acc x y z, gyro x y z of the right foot
+    swing = int(np.argmax(np.abs(right[:, 4])))  # the fastest swing of the walk
+    rows = np.vstack([right, right[swing - 10 : swing + 10]])  # 0.1 s of stepping off
+    t = np.arange(len(rows)) / 204.8
+    path = tmp_path / "stepped_off.csv"
+    np.savetxt(path, np.column_stack([t, rows]), delimiter=",", comments="",
+               header="time,ax,ay,az,gx,gy,gz")  # fmt: skip
+    out = tmp_path / "r.json"
+    argv = ["process", str(path), "--placement", "foot", "--csv-acc", "ax,ay,az",
+            "--csv-gyro", "gx,gy,gz", "--report", str(out), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    (walk,) = json.loads(out.read_text())["summary"]["walks"]
+    assert walk["strides"] >= 20
+    assert walk["verdict"] == "valid", walk["reasons"]

@@ -862,15 +862,15 @@ class Run:
         clipped = self._clipped_between(device, walk.start_s, walk.end_s)
         baseline = self._baseline.get(device)
         info = next((d for d in self.devices if d.device == device), None)
-        # closed by the end of the input while the unit was not standing (its last stance does
-        # not reach the last sample, or is no longer than a walking stance): cut short
-        with self._status_lock:
-            last_t = self._status.last_t_s.get(device, walk.end_s)
+        # closed by the end of the input while the unit was not standing (its last stance is no
+        # longer than a walking stance, or ended before the walk's last stride): cut short. A
+        # long stance after the walk's last stride is standing, even when the unit moved again
+        # in the input's last moments (a recording stopped as the subject stepped off): that
+        # motion made no stride, so it belongs to no walk.
         stance = self._last_stance.get(device)
-        rate = info.sample_rate_hz if info is not None and info.sample_rate_hz else 50.0
         standing = (
             stance is not None
-            and stance.end_s >= last_t - 2.0 / rate
+            and stance.end_s >= walk.end_s
             and stance.end_s - stance.start_s >= STANDING_AT_END_S
         )
         cut_short = self._finishing and not standing

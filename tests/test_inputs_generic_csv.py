@@ -349,6 +349,37 @@ def test_jittered_timestamps_work_with_resample(tmp_path):
     assert np.max(np.abs(err)) < 0.02, np.max(np.abs(err))
 
 
+def test_skipped_samples_in_the_time_column_are_counted_as_lost_and_named(tmp_path):
+    """A logger that lost packets (as a wireless IMU's export does): the rows go on at the
+    rate, the time skips. The gaps become missing sample numbers, the engine counts them as
+    lost, one warning says how many; jitter below 1.5 intervals is not a gap."""
+    rng = np.random.default_rng(1)
+    t = np.arange(400) / 100.0 + rng.uniform(-2e-3, 2e-3, 400)
+    t[0] = 0.0
+    keep = np.ones(400, dtype=bool)
+    keep[[50, 51, 52, 200]] = False  # 3 samples, then 1, missing
+    rows = "\n".join(f"{ti:.6f},0,0,9.81,0,0,0" for ti in t[keep])
+    path = _write(tmp_path, "t,ax,ay,az,gx,gy,gz\n" + rows + "\n")
+    src = open_source(path)
+    blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
+    seq = np.concatenate([b.seq for b in blocks])
+    np.testing.assert_array_equal(seq, np.flatnonzero(keep))
+    assert src.devices[0].sample_rate_hz == pytest.approx(100.0, rel=1e-3)
+    (note,) = [w for w in src.warnings if "skips samples" in w]
+    assert "2 times" in note and "4 samples missing" in note and "--resample" in note
+    from shimmerlive.algorithms import create_engine
+
+    engine = create_engine("default", src.devices[0])
+    for b in blocks:
+        engine.update(b)
+    assert engine.lost_samples == 4
+    regular = _write(tmp_path, "t,ax,ay,az\n" + "\n".join(f"{ti:.6f},0,0,9.81" for ti in t) + "\n")
+    plain = open_source(regular)
+    assert all(b.seq.tolist() == list(range(b.seq[0], b.seq[0] + len(b))) for b in plain.items()
+               if isinstance(b, SampleBlock))  # fmt: skip
+    assert not [w for w in plain.warnings if "skips samples" in w]
+
+
 @pytest.mark.skipif(not os.path.exists(GAITMAP), reason="gaitmap example data not present")
 def test_gaitmap_walk_processed_at_its_own_rate_and_resampled(tmp_path):
     import json

@@ -456,12 +456,13 @@ class DeviceArrays:
     channels: dict[str, FloatArray]
     units: dict[str, str]
     repeated_timestamps: int = 0  # rows merged into the row before (same time)
+    seq: IntArray | None = None  # sample numbers on the rate's grid (None: 0, 1, …)
 
 
 def interleave_blocks(data: list[DeviceArrays]) -> Iterator[SampleBlock]:
     """Blocks of every device, interleaved block by block so all devices advance in time
     together."""
-    iters = [blocks_from_arrays(d.info.device, d.t_s, d.channels, d.units) for d in data]
+    iters = [blocks_from_arrays(d.info.device, d.t_s, d.channels, d.units, seq=d.seq) for d in data]
     while iters:
         alive = []
         for it in iters:
@@ -838,6 +839,7 @@ def _device_from_columns(
             "interpolates over them"
         )
     rate = float(options.rate_hz) if options.rate_hz else estimate_rate_hz(t_s)
+    seq = None if options.rate_hz else _skipped_samples(path, label, t_s, rate, warnings)
     info = DeviceInfo(
         device=label,
         name=label,
@@ -854,8 +856,37 @@ def _device_from_columns(
         "%s: %s: %d samples at %.6g Hz, channels %s", path, label, n, rate, ", ".join(channels)
     )
     return DeviceArrays(
-        info=info, t_s=t_s, channels=channels, units=units, repeated_timestamps=repeated
+        info=info, t_s=t_s, channels=channels, units=units, repeated_timestamps=repeated, seq=seq
     )
+
+
+#: an interval this many times the median one skips samples (jitter stays below it)
+SKIP_FACTOR = 1.5
+
+
+def _skipped_samples(
+    path: str, label: str, t_s: FloatArray, rate_hz: float, warnings: list[str]
+) -> IntArray | None:
+    """Sample numbers when the time column skips samples (a logger that lost packets): an
+    interval over :data:`SKIP_FACTOR` × the median counts as the samples it spans, so the
+    engine reports them as lost and the walk's verdict says so. None when nothing is skipped."""
+    if len(t_s) < 2 or rate_hz <= 0:
+        return None
+    dt = np.diff(t_s) * rate_hz  # in median intervals
+    skips = dt > SKIP_FACTOR
+    if not skips.any():
+        return None
+    steps = np.where(skips, np.rint(dt), 1.0).astype(np.int64)
+    seq = np.concatenate([[0], np.cumsum(steps)]).astype(np.int64)
+    missing = int(seq[-1]) - (len(t_s) - 1)
+    longest = float(dt.max()) / rate_hz
+    warnings.append(
+        f"{path}: {label}: the time column skips samples {int(skips.sum())} times "
+        f"({missing} samples missing at {rate_hz:.6g} Hz, {100 * missing / (seq[-1] + 1):.1f} % "
+        f"of the span; the longest gap {longest:.3g} s): they are counted as lost; "
+        "--resample HZ interpolates over them"
+    )
+    return seq
 
 
 def _merged_rows(

@@ -12,7 +12,8 @@ own ``export`` CSV); two header rows with a group row above the names (e.g. gait
 ``sensor`` / ``axis`` header: each group becomes its own device); a ``device`` column (rows
 split per device). Delimiters ``,`` ``;`` tab; a trailing delimiter on every line is ignored.
 Time is the time column minus its first value, or ``i / --rate``; irregular (jittered)
-timestamps are kept as they are (``--resample`` puts them on a grid); a row with the same time
+timestamps are kept as they are (``--resample`` puts them on a grid), and a time that skips
+samples numbers them as lost (:func:`_skipped_samples`); a row with the same time
 as the row before is merged with it (their mean; counted in ``repeated_timestamps`` and one
 warning); a time that goes back is an error naming its line. Readings no IMU gives (beyond
 :data:`MAX_ABS`, e.g. 1e308 m/s²) and rates outside 0.1 Hz – 100 kHz are refused.

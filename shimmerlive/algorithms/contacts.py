@@ -29,8 +29,9 @@ model it often is at slow cadences); the magnitude's fall tells it apart.
 
 A "deep" minimum is a local minimum reaching ``minimum_depth`` of the lowest value searched: the
 last one before the swing peak (not the stance's slow roll) and the first one after it.
-The jerk is |Δa/Δt| between consecutive samples, placed at the middle of each interval (the
-mean jerk over the interval, exactly); a peak is refined by a parabola through its neighbours.
+The jerk is |Δa/Δt| between consecutive samples (the magnitude of the interval's mean jerk,
+exactly), placed at the middle of each interval; a peak is refined by a parabola through its
+neighbours.
 
 *Jerk rise*: from the largest jerk in the window, back down its rise to the local minimum
 before it; TC is where the jerk, linearly interpolated between the interval middles, crosses

@@ -44,6 +44,7 @@ from _common import (
     gaitmap_input,
     markdown_table,
     match_strides,
+    rechunk,
     run_preset,
     sim_session,
     write_section,
@@ -51,7 +52,7 @@ from _common import (
 
 from shimmerlive.algorithms.engine import DefaultSettings
 from shimmerlive.algorithms.gait_params import TURN_DEG, pitch_deg, quat_to_matrix
-from shimmerlive.records import Stride
+from shimmerlive.records import DeviceInfo, SampleBlock, Stride
 
 RATES_HZ = (204.8, 102.4, 51.2)
 CADENCES = (70, 100, 120)
@@ -249,13 +250,17 @@ def sim_cell(
         run = run_preset("default", ses.info, ses.blocks, ses.labels, settings)
         assert run.result is not None, run.error
         _sim_angles(run.result.strides, ses, path, seed, rate_hz, e := EventErrors())
-    truth = ses.truth
+    _match_truth(run.result.strides, ses.truth, e)
+    return e
+
+
+def _match_truth(strides: list[Stride], truth: dict[str, Any], e: EventErrors) -> None:
+    """Contacts, stance and swing times of ``strides`` against the truth's stance phases."""
     phases = [(p["start_s"], p["end_s"]) for p in truth["stance_phases"]]
     starts = np.array([p[0] for p in phases])
     ends = np.array([p[1] for p in phases])
     mids = np.array([0.5 * (p["still_start_s"] + p["still_end_s"]) for p in truth["stance_phases"]])
     tol = 0.15
-    strides = run.result.strides
     for j, s in enumerate(strides):
         if not (math.isfinite(s.initial_contact_s) and math.isfinite(s.terminal_contact_s)):
             e.missing += 1
@@ -277,7 +282,66 @@ def sim_cell(
         e.stance.append(s.stance_time_s - (ends[k] - starts[k]))
         if _straight(strides, j):
             e.stance_straight.append(e.stance[-1])
+
+
+def variant_cell(gait: dict[str, float], rate_hz: float, cadence: int, seed: int) -> EventErrors:
+    """The ankle walk of the simulated cells with other gait parameters (validation.py's
+    ankle variants), fed to the engine directly (as validation.py does)."""
+    from shimmerlive.sim import GaitParameters, parse_scenario, simulate
+
+    text = SCENARIO.format(rate=rate_hz, placement="ankle", cadence=cadence)
+    res = simulate(parse_scenario(text), seed=seed, params=GaitParameters(**gait))
+    n = len(res.t_s)
+    info = DeviceInfo("right", placement="ankle", side="right", sample_rate_hz=res.sample_rate_hz)
+    ch = {k: res.channels[k] for k in ("accel_ln", "accel_wr", "gyro")}
+    block = SampleBlock("right", res.t_s, np.arange(n, dtype=np.int64), ch)
+    run = run_preset("default", info, rechunk([block], round(res.sample_rate_hz)))
+    assert run.result is not None, run.error
+    _match_truth(run.result.strides, res.truth.to_json(), e := EventErrors())
     return e
+
+
+VARIANT_HEADER = [
+    "ankle variant",
+    "Hz",
+    "strides",
+    "IC bias, worst cadence (ms)",
+    "IC MAE, worst (ms)",
+    "TC bias, worst (ms)",
+    "TC MAE, worst (ms)",
+    "cadences meeting the event targets",
+]
+
+
+def variant_table(seeds: list[int]) -> str:
+    """Per ankle variant and rate, the worst of the three cadences."""
+    from validation import VARIANTS
+
+    rows = []
+    for name, gait in VARIANTS[1:]:  # the first is the default model, in the table above
+        for rate in RATES_HZ:
+            cells = []
+            for cad in CADENCES:
+                merged = EventErrors()
+                for seed in seeds:
+                    e = variant_cell(gait, rate, cad, seed)
+                    for attr in ("ic", "tc", "stance", "swing"):
+                        getattr(merged, attr).extend(getattr(e, attr))
+                    merged.strides += e.strides
+                cells.append((cad, merged))
+            ok = sum(_cell_row("", e, rate)[1] for _, e in cells)
+            rows.append(
+                [name, f"{rate:g}", str(sum(e.strides for _, e in cells))]
+                + [_worst_cadence(cells, attr, stat) for attr in ("ic", "tc") for stat in (0, 1)]
+                + [f"{ok} of {len(cells)}" + ("" if ok == len(cells) else " (**missed**)")]
+            )
+    return markdown_table(VARIANT_HEADER, rows)
+
+
+def _worst_cadence(cells: list[tuple[int, EventErrors]], attr: str, stat: int) -> str:
+    """The largest |bias| (``stat`` 0) or MAE (1) of ``attr`` over the cadences, and where."""
+    v, cad = max(((_ms(getattr(e, attr))[stat], c) for c, e in cells), key=lambda x: abs(x[0]))
+    return f"{fmt(v, '+.1f' if stat == 0 else '.1f')} ({cad} ppm)"
 
 
 def _straight(strides: list[Stride], j: int) -> bool:
@@ -486,6 +550,8 @@ def main() -> int:
     sim_text, sim_cells = sim_tables(args.seeds)
     print(sim_text)
     print("worst:", worst(sim_cells))
+    var_text = variant_table(args.seeds)
+    print(var_text)
     if not args.no_write:
         write_section(
             "events",
@@ -493,9 +559,18 @@ def main() -> int:
             + "\n\n"
             + real_text
             + "\n\n"
-            + sim_text,
+            + sim_text
+            + "\n\n"
+            + VARIANT_TEXT
+            + "\n\n"
+            + var_text,
         )
     return 0
+
+
+VARIANT_TEXT = """Robustness, not tuned on: the ankle walks above with the gait model changed \
+as in `validation.py`'s ankle variants (seeds as above; per rate the worst of 70, 100 and \
+120 steps/min)."""
 
 
 def intro(seeds: list[int], worst_real: str, worst_sim: str) -> str:

@@ -75,6 +75,8 @@ class Foot:
     turn_err_deg: float = math.nan
     distance_m: float = math.nan
     error: str = ""
+    #: the strides that hold one reference swing, and the same with the reference's contacts
+    matched: list[tuple[Stride, Stride]] = field(default_factory=list)
 
 
 def trials(data_dir: Path) -> list[Path]:
@@ -161,10 +163,12 @@ def foot_result(meta: dict, path: Path, foot: str, rate_hz: float) -> Foot:
         if len(js) != 1:
             continue
         out.found += 1
-        if js[0] not in straight:
-            continue
         s = strides[js[0]]
         tc, ic = swings[i]
+        ref = replace(s, initial_contact_s=ic, terminal_contact_s=tc, swing_time_s=ic - tc)
+        out.matched.append((s, ref))
+        if js[0] not in straight:
+            continue
         if math.isfinite(s.terminal_contact_s):
             out.tc_err_ms.append(1000.0 * (s.terminal_contact_s - tc))
         if math.isfinite(s.initial_contact_s):
@@ -257,6 +261,56 @@ def tables(feet: list[Foot], rates: list[float], n_trials: int, seconds: float) 
     )
 
 
+TWO_UNIT = (
+    ("step_time_lr_s", "step time left → right"),
+    ("step_time_rl_s", "step time right → left"),
+    ("single_support_left_s", "single support, left"),
+    ("single_support_right_s", "single support, right"),
+    ("double_support_s", "double support"),
+)
+
+
+def two_unit_table(feet: list[Foot], rates: list[float]) -> str:
+    """Both feet of a trial through the report's two-unit parameters, once with the engine's
+    contacts and once with the reference's on the same strides: the difference per trial."""
+    from shimmerlive.algorithms.gait_params import two_unit_parameters
+
+    rows = []
+    for rate in rates:
+        trials_: dict[str, dict[str, Foot]] = {}
+        for f in feet:
+            if f.rate_hz == rate and not f.error:
+                trials_.setdefault(f.trial, {})[f.foot] = f
+        diffs: dict[str, list[float]] = {k: [] for k, _ in TWO_UNIT}
+        used = 0
+        for both in trials_.values():
+            if len(both) != 2:
+                continue
+            left, right = both["left"].matched, both["right"].matched
+            ours = two_unit_parameters([o for o, _ in left], [o for o, _ in right])
+            ref = two_unit_parameters([r for _, r in left], [r for _, r in right])
+            if ours["reason"] or ref["reason"]:
+                continue
+            used += 1
+            for k, _ in TWO_UNIT:
+                if ours[k] is not None and ref[k] is not None:
+                    diffs[k].append(1000.0 * (ours[k] - ref[k]))
+        for k, name in TWO_UNIT:
+            d = np.asarray(diffs[k])
+            rows.append(
+                [
+                    f"{rate:g} Hz",
+                    name,
+                    str(used),
+                    f"{d.mean():+.1f} / {np.abs(d).mean():.1f} / {np.abs(d).max():.1f}"
+                    if len(d)
+                    else "–",
+                ]
+            )
+    head = ["rate", "parameter", "trials", "engine − reference per trial: mean / MAE / max (ms)"]
+    return markdown_table(head, rows)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", help=f"the data set's GaitData folder (else ${DATA_ENV})")
@@ -278,7 +332,12 @@ def main() -> int:
             imu = meta_path.with_name(f"{meta_path.stem}_{suffix}.txt")
             for rate in args.rates:
                 feet.append(foot_result(meta, imu, foot, rate))
-    text = tables(feet, args.rates, len(files), time.perf_counter() - t0)
+    text = (
+        tables(feet, args.rates, len(files), time.perf_counter() - t0)
+        + "\n\nTwo-unit parameters (the report's steady-state rule, on the strides that hold a "
+        "reference swing), the engine's contacts against the reference's:\n\n"
+        + two_unit_table(feet, args.rates)
+    )
     print(text)
     bad = [f for f in feet if f.error]
     for f in bad[:5]:

@@ -65,9 +65,9 @@ class Foot:
     rate_hz: float
     ref_swings: int = 0
     found: int = 0
-    extra: int = 0  # in straight walking, between the first and the last reference event
+    extra: int = 0  # in straight walking, within the trial's boundaries
     extra_turn: int = 0  # overlapping the U-turn
-    extra_outside: int = 0  # before the first or after the last reference event
+    extra_outside: int = 0  # before or after the trial's boundaries
     extra_lengths_m: list[float] = field(default_factory=list)
     merged: int = 0
     ic_err_ms: list[float] = field(default_factory=list)
@@ -139,7 +139,7 @@ def foot_result(meta: dict, path: Path, foot: str, rate_hz: float) -> Foot:
     strides = list(run.result.strides)
     mids = np.array([(a + b) / 2 for a, b in swings])
     u0, u1 = (x / NATIVE_HZ for x in meta["UTurnBoundaries"])
-    first, last = swings[0][0], swings[-1][1]
+    first, last = (x / NATIVE_HZ for x in meta["TrialBoundaries"])
     holder: dict[int, list[int]] = {}
     straight: set[int] = set()
     for j, s in enumerate(strides):

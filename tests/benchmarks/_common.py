@@ -49,6 +49,13 @@ class Run:
     error: str = ""
     seconds: float = 0.0
     samples: int = 0
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def timing_trim(self) -> int:
+        """Strides beyond the first and last of a walk that the preset leaves out of its step
+        frequency (the default preset's ``steady_state_trim_strides``; 0 for the thesis)."""
+        return int(self.settings.get("steady_state_trim_strides", 0) or 0)
 
 
 def run_preset(
@@ -69,7 +76,14 @@ def run_preset(
             engine.update(b)
         engine.finish()
         seconds = time.perf_counter() - t0
-        return Run(preset, info.device, engine.result(), seconds=seconds, samples=n)
+        return Run(
+            preset,
+            info.device,
+            engine.result(),
+            seconds=seconds,
+            samples=n,
+            settings=dict(engine.settings),
+        )
     except Exception as exc:  # a preset still in progress must not stop the benchmark
         tb = traceback.format_exc(limit=3).strip().splitlines()
         where = tb[-3].strip() if len(tb) >= 3 else ""
@@ -240,8 +254,12 @@ class SimMetrics:
     heading_err: list[float] = field(default_factory=list)  # per walk, degrees
 
 
-def sim_metrics(result: DeviceResult, truth: dict[str, Any]) -> SimMetrics:
-    """All simulation metrics of one preset's result against the truth (see docs/results.md)."""
+def sim_metrics(result: DeviceResult, truth: dict[str, Any], timing_trim: int = 0) -> SimMetrics:
+    """All simulation metrics of one preset's result against the truth (see docs/results.md).
+
+    The true step frequency of a walk is 120 / the mean true stride duration over the strides
+    the preset times: without the first and last (they touch the standing baselines) and
+    ``timing_trim`` more at each end (:attr:`Run.timing_trim`), so both sides use one rule."""
     m = SimMetrics()
     ts = [(s["start_s"], s["end_s"]) for s in truth["stance_phases"]]
     es = [(p.start_s, p.end_s) for p in result.stance_phases]
@@ -279,7 +297,9 @@ def sim_metrics(result: DeviceResult, truth: dict[str, Any]) -> SimMetrics:
         w_true = tw[wi]
         w_est = result.walks[wj]
         in_walk = [s for s in tstr if s["walk"] == wi]
-        inner = in_walk[1:-1] or in_walk  # strides leaving/entering a baseline include standing
+        # strides leaving/entering a baseline include standing; the preset's trim beyond them
+        k = 1 + timing_trim if len(in_walk) >= 2 * timing_trim + 5 else 1
+        inner = in_walk[k:-k] or in_walk
         true_ppm = 120.0 / float(np.mean([s["end_s"] - s["start_s"] for s in inner]))
         m.ppm_err.append(w_est.step_frequency_ppm - true_ppm)
         sp = [

@@ -380,6 +380,36 @@ def test_skipped_samples_in_the_time_column_are_counted_as_lost_and_named(tmp_pa
     assert not [w for w in plain.warnings if "skips samples" in w]
 
 
+def test_a_packet_counter_times_the_samples_with_rate(tmp_path):
+    """An XSens-style export: a comment line, tab-separated, a u16 ``PacketCounter`` that wraps,
+    skips (lost packets) and once repeats. With --rate the counter gives each sample's time;
+    skipped numbers are lost samples, the repeat is merged, both are named once."""
+    c = (np.arange(65530, 65530 + 40) % 65536).tolist()
+    del c[10:12]  # two lost packets
+    c.insert(20, c[19])  # a repeated packet
+    rows = "\n".join(f"{n}\t0\t0\t9.81\t0\t0\t0" for n in c)
+    text = (
+        "Acquisition frequency: 100 Hz\nPacketCounter\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n"
+    )
+    path = _write(tmp_path, text + rows + "\n", "xsens.txt")
+    with pytest.raises(InputError, match="PacketCounter looks like a sample counter: --rate HZ"):
+        open_source(path)
+    src = open_source(path, InputOptions(rate_hz=100.0))
+    blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
+    seq = np.concatenate([b.seq for b in blocks])
+    t = np.concatenate([b.t_s for b in blocks])
+    expected = [i for i in range(40) if i not in (10, 11)]
+    np.testing.assert_array_equal(seq, expected)
+    np.testing.assert_allclose(t, np.array(expected) / 100.0)
+    (skip,) = [w for w in src.warnings if "skips samples" in w]
+    assert "sample counter PacketCounter" in skip and "2 samples missing" in skip
+    (rep,) = [w for w in src.warnings if "repeated" in w]
+    assert "1 repeated sample numbers (PacketCounter)" in rep
+    back = _write(tmp_path, text + "5\t0\t0\t9.81\t0\t0\t0\n3\t0\t0\t9.81\t0\t0\t0\n", "back.txt")
+    with pytest.raises(InputError, match="line 4: PacketCounter 3 does not follow 5"):
+        open_source(back, InputOptions(rate_hz=100.0))
+
+
 @pytest.mark.skipif(not os.path.exists(GAITMAP), reason="gaitmap example data not present")
 def test_gaitmap_walk_processed_at_its_own_rate_and_resampled(tmp_path):
     import json

@@ -432,6 +432,49 @@ def classify(name: str) -> tuple[str, str, str]:
     return "", "", unit
 
 
+#: names of a column that numbers the samples (an IMU logger's packet counter)
+_COUNTER_NAMES = frozenset(
+    {"packetcounter", "packet_counter", "sample_counter", "samplecounter", "sample_number",
+     "samplenumber", "sample_index", "counter"}
+)  # fmt: skip
+#: a counter that falls by more than this is a wrap of an unsigned counter, not a reset
+_COUNTER_WRAPS = (256, 65536, 2**32)
+
+
+def is_counter(name: str) -> bool:
+    """Whether a column numbers the samples (with ``--rate``, it gives their time)."""
+    return _norm(_split_name(name)[0]) in _COUNTER_NAMES
+
+
+def _counter_samples(
+    path: str, name: str, values: FloatArray, first_line: int, idx: IntArray
+) -> IntArray:
+    """Sample numbers from a counter column: from 0, unsigned wrap-arounds unwrapped (the
+    smallest of 2⁸, 2¹⁶, 2³² above the largest value), which must then not decrease (a
+    repeated number is merged by the caller, like a repeated timestamp)."""
+    if not np.all(np.isfinite(values)) or np.any(values != np.round(values)):
+        bad = int(np.argmax(~np.isfinite(values) | (values != np.round(values))))
+        raise InputError(
+            f"{path}: line {first_line + int(idx[bad])}: {name} is not a whole sample number; "
+            "give --csv-time COL instead of --rate for a time column"
+        )
+    c = values.astype(np.int64)
+    d = np.diff(c)
+    if np.any(d < 0):
+        span = next((w for w in _COUNTER_WRAPS if w > int(c.max())), None)
+        if span is not None:
+            # a wrap lands a small step on: within a tenth of the range (else it went back)
+            wrapped = d + span
+            d = np.where((d < 0) & (wrapped <= span // 10), wrapped, d)
+    if np.any(d < 0):
+        bad = int(np.argmax(d < 0)) + 1
+        raise InputError(
+            f"{path}: line {first_line + int(idx[bad])}: {name} {c[bad]} does not follow "
+            f"{c[bad - 1]}; the sample counter must not go back (other than wrapping around)"
+        )
+    return np.concatenate([[0], np.cumsum(d)]).astype(np.int64)
+
+
 def time_scale(name: str, unit: str = "") -> float | None:
     """Seconds per unit of a time column by its name (and units-row entry), else None."""
     base_name, name_unit = _split_name(name)
@@ -727,12 +770,22 @@ def _device_from_columns(
     n = len(idx)
     t_s: FloatArray
     tcol: _Col | None = None
+    ccol: _Col | None = None  # a sample counter timed by --rate
+    orig: FloatArray | None = None
+    scale = 1.0
     repeated = 0
     if options.rate_hz is not None:
         _check_rate("--rate", options.rate_hz)
-        t_s = np.arange(n, dtype=np.float64) / float(options.rate_hz)
+        ccol = next((c for c in cols if is_counter(c.name)), None)
+        if ccol is not None and n > 1:
+            # a packet counter numbers the samples: a skipped number is a lost sample
+            values = column(ccol.index, idx)
+            orig = _counter_samples(path, ccol.name, values, first_line, idx).astype(np.float64)
+            scale = 1.0 / float(options.rate_hz)
+        else:
+            ccol = None
+            t_s = np.arange(n, dtype=np.float64) / float(options.rate_hz)
     else:
-        scale = 1.0
         if options.csv_time:
             tcol = _find_named(path, cols, [options.csv_time], "--csv-time")[0]
             scale = _TIME_UNITS.get(normalise_unit(tcol.unit), 1.0)
@@ -743,9 +796,16 @@ def _device_from_columns(
                     tcol, scale = c, s
                     break
         if tcol is None:
+            counter_col = next((c for c in cols if is_counter(c.name)), None)
+            hint = (
+                f"; {counter_col.name} looks like a sample counter: --rate HZ times the "
+                "samples by it"
+                if counter_col is not None
+                else ""
+            )
             raise InputError(
                 f"{path}: no time column found (looked for time, t, time_s, timestamp, "
-                "time_ms); pass --csv-time COL (seconds) or --rate HZ"
+                f"time_ms); pass --csv-time COL (seconds) or --rate HZ{hint}"
             )
         orig = column(tcol.index, idx)
         if not np.all(np.isfinite(orig)):
@@ -758,9 +818,12 @@ def _device_from_columns(
                 f"{path}: line {first_line + int(idx[bad])}: {tcol.name} {orig[bad]:.12g} goes "
                 f"back in time (previous {orig[bad - 1]:.12g}); the time column must increase"
             )
+    if orig is not None:
+        dt = np.diff(orig)
         if np.any(dt == 0):
-            # a row with the time of the row before: the two are one sample (a logger that
-            # wrote it twice, or a clock coarser than the rate) and are merged into their mean
+            # a row with the time (or the sample number) of the row before: the two are one
+            # sample (a logger that wrote it twice, or a clock coarser than the rate) and are
+            # merged into their mean
             starts = np.flatnonzero(np.concatenate([[True], dt != 0]))
             repeated = n - len(starts)
             first_repeat = first_line + int(idx[int(np.argmax(dt == 0)) + 1])
@@ -768,13 +831,17 @@ def _device_from_columns(
             idx = idx[starts]
             orig = orig[starts]
             n = len(idx)
+            if tcol is not None:
+                what, kind = "timestamps", "time"
+            else:
+                what, kind = f"sample numbers ({ccol.name if ccol else ''})", "number"
             warnings.append(
-                f"{path}: {label}: {repeated} repeated timestamps (a row with the time of the "
+                f"{path}: {label}: {repeated} repeated {what} (a row with the {kind} of the "
                 f"row before, first at line {first_repeat}); each is merged with the row it "
                 "repeats"
             )
         t_s = (orig - orig[0]) * scale
-        if n > 1:
+        if n > 1 and tcol is not None:
             _check_rate(
                 f"{path}: {tcol.name}: the rate from the timestamps",
                 estimate_rate_hz(t_s),
@@ -840,7 +907,11 @@ def _device_from_columns(
             "interpolates over them"
         )
     rate = float(options.rate_hz) if options.rate_hz else estimate_rate_hz(t_s)
-    seq = None if options.rate_hz else _skipped_samples(path, label, t_s, rate, warnings)
+    seq = None
+    if ccol is not None:
+        seq = _skipped_samples(path, label, t_s, rate, warnings, f"the sample counter {ccol.name}")
+    elif not options.rate_hz:
+        seq = _skipped_samples(path, label, t_s, rate, warnings)
     info = DeviceInfo(
         device=label,
         name=label,
@@ -866,11 +937,17 @@ SKIP_FACTOR = 1.5
 
 
 def _skipped_samples(
-    path: str, label: str, t_s: FloatArray, rate_hz: float, warnings: list[str]
+    path: str,
+    label: str,
+    t_s: FloatArray,
+    rate_hz: float,
+    warnings: list[str],
+    what: str = "the time column",
 ) -> IntArray | None:
-    """Sample numbers when the time column skips samples (a logger that lost packets): an
-    interval over :data:`SKIP_FACTOR` × the median counts as the samples it spans, so the
-    engine reports them as lost and the walk's verdict says so. None when nothing is skipped."""
+    """Sample numbers when the time column (or a sample counter) skips samples (a logger that
+    lost packets): an interval over :data:`SKIP_FACTOR` × the nominal one counts as the
+    samples it spans, so the engine counts them in the report's ``lost_samples``. None when
+    nothing is skipped."""
     if len(t_s) < 2 or rate_hz <= 0:
         return None
     dt = np.diff(t_s) * rate_hz  # in median intervals
@@ -882,7 +959,7 @@ def _skipped_samples(
     missing = int(seq[-1]) - (len(t_s) - 1)
     longest = float(dt.max()) / rate_hz
     warnings.append(
-        f"{path}: {label}: the time column skips samples {int(skips.sum())} times "
+        f"{path}: {label}: {what} skips samples {int(skips.sum())} times "
         f"({missing} samples missing at {rate_hz:.6g} Hz, {100 * missing / (seq[-1] + 1):.1f} % "
         f"of the span; the longest gap {longest:.3g} s): they are counted as lost; "
         "--resample HZ interpolates over them"

@@ -13,10 +13,11 @@ with two previously validated algorithms from the literature ... then manually c
 the U-turn's boundaries. The reference is therefore an algorithm checked by eye, not motion
 capture: a constant offset between its event definition and the engine's is possible.
 
-Every trial goes through the project's generic CSV reader with the time from the packet counter
-(``--csv-acc Acc_X,Acc_Y,Acc_Z --csv-gyro Gyr_X,Gyr_Y,Gyr_Z --gyro-unit rad/s --placement foot
---resample R``: the resampler fills the lost packets), at 100 Hz and at 51.2 Hz, default
-preset, nothing chosen on this data. Per foot:
+Every trial goes through the project's generic CSV reader as a user would give it (``--rate
+100 --csv-acc Acc_X,Acc_Y,Acc_Z --csv-gyro Gyr_X,Gyr_Y,Gyr_Z --gyro-unit rad/s --placement foot
+--resample R``: the rate times the samples by the file's packet counter, and the resampler
+fills the lost packets), at 100 Hz and at 51.2 Hz, default preset, nothing chosen on this data.
+Per foot:
 
 - strides: a reference swing is found when exactly one stride (mid-stance to mid-stance)
   contains its middle; a stride containing none is extra, one containing two is a merge;
@@ -39,7 +40,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -83,34 +83,24 @@ def trials(data_dir: Path) -> list[Path]:
     return sorted(data_dir.glob("*.json"), key=lambda p: [int(x) for x in p.stem.split("-")])
 
 
-def _as_timed_csv(path: Path, out_dir: Path) -> Path:
-    """The trial with a ``time`` column (s) from its ``PacketCounter`` (100 per second), as
-    the data set's own ``main.py`` reads it: the wireless link lost packets in 145 of the 220
-    files, and the reference events count samples on that counter. The project's reader then
-    counts the skipped samples as lost."""
-    raw = np.loadtxt(path, skiprows=2)
-    t = (raw[:, 0] - raw[0, 0]) / NATIVE_HZ
-    out = out_dir / (path.stem + ".csv")
-    np.savetxt(out, np.column_stack([t, raw[:, 1:7]]), delimiter=",", comments="",
-               header="time,Acc_X,Acc_Y,Acc_Z,Gyr_X,Gyr_Y,Gyr_Z", fmt="%.7g")  # fmt: skip
-    return out
-
-
 def _blocks(path: Path, rate_hz: float) -> tuple[object, list[SampleBlock]]:
+    """The trial as a new user reads it: ``--rate 100`` times the samples by the file's
+    ``PacketCounter`` (the wireless link lost packets in 145 of the 220 files, and the
+    reference events count samples on that counter), the skipped ones are counted as lost,
+    and ``--resample`` fills them."""
     from shimmerlive.sources.base import InputOptions
     from shimmerlive.sources.detect import open_source
 
     opts = InputOptions(
-        csv_time="time",
+        rate_hz=NATIVE_HZ,
         csv_acc=("Acc_X", "Acc_Y", "Acc_Z"),
         csv_gyro=("Gyr_X", "Gyr_Y", "Gyr_Z"),
         gyro_unit="rad/s",
         placement="foot",
         resample_hz=rate_hz,
     )
-    with tempfile.TemporaryDirectory() as tmp:
-        src = open_source(str(_as_timed_csv(path, Path(tmp))), opts)
-        blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
+    src = open_source(str(path), opts)
+    blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
     return replace(src.devices[0], placement="foot"), blocks
 
 
@@ -251,8 +241,8 @@ def tables(feet: list[Foot], rates: list[float], n_trials: int, seconds: float) 
         "|left − right| m, median / 90th pct / max",
     ]
     return (
-        f"{n_trials} trials × 2 feet, default preset, online; {seconds:.0f} s. Reference: the data "
-        "set's swing phases (validated algorithms, checked by hand; not motion capture).\n\n"
+        f"{n_trials} trials × 2 feet, default preset, online; {seconds:.0f} s. Reference: the "
+        "data set's swing phases (validated algorithms, checked by hand; not motion capture).\n\n"
         + markdown_table(head, rows)
         + "\n\nWorst trial per cell (fewest found minus merged and extra in straight walking): "
         + "; ".join(worst)

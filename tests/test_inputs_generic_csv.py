@@ -349,6 +349,67 @@ def test_jittered_timestamps_work_with_resample(tmp_path):
     assert np.max(np.abs(err)) < 0.02, np.max(np.abs(err))
 
 
+def test_skipped_samples_in_the_time_column_are_counted_as_lost_and_named(tmp_path):
+    """A logger that lost packets (as a wireless IMU's export does): the rows go on at the
+    rate, the time skips. The gaps become missing sample numbers, the engine counts them as
+    lost, one warning says how many; jitter below 1.5 intervals is not a gap."""
+    rng = np.random.default_rng(1)
+    t = np.arange(400) / 100.0 + rng.uniform(-2e-3, 2e-3, 400)
+    t[0] = 0.0
+    keep = np.ones(400, dtype=bool)
+    keep[[50, 51, 52, 200]] = False  # 3 samples, then 1, missing
+    rows = "\n".join(f"{ti:.6f},0,0,9.81,0,0,0" for ti in t[keep])
+    path = _write(tmp_path, "t,ax,ay,az,gx,gy,gz\n" + rows + "\n")
+    src = open_source(path)
+    blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
+    seq = np.concatenate([b.seq for b in blocks])
+    np.testing.assert_array_equal(seq, np.flatnonzero(keep))
+    assert src.devices[0].sample_rate_hz == pytest.approx(100.0, rel=1e-3)
+    (note,) = [w for w in src.warnings if "skips samples" in w]
+    assert "2 times" in note and "4 samples missing" in note and "--resample" in note
+    from shimmerlive.algorithms import create_engine
+
+    engine = create_engine("default", src.devices[0])
+    for b in blocks:
+        engine.update(b)
+    assert engine.lost_samples == 4
+    regular = _write(tmp_path, "t,ax,ay,az\n" + "\n".join(f"{ti:.6f},0,0,9.81" for ti in t) + "\n")
+    plain = open_source(regular)
+    assert all(b.seq.tolist() == list(range(b.seq[0], b.seq[0] + len(b))) for b in plain.items()
+               if isinstance(b, SampleBlock))  # fmt: skip
+    assert not [w for w in plain.warnings if "skips samples" in w]
+
+
+def test_a_packet_counter_times_the_samples_with_rate(tmp_path):
+    """An XSens-style export: a comment line, tab-separated, a u16 ``PacketCounter`` that wraps,
+    skips (lost packets) and once repeats. With --rate the counter gives each sample's time;
+    skipped numbers are lost samples, the repeat is merged, both are named once."""
+    c = (np.arange(65530, 65530 + 40) % 65536).tolist()
+    del c[10:12]  # two lost packets
+    c.insert(20, c[19])  # a repeated packet
+    rows = "\n".join(f"{n}\t0\t0\t9.81\t0\t0\t0" for n in c)
+    text = (
+        "Acquisition frequency: 100 Hz\nPacketCounter\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n"
+    )
+    path = _write(tmp_path, text + rows + "\n", "xsens.txt")
+    with pytest.raises(InputError, match="PacketCounter looks like a sample counter: --rate HZ"):
+        open_source(path)
+    src = open_source(path, InputOptions(rate_hz=100.0))
+    blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
+    seq = np.concatenate([b.seq for b in blocks])
+    t = np.concatenate([b.t_s for b in blocks])
+    expected = [i for i in range(40) if i not in (10, 11)]
+    np.testing.assert_array_equal(seq, expected)
+    np.testing.assert_allclose(t, np.array(expected) / 100.0)
+    (skip,) = [w for w in src.warnings if "skips samples" in w]
+    assert "sample counter PacketCounter" in skip and "2 samples missing" in skip
+    (rep,) = [w for w in src.warnings if "repeated" in w]
+    assert "1 repeated sample numbers (PacketCounter)" in rep
+    back = _write(tmp_path, text + "5\t0\t0\t9.81\t0\t0\t0\n3\t0\t0\t9.81\t0\t0\t0\n", "back.txt")
+    with pytest.raises(InputError, match="line 4: PacketCounter 3 does not follow 5"):
+        open_source(back, InputOptions(rate_hz=100.0))
+
+
 @pytest.mark.skipif(not os.path.exists(GAITMAP), reason="gaitmap example data not present")
 def test_gaitmap_walk_processed_at_its_own_rate_and_resampled(tmp_path):
     import json
@@ -384,3 +445,29 @@ def test_a_sensorconnect_export_is_read_with_its_units_named(tmp_path):
     np.testing.assert_allclose(d["accel_ln"][0], [0.0, 0.0, -G])
     np.testing.assert_allclose(d["gyro"][:2, 0], [math.degrees(0.1)] * 2)
     assert d["t"][-1] == pytest.approx(399 * 0.005)
+
+
+@pytest.mark.skipif(not os.path.exists(GAITMAP), reason="gaitmap example data not present")
+def test_a_walk_that_ended_standing_is_whole_when_the_recording_stops_on_a_movement(tmp_path):
+    """A recording stopped as the subject stepped off: the walk ended in a long stance, then
+    the last 0.1 s of the file move. That motion makes no stride, so the walk is not cut
+    short (it was, when the last stance had to reach the last sample)."""
+    import json
+
+    from shimmerlive.cli import main
+
+    raw = np.loadtxt(GAITMAP, delimiter=",", skiprows=2)
+    right = raw[:, [2, 4, 6, 8, 10, 12]]  # acc x y z, gyro x y z of the right foot
+    swing = int(np.argmax(np.abs(right[:, 4])))  # the fastest swing of the walk
+    rows = np.vstack([right, right[swing - 10 : swing + 10]])  # 0.1 s of stepping off
+    t = np.arange(len(rows)) / 204.8
+    path = tmp_path / "stepped_off.csv"
+    np.savetxt(path, np.column_stack([t, rows]), delimiter=",", comments="",
+               header="time,ax,ay,az,gx,gy,gz")  # fmt: skip
+    out = tmp_path / "r.json"
+    argv = ["process", str(path), "--placement", "foot", "--csv-acc", "ax,ay,az",
+            "--csv-gyro", "gx,gy,gz", "--report", str(out), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    (walk,) = json.loads(out.read_text())["summary"]["walks"]
+    assert walk["strides"] >= 20
+    assert walk["verdict"] == "valid", walk["reasons"]

@@ -819,3 +819,28 @@ def test_a_call_runs_on_the_reader_thread_and_its_change_is_yielded_in_order():
     after = [b for b in items[i:] if isinstance(b, SampleBlock)]
     assert before and after and before[-1].t_s[-1] <= change.t_s < after[0].t_s[0]
     assert isinstance(change, CalibrationChange) and emu.firmware.config.calibration["gyro"] == new
+
+
+@pytest.mark.parametrize("rate_hz", [51.2, 1024.0])
+def test_reads_gather_about_ten_ms_of_packets_at_high_rates_only(rate_hz):
+    with EmulatedShimmer(signals=builtin_signals(rate_hz, 30)) as emu:  # noqa: SIM117
+        with DeviceSession(emu.port, label="r") as s:
+            s.initialise()
+            s.configure(rate_hz=rate_hz)
+            s.start()
+            _collect(s, samples=int(rate_hz * 0.2))  # streaming has settled
+            reads, t0 = 0, time.monotonic()
+            blocks = []
+            while time.monotonic() - t0 < 1.0:
+                blocks += _blocks(s.read())
+                reads += 1
+            s.stop()
+    samples = sum(len(b) for b in blocks)
+    seq = np.concatenate([b.seq for b in blocks])
+    assert np.all(np.diff(seq) == 1)  # nothing lost or repeated by waiting
+    assert samples >= 0.8 * rate_hz
+    if rate_hz >= SessionSettings().gather_from_hz:
+        assert reads <= 1.0 / SessionSettings().gather_s + 2  # at most one read per 10 ms
+        assert samples / len(blocks) >= 5  # about ten packets a block, not one or two
+    else:
+        assert len(blocks) >= 0.8 * samples  # a packet is handed over as it comes

@@ -133,6 +133,18 @@ def test_contacts_need_a_swing_and_enough_samples() -> None:
     assert w[np.searchsorted(t, c.initial_s)] <= 0.0 <= w[np.searchsorted(t, c.initial_s) - 1]
 
 
+def test_contacts_that_leave_no_real_swing_are_dropped() -> None:
+    """Toe-off found just before the heel strike (a late rate peak, as in a turn): a swing of a
+    few tens of ms is no walking step, so the stride gets no contacts rather than wrong ones."""
+    t = np.linspace(0.0, 1.0, 200)
+    # toe-down dip, then the swing peak and the heel-strike dip only 60 ms later
+    w = _bump(t, 0.78, 0.01, -300.0) + _bump(t, 0.8, 0.01, 400.0) + _bump(t, 0.84, 0.01, -150.0)
+    c = find_contacts(t, w, None, ContactParams())
+    assert math.isnan(c.initial_s) and math.isnan(c.terminal_s)
+    longer = find_contacts(t, w, None, ContactParams(min_swing_s=0.02))  # the rule, not the data
+    assert 0.0 < longer.initial_s - longer.terminal_s < 0.1
+
+
 def _bump(t: np.ndarray, at: float, width: float, height: float) -> np.ndarray:
     return height * np.exp(-(((t - at) / width) ** 2))
 

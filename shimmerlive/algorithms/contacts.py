@@ -65,7 +65,10 @@ class ContactParams:
     """Settings of the contact detection (seconds and deg/s; see the module docstring).
 
     ``placement`` is ``"ankle"`` for a shank sensor, anything else is a foot sensor.
-    ``min_swing_rate_dps``: a stride whose swing peak is lower has no contacts. The windows
+    ``min_swing_rate_dps``: a stride whose swing peak is lower has no contacts; nor has one
+    whose contacts would leave a swing shorter than ``min_swing_s`` (no walking step swings
+    that briefly: the contacts were taken from the wrong features, e.g. a late rate peak in a
+    turn put the toe-off just before the heel strike). The windows
     were set on the real walk's right foot at 204.8 Hz (foot) and on the simulator's tuning seed
     (ankle), and are used unchanged at every rate. ``tc_rise_level`` was chosen on the same
     tuning cells (the real right foot at 204.8 Hz and the simulator's seed 1 at every rate,
@@ -79,6 +82,7 @@ class ContactParams:
     ankle_ic_window_s: tuple[float, float] = (0.04, 0.06)
     minimum_depth: float = 0.5
     tc_rise_level: float = 0.65
+    min_swing_s: float = 0.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -244,4 +248,6 @@ def find_contacts(
             ic = _rising_jerk_peak(jerk, norm[1:] > norm[:-1], ic, params.ankle_ic_window_s)
     else:
         ic = _zero_down(t, w, pk)
+    if ic - tc < params.min_swing_s:  # also False when either is NaN
+        return NO_CONTACTS
     return Contacts(ic, tc, float(t[pk]))

@@ -250,11 +250,11 @@ def sim_cell(
         run = run_preset("default", ses.info, ses.blocks, ses.labels, settings)
         assert run.result is not None, run.error
         _sim_angles(run.result.strides, ses, path, seed, rate_hz, e := EventErrors())
-    _match_truth(run.result.strides, ses.truth, e)
+    match_truth(run.result.strides, ses.truth, e)
     return e
 
 
-def _match_truth(strides: list[Stride], truth: dict[str, Any], e: EventErrors) -> None:
+def match_truth(strides: list[Stride], truth: dict[str, Any], e: EventErrors) -> None:
     """Contacts, stance and swing times of ``strides`` against the truth's stance phases."""
     phases = [(p["start_s"], p["end_s"]) for p in truth["stance_phases"]]
     starts = np.array([p[0] for p in phases])
@@ -297,7 +297,7 @@ def variant_cell(gait: dict[str, float], rate_hz: float, cadence: int, seed: int
     block = SampleBlock("right", res.t_s, np.arange(n, dtype=np.int64), ch)
     run = run_preset("default", info, rechunk([block], round(res.sample_rate_hz)))
     assert run.result is not None, run.error
-    _match_truth(run.result.strides, res.truth.to_json(), e := EventErrors())
+    match_truth(run.result.strides, res.truth.to_json(), e := EventErrors())
     return e
 
 

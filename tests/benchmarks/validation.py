@@ -20,6 +20,10 @@
     gaitmap's ``RtsKalman`` on the same resampled samples (bench extra), and the 51.2 Hz
     strides against the native rate's (last heading, path RMS after a rigid fit).
 
+Every simulated cell also reports issue 12's gait-event targets (initial and terminal contact
+bias and MAE, stance and swing time MAE) against the truth's stance phases, matched as
+``events.py`` does. The real out-and-back walks of 19 subjects are ``uturn.py``.
+
 ``--set NAME=VALUE`` applies to every part, the real walks included.
 
 Seeds: settings are chosen on the tuning seeds (1, 2, 3; ``--tuning``) and reported on the
@@ -122,6 +126,10 @@ T_END_PCT = 0.5
 T_GAITMAP_MAE_CM = 1.8
 T_GAITMAP_END_PCT = 0.3
 T_LOOP_PCT = 0.5
+# issue 12's event targets (the same cells)
+T_EVENT_BIAS_MS = 10.0
+T_EVENT_MAE_FAST_MS, T_EVENT_MAE_51_MS = 15.0, 20.0
+T_PHASE_MAE_MS = 20.0
 
 
 # --- one simulated walk ------------------------------------------------------------------------
@@ -160,6 +168,11 @@ class WalkResult:
     ppm_err: float = math.nan
     end_pct: float = math.nan
     seconds: float = 0.0
+    # gait events against the truth's stance phases (events.py's matching), ms
+    ic_err: list[float] = field(default_factory=list)
+    tc_err: list[float] = field(default_factory=list)
+    stance_err: list[float] = field(default_factory=list)
+    swing_err: list[float] = field(default_factory=list)
 
 
 def _scenario(job: Job):
@@ -266,6 +279,14 @@ def run_walk(job: Job) -> WalkResult:
             out.straight_split += int(
                 np.any((ends > x["start_s"] + tol) & (ends < x["end_s"] - tol))
             )
+    from events import EventErrors, match_truth  # issue 12's event targets, same matching
+
+    ev = EventErrors()
+    match_truth(list(result.strides), truth, ev)
+    out.ic_err = [1000.0 * x for x in ev.ic]
+    out.tc_err = [1000.0 * x for x in ev.tc]
+    out.stance_err = [1000.0 * x for x in ev.stance]
+    out.swing_err = [1000.0 * x for x in ev.swing]
     return out
 
 
@@ -363,6 +384,13 @@ class Cell:
         v = [w.end_pct for w in self.walks]
         return max(v) if v and all(math.isfinite(x) for x in v) else math.inf
 
+    def event_bias_ms(self, name: str) -> float:
+        """|mean| of an event's error (``ic`` or ``tc``) over the cell's strides, ms."""
+        return abs(mean(self._all(f"{name}_err")))
+
+    def event_mae_ms(self, name: str) -> float:
+        return mean(np.abs(self._all(f"{name}_err")))
+
 
 def cells_of(results: Sequence[WalkResult]) -> list[Cell]:
     by: dict[tuple, list[WalkResult]] = defaultdict(list)
@@ -379,6 +407,10 @@ def _sort_key(k: tuple) -> tuple:
 
 def mae_target(rate: float) -> float:
     return T_MAE_51_CM if rate < 100 else T_MAE_FAST_CM
+
+
+def event_mae_target(rate: float) -> float:
+    return T_EVENT_MAE_51_MS if rate < 100 else T_EVENT_MAE_FAST_MS
 
 
 def cell_name(c: Cell, with_variant: bool = False) -> str:
@@ -456,6 +488,26 @@ def worst_rows(cells: Sequence[Cell], with_variant: bool = False) -> list[list[s
         f"≤ {T_END_PCT}",
         lambda c: c.end_max,
         (lambda v, c: v <= T_END_PCT, True),
+    )
+    for ev, name in (("ic", "initial contact"), ("tc", "terminal contact")):
+        add(
+            f"{name}: mean bias, absolute (ms; issue 12)",
+            f"≤ {T_EVENT_BIAS_MS:g}",
+            lambda c, ev=ev: c.event_bias_ms(ev),
+            (lambda v, c: v <= T_EVENT_BIAS_MS, True),
+        )
+        add(
+            f"{name}: MAE over its target (issue 12: ≤ {T_EVENT_MAE_FAST_MS:g} ms at ≥ 102.4 "
+            f"Hz, ≤ {T_EVENT_MAE_51_MS:g} ms at 51.2 Hz)",
+            "≤ 1",
+            lambda c, ev=ev: c.event_mae_ms(ev) / event_mae_target(c.key[2]),
+            (lambda v, c: v <= 1.0, True),
+        )
+    add(
+        "stance and swing time MAE, the larger (ms; issue 12)",
+        f"≤ {T_PHASE_MAE_MS:g}",
+        lambda c: max(c.event_mae_ms("stance"), c.event_mae_ms("swing")),
+        (lambda v, c: v <= T_PHASE_MAE_MS, True),
     )
     return rows  # fmt: skip
 

@@ -334,6 +334,35 @@ def test_trailing_extremes_of_one_block_equal_the_filters() -> None:
             assert np.array_equal(peak, trailing_max(hi, w))
 
 
+def test_trailing_extremes_equal_scipy_filters() -> None:
+    """The O(n) trailing min/max (no scipy import) gives scipy's min/max filters' values, with
+    ties, ±inf (the history padding) and windows longer or shorter than the input; NaN input
+    goes to scipy itself."""
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+    from shimmerlive.algorithms.zupt import trailing_max, trailing_min
+
+    rng = np.random.default_rng(11)
+    for trial in range(400):
+        w = int(rng.integers(1, 160))
+        n = int(rng.integers(w, 700))
+        x = np.round(rng.normal(size=n), 1) + 0.05  # ties, no zeros of either sign
+        if trial % 4 == 0:
+            x[: int(rng.integers(0, n))] = np.inf
+        if trial % 5 == 0:
+            x[rng.integers(0, n, 3)] = -np.inf
+        if trial % 9 == 0:
+            x[rng.integers(0, n)] = np.nan
+        cut = slice(w // 2, n - (w - 1 - w // 2))
+        assert np.array_equal(
+            trailing_min(x, w), minimum_filter1d(x, w, mode="nearest")[cut], equal_nan=True
+        )
+        assert np.array_equal(
+            trailing_max(x, w), maximum_filter1d(x, w, mode="nearest")[cut], equal_nan=True
+        )
+    assert trailing_min(np.ones(3), 5).shape == (0,)
+
+
 def test_lost_samples_count_gaps_not_repeats_or_reordering() -> None:
     fs = 51.2
     eng = DefaultEngine(DeviceInfo(device="r", sample_rate_hz=fs, placement="foot"))

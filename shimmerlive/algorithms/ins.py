@@ -35,7 +35,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.transform import Rotation
 
 from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2
 from shimmerlive.records import FloatArray
@@ -122,6 +121,8 @@ def quat_to_matrix(q: FloatArray) -> FloatArray:
     """
     q = np.asarray(q, dtype=float)
     if q.ndim > 1 and q.size >= 4 * SCIPY_BATCH:
+        from scipy.spatial.transform import Rotation  # imported when first needed: 0.5 s
+
         flat = q.reshape(-1, 4)
         big: FloatArray = Rotation.from_quat(flat, scalar_first=True).as_matrix()
         return big.reshape(*q.shape[:-1], 3, 3)

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, GrowableArrays
 from shimmerlive.records import FloatArray
@@ -86,16 +85,41 @@ def shoe(
     return out, ww
 
 
+def _trailing_extreme(x: FloatArray, w: int, fold: np.ufunc, pad: float) -> FloatArray:
+    """``fold`` (``np.minimum`` or ``np.maximum``) of ``x[j−w+1 … j]`` for ``j = w−1 …
+    len(x)−1``, in O(n) (van Herk / Gil–Werman): over consecutive pieces of ``w`` values a
+    running extreme from each piece's start and one from its end; each window spans the end of
+    one piece and the start of the next. Exact: it only compares, and gives scipy's
+    ``minimum_filter1d``/``maximum_filter1d`` values (zeros of either sign compare equal, so
+    their sign may differ; the log statistic is never −0). Input with NaN goes to scipy's
+    filter, whose result for it this does not copy (scipy is imported only then)."""
+    n = len(x)
+    if n < w:
+        return np.empty(0)
+    if np.isnan(x).any():
+        from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+        ext = minimum_filter1d if fold is np.minimum else maximum_filter1d
+        nan_out: FloatArray = ext(x, w, mode="nearest")[w // 2 : n - (w - 1 - w // 2)]
+        return nan_out
+    pieces = -(-n // w)
+    padded = np.full(pieces * w, pad)
+    padded[:n] = x
+    rows = padded.reshape(pieces, w)
+    ahead = fold.accumulate(rows, axis=1).ravel()  # from each piece's start
+    behind = fold.accumulate(rows[:, ::-1], axis=1)[:, ::-1].ravel()  # to each piece's end
+    out: FloatArray = fold(behind[: n - w + 1], ahead[w - 1 : n])
+    return out
+
+
 def trailing_min(x: FloatArray, w: int) -> FloatArray:
     """Min of ``x[j−w+1 … j]`` for ``j = w−1 … len(x)−1``."""
-    out: FloatArray = minimum_filter1d(x, w, mode="nearest")[w // 2 : len(x) - (w - 1 - w // 2)]
-    return out
+    return _trailing_extreme(x, w, np.minimum, math.inf)
 
 
 def trailing_max(x: FloatArray, w: int) -> FloatArray:
     """Max of ``x[j−w+1 … j]`` for ``j = w−1 … len(x)−1``."""
-    out: FloatArray = maximum_filter1d(x, w, mode="nearest")[w // 2 : len(x) - (w - 1 - w // 2)]
-    return out
+    return _trailing_extreme(x, w, np.maximum, -math.inf)
 
 
 @dataclass(frozen=True, slots=True)

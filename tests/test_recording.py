@@ -575,3 +575,61 @@ def test_a_hang_up_session_replays_and_processes_as_it_ran_live(tmp_path: Path) 
                 assert c[key] is None
             else:
                 assert c[key] == pytest.approx(clocks[0][key], rel=1e-9)
+
+
+def test_sample_index_from_the_bytes_equals_the_decoded_samples(tmp_path: Path) -> None:
+    """Replaying the raw channel reads each sample's index and host time straight from the
+    ImuSample bytes; they equal what protobuf decodes, for zero fields (left out of the
+    message), long varints, negative values and a message whose fields are out of order (read
+    by protobuf instead)."""
+    from shimmerlive import recording_schema as rs
+    from shimmerlive.sources.recording import _SampleCollector, _tag_prefix
+
+    path = tmp_path / "index.mcap"
+    rec = McapRecorder(path, background_flush=False)
+    rec.add_device(_info())
+    rec.write_samples(_block("right", 0, 40, host=False))
+    rec.write_samples(_block("right", 40, 40))
+    rec.write_samples(_block("right", 2**33, 5))  # long varints
+    rec.close()
+    got = read_recording(path)
+    blocks = got.samples["right"]
+    seq, host, t_s = got.samples.index("right")  # type: ignore[attr-defined]
+    assert np.array_equal(seq, np.concatenate([b.seq for b in blocks]))
+    assert np.array_equal(t_s, np.concatenate([b.t_s for b in blocks]))
+    want_host = [np.zeros(len(b), np.int64) if b.host_time_ns is None else b.host_time_ns
+                 for b in blocks]  # fmt: skip
+    assert np.array_equal(host, np.concatenate(want_host))
+    assert host[0] == 0 and seq[-1] == 2**33 + 4 and host[-1] > 2**56
+
+    # fields written out of order: 3, 2, 1 (valid protobuf, not what a writer does)
+    odd = rs.ImuSample(host_time_ns=7).SerializeToString() + rs.ImuSample(seq=9).SerializeToString()
+    odd += rs.ImuSample(t_s=1.5).SerializeToString()
+    plain = rs.ImuSample(t_s=2.5, seq=10, host_time_ns=8).SerializeToString()
+    negative = rs.ImuSample(t_s=-1.0, seq=-3, host_time_ns=-(2**62)).SerializeToString()
+    collector = _SampleCollector("right", {})
+    for message in (odd, plain, negative):
+        collector.extend([_tag_prefix(len(message)), message])
+    seq, host, t_s = collector.index()
+    assert seq.tolist() == [9, 10, -3] and t_s.tolist() == [1.5, 2.5, -1.0]
+    assert host.tolist() == [7, 8, -(2**62)]
+
+
+def test_replayed_samples_carry_the_recorded_host_times(tmp_path: Path) -> None:
+    """Raw replay: each decoded sample gets the host time the live session recorded for it,
+    also when only some blocks of the calibrated channel have host times."""
+    from shimmerlive.sources import recording as module
+
+    live = tmp_path / "live.mcap"
+    rec = McapRecorder(live, background_flush=False)
+    rec.add_device(_info())
+    rec.write_samples(_block("right", 0, 30, host=False))
+    rec.write_samples(_block("right", 30, 30))
+    rec.close()
+    got = read_recording(live)
+    apply = module._live_host_times(got, "right")
+    probe = SampleBlock("right", np.arange(60) / RATE_HZ, np.arange(60, dtype=np.int64), {})
+    hosts = apply([probe])[0].host_time_ns
+    assert hosts is not None
+    assert np.array_equal(hosts[:30], np.zeros(30, np.int64))
+    assert np.array_equal(hosts[30:], 5_000_000_000 + np.arange(30, 60) * 19_531_250)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import heapq
+import io
 import itertools
 import json
 import logging
@@ -23,10 +24,12 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from mcap.exceptions import EndOfFile
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
 from mcap.opcode import Opcode
-from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import get_chunk_data_stream
 
 from shimmerlive import recording_schema as rs
 from shimmerlive.device.link import LINK_EVENT_KINDS, LinkEvent, LinkReplay
@@ -77,7 +80,7 @@ class Recording:
     devices: list[DeviceInfo] = field(default_factory=list)
     configs: list[DeviceInfo] = field(default_factory=list)
     raw: dict[str, list[RawChunk]] = field(default_factory=dict)
-    samples: dict[str, list[SampleBlock]] = field(default_factory=dict)
+    samples: Mapping[str, list[SampleBlock]] = field(default_factory=dict)
     labels: list[Label] = field(default_factory=list)
     events: list[RecordedEvent] = field(default_factory=list)
     link_events: dict[str, list[tuple[int, LinkEvent]]] = field(default_factory=dict)
@@ -96,54 +99,224 @@ class Recording:
 # -- sample assembly ---------------------------------------------------------------------------
 
 
+def _batch_class() -> Any:
+    """A message of the ImuSample messages of a recording laid end to end (``repeated
+    ImuSample samples = 1``): joined with their field tags, the messages of a whole chunk or
+    recording parse in one call. Reader-side only: no recording holds it."""
+    base = descriptor_pb2.FileDescriptorProto()
+    rs.ImuSample.DESCRIPTOR.file.CopyToProto(base)
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(base)
+    batch = descriptor_pb2.FileDescriptorProto(
+        name="shimmerlive/recording/v1/reader_batch.proto",
+        package=rs.PROTO_PACKAGE,
+        syntax="proto3",
+        dependency=[base.name],
+    )
+    batch.message_type.add(name="ImuSampleBatch").field.add(
+        name="samples",
+        number=1,
+        type=descriptor_pb2.FieldDescriptorProto.TYPE_MESSAGE,
+        label=descriptor_pb2.FieldDescriptorProto.LABEL_REPEATED,
+        type_name=f".{rs.full_name('ImuSample')}",
+    )
+    pool.Add(batch)
+    return message_factory.GetMessageClass(
+        pool.FindMessageTypeByName(rs.full_name("ImuSampleBatch"))
+    )
+
+
+_ImuBatch = _batch_class()
+_VARINT_BYTES = 10
+#: the tags of ImuSample's fields after t_s, seq and host_time_ns (4–8, length-delimited)
+_LATER_TAGS = np.array([0x22, 0x2A, 0x32, 0x3A, 0x42], dtype=np.uint8)
+
+
+def _tag_prefix(n: int) -> bytes:
+    """Field 1 (length-delimited) tag and length of an ``n``-byte message in a batch."""
+    out = bytearray(b"\x0a")
+    while n >= 0x80:
+        out.append((n & 0x7F) | 0x80)
+        n >>= 7
+    out.append(n)
+    return bytes(out)
+
+
+def _parses(parts: list[bytes]) -> bool:
+    """Whether the ImuSample messages in ``parts`` (see :class:`_SampleCollector`) all decode."""
+    try:
+        _ImuBatch.FromString(b"".join(parts))
+    except Exception:  # untrusted bytes: protobuf DecodeError and others
+        return False
+    return True
+
+
+def _read_record(opcode: int, body: bytes) -> Channel | Schema:
+    """A channel or schema record inside a chunk, read by mcap."""
+    stream = ReadDataStream(io.BytesIO(body))
+    return Channel.read(stream) if opcode == Opcode.CHANNEL else Schema.read(stream)
+
+
 class _SampleCollector:
-    """Collects ImuSample messages of one device into SampleBlocks."""
+    """The ImuSample messages of one device, in file order, kept as bytes (each after its
+    batch tag, see :func:`_batch_class`) until they are asked for: replaying the raw channel
+    needs only each sample's index and host time (:meth:`index`), the calibrated samples
+    (:meth:`blocks`) are decoded only when used."""
 
     def __init__(self, device: str, units: Mapping[str, str]) -> None:
         self.device = device
         self.units = dict(units)
-        self.blocks: list[SampleBlock] = []
-        self._key: tuple[str, ...] | None = None
-        self._rows: list[Any] = []
+        self.parts: list[bytes] = []  # tag prefix, message, tag prefix, message …
+        self.n = 0
+        self._blocks: list[SampleBlock] | None = None
+        self._index: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
-    def add(self, msg: Any) -> None:
-        names = tuple(n for n in IMU_CHANNELS if msg.HasField(n)) + tuple(sorted(msg.signals))
-        if names != self._key:
-            self._close()
-            self._key = names
-        self._rows.append(msg)
+    def extend(self, parts: list[bytes]) -> None:
+        """Messages already known to parse, as ``[prefix, message, …]``."""
+        self.parts += parts
+        self.n += len(parts) // 2
+        self._blocks = self._index = None
 
-    def _close(self) -> None:
-        rows, names = self._rows, self._key
-        self._rows = []
-        if not rows or names is None:
-            return
-        t_s = np.array([m.t_s for m in rows], dtype=np.float64)
-        seq = np.array([m.seq for m in rows], dtype=np.int64)
-        host = np.array([m.host_time_ns for m in rows], dtype=np.int64)
-        channels: dict[str, np.ndarray] = {}
-        for name in names:
-            if name in IMU_CHANNELS:
-                channels[name] = np.array(
-                    [(v.x, v.y, v.z) for v in (getattr(m, name) for m in rows)], dtype=np.float64
-                ).reshape(len(rows), 3)
-            else:
-                channels[name] = np.array([m.signals[name] for m in rows], dtype=np.float64)
-        units = {n: self.units.get(n, CHANNEL_UNITS.get(n, "")) for n in names}
-        self.blocks.append(
-            SampleBlock(
-                device=self.device,
-                t_s=t_s,
-                seq=seq,
-                channels=channels,
-                units=units,
-                host_time_ns=host if bool(np.any(host != 0)) else None,
+    def _messages(self) -> Any:
+        return _ImuBatch.FromString(b"".join(self.parts)).samples
+
+    def blocks(self) -> list[SampleBlock]:
+        """The calibrated samples as blocks (a new block where the set of channels changes)."""
+        if self._blocks is None:
+            self._blocks = _assemble(self.device, self.units, self._messages())
+        return self._blocks
+
+    def index(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(seq, host_time_ns, t_s)`` of every sample, read straight from the message bytes
+        (the fields a protobuf writer puts first: t_s, seq, host_time_ns, each left out when
+        zero); a message laid out otherwise is decoded by protobuf."""
+        if self._index is None:
+            self._index = self._read_index()
+        return self._index
+
+    def _read_index(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = self.n
+        buf = b"".join(self.parts)
+        lens = np.fromiter((len(p) for p in self.parts), np.int64, 2 * n).reshape(n, 2)
+        ends = np.cumsum(lens.ravel())[1::2]
+        pos = ends - lens[:, 1]  # each message's first byte
+        u8 = np.frombuffer(buf + bytes(16 + _VARINT_BYTES), dtype=np.uint8)
+        t_s = np.zeros(n)
+        ok = np.ones(n, dtype=bool)
+        has = (u8[pos] == 0x09) & (pos + 9 <= ends)
+        at = pos[has]
+        t_s[has] = u8[at[:, None] + np.arange(1, 9)].copy().view("<f8").ravel()
+        pos[has] += 9
+        fields = []
+        for tag in (0x10, 0x18):  # seq, host_time_ns: varints
+            has = (u8[pos] == tag) & (pos < ends)
+            at = pos[has] + 1
+            raw = u8[at[:, None] + np.arange(_VARINT_BYTES)]
+            more = raw >= 0x80
+            length = np.argmin(more, axis=1) + 1  # the first byte without the continuation bit
+            ended = ~more.all(axis=1)
+            keep = np.arange(_VARINT_BYTES) < length[:, None]
+            shifts = (7 * np.arange(_VARINT_BYTES)).astype(np.uint64)
+            values = np.where(keep, (raw & 0x7F).astype(np.uint64) << shifts, 0).sum(
+                axis=1, dtype=np.uint64
             )
-        )
+            value = np.zeros(n, dtype=np.int64)
+            value[has] = values.view(np.int64)
+            ok[has] &= ended
+            pos[has] = at + length
+            fields.append(value)
+        seq, host = fields
+        later = np.isin(u8[np.minimum(pos, len(buf))], _LATER_TAGS)
+        ok &= (pos == ends) | ((pos < ends) & later)
+        odd = (~ok).nonzero()[0]
+        if len(odd):
+            messages = self._messages()
+            for i in odd.tolist():
+                m = messages[i]
+                t_s[i], seq[i], host[i] = m.t_s, m.seq, m.host_time_ns
+        return seq, host, t_s
 
-    def finish(self) -> list[SampleBlock]:
-        self._close()
-        return self.blocks
+
+def _assemble(device: str, units: Mapping[str, str], messages: Iterable[Any]) -> list[SampleBlock]:
+    """ImuSample messages as SampleBlocks, a new block where the set of channels changes."""
+    blocks: list[SampleBlock] = []
+    key: tuple[str, ...] | None = None
+    rows: list[Any] = []
+    for msg in messages:
+        names = tuple(n for n in IMU_CHANNELS if msg.HasField(n)) + tuple(sorted(msg.signals))
+        if names != key:
+            _close(device, units, rows, key, blocks)
+            rows = []
+            key = names
+        rows.append(msg)
+    _close(device, units, rows, key, blocks)
+    return blocks
+
+
+def _close(
+    device: str,
+    units: Mapping[str, str],
+    rows: list[Any],
+    names: tuple[str, ...] | None,
+    blocks: list[SampleBlock],
+) -> None:
+    if not rows or names is None:
+        return
+    t_s = np.array([m.t_s for m in rows], dtype=np.float64)
+    seq = np.array([m.seq for m in rows], dtype=np.int64)
+    host = np.array([m.host_time_ns for m in rows], dtype=np.int64)
+    channels: dict[str, np.ndarray] = {}
+    for name in names:
+        if name in IMU_CHANNELS:
+            channels[name] = np.array(
+                [(v.x, v.y, v.z) for v in (getattr(m, name) for m in rows)], dtype=np.float64
+            ).reshape(len(rows), 3)
+        else:
+            channels[name] = np.array([m.signals[name] for m in rows], dtype=np.float64)
+    blocks.append(
+        SampleBlock(
+            device=device,
+            t_s=t_s,
+            seq=seq,
+            channels=channels,
+            units={n: units.get(n, CHANNEL_UNITS.get(n, "")) for n in names},
+            host_time_ns=host if bool(np.any(host != 0)) else None,
+        )
+    )
+
+
+class _Samples(Mapping[str, list[SampleBlock]]):
+    """``Recording.samples``: each device's calibrated samples, decoded when first asked for."""
+
+    def __init__(self, collectors: Mapping[str, _SampleCollector]) -> None:
+        self._collectors = dict(collectors)
+
+    def __getitem__(self, device: str) -> list[SampleBlock]:
+        return self._collectors[device].blocks()
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._collectors)
+
+    def __len__(self) -> int:
+        return len(self._collectors)
+
+    def count(self, device: str) -> int:
+        """Samples of ``device`` (without decoding them)."""
+        collector = self._collectors.get(device)
+        return collector.n if collector is not None else 0
+
+    def index(self, device: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(seq, host_time_ns, t_s)`` of ``device``'s samples (see
+        :meth:`_SampleCollector.index`)."""
+        collector = self._collectors.get(device)
+        return collector.index() if collector is not None else None
+
+
+def _sample_count(rec: Recording, device: str) -> int:
+    samples = rec.samples
+    if isinstance(samples, _Samples):
+        return samples.count(device)
+    return sum(len(b) for b in samples.get(device, ()))
 
 
 # -- message decoding --------------------------------------------------------------------------
@@ -240,6 +413,7 @@ class _Reader:
         self.first_log_ns: int | None = None
         self.last_log_ns: int | None = None
         self.data_end = False
+        self._routes: dict[int, tuple[Any, ...]] = {}
 
     # records -----------------------------------------------------------------------------
 
@@ -267,34 +441,158 @@ class _Reader:
         elif rec.name == "session":
             self.rec.metadata.update(rec.metadata)
 
-    def message(self, msg: Message) -> None:
-        channel = self.channels.get(msg.channel_id)
-        if channel is None:
+    def message(self, channel_id: int, log_time: int, data: bytes) -> None:
+        """One message (outside a chunk, or inside one whose samples did not all decode)."""
+        route = self._routes.get(channel_id) or self._route(channel_id)
+        what = route[0]
+        if what != "unknown":
+            self._log_time(log_time)
+        if what == "raw":
+            self._raw(route, log_time, data)
+        elif what == "imu":
+            collector = route[1]
+            try:
+                rs.ImuSample.FromString(data)
+            except Exception:  # untrusted bytes: protobuf DecodeError and others
+                self.undecodable[route[2]] = self.undecodable.get(route[2], 0) + 1
+                return
+            collector.extend([_tag_prefix(len(data)), data])
+        elif what == "other":
+            self._other(route, data)
+        elif what == "unknown":
             self.undecodable["<unknown channel>"] = self.undecodable.get("<unknown channel>", 0) + 1
+
+    def chunk(self, chunk: Chunk) -> None:
+        """The records of a chunk: decompressed and CRC-checked by mcap, split here (all or
+        nothing: a chunk that does not split is corrupt as a whole, as with mcap's reader).
+        Samples and raw bytes, nearly every message, take a short path: the samples of the
+        chunk are checked in one protobuf parse and kept as bytes (:class:`_SampleCollector`)."""
+        stream, size = get_chunk_data_stream(chunk, validate_crc=True)
+        data = stream.read(size)
+        # (channel id, log time, start, end) of each message; a channel or schema record as
+        # (-1, 0, 0, its index in ``records``)
+        items: list[tuple[int, int, int, int]] = []
+        records: list[Channel | Schema] = []
+        unpack = struct.unpack_from
+        pos = 0
+        while pos < size:
+            if pos + 9 > size:
+                raise EndOfFile()
+            opcode, length = unpack("<BQ", data, pos)
+            start, pos = pos + 9, pos + 9 + length
+            if pos > size:
+                raise EndOfFile()
+            if opcode == Opcode.MESSAGE:
+                if length < 22:
+                    raise ValueError(f"message record of {length} bytes in a chunk")
+                channel_id, _, log_time = unpack("<HIQ", data, start)
+                items.append((channel_id, log_time, start + 22, pos))
+            elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
+                items.append((-1, 0, 0, len(records)))
+                records.append(_read_record(opcode, data[start:pos]))
+        self._dispatch(data, items, records)
+
+    def _dispatch(
+        self, data: bytes, items: list[tuple[int, int, int, int]], records: list[Channel | Schema]
+    ) -> None:
+        routes = self._routes
+        samples: dict[int, list[bytes]] = {}  # id(collector) → its parts from this chunk
+        collectors: dict[int, _SampleCollector] = {}
+        rest: list[tuple[int, int, int, int]] = []
+        rerouted = False  # after a channel or schema record, in order through message()
+        lo, hi = self.first_log_ns, self.last_log_ns
+        for item in items:
+            channel_id, log_time, a, b = item
+            if channel_id < 0:
+                rerouted = True
+                rest.append(item)
+                continue
+            if rerouted:
+                rest.append(item)
+                continue
+            route = routes.get(channel_id) or self._route(channel_id)
+            if log_time > 0 and route[0] != "unknown":
+                lo = log_time if lo is None or log_time < lo else lo
+                hi = log_time if hi is None or log_time > hi else hi
+            if route[0] == "imu":
+                collector = route[1]
+                parts = samples.get(id(collector))
+                if parts is None:
+                    parts = samples[id(collector)] = []
+                    collectors[id(collector)] = collector
+                payload = data[a:b]
+                parts.append(_tag_prefix(len(payload)))
+                parts.append(payload)
+            else:
+                rest.append(item)
+        if not all(_parses(parts) for parts in samples.values()):
+            # a sample that does not decode: message by message, each counted where it fails
+            self._in_order(data, items, records)
             return
-        if msg.log_time > 0:  # 0: a configuration written before any timed message
-            if self.first_log_ns is None:
-                self.first_log_ns = msg.log_time
-            self.first_log_ns = min(self.first_log_ns, msg.log_time)
-            self.last_log_ns = (
-                msg.log_time if self.last_log_ns is None else max(self.last_log_ns, msg.log_time)
-            )
+        self.first_log_ns, self.last_log_ns = lo, hi
+        for key, parts in samples.items():
+            collectors[key].extend(parts)
+        first_record = next((k for k, item in enumerate(rest) if item[0] < 0), len(rest))
+        for channel_id, log_time, a, b in rest[:first_record]:
+            route = routes.get(channel_id) or self._route(channel_id)
+            if route[0] == "raw":
+                self._raw(route, log_time, data[a:b])
+            elif route[0] == "other":
+                self._other(route, data[a:b])
+            elif route[0] == "unknown":
+                self.undecodable["<unknown channel>"] = (
+                    self.undecodable.get("<unknown channel>", 0) + 1
+                )
+        self._in_order(data, rest[first_record:], records)
+
+    def _in_order(
+        self, data: bytes, items: list[tuple[int, int, int, int]], records: list[Channel | Schema]
+    ) -> None:
+        """``items`` of a chunk one by one through :meth:`message` and the channel and schema
+        records, in file order."""
+        for channel_id, log_time, a, b in items:
+            if channel_id >= 0:
+                self.message(channel_id, log_time, data[a:b])
+                continue
+            record = records[b]
+            if isinstance(record, Channel):
+                self.add_channel(record)
+            else:
+                self.add_schema(record)
+
+    def add_channel(self, channel: Channel) -> None:
+        self.channels[channel.id] = channel
+        self._routes.clear()
+
+    def add_schema(self, schema: Schema) -> None:
+        self.schemas[schema.id] = schema
+        self._routes.clear()
+
+    def _log_time(self, log_time: int) -> None:
+        if log_time > 0:  # 0: a configuration written before any timed message
+            if self.first_log_ns is None or log_time < self.first_log_ns:
+                self.first_log_ns = log_time
+            if self.last_log_ns is None or log_time > self.last_log_ns:
+                self.last_log_ns = log_time
+
+    def _route(self, channel_id: int) -> tuple[Any, ...]:
+        """What the messages of a channel are and where they go (kept until the next channel
+        or schema record)."""
+        route = self._routes[channel_id] = self._new_route(channel_id)
+        return route
+
+    def _new_route(self, channel_id: int) -> tuple[Any, ...]:
+        channel = self.channels.get(channel_id)
+        if channel is None:
+            return ("unknown",)
         kind = channel.metadata.get("kind", "")
         device = channel.metadata.get("device", "")
         if kind == "raw":
             direction = channel.metadata.get("direction", "rx")
             if direction not in ("rx", "tx") or channel.message_encoding != "shimmer3":
                 self._ignore(channel)
-                return
-            self.rec.raw.setdefault(device, []).append(
-                RawChunk(
-                    device=device,
-                    host_time_ns=msg.log_time,
-                    data=bytes(msg.data),
-                    direction="rx" if direction == "rx" else "tx",
-                )
-            )
-            return
+                return ("ignore",)
+            return ("raw", device, "rx" if direction == "rx" else "tx")
         expected = _EXPECTED_SCHEMA.get(kind)
         schema = self.schemas.get(channel.schema_id)
         if (
@@ -304,25 +602,36 @@ class _Reader:
             or schema.name != rs.full_name(expected)
         ):
             self._ignore(channel)
-            return
+            return ("ignore",)
+        if kind == "imu":
+            return ("imu", self._collector(device, channel), channel.topic)
+        return ("other", kind, channel.topic)
+
+    def _raw(self, route: tuple[Any, ...], log_time: int, data: bytes) -> None:
+        _, device, direction = route
+        chunks = self.rec.raw.get(device)
+        if chunks is None:
+            chunks = self.rec.raw[device] = []
+        chunks.append(RawChunk(device, log_time, data, direction))
+
+    def _other(self, route: tuple[Any, ...], data: bytes) -> None:
+        _, kind, topic = route
         try:
-            if kind == "imu":
-                self._collector(device, channel).add(rs.ImuSample.FromString(msg.data))
-            elif kind == "link_event":
-                event = _decode_link_event(msg.data)
+            if kind == "link_event":
+                event = _decode_link_event(data)
                 position = len(self.rec.raw.get(event.device, ()))
                 self.rec.link_events.setdefault(event.device, []).append((position, event))
             elif kind == "config":
-                info = _config_to_info(rs.DeviceConfig.FromString(msg.data))
+                info = _config_to_info(rs.DeviceConfig.FromString(data))
                 self._add_config(info)
             else:
-                item = _decode_event(kind, msg.data)
+                item = _decode_event(kind, data)
                 if isinstance(item, Label):
                     self._add_label(item)
                 else:
                     self.rec.events.append(item)
         except Exception:  # untrusted bytes: protobuf DecodeError and others
-            self.undecodable[channel.topic] = self.undecodable.get(channel.topic, 0) + 1
+            self.undecodable[topic] = self.undecodable.get(topic, 0) + 1
 
     # helpers -----------------------------------------------------------------------------
 
@@ -363,8 +672,7 @@ class _Reader:
 
     def finish(self) -> Recording:
         rec = self.rec
-        for device, collector in self.collectors.items():
-            rec.samples[device] = collector.finish()
+        rec.samples = _Samples(self.collectors)
         rec.labels = sorted(self.labels, key=lambda lab: lab.start_s)
         known = {info.device for info in rec.devices}
         for device in [*rec.raw, *rec.samples]:
@@ -383,8 +691,7 @@ class _Reader:
 
     def readable_until(self) -> str:
         """Where the readable data ends, in words (for warnings)."""
-        ends = [b.t_s[-1] for blocks in self.collectors.values() for b in blocks.blocks if len(b)]
-        ends += [m.t_s for c in self.collectors.values() for m in c._rows[-1:]]
+        ends = [float(c.index()[2].max()) for c in self.collectors.values() if c.n]
         if ends:
             return f"sensor time {max(ends):.2f} s"
         if self.first_log_ns is not None and self.last_log_ns is not None:
@@ -461,13 +768,22 @@ def _scan(f: Any, reader: _Reader, size: int) -> None:
     skipped = 0
     while True:
         good_end = f.tell()
-        stream = StreamReader(f, skip_magic=True, validate_crcs=True, record_size_limit=size)
         try:
-            for record in stream.records:
+            for record in _records(f, size):
+                if isinstance(record, Chunk):
+                    if not reader.header_seen:
+                        raise RecordingError(
+                            f"{reader.path} is not a valid MCAP file (no header record)"
+                        )
+                    reader.chunk(record)  # if it fails, the chunk is the record skipped
+                    good_end = f.tell()
+                    continue
                 good_end = f.tell()
+                if record is None:
+                    continue
                 if isinstance(record, Message):
                     if reader.header_seen:
-                        reader.message(record)
+                        reader.message(record.channel_id, record.log_time, record.data)
                 elif isinstance(record, Header):
                     reader.header(record)
                 elif not reader.header_seen:
@@ -475,9 +791,9 @@ def _scan(f: Any, reader: _Reader, size: int) -> None:
                         f"{reader.path} is not a valid MCAP file (no header record)"
                     )
                 elif isinstance(record, Channel):
-                    reader.channels[record.id] = record
+                    reader.add_channel(record)
                 elif isinstance(record, Schema):
-                    reader.schemas[record.id] = record
+                    reader.add_schema(record)
                 elif isinstance(record, Metadata):
                     reader.metadata(record)
                 elif isinstance(record, DataEnd):
@@ -485,7 +801,7 @@ def _scan(f: Any, reader: _Reader, size: int) -> None:
                 elif isinstance(record, Footer):
                     rec.complete = True
                     return
-            return  # pragma: no cover - StreamReader stops at the footer or raises
+            return  # pragma: no cover - _records stops at the footer or raises
         except RecordingError:
             raise
         except Exception as exc:  # untrusted input: mcap, struct, zstd, lz4 errors
@@ -502,6 +818,48 @@ def _scan(f: Any, reader: _Reader, size: int) -> None:
             f.seek(good_end)
             cut = _record_name(f.read(1))
             _stop_warning(reader, size, good_end, exc, at_end=at_end, cut=cut)
+            return
+
+
+_RECORD_TYPES: dict[int, Any] = {
+    Opcode.HEADER: Header,
+    Opcode.FOOTER: Footer,
+    Opcode.SCHEMA: Schema,
+    Opcode.CHANNEL: Channel,
+    Opcode.CHUNK: Chunk,
+    Opcode.METADATA: Metadata,
+    Opcode.DATA_END: DataEnd,
+}
+"""The top-level records the reader uses, read by mcap's record classes; the others
+(message indexes, the summary's indexes and statistics: what a seeking reader needs) are
+skipped by their length, as mcap's stream reader skips unknown ones."""
+
+
+def _records(f: Any, size: int) -> Iterator[Any]:
+    """The records of ``f`` from its position (after the magic) to the footer, ``None`` for one
+    skipped. A record cut by the end of the file raises :class:`EndOfFile`; one longer than the
+    file :class:`RecordLengthLimitExceeded` (both as mcap's stream reader does)."""
+    read = f.read
+    while True:
+        head = read(9)
+        if len(head) < 9:
+            raise EndOfFile()
+        opcode, length = struct.unpack("<BQ", head)
+        if length > size:
+            raise RecordLengthLimitExceeded(opcode, length, size)
+        body = read(length)
+        if len(body) < length:
+            raise EndOfFile()
+        if opcode == Opcode.MESSAGE:
+            yield Message.read(ReadDataStream(io.BytesIO(body)), length)
+            continue
+        cls = _RECORD_TYPES.get(opcode)
+        if cls is None:
+            yield None  # skipped, but the scan knows it is read
+            continue
+        record = cls.read(ReadDataStream(io.BytesIO(body)))
+        yield record
+        if cls is Footer:
             return
 
 
@@ -619,7 +977,7 @@ class RecordingSource:
         for info in self.devices:
             dev = info.device
             has_raw = any(c.direction == "rx" for c in self.recording.raw.get(dev, ()))
-            has_samples = bool(self.recording.samples.get(dev))
+            has_samples = _sample_count(self.recording, dev) > 0
             problem = ""
             if use_raw and has_raw:
                 # With link events, the raw stream decodes with the configurations the session
@@ -659,6 +1017,12 @@ class RecordingSource:
                 self.warnings.append(f"{self.path}: device {dev!r} has no samples")
 
     @property
+    def total_samples(self) -> int | None:
+        """The samples of the calibrated channels (for a progress bar; None when there are
+        none), counted without decoding them."""
+        return sum(_sample_count(self.recording, d.device) for d in self.devices) or None
+
+    @property
     def plan(self) -> Mapping[str, str]:
         """Per device, what is replayed: ``"raw"`` or ``"calibrated"``."""
         return dict(self._plan)
@@ -693,7 +1057,7 @@ class RecordingSource:
             first_info=None if events else self._decode_info.get(dev, info),
             batch_bytes=_DECODE_BATCH_BYTES,
         )
-        live_hosts = _live_host_times(self.recording.samples.get(dev, []))
+        live_hosts = _live_host_times(self.recording, dev)
         out = _Coalescer(self.max_block_samples)
         next_event = 0
         try:
@@ -717,15 +1081,26 @@ _DECODE_BATCH_BYTES = 2048
 
 
 def _live_host_times(
-    recorded: list[SampleBlock],
+    recording: Recording, device: str
 ) -> Callable[[list[SampleBlock]], list[SampleBlock]]:
     """Gives decoded blocks the host times the live session recorded for the same samples
-    (by sample index), keeping their own where the calibrated channel has none."""
-    with_host = [b for b in recorded if b.host_time_ns is not None and len(b)]
-    if not with_host:
+    (by sample index), keeping their own where the calibrated channel has none (a block of it
+    whose host times are all 0)."""
+    samples = recording.samples
+    index = samples.index(device) if isinstance(samples, _Samples) else None
+    if index is not None and (bool((index[1] != 0).all()) or not bool(index[1].any())):
+        # every sample has its host time, or none has: the blocks need not be built
+        seqs, hosts = (index[0], index[1]) if bool(index[1].any()) else (index[0][:0],) * 2
+    else:
+        with_host = [b for b in samples.get(device, []) if b.host_time_ns is not None and len(b)]
+        seqs = np.concatenate([b.seq for b in with_host]) if with_host else np.empty(0, np.int64)
+        hosts = (
+            np.concatenate([np.asarray(b.host_time_ns) for b in with_host])
+            if with_host
+            else np.empty(0, np.int64)
+        )
+    if not len(seqs):
         return lambda blocks: blocks
-    seqs = np.concatenate([b.seq for b in with_host])
-    hosts = np.concatenate([np.asarray(b.host_time_ns) for b in with_host])
     order = np.argsort(seqs, kind="stable")
     seqs, hosts = seqs[order], hosts[order]
 

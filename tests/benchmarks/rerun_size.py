@@ -1,22 +1,27 @@
 """Size of the Rerun recording, and the time ``process`` takes to write it.
 
     python tests/benchmarks/rerun_size.py [--repeat 3] [--hours 2] [--speed 10] [--no-write]
+                                          [--process-only]
 
 - ``process`` of the simulated 12-minute ``thesis`` recording (36 019 samples at 51.2 Hz, one
-  unit): wall time with and without ``--save`` (a fresh interpreter each time, best of
-  ``--repeat``), the ``.rrd`` size and its largest entities;
+  unit): wall and CPU time with and without ``--save`` (a fresh interpreter each time, best of
+  ``--repeat``), also with pandas hidden (as in a base install: only the dev tools pull it in,
+  and pyarrow imports it at Rerun's first conversion of a list), where the time goes (imports,
+  reading the recording, the rest), the ``.rrd`` size and its largest entities;
 - a live session of the same scenario (``live --simulate thesis --record … --save …``, the
   emulated unit at ``--speed`` × real time) against ``process --save`` of what it recorded;
 - size against length: the thesis session repeated up to ``--hours`` (fed in 1 s blocks to the
   default preset and the Rerun sink, as ``process`` does).
 
-Prints the tables and writes them into docs/results.md (between the ``rerun-size`` markers).
+Prints the tables and writes them into docs/results.md (between the ``rerun-size`` markers;
+with ``--process-only`` only the ``process`` table, between the ``rerun-process`` markers).
 Not collected by pytest.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import resource
 import subprocess
@@ -32,17 +37,31 @@ from _common import markdown_table, sim_session, write_section
 from shimmerlive.records import SampleBlock
 
 CLI = [sys.executable, "-m", "shimmerlive"]
+#: the command line with pandas not importable (as in a base install)
+NO_PANDAS = [
+    sys.executable,
+    "-c",
+    "import sys\n"
+    "class Hidden:\n"
+    "    def find_spec(self, name, path=None, target=None):\n"
+    "        if name.partition('.')[0] == 'pandas':\n"
+    "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
+    "sys.meta_path.insert(0, Hidden())\n"
+    "sys.argv[0] = 'shimmerlive'\n"
+    "from shimmerlive.cli import main\n"
+    "raise SystemExit(main())\n",
+]
 
 
 def _run(*args: str) -> float:
     return _timed(*args)[0]
 
 
-def _timed(*args: str) -> tuple[float, float]:
+def _timed(*args: str, cli: list[str] = CLI) -> tuple[float, float]:
     """Wall time and CPU time (user + system) of one command in a fresh interpreter."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run([*CLI, *args], check=True, stdout=subprocess.DEVNULL)
+    subprocess.run([*cli, *args], check=True, stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -65,15 +84,46 @@ def chunks(path: Path) -> int:
     return sum(1 for _ in RrdReader(str(path)).stream())
 
 
+def _import_seconds(*args: str) -> float:
+    """Seconds the imports of one command take (``-X importtime``, the top-level modules)."""
+    out = subprocess.run(
+        [sys.executable, "-X", "importtime", "-m", "shimmerlive", *args],
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    total = 0
+    for line in out.stderr.splitlines():
+        parts = line.split("|")
+        if len(parts) == 3 and parts[2].startswith(" ") and not parts[2].startswith("  "):
+            with contextlib.suppress(ValueError):
+                total += int(parts[1])
+    return total / 1e6
+
+
+def _read_seconds(rec: Path, repeat: int) -> float:
+    """Best time of opening the recording as ``process`` does (read, ready to replay)."""
+    from shimmerlive.sources.recording import RecordingSource
+
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        RecordingSource(rec)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def process_rows(tmp: Path, repeat: int) -> tuple[list[list[str]], dict[str, float]]:
     rec = tmp / "thesis.mcap"
     _run("simulate", "--scenario", "thesis", "--seed", "1", "-o", str(rec))
     rrd = tmp / "process.rrd"
+    save = ("--save", str(rrd), "--overwrite")
     plain = min(_timed("process", str(rec), "--quiet") for _ in range(repeat))
-    saved = min(
-        _timed("process", str(rec), "--quiet", "--save", str(rrd), "--overwrite")
-        for _ in range(repeat)
-    )
+    saved = min(_timed("process", str(rec), "--quiet", *save) for _ in range(repeat))
+    bare = min(_timed("process", str(rec), "--quiet", *save, cli=NO_PANDAS) for _ in range(repeat))
+    imports = min(_import_seconds("process", str(rec), "--quiet", *save) for _ in range(repeat))
+    reading = _read_seconds(rec, repeat)
     size = rrd.stat().st_size
     big = sorted(entity_sizes(rrd).items(), key=lambda kv: -kv[1])[:6]
     rows = [
@@ -86,8 +136,17 @@ def process_rows(tmp: Path, repeat: int) -> tuple[list[list[str]], dict[str, flo
             f"{saved[0]:.2f} s wall, {saved[1]:.2f} s CPU",
         ],
         [
-            "the .rrd's share of that",
+            "the same without pandas (a base install)",
+            f"{bare[0]:.2f} s wall, {bare[1]:.2f} s CPU",
+        ],
+        [
+            "the .rrd's share",
             f"{saved[0] - plain[0]:.2f} s wall, {saved[1] - plain[1]:.2f} s CPU",
+        ],
+        [
+            "where `process --save` goes",
+            f"imports {imports:.2f} s (`-X importtime`), reading the recording {reading:.2f} s, "
+            f"the rest (analysis, outputs, start and exit) {saved[0] - imports - reading:.2f} s",
         ],
         [".rrd size, one unit, 703.5 s", f"{size / 1e6:.2f} MB ({size / 36019:.0f} B/sample)"],
         ["chunks in the .rrd", f"{chunks(rrd)}"],
@@ -96,7 +155,7 @@ def process_rows(tmp: Path, repeat: int) -> tuple[list[list[str]], dict[str, flo
             ", ".join(f"`{e}` {b / 1e6:.1f} MB" for e, b in big),
         ],
     ]
-    return rows, {"plain_s": plain[0], "saved_s": saved[0], "size": size}
+    return rows, {"plain_s": plain[0], "saved_s": saved[0], "bare_s": bare[0], "size": size}
 
 
 def live_rows(tmp: Path, speed: float) -> tuple[list[list[str]], float]:
@@ -175,11 +234,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--hours", type=float, default=2.0)
     p.add_argument("--speed", type=float, default=10.0, help="emulator speed of the live run")
     p.add_argument("--no-write", action="store_true")
+    p.add_argument("--process-only", action="store_true", help="only the `process` table")
     args = p.parse_args(argv)
     os.environ.setdefault("RERUN_ANALYTICS", "off")
+    load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         prows, pm = process_rows(tmp, args.repeat)
+        process_text = (
+            f"### `process` of the 12-minute thesis recording\n\nLoad average (1 min) "
+            f"{load:.1f} before, {os.getloadavg()[0]:.1f} after, on {os.cpu_count()} cores.\n\n"
+            + markdown_table(["measure", "value"], prows)
+        )
+        summary = (
+            f"process with .rrd {pm['saved_s']:.2f} s, without pandas {pm['bare_s']:.2f} s "
+            f"(target 1.5 s); .rrd {pm['size'] / 1e6:.2f} MB (target 3 MB)"
+        )
+        if args.process_only:
+            print(process_text)
+            print(f"\n{summary}")
+            if not args.no_write:
+                write_section("rerun-process", process_text)
+            return 0
         lrows, diff = live_rows(tmp, args.speed)
         grow, points = length_rows(tmp, args.hours)
     minutes, sizes = np.array(points, dtype=float).T
@@ -187,8 +263,6 @@ def main(argv: list[str] | None = None) -> int:
     worst = float(np.max(np.abs(sizes - (slope * minutes + intercept)) / sizes))
     text = "\n\n".join(
         [
-            "### `process` of the 12-minute thesis recording\n\n"
-            + markdown_table(["measure", "value"], prows),
             "### Live and offline give the same file\n\n"
             + markdown_table(["run", ".rrd", "chunks"], lrows),
             f"### Size against session length (the thesis session repeated, up to "
@@ -199,13 +273,11 @@ def main(argv: list[str] | None = None) -> int:
             "data, the walk table's first rows); nothing grows with the square of the length.",
         ]
     )
+    print(process_text)
     print(text)
-    print(
-        f"\nprocess with .rrd {pm['saved_s']:.2f} s (target 1.5 s); .rrd "
-        f"{pm['size'] / 1e6:.2f} MB (target 3 MB); live vs process {100 * diff:+.1f} % "
-        "(target within 10 %)"
-    )
+    print(f"\n{summary}; live vs process {100 * diff:+.1f} % (target within 10 %)")
     if not args.no_write:
+        write_section("rerun-process", process_text)
         write_section("rerun-size", text)
     return 0
 

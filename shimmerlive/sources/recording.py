@@ -1061,11 +1061,17 @@ class RecordingSource:
         out = _Coalescer(self.max_block_samples)
         next_event = 0
         try:
+            add = replay.add
+            upcoming = events[0][0] if events else -1
             for i, chunk in enumerate(self.recording.raw.get(dev, ())):
-                while next_event < len(events) and events[next_event][0] <= i:
-                    yield from out.add(live_hosts(replay.add(events[next_event][1])))
-                    next_event += 1
-                yield from out.add(live_hosts(replay.add(chunk)))
+                if i == upcoming:
+                    while next_event < len(events) and events[next_event][0] <= i:
+                        yield from out.add(live_hosts(add(events[next_event][1])))
+                        next_event += 1
+                    upcoming = events[next_event][0] if next_event < len(events) else -1
+                blocks = add(chunk)
+                if blocks:  # most chunks only join the decoder's batch
+                    yield from out.add(live_hosts(blocks))
             for _, event in events[next_event:]:
                 yield from out.add(live_hosts(replay.add(event)))
             yield from out.add(live_hosts(replay.finish()))

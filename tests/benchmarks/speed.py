@@ -39,23 +39,28 @@ from shimmerlive.records import SampleBlock
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def throughput(preset: str, info, blocks: list[SampleBlock], repeat: int) -> float | str:
+Rate = tuple[float, float]
+"""Samples per second of wall time and per second of CPU time (best run of each)."""
+
+
+def throughput(preset: str, info, blocks: list[SampleBlock], repeat: int) -> Rate | str:
     n = sum(len(b) for b in blocks)
-    best = float("inf")
+    best, best_cpu = float("inf"), float("inf")
     try:
         for _ in range(repeat):
             engine = create_engine(preset, info)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for b in blocks:
                 engine.update(b)
             engine.finish()
             best = min(best, time.perf_counter() - t0)
+            best_cpu = min(best_cpu, time.process_time() - c0)
     except Exception as exc:
         return f"not available ({type(exc).__name__}: {exc})"
-    return n / best
+    return n / best, n / max(best_cpu, 1e-9)
 
 
-def rts_throughput(blocks: list[SampleBlock], rate_hz: float, repeat: int) -> float | str:
+def rts_throughput(blocks: list[SampleBlock], rate_hz: float, repeat: int) -> Rate | str:
     try:
         import pandas as pd
         from gaitmap.trajectory_reconstruction import RtsKalman
@@ -69,12 +74,18 @@ def rts_throughput(blocks: list[SampleBlock], rate_hz: float, repeat: int) -> fl
     df = pd.DataFrame(np.hstack([acc, gyr]), columns=cols)
     rot = get_gravity_rotation(acc[:25].mean(axis=0))
     RtsKalman(initial_orientation=rot).estimate(df.iloc[:500], sampling_rate_hz=rate_hz)  # JIT
-    best = float("inf")
+    best, best_cpu = float("inf"), float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         RtsKalman(initial_orientation=rot).estimate(df, sampling_rate_hz=rate_hz)
         best = min(best, time.perf_counter() - t0)
-    return len(df) / best
+        best_cpu = min(best_cpu, time.process_time() - c0)
+    return len(df) / best, len(df) / max(best_cpu, 1e-9)
+
+
+def _rates(r: Rate | str) -> str:
+    """``wall (CPU)`` samples/s, or why there is none."""
+    return f"{r[0]:,.0f} ({r[1]:,.0f})" if isinstance(r, tuple) else r
 
 
 _STARTUP = textwrap.dedent(
@@ -194,46 +205,48 @@ def main() -> int:
     ]
     rts = rts_throughput(ses.blocks, ses.info.sample_rate_hz, args.repeat)
     rows = []
-    measured: dict[str, tuple[float | str, float | str]] = {}
+    measured: dict[str, tuple[Rate | str, Rate | str]] = {}
     for preset in PRESETS:
         r_live = throughput(preset, ses.info, live, args.repeat)
         r_whole = throughput(preset, ses.info, whole, args.repeat)
         measured[preset] = (r_live, r_whole)
         ratio = (
-            fmt(r_live / rts, ".2f")
-            if isinstance(r_live, float) and isinstance(rts, float)
+            f"{r_live[0] / rts[0]:.2f} ({r_live[1] / rts[1]:.2f})"
+            if isinstance(r_live, tuple) and isinstance(rts, tuple)
             else "–"
         )
         rows.append(
             [
                 preset,
-                fmt(r_live, ",.0f") if isinstance(r_live, float) else r_live,
-                fmt(r_whole, ",.0f") if isinstance(r_whole, float) else r_whole,
+                _rates(r_live),
+                _rates(r_whole),
                 ratio,
-                fmt(r_live / 51.2, ",.0f") + "×" if isinstance(r_live, float) else "–",
+                fmt(r_live[0] / 51.2, ",.0f") + "×" if isinstance(r_live, tuple) else "–",
             ]
         )
     rows.append(
         [
             "gaitmap RtsKalman (batch, warm)",
             "–",
-            fmt(rts, ",.0f") if isinstance(rts, float) else rts,
-            "1.00" if isinstance(rts, float) else "–",
+            _rates(rts),
+            "1.00" if isinstance(rts, tuple) else "–",
             "–",
         ]
     )
     t_header = [
         "method",
-        "samples/s per sensor, 1 s blocks",
-        "samples/s, one block",
-        "ratio to RtsKalman (1 s blocks)",
+        "samples/s per sensor, 1 s blocks: wall (CPU)",
+        "samples/s, one block: wall (CPU)",
+        "ratio to RtsKalman, 1 s blocks: wall (CPU)",
         "real time at 51.2 Hz",
     ]
     t_text = (
         f"Simulated `thesis` session, {n} samples (51.2 Hz, 11.7 min), decoded from Shimmer3 "
         f"packets; best of {args.repeat}; engine outputs dropped (no sinks). Load average of "
         f"the machine (1 min): {load_before:.1f} before, {os.getloadavg()[0]:.1f} after the "
-        f"throughput runs, on {os.cpu_count()} cores.\n\n" + markdown_table(t_header, rows)
+        f"throughput runs, on {os.cpu_count()} cores. Per second of wall time and, in "
+        "brackets, per second of CPU time of the process (on a loaded machine the wall time "
+        "also holds the waits for a core).\n\n" + markdown_table(t_header, rows)
     )
 
     s_rows = []
@@ -291,21 +304,23 @@ def main() -> int:
     )
     tg: list[list[str]] = []
     live_d, whole_d = measured.get("default", ("–", "–"))
-    if isinstance(live_d, float) and isinstance(whole_d, float):
-        ok = min(live_d, whole_d) >= 100_000
+    if isinstance(live_d, tuple) and isinstance(whole_d, tuple):
+        ok = min(live_d[0], whole_d[0]) >= 100_000
         tg.append(
             [
                 "default ≥ 100 000 samples/s per sensor",
-                f"{live_d:,.0f} (1 s blocks), {whole_d:,.0f} (one block)",
+                f"{live_d[0]:,.0f} (1 s blocks), {whole_d[0]:,.0f} (one block); per CPU second "
+                f"{live_d[1]:,.0f} and {whole_d[1]:,.0f}",
                 "met" if ok else "**missed**",
             ]
         )
-        if isinstance(rts, float):
-            ratio = live_d / rts
+        if isinstance(rts, tuple):
+            ratio, ratio_cpu = live_d[0] / rts[0], live_d[1] / rts[1]
             tg.append(
                 [
                     "default ≥ 1.5 × gaitmap RtsKalman",
-                    f"{ratio:.2f} × ({rts:,.0f} samples/s warm)",
+                    f"{ratio:.2f} × ({rts[0]:,.0f} samples/s warm); {ratio_cpu:.2f} × per CPU "
+                    "second",
                     "met" if ratio >= 1.5 else "**missed**",
                 ]
             )

@@ -57,11 +57,12 @@ def _run(*args: str) -> float:
     return _timed(*args)[0]
 
 
-def _timed(*args: str, cli: list[str] = CLI) -> tuple[float, float]:
-    """Wall time and CPU time (user + system) of one command in a fresh interpreter."""
+def _timed(*args: str, cli: list[str] = CLI, cwd: Path | None = None) -> tuple[float, float]:
+    """Wall time and CPU time (user + system) of one command in a fresh interpreter (run in
+    ``cwd``: a source tree there is the one imported)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run([*cli, *args], check=True, stdout=subprocess.DEVNULL)
+    subprocess.run([*cli, *args], check=True, stdout=subprocess.DEVNULL, cwd=cwd)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -114,45 +115,71 @@ def _read_seconds(rec: Path, repeat: int) -> float:
     return best
 
 
-def process_rows(tmp: Path, repeat: int) -> tuple[list[list[str]], dict[str, float]]:
+def _best(
+    repeat: int, *args: str, cli: list[str] = CLI, baseline: Path | None = None
+) -> tuple[tuple[float, float], tuple[float, float] | None]:
+    """Best wall and best CPU time of ``repeat`` runs, and of the baseline tree's runs
+    alternating with them (the same moments of a shared machine's load)."""
+    ours, theirs = [], []
+    for _ in range(repeat):
+        ours.append(_timed(*args, cli=cli))
+        if baseline is not None:
+            theirs.append(_timed(*args, cli=cli, cwd=baseline))
+    best = (min(w for w, _ in ours), min(c for _, c in ours))
+    return best, (min(w for w, _ in theirs), min(c for _, c in theirs)) if theirs else None
+
+
+def _seconds(t: tuple[float, float] | None) -> str:
+    return "–" if t is None else f"{t[0]:.2f} s wall, {t[1]:.2f} s CPU"
+
+
+def process_rows(
+    tmp: Path, repeat: int, baseline: Path | None = None
+) -> tuple[list[list[str]], dict[str, float]]:
     rec = tmp / "thesis.mcap"
     _run("simulate", "--scenario", "thesis", "--seed", "1", "-o", str(rec))
     rrd = tmp / "process.rrd"
     save = ("--save", str(rrd), "--overwrite")
-    plain = min(_timed("process", str(rec), "--quiet") for _ in range(repeat))
-    saved = min(_timed("process", str(rec), "--quiet", *save) for _ in range(repeat))
-    bare = min(_timed("process", str(rec), "--quiet", *save, cli=NO_PANDAS) for _ in range(repeat))
+    plain, plain_0 = _best(repeat, "process", str(rec), "--quiet", baseline=baseline)
+    saved, saved_0 = _best(repeat, "process", str(rec), "--quiet", *save, baseline=baseline)
+    bare, bare_0 = _best(
+        repeat, "process", str(rec), "--quiet", *save, cli=NO_PANDAS, baseline=baseline
+    )
     imports = min(_import_seconds("process", str(rec), "--quiet", *save) for _ in range(repeat))
     reading = _read_seconds(rec, repeat)
     size = rrd.stat().st_size
     big = sorted(entity_sizes(rrd).items(), key=lambda kv: -kv[1])[:6]
-    rows = [
-        [
-            f"`process` (report only), best of {repeat}",
-            f"{plain[0]:.2f} s wall, {plain[1]:.2f} s CPU",
-        ],
-        [
-            f"`process --save` (with the .rrd), best of {repeat}",
-            f"{saved[0]:.2f} s wall, {saved[1]:.2f} s CPU",
-        ],
-        [
-            "the same without pandas (a base install)",
-            f"{bare[0]:.2f} s wall, {bare[1]:.2f} s CPU",
-        ],
-        [
+    timed = [
+        (f"`process` (report only), best of {repeat}", plain, plain_0),
+        (f"`process --save` (with the .rrd), best of {repeat}", saved, saved_0),
+        ("the same without pandas (a base install)", bare, bare_0),
+        (
             "the .rrd's share",
-            f"{saved[0] - plain[0]:.2f} s wall, {saved[1] - plain[1]:.2f} s CPU",
-        ],
+            (saved[0] - plain[0], saved[1] - plain[1]),
+            None if saved_0 is None or plain_0 is None else (
+                saved_0[0] - plain_0[0], saved_0[1] - plain_0[1]
+            ),
+        ),
+    ]  # fmt: skip
+    extra = [""] if baseline is not None else []
+    rows = [[what, _seconds(t), *([_seconds(t0)] if baseline else [])] for what, t, t0 in timed]
+    rows += [
         [
             "where `process --save` goes",
             f"imports {imports:.2f} s (`-X importtime`), reading the recording {reading:.2f} s, "
             f"the rest (analysis, outputs, start and exit) {saved[0] - imports - reading:.2f} s",
+            *extra,
         ],
-        [".rrd size, one unit, 703.5 s", f"{size / 1e6:.2f} MB ({size / 36019:.0f} B/sample)"],
-        ["chunks in the .rrd", f"{chunks(rrd)}"],
+        [
+            ".rrd size, one unit, 703.5 s",
+            f"{size / 1e6:.2f} MB ({size / 36019:.0f} B/sample)",
+            *extra,
+        ],
+        ["chunks in the .rrd", f"{chunks(rrd)}", *extra],
         [
             "largest entities (uncompressed Arrow)",
             ", ".join(f"`{e}` {b / 1e6:.1f} MB" for e, b in big),
+            *extra,
         ],
     ]
     return rows, {"plain_s": plain[0], "saved_s": saved[0], "bare_s": bare[0], "size": size}
@@ -235,16 +262,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--speed", type=float, default=10.0, help="emulator speed of the live run")
     p.add_argument("--no-write", action="store_true")
     p.add_argument("--process-only", action="store_true", help="only the `process` table")
+    p.add_argument(
+        "--baseline",
+        type=Path,
+        metavar="DIR",
+        help="a source tree to compare `process` with, its runs alternating with these "
+        "(e.g. `git archive main | tar -x -C DIR`)",
+    )
     args = p.parse_args(argv)
     os.environ.setdefault("RERUN_ANALYTICS", "off")
     load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        prows, pm = process_rows(tmp, args.repeat)
+        prows, pm = process_rows(tmp, args.repeat, args.baseline)
+        header = ["measure", "value"]
+        if args.baseline is not None:
+            header = ["measure", "this version", "before (runs alternating with these)"]
         process_text = (
             f"### `process` of the 12-minute thesis recording\n\nLoad average (1 min) "
             f"{load:.1f} before, {os.getloadavg()[0]:.1f} after, on {os.cpu_count()} cores.\n\n"
-            + markdown_table(["measure", "value"], prows)
+            + markdown_table(header, prows)
         )
         summary = (
             f"process with .rrd {pm['saved_s']:.2f} s, without pandas {pm['bare_s']:.2f} s "

@@ -11,7 +11,9 @@ Files are untrusted: only the MCAP framing and the project's protobuf messages a
 
 from __future__ import annotations
 
+import array
 import contextlib
+import functools
 import heapq
 import io
 import itertools
@@ -132,6 +134,7 @@ _VARINT_BYTES = 10
 _LATER_TAGS = np.array([0x22, 0x2A, 0x32, 0x3A, 0x42], dtype=np.uint8)
 
 
+@functools.lru_cache(maxsize=4096)
 def _tag_prefix(n: int) -> bytes:
     """Field 1 (length-delimited) tag and length of an ``n``-byte message in a batch."""
     out = bytearray(b"\x0a")
@@ -142,13 +145,15 @@ def _tag_prefix(n: int) -> bytes:
     return bytes(out)
 
 
-def _parses(parts: list[bytes]) -> bool:
-    """Whether the ImuSample messages in ``parts`` (see :class:`_SampleCollector`) all decode."""
+def _joined_if_parses(parts: list[bytes]) -> bytes | None:
+    """The ImuSample messages in ``parts`` (``[prefix, message, …]``, see
+    :class:`_SampleCollector`) joined, if they all decode."""
+    joined = b"".join(parts)
     try:
-        _ImuBatch.FromString(b"".join(parts))
+        _ImuBatch.FromString(joined)
     except Exception:  # untrusted bytes: protobuf DecodeError and others
-        return False
-    return True
+        return None
+    return joined
 
 
 def _read_record(opcode: int, body: bytes) -> Channel | Schema:
@@ -166,19 +171,22 @@ class _SampleCollector:
     def __init__(self, device: str, units: Mapping[str, str]) -> None:
         self.device = device
         self.units = dict(units)
-        self.parts: list[bytes] = []  # tag prefix, message, tag prefix, message …
+        self.pieces: list[bytes] = []  # the messages of a chunk, each after its prefix, joined
+        self.lengths = array.array("q")  # each message's length
         self.n = 0
         self._blocks: list[SampleBlock] | None = None
         self._index: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
-    def extend(self, parts: list[bytes]) -> None:
-        """Messages already known to parse, as ``[prefix, message, …]``."""
-        self.parts += parts
+    def extend(self, parts: list[bytes], joined: bytes | None = None) -> None:
+        """Messages already known to parse, as ``[prefix, message, …]`` (and ``joined``, the
+        same bytes joined, when at hand)."""
+        self.pieces.append(b"".join(parts) if joined is None else joined)
+        self.lengths.extend(len(m) for m in parts[1::2])
         self.n += len(parts) // 2
         self._blocks = self._index = None
 
     def _messages(self) -> Any:
-        return _ImuBatch.FromString(b"".join(self.parts)).samples
+        return _ImuBatch.FromString(b"".join(self.pieces)).samples
 
     def blocks(self) -> list[SampleBlock]:
         """The calibrated samples as blocks (a new block where the set of channels changes)."""
@@ -196,10 +204,11 @@ class _SampleCollector:
 
     def _read_index(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = self.n
-        buf = b"".join(self.parts)
-        lens = np.fromiter((len(p) for p in self.parts), np.int64, 2 * n).reshape(n, 2)
-        ends = np.cumsum(lens.ravel())[1::2]
-        pos = ends - lens[:, 1]  # each message's first byte
+        buf = b"".join(self.pieces)
+        lens = np.frombuffer(self.lengths, dtype=np.int64)
+        prefix = 2 + sum((lens >= 1 << (7 * k)).astype(np.int64) for k in range(1, 6))
+        ends = np.cumsum(prefix + lens)
+        pos = ends - lens  # each message's first byte
         u8 = np.frombuffer(buf + bytes(16 + _VARINT_BYTES), dtype=np.uint8)
         t_s = np.zeros(n)
         ok = np.ones(n, dtype=bool)
@@ -525,13 +534,14 @@ class _Reader:
                 parts.append(payload)
             else:
                 rest.append(item)
-        if not all(_parses(parts) for parts in samples.values()):
+        joined = {key: _joined_if_parses(parts) for key, parts in samples.items()}
+        if any(j is None for j in joined.values()):
             # a sample that does not decode: message by message, each counted where it fails
             self._in_order(data, items, records)
             return
         self.first_log_ns, self.last_log_ns = lo, hi
         for key, parts in samples.items():
-            collectors[key].extend(parts)
+            collectors[key].extend(parts, joined[key])
         first_record = next((k for k, item in enumerate(rest) if item[0] < 0), len(rest))
         for channel_id, log_time, a, b in rest[:first_record]:
             route = routes.get(channel_id) or self._route(channel_id)

@@ -27,6 +27,28 @@ def test_help_lists_the_commands(capsys):
         assert name in out
 
 
+def _subcommands() -> list[str]:
+    import argparse
+
+    from shimmerlive.cli import build_parser
+
+    sub = next(
+        a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)
+    )
+    return sorted(sub.choices)
+
+
+@pytest.mark.parametrize("command", _subcommands())
+def test_every_command_has_a_help_text(command, capsys):
+    # argparse formats each option's help with %: a bare % in a help text is a traceback
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: ")
+    assert command in out.splitlines()[0]
+
+
 def test_unknown_command_is_a_usage_error(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["frobnicate"])

@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=DEFAULT_MEMORY_LIMIT,
         metavar="SIZE",
         help="the viewer drops its oldest data beyond this, e.g. 2GB or 25%% of the RAM "
-        f"(default {DEFAULT_MEMORY_LIMIT})",
+        "(default %(default)s)",
     )
     p.add_argument("--preset", choices=("default", "thesis"), default="default")
     p.set_defaults(func=run)

@@ -94,6 +94,8 @@ CONTEXT = [
         "the baseline before the walk was not still: gyro varies by 4.0 deg/s",
     ),
     ({"preset": "thesis"}, {"preset": "default"}, THESIS_WARNING),
+    ({"sample_rate_hz": 25.6}, {"sample_rate_hz": 51.2}, "sampled at 25.6 Hz, below the 40 Hz"),
+    ({"sample_rate_hz": 39.9}, {"sample_rate_hz": 0.0}, "sampled at 39.9 Hz"),  # 0: not known
 ]
 
 

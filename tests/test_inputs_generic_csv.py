@@ -89,6 +89,21 @@ def test_units_in_column_names_and_milliseconds(tmp_path):
     np.testing.assert_allclose(d["gyro"][0], [0, 0, 180 / math.pi])
 
 
+def test_a_time_column_in_milliseconds_read_as_seconds_is_named(tmp_path):
+    rows = [f"{i * 1000 / 204.8:.9f},0,0,1,0,0,1" for i in range(300)]
+    path = _write(tmp_path, "time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n" + "\n".join(rows))
+    with pytest.raises(InputError) as exc:
+        _all(open_source(path))
+    msg = str(exc.value)
+    assert "0.2048 Hz, not a sensor rate" in msg
+    assert "looks like milliseconds (204.8 Hz)" in msg and "time_ms" in msg
+    # a slow rate that is no IMU rate in milliseconds either gets the general hint only
+    rows = [f"{i * 0.25:.3f},0,0,1,0,0,1" for i in range(30)]
+    path = _write(tmp_path, "time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n" + "\n".join(rows), "b.csv")
+    with pytest.raises(InputError, match="is 4 Hz, not a sensor rate; check the time unit"):
+        _all(open_source(path))
+
+
 def test_explicit_columns_and_rate(tmp_path):
     text = "A,B,C,D,E,F,junk\n1,2,3,4,5,6,x\n1,2,3,4,5,6,y\n"
     opts = InputOptions(csv_acc=("C", "B", "A"), csv_gyro=("D", "E", "F"), rate_hz=100.0)

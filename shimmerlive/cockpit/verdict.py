@@ -19,6 +19,7 @@ the accelerometer the analysis uses clipped               ``attention``
 the baseline before the walk was not still                ``attention``
 distance more than 10 % off the expected one              ``attention``
 the ``thesis`` preset (its lengths are off by metres)     ``attention``
+sampled below ``min_rate_hz`` (40 Hz)                      ``attention``
 ========================================================  ============
 
 ``invalid`` means the walk cannot answer the protocol's question: too few strides for a cadence
@@ -76,6 +77,9 @@ class VerdictRules:
     #: sprinters reach 5 m; walking strides stay under 2 m, speeds under 2.5 m/s)
     max_stride_length_m: float = 2.5
     max_speed_mps: float = 3.0
+    #: below this the stance phases of fast walking are a few samples long and the stride
+    #: figures are rough (the validation matrix starts at 51.2 Hz)
+    min_rate_hz: float = 40.0
 
 
 def analysis_clipped(clipped: Mapping[str, int], channels: Collection[str] | None = None) -> int:
@@ -131,6 +135,7 @@ def assess_walk(
         baseline_reason=facts.baseline_reason,
         preset=facts.preset,
         cut_short=bool(getattr(facts, "cut_short", False)),
+        sample_rate_hz=float(getattr(facts, "sample_rate_hz", 0.0) or 0.0),
     )
 
 
@@ -148,6 +153,7 @@ def summarise_walk(
     baseline_reason: str = "",
     preset: str = "default",
     cut_short: bool = False,
+    sample_rate_hz: float = 0.0,
     rules: VerdictRules | None = None,
 ) -> WalkSummary:
     """The row of one walk, with its verdict and reasons (pure).
@@ -177,6 +183,8 @@ def summarise_walk(
         The analysis preset; ``"thesis"`` adds :data:`THESIS_WARNING`.
     cut_short
         The run ended while the walk went on (no standing after its last stride).
+    sample_rate_hz
+        The unit's sample rate (0: not known, no rule).
     """
     r = rules or VerdictRules()
     if label is not None:
@@ -227,6 +235,14 @@ def summarise_walk(
                     "units of the input",
                 )
             )
+    if 0 < sample_rate_hz < r.min_rate_hz:
+        reasons.append(
+            (
+                "attention",
+                f"sampled at {sample_rate_hz:.3g} Hz, below the {r.min_rate_hz:g} Hz the stride "
+                "figures need (stance phases a few samples long): record at 51.2 Hz or more",
+            )
+        )
     if cut_short:
         reasons.append(
             ("attention", "the run ended before the walk did: these are its first strides only")

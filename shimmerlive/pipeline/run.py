@@ -100,6 +100,7 @@ class WalkFacts:
     preset: str
     channels: tuple[str, ...] = ()  # the unit's tri-axial sensors (which clipping matters)
     cut_short: bool = False  # the run ended while the walk went on
+    sample_rate_hz: float = 0.0  # the unit's sample rate (0: not known)
 
 
 @dataclass
@@ -889,6 +890,7 @@ class Run:
             preset=self.preset,
             channels=streamed_sensors(info) if info is not None else (),
             cut_short=cut_short,
+            sample_rate_hz=info.sample_rate_hz if info is not None else 0.0,
         )
         try:
             summary = self.assess_walk(walk, strides, facts)

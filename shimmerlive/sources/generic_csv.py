@@ -16,7 +16,8 @@ timestamps are kept as they are (``--resample`` puts them on a grid), and a time
 samples numbers them as lost (:func:`_skipped_samples`); a row with the same time
 as the row before is merged with it (their mean; counted in ``repeated_timestamps`` and one
 warning); a time that goes back is an error naming its line. Readings no IMU gives (beyond
-:data:`MAX_ABS`, e.g. 1e308 m/s²) and rates outside 0.1 Hz – 100 kHz are refused.
+:data:`MAX_ABS`, e.g. 1e308 m/s²) and rates outside 5 Hz – 100 kHz are refused (a time
+column in milliseconds read as seconds is named as such).
 
 The text helpers here (:func:`read_text`, :func:`split_rows`, :func:`parse_numeric_rows`,
 :func:`blocks_from_arrays`) are shared with the Consensys reader.
@@ -50,7 +51,7 @@ MAX_HEADER_ROWS = 4
 MAX_ABS = {"accel_ln": 2000.0, "accel_wr": 2000.0, "gyro": 50000.0, "mag": 1000.0}
 MAX_ABS_UNIT = {"accel_ln": "m/s²", "accel_wr": "m/s²", "gyro": "deg/s", "mag": "gauss"}
 #: sample rates a file can have (a rate outside is a wrong --rate or a wrong time unit)
-MIN_RATE_HZ, MAX_RATE_HZ = 0.1, 100_000.0
+MIN_RATE_HZ, MAX_RATE_HZ = 5.0, 100_000.0  # below 5 Hz no gait; ms read as s
 
 # ---------------------------------------------------------------------------------------------
 # shared text helpers
@@ -842,11 +843,15 @@ def _device_from_columns(
             )
         t_s = (orig - orig[0]) * scale
         if n > 1 and tcol is not None:
-            _check_rate(
-                f"{path}: {tcol.name}: the rate from the timestamps",
-                estimate_rate_hz(t_s),
-                hint="check the time unit (seconds; or name it time_ms) or give --rate",
-            )
+            rate = estimate_rate_hz(t_s)
+            hint = "check the time unit (seconds; or name it time_ms) or give --rate"
+            if rate < MIN_RATE_HZ and 10.0 <= 1000 * rate <= 1100.0:  # an IMU's rates in ms
+                hint = (
+                    f"the times step by {1 / rate:.4g} per sample, which looks like "
+                    f"milliseconds ({1000 * rate:.4g} Hz): name the column time_ms or give its "
+                    "unit in the header (time (ms)), or give --rate"
+                )
+            _check_rate(f"{path}: {tcol.name}: the rate from the timestamps", rate, hint=hint)
     # --- values and units
     channels: dict[str, FloatArray] = {}
     units: dict[str, str] = {}

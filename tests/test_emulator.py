@@ -377,6 +377,30 @@ def test_silent_port_and_missing_port_give_clear_errors(tmp_path):
         DeviceSession(str(tmp_path / "nothing")).open()
 
 
+@pytest.mark.skipif(not hasattr(__import__("os"), "openpty"), reason="POSIX pseudo-terminals")
+def test_a_port_another_session_has_open_is_refused_and_the_first_goes_on():
+    import os
+    import tty
+
+    from shimmerlive.device.transport import SerialTransport
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    first = SerialTransport(os.ttyname(slave))
+    try:
+        first.open()
+        second = SerialTransport(os.ttyname(slave))
+        with pytest.raises(DeviceError, match=r"another program .* has it open; close that one"):
+            second.open()
+        assert not second.is_open
+        os.write(master, b"\xff\x01")  # the first still gets every byte
+        assert first.read() == b"\xff\x01"
+    finally:
+        first.close()
+        os.close(master)
+        os.close(slave)
+
+
 def test_session_handshake_matches_a_real_session_byte_for_byte():
     from shimmerlive.device.firmware import session_handshake
 

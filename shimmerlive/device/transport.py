@@ -60,12 +60,20 @@ class SerialTransport:
                 self.baudrate,
                 timeout=self.read_timeout_s,
                 write_timeout=self.write_timeout_s,
+                # a second reader on the port would take half the bytes of each (POSIX: an
+                # advisory lock that every shimmerlive takes; Windows ports are exclusive)
+                exclusive=True,
             )
         except (serial.SerialException, OSError, ValueError) as exc:
             hint = (
                 "check the name with `shimmerlive ports`; for Bluetooth bind it first "
                 "(`rfcomm bind 0 <MAC>`) and make sure the unit is on"
             )
+            if "exclusively lock" in str(exc):
+                raise DeviceError(
+                    f"cannot open serial port {self.port}: another program (another shimmerlive "
+                    "live, panel or serial terminal) has it open; close that one first"
+                ) from exc
             if os.path.islink(self.port) and not os.path.exists(self.port):
                 hint = (
                     f"it is a link to {os.readlink(self.port)}, which is gone (an emulator or "

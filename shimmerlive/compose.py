@@ -331,12 +331,24 @@ def build_file_run(
         inputs=[*inputs, source.path],
         overwrite=options.overwrite,
         labels=options.labels,
-        session=options.session,
+        session=options.session or recorded_session(source),
         source_path=source.path,
         source_format=source.format,
         require_samples=True,
         assess_walk=default_assessor(),
     )
+
+
+def recorded_session(source: Source) -> dict[str, Any]:
+    """The session record a recording was made with (subject, name, protocol, placement …,
+    docs/interfaces.md), so that ``process`` of a live or panel recording reports it as the
+    live run did; ``{}`` for other inputs."""
+    from shimmerlive.sinks.recorder_sink import session_from_metadata
+
+    inner = getattr(source, "inner", source)  # a resampled recording
+    recording = getattr(inner, "recording", None)
+    metadata = getattr(recording, "metadata", None)
+    return session_from_metadata(metadata) if isinstance(metadata, dict) else {}
 
 
 def default_assessor() -> Any:

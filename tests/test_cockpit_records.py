@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from datetime import datetime
 
 import numpy as np
@@ -77,6 +78,25 @@ def test_the_record_round_trips_through_the_report_and_the_recording_metadata():
         SessionRecord.from_dict({"placement": ["right"]})
     with pytest.raises(UsageError, match="is not a time"):
         SessionRecord.from_dict({"started": "yesterday"})
+
+
+def test_one_placement_for_every_unit_names_the_session_and_a_recording_gives_it_back():
+    from shimmerlive.sinks.recorder_sink import _session_metadata, session_from_metadata
+
+    r = SessionRecord(subject="S02", protocol="thesis", started=START)
+    assert r.session_name == "2026-03-02_141530_thesis-s02"
+    named = r.with_name_placement(["ankle"])  # `--placement ankle`: no unit's own entry
+    assert named.session_name == "2026-03-02_141530_thesis-s02-ankle"
+    assert named.placement == {}  # the name only: the units' own placements come later
+    assert replace(r, name="own").with_name_placement(["ankle"]).session_name == "own"
+    # the recording's `session` metadata (what the recorder writes) back to the report's object
+    d = named.with_units({"right": "ankle"}).to_dict()
+    meta = {"scenario": "demo", **_session_metadata(d)}
+    assert session_from_metadata(meta) == d
+    assert session_from_metadata({"scenario": "demo"}) == {}  # no session record: none
+    # an untrusted file: a placement that is no JSON object of texts is left out
+    assert "placement" not in session_from_metadata({**meta, "placement": "[1, 2]"})
+    assert "placement" not in session_from_metadata({**meta, "placement": "{not json"})
 
 
 def _unit():

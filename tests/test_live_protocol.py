@@ -24,7 +24,8 @@ def test_the_thesis_protocol_headless_gives_nine_walks_with_verdicts(tmp_path, c
     r = json.loads(report.read_text())
     assert r["session"]["subject"] == "S01" and r["session"]["protocol"] == "thesis"
     assert r["session"]["operator"] == "op" and r["session"]["placement"] == {"right": "ankle"}
-    assert r["session"]["name"].endswith("_thesis-s01")
+    # the default name says where the unit is worn (the scenario's ankle; recordings/README.md)
+    assert r["session"]["name"].endswith("_thesis-s01-ankle")
     rows = r["devices"][0]["walks"]
     assert [w["target_ppm"] for w in rows] == [70.0] * 3 + [85.0] * 3 + [100.0] * 3
     assert [w["label"] for w in rows][:2] == ["walk 70 ppm #1", "walk 70 ppm #2"]
@@ -42,3 +43,7 @@ def test_the_thesis_protocol_headless_gives_nine_walks_with_verdicts(tmp_path, c
     texts = [lab.text for lab in recorded.labels]
     assert texts.count("baseline") >= 9 and "walk 100 ppm #3" in texts
     assert all(lab.kind in ("baseline", "walk") for lab in recorded.labels)
+    # `process` of the recording reports the session record the live run had
+    again = tmp_path / "again.json"
+    assert main(["process", str(rec), "--report", str(again)]) == 0
+    assert json.loads(again.read_text())["session"] == r["session"]

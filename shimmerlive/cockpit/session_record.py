@@ -14,7 +14,7 @@ that reads the clock, for the command line and the panel).
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import datetime
 from typing import Any
@@ -95,6 +95,13 @@ class SessionRecord:
         (the session name's characters that do not belong in a file name become ``-``)."""
         stem = re.sub(r"[^A-Za-z0-9_.-]+", "-", self.session_name).strip("-.") or "session"
         return stem + suffix
+
+    def with_name_placement(self, worn: Sequence[str]) -> SessionRecord:
+        """The same record named by default as if its units were worn at ``worn`` (e.g. one
+        placement for every unit, which is no unit's own entry)."""
+        extra = {f"#{i}": w for i, w in enumerate(worn)}
+        named = replace(self, placement={**extra, **self.placement})
+        return replace(self, name=self.name.strip() or named.default_name)
 
     def with_units(self, placement: Mapping[str, str]) -> SessionRecord:
         """The same record with these units' placements (added to the ones known)."""

@@ -7,7 +7,7 @@ import sys
 from typing import Any
 
 from shimmerlive.commands._input_options import add_session_record_options
-from shimmerlive.errors import UsageError
+from shimmerlive.errors import ShimmerliveError, UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -119,6 +119,21 @@ def session_record(args: argparse.Namespace, placement: dict[str, str]) -> Any:
         raise UsageError(f"--subject: {exc}") from None
 
 
+def _worn(args: argparse.Namespace, placement: dict[str, str]) -> list[str]:
+    """Where the units are worn, for the session's default name."""
+    worn = [v for k, v in placement.items() if k != "*"]
+    if "*" in placement:
+        worn.append(placement["*"])
+    elif args.simulate and not worn:
+        import contextlib
+
+        from shimmerlive.sim import load_scenario
+
+        with contextlib.suppress(ShimmerliveError):  # the run names the scenario's problem
+            worn.append(load_scenario(args.simulate).sensor.placement)
+    return worn
+
+
 def _protocol_name(spec: str | None) -> str:
     if not spec:
         return ""
@@ -142,6 +157,10 @@ def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
     metadata = {"scenario": args.simulate, "emulated": "true"} if args.simulate else {}
     placement = parse_placement(args.placement)
     record = session_record(args, {k: v for k, v in placement.items() if k != "*"})
+    if not args.session:
+        # the default name says where the units are worn also when one --placement covers
+        # them all, or when the simulated scenario does (recordings/README.md)
+        record = record.with_name_placement(_worn(args, placement))
     paths = {
         "record": args.record,
         "save": args.save,

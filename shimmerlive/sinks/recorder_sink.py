@@ -19,7 +19,7 @@ import logging
 import os
 import queue
 import threading
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from shimmerlive.errors import OutputError, RecordingError
@@ -282,6 +282,36 @@ class RecorderSink(Sink):
                 self._dropped_raw,
             )  # fmt: skip
         pending.commit()
+
+
+SESSION_KEYS = ("subject", "name", "operator", "notes", "protocol", "placement", "started")
+"""The report's ``session`` object's keys (:meth:`SessionRecord.to_dict`), stored in the
+recording's ``session`` metadata record by :func:`_session_metadata`."""
+
+
+def session_from_metadata(metadata: Mapping[str, str]) -> dict[str, Any]:
+    """The report's ``session`` object back from a recording's ``session`` metadata (the
+    inverse of :func:`_session_metadata`): ``{}`` when the recording holds none. The file is
+    untrusted: a ``placement`` that is not a JSON object of texts is left out."""
+    import json
+
+    out: dict[str, Any] = {}
+    for key in SESSION_KEYS:
+        value = metadata.get(key)
+        if not isinstance(value, str):
+            continue
+        if key == "placement":
+            try:
+                parsed = json.loads(value)
+            except ValueError:
+                continue
+            if isinstance(parsed, dict) and all(
+                isinstance(k, str) and isinstance(v, str) for k, v in parsed.items()
+            ):
+                out[key] = parsed
+            continue
+        out[key] = value
+    return out if set(out) - {"placement"} else {}
 
 
 def _session_metadata(session: Any) -> dict[str, str]:

@@ -271,7 +271,12 @@ class ControlPanel(QtWidgets.QWidget):
 
     def session_record(self, started: datetime | None = None) -> SessionRecord:
         """The session record the fields describe (raises for a subject that is a name)."""
-        placement = {} if self.connection.simulated else self.connection.placements()
+        conn = self.connection
+        placement = (
+            _scenario_placement(conn.scenario.currentText())
+            if conn.simulated
+            else conn.placements()
+        )
         return self.session_box.record(
             protocol=self.protocol.protocol.name, placement=placement, started=started
         )
@@ -600,3 +605,16 @@ class ControlPanel(QtWidgets.QWidget):
 
             close_shared_viewer()
         super().closeEvent(event)
+
+
+def _scenario_placement(name: str) -> dict[str, str]:
+    """Where the simulated scenario's unit is worn, under its unit's label (as the emulated
+    unit is named), for the session's default name; ``{}`` when the scenario does not load
+    (the run names its problem)."""
+    from shimmerlive.sim import load_scenario
+
+    try:
+        sensor = load_scenario(name.strip() or "demo").sensor
+    except ShimmerliveError:
+        return {}
+    return {sensor.side or "device": sensor.placement}

@@ -210,6 +210,12 @@ def test_truth_path_that_is_a_folder_is_exit_2_before_simulating(capsys, tmp_pat
     assert not (tmp_path / "x.mcap").exists()
 
 
+def test_simulate_to_a_name_that_is_not_mcap_is_exit_2(capsys, tmp_path):
+    code, _, err = _run(capsys, "simulate", "--scenario", "demo", "-o", str(tmp_path / "a.csv"))
+    assert code == 2 and "must end in .mcap" in err and "export" in err
+    assert not (tmp_path / "a.csv").exists()
+
+
 def test_recording_cut_before_any_data_is_exit_3(capsys, tmp_path, demo_recording):
     rec, _ = demo_recording
     cut = tmp_path / "cut.mcap"

@@ -27,8 +27,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from shimmerlive.commands._simulated import write_simulated_recording
+    import os
 
+    from shimmerlive.commands._simulated import write_simulated_recording
+    from shimmerlive.errors import UsageError
+
+    if os.path.splitext(args.output)[1].lower() != ".mcap":
+        raise UsageError(
+            f"-o {args.output}: the recording is an MCAP file and its name must end in .mcap "
+            "(for a CSV of the samples: `shimmerlive export OUT.mcap -o OUT.csv`)"
+        )
     session = write_simulated_recording(
         args.scenario,
         args.output,

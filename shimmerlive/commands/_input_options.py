@@ -12,6 +12,20 @@ from shimmerlive.sources.base import InputOptions, Source
 INPUT_FORMAT_CHOICES = ("mcap", "consensys", "shimmer-sd", "csv")
 PLACEMENT_CHOICES = ("ankle", "foot")
 
+PRESET_HELP = (
+    "algorithm preset: default (stance detection with SHOE, zero-velocity-aided inertial "
+    "navigation) or thesis (the seed thesis's method, for comparison: its lengths are off by "
+    "metres)"
+)
+
+
+def add_preset_option(p: argparse._ActionsContainer, *, default: str | None = "default") -> None:
+    """``--preset default|thesis`` (``default=None``: the ``--config`` file decides)."""
+    more = " (default: default)" if default else " (default: the --config file's, else default)"
+    p.add_argument(
+        "--preset", choices=("default", "thesis"), default=default, help=PRESET_HELP + more
+    )
+
 
 def add_session_record_options(group: argparse._ActionsContainer) -> None:
     """``--subject``, ``--session``, ``--operator``, ``--notes`` (the session record)."""

@@ -12,6 +12,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from shimmerlive.commands._input_options import add_preset_option
 from shimmerlive.errors import UsageError
 
 HEADLESS_SPEED = 10.0
@@ -37,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=int, default=None, help="random seed of the simulated walk")
     p.add_argument("--scenario", default="demo", help="scenario to walk (default: demo)")
-    p.add_argument("--preset", choices=("default", "thesis"), default="default")
+    add_preset_option(p)
     p.add_argument(
         "--overwrite", action="store_true", help="replace the demo files of an earlier run"
     )

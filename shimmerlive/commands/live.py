@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from shimmerlive.commands._input_options import add_session_record_options
+from shimmerlive.commands._input_options import add_preset_option, add_session_record_options
 from shimmerlive.errors import ShimmerliveError, UsageError
 
 
@@ -67,7 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="after a hang-up or a stall, try to reconnect this long before the unit counts as "
         "lost (default 60)",
     )
-    p.add_argument("--preset", choices=("default", "thesis"), default="default")
+    add_preset_option(p)
     session = p.add_argument_group("protocol and session record")
     session.add_argument(
         "--protocol",

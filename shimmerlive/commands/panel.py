@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from shimmerlive.commands._input_options import add_session_record_options
+from shimmerlive.commands._input_options import add_preset_option, add_session_record_options
 from shimmerlive.errors import UsageError
 
 
@@ -42,11 +42,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--record",
         metavar="FILE.mcap",
-        help="recording file of the first run (default: session.mcap, or the next free "
-        "session-N.mcap); untick 'Record' in the panel for none",
+        help="recording file of the first run (default: named after the session, "
+        "date_time_protocol-subject-placement.mcap, in the working folder); untick 'Record' "
+        "in the panel for none",
     )
     p.add_argument("--save", metavar="FILE.rrd", help="also write a Rerun recording of each run")
-    p.add_argument("--preset", choices=("default", "thesis"), default="default")
+    add_preset_option(p)
     p.add_argument(
         "--lsl",
         action="store_true",
@@ -59,7 +60,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="FILE.png",
         help="start streaming, save a picture of the panel after --screenshot-after s, exit",
     )
-    p.add_argument("--screenshot-after", type=float, default=8.0, metavar="S")
+    p.add_argument(
+        "--screenshot-after",
+        type=float,
+        default=8.0,
+        metavar="S",
+        help="seconds of streaming before the --screenshot picture (default 8)",
+    )
     p.set_defaults(func=run)
 
 

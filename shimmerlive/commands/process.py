@@ -8,6 +8,7 @@ from typing import Any
 
 from shimmerlive.commands._input_options import (
     add_input_options,
+    add_preset_option,
     analysis_warnings,
     input_options_from_args,
 )
@@ -30,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--csv", metavar="OUT.csv", help="write the per-stride table")
     p.add_argument("--save", metavar="OUT.rrd", help="write a Rerun recording of the analysis")
     p.add_argument("--config", metavar="FILE.toml", help="processing settings (preset, [settings])")
-    p.add_argument("--preset", choices=("default", "thesis"), help="algorithm preset")
+    add_preset_option(p, default=None)
     p.add_argument("--quiet", action="store_true", help="do not print the per-walk table")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     add_input_options(p)

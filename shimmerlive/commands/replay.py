@@ -7,6 +7,7 @@ import sys
 
 from shimmerlive.commands._input_options import (
     add_input_options,
+    add_preset_option,
     analysis_warnings,
     input_options_from_args,
 )
@@ -43,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--csv", metavar="OUT.csv", help="write the per-stride table at the end")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--headless", action="store_true", help="no viewer")
-    p.add_argument("--preset", choices=("default", "thesis"), default="default")
+    add_preset_option(p)
     add_input_options(p)
     p.set_defaults(func=run)
 

@@ -9,6 +9,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from shimmerlive.commands._input_options import add_preset_option
 from shimmerlive.errors import InputError, UsageError
 from shimmerlive.sinks.viewer import DEFAULT_MEMORY_LIMIT, require_display, viewer_command
 
@@ -29,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the viewer drops its oldest data beyond this, e.g. 2GB or 25%% of the RAM "
         "(default %(default)s)",
     )
-    p.add_argument("--preset", choices=("default", "thesis"), default="default")
+    add_preset_option(p)
     p.set_defaults(func=run)
 
 

@@ -151,7 +151,26 @@ def test_unknown_setting_is_exit_3(capsys, tmp_path, demo_recording):
     cfg = tmp_path / "c.toml"
     cfg.write_text("[settings]\nno_such_setting = 1\n")
     code, _, err = _run(capsys, "process", str(rec), "--config", str(cfg))
-    assert code == 3 and "no_such_setting" in err
+    assert code == 3 and "no_such_setting" in err and "c.toml" in err
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ('preset = "nosuch"\n', "unknown preset 'nosuch'"),
+        ('[settings]\nzupt_sigma_mps = "x"\n', "'zupt_sigma_mps' must be a number"),
+    ],
+)
+def test_a_bad_value_in_a_settings_file_names_the_file(
+    capsys, tmp_path, demo_recording, text, words
+):
+    rec, _ = demo_recording
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(text)
+    report = tmp_path / "r.json"
+    code, _, err = _run(capsys, "process", str(rec), "--config", str(cfg), "--report", str(report))
+    assert code == 3 and f"{cfg}: " in err and words in err and "Traceback" not in err
+    assert not report.exists()  # refused before any input is read
 
 
 def test_several_inputs_need_name_placeholder(capsys, tmp_path, demo_recording):

@@ -64,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
             )
     cfg = load_processing_config(args.config) if args.config else ProcessingConfig()
     preset = args.preset or cfg.preset
+    if args.config:
+        _check_config(args.config, preset, cfg.settings)
     options = input_options_from_args(args)
     # every output of every input is checked before the first input is read
     outputs = [
@@ -121,3 +123,16 @@ def _total_samples(source: object) -> int | None:
     if recording is not None:
         return sum(len(b) for blocks in recording.samples.values() for b in blocks) or None
     return None
+
+
+def _check_config(path: str, preset: str, settings: Any) -> None:
+    """The settings file's preset and settings, checked before any input is read, an error
+    naming the file (the engine checks them again for each device)."""
+    from shimmerlive.algorithms import create_engine
+    from shimmerlive.errors import ConfigError
+    from shimmerlive.records import DeviceInfo
+
+    try:
+        create_engine(preset, DeviceInfo("settings-check", sample_rate_hz=51.2), settings)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None

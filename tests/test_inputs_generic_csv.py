@@ -486,3 +486,16 @@ def test_a_walk_that_ended_standing_is_whole_when_the_recording_stops_on_a_movem
     (walk,) = json.loads(out.read_text())["summary"]["walks"]
     assert walk["strides"] >= 20
     assert walk["verdict"] == "valid", walk["reasons"]
+
+
+def test_a_text_file_named_mcap_says_it_is_not_a_recording(tmp_path):
+    path = _write(tmp_path, "hello\nworld\n", "x.mcap")
+    with pytest.raises(InputError, match=r"x\.mcap: not an MCAP recording \(no MCAP magic; the "):
+        open_source(path)
+    # a CSV that happens to be named .mcap is still read from its content
+    ok = _write(
+        tmp_path,
+        "t,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n0,0,0,1,0,0,0\n0.01,0,0,1,0,0,0\n",
+        "y.mcap",
+    )
+    assert detect_format(ok) == "csv" and len(_all(open_source(ok))["y"]["t"]) == 2

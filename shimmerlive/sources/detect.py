@@ -132,7 +132,16 @@ def open_source(path: str, options: InputOptions | None = None) -> Source:
     elif fmt == "csv":
         from shimmerlive.sources.generic_csv import GenericCsvSource
 
-        source = GenericCsvSource(path, opts)
+        try:
+            source = GenericCsvSource(path, opts)
+        except InputError as exc:
+            if opts.input_format is None and path.lower().endswith(".mcap"):
+                # named as a recording but text: say so before what the CSV reader found
+                raise InputError(
+                    f"{path}: not an MCAP recording (no MCAP magic; the file is text), and read "
+                    f"as a CSV file: {str(exc).removeprefix(f'{path}: ')}"
+                ) from None
+            raise
     else:
         from shimmerlive.sources.sdlog import SdLogSource
 

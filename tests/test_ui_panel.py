@@ -3,6 +3,8 @@ Shimmer3 on a pty, plus the error paths through the status→signal bridge."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 pytest.importorskip("pytestqt")
@@ -266,6 +268,27 @@ def test_run_panel_as_live_and_demo_call_it(qapp, tmp_path):
     assert png.stat().st_size > 10_000
     assert read_recording(rec).complete
     assert report.exists() and '"shimmerlive.report/1"' in report.read_text()
+
+
+@pytest.mark.parametrize("streaming", [False, True], ids=["idle", "streaming"])
+def test_ctrl_c_ends_the_panel_with_exit_130_and_writes_the_run(qapp, tmp_path, streaming):
+    import os
+    import signal
+
+    from shimmerlive.ui import run_panel
+    from shimmerlive.ui.qt import QtCore
+
+    report = tmp_path / "a.json"
+    QtCore.QTimer.singleShot(3000, lambda: os.kill(os.getpid(), signal.SIGINT))
+    run = run_panel(
+        SessionChoice(simulate="demo", speed=5.0, report_path=str(report)),
+        autostart=streaming,
+        list_ports=lambda: [],
+    )
+    assert run.exit_code == 130
+    if streaming:  # what the run had is written, and it says how it ended
+        assert json.loads(report.read_text())["stopped_by"] == "interrupt"
+    assert signal.getsignal(signal.SIGINT) is not None  # the handler before is back
 
 
 def test_a_recording_name_that_exists_is_refused_not_overwritten(panel, tmp_path):

@@ -102,7 +102,18 @@ def run_panel(
     )
     panel.resize(panel.sizeHint().expandedTo(QtCore.QSize(1400, 860)))
     panel.show()
-    previous = signal.signal(signal.SIGINT, lambda *_: panel.close())
+    interrupted: list[bool] = []
+
+    def on_sigint(*_: object) -> None:
+        # Ctrl-C ends the panel as closing it does, and the run in progress as interrupted:
+        # exit 130 as every command (the first reason a run is given counts)
+        interrupted.append(True)
+        run = panel.controller.run
+        if run is not None:
+            run.stop("interrupt")
+        panel.close()
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
     wake = QtCore.QTimer(panel)  # lets Python see Ctrl-C while Qt's loop runs
     wake.timeout.connect(lambda: None)
     wake.start(250)
@@ -133,4 +144,7 @@ def run_panel(
         signal.signal(signal.SIGINT, previous)
         panel.controller.shutdown()
     c = panel.controller
-    return PanelRun(c.results, c.last_error, c.exit_code, list(panel.summaries))
+    code = c.exit_code
+    if interrupted and code == 0:
+        code = 130  # an idle panel, or a run that had ended before
+    return PanelRun(c.results, c.last_error, code, list(panel.summaries))

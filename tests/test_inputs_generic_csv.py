@@ -499,3 +499,12 @@ def test_a_text_file_named_mcap_says_it_is_not_a_recording(tmp_path):
         "y.mcap",
     )
     assert detect_format(ok) == "csv" and len(_all(open_source(ok))["y"]["t"]) == 2
+
+
+def test_semicolons_with_decimal_commas_are_read_even_when_the_commas_outnumber_them(tmp_path):
+    rows = "".join(f"{i / 100:.2f};0,5;0;9,81;0;0;0,25\n".replace(".", ",") for i in range(30))
+    path = _write(tmp_path, "time;acc_x;acc_y;acc_z;gyr_x;gyr_y;gyr_z\n" + rows)
+    d = _all(open_source(path))["walk"]
+    assert len(d["t"]) == 30
+    np.testing.assert_allclose(d["t"][:3], [0.0, 0.01, 0.02])
+    np.testing.assert_allclose(d["accel_ln"][0], [0.5, 0, 9.81])

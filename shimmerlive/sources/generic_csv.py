@@ -75,9 +75,21 @@ def read_text(path: str) -> str:
 
 
 def sniff_delimiter(lines: Sequence[str]) -> str:
-    """The most consistent of ``,`` ``;`` tab over the first lines (``,`` when unclear)."""
+    """The most consistent of ``,`` ``;`` tab over the first lines (``,`` when unclear).
+
+    A delimiter found the same number of times on every line wins first (the one with the
+    most fields): in ``t;acc_x`` over ``0,01;9,81`` the decimal commas outnumber the
+    semicolons on the data rows, but only the semicolons are on the header too."""
     best, best_score = ",", -1.0
     sample = [ln for ln in lines[:20] if ln.strip()]
+    steady = [
+        (counts[0], delim)
+        for delim in (",", ";", "\t")
+        for counts in [[ln.count(delim) for ln in sample]]
+        if counts and counts[0] > 0 and len(set(counts)) == 1
+    ]
+    if steady:
+        return max(steady)[1]
     for delim in (",", ";", "\t"):
         counts = [ln.count(delim) for ln in sample]
         if not counts or max(counts) == 0:

@@ -179,6 +179,23 @@ def test_several_inputs_need_name_placeholder(capsys, tmp_path, demo_recording):
     assert code == 2 and "{name}" in err
 
 
+def test_several_inputs_with_one_name_are_refused_before_any_is_read(
+    capsys, tmp_path, demo_recording
+):
+    rec, _ = demo_recording
+    (tmp_path / "sub").mkdir()
+    twin = tmp_path / "sub" / rec.name
+    twin.write_bytes(rec.read_bytes())
+    out = str(tmp_path / "{name}.json")
+    code, _, err = _run(capsys, "process", str(rec), str(twin), "--report", out)
+    assert code == 2 and f"have the same name {rec.stem!r}" in err and "rename one" in err
+    code, _, err = _run(capsys, "process", str(rec), str(rec), "--report", out)
+    assert code == 2 and "is given twice" in err
+    assert not list(tmp_path.glob("*.json"))
+    code, _, err = _run(capsys, "process", str(rec), "--report", str(tmp_path))
+    assert code == 2 and "is a folder; give the name of a file in it" in err and ".json" in err
+
+
 def test_bad_scenario_is_exit_3(capsys, tmp_path):
     sc = tmp_path / "s.toml"
     sc.write_text(

@@ -78,6 +78,18 @@ def run(args: argparse.Namespace) -> int:
         )
         if p is not None
     ]
+    if several and any(getattr(args, f) for f in ("report", "csv", "save")):
+        stems: dict[str, str] = {}
+        for path in args.files:
+            other = stems.get(Path(path).stem)
+            stems[Path(path).stem] = path
+            if other is not None and Path(other).resolve() == Path(path).resolve():
+                raise UsageError(f"{path} is given twice; give each input once")
+            if other is not None:
+                raise UsageError(
+                    f"{other} and {path} have the same name {Path(path).stem!r}, so '{{name}}' "
+                    "gives them the same output files; rename one, or process them one at a time"
+                )
     check_outputs(outputs, args.files, overwrite=args.overwrite)
     code = 0
     for path in args.files:

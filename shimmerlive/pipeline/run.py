@@ -171,7 +171,10 @@ def check_outputs(
         if not os.access(folder, os.W_OK | os.X_OK):
             raise UsageError(f"{out}: folder {folder} is not writable; write elsewhere")
         if real.is_dir():
-            raise UsageError(f"{out}: is a folder; give a file name, e.g. {Path(out) / 'out'}")
+            raise UsageError(
+                f"{out}: is a folder; give the name of a file in it, e.g. {Path(out) / 'out'} "
+                "with the output's extension (.json, .csv, .rrd, .mcap)"
+            )
         if real.exists() and not overwrite:
             raise UsageError(
                 f"{out}: exists and is kept; choose another name (or pass --overwrite to "

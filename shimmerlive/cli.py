@@ -59,11 +59,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _TerminalFormatter(logging.Formatter):
+    """``shimmerlive: warning: MESSAGE``, as the command's own warnings and errors are printed
+    (an internal failure's traceback only with ``-v``)."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        more = " (run with -v for the details)" if record.exc_info else ""
+        return f"shimmerlive: {record.levelname.lower()}: {record.getMessage()}{more}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    # the terminal's lines read as the command's own ("shimmerlive: warning: …"); with -v the
+    # logger's name says which part spoke
+    handler = logging.StreamHandler()
+    handler.setFormatter(
+        logging.Formatter("%(levelname)s %(name)s: %(message)s")
+        if args.verbose
+        else _TerminalFormatter()
+    )
+    logging.basicConfig(level=level, handlers=[handler])
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2

@@ -259,3 +259,21 @@ def test_recording_cut_before_any_data_is_exit_3(capsys, tmp_path, demo_recordin
     code, _, err = _run(capsys, "process", str(cut))
     assert code == 3 and "no samples" in err
     assert err.count("cut.mcap") == 2  # the warning and the error, each naming the file once
+
+
+def test_warnings_read_as_the_command_s_own_lines_and_name_the_fix(tmp_path):
+    from tests.paths import GAITMAP_DIR
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "shimmerlive", "process", str(GAITMAP_DIR / "imu_sample.csv"),
+         "--rate", "204.8", "--preset", "thesis", "--device", "left_sensor", "--quiet"],
+        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.splitlines()
+    assert any(
+        line.startswith("shimmerlive: warning: device left_sensor at 204.8 Hz: the thesis preset")
+        and line.endswith("pass --resample 51.2 to analyse it as designed")
+        for line in lines
+    ), proc.stderr
+    assert not [line for line in lines if line.startswith(("WARNING ", "INFO ", "ERROR "))]

@@ -266,9 +266,10 @@ class ThesisEngine:
         if abs(self.fs - DESIGN_RATE_HZ) > 0.5:
             logger.warning(
                 "device %s at %.4g Hz: the thesis preset counts its windows in samples and was "
-                "designed at %.1f Hz",
+                "designed at %.1f Hz; pass --resample %.1f to analyse it as designed",
                 info.device,
                 self.fs,
+                DESIGN_RATE_HZ,
                 DESIGN_RATE_HZ,
             )
         self._w = s.variance_half_window_samples

@@ -13,12 +13,15 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import logging
 import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
 from shimmerlive.errors import OutputError
+
+logger = logging.getLogger(__name__)
 
 try:  # POSIX advisory locks; Windows has no fcntl (msvcrt below)
     import fcntl
@@ -52,6 +55,34 @@ class PendingFile:
         self.path = os.fspath(path)
         self.temp = part_path(self.path)
         self.committed = False
+        fd = self._open_locked()
+        if os.fstat(fd).st_size > 0:
+            # what a run that was killed (SIGKILL, power) left: often the only copy of its
+            # recording. It is kept under a name of its own, never truncated
+            aside = _unfinished_name(self.temp)
+            try:
+                os.rename(self.temp, aside)
+            except OSError as exc:
+                os.close(fd)
+                raise OutputError(
+                    f"{self.path}: {self.temp} holds what an earlier run left unfinished and "
+                    f"cannot be moved aside ({_describe(exc)}); rename or remove it"
+                ) from None
+            os.close(fd)
+            logger.warning(
+                "%s: an earlier run that did not finish left %s; it is kept as %s (it can be "
+                "processed as it is)",
+                self.path,
+                os.path.basename(self.temp),
+                aside,
+            )
+            fd = self._open_locked()
+        os.ftruncate(fd, 0)
+        self.file: IO[Any] = (
+            os.fdopen(fd, "w+b") if binary else os.fdopen(fd, "w+", encoding="utf-8", newline="")
+        )
+
+    def _open_locked(self) -> int:
         try:
             fd = os.open(self.temp, os.O_RDWR | os.O_CREAT, 0o666)
         except OSError as exc:
@@ -64,10 +95,7 @@ class PendingFile:
                 f"{self.path}: another shimmerlive run is writing it now ({self.temp} is locked); "
                 "wait for it to end or choose another name"
             ) from None
-        os.ftruncate(fd, 0)
-        self.file: IO[Any] = (
-            os.fdopen(fd, "w+b") if binary else os.fdopen(fd, "w+", encoding="utf-8", newline="")
-        )
+        return fd
 
     def commit(self) -> None:
         """Flush, close and rename the file to its final name (replacing an older one)."""
@@ -94,6 +122,15 @@ class PendingFile:
     def _close(self) -> None:
         with contextlib.suppress(OSError):
             self.file.close()  # closing the descriptor releases the lock
+
+
+def _unfinished_name(temp: str) -> str:
+    """``NAME.unfinished-N.part``, the first N that is free."""
+    base = temp[: -len(PART_SUFFIX)]
+    n = 1
+    while os.path.lexists(f"{base}.unfinished-{n}{PART_SUFFIX}"):
+        n += 1
+    return f"{base}.unfinished-{n}{PART_SUFFIX}"
 
 
 def _lock(fd: int) -> None:

@@ -132,3 +132,37 @@ def test_a_second_writer_of_the_same_recording_is_refused_at_its_start(tmp_path)
     assert first.returncode == 0
     assert second.returncode == 5 and "another shimmerlive run is writing it" in second.stderr
     assert read_recording(rec).complete
+
+
+def test_what_a_killed_run_left_is_kept_when_a_new_run_writes_the_same_name(tmp_path, caplog):
+    """A run killed with SIGKILL leaves NAME.part, often the only copy of its recording: the
+    next run on NAME moves it aside (NAME.unfinished-N.part) instead of truncating it."""
+    import subprocess
+    import sys
+    import time
+
+    from shimmerlive.sources.recording import read_recording
+
+    rec = tmp_path / "k.mcap"
+    argv = ["live", "--simulate", "demo", "--speed", "5", "--headless", "--record", str(rec)]
+    killed = subprocess.Popen(
+        [sys.executable, "-m", "shimmerlive", *argv],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    part = tmp_path / "k.mcap.part"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not part.exists() or part.stat().st_size < 50_000):
+        time.sleep(0.05)
+    killed.kill()
+    killed.wait(timeout=30)
+    left = part.read_bytes()
+    assert len(left) >= 50_000
+    samples = sum(len(b) for b in read_recording(part).samples.get("right", []))
+    assert samples > 0
+    assert main([*argv, "--duration", "2"]) == 0
+    kept = tmp_path / "k.mcap.unfinished-1.part"
+    assert kept.read_bytes() == left  # byte for byte, still readable
+    assert sum(len(b) for b in read_recording(kept).samples.get("right", [])) == samples
+    assert read_recording(rec).complete and not part.exists()
+    assert "it is kept as" in caplog.text and "k.mcap.unfinished-1.part" in caplog.text

@@ -277,3 +277,19 @@ def test_warnings_read_as_the_command_s_own_lines_and_name_the_fix(tmp_path):
         for line in lines
     ), proc.stderr
     assert not [line for line in lines if line.startswith(("WARNING ", "INFO ", "ERROR "))]
+
+
+def test_device_picks_one_unit_of_a_recording_and_an_unknown_one_is_named(capsys, tmp_path):
+    from tests.paths import GAITMAP_DIR
+
+    rec = tmp_path / "two.mcap"
+    csv_in = str(GAITMAP_DIR / "imu_sample.csv")
+    assert _run(capsys, "export", csv_in, "--rate", "204.8", "-o", str(rec))[0] == 0
+    report = tmp_path / "r.json"
+    code, _, err = _run(capsys, "process", str(rec), "--device", "left_sensor", "--quiet",
+                        "--report", str(report))  # fmt: skip
+    assert code == 0, err
+    devices = json.loads(report.read_text())["devices"]
+    assert [d["id"] for d in devices] == ["left_sensor"] and devices[0]["strides"]
+    code, _, err = _run(capsys, "process", str(rec), "--device", "middle")
+    assert code == 2 and "'middle' is not in the recording" in err and "left_sensor" in err

@@ -89,14 +89,15 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--placement",
         choices=PLACEMENT_CHOICES,
-        help="where the sensor sat, for inputs that do not say (CSV, SD logs; recordings do): "
-        "the analysis corrects an ankle sensor's stance motion",
+        help="where the sensor sat (every unit): needed for inputs that do not say (CSV, SD "
+        "logs); for a recording, which says, it replaces what was recorded. The analysis "
+        "corrects an ankle sensor's stance motion",
     )
     g.add_argument(
         "--device",
         metavar="LABEL",
-        help="label of the device (single-device files), or the one device to read from a "
-        "multi-device CSV file",
+        help="label of the device (single-device CSV files and SD logs), or the one device to "
+        "read from a multi-device CSV file or a recording",
     )
 
 

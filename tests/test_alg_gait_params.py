@@ -15,6 +15,7 @@ from shimmerlive.algorithms.engine import DefaultEngine, DefaultSettings
 from shimmerlive.algorithms.gait_params import (
     MIN_VARIABILITY_STRIDES,
     TURN_DEG,
+    TWO_UNIT_FIELDS,
     asymmetry,
     on_common_time,
     pitch_deg,
@@ -405,3 +406,8 @@ def test_two_units_with_drifting_clocks_match_the_truth() -> None:
     # the same strides on their raw device clocks are not on one time base: far off
     wrong = two_unit_parameters(raw["left"], raw["right"])["step_time_rl_s"]
     assert wrong is None or abs(wrong - truth["step_time_rl_s"]) > 0.1
+    # one unit's clock at twice real time (an emulator sped up): no one gait, so no figures
+    fast = on_common_time(raw["left"], lambda x: 0.5 * x + start_host["left"])
+    misfit = two_unit_parameters(fast, mapped["right"])
+    assert misfit["reason"] and "did not walk one gait together" in misfit["reason"]
+    assert all(misfit[k] is None for k in TWO_UNIT_FIELDS)

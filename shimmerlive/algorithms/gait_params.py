@@ -23,7 +23,7 @@ Every definition is in docs/gait-parameters.md. Pure module: numpy only, no cloc
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -460,10 +460,42 @@ def two_unit_parameters(left: Sequence[Stride], right: Sequence[Stride]) -> dict
         "single_support_right_percent": pct(ss_right),
         "gait_cycle_s": cycle,
     }
+    steps = {"lr": len(lr), "rl": len(rl)}
+    misfit = _not_one_gait(values)
+    if misfit:
+        # two walks that are no one gait (two subjects, units not worn together, clocks not
+        # on one time base): figures such as a double support longer than the gait cycle are
+        # not reported
+        out.update(dict.fromkeys(TWO_UNIT_FIELDS))
+        out["steps"] = steps
+        out["reason"] = misfit
+        return out
     out.update({k: _num(v) for k, v in values.items()})
-    out["steps"] = {"lr": len(lr), "rl": len(rl)}
+    out["steps"] = steps
     out["reason"] = None
     return out
+
+
+#: how far the two step times, and double plus the two single supports, may be from the gait
+#: cycle (each sums to one cycle in any walk: Perry's gait cycle)
+ONE_GAIT_TOLERANCE = 0.2
+
+
+def _not_one_gait(v: Mapping[str, float]) -> str:
+    """Why the two feet's figures do not make one gait cycle ("" when they do)."""
+    cycle = v["gait_cycle_s"]
+    steps = v["step_time_lr_s"] + v["step_time_rl_s"]
+    phases = v["double_support_s"] + v["single_support_left_s"] + v["single_support_right_s"]
+    if not (math.isfinite(cycle) and cycle > 0):
+        return ""
+    for what, total in (("the two step times", steps), ("double and single support", phases)):
+        if math.isfinite(total) and abs(total - cycle) > ONE_GAIT_TOLERANCE * cycle:
+            return (
+                f"{what} add up to {total:.2f} s against a gait cycle of {cycle:.2f} s: the two "
+                "units did not walk one gait together (are they the two feet of one subject, "
+                "and do their clocks run at real time?)"
+            )
+    return ""
 
 
 def stride_shape_fields(

@@ -211,6 +211,31 @@ def test_a_stall_for_good_is_a_unit_lost_after_the_reconnection_time():
     assert t0 is not None and gave_up - t0 < 3.0
 
 
+def test_a_unit_that_answers_but_sends_no_data_is_lost_after_the_reconnection_time():
+    """The signal ends (the unit stops streaming) but every command is answered: each
+    reconnection succeeds and brings nothing; after the reconnection time it is lost for good
+    (it used to reconnect for ever)."""
+    settings = SessionSettings(
+        stream_timeout_s=0.3, reconnect_for_s=1.0, command_timeout_s=0.3, backoff_initial_s=0.05
+    )
+    sig = builtin_signals(51.2, 2)
+    with (
+        EmulatedShimmer(signals=sig, speed=SPEED) as emu,
+        DeviceSession(emu.port, settings=settings) as s,
+    ):
+        s.initialise()
+        s.start()
+        items: list = []
+        deadline = time.monotonic() + 20
+        with pytest.raises(DeviceError, match=r"answers its commands but has sent no data"):
+            while True:
+                assert time.monotonic() < deadline, "never declared lost"
+                items += s.read()
+        sent = emu.firmware.samples_sent
+    assert s.reconnects >= 1  # it did reconnect, and those reconnections brought no data
+    assert sum(len(b) for b in _blocks(items)) == sent  # nothing received was lost
+
+
 def test_a_stall_is_followed_by_reconnection_and_streaming_goes_on():
     sig = builtin_signals(51.2, 60)
     settings = SessionSettings(stream_timeout_s=0.3, command_timeout_s=0.5, backoff_initial_s=0.05)

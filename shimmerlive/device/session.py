@@ -191,6 +191,7 @@ class DeviceSession:
         self._pending: list[SessionItem] = []
         self._replies: list[Ack | Nack | Response] = []
         self._last_data_ns = 0
+        self._last_sample_ns = 0  # the last sample's arrival (not reset by a restart)
         self._last_read_ns = 0
         self._last_battery_ns = 0
         self._last_t_s: float | None = None
@@ -340,7 +341,7 @@ class DeviceSession:
         n = len(block)
         if n == 0:
             return
-        self._last_data_ns = self._clock_ns()
+        self._last_data_ns = self._last_sample_ns = self._clock_ns()
         if host_ns is not None:
             self.clock.add(float(block.t_s[-1]), host_ns)
         hosts = self.clock.host_ns(block.t_s)
@@ -737,6 +738,8 @@ class DeviceSession:
         self.streaming = True
         now = self._clock_ns()
         self._last_data_ns = now
+        if not self._last_sample_ns:
+            self._last_sample_ns = now  # a unit that never streams is timed from its start
         # the first reading soon after the start, then one every battery_period_s
         s = self.settings
         self._last_battery_ns = now - int((s.battery_period_s - s.battery_first_s) * 1e9)
@@ -828,6 +831,17 @@ class DeviceSession:
             raise DeviceError(
                 f"{self.port}: {why}; reconnection is off. Check that the unit is on, charged "
                 "and within range"
+            )
+        st = self.settings
+        silent_s = (self._clock_ns() - self._last_sample_ns) / 1e9
+        if kind == "stalled" and silent_s > st.stream_timeout_s + st.reconnect_for_s:
+            # reconnections that succeed (the unit answers) but bring no data: lost as a unit
+            # that does not answer is, after the reconnection time
+            self.streaming = False
+            raise DeviceError(
+                f"{self.port}: lost for good: the unit answers its commands but has sent no data "
+                f"for {silent_s:.0f} s, through reconnections (more than {st.reconnect_for_s:g} "
+                "s). Check the unit: its battery, or a logging mode that stops the stream"
             )
         self._lost = (kind, why)
 

@@ -124,6 +124,12 @@ class ClockFit:
     def ready(self) -> bool:
         return self._used > 0
 
+    @property
+    def host_per_sensor_s(self) -> float:
+        """The fit's slope: host seconds per second of sensor time (1 before a fit; 1/10 for
+        an emulator at 10× real time)."""
+        return self._b
+
     def host_ns(self, t_s: npt.ArrayLike) -> npt.NDArray[np.int64]:
         """Host times (ns) of samples at sensor times ``t_s`` (zeros before the first read)."""
         t = np.asarray(t_s, dtype=np.float64)

@@ -16,6 +16,7 @@ named parts:
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +33,12 @@ from shimmerlive.device.protocol import (
     RESPONSE_LENGTH,
     iter_commands,
 )
+
+logger = logging.getLogger(__name__)
+
+#: how far (ticks, 2 s at 32 768 Hz) the first packet after a reconnection may be from where the
+#: host's clock puts it before the unit's clock counts as restarted (a unit that rebooted)
+RESTART_TOLERANCE_TICKS = 65536
 
 # --- items ---------------------------------------------------------------------------------------
 
@@ -111,6 +118,7 @@ class Unwrapper:
         self.segment_hint: int | None = None
         self.packets = 0
         self.lost_packets = 0
+        self.clock_restarts = 0  # reconnections after which the unit's clock started again
 
     @property
     def fresh(self) -> bool:
@@ -134,8 +142,19 @@ class Unwrapper:
             base = self.last_ticks
             if self.segment_start and self.segment_hint is not None:
                 # add the roll-overs the timestamp cannot show
-                wraps = max(0, round((self.segment_hint - d0) / modulus))
+                hint = self.segment_hint
+                wraps = max(0, round((hint - d0) / modulus))
                 d0 += wraps * modulus
+                if abs(d0 - hint) > max(RESTART_TOLERANCE_TICKS, hint // 10):
+                    # the unit's clock did not run on through the gap (it restarted: a reboot,
+                    # a flat battery): the gap is what the host measured
+                    logger.warning(
+                        "the unit's clock restarted during the link gap (its timestamp is %.1f s "
+                        "from where the host's clock puts it): the gap is timed by the host",
+                        abs(d0 - hint) / 32768.0,
+                    )
+                    self.clock_restarts += 1
+                    d0 = hint
         deltas = np.empty(ts.shape[0], dtype=np.int64)
         deltas[0] = d0
         if ts.shape[0] > 1:

@@ -869,7 +869,11 @@ class DeviceSession:
                 self._replies.clear()
                 self._stop_quietly()
                 self._restore(config)
-                elapsed_ticks = int((self._clock_ns() - self._last_data_ns) * P.CLOCK_HZ / 1e9)
+                # the gap in the unit's own ticks: host time over the clock fit's rate (a real
+                # unit's is 1 within ppm; an emulator's is its speed)
+                rate = self.clock.host_per_sensor_s if self.clock.ready else 1.0
+                host_s = (self._clock_ns() - self._last_data_ns) / 1e9
+                elapsed_ticks = int(host_s / (rate if rate > 0 else 1.0) * P.CLOCK_HZ)
                 self._record(self.link.reconnected(self._wall_ns(), elapsed_ticks, kind))
                 self.start()
                 self.reconnects += 1

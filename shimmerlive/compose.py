@@ -231,7 +231,12 @@ def build_live_run(options: RunOptions, *, application: str = "live") -> Run:
     try:
         ports = list(options.ports)
         labels = list(options.labels)
-        placement = {label: (options.placement_of(label), "") for label, _ in ports}
+        # a unit labelled left or right is on that side (the report's `side`, as the two-unit
+        # parameters pair them)
+        placement = {
+            label: (options.placement_of(label), label if label in ("left", "right") else "")
+            for label, _ in ports
+        }
         truth: dict[str, Any] | None = None
         duration = options.duration_s
         metadata = dict(options.metadata)

@@ -293,3 +293,15 @@ def test_device_picks_one_unit_of_a_recording_and_an_unknown_one_is_named(capsys
     assert [d["id"] for d in devices] == ["left_sensor"] and devices[0]["strides"]
     code, _, err = _run(capsys, "process", str(rec), "--device", "middle")
     assert code == 2 and "'middle' is not in the recording" in err and "left_sensor" in err
+
+
+def test_every_input_is_there_before_the_first_is_analysed(capsys, tmp_path, demo_recording):
+    rec, _ = demo_recording
+    out = tmp_path / "{name}.json"
+    code, _, err = _run(
+        capsys, "process", str(rec), str(tmp_path / "nosuch.mcap"), "--report", str(out)
+    )
+    assert code == 3 and "nosuch.mcap: no such file" in err
+    assert not list(tmp_path.glob("*.json"))  # the first input's report was not written
+    code, _, err = _run(capsys, "process", str(rec), "--resample", "0.001")
+    assert code == 2 and "below 5 Hz" in err

@@ -177,7 +177,9 @@ def test_two_units_at_once_left_and_right(tmp_path):
     r = read_recording(rec)
     assert sorted(d.device for d in r.devices) == ["left", "right"]
     assert {d for d in r.raw} == {"left", "right"}
-    assert [d["id"] for d in json.loads(report.read_text())["devices"]] == ["left", "right"]
+    devices = json.loads(report.read_text())["devices"]
+    assert [d["id"] for d in devices] == ["left", "right"]
+    assert [d["side"] for d in devices] == ["left", "right"]  # the labels say the sides
 
 
 def test_a_walk_cut_by_the_end_of_the_run_says_so_and_a_finished_one_does_not(

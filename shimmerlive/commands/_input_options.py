@@ -11,6 +11,7 @@ from shimmerlive.sources.base import InputOptions, Source
 
 INPUT_FORMAT_CHOICES = ("mcap", "consensys", "shimmer-sd", "csv")
 PLACEMENT_CHOICES = ("ankle", "foot")
+MIN_RESAMPLE_HZ = 5.0  # as the slowest rate a time column may give (sources/generic_csv.py)
 
 PRESET_HELP = (
     "algorithm preset: default (stance detection with SHOE, zero-velocity-aided inertial "
@@ -118,6 +119,16 @@ def _positive(flag: str, value: float | None) -> float | None:
     return float(value)
 
 
+def _resample_rate(value: float | None) -> float | None:
+    rate = _positive("--resample", value)
+    if rate is not None and rate < MIN_RESAMPLE_HZ:
+        raise UsageError(
+            f"--resample {value:g}: below {MIN_RESAMPLE_HZ:g} Hz no stride is left to see "
+            "(51.2 Hz is the thesis's rate)"
+        )
+    return rate
+
+
 def input_options_from_args(args: argparse.Namespace) -> InputOptions:
     """The :class:`InputOptions` of parsed arguments (from :func:`add_input_options`)."""
     rate = _positive("--rate", getattr(args, "input_rate_hz", None))
@@ -133,7 +144,7 @@ def input_options_from_args(args: argparse.Namespace) -> InputOptions:
         csv_mag=_columns("--csv-mag", getattr(args, "csv_mag", None)),
         acc_unit=getattr(args, "acc_unit", "m/s2") or "m/s2",
         gyro_unit=getattr(args, "gyro_unit", "deg/s") or "deg/s",
-        resample_hz=_positive("--resample", getattr(args, "resample_hz", None)),
+        resample_hz=_resample_rate(getattr(args, "resample_hz", None)),
         device=getattr(args, "device", None),
         placement=getattr(args, "placement", None),
     )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +13,7 @@ from shimmerlive.commands._input_options import (
     analysis_warnings,
     input_options_from_args,
 )
-from shimmerlive.errors import UsageError
+from shimmerlive.errors import InputError, UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -91,6 +92,9 @@ def run(args: argparse.Namespace) -> int:
                     "gives them the same output files; rename one, or process them one at a time"
                 )
     check_outputs(outputs, args.files, overwrite=args.overwrite)
+    for path in args.files:  # every input is there before the first is analysed
+        if not os.path.exists(path):
+            raise InputError(f"{path}: no such file")
     code = 0
     for path in args.files:
         source = open_source(path, options)

@@ -242,6 +242,10 @@ def test_resampled_source_keeps_labels_and_reports_the_rate():
     np.testing.assert_allclose(np.concatenate([b.channels["gyro"] for b in blocks]), 5.0)
     labels = [i for i in items if isinstance(i, Label)]
     assert labels == [Label("walk", 1.0, 2.0)]
+    # in time order: no sample more than a second later than the label comes before it
+    at = items.index(labels[0])
+    before = [b for b in items[:at] if isinstance(b, SampleBlock)]
+    assert before and max(float(b.t_s[-1]) for b in before) < 1.0 + 1.0
 
 
 # --- the real walk ---------------------------------------------------------------------------

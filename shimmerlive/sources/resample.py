@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from collections.abc import Iterator, Mapping
 from fractions import Fraction
 
@@ -177,9 +178,13 @@ def resample_arrays(
 
 class ResampledSource:
     """A source resampled to ``rate_hz``: reads all of ``inner`` (a file), resamples each
-    device's samples and yields them again in blocks of :data:`BLOCK_SAMPLES`.
+    device's samples and yields them again in blocks of at most :data:`BLOCK_SAMPLES` and at
+    most 1 s.
 
-    Labels and link gaps pass through at their times. ``devices`` report the new rate.
+    Labels and link gaps pass through at their times: a block is no longer than a second, so a
+    label comes before the samples a second after it (with 2048-sample blocks a label came
+    after 40 s of samples at 51.2 Hz, after a walk it named had ended). ``devices`` report the
+    new rate.
     """
 
     def __init__(self, inner: Source, rate_hz: float) -> None:
@@ -225,8 +230,9 @@ class ResampledSource:
                 "%s: resampled %d → %d samples at %g Hz", device, len(t), len(t_out), self.rate_hz
             )
             seq = np.arange(len(t_out), dtype=np.int64)
-            for start in range(0, len(t_out), BLOCK_SAMPLES):
-                stop = start + BLOCK_SAMPLES
+            per = max(1, min(BLOCK_SAMPLES, math.ceil(self.rate_hz)))
+            for start in range(0, len(t_out), per):
+                stop = start + per
                 block = SampleBlock(
                     device=device,
                     t_s=t_out[start:stop],

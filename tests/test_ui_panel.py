@@ -270,25 +270,56 @@ def test_run_panel_as_live_and_demo_call_it(qapp, tmp_path):
     assert report.exists() and '"shimmerlive.report/1"' in report.read_text()
 
 
-@pytest.mark.parametrize("streaming", [False, True], ids=["idle", "streaming"])
-def test_ctrl_c_ends_the_panel_with_exit_130_and_writes_the_run(qapp, tmp_path, streaming):
+@pytest.mark.parametrize(
+    ("streaming", "signame", "code", "stopped_by"),
+    [
+        (False, "SIGINT", 130, None),
+        (True, "SIGINT", 130, "interrupt"),
+        (True, "SIGTERM", 143, "sigterm"),
+    ],
+    ids=["idle-ctrl-c", "streaming-ctrl-c", "streaming-sigterm"],
+)
+def test_ctrl_c_and_sigterm_end_the_panel_as_every_command_and_write_the_run(
+    qapp, tmp_path, streaming, signame, code, stopped_by
+):
     import os
     import signal
 
+    from shimmerlive.sources.recording import read_recording
     from shimmerlive.ui import run_panel
     from shimmerlive.ui.qt import QtCore
 
-    report = tmp_path / "a.json"
-    QtCore.QTimer.singleShot(3000, lambda: os.kill(os.getpid(), signal.SIGINT))
+    report, rec = tmp_path / "a.json", tmp_path / "a.mcap"
+    sig = getattr(signal, signame)
+    before = signal.getsignal(sig)
+    QtCore.QTimer.singleShot(3000, lambda: os.kill(os.getpid(), sig))
     run = run_panel(
-        SessionChoice(simulate="demo", speed=5.0, report_path=str(report)),
+        SessionChoice(simulate="demo", speed=5.0, report_path=str(report), record_path=str(rec)),
         autostart=streaming,
         list_ports=lambda: [],
     )
-    assert run.exit_code == 130
+    assert run.exit_code == code
     if streaming:  # what the run had is written, and it says how it ended
-        assert json.loads(report.read_text())["stopped_by"] == "interrupt"
-    assert signal.getsignal(signal.SIGINT) is not None  # the handler before is back
+        assert json.loads(report.read_text())["stopped_by"] == stopped_by
+        assert read_recording(rec).complete  # closed, not left as a .part
+    assert signal.getsignal(sig) is before  # the handler before is back
+
+
+def test_the_panel_command_returns_the_run_s_exit_code_and_says_why(tmp_path, capsys):
+    from shimmerlive.cli import main
+
+    code = main(["panel", "--port", str(tmp_path / "nosuch"), "--screenshot",
+                 str(tmp_path / "z.png"), "--screenshot-after", "1"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 4 and "cannot open serial port" in err
+    kept = tmp_path / "kept.mcap"
+    kept.write_bytes(b"an earlier session")
+    code = main(["panel", "--simulate", "demo", "--record", str(kept), "--screenshot",
+                 str(tmp_path / "s.png")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and "exists and is kept" in err and kept.read_bytes() == b"an earlier session"
+    code = main(["panel", "--simulate", "demo", "--screenshot", str(tmp_path / "shot")])
+    assert code == 2 and "end it in .png" in capsys.readouterr().err
 
 
 def test_a_recording_name_that_exists_is_refused_not_overwritten(panel, tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 from shimmerlive.commands._input_options import add_preset_option, add_session_record_options
 from shimmerlive.errors import UsageError
@@ -88,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.ui import SessionChoice, run_panel
     from shimmerlive.ui.session import next_free_path
 
+    _check_outputs(args)
     ports = tuple(parse_port(spec, i) for i, spec in enumerate(args.port))
     if len({label for label, _ in ports}) != len(ports):
         raise UsageError("two --port options have the same label; give each LABEL=PORT")
@@ -123,4 +125,24 @@ def run(args: argparse.Namespace) -> int:
         from shimmerlive.sinks.report_sinks import session_table
 
         print(session_table(run.results, run.summaries))  # noqa: T201
-    return 0
+    if run.error:
+        print(f"shimmerlive: error: {run.error}", file=sys.stderr)  # noqa: T201
+    return run.exit_code
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """The files named on the command line, checked before the window opens (exit 2), as
+    every command checks its outputs; the panel checks the names typed in it itself."""
+    from shimmerlive.pipeline.run import check_outputs
+
+    if not args.screenshot_after >= 0:
+        raise UsageError("--screenshot-after must be a number of seconds, 0 or more")
+    if args.screenshot is not None and not args.screenshot.lower().endswith(".png"):
+        raise UsageError(
+            f"--screenshot {args.screenshot}: the picture is a PNG file: end it in .png"
+        )
+    named = [p for p in (args.record, args.save, args.screenshot) if p]
+    for path in named:
+        if os.path.exists(path) and not os.path.isdir(path):
+            raise UsageError(f"{path}: exists and is kept; choose another name")
+    check_outputs(named)

@@ -102,18 +102,19 @@ def run_panel(
     )
     panel.resize(panel.sizeHint().expandedTo(QtCore.QSize(1400, 860)))
     panel.show()
-    interrupted: list[bool] = []
+    interrupted: list[int] = []
 
-    def on_sigint(*_: object) -> None:
-        # Ctrl-C ends the panel as closing it does, and the run in progress as interrupted:
-        # exit 130 as every command (the first reason a run is given counts)
-        interrupted.append(True)
+    def on_signal(signum: int, _frame: object) -> None:
+        # Ctrl-C and SIGTERM end the panel as closing it does (every output written), and the
+        # run in progress as interrupted or terminated: exit 130 / 143 as every command (the
+        # first reason a run is given counts)
+        interrupted.append(signum)
         run = panel.controller.run
         if run is not None:
-            run.stop("interrupt")
+            run.stop("sigterm" if signum == signal.SIGTERM else "interrupt")
         panel.close()
 
-    previous = signal.signal(signal.SIGINT, on_sigint)
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     wake = QtCore.QTimer(panel)  # lets Python see Ctrl-C while Qt's loop runs
     wake.timeout.connect(lambda: None)
     wake.start(250)
@@ -141,10 +142,11 @@ def run_panel(
     try:
         app.exec()
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         panel.controller.shutdown()
     c = panel.controller
     code = c.exit_code
-    if interrupted and code == 0:
-        code = 130  # an idle panel, or a run that had ended before
+    if interrupted and code == 0:  # an idle panel, or a run that had ended before
+        code = 143 if interrupted[0] == signal.SIGTERM else 130
     return PanelRun(c.results, c.last_error, code, list(panel.summaries))

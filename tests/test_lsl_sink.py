@@ -94,6 +94,8 @@ def test_every_sample_event_stride_and_label_reaches_an_inlet() -> None:
         )
         sink.log_output("left", out)
         sink.log_item(Label("walk 1", 0.4))
+        sink.log_item(Label("walk 1", 0.4, 9.0))  # closed by the next label: no second marker
+        sink.log_item(Label("baseline", 9.0))
         xs, ts = _pull_all(imu, sent)
         # the first 10 samples went out before the inlet existed; every later one arrives
         got = np.array(xs)
@@ -116,8 +118,9 @@ def test_every_sample_event_stride_and_label_reaches_an_inlet() -> None:
         payloads = [json.loads(x[0]) for x in g]
         assert payloads[0]["kind"] == "stance_start"
         assert payloads[1]["kind"] == "stride" and payloads[1]["ic_angle_deg"] == 21.0
-        lab, _ = _pull_all(labels, 1)
-        assert lab[0][0] == "walk 1"
+        lab, _ = _pull_all(labels, 2)
+        assert [x[0] for x in lab] == ["walk 1", "baseline"]
+        assert labels.pull_sample(timeout=0.3)[0] is None  # each label once
         assert sink.samples_pushed["left"] == sent
     finally:
         sink.close()

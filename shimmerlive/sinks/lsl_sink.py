@@ -157,6 +157,7 @@ class LslSink(Sink):
         self._thread: threading.Thread | None = None
         self._session = ""
         self.samples_pushed: dict[str, int] = {}
+        self._labels_pushed: set[tuple[str, float]] = set()
         # LSL time = host wall time + this offset (both clocks read together once)
         self._wall_to_lsl = self._lsl.local_clock() - time.time()
 
@@ -224,6 +225,11 @@ class LslSink(Sink):
 
     def log_item(self, item: RunItem) -> None:
         if isinstance(item, Label) and self._labels is not None:
+            # a label comes again when the next one closes it (its end set): one marker each
+            key = (item.text, item.start_s)
+            if key in self._labels_pushed:
+                return
+            self._labels_pushed.add(key)
             stamp = self._label_time(item)
             self._labels.push_sample([item.text], stamp)
 

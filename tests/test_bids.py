@@ -249,6 +249,10 @@ def test_generic_csv_two_units_with_session_pass(tmp_path, capsys):
     sidecar = json.loads(motions[0].with_name(motions[0].name[:-4] + ".json").read_text())
     assert sidecar["Manufacturer"] == "n/a"  # a generic CSV does not say which IMU it came from
     assert not list(out.rglob("*_scans.tsv"))  # nor when it started
+    channels = sorted(out.rglob("*_channels.tsv"))
+    assert len(channels) == 2 and "accelerometer (calibrated)" in channels[0].read_text()
+    assert "Shimmer3" not in "".join(c.read_text() for c in channels)  # nor that it is one
+    assert "magnetometer" not in (out / "README").read_text()  # it has none
 
 
 def test_consensys_two_units_and_missing_values_pass(tmp_path, capsys):

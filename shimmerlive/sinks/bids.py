@@ -299,9 +299,10 @@ def latency_channel() -> Channel:
     )
 
 
-def channels_of(block: SampleBlock) -> list[Channel]:
+def channels_of(block: SampleBlock, *, shimmer: bool = True) -> list[Channel]:
     """The channels of a device from its first block: latency, the IMU channels in the
-    project's order, battery, then every other channel."""
+    project's order, battery, then every other channel. ``shimmer``: the unit is a Shimmer3
+    (its low-noise accelerometer is named as such; a generic CSV may come from any IMU)."""
     names = [c for c in STANDARD_COLUMNS if c in block.channels]
     names += [c for c in block.channels if c not in STANDARD_COLUMNS]
     out = [latency_channel()]
@@ -314,6 +315,8 @@ def channels_of(block: SampleBlock) -> list[Channel]:
         if kind == "MAGN" and unit.strip().lower() in _GAUSS:
             unit, scale = MAGN_UNIT, GAUSS_TO_MICROTESLA
         description = _DESCRIPTIONS.get(c, f"{c} as the unit reports it")
+        if c == "accel_ln" and not shimmer:
+            description = "accelerometer (calibrated)"
         for i, col in enumerate(column_names(c, width)):
             component = "xyz"[i] if width == 3 else MISSING
             axis = -1 if width == 1 else i
@@ -491,7 +494,7 @@ class BidsMotionSink(Sink):
         return os.path.join(self._pending.temp, *parts)
 
     def _start_track(self, track: _Track, block: SampleBlock) -> None:
-        track.channels = channels_of(block)
+        track.channels = channels_of(block, shimmer=self._ctx.source_format in SHIMMER_FORMATS)
         track.t0 = float(block.t_s[0])
         if block.host_time_ns is not None and len(block.host_time_ns):
             track.first_host_ns = int(block.host_time_ns[0])
@@ -840,6 +843,10 @@ def _tsv(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return buf.getvalue()
 
 
+def _has_magn(tracks: Sequence[_Track]) -> bool:
+    return any(c.type == "MAGN" for t in tracks for c in t.channels)
+
+
 def _readme(source: str, fmt: str, tracks: Sequence[_Track]) -> str:
     lines = [
         f"# {source}",
@@ -848,8 +855,10 @@ def _readme(source: str, fmt: str, tracks: Sequence[_Track]) -> str:
         f"(BIDS {BIDS_VERSION}).",
         "",
         "One tracking system per unit; the motion files hold the calibrated samples in the",
-        "unit's sensor frame (accelerometers m/s^2, gyroscope deg/s, magnetometer uT converted",
-        "from gauss), after a LATENCY column of the unit's own clock. The events files hold the",
+        "unit's sensor frame (accelerometers m/s^2, gyroscope deg/s"
+        + (", magnetometer uT converted from gauss" if _has_magn(tracks) else "")
+        + "),",
+        "after a LATENCY column of the unit's own clock. The events files hold the",
         "initial and terminal contact of every stride (shimmerlive's default preset), the",
         "session labels and the link gaps.",
         "",

@@ -494,6 +494,7 @@ class BidsMotionSink(Sink):
         return os.path.join(self._pending.temp, *parts)
 
     def _start_track(self, track: _Track, block: SampleBlock) -> None:
+        assert self._ctx is not None
         track.channels = channels_of(block, shimmer=self._ctx.source_format in SHIMMER_FORMATS)
         track.t0 = float(block.t_s[0])
         if block.host_time_ns is not None and len(block.host_time_ns):

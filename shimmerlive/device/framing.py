@@ -25,6 +25,7 @@ import numpy.typing as npt
 from shimmerlive.device.layout import PacketLayout, crc16, crc16_rows
 from shimmerlive.device.protocol import (
     ACK,
+    CLOCK_HZ,
     COMMAND_RESPONSE,
     DATA_PACKET,
     INSTREAM,
@@ -36,9 +37,9 @@ from shimmerlive.device.protocol import (
 
 logger = logging.getLogger(__name__)
 
-#: how far (ticks, 2 s at 32 768 Hz) the first packet after a reconnection may be from where the
-#: host's clock puts it before the unit's clock counts as restarted (a unit that rebooted)
-RESTART_TOLERANCE_TICKS = 65536
+#: how far (2 s of ticks) the first packet after a reconnection may be from where the host's
+#: clock puts it before the unit's clock counts as restarted (a unit that rebooted)
+RESTART_TOLERANCE_TICKS = 2 * CLOCK_HZ
 
 # --- items ---------------------------------------------------------------------------------------
 
@@ -151,7 +152,7 @@ class Unwrapper:
                     logger.warning(
                         "the unit's clock restarted during the link gap (its timestamp is %.1f s "
                         "from where the host's clock puts it): the gap is timed by the host",
-                        abs(d0 - hint) / 32768.0,
+                        abs(d0 - hint) / CLOCK_HZ,
                     )
                     self.clock_restarts += 1
                     d0 = hint

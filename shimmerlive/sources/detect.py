@@ -19,11 +19,9 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
-from collections.abc import Iterator
-from typing import Any
 
 from shimmerlive.errors import InputError, UsageError
-from shimmerlive.sources.base import InputOptions, Source, SourceItem
+from shimmerlive.sources.base import InputOptions, Source
 
 logger = logging.getLogger(__name__)
 
@@ -126,9 +124,10 @@ def open_source(path: str, options: InputOptions | None = None) -> Source:
 
         if not path.lower().endswith(".mcap") and not _head(path, 8).startswith(MCAP_MAGIC):
             raise InputError(f"{path}: byte 0: not an MCAP recording (no MCAP magic)")
-        source = RecordingSource(path)
+        recording = RecordingSource(path)
         if opts.device:
-            source = OneDevice(source, opts.device)
+            recording.select(opts.device)
+        source = recording
     elif fmt == "consensys":
         from shimmerlive.sources.consensys import ConsensysSource
 
@@ -160,38 +159,3 @@ def open_source(path: str, options: InputOptions | None = None) -> Source:
 
         source = ResampledSource(source, opts.resample_hz)
     return source
-
-
-class OneDevice:
-    """One device of a recording (``--device``): its samples, gaps and events, and every
-    label (labels belong to the session, not to a unit)."""
-
-    def __init__(self, inner: Source, device: str) -> None:
-        names = [d.device for d in inner.devices]
-        if device not in names:
-            raise UsageError(
-                f"--device {device!r} is not in the recording {inner.path} "
-                f"({', '.join(names) or 'no devices'})"
-            )
-        self.inner = inner
-        self.device = device
-        self.path = inner.path
-        self.format = inner.format
-        self.devices = [d for d in inner.devices if d.device == device]
-        self.warnings = inner.warnings
-
-    @property
-    def total_samples(self) -> int | None:
-        recording = getattr(self.inner, "recording", None)
-        if recording is None:
-            return None
-        return sum(len(b) for b in recording.samples.get(self.device, ())) or None
-
-    def items(self) -> Iterator[SourceItem]:
-        for item in self.inner.items():
-            device = getattr(item, "device", None)
-            if device is None or device == self.device:
-                yield item
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.inner, name)

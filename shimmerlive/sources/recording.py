@@ -36,7 +36,7 @@ from mcap.stream_reader import get_chunk_data_stream
 from shimmerlive import recording_schema as rs
 from shimmerlive.device.link import LINK_EVENT_KINDS, LinkEvent, LinkReplay
 from shimmerlive.device.unit import StreamDecoder
-from shimmerlive.errors import ProtocolError, RecordingError
+from shimmerlive.errors import ProtocolError, RecordingError, UsageError
 from shimmerlive.records import (
     CHANNEL_UNITS,
     IMU_CHANNELS,
@@ -1032,6 +1032,17 @@ class RecordingSource:
         none), counted without decoding them."""
         return sum(_sample_count(self.recording, d.device) for d in self.devices) or None
 
+    def select(self, device: str) -> None:
+        """Replay only ``device`` (``--device``): its samples and link gaps, and every label
+        (labels belong to the session, not to a unit)."""
+        names = [d.device for d in self.devices]
+        if device not in names:
+            raise UsageError(
+                f"--device {device!r} is not in the recording {self.path} "
+                f"({', '.join(names) or 'no devices'})"
+            )
+        self.devices = [d for d in self.devices if d.device == device]
+
     @property
     def plan(self) -> Mapping[str, str]:
         """Per device, what is replayed: ``"raw"`` or ``"calibrated"``."""
@@ -1047,7 +1058,12 @@ class RecordingSource:
             elif mode == "calibrated":
                 streams.append(_split(self.recording.samples[info.device], self.max_block_samples))
         others: list[SourceItem] = [*self.recording.labels]
-        others += [e for e in self.recording.events if isinstance(e, LinkGap | MetronomeBeat)]
+        replayed = {d.device for d in self.devices}
+        others += [
+            e
+            for e in self.recording.events
+            if isinstance(e, MetronomeBeat) or (isinstance(e, LinkGap) and e.device in replayed)
+        ]
         others.sort(key=_item_time)
         streams.append(others)
         counter = itertools.count()

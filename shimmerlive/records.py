@@ -258,6 +258,22 @@ class Label:
     target_ppm: float | None = wire(6, None)  # the walk's target cadence (metronome)
     expected_distance_m: float | None = wire(7, None)  # the walk's expected distance
 
+    def same_label(self, other: Label) -> bool:
+        """The same label, perhaps in another state: a label comes once when it opens and again
+        when it closes (with ``end_s``), with the same text and start."""
+        return self.text == other.text and self.start_s == other.start_s
+
+
+def merge_label(labels: list[Label], label: Label) -> None:
+    """Add ``label`` to ``labels`` in place; an earlier state of the same label (its open
+    version) is replaced where it stood. Keeping both would leave the open one in force for
+    ever, and it would name every walk after it."""
+    for i, old in enumerate(labels):
+        if old.same_label(label):
+            labels[i] = label
+            return
+    labels.append(label)
+
 
 @dataclass(frozen=True, slots=True)
 class LinkGap:

@@ -47,3 +47,85 @@ def test_the_thesis_protocol_headless_gives_nine_walks_with_verdicts(tmp_path, c
     again = tmp_path / "again.json"
     assert main(["process", str(rec), "--report", str(again)]) == 0
     assert json.loads(again.read_text())["session"] == r["session"]
+
+
+#: stand 12 s, walk 16 m at 100 steps/min, stand 14 s, walk again, stand 8 s: the scenario and
+#: the protocol that follows it
+_PLAN = (("stand", 12), ("walk 1", 16), ("stand", 14), ("walk 2", 16), ("stand", 8))
+
+
+def _scenario_toml() -> str:
+    head = 'sample_rate_hz = 51.2\nseed = 3\n[sensor]\nplacement = "ankle"\nside = "right"\n'
+    segments = [
+        f'[[segment]]\nkind = "stand"\nseconds = {n}\n'
+        if what == "stand"
+        else f'[[segment]]\nkind = "walk"\nlabel = "{what}"\ncadence_ppm = 100\n'
+        f'path = [["straight", {n}]]\n'
+        for what, n in _PLAN
+    ]
+    return head + "".join(segments)
+
+
+def _protocol_toml() -> str:
+    steps = [
+        f'[[step]]\nkind = "baseline"\nseconds = {n}\n'
+        if what == "stand"
+        else f'[[step]]\nkind = "walk"\nlabel = "{what}"\ntarget_ppm = 100\n'
+        for what, n in _PLAN
+    ]
+    return 'name = "two"\n' + "".join(steps)
+
+
+def _late_or_early(monkeypatch, *, start_late_s: float, end_early_s: float) -> None:
+    """The operator's Next as the simulated subject is driven: each walk's step starts
+    ``start_late_s`` after the subject set off, and ends ``end_early_s`` before they stop."""
+    import shimmerlive.commands._protocol as protocol_module  # `live` imports it when it runs
+
+    exact = protocol_module.scenario_boundaries
+
+    def shifted(truth):
+        at = exact(truth)
+        return [t + (start_late_s if k % 2 == 0 else -end_early_s) for k, t in enumerate(at)]
+
+    monkeypatch.setattr(protocol_module, "scenario_boundaries", shifted)
+
+
+def _walk_rows(tmp_path, name):
+    scenario, protocol = tmp_path / "two.toml", tmp_path / "two-steps.toml"
+    scenario.write_text(_scenario_toml())
+    protocol.write_text(_protocol_toml())
+    report, rec = tmp_path / f"{name}.json", tmp_path / f"{name}.mcap"
+    code = main(
+        [
+            "live", "--simulate", str(scenario), "--protocol", str(protocol), "--headless",
+            "--speed", "40", "--report", str(report), "--record", str(rec),
+        ]
+    )  # fmt: skip
+    assert code == 0
+    again = tmp_path / f"{name}-again.json"
+    assert main(["process", str(rec), "--report", str(again)]) == 0
+    rows = [json.loads(p.read_text())["devices"][0]["walks"] for p in (report, again)]
+    return [[(w["label"], w["verdict"], " ".join(w["reasons"])) for w in r] for r in rows]
+
+
+def test_a_late_next_names_the_walk_and_does_not_count_its_first_steps_as_baseline_unrest(
+    tmp_path, monkeypatch
+):
+    # the walk's step starts 1.5 s after the subject set off: its label was once named after the
+    # baseline (whose open version stayed in force for ever) and its first steps were counted as
+    # the baseline's unrest
+    _late_or_early(monkeypatch, start_late_s=1.5, end_early_s=0.0)
+    live, processed = _walk_rows(tmp_path, "late")
+    assert live == [("walk 1", "valid", ""), ("walk 2", "valid", "")]
+    assert processed == live
+
+
+def test_a_baseline_that_began_while_the_subject_still_walked_is_flagged_live_and_offline(
+    tmp_path, monkeypatch
+):
+    # Next pressed 4 s before the subject stopped: the baseline before walk 2 holds walking
+    _late_or_early(monkeypatch, start_late_s=0.0, end_early_s=4.0)
+    live, processed = _walk_rows(tmp_path, "early")
+    assert [r[:2] for r in live] == [("walk 1", "valid"), ("walk 2", "attention")]
+    assert "the baseline before the walk was not still" in live[1][2]
+    assert processed == live  # a recording's baselines are checked as live ones are

@@ -126,6 +126,38 @@ def test_every_sample_event_stride_and_label_reaches_an_inlet() -> None:
         sink.close()
 
 
+def test_a_label_of_the_input_goes_out_when_the_samples_reach_it() -> None:
+    """A simulated scenario's walks are labels known at the start (no host time): each marker
+    goes out as its walk comes into force, stamped on the unit's clock, not all at once."""
+    sink = LslSink(listen_markers=False)
+    try:
+        sink.open(
+            RunContext(
+                (DeviceInfo("right", sample_rate_hz=RATE),), "default", {}, "p", "live",
+                live=True, session={"name": "t-due"},
+            )
+        )  # fmt: skip
+        sink.log_samples(_block("right", 0, 10))
+        labels = _resolve("Markers", "shimmerlive labels")
+        labels.open_stream(timeout=5.0)
+        imu = _resolve("IMU", "shimmerlive right")
+        imu.open_stream(timeout=5.0)
+        sink.log_item(Label("walk 2", 5.0))
+        sink.log_item(Label("walk 1", 2.0))
+        sink.log_samples(_block("right", 10, 100))  # up to 1.07 s: neither is in force
+        assert labels.pull_sample(timeout=0.5)[0] is None
+        sink.log_samples(_block("right", 110, 200))  # up to 3.02 s: walk 1
+        sink.log_samples(_block("right", 310, 300))  # up to 5.95 s: walk 2
+        got, stamps = _pull_all(labels, 2)
+        assert [x[0] for x in got] == ["walk 1", "walk 2"]
+        _, imu_stamps = _pull_all(imu, 600)
+        # on the samples' clock: 3 s apart, and walk 1 at 2.0 s of it (sample 10 is at 10 / RATE)
+        assert stamps[1] - stamps[0] == pytest.approx(3.0, abs=1e-6)
+        assert stamps[0] == pytest.approx(imu_stamps[0] + 2.0 - 10 / RATE, abs=1e-6)
+    finally:
+        sink.close()
+
+
 def test_source_id_falls_back_to_a_stable_name() -> None:
     assert imu_source_id(DeviceInfo("right", name="Shimmer_1F2C")) == "shimmerlive:Shimmer_1F2C"
     assert imu_source_id(DeviceInfo("right")) == "shimmerlive:right"
@@ -154,7 +186,7 @@ def test_external_markers_become_run_markers() -> None:
         queued = sink.take_markers()
         assert queued and queued[0].text == "trial 1"
         # its own label stream is not read back
-        sink.log_item(Label("own label", 0.0))
+        sink.log_item(Label("own label", 0.0, host_time_ns=time.time_ns()))
         time.sleep(0.5)
         assert all(m.text != "own label" for m in sink.take_markers() + received)
     finally:

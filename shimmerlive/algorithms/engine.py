@@ -55,6 +55,7 @@ from shimmerlive.records import (
     StancePhase,
     Stride,
     Walk,
+    merge_label,
 )
 
 logger = logging.getLogger(__name__)
@@ -409,7 +410,7 @@ class DefaultEngine:
             raise InputError(self._units_message(med, "median |acceleration|"))
 
     def add_label(self, label: Label) -> None:
-        self.labels.append(label)
+        merge_label(self.labels, label)
         self.splitter.add_label(label)
 
     def finish(self) -> EngineOutput:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from shimmerlive.records import Label, Stride, Walk
+from shimmerlive.records import Label, Stride, Walk, merge_label
 
 __all__ = ["WalkSettings", "WalkSplitter", "label_for", "summarise_walk"]
 
@@ -147,8 +147,8 @@ class WalkSplitter:
         return len(self.walks)
 
     def add_label(self, label: Label) -> None:
-        """A session label came into force."""
-        self.labels.append(label)
+        """A session label came into force, or closed (its open version is replaced)."""
+        merge_label(self.labels, label)
 
     def add_stride(
         self, stride: Stride, *, start_xy_m: tuple[float, float] | None = None

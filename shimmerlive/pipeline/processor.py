@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from shimmerlive.algorithms import DeviceResult, EngineOutput, GaitEngine, create_engine
-from shimmerlive.records import DeviceInfo, Label, LinkGap, SampleBlock, Stride
+from shimmerlive.records import DeviceInfo, Label, LinkGap, SampleBlock, Stride, merge_label
 
 logger = logging.getLogger(__name__)
 
@@ -54,7 +54,7 @@ class Processor:
     def feed(self, item: Label | LinkGap) -> None:
         """A label comes into force (every engine), or a link gap is noted."""
         if isinstance(item, Label):
-            self.labels.append(item)
+            merge_label(self.labels, item)
             for engine in self._engines.values():
                 engine.add_label(item)
         elif isinstance(item, LinkGap):

@@ -65,6 +65,7 @@ from shimmerlive.records import (
     UnitStatus,
     Walk,
     WalkSummary,
+    merge_label,
 )
 from shimmerlive.sinks.base import EXIT_CODES, OUTPUT_FAILED_EXIT, RunContext, RunEnd, RunItem, Sink
 from shimmerlive.sources.base import Source
@@ -81,6 +82,54 @@ STANDING_AT_END_S = 1.2
 
 #: the longest baseline whose samples are kept for its still check (the newest part)
 MAX_BASELINE_S = 120.0
+#: a baseline is judged still up to this long before the walk after it starts (the start of
+#: its first stride, the last mid-stance before the first toe off): a Next pressed a moment
+#: after the subject set off must not count the first steps as unrest in the baseline
+WALK_ONSET_MARGIN_S = 1.0
+#: the newest samples always kept for a baseline label that comes in after its start (a
+#: label is stamped with the sensor time it was set at, and reaches the processing thread a
+#: little later: much later with an emulated unit at many times real time)
+BASELINE_PREROLL_S = 10.0
+#: baselines whose samples are kept at once (the one a walk started from, and the next one,
+#: which may begin before the analysis has seen that walk end)
+KEPT_BASELINES = 2
+
+
+@dataclass
+class _KeptBaseline:
+    """A baseline label and its samples, per device (the newest :data:`MAX_BASELINE_S`)."""
+
+    label: Label
+    blocks: dict[str, list[SampleBlock]] = field(default_factory=dict)
+
+    def keeps(self, block: SampleBlock) -> bool:
+        end = self.label.end_s
+        return float(block.t_s[-1]) >= self.label.start_s and (
+            end is None or float(block.t_s[0]) <= end
+        )
+
+    def add(self, block: SampleBlock) -> None:
+        kept = self.blocks.setdefault(block.device, [])
+        kept.append(block)
+        while len(kept) > 1 and kept[-1].t_s[-1] - kept[1].t_s[0] > MAX_BASELINE_S:
+            kept.pop(0)
+
+    def check(self, device: str, until_s: float) -> StillCheck | None:
+        """The still check of the baseline's samples up to ``until_s`` (``None``: none)."""
+        lab = self.label
+        end = min(until_s, math.inf if lab.end_s is None else lab.end_s)
+        blocks = [
+            b.slice(
+                int(np.searchsorted(b.t_s, lab.start_s)),
+                int(np.searchsorted(b.t_s, end, side="right")),
+            )
+            for b in self.blocks.get(device, [])
+        ]
+        block = _join_blocks(device, [b for b in blocks if len(b)], MAX_BASELINE_S)
+        if block is None or end <= lab.start_s:
+            return None
+        return check_still(block, min_duration_s=min(1.0, 0.5 * (end - lab.start_s)))
+
 
 WalkAssessor = Callable[[Walk, Sequence[Stride], "WalkFacts"], WalkSummary]
 
@@ -313,8 +362,8 @@ class Run:
         self._rate_mark: dict[str, tuple[float, int]] = {}
         self._clip_log: dict[str, list[tuple[float, str, int]]] = {}
         self.clock = ClockMap()
-        self._baseline: dict[str, StillCheck | None] = {}
-        self._baseline_blocks: dict[str, list[SampleBlock]] | None = None
+        self._baselines: deque[_KeptBaseline] = deque(maxlen=KEPT_BASELINES)
+        self._preroll: dict[str, deque[SampleBlock]] = {}
         self._fatal: InputError | None = None
         self._beats: list[MetronomeBeat] = []
         self._finishing = False
@@ -782,11 +831,14 @@ class Run:
         if clipped and len(block):
             t_end = float(block.t_s[-1])
             self._clip_log.setdefault(dev, []).extend((t_end, ch, n) for ch, n in clipped.items())
-        if self._baseline_blocks is not None:
-            kept = self._baseline_blocks.setdefault(dev, [])
-            kept.append(block)
-            while len(kept) > 1 and kept[-1].t_s[-1] - kept[1].t_s[0] > MAX_BASELINE_S:
-                kept.pop(0)
+        if len(block):
+            for baseline in self._baselines:
+                if baseline.keeps(block):
+                    baseline.add(block)
+            preroll = self._preroll.setdefault(dev, deque())
+            preroll.append(block)
+            while float(block.t_s[-1]) - float(preroll[0].t_s[-1]) > BASELINE_PREROLL_S:
+                preroll.popleft()
         with self._status_lock:
             st = self._status
             st.samples[dev] = st.samples.get(dev, 0) + len(block)
@@ -817,7 +869,7 @@ class Run:
         if isinstance(item, Label | LinkGap):
             self._flush_engine()
         if isinstance(item, Label):
-            self._labels = [lab for lab in self._labels if not _same_label(lab, item)] + [item]
+            merge_label(self._labels, item)
             self.processor.feed(item)
             self._note_label(item)
         elif isinstance(item, MetronomeBeat):
@@ -834,29 +886,29 @@ class Run:
         self._to_sinks("log_item", item)
 
     def _note_label(self, label: Label) -> None:
-        """A baseline's samples are kept while it is open and checked for stillness when it
-        closes; the check stands for the walk that follows."""
+        """A baseline's samples are kept from its start to its end, whether the label comes
+        open (live) or already closed (a recording); the walk after it is told whether it was
+        still (:meth:`_baseline_before`)."""
         if label.kind != "baseline":
             return
-        if label.end_s is None:
-            self._baseline_blocks = {}
-            return
-        kept, self._baseline_blocks = self._baseline_blocks or {}, None
-        for info in self.devices:
-            blocks = [  # the baseline's own samples (the walk after it may have begun)
-                b.slice(
-                    int(np.searchsorted(b.t_s, label.start_s)),
-                    int(np.searchsorted(b.t_s, label.end_s, side="right")),
-                )
-                for b in kept.get(info.device, [])
-            ]
-            block = _join_blocks(info.device, [b for b in blocks if len(b)], MAX_BASELINE_S)
-            if block is None:
-                self._baseline[info.device] = None
-                continue
-            self._baseline[info.device] = check_still(
-                block, min_duration_s=min(1.0, 0.5 * (label.end_s - label.start_s))
-            )
+        for baseline in self._baselines:
+            if baseline.label.same_label(label):
+                baseline.label = label  # it closed
+                return
+        baseline = _KeptBaseline(label)
+        for blocks in self._preroll.values():  # its samples that came before it did
+            for block in blocks:
+                if baseline.keeps(block):
+                    baseline.add(block)
+        self._baselines.append(baseline)
+
+    def _baseline_before(self, device: str, walk: Walk) -> StillCheck | None:
+        """The still check of the latest baseline begun before ``walk``, over its samples up to
+        :data:`WALK_ONSET_MARGIN_S` before the walk's start."""
+        before = [b for b in self._baselines if b.label.start_s < walk.start_s]
+        if not before:
+            return None
+        return before[-1].check(device, walk.start_s - WALK_ONSET_MARGIN_S)
 
     def _walk_ended(self, device: str, walk: Walk) -> None:
         if self.assess_walk is None or self.processor is None:
@@ -869,7 +921,7 @@ class Run:
                 lost += gap.lost_samples
                 gaps += 1
         clipped = self._clipped_between(device, walk.start_s, walk.end_s)
-        baseline = self._baseline.get(device)
+        baseline = self._baseline_before(device, walk)
         info = next((d for d in self.devices if d.device == device), None)
         # closed by the end of the input while the unit was not standing (its last stance is no
         # longer than a walking stance, or ended before the walk's last stride): cut short. A
@@ -1081,10 +1133,6 @@ def _join(blocks: Sequence[SampleBlock]) -> SampleBlock:
         first.units,
         host,
     )
-
-
-def _same_label(a: Label, b: Label) -> bool:
-    return a.text == b.text and a.start_s == b.start_s
 
 
 def _label_in_force(labels: Sequence[Label], last_t_s: Mapping[str, float]) -> Label | None:

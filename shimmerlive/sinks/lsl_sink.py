@@ -158,6 +158,10 @@ class LslSink(Sink):
         self._session = ""
         self.samples_pushed: dict[str, int] = {}
         self._labels_pushed: set[tuple[str, float]] = set()
+        # labels of the input that are not in force yet (a simulated scenario's walks are all
+        # known at the start): each goes out when the samples reach its start
+        self._due: list[Label] = []
+        self._newest_t_s = -math.inf
         # LSL time = host wall time + this offset (both clocks read together once)
         self._wall_to_lsl = self._lsl.local_clock() - time.time()
 
@@ -197,6 +201,9 @@ class LslSink(Sink):
         stamps = self._lsl_times(block.device, np.asarray(block.t_s, dtype=float), block)
         outlet.push_chunk(data, stamps.tolist())
         self.samples_pushed[block.device] = self.samples_pushed.get(block.device, 0) + len(block)
+        self._newest_t_s = max(self._newest_t_s, float(block.t_s[-1]))
+        while self._due and self._due[0].start_s <= self._newest_t_s:
+            self._push_label(self._due.pop(0))
 
     def log_output(self, device: str, out: EngineOutput) -> None:
         from shimmerlive.report import stride_dict
@@ -230,8 +237,15 @@ class LslSink(Sink):
             if key in self._labels_pushed:
                 return
             self._labels_pushed.add(key)
-            stamp = self._label_time(item)
-            self._labels.push_sample([item.text], stamp)
+            if not item.host_time_ns and item.start_s > self._newest_t_s:
+                self._due.append(item)
+                self._due.sort(key=lambda lab: lab.start_s)
+                return
+            self._push_label(item)
+
+    def _push_label(self, label: Label) -> None:
+        if self._labels is not None:
+            self._labels.push_sample([label.text], self._label_time(label))
 
     def finish(self, end: RunEnd) -> None:
         _ = end

@@ -9,10 +9,11 @@ Each command lives in ``shimmerlive/commands/<name>.py`` and exposes
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 from shimmerlive import __version__
 from shimmerlive.errors import ShimmerliveError
@@ -68,6 +69,31 @@ class _TerminalFormatter(logging.Formatter):
         return f"shimmerlive: {record.levelname.lower()}: {record.getMessage()}{more}"
 
 
+class _NoPandas:
+    """An import finder for which pandas is not installed."""
+
+    def find_spec(self, name: str, path: object = None, target: object = None) -> None:
+        if name == "pandas":
+            raise ModuleNotFoundError("shimmerlive's commands do not use pandas", name=name)
+
+
+@contextlib.contextmanager
+def _pandas_hidden() -> Iterator[None]:
+    """No command uses pandas, but pyarrow (under Rerun) imports it when it is installed (the
+    dev tools bring it) to ask whether each Python list it converts is a pandas object: 0.2 s,
+    a sixth of ``process --save`` of a 12-minute session (docs/dependencies.md). While a
+    command runs, pandas is not importable, unless something imported it before."""
+    if "pandas" in sys.modules:
+        yield
+        return
+    finder = _NoPandas()
+    sys.meta_path.insert(0, finder)
+    try:
+        yield
+    finally:
+        sys.meta_path.remove(finder)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -85,7 +111,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     try:
-        return int(args.func(args) or 0)
+        with _pandas_hidden():
+            return int(args.func(args) or 0)
     except ShimmerliveError as exc:
         print(f"shimmerlive: error: {exc}", file=sys.stderr)  # noqa: T201
         return exc.exit_code

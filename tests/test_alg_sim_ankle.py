@@ -100,3 +100,45 @@ def test_ankle_incremental_equals_batch() -> None:
     one = run([0, n])
     many = run(edges)
     assert one[0] and one == many
+
+
+def _run_ankle(sim, settings=None) -> DefaultEngine:
+    eng = DefaultEngine(
+        DeviceInfo(device="right", placement="ankle", sample_rate_hz=sim.sample_rate_hz), settings
+    )
+    n = len(sim.t_s)
+    step = round(sim.sample_rate_hz)
+    for a in range(0, n, step):
+        b = min(n, a + step)
+        ch = {k: sim.channels[k][a:b] for k in ("accel_ln", "accel_wr", "gyro")}
+        eng.update(SampleBlock("right", sim.t_s[a:b], np.arange(a, b), ch))
+    eng.finish()
+    return eng
+
+
+def test_the_sensor_height_above_the_ankle_is_learnt_from_the_walk() -> None:
+    # a unit strapped 15 cm above the joint, not the 8 cm the engine starts from: walking at
+    # 110 steps/min, the shank's turn in mid-stance tells the height, and the strides come out
+    # right instead of 3-8 cm short (docs/algorithms.md, "the ankle's lever arm")
+    from shimmerlive.sim import GaitParameters
+
+    scenario = parse_scenario(
+        SCENARIO.replace("cadence_ppm = 85", "cadence_ppm = 110").replace(
+            '[["straight", 8], ["turn", 180], ["straight", 8]]', '[["straight", 40]]'
+        )
+    )
+    sim = simulate(scenario, rate_hz=102.4, params=GaitParameters(shank_sensor_height_m=0.15))
+    learnt, fixed = _run_ankle(sim), _run_ankle(sim, {"lever_arm_estimate": False})
+    assert fixed.lever_arm_m == 0.08 and learnt.settings["zupt_lever_arm_m"] == learnt.lever_arm_m
+    assert 0.12 < learnt.lever_arm_m < 0.17
+    truth = [s.length_m for s in sim.truth.strides]
+
+    def bias(eng: DefaultEngine) -> float:
+        got = [
+            min(eng.strides, key=lambda s: abs(s.end_s - t.end_s)).length_m
+            for t in sim.truth.strides
+        ]
+        return float(np.mean(np.subtract(got, truth)))
+
+    assert bias(fixed) < -0.04  # the fixed 8 cm: every stride short
+    assert abs(bias(learnt)) < 0.5 * abs(bias(fixed))

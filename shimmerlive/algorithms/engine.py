@@ -32,6 +32,7 @@ from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, GrowableArrays,
 from shimmerlive.algorithms.contacts import ContactParams, find_contacts
 from shimmerlive.algorithms.gait_params import stance_time_s, stride_shape_fields
 from shimmerlive.algorithms.ins import Ins, InsNoise, SegmentResult, StanceMeasurement, yaw_between
+from shimmerlive.algorithms.lever import LeverArmEstimate
 from shimmerlive.algorithms.walks import WalkSettings, WalkSplitter, label_for
 from shimmerlive.algorithms.zupt import (
     Baseline,
@@ -110,6 +111,9 @@ class DefaultSettings:
     # filter measurements
     zupt_sigma_mps: float = 0.02
     zupt_lever_arm_m: float = -1.0
+    lever_arm_estimate: bool = True
+    lever_arm_prior_weight: float = 20.0
+    lever_arm_stances: int = 30
     gravity_sigma_mps2: float = 0.3
     zaru_sigma_dps: float = 0.05
     zaru_max_dps: float = 3.0
@@ -193,6 +197,12 @@ class DefaultEngine:
         if lever < 0:
             lever = _LEVER_BY_PLACEMENT.get(info.placement.strip().lower(), 0.0)
         self.lever_arm_m = lever
+        self.lever = LeverArmEstimate(
+            lever,
+            prior_weight=self.s.lever_arm_prior_weight,
+            stances=self.s.lever_arm_stances,
+            gravity_mps2=self.s.gravity_mps2,
+        )
         self._contact_params = ContactParams(
             info.placement,
             self.s.event_min_swing_rate_dps,
@@ -608,9 +618,12 @@ class DefaultEngine:
             heading_sigma_deg=s.hdr_sigma_deg if (s.heading_drift_reduction and walking) else None,
             heading_gate_deg=s.hdr_gate_deg,
         )
+        ba = self.ins.ba.copy()
         seg = self.ins.segment(t, acc, gyr, meas)
         self._poses(seg, a, out)
         m_rel = min(max(ev.mid - a, 0), len(t) - 1)
+        if walking and meas.lever_arm_m > 0 and s.lever_arm_estimate:
+            self.lever_arm_m = self.lever.add(seg, acc, ba, (wa, wb), m_rel)
         if walking:
             self._stride(seg, m_rel, ev, out)
         else:

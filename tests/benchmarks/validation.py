@@ -1021,8 +1021,8 @@ def main() -> int:
         parts.append(
             "### (b) Ankle variants the engine does not assume\n\n"
             f"Ankle, level mount, the left-turning rectangle, {seed_text}. Each variant changes "
-            "only the simulated shank or heel strike; the engine keeps its defaults (lever arm "
-            f"8 cm).\n\n"
+            "only the simulated shank or heel strike; the engine keeps its defaults (its lever "
+            "arm starts at 8 cm and is learnt from the walk).\n\n"
             + markdown_table(
                 [
                     "variant",

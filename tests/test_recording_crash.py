@@ -119,3 +119,40 @@ def test_data_reaches_the_file_when_writes_pause(tmp_path: Path) -> None:
     seq, warnings = _samples(path)
     assert seq.shape[0] == 50
     assert "was not closed" in warnings[0]
+
+
+def test_a_disk_that_fills_mid_write_still_leaves_a_recording_with_its_footer(tmp_path):
+    """A full disk takes part of a write and refuses the rest. Through a buffered file, the rest
+    stayed in the buffer and every seek of the salvage tried it again and failed, so the run
+    kept only NAME.part (seen on a 150 kB tmpfs); the recorder writes unbuffered."""
+    import errno
+    import io
+
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    from shimmerlive.sinks.recorder_sink import SalvageableFile
+
+    class FullDisk(io.FileIO):
+        room = 20_000
+
+        def write(self, b):  # type: ignore[override]
+            left = self.room - self.tell()
+            if left <= 0:
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return super().write(bytes(b)[:left])
+
+    path = tmp_path / "full.mcap"
+    buffered = io.BufferedRandom(FullDisk(path, "w+b"))
+    out = SalvageableFile(buffered, str(path))
+    writer = Writer(out, chunk_size=2048)
+    writer.start(profile="test")
+    channel = writer.register_channel("c", "json", writer.register_schema("s", "jsonschema", b"{}"))
+    with pytest.raises(OSError):
+        for i in range(5000):
+            writer.add_message(channel, i, b'{"sample": %d, "pad": "%s"}' % (i, b"x" * 40), i)
+    kept = out.salvage()
+    buffered.close()  # nothing is left in its buffer to fail the close
+    assert 0 < kept < FullDisk.room
+    with path.open("rb") as f:
+        assert sum(1 for _ in make_reader(f).iter_messages()) > 100

@@ -53,7 +53,11 @@ class SalvageableFile:
     """
 
     def __init__(self, raw: Any, name: str = "") -> None:
-        self._raw = raw
+        # writes go to the unbuffered file under a buffered one: a write that fails half way
+        # (a full disk) would leave its rest in the buffer, and every later seek, truncate and
+        # flush would try it again and fail, the salvage's as well
+        raw.flush()
+        self._raw = getattr(raw, "raw", raw)
         self.name = name
         self._pos = raw.tell()
         self._boundaries: list[int] = [self._pos]
@@ -62,16 +66,24 @@ class SalvageableFile:
     def write(self, data: bytes | bytearray | memoryview) -> int:
         if self.failed:
             raise OSError("the recording stopped after an earlier write error")
+        size = memoryview(data).nbytes
         try:
-            n = self._raw.write(data)
-            self._raw.flush()  # errors surface here, at this record boundary
+            self._write_all(data)
         except OSError:
             self.failed = True
             raise
-        self._pos += len(data)
+        self._pos += size
         self._boundaries.append(self._pos)
         del self._boundaries[:-64]
-        return n if n is not None else len(data)
+        return size
+
+    def _write_all(self, data: bytes | bytearray | memoryview) -> None:
+        view = memoryview(data).cast("B")
+        while view:  # an unbuffered write may take part of it
+            n = self._raw.write(view)
+            if not n:
+                raise OSError("the recording's file took no bytes")
+            view = view[n:]
 
     def tell(self) -> int:
         return self._pos
@@ -94,8 +106,7 @@ class SalvageableFile:
             try:
                 self._raw.seek(offset)
                 self._raw.truncate(offset)
-                self._raw.write(tail)
-                self._raw.flush()
+                self._write_all(tail)
                 os.fsync(self._raw.fileno())
             except OSError:
                 continue

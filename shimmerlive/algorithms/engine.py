@@ -196,7 +196,6 @@ class DefaultEngine:
         lever = self.s.zupt_lever_arm_m
         if lever < 0:
             lever = _LEVER_BY_PLACEMENT.get(info.placement.strip().lower(), 0.0)
-        self.lever_arm_m = lever
         self.lever = LeverArmEstimate(
             lever,
             prior_weight=self.s.lever_arm_prior_weight,
@@ -298,6 +297,11 @@ class DefaultEngine:
         self._still_run = 0  # samples of the still run in progress (T below gamma_min)
         self._floor_from = -(10**9)  # the stance floor looks no further back than this sample
         self._ready = True
+
+    @property
+    def lever_arm_m(self) -> float:
+        """The sensor's height above the stance pivot in use (learnt on the ankle, m)."""
+        return self.lever.value
 
     @property
     def settings(self) -> Mapping[str, Any]:
@@ -623,7 +627,7 @@ class DefaultEngine:
         self._poses(seg, a, out)
         m_rel = min(max(ev.mid - a, 0), len(t) - 1)
         if walking and meas.lever_arm_m > 0 and s.lever_arm_estimate:
-            self.lever_arm_m = self.lever.add(seg, acc, ba, (wa, wb), m_rel)
+            self.lever.add(seg, acc, ba, (wa, wb), m_rel)
         if walking:
             self._stride(seg, m_rel, ev, out)
         else:

@@ -49,9 +49,7 @@ class LeverArmEstimate:
         self.prior_weight = prior_weight
         self.g = gravity_mps2
         self.value = prior_m
-        self.used = 0
-        self.left_out = 0
-        self._sums: deque[tuple[float, float]] = deque(maxlen=max(1, stances))
+        self._lines: deque[tuple[float, float]] = deque(maxlen=max(1, stances))  # (L, weight)
 
     def add(
         self,
@@ -69,7 +67,7 @@ class LeverArmEstimate:
         # 204.8 Hz are mostly the gyro's noise and counts, which would pull the line to 0
         k = max(1, round(DIFF_S / float(t[-1] - t[-2]))) if len(t) > 1 else 1
         lo, hi = max(k, window[0]), window[1] - k
-        if hi - lo < 2 or self.prior_m <= 0:
+        if hi - lo < 2:
             return self.value
         w, R = seg.rate_body_rps, seg.rotation
         wk = w[lo:hi]
@@ -86,32 +84,24 @@ class LeverArmEstimate:
         n = len(au)
         s = float(np.einsum("ij,ij->", au, b)) / n
         q = float(np.einsum("ij,ij->", au, au)) / n
-        if not q > 0 or not 0.0 <= s / q <= MAX_LEVER_M:
-            self.left_out += 1
-            return self.value
-        self.used += 1
-        self._sums.append((s / q, q))
-        self.value = self._pooled()
+        if q > 0 and 0.0 <= s / q <= MAX_LEVER_M:
+            self._lines.append((s / q, q))
+            self.value = self._pooled()
         return self.value
 
     def _pooled(self) -> float:
         """The weighted mean of the stances' estimates and the prior, each stance's weight capped
-        at :data:`WEIGHT_CAP` medians, leaving out the stances more than :data:`OUTLIER_M` from
-        the weighted median."""
-        # no stance weighs more than WEIGHT_CAP × the stances' median weight: a stance whose
-        # window caught a jolt (the last step into standing) has a strong but wrong line
-        cap = WEIGHT_CAP * float(np.median([q for _, q in self._sums]))
-        stances = [(v, min(q, cap)) for v, q in self._sums]
-        points = [(self.prior_m, self.prior_weight), *stances]
-        order = sorted(points)
-        half = 0.5 * sum(q for _, q in order)
-        acc = 0.0
-        median = order[-1][0]
-        for value, q in order:
-            acc += q
-            if acc >= half:
-                median = value
-                break
-        kept = [(v, q) for v, q in stances if abs(v - median) <= OUTLIER_M]
-        total_q = self.prior_weight + sum(q for _, q in kept)
-        return (self.prior_weight * self.prior_m + sum(v * q for v, q in kept)) / total_q
+        at :data:`WEIGHT_CAP` medians (a window that caught a jolt, such as the last step into
+        standing, has a strong but wrong line), leaving out the stances more than
+        :data:`OUTLIER_M` from the weighted median."""
+        lines = np.array(self._lines)
+        value = np.append(lines[:, 0], self.prior_m)
+        weight = np.append(
+            np.minimum(lines[:, 1], WEIGHT_CAP * np.median(lines[:, 1])), self.prior_weight
+        )
+        order = np.argsort(value, kind="stable")
+        cum = np.cumsum(weight[order])
+        median = value[order][np.searchsorted(cum, 0.5 * cum[-1])]
+        kept = np.abs(value - median) <= OUTLIER_M
+        kept[-1] = True  # the prior always counts
+        return float(value[kept] @ weight[kept] / weight[kept].sum())

@@ -31,6 +31,7 @@ sink opened.
 
 from __future__ import annotations
 
+import bisect
 import json
 import logging
 import math
@@ -238,8 +239,7 @@ class LslSink(Sink):
                 return
             self._labels_pushed.add(key)
             if not item.host_time_ns and item.start_s > self._newest_t_s:
-                self._due.append(item)
-                self._due.sort(key=lambda lab: lab.start_s)
+                bisect.insort(self._due, item, key=lambda lab: lab.start_s)
                 return
             self._push_label(item)
 

@@ -73,3 +73,27 @@ def test_real_walk_strides_and_lengths(walk: dict, side: str) -> None:
     assert np.mean(np.abs(verr)) < 0.05
     assert len(res.walks) == 1
     assert res.walks[0].step_frequency_ppm == pytest.approx(109.0, abs=4.0)
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_thesis_preset_stride_times_survive_the_buffer_trim(walk: dict, side: str) -> None:
+    """A stride starts where the one before it ended, even when a long swing let the buffers
+    drop the sample of its start (the thesis preset read that time from a row no longer
+    buffered: uninitialised memory, 1e-322 s in one run and 5e-312 s in the next)."""
+    from shimmerlive.algorithms import create_engine
+
+    acc, gyr, _ = walk[side]
+    fs = FS_RAW / 4
+    t = np.arange(len(acc)) / fs
+    eng = create_engine("thesis", DeviceInfo(device=side, placement="foot", sample_rate_hz=fs))
+    for a in range(0, len(t), 64):
+        b = min(len(t), a + 64)
+        eng.update(
+            SampleBlock(side, t[a:b], np.arange(a, b), {"accel_wr": acc[a:b], "gyro": gyr[a:b]})
+        )
+    eng.finish()
+    strides = eng.result().strides
+    assert len(strides) > 5
+    for before, after in zip(strides, strides[1:], strict=False):
+        assert after.start_s == before.end_s
+    assert all(t[0] <= s.start_s < s.end_s <= t[-1] for s in strides)

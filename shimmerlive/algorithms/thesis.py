@@ -340,7 +340,9 @@ class ThesisEngine:
         self._bias = np.zeros(3)  # deg/s
         self._gravity = s.gravity_mps2 or STANDARD_GRAVITY_MPS2
         self._stance: _Stance | None = None
-        self._prev_leave: tuple[int, tuple[float, float, float]] | None = None
+        # the last stance's leave anchor: its sample, its time (the sample may be trimmed
+        # from the buffers before the next stride closes) and the position there
+        self._prev_leave: tuple[int, float, tuple[float, float, float]] | None = None
         self._swing_start: int | None = None
         self._swing_g0 = 0.0
         self._anchor_due: int | None = None
@@ -766,7 +768,11 @@ class ThesisEngine:
         )
 
     def _time(self, i: int) -> float:
-        return float(self._t[i - self._b0])
+        r = i - self._b0
+        if not 0 <= r < self._n - self._b0:
+            # a negative row would read another row (or one never written) without a sound
+            raise RuntimeError(f"thesis preset: sample {i} is no longer buffered")
+        return float(self._t[r])
 
     def _stance_start(self, i: int, out: EngineOutput) -> None:
         speed, count = math.nan, 0
@@ -811,7 +817,7 @@ class ThesisEngine:
             if leave != st.enter_anchor:
                 self._event("mid_stance", leave, out)
             st.end = i
-            self._prev_leave = (leave, st.pos)
+            self._prev_leave = (leave, self._time(leave), st.pos)
             self._add_stance_phase(st.start_s, i, out)
             if not self.trajectory:
                 self.trajectory.append((self._time(leave), st.pos[0], st.pos[1]))
@@ -829,15 +835,15 @@ class ThesisEngine:
 
     def _emit_stride(
         self,
-        prev: tuple[int, tuple[float, float, float]],
+        prev: tuple[int, float, tuple[float, float, float]],
         anchor: int,
         st: _Stance,
         out: EngineOutput,
     ) -> None:
-        p_idx, p_pos = prev
+        _, t0, p_pos = prev
         dx, dy = st.pos[0] - p_pos[0], st.pos[1] - p_pos[1]
         length = math.hypot(dx, dy)
-        t0, t1 = self._time(p_idx), self._time(anchor)
+        t1 = self._time(anchor)
         duration = t1 - t0
         if self._s.velocity_definition == "stride":
             velocity = length / duration if duration > 0 else math.nan

@@ -213,10 +213,14 @@ class Stride:
         return 120.0 / self.duration_s if self.duration_s > 0 else float("nan")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Pose:
     """Orientation (unit quaternion w, x, y, z; sensor to ENU navigation frame) and position
-    (m, ENU) of one device at sensor time ``t_s``."""
+    (m, ENU) of one device at sensor time ``t_s``.
+
+    Not frozen, unlike the other records: the engine makes one for every third sample, and a
+    frozen dataclass's ``__init__`` (``object.__setattr__`` per field) costs 4× a plain one
+    (1.1 against 0.3 µs; 3 % of the engine's time). Nothing changes a pose once made."""
 
     device: str
     t_s: float

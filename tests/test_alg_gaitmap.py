@@ -4,6 +4,7 @@ decimated to the Shimmer's 51.2 Hz. Regression bounds are looser than the benchm
 from __future__ import annotations
 
 import csv
+import itertools
 
 import numpy as np
 import pytest
@@ -94,6 +95,6 @@ def test_thesis_preset_stride_times_survive_the_buffer_trim(walk: dict, side: st
     eng.finish()
     strides = eng.result().strides
     assert len(strides) > 5
-    for before, after in zip(strides, strides[1:], strict=False):
+    for before, after in itertools.pairwise(strides):
         assert after.start_s == before.end_s
     assert all(t[0] <= s.start_s < s.end_s <= t[-1] for s in strides)

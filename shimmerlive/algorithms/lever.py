@@ -22,7 +22,9 @@ not a pivot about a still joint (a step on the spot, a shuffle) and is left out.
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from collections import deque
+from itertools import accumulate
 
 import numpy as np
 
@@ -79,7 +81,11 @@ class LeverArmEstimate:
         fix = seg.end_rotation @ R[-1].T
         up = fix[2] @ R[lo:hi]  # the vertical in the sensor's axes, sample by sample
         u = fix[2] @ R[mid]
-        au = np.cross(alpha, u) + np.cross(wk, np.cross(wk, u))
+        ux, uy, uz = u.tolist()
+        # α × u + ω × (ω × u) = α [u]× + ω (ω·u) − u |ω|²
+        au = alpha @ np.array([[0.0, -uz, uy], [uz, 0.0, -ux], [-uy, ux, 0.0]])
+        au += wk * (wk @ u)[:, None]
+        au -= u * np.einsum("ij,ij->i", wk, wk)[:, None]
         b = acc[lo:hi] - ba - self.g * up  # acceleration, sensor axes
         n = len(au)
         s = float(np.einsum("ij,ij->", au, b)) / n
@@ -94,14 +100,16 @@ class LeverArmEstimate:
         at :data:`WEIGHT_CAP` medians (a window that caught a jolt, such as the last step into
         standing, has a strong but wrong line), leaving out the stances more than
         :data:`OUTLIER_M` from the weighted median."""
-        lines = np.array(self._lines)
-        value = np.append(lines[:, 0], self.prior_m)
-        weight = np.append(
-            np.minimum(lines[:, 1], WEIGHT_CAP * np.median(lines[:, 1])), self.prior_weight
-        )
-        order = np.argsort(value, kind="stable")
-        cum = np.cumsum(weight[order])
-        median = value[order][np.searchsorted(cum, 0.5 * cum[-1])]
-        kept = np.abs(value - median) <= OUTLIER_M
-        kept[-1] = True  # the prior always counts
-        return float(value[kept] @ weight[kept] / weight[kept].sum())
+        # in plain Python: at most a few tens of numbers, for which numpy's calls cost more
+        # than the arithmetic
+        ws = sorted(q for _, q in self._lines)
+        m = len(ws)
+        cap = WEIGHT_CAP * (ws[m // 2] if m % 2 else 0.5 * (ws[m // 2 - 1] + ws[m // 2]))
+        pairs = [(v, min(q, cap)) for v, q in self._lines]
+        pairs.append((self.prior_m, self.prior_weight))
+        ordered = sorted(pairs, key=lambda p: p[0])
+        cum = list(accumulate(q for _, q in ordered))
+        median = ordered[bisect_left(cum, 0.5 * cum[-1])][0]
+        kept = [p for p in pairs[:-1] if abs(p[0] - median) <= OUTLIER_M]
+        kept.append(pairs[-1])  # the prior always counts
+        return sum(v * q for v, q in kept) / sum(q for _, q in kept)

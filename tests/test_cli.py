@@ -293,6 +293,9 @@ def test_device_picks_one_unit_of_a_recording_and_an_unknown_one_is_named(capsys
     assert [d["id"] for d in devices] == ["left_sensor"] and devices[0]["strides"]
     code, _, err = _run(capsys, "process", str(rec), "--device", "middle")
     assert code == 2 and "'middle' is not in the recording" in err and "left_sensor" in err
+    # the same mistake on the CSV the recording was made from is the same kind of error
+    code, _, err = _run(capsys, "process", csv_in, "--rate", "204.8", "--device", "middle")
+    assert code == 2 and "--device middle is not one of the devices" in err and "left_sensor" in err
 
 
 def test_every_input_is_there_before_the_first_is_analysed(capsys, tmp_path, demo_recording):

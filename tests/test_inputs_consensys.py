@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shimmerlive.errors import InputError
+from shimmerlive.errors import InputError, UsageError
 from shimmerlive.sources.base import InputOptions
 from shimmerlive.sources.consensys import ConsensysSource, split_column_name
 from shimmerlive.sources.detect import detect_format, open_source
@@ -134,7 +134,7 @@ def test_several_devices_with_underscores_in_one_file(tmp_path):
     # --device picks one device of a multi-device file
     one = open_source(src.path, InputOptions(device="Left_Foot_2"))
     assert [d.device for d in one.devices] == ["Left_Foot_2"]
-    with pytest.raises(InputError, match="--device Right is not one of the devices"):
+    with pytest.raises(UsageError, match="--device Right is not one of the devices"):
         open_source(src.path, InputOptions(device="Right"))
 
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shimmerlive.errors import InputError
+from shimmerlive.errors import InputError, UsageError
 from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, FloatArray
 from shimmerlive.sources.base import InputOptions, SourceItem
 from shimmerlive.sources.generic_csv import (
@@ -261,7 +261,7 @@ def _read(path: str, options: InputOptions, warnings: list[str]) -> list[DeviceA
     device_names = list(dict.fromkeys(c.device for c in numeric))
     if options.device and len(device_names) > 1:
         if options.device not in device_names:
-            raise InputError(
+            raise UsageError(
                 f"{path}: --device {options.device} is not one of the devices in the file "
                 f"({', '.join(device_names)})"
             )

@@ -672,7 +672,7 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
     if options.device and len(selections) > 1:
         chosen = [s for s in selections if s[0] == options.device]
         if not chosen:
-            raise InputError(
+            raise UsageError(
                 f"{path}: --device {options.device} is not one of the devices in the file "
                 f"({', '.join(s[0] for s in selections)})"
             )

@@ -12,7 +12,9 @@ import argparse
 import contextlib
 import importlib
 import logging
+import signal
 import sys
+import threading
 from collections.abc import Iterator, Sequence
 
 from shimmerlive import __version__
@@ -94,9 +96,26 @@ def _pandas_hidden() -> Iterator[None]:
         sys.meta_path.remove(finder)
 
 
+def _interruptible() -> None:
+    """Ctrl-C (SIGINT) stops a command even when it was started with SIGINT ignored, as a
+    script's background job is (bash without job control): a run already takes SIGINT as
+    "stop and finish the files" once it has started, and this makes the moments before that
+    agree (a SIGINT there was lost and the run went on)."""
+    if (
+        threading.current_thread() is threading.main_thread()
+        and signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    ):
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    _interruptible()
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("shimmerlive: interrupted", file=sys.stderr)  # noqa: T201
+        return 130
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # the terminal's lines read as the command's own ("shimmerlive: warning: …"); with -v the
     # logger's name says which part spoke

@@ -107,6 +107,7 @@ class RunOptions:
         if not self.simulate and len(set(ports)) != len(ports):
             raise UsageError("the same port is chosen twice")
         check_speed(self.speed)
+        check_rate(self.rate_hz)
         if not (0 < self.reconnect_for_s < float("inf")):
             raise UsageError("--reconnect-for must be a positive number of seconds")
         if self.duration_s is not None and not (0 < self.duration_s < float("inf")):
@@ -125,6 +126,22 @@ class RunOptions:
 
 
 MAX_SPEED = 1000.0
+
+
+def check_rate(rate_hz: float | None, *, flag: str = "--rate") -> None:
+    """A sampling rate a Shimmer3 can be set to (UsageError, exit 2, otherwise)."""
+    from shimmerlive.device.protocol import CLOCK_HZ, sampling_divider
+
+    if rate_hz is None:
+        return
+    try:
+        sampling_divider(rate_hz)
+    except ValueError:
+        raise UsageError(
+            f"{flag} {rate_hz:g}: a Shimmer3 samples at more than 0.5 Hz (32768 Hz over a "
+            f"divider of at most 65535) and at most {CLOCK_HZ} Hz; give a rate in that range "
+            "(e.g. 51.2, 102.4 or 204.8)"
+        ) from None
 
 
 def check_speed(speed: float | None, *, flag: str = "--speed") -> None:

@@ -70,11 +70,14 @@ class PendingFile:
                 ) from None
             os.close(fd)
             logger.warning(
-                "%s: an earlier run that did not finish left %s; it is kept as %s (it can be "
-                "processed as it is)",
+                "%s: an earlier run that did not finish left %s; it is kept as %s (%s)",
                 self.path,
                 os.path.basename(self.temp),
                 aside,
+                "it can be processed as it is: shimmerlive process " + aside
+                if self.path.lower().endswith(".mcap")
+                else "what that run wrote before it ended, incomplete; its .mcap recording, "
+                "if it made one, holds everything",
             )
             fd = self._open_locked()
         os.ftruncate(fd, 0)
@@ -154,9 +157,33 @@ def write_atomically(path: str | os.PathLike[str], *, binary: bool = False) -> I
     pending.commit()
 
 
+def being_written(path: str | os.PathLike[str]) -> bool:
+    """Whether a shimmerlive run holds ``path`` open for writing now (its lock is taken)."""
+    if fcntl is None:  # pragma: no cover - Windows
+        return False
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        os.close(fd)  # closing the descriptor releases a lock it took
+    return False
+
+
 def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
     """Whether two paths name the same file (real paths; symlinks and ``..`` resolved)."""
     return Path(a).resolve() == Path(b).resolve()
 
 
-__all__ = ["PART_SUFFIX", "PendingFile", "part_path", "same_file", "write_atomically"]
+__all__ = [
+    "PART_SUFFIX",
+    "PendingFile",
+    "being_written",
+    "part_path",
+    "same_file",
+    "write_atomically",
+]

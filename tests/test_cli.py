@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import stat
 import subprocess
 import sys
 
@@ -308,3 +310,63 @@ def test_every_input_is_there_before_the_first_is_analysed(capsys, tmp_path, dem
     assert not list(tmp_path.glob("*.json"))  # the first input's report was not written
     code, _, err = _run(capsys, "process", str(rec), "--resample", "0.001")
     assert code == 2 and "below 5 Hz" in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "needs"),
+    [
+        (["live", "--simulate", "demo", "--record", "{d}/new.rrd"], "--record writes an MCAP"),
+        (["live", "--simulate", "demo", "--save", "{d}/x.mcap"], "--save writes a Rerun"),
+        (["process", "{rec}", "--save", "{d}/zz.json"], "its name must end in .rrd"),
+        (["process", "{rec}", "--report", "{d}/zz.rrd"], "its name must end in .json"),
+        (["process", "{rec}", "--csv", "{d}/zz.json"], "its name must end in .csv"),
+        (["replay", "{rec}", "--report", "{d}/r.txt", "--headless"], "end in .json"),
+    ],
+)
+def test_an_output_named_for_another_kind_of_file_is_exit_2(
+    capsys, tmp_path, demo_recording, argv, needs
+):
+    rec, _ = demo_recording
+    args = [a.format(d=tmp_path, rec=rec) for a in argv]
+    code, _, err = _run(capsys, *args)
+    assert code == 2 and needs in err
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_an_output_that_is_a_device_pipe_or_link_is_refused_and_left_alone(
+    capsys, tmp_path, demo_recording
+):
+    rec, _ = demo_recording
+    fifo = tmp_path / "pipe.json"
+    os.mkfifo(fifo)
+    link = tmp_path / "link.json"
+    link.symlink_to(os.devnull)
+    for out, why in ((fifo, "is not a regular file"), (link, "is a symbolic link")):
+        code, _, err = _run(capsys, "process", str(rec), "--report", str(out), "--overwrite")
+        assert code == 2 and why in err
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode) and os.readlink(link) == os.devnull
+
+
+def test_a_rate_a_shimmer3_cannot_sample_at_is_exit_2_everywhere(capsys, tmp_path):
+    for argv in (
+        ["live", "--simulate", "demo", "--rate", "-1", "--headless"],
+        ["live", "--simulate", "demo", "--rate", "0.5", "--headless"],
+        ["simulate", "--scenario", "demo", "-o", str(tmp_path / "x.mcap"), "--rate", "0"],
+        ["emulate", "--scenario", "demo", "--rate", "100000"],
+    ):
+        code, _, err = _run(capsys, *argv)
+        assert code == 2 and "a Shimmer3 samples at more than 0.5 Hz" in err, argv
+
+
+def test_an_out_folder_that_cannot_be_made_is_exit_2(capsys, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, _, err = _run(capsys, "demo", "--headless", "--out", str(blocker / "sub"))
+    assert code == 2 and "cannot create the folder" in err
+
+
+def test_a_time_column_that_never_changes_is_exit_3(capsys, tmp_path):
+    csv = tmp_path / "same.csv"
+    csv.write_text("time_s,ax,ay,az,gx,gy,gz\n" + "0,0,0,9.81,0,0,0\n" * 200)
+    code, _, err = _run(capsys, "process", str(csv))
+    assert code == 3 and "every row has the same time_s" in err

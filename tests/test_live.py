@@ -206,3 +206,16 @@ def test_acceleration_in_the_wrong_unit_is_named_even_without_a_stance(capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("shimmerlive: error: device ")
     assert "scaled by g twice" in err[-1] and "--acc-unit g" in err[-1]
+
+
+def test_ctrl_c_stops_a_command_started_with_sigint_ignored(capsys):
+    """A script's background job (bash without job control) starts with SIGINT ignored; a run
+    takes SIGINT once it has started, and a SIGINT in the moments before that was lost and the
+    run went on. The command line now takes it from its first step."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        assert main(["ports"]) == 0
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    capsys.readouterr()

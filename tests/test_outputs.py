@@ -166,3 +166,23 @@ def test_what_a_killed_run_left_is_kept_when_a_new_run_writes_the_same_name(tmp_
     assert sum(len(b) for b in read_recording(kept).samples.get("right", [])) == samples
     assert read_recording(rec).complete and not part.exists()
     assert "it is kept as" in caplog.text and "k.mcap.unfinished-1.part" in caplog.text
+    assert "shimmerlive process" in caplog.text  # a recording: say how to use it
+    # the killed run's lock went with it: reading the kept file says it was not closed
+    recording = read_recording(kept)
+    assert any("was not closed" in w for w in recording.warnings)
+
+
+def test_a_partial_file_says_whether_a_run_is_still_writing_it(tmp_path, caplog):
+    """``NAME.part`` while its run is on is not a crash's leftover: its lock says so. What a
+    killed run left that is not a recording is described as incomplete, not as processable."""
+    from shimmerlive.files import PendingFile, being_written
+
+    pending = PendingFile(tmp_path / "live.rrd")
+    pending.file.write(b"x" * 10)
+    assert being_written(pending.temp)
+    pending.commit()
+    assert not being_written(tmp_path / "live.rrd")
+    (tmp_path / "crash.rrd.part").write_bytes(b"y" * 10)  # as a SIGKILL leaves it
+    PendingFile(tmp_path / "crash.rrd").discard()
+    assert "crash.rrd.unfinished-1.part" in caplog.text and "incomplete" in caplog.text
+    assert "processed as it is" not in caplog.text

@@ -48,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from shimmerlive.commands._run import execute
+    from shimmerlive.commands._run import execute, make_out_folder
     from shimmerlive.commands._terminal import TerminalStatus
     from shimmerlive.compose import RunOptions, build_live_run, check_speed
     from shimmerlive.sinks.viewer import has_display
@@ -58,10 +58,7 @@ def run(args: argparse.Namespace) -> int:
     check_speed(speed)
     if args.duration is not None and not (0 < args.duration < float("inf")):
         raise UsageError("--duration must be a positive number of seconds")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out}: is a file; give a folder for the demo's files")
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_out_folder(args.out, "the demo's files")
     options = RunOptions(
         simulate=args.scenario,
         scenario_labels=True,

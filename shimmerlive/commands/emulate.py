@@ -79,18 +79,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _check_args(args: argparse.Namespace) -> None:
     """Impossible values are a one-line usage error (exit 2), before anything starts."""
+    from shimmerlive.compose import check_rate
     from shimmerlive.device.emulator import check_emulation
-    from shimmerlive.device.protocol import CLOCK_HZ, sampling_divider
 
     check_emulation(speed=args.speed, drift_ppm=args.drift_ppm, clock_offset_s=args.clock_offset)
-    if args.rate is not None:
-        try:
-            sampling_divider(args.rate)
-        except ValueError:
-            raise UsageError(
-                f"--rate {args.rate:g} is not a rate a Shimmer3 can sample at; give "
-                f"{CLOCK_HZ / 0xFFFF:.2f}..{CLOCK_HZ} Hz (e.g. 51.2, 102.4 or 204.8)"
-            ) from None
+    check_rate(args.rate)
     if args.duration is not None and not (0 < args.duration < float("inf")):
         raise UsageError(f"--duration {args.duration:g}: give a positive number of seconds")
 

@@ -144,7 +144,6 @@ def _protocol_name(spec: str | None) -> str:
 
 def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
     """The run the command line asks for."""
-    from pathlib import Path
 
     from shimmerlive.compose import RunOptions, parse_placement, parse_port, wall_clock_label
 
@@ -169,13 +168,9 @@ def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
         "walks_csv": args.walks_csv,
     }
     if args.out:
-        out = Path(args.out)
-        if out.exists() and not out.is_dir():
-            raise UsageError(f"--out {out}: is a file; give a folder for the session's files")
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UsageError(f"--out {out}: cannot create the folder: {exc.strerror}") from None
+        from shimmerlive.commands._run import make_out_folder
+
+        out = make_out_folder(args.out, "the session's files")
         names = {
             "record": ".mcap",
             "save": ".rrd",
@@ -215,10 +210,12 @@ def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from shimmerlive.commands._run import execute
+    from shimmerlive.commands._run import check_output_names, execute
     from shimmerlive.commands._terminal import TerminalStatus
     from shimmerlive.compose import build_live_run
     from shimmerlive.sinks.viewer import has_display
+
+    check_output_names(args)
 
     headless = args.headless or not has_display()
     options = options_from_args(args, headless=headless)

@@ -133,8 +133,10 @@ def run(args: argparse.Namespace) -> int:
 def _check_outputs(args: argparse.Namespace) -> None:
     """The files named on the command line, checked before the window opens (exit 2), as
     every command checks its outputs; the panel checks the names typed in it itself."""
+    from shimmerlive.commands._run import check_output_names
     from shimmerlive.pipeline.run import check_outputs
 
+    check_output_names(args)
     if not args.screenshot_after >= 0:
         raise UsageError("--screenshot-after must be a number of seconds, 0 or more")
     if args.screenshot is not None and not args.screenshot.lower().endswith(".png"):

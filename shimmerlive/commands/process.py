@@ -49,13 +49,14 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from shimmerlive.commands._progress import Progress
-    from shimmerlive.commands._run import execute
+    from shimmerlive.commands._run import check_output_names, execute
     from shimmerlive.compose import RunOptions, build_file_run
     from shimmerlive.config import ProcessingConfig, load_processing_config
     from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sources.detect import open_source
 
     several = len(args.files) > 1
+    check_output_names(args, args.files)
     for flag in ("report", "csv", "save"):
         value = getattr(args, flag)
         if several and value and "{name}" not in value:

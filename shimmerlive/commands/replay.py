@@ -50,11 +50,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from shimmerlive.commands._run import execute
+    from shimmerlive.commands._run import check_output_names, execute
     from shimmerlive.compose import RunOptions, build_file_run
     from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sinks.viewer import has_display
     from shimmerlive.sources.detect import open_source
+
+    check_output_names(args, [args.file])
 
     headless = args.headless or not has_display()
     if headless and not args.save and not args.report and not args.headless:

@@ -30,8 +30,10 @@ def run(args: argparse.Namespace) -> int:
     import os
 
     from shimmerlive.commands._simulated import write_simulated_recording
+    from shimmerlive.compose import check_rate
     from shimmerlive.errors import UsageError
 
+    check_rate(args.rate)
     if os.path.splitext(args.output)[1].lower() != ".mcap":
         raise UsageError(
             f"-o {args.output}: the recording is an MCAP file and its name must end in .mcap "

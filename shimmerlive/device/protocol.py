@@ -402,7 +402,7 @@ def sampling_divider(rate_hz: float) -> int:
     if not 1 <= d <= 0xFFFF:
         raise ValueError(
             f"sampling rate {rate_hz:g} Hz is outside what a Shimmer3 can do "
-            f"({CLOCK_HZ / 0xFFFF:.3f}..{CLOCK_HZ} Hz)"
+            f"(more than 0.5 Hz, at most {CLOCK_HZ} Hz)"
         )
     return d
 

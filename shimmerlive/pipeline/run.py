@@ -198,8 +198,9 @@ def check_outputs(
     outputs: Sequence[str], inputs: Sequence[str] = (), *, overwrite: bool = False
 ) -> None:
     """Refuse (UsageError, exit 2) an output that is an input or another output (by real path:
-    symlinks and ``..`` resolved), whose folder is missing or read-only, or that exists and may
-    not be replaced (``overwrite`` False)."""
+    symlinks and ``..`` resolved), that is a symbolic link or not a regular file (a device such
+    as /dev/full, a pipe), whose folder is missing or read-only, or that exists and may not be
+    replaced (``overwrite`` False)."""
     seen: dict[Path, str] = {}
     protected = {Path(p).resolve(): p for p in inputs}
     for out in outputs:
@@ -214,6 +215,18 @@ def check_outputs(
                 f"{out}: is also given as {seen[real]}; each output needs its own file name"
             )
         seen[real] = out
+        if os.path.islink(out):
+            # the file is written beside it and renamed over it: the link would become a file
+            # and what it points to would stay as it was
+            raise UsageError(
+                f"{out}: is a symbolic link (to {os.readlink(out)}); give the name of the file "
+                "itself, or another name"
+            )
+        if real.exists() and not real.is_file() and not real.is_dir():
+            raise UsageError(
+                f"{out}: is not a regular file (a device, pipe or socket); outputs are written "
+                "as files: give a file name"
+            )
         folder = real.parent
         if not folder.is_dir():
             raise UsageError(f"{out}: folder {folder} does not exist; create it or write elsewhere")

@@ -840,6 +840,12 @@ def _device_from_columns(
             starts = np.flatnonzero(np.concatenate([[True], dt != 0]))
             repeated = n - len(starts)
             first_repeat = first_line + int(idx[int(np.argmax(dt == 0)) + 1])
+            if len(starts) < 2:
+                name = tcol.name if tcol is not None else (ccol.name if ccol else "time")
+                raise InputError(
+                    f"{path}: {label}: every row has the same {name} ({orig[0]:.12g}); the time "
+                    "column must increase: choose another with --csv-time COL, or give --rate HZ"
+                )
             column = _merged_rows(column, idx, starts)
             idx = idx[starts]
             orig = orig[starts]

@@ -37,6 +37,7 @@ from shimmerlive import recording_schema as rs
 from shimmerlive.device.link import LINK_EVENT_KINDS, LinkEvent, LinkReplay
 from shimmerlive.device.unit import StreamDecoder
 from shimmerlive.errors import ProtocolError, RecordingError, UsageError
+from shimmerlive.files import being_written
 from shimmerlive.records import (
     CHANNEL_UNITS,
     IMU_CHANNELS,
@@ -919,7 +920,12 @@ def _stop_warning(
             "all data was read"
         )
         return
-    if at_end and good_end >= size:
+    if at_end and good_end >= size and being_written(reader.path):
+        rec.warnings.append(
+            f"{reader.path}: a shimmerlive run is still writing this recording: read what it "
+            f"holds so far, up to {reader.readable_until()}"
+        )
+    elif at_end and good_end >= size:
         rec.warnings.append(
             f"{reader.path}: recording was not closed (the writer was killed or ran out of disk): "
             f"read up to {reader.readable_until()}; lost: {reader.lost_estimate(good_end, size)}"

@@ -60,7 +60,19 @@ def test_a_good_walk_is_valid_with_its_row():
     assert s.stride_length_mean_m == pytest.approx(1.2)
     # over the 10 steady-state strides (2 left out at each end); the other walk's are ignored
     assert s.stride_length_sd_m == pytest.approx(0.02 * math.sqrt(10 / 9))
-    assert (s.strides, s.velocity_mps, s.distance_m, s.closure_error_m) == (14, 1.1, 32.6, 0.32)
+    assert (s.strides, s.distance_m, s.closure_error_m) == (14, 32.6, 0.32)
+    assert s.velocity_mps == pytest.approx(1.1)
+
+
+def test_the_row_s_length_and_speed_are_over_the_same_strides():
+    """The walk's row gave the steady-state stride length beside the speed of every stride;
+    both are now the steady state's (the slow first and last strides left out)."""
+    strides = [
+        replace(s, velocity_mps=v)
+        for s, v in zip(_strides(), [0.5, 0.8] + [1.2] * 10 + [0.8, 0.5], strict=True)
+    ]
+    s = summarise_walk(replace(_walk(), mean_stride_velocity_mps=1.0), strides, label=LABEL)
+    assert s.velocity_mps == pytest.approx(1.2)
 
 
 # (arguments, walk changes, verdict, words of the reason); each row also runs just inside the
@@ -69,8 +81,8 @@ RULES = [
     ({}, {"strides": 9}, {"strides": 10}, "invalid", "only 9 strides (at least 10 needed)"),
     ({}, {"ppm": 73.6}, {"ppm": 73.4}, "invalid", "+5.1 % off the target 70 ppm"),
     ({}, {"ppm": 66.4}, {"ppm": 66.6}, "invalid", "-5.1 % off the target 70 ppm"),
-    ({}, {"distance": 35.3}, {"distance": 35.1}, "attention", "+10 % off the expected 32 m"),
-    ({}, {"distance": 28.7}, {"distance": 28.9}, "attention", "-10 % off the expected 32 m"),
+    ({}, {"distance": 35.3}, {"distance": 35.1}, "attention", "+10.3 % off the expected 32 m"),
+    ({}, {"distance": 28.7}, {"distance": 28.9}, "attention", "-10.3 % off the expected 32 m"),
 ]
 
 
@@ -227,7 +239,8 @@ def test_stride_length_is_over_the_steady_strides_and_impossible_figures_are_inv
     doubled = summarise_walk(_walk(), _strides(lengths=[2.6] * 14), label=LABEL)
     assert doubled.verdict == "invalid"
     assert any("beyond any walk" in r and "sampling rate" in r for r in doubled.reasons)
-    fast = summarise_walk(replace(_walk(), mean_stride_velocity_mps=4.0), _strides(), label=LABEL)
+    running = [replace(s, velocity_mps=4.0) for s in _strides()]
+    fast = summarise_walk(replace(_walk(), mean_stride_velocity_mps=4.0), running, label=LABEL)
     assert fast.verdict == "invalid" and "speed 4.00 m/s" in fast.reasons[0]
     # the thesis preset's lengths are known to be off: its own warning says so, once
     thesis = summarise_walk(_walk(), _strides(lengths=[3.6] * 14), label=LABEL, preset="thesis")

@@ -25,8 +25,14 @@ def test_sample_recording_is_what_the_simulator_writes_today(tmp_path):
     assert main(["simulate", "--scenario", "demo", "--seed", "1", "-o", str(again)]) == 0
     a, b = read_recording(SAMPLES / "demo.mcap"), read_recording(again)
     raw = [b"".join(c.data for c in r.raw[r.devices[0].device]) for r in (a, b)]
-    assert raw[0] == raw[1], (
+    stale = (
         "recordings/samples/demo.mcap is stale: regenerate it with "
         "shimmerlive simulate --scenario demo --seed 1 -o recordings/samples/demo.mcap "
-        "--truth recordings/samples/demo-truth.json"
+        "--truth recordings/samples/demo-truth.json --overwrite"
     )
+    assert raw[0] == raw[1], stale
+    # what the session says besides the bytes: its walk's label with the target cadence and
+    # the expected distance (a sample made before labels carried them showed "—" for both),
+    # the units' set-up and the session's metadata
+    assert a.labels == b.labels, stale
+    assert a.devices == b.devices and a.metadata == b.metadata, stale

@@ -194,8 +194,11 @@ def summarise_walk(
         )
     own = [s for s in strides if s.walk == walk.index and s.device == walk.device]
     steady, _ = steady_state(own)
-    lengths = [s.length_m for s in (steady if len(steady) >= 3 else own)]
-    lengths = [x for x in lengths if math.isfinite(x)]
+    # length and speed over the same strides: the steady state (the first and last strides,
+    # into and out of standing, left out) when it has three or more
+    used = steady if len(steady) >= 3 else own
+    lengths = [x for x in (s.length_m for s in used) if math.isfinite(x)]
+    speeds = [x for x in (s.velocity_mps for s in used) if math.isfinite(x)]
     sl_mean = sum(lengths) / len(lengths) if lengths else float("nan")
     sl_sd = (
         math.sqrt(sum((x - sl_mean) ** 2 for x in lengths) / (len(lengths) - 1))
@@ -222,7 +225,7 @@ def summarise_walk(
                 )
             )
     too_long = math.isfinite(sl_mean) and sl_mean > r.max_stride_length_m
-    speed = walk.mean_stride_velocity_mps
+    speed = sum(speeds) / len(speeds) if speeds else walk.mean_stride_velocity_mps
     too_fast = math.isfinite(speed) and speed > r.max_speed_mps
     if too_long or too_fast:
         what = f"stride length {sl_mean:.2f} m" if too_long else f"speed {speed:.2f} m/s"
@@ -273,7 +276,7 @@ def summarise_walk(
             reasons.append(
                 (
                     "attention",
-                    f"distance {measured} is {100 * off:+.0f} % off the expected "
+                    f"distance {measured} is {100 * off:+.1f} % off the expected "
                     f"{expected_distance_m:g} m (limit ±{100 * r.distance_tolerance:g} %)"
                     if math.isfinite(off)
                     else f"distance {measured} (expected {expected_distance_m:g} m)",
@@ -292,7 +295,7 @@ def summarise_walk(
         step_frequency_ppm=ppm,
         stride_length_mean_m=sl_mean,
         stride_length_sd_m=sl_sd,
-        velocity_mps=walk.mean_stride_velocity_mps,
+        velocity_mps=speed,
         distance_m=walk.distance_m,
         closure_error_m=walk.closure_error_m,
         target_ppm=target_ppm,

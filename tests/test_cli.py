@@ -140,6 +140,13 @@ def test_garbage_input_is_exit_3(capsys, tmp_path):
     assert "bad.mcap" in err and "Traceback" not in err
 
 
+def test_a_rerun_file_given_to_process_is_named_and_pointed_to_view(capsys, tmp_path):
+    rrd = tmp_path / "walk.rrd"
+    rrd.write_bytes(b"RRF2\x00\x29\x00\x00" + b"\x00" * 200)  # a Rerun stream header
+    code, _, err = _run(capsys, "process", str(rrd))
+    assert code == 3 and "is a Rerun recording" in err and "shimmerlive view" in err
+
+
 def test_bad_settings_file_is_exit_3(capsys, tmp_path, demo_recording):
     rec, _ = demo_recording
     cfg = tmp_path / "c.toml"

@@ -23,8 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "demo",
         help="an emulated Shimmer3 walks a short protocol through the live pipeline",
         description="An emulated Shimmer3 walks a short simulated protocol through the full "
-        "live pipeline. Writes DIR/demo.mcap, DIR/demo.rrd, DIR/demo-report.json and prints "
-        "the per-walk table.",
+        "live pipeline. Writes DIR/demo.mcap (the recording), DIR/demo.rrd (Rerun), "
+        "DIR/demo-report.json, DIR/demo-strides.csv and DIR/demo-truth.json (the simulated "
+        "truth) and prints the per-walk table.",
     )
     p.add_argument("--headless", action="store_true", help="no viewer: files only")
     p.add_argument("--out", default="demo-out", metavar="DIR", help="output folder (demo-out)")

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import signal
 import sys
 import threading
 from typing import Any
 
 from shimmerlive.errors import ConfigError, InputError, UsageError
+
+logger = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -110,6 +113,8 @@ def _signals(args: argparse.Namespace) -> tuple[Any, Any, str]:
         blocks = [
             i for i in source.items() if isinstance(i, SampleBlock) and i.device == info.device
         ]
+        for warning in source.warnings:  # a cut or damaged recording: say what is streamed
+            logger.warning("%s", warning)
         cfg = UnitConfig.from_device_info(info)
         return (
             Signals.from_blocks(info.sample_rate_hz or cfg.sample_rate_hz, blocks),

@@ -125,6 +125,8 @@ def run(args: argparse.Namespace) -> int:
         from shimmerlive.sinks.report_sinks import session_table
 
         print(session_table(run.results, run.summaries))  # noqa: T201
+    if run.written:
+        print(f"shimmerlive: wrote {', '.join(run.written)}", file=sys.stderr)  # noqa: T201
     if run.error:
         print(f"shimmerlive: error: {run.error}", file=sys.stderr)  # noqa: T201
     return run.exit_code

@@ -61,8 +61,10 @@ def session_table(
         text += "".join(
             f"\n{r.device}: no walk found in {r.samples} samples" for r in results if not r.walks
         )
-    else:
+    elif any(r.walks for r in results):
         text = walk_table(results)
+    else:  # no table of nothing: the same line per unit as beside a table
+        text = "\n".join(f"{r.device}: no walk found in {r.samples} samples" for r in results)
     for note in notes:
         if note not in text:
             text += f"\nnote: {note}"

@@ -26,6 +26,8 @@ from shimmerlive.sources.base import InputOptions, Source
 logger = logging.getLogger(__name__)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: the start of a Rerun .rrd file (its stream header; "RRF2" in the files of rerun-sdk 0.41)
+RRD_MAGICS = (b"RRF0", b"RRF1", b"RRF2")
 INPUT_FORMATS = ("mcap", "consensys", "shimmer-sd", "csv")
 _ALIASES = {"sd": "shimmer-sd", "sdlog": "shimmer-sd", "shimmer_sd": "shimmer-sd"}
 
@@ -75,6 +77,12 @@ def detect_format(path: str) -> str:
         raise InputError(f"{path}: empty file")
     if head.startswith(MCAP_MAGIC):
         return "mcap"
+    if head[:4] in RRD_MAGICS:
+        raise InputError(
+            f"{path}: is a Rerun recording (.rrd), an output of the analysis, not an input: "
+            f"look at it with `shimmerlive view {path}`; process reads .mcap recordings, CSV "
+            "files and Shimmer3 SD logs"
+        )
     is_text = _is_text(head)
     if path.lower().endswith(".mcap") and not is_text:
         return "mcap"  # a damaged recording: its reader names what is wrong

@@ -9,6 +9,7 @@ and :mod:`~shimmerlive.ui.panel`.
 
 from __future__ import annotations
 
+import os
 import signal
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -41,6 +42,7 @@ class PanelRun:
     error: str | None = None
     exit_code: int = 0
     summaries: list[WalkSummary] = field(default_factory=list)  # the last run's walk rows
+    written: list[str] = field(default_factory=list)  # the files the panel's runs left
 
 
 def run_panel(
@@ -149,4 +151,5 @@ def run_panel(
     code = c.exit_code
     if interrupted and code == 0:  # an idle panel, or a run that had ended before
         code = 143 if interrupted[0] == signal.SIGTERM else 130
-    return PanelRun(c.results, c.last_error, code, list(panel.summaries))
+    written = [p for p in panel.outputs if os.path.exists(p)]
+    return PanelRun(c.results, c.last_error, code, list(panel.summaries), written)

@@ -160,6 +160,7 @@ class ControlPanel(QtWidgets.QWidget):
         self.calibration_folder = calibration_folder
         self.record: SessionRecord | None = None  # the record of the run in progress / last
         self.summaries: list[WalkSummary] = []
+        self.outputs: list[str] = []  # the files every run started from the panel writes
         self.dialog: CalibrationDialog | None = None
         self._counts = _Counts()
         self._last_labels: tuple[Label, ...] = ()
@@ -335,6 +336,7 @@ class ControlPanel(QtWidgets.QWidget):
         self._fresh_run()
         if self.protocol.over:
             self.protocol.restart()
+        self.outputs.extend(p for p in choice.outputs() if p not in self.outputs)
         self.controller.start(choice)
 
     def show_error(self, text: str) -> None:

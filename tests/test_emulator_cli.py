@@ -8,7 +8,7 @@ import pytest
 from shimmerlive.device.faults import FaultSpec, TimedFault, parse_faults
 from shimmerlive.device.session import DeviceSession
 from shimmerlive.device.transport import classify_port
-from shimmerlive.errors import ConfigError
+from shimmerlive.errors import UsageError
 
 
 def test_fault_spec_syntax():
@@ -24,7 +24,7 @@ def test_fault_spec_syntax():
     )
     assert parse_faults(None) == FaultSpec() and not parse_faults("").any
     for bad in ("drop=2", "flip", "hangup@x", "stall=3", "drop=0.1:3", "seed=a"):
-        with pytest.raises(ConfigError, match="bad --faults item"):
+        with pytest.raises(UsageError, match="bad --faults item"):
             parse_faults(bad)
 
 
@@ -83,7 +83,7 @@ def test_emulate_rejects_bad_faults():
         text=True,
         timeout=60,
     )
-    assert r.returncode == 3 and "bad --faults item 'explode=1'" in r.stderr
+    assert r.returncode == 2 and "bad --faults item 'explode=1'" in r.stderr
     assert "Traceback" not in r.stderr
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import resource
 import signal
 import subprocess
@@ -112,7 +113,9 @@ def test_every_way_a_run_ends_leaves_complete_files_and_says_why(tmp_path, case)
     dev = report["devices"][0]
     assert dev["samples"] > 100
     assert (tmp_path / "s.csv").read_text().startswith("device,walk,label")
-    assert "device" in out and "strides" in out  # the per-walk table, whichever way it ended
+    # the per-walk table whichever way it ended, or, when no walk was reached, a line per unit
+    no_walk = re.search(r"^right: no walk found in \d+ samples$", out, re.M)
+    assert ("device" in out and "strides" in out) or no_walk
     leftovers = {p.name for p in tmp_path.glob("*.part")}
     assert leftovers == ({"s.rrd.part"} if failed == "s.rrd" else set())
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from shimmerlive.errors import ConfigError
+from shimmerlive.errors import UsageError
 
 _TIMED = re.compile(r"^(stall|hangup)@([0-9.]+)(?:\+([0-9.]+))?$")
 _PROB = re.compile(r"^(drop|flip|garbage)=([0-9.eE+-]+)(?::([0-9]+))?$")
@@ -50,7 +50,7 @@ class FaultSpec:
 
 
 def parse_faults(spec: str | None) -> FaultSpec:
-    """Parse a ``--faults`` SPEC string; raises :class:`ConfigError` naming the bad item."""
+    """Parse a ``--faults`` SPEC string; raises :class:`UsageError` naming the bad item."""
     if not spec:
         return FaultSpec()
     values: dict[str, float] = {}
@@ -89,7 +89,7 @@ def parse_faults(spec: str | None) -> FaultSpec:
                 continue
         except ValueError:
             pass
-        raise ConfigError(f"bad --faults item {item!r}: {hint}")
+        raise UsageError(f"bad --faults item {item!r}: {hint}")
     return FaultSpec(
         drop_p=values.get("drop", 0.0),
         flip_p=values.get("flip", 0.0),

@@ -735,7 +735,7 @@ def _find_named(path: str, cols: Sequence[_Col], names: Sequence[str], what: str
         c = by_name.get(n) or by_lower.get(n.lower())
         if c is None:
             listed = ", ".join(c.name for c in cols[:12]) + (" …" if len(cols) > 12 else "")
-            raise InputError(f"{path}: {what} column {n!r} not in the header ({listed})")
+            raise UsageError(f"{path}: {what} column {n!r} not in the header ({listed})")
         found.append(c)
     return found
 

@@ -4,9 +4,10 @@ line every few seconds and each walk's row as it ends."""
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from typing import TextIO
 
-from shimmerlive.device.unit import streamed_sensors
+from shimmerlive.device.unit import imu_sensors, streamed_sensors
 from shimmerlive.pipeline.run import Run, Status
 from shimmerlive.records import WalkSummary
 
@@ -57,8 +58,27 @@ CLIP_ADVICE = {
 }
 
 
-def clip_warnings(status: Status, channels: dict[str, set[str]], warned: set[str]) -> list[str]:
-    """One warning per device and channel the first time it clips, naming what to do.
+#: what to do when a file's channel clipped (the unit's setup is past; the next recording's)
+FILE_CLIP_ADVICE = {
+    "accel_ln": "the accelerometer sat at the end of its range (a Shimmer3's low-noise one: "
+    "±2 g), so velocity and stride length may come out short; record the wide-range "
+    "accelerometer (Accel_WR, ±16 g) beside it, or use a wider range",
+    "accel_wr": "the wide-range accelerometer's range; record at ±16 g",
+    "gyro": "the gyroscope's range; record at ±2000 deg/s",
+    "mag": "the magnetometer's range (a magnet near the unit?)",
+}
+
+
+def clip_warnings(
+    status: Status,
+    channels: dict[str, set[str]],
+    warned: set[str],
+    *,
+    advice: Mapping[str, Mapping[str, str]] | None = None,
+    final: bool = False,
+) -> list[str]:
+    """One warning per device and channel the first time it clips, naming what to do
+    (``advice`` per device, else :data:`CLIP_ADVICE`; ``final``: the counts are the run's).
 
     The low-noise accelerometer clipping is expected at the ankle and harmless when the
     wide-range one streams beside it (the engine switches to it there): no warning then."""
@@ -71,8 +91,18 @@ def clip_warnings(status: Status, channels: dict[str, set[str]], warned: set[str
             if ch == "accel_ln" and "accel_wr" in channels.get(dev, set()):
                 continue
             warned.add(key)
-            out.append(f"warning: {dev}: {ch} clipped on {n} samples so far: {CLIP_ADVICE[ch]}")
+            what = (advice or {}).get(dev, CLIP_ADVICE).get(ch, CLIP_ADVICE.get(ch, ""))
+            when = "" if final else " so far"
+            out.append(f"warning: {dev}: {ch} clipped on {n} samples{when}: {what}")
     return out
+
+
+def final_clip_warnings(run: Run) -> list[str]:
+    """The clip warnings of a finished run (``process``): the one per device and channel that
+    clipped, a file's with what to do at the next recording."""
+    channels = {info.device: set(imu_sensors(info)) for info in run.devices}
+    advice = {info.device: FILE_CLIP_ADVICE for info in run.devices if not info.inquiry}
+    return clip_warnings(run.status(), channels, set(), advice=advice, final=True)
 
 
 class TerminalStatus:

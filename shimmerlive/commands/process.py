@@ -50,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
 
     from shimmerlive.commands._progress import Progress
     from shimmerlive.commands._run import check_output_names, execute
+    from shimmerlive.commands._terminal import final_clip_warnings
     from shimmerlive.compose import RunOptions, build_file_run
     from shimmerlive.config import ProcessingConfig, load_processing_config
     from shimmerlive.pipeline.run import check_outputs
@@ -119,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
             end = execute(run, on_tick=_progress_tick(progress))
         finally:
             progress.close()
+        for warning in final_clip_warnings(run):
+            print(f"shimmerlive: {warning}", file=sys.stderr)  # noqa: T201
         for warning in getattr(source, "late_warnings", []):
             print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
         code = code or end.exit_code

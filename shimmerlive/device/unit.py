@@ -629,3 +629,12 @@ def streamed_sensors(info: DeviceInfo) -> tuple[str, ...]:
         if n.endswith(("_x", "_y", "_z")) and sensor not in out:
             out.append(sensor)
     return tuple(out)
+
+
+def imu_sensors(info: DeviceInfo) -> tuple[str, ...]:
+    """The tri-axial sensors of a device: those its configuration record streams
+    (:func:`streamed_sensors`), or, for an imported file (no record), the IMU channels the file
+    has (``accel_ln``, ``accel_wr``, ``gyro``, ``mag``, in that order)."""
+    if info.inquiry:
+        return streamed_sensors(info)
+    return tuple(n for n in ("accel_ln", "accel_wr", "gyro", "mag") if n in info.channels)

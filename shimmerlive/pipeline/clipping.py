@@ -4,8 +4,11 @@ say) or its ADC's last count.
 
 The calibrated values are mapped back through the unit's own calibration to raw counts, where
 each chip's axis is ``(raw − offset) / sensitivity``; an axis within 1 % of the full scale, or
-at the ADC's limit, clips. A device without a configuration record (an imported file) has no
-range to know and counts nothing.
+at the ADC's limit, clips. A device without a configuration record (an imported file) is
+counted at the clip levels its source found (:mod:`shimmerlive.algorithms.saturation`: the
+sensor's known range, else flat tops in the data), kept in its ``extra["clip_levels"]``: a
+sample clips when any axis is within 1 % of its level; a file whose source found none (or an
+older recording of one) counts nothing.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import logging
 
 import numpy as np
 
+from shimmerlive.algorithms.saturation import EXTRA_KEY, decode_levels
 from shimmerlive.device.calibration import (
     GYRO_RANGES_DPS,
     WR_RANGES_G_AH,
@@ -50,8 +54,14 @@ class ClipCounter:
     def __init__(self, info: DeviceInfo) -> None:
         self.device = info.device
         self.counts: dict[str, int] = {}
+        #: the last block's clipped samples per channel that had any (True where one clipped)
+        self.last_clipped: dict[str, np.ndarray] = {}
         self._limits: dict[str, tuple[Calibration, float, float, np.ndarray]] = {}
+        self._levels: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         if not info.channels:
+            return
+        if not info.inquiry:  # an imported file: the levels its source found
+            self._imported(info)
             return
         try:
             config = UnitConfig.from_device_info(info)
@@ -72,17 +82,44 @@ class ClipCounter:
             self._limits[sensor] = (calibration, lo + 0.5, hi - 0.5, span)
             self.counts[sensor] = 0
 
+    def _imported(self, info: DeviceInfo) -> None:
+        margin = 1.0 - FULL_SCALE_MARGIN
+        for sensor, (lo, hi) in decode_levels(info.extra.get(EXTRA_KEY, "")).items():
+            if sensor not in CLIP_CHANNELS or sensor not in info.channels:
+                continue
+            with np.errstate(invalid="ignore"):
+                lo_at = np.where(np.isfinite(lo), lo + margin * np.abs(lo), -np.inf)
+                hi_at = np.where(np.isfinite(hi), hi - margin * np.abs(hi), np.inf)
+            self._levels[sensor] = (lo_at, hi_at)
+            self.counts[sensor] = 0
+
     def update(self, block: SampleBlock) -> dict[str, int]:
         """Count the block's clipped samples; returns this block's counts (channels with any)."""
         new: dict[str, int] = {}
+        self.last_clipped = {}
+        for sensor, (lo_at, hi_at) in self._levels.items():
+            values = block.channels.get(sensor)
+            if values is None or not len(block):
+                continue
+            v = np.asarray(values, dtype=np.float64).reshape(len(block), -1)
+            if v.shape[1] != len(lo_at):
+                continue
+            clipped = np.asarray(((v <= lo_at) | (v >= hi_at)).any(axis=1))
+            n = int(np.count_nonzero(clipped))
+            if n:
+                self.counts[sensor] += n
+                new[sensor] = n
+                self.last_clipped[sensor] = clipped
         for sensor, (calibration, lo, hi, span) in self._limits.items():
             values = block.channels.get(sensor)
             if values is None or not len(block):
                 continue
             raw = calibration.uncalibrate(np.asarray(values, dtype=np.float64).reshape(-1, 3))
             at_end = (raw <= lo) | (raw >= hi) | (np.abs(raw - calibration.offset) >= span)
-            n = int(np.count_nonzero(at_end.any(axis=1)))
+            clipped = np.asarray(at_end.any(axis=1))
+            n = int(np.count_nonzero(clipped))
             if n:
                 self.counts[sensor] += n
                 new[sensor] = n
+                self.last_clipped[sensor] = clipped
         return new

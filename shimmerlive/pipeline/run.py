@@ -47,7 +47,7 @@ import numpy as np
 
 from shimmerlive.algorithms import DeviceResult, EngineOutput
 from shimmerlive.algorithms.still import StillCheck, check_still
-from shimmerlive.device.unit import streamed_sensors
+from shimmerlive.device.unit import imu_sensors
 from shimmerlive.errors import DeviceTimeout, InputError, OutputError, ShimmerliveError, UsageError
 from shimmerlive.pipeline.bilateral import ClockMap, clock_summaries, walk_parameters
 from shimmerlive.pipeline.clipping import ClipCounter
@@ -56,6 +56,7 @@ from shimmerlive.pipeline.threads import END, SourceReader
 from shimmerlive.records import (
     CalibrationChange,
     DeviceInfo,
+    FloatArray,
     Label,
     LinkGap,
     MetronomeBeat,
@@ -373,7 +374,7 @@ class Run:
         self._clips: dict[str, ClipCounter] = {}
         self._next_status: dict[str, float] = {}
         self._rate_mark: dict[str, tuple[float, int]] = {}
-        self._clip_log: dict[str, list[tuple[float, str, int]]] = {}
+        self._clip_log: dict[str, list[tuple[FloatArray, str]]] = {}  # clipped samples' times
         self.clock = ClockMap()
         self._baselines: deque[_KeptBaseline] = deque(maxlen=KEPT_BASELINES)
         self._preroll: dict[str, deque[SampleBlock]] = {}
@@ -842,8 +843,12 @@ class Run:
         self._to_sinks("log_samples", block)
         clipped = self._clips[dev].update(block) if dev in self._clips else {}
         if clipped and len(block):
-            t_end = float(block.t_s[-1])
-            self._clip_log.setdefault(dev, []).extend((t_end, ch, n) for ch, n in clipped.items())
+            # each clipped sample at its own time: a file's blocks span many seconds, and a
+            # walk counts only the samples within it
+            masks = self._clips[dev].last_clipped
+            self._clip_log.setdefault(dev, []).extend(
+                (np.asarray(block.t_s)[masks[ch]], ch) for ch in clipped
+            )
         if len(block):
             for baseline in self._baselines:
                 if baseline.keeps(block):
@@ -956,7 +961,7 @@ class Run:
             baseline_still=None if baseline is None else baseline.still,
             baseline_reason="" if baseline is None else baseline.reason,
             preset=self.preset,
-            channels=streamed_sensors(info) if info is not None else (),
+            channels=imu_sensors(info) if info is not None else (),
             cut_short=cut_short,
             sample_rate_hz=info.sample_rate_hz if info is not None else 0.0,
         )
@@ -978,8 +983,9 @@ class Run:
 
     def _clipped_between(self, device: str, start_s: float, end_s: float) -> dict[str, int]:
         out: dict[str, int] = {}
-        for t, ch, n in self._clip_log.get(device, ()):
-            if start_s <= t <= end_s:
+        for t, ch in self._clip_log.get(device, ()):
+            n = int(np.count_nonzero((t >= start_s) & (t <= end_s)))
+            if n:
                 out[ch] = out.get(ch, 0) + n
         return out
 

@@ -17,6 +17,10 @@ chip set are not in the file).
 Time is the device clock (``Timestamp``, ms; raw ticks of 1/32768 s when uncalibrated, unwrapped
 over 2²⁴) relative to the first sample; ``Timestamp_Unix`` (ms) is used when there is no device
 clock column.
+
+Clipping: the low-noise accelerometer (``Accel_LN``) clips at its fixed ±2 g; the other IMU
+channels' ranges are not in the export, so their clip levels come from flat tops in the data
+(:mod:`shimmerlive.algorithms.saturation`); both go in ``extra["clip_levels"]``.
 """
 
 from __future__ import annotations
@@ -29,6 +33,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from shimmerlive.algorithms.saturation import (
+    ACCEL_LN_FULL_SCALE,
+    Levels,
+    encode_levels,
+    flat_top_levels,
+    known_levels,
+)
+from shimmerlive.algorithms.saturation import EXTRA_KEY as CLIP_LEVELS_KEY
 from shimmerlive.errors import InputError, UsageError
 from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, FloatArray
 from shimmerlive.sources.base import InputOptions, SourceItem
@@ -433,11 +445,26 @@ def _device(
         warnings.append(f"{path}: {dev}: {dropped} rows without a timestamp skipped")
     if len(channels) == 0:
         raise InputError(f"{path}: device {dev} has no sensor columns")
+    rate = estimate_rate_hz(t_s)
+    # where each axis clips: the low-noise accelerometer at its fixed ±2 g; the wide-range
+    # accelerometer, gyroscope and magnetometer (whose ranges the export does not keep) where
+    # the data show flat tops (algorithms/saturation.py)
+    levels: dict[str, Levels] = {
+        name: (
+            known_levels(channels[name], ACCEL_LN_FULL_SCALE, rate)
+            if name == "accel_ln"
+            else flat_top_levels(channels[name], rate)
+        )
+        for name in ("accel_ln", "accel_wr", "gyro", "mag")
+        if name in channels
+    }
+    if levels:
+        extra[CLIP_LEVELS_KEY] = encode_levels(levels)
     info = DeviceInfo(
         device=label,
         name=dev,
         side=side_from_name(dev),
-        sample_rate_hz=estimate_rate_hz(t_s),
+        sample_rate_hz=rate,
         channels=tuple(channels),
         extra={**extra, **({"default_calibration": ",".join(default_cal)} if default_cal else {})},
     )

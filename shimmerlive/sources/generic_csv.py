@@ -18,6 +18,9 @@ as the row before is merged with it (their mean; counted in ``repeated_timestamp
 warning); a time that goes back is an error naming its line. Readings no IMU gives (beyond
 :data:`MAX_ABS`, e.g. 1e308 m/s²) and rates outside 5 Hz – 100 kHz are refused (a time
 column in milliseconds read as seconds is named as such).
+Each IMU channel's clip levels go in ``extra["clip_levels"]`` (``Accel_LN`` columns at the
+Shimmer3's ±2 g; any other channel where its data show flat tops; see
+:mod:`shimmerlive.algorithms.saturation`), so its clipping is counted like a unit's.
 
 The text helpers here (:func:`read_text`, :func:`split_rows`, :func:`parse_numeric_rows`,
 :func:`blocks_from_arrays`) are shared with the Consensys reader.
@@ -37,6 +40,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from shimmerlive.algorithms.saturation import (
+    ACCEL_LN_FULL_SCALE,
+    Levels,
+    encode_levels,
+    flat_top_levels,
+    known_levels,
+)
+from shimmerlive.algorithms.saturation import EXTRA_KEY as CLIP_LEVELS_KEY
 from shimmerlive.errors import InputError, UsageError
 from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, FloatArray, IntArray, SampleBlock
 from shimmerlive.sources.base import InputOptions, SourceItem
@@ -935,6 +946,17 @@ def _device_from_columns(
         seq = _skipped_samples(path, label, t_s, rate, warnings, f"the sample counter {ccol.name}")
     elif not options.rate_hz:
         seq = _skipped_samples(path, label, t_s, rate, warnings)
+    # where each axis clips: a Shimmer3 low-noise accelerometer (Accel_LN columns) at its ±2 g,
+    # any other channel where the data show flat tops (algorithms/saturation.py)
+    levels: dict[str, Levels] = {
+        name: (
+            known_levels(channels[name], ACCEL_LN_FULL_SCALE, rate)
+            if name == "accel_ln" and "accel_ln" in chosen
+            else flat_top_levels(channels[name], rate)
+        )
+        for name in ("accel_ln", "accel_wr", "gyro", "mag")
+        if name in channels
+    }
     info = DeviceInfo(
         device=label,
         name=label,
@@ -945,6 +967,7 @@ def _device_from_columns(
             "source_format": "csv",
             "columns": ";".join(f"{k}=" + ",".join(c.name for c in v) for k, v in chosen.items()),
             **({"repeated_timestamps": str(repeated)} if repeated else {}),
+            **({CLIP_LEVELS_KEY: encode_levels(levels)} if levels else {}),
         },
     )
     logger.info(

@@ -1,0 +1,201 @@
+"""Where an imported file's sensor axes saturate: the clip levels its clipping is counted at.
+
+A unit's clipping is counted against its chips' full scales (:mod:`shimmerlive.pipeline.
+clipping`). An imported file (a Consensys export, a generic CSV) has no configuration record,
+so its clip levels come from what the file says, else from the data:
+
+- **a known range**: the file names the sensor and its range is fixed, as for the Shimmer3's
+  low-noise accelerometer (``Accel_LN`` columns: the KXTC9-2050's ±2 g). Its levels are
+  ±full scale on every axis (:func:`known_levels`), unless the data go far beyond it (over
+  1.5 × full scale: then the column is not that chip, and the data rule below applies);
+- **the data** (:func:`flat_top_levels`, any channel whose range the file does not give: a
+  generic CSV, a Consensys export's wide-range accelerometer and gyroscope, whose ranges the
+  export does not keep). A sensor driven beyond its range reads its last value: the axis sits
+  at exactly its extreme value for a few samples at a time, again at every stride. Per axis and
+  sign (the largest and the smallest value), the extreme value ``L`` is a clip level when
+
+  1. it has the side's sign and is within 10 % of the axis's largest ``|value|`` (the end of
+     the range, not the zero of an axis that is one-signed);
+  2. at least :data:`MIN_RUNS` separate runs of at least :data:`MIN_RUN` consecutive samples
+     sit exactly at ``L`` (within :data:`TOLERANCE` · ``|L|``), or at least :data:`MIN_HITS`
+     single samples do (a rail hit by impacts shorter than two samples); a run longer than
+     :data:`MAX_RUN_S` does not count (a sensor at rest on a value is not at a rail);
+  3. each run is a plateau, not the rounded top of a peak: its length times its steeper edge
+     step (to the samples before and after it) is at least :data:`FLATNESS` × the data's
+     resolution near ``L`` (the smallest gap between the :data:`RESOLUTION_VALUES` largest
+     distinct values). Quantised data (integer counts, few decimals) reach the top of a smooth
+     peak one resolution step at a time and may stay on it for a few samples; a clipped signal
+     runs into the rail;
+  4. samples pile up at ``L``: at least :data:`PILE_UP` × as many as at any of the
+     :data:`PILE_UP_VALUES` distinct values below it (a peak passes through those on its way
+     up and down; a periodic signal sampled alike in every period repeats them as often as its
+     top);
+  5. ``L`` is not where the axis rests: it lies more than one median absolute deviation from
+     the axis's median (a column constant while standing, whose constant is its extreme, or
+     constant throughout, never clips), and the column is not held (at most
+     :data:`HELD_FRACTION` of its samples repeat the one before, as when a sensor sampled
+     slower than the file is written at the file's rate).
+
+  The axes of one sensor share its range: a level found on one axis applies to the others'
+  same sign too (an axis that reaches it only for single samples still clips there).
+
+A sample then clips when any axis is within 1 % of its level (``FULL_SCALE_MARGIN``, as for a
+unit). The levels travel in the device's ``extra["clip_levels"]`` (:func:`encode_levels`), so a
+recording made from the file counts the same.
+
+Pure module: numpy only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from shimmerlive.records import FloatArray
+
+G_MPS2 = 9.80665
+#: the Shimmer3 low-noise accelerometer's full scale (KXTC9-2050, ±2 g fixed), m/s²
+ACCEL_LN_FULL_SCALE = 2.0 * G_MPS2
+#: beyond this many times the known full scale the column is not that sensor
+KNOWN_RANGE_SLACK = 1.5
+#: runs of at least this many samples at the extreme value …
+MIN_RUN = 2
+#: … at least this many times
+MIN_RUNS = 3
+#: a run at the extreme longer than this is a sensor at rest, not at a rail (s)
+MAX_RUN_S = 1.0
+#: a run's length times its steeper edge step, in units of the data's resolution near the level
+FLATNESS = 16.0
+#: or this many flat single samples at the level …
+MIN_HITS = 10
+#: … at least this many times as many as at any of the next few distinct values below it
+PILE_UP = 3.0
+PILE_UP_VALUES = 3
+#: the extreme must be within this fraction of the axis's largest |value|
+EXTREME_FRACTION = 0.9
+#: most samples repeating the one before: a held column
+HELD_FRACTION = 0.5
+#: the largest distinct values the resolution near the extreme is taken from
+RESOLUTION_VALUES = 16
+#: values within this fraction of the level are at it
+TOLERANCE = 1e-9
+#: the key of the levels in ``DeviceInfo.extra``
+EXTRA_KEY = "clip_levels"
+
+Levels = tuple[FloatArray, FloatArray]
+"""Per axis, the lower and the upper clip level (``-inf`` / ``inf``: that side does not clip)."""
+
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and stop indices of the runs of True in ``mask``."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def _flat_top(x: FloatArray, rate_hz: float) -> float | None:
+    """The upper clip level of one axis by the data rule (module docstring), else None."""
+    finite = np.isfinite(x)
+    xf = x[finite]
+    if len(xf) < MIN_HITS:
+        return None
+    level = float(xf.max())
+    if level <= 0 or level < EXTREME_FRACTION * float(np.abs(xf).max()):
+        return None
+    steps = np.diff(xf)
+    if np.count_nonzero(steps == 0) > HELD_FRACTION * len(steps):
+        return None
+    median = float(np.median(xf))
+    if level - median <= float(np.median(np.abs(xf - median))):
+        return None
+    # values equal within TOLERANCE of the level are one value (a unit conversion or a mean of
+    # equal rows may change the last bit)
+    step = TOLERANCE * abs(level)
+    keys = np.round(x / step)
+    level_key = float(keys[finite].max())
+    at = finite & (keys == level_key)
+    distinct, counts = np.unique(keys[finite], return_counts=True)
+    if len(distinct) < 2:
+        return None
+    distinct = distinct * step
+    top = distinct[-RESOLUTION_VALUES:]
+    resolution = float(np.diff(top).min())
+    max_run = MAX_RUN_S * rate_hz if rate_hz > 0 else np.inf
+    starts, stops = _runs(at)
+    runs = long_runs = 0
+    for s, e in zip(starts.tolist(), stops.tolist(), strict=True):
+        if e - s > max_run:
+            continue
+        edges = [level - x[i] for i in (s - 1, e) if 0 <= i < len(x) and np.isfinite(x[i])]
+        if not edges or (e - s) * max(edges) < FLATNESS * resolution:
+            continue  # the top of a smooth peak of quantised data, or a whole-file constant
+        runs += 1
+        long_runs += e - s >= MIN_RUN
+    # a rail piles samples up: many more sit at the level than at any value just below it (a
+    # smooth peak passes through those on its way up and down; a periodic signal, sampled
+    # alike in every period, repeats them as often as its top)
+    n_at = int(np.count_nonzero(at))
+    if n_at < PILE_UP * int(counts[-1 - PILE_UP_VALUES : -1].max()):
+        return None
+    # runs of two or more samples, repeated; or many single samples at the rail (a sensor
+    # sampled too slowly to stay on it for two, e.g. heel-strike impacts at the foot)
+    return level if long_runs >= MIN_RUNS or runs >= MIN_HITS else None
+
+
+def flat_top_levels(values: FloatArray, rate_hz: float = 0.0) -> Levels:
+    """Per axis of an (N, 3) channel (or (N,) one), the levels it clips at by the data rule
+    (module docstring); ``rate_hz`` bounds a run's duration (0: not known, no bound)."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v.reshape(len(v), -1)
+    k = v.shape[1]
+    lo, hi = np.full(k, -np.inf), np.full(k, np.inf)
+    for a in range(k):
+        top = _flat_top(v[:, a], rate_hz)
+        bottom = _flat_top(-v[:, a], rate_hz)
+        if top is not None:
+            hi[a] = top
+        if bottom is not None:
+            lo[a] = -bottom
+    # one sensor, one range: a level found on an axis holds for the others' same sign
+    if np.isfinite(hi).any():
+        hi = np.where(np.isfinite(hi), hi, float(hi[np.isfinite(hi)].min()))
+    if np.isfinite(lo).any():
+        lo = np.where(np.isfinite(lo), lo, float(lo[np.isfinite(lo)].max()))
+    return lo, hi
+
+
+def known_levels(values: FloatArray, full_scale: float, rate_hz: float = 0.0) -> Levels:
+    """±``full_scale`` on every axis of a channel whose range is known, unless its data go
+    beyond :data:`KNOWN_RANGE_SLACK` × the full scale (not that sensor: the data rule)."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v.reshape(len(v), -1)
+    with np.errstate(invalid="ignore"):
+        peak = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 0.0
+    if peak > KNOWN_RANGE_SLACK * full_scale:
+        return flat_top_levels(v, rate_hz)
+    k = v.shape[1]
+    return np.full(k, -full_scale), np.full(k, full_scale)
+
+
+def encode_levels(levels: Mapping[str, Levels]) -> str:
+    """``"accel_ln=lo_x,lo_y,lo_z,hi_x,hi_y,hi_z;gyro=…"`` (``inf``: that side never clips)."""
+    return ";".join(
+        f"{name}=" + ",".join(repr(float(x)) for x in (*lo, *hi))
+        for name, (lo, hi) in levels.items()
+    )
+
+
+def decode_levels(text: str) -> dict[str, Levels]:
+    """The levels of :func:`encode_levels` (malformed entries are skipped)."""
+    out: dict[str, Levels] = {}
+    for part in text.split(";"):
+        name, _, numbers = part.partition("=")
+        try:
+            xs = np.array([float(x) for x in numbers.split(",")], dtype=np.float64)
+        except ValueError:
+            continue
+        if not name.strip() or len(xs) % 2 or not len(xs):
+            continue
+        k = len(xs) // 2
+        out[name.strip()] = (xs[:k], xs[k:])
+    return out

@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 
-from shimmerlive.errors import InputError
+from shimmerlive.errors import InputError, UsageError
 from shimmerlive.records import SampleBlock
 from shimmerlive.sources.base import InputOptions, MemorySource
 from shimmerlive.sources.detect import detect_format, open_source
@@ -154,7 +154,9 @@ def test_device_column_splits_rows(tmp_path):
 )
 def test_bad_files_name_the_line_and_problem(tmp_path, text, opts, message):
     path = _write(tmp_path, text)
-    with pytest.raises(InputError, match=message) as info:
+    # a column the options name that the file lacks is the option's mistake (exit 2)
+    expected = UsageError if opts.csv_gyro else InputError
+    with pytest.raises(expected, match=message) as info:
         open_source(path, opts)
     assert "\n" not in str(info.value)
 

@@ -157,9 +157,11 @@ def test_a_protocol_through_the_panel_gives_a_row_and_a_verdict_per_walk(
     ]
     assert [s.verdict for s in rows] == ["valid", "valid"], [s.reasons for s in rows]
     # the beats the panel's metronome gave are in the run: each walk's cadence from its beats
+    # (host times of a Qt timer over a few beats: one beat late by a loaded machine's 30 ms
+    # moves the figure by 2-3 %, seen once at 97.7 for 100; 5 % still tells 70 from 100)
     assert [s.metronome_ppm for s in rows] == [
-        pytest.approx(70.0, rel=0.02),
-        pytest.approx(100.0, rel=0.02),
+        pytest.approx(70.0, rel=0.05),
+        pytest.approx(100.0, rel=0.05),
     ]
     assert all(s.metronome_beats >= 3 for s in rows), [s.metronome_beats for s in rows]
     table = panel.walk_table

@@ -69,6 +69,8 @@ class Foot:
     extra_turn: int = 0  # overlapping the U-turn
     extra_outside: int = 0  # before or after the trial's boundaries
     extra_lengths_m: list[float] = field(default_factory=list)
+    #: the straight-walking extras by what they look like (:func:`extra_kind`)
+    extra_kinds: dict[str, int] = field(default_factory=dict)
     merged: int = 0
     ic_err_ms: list[float] = field(default_factory=list)
     tc_err_ms: list[float] = field(default_factory=list)
@@ -116,6 +118,23 @@ def _leg_heading(strides: list[Stride]) -> float:
     return math.degrees(math.atan2(axis[1], axis[0]))
 
 
+#: what an extra stride in straight walking looks like, in the order they are tried: a foot that
+#: hardly moved (a shuffle or weight shift: under 5 cm and lifted under 1.5 cm), a turning
+#: stride (more than 30°: the reference's U-turn bounds are narrower than the turn), a whole
+#: step (25 cm or more: a swing the reference does not list), else a short one (a stance split
+#: in two, or a half step). A description of the data, not a rule of the engine.
+EXTRA_KINDS = ("shuffle", "turning", "whole step", "short")
+
+
+def extra_kind(s: Stride) -> str:
+    lift = s.foot_clearance_m if math.isfinite(s.foot_clearance_m) else 0.0
+    if s.length_m < 0.05 and lift < 0.015:
+        return "shuffle"
+    if math.isfinite(s.turning_angle_deg) and abs(s.turning_angle_deg) > 30.0:
+        return "turning"
+    return "whole step" if s.length_m >= 0.25 else "short"
+
+
 def foot_result(meta: dict, path: Path, foot: str, rate_hz: float) -> Foot:
     key = "LeftFootEvents" if foot == "left" else "RightFootEvents"
     out = Foot(meta["Filename"], foot, rate_hz)
@@ -145,6 +164,8 @@ def foot_result(meta: dict, path: Path, foot: str, rate_hz: float) -> Foot:
                 out.extra_turn += 1
             else:
                 out.extra += 1
+                kind = extra_kind(s)
+                out.extra_kinds[kind] = out.extra_kinds.get(kind, 0) + 1
         elif len(inside) > 1:
             out.merged += 1
         else:
@@ -220,6 +241,15 @@ def tables(feet: list[Foot], rates: list[float], n_trials: int, seconds: float) 
         "TC error, straight walking: mean / SD / MAE (ms)",
         "U-turn heading error median / 90th pct / max (°)",
     ]
+    krows = []
+    for rate in rates:
+        for foot in ("left", "right"):
+            fs = [f for f in feet if f.rate_hz == rate and f.foot == foot and not f.error]
+            krows.append(
+                [f"{rate:g} Hz, {foot}", str(sum(f.extra for f in fs))]
+                + [str(sum(f.extra_kinds.get(k, 0) for f in fs)) for k in EXTRA_KINDS]
+            )
+    khead = ["rate, foot", "extra strides, straight walking", *EXTRA_KINDS]
     drows = []
     for rate in rates:
         by_trial: dict[str, dict[str, float]] = {}
@@ -247,6 +277,13 @@ def tables(feet: list[Foot], rates: list[float], n_trials: int, seconds: float) 
         + "\n\nWorst trial per cell (fewest found minus merged and extra in straight walking): "
         + "; ".join(worst)
         + ".\n\n"
+        + "The extra strides in straight walking, by what they look like (a description, not a "
+        "rule of the engine): a shuffle (under 5 cm, lifted under 1.5 cm: a weight shift while "
+        "standing or a stance split in two), a turning stride (over 30°, outside the reference's "
+        "U-turn bounds), a whole step (25 cm or more, where the reference lists no swing), or a "
+        "short one (5-25 cm).\n\n"
+        + markdown_table(khead, krows)
+        + "\n\n"
         + markdown_table(dhead, drows)
     )
 

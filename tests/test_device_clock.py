@@ -60,3 +60,27 @@ def test_the_window_forgets_an_old_clock_step():
         step = 0 if t > 30 else -2_000_000_000
         fit.add(t, 10**18 + int(t * 1e9) + step + 10_000_000)
     assert fit.host_ns([199.0])[0] == pytest.approx(10**18 + 199e9 + 10e6, abs=2e5)
+
+
+def test_a_window_of_more_reads_than_one_fit_uses_gives_the_same_line():
+    """Ten minutes at 51.2 Hz (30 720 reads): each fit uses at most MAX_FIT_READS of them,
+    evenly spread, and still finds the drift and the offset (1 % of reads 0.3 s late)."""
+    import numpy as np
+
+    from shimmerlive.device.clock import MAX_FIT_READS, ClockFit
+
+    rng = np.random.default_rng(3)
+    fit = ClockFit()
+    host0, drift = 10**12, 1 + 40e-6  # the device clock 40 ppm slow
+    n = 51 * 600
+    assert n > 10 * MAX_FIT_READS
+    for i in range(n):
+        t = i / 51.2
+        late = 0.3 if rng.random() < 0.01 else 0.0
+        fit.add(t, host0 + int((t * drift + 0.02 + abs(rng.normal(0, 0.003)) + late) * 1e9))
+    est = fit.estimate()
+    assert est is not None and est.points <= MAX_FIT_READS
+    assert abs(est.drift_ppm + 40.0) < 1.0
+    t = (n - 1) / 51.2
+    typical = host0 + (t * drift + 0.02 + 0.0024) * 1e9  # the mean delivery delay of the reads
+    assert abs(int(fit.host_ns(t)) - typical) < 1e6

@@ -36,6 +36,10 @@ class ClockEstimate:
     points: int
 
 
+#: the most reads one fit uses (evenly spread over the window when it holds more)
+MAX_FIT_READS = 2048
+
+
 class ClockFit:
     """Running least-squares fit of host receive time against sensor time.
 
@@ -99,6 +103,12 @@ class ClockFit:
         h = self._h[self._start : self._n]
         if t.shape[0] == 0:
             return
+        if t.shape[0] > MAX_FIT_READS:
+            # a full window at 51.2 Hz holds 15 000 reads (5.5 ms a fit, 1.4 % of a core per
+            # unit at one fit every 20 reads); reads evenly spread over it, the newest among
+            # them, estimate the same line
+            pick = np.linspace(0, t.shape[0] - 1, MAX_FIT_READS).round().astype(np.intp)
+            t, h = t[pick], h[pick]
         mask = np.ones(t.shape[0], dtype=bool)
         for _ in range(2):  # fit, drop the late reads, fit again
             tm, hm = t[mask], h[mask]

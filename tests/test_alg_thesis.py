@@ -343,3 +343,29 @@ def test_simulated_thesis_protocol_nine_walks_at_their_cadences():
     for est, tw in zip(result.walks, truth["walks"], strict=True):
         # regression bound: a missed stance in a walk lowers the estimate by 2-4 ppm
         assert abs(est.step_frequency_ppm - tw["target_ppm"]) < 8.0
+
+
+@pytest.mark.parametrize("rate", [102.4, 204.8])
+def test_a_standing_baseline_longer_than_the_buffer_keeps_its_start_time(rate):
+    """Above 51.2 Hz a 5 s baseline holds more samples than the preset keeps buffered: the
+    walk's close read the baseline's first sample after the trim had dropped it (RuntimeError
+    "no longer buffered"; before that, an IndexError or another row's time)."""
+    from shimmerlive import sim
+
+    res = sim.simulate(sim.load_scenario("demo"), seed=1, rate_hz=rate)
+    info = DeviceInfo(device="right", placement="ankle", sample_rate_hz=res.sample_rate_hz)
+    eng = create_engine("thesis", info)
+    n = len(res.t_s)
+    for a in range(0, n, 64):
+        b = min(n, a + 64)
+        eng.update(
+            SampleBlock(
+                "right",
+                res.t_s[a:b],
+                np.arange(a, b),
+                {"accel_ln": res.channels["accel_ln"][a:b], "gyro": res.channels["gyro"][a:b]},
+            )
+        )
+    eng.finish()
+    result = eng.result()
+    assert result.walks and all(0.0 <= w.start_s < w.end_s <= res.t_s[-1] for w in result.walks)

@@ -223,6 +223,7 @@ class _Run:
     """A still run of σ² below the still threshold, from ``start`` (global sample index)."""
 
     start: int
+    start_s: float  # its time (the sample may be trimmed before the baseline closes)
     end: int | None = None
     closed_walk: bool = False  # its baseline-length point has been scheduled
 
@@ -520,7 +521,7 @@ class ThesisEngine:
         for a, b in itertools.pairwise(bounds):
             if still[a]:
                 if self._run is None:
-                    self._run = _Run(start=lo + a)
+                    self._run = _Run(start=lo + a, start_s=self._time(lo + a))
                 self._run_progress(lo + b)
             elif self._run is not None:
                 self._run_end(lo + a)
@@ -537,7 +538,7 @@ class ThesisEngine:
             self._run_sums[run.start] = (self._cum_at(self._cum_g, k), self._cum_at(self._cum_a, k))
         if not run.closed_walk and upto - run.start >= self._baseline_n:
             run.closed_walk = True
-            self._schedule(run.start + self._baseline_n, 3, "close", run.start)
+            self._schedule(run.start + self._baseline_n, 3, "close", (run.start, run.start_s))
 
     def _cum_at(self, arr: FloatArray, k: int) -> FloatArray:
         if k < 0:
@@ -756,7 +757,8 @@ class ThesisEngine:
         elif kind == "start":
             self._stance_start(i, out)
         elif kind == "close":
-            self._close_walk(int(payload), i, out)
+            run_start, start_s = payload
+            self._close_walk(run_start, start_s, i, out)
         elif kind == "end_still":
             self._splitter.end_still()
         elif kind == "reset":
@@ -870,8 +872,7 @@ class ThesisEngine:
             self.trajectory.append((t0, p_pos[0], p_pos[1]))
         self.trajectory.append((t1, st.pos[0], st.pos[1]))
 
-    def _close_walk(self, run_start: int, i: int, out: EngineOutput) -> None:
-        start_s = self._time(run_start)
+    def _close_walk(self, run_start: int, start_s: float, i: int, out: EngineOutput) -> None:
         now_s = start_s + max(self._s.baseline_min_s, (i - run_start) / self.fs)
         walk = self._splitter.still(start_s, now_s)
         if walk is not None:

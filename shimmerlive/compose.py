@@ -138,7 +138,7 @@ def check_rate(rate_hz: float | None, *, flag: str = "--rate") -> None:
         sampling_divider(rate_hz)
     except ValueError:
         raise UsageError(
-            f"{flag} {rate_hz:g}: a Shimmer3 samples at more than 0.5 Hz (32768 Hz over a "
+            f"{flag} {rate_hz!r}: a Shimmer3 samples at more than 0.50001 Hz (32768 Hz over a "
             f"divider of at most 65535) and at most {CLOCK_HZ} Hz; give a rate in that range "
             "(e.g. 51.2, 102.4 or 204.8)"
         ) from None

@@ -360,9 +360,10 @@ def test_a_rate_a_shimmer3_cannot_sample_at_is_exit_2_everywhere(capsys, tmp_pat
         ["live", "--simulate", "demo", "--rate", "0.5", "--headless"],
         ["simulate", "--scenario", "demo", "-o", str(tmp_path / "x.mcap"), "--rate", "0"],
         ["emulate", "--scenario", "demo", "--rate", "100000"],
+        ["live", "--simulate", "demo", "--rate", "40000", "--headless"],
     ):
         code, _, err = _run(capsys, *argv)
-        assert code == 2 and "a Shimmer3 samples at more than 0.5 Hz" in err, argv
+        assert code == 2 and "a Shimmer3 samples at more than 0.50001 Hz" in err, argv
 
 
 def test_an_out_folder_that_cannot_be_made_is_exit_2(capsys, tmp_path):

@@ -90,8 +90,8 @@ def test_emulate_rejects_bad_faults():
 @pytest.mark.parametrize(
     "args, says",
     [
-        (["--rate", "0"], "--rate 0: a Shimmer3 samples at more than 0.5 Hz"),
-        (["--rate", "1e9"], "a Shimmer3 samples at more than 0.5 Hz"),
+        (["--rate", "0"], "--rate 0.0: a Shimmer3 samples at more than 0.50001 Hz"),
+        (["--rate", "1e9"], "a Shimmer3 samples at more than 0.50001 Hz"),
         (["--speed", "inf"], "emulator speed inf is not possible"),
         (["--speed", "0"], "emulator speed 0 is not possible"),
         (["--drift-ppm", "5000"], "clock drift 5000 ppm is not possible"),

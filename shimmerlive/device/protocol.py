@@ -399,10 +399,10 @@ def sampling_divider(rate_hz: float) -> int:
     if not rate_hz > 0 or rate_hz != rate_hz or rate_hz == float("inf"):
         raise ValueError(f"sampling rate must be a positive number of Hz, got {rate_hz}")
     d = round(CLOCK_HZ / rate_hz)
-    if not 1 <= d <= 0xFFFF:
+    if not 1 <= d <= 0xFFFF or rate_hz > CLOCK_HZ:  # (above it would round to the divider 1)
         raise ValueError(
             f"sampling rate {rate_hz:g} Hz is outside what a Shimmer3 can do "
-            f"(more than 0.5 Hz, at most {CLOCK_HZ} Hz)"
+            f"(more than 0.50001 Hz, at most {CLOCK_HZ} Hz)"
         )
     return d
 

@@ -411,3 +411,15 @@ def test_two_units_with_drifting_clocks_match_the_truth() -> None:
     misfit = two_unit_parameters(fast, mapped["right"])
     assert misfit["reason"] and "did not walk one gait together" in misfit["reason"]
     assert all(misfit[k] is None for k in TWO_UNIT_FIELDS)
+
+
+def test_two_units_that_step_in_phase_give_no_step_times() -> None:
+    """Two units whose contacts come 0.1 s apart (both on one foot, or two subjects in step):
+    the step times add up to a gait cycle, but one of them is 8 % of it; no two feet step so."""
+    res, _ = _simulated("foot", "right")
+    info = DeviceInfo("right", placement="foot", side="right", sample_rate_hz=RATE)
+    strides = _run(info, res.t_s, {k: res.channels[k] for k in ("accel_wr", "gyro")})
+    left = on_common_time(strides, lambda x: x + 0.1)
+    got = two_unit_parameters(left, strides)
+    assert got["reason"] and "move in phase" in got["reason"]
+    assert all(got[k] is None for k in TWO_UNIT_FIELDS)

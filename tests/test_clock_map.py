@@ -51,3 +51,26 @@ def test_no_drift_is_reported_over_a_short_span():
     summary = clock.summary("left")
     assert summary is not None and summary["drift_ppm"] is None
     assert summary["span_s"] == pytest.approx(20.0, abs=0.1) and summary["residual_ms"] < 20
+
+
+def test_a_unit_clock_that_does_not_run_at_real_time_is_named():
+    """An emulator at --speed 4 sends 4 s of its clock per second of the host's: step and
+    support times on host time would be a quarter of the walk's (0.3 s gait cycles), so the
+    two-unit figures are withheld with a reason naming the unit."""
+    from shimmerlive.pipeline.bilateral import _not_real_time
+
+    clock = ClockMap()
+    t = np.arange(0, 120, 0.02)
+    for dev, host_per_s in (("left", 1.0), ("right", 0.25)):
+        clock.add(
+            SampleBlock(
+                dev,
+                t,
+                np.arange(len(t)),
+                {},
+                host_time_ns=(1e9 * (5 + host_per_s * t)).astype(np.int64),
+            )
+        )
+    reason = _not_real_time(clock, ("left", "right"))
+    assert "unit right's clock runs at 0.25 s of host time" in reason
+    assert _not_real_time(clock, ("left",)) == ""

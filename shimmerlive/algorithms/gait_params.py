@@ -472,13 +472,21 @@ def two_unit_parameters(left: Sequence[Stride], right: Sequence[Stride]) -> dict
         return out
     out.update({k: _num(v) for k, v in values.items()})
     out["steps"] = steps
-    out["reason"] = None
+    missing = [k for k in TWO_UNIT_FIELDS if out[k] is None]
+    out["reason"] = (
+        f"not measured: {', '.join(missing)} (no contact of the other foot between the steps)"
+        if missing
+        else None
+    )
     return out
 
 
 #: how far the two step times, and double plus the two single supports, may be from the gait
 #: cycle (each sums to one cycle in any walk: Perry's gait cycle)
 ONE_GAIT_TOLERANCE = 0.2
+#: a step shorter than this share of the gait cycle (or longer than 1 − it) is no alternating
+#: step: the units move together
+IN_PHASE_SHARE = 0.2
 
 
 def _not_one_gait(v: Mapping[str, float]) -> str:
@@ -488,6 +496,16 @@ def _not_one_gait(v: Mapping[str, float]) -> str:
     phases = v["double_support_s"] + v["single_support_left_s"] + v["single_support_right_s"]
     if not (math.isfinite(cycle) and cycle > 0):
         return ""
+    for side, step in (
+        ("left → right", v["step_time_lr_s"]),
+        ("right → left", v["step_time_rl_s"]),
+    ):
+        if math.isfinite(step) and not IN_PHASE_SHARE < step / cycle < 1.0 - IN_PHASE_SHARE:
+            return (
+                f"the step {side} takes {step:.2f} s, {100 * step / cycle:.0f} % of the gait cycle "
+                f"of {cycle:.2f} s (a walk's steps take 30-70 %): the two units move in phase, "
+                "not as a subject's two feet (on one foot, or not walking together?)"
+            )
     for what, total in (("the two step times", steps), ("double and single support", phases)):
         if math.isfinite(total) and abs(total - cycle) > ONE_GAIT_TOLERANCE * cycle:
             return (

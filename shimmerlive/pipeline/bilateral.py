@@ -18,6 +18,7 @@ import numpy as np
 
 from shimmerlive.algorithms.base import DeviceResult
 from shimmerlive.algorithms.gait_params import (
+    TWO_UNIT_FIELDS,
     asymmetry,
     on_common_time,
     two_unit_parameters,
@@ -164,6 +165,7 @@ def walk_parameters(
     if left is None or right is None:
         return per_walk, []
     common = clock is not None and clock.known(left.device) and clock.known(right.device)
+    not_real_time = _not_real_time(clock, (left.device, right.device)) if common else ""
     bilateral = []
     for wl in left.walks:
         match = max(right.walks, key=lambda wr: _overlap(wl, wr), default=None)
@@ -172,18 +174,47 @@ def walk_parameters(
         ls = _walk_strides(left, wl.index, clock if common else None)
         rs = _walk_strides(right, match.index, clock if common else None)
         asym = asymmetry(ls, rs)
+        steps = two_unit_parameters(ls, rs)
+        if not_real_time:
+            steps.update(dict.fromkeys(TWO_UNIT_FIELDS))
+            steps["reason"] = not_real_time
         both = {
             "label": wl.label,
             "left_walk": wl.index,
             "right_walk": match.index,
             "time_base": "host time" if common else "sensor time (no host times)",
             "asymmetry": asym,
-            "steps": two_unit_parameters(ls, rs),
+            "steps": steps,
         }
         bilateral.append(both)
         per_walk[(left.device, wl.index)]["asymmetry"] = asym
         per_walk[(right.device, match.index)]["asymmetry"] = asym
     return per_walk, bilateral
+
+
+#: how far a unit's clock may run from the host's (as a rate) for step and support times on
+#: host time: real clocks differ by tens of ppm, an emulator at --speed 2 by 50 %
+MAX_CLOCK_RATE_ERROR = 0.01
+#: the sensor time the rate is judged over at least (50 ms of delivery jitter is 0.25 % of it)
+MIN_RATE_SPAN_S = 20.0
+
+
+def _not_real_time(clock: ClockMap | None, devices: Sequence[str]) -> str:
+    """Why the units' clocks cannot put both feet on one time base ("" when they can)."""
+    if clock is None:
+        return ""
+    for dev in devices:
+        fit = clock.fits.get(dev)
+        if fit is None or fit.t_last - (fit.t0 or 0.0) < MIN_RATE_SPAN_S:
+            continue
+        rate, _ = fit.line()
+        if abs(rate - 1.0) > MAX_CLOCK_RATE_ERROR:
+            return (
+                f"unit {dev}'s clock runs at {rate:.3g} s of host time per second of its own "
+                "(an emulator at --speed, or a clock that does not run at real time): step and "
+                "support times need both feet on one real-time base"
+            )
+    return ""
 
 
 def _walk_strides(result: DeviceResult, walk: int, clock: ClockMap | None) -> list[Stride]:

@@ -205,3 +205,14 @@ def test_csv_export_keeps_the_placement_for_the_analysis(tmp_path):
     plain = tmp_path / "plain.csv"  # an SD log does not say where it sat: no column
     assert main(["export", sd, "-o", str(plain), "--quiet"]) == 0
     assert "placement" not in plain.read_text(encoding="utf-8").splitlines()[0]
+
+
+def test_a_csv_export_says_the_labels_stay_behind(tmp_path, capsys):
+    """The CSV holds samples only: exporting a labelled recording to it says so (process of the
+    CSV names the walks walk 1 … without targets, with nothing to say why)."""
+    from tests.test_sample_recording import SAMPLES
+
+    out = tmp_path / "x.csv"
+    assert main(["export", str(SAMPLES / "demo.mcap"), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "1 session labels" in err and "are not in it" in err

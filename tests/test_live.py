@@ -219,3 +219,15 @@ def test_ctrl_c_stops_a_command_started_with_sigint_ignored(capsys):
     finally:
         signal.signal(signal.SIGINT, previous)
     capsys.readouterr()
+
+
+def test_a_unit_without_a_placement_is_said_to_be_analysed_as_a_foot(tmp_path, caplog):
+    """live --port without --placement analysed an ankle unit as a foot (strides about 6 %
+    short) without a word; it now says so before connecting."""
+    code = main(["live", "--port", f"right={tmp_path / 'nothing'}", "--headless"])
+    assert code == 4  # no such port
+    assert "right: where the unit is worn is not given: analysed as foot-mounted" in caplog.text
+    caplog.clear()
+    code = main(["live", "--port", f"right={tmp_path / 'nothing'}", "--placement", "ankle",
+                 "--headless"])  # fmt: skip
+    assert code == 4 and "where the unit is worn" not in caplog.text

@@ -102,6 +102,14 @@ def run(args: argparse.Namespace) -> int:
     pending.commit()
     for w in source.warnings:
         print(f"shimmerlive: warning: {w}", file=sys.stderr)  # noqa: T201
+    labels = getattr(getattr(source, "recording", None), "labels", None) or []
+    if ext == ".csv" and labels:
+        print(  # noqa: T201
+            f"shimmerlive: note: {out} holds the samples only: the recording's {len(labels)} "
+            "session labels (walk names, target cadences, expected distances) are not in it; "
+            f"process {args.file} itself to keep them",
+            file=sys.stderr,
+        )
     if not args.quiet:
         summary = ", ".join(f"{dev}: {n} samples" for dev, n in counts.items()) or "no samples"
         print(f"{out}: {source.format} → {ext[1:]}; {summary}")  # noqa: T201

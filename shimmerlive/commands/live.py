@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from typing import Any
 
@@ -222,6 +223,15 @@ def run(args: argparse.Namespace) -> int:
     if not headless:
         return _run_in_panel(options)
     protocol = _load_protocol(args.protocol)
+    unplaced = [label for label, _ in options.ports if not options.placement_of(label)]
+    if unplaced and not options.simulate:
+        # the engine takes an unplaced unit for a foot: on the ankle its strides come out
+        # about 6 % short, with nothing else to say so
+        logging.getLogger("shimmerlive.live").warning(
+            "%s: where the unit is worn is not given: analysed as foot-mounted; pass "
+            "--placement ankle (or foot), or --placement LABEL=ankle per unit",
+            ", ".join(unplaced),
+        )
     run = build_live_run(options, application="live")
     terminal = TerminalStatus(sys.stderr)
     if protocol is None:

@@ -161,6 +161,26 @@ def test_a_known_range_holds_unless_the_data_go_far_beyond_it():
     lo, hi = known_levels(_gait_like(amplitude=80.0), ACCEL_LN_FULL_SCALE)
     assert np.all(lo == -np.inf) and np.all(hi == np.inf)
     assert decode_levels(encode_levels({"accel_ln": (lo, hi)}))["accel_ln"][1][0] == np.inf
+    # 2.5 g peaks without flat tops (a Shimmer3R's low-noise accelerometer at ±4 g): short of
+    # nothing, beyond the ±2 g a Shimmer3's would clip at, so the data decide: no clipping
+    one = _gait_like()[:, 0] / 440.0 * 2.5 * 9.80665  # peaks up to 2.5 g
+    peaky = np.column_stack([one, 0.6 * one, -0.4 * one])
+    assert 1.1 < np.abs(peaky).max() / ACCEL_LN_FULL_SCALE < 1.5
+    lo, hi = known_levels(peaky, ACCEL_LN_FULL_SCALE)
+    assert np.all(lo == -np.inf) and np.all(hi == np.inf)
+
+
+def test_a_level_shared_by_the_axes_is_the_farthest_one_found():
+    """One axis with a spurious low flat top, another at the real rail: the third axis takes
+    the rail, not the low level (which would count its samples near it as clipped)."""
+    rng = np.random.default_rng(5)
+    x = rng.standard_normal((6000, 3)) * [5.0, 6.0, 2.0]
+    x[:, 0] = np.clip(x[:, 0], -12.0, 12.0)  # rails at ±12 on axis 0
+    x[:, 1] = np.clip(x[:, 1], -15.0, 15.0)  # and at ±15 on axis 1
+    lo, hi = flat_top_levels(x, 100.0)
+    assert hi[0] == pytest.approx(12.0) and hi[1] == pytest.approx(15.0)
+    assert hi[2] == pytest.approx(15.0)
+    assert lo[2] == pytest.approx(-15.0)  # and the same below
 
 
 def test_a_file_s_clipping_counts_in_the_walk_it_happened_in(demo_walk, tmp_path):

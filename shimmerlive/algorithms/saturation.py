@@ -6,8 +6,9 @@ so its clip levels come from what the file says, else from the data:
 
 - **a known range**: the file names the sensor and its range is fixed, as for the Shimmer3's
   low-noise accelerometer (``Accel_LN`` columns: the KXTC9-2050's ±2 g). Its levels are
-  ±full scale on every axis (:func:`known_levels`), unless the data go far beyond it (over
-  1.5 × full scale: then the column is not that chip, and the data rule below applies);
+  ±full scale on every axis (:func:`known_levels`) when the data's peak reaches it (90 to
+  110 % of full scale); beyond, the column is not that chip, and short of it nothing reached
+  the rail or the chip has another range (a Shimmer3R's): the data rule below decides;
 - **the data** (:func:`flat_top_levels`, any channel whose range the file does not give: a
   generic CSV, a Consensys export's wide-range accelerometer and gyroscope, whose ranges the
   export does not keep). A sensor driven beyond its range reads its last value: the axis sits
@@ -57,8 +58,11 @@ from shimmerlive.records import FloatArray
 G_MPS2 = 9.80665
 #: the Shimmer3 low-noise accelerometer's full scale (KXTC9-2050, ±2 g fixed), m/s²
 ACCEL_LN_FULL_SCALE = 2.0 * G_MPS2
-#: beyond this many times the known full scale the column is not that sensor
-KNOWN_RANGE_SLACK = 1.5
+#: the known full scale holds when the data's peak is within these shares of it (a chip's
+#: rail, calibrated, sits within a few % of its nominal full scale; beyond, the column is not
+#: that chip or has another range)
+KNOWN_RANGE_REACHED = 0.9
+KNOWN_RANGE_SLACK = 1.1
 #: runs of at least this many samples at the extreme value …
 MIN_RUN = 2
 #: … at least this many times
@@ -156,22 +160,28 @@ def flat_top_levels(values: FloatArray, rate_hz: float = 0.0) -> Levels:
             hi[a] = top
         if bottom is not None:
             lo[a] = -bottom
-    # one sensor, one range: a level found on an axis holds for the others' same sign
+    # one sensor, one range: a level found on an axis holds for the others' same sign; of
+    # several, the one farthest out (a spurious level found too low on one axis would count
+    # the others' samples near it)
     if np.isfinite(hi).any():
-        hi = np.where(np.isfinite(hi), hi, float(hi[np.isfinite(hi)].min()))
+        hi = np.where(np.isfinite(hi), hi, float(hi[np.isfinite(hi)].max()))
     if np.isfinite(lo).any():
-        lo = np.where(np.isfinite(lo), lo, float(lo[np.isfinite(lo)].max()))
+        lo = np.where(np.isfinite(lo), lo, float(lo[np.isfinite(lo)].min()))
     return lo, hi
 
 
 def known_levels(values: FloatArray, full_scale: float, rate_hz: float = 0.0) -> Levels:
-    """±``full_scale`` on every axis of a channel whose range is known, unless its data go
-    beyond :data:`KNOWN_RANGE_SLACK` × the full scale (not that sensor: the data rule)."""
+    """±``full_scale`` on every axis of a channel whose range is known, when its peak is
+    :data:`KNOWN_RANGE_REACHED` to :data:`KNOWN_RANGE_SLACK` × the full scale; else the data
+    rule."""
     v = np.asarray(values, dtype=np.float64)
     v = v.reshape(len(v), -1)
     with np.errstate(invalid="ignore"):
         peak = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 0.0
-    if peak > KNOWN_RANGE_SLACK * full_scale:
+    if not KNOWN_RANGE_REACHED <= peak / full_scale <= KNOWN_RANGE_SLACK:
+        # far beyond it: not that sensor; short of it: nothing reached the rail, or a sensor
+        # of another range (a Shimmer3R's low-noise accelerometer at ±4 g peaking at 2.5 g
+        # would otherwise count every sample above 1.98 g): the data rule decides
         return flat_top_levels(v, rate_hz)
     k = v.shape[1]
     return np.full(k, -full_scale), np.full(k, full_scale)

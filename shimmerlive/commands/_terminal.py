@@ -60,12 +60,14 @@ CLIP_ADVICE = {
 
 #: what to do when a file's channel clipped (the unit's setup is past; the next recording's)
 FILE_CLIP_ADVICE = {
-    "accel_ln": "the accelerometer sat at the end of its range (a Shimmer3's low-noise one: "
-    "±2 g), so velocity and stride length may come out short; record the wide-range "
-    "accelerometer (Accel_WR, ±16 g) beside it, or use a wider range",
-    "accel_wr": "the wide-range accelerometer's range; record at ±16 g",
-    "gyro": "the gyroscope's range; record at ±2000 deg/s",
-    "mag": "the magnetometer's range (a magnet near the unit?)",
+    "accel_ln": "the accelerometer sat at the end of its range, so velocity and stride length "
+    "may come out short; record the next walks with a wider range (on a Shimmer3, the "
+    "wide-range accelerometer Accel_WR at ±16 g beside the ±2 g low-noise one)",
+    "accel_wr": "the wide-range accelerometer sat at the end of its range, so velocity and "
+    "stride length may come out short; record with its widest range (±16 g on a Shimmer3)",
+    "gyro": "the gyroscope sat at the end of its range, so orientation and stride length may be "
+    "off; record with its widest range (±2000 deg/s on a Shimmer3)",
+    "mag": "the magnetometer sat at the end of its range (a magnet near the unit?)",
 }
 
 

@@ -96,20 +96,32 @@ def _pandas_hidden() -> Iterator[None]:
         sys.meta_path.remove(finder)
 
 
-def _interruptible() -> None:
-    """Ctrl-C (SIGINT) stops a command even when it was started with SIGINT ignored, as a
-    script's background job is (bash without job control): a run already takes SIGINT as
-    "stop and finish the files" once it has started, and this makes the moments before that
-    agree (a SIGINT there was lost and the run went on)."""
+@contextlib.contextmanager
+def _interruptible() -> Iterator[None]:
+    """While a command runs, Ctrl-C (SIGINT) stops it even when it was started with SIGINT
+    ignored, as a script's background job is (bash without job control): a run already takes
+    SIGINT as "stop and finish the files" once it has started, and this makes the moments
+    before that agree (a SIGINT there was lost and the run went on). The handler the process
+    had is put back when the command returns."""
     if (
-        threading.current_thread() is threading.main_thread()
-        and signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.SIG_IGN
     ):
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        yield
+        return
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    _interruptible()
+    with _interruptible():
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)

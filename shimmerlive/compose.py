@@ -89,8 +89,18 @@ class RunOptions:
 
     def check_outputs(self) -> None:
         """Refuse outputs that would destroy data (UsageError, exit 2), before anything runs."""
-        from shimmerlive.pipeline.run import check_outputs
+        from shimmerlive.pipeline.run import check_output_kinds, check_outputs
 
+        check_output_kinds(
+            {
+                "record": self.record_path,
+                "save": self.rrd_path,
+                "report": self.report_path,
+                "csv": self.csv_path,
+                "walks_csv": self.walks_csv_path,
+                "truth": self.truth_path,
+            }
+        )
         check_outputs(self.outputs(), overwrite=self.overwrite)
 
     def placement_of(self, label: str) -> str:

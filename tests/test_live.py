@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from unittest import mock
 
 import pytest
 
@@ -212,10 +213,18 @@ def test_ctrl_c_stops_a_command_started_with_sigint_ignored(capsys):
     """A script's background job (bash without job control) starts with SIGINT ignored; a run
     takes SIGINT once it has started, and a SIGINT in the moments before that was lost and the
     run went on. The command line now takes it from its first step."""
+    seen = []
+
+    def ports(_args):
+        seen.append(signal.getsignal(signal.SIGINT))
+        return 0
+
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        assert main(["ports"]) == 0
-        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        with mock.patch("shimmerlive.commands.ports.run", ports):
+            assert main(["ports"]) == 0
+        assert seen == [signal.default_int_handler]  # taken while the command ran
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN  # and given back
     finally:
         signal.signal(signal.SIGINT, previous)
     capsys.readouterr()

@@ -186,3 +186,14 @@ def test_a_partial_file_says_whether_a_run_is_still_writing_it(tmp_path, caplog)
     PendingFile(tmp_path / "crash.rrd").discard()
     assert "crash.rrd.unfinished-1.part" in caplog.text and "incomplete" in caplog.text
     assert "processed as it is" not in caplog.text
+
+
+def test_names_typed_in_the_panel_get_the_extension_check_too(tmp_path):
+    """The panel checks the names typed in it through the run's options, not the command line:
+    the same refusal of a recording named .rrd."""
+    from shimmerlive.compose import RunOptions
+    from shimmerlive.errors import UsageError
+
+    with pytest.raises(UsageError, match=r"--record .*must end in \.mcap"):
+        RunOptions(simulate="demo", record_path=str(tmp_path / "s.rrd")).check_outputs()
+    RunOptions(simulate="demo", record_path=str(tmp_path / "s.MCAP")).check_outputs()

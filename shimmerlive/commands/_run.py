@@ -15,19 +15,8 @@ from types import FrameType
 from typing import TextIO
 
 from shimmerlive.errors import UsageError
-from shimmerlive.pipeline.run import Run, Status
+from shimmerlive.pipeline.run import OUTPUT_KINDS, Run, Status, check_output_kinds
 from shimmerlive.sinks.base import RunEnd
-
-#: what each output flag writes, and the extension its name must have (a Rerun file named
-#: .mcap would be refused by ``process`` later as "not an MCAP recording")
-OUTPUT_KINDS = {
-    "record": (".mcap", "an MCAP recording"),
-    "save": (".rrd", "a Rerun recording"),
-    "report": (".json", "the report JSON"),
-    "csv": (".csv", "the per-stride table"),
-    "walks_csv": (".csv", "the per-walk table"),
-    "truth": (".json", "the truth JSON"),
-}
 
 
 def make_out_folder(path: str, what: str) -> Path:
@@ -44,27 +33,8 @@ def make_out_folder(path: str, what: str) -> Path:
 
 
 def check_output_names(args: object, inputs: Sequence[str] = ()) -> None:
-    """Refuse (UsageError, exit 2) an output flag of ``args`` whose file name does not end in the
-    extension of what is written there. A name that is a folder, a link, an input or another
-    output is left to ``check_outputs``, whose message says what would be destroyed."""
-    given = {attr: getattr(args, attr, None) for attr in OUTPUT_KINDS}
-    named = [v for v in given.values() if isinstance(v, str) and v]
-    protected = {Path(p).resolve() for p in inputs}
-    for attr, value in given.items():
-        if not isinstance(value, str) or not value:
-            continue
-        real = Path(value).resolve()
-        if os.path.isdir(value) or os.path.islink(value) or real in protected:
-            continue
-        if sum(Path(v).resolve() == real for v in named) > 1:
-            continue
-        ext, what = OUTPUT_KINDS[attr]
-        if os.path.splitext(value)[1].lower() != ext:
-            flag = "--" + attr.replace("_", "-")
-            raise UsageError(
-                f"{flag} {value}: {flag} writes {what}, so its name must end in {ext} "
-                f"(e.g. {os.path.splitext(value)[0] or 'out'}{ext})"
-            )
+    """:func:`~shimmerlive.pipeline.run.check_output_kinds` of the output flags of ``args``."""
+    check_output_kinds({attr: getattr(args, attr, None) for attr in OUTPUT_KINDS}, inputs)
 
 
 @contextlib.contextmanager

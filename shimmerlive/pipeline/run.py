@@ -195,6 +195,40 @@ class Status:
 # -- output checks -------------------------------------------------------------------------------
 
 
+#: what each output flag writes, and the extension its name must have (a Rerun file named
+#: .mcap would be refused by ``process`` later as "not an MCAP recording")
+OUTPUT_KINDS = {
+    "record": (".mcap", "an MCAP recording"),
+    "save": (".rrd", "a Rerun recording"),
+    "report": (".json", "the report JSON"),
+    "csv": (".csv", "the per-stride table"),
+    "walks_csv": (".csv", "the per-walk table"),
+    "truth": (".json", "the truth JSON"),
+}
+
+
+def check_output_kinds(named: Mapping[str, str | None], inputs: Sequence[str] = ()) -> None:
+    """Refuse (UsageError, exit 2) an output (``named``: :data:`OUTPUT_KINDS` key → path) whose
+    file name does not end in the extension of what is written there. A name that is a folder,
+    a link, an input or another output is left to :func:`check_outputs`, whose message says
+    what would be destroyed."""
+    given = {k: v for k, v in named.items() if isinstance(v, str) and v}
+    protected = {Path(p).resolve() for p in inputs}
+    for attr, value in given.items():
+        real = Path(value).resolve()
+        if os.path.isdir(value) or os.path.islink(value) or real in protected:
+            continue
+        if sum(Path(v).resolve() == real for v in given.values()) > 1:
+            continue
+        ext, what = OUTPUT_KINDS[attr]
+        if os.path.splitext(value)[1].lower() != ext:
+            flag = "--" + attr.replace("_", "-")
+            raise UsageError(
+                f"{flag} {value}: {flag} writes {what}, so its name must end in {ext} "
+                f"(e.g. {os.path.splitext(value)[0] or 'out'}{ext})"
+            )
+
+
 def check_outputs(
     outputs: Sequence[str], inputs: Sequence[str] = (), *, overwrite: bool = False
 ) -> None:

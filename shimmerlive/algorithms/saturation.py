@@ -187,6 +187,27 @@ def known_levels(values: FloatArray, full_scale: float, rate_hz: float = 0.0) ->
     return np.full(k, -full_scale), np.full(k, full_scale)
 
 
+#: the channels a file's clip levels are found for
+LEVEL_CHANNELS = ("accel_ln", "accel_wr", "gyro", "mag")
+
+
+def channel_levels(
+    channels: Mapping[str, FloatArray], rate_hz: float, *, known_ln: bool
+) -> dict[str, Levels]:
+    """The clip levels of a file's IMU channels: the low-noise accelerometer at the Shimmer3's
+    ±2 g when ``known_ln`` (the file names it ``Accel_LN``), every other channel by the data
+    rule."""
+    return {
+        name: (
+            known_levels(channels[name], ACCEL_LN_FULL_SCALE, rate_hz)
+            if name == "accel_ln" and known_ln
+            else flat_top_levels(channels[name], rate_hz)
+        )
+        for name in LEVEL_CHANNELS
+        if name in channels
+    }
+
+
 def encode_levels(levels: Mapping[str, Levels]) -> str:
     """``"accel_ln=lo_x,lo_y,lo_z,hi_x,hi_y,hi_z;gyro=…"`` (``inf``: that side never clips)."""
     return ";".join(

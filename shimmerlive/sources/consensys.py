@@ -33,14 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shimmerlive.algorithms.saturation import (
-    ACCEL_LN_FULL_SCALE,
-    Levels,
-    encode_levels,
-    flat_top_levels,
-    known_levels,
-)
 from shimmerlive.algorithms.saturation import EXTRA_KEY as CLIP_LEVELS_KEY
+from shimmerlive.algorithms.saturation import channel_levels, encode_levels
 from shimmerlive.errors import InputError, UsageError
 from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, FloatArray
 from shimmerlive.sources.base import InputOptions, SourceItem
@@ -449,15 +443,7 @@ def _device(
     # where each axis clips: the low-noise accelerometer at its fixed ±2 g; the wide-range
     # accelerometer, gyroscope and magnetometer (whose ranges the export does not keep) where
     # the data show flat tops (algorithms/saturation.py)
-    levels: dict[str, Levels] = {
-        name: (
-            known_levels(channels[name], ACCEL_LN_FULL_SCALE, rate)
-            if name == "accel_ln"
-            else flat_top_levels(channels[name], rate)
-        )
-        for name in ("accel_ln", "accel_wr", "gyro", "mag")
-        if name in channels
-    }
+    levels = channel_levels(channels, rate, known_ln=True)
     if levels:
         extra[CLIP_LEVELS_KEY] = encode_levels(levels)
     info = DeviceInfo(

@@ -40,14 +40,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from shimmerlive.algorithms.saturation import (
-    ACCEL_LN_FULL_SCALE,
-    Levels,
-    encode_levels,
-    flat_top_levels,
-    known_levels,
-)
 from shimmerlive.algorithms.saturation import EXTRA_KEY as CLIP_LEVELS_KEY
+from shimmerlive.algorithms.saturation import channel_levels, encode_levels
 from shimmerlive.errors import InputError, UsageError
 from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, FloatArray, IntArray, SampleBlock
 from shimmerlive.sources.base import InputOptions, SourceItem
@@ -948,15 +942,7 @@ def _device_from_columns(
         seq = _skipped_samples(path, label, t_s, rate, warnings)
     # where each axis clips: a Shimmer3 low-noise accelerometer (Accel_LN columns) at its ±2 g,
     # any other channel where the data show flat tops (algorithms/saturation.py)
-    levels: dict[str, Levels] = {
-        name: (
-            known_levels(channels[name], ACCEL_LN_FULL_SCALE, rate)
-            if name == "accel_ln" and "accel_ln" in chosen
-            else flat_top_levels(channels[name], rate)
-        )
-        for name in ("accel_ln", "accel_wr", "gyro", "mag")
-        if name in channels
-    }
+    levels = channel_levels(channels, rate, known_ln="accel_ln" in chosen)
     info = DeviceInfo(
         device=label,
         name=label,

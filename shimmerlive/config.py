@@ -28,6 +28,7 @@ class ProcessingConfig:
 
     preset: str = "default"
     settings: dict[str, Any] = field(default_factory=dict)
+    preset_given: bool = False  # the file names its preset
 
 
 def load_processing_config(path: str | Path) -> ProcessingConfig:
@@ -53,4 +54,4 @@ def load_processing_config(path: str | Path) -> ProcessingConfig:
     settings = data.get("settings", {})
     if not isinstance(settings, dict):
         raise ConfigError(f"{p}: 'settings' must be a table ([settings])")
-    return ProcessingConfig(preset=preset, settings=dict(settings))
+    return ProcessingConfig(preset=preset, settings=dict(settings), preset_given="preset" in data)

@@ -378,3 +378,11 @@ def test_a_time_column_that_never_changes_is_exit_3(capsys, tmp_path):
     csv.write_text("time_s,ax,ay,az,gx,gy,gz\n" + "0,0,0,9.81,0,0,0\n" * 200)
     code, _, err = _run(capsys, "process", str(csv))
     assert code == 3 and "every row has the same time_s" in err
+
+
+def test_a_preset_given_over_the_settings_file_s_says_so(capsys, tmp_path, demo_recording):
+    rec, _ = demo_recording
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('preset = "thesis"\n')
+    code, _, err = _run(capsys, "process", str(rec), "--config", str(cfg), "--preset", "default")
+    assert code == 0 and "--preset default overrides preset = 'thesis'" in err

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -331,6 +332,13 @@ def test_the_walk_table_shows_verdicts_and_reasons(qtbot):
     assert table.item(0, 0).toolTip().splitlines()[0] == "only 6 strides (at least 10 needed)"
     table.add_summary(s)  # the same walk again replaces its row
     assert table.rowCount() == 1
+    assert table.value(0, "walk") == "walk 85 ppm #1"  # one unit: no unit named
+    # a second unit's row: every row now names its unit, the first one too
+    table.add_summary(replace(s, device="left"))
+    assert [table.value(r, "walk") for r in range(2)] == [
+        "right: walk 85 ppm #1",
+        "left: walk 85 ppm #1",
+    ]
 
 
 def test_the_metronome_box_shows_the_beat_and_follows_the_walks(qtbot):

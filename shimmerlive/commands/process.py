@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 from pathlib import Path
 from typing import Any
@@ -67,6 +68,14 @@ def run(args: argparse.Namespace) -> int:
             )
     cfg = load_processing_config(args.config) if args.config else ProcessingConfig()
     preset = args.preset or cfg.preset
+    if args.preset and cfg.preset_given and args.preset != cfg.preset:
+        logging.getLogger("shimmerlive.process").warning(
+            "--preset %s overrides preset = %r of %s (its settings are checked against %s)",
+            args.preset,
+            cfg.preset,
+            args.config,
+            args.preset,
+        )
     if args.config:
         _check_config(args.config, preset, cfg.settings)
     options = input_options_from_args(args)

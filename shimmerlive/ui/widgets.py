@@ -1073,6 +1073,7 @@ class WalkTable(QtWidgets.QTableWidget):
 
     def add_summary(self, s: WalkSummary) -> None:
         """Add a walk's row (or replace the row of the same device and walk)."""
+        several = len({o.device for o in self.summaries}) > 1
         row = next(
             (i for i, o in enumerate(self.summaries) if (o.device, o.walk) == (s.device, s.walk)),
             None,
@@ -1083,7 +1084,14 @@ class WalkTable(QtWidgets.QTableWidget):
             self.summaries.append(s)
         else:
             self.summaries[row] = s
+        if not several and len({o.device for o in self.summaries}) > 1:
+            # a second unit's first row: the rows before it are named by their unit too
+            for i, earlier in enumerate(self.summaries):
+                if i != row:
+                    self._write_row(i, earlier)
+        self._write_row(row, s)
 
+    def _write_row(self, row: int, s: WalkSummary) -> None:
         def num(v: float | None, fmt: str) -> str:
             return "—" if v is None or not math.isfinite(v) else format(v, fmt)
 

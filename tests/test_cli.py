@@ -380,9 +380,9 @@ def test_a_time_column_that_never_changes_is_exit_3(capsys, tmp_path):
     assert code == 3 and "every row has the same time_s" in err
 
 
-def test_a_preset_given_over_the_settings_file_s_says_so(capsys, tmp_path, demo_recording):
+def test_a_preset_given_over_the_settings_file_s_says_so(capsys, caplog, tmp_path, demo_recording):
     rec, _ = demo_recording
     cfg = tmp_path / "s.toml"
     cfg.write_text('preset = "thesis"\n')
-    code, _, err = _run(capsys, "process", str(rec), "--config", str(cfg), "--preset", "default")
-    assert code == 0 and "--preset default overrides preset = 'thesis'" in err
+    code, _, _ = _run(capsys, "process", str(rec), "--config", str(cfg), "--preset", "default")
+    assert code == 0 and "--preset default overrides preset = 'thesis'" in caplog.text

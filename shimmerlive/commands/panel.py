@@ -36,8 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--protocol",
         metavar="NAME|FILE",
-        help="the protocol to run: thesis (the default; with --simulate: free, and the "
-        "scenario labels its walks), free (typed labels) or a .toml file",
+        help="the protocol to run: thesis (the default), free (typed labels) or a .toml file; "
+        "with --simulate and no --protocol the scenario labels its own walks (a protocol given "
+        "takes the labels over: its steps are started with Next)",
     )
     add_session_record_options(p)
     p.add_argument(

@@ -386,3 +386,16 @@ def test_a_preset_given_over_the_settings_file_s_says_so(capsys, caplog, tmp_pat
     cfg.write_text('preset = "thesis"\n')
     code, _, _ = _run(capsys, "process", str(rec), "--config", str(cfg), "--preset", "default")
     assert code == 0 and "--preset default overrides preset = 'thesis'" in caplog.text
+
+
+def test_process_writes_the_per_walk_table_as_live_does(capsys, tmp_path, demo_recording):
+    rec, _ = demo_recording
+    walks = tmp_path / "w.csv"
+    code, _, _ = _run(capsys, "process", str(rec), "--walks-csv", str(walks), "--quiet")
+    assert code == 0
+    with walks.open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 1 and rows[0]["verdict"] == "valid" and rows[0]["target_ppm"] == "100.0"
+    code, _, err = _run(capsys, "process", str(rec), str(rec.with_name("x.mcap")), "--walks-csv",
+                        str(walks))  # fmt: skip
+    assert code == 2 and "--walks-csv with several inputs needs '{name}'" in err

@@ -31,6 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="write the report JSON (with several inputs, include {name} in the path)",
     )
     p.add_argument("--csv", metavar="OUT.csv", help="write the per-stride table")
+    p.add_argument(
+        "--walks-csv", metavar="OUT.csv", help="write the per-walk table (rows and verdicts)"
+    )
     p.add_argument("--save", metavar="OUT.rrd", help="write a Rerun recording of the analysis")
     p.add_argument("--config", metavar="FILE.toml", help="processing settings (preset, [settings])")
     add_preset_option(p, default=None)
@@ -59,12 +62,13 @@ def run(args: argparse.Namespace) -> int:
 
     several = len(args.files) > 1
     check_output_names(args, args.files)
-    for flag in ("report", "csv", "save"):
+    for flag in ("report", "csv", "walks_csv", "save"):
         value = getattr(args, flag)
         if several and value and "{name}" not in value:
+            ext = {"report": "json", "walks_csv": "csv"}.get(flag, flag)
             raise UsageError(
-                f"--{flag} with several inputs needs '{{name}}' in the path "
-                f"(e.g. out/{{name}}.{'json' if flag == 'report' else flag})"
+                f"--{flag.replace('_', '-')} with several inputs needs '{{name}}' in the path "
+                f"(e.g. out/{{name}}.{ext})"
             )
     cfg = load_processing_config(args.config) if args.config else ProcessingConfig()
     preset = args.preset or cfg.preset
@@ -86,11 +90,12 @@ def run(args: argparse.Namespace) -> int:
         for p in (
             _out_path(args.report, path),
             _out_path(args.csv, path),
+            _out_path(args.walks_csv, path),
             _out_path(args.save, path),
         )
         if p is not None
     ]
-    if several and any(getattr(args, f) for f in ("report", "csv", "save")):
+    if several and any(getattr(args, f) for f in ("report", "csv", "walks_csv", "save")):
         stems: dict[str, str] = {}
         for path in args.files:
             other = stems.get(Path(path).stem)
@@ -118,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
             settings=cfg.settings,
             report_path=_out_path(args.report, path),
             csv_path=_out_path(args.csv, path),
+            walks_csv_path=_out_path(args.walks_csv, path),
             rrd_path=_out_path(args.save, path),
             overwrite=True,  # checked above, for every input at once
             table=None if args.quiet else sys.stdout,

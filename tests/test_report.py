@@ -143,3 +143,19 @@ def test_stride_csv_rows_labels_and_empty_cells(tmp_path) -> None:
         header = next(csv.reader(f))
     assert header[:3] == ["device", "walk", "label"]
     assert {"start_s", "end_s", "duration_s", "velocity_mps", "heading_deg"} <= set(header)
+
+
+def test_the_terminal_table_gives_each_two_foot_walk_its_step_and_support_times():
+    from shimmerlive.sinks.report_sinks import two_unit_lines
+
+    steps = {"step_time_lr_s": 0.54, "step_time_rl_s": 0.548, "double_support_percent": 32.7,
+             "gait_cycle_s": 1.098, "single_support_left_percent": 32.9,
+             "single_support_right_percent": None, "reason": None}  # fmt: skip
+    withheld = dict.fromkeys(steps) | {"reason": "the two units move in phase"}
+    walks = [{"label": "walk 1", "steps": steps}, {"label": "w2", "steps": withheld}]
+    lines = two_unit_lines(walks)
+    assert lines[0] == (
+        "both feet, walk 1: step time left→right 0.540 s, right→left 0.548 s; double support "
+        "32.7 % of the gait cycle 1.098 s; single support left 32.9 %, right —"
+    )
+    assert lines[1] == "both feet, w2: no step or support times (the two units move in phase)"

@@ -336,3 +336,29 @@ def walk_table(results: Sequence[DeviceResult], summaries: Sequence[WalkSummary]
                     line += ": " + "; ".join(summary.reasons)
             lines.append(line)
     return "\n".join(lines)
+
+
+def two_unit_lines(bilateral: Sequence[Mapping[str, Any]]) -> list[str]:
+    """A line per walk both feet walked: step and support times (the report's ``bilateral``
+    ``steps``), or why they are not given."""
+    out = []
+    for b in bilateral:
+        steps = b.get("steps") or {}
+        head = f"both feet, {b.get('label') or 'walk'}:"
+        if steps.get("reason") and steps.get("step_time_lr_s") is None:
+            out.append(f"{head} no step or support times ({steps['reason']})")
+            continue
+
+        def num(key: str, fmt: str, unit: str, steps: Mapping[str, Any] = steps) -> str:
+            v = steps.get(key)
+            return "—" if v is None else f"{format(v, fmt)}{unit}"
+
+        out.append(
+            f"{head} step time left→right {num('step_time_lr_s', '.3f', ' s')}, right→left "
+            f"{num('step_time_rl_s', '.3f', ' s')}; double support "
+            f"{num('double_support_percent', '.1f', ' %')} of the gait cycle "
+            f"{num('gait_cycle_s', '.3f', ' s')}; single support left "
+            f"{num('single_support_left_percent', '.1f', ' %')}, right "
+            f"{num('single_support_right_percent', '.1f', ' %')}"
+        )
+    return out

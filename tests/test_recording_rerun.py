@@ -121,3 +121,19 @@ def test_rerun_cli_converts_the_recording(recording, tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     rows, _ = _imu_rows(RrdReader(str(out)).stream())
     _assert_values(rows, block, N)
+
+
+def test_the_viewer_s_walk_table_gives_the_two_foot_figures_at_the_end(tmp_path):
+    """Two feet (gaitmap's real walk): the session's walk table ends with the walk's step and
+    support times, which were only in the report JSON."""
+    from shimmerlive.cli import main
+    from shimmerlive.sinks.rerun import paths as P
+    from tests.paths import GAITMAP_DIR
+    from tests.rrd_helpers import column
+
+    rrd = tmp_path / "two.rrd"
+    csv_in = str(GAITMAP_DIR / "imu_sample.csv")
+    args = ["process", csv_in, "--rate", "204.8", "--placement", "foot", "--save", str(rrd)]
+    assert main([*args, "--quiet"]) == 0
+    last = column(rrd, P.WALK_TABLE, "TextDocument:text")[-1][0]
+    assert "**Both feet**" in last and "step time left→right 0.5" in last

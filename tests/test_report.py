@@ -146,7 +146,7 @@ def test_stride_csv_rows_labels_and_empty_cells(tmp_path) -> None:
 
 
 def test_the_terminal_table_gives_each_two_foot_walk_its_step_and_support_times():
-    from shimmerlive.sinks.report_sinks import two_unit_lines
+    from shimmerlive.report import two_unit_lines
 
     steps = {"step_time_lr_s": 0.54, "step_time_rl_s": 0.548, "double_support_percent": 32.7,
              "gait_cycle_s": 1.098, "single_support_left_percent": 32.9,

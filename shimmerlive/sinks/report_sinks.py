@@ -6,11 +6,11 @@ under its name."""
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
-from typing import IO, TYPE_CHECKING, Any
+from collections.abc import Sequence
+from typing import IO, TYPE_CHECKING
 
 from shimmerlive.files import write_atomically
-from shimmerlive.report import walk_table, write_report, write_stride_csv
+from shimmerlive.report import two_unit_lines, walk_table, write_report, write_stride_csv
 from shimmerlive.sinks.base import RunContext, RunEnd, Sink
 
 if TYPE_CHECKING:
@@ -84,32 +84,6 @@ class WalkTableSink(Sink):
         lines = two_unit_lines(end.report.get("bilateral") or ())
         self.stream.write(text + "".join(f"\n{line}" for line in lines) + "\n")
         self.stream.flush()
-
-
-def two_unit_lines(bilateral: Sequence[Mapping[str, Any]]) -> list[str]:
-    """A line per walk both feet walked: step and support times (the report's ``bilateral``
-    ``steps``), or why they are not given."""
-    out = []
-    for b in bilateral:
-        steps = b.get("steps") or {}
-        head = f"both feet, {b.get('label') or 'walk'}:"
-        if steps.get("reason") and steps.get("step_time_lr_s") is None:
-            out.append(f"{head} no step or support times ({steps['reason']})")
-            continue
-
-        def num(key: str, fmt: str, unit: str, steps: Mapping[str, Any] = steps) -> str:
-            v = steps.get(key)
-            return "—" if v is None else f"{format(v, fmt)}{unit}"
-
-        out.append(
-            f"{head} step time left→right {num('step_time_lr_s', '.3f', ' s')}, right→left "
-            f"{num('step_time_rl_s', '.3f', ' s')}; double support "
-            f"{num('double_support_percent', '.1f', ' %')} of the gait cycle "
-            f"{num('gait_cycle_s', '.3f', ' s')}; single support left "
-            f"{num('single_support_left_percent', '.1f', ' %')}, right "
-            f"{num('single_support_right_percent', '.1f', ' %')}"
-        )
-    return out
 
 
 class TruthSink(Sink):

@@ -35,6 +35,7 @@ from shimmerlive.records import (
     UnitStatus,
     WalkSummary,
 )
+from shimmerlive.report import two_unit_lines
 from shimmerlive.sinks.base import RunContext, RunEnd, RunItem, Sink
 from shimmerlive.sinks.rerun import paths as P
 from shimmerlive.sinks.rerun.blueprint import default_blueprint
@@ -586,7 +587,8 @@ class RerunSink(Sink):
             if (s.device, s.walk) not in self._summarised:
                 self._log_walk_summary(s)
         if self._walk_rows:
-            self._log_walk_table(self._t_last)
+            # the walks both feet walked: their step and support times, known at the end
+            self._log_walk_table(self._t_last, two_unit_lines(end.report.get("bilateral") or ()))
         self._status_from_samples()  # the end: the samples counted here, the unit's status
         self._close_layouts()
         blueprint = default_blueprint(
@@ -1127,14 +1129,13 @@ class RerunSink(Sink):
         )  # fmt: skip
         self._log_walk_table(s.end_s)
 
-    def _log_walk_table(self, t_s: float) -> None:
+    def _log_walk_table(self, t_s: float, both_feet: Sequence[str] = ()) -> None:
         rows = sorted(self._walk_rows.values(), key=lambda r: (r.walk, r.device))
-        self._add(
-            P.WALK_TABLE,
-            _markdown,
-            np.array([t_s]),
-            {"text": np.array([walk_table(rows)], dtype=object)},
-        )
+        text = walk_table(rows)
+        if both_feet:
+            text += "\n\n**Both feet**\n\n" + "\n".join(f"- {line}" for line in both_feet)
+        cells = {"text": np.array([text], dtype=object)}
+        self._add(P.WALK_TABLE, _markdown, np.array([t_s]), cells)
 
     def _log_unit_status(self, s: UnitStatus) -> None:
         dev = s.device

@@ -518,3 +518,30 @@ def test_the_lsl_box_starts_from_the_command_line_and_goes_into_the_run(qtbot):
     assert p.connection.lsl.isChecked() and p.choice().lsl is True
     p.connection.lsl.setChecked(False)
     assert p.choice().lsl is False
+
+
+def test_a_protocol_follows_a_simulated_subject_s_walks_when_asked(qtbot, tmp_path, short):
+    """`panel --simulate S --protocol P`: nobody presses Next for a simulated subject, so the
+    protocol's steps follow the scenario's walks (the walks came out `walk 1…` without a
+    target, and the protocol stayed at "press Next" for the whole session)."""
+    scenario, protocol, _ = short
+    p = ControlPanel(
+        list_ports=lambda: [], interval_ms=40, metronome=Metronome(audio=False),
+        follow_scenario=True,
+    )  # fmt: skip
+    qtbot.addWidget(p)
+    try:
+        assert p.protocol.load(str(protocol))
+        p.connection.select_simulated(str(scenario), speed=5.0)
+        p.recording.set_path(str(tmp_path / "follow.mcap"))
+        p.start()
+        qtbot.waitUntil(lambda: p.controller.state == STREAMING, timeout=15_000)
+        qtbot.waitUntil(lambda: p.controller.state == IDLE, timeout=90_000)
+        rows = p.summaries
+        assert [(s.label, s.target_ppm) for s in rows] == [
+            ("walk 70 ppm #1", 70.0),
+            ("walk 100 ppm #1", 100.0),
+        ]
+        assert [s.verdict for s in rows] == ["valid", "valid"], [s.reasons for s in rows]
+    finally:
+        p.controller.shutdown()

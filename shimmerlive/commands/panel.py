@@ -37,8 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--protocol",
         metavar="NAME|FILE",
         help="the protocol to run: thesis (the default), free (typed labels) or a .toml file; "
-        "with --simulate and no --protocol the scenario labels its own walks (a protocol given "
-        "takes the labels over: its steps are started with Next)",
+        "with --simulate and no --protocol the scenario labels its own walks; with --simulate "
+        "and a protocol, the protocol's steps follow the simulated walks",
     )
     add_session_record_options(p)
     p.add_argument(
@@ -121,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
         session=record,
         protocol=args.protocol or default_protocol,
         auto_name=args.record is None,
+        follow_scenario=bool(args.simulate and args.protocol),
     )
     if run.results is not None:
         from shimmerlive.sinks.report_sinks import session_table

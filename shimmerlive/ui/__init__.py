@@ -56,6 +56,7 @@ def run_panel(
     session: SessionRecord | None = None,
     protocol: str | None = None,
     auto_name: bool = False,
+    follow_scenario: bool = False,
 ) -> PanelRun:
     """Open the panel and run the Qt event loop until the window is closed (or Ctrl-C).
 
@@ -73,9 +74,10 @@ def run_panel(
     screenshot_path
         Save a PNG of the panel ``screenshot_after_s`` seconds after streaming started (or
         when the run ends, if sooner), then close.
-    session, protocol, auto_name
+    session, protocol, auto_name, follow_scenario
         The session record and the protocol the panel starts with; ``auto_name`` names each
-        run's recording after the session record (see :class:`~shimmerlive.ui.panel.ControlPanel`).
+        run's recording after the session record, ``follow_scenario`` has the protocol follow a
+        simulated unit's walks (see :class:`~shimmerlive.ui.panel.ControlPanel`).
 
     Returns
     -------
@@ -101,6 +103,7 @@ def run_panel(
         session=session,
         protocol=protocol,
         auto_name=auto_name,
+        follow_scenario=follow_scenario,
     )
     panel.resize(panel.sizeHint().expandedTo(QtCore.QSize(1400, 860)))
     panel.show()

@@ -114,7 +114,10 @@ class ControlPanel(QtWidgets.QWidget):
     widgets do not show — Rerun file, report, preset — are kept from); ``list_ports`` fills
     the unit list. ``session`` and ``protocol`` preset the session record and the protocol;
     ``auto_name`` names the recording after the session record at each start (the recording
-    box's name is then a proposal). ``metronome`` replaces the metronome (tests)."""
+    box's name is then a proposal). ``follow_scenario``: with a simulated unit and a protocol,
+    the protocol's steps follow the scenario's walks (nobody presses Next for a simulated
+    subject: ``panel --simulate S --protocol P``); off, the operator presses Next as with real
+    units. ``metronome`` replaces the metronome (tests)."""
 
     def __init__(
         self,
@@ -126,6 +129,7 @@ class ControlPanel(QtWidgets.QWidget):
         session: SessionRecord | None = None,
         protocol: str | None = None,
         auto_name: bool = False,
+        follow_scenario: bool = False,
         metronome: AnyMetronome | None = None,
         calibration_folder: str | None = None,
         parent: QtWidgets.QWidget | None = None,
@@ -157,9 +161,12 @@ class ControlPanel(QtWidgets.QWidget):
         self.message.setWordWrap(True)
         self.message.setStyleSheet("color: #b00020; font-weight: bold;")
         self.auto_name = auto_name
+        self.follow_scenario = follow_scenario
         self.calibration_folder = calibration_folder
         self.record: SessionRecord | None = None  # the record of the run in progress / last
         self.summaries: list[WalkSummary] = []
+        self._follow_scenario = False  # a simulated unit with a protocol: follow its walks
+        self._boundaries: list[float] | None = None
         self.outputs: list[str] = []  # the files every run started from the panel writes
         self.dialog: CalibrationDialog | None = None
         self._counts = _Counts()
@@ -337,11 +344,42 @@ class ControlPanel(QtWidgets.QWidget):
         if self.protocol.over:
             self.protocol.restart()
         self.outputs.extend(p for p in choice.outputs() if p not in self.outputs)
+        # a simulated subject walks the scenario's schedule, not the operator's: a protocol
+        # given for it follows the scenario's walks, as `live --simulate --protocol` does
+        self._follow_scenario = bool(
+            self.follow_scenario
+            and choice.simulate
+            and not choice.scenario_labels
+            and self.protocol.protocol.steps
+        )
+        self._boundaries = None
         self.controller.start(choice)
 
     def show_error(self, text: str) -> None:
         logger.info("panel: %s", text)
         self.message.setText(text)
+
+    def _follow_the_scenario(self, t: float) -> None:
+        """With a simulated unit and a protocol: the first step with the run, each next one at
+        the scenario's next walk start or end (its truth), as the simulated subject does."""
+        if not self._follow_scenario:
+            return
+        if self._boundaries is None:
+            run = self.controller.run
+            truth = getattr(run, "truth", None) if run is not None else None
+            if not truth:
+                return
+            from shimmerlive.commands._protocol import scenario_boundaries
+
+            self._boundaries = scenario_boundaries(truth)
+            self.protocol.set_time(0.0)
+            self.protocol.next()  # the first step starts with the run
+            self.protocol.set_time(t)
+        while self._boundaries and t >= self._boundaries[0] and not self.protocol.over:
+            at = self._boundaries.pop(0)
+            self.protocol.set_time(at)
+            self.protocol.next()
+        self.protocol.set_time(t)
 
     def _fresh_run(self) -> None:
         """A new run starts with fresh state: counters, still check, walk rows."""
@@ -444,6 +482,7 @@ class ControlPanel(QtWidgets.QWidget):
         if snap.state == STREAMING:
             self.state_label.setText(f"streaming · {format_duration(t)} of sensor time")
             self.protocol.set_time(t)
+            self._follow_the_scenario(t)
         for device, t_dev in snap.status.last_t_s.items():
             self._counts.add(
                 device,

@@ -41,7 +41,8 @@ def main() -> int:
         protocol="thesis",
         auto_name=True,
     )
-    panel.resize(1500, 940)
+    width = max(1500, panel.sizeHint().width())  # the panes' width: no scroll bar in the shot
+    panel.resize(width, 940)
     panel.show()
     panel.connection.select_simulated("thesis", speed=SPEED)
 
@@ -68,7 +69,7 @@ def main() -> int:
         wait(lambda w=w: sensor_time() >= w.end_s + 2.0)
         panel.protocol.next()
     wait(lambda: panel.controller.state == "idle", 180.0)
-    panel.resize(1500, 1180)  # room for all nine rows
+    panel.resize(width, 1180)  # room for all nine rows
     app.processEvents()
     panel.grab().save(str(out / "panel-walks.png"))
     rows = [(s.label, s.verdict, s.reasons) for s in panel.summaries]

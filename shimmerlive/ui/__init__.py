@@ -105,7 +105,11 @@ def run_panel(
         auto_name=auto_name,
         follow_scenario=follow_scenario,
     )
-    panel.resize(panel.sizeHint().expandedTo(QtCore.QSize(1400, 860)))
+    size = panel.sizeHint().expandedTo(QtCore.QSize(1400, 860))
+    screen = panel.screen()
+    if screen is not None:  # on a smaller screen the window fits it and the panes scroll
+        size = size.boundedTo(screen.availableGeometry().size())
+    panel.resize(size)
     panel.show()
     interrupted: list[int] = []
 

@@ -36,7 +36,7 @@ from shimmerlive.ui.bridge import (
     PanelStatus,
     SessionController,
 )
-from shimmerlive.ui.qt import QtGui, QtWidgets
+from shimmerlive.ui.qt import QtCore, QtGui, QtWidgets
 from shimmerlive.ui.session import SessionChoice, SessionFactory, next_free_path, open_session
 from shimmerlive.ui.widgets import (
     CalibrationBox,
@@ -224,10 +224,25 @@ class ControlPanel(QtWidgets.QWidget):
         walks_col = QtWidgets.QVBoxLayout(walks)
         walks_col.addWidget(self.walk_note)
         walks_col.addWidget(self.walk_table)
-        outer = QtWidgets.QVBoxLayout(self)
+        # the panes in a scroll area: on a screen smaller than they need (a 1366 × 768 laptop;
+        # they need about 1660 × 800) the window fits the screen and scrolls
+        content = QtWidgets.QWidget()
+        outer = QtWidgets.QVBoxLayout(content)
         outer.addLayout(top, 3)
         outer.addWidget(walks, 1)
         outer.addWidget(self.message)
+        self._content = content
+        scroll = QtWidgets.QScrollArea()
+        scroll.setWidget(content)
+        scroll.setWidgetResizable(True)
+        scroll.setFrameShape(QtWidgets.QFrame.Shape.NoFrame)
+        root = QtWidgets.QVBoxLayout(self)
+        root.setContentsMargins(0, 0, 0, 0)
+        root.addWidget(scroll)
+
+    def sizeHint(self) -> QtCore.QSize:
+        """What the panes need (the scroll area alone would ask for little)."""
+        return self._content.sizeHint().expandedTo(self._content.minimumSizeHint())
 
     def _wire(self) -> None:
         c = self.controller

@@ -529,3 +529,33 @@ def test_generic_csv_options_reach_the_export(tmp_path, capsys):
     sidecar = json.loads(motion.with_name(motion.name[:-4] + ".json").read_text())
     assert sidecar["SamplingFrequency"] == 51.2
     assert os.path.getsize(motion) > 0
+
+
+def test_subjects_and_sessions_are_added_to_one_dataset(tmp_path, capsys):
+    """A lab's dataset grows one recording at a time: --add puts a new subject (or a new
+    session of a subject exported with sessions) beside the ones there, and the whole still
+    passes the validator. (Before, the only way was --overwrite, which removed sub-01.)"""
+    out = tmp_path / "ds"
+    _export(capsys, DEMO, out, "--subject", "01")
+    _export(capsys, DEMO, out, "--subject", "02", "--session", "a", "--add")
+    _export(capsys, DEMO, out, "--subject", "02", "--session", "b", "--add")
+    assert [p["participant_id"] for p in _tsv(out / "participants.tsv")] == ["sub-01", "sub-02"]
+    motions = {p.name for p in check_against_spec(out)}
+    assert motions == {
+        "sub-01_task-walk_tracksys-right_motion.tsv",
+        "sub-02_ses-a_task-walk_tracksys-right_motion.tsv",
+        "sub-02_ses-b_task-walk_tracksys-right_motion.tsv",
+    }
+    assert _errors(validate(out)) == []
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    for extra, message in (
+        (["--subject", "01", "--add"], "sub-01 is already in the dataset"),
+        (["--subject", "01", "--session", "x", "--add"], "was exported without a session"),
+        (["--subject", "03", "--add", "--overwrite"], "--add and --overwrite exclude"),
+    ):
+        code, _, err = _run(capsys, "export", DEMO, "--format", "bids-motion", "-o", out, *extra)
+        assert code == 2 and message in err, err
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before  # untouched
+    code, _, err = _run(capsys, "export", DEMO, "--format", "bids-motion", "-o",
+                        tmp_path / "empty", "--add")  # fmt: skip
+    assert code == 2 and "holds no BIDS dataset to add to" in err

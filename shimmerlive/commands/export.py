@@ -53,6 +53,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--session", metavar="LABEL", help="bids-motion: session label (default none)"
     )
     bids.add_argument("--task", metavar="LABEL", help="bids-motion: task label (default walk)")
+    bids.add_argument(
+        "--add",
+        action="store_true",
+        help="bids-motion: add this subject (or session) to the dataset already in the folder",
+    )
     add_input_options(p)
     p.set_defaults(func=run)
 
@@ -69,6 +74,8 @@ def run(args: argparse.Namespace) -> int:
     for flag in ("subject", "session", "task"):
         if getattr(args, flag) is not None:
             raise UsageError(f"--{flag} is for --format bids-motion only")
+    if args.add:
+        raise UsageError("--add is for --format bids-motion only")
     ext = os.path.splitext(out)[1].lower()
     if ext not in (".csv", ".mcap"):
         raise UsageError(
@@ -133,6 +140,7 @@ def _run_bids(args: argparse.Namespace) -> int:
         task=args.task or "walk",
         inputs=[args.file],
         overwrite=args.overwrite,
+        add=args.add,
     )
     sink.check()
     source = open_source(args.file, input_options_from_args(args))

@@ -361,6 +361,10 @@ class BidsMotionSink(Sink):
         The input files: the folder may neither be nor hold one (:meth:`check`).
     overwrite
         Replace an existing non-empty folder that is an earlier export.
+    add
+        Add this subject (or this subject's session) to the dataset already in ``folder``:
+        the dataset is copied into the folder being written, the new files join it and
+        ``participants.tsv`` gains the subject; the rename replaces the dataset at once.
 
     The folder is not among :meth:`outputs` (the run's check is for files); call
     :meth:`check` before the run starts. Only a run that reached the end of its input is
@@ -376,8 +380,10 @@ class BidsMotionSink(Sink):
         task: str = "walk",
         inputs: Sequence[str] = (),
         overwrite: bool = False,
+        add: bool = False,
     ) -> None:
         self.folder = os.fspath(folder)
+        self.add = add
         self.subject = bids_label(subject, "sub")
         self.session = None if session is None else bids_label(session, "ses")
         self.task = bids_label(task, "task")
@@ -409,11 +415,41 @@ class BidsMotionSink(Sink):
 
     def check(self) -> None:
         """Refuse the folder before anything starts (UsageError, exit 2)."""
-        check_folder_output(self.folder, self.inputs, overwrite=self.overwrite)
+        if not self.add:
+            check_folder_output(self.folder, self.inputs, overwrite=self.overwrite)
+            return
+        if self.overwrite:
+            raise UsageError("--add and --overwrite exclude each other: add to the dataset, or "
+                             "replace it")  # fmt: skip
+        # the dataset's own checks (inputs, parent folder), then what adding needs
+        check_folder_output(self.folder, self.inputs, overwrite=True)
+        real = Path(self.folder).resolve()
+        if not (real / "dataset_description.json").is_file():
+            raise UsageError(
+                f"{self.folder}: holds no BIDS dataset to add to (no dataset_description.json); "
+                "export the first subject without --add"
+            )
+        if (real / self._subject_dir).exists():
+            raise UsageError(
+                f"{self.folder}: {self._subject_dir} is already in the dataset; choose another "
+                "--subject or --session"
+            )
+        if self.session and (real / f"sub-{self.subject}" / "motion").exists():
+            # BIDS: a subject's data sit in sessions or not, not both
+            raise UsageError(
+                f"{self.folder}: sub-{self.subject} was exported without a session, so it "
+                "cannot gain one; choose another --subject"
+            )
 
     def open(self, ctx: RunContext) -> None:
         self._ctx = ctx
         self._pending = PendingFolder(os.path.realpath(self.folder))  # through a symlink
+        if self.add:  # the dataset so far, into the folder being written
+            try:
+                shutil.copytree(self._pending.path, self._pending.temp, dirs_exist_ok=True)
+            except OSError as exc:
+                self._pending.discard()
+                raise OutputError(f"cannot copy {self.folder} to add to it: {exc}") from None
         self._add_tracks(ctx.devices)
 
     def _add_tracks(self, devices: Sequence[DeviceInfo]) -> None:
@@ -616,6 +652,10 @@ class BidsMotionSink(Sink):
     def _write_dataset(self, tracks: Sequence[_Track]) -> None:
         assert self._ctx is not None
         source = os.path.basename(self._ctx.source_path) or self._ctx.source_path
+        if self.add:
+            self._add_to_dataset(source, tracks)
+            self._write_scans(tracks)
+            return
         _write_json(
             self._path("dataset_description.json"),
             {
@@ -636,6 +676,29 @@ class BidsMotionSink(Sink):
             self._path("participants.tsv"), _tsv(("participant_id",), [(f"sub-{self.subject}",)])
         )
         _write_text(self._path("README"), _readme(source, self._ctx.source_format, tracks))
+        self._write_scans(tracks)
+
+    def _add_to_dataset(self, source: str, tracks: Sequence[_Track]) -> None:
+        """The dataset's description stays; the subject joins ``participants.tsv`` (its other
+        columns, if someone added some, get ``n/a``) and the README says where it came from."""
+        assert self._ctx is not None
+        path = self._path("participants.tsv")
+        try:
+            with open(path, encoding="utf-8") as f:
+                lines = [line.rstrip("\n").split("\t") for line in f if line.strip()]
+        except FileNotFoundError:
+            lines = [["participant_id"]]
+        header, rows = lines[0], lines[1:]
+        me = f"sub-{self.subject}"
+        if me not in (r[0] for r in rows if r):
+            rows.append([me] + [MISSING] * (len(header) - 1))
+        _write_text(path, _tsv(header, rows))
+        readme = self._path("README")
+        with open(readme, "a", encoding="utf-8") as f:
+            f.write(f"\n\n## {self._prefix}\n\n")
+            f.write(_readme(source, self._ctx.source_format, tracks))
+
+    def _write_scans(self, tracks: Sequence[_Track]) -> None:
         scans = []
         for t in tracks:
             fitted = self._clock.to_host_s(t.info.device, t.t0)

@@ -123,3 +123,29 @@ def test_emulate_link_refuses_a_path_that_is_not_its_own_link(tmp_path, capsys):
     stale.symlink_to("/dev/pts/999999")
     assert main(["emulate", "--link", str(stale), "--duration", "0.2"]) == 0
     assert not stale.exists() and not stale.is_symlink()  # removed again at the end
+
+
+def test_two_emulators_on_their_own_links_are_two_units(tmp_path):
+    """Two `emulate --link` for a two-unit session named themselves alike (Shimmer_E2A0), so
+    their saved calibrations and BIDS serial numbers were one; with --link each has a name of
+    its own, the same for the same link name (--name still sets one)."""
+    from shimmerlive.commands.emulate import link_unit_name
+
+    names = {}
+    for side in ("left", "right"):
+        link = tmp_path / f"{side}.pty"
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "shimmerlive", "emulate", "--duration", "30", "--link",
+             str(link)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        try:
+            assert proc.stdout.readline().strip() == str(link)
+            with DeviceSession(str(link)) as s:
+                names[side] = s.initialise().name
+        finally:
+            proc.terminate()
+            proc.communicate(timeout=10)
+    assert names == {s: link_unit_name(f"{s}.pty") for s in ("left", "right")}
+    assert names["left"] != names["right"] and names["left"].startswith("Shimmer_")
+    assert link_unit_name("/elsewhere/left.pty") == names["left"]

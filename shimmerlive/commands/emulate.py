@@ -74,10 +74,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="unit preset: default (new-IMU board, default calibration) or 952d (a real unit's "
         "configuration and calibration)",
     )
-    p.add_argument("--name", default=None, help="the unit's name")
+    p.add_argument(
+        "--name",
+        default=None,
+        help="the unit's name (default Shimmer_E2A0; with --link, Shimmer_ and four hex digits "
+        "of the link's name, so two emulated units are told apart, as their saved calibrations "
+        "and exports are)",
+    )
     p.add_argument("--once", action="store_true", help="stop streaming at the end of the signal")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="serve for S seconds")
     p.set_defaults(func=run)
+
+
+def link_unit_name(link: str) -> str:
+    """A unit name of its own for the emulator served at ``link`` (the same for the same link
+    name): ``Shimmer_`` and four hex digits, as a real unit's name ends in its address's."""
+    import os
+    import zlib
+
+    return f"Shimmer_{zlib.crc32(os.path.basename(link).encode()) & 0xFFFF:04X}"
 
 
 def _check_args(args: argparse.Namespace) -> None:
@@ -160,10 +175,11 @@ def run(args: argparse.Namespace) -> int:
                 chipset=args.chipset,
                 firmware=BTSTREAM if args.firmware == "btstream" else LOGANDSTREAM,
             )
-    if args.name:
+    name = args.name or (link_unit_name(args.link) if args.link else None)
+    if name:
         from dataclasses import replace
 
-        cfg = replace(cfg, name=args.name)
+        cfg = replace(cfg, name=name)
     emu = EmulatedShimmer(
         cfg,
         signals,

@@ -26,6 +26,7 @@ from shimmerlive.records import DeviceInfo, SampleBlock
 from shimmerlive.sources.base import InputOptions
 from shimmerlive.sources.detect import open_source
 from tests.paths import GAITMAP_DIR
+from tests.test_inputs_consensys import _consensys
 
 DEMO = Path(__file__).resolve().parents[1] / "recordings" / "samples" / "demo.mcap"
 GAITMAP = GAITMAP_DIR / "imu_sample.csv"
@@ -46,6 +47,17 @@ def demo_walk() -> dict[str, np.ndarray]:
     }
 
 
+def _consensys_walk(path: Path, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> Path:
+    """A Consensys export (comma-separated) of a walk's low-noise accelerometer and gyroscope."""
+    names = ["Timestamp"] + [f"{s}_{a}" for s in ("Accel_LN", "Gyro") for a in "XYZ"]
+    rows = np.column_stack([t * 1000.0, acc, gyro]).tolist()
+    units = ["ms"] + ["m/(s^2)"] * 3 + ["deg/s"] * 3
+    path.write_text(
+        _consensys("Shimmer_952D", rows, channels=names, units=units, sep=",", newline="\n")
+    )
+    return path
+
+
 def _process(path: Path, tmp_path: Path, *extra: str) -> dict:
     out = tmp_path / "r.json"
     assert main(["process", str(path), *extra, "--report", str(out), "--quiet"]) == 0
@@ -61,13 +73,12 @@ def test_a_consensys_export_s_low_noise_accelerometer_is_counted_at_its_2_g(
 ):
     """A Consensys export without the wide-range accelerometer (as many are): Accel_LN is flat
     at 2 g in every stride. Counted as the recording counts it; the walk needs attention."""
-    names = ["Timestamp"] + [f"{s}_{a}" for s in ("Accel_LN", "Gyro") for a in "XYZ"]
-    lines = ['"sep=,"', ",".join(f"Shimmer_952D_{n}_CAL" for n in names) + ","]
-    lines.append(",".join(["ms"] + ["m/(s^2)"] * 3 + ["deg/s"] * 3) + ",")
-    rows = np.column_stack([demo_walk["t"] * 1000.0, demo_walk["accel_ln"], demo_walk["gyro"]])
-    lines += [",".join(repr(float(v)) for v in r) + "," for r in rows]
-    path = tmp_path / "Session1_Shimmer_952D_Calibrated_SD.csv"
-    path.write_text("\n".join(lines) + "\n")
+    path = _consensys_walk(
+        tmp_path / "Session1_Shimmer_952D_Calibrated_SD.csv",
+        demo_walk["t"],
+        demo_walk["accel_ln"],
+        demo_walk["gyro"],
+    )
     report = _process(path, tmp_path, "--placement", "ankle")
     (dev,) = report["devices"]
     assert dev["clipped_samples"] == {"accel_ln": DEMO_LN_CLIPPED, "gyro": 0}
@@ -191,13 +202,7 @@ def test_a_file_s_clipping_counts_in_the_walk_it_happened_in(demo_walk, tmp_path
     period = t[1] - t[0]
     t2 = np.concatenate([t, t + t[-1] + period])
     acc2 = np.concatenate([acc, np.clip(acc, -1.9 * G, 1.9 * G)])
-    names = ["Timestamp"] + [f"{s}_{a}" for s in ("Accel_LN", "Gyro") for a in "XYZ"]
-    lines = ['"sep=,"', ",".join(f"Shimmer_952D_{n}_CAL" for n in names) + ","]
-    lines.append(",".join(["ms"] + ["m/(s^2)"] * 3 + ["deg/s"] * 3) + ",")
-    rows = np.column_stack([t2 * 1000.0, acc2, np.concatenate([gyro, gyro])])
-    lines += [",".join(repr(float(v)) for v in r) + "," for r in rows]
-    path = tmp_path / "two_walks.csv"
-    path.write_text("\n".join(lines) + "\n")
+    path = _consensys_walk(tmp_path / "two_walks.csv", t2, acc2, np.concatenate([gyro, gyro]))
     report = _process(path, tmp_path, "--placement", "ankle")
     (dev,) = report["devices"]
     assert dev["clipped_samples"]["accel_ln"] == DEMO_LN_CLIPPED

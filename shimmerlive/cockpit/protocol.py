@@ -62,6 +62,7 @@ __all__ = [
     "StepState",
     "StepStatus",
     "free_label",
+    "scenario_boundaries",
 ]
 
 StepKind = Literal["baseline", "walk"]
@@ -547,3 +548,12 @@ class ProtocolRunner:
                 break
         self._close_free(history, now_s)  # a typed label in force ends with the step
         return replace(state, status=status, label=ended)
+
+
+def scenario_boundaries(truth: Mapping[str, Any]) -> list[float]:
+    """A simulated scenario's step boundaries: each walk's start and end (the standing
+    baselines lie between them)."""
+    out: list[float] = []
+    for walk in truth.get("walks", []):
+        out += [float(walk["start_s"]), float(walk["end_s"])]
+    return out

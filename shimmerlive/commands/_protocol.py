@@ -18,10 +18,13 @@ import queue
 import sys
 import threading
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any, TextIO
 
 from shimmerlive.cockpit.protocol import LabelUpdate, Protocol, ProtocolRunner
+
+# `live` takes it from here (its tests shift the boundaries here)
+from shimmerlive.cockpit.protocol import scenario_boundaries as scenario_boundaries
 from shimmerlive.pipeline.run import Run, Status
 from shimmerlive.records import MetronomeBeat
 
@@ -134,15 +137,6 @@ class ProtocolDriver:
     def _line(self, text: str) -> None:
         self.stream.write(f"shimmerlive: {text}\n")
         self.stream.flush()
-
-
-def scenario_boundaries(truth: Mapping[str, Any]) -> list[float]:
-    """A simulated scenario's step boundaries: each walk's start and end (the standing
-    baselines lie between them)."""
-    out: list[float] = []
-    for walk in truth.get("walks", []):
-        out += [float(walk["start_s"]), float(walk["end_s"])]
-    return out
 
 
 @contextlib.contextmanager

@@ -104,22 +104,20 @@ class ClipCounter:
             v = np.asarray(values, dtype=np.float64).reshape(len(block), -1)
             if v.shape[1] != len(lo_at):
                 continue
-            clipped = np.asarray(((v <= lo_at) | (v >= hi_at)).any(axis=1))
-            n = int(np.count_nonzero(clipped))
-            if n:
-                self.counts[sensor] += n
-                new[sensor] = n
-                self.last_clipped[sensor] = clipped
+            self._count(sensor, np.asarray(((v <= lo_at) | (v >= hi_at)).any(axis=1)), new)
         for sensor, (calibration, lo, hi, span) in self._limits.items():
             values = block.channels.get(sensor)
             if values is None or not len(block):
                 continue
             raw = calibration.uncalibrate(np.asarray(values, dtype=np.float64).reshape(-1, 3))
             at_end = (raw <= lo) | (raw >= hi) | (np.abs(raw - calibration.offset) >= span)
-            clipped = np.asarray(at_end.any(axis=1))
-            n = int(np.count_nonzero(clipped))
-            if n:
-                self.counts[sensor] += n
-                new[sensor] = n
-                self.last_clipped[sensor] = clipped
+            self._count(sensor, np.asarray(at_end.any(axis=1)), new)
         return new
+
+    def _count(self, sensor: str, clipped: np.ndarray, new: dict[str, int]) -> None:
+        """Add a block's clipped samples of ``sensor`` (``clipped``: True where one clipped)."""
+        n = int(np.count_nonzero(clipped))
+        if n:
+            self.counts[sensor] += n
+            new[sensor] = n
+            self.last_clipped[sensor] = clipped

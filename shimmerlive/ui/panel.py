@@ -384,7 +384,7 @@ class ControlPanel(QtWidgets.QWidget):
             truth = getattr(run, "truth", None) if run is not None else None
             if not truth:
                 return
-            from shimmerlive.commands._protocol import scenario_boundaries
+            from shimmerlive.cockpit.protocol import scenario_boundaries
 
             self._boundaries = scenario_boundaries(truth)
             self.protocol.set_time(0.0)

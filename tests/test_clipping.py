@@ -43,6 +43,29 @@ def test_the_low_noise_accelerometer_clips_at_2_g_and_the_gyro_at_its_range():
     assert counter.counts == {"accel_ln": 10, "accel_wr": 0, "gyro": 5, "mag": 0}
 
 
+def test_blocks_inside_the_safe_level_are_skipped_without_changing_any_count():
+    # a rotated, cross-axis calibration (as a unit's own may be): the pre-check must hold for
+    # any alignment, so the counts of one-sample blocks near every end equal the full test's
+    unit = default_unit().with_range("gyro", 3).with_range("accel_wr", 1)
+    cal = unit.calibration["gyro"]
+    c, s_ = np.cos(0.3), np.sin(0.3)
+    tilted = type(cal)(cal.offset + 37.0, cal.sensitivity * 1.07,
+                       np.array([[c, -s_, 0.05], [s_, c, 0.0], [-0.05, 0.0, 1.0]]))  # fmt: skip
+    unit.calibration["gyro"] = tilted
+    info = unit.device_info("right")
+    rng = np.random.default_rng(3)
+    values = rng.uniform(-1.02, 1.02, (4000, 3)) * rng.choice([0.3, 1.0], (4000, 1))
+    fast, full = ClipCounter(info), ClipCounter(info)
+    full._safe.clear()  # every block through the full test
+    assert 0 < fast._safe["gyro"] < 2000 and fast._safe["accel_ln"] > 0
+    scales = {"gyro": 2000.0, "accel_ln": 2 * G, "accel_wr": 16 * G}
+    for i in range(len(values)):
+        block = SampleBlock("right", np.array([i / 51.2]), np.array([i]),
+                            {k: values[i : i + 1] * v for k, v in scales.items()})  # fmt: skip
+        assert fast.update(block) == full.update(block)
+    assert fast.counts == full.counts and all(fast.counts[k] > 0 for k in scales)
+
+
 def test_an_imported_file_without_a_configuration_counts_nothing():
     from shimmerlive.records import DeviceInfo
 

@@ -74,3 +74,21 @@ def test_a_unit_clock_that_does_not_run_at_real_time_is_named():
     reason = _not_real_time(clock, ("left", "right"))
     assert "unit right's clock runs at 0.25 s of host time" in reason
     assert _not_real_time(clock, ("left",)) == ""
+
+
+def test_the_fit_of_one_sample_blocks_equals_that_of_one_block():
+    # live blocks (a sample or two) take the sums in Python, a file's block in numpy
+    rng = np.random.default_rng(5)
+    t = np.arange(3000) / 51.2
+    h = 1.7e9 + 3.0 + t * (1 + 40e-6) + rng.normal(0, 0.004, t.size)
+    whole, pieces = ClockMap(), ClockMap()
+    whole.add(SampleBlock("u", t, np.arange(t.size), {}, host_time_ns=(h * 1e9).astype(np.int64)))
+    for a in range(0, t.size, 2):
+        pieces.add(SampleBlock("u", t[a : a + 2], np.arange(a, a + 2), {},
+                               host_time_ns=(h[a : a + 2] * 1e9).astype(np.int64)))  # fmt: skip
+    fw, fp = whole.fits["u"], pieces.fits["u"]
+    assert fw.n == fp.n == t.size
+    assert np.allclose([fw.st, fw.sh, fw.stt, fw.sth, fw.shh],
+                       [fp.st, fp.sh, fp.stt, fp.sth, fp.shh], rtol=1e-9)  # fmt: skip
+    for q in (0.0, 30.0, 58.0):
+        assert abs(whole.to_host_s("u", q) - pieces.to_host_s("u", q)) < 1e-7

@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 
 from shimmerlive.device import framing as F
 from shimmerlive.device import protocol as P
+from shimmerlive.device.layout import crc16
 from shimmerlive.device.unit import StreamDecoder, default_unit, encode_packets, sample_ticks
 from shimmerlive.errors import ShimmerliveError
 
@@ -84,23 +85,47 @@ def test_random_bytes_never_raise_foreign_errors(data, streaming, chunk):
 
 
 @settings(max_examples=15, deadline=None)
-@given(st.binary(min_size=1, max_size=400), st.integers(0, 1000))
-def test_garbage_inserted_costs_only_the_packets_it_touches(garbage, at):
+@given(st.binary(min_size=1, max_size=400), st.integers(0, 1000), st.sampled_from([0, 2]))
+def test_garbage_inserted_costs_only_the_packets_it_touches(garbage, at, crc):
     cfg = default_unit()
     n = 60
-    rows = encode_packets(cfg, sample_ticks(n, cfg.divider), _signals(n))
+    rows = encode_packets(cfg, sample_ticks(n, cfg.divider), _signals(n), crc_bytes=crc)
     cut = (at % (n - 10) + 5) * rows.shape[1]  # insert between packets
     data = rows.tobytes()
     data = data[:cut] + garbage + data[cut:]
-    dec = F.Decoder(cfg.layout(), cfg.divider, streaming=True)
+    dec = F.Decoder(cfg.layout(crc_bytes=crc), cfg.divider, streaming=True)
     items = _feed_all(dec, data, 97)
     got = [i for i in items if isinstance(i, F.DataPackets)]
     ts = np.concatenate([g.timestamps for g in got]) if got else np.array([])
     # every packet passed on is an original one, each at most once
     assert set(ts.tolist()) <= set(sample_ticks(n, cfg.divider).tolist())
     assert len(set(ts.tolist())) == len(ts)
-    # at most the two packets next to the garbage (look-ahead) are lost
-    assert len(ts) >= n - 2
+    # without the CRC at most the two packets next to the garbage (look-ahead) are lost; with
+    # it, the packet before the garbage is decided on its CRC and kept
+    assert len(ts) >= n - (1 if crc else 2)
+
+
+@pytest.mark.parametrize("crc", [0, 1, 2])
+def test_with_the_crc_a_packet_is_handed_over_as_soon_as_it_has_come(crc):
+    cfg = default_unit()
+    n = 5
+    rows = encode_packets(cfg, sample_ticks(n, cfg.divider), _signals(n), crc_bytes=crc)
+    dec = F.Decoder(cfg.layout(crc_bytes=crc), cfg.divider, streaming=True)
+    got = []
+    for row in rows:  # one packet per read, as a unit at a low rate sends them
+        items = dec.feed(row.tobytes())
+        got.append(sum(len(i) for i in items if isinstance(i, F.DataPackets)))
+    if crc:
+        assert got == [1] * n and dec.pending_bytes == 0
+    else:  # without the CRC the newest packet waits, at least for the next one's first byte
+        assert all(c <= i for i, c in enumerate(np.cumsum(got)))
+        assert sum(got) < n and dec.pending_bytes >= rows.shape[1]
+    # a packet followed by garbage: the CRC decides, whether the garbage comes with it or not
+    garbage = b"\x17\x00\x42"
+    for data in ([rows[0].tobytes() + garbage], [rows[0].tobytes(), garbage]):
+        d = F.Decoder(cfg.layout(crc_bytes=crc), cfg.divider, streaming=True)
+        items = [i for c in data for i in d.feed(c)] + d.flush()
+        assert sum(len(i) for i in items if isinstance(i, F.DataPackets)) == (1 if crc else 0)
 
 
 def _corrupt(data: bytes, rate: float, rng):
@@ -157,25 +182,32 @@ def test_one_percent_corruption(crc, tolerance, seed):
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.lists(st.integers(1, 200), min_size=1, max_size=60), st.integers(0, 2**31 - 1))
-def test_chunking_does_not_change_the_result(cuts, seed):
+@given(
+    st.lists(st.integers(1, 200), min_size=1, max_size=60),
+    st.integers(0, 2**31 - 1),
+    st.sampled_from([0, 2]),
+)
+def test_chunking_does_not_change_the_result(cuts, seed, crc):
     cfg = default_unit()
     n = 150
     rng = np.random.default_rng(seed)
-    rows = encode_packets(cfg, sample_ticks(n, cfg.divider), _signals(n, seed % 7))
+    rows = encode_packets(cfg, sample_ticks(n, cfg.divider), _signals(n, seed % 7), crc_bytes=crc)
+    answer = b"\xff\x8a\x94\x2e\x0b\x80"  # an in-stream battery answer, with its CRC if on
+    if crc:
+        answer += crc16(answer).to_bytes(2, "little")
     parts = []
     for i, row in enumerate(rows):  # garbage, ACKs and in-stream responses between packets
         r = rng.random()
         if r < 0.05:
             parts.append(rng.integers(0, 256, int(rng.integers(1, 40))).astype(np.uint8).tobytes())
         elif r < 0.08:
-            parts.append(b"\xff\x8a\x94\x2e\x0b\x80")
+            parts.append(answer)
         if rng.random() > 0.03 or i == 0:
             parts.append(row.tobytes())
     data = b"".join(parts)
 
     def run(chunks):
-        d = F.Decoder(cfg.layout(), cfg.divider, streaming=True)
+        d = F.Decoder(cfg.layout(crc_bytes=crc), cfg.divider, streaming=True)
         items = []
         for c in chunks:
             items += d.feed(c)

@@ -870,13 +870,16 @@ def test_a_call_runs_on_the_reader_thread_and_its_change_is_yielded_in_order():
     assert isinstance(change, CalibrationChange) and emu.firmware.config.calibration["gyro"] == new
 
 
+@pytest.mark.parametrize("crc", [2, 0])
 @pytest.mark.parametrize("rate_hz", [51.2, 1024.0])
-def test_reads_gather_about_ten_ms_of_packets_at_high_rates_only(rate_hz):
+def test_reads_gather_packets_for_a_bounded_time(rate_hz, crc):
+    settings = SessionSettings(crc_bytes=crc)
     with EmulatedShimmer(signals=builtin_signals(rate_hz, 30)) as emu:  # noqa: SIM117
-        with DeviceSession(emu.port, label="r") as s:
+        with DeviceSession(emu.port, label="r", settings=settings) as s:
             s.initialise()
             s.configure(rate_hz=rate_hz)
             s.start()
+            assert s.crc_bytes == crc
             _collect(s, samples=int(rate_hz * 0.2))  # streaming has settled
             reads, t0 = 0, time.monotonic()
             blocks = []
@@ -888,8 +891,15 @@ def test_reads_gather_about_ten_ms_of_packets_at_high_rates_only(rate_hz):
     seq = np.concatenate([b.seq for b in blocks])
     assert np.all(np.diff(seq) == 1)  # nothing lost or repeated by waiting
     assert samples >= 0.8 * rate_hz
-    if rate_hz >= SessionSettings().gather_from_hz:
-        assert reads <= 1.0 / SessionSettings().gather_s + 2  # at most one read per 10 ms
+    sizes = [len(b) for b in blocks]
+    if crc:  # each packet is decided on its CRC: a read every 30 ms hands over what came
+        gather = max(settings.gather_crc_s, settings.gather_s * (rate_hz >= 200))
+        assert reads <= 1.0 / gather + 2
+        assert samples / len(blocks) >= 0.8 * gather * rate_hz
+        if rate_hz < 100:
+            assert max(sizes) <= 2 and len(blocks) >= 0.8 * samples / 2
+    elif rate_hz >= settings.gather_from_hz:
+        assert reads <= 1.0 / settings.gather_s + 2  # at most one read per 10 ms
         assert samples / len(blocks) >= 5  # about ten packets a block, not one or two
     else:
         assert len(blocks) >= 0.8 * samples  # a packet is handed over as it comes

@@ -4,7 +4,8 @@ Pure codec: bytes in, items out; no I/O, no threads, no clock. :class:`Decoder` 
 named parts:
 
 * :class:`Finder` — scans the bytes for items: data-packet runs (a candidate starts with ``00``
-  and the byte one packet on is ``00``, ``FF`` or ``8A``, the Java look-ahead), ACK ``FF``,
+  and, without the CRC, the byte one packet on is ``00``, ``FF`` or ``8A``, the Java
+  look-ahead; with the CRC a packet is decided as soon as it is complete), ACK ``FF``,
   NACK ``FE``, in-stream ``8A`` answers and the responses the session announced; skips what fits
   nothing (each skipped run counts as one resync), with work bounded per step;
 * :class:`ValidationPolicy` — decides how many candidates of a run to believe: the CRC when it
@@ -414,9 +415,9 @@ class Finder:
             b = buf[p]
             if b == DATA_PACKET and self.layout is not None and self.divider:
                 la = p + self.layout.size
-                if (la < n and buf[la] not in _LOOKAHEAD_OK) or self.policy.quick_reject(
-                    buf, p, self.layout, self.divider
-                ):
+                # with the CRC on, the CRC decides and the byte after the packet does not
+                no_lookahead = not crc and la < n and buf[la] not in _LOOKAHEAD_OK
+                if no_lookahead or self.policy.quick_reject(buf, p, self.layout, self.divider):
                     if self.streaming:
                         p += self._skip()
                         continue
@@ -584,6 +585,14 @@ class Finder:
             return 0, ("bad" if final else "wait")
         heads = arr[p : p + n_full * size + 1 : size]  # heads of candidates + look-ahead byte
         is_head = heads[:n_full] == DATA_PACKET
+        skipped = None if self.end_offset is None else self.offset + p - self.end_offset
+        if self.crc_bytes:
+            # the CRC decides: the run is the complete candidates that follow each other, and
+            # the newest is decided now, without waiting for the first byte of the next item
+            # (so a packet is handed over as soon as it has come, whatever follows it)
+            gaps = np.flatnonzero(~is_head)
+            k = int(gaps[0]) if gaps.size else n_full
+            return self._accept_run(arr, p, k, items, RunContext(False, False, skipped), False)
         nxt = heads[1:]
         la_ok = (nxt == DATA_PACKET) | (nxt == ACK) | (nxt == INSTREAM)
         has_la = nxt.shape[0]  # candidates with a look-ahead byte
@@ -609,16 +618,32 @@ class Finder:
         if k == 0:
             return 0, "bad"
         open_end = (not closed or tail_ack) and not final
+        run = RunContext(open_end, tail_ack and final, skipped)
+        return self._accept_run(arr, p, k, items, run, bool(bad.size))
+
+    def _accept_run(
+        self,
+        arr: npt.NDArray[np.uint8],
+        p: int,
+        k: int,
+        items: list[DecoderItem],
+        run: RunContext,
+        broken: bool,
+    ) -> tuple[int, str]:
+        """Let the policy decide on the ``k`` candidates at ``p`` (``broken``: the run ended
+        on a byte that starts no packet) and emit what it accepts."""
+        layout = self.layout
+        assert layout is not None and self.divider
+        size = layout.size
+        window = self.window
         rows = np.lib.stride_tricks.as_strided(
             arr[p:], shape=(k, size), strides=(size, 1), writeable=False
         ).copy()
-        skipped = None if self.end_offset is None else self.offset + p - self.end_offset
-        run = RunContext(open_end, tail_ack and final, skipped)
         accept = self.policy.accept(rows, layout, self.divider, run)
         # examine few candidates after a problem, more while the stream is clean
         if accept == window:
             self.window = min(window * 4, self.max_run_packets)
-        elif accept < k or bad.size:
+        elif accept < k or broken:
             self.window = 16
         if accept == 0:
             return 0, ("wait" if self.policy.waiting else "bad")

@@ -89,6 +89,11 @@ class SessionSettings:
     #: 10 ms of packets, decoded together, instead of waking for every packet or two
     gather_s: float = 0.01
     gather_from_hz: float = 200.0
+    #: with the CRC on, at every rate a read comes at least ``gather_crc_s`` after the one
+    #: before: a packet is decided on its CRC as soon as it is read, so this is the most a
+    #: packet waits in the port (at 51.2 Hz one or two packets per read instead of one; without
+    #: the CRC the newest packet waits for the next one, so the wait would add to that)
+    gather_crc_s: float = 0.03
     settle_s: float = 0.25  # a quiet line while awaiting a reply: decode what is pending
     crc_bytes: int = 2  # CRC asked for where the firmware has it (LogAndStream ≥ 0.13.7); 0: off
     clock_window_s: float = 300.0  # sensor time the device-to-host clock fit looks back over
@@ -789,11 +794,17 @@ class DeviceSession:
         return self._take()
 
     def _gather(self) -> None:
-        """At high rates, let ``gather_s`` pass since the last read (a stop ends the wait)."""
+        """Let ``gather_crc_s`` (CRC on) or, at high rates, ``gather_s`` pass since the last
+        read (a stop ends the wait)."""
         s = self.settings
-        if s.gather_s <= 0 or self.config is None or self.config.sample_rate_hz < s.gather_from_hz:
+        if self.config is None:
             return
-        wait_ns = self._last_read_ns + int(s.gather_s * 1e9) - self._clock_ns()
+        gather = s.gather_s if self.config.sample_rate_hz >= s.gather_from_hz else 0.0
+        if self.crc_bytes:
+            gather = max(gather, s.gather_crc_s)
+        if gather <= 0:
+            return
+        wait_ns = self._last_read_ns + int(gather * 1e9) - self._clock_ns()
         if wait_ns > 0:
             self._stop_event.wait(wait_ns / 1e9)
         self._last_read_ns = self._clock_ns()

@@ -30,6 +30,9 @@ from shimmerlive.records import DeviceInfo, SampleBlock, Stride, Walk
 MIN_DRIFT_SPAN_S = 60.0
 
 
+_FEW = 16  # up to this many samples a block's sums are taken in Python
+
+
 @dataclass
 class _Fit:
     """Running sums of a least-squares line host_s = offset + rate · t_s."""
@@ -49,6 +52,17 @@ class _Fit:
             self.t0, self.h0 = float(t[0]), float(h[0])
         assert self.h0 is not None
         self.t_last = float(t[-1])
+        if len(t) <= _FEW:  # a live block: a dozen numpy calls cost more than the loop
+            t0, h0 = self.t0, self.h0
+            for ti, hi in zip(t.tolist(), h.tolist(), strict=True):
+                xi, yi = ti - t0, hi - h0
+                self.st += xi
+                self.sh += yi
+                self.stt += xi * xi
+                self.sth += xi * yi
+                self.shh += yi * yi
+            self.n += len(t)
+            return
         x, y = t - self.t0, h - self.h0
         self.n += len(x)
         self.st += float(x.sum())
@@ -81,7 +95,9 @@ class ClockMap:
             return
         h = np.asarray(block.host_time_ns, dtype=np.float64) * 1e-9
         ok = h > 0
-        if ok.any():
+        if ok.all():
+            self.fits.setdefault(block.device, _Fit()).add(block.t_s, h)
+        elif ok.any():
             self.fits.setdefault(block.device, _Fit()).add(block.t_s[ok], h[ok])
 
     def known(self, device: str) -> bool:

@@ -57,6 +57,8 @@ class ClipCounter:
         #: the last block's clipped samples per channel that had any (True where one clipped)
         self.last_clipped: dict[str, np.ndarray] = {}
         self._limits: dict[str, tuple[Calibration, float, float, np.ndarray]] = {}
+        #: per channel, a |value| under which no sample can clip (a block inside is not counted)
+        self._safe: dict[str, float] = {}
         self._levels: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         if not info.channels:
             return
@@ -81,6 +83,12 @@ class ClipCounter:
             )
             self._limits[sensor] = (calibration, lo + 0.5, hi - 0.5, span)
             self.counts[sensor] = 0
+            # |raw − offset| on an axis is at most the row's |inverse| sum times the largest
+            # |value|: under this, no axis can be at an end (the test most blocks stop at)
+            offset = np.asarray(calibration.offset, dtype=np.float64)
+            room = np.minimum(np.minimum(hi - 0.5 - offset, offset - lo - 0.5), span)
+            gain = np.abs(calibration.uncalibrate(np.eye(3)) - offset).sum(axis=0)
+            self._safe[sensor] = _safe_level(room, gain)
 
     def _imported(self, info: DeviceInfo) -> None:
         margin = 1.0 - FULL_SCALE_MARGIN
@@ -92,6 +100,7 @@ class ClipCounter:
                 hi_at = np.where(np.isfinite(hi), hi - margin * np.abs(hi), np.inf)
             self._levels[sensor] = (lo_at, hi_at)
             self.counts[sensor] = 0
+            self._safe[sensor] = _safe_level(np.minimum(-lo_at, hi_at), np.ones_like(lo_at))
 
     def update(self, block: SampleBlock) -> dict[str, int]:
         """Count the block's clipped samples; returns this block's counts (channels with any)."""
@@ -102,17 +111,24 @@ class ClipCounter:
             if values is None or not len(block):
                 continue
             v = np.asarray(values, dtype=np.float64).reshape(len(block), -1)
-            if v.shape[1] != len(lo_at):
+            if v.shape[1] != len(lo_at) or self._inside(sensor, v):
                 continue
             self._count(sensor, np.asarray(((v <= lo_at) | (v >= hi_at)).any(axis=1)), new)
         for sensor, (calibration, lo, hi, span) in self._limits.items():
             values = block.channels.get(sensor)
             if values is None or not len(block):
                 continue
-            raw = calibration.uncalibrate(np.asarray(values, dtype=np.float64).reshape(-1, 3))
+            v = np.asarray(values, dtype=np.float64).reshape(-1, 3)
+            if self._inside(sensor, v):
+                continue
+            raw = calibration.uncalibrate(v)
             at_end = (raw <= lo) | (raw >= hi) | (np.abs(raw - calibration.offset) >= span)
             self._count(sensor, np.asarray(at_end.any(axis=1)), new)
         return new
+
+    def _inside(self, sensor: str, v: np.ndarray) -> bool:
+        """Whether every value of ``v`` is within the channel's safe level (none clips)."""
+        return bool(np.abs(v).max() < self._safe.get(sensor, 0.0))
 
     def _count(self, sensor: str, clipped: np.ndarray, new: dict[str, int]) -> None:
         """Add a block's clipped samples of ``sensor`` (``clipped``: True where one clipped)."""
@@ -121,3 +137,13 @@ class ClipCounter:
             self.counts[sensor] += n
             new[sensor] = n
             self.last_clipped[sensor] = clipped
+
+
+def _safe_level(room: np.ndarray, gain: np.ndarray) -> float:
+    """The largest |value| on every axis that keeps each axis ``room`` from its end, where an
+    axis moves by at most ``gain`` per unit of |value| (0 when there is no such level)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        level = float(np.min(np.where(gain > 0, room / gain, np.inf)))
+    if np.isnan(level) or level <= 0:
+        return 0.0
+    return level * (1.0 - 1e-9)  # below the bound, with room for rounding (inf: none clips)

@@ -125,9 +125,9 @@ class DeviceSource:
     def items(self) -> Iterator[SourceItem]:
         if not self.devices:
             self.connect()
-        # the framing holds the newest packet back until the next one confirms its end (the
-        # stop hands it over), so the last sample of a timed stream never arrives by itself:
-        # the stream ends when the sample before it has come
+        # without the CRC the framing holds the newest packet back until the next one confirms
+        # its end (the stop hands it over), so the last sample of a timed stream never arrives
+        # by itself: the stream ends when the sample before it has come
         stop_at_s = None
         if self.duration_s is not None:
             rate = self.devices[0].sample_rate_hz or 0.0

@@ -132,6 +132,8 @@ class Probe:
     sends: list[tuple[str, int, np.ndarray]] = field(default_factory=list)
     handled: list[tuple[str, int, float]] = field(default_factory=list)
     _undo: list[tuple[object, str, object]] = field(default_factory=list)
+    reads: int = 0  # reads that handed over samples
+    viewer_sends: int = 0  # chunks sent to the viewer
 
     def install(self) -> None:
         from shimmerlive.device.session import DeviceSession
@@ -145,6 +147,7 @@ class Probe:
         def stamped_read(session):  # type: ignore[no-untyped-def]
             items = read(session)
             now = time.time_ns()
+            probe.reads += any(isinstance(i, SampleBlock) and len(i) for i in items)
             for item in items:
                 if isinstance(item, SampleBlock) and len(item):
                     off = now - int(float(item.t_s[0]) * 1e9)
@@ -153,6 +156,7 @@ class Probe:
             return items
 
         def timed_send(outlet, held):  # type: ignore[no-untyped-def]
+            probe.viewer_sends += outlet.name == "viewer"
             if outlet.name == "viewer" and held.entity.endswith("/imu/accel"):
                 dev = held.entity.split("/")[1]
                 t = np.concatenate(held.times["sensor_time"])
@@ -180,6 +184,7 @@ class Probe:
     def clear(self) -> None:
         self.sends.clear()
         self.handled.clear()
+        self.reads = self.viewer_sends = 0
 
     @property
     def latency_ms(self) -> list[float]:
@@ -349,7 +354,26 @@ def cpu_section(tmp: Path, seconds: float) -> tuple[str, str]:
     ]  # fmt: skip
     text = markdown_table(["session", "CPU (user + system)", "wall", "of one core"], rows)
     text += "\n\n" + _threads_table(run)
+    # what the CPU is spent per: the reads (each a wake, a decode and a block through the
+    # analysis and the sinks) and the chunks sent to the viewer (each a Rerun call, and work on
+    # Rerun's own threads)
+    packets = sum(run.samples.values()) * run.seconds / max(run.sensor_s, 1e-9)
+    rerun_threads = sum(v for k, v in run.threads.items() if k in _RERUN_THREADS)
+    per = [
+        ["reads handing over samples", f"{run.probe.reads / run.seconds:.1f} /s",
+         f"{1000 * run.cpu_s / max(run.probe.reads, 1):.2f} ms of the process's CPU per read"],
+        ["chunks sent to the viewer", f"{run.probe.viewer_sends / run.seconds:.1f} /s",
+         f"{10 * rerun_threads * run.seconds / max(run.probe.viewer_sends, 1):.2f} ms "
+         "of Rerun's threads per chunk"],
+        ["packets (samples) in", f"{packets / run.seconds:.1f} /s",
+         f"{1000 * run.cpu_s / max(packets, 1):.2f} ms of the process's CPU per packet"],
+    ]  # fmt: skip
+    text += "\n\n" + markdown_table(["per", "rate", "cost"], per)
     return "### CPU of `live` (viewer excluded)\n\n" + text, f"CPU {share:.1f} % (target 5 %)"
+
+
+#: the threads rerun-sdk starts (the gRPC client, the recording stream, the batcher)
+_RERUN_THREADS = ("message_proxy_c", "RecordingStream", "ChunkBatcher")
 
 
 def _threads_table(run: Run) -> str:

@@ -486,6 +486,33 @@ def test_panel_command_takes_port_and_session_options(monkeypatch):
     assert Protocol.load("thesis").name == "thesis"
 
 
+def test_live_with_a_display_hands_its_protocol_to_the_panel(monkeypatch):
+    # with a display `live` runs in the panel: the protocol asked for must run there too (it
+    # was dropped, and the panel ran its free protocol)
+    from shimmerlive import cli
+
+    seen = {}
+
+    def fake_run_panel(base, **kw):
+        seen.update(kw, base=base)
+        from shimmerlive.ui import PanelRun
+
+        return PanelRun(None)
+
+    monkeypatch.setattr("shimmerlive.ui.run_panel", fake_run_panel)
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert cli.main(["live", "--simulate", "demo", "--protocol", "thesis"]) == 0
+    assert seen["protocol"] == "thesis" and seen["follow_scenario"] is True
+    assert seen["autostart"] is True and seen["base"].scenario_labels is False
+    assert cli.main(["live", "--port", "right=/dev/rfcomm0", "--protocol", "free"]) == 0
+    assert seen["protocol"] == "free" and seen["follow_scenario"] is False
+    assert cli.main(["live", "--simulate", "demo"]) == 0
+    assert seen["protocol"] is None and seen["base"].scenario_labels is True
+    seen.clear()
+    assert cli.main(["live", "--simulate", "demo", "--protocol", "nope.toml"]) == 3
+    assert not seen  # a bad protocol file stops before the panel opens
+
+
 @pytest.mark.parametrize("keep", [False, True])
 def test_the_viewer_closes_with_the_panel_unless_kept(qtbot, tmp_path, monkeypatch, keep):
     from shimmerlive.sinks import viewer as viewer_mod

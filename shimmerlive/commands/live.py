@@ -220,9 +220,14 @@ def run(args: argparse.Namespace) -> int:
 
     headless = args.headless or not has_display()
     options = options_from_args(args, headless=headless)
+    protocol = _load_protocol(args.protocol)  # a bad file stops here, with or without a panel
     if not headless:
-        return _run_in_panel(options)
-    protocol = _load_protocol(args.protocol)
+        # the panel runs the protocol (a simulated unit's walks lead it, as here)
+        return _run_in_panel(
+            options,
+            protocol=args.protocol,
+            follow_scenario=bool(args.simulate and args.protocol),
+        )
     unplaced = [label for label, _ in options.ports if not options.placement_of(label)]
     if unplaced and not options.simulate:
         # the engine takes an unplaced unit for a foot: on the ankle its strides come out
@@ -284,12 +289,13 @@ def _load_protocol(spec: str | None) -> Any:
     return Protocol.load(spec)
 
 
-def _run_in_panel(options: Any) -> int:
-    """With a display: the control panel runs the session (it starts at once)."""
+def _run_in_panel(options: Any, *, protocol: str | None, follow_scenario: bool) -> int:
+    """With a display: the control panel runs the session (it starts at once), and the
+    protocol given, if any."""
     from shimmerlive.sinks.report_sinks import session_table
     from shimmerlive.ui import run_panel
 
-    result = run_panel(options, autostart=True)
+    result = run_panel(options, autostart=True, protocol=protocol, follow_scenario=follow_scenario)
     if result.error:
         print(f"shimmerlive: error: {result.error}", file=sys.stderr)  # noqa: T201
     if result.results is not None:

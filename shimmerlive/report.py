@@ -338,13 +338,16 @@ def walk_table(results: Sequence[DeviceResult], summaries: Sequence[WalkSummary]
     return "\n".join(lines)
 
 
-def two_unit_lines(bilateral: Sequence[Mapping[str, Any]]) -> list[str]:
+def two_unit_lines(
+    bilateral: Sequence[Mapping[str, Any]], *, prefix: str = "both feet, "
+) -> list[str]:
     """A line per walk both feet walked: step and support times (the report's ``bilateral``
-    ``steps``), or why they are not given."""
+    ``steps``), or why they are not given; each starts with ``prefix`` and the walk's label
+    (under a "Both feet" heading the prefix is left out)."""
     out = []
     for b in bilateral:
         steps = b.get("steps") or {}
-        head = f"both feet, {b.get('label') or 'walk'}:"
+        head = f"{prefix}{b.get('label') or 'walk'}:"
         if steps.get("reason") and steps.get("step_time_lr_s") is None:
             out.append(f"{head} no step or support times ({steps['reason']})")
             continue

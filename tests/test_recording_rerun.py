@@ -137,3 +137,5 @@ def test_the_viewer_s_walk_table_gives_the_two_foot_figures_at_the_end(tmp_path)
     assert main([*args, "--quiet"]) == 0
     last = column(rrd, P.WALK_TABLE, "TextDocument:text")[-1][0]
     assert "**Both feet**" in last and "step time left→right 0.5" in last
+    both = last.split("**Both feet**")[1]
+    assert "both feet," not in both  # under its heading a line starts with the walk's label

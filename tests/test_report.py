@@ -159,3 +159,4 @@ def test_the_terminal_table_gives_each_two_foot_walk_its_step_and_support_times(
         "32.7 % of the gait cycle 1.098 s; single support left 32.9 %, right —"
     )
     assert lines[1] == "both feet, w2: no step or support times (the two units move in phase)"
+    assert two_unit_lines(walks, prefix="")[1].startswith("w2: no step")

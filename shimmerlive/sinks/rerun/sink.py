@@ -588,7 +588,8 @@ class RerunSink(Sink):
                 self._log_walk_summary(s)
         if self._walk_rows:
             # the walks both feet walked: their step and support times, known at the end
-            self._log_walk_table(self._t_last, two_unit_lines(end.report.get("bilateral") or ()))
+            both = two_unit_lines(end.report.get("bilateral") or (), prefix="")
+            self._log_walk_table(self._t_last, both)
         self._status_from_samples()  # the end: the samples counted here, the unit's status
         self._close_layouts()
         blueprint = default_blueprint(

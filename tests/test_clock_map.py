@@ -16,7 +16,8 @@ def _blocks(device, *, drift_ppm, start_host_s, seconds=600.0, rate=51.2, seed=0
     rng = np.random.default_rng(seed)
     n = int(seconds * rate)
     t = np.arange(n) / rate
-    host = start_host_s + t * (1 + drift_ppm * 1e-6) + 0.02 + rng.uniform(-0.01, 0.01, n)
+    # a unit whose clock runs drift_ppm fast: its second is shorter than the host's
+    host = start_host_s + t / (1 + drift_ppm * 1e-6) + 0.02 + rng.uniform(-0.01, 0.01, n)
     for k in range(0, n, 256):
         sl = slice(k, min(n, k + 256))
         yield SampleBlock(
@@ -32,7 +33,7 @@ def test_drift_offset_and_the_inverse_are_recovered(drift_ppm):
     fit = clock.summary("left")
     assert fit["drift_ppm"] == pytest.approx(drift_ppm, abs=3.0)
     assert fit["residual_ms"] == pytest.approx(10 / math.sqrt(3), rel=0.1)  # uniform ±10 ms
-    expected = 1.8e9 + 300.0 * (1 + drift_ppm * 1e-6) + 0.02
+    expected = 1.8e9 + 300.0 / (1 + drift_ppm * 1e-6) + 0.02
     assert clock.to_host_s("left", 300.0) == pytest.approx(expected, abs=0.002)
     assert clock.to_sensor_s("left", expected) == pytest.approx(300.0, abs=0.002)
     assert math.isnan(clock.to_host_s("right", 1.0)) and not clock.known("right")
@@ -72,8 +73,17 @@ def test_a_unit_clock_that_does_not_run_at_real_time_is_named():
             )
         )
     reason = _not_real_time(clock, ("left", "right"))
-    assert "unit right's clock runs at 0.25 s of host time" in reason
+    assert "unit right's clock runs at 0.25 s of host time" in reason and "left" not in reason
     assert _not_real_time(clock, ("left",)) == ""
+    # the report's drift has the sign of the session's own fit: a clock 4x fast is +300 %
+    assert clock.summary("right")["drift_ppm"] == pytest.approx(3e6, rel=1e-6)
+    assert clock.summary("left")["drift_ppm"] == pytest.approx(0.0, abs=1e-3)
+    both = ClockMap()
+    for dev in ("left", "right"):  # two emulators at --speed 10: both are named
+        both.add(SampleBlock(dev, t, np.arange(len(t)), {},
+                             host_time_ns=(1e9 * (5 + 0.1 * t)).astype(np.int64)))  # fmt: skip
+    reason = _not_real_time(both, ("left", "right"))
+    assert "unit left's clock" in reason and "unit right's clock" in reason
 
 
 def test_the_fit_of_one_sample_blocks_equals_that_of_one_block():

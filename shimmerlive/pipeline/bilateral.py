@@ -142,7 +142,9 @@ class ClockMap:
         return {
             "samples": n,
             "span_s": span,
-            "drift_ppm": (rate - 1.0) * 1e6 if span >= MIN_DRIFT_SPAN_S else None,
+            # ``rate`` is host seconds per sensor second: a unit whose clock runs fast (the
+            # sign the session's own fit and docs/protocol.md use: positive = fast) has rate < 1
+            "drift_ppm": (1.0 / rate - 1.0) * 1e6 if span >= MIN_DRIFT_SPAN_S and rate else None,
             "residual_ms": 1e3 * math.sqrt(max(rss, 0.0) / n),
         }
 
@@ -219,18 +221,21 @@ def _not_real_time(clock: ClockMap | None, devices: Sequence[str]) -> str:
     """Why the units' clocks cannot put both feet on one time base ("" when they can)."""
     if clock is None:
         return ""
+    off = []
     for dev in devices:
         fit = clock.fits.get(dev)
         if fit is None or fit.t_last - (fit.t0 or 0.0) < MIN_RATE_SPAN_S:
             continue
         rate, _ = fit.line()
         if abs(rate - 1.0) > MAX_CLOCK_RATE_ERROR:
-            return (
-                f"unit {dev}'s clock runs at {rate:.3g} s of host time per second of its own "
-                "(an emulator at --speed, or a clock that does not run at real time): step and "
-                "support times need both feet on one real-time base"
-            )
-    return ""
+            off.append(f"unit {dev}'s clock runs at {rate:.3g} s of host time per second of its")
+            off[-1] += " own"
+    if not off:
+        return ""
+    return (
+        f"{'; '.join(off)} (an emulator at --speed, or a clock that does not run at real time): "
+        "step and support times need both feet on one real-time base"
+    )
 
 
 def _walk_strides(result: DeviceResult, walk: int, clock: ClockMap | None) -> list[Stride]:

@@ -228,8 +228,9 @@ def _not_real_time(clock: ClockMap | None, devices: Sequence[str]) -> str:
             continue
         rate, _ = fit.line()
         if abs(rate - 1.0) > MAX_CLOCK_RATE_ERROR:
-            off.append(f"unit {dev}'s clock runs at {rate:.3g} s of host time per second of its")
-            off[-1] += " own"
+            off.append(
+                f"unit {dev}'s clock runs at {rate:.3g} s of host time per second of its own"
+            )
     if not off:
         return ""
     return (

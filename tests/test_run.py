@@ -343,3 +343,40 @@ def test_a_calibration_written_to_a_live_unit_is_read_back_and_recorded_in_order
     assert change.calibration  # the unit's whole calibration as read back from it
     assert change in sink.items
     assert parse_all_calibration(change.calibration, ranges=dict(info.ranges))["gyro"] == new
+
+
+def test_a_walk_the_link_cut_short_gets_attention_even_when_the_unit_comes_back_standing():
+    """The link goes mid-walk and comes back with the subject standing (a unit restarted,
+    an emulator started again): the walk closes at the gap, after its last stride, so the gap
+    lay outside the walk and the walk was 'valid' with half its strides. It is counted."""
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.records import LinkGap
+    from shimmerlive.sim import load_scenario, simulate
+
+    res = simulate(load_scenario("demo"), seed=2)
+    t = np.asarray(res.t_s)
+    chans = {k: np.asarray(v, dtype=float) for k, v in res.channels.items()}
+    rate = res.sample_rate_hz
+    cut = int(np.searchsorted(t, 25.0))  # well inside the walk (it starts after 10 s standing)
+    still = int(np.searchsorted(t, 8.0))  # the baseline's first seconds: standing
+    gap_s = 3.0
+    after_t = t[cut - 1] + gap_s + np.arange(still) / rate
+    records: list = []
+
+    def blocks(tt, chan_slice, seq0):
+        for a in range(0, len(tt), 51):
+            b = min(a + 51, len(tt))
+            part = {k: v[chan_slice][a:b] for k, v in chans.items()}
+            records.append(SampleBlock("r", tt[a:b], np.arange(seq0 + a, seq0 + b), part))
+
+    blocks(t[:cut], slice(0, cut), 0)
+    lost = round(gap_s * rate)
+    records.append(LinkGap("r", float(t[cut - 1]), float(after_t[0]), lost, "the device hung up"))
+    blocks(after_t, slice(0, still), cut + lost)
+    info = DeviceInfo(device="r", sample_rate_hz=rate, placement="ankle")
+    run = Run([MemorySource("mem", "live", [info], records)], assess_walk=default_assessor())
+    end = run.run_to_end()
+    assert end.walk_summaries, "the walk before the gap was summarised"
+    first = end.walk_summaries[0]
+    assert first.strides > 5 and first.verdict == "attention"
+    assert any("link gap" in r for r in first.reasons), first.reasons

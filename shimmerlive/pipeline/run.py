@@ -968,8 +968,15 @@ class Run:
         strides = [s for s in self.processor.strides(device) if s.walk == walk.index]
         label = _label_at(self._labels, walk.start_s, walk.end_s)
         lost, gaps = 0, 0
+        # a gap that began before the unit could have stood still after the walk's last
+        # stride cut the walk short (the link went while the subject walked): it counts
+        durations = sorted(s.end_s - s.start_s for s in strides)
+        stride_s = durations[len(durations) // 2] if durations else 0.0
+        cut_within = max(STANDING_AT_END_S, 1.5 * stride_s)
         for gap in self.processor.gaps:
-            if gap.device == device and gap.end_s >= walk.start_s and gap.start_s <= walk.end_s:
+            if gap.device != device or gap.end_s < walk.start_s:
+                continue
+            if gap.start_s <= walk.end_s + cut_within:
                 lost += gap.lost_samples
                 gaps += 1
         clipped = self._clipped_between(device, walk.start_s, walk.end_s)

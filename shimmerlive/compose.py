@@ -115,7 +115,8 @@ class RunOptions:
             raise UsageError("two units have the same label; give each its own (e.g. left, right)")
         ports = [port for _, port in self.ports]
         if not self.simulate and len(set(ports)) != len(ports):
-            raise UsageError("the same port is chosen twice")
+            twice = next(p for p in ports if ports.count(p) > 1)
+            raise UsageError(f"the same port is chosen twice ({twice}); give each unit its own")
         check_speed(self.speed)
         check_rate(self.rate_hz)
         if not (0 < self.reconnect_for_s < float("inf")):
@@ -128,7 +129,15 @@ class RunOptions:
                     f"placement {where!r} for {label}: choose ankle or foot (e.g. --placement "
                     "ankle, or --placement right=ankle)"
                 )
-            if label != "*" and not self.simulate and label not in labels:
+            if self.simulate:
+                # the emulated unit is worn where its scenario puts it ([sensor] placement):
+                # another placement would analyse it as what it is not
+                raise UsageError(
+                    f"--placement {where if label == '*' else f'{label}={where}'}: a simulated "
+                    "unit is worn where its scenario says ([sensor] placement); --placement is "
+                    "for units on --port"
+                )
+            if label != "*" and label not in labels:
                 raise UsageError(
                     f"--placement {label}={where}: no unit is labelled {label!r} "
                     f"(units: {', '.join(labels)})"

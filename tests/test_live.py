@@ -240,3 +240,20 @@ def test_a_unit_without_a_placement_is_said_to_be_analysed_as_a_foot(tmp_path, c
     code = main(["live", "--port", f"right={tmp_path / 'nothing'}", "--placement", "ankle",
                  "--headless"])  # fmt: skip
     assert code == 4 and "where the unit is worn" not in caplog.text
+
+
+def test_placement_choices_that_cannot_apply_are_usage_errors_named_before_any_warning(
+    tmp_path, capsys, caplog
+):
+    """--placement with --simulate was ignored (foot) or stored for a unit that does not exist
+    (left=foot); the same port twice did not name it, after an unrelated placement warning."""
+    for spec in ("foot", "left=foot"):
+        assert main(["live", "--simulate", "demo", "--headless", "--placement", spec]) == 2
+        err = capsys.readouterr().err
+        assert f"--placement {spec}: a simulated unit is worn where its scenario says" in err
+    port = str(tmp_path / "u")
+    assert main(["live", "--headless", "--port", f"right={port}", "--port", f"left={port}"]) == 2
+    assert f"the same port is chosen twice ({port})" in capsys.readouterr().err
+    assert "where the unit is worn" not in caplog.text
+    code = main(["live", "--headless", "--port", f"right={port}", "--placement", "left=ankle"])
+    assert code == 2 and "no unit is labelled 'left' (units: right)" in capsys.readouterr().err

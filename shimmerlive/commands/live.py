@@ -220,6 +220,7 @@ def run(args: argparse.Namespace) -> int:
 
     headless = args.headless or not has_display()
     options = options_from_args(args, headless=headless)
+    options.validate()  # an impossible choice is the one message, before any warning
     protocol = _load_protocol(args.protocol)  # a bad file stops here, with or without a panel
     if not headless:
         # the panel runs the protocol (a simulated unit's walks lead it, as here)

@@ -16,6 +16,7 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator, Sequence
+from typing import Any
 
 from shimmerlive import __version__
 from shimmerlive.errors import ShimmerliveError
@@ -41,6 +42,20 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+    def parse_args(self, args: Any = None, namespace: Any = None) -> Any:
+        # an unknown option is the command's (argparse reports it on the top level, which
+        # would point to `shimmerlive --help` instead of the command's own help)
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            command = getattr(ns, "command", None)
+            prog = f"{self.prog} {command}" if command else self.prog
+            self.exit(
+                2,
+                f"{prog}: error: unrecognized arguments: {' '.join(extras)} "
+                f"(see `{prog} --help`)\n",
+            )
+        return ns
 
 
 def build_parser() -> argparse.ArgumentParser:

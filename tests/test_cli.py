@@ -55,6 +55,16 @@ def test_unknown_command_is_a_usage_error(capsys):
     assert exc.value.code == 2
 
 
+def test_an_unknown_option_points_to_the_command_s_own_help(capsys):
+    for argv, prog in ((["live", "--simulate", "demo", "--bogus"], "shimmerlive live"),
+                       (["--bogus"], "shimmerlive")):  # fmt: skip
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert err == f"{prog}: error: unrecognized arguments: --bogus (see `{prog} --help`)"
+
+
 def test_console_script_runs_as_module():
     proc = subprocess.run(
         [sys.executable, "-m", "shimmerlive", "--version"], capture_output=True, text=True

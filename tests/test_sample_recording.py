@@ -36,3 +36,13 @@ def test_sample_recording_is_what_the_simulator_writes_today(tmp_path):
     # the units' set-up and the session's metadata
     assert a.labels == b.labels, stale
     assert a.devices == b.devices and a.metadata == b.metadata, stale
+
+
+def test_the_report_of_a_recording_made_without_a_session_record_says_where_units_were_worn(
+    tmp_path,
+):
+    """docs/interfaces.md: the report's session has `placement` always. A recording written by
+    `simulate` or `demo` carries no session record; its report had no `session` at all."""
+    out = tmp_path / "r.json"
+    assert main(["process", str(SAMPLES / "demo.mcap"), "--report", str(out), "--quiet"]) == 0
+    assert json.loads(out.read_text())["session"] == {"placement": {"right": "ankle"}}

@@ -962,6 +962,14 @@ class Run:
             return None
         return before[-1].check(device, walk.start_s - WALK_ONSET_MARGIN_S)
 
+    def _report_session(self) -> dict[str, Any]:
+        """The session record for the report, with where each unit was worn always (a file
+        or a recording made without a session record gives its devices' placement)."""
+        session = dict(self.session_record)
+        if "placement" not in session and self.devices:
+            session["placement"] = {d.device: d.placement for d in self.devices}
+        return session
+
     def _walk_ended(self, device: str, walk: Walk) -> None:
         if self.assess_walk is None or self.processor is None:
             return
@@ -1109,7 +1117,7 @@ class Run:
             settings=self.context.settings,
             results=results,
             stopped_by=stopped_by,
-            session=self.session_record,
+            session=self._report_session(),
             clipped=status.clipped,
             walk_summaries=status.walks,
             extra_devices=extras,

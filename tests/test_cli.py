@@ -409,3 +409,22 @@ def test_process_writes_the_per_walk_table_as_live_does(capsys, tmp_path, demo_r
     code, _, err = _run(capsys, "process", str(rec), str(rec.with_name("x.mcap")), "--walks-csv",
                         str(walks))  # fmt: skip
     assert code == 2 and "--walks-csv with several inputs needs '{name}'" in err
+
+
+def test_the_terminal_status_line_is_not_repeated_while_nothing_changes():
+    """During a reconnection no data comes: the same status line every 5 s said nothing new."""
+    import io
+
+    from shimmerlive.commands._terminal import TerminalStatus
+    from shimmerlive.pipeline.run import Status
+
+    out = io.StringIO()
+    term = TerminalStatus(out, every_s=0.0)
+    status = Status()
+    status.samples["right"] = 100
+    term.tick(status)
+    term.tick(status)
+    status.samples["right"] = 151
+    term.tick(status)
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 2 and "100 samples" in lines[0] and "151 samples" in lines[1]

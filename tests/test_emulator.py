@@ -1,5 +1,6 @@
 """The pty firmware emulator against the project's session and against pyshimmer."""
 
+import logging
 import threading
 import time
 
@@ -151,7 +152,8 @@ def test_two_emulators_at_once(tmp_path):
     assert {blk.device for blk in _blocks(ib)} == {"right"}
 
 
-def test_hangup_is_survived_with_a_correctly_counted_gap(tmp_path):
+def test_hangup_is_survived_with_a_correctly_counted_gap(tmp_path, caplog):
+    caplog.set_level(logging.WARNING, logger="shimmerlive.device.session")
     sig = builtin_signals(51.2, 60)
     settings = SessionSettings(backoff_initial_s=0.05, command_timeout_s=2.0)
     with (
@@ -169,6 +171,10 @@ def test_hangup_is_survived_with_a_correctly_counted_gap(tmp_path):
             items += s.read()
         assert s.config.gyro_range == 2
     assert emu.hangups == 1
+    # the loss and the reconnection: a warning each, naming the unit by its label
+    warned = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert any(m.startswith("r: link to ") and "reconnecting for up to" in m for m in warned)
+    assert any(m.startswith("r: reconnected to ") for m in warned), warned
     gaps = [i for i in items if isinstance(i, LinkGap)]
     assert len(gaps) == 1 and gaps[0].reason.startswith("link lost")
     blocks = _blocks(items)
@@ -400,6 +406,12 @@ def test_silent_port_and_missing_port_give_clear_errors(tmp_path):
         os.close(slave)
     with pytest.raises(DeviceError, match=r"cannot open serial port .*shimmerlive ports"):
         DeviceSession(str(tmp_path / "nothing")).open()
+    # a file, a folder or a device that is no terminal, given as the port, is named as such
+    (tmp_path / "notes.txt").write_text("x")
+    for path, what in ((tmp_path / "notes.txt", "a file, not"), (tmp_path, "a folder, not"),
+                       ("/dev/null", "a device but not a serial port")):  # fmt: skip
+        with pytest.raises(DeviceError, match=f"{path}: it is {what}"):
+            DeviceSession(str(path)).open()
 
 
 @pytest.mark.skipif(not hasattr(__import__("os"), "openpty"), reason="POSIX pseudo-terminals")

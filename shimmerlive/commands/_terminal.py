@@ -117,6 +117,7 @@ class TerminalStatus:
         self._walks = 0
         self._warned: set[str] = set()
         self._channels: dict[str, set[str]] = {}
+        self._last_status = ""
 
     def started(self, run: Run) -> None:
         for info in run.devices:
@@ -138,7 +139,10 @@ class TerminalStatus:
         now = time.monotonic()
         if now >= self._next:
             self._next = now + self.every_s
-            self._line(format_status(status, self._channels))
+            line = format_status(status, self._channels)
+            if line != self._last_status:  # the same line again says nothing (no data came)
+                self._last_status = line
+                self._line(line)
 
     def note(self, text: str) -> None:
         """A line of its own (e.g. whether the metronome is heard)."""

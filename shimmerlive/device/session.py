@@ -824,7 +824,8 @@ class DeviceSession:
         """The link is gone (hang-up) or silent (stall): decode what was held back, mark the
         gap, close the port; the next :meth:`read` reconnects (or raises, without
         reconnection)."""
-        logger.warning("%s: %s", self.port, why)
+        again = f"; reconnecting for up to {self.settings.reconnect_for_s:g} s"
+        logger.warning("%s: %s%s", self.label, why, again if self.settings.reconnect else "")
         last = self._last_data_ns
         items, event = self.link.lost(self._wall_ns(), why)
         self._record(event)
@@ -888,7 +889,14 @@ class DeviceSession:
                 self._record(self.link.reconnected(self._wall_ns(), elapsed_ticks, kind))
                 self.start()
                 self.reconnects += 1
-                logger.info("%s: reconnected (attempt %d)", self.port, attempts)
+                logger.warning(
+                    "%s: reconnected to %s after %.1f s (attempt %d); the samples in between are "
+                    "lost, and counted",
+                    self.label,
+                    self.port,
+                    host_s,
+                    attempts,
+                )
                 return
             except StopRequested:
                 self._close_transport()
@@ -902,11 +910,15 @@ class DeviceSession:
                 break
             delay = min(delay * 2, s.backoff_max_s)
         self.streaming = False
-        before = f"{why}; " if why else ""
+        # the loss was warned about when it happened: here its cause and the last attempt's,
+        # each in its first clause (the full texts are in the log with -v)
+        cause = why.split(" lost: ", 1)[-1] if why else ""
+        last = str(last_error).split("; ", 1)[0] if last_error is not None else "none"
         raise DeviceError(
-            f"{self.port}: {before}link lost for good: no answer in {s.reconnect_for_s:g} s of "
-            f"reconnection attempts ({attempts}; last: {last_error}). Check that the unit is "
-            "switched on and charged, within range, and still paired (rfcomm bind)"
+            f"{self.port}: link lost for good{f' ({cause})' if cause else ''}: no answer in "
+            f"{s.reconnect_for_s:g} s of reconnection attempts ({attempts}; the last: {last}). "
+            "Check that the unit is switched on and charged, within range, and still paired "
+            "(rfcomm bind)"
         )
 
     def _close_transport(self) -> None:

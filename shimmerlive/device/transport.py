@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import os
 import select
+import stat
 from dataclasses import dataclass
 
 import serial
@@ -80,6 +81,16 @@ class SerialTransport:
                     "a binding that ended): start it again, or check the name with "
                     "`shimmerlive ports`"
                 )
+            what = ""
+            if os.path.exists(self.port) and not _is_char_device(self.port):
+                what = "a folder," if os.path.isdir(self.port) else "a file,"
+            elif "Inappropriate ioctl" in str(exc):  # ENOTTY: a device that is no terminal
+                what = "a device but"
+            if what:
+                raise DeviceError(
+                    f"cannot open serial port {self.port}: it is {what} not a serial port; give "
+                    "the unit's port (e.g. /dev/rfcomm0, COM5: `shimmerlive ports` lists them)"
+                ) from exc
             raise DeviceError(f"cannot open serial port {self.port}: {_why(exc)}; {hint}") from exc
 
     def close(self) -> None:
@@ -186,3 +197,12 @@ def list_ports() -> list[PortInfo]:
                 dev = f"/dev/{name}"
                 out.setdefault(dev, classify_port(dev, "Bluetooth serial (rfcomm)", "rfcomm"))
     return sorted(out.values(), key=lambda p: (not p.likely_shimmer, p.device))
+
+
+def _is_char_device(path: str) -> bool:
+    """Whether ``path`` is a character device (a serial port, a pty); True where that cannot
+    be told (Windows' COM names are no files)."""
+    try:
+        return stat.S_ISCHR(os.stat(path).st_mode) or os.name == "nt"
+    except OSError:
+        return True

@@ -380,3 +380,26 @@ def test_a_walk_the_link_cut_short_gets_attention_even_when_the_unit_comes_back_
     first = end.walk_summaries[0]
     assert first.strides > 5 and first.verdict == "attention"
     assert any("link gap" in r for r in first.reasons), first.reasons
+
+
+def test_walks_are_reported_in_walk_order_then_by_unit_whichever_unit_closed_first():
+    """Live, walks end in the order the units close them; offline, unit by unit: the table and
+    the report listed the same walks in different orders."""
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.sim import load_scenario, simulate
+
+    res = simulate(load_scenario("demo"), seed=2)
+    t = np.asarray(res.t_s)
+    chans = {k: np.asarray(v, dtype=float) for k, v in res.channels.items()}
+    records = []
+    for a in range(0, len(t), 51):  # unit "b" first in every pair: its walk closes first
+        for dev in ("b", "a"):
+            part = {k: v[a : a + 51] for k, v in chans.items()}
+            records.append(SampleBlock(dev, t[a : a + 51], np.arange(a, a + len(t[a : a + 51])),
+                                       part))  # fmt: skip
+    infos = [DeviceInfo(device=d, sample_rate_hz=res.sample_rate_hz, placement="ankle")
+             for d in ("a", "b")]  # fmt: skip
+    run = Run([MemorySource("mem", "live", infos, records)], assess_walk=default_assessor())
+    end = run.run_to_end()
+    assert [(w.device, w.walk) for w in end.walk_summaries] == [("a", 0), ("b", 0)]
+    assert [w["device"] for w in end.report["summary"]["walks"]] == ["a", "b"]

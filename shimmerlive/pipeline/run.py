@@ -1108,6 +1108,9 @@ class Run:
         status = self.status()
         per_walk, bilateral = walk_parameters(results, self.devices, self.clock)
         extras = self._device_extras(status)
+        # the walks in walk order, then by unit: live they end in the order the units close
+        # them, offline unit by unit; the report and the table are the same either way
+        walks = sorted(status.walks, key=lambda w: (w.walk, w.device))
         for dev, fit in clock_summaries(self.clock, self.devices).items():
             extras.setdefault(dev, {})["clock"] = fit
         report = build_report(
@@ -1119,7 +1122,7 @@ class Run:
             stopped_by=stopped_by,
             session=self._report_session(),
             clipped=status.clipped,
-            walk_summaries=status.walks,
+            walk_summaries=walks,
             extra_devices=extras,
             walk_extras=per_walk,
             bilateral=bilateral,
@@ -1129,7 +1132,7 @@ class Run:
             results=results,
             report=report,
             labels=list(self._labels),
-            walk_summaries=list(status.walks),
+            walk_summaries=walks,
             message=self._message,
         )
         if self._failed:

@@ -195,7 +195,8 @@ def run(args: argparse.Namespace) -> int:
         print(emu.port, flush=True)  # noqa: T201
         print(  # noqa: T201
             f"shimmerlive: emulated Shimmer3 {cfg.name!r} ({cfg.firmware}, {cfg.chipset}, "
-            f"{cfg.sample_rate_hz:g} Hz) streaming {note} on {emu.port}; Ctrl-C to stop",
+            f"{cfg.sample_rate_hz:g} Hz) streaming {note}"
+            f"{'' if args.once else ' in a loop (--once: one pass)'} on {emu.port}; Ctrl-C to stop",
             file=sys.stderr,
             flush=True,
         )

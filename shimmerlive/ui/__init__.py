@@ -107,7 +107,9 @@ def run_panel(
     )
     size = panel.sizeHint().expandedTo(QtCore.QSize(1400, 860))
     screen = panel.screen()
-    if screen is not None:  # on a smaller screen the window fits it and the panes scroll
+    if screen is not None and screenshot_path is None:
+        # on a smaller screen the window fits it and the panes scroll; a screenshot is no
+        # window on a screen (offscreen Qt's screen is 800 x 800): it shows the whole panel
         size = size.boundedTo(screen.availableGeometry().size())
     panel.resize(size)
     panel.show()

@@ -285,3 +285,25 @@ def test_crc_checked_row_by_row_and_vectorised_agree(crc):
         assert F.ValidationPolicy._crc_valid(rows, layout) == want  # vectorised (40 rows)
         for k in (1, 2, 5, 8):
             assert F.ValidationPolicy._crc_valid(rows[:k], layout) == min(want, k)  # row by row
+
+
+@pytest.mark.parametrize("chunk", [None, 1, 7, 32])
+def test_with_the_crc_a_jump_of_dropped_packets_without_bytes_is_followed(chunk):
+    # a unit that dropped more than a second of packets sends no bytes for them: the packet
+    # after the jump could not be linked, nor could any after it, until a stall reconnected
+    cfg = default_unit()
+    ticks = sample_ticks(200, cfg.divider).copy()
+    ticks[100:] += 60 * cfg.divider
+    rows = encode_packets(cfg, ticks, _signals(200), crc_bytes=2)
+    data = rows.tobytes()
+    dec = F.Decoder(cfg.layout(crc_bytes=2), cfg.divider, streaming=True)
+    cuts = [data] if chunk is None else [data[i : i + chunk] for i in range(0, len(data), chunk)]
+    items = [i for c in cuts for i in dec.feed(c)] + dec.flush()
+    got = np.concatenate([i.timestamps for i in items if isinstance(i, F.DataPackets)])
+    assert np.array_equal(got, ticks % (1 << 24)) and dec.lost_packets == 60
+    assert dec.discarded_bytes == 0
+    # alone, the packet after such a jump is not believed: its successor must vouch for it
+    dec = F.Decoder(cfg.layout(crc_bytes=2), cfg.divider, streaming=True)
+    alone = rows[:100].tobytes() + rows[100].tobytes() + b"\x17\x42"
+    items = dec.feed(alone) + dec.flush()
+    assert sum(len(i) for i in items if isinstance(i, F.DataPackets)) == 100

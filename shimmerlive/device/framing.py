@@ -245,7 +245,7 @@ class ValidationPolicy:
             accept = self._crc_valid(rows, layout)
             if accept:
                 ts = self.timestamps = layout.timestamps(rows[:accept])
-                accept = self._crc_run_plausible(ts, layout, divider, run.skipped)
+                accept = self._crc_run_plausible(ts, layout, divider, run)
             return accept
         ts = self.timestamps = layout.timestamps(rows)
         return self._grid_check(ts, layout, divider, run)
@@ -284,19 +284,31 @@ class ValidationPolicy:
         return (f > tol) & near & (f <= self.max_contiguous_jump_ticks + room_ticks)
 
     def _crc_run_plausible(
-        self, ts: npt.NDArray[np.int64], layout: PacketLayout, divider: int, skipped: int | None
+        self, ts: npt.NDArray[np.int64], layout: PacketLayout, divider: int, run: RunContext
     ) -> int:
         """How many leading CRC-valid candidates also have plausible timestamps: each a whole
         number of periods after the one before (a CRC can collide, on a corrupted packet or a
-        misaligned one, 1 in 65 536 for CRC-16), no further than the bytes in between allow."""
+        misaligned one, 1 in 65 536 for CRC-16), no further than the bytes in between allow.
+
+        A unit that drops packets sends no bytes for them: after a jump further than that (a
+        whole number of periods forward) the first packet is believed when the next one, CRC-
+        valid too, follows it by one period (two packets vouch for each other, as without the
+        CRC); alone at the end of the bytes it waits for that one (:attr:`waiting`)."""
         k = ts.shape[0]
         mod = layout.timestamp_modulus
         unwrapper = self.unwrapper
         ok = np.ones(k, dtype=bool)
+        skipped = run.skipped
         if not unwrapper.fresh and skipped is not None:
             assert unwrapper.last_ts is not None
             room = (skipped // layout.size + 1) * divider
-            ok[0] = bool(self.on_grid(np.array([ts[0] - unwrapper.last_ts]), mod, divider, room)[0])
+            step = np.array([ts[0] - unwrapper.last_ts])
+            ok[0] = bool(self.on_grid(step, mod, divider, room)[0])
+            if not ok[0] and bool(self.on_grid(step, mod, divider, mod)[0]):
+                if k > 1:
+                    ok[0] = abs(int(ts[1] - ts[0]) % mod - divider) <= self.tolerance_ticks
+                elif run.open_end:
+                    self.waiting = True
         if k > 1:
             ok[1:] = self.on_grid(np.diff(ts), mod, divider, 0)
         bad = np.flatnonzero(~ok)
@@ -592,7 +604,14 @@ class Finder:
             # (so a packet is handed over as soon as it has come, whatever follows it)
             gaps = np.flatnonzero(~is_head)
             k = int(gaps[0]) if gaps.size else n_full
-            return self._accept_run(arr, p, k, items, RunContext(False, False, skipped), False)
+            # more may come for the run's last packet when nothing, or the start of a packet,
+            # follows it (a packet after a long jump waits for its successor to vouch for it)
+            after = p + k * size
+            open_end = not final and (
+                after >= total or (total - after < size and arr[after] == DATA_PACKET)
+            )
+            run = RunContext(open_end, False, skipped)
+            return self._accept_run(arr, p, k, items, run, False)
         nxt = heads[1:]
         la_ok = (nxt == DATA_PACKET) | (nxt == ACK) | (nxt == INSTREAM)
         has_la = nxt.shape[0]  # candidates with a look-ahead byte

@@ -102,3 +102,21 @@ def test_the_fit_of_one_sample_blocks_equals_that_of_one_block():
                        [fp.st, fp.sh, fp.stt, fp.sth, fp.shh], rtol=1e-9)  # fmt: skip
     for q in (0.0, 30.0, 58.0):
         assert abs(whole.to_host_s("u", q) - pieces.to_host_s("u", q)) < 1e-7
+
+
+def test_the_residual_holds_over_hours_in_blocks_of_any_size():
+    """The residual came from running sums of the host time squared (hours, squared), which
+    cancelled a jitter of milliseconds: 5.9 or 6.3 ms against an exact 6.0, by block size."""
+    rng = np.random.default_rng(9)
+    t = np.arange(int(3600 * 51.2)) / 51.2
+    h = 1.8e9 + 0.008 + t / (1 + 30e-6) + rng.exponential(0.006, t.size)
+    exact = np.sqrt(np.mean((h - np.polyval(np.polyfit(t, h - 1.8e9, 1), t) - 1.8e9) ** 2))
+    from shimmerlive.pipeline.bilateral import _Fit
+
+    for size in (2, t.size):
+        fit = _Fit()  # what ClockMap.add feeds, without a SampleBlock per two samples
+        for a in range(0, t.size, size):
+            fit.add(t[a : a + size], h[a : a + size])
+        summary = ClockMap(fits={"u": fit}).summary("u")
+        assert summary["residual_ms"] == pytest.approx(1e3 * exact, rel=0.005), size
+        assert summary["drift_ppm"] == pytest.approx(30.0, abs=1.0)

@@ -35,7 +35,12 @@ _FEW = 16  # up to this many samples a block's sums are taken in Python
 
 @dataclass
 class _Fit:
-    """Running sums of a least-squares line host_s = offset + rate · t_s."""
+    """Running sums of a least-squares line host_s = offset + rate · t_s.
+
+    The sums are of x = t − t0 and y = (h − h0) − x, the host time's departure from a clock
+    at exactly the host's rate: y stays within the offset, the drift and the jitter (a fraction
+    of a second over hours), so the residual from the sums does not cancel away (the host
+    time itself grows to hours, and its square swamped a jitter of milliseconds)."""
 
     n: int = 0
     st: float = 0.0
@@ -55,7 +60,8 @@ class _Fit:
         if len(t) <= _FEW:  # a live block: a dozen numpy calls cost more than the loop
             t0, h0 = self.t0, self.h0
             for ti, hi in zip(t.tolist(), h.tolist(), strict=True):
-                xi, yi = ti - t0, hi - h0
+                xi = ti - t0
+                yi = (hi - h0) - xi
                 self.st += xi
                 self.sh += yi
                 self.stt += xi * xi
@@ -63,7 +69,8 @@ class _Fit:
                 self.shh += yi * yi
             self.n += len(t)
             return
-        x, y = t - self.t0, h - self.h0
+        x = t - self.t0
+        y = (h - self.h0) - x
         self.n += len(x)
         self.st += float(x.sum())
         self.sh += float(y.sum())
@@ -71,16 +78,34 @@ class _Fit:
         self.sth += float((x * y).sum())
         self.shh += float((y * y).sum())
 
-    def line(self) -> tuple[float, float]:
-        """(rate, offset) in the shifted coordinates."""
+    def _departure(self) -> tuple[float, float]:
+        """(rate − 1, offset): the line of y against x."""
         if self.n < 2:
-            return 1.0, (self.sh / self.n if self.n else 0.0)
+            return 0.0, (self.sh / self.n if self.n else 0.0)
         d = self.n * self.stt - self.st**2
         if d <= 0:
-            return 1.0, self.sh / self.n - self.st / self.n
-        rate = (self.n * self.sth - self.st * self.sh) / d
-        offset = (self.sh - rate * self.st) / self.n
-        return rate, offset
+            return 0.0, self.sh / self.n
+        slope = (self.n * self.sth - self.st * self.sh) / d
+        return slope, (self.sh - slope * self.st) / self.n
+
+    def line(self) -> tuple[float, float]:
+        """(rate, offset) in the shifted coordinates: h − h0 = offset + rate · (t − t0)."""
+        slope, offset = self._departure()
+        return 1.0 + slope, offset
+
+    def rss(self) -> float:
+        """The residual sum of squares of the line (s²)."""
+        b, a = self._departure()
+        n = self.n
+        rss = (
+            self.shh
+            - 2 * a * self.sh
+            - 2 * b * self.sth
+            + n * a**2
+            + 2 * a * b * self.st
+            + b**2 * self.stt
+        )
+        return max(rss, 0.0)
 
 
 @dataclass
@@ -127,17 +152,9 @@ class ClockMap:
         fit = self.fits.get(device)
         if fit is None or fit.n < 3:
             return None
-        rate, offset = fit.line()
+        rate, _ = fit.line()
         n = fit.n
-        # residual sum of squares from the running sums
-        rss = (
-            fit.shh
-            - 2 * offset * fit.sh
-            - 2 * rate * fit.sth
-            + n * offset**2
-            + 2 * offset * rate * fit.st
-            + rate**2 * fit.stt
-        )
+        rss = fit.rss()
         span = fit.t_last - (fit.t0 or 0.0)
         return {
             "samples": n,
@@ -145,7 +162,7 @@ class ClockMap:
             # ``rate`` is host seconds per sensor second: a unit whose clock runs fast (the
             # sign the session's own fit and docs/protocol.md use: positive = fast) has rate < 1
             "drift_ppm": (1.0 / rate - 1.0) * 1e6 if span >= MIN_DRIFT_SPAN_S and rate else None,
-            "residual_ms": 1e3 * math.sqrt(max(rss, 0.0) / n),
+            "residual_ms": 1e3 * math.sqrt(rss / n),
         }
 
 

@@ -1108,9 +1108,10 @@ class Run:
         status = self.status()
         per_walk, bilateral = walk_parameters(results, self.devices, self.clock)
         extras = self._device_extras(status)
-        # the walks in walk order, then by unit: live they end in the order the units close
-        # them, offline unit by unit; the report and the table are the same either way
-        walks = sorted(status.walks, key=lambda w: (w.walk, w.device))
+        # the walks in time order, then by unit: live they end in the order the units close
+        # them, offline unit by unit; the report and the table are the same either way (by
+        # start time: a unit that found one walk more numbers its later walks differently)
+        walks = sorted(status.walks, key=lambda w: (w.start_s, w.device))
         for dev, fit in clock_summaries(self.clock, self.devices).items():
             extras.setdefault(dev, {})["clock"] = fit
         report = build_report(

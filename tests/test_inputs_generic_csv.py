@@ -514,3 +514,24 @@ def test_semicolons_with_decimal_commas_are_read_even_when_the_commas_outnumber_
     assert len(d["t"]) == 30
     np.testing.assert_allclose(d["t"][:3], [0.0, 0.01, 0.02])
     np.testing.assert_allclose(d["accel_ln"][0], [0.5, 0, 9.81])
+
+
+def test_a_rate_that_contradicts_the_file_s_own_timing_is_an_error(tmp_path):
+    """--rate took over from a CSV's time column (or was ignored for a recording) without a
+    word: a 51.2 Hz file read at 204.8 Hz gave 8 strides 'invalid', a wrong answer."""
+    from shimmerlive.errors import InputError
+    from shimmerlive.sources.base import InputOptions
+    from shimmerlive.sources.detect import open_source
+
+    t = np.arange(600) / 51.2
+    rows = "\n".join(f"{x:.6f},0,0,9.81,0,0,0" for x in t)
+    path = tmp_path / "timed.csv"
+    path.write_text("time_s,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n" + rows + "\n")
+    with pytest.raises(InputError, match=r"--rate 204.8 Hz disagrees with the file's time column "
+                       r"time_s \(51.2 Hz\)"):  # fmt: skip
+        open_source(str(path), InputOptions(rate_hz=204.8))
+    assert open_source(str(path), InputOptions(rate_hz=51.2)).devices[0].sample_rate_hz == 51.2
+    sample = "recordings/samples/demo.mcap"
+    with pytest.raises(InputError, match=r"disagrees with the file's own rate \(right: 51.2 Hz\)"):
+        open_source(sample, InputOptions(rate_hz=204.8))
+    assert open_source(sample, InputOptions(rate_hz=51.2)).devices

@@ -157,6 +157,15 @@ def open_source(path: str, options: InputOptions | None = None) -> Source:
         from shimmerlive.sources.sdlog import SdLogSource
 
         source = SdLogSource(path, opts)
+    if opts.rate_hz is not None and fmt != "csv":
+        # a recording, an SD log or a Consensys export carries its own rate: --rate is for a
+        # generic CSV without one, and a rate it contradicts would be used by nothing
+        for d in source.devices:
+            if d.sample_rate_hz > 0 and abs(float(opts.rate_hz) / d.sample_rate_hz - 1) > 0.02:
+                raise InputError(
+                    f"{path}: --rate {opts.rate_hz:g} Hz disagrees with the file's own rate "
+                    f"({d.device}: {d.sample_rate_hz:g} Hz); drop --rate (the file's rate counts)"
+                )
     if opts.placement is not None:
         placement = opts.placement.strip().lower()
         if placement not in ("ankle", "foot"):

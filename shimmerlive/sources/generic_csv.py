@@ -794,6 +794,7 @@ def _device_from_columns(
     repeated = 0
     if options.rate_hz is not None:
         _check_rate("--rate", options.rate_hz)
+        _check_rate_against_time_column(path, cols, column, idx, float(options.rate_hz))
         ccol = next((c for c in cols if is_counter(c.name)), None)
         if ccol is not None and n > 1:
             # a packet counter numbers the samples: a skipped number is a lost sample
@@ -1012,6 +1013,34 @@ def _merged_rows(
         return out
 
     return merged
+
+
+def _check_rate_against_time_column(
+    path: str,
+    cols: Sequence[_Col],
+    column: Callable[[int, np.ndarray], FloatArray],
+    idx: np.ndarray,
+    rate_hz: float,
+) -> None:
+    """``--rate`` times the rows; a time column the file also has must agree with it (within
+    2 %), or the analysis would run on a clock the file contradicts, without a word."""
+    for c in cols:
+        scale = time_scale(c.name, c.unit)
+        if scale is None or len(idx) < 3:
+            continue
+        values = np.asarray(column(c.index, idx), dtype=np.float64) * scale
+        values = values[np.isfinite(values)]
+        steps = np.diff(values)
+        steps = steps[steps > 0]
+        if steps.size == 0:
+            return
+        rate = 1.0 / float(np.median(steps))
+        if abs(rate / rate_hz - 1.0) > 0.02:
+            raise InputError(
+                f"{path}: --rate {rate_hz:g} Hz disagrees with the file's time column {c.name} "
+                f"({rate:.4g} Hz); drop --rate to time the rows by the column, or check the rate"
+            )
+        return
 
 
 def _check_rate(what: str, rate_hz: float, hint: str = "") -> None:

@@ -535,3 +535,18 @@ def test_a_rate_that_contradicts_the_file_s_own_timing_is_an_error(tmp_path):
     with pytest.raises(InputError, match=r"disagrees with the file's own rate \(right: 51.2 Hz\)"):
         open_source(sample, InputOptions(rate_hz=204.8))
     assert open_source(sample, InputOptions(rate_hz=51.2)).devices
+
+
+def test_a_sensor_with_an_axis_missing_is_one_line_naming_the_file_and_the_columns(tmp_path):
+    """A CSV without its Accel_LN_Z column gave two warnings and then the engine's advice for
+    a live unit ("enable them on the device"), without the file's name."""
+    from shimmerlive.errors import InputError
+    from shimmerlive.sources.base import InputOptions
+    from shimmerlive.sources.detect import open_source
+
+    rows = "\n".join(f"{k / 51.2:.6f},0,0,0,0,0" for k in range(300))
+    path = tmp_path / "cut.csv"
+    path.write_text("time_s,Accel_LN_X,Accel_LN_Y,Gyro_X,Gyro_Y,Gyro_Z\n" + rows + "\n")
+    with pytest.raises(InputError, match=r"cut.csv: .*the accel_ln has columns for some axes only "
+                       r"\(Accel_LN_X, Accel_LN_Y\); the analysis needs x, y and z"):  # fmt: skip
+        open_source(str(path), InputOptions())

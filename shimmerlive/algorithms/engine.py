@@ -317,9 +317,11 @@ class DefaultEngine:
         wr = ch.get("accel_wr")
         gyro = ch.get("gyro")
         if gyro is None or (ln is None and wr is None):
+            have = ", ".join(sorted(ch)) or "no channel"
             raise InputError(
                 f"device {block.device!r}: the default preset needs a gyroscope and an "
-                "accelerometer channel (accel_ln or accel_wr); enable them on the device"
+                f"accelerometer channel (accel_ln or accel_wr), and the input has {have}: "
+                "enable both on the unit (a file: name its columns with --csv-acc and --csv-gyro)"
             )
         acc: FloatArray
         if ln is not None and wr is not None:

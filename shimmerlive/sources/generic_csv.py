@@ -767,15 +767,28 @@ def _device_from_columns(
         kind, axis, _ = classify(c.name)
         if kind:
             auto.setdefault(kind, {}).setdefault(axis, c)
+    partial: dict[str, str] = {}  # sensors with some axes only: what was found
     for kind, axes in auto.items():
         if kind in chosen or (kind == "accel_ln" and "acc" in chosen):
             continue
         if all(a in axes for a in "xyz"):
             chosen[kind] = [axes["x"], axes["y"], axes["z"]]
         else:
+            partial[kind] = ", ".join(c.name for c in axes.values())
             warnings.append(
-                f"{path}: {label}: {kind} columns without all three axes "
-                f"({', '.join(c.name for c in axes.values())}); ignored"
+                f"{path}: {label}: {kind} columns without all three axes ({partial[kind]}); ignored"
+            )
+    has_acc = any(k in chosen for k in ("acc", "accel_ln", "accel_wr"))
+    for kind, found in partial.items():
+        lost_acc = kind in ("acc", "accel_ln", "accel_wr") and not has_acc
+        if lost_acc or (kind == "gyro" and "gyro" not in chosen):
+            # the analysis needs both sensors: the missing axis is the file's problem, and
+            # the one line says so (not the engine's advice for a live unit)
+            flag = "--csv-gyro" if kind == "gyro" else "--csv-acc"
+            raise InputError(
+                f"{path}: {label}: the {kind} has columns for some axes only ({found}); the "
+                f"analysis needs x, y and z: add the missing column, or name three with "
+                f"{flag} X,Y,Z"
             )
     if "acc" in chosen and "accel_ln" in chosen:
         if options.csv_acc:

@@ -229,6 +229,8 @@ def test_truncated_file_yields_everything_before_the_cut(
         warning = rec.warnings[0]
         assert str(cut_path) in warning
         assert "read up to sensor time" in warning
+        # a killed writer and a file cut afterwards look the same: both losses are said
+        assert "if the file itself was cut or copied short, everything after that" in warning
         if cut in boundaries:
             assert "was not closed" in warning
         elif cut == boundaries[2] + 7:

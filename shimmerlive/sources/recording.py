@@ -722,10 +722,13 @@ class _Reader:
             cut_s = (size - good_end) / (good_end / span_s)
             if cut_s >= 0.05:
                 parts.append(f"the last ~{cut_s:.1f} s (in the cut-off part)")
-        if self.rec.flush_interval_s is not None:
-            parts.append(f"what was not yet flushed (at most {self.rec.flush_interval_s:g} s)")
-        else:
-            parts.append("what was not yet flushed")
+        # a killed writer loses what it had not flushed; a file cut or copied short afterwards
+        # loses everything after the cut, and the bytes cannot tell the two apart
+        within = f"at most {self.rec.flush_interval_s:g} s, " if self.rec.flush_interval_s else ""
+        parts.append(
+            f"what was not yet flushed ({within}if the writer was killed; if the file itself was "
+            "cut or copied short, everything after that)"
+        )
         return " plus ".join(parts)
 
 

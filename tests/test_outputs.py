@@ -57,12 +57,15 @@ LIVE = ["live", "--simulate", "demo", "--speed", "50", "--headless", "--duration
         ([*LIVE, "--report", "{d}/old.json"], "exists and is kept"),
         (["demo", "--headless", "--out", "{d}"], "exists and is kept"),
         (["process", "{rec}", "--save", "{d}/nowhere/x.rrd"], "does not exist"),
+        (["process", "{rec}", "--report", "{d}/old.json", "--save", "{d}/old.rrd"],
+         "old.json, {d}/old.rrd: exist and are kept"),
     ],
     ids=[
         "live-record-is-report", "process-report-is-input", "process-csv-symlink-to-input",
         "replay-save-is-input", "simulate-truth-is-output", "export-symlink-to-input",
         "process-existing", "replay-existing", "export-existing", "simulate-existing",
         "live-save-existing", "live-report-existing", "demo-existing", "missing-folder",
+        "process-two-existing",
     ],
 )  # fmt: skip
 def test_an_output_that_would_destroy_data_is_refused(capsys, tmp_path, recording, argv, why):
@@ -72,7 +75,7 @@ def test_an_output_that_would_destroy_data_is_refused(capsys, tmp_path, recordin
         (tmp_path / name).write_text("an earlier run's file")
     args = [a.format(d=tmp_path, rec=recording) for a in argv]
     digest = hashlib.sha256(recording.read_bytes()).hexdigest()
-    _refused(capsys, args, tmp_path, why=why)
+    _refused(capsys, args, tmp_path, why=why.format(d=tmp_path))
     assert hashlib.sha256(recording.read_bytes()).hexdigest() == digest
 
 

@@ -273,6 +273,13 @@ def check_outputs(
                 "with the output's extension (.json, .csv, .rrd, .mcap)"
             )
         if real.exists() and not overwrite:
+            # every output that exists, at once: found one at a time, each try costs a run
+            kept = [o for o in outputs if Path(o).resolve().is_file()]
+            if len(kept) > 1:
+                raise UsageError(
+                    f"{', '.join(kept)}: exist and are kept; choose other names (or pass "
+                    "--overwrite to replace them)"
+                )
             raise UsageError(
                 f"{out}: exists and is kept; choose another name (or pass --overwrite to "
                 "replace it)"

@@ -254,6 +254,11 @@ def test_replay_through_the_live_threads_gives_the_process_report(tmp_path, caps
     ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
     assert ra["devices"] == rb["devices"] and ra["devices"][0]["strides"]
     assert (tmp_path / "r.rrd").stat().st_size > 0
+    # --quiet as for process: no per-walk table
+    code, out, _ = _run(capsys, "replay", str(rec), "--speed", "max", "--headless", "--quiet")
+    assert code == 0 and "walks:" not in out
+    code, out, _ = _run(capsys, "replay", str(rec), "--speed", "max", "--headless")
+    assert code == 0 and "walks:" in out
 
 
 def test_truth_path_that_is_a_folder_is_exit_2_before_simulating(capsys, tmp_path):

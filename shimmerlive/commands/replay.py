@@ -44,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--csv", metavar="OUT.csv", help="write the per-stride table at the end")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--headless", action="store_true", help="no viewer")
+    p.add_argument("--quiet", action="store_true", help="do not print the per-walk table")
     add_preset_option(p)
     add_input_options(p)
     p.set_defaults(func=run)
@@ -73,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         csv_path=args.csv,
         viewer=not headless,
         overwrite=args.overwrite,
-        table=sys.stdout,
+        table=None if args.quiet else sys.stdout,
     )
     run = build_file_run(source, options, application="replay", speed=args.speed)
     end = execute(run)

@@ -114,7 +114,8 @@ def test_every_way_a_run_ends_leaves_complete_files_and_says_why(tmp_path, case)
     assert dev["samples"] > 100
     assert (tmp_path / "s.csv").read_text().startswith("device,walk,label")
     # the per-walk table whichever way it ended, or, when no walk was reached, a line per unit
-    no_walk = re.search(r"^right: no walk found in \d+ samples$", out, re.M)
+    no_walk = re.search(r"^right: no walk found in \d+ samples \([\d.]+ s at [\d.]+ Hz\)$",
+                        out, re.M)  # fmt: skip
     assert ("device" in out and "strides" in out) or no_walk
     leftovers = {p.name for p in tmp_path.glob("*.part")}
     assert leftovers == ({"s.rrd.part"} if failed == "s.rrd" else set())

@@ -160,3 +160,15 @@ def test_the_terminal_table_gives_each_two_foot_walk_its_step_and_support_times(
     )
     assert lines[1] == "both feet, w2: no step or support times (the two units move in phase)"
     assert two_unit_lines(walks, prefix="")[1].startswith("w2: no step")
+
+
+def test_a_unit_without_a_walk_says_how_long_its_samples_last_at_its_rate():
+    """A 204.8 Hz file read with --rate 2048 said only 'no walk found in 7928 samples'; 3.9 s
+    of a 39 s walk shows the rate is wrong."""
+    from shimmerlive.algorithms.base import DeviceResult
+    from shimmerlive.sinks.report_sinks import session_table
+
+    r = DeviceResult(device="left", name="left", sample_rate_hz=2048.0, samples=7928,
+                     lost_samples=0, stance_phases=[], strides=[], walks=[],
+                     trajectory_xy_m=[])  # fmt: skip
+    assert session_table([r]) == "left: no walk found in 7928 samples (3.9 s at 2048 Hz)"

@@ -58,17 +58,22 @@ def session_table(
         from shimmerlive.cockpit.verdict import format_walk_table
 
         text = format_walk_table(summaries)
-        text += "".join(
-            f"\n{r.device}: no walk found in {r.samples} samples" for r in results if not r.walks
-        )
+        text += "".join(f"\n{_no_walk(r)}" for r in results if not r.walks)
     elif any(r.walks for r in results):
         text = walk_table(results)
     else:  # no table of nothing: the same line per unit as beside a table
-        text = "\n".join(f"{r.device}: no walk found in {r.samples} samples" for r in results)
+        text = "\n".join(_no_walk(r) for r in results)
     for note in notes:
         if note not in text:
             text += f"\nnote: {note}"
     return text
+
+
+def _no_walk(r: DeviceResult) -> str:
+    """A unit without a walk, with how long its samples last at its rate: a wrong rate (a
+    200 Hz file read as 2048 Hz lasts a tenth of its time) shows there."""
+    span = f" ({r.samples / r.sample_rate_hz:.1f} s at {r.sample_rate_hz:g} Hz)"
+    return f"{r.device}: no walk found in {r.samples} samples{span if r.sample_rate_hz > 0 else ''}"
 
 
 class WalkTableSink(Sink):

@@ -307,3 +307,18 @@ def test_with_the_crc_a_jump_of_dropped_packets_without_bytes_is_followed(chunk)
     alone = rows[:100].tobytes() + rows[100].tobytes() + b"\x17\x42"
     items = dec.feed(alone) + dec.flush()
     assert sum(len(i) for i in items if isinstance(i, F.DataPackets)) == 100
+
+
+def test_with_the_crc_a_step_back_is_not_taken_for_a_long_jump():
+    # at 512 Hz the divider (64) divides the 3-byte range: a timestamp stepping back by whole
+    # periods reads as a jump forward by nearly the whole range, which no successor may vouch for
+    from dataclasses import replace
+
+    cfg = replace(default_unit(), divider=64)
+    ticks = sample_ticks(200, cfg.divider, start_ticks=1 << 20).copy()
+    ticks[100:] -= 500 * cfg.divider
+    rows = encode_packets(cfg, ticks, _signals(200), crc_bytes=2)
+    dec = F.Decoder(cfg.layout(crc_bytes=2), cfg.divider, streaming=True)
+    dec.feed(rows.tobytes())
+    dec.flush()
+    assert dec.lost_packets < 1000  # not the ~260 000 a wrap-around jump would count

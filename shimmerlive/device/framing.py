@@ -304,7 +304,10 @@ class ValidationPolicy:
             room = (skipped // layout.size + 1) * divider
             step = np.array([ts[0] - unwrapper.last_ts])
             ok[0] = bool(self.on_grid(step, mod, divider, room)[0])
-            if not ok[0] and bool(self.on_grid(step, mod, divider, mod)[0]):
+            # forward by less than half the timestamp's range (a step back would read as a
+            # jump of nearly the whole range)
+            far = mod // 2 - self.max_contiguous_jump_ticks
+            if not ok[0] and far > 0 and bool(self.on_grid(step, mod, divider, far)[0]):
                 if k > 1:
                     ok[0] = abs(int(ts[1] - ts[0]) % mod - divider) <= self.tolerance_ticks
                 elif run.open_end:

@@ -17,3 +17,6 @@ def _shared() -> Path:
 
 SHARED_DIR = _shared()
 GAITMAP_DIR = SHARED_DIR / "data" / "gaitmap-example"
+GAITMAP_CSV = GAITMAP_DIR / "imu_sample.csv"
+#: the sample recording a newcomer processes first (recordings/samples)
+SAMPLE_RECORDING = _REPO / "recordings" / "samples" / "demo.mcap"

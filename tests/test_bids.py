@@ -32,11 +32,11 @@ from shimmerlive.sinks.bids import (
 from shimmerlive.sources.base import InputOptions
 from shimmerlive.sources.detect import open_source
 from tests import _sd_fixtures as fx
-from tests.paths import GAITMAP_DIR
+from tests.paths import GAITMAP_CSV, GAITMAP_DIR, SAMPLE_RECORDING
 from tests.test_inputs_consensys import IMU, UNITS, _consensys
 
-DEMO = Path(__file__).resolve().parents[1] / "recordings" / "samples" / "demo.mcap"
-GAITMAP = GAITMAP_DIR / "imu_sample.csv"
+DEMO = SAMPLE_RECORDING
+GAITMAP = GAITMAP_CSV
 GAITMAP_EVENTS = GAITMAP_DIR / "stride_events_sample.csv"
 needs_gaitmap = pytest.mark.skipif(not GAITMAP.exists(), reason="gaitmap example data not present")
 

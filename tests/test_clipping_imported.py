@@ -25,11 +25,11 @@ from shimmerlive.pipeline.clipping import ClipCounter
 from shimmerlive.records import DeviceInfo, SampleBlock
 from shimmerlive.sources.base import InputOptions
 from shimmerlive.sources.detect import open_source
-from tests.paths import GAITMAP_DIR
+from tests.paths import GAITMAP_CSV, SAMPLE_RECORDING
 from tests.test_inputs_consensys import _consensys
 
-DEMO = Path(__file__).resolve().parents[1] / "recordings" / "samples" / "demo.mcap"
-GAITMAP = GAITMAP_DIR / "imu_sample.csv"
+DEMO = SAMPLE_RECORDING
+GAITMAP = GAITMAP_CSV
 G = 9.80665
 #: the demo recording's low-noise accelerometer clips on this many samples (its own count)
 DEMO_LN_CLIPPED = 241

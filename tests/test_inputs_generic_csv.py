@@ -531,7 +531,9 @@ def test_a_rate_that_contradicts_the_file_s_own_timing_is_an_error(tmp_path):
                        r"time_s \(51.2 Hz\)"):  # fmt: skip
         open_source(str(path), InputOptions(rate_hz=204.8))
     assert open_source(str(path), InputOptions(rate_hz=51.2)).devices[0].sample_rate_hz == 51.2
-    sample = "recordings/samples/demo.mcap"
+    from tests.paths import SAMPLE_RECORDING
+
+    sample = str(SAMPLE_RECORDING)
     with pytest.raises(InputError, match=r"disagrees with the file's own rate \(right: 51.2 Hz\)"):
         open_source(sample, InputOptions(rate_hz=204.8))
     assert open_source(sample, InputOptions(rate_hz=51.2)).devices

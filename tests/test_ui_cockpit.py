@@ -457,10 +457,9 @@ def test_the_panel_command_on_a_broken_display_exits_with_one_line():
     assert "system libraries" in lines[0] or "cannot connect to the X display ':97'" in lines[0]
 
 
-def test_panel_command_takes_port_and_session_options(monkeypatch):
-    from shimmerlive import cli
-
-    seen = {}
+def _capture_run_panel(monkeypatch) -> dict:
+    """``run_panel`` replaced by one that records what it was given (the panel does not open)."""
+    seen: dict = {}
 
     def fake_run_panel(base, **kw):
         seen.update(kw, base=base)
@@ -469,6 +468,13 @@ def test_panel_command_takes_port_and_session_options(monkeypatch):
         return PanelRun(None)
 
     monkeypatch.setattr("shimmerlive.ui.run_panel", fake_run_panel)
+    return seen
+
+
+def test_panel_command_takes_port_and_session_options(monkeypatch):
+    from shimmerlive import cli
+
+    seen = _capture_run_panel(monkeypatch)
     monkeypatch.setenv("QT_QPA_PLATFORM", "offscreen")
     argv = ["panel", "--port", "right=/dev/rfcomm0", "--port", "COM5", "--subject", "S02"]
     assert cli.main([*argv, "--protocol", "free", "--operator", "op", "--lsl"]) == 0
@@ -491,15 +497,7 @@ def test_live_with_a_display_hands_its_protocol_to_the_panel(monkeypatch):
     # was dropped, and the panel ran its free protocol)
     from shimmerlive import cli
 
-    seen = {}
-
-    def fake_run_panel(base, **kw):
-        seen.update(kw, base=base)
-        from shimmerlive.ui import PanelRun
-
-        return PanelRun(None)
-
-    monkeypatch.setattr("shimmerlive.ui.run_panel", fake_run_panel)
+    seen = _capture_run_panel(monkeypatch)
     monkeypatch.setenv("DISPLAY", ":0")
     assert cli.main(["live", "--simulate", "demo", "--protocol", "thesis"]) == 0
     assert seen["protocol"] == "thesis" and seen["follow_scenario"] is True

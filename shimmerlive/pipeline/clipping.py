@@ -81,12 +81,13 @@ class ClipCounter:
                 if fs is None
                 else FULL_SCALE_MARGIN * fs * np.abs(np.asarray(calibration.sensitivity))
             )
-            self._limits[sensor] = (calibration, lo + 0.5, hi - 0.5, span)
+            lo_at, hi_at = lo + 0.5, hi - 0.5
+            self._limits[sensor] = (calibration, lo_at, hi_at, span)
             self.counts[sensor] = 0
             # |raw − offset| on an axis is at most the row's |inverse| sum times the largest
             # |value|: under this, no axis can be at an end (the test most blocks stop at)
             offset = np.asarray(calibration.offset, dtype=np.float64)
-            room = np.minimum(np.minimum(hi - 0.5 - offset, offset - lo - 0.5), span)
+            room = np.minimum(np.minimum(hi_at - offset, offset - lo_at), span)
             gain = np.abs(calibration.uncalibrate(np.eye(3)) - offset).sum(axis=0)
             self._safe[sensor] = _safe_level(room, gain)
 

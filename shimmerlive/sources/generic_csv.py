@@ -822,11 +822,7 @@ def _device_from_columns(
             tcol = _find_named(path, cols, [options.csv_time], "--csv-time")[0]
             scale = _TIME_UNITS.get(normalise_unit(tcol.unit), 1.0)
         else:
-            for c in cols:
-                s = time_scale(c.name, c.unit)
-                if s is not None:
-                    tcol, scale = c, s
-                    break
+            tcol, scale = _time_column(cols)
         if tcol is None:
             counter_col = next((c for c in cols if is_counter(c.name)), None)
             hint = (
@@ -1037,23 +1033,29 @@ def _check_rate_against_time_column(
 ) -> None:
     """``--rate`` times the rows; a time column the file also has must agree with it (within
     2 %), or the analysis would run on a clock the file contradicts, without a word."""
+    c, scale = _time_column(cols)
+    if c is None or len(idx) < 3:
+        return
+    values = np.asarray(column(c.index, idx), dtype=np.float64) * scale
+    steps = np.diff(values[np.isfinite(values)])
+    steps = steps[steps > 0]
+    if steps.size == 0:
+        return
+    rate = 1.0 / float(np.median(steps))
+    if abs(rate / rate_hz - 1.0) > 0.02:
+        raise InputError(
+            f"{path}: --rate {rate_hz:g} Hz disagrees with the file's time column {c.name} "
+            f"({rate:.4g} Hz); drop --rate to time the rows by the column, or check the rate"
+        )
+
+
+def _time_column(cols: Sequence[_Col]) -> tuple[_Col | None, float]:
+    """The first column named as a time, and its scale to seconds (``None, 1.0``: none)."""
     for c in cols:
         scale = time_scale(c.name, c.unit)
-        if scale is None or len(idx) < 3:
-            continue
-        values = np.asarray(column(c.index, idx), dtype=np.float64) * scale
-        values = values[np.isfinite(values)]
-        steps = np.diff(values)
-        steps = steps[steps > 0]
-        if steps.size == 0:
-            return
-        rate = 1.0 / float(np.median(steps))
-        if abs(rate / rate_hz - 1.0) > 0.02:
-            raise InputError(
-                f"{path}: --rate {rate_hz:g} Hz disagrees with the file's time column {c.name} "
-                f"({rate:.4g} Hz); drop --rate to time the rows by the column, or check the rate"
-            )
-        return
+        if scale is not None:
+            return c, scale
+    return None, 1.0
 
 
 def _check_rate(what: str, rate_hz: float, hint: str = "") -> None:

@@ -151,10 +151,10 @@ def write_atomically(path: str | os.PathLike[str], *, binary: bool = False) -> I
     pending = PendingFile(path, binary=binary)
     try:
         yield pending.file
+        pending.commit()  # a full disk often shows only here, at the flush
     except BaseException:
         pending.discard()
         raise
-    pending.commit()
 
 
 def being_written(path: str | os.PathLike[str]) -> bool:

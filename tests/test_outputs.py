@@ -200,3 +200,24 @@ def test_names_typed_in_the_panel_get_the_extension_check_too(tmp_path):
     with pytest.raises(UsageError, match=r"--record .*must end in \.mcap"):
         RunOptions(simulate="demo", record_path=str(tmp_path / "s.rrd")).check_outputs()
     RunOptions(simulate="demo", record_path=str(tmp_path / "s.MCAP")).check_outputs()
+
+
+def test_a_file_written_whole_or_not_at_all_leaves_no_part_when_its_flush_fails(
+    tmp_path, monkeypatch
+):
+    """A full disk often shows only at the flush before the rename: the walks CSV then left its
+    .part behind (the report and the stride table did not, failing at the write)."""
+    import errno
+    import os
+
+    from shimmerlive.cockpit.verdict import write_walks_csv
+    from shimmerlive.errors import OutputError
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    out = tmp_path / "w.csv"
+    with pytest.raises(OutputError, match="No space left on device"):
+        write_walks_csv(out, [])
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

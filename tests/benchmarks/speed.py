@@ -1,6 +1,6 @@
 """Speed benchmark of the gait presets (sinks excluded).
 
-    python tests/benchmarks/speed.py [--repeat 3] [--long 10] [--no-write]
+    python tests/benchmarks/speed.py [--repeat 7] [--long 10] [--no-write]
 
 - throughput in samples/s per sensor for each preset, fed as live (1 s blocks) and as offline
   (one block per session), on the simulated ``thesis`` session (36 000 samples at 51.2 Hz);
@@ -24,7 +24,7 @@ import sys
 import textwrap
 import time
 import tracemalloc
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -42,25 +42,24 @@ ROOT = Path(__file__).resolve().parents[2]
 Rate = tuple[float, float]
 """Samples per second of wall time and per second of CPU time (best run of each)."""
 
-
-def throughput(preset: str, info, blocks: list[SampleBlock], repeat: int) -> Rate | str:
-    n = sum(len(b) for b in blocks)
-    best, best_cpu = float("inf"), float("inf")
-    try:
-        for _ in range(repeat):
-            engine = create_engine(preset, info)
-            t0, c0 = time.perf_counter(), time.process_time()
-            for b in blocks:
-                engine.update(b)
-            engine.finish()
-            best = min(best, time.perf_counter() - t0)
-            best_cpu = min(best_cpu, time.process_time() - c0)
-    except Exception as exc:
-        return f"not available ({type(exc).__name__}: {exc})"
-    return n / best, n / max(best_cpu, 1e-9)
+Runner = Callable[[], tuple[float, float]]
+"""One timed run: its wall and CPU seconds."""
 
 
-def rts_throughput(blocks: list[SampleBlock], rate_hz: float, repeat: int) -> Rate | str:
+def engine_runner(preset: str, info, blocks: list[SampleBlock]) -> Runner:
+    def run() -> tuple[float, float]:
+        engine = create_engine(preset, info)
+        t0, c0 = time.perf_counter(), time.process_time()
+        for b in blocks:
+            engine.update(b)
+        engine.finish()
+        return time.perf_counter() - t0, time.process_time() - c0
+
+    return run
+
+
+def rts_runner(blocks: list[SampleBlock], rate_hz: float) -> Runner | str:
+    """gaitmap's RtsKalman on the same samples, compiled before the first timed run."""
     try:
         import pandas as pd
         from gaitmap.trajectory_reconstruction import RtsKalman
@@ -74,13 +73,52 @@ def rts_throughput(blocks: list[SampleBlock], rate_hz: float, repeat: int) -> Ra
     df = pd.DataFrame(np.hstack([acc, gyr]), columns=cols)
     rot = get_gravity_rotation(acc[:25].mean(axis=0))
     RtsKalman(initial_orientation=rot).estimate(df.iloc[:500], sampling_rate_hz=rate_hz)  # JIT
-    best, best_cpu = float("inf"), float("inf")
-    for _ in range(repeat):
+
+    def run() -> tuple[float, float]:
         t0, c0 = time.perf_counter(), time.process_time()
         RtsKalman(initial_orientation=rot).estimate(df, sampling_rate_hz=rate_hz)
-        best = min(best, time.perf_counter() - t0)
-        best_cpu = min(best_cpu, time.process_time() - c0)
-    return len(df) / best, len(df) / max(best_cpu, 1e-9)
+        return time.perf_counter() - t0, time.process_time() - c0
+
+    return run
+
+
+Runs = list[tuple[float, float]] | str
+"""The wall and CPU seconds of each run, or why there are none."""
+
+
+def interleaved(runners: dict[str, Runner], repeat: int) -> dict[str, Runs]:
+    """Every runner once per round, ``repeat`` rounds: a change of the machine's load between
+    rounds then moves all of one round alike, and the ratios within a round stay comparable.
+    A runner that fails keeps its error message instead of times."""
+    times: dict[str, Runs] = {k: [] for k in runners}
+    for _ in range(repeat):
+        for key, run in runners.items():
+            runs = times[key]
+            if isinstance(runs, str):
+                continue
+            try:
+                runs.append(run())
+            except Exception as exc:
+                times[key] = f"not available ({type(exc).__name__}: {exc})"
+    return times
+
+
+def best_rate(n: int, runs: Runs) -> Rate | str:
+    if isinstance(runs, str):
+        return runs
+    return n / min(w for w, _ in runs), n / max(min(c for _, c in runs), 1e-9)
+
+
+def round_ratios(a: Runs, b: Runs) -> list[float]:
+    """Speed of ``a`` over speed of ``b`` (wall time) in each round."""
+    if isinstance(a, str) or isinstance(b, str):
+        return []
+    return sorted(tb / ta for (ta, _), (tb, _) in zip(a, b, strict=False))
+
+
+def _ratio_range(r: list[float]) -> str:
+    """The median ratio of the rounds and their range."""
+    return f"median {float(np.median(r)):.2f}, {r[0]:.2f}–{r[-1]:.2f}"
 
 
 def _rates(r: Rate | str) -> str:
@@ -183,7 +221,7 @@ def memory(preset: str, info, base: list[SampleBlock], times: int) -> list[float
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=7, help="rounds")
     ap.add_argument("--long", type=int, default=10, help="session repetitions for memory")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
@@ -203,18 +241,28 @@ def main() -> int:
             },
         )
     ]
-    rts = rts_throughput(ses.blocks, ses.info.sample_rate_hz, args.repeat)
+    rts_run = rts_runner(ses.blocks, ses.info.sample_rate_hz)
+    runners: dict[str, Runner] = {} if isinstance(rts_run, str) else {"rts": rts_run}
+    for preset in PRESETS:
+        runners[f"{preset} live"] = engine_runner(preset, ses.info, live)
+        runners[f"{preset} whole"] = engine_runner(preset, ses.info, whole)
+    times = interleaved(runners, args.repeat)
+    rts = rts_run if isinstance(rts_run, str) else best_rate(n, times["rts"])
     rows = []
     measured: dict[str, tuple[Rate | str, Rate | str]] = {}
+    spread: dict[str, list[float]] = {}
     for preset in PRESETS:
-        r_live = throughput(preset, ses.info, live, args.repeat)
-        r_whole = throughput(preset, ses.info, whole, args.repeat)
+        r_live = best_rate(n, times[f"{preset} live"])
+        r_whole = best_rate(n, times[f"{preset} whole"])
         measured[preset] = (r_live, r_whole)
+        spread[preset] = round_ratios(times[f"{preset} live"], times.get("rts", "–"))
         ratio = (
             f"{r_live[0] / rts[0]:.2f} ({r_live[1] / rts[1]:.2f})"
             if isinstance(r_live, tuple) and isinstance(rts, tuple)
             else "–"
         )
+        if spread[preset]:
+            ratio += f"; rounds {_ratio_range(spread[preset])}"
         rows.append(
             [
                 preset,
@@ -237,12 +285,13 @@ def main() -> int:
         "method",
         "samples/s per sensor, 1 s blocks: wall (CPU)",
         "samples/s, one block: wall (CPU)",
-        "ratio to RtsKalman, 1 s blocks: wall (CPU)",
+        "ratio to RtsKalman, 1 s blocks: wall (CPU) of the best runs; within each round",
         "real time at 51.2 Hz",
     ]
     t_text = (
         f"Simulated `thesis` session, {n} samples (51.2 Hz, 11.7 min), decoded from Shimmer3 "
-        f"packets; best of {args.repeat}; engine outputs dropped (no sinks). Load average of "
+        f"packets; {args.repeat} rounds, each running every method once in turn, and the best "
+        f"run of each; engine outputs dropped (no sinks). Load average of "
         f"the machine (1 min): {load_before:.1f} before, {os.getloadavg()[0]:.1f} after the "
         f"throughput runs, on {os.cpu_count()} cores. Per second of wall time and, in "
         "brackets, per second of CPU time of the process (on a loaded machine the wall time "
@@ -320,7 +369,8 @@ def main() -> int:
                 [
                     "default ≥ 1.5 × gaitmap RtsKalman",
                     f"{ratio:.2f} × ({rts[0]:,.0f} samples/s warm); {ratio_cpu:.2f} × per CPU "
-                    "second",
+                    f"second; in the {len(spread['default'])} rounds "
+                    f"{_ratio_range(spread['default']) if spread['default'] else '–'}",
                     "met" if ratio >= 1.5 else "**missed**",
                 ]
             )

@@ -102,6 +102,10 @@ def test_the_fit_of_one_sample_blocks_equals_that_of_one_block():
                        [fp.st, fp.sh, fp.stt, fp.sth, fp.shh], rtol=1e-9)  # fmt: skip
     for q in (0.0, 30.0, 58.0):
         assert abs(whole.to_host_s("u", q) - pieces.to_host_s("u", q)) < 1e-7
+    # at real time the residual does not depend on the blocks (the test of a 20x emulator in
+    # test_recording allows more: its departure from the host's rate cancels)
+    rw, rp = (m.summary("u")["residual_ms"] for m in (whole, pieces))
+    assert rw == pytest.approx(rp, rel=1e-12) and rw == pytest.approx(4.0, rel=0.05)
 
 
 def test_the_residual_holds_over_hours_in_blocks_of_any_size():

@@ -576,7 +576,13 @@ def test_a_hang_up_session_replays_and_processes_as_it_ran_live(tmp_path: Path) 
             if clocks[0][key] is None:  # a drift over less than a minute is not reported
                 assert c[key] is None
             else:
-                assert c[key] == pytest.approx(clocks[0][key], rel=1e-9)
+                # the fit's sums are of the host time's departure from a clock at the host's
+                # rate; at --speed 20 the departure grows to hundreds of seconds against a
+                # residual of about 1.5 ms, and the residual cancels out of them by a factor of
+                # about 1e11, so the grouping of the sums (blocks live and from the file) moves
+                # it by up to about 1e-7 (it failed at 2.3e-8 against 1e-9); at real time the
+                # same grouping moves it by under 1e-13 (test_clock_map)
+                assert c[key] == pytest.approx(clocks[0][key], rel=1e-6)
 
 
 def test_sample_index_from_the_bytes_equals_the_decoded_samples(tmp_path: Path) -> None:

@@ -4,6 +4,7 @@ labels that never block, outputs that never destroy data."""
 from __future__ import annotations
 
 import queue
+import threading
 import time
 
 import numpy as np
@@ -194,6 +195,31 @@ def test_ctrl_c_stops_the_run_and_everything_is_written(counting_preset):
     assert end.stopped_by == "interrupt" and end.exit_code == 130
     assert sink.ended is end and sink.closed
     assert 0 < sink.samples < 2 * 2000 * 50
+
+
+@pytest.mark.parametrize("how", ["interrupt", "sigterm"])
+def test_a_file_run_stopped_before_its_first_block_is_stopped_not_an_empty_file(
+    counting_preset, how
+):
+    """A Ctrl-C or SIGTERM in the first second of `process` of a long file said the file "holds
+    no samples to analyse" (exit 3) and wrote nothing: it is an interrupted run (130 / 143)."""
+    gate = threading.Event()
+    base = _source(n_blocks=2000)
+
+    class SlowToOpen(MemorySource):  # a long recording still being read when the signal comes
+        def items(self):
+            gate.wait(5.0)
+            yield from super().items()
+
+    src = SlowToOpen(base.path, base.format, base.devices, base.records)
+    sink = RecordingSink()
+    run = Run([src], sinks=[sink], preset=counting_preset, require_samples=True)
+    run.start()
+    run.stop(how)
+    gate.set()
+    end = run.finish()
+    assert end.stopped_by == how and end.exit_code == {"interrupt": 130, "sigterm": 143}[how]
+    assert sink.ended is end and end.report["stopped_by"] == how
 
 
 def test_a_label_from_another_thread_never_blocks_on_a_full_queue(counting_preset):

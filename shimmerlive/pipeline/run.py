@@ -813,7 +813,8 @@ class Run:
         self._flush_engine()
         self._finishing = True  # walks closed from here on were open when the input ended
         self._results = self.processor.finish_outputs(self._handle_output)
-        if self.require_samples and not any(r.samples for r in self._results):
+        stopped = self._stop_requested.is_set()  # Ctrl-C before the first block is no bad file
+        if self.require_samples and not stopped and not any(r.samples for r in self._results):
             raise InputError(
                 f"{self.source_path or self.sources[0].path}: holds no samples to analyse "
                 "(empty, or cut before the first data); check the file"

@@ -297,6 +297,55 @@ def test_data_gap_breaks_the_stride_and_the_filter_restarts() -> None:
     assert np.mean([abs(s.length_m - truth["length_m"]) for s in walking]) < 0.05
 
 
+def _demo_strides(keep=None):
+    """The default engine's strides of the simulated `demo` walk (ankle, 51.2 Hz), of the
+    samples ``keep`` (a boolean mask over them; default all)."""
+    from shimmerlive.sim import load_scenario, simulate
+
+    res = simulate(load_scenario("demo"))
+    t = np.asarray(res.t_s)
+    keep = np.ones(len(t), bool) if keep is None else keep(t)
+    chans = {k: np.asarray(v, dtype=float)[keep] for k, v in res.channels.items()}
+    info = DeviceInfo(device="r", sample_rate_hz=res.sample_rate_hz, placement="ankle")
+    eng = DefaultEngine(info)
+    eng.update(SampleBlock("r", t[keep], np.flatnonzero(keep).astype(np.int64), chans))
+    eng.finish()
+    return eng.result().strides
+
+
+def _same_strides(part, whole, after_s):
+    """Each stride of ``part`` starting after ``after_s`` against the stride of ``whole`` that
+    starts at the same time: the length differences (m) and the worst turn difference (deg)."""
+    by_start = {round(s.start_s, 2): s for s in whole}
+    pairs = [(s, by_start[round(s.start_s, 2)]) for s in part if s.start_s > after_s]
+    assert len(pairs) >= 12
+    dl = np.array([a.length_m - b.length_m for a, b in pairs])
+    return dl, max(abs(a.turning_angle_deg - b.turning_angle_deg) for a, b in pairs)
+
+
+def test_a_gap_that_ends_in_a_turn_leaves_the_strides_after_it_as_they_were():
+    """The filter restarted after a gap at the next stance, mid-turn on the ankle: it took
+    the shank's 33 deg/s turn in that stance for a gyro bias, and every later stride of the
+    walk was 1.6-3 m long with 20-40 deg false turns (the walk still read valid). It keeps its
+    biases and heading across a gap now."""
+    whole = _demo_strides()
+    part = _demo_strides(lambda t: (t <= 20.0) | (t >= 24.5))
+    dl, dturn = _same_strides(part, whole, after_s=24.5)
+    # the first stride after the gap starts from a new tilt (5.7 cm); the rest as before
+    assert abs(dl[0]) < 0.08 and np.abs(dl[1:]).max() < 0.02 and dturn < 1.0
+
+
+def test_a_file_that_starts_mid_walk_is_not_taken_as_standing():
+    """A file cut in a walking stance on the ankle: the first window is steady but turning
+    (the shank about the ankle), which is no gyro bias (it gave 1.87 m strides for 1.24)."""
+    whole = _demo_strides()
+    part = _demo_strides(lambda t: t > 25.6)
+    # no standing to learn the biases from: within 7.3 cm of the whole file's strides (mean
+    # 1.8 cm), where the turn taken for a bias put them 0.1-2.1 m off
+    dl, dturn = _same_strides(part, whole, after_s=25.0)
+    assert np.abs(dl).max() < 0.1 and np.abs(dl).mean() < 0.03 and dturn < 2.0
+
+
 def test_nan_samples_are_skipped_like_lost_ones():
     """A sample that is not a number is dropped (with one log warning), never a numpy warning
     or a NaN in the results."""

@@ -117,6 +117,7 @@ class DefaultSettings:
     gravity_sigma_mps2: float = 0.3
     zaru_sigma_dps: float = 0.05
     zaru_max_dps: float = 3.0
+    start_bias_max_dps: float = 10.0
     level_walking: bool = True
     level_sigma_m: float = 0.02
     heading_drift_reduction: bool = False
@@ -581,10 +582,7 @@ class DefaultEngine:
             acc = b.sl("acc", w0, u + 1)
             gyr = b.sl("gyro", w0, u + 1)
             self._check_units(acc)
-            still = float(np.max(np.linalg.norm(gyr - gyr.mean(0), axis=1))) < math.radians(
-                s.zaru_max_dps
-            )
-            self.ins.start(acc, gyr, still=still)
+            self.ins.start(acc, gyr, still=self._still_start(gyr))
             self._last_u = u
             self._prev_kind = ev.kind
             self._prev_mid_t = self._t(ev.mid)
@@ -640,9 +638,22 @@ class DefaultEngine:
         self._prev_mid_pos = seg.position_m[m_rel].copy()
         self._prev_rot = seg.end_rotation
 
+    def _still_start(self, gyr: FloatArray) -> bool:
+        """Whether a start window (no bias known yet) is still: the rate steady within
+        ``zaru_max_dps`` and its mean small enough to be a gyro bias. A walking stance on the
+        ankle is steady too, with the shank turning at 15–40 deg/s about the ankle: taken as
+        still, that turn became a gyro bias, and every later stride turned and stretched (a
+        file starting mid-walk: 1.87 m strides against 1.24)."""
+        s = self.s
+        mean = gyr.mean(0)
+        steady = float(np.max(np.linalg.norm(gyr - mean, axis=1))) < math.radians(s.zaru_max_dps)
+        return steady and float(np.linalg.norm(mean)) < math.radians(s.start_bias_max_dps)
+
     def _restart_after_gap(self, ev: Instant, w0: int, u: int) -> None:
         """A data gap inside the segment: no stride across it; the filter restarts at this
-        stance from gravity, keeping its position (the heading restarts arbitrarily)."""
+        stance, its tilt from gravity, keeping its position, its heading and its sensor biases
+        (the same unit a few seconds later: a bias learnt again in a walking stance was the
+        shank's turn, 33 deg/s, and every stride after the gap went wrong)."""
         b = self.buf
         self.gap_restarts += 1
         if self.gap_restarts <= MAX_GAP_WARNINGS:
@@ -654,14 +665,15 @@ class DefaultEngine:
                 if self.gap_restarts == MAX_GAP_WARNINGS
                 else "",
             )
-        p = self.ins.p.copy()
+        ins = self.ins
+        p, ba, bg, rot = ins.p.copy(), ins.ba.copy(), ins.bg.copy(), ins.rotation
+        P_bias = ins.P[9:15, 9:15].copy()
         acc = b.sl("acc", w0, u + 1)
         gyr = b.sl("gyro", w0, u + 1)
-        still = float(np.max(np.linalg.norm(gyr - gyr.mean(0), axis=1))) < math.radians(
-            self.s.zaru_max_dps
-        )
-        self.ins.start(acc, gyr, still=still)
-        self.ins.p = p
+        ins.start(acc, gyr, still=False)
+        ins.p, ins.ba, ins.bg = p, ba, bg
+        ins.P[9:15, 9:15] = P_bias
+        ins.turn_heading(yaw_between(ins.rotation, rot))
         self._last_u = u
         self._prev_kind = ev.kind
         self._prev_mid_t = self._t(ev.mid)

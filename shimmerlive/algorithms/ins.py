@@ -378,6 +378,11 @@ class Ins:
     def rotation(self) -> FloatArray:
         return _rot3(self.q)
 
+    def turn_heading(self, yaw_rad: float) -> None:
+        """Turn the attitude by ``yaw_rad`` about the vertical (positive = left)."""
+        half = 0.5 * yaw_rad
+        self.q = _normalise(_quat_mul((math.cos(half), 0.0, 0.0, math.sin(half)), self.q))
+
     # -- one segment ----------------------------------------------------------------------
 
     def segment(

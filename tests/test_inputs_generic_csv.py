@@ -552,3 +552,34 @@ def test_a_sensor_with_an_axis_missing_is_one_line_naming_the_file_and_the_colum
     with pytest.raises(InputError, match=r"cut.csv: .*the accel_ln has columns for some axes only "
                        r"\(Accel_LN_X, Accel_LN_Y\); the analysis needs x, y and z"):  # fmt: skip
         open_source(str(path), InputOptions())
+
+
+@pytest.mark.parametrize("hole", ["rows cut out", "rows not numbers"])
+def test_a_hole_in_a_file_s_samples_makes_its_walk_attention(tmp_path, hole):
+    """Samples lost in a file (a stretch cut out of the time column, or rows that are not
+    numbers) made no difference to the verdict: a walk over a 1 h hole read valid. A live
+    unit's and a recording's losses come as link gaps; a file's count the same way now."""
+    import json
+
+    from shimmerlive.cli import main
+
+    raw = np.loadtxt(GAITMAP, delimiter=",", skiprows=2)
+    right = raw[:, [2, 4, 6, 8, 10, 12]]
+    t = np.arange(len(right)) / 204.8
+    mid = len(t) // 2
+    if hole == "rows cut out":
+        keep = np.r_[0:mid, mid + 205 : len(t)]  # one second
+        t, right, lost = t[keep], right[keep], 205
+    else:
+        right[mid : mid + 20] = np.nan
+        lost = 20
+    path = tmp_path / "holed.csv"
+    np.savetxt(path, np.column_stack([t, right]), delimiter=",", comments="",
+               header="time,ax,ay,az,gx,gy,gz")  # fmt: skip
+    out = tmp_path / "r.json"
+    argv = ["process", str(path), "--placement", "foot", "--csv-acc", "ax,ay,az",
+            "--csv-gyro", "gx,gy,gz", "--report", str(out), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    (walk,) = json.loads(out.read_text())["summary"]["walks"]
+    assert walk["verdict"] == "attention"
+    assert f"{lost} samples lost during the walk" in walk["reasons"]

@@ -172,7 +172,9 @@ def summarise_walk(
         The protocol step's label; its ``target_ppm`` / ``expected_distance_m`` are used when
         those arguments are not given.
     lost_samples, link_gaps
-        Samples lost and link gaps (reconnections, dropped stretches) during the walk.
+        Samples lost and link gaps (reconnections, dropped stretches) during the walk; a
+        file's holes (a counter jump, a time step over 2.5 periods, rows not numbers) add to
+        ``lost_samples`` only.
     clipped_samples
         Samples of the walk on which the accelerometer the analysis uses clipped (see
         :func:`analysis_clipped`).

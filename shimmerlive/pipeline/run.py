@@ -416,6 +416,10 @@ class Run:
         self._next_status: dict[str, float] = {}
         self._rate_mark: dict[str, tuple[float, int]] = {}
         self._clip_log: dict[str, list[tuple[FloatArray, str]]] = {}  # clipped samples' times
+        # holes in a file's samples, per device: (start_s, end_s, samples lost); a live unit's
+        # and a recording's come as link gaps instead (docs/interfaces.md)
+        self._data_gaps: dict[str, list[tuple[float, float, int]]] = {}
+        self._last_sample: dict[str, tuple[int, float]] = {}  # (seq, t_s) of the last sample
         self.clock = ClockMap()
         self._baselines: deque[_KeptBaseline] = deque(maxlen=KEPT_BASELINES)
         self._preroll: dict[str, deque[SampleBlock]] = {}
@@ -883,6 +887,8 @@ class Run:
         output = self._feed_engine(block)
         self.clock.add(block)
         self._to_sinks("log_samples", block)
+        if not self._live and len(block):
+            self._note_data_gaps(block)
         clipped = self._clips[dev].update(block) if dev in self._clips else {}
         if clipped and len(block):
             # each clipped sample at its own time: a file's blocks span many seconds, and a
@@ -995,6 +1001,13 @@ class Run:
             if gap.start_s <= walk.end_s + cut_within:
                 lost += gap.lost_samples
                 gaps += 1
+        # a file's holes: samples lost, unless a link gap already counted them
+        link = [(g.start_s, g.end_s) for g in self.processor.gaps if g.device == device]
+        for a, b, n in self._data_gaps.get(device, ()):
+            if b < walk.start_s or a > walk.end_s + cut_within:
+                continue
+            if not any(a <= lb + 0.1 and la <= b + 0.1 for la, lb in link):
+                lost += n
         clipped = self._clipped_between(device, walk.start_s, walk.end_s)
         baseline = self._baseline_before(device, walk)
         info = next((d for d in self.devices if d.device == device), None)
@@ -1037,6 +1050,37 @@ class Run:
         with self._status_lock:
             self._status.walks.append(summary)
         self._to_sinks("log_item", summary)
+
+    def _note_data_gaps(self, block: SampleBlock) -> None:
+        """The holes in a file's samples: a jump of the sample counter, a time step of more
+        than 2.5 sample periods (a file whose counter is its row number), and rows that are not
+        numbers (the engine skips them), each with the samples it lost."""
+        dev = block.device
+        seq = np.asarray(block.seq, dtype=np.int64)
+        t = np.asarray(block.t_s, dtype=float)
+        prev = self._last_sample.get(dev)
+        self._last_sample[dev] = (int(seq[-1]), float(t[-1]))
+        if prev is not None:
+            seq = np.concatenate([[prev[0]], seq])
+            t = np.concatenate([[prev[1]], t])
+        gaps = self._data_gaps.setdefault(dev, [])
+        if len(t) > 1:
+            info = next((d for d in self.devices if d.device == dev), None)
+            rate = info.sample_rate_hz if info is not None and info.sample_rate_hz > 0 else 0.0
+            by_seq = np.diff(seq) - 1
+            by_time = np.rint(np.diff(t) * rate).astype(np.int64) - 1 if rate else 0 * by_seq
+            lost = np.where(np.diff(t) * rate > 2.5, np.maximum(by_seq, by_time), by_seq)
+            for i in np.flatnonzero(lost > 0).tolist():
+                gaps.append((float(t[i]), float(t[i + 1]), int(lost[i])))
+        bad = ~np.isfinite(t[-len(block) :])
+        for values in block.channels.values():
+            v = np.asarray(values, dtype=float)
+            bad |= ~np.isfinite(v).reshape(len(v), -1).all(axis=1)
+        if bad.any():
+            tb = t[-len(block) :][bad]
+            tb = tb[np.isfinite(tb)]
+            if len(tb):
+                gaps.append((float(tb[0]), float(tb[-1]), int(np.count_nonzero(bad))))
 
     def _clipped_between(self, device: str, start_s: float, end_s: float) -> dict[str, int]:
         out: dict[str, int] = {}

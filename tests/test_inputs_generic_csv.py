@@ -583,3 +583,19 @@ def test_a_hole_in_a_file_s_samples_makes_its_walk_attention(tmp_path, hole):
     (walk,) = json.loads(out.read_text())["summary"]["walks"]
     assert walk["verdict"] == "attention"
     assert f"{lost} samples lost during the walk" in walk["reasons"]
+
+
+@pytest.mark.parametrize(
+    "preamble",
+    ["# a\n# b\n# c\n# d\n", "# a\n# b\n# c\n\n", "Acquisition frequency: 100 Hz\n\n# subject 3\n"],
+)
+def test_lines_before_the_header_are_a_preamble(tmp_path, preamble):
+    """Four comment lines (or three and a blank) before the header gave "line 5: no numeric
+    data rows found after the header", with 2835 rows below it."""
+    body = "t,ax,ay,az,gx,gy,gz\n" + "".join(
+        f"{k / 100:.2f},0,0,9.81,0,0,{k % 7}\n" for k in range(300)
+    )
+    src = open_source(_write(tmp_path, preamble + body), InputOptions())
+    blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
+    assert sum(len(b) for b in blocks) == 300
+    assert blocks[0].t_s[0] == 0.0 and blocks[0].channels["gyro"][3, 2] == 3.0

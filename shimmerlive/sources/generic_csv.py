@@ -52,6 +52,8 @@ logger = logging.getLogger(__name__)
 G_MPS2 = 9.80665
 RAD_TO_DEG = 180.0 / math.pi
 MAX_HEADER_ROWS = 4
+#: lines before the header (comments, a logger's notes) looked through for the first data row
+MAX_PREAMBLE_ROWS = 64
 #: the largest readings any IMU gives (larger ones are corrupt or in the wrong unit)
 MAX_ABS = {"accel_ln": 2000.0, "accel_wr": 2000.0, "gyro": 50000.0, "mag": 1000.0}
 MAX_ABS_UNIT = {"accel_ln": "m/s²", "accel_wr": "m/s²", "gyro": "deg/s", "mag": "gauss"}
@@ -573,27 +575,39 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
     rows = split_rows(lines, delim)
     device_k = _device_column_index(rows)
     header_n = 0
-    while header_n < len(rows) and header_n <= MAX_HEADER_ROWS:
+    while header_n < len(rows) and header_n <= MAX_PREAMBLE_ROWS:
         row = [c for j, c in enumerate(rows[header_n]) if j != device_k]
         if _mostly_numeric(row, decimal_comma):
             break
         header_n += 1
-    if header_n == 0:
-        raise InputError(
-            f"{path}: line 1: no header row with column names; add one (e.g. "
-            "time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z)"
-        )
-    if header_n > MAX_HEADER_ROWS or header_n >= len(rows):
+    if header_n > 0 and (header_n > MAX_PREAMBLE_ROWS or header_n >= len(rows)):
         raise InputError(
             f"{path}: line {min(header_n, len(rows))}: no numeric data rows found after the "
             "header; is this a CSV file of sensor samples?"
         )
-    header = rows[:header_n]
+    # the header: the rows right above the first data row with about its number of cells
+    # (group, names, units); any above them are a preamble (comments, a logger's notes)
+    first = header_n
+    width = len(rows[header_n]) if header_n < len(rows) else 0
+    while (
+        first > 0
+        and header_n - first < MAX_HEADER_ROWS - 1
+        and len(rows[first - 1]) >= 2
+        and abs(len(rows[first - 1]) - width) <= 1
+        and not rows[first - 1][0].lstrip().startswith("#")
+    ):
+        first -= 1
+    if header_n == 0 or first == header_n:
+        raise InputError(
+            f"{path}: line {header_n + 1 if header_n else 1}: no header row with column names "
+            "above the first numbers; add one (e.g. time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z)"
+        )
+    header = rows[first:header_n]
     ends_with_delim = all(r and r[-1].strip() == "" for r in header) and len(header[-1]) > 1
     if ends_with_delim:
         strip_trailing_empty(rows)
     units_row: list[str] | None = None
-    if header_n >= 2 and _is_units_row(header[-1]):
+    if len(header) >= 2 and _is_units_row(header[-1]):
         units_row = header[-1]
         header = header[:-1]
     names = [c.strip() for c in header[-1]]
@@ -709,7 +723,7 @@ def _mostly_numeric(row: Sequence[str], decimal_comma: bool) -> bool:
 
 def _device_column_index(rows: list[list[str]]) -> int:
     """Index of a ``device`` column in one of the first rows, else -1."""
-    for row in rows[:MAX_HEADER_ROWS]:
+    for row in rows[:MAX_PREAMBLE_ROWS]:
         for j, cell in enumerate(row):
             if _norm(cell) == "device":
                 return j

@@ -599,3 +599,33 @@ def test_lines_before_the_header_are_a_preamble(tmp_path, preamble):
     blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
     assert sum(len(b) for b in blocks) == 300
     assert blocks[0].t_s[0] == 0.0 and blocks[0].channels["gyro"][3, 2] == 3.0
+
+
+def test_a_shimmercapture_export_is_read_from_its_calibrated_columns(tmp_path):
+    """ShimmerCapture writes four header rows (device id, names, CAL or RAW, units with a `*`
+    for default calibration) and a separator after every value. It was not read: its units
+    row was taken for the names."""
+    names = ["Timestamp", "Low Noise Accelerometer X", "Low Noise Accelerometer Y",
+             "Low Noise Accelerometer Z", "Gyroscope X", "Gyroscope Y", "Gyroscope Z"]  # fmt: skip
+    units = ["mSecs", "m/(sec^2)*", "m/(sec^2)*", "m/(sec^2)*", "deg/sec", "deg/sec", "deg/sec"]
+    raw = ["Low Noise Accelerometer X", "Gyroscope X"]
+    rows = [
+        ["Shimmer_9A3B"] * 9,
+        names + raw,
+        ["CAL"] * 7 + ["RAW"] * 2,
+        units + ["no units"] * 2,
+    ]
+    for k in range(300):
+        rows.append(
+            [f"{k * 1000 / 51.2:.3f}", "0.1", "-0.2", "9.8", "1.5", "0", f"{k % 5}", "2047", "1800"]
+        )
+    text = "".join(",".join(r) + ",\n" for r in rows)
+    src = open_source(_write(tmp_path, text, "capture.csv"), InputOptions())
+    blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
+    assert sum(len(b) for b in blocks) == 300
+    b = blocks[0]
+    assert b.t_s[1] == pytest.approx(1 / 51.2, abs=1e-6)  # milliseconds
+    assert np.allclose(b.channels["accel_ln"][0], [0.1, -0.2, 9.8])  # not the raw 2047
+    assert (
+        np.allclose(b.channels["gyro"][:5, 2], [0, 1, 2, 3, 4]) and b.channels["gyro"][0, 0] == 1.5
+    )

@@ -293,6 +293,8 @@ _ACC_UNITS = {
     "m/s^2": "m/s2",
     "m/s²": "m/s2",
     "m/(s^2)": "m/s2",
+    "m/(sec^2)": "m/s2",
+    "m/sec^2": "m/s2",
     "ms2": "m/s2",
     "ms^-2": "m/s2",
     "m_s2": "m/s2",
@@ -333,6 +335,8 @@ _OTHER_UNITS = {
     "v",
     "local_flux",
     "no_units",
+    "nounits",
+    "mvolts",
     "mt",
     "local",
     "kpa",
@@ -390,6 +394,15 @@ _TIME_NAMES = {
 def normalise_unit(unit: str) -> str:
     """Lower case, spaces removed, a trailing ``*`` (default calibration) dropped."""
     return unit.strip().rstrip("*").strip().lower().replace(" ", "")
+
+
+#: a ShimmerCapture export's formats row: calibrated or raw values in each column
+_FORMATS = {"cal", "raw", "uncal"}
+
+
+def _is_formats_row(row: Sequence[str]) -> bool:
+    cells = [c.strip().lower() for c in row if c.strip()]
+    return bool(cells) and all(c in _FORMATS for c in cells)
 
 
 def _is_units_row(row: Sequence[str]) -> bool:
@@ -591,7 +604,7 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
     width = len(rows[header_n]) if header_n < len(rows) else 0
     while (
         first > 0
-        and header_n - first < MAX_HEADER_ROWS - 1
+        and header_n - first < MAX_HEADER_ROWS
         and len(rows[first - 1]) >= 2
         and abs(len(rows[first - 1]) - width) <= 1
         and not rows[first - 1][0].lstrip().startswith("#")
@@ -609,6 +622,11 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
     units_row: list[str] | None = None
     if len(header) >= 2 and _is_units_row(header[-1]):
         units_row = header[-1]
+        header = header[:-1]
+    # ShimmerCapture: device id, names, formats (CAL / RAW), units; raw counts are not read
+    raw_cols: set[int] = set()
+    if len(header) >= 2 and _is_formats_row(header[-1]):
+        raw_cols = {j for j, c in enumerate(header[-1]) if c.strip().lower() in ("raw", "uncal")}
         header = header[:-1]
     names = [c.strip() for c in header[-1]]
     groups = [c.strip() for c in header[0]] if len(header) >= 2 else [""] * len(names)
@@ -630,6 +648,7 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
         c.index
         for c in cols
         if c is device_col
+        or c.index in raw_cols
         or (
             c.index < len(first_row)
             and first_row[c.index].strip()

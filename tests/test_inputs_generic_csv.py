@@ -629,3 +629,24 @@ def test_a_shimmercapture_export_is_read_from_its_calibrated_columns(tmp_path):
     assert (
         np.allclose(b.channels["gyro"][:5, 2], [0, 1, 2, 3, 4]) and b.channels["gyro"][0, 0] == 1.5
     )
+
+
+def test_milli_g_columns_are_read_and_an_unknown_unit_is_named(tmp_path):
+    """`acc_z [mg]` was read as m/s² ("2192 m/s² is not a possible reading")."""
+    rows = "".join(f"{k / 100:.2f},{k % 3},0,1000,0,0,1\n" for k in range(200))
+    src = open_source(
+        _write(tmp_path, "t,acc_x [mg],acc_y [mg],acc_z [mg],gx,gy,gz\n" + rows), InputOptions()
+    )
+    b = next(b for b in src.items() if isinstance(b, SampleBlock))
+    assert np.allclose(
+        b.channels["accel_ln"][:3], [[0, 0, G], [G / 1000, 0, G], [2 * G / 1000, 0, G]]
+    )
+    odd = open_source(
+        _write(
+            tmp_path,
+            "t,acc_x [furlong],acc_y [furlong],acc_z [furlong],gx,gy,gz\n" + rows,
+            "odd.csv",
+        ),
+        InputOptions(),
+    )
+    assert any("unit furlong not known, read as m/s2" in w for w in odd.warnings)

@@ -70,7 +70,7 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--csv-mag", metavar="X,Y,Z", help="generic CSV: magnetometer columns")
     g.add_argument(
         "--acc-unit",
-        choices=("m/s2", "g"),
+        choices=("m/s2", "g", "mg"),
         default="m/s2",
         help="generic CSV: accelerometer unit (default m/s2)",
     )

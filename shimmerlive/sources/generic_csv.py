@@ -289,6 +289,7 @@ def side_from_name(name: str) -> str:
 
 _ACC_UNITS = {
     "g": "g",
+    "mg": "mg",
     "m/s2": "m/s2",
     "m/s^2": "m/s2",
     "m/s²": "m/s2",
@@ -929,6 +930,8 @@ def _device_from_columns(
             unit = _unit_from(hints, _ACC_UNITS, options.acc_unit, "acc", path, warnings)
             if unit == "g":
                 arr = arr * G_MPS2
+            elif unit == "mg":
+                arr = arr * (G_MPS2 / 1000.0)
             elif not hints and options.acc_unit == "m/s2":
                 with np.errstate(over="ignore", invalid="ignore"):  # absurd values: inf
                     med = float(np.nanmedian(np.linalg.norm(arr, axis=1)))
@@ -1140,6 +1143,13 @@ def _unit_from(
             f"{flag} {option!r} is not a unit; use {' or '.join(sorted(set(table.values())))}"
         )
     known = {table[h] for h in hints if h in table}
+    unknown = sorted(h for h in hints if h not in table and h not in KNOWN_UNITS)
+    if unknown and not known:
+        flag = "--acc-unit" if what == "acc" else "--gyro-unit"
+        warnings.append(
+            f"{path}: {what} columns: unit {', '.join(unknown)} not known, read as {option} "
+            f"({flag}); the units read are {', '.join(sorted(set(table)))}"
+        )
     if len(known) == 1:
         return known.pop()
     if len(known) > 1:

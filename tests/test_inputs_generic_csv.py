@@ -137,6 +137,11 @@ def test_device_column_splits_rows(tmp_path):
         ("t,ax,ay,az\n", InputOptions(), r"line 1: no numeric data rows"),
         ("1,2,3\n4,5,6\n", InputOptions(), r"line 1: no header row"),
         ("a,b,c\nfoo,bar,baz\n1,2\n", InputOptions(), r"line 3: no data rows .*foo, bar, baz"),
+        (
+            "t,ax,ay,az,ax,ay,az\n0,1,2,3,4,5,6\n",
+            InputOptions(),
+            r"line 1: two columns .*'ax' .*2 and 5",
+        ),
     ],
     ids=[
         "no-time",
@@ -150,6 +155,7 @@ def test_device_column_splits_rows(tmp_path):
         "empty",
         "no-header",
         "text-rows",
+        "same-name-twice",
     ],
 )
 def test_bad_files_name_the_line_and_problem(tmp_path, text, opts, message):

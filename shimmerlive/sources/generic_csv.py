@@ -641,6 +641,17 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
         )
         for i in range(ncols)
     ]
+    seen: dict[tuple[str, str], int] = {}
+    for c in cols:
+        if not c.name or c.index in raw_cols:
+            continue
+        other = seen.setdefault((c.group, c.name), c.index)
+        if other != c.index:
+            raise InputError(
+                f"{path}: line {header_n}: two columns are named {c.name!r} (columns "
+                f"{other + 1} and {c.index + 1}); rename one so that each sensor axis has its "
+                "own name"
+            )
     data_rows = rows[header_n:]
     first_line = header_n + 1
     device_col = next((c for c in cols if _norm(c.name) == "device"), None)

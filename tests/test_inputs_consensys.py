@@ -287,3 +287,18 @@ def test_missing_units_row_and_nan_values_are_reported(tmp_path):
     _all(complete)
     assert len(complete.warnings) == 1
     assert "(first at line 5)" in complete.warnings[0]
+
+
+def test_a_gap_in_the_device_timestamps_counts_its_samples_as_lost(tmp_path):
+    """A 5 s hole in a Consensys export's device Timestamp was 0 samples lost, with no
+    warning (the generic CSV reader warned and counted them)."""
+    t_ms = [k * 1000 / 51.2 for k in range(300)]
+    t_ms = t_ms[:100] + [v + 5000.0 for v in t_ms[100:]]  # 256 samples lost after row 100
+    rows = [[v, 0.1, 0.2, 9.8] for v in t_ms]
+    text = _consensys("S", rows, channels=["Timestamp", *IMU[:3]], units=["ms", *UNITS[:3]])
+    src = ConsensysSource(_write(tmp_path, text))
+    seq = _all(src)["S"]["seq"]
+    assert seq[99] == 99 and seq[100] == 100 + 256 and seq[-1] == 299 + 256
+    assert any(
+        "Timestamp_CAL skips samples 1 times (256 samples missing" in w for w in src.warnings
+    )

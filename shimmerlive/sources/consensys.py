@@ -45,6 +45,7 @@ from shimmerlive.sources.generic_csv import (
     parse_numeric_rows,
     read_text,
     side_from_name,
+    skipped_samples,
     sniff_delimiter,
     split_rows,
     strip_trailing_empty,
@@ -454,7 +455,10 @@ def _device(
         channels=tuple(channels),
         extra={**extra, **({"default_calibration": ",".join(default_cal)} if default_cal else {})},
     )
-    return DeviceArrays(info=info, t_s=t_s, channels=channels, units=units)
+    # the device clock skips the samples of packets lost on the way (a host clock, regularised
+    # above, cannot tell them from its own jitter)
+    seq = None if host_time else skipped_samples(path, dev, t_s, rate, warnings, tcol.header)
+    return DeviceArrays(info=info, t_s=t_s, channels=channels, units=units, seq=seq)
 
 
 _DATE_FORMATS = (

@@ -13,7 +13,7 @@ own ``export`` CSV); two header rows with a group row above the names (e.g. gait
 split per device). Delimiters ``,`` ``;`` tab; a trailing delimiter on every line is ignored.
 Time is the time column minus its first value, or ``i / --rate``; irregular (jittered)
 timestamps are kept as they are (``--resample`` puts them on a grid), and a time that skips
-samples numbers them as lost (:func:`_skipped_samples`); a row with the same time
+samples numbers them as lost (:func:`skipped_samples`); a row with the same time
 as the row before is merged with it (their mean; counted in ``repeated_timestamps`` and one
 warning); a time that goes back is an error naming its line. Readings no IMU gives (beyond
 :data:`MAX_ABS`, e.g. 1e308 m/s²) and rates outside 5 Hz – 100 kHz are refused (a time
@@ -994,9 +994,9 @@ def _device_from_columns(
     rate = float(options.rate_hz) if options.rate_hz else estimate_rate_hz(t_s)
     seq = None
     if ccol is not None:
-        seq = _skipped_samples(path, label, t_s, rate, warnings, f"the sample counter {ccol.name}")
+        seq = skipped_samples(path, label, t_s, rate, warnings, f"the sample counter {ccol.name}")
     elif not options.rate_hz:
-        seq = _skipped_samples(path, label, t_s, rate, warnings)
+        seq = skipped_samples(path, label, t_s, rate, warnings)
     # where each axis clips: a Shimmer3 low-noise accelerometer (Accel_LN columns) at its ±2 g,
     # any other channel where the data show flat tops (algorithms/saturation.py)
     levels = channel_levels(channels, rate, known_ln="accel_ln" in chosen)
@@ -1025,7 +1025,7 @@ def _device_from_columns(
 SKIP_FACTOR = 1.5
 
 
-def _skipped_samples(
+def skipped_samples(
     path: str,
     label: str,
     t_s: FloatArray,

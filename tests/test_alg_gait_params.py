@@ -290,8 +290,24 @@ def test_steady_state_leaves_out_the_walk_ends_and_turns() -> None:
     turns[10] = TURN_DEG - 1  # not a turn stride
     strides = _walk([1.0] * n, [1.2] * n, turns)
     keep, left_out = steady_state(strides)
-    assert left_out == {"walk_ends": 4, "turns": 2, "incomplete": 0}
+    assert left_out == {"walk_ends": 4, "turns": 2, "incomplete": 0, "no_swing": 0}
     assert [s.index for s in keep] == [i for i in range(2, 18) if i not in (8, 9)]
+
+
+def test_steady_state_leaves_out_a_stride_without_a_swing() -> None:
+    """A pivot inside one stance (a real walk: 0.26 s, 1.5 cm, no contact) is no step; a
+    short stride with its contacts (a small step) stays."""
+    import dataclasses
+
+    strides = _walk([1.0] * 12, [1.2] * 12, None)
+    strides[5] = dataclasses.replace(strides[5], length_m=0.015, initial_contact_s=math.nan,
+                                     terminal_contact_s=math.nan)  # fmt: skip
+    t6 = strides[6].start_s
+    strides[6] = dataclasses.replace(strides[6], length_m=0.03, terminal_contact_s=t6 + 0.4,
+                                     initial_contact_s=t6 + 0.8)  # fmt: skip
+    keep, left_out = steady_state(strides)
+    assert left_out["no_swing"] == 1 and 5 not in [s.index for s in keep]
+    assert 6 in [s.index for s in keep]
 
 
 def test_variability_values_and_null_with_a_reason() -> None:

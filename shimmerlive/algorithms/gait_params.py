@@ -54,6 +54,9 @@ __all__ = [
 TRIM_STRIDES = 2
 #: a stride turning more than this (degrees, either way) is a turn stride
 TURN_DEG = 20.0
+#: a stride shorter than this with neither an initial nor a terminal contact is no step: the
+#: foot turned or rocked inside one stance (a pivot), and the detector saw two stances
+NO_SWING_M = 0.05
 #: fewest steady-state strides for variability (fewer: null with a reason)
 MIN_VARIABILITY_STRIDES = 10
 #: fewest steady-state strides of each foot for asymmetry and the two-unit parameters
@@ -171,18 +174,27 @@ def steady_state(strides: Sequence[Stride]) -> tuple[list[Stride], dict[str, int
 
     Left out: the first and last :data:`TRIM_STRIDES` strides of the walk (gait initiation and
     termination, including any stride that starts or ends standing), turn strides (turning
-    angle beyond ±:data:`TURN_DEG`), and strides without a finite length or duration.
+    angle beyond ±:data:`TURN_DEG`), strides without a finite length or duration, and strides
+    without a swing (under :data:`NO_SWING_M` with no initial or terminal contact: a pivot or
+    a rocking foot inside one stance, which put a 0.26 s, 1.5 cm "stride" into a real walk's
+    mean ± SD).
     """
     ordered = sorted(strides, key=lambda s: s.start_s)
     n = len(ordered)
     inner = ordered[TRIM_STRIDES : n - TRIM_STRIDES] if n > 2 * TRIM_STRIDES else []
-    left_out = {"walk_ends": n - len(inner), "turns": 0, "incomplete": 0}
+    left_out = {"walk_ends": n - len(inner), "turns": 0, "incomplete": 0, "no_swing": 0}
     keep = []
     for s in inner:
         if math.isfinite(s.turning_angle_deg) and abs(s.turning_angle_deg) > TURN_DEG:
             left_out["turns"] += 1
         elif not (math.isfinite(s.length_m) and s.duration_s > 0):
             left_out["incomplete"] += 1
+        elif (
+            s.length_m < NO_SWING_M
+            and not math.isfinite(s.initial_contact_s)
+            and not math.isfinite(s.terminal_contact_s)
+        ):
+            left_out["no_swing"] += 1
         else:
             keep.append(s)
     return keep, left_out
@@ -229,7 +241,7 @@ def variability(strides: Sequence[Stride]) -> dict[str, Any]:
         out["reason"] = (
             f"{len(keep)} steady-state strides, {MIN_VARIABILITY_STRIDES} needed "
             f"(left out: {left_out['walk_ends']} at the walk's ends, {left_out['turns']} turning, "
-            f"{left_out['incomplete']} incomplete)"
+            f"{left_out['incomplete']} incomplete, {left_out['no_swing']} without a swing)"
         )
         return out
     for name, values in (

@@ -1053,8 +1053,9 @@ class Run:
 
     def _note_data_gaps(self, block: SampleBlock) -> None:
         """The holes in a file's samples: a jump of the sample counter, a time step of more
-        than 2.5 sample periods (a file whose counter is its row number), and rows that are not
-        numbers (the engine skips them), each with the samples it lost."""
+        than 2.5 sample periods (a file whose counter is its row number), and rows whose time,
+        accelerometer or gyroscope is not a number (the engine skips them), each with the
+        samples it lost."""
         dev = block.device
         seq = np.asarray(block.seq, dtype=np.int64)
         t = np.asarray(block.t_s, dtype=float)
@@ -1073,9 +1074,11 @@ class Run:
             for i in np.flatnonzero(lost > 0).tolist():
                 gaps.append((float(t[i]), float(t[i + 1]), int(lost[i])))
         bad = ~np.isfinite(t[-len(block) :])
-        for values in block.channels.values():
-            v = np.asarray(values, dtype=float)
-            bad |= ~np.isfinite(v).reshape(len(v), -1).all(axis=1)
+        ch = block.channels
+        for name in ("accel_ln" if "accel_ln" in ch else "accel_wr", "gyro"):  # what is analysed
+            if name in ch:
+                v = np.asarray(ch[name], dtype=float)
+                bad |= ~np.isfinite(v).reshape(len(v), -1).all(axis=1)
         if bad.any():
             tb = t[-len(block) :][bad]
             tb = tb[np.isfinite(tb)]

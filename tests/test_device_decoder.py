@@ -322,3 +322,66 @@ def test_with_the_crc_a_step_back_is_not_taken_for_a_long_jump():
     dec.feed(rows.tobytes())
     dec.flush()
     assert dec.lost_packets < 1000  # not the ~260 000 a wrap-around jump would count
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.integers(1, 120), min_size=1, max_size=80),
+    st.integers(0, 2**31 - 1),
+    st.sampled_from([0, 2]),
+)
+def test_the_few_rows_path_decides_as_the_vectorised_one(cuts, seed, crc):
+    # a live read at a low rate brings one or two packets, checked on Python integers; the same
+    # bytes through the numpy path (forced for every run) give the same items and counters,
+    # with garbage, flipped bytes, dropped packets and long jumps in the stream
+    cfg = default_unit()
+    n = 200
+    rng = np.random.default_rng(seed)
+    ticks = sample_ticks(n, cfg.divider).copy()
+    ticks[120:] += int(rng.integers(0, 3)) * 40 * cfg.divider  # a jump of dropped packets
+    rows = encode_packets(cfg, ticks, _signals(n, seed % 7), crc_bytes=crc)
+    parts = []
+    for i, row in enumerate(rows):
+        r = rng.random()
+        b = bytearray(row.tobytes())
+        if r < 0.05:
+            parts.append(rng.integers(0, 256, int(rng.integers(1, 40))).astype(np.uint8).tobytes())
+        elif r < 0.08:
+            b[int(rng.integers(0, len(b)))] ^= 1 << int(rng.integers(0, 8))
+        elif r < 0.11 and crc:  # a timestamp off the grid (or far ahead) that passes the CRC
+            step = int(rng.choice([1, 3, 7, 60, 1000, 20000])) * cfg.divider
+            step += int(rng.integers(-3, 4)) * int(rng.random() < 0.5)
+            b[1:4] = ((int.from_bytes(b[1:4], "little") + step) % (1 << 24)).to_bytes(3, "little")
+            b[-2:] = crc16(bytes(b[:-2])).to_bytes(2, "little")
+        if rng.random() > 0.03 or i == 0:
+            parts.append(bytes(b))
+    data = b"".join(parts)
+    chunks, at = [], 0
+    for c in cuts * (len(data) // max(sum(cuts), 1) + 1):
+        if at >= len(data):
+            break
+        chunks.append(data[at : at + c])
+        at += c
+
+    def run():
+        d = F.Decoder(cfg.layout(crc_bytes=crc), cfg.divider, streaming=True)
+        items = []
+        for c in chunks:
+            items += d.feed(c)
+        items += d.flush()
+        got = [
+            (i.packets.tolist(), i.timestamps.tolist(), i.ticks.tolist(), i.lost.tolist())
+            if isinstance(i, F.DataPackets)
+            else i
+            for i in items
+        ]
+        return got, (d.packets, d.lost_packets, d.resyncs, d.discarded_bytes)
+
+    few = run()
+    saved = F._FEW_ROWS
+    F._FEW_ROWS = 0
+    try:
+        vectorised = run()
+    finally:
+        F._FEW_ROWS = saved
+    assert few == vectorised

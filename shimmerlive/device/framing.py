@@ -17,6 +17,7 @@ named parts:
 
 from __future__ import annotations
 
+import itertools
 import logging
 from dataclasses import dataclass
 
@@ -157,14 +158,17 @@ class Unwrapper:
                     )
                     self.clock_restarts += 1
                     d0 = hint
-        deltas = np.empty(ts.shape[0], dtype=np.int64)
-        deltas[0] = d0
-        if ts.shape[0] > 1:
-            deltas[1:] = np.diff(ts) % modulus
-        ticks = base + np.cumsum(deltas)
-        lost = np.maximum(np.rint(deltas / divider).astype(np.int64) - 1, 0)
-        if self.last_ts is None:
-            lost[0] = 0
+        if ts.shape[0] <= _FEW_ROWS:
+            ticks, lost = self._few(ts.tolist(), d0, base, modulus, divider)
+        else:
+            deltas = np.empty(ts.shape[0], dtype=np.int64)
+            deltas[0] = d0
+            if ts.shape[0] > 1:
+                deltas[1:] = np.diff(ts) % modulus
+            ticks = base + np.cumsum(deltas)
+            lost = np.maximum(np.rint(deltas / divider).astype(np.int64) - 1, 0)
+            if self.last_ts is None:
+                lost[0] = 0
         self.last_ts = int(ts[-1])
         self.last_ticks = int(ticks[-1])
         self.segment_start = False
@@ -172,6 +176,23 @@ class Unwrapper:
         self.packets += int(ts.shape[0])
         self.lost_packets += int(lost.sum())
         return ticks, lost
+
+    def _few(
+        self, ts: list[int], d0: int, base: int, modulus: int, divider: int
+    ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        """:meth:`unwrap`'s arithmetic on Python integers, for the few packets of a live read
+        (the same values: ``d / divider`` is exact to the float64 rounding numpy gives, and
+        ``round`` rounds half to even as ``np.rint`` does)."""
+        deltas = [d0]
+        deltas += [(b - a) % modulus for a, b in itertools.pairwise(ts)]
+        ticks, acc = [], base
+        for d in deltas:
+            acc += d
+            ticks.append(acc)
+        lost = [max(round(d / divider) - 1, 0) for d in deltas]
+        if self.last_ts is None:
+            lost[0] = 0
+        return np.array(ticks, dtype=np.int64), np.array(lost, dtype=np.int64)
 
 
 # --- the validation policy -----------------------------------------------------------------------
@@ -241,6 +262,8 @@ class ValidationPolicy:
         """How many leading candidates (rows of a run) to accept; sets :attr:`waiting` when
         the answer depends on bytes still to come."""
         self.waiting = False
+        if layout.crc_bytes and rows.shape[0] <= _FEW_ROWS:
+            return self._accept_few_crc(rows, layout, divider, run)
         if layout.crc_bytes:
             accept = self._crc_valid(rows, layout)
             if accept:
@@ -271,6 +294,60 @@ class ValidationPolicy:
             want = crc
         first_bad = np.flatnonzero(got != want)
         return int(first_bad[0]) if first_bad.size else k
+
+    def _accept_few_crc(
+        self, rows: npt.NDArray[np.uint8], layout: PacketLayout, divider: int, run: RunContext
+    ) -> int:
+        """:meth:`accept` with the CRC on for a few rows (as live at low rates), on Python
+        integers: the CRC of each row, then :meth:`_crc_run_plausible`'s checks, one row at a
+        time (the same decisions; the numpy path's fixed cost is most of a read's time)."""
+        data = rows.tobytes()
+        size = layout.size
+        crc = layout.crc_bytes
+        k = rows.shape[0]
+        accept = k
+        for i in range(k):
+            if not _crc_matches(data[i * size : (i + 1) * size], crc):
+                accept = i
+                break
+        if not accept:
+            return 0
+        tsb = layout.timestamp_bytes
+        ts = [
+            int.from_bytes(data[i * size + 1 : i * size + 1 + tsb], "little") for i in range(accept)
+        ]
+        self.timestamps = np.array(ts, dtype=np.int64)
+        mod = layout.timestamp_modulus
+        unwrapper = self.unwrapper
+        skipped = run.skipped
+        if not unwrapper.fresh and skipped is not None:
+            assert unwrapper.last_ts is not None
+            room = (skipped // size + 1) * divider
+            step = ts[0] - unwrapper.last_ts
+            first_ok = self._on_grid_one(step, mod, divider, room)
+            far = mod // 2 - self.max_contiguous_jump_ticks
+            if not first_ok and far > 0 and self._on_grid_one(step, mod, divider, far):
+                if accept > 1:
+                    first_ok = abs((ts[1] - ts[0]) % mod - divider) <= self.tolerance_ticks
+                elif run.open_end:
+                    self.waiting = True
+            if not first_ok:
+                return 0
+        for i in range(1, accept):
+            if not self._on_grid_one(ts[i] - ts[i - 1], mod, divider, 0):
+                return i
+        return accept
+
+    def _on_grid_one(self, d: int, modulus: int, divider: int, room_ticks: int) -> bool:
+        """:meth:`on_grid` of one step (Python integers)."""
+        tol = self.tolerance_ticks
+        f = d % modulus
+        r = f % divider
+        return (
+            f > tol
+            and min(r, divider - r) <= tol
+            and f <= self.max_contiguous_jump_ticks + room_ticks
+        )
 
     def on_grid(
         self, d: npt.NDArray[np.int64], modulus: int, divider: int, room_ticks: int
@@ -658,9 +735,7 @@ class Finder:
         assert layout is not None and self.divider
         size = layout.size
         window = self.window
-        rows = np.lib.stride_tricks.as_strided(
-            arr[p:], shape=(k, size), strides=(size, 1), writeable=False
-        ).copy()
+        rows = arr[p : p + k * size].reshape(k, size).copy()
         accept = self.policy.accept(rows, layout, self.divider, run)
         # examine few candidates after a problem, more while the stream is clean
         if accept == window:

@@ -96,9 +96,22 @@ def float32_scalars(values: npt.ArrayLike) -> list[Any]:
     if arr.ndim == 1:
         arr = arr[:, None]
     n, k = arr.shape
-    offsets = _arrow(pa.int32(), np.arange(0, n * k + 1, k, dtype=np.int32))
     flat = _arrow(pa.float32(), np.ascontiguousarray(arr).ravel())
-    return [ArrowColumn(_SCALARS, pa.ListArray.from_arrays(offsets, flat))]
+    return [ArrowColumn(_SCALARS, pa.ListArray.from_arrays(_offsets(n, k), flat))]
+
+
+_OFFSETS: dict[tuple[int, int], pa.Array] = {}
+
+
+def _offsets(n: int, k: int) -> pa.Array:
+    """The list offsets of ``n`` rows of ``k`` values (Arrow arrays are immutable: the few
+    shapes a live session sends are built once)."""
+    got = _OFFSETS.get((n, k))
+    if got is None:
+        got = _arrow(pa.int32(), np.arange(0, n * k + 1, k, dtype=np.int32))
+        if n <= 64:
+            _OFFSETS[(n, k)] = got
+    return got
 
 
 def _arrow(kind: pa.DataType, values: npt.NDArray[Any]) -> pa.Array:
@@ -124,8 +137,9 @@ class _Held:
     last_sent: float = -math.inf  # host clock of the last send
 
     def take(self) -> tuple[dict[str, npt.NDArray[Any]], dict[str, npt.NDArray[Any]]]:
-        times = {k: np.concatenate(v) for k, v in self.times.items()}
-        fields = {k: np.concatenate(v) for k, v in self.fields.items()}
+        # (one block's rows, as a viewer's urgent entity mostly holds, need no joining)
+        times = {k: v[0] if len(v) == 1 else np.concatenate(v) for k, v in self.times.items()}
+        fields = {k: v[0] if len(v) == 1 else np.concatenate(v) for k, v in self.fields.items()}
         self.times.clear()
         self.fields.clear()
         self.rows = 0

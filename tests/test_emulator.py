@@ -597,6 +597,38 @@ def test_the_battery_is_read_a_second_after_the_start_then_every_period():
     assert battery is not None and battery == pytest.approx(fw.battery_mv, abs=2)
 
 
+def test_the_reads_of_every_unit_fall_on_one_grid():
+    # with the CRC on, two units' reads (each on its own thread, here each on its own copy of
+    # the clock, its waits ending up to 0.5 ms late) come at the same points of one grid of the
+    # clock, so their blocks reach the processing thread together; never more than a period and
+    # a sixteenth after the read before
+    period = int(SessionSettings().gather_crc_s * 1e9)
+    rng = np.random.default_rng(1)
+    reads = []
+    for start in (37_654_321, 51_000_000):
+        clock = [start]
+
+        class _Wait:  # the stop event's wait, on this unit's clock
+            def wait(self, timeout_s, clock=clock):
+                clock[0] += round(timeout_s * 1e9) + int(rng.integers(0, 500_000))
+                return False
+
+        s = DeviceSession("unused", clock_ns=lambda clock=clock: clock[0])
+        s.config = default_unit()  # 51.2 Hz
+        s.crc_bytes = 2
+        s._stop_event = _Wait()
+        times = []
+        for _ in range(100):
+            s._gather()
+            times.append(clock[0])
+            clock[0] += int(rng.integers(0, 5_000_000))  # the read's own work
+        reads.append(np.array(times))
+    for times in reads:
+        assert np.all(times[1:] % period < 500_000)  # on the grid's points
+        assert np.diff(times).max() <= period + period // 16 + 500_000
+    assert np.array_equal(reads[0][1:] // period, reads[1][1:] // period)
+
+
 def _stream_in_thread(source):
     """Run ``source.items()`` on a thread (as the run's reader does); (items, thread, error)."""
     items, error = [], []

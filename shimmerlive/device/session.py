@@ -794,8 +794,8 @@ class DeviceSession:
         return self._take()
 
     def _gather(self) -> None:
-        """Let ``gather_crc_s`` (CRC on) or, at high rates, ``gather_s`` pass since the last
-        read (a stop ends the wait)."""
+        """Wait for the next point of a grid of ``gather_crc_s`` (CRC on) or, at high rates,
+        ``gather_s``: at most that long after the last read (a stop ends the wait)."""
         s = self.settings
         if self.config is None:
             return
@@ -804,7 +804,13 @@ class DeviceSession:
             gather = max(gather, s.gather_crc_s)
         if gather <= 0:
             return
-        wait_ns = self._last_read_ns + int(gather * 1e9) - self._clock_ns()
+        # the reads fall on one grid of the clock, the same for every unit of the process: two
+        # units' blocks then reach the processing thread together, which handles them in one
+        # wake instead of two. The read is at the last grid point up to a period (and a
+        # sixteenth, for a wake a little early) after the one before: a period once on the grid
+        period = int(gather * 1e9)
+        due = (self._last_read_ns + period + period // 16) // period * period
+        wait_ns = due - self._clock_ns()
         if wait_ns > 0:
             self._stop_event.wait(wait_ns / 1e9)
         self._last_read_ns = self._clock_ns()

@@ -297,15 +297,16 @@ def test_data_gap_breaks_the_stride_and_the_filter_restarts() -> None:
     assert np.mean([abs(s.length_m - truth["length_m"]) for s in walking]) < 0.05
 
 
-def _demo_strides(keep=None):
+def _demo_strides(keep=None, gyro_offset_dps=(0.0, 0.0, 0.0)):
     """The default engine's strides of the simulated `demo` walk (ankle, 51.2 Hz), of the
-    samples ``keep`` (a boolean mask over them; default all)."""
+    samples ``keep`` (a boolean mask over them; default all), with a constant gyro offset."""
     from shimmerlive.sim import load_scenario, simulate
 
     res = simulate(load_scenario("demo"))
     t = np.asarray(res.t_s)
     keep = np.ones(len(t), bool) if keep is None else keep(t)
     chans = {k: np.asarray(v, dtype=float)[keep] for k, v in res.channels.items()}
+    chans["gyro"] = chans["gyro"] + np.asarray(gyro_offset_dps)
     info = DeviceInfo(device="r", sample_rate_hz=res.sample_rate_hz, placement="ankle")
     eng = DefaultEngine(info)
     eng.update(SampleBlock("r", t[keep], np.flatnonzero(keep).astype(np.int64), chans))
@@ -315,9 +316,14 @@ def _demo_strides(keep=None):
 
 def _same_strides(part, whole, after_s):
     """Each stride of ``part`` starting after ``after_s`` against the stride of ``whole`` that
-    starts at the same time: the length differences (m) and the worst turn difference (deg)."""
-    by_start = {round(s.start_s, 2): s for s in whole}
-    pairs = [(s, by_start[round(s.start_s, 2)]) for s in part if s.start_s > after_s]
+    starts at about the same time (within 0.25 s): the length differences (m) and the worst
+    turn difference (deg)."""
+    starts = np.array([s.start_s for s in whole])
+    pairs = []
+    for s in part:
+        k = int(np.argmin(np.abs(starts - s.start_s)))
+        if s.start_s > after_s and abs(starts[k] - s.start_s) < 0.25:
+            pairs.append((s, whole[k]))
     assert len(pairs) >= 12
     dl = np.array([a.length_m - b.length_m for a, b in pairs])
     return dl, max(abs(a.turning_angle_deg - b.turning_angle_deg) for a, b in pairs)
@@ -344,6 +350,17 @@ def test_a_file_that_starts_mid_walk_is_not_taken_as_standing():
     # 1.8 cm), where the turn taken for a bias put them 0.1-2.1 m off
     dl, dturn = _same_strides(part, whole, after_s=25.0)
     assert np.abs(dl).max() < 0.1 and np.abs(dl).mean() < 0.03 and dturn < 2.0
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0, 11.0), (15.0, -10.0, 5.0)])
+def test_a_gyro_offset_beyond_ten_deg_s_is_learnt_while_standing(offset):
+    """A Shimmer3 gyro on its default calibration may read up to ±20 deg/s at rest: a
+    standing start takes any steady rate for the bias (a start that asked for a mean under
+    10 deg/s left the bias at zero, and the strides 0.14-0.48 m off and turning 9-16 deg)."""
+    whole = _demo_strides()
+    shifted = _demo_strides(gyro_offset_dps=offset)
+    dl, dturn = _same_strides(shifted, whole, after_s=0.0)
+    assert np.abs(dl).max() < 0.05 and dturn < 1.0
 
 
 def test_nan_samples_are_skipped_like_lost_ones():

@@ -582,7 +582,7 @@ class DefaultEngine:
             acc = b.sl("acc", w0, u + 1)
             gyr = b.sl("gyro", w0, u + 1)
             self._check_units(acc)
-            self.ins.start(acc, gyr, still=self._still_start(gyr))
+            self.ins.start(acc, gyr, still=self._still_start(gyr, ev.kind))
             self._last_u = u
             self._prev_kind = ev.kind
             self._prev_mid_t = self._t(ev.mid)
@@ -638,16 +638,20 @@ class DefaultEngine:
         self._prev_mid_pos = seg.position_m[m_rel].copy()
         self._prev_rot = seg.end_rotation
 
-    def _still_start(self, gyr: FloatArray) -> bool:
-        """Whether a start window (no bias known yet) is still: the rate steady within
-        ``zaru_max_dps`` and its mean small enough to be a gyro bias. A walking stance on the
+    def _still_start(self, gyr: FloatArray, kind: str) -> bool:
+        """Whether a start window (no bias known yet) is still, so that its mean rate is the
+        gyro bias: the rate steady within ``zaru_max_dps``, and the stance a long one (standing:
+        any steady rate is the bias, up to the ±20 deg/s a Shimmer3's gyro may have on its
+        default calibration) or its mean small enough to be a bias. A walking stance on the
         ankle is steady too, with the shank turning at 15–40 deg/s about the ankle: taken as
         still, that turn became a gyro bias, and every later stride turned and stretched (a
         file starting mid-walk: 1.87 m strides against 1.24)."""
         s = self.s
         mean = gyr.mean(0)
         steady = float(np.max(np.linalg.norm(gyr - mean, axis=1))) < math.radians(s.zaru_max_dps)
-        return steady and float(np.linalg.norm(mean)) < math.radians(s.start_bias_max_dps)
+        standing = kind in ("arrive", "still")
+        small = float(np.linalg.norm(mean)) < math.radians(s.start_bias_max_dps)
+        return steady and (standing or small)
 
     def _restart_after_gap(self, ev: Instant, w0: int, u: int) -> None:
         """A data gap inside the segment: no stride across it; the filter restarts at this
@@ -668,9 +672,14 @@ class DefaultEngine:
         ins = self.ins
         p, ba, bg, rot = ins.p.copy(), ins.ba.copy(), ins.bg.copy(), ins.rotation
         P_bias = ins.P[9:15, 9:15].copy()
+        # the biases' random walk over the gap (the unit kept running, unseen)
+        t_gap = self._t(u) - self._t(self._last_u)
+        nz = ins.noise
+        P_bias[0:3, 0:3] += np.eye(3) * (nz.accel_bias_walk_mps2_rts**2 * t_gap)
+        P_bias[3:6, 3:6] += np.eye(3) * (math.radians(nz.gyro_bias_walk_dps_rts) ** 2 * t_gap)
         acc = b.sl("acc", w0, u + 1)
         gyr = b.sl("gyro", w0, u + 1)
-        ins.start(acc, gyr, still=False)
+        ins.start(acc - ba, gyr, still=False)  # the tilt of the bias-corrected gravity
         ins.p, ins.ba, ins.bg = p, ba, bg
         ins.P[9:15, 9:15] = P_bias
         ins.turn_heading(yaw_between(ins.rotation, rot))

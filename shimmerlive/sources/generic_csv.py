@@ -1034,13 +1034,18 @@ def skipped_samples(
     what: str = "the time column",
 ) -> IntArray | None:
     """Sample numbers when the time column (or a sample counter) skips samples (a logger that
-    lost packets): an interval over :data:`SKIP_FACTOR` × the nominal one counts as the
-    samples it spans, so the engine counts them in the report's ``lost_samples``. None when
-    nothing is skipped."""
+    lost packets): an interval over :data:`SKIP_FACTOR` × the nominal one, or over what the
+    timestamps' own jitter reaches (1 + twice the 99th percentile of the departures of the
+    ordinary intervals, at most 2.5), counts as the samples it spans, so the engine counts them
+    in the report's ``lost_samples``. (Timestamps jittering by a quarter period counted their
+    longer intervals as lost samples, and made the walks ``attention``.) None when nothing is
+    skipped."""
     if len(t_s) < 2 or rate_hz <= 0:
         return None
     dt = np.diff(t_s) * rate_hz  # in median intervals
-    skips = dt > SKIP_FACTOR
+    ordinary = dt[dt < 1.75]
+    jitter = float(np.percentile(np.abs(ordinary - 1.0), 99)) if len(ordinary) >= 10 else 0.0
+    skips = dt > min(max(SKIP_FACTOR, 1.0 + 2.0 * jitter), 2.5)
     if not skips.any():
         return None
     steps = np.where(skips, np.rint(dt), 1.0).astype(np.int64)

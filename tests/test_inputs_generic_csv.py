@@ -656,3 +656,20 @@ def test_milli_g_columns_are_read_and_an_unknown_unit_is_named(tmp_path):
         InputOptions(),
     )
     assert any("unit furlong not known, read as m/s2" in w for w in odd.warnings)
+
+
+def test_jittered_timestamps_are_not_lost_samples_but_a_hole_among_them_is(tmp_path):
+    """Timestamps jittering by 0.3 of a period counted their longer intervals as skipped
+    samples (the walks attention for samples lost, with none missing)."""
+    rng = np.random.default_rng(4)
+    n = 2000
+    t = (np.arange(n) + rng.uniform(-0.3, 0.3, n)) / 100.0
+    rows = "".join(f"{v:.5f},0,0,9.81,0,0,1\n" for v in t)
+    src = open_source(_write(tmp_path, "t,ax,ay,az,gx,gy,gz\n" + rows), InputOptions())
+    seq = np.concatenate([b.seq for b in src.items() if isinstance(b, SampleBlock)])
+    assert seq[-1] == n - 1 and not any("skips samples" in w for w in src.warnings)
+    holed = np.r_[t[:1000], t[1010:]]  # ten samples cut out
+    rows = "".join(f"{v:.5f},0,0,9.81,0,0,1\n" for v in holed)
+    src = open_source(_write(tmp_path, "t,ax,ay,az,gx,gy,gz\n" + rows, "holed.csv"), InputOptions())
+    seq = np.concatenate([b.seq for b in src.items() if isinstance(b, SampleBlock)])
+    assert seq[-1] == n - 1 and any("10 samples missing" in w for w in src.warnings)

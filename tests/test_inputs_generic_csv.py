@@ -607,25 +607,24 @@ def test_lines_before_the_header_are_a_preamble(tmp_path, preamble):
     assert blocks[0].t_s[0] == 0.0 and blocks[0].channels["gyro"][3, 2] == 3.0
 
 
-def test_a_shimmercapture_export_is_read_from_its_calibrated_columns(tmp_path):
+@pytest.mark.parametrize("raw_first", [False, True])
+def test_a_shimmercapture_export_is_read_from_its_calibrated_columns(tmp_path, raw_first):
     """ShimmerCapture writes four header rows (device id, names, CAL or RAW, units with a `*`
     for default calibration) and a separator after every value. It was not read: its units
-    row was taken for the names."""
+    row was taken for the names. Exports list each signal's RAW column before its CAL one
+    (Timestamp RAW, Timestamp CAL, ...), or the RAW ones after."""
     names = ["Timestamp", "Low Noise Accelerometer X", "Low Noise Accelerometer Y",
              "Low Noise Accelerometer Z", "Gyroscope X", "Gyroscope Y", "Gyroscope Z"]  # fmt: skip
     units = ["mSecs", "m/(sec^2)*", "m/(sec^2)*", "m/(sec^2)*", "deg/sec", "deg/sec", "deg/sec"]
-    raw = ["Low Noise Accelerometer X", "Gyroscope X"]
-    rows = [
-        ["Shimmer_9A3B"] * 9,
-        names + raw,
-        ["CAL"] * 7 + ["RAW"] * 2,
-        units + ["no units"] * 2,
-    ]
+    cols = [(n, "CAL", u, j) for j, (n, u) in enumerate(zip(names, units, strict=True))]
+    raw = [(n, "RAW", "no units", -1) for n in names]
+    cols = [c for pair in zip(raw, cols, strict=True) for c in pair] if raw_first else cols + raw
+    header = [["Shimmer_9A3B"] * len(cols)] + [[c[k] for c in cols] for k in range(3)]
+    rows = []
     for k in range(300):
-        rows.append(
-            [f"{k * 1000 / 51.2:.3f}", "0.1", "-0.2", "9.8", "1.5", "0", f"{k % 5}", "2047", "1800"]
-        )
-    text = "".join(",".join(r) + ",\n" for r in rows)
+        cal = [f"{k * 1000 / 51.2:.3f}", "0.1", "-0.2", "9.8", "1.5", "0", f"{k % 5}"]
+        rows.append([cal[c[3]] if c[3] >= 0 else "2047" for c in cols])
+    text = "".join(",".join(r) + ",\n" for r in header + rows)
     src = open_source(_write(tmp_path, text, "capture.csv"), InputOptions())
     blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
     assert sum(len(b) for b in blocks) == 300

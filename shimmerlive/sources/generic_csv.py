@@ -640,10 +640,11 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
             unit=(units_row[i].strip() if units_row and i < len(units_row) else ""),
         )
         for i in range(ncols)
+        if i not in raw_cols  # a raw twin before its calibrated column is not looked up by name
     ]
     seen: dict[tuple[str, str], int] = {}
     for c in cols:
-        if not c.name or c.index in raw_cols:
+        if not classify(c.name)[0]:  # a sensor axis: which of two is read matters
             continue
         other = seen.setdefault((c.group, c.name), c.index)
         if other != c.index:
@@ -660,7 +661,6 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
         c.index
         for c in cols
         if c is device_col
-        or c.index in raw_cols
         or (
             c.index < len(first_row)
             and first_row[c.index].strip()
@@ -668,6 +668,7 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
         )
     }
     numeric_cols = [c.index for c in cols if c.index not in text_cols]
+    by_index = {c.index: c for c in cols}
     values = parse_numeric_rows(
         data_rows,
         first_line=first_line,
@@ -675,7 +676,7 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
         path=path,
         warnings=warnings,
         columns=numeric_cols,
-        names=[cols[i].name for i in numeric_cols],
+        names=[by_index[i].name for i in numeric_cols],
         decimal_comma=decimal_comma,
     )
     if len(values) == 0:
@@ -690,7 +691,7 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
     def column(ci: int, rows_sel: np.ndarray) -> FloatArray:
         if ci not in colpos:
             raise InputError(
-                f"{path}: line {first_line}: column {cols[ci].name!r} holds text, not numbers"
+                f"{path}: line {first_line}: column {by_index[ci].name!r} holds text, not numbers"
             )
         return values[rows_sel, colpos[ci]]
 

@@ -593,7 +593,13 @@ def test_a_hole_in_a_file_s_samples_makes_its_walk_attention(tmp_path, hole):
 
 @pytest.mark.parametrize(
     "preamble",
-    ["# a\n# b\n# c\n# d\n", "# a\n# b\n# c\n\n", "Acquisition frequency: 100 Hz\n\n# subject 3\n"],
+    [
+        "# a\n# b\n# c\n# d\n",
+        "# a\n# b\n# c\n\n",
+        "Acquisition frequency: 100 Hz\n\n# subject 3\n",
+        "rate,100\nSubject,3\n",  # keys and numbers
+        "# a\n# b\n# c\n# d\nDate,2024-01-02,,,,,\n",  # a line padded by a spreadsheet
+    ],
 )
 def test_lines_before_the_header_are_a_preamble(tmp_path, preamble):
     """Four comment lines (or three and a blank) before the header gave "line 5: no numeric
@@ -605,6 +611,26 @@ def test_lines_before_the_header_are_a_preamble(tmp_path, preamble):
     blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
     assert sum(len(b) for b in blocks) == 300
     assert blocks[0].t_s[0] == 0.0 and blocks[0].channels["gyro"][3, 2] == 3.0
+    assert src.devices[0].device == "walk"  # the file's name, not a preamble's cell
+
+
+def test_a_header_written_as_a_comment_is_read(tmp_path):
+    """numpy's savetxt writes its header as "# t,ax,…" by default."""
+    t = np.arange(300) / 100.0
+    data = np.column_stack(
+        [t, np.zeros(300), np.zeros(300), np.full(300, 9.81), np.zeros((300, 3))]
+    )
+    path = tmp_path / "saved.csv"
+    np.savetxt(path, data, delimiter=",", header="t,ax,ay,az,gx,gy,gz")
+    src = open_source(str(path), InputOptions())
+    b = next(b for b in src.items() if isinstance(b, SampleBlock))
+    assert b.t_s[1] == pytest.approx(0.01) and b.channels["accel_ln"][0, 2] == 9.81
+
+
+def test_a_header_naming_fewer_columns_than_the_rows_is_named(tmp_path):
+    path = _write(tmp_path, "t,ax,ay,az\n" + "0,1,2,3,4,5,6\n" * 5)
+    with pytest.raises(InputError, match="line 1: the header names 4 columns and the rows below"):
+        open_source(path, InputOptions())
 
 
 @pytest.mark.parametrize("raw_first", [False, True])

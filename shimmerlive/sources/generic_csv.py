@@ -588,12 +588,7 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
     decimal_comma = delim != ","
     rows = split_rows(lines, delim)
     device_k = _device_column_index(rows)
-    header_n = 0
-    while header_n < len(rows) and header_n <= MAX_PREAMBLE_ROWS:
-        row = [c for j, c in enumerate(rows[header_n]) if j != device_k]
-        if _mostly_numeric(row, decimal_comma):
-            break
-        header_n += 1
+    header_n = _data_start(rows, device_k, decimal_comma)
     if header_n > 0 and (header_n > MAX_PREAMBLE_ROWS or header_n >= len(rows)):
         raise InputError(
             f"{path}: line {min(header_n, len(rows))}: no numeric data rows found after the "
@@ -608,15 +603,23 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
         and header_n - first < MAX_HEADER_ROWS
         and len(rows[first - 1]) >= 2
         and abs(len(rows[first - 1]) - width) <= 1
-        and not rows[first - 1][0].lstrip().startswith("#")
+        and 2 * sum(1 for c in rows[first - 1] if c.strip()) >= len(rows[first - 1])
     ):
         first -= 1
+    if header_n and first == header_n and len(rows[header_n - 1]) >= 2:
+        raise InputError(
+            f"{path}: line {header_n}: the header names {len(rows[header_n - 1])} columns and "
+            f"the rows below it have {width}; give every column one name"
+        )
     if header_n == 0 or first == header_n:
         raise InputError(
             f"{path}: line {header_n + 1 if header_n else 1}: no header row with column names "
             "above the first numbers; add one (e.g. time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z)"
         )
     header = rows[first:header_n]
+    for r in header:  # numpy's savetxt writes its header as a comment: "# time,acc_x,…"
+        if r and r[0].lstrip().startswith("#"):
+            r[0] = r[0].lstrip()[1:].lstrip()
     ends_with_delim = all(r and r[-1].strip() == "" for r in header) and len(header[-1]) > 1
     if ends_with_delim:
         strip_trailing_empty(rows)
@@ -744,6 +747,25 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
                 data.info = replace(data.info, placement=where)
         out.append(data)
     return out
+
+
+def _data_start(rows: Sequence[Sequence[str]], device_k: int, decimal_comma: bool) -> int:
+    """The index of the first data row: mostly numbers, and the next two rows (where there
+    are any) too. A preamble's key and value (``rate,100``) is a numeric row with a header
+    below it. ``len(rows)`` or more when there is none."""
+
+    def numeric(k: int) -> bool:
+        row = [c for j, c in enumerate(rows[k]) if j != device_k]
+        return _mostly_numeric(row, decimal_comma)
+
+    k = 0
+    while k < len(rows) and k <= MAX_PREAMBLE_ROWS:
+        if numeric(k):
+            follow = range(k + 1, min(k + 3, len(rows)))
+            if all(numeric(j) for j in follow):
+                return k
+        k += 1
+    return k
 
 
 def _mostly_numeric(row: Sequence[str], decimal_comma: bool) -> bool:

@@ -77,6 +77,45 @@ class RawChunk:
     direction: Literal["rx", "tx"] = "rx"
 
 
+#: the IMU sensors' names in the words of a status table (panel and viewer)
+SENSOR_WORDS = {
+    "accel_ln": "low-noise accel",
+    "accel_wr": "wide-range accel",
+    "gyro": "gyro",
+    "mag": "mag",
+}
+
+
+#: ``DeviceInfo.extra`` key of a file's largest |value| per channel ("accel_ln=48.3;gyro=554"):
+#: the plot ranges of a unit whose sensor ranges the file does not say
+PEAKS_KEY = "data_peaks"
+
+
+def encode_peaks(channels: Mapping[str, npt.ArrayLike]) -> str:
+    """The largest finite |value| of each channel, for :data:`PEAKS_KEY`."""
+    parts = []
+    for name, values in sorted(channels.items()):
+        v = np.abs(np.asarray(values, dtype=float))
+        v = v[np.isfinite(v)]
+        if v.size:
+            parts.append(f"{name}={float(v.max()):.6g}")
+    return ";".join(parts)
+
+
+def decode_peaks(text: str) -> dict[str, float]:
+    """:func:`encode_peaks` read back (malformed parts are skipped: files are untrusted)."""
+    out: dict[str, float] = {}
+    for part in text.split(";"):
+        name, _, value = part.partition("=")
+        try:
+            x = float(value)
+        except ValueError:
+            continue
+        if name and np.isfinite(x) and x > 0:
+            out[name] = x
+    return out
+
+
 @dataclass(frozen=True, slots=True)
 class DeviceInfo:
     """Everything known about one device's configuration, as recorded in a session.

@@ -186,3 +186,21 @@ def test_view_refuses_what_it_cannot_show(capsys, monkeypatch, tmp_path: Path) -
     assert code == 3 and "not a Rerun (.rrd) or MCAP (.mcap) file" in err
     code, err = _run(capsys, "view", str(tmp_path / "missing.rrd"))
     assert code == 3 and "no such file" in err
+
+
+def test_plot_ranges_follow_the_unit_or_else_the_file_s_own_peaks() -> None:
+    """A file that says no sensor range (gaitmap's CSV) was drawn in ±250 deg/s and ±2 g: a
+    missing range code read as code 0, the smallest range, and the strides ran off the plots
+    (the gyro peaks at 554 deg/s, the accelerometer at 48 m/s²)."""
+    from shimmerlive.records import PEAKS_KEY, DeviceInfo, encode_peaks
+    from shimmerlive.sinks.rerun.paths import sensor_ranges
+
+    live = sensor_ranges(DeviceInfo("u", ranges={"gyro": 3, "accel_wr": 1}))  # LSM303AH: 16 g
+    assert live.gyro_dps == 2000 and live.accel_wr_mps2 == pytest.approx(16 * 9.80665)
+    assert live.accel_ln_mps2 == pytest.approx(2 * 9.80665)  # a Shimmer3's low-noise chip
+    unknown = sensor_ranges(DeviceInfo("u"))
+    assert unknown.gyro_dps == 2000 and unknown.accel_wr_mps2 == pytest.approx(16 * 9.80665)
+    peaks = encode_peaks({"accel_ln": np.array([[1.0, -48.3, np.nan]]), "gyro": np.array([554.0])})
+    csv = sensor_ranges(DeviceInfo("u", extra={PEAKS_KEY: peaks}))
+    assert (csv.accel_ln_mps2, csv.gyro_dps) == (50.0, 600.0)
+    assert sensor_ranges(DeviceInfo("u", extra={PEAKS_KEY: "gyro=oops;;x"})).gyro_dps == 2000

@@ -341,7 +341,7 @@ def test_walk_summary_status_and_gaps_reach_the_table_and_the_log(tmp_path: Path
     assert "| walk 70 ppm #1 | 33 | 69.7 (70) | 0.98 ± 0.04 |" in table
     assert "attention: step frequency 3 % off target" in table
     status = column(path, "/session/status", "TextDocument:text")[-1][0]
-    assert "| 50.9 | 100 | 10 | 0 | 3.95 | accel_ln 3 |" in status
+    assert "| 50.9 | 100 | 10 | 0 | 3.95 | low-noise accel 3 |" in status
     assert scalars(path, "/right/status/packet_rate").ravel().tolist() == pytest.approx([50.9])
 
 

@@ -36,7 +36,7 @@ import numpy as np
 from shimmerlive.algorithms.saturation import EXTRA_KEY as CLIP_LEVELS_KEY
 from shimmerlive.algorithms.saturation import channel_levels, encode_levels
 from shimmerlive.errors import InputError, UsageError
-from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, FloatArray
+from shimmerlive.records import CHANNEL_UNITS, PEAKS_KEY, DeviceInfo, FloatArray, encode_peaks
 from shimmerlive.sources.base import InputOptions, SourceItem
 from shimmerlive.sources.generic_csv import (
     DeviceArrays,
@@ -447,6 +447,7 @@ def _device(
     levels = channel_levels(channels, rate, known_ln=True)
     if levels:
         extra[CLIP_LEVELS_KEY] = encode_levels(levels)
+    extra[PEAKS_KEY] = encode_peaks(channels)  # the plots' ranges (the export has none)
     info = DeviceInfo(
         device=label,
         name=dev,

@@ -43,7 +43,15 @@ import numpy as np
 from shimmerlive.algorithms.saturation import EXTRA_KEY as CLIP_LEVELS_KEY
 from shimmerlive.algorithms.saturation import channel_levels, encode_levels
 from shimmerlive.errors import InputError, UsageError
-from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, FloatArray, IntArray, SampleBlock
+from shimmerlive.records import (
+    CHANNEL_UNITS,
+    PEAKS_KEY,
+    DeviceInfo,
+    FloatArray,
+    IntArray,
+    SampleBlock,
+    encode_peaks,
+)
 from shimmerlive.sources.base import InputOptions, SourceItem
 from shimmerlive.sources.resample import BLOCK_SAMPLES, estimate_rate_hz
 
@@ -1034,6 +1042,7 @@ def _device_from_columns(
             "columns": ";".join(f"{k}=" + ",".join(c.name for c in v) for k, v in chosen.items()),
             **({"repeated_timestamps": str(repeated)} if repeated else {}),
             **({CLIP_LEVELS_KEY: encode_levels(levels)} if levels else {}),
+            PEAKS_KEY: encode_peaks(channels),
         },
     )
     logger.info(

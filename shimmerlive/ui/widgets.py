@@ -22,7 +22,7 @@ from shimmerlive.cockpit.session_record import SessionRecord
 from shimmerlive.cockpit.verdict import format_number
 from shimmerlive.device.calibration import Calibration, all_calibration_bytes
 from shimmerlive.errors import ShimmerliveError
-from shimmerlive.records import CalibrationChange, Label, SampleBlock, WalkSummary
+from shimmerlive.records import SENSOR_WORDS, CalibrationChange, Label, SampleBlock, WalkSummary
 from shimmerlive.ui.bridge import PanelStatus
 from shimmerlive.ui.qt import Qt, QtCore, QtGui, QtWidgets, Signal
 
@@ -564,15 +564,6 @@ class StatusTable(QtWidgets.QTableWidget):
                     )
                     self.setItem(r, c, item)
                 item.setText(text)
-
-
-#: the sensors' names as the status table shows them
-SENSOR_WORDS = {
-    "accel_ln": "low-noise accel",
-    "accel_wr": "wide-range accel",
-    "gyro": "gyro",
-    "mag": "mag",
-}
 
 
 def _clipped_text(counts: dict[str, int] | None) -> str:

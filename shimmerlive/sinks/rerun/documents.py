@@ -7,7 +7,7 @@ import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
-from shimmerlive.records import UnitStatus, Walk, WalkSummary
+from shimmerlive.records import SENSOR_WORDS, UnitStatus, Walk, WalkSummary
 
 _PPM = re.compile(r"(\d+(?:\.\d+)?)\s*ppm\b", re.IGNORECASE)
 
@@ -116,7 +116,7 @@ def _clipping(clipped: Mapping[str, int] | None) -> str:
     hit = {k: v for k, v in clipped.items() if v}
     if not hit:
         return "none"
-    return ", ".join(f"{k} {v}" for k, v in sorted(hit.items()))
+    return ", ".join(f"{SENSOR_WORDS.get(k, k)} {v:,}" for k, v in sorted(hit.items()))
 
 
 def status_table(rows: Iterable[StatusRow]) -> str:

@@ -5,10 +5,11 @@ Pure: no ``rerun`` import, so tests and docs can use the names without the SDK.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from shimmerlive.records import DeviceInfo
+from shimmerlive.records import PEAKS_KEY, DeviceInfo, decode_peaks
 
 SENSOR_TIME = "sensor_time"
 SAMPLE = "sample"
@@ -165,14 +166,38 @@ def sensor_ranges(info: DeviceInfo) -> SensorRanges:
     )
 
     ranges: Mapping[str, int] = info.ranges or {}
-    gyro_code = int(ranges.get("gyro", 0))
-    wr_code = int(ranges.get("accel_wr", 0))
+    peaks = decode_peaks(info.extra.get(PEAKS_KEY, ""))
     wr_table = WR_RANGES_G_DLHC if info.extra.get("chipset") == "lsm303dlhc" else WR_RANGES_G_AH
-    gyro = GYRO_RANGES_DPS[gyro_code] if 0 <= gyro_code < len(GYRO_RANGES_DPS) else 2000
-    wr_g = wr_table[wr_code] if 0 <= wr_code < len(wr_table) else 16
+
+    def full(channel: str, table: Sequence[float], default: float, scale: float = 1.0) -> float:
+        """The unit's configured range, else (a file that does not say) the data's own
+        peak rounded up, else ``default``: a range code of 0 is the smallest range."""
+        code = ranges.get(channel)
+        if code is not None and 0 <= int(code) < len(table):
+            return float(table[int(code)]) * scale
+        if channel in peaks:
+            return nice_ceiling(peaks[channel])
+        return default * scale
+
+    g = STANDARD_GRAVITY
     return SensorRanges(
-        accel_ln_mps2=ACCEL_LN_RANGE_G * STANDARD_GRAVITY,
-        accel_wr_mps2=wr_g * STANDARD_GRAVITY,
-        gyro_dps=float(gyro),
+        # a Shimmer3's low-noise accelerometer is ±2 g; a file's "accelerometer" may be any
+        accel_ln_mps2=nice_ceiling(peaks["accel_ln"])
+        if "accel_ln" in peaks
+        else ACCEL_LN_RANGE_G * g,
+        accel_wr_mps2=full("accel_wr", wr_table, 16.0, g),
+        gyro_dps=full("gyro", GYRO_RANGES_DPS, 2000.0),
         mag_gauss=MAG_PLOT_GAUSS,
     )
+
+
+def nice_ceiling(x: float) -> float:
+    """The smallest round number at or above ``x`` (> 0): 1, 1.25, 1.5, 2, 2.5, 3, 4, 5, 6 or 8
+    × 10ⁿ (554 deg/s → 600)."""
+    if not (x > 0 and math.isfinite(x)):
+        return 1.0
+    e = 10.0 ** math.floor(math.log10(x))
+    return next(round(m * e, 12) for m in _ROUND if m * e >= x * (1 - 1e-12))
+
+
+_ROUND = (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0)

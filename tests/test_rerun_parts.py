@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -204,3 +205,57 @@ def test_plot_ranges_follow_the_unit_or_else_the_file_s_own_peaks() -> None:
     csv = sensor_ranges(DeviceInfo("u", extra={PEAKS_KEY: peaks}))
     assert (csv.accel_ln_mps2, csv.gyro_dps) == (50.0, 600.0)
     assert sensor_ranges(DeviceInfo("u", extra={PEAKS_KEY: "gyro=oops;;x"})).gyro_dps == 2000
+
+
+def test_view_shows_a_killed_session_s_rrd_part_through_a_rrd_name(monkeypatch, tmp_path) -> None:
+    """The viewer opens files by their extension: it refused NAME.rrd.part ("no importer
+    support") while `view` reported nothing."""
+    seen = tmp_path / "seen.txt"
+    fake = tmp_path / "fake-viewer"
+    fake.write_text(
+        f"#!{sys.executable}\nimport os, sys\n"
+        f"open({str(seen)!r}, 'w').write(sys.argv[-1] + '\\n' + os.path.realpath(sys.argv[-1]))\n"
+    )
+    fake.chmod(0o755)
+    monkeypatch.setattr(viewer_mod, "rerun_binary", lambda: str(fake))
+    monkeypatch.setenv("DISPLAY", ":99")
+    part = tmp_path / "session.rrd.part"
+    part.write_bytes(b"RRF2" + bytes(60))
+    assert main(["view", str(part)]) == 0
+    given, target = seen.read_text().splitlines()
+    assert given.endswith("session.rrd") and target == str(part.resolve())
+
+
+def test_sigterm_to_view_closes_its_viewer(tmp_path) -> None:
+    """A SIGTERM to `view` left the viewer running without its parent."""
+    import signal
+    import subprocess
+    import time
+
+    pid_file = tmp_path / "viewer.pid"
+    fake = tmp_path / "fake-viewer"
+    fake.write_text(
+        f"#!{sys.executable}\nimport os, time\n"
+        f"open({str(pid_file)!r}, 'w').write(str(os.getpid()))\ntime.sleep(60)\n"
+    )
+    fake.chmod(0o755)
+    rrd = tmp_path / "x.rrd"
+    rrd.write_bytes(b"RRF2" + bytes(60))
+    code = (
+        "import sys\nfrom shimmerlive.sinks import viewer\n"
+        f"viewer.rerun_binary = lambda: {str(fake)!r}\n"
+        "from shimmerlive.cli import main\n"
+        f"sys.exit(main(['view', {str(rrd)!r}]))\n"
+    )
+    env = {**os.environ, "DISPLAY": ":99"}
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 20
+    while not pid_file.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    viewer_pid = int(pid_file.read_text())
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 143 and b"the viewer is closed" in err
+    time.sleep(0.2)
+    with pytest.raises(ProcessLookupError):
+        os.kill(viewer_pid, 0)

@@ -4,10 +4,12 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 from shimmerlive.commands._input_options import add_preset_option
 from shimmerlive.errors import InputError, UsageError
@@ -57,19 +59,59 @@ def run(args: argparse.Namespace) -> int:
 
 def _open_rrd(path: Path, memory_limit: str) -> int:
     """The viewer in the foreground; its own messages go to a log that is shown only when it
-    could not start (a one-line error, not the windowing library's output)."""
-    with tempfile.TemporaryFile() as log:
+    could not start (a one-line error, not the windowing library's output). The viewer opens
+    files by their extension: the ``NAME.rrd.part`` a killed session leaves is shown through a
+    link named ``NAME.rrd`` (it refused the file: "no importer support")."""
+    with tempfile.TemporaryDirectory() as tmp, tempfile.TemporaryFile() as log:
+        shown = path
+        if path.suffix != ".rrd":
+            shown = Path(tmp) / (path.name.removesuffix(".part").removesuffix(".rrd") + ".rrd")
+            shown.symlink_to(path.resolve())
         proc = subprocess.Popen(
-            viewer_command(memory_limit=memory_limit, files=(str(path),)),
+            viewer_command(memory_limit=memory_limit, files=(str(shown),)),
             stdin=subprocess.DEVNULL,
             stdout=log,
             stderr=log,
         )
-        code = proc.wait()
+        code = _wait_closing_on_sigterm(proc)
+        if code in (130, 143):  # closed on a signal to this command
+            return code
         if code != 0:
             log.seek(0)
             raise UsageError(_why(log.read().decode("utf-8", "replace"), code))
     return 0
+
+
+def _wait_closing_on_sigterm(proc: Any) -> int:
+    """``proc.wait()``; a SIGTERM to this command (or Ctrl-C) closes the viewer too, instead of
+    leaving it running without its parent, and ends with 143 (130)."""
+    import signal
+
+    def on_term(signum: int, frame: object) -> None:
+        raise _Terminated
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        return int(proc.wait())
+    except (_Terminated, KeyboardInterrupt) as exc:
+        proc.terminate()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(5.0)
+        if proc.poll() is None and hasattr(proc, "kill"):
+            proc.kill()
+        print(  # noqa: T201
+            "shimmerlive: "
+            + ("terminated" if isinstance(exc, _Terminated) else "interrupted")
+            + "; the viewer is closed",
+            file=sys.stderr,
+        )
+        return 143 if isinstance(exc, _Terminated) else 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class _Terminated(Exception):
+    """SIGTERM while waiting for the viewer."""
 
 
 def _why(output: str, code: int) -> str:
@@ -102,4 +144,4 @@ def _open_mcap(path: Path, memory_limit: str, preset: str) -> int:
     if end.exit_code:
         return end.exit_code
     print("the viewer shows the recording; close it when done", file=sys.stderr)  # noqa: T201
-    return viewer.wait()
+    return _wait_closing_on_sigterm(viewer)

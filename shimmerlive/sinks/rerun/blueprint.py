@@ -149,7 +149,7 @@ def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange 
         rrb.Horizontal(spatial, log, column_shares=[3, 2]),
         rrb.TextDocumentView(origin=P.WALK_TABLE, name="walks"),
         rrb.TextDocumentView(origin=P.STATUS_TABLE, name="units"),
-        row_shares=[10, 5, 2],
+        row_shares=[10, 5, 1 + max(1, len(devices))],  # a row of the units table per unit
     )
     return rrb.Horizontal(
         rrb.Vertical(*signals, *gait),

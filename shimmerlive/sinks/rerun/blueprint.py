@@ -82,13 +82,20 @@ def _signal_view(
     )
 
 
+#: the step-frequency plot's fixed range (steps/min): every walking cadence, with room; an
+#: automatic range moved with every stride and showed a single tick label
+STEP_FREQUENCY_RANGE = (40.0, 140.0)
+
+
 def _gait_view(devices: Sequence[DeviceInfo], series: str, *, extra: Sequence[str] = ()) -> Any:
     words, unit = P.GAIT_SERIES[series]
+    fixed = STEP_FREQUENCY_RANGE if series == "step_frequency" else None
     return rrb.TimeSeriesView(
         origin="/",
         contents=[P.entity(d.device, f"gait/{series}") for d in devices] + list(extra),
         name=f"{words} ({unit})",
         axis_x=_x_axis(False),
+        axis_y=rrb.ScalarAxis(range=fixed, zoom_lock=False) if fixed else None,
         plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop),
         time_ranges=_until_cursor(),
     )
@@ -110,7 +117,8 @@ def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange 
     # seen from a frame that moves with the first unit, not rotated: the sensor stays in the
     # middle, the world (grid, trail) passes by
     first = devices[0].device if devices else "none"
-    eye = rrb.EyeControls3D(position=(-0.5, -0.75, 0.4), look_target=(0.0, 0.0, 0.0))
+    # close enough that the 10 cm box reads as a box (at 1 m it was some 20 pixels)
+    eye = rrb.EyeControls3D(position=(-0.3, -0.45, 0.25), look_target=(0.0, 0.0, 0.0))
     spatial = rrb.Vertical(
         rrb.Spatial2DView(
             origin="/map",

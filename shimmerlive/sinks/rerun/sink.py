@@ -747,8 +747,8 @@ class RerunSink(Sink):
                 rr.LineStrips2D(
                     [to_view(s) for s in strips],
                     colors=[P.TRUTH_COLOUR],
-                    radii=0.12,
-                    draw_order=10.0,
+                    radii=0.04,  # thin, over the estimate (under it, it was hidden)
+                    draw_order=25.0,
                 ),
             )
         self._log_start()
@@ -872,7 +872,7 @@ class RerunSink(Sink):
             # styling only: static strips or positions would hide the ones logged over time
             self._static(
                 P.map_trajectory(dev),
-                rr.LineStrips2D.from_fields(colors=[colour], radii=0.06, draw_order=20.0),
+                rr.LineStrips2D.from_fields(colors=[colour], radii=0.08, draw_order=20.0),
             )
             self._static(
                 P.map_footsteps(dev),
@@ -887,11 +887,9 @@ class RerunSink(Sink):
                     labels=[dev],
                     show_labels=True,
                 ),
-                rr.Arrows3D(
-                    vectors=np.eye(3) * 0.15,
+                rr.Arrows3D(  # x, y, z in red, green, blue (labels overlapped the unit's)
+                    vectors=np.eye(3) * 0.12,
                     colors=list(P.XYZ_COLOURS),
-                    labels=list(P.AXES),
-                    show_labels=True,
                 ),
             )
             self._static(

@@ -86,19 +86,21 @@ SENSOR_WORDS = {
 }
 
 
-#: ``DeviceInfo.extra`` key of a file's largest |value| per channel ("accel_ln=48.3;gyro=554"):
-#: the plot ranges of a unit whose sensor ranges the file does not say
+#: ``DeviceInfo.extra`` key of a file's extent per channel ("accel_ln=48.3;gyro=554"): the
+#: plot ranges of a unit whose sensor ranges the file does not say
 PEAKS_KEY = "data_peaks"
 
 
 def encode_peaks(channels: Mapping[str, npt.ArrayLike]) -> str:
-    """The largest finite |value| of each channel, for :data:`PEAKS_KEY`."""
+    """The 99.9th percentile of each channel's finite |values|, for :data:`PEAKS_KEY` (the
+    largest alone is a heel strike's impact: 158 m/s² on gaitmap's foot against 89 for the
+    99.9th percentile)."""
     parts = []
     for name, values in sorted(channels.items()):
         v = np.abs(np.asarray(values, dtype=float))
         v = v[np.isfinite(v)]
         if v.size:
-            parts.append(f"{name}={float(v.max()):.6g}")
+            parts.append(f"{name}={float(np.percentile(v, 99.9)):.6g}")
     return ";".join(parts)
 
 

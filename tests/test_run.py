@@ -429,3 +429,27 @@ def test_walks_are_reported_in_walk_order_then_by_unit_whichever_unit_closed_fir
     end = run.run_to_end()
     assert [(w.device, w.walk) for w in end.walk_summaries] == [("a", 0), ("b", 0)]
     assert [w["device"] for w in end.report["summary"]["walks"]] == ["a", "b"]
+
+
+def test_a_file_s_holes_are_noted_each_at_its_own_time_without_numpy_warnings(counting_preset):
+    """Rows that are not numbers at 1, 10 and 19 s were one hole from 1 to 19 s (charged to
+    every walk over that span), and a time that is not a number raised a numpy warning."""
+    import warnings
+
+    t = np.arange(2000) / 100.0
+    gyro = np.zeros((2000, 3))
+    gyro[[100, 1000, 1900], 0] = np.nan
+    t[1500] = np.nan
+    block = SampleBlock("a", t, np.arange(2000), {"gyro": gyro})
+    run = Run([MemorySource("mem", "csv", [DeviceInfo(device="a", sample_rate_hz=100.0)], [])],
+              sinks=[], preset=counting_preset)  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        run._note_data_gaps(block)
+    holes = run._data_gaps["a"]
+    assert [(a, b, n) for a, b, n in holes if n == 1 and a == b] == [
+        (1.0, 1.0, 1),
+        (10.0, 10.0, 1),
+        (19.0, 19.0, 1),
+    ]
+    assert not [h for h in holes if h[2] > 1]  # the row without a time is no hole of the rest

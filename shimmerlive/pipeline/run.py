@@ -1001,12 +1001,19 @@ class Run:
             if gap.start_s <= walk.end_s + cut_within:
                 lost += gap.lost_samples
                 gaps += 1
-        # a file's holes: samples lost, unless a link gap already counted them
-        link = [(g.start_s, g.end_s) for g in self.processor.gaps if g.device == device]
+        # a file's holes: samples lost, unless a link gap that lost samples already counted
+        # them (the same stretch, to within two sample periods)
+        info_rate = next((d.sample_rate_hz for d in self.devices if d.device == device), 0.0)
+        slack = 2.0 / info_rate if info_rate > 0 else 0.1
+        link = [
+            (g.start_s, g.end_s)
+            for g in self.processor.gaps
+            if g.device == device and g.lost_samples > 0
+        ]
         for a, b, n in self._data_gaps.get(device, ()):
             if b < walk.start_s or a > walk.end_s + cut_within:
                 continue
-            if not any(a <= lb + 0.1 and la <= b + 0.1 for la, lb in link):
+            if not any(a <= lb + slack and la <= b + slack for la, lb in link):
                 lost += n
         clipped = self._clipped_between(device, walk.start_s, walk.end_s)
         baseline = self._baseline_before(device, walk)
@@ -1059,31 +1066,37 @@ class Run:
         dev = block.device
         seq = np.asarray(block.seq, dtype=np.int64)
         t = np.asarray(block.t_s, dtype=float)
-        prev = self._last_sample.get(dev)
-        self._last_sample[dev] = (int(seq[-1]), float(t[-1]))
-        if prev is not None:
-            seq = np.concatenate([[prev[0]], seq])
-            t = np.concatenate([[prev[1]], t])
-        gaps = self._data_gaps.setdefault(dev, [])
-        if len(t) > 1:
-            info = next((d for d in self.devices if d.device == dev), None)
-            rate = info.sample_rate_hz if info is not None and info.sample_rate_hz > 0 else 0.0
-            by_seq = np.diff(seq) - 1
-            by_time = np.rint(np.diff(t) * rate).astype(np.int64) - 1 if rate else 0 * by_seq
-            lost = np.where(np.diff(t) * rate > 2.5, np.maximum(by_seq, by_time), by_seq)
-            for i in np.flatnonzero(lost > 0).tolist():
-                gaps.append((float(t[i]), float(t[i + 1]), int(lost[i])))
-        bad = ~np.isfinite(t[-len(block) :])
+        finite = np.isfinite(t)
+        bad = ~finite
         ch = block.channels
         for name in ("accel_ln" if "accel_ln" in ch else "accel_wr", "gyro"):  # what is analysed
             if name in ch:
                 v = np.asarray(ch[name], dtype=float)
                 bad |= ~np.isfinite(v).reshape(len(v), -1).all(axis=1)
-        if bad.any():
-            tb = t[-len(block) :][bad]
-            tb = tb[np.isfinite(tb)]
-            if len(tb):
-                gaps.append((float(tb[0]), float(tb[-1]), int(np.count_nonzero(bad))))
+        gaps = self._data_gaps.setdefault(dev, [])
+        if bad.any():  # each run of such rows is a hole of its own, at its own time
+            runs = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(np.int8), [0]])))
+            for a, b in zip(runs[::2].tolist(), runs[1::2].tolist(), strict=True):
+                times = t[a:b][finite[a:b]]
+                if len(times):
+                    gaps.append((float(times[0]), float(times[-1]), b - a))
+        seq, t = seq[finite], t[finite]  # the steps between samples with a time
+        if not len(t):
+            return
+        prev = self._last_sample.get(dev)
+        self._last_sample[dev] = (int(seq[-1]), float(t[-1]))
+        if prev is not None:
+            seq = np.concatenate([[prev[0]], seq])
+            t = np.concatenate([[prev[1]], t])
+        if len(t) > 1:
+            info = next((d for d in self.devices if d.device == dev), None)
+            rate = info.sample_rate_hz if info is not None and info.sample_rate_hz > 0 else 0.0
+            steps = np.diff(t) * rate  # in periods (0 without a rate)
+            by_seq = np.diff(seq) - 1
+            by_time = np.rint(steps).astype(np.int64) - 1
+            lost = np.where(steps > 2.5, np.maximum(by_seq, by_time), by_seq)
+            for i in np.flatnonzero(lost > 0).tolist():
+                gaps.append((float(t[i]), float(t[i + 1]), int(lost[i])))
 
     def _clipped_between(self, device: str, start_s: float, end_s: float) -> dict[str, int]:
         out: dict[str, int] = {}

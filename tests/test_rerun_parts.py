@@ -259,3 +259,23 @@ def test_sigterm_to_view_closes_its_viewer(tmp_path) -> None:
     time.sleep(0.2)
     with pytest.raises(ProcessLookupError):
         os.kill(viewer_pid, 0)
+
+
+def test_view_of_a_recording_says_at_once_when_the_viewer_cannot_open(
+    capsys, monkeypatch, tmp_path
+) -> None:
+    """`view REC.mcap` analysed the whole recording for a viewer that had exited at once,
+    then printed Rerun's connection errors for 10 s before its own line."""
+    import time
+
+    from tests.paths import SAMPLE_RECORDING
+
+    fake = tmp_path / "fake-viewer"
+    fake.write_text(f"#!{sys.executable}\nimport sys\nsys.exit(1)\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(viewer_mod, "rerun_binary", lambda: str(fake))
+    monkeypatch.setenv("DISPLAY", ":99")
+    t0 = time.monotonic()
+    code, err = _run(capsys, "view", str(SAMPLE_RECORDING))
+    assert code == 2 and "could not open a window on display :99" in err
+    assert len(err.strip().splitlines()) == 1 and time.monotonic() - t0 < 5.0

@@ -8,6 +8,7 @@ import contextlib
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +35,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_preset_option(p)
     p.set_defaults(func=run)
+
+
+#: how long `view FILE.mcap` watches a new viewer before it analyses the recording for it (s)
+STARTUP_CHECK_S = 1.5
 
 
 def _kind(path: Path) -> str:
@@ -120,7 +125,7 @@ def _why(output: str, code: int) -> str:
 
     lines = [ln.strip() for ln in output.splitlines() if ln.strip()]
     errors = [ln for ln in lines if "error" in ln.lower() or "panic" in ln.lower()]
-    reason = (errors or lines or [f"exit code {code}"])[-1].rsplit(": ", 1)[-1][-160:]
+    reason = (errors or lines or [f"it exited at once, code {code}"])[-1].rsplit(": ", 1)[-1][-160:]
     where = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or "?"
     return f"the Rerun viewer could not open a window on display {where} ({reason})"
 
@@ -136,6 +141,14 @@ def _open_mcap(path: Path, memory_limit: str, preset: str) -> int:
     if source.format != "mcap":
         raise InputError(f"{path}: not a shimmerlive recording; open it with `rerun {path}`")
     viewer = Viewer(memory_limit=memory_limit)
+    viewer.ensure_running()
+    # a viewer that cannot open a window exits within a moment: say so before analysing the
+    # whole recording for it (then Rerun's own connection errors followed, after 10 s)
+    deadline = time.monotonic() + STARTUP_CHECK_S
+    while time.monotonic() < deadline and viewer.poll() is None:
+        time.sleep(0.05)
+    if viewer.poll() is not None:
+        raise UsageError(_why("", int(viewer.poll() or 0)))
     sink = RerunSink(viewer=viewer, live=False, application="view")
     run = build_file_run(source, RunOptions(preset=preset, extra_sinks=(sink,)), application="view")
     end = execute(run)

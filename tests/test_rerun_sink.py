@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from shimmerlive.algorithms.base import EngineOutput
+from shimmerlive.algorithms.gait_params import steady_state
 from shimmerlive.errors import OutputError
 from shimmerlive.pipeline.processor import Processor
 from shimmerlive.records import (
@@ -155,6 +156,8 @@ def test_every_entity_has_the_rows_its_inputs_give(offline: Written, demo: Sessi
     for t in demo.block.t_s:
         if t >= due:
             clock_rows, due = clock_rows + 1, float(t) + CLOCK_INTERVAL_S
+    by_walk = [[s for s in strides if s.walk == w.index] for w in walks]
+    left_out = sum(len(ws) - len(steady_state(ws)[0]) for ws in by_walk)
     lab = demo.labels[0]
     target_rows = 1 + len(np.arange(lab.start_s + TARGET_STEP_S, lab.end_s, TARGET_STEP_S)) + 2
     expected = {
@@ -172,6 +175,9 @@ def test_every_entity_has_the_rows_its_inputs_give(offline: Written, demo: Sessi
         "/right/gait/stride_length": len(strides),
         "/right/gait/stride_velocity": len(strides),
         "/right/gait/step_frequency": len(strides),
+        # a cross on each stride a walk's mean leaves out, at the walk's end
+        "/right/gait/left_out/stride_length": left_out,
+        "/right/gait/left_out/stride_velocity": left_out,
         "/map/right/trajectory": len(strides),
         "/map/right/position": len(strides),
         "/world/right": len(drawn),  # position: the frame the 3D view looks from
@@ -182,7 +188,7 @@ def test_every_entity_has_the_rows_its_inputs_give(offline: Written, demo: Sessi
         "/session/walks": 1 + len(walks) + 1,  # empty table, each walk's end, the end
         "/session/status": 1 + math.ceil(duration / 10.0) + 1,  # empty, every 10 s, the end
     }
-    assert len(shoe) == n and len(strides) > 20
+    assert len(shoe) == n and len(strides) > 20 and left_out >= 4  # the walk's ends at least
     assert timed_rows_per_entity(offline.path) == expected
     assert {"/map/truth", "/map/start", "/world", "/right/info", "/world/right/sensor"} <= (
         static_entities(offline.path)

@@ -92,7 +92,9 @@ def _gait_view(devices: Sequence[DeviceInfo], series: str, *, extra: Sequence[st
     fixed = STEP_FREQUENCY_RANGE if series == "step_frequency" else None
     return rrb.TimeSeriesView(
         origin="/",
-        contents=[P.entity(d.device, f"gait/{series}") for d in devices] + list(extra),
+        contents=[P.entity(d.device, f"gait/{series}") for d in devices]
+        + [P.left_out(d.device, series) for d in devices if series in P.LEFT_OUT_SERIES]
+        + list(extra),
         name=f"{words} ({unit})",
         axis_x=_x_axis(False),
         axis_y=rrb.ScalarAxis(range=fixed, zoom_lock=False) if fixed else None,

@@ -40,6 +40,15 @@ def entity(device: str, path: str) -> str:
     return f"/{device}/{path}"
 
 
+#: the gait series whose strides left out of a walk's mean are marked
+LEFT_OUT_SERIES = ("stride_length", "stride_velocity")
+
+
+def left_out(device: str, series: str) -> str:
+    """The marks on the strides a walk's steady-state mean leaves out, of one gait series."""
+    return entity(device, f"gait/left_out/{series}")
+
+
 def channel_entity(device: str, channel: str) -> str:
     """Where a calibrated channel goes: ``/{dev}/imu/…`` for the IMU, else ``/{dev}/signals/…``."""
     return entity(device, CHANNEL_ENTITIES.get(channel) or f"signals/{channel}")

@@ -24,6 +24,7 @@ import numpy.typing as npt
 import rerun as rr
 
 from shimmerlive.algorithms.base import EngineOutput
+from shimmerlive.algorithms.gait_params import steady_state
 from shimmerlive.errors import OutputError
 from shimmerlive.files import PendingFile
 from shimmerlive.records import (
@@ -32,6 +33,7 @@ from shimmerlive.records import (
     Label,
     LinkGap,
     SampleBlock,
+    Stride,
     UnitStatus,
     WalkSummary,
 )
@@ -391,6 +393,8 @@ class RerunSink(Sink):
         self._last_pose: dict[str, tuple[float, tuple[float, ...], tuple[float, ...]]] = {}
         self._trail: dict[str, tuple[int, list[Any], float]] = {}  # piece, points, last time
         self._walk_rows: dict[tuple[str, int], WalkRow] = {}
+        # the strides of each open walk: at its end, those its mean leaves out are marked
+        self._open_strides: dict[tuple[str, int], list[Stride]] = {}
         self._summarised: set[tuple[str, int]] = set()
         self._labels: dict[tuple[str, float], Label] = {}
         self._status: dict[str, StatusRow] = {}
@@ -543,6 +547,7 @@ class RerunSink(Sink):
             key = (w.device, w.index)
             if key not in self._summarised:
                 self._walk_rows[key] = WalkRow.from_walk(w, self._target_for(w.label))
+            self._mark_left_out(device, self._open_strides.pop((device, w.index), []))
         if out.walks:
             self._log_walk_table(max(w.end_s for w in out.walks))
         if out.poses:
@@ -861,6 +866,16 @@ class RerunSink(Sink):
                         marker_sizes=[3.0],
                     ),
                 )
+            for series in P.LEFT_OUT_SERIES:
+                self._static(
+                    P.left_out(dev, series),
+                    rr.SeriesPoints(
+                        names=[f"left out of the walk's mean, {dev}"],
+                        colors=[[255, 255, 255]],
+                        markers=["cross"],
+                        marker_sizes=[7.0],
+                    ),
+                )
             self._static(
                 P.entity(dev, "status/packet_rate"),
                 rr.SeriesLines(names=["packet rate (Hz)"], colors=[[66, 165, 245]], widths=[1.5]),
@@ -954,8 +969,28 @@ class RerunSink(Sink):
             v = np.tile([top, top, np.nan], len(starts))
             self._add(P.stance_band(device, plot), _scalars, t, {"v": v})
 
+    def _mark_left_out(self, device: str, strides: list[Stride]) -> None:
+        """A cross on each stride of a walk that its steady-state mean leaves out (the walk's
+        first and last two, turns, strides without a swing): the walk table's mean ± SD is of
+        the others, and unmarked those strides looked like the detector misfiring."""
+        kept = {id(s) for s in steady_state(strides)[0]}
+        out = [s for s in strides if id(s) not in kept]
+        if not out:
+            return
+        t = np.array([s.end_s for s in out])
+        for series, values in (
+            ("stride_length", [s.length_m for s in out]),
+            ("stride_velocity", [s.velocity_mps for s in out]),
+        ):
+            self._add(P.left_out(device, series), _scalars, t, {"v": np.array(values)})
+
     def _log_strides(self, device: str, out: EngineOutput) -> None:
         strides = out.strides
+        for s in strides:
+            if (device, s.walk) not in self._open_strides:  # a walk never summarised is let go
+                for key in [k for k in self._open_strides if k[0] == device and k[1] < s.walk - 1]:
+                    del self._open_strides[key]
+            self._open_strides.setdefault((device, s.walk), []).append(s)
         t = np.array([s.end_s for s in strides])
         self._add(
             P.entity(device, "gait/stride_length"),

@@ -419,8 +419,12 @@ def test_a_packet_counter_times_the_samples_with_rate(tmp_path):
         "Acquisition frequency: 100 Hz\nPacketCounter\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n"
     )
     path = _write(tmp_path, text + rows + "\n", "xsens.txt")
+    bare = _write(tmp_path, text.split("\n", 1)[1] + rows + "\n", "bare.txt")
     with pytest.raises(InputError, match="PacketCounter looks like a sample counter: --rate HZ"):
-        open_source(path)
+        open_source(bare)  # no rate anywhere
+    noted = open_source(path)  # the rate from the file's own first line
+    assert noted.devices[0].sample_rate_hz == 100.0
+    assert any("line 1: the rate 100 Hz is taken from the file's note" in w for w in noted.warnings)
     src = open_source(path, InputOptions(rate_hz=100.0))
     blocks = [b for b in src.items() if isinstance(b, SampleBlock)]
     seq = np.concatenate([b.seq for b in blocks])

@@ -625,6 +625,15 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
             "above the first numbers; add one (e.g. time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z)"
         )
     header = rows[first:header_n]
+    if options.rate_hz is None:  # a logger's note above the header may say the rate
+        noted = _rate_in_preamble(lines[:first])
+        if noted is not None:
+            line_no, rate_noted = noted
+            options = replace(options, rate_hz=rate_noted)
+            warnings.append(
+                f"{path}: line {line_no}: the rate {rate_noted:g} Hz is taken from the file's "
+                "note above the header (--rate HZ overrides it)"
+            )
     for r in header:  # numpy's savetxt writes its header as a comment: "# time,acc_x,…"
         if r and r[0].lstrip().startswith("#"):
             r[0] = r[0].lstrip()[1:].lstrip()
@@ -755,6 +764,22 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
                 data.info = replace(data.info, placement=where)
         out.append(data)
     return out
+
+
+_RATE_NOTE = re.compile(
+    r"(?:frequency|sampling rate|sample rate|rate)\s*[:=]?\s*([0-9]+(?:[.,][0-9]+)?)\s*hz\b",
+    re.IGNORECASE,
+)
+
+
+def _rate_in_preamble(lines: Sequence[str]) -> tuple[int, float] | None:
+    """``(line number, rate)`` of a note such as ``Acquisition frequency: 100 Hz`` (the IPOL
+    data set's first line) above the header, the first one found."""
+    for k, line in enumerate(lines):
+        m = _RATE_NOTE.search(line)
+        if m:
+            return k + 1, float(m.group(1).replace(",", "."))
+    return None
 
 
 def _data_start(rows: Sequence[Sequence[str]], device_k: int, decimal_comma: bool) -> int:

@@ -702,3 +702,13 @@ def test_jittered_timestamps_are_not_lost_samples_but_a_hole_among_them_is(tmp_p
     src = open_source(_write(tmp_path, "t,ax,ay,az,gx,gy,gz\n" + rows, "holed.csv"), InputOptions())
     seq = np.concatenate([b.seq for b in src.items() if isinstance(b, SampleBlock)])
     assert seq[-1] == n - 1 and any("10 samples missing" in w for w in src.warnings)
+
+
+def test_a_filter_s_frequency_above_the_header_is_no_rate(tmp_path):
+    """Only a note that names sampling gives the rate: a low-pass's cutoff frequency does not."""
+    body = "PacketCounter\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n" + "".join(
+        f"{k}\t0\t0\t9.81\t0\t0\t0\n" for k in range(100)
+    )
+    path = _write(tmp_path, "Low-pass cutoff frequency: 20 Hz\n" + body, "filtered.txt")
+    with pytest.raises(InputError, match="--rate HZ"):
+        open_source(path)

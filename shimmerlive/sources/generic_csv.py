@@ -766,8 +766,11 @@ def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list
     return out
 
 
+#: a note of the sampling rate; only words that name sampling (a filter's "cutoff frequency:
+#: 20 Hz" is no rate)
 _RATE_NOTE = re.compile(
-    r"(?:frequency|sampling rate|sample rate|rate)\s*[:=]?\s*([0-9]+(?:[.,][0-9]+)?)\s*hz\b",
+    r"(?:acquisition|sampling|sample|output data)[ _-]?(?:frequency|rate)\s*[:=]?\s*"
+    r"([0-9]+(?:[.,][0-9]+)?)\s*hz\b",
     re.IGNORECASE,
 )
 

@@ -270,6 +270,22 @@ def test_run_panel_as_live_and_demo_call_it(qapp, tmp_path):
     assert report.exists() and '"shimmerlive.report/1"' in report.read_text()
 
 
+def test_start_without_a_unit_says_why_and_a_screenshot_does_not_wait_forever(
+    qapp, tmp_path, capsys
+):
+    """`panel --start --screenshot` with no unit chosen printed nothing and never exited: the
+    picture waited for a run that never came."""
+    from shimmerlive.ui import run_panel
+
+    png = tmp_path / "panel.png"
+    run = run_panel(
+        SessionChoice(), autostart=True, list_ports=lambda: [], screenshot_path=str(png),
+        screenshot_after_s=60.0,
+    )  # fmt: skip
+    assert run.exit_code == 2 and png.stat().st_size > 10_000
+    assert "cannot start: choose a port or a simulated unit" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     ("streaming", "signame", "code", "stopped_by"),
     [

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -87,7 +88,7 @@ def run_panel(
         this returns.
     """
     from shimmerlive.ui.panel import ControlPanel
-    from shimmerlive.ui.qt import QtCore, QtWidgets
+    from shimmerlive.ui.qt import QtCore, QtGui, QtWidgets
 
     if list_ports is None:
         from shimmerlive.device.transport import list_ports as default_list_ports
@@ -129,17 +130,30 @@ def run_panel(
     wake = QtCore.QTimer(panel)  # lets Python see Ctrl-C while Qt's loop runs
     wake.timeout.connect(lambda: None)
     wake.start(250)
-    if autostart:
-        QtCore.QTimer.singleShot(0, panel.start)
-    if screenshot_path is not None:
-        shot = screenshot_path
-        taken: list[bool] = []
+    refused: list[str] = []
+    shot = screenshot_path
+    taken: list[bool] = []
 
-        def grab() -> None:
-            if not taken:
-                taken.append(True)
-                panel.grab().save(shot)
+    def grab() -> None:
+        if shot is not None and not taken:
+            taken.append(True)
+            panel.grab().save(shot)
+            panel.close()
+
+    def autostart_now() -> None:
+        # --start with choices that make no run (no unit ticked, an output that exists): say
+        # why on the terminal; a screenshot shows the refusal and ends the panel (it waited
+        # for a run that never came)
+        if not panel.start():
+            refused.append(panel.message.text())
+            print(f"shimmerlive: error: cannot start: {refused[-1]}", file=sys.stderr)  # noqa: T201
+            grab()
+            if QtGui.QGuiApplication.platformName() == "offscreen":  # no window: nobody chooses
                 panel.close()
+
+    if autostart:
+        QtCore.QTimer.singleShot(0, autostart_now)
+    if screenshot_path is not None:
 
         def on_state(state: str) -> None:
             if state == "streaming":
@@ -160,5 +174,7 @@ def run_panel(
     code = c.exit_code
     if interrupted and code == 0:  # an idle panel, or a run that had ended before
         code = 143 if interrupted[0] == signal.SIGTERM else 130
+    if refused and code == 0 and not c.results:  # --start made no run
+        code = 2
     written = [p for p in panel.outputs if os.path.exists(p)]
     return PanelRun(c.results, c.last_error, code, list(panel.summaries), written)

@@ -338,13 +338,15 @@ class ControlPanel(QtWidgets.QWidget):
             placement=placement,
         )
 
-    def start(self) -> None:
+    def start(self) -> bool:
+        """Start a run with the choices made; False (the reason in :attr:`message`) when they
+        do not make one."""
         self.message.clear()
         try:
             self.record = self.session_record(datetime.now().astimezone().replace(microsecond=0))
         except ShimmerliveError as exc:
             self.show_error(str(exc))
-            return
+            return False
         if self.auto_name and self.recording.path() is not None:
             folder = Path(self.recording.path() or ".").parent
             self.recording.set_path(next_free_path(str(folder / self.record.file_name(".mcap"))))
@@ -354,7 +356,7 @@ class ControlPanel(QtWidgets.QWidget):
             choice.check_outputs()
         except Exception as exc:
             self.show_error(str(exc))
-            return
+            return False
         self._fresh_run()
         if self.protocol.over:
             self.protocol.restart()
@@ -369,6 +371,7 @@ class ControlPanel(QtWidgets.QWidget):
         )
         self._boundaries = None
         self.controller.start(choice)
+        return True
 
     def show_error(self, text: str) -> None:
         logger.info("panel: %s", text)

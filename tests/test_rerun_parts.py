@@ -226,16 +226,19 @@ def test_view_shows_a_killed_session_s_rrd_part_through_a_rrd_name(monkeypatch, 
     assert given.endswith("session.rrd") and target == str(part.resolve())
 
 
-def test_sigterm_to_view_closes_its_viewer(tmp_path) -> None:
-    """A SIGTERM to `view` left the viewer running without its parent."""
+@pytest.mark.parametrize("signals", [1, 2])
+def test_sigterm_to_view_closes_its_viewer(tmp_path, signals) -> None:
+    """A SIGTERM to `view` left the viewer running without its parent; a second one (as
+    `timeout` sends) while the viewer closed ended in an internal error."""
     import signal
     import subprocess
     import time
 
     pid_file = tmp_path / "viewer.pid"
     fake = tmp_path / "fake-viewer"
-    fake.write_text(
-        f"#!{sys.executable}\nimport os, time\n"
+    fake.write_text(  # a viewer that takes a second to close
+        f"#!{sys.executable}\nimport os, signal, sys, time\n"
+        "signal.signal(signal.SIGTERM, lambda *a: (time.sleep(1.0), sys.exit(0)))\n"
         f"open({str(pid_file)!r}, 'w').write(str(os.getpid()))\ntime.sleep(60)\n"
     )
     fake.chmod(0o755)
@@ -254,6 +257,9 @@ def test_sigterm_to_view_closes_its_viewer(tmp_path) -> None:
         time.sleep(0.05)
     viewer_pid = int(pid_file.read_text())
     proc.send_signal(signal.SIGTERM)
+    if signals == 2:
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=20)
     assert proc.returncode == 143 and b"the viewer is closed" in err
     time.sleep(0.2)

@@ -96,9 +96,12 @@ def _wait_closing_on_sigterm(proc: Any) -> int:
         raise _Terminated
 
     previous = signal.signal(signal.SIGTERM, on_term)
+    previous_int = signal.getsignal(signal.SIGINT)
     try:
         return int(proc.wait())
     except (_Terminated, KeyboardInterrupt) as exc:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one (timeout's) waits too
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         proc.terminate()
         with contextlib.suppress(subprocess.TimeoutExpired):
             proc.wait(5.0)
@@ -113,6 +116,7 @@ def _wait_closing_on_sigterm(proc: Any) -> int:
         return 143 if isinstance(exc, _Terminated) else 130
     finally:
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
 
 
 class _Terminated(Exception):

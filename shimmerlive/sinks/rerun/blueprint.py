@@ -65,7 +65,14 @@ def _until_cursor() -> list[Any]:
 
 
 def _signal_view(
-    info: DeviceInfo, channel: str, plot: str, title: str, *, live: bool, band: bool = True
+    info: DeviceInfo,
+    channel: str,
+    plot: str,
+    title: str,
+    *,
+    live: bool,
+    band: bool = True,
+    legend: bool = True,
 ) -> Any:
     dev = info.device
     contents = [P.channel_entity(dev, channel)]
@@ -77,7 +84,7 @@ def _signal_view(
         name=f"{P.device_title(info)}: {title}",
         axis_x=_x_axis(live),
         axis_y=rrb.ScalarAxis(range=P.sensor_ranges(info).plot_range(channel), zoom_lock=False),
-        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop),
+        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop, visible=legend),
         time_ranges=_scrolling() if live else None,
     )
 
@@ -105,9 +112,16 @@ def _gait_view(devices: Sequence[DeviceInfo], series: str, *, extra: Sequence[st
 
 def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange | None) -> Any:
     signals: list[Any] = []
-    for info in devices:
-        signals.append(_signal_view(info, "accel_ln", "accel", "acceleration (m/s²)", live=live))
-        signals.append(_signal_view(info, "gyro", "gyro", "angular rate (deg/s)", live=live))
+    # with two units the signal plots are a third as tall and the legend covered most of each;
+    # the first unit's keep it (x, y, z and stance are the same colours in every plot)
+    for k, info in enumerate(devices):
+        shown = k == 0
+        signals.append(
+            _signal_view(info, "accel_ln", "accel", "acceleration (m/s²)", live=live, legend=shown)
+        )
+        signals.append(
+            _signal_view(info, "gyro", "gyro", "angular rate (deg/s)", live=live, legend=shown)
+        )
     gait = [
         _gait_view(devices, "stride_length"),
         _gait_view(devices, "stride_velocity"),

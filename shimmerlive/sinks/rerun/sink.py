@@ -870,7 +870,7 @@ class RerunSink(Sink):
                 self._static(
                     P.left_out(dev, series),
                     rr.SeriesPoints(
-                        names=[f"left out of the walk's mean, {dev}"],
+                        names=["left out of the walk's mean"],
                         colors=[[255, 255, 255]],
                         markers=["cross"],
                         marker_sizes=[7.0],

@@ -479,27 +479,33 @@ def test_a_sensorconnect_export_is_read_with_its_units_named(tmp_path):
 
 
 @pytest.mark.skipif(not os.path.exists(GAITMAP), reason="gaitmap example data not present")
-def test_a_walk_that_ended_standing_is_whole_when_the_recording_stops_on_a_movement(tmp_path):
-    """A recording stopped as the subject stepped off: the walk ended in a long stance, then
-    the last 0.1 s of the file move. That motion makes no stride, so the walk is not cut
-    short (it was, when the last stance had to reach the last sample)."""
+def _the_walk_of(path, t, rows):
+    """``process`` of a generic CSV of one foot (time, acc x y z, gyro x y z): its one walk's
+    summary from the report."""
     import json
 
     from shimmerlive.cli import main
 
+    np.savetxt(path, np.column_stack([t, rows]), delimiter=",", comments="",
+               header="time,ax,ay,az,gx,gy,gz")  # fmt: skip
+    out = path.with_suffix(".json")
+    argv = ["process", str(path), "--placement", "foot", "--csv-acc", "ax,ay,az",
+            "--csv-gyro", "gx,gy,gz", "--report", str(out), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    (walk,) = json.loads(out.read_text())["summary"]["walks"]
+    return walk
+
+
+def test_a_walk_that_ended_standing_is_whole_when_the_recording_stops_on_a_movement(tmp_path):
+    """A recording stopped as the subject stepped off: the walk ended in a long stance, then
+    the last 0.1 s of the file move. That motion makes no stride, so the walk is not cut
+    short (it was, when the last stance had to reach the last sample)."""
     raw = np.loadtxt(GAITMAP, delimiter=",", skiprows=2)
     right = raw[:, [2, 4, 6, 8, 10, 12]]  # acc x y z, gyro x y z of the right foot
     swing = int(np.argmax(np.abs(right[:, 4])))  # the fastest swing of the walk
     rows = np.vstack([right, right[swing - 10 : swing + 10]])  # 0.1 s of stepping off
     t = np.arange(len(rows)) / 204.8
-    path = tmp_path / "stepped_off.csv"
-    np.savetxt(path, np.column_stack([t, rows]), delimiter=",", comments="",
-               header="time,ax,ay,az,gx,gy,gz")  # fmt: skip
-    out = tmp_path / "r.json"
-    argv = ["process", str(path), "--placement", "foot", "--csv-acc", "ax,ay,az",
-            "--csv-gyro", "gx,gy,gz", "--report", str(out), "--quiet"]  # fmt: skip
-    assert main(argv) == 0
-    (walk,) = json.loads(out.read_text())["summary"]["walks"]
+    walk = _the_walk_of(tmp_path / "stepped_off.csv", t, rows)
     assert walk["strides"] >= 20
     assert walk["verdict"] == "valid", walk["reasons"]
 
@@ -569,10 +575,6 @@ def test_a_hole_in_a_file_s_samples_makes_its_walk_attention(tmp_path, hole):
     """Samples lost in a file (a stretch cut out of the time column, or rows that are not
     numbers) made no difference to the verdict: a walk over a 1 h hole read valid. A live
     unit's and a recording's losses come as link gaps; a file's count the same way now."""
-    import json
-
-    from shimmerlive.cli import main
-
     raw = np.loadtxt(GAITMAP, delimiter=",", skiprows=2)
     right = raw[:, [2, 4, 6, 8, 10, 12]]
     t = np.arange(len(right)) / 204.8
@@ -583,14 +585,7 @@ def test_a_hole_in_a_file_s_samples_makes_its_walk_attention(tmp_path, hole):
     else:
         right[mid : mid + 20] = np.nan
         lost = 20
-    path = tmp_path / "holed.csv"
-    np.savetxt(path, np.column_stack([t, right]), delimiter=",", comments="",
-               header="time,ax,ay,az,gx,gy,gz")  # fmt: skip
-    out = tmp_path / "r.json"
-    argv = ["process", str(path), "--placement", "foot", "--csv-acc", "ax,ay,az",
-            "--csv-gyro", "gx,gy,gz", "--report", str(out), "--quiet"]  # fmt: skip
-    assert main(argv) == 0
-    (walk,) = json.loads(out.read_text())["summary"]["walks"]
+    walk = _the_walk_of(tmp_path / "holed.csv", t, right)
     assert walk["verdict"] == "attention"
     assert f"{lost} samples lost during the walk" in walk["reasons"]
 

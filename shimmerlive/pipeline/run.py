@@ -1003,8 +1003,9 @@ class Run:
                 gaps += 1
         # a file's holes: samples lost, unless a link gap that lost samples already counted
         # them (the same stretch, to within two sample periods)
-        info_rate = next((d.sample_rate_hz for d in self.devices if d.device == device), 0.0)
-        slack = 2.0 / info_rate if info_rate > 0 else 0.1
+        info = next((d for d in self.devices if d.device == device), None)
+        rate = info.sample_rate_hz if info is not None else 0.0
+        slack = 2.0 / rate if rate > 0 else 0.1
         link = [
             (g.start_s, g.end_s)
             for g in self.processor.gaps
@@ -1017,7 +1018,6 @@ class Run:
                 lost += n
         clipped = self._clipped_between(device, walk.start_s, walk.end_s)
         baseline = self._baseline_before(device, walk)
-        info = next((d for d in self.devices if d.device == device), None)
         # closed by the end of the input while the unit was not standing (its last stance is no
         # longer than a walking stance, or ended before the walk's last stride): cut short. A
         # long stance after the walk's last stride is standing, even when the unit moved again

@@ -239,7 +239,8 @@ def test_sigterm_to_view_closes_its_viewer(tmp_path, signals) -> None:
     fake.write_text(  # a viewer that takes a second to close
         f"#!{sys.executable}\nimport os, signal, sys, time\n"
         "signal.signal(signal.SIGTERM, lambda *a: (time.sleep(1.0), sys.exit(0)))\n"
-        f"open({str(pid_file)!r}, 'w').write(str(os.getpid()))\ntime.sleep(60)\n"
+        f"open({str(pid_file)!r} + '.tmp', 'w').write(str(os.getpid()))\n"
+        f"os.replace({str(pid_file)!r} + '.tmp', {str(pid_file)!r})\ntime.sleep(60)\n"
     )
     fake.chmod(0o755)
     rrd = tmp_path / "x.rrd"

@@ -245,6 +245,26 @@ def test_missing_channels_are_an_input_error() -> None:
         eng.update(block)
 
 
+def test_the_heel_strike_model_is_chosen_by_source_and_placement() -> None:
+    """A Shimmer3 on the foot (a recording, or a CSV with its column names) has its heel strike
+    modelled as a point-sampled impact; another device's CSV, or a sensor on the ankle, not; an
+    explicit setting applies to any source."""
+    csv = {"source_format": "csv", "columns": "acc=acc_x,acc_y,acc_z;gyro=gx,gy,gz"}
+    shimmer_csv = {"source_format": "csv", "columns": "accel_ln=Accel_LN_X,Accel_LN_Y,Accel_LN_Z"}
+
+    def model(placement: str, extra: dict, settings: dict | None = None) -> tuple:
+        info = DeviceInfo(device="r", placement=placement, sample_rate_hz=51.2, extra=extra)
+        s = create_engine("default", info, settings).settings
+        return s["impact_hidden"], s["impact_curvature"]
+
+    assert model("foot", {}) == (1.0, 0.3)
+    assert model("foot", shimmer_csv) == (1.0, 0.3)
+    assert model("foot", csv) == (0.0, 0.0)
+    assert model("ankle", {}) == (0.0, 0.0)
+    assert model("foot", csv, {"impact_hidden": 0.5}) == (0.5, 0.0)
+    assert model("ankle", {}, {"impact_curvature": 0.2}) == (0.0, 0.2)
+
+
 def test_settings_validation_and_registry() -> None:
     with pytest.raises(ConfigError, match="unknown setting"):
         DefaultSettings.from_mapping({"no_such": 1})

@@ -188,3 +188,57 @@ def test_the_filter_uses_the_cubic_attitude_when_asked() -> None:
         res = ins.segment(t, acc, w, meas)
         got[cubic] = _angle_deg(q_end, res.quat_wxyz[-1])
     assert got[True] < 0.02 < 0.5 < got[False]
+
+
+def _stride_with_impact(fs: float, impact: str) -> tuple:
+    """A 1.2 s segment: still, a forward swing whose last velocity (0.65 m/s) an impact shorter
+    than one sample removes, still again. ``impact``: ``"caught"`` (one sample holds the whole
+    impact), ``"missed"`` (it falls between two samples: the data never shows it)."""
+    dt = 1.0 / fs
+    n = round(1.2 * fs)
+    t = np.arange(n) * dt
+    t0, t_hit = 0.25, 0.75  # swing start, impact (between two samples)
+    w = 1.4 * math.pi / (t_hit - t0)  # v = (1 − cos wτ) / 2 m/s, 0.65 m/s at the impact
+    tau = t - t0
+    swing = (tau > 0) & (t < t_hit)
+    ax = np.where(swing, 0.5 * w * np.sin(w * tau), 0.0)
+    k = int(np.searchsorted(t, t_hit))  # first sample after the impact
+    v_hit = 0.5 * (1.0 - math.cos(w * (t_hit - t0)))
+    if impact == "caught":
+        ax[k] = -v_hit / dt  # its integral, as the trapezoid rule sees one spike sample
+    # the true displacement: the swing's integral up to the impact
+    tt = np.linspace(0.0, t_hit - t0, 20001)
+    x_true = float(np.trapezoid(0.5 * (1.0 - np.cos(w * tt)), tt))
+    acc = np.zeros((n, 3))
+    acc[:, 0] = ax
+    acc[:, 2] = G
+    return t, acc, np.zeros((n, 3)), x_true
+
+
+@pytest.mark.parametrize("on", [True, False])
+def test_an_impact_the_samples_missed_is_placed_at_the_strike(on: bool) -> None:
+    """At 51.2 Hz a heel strike shorter than a sample is caught by one sample or missed; missed,
+    the integrated velocity keeps the impact's 0.65 m/s until the next zero-velocity update.
+    Spread over the whole stride (plain white noise), the update's correction leaves the
+    stride 9 cm short; placed at the strike (what the samples may hide: the largest recent
+    impact less this one), the stride ends where it truly ended."""
+    fs = 51.2
+    noise = InsNoise(impact_hidden=1.0, impact_curvature=0.3) if on else InsNoise()
+    ins = Ins(noise)
+    t, acc, gyr, _ = _stride_with_impact(fs, "caught")
+    ins.start(acc[:5], gyr[:5], still=True)
+    n = len(t)
+    meas = StanceMeasurement(
+        start=n - 10, stop=n, zupt_sigma_mps=0.01, gravity_sigma_mps2=0.3, strike=True
+    )
+    for impact in ("caught", "missed"):
+        t, acc, gyr, x_true = _stride_with_impact(fs, impact)
+        x0 = float(ins.p[0])
+        res = ins.segment(t, acc, gyr, meas)
+        err = float(res.end_position_m[0]) - x0 - x_true
+        if impact == "caught":  # nothing to correct either way
+            assert abs(err) < 0.01
+    if on:
+        assert abs(err) < 0.02
+    else:
+        assert err < -0.06

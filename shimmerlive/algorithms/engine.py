@@ -75,12 +75,48 @@ _LEVER_BY_PLACEMENT = {"ankle": 0.08, "foot": 0.0}
 UNITS_WINDOW_S = 10.0
 
 
+#: settings that may be 0 (the rest must be > 0)
+_MAY_BE_ZERO = (
+    "zupt_lever_arm_m",
+    "steady_state_trim_strides",
+    "shoe_exit_ratio",
+    "impact_hidden",
+    "impact_curvature",
+)
+
+
+def impact_model(info: DeviceInfo, *, above_pivot: bool) -> tuple[float, float]:
+    """``(impact_hidden, impact_curvature)`` by source: (1.0, 0.3) for a foot sensor whose
+    samples are points of an unfiltered signal, else (0, 0).
+
+    A Shimmer3 is such a sensor (its gyro runs without its low-pass filter, at 8 kHz / (1 + d),
+    and its wide-range accelerometer at an output rate at or above the sample rate:
+    docs/shimmer3-protocol.md): every source but a generic CSV is one, and so is a generic CSV
+    with Shimmer3 column names (``Accel_LN_X`` …). Another device's file may hold means over
+    each interval or filtered samples (XSens MTw sends strapdown-integrated increments), where
+    no impact falls between the samples: modelling one made the 19 IPOL subjects' left and
+    right feet disagree more (docs/results.md). Above a stance pivot (the ankle) the shank's
+    errors are not the strike's: the model did not help there."""
+    if above_pivot:
+        return 0.0, 0.0
+    extra = info.extra
+    if extra.get("source_format") == "csv":
+        kinds = {part.split("=", 1)[0] for part in extra.get("columns", "").split(";")}
+        if not kinds & {"accel_ln", "accel_wr"}:
+            return 0.0, 0.0
+    return 1.0, 0.3
+
+
 @dataclass(frozen=True, slots=True)
 class DefaultSettings:
     """Settings of the default preset (all physical units; see docs/algorithms.md).
 
     ``zupt_lever_arm_m`` < 0 means "by placement": 0.08 m on the ankle (sensor above the ankle
     joint, about which the shank pivots in stance), 0 on the foot.
+
+    ``impact_hidden`` and ``impact_curvature`` < 0 mean "by source" (:func:`impact_model`):
+    the heel strike's sampling error (``InsNoise``) is modelled for a foot sensor whose samples
+    are points of an unfiltered signal (a Shimmer3), not for other devices' files.
     """
 
     # input conditioning
@@ -128,6 +164,8 @@ class DefaultSettings:
     gyro_noise_dps_rthz: float = 0.3
     accel_bias_walk_mps2_rts: float = 1e-3
     gyro_bias_walk_dps_rts: float = 1e-3
+    impact_hidden: float = -1.0
+    impact_curvature: float = -1.0
     attitude_cubic: bool = True
     # gait events and walks
     event_min_swing_rate_dps: float = 50.0
@@ -147,7 +185,7 @@ class DefaultSettings:
         positive = [
             f.name
             for f in dataclasses.fields(self)
-            if f.name not in ("zupt_lever_arm_m", "steady_state_trim_strides", "shoe_exit_ratio")
+            if f.name not in _MAY_BE_ZERO
             and not isinstance(getattr(self, f.name), bool)
             and getattr(self, f.name) <= 0
         ]
@@ -229,12 +267,20 @@ class DefaultEngine:
                 steady_state_trim=self.s.steady_state_trim_strides,
             ),
         )
+        hidden, curvature = impact_model(info, above_pivot=lever > 0)
+        if self.s.impact_hidden >= 0:
+            hidden = self.s.impact_hidden
+        if self.s.impact_curvature >= 0:
+            curvature = self.s.impact_curvature
+        self.impact = (hidden, curvature)
         self.ins = Ins(
             InsNoise(
                 accel_noise_mps2_rthz=self.s.accel_noise_mps2_rthz,
                 gyro_noise_dps_rthz=self.s.gyro_noise_dps_rthz,
                 accel_bias_walk_mps2_rts=self.s.accel_bias_walk_mps2_rts,
                 gyro_bias_walk_dps_rts=self.s.gyro_bias_walk_dps_rts,
+                impact_hidden=hidden,
+                impact_curvature=curvature,
             ),
             gravity_mps2=self.s.gravity_mps2,
             cubic=self.s.attitude_cubic,
@@ -308,6 +354,7 @@ class DefaultEngine:
     def settings(self) -> Mapping[str, Any]:
         out = dataclasses.asdict(self.s)
         out["zupt_lever_arm_m"] = self.lever_arm_m
+        out["impact_hidden"], out["impact_curvature"] = self.impact
         return out
 
     # -- input --------------------------------------------------------------------------------
@@ -621,6 +668,7 @@ class DefaultEngine:
             level_sigma_m=s.level_sigma_m if s.level_walking else None,
             heading_sigma_deg=s.hdr_sigma_deg if (s.heading_drift_reduction and walking) else None,
             heading_gate_deg=s.hdr_gate_deg,
+            strike=walking,
         )
         ba = self.ins.ba.copy()
         seg = self.ins.segment(t, acc, gyr, meas)

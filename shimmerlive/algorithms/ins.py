@@ -257,6 +257,11 @@ def yaw_between(r_a: FloatArray, r_b: FloatArray) -> float:
     return math.atan2(d[1, 0] - d[0, 1], d[0, 0] + d[1, 1])
 
 
+#: how many segments' strikes the largest impact height (``InsNoise.impact_hidden``) is taken
+#: over: the last ten strides, a few seconds of walking
+IMPACT_HISTORY = 10
+
+
 @dataclass(frozen=True, slots=True)
 class InsNoise:
     """Noise model (physical units; converted to SI inside).
@@ -271,14 +276,25 @@ class InsNoise:
         Accelerometer bias random walk, m/s²/√s.
     gyro_bias_walk_dps_rts
         Gyro bias random walk, deg/s/√s.
-    init_tilt_deg, init_accel_bias_mps2, init_gyro_bias_dps
-        Initial standard deviations.
+    impact_hidden, impact_curvature
+        The heel strike's sampling error, as velocity noise at the strike: the sample with the
+        largest second difference |Δ²f| of the specific force after the swing's horizontal
+        speed peak, the noise spread over the three intervals next to it. An impact shorter
+        than the sample interval falls between the samples or on one, and its integral is then
+        too small or too large by up to its height times Δt. Its std is
+        √((impact_hidden · Δt · (H − h))² + (impact_curvature · Δt · h)²), with h = |Δ²f| at the
+        strike and H the largest h of the last ``IMPACT_HISTORY`` segments: what the samples
+        may hide (a strike that fell between them) and what the caught spike shows. A sensor
+        whose impacts are band-limited shows the same h at every strike (H − h ≈ 0). 0 and 0:
+        none.
     """
 
     accel_noise_mps2_rthz: float = 0.15
     gyro_noise_dps_rthz: float = 0.3
     accel_bias_walk_mps2_rts: float = 1e-3
     gyro_bias_walk_dps_rts: float = 1e-3
+    impact_hidden: float = 0.0
+    impact_curvature: float = 0.0
     init_tilt_deg: float = 2.0
     init_accel_bias_mps2: float = 0.1
     init_gyro_bias_dps: float = 1.0
@@ -295,7 +311,9 @@ class StanceMeasurement:
     of the zero-angular-rate measurement, only when the window is still; ``level_sigma_m`` (or
     ``None``): height equals the height at the previous update; ``heading_sigma_deg`` (or
     ``None``): heading equals the heading at the previous update, applied only when the heading
-    changed by less than ``heading_gate_deg`` over the segment (straight walking).
+    changed by less than ``heading_gate_deg`` over the segment (straight walking); ``strike``:
+    the segment is a walking stride, with a heel strike before the window (``InsNoise``'s
+    impact noise applies).
     """
 
     start: int
@@ -307,6 +325,7 @@ class StanceMeasurement:
     level_sigma_m: float | None = None
     heading_sigma_deg: float | None = None
     heading_gate_deg: float = 0.0
+    strike: bool = False
 
 
 @dataclass
@@ -352,6 +371,7 @@ class Ins:
         self.bg = np.zeros(3)
         self.P = np.zeros((15, 15))
         self.started = False
+        self._impact_heights: list[float] = []
 
     # -- initialisation -------------------------------------------------------------------
 
@@ -396,7 +416,7 @@ class Ins:
         stance's measurements), :meth:`_smooth` (positions inside the segment), :meth:`_inject`
         (closed loop)."""
         nav = self._propagate(t_s, acc, gyro_rps)
-        tr = self._transition(nav)
+        tr = self._transition(nav, meas.start if meas.strike else 0)
         P0 = self.P
         Pm = self._predict(nav, tr)
         H, y, r, yaw_change = self._measure(nav, gyro_rps, meas)
@@ -477,17 +497,22 @@ class Ins:
         np.add.accumulate(dt, out=tau[1:])
         return _Nominal(n=n, dt=dt, tau=tau, w=w, q=qa, R=R, f_n=f_n, v=v, p=p)
 
-    def _transition(self, nav: _Nominal) -> _Transition:
+    def _transition(self, nav: _Nominal, strike_before: int = 0) -> _Transition:
         """The error transition Φ from the segment start to its end, in closed form (rectangle
         rule), and the cumulative sums the process noise and the smoother reuse.
 
         The three running sums (``G_t``, ``s_t`` and the accelerometer-noise terms) are the
-        columns of one cumulative sum: each column is summed sample by sample, as alone."""
+        columns of one cumulative sum: each column is summed sample by sample, as alone.
+        ``strike_before``: a heel strike lies before this sample (the update window's start;
+        0: none), where the impact noise goes."""
         n, dt, R = nav.n, nav.dt, nav.R
         fk = nav.f_n[:-1]
         dtv = dt[:, None]
         # accelerometer noise terms (isotropic): sums over k < t of q_k τ_{k+1}^j
         qa_k = self.noise.accel_noise_mps2_rthz**2 * dt  # velocity random walk per step
+        nz = self.noise
+        if strike_before >= 3 and (nz.impact_hidden > 0.0 or nz.impact_curvature > 0.0):
+            qa_k = qa_k + self._impact_noise(nav, min(strike_before, n))
         t1 = nav.tau[1:]
         steps = np.empty((n, 15))
         np.multiply(R[:-1].reshape(n, 9), dtv, out=steps[:, 0:9])  # G_t
@@ -519,6 +544,32 @@ class Ins:
         Phi[3:6, 12:15] = M_n
         Phi[6:9, 12:15] = Phi[3:6, 9:12]
         return _Transition(T=T, Phi=Phi, G=G_, s=s_, S_n=S_n, FGdt=FGdt, A=sums[:, 12:15])
+
+    def _impact_noise(self, nav: _Nominal, stop: int) -> FloatArray:
+        """The heel strike's sampling error as velocity variance per interval (see
+        :class:`InsNoise`): zero but at the three intervals next to the sample with the largest
+        second difference of the specific force between the swing's horizontal speed peak and
+        sample ``stop`` (the stance's update window)."""
+        n, f, dt = nav.n, nav.f_n, nav.dt
+        out = np.zeros(n)
+        vh = nav.v[:stop, 0] * nav.v[:stop, 0] + nav.v[:stop, 1] * nav.v[:stop, 1]
+        peak = max(int(vh.argmax()), 1)
+        if peak >= stop - 1:
+            return out
+        dd = f[peak + 1 : stop] - 2.0 * f[peak : stop - 1] + f[peak - 1 : stop - 2]
+        d2 = np.add.reduce(dd * dd, axis=1)  # samples peak … stop − 2
+        k = int(d2.argmax())
+        j = peak + k
+        height = math.sqrt(float(d2[k]))
+        heights = self._impact_heights
+        heights.append(height)
+        del heights[:-IMPACT_HISTORY]
+        nz = self.noise
+        h = float(dt[j - 1])
+        hidden = nz.impact_hidden * h * (max(heights) - height)
+        shown = nz.impact_curvature * h * height
+        out[max(j - 2, 0) : min(j + 1, n)] = (hidden * hidden + shown * shown) / 3.0
+        return out
 
     def _predict(self, nav: _Nominal, tr: _Transition) -> FloatArray:
         """P⁻ = Φ P Φᵀ + Q with the accumulated process noise in closed form."""

@@ -135,13 +135,15 @@ def extra_kind(s: Stride) -> str:
     return "whole step" if s.length_m >= 0.25 else "short"
 
 
-def foot_result(meta: dict, path: Path, foot: str, rate_hz: float) -> Foot:
+def foot_result(
+    meta: dict, path: Path, foot: str, rate_hz: float, settings: dict | None = None
+) -> Foot:
     key = "LeftFootEvents" if foot == "left" else "RightFootEvents"
     out = Foot(meta["Filename"], foot, rate_hz)
     swings = [(a / NATIVE_HZ, b / NATIVE_HZ) for a, b in meta[key]]
     out.ref_swings = len(swings)
     info, blocks = _blocks(path, rate_hz)
-    run = run_preset("default", info, blocks)  # type: ignore[arg-type]
+    run = run_preset("default", info, blocks, (), settings)  # type: ignore[arg-type]
     if run.result is None:
         out.error = run.error
         return out
@@ -344,7 +346,15 @@ def main() -> int:
     ap.add_argument("--rates", type=float, nargs="+", default=[NATIVE_HZ, 51.2])
     ap.add_argument("--trials", type=int, help="only the first N trials")
     ap.add_argument("--no-write", action="store_true", help="only print the tables")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="override a default-preset setting (comparisons)")  # fmt: skip
     args = ap.parse_args()
+    settings: dict = {}
+    for kv in args.set:
+        k, v = kv.split("=", 1)
+        settings[k] = {"true": True, "false": False}.get(v.lower(), v)
+        if isinstance(settings[k], str):
+            settings[k] = float(v)
     d = args.data or os.environ.get(DATA_ENV)
     if not d or not Path(d).is_dir():
         print(f"no data: give --data DIR (the GaitData folder) or set ${DATA_ENV}; see the "
@@ -358,7 +368,7 @@ def main() -> int:
         for foot, suffix in (("left", "lf"), ("right", "rf")):
             imu = meta_path.with_name(f"{meta_path.stem}_{suffix}.txt")
             for rate in args.rates:
-                feet.append(foot_result(meta, imu, foot, rate))
+                feet.append(foot_result(meta, imu, foot, rate, settings or None))
     text = (
         tables(feet, args.rates, len(files), time.perf_counter() - t0)
         + "\n\nTwo-unit parameters (the report's steady-state rule, on the strides that hold a "

@@ -261,7 +261,9 @@ def test_the_heel_strike_model_is_chosen_by_source_and_placement() -> None:
     assert model("foot", shimmer_csv) == (1.0, 0.3)
     assert model("foot", csv) == (0.0, 0.0)
     assert model("ankle", {}) == (0.0, 0.0)
-    assert model("foot", csv, {"impact_hidden": 0.5}) == (0.5, 0.0)
+    assert model("foot", csv, {"impact_hidden": 1}) == (1.0, 0.3)  # a point-sampled device
+    assert model("foot", {}, {"impact_hidden": 0}) == (0.0, 0.0)
+    assert model("foot", csv, {"impact_hidden": 0.5, "impact_curvature": 0}) == (0.5, 0.0)
     assert model("ankle", {}, {"impact_curvature": 0.2}) == (0.0, 0.2)
 
 

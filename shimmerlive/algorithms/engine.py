@@ -85,6 +85,10 @@ _MAY_BE_ZERO = (
 )
 
 
+#: ``impact_curvature`` by source, for a point-sampled sensor (chosen on the tuning seeds)
+IMPACT_CURVATURE = 0.3
+
+
 def impact_model(info: DeviceInfo, *, above_pivot: bool) -> tuple[float, float]:
     """``(impact_hidden, impact_curvature)`` by source: (1.0, 0.3) for a foot sensor whose
     samples are points of an unfiltered signal, else (0, 0).
@@ -96,7 +100,8 @@ def impact_model(info: DeviceInfo, *, above_pivot: bool) -> tuple[float, float]:
     each interval or filtered samples (XSens MTw sends strapdown-integrated increments), where
     no impact falls between the samples: modelling one made the 19 IPOL subjects' left and
     right feet disagree more (docs/results.md). Above a stance pivot (the ankle) the shank's
-    errors are not the strike's: the model did not help there."""
+    errors are not the strike's: the model did not help there. ``--set impact_hidden=1``
+    turns the model on for any source (the curvature follows)."""
     if above_pivot:
         return 0.0, 0.0
     extra = info.extra
@@ -104,7 +109,7 @@ def impact_model(info: DeviceInfo, *, above_pivot: bool) -> tuple[float, float]:
         kinds = {part.split("=", 1)[0] for part in extra.get("columns", "").split(";")}
         if not kinds & {"accel_ln", "accel_wr"}:
             return 0.0, 0.0
-    return 1.0, 0.3
+    return 1.0, IMPACT_CURVATURE
 
 
 @dataclass(frozen=True, slots=True)
@@ -268,8 +273,9 @@ class DefaultEngine:
             ),
         )
         hidden, curvature = impact_model(info, above_pivot=lever > 0)
-        if self.s.impact_hidden >= 0:
+        if self.s.impact_hidden >= 0:  # set: the curvature by source follows it
             hidden = self.s.impact_hidden
+            curvature = IMPACT_CURVATURE if hidden > 0 else 0.0
         if self.s.impact_curvature >= 0:
             curvature = self.s.impact_curvature
         self.impact = (hidden, curvature)

@@ -97,7 +97,7 @@ def real_rows() -> list[list[str]]:
         ref = gaitmap_reference()
         full = gaitmap_input(HIGH_HZ)
     except Exception as exc:  # the shared data is not there
-        return [[f"real data not available: {type(exc).__name__}: {exc}", "", "", ""]]
+        return [[f"real data not available: {type(exc).__name__}: {exc}", "", "", "", ""]]
     cases: list[tuple[str, int, bool]] = [
         ("204.8 Hz as recorded", 1, False),
         ("102.4 Hz, every 2nd sample", 2, False),
@@ -108,25 +108,25 @@ def real_rows() -> list[list[str]]:
     for name, step, resample in cases:
         inp = gaitmap_input(HIGH_HZ / step) if resample else full
         cells = [name]
-        for info in full.infos:
-            foot = foot_of(info.device)
-            blocks = inp.blocks[info.device]
-            if not resample and step > 1:
-                t = np.concatenate([b.t_s for b in blocks])[::step]
-                ch = {k: np.concatenate([b.channels[k] for b in blocks])[::step] for k in CHANNELS
-                      if k in blocks[0].channels}  # fmt: skip
-                one = SampleBlock(info.device, t, np.arange(len(t), dtype=np.int64), ch)
-                blocks = rechunk([one], round(HIGH_HZ / step))
-            run_info = dataclasses.replace(info, sample_rate_hz=HIGH_HZ / step)
-            run = run_preset("default", run_info, blocks, (), None)
-            if run.result is None:
-                cells.append(f"not available: {run.error}")
-                continue
-            est = [(x.start_s, x.end_s, x.length_m, x.velocity_mps) for x in run.result.strides]
-            m = real_metrics(ref[foot], est)
-            cells.append(
-                f"{fmt(mean(m.sl_abs_err) * 100, '.1f')} cm, {fmt(mean(m.vel_abs_err), '.3f')} m/s"
-            )
+        for settings in (None, {"impact_hidden": 1.0}):
+            for info in full.infos:
+                foot = foot_of(info.device)
+                blocks = inp.blocks[info.device]
+                if not resample and step > 1:
+                    t = np.concatenate([b.t_s for b in blocks])[::step]
+                    ch = {k: np.concatenate([b.channels[k] for b in blocks])[::step]
+                          for k in CHANNELS if k in blocks[0].channels}  # fmt: skip
+                    one = SampleBlock(info.device, t, np.arange(len(t), dtype=np.int64), ch)
+                    blocks = rechunk([one], round(HIGH_HZ / step))
+                run_info = dataclasses.replace(info, sample_rate_hz=HIGH_HZ / step)
+                run = run_preset("default", run_info, blocks, (), settings)
+                if run.result is None:
+                    cells.append(f"not available: {run.error}")
+                    continue
+                est = [(x.start_s, x.end_s, x.length_m, x.velocity_mps) for x in run.result.strides]
+                m = real_metrics(ref[foot], est)
+                sl, vel = fmt(mean(m.sl_abs_err) * 100, ".1f"), fmt(mean(m.vel_abs_err), ".3f")
+                cells.append(f"{sl} cm, {vel} m/s")
         rows.append(cells)
     return rows
 
@@ -164,8 +164,13 @@ def main() -> int:
         "\n\nThe real gaitmap walk (foot, 204.8 Hz, motion-capture reference) at lower rates, "
         "default preset: stride length MAE and velocity MAE (against the mocap gait velocity) "
         "per foot. 'Every k-th sample' is what a sensor whose own bandwidth is wider than half "
-        "the sample rate delivers; the resampler low-passes first.\n\n"
-        + markdown_table(["sampling", "left foot", "right foot"], real)
+        "the sample rate delivers; the resampler low-passes first. The last two columns with "
+        "the heel strike's sampling error modelled (`impact_hidden=1`, off for a generic CSV "
+        "by default; docs/algorithms.md).\n\n"
+        + markdown_table(
+            ["sampling", "left foot", "right foot", "left, strike model", "right, strike model"],
+            real,
+        )
     )
     print()
     print(text)

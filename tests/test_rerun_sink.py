@@ -351,6 +351,20 @@ def test_walk_summary_status_and_gaps_reach_the_table_and_the_log(tmp_path: Path
     assert scalars(path, "/right/status/packet_rate").ravel().tolist() == pytest.approx([50.9])
 
 
+def test_a_label_with_its_target_fits_the_log_views_body_column(tmp_path: Path) -> None:
+    """The session log's body column shows about 38 characters beside the walks table; the
+    label's line read "label: walk 70 ppm #1 (target 70 steps/m" there."""
+    sink = _sink(tmp_path)
+    sink.log_item(Label("walk 100 ppm #3", 0.5, 1.5))
+    sink.log_item(Label("standing baseline", 1.6, 1.9))
+    block = SampleBlock(DEV, np.arange(100) / 51.2, np.arange(100), {"gyro": np.zeros((100, 3))})
+    sink.log_samples(block)
+    _end(sink)
+    log = [row[0] for row in column(tmp_path / "s.rrd", "/session/labels", "TextLog:text")]
+    assert log == ["walk 100 ppm #3: target 100 steps/min", "label: standing baseline"]
+    assert max(map(len, log)) <= 38
+
+
 def test_labels_dated_ahead_wait_for_the_samples(tmp_path: Path) -> None:
     """A protocol's labels given at the start reach the viewer when the samples do, so the
     viewer's cursor (which follows the newest data) stays with the samples."""

@@ -1133,8 +1133,13 @@ class RerunSink(Sink):
         if target is None:
             target = self._truth_targets.get(label.text) or cadence_in_text(label.text)
         if seen is None:
-            extra = f" (target {target:g} steps/min)" if target is not None else ""
-            self._log_text(label.start_s, f"label: {label.text}{extra}", "INFO")
+            # short enough for the log view's body column (it was cut at "steps/m")
+            text = (
+                f"label: {label.text}"
+                if target is None
+                else f"{label.text}: target {target:g} steps/min"
+            )
+            self._log_text(label.start_s, text, "INFO")
             if target is not None:
                 self._add_when_due(
                     P.TARGET_CADENCE, _scalars, [label.start_s], {"v": np.array([target])}

@@ -154,11 +154,17 @@ def test_synthetic_foot_walk_strides_and_walk(fs: float) -> None:
     assert len(res.trajectory_xy_m) == len(res.strides) + 1
 
 
-def test_two_walks_split_at_baseline_and_labelled() -> None:
-    fs = 51.2
+@pytest.mark.parametrize(
+    ("fs", "baseline_s"), [(51.2, 5.0), (60.0147, 5.0), (51.2, 6.0), (199.8, 5.0)]
+)
+def test_two_walks_split_at_baseline_and_labelled(fs: float, baseline_s: float) -> None:
+    """Also at rates where baseline_min_s × rate is not a whole number of samples: rounded to
+    the nearest, the baseline was a little shorter than baseline_min_s, the walk splitter
+    refused it, and a whole session came out as one walk (60.01 Hz, 199.8 Hz, 6 s)."""
     t, acc, gyr, truth = synth_walk(fs, walks=2, strides=6, stand_s=7.0)
     labels = [Label("first", 0.0, 20.0), Label("second", 20.0, None)]
-    res, _ = run_engine(t, acc, gyr, fs, labels=labels)
+    settings = {"baseline_min_s": baseline_s}
+    res, _ = run_engine(t, acc, gyr, fs, labels=labels, settings=settings)
     assert [w.label for w in res.walks] == ["first", "second"]
     assert [w.index for w in res.walks] == [0, 1]
     for w in res.walks:

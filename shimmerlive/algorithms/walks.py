@@ -184,7 +184,7 @@ class WalkSplitter:
 
         Returns the walk it closes, if it just became a baseline and a walk was in progress.
         """
-        if now_s - start_s < self.settings.baseline_min_s:
+        if now_s - start_s < self.settings.baseline_min_s - 1e-9:
             return None
         if self._in_baseline and start_s == self._baseline_start_s:
             return None

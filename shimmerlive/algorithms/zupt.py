@@ -200,7 +200,9 @@ class StanceSegmenter:
         self.n_edge = max(1, min(self.n_long // 2, round(params.standing_edge_s * fs)))
         self.n_still = max(1, round(params.still_interval_s * fs))
         self.hw = max(1, round(0.5 * params.update_window_s * fs))
-        self.n_baseline = max(1, round(params.baseline_min_s * fs))
+        # up, not to the nearest: the walk splitter checks n / fs ≥ baseline_min_s (rounded to
+        # the nearest, 60.01 Hz gave 300 samples, 4.9992 s, and no walk was ever split)
+        self.n_baseline = max(1, math.ceil(params.baseline_min_s * fs - 1e-9))
         self.tol_rps = math.radians(params.midstance_tolerance_dps)
         self.k = 0  # next sample index
         # statistic, angular-rate energy and threshold history (sample k at row k − base)

@@ -173,6 +173,17 @@ def test_two_walks_split_at_baseline_and_labelled(fs: float, baseline_s: float) 
     assert {s.walk for s in res.strides} == {0, 1}
 
 
+@pytest.mark.parametrize("scale", [1 / 57.29578, 57.29578])
+def test_a_gyro_in_the_wrong_unit_is_an_input_error(scale: float) -> None:
+    """rad/s read as deg/s peaks below 20 deg/s; deg/s read as rad/s peaks near 40 000 deg/s
+    and gave "valid" walks of 300-500 m strides."""
+    fs = 102.4
+    t, acc, gyr, _ = synth_walk(fs, strides=8)
+    hint = "--gyro-unit rad/s" if scale < 1 else "--gyro-unit deg/s"
+    with pytest.raises(InputError, match=hint):
+        run_engine(t, acc, gyr * scale, fs)
+
+
 def test_incremental_equals_batch() -> None:
     fs = 102.4
     t, acc, gyr, _ = synth_walk(fs, strides=6, stand_s=6.0, seed=3)

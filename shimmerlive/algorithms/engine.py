@@ -73,6 +73,11 @@ _LEVER_BY_PLACEMENT = {"ankle": 0.08, "foot": 0.0}
 
 #: the span of the first samples whose median |acc| is checked when no stance comes in it (s)
 UNITS_WINDOW_S = 10.0
+#: an angular rate above this is no gyroscope's reading: twice the widest range of a
+#: Shimmer3's gyro (±2000 deg/s; a walking foot peaks at 500-1000 deg/s). ``IMPLAUSIBLE_RATES``
+#: samples beyond it (not one glitch) make the unit an input error (deg/s read as rad/s)
+MAX_PLAUSIBLE_RATE_DPS = 4000.0
+IMPLAUSIBLE_RATES = 10
 
 
 #: settings that may be 0 (the rest must be > 0)
@@ -303,6 +308,7 @@ class DefaultEngine:
         self._prev_mid_pos = np.zeros(3)
         self._prev_rot = np.eye(3)
         self._strides_checked = 0
+        self._implausible_rates = 0
         #: |acc| of the first UNITS_WINDOW_S of samples, checked when no stance came in them
         self._early_norms: list[FloatArray] | None = []
         self._max_rate_dps = 0.0
@@ -452,6 +458,7 @@ class DefaultEngine:
                 gyro = np.concatenate(self._pending_g)
                 self._pending_t, self._pending_a, self._pending_g = [], [], []
             self._setup()
+        self._check_rates(gyro)
         self.buf.append(t=t, acc=acc, gyro=gyro)
         self._detect(out, final=False)
         if self._early_norms is not None:
@@ -743,6 +750,21 @@ class DefaultEngine:
         self._prev_mid_pos = p.copy()
         self._prev_rot = self.ins.rotation
         self._prev_ic = math.nan
+
+    def _check_rates(self, gyro_rps: FloatArray) -> None:
+        """deg/s read as rad/s: rates 57 times too large gave "valid" walks of 300-500 m
+        strides (the rate check of the first strides saw the standing's noise as strides)."""
+        limit = math.radians(MAX_PLAUSIBLE_RATE_DPS)
+        if not len(gyro_rps) or float(np.abs(gyro_rps).max()) <= limit:
+            return
+        self._implausible_rates += int(np.count_nonzero(np.abs(gyro_rps).max(axis=1) > limit))
+        if self._implausible_rates >= IMPLAUSIBLE_RATES:
+            peak = math.degrees(float(np.abs(gyro_rps).max()))
+            raise InputError(
+                f"device {self.info.device!r}: the angular rate reaches {peak:.3g} deg/s, "
+                "beyond any gyroscope's range; the gyro looks like deg/s read as rad/s "
+                "(use --gyro-unit deg/s)"
+            )
 
     def _check_units(self, acc: FloatArray) -> None:
         g = self.s.gravity_mps2

@@ -252,3 +252,18 @@ def test_a_walk_the_run_cut_short_needs_attention():
     assert s.verdict == "attention" and "ended before the walk did" in s.reasons[0]
     one = summarise_walk(_walk(strides=1), _strides(1), label=LABEL)
     assert "only 1 stride (at least 10 needed)" in one.reasons
+
+
+def test_steps_far_too_short_for_their_cadence_need_attention():
+    """A file read at twice its sampling rate: 140-199 steps/min with 0.22-0.27 m strides,
+    all "valid" (the rules had only upper limits)."""
+    no_label = dict(label=None)
+    short = _strides(lengths=[0.27] * 14)
+    s = summarise_walk(_walk(ppm=140.0), short, **no_label)
+    assert s.verdict == "attention" and len(s.reasons) == 1
+    assert "steps of 0.14 m at 140 steps/min" in s.reasons[0]
+    assert "walk ratio 0.0010" in s.reasons[0] and "sampling rate" in s.reasons[0]
+    slow = _strides(lengths=[0.5] * 14)  # a slow, short-stepped walk: walk ratio 0.005
+    assert summarise_walk(_walk(ppm=50.0), slow, **no_label).verdict == "valid"
+    race = _strides(lengths=[1.6] * 14)  # race walking: fast and long
+    assert summarise_walk(_walk(ppm=198.7), race, **no_label).verdict == "valid"

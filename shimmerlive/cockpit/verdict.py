@@ -13,6 +13,7 @@ reason                                                    verdict
 fewer than ``min_strides`` (10) strides                   ``invalid``
 cadence more than 5 % off the target                      ``invalid``
 stride length or speed beyond walking (2.5 m, 3 m/s)      ``invalid``
+walk ratio (step length / cadence) under 0.002 m/(st/min)  ``attention``
 the run ended before the walk did                         ``attention``
 samples lost or a link gap during the walk                ``attention``
 the accelerometer the analysis uses clipped               ``attention``
@@ -80,6 +81,11 @@ class VerdictRules:
     #: below this the stance phases of fast walking are a few samples long and the stride
     #: figures are rough (the validation matrix starts at 51.2 Hz)
     min_rate_hz: float = 40.0
+    #: below this walk ratio (step length in m over cadence in steps/min; adults walk at
+    #: 0.004-0.008 whatever their speed, Sekiya and Nagasaki 1998) the steps are far too short
+    #: for their cadence: a file read at twice its sampling rate looks like this (0.0009, 140
+    #: and 170 steps/min with 0.27 m strides); a toddler's steps come near it, hence attention
+    min_walk_ratio: float = 0.002
 
 
 def analysis_clipped(clipped: Mapping[str, int], channels: Collection[str] | None = None) -> int:
@@ -240,6 +246,16 @@ def summarise_walk(
                     "units of the input",
                 )
             )
+    walk_ratio = 0.5 * sl_mean / ppm if math.isfinite(ppm) and ppm > 0 else float("nan")
+    if math.isfinite(walk_ratio) and walk_ratio < r.min_walk_ratio and preset != "thesis":
+        reasons.append(
+            (
+                "attention",
+                f"steps of {0.5 * sl_mean:.2f} m at {ppm:.0f} steps/min are far shorter than any "
+                f"walk takes at that cadence (walk ratio {walk_ratio:.4f} m/(steps/min), adults "
+                "0.004-0.008): check the sampling rate",
+            )
+        )
     if 0 < sample_rate_hz < r.min_rate_hz:
         reasons.append(
             (

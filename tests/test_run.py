@@ -183,6 +183,28 @@ def test_reader_paces_by_sensor_time():
     assert r.items_read == 11
 
 
+def test_reader_does_not_wait_for_labels_dated_past_the_samples():
+    """A recording cut after one sample holds the protocol's labels up to its planned end:
+    replayed at real speed it waited ten minutes for them. A label or gap is paced with the
+    samples around it, at most PACE_AHEAD_S past the newest one."""
+    from shimmerlive.pipeline.threads import PACE_AHEAD_S
+
+    clock = [0.0]
+    slept: list[float] = []
+
+    def sleep(dt):
+        slept.append(dt)
+        clock[0] += dt
+
+    block = SampleBlock("a", np.array([0.0]), np.array([0]), {"gyro": np.zeros((1, 3))})
+    items = [Label("baseline", 0.0), block, Label("walk 70 ppm #1", 30.0), Label("end", 600.0)]
+    src = MemorySource("mem", "mcap", [DeviceInfo(device="a")], items)
+    q: queue.Queue = queue.Queue()
+    SourceReader(src, q, speed=1.0, clock=lambda: clock[0], sleep=sleep).run()
+    assert sum(slept) == pytest.approx(PACE_AHEAD_S, abs=0.06)
+    assert [type(q.get()).__name__ for _ in range(4)] == ["Label", "SampleBlock", "Label", "Label"]
+
+
 def test_ctrl_c_stops_the_run_and_everything_is_written(counting_preset):
     src = _source(n_blocks=2000)
     sink = RecordingSink()

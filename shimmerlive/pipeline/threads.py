@@ -89,6 +89,10 @@ def _put_within(q: queue.Queue[Any], item: Any, timeout_s: float) -> bool:
     return True
 
 
+#: how far past the newest sample a label or gap is paced (s of sensor time)
+PACE_AHEAD_S = 1.0
+
+
 def _item_time(item: SourceItem) -> float | None:
     """The sensor time an item is paced by (a label or gap at its start)."""
     if isinstance(item, SampleBlock):
@@ -145,6 +149,7 @@ class SourceReader(Worker):
     def work(self) -> None:
         t_first: float | None = None
         wall_first = 0.0
+        last_sample_t: float | None = None
         items: Iterator[SourceItem] = iter(self.source.items())
         try:
             for item in items:
@@ -152,6 +157,16 @@ class SourceReader(Worker):
                 if stopping and not self.drain:
                     break
                 t_item = _item_time(item)
+                if not isinstance(item, SampleBlock) and t_item is not None:
+                    # a label or gap is paced with the samples around it, never ahead of them:
+                    # a recording's protocol labels reach to the end of the planned session,
+                    # and one cut after a second waited 10 minutes for them at real speed
+                    if last_sample_t is None:
+                        t_item = None
+                    else:
+                        t_item = min(t_item, last_sample_t + PACE_AHEAD_S)
+                elif t_item is not None:
+                    last_sample_t = t_item
                 if self.speed is not None and t_item is not None and not stopping:
                     if t_first is None:
                         t_first, wall_first = t_item, self._clock()

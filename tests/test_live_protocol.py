@@ -129,3 +129,38 @@ def test_a_baseline_that_began_while_the_subject_still_walked_is_flagged_live_an
     assert [r[:2] for r in live] == [("walk 1", "valid"), ("walk 2", "attention")]
     assert "the baseline before the walk was not still" in live[1][2]
     assert processed == live  # a recording's baselines are checked as live ones are
+
+
+def test_a_label_is_typed_without_stopping_the_protocol() -> None:
+    """`l` in a headless protocol read the label in one go: the protocol's steps stood still
+    until Enter, then fired back to back, and the next walk took the wrong step's name."""
+    import io
+    import queue
+
+    from shimmerlive.commands._protocol import handle_keys
+
+    class Driver:
+        def __init__(self) -> None:
+            self.keys: queue.SimpleQueue[str] = queue.SimpleQueue()
+            self.labels: list[str] = []
+            self.steps = 0
+
+        def next_step(self) -> None:
+            self.steps += 1
+
+        def free_label(self, text: str) -> None:
+            self.labels.append(text)
+
+    d, out = Driver(), io.StringIO()
+    for ch in "lx1":
+        d.keys.put(ch)
+    handle_keys(d, out)  # returns at once, the label half typed
+    assert d.labels == [] and out.getvalue().endswith("cancel): x1")
+    for ch in "n2\x7f3\r":  # n is a letter of the label while typing
+        d.keys.put(ch)
+    handle_keys(d, out)
+    assert d.labels == ["x1n3"] and d.steps == 0
+    for ch in "nlz\x1bn":
+        d.keys.put(ch)
+    handle_keys(d, out)
+    assert d.labels == ["x1n3"] and d.steps == 2 and "(cancelled)" in out.getvalue()

@@ -176,34 +176,41 @@ def terminal_keys(driver: ProtocolDriver, stream: TextIO) -> Iterator[None]:
 
 
 def handle_keys(driver: ProtocolDriver, stream: TextIO) -> None:
-    """Act on the keys typed since the last call (the controlling thread)."""
+    """Act on the keys typed since the last call (the controlling thread), without waiting:
+    a label is typed over several calls (echoed; Backspace deletes, Esc cancels, Enter sets
+    it), so the protocol's steps, the status lines and the walk rows go on meanwhile. (Read
+    in one go, the protocol stood still while the label was typed, its missed steps then fired
+    back to back and the next walk was named after the wrong step.)"""
     keys: queue.SimpleQueue[str] | None = getattr(driver, "keys", None)
     if keys is None:
         return
+    typing: list[str] | None = getattr(driver, "typing", None)
     while True:
         try:
             key = keys.get_nowait()
         except queue.Empty:
-            return
-        if key == "n":
-            driver.next_step()
-        elif key == "l":
-            stream.write("shimmerlive: label (Enter to set): ")
-            stream.flush()
-            text = _read_line(keys)
-            if text.strip():
-                driver.free_label(text.strip())
-
-
-def _read_line(keys: queue.SimpleQueue[str], timeout_s: float = 60.0) -> str:
-    chars: list[str] = []
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            ch = keys.get(timeout=0.2)
-        except queue.Empty:
-            continue
-        if ch in ("\n", "\r"):
             break
-        chars.append(ch)
-    return "".join(chars)
+        if typing is None:
+            if key == "n":
+                driver.next_step()
+            elif key == "l":
+                typing = []
+                stream.write("shimmerlive: label (Enter to set, Esc to cancel): ")
+        elif key in ("\n", "\r"):
+            stream.write("\n")
+            text = "".join(typing).strip()
+            typing = None
+            if text:
+                driver.free_label(text)
+        elif key == "\x1b":
+            stream.write(" (cancelled)\n")
+            typing = None
+        elif key in ("\x7f", "\b"):
+            if typing:
+                typing.pop()
+                stream.write("\b \b")
+        elif key.isprintable():
+            typing.append(key)
+            stream.write(key)
+        stream.flush()
+    driver.typing = typing  # type: ignore[attr-defined]

@@ -246,6 +246,9 @@ def test_accel_in_g_is_reported_as_unit_problem() -> None:
     t, acc, gyr, _ = synth_walk(fs, strides=3)
     with pytest.raises(InputError, match="looks like g"):
         run_engine(t, acc / G, gyr, fs)
+    # m/s² read with --acc-unit mg: it said "reads zero (channel disabled or uncalibrated?)"
+    with pytest.raises(InputError, match=r"m/s² read as mg \(drop --acc-unit mg\)"):
+        run_engine(t, acc * G / 1000, gyr, fs)
 
 
 def test_gyro_in_rad_per_s_is_reported() -> None:

@@ -682,6 +682,16 @@ def test_milli_g_columns_are_read_and_an_unknown_unit_is_named(tmp_path):
     assert any("unit furlong not known, read as m/s2" in w for w in odd.warnings)
 
 
+def test_milli_g_read_as_m_per_s2_names_the_option(tmp_path):
+    """Unlabelled milli-g columns said only "2627.84 m/s² is not a possible reading"."""
+    rows = "".join(f"{k / 100:.2f},{k % 3},0,{1000 + (2600 if k == 50 else 0)},0,0,1\n"
+                   for k in range(200))  # fmt: skip
+    with pytest.raises(
+        InputError, match=r"typically 100\d: it looks like mg \(use --acc-unit mg\)"
+    ):
+        open_source(_write(tmp_path, "t,acc_x,acc_y,acc_z,gx,gy,gz\n" + rows), InputOptions())
+
+
 def test_jittered_timestamps_are_not_lost_samples_but_a_hole_among_them_is(tmp_path):
     """Timestamps jittering by 0.3 of a period counted their longer intervals as skipped
     samples (the walks attention for samples lost, with none missing)."""

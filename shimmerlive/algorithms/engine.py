@@ -780,6 +780,8 @@ class DefaultEngine:
             hint = "; it looks like g, not m/s² (use --acc-unit g)"
         elif abs(mag - g * g) < 0.25 * g * g:
             hint = "; it looks scaled by g twice (m/s² read with --acc-unit g?)"
+        elif abs(mag - g * g / 1000.0) < 0.25 * g * g / 1000.0:
+            hint = "; it looks like m/s² read as mg (drop --acc-unit mg)"
         elif mag < 0.1:
             hint = "; the accelerometer reads zero (channel disabled or uncalibrated?)"
         return (

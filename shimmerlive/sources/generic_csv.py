@@ -1198,10 +1198,14 @@ def _check_values(
         return
     row, axis = (int(v) for v in np.argwhere(big)[0])
     unit = MAX_ABS_UNIT[name]
+    hint = "check the column and its unit (--acc-unit, --gyro-unit)"
+    with np.errstate(invalid="ignore"):
+        typical = float(np.nanmedian(np.sqrt(np.einsum("ij,ij->i", arr, arr))))
+    if unit == "m/s²" and 700.0 < typical < 1400.0:  # |a| about 1000 at rest: milli-g
+        hint = f"|a| is typically {typical:.0f}: it looks like mg (use --acc-unit mg)"
     raise InputError(
         f"{path}: line {first_line + int(idx[row])}: {ccols[axis].name} = {arr[row, axis]:.6g} "
-        f"{unit} is not a possible reading (at most ±{limit:g} {unit}); check the column and "
-        "its unit (--acc-unit, --gyro-unit)"
+        f"{unit} is not a possible reading (at most ±{limit:g} {unit}); {hint}"
     )
 
 

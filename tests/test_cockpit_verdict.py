@@ -267,3 +267,12 @@ def test_steps_far_too_short_for_their_cadence_need_attention():
     assert summarise_walk(_walk(ppm=50.0), slow, **no_label).verdict == "valid"
     race = _strides(lengths=[1.6] * 14)  # race walking: fast and long
     assert summarise_walk(_walk(ppm=198.7), race, **no_label).verdict == "valid"
+
+
+def test_a_walk_too_short_to_time_gets_no_cadence_reason():
+    """A 3-stride walk's cadence is timed over strides that touch the standing: a walk at 100
+    steps/min read 91.7, "-8.3 % off the target"; it is invalid for its strides alone."""
+    label = replace(LABEL, target_ppm=100.0)
+    s = summarise_walk(_walk(strides=3, ppm=91.7), _strides(3), label=label)
+    assert s.verdict == "invalid" and s.reasons == ("only 3 strides (at least 10 needed)",)
+    assert s.step_frequency_error_ppm == pytest.approx(-8.3)  # the row keeps its figure

@@ -222,7 +222,10 @@ def summarise_walk(
     error_ppm: float | None = None
     if target_ppm is not None:
         error_ppm = ppm - target_ppm if math.isfinite(ppm) else None
-        if error_ppm is None:
+        if n_strides < r.min_strides and len(steady) < 3:
+            pass  # no steady strides to time: the cadence falls back to strides that touch
+            # the standing (a 3-stride walk at 100 ppm read 91.7, "8.3 % off the target")
+        elif error_ppm is None:
             reasons.append(("invalid", f"no cadence measured (target {target_ppm:g} ppm)"))
         elif abs(error_ppm) > r.cadence_tolerance * target_ppm:
             reasons.append(

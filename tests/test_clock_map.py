@@ -54,6 +54,20 @@ def test_no_drift_is_reported_over_a_short_span():
     assert summary["span_s"] == pytest.approx(20.0, abs=0.1) and summary["residual_ms"] < 20
 
 
+def test_an_emulator_at_speed_reports_its_speed_not_a_drift():
+    """`live --simulate … --speed 20` reported `drift_ppm: 18999995`, which reads as a broken
+    clock: a rate more than 1 % off the host's is a speed, not a drift."""
+    clock = ClockMap()
+    for block in _blocks("left", drift_ppm=19e6, start_host_s=1.8e9, seconds=1200.0):
+        clock.add(block)
+    summary = clock.summary("left")
+    assert summary["drift_ppm"] is None and summary["speed"] == pytest.approx(20.0, rel=1e-4)
+    real = ClockMap()
+    for block in _blocks("left", drift_ppm=50.0, start_host_s=1.8e9):
+        real.add(block)
+    assert real.summary("left")["speed"] == pytest.approx(1.00005, abs=3e-6)
+
+
 def test_a_unit_clock_that_does_not_run_at_real_time_is_named():
     """An emulator at --speed 4 sends 4 s of its clock per second of the host's: step and
     support times on host time would be a quarter of the walk's (0.3 s gait cycles), so the
@@ -75,8 +89,9 @@ def test_a_unit_clock_that_does_not_run_at_real_time_is_named():
     reason = _not_real_time(clock, ("left", "right"))
     assert "unit right's clock runs at 0.25 s of host time" in reason and "left" not in reason
     assert _not_real_time(clock, ("left",)) == ""
-    # the report's drift has the sign of the session's own fit: a clock 4x fast is +300 %
-    assert clock.summary("right")["drift_ppm"] == pytest.approx(3e6, rel=1e-6)
+    # a clock 4x fast is a speed of 4 (the drift's sign, positive = fast, is the ±50 ppm test's)
+    assert clock.summary("right")["speed"] == pytest.approx(4.0, rel=1e-9)
+    assert clock.summary("right")["drift_ppm"] is None
     assert clock.summary("left")["drift_ppm"] == pytest.approx(0.0, abs=1e-3)
     both = ClockMap()
     for dev in ("left", "right"):  # two emulators at --speed 10: both are named

@@ -156,12 +156,17 @@ class ClockMap:
         n = fit.n
         rss = fit.rss()
         span = fit.t_last - (fit.t0 or 0.0)
+        # ``rate`` is host seconds per sensor second: a unit whose clock runs fast (the sign the
+        # session's own fit and docs/protocol.md use: positive = fast) has rate < 1
+        speed = 1.0 / rate if span >= MIN_DRIFT_SPAN_S and rate else None
+        drift = None if speed is None else (speed - 1.0) * 1e6
+        if speed is not None and abs(speed - 1.0) > MAX_CLOCK_RATE_ERROR:
+            drift = None  # not a drift: an emulator at --speed 20 read "18999995 ppm"
         return {
             "samples": n,
             "span_s": span,
-            # ``rate`` is host seconds per sensor second: a unit whose clock runs fast (the
-            # sign the session's own fit and docs/protocol.md use: positive = fast) has rate < 1
-            "drift_ppm": (1.0 / rate - 1.0) * 1e6 if span >= MIN_DRIFT_SPAN_S and rate else None,
+            "drift_ppm": drift,
+            "speed": speed,
             "residual_ms": 1e3 * math.sqrt(rss / n),
         }
 

@@ -20,6 +20,7 @@ __all__ = [
     "STANDARD_GRAVITY_MPS2",
     "GrowableArrays",
     "drop_rows",
+    "einsum",
     "grow_rows",
     "parse_settings",
 ]
@@ -28,6 +29,14 @@ STANDARD_GRAVITY_MPS2 = 9.80665
 """Standard gravity (m/s²): the presets' default local gravity."""
 
 MIN_ROWS = 1024
+
+try:
+    # np.einsum without its Python wrapper (which only passes the operands on when not asked
+    # to optimise): the same values, 0.8 of its 1.7 µs less per call on the ~60 samples of a
+    # block
+    from numpy._core.multiarray import c_einsum as einsum
+except ImportError:  # pragma: no cover - another numpy layout
+    einsum = np.einsum
 
 
 def grow_rows(arrays: MutableMapping[str, FloatArray], live: int, need: int) -> int:

@@ -55,6 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shimmerlive.algorithms.common import einsum
 from shimmerlive.records import FloatArray
 
 __all__ = ["ContactParams", "Contacts", "find_contacts", "jerk_magnitude"]
@@ -103,7 +104,7 @@ def jerk_magnitude(t_s: FloatArray, acc: FloatArray) -> tuple[FloatArray, FloatA
         return np.empty(0), np.empty(0)
     dt = np.maximum(t_s[1:] - t_s[:-1], 1e-9)
     d = (acc[1:] - acc[:-1]) / dt[:, None]
-    return 0.5 * (t_s[1:] + t_s[:-1]), np.sqrt(np.einsum("ij,ij->i", d, d))
+    return 0.5 * (t_s[1:] + t_s[:-1]), np.sqrt(einsum("ij,ij->i", d, d))
 
 
 def _peak_time(t: FloatArray, y: FloatArray, j: int) -> float:
@@ -139,7 +140,7 @@ def _rising_jerk_peak(
     t, mag = jerk
     lo, hi = _window(t, around, window)
     masked = np.where(rising[lo:hi], mag[lo:hi], 0.0)
-    if not len(masked) or masked.max() <= 0.0:
+    if not len(masked) or np.maximum.reduce(masked) <= 0.0:
         return around
     j = lo + int(masked.argmax())
     if 0 < j < len(mag) - 1 and rising[j - 1] and rising[j + 1]:
@@ -244,7 +245,7 @@ def find_contacts(
         j_ic = _deep_minimum(w, pk, n, last=False, depth=params.minimum_depth)
         ic = _peak_time(t, w, j_ic)
         if jerk is not None and a is not None:
-            norm = np.sqrt(np.einsum("ij,ij->i", a, a))
+            norm = np.sqrt(einsum("ij,ij->i", a, a))
             ic = _rising_jerk_peak(jerk, norm[1:] > norm[:-1], ic, params.ankle_ic_window_s)
     else:
         ic = _zero_down(t, w, pk)

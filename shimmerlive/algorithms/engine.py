@@ -23,6 +23,7 @@ import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from itertools import repeat
 from typing import Any
 
 import numpy as np
@@ -70,6 +71,10 @@ __all__ = ["DefaultEngine", "DefaultSettings"]
 
 _LEVER_BY_PLACEMENT = {"ankle": 0.08, "foot": 0.0}
 
+
+#: reductions called as the ufuncs themselves: ``a.max()``, ``a.sum()`` … are these behind a
+#: Python wrapper (the same values, half a µs less per call)
+_max, _min, _sum = np.maximum.reduce, np.minimum.reduce, np.add.reduce
 
 #: the span of the first samples whose median |acc| is checked when no stance comes in it (s)
 UNITS_WINDOW_S = 10.0
@@ -325,11 +330,13 @@ class DefaultEngine:
                 "enable both on the unit (a file: name its columns with --csv-acc and --csv-gyro)"
             )
         acc: FloatArray
+        acc_finite = False  # known to hold only finite values
         if ln is not None and wr is not None:
             clip = self.s.accel_ln_clip_mps2
             ln = np.asarray(ln, dtype=float)
-            if float(ln.max()) < clip and float(ln.min()) > -clip:
+            if float(_max(ln, axis=None)) < clip and float(_min(ln, axis=None)) > -clip:
                 acc = ln  # nothing clips (the common case, checked cheaply)
+                acc_finite = True  # within ±clip: no NaN, no infinity
             else:
                 clipped = np.asarray((np.abs(ln) >= clip).any(axis=1))
                 acc = np.where(clipped[:, None], wr, ln) if clipped.any() else ln
@@ -342,7 +349,8 @@ class DefaultEngine:
         acc = np.asarray(acc, dtype=float)
         gyr = np.asarray(gyro, dtype=float)
         # a finite sum means every value is finite; otherwise (or on overflow) check each
-        finite = math.isfinite(float(t.sum()) + float(acc.sum()) + float(gyr.sum()))
+        acc_sum = 0.0 if acc_finite else float(_sum(acc, axis=None))
+        finite = math.isfinite(float(_sum(t)) + float(_sum(gyr, axis=None)) + acc_sum)
         ok = (
             None
             if finite
@@ -370,7 +378,7 @@ class DefaultEngine:
             self.lost_samples += max(0, int(seq[0]) - self._last_seq - 1)
         if n > 1:
             d = seq[1:] - seq[:-1]
-            if seq.dtype.kind == "i" and d.min() >= 1:
+            if seq.dtype.kind == "i" and _min(d) >= 1:
                 # increasing (signed, no wrap-around): the missing ones are the span's excess
                 self.lost_samples += int(seq[-1]) - int(seq[0]) - (n - 1)
             else:
@@ -468,28 +476,29 @@ class DefaultEngine:
             acc = np.concatenate([np.repeat(acc[:1], pad_l, 0), acc, np.repeat(acc[-1:], pad_r, 0)])
             gyr = np.concatenate([np.repeat(gyr[:1], pad_l, 0), gyr, np.repeat(gyr[-1:], pad_r, 0)])
         T, energy = shoe(acc, gyr, h, self.shoe_params)
-        logT = np.log(np.maximum(T, 1e-12))
-        b.logT[k0 - b.base : k1 - b.base] = logT
+        log_new = b.logT[k0 - b.base : k1 - b.base]
+        np.log(np.maximum(T, 1e-12, out=log_new), out=log_new)
         w = self.n_adapt
         hist_lo = max(k0 - w + 1, b.base)
         hist = b.logT[hist_lo - b.base : k1 - b.base]
         missing = w - 1 - (k0 - hist_lo)
         lo_in = np.concatenate([np.full(missing, np.inf), hist]) if missing else hist
         hi_in = np.concatenate([np.full(missing, -np.inf), hist]) if missing else hist
-        if len(hist) - (w - 1 - missing) <= w and not math.isnan(float(hist.sum())):
+        if len(hist) - (w - 1 - missing) <= w and not math.isnan(float(_sum(hist))):
             floor, peak = _trailing_min_max(lo_in, hi_in, w)
         else:
             floor = trailing_min(lo_in, w)
             peak = trailing_max(hi_in, w)
         p = self.shoe_params
         self._floor_after_still(T, floor, k0)
-        thr_log = np.minimum(
-            np.maximum(floor + p.adapt_fraction * (peak - floor), math.log(p.gamma_min)),
-            math.log(p.gamma_max),
-        )
-        thr = np.exp(thr_log)
-        tk = b.sl("t", k0, k1)
-        tk = tk.copy()
+        # log γ = clip(floor + κ (peak − floor)), in place in ``peak`` (a new array)
+        thr = np.subtract(peak, floor, out=peak)
+        thr *= p.adapt_fraction
+        thr += floor
+        np.maximum(thr, math.log(p.gamma_min), out=thr)
+        np.minimum(thr, math.log(p.gamma_max), out=thr)
+        np.exp(thr, out=thr)
+        tk = b.sl("t", k0, k1).copy()
         out.diagnostics["steps/shoe"] = (tk, T)
         out.diagnostics["steps/threshold"] = (tk, thr)
         self.det_next = k1
@@ -596,12 +605,12 @@ class DefaultEngine:
         t = b.sl("t", a, u + 1)
         acc = b.sl("acc", a, u + 1)
         gyr = b.sl("gyro", a, u + 1)
-        if float((t[1:] - t[:-1]).max()) > s.max_gap_s:
+        if float(_max(t[1:] - t[:-1])) > s.max_gap_s:
             self._restart_after_gap(ev, w0, u)
             return
         wa, wb = w0 - a, u - a + 1
         r = gyr[wa:wb] - self.ins.bg
-        still = float(np.sqrt(np.add.reduce(r * r, axis=1)).max()) < math.radians(s.zaru_max_dps)
+        still = float(_max(np.sqrt(_sum(r * r, axis=1)))) < math.radians(s.zaru_max_dps)
         walking = self._prev_kind in ("mid", "depart") and ev.kind in ("mid", "arrive")
         meas = StanceMeasurement(
             start=wa,
@@ -718,9 +727,7 @@ class DefaultEngine:
         t = seg.t_s[i0::k].tolist()
         q = seg.quat_wxyz[i0::k].tolist()
         p = seg.position_m[i0::k].tolist()
-        append = out.poses.append
-        for ti, qi, pi in zip(t, map(tuple, q), map(tuple, p), strict=True):
-            append(Pose(dev, ti, qi, pi))
+        out.poses.extend(map(Pose, repeat(dev, len(t)), t, map(tuple, q), map(tuple, p)))
 
     def _stride(self, seg: SegmentResult, m: int, ev: Instant, out: EngineOutput) -> None:
         dev = self.info.device
@@ -747,7 +754,7 @@ class DefaultEngine:
         tt = seg.t_s[: m + 1]
         z0 = float(p0[2])
         z_line = z0 + (float(p1[2]) - z0) * (tt - tt[0]) / max(tt[-1] - tt[0], 1e-9)
-        clearance = float((z - z_line).max()) if len(z) else math.nan
+        clearance = float(_max(z - z_line)) if len(z) else math.nan
         turn = math.degrees(yaw_between(self._prev_rot, seg.end_rotation))
         # velocity over the initial-contact-to-initial-contact time when both contacts are known
         # (sharper than the mid-stance instants), else over the stride duration

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from numpy.linalg import _umath_linalg
 
 from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2
 from shimmerlive.records import FloatArray
@@ -52,6 +53,8 @@ __all__ = [
 ]
 
 G = STANDARD_GRAVITY_MPS2
+#: the gufunc behind np.linalg.solve (see :func:`_solve`)
+_gesv = _umath_linalg.solve
 _I3 = np.eye(3)
 _I15 = np.eye(15)
 
@@ -226,7 +229,7 @@ def _quat_from_rotvec(r: FloatArray) -> tuple[float, float, float, float]:
 
 def _normalise(q: tuple[float, ...]) -> tuple[float, float, float, float]:
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    w, x, y, z = (c / n for c in q)
+    w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
     if w < 0:
         return (-w, -x, -y, -z)
     return (w, x, y, z)
@@ -614,7 +617,7 @@ class Ins:
         rhs = np.empty((m, 16))
         rhs[:, :15] = PHt.T
         rhs[:, 15] = y
-        sol = np.linalg.solve(Smat, rhs)
+        sol = _solve(Smat, rhs)
         K = sol[:, :15].T
         dx = K @ y
         lam = H.T @ sol[:, 15]
@@ -696,6 +699,17 @@ class _Transition:
     S_n: FloatArray  # (3, 3)
     FGdt: FloatArray  # (n, 3, 3) dt_k [f_k]× G_k
     A: FloatArray  # (n+1, 3) accelerometer-noise sums
+
+
+def _solve(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``np.linalg.solve(a, b)`` for float64 matrices: its own LAPACK call (the same values)
+    without its Python wrapper, which cost 13 of its 21 µs per update inside the engine. A
+    result that is not finite (``a`` singular, which ``S = H P Hᵀ + R`` with ``R > 0`` is not)
+    is solved again by ``np.linalg.solve``, which raises as it always did."""
+    out: FloatArray = _gesv(a, b, signature="dd->d")
+    if math.isfinite(float(np.add.reduce(out, axis=None))):
+        return out
+    return np.asarray(np.linalg.solve(a, b), dtype=float)
 
 
 def _cum0(x: FloatArray) -> FloatArray:

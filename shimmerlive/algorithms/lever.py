@@ -25,9 +25,11 @@ from __future__ import annotations
 from bisect import bisect_left
 from collections import deque
 from itertools import accumulate
+from operator import itemgetter
 
 import numpy as np
 
+from shimmerlive.algorithms.common import einsum
 from shimmerlive.algorithms.ins import SegmentResult
 from shimmerlive.records import FloatArray
 
@@ -39,6 +41,8 @@ WEIGHT_CAP = 3.0
 OUTLIER_M = 0.04
 #: a stance's own estimate outside [0, MAX_LEVER_M] is left out (m)
 MAX_LEVER_M = 0.3
+
+_first = itemgetter(0)
 
 
 class LeverArmEstimate:
@@ -85,11 +89,11 @@ class LeverArmEstimate:
         # α × u + ω × (ω × u) = α [u]× + ω (ω·u) − u |ω|²
         au = alpha @ np.array([[0.0, -uz, uy], [uz, 0.0, -ux], [-uy, ux, 0.0]])
         au += wk * (wk @ u)[:, None]
-        au -= u * np.einsum("ij,ij->i", wk, wk)[:, None]
+        au -= u * einsum("ij,ij->i", wk, wk)[:, None]
         b = acc[lo:hi] - ba - self.g * up  # acceleration, sensor axes
         n = len(au)
-        s = float(np.einsum("ij,ij->", au, b)) / n
-        q = float(np.einsum("ij,ij->", au, au)) / n
+        s = float(einsum("ij,ij->", au, b)) / n
+        q = float(einsum("ij,ij->", au, au)) / n
         if q > 0 and 0.0 <= s / q <= MAX_LEVER_M:
             self._lines.append((s / q, q))
             self.value = self._pooled()
@@ -102,14 +106,16 @@ class LeverArmEstimate:
         :data:`OUTLIER_M` from the weighted median."""
         # in plain Python: at most a few tens of numbers, for which numpy's calls cost more
         # than the arithmetic
-        ws = sorted(q for _, q in self._lines)
+        # (list comprehensions rather than generators, an itemgetter rather than a lambda: the
+        # same numbers in the same order, a third less time)
+        ws = sorted([q for _, q in self._lines])
         m = len(ws)
         cap = WEIGHT_CAP * (ws[m // 2] if m % 2 else 0.5 * (ws[m // 2 - 1] + ws[m // 2]))
-        pairs = [(v, min(q, cap)) for v, q in self._lines]
+        pairs = [(v, cap if cap < q else q) for v, q in self._lines]  # min(q, cap)
         pairs.append((self.prior_m, self.prior_weight))
-        ordered = sorted(pairs, key=lambda p: p[0])
-        cum = list(accumulate(q for _, q in ordered))
+        ordered = sorted(pairs, key=_first)
+        cum = list(accumulate([q for _, q in ordered]))
         median = ordered[bisect_left(cum, 0.5 * cum[-1])][0]
         kept = [p for p in pairs[:-1] if abs(p[0] - median) <= OUTLIER_M]
         kept.append(pairs[-1])  # the prior always counts
-        return sum(v * q for v, q in kept) / sum(q for _, q in kept)
+        return sum([v * q for v, q in kept]) / sum([q for _, q in kept])

@@ -26,7 +26,7 @@ from typing import Literal
 
 import numpy as np
 
-from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, GrowableArrays
+from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, GrowableArrays, einsum
 from shimmerlive.records import FloatArray
 
 __all__ = ["Instant", "SegmenterEvent", "ShoeParams", "StanceClosed", "StanceSegmenter", "shoe"]
@@ -72,15 +72,15 @@ def shoe(
     # are dropped)
     n = len(acc)
     rows = np.empty((5, n))
-    np.einsum("ij,ij->i", acc, acc, out=rows[0])
+    einsum("ij,ij->i", acc, acc, out=rows[0])
     rows[1:4] = acc.T
-    np.einsum("ij,ij->i", gyro_rps, gyro_rps, out=rows[4])
+    einsum("ij,ij->i", gyro_rps, gyro_rps, out=rows[4])
     sums = np.correlate(rows.ravel(), k, "valid")  # 5 n − w + 1 values; row i at i n
     m_out = n - w + 1
     s2, ww = sums[:m_out], sums[4 * n :]
     m = sums[n : 4 * n].reshape(3, n)[:, :m_out].T.copy()  # window means of a, (n − 2h, 3)
     g = p.gravity_mps2
-    acc_term = np.maximum(s2 - 2.0 * g * np.sqrt(np.einsum("ij,ij->i", m, m)) + g * g, 0.0)
+    acc_term = np.maximum(s2 - 2.0 * g * np.sqrt(einsum("ij,ij->i", m, m)) + g * g, 0.0)
     out: FloatArray = acc_term / p.accel_sigma_mps2**2 + ww / math.radians(p.gyro_sigma_dps) ** 2
     return out, ww
 
@@ -244,7 +244,7 @@ class StanceSegmenter:
     def _stance_min(self, k: int) -> float:
         """Lowest statistic of the current stance up to sample ``k``."""
         a = max(self.s, self.base) - self.base
-        return float(self._T[a : k - self.base + 1].min())
+        return float(np.minimum.reduce(self._T[a : k - self.base + 1]))
 
     def _instant(self, kind: InstantKind, m: int, start: int, stop: int, *, forced: bool = False):
         u = min(m + self.hw, stop - 1) if not forced else m + self.hw

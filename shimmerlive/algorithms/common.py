@@ -12,6 +12,7 @@ from collections.abc import Iterable, Mapping, MutableMapping
 from typing import Any, TypeVar
 
 import numpy as np
+from numpy._core import multiarray as _multiarray
 
 from shimmerlive.errors import ConfigError
 from shimmerlive.records import FloatArray
@@ -19,9 +20,11 @@ from shimmerlive.records import FloatArray
 __all__ = [
     "STANDARD_GRAVITY_MPS2",
     "GrowableArrays",
+    "correlate",
     "drop_rows",
     "einsum",
     "grow_rows",
+    "interp",
     "parse_settings",
 ]
 
@@ -30,13 +33,12 @@ STANDARD_GRAVITY_MPS2 = 9.80665
 
 MIN_ROWS = 1024
 
-try:
-    # np.einsum without its Python wrapper (which only passes the operands on when not asked
-    # to optimise): the same values, 0.8 of its 1.7 µs less per call on the ~60 samples of a
-    # block
-    from numpy._core.multiarray import c_einsum as einsum
-except ImportError:  # pragma: no cover - another numpy layout
-    einsum = np.einsum
+# np.einsum, np.correlate and np.interp without their Python wrappers (which, for the calls
+# made here, pass the same arguments on to these): the same values, less time per call on the
+# few samples of a block or a stride (np.einsum: 0.8 of its 1.7 µs)
+einsum: Any = getattr(_multiarray, "c_einsum", np.einsum)
+correlate: Any = getattr(_multiarray, "correlate2", np.correlate)
+interp: Any = getattr(_multiarray, "interp", np.interp)
 
 
 def grow_rows(arrays: MutableMapping[str, FloatArray], live: int, need: int) -> int:
@@ -75,6 +77,7 @@ class GrowableArrays:
             name: np.empty((MIN_ROWS, *shape)) for name, shape in shapes.items()
         }
         self.__dict__.update(self._arrays)  # plain attributes: no lookup hook on the hot path
+        self._cap = MIN_ROWS  # rows of every array
 
     def __getattr__(self, name: str) -> FloatArray:  # only for names not set (typing aid)
         raise AttributeError(name)
@@ -82,9 +85,8 @@ class GrowableArrays:
     def extend(self, m: int) -> tuple[int, int]:
         """Room for ``m`` more samples; returns their rows ``(r0, r1)`` (to be written)."""
         live = self.n - self.base
-        cap = len(next(iter(self._arrays.values())))
-        if live + m > cap:
-            grow_rows(self._arrays, live, live + m)
+        if live + m > self._cap:
+            self._cap = grow_rows(self._arrays, live, live + m)
             self.__dict__.update(self._arrays)
         self.n += m
         return live, live + m
@@ -93,9 +95,15 @@ class GrowableArrays:
         """Append the same number of samples to the named arrays (the others keep garbage rows
         until written)."""
         m = len(next(iter(values.values())))
-        r0, r1 = self.extend(m)
+        r0 = self.n - self.base
+        r1 = r0 + m
+        if r1 > self._cap:
+            self._cap = grow_rows(self._arrays, r0, r1)
+            self.__dict__.update(self._arrays)
+        self.n += m
+        arrays = self._arrays
         for name, v in values.items():
-            self._arrays[name][r0:r1] = v
+            arrays[name][r0:r1] = v
 
     def trim(self, keep_from: int, min_cut: int) -> None:
         """Drop the samples before ``keep_from`` when that frees more than ``min_cut`` rows

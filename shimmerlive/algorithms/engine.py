@@ -338,8 +338,10 @@ class DefaultEngine:
                 acc = ln  # nothing clips (the common case, checked cheaply)
                 acc_finite = True  # within ±clip: no NaN, no infinity
             else:
-                clipped = np.asarray((np.abs(ln) >= clip).any(axis=1))
-                acc = np.where(clipped[:, None], wr, ln) if clipped.any() else ln
+                # (a sample reached ±clip, unless the extremes were NaN: then none may be
+                # clipped, and the result is a copy of ln)
+                clipped = np.logical_or.reduce(np.abs(ln) >= clip, axis=1)
+                acc = np.where(clipped[:, None], wr, ln)
         elif ln is not None:
             acc = ln
         else:

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from shimmerlive.algorithms.common import interp
 from shimmerlive.algorithms.ins import quat_to_matrix, same_rotation_path
 from shimmerlive.records import FloatArray, Stride
 
@@ -109,7 +110,7 @@ def _pitch_at(
     j = _bracket(t, at)
     if j < 0:
         return math.nan
-    return float(np.interp(at, t[j : j + 2], pitch_deg(rot[j : j + 2], flat, heading_rad)))
+    return float(interp(at, t[j : j + 2], pitch_deg(rot[j : j + 2], flat, heading_rad), None, None))
 
 
 def stride_shape(
@@ -148,7 +149,7 @@ def stride_shape(
     if length > 1e-3:
         normal = np.array([-chord[1], chord[0]]) / length
         d = (p - p[0]) @ normal
-        lateral = float(d[int(np.argmax(np.abs(d)))])
+        lateral = float(d[int(np.abs(d).argmax())])
     return StrideShape(ic, tc, lateral)
 
 

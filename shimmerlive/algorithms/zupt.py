@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import functools
 import math
+from bisect import bisect_left
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
-from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, GrowableArrays, einsum
+from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, GrowableArrays, correlate, einsum
 from shimmerlive.records import FloatArray
 
 __all__ = ["Instant", "SegmenterEvent", "ShoeParams", "StanceClosed", "StanceSegmenter", "shoe"]
@@ -75,7 +76,7 @@ def shoe(
     einsum("ij,ij->i", acc, acc, out=rows[0])
     rows[1:4] = acc.T
     einsum("ij,ij->i", gyro_rps, gyro_rps, out=rows[4])
-    sums = np.correlate(rows.ravel(), k, "valid")  # 5 n − w + 1 values; row i at i n
+    sums = correlate(rows.ravel(), k, "valid")  # 5 n − w + 1 values; row i at i n
     m_out = n - w + 1
     s2, ww = sums[:m_out], sums[4 * n :]
     m = sums[n : 4 * n].reshape(3, n)[:, :m_out].T.copy()  # window means of a, (n − 2h, 3)
@@ -337,16 +338,17 @@ class StanceSegmenter:
         # rule coming due. Every skipped sample would have left the state as it was.
         stat = T
         exit_level = thr if self.p.exit_ratio > 0 else self.hysteresis * thr
-        exits = ((stat > exit_level).nonzero()[0] + k0).tolist()
-        entries = ((stat < thr).nonzero()[0] + k0).tolist()
+        # candidate samples as offsets from k0, found by bisection from the last one taken
+        exits = (stat > exit_level).nonzero()[0].tolist()
+        entries = (stat < thr).nonzero()[0].tolist()
         n_exits, n_entries = len(exits), len(entries)
         ix = ie = 0
         k = k0
         while k < end:
+            r = k - k0
             if self.in_stance:
-                while ix < n_exits and exits[ix] < k:
-                    ix += 1
-                nxt = exits[ix] if ix < n_exits else end
+                ix = bisect_left(exits, r, ix)
+                nxt = exits[ix] + k0 if ix < n_exits else end
                 if not self.long_mode:
                     nxt = min(nxt, self.s + self.n_long - 1)
                 else:
@@ -354,16 +356,14 @@ class StanceSegmenter:
                 if not self.baseline_sent:
                     nxt = min(nxt, self.s + self.n_baseline - 1)
             else:
-                while ie < n_entries and entries[ie] < k:
-                    ie += 1
-                nxt = entries[ie] if ie < n_entries else end
+                ie = bisect_left(entries, r, ie)
+                nxt = entries[ie] + k0 if ie < n_entries else end
                 if self.pending:
                     nxt = min(nxt, self.e + self.n_min_swing)
             k = max(nxt, k)
             if k >= end:
                 break
-            i = k - self.base
-            self._step(k, float(self._T[i]), float(self._thr[i]), out)
+            self._step(k, float(stat[k - k0]), float(thr[k - k0]), out)
             k += 1
         self.k = end
         self._lim = end

@@ -727,9 +727,9 @@ class DefaultEngine:
         dev = self.info.device
         i0 = first - a
         t = seg.t_s[i0::k].tolist()
-        q = seg.quat_wxyz[i0::k].tolist()
-        p = seg.position_m[i0::k].tolist()
-        out.poses.extend(map(Pose, repeat(dev, len(t)), t, map(tuple, q), map(tuple, p)))
+        q = zip(*seg.quat_wxyz[i0::k].T.tolist(), strict=True)  # tuples of floats, by row
+        p = zip(*seg.position_m[i0::k].T.tolist(), strict=True)
+        out.poses.extend(map(Pose, repeat(dev, len(t)), t, q, p))
 
     def _stride(self, seg: SegmentResult, m: int, ev: Instant, out: EngineOutput) -> None:
         dev = self.info.device

@@ -221,7 +221,7 @@ class StanceSegmenter:
     def _argmin(self, seq: FloatArray, a: int, b: int) -> int:
         a = max(a, self.base)
         b = min(max(b, a + 1), self._lim)
-        return a + int(np.argmin(seq[a - self.base : b - self.base]))
+        return a + int(seq[a - self.base : b - self.base].argmin())
 
     def _midstance(self, a: int, b: int) -> int:
         """Mid-stance of the stance ``[a, b)``: the middle of the contiguous stretch around the
@@ -232,8 +232,8 @@ class StanceSegmenter:
         a = max(a, lo)
         b = min(max(b, a + 1), hi)
         rms = np.sqrt(self._E[lo - self.base : hi - self.base])
-        j = (a - lo) + int(np.argmin(rms[a - lo : b - lo]))
-        ok = rms <= rms[j] + self.tol_rps
+        j = (a - lo) + int(rms[a - lo : b - lo].argmin())
+        ok = (rms <= rms[j] + self.tol_rps).tolist()
         i0 = j
         while i0 > 0 and ok[i0 - 1]:
             i0 -= 1

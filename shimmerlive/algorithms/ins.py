@@ -705,7 +705,8 @@ def _solve(a: FloatArray, b: FloatArray) -> FloatArray:
     """``np.linalg.solve(a, b)`` for float64 matrices: its own LAPACK call (the same values)
     without its Python wrapper, which cost 13 of its 21 µs per update inside the engine. A
     result that is not finite (``a`` singular, which ``S = H P Hᵀ + R`` with ``R > 0`` is not)
-    is solved again by ``np.linalg.solve``, which raises as it always did."""
+    is solved again by ``np.linalg.solve``, which raises LinAlgError as before; numpy's
+    RuntimeWarning about the invalid value of the first call comes before it."""
     out: FloatArray = _gesv(a, b, signature="dd->d")
     if math.isfinite(float(np.add.reduce(out, axis=None))):
         return out

@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import functools
 import math
+from bisect import bisect_left
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
-from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, GrowableArrays
+from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2, GrowableArrays, correlate, einsum
 from shimmerlive.records import FloatArray
 
 __all__ = ["Instant", "SegmenterEvent", "ShoeParams", "StanceClosed", "StanceSegmenter", "shoe"]
@@ -72,15 +73,15 @@ def shoe(
     # are dropped)
     n = len(acc)
     rows = np.empty((5, n))
-    np.einsum("ij,ij->i", acc, acc, out=rows[0])
+    einsum("ij,ij->i", acc, acc, out=rows[0])
     rows[1:4] = acc.T
-    np.einsum("ij,ij->i", gyro_rps, gyro_rps, out=rows[4])
-    sums = np.correlate(rows.ravel(), k, "valid")  # 5 n − w + 1 values; row i at i n
+    einsum("ij,ij->i", gyro_rps, gyro_rps, out=rows[4])
+    sums = correlate(rows.ravel(), k, "valid")  # 5 n − w + 1 values; row i at i n
     m_out = n - w + 1
     s2, ww = sums[:m_out], sums[4 * n :]
     m = sums[n : 4 * n].reshape(3, n)[:, :m_out].T.copy()  # window means of a, (n − 2h, 3)
     g = p.gravity_mps2
-    acc_term = np.maximum(s2 - 2.0 * g * np.sqrt(np.einsum("ij,ij->i", m, m)) + g * g, 0.0)
+    acc_term = np.maximum(s2 - 2.0 * g * np.sqrt(einsum("ij,ij->i", m, m)) + g * g, 0.0)
     out: FloatArray = acc_term / p.accel_sigma_mps2**2 + ww / math.radians(p.gyro_sigma_dps) ** 2
     return out, ww
 
@@ -222,7 +223,7 @@ class StanceSegmenter:
     def _argmin(self, seq: FloatArray, a: int, b: int) -> int:
         a = max(a, self.base)
         b = min(max(b, a + 1), self._lim)
-        return a + int(np.argmin(seq[a - self.base : b - self.base]))
+        return a + int(seq[a - self.base : b - self.base].argmin())
 
     def _midstance(self, a: int, b: int) -> int:
         """Mid-stance of the stance ``[a, b)``: the middle of the contiguous stretch around the
@@ -233,8 +234,8 @@ class StanceSegmenter:
         a = max(a, lo)
         b = min(max(b, a + 1), hi)
         rms = np.sqrt(self._E[lo - self.base : hi - self.base])
-        j = (a - lo) + int(np.argmin(rms[a - lo : b - lo]))
-        ok = rms <= rms[j] + self.tol_rps
+        j = (a - lo) + int(rms[a - lo : b - lo].argmin())
+        ok = (rms <= rms[j] + self.tol_rps).tolist()
         i0 = j
         while i0 > 0 and ok[i0 - 1]:
             i0 -= 1
@@ -246,7 +247,7 @@ class StanceSegmenter:
     def _stance_min(self, k: int) -> float:
         """Lowest statistic of the current stance up to sample ``k``."""
         a = max(self.s, self.base) - self.base
-        return float(self._T[a : k - self.base + 1].min())
+        return float(np.minimum.reduce(self._T[a : k - self.base + 1]))
 
     def _instant(self, kind: InstantKind, m: int, start: int, stop: int, *, forced: bool = False):
         u = min(m + self.hw, stop - 1) if not forced else m + self.hw
@@ -339,16 +340,17 @@ class StanceSegmenter:
         # rule coming due. Every skipped sample would have left the state as it was.
         stat = T
         exit_level = thr if self.p.exit_ratio > 0 else self.hysteresis * thr
-        exits = ((stat > exit_level).nonzero()[0] + k0).tolist()
-        entries = ((stat < thr).nonzero()[0] + k0).tolist()
+        # candidate samples as offsets from k0, found by bisection from the last one taken
+        exits = (stat > exit_level).nonzero()[0].tolist()
+        entries = (stat < thr).nonzero()[0].tolist()
         n_exits, n_entries = len(exits), len(entries)
         ix = ie = 0
         k = k0
         while k < end:
+            r = k - k0
             if self.in_stance:
-                while ix < n_exits and exits[ix] < k:
-                    ix += 1
-                nxt = exits[ix] if ix < n_exits else end
+                ix = bisect_left(exits, r, ix)
+                nxt = exits[ix] + k0 if ix < n_exits else end
                 if not self.long_mode:
                     nxt = min(nxt, self.s + self.n_long - 1)
                 else:
@@ -356,16 +358,14 @@ class StanceSegmenter:
                 if not self.baseline_sent:
                     nxt = min(nxt, self.s + self.n_baseline - 1)
             else:
-                while ie < n_entries and entries[ie] < k:
-                    ie += 1
-                nxt = entries[ie] if ie < n_entries else end
+                ie = bisect_left(entries, r, ie)
+                nxt = entries[ie] + k0 if ie < n_entries else end
                 if self.pending:
                     nxt = min(nxt, self.e + self.n_min_swing)
             k = max(nxt, k)
             if k >= end:
                 break
-            i = k - self.base
-            self._step(k, float(self._T[i]), float(self._thr[i]), out)
+            self._step(k, float(stat[k - k0]), float(thr[k - k0]), out)
             k += 1
         self.k = end
         self._lim = end

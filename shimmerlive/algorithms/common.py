@@ -12,7 +12,6 @@ from collections.abc import Iterable, Mapping, MutableMapping
 from typing import Any, TypeVar
 
 import numpy as np
-from numpy._core import multiarray as _multiarray
 
 from shimmerlive.errors import ConfigError
 from shimmerlive.records import FloatArray
@@ -33,6 +32,11 @@ STANDARD_GRAVITY_MPS2 = 9.80665
 
 MIN_ROWS = 1024
 
+_multiarray: Any
+try:  # numpy's compiled functions behind its Python wrappers
+    from numpy._core import multiarray as _multiarray
+except ImportError:  # a numpy that moved them: the public functions below
+    _multiarray = None
 # np.einsum, np.correlate and np.interp without their Python wrappers (which, for the calls
 # made here, pass the same arguments on to these): the same values, less time per call on the
 # few samples of a block or a stride (np.einsum: 0.8 of its 1.7 µs)

@@ -32,10 +32,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from numpy.linalg import _umath_linalg
 
 from shimmerlive.algorithms.common import STANDARD_GRAVITY_MPS2
 from shimmerlive.records import FloatArray
@@ -53,8 +53,13 @@ __all__ = [
 ]
 
 G = STANDARD_GRAVITY_MPS2
-#: the gufunc behind np.linalg.solve (see :func:`_solve`)
-_gesv = _umath_linalg.solve
+_gesv: Any
+try:  # the gufunc behind np.linalg.solve, without its Python wrapper (see _solve)
+    from numpy.linalg import _umath_linalg
+
+    _gesv = _umath_linalg.solve
+except (ImportError, AttributeError):  # a numpy without it: the public function
+    _gesv = None
 _I3 = np.eye(3)
 _I15 = np.eye(15)
 
@@ -758,6 +763,8 @@ def _solve(a: FloatArray, b: FloatArray) -> FloatArray:
     result that is not finite (``a`` singular, which ``S = H P Hᵀ + R`` with ``R > 0`` is not)
     is solved again by ``np.linalg.solve``, which raises LinAlgError as before; numpy's
     RuntimeWarning about the invalid value of the first call comes before it."""
+    if _gesv is None:
+        return np.asarray(np.linalg.solve(a, b), dtype=float)
     out: FloatArray = _gesv(a, b, signature="dd->d")
     if math.isfinite(float(np.add.reduce(out, axis=None))):
         return out

@@ -221,3 +221,38 @@ def test_a_file_written_whole_or_not_at_all_leaves_no_part_when_its_flush_fails(
     with pytest.raises(OutputError, match="No space left on device"):
         write_walks_csv(out, [])
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(("how", "code"), [("interrupted", 130), ("terminated", 143)])
+def test_a_signal_while_an_input_is_read_says_what_was_and_was_not_analysed(
+    tmp_path, monkeypatch, capsys, how, code
+):
+    """Ctrl-C while `process` read a large CSV said only "interrupted; files closed" (a SIGTERM
+    ended it without a word), and the inputs never started were not named."""
+    import os
+    import signal
+
+    from shimmerlive.sources import detect
+    from tests.paths import SAMPLE_RECORDING
+
+    real = detect.open_source
+    calls = []
+
+    def open_source(path, options):
+        calls.append(path)
+        if len(calls) == 2:  # the second input: the signal arrives while it is read
+            if how == "interrupted":
+                raise KeyboardInterrupt
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(path, options)
+
+    monkeypatch.setattr(detect, "open_source", open_source)
+    a, b, c = (tmp_path / f"{k}.mcap" for k in "abc")
+    for p in (a, b, c):
+        p.write_bytes(SAMPLE_RECORDING.read_bytes())
+    out = str(tmp_path / "{name}.json")
+    assert main(["process", str(a), str(b), str(c), "--report", out, "--quiet"]) == code
+    err = capsys.readouterr().err
+    assert f"{how} while reading {b}: it was not analysed" in err
+    assert f"analysed and written: {a}" in err and f"not started: {c}" in err
+    assert (tmp_path / "a.json").exists() and not (tmp_path / "b.json").exists()

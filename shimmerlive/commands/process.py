@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -112,8 +114,14 @@ def run(args: argparse.Namespace) -> int:
         if not os.path.exists(path):
             raise InputError(f"{path}: no such file")
     code = 0
+    done: list[str] = []
     for path in args.files:
-        source = open_source(path, options)
+        try:
+            with _signals_interrupt():
+                source = open_source(path, options)
+        except _Interrupted as exc:
+            _say_what_was_left(path, done, args.files, exc.signal_name)
+            return exc.exit_code
         for warning in analysis_warnings(source):
             print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
         if not args.quiet and several:
@@ -140,9 +148,55 @@ def run(args: argparse.Namespace) -> int:
         for warning in getattr(source, "late_warnings", []):
             print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
         code = code or end.exit_code
+        done.append(path)
         if end.stopped_by in ("interrupt", "sigterm"):
             break
     return code
+
+
+class _Interrupted(Exception):
+    """Ctrl-C or SIGTERM while an input was read, before its run started."""
+
+    def __init__(self, signal_name: str, exit_code: int) -> None:
+        super().__init__(signal_name)
+        self.signal_name = signal_name
+        self.exit_code = exit_code
+
+
+@contextlib.contextmanager
+def _signals_interrupt() -> Iterator[None]:
+    """While an input is read (a large CSV takes seconds), Ctrl-C and SIGTERM end the command
+    with a line saying what was and was not analysed (it said only "interrupted; files closed",
+    and a SIGTERM ended it without a word)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_term(signum: int, frame: object) -> None:
+        raise _Interrupted("terminated", 143)
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise _Interrupted("interrupted", 130) from None
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _say_what_was_left(path: str, done: list[str], inputs: list[str], how: str) -> None:
+    import sys
+
+    rest = inputs[inputs.index(path) + 1 :]
+    parts = [f"{how} while reading {path}: it was not analysed and none of its outputs written"]
+    if done:
+        parts.append(f"analysed and written: {', '.join(done)}")
+    if rest:
+        parts.append(f"not started: {', '.join(rest)}")
+    print(f"shimmerlive: {'; '.join(parts)}", file=sys.stderr)  # noqa: T201
 
 
 def _progress_tick(progress: Any) -> Any:

@@ -256,3 +256,15 @@ def test_a_signal_while_an_input_is_read_says_what_was_and_was_not_analysed(
     assert f"{how} while reading {b}: it was not analysed" in err
     assert f"analysed and written: {a}" in err and f"not started: {c}" in err
     assert (tmp_path / "a.json").exists() and not (tmp_path / "b.json").exists()
+
+
+def test_a_placement_that_overrides_the_recorded_one_is_warned_about(tmp_path, capsys):
+    """`process rec.mcap --placement foot` silently analysed an ankle recording as a foot
+    (strides 1.24 -> 1.16 m)."""
+    from tests.paths import SAMPLE_RECORDING
+
+    assert main(["process", str(SAMPLE_RECORDING), "--placement", "foot", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "--placement foot overrides the placement the file records for right (ankle)" in err
+    assert main(["process", str(SAMPLE_RECORDING), "--placement", "ankle", "--quiet"]) == 0
+    assert "overrides" not in capsys.readouterr().err

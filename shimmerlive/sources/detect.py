@@ -170,6 +170,14 @@ def open_source(path: str, options: InputOptions | None = None) -> Source:
         placement = opts.placement.strip().lower()
         if placement not in ("ankle", "foot"):
             raise UsageError(f"--placement {opts.placement!r}: use ankle or foot")
+        for d in source.devices:
+            recorded = d.placement.strip().lower()
+            if recorded in ("ankle", "foot") and recorded != placement:
+                # strides change with it (the demo's ankle recording read as foot: 5 % short)
+                source.warnings.append(
+                    f"{path}: --placement {placement} overrides the placement the file records "
+                    f"for {d.device} ({recorded})"
+                )
         source.devices = [dataclasses.replace(d, placement=placement) for d in source.devices]
     if opts.resample_hz is not None:
         from shimmerlive.sources.resample import ResampledSource

@@ -268,3 +268,23 @@ def test_a_placement_that_overrides_the_recorded_one_is_warned_about(tmp_path, c
     assert "--placement foot overrides the placement the file records for right (ankle)" in err
     assert main(["process", str(SAMPLE_RECORDING), "--placement", "ankle", "--quiet"]) == 0
     assert "overrides" not in capsys.readouterr().err
+
+
+def test_the_analysis_own_outputs_given_as_inputs_are_named(tmp_path, capsys):
+    """A report or truth JSON read as a generic CSV said "line 65: no numeric data rows", the
+    per-walk CSV "name them with --csv-acc"."""
+    from tests.paths import SAMPLE_RECORDING
+
+    outs = {k: tmp_path / n for k, n in (("report", "r.json"), ("csv", "s.csv"),
+                                          ("walks-csv", "w.csv"))}  # fmt: skip
+    args = [a for k, p in outs.items() for a in (f"--{k}", str(p))]
+    assert main(["process", str(SAMPLE_RECORDING), *args, "--quiet"]) == 0
+    capsys.readouterr()
+    for path, words in (
+        (outs["report"], "is a JSON file (a report or a simulation's truth?), not sensor data"),
+        (outs["csv"], "is the stride CSV (--csv) the analysis wrote, an output"),
+        (outs["walks-csv"], "is the per-walk CSV (--walks-csv) the analysis wrote, an output"),
+    ):
+        assert main(["process", str(path)]) == 3
+        err = capsys.readouterr().err
+        assert words in err and len(err.strip().splitlines()) == 1

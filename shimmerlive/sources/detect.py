@@ -90,6 +90,7 @@ def detect_format(path: str) -> str:
         from shimmerlive.sources.consensys import looks_like_consensys
 
         text = head.decode("utf-8", errors="replace").lstrip("\ufeff")
+        _refuse_own_outputs(path, text)
         return "consensys" if looks_like_consensys(text) else "csv"
     from shimmerlive.sources.sdlog import header_problem
 
@@ -100,6 +101,32 @@ def detect_format(path: str) -> str:
         f"{path}: unknown format (binary, not an MCAP recording; as a Shimmer3 SD log: "
         f"{problem}); pass --input-format if you know what it is"
     )
+
+
+#: the first columns of the analysis' own CSV outputs (stride CSV, per-walk CSV)
+_OWN_CSV_HEADS = {
+    "device,walk,label,index,start_s": "the stride CSV (--csv)",
+    "device,walk,label,start_s,end_s,verdict": "the per-walk CSV (--walks-csv)",
+}
+
+
+def _refuse_own_outputs(path: str, text: str) -> None:
+    """A report, a truth file or a CSV the analysis wrote is an output, not sensor data (it
+    was read as a generic CSV: "line 65: no numeric data rows", "name them with --csv-acc")."""
+    first = text.lstrip()[:1]
+    if first in ("{", "["):
+        raise InputError(
+            f"{path}: is a JSON file (a report or a simulation's truth?), not sensor data; "
+            "process reads .mcap recordings, CSV files of samples and Shimmer3 SD logs"
+        )
+    line = text.splitlines()[0].strip() if text.strip() else ""
+    for head, what in _OWN_CSV_HEADS.items():
+        if line.startswith(head):
+            raise InputError(
+                f"{path}: is {what} the analysis wrote, an output, not sensor data; give the "
+                "recording or the samples it came from (`shimmerlive export` writes a CSV of "
+                "samples)"
+            )
 
 
 def open_source(path: str, options: InputOptions | None = None) -> Source:

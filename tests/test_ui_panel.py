@@ -283,7 +283,9 @@ def test_start_without_a_unit_says_why_and_a_screenshot_does_not_wait_forever(
         screenshot_after_s=60.0,
     )  # fmt: skip
     assert run.exit_code == 2 and png.stat().st_size > 10_000
-    assert "cannot start: choose a port or a simulated unit" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "cannot start: choose a port or a simulated unit" in err
+    assert f"wrote {png}" in err  # the picture's path (it was written without a word)
 
 
 @pytest.mark.parametrize(

@@ -137,7 +137,10 @@ def run_panel(
     def grab() -> None:
         if shot is not None and not taken:
             taken.append(True)
-            panel.grab().save(shot)
+            if panel.grab().save(shot):
+                print(f"shimmerlive: wrote {shot}", file=sys.stderr)  # noqa: T201
+            else:
+                print(f"shimmerlive: error: could not write {shot}", file=sys.stderr)  # noqa: T201
             panel.close()
 
     def autostart_now() -> None:

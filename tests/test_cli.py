@@ -433,3 +433,13 @@ def test_the_terminal_status_line_is_not_repeated_while_nothing_changes():
     term.tick(status)
     lines = out.getvalue().splitlines()
     assert len(lines) == 2 and "100 samples" in lines[0] and "151 samples" in lines[1]
+
+
+def test_verbose_is_accepted_after_the_command_too():
+    """`process FILE -v` was refused ("unrecognized arguments: -v")."""
+    from shimmerlive.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["process", "x.csv", "-v"]).verbose == 1
+    assert parser.parse_args(["-vv", "process", "x.csv"]).verbose == 2
+    assert parser.parse_args(["view", "x.rrd"]).verbose == 0

@@ -358,3 +358,23 @@ def test_the_scenario_s_labels_are_shown_as_they_come_into_force(panel, qtbot):
     qtbot.waitUntil(lambda: _sensor_time(panel) > 12.0, timeout=20_000)  # the walk began at ~10 s
     qtbot.waitUntil(lambda: "demo walk 100 ppm" in panel.labels.in_force.text(), timeout=5_000)
     panel.controller.shutdown()
+
+
+def test_the_panel_command_writes_the_report_and_csv_files_asked_for(qapp, tmp_path, capsys):
+    """The panel had no --report, --csv or --walks-csv: its walk rows were only on screen."""
+    from shimmerlive.cli import main
+
+    out = {k: tmp_path / n for k, n in (("report", "r.json"), ("csv", "s.csv"),
+                                         ("walks-csv", "w.csv"))}  # fmt: skip
+    kept = tmp_path / "kept.csv"
+    kept.write_text("x")
+    assert main(["panel", "--simulate", "--walks-csv", str(kept)]) == 2
+    assert "exists and is kept" in capsys.readouterr().err
+    args = [a for k, p in out.items() for a in (f"--{k}", str(p))]
+    code = main(["panel", "--simulate", "demo", "--speed", "20", "--record",
+                 str(tmp_path / "a.mcap"), *args, "--screenshot", str(tmp_path / "p.png"),
+                 "--screenshot-after", "60"])  # fmt: skip
+    assert code == 0
+    assert '"walks"' in out["report"].read_text()
+    assert out["walks-csv"].read_text().splitlines()[1].startswith("right,0,demo walk 100 ppm,")
+    assert out["csv"].read_text().startswith("device,walk,label")

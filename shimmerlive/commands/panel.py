@@ -49,6 +49,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "in the panel for none",
     )
     p.add_argument("--save", metavar="FILE.rrd", help="also write a Rerun recording of each run")
+    p.add_argument("--report", metavar="FILE.json", help="write each run's report (JSON)")
+    p.add_argument("--csv", metavar="FILE.csv", help="write each run's strides (CSV)")
+    p.add_argument(
+        "--walks-csv", metavar="FILE.csv", help="write each run's walk rows and verdicts (CSV)"
+    )
     add_preset_option(p)
     p.add_argument(
         "--lsl",
@@ -109,6 +114,9 @@ def run(args: argparse.Namespace) -> int:
         speed=args.speed,
         record_path=args.record or next_free_path("session.mcap"),
         rrd_path=args.save,
+        report_path=args.report,
+        csv_path=args.csv,
+        walks_csv_path=args.walks_csv,
         preset=args.preset,
         viewer=has_display() and args.screenshot is None,
         lsl=args.lsl,
@@ -147,7 +155,11 @@ def _check_outputs(args: argparse.Namespace) -> None:
         raise UsageError(
             f"--screenshot {args.screenshot}: the picture is a PNG file: end it in .png"
         )
-    named = [p for p in (args.record, args.save, args.screenshot) if p]
+    named = [
+        p
+        for p in (args.record, args.save, args.report, args.csv, args.walks_csv, args.screenshot)
+        if p
+    ]
     for path in named:
         if os.path.exists(path) and not os.path.isdir(path):
             raise UsageError(f"{path}: exists and is kept; choose another name")

@@ -469,6 +469,7 @@ class ControlPanel(QtWidgets.QWidget):
                 rrd_path=b.rrd_path and next_free_path(b.rrd_path),
                 report_path=b.report_path and next_free_path(b.report_path),
                 csv_path=b.csv_path and next_free_path(b.csv_path),
+                walks_csv_path=b.walks_csv_path and next_free_path(b.walks_csv_path),
                 truth_path=b.truth_path and next_free_path(b.truth_path),
             )
             # the next run starts afresh: its protocol from the first step, no label, no beat

@@ -247,10 +247,13 @@ def test_replay_through_the_live_threads_gives_the_process_report(tmp_path, caps
     a, b = tmp_path / "replay.json", tmp_path / "process.json"
     code, _, err = _run(
         capsys, "replay", str(rec), "--speed", "max", "--headless", "--report", str(a),
-        "--save", str(tmp_path / "r.rrd"),
+        "--save", str(tmp_path / "r.rrd"), "--walks-csv", str(tmp_path / "rw.csv"),
     )  # fmt: skip
     assert code == 0, err
-    assert _run(capsys, "process", str(rec), "--report", str(b))[0] == 0
+    assert _run(capsys, "process", str(rec), "--report", str(b),
+                "--walks-csv", str(tmp_path / "pw.csv"))[0] == 0  # fmt: skip
+    # the walk rows as process writes them (replay had no --walks-csv)
+    assert (tmp_path / "rw.csv").read_text() == (tmp_path / "pw.csv").read_text()
     ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
     assert ra["devices"] == rb["devices"] and ra["devices"][0]["strides"]
     assert (tmp_path / "r.rrd").stat().st_size > 0

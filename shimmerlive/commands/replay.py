@@ -42,6 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--save", metavar="OUT.rrd", help="write a Rerun recording")
     p.add_argument("--report", metavar="OUT.json", help="write the report JSON at the end")
     p.add_argument("--csv", metavar="OUT.csv", help="write the per-stride table at the end")
+    p.add_argument(
+        "--walks-csv", metavar="OUT.csv", help="write the walk rows and verdicts (CSV) at the end"
+    )
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--headless", action="store_true", help="no viewer")
     p.add_argument("--quiet", action="store_true", help="do not print the per-walk table")
@@ -62,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     headless = args.headless or not has_display()
     if headless and not args.save and not args.report and not args.headless:
         print("shimmerlive: no display; replaying headless", file=sys.stderr)  # noqa: T201
-    outputs = [p for p in (args.save, args.report, args.csv) if p]
+    outputs = [p for p in (args.save, args.report, args.csv, args.walks_csv) if p]
     check_outputs(outputs, [args.file], overwrite=args.overwrite)
     source = open_source(args.file, input_options_from_args(args))
     for warning in analysis_warnings(source):
@@ -72,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
         rrd_path=args.save,
         report_path=args.report,
         csv_path=args.csv,
+        walks_csv_path=args.walks_csv,
         viewer=not headless,
         overwrite=args.overwrite,
         table=None if args.quiet else sys.stdout,

@@ -76,9 +76,15 @@ def build_parser() -> argparse.ArgumentParser:
         module.register(sub)
     for command in sub.choices.values():  # -v after the command too (`process FILE -v`)
         command.add_argument(
-            "-v", "--verbose", action="count", default=argparse.SUPPRESS, help="more log output"
-        )
+            "-v", "--verbose", dest="verbose_after", action="count", default=0,
+            help="more log output",
+        )  # fmt: skip
     return parser
+
+
+def _verbosity(args: argparse.Namespace) -> int:
+    """-v before and after the command, added up."""
+    return int(args.verbose) + int(getattr(args, "verbose_after", 0) or 0)
 
 
 class _TerminalFormatter(logging.Formatter):
@@ -147,6 +153,7 @@ def _main(argv: Sequence[str] | None) -> int:
     except KeyboardInterrupt:
         print("shimmerlive: interrupted", file=sys.stderr)  # noqa: T201
         return 130
+    args.verbose = _verbosity(args)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # the terminal's lines read as the command's own ("shimmerlive: warning: …"); with -v the
     # logger's name says which part spoke

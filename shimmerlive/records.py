@@ -309,6 +309,20 @@ class Label:
         return self.text == other.text and self.start_s == other.start_s
 
 
+def samples_are_points(info: DeviceInfo) -> bool:
+    """Whether a device's samples are points of an unfiltered signal, as a Shimmer3's are (its
+    gyro runs without its low-pass filter and its accelerometers at an output rate at or above
+    the sample rate): every source but a generic CSV, and a generic CSV whose accelerometer
+    columns have Shimmer3 names (``Accel_LN_X`` …). Another device's file may hold means over
+    each interval or filtered samples (the heel-strike model of the default preset depends on
+    it; :func:`shimmerlive.sources.csv_export.write_calibrated_csv` keeps it)."""
+    extra = info.extra
+    if extra.get("source_format") != "csv":
+        return True
+    kinds = {part.split("=", 1)[0] for part in extra.get("columns", "").split(";")}
+    return bool(kinds & {"accel_ln", "accel_wr"})
+
+
 def merge_label(labels: list[Label], label: Label) -> None:
     """Add ``label`` to ``labels`` in place; an earlier state of the same label (its open
     version) is replaced where it stood. Keeping both would leave the open one in force for

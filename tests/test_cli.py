@@ -440,9 +440,10 @@ def test_the_terminal_status_line_is_not_repeated_while_nothing_changes():
 
 def test_verbose_is_accepted_after_the_command_too():
     """`process FILE -v` was refused ("unrecognized arguments: -v")."""
-    from shimmerlive.cli import build_parser
+    from shimmerlive.cli import _verbosity, build_parser
 
     parser = build_parser()
-    assert parser.parse_args(["process", "x.csv", "-v"]).verbose == 1
-    assert parser.parse_args(["-vv", "process", "x.csv"]).verbose == 2
-    assert parser.parse_args(["view", "x.rrd"]).verbose == 0
+    assert _verbosity(parser.parse_args(["process", "x.csv", "-v"])) == 1
+    assert _verbosity(parser.parse_args(["-vv", "process", "x.csv"])) == 2
+    assert _verbosity(parser.parse_args(["-vv", "process", "x.csv", "-v"])) == 3  # added up
+    assert _verbosity(parser.parse_args(["view", "x.rrd"])) == 0

@@ -97,6 +97,15 @@ def test_gaitmap_export_resampled_two_devices(tmp_path):
     np.testing.assert_allclose(
         back["right_sensor"]["gyro"], direct["right_sensor"]["gyro"], rtol=1e-12, atol=1e-9
     )
+    # another make's accelerometer stays a generic one: exported as Accel_LN_X it read back as
+    # a Shimmer3's, and the default preset's heel-strike model came on (other strides)
+    assert out.read_text().splitlines()[0].split(",")[2:5] == ["Acc_X", "Acc_Y", "Acc_Z"]
+    from shimmerlive.records import samples_are_points
+
+    assert not any(samples_are_points(d) for d in open_source(str(out)).devices)
+    assert not any(
+        samples_are_points(d) for d in open_source(GAITMAP, InputOptions(rate_hz=204.8)).devices
+    )
 
 
 @pytest.mark.parametrize(

@@ -288,3 +288,31 @@ def test_the_analysis_own_outputs_given_as_inputs_are_named(tmp_path, capsys):
         assert main(["process", str(path)]) == 3
         err = capsys.readouterr().err
         assert words in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_sigterm_inside_the_recording_reader_is_not_taken_for_a_bad_record(
+    tmp_path, monkeypatch, capsys
+):
+    """The handler's exception, raised wherever the reader was, met its `except Exception` for
+    corrupt records: the record was skipped with a warning and the run went on to exit 0."""
+    import os
+    import signal
+
+    import shimmerlive.sources.recording as recmod
+    from tests.paths import SAMPLE_RECORDING
+
+    real = recmod._Reader.chunk
+    seen = [0]
+
+    def chunk(self, c):
+        seen[0] += 1
+        if seen[0] == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(self, c)
+
+    monkeypatch.setattr(recmod._Reader, "chunk", chunk)
+    report = tmp_path / "r.json"
+    assert main(["process", str(SAMPLE_RECORDING), "--report", str(report), "--quiet"]) == 143
+    err = capsys.readouterr().err
+    assert f"terminated while reading {SAMPLE_RECORDING}" in err and "corrupt" not in err
+    assert not report.exists()

@@ -58,6 +58,7 @@ from shimmerlive.records import (
     Stride,
     Walk,
     merge_label,
+    samples_are_points,
 )
 
 logger = logging.getLogger(__name__)
@@ -110,15 +111,10 @@ def impact_model(info: DeviceInfo, *, above_pivot: bool) -> tuple[float, float]:
     each interval or filtered samples (XSens MTw sends strapdown-integrated increments), where
     no impact falls between the samples: modelling one made the 19 IPOL subjects' left and
     right feet disagree more (docs/results.md). Above a stance pivot (the ankle) the shank's
-    errors are not the strike's: the model did not help there. ``--set impact_hidden=1``
-    turns the model on for any source (the curvature follows)."""
-    if above_pivot:
+    errors are not the strike's: the model did not help there. The setting ``impact_hidden =
+    1`` (a settings file's ``[settings]``) turns it on for any source (the curvature follows)."""
+    if above_pivot or not samples_are_points(info):
         return 0.0, 0.0
-    extra = info.extra
-    if extra.get("source_format") == "csv":
-        kinds = {part.split("=", 1)[0] for part in extra.get("columns", "").split(";")}
-        if not kinds & {"accel_ln", "accel_wr"}:
-            return 0.0, 0.0
     return 1.0, IMPACT_CURVATURE
 
 

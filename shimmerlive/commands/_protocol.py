@@ -155,12 +155,16 @@ def terminal_keys(driver: ProtocolDriver, stream: TextIO) -> Iterator[None]:
     stop = threading.Event()
 
     def read() -> None:
+        import codecs
         import select
 
+        # one byte at a time, decoded as a stream: "Rücken" read "R\ufffd\ufffdcken"
+        decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
         while not stop.is_set():
             ready, _, _ = select.select([fd], [], [], 0.2)
             if ready:
-                keys.put(os.read(fd, 1).decode(errors="replace"))
+                for ch in decoder.decode(os.read(fd, 1)):
+                    keys.put(ch)
 
     stream.write("shimmerlive: keys: n = next step, l = type a label, Ctrl-C = stop\n")
     tty.setcbreak(fd)

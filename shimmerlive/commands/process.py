@@ -154,8 +154,10 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
-class _Interrupted(Exception):
-    """Ctrl-C or SIGTERM while an input was read, before its run started."""
+class _Interrupted(BaseException):
+    """Ctrl-C or SIGTERM while an input was read, before its run started: a BaseException, as
+    KeyboardInterrupt is, so that no reader's ``except Exception`` takes it for a bad record
+    (a SIGTERM inside the MCAP reader was a "corrupt record", skipped, and the run went on)."""
 
     def __init__(self, signal_name: str, exit_code: int) -> None:
         super().__init__(signal_name)

@@ -7,8 +7,10 @@ Layout (docs/interfaces.md)::
     right,0.000000000,-1.78962631814744,…
 
 One row per sample, devices interleaved in the order the source yields them; a channel a device
-does not have is an empty cell. When the source knows the devices' placement, a last text column
-``placement`` (``ankle``/``foot``) holds it. ``time_s`` is the device time from its first
+does not have is an empty cell. The accelerometer of a device read from another make's CSV file
+is ``Acc_X``, ``Acc_Y``, ``Acc_Z``, so that the file reads back as that device's. When the
+source knows the devices' placement, a last text column ``placement`` (``ankle``/``foot``)
+holds it. ``time_s`` is the device time from its first
 sample. Numbers have 15 significant digits. The generic CSV reader reads this file back (the
 ``device`` column splits the rows per device).
 """
@@ -25,7 +27,7 @@ from typing import IO
 import numpy as np
 
 from shimmerlive.errors import InputError
-from shimmerlive.records import CHANNEL_UNITS, SampleBlock
+from shimmerlive.records import CHANNEL_UNITS, SampleBlock, samples_are_points
 from shimmerlive.sources.base import Source, SourceItem
 
 logger = logging.getLogger(__name__)
@@ -37,6 +39,8 @@ STANDARD_COLUMNS = {
     "mag": ("Mag_X", "Mag_Y", "Mag_Z"),
     "battery": ("Battery",),
 }
+#: the accelerometer's columns for a device that is not a Shimmer3 (see write_calibrated_csv)
+GENERIC_ACC = ("Acc_X", "Acc_Y", "Acc_Z")
 VALUE_FORMAT = "%.15g"
 TIME_FORMAT = "%.9f"
 
@@ -91,9 +95,14 @@ def write_calibrated_csv(
     ]
     names: list[str] = ["device", "time_s"]
     units: list[str] = ["", "s"]
+    # another device's accelerometer (a generic CSV's) keeps a generic name, so the file reads
+    # back as that device's, not as a Shimmer3's (whose samples the analysis takes as points)
+    generic = any(not samples_are_points(d) for d in source.devices)
     for c in order:
         width, unit = channels[c]
-        cols = column_names(c, width)
+        cols = (
+            GENERIC_ACC if (generic and c == "accel_ln" and width == 3) else column_names(c, width)
+        )
         names += cols
         units += [unit] * len(cols)
     # where each sensor sat (the analysis depends on it), when the source knows

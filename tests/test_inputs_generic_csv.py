@@ -717,3 +717,18 @@ def test_a_filter_s_frequency_above_the_header_is_no_rate(tmp_path):
     path = _write(tmp_path, "Low-pass cutoff frequency: 20 Hz\n" + body, "filtered.txt")
     with pytest.raises(InputError, match="--rate HZ"):
         open_source(path)
+
+
+def test_shimmer3_columns_named_with_csv_acc_keep_their_kind(tmp_path):
+    """`--csv-acc Accel_LN_X,…` on a Shimmer3 CSV recorded the columns as a generic `acc`,
+    so the file read as another make's (the heel-strike model off)."""
+    from shimmerlive.records import samples_are_points
+
+    rows = "".join(f"{k / 100:.2f},0,0,9.81,0,0,1,0,0,9.8\n" for k in range(200))
+    head = "t,Accel_LN_X,Accel_LN_Y,Accel_LN_Z,Gyro_X,Gyro_Y,Gyro_Z,acc_x,acc_y,acc_z\n"
+    path = _write(tmp_path, head + rows)
+    named = open_source(path, InputOptions(csv_acc=("Accel_LN_X", "Accel_LN_Y", "Accel_LN_Z")))
+    assert named.devices[0].extra["columns"].startswith("accel_ln=Accel_LN_X")
+    assert samples_are_points(named.devices[0])
+    other = open_source(path, InputOptions(csv_acc=("acc_x", "acc_y", "acc_z")))
+    assert not samples_are_points(other.devices[0])

@@ -1067,7 +1067,9 @@ def _device_from_columns(
         channels=tuple(channels),
         extra={
             "source_format": "csv",
-            "columns": ";".join(f"{k}=" + ",".join(c.name for c in v) for k, v in chosen.items()),
+            "columns": ";".join(
+                f"{_named_kind(k, v)}=" + ",".join(c.name for c in v) for k, v in chosen.items()
+            ),
             **({"repeated_timestamps": str(repeated)} if repeated else {}),
             **({CLIP_LEVELS_KEY: encode_levels(levels)} if levels else {}),
             PEAKS_KEY: encode_peaks(channels),
@@ -1168,6 +1170,16 @@ def _time_column(cols: Sequence[_Col]) -> tuple[_Col | None, float]:
         if scale is not None:
             return c, scale
     return None, 1.0
+
+
+def _named_kind(kind: str, cols: Sequence[_Col]) -> str:
+    """The kind a column group is recorded under: ``acc`` named with ``--csv-acc`` is the
+    Shimmer3 accelerometer its names say (``Accel_LN_X`` …) when they all say one (the
+    heel-strike model and the export look at it: records.samples_are_points)."""
+    if kind != "acc":
+        return kind
+    named = {classify(c.name)[0] for c in cols}
+    return named.pop() if len(named) == 1 and named <= {"accel_ln", "accel_wr"} else kind
 
 
 def _check_rate(what: str, rate_hz: float, hint: str = "") -> None:

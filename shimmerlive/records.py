@@ -24,6 +24,7 @@ other          (N,)      any other Shimmer3 channel by its protocol name, unit i
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field
 from typing import Any, Literal
@@ -307,6 +308,17 @@ class Label:
         """The same label, perhaps in another state: a label comes once when it opens and again
         when it closes (with ``end_s``), with the same text and start."""
         return self.text == other.text and self.start_s == other.start_s
+
+
+_PPM = re.compile(r"(\d+(?:\.\d+)?)\s*(?:ppm|steps/min)\b", re.IGNORECASE)
+
+
+def cadence_in_text(text: str) -> float | None:
+    """The target cadence a label names ("walk 70 ppm #1" → 70.0), ``None`` when it names none:
+    the target of a typed or ``--label`` label that gives none itself, for the verdict, the
+    report and the viewer alike."""
+    m = _PPM.search(text)
+    return float(m.group(1)) if m else None
 
 
 def samples_are_points(info: DeviceInfo) -> bool:

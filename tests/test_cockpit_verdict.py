@@ -276,3 +276,14 @@ def test_a_walk_too_short_to_time_gets_no_cadence_reason():
     s = summarise_walk(_walk(strides=3, ppm=91.7), _strides(3), label=label)
     assert s.verdict == "invalid" and s.reasons == ("only 3 strides (at least 10 needed)",)
     assert s.step_frequency_error_ppm == pytest.approx(-8.3)  # the row keeps its figure
+
+
+def test_a_label_that_names_its_cadence_sets_the_target():
+    """`--label "walk 70 ppm #1"` drew a 70 ppm target line in the viewer, but the verdict had
+    no target: a 100 ppm walk read valid."""
+    typed = Label("walk 70 ppm #1", 30.0, None)  # no target_ppm of its own
+    s = summarise_walk(_walk(ppm=99.7), _strides(), label=typed)
+    assert s.target_ppm == 70.0 and s.verdict == "invalid"
+    assert any("+42.4 % off the target 70 ppm" in r for r in s.reasons)
+    plain = summarise_walk(_walk(ppm=99.7), _strides(), label=Label("walk 1", 30.0, None))
+    assert plain.target_ppm is None and plain.verdict == "valid"

@@ -13,12 +13,11 @@ import numpy as np
 import pytest
 
 from shimmerlive.cli import main
-from shimmerlive.records import Stride, UnitStatus, WalkSummary
+from shimmerlive.records import Stride, UnitStatus, WalkSummary, cadence_in_text
 from shimmerlive.sinks import viewer as viewer_mod
 from shimmerlive.sinks.rerun.documents import (
     StatusRow,
     WalkRow,
-    cadence_in_text,
     status_table,
     walk_table,
 )

@@ -43,7 +43,7 @@ from typing import Any, Protocol
 from shimmerlive.algorithms.gait_params import steady_state
 from shimmerlive.errors import OutputError
 from shimmerlive.files import write_atomically
-from shimmerlive.records import Label, Stride, Verdict, Walk, WalkSummary
+from shimmerlive.records import Label, Stride, Verdict, Walk, WalkSummary, cadence_in_text
 from shimmerlive.report import THESIS_WARNING as REPORT_THESIS_WARNING
 
 __all__ = [
@@ -197,6 +197,8 @@ def summarise_walk(
     r = rules or VerdictRules()
     if label is not None:
         target_ppm = label.target_ppm if target_ppm is None else target_ppm
+        if target_ppm is None:  # a typed or --label label naming its cadence: the viewer's too
+            target_ppm = cadence_in_text(label.text)
         expected_distance_m = (
             label.expected_distance_m if expected_distance_m is None else expected_distance_m
         )

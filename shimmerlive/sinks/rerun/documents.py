@@ -3,19 +3,10 @@
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 from shimmerlive.records import SENSOR_WORDS, UnitStatus, Walk, WalkSummary
-
-_PPM = re.compile(r"(\d+(?:\.\d+)?)\s*ppm\b", re.IGNORECASE)
-
-
-def cadence_in_text(text: str) -> float | None:
-    """The target cadence a label names ("walk 70 ppm #1" → 70.0), ``None`` when it names none."""
-    m = _PPM.search(text)
-    return float(m.group(1)) if m else None
 
 
 @dataclass(frozen=True)

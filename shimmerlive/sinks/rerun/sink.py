@@ -36,6 +36,7 @@ from shimmerlive.records import (
     Stride,
     UnitStatus,
     WalkSummary,
+    cadence_in_text,
 )
 from shimmerlive.report import two_unit_lines
 from shimmerlive.sinks.base import RunContext, RunEnd, RunItem, Sink
@@ -50,7 +51,6 @@ from shimmerlive.sinks.rerun.columns import (
 from shimmerlive.sinks.rerun.documents import (
     StatusRow,
     WalkRow,
-    cadence_in_text,
     status_table,
     walk_table,
 )

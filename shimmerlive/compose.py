@@ -268,10 +268,12 @@ def build_live_run(options: RunOptions, *, application: str = "live") -> Run:
         ports = list(options.ports)
         labels = list(options.labels)
         # a unit labelled left or right is on that side (the report's `side`, as the two-unit
-        # parameters pair them)
+        # parameters pair them), by the rule a file's device names follow ("Left", "L",
+        # "left_ankle"; only "left" and "right" were, and "Left"/"Right" had no two-unit figures)
+        from shimmerlive.sources.generic_csv import side_from_name
+
         placement = {
-            label: (options.placement_of(label), label if label in ("left", "right") else "")
-            for label, _ in ports
+            label: (options.placement_of(label), side_from_name(label)) for label, _ in ports
         }
         truth: dict[str, Any] | None = None
         duration = options.duration_s

@@ -139,3 +139,17 @@ def test_the_residual_holds_over_hours_in_blocks_of_any_size():
         summary = ClockMap(fits={"u": fit}).summary("u")
         assert summary["residual_ms"] == pytest.approx(1e3 * exact, rel=0.005), size
         assert summary["drift_ppm"] == pytest.approx(30.0, abs=1.0)
+
+
+def test_a_unit_labelled_with_a_capital_is_on_its_side():
+    """Units labelled "Left"/"Right" had no two-unit figures ("needs a left and a right unit"):
+    only the exact lowercase labels gave a side."""
+    from shimmerlive.pipeline.bilateral import _side
+    from shimmerlive.records import DeviceInfo
+    from shimmerlive.sources.generic_csv import side_from_name
+
+    assert _side(DeviceInfo(device="Left")) == "left"
+    assert _side(DeviceInfo(device="x", side="right")) == "right"
+    assert [side_from_name(x) for x in ("Left", "Right", "L", "left_ankle", "dev1")] == [
+        "left", "right", "left", "left", "",
+    ]  # fmt: skip

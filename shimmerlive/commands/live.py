@@ -54,7 +54,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--overwrite", action="store_true", help="let the outputs replace existing files"
     )
-    p.add_argument("--headless", action="store_true", help="no viewer: files only")
+    p.add_argument(
+        "--headless",
+        action="store_true",
+        help="no panel, no viewer: files and the terminal only (with a display and without "
+        "it, live opens the control panel, which runs the session and stays open, showing its "
+        "results, until it is closed)",
+    )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S s of sensor time")
     p.add_argument("--label", metavar="TEXT", help="session label in force from the start")
     p.add_argument("--speed", type=float, default=1.0, help="emulated unit's speed (--simulate)")

@@ -174,7 +174,8 @@ class ClockMap:
 def _side(info: DeviceInfo) -> str:
     if info.side in ("left", "right"):
         return info.side
-    return info.device if info.device in ("left", "right") else ""
+    device = info.device.lower()  # a recording made with a unit labelled "Left"
+    return device if device in ("left", "right") else ""
 
 
 def _overlap(a: Walk, b: Walk) -> float:

@@ -285,3 +285,24 @@ def test_view_of_a_recording_says_at_once_when_the_viewer_cannot_open(
     code, err = _run(capsys, "view", str(SAMPLE_RECORDING))
     assert code == 2 and "could not open a window on display :99" in err
     assert len(err.strip().splitlines()) == 1 and time.monotonic() - t0 < 5.0
+
+
+def test_a_viewer_that_stops_later_is_not_blamed_on_the_display(capsys, monkeypatch, tmp_path):
+    """A viewer killed (or crashing) after it had opened was reported as "could not open a
+    window on display :99", with a harmless warning line and its colour codes as the reason."""
+    from shimmerlive.commands import view as view_cmd
+
+    fake = tmp_path / "fake-viewer"
+    fake.write_text(
+        f"#!{sys.executable}\nimport sys, time\ntime.sleep(0.6)\n"
+        "sys.stderr.write('\\x1b[33m WARN\\x1b[0m error setting XSETTINGS\\n')\nsys.exit(1)\n"
+    )
+    fake.chmod(0o755)
+    monkeypatch.setattr(viewer_mod, "rerun_binary", lambda: str(fake))
+    monkeypatch.setattr(view_cmd, "STARTUP_CHECK_S", 0.3)
+    monkeypatch.setenv("DISPLAY", ":99")
+    rrd = tmp_path / "x.rrd"
+    rrd.write_bytes(b"RRF2" + bytes(60))
+    code, err = _run(capsys, "view", str(rrd))
+    assert code == 2 and "the Rerun viewer exited with code 1 after " in err
+    assert "could not open a window" not in err and "\x1b" not in err

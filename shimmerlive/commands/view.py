@@ -72,6 +72,7 @@ def _open_rrd(path: Path, memory_limit: str) -> int:
         if path.suffix != ".rrd":
             shown = Path(tmp) / (path.name.removesuffix(".part").removesuffix(".rrd") + ".rrd")
             shown.symlink_to(path.resolve())
+        started = time.monotonic()
         proc = subprocess.Popen(
             viewer_command(memory_limit=memory_limit, files=(str(shown),)),
             stdin=subprocess.DEVNULL,
@@ -83,7 +84,8 @@ def _open_rrd(path: Path, memory_limit: str) -> int:
             return code
         if code != 0:
             log.seek(0)
-            raise UsageError(_why(log.read().decode("utf-8", "replace"), code))
+            ran_s = time.monotonic() - started
+            raise UsageError(_why(log.read().decode("utf-8", "replace"), code, ran_s))
     return 0
 
 
@@ -123,12 +125,21 @@ class _Terminated(Exception):
     """SIGTERM while waiting for the viewer."""
 
 
-def _why(output: str, code: int) -> str:
-    """One line from the viewer's own messages: the last error, without its source location."""
+def _why(output: str, code: int, ran_s: float = 0.0) -> str:
+    """One line from the viewer's own messages: the last error, without its source location
+    or terminal colours. A viewer that ran past its start (STARTUP_CHECK_S) and then failed did
+    open its window: it is said to have stopped, not to have failed to open (a killed viewer
+    was blamed on the display, with a harmless XSETTINGS warning and colour codes as reason)."""
     import os
+    import re
 
-    lines = [ln.strip() for ln in output.splitlines() if ln.strip()]
-    errors = [ln for ln in lines if "error" in ln.lower() or "panic" in ln.lower()]
+    plain = re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", output)
+    lines = [ln.strip() for ln in plain.splitlines() if ln.strip()]
+    errors = [ln for ln in lines if " error" in f" {ln.lower()}" or "panic" in ln.lower()]
+    if ran_s > STARTUP_CHECK_S:
+        reason = errors[-1].rsplit(": ", 1)[-1][-160:] if errors else ""
+        how = "was killed" if code < 0 else f"exited with code {code}"
+        return f"the Rerun viewer {how} after {ran_s:.0f} s" + (f" ({reason})" if reason else "")
     reason = (errors or lines or [f"it exited at once, code {code}"])[-1].rsplit(": ", 1)[-1][-160:]
     where = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or "?"
     return f"the Rerun viewer could not open a window on display {where} ({reason})"

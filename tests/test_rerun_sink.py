@@ -365,6 +365,23 @@ def test_a_label_with_its_target_fits_the_log_views_body_column(tmp_path: Path) 
     assert max(map(len, log)) <= 38
 
 
+def test_how_the_run_ended_is_the_session_logs_last_line(tmp_path: Path) -> None:
+    """A unit lost for good (exit 4) left no trace in the .rrd: no log line, no gap."""
+    sink = _sink(tmp_path)
+    block = SampleBlock(DEV, np.arange(100) / 51.2, np.arange(100), {"gyro": np.zeros((100, 3))})
+    sink.log_samples(block)
+    sink.finish(RunEnd("unit_lost", [], {}, message="right: link lost for good"))
+    sink.close()
+    log = column(tmp_path / "s.rrd", "/session/labels", "TextLog:text")
+    levels = column(tmp_path / "s.rrd", "/session/labels", "TextLog:level")
+    assert log[-1] == ["the run ended: a unit was lost for good: right: link lost for good"]
+    assert levels[-1] == ["WARN"]
+    quiet = _sink(tmp_path, "q.rrd")
+    quiet.log_samples(block)
+    _end(quiet)  # a plain end adds nothing
+    assert not timed_rows_per_entity(tmp_path / "q.rrd").get("/session/labels")
+
+
 def test_labels_dated_ahead_wait_for_the_samples(tmp_path: Path) -> None:
     """A protocol's labels given at the start reach the viewer when the samples do, so the
     viewer's cursor (which follows the newest data) stays with the samples."""

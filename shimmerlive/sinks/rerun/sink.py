@@ -199,6 +199,15 @@ class _RunCompressor:
         return np.array([t]), np.array([v])
 
 
+#: the session log's last line, by how the run ended (a plain end says nothing)
+_ENDINGS = {
+    "unit_lost": ("WARN", "a unit was lost for good"),
+    "interrupt": ("INFO", "stopped by Ctrl-C"),
+    "sigterm": ("INFO", "stopped by SIGTERM"),
+    "error": ("WARN", "stopped by an error"),
+}
+
+
 class _Decimator:
     """One row per ``k`` samples, at the time of the window's last sample: the window's mean
     (``"mean"``), per column its value farthest from zero (``"peak"``) or its smallest
@@ -588,6 +597,11 @@ class RerunSink(Sink):
             return
         self._finished = True
         self._release_held()
+        ending = _ENDINGS.get(end.stopped_by)
+        if ending is not None:  # how the run ended, in the session log (a lost unit left none)
+            level, words = ending
+            detail = f": {end.message}" if end.message else ""
+            self._log_text(self._t_last, f"the run ended: {words}{detail}", level)
         for s in end.walk_summaries:
             if (s.device, s.walk) not in self._summarised:
                 self._log_walk_summary(s)

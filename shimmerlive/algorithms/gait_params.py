@@ -516,7 +516,9 @@ def _not_one_gait(v: Mapping[str, float]) -> str:
         if math.isfinite(step) and not IN_PHASE_SHARE < step / cycle < 1.0 - IN_PHASE_SHARE:
             return (
                 f"the step {side} takes {step:.2f} s, {100 * step / cycle:.0f} % of the gait cycle "
-                f"of {cycle:.2f} s (a walk's steps take 30-70 %): the two units move in phase, "
+                f"of {cycle:.2f} s (a walk's steps take 30-70 %; below "
+                f"{100 * IN_PHASE_SHARE:.0f} % or above {100 * (1 - IN_PHASE_SHARE):.0f} % they "
+                "are no alternating steps): the two units move in phase, "
                 "not as a subject's two feet (on one foot, or not walking together?)"
             )
     for what, total in (("the two step times", steps), ("double and single support", phases)):

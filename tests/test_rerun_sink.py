@@ -423,6 +423,12 @@ def test_events_poses_and_diagnostics_of_one_output(tmp_path: Path) -> None:
     np.testing.assert_array_equal(
         times_ns(path, "/right/steps/threshold"), np.round(t[[0, 49, 50, 149, 150, 199]] * 1e9)
     )
+    # drawn point to point: a zoomed-out pixel's average of a run's end and the next run's
+    # start drew each step as a ramp through the whole baseline
+    import rerun as rr
+
+    policy = column(path, "/right/steps/threshold", "SeriesLines:aggregation_policy")
+    assert policy == [[rr.components.AggregationPolicy.Off.value]]
     q = column(path, "/world/right/sensor", "Transform3D:quaternion")
     assert q[0] == [[0.0, 0.0, 0.0, 1.0]]  # x, y, z, w
     drawn = times_ns(path, "/world/right") / 1e9

@@ -951,12 +951,16 @@ class RerunSink(Sink):
         if ent not in self._styled:
             self._styled.add(ent)
             words = P.DIAGNOSTIC_NAMES.get(name, name.split("/")[-1].replace("_", " "))
+            style: dict[str, Any] = {}
             if "threshold" in name:
                 k = sum(1 for e in self._styled if e.startswith(P.entity(device, "steps/thr")))
                 colour = P.THRESHOLD_COLOURS[(k - 1) % len(P.THRESHOLD_COLOURS)]
+                # its rows are the ends of runs of one value: averaged over a zoomed-out pixel,
+                # a step drew as a ramp through the whole baseline (no aggregation keeps it)
+                style["aggregation_policy"] = "Off"
             else:
                 colour = P.STATISTIC_COLOUR
-            self._static(ent, rr.SeriesLines(names=[words], colors=[colour], widths=[1.5]))
+            self._static(ent, rr.SeriesLines(names=[words], colors=[colour], widths=[1.5], **style))
         vals = np.asarray(v, dtype=float)
         if name in P.LOG10_DIAGNOSTICS:
             vals = np.log10(np.maximum(vals, 1e-12))

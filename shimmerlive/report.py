@@ -363,5 +363,7 @@ def two_unit_lines(
             f"{num('gait_cycle_s', '.3f', ' s')}; single support left "
             f"{num('single_support_left_percent', '.1f', ' %')}, right "
             f"{num('single_support_right_percent', '.1f', ' %')}"
+            # a figure left out ("—") says why when the report does
+            + (f" ({steps['reason']})" if steps.get("reason") else "")
         )
     return out

@@ -160,6 +160,11 @@ def test_the_terminal_table_gives_each_two_foot_walk_its_step_and_support_times(
     )
     assert lines[1] == "both feet, w2: no step or support times (the two units move in phase)"
     assert two_unit_lines(walks, prefix="")[1].startswith("w2: no step")
+    # a figure left out beside given ones says why (it printed "double support —" alone)
+    partial = steps | {"double_support_percent": None, "reason": "no double support measured"}
+    assert two_unit_lines([{"label": "w3", "steps": partial}])[0].endswith(
+        "right — (no double support measured)"
+    )
 
 
 def test_a_unit_without_a_walk_says_how_long_its_samples_last_at_its_rate():

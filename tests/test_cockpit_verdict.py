@@ -287,3 +287,13 @@ def test_a_label_that_names_its_cadence_sets_the_target():
     assert any("+42.4 % off the target 70 ppm" in r for r in s.reasons)
     plain = summarise_walk(_walk(ppm=99.7), _strides(), label=Label("walk 1", 30.0, None))
     assert plain.target_ppm is None and plain.verdict == "valid"
+
+
+def test_the_table_counts_rows_per_unit_with_two_units():
+    """Two units' 9 walks printed "18 walks: 18 valid"."""
+    a = summarise_walk(_walk(), _strides(), label=LABEL)
+    b = replace(a, device="left")
+    assert format_walk_table([a, b]).splitlines()[-1] == (
+        "2 walks of 2 units (a row per unit): 2 valid, 0 attention, 0 invalid"
+    )
+    assert format_walk_table([a]).splitlines()[-1] == "1 walks: 1 valid, 0 attention, 0 invalid"

@@ -481,5 +481,10 @@ def format_walk_table(summaries: Sequence[WalkSummary], *, reasons: bool = True)
     valid = sum(s.verdict == "valid" for s in summaries)
     attention = sum(s.verdict == "attention" for s in summaries)
     invalid = sum(s.verdict == "invalid" for s in summaries)
-    out.append(f"{len(summaries)} walks: {valid} valid, {attention} attention, {invalid} invalid")
+    units = len({s.device for s in summaries})
+    # with two units each walk has a row per unit: say so (18 rows read as "18 walks")
+    whose = f" of {units} units (a row per unit)" if units > 1 else ""
+    out.append(
+        f"{len(summaries)} walks{whose}: {valid} valid, {attention} attention, {invalid} invalid"
+    )
     return "\n".join(out)

@@ -92,11 +92,16 @@ def _signal_view(
 #: the step-frequency plot's fixed range (steps/min): every walking cadence, with room; an
 #: automatic range moved with every stride and showed a single tick label
 STEP_FREQUENCY_RANGE = (40.0, 140.0)
+#: the stride plots' fixed ranges: walking strides and speeds sit in the lower two thirds, and
+#: the legend in the top-left corner above them (fitted to the data, it covered the first
+#: walks); a little below 0, so that the marks of strides of no length show whole
+GAIT_RANGES = {"step_frequency": STEP_FREQUENCY_RANGE, "stride_length": (-0.1, 2.0),
+               "stride_velocity": (-0.1, 2.0)}  # fmt: skip
 
 
 def _gait_view(devices: Sequence[DeviceInfo], series: str, *, extra: Sequence[str] = ()) -> Any:
     words, unit = P.GAIT_SERIES[series]
-    fixed = STEP_FREQUENCY_RANGE if series == "step_frequency" else None
+    fixed = GAIT_RANGES.get(series)
     return rrb.TimeSeriesView(
         origin="/",
         contents=[P.entity(d.device, f"gait/{series}") for d in devices]

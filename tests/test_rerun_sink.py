@@ -382,6 +382,21 @@ def test_how_the_run_ended_is_the_session_logs_last_line(tmp_path: Path) -> None
     assert not timed_rows_per_entity(tmp_path / "q.rrd").get("/session/labels")
 
 
+def test_a_status_without_a_battery_reading_takes_the_samples_battery(tmp_path: Path) -> None:
+    """A replayed unit status has no battery reading: the status table said "–" for the whole
+    replay, and the battery only in its last row."""
+    sink = _sink(tmp_path)
+    n = 600
+    ch = {"gyro": np.zeros((n, 3)), "battery": np.full(n, 4090.0)}
+    sink.log_samples(SampleBlock(DEV, np.arange(n) / 51.2, np.arange(n), ch))
+    sink.log_item(UnitStatus(DEV, 5.0, 0, n, 51.2))  # no battery_mv
+    _end(sink)
+    tables = column(tmp_path / "s.rrd", "/session/status", "TextDocument:text")
+    times = times_ns(tmp_path / "s.rrd", "/session/status")
+    at_status = [t[0] for t, ns in zip(tables, times, strict=True) if ns == 5_000_000_000]
+    assert at_status and all("| 4.09 |" in t for t in at_status), tables
+
+
 def test_labels_dated_ahead_wait_for_the_samples(tmp_path: Path) -> None:
     """A protocol's labels given at the start reach the viewer when the samples do, so the
     viewer's cursor (which follows the newest data) stays with the samples."""

@@ -1208,7 +1208,13 @@ class RerunSink(Sink):
             np.array([s.t_s]),
             {"v": np.array([float(s.lost_samples)])},
         )
-        self._status[dev] = StatusRow.from_status(s)
+        row = StatusRow.from_status(s)
+        battery = self._battery.get(dev)
+        if row.battery_mv is None and battery is not None and battery.last_mv is not None:
+            # a status without its reading (a replayed one): the samples' battery channel (the
+            # row said "–" for a whole replay, and 4.09 V only at the end)
+            row = dataclasses.replace(row, battery_mv=battery.last_mv)
+        self._status[dev] = row
         counts = (s.lost_samples, s.reconnects, tuple(sorted(s.clipped.items())))
         last = self._status_logged.get(dev)
         if last is None or last[1] != counts or s.t_s - last[0] >= STATUS_INTERVAL_S:

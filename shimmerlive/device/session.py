@@ -897,7 +897,7 @@ class DeviceSession:
                 self.reconnects += 1
                 logger.warning(
                     "%s: reconnected to %s after %.1f s (attempt %d); the samples in between are "
-                    "lost, and counted",
+                    "lost (counted once the unit streams again)",
                     self.label,
                     self.port,
                     host_s,

@@ -297,3 +297,11 @@ def test_the_table_counts_rows_per_unit_with_two_units():
         "2 walks of 2 units (a row per unit): 2 valid, 0 attention, 0 invalid"
     )
     assert format_walk_table([a]).splitlines()[-1] == "1 walks: 1 valid, 0 attention, 0 invalid"
+
+
+def test_a_walk_begun_during_a_baseline_step_needs_attention():
+    """A subject who set off before a protocol's baseline was over had a walk named
+    "baseline", without a word."""
+    base = Label("baseline", 10.0, None, kind="baseline")
+    s = summarise_walk(_walk(), _strides(), label=base)
+    assert s.verdict == "attention" and "began during a standing baseline step" in s.reasons[0]

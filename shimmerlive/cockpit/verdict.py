@@ -21,6 +21,7 @@ the baseline before the walk was not still                ``attention``
 distance more than 10 % off the expected one              ``attention``
 the ``thesis`` preset (its lengths are off by metres)     ``attention``
 sampled below ``min_rate_hz`` (40 Hz)                      ``attention``
+the walk began during a baseline step                     ``attention``
 ========================================================  ============
 
 ``invalid`` means the walk cannot answer the protocol's question: too few strides for a cadence
@@ -259,6 +260,14 @@ def summarise_walk(
                 f"steps of {0.5 * sl_mean:.2f} m at {ppm:.0f} steps/min are far shorter than any "
                 f"walk takes at that cadence (walk ratio {walk_ratio:.4f} m/(steps/min), adults "
                 "0.004-0.008): check the sampling rate",
+            )
+        )
+    if label is not None and label.kind == "baseline":
+        reasons.append(
+            (
+                "attention",
+                "the walk began during a standing baseline step (the subject set off before "
+                "the protocol's next walk): its label, target and baseline are the baseline's",
             )
         )
     if 0 < sample_rate_hz < r.min_rate_hz:

@@ -115,12 +115,12 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"{path}: no such file")
     code = 0
     done: list[str] = []
-    for path in args.files:
+    for i, path in enumerate(args.files):
         try:
             with _signals_interrupt():
                 source = open_source(path, options)
         except _Interrupted as exc:
-            _say_what_was_left(path, done, args.files, exc.signal_name)
+            _say_what_was_left(path, done, args.files[i + 1 :], exc.signal_name)
             return exc.exit_code
         for warning in analysis_warnings(source):
             print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
@@ -189,10 +189,9 @@ def _signals_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def _say_what_was_left(path: str, done: list[str], inputs: list[str], how: str) -> None:
+def _say_what_was_left(path: str, done: list[str], rest: list[str], how: str) -> None:
     import sys
 
-    rest = inputs[inputs.index(path) + 1 :]
     parts = [f"{how} while reading {path}: it was not analysed and none of its outputs written"]
     if done:
         parts.append(f"analysed and written: {', '.join(done)}")

@@ -103,13 +103,6 @@ def detect_format(path: str) -> str:
     )
 
 
-#: the first columns of the analysis' own CSV outputs (stride CSV, per-walk CSV)
-_OWN_CSV_HEADS = {
-    "device,walk,label,index,start_s": "the stride CSV (--csv)",
-    "device,walk,label,start_s,end_s,verdict": "the per-walk CSV (--walks-csv)",
-}
-
-
 def _refuse_own_outputs(path: str, text: str) -> None:
     """A report, a truth file or a CSV the analysis wrote is an output, not sensor data (it
     was read as a generic CSV: "line 65: no numeric data rows", "name them with --csv-acc")."""
@@ -119,8 +112,15 @@ def _refuse_own_outputs(path: str, text: str) -> None:
             f"{path}: is a JSON file (a report or a simulation's truth?), not sensor data; "
             "process reads .mcap recordings, CSV files of samples and Shimmer3 SD logs"
         )
+    from shimmerlive.cockpit.verdict import CSV_COLUMNS
+    from shimmerlive.report import STRIDE_CSV_COLUMNS
+
     line = text.splitlines()[0].strip() if text.strip() else ""
-    for head, what in _OWN_CSV_HEADS.items():
+    own = {  # the first columns of the analysis' own CSV outputs, as their writers name them
+        ",".join(STRIDE_CSV_COLUMNS[:5]): "the stride CSV (--csv)",
+        ",".join(CSV_COLUMNS[:6]): "the per-walk CSV (--walks-csv)",
+    }
+    for head, what in own.items():
         if line.startswith(head):
             raise InputError(
                 f"{path}: is {what} the analysis wrote, an output, not sensor data; give the "

@@ -275,16 +275,18 @@ def test_the_heel_strike_model_is_chosen_by_source_and_placement() -> None:
     def model(placement: str, extra: dict, settings: dict | None = None) -> tuple:
         info = DeviceInfo(device="r", placement=placement, sample_rate_hz=51.2, extra=extra)
         s = create_engine("default", info, settings).settings
-        return s["impact_hidden"], s["impact_curvature"]
+        return s["impact_hidden"], s["impact_curvature"], s["impact_floor_mps"]
 
-    assert model("foot", {}) == (1.0, 0.3)
-    assert model("foot", shimmer_csv) == (1.0, 0.3)
-    assert model("foot", csv) == (0.0, 0.0)
-    assert model("ankle", {}) == (0.0, 0.0)
-    assert model("foot", csv, {"impact_hidden": 1}) == (1.0, 0.3)  # a point-sampled device
-    assert model("foot", {}, {"impact_hidden": 0}) == (0.0, 0.0)
-    assert model("foot", csv, {"impact_hidden": 0.5, "impact_curvature": 0}) == (0.5, 0.0)
-    assert model("ankle", {}, {"impact_curvature": 0.2}) == (0.0, 0.2)
+    assert model("foot", {}) == (1.0, 0.3, 1.0)
+    assert model("foot", shimmer_csv) == (1.0, 0.3, 1.0)
+    assert model("foot", csv) == (0.0, 0.0, 0.0)
+    assert model("ankle", {}) == (0.0, 0.0, 0.0)
+    assert model("foot", csv, {"impact_hidden": 1}) == (1.0, 0.3, 1.0)  # a point-sampled device
+    assert model("foot", {}, {"impact_hidden": 0}) == (0.0, 0.0, 0.0)
+    assert model("foot", csv, {"impact_hidden": 0.5, "impact_curvature": 0}) == (0.5, 0.0, 1.0)
+    assert model("ankle", {}, {"impact_curvature": 0.2}) == (0.0, 0.2, 0.0)
+    assert model("foot", {}, {"impact_floor_mps": 0}) == (1.0, 0.3, 0.0)
+    assert model("ankle", {}, {"impact_floor_mps": 0.5}) == (0.0, 0.0, 0.5)
 
 
 def test_settings_validation_and_registry() -> None:

@@ -242,3 +242,26 @@ def test_an_impact_the_samples_missed_is_placed_at_the_strike(on: bool) -> None:
         assert abs(err) < 0.02
     else:
         assert err < -0.06
+
+
+@pytest.mark.parametrize("floor", [0.0, 1.0])
+def test_a_walks_first_strike_missed_is_placed_at_the_strike_by_the_floor(floor: float) -> None:
+    """A walk's first heel strike, missed by the samples, has no history to show its size (the
+    largest recent impact is this one): without a floor its error is spread over the stride, as
+    white noise, and the stride ends short; the floor (an impact's error is at most about the
+    heel's speed at contact) places it at the strike."""
+    fs = 51.2
+    ins = Ins(InsNoise(impact_hidden=1.0, impact_curvature=0.3, impact_floor_mps=floor))
+    t, acc, gyr, x_true = _stride_with_impact(fs, "missed")
+    ins.start(acc[:5], gyr[:5], still=True)
+    n = len(t)
+    meas = StanceMeasurement(
+        start=n - 10, stop=n, zupt_sigma_mps=0.01, gravity_sigma_mps2=0.3, strike=True
+    )
+    x0 = float(ins.p[0])
+    res = ins.segment(t, acc, gyr, meas)
+    err = float(res.end_position_m[0]) - x0 - x_true
+    if floor > 0:
+        assert abs(err) < 0.02
+    else:
+        assert err < -0.06

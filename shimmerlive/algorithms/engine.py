@@ -93,16 +93,19 @@ _MAY_BE_ZERO = (
     "shoe_exit_ratio",
     "impact_hidden",
     "impact_curvature",
+    "impact_floor_mps",
 )
 
 
-#: ``impact_curvature`` by source, for a point-sampled sensor (chosen on the tuning seeds)
+#: ``impact_curvature`` and ``impact_floor_mps`` by source, for a point-sampled sensor (chosen
+#: on the tuning seeds)
 IMPACT_CURVATURE = 0.3
+IMPACT_FLOOR_MPS = 1.0
 
 
-def impact_model(info: DeviceInfo, *, above_pivot: bool) -> tuple[float, float]:
-    """``(impact_hidden, impact_curvature)`` by source: (1.0, 0.3) for a foot sensor whose
-    samples are points of an unfiltered signal, else (0, 0).
+def impact_model(info: DeviceInfo, *, above_pivot: bool) -> tuple[float, float, float]:
+    """``(impact_hidden, impact_curvature, impact_floor_mps)`` by source: (1.0, 0.3, 1.0) for
+    a foot sensor whose samples are points of an unfiltered signal, else (0, 0, 0).
 
     A Shimmer3 is such a sensor (its gyro runs without its low-pass filter, at 8 kHz / (1 + d),
     and its wide-range accelerometer at an output rate at or above the sample rate:
@@ -112,10 +115,11 @@ def impact_model(info: DeviceInfo, *, above_pivot: bool) -> tuple[float, float]:
     no impact falls between the samples: modelling one made the 19 IPOL subjects' left and
     right feet disagree more (docs/results.md). Above a stance pivot (the ankle) the shank's
     errors are not the strike's: the model did not help there. The setting ``impact_hidden =
-    1`` (a settings file's ``[settings]``) turns it on for any source (the curvature follows)."""
+    1`` (a settings file's ``[settings]``) turns it on for any source (the curvature and the
+    floor follow)."""
     if above_pivot or not samples_are_points(info):
-        return 0.0, 0.0
-    return 1.0, IMPACT_CURVATURE
+        return 0.0, 0.0, 0.0
+    return 1.0, IMPACT_CURVATURE, IMPACT_FLOOR_MPS
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,9 +129,10 @@ class DefaultSettings:
     ``zupt_lever_arm_m`` < 0 means "by placement": 0.08 m on the ankle (sensor above the ankle
     joint, about which the shank pivots in stance), 0 on the foot.
 
-    ``impact_hidden`` and ``impact_curvature`` < 0 mean "by source" (:func:`impact_model`):
-    the heel strike's sampling error (``InsNoise``) is modelled for a foot sensor whose samples
-    are points of an unfiltered signal (a Shimmer3), not for other devices' files.
+    ``impact_hidden``, ``impact_curvature`` and ``impact_floor_mps`` < 0 mean "by source"
+    (:func:`impact_model`): the heel strike's sampling error (``InsNoise``) is modelled for a
+    foot sensor whose samples are points of an unfiltered signal (a Shimmer3), not for other
+    devices' files.
     """
 
     # input conditioning
@@ -177,6 +182,7 @@ class DefaultSettings:
     gyro_bias_walk_dps_rts: float = 1e-3
     impact_hidden: float = -1.0
     impact_curvature: float = -1.0
+    impact_floor_mps: float = -1.0
     attitude_cubic: bool = True
     # gait events and walks
     event_min_swing_rate_dps: float = 50.0
@@ -278,13 +284,16 @@ class DefaultEngine:
                 steady_state_trim=self.s.steady_state_trim_strides,
             ),
         )
-        hidden, curvature = impact_model(info, above_pivot=lever > 0)
-        if self.s.impact_hidden >= 0:  # set: the curvature by source follows it
+        hidden, curvature, floor = impact_model(info, above_pivot=lever > 0)
+        if self.s.impact_hidden >= 0:  # set: the curvature and floor by source follow it
             hidden = self.s.impact_hidden
             curvature = IMPACT_CURVATURE if hidden > 0 else 0.0
+            floor = IMPACT_FLOOR_MPS if hidden > 0 else 0.0
         if self.s.impact_curvature >= 0:
             curvature = self.s.impact_curvature
-        self.impact = (hidden, curvature)
+        if self.s.impact_floor_mps >= 0:
+            floor = self.s.impact_floor_mps
+        self.impact = (hidden, curvature, floor)
         self.ins = Ins(
             InsNoise(
                 accel_noise_mps2_rthz=self.s.accel_noise_mps2_rthz,
@@ -293,6 +302,7 @@ class DefaultEngine:
                 gyro_bias_walk_dps_rts=self.s.gyro_bias_walk_dps_rts,
                 impact_hidden=hidden,
                 impact_curvature=curvature,
+                impact_floor_mps=floor,
             ),
             gravity_mps2=self.s.gravity_mps2,
             cubic=self.s.attitude_cubic,
@@ -367,7 +377,7 @@ class DefaultEngine:
     def settings(self) -> Mapping[str, Any]:
         out = dataclasses.asdict(self.s)
         out["zupt_lever_arm_m"] = self.lever_arm_m
-        out["impact_hidden"], out["impact_curvature"] = self.impact
+        out["impact_hidden"], out["impact_curvature"], out["impact_floor_mps"] = self.impact
         return out
 
     # -- input --------------------------------------------------------------------------------

@@ -295,6 +295,11 @@ class InsNoise:
         may hide (a strike that fell between them) and what the caught spike shows. A sensor
         whose impacts are band-limited shows the same h at every strike (H − h ≈ 0). 0 and 0:
         none.
+    impact_floor_mps
+        The least std of that velocity error (m/s), added in quadrature: what no history shows
+        (a walk's first strides, or a run of strikes that all fell between the samples, as
+        when the stride period is close to a whole number of samples). An impact's integral
+        is bounded by the heel's speed at contact, about 1 m/s.
     """
 
     accel_noise_mps2_rthz: float = 0.15
@@ -303,6 +308,7 @@ class InsNoise:
     gyro_bias_walk_dps_rts: float = 1e-3
     impact_hidden: float = 0.0
     impact_curvature: float = 0.0
+    impact_floor_mps: float = 0.0
     init_tilt_deg: float = 2.0
     init_accel_bias_mps2: float = 0.1
     init_gyro_bias_dps: float = 1.0
@@ -519,7 +525,8 @@ class Ins:
         # accelerometer noise terms (isotropic): sums over k < t of q_k τ_{k+1}^j
         qa_k = self.noise.accel_noise_mps2_rthz**2 * dt  # velocity random walk per step
         nz = self.noise
-        if strike_before >= 3 and (nz.impact_hidden > 0.0 or nz.impact_curvature > 0.0):
+        impact = max(nz.impact_hidden, nz.impact_curvature, nz.impact_floor_mps) > 0.0
+        if strike_before >= 3 and impact:
             qa_k = qa_k + self._impact_noise(nav, min(strike_before, n))
         t1 = nav.tau[1:]
         steps = np.empty((n, 15))
@@ -576,7 +583,8 @@ class Ins:
         h = float(dt[j - 1])
         hidden = nz.impact_hidden * h * (max(heights) - height)
         shown = nz.impact_curvature * h * height
-        out[max(j - 2, 0) : min(j + 1, n)] = (hidden * hidden + shown * shown) / 3.0
+        floor = nz.impact_floor_mps
+        out[max(j - 2, 0) : min(j + 1, n)] = (hidden * hidden + shown * shown + floor * floor) / 3.0
         return out
 
     def _predict(self, nav: _Nominal, tr: _Transition) -> FloatArray:

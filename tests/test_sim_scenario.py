@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 from pathlib import Path
@@ -12,6 +13,7 @@ import pytest
 from shimmerlive.errors import ConfigError
 from shimmerlive.sim import (
     TRUTH_SCHEMA,
+    ErrorModel,
     StandSegment,
     WalkSegment,
     load_scenario,
@@ -149,6 +151,21 @@ def test_reproducible_and_rate_independent_walk() -> None:
     assert not np.array_equal(a.channels["gyro"], c.channels["gyro"])
     fast = simulate(sc, rate_hz=102.4)
     assert [s.length_m for s in fast.truth.strides] == [s.length_m for s in a.truth.strides]
+
+
+def test_an_error_model_given_replaces_the_preset_s() -> None:
+    """``simulate(errors=…)`` takes one kind of sensor error out and keeps the rest: the walk
+    and the other errors' draws are the same, so what the error costs can be measured."""
+    sc = parse_scenario(SHORT)
+    base = simulate(sc)
+    none = simulate(sc, errors=dataclasses.replace(ErrorModel(), scale_sigma=0.0))
+    same = simulate(sc, errors=ErrorModel())
+    np.testing.assert_array_equal(base.channels["gyro"], same.channels["gyro"])
+    assert not np.array_equal(base.channels["gyro"], none.channels["gyro"])
+    # the scale error is a fraction of the signal: without it the difference stays that small
+    d = np.abs(base.channels["accel_wr"] - none.channels["accel_wr"])
+    assert 0 < float(d.max()) < 0.02 * float(np.abs(base.channels["accel_wr"]).max())
+    assert [s.length_m for s in none.truth.strides] == [s.length_m for s in base.truth.strides]
 
 
 def test_strides_stay_inside_their_walks() -> None:

@@ -12,6 +12,7 @@ import numpy.typing as npt
 from shimmerlive.errors import ConfigError
 from shimmerlive.sim.gait import GaitParameters, WalkModel
 from shimmerlive.sim.imu import (
+    ErrorModel,
     SensorRanges,
     apply_errors,
     battery_mv,
@@ -80,8 +81,10 @@ def simulate(
     seed: int | None = None,
     rate_hz: float | None = None,
     params: GaitParameters | None = None,
+    errors: ErrorModel | None = None,
 ) -> SimResult:
-    """Simulate ``scenario`` (``seed``/``rate_hz`` override the scenario's).
+    """Simulate ``scenario`` (``seed``/``rate_hz`` override the scenario's; ``errors`` the
+    sensor error model of its ``noise`` preset, e.g. to take one kind of error out).
 
     The walk depends only on the seed, not on the rate; the sample period is
     ``divider / 32768`` s with ``divider = round(32768 / rate)``.
@@ -110,7 +113,7 @@ def simulate(
     state = model.evaluate(t_s)
     field = earth_field_gauss()
     ideal = ideal_signals(state.rotation, state.acceleration_mps2, state.omega_radps, field)
-    errs = error_model(scenario.sensor.noise)
+    errs = error_model(scenario.sensor.noise) if errors is None else errors
     ideal["battery"] = battery_mv(t_s, errs)
     ranges = SensorRanges(
         accel_wr_g=float(scenario.sensor.accel_wr_range_g),

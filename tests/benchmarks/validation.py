@@ -43,7 +43,7 @@ import sys
 import time
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from multiprocessing import Pool
 from pathlib import Path
 from typing import Any
@@ -75,6 +75,7 @@ from _common import (
 
 from shimmerlive.algorithms.ins import quat_to_matrix, yaw_between
 from shimmerlive.records import DeviceInfo, Label, SampleBlock
+from shimmerlive.sim.imu import ErrorModel
 
 CADENCES = (50.0, 60.0, 70.0, 85.0, 100.0, 110.0, 120.0, 130.0)
 PLACEMENTS = ("foot", "ankle")
@@ -146,6 +147,7 @@ class Job:
     variant: str = ""
     gait: tuple[tuple[str, float], ...] = ()
     settings: tuple[tuple[str, Any], ...] = ()
+    errors: tuple[tuple[str, float], ...] = ()  # overrides of the `shimmer3` sensor errors
 
     @property
     def cell(self) -> tuple:
@@ -205,7 +207,8 @@ def run_walk(job: Job) -> WalkResult:
 
     out = WalkResult(job)
     t0 = time.perf_counter()
-    res = simulate(_scenario(job), params=GaitParameters(**dict(job.gait)))
+    errors = replace(ErrorModel(), **dict(job.errors)) if job.errors else None
+    res = simulate(_scenario(job), params=GaitParameters(**dict(job.gait)), errors=errors)
     truth = res.truth.to_json()
     n = len(res.t_s)
     info = DeviceInfo(
@@ -293,7 +296,12 @@ def run_walk(job: Job) -> WalkResult:
 # --- the designs -------------------------------------------------------------------------------
 
 
-def grid_jobs(mode: str, seeds: Sequence[int], settings: dict[str, Any]) -> list[Job]:
+def grid_jobs(
+    mode: str,
+    seeds: Sequence[int],
+    settings: dict[str, Any],
+    errors: tuple[tuple[str, float], ...] = (),
+) -> list[Job]:
     """Simulated grid: ``full`` the whole product; ``sampled`` every (cadence, placement, rate,
     path) with the mount rotated through (every mount meets every cadence, path and
     placement); ``quick`` every (cadence, placement, rate) with path and mount rotated."""
@@ -313,11 +321,16 @@ def grid_jobs(mode: str, seeds: Sequence[int], settings: dict[str, Any]) -> list
                     ]
                 for p, mo in combos:
                     for s in seeds:
-                        jobs.append(Job(c, pl, r, mo, p, s, settings=st))
+                        jobs.append(Job(c, pl, r, mo, p, s, settings=st, errors=errors))
     return jobs
 
 
-def variant_jobs(mode: str, seeds: Sequence[int], settings: dict[str, Any]) -> list[Job]:
+def variant_jobs(
+    mode: str,
+    seeds: Sequence[int],
+    settings: dict[str, Any],
+    errors: tuple[tuple[str, float], ...] = (),
+) -> list[Job]:
     st = tuple(sorted(settings.items()))
     jobs = []
     for vi, (name, gait) in enumerate(VARIANTS):
@@ -327,7 +340,7 @@ def variant_jobs(mode: str, seeds: Sequence[int], settings: dict[str, Any]) -> l
                 for s in seeds:
                     jobs.append(
                         Job(c, "ankle", r, "level", "rectangle left", s, name,
-                            tuple(sorted(gait.items())), st)
+                            tuple(sorted(gait.items())), st, errors)
                     )  # fmt: skip
     return jobs
 
@@ -935,6 +948,9 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="override a default-preset setting (for tuning)")  # fmt: skip
+    ap.add_argument("--sensor-error", action="append", default=[], metavar="NAME=VALUE",
+                    help="override one of the simulated `shimmer3` sensor errors (sim.ErrorModel), "
+                    "e.g. scale_sigma=0: what that error costs")  # fmt: skip
     ap.add_argument("--only", choices=("grid", "variants", "real"), help="one part only")
     ap.add_argument("--save", metavar="JSON", help="write every cell's figures to this file")
     ap.add_argument("--compare", metavar="JSON", help="compare every cell with a --save file")
@@ -950,6 +966,20 @@ def main() -> int:
         settings[k] = {"true": True, "false": False}.get(v.lower(), v)
         if isinstance(settings[k], str):
             settings[k] = float(v)
+    names = {f.name for f in fields(ErrorModel)}
+    err: dict[str, float] = {}
+    for kv in args.sensor_error:
+        k, _, v = kv.partition("=")
+        if k not in names:
+            known = ", ".join(sorted(names))
+            ap.error(f"--sensor-error {kv}: no such sensor error; one of {known}")
+        err[k] = float(v)
+    errors = tuple(sorted(err.items()))
+    if errors:  # not the default sensor: the results file keeps the default's tables
+        args.no_write = True
+    error_text = "`shimmer3` sensor errors" + (
+        " but " + ", ".join(f"{k} = {v:g}" for k, v in errors) if errors else ""
+    )
     t_start = time.perf_counter()
     parts: list[str] = []
     seed_text = (
@@ -959,7 +989,7 @@ def main() -> int:
     )
     grid_cells: list[Cell] = []
     if args.only in (None, "grid"):
-        jobs = grid_jobs(mode, seeds, settings)
+        jobs = grid_jobs(mode, seeds, settings, errors)
         print(f"(a) simulated grid: {len(jobs)} walks", flush=True)
         res = run_all(jobs, args.jobs)
         grid_cells = cells_of(res)
@@ -981,7 +1011,7 @@ def main() -> int:
         }[mode]
         parts.append(
             f"### (a) Simulated grid, {len(grid_cells)} cells × {len(seeds)} seeds\n\n"
-            f"Design: {design}; {seed_text}; `shimmer3` sensor errors, right side, 10 s standing "
+            f"Design: {design}; {seed_text}; {error_text}, right side, 10 s standing "
             f"before and after each walk. {len(res)} walks, "
             f"{sum(w.strides_true for w in res)} true strides. A stride is straight when the "
             f"foot turns by less than {STRAIGHT_DEG:g}° over it.\n\n"
@@ -995,7 +1025,7 @@ def main() -> int:
         )
         print(parts[-1], flush=True)
     if args.only in (None, "variants"):
-        jobs = variant_jobs(mode, seeds, settings)
+        jobs = variant_jobs(mode, seeds, settings, errors)
         print(f"(b) ankle variants: {len(jobs)} walks", flush=True)
         vcells = cells_of(run_all(jobs, args.jobs))
         vrows = []

@@ -430,6 +430,43 @@ def test_a_walk_the_link_cut_short_gets_attention_even_when_the_unit_comes_back_
     assert any("link gap" in r for r in first.reasons), first.reasons
 
 
+def _demo_with_a_gap(gap_start_s: float, gap_end_s: float) -> list:
+    """The demo walk (10 s standing, then walking) of one unit with a link gap."""
+    from shimmerlive.records import LinkGap
+    from shimmerlive.sim import load_scenario, simulate
+
+    res = simulate(load_scenario("demo"), seed=2)
+    t = np.asarray(res.t_s)
+    chans = {k: np.asarray(v, dtype=float) for k, v in res.channels.items()}
+    a, b = (int(np.searchsorted(t, x)) for x in (gap_start_s, gap_end_s))
+    records: list = []
+    for lo, hi in ((0, a), (b, len(t))):
+        for x in range(lo, hi, 51):
+            y = min(x + 51, hi)
+            part = {k: v[x:y] for k, v in chans.items()}
+            records.append(SampleBlock("r", t[x:y], np.arange(x, y), part))
+        if lo == 0:
+            records.append(LinkGap("r", float(t[a - 1]), float(t[b]), b - a, "the device hung up"))
+    return records
+
+
+@pytest.mark.parametrize(("gap", "counted"), [((8.0, 14.0), True), ((3.0, 7.0), False)])
+def test_a_link_gap_that_cut_off_a_walk_s_start_gets_the_walk_attention(gap, counted):
+    """The link goes while the subject stands and comes back with the subject walking: the walk
+    starts at the first stance after the gap, so the gap ended before it, and the walk was
+    'valid' with its first strides missing (a gap that cut a walk's end was counted, one that
+    cut its start was not). A gap in the standing, with the unit standing after it, is not."""
+    from shimmerlive.compose import default_assessor
+
+    info = DeviceInfo(device="r", sample_rate_hz=51.2, placement="ankle")
+    records = _demo_with_a_gap(*gap)
+    run = Run([MemorySource("mem", "live", [info], records)], assess_walk=default_assessor())
+    (walk,) = run.run_to_end().walk_summaries
+    assert walk.start_s > gap[1] if counted else walk.start_s > gap[1] + 1.2
+    assert (walk.verdict == "attention") is counted, walk.reasons
+    assert any("link gap" in r for r in walk.reasons) is counted, walk.reasons
+
+
 def test_walks_are_reported_in_walk_order_then_by_unit_whichever_unit_closed_first():
     """Live, walks end in the order the units close them; offline, unit by unit: the table and
     the report listed the same walks in different orders."""

@@ -80,6 +80,8 @@ logger = logging.getLogger(__name__)
 #: a stance this long reaching the end of the input: the subject stood at the end, the last
 #: walk was complete (walking stances last 0.4–1 s)
 STANDING_AT_END_S = 1.2
+#: stance phases kept per unit (minutes of walking) to tell a walk's start cut by a link gap
+KEPT_STANCES = 512
 
 #: the longest baseline whose samples are kept for its still check (the newest part)
 MAX_BASELINE_S = 120.0
@@ -430,6 +432,8 @@ class Run:
         #: units streaming now (not files): blocks are merged and held for the engine
         self._live = any(hasattr(src, "connect") for src in self.sources)
         self._last_stance: dict[str, StancePhase] = {}
+        #: each unit's recent stance phases: whether it stood between a link gap and a walk
+        self._stances: dict[str, deque[StancePhase]] = {}
         self._results: list[DeviceResult] | None = None
         self._raw_pending: list[RawSinkItem] = []
         self._raw_ready = False
@@ -922,6 +926,8 @@ class Run:
         self._to_sinks("log_output", device, out)
         if out.stance_phases:
             self._last_stance[device] = out.stance_phases[-1]
+            kept = self._stances.setdefault(device, deque(maxlen=KEPT_STANCES))
+            kept.extend(out.stance_phases)
         if out.strides:
             with self._status_lock:
                 st = self._status
@@ -984,6 +990,14 @@ class Run:
             session["placement"] = {d.device: d.placement for d in self.devices}
         return session
 
+    def _stood_between(self, device: str, start_s: float, end_s: float) -> bool:
+        """Whether ``device`` was seen standing (a stance of :data:`STANDING_AT_END_S` or more
+        within ``[start_s, end_s]``) between a link gap's end and a walk's first stride."""
+        for st in self._stances.get(device, ()):
+            if min(st.end_s, end_s) - max(st.start_s, start_s) >= STANDING_AT_END_S:
+                return True
+        return False
+
     def _walk_ended(self, device: str, walk: Walk) -> None:
         if self.assess_walk is None or self.processor is None:
             return
@@ -996,11 +1010,14 @@ class Run:
         stride_s = durations[len(durations) // 2] if durations else 0.0
         cut_within = max(STANDING_AT_END_S, 1.5 * stride_s)
         for gap in self.processor.gaps:
-            if gap.device != device or gap.end_s < walk.start_s:
+            if gap.device != device or gap.start_s > walk.end_s + cut_within:
                 continue
-            if gap.start_s <= walk.end_s + cut_within:
-                lost += gap.lost_samples
-                gaps += 1
+            # a gap that ended before the walk's first stride cut its start off (the link
+            # came back with the subject already walking) unless the unit stood in between
+            if gap.end_s < walk.start_s and self._stood_between(device, gap.end_s, walk.start_s):
+                continue
+            lost += gap.lost_samples
+            gaps += 1
         # a file's holes: samples lost, unless a link gap that lost samples already counted
         # them (the same stretch, to within two sample periods)
         info = next((d for d in self.devices if d.device == device), None)

@@ -97,6 +97,7 @@ def test_emulate_rejects_bad_faults():
         (["--drift-ppm", "5000"], "clock drift 5000 ppm is not possible"),
         (["--clock-offset", "-1"], "clock offset -1 s is not possible"),
         (["--duration", "0"], "--duration 0: give a positive number"),
+        (["--side", "left"], "--side left: is the foot of a simulated walk; give --scenario"),
     ],
 )
 def test_impossible_emulator_values_are_one_line_usage_errors(capsys, args, says):

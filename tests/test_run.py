@@ -512,3 +512,32 @@ def test_a_file_s_holes_are_noted_each_at_its_own_time_without_numpy_warnings(co
         (19.0, 19.0, 1),
     ]
     assert not [h for h in holes if h[2] > 1]  # the row without a time is no hole of the rest
+
+
+def test_a_scenario_s_two_feet_give_the_two_unit_figures():
+    """The scenario's foot and its other foot (``with_side``), as two units of one run: the
+    feet alternate and the step and support times come out as the simulator made them (with
+    the side changed only, the two units moved in phase and every two-unit figure was null)."""
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.sim import load_scenario, simulate
+    from shimmerlive.sim.gait import stance_fraction
+    from shimmerlive.sim.scenario import with_side
+
+    demo = load_scenario("demo")
+    res = {side: simulate(with_side(demo, side)) for side in ("left", "right")}
+    records = []
+    for a in range(0, len(res["left"].t_s), 51):
+        for side, r in res.items():
+            t = np.asarray(r.t_s)[a : a + 51]
+            part = {k: np.asarray(v, dtype=float)[a : a + 51] for k, v in r.channels.items()}
+            records.append(SampleBlock(side, t, np.arange(a, a + len(t)), part))
+    infos = [DeviceInfo(device=s, sample_rate_hz=51.2, placement="ankle", side=s) for s in res]
+    run = Run([MemorySource("mem", "live", infos, records)], assess_walk=default_assessor())
+    (pair,) = run.run_to_end().report["bilateral"]
+    steps = pair["steps"]
+    assert steps["reason"] is None, steps["reason"]
+    cycle = 120.0 / 100.0  # the demo's 100 ppm
+    assert steps["step_time_lr_s"] == pytest.approx(cycle / 2, abs=0.03)
+    assert steps["step_time_rl_s"] == pytest.approx(cycle / 2, abs=0.03)
+    double = 200.0 * (stance_fraction(100.0) - 0.5)  # the model's double support, %
+    assert steps["double_support_percent"] == pytest.approx(double, abs=2.0)

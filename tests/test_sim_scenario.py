@@ -251,3 +251,48 @@ def test_command_line_overrides_are_checked_like_the_file(override: dict, messag
     with pytest.raises(ConfigError, match=message) as info:
         simulate(load_scenario("demo"), **override)
     assert info.value.exit_code == 3
+
+
+TWO_WALKS = (
+    SHORT.replace('side = "left"', 'side = "right"')
+    + """
+[[segment]]
+kind = "walk"
+label = "again"
+cadence_ppm = 80
+path = [["straight", 5]]
+[[segment]]
+kind = "stand"
+seconds = 3
+"""
+)
+
+
+def test_the_other_foot_walks_the_same_walks_half_a_gait_cycle_later(tmp_path: Path) -> None:
+    """Two units of one subject: a scenario simulates one sensor, and its other foot was the
+    same foot (with the side changed, in phase: no two-unit figures). The other side steps
+    half a gait cycle later, ends its walks as much later and the session as long."""
+    from shimmerlive.sim.scenario import with_side
+
+    right = parse_scenario(TWO_WALKS)
+    assert with_side(right, "right") is right
+    left = with_side(right, "left")
+    assert left.sensor.side == "left" and left.sensor.lag_strides == 0.5
+    assert with_side(left, "right").sensor.lag_strides == 0.0
+    sim_r, sim_l = simulate(right), simulate(left)
+    assert sim_l.t_s.shape == sim_r.t_s.shape
+    r, lt = sim_r.truth.to_json(), sim_l.truth.to_json()
+    assert len(r["strides"]) == len(lt["strides"]) and len(r["walks"]) == 2
+    for walk_r, walk_l in zip(r["walks"], lt["walks"], strict=True):
+        assert walk_l["start_s"] == walk_r["start_s"]  # the scenario's timeline for both
+        half = 60.0 / walk_r["target_ppm"]
+        assert walk_l["end_s"] - walk_r["end_s"] == pytest.approx(half, abs=1e-6)
+    lag = [b["start_s"] - a["start_s"] for a, b in zip(r["strides"], lt["strides"], strict=True)]
+    cycle = [a["end_s"] - a["start_s"] for a in r["strides"]]
+    assert np.allclose(np.array(lag) / np.array(cycle), 0.5, atol=0.15)
+    path = tmp_path / "s.toml"
+    path.write_text(TWO_WALKS.replace('side = "right"', 'side = "left"\nlag_strides = 0.25'))
+    assert load_scenario(str(path)).sensor.lag_strides == 0.25
+    path.write_text(TWO_WALKS.replace('side = "right"', "lag_strides = 1.5"))
+    with pytest.raises(ConfigError, match=r"sensor\.lag_strides"):
+        load_scenario(str(path))

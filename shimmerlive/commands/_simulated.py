@@ -44,6 +44,7 @@ def write_simulated_recording(
     truth_path: str | None = None,
     device_label: str | None = None,
     overwrite: bool = False,
+    side: str | None = None,
 ) -> SimulatedSession:
     """Simulate ``scenario_name`` (built-in name or TOML path) and write ``out_path`` (.mcap)."""
     from shimmerlive.device.firmware import session_handshake
@@ -57,6 +58,10 @@ def write_simulated_recording(
 
     check_outputs([p for p in (out_path, truth_path) if p], overwrite=overwrite)
     scenario = load_scenario(scenario_name)
+    if side:
+        from shimmerlive.sim.scenario import with_side
+
+        scenario = with_side(scenario, side)
     res = simulate(scenario, seed=seed, rate_hz=rate_hz)
     sensor = scenario.sensor
     unit = unit_for_scenario(scenario, res.sample_rate_hz)

@@ -32,6 +32,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--recording", metavar="FILE.mcap", help="stream a recording's data")
     p.add_argument("--device", metavar="LABEL", help="device of the recording (default: first)")
     p.add_argument("--seed", type=int, default=None, help="simulation seed")
+    p.add_argument(
+        "--side",
+        choices=("left", "right"),
+        help="the foot the unit is on (--scenario): the scenario's own, or the other foot of the "
+        "same walks, mirrored and half a gait cycle later (two emulators with one scenario and "
+        "seed, one --side left and one --side right, are a subject's two feet)",
+    )
     p.add_argument("--rate", type=float, default=None, metavar="HZ", help="sampling rate")
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="time factor (default 1)")
     p.add_argument("--faults", metavar="SPEC", help="fault injection, e.g. drop=0.01,hangup@30+2")
@@ -104,6 +111,8 @@ def _check_args(args: argparse.Namespace) -> None:
     check_rate(args.rate)
     if args.duration is not None and not (0 < args.duration < float("inf")):
         raise UsageError(f"--duration {args.duration:g}: give a positive number of seconds")
+    if args.side and not args.scenario:
+        raise UsageError(f"--side {args.side}: is the foot of a simulated walk; give --scenario")
 
 
 def _signals(args: argparse.Namespace) -> tuple[Any, Any, str]:
@@ -142,8 +151,14 @@ def _signals(args: argparse.Namespace) -> tuple[Any, Any, str]:
         except ImportError:
             note = "the simulator is not available; streaming the built-in signal"
             return builtin_signals(rate), None, note
-        res = simulate(load_scenario(args.scenario), seed=args.seed, rate_hz=args.rate)
-        return Signals(res.sample_rate_hz, res.channels), None, f"scenario {args.scenario}"
+        from shimmerlive.sim.scenario import with_side
+
+        scenario = load_scenario(args.scenario)
+        if args.side:
+            scenario = with_side(scenario, args.side)
+        res = simulate(scenario, seed=args.seed, rate_hz=args.rate)
+        side = f", {args.side} foot" if args.side else ""
+        return Signals(res.sample_rate_hz, res.channels), None, f"scenario {args.scenario}{side}"
     return builtin_signals(rate), None, "built-in signal"
 
 

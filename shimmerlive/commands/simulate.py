@@ -20,6 +20,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
     p.add_argument("--rate", type=float, default=None, metavar="HZ", help="sampling rate")
+    p.add_argument(
+        "--side",
+        choices=("left", "right"),
+        help="the foot the unit is on: the scenario's own, or the other foot of the same walks, "
+        "mirrored and half a gait cycle later (as `emulate --side`)",
+    )
     p.add_argument("-o", "--output", required=True, metavar="OUT.mcap", help="recording to write")
     p.add_argument("--truth", metavar="OUT.json", help="write the ground truth JSON")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
@@ -46,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         rate_hz=args.rate,
         truth_path=args.truth,
         overwrite=args.overwrite,
+        side=args.side,
     )
     res = session.result
     print(  # noqa: T201

@@ -298,9 +298,15 @@ class WalkModel:
         b.shank_knot(0.0, stand_deg, zero_acc=True)
         stance = StanceTruth(0.0, math.nan, 0.0, math.nan, math.nan)
         piece_start = 0.0  # the current fixed-heel piece starts here
+        lag = scenario.sensor.lag_strides  # the other foot: steps off this much later
+        late = 0.0  # how much later than the scenario's timeline this foot stopped
         for seg in scenario.segments:
             if isinstance(seg, StandSegment):
-                t += seg.seconds
+                # the stand after a walk the foot ended late is as much shorter (never shorter
+                # than a few samples), so every later segment starts on the scenario's time
+                taken = min(late, max(0.0, seg.seconds - 0.05))
+                t += seg.seconds - taken
+                late -= taken
                 continue
             assert isinstance(seg, WalkSegment)
             fps, lengths, vertices, nominal_xy, nominal_yaw = plan_footprints(
@@ -314,7 +320,7 @@ class WalkModel:
             T = T_nom * (1.0 + p.stride_time_cv * rng.standard_normal(n))
             T = np.where([f.in_place for f in fps], T * 1.15, T)
             walk_start = t
-            lead = 0.35 * T_nom
+            lead = (0.35 + lag) * T_nom
             ho = t + lead
             ic = ho - (S - r) * T[0]  # virtual contact of the standing foot
             # shank leans forward before the first heel off
@@ -452,6 +458,7 @@ class WalkModel:
             )
             fp = fps[-1]
             t = walk_end
+            late += lag * T_nom
         self.duration_s = t
         stance.end_s = t
         stance.still_end_s = t

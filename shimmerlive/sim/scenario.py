@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -43,6 +43,9 @@ class SensorSpec:
     noise: NoisePreset = "shimmer3"
     accel_wr_range_g: int = 16
     gyro_range_dps: int = 2000
+    #: the foot steps off this fraction of a gait cycle after the walk's start (0.5: the
+    #: other foot of a subject whose first foot has 0); its walks end as much later
+    lag_strides: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,6 +109,19 @@ class Scenario:
             for kind, value in seg.path:
                 total += value / speed_mps if kind == "straight" else abs(value) / 90.0
         return total
+
+
+def with_side(scenario: Scenario, side: str) -> Scenario:
+    """The scenario as the unit on ``side`` of the same subject sees it: the scenario's own
+    sensor on its side; on the other side the same walks mirrored and half a gait cycle later
+    (the feet alternate), so two units simulated with the same seed walk together."""
+    if side not in ("left", "right"):
+        raise ConfigError(f"side {side!r}: use left or right")
+    sensor = scenario.sensor
+    if side == sensor.side:
+        return scenario
+    lag = (sensor.lag_strides + 0.5) % 1.0
+    return replace(scenario, sensor=replace(sensor, side=side, lag_strides=lag))  # type: ignore[arg-type]
 
 
 def default_stride_length_m(cadence_ppm: float) -> float:
@@ -280,6 +296,7 @@ def scenario_from_dict(
         "noise",
         "accel_wr_range_g",
         "gyro_range_dps",
+        "lag_strides",
     )
     _check_keys(source, "sensor.", sensor_raw, sensor_keys)
     placement = _string(
@@ -319,6 +336,8 @@ def scenario_from_dict(
             f"{gr!r} is not a range of the chip",
             f"use one of {', '.join(map(str, GYRO_RANGES_DPS))}",
         )
+    lag = sensor_raw.get("lag_strides", 0.0)
+    lag = _number(source, "sensor.lag_strides", lag, lo=0.0, hi=0.99, unit="gait cycles")
     sensor = SensorSpec(
         placement=placement,  # type: ignore[arg-type]
         side=side,  # type: ignore[arg-type]
@@ -326,6 +345,7 @@ def scenario_from_dict(
         noise=noise,  # type: ignore[arg-type]
         accel_wr_range_g=int(wr),
         gyro_range_dps=int(gr),
+        lag_strides=lag,
     )
 
     seg_raw = data.get("segment", [])

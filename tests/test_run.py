@@ -430,6 +430,43 @@ def test_a_walk_the_link_cut_short_gets_attention_even_when_the_unit_comes_back_
     assert any("link gap" in r for r in first.reasons), first.reasons
 
 
+def _demo_with_a_gap(gap_start_s: float, gap_end_s: float) -> list:
+    """The demo walk (10 s standing, then walking) of one unit with a link gap."""
+    from shimmerlive.records import LinkGap
+    from shimmerlive.sim import load_scenario, simulate
+
+    res = simulate(load_scenario("demo"), seed=2)
+    t = np.asarray(res.t_s)
+    chans = {k: np.asarray(v, dtype=float) for k, v in res.channels.items()}
+    a, b = (int(np.searchsorted(t, x)) for x in (gap_start_s, gap_end_s))
+    records: list = []
+    for lo, hi in ((0, a), (b, len(t))):
+        for x in range(lo, hi, 51):
+            y = min(x + 51, hi)
+            part = {k: v[x:y] for k, v in chans.items()}
+            records.append(SampleBlock("r", t[x:y], np.arange(x, y), part))
+        if lo == 0:
+            records.append(LinkGap("r", float(t[a - 1]), float(t[b]), b - a, "the device hung up"))
+    return records
+
+
+@pytest.mark.parametrize(("gap", "counted"), [((8.0, 14.0), True), ((3.0, 7.0), False)])
+def test_a_link_gap_that_cut_off_a_walk_s_start_gets_the_walk_attention(gap, counted):
+    """The link goes while the subject stands and comes back with the subject walking: the walk
+    starts at the first stance after the gap, so the gap ended before it, and the walk was
+    'valid' with its first strides missing (a gap that cut a walk's end was counted, one that
+    cut its start was not). A gap in the standing, with the unit standing after it, is not."""
+    from shimmerlive.compose import default_assessor
+
+    info = DeviceInfo(device="r", sample_rate_hz=51.2, placement="ankle")
+    records = _demo_with_a_gap(*gap)
+    run = Run([MemorySource("mem", "live", [info], records)], assess_walk=default_assessor())
+    (walk,) = run.run_to_end().walk_summaries
+    assert walk.start_s > gap[1] if counted else walk.start_s > gap[1] + 1.2
+    assert (walk.verdict == "attention") is counted, walk.reasons
+    assert any("link gap" in r for r in walk.reasons) is counted, walk.reasons
+
+
 def test_walks_are_reported_in_walk_order_then_by_unit_whichever_unit_closed_first():
     """Live, walks end in the order the units close them; offline, unit by unit: the table and
     the report listed the same walks in different orders."""
@@ -475,3 +512,32 @@ def test_a_file_s_holes_are_noted_each_at_its_own_time_without_numpy_warnings(co
         (19.0, 19.0, 1),
     ]
     assert not [h for h in holes if h[2] > 1]  # the row without a time is no hole of the rest
+
+
+def test_a_scenario_s_two_feet_give_the_two_unit_figures():
+    """The scenario's foot and its other foot (``with_side``), as two units of one run: the
+    feet alternate and the step and support times come out as the simulator made them (with
+    the side changed only, the two units moved in phase and every two-unit figure was null)."""
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.sim import load_scenario, simulate
+    from shimmerlive.sim.gait import stance_fraction
+    from shimmerlive.sim.scenario import with_side
+
+    demo = load_scenario("demo")
+    res = {side: simulate(with_side(demo, side)) for side in ("left", "right")}
+    records = []
+    for a in range(0, len(res["left"].t_s), 51):
+        for side, r in res.items():
+            t = np.asarray(r.t_s)[a : a + 51]
+            part = {k: np.asarray(v, dtype=float)[a : a + 51] for k, v in r.channels.items()}
+            records.append(SampleBlock(side, t, np.arange(a, a + len(t)), part))
+    infos = [DeviceInfo(device=s, sample_rate_hz=51.2, placement="ankle", side=s) for s in res]
+    run = Run([MemorySource("mem", "live", infos, records)], assess_walk=default_assessor())
+    (pair,) = run.run_to_end().report["bilateral"]
+    steps = pair["steps"]
+    assert steps["reason"] is None, steps["reason"]
+    cycle = 120.0 / 100.0  # the demo's 100 ppm
+    assert steps["step_time_lr_s"] == pytest.approx(cycle / 2, abs=0.03)
+    assert steps["step_time_rl_s"] == pytest.approx(cycle / 2, abs=0.03)
+    double = 200.0 * (stance_fraction(100.0) - 0.5)  # the model's double support, %
+    assert steps["double_support_percent"] == pytest.approx(double, abs=2.0)

@@ -265,3 +265,27 @@ def test_a_walks_first_strike_missed_is_placed_at_the_strike_by_the_floor(floor:
         assert abs(err) < 0.02
     else:
         assert err < -0.06
+
+
+def test_a_window_that_moves_weighs_less_as_gravity() -> None:
+    """The stance's gravity measurement takes the window's mean specific force for gravity; a
+    window with a jolt in it (a turning step's, mean 1.9 m/s² besides gravity) would tilt the
+    attitude by 3.1°. Its own spread goes into the measurement's noise, which keeps the tilt
+    under 2°; a still window is believed as before."""
+    fs, n, w = 102.4, 103, 20
+    t = np.arange(n) / fs
+    acc = np.tile([0.0, 0.0, 9.80665], (n, 1))
+    gyr = np.zeros((n, 3))
+    acc[n - w :, 0] = 3.0 * np.sin(np.linspace(0.0, math.pi, w))
+
+    def tilt_after(a: np.ndarray) -> float:
+        ins = Ins(InsNoise())
+        ins.start(a[:5], gyr[:5], still=True)
+        meas = StanceMeasurement(start=n - w, stop=n, zupt_sigma_mps=0.01, gravity_sigma_mps2=0.3)
+        ins.segment(t, a, gyr, meas)
+        r = quat_to_matrix(np.array(ins.q)[None])[0]
+        return math.degrees(math.acos(min(1.0, float(r[2, 2]))))
+
+    assert 0.5 < tilt_after(acc) < 2.0
+    still = np.tile([0.0, 0.0, 9.80665], (n, 1))
+    assert tilt_after(still) < 1e-6

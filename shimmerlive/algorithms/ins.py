@@ -643,15 +643,19 @@ class Ins:
         y[0:3] = (wy * lever, -wx * lever, 0.0)
         y[0:3] -= v[n]
         r[0:3] = meas.zupt_sigma_mps**2
-        # gravity direction from the mean navigation-frame specific force over the window
+        # gravity direction from the mean navigation-frame specific force over the window; its
+        # noise grows by the window's own spread (a window that moves, as a turning step's on
+        # the ankle, holds accelerations its mean would take for a tilt and a bias)
         inv_nw = 1.0 / (b - a)
-        fbar = np.add.reduce(f_n[a:b], axis=0) * inv_nw
+        fw = f_n[a:b]
+        fbar = np.add.reduce(fw, axis=0) * inv_nw
         fx, fy, fz = fbar.tolist()
         H[3:6, 6:9] = _skew3(-fx, -fy, -fz)
         H[3:6, 9:12] = np.add.reduce(R[a:b], axis=0) * -inv_nw
         y[3:6] = -fbar
         y[5] += g
-        r[3:6] = meas.gravity_sigma_mps2**2
+        dev = fw - fbar
+        r[3:6] = meas.gravity_sigma_mps2**2 + np.add.reduce(dev * dev, axis=0) * inv_nw
         i = 6
         if zaru:
             H[6, 12] = H[7, 13] = H[8, 14] = 1.0

@@ -266,9 +266,9 @@ def test_missing_channels_are_an_input_error() -> None:
 
 
 def test_the_heel_strike_model_is_chosen_by_source_and_placement() -> None:
-    """A Shimmer3 on the foot (a recording, or a CSV with its column names) has its heel strike
-    modelled as a point-sampled impact; another device's CSV, or a sensor on the ankle, not; an
-    explicit setting applies to any source."""
+    """A Shimmer3 (a recording, or a CSV with its column names) has its heel strike modelled
+    as a point-sampled impact, on the ankle with half the hidden part and no floor; another
+    device's CSV not; an explicit setting applies to any source."""
     csv = {"source_format": "csv", "columns": "acc=acc_x,acc_y,acc_z;gyro=gx,gy,gz"}
     shimmer_csv = {"source_format": "csv", "columns": "accel_ln=Accel_LN_X,Accel_LN_Y,Accel_LN_Z"}
 
@@ -280,13 +280,15 @@ def test_the_heel_strike_model_is_chosen_by_source_and_placement() -> None:
     assert model("foot", {}) == (1.0, 0.3, 1.0)
     assert model("foot", shimmer_csv) == (1.0, 0.3, 1.0)
     assert model("foot", csv) == (0.0, 0.0, 0.0)
-    assert model("ankle", {}) == (0.0, 0.0, 0.0)
+    assert model("ankle", {}) == (0.5, 0.15, 0.0)  # a softer impact: no floor
+    assert model("ankle", csv) == (0.0, 0.0, 0.0)
     assert model("foot", csv, {"impact_hidden": 1}) == (1.0, 0.3, 1.0)  # a point-sampled device
     assert model("foot", {}, {"impact_hidden": 0}) == (0.0, 0.0, 0.0)
     assert model("foot", csv, {"impact_hidden": 0.5, "impact_curvature": 0}) == (0.5, 0.0, 1.0)
-    assert model("ankle", {}, {"impact_curvature": 0.2}) == (0.0, 0.2, 0.0)
+    assert model("ankle", {}, {"impact_curvature": 0.2}) == (0.5, 0.2, 0.0)
+    assert model("ankle", csv, {"impact_hidden": 1}) == (1.0, 0.15, 0.0)
     assert model("foot", {}, {"impact_floor_mps": 0}) == (1.0, 0.3, 0.0)
-    assert model("ankle", {}, {"impact_floor_mps": 0.5}) == (0.0, 0.0, 0.5)
+    assert model("ankle", {}, {"impact_floor_mps": 0.5}) == (0.5, 0.15, 0.5)
 
 
 def test_settings_validation_and_registry() -> None:

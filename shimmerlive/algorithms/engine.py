@@ -97,15 +97,19 @@ _MAY_BE_ZERO = (
 )
 
 
-#: ``impact_curvature`` and ``impact_floor_mps`` by source, for a point-sampled sensor (chosen
-#: on the tuning seeds)
+#: the heel-strike model for a point-sampled sensor, on the foot and above a stance pivot (the
+#: ankle), chosen on the tuning seeds: ``impact_curvature`` and ``impact_floor_mps`` on the
+#: foot (``impact_hidden`` 1), ``impact_hidden`` and ``impact_curvature`` on the ankle (no floor)
 IMPACT_CURVATURE = 0.3
 IMPACT_FLOOR_MPS = 1.0
+IMPACT_HIDDEN_ABOVE_PIVOT = 0.5
+IMPACT_CURVATURE_ABOVE_PIVOT = 0.15
 
 
 def impact_model(info: DeviceInfo, *, above_pivot: bool) -> tuple[float, float, float]:
-    """``(impact_hidden, impact_curvature, impact_floor_mps)`` by source: (1.0, 0.3, 1.0) for
-    a foot sensor whose samples are points of an unfiltered signal, else (0, 0, 0).
+    """``(impact_hidden, impact_curvature, impact_floor_mps)`` by source: for a sensor whose
+    samples are points of an unfiltered signal (1.0, 0.3, 1.0) on the foot and (0.5, 0.15, 0)
+    above a stance pivot (the ankle), else (0, 0, 0).
 
     A Shimmer3 is such a sensor (its gyro runs without its low-pass filter, at 8 kHz / (1 + d),
     and its wide-range accelerometer at an output rate at or above the sample rate:
@@ -114,11 +118,13 @@ def impact_model(info: DeviceInfo, *, above_pivot: bool) -> tuple[float, float, 
     each interval or filtered samples (XSens MTw sends strapdown-integrated increments), where
     no impact falls between the samples: modelling one made the 19 IPOL subjects' left and
     right feet disagree more (docs/results.md). Above a stance pivot (the ankle) the shank's
-    errors are not the strike's: the model did not help there. The setting ``impact_hidden =
-    1`` (a settings file's ``[settings]``) turns it on for any source (the curvature and the
-    floor follow)."""
-    if above_pivot or not samples_are_points(info):
+    impact is softer and the floor made every cell worse, so it has none. The setting
+    ``impact_hidden = 1`` (a settings file's ``[settings]``) turns it on for any source (the
+    curvature and the floor by placement follow)."""
+    if not samples_are_points(info):
         return 0.0, 0.0, 0.0
+    if above_pivot:
+        return IMPACT_HIDDEN_ABOVE_PIVOT, IMPACT_CURVATURE_ABOVE_PIVOT, 0.0
     return 1.0, IMPACT_CURVATURE, IMPACT_FLOOR_MPS
 
 
@@ -287,8 +293,10 @@ class DefaultEngine:
         hidden, curvature, floor = impact_model(info, above_pivot=lever > 0)
         if self.s.impact_hidden >= 0:  # set: the curvature and floor by source follow it
             hidden = self.s.impact_hidden
-            curvature = IMPACT_CURVATURE if hidden > 0 else 0.0
-            floor = IMPACT_FLOOR_MPS if hidden > 0 else 0.0
+            foot = lever <= 0
+            on = hidden > 0
+            curvature = (IMPACT_CURVATURE if foot else IMPACT_CURVATURE_ABOVE_PIVOT) if on else 0.0
+            floor = IMPACT_FLOOR_MPS if on and foot else 0.0
         if self.s.impact_curvature >= 0:
             curvature = self.s.impact_curvature
         if self.s.impact_floor_mps >= 0:

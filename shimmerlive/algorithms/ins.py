@@ -115,8 +115,6 @@ SCIPY_BATCH = 1000
 _ROT_TAKE = np.array([6, 5, 1, 2, 6, 3, 4, 0, 6])
 #: row and column of each element of R, row by row
 _ROT_I, _ROT_J = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2]), np.array([0, 1, 2, 0, 1, 2, 0, 1, 2])
-#: component orders of a cross product a × b = a_yzx b_zxy − a_zxy b_yzx
-_YZX, _ZXY = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 def quat_to_matrix(q: FloatArray) -> FloatArray:
@@ -134,18 +132,21 @@ def quat_to_matrix(q: FloatArray) -> FloatArray:
         flat = q.reshape(-1, 4)
         big: FloatArray = Rotation.from_quat(flat, scalar_first=True).as_matrix()
         return big.reshape(*q.shape[:-1], 3, 3)
-    rows = q.reshape(-1, 4).T.copy()  # (4, N): w, x, y, z
+    return _rows_to_matrix(q.reshape(-1, 4).T.copy()).reshape(*q.shape[:-1], 3, 3)
+
+
+def _rows_to_matrix(rows: FloatArray) -> FloatArray:
+    """:func:`quat_to_matrix` by hand of the quaternions as rows (4, N): w, x, y, z → (N, 3, 3)."""
     w, v = rows[0], rows[1:]
     out = v[_ROT_I] * v[_ROT_J]  # (9, N): v_i v_j
-    out *= 2.0
-    # what each element adds to 2 v vᵀ: (2w v, −2w v, w² − v·v)
+    # what each element adds to 2 v vᵀ: (2w v, −2w v, w² − v·v); v·v from the diagonal of v vᵀ
     add = np.empty((7, rows.shape[1]))
+    np.subtract(w * w, (out[0] + out[4]) + out[8], out=add[6])  # as numpy sums 3 values
+    out *= 2.0
     np.multiply(2.0 * w, v, out=add[0:3])
     np.negative(add[0:3], out=add[3:6])
-    sq = v * v
-    np.subtract(w * w, (sq[0] + sq[1]) + sq[2], out=add[6])  # as numpy sums 3 values
     out += add[_ROT_TAKE]
-    return np.ascontiguousarray(out.T).reshape(*q.shape[:-1], 3, 3)
+    return np.ascontiguousarray(out.T).reshape(-1, 3, 3)
 
 
 #: the coning terms of a Catmull-Rom rate (see :func:`rotation_increments`): the weights of
@@ -180,17 +181,29 @@ def rotation_increments(w: FloatArray, dt: FloatArray) -> FloatArray:
     The neighbours come from the segment only (the missing ones extrapolated), so a segment's
     increments do not depend on how the samples arrived in blocks.
     """
-    n = len(w) - 1
-    if n < 2:
+    if len(w) < 3:
         return 0.5 * (w[:-1] + w[1:]) * dt[:, None]
-    e = np.empty((3, n + 3))  # the rates as rows, one extrapolated sample at each end
-    e[:, 1:-1] = w.T
-    e[:, 0] = 2.0 * w[0] - w[1]
-    e[:, -1] = 2.0 * w[-1] - w[-2]
-    yzx, zxy = e[_YZX], e[_ZXY]
+    return _increment_rows(w, dt).T
+
+
+#: rows of the rates (x, y, z) and of the two component orders of a cross product
+#: a × b = a_yzx b_zxy − a_zxy b_yzx, the first order once more at the end: [yzx; zxy] and
+#: [zxy; yzx] are then both contiguous blocks of rows
+_E_ROWS = np.array([0, 1, 2, 1, 2, 0, 2, 0, 1, 1, 2, 0])
+
+
+def _increment_rows(w: FloatArray, dt: FloatArray) -> FloatArray:
+    """:func:`rotation_increments` (at least 3 rates) as rows, (3, n): the same values."""
+    n = len(w) - 1
+    ext = np.empty((n + 3, 3))  # the rates, one extrapolated sample at each end
+    ext[1:-1] = w
+    ext[0] = 2.0 * w[0] - w[1]
+    ext[-1] = 2.0 * w[-1] - w[-2]
+    e = ext.T[_E_ROWS]  # (12, n + 3)
 
     def cross(s: int) -> FloatArray:  # e_k × e_{k+s}, k = 0 … n + 2 − s
-        out: FloatArray = yzx[:, :-s] * zxy[:, s:] - zxy[:, :-s] * yzx[:, s:]
+        prod = e[3:9, :-s] * e[6:12, s:]  # yzx_k zxy_{k+s}, then zxy_k yzx_{k+s}
+        out: FloatArray = prod[:3] - prod[3:]
         return out
 
     x1, x2, x3 = cross(1), cross(2), cross(3)
@@ -199,10 +212,10 @@ def rotation_increments(w: FloatArray, dt: FloatArray) -> FloatArray:
     cone += _CONING_2 * (x2[:, :-1] + x2[:, 1:])
     cone += _CONING_3 * x3
     cone *= dt * dt
-    mean = 13.0 * (e[:, 1:-2] + e[:, 2:-1]) - e[:, :-3] - e[:, 3:]
+    mean = 13.0 * (e[:3, 1:-2] + e[:3, 2:-1]) - e[:3, :-3] - e[:3, 3:]
     mean *= dt / 24.0
     mean += cone
-    return mean.T
+    return mean
 
 
 def same_rotation_path(n_a: int, n_b: int) -> bool:
@@ -458,9 +471,12 @@ class Ins:
         # nominal attitude: quaternion exponential map with the mean rate of each interval;
         # the increments (cos(θ/2), sin(θ/2)/θ · θ) are computed for all intervals at once and
         # only the (sequential) quaternion products run per sample
-        inc = rotation_increments(w, dt) if self.cubic else 0.5 * (w[:-1] + w[1:]) * dt[:, None]
+        if self.cubic and n >= 2:
+            inc = _increment_rows(w, dt)  # (3, n)
+        else:
+            inc = (0.5 * (w[:-1] + w[1:]) * dt[:, None]).T
         sq = inc * inc
-        th2 = (sq[:, 0] + sq[:, 1]) + sq[:, 2]
+        th2 = (sq[0] + sq[1]) + sq[2]
         # series of cos(θ/2) and sin(θ/2)/θ (the two rows) below θ² = 2.5e-3; error below 1e-12
         cs = _HALF_ANGLE[0] - th2 * (_HALF_ANGLE[1] - th2 * _HALF_ANGLE[2])
         big = (~(th2 < 2.5e-3)).nonzero()[0]
@@ -474,13 +490,11 @@ class Ins:
                 sb.append(sin(0.5 * th) / th)
             cs[0, big] = cb
             cs[1, big] = sb
-        steps = np.empty((4, n))  # the increments' components, row by row
-        steps[0] = cs[0]
-        np.multiply(inc.T, cs[1], out=steps[1:])
         qw, qx, qy, qz = self.q
         flat = [qw, qx, qy, qz]
         extend = flat.extend
-        cw, xs, ys, zs = steps.tolist()
+        cw = cs[0].tolist()  # the increments' components
+        xs, ys, zs = (inc * cs[1]).tolist()
         for c0, x0, y0, z0 in zip(cw, xs, ys, zs, strict=True):
             q = (
                 qw * c0 - qx * x0 - qy * y0 - qz * z0,
@@ -490,9 +504,11 @@ class Ins:
             )
             extend(q)
             qw, qx, qy, qz = q
-        qa = np.fromiter(flat, float, 4 * (n + 1)).reshape(n + 1, 4)
-        qa /= np.sqrt(np.add.reduce(qa * qa, axis=1))[:, None]
-        R = quat_to_matrix(qa)  # (n+1, 3, 3)
+        # normalised as rows (4, n+1), each |q|² summed as w² + x² + y² + z² in turn
+        rows = np.fromiter(flat, float, 4 * (n + 1)).reshape(n + 1, 4).T.copy()
+        rows /= np.sqrt(np.add.reduce(rows * rows, axis=0))
+        qa = rows.T  # (n+1, 4)
+        R = _rows_to_matrix(rows) if n + 1 < SCIPY_BATCH else quat_to_matrix(qa)  # (n+1, 3, 3)
         f_n = (R @ f_b[:, :, None])[:, :, 0]  # specific force, nav frame
         a_n = f_n.copy()
         a_n[:, 2] -= self.g

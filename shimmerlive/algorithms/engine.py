@@ -362,6 +362,8 @@ class DefaultEngine:
             hysteresis=s.shoe_hysteresis,
         )
         self.pose_every = max(1, round(s.pose_interval_s * fs))
+        #: the threshold's bounds in log space
+        self._log_gamma = (math.log(s.shoe_gamma_min), math.log(s.shoe_gamma_max))
         self.det_next = 0  # next sample whose statistic is to be computed
         self.n_still_run = self.n_adapt
         self._still_run = 0  # samples of the still run in progress (T below gamma_min)
@@ -563,8 +565,8 @@ class DefaultEngine:
         thr = np.subtract(peak, floor, out=peak)
         thr *= p.adapt_fraction
         thr += floor
-        np.maximum(thr, math.log(p.gamma_min), out=thr)
-        np.minimum(thr, math.log(p.gamma_max), out=thr)
+        np.maximum(thr, self._log_gamma[0], out=thr)
+        np.minimum(thr, self._log_gamma[1], out=thr)
         np.exp(thr, out=thr)
         tk = b.sl("t", k0, k1).copy()
         out.diagnostics["steps/shoe"] = (tk, T)
@@ -772,7 +774,7 @@ class DefaultEngine:
         """deg/s read as rad/s: rates 57 times too large gave "valid" walks of 300-500 m
         strides (the rate check of the first strides saw the standing's noise as strides)."""
         limit = math.radians(MAX_PLAUSIBLE_RATE_DPS)
-        if not len(gyro_rps) or float(np.abs(gyro_rps).max()) <= limit:
+        if not len(gyro_rps) or float(_max(np.abs(gyro_rps), axis=None)) <= limit:
             return
         self._implausible_rates += int(np.count_nonzero(np.abs(gyro_rps).max(axis=1) > limit))
         if self._implausible_rates >= IMPLAUSIBLE_RATES:

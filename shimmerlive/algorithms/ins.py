@@ -663,7 +663,7 @@ class Ins:
         inv_nw = 1.0 / (b - a)
         fbar = np.add.reduce(f_n[a:b], axis=0) * inv_nw
         fx, fy, fz = fbar.tolist()
-        H[3:6, 6:9] = _skew3(-fx, -fy, -fz)
+        H[3:6, 6:9] = ((0.0, fz, -fy), (-fz, 0.0, fx), (fy, -fx, 0.0))  # [−f̄]×
         H[3:6, 9:12] = np.add.reduce(R[a:b], axis=0) * -inv_nw
         y[3:6] = -fbar
         y[5] += g
@@ -747,7 +747,10 @@ class Ins:
         self.ba = self.ba + dx[9:12]
         self.bg = self.bg + dx[12:15]
         hx, hy, hz = (0.5 * dx[6:9]).tolist()
-        J = _I3 - _skew3(hx, hy, hz)
+        # I − [h]× element by element, as numpy subtracts (0 − (−h) is 0 + h exactly)
+        J = np.array(
+            ((1.0, 0.0 + hz, 0.0 - hy), (0.0 - hz, 1.0, 0.0 + hx), (0.0 + hy, 0.0 - hx, 1.0))
+        )
         Pp[6:9, :] = J @ Pp[6:9, :]
         Pp[:, 6:9] = Pp[:, 6:9] @ J.T
         self.P = Pp

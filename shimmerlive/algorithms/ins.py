@@ -69,8 +69,8 @@ def _diag(*blocks: tuple[int, int]) -> npt.NDArray[np.intp]:
     return np.array([(r + i) * 15 + c + i for r, c in blocks for i in range(3)])
 
 
-_DIAG_PP, _DIAG_PV, _DIAG_TH = _diag((0, 0)), _diag((0, 3), (3, 0)), _diag((6, 6))
-_DIAG_BA, _DIAG_BG = _diag((9, 9)), _diag((12, 12))
+#: the diagonals of Q's isotropic 3 × 3 blocks, in order: pp, pv and vp, θθ, b_a, b_g
+_DIAG_Q = _diag((0, 0), (0, 3), (3, 0), (6, 6), (9, 9), (12, 12))
 #: the series of cos(θ/2) and sin(θ/2)/θ in θ²: c0 − θ² (c1 − θ² c2), one row each
 _HALF_ANGLE = (
     np.array([[1.0], [0.5]]),
@@ -607,7 +607,6 @@ class Ins:
         """P⁻ = Φ P Φᵀ + Q with the accumulated process noise in closed form."""
         nz = self.noise
         T, Sn = tr.T, tr.S_n
-        A0, A1, A2 = tr.A[:, 0], tr.A[:, 1], tr.A[:, 2]
         n = nav.n
         qg_k = math.radians(nz.gyro_noise_dps_rthz) ** 2 * nav.dt
         # gyro noise terms: Σ q S_{k+1} and Σ q S_{k+1} S_{k+1}ᵀ = Σ q (|s|² I − s sᵀ)
@@ -617,15 +616,14 @@ class Ins:
         BS = _skew3(bx, by, bz)
         qs1 = s1 * qg_k[:, None]
         BSS = _I3 * float(np.add.reduce(qs1 * s1, axis=None)) - qs1.T @ s1
-        a0, a1, a2 = float(A0[n]), float(A1[n]), float(A2[n])
+        a0, a1, a2 = tr.A[n].tolist()
         Q = np.zeros((15, 15))
         # the isotropic blocks, diagonal by diagonal (the variances are ≥ 0: their off-diagonal
         # zeros are +0, as in I·x)
-        Q.flat[_DIAG_PP] = T * T * a0 - 2 * T * a1 + a2
-        Q.flat[_DIAG_PV] = T * a0 - a1
-        Q.flat[_DIAG_TH] = B0
-        Q.flat[_DIAG_BA] = nz.accel_bias_walk_mps2_rts**2 * T
-        Q.flat[_DIAG_BG] = math.radians(nz.gyro_bias_walk_dps_rts) ** 2 * T
+        pp, pv = T * T * a0 - 2 * T * a1 + a2, T * a0 - a1
+        ba = nz.accel_bias_walk_mps2_rts**2 * T
+        bg = math.radians(nz.gyro_bias_walk_dps_rts) ** 2 * T
+        Q.flat[_DIAG_Q] = (pp, pp, pp, pv, pv, pv, pv, pv, pv, B0, B0, B0, ba, ba, ba, bg, bg, bg)
         vth = BS - B0 * Sn  # Cov(δv_n, δθ_n) from gyro noise
         Q[3:6, 6:9] = vth
         Q[6:9, 3:6] = vth.T
@@ -656,17 +654,16 @@ class Ins:
         wx, wy, _ = (Rn @ nav.w[n]).tolist()
         lever = meas.lever_arm_m
         H[0, 3] = H[1, 4] = H[2, 5] = 1.0
-        y[0:3] = (wy * lever, -wx * lever, 0.0)
-        y[0:3] -= v[n]
+        vx, vy, vz = v[n].tolist()
+        y[0:3] = (wy * lever - vx, -wx * lever - vy, 0.0 - vz)
         r[0:3] = meas.zupt_sigma_mps**2
         # gravity direction from the mean navigation-frame specific force over the window
+        # (3-vectors in plain floats: the same products and sums as numpy's)
         inv_nw = 1.0 / (b - a)
-        fbar = np.add.reduce(f_n[a:b], axis=0) * inv_nw
-        fx, fy, fz = fbar.tolist()
+        fx, fy, fz = (f * inv_nw for f in np.add.reduce(f_n[a:b], axis=0).tolist())
         H[3:6, 6:9] = ((0.0, fz, -fy), (-fz, 0.0, fx), (fy, -fx, 0.0))  # [−f̄]×
         H[3:6, 9:12] = np.add.reduce(R[a:b], axis=0) * -inv_nw
-        y[3:6] = -fbar
-        y[5] += g
+        y[3:6] = (-fx, -fy, -fz + g)
         r[3:6] = meas.gravity_sigma_mps2**2
         i = 6
         if zaru:

@@ -69,8 +69,8 @@ def _diag(*blocks: tuple[int, int]) -> npt.NDArray[np.intp]:
     return np.array([(r + i) * 15 + c + i for r, c in blocks for i in range(3)])
 
 
-_DIAG_PP, _DIAG_PV, _DIAG_TH = _diag((0, 0)), _diag((0, 3), (3, 0)), _diag((6, 6))
-_DIAG_BA, _DIAG_BG = _diag((9, 9)), _diag((12, 12))
+#: the diagonals of Q's isotropic 3 × 3 blocks, in order: pp, pv and vp, θθ, b_a, b_g
+_DIAG_Q = _diag((0, 0), (0, 3), (3, 0), (6, 6), (9, 9), (12, 12))
 #: the series of cos(θ/2) and sin(θ/2)/θ in θ²: c0 − θ² (c1 − θ² c2), one row each
 _HALF_ANGLE = (
     np.array([[1.0], [0.5]]),
@@ -115,8 +115,6 @@ SCIPY_BATCH = 1000
 _ROT_TAKE = np.array([6, 5, 1, 2, 6, 3, 4, 0, 6])
 #: row and column of each element of R, row by row
 _ROT_I, _ROT_J = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2]), np.array([0, 1, 2, 0, 1, 2, 0, 1, 2])
-#: component orders of a cross product a × b = a_yzx b_zxy − a_zxy b_yzx
-_YZX, _ZXY = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 def quat_to_matrix(q: FloatArray) -> FloatArray:
@@ -134,18 +132,21 @@ def quat_to_matrix(q: FloatArray) -> FloatArray:
         flat = q.reshape(-1, 4)
         big: FloatArray = Rotation.from_quat(flat, scalar_first=True).as_matrix()
         return big.reshape(*q.shape[:-1], 3, 3)
-    rows = q.reshape(-1, 4).T.copy()  # (4, N): w, x, y, z
+    return _rows_to_matrix(q.reshape(-1, 4).T.copy()).reshape(*q.shape[:-1], 3, 3)
+
+
+def _rows_to_matrix(rows: FloatArray) -> FloatArray:
+    """:func:`quat_to_matrix` by hand of the quaternions as rows (4, N): w, x, y, z → (N, 3, 3)."""
     w, v = rows[0], rows[1:]
     out = v[_ROT_I] * v[_ROT_J]  # (9, N): v_i v_j
-    out *= 2.0
-    # what each element adds to 2 v vᵀ: (2w v, −2w v, w² − v·v)
+    # what each element adds to 2 v vᵀ: (2w v, −2w v, w² − v·v); v·v from the diagonal of v vᵀ
     add = np.empty((7, rows.shape[1]))
+    np.subtract(w * w, (out[0] + out[4]) + out[8], out=add[6])  # as numpy sums 3 values
+    out *= 2.0
     np.multiply(2.0 * w, v, out=add[0:3])
     np.negative(add[0:3], out=add[3:6])
-    sq = v * v
-    np.subtract(w * w, (sq[0] + sq[1]) + sq[2], out=add[6])  # as numpy sums 3 values
     out += add[_ROT_TAKE]
-    return np.ascontiguousarray(out.T).reshape(*q.shape[:-1], 3, 3)
+    return np.ascontiguousarray(out.T).reshape(-1, 3, 3)
 
 
 #: the coning terms of a Catmull-Rom rate (see :func:`rotation_increments`): the weights of
@@ -180,17 +181,29 @@ def rotation_increments(w: FloatArray, dt: FloatArray) -> FloatArray:
     The neighbours come from the segment only (the missing ones extrapolated), so a segment's
     increments do not depend on how the samples arrived in blocks.
     """
-    n = len(w) - 1
-    if n < 2:
+    if len(w) < 3:
         return 0.5 * (w[:-1] + w[1:]) * dt[:, None]
-    e = np.empty((3, n + 3))  # the rates as rows, one extrapolated sample at each end
-    e[:, 1:-1] = w.T
-    e[:, 0] = 2.0 * w[0] - w[1]
-    e[:, -1] = 2.0 * w[-1] - w[-2]
-    yzx, zxy = e[_YZX], e[_ZXY]
+    return _increment_rows(w, dt).T
+
+
+#: rows of the rates (x, y, z) and of the two component orders of a cross product
+#: a × b = a_yzx b_zxy − a_zxy b_yzx, the first order once more at the end: [yzx; zxy] and
+#: [zxy; yzx] are then both contiguous blocks of rows
+_E_ROWS = np.array([0, 1, 2, 1, 2, 0, 2, 0, 1, 1, 2, 0])
+
+
+def _increment_rows(w: FloatArray, dt: FloatArray) -> FloatArray:
+    """:func:`rotation_increments` (at least 3 rates) as rows, (3, n): the same values."""
+    n = len(w) - 1
+    ext = np.empty((n + 3, 3))  # the rates, one extrapolated sample at each end
+    ext[1:-1] = w
+    ext[0] = 2.0 * w[0] - w[1]
+    ext[-1] = 2.0 * w[-1] - w[-2]
+    e = ext.T[_E_ROWS]  # (12, n + 3)
 
     def cross(s: int) -> FloatArray:  # e_k × e_{k+s}, k = 0 … n + 2 − s
-        out: FloatArray = yzx[:, :-s] * zxy[:, s:] - zxy[:, :-s] * yzx[:, s:]
+        prod = e[3:9, :-s] * e[6:12, s:]  # yzx_k zxy_{k+s}, then zxy_k yzx_{k+s}
+        out: FloatArray = prod[:3] - prod[3:]
         return out
 
     x1, x2, x3 = cross(1), cross(2), cross(3)
@@ -199,10 +212,10 @@ def rotation_increments(w: FloatArray, dt: FloatArray) -> FloatArray:
     cone += _CONING_2 * (x2[:, :-1] + x2[:, 1:])
     cone += _CONING_3 * x3
     cone *= dt * dt
-    mean = 13.0 * (e[:, 1:-2] + e[:, 2:-1]) - e[:, :-3] - e[:, 3:]
+    mean = 13.0 * (e[:3, 1:-2] + e[:3, 2:-1]) - e[:3, :-3] - e[:3, 3:]
     mean *= dt / 24.0
     mean += cone
-    return mean.T
+    return mean
 
 
 def same_rotation_path(n_a: int, n_b: int) -> bool:
@@ -458,9 +471,12 @@ class Ins:
         # nominal attitude: quaternion exponential map with the mean rate of each interval;
         # the increments (cos(θ/2), sin(θ/2)/θ · θ) are computed for all intervals at once and
         # only the (sequential) quaternion products run per sample
-        inc = rotation_increments(w, dt) if self.cubic else 0.5 * (w[:-1] + w[1:]) * dt[:, None]
+        if self.cubic and n >= 2:
+            inc = _increment_rows(w, dt)  # (3, n)
+        else:
+            inc = (0.5 * (w[:-1] + w[1:]) * dt[:, None]).T
         sq = inc * inc
-        th2 = (sq[:, 0] + sq[:, 1]) + sq[:, 2]
+        th2 = (sq[0] + sq[1]) + sq[2]
         # series of cos(θ/2) and sin(θ/2)/θ (the two rows) below θ² = 2.5e-3; error below 1e-12
         cs = _HALF_ANGLE[0] - th2 * (_HALF_ANGLE[1] - th2 * _HALF_ANGLE[2])
         big = (~(th2 < 2.5e-3)).nonzero()[0]
@@ -474,13 +490,11 @@ class Ins:
                 sb.append(sin(0.5 * th) / th)
             cs[0, big] = cb
             cs[1, big] = sb
-        steps = np.empty((4, n))  # the increments' components, row by row
-        steps[0] = cs[0]
-        np.multiply(inc.T, cs[1], out=steps[1:])
         qw, qx, qy, qz = self.q
         flat = [qw, qx, qy, qz]
         extend = flat.extend
-        cw, xs, ys, zs = steps.tolist()
+        cw = cs[0].tolist()  # the increments' components
+        xs, ys, zs = (inc * cs[1]).tolist()
         for c0, x0, y0, z0 in zip(cw, xs, ys, zs, strict=True):
             q = (
                 qw * c0 - qx * x0 - qy * y0 - qz * z0,
@@ -490,9 +504,11 @@ class Ins:
             )
             extend(q)
             qw, qx, qy, qz = q
-        qa = np.fromiter(flat, float, 4 * (n + 1)).reshape(n + 1, 4)
-        qa /= np.sqrt(np.add.reduce(qa * qa, axis=1))[:, None]
-        R = quat_to_matrix(qa)  # (n+1, 3, 3)
+        # normalised as rows (4, n+1), each |q|² summed as w² + x² + y² + z² in turn
+        rows = np.fromiter(flat, float, 4 * (n + 1)).reshape(n + 1, 4).T.copy()
+        rows /= np.sqrt(np.add.reduce(rows * rows, axis=0))
+        qa = rows.T  # (n+1, 4)
+        R = _rows_to_matrix(rows) if n + 1 < SCIPY_BATCH else quat_to_matrix(qa)  # (n+1, 3, 3)
         f_n = (R @ f_b[:, :, None])[:, :, 0]  # specific force, nav frame
         a_n = f_n.copy()
         a_n[:, 2] -= self.g
@@ -591,7 +607,6 @@ class Ins:
         """P⁻ = Φ P Φᵀ + Q with the accumulated process noise in closed form."""
         nz = self.noise
         T, Sn = tr.T, tr.S_n
-        A0, A1, A2 = tr.A[:, 0], tr.A[:, 1], tr.A[:, 2]
         n = nav.n
         qg_k = math.radians(nz.gyro_noise_dps_rthz) ** 2 * nav.dt
         # gyro noise terms: Σ q S_{k+1} and Σ q S_{k+1} S_{k+1}ᵀ = Σ q (|s|² I − s sᵀ)
@@ -601,15 +616,14 @@ class Ins:
         BS = _skew3(bx, by, bz)
         qs1 = s1 * qg_k[:, None]
         BSS = _I3 * float(np.add.reduce(qs1 * s1, axis=None)) - qs1.T @ s1
-        a0, a1, a2 = float(A0[n]), float(A1[n]), float(A2[n])
+        a0, a1, a2 = tr.A[n].tolist()
         Q = np.zeros((15, 15))
         # the isotropic blocks, diagonal by diagonal (the variances are ≥ 0: their off-diagonal
         # zeros are +0, as in I·x)
-        Q.flat[_DIAG_PP] = T * T * a0 - 2 * T * a1 + a2
-        Q.flat[_DIAG_PV] = T * a0 - a1
-        Q.flat[_DIAG_TH] = B0
-        Q.flat[_DIAG_BA] = nz.accel_bias_walk_mps2_rts**2 * T
-        Q.flat[_DIAG_BG] = math.radians(nz.gyro_bias_walk_dps_rts) ** 2 * T
+        pp, pv = T * T * a0 - 2 * T * a1 + a2, T * a0 - a1
+        ba = nz.accel_bias_walk_mps2_rts**2 * T
+        bg = math.radians(nz.gyro_bias_walk_dps_rts) ** 2 * T
+        Q.flat[_DIAG_Q] = (pp, pp, pp, pv, pv, pv, pv, pv, pv, B0, B0, B0, ba, ba, ba, bg, bg, bg)
         vth = BS - B0 * Sn  # Cov(δv_n, δθ_n) from gyro noise
         Q[3:6, 6:9] = vth
         Q[6:9, 3:6] = vth.T
@@ -640,21 +654,20 @@ class Ins:
         wx, wy, _ = (Rn @ nav.w[n]).tolist()
         lever = meas.lever_arm_m
         H[0, 3] = H[1, 4] = H[2, 5] = 1.0
-        y[0:3] = (wy * lever, -wx * lever, 0.0)
-        y[0:3] -= v[n]
+        vx, vy, vz = v[n].tolist()
+        y[0:3] = (wy * lever - vx, -wx * lever - vy, 0.0 - vz)
         r[0:3] = meas.zupt_sigma_mps**2
-        # gravity direction from the mean navigation-frame specific force over the window; its
-        # noise grows by the window's own spread (a window that moves, as a turning step's on
-        # the ankle, holds accelerations its mean would take for a tilt and a bias)
+        # gravity direction from the mean navigation-frame specific force over the window
+        # (3-vectors in plain floats: the same products and sums as numpy's); its noise grows by
+        # the window's own spread (a window that moves, as a turning step's on the ankle, holds
+        # accelerations its mean would take for a tilt and a bias)
         inv_nw = 1.0 / (b - a)
         fw = f_n[a:b]
-        fbar = np.add.reduce(fw, axis=0) * inv_nw
-        fx, fy, fz = fbar.tolist()
-        H[3:6, 6:9] = _skew3(-fx, -fy, -fz)
+        fx, fy, fz = (f * inv_nw for f in np.add.reduce(fw, axis=0).tolist())
+        H[3:6, 6:9] = ((0.0, fz, -fy), (-fz, 0.0, fx), (fy, -fx, 0.0))  # [−f̄]×
         H[3:6, 9:12] = np.add.reduce(R[a:b], axis=0) * -inv_nw
-        y[3:6] = -fbar
-        y[5] += g
-        dev = fw - fbar
+        y[3:6] = (-fx, -fy, -fz + g)
+        dev = fw - np.array((fx, fy, fz))
         r[3:6] = meas.gravity_sigma_mps2**2 + np.add.reduce(dev * dev, axis=0) * inv_nw
         i = 6
         if zaru:
@@ -735,7 +748,10 @@ class Ins:
         self.ba = self.ba + dx[9:12]
         self.bg = self.bg + dx[12:15]
         hx, hy, hz = (0.5 * dx[6:9]).tolist()
-        J = _I3 - _skew3(hx, hy, hz)
+        # I − [h]× element by element, as numpy subtracts (0 − (−h) is 0 + h exactly)
+        J = np.array(
+            ((1.0, 0.0 + hz, 0.0 - hy), (0.0 - hz, 1.0, 0.0 + hx), (0.0 + hy, 0.0 - hx, 1.0))
+        )
         Pp[6:9, :] = J @ Pp[6:9, :]
         Pp[:, 6:9] = Pp[:, 6:9] @ J.T
         self.P = Pp

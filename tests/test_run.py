@@ -541,3 +541,81 @@ def test_a_scenario_s_two_feet_give_the_two_unit_figures():
     assert steps["step_time_rl_s"] == pytest.approx(cycle / 2, abs=0.03)
     double = 200.0 * (stance_fraction(100.0) - 0.5)  # the model's double support, %
     assert steps["double_support_percent"] == pytest.approx(double, abs=2.0)
+
+
+TWO_WALKS = """
+sample_rate_hz = 51.2
+seed = 3
+[sensor]
+placement = "ankle"
+side = "right"
+noise = "shimmer3"
+[[segment]]
+kind = "stand"
+seconds = 5
+[[segment]]
+kind = "walk"
+label = "walk A"
+cadence_ppm = 100
+path = [["straight", 12]]
+[[segment]]
+kind = "stand"
+seconds = 8
+[[segment]]
+kind = "walk"
+label = "walk B"
+cadence_ppm = 100
+path = [["straight", 12]]
+[[segment]]
+kind = "stand"
+seconds = 5
+"""
+
+
+def _two_walks_with_a_gap(gap_start_s: float, gap_end_s: float) -> tuple[list, float]:
+    """Two walks (5 - 17.4 s and 25.4 - 37.9 s, 8 s standing between) of one unit, with no
+    samples from ``gap_start_s`` to ``gap_end_s`` (a link gap)."""
+    from shimmerlive.records import LinkGap
+    from shimmerlive.sim import parse_scenario, simulate
+
+    res = simulate(parse_scenario(TWO_WALKS), seed=3)
+    t = np.asarray(res.t_s)
+    chans = {k: np.asarray(v, dtype=float) for k, v in res.channels.items()}
+    a, b = (int(np.searchsorted(t, x)) for x in (gap_start_s, gap_end_s))
+    records: list = []
+    for lo, hi in ((0, a), (b, len(t))):
+        for x in range(lo, hi, 51):
+            y = min(x + 51, hi)
+            part = {k: v[x:y] for k, v in chans.items()}
+            records.append(SampleBlock("r", t[x:y], np.arange(x, y), part))
+        if lo == 0 and b > a:
+            records.append(LinkGap("r", float(t[a - 1]), float(t[b]), b - a, "the device hung up"))
+    return records, res.sample_rate_hz
+
+
+@pytest.mark.parametrize("gap", [(18.0, 23.0), (17.5, 20.0), (20.0, 23.0), None])
+def test_a_link_gap_in_the_standing_between_two_walks_keeps_them_two(gap):
+    """The link gone while the subject stands between two walks, 3 s of the standing seen
+    around a 5 s gap: counted in samples the standing was too short for a baseline
+    (``baseline_min_s``), and one walk of 20 strides spanned both walks (the other unit had
+    two, and the both-feet table paired the wrong walks). The foot still on both sides of the
+    gap, the gap's time counts for the standing; and the stride into the standing, whose
+    end the link cut off, still ends the first walk."""
+    from shimmerlive.compose import default_assessor
+
+    records, rate = _two_walks_with_a_gap(*(gap or (0.0, 0.0)))
+    info = DeviceInfo(device="r", sample_rate_hz=rate, placement="ankle")
+    run = Run([MemorySource("mem", "live", [info], records)], assess_walk=default_assessor())
+    walks = run.run_to_end().walk_summaries
+    assert [w.walk for w in walks] == [0, 1]
+    assert [w.strides for w in walks] == [10, 10]
+    assert walks[0].end_s < 17.6 and walks[1].start_s > 25.0
+
+
+def test_a_link_gap_while_walking_splits_no_walk():
+    """A gap with the foot moving on one side (mid-walk) counts for no standing: one walk."""
+    records, rate = _two_walks_with_a_gap(9.0, 15.0)
+    info = DeviceInfo(device="r", sample_rate_hz=rate, placement="ankle")
+    (result,) = Run([MemorySource("mem", "live", [info], records)]).run_to_end().results
+    assert len(result.walks) == 2
+    assert result.walks[0].start_s < 9.0 and result.walks[0].end_s > 15.0

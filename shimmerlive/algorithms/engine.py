@@ -276,6 +276,7 @@ class DefaultEngine:
         self._last_seq: int | None = None
         self._first_t: float | None = None
         self._last_t: float | None = None
+        self._appended_t: float | None = None  # time of the last sample in the buffer
         self._ready = False
         self.splitter = WalkSplitter(
             info.device,
@@ -475,11 +476,30 @@ class DefaultEngine:
                 self._pending_t, self._pending_a, self._pending_g = [], [], []
             self._setup()
         self._check_rates(gyro)
+        self._note_gaps(t)
         self.buf.append(t=t, acc=acc, gyro=gyro)
         self._detect(out, final=False)
         if self._early_norms is not None:
             self._early_units_check(t, acc)
         return out
+
+    def _note_gaps(self, t: FloatArray) -> None:
+        """Tell the stance segmenter where samples are missing (a time step of more than 1.5
+        sample periods) before the samples ``t`` are appended: a still phase across a gap
+        counts the gap's time for its length (:meth:`StanceSegmenter.gap`)."""
+        if not len(t):
+            return
+        b = self.buf
+        prev = self._appended_t
+        self._appended_t = float(t[-1])
+        steps = np.diff(t) if prev is None else np.diff(t, prepend=prev)
+        first = 1 if prev is None else 0  # steps[i] leads to sample first + i of t
+        if not len(steps) or float(_max(steps)) * self.fs <= 1.5:
+            return
+        periods = steps * self.fs
+        for i in np.flatnonzero(periods > 1.5).tolist():
+            bridged = float(steps[i]) <= self.s.max_gap_s
+            self.seg.gap(b.n + first + i, round(float(periods[i])) - 1, bridged=bridged)
 
     def _early_units_check(self, t: FloatArray, acc: FloatArray) -> None:
         """A unit error no stance reveals: with acceleration in the wrong unit no stance is
@@ -515,6 +535,7 @@ class DefaultEngine:
             gyro = np.concatenate(self._pending_g)
             self._pending_t = []
             self._setup()
+            self._note_gaps(tt)
             self.buf.append(t=tt, acc=acc, gyro=gyro)
         if self._ready:
             self._detect(out, final=True)
@@ -644,7 +665,8 @@ class DefaultEngine:
                     self.splitter.end_still()
             elif isinstance(ev, Baseline):
                 t0 = self._t(ev.start)
-                walk = self.splitter.still(t0, t0 + (ev.now - ev.start) / self.fs)
+                # a gap inside the still phase counts (the foot was still on both sides)
+                walk = self.splitter.still(t0, t0 + (ev.now - ev.start + ev.missing) / self.fs)
                 if walk is not None:
                     self.walks.append(walk)
                     out.walks.append(walk)

@@ -153,10 +153,13 @@ class StanceClosed:
 
 @dataclass(frozen=True, slots=True)
 class Baseline:
-    """A still phase that started at sample ``start`` has lasted until sample ``now``."""
+    """A still phase that started at sample ``start`` has lasted until sample ``now``;
+    ``missing`` samples were missing inside it (gaps the foot was still across, see
+    :meth:`StanceSegmenter.gap`): it lasted ``now - start + missing`` sample periods."""
 
     start: int
     now: int
+    missing: int = 0
 
 
 SegmenterEvent = Instant | StanceClosed | Baseline
@@ -217,6 +220,41 @@ class StanceSegmenter:
         self.long_mode = False  # arrival emitted for the current stance
         self.last_update = -(10**9)
         self.baseline_sent = False
+        #: gaps in the samples: (index of the first sample after the gap, samples missing)
+        self._gaps: list[tuple[int, int]] = []
+        self._breaks: set[int] = set()  # the gaps the filter does not bridge
+
+    # -- gaps -----------------------------------------------------------------------------
+
+    def gap(self, k: int, missing: int, *, bridged: bool = True) -> None:
+        """``missing`` samples are missing just before sample ``k`` (a link gap, lost packets;
+        announced before sample ``k`` is fed). A stance in progress on both sides of the gap
+        (still before it and after it) that is standing (``long_stance_s`` of its own samples)
+        counts them for its length as a standing baseline: the time the link was gone is time
+        the foot stood, as its clock says (counted in samples only, 1 s of standing, a 5 s gap
+        and 2.5 s of standing were no baseline, and two walks were one). A gap that is not
+        ``bridged`` (the filter restarts after it) also ends the search for the mid-stance
+        that ends the stride arriving into a standing."""
+        if missing > 0 and k >= self.k:
+            self._gaps.append((k, missing))
+            if not bridged:
+                self._breaks.add(k)
+
+    def _missing(self, a: int, b: int) -> int:
+        """Samples missing between samples ``a`` and ``b`` (gaps just before ``a+1 … b``)."""
+        return sum(m for k, m in self._gaps if a < k <= b)
+
+    def _baseline_due(self) -> int:
+        """The sample at which the stance in progress becomes a baseline: ``n_baseline``
+        sample periods after its start, counting the samples missing inside it, but not before
+        it is standing in its own samples (``long_stance_s``: walking stances on both sides of
+        a gap are no standing) nor before the first sample after such a gap (the foot seen
+        still after it)."""
+        due = self.s + self.n_baseline - 1
+        for k, m in self._gaps:
+            if self.s < k <= due:
+                due = max(k, due - m)
+        return max(due, self.s + self.n_long - 1)
 
     # -- helpers --------------------------------------------------------------------------
 
@@ -356,7 +394,7 @@ class StanceSegmenter:
                 else:
                     nxt = min(nxt, self.last_update + self.n_still)
                 if not self.baseline_sent:
-                    nxt = min(nxt, self.s + self.n_baseline - 1)
+                    nxt = min(nxt, self._baseline_due())
             else:
                 ie = bisect_left(entries, r, ie)
                 nxt = entries[ie] + k0 if ie < n_entries else end
@@ -370,6 +408,11 @@ class StanceSegmenter:
         self.k = end
         self._lim = end
         self._trim()
+        if self._gaps:
+            # a gap matters while a stance that began before it may still be in progress
+            keep = self.s if (self.in_stance or self.pending) else end
+            self._gaps = [g for g in self._gaps if g[0] > keep or g[0] >= end]
+            self._breaks.intersection_update(g for g, _ in self._gaps)
         return out
 
     def _step(self, k: int, t: float, th: float, out: list[SegmenterEvent]) -> None:
@@ -395,17 +438,29 @@ class StanceSegmenter:
                 self._close(out)
         if self.in_stance:
             dur = k + 1 - self.s
-            if not self.long_mode and dur >= self.n_long:
-                m = self._argmin(self._E, self.s, self.s + self.n_edge)
-                out.append(self._instant("arrive", m, self.s, k + 1))
+            baseline_due = not self.baseline_sent and (
+                dur >= self.n_baseline or (bool(self._gaps) and k >= self._baseline_due())
+            )
+            if not self.long_mode and (dur >= self.n_long or baseline_due):
+                # (a gap inside the stance can make it a baseline before it is long in
+                # samples: the arriving stride still ends first, in the walk it belongs to)
+                edge = self.s + self.n_edge
+                stop = k + 1
+                cut = next((g for g, _ in self._gaps if self.s < g < edge and g in self._breaks), 0)
+                if cut:
+                    # the arrival's mid-stance from the samples before a gap the filter does
+                    # not bridge (a segment across it restarts the filter, with no stride)
+                    edge = stop = cut
+                m = self._argmin(self._E, self.s, edge)
+                out.append(self._instant("arrive", m, self.s, stop))
                 self.long_mode = True
             elif self.long_mode and k >= self.last_update + self.n_still:
                 u = self.last_update + self.n_still
                 w0 = max(self.s, u - self.n_still + 1)
                 out.append(Instant("still", u - self.hw, u, w0, self.s))
                 self.last_update = u
-            if not self.baseline_sent and dur >= self.n_baseline:
-                out.append(Baseline(self.s, k + 1))
+            if baseline_due:
+                out.append(Baseline(self.s, k + 1, self._missing(self.s, k)))
                 self.baseline_sent = True
 
     def flush(self) -> list[SegmenterEvent]:

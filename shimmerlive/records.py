@@ -289,6 +289,10 @@ class Walk:
     start_xy_m: tuple[float, float] = wire((12, 13), names=("start_x_m", "start_y_m"))
     end_xy_m: tuple[float, float] = wire((14, 15), names=("end_x_m", "end_y_m"))
     closure_error_m: float = wire(16)
+    #: times the filter restarted inside the walk (after a data gap, with strides of the walk
+    #: before and after it): its positions either side are not connected, so
+    #: ``closure_error_m`` is not known (NaN; null in the report)
+    filter_restarts: int = wire(17, 0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -420,6 +424,7 @@ class WalkSummary:
     reasons: tuple[str, ...] = wire(17, ())
     metronome_ppm: float | None = wire(18, None)  # the cadence the metronome gave (its beats)
     metronome_beats: int = wire(19, 0)
+    filter_restarts: int = wire(20, 0)  # the walk's (``Walk.filter_restarts``): no closure
 
 
 @dataclass(frozen=True, slots=True)

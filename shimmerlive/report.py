@@ -307,6 +307,11 @@ def write_stride_csv(
         raise OutputError(f"cannot write the stride table {os.fspath(path)!r}: {e.strerror}") from e
 
 
+def _fixed(x: float, width: int, decimals: int) -> str:
+    """``x`` right-aligned in ``width`` with ``decimals``, ``—`` when not known."""
+    return f"{x:>{width}.{decimals}f}" if math.isfinite(x) else f"{'—':>{width}}"
+
+
 def walk_table(results: Sequence[DeviceResult], summaries: Sequence[WalkSummary] = ()) -> str:
     """One line per walk of every device: label, strides, step frequency, stride length, speed,
     distance and closure error (and the verdict, when the run gave one)."""
@@ -327,7 +332,7 @@ def walk_table(results: Sequence[DeviceResult], summaries: Sequence[WalkSummary]
             line = (
                 f"{res.device:<{dw}} {w.label:<{lw}} {w.strides:>7d} {w.step_frequency_ppm:>7.2f} "
                 f"{w.mean_stride_length_m:>8.3f} {w.mean_stride_velocity_mps:>9.3f} "
-                f"{w.distance_m:>7.2f} {w.closure_error_m:>9.2f}"
+                f"{w.distance_m:>7.2f} {_fixed(w.closure_error_m, 9, 2)}"
             )
             summary = verdicts.get((res.device, w.index))
             if summary is not None:

@@ -89,3 +89,28 @@ def test_steady_state_trim_leaves_initiation_and_termination_out_of_timing() -> 
     assert walk is not None
     assert walk.step_frequency_ppm == pytest.approx(120.0)  # only the five 1.0 s strides
     assert walk.strides == 9
+
+
+def test_a_filter_restart_between_two_strides_of_a_walk_leaves_it_without_closure() -> None:
+    """A filter restart after a data gap (position kept, the motion over the gap unseen)
+    between two strides of one walk: its start and end are not connected, and a closure of
+    20.49 m on one unit against 0.29 m on the other was shown as a number. A restart before
+    a walk's first stride (in the standing before it) breaks nothing."""
+    sp = WalkSplitter("r", WalkSettings(baseline_min_s=5.0))
+    sp.restart()  # before the first walk: nothing to break
+    for i in range(3):
+        sp.add_stride(_stride(i, 10.0 + i, 1.0, 1.2 * i))
+    sp.restart()
+    for i in range(3, 6):
+        sp.add_stride(_stride(i, 10.0 + i, 1.0, 1.2 * i))
+    first = sp.still(16.0, 21.0)
+    assert first is not None
+    assert first.filter_restarts == 1 and math.isnan(first.closure_error_m)
+    assert first.distance_m == pytest.approx(6 * 1.2)  # stride lengths still count
+    sp.end_still()
+    sp.restart()  # in the standing between the walks
+    for i in range(6, 9):
+        sp.add_stride(_stride(i, 20.0 + i, 1.0, 1.2 * i))
+    second = sp.finish()
+    assert second is not None
+    assert second.filter_restarts == 0 and second.closure_error_m == pytest.approx(3 * 1.2)

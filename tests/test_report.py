@@ -38,6 +38,7 @@ INTERFACE_WALK_KEYS = {
     "start_xy_m",
     "end_xy_m",
     "closure_error_m",
+    "filter_restarts",
 }
 
 

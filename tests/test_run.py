@@ -3,6 +3,7 @@ labels that never block, outputs that never destroy data."""
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 import time
@@ -431,7 +432,8 @@ def test_a_walk_the_link_cut_short_gets_attention_even_when_the_unit_comes_back_
 
 
 def _demo_with_a_gap(gap_start_s: float, gap_end_s: float) -> list:
-    """The demo walk (10 s standing, then walking) of one unit with a link gap."""
+    """The demo walk (10 s standing, then walking) of one unit with a link gap (none when the
+    gap is empty)."""
     from shimmerlive.records import LinkGap
     from shimmerlive.sim import load_scenario, simulate
 
@@ -445,7 +447,7 @@ def _demo_with_a_gap(gap_start_s: float, gap_end_s: float) -> list:
             y = min(x + 51, hi)
             part = {k: v[x:y] for k, v in chans.items()}
             records.append(SampleBlock("r", t[x:y], np.arange(x, y), part))
-        if lo == 0:
+        if lo == 0 and b > a:
             records.append(LinkGap("r", float(t[a - 1]), float(t[b]), b - a, "the device hung up"))
     return records
 
@@ -619,3 +621,35 @@ def test_a_link_gap_while_walking_splits_no_walk():
     (result,) = Run([MemorySource("mem", "live", [info], records)]).run_to_end().results
     assert len(result.walks) == 2
     assert result.walks[0].start_s < 9.0 and result.walks[0].end_s > 15.0
+
+
+def test_a_walk_the_filter_restarted_in_shows_no_closure_and_says_why(tmp_path):
+    """A mid-walk link gap (the filter restarts at the next stance): the walk's closure
+    compared positions that are not connected, and was shown as a plain number. It is
+    missing (null, empty, —) in the report, the walks CSV and the table, with the reason."""
+    import json
+
+    from shimmerlive.cockpit.verdict import format_walk_table, walks_csv_text
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.report import report_text
+
+    info = DeviceInfo(device="r", sample_rate_hz=51.2, placement="ankle")
+    records = _demo_with_a_gap(20.0, 22.5)
+    run = Run([MemorySource("mem", "live", [info], records)], assess_walk=default_assessor())
+    end = run.run_to_end()
+    (row,) = end.walk_summaries
+    assert row.filter_restarts == 1 and math.isnan(row.closure_error_m)
+    assert any("no closure: the filter restarted" in r for r in row.reasons), row.reasons
+    report = json.loads(report_text(end.report))
+    (walk,) = report["devices"][0]["walks"]
+    assert walk["closure_error_m"] is None and walk["filter_restarts"] == 1
+    assert report["summary"]["walks"][0]["closure_error_m"] is None
+    csv_row = walks_csv_text(end.walk_summaries).splitlines()[1]
+    assert csv_row.endswith(",") and "no closure" in csv_row
+    table = format_walk_table(end.walk_summaries)
+    assert "no closure" in table and " nan " not in table
+    # the same walk without the gap has its closure
+    whole = _demo_with_a_gap(0.0, 0.0)
+    run = Run([MemorySource("mem", "live", [info], whole)], assess_walk=default_assessor())
+    (row,) = run.run_to_end().walk_summaries
+    assert row.filter_restarts == 0 and row.closure_error_m < 1.0

@@ -760,6 +760,7 @@ class DefaultEngine:
         shank's turn, 33 deg/s, and every stride after the gap went wrong)."""
         b = self.buf
         self.gap_restarts += 1
+        self.splitter.restart()
         if self.gap_restarts <= MAX_GAP_WARNINGS:
             logger.warning(
                 "device %s: data gap before %.2f s; the filter restarts at this stance%s",

@@ -12,6 +12,8 @@ Call order, on the processing thread, in time order:
   at least ``now_s`` (it may be called repeatedly for one growing phase); once it reaches
   ``baseline_min_s`` the walk in progress is closed and returned;
 - :meth:`WalkSplitter.add_label` whenever a session label comes into force;
+- :meth:`WalkSplitter.restart` whenever the position is anchored anew (the filter restarted
+  after a data gap): a walk with strides on both sides of it has no closure;
 - :meth:`WalkSplitter.finish` at the end of input (closes the walk in progress).
 
 Strides that start or end inside a baseline are counted in the walk's distance but not in its
@@ -54,6 +56,7 @@ class _OpenWalk:
     strides: list[Stride] = field(default_factory=list)
     start_xy_m: tuple[float, float] | None = None
     edge: list[bool] = field(default_factory=list)  # stride touches a baseline
+    restarts: int = 0  # filter restarts between two of its strides
 
 
 def label_for(labels: list[Label], start_s: float, end_s: float, index: int) -> str:
@@ -85,12 +88,15 @@ def summarise_walk(
     *,
     start_xy_m: tuple[float, float],
     timing: list[bool] | None = None,
+    filter_restarts: int = 0,
 ) -> Walk:
     """The :class:`Walk` summary of ``strides`` (in time order).
 
     ``timing[i]`` says whether stride ``i`` counts for the step frequency and mean duration (by
     default all do). Step frequency counts both feet: ``120 / mean stride duration`` in steps per
-    minute. ``closure_error_m`` is the distance from the walk's start to its end point.
+    minute. ``closure_error_m`` is the distance from the walk's start to its end point, NaN
+    when the filter restarted inside the walk (``filter_restarts``: the positions before and
+    after a restart are not connected).
     """
     if not strides:
         raise ValueError("a walk needs at least one stride")
@@ -101,7 +107,11 @@ def summarise_walk(
     lengths = [s.length_m for s in strides]
     velocities = [s.velocity_mps for s in timed]
     end_xy = strides[-1].position_xy_m
-    closure = math.hypot(end_xy[0] - start_xy_m[0], end_xy[1] - start_xy_m[1])
+    closure = (
+        math.nan
+        if filter_restarts
+        else math.hypot(end_xy[0] - start_xy_m[0], end_xy[1] - start_xy_m[1])
+    )
     return Walk(
         device=device,
         index=index,
@@ -117,6 +127,7 @@ def summarise_walk(
         start_xy_m=(float(start_xy_m[0]), float(start_xy_m[1])),
         end_xy_m=(float(end_xy[0]), float(end_xy[1])),
         closure_error_m=closure,
+        filter_restarts=filter_restarts,
     )
 
 
@@ -140,6 +151,7 @@ class WalkSplitter:
         self._in_baseline = False  # a baseline is in progress (strides after it are edge strides)
         self._after_baseline = True  # the next stride starts at a baseline (or input start)
         self._baseline_start_s = -math.inf
+        self._restarted = False  # the filter restarted since the last stride
 
     @property
     def current_index(self) -> int:
@@ -174,6 +186,9 @@ class WalkSplitter:
         if not walk.strides:
             walk.start_xy_m = (float(start_xy_m[0]), float(start_xy_m[1]))
         edge = self._after_baseline
+        if self._restarted and walk.strides:
+            walk.restarts += 1
+        self._restarted = False
         walk.strides.append(stamped)
         walk.edge.append(edge)
         self._after_baseline = False
@@ -193,6 +208,12 @@ class WalkSplitter:
         self._after_baseline = True
         return self._close()
 
+    def restart(self) -> None:
+        """The position was anchored anew (the filter restarted after a data gap, keeping its
+        last position and heading, the motion over the gap unseen). If the walk in progress
+        goes on after it, its start and end are not connected: its closure is not known."""
+        self._restarted = True
+
     def end_still(self) -> None:
         """The still phase in progress ended (walking resumes)."""
         self._in_baseline = False
@@ -204,6 +225,7 @@ class WalkSplitter:
     def _close(self) -> Walk | None:
         walk = self._open
         self._open = _OpenWalk()
+        self._restarted = False  # a restart before the next walk's first stride breaks nothing
         if len(walk.strides) < max(1, self.settings.min_strides):
             return None
         # the last stride ends in the baseline (or input end): it is an edge stride too
@@ -227,6 +249,7 @@ class WalkSplitter:
             walk.strides,
             start_xy_m=walk.start_xy_m,
             timing=timing,
+            filter_restarts=walk.restarts,
         )
         self.walks.append(summary)
         return summary

@@ -289,6 +289,16 @@ def summarise_walk(
         if link_gaps > 0:
             parts.append(f"{link_gaps} link gap{'s' if link_gaps > 1 else ''}")
         reasons.append(("attention", " and ".join(parts) + " during the walk"))
+    restarts = getattr(walk, "filter_restarts", 0)
+    if restarts:
+        times = "once" if restarts == 1 else f"{restarts} times"
+        reasons.append(
+            (
+                "attention",
+                f"no closure: the filter restarted {times} inside the walk after a data gap "
+                "(the positions before and after a restart are not connected)",
+            )
+        )
     if clipped_samples > 0:
         reasons.append(
             (
@@ -335,6 +345,7 @@ def summarise_walk(
         expected_distance_m=expected_distance_m,
         verdict=verdict,
         reasons=tuple(text for _, text in reasons),
+        filter_restarts=restarts,
     )
 
 

@@ -352,13 +352,34 @@ def merge_label(labels: list[Label], label: Label) -> None:
 
 @dataclass(frozen=True, slots=True)
 class LinkGap:
-    """A stretch with no data from a device (link lost and restored, or packets dropped)."""
+    """A stretch with no data from a device (link lost and restored, or packets dropped).
+
+    :attr:`kind` tells them apart: ``"link"`` (a link gap: the link gone for a while, or a
+    reconnection), ``"packets"`` (lost packets: a skip of the sample counter with reason
+    :data:`PACKETS_LOST` over no more than :data:`BRIDGED_GAP_S`, which the filter bridges) or
+    ``"mark"`` (nothing lost: a marker, e.g. of implausible samples on a link without CRC).
+    """
 
     device: str = wire(1)
     start_s: float = wire(2)
     end_s: float = wire(3)
     lost_samples: int = wire(4)
     reason: str = wire(5, "")
+
+    @property
+    def kind(self) -> Literal["link", "packets", "mark"]:
+        if self.lost_samples <= 0:
+            return "mark"
+        if self.reason == PACKETS_LOST and self.end_s - self.start_s <= BRIDGED_GAP_S:
+            return "packets"
+        return "link"
+
+
+#: the reason of a :class:`LinkGap` the unit's sample counter shows while the link stayed up
+PACKETS_LOST = "packets lost"
+#: lost packets over no longer than this (s) are bridged by the filter (the default preset's
+#: ``max_gap_s``); a longer stretch is a link gap
+BRIDGED_GAP_S = 0.5
 
 
 @dataclass(frozen=True, slots=True)

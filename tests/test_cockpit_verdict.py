@@ -98,7 +98,15 @@ def test_each_walk_rule_fires_outside_its_limit_only(kw, bad, ok, verdict, words
 CONTEXT = [
     ({"lost_samples": 12}, {"lost_samples": 0}, "12 samples lost during the walk"),
     ({"link_gaps": 1}, {"link_gaps": 0}, "1 link gap during the walk"),
-    ({"lost_samples": 3, "link_gaps": 2}, {}, "3 samples lost and 2 link gaps during the walk"),
+    ({"lost_samples": 3, "link_gaps": 2}, {}, "3 samples lost in 2 link gaps during the walk"),
+    # a few packets the filter bridged are no link gap (106 samples lost read "and 103 link gaps")
+    ({"lost_samples": 106, "lost_packets": 103}, {}, "106 samples lost in 103 packet losses du"),
+    (
+        {"lost_samples": 300, "link_gaps": 1, "lost_packets": 20},
+        {},
+        "300 samples lost in 1 link gap and 20 packet losses during the walk",
+    ),
+    ({"marks": 2}, {"marks": 0}, "implausible jumps in the samples marked 2 times"),
     ({"clipped_samples": 40}, {"clipped_samples": 0}, "accelerometer clipped on 40 samples"),
     (
         {"baseline_still": False, "baseline_reason": "gyro varies by 4.0 deg/s"},

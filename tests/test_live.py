@@ -82,6 +82,44 @@ def test_hangup_mid_stream_is_survived_and_the_gap_counted(tmp_path):
     assert last > 25.0
 
 
+def test_dropped_packets_are_lost_samples_not_link_gaps(tmp_path, capsys):
+    """``--faults drop=0.05``: each dropped packet is a skip of the sample counter the filter
+    bridges, and the walk read "106 samples lost and 103 link gaps"; the link never went. The
+    status line, the walk's reason and the report say packet losses, and no link gap."""
+    report = tmp_path / "d.json"
+    code = main(
+        [
+            "live", "--simulate", "demo", "--speed", "10", "--headless", "--faults",
+            "drop=0.05", "--report", str(report),
+        ]
+    )  # fmt: skip
+    assert code == 0
+    r = json.loads(report.read_text())
+    dev = r["devices"][0]
+    assert dev["lost_samples"] > 50 and dev["link_gaps"] == 0 and dev["lost_packets"] > 50
+    (walk,) = r["summary"]["walks"]
+    lost = [x for x in walk["reasons"] if "lost" in x]
+    assert lost and "packet losses during the walk" in lost[0], walk["reasons"]
+    assert not any("link gap" in x for x in walk["reasons"]), walk["reasons"]
+    out = capsys.readouterr()
+    assert "packet losses)" in out.err + out.out and "link gap" not in out.err + out.out
+
+
+def test_the_status_line_tells_link_gaps_from_packet_losses():
+    from shimmerlive.commands._terminal import format_status
+    from shimmerlive.pipeline.run import Status
+
+    st = Status(
+        samples={"left": 900, "right": 950},
+        gaps={"left": 1},
+        lost_packets={"left": 3, "right": 1},
+        gap_samples={"left": 80, "right": 1},
+    )
+    line = format_status(st)
+    assert "left: 900 samples, 80 lost (1 link gap and 3 packet losses), 0 strides" in line
+    assert "right: 950 samples, 1 lost (1 packet loss), 0 strides" in line
+
+
 def test_missing_port_is_a_device_error(capsys, tmp_path):
     rec = tmp_path / "never.mcap"
     code = main(

@@ -341,6 +341,8 @@ def test_the_run_keeps_the_last_seconds_and_counts_gaps_and_changes(counting_pre
         recs.append(SampleBlock("a", t, np.arange(k * 50, k * 50 + 50), {"gyro": gyro}))
     change = CalibrationChange("a", 4.9, description="gyro offset")
     recs += [LinkGap("a", 4.99, 5.2, 21, "packets lost"), change]
+    recs += [LinkGap("a", 4.99, 4.99, 0, "2 implausible sample(s), no CRC: gyro")]  # a mark
+    recs.insert(5, LinkGap("a", 2.49, 3.5, 100, "link lost: the unit stalled"))
     src = MemorySource("mem", "csv", [DeviceInfo(device="a")], recs)
     sink = RecordingSink()
     run = Run([src], sinks=[sink], preset=counting_preset, keep_recent_s=3.0)
@@ -353,9 +355,12 @@ def test_the_run_keeps_the_last_seconds_and_counts_gaps_and_changes(counting_pre
     assert 1.0 < run.recent("a", 10.0).t_s[0] <= 2.0  # keep_recent_s kept, not more
     assert run.recent("b", 2.0) is None
     status = run.status()
-    assert (status.gaps, status.gap_samples, status.samples) == ({"a": 1}, {"a": 21}, {"a": 500})
+    # a few packets lost (0.21 s, bridged by the filter) are no link gap; a mark is neither
+    assert (status.gaps, status.lost_packets) == ({"a": 1}, {"a": 1})
+    assert (status.gap_samples, status.samples) == ({"a": 121}, {"a": 500})
     assert change in sink.items  # a calibration change reaches the sinks like a label
-    assert end.report["devices"][0]["link_gaps"] == 1
+    device = end.report["devices"][0]
+    assert (device["link_gaps"], device["lost_packets"]) == (1, 1)
 
 
 def test_a_calibration_written_to_a_live_unit_is_read_back_and_recorded_in_order():

@@ -137,6 +137,8 @@ def assess_walk(
         label=facts.label,
         lost_samples=facts.lost_samples,
         link_gaps=facts.gaps,
+        lost_packets=int(getattr(facts, "lost_packets", 0) or 0),
+        marks=int(getattr(facts, "marks", 0) or 0),
         clipped_samples=analysis_clipped(facts.clipped, channels),
         baseline_still=facts.baseline_still,
         baseline_reason=facts.baseline_reason,
@@ -144,6 +146,22 @@ def assess_walk(
         cut_short=bool(getattr(facts, "cut_short", False)),
         sample_rate_hz=float(getattr(facts, "sample_rate_hz", 0.0) or 0.0),
     )
+
+
+def lost_text(lost_samples: int, link_gaps: int = 0, lost_packets: int = 0) -> str:
+    """How much was lost and in what, e.g. ``"106 samples lost in 103 packet losses"``, ``"256
+    samples lost in 1 link gap"``, ``"300 samples lost in 1 link gap and 20 packet losses"``,
+    ``"12 samples lost"`` (a file's holes). A packet loss (a skip of the sample counter the
+    filter bridges) is no link gap (the link gone for a while)."""
+    where = []
+    if link_gaps > 0:
+        where.append(f"{link_gaps} link gap{'s' if link_gaps > 1 else ''}")
+    if lost_packets > 0:
+        where.append(f"{lost_packets} packet loss{'es' if lost_packets > 1 else ''}")
+    if lost_samples <= 0:
+        return " and ".join(where) or "nothing lost"
+    head = f"{lost_samples} sample{'s' if lost_samples != 1 else ''} lost"
+    return head + (" in " + " and ".join(where) if where else "")
 
 
 def summarise_walk(
@@ -155,6 +173,8 @@ def summarise_walk(
     expected_distance_m: float | None = None,
     lost_samples: int = 0,
     link_gaps: int = 0,
+    lost_packets: int = 0,
+    marks: int = 0,
     clipped_samples: int = 0,
     baseline_still: bool | None = None,
     baseline_reason: str = "",
@@ -178,10 +198,13 @@ def summarise_walk(
     label
         The protocol step's label; its ``target_ppm`` / ``expected_distance_m`` are used when
         those arguments are not given.
-    lost_samples, link_gaps
-        Samples lost and link gaps (reconnections, dropped stretches) during the walk; a
-        file's holes (a counter jump, a time step over 2.5 periods, rows not numbers) add to
-        ``lost_samples`` only.
+    lost_samples, link_gaps, lost_packets
+        Samples lost during the walk, and the stretches they were lost in: link gaps (the link
+        gone for a while, a reconnection) and lost packets (a skip of the sample counter the
+        filter bridges; :attr:`~shimmerlive.records.LinkGap.kind`); a file's holes (a counter
+        jump, a time step over 2.5 periods, rows not numbers) add to ``lost_samples`` only.
+    marks
+        Markers of implausible samples (a link without CRC) during the walk.
     clipped_samples
         Samples of the walk on which the accelerometer the analysis uses clipped (see
         :func:`analysis_clipped`).
@@ -282,13 +305,18 @@ def summarise_walk(
         reasons.append(
             ("attention", "the run ended before the walk did: these are its first strides only")
         )
-    if lost_samples > 0 or link_gaps > 0:
-        parts = []
-        if lost_samples > 0:
-            parts.append(f"{lost_samples} samples lost")
-        if link_gaps > 0:
-            parts.append(f"{link_gaps} link gap{'s' if link_gaps > 1 else ''}")
-        reasons.append(("attention", " and ".join(parts) + " during the walk"))
+    if lost_samples > 0 or link_gaps > 0 or lost_packets > 0:
+        reasons.append(
+            ("attention", lost_text(lost_samples, link_gaps, lost_packets) + " during the walk")
+        )
+    if marks > 0:
+        reasons.append(
+            (
+                "attention",
+                f"implausible jumps in the samples marked {marks} time{'s' if marks > 1 else ''} "
+                "during the walk (the link has no CRC: corrupted bytes can pass)",
+            )
+        )
     restarts = getattr(walk, "filter_restarts", 0)
     if restarts:
         times = "once" if restarts == 1 else f"{restarts} times"

@@ -7,19 +7,25 @@ import time
 from collections.abc import Mapping
 from typing import TextIO
 
+from shimmerlive.cockpit.verdict import lost_text
 from shimmerlive.device.unit import imu_sensors, streamed_sensors
 from shimmerlive.pipeline.run import Run, Status
 from shimmerlive.records import WalkSummary
 
 
 def format_status(status: Status, channels: dict[str, set[str]] | None = None) -> str:
-    """One line: per unit samples, lost samples, battery, strides, clipping; the label.
+    """One line: per unit samples, lost samples (in how many link gaps and packet losses),
+    battery, strides, clipping; the label.
     ``channels`` (the units' streamed sensors) marks low-noise clipping the analysis does not
     see (the wide-range accelerometer stands in)."""
     parts = []
     for dev, n in sorted(status.samples.items()):
         lost = status.lost_samples.get(dev, status.gap_samples.get(dev, 0))
-        text = f"{dev}: {n} samples, {lost} lost, {status.strides.get(dev, 0)} strides"
+        text = f"{dev}: {n} samples, {lost} lost"
+        gaps, packets = status.gaps.get(dev, 0), status.lost_packets.get(dev, 0)
+        if gaps or packets:
+            text += f" ({lost_text(0, gaps, packets)})"
+        text += f", {status.strides.get(dev, 0)} strides"
         battery = status.battery_mv.get(dev)
         if battery is not None:
             text += f", battery {battery / 1000:.2f} V"

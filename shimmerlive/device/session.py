@@ -44,7 +44,14 @@ from shimmerlive.device.unit import (
     _sensors_from_channels,
 )
 from shimmerlive.errors import DeviceError, DeviceTimeout
-from shimmerlive.records import CalibrationChange, DeviceInfo, LinkGap, RawChunk, SampleBlock
+from shimmerlive.records import (
+    PACKETS_LOST,
+    CalibrationChange,
+    DeviceInfo,
+    LinkGap,
+    RawChunk,
+    SampleBlock,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -387,7 +394,7 @@ class DeviceSession:
                 float(prev_t or 0.0),
                 float(block.t_s[i]),
                 int(block.seq[i]) - prev_seq - 1,
-                "packets lost",
+                PACKETS_LOST,
             )
             self._pending.append(gap)
 

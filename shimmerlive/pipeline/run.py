@@ -145,7 +145,7 @@ class WalkFacts:
 
     label: Label | None
     lost_samples: int
-    gaps: int
+    gaps: int  # link gaps (LinkGap.kind "link")
     clipped: Mapping[str, int]
     baseline_still: bool | None
     baseline_reason: str
@@ -153,6 +153,8 @@ class WalkFacts:
     channels: tuple[str, ...] = ()  # the unit's tri-axial sensors (which clipping matters)
     cut_short: bool = False  # the run ended while the walk went on
     sample_rate_hz: float = 0.0  # the unit's sample rate (0: not known)
+    lost_packets: int = 0  # stretches of lost packets the filter bridged (kind "packets")
+    marks: int = 0  # markers of implausible samples (kind "mark")
 
 
 @dataclass
@@ -163,8 +165,9 @@ class Status:
     strides: dict[str, int] = field(default_factory=dict)
     last_t_s: dict[str, float] = field(default_factory=dict)
     finished: bool = False
-    gaps: dict[str, int] = field(default_factory=dict)
-    gap_samples: dict[str, int] = field(default_factory=dict)
+    gaps: dict[str, int] = field(default_factory=dict)  # link gaps (LinkGap.kind "link")
+    gap_samples: dict[str, int] = field(default_factory=dict)  # samples lost, all kinds
+    lost_packets: dict[str, int] = field(default_factory=dict)  # kind "packets"
     last_stride: dict[str, Stride] = field(default_factory=dict)
     sink_errors: list[str] = field(default_factory=list)
     lost_samples: dict[str, int] = field(default_factory=dict)
@@ -183,6 +186,7 @@ class Status:
             last_t_s=dict(self.last_t_s),
             gaps=dict(self.gaps),
             gap_samples=dict(self.gap_samples),
+            lost_packets=dict(self.lost_packets),
             last_stride=dict(self.last_stride),
             sink_errors=list(self.sink_errors),
             lost_samples=dict(self.lost_samples),
@@ -953,8 +957,12 @@ class Run:
             self.processor.feed(item)
             with self._status_lock:
                 d = item.device
-                self._status.gaps[d] = self._status.gaps.get(d, 0) + 1
-                self._status.gap_samples[d] = self._status.gap_samples.get(d, 0) + item.lost_samples
+                st = self._status
+                if item.kind == "link":
+                    st.gaps[d] = st.gaps.get(d, 0) + 1
+                elif item.kind == "packets":
+                    st.lost_packets[d] = st.lost_packets.get(d, 0) + 1
+                st.gap_samples[d] = st.gap_samples.get(d, 0) + item.lost_samples
         self._to_sinks("log_item", item)
 
     def _note_label(self, label: Label) -> None:
@@ -1003,7 +1011,7 @@ class Run:
             return
         strides = [s for s in self.processor.strides(device) if s.walk == walk.index]
         label = _label_at(self._labels, walk.start_s, walk.end_s)
-        lost, gaps = 0, 0
+        lost, gaps, packets, marks = 0, 0, 0, 0
         # a gap that began before the unit could have stood still after the walk's last
         # stride cut the walk short (the link went while the subject walked): it counts
         durations = sorted(s.end_s - s.start_s for s in strides)
@@ -1012,12 +1020,17 @@ class Run:
         for gap in self.processor.gaps:
             if gap.device != device or gap.start_s > walk.end_s + cut_within:
                 continue
+            kind = gap.kind
+            if kind != "link" and not (walk.start_s <= gap.end_s and gap.start_s <= walk.end_s):
+                continue  # lost packets (bridged) and marks cut no walk: only those inside it
             # a gap that ended before the walk's first stride cut its start off (the link
             # came back with the subject already walking) unless the unit stood in between
             if gap.end_s < walk.start_s and self._stood_between(device, gap.end_s, walk.start_s):
                 continue
             lost += gap.lost_samples
-            gaps += 1
+            gaps += kind == "link"
+            packets += kind == "packets"
+            marks += kind == "mark"
         # a file's holes: samples lost, unless a link gap that lost samples already counted
         # them (the same stretch, to within two sample periods)
         info = next((d for d in self.devices if d.device == device), None)
@@ -1058,6 +1071,8 @@ class Run:
             channels=imu_sensors(info) if info is not None else (),
             cut_short=cut_short,
             sample_rate_hz=info.sample_rate_hz if info is not None else 0.0,
+            lost_packets=packets,
+            marks=marks,
         )
         try:
             summary = self.assess_walk(walk, strides, facts)
@@ -1241,7 +1256,9 @@ class Run:
                 d["placement"] = info.placement
                 d["side"] = info.side
                 assert self.processor is not None
-                d["link_gaps"] = sum(1 for g in self.processor.gaps if g.device == info.device)
+                kinds = [g.kind for g in self.processor.gaps if g.device == info.device]
+                d["link_gaps"] = kinds.count("link")
+                d["lost_packets"] = kinds.count("packets")
                 repeated = getattr(src, "repeated_timestamps", None)
                 if repeated is not None:
                     d["repeated_timestamps"] = int(repeated)

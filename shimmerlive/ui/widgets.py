@@ -489,7 +489,7 @@ STATUS_ROWS = (
     "samples",
     "packet rate",
     "lost samples",
-    "gaps / reconnections",
+    "link gaps / reconnections",
     "battery",
     "clipped samples",
     "strides",

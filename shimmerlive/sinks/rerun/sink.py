@@ -569,9 +569,10 @@ class RerunSink(Sink):
         if isinstance(item, Label):
             self._log_label(item)
         elif isinstance(item, LinkGap):
+            what = {"link": "link gap", "packets": "packet loss", "mark": "marked"}[item.kind]
             self._log_text(
                 item.start_s,
-                f"{item.device}: link gap, {item.lost_samples} samples lost "
+                f"{item.device}: {what}, {item.lost_samples} samples lost "
                 f"({item.end_s - item.start_s:.2f} s){': ' + item.reason if item.reason else ''}",
                 "WARN",
             )

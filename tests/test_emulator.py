@@ -883,6 +883,8 @@ def test_without_crc_implausible_jumps_are_flagged_counted_and_marked(caplog):
     assert all(m.lost_samples == 0 for m in marks)
     logged = [r for r in caplog.records if "implausible jumps" in r.getMessage()]
     assert len(logged) == 1  # logged once
+    # named by the unit's label, as every message about a unit (its port is no name of it)
+    assert logged[0].getMessage().startswith("right: implausible jumps")
 
 
 def test_a_call_runs_on_the_reader_thread_and_its_change_is_yielded_in_order():

@@ -243,7 +243,7 @@ def test_acceleration_in_the_wrong_unit_is_named_even_without_a_stance(capsys):
     csv = str(GAITMAP_DIR / "imu_sample.csv")
     assert main(["process", csv, "--rate", "204.8", "--acc-unit", "g"]) == 3
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("shimmerlive: error: device ")
+    assert err[-1].startswith("shimmerlive: error: left_sensor: ")  # the unit, named by its label
     assert "scaled by g twice" in err[-1] and "--acc-unit g" in err[-1]
 
 

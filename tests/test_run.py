@@ -7,6 +7,7 @@ import math
 import queue
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -658,3 +659,22 @@ def test_a_walk_the_filter_restarted_in_shows_no_closure_and_says_why(tmp_path):
     run = Run([MemorySource("mem", "live", [info], whole)], assess_walk=default_assessor())
     (row,) = run.run_to_end().walk_summaries
     assert row.filter_restarts == 0 and row.closure_error_m < 1.0
+
+
+def test_messages_about_a_unit_name_it_the_same_way(caplog):
+    """ "left: no data for 3 s …" from the link, then "device left: data gap …" from the
+    analysis: every message about a unit starts with its label."""
+    from shimmerlive.errors import InputError
+
+    records, rate = _two_walks_with_a_gap(20.0, 23.0)
+    info = DeviceInfo(device="left", sample_rate_hz=rate, placement="ankle")
+    records = [replace(r, device="left") for r in records]
+    with caplog.at_level("WARNING"):
+        Run([MemorySource("mem", "live", [info], records)]).run_to_end()
+    gap = [r.getMessage() for r in caplog.records if "data gap" in r.getMessage()]
+    assert gap and all(m.startswith("left: data gap before ") for m in gap), gap
+    block = records[0]
+    bad = replace(block, channels={"gyro": block.channels["gyro"]})  # no accelerometer
+    run = Run([MemorySource("mem", "live", [info], [bad])])
+    with pytest.raises(InputError, match=r"^left: the default preset needs"):
+        run.run_to_end()

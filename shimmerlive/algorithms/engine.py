@@ -391,7 +391,7 @@ class DefaultEngine:
         if gyro is None or (ln is None and wr is None):
             have = ", ".join(sorted(ch)) or "no channel"
             raise InputError(
-                f"device {block.device!r}: the default preset needs a gyroscope and an "
+                f"{block.device}: the default preset needs a gyroscope and an "
                 f"accelerometer channel (accel_ln or accel_wr), and the input has {have}: "
                 "enable both on the unit (a file: name its columns with --csv-acc and --csv-gyro)"
             )
@@ -428,7 +428,7 @@ class DefaultEngine:
             # a sample that is not a number carries nothing: treat it as lost
             if not self._warned_nonfinite:
                 logger.warning(
-                    "device %s: samples with missing (NaN) or infinite values are skipped",
+                    "%s: samples with missing (NaN) or infinite values are skipped",
                     block.device,
                 )
                 self._warned_nonfinite = True
@@ -763,7 +763,7 @@ class DefaultEngine:
         self.splitter.restart()
         if self.gap_restarts <= MAX_GAP_WARNINGS:
             logger.warning(
-                "device %s: data gap before %.2f s; the filter restarts at this stance%s",
+                "%s: data gap before %.2f s; the filter restarts at this stance%s",
                 self.info.device,
                 self._t(u),
                 " (further gaps are not reported one by one)"
@@ -801,7 +801,7 @@ class DefaultEngine:
         if self._implausible_rates >= IMPLAUSIBLE_RATES:
             peak = math.degrees(float(np.abs(gyro_rps).max()))
             raise InputError(
-                f"device {self.info.device!r}: the angular rate reaches {peak:.3g} deg/s, "
+                f"{self.info.device}: the angular rate reaches {peak:.3g} deg/s, "
                 "beyond any gyroscope's range; the gyro looks like deg/s read as rad/s "
                 "(use --gyro-unit deg/s)"
             )
@@ -824,9 +824,7 @@ class DefaultEngine:
             hint = "; it looks like m/s² read as mg (drop --acc-unit mg)"
         elif mag < 0.1:
             hint = "; the accelerometer reads zero (channel disabled or uncalibrated?)"
-        return (
-            f"device {self.info.device!r}: {what} is {mag:.3g}, expected about {g:.2f} m/s²{hint}"
-        )
+        return f"{self.info.device}: {what} is {mag:.3g}, expected about {g:.2f} m/s²{hint}"
 
     def _poses(self, seg: SegmentResult, a: int, out: EngineOutput) -> None:
         k = self.pose_every
@@ -904,7 +902,7 @@ class DefaultEngine:
         self._strides_checked += 1
         if self._strides_checked == 3 and self._max_rate_dps < 20.0:
             raise InputError(
-                f"device {dev!r}: peak angular rate over three strides is only "
+                f"{dev}: peak angular rate over three strides is only "
                 f"{self._max_rate_dps:.2g} deg/s; the gyro looks like rad/s, not deg/s "
                 "(use --gyro-unit rad/s)"
             )

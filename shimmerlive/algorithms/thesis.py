@@ -259,14 +259,14 @@ class ThesisEngine:
         fs = s.sample_rate_hz or info.sample_rate_hz
         if not fs or fs <= 0:
             raise ConfigError(
-                f"device {info.device!r}: no sample rate known; set the thesis setting "
+                f"{info.device}: no sample rate known; set the thesis setting "
                 "'sample_rate_hz' (or give the input's rate)"
             )
         self.fs = float(fs)
         self.ts = 1.0 / self.fs
         if abs(self.fs - DESIGN_RATE_HZ) > 0.5:
             logger.warning(
-                "device %s at %.4g Hz: the thesis preset counts its windows in samples and was "
+                "%s at %.4g Hz: the thesis preset counts its windows in samples and was "
                 "designed at %.1f Hz; pass --resample %.1f to analyse it as designed",
                 info.device,
                 self.fs,
@@ -370,7 +370,7 @@ class ThesisEngine:
 
     def update(self, block: SampleBlock) -> EngineOutput:
         if self._finished:
-            raise InputError(f"device {self.info.device!r}: samples after the end of input")
+            raise InputError(f"{self.info.device}: samples after the end of input")
         out = EngineOutput()
         if len(block) == 0:
             return out
@@ -433,7 +433,7 @@ class ThesisEngine:
         name = self._accel_name
         if name not in block.channels:
             raise InputError(
-                f"device {block.device!r} has no {name} channel; the thesis preset needs an "
+                f"{block.device}: no {name} channel; the thesis preset needs an "
                 "accelerometer (set 'accel_channel' to one the input has)"
             )
         return np.asarray(block.channels[name], dtype=float).reshape(-1, 3)
@@ -441,9 +441,7 @@ class ThesisEngine:
     def _append(self, block: SampleBlock) -> None:
         acc = self._channel(block)
         if "gyro" not in block.channels:
-            raise InputError(
-                f"device {block.device!r} has no gyro channel; the thesis preset needs one"
-            )
+            raise InputError(f"{block.device}: no gyro channel; the thesis preset needs one")
         gyr = np.asarray(block.channels["gyro"], dtype=float).reshape(-1, 3)
         acc = _hold_nonfinite(acc, self._last_acc)
         gyr = _hold_nonfinite(gyr, self._last_gyr)

@@ -410,7 +410,7 @@ class DeviceSession:
                 logger.warning(
                     "%s: implausible jumps in the samples (%s); the link has no CRC, so "
                     "corrupted bytes can pass: they are marked in the session",
-                    self.port,
+                    self.label,
                     ", ".join(mark.channels),
                 )
             self._pending.append(
@@ -567,7 +567,7 @@ class DeviceSession:
             return
         logger.warning(
             "%s: the unit does not answer with the CRC it was asked for; going on without",
-            self.port,
+            self.label,
         )
         self.crc_bytes = 0
         self._set_config(self.config)
@@ -738,7 +738,7 @@ class DeviceSession:
         self.request(P.encode(P.Cmd.SET_CONFIG_BYTES, config.config_bytes()))
         new = self._read_layout(replace(config))
         if new.inquiry_payload() != config.inquiry_payload():
-            logger.warning("%s: configuration after reconnection differs", self.port)
+            logger.warning("%s: configuration after reconnection differs", self.label)
         self._set_config(new)
         self._enable_crc()
 

@@ -330,7 +330,7 @@ class LslSink(Sink):
             return have
         if have is not None:
             raise ValueError(
-                f"device {block.device!r}: its channels changed during the run "
+                f"{block.device}: its channels changed during the run "
                 f"({', '.join(have[1])} → {', '.join(names)})"
             )
         return self._open_imu(block.device, names, block.units)

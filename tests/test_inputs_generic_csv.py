@@ -123,6 +123,35 @@ def test_device_column_splits_rows(tmp_path):
     np.testing.assert_allclose(d["right"]["accel_ln"], [[2, 2, 2]])
 
 
+SIDES = {
+    "left": ["Left", "L", "left_ankle", "1-1_lf", "LeftFoot", "leftfoot", "footLeft", "sensor_l",
+             "LEFT_FOOT", "left_sensor"],
+    "right": ["Right", "R", "1-1_rf", "RFoot", "ankleright", "IMU-R", "rf_2", "right_sensor"],
+    # no side: ordinary words that hold one, other body places, both sides, unit names
+    "": ["dev1", "1-1_lb", "bright", "upright", "copyright", "leftover", "cleft", "self",
+         "drift", "Shimmer_E2A0", "left_right", "Lara", "Ralph", "shelf", "lr", "walk"],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize(("side", "name"), [(s, n) for s, names in SIDES.items() for n in names])
+def test_a_side_is_a_word_of_the_name_never_part_of_another_word(side, name):
+    """IPOL's ``1-1_lf.txt`` / ``1-1_rf.txt`` gave no side; "left"/"right" anywhere in a name
+    gave one (``bright_unit`` was a right foot)."""
+    from shimmerlive.sources.generic_csv import side_from_name
+
+    assert side_from_name(name) == side
+
+
+def test_ipol_foot_files_are_the_left_and_right_foot(tmp_path):
+    rows = "\n".join(f"{i}\t0\t0\t9.81\t0\t0\t0" for i in range(20))
+    text = (
+        "Acquisition frequency: 100 Hz\nPacketCounter\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n"
+    )
+    for name, side in (("1-1_lf.txt", "left"), ("1-1_rf.txt", "right"), ("1-1_lb.txt", "")):
+        src = open_source(_write(tmp_path, text + rows + "\n", name), InputOptions(rate_hz=100.0))
+        assert src.devices[0].side == side, name
+
+
 @pytest.mark.parametrize(
     "text, opts, message",
     [

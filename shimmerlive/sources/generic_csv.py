@@ -282,14 +282,37 @@ def blocks_from_arrays(
         )
 
 
+#: the words of a name (split at anything not a letter or digit, at letters/digits and at
+#: camel case: ``1-1_lf`` → 1, 1, lf; ``RFoot`` → R, Foot; ``leftAnkle`` → left, Ankle)
+_NAME_WORDS = re.compile(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|[0-9]+")
+#: a word that is a side: ``left``/``right``, ``l``/``r``, ``lf``/``rf`` (left/right foot, as
+#: the IPOL gait data set's ``1-1_lf.txt``; its ``lb`` is the lower back, no side)
+_SIDE_WORDS = {"left": "left", "l": "left", "lf": "left", "right": "right", "r": "right",
+               "rf": "right"}  # fmt: skip
+#: what a side may be joined to in one word (``leftfoot``, ``ankleright``)
+_LIMB_WORDS = ("foot", "feet", "ankle", "shank", "shin", "leg", "heel", "toe", "shoe", "knee",
+               "thigh", "hip", "wrist", "arm", "hand", "side", "sensor", "imu", "unit")  # fmt: skip
+
+
 def side_from_name(name: str) -> str:
-    """``"left"`` / ``"right"`` when the name says so, else ``""``."""
-    low = name.lower()
-    if "left" in low or re.search(r"(^|[_\W])l($|[_\W])", low):
-        return "left"
-    if "right" in low or re.search(r"(^|[_\W])r($|[_\W])", low):
-        return "right"
-    return ""
+    """``"left"`` / ``"right"`` when the name says so, else ``""`` (also when it names both).
+
+    A side is a word of the name (:data:`_SIDE_WORDS`: ``Left``, ``left_ankle``, ``L``,
+    ``1-1_lf``, ``RFoot``, ``IMU-R``) or ``left``/``right`` joined to a limb (``leftfoot``,
+    ``footright``); inside an ordinary word it is none (``bright``, ``upright``,
+    ``copyright``, ``leftover``, ``cleft``, ``self``, ``drift``)."""
+    sides = set()
+    for word in _NAME_WORDS.findall(name):
+        low = word.lower()
+        side = _SIDE_WORDS.get(low)
+        if side is None:
+            for s in ("left", "right"):
+                rest = low.removeprefix(s) if low.startswith(s) else low.removesuffix(s)
+                if rest != low and rest in _LIMB_WORDS:
+                    side = s
+        if side:
+            sides.add(side)
+    return sides.pop() if len(sides) == 1 else ""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -382,6 +382,27 @@ def build_file_run(
     )
 
 
+def build_session_run(sources: Sequence[Source], options: RunOptions) -> Run:
+    """One run of several file sources as one session (``process --together``): the units of
+    one subject recorded apart (IPOL's ``_lf`` and ``_rf`` files), each file its device(s),
+    with the two-unit figures of a left and a right one. Each file's time starts at its first
+    sample, so the files must have started together (IPOL's counters start on one trigger)."""
+    formats = list(dict.fromkeys(s.format for s in sources))
+    return Run(
+        list(sources),
+        sinks=output_sinks(options, application="process"),
+        preset=options.preset,
+        settings=options.settings,
+        inputs=[s.path for s in sources],
+        overwrite=options.overwrite,
+        labels=options.labels,
+        session=options.session or recorded_session(sources[0]),
+        source_format=formats[0] if len(formats) == 1 else ",".join(formats),
+        require_samples=True,
+        assess_walk=default_assessor(),
+    )
+
+
 def recorded_session(source: Source) -> dict[str, Any]:
     """The session record a recording was made with (subject, name, protocol, placement …,
     docs/interfaces.md), so that ``process`` of a live or panel recording reports it as the

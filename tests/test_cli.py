@@ -447,3 +447,54 @@ def test_verbose_is_accepted_after_the_command_too():
     assert _verbosity(parser.parse_args(["-vv", "process", "x.csv"])) == 2
     assert _verbosity(parser.parse_args(["-vv", "process", "x.csv", "-v"])) == 3  # added up
     assert _verbosity(parser.parse_args(["view", "x.rrd"])) == 0
+
+
+def _foot_csv(path, side: str) -> str:
+    """The demo scenario's walk on one ankle (``side``), as a plain CSV of one unit: time,
+    wide-range acceleration (m/s²) and angular rate (deg/s), the two files on one time base."""
+    import numpy as np
+
+    from shimmerlive.sim import load_scenario, simulate
+    from shimmerlive.sim.scenario import with_side
+
+    res = simulate(with_side(load_scenario("demo"), side))
+    t = np.asarray(res.t_s)
+    acc = np.asarray(res.channels["accel_wr"], dtype=float)
+    gyr = np.asarray(res.channels["gyro"], dtype=float)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["time", "acc_x", "acc_y", "acc_z", "gyr_x", "gyr_y", "gyr_z"])
+        for row in zip(t, *acc.T, *gyr.T, strict=True):
+            w.writerow([f"{x:.6f}" for x in row])
+    return str(path)
+
+
+def test_process_together_analyses_two_units_files_as_one_session(tmp_path, capsys):
+    """Two single-unit files of one session (IPOL's ``_lf`` and ``_rf``): one run per file gave
+    no both-feet figures; ``--together`` analyses them as one session."""
+    left = _foot_csv(tmp_path / "walk_lf.csv", "left")
+    right = _foot_csv(tmp_path / "walk_rf.csv", "right")
+    common = ["--placement", "ankle", "--quiet"]
+    assert main(["process", left, right, *common]) == 0
+    assert "--together analyses them as one" in capsys.readouterr().err
+    report = tmp_path / "{name}.json"
+    assert main(["process", left, right, "--together", "--report", str(report), *common]) == 0
+    r = json.loads((tmp_path / "walk_lf+walk_rf.json").read_text())
+    assert [(d["id"], d["side"]) for d in r["devices"]] == [
+        ("walk_lf", "left"),
+        ("walk_rf", "right"),
+    ]
+    (pair,) = r["bilateral"]
+    steps = pair["steps"]
+    assert steps["reason"] is None, steps["reason"]
+    assert steps["step_time_lr_s"] == pytest.approx(0.6, abs=0.03)  # 100 steps/min
+    assert r["source"]["path"] == f"{left},{right}"
+    # files that did not start together are said to be so (each starts at its first sample)
+    lines = (tmp_path / "walk_rf.csv").read_text().splitlines()
+    (tmp_path / "late_rf.csv").write_text("\n".join([lines[0], *lines[600:]]) + "\n")
+    capsys.readouterr()
+    assert main(["process", left, str(tmp_path / "late_rf.csv"), "--together", *common]) == 0
+    assert "the inputs must have started together" in capsys.readouterr().err
+    # a file given twice, or one input only, is refused
+    assert main(["process", left, left, "--together", *common]) == 2
+    assert main(["process", left, "--together", *common]) == 2

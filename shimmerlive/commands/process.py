@@ -39,6 +39,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--save", metavar="OUT.rrd", help="write a Rerun recording of the analysis")
     p.add_argument("--config", metavar="FILE.toml", help="processing settings (preset, [settings])")
     add_preset_option(p, default=None)
+    p.add_argument(
+        "--together",
+        action="store_true",
+        help="analyse the inputs as one session: the units of one subject recorded in separate "
+        "files that started together (e.g. IPOL's 1-1_lf.txt and 1-1_rf.txt), one report with "
+        "the two-unit figures of a left and a right unit ({name}: the inputs' names joined by +)",
+    )
     p.add_argument("--quiet", action="store_true", help="do not print the per-walk table")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     add_input_options(p)
@@ -49,6 +56,11 @@ def _out_path(template: str | None, src: str) -> str | None:
     if template is None:
         return None
     return template.replace("{name}", Path(src).stem)
+
+
+def _together_name(files: list[str]) -> str:
+    """``{name}`` of ``--together``'s outputs: the inputs' names joined by ``+``."""
+    return "+".join(Path(f).stem for f in files)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -63,10 +75,13 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.sources.detect import open_source
 
     several = len(args.files) > 1
+    together = bool(getattr(args, "together", False))
+    if together and not several:
+        raise UsageError("--together needs two or more inputs (the units of one session)")
     check_output_names(args, args.files)
     for flag in ("report", "csv", "walks_csv", "save"):
         value = getattr(args, flag)
-        if several and value and "{name}" not in value:
+        if several and not together and value and "{name}" not in value:
             ext = {"report": "json", "walks_csv": "csv"}.get(flag, flag)
             raise UsageError(
                 f"--{flag.replace('_', '-')} with several inputs needs '{{name}}' in the path "
@@ -85,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
     if args.config:
         _check_config(args.config, preset, cfg.settings)
     options = input_options_from_args(args)
+    if together:
+        return _run_together(args, preset, cfg, options)
     # every output of every input is checked before the first input is read
     outputs = [
         p
@@ -115,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"{path}: no such file")
     code = 0
     done: list[str] = []
+    sides: list[tuple[str, ...]] = []
     for i, path in enumerate(args.files):
         try:
             with _signals_interrupt():
@@ -149,9 +167,114 @@ def run(args: argparse.Namespace) -> int:
             print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
         code = code or end.exit_code
         done.append(path)
+        sides.append(tuple(d.side for d in source.devices))
         if end.stopped_by in ("interrupt", "sigterm"):
             break
+    if len(args.files) == 2 and sorted(sides) == [("left",), ("right",)]:
+        print(  # noqa: T201
+            f"shimmerlive: note: {args.files[0]} and {args.files[1]} look like the left and "
+            "the right unit of one session: --together analyses them as one, with the "
+            "two-unit figures (if the files started together)",
+            file=sys.stderr,
+        )
     return code
+
+
+def _run_together(args: argparse.Namespace, preset: str, cfg: Any, options: Any) -> int:
+    """``process --together``: every input opened, then one run of them all."""
+    import sys
+
+    from shimmerlive.commands._progress import Progress
+    from shimmerlive.commands._run import execute
+    from shimmerlive.commands._terminal import final_clip_warnings
+    from shimmerlive.compose import RunOptions, build_session_run
+    from shimmerlive.pipeline.run import check_outputs
+    from shimmerlive.sources.detect import open_source
+
+    name = _together_name(args.files)
+    paths = {
+        flag: getattr(args, flag).replace("{name}", name) if getattr(args, flag) else None
+        for flag in ("report", "csv", "walks_csv", "save")
+    }
+    seen: dict[str, str] = {}
+    for path in args.files:
+        real = str(Path(path).resolve())
+        if real in seen:
+            raise UsageError(f"{path} is given twice; give each input once")
+        seen[real] = path
+    check_outputs([p for p in paths.values() if p], args.files, overwrite=args.overwrite)
+    for path in args.files:
+        if not os.path.exists(path):
+            raise InputError(f"{path}: no such file")
+    sources = []
+    for i, path in enumerate(args.files):
+        try:
+            with _signals_interrupt():
+                sources.append(open_source(path, options))
+        except _Interrupted as exc:
+            _say_what_was_left(path, [], args.files[i + 1 :], exc.signal_name)
+            return exc.exit_code
+    owner: dict[str, str] = {}
+    for source in sources:
+        for info in source.devices:
+            if info.device in owner:
+                raise UsageError(
+                    f"{owner[info.device]} and {source.path} both hold a device {info.device!r}: "
+                    "--together needs each unit once (rename a file, or choose with --device)"
+                )
+            owner[info.device] = source.path
+        for warning in analysis_warnings(source):
+            print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
+    run_options = RunOptions(
+        preset=preset,
+        settings=cfg.settings,
+        report_path=paths["report"],
+        csv_path=paths["csv"],
+        walks_csv_path=paths["walks_csv"],
+        rrd_path=paths["save"],
+        overwrite=True,  # checked above
+        table=None if args.quiet else sys.stdout,
+    )
+    run = build_session_run(sources, run_options)
+    counts = [_total_samples(s) for s in sources]
+    total = None if None in counts else sum(c or 0 for c in counts)
+    progress = Progress(f"processing {len(sources)} inputs together", total)
+    try:
+        end = execute(run, on_tick=_progress_tick(progress))
+    finally:
+        progress.close()
+    for warning in final_clip_warnings(run):
+        print(f"shimmerlive: {warning}", file=sys.stderr)  # noqa: T201
+    for source in sources:
+        for warning in getattr(source, "late_warnings", []):
+            print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
+    for warning in _apart(end.results):
+        print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
+    return end.exit_code
+
+
+def _apart(results: Any) -> list[str]:
+    """A warning when the units' spans (samples and lost samples over the rate) differ by
+    more than 2 s and 5 %: each file's time starts at its first sample, so files analysed as
+    one session must have started together (IPOL's do: one trigger starts their counters)."""
+    spans = {
+        r.device: (r.samples + r.lost_samples - 1) / r.sample_rate_hz
+        for r in results
+        if r.sample_rate_hz > 0 and r.samples > 1
+    }
+    if len(spans) < 2:
+        return []
+    (short, a), (long, b) = (
+        min(spans.items(), key=lambda x: x[1]),
+        max(spans.items(), key=lambda x: x[1]),
+    )
+    if b - a <= max(2.0, 0.05 * b):
+        return []
+    return [
+        f"{short} lasts {a:.1f} s and {long} {b:.1f} s: with --together each input's time "
+        "starts at its first sample, so the inputs must have started together (else their "
+        "walks are paired by order and their two-unit figures mean nothing)"
+    ]
 
 
 class _Interrupted(BaseException):

@@ -289,6 +289,10 @@ class Walk:
     start_xy_m: tuple[float, float] = wire((12, 13), names=("start_x_m", "start_y_m"))
     end_xy_m: tuple[float, float] = wire((14, 15), names=("end_x_m", "end_y_m"))
     closure_error_m: float = wire(16)
+    #: times the filter restarted inside the walk (after a data gap, with strides of the walk
+    #: before and after it): its positions either side are not connected, so
+    #: ``closure_error_m`` is not known (NaN; null in the report)
+    filter_restarts: int = wire(17, 0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -348,13 +352,34 @@ def merge_label(labels: list[Label], label: Label) -> None:
 
 @dataclass(frozen=True, slots=True)
 class LinkGap:
-    """A stretch with no data from a device (link lost and restored, or packets dropped)."""
+    """A stretch with no data from a device (link lost and restored, or packets dropped).
+
+    :attr:`kind` tells them apart: ``"link"`` (a link gap: the link gone for a while, or a
+    reconnection), ``"packets"`` (lost packets: a skip of the sample counter with reason
+    :data:`PACKETS_LOST` over no more than :data:`BRIDGED_GAP_S`, which the filter bridges) or
+    ``"mark"`` (nothing lost: a marker, e.g. of implausible samples on a link without CRC).
+    """
 
     device: str = wire(1)
     start_s: float = wire(2)
     end_s: float = wire(3)
     lost_samples: int = wire(4)
     reason: str = wire(5, "")
+
+    @property
+    def kind(self) -> Literal["link", "packets", "mark"]:
+        if self.lost_samples <= 0:
+            return "mark"
+        if self.reason == PACKETS_LOST and self.end_s - self.start_s <= BRIDGED_GAP_S:
+            return "packets"
+        return "link"
+
+
+#: the reason of a :class:`LinkGap` the unit's sample counter shows while the link stayed up
+PACKETS_LOST = "packets lost"
+#: lost packets over no longer than this (s) are bridged by the filter (the default preset's
+#: ``max_gap_s``); a longer stretch is a link gap
+BRIDGED_GAP_S = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -420,6 +445,7 @@ class WalkSummary:
     reasons: tuple[str, ...] = wire(17, ())
     metronome_ppm: float | None = wire(18, None)  # the cadence the metronome gave (its beats)
     metronome_beats: int = wire(19, 0)
+    filter_restarts: int = wire(20, 0)  # the walk's (``Walk.filter_restarts``): no closure
 
 
 @dataclass(frozen=True, slots=True)

@@ -3,9 +3,11 @@ labels that never block, outputs that never destroy data."""
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -340,6 +342,8 @@ def test_the_run_keeps_the_last_seconds_and_counts_gaps_and_changes(counting_pre
         recs.append(SampleBlock("a", t, np.arange(k * 50, k * 50 + 50), {"gyro": gyro}))
     change = CalibrationChange("a", 4.9, description="gyro offset")
     recs += [LinkGap("a", 4.99, 5.2, 21, "packets lost"), change]
+    recs += [LinkGap("a", 4.99, 4.99, 0, "2 implausible sample(s), no CRC: gyro")]  # a mark
+    recs.insert(5, LinkGap("a", 2.49, 3.5, 100, "link lost: the unit stalled"))
     src = MemorySource("mem", "csv", [DeviceInfo(device="a")], recs)
     sink = RecordingSink()
     run = Run([src], sinks=[sink], preset=counting_preset, keep_recent_s=3.0)
@@ -352,9 +356,12 @@ def test_the_run_keeps_the_last_seconds_and_counts_gaps_and_changes(counting_pre
     assert 1.0 < run.recent("a", 10.0).t_s[0] <= 2.0  # keep_recent_s kept, not more
     assert run.recent("b", 2.0) is None
     status = run.status()
-    assert (status.gaps, status.gap_samples, status.samples) == ({"a": 1}, {"a": 21}, {"a": 500})
+    # a few packets lost (0.21 s, bridged by the filter) are no link gap; a mark is neither
+    assert (status.gaps, status.lost_packets) == ({"a": 1}, {"a": 1})
+    assert (status.gap_samples, status.samples) == ({"a": 121}, {"a": 500})
     assert change in sink.items  # a calibration change reaches the sinks like a label
-    assert end.report["devices"][0]["link_gaps"] == 1
+    device = end.report["devices"][0]
+    assert (device["link_gaps"], device["lost_packets"]) == (1, 1)
 
 
 def test_a_calibration_written_to_a_live_unit_is_read_back_and_recorded_in_order():
@@ -431,7 +438,8 @@ def test_a_walk_the_link_cut_short_gets_attention_even_when_the_unit_comes_back_
 
 
 def _demo_with_a_gap(gap_start_s: float, gap_end_s: float) -> list:
-    """The demo walk (10 s standing, then walking) of one unit with a link gap."""
+    """The demo walk (10 s standing, then walking) of one unit with a link gap (none when the
+    gap is empty)."""
     from shimmerlive.records import LinkGap
     from shimmerlive.sim import load_scenario, simulate
 
@@ -445,7 +453,7 @@ def _demo_with_a_gap(gap_start_s: float, gap_end_s: float) -> list:
             y = min(x + 51, hi)
             part = {k: v[x:y] for k, v in chans.items()}
             records.append(SampleBlock("r", t[x:y], np.arange(x, y), part))
-        if lo == 0:
+        if lo == 0 and b > a:
             records.append(LinkGap("r", float(t[a - 1]), float(t[b]), b - a, "the device hung up"))
     return records
 
@@ -541,3 +549,132 @@ def test_a_scenario_s_two_feet_give_the_two_unit_figures():
     assert steps["step_time_rl_s"] == pytest.approx(cycle / 2, abs=0.03)
     double = 200.0 * (stance_fraction(100.0) - 0.5)  # the model's double support, %
     assert steps["double_support_percent"] == pytest.approx(double, abs=2.0)
+
+
+TWO_WALKS = """
+sample_rate_hz = 51.2
+seed = 3
+[sensor]
+placement = "ankle"
+side = "right"
+noise = "shimmer3"
+[[segment]]
+kind = "stand"
+seconds = 5
+[[segment]]
+kind = "walk"
+label = "walk A"
+cadence_ppm = 100
+path = [["straight", 12]]
+[[segment]]
+kind = "stand"
+seconds = 8
+[[segment]]
+kind = "walk"
+label = "walk B"
+cadence_ppm = 100
+path = [["straight", 12]]
+[[segment]]
+kind = "stand"
+seconds = 5
+"""
+
+
+def _two_walks_with_a_gap(gap_start_s: float, gap_end_s: float) -> tuple[list, float]:
+    """Two walks (5 - 17.4 s and 25.4 - 37.9 s, 8 s standing between) of one unit, with no
+    samples from ``gap_start_s`` to ``gap_end_s`` (a link gap)."""
+    from shimmerlive.records import LinkGap
+    from shimmerlive.sim import parse_scenario, simulate
+
+    res = simulate(parse_scenario(TWO_WALKS), seed=3)
+    t = np.asarray(res.t_s)
+    chans = {k: np.asarray(v, dtype=float) for k, v in res.channels.items()}
+    a, b = (int(np.searchsorted(t, x)) for x in (gap_start_s, gap_end_s))
+    records: list = []
+    for lo, hi in ((0, a), (b, len(t))):
+        for x in range(lo, hi, 51):
+            y = min(x + 51, hi)
+            part = {k: v[x:y] for k, v in chans.items()}
+            records.append(SampleBlock("r", t[x:y], np.arange(x, y), part))
+        if lo == 0 and b > a:
+            records.append(LinkGap("r", float(t[a - 1]), float(t[b]), b - a, "the device hung up"))
+    return records, res.sample_rate_hz
+
+
+@pytest.mark.parametrize("gap", [(18.0, 23.0), (17.5, 20.0), (20.0, 23.0), None])
+def test_a_link_gap_in_the_standing_between_two_walks_keeps_them_two(gap):
+    """The link gone while the subject stands between two walks, 3 s of the standing seen
+    around a 5 s gap: counted in samples the standing was too short for a baseline
+    (``baseline_min_s``), and one walk of 20 strides spanned both walks (the other unit had
+    two, and the both-feet table paired the wrong walks). The foot still on both sides of the
+    gap, the gap's time counts for the standing; and the stride into the standing, whose
+    end the link cut off, still ends the first walk."""
+    from shimmerlive.compose import default_assessor
+
+    records, rate = _two_walks_with_a_gap(*(gap or (0.0, 0.0)))
+    info = DeviceInfo(device="r", sample_rate_hz=rate, placement="ankle")
+    run = Run([MemorySource("mem", "live", [info], records)], assess_walk=default_assessor())
+    walks = run.run_to_end().walk_summaries
+    assert [w.walk for w in walks] == [0, 1]
+    assert [w.strides for w in walks] == [10, 10]
+    assert walks[0].end_s < 17.6 and walks[1].start_s > 25.0
+
+
+def test_a_link_gap_while_walking_splits_no_walk():
+    """A gap with the foot moving on one side (mid-walk) counts for no standing: one walk."""
+    records, rate = _two_walks_with_a_gap(9.0, 15.0)
+    info = DeviceInfo(device="r", sample_rate_hz=rate, placement="ankle")
+    (result,) = Run([MemorySource("mem", "live", [info], records)]).run_to_end().results
+    assert len(result.walks) == 2
+    assert result.walks[0].start_s < 9.0 and result.walks[0].end_s > 15.0
+
+
+def test_a_walk_the_filter_restarted_in_shows_no_closure_and_says_why(tmp_path):
+    """A mid-walk link gap (the filter restarts at the next stance): the walk's closure
+    compared positions that are not connected, and was shown as a plain number. It is
+    missing (null, empty, —) in the report, the walks CSV and the table, with the reason."""
+    import json
+
+    from shimmerlive.cockpit.verdict import format_walk_table, walks_csv_text
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.report import report_text
+
+    info = DeviceInfo(device="r", sample_rate_hz=51.2, placement="ankle")
+    records = _demo_with_a_gap(20.0, 22.5)
+    run = Run([MemorySource("mem", "live", [info], records)], assess_walk=default_assessor())
+    end = run.run_to_end()
+    (row,) = end.walk_summaries
+    assert row.filter_restarts == 1 and math.isnan(row.closure_error_m)
+    assert any("no closure: the filter restarted" in r for r in row.reasons), row.reasons
+    report = json.loads(report_text(end.report))
+    (walk,) = report["devices"][0]["walks"]
+    assert walk["closure_error_m"] is None and walk["filter_restarts"] == 1
+    assert report["summary"]["walks"][0]["closure_error_m"] is None
+    csv_row = walks_csv_text(end.walk_summaries).splitlines()[1]
+    assert csv_row.endswith(",") and "no closure" in csv_row
+    table = format_walk_table(end.walk_summaries)
+    assert "no closure" in table and " nan " not in table
+    # the same walk without the gap has its closure
+    whole = _demo_with_a_gap(0.0, 0.0)
+    run = Run([MemorySource("mem", "live", [info], whole)], assess_walk=default_assessor())
+    (row,) = run.run_to_end().walk_summaries
+    assert row.filter_restarts == 0 and row.closure_error_m < 1.0
+
+
+def test_messages_about_a_unit_name_it_the_same_way(caplog):
+    """ "left: no data for 3 s …" from the link, then "device left: data gap …" from the
+    analysis: every message about a unit starts with its label."""
+    from shimmerlive.errors import InputError
+
+    records, rate = _two_walks_with_a_gap(20.0, 23.0)
+    info = DeviceInfo(device="left", sample_rate_hz=rate, placement="ankle")
+    records = [replace(r, device="left") for r in records]
+    with caplog.at_level("WARNING"):
+        Run([MemorySource("mem", "live", [info], records)]).run_to_end()
+    gap = [r.getMessage() for r in caplog.records if "data gap" in r.getMessage()]
+    assert gap and all(m.startswith("left: data gap before ") for m in gap), gap
+    block = records[0]
+    bad = replace(block, channels={"gyro": block.channels["gyro"]})  # no accelerometer
+    run = Run([MemorySource("mem", "live", [info], [bad])])
+    with pytest.raises(InputError, match=r"^left: the default preset needs"):
+        run.run_to_end()

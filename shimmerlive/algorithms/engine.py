@@ -282,6 +282,7 @@ class DefaultEngine:
         self._last_seq: int | None = None
         self._first_t: float | None = None
         self._last_t: float | None = None
+        self._appended_t: float | None = None  # time of the last sample in the buffer
         self._ready = False
         self.splitter = WalkSplitter(
             info.device,
@@ -400,7 +401,7 @@ class DefaultEngine:
         if gyro is None or (ln is None and wr is None):
             have = ", ".join(sorted(ch)) or "no channel"
             raise InputError(
-                f"device {block.device!r}: the default preset needs a gyroscope and an "
+                f"{block.device}: the default preset needs a gyroscope and an "
                 f"accelerometer channel (accel_ln or accel_wr), and the input has {have}: "
                 "enable both on the unit (a file: name its columns with --csv-acc and --csv-gyro)"
             )
@@ -437,7 +438,7 @@ class DefaultEngine:
             # a sample that is not a number carries nothing: treat it as lost
             if not self._warned_nonfinite:
                 logger.warning(
-                    "device %s: samples with missing (NaN) or infinite values are skipped",
+                    "%s: samples with missing (NaN) or infinite values are skipped",
                     block.device,
                 )
                 self._warned_nonfinite = True
@@ -485,11 +486,30 @@ class DefaultEngine:
                 self._pending_t, self._pending_a, self._pending_g = [], [], []
             self._setup()
         self._check_rates(gyro)
+        self._note_gaps(t)
         self.buf.append(t=t, acc=acc, gyro=gyro)
         self._detect(out, final=False)
         if self._early_norms is not None:
             self._early_units_check(t, acc)
         return out
+
+    def _note_gaps(self, t: FloatArray) -> None:
+        """Tell the stance segmenter where samples are missing (a time step of more than 1.5
+        sample periods) before the samples ``t`` are appended: a still phase across a gap
+        counts the gap's time for its length (:meth:`StanceSegmenter.gap`)."""
+        if not len(t):
+            return
+        b = self.buf
+        prev = self._appended_t
+        self._appended_t = float(t[-1])
+        steps = np.diff(t) if prev is None else np.diff(t, prepend=prev)
+        first = 1 if prev is None else 0  # steps[i] leads to sample first + i of t
+        if not len(steps) or float(_max(steps)) * self.fs <= 1.5:
+            return
+        periods = steps * self.fs
+        for i in np.flatnonzero(periods > 1.5).tolist():
+            bridged = float(steps[i]) <= self.s.max_gap_s
+            self.seg.gap(b.n + first + i, round(float(periods[i])) - 1, bridged=bridged)
 
     def _early_units_check(self, t: FloatArray, acc: FloatArray) -> None:
         """A unit error no stance reveals: with acceleration in the wrong unit no stance is
@@ -525,6 +545,7 @@ class DefaultEngine:
             gyro = np.concatenate(self._pending_g)
             self._pending_t = []
             self._setup()
+            self._note_gaps(tt)
             self.buf.append(t=tt, acc=acc, gyro=gyro)
         if self._ready:
             self._detect(out, final=True)
@@ -654,7 +675,8 @@ class DefaultEngine:
                     self.splitter.end_still()
             elif isinstance(ev, Baseline):
                 t0 = self._t(ev.start)
-                walk = self.splitter.still(t0, t0 + (ev.now - ev.start) / self.fs)
+                # a gap inside the still phase counts (the foot was still on both sides)
+                walk = self.splitter.still(t0, t0 + (ev.now - ev.start + ev.missing) / self.fs)
                 if walk is not None:
                     self.walks.append(walk)
                     out.walks.append(walk)
@@ -748,9 +770,10 @@ class DefaultEngine:
         shank's turn, 33 deg/s, and every stride after the gap went wrong)."""
         b = self.buf
         self.gap_restarts += 1
+        self.splitter.restart()
         if self.gap_restarts <= MAX_GAP_WARNINGS:
             logger.warning(
-                "device %s: data gap before %.2f s; the filter restarts at this stance%s",
+                "%s: data gap before %.2f s; the filter restarts at this stance%s",
                 self.info.device,
                 self._t(u),
                 " (further gaps are not reported one by one)"
@@ -788,7 +811,7 @@ class DefaultEngine:
         if self._implausible_rates >= IMPLAUSIBLE_RATES:
             peak = math.degrees(float(np.abs(gyro_rps).max()))
             raise InputError(
-                f"device {self.info.device!r}: the angular rate reaches {peak:.3g} deg/s, "
+                f"{self.info.device}: the angular rate reaches {peak:.3g} deg/s, "
                 "beyond any gyroscope's range; the gyro looks like deg/s read as rad/s "
                 "(use --gyro-unit deg/s)"
             )
@@ -811,9 +834,7 @@ class DefaultEngine:
             hint = "; it looks like m/s² read as mg (drop --acc-unit mg)"
         elif mag < 0.1:
             hint = "; the accelerometer reads zero (channel disabled or uncalibrated?)"
-        return (
-            f"device {self.info.device!r}: {what} is {mag:.3g}, expected about {g:.2f} m/s²{hint}"
-        )
+        return f"{self.info.device}: {what} is {mag:.3g}, expected about {g:.2f} m/s²{hint}"
 
     def _poses(self, seg: SegmentResult, a: int, out: EngineOutput) -> None:
         k = self.pose_every
@@ -891,7 +912,7 @@ class DefaultEngine:
         self._strides_checked += 1
         if self._strides_checked == 3 and self._max_rate_dps < 20.0:
             raise InputError(
-                f"device {dev!r}: peak angular rate over three strides is only "
+                f"{dev}: peak angular rate over three strides is only "
                 f"{self._max_rate_dps:.2g} deg/s; the gyro looks like rad/s, not deg/s "
                 "(use --gyro-unit rad/s)"
             )

@@ -44,7 +44,14 @@ from shimmerlive.device.unit import (
     _sensors_from_channels,
 )
 from shimmerlive.errors import DeviceError, DeviceTimeout
-from shimmerlive.records import CalibrationChange, DeviceInfo, LinkGap, RawChunk, SampleBlock
+from shimmerlive.records import (
+    PACKETS_LOST,
+    CalibrationChange,
+    DeviceInfo,
+    LinkGap,
+    RawChunk,
+    SampleBlock,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -387,7 +394,7 @@ class DeviceSession:
                 float(prev_t or 0.0),
                 float(block.t_s[i]),
                 int(block.seq[i]) - prev_seq - 1,
-                "packets lost",
+                PACKETS_LOST,
             )
             self._pending.append(gap)
 
@@ -403,7 +410,7 @@ class DeviceSession:
                 logger.warning(
                     "%s: implausible jumps in the samples (%s); the link has no CRC, so "
                     "corrupted bytes can pass: they are marked in the session",
-                    self.port,
+                    self.label,
                     ", ".join(mark.channels),
                 )
             self._pending.append(
@@ -560,7 +567,7 @@ class DeviceSession:
             return
         logger.warning(
             "%s: the unit does not answer with the CRC it was asked for; going on without",
-            self.port,
+            self.label,
         )
         self.crc_bytes = 0
         self._set_config(self.config)
@@ -731,7 +738,7 @@ class DeviceSession:
         self.request(P.encode(P.Cmd.SET_CONFIG_BYTES, config.config_bytes()))
         new = self._read_layout(replace(config))
         if new.inquiry_payload() != config.inquiry_payload():
-            logger.warning("%s: configuration after reconnection differs", self.port)
+            logger.warning("%s: configuration after reconnection differs", self.label)
         self._set_config(new)
         self._enable_crc()
 

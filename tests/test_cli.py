@@ -299,7 +299,7 @@ def test_warnings_read_as_the_command_s_own_lines_and_name_the_fix(tmp_path):
     assert proc.returncode == 0, proc.stderr
     lines = proc.stderr.splitlines()
     assert any(
-        line.startswith("shimmerlive: warning: device left_sensor at 204.8 Hz: the thesis preset")
+        line.startswith("shimmerlive: warning: left_sensor at 204.8 Hz: the thesis preset")
         and line.endswith("pass --resample 51.2 to analyse it as designed")
         for line in lines
     ), proc.stderr

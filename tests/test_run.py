@@ -6,13 +6,14 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from typing import Any
 
 import numpy as np
 import pytest
 
 from shimmerlive import algorithms
 from shimmerlive.algorithms.base import DeviceResult, EngineOutput
-from shimmerlive.pipeline.run import Run
+from shimmerlive.pipeline.run import KEPT_STANCES, Run
 from shimmerlive.pipeline.threads import SourceReader, Worker
 from shimmerlive.records import DeviceInfo, Label, SampleBlock, Stride
 from shimmerlive.sinks.base import Sink
@@ -430,12 +431,12 @@ def test_a_walk_the_link_cut_short_gets_attention_even_when_the_unit_comes_back_
     assert any("link gap" in r for r in first.reasons), first.reasons
 
 
-def _demo_with_a_gap(gap_start_s: float, gap_end_s: float) -> list:
+def _demo_with_a_gap(gap_start_s: float, gap_end_s: float, scenario: Any = None) -> list:
     """The demo walk (10 s standing, then walking) of one unit with a link gap."""
     from shimmerlive.records import LinkGap
     from shimmerlive.sim import load_scenario, simulate
 
-    res = simulate(load_scenario("demo"), seed=2)
+    res = simulate(scenario or load_scenario("demo"), seed=2)
     t = np.asarray(res.t_s)
     chans = {k: np.asarray(v, dtype=float) for k, v in res.channels.items()}
     a, b = (int(np.searchsorted(t, x)) for x in (gap_start_s, gap_end_s))
@@ -465,6 +466,29 @@ def test_a_link_gap_that_cut_off_a_walk_s_start_gets_the_walk_attention(gap, cou
     assert walk.start_s > gap[1] if counted else walk.start_s > gap[1] + 1.2
     assert (walk.verdict == "attention") is counted, walk.reasons
     assert any("link gap" in r for r in walk.reasons) is counted, walk.reasons
+
+
+def test_a_link_gap_in_the_standing_before_a_long_walk_is_not_the_walk_s():
+    """A gap in the standing, the unit standing after it, then a walk of more strides than the
+    run keeps stance phases: the standing between the gap and the walk was forgotten by the
+    walk's end, and an 11-minute walk read 'attention, 205 samples lost in 1 link gap during
+    the walk'."""
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.sim import parse_scenario
+
+    legs = ', ["turn", 180], '.join(['["straight", 100]'] * 8)
+    long_walk = parse_scenario(
+        '[sensor]\nplacement = "ankle"\n'
+        '[[segment]]\nkind = "stand"\nseconds = 10\n'
+        f'[[segment]]\nkind = "walk"\ncadence_ppm = 110\npath = [{legs}]\n'
+        '[[segment]]\nkind = "stand"\nseconds = 10\n'
+    )
+    info = DeviceInfo(device="r", sample_rate_hz=51.2, placement="ankle")
+    records = _demo_with_a_gap(3.0, 7.0, long_walk)
+    run = Run([MemorySource("mem", "live", [info], records)], assess_walk=default_assessor())
+    (walk,) = run.run_to_end().walk_summaries
+    assert walk.strides > KEPT_STANCES
+    assert walk.verdict == "valid", walk.reasons
 
 
 def test_walks_are_reported_in_walk_order_then_by_unit_whichever_unit_closed_first():

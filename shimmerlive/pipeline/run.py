@@ -80,7 +80,9 @@ logger = logging.getLogger(__name__)
 #: a stance this long reaching the end of the input: the subject stood at the end, the last
 #: walk was complete (walking stances last 0.4–1 s)
 STANDING_AT_END_S = 1.2
-#: stance phases kept per unit (minutes of walking) to tell a walk's start cut by a link gap
+#: standing stance phases (of :data:`STANDING_AT_END_S` or more) kept per unit, to tell a walk's
+#: start cut by a link gap (walking stances are never kept: a walk of more strides than this
+#: pushed the standing before it out)
 KEPT_STANCES = 512
 
 #: the longest baseline whose samples are kept for its still check (the newest part)
@@ -432,7 +434,8 @@ class Run:
         #: units streaming now (not files): blocks are merged and held for the engine
         self._live = any(hasattr(src, "connect") for src in self.sources)
         self._last_stance: dict[str, StancePhase] = {}
-        #: each unit's recent stance phases: whether it stood between a link gap and a walk
+        #: each unit's recent standing stance phases: whether it stood between a link gap and a
+        #: walk
         self._stances: dict[str, deque[StancePhase]] = {}
         self._results: list[DeviceResult] | None = None
         self._raw_pending: list[RawSinkItem] = []
@@ -927,7 +930,9 @@ class Run:
         if out.stance_phases:
             self._last_stance[device] = out.stance_phases[-1]
             kept = self._stances.setdefault(device, deque(maxlen=KEPT_STANCES))
-            kept.extend(out.stance_phases)
+            kept.extend(
+                st for st in out.stance_phases if st.end_s - st.start_s >= STANDING_AT_END_S
+            )
         if out.strides:
             with self._status_lock:
                 st = self._status

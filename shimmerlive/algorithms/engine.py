@@ -137,7 +137,8 @@ class DefaultSettings:
 
     ``impact_hidden``, ``impact_curvature`` and ``impact_floor_mps`` < 0 mean "by source"
     (:func:`impact_model`): the heel strike's sampling error (``InsNoise``) is modelled for a
-    foot sensor whose samples are points of an unfiltered signal (a Shimmer3), not for other
+    sensor whose samples are points of an unfiltered signal (a Shimmer3), on the foot and, with
+    a smaller hidden part and curvature and no floor, above a stance pivot; not for other
     devices' files.
     """
 

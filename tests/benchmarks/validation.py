@@ -1,7 +1,10 @@
 """Validation matrix of the default preset on walks it was not tuned on.
 
     python tests/benchmarks/validation.py [--quick | --full] [--tuning] [--data DIR]
-                                          [--jobs 2] [--no-write]
+                                          [--jobs 2] [--no-write] [--sensor-error NAME=VALUE]
+
+``--sensor-error scale_sigma=0`` (repeatable) takes one of the simulated sensor's errors out
+(``sim.ErrorModel``), to measure what it costs; such a run does not write the results file.
 
 (a) Simulated grid: cadence 50 … 130 steps/min × placement (foot, ankle) × 51.2, 102.4 and
     204.8 Hz × mount (level, yaw ±30°, roll and pitch ±10°) × path (the thesis path,
@@ -970,10 +973,13 @@ def main() -> int:
     err: dict[str, float] = {}
     for kv in args.sensor_error:
         k, _, v = kv.partition("=")
-        if k not in names:
-            known = ", ".join(sorted(names))
-            ap.error(f"--sensor-error {kv}: no such sensor error; one of {known}")
-        err[k] = float(v)
+        if k not in names or k == "gyro_bias_dps":
+            known = ", ".join(sorted(names - {"gyro_bias_dps"}))
+            ap.error(f"--sensor-error {kv}: no such scalar sensor error; one of {known}")
+        try:
+            err[k] = float(v)
+        except ValueError:
+            ap.error(f"--sensor-error {kv}: give a number, e.g. {k}=0")
     errors = tuple(sorted(err.items()))
     if errors:  # not the default sensor: the results file keeps the default's tables
         args.no_write = True

@@ -288,7 +288,8 @@ seconds = 3
 def test_the_other_foot_walks_the_same_walks_half_a_gait_cycle_later(tmp_path: Path) -> None:
     """Two units of one subject: a scenario simulates one sensor, and its other foot was the
     same foot (with the side changed, in phase: no two-unit figures). The other side steps
-    half a gait cycle later, ends its walks as much later and the session as long."""
+    half a gait cycle later and ends its walks as much later; with a stand last, the session
+    is as long."""
     from shimmerlive.sim.scenario import with_side
 
     right = parse_scenario(TWO_WALKS)
@@ -313,3 +314,14 @@ def test_the_other_foot_walks_the_same_walks_half_a_gait_cycle_later(tmp_path: P
     path.write_text(TWO_WALKS.replace('side = "right"', "lag_strides = 1.5"))
     with pytest.raises(ConfigError, match=r"sensor\.lag_strides"):
         load_scenario(str(path))
+    # a stand shorter than the lag: the next walk still steps off half a cycle late, not more
+    stand = '[[segment]]\nkind = "stand"\nseconds = 2\n'
+    assert TWO_WALKS.count(stand) == 2
+    head, _, tail = TWO_WALKS.rpartition(stand)
+    short = parse_scenario(head + stand.replace("2", "0.3") + tail)
+    a_r, a_l = simulate(short).truth.to_json(), simulate(with_side(short, "left")).truth.to_json()
+    second = [x["walks"][1] for x in (a_r, a_l)]
+    first = [min(s["start_s"] for s in x["strides"] if s["start_s"] >= w["start_s"])
+             for x, w in zip((a_r, a_l), second, strict=True)]  # fmt: skip
+    cycle = 120.0 / second[0]["target_ppm"]
+    assert (first[1] - first[0]) / cycle == pytest.approx(0.5, abs=0.15)

@@ -320,7 +320,12 @@ class WalkModel:
             T = T_nom * (1.0 + p.stride_time_cv * rng.standard_normal(n))
             T = np.where([f.in_place for f in fps], T * 1.15, T)
             walk_start = t
-            lead = (0.35 + lag) * T_nom
+            # a stand too short to take up the last walk's lateness leaves this foot late
+            # already: that much less lag, so each walk steps off lag_strides behind the
+            # scenario's timeline
+            carried = min(late, lag * T_nom)
+            late -= carried
+            lead = (0.35 + lag) * T_nom - carried
             ho = t + lead
             ic = ho - (S - r) * T[0]  # virtual contact of the standing foot
             # shank leans forward before the first heel off

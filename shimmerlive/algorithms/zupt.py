@@ -326,17 +326,63 @@ class StanceSegmenter:
 
     # -- stance life cycle ------------------------------------------------------------------
 
+    def _hump(self, s: int, e: int) -> tuple[int, int] | None:
+        """A swing hidden inside the stance ``[s, e)``: the longest run of at least
+        ``min_swing_s`` whose statistic stays above ``exit_ratio`` × the lowest statistic on
+        each side of it, each side holding ``min_stance_s``. A small turning step lifts the
+        foot with a statistic near the threshold that the walk's full swings set: it leaves
+        and re-enters in short blips that the merge rule joins into one long stance."""
+        p = self.p
+        if p.exit_ratio <= 0 or s < self.base or e - s < 2 * self.n_min_stance + self.n_min_swing:
+            return None
+        stat = self._T[s - self.base : e - self.base]
+        n = len(stat)
+        lo_pre = np.minimum.accumulate(stat)
+        lo_post = np.minimum.accumulate(stat[::-1])[::-1]
+        best: tuple[int, int] | None = None
+        i = self.n_min_stance
+        above = (stat > p.exit_ratio * np.maximum(lo_pre, lo_post)).tolist()
+        while i < n - self.n_min_stance:
+            if not above[i]:
+                i += 1
+                continue
+            j = i
+            while j < n - self.n_min_stance and above[j]:
+                j += 1
+            # the run [i, j): above both sides' lowest values before it and after it
+            if (
+                j - i >= self.n_min_swing
+                and float(stat[i:j].min()) > p.exit_ratio * float(lo_pre[i - 1])
+                and float(stat[i:j].min()) > p.exit_ratio * float(lo_post[j])
+                and (best is None or j - i > best[1] - best[0])
+            ):
+                best = (i, j)
+            i = j
+        return None if best is None else (s + best[0], s + best[1])
+
     def _close(self, out: list[SegmenterEvent]) -> None:
         s, e = self.s, self.e
         self.pending = False
         if e - s < self.n_min_stance and not self.long_mode:
             return
+        hump = None if self.long_mode else self._hump(s, e)
+        if hump is not None:
+            a, b = hump
+            out.append(StanceClosed(s, a))
+            out.append(self._instant("mid", self._midstance(s, a), s, a))
+            s = b
         out.append(StanceClosed(s, e))
         if self.long_mode:
             lo = max(e - self.n_edge, self.last_update + 1)
             if lo < e:
                 m = self._argmin(self._E, lo, e)
                 out.append(self._instant("depart", m, s, e))
+            else:
+                # the last still update came at the stance's last sample: it is the departure
+                # (without one, the stride leaving the standing was lost, once in 2.5 s of
+                # sample positions)
+                u = self.last_update
+                out.append(Instant("depart", u - self.hw, u, max(s, u - self.hw), s))
         else:
             m = self._midstance(s, e)
             out.append(self._instant("mid", m, s, e))

@@ -1,0 +1,51 @@
+"""The stance segmenter on statistics given sample by sample (no sensor signals)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shimmerlive.algorithms.zupt import Instant, SegmenterParams, StanceClosed, StanceSegmenter
+
+FS = 51.2
+#: the SHOE statistic of a simulated ankle at 51.2 Hz over a 180° turn at 130 steps/min (the
+#: validation grid, seed 12): a stance, a small turning step (the foot lifted 0.4 s and set down
+#: 2 cm on, the statistic 33-56 against a threshold of 38.6 set by the walk's full swings), and
+#: the next stance
+PIVOT = [55.2, 36.0, 33.9, 28.6, 16.0, 7.4, 6.1, 4.9, 3.8, 2.9, 2.1, 1.6, 1.2, 0.9, 1.1, 2.6,
+         5.2, 9.1, 14.2, 20.5, 27.5, 34.8, 40.3, 43.2, 43.3, 42.0, 42.8, 38.5, 35.1, 33.2, 32.9,
+         34.1, 37.2, 34.9, 33.8, 32.5, 34.0, 37.5, 41.9, 46.4, 50.4, 53.4, 56.0, 51.8, 45.2, 38.4,
+         32.7, 23.8, 16.6, 9.7, 8.4, 6.3, 4.2, 1.5, 1.3, 1.3, 1.0, 0.7, 1.1, 1.6, 2.3, 3.3, 4.6,
+         6.3, 8.2, 10.8, 18.3]  # fmt: skip
+THRESHOLD = 38.6
+
+
+def _segment(stance: list[float]) -> list:
+    swing = [800.0] * 20  # a full swing before and after
+    T = np.array(swing + stance + swing + [1.0] * 20 + swing, dtype=float)
+    seg = StanceSegmenter(SegmenterParams(), FS)
+    events = seg.feed(T, np.full(len(T), THRESHOLD), T / 100.0)
+    return [e for e in events + seg.flush() if isinstance(e, StanceClosed | Instant)]
+
+
+def test_a_small_turning_step_inside_a_stance_is_a_swing_of_its_own() -> None:
+    """It left and re-entered in blips shorter than a swing, which the merge rule joined into
+    one 1.3 s stance: one stance missed in the cell, two strides merged, the walk's step
+    frequency 6 steps/min off."""
+    events = _segment(PIVOT)
+    stances = [(e.start - 20, e.stop - 20) for e in events if isinstance(e, StanceClosed)]
+    assert len(stances) == 3  # the two of the turn and the one after the next swing
+    (a0, a1), (b0, b1) = stances[:2]
+    assert a0 == 1 and b1 == len(PIVOT)  # (the first value is above the threshold)
+    # the step's swing: the statistic above 30 × the stances' lowest (0.7-0.9) around it
+    assert 19 <= a1 <= 22 and 45 <= b0 <= 48
+    mids = [e.mid - 20 for e in events if isinstance(e, Instant) and e.kind == "mid"]
+    assert len(mids) == 3 and a0 <= mids[0] < a1 and b0 <= mids[1] < b1
+
+
+def test_a_stance_that_only_rises_toward_its_end_stays_one() -> None:
+    """The ankle's stance: the shank rolls over the foot and the statistic climbs toward the
+    heel rise without falling again: no hump, one stance."""
+    rising = [20.0, 8.0, 3.0, 1.0, 0.8, *np.linspace(1.0, 35.0, 40)]
+    stances = [e for e in _segment(rising) if isinstance(e, StanceClosed)]
+    assert len(stances) == 2
+    assert (stances[0].start - 20, stances[0].stop - 20) == (0, len(rising))

@@ -530,3 +530,19 @@ def test_cubic_attitude_blocks_equal_one_block_on_a_turning_foot() -> None:
     mean_rate, _ = run_engine(t, acc, gyr, 51.2, settings={"attitude_cubic": False})
     assert len(mean_rate.strides) == len(one.strides)
     assert mean_rate.trajectory_xy_m != one.trajectory_xy_m
+
+
+def test_the_stride_leaving_a_standing_is_kept_wherever_its_last_still_update_falls() -> None:
+    """A standing gets a still update every ``still_interval_s``; when one fell on the
+    standing's last sample, no departure was left to start the next stride, and the walk's
+    first stride was lost (the thesis session, seed 3: 2 of 9 walks one stride and 0.8 m
+    short). Every start of the walk within one interval of sample positions keeps it."""
+    fs = 51.2
+    interval = round(2.5 * fs)
+    t, acc, gyr, _ = synth_walk(fs, strides=3, stand_s=4.0 + interval / fs, noise=False)
+    end = len(t) - round(4.0 * fs)  # 1.5 s of the standing after the walk
+    counts = set()
+    for k in range(interval):  # the standing before the walk shortened sample by sample
+        res, _ = run_engine(t[k:end] - t[k], acc[k:end], gyr[k:end], fs)
+        counts.add(len(res.strides))
+    assert counts == {3}

@@ -702,6 +702,8 @@ class DefaultEngine:
             return
         a = self._last_u
         if u <= a:
+            if ev.kind == "depart":  # the update just made (still) was at the stance's end
+                self._prev_kind = ev.kind
             return
         t = b.sl("t", a, u + 1)
         acc = b.sl("acc", a, u + 1)

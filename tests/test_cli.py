@@ -259,9 +259,9 @@ def test_replay_through_the_live_threads_gives_the_process_report(tmp_path, caps
     assert (tmp_path / "r.rrd").stat().st_size > 0
     # --quiet as for process: no per-walk table
     code, out, _ = _run(capsys, "replay", str(rec), "--speed", "max", "--headless", "--quiet")
-    assert code == 0 and "walks:" not in out
+    assert code == 0 and " valid, " not in out
     code, out, _ = _run(capsys, "replay", str(rec), "--speed", "max", "--headless")
-    assert code == 0 and "walks:" in out
+    assert code == 0 and "1 walk: 1 valid, 0 attention, 0 invalid" in out
 
 
 def test_truth_path_that_is_a_folder_is_exit_2_before_simulating(capsys, tmp_path):

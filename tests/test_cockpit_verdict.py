@@ -298,13 +298,16 @@ def test_a_label_that_names_its_cadence_sets_the_target():
 
 
 def test_the_table_counts_rows_per_unit_with_two_units():
-    """Two units' 9 walks printed "18 walks: 18 valid"."""
+    """Two units' 9 walks printed "18 walks: 18 valid"; one walk on two feet, "2 walks", with
+    the right foot's row first where the viewer's table has the left first."""
     a = summarise_walk(_walk(), _strides(), label=LABEL)
     b = replace(a, device="left")
-    assert format_walk_table([a, b]).splitlines()[-1] == (
-        "2 walks of 2 units (a row per unit): 2 valid, 0 attention, 0 invalid"
-    )
-    assert format_walk_table([a]).splitlines()[-1] == "1 walks: 1 valid, 0 attention, 0 invalid"
+    table = format_walk_table([a, b]).splitlines()
+    assert table[-1] == "1 walk on 2 units, a row per unit: 2 valid, 0 attention, 0 invalid"
+    assert [r.split()[:2] for r in table[2:4]] == [["1", "left"], ["2", a.device]]
+    later = replace(a, walk=1)
+    assert format_walk_table([a, b, later]).splitlines()[-1].startswith("2 walks on 2 units")
+    assert format_walk_table([a]).splitlines()[-1] == "1 walk: 1 valid, 0 attention, 0 invalid"
 
 
 def test_a_walk_begun_during_a_baseline_step_needs_attention():

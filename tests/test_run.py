@@ -438,6 +438,36 @@ def test_a_walk_the_link_cut_short_gets_attention_even_when_the_unit_comes_back_
     assert any("link gap" in r for r in first.reasons), first.reasons
 
 
+@pytest.mark.parametrize("start_s", [0.0, 20.0])
+def test_a_run_begun_during_the_walk_says_so_and_has_no_closure(start_s: float) -> None:
+    """The mirror of a run that ended before the walk did: an input begun mid-walk (a file
+    cut, a unit joined late) read 'valid' with its first strides missing and a closure of
+    8 m. The whole walk (10 s standing first) stays valid."""
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.sim import load_scenario, simulate
+
+    res = simulate(load_scenario("demo"), seed=2)
+    t = np.asarray(res.t_s)
+    a = int(np.searchsorted(t, start_s))
+    chans = {k: np.asarray(v, dtype=float)[a:] for k, v in res.channels.items()}
+    tt = t[a:] - t[a]
+    records = [
+        SampleBlock("r", tt[i : i + 51], np.arange(i, min(i + 51, len(tt))),
+                    {k: v[i : i + 51] for k, v in chans.items()})
+        for i in range(0, len(tt), 51)
+    ]  # fmt: skip
+    info = DeviceInfo(device="r", sample_rate_hz=res.sample_rate_hz, placement="ankle")
+    run = Run([MemorySource("mem", "live", [info], records)], assess_walk=default_assessor())
+    (walk,) = run.run_to_end().walk_summaries
+    cut = [r for r in walk.reasons if "the run began during the walk" in r]
+    if start_s == 0.0:
+        assert walk.verdict == "valid" and not cut, walk.reasons
+        assert math.isfinite(walk.closure_error_m)
+    else:
+        assert walk.verdict == "attention" and cut, walk.reasons
+        assert math.isnan(walk.closure_error_m)
+
+
 def _demo_with_a_gap(gap_start_s: float, gap_end_s: float, scenario: Any = None) -> list:
     """The demo walk (10 s standing, then walking) of one unit with a link gap (none when the
     gap is empty)."""

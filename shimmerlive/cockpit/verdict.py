@@ -15,6 +15,7 @@ cadence more than 5 % off the target                      ``invalid``
 stride length or speed beyond walking (2.5 m, 3 m/s)      ``invalid``
 walk ratio (step length / cadence) under 0.002 m/(st/min)  ``attention``
 the run ended before the walk did                         ``attention``
+the run began during the walk                             ``attention``
 samples lost or a link gap during the walk                ``attention``
 the accelerometer the analysis uses clipped               ``attention``
 the baseline before the walk was not still                ``attention``
@@ -36,6 +37,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections import Counter
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -144,6 +146,7 @@ def assess_walk(
         baseline_reason=facts.baseline_reason,
         preset=facts.preset,
         cut_short=bool(getattr(facts, "cut_short", False)),
+        cut_start=bool(getattr(facts, "cut_start", False)),
         sample_rate_hz=float(getattr(facts, "sample_rate_hz", 0.0) or 0.0),
     )
 
@@ -180,6 +183,7 @@ def summarise_walk(
     baseline_reason: str = "",
     preset: str = "default",
     cut_short: bool = False,
+    cut_start: bool = False,
     sample_rate_hz: float = 0.0,
     rules: VerdictRules | None = None,
 ) -> WalkSummary:
@@ -215,6 +219,8 @@ def summarise_walk(
         The analysis preset; ``"thesis"`` adds :data:`THESIS_WARNING`.
     cut_short
         The run ended while the walk went on (no standing after its last stride).
+    cut_start
+        The run began while the walk went on (no standing before its first stride).
     sample_rate_hz
         The unit's sample rate (0: not known, no rule).
     """
@@ -303,7 +309,18 @@ def summarise_walk(
         )
     if cut_short:
         reasons.append(
-            ("attention", "the run ended before the walk did: these are its first strides only")
+            (
+                "attention",
+                "the run ended before the walk did: these are its first strides only (no closure)",
+            )
+        )
+    if cut_start:
+        reasons.append(
+            (
+                "attention",
+                "the run began during the walk (no standing before its first stride): its "
+                "first strides are missing (no closure; its distance is of the rest)",
+            )
         )
     if lost_samples > 0 or link_gaps > 0 or lost_packets > 0:
         reasons.append(
@@ -367,7 +384,8 @@ def summarise_walk(
         stride_length_sd_m=sl_sd,
         velocity_mps=speed,
         distance_m=walk.distance_m,
-        closure_error_m=walk.closure_error_m,
+        # a walk cut at either end does not end where it began: its closure means nothing
+        closure_error_m=math.nan if cut_short or cut_start else walk.closure_error_m,
         target_ppm=target_ppm,
         step_frequency_error_ppm=error_ppm,
         expected_distance_m=expected_distance_m,
@@ -486,6 +504,8 @@ def format_walk_table(summaries: Sequence[WalkSummary], *, reasons: bool = True)
     shares (the ``thesis`` preset's warning) is said once, above the table."""
     if not summaries:
         return "no walk"
+    # each walk's units together, in the viewer's walk table's order (by walk, then unit)
+    summaries = sorted(summaries, key=lambda s: (s.walk, s.device))
     shared = set(summaries[0].reasons).intersection(*(s.reasons for s in summaries[1:]))
     shared_first = [r for r in summaries[0].reasons if r in shared and r == THESIS_WARNING]
     cols = ("#", "device", "walk", "target", "ppm", "error", "strides", "stride m", "m/s",
@@ -529,10 +549,13 @@ def format_walk_table(summaries: Sequence[WalkSummary], *, reasons: bool = True)
     valid = sum(s.verdict == "valid" for s in summaries)
     attention = sum(s.verdict == "attention" for s in summaries)
     invalid = sum(s.verdict == "invalid" for s in summaries)
-    units = len({s.device for s in summaries})
-    # with two units each walk has a row per unit: say so (18 rows read as "18 walks")
-    whose = f" of {units} units (a row per unit)" if units > 1 else ""
+    per_unit = Counter(s.device for s in summaries)
+    walks = max(per_unit.values())
+    # with two units each walk has a row per unit: say so (18 rows read as "18 walks", and
+    # one walk on two feet as "2 walks")
+    whose = f" on {len(per_unit)} units, a row per unit" if len(per_unit) > 1 else ""
     out.append(
-        f"{len(summaries)} walks{whose}: {valid} valid, {attention} attention, {invalid} invalid"
+        f"{walks} walk{'s' if walks != 1 else ''}{whose}: {valid} valid, {attention} attention, "
+        f"{invalid} invalid"
     )
     return "\n".join(out)

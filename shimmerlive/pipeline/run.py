@@ -154,6 +154,7 @@ class WalkFacts:
     preset: str
     channels: tuple[str, ...] = ()  # the unit's tri-axial sensors (which clipping matters)
     cut_short: bool = False  # the run ended while the walk went on
+    cut_start: bool = False  # the run began while the walk went on (no standing before it)
     sample_rate_hz: float = 0.0  # the unit's sample rate (0: not known)
     lost_packets: int = 0  # stretches of lost packets the filter bridged (kind "packets")
     marks: int = 0  # markers of implausible samples (kind "mark")
@@ -438,6 +439,10 @@ class Run:
         #: units streaming now (not files): blocks are merged and held for the engine
         self._live = any(hasattr(src, "connect") for src in self.sources)
         self._last_stance: dict[str, StancePhase] = {}
+        self._first_stance: dict[str, StancePhase] = {}
+        self._first_t: dict[str, float] = {}  # each unit's first sample
+        #: each unit's recent stance phase lengths (s), to tell a standing from a step
+        self._stance_lengths: dict[str, deque[float]] = {}
         #: each unit's recent standing stance phases: whether it stood between a link gap and a
         #: walk
         self._stances: dict[str, deque[StancePhase]] = {}
@@ -909,6 +914,7 @@ class Run:
                 (np.asarray(block.t_s)[masks[ch]], ch) for ch in clipped
             )
         if len(block):
+            self._first_t.setdefault(dev, float(block.t_s[0]))
             for baseline in self._baselines:
                 if baseline.keeps(block):
                     baseline.add(block)
@@ -929,10 +935,34 @@ class Run:
         if len(block):
             self._maybe_status(dev, float(block.t_s[-1]))
 
+    def _began_walking(self, device: str, walk: Walk, within_s: float) -> bool:
+        """Whether the input began during ``walk`` (the mirror of a run that ended before the
+        walk did; an input begun mid-walk read valid, its first strides missing): the walk
+        starts from the unit's first stance, and that stance was a step. A step: shorter than
+        a standing, and either begun after the input's first sample (the unit moved first) or
+        as short as the walk's own stances (a recording started 0.8 s before the subject set
+        off, as gaitmap's walk is, stood: its first stance is three times its steps')."""
+        first = self._first_stance.get(device)
+        if first is None or walk.start_s > first.end_s + within_s:
+            return False
+        length = first.end_s - first.start_s
+        if length >= STANDING_AT_END_S:
+            return False
+        t0 = self._first_t.get(device, first.start_s)
+        info = next((d for d in self.devices if d.device == device), None)
+        period = 1.0 / info.sample_rate_hz if info is not None and info.sample_rate_hz else 0.02
+        if first.start_s > t0 + 2.0 * period:
+            return True  # the input began in a swing
+        steps = sorted(self._stance_lengths.get(device, ()))
+        return not steps or length < 1.5 * steps[len(steps) // 2]
+
     def _handle_output(self, device: str, out: EngineOutput) -> None:
         self._to_sinks("log_output", device, out)
         if out.stance_phases:
             self._last_stance[device] = out.stance_phases[-1]
+            self._first_stance.setdefault(device, out.stance_phases[0])
+            lengths = self._stance_lengths.setdefault(device, deque(maxlen=64))
+            lengths.extend(st.end_s - st.start_s for st in out.stance_phases)
             kept = self._stances.setdefault(device, deque(maxlen=KEPT_STANCES))
             kept.extend(
                 st for st in out.stance_phases if st.end_s - st.start_s >= STANDING_AT_END_S
@@ -1065,6 +1095,7 @@ class Run:
             and stance.end_s - stance.start_s >= STANDING_AT_END_S
         )
         cut_short = self._finishing and not standing
+        cut_start = self._began_walking(device, walk, cut_within)
         facts = WalkFacts(
             label=label,
             lost_samples=lost,
@@ -1075,6 +1106,7 @@ class Run:
             preset=self.preset,
             channels=imu_sensors(info) if info is not None else (),
             cut_short=cut_short,
+            cut_start=cut_start,
             sample_rate_hz=info.sample_rate_hz if info is not None else 0.0,
             lost_packets=packets,
             marks=marks,

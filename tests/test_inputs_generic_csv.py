@@ -104,6 +104,23 @@ def test_a_time_column_in_milliseconds_read_as_seconds_is_named(tmp_path):
         _all(open_source(path))
 
 
+def test_each_way_the_milliseconds_advice_offers_reads_the_file(tmp_path):
+    """The advice to a time column in milliseconds led nowhere: ``--csv-time time_ms`` read
+    the column as seconds and gave the same advice, and ``--rate`` was refused as disagreeing
+    with the column."""
+    rows = [f"{i * 1000 / 204.8:.9f},{i * 1000 / 204.8:.9f},0,0,1,0,0,1" for i in range(300)]
+    head = "time,time_ms,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n"
+    path = _write(tmp_path, head + "\n".join(rows))
+    with pytest.raises(InputError, match=r"or time the rows with --rate 204\.8$"):
+        _all(open_source(path))
+    for opts in (InputOptions(csv_time="time_ms"), InputOptions(rate_hz=204.8)):
+        t = _all(open_source(path, opts))["walk"]["t"]
+        np.testing.assert_allclose(np.diff(t), 1 / 204.8, rtol=1e-6)
+    # a --rate that is neither the column's rate nor a thousand times it is still refused
+    with pytest.raises(InputError, match="--rate 100 Hz disagrees with the file's time column"):
+        _all(open_source(path, InputOptions(rate_hz=100.0)))
+
+
 def test_explicit_columns_and_rate(tmp_path):
     text = "A,B,C,D,E,F,junk\n1,2,3,4,5,6,x\n1,2,3,4,5,6,y\n"
     opts = InputOptions(csv_acc=("C", "B", "A"), csv_gyro=("D", "E", "F"), rate_hz=100.0)

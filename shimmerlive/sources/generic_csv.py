@@ -947,7 +947,7 @@ def _device_from_columns(
     else:
         if options.csv_time:
             tcol = _find_named(path, cols, [options.csv_time], "--csv-time")[0]
-            scale = _TIME_UNITS.get(normalise_unit(tcol.unit), 1.0)
+            scale = _named_time_scale(tcol)
         else:
             tcol, scale = _time_column(cols)
         if tcol is None:
@@ -1009,7 +1009,8 @@ def _device_from_columns(
                 hint = (
                     f"the times step by {1 / rate:.4g} per sample, which looks like "
                     f"milliseconds ({1000 * rate:.4g} Hz): name the column time_ms or give its "
-                    "unit in the header (time (ms)), or give --rate"
+                    f"unit in the header (time (ms)), or time the rows with --rate "
+                    f"{1000 * rate:.4g}"
                 )
             _check_rate(f"{path}: {tcol.name}: the rate from the timestamps", rate, hint=hint)
     # --- values and units
@@ -1179,11 +1180,30 @@ def _check_rate_against_time_column(
     if steps.size == 0:
         return
     rate = 1.0 / float(np.median(steps))
-    if abs(rate / rate_hz - 1.0) > 0.02:
+    # a column of milliseconds that the name does not say (time) agrees with a --rate 1000
+    # times its rate: the rows are timed by the rate, as asked (the error said to give --rate,
+    # and then refused it)
+    if abs(rate / rate_hz - 1.0) > 0.02 and abs(1000 * rate / rate_hz - 1.0) > 0.02:
         raise InputError(
             f"{path}: --rate {rate_hz:g} Hz disagrees with the file's time column {c.name} "
             f"({rate:.4g} Hz); drop --rate to time the rows by the column, or check the rate"
         )
+
+
+def _named_time_scale(col: _Col) -> float:
+    """Seconds per unit of the time column named with ``--csv-time``: by its name as found
+    (``time_ms``), its unit (``Time (ms)``, a units row) or a unit suffix (``Timestamp_ms``),
+    else seconds. (Only the units row counted: ``--csv-time time_ms`` read milliseconds as
+    seconds, and the error then said to name the column time_ms.)"""
+    scale = time_scale(col.name, col.unit)
+    if scale is not None:
+        return scale
+    base, in_name = _split_name(col.name)
+    unit = normalise_unit(col.unit or in_name)
+    if unit in _TIME_UNITS:
+        return _TIME_UNITS[unit]
+    suffix = _norm(base).rsplit("_", 1)[-1]
+    return _TIME_UNITS.get(suffix, 1.0) if "_" in _norm(base) else 1.0
 
 
 def _time_column(cols: Sequence[_Col]) -> tuple[_Col | None, float]:

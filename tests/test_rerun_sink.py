@@ -200,9 +200,9 @@ def test_the_blueprint_has_the_experimenters_views(offline: Written) -> None:
     for key in [
         ("TimeSeries", "right (ankle): acceleration (m/s²)"),
         ("TimeSeries", "right (ankle): angular rate (deg/s)"),
-        ("TimeSeries", "stride length (m)"),
-        ("TimeSeries", "stride velocity (m/s)"),
-        ("TimeSeries", "step frequency (steps/min)"),
+        ("TimeSeries", "stride length (m): × not in the walk's mean"),
+        ("TimeSeries", "stride velocity (m/s): × not in the walk's mean"),
+        ("TimeSeries", "step frequency (steps/min): the target cadence in white"),
         ("2D", "path, north up (m)"),
         ("3D", "sensor and foot path, last 4 s (m)"),
         ("TextDocument", "walks"),
@@ -213,7 +213,9 @@ def test_the_blueprint_has_the_experimenters_views(offline: Written) -> None:
         ("TimeSeries", "right (ankle): magnetic field (gauss)"),
     ]:
         assert key in views, key
-    assert views[("TimeSeries", "step frequency (steps/min)")]["contents"] is not None
+    assert views[("TimeSeries", "step frequency (steps/min): the target cadence in white")][
+        "contents"
+    ]
     stance = views[("TimeSeries", "right (ankle): acceleration (m/s²)")]["contents"]
     assert "/right/stance/accel" in str(stance)
 
@@ -521,9 +523,20 @@ def test_two_units_share_the_map_and_the_gait_plots(tmp_path: Path) -> None:
     rows = timed_rows_per_entity(tmp_path / "two.rrd")
     assert rows["/map/left/trajectory"] == rows["/map/right/trajectory"] == 3
     views = {v["name"]: v for v in blueprint_views(tmp_path / "two.rrd").values()}
-    assert "left" in str(views["stride length (m)"]["contents"])
-    assert "right" in str(views["stride length (m)"]["contents"])
+    # which colour is which foot is in the titles: the legends of the short two-unit plots
+    # covered the first strides, and the map had no key at all
+    lengths = views["stride length (m): left orange, right blue; × not in the walk's mean"]
+    assert "left" in str(lengths["contents"]) and "right" in str(lengths["contents"])
+    assert "path, north up (m): left orange, right blue" in views
     assert "left: acceleration (m/s²)" in views
+    # the right foot's path is drawn narrower, over the left's (it was hidden under it)
+    radii = {
+        d: [r for r in column(tmp_path / "two.rrd", f"/map/{d}/trajectory", "LineStrips2D:radii")
+            if r]
+        for d in ("left", "right")
+    }  # fmt: skip
+    assert len(radii["left"]) == len(radii["right"]) == 1
+    assert radii["right"][0][0] < radii["left"][0][0]
 
 
 def test_live_map_layouts_are_sent_off_the_processing_thread_newest_only(monkeypatch):

@@ -10,7 +10,7 @@ from typing import TextIO
 from shimmerlive.cockpit.verdict import lost_text
 from shimmerlive.device.unit import imu_sensors, streamed_sensors
 from shimmerlive.pipeline.run import Run, Status
-from shimmerlive.records import WalkSummary
+from shimmerlive.records import SENSOR_WORDS, WalkSummary
 
 
 def format_status(status: Status, channels: dict[str, set[str]] | None = None) -> str:
@@ -33,7 +33,8 @@ def format_status(status: Status, channels: dict[str, set[str]] | None = None) -
         if clipped:
             wide = "accel_wr" in (channels or {}).get(dev, set())
             text += ", clipped " + ", ".join(
-                f"{ch} {k}" + (" (wide-range used)" if ch == "accel_ln" and wide else "")
+                f"{SENSOR_WORDS.get(ch, ch)} {k}"
+                + (" (wide-range used)" if ch == "accel_ln" and wide else "")
                 for ch, k in clipped.items()
             )
         parts.append(text)

@@ -92,9 +92,9 @@ def _signal_view(
 #: the step-frequency plot's fixed range (steps/min): every walking cadence, with room; an
 #: automatic range moved with every stride and showed a single tick label
 STEP_FREQUENCY_RANGE = (40.0, 140.0)
-#: the stride plots' fixed ranges: walking strides and speeds sit in the lower two thirds, and
-#: the legend in the top-left corner above them (fitted to the data, it covered the first
-#: walks); a little below 0, so that the marks of strides of no length show whole
+#: the stride plots' fixed ranges: walking strides and speeds sit in the lower two thirds
+#: (fitted to the data, the range moved with every stride); a little below 0, so that the
+#: marks of strides of no length show whole
 GAIT_RANGES = {"step_frequency": STEP_FREQUENCY_RANGE, "stride_length": (-0.1, 2.0),
                "stride_velocity": (-0.1, 2.0)}  # fmt: skip
 
@@ -102,15 +102,23 @@ GAIT_RANGES = {"step_frequency": STEP_FREQUENCY_RANGE, "stride_length": (-0.1, 2
 def _gait_view(devices: Sequence[DeviceInfo], series: str, *, extra: Sequence[str] = ()) -> Any:
     words, unit = P.GAIT_SERIES[series]
     fixed = GAIT_RANGES.get(series)
+    # the key is in the title, not in a legend: in the short plots of two units a legend's
+    # three rows covered the first strides, wherever its corner
+    key = [P.colour_key([d.device for d in devices])]
+    if series in P.LEFT_OUT_SERIES:
+        key.append(f"× {P.LEFT_OUT_WORDS}")
+    if P.TARGET_CADENCE in extra:
+        key.append("the target cadence in white")
+    key = [k for k in key if k]
     return rrb.TimeSeriesView(
         origin="/",
         contents=[P.entity(d.device, f"gait/{series}") for d in devices]
         + [P.left_out(d.device, series) for d in devices if series in P.LEFT_OUT_SERIES]
         + list(extra),
-        name=f"{words} ({unit})",
+        name=f"{words} ({unit})" + (": " + "; ".join(key) if key else ""),
         axis_x=_x_axis(False),
         axis_y=rrb.ScalarAxis(range=fixed, zoom_lock=False) if fixed else None,
-        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop),
+        plot_legend=rrb.PlotLegend(visible=False),
         time_ranges=_until_cursor(),
     )
 
@@ -138,12 +146,13 @@ def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange 
     # seen from a frame that moves with the first unit, not rotated: the sensor stays in the
     # middle, the world (grid, trail) passes by
     first = devices[0].device if devices else "none"
+    units = [d.device for d in devices]
     # close enough that the 10 cm box reads as a box (at 1 m it was some 20 pixels)
     eye = rrb.EyeControls3D(position=(-0.3, -0.45, 0.25), look_target=(0.0, 0.0, 0.0))
     spatial = rrb.Vertical(
         rrb.Spatial2DView(
             origin="/map",
-            name="path, north up (m)",
+            name="path, north up (m)" + (f": {key}" if (key := P.colour_key(units)) else ""),
             visual_bounds=bounds,
             time_ranges=_until_cursor(),
         ),

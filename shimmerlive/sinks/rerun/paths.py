@@ -42,6 +42,8 @@ def entity(device: str, path: str) -> str:
 
 #: the gait series whose strides left out of a walk's mean are marked
 LEFT_OUT_SERIES = ("stride_length", "stride_velocity")
+#: the words for the strides a walk's steady-state mean leaves out (marked with a cross)
+LEFT_OUT_WORDS = "not in the walk's mean"
 
 
 def left_out(device: str, series: str) -> str:
@@ -119,6 +121,8 @@ GAIT_SERIES = {
 
 XYZ_COLOURS = ([228, 26, 28], [77, 175, 74], [55, 126, 184])  # red, green, blue
 DEVICE_COLOURS = ([255, 127, 14], [31, 160, 255], [214, 39, 160], [140, 200, 60])
+#: the device colours in words, for view titles that say which line is which unit
+DEVICE_COLOUR_WORDS = ("orange", "blue", "magenta", "green")
 TRUTH_COLOUR = [110, 110, 110]
 TARGET_COLOUR = [250, 250, 250]
 STATISTIC_COLOUR = [66, 165, 245]  # blue
@@ -128,6 +132,14 @@ STANCE_COLOUR = [120, 120, 120]
 
 def device_colour(index: int) -> list[int]:
     return list(DEVICE_COLOURS[index % len(DEVICE_COLOURS)])
+
+
+def colour_key(devices: Sequence[str]) -> str:
+    """Which colour is which unit, in words ("left orange, right blue"); empty for one unit."""
+    if len(devices) < 2:
+        return ""
+    n = len(DEVICE_COLOUR_WORDS)
+    return ", ".join(f"{d} {DEVICE_COLOUR_WORDS[i % n]}" for i, d in enumerate(devices))
 
 
 def device_title(info: DeviceInfo) -> str:

@@ -95,6 +95,8 @@ REFIT_INTERVAL_S = 5.0
 STATUS_INTERVAL_S = 10.0
 #: the Shimmer3 case (51 × 34 × 14 mm), drawn at twice its size so it reads at walking scale
 SENSOR_HALF_SIZE_M = (0.051, 0.034, 0.014)
+#: each later unit's map path is this much narrower than the one before it
+MAP_NARROWING = 0.5
 #: how each channel other than the first tab's is stored: (rate in Hz, how a window becomes a
 #: row); the rest at the sample rate
 _REDUCED = {"mag": (MAG_RATE_HZ, "mean"), "accel_wr": (WIDE_RANGE_RATE_HZ, "peak")}
@@ -830,7 +832,7 @@ class RerunSink(Sink):
         )
         if not self._status:
             self._status = {d: StatusRow(d) for d in self._devices}
-        for dev, info in self._devices.items():
+        for k, (dev, info) in enumerate(self._devices.items()):
             colour = self._colour[dev]
             self._static(
                 P.entity(dev, "info"),
@@ -885,7 +887,7 @@ class RerunSink(Sink):
                 self._static(
                     P.left_out(dev, series),
                     rr.SeriesPoints(
-                        names=["left out of the walk's mean"],
+                        names=[P.LEFT_OUT_WORDS],
                         colors=[[255, 255, 255]],
                         markers=["cross"],
                         marker_sizes=[7.0],
@@ -899,14 +901,21 @@ class RerunSink(Sink):
                 P.entity(dev, "status/lost_samples"),
                 rr.SeriesLines(names=["lost samples"], colors=[[255, 82, 82]], widths=[1.5]),
             )
-            # styling only: static strips or positions would hide the ones logged over time
+            # styling only: static strips or positions would hide the ones logged over time.
+            # Two feet's paths lie almost on each other: each later unit's is narrower and on
+            # top, so that every path shows (the second covered the first)
+            narrow = MAP_NARROWING**k
             self._static(
                 P.map_trajectory(dev),
-                rr.LineStrips2D.from_fields(colors=[colour], radii=0.08, draw_order=20.0),
+                rr.LineStrips2D.from_fields(
+                    colors=[colour], radii=0.08 * narrow, draw_order=20.0 + 0.5 * k
+                ),
             )
             self._static(
                 P.map_footsteps(dev),
-                rr.Points2D.from_fields(colors=[colour], radii=0.09, draw_order=21.0),
+                rr.Points2D.from_fields(
+                    colors=[colour], radii=0.09 * narrow, draw_order=22.0 + 0.5 * k
+                ),
             )
             self._static(
                 P.world_sensor(dev),
@@ -1181,10 +1190,10 @@ class RerunSink(Sink):
         self._walk_rows[key] = row
         level = {"valid": "INFO", "attention": "WARN", "invalid": "ERROR"}.get(s.verdict, "INFO")
         why = f": {'; '.join(s.reasons)}" if s.reasons else ""
-        self._log_text(
-            s.end_s, f"{s.device}: walk {s.walk + 1} ({s.label or 'no label'}) {s.verdict}{why}",
-            level,
-        )  # fmt: skip
+        name = f"walk {s.walk + 1}"
+        # a walk named by its number only is not named twice ("walk 1 (walk 1) valid")
+        label = "" if s.label == name else f" ({s.label or 'no label'})"
+        self._log_text(s.end_s, f"{s.device}: {name}{label} {s.verdict}{why}", level)
         self._log_walk_table(s.end_s)
 
     def _log_walk_table(self, t_s: float, both_feet: Sequence[str] = ()) -> None:

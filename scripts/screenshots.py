@@ -1,6 +1,6 @@
 """Screenshots of the real Rerun viewer for docs/rerun.md, saved in docs/img/.
 
-    python scripts/screenshots.py [--only live|end|detector] [--out docs/img]
+    python scripts/screenshots.py [--only live|end|detector|two] [--out docs/img]
 
 The viewer runs headless (no window) and draws with Vulkan; on a machine without a GPU install
 Mesa's software driver (Debian: ``apt-get install mesa-vulkan-drivers``). Shots:
@@ -9,7 +9,9 @@ Mesa's software driver (Debian: ``apt-get install mesa-vulkan-drivers``). Shots:
   emulator at 4× real time), 65 s in — the middle of the first walk;
 * ``rerun-thesis-end.png``: the 12-minute thesis recording analysed to its end, with the known
   path (what ``view FILE.mcap`` and a saved ``.rrd`` open with);
-* ``rerun-detector.png``: the second tab of the same session, the stance detector's internals.
+* ``rerun-detector.png``: the second tab of the same session, the stance detector's internals;
+* ``rerun-two-feet.png``: gaitmap's real two-foot walk (``../shared/data/gaitmap-example``, read
+  as ``process imu_sample.csv --rate 204.8`` reads it), both feet in one map and in each plot.
 """
 
 from __future__ import annotations
@@ -121,9 +123,34 @@ def thesis_end(out: Path, detector: bool) -> None:
             viewer.terminate()
 
 
+def two_feet(out: Path) -> None:
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.pipeline.run import Run
+    from shimmerlive.sinks.rerun import RerunSink
+    from shimmerlive.sinks.viewer import Viewer
+    from shimmerlive.sources.base import InputOptions
+    from shimmerlive.sources.detect import open_source
+    from tests.paths import GAITMAP_CSV
+
+    source = open_source(str(GAITMAP_CSV), InputOptions(rate_hz=204.8))
+    viewer = Viewer(headless=True, memory_limit="2GB")
+    viewer.ensure_running()
+    try:
+        client = _client(viewer)
+        sink = RerunSink(viewer=viewer, live=False, application="view")
+        run = Run(
+            [source], sinks=[sink], source_path=source.path, source_format=source.format,
+            require_samples=True, assess_walk=default_assessor(),
+        )  # fmt: skip
+        run.run_to_end()
+        _save(client, out / "rerun-two-feet.png", settle_s=4.0)
+    finally:
+        viewer.terminate()
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--only", choices=("live", "end", "detector"))
+    p.add_argument("--only", choices=("live", "end", "detector", "two"))
     p.add_argument("--out", default=str(ROOT / "docs" / "img"))
     args = p.parse_args(argv)
     out = Path(args.out)
@@ -133,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
         live_midwalk(out)
     if args.only in (None, "end", "detector"):
         thesis_end(out, detector=args.only in (None, "detector"))
+    if args.only in (None, "two"):
+        two_feet(out)
     return 0
 
 

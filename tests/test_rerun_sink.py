@@ -202,7 +202,7 @@ def test_the_blueprint_has_the_experimenters_views(offline: Written) -> None:
         ("TimeSeries", "right (ankle): angular rate (deg/s)"),
         ("TimeSeries", "stride length (m): × not in the walk's mean"),
         ("TimeSeries", "stride velocity (m/s): × not in the walk's mean"),
-        ("TimeSeries", "step frequency (steps/min): the target cadence in white"),
+        ("TimeSeries", "step frequency (steps/min): the target cadence in white, when known"),
         ("2D", "path, north up (m)"),
         ("3D", "sensor and foot path, last 4 s (m)"),
         ("TextDocument", "walks"),
@@ -213,9 +213,9 @@ def test_the_blueprint_has_the_experimenters_views(offline: Written) -> None:
         ("TimeSeries", "right (ankle): magnetic field (gauss)"),
     ]:
         assert key in views, key
-    assert views[("TimeSeries", "step frequency (steps/min): the target cadence in white")][
-        "contents"
-    ]
+    assert views[
+        ("TimeSeries", "step frequency (steps/min): the target cadence in white, when known")
+    ]["contents"]
     stance = views[("TimeSeries", "right (ankle): acceleration (m/s²)")]["contents"]
     assert "/right/stance/accel" in str(stance)
 

@@ -108,7 +108,7 @@ def _gait_view(devices: Sequence[DeviceInfo], series: str, *, extra: Sequence[st
     if series in P.LEFT_OUT_SERIES:
         key.append(f"× {P.LEFT_OUT_WORDS}")
     if P.TARGET_CADENCE in extra:
-        key.append("the target cadence in white")
+        key.append("the target cadence in white, when known")
     key = [k for k in key if k]
     return rrb.TimeSeriesView(
         origin="/",

@@ -135,6 +135,23 @@ def test_both_presets_run_from_the_cli(tmp_path, capsys, demo_recording, preset)
     assert json.loads(report.read_text())["devices"][0]["strides"]
 
 
+def test_the_report_says_what_a_unit_of_unknown_placement_was_analysed_as(tmp_path, capsys):
+    """A CSV that does not say where it was worn is analysed as foot-mounted with a warning;
+    the report said only ``placement: ""``."""
+    from tests.paths import GAITMAP_CSV
+
+    report = tmp_path / "r.json"
+    code, _, err = _run(capsys, "process", str(GAITMAP_CSV), "--rate", "204.8",
+                        "--report", str(report))  # fmt: skip
+    assert code == 0 and "analysed as foot-mounted" in err
+    devices = json.loads(report.read_text())["devices"]
+    assert [(d["placement"], d["analysed_as"]) for d in devices] == [("", "foot")] * 2
+    code, _, _ = _run(capsys, "process", str(GAITMAP_CSV), "--rate", "204.8", "--placement",
+                      "ankle", "--report", str(report), "--overwrite")  # fmt: skip
+    devices = json.loads(report.read_text())["devices"]
+    assert code == 0 and [d["analysed_as"] for d in devices] == ["ankle"] * 2
+
+
 def test_missing_input_is_exit_3_with_one_line(capsys, tmp_path):
     code, _, err = _run(capsys, "process", str(tmp_path / "nope.mcap"))
     assert code == 3

@@ -1291,6 +1291,9 @@ class Run:
             for info in src.devices:
                 d = extras.setdefault(info.device, {})
                 d["placement"] = info.placement
+                # what the analysis took it for: a unit whose placement no one gave is
+                # analysed as foot-mounted, and the report said only "" (a warning at the run)
+                d["analysed_as"] = "ankle" if info.placement.strip().lower() == "ankle" else "foot"
                 d["side"] = info.side
                 assert self.processor is not None
                 kinds = [g.kind for g in self.processor.gaps if g.device == info.device]

@@ -64,6 +64,7 @@ SUMMARY_WALK_FIELDS = (
     "stride_length_sd_m",
     "verdict",
     "reasons",
+    "closure_error_m",  # null for a walk cut at either end (the walk's own said 8 m beside it)
     "metronome_ppm",
     "metronome_beats",
 )

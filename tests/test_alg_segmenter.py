@@ -19,11 +19,13 @@ PIVOT = [55.2, 36.0, 33.9, 28.6, 16.0, 7.4, 6.1, 4.9, 3.8, 2.9, 2.1, 1.6, 1.2, 0
 THRESHOLD = 38.6
 
 
-def _segment(stance: list[float]) -> list:
+def _segment(stance: list[float], *, flat_rate: bool = False) -> list:
     swing = [800.0] * 20  # a full swing before and after
     T = np.array(swing + stance + swing + [1.0] * 20 + swing, dtype=float)
     seg = StanceSegmenter(SegmenterParams(), FS)
-    events = seg.feed(T, np.full(len(T), THRESHOLD), T / 100.0)
+    # flat_rate: the angular rate low and flat through the stance, hidden swing and all
+    energy = np.where(T >= 800.0, 8.0, 1e-4) if flat_rate else T / 100.0
+    events = seg.feed(T, np.full(len(T), THRESHOLD), energy)
     return [e for e in events + seg.flush() if isinstance(e, StanceClosed | Instant)]
 
 
@@ -49,3 +51,25 @@ def test_a_stance_that_only_rises_toward_its_end_stays_one() -> None:
     stances = [e for e in _segment(rising) if isinstance(e, StanceClosed)]
     assert len(stances) == 2
     assert (stances[0].start - 20, stances[0].stop - 20) == (0, len(rising))
+
+
+def test_a_bump_far_below_the_threshold_splits_nothing() -> None:
+    """30 × a floor near zero is no swing: the split also needs the threshold reached, as an
+    exit does (a bump of 0.5 over a floor of 0.01 split a stance in two)."""
+    bump = [0.01] * 12 + [0.5] * 10 + [0.01] * 12
+    stances = [e for e in _segment(bump) if isinstance(e, StanceClosed)]
+    assert (stances[0].start - 20, stances[0].stop - 20) == (0, len(bump))
+
+
+def test_each_half_of_a_split_stance_keeps_its_mid_stance_inside_it() -> None:
+    """With an angular rate flat through the hidden swing, the mid-stance search (which looks
+    beyond a stance's ends) put the first half's update inside the swing, and the second
+    half's mid-stance before its start."""
+    blips = [40.0, 40.0, 30.0, 30.0, 30.0, 30.0, 40.0, 40.0, 30.0, 30.0, 30.0, 30.0]
+    events = _segment([0.5] * 5 + blips + [0.5] * 5, flat_rate=True)
+    assert len([e for e in events if isinstance(e, StanceClosed)]) == 3
+    halves = [e for e in events if isinstance(e, StanceClosed)][:2]
+    mids = [e for e in events if isinstance(e, Instant) and e.kind == "mid"][:2]
+    (first, second), (m1, m2) = halves, mids
+    assert m1.mid < first.stop and m1.update < first.stop  # not in the hidden swing after it
+    assert m2.mid >= second.start and m2.window_start >= second.start  # nor before this one

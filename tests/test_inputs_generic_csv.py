@@ -116,9 +116,22 @@ def test_each_way_the_milliseconds_advice_offers_reads_the_file(tmp_path):
     for opts in (InputOptions(csv_time="time_ms"), InputOptions(rate_hz=204.8)):
         t = _all(open_source(path, opts))["walk"]["t"]
         np.testing.assert_allclose(np.diff(t), 1 / 204.8, rtol=1e-6)
-    # a --rate that is neither the column's rate nor a thousand times it is still refused
+    # a --rate that is neither the column's rate nor a thousand times it is still refused,
+    # and so is a thousand times a column of seconds at a sensor's rate
     with pytest.raises(InputError, match="--rate 100 Hz disagrees with the file's time column"):
         _all(open_source(path, InputOptions(rate_hz=100.0)))
+    seconds = [f"{i / 51.2:.9f},0,0,1,0,0,1" for i in range(300)]
+    s_path = _write(tmp_path, "time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n" + "\n".join(seconds),
+                    "s.csv")  # fmt: skip
+    with pytest.raises(InputError, match="--rate 51200 Hz disagrees"):
+        _all(open_source(s_path, InputOptions(rate_hz=51200.0)))
+    # the unit in other spellings of milliseconds
+    for name in ("TimeStamp (msec)", "time_msec", "t (milliseconds)"):
+        head = f"{name},acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n"
+        rows = [f"{i * 1000 / 204.8:.9f},0,0,1,0,0,1" for i in range(300)]
+        p = _write(tmp_path, head + "\n".join(rows), "m.csv")
+        t = _all(open_source(p, InputOptions(csv_time=name)))["m"]["t"]
+        np.testing.assert_allclose(np.diff(t), 1 / 204.8, rtol=1e-6)
 
 
 def test_explicit_columns_and_rate(tmp_path):

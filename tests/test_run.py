@@ -438,16 +438,25 @@ def test_a_walk_the_link_cut_short_gets_attention_even_when_the_unit_comes_back_
     assert any("link gap" in r for r in first.reasons), first.reasons
 
 
-@pytest.mark.parametrize("start_s", [0.0, 20.0])
-def test_a_run_begun_during_the_walk_says_so_and_has_no_closure(start_s: float) -> None:
+@pytest.mark.parametrize("start", ["whole", "short standing", "in a swing"])
+def test_a_run_begun_during_the_walk_says_so_and_has_no_closure(start: str) -> None:
     """The mirror of a run that ended before the walk did: an input begun mid-walk (a file
     cut, a unit joined late) read 'valid' with its first strides missing and a closure of
-    8 m. The whole walk (10 s standing first) stays valid."""
+    8 m. The whole walk (10 s standing first) and one begun 0.4 s before the subject set off
+    (a short standing: every stride is there) stay valid, with their closure."""
     from shimmerlive.compose import default_assessor
     from shimmerlive.sim import load_scenario, simulate
 
     res = simulate(load_scenario("demo"), seed=2)
     t = np.asarray(res.t_s)
+    truth = res.truth.to_json()
+    stances = truth["stance_phases"]
+    start_s = {
+        "whole": 0.0,
+        "short standing": stances[0]["end_s"] - 0.4,
+        # the middle of a swing well inside the walk
+        "in a swing": 0.5 * (stances[10]["end_s"] + stances[11]["start_s"]),
+    }[start]
     a = int(np.searchsorted(t, start_s))
     chans = {k: np.asarray(v, dtype=float)[a:] for k, v in res.channels.items()}
     tt = t[a:] - t[a]
@@ -458,14 +467,22 @@ def test_a_run_begun_during_the_walk_says_so_and_has_no_closure(start_s: float) 
     ]  # fmt: skip
     info = DeviceInfo(device="r", sample_rate_hz=res.sample_rate_hz, placement="ankle")
     run = Run([MemorySource("mem", "live", [info], records)], assess_walk=default_assessor())
-    (walk,) = run.run_to_end().walk_summaries
+    end = run.run_to_end()
+    (walk,) = end.walk_summaries
     cut = [r for r in walk.reasons if "the run began during the walk" in r]
-    if start_s == 0.0:
-        assert walk.verdict == "valid" and not cut, walk.reasons
-        assert math.isfinite(walk.closure_error_m)
-    else:
+    if start == "in a swing":
         assert walk.verdict == "attention" and cut, walk.reasons
         assert math.isnan(walk.closure_error_m)
+        # the report's walk object agrees with its row (it kept the walk's own 8 m)
+        from shimmerlive.report import walk_dict
+
+        (engine_walk,) = end.results[0].walks
+        assert math.isfinite(engine_walk.closure_error_m)
+        assert walk_dict(engine_walk, walk)["closure_error_m"] is None
+    else:
+        assert walk.verdict == "valid" and not cut, walk.reasons
+        assert math.isfinite(walk.closure_error_m)
+        assert walk.strides == len(truth["strides"])
 
 
 def _demo_with_a_gap(gap_start_s: float, gap_end_s: float, scenario: Any = None) -> list:

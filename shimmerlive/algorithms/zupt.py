@@ -263,12 +263,16 @@ class StanceSegmenter:
         b = min(max(b, a + 1), self._lim)
         return a + int(seq[a - self.base : b - self.base].argmin())
 
-    def _midstance(self, a: int, b: int) -> int:
+    def _midstance(
+        self, a: int, b: int, *, before: int | None = None, after: int | None = None
+    ) -> int:
         """Mid-stance of the stance ``[a, b)``: the middle of the contiguous stretch around the
         lowest windowed RMS angular rate where the rate stays within ``midstance_tolerance_dps``
-        of that lowest value (searched up to ``min_swing_s`` beyond the stance's ends)."""
-        lo = max(a - self.n_min_swing, self.base)
-        hi = min(b + self.n_min_swing, self._lim)
+        of that lowest value (searched up to ``min_swing_s`` beyond the stance's ends, or
+        ``before`` and ``after`` samples when given: a stance split at a hidden swing keeps its
+        mid-stance out of that swing)."""
+        lo = max(a - (self.n_min_swing if before is None else before), self.base)
+        hi = min(b + (self.n_min_swing if after is None else after), self._lim)
         a = max(a, lo)
         b = min(max(b, a + 1), hi)
         rms = np.sqrt(self._E[lo - self.base : hi - self.base])
@@ -329,13 +333,15 @@ class StanceSegmenter:
     def _hump(self, s: int, e: int) -> tuple[int, int] | None:
         """A swing hidden inside the stance ``[s, e)``: the longest run of at least
         ``min_swing_s`` whose statistic stays above ``exit_ratio`` × the lowest statistic on
-        each side of it, each side holding ``min_stance_s``. A small turning step lifts the
-        foot with a statistic near the threshold that the walk's full swings set: it leaves
-        and re-enters in short blips that the merge rule joins into one long stance."""
+        each side of it and reaches the threshold, each side holding ``min_stance_s``. A small
+        turning step lifts the foot with a statistic near the threshold that the walk's full
+        swings set: it leaves and re-enters in short blips that the merge rule joins into one
+        long stance."""
         p = self.p
         if p.exit_ratio <= 0 or s < self.base or e - s < 2 * self.n_min_stance + self.n_min_swing:
             return None
         stat = self._T[s - self.base : e - self.base]
+        thr = self._thr[s - self.base : e - self.base]
         n = len(stat)
         lo_pre = np.minimum.accumulate(stat)
         lo_post = np.minimum.accumulate(stat[::-1])[::-1]
@@ -349,11 +355,14 @@ class StanceSegmenter:
             j = i
             while j < n - self.n_min_stance and above[j]:
                 j += 1
-            # the run [i, j): above both sides' lowest values before it and after it
+            # the run [i, j): above both sides' lowest values before it and after it, and
+            # reaching the threshold (as an exit must: a bump of 0.5 over a floor of 0.01 is
+            # no swing)
             if (
                 j - i >= self.n_min_swing
                 and float(stat[i:j].min()) > p.exit_ratio * float(lo_pre[i - 1])
                 and float(stat[i:j].min()) > p.exit_ratio * float(lo_post[j])
+                and bool(np.any(stat[i:j] > thr[i:j]))
                 and (best is None or j - i > best[1] - best[0])
             ):
                 best = (i, j)
@@ -369,7 +378,7 @@ class StanceSegmenter:
         if hump is not None:
             a, b = hump
             out.append(StanceClosed(s, a))
-            out.append(self._instant("mid", self._midstance(s, a), s, a))
+            out.append(self._instant("mid", self._midstance(s, a, after=0), s, a))
             s = b
         out.append(StanceClosed(s, e))
         if self.long_mode:
@@ -384,7 +393,7 @@ class StanceSegmenter:
                 u = self.last_update
                 out.append(Instant("depart", u - self.hw, u, max(s, u - self.hw), s))
         else:
-            m = self._midstance(s, e)
+            m = self._midstance(s, e, before=0 if hump is not None else None)
             out.append(self._instant("mid", m, s, e))
         self.last_exit = e
         self.long_mode = False

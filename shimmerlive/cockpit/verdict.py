@@ -220,7 +220,7 @@ def summarise_walk(
     cut_short
         The run ended while the walk went on (no standing after its last stride).
     cut_start
-        The run began while the walk went on (no standing before its first stride).
+        The run began while the walk went on (the unit moving at its first sample).
     sample_rate_hz
         The unit's sample rate (0: not known, no rule).
     """
@@ -318,8 +318,8 @@ def summarise_walk(
         reasons.append(
             (
                 "attention",
-                "the run began during the walk (no standing before its first stride): its "
-                "first strides are missing (no closure; its distance is of the rest)",
+                "the run began during the walk (the unit was moving at its first sample): "
+                "its first strides are missing (no closure; its distance is of the rest)",
             )
         )
     if lost_samples > 0 or link_gaps > 0 or lost_packets > 0:

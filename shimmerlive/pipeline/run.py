@@ -441,8 +441,6 @@ class Run:
         self._last_stance: dict[str, StancePhase] = {}
         self._first_stance: dict[str, StancePhase] = {}
         self._first_t: dict[str, float] = {}  # each unit's first sample
-        #: each unit's recent stance phase lengths (s), to tell a standing from a step
-        self._stance_lengths: dict[str, deque[float]] = {}
         #: each unit's recent standing stance phases: whether it stood between a link gap and a
         #: walk
         self._stances: dict[str, deque[StancePhase]] = {}
@@ -937,32 +935,27 @@ class Run:
 
     def _began_walking(self, device: str, walk: Walk, within_s: float) -> bool:
         """Whether the input began during ``walk`` (the mirror of a run that ended before the
-        walk did; an input begun mid-walk read valid, its first strides missing): the walk
-        starts from the unit's first stance, and that stance was a step. A step: shorter than
-        a standing, and either begun after the input's first sample (the unit moved first) or
-        as short as the walk's own stances (a recording started 0.8 s before the subject set
-        off, as gaitmap's walk is, stood: its first stance is three times its steps')."""
+        walk did; an input begun mid-walk read valid, its first strides missing): the unit was
+        moving at the input's first sample (its first stance begins later, and is no standing)
+        and the walk starts from that first stance. An input that begins in a stance is not
+        judged: a walking stance and a short standing before setting off (0.3-0.8 s, a whole
+        walk) look alike in their lengths, and taking one for the other cost whole walks their
+        closure."""
         first = self._first_stance.get(device)
         if first is None or walk.start_s > first.end_s + within_s:
             return False
-        length = first.end_s - first.start_s
-        if length >= STANDING_AT_END_S:
+        if first.end_s - first.start_s >= STANDING_AT_END_S:
             return False
         t0 = self._first_t.get(device, first.start_s)
         info = next((d for d in self.devices if d.device == device), None)
         period = 1.0 / info.sample_rate_hz if info is not None and info.sample_rate_hz else 0.02
-        if first.start_s > t0 + 2.0 * period:
-            return True  # the input began in a swing
-        steps = sorted(self._stance_lengths.get(device, ()))
-        return not steps or length < 1.5 * steps[len(steps) // 2]
+        return first.start_s > t0 + 2.0 * period
 
     def _handle_output(self, device: str, out: EngineOutput) -> None:
         self._to_sinks("log_output", device, out)
         if out.stance_phases:
             self._last_stance[device] = out.stance_phases[-1]
             self._first_stance.setdefault(device, out.stance_phases[0])
-            lengths = self._stance_lengths.setdefault(device, deque(maxlen=64))
-            lengths.extend(st.end_s - st.start_s for st in out.stance_phases)
             kept = self._stances.setdefault(device, deque(maxlen=KEPT_STANCES))
             kept.extend(
                 st for st in out.stance_phases if st.end_s - st.start_s >= STANDING_AT_END_S

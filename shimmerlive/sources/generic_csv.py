@@ -351,11 +351,18 @@ _TIME_UNITS = {
     "sec": 1.0,
     "secs": 1.0,
     "seconds": 1.0,
+    "second": 1.0,
     "ms": 1e-3,
+    "msec": 1e-3,
     "msecs": 1e-3,
     "millis": 1e-3,
+    "millisecond": 1e-3,
+    "milliseconds": 1e-3,
     "us": 1e-6,
-    "µs": 1e-6,
+    "usec": 1e-6,
+    "µs": 1e-6,  # micro sign
+    "μs": 1e-6,  # Greek mu
+    "microseconds": 1e-6,
     "ns": 1e-9,
 }
 _OTHER_UNITS = {
@@ -1180,10 +1187,11 @@ def _check_rate_against_time_column(
     if steps.size == 0:
         return
     rate = 1.0 / float(np.median(steps))
-    # a column of milliseconds that the name does not say (time) agrees with a --rate 1000
-    # times its rate: the rows are timed by the rate, as asked (the error said to give --rate,
-    # and then refused it)
-    if abs(rate / rate_hz - 1.0) > 0.02 and abs(1000 * rate / rate_hz - 1.0) > 0.02:
+    # a column of milliseconds that the name does not say (time: a rate no sensor has, read
+    # as seconds) agrees with a --rate 1000 times its rate: the rows are timed by the rate, as
+    # asked (the error said to give --rate, and then refused it)
+    in_ms = rate < MIN_RATE_HZ and abs(1000 * rate / rate_hz - 1.0) <= 0.02
+    if abs(rate / rate_hz - 1.0) > 0.02 and not in_ms:
         raise InputError(
             f"{path}: --rate {rate_hz:g} Hz disagrees with the file's time column {c.name} "
             f"({rate:.4g} Hz); drop --rate to time the rows by the column, or check the rate"

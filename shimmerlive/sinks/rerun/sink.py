@@ -769,7 +769,7 @@ class RerunSink(Sink):
                 rr.LineStrips2D(
                     [to_view(s) for s in strips],
                     colors=[P.TRUTH_COLOUR],
-                    radii=0.04,  # thin, over the estimate (under it, it was hidden)
+                    radii=0.025,  # thin, over the estimates (under them, it was hidden)
                     draw_order=25.0,
                 ),
             )
@@ -908,13 +908,13 @@ class RerunSink(Sink):
             self._static(
                 P.map_trajectory(dev),
                 rr.LineStrips2D.from_fields(
-                    colors=[colour], radii=0.08 * narrow, draw_order=20.0 + 0.5 * k
+                    colors=[colour], radii=0.08 * narrow, draw_order=20.0 + 0.1 * min(k, 15)
                 ),
             )
             self._static(
                 P.map_footsteps(dev),
                 rr.Points2D.from_fields(
-                    colors=[colour], radii=0.09 * narrow, draw_order=22.0 + 0.5 * k
+                    colors=[colour], radii=0.09 * narrow, draw_order=22.0 + 0.1 * min(k, 15)
                 ),
             )
             self._static(

@@ -73,3 +73,17 @@ def test_each_half_of_a_split_stance_keeps_its_mid_stance_inside_it() -> None:
     (first, second), (m1, m2) = halves, mids
     assert m1.mid < first.stop and m1.update < first.stop  # not in the hidden swing after it
     assert m2.mid >= second.start and m2.window_start >= second.start  # nor before this one
+
+
+def test_a_dip_shorter_than_min_stance_s_is_no_stance_at_any_rate() -> None:
+    """``min_stance_s`` (0.08 s) rounded to the nearest sample was 4 samples (78 ms) at
+    51.2 Hz: a dip of two samples in the first swing after standing, which the hysteresis held
+    for four, was a stance, and the walk's first stride two."""
+    for fs in (51.2, 102.4, 204.8):
+        n = round(0.078 * fs)  # just under min_stance_s
+        swing = [800.0] * round(0.4 * fs)
+        T = np.array(swing + [1.0] * n + swing + [1.0] * round(0.3 * fs) + swing)
+        seg = StanceSegmenter(SegmenterParams(), fs)
+        events = seg.feed(T, np.full(len(T), THRESHOLD), T / 100.0) + seg.flush()
+        stances = [e for e in events if isinstance(e, StanceClosed)]
+        assert len(stances) == 1 and stances[0].stop - stances[0].start == round(0.3 * fs), fs

@@ -197,7 +197,9 @@ class StanceSegmenter:
         self.hysteresis = hysteresis
         fs = sample_rate_hz
         self.fs = fs
-        self.n_min_stance = max(1, round(params.min_stance_s * fs))
+        # up, not to the nearest: 0.08 s at 51.2 Hz rounded to 4 samples (78 ms) kept a dip of
+        # two samples that the hysteresis held for four, in the first swing after standing
+        self.n_min_stance = max(1, math.ceil(params.min_stance_s * fs - 1e-9))
         self.n_min_swing = max(1, round(params.min_swing_s * fs))
         self.n_max_swing = max(2, round(params.max_swing_s * fs))
         self.n_long = max(2, round(params.long_stance_s * fs))

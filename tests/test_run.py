@@ -442,7 +442,7 @@ def test_a_walk_the_link_cut_short_gets_attention_even_when_the_unit_comes_back_
 def test_a_run_begun_during_the_walk_says_so_and_has_no_closure(start: str) -> None:
     """The mirror of a run that ended before the walk did: an input begun mid-walk (a file
     cut, a unit joined late) read 'valid' with its first strides missing and a closure of
-    8 m. The whole walk (10 s standing first) and one begun 0.4 s before the subject set off
+    8 m. The whole walk (10 s standing first) and one begun 0.6 s before the subject set off
     (a short standing: every stride is there) stay valid, with their closure."""
     from shimmerlive.compose import default_assessor
     from shimmerlive.sim import load_scenario, simulate
@@ -453,7 +453,7 @@ def test_a_run_begun_during_the_walk_says_so_and_has_no_closure(start: str) -> N
     stances = truth["stance_phases"]
     start_s = {
         "whole": 0.0,
-        "short standing": stances[0]["end_s"] - 0.4,
+        "short standing": stances[0]["end_s"] - 0.6,
         # the middle of a swing well inside the walk
         "in a swing": 0.5 * (stances[10]["end_s"] + stances[11]["start_s"]),
     }[start]

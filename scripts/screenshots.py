@@ -86,13 +86,26 @@ def live_midwalk(out: Path, at_s: float = 65.0) -> None:
         viewer.terminate()
 
 
+def _analyse_into(viewer, source, truth=None):  # type: ignore[no-untyped-def]
+    """Analyse ``source`` to its end into the viewer, as ``view`` does; the Rerun sink."""
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.pipeline.run import Run
+    from shimmerlive.sinks.rerun import RerunSink
+
+    sink = RerunSink(viewer=viewer, live=False, application="view")
+    run = Run(
+        [source], sinks=[sink], truth=truth, source_path=source.path,
+        source_format=source.format, require_samples=True, assess_walk=default_assessor(),
+    )  # fmt: skip
+    run.run_to_end()
+    return sink
+
+
 def thesis_end(out: Path, detector: bool) -> None:
     import rerun as rr
 
     from shimmerlive.commands._simulated import write_simulated_recording
-    from shimmerlive.compose import default_assessor
-    from shimmerlive.pipeline.run import Run
-    from shimmerlive.sinks.rerun import APPLICATION_ID, RerunSink, default_blueprint
+    from shimmerlive.sinks.rerun import APPLICATION_ID, default_blueprint
     from shimmerlive.sinks.viewer import Viewer
     from shimmerlive.sources.detect import open_source
 
@@ -104,13 +117,7 @@ def thesis_end(out: Path, detector: bool) -> None:
         viewer.ensure_running()
         try:
             client = _client(viewer)
-            sink = RerunSink(viewer=viewer, live=False, application="view")
-            run = Run(
-                [source], sinks=[sink], truth=sim.truth, source_path=source.path,
-                source_format=source.format, require_samples=True,
-                assess_walk=default_assessor(),
-            )  # fmt: skip
-            run.run_to_end()
+            sink = _analyse_into(viewer, source, sim.truth)
             _save(client, out / "rerun-thesis-end.png", settle_s=4.0)
             if detector:  # the same recording, its layout switched to the second tab
                 rec = rr.RecordingStream(APPLICATION_ID, recording_id=sink.recording_id)
@@ -124,9 +131,6 @@ def thesis_end(out: Path, detector: bool) -> None:
 
 
 def two_feet(out: Path) -> None:
-    from shimmerlive.compose import default_assessor
-    from shimmerlive.pipeline.run import Run
-    from shimmerlive.sinks.rerun import RerunSink
     from shimmerlive.sinks.viewer import Viewer
     from shimmerlive.sources.base import InputOptions
     from shimmerlive.sources.detect import open_source
@@ -137,12 +141,7 @@ def two_feet(out: Path) -> None:
     viewer.ensure_running()
     try:
         client = _client(viewer)
-        sink = RerunSink(viewer=viewer, live=False, application="view")
-        run = Run(
-            [source], sinks=[sink], source_path=source.path, source_format=source.format,
-            require_samples=True, assess_walk=default_assessor(),
-        )  # fmt: skip
-        run.run_to_end()
+        _analyse_into(viewer, source)
         _save(client, out / "rerun-two-feet.png", settle_s=4.0)
     finally:
         viewer.terminate()

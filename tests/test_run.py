@@ -448,7 +448,6 @@ def test_a_run_begun_during_the_walk_says_so_and_has_no_closure(start: str) -> N
     from shimmerlive.sim import load_scenario, simulate
 
     res = simulate(load_scenario("demo"), seed=2)
-    t = np.asarray(res.t_s)
     truth = res.truth.to_json()
     stances = truth["stance_phases"]
     start_s = {
@@ -457,14 +456,7 @@ def test_a_run_begun_during_the_walk_says_so_and_has_no_closure(start: str) -> N
         # the middle of a swing well inside the walk
         "in a swing": 0.5 * (stances[10]["end_s"] + stances[11]["start_s"]),
     }[start]
-    a = int(np.searchsorted(t, start_s))
-    chans = {k: np.asarray(v, dtype=float)[a:] for k, v in res.channels.items()}
-    tt = t[a:] - t[a]
-    records = [
-        SampleBlock("r", tt[i : i + 51], np.arange(i, min(i + 51, len(tt))),
-                    {k: v[i : i + 51] for k, v in chans.items()})
-        for i in range(0, len(tt), 51)
-    ]  # fmt: skip
+    records = _sim_records(res, start_s=start_s)
     info = DeviceInfo(device="r", sample_rate_hz=res.sample_rate_hz, placement="ankle")
     run = Run([MemorySource("mem", "live", [info], records)], assess_walk=default_assessor())
     end = run.run_to_end()
@@ -485,25 +477,35 @@ def test_a_run_begun_during_the_walk_says_so_and_has_no_closure(start: str) -> N
         assert walk.strides == len(truth["strides"])
 
 
-def _demo_with_a_gap(gap_start_s: float, gap_end_s: float, scenario: Any = None) -> list:
-    """The demo walk (10 s standing, then walking) of one unit with a link gap (none when the
-    gap is empty)."""
+def _sim_records(res: Any, gap: tuple[float, float] | None = None, *, start_s: float = 0.0) -> list:
+    """A simulation's samples as one unit's blocks of 51, from ``start_s`` on (its time then
+    starts at 0), with no samples from ``gap[0]`` to ``gap[1]`` and a link gap for them (none
+    when the gap is empty)."""
     from shimmerlive.records import LinkGap
-    from shimmerlive.sim import load_scenario, simulate
 
-    res = simulate(scenario or load_scenario("demo"), seed=2)
     t = np.asarray(res.t_s)
-    chans = {k: np.asarray(v, dtype=float) for k, v in res.channels.items()}
-    a, b = (int(np.searchsorted(t, x)) for x in (gap_start_s, gap_end_s))
+    k = int(np.searchsorted(t, start_s))
+    t = t[k:] - t[k]
+    chans = {name: np.asarray(v, dtype=float)[k:] for name, v in res.channels.items()}
+    a, b = (int(np.searchsorted(t, x)) for x in gap) if gap else (len(t), len(t))
     records: list = []
     for lo, hi in ((0, a), (b, len(t))):
         for x in range(lo, hi, 51):
             y = min(x + 51, hi)
-            part = {k: v[x:y] for k, v in chans.items()}
+            part = {name: v[x:y] for name, v in chans.items()}
             records.append(SampleBlock("r", t[x:y], np.arange(x, y), part))
         if lo == 0 and b > a:
             records.append(LinkGap("r", float(t[a - 1]), float(t[b]), b - a, "the device hung up"))
     return records
+
+
+def _demo_with_a_gap(gap_start_s: float, gap_end_s: float, scenario: Any = None) -> list:
+    """The demo walk (10 s standing, then walking) of one unit with a link gap (none when the
+    gap is empty)."""
+    from shimmerlive.sim import load_scenario, simulate
+
+    res = simulate(scenario or load_scenario("demo"), seed=2)
+    return _sim_records(res, (gap_start_s, gap_end_s))
 
 
 @pytest.mark.parametrize(("gap", "counted"), [((8.0, 14.0), True), ((3.0, 7.0), False)])
@@ -654,22 +656,10 @@ seconds = 5
 def _two_walks_with_a_gap(gap_start_s: float, gap_end_s: float) -> tuple[list, float]:
     """Two walks (5 - 17.4 s and 25.4 - 37.9 s, 8 s standing between) of one unit, with no
     samples from ``gap_start_s`` to ``gap_end_s`` (a link gap)."""
-    from shimmerlive.records import LinkGap
     from shimmerlive.sim import parse_scenario, simulate
 
     res = simulate(parse_scenario(TWO_WALKS), seed=3)
-    t = np.asarray(res.t_s)
-    chans = {k: np.asarray(v, dtype=float) for k, v in res.channels.items()}
-    a, b = (int(np.searchsorted(t, x)) for x in (gap_start_s, gap_end_s))
-    records: list = []
-    for lo, hi in ((0, a), (b, len(t))):
-        for x in range(lo, hi, 51):
-            y = min(x + 51, hi)
-            part = {k: v[x:y] for k, v in chans.items()}
-            records.append(SampleBlock("r", t[x:y], np.arange(x, y), part))
-        if lo == 0 and b > a:
-            records.append(LinkGap("r", float(t[a - 1]), float(t[b]), b - a, "the device hung up"))
-    return records, res.sample_rate_hz
+    return _sim_records(res, (gap_start_s, gap_end_s)), res.sample_rate_hz
 
 
 @pytest.mark.parametrize("gap", [(18.0, 23.0), (17.5, 20.0), (20.0, 23.0), None])

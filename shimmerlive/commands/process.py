@@ -66,10 +66,8 @@ def _together_name(files: list[str]) -> str:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from shimmerlive.commands._progress import Progress
-    from shimmerlive.commands._run import check_output_names, execute
-    from shimmerlive.commands._terminal import final_clip_warnings
-    from shimmerlive.compose import RunOptions, build_file_run
+    from shimmerlive.commands._run import check_output_names
+    from shimmerlive.compose import build_file_run
     from shimmerlive.config import ProcessingConfig, load_processing_config
     from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sources.detect import open_source
@@ -79,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     if together and not several:
         raise UsageError("--together needs two or more inputs (the units of one session)")
     check_output_names(args, args.files)
-    for flag in ("report", "csv", "walks_csv", "save"):
+    for flag in _OUTPUT_FLAGS:
         value = getattr(args, flag)
         if several and not together and value and "{name}" not in value:
             ext = {"report": "json", "walks_csv": "csv"}.get(flag, flag)
@@ -106,15 +104,10 @@ def run(args: argparse.Namespace) -> int:
     outputs = [
         p
         for path in args.files
-        for p in (
-            _out_path(args.report, path),
-            _out_path(args.csv, path),
-            _out_path(args.walks_csv, path),
-            _out_path(args.save, path),
-        )
+        for p in (_out_path(getattr(args, flag), path) for flag in _OUTPUT_FLAGS)
         if p is not None
     ]
-    if several and any(getattr(args, f) for f in ("report", "csv", "walks_csv", "save")):
+    if several and any(getattr(args, f) for f in _OUTPUT_FLAGS):
         stems: dict[str, str] = {}
         for path in args.files:
             other = stems.get(Path(path).stem)
@@ -127,9 +120,7 @@ def run(args: argparse.Namespace) -> int:
                     "gives them the same output files; rename one, or process them one at a time"
                 )
     check_outputs(outputs, args.files, overwrite=args.overwrite)
-    for path in args.files:  # every input is there before the first is analysed
-        if not os.path.exists(path):
-            raise InputError(f"{path}: no such file")
+    _check_inputs_exist(args.files)
     code = 0
     done: list[str] = []
     sides: list[tuple[str, ...]] = []
@@ -140,31 +131,12 @@ def run(args: argparse.Namespace) -> int:
         except _Interrupted as exc:
             _say_what_was_left(path, done, args.files[i + 1 :], exc.signal_name)
             return exc.exit_code
-        for warning in analysis_warnings(source):
-            print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
+        _warn(analysis_warnings(source))
         if not args.quiet and several:
             print(f"== {path}")  # noqa: T201
-        run_options = RunOptions(
-            preset=preset,
-            settings=cfg.settings,
-            report_path=_out_path(args.report, path),
-            csv_path=_out_path(args.csv, path),
-            walks_csv_path=_out_path(args.walks_csv, path),
-            rrd_path=_out_path(args.save, path),
-            overwrite=True,  # checked above, for every input at once
-            table=None if args.quiet else sys.stdout,
-        )
-        run = build_file_run(source, run_options, inputs=args.files)
-        total = _total_samples(source)
-        progress = Progress(f"processing {Path(path).name}", total)
-        try:
-            end = execute(run, on_tick=_progress_tick(progress))
-        finally:
-            progress.close()
-        for warning in final_clip_warnings(run):
-            print(f"shimmerlive: {warning}", file=sys.stderr)  # noqa: T201
-        for warning in getattr(source, "late_warnings", []):
-            print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
+        outputs_of = {flag: _out_path(getattr(args, flag), path) for flag in _OUTPUT_FLAGS}
+        run = build_file_run(source, _run_options(args, preset, cfg, outputs_of), inputs=args.files)
+        end = _execute(run, f"processing {Path(path).name}", [source])
         code = code or end.exit_code
         done.append(path)
         sides.append(tuple(d.side for d in source.devices))
@@ -182,19 +154,15 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_together(args: argparse.Namespace, preset: str, cfg: Any, options: Any) -> int:
     """``process --together``: every input opened, then one run of them all."""
-    import sys
 
-    from shimmerlive.commands._progress import Progress
-    from shimmerlive.commands._run import execute
-    from shimmerlive.commands._terminal import final_clip_warnings
-    from shimmerlive.compose import RunOptions, build_session_run
+    from shimmerlive.compose import build_session_run
     from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sources.detect import open_source
 
     name = _together_name(args.files)
     paths = {
         flag: getattr(args, flag).replace("{name}", name) if getattr(args, flag) else None
-        for flag in ("report", "csv", "walks_csv", "save")
+        for flag in _OUTPUT_FLAGS
     }
     seen: dict[str, str] = {}
     for path in args.files:
@@ -203,9 +171,7 @@ def _run_together(args: argparse.Namespace, preset: str, cfg: Any, options: Any)
             raise UsageError(f"{path} is given twice; give each input once")
         seen[real] = path
     check_outputs([p for p in paths.values() if p], args.files, overwrite=args.overwrite)
-    for path in args.files:
-        if not os.path.exists(path):
-            raise InputError(f"{path}: no such file")
+    _check_inputs_exist(args.files)
     sources = []
     for i, path in enumerate(args.files):
         try:
@@ -223,22 +189,59 @@ def _run_together(args: argparse.Namespace, preset: str, cfg: Any, options: Any)
                     "--together needs each unit once (rename a file, or choose with --device)"
                 )
             owner[info.device] = source.path
-        for warning in analysis_warnings(source):
-            print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
-    run_options = RunOptions(
+        _warn(analysis_warnings(source))
+    run = build_session_run(sources, _run_options(args, preset, cfg, paths))
+    end = _execute(run, f"processing {len(sources)} inputs together", sources)
+    _warn(_apart(end.results))
+    return end.exit_code
+
+
+_OUTPUT_FLAGS = ("report", "csv", "walks_csv", "save")
+
+
+def _warn(warnings: Any) -> None:
+    import sys
+
+    for warning in warnings:
+        print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
+
+
+def _check_inputs_exist(files: list[str]) -> None:
+    """Every input is there before the first is analysed."""
+    for path in files:
+        if not os.path.exists(path):
+            raise InputError(f"{path}: no such file")
+
+
+def _run_options(args: argparse.Namespace, preset: str, cfg: Any, paths: dict[str, Any]) -> Any:
+    """The run's options: ``paths`` the outputs by flag (checked before, for every input)."""
+    import sys
+
+    from shimmerlive.compose import RunOptions
+
+    return RunOptions(
         preset=preset,
         settings=cfg.settings,
         report_path=paths["report"],
         csv_path=paths["csv"],
         walks_csv_path=paths["walks_csv"],
         rrd_path=paths["save"],
-        overwrite=True,  # checked above
+        overwrite=True,  # checked before, for every input at once
         table=None if args.quiet else sys.stdout,
     )
-    run = build_session_run(sources, run_options)
+
+
+def _execute(run: Any, title: str, sources: list[Any]) -> Any:
+    """Run to the end with a progress line, then the warnings known only at the end."""
+    import sys
+
+    from shimmerlive.commands._progress import Progress
+    from shimmerlive.commands._run import execute
+    from shimmerlive.commands._terminal import final_clip_warnings
+
     counts = [_total_samples(s) for s in sources]
     total = None if None in counts else sum(c or 0 for c in counts)
-    progress = Progress(f"processing {len(sources)} inputs together", total)
+    progress = Progress(title, total)
     try:
         end = execute(run, on_tick=_progress_tick(progress))
     finally:
@@ -246,11 +249,8 @@ def _run_together(args: argparse.Namespace, preset: str, cfg: Any, options: Any)
     for warning in final_clip_warnings(run):
         print(f"shimmerlive: {warning}", file=sys.stderr)  # noqa: T201
     for source in sources:
-        for warning in getattr(source, "late_warnings", []):
-            print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
-    for warning in _apart(end.results):
-        print(f"shimmerlive: warning: {warning}", file=sys.stderr)  # noqa: T201
-    return end.exit_code
+        _warn(getattr(source, "late_warnings", []))
+    return end
 
 
 def _apart(results: Any) -> list[str]:

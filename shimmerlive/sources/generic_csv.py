@@ -1210,8 +1210,8 @@ def _named_time_scale(col: _Col) -> float:
     unit = normalise_unit(col.unit or in_name)
     if unit in _TIME_UNITS:
         return _TIME_UNITS[unit]
-    suffix = _norm(base).rsplit("_", 1)[-1]
-    return _TIME_UNITS.get(suffix, 1.0) if "_" in _norm(base) else 1.0
+    head, _, suffix = _norm(base).rpartition("_")
+    return _TIME_UNITS.get(suffix, 1.0) if head else 1.0
 
 
 def _time_column(cols: Sequence[_Col]) -> tuple[_Col | None, float]:

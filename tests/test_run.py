@@ -436,6 +436,8 @@ def test_a_walk_the_link_cut_short_gets_attention_even_when_the_unit_comes_back_
     first = end.walk_summaries[0]
     assert first.strides > 5 and first.verdict == "attention"
     assert any("link gap" in r for r in first.reasons), first.reasons
+    # its end is missing: no closure (it gave the distance to where the link went)
+    assert any("no closure" in r for r in first.reasons) and math.isnan(first.closure_error_m)
 
 
 @pytest.mark.parametrize("start", ["whole", "short standing", "in a swing"])
@@ -523,6 +525,8 @@ def test_a_link_gap_that_cut_off_a_walk_s_start_gets_the_walk_attention(gap, cou
     assert walk.start_s > gap[1] if counted else walk.start_s > gap[1] + 1.2
     assert (walk.verdict == "attention") is counted, walk.reasons
     assert any("link gap" in r for r in walk.reasons) is counted, walk.reasons
+    # a walk whose start the gap cut off has no closure (it gave one from the gap's end)
+    assert math.isnan(walk.closure_error_m) is counted
 
 
 def test_a_link_gap_in_the_standing_before_a_long_walk_is_not_the_walk_s():

@@ -147,6 +147,7 @@ def assess_walk(
         preset=facts.preset,
         cut_short=bool(getattr(facts, "cut_short", False)),
         cut_start=bool(getattr(facts, "cut_start", False)),
+        link_cut=bool(getattr(facts, "link_cut", False)),
         sample_rate_hz=float(getattr(facts, "sample_rate_hz", 0.0) or 0.0),
     )
 
@@ -184,6 +185,7 @@ def summarise_walk(
     preset: str = "default",
     cut_short: bool = False,
     cut_start: bool = False,
+    link_cut: bool = False,
     sample_rate_hz: float = 0.0,
     rules: VerdictRules | None = None,
 ) -> WalkSummary:
@@ -221,6 +223,8 @@ def summarise_walk(
         The run ended while the walk went on (no standing after its last stride).
     cut_start
         The run began while the walk went on (the unit moving at its first sample).
+    link_cut
+        A link gap (among ``link_gaps``) cut the walk's start or end off: no closure.
     sample_rate_hz
         The unit's sample rate (0: not known, no rule).
     """
@@ -323,8 +327,12 @@ def summarise_walk(
             )
         )
     if lost_samples > 0 or link_gaps > 0 or lost_packets > 0:
+        cut = " (one cut its start or end off: no closure)" if link_cut else ""
         reasons.append(
-            ("attention", lost_text(lost_samples, link_gaps, lost_packets) + " during the walk")
+            (
+                "attention",
+                lost_text(lost_samples, link_gaps, lost_packets) + " during the walk" + cut,
+            )
         )
     if marks > 0:
         reasons.append(
@@ -385,7 +393,7 @@ def summarise_walk(
         velocity_mps=speed,
         distance_m=walk.distance_m,
         # a walk cut at either end does not end where it began: its closure means nothing
-        closure_error_m=math.nan if cut_short or cut_start else walk.closure_error_m,
+        closure_error_m=(math.nan if cut_short or cut_start or link_cut else walk.closure_error_m),
         target_ppm=target_ppm,
         step_frequency_error_ppm=error_ppm,
         expected_distance_m=expected_distance_m,

@@ -155,6 +155,7 @@ class WalkFacts:
     channels: tuple[str, ...] = ()  # the unit's tri-axial sensors (which clipping matters)
     cut_short: bool = False  # the run ended while the walk went on
     cut_start: bool = False  # the run began while the walk went on (no standing before it)
+    link_cut: bool = False  # a link gap cut the walk's start or end off
     sample_rate_hz: float = 0.0  # the unit's sample rate (0: not known)
     lost_packets: int = 0  # stretches of lost packets the filter bridged (kind "packets")
     marks: int = 0  # markers of implausible samples (kind "mark")
@@ -1040,6 +1041,7 @@ class Run:
         strides = [s for s in self.processor.strides(device) if s.walk == walk.index]
         label = _label_at(self._labels, walk.start_s, walk.end_s)
         lost, gaps, packets, marks = 0, 0, 0, 0
+        link_cut = False  # a link gap cut the walk's start or end off (one inside it restarts)
         # a gap that began before the unit could have stood still after the walk's last
         # stride cut the walk short (the link went while the subject walked): it counts
         durations = sorted(s.end_s - s.start_s for s in strides)
@@ -1057,6 +1059,7 @@ class Run:
                 continue
             lost += gap.lost_samples
             gaps += kind == "link"
+            link_cut |= kind == "link" and not (walk.start_s <= gap.end_s <= walk.end_s)
             packets += kind == "packets"
             marks += kind == "mark"
         # a file's holes: samples lost, unless a link gap that lost samples already counted
@@ -1100,6 +1103,7 @@ class Run:
             channels=imu_sensors(info) if info is not None else (),
             cut_short=cut_short,
             cut_start=cut_start,
+            link_cut=link_cut,
             sample_rate_hz=info.sample_rate_hz if info is not None else 0.0,
             lost_packets=packets,
             marks=marks,

@@ -12,6 +12,7 @@ import argparse
 import contextlib
 import importlib
 import logging
+import os
 import signal
 import sys
 import threading
@@ -141,8 +142,68 @@ def _interruptible() -> Iterator[None]:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+class _LenientStream:
+    """A terminal stream whose writes never fail: once its reader is gone (``live … | head``,
+    a closed terminal window, an SSH connection that dropped) what is written to it is dropped,
+    and the run goes on to write its files (a write that raised ended the command with its
+    outputs unfinished, and exit 0)."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+        self.lost = False
+
+    def write(self, text: str) -> int:
+        if not self.lost:
+            try:
+                return int(self._stream.write(text))
+            except (OSError, ValueError):  # EPIPE, EIO (a hung-up terminal), a closed file
+                self.lost = True
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.lost:
+            try:
+                self._stream.flush()
+            except (OSError, ValueError):
+                self.lost = True
+
+    def isatty(self) -> bool:
+        if self.lost:
+            return False
+        try:
+            return bool(self._stream.isatty())
+        except (OSError, ValueError):
+            return False
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+@contextlib.contextmanager
+def _lenient_output() -> Iterator[None]:
+    """While a command runs, ``sys.stdout`` and ``sys.stderr`` are :class:`_LenientStream`
+    s (put back when it returns)."""
+    out, err = sys.stdout, sys.stderr
+    if out is not None:
+        sys.stdout = _LenientStream(out)
+    if err is not None:
+        sys.stderr = _LenientStream(err)
+    try:
+        yield
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            if isinstance(stream, _LenientStream):
+                stream.flush()
+                if stream.lost:  # the interpreter's own flush at exit would complain
+                    with contextlib.suppress(OSError, ValueError, AttributeError):
+                        devnull = os.open(os.devnull, os.O_WRONLY)
+                        os.dup2(devnull, stream.fileno())
+                        os.close(devnull)
+        sys.stdout, sys.stderr = out, err
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    with _interruptible():
+    with _interruptible(), _lenient_output():
         return _main(argv)
 
 

@@ -674,6 +674,69 @@ def test_a_stop_request_ends_the_reconnection_within_a_second(faults, settings):
     assert sum(len(b) for b in _blocks(items)) >= 51  # what came before the loss was handed over
 
 
+# the setup for gait is 16 commands, then the start: the link drops at the first query, in
+# reading the layout, at the CRC, and at the start
+@pytest.mark.parametrize("command", [2, 6, 12, 17])
+def test_a_link_lost_while_the_unit_is_set_up_is_reconnected_and_the_setup_run_again(
+    command, caplog
+):
+    from shimmerlive.sources.live import DeviceSource
+
+    caplog.set_level(logging.WARNING, logger="shimmerlive.device.session")
+    settings = SessionSettings(backoff_initial_s=0.05, command_timeout_s=2.0)
+    sig = builtin_signals(51.2, 60)
+    unit = default_unit(divider=640, sensors=int(P.Sensor.ACCEL_LN))  # not set up for gait
+    with EmulatedShimmer(unit, sig, speed=SPEED, faults=f"hangup#{command}+0.5") as emu:
+        source = DeviceSource(emu.port, label="r", settings=settings, gait_setup=True)
+        source.connect()
+        items, thread, error = _stream_in_thread(source)
+        deadline = time.monotonic() + 10
+        while sum(len(b) for b in _blocks(list(items))) < 100:
+            assert time.monotonic() < deadline and not error, error
+            time.sleep(0.02)
+        source.request_stop()
+        thread.join(5)
+        assert emu.hangups == 1
+        cfg = source.session.config
+        assert emu.firmware.config.config_bytes() == cfg.config_bytes()
+    assert not error
+    # the unit is set up for gait as without the drop, and streams from its first sample
+    assert (cfg.accel_wr_range, cfg.gyro_range) == (1, 3)  # LSM303AH ±16 g, ±2000 deg/s
+    assert {"accel_ln", "accel_wr", "gyro"} <= {n[: n.rfind("_")] for n in cfg.channel_names}
+    assert source.session.crc_bytes == 2
+    assert not [i for i in items if isinstance(i, LinkGap)]
+    seq = np.concatenate([b.seq for b in _blocks(items)])
+    assert seq[0] == 0 and np.all(np.diff(seq) == 1)
+    warned = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert any("while setting the unit up; reconnecting for up to 60 s" in m for m in warned)
+    assert any(m.startswith("r: reconnected to ") for m in warned), warned
+
+
+def test_a_link_lost_while_setting_up_without_reconnection_is_a_device_error():
+    from shimmerlive.device.transport import LinkLost
+    from shimmerlive.sources.live import DeviceSource
+
+    with EmulatedShimmer(signals=builtin_signals(), speed=SPEED, faults="hangup#4+0.5") as emu:
+        source = DeviceSource(emu.port, label="r", settings=SessionSettings(reconnect=False))
+        with pytest.raises(LinkLost, match="lost"):
+            source.connect()
+        assert source.session.transport is None  # the port was released
+
+
+def test_a_stop_request_ends_the_reconnection_of_a_setup():
+    from shimmerlive.device.session import StopRequested
+    from shimmerlive.sources.live import DeviceSource
+
+    settings = SessionSettings(backoff_initial_s=10.0)
+    with EmulatedShimmer(signals=builtin_signals(), speed=SPEED, faults="hangup#4+1000") as emu:
+        source = DeviceSource(emu.port, label="r", settings=settings)
+        threading.Timer(0.5, source.request_stop).start()
+        t0 = time.monotonic()
+        with pytest.raises(StopRequested, match="stopped while reconnecting"):
+            source.connect()
+        assert time.monotonic() - t0 < 2.0
+
+
 def test_live_samples_carry_host_times_from_the_clock_fit():
     chunks = []
     with (

@@ -23,7 +23,10 @@ def test_fault_spec_syntax():
         seed=7,
     )
     assert parse_faults(None) == FaultSpec() and not parse_faults("").any
-    for bad in ("drop=2", "flip", "hangup@x", "stall=3", "drop=0.1:3", "seed=a"):
+    # the link dropped at a command, while a host sets the unit up
+    spec = parse_faults("hangup#9,hangup#3+0.5")
+    assert spec.any and spec.command_hangups == (TimedFault(3.0, 0.5), TimedFault(9.0, 1.0))
+    for bad in ("drop=2", "flip", "hangup@x", "stall=3", "drop=0.1:3", "seed=a", "hangup#0"):
         with pytest.raises(UsageError, match="bad --faults item"):
             parse_faults(bad)
 

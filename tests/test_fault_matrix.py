@@ -91,7 +91,9 @@ CASES = {
     "normal-end": (("--duration", "20"), None, True, None, 0, "end", None),
     "ctrl-c": ((), signal.SIGINT, True, None, 130, "interrupt", None),
     "sigterm": ((), signal.SIGTERM, True, None, 143, "sigterm", None),
+    "sighup": ((), signal.SIGHUP, True, None, 129, "sighup", None),  # the terminal closed
     "hang-up": (("--duration", "30", "--faults", "hangup@8+1"), None, True, None, 0, "end", None),
+    "setup-hang-up": (("--duration", "20", "--faults", "hangup#7+1"), None, True, None, 0, "end", None),  # noqa: E501
     "unit-lost": (("--faults", "stall@5", "--reconnect-for", "2"), None, True, None, 4, "unit_lost", None),  # noqa: E501
     "disk-full": (("--duration", "30",), None, False, 150_000, 5, "end", "s.mcap"),
     "rrd-write-fails": (("--duration", "30",), None, True, 350_000, 5, "end", "s.rrd"),
@@ -134,5 +136,26 @@ def test_every_way_a_run_ends_leaves_complete_files_and_says_why(tmp_path, case)
         _check_rrd(tmp_path / "s.rrd")
     if case == "hang-up":
         assert dev["link_gaps"] >= 1 and dev["lost_samples"] > 0
+    if case == "setup-hang-up":  # reconnected and set up again: the stream from its start
+        assert "while setting the unit up; reconnecting" in err and "the unit is set up" in err
+        assert dev["link_gaps"] == 0 and dev["lost_samples"] == 0
+    if case == "sighup":
+        assert "the terminal hung up; everything analysed so far is written" in err
     if stopped_by == "unit_lost":
         assert "everything before is written" in err
+
+
+def test_a_run_whose_terminal_went_away_writes_its_files(tmp_path):
+    """`live … | head`, or a terminal that closed: the output pipes are gone from the start;
+    the run goes on to its end and writes everything (a failed write to the terminal ended it
+    with its files unfinished, and exit 0)."""
+    proc = _live(tmp_path, ("--duration", "20"), rrd=True, limit_bytes=None)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()
+    proc.stderr.close()
+    assert proc.wait(timeout=120) == 0
+    assert not list(tmp_path.glob("*.part"))
+    report = json.loads((tmp_path / "s.json").read_text())
+    assert report["stopped_by"] == "end"
+    assert _check_mcap(tmp_path / "s.mcap") == report["devices"][0]["samples"] > 900
+    _check_rrd(tmp_path / "s.rrd")

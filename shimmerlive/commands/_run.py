@@ -16,7 +16,7 @@ from typing import TextIO
 
 from shimmerlive.errors import UsageError
 from shimmerlive.pipeline.run import OUTPUT_KINDS, Run, Status, check_output_kinds
-from shimmerlive.sinks.base import RunEnd
+from shimmerlive.sinks.base import STOP_SIGNALS, RunEnd, stop_signals
 
 
 def make_out_folder(path: str, what: str) -> Path:
@@ -39,15 +39,15 @@ def check_output_names(args: object, inputs: Sequence[str] = ()) -> None:
 
 @contextlib.contextmanager
 def stop_on_signals(run: Run, stream: TextIO) -> Iterator[None]:
-    """While the block runs, SIGINT and SIGTERM ask ``run`` to stop (once; a second signal
-    only repeats that the files are being finished)."""
+    """While the block runs, SIGINT, SIGTERM and SIGHUP ask ``run`` to stop (once; a second
+    signal only repeats that the files are being finished)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     seen: list[int] = []
 
     def handler(signum: int, frame: FrameType | None) -> None:
-        reason = "sigterm" if signum == signal.SIGTERM else "interrupt"
+        reason = STOP_SIGNALS.get(signum, "interrupt")
         if not seen:
             stream.write("\nshimmerlive: stopping: finishing the analysis and the files…\n")
         else:
@@ -56,7 +56,7 @@ def stop_on_signals(run: Run, stream: TextIO) -> Iterator[None]:
         seen.append(signum)
         run.stop(reason)
 
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, handler) for s in stop_signals()}
     try:
         yield
     finally:
@@ -95,6 +95,14 @@ def execute(
     return end
 
 
+#: how a run a signal stopped ended, in the words of its last line
+STOPPED_BY_SIGNAL = {
+    "interrupt": "interrupted",
+    "sigterm": "terminated",
+    "sighup": "stopped: the terminal hung up",
+}
+
+
 def report_end(end: RunEnd, stream: TextIO) -> None:
     """One line per problem: a unit lost, an output that failed, an interruption."""
     for failure in end.failed_outputs:
@@ -103,7 +111,7 @@ def report_end(end: RunEnd, stream: TextIO) -> None:
         stream.write(f"shimmerlive: error: {end.message}; everything before is written\n")
     elif end.stopped_by == "error":
         stream.write(f"shimmerlive: error: {end.message}\n")
-    elif end.stopped_by in ("interrupt", "sigterm"):
-        how = "interrupted" if end.stopped_by == "interrupt" else "terminated"
+    elif end.stopped_by in STOPPED_BY_SIGNAL:
+        how = STOPPED_BY_SIGNAL[end.stopped_by]
         stream.write(f"shimmerlive: {how}; everything analysed so far is written\n")
     stream.flush()

@@ -127,7 +127,7 @@ def _run_bids(args: argparse.Namespace) -> int:
     """``--format bids-motion``: the input through the default preset into a BIDS-motion
     folder, built beside it under ``DIR.part`` and renamed when complete."""
     from shimmerlive.commands._progress import Progress
-    from shimmerlive.commands._run import stop_on_signals
+    from shimmerlive.commands._run import STOPPED_BY_SIGNAL, stop_on_signals
     from shimmerlive.compose import RunOptions, build_file_run
     from shimmerlive.sinks.bids import BidsMotionSink
     from shimmerlive.sources.detect import open_source
@@ -162,7 +162,7 @@ def _run_bids(args: argparse.Namespace) -> int:
         print(f"shimmerlive: error: {failure}", file=sys.stderr)  # noqa: T201
     if not sink.committed:
         if not end.failed_outputs:
-            how = {"interrupt": "interrupted", "sigterm": "terminated"}.get(end.stopped_by, "")
+            how = STOPPED_BY_SIGNAL.get(end.stopped_by, "")
             reason = how or end.message or end.stopped_by
             print(f"shimmerlive: {reason}; nothing was written to {out}", file=sys.stderr)  # noqa: T201
         return end.exit_code or OutputError.exit_code

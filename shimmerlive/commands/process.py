@@ -66,7 +66,7 @@ def _together_name(files: list[str]) -> str:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from shimmerlive.commands._run import check_output_names
+    from shimmerlive.commands._run import STOPPED_BY_SIGNAL, check_output_names
     from shimmerlive.compose import build_file_run
     from shimmerlive.config import ProcessingConfig, load_processing_config
     from shimmerlive.pipeline.run import check_outputs
@@ -140,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
         code = code or end.exit_code
         done.append(path)
         sides.append(tuple(d.side for d in source.devices))
-        if end.stopped_by in ("interrupt", "sigterm"):
+        if end.stopped_by in STOPPED_BY_SIGNAL:
             break
     if len(args.files) == 2 and sorted(sides) == [("left",), ("right",)]:
         print(  # noqa: T201
@@ -290,9 +290,9 @@ class _Interrupted(BaseException):
 
 @contextlib.contextmanager
 def _signals_interrupt() -> Iterator[None]:
-    """While an input is read (a large CSV takes seconds), Ctrl-C and SIGTERM end the command
-    with a line saying what was and was not analysed (it said only "interrupted; files closed",
-    and a SIGTERM ended it without a word)."""
+    """While an input is read (a large CSV takes seconds), Ctrl-C, SIGTERM and SIGHUP end the
+    command with a line saying what was and was not analysed (it said only "interrupted; files
+    closed", and a SIGTERM ended it without a word)."""
     import signal
     import threading
 
@@ -301,15 +301,21 @@ def _signals_interrupt() -> Iterator[None]:
         return
 
     def on_term(signum: int, frame: object) -> None:
-        raise _Interrupted("terminated", 143)
+        if signum == signal.SIGTERM:
+            raise _Interrupted("terminated", 143)
+        raise _Interrupted("stopped: the terminal hung up", 129)
 
-    previous = signal.signal(signal.SIGTERM, on_term)
+    from shimmerlive.sinks.base import stop_signals
+
+    stops = [s for s in stop_signals() if s != signal.SIGINT]  # Ctrl-C: KeyboardInterrupt
+    previous = {s: signal.signal(s, on_term) for s in stops}
     try:
         yield
     except KeyboardInterrupt:
         raise _Interrupted("interrupted", 130) from None
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def _say_what_was_left(path: str, done: list[str], rest: list[str], how: str) -> None:

@@ -135,7 +135,8 @@ class EmulatedShimmer:
         self._injected = bytearray()
         self._stalled_until: float | None = None  # device seconds; inf = for good
         self._down_until: float | None = None  # host time when the link comes back
-        self._fault_idx = {"stall": 0, "hangup": 0}
+        self._fault_idx = {"stall": 0, "hangup": 0, "command": 0}
+        self._arm_command_hangup()
         self.error: BaseException | None = None
         self.hangups = 0
         self.tx_log: list[bytes] = []  # bytes the unit sent (for tests), when ``record_tx``
@@ -271,6 +272,18 @@ class EmulatedShimmer:
                     self._out += payload
                 self.streamed.set()
 
+    def _arm_command_hangup(self) -> None:
+        """Tell the firmware the command at which the next ``hangup#N`` fault drops the link."""
+        faults = self.faults.command_hangups
+        i = self._fault_idx["command"]
+        self.firmware.hang_up_at_command = int(faults[i].at_s) if i < len(faults) else None
+
+    def _hang_up_at_command(self) -> None:
+        fault = self.faults.command_hangups[self._fault_idx["command"]]
+        self._fault_idx["command"] += 1
+        self._arm_command_hangup()
+        self._hang_up((fault.duration_s or 1.0) / self.speed)
+
     def _hang_up(self, down_s: float) -> None:
         logger.info("emulator: hanging up for %.2f s", down_s)
         self.hangups += 1
@@ -353,6 +366,10 @@ class EmulatedShimmer:
             if data:
                 with self._lock:
                     self._out += fw.receive(data, now)
+                if fw.hang_up_due:
+                    fw.hang_up_due = False
+                    self._hang_up_at_command()
+                    return
         if not stalled:
             rows, _, trailer = fw.due(self.device_ticks())
             if rows.shape[0] or trailer:

@@ -10,6 +10,9 @@ SPEC is a comma-separated list of items (docs/protocol.md):
                        the port stays open and commands are still read but not answered
 ``hangup@T[+D]``       at stream time T s drop the link (close the port); the unit is reachable
                        again D s later (default 1 s) at the same path, not streaming
+``hangup#N[+D]``       drop the link as the unit receives its N-th command (counted from the
+                       emulator's start, before its answer): a link lost while a host sets the
+                       unit up; back D s later (default 1 s)
 ``seed=N``             random seed of the probabilistic faults (default 0)
 =====================  ===========================================================================
 
@@ -25,6 +28,7 @@ from dataclasses import dataclass
 from shimmerlive.errors import UsageError
 
 _TIMED = re.compile(r"^(stall|hangup)@([0-9.]+)(?:\+([0-9.]+))?$")
+_COMMAND = re.compile(r"^hangup#([0-9]+)(?:\+([0-9.]+))?$")
 _PROB = re.compile(r"^(drop|flip|garbage)=([0-9.eE+-]+)(?::([0-9]+))?$")
 
 
@@ -42,11 +46,19 @@ class FaultSpec:
     garbage_max_bytes: int = 16
     stalls: tuple[TimedFault, ...] = ()
     hangups: tuple[TimedFault, ...] = ()
+    command_hangups: tuple[TimedFault, ...] = ()  # at_s: the command's number (1 = the first)
     seed: int = 0
 
     @property
     def any(self) -> bool:
-        return bool(self.drop_p or self.flip_p or self.garbage_p or self.stalls or self.hangups)
+        return bool(
+            self.drop_p
+            or self.flip_p
+            or self.garbage_p
+            or self.stalls
+            or self.hangups
+            or self.command_hangups
+        )
 
 
 def parse_faults(spec: str | None) -> FaultSpec:
@@ -57,8 +69,11 @@ def parse_faults(spec: str | None) -> FaultSpec:
     garbage_n = 16
     stalls: list[TimedFault] = []
     hangups: list[TimedFault] = []
+    command_hangups: list[TimedFault] = []
     seed = 0
-    hint = "expected drop=P, flip=P, garbage=P[:N], stall@T[+D], hangup@T[+D] or seed=N"
+    hint = (
+        "expected drop=P, flip=P, garbage=P[:N], stall@T[+D], hangup@T[+D], hangup#N[+D] or seed=N"
+    )
     for raw in spec.split(","):
         item = raw.strip()
         if not item:
@@ -77,6 +92,13 @@ def parse_faults(spec: str | None) -> FaultSpec:
                     if m.group(1) != "garbage" or int(m.group(3)) < 1:
                         raise ValueError
                     garbage_n = int(m.group(3))
+                continue
+            m = _COMMAND.match(item)
+            if m:
+                if int(m.group(1)) < 1:
+                    raise ValueError
+                down = float(m.group(2)) if m.group(2) else 1.0
+                command_hangups.append(TimedFault(float(m.group(1)), down))
                 continue
             m = _TIMED.match(item)
             if m:
@@ -97,5 +119,6 @@ def parse_faults(spec: str | None) -> FaultSpec:
         garbage_max_bytes=garbage_n,
         stalls=tuple(sorted(stalls, key=lambda f: f.at_s)),
         hangups=tuple(sorted(hangups, key=lambda f: f.at_s)),
+        command_hangups=tuple(sorted(command_hangups, key=lambda f: f.at_s)),
         seed=seed,
     )

@@ -134,6 +134,9 @@ class Firmware:
         self.loop = loop
         self.battery_mv = battery_mv
         self.streaming = False
+        self.commands = 0  # commands received (the emulator's hangup#N fault counts them)
+        self.hang_up_at_command: int | None = None  # the command whose arrival drops the link
+        self.hang_up_due = False
         self.logging = False
         self.docked = False
         self.led = False
@@ -212,6 +215,13 @@ class Firmware:
                 break
             args = bytes(self._buf[1 : 1 + n_args])
             del self._buf[: 1 + n_args]
+            self.commands += 1
+            if self.hang_up_at_command is not None and self.commands >= self.hang_up_at_command:
+                # the link drops as this command arrives: it and what follows are never read
+                self.hang_up_at_command = None
+                self.hang_up_due = True
+                self._buf.clear()
+                break
             out += self._command(spec, args, now_ticks)
         return bytes(out)
 

@@ -27,7 +27,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import numpy as np
 
@@ -54,6 +54,8 @@ from shimmerlive.records import (
 )
 
 logger = logging.getLogger(__name__)
+
+T = TypeVar("T")
 
 SessionItem = SampleBlock | LinkGap | CalibrationChange
 RawSinkItem = RawChunk | LinkEvent
@@ -879,6 +881,81 @@ class DeviceSession:
         resume streaming; a stop request ends the attempts at once."""
         assert self.config is not None
         config = self.config
+
+        def resume(attempt: int) -> None:
+            self._stop_quietly()
+            self._restore(config)
+            # the gap in the unit's own ticks: host time over the clock fit's rate (a real
+            # unit's is 1 within ppm; an emulator's is its speed)
+            rate = self.clock.host_per_sensor_s if self.clock.ready else 1.0
+            host_s = (self._clock_ns() - self._last_data_ns) / 1e9
+            elapsed_ticks = int(host_s / (rate if rate > 0 else 1.0) * P.CLOCK_HZ)
+            self._record(self.link.reconnected(self._wall_ns(), elapsed_ticks, kind))
+            self.start()
+            self.reconnects += 1
+            logger.warning(
+                "%s: reconnected to %s after %.1f s (attempt %d); the samples in between are "
+                "lost (counted once the unit streams again)",
+                self.label,
+                self.port,
+                host_s,
+                attempt,
+            )
+
+        try:
+            if not self._retry(resume, why):
+                self.streaming = False
+        except DeviceError:
+            self.streaming = False
+            raise
+
+    def set_up(self, steps: Callable[[], T], *, again: Callable[[], T] | None = None) -> T:
+        """Run the unit's setup ``steps`` (initialise, configure, start); when the link drops
+        meanwhile (the unit went out of range or was switched off while being set up), reopen
+        the port with back-off for ``reconnect_for_s`` and run them again from the start (or
+        ``again``: the steps of a setup from the start, when ``steps`` are its last ones).
+
+        A port that cannot be opened or a unit that does not answer in the first attempt fails
+        at once (a wrong port or a unit that is off); a stop request raises
+        :class:`StopRequested`."""
+        try:
+            return steps()
+        except LinkLost as exc:
+            if not self.settings.reconnect:
+                raise
+            why = str(exc)
+        logger.warning(
+            "%s: %s while setting the unit up; reconnecting for up to %g s",
+            self.label,
+            why,
+            self.settings.reconnect_for_s,
+        )
+        self._forget_link(why)
+        result: list[T] = []
+        redo = again or steps
+        if not self._retry(lambda _attempt: result.append(redo()), why):
+            raise StopRequested(f"{self.port}: stopped while reconnecting to set the unit up")
+        logger.warning("%s: reconnected to %s; the unit is set up", self.label, self.port)
+        return result[0]
+
+    def _forget_link(self, why: str) -> None:
+        """The link dropped outside a stream: decode what was held back, close the port, and
+        expect the unit's CRC off (a unit switches it off when the link drops)."""
+        items, event = self.link.lost(self._wall_ns(), why)
+        self._record(event)
+        self._take_items(items, None)
+        self._replies.clear()
+        self._close_transport()
+        if self.crc_bytes:
+            self.crc_bytes = 0
+            if self.config is not None:
+                self._set_config(self.config)
+
+    def _retry(self, attempt: Callable[[int], object], why: str) -> bool:
+        """Reopen the port and run ``attempt`` (given its number) with back-off until it
+        succeeds (True) or a stop is requested (False), for ``reconnect_for_s``; then the unit
+        is lost for good (:class:`DeviceError` naming the cause and the last attempt's
+        error)."""
         s = self.settings
         deadline = self._clock_ns() + int(s.reconnect_for_s * 1e9)
         delay = s.backoff_initial_s
@@ -886,43 +963,27 @@ class DeviceSession:
         last_error: Exception | None = None
         while True:
             if self._stop_event.wait(max(0.0, min(delay, (deadline - self._clock_ns()) / 1e9))):
-                self.streaming = False
-                return
+                return False
             attempts += 1
             try:
                 self.open()
                 self._replies.clear()
-                self._stop_quietly()
-                self._restore(config)
-                # the gap in the unit's own ticks: host time over the clock fit's rate (a real
-                # unit's is 1 within ppm; an emulator's is its speed)
-                rate = self.clock.host_per_sensor_s if self.clock.ready else 1.0
-                host_s = (self._clock_ns() - self._last_data_ns) / 1e9
-                elapsed_ticks = int(host_s / (rate if rate > 0 else 1.0) * P.CLOCK_HZ)
-                self._record(self.link.reconnected(self._wall_ns(), elapsed_ticks, kind))
-                self.start()
-                self.reconnects += 1
-                logger.warning(
-                    "%s: reconnected to %s after %.1f s (attempt %d); the samples in between are "
-                    "lost (counted once the unit streams again)",
-                    self.label,
-                    self.port,
-                    host_s,
-                    attempts,
-                )
-                return
+                attempt(attempts)
+                return True
             except StopRequested:
                 self._close_transport()
-                self.streaming = False
-                return
+                return False
             except DeviceError as exc:
                 last_error = exc
                 logger.info("%s: reconnection attempt %d failed: %s", self.port, attempts, exc)
                 self._close_transport()
+                if self.crc_bytes:
+                    self.crc_bytes = 0
+                    if self.config is not None:
+                        self._set_config(self.config)
             if self._clock_ns() >= deadline:
                 break
             delay = min(delay * 2, s.backoff_max_s)
-        self.streaming = False
         # the loss was warned about when it happened: here its cause and the last attempt's,
         # each in its first clause (the full texts are in the log with -v)
         cause = why.split(" lost: ", 1)[-1] if why else ""

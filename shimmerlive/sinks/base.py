@@ -22,6 +22,7 @@ previous one.
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -50,10 +51,24 @@ EXIT_CODES = {
     "user": 0,  # Stop in the panel, or the operator's key
     "interrupt": 130,  # Ctrl-C (SIGINT)
     "sigterm": 143,  # SIGTERM (systemd, docker, timeout)
+    "sighup": 129,  # SIGHUP (the terminal closed, an SSH connection dropped)
     "unit_lost": 4,  # a unit lost for good (reconnection given up)
     "error": 1,  # an unexpected failure of the run itself
 }
 STOPPED_BY = tuple(EXIT_CODES)
+#: the signals that stop a run, and the run's ``stopped_by`` for each (SIGHUP: the terminal
+#: closed or an SSH connection dropped; not on Windows)
+STOP_SIGNALS: dict[int, str] = {signal.SIGINT: "interrupt", signal.SIGTERM: "sigterm"}
+if hasattr(signal, "SIGHUP"):
+    STOP_SIGNALS[signal.SIGHUP] = "sighup"
+
+
+def stop_signals() -> list[int]:
+    """The :data:`STOP_SIGNALS` a run takes now: SIGHUP not when it is ignored (``nohup``)."""
+    hup = getattr(signal, "SIGHUP", None)
+    return [s for s in STOP_SIGNALS if s != hup or signal.getsignal(s) is not signal.SIG_IGN]
+
+
 #: the exit code of a run in which an output failed (disk full, .rrd not written, …)
 OUTPUT_FAILED_EXIT = 5
 
@@ -99,7 +114,7 @@ class RunEnd:
     def exit_code(self) -> int:
         """Why the run ended, as the command line's exit code: a unit lost for good (4) comes
         first, then an output that failed (5), then how it was stopped (130 Ctrl-C, 143
-        SIGTERM, 1 an internal error), else 0."""
+        SIGTERM, 129 SIGHUP, 1 an internal error), else 0."""
         code = EXIT_CODES.get(self.stopped_by, 1)
         if code == 4:
             return 4
@@ -142,8 +157,10 @@ __all__ = [
     "EXIT_CODES",
     "OUTPUT_FAILED_EXIT",
     "STOPPED_BY",
+    "STOP_SIGNALS",
     "RunContext",
     "RunEnd",
     "RunItem",
     "Sink",
+    "stop_signals",
 ]

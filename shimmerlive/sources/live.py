@@ -75,20 +75,29 @@ class DeviceSource:
         )
 
     def connect(self) -> DeviceInfo:
-        """Open, initialise and configure the unit; its configuration as a DeviceInfo."""
+        """Open, initialise and configure the unit; its configuration as a DeviceInfo. A link
+        lost meanwhile is reconnected and the setup run again
+        (:meth:`DeviceSession.set_up`)."""
         self.session.open()
         try:
-            self.session.initialise()
-            if self.gait_setup:
-                self.session.configure_for_gait(rate_hz=self.rate_hz)
-            elif self.rate_hz is not None:
-                self.session.configure(rate_hz=self.rate_hz)
+            self.session.set_up(self._set_up)
         except BaseException:
             self.session.close()
             raise
         info = self.session.device_info()
         self.devices = [info]
         return info
+
+    def _set_up(self) -> None:
+        self.session.initialise()
+        if self.gait_setup:
+            self.session.configure_for_gait(rate_hz=self.rate_hz)
+        elif self.rate_hz is not None:
+            self.session.configure(rate_hz=self.rate_hz)
+
+    def _set_up_and_start(self) -> None:
+        self._set_up()
+        self.session.start()
 
     def close(self) -> None:
         """Release the port of a unit that was connected but will not stream (a run that
@@ -133,7 +142,8 @@ class DeviceSource:
             rate = self.devices[0].sample_rate_hz or 0.0
             stop_at_s = self.duration_s - (1.5 / rate if rate > 0 else 0.0)
         try:
-            self.session.start()
+            # a link lost while starting: the unit is set up again as at connect
+            self.session.set_up(self.session.start, again=self._set_up_and_start)
             while not self._stop.is_set():
                 if self._calls:
                     self._run_calls()

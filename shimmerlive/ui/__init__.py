@@ -87,6 +87,7 @@ def run_panel(
         error shown. Files of a run still streaming when the window closed are closed before
         this returns.
     """
+    from shimmerlive.sinks.base import EXIT_CODES, STOP_SIGNALS, stop_signals
     from shimmerlive.ui.panel import ControlPanel
     from shimmerlive.ui.qt import QtCore, QtGui, QtWidgets
 
@@ -123,10 +124,10 @@ def run_panel(
         interrupted.append(signum)
         run = panel.controller.run
         if run is not None:
-            run.stop("sigterm" if signum == signal.SIGTERM else "interrupt")
+            run.stop(STOP_SIGNALS.get(signum, "interrupt"))
         panel.close()
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, on_signal) for s in stop_signals()}
     wake = QtCore.QTimer(panel)  # lets Python see Ctrl-C while Qt's loop runs
     wake.timeout.connect(lambda: None)
     wake.start(250)
@@ -176,7 +177,7 @@ def run_panel(
     c = panel.controller
     code = c.exit_code
     if interrupted and code == 0:  # an idle panel, or a run that had ended before
-        code = 143 if interrupted[0] == signal.SIGTERM else 130
+        code = EXIT_CODES[STOP_SIGNALS.get(interrupted[0], "interrupt")]
     if refused and code == 0 and not c.results:  # --start made no run
         code = 2
     written = [p for p in panel.outputs if os.path.exists(p)]

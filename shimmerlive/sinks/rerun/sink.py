@@ -206,6 +206,7 @@ _ENDINGS = {
     "unit_lost": ("WARN", "a unit was lost for good"),
     "interrupt": ("INFO", "stopped by Ctrl-C"),
     "sigterm": ("INFO", "stopped by SIGTERM"),
+    "sighup": ("INFO", "stopped by a hang-up (the terminal closed)"),
     "error": ("WARN", "stopped by an error"),
 }
 

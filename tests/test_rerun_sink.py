@@ -529,6 +529,10 @@ def test_two_units_share_the_map_and_the_gait_plots(tmp_path: Path) -> None:
     assert "left" in str(lengths["contents"]) and "right" in str(lengths["contents"])
     assert "path, north up (m): left orange, right blue" in views
     assert "left: acceleration (m/s²)" in views
+    # a 3D view per unit, each following its own unit (one view followed the first only)
+    for dev in ("left", "right"):
+        view = views[f"{dev}: sensor and foot path, last 4 s (m)"]
+        assert view["class"] == "3D" and view["origin"] == f"/world/{dev}"
     # the right foot's path is drawn narrower, over the left's (it was hidden under it)
     radii = {
         d: [r for r in column(tmp_path / "two.rrd", f"/map/{d}/trajectory", "LineStrips2D:radii")

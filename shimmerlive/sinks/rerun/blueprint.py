@@ -143,12 +143,30 @@ def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange 
     bounds = None
     if map_range is not None:
         bounds = rrb.VisualBounds2D(x_range=map_range[0], y_range=map_range[1])
-    # seen from a frame that moves with the first unit, not rotated: the sensor stays in the
-    # middle, the world (grid, trail) passes by
-    first = devices[0].device if devices else "none"
     units = [d.device for d in devices]
     # close enough that the 10 cm box reads as a box (at 1 m it was some 20 pixels)
     eye = rrb.EyeControls3D(position=(-0.3, -0.45, 0.25), look_target=(0.0, 0.0, 0.0))
+    trail = [
+        rrb.VisibleTimeRange(
+            P.SENSOR_TIME,
+            start=rrb.TimeRangeBoundary.cursor_relative(seconds=-TRAIL_S),
+            end=rrb.TimeRangeBoundary.cursor_relative(),
+        )
+    ]
+    # each seen from a frame that moves with its unit, not rotated: the sensor stays in the
+    # middle, the world (grid, trails, the other units) passes by; with several units one view
+    # each, side by side (one view followed the first unit, and the second walked out of it)
+    views = [
+        rrb.Spatial3DView(
+            origin=P.world_pose(unit),
+            contents=f"{P.WORLD}/**",
+            name=(f"{unit}: " if len(units) > 1 else "")
+            + f"sensor and foot path, last {TRAIL_S:g} s (m)",
+            eye_controls=eye,
+            time_ranges=trail,
+        )
+        for unit in (units or ["none"])
+    ]
     spatial = rrb.Vertical(
         rrb.Spatial2DView(
             origin="/map",
@@ -156,19 +174,7 @@ def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange 
             visual_bounds=bounds,
             time_ranges=_until_cursor(),
         ),
-        rrb.Spatial3DView(
-            origin=P.world_pose(first),
-            contents=f"{P.WORLD}/**",
-            name=f"sensor and foot path, last {TRAIL_S:g} s (m)",
-            eye_controls=eye,
-            time_ranges=[
-                rrb.VisibleTimeRange(
-                    P.SENSOR_TIME,
-                    start=rrb.TimeRangeBoundary.cursor_relative(seconds=-TRAIL_S),
-                    end=rrb.TimeRangeBoundary.cursor_relative(),
-                )
-            ],
-        ),
+        views[0] if len(views) == 1 else rrb.Horizontal(*views),
         row_shares=[3, 2],
     )
     log = rrb.TextLogView(

@@ -237,6 +237,13 @@ def _main(argv: Sequence[str] | None) -> int:
     except KeyboardInterrupt:
         print("shimmerlive: interrupted; files closed", file=sys.stderr)  # noqa: T201
         return 130
+    except BaseException as exc:
+        from shimmerlive.commands._run import Interrupted
+
+        if not isinstance(exc, Interrupted):
+            raise
+        print(f"shimmerlive: {exc.how}", file=sys.stderr)  # noqa: T201
+        return exc.exit_code
     except BrokenPipeError:
         return 0
     except Exception as exc:  # a bug: say so in one line; -v shows the traceback

@@ -194,6 +194,14 @@ def test_settings_are_validated_and_reported():
         ThesisEngine(INFO, {"velocity_definition": "fast"})
     with pytest.raises(ConfigError, match="sample rate"):
         ThesisEngine(DeviceInfo(device="x"))
+    # the setting gives a rate the input does not have; against the input's own it is refused
+    # (it read a 51.2 Hz file at 100 Hz: 187.7 steps/min, without a word)
+    assert ThesisEngine(DeviceInfo(device="x"), {"sample_rate_hz": 100}).fs == 100.0
+    assert ThesisEngine(INFO, {"sample_rate_hz": INFO.sample_rate_hz}).fs == INFO.sample_rate_hz
+    with pytest.raises(ConfigError, match=r"'sample_rate_hz' \(100 Hz\) disagrees with the inp"):
+        ThesisEngine(INFO, {"sample_rate_hz": 100})
+    with pytest.raises(ConfigError, match=r"must be within 1\.\.5120"):
+        ThesisEngine(INFO, {"variance_half_window_samples": 10**8})
 
 
 def test_missing_gyro_is_a_clear_input_error():

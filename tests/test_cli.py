@@ -195,6 +195,13 @@ def test_unknown_setting_is_exit_3(capsys, tmp_path, demo_recording):
     [
         ('preset = "nosuch"\n', "unknown preset 'nosuch'"),
         ('[settings]\nzupt_sigma_mps = "x"\n', "'zupt_sigma_mps' must be a number"),
+        # windows of absurd lengths ran out of memory (572 GiB) or for minutes
+        ("[settings]\nshoe_window_s = 1e9\n", "settings too long: shoe_window_s (at most 60 s)"),
+        ("[settings]\nshoe_adapt_window_s = 1e7\n", "shoe_adapt_window_s (at most 60 s)"),
+        (
+            'preset = "thesis"\n[settings]\nvariance_half_window_samples = 100000000\n',
+            "'variance_half_window_samples' must be within 1..5120 (samples)",
+        ),
     ],
 )
 def test_a_bad_value_in_a_settings_file_names_the_file(

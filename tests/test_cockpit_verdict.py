@@ -108,6 +108,7 @@ CONTEXT = [
     ),
     ({"marks": 2}, {"marks": 0}, "implausible jumps in the samples marked 2 times"),
     ({"clipped_samples": 40}, {"clipped_samples": 0}, "accelerometer clipped on 40 samples"),
+    ({"gyro_clipped": 150}, {"gyro_clipped": 0}, "gyroscope clipped on 150 samples (the orient"),
     (
         {"baseline_still": False, "baseline_reason": "gyro varies by 4.0 deg/s"},
         {"baseline_still": True},
@@ -235,6 +236,13 @@ def test_assess_walk_is_the_runs_walk_assessor():
     facts = replace(facts, clipped={"accel_ln": 300})  # the wide-range one never clipped
     s = assess_walk(_walk(), _strides(), facts, channels=("accel_ln", "accel_wr", "gyro"))
     assert not any("clipped" in r for r in s.reasons)
+    # a gyroscope that clipped (±250 deg/s: every swing) is said, whichever accelerometer
+    facts = replace(facts, clipped={"accel_ln": 300, "gyro": 150})
+    s = assess_walk(_walk(), _strides(), facts, channels=("accel_ln", "accel_wr", "gyro"))
+    assert [r for r in s.reasons if "clipped" in r] == [
+        "gyroscope clipped on 150 samples (the orientation, stride length and path are off; "
+        "set its range to ±2000 deg/s, as `live` does by default)"
+    ]
 
 
 def test_stride_length_is_over_the_steady_strides_and_impossible_figures_are_invalid():

@@ -159,3 +159,51 @@ def test_a_run_whose_terminal_went_away_writes_its_files(tmp_path):
     assert report["stopped_by"] == "end"
     assert _check_mcap(tmp_path / "s.mcap") == report["devices"][0]["samples"] > 900
     _check_rrd(tmp_path / "s.rrd")
+
+
+@pytest.fixture(scope="module")
+def thesis_recording(tmp_path_factory) -> Path:
+    from shimmerlive.cli import main
+
+    path = tmp_path_factory.mktemp("thesis") / "thesis.mcap"
+    assert main(["simulate", "--scenario", "thesis", "-o", str(path)]) == 0
+    return path
+
+
+@pytest.mark.parametrize(
+    ("command", "signum", "code", "how"),
+    [
+        ("simulate", signal.SIGTERM, 143, "terminated"),
+        ("simulate", signal.SIGINT, 130, "interrupted"),
+        ("export", signal.SIGTERM, 143, "terminated"),
+        ("export", signal.SIGHUP, 129, "stopped: the terminal hung up"),
+    ],
+)
+def test_a_signal_while_a_file_is_made_leaves_nothing_and_says_so(
+    tmp_path, thesis_recording, command, signum, code, how
+):
+    """`simulate` and `export` write one file, complete or not at all: a SIGTERM killed them
+    and left NAME.part without a word; Ctrl-C said "files closed" of a file it had deleted."""
+    out = tmp_path / ("s.mcap" if command == "simulate" else "e.csv")
+    args = (
+        ["simulate", "--scenario", "thesis", "-o", str(out)]
+        if command == "simulate"
+        else ["export", str(thesis_recording), "-o", str(out)]
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shimmerlive", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    part = Path(f"{out}.part")
+    deadline = time.monotonic() + 60
+    while not part.exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.01)
+    time.sleep(0.2)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    assert err.strip().endswith(f"shimmerlive: {how}; nothing was written to {out}"), err
+    assert "Traceback" not in err and not list(tmp_path.iterdir())

@@ -164,3 +164,27 @@ def test_a_label_is_typed_without_stopping_the_protocol() -> None:
         d.keys.put(ch)
     handle_keys(d, out)
     assert d.labels == ["x1n3"] and d.steps == 2 and "(cancelled)" in out.getvalue()
+
+
+def test_a_protocol_file_is_named_by_its_own_name_as_in_the_panel(tmp_path, capsys):
+    import argparse
+
+    from shimmerlive.commands.live import session_record
+
+    f = tmp_path / "p.toml"
+    f.write_text('name = "short"\n[[step]]\nkind = "baseline"\nseconds = 8\n')
+    args = argparse.Namespace(
+        subject="S01", session=None, operator=None, notes=None, protocol=str(f)
+    )
+    record = session_record(args, {"right": "ankle"})
+    assert record.protocol == "short"  # it was the file's stem, "p"; the panel's was "short"
+    # a file without a name is named by its stem, a built-in one by its name
+    f.write_text('[[step]]\nkind = "baseline"\nseconds = 8\n')
+    assert session_record(args, {}).protocol == "p"
+    args.protocol = "thesis"
+    assert session_record(args, {}).protocol == "thesis"
+    # a bad protocol file is its own error (exit 3), not the subject's
+    f.write_text("[[step")
+    args.protocol = str(f)
+    assert main(["live", "--simulate", "demo", "--headless", "--protocol", str(f)]) == 3
+    assert "not valid TOML" in capsys.readouterr().err

@@ -87,6 +87,11 @@ IMPLAUSIBLE_RATES = 10
 
 
 #: settings that may be 0 (the rest must be > 0)
+#: the longest window or duration (a setting in seconds) the default preset takes, and the
+#: exceptions: a standing that splits walks may be asked to last minutes
+MAX_WINDOW_S = 60.0
+_MAX_SECONDS = {"baseline_min_s": 600.0}
+
 _MAY_BE_ZERO = (
     "zupt_lever_arm_m",
     "steady_state_trim_strides",
@@ -215,6 +220,16 @@ class DefaultSettings:
         ]
         if positive:
             raise ConfigError(f"settings must be > 0: {', '.join(positive)}")
+        # windows and durations are buffers and searches of that length: an absurd one ran
+        # out of memory (shoe_window_s = 1e9) or for minutes (shoe_adapt_window_s = 1e7)
+        too_long = [
+            f"{f.name} (at most {_MAX_SECONDS.get(f.name, MAX_WINDOW_S):g} s)"
+            for f in dataclasses.fields(self)
+            if f.name.endswith("_s")
+            and getattr(self, f.name) > _MAX_SECONDS.get(f.name, MAX_WINDOW_S)
+        ]
+        if too_long:
+            raise ConfigError(f"settings too long: {', '.join(too_long)}")
         if not 0.0 < self.shoe_adapt_fraction < 1.0:
             raise ConfigError("shoe_adapt_fraction must be between 0 and 1 (exclusive)")
         if self.shoe_exit_ratio < 0:

@@ -257,6 +257,13 @@ class ThesisEngine:
         self.info = info
         self._s = s = parse_thesis_settings(settings)
         fs = s.sample_rate_hz or info.sample_rate_hz
+        own = info.sample_rate_hz
+        if s.sample_rate_hz and own and own > 0 and abs(s.sample_rate_hz - own) > 0.01 * own:
+            raise ConfigError(
+                f"{info.device}: the thesis setting 'sample_rate_hz' ({s.sample_rate_hz:g} Hz) "
+                f"disagrees with the input's own rate ({own:g} Hz); remove the setting (the "
+                "input's rate is used), or --resample the input to the rate wanted"
+            )
         if not fs or fs <= 0:
             raise ConfigError(
                 f"{info.device}: no sample rate known; set the thesis setting "

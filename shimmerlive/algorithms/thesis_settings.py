@@ -128,6 +128,11 @@ class ThesisSettings:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
+#: the longest window in samples a thesis setting may ask for (100 s at the design rate; a
+#: window of 10⁸ samples found no walk in any input, without a word)
+MAX_WINDOW_SAMPLES = 5120
+
+
 def parse_thesis_settings(overrides: Mapping[str, Any] | None) -> ThesisSettings:
     """Defaults overridden by ``overrides`` (names as in :class:`ThesisSettings`), validated.
 
@@ -136,8 +141,10 @@ def parse_thesis_settings(overrides: Mapping[str, Any] | None) -> ThesisSettings
     s = parse_settings(ThesisSettings, overrides, "thesis setting", _CHOICES)
     positive_int = ("variance_half_window_samples", "min_peak_distance_samples")
     for name in positive_int:
-        if getattr(s, name) < 1:
-            raise ConfigError(f"thesis setting {name!r} must be at least 1")
+        if not 1 <= getattr(s, name) <= MAX_WINDOW_SAMPLES:
+            raise ConfigError(
+                f"thesis setting {name!r} must be within 1..{MAX_WINDOW_SAMPLES} (samples)"
+            )
     if s.pose_interval_samples < 1:
         raise ConfigError("thesis setting 'pose_interval_samples' must be at least 1")
     if not 1 <= s.midstance_search_samples <= 512:

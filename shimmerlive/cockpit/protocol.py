@@ -168,6 +168,12 @@ class Protocol:
         return tuple(s for s in self.steps if s.kind == "walk")
 
 
+#: the largest value of each number of a step: a metronome's cadence (a walk asked at 10⁹
+#: steps/min stalled the run with its beats), a standing of an hour, a walk of 100 km
+_MOST = {"target_ppm": 250.0, "seconds": 3600.0, "expected_distance_m": 100_000.0}
+_LEAST = {"target_ppm": 20.0}
+
+
 def _positive(value: Any, what: str, where: str) -> float | None:
     if value is None:
         return None
@@ -176,6 +182,13 @@ def _positive(value: Any, what: str, where: str) -> float | None:
     v = float(value)
     if not (math.isfinite(v) and v > 0):
         raise ConfigError(f"{where}: {what} must be positive (got {value})")
+    least, most = _LEAST.get(what, 0.0), _MOST.get(what, math.inf)
+    if not least <= v <= most:
+        unit = {"target_ppm": " steps/min", "seconds": " s", "expected_distance_m": " m"}
+        raise ConfigError(
+            f"{where}: {what} must be {f'{least:g} to ' if least else 'at most '}"
+            f"{most:g}{unit.get(what, '')} (got {value:g})"
+        )
     return v
 
 

@@ -18,6 +18,7 @@ the run ended before the walk did                         ``attention``
 the run began during the walk                             ``attention``
 samples lost or a link gap during the walk                ``attention``
 the accelerometer the analysis uses clipped               ``attention``
+the gyroscope clipped                                     ``attention``
 the baseline before the walk was not still                ``attention``
 distance more than 10 % off the expected one              ``attention``
 the ``thesis`` preset (its lengths are off by metres)     ``attention``
@@ -142,6 +143,7 @@ def assess_walk(
         lost_packets=int(getattr(facts, "lost_packets", 0) or 0),
         marks=int(getattr(facts, "marks", 0) or 0),
         clipped_samples=analysis_clipped(facts.clipped, channels),
+        gyro_clipped=int(facts.clipped.get("gyro", 0)),
         baseline_still=facts.baseline_still,
         baseline_reason=facts.baseline_reason,
         preset=facts.preset,
@@ -180,6 +182,7 @@ def summarise_walk(
     lost_packets: int = 0,
     marks: int = 0,
     clipped_samples: int = 0,
+    gyro_clipped: int = 0,
     baseline_still: bool | None = None,
     baseline_reason: str = "",
     preset: str = "default",
@@ -214,6 +217,10 @@ def summarise_walk(
     clipped_samples
         Samples of the walk on which the accelerometer the analysis uses clipped (see
         :func:`analysis_clipped`).
+    gyro_clipped
+        Samples of the walk on which the gyroscope clipped: the orientation, and with it the
+        strides and the path, are off (a ±250 deg/s range clipped every swing: strides 26 %
+        long, "valid").
     baseline_still
         Whether the standing baseline before the walk passed the still check (``None``: not
         checked); ``baseline_reason`` says why not.
@@ -358,6 +365,14 @@ def summarise_walk(
                 "attention",
                 f"accelerometer clipped on {clipped_samples} samples (velocity and stride "
                 "length may be short; choose a wider range)",
+            )
+        )
+    if gyro_clipped > 0:
+        reasons.append(
+            (
+                "attention",
+                f"gyroscope clipped on {gyro_clipped} samples (the orientation, stride length "
+                "and path are off; set its range to ±2000 deg/s, as `live` does by default)",
             )
         )
     if baseline_still is False:

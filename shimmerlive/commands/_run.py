@@ -16,7 +16,7 @@ from typing import TextIO
 
 from shimmerlive.errors import UsageError
 from shimmerlive.pipeline.run import OUTPUT_KINDS, Run, Status, check_output_kinds
-from shimmerlive.sinks.base import STOP_SIGNALS, RunEnd, stop_signals
+from shimmerlive.sinks.base import EXIT_CODES, STOP_SIGNALS, RunEnd, stop_signals
 
 
 def make_out_folder(path: str, what: str) -> Path:
@@ -62,6 +62,42 @@ def stop_on_signals(run: Run, stream: TextIO) -> Iterator[None]:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+class Interrupted(BaseException):
+    """Ctrl-C, SIGTERM or SIGHUP while a command works outside a run (reading an input,
+    simulating, exporting): a BaseException, as KeyboardInterrupt is, so that no reader's
+    ``except Exception`` takes it for a bad record (a SIGTERM inside the MCAP reader was a
+    "corrupt record", skipped, and the run went on). ``how`` says it in words, ``exit_code``
+    is the command's (130, 143, 129)."""
+
+    def __init__(self, how: str, exit_code: int) -> None:
+        super().__init__(how)
+        self.how = how
+        self.exit_code = exit_code
+
+
+@contextlib.contextmanager
+def signals_interrupt() -> Iterator[None]:
+    """While the block runs, Ctrl-C, SIGTERM and SIGHUP raise :class:`Interrupted` in it (a
+    SIGTERM killed the command and left its ``.part`` file; Ctrl-C said "files closed")."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        reason = STOP_SIGNALS.get(signum, "sigterm")
+        raise Interrupted(STOPPED_BY_SIGNAL[reason], EXIT_CODES[reason])
+
+    stops = [s for s in stop_signals() if s != signal.SIGINT]  # Ctrl-C: KeyboardInterrupt
+    previous = {s: signal.signal(s, on_signal) for s in stops}
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise Interrupted(STOPPED_BY_SIGNAL["interrupt"], EXIT_CODES["interrupt"]) from None
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def execute(

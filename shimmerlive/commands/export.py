@@ -15,7 +15,7 @@ import argparse
 import os
 import sys
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from shimmerlive.commands._input_options import add_input_options, input_options_from_args
 from shimmerlive.errors import InputError, OutputError, UsageError
@@ -64,6 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from shimmerlive.commands._progress import Progress
+    from shimmerlive.commands._run import Interrupted, signals_interrupt
     from shimmerlive.files import PendingFile
     from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sources.detect import open_source
@@ -90,17 +91,17 @@ def run(args: argparse.Namespace) -> int:
     progress = Progress(f"export {os.path.basename(out)}", None)
     pending = PendingFile(out, binary=ext == ".mcap")
     try:
-        if ext == ".csv":
-            from shimmerlive.sources.csv_export import write_calibrated_csv
-
-            counts = write_calibrated_csv(source, pending.file, on_samples=progress.update)
-        else:
-            counts = export_mcap(source, pending, on_samples=progress.update)
+        with signals_interrupt():
+            counts = _export(source, pending, ext, progress)
         if not any(counts.values()):
             raise InputError(
                 f"{args.file}: holds no samples to export (empty, or cut before the first "
                 "data); nothing was written"
             )
+    except Interrupted as exc:
+        pending.discard()
+        print(f"shimmerlive: {exc.how}; nothing was written to {out}", file=sys.stderr)  # noqa: T201
+        return exc.exit_code
     except BaseException:
         pending.discard()
         raise
@@ -121,6 +122,14 @@ def run(args: argparse.Namespace) -> int:
         summary = ", ".join(f"{dev}: {n} samples" for dev, n in counts.items()) or "no samples"
         print(f"{out}: {source.format} → {ext[1:]}; {summary}")  # noqa: T201
     return 0
+
+
+def _export(source: Any, pending: Any, ext: str, progress: Any) -> dict[str, int]:
+    if ext == ".csv":
+        from shimmerlive.sources.csv_export import write_calibrated_csv
+
+        return dict(write_calibrated_csv(source, pending.file, on_samples=progress.update))
+    return dict(export_mcap(source, pending, on_samples=progress.update))
 
 
 def _run_bids(args: argparse.Namespace) -> int:

@@ -113,13 +113,14 @@ def session_record(args: argparse.Namespace, placement: dict[str, str]) -> Any:
     from shimmerlive.cockpit.session_record import SessionRecord
     from shimmerlive.errors import ConfigError
 
+    protocol = _protocol_name(args.protocol)  # a bad protocol file: its own error, exit 3
     try:
         return SessionRecord.started_now(
             subject=args.subject or "",
             name=args.session or "",
             operator=args.operator or "",
             notes=args.notes or "",
-            protocol=_protocol_name(args.protocol),
+            protocol=protocol,
             placement=placement,
         )
     except (ValueError, ConfigError) as exc:
@@ -142,11 +143,12 @@ def _worn(args: argparse.Namespace, placement: dict[str, str]) -> list[str]:
 
 
 def _protocol_name(spec: str | None) -> str:
+    """The protocol's name: a file's own ``name =`` (as the panel takes it), else its stem."""
     if not spec:
         return ""
-    from pathlib import Path
+    from shimmerlive.cockpit.protocol import Protocol
 
-    return spec if spec in ("thesis", "free") else Path(spec).stem
+    return Protocol.load(spec).name
 
 
 def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:

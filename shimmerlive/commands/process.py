@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import logging
 import os
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -66,7 +64,12 @@ def _together_name(files: list[str]) -> str:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from shimmerlive.commands._run import STOPPED_BY_SIGNAL, check_output_names
+    from shimmerlive.commands._run import (
+        STOPPED_BY_SIGNAL,
+        Interrupted,
+        check_output_names,
+        signals_interrupt,
+    )
     from shimmerlive.compose import build_file_run
     from shimmerlive.config import ProcessingConfig, load_processing_config
     from shimmerlive.pipeline.run import check_outputs
@@ -126,10 +129,10 @@ def run(args: argparse.Namespace) -> int:
     sides: list[tuple[str, ...]] = []
     for i, path in enumerate(args.files):
         try:
-            with _signals_interrupt():
+            with signals_interrupt():
                 source = open_source(path, options)
-        except _Interrupted as exc:
-            _say_what_was_left(path, done, args.files[i + 1 :], exc.signal_name)
+        except Interrupted as exc:
+            _say_what_was_left(path, done, args.files[i + 1 :], exc.how)
             return exc.exit_code
         _warn(analysis_warnings(source))
         if not args.quiet and several:
@@ -155,6 +158,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_together(args: argparse.Namespace, preset: str, cfg: Any, options: Any) -> int:
     """``process --together``: every input opened, then one run of them all."""
 
+    from shimmerlive.commands._run import Interrupted, signals_interrupt
     from shimmerlive.compose import build_session_run
     from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sources.detect import open_source
@@ -175,10 +179,10 @@ def _run_together(args: argparse.Namespace, preset: str, cfg: Any, options: Any)
     sources = []
     for i, path in enumerate(args.files):
         try:
-            with _signals_interrupt():
+            with signals_interrupt():
                 sources.append(open_source(path, options))
-        except _Interrupted as exc:
-            _say_what_was_left(path, [], args.files[i + 1 :], exc.signal_name)
+        except Interrupted as exc:
+            _say_what_was_left(path, [], args.files[i + 1 :], exc.how)
             return exc.exit_code
     owner: dict[str, str] = {}
     for source in sources:
@@ -275,47 +279,6 @@ def _apart(results: Any) -> list[str]:
         "starts at its first sample, so the inputs must have started together (else their "
         "walks are paired by order and their two-unit figures mean nothing)"
     ]
-
-
-class _Interrupted(BaseException):
-    """Ctrl-C or SIGTERM while an input was read, before its run started: a BaseException, as
-    KeyboardInterrupt is, so that no reader's ``except Exception`` takes it for a bad record
-    (a SIGTERM inside the MCAP reader was a "corrupt record", skipped, and the run went on)."""
-
-    def __init__(self, signal_name: str, exit_code: int) -> None:
-        super().__init__(signal_name)
-        self.signal_name = signal_name
-        self.exit_code = exit_code
-
-
-@contextlib.contextmanager
-def _signals_interrupt() -> Iterator[None]:
-    """While an input is read (a large CSV takes seconds), Ctrl-C, SIGTERM and SIGHUP end the
-    command with a line saying what was and was not analysed (it said only "interrupted; files
-    closed", and a SIGTERM ended it without a word)."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def on_term(signum: int, frame: object) -> None:
-        if signum == signal.SIGTERM:
-            raise _Interrupted("terminated", 143)
-        raise _Interrupted("stopped: the terminal hung up", 129)
-
-    from shimmerlive.sinks.base import stop_signals
-
-    stops = [s for s in stop_signals() if s != signal.SIGINT]  # Ctrl-C: KeyboardInterrupt
-    previous = {s: signal.signal(s, on_term) for s in stops}
-    try:
-        yield
-    except KeyboardInterrupt:
-        raise _Interrupted("interrupted", 130) from None
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
 
 
 def _say_what_was_left(path: str, done: list[str], rest: list[str], how: str) -> None:

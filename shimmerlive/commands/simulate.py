@@ -34,7 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import os
+    import sys
 
+    from shimmerlive.commands._run import Interrupted, signals_interrupt
     from shimmerlive.commands._simulated import write_simulated_recording
     from shimmerlive.compose import check_rate
     from shimmerlive.errors import UsageError
@@ -45,15 +47,21 @@ def run(args: argparse.Namespace) -> int:
             f"-o {args.output}: the recording is an MCAP file and its name must end in .mcap "
             "(for a CSV of the samples: `shimmerlive export OUT.mcap -o OUT.csv`)"
         )
-    session = write_simulated_recording(
-        args.scenario,
-        args.output,
-        seed=args.seed,
-        rate_hz=args.rate,
-        truth_path=args.truth,
-        overwrite=args.overwrite,
-        side=args.side,
-    )
+    try:
+        with signals_interrupt():
+            session = write_simulated_recording(
+                args.scenario,
+                args.output,
+                seed=args.seed,
+                rate_hz=args.rate,
+                truth_path=args.truth,
+                overwrite=args.overwrite,
+                side=args.side,
+            )
+    except Interrupted as exc:  # its files were discarded (as on any failure)
+        written = " or ".join(p for p in (args.output, args.truth) if p)
+        print(f"shimmerlive: {exc.how}; nothing was written to {written}", file=sys.stderr)  # noqa: T201
+        return exc.exit_code
     res = session.result
     print(  # noqa: T201
         f"wrote {args.output}: {len(res.t_s)} samples at {res.sample_rate_hz:g} Hz "

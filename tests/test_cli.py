@@ -522,3 +522,26 @@ def test_process_together_analyses_two_units_files_as_one_session(tmp_path, caps
     # a file given twice, or one input only, is refused
     assert main(["process", left, left, "--together", *common]) == 2
     assert main(["process", left, "--together", *common]) == 2
+
+
+def test_one_bad_input_of_several_is_said_and_the_others_are_analysed(
+    capsys, tmp_path, demo_recording
+):
+    rec, _ = demo_recording
+    bad = tmp_path / "header_only.csv"
+    bad.write_text("time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n")
+    later = tmp_path / "later.mcap"
+    later.write_bytes(rec.read_bytes())
+    code, _, err = _run(
+        capsys, "process", str(rec), str(bad), str(later), "--report",
+        str(tmp_path / "r-{name}.json"), "--quiet",
+    )  # fmt: skip
+    assert code == 3 and "Traceback" not in err
+    # the input after the bad one is analysed too (it was skipped without a word)
+    assert (tmp_path / "r-demo.json").exists() and (tmp_path / "r-later.json").exists()
+    assert not (tmp_path / "r-header_only.json").exists()
+    assert "header_only.csv: line 1: no numeric data rows" in err
+    assert err.strip().endswith(f"1 of 3 inputs not analysed (the errors above): {bad}")
+    # one input alone: its error, as before
+    code, _, err = _run(capsys, "process", str(bad))
+    assert code == 3 and err.startswith("shimmerlive: error: ") and "not analysed" not in err

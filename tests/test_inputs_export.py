@@ -169,7 +169,11 @@ def test_input_options_from_the_command_line():
     )
     opts = input_options_from_args(args)
     assert opts == InputOptions(
-        csv_acc=("ax", "ay", "az"), rate_hz=204.8, gyro_unit="rad/s", device="L"
+        csv_acc=("ax", "ay", "az"),
+        rate_hz=204.8,
+        gyro_unit="rad/s",
+        device="L",
+        units_given=frozenset({"gyro"}),  # named: it wins over a file's own unit
     )
     both = parser.parse_args(["--rate", "100", "--csv-time", "t"])
     with pytest.raises(UsageError, match="exclude each other"):

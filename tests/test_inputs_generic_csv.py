@@ -89,6 +89,24 @@ def test_units_in_column_names_and_milliseconds(tmp_path):
     np.testing.assert_allclose(d["gyro"][0], [0, 0, 180 / math.pi])
 
 
+def test_units_the_command_line_names_win_over_the_file_s_own_with_a_warning(tmp_path):
+    text = (
+        "time,ax,ay,az,gx,gy,gz\ns,g,g,g,rad/s,rad/s,rad/s\n0,0,0,9.8,0,0,57\n0.01,0,0,9.8,0,0,57\n"
+    )
+    path = _write(tmp_path, text)
+    d = _all(open_source(path))["walk"]  # the units row decides
+    np.testing.assert_allclose(d["gyro"][0], [0, 0, 57 * 180 / math.pi])
+    # a units row that is wrong: the options say so (they were overruled, and the error
+    # advised the option again)
+    src = open_source(path, InputOptions(acc_unit="m/s2", gyro_unit="deg/s",
+                                         units_given=frozenset({"acc", "gyro"})))  # fmt: skip
+    d = _all(src)["walk"]
+    np.testing.assert_allclose(d["accel_ln"][0], [0, 0, 9.8])
+    np.testing.assert_allclose(d["gyro"][0], [0, 0, 57])
+    assert f"{path}: gyro columns say rad/s; read as deg/s, as --gyro-unit says" in src.warnings
+    assert f"{path}: acc columns say g; read as m/s2, as --acc-unit says" in src.warnings
+
+
 def test_a_time_column_in_milliseconds_read_as_seconds_is_named(tmp_path):
     rows = [f"{i * 1000 / 204.8:.9f},0,0,1,0,0,1" for i in range(300)]
     path = _write(tmp_path, "time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n" + "\n".join(rows))

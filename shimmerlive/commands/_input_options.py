@@ -71,14 +71,14 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--acc-unit",
         choices=("m/s2", "g", "mg"),
-        default="m/s2",
-        help="generic CSV: accelerometer unit (default m/s2)",
+        default=None,  # None: not given (a file's own unit is used), read as m/s2
+        help="generic CSV: accelerometer unit (default m/s2; given, it wins over the file's own)",
     )
     g.add_argument(
         "--gyro-unit",
         choices=("deg/s", "rad/s"),
-        default="deg/s",
-        help="generic CSV: gyroscope unit (default deg/s)",
+        default=None,
+        help="generic CSV: gyroscope unit (default deg/s; given, it wins over the file's own)",
     )
     g.add_argument(
         "--resample",
@@ -144,6 +144,9 @@ def input_options_from_args(args: argparse.Namespace) -> InputOptions:
         csv_mag=_columns("--csv-mag", getattr(args, "csv_mag", None)),
         acc_unit=getattr(args, "acc_unit", "m/s2") or "m/s2",
         gyro_unit=getattr(args, "gyro_unit", "deg/s") or "deg/s",
+        units_given=frozenset(
+            kind for kind in ("acc", "gyro") if getattr(args, f"{kind}_unit", None)
+        ),
         resample_hz=_resample_rate(getattr(args, "resample_hz", None)),
         device=getattr(args, "device", None),
         placement=getattr(args, "placement", None),

@@ -14,7 +14,7 @@ from shimmerlive.commands._input_options import (
     analysis_warnings,
     input_options_from_args,
 )
-from shimmerlive.errors import InputError, UsageError
+from shimmerlive.errors import ConfigError, InputError, UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -126,25 +126,41 @@ def run(args: argparse.Namespace) -> int:
     _check_inputs_exist(args.files)
     code = 0
     done: list[str] = []
+    failed: list[str] = []
     sides: list[tuple[str, ...]] = []
     for i, path in enumerate(args.files):
+        if not args.quiet and several:
+            print(f"== {path}")  # noqa: T201
         try:
             with signals_interrupt():
                 source = open_source(path, options)
+            _warn(analysis_warnings(source))
+            outputs_of = {flag: _out_path(getattr(args, flag), path) for flag in _OUTPUT_FLAGS}
+            options_of = _run_options(args, preset, cfg, outputs_of)
+            run = build_file_run(source, options_of, inputs=args.files)
         except Interrupted as exc:
             _say_what_was_left(path, done, args.files[i + 1 :], exc.how)
             return exc.exit_code
-        _warn(analysis_warnings(source))
-        if not args.quiet and several:
-            print(f"== {path}")  # noqa: T201
-        outputs_of = {flag: _out_path(getattr(args, flag), path) for flag in _OUTPUT_FLAGS}
-        run = build_file_run(source, _run_options(args, preset, cfg, outputs_of), inputs=args.files)
+        except (InputError, ConfigError) as exc:
+            if not several:
+                raise
+            # one bad file of many: said, and the others analysed (they were skipped unsaid)
+            print(f"shimmerlive: error: {exc}", file=sys.stderr)  # noqa: T201
+            failed.append(path)
+            code = code or exc.exit_code
+            continue
         end = _execute(run, f"processing {Path(path).name}", [source])
         code = code or end.exit_code
         done.append(path)
         sides.append(tuple(d.side for d in source.devices))
         if end.stopped_by in STOPPED_BY_SIGNAL:
             break
+    if failed:
+        print(  # noqa: T201
+            f"shimmerlive: {len(failed)} of {len(args.files)} inputs not analysed (the errors "
+            f"above): {', '.join(failed)}",
+            file=sys.stderr,
+        )
     if len(args.files) == 2 and sorted(sides) == [("left",), ("right",)]:
         print(  # noqa: T201
             f"shimmerlive: note: {args.files[0]} and {args.files[1]} look like the left and "

@@ -46,6 +46,8 @@ class InputOptions:
     csv_mag: tuple[str, str, str] | None = None
     acc_unit: str = "m/s2"  # "m/s2" | "g"
     gyro_unit: str = "deg/s"  # "deg/s" | "rad/s"
+    #: the units the command line named ("acc", "gyro"): they win over a file's own
+    units_given: frozenset[str] = frozenset()
     resample_hz: float | None = None
     device: str | None = None  # label to give the device when the file has none
     placement: str | None = None  # "ankle" | "foot": where the sensor sat (files do not say)

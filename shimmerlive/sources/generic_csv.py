@@ -35,7 +35,7 @@ import logging
 import math
 import os
 import re
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -1028,7 +1028,9 @@ def _device_from_columns(
         name = {"acc": "accel_ln"}.get(kind, kind)
         hints = {normalise_unit(c.unit or classify(c.name)[2]) for c in ccols} - {""}
         if kind in ("acc", "accel_ln", "accel_wr"):
-            unit = _unit_from(hints, _ACC_UNITS, options.acc_unit, "acc", path, warnings)
+            unit = _unit_from(
+                hints, _ACC_UNITS, options.acc_unit, "acc", path, warnings, options.units_given
+            )
             if unit == "g":
                 arr = arr * G_MPS2
             elif unit == "mg":
@@ -1042,7 +1044,9 @@ def _device_from_columns(
                         "pass --acc-unit g if so"
                     )
         elif kind == "gyro":
-            unit = _unit_from(hints, _GYRO_UNITS, options.gyro_unit, "gyro", path, warnings)
+            unit = _unit_from(
+                hints, _GYRO_UNITS, options.gyro_unit, "gyro", path, warnings, options.units_given
+            )
             if unit == "rad/s":
                 arr = arr * RAD_TO_DEG
         elif kind == "mag":
@@ -1279,13 +1283,25 @@ def _unit_from(
     what: str,
     path: str,
     warnings: list[str],
+    given: Collection[str] = (),
 ) -> str:
+    """The unit of ``what``'s columns: the file's own (a units row, a name), else ``option``;
+    an ``option`` the command line named (``what`` in ``given``) wins over the file's, with a
+    warning (it repeated "use --gyro-unit deg/s" to a user who had, under a units row saying
+    rad/s)."""
+    flag = "--acc-unit" if what == "acc" else "--gyro-unit"
     if option not in set(table.values()):
-        flag = "--acc-unit" if what == "acc" else "--gyro-unit"
         raise InputError(
             f"{flag} {option!r} is not a unit; use {' or '.join(sorted(set(table.values())))}"
         )
     known = {table[h] for h in hints if h in table}
+    if what in given:
+        if known and known != {option}:
+            warnings.append(
+                f"{path}: {what} columns say {', '.join(sorted(hints))}; read as {option}, as "
+                f"{flag} says"
+            )
+        return option
     unknown = sorted(h for h in hints if h not in table and h not in KNOWN_UNITS)
     if unknown and not known:
         flag = "--acc-unit" if what == "acc" else "--gyro-unit"

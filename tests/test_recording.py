@@ -277,6 +277,29 @@ def test_corrupt_chunk_is_skipped_and_reading_goes_on(
     assert t[-1] == want_t[-1]
 
 
+def test_a_corrupt_first_chunk_loses_its_own_messages_only(
+    session: tuple[Path, dict], tmp_path: Path
+) -> None:
+    """The first chunk defines the channels: one flipped bit in it made every later message
+    "on an unknown channel", and the recording "held no samples". The summary at the end
+    defines them again."""
+    path, written = session
+    data = bytearray(path.read_bytes())
+    b = written["boundaries"]
+    data[b[0] // 2] ^= 0xFF  # inside the first chunk
+    bad = tmp_path / "corrupt-first.mcap"
+    bad.write_bytes(bytes(data))
+    rec = read_recording(bad)
+    assert any("is corrupt" in w for w in rec.warnings), rec.warnings
+    assert any("were read with the channels of the file's summary" in w for w in rec.warnings)
+    assert not any("unknown channel" in w for w in rec.warnings), rec.warnings
+    t, _ = _concat(rec.samples["right"])
+    want_t, _ = _concat(written["blocks"]["right"])
+    assert 0 < t.shape[0] < want_t.shape[0] and t[-1] == want_t[-1]
+    np.testing.assert_array_equal(t, want_t[want_t.shape[0] - t.shape[0] :])
+    assert rec.labels and rec.raw["right"]  # written after the first chunk: all there
+
+
 def test_not_an_mcap_file(tmp_path: Path) -> None:
     text = tmp_path / "notes.mcap"
     text.write_text("time,acc_x\n0,1\n")

@@ -418,6 +418,7 @@ class _Reader:
         self.label_index: dict[tuple[str, float], int] = {}
         self.labels: list[Label] = []
         self.undecodable: dict[str, int] = {}
+        self._orphans: dict[int, list[tuple[int, bytes]]] = {}  # channel id → held messages
         self.ignored_topics: set[str] = set()
         self.header_seen = False
         self.first_log_ns: int | None = None
@@ -470,7 +471,13 @@ class _Reader:
         elif what == "other":
             self._other(route, data)
         elif what == "unknown":
-            self.undecodable["<unknown channel>"] = self.undecodable.get("<unknown channel>", 0) + 1
+            self._hold(channel_id, log_time, data)
+
+    def _hold(self, channel_id: int, log_time: int, data: bytes) -> None:
+        """A message of a channel not (yet) defined: kept for the channel's record in the
+        summary at the end of the file (the first chunk, which defines the channels, may be
+        the corrupt one: one flipped bit in it lost the whole recording)."""
+        self._orphans.setdefault(channel_id, []).append((log_time, data))
 
     def chunk(self, chunk: Chunk) -> None:
         """The records of a chunk: decompressed and CRC-checked by mcap, split here (all or
@@ -551,9 +558,7 @@ class _Reader:
             elif route[0] == "other":
                 self._other(route, data[a:b])
             elif route[0] == "unknown":
-                self.undecodable["<unknown channel>"] = (
-                    self.undecodable.get("<unknown channel>", 0) + 1
-                )
+                self._hold(channel_id, log_time, data[a:b])
         self._in_order(data, rest[first_record:], records)
 
     def _in_order(
@@ -683,6 +688,21 @@ class _Reader:
 
     def finish(self) -> Recording:
         rec = self.rec
+        orphans, self._orphans = self._orphans, {}
+        recovered = 0
+        for channel_id, held in orphans.items():
+            if channel_id not in self.channels:
+                unknown = self.undecodable.get("<unknown channel>", 0)
+                self.undecodable["<unknown channel>"] = unknown + len(held)
+                continue
+            for log_time, data in held:
+                self.message(channel_id, log_time, data)
+            recovered += len(held)
+        if recovered:
+            rec.warnings.append(
+                f"{self.path}: {recovered} message(s) whose channels were defined in a corrupt "
+                "record were read with the channels of the file's summary"
+            )
         rec.samples = _Samples(self.collectors)
         rec.labels = sorted(self.labels, key=lambda lab: lab.start_s)
         known = {info.device for info in rec.devices}

@@ -205,6 +205,7 @@ def test_ipol_foot_files_are_the_left_and_right_foot(tmp_path):
     [
         ("ax,ay,az\n1,2,3\n", InputOptions(), "no time column found .* --rate HZ"),
         ("t,ax,ay,az\n0,1,2,3\n0.2,1,2,3\n0.1,1,2,3\n", InputOptions(), r"line 4: t 0.1 goes back"),
+        ("t,ax,ay,az\n0,1,2,3\nnan,1,2,3\n", InputOptions(), r"line 3: t is empty or not a num"),
         ("t,ax,ay,az\n0,1,2,3\n0.1,1e308,2,3\n", InputOptions(), r"line 3: ax = 1e\+308 m/s²"),
         ("t,gx,gy,gz\n0,1,2,3\n0.1,1,2,1e400\n", InputOptions(), r"line 3: gz = inf deg/s"),
         ("t,ax,ay,az\n0,1,2,3\n0.1,1,oops,3\n0.2,1,2,3\n", InputOptions(), r"line 3: ay is not"),
@@ -223,6 +224,7 @@ def test_ipol_foot_files_are_the_left_and_right_foot(tmp_path):
     ids=[
         "no-time",
         "time-back",
+        "time-nan",
         "absurd-acc",
         "infinite-gyro",
         "bad-cell",

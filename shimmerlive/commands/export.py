@@ -142,6 +142,12 @@ def _run_bids(args: argparse.Namespace) -> int:
     from shimmerlive.sources.detect import open_source
 
     out = str(args.out)
+    ext = os.path.splitext(os.path.normpath(out))[1].lower()
+    if ext in (".csv", ".tsv", ".mcap", ".json", ".rrd", ".txt") and not os.path.isdir(out):
+        raise UsageError(
+            f"-o {out}: a BIDS-motion dataset is a folder, and this names a {ext[1:]} file; "
+            f"give the dataset's folder (e.g. -o {os.path.splitext(out)[0] or 'bids'})"
+        )
     sink = BidsMotionSink(
         out,
         subject=args.subject or "01",

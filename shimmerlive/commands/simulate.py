@@ -40,8 +40,12 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.commands._simulated import write_simulated_recording
     from shimmerlive.compose import check_rate
     from shimmerlive.errors import UsageError
+    from shimmerlive.pipeline.run import check_output_kinds
 
     check_rate(args.rate)
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed {args.seed}: give a non-negative integer, e.g. --seed 1")
+    check_output_kinds({"truth": args.truth})  # a truth.txt was written as JSON
     if os.path.splitext(args.output)[1].lower() != ".mcap":
         raise UsageError(
             f"-o {args.output}: the recording is an MCAP file and its name must end in .mcap "

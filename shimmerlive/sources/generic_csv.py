@@ -972,7 +972,11 @@ def _device_from_columns(
         orig = column(tcol.index, idx)
         if not np.all(np.isfinite(orig)):
             bad = int(np.argmax(~np.isfinite(orig)))
-            raise InputError(f"{path}: line {first_line + int(idx[bad])}: time is empty")
+            what = "empty or not a number" if np.isnan(orig[bad]) else f"{orig[bad]:g}"
+            raise InputError(
+                f"{path}: line {first_line + int(idx[bad])}: {tcol.name} is {what}; every row "
+                "needs its time: mend or remove that row"
+            )
         dt = np.diff(orig)
         if np.any(dt < 0):
             bad = int(np.argmax(dt < 0)) + 1

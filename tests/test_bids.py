@@ -417,7 +417,13 @@ def test_existing_folder_is_kept_unless_overwrite_and_then_replaced(tmp_path, ca
 
 @pytest.mark.parametrize(
     "where, message",
-    [("input_folder", "holds the input"), ("file", "is a file"), ("no_parent", "does not exist")],
+    [
+        ("input_folder", "holds the input"),
+        ("file", "is a file"),
+        ("no_parent", "does not exist"),
+        # a file's name for the dataset's folder: a folder named b1.csv was made
+        ("file_name", "a BIDS-motion dataset is a folder, and this names a csv file"),
+    ],
 )
 def test_refused_output_folders_are_exit_2(tmp_path, capsys, where, message):
     sd = _sd(tmp_path)
@@ -426,10 +432,12 @@ def test_refused_output_folders_are_exit_2(tmp_path, capsys, where, message):
         "input_folder": tmp_path,
         "file": tmp_path / "notes.txt",
         "no_parent": tmp_path / "x" / "y",
+        "file_name": tmp_path / "b1.csv",
     }[where]
     code, _, err = _run(capsys, "export", sd, "--format", "bids-motion", "-o", out, "--overwrite")
     assert code == 2 and message in err and "Traceback" not in err
     assert sd.read_bytes() == fx.sd_file() and (tmp_path / "notes.txt").read_text() == "mine"
+    assert not (tmp_path / "b1.csv").exists()
 
 
 @pytest.mark.parametrize(

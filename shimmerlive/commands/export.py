@@ -143,7 +143,7 @@ def _run_bids(args: argparse.Namespace) -> int:
 
     out = str(args.out)
     ext = os.path.splitext(os.path.normpath(out))[1].lower()
-    if ext in (".csv", ".tsv", ".mcap", ".json", ".rrd", ".txt") and not os.path.isdir(out):
+    if ext in (".csv", ".tsv", ".mcap", ".json", ".rrd", ".txt") and not os.path.exists(out):
         raise UsageError(
             f"-o {out}: a BIDS-motion dataset is a folder, and this names a {ext[1:]} file; "
             f"give the dataset's folder (e.g. -o {os.path.splitext(out)[0] or 'bids'})"

@@ -142,3 +142,53 @@ def test_the_sensor_height_above_the_ankle_is_learnt_from_the_walk() -> None:
 
     assert bias(fixed) < -0.04  # the fixed 8 cm: every stride short
     assert abs(bias(learnt)) < 0.5 * abs(bias(fixed))
+
+
+RECTANGLE = """
+sample_rate_hz = 204.8
+seed = 12
+[sensor]
+placement = "ankle"
+side = "right"
+mount_rpy_deg = [0, 0, -30]
+noise = "shimmer3"
+[[segment]]
+kind = "stand"
+seconds = 10
+[[segment]]
+kind = "walk"
+label = "rectangle"
+cadence_ppm = 130
+path = [["straight", 10], ["turn", 90], ["straight", 5], ["turn", 90], ["straight", 10],
+        ["turn", 90], ["straight", 5]]
+[[segment]]
+kind = "stand"
+seconds = 10
+"""
+
+
+def test_the_step_frequency_is_timed_by_the_heel_strikes() -> None:
+    """The validation grid's worst step-frequency walk (ankle, 204.8 Hz, 130 steps/min, the
+    rectangle, seed 12): the mid-stance cutting the strides lies 49 ms before the true middle
+    of the stance the timed strides start from and 80 ms before it in the one they end in (the
+    first after a corner), which made the walk 0.24 ppm fast over its 18 timed strides (0.29
+    against the contacts' truth). Timed from heel strike to heel strike (the engine's
+    contacts are within 3 ms of the truth's here) it is within 0.05 ppm of the truth: the
+    simulator's own stride times, initial contact to initial contact."""
+    sim = simulate(parse_scenario(RECTANGLE))
+    eng = _run_ankle(sim)
+    (walk,) = eng.result().walks
+    truth = sim.truth
+    assert walk.strides == len(truth.strides) == 22
+    trim = 1 + eng.settings["steady_state_trim_strides"]
+    timed = truth.strides[trim:-trim]  # the strides the preset times
+
+    def contact(t_s: float) -> float:  # the true initial contact of the stance holding t_s
+        return next(st.start_s for st in truth.stance_phases if st.start_s <= t_s <= st.end_s)
+
+    true_ppm = 120.0 * len(timed) / (contact(timed[-1].end_s) - contact(timed[0].start_s))
+    assert walk.step_frequency_ppm == pytest.approx(true_ppm, abs=0.05)
+    mids = 120.0 / np.mean([s.end_s - s.start_s for s in timed])  # the mid-stance truth
+    assert walk.step_frequency_ppm == pytest.approx(mids, abs=0.2)
+    old = _run_ankle(sim, {"step_frequency_from_contacts": False}).result().walks[0]
+    assert old.step_frequency_ppm - true_ppm > 0.2

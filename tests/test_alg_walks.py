@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import math
 
 import pytest
 
-from shimmerlive.algorithms.walks import WalkSettings, WalkSplitter, summarise_walk
-from shimmerlive.records import Label, Stride
+from shimmerlive.algorithms.walks import (
+    WalkSettings,
+    WalkSplitter,
+    contact_times,
+    summarise_walk,
+)
+from shimmerlive.records import Label, Stride, Walk
 
 
 def _stride(i: int, t0: float, dur: float, x0: float, length: float = 1.2) -> Stride:
@@ -114,3 +121,65 @@ def test_a_filter_restart_between_two_strides_of_a_walk_leaves_it_without_closur
     second = sp.finish()
     assert second is not None
     assert second.filter_restarts == 0 and second.closure_error_m == pytest.approx(3 * 1.2)
+
+
+def _timed_walk(
+    contact_timing: bool, spans: list[tuple[float, float]], contacts: list[float]
+) -> Walk | None:
+    """A walk of strides (start, end) with the given initial contacts, closed by a baseline:
+    its first and last strides touch the baselines, so the others are timed."""
+    sp = WalkSplitter("r", WalkSettings(baseline_min_s=5.0, contact_timing=contact_timing))
+    for i, ((t0, t1), ic) in enumerate(zip(spans, contacts, strict=True)):
+        s = _stride(i, t0, t1 - t0, 1.2 * i)
+        sp.add_stride(dataclasses.replace(s, initial_contact_s=ic))
+    return sp.still(spans[-1][1], spans[-1][1] + 6.0)
+
+
+def test_contact_timing_counts_from_the_outer_initial_contacts() -> None:
+    """Strides of 1.0 s from heel strike to heel strike whose mid-stances (the stride ends)
+    sit at a varying time in their stances (on the simulated ankle at 204.8 Hz: 50-80 ms
+    before the true middle of a straight stance, 120-140 ms before it in a rectangle's
+    corner): the step frequency is the contacts' 120 ppm, where the mid-stances gave
+    120 * 7 / 6.95. The timed strides are the 2nd to the 8th."""
+    mids = [0.0, 1.0, 2.05, 3.0, 3.9, 5.0, 6.0, 7.0, 7.95, 8.95]
+    spans = list(itertools.pairwise(mids))
+    contacts = [0.7 + i for i in range(9)]
+    on = _timed_walk(True, spans, contacts)
+    off = _timed_walk(False, spans, contacts)
+    assert on is not None and off is not None
+    assert off.step_frequency_ppm == pytest.approx(120.0 * 7 / 6.95)
+    assert on.step_frequency_ppm == pytest.approx(120.0)
+    assert on.stride_duration_s == pytest.approx(1.0)
+
+
+def test_contact_timing_bridges_a_missing_contact_and_a_lengthened_stance() -> None:
+    """A stance lengthened into standing (the stride into it ends at its first mid-stance,
+    5.0 s, the next starts at its last, 5.3 s) and then a turning step without a contact (its
+    swing too small): the contacts either side (4.7 and 7.0 s) span both strides and the
+    standing, as the true strides do; the mid-stance durations leave the 0.3 s out."""
+    spans = [(float(i), i + 1.0) for i in range(5)] + [(i + 0.3, i + 1.3) for i in range(5, 9)]
+    contacts = [0.7, 1.7, 2.7, 3.7, 4.7, math.nan, 7.0, 8.0, 9.0]
+    on = _timed_walk(True, spans, contacts)
+    off = _timed_walk(False, spans, contacts)
+    assert on is not None and off is not None
+    assert on.step_frequency_ppm == pytest.approx(120.0 * 7 / 7.3)  # contacts 0.7 ... 8.0
+    assert off.step_frequency_ppm == pytest.approx(120.0)
+
+
+def test_contact_times_fall_back_to_the_durations() -> None:
+    """No interval counts from a wrong contact (not between half and twice the strides'
+    durations: a contact from the wrong feature, a pause), nor across a filter restart: those
+    strides keep their durations. A stride outside the timing anchors the next."""
+    strides = [
+        dataclasses.replace(_stride(i, float(i), 1.0, 1.2 * i), initial_contact_s=i + 0.7)
+        for i in range(6)
+    ]
+    strides[3] = dataclasses.replace(strides[3], initial_contact_s=5.0)  # 2.3 s after
+    timing = [False, True, True, True, True, True]
+    linked = [False, True, True, True, True, False]
+    times = contact_times(strides, timing, linked)
+    assert math.isnan(times[0])  # not timed
+    assert times[1] == pytest.approx(1.0) and times[2] == pytest.approx(1.0)
+    assert math.isnan(times[3])  # 2.3 s against its 1.0 s
+    assert math.isnan(times[4])  # from the wrong contact: -0.3 s
+    assert math.isnan(times[5])  # after the restart

@@ -201,6 +201,7 @@ class DefaultSettings:
     event_tc_rise_level: float = 0.65
     baseline_min_s: float = 5.0
     steady_state_trim_strides: int = 1
+    step_frequency_from_contacts: bool = True
     pose_interval_s: float = 0.05
 
     @classmethod
@@ -305,6 +306,7 @@ class DefaultEngine:
             WalkSettings(
                 baseline_min_s=self.s.baseline_min_s,
                 steady_state_trim=self.s.steady_state_trim_strides,
+                contact_timing=self.s.step_frequency_from_contacts,
             ),
         )
         hidden, curvature, floor = impact_model(info, above_pivot=lever > 0)

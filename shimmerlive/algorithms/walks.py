@@ -18,6 +18,8 @@ Call order, on the processing thread, in time order:
 
 Strides that start or end inside a baseline are counted in the walk's distance but not in its
 timing (their duration includes standing); ``timing_strides`` of the summary excludes them.
+With ``contact_timing`` the timed strides are timed by their initial contacts
+(:func:`contact_times`).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from dataclasses import dataclass, field, replace
 
 from shimmerlive.records import Label, Stride, Walk, merge_label
 
-__all__ = ["WalkSettings", "WalkSplitter", "label_for", "summarise_walk"]
+__all__ = ["WalkSettings", "WalkSplitter", "contact_times", "label_for", "summarise_walk"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,11 +46,15 @@ class WalkSettings:
     steady_state_trim
         Strides next to those that touch a baseline also left out of the timing, at each end
         (gait initiation and termination), when at least three timed strides remain.
+    contact_timing
+        Time the timed strides from initial contact to initial contact (:func:`contact_times`)
+        instead of mid-stance to mid-stance.
     """
 
     baseline_min_s: float = 5.0
     min_strides: int = 1
     steady_state_trim: int = 0
+    contact_timing: bool = False
 
 
 @dataclass
@@ -56,6 +62,7 @@ class _OpenWalk:
     strides: list[Stride] = field(default_factory=list)
     start_xy_m: tuple[float, float] | None = None
     edge: list[bool] = field(default_factory=list)  # stride touches a baseline
+    linked: list[bool] = field(default_factory=list)  # no filter restart since the previous
     restarts: int = 0  # filter restarts between two of its strides
 
 
@@ -80,6 +87,50 @@ def label_for(labels: list[Label], start_s: float, end_s: float, index: int) -> 
     return best.text
 
 
+def contact_times(
+    strides: list[Stride], timing: list[bool], linked: list[bool] | None = None
+) -> list[float]:
+    """Per stride, the time it counts for in the walk's timing by the initial contacts (NaN:
+    its duration counts).
+
+    A timed stride counts from the previous initial contact to its own
+    (``initial_contact_s``); over consecutive strides these add up to the span between the
+    outer two contacts, so only those two instants count. A heel strike is a sharp instant,
+    while the mid-stance (the middle of the stance's flattest angular rate, where the stride's
+    duration is cut) moves with what the limb does in the stance: on the simulated ankle at
+    204.8 Hz it lies 50-80 ms before the true middle of a straight stance, 120-140 ms before it
+    in the corner of a rectangle and 15-25 ms before it in the stance before the corner, while
+    the contacts are within a few ms. Strides without a contact are bridged: the interval from
+    the last contact to the next one is shared among the strides it covers in proportion to
+    their durations. It is not used (those strides keep their durations) when it is not
+    between half and twice their summed duration (a contact from the wrong feature, a pause)
+    nor across a stride not timed or one that does not follow its predecessor
+    (``linked[i]`` false: the walk's first stride, the first after a filter restart).
+    """
+    n = len(strides)
+    linked = [i > 0 for i in range(n)] if linked is None else linked
+    out = [math.nan] * n
+    anchor = math.nan  # the last initial contact the next timed strides can count from
+    run: list[int] = []  # timed strides since it
+    for i, s in enumerate(strides):
+        if not linked[i]:
+            anchor, run = math.nan, []
+        ic = s.initial_contact_s
+        if not timing[i]:
+            anchor, run = ic, []
+            continue
+        run.append(i)
+        if not math.isfinite(ic):
+            continue
+        span = ic - anchor
+        total = sum(strides[j].duration_s for j in run)
+        if math.isfinite(span) and 0.5 * total < span < 2.0 * total:
+            for j in run:
+                out[j] = span * strides[j].duration_s / total
+        anchor, run = ic, []
+    return out
+
+
 def summarise_walk(
     device: str,
     index: int,
@@ -89,21 +140,28 @@ def summarise_walk(
     start_xy_m: tuple[float, float],
     timing: list[bool] | None = None,
     filter_restarts: int = 0,
+    timed_s: list[float] | None = None,
 ) -> Walk:
     """The :class:`Walk` summary of ``strides`` (in time order).
 
     ``timing[i]`` says whether stride ``i`` counts for the step frequency and mean duration (by
-    default all do). Step frequency counts both feet: ``120 / mean stride duration`` in steps per
-    minute. ``closure_error_m`` is the distance from the walk's start to its end point, NaN
-    when the filter restarted inside the walk (``filter_restarts``: the positions before and
-    after a restart are not connected).
+    default all do); ``timed_s[i]``, when given and finite, is the time it counts for instead of
+    its duration (:func:`contact_times`). Step frequency counts both feet:
+    ``120 / mean stride duration`` in steps per minute. ``closure_error_m`` is the distance
+    from the walk's start to its end point, NaN when the filter restarted inside the walk
+    (``filter_restarts``: the positions before and after a restart are not connected).
     """
     if not strides:
         raise ValueError("a walk needs at least one stride")
-    timing = [True] * len(strides) if timing is None else timing
-    timed = [s for s, t in zip(strides, timing, strict=True) if t] or strides
+    timing = [True] * len(strides) if timing is None or not any(timing) else timing
+    times = [math.nan] * len(strides) if timed_s is None else timed_s
+    timed = [s for s, t in zip(strides, timing, strict=True) if t]
     # mean duration of consecutive timed strides = span / count (exact, order-independent)
-    duration = sum(s.duration_s for s in timed) / len(timed)
+    duration = sum(
+        c if math.isfinite(c) else s.duration_s
+        for s, t, c in zip(strides, timing, times, strict=True)
+        if t
+    ) / len(timed)
     lengths = [s.length_m for s in strides]
     velocities = [s.velocity_mps for s in timed]
     end_xy = strides[-1].position_xy_m
@@ -186,6 +244,7 @@ class WalkSplitter:
         if not walk.strides:
             walk.start_xy_m = (float(start_xy_m[0]), float(start_xy_m[1]))
         edge = self._after_baseline
+        walk.linked.append(bool(walk.strides) and not self._restarted)
         if self._restarted and walk.strides:
             walk.restarts += 1
         self._restarted = False
@@ -242,6 +301,11 @@ class WalkSplitter:
         index = self.current_index
         label = label_for(self.labels, walk.strides[0].start_s, walk.strides[-1].end_s, index)
         assert walk.start_xy_m is not None
+        timed_s = (
+            contact_times(walk.strides, timing, walk.linked)
+            if self.settings.contact_timing
+            else None
+        )
         summary = summarise_walk(
             self.device,
             index,
@@ -250,6 +314,7 @@ class WalkSplitter:
             start_xy_m=walk.start_xy_m,
             timing=timing,
             filter_restarts=walk.restarts,
+            timed_s=timed_s,
         )
         self.walks.append(summary)
         return summary

@@ -57,6 +57,12 @@ class Run:
         frequency (the default preset's ``steady_state_trim_strides``; 0 for the thesis)."""
         return int(self.settings.get("steady_state_trim_strides", 0) or 0)
 
+    @property
+    def timing_contacts(self) -> bool:
+        """The preset times its strides by their initial-contact intervals (the default
+        preset's ``step_frequency_from_contacts``), not mid-stance to mid-stance."""
+        return bool(self.settings.get("step_frequency_from_contacts", False))
+
 
 def run_preset(
     preset: str,
@@ -254,12 +260,30 @@ class SimMetrics:
     heading_err: list[float] = field(default_factory=list)  # per walk, degrees
 
 
-def sim_metrics(result: DeviceResult, truth: dict[str, Any], timing_trim: int = 0) -> SimMetrics:
+def _true_contact(stances: Sequence[dict[str, Any]], t_s: float) -> float:
+    """The true initial contact of the stance holding the instant ``t_s`` (a stride's end)."""
+    for st in stances:
+        if st["start_s"] <= t_s <= st["end_s"]:
+            return float(st["start_s"])
+    return math.nan
+
+
+def sim_metrics(
+    result: DeviceResult,
+    truth: dict[str, Any],
+    timing_trim: int = 0,
+    timing_contacts: bool = False,
+) -> SimMetrics:
     """All simulation metrics of one preset's result against the truth (see docs/results.md).
 
     The true step frequency of a walk is 120 / the mean true stride duration over the strides
     the preset times: without the first and last (they touch the standing baselines) and
-    ``timing_trim`` more at each end (:attr:`Run.timing_trim`), so both sides use one rule."""
+    ``timing_trim`` more at each end (:attr:`Run.timing_trim`), so both sides use one rule.
+    With ``timing_contacts`` (:attr:`Run.timing_contacts`) the preset times a stride from the
+    previous stride's initial contact to its own, and so does the truth: the mean is the span
+    from the true contact before the first of those strides to the last one's, over their
+    count (the simulator's own stride times; the true mid-stances lie half a stance after the
+    contacts, so they hold half the next stride's stance time as well)."""
     m = SimMetrics()
     ts = [(s["start_s"], s["end_s"]) for s in truth["stance_phases"]]
     es = [(p.start_s, p.end_s) for p in result.stance_phases]
@@ -301,6 +325,13 @@ def sim_metrics(result: DeviceResult, truth: dict[str, Any], timing_trim: int = 
         k = 1 + timing_trim if len(in_walk) >= 2 * timing_trim + 5 else 1
         inner = in_walk[k:-k] or in_walk
         true_ppm = 120.0 / float(np.mean([s["end_s"] - s["start_s"] for s in inner]))
+        if timing_contacts:
+            stances = truth["stance_phases"]
+            span = _true_contact(stances, inner[-1]["end_s"]) - _true_contact(
+                stances, inner[0]["start_s"]
+            )
+            if math.isfinite(span) and span > 0:
+                true_ppm = 120.0 * len(inner) / span
         m.ppm_err.append(w_est.step_frequency_ppm - true_ppm)
         sp = [
             (i, j)

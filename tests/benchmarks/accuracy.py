@@ -75,7 +75,7 @@ def simulated(seeds: list[int]) -> tuple[str, dict]:
             if run.result is None:
                 errors[name] = run.error
                 continue
-            per[name].append(sim_metrics(run.result, s.truth, run.timing_trim))
+            per[name].append(sim_metrics(run.result, s.truth, run.timing_trim, run.timing_contacts))
             first_walks.setdefault(name, run.result.walks)
     header = [
         "preset",

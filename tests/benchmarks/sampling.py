@@ -68,7 +68,7 @@ def run_case(res, truth: dict, corner_hz: float | None, step: int) -> list[str]:
     run = run_preset("default", info, rechunk([block], round(rate)), labels, None)
     if run.result is None:
         return [f"not available: {run.error}", "", "", "", "", ""]
-    m = sim_metrics(run.result, truth, run.timing_trim)
+    m = sim_metrics(run.result, truth, run.timing_trim, run.timing_contacts)
     tstr = truth["strides"]
     tol = 0.25 * float(np.median([s["end_s"] - s["start_s"] for s in tstr]))
     pairs = match_strides(

@@ -232,7 +232,7 @@ def run_walk(job: Job) -> WalkResult:
         out.error = run.error
         return out
     result = run.result
-    m = sim_metrics(result, truth, run.timing_trim)
+    m = sim_metrics(result, truth, run.timing_trim, run.timing_contacts)
     ts = truth["stance_phases"]
     out.stances_true = len(ts)
     out.stances_est = len(result.stance_phases)

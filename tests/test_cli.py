@@ -545,3 +545,13 @@ def test_one_bad_input_of_several_is_said_and_the_others_are_analysed(
     # one input alone: its error, as before
     code, _, err = _run(capsys, "process", str(bad))
     assert code == 3 and err.startswith("shimmerlive: error: ") and "not analysed" not in err
+
+
+def test_simulate_option_mistakes_are_usage_errors(capsys, tmp_path):
+    out = str(tmp_path / "s.mcap")
+    code, _, err = _run(capsys, "simulate", "--scenario", "demo", "--seed", "-1", "-o", out)
+    assert code == 2 and "--seed -1: give a non-negative integer" in err  # was exit 3
+    truth = str(tmp_path / "t.txt")  # it was written, JSON under a .txt name
+    code, _, err = _run(capsys, "simulate", "--scenario", "demo", "-o", out, "--truth", truth)
+    assert code == 2 and "--truth writes the truth JSON, so its name must end in .json" in err
+    assert not list(tmp_path.iterdir())

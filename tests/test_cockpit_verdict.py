@@ -281,8 +281,10 @@ def test_steps_far_too_short_for_their_cadence_need_attention():
     assert "walk ratio 0.0010" in s.reasons[0] and "sampling rate" in s.reasons[0]
     slow = _strides(lengths=[0.5] * 14)  # a slow, short-stepped walk: walk ratio 0.005
     assert summarise_walk(_walk(ppm=50.0), slow, **no_label).verdict == "valid"
-    race = _strides(lengths=[1.6] * 14)  # race walking: fast and long
-    assert summarise_walk(_walk(ppm=198.7), race, **no_label).verdict == "valid"
+    race = _strides(lengths=[1.6] * 14)  # race walking: fast and long, no short steps
+    s = summarise_walk(_walk(ppm=198.7), race, **no_label)
+    assert s.verdict == "attention" and len(s.reasons) == 1  # beyond the validated cadences
+    assert s.reasons[0].startswith("cadence 198.7 steps/min is outside the 50-130")
 
 
 def test_a_walk_too_short_to_time_gets_no_cadence_reason():
@@ -324,3 +326,31 @@ def test_a_walk_begun_during_a_baseline_step_needs_attention():
     base = Label("baseline", 10.0, None, kind="baseline")
     s = summarise_walk(_walk(), _strides(), label=base)
     assert s.verdict == "attention" and "began during a standing baseline step" in s.reasons[0]
+
+
+def test_strides_merged_or_split_make_attention_where_real_walks_do_not():
+    """A 30 steps/min walk (split strides, read as 44.5) and a 180 steps/min one (merged,
+    158.6) were "valid"; the cadence outside the validated range, and durations that vary as
+    no real walk's do, are said."""
+    no_target = Label("walk", 30.0, None, kind="walk")
+
+    def timed(durations):
+        out, t = [], 30.0
+        for i, d in enumerate(durations):
+            out.append(Stride("right", i, 0, t, t + d, 1.2, 1.1, 0.0, (0.0, 0.0)))
+            t += d
+        return out
+
+    split = timed([1.8, 0.7] * 8)  # a stance found inside every other swing
+    s = summarise_walk(_walk(16, 44.5), split, label=no_target)
+    assert s.verdict == "attention"
+    assert s.reasons[0].startswith("cadence 44.5 steps/min is outside the 50-130 steps/min")
+    assert s.reasons[1].startswith("stride duration varies by 46 % (SD over mean")
+    s = summarise_walk(_walk(16, 158.6), timed([0.76] * 16), label=no_target)
+    assert s.reasons == (
+        "cadence 158.6 steps/min is outside the 50-130 steps/min the stance detector is "
+        "validated at: check the stance phases for missed or extra ones",
+    )
+    # a real walk's spread (the IPOL subjects' largest, 27 %, U-turn included) is no reason
+    real = timed([1.0, 1.3, 0.8, 1.2, 0.75, 1.25, 1.0, 0.9] * 2)
+    assert summarise_walk(_walk(16, 110.0), real, label=no_target).verdict == "valid"

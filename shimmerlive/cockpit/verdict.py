@@ -14,6 +14,8 @@ fewer than ``min_strides`` (10) strides                   ``invalid``
 cadence more than 5 % off the target                      ``invalid``
 stride length or speed beyond walking (2.5 m, 3 m/s)      ``invalid``
 walk ratio (step length / cadence) under 0.002 m/(st/min)  ``attention``
+stride duration varying by over 35 % (split, merged)      ``attention``
+cadence outside 45-140 steps/min (validated: 50-130)      ``attention``
 the run ended before the walk did                         ``attention``
 the run began during the walk                             ``attention``
 samples lost or a link gap during the walk                ``attention``
@@ -90,6 +92,30 @@ class VerdictRules:
     #: for their cadence: a file read at twice its sampling rate looks like this (0.0009, 140
     #: and 170 steps/min with 0.27 m strides); a toddler's steps come near it, hence attention
     min_walk_ratio: float = 0.002
+    #: above this coefficient of variation of the steady strides' durations (five or more)
+    #: the strides are not one walk's: merged (a stance missed: twice as long) or split (a
+    #: swing found in a stance). A 30 steps/min walk read as 44.5 of split strides and a 180
+    #: steps/min one read as 158.6 of merged strides varied by 42 %, both "valid". Real walks
+    #: vary less: the 19 IPOL subjects' 232 walks (U-turns included) at most 27 % with five or
+    #: more steady strides (median 8 %), the 9 loop walks at most 8 % (docs/results.md); the
+    #: stride lengths are no test, their U-turns' short strides varied by up to 34 %
+    max_stride_duration_cv: float = 0.35
+    #: a cadence outside these is outside the 50-130 steps/min the stance detector was
+    #: validated at (docs/results.md), with a margin: a 180 steps/min walk came out as 158.6
+    #: with strides merged, "valid". The IPOL subjects walk at 75-130
+    cadence_range_ppm: tuple[float, float] = (45.0, 140.0)
+
+
+def _cv(values: Sequence[float]) -> float:
+    """Coefficient of variation (sample SD over mean) of the finite ``values``; NaN for fewer
+    than two or a mean that is not positive."""
+    xs = [x for x in values if math.isfinite(x)]
+    if len(xs) < 2:
+        return float("nan")
+    mean = sum(xs) / len(xs)
+    if mean <= 0:
+        return float("nan")
+    return math.sqrt(sum((x - mean) ** 2 for x in xs) / (len(xs) - 1)) / mean
 
 
 def analysis_clipped(clipped: Mapping[str, int], channels: Collection[str] | None = None) -> int:
@@ -292,6 +318,26 @@ def summarise_walk(
                     "units of the input",
                 )
             )
+    lo, hi = r.cadence_range_ppm
+    if math.isfinite(ppm) and not lo <= ppm <= hi and n_strides >= r.min_strides:
+        reasons.append(
+            (
+                "attention",
+                f"cadence {ppm:.1f} steps/min is outside the 50-130 steps/min the stance "
+                "detector is validated at: check the stance phases for missed or extra ones",
+            )
+        )
+    cv = _cv([s.duration_s for s in used]) if len(used) >= 5 else float("nan")
+    if math.isfinite(cv) and cv > r.max_stride_duration_cv:
+        reasons.append(
+            (
+                "attention",
+                f"stride duration varies by {100 * cv:.0f} % (SD over mean of the steady "
+                f"strides; real walks stay under {100 * r.max_stride_duration_cv:g} %): strides "
+                "merged or split? Look at the stance phases (the detector is validated at "
+                "50-130 steps/min)",
+            )
+        )
     walk_ratio = 0.5 * sl_mean / ppm if math.isfinite(ppm) and ppm > 0 else float("nan")
     if math.isfinite(walk_ratio) and walk_ratio < r.min_walk_ratio and preset != "thesis":
         reasons.append(

@@ -45,12 +45,13 @@ def run(args: argparse.Namespace) -> int:
     check_rate(args.rate)
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed {args.seed}: give a non-negative integer, e.g. --seed 1")
-    check_output_kinds({"truth": args.truth})  # a truth.txt was written as JSON
     if os.path.splitext(args.output)[1].lower() != ".mcap":
         raise UsageError(
             f"-o {args.output}: the recording is an MCAP file and its name must end in .mcap "
             "(for a CSV of the samples: `shimmerlive export OUT.mcap -o OUT.csv`)"
         )
+    # a truth.txt was written as JSON (one path given twice is check_outputs' to refuse)
+    check_output_kinds({"record": args.output, "truth": args.truth})
     try:
         with signals_interrupt():
             session = write_simulated_recording(

@@ -91,6 +91,25 @@ def test_calibrated_export_with_the_public_values(tmp_path):
     assert src.warnings == []
 
 
+def test_a_decimal_comma_export_reads_the_same_values(tmp_path):
+    """A locale with decimal commas exports `sep=;` and 0,0: it was "Timestamp_CAL is not a
+    number ('0,0')", and --input-format csv was refused as a Consensys export."""
+    channels = ["Timestamp", *IMU, "Battery"]
+    units = ["ms", *UNITS, "mV"]
+    rows = [[0.0, *FIRST, fx.FIRST_BATTERY_MV], [13.671875, *FIRST, 4160.0]]
+    dot = _consensys("Shimmer_952D", rows, channels=channels, units=units, sep=";")
+    comma = "\n".join(
+        line if i < 3 else line.replace(".", ",") for i, line in enumerate(dot.split("\n"))
+    )
+    assert "0,0;" in comma
+    want = _all(open_source(_write(tmp_path, dot, "dot.csv")))
+    src = open_source(_write(tmp_path, comma, "comma.csv"))
+    assert src.format == "consensys" and src.warnings == []
+    got = _all(src)
+    for key, values in want["Shimmer_952D"].items():
+        np.testing.assert_array_equal(got["Shimmer_952D"][key], values)
+
+
 def test_same_values_as_the_sd_log_of_the_same_records(tmp_path):
     (tmp_path / "000").write_bytes(fx.sd_file())
     sd = open_source(str(tmp_path / "000"))

@@ -49,6 +49,7 @@ from shimmerlive.sources.generic_csv import (
     sniff_delimiter,
     split_rows,
     strip_trailing_empty,
+    to_float,
 )
 from shimmerlive.sources.resample import estimate_rate_hz
 
@@ -220,9 +221,14 @@ def _read(path: str, options: InputOptions, warnings: list[str]) -> list[DeviceA
     rows = split_rows(lines[start:], delim)
     names_line = start + 1
     names = rows[0]
+    # a locale with decimal commas exports `sep=;` and 0,0 (it read "Timestamp is not a
+    # number ('0,0')", and --input-format csv was refused as a Consensys export)
+    decimal_comma = delim != "," and any(
+        "," in cell for row in rows[1:6] for cell in row if _numeric_or_empty([cell], True)
+    )
     units: list[str] | None = None
     data_start = 1
-    if len(rows) > 1 and not _numeric_or_empty(rows[1]):
+    if len(rows) > 1 and not _numeric_or_empty(rows[1], decimal_comma):
         units = rows[1]
         data_start = 2
     if names and names[-1].strip() == "":
@@ -251,6 +257,7 @@ def _read(path: str, options: InputOptions, warnings: list[str]) -> list[DeviceA
         warnings=warnings,
         columns=[c.index for c in numeric],
         names=[c.header for c in numeric],
+        decimal_comma=decimal_comma,
     )
     if len(values) == 0:
         raise InputError(f"{path}: line {first_data_line}: no data rows")
@@ -283,13 +290,12 @@ def _read(path: str, options: InputOptions, warnings: list[str]) -> list[DeviceA
     return out
 
 
-def _numeric_or_empty(row: list[str]) -> bool:
+def _numeric_or_empty(row: list[str], decimal_comma: bool = False) -> bool:
     for c in row:
-        s = c.strip()
-        if not s:
+        if not c.strip():
             continue
         try:
-            float(s)
+            to_float(c, decimal_comma)
         except ValueError:
             return False
     return True

@@ -153,7 +153,8 @@ def strip_trailing_empty(rows: list[list[str]]) -> None:
             row.pop()
 
 
-def _to_float(cell: str, decimal_comma: bool) -> float:
+def to_float(cell: str, decimal_comma: bool) -> float:
+    """A cell as a number (empty: NaN); with ``decimal_comma`` ``0,01`` is 0.01."""
     s = cell.strip()
     if not s:
         return math.nan
@@ -172,7 +173,7 @@ def is_numeric_row(row: Sequence[str], decimal_comma: bool = False) -> bool:
         if not cell.strip():
             continue
         try:
-            _to_float(cell, decimal_comma)
+            to_float(cell, decimal_comma)
         except ValueError:
             return False
         seen = True
@@ -218,7 +219,7 @@ def parse_numeric_rows(
             problem = f"{len(row)} fields, expected {ncols} (mislabelled columns?)"
         else:
             try:
-                out[n] = [_to_float(row[j], decimal_comma) for j in cols]
+                out[n] = [to_float(row[j], decimal_comma) for j in cols]
             except ValueError:
                 bad = next(j for j in cols if not _cell_ok(row[j], decimal_comma))
                 col_name = names[cols.index(bad)] if names else f"column {bad + 1}"
@@ -251,7 +252,7 @@ def _parse_fast(rows: Sequence[Sequence[str]], ncols: int, cols: list[int]) -> F
 
 def _cell_ok(cell: str, decimal_comma: bool) -> bool:
     try:
-        _to_float(cell, decimal_comma)
+        to_float(cell, decimal_comma)
     except ValueError:
         return False
     return True

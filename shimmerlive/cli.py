@@ -155,7 +155,8 @@ class _LenientStream:
     def write(self, text: str) -> int:
         if not self.lost:
             try:
-                return int(self._stream.write(text))
+                n = self._stream.write(text)
+                return len(text) if n is None else int(n)  # some file-likes return None
             except (OSError, ValueError):  # EPIPE, EIO (a hung-up terminal), a closed file
                 self.lost = True
         return len(text)
@@ -237,13 +238,6 @@ def _main(argv: Sequence[str] | None) -> int:
     except KeyboardInterrupt:
         print("shimmerlive: interrupted; files closed", file=sys.stderr)  # noqa: T201
         return 130
-    except BaseException as exc:
-        from shimmerlive.commands._run import Interrupted
-
-        if not isinstance(exc, Interrupted):
-            raise
-        print(f"shimmerlive: {exc.how}", file=sys.stderr)  # noqa: T201
-        return exc.exit_code
     except BrokenPipeError:
         return 0
     except Exception as exc:  # a bug: say so in one line; -v shows the traceback
@@ -255,3 +249,10 @@ def _main(argv: Sequence[str] | None) -> int:
             file=sys.stderr,
         )
         return 1
+    except BaseException as exc:  # after Exception: a signal outside a run (Interrupted)
+        from shimmerlive.commands._run import Interrupted
+
+        if not isinstance(exc, Interrupted):
+            raise
+        print(f"shimmerlive: {exc.how}", file=sys.stderr)  # noqa: T201
+        return exc.exit_code

@@ -555,3 +555,38 @@ def test_simulate_option_mistakes_are_usage_errors(capsys, tmp_path):
     code, _, err = _run(capsys, "simulate", "--scenario", "demo", "-o", out, "--truth", truth)
     assert code == 2 and "--truth writes the truth JSON, so its name must end in .json" in err
     assert not list(tmp_path.iterdir())
+
+
+def test_a_bug_is_one_line_and_a_print_into_any_file_like_works(capsys, monkeypatch):
+    import contextlib
+    import io
+
+    from shimmerlive.commands import ports
+
+    def broken(args):
+        raise RuntimeError("some bug")
+
+    monkeypatch.setattr(ports, "run", broken)
+    code, _, err = _run(capsys, "ports")
+    assert code == 1 and "Traceback" not in err
+    assert err == (
+        "shimmerlive: internal error: RuntimeError: some bug (a bug; run again with -v for "
+        "the traceback and report it)\n"
+    )
+
+    class Sink(io.TextIOBase):  # a write that returns None, as many file-likes' do
+        def __init__(self):
+            self.text = ""
+
+        def write(self, s):  # type: ignore[override]
+            self.text += s
+
+    def prints(args):
+        print("a line")
+        return 0
+
+    monkeypatch.setattr(ports, "run", prints)
+    sink = Sink()
+    with contextlib.redirect_stdout(sink):
+        assert main(["ports"]) == 0
+    assert sink.text == "a line\n"

@@ -354,3 +354,9 @@ def test_strides_merged_or_split_make_attention_where_real_walks_do_not():
     # a real walk's spread (the IPOL subjects' largest, 27 %, U-turn included) is no reason
     real = timed([1.0, 1.3, 0.8, 1.2, 0.75, 1.25, 1.0, 0.9] * 2)
     assert summarise_walk(_walk(16, 110.0), real, label=no_target).verdict == "valid"
+    # nor a walk round a small room: no steady strides, and the first and last hold standing
+    room = [
+        replace(s, turning_angle_deg=30.0 if 2 <= i < 10 else 0.0)
+        for i, s in enumerate(timed([3.0, 1.1] + [1.0] * 8 + [1.1, 3.0]))
+    ]
+    assert summarise_walk(_walk(12, 100.0), room, label=no_target).verdict == "valid"

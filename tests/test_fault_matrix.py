@@ -207,3 +207,27 @@ def test_a_signal_while_a_file_is_made_leaves_nothing_and_says_so(
     assert proc.returncode == code, err
     assert err.strip().endswith(f"shimmerlive: {how}; nothing was written to {out}"), err
     assert "Traceback" not in err and not list(tmp_path.iterdir())
+
+
+def test_a_signal_after_a_bad_input_of_several_is_the_exit_code(tmp_path, thesis_recording):
+    """`process bad good good` stopped by SIGTERM in the second exited 3 (the bad input's)."""
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n")
+    later = tmp_path / "later.mcap"
+    later.write_bytes(thesis_recording.read_bytes())
+    proc = subprocess.Popen(
+        [
+            sys.executable, "-m", "shimmerlive", "process", str(bad), str(thesis_recording),
+            str(later), "--save", str(tmp_path / "r-{name}.rrd"), "--quiet",
+        ],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    part = tmp_path / "r-thesis.rrd.part"  # the second input's run has started
+    deadline = time.monotonic() + 60
+    while not part.exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert f"not started: {later}" in err and "bad.csv: line 1" in err

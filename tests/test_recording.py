@@ -608,6 +608,63 @@ def test_a_hang_up_session_replays_and_processes_as_it_ran_live(tmp_path: Path) 
                 assert c[key] == pytest.approx(clocks[0][key], rel=1e-6)
 
 
+def _first_chunk_flipped(path: Path, out: Path) -> None:
+    import struct
+
+    data = bytearray(path.read_bytes())
+    pos = 8
+    while True:  # the records after the magic: the first chunk (opcode 6)
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        if opcode == 0x06:
+            data[pos + 9 + length // 2] ^= 0xFF
+            break
+        pos += 9 + length
+    out.write_bytes(bytes(data))
+
+
+def test_a_live_recording_whose_first_chunk_is_corrupt_replays_its_calibrated_samples(
+    tmp_path: Path,
+) -> None:
+    """With the first chunk (the channels, the first configuration) corrupt, the raw stream of
+    a session with a reconnection decoded nothing, or from the reconnection on only: the
+    recovered calibrated samples are replayed, every one after the corrupt chunk."""
+    from shimmerlive.cli import main
+    from shimmerlive.records import SampleBlock
+
+    rec, bad = tmp_path / "h.mcap", tmp_path / "bad.mcap"
+    code = main(
+        [
+            "live",
+            "--simulate",
+            "demo",
+            "--speed",
+            "5",
+            "--headless",
+            "--duration",
+            "30",
+            "--faults",
+            "hangup@10+1",
+            "--record",
+            str(rec),
+        ]
+    )  # fmt: skip  (a chunk a second: the reconnection is after the first)
+    assert code == 0
+    _first_chunk_flipped(rec, bad)
+    r = read_recording(bad)
+    (dev,) = [d.device for d in r.devices]
+    assert r.head_lost == {dev}
+    assert "reconnected" in [e.kind for _, e in r.link_events[dev]]
+    # the raw chunks in their recorded order: requests and answers alternate
+    dirs = "".join(c.direction[0] for c in r.raw[dev])
+    assert dirs.count("rt") + dirs.count("tr") > 5
+    source = RecordingSource(bad)
+    assert source.plan == {dev: "calibrated"}
+    assert any("lost its start in a corrupt record" in w for w in source.warnings)
+    replayed = sum(len(b) for b in source.items() if isinstance(b, SampleBlock))
+    whole = sum(len(b) for b in read_recording(rec).samples[dev])
+    assert replayed == sum(len(b) for b in r.samples[dev]) and 0.8 * whole < replayed < whole
+
+
 def test_sample_index_from_the_bytes_equals_the_decoded_samples(tmp_path: Path) -> None:
     """Replaying the raw channel reads each sample's index and host time straight from the
     ImuSample bytes; they equal what protobuf decodes, for zero fields (left out of the

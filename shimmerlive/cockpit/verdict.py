@@ -106,6 +106,10 @@ class VerdictRules:
     cadence_range_ppm: tuple[float, float] = (45.0, 140.0)
 
 
+#: the cadences the validation matrix covers (docs/results.md)
+VALIDATED_CADENCES = "50-130 steps/min"
+
+
 def _cv(values: Sequence[float]) -> float:
     """Coefficient of variation (sample SD over mean) of the finite ``values``; NaN for fewer
     than two or a mean that is not positive."""
@@ -323,11 +327,12 @@ def summarise_walk(
         reasons.append(
             (
                 "attention",
-                f"cadence {ppm:.1f} steps/min is outside the 50-130 steps/min the stance "
+                f"cadence {ppm:.1f} steps/min is outside the {VALIDATED_CADENCES} the stance "
                 "detector is validated at: check the stance phases for missed or extra ones",
             )
         )
-    cv = _cv([s.duration_s for s in used]) if len(used) >= 5 else float("nan")
+    # over the steady strides only: the first and last hold standing, turns are not steady
+    cv = _cv([s.duration_s for s in steady]) if len(steady) >= 5 else float("nan")
     if math.isfinite(cv) and cv > r.max_stride_duration_cv:
         reasons.append(
             (
@@ -335,7 +340,7 @@ def summarise_walk(
                 f"stride duration varies by {100 * cv:.0f} % (SD over mean of the steady "
                 f"strides; real walks stay under {100 * r.max_stride_duration_cv:g} %): strides "
                 "merged or split? Look at the stance phases (the detector is validated at "
-                "50-130 steps/min)",
+                f"{VALIDATED_CADENCES})",
             )
         )
     walk_ratio = 0.5 * sl_mean / ppm if math.isfinite(ppm) and ppm > 0 else float("nan")

@@ -154,6 +154,10 @@ def run(args: argparse.Namespace) -> int:
         done.append(path)
         sides.append(tuple(d.side for d in source.devices))
         if end.stopped_by in STOPPED_BY_SIGNAL:
+            code = end.exit_code  # how it was stopped says more than an earlier bad input
+            rest = args.files[i + 1 :]
+            if rest:
+                print(f"shimmerlive: not started: {', '.join(rest)}", file=sys.stderr)  # noqa: T201
             break
     if failed:
         print(  # noqa: T201

@@ -1040,7 +1040,7 @@ def _device_from_columns(
                 arr = arr * G_MPS2
             elif unit == "mg":
                 arr = arr * (G_MPS2 / 1000.0)
-            elif not hints and options.acc_unit == "m/s2":
+            elif not hints and options.acc_unit == "m/s2" and "acc" not in options.units_given:
                 with np.errstate(over="ignore", invalid="ignore"):  # absurd values: inf
                     med = float(np.nanmedian(np.linalg.norm(arr, axis=1)))
                 if 0.5 < med < 1.5:

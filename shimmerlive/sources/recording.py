@@ -90,6 +90,10 @@ class Recording:
     warnings: list[str] = field(default_factory=list)
     complete: bool = False
     flush_interval_s: float | None = None
+    #: devices whose messages were read with the summary's channel records (their channels
+    #: were defined in a corrupt record: the raw stream's start, with its first configuration,
+    #: is gone)
+    head_lost: set[str] = field(default_factory=set)
 
     def device(self, label: str) -> DeviceInfo:
         """The configuration of the device labelled ``label``."""
@@ -418,7 +422,10 @@ class _Reader:
         self.label_index: dict[tuple[str, float], int] = {}
         self.labels: list[Label] = []
         self.undecodable: dict[str, int] = {}
-        self._orphans: dict[int, list[tuple[int, bytes]]] = {}  # channel id → held messages
+        # messages of channels not (yet) defined, in file order: (channel id, log time, data)
+        self._orphans: list[tuple[int, int, bytes]] = []
+        self._orphan_bytes = 0
+        self._orphans_dropped: dict[int, int] = {}  # beyond ORPHAN_BYTES: counted only
         self.ignored_topics: set[str] = set()
         self.header_seen = False
         self.first_log_ns: int | None = None
@@ -476,8 +483,15 @@ class _Reader:
     def _hold(self, channel_id: int, log_time: int, data: bytes) -> None:
         """A message of a channel not (yet) defined: kept for the channel's record in the
         summary at the end of the file (the first chunk, which defines the channels, may be
-        the corrupt one: one flipped bit in it lost the whole recording)."""
-        self._orphans.setdefault(channel_id, []).append((log_time, data))
+        the corrupt one: one flipped bit in it lost the whole recording). Held in file order
+        (a device's raw chunks and link events replay as recorded), up to
+        :data:`ORPHAN_BYTES`; beyond that they are counted."""
+        cost = len(data) + 100  # with the tuple's and the bytes object's own
+        if self._orphan_bytes + cost > ORPHAN_BYTES:
+            self._orphans_dropped[channel_id] = self._orphans_dropped.get(channel_id, 0) + 1
+            return
+        self._orphan_bytes += cost
+        self._orphans.append((channel_id, log_time, data))
 
     def chunk(self, chunk: Chunk) -> None:
         """The records of a chunk: decompressed and CRC-checked by mcap, split here (all or
@@ -688,16 +702,25 @@ class _Reader:
 
     def finish(self) -> Recording:
         rec = self.rec
-        orphans, self._orphans = self._orphans, {}
+        orphans, self._orphans = self._orphans, []
         recovered = 0
-        for channel_id, held in orphans.items():
-            if channel_id not in self.channels:
-                unknown = self.undecodable.get("<unknown channel>", 0)
-                self.undecodable["<unknown channel>"] = unknown + len(held)
-                continue
-            for log_time, data in held:
+        unknown = sum(n for c, n in self._orphans_dropped.items() if c not in self.channels)
+        for channel_id, log_time, data in orphans:
+            if channel_id in self.channels:
                 self.message(channel_id, log_time, data)
-            recovered += len(held)
+                recovered += 1
+                rec.head_lost.add(self.channels[channel_id].metadata.get("device", ""))
+            else:
+                unknown += 1
+        if unknown:
+            self.undecodable["<unknown channel>"] = unknown
+        lost = sum(n for c, n in self._orphans_dropped.items() if c in self.channels)
+        if lost:
+            rec.warnings.append(
+                f"{self.path}: {lost} message(s) of channels defined in a corrupt record were "
+                f"beyond the {ORPHAN_BYTES >> 20} MB kept for the summary's channel records "
+                "and were skipped"
+            )
         if recovered:
             rec.warnings.append(
                 f"{self.path}: {recovered} message(s) whose channels were defined in a corrupt "
@@ -789,6 +812,11 @@ _IMPORTED_FORMATS = ("consensys", "shimmer-sd", "csv")
 """``DeviceInfo.extra["source_format"]`` of samples ``export`` brought from another format."""
 
 MAX_CORRUPT_RECORDS = 20
+
+ORPHAN_BYTES = 256 << 20
+"""Bytes of messages on not (yet) defined channels kept for the summary's channel records
+(beyond them such messages are counted, not kept: a file of 2 million messages on a channel
+never defined took 693 MB)."""
 """Corrupt records skipped before the reader gives up on the rest of a file."""
 
 
@@ -1018,7 +1046,11 @@ class RecordingSource:
             has_raw = any(c.direction == "rx" for c in self.recording.raw.get(dev, ()))
             has_samples = _sample_count(self.recording, dev) > 0
             problem = ""
-            if use_raw and has_raw:
+            if use_raw and has_raw and dev in self.recording.head_lost and has_samples:
+                # the raw stream's start (its first configuration) was in a corrupt record:
+                # it decodes only from the next configuration on; the calibrated samples are all
+                problem = "its raw channel lost its start in a corrupt record"
+            elif use_raw and has_raw:
                 # With link events, the raw stream decodes with the configurations the session
                 # learnt, where it learnt them; without (older and simulated recordings), with
                 # the configuration recorded first, from its start.

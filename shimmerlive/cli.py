@@ -159,6 +159,8 @@ class _LenientStream:
                 return len(text) if n is None else int(n)  # some file-likes return None
             except (OSError, ValueError):  # EPIPE, EIO (a hung-up terminal), a closed file
                 self.lost = True
+            except RuntimeError:  # a signal handler's line inside a write: that line is lost
+                pass
         return len(text)
 
     def flush(self) -> None:

@@ -52,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         )
     # a truth.txt was written as JSON (one path given twice is check_outputs' to refuse)
     check_output_kinds({"record": args.output, "truth": args.truth})
+    before = {p: _stamp(p) for p in (args.output, args.truth) if p}
     try:
         with signals_interrupt():
             session = write_simulated_recording(
@@ -63,9 +64,15 @@ def run(args: argparse.Namespace) -> int:
                 overwrite=args.overwrite,
                 side=args.side,
             )
-    except Interrupted as exc:  # its files were discarded (as on any failure)
-        written = " or ".join(p for p in (args.output, args.truth) if p)
-        print(f"shimmerlive: {exc.how}; nothing was written to {written}", file=sys.stderr)  # noqa: T201
+    except Interrupted as exc:  # what was not complete was discarded (as on any failure)
+        names = [p for p in (args.output, args.truth) if p]
+        done = [p for p in names if _stamp(p) != before.get(p)]  # made (or replaced) now
+        left = [p for p in names if p not in done]
+        said = f"wrote {', '.join(done)}; " if done else ""
+        print(  # noqa: T201
+            f"shimmerlive: {exc.how}; {said}nothing was written to {' or '.join(left)}",
+            file=sys.stderr,
+        )
         return exc.exit_code
     res = session.result
     print(  # noqa: T201
@@ -74,3 +81,14 @@ def run(args: argparse.Namespace) -> int:
         + (f"; truth in {args.truth}" if args.truth else "")
     )
     return 0
+
+
+def _stamp(path: str) -> tuple[int, int] | None:
+    """A file's (inode, modification time), None when it does not exist."""
+    import os
+
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return (st.st_ino, st.st_mtime_ns)

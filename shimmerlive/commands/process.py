@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         except Interrupted as exc:
             _say_what_was_left(path, done, args.files[i + 1 :], exc.how)
             return exc.exit_code
-        except (InputError, ConfigError) as exc:
+        except (InputError, ConfigError, UsageError) as exc:  # this input's (--device X absent)
             if not several:
                 raise
             # one bad file of many: said, and the others analysed (they were skipped unsaid)

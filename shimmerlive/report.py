@@ -194,8 +194,7 @@ def build_report(
         "stopped_by": stopped_by,
         "settings": effective,
     }
-    if notes:
-        report["notes"] = notes
+    report["notes"] = list(notes or [])  # always there: a script reads r["notes"]
     if session:
         report["session"] = _value(dict(session))
     report["devices"] = [

@@ -590,3 +590,11 @@ def test_a_bug_is_one_line_and_a_print_into_any_file_like_works(capsys, monkeypa
     with contextlib.redirect_stdout(sink):
         assert main(["ports"]) == 0
     assert sink.text == "a line\n"
+
+
+def test_the_report_always_has_its_notes_and_failed_outputs(capsys, tmp_path, demo_recording):
+    rec, _ = demo_recording
+    report = tmp_path / "r.json"
+    code, _, _ = _run(capsys, "process", str(rec), "--report", str(report))
+    r = json.loads(report.read_text())
+    assert code == 0 and r["notes"] == [] and r["failed_outputs"] == []  # were left out

@@ -144,6 +144,7 @@ def test_a_label_is_typed_without_stopping_the_protocol() -> None:
             self.keys: queue.SimpleQueue[str] = queue.SimpleQueue()
             self.labels: list[str] = []
             self.steps = 0
+            self.boundaries = None  # real units: the operator's keys lead
 
         def next_step(self) -> None:
             self.steps += 1
@@ -164,6 +165,13 @@ def test_a_label_is_typed_without_stopping_the_protocol() -> None:
         d.keys.put(ch)
     handle_keys(d, out)
     assert d.labels == ["x1n3"] and d.steps == 2 and "(cancelled)" in out.getvalue()
+    # with the steps following a simulated subject an n put them a step behind for good
+    d.boundaries = [10.0, 40.0]
+    d.keys.put("n")
+    handle_keys(d, out)
+    assert d.steps == 2 and out.getvalue().endswith(
+        "n does nothing here: the steps follow the simulated subject's walks\n"
+    )
 
 
 def test_a_protocol_file_is_named_by_its_own_name_as_in_the_panel(tmp_path, capsys):

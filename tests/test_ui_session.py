@@ -48,6 +48,8 @@ def test_not_still_says_why(block, why):
     c = check_still(block)
     assert not c.still
     assert why in c.reason
+    # the calibration is blamed only when the unit was still (walking: "check the calibration")
+    assert ("check the calibration" in c.reason) == (why == "not ≈ 9.81")
 
 
 def test_no_samples_is_not_still():

@@ -81,7 +81,10 @@ def check_still(
     if a_noise > max_accel_noise_mps2:
         reasons.append(f"|a| varies by {a_noise:.2f} m/s² (limit {max_accel_noise_mps2:g})")
     if abs(a_mean - STANDARD_GRAVITY_MPS2) > max_gravity_error_mps2:
-        reasons.append(f"|a| is {a_mean:.2f} m/s², not ≈ 9.81: check the calibration")
+        if reasons:  # moving: standing still is the advice, not the calibration
+            reasons.append(f"|a| is {a_mean:.2f} m/s², not ≈ 9.81")
+        else:
+            reasons.append(f"|a| is {a_mean:.2f} m/s², not ≈ 9.81: check the calibration")
     return StillCheck(
         device=block.device,
         start_s=start_s,

@@ -166,7 +166,10 @@ def terminal_keys(driver: ProtocolDriver, stream: TextIO) -> Iterator[None]:
                 for ch in decoder.decode(os.read(fd, 1)):
                     keys.put(ch)
 
-    stream.write("shimmerlive: keys: n = next step, l = type a label, Ctrl-C = stop\n")
+    if driver.boundaries is not None:  # the steps follow the simulated subject's
+        stream.write("shimmerlive: keys: l = type a label, Ctrl-C = stop\n")
+    else:
+        stream.write("shimmerlive: keys: n = next step, l = type a label, Ctrl-C = stop\n")
     tty.setcbreak(fd)
     reader = threading.Thread(target=read, name="shimmerlive-keys", daemon=True)
     reader.start()
@@ -195,7 +198,14 @@ def handle_keys(driver: ProtocolDriver, stream: TextIO) -> None:
         except queue.Empty:
             break
         if typing is None:
-            if key == "n":
+            if key == "n" and driver.boundaries is not None:
+                # one n put the steps a step behind the simulated subject for good: every
+                # later walk was named "baseline"
+                stream.write(
+                    "shimmerlive: n does nothing here: the steps follow the simulated "
+                    "subject's walks\n"
+                )
+            elif key == "n":
                 driver.next_step()
             elif key == "l":
                 typing = []

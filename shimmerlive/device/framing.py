@@ -122,6 +122,7 @@ class Unwrapper:
         self.packets = 0
         self.lost_packets = 0
         self.clock_restarts = 0  # reconnections after which the unit's clock started again
+        self.label = ""  # the unit's, for its warnings (set by its link's decoder)
 
     @property
     def fresh(self) -> bool:
@@ -152,8 +153,10 @@ class Unwrapper:
                     # the unit's clock did not run on through the gap (it restarted: a reboot,
                     # a flat battery): the gap is what the host measured
                     logger.warning(
-                        "the unit's clock restarted during the link gap (its timestamp is %.1f s "
-                        "from where the host's clock puts it): the gap is timed by the host",
+                        "%sthe unit's clock restarted during the link gap (its timestamp is "
+                        "%.1f s from where the host's clock puts it): the gap is timed by the "
+                        "host",
+                        f"{self.label}: " if self.label else "",
                         abs(d0 - hint) / CLOCK_HZ,
                     )
                     self.clock_restarts += 1

@@ -74,6 +74,7 @@ class LinkDecoder:
         self.device = device
         self.check_jumps = check_jumps
         self.decoder = Decoder(streaming=True, tolerance_ticks=tolerance_ticks)
+        self.decoder.unwrapper.label = device  # its warnings name the unit
         self.stream: StreamDecoder | None = None
         self.crc_bytes = 0
 

@@ -1270,8 +1270,7 @@ class Run:
             walk_summaries=walks,
             message=self._message,
         )
-        if self._failed:
-            report["failed_outputs"] = list(self._failed)
+        report["failed_outputs"] = list(self._failed)  # always there, [] when none failed
         for sink in list(self.sinks):
             try:
                 sink.finish(end)

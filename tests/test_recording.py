@@ -581,6 +581,10 @@ def test_a_hang_up_session_replays_and_processes_as_it_ran_live(tmp_path: Path) 
         assert np.array_equal(a, b), ch
     seq = np.concatenate([b.seq for b in recorded])
     assert np.diff(seq).max() > 40  # the gap of the hang-up is in there
+    # no replayed block spans the gap: the recorded gap comes between them, as it did live (a
+    # block joined over it came first, and a walk the gap cut was read as one with a hole)
+    (gap,) = [e for e in r.events if isinstance(e, LinkGap)]
+    assert not [b for b in replayed if b.t_s[0] <= gap.start_s and b.t_s[-1] >= gap.end_s]
     # ... and the reports of process and replay are the live one (but for the source)
     off, rep = tmp_path / "off.json", tmp_path / "rep.json"
     assert main(["process", str(rec), "--report", str(off)]) == 0

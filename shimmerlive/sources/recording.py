@@ -1153,7 +1153,15 @@ class RecordingSource:
             for i, chunk in enumerate(self.recording.raw.get(dev, ())):
                 if i == upcoming:
                     while next_event < len(events) and events[next_event][0] <= i:
-                        yield from out.add(live_hosts(add(events[next_event][1])))
+                        event = events[next_event][1]
+                        if event.kind in _NEW_STREAM:
+                            # no block across a reconnection: the recorded link gap comes
+                            # between them, as it did live (a block joined over it came before
+                            # the gap, and the walk it cut was read as one with a file's hole)
+                            yield from out.flush()
+                        yield from out.add(live_hosts(add(event)))
+                        if event.kind == "lost":
+                            yield from out.flush()
                         next_event += 1
                     upcoming = events[next_event][0] if next_event < len(events) else -1
                 blocks = add(chunk)
@@ -1168,6 +1176,9 @@ class RecordingSource:
                 f"{self.path}: the raw bytes of device {dev!r} do not decode ({exc})"
             ) from exc
 
+
+#: link events after which the samples are a new stream (a new timestamp segment)
+_NEW_STREAM = ("reconnected", "resumed")
 
 #: raw bytes decoded per call when replaying (about 1 s of a 9-DoF unit at 51.2 Hz)
 _DECODE_BATCH_BYTES = 2048

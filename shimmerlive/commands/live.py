@@ -281,7 +281,8 @@ def run(args: argparse.Namespace) -> int:
         driver.start()
 
     def tick(status: Any) -> None:
-        terminal.tick(status)
+        if getattr(driver, "typing", None) is None:  # a status line broke a label being typed
+            terminal.tick(status)
         handle_keys(driver, sys.stderr)
         driver.tick(status)
 

@@ -41,7 +41,7 @@ import csv
 import io
 import math
 from collections import Counter
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -110,16 +110,13 @@ class VerdictRules:
 VALIDATED_CADENCES = "50-130 steps/min"
 
 
-def _cv(values: Sequence[float]) -> float:
-    """Coefficient of variation (sample SD over mean) of the finite ``values``; NaN for fewer
-    than two or a mean that is not positive."""
+def _mean_sd(values: Iterable[float]) -> tuple[float, float]:
+    """Mean and sample SD of the finite ``values`` (NaN: none, or fewer than two for the SD)."""
     xs = [x for x in values if math.isfinite(x)]
+    mean = sum(xs) / len(xs) if xs else float("nan")
     if len(xs) < 2:
-        return float("nan")
-    mean = sum(xs) / len(xs)
-    if mean <= 0:
-        return float("nan")
-    return math.sqrt(sum((x - mean) ** 2 for x in xs) / (len(xs) - 1)) / mean
+        return mean, float("nan")
+    return mean, math.sqrt(sum((x - mean) ** 2 for x in xs) / (len(xs) - 1))
 
 
 def analysis_clipped(clipped: Mapping[str, int], channels: Collection[str] | None = None) -> int:
@@ -278,14 +275,8 @@ def summarise_walk(
     # length and speed over the same strides: the steady state (the first and last strides,
     # into and out of standing, left out) when it has three or more
     used = steady if len(steady) >= 3 else own
-    lengths = [x for x in (s.length_m for s in used) if math.isfinite(x)]
     speeds = [x for x in (s.velocity_mps for s in used) if math.isfinite(x)]
-    sl_mean = sum(lengths) / len(lengths) if lengths else float("nan")
-    sl_sd = (
-        math.sqrt(sum((x - sl_mean) ** 2 for x in lengths) / (len(lengths) - 1))
-        if len(lengths) > 1
-        else float("nan")
-    )
+    sl_mean, sl_sd = _mean_sd(s.length_m for s in used)
     n_strides = walk.strides
     ppm = walk.step_frequency_ppm
     reasons: list[tuple[Verdict, str]] = []
@@ -332,7 +323,8 @@ def summarise_walk(
             )
         )
     # over the steady strides only: the first and last hold standing, turns are not steady
-    cv = _cv([s.duration_s for s in steady]) if len(steady) >= 5 else float("nan")
+    d_mean, d_sd = _mean_sd(s.duration_s for s in steady)
+    cv = d_sd / d_mean if len(steady) >= 5 and d_mean > 0 else float("nan")
     if math.isfinite(cv) and cv > r.max_stride_duration_cv:
         reasons.append(
             (

@@ -842,17 +842,9 @@ class DeviceSession:
         again = f"; reconnecting for up to {self.settings.reconnect_for_s:g} s"
         logger.warning("%s: %s%s", self.label, why, again if self.settings.reconnect else "")
         last = self._last_data_ns
-        items, event = self.link.lost(self._wall_ns(), why)
-        self._record(event)
-        self._take_items(items, None)
+        self._forget_link(why)
         self._last_data_ns = last
         self._open_gap(f"{kind}; reconnected")
-        self._close_transport()
-        if self.crc_bytes:
-            # a unit switches its CRC off when the link drops; replies with one still decode
-            self.crc_bytes = 0
-            assert self.config is not None
-            self._set_config(self.config)
         if not self.settings.reconnect:
             self.streaming = False
             raise DeviceError(
@@ -939,13 +931,17 @@ class DeviceSession:
         return result[0]
 
     def _forget_link(self, why: str) -> None:
-        """The link dropped outside a stream: decode what was held back, close the port, and
-        expect the unit's CRC off (a unit switches it off when the link drops)."""
+        """The link dropped: decode what was held back, close the port, and expect the unit's
+        CRC off."""
         items, event = self.link.lost(self._wall_ns(), why)
         self._record(event)
         self._take_items(items, None)
         self._replies.clear()
         self._close_transport()
+        self._crc_off()
+
+    def _crc_off(self) -> None:
+        """A unit switches its CRC off when the link drops (replies with one still decode)."""
         if self.crc_bytes:
             self.crc_bytes = 0
             if self.config is not None:
@@ -977,10 +973,7 @@ class DeviceSession:
                 last_error = exc
                 logger.info("%s: reconnection attempt %d failed: %s", self.port, attempts, exc)
                 self._close_transport()
-                if self.crc_bytes:
-                    self.crc_bytes = 0
-                    if self.config is not None:
-                        self._set_config(self.config)
+                self._crc_off()
             if self._clock_ns() >= deadline:
                 break
             delay = min(delay * 2, s.backoff_max_s)

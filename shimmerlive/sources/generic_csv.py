@@ -1309,7 +1309,6 @@ def _unit_from(
         return option
     unknown = sorted(h for h in hints if h not in table and h not in KNOWN_UNITS)
     if unknown and not known:
-        flag = "--acc-unit" if what == "acc" else "--gyro-unit"
         warnings.append(
             f"{path}: {what} columns: unit {', '.join(unknown)} not known, read as {option} "
             f"({flag}); the units read are {', '.join(sorted(set(table)))}"

@@ -26,11 +26,12 @@ TRAIL_S = 4.0
 MapRange = tuple[tuple[float, float], tuple[float, float]]
 
 
-def _scrolling() -> list[Any]:
+def _scrolling(seconds: float = LIVE_WINDOW_S) -> list[Any]:
+    """The last ``seconds`` up to the cursor."""
     return [
         rrb.VisibleTimeRange(
             P.SENSOR_TIME,
-            start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S),
+            start=rrb.TimeRangeBoundary.cursor_relative(seconds=-seconds),
             end=rrb.TimeRangeBoundary.cursor_relative(),
         )
     ]
@@ -146,13 +147,7 @@ def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange 
     units = [d.device for d in devices]
     # close enough that the 10 cm box reads as a box (at 1 m it was some 20 pixels)
     eye = rrb.EyeControls3D(position=(-0.3, -0.45, 0.25), look_target=(0.0, 0.0, 0.0))
-    trail = [
-        rrb.VisibleTimeRange(
-            P.SENSOR_TIME,
-            start=rrb.TimeRangeBoundary.cursor_relative(seconds=-TRAIL_S),
-            end=rrb.TimeRangeBoundary.cursor_relative(),
-        )
-    ]
+    trail = _scrolling(TRAIL_S)
     # each seen from a frame that moves with its unit, not rotated: the sensor stays in the
     # middle, the world (grid, trails, the other units) passes by; with several units one view
     # each, side by side (one view followed the first unit, and the second walked out of it)

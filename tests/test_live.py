@@ -3,6 +3,7 @@ Ctrl-C, a missing port."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import signal
@@ -118,6 +119,8 @@ def test_the_status_line_tells_link_gaps_from_packet_losses():
     line = format_status(st)
     assert "left: 900 samples, 80 lost (1 link gap and 3 packet losses), 0 strides" in line
     assert "right: 950 samples, 1 lost (1 packet loss), 0 strides" in line
+    st.units_lost["left"] = "link lost for good"
+    assert "packet losses), the unit lost for good, 0 strides" in format_status(st)
 
 
 def test_missing_port_is_a_device_error(capsys, tmp_path):
@@ -219,6 +222,71 @@ def test_two_units_at_once_left_and_right(tmp_path):
     devices = json.loads(report.read_text())["devices"]
     assert [d["id"] for d in devices] == ["left", "right"]
     assert [d["side"] for d in devices] == ["left", "right"]  # the labels say the sides
+
+
+def test_one_of_two_units_lost_for_good_the_run_goes_on_with_the_other(tmp_path, caplog):
+    """A battery that dies on one foot used to end the whole session (both units, exit 4).
+    The other unit now streams on to the end; the lost one's samples so far are analysed and
+    recorded, the report says which unit was lost and why, and the exit code is still 4."""
+    from shimmerlive.commands._run import report_end
+    from shimmerlive.compose import RunOptions, build_live_run
+    from shimmerlive.sources.emulated import emulated_unit
+
+    rec, report = tmp_path / "two.mcap", tmp_path / "two.json"
+    with (
+        emulated_unit("demo", speed=6.0, seed=1) as a,
+        emulated_unit("demo", speed=6.0, seed=2, faults="hangup@20+100") as b,
+    ):
+        run = build_live_run(
+            RunOptions(
+                ports=(("left", a.port), ("right", b.port)),
+                duration_s=36.0,
+                record_path=str(rec),
+                report_path=str(report),
+                reconnect_for_s=1.0,
+            )
+        )
+        end = run.run_to_end()
+    assert end.stopped_by == "end" and end.exit_code == 4
+    assert list(end.units_lost) == ["right"] and "lost for good" in end.units_lost["right"]
+    left, right = end.results
+    assert left.samples >= int(35.9 * 51.2)  # the whole 36 s
+    assert int(19 * 51.2) < right.samples < int(22 * 51.2)  # up to the hang-up at 20 s
+    devices = {d["id"]: d for d in json.loads(report.read_text())["devices"]}
+    assert devices["left"]["lost_for_good"] is None
+    assert "lost for good" in devices["right"]["lost_for_good"]
+    samples = read_recording(rec).samples
+    assert sum(len(b) for b in samples["left"]) == left.samples
+    assert sum(len(b) for b in samples["right"]) == right.samples
+    assert "right: lost for good, the run goes on with left" in caplog.text
+    (cut,) = [w for w in end.walk_summaries if w.device == "right"]  # the walk it was lost in
+    assert cut.verdict != "valid"
+    assert any("the unit was lost for good during the walk" in r for r in cut.reasons)
+    report_end(end, out := io.StringIO())
+    assert out.getvalue().startswith("shimmerlive: error: right: ")
+    assert "the run went on with the other units" in out.getvalue()
+
+
+def test_both_units_lost_for_good_end_the_run_as_unit_lost(tmp_path):
+    from shimmerlive.compose import RunOptions, build_live_run
+    from shimmerlive.sources.emulated import emulated_unit
+
+    with (
+        emulated_unit("demo", speed=20.0, seed=1, faults="hangup@4+100") as a,
+        emulated_unit("demo", speed=20.0, seed=2, faults="hangup@6+100") as b,
+    ):
+        run = build_live_run(
+            RunOptions(
+                ports=(("left", a.port), ("right", b.port)),
+                report_path=str(tmp_path / "r.json"),
+                reconnect_for_s=1.0,
+            )
+        )
+        end = run.run_to_end()
+    assert end.stopped_by == "unit_lost" and end.exit_code == 4
+    assert sorted(end.units_lost) == ["left", "right"]
+    devices = json.loads((tmp_path / "r.json").read_text())["devices"]
+    assert all("lost for good" in d["lost_for_good"] for d in devices)
 
 
 def test_a_walk_cut_by_the_end_of_the_run_says_so_and_a_finished_one_does_not(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -84,6 +86,10 @@ def test_device_figures_show_units_and_dashes_for_unknowns():
     assert device_figures(empty, "left") == [
         "0", "—", "0", "0 / 0", "—", "none", "0", "—", "—", "—", "—",
     ]  # fmt: skip
+    lost = PanelStatus(
+        "streaming", replace(status, units_lost={"right": "link lost for good"}), devices=()
+    )
+    assert device_figures(lost, "right")[1] == "lost for good"  # not its last packet rate
 
 
 def test_choice_validation_names_the_problem(tmp_path):

@@ -16,7 +16,7 @@ stride length or speed beyond walking (2.5 m, 3 m/s)      ``invalid``
 walk ratio (step length / cadence) under 0.002 m/(st/min)  ``attention``
 stride duration varying by over 35 % (split, merged)      ``attention``
 cadence outside 45-140 steps/min (validated: 50-130)      ``attention``
-the run ended before the walk did                         ``attention``
+the run ended before the walk did (or the unit was lost)  ``attention``
 the run began during the walk                             ``attention``
 samples lost or a link gap during the walk                ``attention``
 the accelerometer the analysis uses clipped               ``attention``
@@ -175,6 +175,7 @@ def assess_walk(
         baseline_reason=facts.baseline_reason,
         preset=facts.preset,
         cut_short=bool(getattr(facts, "cut_short", False)),
+        unit_lost=bool(getattr(facts, "unit_lost", False)),
         cut_start=bool(getattr(facts, "cut_start", False)),
         link_cut=bool(getattr(facts, "link_cut", False)),
         sample_rate_hz=float(getattr(facts, "sample_rate_hz", 0.0) or 0.0),
@@ -217,6 +218,7 @@ def summarise_walk(
     cut_start: bool = False,
     link_cut: bool = False,
     sample_rate_hz: float = 0.0,
+    unit_lost: bool = False,
     rules: VerdictRules | None = None,
 ) -> WalkSummary:
     """The row of one walk, with its verdict and reasons (pure).
@@ -254,7 +256,8 @@ def summarise_walk(
     preset
         The analysis preset; ``"thesis"`` adds :data:`THESIS_WARNING`.
     cut_short
-        The run ended while the walk went on (no standing after its last stride).
+        The run ended while the walk went on (no standing after its last stride); with
+        ``unit_lost``, the unit was lost for good during the walk (the run went on without it).
     cut_start
         The run began while the walk went on (the unit moving at its first sample).
     link_cut
@@ -365,7 +368,11 @@ def summarise_walk(
         reasons.append(
             (
                 "attention",
-                "the run ended before the walk did: these are its first strides only (no closure)",
+                "the unit was lost for good during the walk: these are its strides up to the "
+                "loss (no closure)"
+                if unit_lost
+                else "the run ended before the walk did: these are its first strides only "
+                "(no closure)",
             )
         )
     if cut_start:

@@ -25,6 +25,8 @@ def format_status(status: Status, channels: dict[str, set[str]] | None = None) -
         gaps, packets = status.gaps.get(dev, 0), status.lost_packets.get(dev, 0)
         if gaps or packets:
             text += f" ({lost_text(0, gaps, packets)})"
+        if dev in status.units_lost:
+            text += ", the unit lost for good"
         text += f", {status.strides.get(dev, 0)} strides"
         battery = status.battery_mv.get(dev)
         if battery is not None:

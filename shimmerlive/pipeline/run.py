@@ -159,6 +159,7 @@ class WalkFacts:
     sample_rate_hz: float = 0.0  # the unit's sample rate (0: not known)
     lost_packets: int = 0  # stretches of lost packets the filter bridged (kind "packets")
     marks: int = 0  # markers of implausible samples (kind "mark")
+    unit_lost: bool = False  # the unit was lost for good (the walk ended with its last sample)
 
 
 @dataclass
@@ -181,6 +182,8 @@ class Status:
     packet_rate_hz: dict[str, float] = field(default_factory=dict)
     walks: list[WalkSummary] = field(default_factory=list)
     label: Label | None = None
+    #: units lost for good (reconnection given up) while others went on: device → why
+    units_lost: dict[str, str] = field(default_factory=dict)
 
     def copy(self) -> Status:
         return replace(
@@ -198,6 +201,7 @@ class Status:
             battery_mv=dict(self.battery_mv),
             clipped={d: dict(c) for d, c in self.clipped.items()},
             packet_rate_hz=dict(self.packet_rate_hz),
+            units_lost=dict(self.units_lost),
             walks=list(self.walks),
         )
 
@@ -420,6 +424,9 @@ class Run:
         self._status_lock = threading.Lock()
         self._recent: dict[str, deque[SampleBlock]] = {}
         self._failed: list[str] = []  # outputs that failed (exit 5)
+        #: units lost for good (device → the one-line why), in the order they were lost
+        self._units_lost: dict[str, str] = {}
+        self._lost_lock = threading.Lock()
         self._labels: list[Label] = []
         self._open_label: Label | None = None
         self._clips: dict[str, ClipCounter] = {}
@@ -578,18 +585,41 @@ class Run:
 
     def _check_readers(self) -> None:
         """A source that died ends the run: a bad file is the run's own error (nothing is
-        committed); a unit lost for good ends it as ``unit_lost`` (everything is written)."""
-        for reader in self._readers:
-            err = reader.error
-            if err is None or self._stop_requested.is_set():
-                continue
-            if isinstance(err, InputError):
-                self._fatal = err
-                self.stop("error", message=str(err))
-            elif isinstance(err, ShimmerliveError):
-                self.stop("unit_lost", message=str(err))
-            else:
-                self.stop("error", message=f"{type(err).__name__}: {err}")
+        committed). A unit lost for good while other units still stream is warned about once
+        and the run goes on with the others (its samples so far are analysed; the exit code
+        is 4 at the end); the last unit lost ends it as ``unit_lost`` (everything is
+        written)."""
+        with self._lost_lock:
+            for reader in self._readers:
+                err = reader.error
+                if err is None or self._stop_requested.is_set():
+                    continue
+                if isinstance(err, InputError):
+                    self._fatal = err
+                    self.stop("error", message=str(err))
+                elif isinstance(err, ShimmerliveError):
+                    self._unit_lost(reader, str(err))
+                else:
+                    self.stop("error", message=f"{type(err).__name__}: {err}")
+
+    def _unit_lost(self, reader: SourceReader, why: str) -> None:
+        device = _reader_device(reader)
+        if device in self._units_lost:
+            return
+        self._units_lost[device] = why
+        with self._status_lock:
+            self._status.units_lost[device] = why
+        others = [
+            _reader_device(r)
+            for r in self._readers
+            if r is not reader and r.error is None and r.is_alive()
+        ]
+        if not others:
+            self.stop("unit_lost", message=why)
+            return
+        logger.warning(
+            "%s: lost for good, the run goes on with %s (%s)", device, ", ".join(others), why
+        )
 
     def stop(self, stopped_by: str = "user", *, message: str = "") -> None:
         """Ask the run to end (any thread; the first reason given counts)."""
@@ -635,6 +665,7 @@ class Run:
                 report={},
                 message=self._message or (f"{err}" if err else "the run did not finish"),
                 failed_outputs=list(self._failed) or ["the outputs were not finished"],
+                units_lost=dict(self._units_lost),
             )
         return end
 
@@ -1107,6 +1138,7 @@ class Run:
             sample_rate_hz=info.sample_rate_hz if info is not None else 0.0,
             lost_packets=packets,
             marks=marks,
+            unit_lost=device in self._units_lost,
         )
         try:
             summary = self.assess_walk(walk, strides, facts)
@@ -1269,6 +1301,7 @@ class Run:
             labels=list(self._labels),
             walk_summaries=walks,
             message=self._message,
+            units_lost=dict(self._units_lost),
         )
         report["failed_outputs"] = list(self._failed)  # always there, [] when none failed
         for sink in list(self.sinks):
@@ -1291,6 +1324,8 @@ class Run:
                 # analysed as foot-mounted, and the report said only "" (a warning at the run)
                 d["analysed_as"] = "ankle" if info.placement.strip().lower() == "ankle" else "foot"
                 d["side"] = info.side
+                # the unit lost for good (its reconnection given up): why; null while it was not
+                d["lost_for_good"] = self._units_lost.get(info.device)
                 assert self.processor is not None
                 kinds = [g.kind for g in self.processor.gaps if g.device == info.device]
                 d["link_gaps"] = kinds.count("link")
@@ -1306,6 +1341,14 @@ class Run:
                 sink.close()
             except Exception as exc:
                 logger.warning("closing %s: %s", sink.name, exc)
+
+
+def _reader_device(reader: SourceReader) -> str:
+    """The device a reader's source streams (its label; the port when it has none)."""
+    devices = getattr(reader.source, "devices", None) or ()
+    if devices:
+        return str(devices[0].device)
+    return str(getattr(reader.source, "label", None) or reader.source.path)
 
 
 def _common_format(sources: Sequence[Source]) -> str:

@@ -109,14 +109,17 @@ class RunEnd:
     walk_summaries: list[WalkSummary] = field(default_factory=list)
     message: str = ""
     failed_outputs: list[str] = field(default_factory=list)
+    #: the units lost for good (device → why), also those the run went on without
+    units_lost: dict[str, str] = field(default_factory=dict)
 
     @property
     def exit_code(self) -> int:
-        """Why the run ended, as the command line's exit code: a unit lost for good (4) comes
-        first, then an output that failed (5), then how it was stopped (130 Ctrl-C, 143
-        SIGTERM, 129 SIGHUP, 1 an internal error), else 0."""
+        """Why the run ended, as the command line's exit code: a unit lost for good (4, also
+        when the run went on with the other units) comes first, then an output that failed
+        (5), then how it was stopped (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP, 1 an internal
+        error), else 0."""
         code = EXIT_CODES.get(self.stopped_by, 1)
-        if code == 4:
+        if code == 4 or self.units_lost:
             return 4
         if self.failed_outputs:
             return OUTPUT_FAILED_EXIT

@@ -586,7 +586,11 @@ def device_figures(snap: PanelStatus, device: str) -> list[str]:
     rate = s.packet_rate_hz.get(device)
     return [
         f"{s.samples.get(device, 0):,}",
-        "—" if rate is None else num(rate, ".1f") + " Hz",
+        "lost for good"
+        if device in s.units_lost
+        else "—"
+        if rate is None
+        else num(rate, ".1f") + " Hz",
         f"{s.lost_samples.get(device, 0):,}",
         f"{gaps} / {reconnects}",
         "—" if battery is None else f"{battery / 1000:.2f} V",

@@ -153,3 +153,30 @@ def test_a_unit_labelled_with_a_capital_is_on_its_side():
     assert [side_from_name(x) for x in ("Left", "Right", "L", "left_ankle", "dev1")] == [
         "left", "right", "left", "left", "",
     ]  # fmt: skip
+
+
+def test_a_link_gap_s_host_timed_step_is_no_drift():
+    """A unit whose clock restarted in a link gap has its time after the gap timed by the host:
+    50 ms off here. One line through both stretches read that step as a drift (about -800 ppm
+    in a 62 s session); each stretch now has its own offset and the drift is the clock's."""
+    rng = np.random.default_rng(3)
+    t = np.arange(int(62 * 51.2)) / 51.2
+    h = 1.7e9 + 2.0 + t / (1 + 25e-6) + rng.exponential(0.008, t.size)
+    sensor = np.where(t < 30.0, t, t - 0.05)  # the host-timed gap: 50 ms short
+
+    def fed(gap: bool) -> ClockMap:
+        m = ClockMap()
+        for a in range(0, t.size, 3):
+            if gap and t[a] >= 30.0 > t[a - 1]:
+                m.new_stretch("u")
+            m.add(SampleBlock("u", sensor[a : a + 3], np.arange(a, a + 3)[: len(t[a : a + 3])],
+                              {}, host_time_ns=(h[a : a + 3] * 1e9).astype(np.int64)))  # fmt: skip
+        return m
+
+    one_line, stretches = fed(False), fed(True)
+    assert abs(one_line.summary("u")["drift_ppm"] - 25.0) > 300  # the step read as a drift
+    s = stretches.summary("u")
+    assert s["drift_ppm"] == pytest.approx(25.0, abs=15.0) and s["residual_ms"] < 10.0
+    for q in (10.0, 50.0):  # each stretch mapped by its own offset
+        true_h = np.interp(q + (0.05 if q > 30 else 0.0), t, 1.7e9 + 2.0 + t / (1 + 25e-6))
+        assert abs(stretches.to_host_s("u", q) - true_h - 0.008) < 0.003

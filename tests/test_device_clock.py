@@ -84,3 +84,26 @@ def test_a_window_of_more_reads_than_one_fit_uses_gives_the_same_line():
     t = (n - 1) / 51.2
     typical = host0 + (t * drift + 0.02 + 0.0024) * 1e9  # the mean delivery delay of the reads
     assert abs(int(fit.host_ns(t)) - typical) < 1e6
+
+
+@pytest.mark.parametrize("restart", [False, True])
+def test_a_clock_restart_s_host_timed_step_is_no_drift(restart):
+    """A unit whose clock restarted in a link gap continues on a sensor time the host timed
+    (80 ms late here). One line through the reads before and after read the step as a drift
+    (about -1000 ppm 60 s later); the reads after a restart now have their own offset."""
+    t, true_host, received = _deliveries(20.0, 120.0, seed=7)
+    keep = (t < 40.0) | (t > 45.0)  # the link gap
+    sensor = np.where(t > 45.0, t - 0.08, t)
+    fit = ClockFit()
+    for ti, hi, before in zip(sensor[keep], received[keep], t[keep] < 40.0, strict=True):
+        if restart and not before and fit._stretch == 0:
+            fit.new_stretch()
+        fit.add(float(ti), int(hi))
+    est = fit.estimate()
+    assert est is not None
+    if not restart:
+        assert abs(est.drift_ppm - 20.0) > 300.0  # the step read as a drift
+        return
+    assert est.drift_ppm == pytest.approx(20.0, abs=5.0)
+    mapped = fit.host_ns(sensor[-10:]) - true_host[-10:]
+    assert np.all((mapped > 5e6) & (mapped < 20e6))  # a steady typical delay after the truth

@@ -13,6 +13,11 @@ sliding window, dropping late reads (a delivery delay is never negative, so outl
 and maps every sample's sensor time to a host time that does not jitter with delivery. The
 offset includes the typical delivery latency; ``residual_ms`` is the RMS scatter of the reads
 about the fit, a measure of that jitter.
+
+A unit whose clock restarted during a link gap has its sensor time after the gap timed by the
+host (tens of ms off): :meth:`ClockFit.new_stretch` gives the reads after it an offset ``a`` of
+their own, the rate ``b`` staying one over the window (one line through both read the step as a
+drift of hundreds of ppm).
 """
 
 from __future__ import annotations
@@ -61,6 +66,8 @@ class ClockFit:
         self.min_span_s = float(min_span_s)
         self._t = np.zeros(256)
         self._h = np.zeros(256)
+        self._k = np.zeros(256, dtype=np.int64)  # each read's stretch (new_stretch)
+        self._stretch = 0
         self._n = 0
         self._start = 0
         self._ref_t: float | None = None
@@ -83,12 +90,17 @@ class ClockFit:
             if keep * 2 > self._t.shape[0]:
                 self._t = np.concatenate([self._t[self._start : self._n], np.zeros(keep)])
                 self._h = np.concatenate([self._h[self._start : self._n], np.zeros(keep)])
+                self._k = np.concatenate(
+                    [self._k[self._start : self._n], np.zeros(keep, dtype=np.int64)]
+                )
             else:
                 self._t[:keep] = self._t[self._start : self._n]
                 self._h[:keep] = self._h[self._start : self._n]
+                self._k[:keep] = self._k[self._start : self._n]
             self._n, self._start = keep, 0
         self._t[self._n] = t_s - self._ref_t
         self._h[self._n] = (host_ns - self._ref_h) / 1e9
+        self._k[self._n] = self._stretch
         self._n += 1
         newest = self._t[self._n - 1]
         while self._start < self._n - 1 and self._t[self._start] < newest - self.window_s:
@@ -97,10 +109,48 @@ class ClockFit:
         if self._used == 0 or self._since_fit >= self.refit_every or self._n - self._start < 50:
             self._fit()
 
+    def new_stretch(self) -> None:
+        """The unit's clock restarted (its time from here is the host's reckoning of the gap):
+        the reads from here get an offset of their own, and the fit is made again at the next
+        read."""
+        if self._n > self._start:
+            self._stretch += 1
+            self._since_fit = self.refit_every
+
+    def _line(
+        self, t: npt.NDArray[np.float64], h: npt.NDArray[np.float64], k: npt.NDArray[np.int64]
+    ) -> tuple[float, npt.NDArray[np.float64]]:
+        """The slope and each read's offset: one line, or, over reads of several stretches,
+        one slope about each stretch's own means (the offsets the stretches' own)."""
+        if t.shape[0] == 0:
+            return 1.0, np.zeros(0)
+        if k[0] == k[-1]:  # one stretch (the usual case): the line as it always was
+            span = float(t.max() - t.min())
+            if span >= self.min_span_s and t.shape[0] >= 3:
+                b, a = np.polyfit(t, h, 1)
+            else:
+                b, a = 1.0, float(np.median(h - t))
+            return float(b), np.full(t.shape[0], float(a))
+        stretches, which = np.unique(k, return_inverse=True)
+        count = np.bincount(which).astype(np.float64)
+        t_mean = np.bincount(which, t) / count
+        h_mean = np.bincount(which, h) / count
+        tc, hc = t - t_mean[which], h - h_mean[which]
+        spans = np.array([np.ptp(t[which == i]) for i in range(stretches.shape[0])])
+        sxx = float(tc @ tc)
+        if spans.max() >= self.min_span_s and t.shape[0] >= 3 and sxx > 0:
+            b = float(tc @ hc) / sxx
+            a_k = h_mean - b * t_mean
+        else:
+            b = 1.0
+            a_k = np.array([np.median((h - t)[which == i]) for i in range(stretches.shape[0])])
+        return b, a_k[which]
+
     def _fit(self) -> None:
         self._since_fit = 0
         t = self._t[self._start : self._n]
         h = self._h[self._start : self._n]
+        k = self._k[self._start : self._n]
         if t.shape[0] == 0:
             return
         if t.shape[0] > MAX_FIT_READS:
@@ -108,16 +158,18 @@ class ClockFit:
             # unit at one fit every 20 reads); reads evenly spread over it, the newest among
             # them, estimate the same line
             pick = np.linspace(0, t.shape[0] - 1, MAX_FIT_READS).round().astype(np.intp)
-            t, h = t[pick], h[pick]
+            t, h, k = t[pick], h[pick], k[pick]
         mask = np.ones(t.shape[0], dtype=bool)
+        last = k == k[-1]  # the newest stretch: its offset maps the samples from here
         for _ in range(2):  # fit, drop the late reads, fit again
-            tm, hm = t[mask], h[mask]
-            span = float(tm.max() - tm.min()) if tm.shape[0] else 0.0
-            if span >= self.min_span_s and tm.shape[0] >= 3:
-                b, a = np.polyfit(tm, hm, 1)
-            else:
-                b, a = 1.0, float(np.median(hm - tm))
-            res = h - (a + b * t)
+            b, a_m = self._line(t[mask], h[mask], k[mask])
+            a_all = np.empty(t.shape[0])
+            a_all[mask] = a_m
+            for i in np.unique(k[~mask]):  # a dropped read: its stretch's offset
+                own = mask & (k == i)
+                a_all[k == i] = a_all[own][0] if own.any() else float(np.median(h - b * t))
+            a = float(a_all[last][-1])
+            res = h - (a_all + b * t)
             scale = 1.4826 * float(np.median(np.abs(res[mask] - np.median(res[mask]))))
             limit = max(3.0 * scale, 1e-3)
             new_mask = res - float(np.median(res[mask])) <= limit
@@ -126,7 +178,7 @@ class ClockFit:
                 break
             mask = new_mask
         self._a, self._b = float(a), float(b)
-        res = h[mask] - (self._a + self._b * t[mask])
+        res = h[mask] - (a_all[mask] + self._b * t[mask])
         self._residual_s = float(np.sqrt(np.mean(res**2))) if res.shape[0] else math.nan
         self._used = int(mask.sum())
 

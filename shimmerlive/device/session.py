@@ -197,6 +197,7 @@ class DeviceSession:
         self.transport: Transport | None = None
         self.link = LinkDecoder(label, check_jumps=True)
         self.clock = ClockFit(window_s=s.clock_window_s)
+        self._clock_restarts = 0  # the unit's clock restarts the clock fit knows of
         self.config: UnitConfig | None = None
         self.crc_bytes = 0  # CRC bytes on every packet and reply now
         self.streaming = False
@@ -356,6 +357,10 @@ class DeviceSession:
         if n == 0:
             return
         self._last_data_ns = self._last_sample_ns = self._clock_ns()
+        restarts = self.decoder.unwrapper.clock_restarts
+        if restarts != self._clock_restarts:  # its time from here is the host's reckoning
+            self._clock_restarts = restarts
+            self.clock.new_stretch()
         if host_ns is not None:
             self.clock.add(float(block.t_s[-1]), host_ns)
         hosts = self.clock.host_ns(block.t_s)

@@ -34,77 +34,131 @@ _FEW = 16  # up to this many samples a block's sums are taken in Python
 
 
 @dataclass
-class _Fit:
-    """Running sums of a least-squares line host_s = offset + rate · t_s.
+class _Sums:
+    """One stretch of samples between link gaps: running sums of x and y (see :class:`_Fit`)."""
 
-    The sums are of x = t − t0 and y = (h − h0) − x, the host time's departure from a clock
-    at exactly the host's rate: y stays within the offset, the drift and the jitter (a fraction
-    of a second over hours), so the residual from the sums does not cancel away (the host
-    time itself grows to hours, and its square swamped a jitter of milliseconds)."""
-
+    start_t: float = -math.inf  # the sensor time of its first sample
     n: int = 0
     st: float = 0.0
     sh: float = 0.0
     stt: float = 0.0
     sth: float = 0.0
     shh: float = 0.0
+
+    def centred(self) -> tuple[float, float, float]:
+        """(Sxx, Sxy, Syy) about the stretch's own means."""
+        if self.n == 0:
+            return 0.0, 0.0, 0.0
+        n = self.n
+        return (
+            self.stt - self.st * self.st / n,
+            self.sth - self.st * self.sh / n,
+            self.shh - self.sh * self.sh / n,
+        )
+
+
+@dataclass
+class _Fit:
+    """Running sums of a least-squares fit host_s = offset_k + rate · t_s: one rate (the
+    clock's drift) and one offset per stretch between link gaps (:meth:`new_stretch`). A unit
+    whose clock restarted in a gap has its sensor time after the gap timed by the host, tens
+    of ms off: one line through both stretches read that step as a drift (-837 ppm in a 62 s
+    session).
+
+    The sums are of x = t − t0 and y = (h − h0) − x, the host time's departure from a clock
+    at exactly the host's rate: y stays within the offset, the drift and the jitter (a fraction
+    of a second over hours), so the residual from the sums does not cancel away (the host
+    time itself grows to hours, and its square swamped a jitter of milliseconds)."""
+
+    stretches: list[_Sums] = field(default_factory=lambda: [_Sums()])
     t0: float | None = None
     h0: float | None = None
     t_last: float = 0.0
+
+    @property
+    def n(self) -> int:
+        return sum(s.n for s in self.stretches)
+
+    def _total(self, name: str) -> float:
+        return float(sum(getattr(s, name) for s in self.stretches))
+
+    st = property(lambda self: self._total("st"))
+    sh = property(lambda self: self._total("sh"))
+    stt = property(lambda self: self._total("stt"))
+    sth = property(lambda self: self._total("sth"))
+    shh = property(lambda self: self._total("shh"))
+
+    def new_stretch(self) -> None:
+        """A link gap: the samples after it get an offset of their own."""
+        if self.stretches[-1].n:
+            self.stretches.append(_Sums())
 
     def add(self, t: np.ndarray, h: np.ndarray) -> None:
         if self.t0 is None:
             self.t0, self.h0 = float(t[0]), float(h[0])
         assert self.h0 is not None
+        cur = self.stretches[-1]
+        if cur.n == 0:
+            cur.start_t = float(t[0])
         self.t_last = float(t[-1])
         if len(t) <= _FEW:  # a live block: a dozen numpy calls cost more than the loop
             t0, h0 = self.t0, self.h0
             for ti, hi in zip(t.tolist(), h.tolist(), strict=True):
                 xi = ti - t0
                 yi = (hi - h0) - xi
-                self.st += xi
-                self.sh += yi
-                self.stt += xi * xi
-                self.sth += xi * yi
-                self.shh += yi * yi
-            self.n += len(t)
+                cur.st += xi
+                cur.sh += yi
+                cur.stt += xi * xi
+                cur.sth += xi * yi
+                cur.shh += yi * yi
+            cur.n += len(t)
             return
         x = t - self.t0
         y = (h - self.h0) - x
-        self.n += len(x)
-        self.st += float(x.sum())
-        self.sh += float(y.sum())
-        self.stt += float((x * x).sum())
-        self.sth += float((x * y).sum())
-        self.shh += float((y * y).sum())
+        cur.n += len(x)
+        cur.st += float(x.sum())
+        cur.sh += float(y.sum())
+        cur.stt += float((x * x).sum())
+        cur.sth += float((x * y).sum())
+        cur.shh += float((y * y).sum())
 
-    def _departure(self) -> tuple[float, float]:
-        """(rate − 1, offset): the line of y against x."""
-        if self.n < 2:
-            return 0.0, (self.sh / self.n if self.n else 0.0)
-        d = self.n * self.stt - self.st**2
-        if d <= 0:
-            return 0.0, self.sh / self.n
-        slope = (self.n * self.sth - self.st * self.sh) / d
-        return slope, (self.sh - slope * self.st) / self.n
+    def _slope(self) -> float:
+        """rate − 1, pooled over the stretches (each about its own mean)."""
+        sxx = sxy = 0.0
+        for s in self.stretches:
+            a, b, _ = s.centred()
+            sxx += a
+            sxy += b
+        return sxy / sxx if sxx > 0 else 0.0
 
-    def line(self) -> tuple[float, float]:
-        """(rate, offset) in the shifted coordinates: h − h0 = offset + rate · (t − t0)."""
-        slope, offset = self._departure()
+    def _stretch(self, t_s: float | None) -> _Sums:
+        """The stretch that holds sensor time ``t_s`` (the latest for ``None``; the first for
+        a time before it)."""
+        found = self.stretches[0]
+        for s in self.stretches:
+            if s.n and (t_s is None or s.start_t <= t_s):
+                found = s
+        return found
+
+    def _departure(self, t_s: float | None = None) -> tuple[float, float]:
+        """(rate − 1, offset of the stretch of ``t_s``): the line of y against x."""
+        slope = self._slope() if self.n >= 2 else 0.0
+        s = self._stretch(t_s)
+        return slope, ((s.sh - slope * s.st) / s.n if s.n else 0.0)
+
+    def line(self, t_s: float | None = None) -> tuple[float, float]:
+        """(rate, offset) in the shifted coordinates: h − h0 = offset + rate · (t − t0), the
+        offset of the stretch that holds sensor time ``t_s`` (the latest for ``None``)."""
+        slope, offset = self._departure(t_s)
         return 1.0 + slope, offset
 
     def rss(self) -> float:
-        """The residual sum of squares of the line (s²)."""
-        b, a = self._departure()
-        n = self.n
-        rss = (
-            self.shh
-            - 2 * a * self.sh
-            - 2 * b * self.sth
-            + n * a**2
-            + 2 * a * b * self.st
-            + b**2 * self.stt
-        )
+        """The residual sum of squares of the fit (s²)."""
+        b = self._slope() if self.n >= 2 else 0.0
+        rss = 0.0
+        for s in self.stretches:
+            sxx, sxy, syy = s.centred()
+            rss += syy - 2 * b * sxy + b * b * sxx
         return max(rss, 0.0)
 
 
@@ -125,6 +179,13 @@ class ClockMap:
         elif ok.any():
             self.fits.setdefault(block.device, _Fit()).add(block.t_s[ok], h[ok])
 
+    def new_stretch(self, device: str) -> None:
+        """A link gap of ``device``: its samples after the gap get an offset of their own
+        (the rate stays one for the whole session)."""
+        fit = self.fits.get(device)
+        if fit is not None:
+            fit.new_stretch()
+
     def known(self, device: str) -> bool:
         fit = self.fits.get(device)
         return fit is not None and fit.n >= 2
@@ -134,7 +195,7 @@ class ClockMap:
         fit = self.fits.get(device)
         if fit is None or fit.t0 is None or fit.h0 is None or not math.isfinite(t_s):
             return math.nan
-        rate, offset = fit.line()
+        rate, offset = fit.line(t_s)
         return fit.h0 + offset + rate * (t_s - fit.t0)
 
     def to_sensor_s(self, device: str, host_s: float) -> float:

@@ -1015,6 +1015,8 @@ class Run:
             self._beats.append(item)
         elif isinstance(item, LinkGap):
             self.processor.feed(item)
+            if item.kind == "link":  # the time after a gap may be the host's (a clock restart)
+                self.clock.new_stretch(item.device)
             with self._status_lock:
                 d = item.device
                 st = self._status

@@ -328,12 +328,13 @@ def cadence_in_text(text: str) -> float | None:
 def samples_are_points(info: DeviceInfo) -> bool:
     """Whether a device's samples are points of an unfiltered signal, as a Shimmer3's are (its
     gyro runs without its low-pass filter and its accelerometers at an output rate at or above
-    the sample rate): every source but a generic CSV, and a generic CSV whose accelerometer
-    columns have Shimmer3 names (``Accel_LN_X`` …). Another device's file may hold means over
+    the sample rate): every source but a generic CSV or a BIDS-motion file, and one of those
+    whose accelerometer columns have Shimmer3 names (``Accel_LN_X`` …). Another device's file
+    may hold means over
     each interval or filtered samples (the heel-strike model of the default preset depends on
     it; :func:`shimmerlive.sources.csv_export.write_calibrated_csv` keeps it)."""
     extra = info.extra
-    if extra.get("source_format") != "csv":
+    if extra.get("source_format") not in ("csv", "bids-motion"):
         return True
     kinds = {part.split("=", 1)[0] for part in extra.get("columns", "").split(";")}
     return bool(kinds & {"accel_ln", "accel_wr"})

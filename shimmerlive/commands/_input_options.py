@@ -9,7 +9,7 @@ import math
 from shimmerlive.errors import UsageError
 from shimmerlive.sources.base import InputOptions, Source
 
-INPUT_FORMAT_CHOICES = ("mcap", "consensys", "shimmer-sd", "csv")
+INPUT_FORMAT_CHOICES = ("mcap", "consensys", "shimmer-sd", "csv", "bids-motion")
 PLACEMENT_CHOICES = ("ankle", "foot")
 MIN_RESAMPLE_HZ = 5.0  # as the slowest rate a time column may give (sources/generic_csv.py)
 

@@ -16,7 +16,7 @@ from shimmerlive.records import DeviceInfo, Label, LinkGap, MetronomeBeat, Sampl
 
 SourceItem = SampleBlock | Label | LinkGap | MetronomeBeat
 
-FORMATS = ("mcap", "consensys", "shimmer-sd", "csv", "live")
+FORMATS = ("mcap", "consensys", "shimmer-sd", "csv", "bids-motion", "live")
 
 
 def item_time(item: SourceItem) -> float:

@@ -8,6 +8,8 @@ The format comes from ``options.input_format`` or else from the file's content:
 * ``consensys`` — text whose first line is ``sep=`` or whose column names are
   ``<Device>_<Channel>_<CAL|UNCAL>``;
 * ``csv`` — any other text table;
+* ``bids-motion`` — a ``*_motion.tsv`` file of a BIDS-motion dataset, with its
+  ``*_channels.tsv`` and ``*_motion.json`` beside it (:mod:`shimmerlive.sources.bids_motion`);
 * ``shimmer-sd`` — binary with a plausible Shimmer3 SD-log header (sampling divider, sensor
   bitmap, firmware identifier), or a session directory holding the data files ``000``, ``001``…
 
@@ -28,8 +30,9 @@ logger = logging.getLogger(__name__)
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 #: the start of a Rerun .rrd file (its stream header; "RRF2" in the files of rerun-sdk 0.41)
 RRD_MAGICS = (b"RRF0", b"RRF1", b"RRF2")
-INPUT_FORMATS = ("mcap", "consensys", "shimmer-sd", "csv")
-_ALIASES = {"sd": "shimmer-sd", "sdlog": "shimmer-sd", "shimmer_sd": "shimmer-sd"}
+INPUT_FORMATS = ("mcap", "consensys", "shimmer-sd", "csv", "bids-motion")
+_ALIASES = {"sd": "shimmer-sd", "sdlog": "shimmer-sd", "shimmer_sd": "shimmer-sd",
+            "bids": "bids-motion", "bids_motion": "bids-motion"}  # fmt: skip
 
 
 def _head(path: str, n: int = 8192) -> bytes:
@@ -87,7 +90,11 @@ def detect_format(path: str) -> str:
     if path.lower().endswith(".mcap") and not is_text:
         return "mcap"  # a damaged recording: its reader names what is wrong
     if is_text:
+        from shimmerlive.sources.bids_motion import is_bids_motion
         from shimmerlive.sources.consensys import looks_like_consensys
+
+        if is_bids_motion(path):
+            return "bids-motion"
 
         text = head.decode("utf-8", errors="replace").lstrip("\ufeff")
         _refuse_own_outputs(path, text)
@@ -167,6 +174,10 @@ def open_source(path: str, options: InputOptions | None = None) -> Source:
         from shimmerlive.sources.consensys import ConsensysSource
 
         source = ConsensysSource(path, opts)
+    elif fmt == "bids-motion":
+        from shimmerlive.sources.bids_motion import BidsMotionSource
+
+        source = BidsMotionSource(path, opts)
     elif fmt == "csv":
         from shimmerlive.sources.generic_csv import GenericCsvSource
 

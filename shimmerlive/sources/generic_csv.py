@@ -615,7 +615,13 @@ class GenericCsvSource:
 
 
 def _read_generic(path: str, options: InputOptions, warnings: list[str]) -> list[DeviceArrays]:
-    text = read_text(path)
+    return read_generic_text(path, read_text(path), options, warnings)
+
+
+def read_generic_text(
+    path: str, text: str, options: InputOptions, warnings: list[str]
+) -> list[DeviceArrays]:
+    """The devices of a generic CSV's ``text`` (``path`` names it in messages)."""
     lines = text.splitlines()
     if not any(ln.strip() for ln in lines):
         raise InputError(f"{path}: empty file")

@@ -808,7 +808,7 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
         return reader.finish()
 
 
-_IMPORTED_FORMATS = ("consensys", "shimmer-sd", "csv")
+_IMPORTED_FORMATS = ("consensys", "shimmer-sd", "csv", "bids-motion")
 """``DeviceInfo.extra["source_format"]`` of samples ``export`` brought from another format."""
 
 MAX_CORRUPT_RECORDS = 20

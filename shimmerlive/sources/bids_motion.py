@@ -1,0 +1,312 @@
+"""A BIDS-motion recording (``*_motion.tsv`` with its ``*_channels.tsv`` and ``*_motion.json``)
+as a :class:`~shimmerlive.sources.base.Source`: what ``export --format bids-motion`` writes, and
+the IMU recordings others share in that standard (docs/bids.md, "Reading BIDS-motion").
+
+The ``*_channels.tsv`` rows name the ``*_motion.tsv`` columns (no header row there): their
+``type`` (``ACCEL``, ``GYRO``, ``MAGN``, ``LATENCY``, ``MISC``), ``component`` (x, y, z),
+``units`` and ``tracked_point`` (one recording device may track several points: each is one
+unit here). ``*_motion.json`` gives the ``SamplingFrequency``, which times the rows when there
+is no ``LATENCY`` column. Each tracked point's columns are read by the generic CSV reader
+(:mod:`~shimmerlive.sources.generic_csv`), so its checks hold here too (time going back,
+repeated times merged, empty values, units, clipping levels); its messages give the line of
+``*_motion.tsv``.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import logging
+import math
+import os
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
+
+from shimmerlive.errors import InputError
+from shimmerlive.records import DeviceInfo, Label, cadence_in_text
+from shimmerlive.sources.base import InputOptions, SourceItem, item_time
+from shimmerlive.sources.generic_csv import (
+    DeviceArrays,
+    classify,
+    interleave_blocks,
+    read_generic_text,
+    read_text,
+    side_from_name,
+)
+
+logger = logging.getLogger(__name__)
+
+SUFFIX = "_motion.tsv"
+#: a channel type → the generic reader's sensor and the unit words it takes
+_SENSORS = {"ACCEL": "acc", "GYRO": "gyro", "MAGN": "mag"}
+_UNITS = {  # BIDS (CMIXF-12) spellings → the generic reader's
+    "m/s^2": "m/s2", "m/s2": "m/s2", "ms^-2": "m/s2", "g": "g", "mg": "mg",
+    "deg/s": "deg/s", "°/s": "deg/s", "rad/s": "rad/s",
+    "ut": "uT", "µt": "uT", "gauss": "gauss",
+    "s": "s", "ms": "ms", "mv": "mV", "v": "V",
+}  # fmt: skip
+_TRACKSYS = re.compile(r"_tracksys-([A-Za-z0-9]+)")
+
+
+def is_bids_motion(path: str) -> bool:
+    """A ``*_motion.tsv`` file (its sidecars are checked when it is read)."""
+    return os.path.basename(path).lower().endswith(SUFFIX)
+
+
+@dataclass(frozen=True)
+class _Channel:
+    column: int
+    name: str
+    type: str
+    component: str
+    units: str
+    tracked_point: str
+    placement: str
+
+
+def _sidecar(path: str, suffix: str) -> str:
+    side = path[: -len(SUFFIX)] + suffix
+    if not os.path.exists(side):
+        raise InputError(
+            f"{path}: a BIDS-motion file needs its {os.path.basename(side)} beside it (what "
+            "each column is); it is missing"
+        )
+    return side
+
+
+def _read_channels(path: str) -> list[_Channel]:
+    side = _sidecar(path, "_channels.tsv")
+    lines = [ln for ln in read_text(side).splitlines() if ln.strip()]
+    if not lines:
+        raise InputError(f"{side}: empty file; it must name the columns of {path}")
+    head = [c.strip().lower() for c in lines[0].split("\t")]
+    for need in ("name", "type", "units"):
+        if need not in head:
+            raise InputError(
+                f"{side}: line 1: no {need!r} column (the header names {', '.join(head)}); "
+                "a BIDS channels file has name, component, type, tracked_point and units"
+            )
+
+    def cell(row: list[str], key: str) -> str:
+        i = head.index(key) if key in head else -1
+        value = row[i].strip() if 0 <= i < len(row) else ""
+        return "" if value.lower() == "n/a" else value
+
+    out = []
+    for k, line in enumerate(lines[1:]):
+        row = line.split("\t")
+        out.append(
+            _Channel(
+                column=k,
+                name=cell(row, "name"),
+                type=cell(row, "type").upper(),
+                component=cell(row, "component").lower(),
+                units=cell(row, "units"),
+                tracked_point=cell(row, "tracked_point"),
+                placement=cell(row, "placement"),
+            )
+        )
+    return out
+
+
+def _rate(path: str) -> float | None:
+    side = _sidecar(path, "_motion.json")
+    try:
+        meta = json.loads(read_text(side))
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{side}: line {exc.lineno}: not valid JSON ({exc.msg})") from None
+    rate = meta.get("SamplingFrequency") if isinstance(meta, dict) else None
+    if isinstance(rate, int | float) and not isinstance(rate, bool) and math.isfinite(rate):
+        return float(rate) if rate > 0 else None
+    return None  # "n/a" (irregular sampling): the latency column times the rows
+
+
+def _unit(ch: _Channel, path: str) -> str:
+    u = _UNITS.get(ch.units.strip().lower())
+    if u is None:
+        raise InputError(
+            f"{path}: channel {ch.name} ({ch.type}): unit {ch.units!r} is not one the analysis "
+            "reads (m/s^2 or g; deg/s or rad/s; uT or gauss; s)"
+        )
+    return u
+
+
+#: the event types of the project's own export that are no session label (docs/bids.md)
+_NOT_LABELS = {"initial_contact", "terminal_contact", "link_gap"}
+
+
+def _labels(path: str) -> list[Label]:
+    """The session labels of ``*_events.tsv`` (when there is one): the project's own ``label``
+    rows (their text in ``value``), and any other event with a duration (``walk``,
+    ``standing``: its ``trial_type``, with its ``value`` when it has one)."""
+    side = path[: -len(SUFFIX)] + "_events.tsv"
+    if not os.path.exists(side):
+        return []
+    lines = [ln for ln in read_text(side).splitlines() if ln.strip()]
+    head = [c.strip().lower() for c in lines[0].split("\t")] if lines else []
+    if "onset" not in head or "duration" not in head:
+        return []
+    out = []
+    for line in lines[1:]:
+        row = dict(zip(head, (c.strip() for c in line.split("\t")), strict=False))
+        try:
+            onset, duration = float(row["onset"]), float(row.get("duration", "n/a"))
+        except ValueError:
+            continue  # n/a: no place in time
+        kind = row.get("trial_type", "")
+        value = row.get("value", "n/a")
+        value = "" if value.lower() == "n/a" else value
+        if kind == "label" and value:
+            text = value
+        elif kind and kind not in _NOT_LABELS and duration > 0:
+            text = f"{kind} {value}".strip()
+        else:
+            continue
+        if not (math.isfinite(onset) and math.isfinite(duration)):
+            continue
+        out.append(Label(text, onset, onset + max(duration, 0.0), target_ppm=cadence_in_text(text)))
+    return sorted(out, key=lambda lab: lab.start_s)
+
+
+def _placement(words: str) -> str:
+    low = words.lower()
+    if any(w in low for w in ("ankle", "shank", "shin")):
+        return "ankle"
+    return "foot" if any(w in low for w in ("foot", "feet", "heel", "toe", "shoe")) else ""
+
+
+@dataclass
+class BidsMotionSource:
+    """One BIDS-motion recording, read into memory at construction (errors surface then)."""
+
+    path: str
+    options: InputOptions = field(default_factory=InputOptions)
+    format: str = "bids-motion"
+    devices: list[DeviceInfo] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    labels: list[Label] = field(default_factory=list)
+    _data: list[DeviceArrays] = field(default_factory=list, repr=False)
+
+    def __post_init__(self) -> None:
+        channels = _read_channels(self.path)
+        self.labels = _labels(self.path)
+        rate = _rate(self.path)
+        rows = read_text(self.path).splitlines()
+        width = len(rows[0].split("\t")) if rows else 0
+        if rows and width != len(channels):
+            raise InputError(
+                f"{self.path}: line 1 has {width} columns and "
+                f"{os.path.basename(self.path[: -len(SUFFIX)])}_channels.tsv names "
+                f"{len(channels)}; the two files must match"
+            )
+        latency = [c for c in channels if c.type == "LATENCY"]
+        points: dict[str, list[_Channel]] = {}
+        for c in channels:
+            if c.type in _SENSORS or (c.type == "MISC" and c.name.lower() == "battery"):
+                points.setdefault(c.tracked_point, []).append(c)
+        if not points:
+            raise InputError(
+                f"{self.path}: no ACCEL or GYRO channel in its channels.tsv; the analysis needs "
+                "an accelerometer and a gyroscope"
+            )
+        options = self.options
+        if not latency:
+            if rate is None:
+                raise InputError(
+                    f"{self.path}: no LATENCY column and no SamplingFrequency in its "
+                    "motion.json: nothing times the rows; give --rate HZ"
+                )
+            if options.rate_hz is None:
+                options = replace(options, rate_hz=rate)
+        found = _TRACKSYS.search(os.path.basename(self.path))
+        tracksys = found.group(1) if found else os.path.basename(self.path)[: -len(SUFFIX)]
+        for point, chans in points.items():
+            label = tracksys if len(points) == 1 or not point else point
+            self._data.append(self._read_point(rows, label, point, latency[:1], chans, options))
+        if rate is not None:  # the nominal rate the file gives, over one from its latencies
+            for d in self._data:
+                if abs(d.info.sample_rate_hz / rate - 1.0) < 0.02:
+                    d.info = replace(d.info, sample_rate_hz=rate)
+        self.devices = [d.info for d in self._data]
+
+    def _read_point(
+        self,
+        rows: list[str],
+        label: str,
+        point: str,
+        latency: list[_Channel],
+        chans: list[_Channel],
+        options: InputOptions,
+    ) -> DeviceArrays:
+        names, units, columns = [], [], []
+        for c in [*latency, *chans]:
+            if c.type == "LATENCY":
+                name = "time"
+            elif c.type == "MISC":
+                name = "battery"
+            else:
+                kind = _SENSORS[c.type]
+                own = classify(c.name)[0]  # Accel_LN_X / Accel_WR_X keep their own sensor
+                if own and own[:3] == kind[:3]:
+                    name = c.name
+                else:
+                    name = f"{kind}_{c.component or c.name[-1:].lower()}"
+                if name in names:
+                    self.warnings.append(
+                        f"{self.path}: {label}: channel {c.name} ({c.type}) is a second one of "
+                        "its kind; the first is read"
+                    )
+                    continue
+            names.append(name)
+            units.append(_unit(c, self.path))
+            columns.append(c.column)
+        text = "\n".join([",".join(names), ",".join(units)] + [_pick(r, columns) for r in rows])
+        shift = 2  # the two rows put above the file's own
+        warnings: list[str] = []
+        try:
+            (arrays,) = read_generic_text(self.path, text, options, warnings)
+        except InputError as exc:
+            raise InputError(_unshift(str(exc), self.path, shift)) from None
+        self.warnings.extend(_unshift(w, self.path, shift) for w in warnings)
+        words = " ".join([point, label, *(c.placement for c in chans)])
+        info = replace(
+            arrays.info,
+            device=label,
+            name=label,
+            side=side_from_name(point or label) or arrays.info.side,
+            placement=_placement(words),
+            extra={**arrays.info.extra, "source_format": "bids-motion"},
+        )
+        return replace(arrays, info=info)
+
+    @property
+    def repeated_timestamps(self) -> int:
+        return sum(d.repeated_timestamps for d in self._data)
+
+    def items(self) -> Iterator[SourceItem]:
+        """The samples, with the labels where they begin."""
+        labels: list[SourceItem] = list(self.labels)
+        blocks: Iterator[SourceItem] = interleave_blocks(self._data)
+        yield from heapq.merge(labels, blocks, key=item_time)
+
+
+def _pick(row: str, columns: list[int]) -> str:
+    cells = row.split("\t")
+    out = []
+    for i in columns:
+        v = cells[i].strip() if i < len(cells) else ""
+        out.append("" if v.lower() == "n/a" else v)
+    return ",".join(out)
+
+
+_LINE = re.compile(r"\bline (\d+)")
+
+
+def _unshift(message: str, path: str, shift: int) -> str:
+    """The generic reader's line numbers, of the text with the rows put above the file's, as
+    the file's own."""
+    return _LINE.sub(lambda m: f"line {max(1, int(m.group(1)) - shift)}", message)
+
+
+__all__ = ["BidsMotionSource", "is_bids_motion"]

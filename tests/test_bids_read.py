@@ -1,0 +1,128 @@
+"""Reading a BIDS-motion recording (``process X_motion.tsv``): the project's own export read
+back to the same strides and labels, a layout others use (no latency column, two tracked points
+in one file, g and rad/s) read to the same strides as the same samples from a CSV, and bad
+datasets named in one line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shimmerlive.cli import main
+from shimmerlive.errors import InputError
+from shimmerlive.sources.detect import open_source
+from tests.paths import GAITMAP_CSV, SAMPLE_RECORDING
+
+G = 9.80665
+needs_gaitmap = pytest.mark.skipif(not GAITMAP_CSV.exists(), reason="gaitmap data not present")
+
+
+def _report(capsys, *argv) -> dict:
+    out = Path(argv[-1])
+    code = main([*map(str, argv[:-1]), "--report", str(out)])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    return json.loads(out.read_text())
+
+
+def _strides(report: dict) -> dict[str, np.ndarray]:
+    return {
+        d["id"]: np.array([[s["start_s"], s["end_s"], s["length_m"]] for s in d["strides"]])
+        for d in report["devices"]
+    }
+
+
+def test_the_export_reads_back_to_the_same_strides_and_labels(tmp_path, capsys):
+    assert main(["export", str(SAMPLE_RECORDING), "--format", "bids-motion", "-o",
+                 str(tmp_path / "ds")]) == 0  # fmt: skip
+    (motion,) = (tmp_path / "ds").rglob("*_motion.tsv")
+    source = open_source(str(motion))
+    assert source.format == "bids-motion"
+    a = _report(capsys, "process", SAMPLE_RECORDING, tmp_path / "a.json")
+    b = _report(capsys, "process", motion, tmp_path / "b.json")
+    (da,), (db,) = a["devices"], b["devices"]
+    assert (db["id"], db["side"], db["placement"]) == (da["id"], da["side"], da["placement"])
+    sa, sb = _strides(a)[da["id"]], _strides(b)[db["id"]]
+    assert sa.shape == sb.shape and len(sa) > 20
+    assert np.abs(sa - sb).max() < 1e-4  # the latency's 6 decimals: µs and µm
+    assert [w["label"] for w in da["walks"]] == [w["label"] for w in db["walks"]]
+    assert b["summary"]["walks"][0]["target_ppm"] == a["summary"]["walks"][0]["target_ppm"]
+
+
+def _write_bids(tmp_path: Path, samples: np.ndarray, channels: list[list[str]], rate) -> Path:
+    stem = tmp_path / "sub-01_task-walk_tracksys-imu"
+    head = "name\tcomponent\ttype\ttracked_point\tunits"
+    (tmp_path / f"{stem.name}_channels.tsv").write_text(
+        "\n".join([head, *("\t".join(c) for c in channels)]) + "\n"
+    )
+    (tmp_path / f"{stem.name}_motion.json").write_text(
+        json.dumps({"TaskName": "walk", "SamplingFrequency": rate})
+    )
+    rows = ["\t".join("n/a" if np.isnan(v) else f"{v:.10g}" for v in r) for r in samples]
+    path = tmp_path / f"{stem.name}_motion.tsv"
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+@needs_gaitmap
+def test_another_layout_two_tracked_points_in_g_and_rad_s(tmp_path, capsys):
+    """gaitmap's two feet as one tracking system (LeftFoot, RightFoot), without a latency
+    column (SamplingFrequency times the rows), accelerometer in g and gyroscope in rad/s: the
+    same strides as the CSV of the same samples (told it is on the foot, as the tracked points
+    say; and, as another device's file, without the Shimmer3's heel-strike model)."""
+    raw = np.loadtxt(GAITMAP_CSV, delimiter=",", skiprows=2)
+    cols, channels = [], []
+    for side, first in (("Left", 1), ("Right", 2)):  # the CSV alternates left, right
+        for k, axis in enumerate("xyz"):
+            cols.append(raw[:, first + 2 * k] / G)
+            channels.append([f"acc_{axis}", axis, "ACCEL", f"{side}Foot", "g"])
+        for k, axis in enumerate("xyz"):
+            cols.append(np.radians(raw[:, first + 6 + 2 * k]))
+            channels.append([f"gyr_{axis}", axis, "GYRO", f"{side}Foot", "rad/s"])
+    path = _write_bids(tmp_path, np.column_stack(cols), channels, 204.8)
+    b = _report(capsys, "process", path, tmp_path / "b.json")
+    a = _report(capsys, "process", GAITMAP_CSV, "--rate", "204.8", "--placement", "foot",
+                tmp_path / "a.json")  # fmt: skip
+    assert [d["id"] for d in b["devices"]] == ["LeftFoot", "RightFoot"]
+    assert [(d["side"], d["placement"]) for d in b["devices"]] == [("left", "foot"),
+                                                                   ("right", "foot")]  # fmt: skip
+    sa, sb = _strides(a), _strides(b)
+    for csv_name, bids_name in (("left_sensor", "LeftFoot"), ("right_sensor", "RightFoot")):
+        assert sa[csv_name].shape == sb[bids_name].shape and len(sb[bids_name]) >= 10
+        assert np.abs(sa[csv_name] - sb[bids_name]).max() < 1e-6
+
+
+def _small(tmp_path: Path, **change) -> Path:
+    t = np.arange(400) / 100.0
+    acc = np.tile([0.0, 0.0, 9.81], (400, 1))
+    gyro = np.zeros((400, 3))
+    samples = np.column_stack([t, acc, gyro])
+    chans = [["t", "n/a", "LATENCY", "n/a", "s"]]
+    chans += [[f"a{x}", x, "ACCEL", "Foot", "m/s^2"] for x in "xyz"]
+    chans += [[f"g{x}", x, "GYRO", "Foot", "deg/s"] for x in "xyz"]
+    if "back_at" in change:
+        samples[change["back_at"], 0] = 0.5
+    if "unit" in change:
+        chans[1][4] = change["unit"]
+    return _write_bids(tmp_path, samples, chans, 100)
+
+
+def test_bad_datasets_are_one_line_naming_the_file(tmp_path, capsys):
+    path = _small(tmp_path, back_at=99)  # line 100 of the motion.tsv
+    with pytest.raises(InputError, match=r"_motion\.tsv: line 100: time 0\.5 goes back"):
+        open_source(str(path))
+    path = _small(tmp_path, unit="furlong/s^2")
+    with pytest.raises(InputError, match="unit 'furlong/s\\^2' is not one the analysis reads"):
+        open_source(str(path))
+    (tmp_path / "sub-01_task-walk_tracksys-imu_channels.tsv").unlink()
+    assert main(["process", str(path)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "needs its sub-01_task-walk_tracksys-imu_channels.tsv" in err[0]
+    _small(tmp_path)
+    with (tmp_path / "sub-01_task-walk_tracksys-imu_motion.tsv").open("a") as f:
+        f.write("4.0\t2\n")  # a short row
+    source = open_source(str(path))  # the short row is a row without values: warned about
+    assert any("empty or non-finite IMU values" in w for w in source.warnings)

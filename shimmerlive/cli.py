@@ -206,8 +206,13 @@ def _lenient_output() -> Iterator[None]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    with _interruptible(), _lenient_output():
-        return _main(argv)
+    try:
+        with _interruptible(), _lenient_output():
+            return _main(argv)
+    finally:
+        run_module = sys.modules.get("shimmerlive.commands._run")  # loaded by a run's command
+        if run_module is not None:
+            run_module.remove_empty_created_folders()
 
 
 def _main(argv: Sequence[str] | None) -> int:

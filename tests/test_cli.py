@@ -222,6 +222,14 @@ def test_several_inputs_need_name_placeholder(capsys, tmp_path, demo_recording):
     assert code == 2 and "{name}" in err
 
 
+def test_an_unknown_placeholder_is_refused(capsys, tmp_path, demo_recording):
+    """'{nam}.csv' was taken literally: a file named {nam}.csv, exit 0."""
+    rec, _ = demo_recording
+    code, _, err = _run(capsys, "process", str(rec), "--csv", str(tmp_path / "{nam}.csv"))
+    assert code == 2 and "{nam} is not a placeholder; the only one is {name}" in err
+    assert not list(tmp_path.iterdir())
+
+
 def test_several_inputs_with_one_name_are_refused_before_any_is_read(
     capsys, tmp_path, demo_recording
 ):

@@ -360,3 +360,21 @@ def test_strides_merged_or_split_make_attention_where_real_walks_do_not():
         for i, s in enumerate(timed([3.0, 1.1] + [1.0] * 8 + [1.1, 3.0]))
     ]
     assert summarise_walk(_walk(12, 100.0), room, label=no_target).verdict == "valid"
+
+
+@pytest.mark.parametrize(
+    "cut",
+    [
+        {"cut_short": True},
+        {"cut_start": True},
+        {"link_cut": True, "link_gaps": 1, "lost_samples": 90},
+    ],
+)
+def test_a_cut_walk_is_not_blamed_for_its_distance(cut):
+    """A walk the run's end cut at 9.9 m of 32 also read "distance -68.9 % off the expected":
+    the cut is the reason (said once), not the path walked or the estimate."""
+    s = summarise_walk(_walk(distance=9.9), _strides(), label=LABEL, **cut)
+    assert s.verdict == "attention"
+    assert not any("off the expected" in r for r in s.reasons) and len(s.reasons) == 1
+    whole = summarise_walk(_walk(distance=9.9), _strides(), label=LABEL)
+    assert any("off the expected 32 m" in r for r in whole.reasons)

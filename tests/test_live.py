@@ -262,6 +262,16 @@ def test_one_of_two_units_lost_for_good_the_run_goes_on_with_the_other(tmp_path,
     (cut,) = [w for w in end.walk_summaries if w.device == "right"]  # the walk it was lost in
     assert cut.verdict != "valid"
     assert any("the unit was lost for good during the walk" in r for r in cut.reasons)
+    # the recording keeps the loss: its replay says so, as the run did (it said "the run ended
+    # before the walk did" while the run went on 16 s, and lost_for_good was null)
+    replayed = tmp_path / "replayed.json"
+    assert main(["process", str(rec), "--report", str(replayed)]) == 0
+    again = {d["id"]: d for d in json.loads(replayed.read_text())["devices"]}
+    assert again["right"]["lost_for_good"] == devices["right"]["lost_for_good"]
+    assert again["left"]["lost_for_good"] is None
+    walks = json.loads(replayed.read_text())["summary"]["walks"]
+    (cut_again,) = [w for w in walks if w["device"] == "right"]
+    assert any("the unit was lost for good during the walk" in r for r in cut_again["reasons"])
     report_end(end, out := io.StringIO())
     assert out.getvalue().startswith("shimmerlive: error: right: ")
     assert "the run went on with the other units" in out.getvalue()
@@ -363,3 +373,19 @@ def test_placement_choices_that_cannot_apply_are_usage_errors_named_before_any_w
     assert "where the unit is worn" not in caplog.text
     code = main(["live", "--headless", "--port", f"right={port}", "--placement", "left=ankle"])
     assert code == 2 and "no unit is labelled 'left' (units: right)" in capsys.readouterr().err
+
+
+def test_out_makes_one_folder_and_a_failed_start_leaves_none(tmp_path, capsys):
+    """``--out`` made a whole tree of missing folders (a typo scattered sessions), and a
+    start that reached no unit left the empty folder behind."""
+    deep = tmp_path / "typo" / "session"
+    argv = ["live", "--simulate", "--speed", "20", "--headless", "--duration", "2"]
+    assert main([*argv, "--out", str(deep)]) == 2
+    assert "does not exist; create it first" in capsys.readouterr().err
+    assert not (tmp_path / "typo").exists()
+    missing = tmp_path / "new"
+    assert main(["live", "--port", "/dev/does-not-exist-shimmer", "--headless", "--out",
+                 str(missing)]) == 4  # fmt: skip
+    assert not missing.exists()  # created for the session, removed as it never started
+    assert main([*argv, "--out", str(missing)]) == 0
+    assert any(p.suffix == ".mcap" for p in missing.iterdir())

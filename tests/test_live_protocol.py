@@ -196,3 +196,15 @@ def test_a_protocol_file_is_named_by_its_own_name_as_in_the_panel(tmp_path, caps
     args.protocol = str(f)
     assert main(["live", "--simulate", "demo", "--headless", "--protocol", str(f)]) == 3
     assert "not valid TOML" in capsys.readouterr().err
+
+
+def test_a_label_with_a_protocol_is_refused(tmp_path, capsys):
+    """``--label`` stood over every protocol step: the walks lost their names, targets and
+    expected distances without a word. The two together are now refused before anything
+    runs."""
+    argv = ["live", "--simulate", "--speed", "20", "--headless", "--protocol", "thesis",
+            "--label", "my walk", "--report", str(tmp_path / "r.json")]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--label and --protocol both label the session" in err[0]
+    assert not list(tmp_path.iterdir())

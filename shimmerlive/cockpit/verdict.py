@@ -22,7 +22,7 @@ samples lost or a link gap during the walk                ``attention``
 the accelerometer the analysis uses clipped               ``attention``
 the gyroscope clipped                                     ``attention``
 the baseline before the walk was not still                ``attention``
-distance more than 10 % off the expected one              ``attention``
+distance more than 10 % off the expected one (an uncut walk) ``attention``
 the ``thesis`` preset (its lengths are off by metres)     ``attention``
 sampled below ``min_rate_hz`` (40 Hz)                      ``attention``
 the walk began during a baseline step                     ``attention``
@@ -428,7 +428,9 @@ def summarise_walk(
     if baseline_still is False:
         why = f": {baseline_reason}" if baseline_reason else ""
         reasons.append(("attention", f"the baseline before the walk was not still{why}"))
-    if expected_distance_m is not None:
+    if expected_distance_m is not None and not (cut_short or cut_start or link_cut):
+        # a walk the run's end, its start or a link gap cut: its part is short of the whole
+        # by that cut (said above), not by the path walked or the estimate
         d = walk.distance_m
         off = (d - expected_distance_m) / expected_distance_m if math.isfinite(d) else math.inf
         if abs(off) > r.distance_tolerance:

@@ -18,18 +18,41 @@ from shimmerlive.errors import UsageError
 from shimmerlive.pipeline.run import OUTPUT_KINDS, Run, Status, check_output_kinds
 from shimmerlive.sinks.base import EXIT_CODES, STOP_SIGNALS, RunEnd, stop_signals
 
+#: ``--out`` folders this command created (removed again when they are empty at its end: a
+#: start that reached no unit left an empty folder behind)
+CREATED_FOLDERS: list[Path] = []
+
 
 def make_out_folder(path: str, what: str) -> Path:
-    """The ``--out`` folder, created if missing (UsageError, exit 2, if it is a file or cannot
-    be created)."""
+    """The ``--out`` folder, created if missing; its parent must exist (a typo in a path made
+    a new tree of folders). UsageError (exit 2) if it is a file or cannot be created."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: is a file; give a folder for {what}")
+    if out.is_dir():
+        return out
+    parent = out.absolute().parent
+    if parent.exists() and not parent.is_dir():
+        raise UsageError(f"--out {out}: cannot create the folder: {parent} is a file")
+    if not parent.is_dir():
+        raise UsageError(
+            f"--out {out}: the folder it would go in, {parent}, does not exist; create it "
+            "first, or give a folder inside an existing one"
+        )
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        out.mkdir()
     except OSError as exc:
         raise UsageError(f"--out {out}: cannot create the folder: {exc.strerror}") from None
+    CREATED_FOLDERS.append(out)
     return out
+
+
+def remove_empty_created_folders() -> None:
+    """The ``--out`` folders this command created and left empty (its run never started)."""
+    while CREATED_FOLDERS:
+        folder = CREATED_FOLDERS.pop()
+        with contextlib.suppress(OSError):  # not empty, or gone: kept as it is
+            folder.rmdir()
 
 
 def check_output_names(args: object, inputs: Sequence[str] = ()) -> None:

@@ -161,6 +161,13 @@ def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
     ports = () if args.simulate else tuple(parse_port(spec, i) for i, spec in enumerate(args.port))
     if len({lab for lab, _ in ports}) != len(ports):
         raise UsageError("two --port options have the same label; give each LABEL=PORT")
+    if args.label and args.protocol:
+        # the --label, in force from the start, stood over every step: the protocol's walks
+        # lost their names, targets and expected distances, without a word
+        raise UsageError(
+            "--label and --protocol both label the session (the protocol's steps name each "
+            "walk and give its target); drop --label, or type a label with l during the run"
+        )
     labels = (wall_clock_label(args.label),) if args.label else ()
     metadata = {"scenario": args.simulate, "emulated": "true"} if args.simulate else {}
     placement = parse_placement(args.placement)

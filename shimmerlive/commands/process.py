@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +83,12 @@ def run(args: argparse.Namespace) -> int:
     check_output_names(args, args.files)
     for flag in _OUTPUT_FLAGS:
         value = getattr(args, flag)
+        unknown = sorted(set(re.findall(r"\{[^{}]*\}", value or "")) - {"{name}"})
+        if unknown:  # '{nam}.csv' was written as a file of that name
+            raise UsageError(
+                f"--{flag.replace('_', '-')} {value}: {', '.join(unknown)} is not a placeholder; "
+                "the only one is {name} (the input's name)"
+            )
         if several and not together and value and "{name}" not in value:
             ext = {"report": "json", "walks_csv": "csv"}.get(flag, flag)
             raise UsageError(

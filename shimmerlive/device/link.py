@@ -65,6 +65,11 @@ class LinkEvent:
     reason: str = ""
 
 
+#: how a ``lost`` event's reason begins when the reconnection was given up: the unit was lost
+#: for good (the recording keeps it; a replay says so as live did)
+LOST_FOR_GOOD = "lost for good: "
+
+
 class LinkDecoder:
     """The decoding state of one device's link: a :class:`~shimmerlive.device.framing.Decoder`
     (framing) and, once the layout is known, a :class:`~shimmerlive.device.unit.StreamDecoder`

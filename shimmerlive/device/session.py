@@ -35,7 +35,7 @@ from shimmerlive.device import protocol as P
 from shimmerlive.device.calibration import SENSORS, Calibration, parse_all_calibration
 from shimmerlive.device.clock import ClockEstimate, ClockFit
 from shimmerlive.device.framing import Ack, DataPackets, Decoder, Nack, Response
-from shimmerlive.device.link import LinkDecoder, LinkEvent, LinkItem
+from shimmerlive.device.link import LOST_FOR_GOOD, LinkDecoder, LinkEvent, LinkItem
 from shimmerlive.device.transport import LinkLost, SerialTransport
 from shimmerlive.device.unit import (
     StreamDecoder,
@@ -852,7 +852,7 @@ class DeviceSession:
         self._open_gap(f"{kind}; reconnected")
         if not self.settings.reconnect:
             self.streaming = False
-            raise DeviceError(
+            raise self._lost_for_good(
                 f"{self.port}: {why}; reconnection is off. Check that the unit is on, charged "
                 "and within range"
             )
@@ -862,7 +862,7 @@ class DeviceSession:
             # reconnections that succeed (the unit answers) but bring no data: lost as a unit
             # that does not answer is, after the reconnection time
             self.streaming = False
-            raise DeviceError(
+            raise self._lost_for_good(
                 f"{self.port}: lost for good: the unit answers its commands but has sent no data "
                 f"for {silent_s:.0f} s, through reconnections (more than {st.reconnect_for_s:g} "
                 "s). Check the unit: its battery, or a logging mode that stops the stream"
@@ -986,12 +986,20 @@ class DeviceSession:
         # each in its first clause (the full texts are in the log with -v)
         cause = why.split(" lost: ", 1)[-1] if why else ""
         last = str(last_error).split("; ", 1)[0] if last_error is not None else "none"
-        raise DeviceError(
+        message = (
             f"{self.port}: link lost for good{f' ({cause})' if cause else ''}: no answer in "
             f"{s.reconnect_for_s:g} s of reconnection attempts ({attempts}; the last: {last}). "
             "Check that the unit is switched on and charged, within range, and still paired "
             "(rfcomm bind)"
         )
+        raise self._lost_for_good(message)
+
+    def _lost_for_good(self, message: str) -> DeviceError:
+        """The error that ends the session, also put in the recording (a ``lost`` link event
+        whose reason begins with :data:`LOST_FOR_GOOD`): its replay says the unit was lost, as
+        the run did."""
+        self._record(LinkEvent(self.label, self._wall_ns(), "lost", reason=LOST_FOR_GOOD + message))
+        return DeviceError(message)
 
     def _close_transport(self) -> None:
         if self.transport is not None:

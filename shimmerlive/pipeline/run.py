@@ -427,6 +427,10 @@ class Run:
         #: units lost for good (device → the one-line why), in the order they were lost
         self._units_lost: dict[str, str] = {}
         self._lost_lock = threading.Lock()
+        #: units a replayed recording says were lost for good (its run's loss, not this one's)
+        self._recorded_lost: dict[str, str] = {
+            dev: why for src in self.sources for dev, why in getattr(src, "units_lost", {}).items()
+        }
         self._labels: list[Label] = []
         self._open_label: Label | None = None
         self._clips: dict[str, ClipCounter] = {}
@@ -1140,7 +1144,7 @@ class Run:
             sample_rate_hz=info.sample_rate_hz if info is not None else 0.0,
             lost_packets=packets,
             marks=marks,
-            unit_lost=device in self._units_lost,
+            unit_lost=device in self._units_lost or device in self._recorded_lost,
         )
         try:
             summary = self.assess_walk(walk, strides, facts)
@@ -1327,7 +1331,9 @@ class Run:
                 d["analysed_as"] = "ankle" if info.placement.strip().lower() == "ankle" else "foot"
                 d["side"] = info.side
                 # the unit lost for good (its reconnection given up): why; null while it was not
-                d["lost_for_good"] = self._units_lost.get(info.device)
+                d["lost_for_good"] = self._units_lost.get(
+                    info.device, self._recorded_lost.get(info.device)
+                )
                 assert self.processor is not None
                 kinds = [g.kind for g in self.processor.gaps if g.device == info.device]
                 d["link_gaps"] = kinds.count("link")

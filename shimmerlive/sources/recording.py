@@ -34,7 +34,7 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metad
 from mcap.stream_reader import get_chunk_data_stream
 
 from shimmerlive import recording_schema as rs
-from shimmerlive.device.link import LINK_EVENT_KINDS, LinkEvent, LinkReplay
+from shimmerlive.device.link import LINK_EVENT_KINDS, LOST_FOR_GOOD, LinkEvent, LinkReplay
 from shimmerlive.device.unit import StreamDecoder
 from shimmerlive.errors import ProtocolError, RecordingError, UsageError
 from shimmerlive.files import being_written
@@ -1038,6 +1038,13 @@ class RecordingSource:
         self.recording = read_recording(path)
         self.devices: list[DeviceInfo] = list(self.recording.devices)
         self.warnings: list[str] = list(self.recording.warnings)
+        #: the units the session lost for good (device → why), as its recording says
+        self.units_lost: dict[str, str] = {
+            dev: event.reason.removeprefix(LOST_FOR_GOOD)
+            for dev, events in self.recording.link_events.items()
+            for _, event in events
+            if event.kind == "lost" and event.reason.startswith(LOST_FOR_GOOD)
+        }
         self.max_block_samples = int(max_block_samples)
         self._plan: dict[str, str] = {}
         self._decode_info: dict[str, DeviceInfo] = {}

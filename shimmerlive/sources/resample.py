@@ -196,6 +196,8 @@ class ResampledSource:
         self.format = inner.format
         self.devices = [dataclasses.replace(d, sample_rate_hz=self.rate_hz) for d in inner.devices]
         self.warnings = inner.warnings
+        #: a recording's units lost for good (device → why) pass through
+        self.units_lost: dict[str, str] = dict(getattr(inner, "units_lost", {}))
 
     def items(self) -> Iterator[SourceItem]:
         per_device: dict[str, list[SampleBlock]] = {}

@@ -294,6 +294,8 @@ def test_the_heel_strike_model_is_chosen_by_source_and_placement() -> None:
 def test_settings_validation_and_registry() -> None:
     with pytest.raises(ConfigError, match="unknown setting"):
         DefaultSettings.from_mapping({"no_such": 1})
+    with pytest.raises(ConfigError, match="did you mean 'impact_hidden'"):  # a typo named
+        DefaultSettings.from_mapping({"impact_hiden": 1})
     with pytest.raises(ConfigError, match="number"):
         DefaultSettings.from_mapping({"shoe_window_s": "wide"})
     with pytest.raises(ConfigError, match="> 0"):

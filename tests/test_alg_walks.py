@@ -183,3 +183,47 @@ def test_contact_times_fall_back_to_the_durations() -> None:
     assert math.isnan(times[3])  # 2.3 s against its 1.0 s
     assert math.isnan(times[4])  # from the wrong contact: -0.3 s
     assert math.isnan(times[5])  # after the restart
+
+
+def test_a_stride_split_in_a_turn_counts_as_the_cycle_it_is() -> None:
+    """Ten 1.1 s strides and, in the U-turn, one of them split into pieces of 0.35, 0.65 and
+    0.57 s (a real walk): counted as three strides the step frequency read 119 steps/min on
+    that foot against about 110 on the other; the pieces now count as the cycles they span."""
+    from shimmerlive.algorithms.walks import gait_cycles
+
+    durations = [1.1] * 5 + [0.35, 0.65, 0.57] + [1.1] * 5
+    strides, t = [], 0.0
+    for i, d in enumerate(durations):
+        strides.append(_stride(i, t, d, 1.2 * i))
+        t += d
+    w = summarise_walk("r", 0, "out and back", strides, start_xy_m=(0.0, 0.0))
+    expected = 120.0 / (t / 11.0)  # 10 strides and the 1.57 s of pieces as one cycle
+    assert w.step_frequency_ppm == pytest.approx(expected)
+    assert abs(w.step_frequency_ppm - 120 / 1.1) < abs(120.0 / (t / 13) - 120 / 1.1) / 3
+    assert gait_cycles([1.0] * 8) == 8.0  # an even walk: one cycle a stride
+    assert gait_cycles([1.0] * 4 + [0.5, 0.5] + [1.0] * 4) == 9.0  # one stride split in two
+    assert gait_cycles([0.3]) == 1.0
+    assert gait_cycles([1.0] * 6 + [2.1] + [1.0] * 6) == 14.0  # two strides read as one
+    assert gait_cycles([1.0] * 6 + [1.6] + [1.0] * 6) == 13.0  # a slow stride is one
+
+
+def test_shuffles_at_a_walk_s_end_are_not_timed() -> None:
+    """A real walk whose subject stood too briefly for a baseline after it: 1.7–2.3 s
+    "strides" of 0.01–0.9 m joined the walk and were timed with it (104.5 steps/min on one
+    foot, 118.5 on the other). The timed strides now end at the last two walking strides."""
+    from shimmerlive.algorithms.walks import untime_ends_not_walked
+
+    walk = [(1.0, 1.5)] * 12 + [(2.26, 0.01), (2.44, 1.08), (1.32, 0.14), (1.31, 0.89)]
+    strides, t = [], 0.0
+    for i, (d, length) in enumerate(walk):
+        strides.append(_stride(i, t, d, 1.5 * i, length))
+        t += d
+    timing = [True] * len(strides)
+    untime_ends_not_walked(strides, timing)
+    assert timing == [True] * 12 + [False] * 4
+    w = summarise_walk("r", 0, "out and back", strides, start_xy_m=(0.0, 0.0), timing=timing)
+    assert w.step_frequency_ppm == pytest.approx(120.0 / 1.0)
+    even = [_stride(i, 1.0 * i, 1.0, 1.5 * i, 1.5) for i in range(8)]
+    timing = [True] * 8
+    untime_ends_not_walked(even, timing)
+    assert all(timing)  # a walk of walking strides keeps them all

@@ -222,6 +222,15 @@ def test_several_inputs_need_name_placeholder(capsys, tmp_path, demo_recording):
     assert code == 2 and "{name}" in err
 
 
+def test_standard_output_as_an_output_file_gets_advice_that_works(capsys, tmp_path, demo_recording):
+    rec, _ = demo_recording
+    code, _, err = _run(capsys, "process", str(rec), "--report", "-")
+    assert (
+        code == 2 and "to a file, not to standard output; give a file name (e.g. out.json)" in err
+    )
+    assert "-.json" not in err
+
+
 def test_an_unknown_placeholder_is_refused(capsys, tmp_path, demo_recording):
     """'{nam}.csv' was taken literally: a file named {nam}.csv, exit 0."""
     rec, _ = demo_recording
@@ -606,3 +615,40 @@ def test_the_report_always_has_its_notes_and_failed_outputs(capsys, tmp_path, de
     code, _, _ = _run(capsys, "process", str(rec), "--report", str(report))
     r = json.loads(report.read_text())
     assert code == 0 and r["notes"] == [] and r["failed_outputs"] == []  # were left out
+
+
+def test_the_progress_line_ends_with_the_count_before_the_last_lines(tmp_path, demo_recording):
+    """On a terminal the progress line was left open: "…14336 samplesshimmerlive: wrote …",
+    and redrawn after it with a stale count (0, or 14 336 of 16 601)."""
+    import os
+    import pty
+    import re
+    import subprocess
+    import sys
+
+    rec, _ = demo_recording
+    leader, follower = pty.openpty()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shimmerlive", "process", str(rec), "--report",
+         str(tmp_path / "r.json")],
+        stdout=subprocess.DEVNULL, stderr=follower, env=dict(os.environ, RUST_LOG="off"),
+    )  # fmt: skip
+    os.close(follower)
+    chunks = []
+    while True:
+        try:
+            data = os.read(leader, 4096)
+        except OSError:  # the follower closed: the process ended
+            break
+        if not data:
+            break
+        chunks.append(data)
+    assert proc.wait(60) == 0
+    os.close(leader)
+    text = b"".join(chunks).decode("utf-8", "replace").replace("\r\n", "\n")
+    wrote = text.index("shimmerlive: wrote")
+    assert text[wrote - 1] == "\n"  # on a line of its own
+    assert "\r" not in text[wrote:]  # nothing redrawn after it
+    last = re.findall(r"\((\d+)/(\d+) samples\)", text[:wrote])[-1]
+    samples = json.loads((tmp_path / "r.json").read_text())["devices"][0]["samples"]
+    assert int(last[0]) == int(last[1]) == samples

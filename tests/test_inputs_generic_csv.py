@@ -107,6 +107,21 @@ def test_units_the_command_line_names_win_over_the_file_s_own_with_a_warning(tmp
     assert f"{path}: acc columns say g; read as m/s2, as --acc-unit says" in src.warnings
 
 
+def test_a_unit_option_that_overrode_the_file_and_made_readings_impossible_says_so(tmp_path):
+    """The file's own export says deg/s; ``--gyro-unit rad/s`` (the command line used on the
+    original) made a reading of 54 000 deg/s, and the error gave no hint that the option had
+    overruled the file (the warning saying so was never printed)."""
+    text = "time,ax,ay,az,gx,gy,gz\ns,m/s2,m/s2,m/s2,deg/s,deg/s,deg/s\n"
+    text += "".join(f"{i / 100},0,0,9.8,0,0,{950 if i == 5 else 0}\n" for i in range(20))
+    path = _write(tmp_path, text)
+    with pytest.raises(InputError) as exc:
+        open_source(path, InputOptions(gyro_unit="rad/s", units_given=frozenset({"gyro"})))
+    assert "is not a possible reading" in str(exc.value)
+    assert str(exc.value).endswith(
+        "the file says deg/s, which --gyro-unit overrode: drop --gyro-unit"
+    )
+
+
 def test_a_time_column_in_milliseconds_read_as_seconds_is_named(tmp_path):
     rows = [f"{i * 1000 / 204.8:.9f},0,0,1,0,0,1" for i in range(300)]
     path = _write(tmp_path, "time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n" + "\n".join(rows))

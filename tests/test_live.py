@@ -121,6 +121,10 @@ def test_the_status_line_tells_link_gaps_from_packet_losses():
     assert "right: 950 samples, 1 lost (1 packet loss), 0 strides" in line
     st.units_lost["left"] = "link lost for good"
     assert "packet losses), the unit lost for good, 0 strides" in format_status(st)
+    st.reconnecting.add("right")  # the status line said nothing while the link was reopened
+    assert "right: 950 samples, 1 lost (1 packet loss), reconnecting, 0 strides" in format_status(
+        st
+    )
 
 
 def test_missing_port_is_a_device_error(capsys, tmp_path):

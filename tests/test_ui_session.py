@@ -90,6 +90,8 @@ def test_device_figures_show_units_and_dashes_for_unknowns():
         "streaming", replace(status, units_lost={"right": "link lost for good"}), devices=()
     )
     assert device_figures(lost, "right")[1] == "lost for good"  # not its last packet rate
+    again = PanelStatus("streaming", replace(status, reconnecting={"right"}), devices=())
+    assert device_figures(again, "right")[1] == "reconnecting"
 
 
 def test_choice_validation_names_the_problem(tmp_path):

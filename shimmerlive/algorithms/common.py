@@ -165,6 +165,10 @@ def parse_settings(
     kwargs: dict[str, Any] = {}
     for name, value in (values or {}).items():
         if name not in fields:
-            raise ConfigError(f"unknown {what} {name!r}; known: {', '.join(sorted(fields))}")
+            import difflib
+
+            close = difflib.get_close_matches(name, list(fields), n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise ConfigError(f"unknown {what} {name!r}; {hint}known: {', '.join(sorted(fields))}")
         kwargs[name] = _coerce(what, name, fields[name], value, (choices or {}).get(name, ()))
     return cls(**kwargs)

@@ -25,6 +25,7 @@ With ``contact_timing`` the timed strides are timed by their initial contacts
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 from shimmerlive.records import Label, Stride, Walk, merge_label
@@ -131,6 +132,75 @@ def contact_times(
     return out
 
 
+#: a timed stride shorter than this share of the walk's median stride is a piece of a split
+#: stride (a U-turn's shuffle steps), not a gait cycle of its own
+FRAGMENT_SHARE = 0.6
+#: a timed stride this many times the median or longer holds more than one gait cycle
+MERGED_SHARE = 1.75
+
+
+def gait_cycles(durations: Sequence[float]) -> float:
+    """How many gait cycles strides of these durations span: one per stride, but strides
+    shorter than :data:`FRAGMENT_SHARE` of the median count together as the cycles their
+    summed time makes up, and one of :data:`MERGED_SHARE` of the median or more as the cycles
+    it holds (two strides read as one, or a contact missed and bridged); at least one cycle in
+    all."""
+    if not durations:
+        return 1.0
+    ordered = sorted(durations)
+    median = ordered[len(ordered) // 2]
+    if len(ordered) % 2 == 0:
+        median = 0.5 * (median + ordered[len(ordered) // 2 - 1])
+    if median <= 0:
+        return float(len(durations))
+    cycles, short = 0.0, 0.0
+    for d in durations:
+        if d < FRAGMENT_SHARE * median:
+            short += d
+        elif d >= MERGED_SHARE * median:
+            cycles += round(d / median)
+        else:
+            cycles += 1.0
+    return max(1.0, cycles + round(short / median))
+
+
+#: an end stride slower than this share of the walk's median is no walking stride (a stop's
+#: shuffles, a step aside after the walk), nor one shorter than ``END_LENGTH_SHARE`` of the median
+#: length or quicker than :data:`FRAGMENT_SHARE` of its duration
+END_SLOW_SHARE = 1.3
+END_LENGTH_SHARE = 0.5
+
+
+def untime_ends_not_walked(strides: Sequence[Stride], timing: list[bool]) -> None:
+    """Take off the timed strides at each end of a walk that are no walking strides (in
+    place; at most half of them, and at least three stay). The shuffles after a real
+    out-and-back walk, in the same walk because the subject never stood long enough, timed the
+    walk 104.5 steps/min on one foot and 118.5 on the other against about 124."""
+    timed = [i for i, ok in enumerate(timing) if ok]
+    if len(timed) < 5:
+        return
+    durations = sorted(strides[i].duration_s for i in timed)
+    lengths = sorted(strides[i].length_m for i in timed)
+    dur, length = durations[len(durations) // 2], lengths[len(lengths) // 2]
+
+    def walked(i: int) -> bool:
+        d, m = strides[i].duration_s, strides[i].length_m
+        return (
+            FRAGMENT_SHARE * dur <= d <= END_SLOW_SHARE * dur and not m < END_LENGTH_SHARE * length
+        )
+
+    # from each end to the first two walking strides in a row (one alone among shuffles is no
+    # walk yet), taking off at most half of the timed strides
+    lo, hi = 0, len(timed) - 1
+    keep = max(3, len(timed) // 2)
+    while hi - lo >= keep and not (walked(timed[lo]) and walked(timed[lo + 1])):
+        lo += 1
+    while hi - lo >= keep and not (walked(timed[hi]) and walked(timed[hi - 1])):
+        hi -= 1
+    for i in timed[:lo] + timed[hi + 1 :]:
+        timing[i] = False
+
+
 def summarise_walk(
     device: str,
     index: int,
@@ -156,12 +226,16 @@ def summarise_walk(
     timing = [True] * len(strides) if timing is None or not any(timing) else timing
     times = [math.nan] * len(strides) if timed_s is None else timed_s
     timed = [s for s, t in zip(strides, timing, strict=True) if t]
-    # mean duration of consecutive timed strides = span / count (exact, order-independent)
-    duration = sum(
+    # mean duration of consecutive timed strides = span / count (exact, order-independent);
+    # the count in gait cycles: strides split into pieces (in a U-turn) count as the cycles
+    # their time makes up, not one each (a real walk read 119 steps/min on one foot, 104.5 on
+    # the other)
+    spans = [
         c if math.isfinite(c) else s.duration_s
         for s, t, c in zip(strides, timing, times, strict=True)
         if t
-    ) / len(timed)
+    ]
+    duration = sum(spans) / gait_cycles(spans)
     lengths = [s.length_m for s in strides]
     velocities = [s.velocity_mps for s in timed]
     end_xy = strides[-1].position_xy_m
@@ -296,6 +370,7 @@ class WalkSplitter:
         if trim > 0 and len(timed) >= 2 * trim + 3:
             for i in timed[:trim] + timed[-trim:]:
                 timing[i] = False
+        untime_ends_not_walked(walk.strides, timing)
         if not any(timing):
             timing = [True] * len(walk.strides)
         index = self.current_index

@@ -156,7 +156,7 @@ def input_options_from_args(args: argparse.Namespace) -> InputOptions:
 def analysis_warnings(source: Source) -> list[str]:
     """What the source warned about, and what the analysis assumes that the file does not say:
     a unit whose placement is unknown is analysed as foot-mounted."""
-    out = list(source.warnings)
+    out = list(dict.fromkeys(source.warnings))  # each once (two units of one file warned alike)
     unknown = [d.device for d in source.devices if not d.placement]
     if unknown:
         out.append(

@@ -51,8 +51,13 @@ class Progress:
         self._stream.write("\r" + text)
         self._stream.flush()
 
-    def close(self) -> None:
+    def close(self, done: int | None = None) -> None:
+        """The last line, with ``done`` when given (the count at the end, not the last one
+        drawn); once: the lines after it start on their own line."""
+        if done is not None:
+            self._done = done
         if self._enabled:
+            self._enabled = False
             self._draw()
             self._stream.write("\n")
             self._stream.flush()

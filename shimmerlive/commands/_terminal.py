@@ -27,6 +27,8 @@ def format_status(status: Status, channels: dict[str, set[str]] | None = None) -
             text += f" ({lost_text(0, gaps, packets)})"
         if dev in status.units_lost:
             text += ", the unit lost for good"
+        elif dev in status.reconnecting:
+            text += ", reconnecting"
         text += f", {status.strides.get(dev, 0)} strides"
         battery = status.battery_mv.get(dev)
         if battery is not None:

@@ -273,8 +273,12 @@ def _execute(run: Any, title: str, sources: list[Any]) -> Any:
     counts = [_total_samples(s) for s in sources]
     total = None if None in counts else sum(c or 0 for c in counts)
     progress = Progress(title, total)
+
+    def stopping() -> None:  # before the lines that end the run ("wrote …"), with its count
+        progress.close(sum(run.status().samples.values()))
+
     try:
-        end = execute(run, on_tick=_progress_tick(progress))
+        end = execute(run, on_tick=_progress_tick(progress), on_stopping=stopping)
     finally:
         progress.close()
     for warning in final_clip_warnings(run):

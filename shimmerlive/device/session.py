@@ -202,6 +202,7 @@ class DeviceSession:
         self.crc_bytes = 0  # CRC bytes on every packet and reply now
         self.streaming = False
         self.reconnects = 0
+        self.reconnecting = False  # trying to reopen the link now (any thread reads it)
         self.gaps: list[LinkGap] = []
         self._pending: list[SessionItem] = []
         self._replies: list[Ack | Nack | Response] = []
@@ -956,7 +957,14 @@ class DeviceSession:
         """Reopen the port and run ``attempt`` (given its number) with back-off until it
         succeeds (True) or a stop is requested (False), for ``reconnect_for_s``; then the unit
         is lost for good (:class:`DeviceError` naming the cause and the last attempt's
-        error)."""
+        error). :attr:`reconnecting` is true meanwhile."""
+        self.reconnecting = True
+        try:
+            return self._attempts(attempt, why)
+        finally:
+            self.reconnecting = False
+
+    def _attempts(self, attempt: Callable[[int], object], why: str) -> bool:
         s = self.settings
         deadline = self._clock_ns() + int(s.reconnect_for_s * 1e9)
         delay = s.backoff_initial_s

@@ -184,6 +184,8 @@ class Status:
     label: Label | None = None
     #: units lost for good (reconnection given up) while others went on: device → why
     units_lost: dict[str, str] = field(default_factory=dict)
+    #: units whose link is being reopened now
+    reconnecting: set[str] = field(default_factory=set)
 
     def copy(self) -> Status:
         return replace(
@@ -202,6 +204,7 @@ class Status:
             clipped={d: dict(c) for d, c in self.clipped.items()},
             packet_rate_hz=dict(self.packet_rate_hz),
             units_lost=dict(self.units_lost),
+            reconnecting=set(self.reconnecting),
             walks=list(self.walks),
         )
 
@@ -237,9 +240,15 @@ def check_output_kinds(named: Mapping[str, str | None], inputs: Sequence[str] = 
         ext, what = OUTPUT_KINDS[attr]
         if os.path.splitext(value)[1].lower() != ext:
             flag = "--" + attr.replace("_", "-")
+            stem = os.path.splitext(value)[0]
+            if value == "-":  # standard output: "(e.g. -.json)" was no advice
+                raise UsageError(
+                    f"{flag} -: {flag} writes {what} to a file, not to standard output; give "
+                    f"a file name (e.g. out{ext})"
+                )
             raise UsageError(
                 f"{flag} {value}: {flag} writes {what}, so its name must end in {ext} "
-                f"(e.g. {os.path.splitext(value)[0] or 'out'}{ext})"
+                f"(e.g. {stem or 'out'}{ext})"
             )
 
 
@@ -701,6 +710,8 @@ class Run:
             status.lost_samples[label] = int(session.lost_samples)
             status.reconnects[label] = int(session.reconnects)
             status.battery_mv[label] = session.battery_mv
+            if getattr(session, "reconnecting", False):
+                status.reconnecting.add(label)
         return status
 
     @property

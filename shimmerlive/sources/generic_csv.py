@@ -1064,7 +1064,19 @@ def _device_from_columns(
             mag_units = {table_u for h in hints if (table_u := _MAG_UNITS.get(h)) is not None}
             if len(mag_units) == 1:
                 arr = arr * mag_units.pop()
-        _check_values(path, name, arr, ccols, idx, first_line)
+        try:
+            _check_values(path, name, arr, ccols, idx, first_line)
+        except InputError as exc:
+            flag = "--gyro-unit" if kind == "gyro" else "--acc-unit"
+            given = "gyro" if kind == "gyro" else "acc"
+            if kind != "mag" and given in options.units_given and hints:
+                # the option overrode the file's units row, and the readings say it was wrong
+                # (the warning that said so was never printed: this error came first)
+                raise InputError(
+                    f"{exc}; the file says {', '.join(sorted(hints))}, which {flag} "
+                    f"overrode: drop {flag}"
+                ) from None
+            raise
         channels[name] = arr
         units[name] = CHANNEL_UNITS[name]
     # --- battery and (with a units row) any other numeric column, by name

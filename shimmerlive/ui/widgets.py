@@ -22,6 +22,7 @@ from shimmerlive.cockpit.session_record import SessionRecord
 from shimmerlive.cockpit.verdict import format_number
 from shimmerlive.device.calibration import Calibration, all_calibration_bytes
 from shimmerlive.errors import ShimmerliveError
+from shimmerlive.pipeline.run import Status
 from shimmerlive.records import SENSOR_WORDS, CalibrationChange, Label, SampleBlock, WalkSummary
 from shimmerlive.ui.bridge import PanelStatus
 from shimmerlive.ui.qt import Qt, QtCore, QtGui, QtWidgets, Signal
@@ -571,6 +572,17 @@ def _clipped_text(counts: dict[str, int] | None) -> str:
     return ", ".join(shown) if shown else "none"
 
 
+def _link_text(s: Status, device: str, rate: float | None) -> str:
+    """The packet rate, or what the link is doing instead (reopened, given up)."""
+    if device in s.units_lost:
+        return "lost for good"
+    if device in s.reconnecting:
+        return "reconnecting"
+    if rate is None or not math.isfinite(rate):
+        return "—"
+    return f"{rate:.1f} Hz"
+
+
 def device_figures(snap: PanelStatus, device: str) -> list[str]:
     """The texts of :data:`STATUS_ROWS` for one device (pure, tested without widgets)."""
     s = snap.status
@@ -586,11 +598,7 @@ def device_figures(snap: PanelStatus, device: str) -> list[str]:
     rate = s.packet_rate_hz.get(device)
     return [
         f"{s.samples.get(device, 0):,}",
-        "lost for good"
-        if device in s.units_lost
-        else "—"
-        if rate is None
-        else num(rate, ".1f") + " Hz",
+        _link_text(s, device, rate),
         f"{s.lost_samples.get(device, 0):,}",
         f"{gaps} / {reconnects}",
         "—" if battery is None else f"{battery / 1000:.2f} V",

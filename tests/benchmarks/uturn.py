@@ -76,6 +76,10 @@ class Foot:
     tc_err_ms: list[float] = field(default_factory=list)
     turn_err_deg: float = math.nan
     distance_m: float = math.nan
+    #: the step frequency of the trial's walk (the walk with the most strides), and the
+    #: reference's: 120 / the median interval between its heel strikes
+    ppm: float = math.nan
+    ref_ppm: float = math.nan
     error: str = ""
     #: the strides that hold one reference swing, and the same with the reference's contacts
     matched: list[tuple[Stride, Stride]] = field(default_factory=list)
@@ -191,6 +195,11 @@ def foot_result(
     if len(before) >= 3 and len(after) >= 3:
         out.turn_err_deg = float(wrap_deg(_leg_heading(after) - _leg_heading(before) - 180.0))
     out.distance_m = float(sum(s.length_m for s in strides))
+    if run.result.walks:
+        out.ppm = max(run.result.walks, key=lambda w: w.strides).step_frequency_ppm
+    strikes = np.sort([b for _, b in swings])
+    if len(strikes) >= 3:
+        out.ref_ppm = 120.0 / float(np.median(np.diff(strikes)))
     return out
 
 
@@ -299,6 +308,39 @@ TWO_UNIT = (
 )
 
 
+def cadence_table(feet: list[Foot], rates: list[float]) -> str:
+    """The walk's step frequency: both feet of one trial walk the same steps, so they should
+    agree; and against the reference's median heel-strike interval (which leaves out the
+    U-turn's slower strides that the walk's figure holds, so a few steps/min apart is
+    expected)."""
+    rows = []
+    for rate in rates:
+        by_trial: dict[str, dict[str, Foot]] = {}
+        for f in feet:
+            if f.rate_hz == rate and not f.error and math.isfinite(f.ppm):
+                by_trial.setdefault(f.trial, {})[f.foot] = f
+        lr = [abs(b["left"].ppm - b["right"].ppm) for b in by_trial.values() if len(b) == 2]
+        ref = [
+            abs(f.ppm - f.ref_ppm)
+            for b in by_trial.values()
+            for f in b.values()
+            if math.isfinite(f.ref_ppm)
+        ]
+
+        def stat(xs: list[float]) -> str:
+            a = np.asarray(xs)
+            return f"{np.median(a):.2f} / {np.percentile(a, 90):.2f} / {a.max():.2f}"
+
+        rows.append([f"{rate:g} Hz", str(len(lr)), stat(lr), stat(ref)])
+    head = [
+        "rate",
+        "trials",
+        "left against right, steps/min apart: median / 90th pct / max",
+        "walk against reference, steps/min apart: median / 90th pct / max",
+    ]
+    return markdown_table(head, rows)
+
+
 def two_unit_table(feet: list[Foot], rates: list[float]) -> str:
     """Both feet of a trial through the report's two-unit parameters, once with the engine's
     contacts and once with the reference's on the same strides: the difference per trial."""
@@ -374,6 +416,9 @@ def main() -> int:
         + "\n\nTwo-unit parameters (the report's steady-state rule, on the strides that hold a "
         "reference swing), the engine's contacts against the reference's:\n\n"
         + two_unit_table(feet, args.rates)
+        + "\n\nStep frequency of each trial's walk (the report's figure), left against right "
+        "and against the reference's median heel-strike interval:\n\n"
+        + cadence_table(feet, args.rates)
     )
     print(text)
     bad = [f for f in feet if f.error]

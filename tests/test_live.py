@@ -263,6 +263,8 @@ def test_one_of_two_units_lost_for_good_the_run_goes_on_with_the_other(tmp_path,
     assert sum(len(b) for b in samples["left"]) == left.samples
     assert sum(len(b) for b in samples["right"]) == right.samples
     assert "right: lost for good, the run goes on with left" in caplog.text
+    # the lost unit's walk ended when it was lost (its row then), not at the run's end
+    assert [w.device for w in run.status().walks] == ["right", "left"]
     (cut,) = [w for w in end.walk_summaries if w.device == "right"]  # the walk it was lost in
     assert cut.verdict != "valid"
     assert any("the unit was lost for good during the walk" in r for r in cut.reasons)

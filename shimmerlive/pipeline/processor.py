@@ -28,6 +28,7 @@ class Processor:
     gaps: list[LinkGap] = field(default_factory=list)
     _engines: dict[str, GaitEngine] = field(default_factory=dict, init=False)
     _strides: dict[str, list[Stride]] = field(default_factory=dict, init=False)
+    _finished: set[str] = field(default_factory=set, init=False)
 
     def __post_init__(self) -> None:
         for info in self.devices:
@@ -47,6 +48,9 @@ class Processor:
         if engine is None:
             logger.warning("samples for unknown device %r ignored", block.device)
             return None
+        if block.device in self._finished:
+            logger.warning("samples for %r after its end ignored", block.device)
+            return None
         out = engine.update(block)
         self._strides[block.device].extend(out.strides)
         return out
@@ -64,11 +68,26 @@ class Processor:
         """The strides of ``device`` made final so far."""
         return self._strides.get(device, [])
 
+    def finish_device(self, device: str) -> EngineOutput | None:
+        """Flush one engine before the others (its unit was lost: nothing more will come);
+        what that made final (``None`` for an unknown or already finished device)."""
+        engine = self._engines.get(device)
+        if engine is None or device in self._finished:
+            return None
+        self._finished.add(device)
+        out = engine.finish()
+        self._strides[device].extend(out.strides)
+        return out
+
     def finish_outputs(
         self, on_output: Callable[[str, EngineOutput], None] | None = None
     ) -> list[DeviceResult]:
-        """Flush every engine (``on_output`` sees what that made final); the results."""
+        """Flush every engine not finished yet (``on_output`` sees what that made final); the
+        results."""
         for device, engine in self._engines.items():
+            if device in self._finished:
+                continue
+            self._finished.add(device)
             out = engine.finish()
             self._strides[device].extend(out.strides)
             if on_output is not None:

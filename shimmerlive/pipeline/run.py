@@ -52,7 +52,7 @@ from shimmerlive.errors import DeviceTimeout, InputError, OutputError, Shimmerli
 from shimmerlive.pipeline.bilateral import ClockMap, clock_summaries, walk_parameters
 from shimmerlive.pipeline.clipping import ClipCounter
 from shimmerlive.pipeline.processor import Processor
-from shimmerlive.pipeline.threads import END, SourceReader
+from shimmerlive.pipeline.threads import EndOf, SourceReader
 from shimmerlive.records import (
     CalibrationChange,
     DeviceInfo,
@@ -436,6 +436,7 @@ class Run:
         #: units lost for good (device → the one-line why), in the order they were lost
         self._units_lost: dict[str, str] = {}
         self._lost_lock = threading.Lock()
+        self._finished_devices: set[str] = set()  # engines finished before the run's end
         #: units a replayed recording says were lost for good (its run's loss, not this one's)
         self._recorded_lost: dict[str, str] = {
             dev: why for src in self.sources for dev, why in getattr(src, "units_lost", {}).items()
@@ -861,11 +862,12 @@ class Run:
                 continue
             if merge and isinstance(item, SampleBlock):
                 item = self._merge_waiting(item, held)
-            if item is END:
+            if isinstance(item, EndOf):
                 self._check_readers()  # a reader sets its error before its end marker
                 ended += 1
                 if ended >= producers:
                     break
+                self._source_ended(item.source)
                 continue
             if isinstance(item, SampleBlock):
                 self._handle_block(item)
@@ -922,6 +924,20 @@ class Run:
             return None
         self._engine_held[block.device] = []
         return self.processor.feed_block(held[0] if len(held) == 1 else _join(held))
+
+    def _source_ended(self, source: object) -> None:
+        """A unit lost for good while others stream: its engine finishes now, so its walk in
+        progress ends (with its row and verdict) when the unit was lost, not at the run's end."""
+        assert self.processor is not None
+        for info in getattr(source, "devices", None) or ():
+            device = info.device
+            if device not in self._units_lost or device in self._finished_devices:
+                continue
+            self._flush_engine(device)
+            self._finished_devices.add(device)  # its walk, closed now, was open at the loss
+            out = self.processor.finish_device(device)
+            if out is not None:
+                self._handle_output(device, out)
 
     def _flush_engine(self, device: str | None = None) -> None:
         """Hand the held blocks to the engine now (before a label or gap reaches it, and at
@@ -1138,7 +1154,7 @@ class Run:
             and stance.end_s >= walk.end_s
             and stance.end_s - stance.start_s >= STANDING_AT_END_S
         )
-        cut_short = self._finishing and not standing
+        cut_short = (self._finishing or device in self._finished_devices) and not standing
         cut_start = self._began_walking(device, walk, cut_within)
         facts = WalkFacts(
             label=label,

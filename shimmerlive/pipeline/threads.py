@@ -25,7 +25,18 @@ from shimmerlive.sources.base import Source, SourceItem
 
 logger = logging.getLogger(__name__)
 
-END = object()  # queue sentinel: the source is exhausted
+
+class EndOf:
+    """Queue sentinel: ``source`` is exhausted (or failed: its reader's ``error`` is set
+    before this is put)."""
+
+    __slots__ = ("source",)
+
+    def __init__(self, source: object) -> None:
+        self.source = source
+
+
+END = EndOf(None)  # the sentinel of a source not named
 
 
 class Worker(threading.Thread):
@@ -183,4 +194,5 @@ class SourceReader(Worker):
             close = getattr(items, "close", None)
             if close is not None:
                 close()  # a generator source releases its device or file now
-            _put(self.out, END, threading.Event())  # always tell the consumer we are done
+            # always tell the consumer we are done, and with which source
+            _put(self.out, EndOf(self.source), threading.Event())

@@ -127,6 +127,18 @@ def test_the_status_line_tells_link_gaps_from_packet_losses():
     )
 
 
+def test_a_walk_row_of_one_stride_has_no_nan():
+    """A unit lost after one stride printed "stride 0.67 ± nan m"."""
+    from shimmerlive.commands._terminal import format_walk_row
+    from shimmerlive.records import WalkSummary
+
+    nan = float("nan")
+    row = WalkSummary("right", 0, "walk 1", 10.0, 11.2, 1, 100.7, 0.67, nan, 0.57, 0.7, nan,
+                      None, None, None, "invalid", ("only 1 stride",))  # fmt: skip
+    text = format_walk_row(row)
+    assert "stride 0.67 ± — m" in text and "nan" not in text
+
+
 def test_missing_port_is_a_device_error(capsys, tmp_path):
     rec = tmp_path / "never.mcap"
     code = main(

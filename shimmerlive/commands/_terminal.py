@@ -3,6 +3,7 @@ line every few seconds and each walk's row as it ends."""
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from typing import TextIO
@@ -51,9 +52,11 @@ def format_walk_row(s: WalkSummary) -> str:
     """A walk's row as it ends."""
     target = f" (target {s.target_ppm:g})" if s.target_ppm is not None else ""
     reasons = f": {'; '.join(s.reasons)}" if s.reasons else ""
+    sd = s.stride_length_sd_m
+    spread = f"{sd:.2f}" if math.isfinite(sd) else "—"  # one stride has no spread ("nan")
     return (
         f"walk {s.label!r} on {s.device}: {s.strides} strides, {s.step_frequency_ppm:.1f} ppm"
-        f"{target}, stride {s.stride_length_mean_m:.2f} ± {s.stride_length_sd_m:.2f} m, "
+        f"{target}, stride {s.stride_length_mean_m:.2f} ± {spread} m, "
         f"{s.velocity_mps:.2f} m/s, {s.distance_m:.1f} m — {s.verdict}{reasons}"
     )
 

@@ -652,3 +652,13 @@ def test_the_progress_line_ends_with_the_count_before_the_last_lines(tmp_path, d
     last = re.findall(r"\((\d+)/(\d+) samples\)", text[:wrote])[-1]
     samples = json.loads((tmp_path / "r.json").read_text())["devices"][0]["samples"]
     assert int(last[0]) == int(last[1]) == samples
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs Linux's /proc")
+def test_a_folder_no_file_can_be_made_in_is_refused_before_the_run(capsys, demo_recording):
+    """The permission bits say yes to root everywhere: ``--report /proc/x.json`` analysed the
+    whole input and then failed with exit 5. A file is now tried in the folder first."""
+    rec, _ = demo_recording
+    code, out, err = _run(capsys, "process", str(rec), "--report", "/proc/x.json")
+    assert code == 2 and "folder /proc is not writable" in err
+    assert "walk" not in out  # refused before anything ran

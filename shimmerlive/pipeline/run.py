@@ -288,7 +288,7 @@ def check_outputs(
         folder = real.parent
         if not folder.is_dir():
             raise UsageError(f"{out}: folder {folder} does not exist; create it or write elsewhere")
-        if not os.access(folder, os.W_OK | os.X_OK):
+        if not os.access(folder, os.W_OK | os.X_OK) or not _can_create_in(folder):
             raise UsageError(f"{out}: folder {folder} is not writable; write elsewhere")
         if real.is_dir():
             raise UsageError(
@@ -1376,6 +1376,23 @@ class Run:
                 sink.close()
             except Exception as exc:
                 logger.warning("closing %s: %s", sink.name, exc)
+
+
+def _can_create_in(folder: Path) -> bool:
+    """Whether a file can be made in ``folder``, tried with an empty one removed at once: the
+    permission bits say yes to root everywhere, and a run into /proc or a read-only mount
+    analysed the whole input before it failed (exit 5)."""
+    probe = folder / f".shimmerlive-probe-{os.getpid()}-{threading.get_ident()}"
+    try:
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        return True  # a file can be made there (this one was, and not removed)
+    except OSError:
+        return False
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(probe)
+    return True
 
 
 def _reader_device(reader: SourceReader) -> str:

@@ -126,3 +126,46 @@ def test_bad_datasets_are_one_line_naming_the_file(tmp_path, capsys):
         f.write("4.0\t2\n")  # a short row
     source = open_source(str(path))  # the short row is a row without values: warned about
     assert any("empty or non-finite IMU values" in w for w in source.warnings)
+
+
+def test_other_labs_layouts_from_a_review(tmp_path):
+    """What a valid BIDS-motion file from another lab may hold, each of which refused the file
+    or mis-read it: a row of one tracked point all n/a, ANGVEL for the gyroscope, a tracked
+    point with a gyroscope only, a magnetometer in tesla, a component that contradicts the
+    channel's name, trailing tabs, no motion.json beside a latency column, the task's events
+    file, an n/a trial type."""
+    n = 300
+    t = np.arange(n) / 100.0
+    cols = [t]
+    chans = [["t", "n/a", "LATENCY", "n/a", "s"]]
+    for point, gyro_type in (("LeftFoot", "GYRO"), ("RightFoot", "ANGVEL")):
+        acc = np.tile([0.0, 0.0, 9.81], (n, 1))
+        acc[:, 0] = np.linspace(0, 1, n)  # x rises: tells the axes apart
+        cols += [acc[:, 2], acc[:, 1], acc[:, 0]]  # written z, y, x ...
+        chans += [
+            [f"acc_{a}", c, "ACCEL", point, "m/s^2"] for a, c in zip("xyz", "zyx", strict=True)
+        ]
+        cols += [np.zeros(n)] * 3  # ... with a component that says so
+        chans += [[f"g{x}", x, gyro_type, point, "deg/s"] for x in "xyz"]
+    cols += [np.zeros(n)] * 3
+    chans += [[f"p{x}", x, "GYRO", "Pelvis", "deg/s"] for x in "xyz"]  # no accelerometer
+    cols += [np.full(n, 4e-5)] * 3
+    chans += [[f"m{x}", x, "MAGN", "LeftFoot", "T"] for x in "xyz"]  # tesla: not read
+    samples = np.column_stack(cols)
+    samples[100, 1:7] = np.nan  # LeftFoot lost one sample: every value n/a
+    path = _write_bids(tmp_path, samples, chans, 100)
+    path.write_text("\n".join(r + "\t" for r in path.read_text().splitlines()) + "\n")
+    (tmp_path / "sub-01_task-walk_tracksys-imu_motion.json").unlink()  # latency times the rows
+    (tmp_path / "sub-01_task-walk_events.tsv").write_text(
+        "onset\tduration\ttrial_type\n0.5\t1.0\twalk\n1.0\t0.5\tn/a\n"
+    )
+    source = open_source(str(path))
+    assert [d.device for d in source.devices] == ["LeftFoot", "RightFoot"]
+    assert any("Pelvis has no accelerometer and gyroscope both" in w for w in source.warnings)
+    assert any("in 'T', a unit not read" in w for w in source.warnings)
+    assert [(lab.text, lab.start_s) for lab in source.labels] == [("walk", 0.5)]
+    blocks = [b for b in source.items() if hasattr(b, "channels")]
+    left = np.concatenate([b.channels["accel_ln"] for b in blocks if b.device == "LeftFoot"])
+    assert len(left) == n and np.isnan(left[100]).all()  # the n/a row kept as a row
+    np.testing.assert_allclose(left[[0, -1], 0], [0.0, 1.0])  # x by its component
+    np.testing.assert_allclose(left[:, 2][~np.isnan(left[:, 2])], 9.81)

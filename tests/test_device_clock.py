@@ -104,6 +104,8 @@ def test_a_clock_restart_s_host_timed_step_is_no_drift(restart):
     if not restart:
         assert abs(est.drift_ppm - 20.0) > 300.0  # the step read as a drift
         return
-    assert est.drift_ppm == pytest.approx(20.0, abs=5.0)
+    # two stretches of 40 and 75 s of jittered reads (the fit's last refit among them): the
+    # rate to about 10 ppm, against the hundreds the step gave
+    assert est.drift_ppm == pytest.approx(20.0, abs=10.0)
     mapped = fit.host_ns(sensor[-10:]) - true_host[-10:]
     assert np.all((mapped > 5e6) & (mapped < 20e6))  # a steady typical delay after the truth

@@ -743,3 +743,29 @@ def test_messages_about_a_unit_name_it_the_same_way(caplog):
     run = Run([MemorySource("mem", "live", [info], [bad])])
     with pytest.raises(InputError, match=r"^left: the default preset needs"):
         run.run_to_end()
+
+
+def test_two_units_lost_at_once_are_both_lost():
+    """Both units out of range together: their readers' errors were set before one check, the
+    first stopped the run as unit_lost, and the second was skipped (its lost_for_good null, its
+    walk's reason the run's end, while its recording said it was lost)."""
+    from shimmerlive.errors import DeviceError
+
+    class Lost:
+        def __init__(self, device: str) -> None:
+            self.source = MemorySource("port", "live", [DeviceInfo(device=device)], [])
+            self.error = DeviceError(f"{device} gone")
+            self.stopping = threading.Event()
+
+        def is_alive(self) -> bool:
+            return False
+
+        def _wake(self) -> None:
+            pass
+
+    run = Run([MemorySource("a", "live", [DeviceInfo("left")], []),
+               MemorySource("b", "live", [DeviceInfo("right")], [])], sinks=[])  # fmt: skip
+    run._readers = [Lost("left"), Lost("right")]  # type: ignore[list-item]
+    run._check_readers()
+    assert run._units_lost == {"left": "left gone", "right": "right gone"}
+    assert run._stopped_by == "unit_lost"

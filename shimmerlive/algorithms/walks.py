@@ -192,7 +192,7 @@ def untime_ends_not_walked(strides: Sequence[Stride], timing: list[bool]) -> Non
     # from each end to the first two walking strides in a row (one alone among shuffles is no
     # walk yet), taking off at most half of the timed strides
     lo, hi = 0, len(timed) - 1
-    keep = max(3, len(timed) // 2)
+    keep = max(3, (len(timed) + 1) // 2)
     while hi - lo >= keep and not (walked(timed[lo]) and walked(timed[lo + 1])):
         lo += 1
     while hi - lo >= keep and not (walked(timed[hi]) and walked(timed[hi - 1])):

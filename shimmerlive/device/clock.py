@@ -68,6 +68,7 @@ class ClockFit:
         self._h = np.zeros(256)
         self._k = np.zeros(256, dtype=np.int64)  # each read's stretch (new_stretch)
         self._stretch = 0
+        self._stretch_reads = 0  # reads of the newest stretch
         self._n = 0
         self._start = 0
         self._ref_t: float | None = None
@@ -102,11 +103,17 @@ class ClockFit:
         self._h[self._n] = (host_ns - self._ref_h) / 1e9
         self._k[self._n] = self._stretch
         self._n += 1
+        self._stretch_reads += 1
         newest = self._t[self._n - 1]
         while self._start < self._n - 1 and self._t[self._start] < newest - self.window_s:
             self._start += 1
         self._since_fit += 1
-        if self._used == 0 or self._since_fit >= self.refit_every or self._n - self._start < 50:
+        if (
+            self._used == 0
+            or self._since_fit >= self.refit_every
+            or self._n - self._start < 50
+            or self._stretch_reads < 50  # a new stretch's offset rests on its first reads
+        ):
             self._fit()
 
     def new_stretch(self) -> None:
@@ -115,6 +122,7 @@ class ClockFit:
         read."""
         if self._n > self._start:
             self._stretch += 1
+            self._stretch_reads = 0
             self._since_fit = self.refit_every
 
     def _line(

@@ -606,13 +606,17 @@ class Run:
         with self._lost_lock:
             for reader in self._readers:
                 err = reader.error
-                if err is None or self._stop_requested.is_set():
+                if err is None:
                     continue
-                if isinstance(err, InputError):
+                if isinstance(err, ShimmerliveError) and not isinstance(err, InputError):
+                    # also after a stop: two units lost at once are both lost (the second was
+                    # skipped once the first had stopped the run)
+                    self._unit_lost(reader, str(err))
+                elif self._stop_requested.is_set():
+                    continue
+                elif isinstance(err, InputError):
                     self._fatal = err
                     self.stop("error", message=str(err))
-                elif isinstance(err, ShimmerliveError):
-                    self._unit_lost(reader, str(err))
                 else:
                     self.stop("error", message=f"{type(err).__name__}: {err}")
 

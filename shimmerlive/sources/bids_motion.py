@@ -38,14 +38,20 @@ from shimmerlive.sources.generic_csv import (
 logger = logging.getLogger(__name__)
 
 SUFFIX = "_motion.tsv"
-#: a channel type → the generic reader's sensor and the unit words it takes
-_SENSORS = {"ACCEL": "acc", "GYRO": "gyro", "MAGN": "mag"}
-_UNITS = {  # BIDS (CMIXF-12) spellings → the generic reader's
-    "m/s^2": "m/s2", "m/s2": "m/s2", "ms^-2": "m/s2", "g": "g", "mg": "mg",
-    "deg/s": "deg/s", "°/s": "deg/s", "rad/s": "rad/s",
-    "ut": "uT", "µt": "uT", "gauss": "gauss",
-    "s": "s", "ms": "ms", "mv": "mV", "v": "V",
+#: a channel type → the generic reader's sensor (ANGVEL: the angular velocity, a gyroscope)
+_SENSORS = {"ACCEL": "acc", "GYRO": "gyro", "ANGVEL": "gyro", "MAGN": "mag"}
+#: per channel type, the unit spellings (CMIXF-12 and common ones; spaces and case dropped)
+#: → the generic reader's
+_UNITS: dict[str, dict[str, str]] = {
+    "ACCEL": {"m/s^2": "m/s2", "m/s2": "m/s2", "m/s²": "m/s2", "ms^-2": "m/s2",
+              "ms^-^2": "m/s2", "g": "g", "mg": "mg"},
+    "GYRO": {"deg/s": "deg/s", "°/s": "deg/s", "degs^-1": "deg/s", "dps": "deg/s",
+             "rad/s": "rad/s", "rads^-1": "rad/s"},
+    "MAGN": {"ut": "uT", "µt": "uT", "μt": "uT", "gauss": "gauss", "g": "gauss"},
+    "LATENCY": {"s": "s", "ms": "ms"},
+    "MISC": {"mv": "mV", "v": "V"},
 }  # fmt: skip
+_UNITS["ANGVEL"] = _UNITS["GYRO"]
 _TRACKSYS = re.compile(r"_tracksys-([A-Za-z0-9]+)")
 
 
@@ -65,18 +71,18 @@ class _Channel:
     placement: str
 
 
-def _sidecar(path: str, suffix: str) -> str:
+def _sidecar(path: str, suffix: str, what: str) -> str:
     side = path[: -len(SUFFIX)] + suffix
     if not os.path.exists(side):
         raise InputError(
-            f"{path}: a BIDS-motion file needs its {os.path.basename(side)} beside it (what "
-            "each column is); it is missing"
+            f"{path}: a BIDS-motion file needs its {os.path.basename(side)} beside it ({what}); "
+            "it is missing"
         )
     return side
 
 
 def _read_channels(path: str) -> list[_Channel]:
-    side = _sidecar(path, "_channels.tsv")
+    side = _sidecar(path, "_channels.tsv", "what each column is")
     lines = [ln for ln in read_text(side).splitlines() if ln.strip()]
     if not lines:
         raise InputError(f"{side}: empty file; it must name the columns of {path}")
@@ -110,8 +116,12 @@ def _read_channels(path: str) -> list[_Channel]:
     return out
 
 
-def _rate(path: str) -> float | None:
-    side = _sidecar(path, "_motion.json")
+def _rate(path: str, needed: bool) -> float | None:
+    """The sidecar's ``SamplingFrequency`` (``None`` when it gives none, or, unless
+    ``needed``, when there is no sidecar: a latency column times the rows)."""
+    if not needed and not os.path.exists(path[: -len(SUFFIX)] + "_motion.json"):
+        return None
+    side = _sidecar(path, "_motion.json", "its SamplingFrequency times the rows")
     try:
         meta = json.loads(read_text(side))
     except json.JSONDecodeError as exc:
@@ -122,14 +132,16 @@ def _rate(path: str) -> float | None:
     return None  # "n/a" (irregular sampling): the latency column times the rows
 
 
-def _unit(ch: _Channel, path: str) -> str:
-    u = _UNITS.get(ch.units.strip().lower())
-    if u is None:
-        raise InputError(
-            f"{path}: channel {ch.name} ({ch.type}): unit {ch.units!r} is not one the analysis "
-            "reads (m/s^2 or g; deg/s or rad/s; uT or gauss; s)"
-        )
-    return u
+def _unit(ch: _Channel) -> str | None:
+    """The generic reader's word for the channel's unit (``None``: not one it reads)."""
+    return _UNITS.get(ch.type, {}).get(ch.units.replace(" ", "").lower())
+
+
+def _unit_error(ch: _Channel, path: str) -> InputError:
+    return InputError(
+        f"{path}: channel {ch.name} ({ch.type}): unit {ch.units!r} is not one the analysis "
+        "reads (ACCEL m/s^2 or g; GYRO deg/s or rad/s; LATENCY s or ms)"
+    )
 
 
 #: the event types of the project's own export that are no session label (docs/bids.md)
@@ -140,8 +152,17 @@ def _labels(path: str) -> list[Label]:
     """The session labels of ``*_events.tsv`` (when there is one): the project's own ``label``
     rows (their text in ``value``), and any other event with a duration (``walk``,
     ``standing``: its ``trial_type``, with its ``value`` when it has one)."""
-    side = path[: -len(SUFFIX)] + "_events.tsv"
-    if not os.path.exists(side):
+    stem = path[: -len(SUFFIX)]
+    # the recording's own events, else those of the task (the same name without the
+    # tracking system, acquisition and run entities: events shared by every tracking system)
+    general = os.path.join(
+        os.path.dirname(stem),
+        re.sub(r"_(tracksys|acq|run)-[A-Za-z0-9]+", "", os.path.basename(stem)),
+    )
+    side = next(
+        (s for s in (stem + "_events.tsv", general + "_events.tsv") if os.path.exists(s)), ""
+    )
+    if not side:
         return []
     lines = [ln for ln in read_text(side).splitlines() if ln.strip()]
     head = [c.strip().lower() for c in lines[0].split("\t")] if lines else []
@@ -155,6 +176,7 @@ def _labels(path: str) -> list[Label]:
         except ValueError:
             continue  # n/a: no place in time
         kind = row.get("trial_type", "")
+        kind = "" if kind.lower() == "n/a" else kind
         value = row.get("value", "n/a")
         value = "" if value.lower() == "n/a" else value
         if kind == "label" and value:
@@ -191,8 +213,9 @@ class BidsMotionSource:
     def __post_init__(self) -> None:
         channels = _read_channels(self.path)
         self.labels = _labels(self.path)
-        rate = _rate(self.path)
-        rows = read_text(self.path).splitlines()
+        latency = [c for c in channels if c.type == "LATENCY"]
+        rate = _rate(self.path, needed=not latency)
+        rows = [r.rstrip("\t") for r in read_text(self.path).splitlines()]
         width = len(rows[0].split("\t")) if rows else 0
         if rows and width != len(channels):
             raise InputError(
@@ -200,15 +223,37 @@ class BidsMotionSource:
                 f"{os.path.basename(self.path[: -len(SUFFIX)])}_channels.tsv names "
                 f"{len(channels)}; the two files must match"
             )
-        latency = [c for c in channels if c.type == "LATENCY"]
+        for c in latency[:1]:
+            if _unit(c) is None:
+                raise _unit_error(c, self.path)
         points: dict[str, list[_Channel]] = {}
         for c in channels:
-            if c.type in _SENSORS or (c.type == "MISC" and c.name.lower() == "battery"):
-                points.setdefault(c.tracked_point, []).append(c)
+            if not (c.type in _SENSORS or (c.type == "MISC" and c.name.lower() == "battery")):
+                continue
+            if _unit(c) is None:
+                if c.type in ("ACCEL", "GYRO", "ANGVEL"):
+                    raise _unit_error(c, self.path)
+                self.warnings.append(  # a magnetometer or battery the analysis does without
+                    f"{self.path}: channel {c.name} ({c.type}) in {c.units!r}, a unit not read; "
+                    "left out"
+                )
+                continue
+            points.setdefault(c.tracked_point, []).append(c)
+        usable = {
+            p: cs
+            for p, cs in points.items()
+            if {"ACCEL"} & {c.type for c in cs} and {"GYRO", "ANGVEL"} & {c.type for c in cs}
+        }
+        for p in points.keys() - usable.keys():
+            self.warnings.append(
+                f"{self.path}: tracked point {p or '(unnamed)'} has no accelerometer and "
+                "gyroscope both; left out"
+            )
+        points = usable
         if not points:
             raise InputError(
-                f"{self.path}: no ACCEL or GYRO channel in its channels.tsv; the analysis needs "
-                "an accelerometer and a gyroscope"
+                f"{self.path}: no tracked point with both an ACCEL and a GYRO channel in its "
+                "channels.tsv; the analysis needs an accelerometer and a gyroscope"
             )
         options = self.options
         if not latency:
@@ -247,11 +292,12 @@ class BidsMotionSource:
                 name = "battery"
             else:
                 kind = _SENSORS[c.type]
-                own = classify(c.name)[0]  # Accel_LN_X / Accel_WR_X keep their own sensor
-                if own and own[:3] == kind[:3]:
+                own, axis, _ = classify(c.name)  # Accel_LN_X / Accel_WR_X keep their sensor
+                component = c.component if c.component in ("x", "y", "z") else ""
+                if own and own[:3] == kind[:3] and (not component or axis == component):
                     name = c.name
-                else:
-                    name = f"{kind}_{c.component or c.name[-1:].lower()}"
+                else:  # the channels file's component gives the axis
+                    name = f"{kind}_{component or c.name[-1:].lower()}"
                 if name in names:
                     self.warnings.append(
                         f"{self.path}: {label}: channel {c.name} ({c.type}) is a second one of "
@@ -259,7 +305,7 @@ class BidsMotionSource:
                     )
                     continue
             names.append(name)
-            units.append(_unit(c, self.path))
+            units.append(_unit(c) or "")
             columns.append(c.column)
         text = "\n".join([",".join(names), ",".join(units)] + [_pick(r, columns) for r in rows])
         shift = 2  # the two rows put above the file's own
@@ -296,7 +342,9 @@ def _pick(row: str, columns: list[int]) -> str:
     out = []
     for i in columns:
         v = cells[i].strip() if i < len(cells) else ""
-        out.append("" if v.lower() == "n/a" else v)
+        # n/a (a missing value) as nan: a row of a tracked point with every value n/a stays a
+        # row (empty, it was read as a blank line and refused the file)
+        out.append("nan" if v.lower() in ("n/a", "") else v)
     return ",".join(out)
 
 

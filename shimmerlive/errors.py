@@ -50,6 +50,10 @@ class DeviceError(ShimmerliveError):
     exit_code = 4
 
 
+class UnitLost(DeviceError):
+    """A unit lost for good: its link could not be reopened (reconnection given up or off)."""
+
+
 class ProtocolError(DeviceError):
     """Bytes from a device do not follow the Shimmer3 protocol."""
 

@@ -749,12 +749,12 @@ def test_two_units_lost_at_once_are_both_lost():
     """Both units out of range together: their readers' errors were set before one check, the
     first stopped the run as unit_lost, and the second was skipped (its lost_for_good null, its
     walk's reason the run's end, while its recording said it was lost)."""
-    from shimmerlive.errors import DeviceError
+    from shimmerlive.errors import UnitLost
 
     class Lost:
         def __init__(self, device: str) -> None:
             self.source = MemorySource("port", "live", [DeviceInfo(device=device)], [])
-            self.error = DeviceError(f"{device} gone")
+            self.error = UnitLost(f"{device} gone")
             self.stopping = threading.Event()
 
         def is_alive(self) -> bool:
@@ -769,3 +769,14 @@ def test_two_units_lost_at_once_are_both_lost():
     run._check_readers()
     assert run._units_lost == {"left": "left gone", "right": "right gone"}
     assert run._stopped_by == "unit_lost"
+
+    # what a stop itself ended (a wait for the unit) is no loss: a SIGHUP gave exit 4
+    from shimmerlive.errors import DeviceError
+
+    run = Run([MemorySource("a", "live", [DeviceInfo("left")], [])], sinks=[])
+    stopped = Lost("left")
+    stopped.error = DeviceError("left: stopped while waiting for the unit")
+    run._readers = [stopped]  # type: ignore[list-item]
+    run.stop("sighup")
+    run._check_readers()
+    assert run._units_lost == {} and run._stopped_by == "sighup"

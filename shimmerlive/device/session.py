@@ -43,7 +43,7 @@ from shimmerlive.device.unit import (
     _infer_chipset,
     _sensors_from_channels,
 )
-from shimmerlive.errors import DeviceError, DeviceTimeout
+from shimmerlive.errors import DeviceError, DeviceTimeout, UnitLost
 from shimmerlive.records import (
     PACKETS_LOST,
     CalibrationChange,
@@ -1002,12 +1002,12 @@ class DeviceSession:
         )
         raise self._lost_for_good(message)
 
-    def _lost_for_good(self, message: str) -> DeviceError:
+    def _lost_for_good(self, message: str) -> UnitLost:
         """The error that ends the session, also put in the recording (a ``lost`` link event
         whose reason begins with :data:`LOST_FOR_GOOD`): its replay says the unit was lost, as
         the run did."""
         self._record(LinkEvent(self.label, self._wall_ns(), "lost", reason=LOST_FOR_GOOD + message))
-        return DeviceError(message)
+        return UnitLost(message)
 
     def _close_transport(self) -> None:
         if self.transport is not None:

@@ -48,7 +48,14 @@ import numpy as np
 from shimmerlive.algorithms import DeviceResult, EngineOutput
 from shimmerlive.algorithms.still import StillCheck, check_still
 from shimmerlive.device.unit import imu_sensors
-from shimmerlive.errors import DeviceTimeout, InputError, OutputError, ShimmerliveError, UsageError
+from shimmerlive.errors import (
+    DeviceTimeout,
+    InputError,
+    OutputError,
+    ShimmerliveError,
+    UnitLost,
+    UsageError,
+)
 from shimmerlive.pipeline.bilateral import ClockMap, clock_summaries, walk_parameters
 from shimmerlive.pipeline.clipping import ClipCounter
 from shimmerlive.pipeline.processor import Processor
@@ -608,12 +615,14 @@ class Run:
                 err = reader.error
                 if err is None:
                     continue
-                if isinstance(err, ShimmerliveError) and not isinstance(err, InputError):
+                if isinstance(err, UnitLost):
                     # also after a stop: two units lost at once are both lost (the second was
                     # skipped once the first had stopped the run)
                     self._unit_lost(reader, str(err))
                 elif self._stop_requested.is_set():
-                    continue
+                    continue  # what the stop itself ended (a wait for the unit) is no loss
+                elif isinstance(err, ShimmerliveError) and not isinstance(err, InputError):
+                    self._unit_lost(reader, str(err))
                 elif isinstance(err, InputError):
                     self._fatal = err
                     self.stop("error", message=str(err))

@@ -378,3 +378,20 @@ def test_the_panel_command_writes_the_report_and_csv_files_asked_for(qapp, tmp_p
     assert '"walks"' in out["report"].read_text()
     assert out["walks-csv"].read_text().splitlines()[1].startswith("right,0,demo walk 100 ppm,")
     assert out["csv"].read_text().startswith("device,walk,label")
+
+
+@pytest.mark.no_qt_log  # pytest-qt's own handler would take the messages
+def test_qt_s_size_hint_note_is_dropped_and_its_other_messages_kept(qapp, capsys):
+    """Every panel start under the offscreen plugin printed "This plugin does not support
+    propagateSizeHints()" on stderr; Qt's other messages still reach it."""
+    from shimmerlive.ui import _HANDLERS, _quiet_qt_notes
+    from shimmerlive.ui.qt import QtCore
+
+    _quiet_qt_notes(QtCore)
+    previous = QtCore.qInstallMessageHandler(_HANDLERS[0])  # as run_panel leaves it
+    try:
+        QtCore.qWarning("This plugin does not support propagateSizeHints()")
+        QtCore.qWarning("QFont: a real warning")
+    finally:
+        QtCore.qInstallMessageHandler(previous)
+    assert capsys.readouterr().err == "QFont: a real warning\n"

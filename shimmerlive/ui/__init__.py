@@ -95,6 +95,7 @@ def run_panel(
         from shimmerlive.device.transport import list_ports as default_list_ports
 
         list_ports = default_list_ports
+    _quiet_qt_notes(QtCore)
     app: QtCore.QCoreApplication = QtWidgets.QApplication.instance() or QtWidgets.QApplication(
         ["shimmerlive"]
     )
@@ -182,3 +183,25 @@ def run_panel(
         code = 2
     written = [p for p in panel.outputs if os.path.exists(p)]
     return PanelRun(c.results, c.last_error, code, list(panel.summaries), written)
+
+
+#: what Qt's platform plugins say that is no problem of the panel (the offscreen and some
+#: remote-display plugins cannot pass a window's size hints on: every start said so)
+QT_NOISE = ("does not support propagateSizeHints",)
+
+
+_HANDLERS: list[Any] = []  # the installed handler, kept alive
+
+
+def _quiet_qt_notes(QtCore: Any) -> None:
+    """Qt's own messages go to stderr as before, but for :data:`QT_NOISE`."""
+    if _HANDLERS:
+        return
+
+    def handler(mode: Any, context: Any, message: str) -> None:
+        if any(noise in message for noise in QT_NOISE):
+            return
+        sys.stderr.write(message + "\n")
+
+    _HANDLERS.append(handler)
+    QtCore.qInstallMessageHandler(handler)

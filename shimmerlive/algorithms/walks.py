@@ -25,6 +25,7 @@ With ``contact_timing`` the timed strides are timed by their initial contacts
 from __future__ import annotations
 
 import math
+import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
@@ -147,10 +148,7 @@ def gait_cycles(durations: Sequence[float]) -> float:
     all."""
     if not durations:
         return 1.0
-    ordered = sorted(durations)
-    median = ordered[len(ordered) // 2]
-    if len(ordered) % 2 == 0:
-        median = 0.5 * (median + ordered[len(ordered) // 2 - 1])
+    median = statistics.median(durations)
     if median <= 0:
         return float(len(durations))
     cycles, short = 0.0, 0.0
@@ -179,9 +177,8 @@ def untime_ends_not_walked(strides: Sequence[Stride], timing: list[bool]) -> Non
     timed = [i for i, ok in enumerate(timing) if ok]
     if len(timed) < 5:
         return
-    durations = sorted(strides[i].duration_s for i in timed)
-    lengths = sorted(strides[i].length_m for i in timed)
-    dur, length = durations[len(durations) // 2], lengths[len(lengths) // 2]
+    dur = statistics.median_high(strides[i].duration_s for i in timed)
+    length = statistics.median_high(strides[i].length_m for i in timed)
 
     def walked(i: int) -> bool:
         d, m = strides[i].duration_s, strides[i].length_m

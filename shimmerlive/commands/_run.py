@@ -166,12 +166,11 @@ def report_end(end: RunEnd, stream: TextIO) -> None:
     """One line per problem: a unit lost, an output that failed, an interruption."""
     for failure in end.failed_outputs:
         stream.write(f"shimmerlive: error: {failure}\n")
-    for device, why in end.units_lost.items():
-        if end.stopped_by != "unit_lost" or why != end.message:
-            stream.write(
-                f"shimmerlive: error: {device}: {why}; the run went on with the other units, "
-                "and everything is written\n"
-            )
+    for device, why in end.units_left_behind.items():
+        stream.write(
+            f"shimmerlive: error: {device}: {why}; the run went on with the other units, "
+            "and everything is written\n"
+        )
     if end.stopped_by == "unit_lost":
         stream.write(f"shimmerlive: error: {end.message}; everything before is written\n")
     elif end.stopped_by == "error":

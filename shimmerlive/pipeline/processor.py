@@ -84,13 +84,9 @@ class Processor:
     ) -> list[DeviceResult]:
         """Flush every engine not finished yet (``on_output`` sees what that made final); the
         results."""
-        for device, engine in self._engines.items():
-            if device in self._finished:
-                continue
-            self._finished.add(device)
-            out = engine.finish()
-            self._strides[device].extend(out.strides)
-            if on_output is not None:
+        for device in self._engines:
+            out = self.finish_device(device)
+            if out is not None and on_output is not None:
                 on_output(device, out)
         return self.results()
 

@@ -938,6 +938,11 @@ class Run:
         self._engine_held[block.device] = []
         return self.processor.feed_block(held[0] if len(held) == 1 else _join(held))
 
+    def _lost_why(self, device: str) -> str | None:
+        """Why ``device`` was lost for good, in this run or in the one a replayed recording
+        holds (``None``: it was not)."""
+        return self._units_lost.get(device, self._recorded_lost.get(device))
+
     def _source_ended(self, source: object) -> None:
         """A unit lost for good while others stream: its engine finishes now, so its walk in
         progress ends (with its row and verdict) when the unit was lost, not at the run's end."""
@@ -1184,7 +1189,7 @@ class Run:
             sample_rate_hz=info.sample_rate_hz if info is not None else 0.0,
             lost_packets=packets,
             marks=marks,
-            unit_lost=device in self._units_lost or device in self._recorded_lost,
+            unit_lost=self._lost_why(device) is not None,
         )
         try:
             summary = self.assess_walk(walk, strides, facts)
@@ -1371,9 +1376,7 @@ class Run:
                 d["analysed_as"] = "ankle" if info.placement.strip().lower() == "ankle" else "foot"
                 d["side"] = info.side
                 # the unit lost for good (its reconnection given up): why; null while it was not
-                d["lost_for_good"] = self._units_lost.get(
-                    info.device, self._recorded_lost.get(info.device)
-                )
+                d["lost_for_good"] = self._lost_why(info.device)
                 assert self.processor is not None
                 kinds = [g.kind for g in self.processor.gaps if g.device == info.device]
                 d["link_gaps"] = kinds.count("link")

@@ -5,7 +5,7 @@
   of, so errors never vanish; an unexpected one is logged with its traceback.
 * :class:`SourceReader` pulls items from a :class:`~shimmerlive.sources.base.Source`, paced to
   ``speed`` × real time by sensor time (``None``: as fast as possible), into a bounded queue,
-  and always ends with :data:`END`.
+  and always ends with an :class:`EndOf` naming its source.
 
 The processing thread that consumes the queue is the run's (:mod:`shimmerlive.pipeline.run`).
 """
@@ -34,9 +34,6 @@ class EndOf:
 
     def __init__(self, source: object) -> None:
         self.source = source
-
-
-END = EndOf(None)  # the sentinel of a source not named
 
 
 class Worker(threading.Thread):

@@ -113,6 +113,16 @@ class RunEnd:
     units_lost: dict[str, str] = field(default_factory=dict)
 
     @property
+    def units_left_behind(self) -> dict[str, str]:
+        """The units lost for good that the run went on without (device → why): all of
+        :attr:`units_lost` but the one whose loss ended the run."""
+        return {
+            device: why
+            for device, why in self.units_lost.items()
+            if self.stopped_by != "unit_lost" or why != self.message
+        }
+
+    @property
     def exit_code(self) -> int:
         """Why the run ended, as the command line's exit code: a unit lost for good (4, also
         when the run went on with the other units) comes first, then an output that failed

@@ -267,9 +267,8 @@ class SessionController(QtCore.QObject):
         self.results = end.results
         for failure in end.failed_outputs:
             self.error.emit(failure)
-        for device, why in end.units_lost.items():
-            if end.stopped_by != "unit_lost" or why != end.message:  # the run went on
-                self.error.emit(f"{device}: {why}; the run went on with the other units")
+        for device, why in end.units_left_behind.items():
+            self.error.emit(f"{device}: {why}; the run went on with the other units")
         if end.stopped_by in ("unit_lost", "error"):
             self.error.emit(end.message)
         self.finished.emit(end.results)

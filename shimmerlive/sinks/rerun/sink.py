@@ -601,9 +601,8 @@ class RerunSink(Sink):
             return
         self._finished = True
         self._release_held()
-        for device, why in end.units_lost.items():
-            if end.stopped_by != "unit_lost" or why != end.message:  # the run went on
-                self._log_text(self._t_last, f"{device} lost for good: {why}", "WARN")
+        for device, why in end.units_left_behind.items():
+            self._log_text(self._t_last, f"{device} lost for good: {why}", "WARN")
         ending = _ENDINGS.get(end.stopped_by)
         if ending is not None:  # how the run ended, in the session log (a lost unit left none)
             level, words = ending

@@ -229,3 +229,28 @@ def test_a_csv_export_says_the_labels_stay_behind(tmp_path, capsys):
     assert main(["export", str(SAMPLES / "demo.mcap"), "-o", str(out)]) == 0
     err = capsys.readouterr().err
     assert "1 session labels" in err and "are not in it" in err
+
+
+@pytest.mark.skipif(not os.path.exists(GAITMAP), reason="gaitmap example data not present")
+def test_every_file_source_tells_how_many_samples_it_holds(tmp_path):
+    """The progress line of ``process`` showed no share done for a CSV, an SD log or a
+    BIDS-motion input: only a recording told its sample count."""
+    from shimmerlive.commands.process import _total_samples
+
+    bids, exported = tmp_path / "bids", tmp_path / "gaitmap.csv"
+    rate = ["--rate", "204.8"]
+    assert main(["export", GAITMAP, *rate, "--format", "bids-motion", "-o", str(bids)]) == 0
+    assert main(["export", GAITMAP, *rate, "-o", str(exported)]) == 0
+    inputs = [
+        (GAITMAP, InputOptions(rate_hz=204.8)),
+        (str(exported), InputOptions()),
+        (_sd(tmp_path), InputOptions()),
+        (str(sorted(bids.rglob("*_motion.tsv"))[0]), InputOptions()),
+    ]
+    for path, options in inputs:
+        src = open_source(path, options)
+        held = sum(len(b) for b in src.items() if isinstance(b, SampleBlock))
+        assert held > 0 and _total_samples(src) == held, path
+    resampled = open_source(GAITMAP, InputOptions(rate_hz=204.8, resample_hz=51.2))
+    held = sum(len(b) for b in resampled.items() if isinstance(b, SampleBlock))
+    assert _total_samples(resampled) == pytest.approx(held, rel=0.01)

@@ -42,10 +42,11 @@ class Progress:
 
     def _draw(self) -> None:
         if self._total:
-            frac = min(self._done / self._total, 1.0)
+            total = max(self._total, self._done)  # a resampled input's total is about right
+            frac = self._done / total
             width = 30
             bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
-            text = f"{self._label} [{bar}] {frac:4.0%} ({self._done}/{self._total} {self._unit})"
+            text = f"{self._label} [{bar}] {frac:4.0%} ({self._done}/{total} {self._unit})"
         else:
             text = f"{self._label} {self._done} {self._unit}"
         self._stream.write("\r" + text)

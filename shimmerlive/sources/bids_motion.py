@@ -33,6 +33,7 @@ from shimmerlive.sources.generic_csv import (
     read_generic_text,
     read_text,
     side_from_name,
+    total_of,
 )
 
 logger = logging.getLogger(__name__)
@@ -329,6 +330,11 @@ class BidsMotionSource:
     @property
     def repeated_timestamps(self) -> int:
         return sum(d.repeated_timestamps for d in self._data)
+
+    @property
+    def total_samples(self) -> int | None:
+        """The samples it will yield (for a progress bar)."""
+        return total_of(self._data)
 
     def items(self) -> Iterator[SourceItem]:
         """The samples, with the labels where they begin."""

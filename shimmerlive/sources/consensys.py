@@ -50,6 +50,7 @@ from shimmerlive.sources.generic_csv import (
     split_rows,
     strip_trailing_empty,
     to_float,
+    total_of,
 )
 from shimmerlive.sources.resample import estimate_rate_hz
 
@@ -183,6 +184,11 @@ class ConsensysSource:
     def __post_init__(self) -> None:
         self._data = _read(self.path, self.options, self.warnings)
         self.devices = [d.info for d in self._data]
+
+    @property
+    def total_samples(self) -> int | None:
+        """The samples it will yield (for a progress bar)."""
+        return total_of(self._data)
 
     def items(self) -> Iterator[SourceItem]:
         yield from interleave_blocks(self._data)

@@ -576,6 +576,11 @@ class DeviceArrays:
     seq: IntArray | None = None  # sample numbers on the rate's grid (None: 0, 1, …)
 
 
+def total_of(data: list[DeviceArrays]) -> int | None:
+    """The samples ``data`` holds (for a progress bar; None when there are none)."""
+    return sum(len(d.t_s) for d in data) or None
+
+
 def interleave_blocks(data: list[DeviceArrays]) -> Iterator[SampleBlock]:
     """Blocks of every device, interleaved block by block so all devices advance in time
     together."""
@@ -609,6 +614,11 @@ class GenericCsvSource:
     def repeated_timestamps(self) -> int:
         """Rows whose time equalled the row before, merged into it (all devices)."""
         return sum(d.repeated_timestamps for d in self._data)
+
+    @property
+    def total_samples(self) -> int | None:
+        """The samples it will yield (for a progress bar)."""
+        return total_of(self._data)
 
     def items(self) -> Iterator[SourceItem]:
         yield from interleave_blocks(self._data)

@@ -199,6 +199,16 @@ class ResampledSource:
         #: a recording's units lost for good (device → why) pass through
         self.units_lost: dict[str, str] = dict(getattr(inner, "units_lost", {}))
 
+    @property
+    def total_samples(self) -> int | None:
+        """About the samples it will yield (for a progress bar): the input's, scaled by the
+        rates, when its devices share one rate."""
+        total = getattr(self.inner, "total_samples", None)
+        rates = {d.sample_rate_hz for d in self.inner.devices}
+        if total is None or len(rates) != 1 or not min(rates) > 0:
+            return None
+        return max(1, round(int(total) * self.rate_hz / rates.pop()))
+
     def items(self) -> Iterator[SourceItem]:
         per_device: dict[str, list[SampleBlock]] = {}
         others: list[tuple[float, SourceItem]] = []

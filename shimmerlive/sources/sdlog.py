@@ -189,6 +189,11 @@ class SdLogSource:
     def __post_init__(self) -> None:
         self._read()
 
+    @property
+    def total_samples(self) -> int | None:
+        """The samples it will yield (for a progress bar)."""
+        return len(self._t_s) or None
+
     def items(self) -> Iterator[SourceItem]:
         info = self.devices[0]
         yield from blocks_from_arrays(

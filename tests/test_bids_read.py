@@ -49,7 +49,38 @@ def test_the_export_reads_back_to_the_same_strides_and_labels(tmp_path, capsys):
     assert sa.shape == sb.shape and len(sa) > 20
     assert np.abs(sa - sb).max() < 1e-4  # the latency's 6 decimals: µs and µm
     assert [w["label"] for w in da["walks"]] == [w["label"] for w in db["walks"]]
-    assert b["summary"]["walks"][0]["target_ppm"] == a["summary"]["walks"][0]["target_ppm"]
+    for key in ("target_ppm", "expected_distance_m", "verdict", "reasons"):
+        assert b["summary"]["walks"][0][key] == a["summary"]["walks"][0][key], key
+    assert a["summary"]["walks"][0]["expected_distance_m"] is not None  # was lost on the way
+
+
+def test_a_dataset_folder_is_every_recording_under_it(tmp_path, capsys):
+    """A BIDS dataset folder was refused as "a directory without SD data files"."""
+    ds = tmp_path / "ds"
+    for subject in ("01", "02"):
+        more = ["--add"] if subject == "02" else []
+        assert main(["export", str(SAMPLE_RECORDING), "--format", "bids-motion", "-o",
+                     str(ds), "--subject", subject, *more]) == 0  # fmt: skip
+    (ds / "derivatives").mkdir()  # BIDS keeps other things there: not read
+    (ds / "derivatives" / "x_motion.tsv").write_text("not a recording\n")
+    capsys.readouterr()
+    out = tmp_path / "out"
+    out.mkdir()
+    assert main(["process", str(ds), "--report", str(out / "{name}.json")]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == [f"sub-{s}_task-walk_tracksys-right_motion.json" for s in ("01", "02")]
+    one = _strides(json.loads((out / names[0]).read_text()))
+    two = _strides(json.loads((out / names[1]).read_text()))
+    assert np.array_equal(one["right"], two["right"]) and len(one["right"]) > 20
+    capsys.readouterr()
+    assert main(["export", str(ds), "-o", str(tmp_path / "x.csv")]) == 3
+    err = capsys.readouterr().err
+    assert "a folder of 2 BIDS-motion recordings (sub-01/motion/" in err
+    assert "give the folder to `shimmerlive process`" in err and "Traceback" not in err
+    assert main(["export", str(ds / "sub-02"), "-o", str(tmp_path / "x.csv")]) == 0  # one
+    (tmp_path / "empty").mkdir()
+    assert main(["process", str(tmp_path / "empty")]) == 3
+    assert "or BIDS-motion recordings (*_motion.tsv)" in capsys.readouterr().err
 
 
 def _write_bids(tmp_path: Path, samples: np.ndarray, channels: list[list[str]], rate) -> Path:

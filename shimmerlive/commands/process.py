@@ -74,8 +74,9 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.compose import build_file_run
     from shimmerlive.config import ProcessingConfig, load_processing_config
     from shimmerlive.pipeline.run import check_outputs
-    from shimmerlive.sources.detect import open_source
+    from shimmerlive.sources.detect import expand_folders, open_source
 
+    args.files = expand_folders(args.files)
     several = len(args.files) > 1
     together = bool(getattr(args, "together", False))
     if together and not several:

@@ -78,6 +78,9 @@ EVENT_COLUMNS = (
     "walk",
     "lost_samples",
     "value",
+    "label_kind",
+    "target_cadence",
+    "expected_distance",
 )
 #: the project's formats whose devices are Shimmer units (a generic CSV may come from any IMU)
 SHIMMER_FORMATS = ("mcap", "consensys", "shimmer-sd", "live")
@@ -730,9 +733,19 @@ def event_rows(
     t0, t_end = track.t0, track.last_t
     rows: list[tuple[float, tuple[str, ...]]] = []
 
-    def add(t: float, duration: str, kind: str, stride: str, walk: str, lost: str, value: str):
+    def add(
+        t: float,
+        duration: str,
+        kind: str,
+        stride: str,
+        walk: str,
+        lost: str,
+        value: str,
+        label: tuple[str, str, str] = (MISSING, MISSING, MISSING),
+    ) -> None:
         sample = str(_nearest(times, t)) if times[0] <= t <= times[-1] else MISSING
-        rows.append((t, (_fmt_time(t - t0), duration, kind, sample, stride, walk, lost, value)))
+        row = (_fmt_time(t - t0), duration, kind, sample, stride, walk, lost, value, *label)
+        rows.append((t, row))
 
     for s in strides:
         for kind, t in (
@@ -751,6 +764,11 @@ def event_rows(
             MISSING,
             MISSING,
             _text(lab.text),
+            (
+                lab.kind or MISSING,
+                MISSING if lab.target_ppm is None else f"{lab.target_ppm:g}",
+                MISSING if lab.expected_distance_m is None else f"{lab.expected_distance_m:g}",
+            ),
         )
     for gap in track.gaps:
         add(
@@ -792,6 +810,22 @@ EVENTS_JSON: dict[str, Any] = {
     "walk": {"Description": "index of the walk (between standing baselines) of this unit"},
     "lost_samples": {"Description": "samples lost in a link gap"},
     "value": {"Description": "the label's text; the reason of a link gap"},
+    "label_kind": {
+        "Description": "what a session label names (n/a for a free label)",
+        "Levels": {
+            "walk": "a walk of the protocol",
+            "baseline": "a standing baseline of the protocol",
+        },
+    },
+    "target_cadence": {
+        "Description": "the walk's target cadence (the metronome's), from its label",
+        "Units": "steps/min",
+    },
+    "expected_distance": {
+        "Description": "the distance the walk is expected to cover (the known path), from its "
+        "label",
+        "Units": "m",
+    },
 }
 
 CHANNELS_JSON: dict[str, Any] = {

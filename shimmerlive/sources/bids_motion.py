@@ -61,6 +61,21 @@ def is_bids_motion(path: str) -> bool:
     return os.path.basename(path).lower().endswith(SUFFIX)
 
 
+#: folders of a BIDS dataset that hold no raw recordings of its own to analyse
+_NOT_RAW = ("derivatives", "sourcedata", "code")
+
+
+def recordings_in(folder: str) -> list[str]:
+    """The ``*_motion.tsv`` files under ``folder`` (a BIDS dataset, a subject's or a session's
+    folder), sorted; hidden folders and ``derivatives``, ``sourcedata`` and ``code`` are left
+    out (BIDS keeps other things there)."""
+    found = []
+    for top, dirs, names in os.walk(folder):
+        dirs[:] = sorted(d for d in dirs if not d.startswith(".") and d not in _NOT_RAW)
+        found += [os.path.join(top, n) for n in sorted(names) if is_bids_motion(n)]
+    return found
+
+
 @dataclass(frozen=True)
 class _Channel:
     column: int
@@ -149,6 +164,15 @@ def _unit_error(ch: _Channel, path: str) -> InputError:
 _NOT_LABELS = {"initial_contact", "terminal_contact", "link_gap"}
 
 
+def _number(cell: str) -> float | None:
+    """A positive finite number of an events.tsv cell, else None (n/a, empty, anything else)."""
+    try:
+        value = float(cell)
+    except ValueError:
+        return None
+    return value if math.isfinite(value) and value > 0 else None
+
+
 def _labels(path: str) -> list[Label]:
     """The session labels of ``*_events.tsv`` (when there is one): the project's own ``label``
     rows (their text in ``value``), and any other event with a duration (``walk``,
@@ -188,7 +212,18 @@ def _labels(path: str) -> list[Label]:
             continue
         if not (math.isfinite(onset) and math.isfinite(duration)):
             continue
-        out.append(Label(text, onset, onset + max(duration, 0.0), target_ppm=cadence_in_text(text)))
+        label_kind = row.get("label_kind", "n/a")
+        target = _number(row.get("target_cadence", "n/a"))
+        out.append(
+            Label(
+                text,
+                onset,
+                onset + max(duration, 0.0),
+                kind="" if label_kind.lower() == "n/a" else label_kind,
+                target_ppm=cadence_in_text(text) if target is None else target,
+                expected_distance_m=_number(row.get("expected_distance", "n/a")),
+            )
+        )
     return sorted(out, key=lambda lab: lab.start_s)
 
 

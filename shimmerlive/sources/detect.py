@@ -136,6 +136,38 @@ def _refuse_own_outputs(path: str, text: str) -> None:
             )
 
 
+def expand_folders(paths: list[str]) -> list[str]:
+    """``paths`` with each folder that holds BIDS-motion recordings and no SD data files
+    replaced by its ``*_motion.tsv`` files (``process`` analyses each)."""
+    from shimmerlive.sources.bids_motion import recordings_in
+    from shimmerlive.sources.sdlog import has_session_files
+
+    out: list[str] = []
+    for path in paths:
+        found = [] if not os.path.isdir(path) or has_session_files(path) else recordings_in(path)
+        out += found or [path]
+    return out
+
+
+def _one_recording_in(path: str) -> str:
+    """A folder given where one input is read (``replay``, ``export``): its one BIDS-motion
+    recording; else ``path`` (an SD session folder, a file)."""
+    from shimmerlive.sources.bids_motion import recordings_in
+    from shimmerlive.sources.sdlog import has_session_files
+
+    if not os.path.isdir(path) or has_session_files(path):
+        return path
+    found = recordings_in(path)
+    if len(found) > 1:
+        names = ", ".join(os.path.relpath(f, path) for f in found[:3])
+        raise InputError(
+            f"{path}: a folder of {len(found)} BIDS-motion recordings ({names}"
+            f"{', …' if len(found) > 3 else ''}); pass one *_motion.tsv file, or give the "
+            "folder to `shimmerlive process`, which analyses each"
+        )
+    return found[0] if found else path
+
+
 def open_source(path: str, options: InputOptions | None = None) -> Source:
     """Open ``path`` as a source, detecting its format unless ``options.input_format`` is set.
 
@@ -148,6 +180,7 @@ def open_source(path: str, options: InputOptions | None = None) -> Source:
         An unknown ``--input-format``.
     """
     opts = options or InputOptions()
+    path = _one_recording_in(path)
     fmt = opts.input_format
     if fmt is not None:
         fmt = _ALIASES.get(fmt.lower(), fmt.lower())

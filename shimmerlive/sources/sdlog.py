@@ -396,6 +396,18 @@ class SdLogSource:
         )
 
 
+def _numbered(names: list[str]) -> list[str]:
+    return sorted((n for n in names if n.isdigit() and len(n) >= 3), key=int)
+
+
+def has_session_files(folder: str) -> bool:
+    """Whether ``folder`` holds SD data files (``000``, ``001``, …)."""
+    try:
+        return bool(_numbered(os.listdir(folder)))
+    except OSError:
+        return False
+
+
 def session_files(path: str) -> list[str]:
     """``[path]`` for a file; for a session directory its data files ``000``, ``001``, … in
     order (the firmware starts a new file every hour of logging)."""
@@ -405,11 +417,11 @@ def session_files(path: str) -> list[str]:
         names = os.listdir(path)
     except OSError as exc:
         raise InputError(f"{path}: cannot list the directory ({exc.strerror or exc})") from None
-    numbered = sorted((n for n in names if n.isdigit() and len(n) >= 3), key=int)
+    numbered = _numbered(names)
     if not numbered:
         raise InputError(
-            f"{path}: a directory without SD data files (000, 001, …); pass a file or a "
-            "session directory"
+            f"{path}: a directory without SD data files (000, 001, …) or BIDS-motion "
+            "recordings (*_motion.tsv); pass a file, an SD session directory or a BIDS dataset"
         )
     return [os.path.join(path, n) for n in numbered]
 

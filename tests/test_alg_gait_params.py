@@ -290,13 +290,15 @@ def test_steady_state_leaves_out_the_walk_ends_and_turns() -> None:
     turns[10] = TURN_DEG - 1  # not a turn stride
     strides = _walk([1.0] * n, [1.2] * n, turns)
     keep, left_out = steady_state(strides)
-    assert left_out == {"walk_ends": 4, "turns": 2, "incomplete": 0, "no_swing": 0}
+    assert left_out == {
+        "walk_ends": 4, "turns": 2, "incomplete": 0, "no_swing": 0, "not_walking": 0
+    }  # fmt: skip
     assert [s.index for s in keep] == [i for i in range(2, 18) if i not in (8, 9)]
 
 
 def test_steady_state_leaves_out_a_stride_without_a_swing() -> None:
     """A pivot inside one stance (a real walk: 0.26 s, 1.5 cm, no contact) is no step; a
-    short stride with its contacts (a small step) stays."""
+    short stride with its contacts is a step, but no walking stride (below)."""
     import dataclasses
 
     strides = _walk([1.0] * 12, [1.2] * 12, None)
@@ -306,8 +308,30 @@ def test_steady_state_leaves_out_a_stride_without_a_swing() -> None:
     strides[6] = dataclasses.replace(strides[6], length_m=0.03, terminal_contact_s=t6 + 0.4,
                                      initial_contact_s=t6 + 0.8)  # fmt: skip
     keep, left_out = steady_state(strides)
-    assert left_out["no_swing"] == 1 and 5 not in [s.index for s in keep]
-    assert 6 in [s.index for s in keep]
+    assert left_out["no_swing"] == 1 and left_out["not_walking"] == 1
+    assert 5 not in [s.index for s in keep] and 6 not in [s.index for s in keep]
+
+
+def test_steady_state_leaves_out_strides_that_are_no_walking_strides() -> None:
+    """Real U-turns (IPOL 1-1 and 14-1, left foot) left a 0.57 s, 7 cm "stride" that turned
+    0.4° without contacts, a 0.40 s, 9 cm and a 0.74 s, 9 cm one with both: kept, they made
+    walk rows of 1.19 ± 0.34 and 1.35 ± 0.42 m. Two strides read as one are no steady-state
+    stride either; a slower, quicker or shorter stride within the bounds stays."""
+    import dataclasses
+
+    durations = [1.1] * 16
+    durations[5], durations[6], durations[9], durations[10] = 0.57, 0.40, 2.0, 0.7
+    durations[12] = 0.74
+    lengths = [1.3] * 16
+    lengths[5], lengths[6], lengths[9], lengths[10] = 0.073, 0.094, 2.6, 0.7
+    lengths[12] = 0.091
+    strides = _walk(durations, lengths)
+    strides[6] = dataclasses.replace(strides[6], initial_contact_s=strides[6].start_s + 0.1,
+                                     terminal_contact_s=strides[6].start_s + 0.3)  # fmt: skip
+    keep, left_out = steady_state(strides)
+    assert left_out["not_walking"] == 4 and left_out["no_swing"] == 0
+    assert [s.index for s in keep] == [2, 3, 4, 7, 8, 10, 11, 13]
+    assert variability(strides)["reason"].endswith("4 no walking strides)")
 
 
 def test_variability_values_and_null_with_a_reason() -> None:

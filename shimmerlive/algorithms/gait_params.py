@@ -31,6 +31,7 @@ import numpy as np
 
 from shimmerlive.algorithms.common import interp
 from shimmerlive.algorithms.ins import quat_to_matrix, same_rotation_path
+from shimmerlive.algorithms.walks import END_LENGTH_SHARE, FRAGMENT_SHARE, MERGED_SHARE
 from shimmerlive.records import FloatArray, Stride
 
 __all__ = [
@@ -170,20 +171,39 @@ def stance_time_s(
 # --- per walk ------------------------------------------------------------------------------------
 
 
-def steady_state(strides: Sequence[Stride]) -> tuple[list[Stride], dict[str, int]]:
+def steady_state(
+    strides: Sequence[Stride], *, walking_only: bool = True
+) -> tuple[list[Stride], dict[str, int]]:
     """The steady-state strides of one walk of one unit (in time order) and what was left out.
 
     Left out: the first and last :data:`TRIM_STRIDES` strides of the walk (gait initiation and
     termination, including any stride that starts or ends standing), turn strides (turning
-    angle beyond ±:data:`TURN_DEG`), strides without a finite length or duration, and strides
+    angle beyond ±:data:`TURN_DEG`), strides without a finite length or duration, strides
     without a swing (under :data:`NO_SWING_M` with no initial or terminal contact: a pivot or
     a rocking foot inside one stance, which put a 0.26 s, 1.5 cm "stride" into a real walk's
-    mean ± SD).
+    mean ± SD), and strides that are no walking strides: not one gait cycle long (shorter
+    than ``FRAGMENT_SHARE``, 0.6, of the walk's median duration, or ``MERGED_SHARE``, 1.75, of
+    it or longer, as the step frequency counts them: ``walks.gait_cycles``) or shorter than
+    ``END_LENGTH_SHARE`` (half) of the walk's median length. Real U-turns left 0.40 s, 9 cm,
+    0.57 s, 7 cm and 0.74 s, 9 cm "strides" that turned less than the turn limit, and walk rows
+    of 1.19 ± 0.34 and 1.35 ± 0.42 m; two strides read as one are no steady-state stride either.
+    ``walking_only=False`` keeps these (the verdict's check of how much stride durations vary
+    looks for them).
     """
     ordered = sorted(strides, key=lambda s: s.start_s)
     n = len(ordered)
+    durations = [s.duration_s for s in ordered if math.isfinite(s.duration_s) and s.duration_s > 0]
+    median = float(np.median(durations)) if durations else math.nan
+    lengths = [s.length_m for s in ordered if math.isfinite(s.length_m)]
+    median_length = float(np.median(lengths)) if lengths else math.nan
     inner = ordered[TRIM_STRIDES : n - TRIM_STRIDES] if n > 2 * TRIM_STRIDES else []
-    left_out = {"walk_ends": n - len(inner), "turns": 0, "incomplete": 0, "no_swing": 0}
+    left_out = {
+        "walk_ends": n - len(inner),
+        "turns": 0,
+        "incomplete": 0,
+        "no_swing": 0,
+        "not_walking": 0,
+    }
     keep = []
     for s in inner:
         if math.isfinite(s.turning_angle_deg) and abs(s.turning_angle_deg) > TURN_DEG:
@@ -196,6 +216,11 @@ def steady_state(strides: Sequence[Stride]) -> tuple[list[Stride], dict[str, int
             and not math.isfinite(s.terminal_contact_s)
         ):
             left_out["no_swing"] += 1
+        elif walking_only and (
+            not FRAGMENT_SHARE * median <= s.duration_s < MERGED_SHARE * median
+            or s.length_m < END_LENGTH_SHARE * median_length
+        ):
+            left_out["not_walking"] += 1
         else:
             keep.append(s)
     return keep, left_out
@@ -242,7 +267,8 @@ def variability(strides: Sequence[Stride]) -> dict[str, Any]:
         out["reason"] = (
             f"{len(keep)} steady-state strides, {MIN_VARIABILITY_STRIDES} needed "
             f"(left out: {left_out['walk_ends']} at the walk's ends, {left_out['turns']} turning, "
-            f"{left_out['incomplete']} incomplete, {left_out['no_swing']} without a swing)"
+            f"{left_out['incomplete']} incomplete, {left_out['no_swing']} without a swing, "
+            f"{left_out['not_walking']} no walking strides)"
         )
         return out
     for name, values in (

@@ -325,9 +325,11 @@ def summarise_walk(
                 "detector is validated at: check the stance phases for missed or extra ones",
             )
         )
-    # over the steady strides only: the first and last hold standing, turns are not steady
-    d_mean, d_sd = _mean_sd(s.duration_s for s in steady)
-    cv = d_sd / d_mean if len(steady) >= 5 and d_mean > 0 else float("nan")
+    # over the steady strides only: the first and last hold standing, turns are not steady;
+    # but with the pieces of split strides and merged ones, which this check is for
+    timed, _ = steady_state(own, walking_only=False)
+    d_mean, d_sd = _mean_sd(s.duration_s for s in timed)
+    cv = d_sd / d_mean if len(timed) >= 5 and d_mean > 0 else float("nan")
     if math.isfinite(cv) and cv > r.max_stride_duration_cv:
         reasons.append(
             (

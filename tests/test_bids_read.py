@@ -83,6 +83,24 @@ def test_a_dataset_folder_is_every_recording_under_it(tmp_path, capsys):
     assert "or BIDS-motion recordings (*_motion.tsv)" in capsys.readouterr().err
 
 
+@needs_gaitmap
+def test_another_device_s_export_reads_back_as_that_device_s(tmp_path, capsys):
+    """gaitmap's CSV exported to BIDS had its accelerometer named ``Accel_LN_X``, so it read
+    back as a Shimmer3's: the heel-strike model came on and the closures went 0.07 → 0.24 m."""
+    rate = ["--rate", "204.8", "--resample", "51.2", "--placement", "foot"]
+    ds = tmp_path / "ds"
+    assert main(["export", str(GAITMAP_CSV), *rate, "--format", "bids-motion", "-o",
+                 str(ds)]) == 0  # fmt: skip
+    motion = sorted(ds.rglob("*_motion.tsv"))
+    assert len(motion) == 2
+    a = _report(capsys, "process", GAITMAP_CSV, *rate, tmp_path / "a.json")
+    b = _report(capsys, "process", *motion, "--together", tmp_path / "b.json")
+    assert a["settings"]["impact_hidden"] == b["settings"]["impact_hidden"] == 0
+    for da, db in zip(a["devices"], b["devices"], strict=True):
+        sa, sb = _strides(a)[da["id"]], _strides(b)[db["id"]]
+        assert sa.shape == sb.shape and np.abs(sa - sb).max() < 1e-4
+
+
 def _write_bids(tmp_path: Path, samples: np.ndarray, channels: list[list[str]], rate) -> Path:
     stem = tmp_path / "sub-01_task-walk_tracksys-imu"
     head = "name\tcomponent\ttype\ttracked_point\tunits"

@@ -49,9 +49,22 @@ from shimmerlive import __version__
 from shimmerlive.errors import OutputError, UsageError
 from shimmerlive.files import part_path
 from shimmerlive.pipeline.bilateral import ClockMap
-from shimmerlive.records import CHANNEL_UNITS, DeviceInfo, Label, LinkGap, SampleBlock, Stride
+from shimmerlive.records import (
+    CHANNEL_UNITS,
+    DeviceInfo,
+    Label,
+    LinkGap,
+    SampleBlock,
+    Stride,
+    samples_are_points,
+)
 from shimmerlive.sinks.base import RunContext, RunEnd, RunItem, Sink
-from shimmerlive.sources.csv_export import STANDARD_COLUMNS, VALUE_FORMAT, column_names
+from shimmerlive.sources.csv_export import (
+    GENERIC_ACC,
+    STANDARD_COLUMNS,
+    VALUE_FORMAT,
+    column_names,
+)
 from shimmerlive.sources.generic_csv import side_from_name
 
 try:  # POSIX advisory locks (the folder being written is locked while it is written)
@@ -302,10 +315,13 @@ def latency_channel() -> Channel:
     )
 
 
-def channels_of(block: SampleBlock, *, shimmer: bool = True) -> list[Channel]:
+def channels_of(block: SampleBlock, *, shimmer: bool = True, points: bool = True) -> list[Channel]:
     """The channels of a device from its first block: latency, the IMU channels in the
     project's order, battery, then every other channel. ``shimmer``: the unit is a Shimmer3
-    (its low-noise accelerometer is named as such; a generic CSV may come from any IMU)."""
+    (its low-noise accelerometer is described as such; a generic CSV may come from any IMU).
+    ``points``: its samples are points of an unfiltered signal, as a Shimmer3's
+    (:func:`~shimmerlive.records.samples_are_points`); else its accelerometer is named
+    ``Acc_X`` …, as in the CSV export, so that it does not read back as a Shimmer3's."""
     names = [c for c in STANDARD_COLUMNS if c in block.channels]
     names += [c for c in block.channels if c not in STANDARD_COLUMNS]
     out = [latency_channel()]
@@ -320,7 +336,8 @@ def channels_of(block: SampleBlock, *, shimmer: bool = True) -> list[Channel]:
         description = _DESCRIPTIONS.get(c, f"{c} as the unit reports it")
         if c == "accel_ln" and not shimmer:
             description = "accelerometer (calibrated)"
-        for i, col in enumerate(column_names(c, width)):
+        cols = GENERIC_ACC if (c == "accel_ln" and width == 3 and not points) else None
+        for i, col in enumerate(cols or column_names(c, width)):
             component = "xyz"[i] if width == 3 else MISSING
             axis = -1 if width == 1 else i
             out.append(Channel(col, component, kind, bids_unit(unit), description, c, axis, scale))
@@ -534,7 +551,11 @@ class BidsMotionSink(Sink):
 
     def _start_track(self, track: _Track, block: SampleBlock) -> None:
         assert self._ctx is not None
-        track.channels = channels_of(block, shimmer=self._ctx.source_format in SHIMMER_FORMATS)
+        track.channels = channels_of(
+            block,
+            shimmer=self._ctx.source_format in SHIMMER_FORMATS,
+            points=samples_are_points(track.info),
+        )
         track.t0 = float(block.t_s[0])
         if block.host_time_ns is not None and len(block.host_time_ns):
             track.first_host_ns = int(block.host_time_ns[0])

@@ -443,7 +443,7 @@ def test_refused_output_folders_are_exit_2(tmp_path, capsys, where, message):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--subject", "a_b"], "--subject 'a_b': a BIDS label holds only letters and digits"),
+        (["--subject", "a_1"], "--subject 'a_1': a BIDS label holds only letters and digits"),
         (["--task", "walk fast"], "--task 'walk fast'"),
     ],
 )
@@ -567,3 +567,29 @@ def test_subjects_and_sessions_are_added_to_one_dataset(tmp_path, capsys):
     code, _, err = _run(capsys, "export", DEMO, "--format", "bids-motion", "-o",
                         tmp_path / "empty", "--add")  # fmt: skip
     assert code == 2 and "holds no BIDS dataset to add to" in err
+
+
+def test_the_subject_is_the_recording_s_code_unless_given(tmp_path, capsys, monkeypatch):
+    """Every export was ``sub-01`` though the recording names its subject (``live --subject
+    S08``); ``--subject Anna`` was taken, where the panel and ``live`` refuse a name."""
+    import shimmerlive.sources.detect as detect
+
+    opened = detect.open_source
+
+    def with_subject(path, options=None):
+        source = opened(path, options)
+        source.recording.metadata["subject"] = "S-08"
+        return source
+
+    monkeypatch.setattr(detect, "open_source", with_subject)
+    assert main(["export", str(SAMPLE_RECORDING), "--format", "bids-motion", "-o",
+                 str(tmp_path / "a")]) == 0  # fmt: skip
+    assert [p.name for p in (tmp_path / "a").glob("sub-*")] == ["sub-S08"]
+    assert main(["export", str(SAMPLE_RECORDING), "--format", "bids-motion", "-o",
+                 str(tmp_path / "b"), "--subject", "07"]) == 0  # fmt: skip
+    assert [p.name for p in (tmp_path / "b").glob("sub-*")] == ["sub-07"]
+    capsys.readouterr()
+    assert main(["export", str(SAMPLE_RECORDING), "--format", "bids-motion", "-o",
+                 str(tmp_path / "c"), "--subject", "Anna"]) == 2  # fmt: skip
+    assert "never the person's name" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -48,7 +49,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="csv, mcap (default: from the output's extension) or bids-motion (-o is a folder)",
     )
     bids = p.add_argument_group("BIDS-motion", "a BIDS-motion dataset folder (docs/bids.md)")
-    bids.add_argument("--subject", metavar="LABEL", help="bids-motion: subject label (default 01)")
+    bids.add_argument(
+        "--subject",
+        metavar="LABEL",
+        help="bids-motion: subject label, a code such as S03 (default: the recording's "
+        "subject code, else 01)",
+    )
     bids.add_argument(
         "--session", metavar="LABEL", help="bids-motion: session label (default none)"
     )
@@ -148,9 +154,11 @@ def _run_bids(args: argparse.Namespace) -> int:
             f"-o {out}: a BIDS-motion dataset is a folder, and this names a {ext[1:]} file; "
             f"give the dataset's folder (e.g. -o {os.path.splitext(out)[0] or 'bids'})"
         )
+    source = open_source(args.file, input_options_from_args(args))
+    subject = _bids_subject(args.subject, source)
     sink = BidsMotionSink(
         out,
-        subject=args.subject or "01",
+        subject=subject,
         session=args.session,
         task=args.task or "walk",
         inputs=[args.file],
@@ -158,7 +166,6 @@ def _run_bids(args: argparse.Namespace) -> int:
         add=args.add,
     )
     sink.check()
-    source = open_source(args.file, input_options_from_args(args))
     run = build_file_run(
         source, RunOptions(extra_sinks=(sink,)), application="export", inputs=[args.file]
     )
@@ -188,6 +195,21 @@ def _run_bids(args: argparse.Namespace) -> int:
         )
         print(f"{out}: {source.format} → bids-motion; {summary}")  # noqa: T201
     return end.exit_code
+
+
+def _bids_subject(given: str | None, source: Any) -> str:
+    """The BIDS subject label: ``--subject`` (a subject code, as the panel and ``live`` take
+    it: never a name), else the recording's subject code with its ``-`` and ``_`` dropped
+    (``S-08`` → ``S08``), else ``01``."""
+    from shimmerlive.cockpit.session_record import validate_subject
+
+    if given is not None:
+        code = given.strip()
+        validate_subject(code.removeprefix("sub-"))  # a name is refused, as everywhere
+        return code
+    metadata = getattr(getattr(source, "recording", None), "metadata", None) or {}
+    recorded = re.sub(r"[^0-9A-Za-z]", "", str(metadata.get("subject", "")))
+    return recorded or "01"
 
 
 def export_mcap(

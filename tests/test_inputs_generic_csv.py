@@ -215,6 +215,26 @@ def test_ipol_foot_files_are_the_left_and_right_foot(tmp_path):
         assert src.devices[0].side == side, name
 
 
+def test_a_named_time_column_wins_over_the_file_s_rate_note(tmp_path):
+    """With IPOL's "Acquisition frequency: 100 Hz" note, ``--csv-time`` was ignored, even a
+    column the file lacks; a counter named as the time got advice to read it as
+    milliseconds ("--rate 1000", which found 2 strides)."""
+    rows = "\n".join(f"{i}\t{i * 0.01:.2f}\t0\t0\t9.81\t0\t0\t0" for i in range(200))
+    head = "PacketCounter\tTime\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\n"
+    path = _write(tmp_path, "Acquisition frequency: 100 Hz\n" + head + rows + "\n", "w.txt")
+    with pytest.raises(UsageError, match="--csv-time column 'Tme' not in the header"):
+        open_source(path, InputOptions(csv_time="Tme"))
+    with pytest.raises(InputError, match=r"every row has the same Acc_Z \(9.81\)"):
+        open_source(path, InputOptions(csv_time="Acc_Z"))  # the column named is used
+    src = open_source(path, InputOptions(csv_time="Time"))
+    assert src.devices[0].sample_rate_hz == pytest.approx(100.0)
+    assert src.warnings == []  # the note's rate was not taken
+    bare = _write(tmp_path, head + rows + "\n", "bare.txt")
+    with pytest.raises(InputError, match="PacketCounter looks like a sample counter, not a "
+                       "time: time the rows with --rate HZ"):  # fmt: skip
+        open_source(bare, InputOptions(csv_time="PacketCounter"))
+
+
 @pytest.mark.parametrize(
     "text, opts, message",
     [

@@ -672,7 +672,8 @@ def read_generic_text(
             "above the first numbers; add one (e.g. time,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z)"
         )
     header = rows[first:header_n]
-    if options.rate_hz is None:  # a logger's note above the header may say the rate
+    if options.rate_hz is None and not options.csv_time:
+        # a logger's note above the header may say the rate (a named time column wins)
         noted = _rate_in_preamble(lines[:first])
         if noted is not None:
             line_no, rate_noted = noted
@@ -1033,7 +1034,12 @@ def _device_from_columns(
         if n > 1 and tcol is not None:
             rate = estimate_rate_hz(t_s)
             hint = "check the time unit (seconds; or name it time_ms) or give --rate"
-            if rate < MIN_RATE_HZ and 10.0 <= 1000 * rate <= 1100.0:  # an IMU's rates in ms
+            if is_counter(tcol.name) and np.all(np.diff(orig) == np.round(np.diff(orig))):
+                hint = (
+                    f"{tcol.name} looks like a sample counter, not a time: time the rows with "
+                    "--rate HZ (the counter then says which samples were lost)"
+                )
+            elif rate < MIN_RATE_HZ and 10.0 <= 1000 * rate <= 1100.0:  # an IMU's rates in ms
                 hint = (
                     f"the times step by {1 / rate:.4g} per sample, which looks like "
                     f"milliseconds ({1000 * rate:.4g} Hz): name the column time_ms or give its "

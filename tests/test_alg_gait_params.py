@@ -449,8 +449,30 @@ def test_two_units_with_drifting_clocks_match_the_truth() -> None:
     # one unit's clock at twice real time (an emulator sped up): no one gait, so no figures
     fast = on_common_time(raw["left"], lambda x: 0.5 * x + start_host["left"])
     misfit = two_unit_parameters(fast, mapped["right"])
-    assert misfit["reason"] and "did not walk one gait together" in misfit["reason"]
+    assert misfit["reason"] and "the two units did not walk" in misfit["reason"]
     assert all(misfit[k] is None for k in TWO_UNIT_FIELDS)
+
+
+def test_two_feet_whose_strides_take_different_times_are_not_one_walk() -> None:
+    """Two subjects' feet paired by mistake (IPOL 1-1 left, 2-1 right: 1.10 and 1.41 s
+    strides) got step times, double support and a 28 % stride-time asymmetry with no reason;
+    the two feet of one walk take the same strides (IPOL: at most 7 % apart)."""
+    left = _walk([1.10] * 16, [1.3] * 16)
+    for right_s, apart in ((1.41, True), (1.17, False)):
+        right = [
+            replace(s, start_s=s.start_s + 0.5, end_s=s.end_s + 0.5)
+            for s in _walk([right_s] * 16, [1.3] * 16)
+        ]
+        asym = asymmetry(left, right)
+        steps = two_unit_parameters(left, right)
+        if apart:
+            assert asym["reason"].startswith("the left foot's strides take 1.10 s and the "
+                                             "right's 1.41 s on average, 25 % apart")  # fmt: skip
+            assert asym["stride_time_si_percent"] is None and steps["reason"] == asym["reason"]
+            assert all(steps[k] is None for k in TWO_UNIT_FIELDS)
+        else:
+            assert asym["reason"] is None
+            assert asym["stride_time_si_percent"] == pytest.approx(6.2, abs=0.1)
 
 
 def test_two_units_that_step_in_phase_give_no_step_times() -> None:

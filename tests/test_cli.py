@@ -526,6 +526,7 @@ def test_process_together_analyses_two_units_files_as_one_session(tmp_path, caps
         ("walk_rf", "right"),
     ]
     (pair,) = r["bilateral"]
+    assert (pair["left_device"], pair["right_device"]) == ("walk_lf", "walk_rf")
     steps = pair["steps"]
     assert steps["reason"] is None, steps["reason"]
     assert steps["step_time_lr_s"] == pytest.approx(0.6, abs=0.03)  # 100 steps/min
@@ -539,6 +540,12 @@ def test_process_together_analyses_two_units_files_as_one_session(tmp_path, caps
     # a file given twice, or one input only, is refused
     assert main(["process", left, left, "--together", *common]) == 2
     assert main(["process", left, "--together", *common]) == 2
+    # two subjects' files (four: two left, two right) paired the last two and dropped the
+    # others without a word
+    other = _foot_csv(tmp_path / "other_lf.csv", "left")
+    capsys.readouterr()
+    assert main(["process", left, right, other, "--together", *common]) == 2
+    assert "walk_lf, other_lf are all on the left" in capsys.readouterr().err
 
 
 def test_one_bad_input_of_several_is_said_and_the_others_are_analysed(

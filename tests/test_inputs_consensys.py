@@ -318,6 +318,4 @@ def test_a_gap_in_the_device_timestamps_counts_its_samples_as_lost(tmp_path):
     src = ConsensysSource(_write(tmp_path, text))
     seq = _all(src)["S"]["seq"]
     assert seq[99] == 99 and seq[100] == 100 + 256 and seq[-1] == 299 + 256
-    assert any(
-        "Timestamp_CAL skips samples 1 times (256 samples missing" in w for w in src.warnings
-    )
+    assert any("Timestamp_CAL skips samples once (256 samples missing" in w for w in src.warnings)

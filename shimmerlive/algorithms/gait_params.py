@@ -332,14 +332,22 @@ def _both_feet(
     left: Sequence[Stride], right: Sequence[Stride], fields: Sequence[str]
 ) -> tuple[list[Stride], list[Stride], dict[str, Any]]:
     """Both feet's steady-state strides and the result object: every field ``None`` with a
-    ``reason`` when either foot has too few, else only the counts (``reason`` empty)."""
+    ``reason`` when either foot has too few or their mean stride times are too far apart to be
+    one walk's, else only the counts (``reason`` empty)."""
     kl, _ = steady_state(left)
     kr, _ = steady_state(right)
     out: dict[str, Any] = {"steady_state_strides": {"left": len(kl), "right": len(kr)}}
-    out["reason"] = _too_few(len(kl), len(kr))
+    out["reason"] = _too_few(len(kl), len(kr)) or _not_one_cadence(
+        _mean_duration(kl), _mean_duration(kr)
+    )
     if out["reason"]:
         out.update(dict.fromkeys(fields))
     return kl, kr, out
+
+
+def _mean_duration(strides: Sequence[Stride]) -> float:
+    values = [s.duration_s for s in strides if math.isfinite(s.duration_s)]
+    return sum(values) / len(values) if values else math.nan
 
 
 def _too_few(n_left: int, n_right: int) -> str:
@@ -526,6 +534,28 @@ ONE_GAIT_TOLERANCE = 0.2
 #: a step shorter than this share of the gait cycle (or longer than 1 − it) is no alternating
 #: step: the units move together
 IN_PHASE_SHARE = 0.2
+
+
+#: how far apart the two feet's mean steady-state stride times may be, as a share of their
+#: mean: the two feet of one walk take the same strides (the 110 IPOL walks: at most 7 %,
+#: median 1.3 %); two subjects' feet paired by mistake were 28 % apart
+STRIDE_TIME_TOLERANCE = 0.15
+
+
+def _not_one_cadence(left_s: float, right_s: float) -> str:
+    """Why the two feet's strides are not one walk's ("" when they can be)."""
+    both = 0.5 * (left_s + right_s)
+    if not (math.isfinite(both) and both > 0):
+        return ""
+    apart = abs(left_s - right_s) / both
+    if apart <= STRIDE_TIME_TOLERANCE:
+        return ""
+    return (
+        f"the left foot's strides take {left_s:.2f} s and the right's {right_s:.2f} s on "
+        f"average, {100 * apart:.0f} % apart (the two feet of one walk take the same strides; "
+        f"more than {100 * STRIDE_TIME_TOLERANCE:.0f} % is not one walk): the two units did not "
+        "walk together (are they the two feet of one subject, in one trial?)"
+    )
 
 
 def _not_one_gait(v: Mapping[str, float]) -> str:

@@ -222,10 +222,26 @@ def _run_together(args: argparse.Namespace, preset: str, cfg: Any, options: Any)
                 )
             owner[info.device] = source.path
         _warn(analysis_warnings(source))
+    _one_pair(sources)
     run = build_session_run(sources, _run_options(args, preset, cfg, paths))
     end = _execute(run, f"processing {len(sources)} inputs together", sources)
     _warn(_apart(end.results))
     return end.exit_code
+
+
+def _one_pair(sources: list[Any]) -> None:
+    """``--together`` is one session: one left and one right unit at most (four files of two
+    subjects paired the last two and dropped the others without a word)."""
+    from shimmerlive.pipeline.bilateral import units_by_side
+
+    by_side = units_by_side([info for source in sources for info in source.devices])
+    for side, units in by_side.items():
+        if len(units) > 1:
+            raise UsageError(
+                f"--together analyses one session, with one left and one right unit, and "
+                f"{', '.join(units)} are all on the {side}: give the files of one subject's "
+                "trial at a time"
+            )
 
 
 _OUTPUT_FLAGS = ("report", "csv", "walks_csv", "save")

@@ -239,6 +239,16 @@ def _side(info: DeviceInfo) -> str:
     return device if device in ("left", "right") else ""
 
 
+def units_by_side(devices: Sequence[DeviceInfo]) -> dict[str, list[str]]:
+    """The units on each side (``left``, ``right``): the two-unit figures pair one of each."""
+    out: dict[str, list[str]] = {}
+    for d in devices:
+        side = _side(d)
+        if side:
+            out.setdefault(side, []).append(d.device)
+    return out
+
+
 def _overlap(a: Walk, b: Walk) -> float:
     return min(a.end_s, b.end_s) - max(a.start_s, b.start_s)
 
@@ -260,10 +270,10 @@ def walk_parameters(
                 "variability": variability(strides),
                 "asymmetry": {"reason": "needs a left and a right unit"},
             }
-    sides = {_side(d): d.device for d in devices if _side(d)}
-    if "left" not in sides or "right" not in sides:
-        return per_walk, []
-    left, right = by_device.get(sides["left"]), by_device.get(sides["right"])
+    sides = units_by_side(devices)
+    if len(sides.get("left", [])) != 1 or len(sides.get("right", [])) != 1:
+        return per_walk, []  # no pair, or more than one: which left goes with which right?
+    left, right = by_device.get(sides["left"][0]), by_device.get(sides["right"][0])
     if left is None or right is None:
         return per_walk, []
     common = clock is not None and clock.known(left.device) and clock.known(right.device)
@@ -282,6 +292,8 @@ def walk_parameters(
             steps["reason"] = not_real_time
         both = {
             "label": wl.label,
+            "left_device": left.device,
+            "right_device": right.device,
             "left_walk": wl.index,
             "right_walk": match.index,
             "time_base": "host time" if common else "sensor time (no host times)",

@@ -1189,12 +1189,17 @@ def skipped_samples(
     missing = int(seq[-1]) - (len(t_s) - 1)
     longest = float(dt.max()) / rate_hz
     warnings.append(
-        f"{path}: {label}: {what} skips samples {int(skips.sum())} times "
-        f"({missing} samples missing at {rate_hz:.6g} Hz, {100 * missing / (seq[-1] + 1):.1f} % "
-        f"of the span; the longest gap {longest:.3g} s): they are counted as lost; "
+        f"{path}: {label}: {what} skips samples {_times(int(skips.sum()))} "
+        f"({missing} sample{'' if missing == 1 else 's'} missing at {rate_hz:.6g} Hz, "
+        f"{100 * missing / (seq[-1] + 1):.1f} % of the span; the longest gap {longest:.3g} s): "
+        "they are counted as lost; "
         "--resample HZ interpolates over them"
     )
     return seq
+
+
+def _times(n: int) -> str:
+    return "once" if n == 1 else f"{n} times"
 
 
 def _merged_rows(

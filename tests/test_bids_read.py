@@ -218,3 +218,57 @@ def test_other_labs_layouts_from_a_review(tmp_path):
     assert len(left) == n and np.isnan(left[100]).all()  # the n/a row kept as a row
     np.testing.assert_allclose(left[[0, -1], 0], [0.0, 1.0])  # x by its component
     np.testing.assert_allclose(left[:, 2][~np.isnan(left[:, 2])], 9.81)
+
+
+def test_label_columns_another_lab_wrote_are_read_with_their_units(tmp_path, capsys):
+    """The label columns were read as steps/min and metres whatever ``*_events.json`` said,
+    a cell that was no number was dropped without a word, ``Baseline`` stayed no baseline,
+    and a file without ``label_kind`` never had one."""
+    ds = tmp_path / "ds"
+    assert main(["export", str(SAMPLE_RECORDING), "--format", "bids-motion", "-o",
+                 str(ds)]) == 0  # fmt: skip
+    (motion,) = ds.rglob("*_motion.tsv")
+    events = Path(str(motion).replace("_motion.tsv", "_events.tsv"))
+    head = "onset\tduration\ttrial_type\tvalue\tlabel_kind\ttarget_cadence\texpected_distance"
+    events.write_text(
+        "\n".join([head, "0.5\t9\tlabel\tstanding still\tBaseline\tn/a\tn/a",
+                   "10\t35\tlabel\tdemo walk\twalk\t50\t3200",
+                   "46\t5\tlabel\tbaseline 2\tn/a\tn/a\tn/a",
+                   "52\t3\tlabel\tmore\tWALK\tfast\t-3"]) + "\n"
+    )  # fmt: skip
+    sidecar = Path(str(events).replace(".tsv", ".json"))
+    sidecar.write_text(json.dumps({"target_cadence": {"Units": "strides/min"},
+                                   "expected_distance": {"Units": "cm"}}))  # fmt: skip
+    source = open_source(str(motion))
+    got = [(lab.text, lab.kind, lab.target_ppm, lab.expected_distance_m) for lab in source.labels]
+    assert got == [
+        ("standing still", "baseline", None, None),
+        ("demo walk", "walk", 100.0, 32.0),  # 50 strides/min, 3200 cm
+        ("baseline 2", "baseline", None, None),  # no kind given: by its text
+        ("more", "walk", None, None),
+    ]
+    said = [w for w in source.warnings if "events.tsv" in w]
+    assert len(said) == 2 and "line 5: target_cadence 'fast' is not a positive number" in said[0]
+    assert "line 5: expected_distance '-3' is not a positive number" in said[1]
+    sidecar.write_text(json.dumps({"expected_distance": {"Units": "yards"}}))
+    source = open_source(str(motion))
+    assert source.labels[1].expected_distance_m is None
+    assert any("expected_distance is in 'yards', which is not read" in w for w in source.warnings)
+
+
+def test_a_folder_s_hidden_files_are_left_out_and_its_links_followed(tmp_path, capsys):
+    ds = tmp_path / "ds"
+    assert main(["export", str(SAMPLE_RECORDING), "--format", "bids-motion", "-o",
+                 str(ds)]) == 0  # fmt: skip
+    (motion,) = ds.rglob("*_motion.tsv")
+    (motion.parent / f"._{motion.name}").write_bytes(b"\x00\x05\x16\x07 a Mac's resource fork")
+    linked = tmp_path / "linked"
+    linked.mkdir()
+    (linked / "sub-01").symlink_to(ds / "sub-01", target_is_directory=True)
+    (linked / "sub-01" / "motion" / "loop").symlink_to(linked, target_is_directory=True)
+    from shimmerlive.sources.bids_motion import recordings_in
+
+    assert recordings_in(str(ds)) == [str(motion)]
+    assert [Path(p).name for p in recordings_in(str(linked))] == [motion.name]
+    capsys.readouterr()
+    assert main(["export", str(linked), "-o", str(tmp_path / "x.csv")]) == 0

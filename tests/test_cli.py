@@ -669,3 +669,18 @@ def test_a_folder_no_file_can_be_made_in_is_refused_before_the_run(capsys, demo_
     code, out, err = _run(capsys, "process", str(rec), "--report", "/proc/x.json")
     assert code == 2 and "folder /proc is not writable" in err
     assert "walk" not in out  # refused before anything ran
+
+
+def test_the_progress_line_never_shows_more_done_than_its_total():
+    """A resampled input's total is about right: 1946 of 1945 samples was shown."""
+    import io
+
+    from shimmerlive.commands._progress import Progress
+
+    stream = io.StringIO()
+    progress = Progress("processing x.csv", 1945, stream=stream, enabled=True)
+    progress.close(1946)
+    assert stream.getvalue().endswith("100% (1946/1946 samples)\n")
+    stream = io.StringIO()
+    Progress("processing x.csv", 1945, stream=stream, enabled=True).close(973)
+    assert stream.getvalue().endswith(" 50% (973/1945 samples)\n")

@@ -76,8 +76,15 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sources.detect import expand_folders, open_source
 
+    given = list(args.files)
     args.files = expand_folders(args.files)
     several = len(args.files) > 1
+    folders = [f for f in given if f not in args.files]
+    held = (
+        f" ({', '.join(folders)}: {len(args.files)} inputs, each *_motion.tsv under it)"
+        if folders
+        else ""
+    )
     together = bool(getattr(args, "together", False))
     if together and not several:
         raise UsageError("--together needs two or more inputs (the units of one session)")
@@ -93,8 +100,8 @@ def run(args: argparse.Namespace) -> int:
         if several and not together and value and "{name}" not in value:
             ext = {"report": "json", "walks_csv": "csv"}.get(flag, flag)
             raise UsageError(
-                f"--{flag.replace('_', '-')} with several inputs needs '{{name}}' in the path "
-                f"(e.g. out/{{name}}.{ext})"
+                f"--{flag.replace('_', '-')} with several inputs{held} needs '{{name}}' in the "
+                f"path (e.g. out/{{name}}.{ext})"
             )
     cfg = load_processing_config(args.config) if args.config else ProcessingConfig()
     preset = args.preset or cfg.preset

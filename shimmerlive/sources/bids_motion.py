@@ -23,6 +23,7 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
+from shimmerlive.cockpit.protocol import free_label
 from shimmerlive.errors import InputError
 from shimmerlive.records import DeviceInfo, Label, cadence_in_text
 from shimmerlive.sources.base import InputOptions, SourceItem, item_time
@@ -67,12 +68,19 @@ _NOT_RAW = ("derivatives", "sourcedata", "code")
 
 def recordings_in(folder: str) -> list[str]:
     """The ``*_motion.tsv`` files under ``folder`` (a BIDS dataset, a subject's or a session's
-    folder), sorted; hidden folders and ``derivatives``, ``sourcedata`` and ``code`` are left
+    folder), sorted; linked folders are followed (once each); hidden files and folders (a
+    Mac's ``._`` files on a USB drive) and ``derivatives``, ``sourcedata`` and ``code`` are left
     out (BIDS keeps other things there)."""
     found = []
-    for top, dirs, names in os.walk(folder):
+    seen: set[str] = set()
+    for top, dirs, names in os.walk(folder, followlinks=True):
+        real = os.path.realpath(top)
+        if real in seen:  # a link back up the tree, or two links to one folder
+            dirs[:] = []
+            continue
+        seen.add(real)
         dirs[:] = sorted(d for d in dirs if not d.startswith(".") and d not in _NOT_RAW)
-        found += [os.path.join(top, n) for n in sorted(names) if is_bids_motion(n)]
+        found += [os.path.join(top, n) for n in sorted(names) if is_bids_motion(n) and n[0] != "."]
     return found
 
 
@@ -164,6 +172,46 @@ def _unit_error(ch: _Channel, path: str) -> InputError:
 _NOT_LABELS = {"initial_contact", "terminal_contact", "link_gap"}
 
 
+#: the units of the export's label columns a file may give in ``*_events.json``, as factors to
+#: steps/min and metres (a stride is two steps)
+_LABEL_UNITS = {
+    "target_cadence": (
+        "steps/min",
+        {"steps/min": 1.0, "step/min": 1.0, "1/min": 1.0, "min^-1": 1.0, "ppm": 1.0,
+         "steps/minute": 1.0, "strides/min": 2.0, "stride/min": 2.0},
+    ),
+    "expected_distance": ("m", {"m": 1.0, "cm": 0.01, "mm": 0.001, "km": 1000.0}),
+}  # fmt: skip
+#: the kinds of label the project knows (a protocol's steps)
+_LABEL_KINDS = ("walk", "baseline")
+
+
+def _label_scales(events_tsv: str, warnings: list[str]) -> dict[str, float | None]:
+    """Per label column its factor to the project's unit, from the ``Units`` of the
+    ``*_events.json`` beside ``events_tsv`` (none: the export's own units); ``None`` for a
+    unit it cannot convert (the column is not read, with a warning)."""
+    scales: dict[str, float | None] = dict.fromkeys(_LABEL_UNITS, 1.0)
+    sidecar = events_tsv[: -len(".tsv")] + ".json"
+    try:
+        with open(sidecar, encoding="utf-8") as f:
+            described = json.load(f)
+    except (OSError, ValueError):
+        return scales  # none, or unreadable: the columns in the export's own units
+    for column, (unit, known) in _LABEL_UNITS.items():
+        entry = described.get(column) if isinstance(described, dict) else None
+        given = entry.get("Units") if isinstance(entry, dict) else None
+        if not isinstance(given, str):
+            continue
+        factor = known.get(given.strip().lower().replace(" ", ""))
+        scales[column] = factor
+        if factor is None:
+            warnings.append(
+                f"{sidecar}: {column} is in {given!r}, which is not read (give it in {unit}): "
+                "the walks have no such value from the events"
+            )
+    return scales
+
+
 def _number(cell: str) -> float | None:
     """A positive finite number of an events.tsv cell, else None (n/a, empty, anything else)."""
     try:
@@ -173,10 +221,12 @@ def _number(cell: str) -> float | None:
     return value if math.isfinite(value) and value > 0 else None
 
 
-def _labels(path: str) -> list[Label]:
+def _labels(path: str, warnings: list[str]) -> list[Label]:
     """The session labels of ``*_events.tsv`` (when there is one): the project's own ``label``
-    rows (their text in ``value``), and any other event with a duration (``walk``,
-    ``standing``: its ``trial_type``, with its ``value`` when it has one)."""
+    rows (their text in ``value``; their kind, target cadence and expected distance from the
+    columns the export writes), and any other event with a duration (``walk``, ``standing``:
+    its ``trial_type``, with its ``value`` when it has one). A cell that is no positive number
+    is said once per column; a kind other than ``walk`` or ``baseline`` is a free label."""
     stem = path[: -len(SUFFIX)]
     # the recording's own events, else those of the task (the same name without the
     # tracking system, acquisition and run entities: events shared by every tracking system)
@@ -193,8 +243,22 @@ def _labels(path: str) -> list[Label]:
     head = [c.strip().lower() for c in lines[0].split("\t")] if lines else []
     if "onset" not in head or "duration" not in head:
         return []
+    scales = _label_scales(side, warnings)
+    unusable: dict[str, tuple[int, str]] = {}
+
+    def value_of(row: dict[str, str], column: str, line_no: int) -> float | None:
+        cell = row.get(column, "n/a")
+        scale = scales[column]
+        if cell.lower() in ("n/a", "") or scale is None:
+            return None
+        value = _number(cell)
+        if value is None:
+            unusable.setdefault(column, (line_no, cell))
+            return None
+        return value * scale
+
     out = []
-    for line in lines[1:]:
+    for line_no, line in enumerate(lines[1:], start=2):
         row = dict(zip(head, (c.strip() for c in line.split("\t")), strict=False))
         try:
             onset, duration = float(row["onset"]), float(row.get("duration", "n/a"))
@@ -212,17 +276,24 @@ def _labels(path: str) -> list[Label]:
             continue
         if not (math.isfinite(onset) and math.isfinite(duration)):
             continue
-        label_kind = row.get("label_kind", "n/a")
-        target = _number(row.get("target_cadence", "n/a"))
+        label_kind = row.get("label_kind", "n/a").lower()
+        if label_kind in ("n/a", ""):  # not said: a baseline by its text, as a typed label
+            label_kind = free_label(text, onset).kind
+        target = value_of(row, "target_cadence", line_no)
         out.append(
             Label(
                 text,
                 onset,
                 onset + max(duration, 0.0),
-                kind="" if label_kind.lower() == "n/a" else label_kind,
+                kind=label_kind if label_kind in _LABEL_KINDS else "",
                 target_ppm=cadence_in_text(text) if target is None else target,
-                expected_distance_m=_number(row.get("expected_distance", "n/a")),
+                expected_distance_m=value_of(row, "expected_distance", line_no),
             )
+        )
+    for column, (line_no, cell) in unusable.items():
+        warnings.append(
+            f"{side}: line {line_no}: {column} {cell!r} is not a positive number; that label "
+            "(and any other such) has no value from this column"
         )
     return sorted(out, key=lambda lab: lab.start_s)
 
@@ -248,7 +319,7 @@ class BidsMotionSource:
 
     def __post_init__(self) -> None:
         channels = _read_channels(self.path)
-        self.labels = _labels(self.path)
+        self.labels = _labels(self.path, self.warnings)
         latency = [c for c in channels if c.type == "LATENCY"]
         rate = _rate(self.path, needed=not latency)
         rows = [r.rstrip("\t") for r in read_text(self.path).splitlines()]

@@ -537,6 +537,17 @@ def test_process_together_analyses_two_units_files_as_one_session(tmp_path, caps
     capsys.readouterr()
     assert main(["process", left, str(tmp_path / "late_rf.csv"), "--together", *common]) == 0
     assert "the inputs must have started together" in capsys.readouterr().err
+    # the printed table's rows come in the walks CSV's order (it was by walk index, then
+    # unit, and the CSV and the report's summary by start time)
+    walks = tmp_path / "w.csv"
+    capsys.readouterr()
+    assert main(["process", left, right, "--together", "--walks-csv", str(walks),
+                 "--placement", "ankle"]) == 0  # fmt: skip
+    out = capsys.readouterr().out.splitlines()
+    printed = [ln.split()[1] for ln in out if ln[:1].isdigit() and " walk_" in ln[:12]]
+    with walks.open(newline="") as f:
+        in_csv = [row["device"] for row in csv.DictReader(f)]
+    assert printed == in_csv and len(in_csv) == 2
     # a file given twice, or one input only, is refused
     assert main(["process", left, left, "--together", *common]) == 2
     assert main(["process", left, "--together", *common]) == 2

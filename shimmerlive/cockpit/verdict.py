@@ -581,8 +581,9 @@ def format_walk_table(summaries: Sequence[WalkSummary], *, reasons: bool = True)
     shares (the ``thesis`` preset's warning) is said once, above the table."""
     if not summaries:
         return "no walk"
-    # each walk's units together, in the viewer's walk table's order (by walk, then unit)
-    summaries = sorted(summaries, key=lambda s: (s.walk, s.device))
+    # in time order, then by unit, as the report's summary and the walks CSV: each walk's
+    # units together (their walks overlap), and row 1 is the CSV's first row
+    summaries = sorted(summaries, key=lambda s: (s.start_s, s.device))
     shared = set(summaries[0].reasons).intersection(*(s.reasons for s in summaries[1:]))
     shared_first = [r for r in summaries[0].reasons if r in shared and r == THESIS_WARNING]
     cols = ("#", "device", "walk", "target", "ppm", "error", "strides", "stride m", "m/s",

@@ -1154,8 +1154,9 @@ class Run:
             for g in self.processor.gaps
             if g.device == device and g.lost_samples > 0
         ]
+        eps = 0.25 / rate if rate > 0 else 1e-6  # times that differ by rounding are one
         for a, b, n in self._data_gaps.get(device, ()):
-            if b < walk.start_s or a > walk.end_s + cut_within:
+            if b < walk.start_s - eps or a > walk.end_s + cut_within + eps:
                 continue
             if not any(a <= lb + slack and la <= b + slack for la, lb in link):
                 lost += n

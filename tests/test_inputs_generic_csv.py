@@ -846,3 +846,17 @@ def test_shimmer3_columns_named_with_csv_acc_keep_their_kind(tmp_path):
     assert samples_are_points(named.devices[0])
     other = open_source(path, InputOptions(csv_acc=("acc_x", "acc_y", "acc_z")))
     assert not samples_are_points(other.devices[0])
+
+
+def test_options_name_a_column_by_its_name_after_a_logger_s_prefix(tmp_path):
+    """MicroStrain's SensorConnect writes ``inertial-6253.76535:scaledAccelX``; the reader
+    shows the names without the prefix, and ``--csv-acc scaledAccelX,…`` was refused."""
+    cols = [f"inertial-6253.76535:scaled{s}{a}" for s in ("Accel", "Gyro") for a in "XYZ"]
+    rows = "\n".join(f"{k * 0.01:.2f},0,0,1,0,0,0" for k in range(300))
+    path = _write(tmp_path, "Time," + ",".join(cols) + "\n" + rows + "\n", "sc.csv")
+    src = open_source(path, InputOptions(csv_acc=("scaledAccelX", "scaledAccelY",
+                                                   "scaledaccelz"), acc_unit="g"))  # fmt: skip
+    assert np.allclose(_all(src)["sc"]["accel_ln"][0], [0, 0, G])
+    twice = _write(tmp_path, "Time,a:x,b:x,y,z\n0,1,2,3,4\n0.01,1,2,3,4\n", "two.csv")
+    with pytest.raises(UsageError, match="--csv-acc column 'x' not in the header"):
+        open_source(twice, InputOptions(csv_acc=("x", "y", "z")))  # which x?

@@ -885,15 +885,23 @@ def _no_imu_message(cols: Sequence[_Col]) -> str:
 
 
 def _find_named(path: str, cols: Sequence[_Col], names: Sequence[str], what: str) -> list[_Col]:
+    """The columns an option names: by the whole name (any case), or by the name after a
+    logger's ``source:`` prefix (``inertial-6253.76535:scaledAccelX`` is ``scaledAccelX``)
+    when one column alone has it."""
     by_name = {c.name: c for c in cols}
     by_lower = {c.name.lower(): c for c in cols}
+    by_tail: dict[str, list[_Col]] = {}
+    for c in cols:
+        if ":" in c.name:
+            by_tail.setdefault(c.name.rsplit(":", 1)[1].strip().lower(), []).append(c)
     found = []
     for n in names:
-        c = by_name.get(n) or by_lower.get(n.lower())
-        if c is None:
+        tail = by_tail.get(n.strip().lower(), [])
+        hit = by_name.get(n) or by_lower.get(n.lower()) or (tail[0] if len(tail) == 1 else None)
+        if hit is None:
             listed = ", ".join(c.name for c in cols[:12]) + (" …" if len(cols) > 12 else "")
             raise UsageError(f"{path}: {what} column {n!r} not in the header ({listed})")
-        found.append(c)
+        found.append(hit)
     return found
 
 

@@ -37,7 +37,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "file to per-sample calibrated CSV (OUT.csv), to the project's recording (OUT.mcap) or "
         "to a BIDS-motion dataset folder with the gait events (--format bids-motion -o DIR).",
     )
-    p.add_argument("file", metavar="FILE", help="input file")
+    p.add_argument(
+        "file",
+        metavar="FILE",
+        help="input file, SD-card session folder or BIDS-motion folder of one recording",
+    )
     p.add_argument(
         "-o", "--out", required=True, metavar="OUT.csv|OUT.mcap|DIR", help="output file (folder)"
     )

@@ -23,9 +23,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "process",
         help="analyse recordings or imported files offline",
         description="Offline gait analysis of one or more inputs (recordings, Consensys CSV, "
-        "Shimmer3 SD logs, generic CSV). Prints the per-walk table.",
+        "Shimmer3 SD logs, BIDS-motion files, generic CSV; a BIDS folder stands for every "
+        "*_motion.tsv under it). Prints the per-walk table.",
     )
-    p.add_argument("files", nargs="+", metavar="FILE", help="input file(s)")
+    p.add_argument(
+        "files",
+        nargs="+",
+        metavar="FILE",
+        help="input file(s), an SD-card session folder or a BIDS-motion folder",
+    )
     p.add_argument(
         "--report",
         metavar="OUT.json",
@@ -135,7 +141,8 @@ def run(args: argparse.Namespace) -> int:
             if other is not None:
                 raise UsageError(
                     f"{other} and {path} have the same name {Path(path).stem!r}, so '{{name}}' "
-                    "gives them the same output files; rename one, or process them one at a time"
+                    "gives them the same output files; rename one, or process them (or the "
+                    "datasets that hold them) one at a time"
                 )
     check_outputs(outputs, args.files, overwrite=args.overwrite)
     _check_inputs_exist(args.files)

@@ -37,7 +37,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Plays a recording (or any input) through the live pipeline — reader thread, "
         "processing thread, sinks — at real time or faster.",
     )
-    p.add_argument("file", metavar="FILE")
+    p.add_argument(
+        "file",
+        metavar="FILE",
+        help="input file, SD-card session folder or BIDS-motion folder of one recording",
+    )
     p.add_argument("--speed", type=_speed, default=1.0, metavar="X|max", help="1 = real time")
     p.add_argument("--save", metavar="OUT.rrd", help="write a Rerun recording")
     p.add_argument("--report", metavar="OUT.json", help="write the report JSON at the end")

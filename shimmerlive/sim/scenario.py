@@ -363,7 +363,7 @@ def scenario_from_dict(
     segments: list[Segment] = []
     n_walk = 0
     for i, seg in enumerate(seg_raw):
-        where = f"segment[{i}]"
+        where = f"segment {i + 1}"  # 1-based, as a protocol's "step 3"
         if not isinstance(seg, dict):
             raise _fail(source, where, "expected a table", "write [[segment]] sections")
         kind = _string(source, f"{where}.kind", seg.get("kind", ""), ("stand", "walk"))

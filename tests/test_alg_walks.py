@@ -227,3 +227,23 @@ def test_shuffles_at_a_walk_s_end_are_not_timed() -> None:
     timing = [True] * 8
     untime_ends_not_walked(even, timing)
     assert all(timing)  # a walk of walking strides keeps them all
+
+
+def test_a_baseline_step_that_ended_as_the_walk_began_does_not_name_it() -> None:
+    """Once the protocol was complete, its last baseline ended where the next walk began and
+    named it (the walk's first stride starts in the stance it set off from): every later walk
+    was "baseline", with "the walk began during a standing baseline step"."""
+    from shimmerlive.algorithms.walks import label_for
+    from shimmerlive.records import Label
+
+    ended = Label("baseline", 100.0, 121.0, kind="baseline")
+    assert label_for([ended], 120.0, 140.0, 3) == "walk 4"
+    # a baseline in force for most of the walk names it (no one pressed Next): the verdict says so
+    assert label_for([Label("baseline", 100.0, 135.0, kind="baseline")], 120.0, 140.0, 3) == (
+        "baseline"
+    )
+    assert label_for([Label("baseline", 100.0, None, kind="baseline")], 120.0, 140.0, 3) == (
+        "baseline"
+    )
+    # a free label is not a protocol step: it names the walk as before
+    assert label_for([Label("rest", 100.0, 121.0)], 120.0, 140.0, 3) == "rest"

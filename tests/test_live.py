@@ -393,6 +393,20 @@ def test_placement_choices_that_cannot_apply_are_usage_errors_named_before_any_w
     assert code == 2 and "no unit is labelled 'left' (units: right)" in capsys.readouterr().err
 
 
+def test_the_emulator_s_options_with_a_port_are_refused(tmp_path, capsys):
+    """``--faults``, ``--speed`` and ``--seed`` with ``--port`` did nothing, without a word:
+    a fault run against an emulated port injected no fault."""
+    port = ["--port", f"right={tmp_path / 'u'}", "--headless", "--placement", "ankle"]
+    for extra, named in (
+        (["--faults", "drop=0.2"], "--faults sets"),
+        (["--speed", "7", "--seed", "9"], "--seed, --speed set"),
+    ):
+        assert main(["live", *port, *extra]) == 2
+        err = capsys.readouterr().err
+        assert f"{named} up the emulated unit of --simulate" in err and "emulate --faults" in err
+    assert not list(tmp_path.iterdir())  # refused before anything ran
+
+
 def test_out_makes_one_folder_and_a_failed_start_leaves_none(tmp_path, capsys):
     """``--out`` made a whole tree of missing folders (a typo scattered sessions), and a
     start that reached no unit left the empty folder behind."""

@@ -570,3 +570,33 @@ def test_a_protocol_follows_a_simulated_subject_s_walks_when_asked(qtbot, tmp_pa
         assert [s.verdict for s in rows] == ["valid", "valid"], [s.reasons for s in rows]
     finally:
         p.controller.shutdown()
+
+
+def test_once_the_protocol_is_complete_no_label_stays_in_force(qtbot, tmp_path, short):
+    """After the protocol's last step the panel kept its last baseline in force: every later
+    walk was named "baseline", with "the walk began during a standing baseline step" (headless
+    `live` ended it). A simulated subject who walks once more than the protocol shows it."""
+    scenario, _, _ = short
+    protocol = tmp_path / "one-walk.toml"
+    protocol.write_text(PROTOCOL.split('[[step]]\nkind = "walk"\nlabel = "walk 100')[0])
+    p = ControlPanel(
+        list_ports=lambda: [], interval_ms=40, metronome=Metronome(audio=False),
+        follow_scenario=True,
+    )  # fmt: skip
+    qtbot.addWidget(p)
+    try:
+        assert p.protocol.load(str(protocol)) and len(p.protocol.runner.steps) == 3
+        p.connection.select_simulated(str(scenario), speed=5.0)
+        p.recording.set_path(str(tmp_path / "over.mcap"))
+        p.start()
+        qtbot.waitUntil(lambda: p.controller.state == STREAMING, timeout=15_000)
+        qtbot.waitUntil(lambda: p.controller.state == IDLE, timeout=90_000)
+        rows = p.summaries
+        assert [(s.label, s.target_ppm) for s in rows] == [
+            ("walk 70 ppm #1", 70.0),
+            ("walk 2", None),
+        ], [s.reasons for s in rows]
+        assert not any("baseline step" in r for r in rows[1].reasons)
+        assert p.labels.in_force.text() == "no label in force"
+    finally:
+        p.controller.shutdown()

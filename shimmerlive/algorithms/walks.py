@@ -68,11 +68,29 @@ class _OpenWalk:
     restarts: int = 0  # filter restarts between two of its strides
 
 
+def labels_that_may_name(labels: Sequence[Label], start_s: float, end_s: float) -> list[Label]:
+    """``labels`` without the protocol's baseline steps that ended in the first half of the
+    walk ``[start_s, end_s]`` (see :func:`label_for`)."""
+    half = 0.5 * (end_s - start_s)
+    return [
+        lab
+        for lab in labels
+        if not (lab.kind == "baseline" and lab.end_s is not None and lab.end_s < start_s + half)
+    ]
+
+
 def label_for(labels: list[Label], start_s: float, end_s: float, index: int) -> str:
     """The label overlapping [start_s, end_s] most (ties go to the latest), else the label in
-    force when the walk started, else ``walk N`` (N = index + 1)."""
+    force when the walk started, else ``walk N`` (N = index + 1).
+
+    A protocol's baseline step that ended in the first half of the walk does not name it:
+    the walk took the first stride out of that standing before the step ended (its first
+    stride starts in the stance the subject set off from). With no step after it (the
+    protocol was complete) every later walk was named "baseline"; a baseline in force for
+    most of the walk still names it (the subject set off and no one pressed Next)."""
     best = None
     best_overlap = 0.0
+    labels = labels_that_may_name(labels, start_s, end_s)
     for lab in labels:
         lab_end = math.inf if lab.end_s is None else lab.end_s
         overlap = min(end_s, lab_end) - max(start_s, lab.start_s)

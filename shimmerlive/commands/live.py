@@ -225,6 +225,24 @@ def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
     )
 
 
+def _emulator_options_need_simulate(args: argparse.Namespace) -> None:
+    """``--faults``, ``--speed`` and ``--seed`` set up the emulated unit of ``--simulate``: with
+    ``--port`` they did nothing, without a word (a fault run that injected none)."""
+    if args.simulate is not None:
+        return
+    given = [
+        flag
+        for flag, value in (("--faults", args.faults), ("--seed", args.seed))
+        if value is not None
+    ] + (["--speed"] if args.speed != 1.0 else [])
+    if given:
+        raise UsageError(
+            f"{', '.join(given)} {'sets' if len(given) == 1 else 'set'} up the emulated unit of "
+            "--simulate; a unit on --port streams as it is (for faults on a port, run "
+            "`shimmerlive emulate --faults SPEC` and read its pseudo-terminal)"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     from shimmerlive.commands._run import check_output_names, execute
     from shimmerlive.commands._terminal import TerminalStatus
@@ -232,6 +250,7 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.sinks.viewer import has_display
 
     check_output_names(args)
+    _emulator_options_need_simulate(args)
 
     headless = args.headless or not has_display()
     options = options_from_args(args, headless=headless)

@@ -47,6 +47,7 @@ import numpy as np
 
 from shimmerlive.algorithms import DeviceResult, EngineOutput
 from shimmerlive.algorithms.still import StillCheck, check_still
+from shimmerlive.algorithms.walks import labels_that_may_name
 from shimmerlive.device.unit import imu_sensors
 from shimmerlive.errors import (
     DeviceTimeout,
@@ -767,6 +768,16 @@ class Run:
         self._control.put(label)
         return label
 
+    def end_label(self, *, at_s: float | None = None) -> Label | None:
+        """End the label in force now (the protocol's last step is over): no label is in
+        force after it; returns the label closed, or ``None`` when there was none."""
+        if self._open_label is None:
+            return None
+        closed = replace(self._open_label, end_s=self.now_s() if at_s is None else at_s)
+        self._open_label = None
+        self._control.put(closed)
+        return closed
+
     def inject(self, item: Label | LinkGap | CalibrationChange | MetronomeBeat) -> None:
         """Hand an item to the processing thread, in order with what it is doing (any thread)."""
         self._control.put(item)
@@ -1467,9 +1478,10 @@ def _label_in_force(labels: Sequence[Label], last_t_s: Mapping[str, float]) -> L
 
 
 def _label_at(labels: Sequence[Label], start_s: float, end_s: float) -> Label | None:
-    """The label that overlaps the walk most."""
+    """The label that overlaps the walk most (of those that may name it:
+    :func:`~shimmerlive.algorithms.walks.labels_that_may_name`)."""
     best, best_overlap = None, 0.0
-    for lab in labels:
+    for lab in labels_that_may_name(labels, start_s, end_s):
         lab_end = end_s if lab.end_s is None else lab.end_s
         overlap = min(end_s, lab_end) - max(start_s, lab.start_s)
         if overlap > best_overlap:

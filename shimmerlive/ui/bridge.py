@@ -176,6 +176,16 @@ class SessionController(QtCore.QObject):
             self._pending_label = text
             self.label_changed.emit(Label(text, 0.0))
 
+    def end_label(self, at_s: float | None = None) -> None:
+        """End the label in force (now, or at sensor time ``at_s``), starting none (the
+        protocol is complete)."""
+        if self.state == STREAMING and self.run is not None:
+            if self.run.end_label(at_s=at_s) is not None:
+                self.label_changed.emit(None)
+        elif self.state in (IDLE, CONNECTING):
+            self._pending_label = None
+            self.label_changed.emit(None)
+
     def check_still(self, window_s: float = 2.0) -> dict[str, StillCheck]:
         """The standing-baseline check over the last ``window_s`` of every unit."""
         if self.state != STREAMING or self.run is None:

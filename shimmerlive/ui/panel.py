@@ -435,6 +435,10 @@ class ControlPanel(QtWidgets.QWidget):
                 target_ppm=label.target_ppm,
                 expected_distance_m=label.expected_distance_m,
             )
+        elif update.ended:  # the last step is over: its label ends when the step did, none
+            # follows (it stayed in force, and every later walk was named after that baseline)
+            end_s = update.ended[-1].end_s
+            self.controller.end_label(at_s=end_s)
         self.metronome.follow(label)
 
     def _beat_given(self, beat: Any, ppm: float) -> None:

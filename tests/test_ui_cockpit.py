@@ -545,11 +545,9 @@ def test_the_lsl_box_starts_from_the_command_line_and_goes_into_the_run(qtbot):
     assert p.choice().lsl is False
 
 
-def test_a_protocol_follows_a_simulated_subject_s_walks_when_asked(qtbot, tmp_path, short):
-    """`panel --simulate S --protocol P`: nobody presses Next for a simulated subject, so the
-    protocol's steps follow the scenario's walks (the walks came out `walk 1…` without a
-    target, and the protocol stayed at "press Next" for the whole session)."""
-    scenario, protocol, _ = short
+def _follow_to_the_end(qtbot, scenario, protocol, recording):
+    """A panel that follows a simulated subject with ``protocol``, run to the scenario's end
+    (then shut down); returns it."""
     p = ControlPanel(
         list_ports=lambda: [], interval_ms=40, metronome=Metronome(audio=False),
         follow_scenario=True,
@@ -558,18 +556,26 @@ def test_a_protocol_follows_a_simulated_subject_s_walks_when_asked(qtbot, tmp_pa
     try:
         assert p.protocol.load(str(protocol))
         p.connection.select_simulated(str(scenario), speed=5.0)
-        p.recording.set_path(str(tmp_path / "follow.mcap"))
+        p.recording.set_path(str(recording))
         p.start()
         qtbot.waitUntil(lambda: p.controller.state == STREAMING, timeout=15_000)
         qtbot.waitUntil(lambda: p.controller.state == IDLE, timeout=90_000)
-        rows = p.summaries
-        assert [(s.label, s.target_ppm) for s in rows] == [
-            ("walk 70 ppm #1", 70.0),
-            ("walk 100 ppm #1", 100.0),
-        ]
-        assert [s.verdict for s in rows] == ["valid", "valid"], [s.reasons for s in rows]
     finally:
         p.controller.shutdown()
+    return p
+
+
+def test_a_protocol_follows_a_simulated_subject_s_walks_when_asked(qtbot, tmp_path, short):
+    """`panel --simulate S --protocol P`: nobody presses Next for a simulated subject, so the
+    protocol's steps follow the scenario's walks (the walks came out `walk 1…` without a
+    target, and the protocol stayed at "press Next" for the whole session)."""
+    scenario, protocol, _ = short
+    rows = _follow_to_the_end(qtbot, scenario, protocol, tmp_path / "follow.mcap").summaries
+    assert [(s.label, s.target_ppm) for s in rows] == [
+        ("walk 70 ppm #1", 70.0),
+        ("walk 100 ppm #1", 100.0),
+    ]
+    assert [s.verdict for s in rows] == ["valid", "valid"], [s.reasons for s in rows]
 
 
 def test_once_the_protocol_is_complete_no_label_stays_in_force(qtbot, tmp_path, short):
@@ -579,24 +585,12 @@ def test_once_the_protocol_is_complete_no_label_stays_in_force(qtbot, tmp_path, 
     scenario, _, _ = short
     protocol = tmp_path / "one-walk.toml"
     protocol.write_text(PROTOCOL.split('[[step]]\nkind = "walk"\nlabel = "walk 100')[0])
-    p = ControlPanel(
-        list_ports=lambda: [], interval_ms=40, metronome=Metronome(audio=False),
-        follow_scenario=True,
-    )  # fmt: skip
-    qtbot.addWidget(p)
-    try:
-        assert p.protocol.load(str(protocol)) and len(p.protocol.runner.steps) == 3
-        p.connection.select_simulated(str(scenario), speed=5.0)
-        p.recording.set_path(str(tmp_path / "over.mcap"))
-        p.start()
-        qtbot.waitUntil(lambda: p.controller.state == STREAMING, timeout=15_000)
-        qtbot.waitUntil(lambda: p.controller.state == IDLE, timeout=90_000)
-        rows = p.summaries
-        assert [(s.label, s.target_ppm) for s in rows] == [
-            ("walk 70 ppm #1", 70.0),
-            ("walk 2", None),
-        ], [s.reasons for s in rows]
-        assert not any("baseline step" in r for r in rows[1].reasons)
-        assert p.labels.in_force.text() == "no label in force"
-    finally:
-        p.controller.shutdown()
+    p = _follow_to_the_end(qtbot, scenario, protocol, tmp_path / "over.mcap")
+    assert len(p.protocol.runner.steps) == 3
+    rows = p.summaries
+    assert [(s.label, s.target_ppm) for s in rows] == [
+        ("walk 70 ppm #1", 70.0),
+        ("walk 2", None),
+    ], [s.reasons for s in rows]
+    assert not any("baseline step" in r for r in rows[1].reasons)
+    assert p.labels.in_force.text() == "no label in force"

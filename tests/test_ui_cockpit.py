@@ -147,6 +147,9 @@ def test_a_protocol_through_the_panel_gives_a_row_and_a_verdict_per_walk(
             assert panel.walk_table.value(0, "walk") == "walk 70 ppm #1"
         qtbot.waitUntil(lambda: panel.metronome.beats_shown > 0, timeout=5000)
         beats_in_walk.append(panel.metronome.metronome.ppm)
+        # the clicks keep real time while the emulated unit walks 5x faster: said (headless
+        # `live` turns the metronome off; the panel's showed the cadence as if it matched)
+        assert panel.metronome.rate.text().endswith("in real time; the emulated unit runs at ×5")
 
     _run_protocol(qtbot, panel, truth, between=during_walk, margin_s=3.0)
     assert states[0][:2] == [("baseline", "done"), ("walk 70 ppm #1", "in progress")]

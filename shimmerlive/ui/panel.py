@@ -166,6 +166,7 @@ class ControlPanel(QtWidgets.QWidget):
         self.record: SessionRecord | None = None  # the record of the run in progress / last
         self.summaries: list[WalkSummary] = []
         self._follow_scenario = False  # a simulated unit with a protocol: follow its walks
+        self._metronome_note = ""  # said beside the metronome's cadence (an emulator sped up)
         self._boundaries: list[float] | None = None
         self.outputs: list[str] = []  # the files every run started from the panel writes
         self.dialog: CalibrationDialog | None = None
@@ -370,6 +371,13 @@ class ControlPanel(QtWidgets.QWidget):
             and self.protocol.protocol.steps
         )
         self._boundaries = None
+        # an emulated unit sped up walks faster than the clicks, which keep real time (the
+        # walk's cadence against the beats is on the host's clock): the box says so
+        self._metronome_note = (
+            f" in real time; the emulated unit runs at ×{choice.speed:g}"
+            if choice.simulate and choice.speed != 1
+            else ""
+        )
         self.controller.start(choice)
         return True
 
@@ -439,7 +447,7 @@ class ControlPanel(QtWidgets.QWidget):
             # follows (it stayed in force, and every later walk was named after that baseline)
             end_s = update.ended[-1].end_s
             self.controller.end_label(at_s=end_s)
-        self.metronome.follow(label)
+        self.metronome.follow(label, note=self._metronome_note)
 
     def _beat_given(self, beat: Any, ppm: float) -> None:
         """Record each beat the metronome gave in the run, for the cadence against the beat."""

@@ -988,13 +988,14 @@ class MetronomeBox(QtWidgets.QGroupBox):
         self._dim.timeout.connect(lambda: self._light(False))
         self._light(False)
 
-    def follow(self, label: Label | None) -> None:
-        """Start at the label's target cadence (a walk step), else stop."""
+    def follow(self, label: Label | None, *, note: str = "") -> None:
+        """Start at the label's target cadence (a walk step), else stop; ``note`` is said
+        after the cadence."""
         ppm = None if label is None else label.target_ppm
         if ppm and self.enabled.isChecked():
             if self.metronome.ppm != ppm:
                 self.metronome.start(ppm)
-            self.rate.setText(f"{ppm:g} steps/min")
+            self.rate.setText(f"{ppm:g} steps/min{note}")
         else:
             self.stop()
 

@@ -421,3 +421,18 @@ def test_out_makes_one_folder_and_a_failed_start_leaves_none(tmp_path, capsys):
     assert not missing.exists()  # created for the session, removed as it never started
     assert main([*argv, "--out", str(missing)]) == 0
     assert any(p.suffix == ".mcap" for p in missing.iterdir())
+
+
+def test_the_free_protocol_leaves_a_simulated_walk_its_scenario_s_label(tmp_path, capsys):
+    """``--protocol free`` (no steps) turned the scenario's labels off: the demo's walk came
+    out "walk 1" without its target and expected distance."""
+    report = tmp_path / "r.json"
+    argv = ["live", "--simulate", "demo", "--protocol", "free", "--headless", "--speed", "20",
+            "--report", str(report)]  # fmt: skip
+    assert main(argv) == 0
+    (walk,) = json.loads(report.read_text())["summary"]["walks"]
+    assert (walk["label"], walk["target_ppm"], walk["expected_distance_m"]) == (
+        "demo walk 100 ppm",
+        100.0,
+        32.0,
+    )

@@ -202,7 +202,8 @@ def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
         speed=args.speed,
         seed=args.seed,
         faults=args.faults,
-        scenario_labels=not args.label and not args.protocol,
+        # a protocol without steps (`free`) labels nothing: the scenario's labels stay
+        scenario_labels=not args.label and args.protocol in (None, "free"),
         rate_hz=args.rate,
         duration_s=args.duration,
         placement=placement,

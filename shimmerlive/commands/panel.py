@@ -99,10 +99,11 @@ def run(args: argparse.Namespace) -> int:
     ports = tuple(parse_port(spec, i) for i, spec in enumerate(args.port))
     if len({label for label, _ in ports}) != len(ports):
         raise UsageError("two --port options have the same label; give each LABEL=PORT")
-    # a simulated scenario labels its own walks unless a protocol is asked for
-    scenario_labels = bool(args.simulate) and not args.protocol
-    default_protocol = "free" if scenario_labels else "thesis"
+    # a simulated scenario labels its own walks unless a protocol with steps is asked for
+    # (`--protocol free` has none: the demo's walk lost its name and target with it)
+    default_protocol = "free" if args.simulate and not args.protocol else "thesis"
     protocol = Protocol.load(args.protocol or default_protocol)  # a bad file stops here
+    scenario_labels = bool(args.simulate) and not protocol.steps
     record = SessionRecord(
         subject=args.subject, name=args.session, operator=args.operator, notes=args.notes,
         protocol=protocol.name,

@@ -78,6 +78,12 @@ def test_a_dataset_folder_is_every_recording_under_it(tmp_path, capsys):
     assert "a folder of 2 BIDS-motion recordings (sub-01/motion/" in err
     assert "give the folder to `shimmerlive process`" in err and "Traceback" not in err
     assert main(["export", str(ds / "sub-02"), "-o", str(tmp_path / "x.csv")]) == 0  # one
+    # a folder's recording given again beside it, and --together with one, say the folder
+    again = str(ds / "sub-01" / "motion" / names[0].replace(".json", ".tsv"))
+    assert main(["process", str(ds), again, "--report", str(out / "x{name}.json")]) == 2
+    assert f"is given twice ({ds} holds 2 BIDS-motion recordings)" in capsys.readouterr().err
+    assert main(["process", str(ds / "sub-02"), "--together"]) == 2
+    assert "needs two or more inputs (the units of one session) (" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
     assert main(["process", str(tmp_path / "empty")]) == 3
     assert "or BIDS-motion recordings (*_motion.tsv)" in capsys.readouterr().err

@@ -63,6 +63,12 @@ def _out_path(template: str | None, src: str) -> str | None:
     return template.replace("{name}", Path(src).stem)
 
 
+def _one(given: list[str]) -> str:
+    """What a single input given as a folder held (for ``--together``'s message)."""
+    folder = next((g for g in given if os.path.isdir(g)), None)
+    return f" ({folder} holds one recording)" if folder is not None else ""
+
+
 def _together_name(files: list[str]) -> str:
     """``{name}`` of ``--together``'s outputs: the inputs' names joined by ``+``."""
     return "+".join(Path(f).stem for f in files)
@@ -85,15 +91,21 @@ def run(args: argparse.Namespace) -> int:
     given = list(args.files)
     args.files = expand_folders(args.files)
     several = len(args.files) > 1
-    folders = [f for f in given if f not in args.files]
+    counts = {f: len(expand_folders([f])) for f in given if f not in args.files}
     held = (
-        f" ({', '.join(folders)}: {len(args.files)} inputs, each *_motion.tsv under it)"
-        if folders
+        " ("
+        + ", ".join(
+            f"{f} holds {n} BIDS-motion recording{'' if n == 1 else 's'}" for f, n in counts.items()
+        )
+        + ")"
+        if counts
         else ""
     )
     together = bool(getattr(args, "together", False))
     if together and not several:
-        raise UsageError("--together needs two or more inputs (the units of one session)")
+        raise UsageError(
+            f"--together needs two or more inputs (the units of one session){held or _one(given)}"
+        )
     check_output_names(args, args.files)
     for flag in _OUTPUT_FLAGS:
         value = getattr(args, flag)
@@ -137,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
             other = stems.get(Path(path).stem)
             stems[Path(path).stem] = path
             if other is not None and Path(other).resolve() == Path(path).resolve():
-                raise UsageError(f"{path} is given twice; give each input once")
+                raise UsageError(f"{path} is given twice{held}; give each input once")
             if other is not None:
                 raise UsageError(
                     f"{other} and {path} have the same name {Path(path).stem!r}, so '{{name}}' "

@@ -86,12 +86,12 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.compose import build_file_run
     from shimmerlive.config import ProcessingConfig, load_processing_config
     from shimmerlive.pipeline.run import check_outputs
-    from shimmerlive.sources.detect import expand_folders, open_source
+    from shimmerlive.sources.detect import folder_recordings, open_source
 
-    given = list(args.files)
-    args.files = expand_folders(args.files)
+    given = [(path, folder_recordings(path)) for path in args.files]
+    args.files = [f for path, found in given for f in (found or [path])]
     several = len(args.files) > 1
-    counts = {f: len(expand_folders([f])) for f in given if f not in args.files}
+    counts = {path: len(found) for path, found in given if found}
     held = (
         " ("
         + ", ".join(
@@ -103,9 +103,8 @@ def run(args: argparse.Namespace) -> int:
     )
     together = bool(getattr(args, "together", False))
     if together and not several:
-        raise UsageError(
-            f"--together needs two or more inputs (the units of one session){held or _one(given)}"
-        )
+        what = held or _one(args.files)
+        raise UsageError(f"--together needs two or more inputs (the units of one session){what}")
     check_output_names(args, args.files)
     for flag in _OUTPUT_FLAGS:
         value = getattr(args, flag)

@@ -136,28 +136,22 @@ def _refuse_own_outputs(path: str, text: str) -> None:
             )
 
 
-def expand_folders(paths: list[str]) -> list[str]:
-    """``paths`` with each folder that holds BIDS-motion recordings and no SD data files
-    replaced by its ``*_motion.tsv`` files (``process`` analyses each)."""
+def folder_recordings(path: str) -> list[str]:
+    """The ``*_motion.tsv`` files under ``path`` when it is a folder of BIDS-motion recordings
+    (``process`` analyses each); ``[]`` for a file, an SD-card session folder (data files
+    ``000``, ``001``, …) or a folder without recordings."""
     from shimmerlive.sources.bids_motion import recordings_in
     from shimmerlive.sources.sdlog import has_session_files
 
-    out: list[str] = []
-    for path in paths:
-        found = [] if not os.path.isdir(path) or has_session_files(path) else recordings_in(path)
-        out += found or [path]
-    return out
+    if not os.path.isdir(path) or has_session_files(path):
+        return []
+    return recordings_in(path)
 
 
 def _one_recording_in(path: str) -> str:
     """A folder given where one input is read (``replay``, ``export``): its one BIDS-motion
     recording; else ``path`` (an SD session folder, a file)."""
-    from shimmerlive.sources.bids_motion import recordings_in
-    from shimmerlive.sources.sdlog import has_session_files
-
-    if not os.path.isdir(path) or has_session_files(path):
-        return path
-    found = recordings_in(path)
+    found = folder_recordings(path)
     if len(found) > 1:
         names = ", ".join(os.path.relpath(f, path) for f in found[:3])
         raise InputError(

@@ -63,6 +63,9 @@ class RunOptions:
     csv_path: str | None = None
     walks_csv_path: str | None = None
     truth_path: str | None = None
+    #: a file run's known path (``process --known-path``: ``sim.truth.read_known_path``), for
+    #: the Rerun map and the walk table's targets
+    known_path: Mapping[str, Any] | None = None
     viewer: bool = False
     overwrite: bool = False
     table: IO[str] | None = None
@@ -379,6 +382,7 @@ def build_file_run(
         source_format=source.format,
         require_samples=True,
         assess_walk=default_assessor(),
+        truth=options.known_path,
     )
 
 
@@ -400,6 +404,7 @@ def build_session_run(sources: Sequence[Source], options: RunOptions) -> Run:
         source_format=formats[0] if len(formats) == 1 else ",".join(formats),
         require_samples=True,
         assess_walk=default_assessor(),
+        truth=options.known_path,
     )
 
 

@@ -71,7 +71,7 @@ def _sent_at(reader: RrdReader, entry) -> int:
 
 def blueprint_views(path, last: bool = True) -> dict[str, dict]:
     """The views of the blueprint sent last (``last=False``: first) of the file, by view id:
-    class, name, origin, contents and, for 2D views, the visual bounds."""
+    class, name, origin, contents, for 2D views the visual bounds, for plots the y range."""
     reader = RrdReader(str(path))
     stores = sorted(reader.blueprints(), key=lambda e: _sent_at(reader, e))
     entry = stores[-1] if last else stores[0]
@@ -99,6 +99,7 @@ def blueprint_views(path, last: bool = True) -> dict[str, dict]:
             "origin": p.get("ViewBlueprint:space_origin"),
             "contents": p.get("ViewContents:query"),
             "bounds": bounds,
+            "range": p.get("ScalarAxis:range"),
         }
     return out
 

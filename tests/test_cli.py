@@ -283,6 +283,35 @@ def test_demo_headless_writes_everything(tmp_path, capsys):
     assert f"/map/{dev}/trajectory" in rows and "/map/truth" in rows
 
 
+def test_process_draws_the_known_path_of_a_simulated_recording(tmp_path, capsys, demo_recording):
+    """``process`` of a simulated recording had no way to show the path walked, which the live
+    run of the same walk showed."""
+    from tests.rrd_helpers import column, static_entities
+
+    rec, truth = demo_recording
+    out = tmp_path / "k.rrd"
+    code, _, err = _run(capsys, "process", str(rec), "--known-path", str(truth), "--save", str(out))
+    assert code == 0, err
+    assert "/map/truth" in static_entities(out)
+    (strips,) = [s for s in column(out, "/map/truth", "LineStrips2D:strips") if s]
+    path = json.loads(truth.read_text())["walks"][0]["path_xy_m"]
+    assert len(strips[0]) == len(path)
+    code, _, err = _run(capsys, "process", str(rec), "--known-path", str(truth))
+    assert code == 2 and "give --save OUT.rrd too" in err
+    bad = tmp_path / "bad.json"
+    for text, words in [
+        ('{"schema": "shimmerlive.report/1"}', "not a shimmerlive.truth/1 file"),
+        ('{"schema": "shimmerlive.truth/1", "walks": [{"path_xy_m": [[0, "a"]]}]}',
+         "walks[1].path_xy_m is not a list of [x, y] numbers"),
+        ("[1, 2", "not a truth JSON"),
+    ]:  # fmt: skip
+        bad.write_text(text)
+        code, _, err = _run(capsys, "process", str(rec), "--known-path", str(bad), "--save",
+                            str(tmp_path / "b.rrd"))  # fmt: skip
+        assert code == 3 and words in err and "simulate --truth" in err, err
+        assert len(err.strip().splitlines()) == 1 and not (tmp_path / "b.rrd").exists()
+
+
 def test_replay_through_the_live_threads_gives_the_process_report(tmp_path, capsys, demo_recording):
     rec, _ = demo_recording
     a, b = tmp_path / "replay.json", tmp_path / "process.json"

@@ -353,6 +353,75 @@ def test_walk_summary_status_and_gaps_reach_the_table_and_the_log(tmp_path: Path
     assert scalars(path, "/right/status/packet_rate").ravel().tolist() == pytest.approx([50.9])
 
 
+def test_units_fed_out_of_step_get_tables_as_of_the_cursor(tmp_path: Path) -> None:
+    """A run from files feeds one unit's whole file before the other's: each table shows each
+    unit as of the table's own time (the left unit's 1536 samples had been shown at 10 s, and
+    its walk ending at 25 s beside the right's ending at 8 s)."""
+    sink = RerunSink(str(tmp_path / "s.rrd"), application="test")
+    units = (DeviceInfo("left", sample_rate_hz=51.2), DeviceInfo("right", sample_rate_hz=51.2))
+    sink.open(RunContext(units, "default", {}, "x", "mcap"))
+    for dev, end_s in (("left", 25.0), ("right", 8.0)):
+        for k in range(3):  # 10 s blocks
+            n = np.arange(512 * k, 512 * (k + 1))
+            sink.log_samples(SampleBlock(dev, n / 51.2, n, {"gyro": np.zeros((512, 3))}))
+        sink.log_item(WalkSummary(dev, 0, f"{dev} walk", 1.0, end_s, 10, 100.0, 1.2, 0.03,
+                                  1.0, 12.0, 0.1))  # fmt: skip
+    _end(sink)
+    path = tmp_path / "s.rrd"
+    status = column(path, "/session/status", "TextDocument:text")
+    at = times_ns(path, "/session/status") / 1e9
+    walks = column(path, "/session/walks", "TextDocument:text")
+    walks_at = times_ns(path, "/session/walks") / 1e9
+    assert len(status) >= 4 and len(walks) >= 3
+    for t, (text,) in zip(at, status, strict=True):
+        counts = {line.split("|")[1].strip(): line.split("|")[3].strip()
+                  for line in text.splitlines()[2:]}  # fmt: skip
+        blocks = math.ceil(t / 10.0)  # each block's end: 9.98, 19.98 and 29.98 s
+        expected = str(512 * blocks) if blocks else "–"
+        assert counts == {"left": expected, "right": expected}, (t, text)
+    for t, (text,) in zip(walks_at, walks, strict=True):
+        assert ("left walk" in text) == (t >= 25.0) and ("right walk" in text) == (t >= 8.0)
+
+
+def test_lost_samples_break_the_signal_lines_and_the_map_marks_the_gap(tmp_path: Path) -> None:
+    """A 4 s link gap was drawn as straight lines across the signals, and the map's path went
+    on from the stride before with nothing to say the walk between is not in the data."""
+    sink = _sink(tmp_path)
+    n = np.arange(100)
+    for seq in (n, n + 300, np.r_[n + 400, n + 520]):  # a hole before a block and one inside
+        block = SampleBlock(DEV, seq / 51.2, seq, {"gyro": np.ones((len(seq), 3))})
+        sink.log_samples(block)
+    strides = [_stride(k, (0.0, 1.0 + k), heading_deg=90.0) for k in range(3)]
+    # 4.5 s after stride 2 ended, 3 m further on: the walk between is not in the data
+    after = Stride(DEV, 3, 0, 7.5, 8.5, 1.0, 1.0, 90.0, (0.0, 6.0))
+    sink.log_output(DEV, EngineOutput(strides=[*strides, after]))
+    _end(sink)
+    path = tmp_path / "s.rrd"
+    gyro = scalars(path, "/right/imu/gyro")
+    t = times_ns(path, "/right/imu/gyro") / 1e9
+    holes = np.isnan(gyro[:, 0])
+    assert len(gyro) == 402 and holes.sum() == 2
+    np.testing.assert_allclose(t[holes], [(99 + 300) / 2 / 51.2, (499 + 520) / 2 / 51.2])
+    marks = column(path, "/map/right/gaps", "Points2D:labels")
+    assert [m for m in marks if m] == [["right: no strides for 4.5 s"]]
+    segs = column(path, "/map/right/trajectory", "LineStrips2D:strips")
+    assert len(segs) == 4  # the stride after the gap is drawn alone, 1 m long (not 3 m)
+    np.testing.assert_allclose(np.hypot(*np.subtract(*np.array(segs[-1][0]))), 1.0, atol=1e-9)
+
+
+def test_the_stride_plots_hold_strides_longer_than_their_range(tmp_path: Path) -> None:
+    """The thesis preset's strides of 4 to 8 m were all above the fixed 2 m of the plot."""
+    for length, top in ((1.4, 2.0), (5.5, 6.0)):
+        sink = _sink(tmp_path, f"s{length}.rrd")
+        strides = [Stride(DEV, k, 0, k, k + 1.0, length, length / 1.1, 90.0, (0, length * k))
+                   for k in range(1, 4)]  # fmt: skip
+        sink.log_output(DEV, EngineOutput(strides=strides))
+        _end(sink)
+        views = {v["name"]: v for v in blueprint_views(tmp_path / f"s{length}.rrd").values()}
+        assert views["stride length (m): × not in the walk's mean"]["range"] == [-0.1, top]
+        assert views["stride velocity (m/s): × not in the walk's mean"]["range"] == [-0.1, top]
+
+
 def test_a_label_with_its_target_fits_the_log_views_body_column(tmp_path: Path) -> None:
     """The session log's body column shows about 38 characters beside the walks table; the
     label's line read "label: walk 70 ppm #1 (target 70 steps/m" there."""
@@ -513,7 +582,10 @@ def test_viewer_gone_costs_no_data(tmp_path: Path) -> None:
 
 def test_two_units_share_the_map_and_the_gait_plots(tmp_path: Path) -> None:
     sink = RerunSink(str(tmp_path / "two.rrd"), application="test")
-    left, right = DeviceInfo("left", side="left"), DeviceInfo("right", side="right")
+    # the left unit streams its accelerometer and gyroscope only (a generic CSV), the right
+    # one does not say which channels
+    left = DeviceInfo("left", side="left", channels=("accel_ln", "gyro"))
+    right = DeviceInfo("right", side="right")
     sink.open(RunContext((left, right), "default", {}, "x", "mcap"))
     for dev, x in (("left", -0.2), ("right", 0.2)):
         strides = [Stride(dev, k, 0, k, k + 1.0, 1.2, 1.0, 90.0, (x, 1.2 * (k + 1)))
@@ -533,6 +605,16 @@ def test_two_units_share_the_map_and_the_gait_plots(tmp_path: Path) -> None:
     for dev in ("left", "right"):
         view = views[f"{dev}: sensor and foot path, last 4 s (m)"]
         assert view["class"] == "3D" and view["origin"] == f"/world/{dev}"
+        # its own unit only: each unit's navigation frame has its own start and heading
+        other = "left" if dev == "right" else "right"
+        query = str(view["contents"])
+        assert f"/world/paths/{dev}" in query and "/world/**" not in query, query
+        assert f"/world/{other}" not in query and f"/world/paths/{other}" not in query, query
+    # the detector tab has no empty plots of channels a unit does not stream
+    assert "right: wide-range acceleration (m/s²)" in views and "right: battery (mV)" in views
+    assert "left: wide-range acceleration (m/s²)" not in views
+    assert "left: magnetic field (gauss)" not in views and "left: battery (mV)" not in views
+    assert "left: packet rate (Hz), lost samples" in views
     # the right foot's path is drawn narrower, over the left's (it was hidden under it)
     radii = {
         d: [r for r in column(tmp_path / "two.rrd", f"/map/{d}/trajectory", "LineStrips2D:radii")
@@ -548,9 +630,10 @@ def test_live_map_layouts_are_sent_off_the_processing_thread_newest_only(monkeyp
 
     from shimmerlive.sinks.rerun import sink as rerun_sink
 
-    monkeypatch.setattr(
-        rerun_sink, "default_blueprint", lambda devices, live, map_range: (live, map_range)
-    )
+    def layout(devices, live, map_range, gait_tops):  # type: ignore[no-untyped-def]
+        return live, map_range
+
+    monkeypatch.setattr(rerun_sink, "default_blueprint", layout)
     release, sent = threading.Event(), []
     callers: list[str] = []
 
@@ -561,19 +644,19 @@ def test_live_map_layouts_are_sent_off_the_processing_thread_newest_only(monkeyp
 
     outlet = types.SimpleNamespace(rec=types.SimpleNamespace(send_blueprint=send_blueprint))
     sender = rerun_sink._LayoutSender([outlet])  # type: ignore[list-item]
-    sender.want([], True, "first")
+    sender.want([], True, "first", {})
     for _ in range(200):  # the first is being sent (blocked); two more are asked for meanwhile
         if callers:
             break
         threading.Event().wait(0.01)
-    sender.want([], True, "second")
-    sender.want([], True, "third")
+    sender.want([], True, "second", {})
+    sender.want([], True, "third", {})
     release.set()
     for _ in range(200):
         if len(sent) == 2:
             break
         threading.Event().wait(0.01)
     sender.close()
-    sender.want([], True, "after close")
+    sender.want([], True, "after close", {})
     assert sent == [(True, "first"), (True, "third")]
     assert callers == ["shimmerlive-rerun-layout"] * 2

@@ -42,6 +42,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--walks-csv", metavar="OUT.csv", help="write the per-walk table (rows and verdicts)"
     )
     p.add_argument("--save", metavar="OUT.rrd", help="write a Rerun recording of the analysis")
+    p.add_argument(
+        "--known-path",
+        metavar="TRUTH.json",
+        help="with --save: draw the path walked on the map, from the truth JSON of a simulated "
+        "session (`simulate --truth`, `demo`), for every input",
+    )
     p.add_argument("--config", metavar="FILE.toml", help="processing settings (preset, [settings])")
     add_preset_option(p, default=None)
     p.add_argument(
@@ -120,6 +126,14 @@ def run(args: argparse.Namespace) -> int:
                 f"--{flag.replace('_', '-')} with several inputs{held} needs '{{name}}' in the "
                 f"path (e.g. out/{{name}}.{ext})"
             )
+    if args.known_path and not args.save:
+        raise UsageError(
+            f"--known-path {args.known_path} is drawn on the Rerun map: give --save OUT.rrd too"
+        )
+    if args.known_path:
+        from shimmerlive.sim.truth import read_known_path
+
+        args.known_path = read_known_path(args.known_path)
     cfg = load_processing_config(args.config) if args.config else ProcessingConfig()
     preset = args.preset or cfg.preset
     if args.preset and cfg.preset_given and args.preset != cfg.preset:
@@ -301,6 +315,7 @@ def _run_options(args: argparse.Namespace, preset: str, cfg: Any, paths: dict[st
         rrd_path=paths["save"],
         overwrite=True,  # checked before, for every input at once
         table=None if args.quiet else sys.stdout,
+        known_path=args.known_path,
     )
 
 

@@ -145,3 +145,60 @@ def walk_labels(truth: dict[str, Any], host_time_ns: int = 0) -> list[Label]:
             )
         )
     return out
+
+
+#: a truth JSON larger than this is no truth file (a 12-minute session's is about 0.3 MB)
+MAX_TRUTH_BYTES = 64 * 1024 * 1024
+
+
+def read_known_path(path: str) -> dict[str, Any]:
+    """The known path of a ``shimmerlive.truth/1`` file (``simulate --truth``), for the map:
+    ``{"walks": [{"label", "target_ppm", "path_xy_m"}]}``. The file is untrusted: JSON only,
+    every field checked; a bad one is an :class:`~shimmerlive.errors.InputError` naming it."""
+    import json
+    import os
+
+    from shimmerlive.errors import InputError
+
+    fix = "give the JSON that `shimmerlive simulate --truth` or `demo` wrote"
+    try:
+        if os.path.getsize(path) > MAX_TRUTH_BYTES:
+            raise InputError(f"{path}: too large for a truth JSON; {fix}")
+        with open(path, "rb") as f:
+            doc = json.loads(f.read().decode("utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise InputError(f"{path}: not a truth JSON ({exc}); {fix}") from None
+    if not isinstance(doc, dict) or doc.get("schema") != TRUTH_SCHEMA:
+        got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
+        raise InputError(f"{path}: not a {TRUTH_SCHEMA} file (schema {got!r}); {fix}")
+    walks = doc.get("walks")
+    if not isinstance(walks, list):
+        raise InputError(f"{path}: 'walks' is not a list; {fix}")
+    out = []
+    for k, w in enumerate(walks, start=1):
+        where = f"{path}: walks[{k}]"
+        if not isinstance(w, dict):
+            raise InputError(f"{where} is not an object; {fix}")
+        label, target, pts = w.get("label", ""), w.get("target_ppm"), w.get("path_xy_m", [])
+        ok_pts = isinstance(pts, list) and all(
+            isinstance(p, list) and len(p) == 2 and all(map(_finite_number, p)) for p in pts
+        )
+        if not ok_pts:
+            raise InputError(f"{where}.path_xy_m is not a list of [x, y] numbers; {fix}")
+        if not isinstance(label, str):
+            raise InputError(f"{where}.label is not text; {fix}")
+        if target is not None and not (_finite_number(target) and target > 0):
+            raise InputError(f"{where}.target_ppm is not a cadence (steps/min); {fix}")
+        walk: dict[str, Any] = {"label": label, "path_xy_m": [[float(x), float(y)] for x, y in pts]}
+        if target is not None:
+            walk["target_ppm"] = float(target)
+        out.append(walk)
+    return {"walks": out}
+
+
+def _finite_number(v: object) -> bool:
+    import math
+
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)

@@ -11,7 +11,7 @@ wide-range accelerometer, the magnetometer and the battery.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import rerun.blueprint as rrb
@@ -99,10 +99,28 @@ STEP_FREQUENCY_RANGE = (40.0, 140.0)
 GAIT_RANGES = {"step_frequency": STEP_FREQUENCY_RANGE, "stride_length": (-0.1, 2.0),
                "stride_velocity": (-0.1, 2.0)}  # fmt: skip
 
+GaitTops = Mapping[str, float]
+"""The largest value of each gait series so far (a series without one: not given)."""
 
-def _gait_view(devices: Sequence[DeviceInfo], series: str, *, extra: Sequence[str] = ()) -> Any:
-    words, unit = P.GAIT_SERIES[series]
+
+def gait_range(series: str, top: float | None = None) -> tuple[float, float] | None:
+    """A gait plot's fixed range, raised to hold ``top``: the thesis preset's strides of 4 to
+    8 m were all above the plot, which showed only the marks of the strides left out."""
     fixed = GAIT_RANGES.get(series)
+    if fixed is None or top is None or not top * P.RANGE_MARGIN > fixed[1]:
+        return fixed
+    return (fixed[0], P.nice_ceiling(top * P.RANGE_MARGIN))
+
+
+def _gait_view(
+    devices: Sequence[DeviceInfo],
+    series: str,
+    *,
+    extra: Sequence[str] = (),
+    tops: GaitTops | None = None,
+) -> Any:
+    words, unit = P.GAIT_SERIES[series]
+    fixed = gait_range(series, (tops or {}).get(series))
     # the key is in the title, not in a legend: in the short plots of two units a legend's
     # three rows covered the first strides, wherever its corner
     key = [P.colour_key([d.device for d in devices])]
@@ -124,7 +142,13 @@ def _gait_view(devices: Sequence[DeviceInfo], series: str, *, extra: Sequence[st
     )
 
 
-def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange | None) -> Any:
+def walks_tab(
+    devices: Sequence[DeviceInfo],
+    *,
+    live: bool,
+    map_range: MapRange | None,
+    gait_tops: GaitTops | None = None,
+) -> Any:
     signals: list[Any] = []
     # with two units the signal plots are a third as tall and the legend covered most of each;
     # the first unit's keep it (x, y, z and stance are the same colours in every plot)
@@ -137,9 +161,9 @@ def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange 
             _signal_view(info, "gyro", "gyro", "angular rate (deg/s)", live=live, legend=shown)
         )
     gait = [
-        _gait_view(devices, "stride_length"),
-        _gait_view(devices, "stride_velocity"),
-        _gait_view(devices, "step_frequency", extra=[P.TARGET_CADENCE]),
+        _gait_view(devices, "stride_length", tops=gait_tops),
+        _gait_view(devices, "stride_velocity", tops=gait_tops),
+        _gait_view(devices, "step_frequency", extra=[P.TARGET_CADENCE], tops=gait_tops),
     ]
     bounds = None
     if map_range is not None:
@@ -154,7 +178,9 @@ def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange 
     views = [
         rrb.Spatial3DView(
             origin=P.world_pose(unit),
-            contents=f"{P.WORLD}/**",
+            # its own unit only: each unit's navigation frame has its own start and heading,
+            # and two feet that walked side by side were drawn metres apart
+            contents=["$origin/**", P.world_trail(unit)],
             name=(f"{unit}: " if len(units) > 1 else "")
             + f"sensor and foot path, last {TRAIL_S:g} s (m)",
             eye_controls=eye,
@@ -198,12 +224,49 @@ def walks_tab(devices: Sequence[DeviceInfo], *, live: bool, map_range: MapRange 
     )
 
 
+def _streams(info: DeviceInfo, channel: str) -> bool:
+    """Whether the unit streams ``channel`` (``accel_wr`` or ``accel_wr_x``); a unit that does
+    not list its channels may stream any."""
+    return not info.channels or any(
+        c == channel or c.startswith(channel + "_") for c in info.channels
+    )
+
+
 def detector_tab(devices: Sequence[DeviceInfo], *, live: bool) -> Any:
     columns = []
     for info in devices:
         dev = info.device
         title = P.device_title(info)
         window = _scrolling() if live else None
+        # the channels the unit has (a file of accelerometer and gyroscope had three empty
+        # plots, one of them over half the tab)
+        signals = [
+            (_signal_view(info, channel, "", words, live=live, band=False), 2)
+            for channel, words in (
+                ("accel_wr", "wide-range acceleration (m/s²)"),
+                ("mag", "magnetic field (gauss)"),
+            )
+            if _streams(info, channel)
+        ]
+        link: Any = rrb.TimeSeriesView(
+            origin=P.entity(dev, "status"),
+            name=f"{title}: packet rate (Hz), lost samples",
+            axis_x=_x_axis(False),
+            plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop),
+            time_ranges=_until_cursor(),
+        )
+        if _streams(info, "battery"):
+            # the battery (about 4000 mV) apart from the link's rates and counts (tens)
+            link = rrb.Horizontal(
+                rrb.TimeSeriesView(
+                    origin=P.entity(dev, "signals/battery"),
+                    name=f"{title}: battery (mV)",
+                    axis_x=_x_axis(False),
+                    plot_legend=rrb.PlotLegend(visible=False),
+                    time_ranges=_until_cursor(),
+                ),
+                link,
+            )
         columns.append(
             rrb.Vertical(
                 rrb.TimeSeriesView(
@@ -222,28 +285,9 @@ def detector_tab(devices: Sequence[DeviceInfo], *, live: bool) -> Any:
                     plot_legend=rrb.PlotLegend(visible=False),
                     time_ranges=window,
                 ),
-                _signal_view(
-                    info, "accel_wr", "", "wide-range acceleration (m/s²)", live=live, band=False
-                ),
-                _signal_view(info, "mag", "", "magnetic field (gauss)", live=live, band=False),
-                # the battery (about 4000 mV) apart from the link's rates and counts (tens)
-                rrb.Horizontal(
-                    rrb.TimeSeriesView(
-                        origin=P.entity(dev, "signals/battery"),
-                        name=f"{title}: battery (mV)",
-                        axis_x=_x_axis(False),
-                        plot_legend=rrb.PlotLegend(visible=False),
-                        time_ranges=_until_cursor(),
-                    ),
-                    rrb.TimeSeriesView(
-                        origin=P.entity(dev, "status"),
-                        name=f"{title}: packet rate (Hz), lost samples",
-                        axis_x=_x_axis(False),
-                        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop),
-                        time_ranges=_until_cursor(),
-                    ),
-                ),
-                row_shares=[3, 1, 2, 2, 2],
+                *(view for view, _ in signals),
+                link,
+                row_shares=[3, 1, *(share for _, share in signals), 2],
             )
         )
     return rrb.Horizontal(*columns, name="Detector")
@@ -255,13 +299,14 @@ def default_blueprint(
     live: bool = False,
     map_range: MapRange | None = None,
     tab: int = 0,
+    gait_tops: GaitTops | None = None,
 ) -> rrb.Blueprint:
     """The layout: live (signals scroll, the time cursor follows the newest data) or review
-    (whole session; the map fitted to ``map_range`` when given); ``tab`` 0 "Walks", 1
-    "Detector"."""
+    (whole session; the map fitted to ``map_range`` when given, the gait plots raised to
+    ``gait_tops`` where those are above their ranges); ``tab`` 0 "Walks", 1 "Detector"."""
     return rrb.Blueprint(
         rrb.Tabs(
-            walks_tab(devices, live=live, map_range=map_range),
+            walks_tab(devices, live=live, map_range=map_range, gait_tops=gait_tops),
             detector_tab(devices, live=live),
             active_tab=tab,
         ),

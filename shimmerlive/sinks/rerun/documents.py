@@ -2,11 +2,49 @@
 
 from __future__ import annotations
 
+import bisect
 import math
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from collections.abc import Hashable, Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Generic, TypeVar
 
 from shimmerlive.records import SENSOR_WORDS, UnitStatus, Walk, WalkSummary
+
+Row = TypeVar("Row")
+
+
+@dataclass
+class AsOf(Generic[Row]):
+    """The rows of a table as they were at any sensor time, and the times it is shown at.
+
+    A run from files does not feed its units in step: one file's unit can be minutes ahead of
+    the other's, or a block of one unit covers ten seconds before the other's first block. A
+    table made from each unit's newest row when a row changed showed, at the time cursor, one
+    unit's whole file and the other's nothing. Kept here, each table is made at the end with
+    every key's row as of the table's own time."""
+
+    _rows: dict[Hashable, list[tuple[float, int, Row]]] = field(default_factory=dict)
+    times: set[float] = field(default_factory=set)
+    _count: int = 0
+
+    def note(self, key: Hashable, t_s: float, row: Row) -> None:
+        """``key``'s row from ``t_s`` on (of rows at one time, the last noted)."""
+        self._count += 1
+        bisect.insort(self._rows.setdefault(key, []), (t_s, self._count, row), key=_time_order)
+
+    def at(self, t_s: float) -> dict[Hashable, Row]:
+        """Every key's row as of ``t_s`` (keys without one yet left out), in the order the
+        keys were first noted."""
+        out: dict[Hashable, Row] = {}
+        for key, rows in self._rows.items():
+            k = bisect.bisect_right(rows, (t_s, math.inf), key=_time_order)
+            if k:
+                out[key] = rows[k - 1][2]
+        return out
+
+
+def _time_order(item: tuple[float, float, object]) -> tuple[float, float]:
+    return item[0], item[1]
 
 
 @dataclass(frozen=True)

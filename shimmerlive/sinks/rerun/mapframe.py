@@ -26,6 +26,9 @@ ALIGN_AFTER_M = 2.0
 NORTH = math.pi / 2
 #: the map shows at least 10 m × 10 m
 MIN_HALF_SPAN_M = 5.0
+#: a stride starting this long after the one before ended follows a gap (consecutive strides
+#: share their mid-stance instant exactly)
+GAP_TOLERANCE_S = 1e-3
 
 
 @dataclass(frozen=True)
@@ -35,6 +38,9 @@ class Segment:
     t_s: float
     start: tuple[float, float]
     end: tuple[float, float]
+    #: seconds without a stride before this one (a link gap, after which the filter restarted:
+    #: where the foot went meanwhile is unknown); 0 for a stride that follows the one before
+    after_gap_s: float = 0.0
 
 
 def to_view(xy: FloatArray | Sequence[Sequence[float]]) -> FloatArray:
@@ -106,8 +112,9 @@ class MapFrame:
         self.align_after_m = align_after_m
         self._start: FloatArray | None = None  # navigation frame
         self._last_end: FloatArray | None = None
+        self._last_end_s: float | None = None
         self._rot: FloatArray | None = None
-        self._held: list[tuple[float, FloatArray, FloatArray]] = []
+        self._held: list[tuple[float, FloatArray, FloatArray, float]] = []
 
     def retarget(self, *, heading_rad: float | None, origin_xy: tuple[float, float]) -> None:
         """A known path came in before the rotation was fixed: start there, along its leg."""
@@ -122,15 +129,20 @@ class MapFrame:
     def add(self, stride: Stride) -> list[Segment]:
         """The segments that can be drawn now (none while the rotation is not yet known)."""
         end = np.asarray(stride.position_xy_m, dtype=float)
-        if self._last_end is not None:
+        # a stride starts where the one before ended, unless strides are missing between them
+        gap = 0.0 if self._last_end_s is None else max(stride.start_s - self._last_end_s, 0.0)
+        if self._last_end is not None and gap <= GAP_TOLERANCE_S:
             start = self._last_end
+            gap = 0.0
         else:  # the first stride starts where the foot stood: end minus its displacement
             h = math.radians(stride.heading_deg)
             d = stride.length_m * np.array([math.cos(h), math.sin(h)])
             start = end - (d if np.all(np.isfinite(d)) else 0.0)
-            self._start = start
+            if self._start is None:
+                self._start = start
         self._last_end = end
-        self._held.append((stride.end_s, start, end))
+        self._last_end_s = stride.end_s
+        self._held.append((stride.end_s, start, end, gap))
         if self._rot is None:
             assert self._start is not None
             d = end - self._start
@@ -160,6 +172,6 @@ class MapFrame:
         return (float(q[0]), float(q[1]))
 
     def _release(self) -> list[Segment]:
-        out = [Segment(t, self._map(a), self._map(b)) for t, a, b in self._held]
+        out = [Segment(t, self._map(a), self._map(b), gap) for t, a, b, gap in self._held]
         self._held.clear()
         return out

@@ -64,6 +64,11 @@ def map_footsteps(device: str) -> str:
     return f"/map/{device}/position"
 
 
+def map_gaps(device: str) -> str:
+    """Where the path goes on after strides went missing (a link gap), marked and labelled."""
+    return f"/map/{device}/gaps"
+
+
 def world_pose(device: str) -> str:
     """The unit's position (translation only): the frame the 3D view looks from."""
     return f"{WORLD}/{device}"
@@ -124,6 +129,7 @@ DEVICE_COLOURS = ([255, 127, 14], [31, 160, 255], [214, 39, 160], [140, 200, 60]
 #: the device colours in words, for view titles that say which line is which unit
 DEVICE_COLOUR_WORDS = ("orange", "blue", "magenta", "green")
 TRUTH_COLOUR = [110, 110, 110]
+GAP_COLOUR = [255, 64, 64]
 TARGET_COLOUR = [250, 250, 250]
 STATISTIC_COLOUR = [66, 165, 245]  # blue
 THRESHOLD_COLOURS = ([255, 193, 7], [255, 87, 34])  # amber, deep orange

@@ -16,7 +16,7 @@ import math
 import os
 import threading
 import uuid
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, TypeVar, cast
 
 import numpy as np
@@ -41,7 +41,7 @@ from shimmerlive.records import (
 from shimmerlive.report import two_unit_lines
 from shimmerlive.sinks.base import RunContext, RunEnd, RunItem, Sink
 from shimmerlive.sinks.rerun import paths as P
-from shimmerlive.sinks.rerun.blueprint import default_blueprint
+from shimmerlive.sinks.rerun.blueprint import GaitTops, default_blueprint, gait_range
 from shimmerlive.sinks.rerun.columns import (
     FILE_POLICY,
     VIEWER_POLICY,
@@ -49,6 +49,7 @@ from shimmerlive.sinks.rerun.columns import (
     float32_scalars,
 )
 from shimmerlive.sinks.rerun.documents import (
+    AsOf,
     StatusRow,
     WalkRow,
     status_table,
@@ -112,6 +113,10 @@ def _segments2d(values: Mapping[str, npt.NDArray[Any]]) -> Any:
 
 def _points2d(values: Mapping[str, npt.NDArray[Any]]) -> Any:
     return rr.Points2D.columns(positions=values["p"])
+
+
+def _gap_marks(values: Mapping[str, npt.NDArray[Any]]) -> Any:
+    return rr.Points2D.columns(positions=values["p"], labels=list(values["label"]))
 
 
 def _strips3d(values: Mapping[str, npt.NDArray[Any]]) -> Any:
@@ -317,15 +322,17 @@ class _LayoutSender:
     def __init__(self, outlets: Sequence[Outlet]) -> None:
         self._outlets = list(outlets)
         self._cv = threading.Condition()
-        self._want: tuple[list[DeviceInfo], bool, Any] | None = None
+        self._want: tuple[list[DeviceInfo], bool, Any, GaitTops] | None = None
         self._closed = False
         self._thread: threading.Thread | None = None
 
-    def want(self, devices: list[DeviceInfo], live: bool, map_range: Any) -> None:
+    def want(
+        self, devices: list[DeviceInfo], live: bool, map_range: Any, gait_tops: GaitTops
+    ) -> None:
         with self._cv:
             if self._closed:
                 return
-            self._want = (devices, live, map_range)
+            self._want = (devices, live, map_range, dict(gait_tops))
             if self._thread is None:
                 self._thread = threading.Thread(
                     target=self._run, name="shimmerlive-rerun-layout", daemon=True
@@ -340,9 +347,9 @@ class _LayoutSender:
                     self._cv.wait()
                 if self._want is None:
                     return
-                (devices, live, map_range), self._want = self._want, None
+                (devices, live, map_range, tops), self._want = self._want, None
             try:
-                layout = default_blueprint(devices, live=live, map_range=map_range)
+                layout = default_blueprint(devices, live=live, map_range=map_range, gait_tops=tops)
                 for o in self._outlets:
                     o.rec.send_blueprint(layout, make_active=True, make_default=True)
             except Exception as exc:  # a viewer that went away: the data still flows
@@ -411,9 +418,18 @@ class RerunSink(Sink):
         self._labels: dict[tuple[str, float], Label] = {}
         self._status: dict[str, StatusRow] = {}
         self._status_logged: dict[str, tuple[float, tuple[Any, ...]]] = {}
+        # a run from files feeds its units out of step: its walk and unit tables are made at
+        # the end, each with every row as of its time (documents.AsOf); live ones as they come
+        self._in_step = True
+        self._walks_as_of: AsOf[WalkRow] = AsOf()
+        self._both_feet: dict[float, Sequence[str]] = {}
+        self._status_as_of: AsOf[StatusRow] = AsOf()
         self._live = False
         self._live_range: Any = None
         self._live_refit_t = -math.inf
+        # the largest stride length and velocity so far, and those the viewer's plots hold
+        self._gait_tops: dict[str, float] = {}
+        self._shown_tops: dict[str, float] = {}
         self._layouts: _LayoutSender | None = None
         self._truth_heading: float | None = None
         self._truth_origin = (0.0, 0.0)
@@ -421,7 +437,7 @@ class RerunSink(Sink):
         # rows dated after the newest sample (a protocol's labels given at the start): sent when
         # the samples reach them, so the viewer's cursor follows the data, not the protocol
         self._future: list[tuple[float, str, Any, dict[str, Any]]] = []
-        self._status_due = 0.0
+        self._status_due: dict[str, float] = {}
         self._t_last = 0.0
         self._opened = False
         self._finished = False
@@ -435,6 +451,7 @@ class RerunSink(Sink):
     def open(self, ctx: RunContext) -> None:
         """Create the recording streams, log the static things once, take in the truth."""
         live = ctx.live if self.live is None else self.live
+        self._in_step = ctx.live
         devices = list(ctx.devices)
         self._devices = {d.device: d for d in devices}
         self._colour = {d.device: P.device_colour(i) for i, d in enumerate(devices)}
@@ -485,12 +502,13 @@ class RerunSink(Sink):
         dev = block.device
         t = block.t_s
         self._t_last = max(self._t_last, float(t[-1]))
-        self._count(block)
+        before = tuple(self._seen.get(dev, _NOT_SEEN))
+        holes = self._count(block)
         if self._future and self._future[0][0] <= self._t_last:
             self._release_due(self._t_last)
-        if not self._status_logged and self._t_last >= self._status_due:
-            self._status_due = self._t_last + STATUS_INTERVAL_S
-            self._status_from_samples()
+        if not self._status_logged and float(t[-1]) >= self._status_due.get(dev, 0.0):
+            self._status_due[dev] = float(t[-1]) + STATUS_INTERVAL_S
+            self._status_from_samples(dev)
         self._log_clock(block)
         for name, values in block.channels.items():
             ent = P.channel_entity(dev, name)
@@ -503,6 +521,11 @@ class RerunSink(Sink):
                 self._add(ent, _scalars, rt, {"v": rv})
                 continue
             urgent = name in ("accel_ln", "gyro")  # the first tab's signals
+            if holes:  # a row of NaN in each hole breaks the plotted line there
+                k, t_hole = _holes(block, before[3], before[4])
+                v = np.insert(np.asarray(values, dtype=float), k, np.nan, axis=0)
+                self._add(ent, _scalars, np.insert(t, k, t_hole), {"v": v}, urgent=urgent)
+                continue
             self._add(ent, _scalars, t, {"v": values}, urgent=urgent)
         self._service()
 
@@ -558,7 +581,7 @@ class RerunSink(Sink):
         for w in out.walks:
             key = (w.device, w.index)
             if key not in self._summarised:
-                self._walk_rows[key] = WalkRow.from_walk(w, self._target_for(w.label))
+                self._set_walk_row(w.end_s, WalkRow.from_walk(w, self._target_for(w.label)))
             self._mark_left_out(device, self._open_strides.pop((device, w.index), []))
         if out.walks:
             self._log_walk_table(max(w.end_s for w in out.walks))
@@ -616,9 +639,13 @@ class RerunSink(Sink):
             both = two_unit_lines(end.report.get("bilateral") or (), prefix="")
             self._log_walk_table(self._t_last, both)
         self._status_from_samples()  # the end: the samples counted here, the unit's status
+        self._log_tables_as_of()
         self._close_layouts()
         blueprint = default_blueprint(
-            list(self._devices.values()), live=False, map_range=self.map_range()
+            list(self._devices.values()),
+            live=False,
+            map_range=self.map_range(),
+            gait_tops=self._gait_tops,
         )
         for o in self.outlets:
             o.flush()
@@ -772,7 +799,9 @@ class RerunSink(Sink):
                 rr.LineStrips2D(
                     [to_view(s) for s in strips],
                     colors=[P.TRUTH_COLOUR],
-                    radii=0.025,  # thin, over the estimates (under them, it was hidden)
+                    # thin, over the estimates (under them, it was hidden), and in pixels: as
+                    # 2.5 cm it vanished on a 40 m map
+                    radii=rr.Radius.ui_points(1.0),
                     draw_order=25.0,
                 ),
             )
@@ -1041,9 +1070,26 @@ class RerunSink(Sink):
             t,
             {"v": np.array([s.cadence_ppm for s in strides])},
         )
+        self._raise_tops(strides)
         frame = self._frame(device)
         segments = [seg for s in strides for seg in frame.add(s)]
         self._log_segments(device, segments)
+
+    def _raise_tops(self, strides: Sequence[Stride]) -> None:
+        """Keep the largest stride length and velocity; a live viewer whose plots do not hold
+        them gets its layout again (once for each round range: see ``gait_range``)."""
+        for series, values in (
+            ("stride_length", [s.length_m for s in strides]),
+            ("stride_velocity", [s.velocity_mps for s in strides]),
+        ):
+            top = max((v for v in values if math.isfinite(v)), default=-math.inf)
+            if top > self._gait_tops.get(series, -math.inf):
+                self._gait_tops[series] = top
+        if self._viewer_outlets and not self._finished:
+            tops, shown = self._gait_tops, self._shown_tops
+            if any(gait_range(k, v) != gait_range(k, shown.get(k)) for k, v in tops.items()):
+                self._shown_tops = dict(self._gait_tops)
+                self._send_live_layout()
 
     def _log_segments(self, device: str, segments: Sequence[Any]) -> None:
         if not segments:
@@ -1055,7 +1101,28 @@ class RerunSink(Sink):
         self._bounds.add(b)
         self._add(P.map_trajectory(device), _segments2d, t, {"a": to_view(a), "b": to_view(b)})
         self._add(P.map_footsteps(device), _points2d, t, {"p": to_view(b)})
+        gaps = [s for s in segments if s.after_gap_s > 0.0]
+        if gaps:
+            self._log_map_gaps(device, gaps)
         self._refit_live_map(float(t[-1]))
+
+    def _log_map_gaps(self, device: str, segments: Sequence[Any]) -> None:
+        """Where a unit's path goes on after strides went missing (a link gap): marked, as the
+        path after it is not where the foot was (the walk between is not in the data)."""
+        ent = P.map_gaps(device)
+        if ent not in self._styled:
+            self._styled.add(ent)
+            self._static(
+                ent,
+                rr.Points2D.from_fields(
+                    colors=[P.GAP_COLOUR], radii=rr.Radius.ui_points(5.0), show_labels=True,
+                    draw_order=28.0,
+                ),
+            )  # fmt: skip
+        t = np.array([s.t_s for s in segments])
+        words = [f"{device}: no strides for {s.after_gap_s:.1f} s" for s in segments]
+        points = to_view(np.array([s.start for s in segments]))
+        self._add(ent, _gap_marks, t, {"p": points, "label": np.array(words, dtype=object)})
 
     def _refit_live_map(self, t_s: float) -> None:
         """The viewer's map is fitted again when the path leaves it (at most every
@@ -1070,9 +1137,14 @@ class RerunSink(Sink):
                 return
         self._live_refit_t = t_s
         self._live_range = self._bounds.view_range(margin_m=2.0, fraction=0.25)
+        self._send_live_layout()
+
+    def _send_live_layout(self) -> None:
         if self._layouts is None:
             self._layouts = _LayoutSender(self._viewer_outlets)
-        self._layouts.want(list(self._devices.values()), self._live, self._live_range)
+        self._layouts.want(
+            list(self._devices.values()), self._live, self._live_range, self._shown_tops
+        )
 
     def _log_poses(self, device: str, out: EngineOutput) -> None:
         """Poses at most every ``POSE_MIN_INTERVAL_S``, and, while the foot stands still (moved
@@ -1190,7 +1262,7 @@ class RerunSink(Sink):
         row = WalkRow.from_summary(s)
         if row.target_ppm is None:  # the protocol did not say: the label or the known truth
             row = dataclasses.replace(row, target_ppm=self._target_for(s.label))
-        self._walk_rows[key] = row
+        self._set_walk_row(s.end_s, row)
         level = {"valid": "INFO", "attention": "WARN", "invalid": "ERROR"}.get(s.verdict, "INFO")
         why = f": {'; '.join(s.reasons)}" if s.reasons else ""
         name = f"walk {s.walk + 1}"
@@ -1199,9 +1271,23 @@ class RerunSink(Sink):
         self._log_text(s.end_s, f"{s.device}: {name}{label} {s.verdict}{why}", level)
         self._log_walk_table(s.end_s)
 
+    def _set_walk_row(self, t_s: float, row: WalkRow) -> None:
+        key = (row.device, row.walk)
+        self._walk_rows[key] = row
+        self._walks_as_of.note(key, t_s, row)
+
     def _log_walk_table(self, t_s: float, both_feet: Sequence[str] = ()) -> None:
-        rows = sorted(self._walk_rows.values(), key=lambda r: (r.walk, r.device))
-        text = walk_table(rows)
+        if not self._in_step:
+            self._walks_as_of.times.add(t_s)
+            if both_feet:
+                self._both_feet[t_s] = both_feet
+            return
+        self._send_walk_table(t_s, self._walk_rows.values(), both_feet)
+
+    def _send_walk_table(
+        self, t_s: float, rows: Iterable[WalkRow], both_feet: Sequence[str] = ()
+    ) -> None:
+        text = walk_table(sorted(rows, key=lambda r: (r.walk, r.device)))
         if both_feet:
             text += "\n\n**Both feet**\n\n" + "\n".join(f"- {line}" for line in both_feet)
         cells = {"text": np.array([text], dtype=object)}
@@ -1227,39 +1313,65 @@ class RerunSink(Sink):
             # a status without its reading (a replayed one): the samples' battery channel (the
             # row said "–" for a whole replay, and 4.09 V only at the end)
             row = dataclasses.replace(row, battery_mv=battery.last_mv)
-        self._status[dev] = row
+        self._set_status(s.t_s, row)
         counts = (s.lost_samples, s.reconnects, tuple(sorted(s.clipped.items())))
         last = self._status_logged.get(dev)
         if last is None or last[1] != counts or s.t_s - last[0] >= STATUS_INTERVAL_S:
             self._status_logged[dev] = (s.t_s, counts)
             self._log_status_table(s.t_s)
 
+    def _set_status(self, t_s: float, row: StatusRow) -> None:
+        self._status[row.device] = row
+        self._status_as_of.note(row.device, t_s, row)
+
     def _log_status_table(self, t_s: float) -> None:
+        if not self._in_step:
+            self._status_as_of.times.add(t_s)
+            return
+        self._send_status_table(t_s, self._status.values())
+
+    def _send_status_table(self, t_s: float, rows: Iterable[StatusRow]) -> None:
         self._add(
             P.STATUS_TABLE,
             _markdown,
             np.array([t_s]),
-            {"text": np.array([status_table(self._status.values())], dtype=object)},
+            {"text": np.array([status_table(rows)], dtype=object)},
         )
 
-    def _count(self, block: SampleBlock) -> None:
+    def _log_tables_as_of(self) -> None:
+        """A run from files: its walk and unit tables, each with the rows as of its time."""
+        if self._in_step:
+            return
+        for t in sorted(self._walks_as_of.times):
+            rows = self._walks_as_of.at(t).values()
+            self._send_walk_table(t, rows, self._both_feet.get(t, ()))
+        for t in sorted(self._status_as_of.times):
+            known = self._status_as_of.at(t)
+            self._send_status_table(t, [known.get(d) or StatusRow(d) for d in self._status])
+
+    def _count(self, block: SampleBlock) -> bool:
+        """Count the block's samples and those lost before and in it: whether any were."""
         seen = self._seen.setdefault(block.device, [0.0, 0.0, float(block.t_s[0]), 0.0, -1.0])
         seq = block.seq
         first_gap = float(seq[0]) - seen[4] - 1.0 if seen[4] >= 0 else 0.0
-        inner = float(np.sum(np.diff(seq) - 1)) if len(seq) > 1 else 0.0
+        inner = float(seq[-1] - seq[0]) - (len(seq) - 1)  # the block's seq increases
         seen[0] += len(block)
         seen[1] += max(first_gap, 0.0) + max(inner, 0.0)
         seen[3] = float(block.t_s[-1])
         seen[4] = float(seq[-1])
+        return first_gap > 0 or inner > 0
 
-    def _status_from_samples(self) -> None:
-        """Each unit's row from the samples seen here, completed with its last UnitStatus
-        (reconnects, clipping, the link's own count of lost samples, its battery reading)."""
+    def _status_from_samples(self, *devices: str) -> None:
+        """Each unit's row (or ``devices``') from the samples seen here, completed with its last
+        UnitStatus (reconnects, clipping, the link's own count of lost samples, its battery
+        reading), as of its newest sample."""
         for dev, (n, lost, t0, t1, _) in self._seen.items():
+            if devices and dev not in devices:
+                continue
             battery = self._battery.get(dev)
             last = self._status.get(dev) or StatusRow(dev)
             rate = (n + lost - 1) / (t1 - t0) if t1 > t0 else None
-            self._status[dev] = StatusRow(
+            row = StatusRow(
                 dev,
                 packet_rate_hz=rate
                 if last.packet_rate_hz is None or self._finished
@@ -1272,7 +1384,11 @@ class RerunSink(Sink):
                 else (battery.last_mv if battery else None),
                 clipped=last.clipped,
             )
-        self._log_status_table(self._t_last)
+            self._set_status(t1, row)
+            if not self._in_step:
+                self._log_status_table(t1)
+        if self._in_step or not devices:
+            self._log_status_table(self._t_last)
 
     def _release_held(self) -> None:
         """Rows held back until the end: map strides before alignment, the last compressed row,
@@ -1295,6 +1411,25 @@ class RerunSink(Sink):
             t, v = red.finish()
             ent = P.channel_entity(dev, name) if name in _REDUCED else P.entity(dev, name)
             self._add(ent, _scalars, t, {"v": v})
+
+
+#: a unit's counts before its first block (samples, lost, first t, last t, last seq)
+_NOT_SEEN = (0.0, 0.0, math.nan, math.nan, -1.0)
+
+
+def _holes(
+    block: SampleBlock, t_before: float, seq_before: float
+) -> tuple[npt.NDArray[Any], npt.NDArray[Any]]:
+    """Where samples are missing in a block or before it (the unit's last sample: ``t_before``
+    and ``seq_before``, −1 for none): the indices to insert at and the times, midway across
+    each hole. A 4 s link gap was drawn as a straight line across it."""
+    seq, t = block.seq, block.t_s
+    k = (np.diff(seq) > 1).nonzero()[0] + 1
+    t_hole = 0.5 * (t[k - 1] + t[k])
+    if seq_before >= 0 and seq[0] - seq_before > 1 and t_before < t[0]:
+        k = np.concatenate([[0], k])
+        t_hole = np.concatenate([[0.5 * (t_before + t[0])], t_hole])
+    return k, t_hole
 
 
 def _context(devices: Sequence[DeviceInfo]) -> RunContext:

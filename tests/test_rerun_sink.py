@@ -392,9 +392,14 @@ def test_lost_samples_break_the_signal_lines_and_the_map_marks_the_gap(tmp_path:
         block = SampleBlock(DEV, seq / 51.2, seq, {"gyro": np.ones((len(seq), 3))})
         sink.log_samples(block)
     strides = [_stride(k, (0.0, 1.0 + k), heading_deg=90.0) for k in range(3)]
-    # 4.5 s after stride 2 ended, 3 m further on: the walk between is not in the data
-    after = Stride(DEV, 3, 0, 7.5, 8.5, 1.0, 1.0, 90.0, (0.0, 6.0))
-    sink.log_output(DEV, EngineOutput(strides=[*strides, after]))
+    # a stand of 30 s, then a walk: no gap (the foot stood where its last stride ended)
+    walk = [Stride(DEV, 3 + k, 1, 33.0 + k, 34.0 + k, 1.0, 1.0, 90.0, (0.0, 4.0 + k))
+            for k in range(2)]  # fmt: skip
+    sink.log_output(DEV, EngineOutput(strides=[*strides, *walk]))
+    sink.log_item(LinkGap(DEV, 35.5, 39.5, 205, "link lost"))
+    # 4.5 s after stride 4 ended, 3 m further on: the walk between is not in the data
+    after = Stride(DEV, 5, 1, 39.5, 40.5, 1.0, 1.0, 90.0, (0.0, 8.0))
+    sink.log_output(DEV, EngineOutput(strides=[after]))
     _end(sink)
     path = tmp_path / "s.rrd"
     gyro = scalars(path, "/right/imu/gyro")
@@ -405,7 +410,7 @@ def test_lost_samples_break_the_signal_lines_and_the_map_marks_the_gap(tmp_path:
     marks = column(path, "/map/right/gaps", "Points2D:labels")
     assert [m for m in marks if m] == [["right: no strides for 4.5 s"]]
     segs = column(path, "/map/right/trajectory", "LineStrips2D:strips")
-    assert len(segs) == 4  # the stride after the gap is drawn alone, 1 m long (not 3 m)
+    assert len(segs) == 6  # the stride after the gap is drawn alone, 1 m long (not 3 m)
     np.testing.assert_allclose(np.hypot(*np.subtract(*np.array(segs[-1][0]))), 1.0, atol=1e-9)
 
 

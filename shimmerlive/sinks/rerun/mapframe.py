@@ -38,8 +38,8 @@ class Segment:
     t_s: float
     start: tuple[float, float]
     end: tuple[float, float]
-    #: seconds without a stride before this one (a link gap, after which the filter restarted:
-    #: where the foot went meanwhile is unknown); 0 for a stride that follows the one before
+    #: seconds without a stride before this one, when a link gap lies there (the filter
+    #: restarted: where the foot went meanwhile is unknown); 0 otherwise
     after_gap_s: float = 0.0
 
 
@@ -126,12 +126,19 @@ class MapFrame:
     def aligned(self) -> bool:
         return self._rot is not None
 
-    def add(self, stride: Stride) -> list[Segment]:
-        """The segments that can be drawn now (none while the rotation is not yet known)."""
+    @property
+    def last_end_s(self) -> float | None:
+        """When the last stride added ended."""
+        return self._last_end_s
+
+    def add(self, stride: Stride, *, after_gap: bool = False) -> list[Segment]:
+        """The segments that can be drawn now (none while the rotation is not yet known).
+        ``after_gap``: a link gap lies between this stride and the one before."""
         end = np.asarray(stride.position_xy_m, dtype=float)
-        # a stride starts where the one before ended, unless strides are missing between them
+        # a stride starts where the one before ended, unless a gap lies between them (a stand
+        # between two walks is no gap: the foot stood where the last stride ended)
         gap = 0.0 if self._last_end_s is None else max(stride.start_s - self._last_end_s, 0.0)
-        if self._last_end is not None and gap <= GAP_TOLERANCE_S:
+        if self._last_end is not None and (gap <= GAP_TOLERANCE_S or not after_gap):
             start = self._last_end
             gap = 0.0
         else:  # the first stride starts where the foot stood: end minus its displacement

@@ -55,7 +55,13 @@ from shimmerlive.sinks.rerun.documents import (
     status_table,
     walk_table,
 )
-from shimmerlive.sinks.rerun.mapframe import Bounds, MapFrame, first_heading, to_view
+from shimmerlive.sinks.rerun.mapframe import (
+    GAP_TOLERANCE_S,
+    Bounds,
+    MapFrame,
+    first_heading,
+    to_view,
+)
 from shimmerlive.sinks.viewer import Viewer
 
 logger = logging.getLogger(__name__)
@@ -429,6 +435,7 @@ class RerunSink(Sink):
         self._live_refit_t = -math.inf
         # the largest stride length and velocity so far, and those the viewer's plots hold
         self._gait_tops: dict[str, float] = {}
+        self._link_gaps: dict[str, list[float]] = {}  # each unit's link gaps' starts
         self._shown_tops: dict[str, float] = {}
         self._layouts: _LayoutSender | None = None
         self._truth_heading: float | None = None
@@ -595,6 +602,8 @@ class RerunSink(Sink):
         if isinstance(item, Label):
             self._log_label(item)
         elif isinstance(item, LinkGap):
+            if item.kind == "link":  # the map marks where the path goes on after it
+                self._link_gaps.setdefault(item.device, []).append(item.start_s)
             what = {"link": "link gap", "packets": "packet loss", "mark": "marked"}[item.kind]
             self._log_text(
                 item.start_s,
@@ -1072,7 +1081,13 @@ class RerunSink(Sink):
         )
         self._raise_tops(strides)
         frame = self._frame(device)
-        segments = [seg for s in strides for seg in frame.add(s)]
+        segments = []
+        for s in strides:
+            since = frame.last_end_s
+            gap = since is not None and any(
+                since - GAP_TOLERANCE_S <= t < s.start_s for t in self._link_gaps.get(device, ())
+            )
+            segments.extend(frame.add(s, after_gap=gap))
         self._log_segments(device, segments)
 
     def _raise_tops(self, strides: Sequence[Stride]) -> None:

@@ -627,7 +627,7 @@ def test_two_units_share_the_map_and_the_gait_plots(tmp_path: Path) -> None:
         for d in ("left", "right")
     }  # fmt: skip
     assert len(radii["left"]) == len(radii["right"]) == 1
-    assert radii["right"][0][0] < radii["left"][0][0]
+    assert abs(radii["right"][0][0]) < abs(radii["left"][0][0])  # UI points: negative
 
 
 def test_live_map_layouts_are_sent_off_the_processing_thread_newest_only(monkeypatch):

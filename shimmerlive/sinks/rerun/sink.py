@@ -104,6 +104,9 @@ STATUS_INTERVAL_S = 10.0
 SENSOR_HALF_SIZE_M = (0.051, 0.034, 0.014)
 #: each later unit's map path is this much narrower than the one before it
 MAP_NARROWING = 0.5
+#: the map path's half width in UI points (the known path over it: 1), the same on a 10 m map
+#: and a 40 m one (8 cm was a pixel wide on the thesis map, under the known path's line)
+MAP_PATH_UI_POINTS = 2.5
 #: how each channel other than the first tab's is stored: (rate in Hz, how a window becomes a
 #: row); the rest at the sample rate
 _REDUCED = {"mag": (MAG_RATE_HZ, "mean"), "accel_wr": (WIDE_RANGE_RATE_HZ, "peak")}
@@ -949,13 +952,17 @@ class RerunSink(Sink):
             self._static(
                 P.map_trajectory(dev),
                 rr.LineStrips2D.from_fields(
-                    colors=[colour], radii=0.08 * narrow, draw_order=20.0 + 0.1 * min(k, 15)
+                    colors=[colour],
+                    radii=rr.Radius.ui_points(MAP_PATH_UI_POINTS * narrow),
+                    draw_order=20.0 + 0.1 * min(k, 15),
                 ),
             )
             self._static(
                 P.map_footsteps(dev),
                 rr.Points2D.from_fields(
-                    colors=[colour], radii=0.09 * narrow, draw_order=22.0 + 0.1 * min(k, 15)
+                    colors=[colour],
+                    radii=rr.Radius.ui_points(1.2 * MAP_PATH_UI_POINTS * narrow),
+                    draw_order=22.0 + 0.1 * min(k, 15),
                 ),
             )
             self._static(

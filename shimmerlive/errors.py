@@ -44,6 +44,18 @@ class OutputError(ShimmerliveError):
     exit_code = 5
 
 
+class RecordingWriteError(RecordingError, OutputError):
+    """A recording (.mcap) cannot be created or written (a full disk): an output's error (exit 5),
+    caught where recordings' errors are. ``reason``: the system's words ("No space left on
+    device") and the fix, for a caller that words its own message."""
+
+    exit_code = 5
+
+    def __init__(self, message: str, reason: str = "") -> None:
+        super().__init__(message)
+        self.reason = reason or message
+
+
 class DeviceError(ShimmerliveError):
     """A Shimmer3 (or its port) is missing, silent, refuses a command or is lost for good."""
 

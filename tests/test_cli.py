@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import errno
 import json
 import os
 import stat
@@ -252,6 +253,11 @@ def test_several_inputs_with_one_name_are_refused_before_any_is_read(
     code, _, err = _run(capsys, "process", str(rec), str(rec), "--report", out)
     assert code == 2 and "is given twice" in err
     assert not list(tmp_path.glob("*.json"))
+    # without outputs too (it was analysed twice, exit 0); two files of one name are fine there
+    code, _, err = _run(capsys, "process", str(rec), str(rec), "--quiet")
+    assert code == 2 and "is given twice" in err
+    code, _, err = _run(capsys, "process", str(rec), str(twin), "--quiet")
+    assert code == 0, err
     code, _, err = _run(capsys, "process", str(rec), "--report", str(tmp_path))
     assert code == 2 and "is a folder; give the name of a file in it" in err and ".json" in err
 
@@ -506,6 +512,74 @@ def test_the_terminal_status_line_is_not_repeated_while_nothing_changes():
     term.tick(status)
     lines = out.getvalue().splitlines()
     assert len(lines) == 2 and "100 samples" in lines[0] and "151 samples" in lines[1]
+
+
+def test_an_output_that_fails_is_said_when_it_fails():
+    """A full disk stopped the recording 16 s in; the status lines went on as before and the
+    error came only when the run ended."""
+    import io
+
+    from shimmerlive.commands._terminal import TerminalStatus
+    from shimmerlive.pipeline.run import Status
+
+    out = io.StringIO()
+    term = TerminalStatus(out, every_s=60.0)
+    status = Status()
+    term.tick(status)
+    status.sink_errors.append("recording s.mcap failed and was dropped: No space left on device")
+    term.tick(status)
+    term.tick(status)
+    warned = [line for line in out.getvalue().splitlines() if "warning" in line]
+    assert warned == [
+        "shimmerlive: warning: recording s.mcap failed and was dropped: No space left on device; "
+        "the run goes on without it"
+    ]
+
+
+class _FullAfter:
+    """A part file's file object that takes ``room`` bytes, then fails as a full disk."""
+
+    def __init__(self, file, room: int) -> None:  # type: ignore[no-untyped-def]
+        self._file, self._room = file, room
+
+    @property
+    def raw(self):  # type: ignore[no-untyped-def]
+        return self  # a recording writes to the unbuffered file: through this one too
+
+    def write(self, data):  # type: ignore[no-untyped-def]
+        self._room -= len(data)
+        if self._room < 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return getattr(self._file, "raw", self._file).write(data)
+
+    def __getattr__(self, name):  # type: ignore[no-untyped-def]
+        return getattr(self._file, name)
+
+
+@pytest.mark.parametrize("what", ["export-csv", "export-mcap", "simulate"])
+def test_a_full_disk_is_an_output_error_that_names_the_file(
+    what, tmp_path, capsys, monkeypatch, demo_recording
+):
+    """export and simulate to a full disk exited 3 (bad input), one naming a file descriptor
+    ("cannot write 3") and the other saying that what was written stays readable (none was)."""
+    from shimmerlive import files
+
+    opened = files.PendingFile.__init__
+
+    def small_disk(self, *a, **kw):  # type: ignore[no-untyped-def]
+        opened(self, *a, **kw)
+        self.file = _FullAfter(self.file, 20_000)
+
+    monkeypatch.setattr(files.PendingFile, "__init__", small_disk)
+    rec, _ = demo_recording
+    out = tmp_path / ("x.csv" if what == "export-csv" else "x.mcap")
+    args = ["simulate", "--scenario", "demo", "-o", str(out)] if what == "simulate" else [
+        "export", str(rec), "-o", str(out)]  # fmt: skip
+    code, _, err = _run(capsys, *args)
+    assert code == 5, err
+    assert f"cannot write {out}: No space left on device" in err and "nothing was written" in err
+    assert "free some disk space" in err and len(err.strip().splitlines()) == 1, err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_verbose_is_accepted_after_the_command_too():

@@ -1,6 +1,7 @@
 """The pty firmware emulator against the project's session and against pyshimmer."""
 
 import logging
+import struct
 import threading
 import time
 
@@ -119,6 +120,26 @@ def test_logandstream_ack_between_packets_and_nack_on_v1():
     fw1.receive(P.encode(P.Cmd.START_STREAMING), 0)
     assert fw1.receive(P.encode(P.Cmd.SET_SAMPLING_RATE, 64), 10) == b"\xfe"
     assert fw1.config.divider == 640
+
+
+def test_a_clock_set_to_its_largest_value_streams_on():
+    """A set-RTC of 2⁶⁴ − 1 among garbage bytes overflowed the emulator's int64 ticks: its
+    thread died, the link stayed open and silent."""
+    fw = Firmware(default_unit(), builtin_signals())
+    fw.receive(b"\x8f" + b"\xff" * 8, 0)
+    fw.receive(P.encode(P.Cmd.START_STREAMING), 10)
+    rows, ticks, _ = fw.due(3 * 640 + 10)
+    assert rows.shape[0] == 3
+    # the packets' 3-byte timestamps are the clock's low bytes: 2⁶⁴ − 1 + ticks − 0
+    stamps = (
+        rows[:, 1].astype(np.int64)
+        | rows[:, 2].astype(np.int64) << 8
+        | (rows[:, 3].astype(np.int64) << 16)
+    )
+    assert stamps.tolist() == [(int(t) - 1) % (1 << 24) for t in ticks]
+    assert fw.receive(P.encode(P.Cmd.GET_RTC), 3 * 640)[-8:] == struct.pack(
+        "<Q", (3 * 640 - 1) % (1 << 64)
+    )
 
 
 def test_unit_refusing_a_setting_raises_a_device_error():

@@ -79,6 +79,28 @@ def test_emulate_command_serves_a_unit(tmp_path):
     assert not link.is_symlink(), "a stopped emulator left its port link behind"
 
 
+def test_a_hangup_ends_the_emulator_and_removes_its_link(tmp_path):
+    """SIGHUP (its terminal closed) killed it by the default handler (exit 129) and left the
+    link dangling."""
+    import signal
+
+    link = tmp_path / "unit.pty"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shimmerlive", "emulate", "--duration", "30", "--link", str(link)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout.readline().strip() == str(link)
+        proc.send_signal(signal.SIGHUP)
+        proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0 and not link.is_symlink()
+
+
 def test_emulate_rejects_bad_faults():
     r = subprocess.run(
         [sys.executable, "-m", "shimmerlive", "emulate", "--faults", "explode=1"],

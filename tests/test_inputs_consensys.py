@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from shimmerlive.errors import InputError, UsageError
+from shimmerlive.records import LinkGap, SampleBlock
 from shimmerlive.sources.base import InputOptions
 from shimmerlive.sources.consensys import ConsensysSource, split_column_name
 from shimmerlive.sources.detect import detect_format, open_source
@@ -47,6 +48,8 @@ def _write(tmp_path, text: str, name: str = "Session1_Shimmer_952D_Calibrated_SD
 def _all(src):
     out = {}
     for b in src.items():
+        if not isinstance(b, SampleBlock):  # a link gap (a hole in the time column)
+            continue
         d = out.setdefault(b.device, {"t": [], "seq": [], **{k: [] for k in b.channels}})
         d["t"].append(b.t_s)
         d["seq"].append(b.seq)
@@ -319,3 +322,5 @@ def test_a_gap_in_the_device_timestamps_counts_its_samples_as_lost(tmp_path):
     seq = _all(src)["S"]["seq"]
     assert seq[99] == 99 and seq[100] == 100 + 256 and seq[-1] == 299 + 256
     assert any("Timestamp_CAL skips samples once (256 samples missing" in w for w in src.warnings)
+    (gap,) = [i for i in src.items() if isinstance(i, LinkGap)]  # over 0.5 s: a link gap
+    assert gap.lost_samples == 256 and gap.kind == "link"

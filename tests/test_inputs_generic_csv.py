@@ -694,14 +694,15 @@ def test_a_hole_in_a_file_s_samples_makes_its_walk_attention(tmp_path, hole):
     t = np.arange(len(right)) / 204.8
     mid = len(t) // 2
     if hole == "rows cut out":
-        keep = np.r_[0:mid, mid + 205 : len(t)]  # one second
-        t, right, lost = t[keep], right[keep], 205
+        keep = np.r_[0:mid, mid + 205 : len(t)]  # one second: over 0.5 s, a link gap
+        t, right = t[keep], right[keep]
+        reason = "205 samples lost in 1 link gap during the walk"
     else:
         right[mid : mid + 20] = np.nan
-        lost = 20
+        reason = "20 samples lost during the walk"
     walk = _the_walk_of(tmp_path / "holed.csv", t, right)
     assert walk["verdict"] == "attention"
-    assert f"{lost} samples lost during the walk" in walk["reasons"]
+    assert reason in walk["reasons"]
 
 
 @pytest.mark.parametrize(
@@ -804,6 +805,33 @@ def test_milli_g_read_as_m_per_s2_names_the_option(tmp_path):
         InputError, match=r"typically 100\d: it looks like mg \(use --acc-unit mg\)"
     ):
         open_source(_write(tmp_path, "t,acc_x,acc_y,acc_z,gx,gy,gz\n" + rows), InputOptions())
+
+
+def test_a_hole_of_over_half_a_second_in_the_time_column_is_a_link_gap(tmp_path, capsys):
+    """A file without rows for 10 s (a logger that lost its link) had its samples counted as
+    lost, but no link gap: the walk the hole cut off was given a closure as if it had ended."""
+    from shimmerlive.cli import main
+    from shimmerlive.records import LinkGap
+
+    t = np.arange(1000) / 100.0
+    keep = (t < 4.0) | (t >= 6.0)  # 2 s without rows
+    keep[300] = False  # and a sample lost: no link gap, the filter bridges it
+    rows = "\n".join(f"{ti:.6f},0,0,9.81,0,0,0" for ti in t[keep])
+    path = _write(tmp_path, "t,ax,ay,az,gx,gy,gz\n" + rows + "\n")
+    items = list(open_source(path, InputOptions(csv_time="t")).items())
+    gaps = [i for i in items if isinstance(i, LinkGap)]
+    assert gaps == [LinkGap("walk", 3.99, 6.0, 200, "no samples in the file for 2.01 s")]
+    assert gaps[0].kind == "link"
+    k = items.index(gaps[0])  # the blocks end at the hole and go on after it
+    assert items[k - 1].t_s[-1] == pytest.approx(3.99) and items[k + 1].t_s[0] == 6.0
+    blocks = [i for i in items if isinstance(i, SampleBlock)]
+    assert sum(len(b) for b in blocks) == keep.sum()
+    report = tmp_path / "r.json"
+    assert main(["process", path, "--csv-time", "t", "--report", str(report), "--quiet"]) == 0
+    import json
+
+    device = json.loads(report.read_text())["devices"][0]
+    assert device["link_gaps"] == 1 and device["lost_samples"] == 201
 
 
 def test_jittered_timestamps_are_not_lost_samples_but_a_hole_among_them_is(tmp_path):

@@ -373,6 +373,7 @@ def test_disk_full_mid_session_keeps_what_was_flushed(tmp_path: Path) -> None:
             flushed = (i + 1) * 32
     assert "No space left on device" in str(err.value)
     assert "full.mcap" in str(err.value) and "stays readable" in str(err.value)
+    assert err.value.exit_code == 5  # an output's error, not a bad input's (3)
     assert rec.error is err.value
     with pytest.raises(RecordingError):  # the recorder stays stopped
         rec.write_label(Label("late", 1.0))

@@ -186,6 +186,8 @@ def test_view_refuses_what_it_cannot_show(capsys, monkeypatch, tmp_path: Path) -
     assert code == 3 and "not a Rerun (.rrd) or MCAP (.mcap) file" in err
     code, err = _run(capsys, "view", str(tmp_path / "missing.rrd"))
     assert code == 3 and "no such file" in err
+    code, err = _run(capsys, "view", str(tmp_path))  # it was "no such file" too
+    assert code == 3 and "is a folder; give a .rrd or .mcap file in it" in err
 
 
 def test_plot_ranges_follow_the_unit_or_else_the_file_s_own_peaks() -> None:

@@ -49,6 +49,7 @@ def write_simulated_recording(
     """Simulate ``scenario_name`` (built-in name or TOML path) and write ``out_path`` (.mcap)."""
     from shimmerlive.device.firmware import session_handshake
     from shimmerlive.device.unit import StreamDecoder, encode_packets
+    from shimmerlive.errors import OutputError, RecordingWriteError
     from shimmerlive.files import PendingFile, write_atomically
     from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sim import load_scenario, simulate
@@ -122,12 +123,18 @@ def write_simulated_recording(
                     next_label += 1
             for block in decoder.flush():
                 rec.write_samples(block)
+    except RecordingWriteError as exc:  # a full disk: the part file goes, nothing is kept
+        pending.discard()
+        raise OutputError(
+            f"cannot write {out_path}: {exc.reason}; nothing was written to it"
+        ) from None
     except BaseException:
         pending.discard()
         raise
     if rec.error is not None:
         pending.discard()
-        raise rec.error
+        reason = getattr(rec.error, "reason", str(rec.error))
+        raise OutputError(f"cannot write {out_path}: {reason}; nothing was written to it")
     pending.commit()
     if truth_path:
         with write_atomically(truth_path) as f:

@@ -129,6 +129,7 @@ class TerminalStatus:
         self.every_s = every_s
         self._next = 0.0
         self._walks = 0
+        self._failed = 0  # outputs that failed, said so far
         self._warned: set[str] = set()
         self._channels: dict[str, set[str]] = {}
         self._last_status = ""
@@ -147,6 +148,11 @@ class TerminalStatus:
     def tick(self, status: Status) -> None:
         for warning in clip_warnings(status, self._channels, self._warned):
             self._line(warning)
+        # an output that failed (a full disk) is said when it happens, not only at the end:
+        # the status lines went on as if the session were being recorded
+        for failed in status.sink_errors[self._failed :]:
+            self._line(f"warning: {failed}; the run goes on without it")
+        self._failed = len(status.sink_errors)
         for summary in status.walks[self._walks :]:
             self._line(format_walk_row(summary))
         self._walks = len(status.walks)

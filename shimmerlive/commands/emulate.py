@@ -207,6 +207,11 @@ def run(args: argparse.Namespace) -> int:
     )
     emu.start()
     try:
+        done = threading.Event()
+        # SIGTERM (kill, systemd, a test's terminate()) and SIGHUP (its terminal closed) end it
+        # as Ctrl-C does: the port and its --link are removed, never left dangling
+        ending = [s for s in (signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None]
+        previous = {s: signal.signal(s, lambda signum, frame: done.set()) for s in ending}
         print(emu.port, flush=True)  # noqa: T201
         print(  # noqa: T201
             f"shimmerlive: emulated Shimmer3 {cfg.name!r} ({cfg.firmware}, {cfg.chipset}, "
@@ -215,15 +220,12 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
-        done = threading.Event()
-        # SIGTERM (kill, systemd, a test's terminate()) ends it as Ctrl-C does: the port and
-        # its --link are removed, never left dangling
-        previous = signal.signal(signal.SIGTERM, lambda signum, frame: done.set())
         try:
             with contextlib.suppress(KeyboardInterrupt):
                 done.wait(args.duration)
         finally:
-            signal.signal(signal.SIGTERM, previous)
+            for s, handler in previous.items():
+                signal.signal(s, handler)
     finally:
         emu.stop()
     return 0

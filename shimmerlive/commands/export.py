@@ -19,7 +19,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from shimmerlive.commands._input_options import add_input_options, input_options_from_args
-from shimmerlive.errors import InputError, OutputError, UsageError
+from shimmerlive.errors import InputError, OutputError, RecordingWriteError, UsageError
 
 if TYPE_CHECKING:
     from shimmerlive.files import PendingFile
@@ -112,6 +112,12 @@ def run(args: argparse.Namespace) -> int:
         pending.discard()
         print(f"shimmerlive: {exc.how}; nothing was written to {out}", file=sys.stderr)  # noqa: T201
         return exc.exit_code
+    except RecordingWriteError as exc:  # a full disk: the part file goes, nothing is kept
+        pending.discard()
+        raise OutputError(f"cannot write {out}: {exc.reason}; nothing was written to it") from None
+    except OutputError as exc:
+        pending.discard()
+        raise OutputError(f"{exc}; nothing was written to it") from None
     except BaseException:
         pending.discard()
         raise
@@ -138,7 +144,10 @@ def _export(source: Any, pending: Any, ext: str, progress: Any) -> dict[str, int
     if ext == ".csv":
         from shimmerlive.sources.csv_export import write_calibrated_csv
 
-        return dict(write_calibrated_csv(source, pending.file, on_samples=progress.update))
+        counts = write_calibrated_csv(
+            source, pending.file, on_samples=progress.update, output_name=pending.path
+        )
+        return dict(counts)
     return dict(export_mcap(source, pending, on_samples=progress.update))
 
 

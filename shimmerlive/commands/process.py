@@ -156,14 +156,16 @@ def run(args: argparse.Namespace) -> int:
         for p in (_out_path(getattr(args, flag), path) for flag in _OUTPUT_FLAGS)
         if p is not None
     ]
-    if several and any(getattr(args, f) for f in _OUTPUT_FLAGS):
+    if several:
+        # the same input twice is refused with or without outputs (without, it was analysed
+        # twice, exit 0; with them, refused)
         stems: dict[str, str] = {}
         for path in args.files:
             other = stems.get(Path(path).stem)
             stems[Path(path).stem] = path
             if other is not None and Path(other).resolve() == Path(path).resolve():
                 raise UsageError(f"{path} is given twice{held}; give each input once")
-            if other is not None:
+            if other is not None and any(getattr(args, f) for f in _OUTPUT_FLAGS):
                 raise UsageError(
                     f"{other} and {path} have the same name {Path(path).stem!r}, so '{{name}}' "
                     "gives them the same output files; rename one, or process them (or the "

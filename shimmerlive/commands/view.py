@@ -42,6 +42,8 @@ STARTUP_CHECK_S = 1.5
 
 
 def _kind(path: Path) -> str:
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder; give a .rrd or .mcap file in it")
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     with path.open("rb") as fh:

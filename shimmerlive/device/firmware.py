@@ -365,7 +365,7 @@ class Firmware:
         elif code == C.SET_EXP_ID:
             self.exp_id = args[1:].decode("ascii", errors="replace")
         elif code == C.SET_RTC:
-            self.rtc_offset = struct.unpack("<Q", args)[0] - now
+            self.rtc_offset = (struct.unpack("<Q", args)[0] - now) % (1 << 64)
             self.rtc_set = True
         elif code == C.START_LOGGING:
             self.logging = True
@@ -461,7 +461,9 @@ class Firmware:
         self, ticks: npt.NDArray[np.int64], chans: Mapping[str, FloatArray]
     ) -> npt.NDArray[np.uint8]:
         layout = self.layout()
-        rtc = ticks + self.rtc_offset
+        # the packets carry the clock's low 2 or 3 bytes: the offset's low 32 bits give them
+        # exactly (a set-RTC of 2⁶⁴ − 1 overflowed the int64 ticks and stopped the emulator)
+        rtc = ticks + (self.rtc_offset % (1 << 32))
         raw = raw_values(
             self.config,
             {

@@ -33,7 +33,7 @@ from mcap.writer import CompressionType, Writer
 from shimmerlive import __version__
 from shimmerlive import recording_schema as rs
 from shimmerlive.device.link import LinkEvent
-from shimmerlive.errors import RecordingError
+from shimmerlive.errors import RecordingError, RecordingWriteError
 from shimmerlive.records import (
     CHANNEL_UNITS,
     IMU_CHANNELS,
@@ -176,8 +176,9 @@ class McapRecorder:
             try:
                 self._file: IO[bytes] = open(path, "wb")  # noqa: SIM115 - closed in close()
             except OSError as exc:
-                raise RecordingError(
-                    f"cannot create recording {self.path}: {exc.strerror or exc}"
+                raise RecordingWriteError(
+                    f"cannot create recording {self.path}: {exc.strerror or exc}",
+                    str(exc.strerror or exc),
                 ) from exc
             self._owns_file = True
         else:
@@ -467,13 +468,14 @@ class McapRecorder:
                 self._error_reported = True
                 raise self._error from exc
 
-    def _write_error(self, exc: OSError) -> RecordingError:
+    def _write_error(self, exc: OSError) -> RecordingWriteError:
         reason = exc.strerror or str(exc)
         hint = " (free some disk space or record elsewhere)" if exc.errno == errno.ENOSPC else ""
         logger.info("recording %s stopped: %s", self.path, reason)
-        return RecordingError(
+        return RecordingWriteError(
             f"cannot write recording {self.path}: {reason}{hint}; recording stopped, "
-            "the data written before this point stays readable"
+            "the data written before this point stays readable",
+            reason + hint,
         )
 
     def _channel(

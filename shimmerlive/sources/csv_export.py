@@ -18,6 +18,7 @@ sample. Numbers have 15 significant digits. The generic CSV reader reads this fi
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import logging
 import os
@@ -26,7 +27,7 @@ from typing import IO
 
 import numpy as np
 
-from shimmerlive.errors import InputError
+from shimmerlive.errors import OutputError
 from shimmerlive.records import CHANNEL_UNITS, SampleBlock, samples_are_points
 from shimmerlive.sources.base import Source, SourceItem
 
@@ -66,8 +67,10 @@ def write_calibrated_csv(
     out: str | os.PathLike[str] | IO[str],
     *,
     on_samples: Callable[[int], None] | None = None,
+    output_name: str | None = None,
 ) -> dict[str, int]:
     """Write every sample of ``source`` to ``out``; returns samples written per device.
+    ``output_name``: the output's name in errors (``out`` may be the open file of a part file).
 
     The columns are those of the first block of each device (the source is read ahead until
     every device has delivered one); channels that appear only later are reported in
@@ -116,7 +119,7 @@ def write_calibrated_csv(
         try:
             f: IO[str] = open(out, "w", newline="", encoding="utf-8")  # noqa: SIM115
         except OSError as exc:
-            raise InputError(f"cannot write {out}: {exc.strerror or exc}") from None
+            raise OutputError(f"cannot write {output_name or out}: {_reason(exc)}") from None
         close = True
     else:
         f = out
@@ -170,11 +173,18 @@ def write_calibrated_csv(
             if isinstance(item, SampleBlock):
                 emit(item)
     except OSError as exc:
-        raise InputError(f"cannot write {getattr(f, 'name', out)}: {exc.strerror or exc}") from None
+        where = output_name or str(getattr(f, "name", out))
+        raise OutputError(f"cannot write {where}: {_reason(exc)}") from None
     finally:
         if close:
             f.close()
     return counts
+
+
+def _reason(exc: OSError) -> str:
+    """The system's words, with the fix for a full disk."""
+    full = exc.errno == errno.ENOSPC
+    return f"{exc.strerror or exc}" + (" (free some disk space or write elsewhere)" if full else "")
 
 
 def _literal(text: str) -> str:

@@ -31,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import gc
+import itertools
 import logging
 import math
 import os
@@ -44,11 +45,13 @@ from shimmerlive.algorithms.saturation import EXTRA_KEY as CLIP_LEVELS_KEY
 from shimmerlive.algorithms.saturation import channel_levels, encode_levels
 from shimmerlive.errors import InputError, UsageError
 from shimmerlive.records import (
+    BRIDGED_GAP_S,
     CHANNEL_UNITS,
     PEAKS_KEY,
     DeviceInfo,
     FloatArray,
     IntArray,
+    LinkGap,
     SampleBlock,
     encode_peaks,
 )
@@ -266,21 +269,45 @@ def blocks_from_arrays(
     *,
     block_samples: int = BLOCK_SAMPLES,
     seq: IntArray | None = None,
-) -> Iterator[SampleBlock]:
+) -> Iterator[SampleBlock | LinkGap]:
     """Cut whole-file arrays into :class:`SampleBlock` s of at most ``block_samples``
-    (``seq`` defaults to 0, 1, …)."""
+    (``seq`` defaults to 0, 1, …).
+
+    Where ``seq`` skips samples over more than :data:`~shimmerlive.records.BRIDGED_GAP_S` (the
+    file has no rows there: a logger that lost its link), the blocks end at the hole and a
+    :class:`~shimmerlive.records.LinkGap` follows, as a live unit's link gap: the walk it cuts
+    gets no closure. (The samples were counted as lost, but a walk whose end a 10 s hole cut
+    off was given a closure of 6.8 m.)"""
     n = len(t_s)
     if seq is None:
         seq = np.arange(n, dtype=np.int64)
-    for start in range(0, n, block_samples):
-        stop = start + block_samples
-        yield SampleBlock(
-            device=device,
-            t_s=t_s[start:stop],
-            seq=seq[start:stop],
-            channels={k: v[start:stop] for k, v in channels.items()},
-            units=dict(units),
-        )
+    holes = _long_holes(t_s, seq)
+    for a, b in itertools.pairwise([0, *holes, n]):
+        if a > 0:
+            lost = int(seq[a] - seq[a - 1] - 1)
+            span = float(t_s[a] - t_s[a - 1])
+            yield LinkGap(device, float(t_s[a - 1]), float(t_s[a]), lost,
+                          f"no samples in the file for {span:.3g} s")  # fmt: skip
+        for start in range(a, b, block_samples):
+            stop = min(start + block_samples, b)
+            yield SampleBlock(
+                device=device,
+                t_s=t_s[start:stop],
+                seq=seq[start:stop],
+                channels={k: v[start:stop] for k, v in channels.items()},
+                units=dict(units),
+            )
+
+
+def _long_holes(t_s: FloatArray, seq: IntArray) -> list[int]:
+    """The indices of the samples after each hole of lost samples over ``BRIDGED_GAP_S``."""
+    if len(seq) < 2:
+        return []
+    jump = np.diff(seq) > 1
+    if not jump.any():
+        return []
+    long = jump & (np.diff(t_s) > BRIDGED_GAP_S)
+    return [int(k) + 1 for k in np.flatnonzero(long)]
 
 
 #: the words of a name (split at anything not a letter or digit, at letters/digits and at
@@ -581,7 +608,7 @@ def total_of(data: list[DeviceArrays]) -> int | None:
     return sum(len(d.t_s) for d in data) or None
 
 
-def interleave_blocks(data: list[DeviceArrays]) -> Iterator[SampleBlock]:
+def interleave_blocks(data: list[DeviceArrays]) -> Iterator[SampleBlock | LinkGap]:
     """Blocks of every device, interleaved block by block so all devices advance in time
     together."""
     iters = [blocks_from_arrays(d.info.device, d.t_s, d.channels, d.units, seq=d.seq) for d in data]

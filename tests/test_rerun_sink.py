@@ -30,6 +30,7 @@ from shimmerlive.records import (
 )
 from shimmerlive.sinks.base import RunContext, RunEnd
 from shimmerlive.sinks.rerun import RerunSink
+from shimmerlive.sinks.rerun.columns import VIEWER_POLICY, Outlet
 from shimmerlive.sinks.rerun.mapframe import first_heading
 from shimmerlive.sinks.rerun.sink import (
     CLOCK_INTERVAL_S,
@@ -381,6 +382,40 @@ def test_units_fed_out_of_step_get_tables_as_of_the_cursor(tmp_path: Path) -> No
         assert counts == {"left": expected, "right": expected}, (t, text)
     for t, (text,) in zip(walks_at, walks, strict=True):
         assert ("left walk" in text) == (t >= 25.0) and ("right walk" in text) == (t >= 8.0)
+
+
+def test_a_viewer_watching_a_run_from_files_gets_the_tables_as_they_come(tmp_path: Path) -> None:
+    """``replay``/``process`` with a viewer: the walk and unit tables reach the viewer while
+    the run goes (the file gets its as-of tables at the end); before, the viewer's tables stayed
+    empty until the last unit's file had been read."""
+    sink = RerunSink(str(tmp_path / "s.rrd"), application="test")
+    sink.open(RunContext((DeviceInfo(DEV, sample_rate_hz=51.2),), "default", {}, "x", "mcap"))
+    rec = sink._stream()
+    watching = rec.memory_recording()
+    viewer = Outlet(rec, VIEWER_POLICY, name="viewer")
+    sink.outlets.append(viewer)
+    sink._viewer_outlets.append(viewer)
+    to_file: list[str] = []
+    file_add = sink.outlets[0].add
+
+    def add(entity: str, *args: Any, **kw: Any) -> None:
+        to_file.append(entity)
+        file_add(entity, *args, **kw)
+
+    sink.outlets[0].add = add  # type: ignore[method-assign]
+    n = np.arange(512)
+    sink.log_samples(SampleBlock(DEV, n / 51.2, n, {"gyro": np.zeros((512, 3))}))
+    sink.log_item(WalkSummary(DEV, 0, "walk 70 ppm #1", 1.0, 9.0, 10, 70.0, 1.2, 0.03,
+                              1.0, 12.0, 0.1))  # fmt: skip
+    viewer.flush()
+    during = tmp_path / "during.rrd"
+    during.write_bytes(watching.drain_as_bytes())
+    assert "walk 70 ppm #1" in column(during, "/session/walks", "TextDocument:text")[-1][0]
+    assert "| 512 |" in column(during, "/session/status", "TextDocument:text")[-1][0]
+    assert "/session/walks" not in to_file  # the file's tables come at the end, as of their time
+    _end(sink)
+    walks = column(tmp_path / "s.rrd", "/session/walks", "TextDocument:text")
+    assert "walk 70 ppm #1" in walks[-1][0]
 
 
 def test_lost_samples_break_the_signal_lines_and_the_map_marks_the_gap(tmp_path: Path) -> None:

@@ -838,8 +838,9 @@ class RerunSink(Sink):
         *,
         times: Mapping[str, npt.NDArray[Any]] | None = None,
         urgent: bool = False,
+        outlets: Sequence[Outlet] | None = None,
     ) -> None:
-        for o in self.outlets:
+        for o in self.outlets if outlets is None else outlets:
             o.add(entity, build, t, fields, times=times, urgent=urgent)
 
     def _service(self) -> None:
@@ -1299,21 +1300,28 @@ class RerunSink(Sink):
         self._walks_as_of.note(key, t_s, row)
 
     def _log_walk_table(self, t_s: float, both_feet: Sequence[str] = ()) -> None:
-        if not self._in_step:
+        outlets = None
+        if not self._in_step:  # the file's at the end; a viewer watching gets them now too
             self._walks_as_of.times.add(t_s)
             if both_feet:
                 self._both_feet[t_s] = both_feet
-            return
-        self._send_walk_table(t_s, self._walk_rows.values(), both_feet)
+            outlets = self._viewer_outlets
+        self._send_walk_table(t_s, self._walk_rows.values(), both_feet, outlets)
 
     def _send_walk_table(
-        self, t_s: float, rows: Iterable[WalkRow], both_feet: Sequence[str] = ()
+        self,
+        t_s: float,
+        rows: Iterable[WalkRow],
+        both_feet: Sequence[str] = (),
+        outlets: Sequence[Outlet] | None = None,
     ) -> None:
+        if outlets is not None and not outlets:
+            return
         text = walk_table(sorted(rows, key=lambda r: (r.walk, r.device)))
         if both_feet:
             text += "\n\n**Both feet**\n\n" + "\n".join(f"- {line}" for line in both_feet)
         cells = {"text": np.array([text], dtype=object)}
-        self._add(P.WALK_TABLE, _markdown, np.array([t_s]), cells)
+        self._add(P.WALK_TABLE, _markdown, np.array([t_s]), cells, outlets=outlets)
 
     def _log_unit_status(self, s: UnitStatus) -> None:
         dev = s.device
@@ -1347,21 +1355,28 @@ class RerunSink(Sink):
         self._status_as_of.note(row.device, t_s, row)
 
     def _log_status_table(self, t_s: float) -> None:
-        if not self._in_step:
+        outlets = None
+        if not self._in_step:  # the file's at the end; a viewer watching gets them now too
             self._status_as_of.times.add(t_s)
-            return
-        self._send_status_table(t_s, self._status.values())
+            outlets = self._viewer_outlets
+        self._send_status_table(t_s, self._status.values(), outlets)
 
-    def _send_status_table(self, t_s: float, rows: Iterable[StatusRow]) -> None:
+    def _send_status_table(
+        self, t_s: float, rows: Iterable[StatusRow], outlets: Sequence[Outlet] | None = None
+    ) -> None:
+        if outlets is not None and not outlets:
+            return
         self._add(
             P.STATUS_TABLE,
             _markdown,
             np.array([t_s]),
             {"text": np.array([status_table(rows)], dtype=object)},
+            outlets=outlets,
         )
 
     def _log_tables_as_of(self) -> None:
-        """A run from files: its walk and unit tables, each with the rows as of its time."""
+        """A run from files: its walk and unit tables, each with the rows as of its time (a
+        viewer that watched gets them again at the same times: the later row is shown)."""
         if self._in_step:
             return
         for t in sorted(self._walks_as_of.times):

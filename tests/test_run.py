@@ -479,6 +479,29 @@ def test_a_run_begun_during_the_walk_says_so_and_has_no_closure(start: str) -> N
         assert walk.strides == len(truth["strides"])
 
 
+def test_an_input_begun_anywhere_in_a_swing_starts_with_no_stance() -> None:
+    """Begun in a swing, an input's first stance is the next foot contact, wherever in the swing
+    it began: with one sample of history the adaptive threshold was that sample's own value,
+    and half the swing starts tried (those where exp(log T) came out above T) opened a stance
+    at the first sample, so the walk read as whole (valid, with a closure)."""
+    from shimmerlive.sim import load_scenario, simulate
+
+    res = simulate(load_scenario("demo"), seed=2)
+    stances = res.truth.to_json()["stance_phases"]
+    info = DeviceInfo(device="r", sample_rate_hz=res.sample_rate_hz, placement="ankle")
+    firsts = []
+    for k in range(10, 14):
+        for frac in (0.3, 0.5, 0.7):
+            a, b = stances[k]["end_s"], stances[k + 1]["start_s"]
+            start_s = a + frac * (b - a)
+            run = Run([MemorySource("mem", "live", [info], _sim_records(res, start_s=start_s))])
+            out = run.run_to_end().results[0]
+            first = out.stance_phases[0]
+            # the contact is b - start_s into the input; the detector's stance starts about then
+            firsts.append((first.start_s, b - start_s))
+    assert all(abs(got - contact) < 0.15 for got, contact in firsts), firsts
+
+
 def _sim_records(res: Any, gap: tuple[float, float] | None = None, *, start_s: float = 0.0) -> list:
     """A simulation's samples as one unit's blocks of 51, from ``start_s`` on (its time then
     starts at 0), with no samples from ``gap[0]`` to ``gap[1]`` and a link gap for them (none

@@ -79,6 +79,9 @@ _max, _min, _sum = np.maximum.reduce, np.minimum.reduce, np.add.reduce
 
 #: the span of the first samples whose median |acc| is checked when no stance comes in it (s)
 UNITS_WINDOW_S = 10.0
+#: the span of an input's first samples judged against ``shoe_gamma_min`` alone (s): too short
+#: a history for the adaptive threshold
+FIRST_SAMPLES_S = 0.1
 #: an angular rate above this is no gyroscope's reading: twice the widest range of a
 #: Shimmer3's gyro (±2000 deg/s; a walking foot peaks at 500-1000 deg/s). ``IMPLAUSIBLE_RATES``
 #: samples beyond it (not one glitch) make the unit an input error (deg/s read as rad/s)
@@ -360,6 +363,8 @@ class DefaultEngine:
         fs = self.fs
         self.h = max(1, round(0.5 * s.shoe_window_s * fs))
         self.n_adapt = max(2, round(s.shoe_adapt_window_s * fs))
+        #: the first samples, judged against ``shoe_gamma_min`` only (see ``_detect``)
+        self.n_first = max(1, round(FIRST_SAMPLES_S * fs))
         self.shoe_params = ShoeParams(
             window_s=s.shoe_window_s,
             accel_sigma_mps2=s.shoe_accel_sigma_mps2,
@@ -614,6 +619,11 @@ class DefaultEngine:
         thr += floor
         np.maximum(thr, self._log_gamma[0], out=thr)
         np.minimum(thr, self._log_gamma[1], out=thr)
+        if k0 < self.n_first:
+            # the input's first samples have too short a history for an adaptive threshold:
+            # of one sample it is that sample's own value (exp(log T) lands on either side of
+            # T), and an input begun in a swing started with a stance at its first sample
+            thr[: self.n_first - k0] = self._log_gamma[0]
         np.exp(thr, out=thr)
         tk = b.sl("t", k0, k1).copy()
         out.diagnostics["steps/shoe"] = (tk, T)

@@ -63,8 +63,8 @@ class RunOptions:
     csv_path: str | None = None
     walks_csv_path: str | None = None
     truth_path: str | None = None
-    #: a file run's known path (``process --known-path``: ``sim.truth.read_known_path``), for
-    #: the Rerun map and the walk table's targets
+    #: the walks' known paths (``process --known-path``: ``sim.truth.read_known_path``; a
+    #: protocol's: ``Protocol.known_path``), for the Rerun map and the walk table's targets
     known_path: Mapping[str, Any] | None = None
     viewer: bool = False
     overwrite: bool = False
@@ -325,6 +325,7 @@ def build_live_run(options: RunOptions, *, application: str = "live") -> Run:
             labels=labels,
             session=session,
             truth=truth,
+            known_path=options.known_path,
             source_path=",".join(p for _, p in ports),
             source_format="live",
             assess_walk=default_assessor(),
@@ -382,7 +383,7 @@ def build_file_run(
         source_format=source.format,
         require_samples=True,
         assess_walk=default_assessor(),
-        truth=options.known_path,
+        known_path=options.known_path,
     )
 
 
@@ -404,7 +405,7 @@ def build_session_run(sources: Sequence[Source], options: RunOptions) -> Run:
         source_format=formats[0] if len(formats) == 1 else ",".join(formats),
         require_samples=True,
         assess_walk=default_assessor(),
-        truth=options.known_path,
+        known_path=options.known_path,
     )
 
 

@@ -10,6 +10,7 @@ import stat
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from shimmerlive.cli import main
@@ -316,6 +317,22 @@ def test_process_draws_the_known_path_of_a_simulated_recording(tmp_path, capsys,
                             str(tmp_path / "b.rrd"))  # fmt: skip
         assert code == 3 and words in err and "simulate --truth" in err, err
         assert len(err.strip().splitlines()) == 1 and not (tmp_path / "b.rrd").exists()
+    # a protocol's walks' paths are a known path too (a real session has no truth file)
+    protocol = tmp_path / "demo-walk.toml"
+    protocol.write_text(
+        '[[step]]\nkind = "walk"\nlabel = "demo walk 100 ppm"\ntarget_ppm = 100\npath = '
+        '[["straight", 8], ["turn", 90], ["straight", 8], ["turn", 180], ["straight", 8], '
+        '["turn", -90], ["straight", 8]]\n'
+    )
+    out = tmp_path / "p.rrd"
+    code, _, err = _run(capsys, "process", str(rec), "--known-path", str(protocol), "--save",
+                        str(out))  # fmt: skip
+    assert code == 0, err
+    (from_protocol,) = [s for s in column(out, "/map/truth", "LineStrips2D:strips") if s]
+    assert np.allclose(from_protocol[0], strips[0], atol=1e-6)
+    code, _, err = _run(capsys, "process", str(rec), "--known-path", "free", "--save",
+                        str(tmp_path / "f.rrd"))  # fmt: skip
+    assert code == 3 and "no walk of the protocol has a path" in err
 
 
 def test_replay_through_the_live_threads_gives_the_process_report(tmp_path, capsys, demo_recording):

@@ -222,3 +222,54 @@ def test_end_closes_the_step_in_progress_and_starts_nothing():
     assert not r.end(60.0).changed
     r.undo()  # taken back like any operation
     assert r.in_force is not None and r.in_force.text == "walk 70 ppm #1"
+
+
+def test_walk_paths_chain_as_the_simulator_lays_the_scenario_out():
+    """The thesis protocol's known path is the thesis scenario's path, walk by walk: each walk
+    starts where the one before ended, facing the way it ended (the simulator's layout)."""
+    import math
+
+    import numpy as np
+
+    from shimmerlive.sim.gait import GaitParameters, plan_footprints
+    from shimmerlive.sim.scenario import load_scenario
+
+    known = Protocol.load("thesis").known_path()
+    assert known is not None and len(known["walks"]) == 9
+    xy, yaw = (0.0, 0.0), math.pi / 2
+    rng = np.random.default_rng(0)
+    for walk, seg in zip(known["walks"], load_scenario("thesis").walks, strict=True):
+        _, _, vertices, xy, yaw = plan_footprints(seg, xy, yaw, GaitParameters(), rng)
+        assert walk["label"] == seg.label and walk["target_ppm"] == seg.cadence_ppm
+        np.testing.assert_allclose(walk["path_xy_m"], vertices, atol=1e-9)
+    # the second walk leaves the way the first ended: south, the loop drawn turned round
+    assert known["walks"][1]["path_xy_m"][1] == [0.0, -8.0]
+
+
+def test_a_walks_path_gives_its_distance_and_bad_paths_name_the_step(tmp_path):
+    f = tmp_path / "paths.toml"
+    f.write_text(
+        '[[step]]\nkind = "walk"\nlabel = "there"\npath = [["straight", 10]]\n'
+        '[[step]]\nkind = "walk"\nlabel = "no path"\n'
+        '[[step]]\nkind = "walk"\nlabel = "back"\nexpected_distance_m = 11\n'
+        'path = [["turn", 180], ["straight", 10]]\n'
+    )
+    p = Protocol.load(f)
+    assert [w.expected_distance_m for w in p.walks] == [10.0, None, 11.0]  # the path's length
+    assert Protocol.from_dict(p.to_dict()) == p
+    known = p.known_path()
+    assert known is not None
+    assert [w["label"] for w in known["walks"]] == ["there", "back"]  # a walk without: left out
+    assert known["walks"][1]["path_xy_m"] == [[0.0, 10.0], [0.0, 0.0]]  # back where it began
+    assert Protocol.load("free").known_path() is None
+    cases = {
+        'kind = "walk"\nlabel = "w"\npath = [["jump", 2]]': r"step 1: path\[0\]: unknown path "
+        "element 'jump'",
+        'kind = "walk"\nlabel = "w"\npath = [["turn", 90]]': "the path has no straight leg",
+        'kind = "walk"\nlabel = "w"\npath = "8 m"': "expected a non-empty list",
+        'kind = "baseline"\nseconds = 5\npath = [["straight", 8]]': "a baseline has no path",
+    }
+    for text, message in cases.items():
+        f.write_text("[[step]]\n" + text)
+        with pytest.raises(ConfigError, match=message):
+            Protocol.load(f)

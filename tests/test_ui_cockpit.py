@@ -305,6 +305,10 @@ def test_the_session_record_names_the_recording(panel, tmp_path):
     assert name.startswith(str(tmp_path)) and name.endswith("_thesis-s03-right-ankle.mcap")
     assert panel.record.placement == {"right": "right ankle"}
     assert panel.choice().metadata["session.placement.right"] == "right ankle"
+    # the protocol's walks' paths go to the run, for the map
+    assert panel.choice().known_path == Protocol.load("thesis").known_path()
+    assert panel.protocol.load("free") and panel.choice().known_path is None
+    panel.protocol.load("thesis")
     panel.session_box.subject.setText("Anna")
     panel.start()
     assert "give a subject code such as S03" in panel.message.text()

@@ -12,11 +12,17 @@ A protocol file is TOML::
     kind = "walk"
     label = "walk 70 ppm #1"
     target_ppm = 70            # metronome cadence (steps of both feet per minute), optional
-    expected_distance_m = 32   # optional
+    expected_distance_m = 32   # optional (without it: the length of the path, when given)
+    path = [["straight", 8], ["turn", 90], ["straight", 8]]   # optional: the known path
 
 Built in: ``thesis`` (30 s baseline, then the seed's 9 walks of the 32 m path, 3 each at 70, 85
 and 100 ppm, each followed by a 30 s baseline) and ``free`` (no steps: the operator types the
 labels). :meth:`Protocol.load` takes a built-in name or a file path.
+
+A walk's ``path`` is a scenario's path (straight legs in metres, turns in degrees, positive left).
+The walks' paths chain as the simulator walks a scenario: each starts where the walk before it
+ended, facing the way that walk ended (a subject who turns round before the next walk: start its
+path with ``["turn", 180]``). :meth:`Protocol.known_path` draws them for the Rerun map.
 
 :class:`ProtocolRunner` runs one protocol. Times are the session's sensor time in seconds, given
 by the caller (the module never reads the clock). Each step of :attr:`ProtocolRunner.steps` is
@@ -52,6 +58,7 @@ from typing import Any, Literal
 
 from shimmerlive.errors import ConfigError
 from shimmerlive.records import Label
+from shimmerlive.sim.scenario import PathStep, parse_path, path_vertices
 
 __all__ = [
     "BUILTIN_PROTOCOLS",
@@ -75,13 +82,14 @@ _BASELINE_LABEL = "baseline"
 @dataclass(frozen=True, slots=True)
 class Step:
     """One step of a protocol: a standing baseline of ``seconds``, or a walk with its label,
-    target cadence (ppm, both feet) and expected distance (m), each optional."""
+    target cadence (ppm, both feet), expected distance (m) and known path, each optional."""
 
     kind: StepKind
     label: str
     seconds: float | None = None
     target_ppm: float | None = None
     expected_distance_m: float | None = None
+    path: tuple[PathStep, ...] | None = None
 
     def describe(self) -> str:
         """A short line for lists and terminals, e.g. ``walk 70 ppm #1 · 70 ppm · 32 m``."""
@@ -160,12 +168,31 @@ class Protocol:
                 value = getattr(s, key)
                 if value is not None:
                     d[key] = value
+            if s.path is not None:
+                d["path"] = [[kind, amount] for kind, amount in s.path]
             steps.append(d)
         return {"name": self.name, "description": self.description, "step": steps}
 
     @property
     def walks(self) -> tuple[Step, ...]:
         return tuple(s for s in self.steps if s.kind == "walk")
+
+    def known_path(self) -> dict[str, Any] | None:
+        """The walks' known paths for the Rerun map, ``{"walks": [{"label", "target_ppm",
+        "path_xy_m"}]}`` (as :func:`shimmerlive.sim.truth.read_known_path` gives a truth
+        file's), chained from the origin facing north; ``None`` when no walk has a path."""
+        walks: list[dict[str, Any]] = []
+        xy, heading = (0.0, 0.0), math.pi / 2
+        for step in self.walks:
+            if step.path is None:
+                continue
+            vertices, xy, heading = path_vertices(step.path, xy, heading)
+            points = [[round(x, 9) + 0.0, round(y, 9) + 0.0] for x, y in vertices]  # no -0.0
+            walk: dict[str, Any] = {"label": step.label, "path_xy_m": points}
+            if step.target_ppm is not None:
+                walk["target_ppm"] = step.target_ppm
+            walks.append(walk)
+        return {"walks": walks} if walks else None
 
 
 #: the largest value of each number of a step: a metronome's cadence (a walk asked at 10⁹
@@ -195,7 +222,7 @@ def _positive(value: Any, what: str, where: str) -> float | None:
 def _parse_step(raw: Any, where: str) -> Step:
     if not isinstance(raw, Mapping):
         raise ConfigError(f'{where}: a step is a table with kind = "baseline" or "walk"')
-    allowed = {"kind", "label", "seconds", "target_ppm", "expected_distance_m"}
+    allowed = {"kind", "label", "seconds", "target_ppm", "expected_distance_m", "path"}
     unknown = set(raw) - allowed
     if unknown:
         raise ConfigError(
@@ -209,7 +236,7 @@ def _parse_step(raw: Any, where: str) -> Step:
         seconds = _positive(raw.get("seconds"), "seconds", where)
         if seconds is None:
             raise ConfigError(f"{where}: a baseline needs seconds (how long to stand still)")
-        for key in ("target_ppm", "expected_distance_m"):
+        for key in ("target_ppm", "expected_distance_m", "path"):
             if key in raw:
                 raise ConfigError(f"{where}: a baseline has no {key}; only a walk has")
         return Step("baseline", (label or _BASELINE_LABEL).strip(), seconds=seconds)
@@ -218,13 +245,20 @@ def _parse_step(raw: Any, where: str) -> Step:
             raise ConfigError(f'{where}: a walk needs a label (e.g. "walk 70 ppm #1")')
         if "seconds" in raw:
             raise ConfigError(f"{where}: a walk has no seconds; it lasts until Next")
+        path = parse_path(where, "path", raw["path"]) if "path" in raw else None
+        expected = _positive(raw.get("expected_distance_m"), "expected_distance_m", where)
+        if expected is None and path is not None:  # the path's length
+            expected = _positive(
+                sum(amount for kind, amount in path if kind == "straight"),
+                "expected_distance_m",
+                f"{where}: the path's length",
+            )
         return Step(
             "walk",
             label.strip(),
             target_ppm=_positive(raw.get("target_ppm"), "target_ppm", where),
-            expected_distance_m=_positive(
-                raw.get("expected_distance_m"), "expected_distance_m", where
-            ),
+            expected_distance_m=expected,
+            path=path,
         )
     raise ConfigError(f'{where}: kind must be "baseline" or "walk" (got {kind!r})')
 

@@ -273,6 +273,10 @@ def run(args: argparse.Namespace) -> int:
             "--placement ankle (or foot), or --placement LABEL=ankle per unit",
             ", ".join(unplaced),
         )
+    if protocol is not None:  # its walks' paths, known, go on the map
+        from dataclasses import replace
+
+        options = replace(options, known_path=protocol.known_path())
     run = build_live_run(options, application="live")
     terminal = TerminalStatus(sys.stderr)
     if protocol is None:

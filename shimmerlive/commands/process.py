@@ -44,9 +44,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--save", metavar="OUT.rrd", help="write a Rerun recording of the analysis")
     p.add_argument(
         "--known-path",
-        metavar="TRUTH.json",
+        metavar="TRUTH.json|PROTOCOL",
         help="with --save: draw the path walked on the map, from the truth JSON of a simulated "
-        "session (`simulate --truth`, `demo`), for every input",
+        "session (`simulate --truth`, `demo`) or from the walks' paths of a protocol (a built-in "
+        "name such as thesis, or a protocol .toml file), for every input",
     )
     p.add_argument("--config", metavar="FILE.toml", help="processing settings (preset, [settings])")
     add_preset_option(p, default=None)
@@ -131,9 +132,7 @@ def run(args: argparse.Namespace) -> int:
             f"--known-path {args.known_path} is drawn on the Rerun map: give --save OUT.rrd too"
         )
     if args.known_path:
-        from shimmerlive.sim.truth import read_known_path
-
-        args.known_path = read_known_path(args.known_path)
+        args.known_path = _known_path(args.known_path)
     cfg = load_processing_config(args.config) if args.config else ProcessingConfig()
     preset = args.preset or cfg.preset
     if args.preset and cfg.preset_given and args.preset != cfg.preset:
@@ -408,3 +407,20 @@ def _check_config(path: str, preset: str, settings: Any) -> None:
         create_engine(preset, DeviceInfo("settings-check", sample_rate_hz=51.2), settings)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+
+
+def _known_path(spec: str) -> dict[str, Any]:
+    """``--known-path``: a truth JSON, or a protocol (built-in name or .toml) whose walks have
+    paths; a bad one is the one error that names it."""
+    from shimmerlive.cockpit.protocol import BUILTIN_PROTOCOLS, Protocol
+    from shimmerlive.sim.truth import read_known_path
+
+    if spec not in BUILTIN_PROTOCOLS and not spec.lower().endswith(".toml"):
+        return read_known_path(spec)
+    known = Protocol.load(spec).known_path()
+    if known is None:
+        raise ConfigError(
+            f"--known-path {spec}: no walk of the protocol has a path; give its walks a "
+            'path = [["straight", 8], ["turn", 90], …] or pass the truth JSON'
+        )
+    return known

@@ -385,6 +385,8 @@ class Run:
         The session record (subject, name, operator, notes, protocol, placement per unit).
     truth
         Ground truth JSON of a simulated session (for the Rerun map and the benchmarks).
+    known_path
+        The walks' known paths (a protocol's, ``process --known-path``), for the Rerun map.
     assess_walk
         Turns each walk, as it ends, into its :class:`~shimmerlive.records.WalkSummary` row with
         a verdict; ``None`` for no rows.
@@ -403,6 +405,7 @@ class Run:
         labels: Sequence[Label] = (),
         session: Mapping[str, Any] | None = None,
         truth: Mapping[str, Any] | None = None,
+        known_path: Mapping[str, Any] | None = None,
         assess_walk: WalkAssessor | None = None,
         source_path: str | None = None,
         source_format: str | None = None,
@@ -421,6 +424,7 @@ class Run:
         self.initial_labels = list(labels)
         self.session_record = dict(session or {})
         self.truth = truth
+        self.known_path = known_path
         self.assess_walk = assess_walk
         self.source_path = source_path
         self.source_format = source_format
@@ -561,6 +565,7 @@ class Run:
             live=any(hasattr(s, "connect") for s in self.sources),
             session=self.session_record,
             truth=self.truth,
+            known_path=self.known_path,
         )
         for info in self.devices:
             self._clips[info.device] = ClipCounter(info)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
@@ -259,6 +260,33 @@ def _path(source: str, key: str, value: Any) -> tuple[PathStep, ...]:
     if not any(s[0] == "straight" for s in steps):
         raise _fail(source, key, "the path has no straight leg", 'add ["straight", metres]')
     return tuple(steps)
+
+
+def parse_path(source: str, key: str, value: Any) -> tuple[PathStep, ...]:
+    """A walk's path, ``[["straight", metres], ["turn", degrees], …]`` (turns positive left),
+    checked as a scenario's is: an error names ``source`` and ``key`` (a protocol's walks take
+    the same paths)."""
+    return _path(source, key, value)
+
+
+def path_vertices(
+    path: Sequence[PathStep],
+    start_xy: tuple[float, float] = (0.0, 0.0),
+    heading_rad: float = math.pi / 2,
+) -> tuple[list[tuple[float, float]], tuple[float, float], float]:
+    """The corners of ``path`` walked from ``start_xy`` facing ``heading_rad`` (from east,
+    positive left; north by default), as the simulator lays a walk out: the vertices (the start
+    first, then the end of each straight leg), and where and facing which way the walk ends."""
+    x, y = start_xy
+    heading = heading_rad
+    vertices = [(float(x), float(y))]
+    for kind, amount in path:
+        if kind == "turn":
+            heading += math.radians(amount)
+        else:
+            x, y = x + amount * math.cos(heading), y + amount * math.sin(heading)
+            vertices.append((float(x), float(y)))
+    return vertices, (float(x), float(y)), heading
 
 
 def scenario_from_dict(

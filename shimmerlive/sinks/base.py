@@ -81,7 +81,9 @@ class RunContext:
     run, format ``"live"``); ``live`` is True for acquisition from units (real or emulated);
     ``session`` holds the session record (subject, name, operator, notes, protocol, placement
     per unit) as plain strings; ``truth`` is the ground truth JSON (``shimmerlive.truth/1``)
-    when it is known (simulated sessions).
+    when it is known (simulated sessions); ``known_path`` the walks' known paths when a protocol
+    or ``process --known-path`` gives them (``{"walks": [{"label", "target_ppm",
+    "path_xy_m"}]}``), for the map where there is no truth.
     """
 
     devices: tuple[DeviceInfo, ...]
@@ -92,6 +94,7 @@ class RunContext:
     live: bool = False
     session: Mapping[str, Any] = field(default_factory=dict)
     truth: Mapping[str, Any] | None = None
+    known_path: Mapping[str, Any] | None = None
 
 
 @dataclass

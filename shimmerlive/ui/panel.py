@@ -337,6 +337,7 @@ class ControlPanel(QtWidgets.QWidget):
             metadata=metadata,
             session=session,
             placement=placement,
+            known_path=self.protocol.protocol.known_path(),
         )
 
     def start(self) -> bool:

@@ -465,8 +465,9 @@ class RerunSink(Sink):
         devices = list(ctx.devices)
         self._devices = {d.device: d for d in devices}
         self._colour = {d.device: P.device_colour(i) for i, d in enumerate(devices)}
-        if ctx.truth is not None:
-            walks = ctx.truth.get("walks", [])
+        known = ctx.truth if ctx.truth is not None else ctx.known_path
+        if known is not None:
+            walks = known.get("walks", [])
             self._truth_targets = {
                 str(w.get("label", "")): float(w["target_ppm"])
                 for w in walks

@@ -308,3 +308,18 @@ def test_a_viewer_that_stops_later_is_not_blamed_on_the_display(capsys, monkeypa
     code, err = _run(capsys, "view", str(rrd))
     assert code == 2 and "the Rerun viewer exited with code 1 after " in err
     assert "could not open a window" not in err and "\x1b" not in err
+
+
+def test_a_unit_s_colour_goes_with_its_side_whatever_the_other_units() -> None:
+    """A right unit alone was orange and beside a left one blue: its colour went by its order."""
+    from shimmerlive.records import DeviceInfo
+    from shimmerlive.sinks.rerun.paths import colour_indices, colour_key
+
+    left, right = DeviceInfo("L", side="left"), DeviceInfo("R", side="right")
+    other, another = DeviceInfo("hip"), DeviceInfo("wrist")
+    assert colour_indices([right]) == {"R": 1}
+    assert colour_indices([right, left]) == colour_indices([left, right]) == {"L": 0, "R": 1}
+    assert colour_indices([other]) == {"hip": 0}
+    assert colour_indices([right, other, another]) == {"R": 1, "hip": 0, "wrist": 2}
+    assert colour_indices([right, DeviceInfo("R2", side="right")]) == {"R": 1, "R2": 0}
+    assert colour_key([right, left]) == "R blue, L orange" and colour_key([right]) == ""

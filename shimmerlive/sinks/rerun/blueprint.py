@@ -123,7 +123,7 @@ def _gait_view(
     fixed = gait_range(series, (tops or {}).get(series))
     # the key is in the title, not in a legend: in the short plots of two units a legend's
     # three rows covered the first strides, wherever its corner
-    key = [P.colour_key([d.device for d in devices])]
+    key = [P.colour_key(devices)]
     if series in P.LEFT_OUT_SERIES:
         key.append(f"× {P.LEFT_OUT_WORDS}")
     if P.TARGET_CADENCE in extra:
@@ -191,7 +191,7 @@ def walks_tab(
     spatial = rrb.Vertical(
         rrb.Spatial2DView(
             origin="/map",
-            name="path, north up (m)" + (f": {key}" if (key := P.colour_key(units)) else ""),
+            name="path, north up (m)" + (f": {key}" if (key := P.colour_key(devices)) else ""),
             visual_bounds=bounds,
             time_ranges=_until_cursor(),
         ),

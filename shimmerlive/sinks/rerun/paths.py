@@ -136,16 +136,37 @@ THRESHOLD_COLOURS = ([255, 193, 7], [255, 87, 34])  # amber, deep orange
 STANCE_COLOUR = [120, 120, 120]
 
 
+#: the colour of a unit on each side (an index into :data:`DEVICE_COLOURS`)
+SIDE_COLOURS = {"left": 0, "right": 1}
+
+
+def colour_indices(devices: Sequence[DeviceInfo]) -> dict[str, int]:
+    """Each unit's colour, an index into :data:`DEVICE_COLOURS`: a left unit is orange and a
+    right one blue in every session (by their order, a right unit alone was orange and beside a
+    left one blue); a unit of no side, or a second on one side, takes the next free colour."""
+    out: dict[str, int] = {}
+    for d in devices:
+        wanted = SIDE_COLOURS.get(d.side)
+        if wanted is not None and wanted not in out.values():
+            out[d.device] = wanted
+    free = (i for i in range(len(devices) + len(DEVICE_COLOURS)) if i not in out.values())
+    for d in devices:
+        if d.device not in out:
+            out[d.device] = next(free)
+    return out
+
+
 def device_colour(index: int) -> list[int]:
     return list(DEVICE_COLOURS[index % len(DEVICE_COLOURS)])
 
 
-def colour_key(devices: Sequence[str]) -> str:
+def colour_key(devices: Sequence[DeviceInfo]) -> str:
     """Which colour is which unit, in words ("left orange, right blue"); empty for one unit."""
     if len(devices) < 2:
         return ""
     n = len(DEVICE_COLOUR_WORDS)
-    return ", ".join(f"{d} {DEVICE_COLOUR_WORDS[i % n]}" for i, d in enumerate(devices))
+    index = colour_indices(devices)
+    return ", ".join(f"{d.device} {DEVICE_COLOUR_WORDS[index[d.device] % n]}" for d in devices)
 
 
 def device_title(info: DeviceInfo) -> str:

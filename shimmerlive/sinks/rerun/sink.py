@@ -464,7 +464,7 @@ class RerunSink(Sink):
         self._in_step = ctx.live
         devices = list(ctx.devices)
         self._devices = {d.device: d for d in devices}
-        self._colour = {d.device: P.device_colour(i) for i, d in enumerate(devices)}
+        self._colour = {d: P.device_colour(i) for d, i in P.colour_indices(devices).items()}
         known = ctx.truth if ctx.truth is not None else ctx.known_path
         if known is not None:
             walks = known.get("walks", [])

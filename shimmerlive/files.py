@@ -36,7 +36,8 @@ def part_path(path: str | os.PathLike[str]) -> str:
     return os.fspath(path) + PART_SUFFIX
 
 
-def _describe(exc: OSError) -> str:
+def describe_os_error(exc: OSError) -> str:
+    """An OS error in words, with what to do about a full disk."""
     reason = exc.strerror or str(exc)
     if exc.errno == errno.ENOSPC:
         reason += " (free some disk space or write elsewhere)"
@@ -66,7 +67,7 @@ class PendingFile:
                 os.close(fd)
                 raise OutputError(
                     f"{self.path}: {self.temp} holds what an earlier run left unfinished and "
-                    f"cannot be moved aside ({_describe(exc)}); rename or remove it"
+                    f"cannot be moved aside ({describe_os_error(exc)}); rename or remove it"
                 ) from None
             os.close(fd)
             logger.warning(
@@ -89,7 +90,7 @@ class PendingFile:
         try:
             fd = os.open(self.temp, os.O_RDWR | os.O_CREAT, 0o666)
         except OSError as exc:
-            raise OutputError(f"cannot write {self.path}: {_describe(exc)}") from None
+            raise OutputError(f"cannot write {self.path}: {describe_os_error(exc)}") from None
         try:
             _lock(fd)
         except OSError:
@@ -111,7 +112,7 @@ class PendingFile:
             os.replace(self.temp, self.path)
         except OSError as exc:
             self._close()
-            raise OutputError(f"cannot finish {self.path}: {_describe(exc)}") from None
+            raise OutputError(f"cannot finish {self.path}: {describe_os_error(exc)}") from None
         self.committed = True
         self._close()
 

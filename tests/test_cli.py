@@ -311,6 +311,9 @@ def test_process_draws_the_known_path_of_a_simulated_recording(tmp_path, capsys,
         ('{"schema": "shimmerlive.truth/1", "walks": [{"path_xy_m": [[0, "a"]]}]}',
          "walks[1].path_xy_m is not a list of [x, y] numbers"),
         ("[1, 2", "not a truth JSON"),
+        # an integer too large for a float (an internal error: OverflowError)
+        ('{"schema": "shimmerlive.truth/1", "walks": [{"path_xy_m": [[0, 1' + "9" * 400 + ']]}]}',
+         "walks[1].path_xy_m is not a list of [x, y] numbers"),
     ]:  # fmt: skip
         bad.write_text(text)
         code, _, err = _run(capsys, "process", str(rec), "--known-path", str(bad), "--save",
@@ -597,6 +600,40 @@ def test_a_full_disk_is_an_output_error_that_names_the_file(
     assert f"cannot write {out}: No space left on device" in err and "nothing was written" in err
     assert "free some disk space" in err and len(err.strip().splitlines()) == 1, err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("what", ["export-csv", "export-mcap", "simulate", "simulate-truth"])
+def test_a_disk_that_fills_at_the_last_flush_leaves_no_part_file(
+    what, tmp_path, capsys, monkeypatch, demo_recording
+):
+    """A full disk often shows only when the file is flushed: export and simulate then left
+    their ``.part`` files (which the next run called "left unfinished by an earlier run"), and
+    a truth JSON that could not be written was an internal error (exit 1)."""
+    rec, _ = demo_recording
+    fsync = os.fsync
+    failing = ".json.part" if what == "simulate-truth" else ".part"
+
+    def full_at_flush(fd: int) -> None:
+        if os.readlink(f"/proc/self/fd/{fd}").endswith(failing):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", full_at_flush)
+    out = tmp_path / ("x.csv" if what == "export-csv" else "x.mcap")
+    truth = tmp_path / "t.json"
+    args = {
+        "export-csv": ["export", str(rec), "-o", str(out)],
+        "export-mcap": ["export", str(rec), "-o", str(out)],
+        "simulate": ["simulate", "--scenario", "demo", "-o", str(out)],
+        "simulate-truth": ["simulate", "--scenario", "demo", "-o", str(out), "--truth", str(truth)],
+    }[what]
+    code, _, err = _run(capsys, *args)
+    assert code == 5, err
+    named = truth if what == "simulate-truth" else out
+    assert f"{named}: No space left on device" in err and "nothing was written to it" in err
+    assert "free some disk space" in err and len(err.strip().splitlines()) == 1, err
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == (["x.mcap"] if what == "simulate-truth" else []), left  # the recording stays
 
 
 def test_verbose_is_accepted_after_the_command_too():

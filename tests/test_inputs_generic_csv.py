@@ -888,3 +888,42 @@ def test_options_name_a_column_by_its_name_after_a_logger_s_prefix(tmp_path):
     twice = _write(tmp_path, "Time,a:x,b:x,y,z\n0,1,2,3,4\n0.01,1,2,3,4\n", "two.csv")
     with pytest.raises(UsageError, match="--csv-acc column 'x' not in the header"):
         open_source(twice, InputOptions(csv_acc=("x", "y", "z")))  # which x?
+
+
+def test_resampling_keeps_a_link_gap_a_hole_and_makes_no_samples_in_it(tmp_path):
+    """``--resample`` joined the samples either side of a file's hole by made-up ones (a stride
+    of 2.6 m over 5 s with nothing in the file), while the hole's link gap still said the samples
+    were lost. Each stretch between link gaps is resampled on its own."""
+    import json
+
+    from shimmerlive.cli import main
+    from shimmerlive.records import LinkGap
+
+    raw = np.loadtxt(GAITMAP, delimiter=",", skiprows=2)
+    right = raw[:, [2, 4, 6, 8, 10, 12]]
+    t = np.arange(len(right)) / 204.8
+    mid = len(t) // 2
+    keep = np.r_[0:mid, mid + 1024 : len(t)]  # 5 s cut out, mid-walk
+    hole = (t[mid - 1], t[mid + 1024])
+    path = tmp_path / "holed.csv"
+    np.savetxt(path, np.column_stack([t[keep], right[keep]]), delimiter=",", comments="",
+               header="time,ax,ay,az,gx,gy,gz")  # fmt: skip
+    options = InputOptions(
+        csv_acc=("ax", "ay", "az"), csv_gyro=("gx", "gy", "gz"), resample_hz=51.2
+    )
+    items = list(open_source(str(path), options).items())
+    blocks = [b for b in items if isinstance(b, SampleBlock)]
+    times = np.concatenate([b.t_s for b in blocks])
+    seq = np.concatenate([b.seq for b in blocks])
+    assert not np.any((times > hole[0]) & (times < hole[1]))  # nothing made up in the hole
+    (jump,) = (np.diff(seq) > 1).nonzero()[0]
+    assert seq[jump + 1] - seq[jump] == pytest.approx(5 * 51.2, abs=2)  # lost, at 51.2 Hz
+    assert [it.device for it in items if isinstance(it, LinkGap)] == ["holed"]
+    out = tmp_path / "r.json"
+    argv = ["process", str(path), "--placement", "foot", "--csv-acc", "ax,ay,az", "--csv-gyro",
+            "gx,gy,gz", "--resample", "51.2", "--report", str(out), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    (device,) = json.loads(out.read_text())["devices"]
+    spans = [(s["start_s"], s["end_s"]) for s in device["strides"]]
+    assert len(spans) > 10 and not any(a < hole[0] and b > hole[1] for a, b in spans)
+    assert max(s["length_m"] for s in device["strides"]) < 2.0

@@ -384,6 +384,23 @@ def test_units_fed_out_of_step_get_tables_as_of_the_cursor(tmp_path: Path) -> No
         assert ("left walk" in text) == (t >= 25.0) and ("right walk" in text) == (t >= 8.0)
 
 
+def test_a_live_run_keeps_no_history_of_its_tables(tmp_path: Path) -> None:
+    """The as-of history is for runs from files: live, every unit status was kept for the whole
+    session (17 MiB for 8 h of two units) and never read."""
+    sink = RerunSink(str(tmp_path / "s.rrd"), application="test")
+    units = (DeviceInfo("left", sample_rate_hz=51.2), DeviceInfo("right", sample_rate_hz=51.2))
+    sink.open(RunContext(units, "default", {}, "x", "live", live=True))
+    for k in range(100):
+        for dev in ("left", "right"):
+            sink.log_item(UnitStatus(dev, float(k), 0, 51 * k, 51.2))
+    sink.log_item(WalkSummary("left", 0, "w", 1.0, 9.0, 10, 100.0, 1.2, 0.03, 1.0, 12.0, 0.1))
+    assert not sink._status_as_of._rows and not sink._walks_as_of._rows
+    _end(sink)
+    status = column(tmp_path / "s.rrd", "/session/status", "TextDocument:text")
+    assert len(status) >= 10  # the tables were still made as they came, every 10 s at least
+    assert "| left | 51.2 |" in status[-1][0] and "| right | 51.2 |" in status[-1][0]
+
+
 def test_a_viewer_watching_a_run_from_files_gets_the_tables_as_they_come(tmp_path: Path) -> None:
     """``replay``/``process`` with a viewer: the walk and unit tables reach the viewer while
     the run goes (the file gets its as-of tables at the end); before, the viewer's tables stayed

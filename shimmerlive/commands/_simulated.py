@@ -50,7 +50,7 @@ def write_simulated_recording(
     from shimmerlive.device.firmware import session_handshake
     from shimmerlive.device.unit import StreamDecoder, encode_packets
     from shimmerlive.errors import OutputError, RecordingWriteError
-    from shimmerlive.files import PendingFile, write_atomically
+    from shimmerlive.files import PendingFile, describe_os_error, write_atomically
     from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sim import load_scenario, simulate
     from shimmerlive.sim.truth import walk_labels
@@ -135,8 +135,22 @@ def write_simulated_recording(
         pending.discard()
         reason = getattr(rec.error, "reason", str(rec.error))
         raise OutputError(f"cannot write {out_path}: {reason}; nothing was written to it")
-    pending.commit()
+    try:  # a full disk often shows only here, at the flush
+        pending.commit()
+    except OutputError as exc:
+        pending.discard()
+        raise OutputError(f"{exc}; nothing was written to it") from None
     if truth_path:
-        with write_atomically(truth_path) as f:
-            f.write(json.dumps(truth, indent=1) + "\n")
+        try:
+            with write_atomically(truth_path) as f:
+                f.write(json.dumps(truth, indent=1) + "\n")
+        except OutputError as exc:  # at the flush
+            raise OutputError(
+                f"{exc}; nothing was written to it (the recording {out_path} was written)"
+            ) from None
+        except OSError as exc:
+            raise OutputError(
+                f"cannot write {truth_path}: {describe_os_error(exc)}; "
+                f"nothing was written to it (the recording {out_path} was written)"
+            ) from None
     return SimulatedSession(result=res, info=info, truth=truth)

@@ -123,7 +123,11 @@ def run(args: argparse.Namespace) -> int:
         raise
     finally:
         progress.close()
-    pending.commit()
+    try:  # a full disk often shows only here, at the flush
+        pending.commit()
+    except OutputError as exc:
+        pending.discard()
+        raise OutputError(f"{exc}; nothing was written to it") from None
     for w in source.warnings:
         print(f"shimmerlive: warning: {w}", file=sys.stderr)  # noqa: T201
     labels = getattr(getattr(source, "recording", None), "labels", None) or []

@@ -201,4 +201,9 @@ def read_known_path(path: str) -> dict[str, Any]:
 def _finite_number(v: object) -> bool:
     import math
 
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if not isinstance(v, (int, float)) or isinstance(v, bool):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer too large for a float (JSON allows any length)
+        return False

@@ -17,6 +17,7 @@ Pure module: numpy and scipy only.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 import math
 from collections.abc import Iterator, Mapping
@@ -26,7 +27,7 @@ import numpy as np
 from scipy import signal
 
 from shimmerlive.errors import InputError
-from shimmerlive.records import FloatArray, SampleBlock
+from shimmerlive.records import FloatArray, LinkGap, SampleBlock
 from shimmerlive.sources.base import Source, SourceItem, item_time
 
 logger = logging.getLogger(__name__)
@@ -231,29 +232,45 @@ class ResampledSource:
                 if all(k in b.channels for b in blocks)
             }
             units = dict(blocks[0].units)
-            t_out, c_out = resample_arrays(
-                t,
-                chans,
-                target_rate_hz=self.rate_hz,
-                warnings=self.warnings,
-                label=f"{self.path}: {device}",
+            # each stretch between two link gaps on its own: resampled across a hole, the
+            # samples either side were joined by made-up ones (a 2.6 m stride over a 5 s hole)
+            cuts = sorted(
+                {
+                    int(np.searchsorted(t, it.start_s, side="right"))
+                    for _, it in others
+                    if isinstance(it, LinkGap) and it.device == device
+                }
+                - {0, len(t)}
             )
-            logger.info(
-                "%s: resampled %d → %d samples at %g Hz", device, len(t), len(t_out), self.rate_hz
-            )
-            seq = np.arange(len(t_out), dtype=np.int64)
-            per = max(1, min(BLOCK_SAMPLES, math.ceil(self.rate_hz)))
-            for start in range(0, len(t_out), per):
-                stop = start + per
-                block = SampleBlock(
-                    device=device,
-                    t_s=t_out[start:stop],
-                    seq=seq[start:stop],
-                    channels={k: v[start:stop] for k, v in c_out.items()},
-                    units=units,
+            seq0, made, last_t = 0, 0, 0.0
+            for lo, hi in itertools.pairwise([0, *cuts, len(t)]):
+                t_out, c_out = resample_arrays(
+                    t[lo:hi],
+                    {k: v[lo:hi] for k, v in chans.items()},
+                    target_rate_hz=self.rate_hz,
+                    warnings=self.warnings,
+                    label=f"{self.path}: {device}",
                 )
-                timed.append((float(t_out[start]), order, block))
-                order += 1
+                if lo > 0:  # the samples the hole holds at the new rate count as missing
+                    seq0 += max(1, round((t_out[0] - last_t) * self.rate_hz))
+                seq = seq0 + np.arange(len(t_out), dtype=np.int64)
+                seq0, last_t, made = int(seq[-1]), float(t_out[-1]), made + len(t_out)
+                per = max(1, min(BLOCK_SAMPLES, math.ceil(self.rate_hz)))
+                for start in range(0, len(t_out), per):
+                    stop = start + per
+                    block = SampleBlock(
+                        device=device,
+                        t_s=t_out[start:stop],
+                        seq=seq[start:stop],
+                        channels={k: v[start:stop] for k, v in c_out.items()},
+                        units=units,
+                    )
+                    timed.append((float(t_out[start]), order, block))
+                    order += 1
+            logger.info(
+                "%s: resampled %d → %d samples at %g Hz%s", device, len(t), made, self.rate_hz,
+                f", in {len(cuts) + 1} stretches between link gaps" if cuts else "",
+            )  # fmt: skip
         timed.sort(key=lambda x: (x[0], x[1]))
         for _, _, item in timed:
             yield item

@@ -521,6 +521,9 @@ class RerunSink(Sink):
             self._status_due[dev] = float(t[-1]) + STATUS_INTERVAL_S
             self._status_from_samples(dev)
         self._log_clock(block)
+        if holes:  # a row of NaN in each hole breaks the plotted line there
+            k, t_hole = _holes(block, before[3], before[4])
+            t_holed = np.insert(t, k, t_hole)
         for name, values in block.channels.items():
             ent = P.channel_entity(dev, name)
             if name == "battery":
@@ -532,10 +535,9 @@ class RerunSink(Sink):
                 self._add(ent, _scalars, rt, {"v": rv})
                 continue
             urgent = name in ("accel_ln", "gyro")  # the first tab's signals
-            if holes:  # a row of NaN in each hole breaks the plotted line there
-                k, t_hole = _holes(block, before[3], before[4])
+            if holes:
                 v = np.insert(np.asarray(values, dtype=float), k, np.nan, axis=0)
-                self._add(ent, _scalars, np.insert(t, k, t_hole), {"v": v}, urgent=urgent)
+                self._add(ent, _scalars, t_holed, {"v": v}, urgent=urgent)
                 continue
             self._add(ent, _scalars, t, {"v": values}, urgent=urgent)
         self._service()
@@ -1298,7 +1300,8 @@ class RerunSink(Sink):
     def _set_walk_row(self, t_s: float, row: WalkRow) -> None:
         key = (row.device, row.walk)
         self._walk_rows[key] = row
-        self._walks_as_of.note(key, t_s, row)
+        if not self._in_step:  # a live run's tables go as they come: no history to keep
+            self._walks_as_of.note(key, t_s, row)
 
     def _log_walk_table(self, t_s: float, both_feet: Sequence[str] = ()) -> None:
         outlets = None
@@ -1353,7 +1356,8 @@ class RerunSink(Sink):
 
     def _set_status(self, t_s: float, row: StatusRow) -> None:
         self._status[row.device] = row
-        self._status_as_of.note(row.device, t_s, row)
+        if not self._in_step:
+            self._status_as_of.note(row.device, t_s, row)
 
     def _log_status_table(self, t_s: float) -> None:
         outlets = None

@@ -312,6 +312,10 @@ def build_live_run(options: RunOptions, *, application: str = "live") -> Run:
             )
             for label, port in ports
         ]
+        if options.known_path is not None:  # the protocol's: process and replay draw it too
+            import json
+
+            metadata[KNOWN_PATH_KEY] = json.dumps(options.known_path, separators=(",", ":"))
         session = dict(options.session)
         worn = {label: placement.get(label, ("", ""))[0] for label, _ in ports}
         session["placement"] = {**worn, **dict(session.get("placement") or {})}
@@ -383,7 +387,7 @@ def build_file_run(
         source_format=source.format,
         require_samples=True,
         assess_walk=default_assessor(),
-        known_path=options.known_path,
+        known_path=options.known_path or recorded_known_path(source),
     )
 
 
@@ -405,7 +409,7 @@ def build_session_run(sources: Sequence[Source], options: RunOptions) -> Run:
         source_format=formats[0] if len(formats) == 1 else ",".join(formats),
         require_samples=True,
         assess_walk=default_assessor(),
-        known_path=options.known_path,
+        known_path=options.known_path or recorded_known_path(sources[0]),
     )
 
 
@@ -419,6 +423,40 @@ def recorded_session(source: Source) -> dict[str, Any]:
     recording = getattr(inner, "recording", None)
     metadata = getattr(recording, "metadata", None)
     return session_from_metadata(metadata) if isinstance(metadata, dict) else {}
+
+
+#: the recording's metadata key of the walks' known paths (a protocol's), as JSON
+KNOWN_PATH_KEY = "known_path"
+#: a known path longer than this is no protocol's (the thesis protocol's is 1.3 kB)
+MAX_KNOWN_PATH_BYTES = 1 << 20
+
+
+def recorded_known_path(source: Source) -> dict[str, Any] | None:
+    """The walks' known paths a live recording was made with (its protocol's), so that
+    ``process`` and ``replay`` draw the map the live run drew; ``None`` for other inputs. The
+    file is untrusted: a known path that is not one is left out with a warning."""
+    import json
+
+    from shimmerlive.errors import InputError
+    from shimmerlive.sim.truth import known_path_from_doc
+
+    inner = getattr(source, "inner", source)  # a resampled recording
+    metadata = getattr(getattr(inner, "recording", None), "metadata", None)
+    text = metadata.get(KNOWN_PATH_KEY) if isinstance(metadata, dict) else None
+    if not isinstance(text, str):
+        return None
+    where = f"{source.path}: the recorded known path"
+    try:
+        if len(text) > MAX_KNOWN_PATH_BYTES:
+            raise InputError(f"{where} is too large; left off the map")
+        try:
+            doc = json.loads(text)
+        except (ValueError, RecursionError) as exc:
+            raise InputError(f"{where} is no JSON ({exc}); left off the map") from None
+        return known_path_from_doc(doc, where=where, fix="left off the map")
+    except InputError as exc:
+        logging.getLogger("shimmerlive.inputs").warning("%s", exc)
+        return None
 
 
 def default_assessor() -> Any:

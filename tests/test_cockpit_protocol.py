@@ -273,3 +273,34 @@ def test_a_walks_path_gives_its_distance_and_bad_paths_name_the_step(tmp_path):
         f.write_text("[[step]]\n" + text)
         with pytest.raises(ConfigError, match=message):
             Protocol.load(f)
+
+
+def test_a_recorded_known_path_is_read_back_checked(caplog):
+    """A recording's known path (a protocol's, in its metadata) is untrusted: a bad one is left
+    off the map with one warning, and the recording is still analysed."""
+    from types import SimpleNamespace
+
+    from shimmerlive.compose import KNOWN_PATH_KEY, recorded_known_path
+
+    def source(text: object) -> SimpleNamespace:
+        recording = SimpleNamespace(metadata={KNOWN_PATH_KEY: text})
+        return SimpleNamespace(path="r.mcap", recording=recording)
+
+    good = '{"walks": [{"label": "w", "target_ppm": 90, "path_xy_m": [[0, 0], [0, 8]]}]}'
+    assert recorded_known_path(source(good)) == {
+        "walks": [{"label": "w", "target_ppm": 90.0, "path_xy_m": [[0.0, 0.0], [0.0, 8.0]]}]
+    }
+    assert recorded_known_path(SimpleNamespace(path="x.csv")) is None  # no recording
+    for bad, words in [
+        ("[1, 2", "is no JSON"),
+        ('{"walks": 3}', "'walks' is not a list"),
+        ('{"walks": [{"path_xy_m": [[0, "a"]]}]}', "walks[1].path_xy_m is not a list"),
+        ("[" * 100_000, "is no JSON"),
+        ("x" * (2 << 20), "is too large"),
+    ]:
+        caplog.clear()
+        assert recorded_known_path(source(bad)) is None
+        (record,) = caplog.records
+        assert record.levelname == "WARNING" and words in record.getMessage()
+        assert record.getMessage().startswith("r.mcap: the recorded known path")
+        assert record.getMessage().endswith("left off the map")

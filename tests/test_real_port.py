@@ -73,17 +73,22 @@ def test_a_protocol_s_walk_paths_are_the_known_path_on_a_real_port_s_map(tmp_pat
         'target_ppm = 100\npath = [["straight", 8], ["turn", 90], ["straight", 8], '
         '["turn", 180], ["straight", 8], ["turn", -90], ["straight", 8]]\n'
     )
-    link, out = tmp_path / "right.pty", tmp_path / "port.rrd"
+    link, out, rec = tmp_path / "right.pty", tmp_path / "port.rrd", tmp_path / "port.mcap"
     with _emulated_demo(link):
         code = main(
             ["live", "--port", f"right={link}", "--placement", "ankle", "--headless",
              "--protocol", str(protocol), "--duration", "54", "--save", str(out),
-             "--no-metronome"]
+             "--record", str(rec), "--no-metronome"]
         )  # fmt: skip
         assert code == 0, capsys.readouterr().err
     (strips,) = [s for s in column(out, "/map/truth", "LineStrips2D:strips") if s]
     corners = [[0, 0], [0, 8], [-8, 8], [0, 8], [0, 0]]
     np.testing.assert_allclose(strips[0], to_view(corners), atol=1e-6)
+    # the recording keeps the protocol's known path: process draws the map the live run drew
+    again = tmp_path / "again.rrd"
+    assert main(["process", str(rec), "--save", str(again)]) == 0
+    (recorded,) = [s for s in column(again, "/map/truth", "LineStrips2D:strips") if s]
+    np.testing.assert_allclose(recorded[0], strips[0], atol=1e-9)
     segments = [
         np.asarray(s[0]) for s in column(out, "/map/right/trajectory", "LineStrips2D:strips")
     ]

@@ -173,12 +173,22 @@ def read_known_path(path: str) -> dict[str, Any]:
     if not isinstance(doc, dict) or doc.get("schema") != TRUTH_SCHEMA:
         got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
         raise InputError(f"{path}: not a {TRUTH_SCHEMA} file (schema {got!r}); {fix}")
-    walks = doc.get("walks")
+    return known_path_from_doc(doc, where=path, fix=fix)
+
+
+def known_path_from_doc(doc: Any, *, where: str, fix: str) -> dict[str, Any]:
+    """``{"walks": [{"label", "target_ppm", "path_xy_m"}]}`` checked out of an untrusted JSON
+    object (a truth file's, a recording's ``known_path`` metadata); a bad one is an
+    :class:`~shimmerlive.errors.InputError` naming ``where`` and the walk, with ``fix``."""
+    from shimmerlive.errors import InputError
+
+    source = where
+    walks = doc.get("walks") if isinstance(doc, dict) else None
     if not isinstance(walks, list):
-        raise InputError(f"{path}: 'walks' is not a list; {fix}")
+        raise InputError(f"{source}: 'walks' is not a list; {fix}")
     out = []
     for k, w in enumerate(walks, start=1):
-        where = f"{path}: walks[{k}]"
+        where = f"{source}: walks[{k}]"
         if not isinstance(w, dict):
             raise InputError(f"{where} is not an object; {fix}")
         label, target, pts = w.get("label", ""), w.get("target_ppm"), w.get("path_xy_m", [])

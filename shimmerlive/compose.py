@@ -312,10 +312,13 @@ def build_live_run(options: RunOptions, *, application: str = "live") -> Run:
             )
             for label, port in ports
         ]
-        if options.known_path is not None:  # the protocol's: process and replay draw it too
-            import json
+        # the known path the run uses (the truth's, else the protocol's): process and replay of
+        # the recording draw the same map and give the same path figures
+        from shimmerlive.sim.truth import known_path_of
 
-            metadata[KNOWN_PATH_KEY] = json.dumps(options.known_path, separators=(",", ":"))
+        known = known_path_of(truth) if truth is not None else options.known_path
+        if known is not None:
+            metadata[KNOWN_PATH_KEY] = known_path_text(known)
         session = dict(options.session)
         worn = {label: placement.get(label, ("", ""))[0] for label, _ in ports}
         session["placement"] = {**worn, **dict(session.get("placement") or {})}
@@ -429,6 +432,13 @@ def recorded_session(source: Source) -> dict[str, Any]:
 KNOWN_PATH_KEY = "known_path"
 #: a known path longer than this is no protocol's (the thesis protocol's is 1.3 kB)
 MAX_KNOWN_PATH_BYTES = 1 << 20
+
+
+def known_path_text(known: Mapping[str, Any]) -> str:
+    """A known path as a recording's metadata keeps it (:data:`KNOWN_PATH_KEY`)."""
+    import json
+
+    return json.dumps(known, separators=(",", ":"))
 
 
 def recorded_known_path(source: Source) -> dict[str, Any] | None:

@@ -447,6 +447,11 @@ class WalkSummary:
     metronome_ppm: float | None = wire(18, None)  # the cadence the metronome gave (its beats)
     metronome_beats: int = wire(19, 0)
     filter_restarts: int = wire(20, 0)  # the walk's (``Walk.filter_restarts``): no closure
+    #: against the walk's known path (a protocol's, a simulation's), the walk's positions
+    #: turned about their start to fit it best (:func:`shimmerlive.algorithms.pathfit.fit_to_path`):
+    #: their RMS distance to the path, and how far the walk ended from the path's end
+    path_rms_m: float | None = wire(21, None)
+    path_end_error_m: float | None = wire(22, None)
 
 
 @dataclass(frozen=True, slots=True)

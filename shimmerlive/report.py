@@ -67,6 +67,8 @@ SUMMARY_WALK_FIELDS = (
     "closure_error_m",  # null for a walk cut at either end (the walk's own said 8 m beside it)
     "metronome_ppm",
     "metronome_beats",
+    "path_rms_m",  # null without a known path, or for a walk cut at either end
+    "path_end_error_m",
 )
 
 

@@ -335,7 +335,12 @@ def test_process_draws_the_known_path_of_a_simulated_recording(tmp_path, capsys,
     assert np.allclose(from_protocol[0], strips[0], atol=1e-6)
     code, _, err = _run(capsys, "process", str(rec), "--known-path", "free", "--save",
                         str(tmp_path / "f.rrd"))  # fmt: skip
-    assert code == 3 and "no walk of the protocol has a path" in err
+    assert code == 3 and "the protocol has no walk with a path" in err
+    for given, words in [("thesiss", "no such file"), (str(tmp_path), "is a folder")]:
+        code, _, err = _run(capsys, "process", str(rec), "--known-path", given, "--save",
+                            str(tmp_path / "f.rrd"))  # fmt: skip
+        assert code == 3 and f"--known-path {given}: {words}; give a truth JSON" in err, err
+        assert "or a protocol (thesis or free, or a protocol .toml file)" in err
 
 
 def test_replay_through_the_live_threads_gives_the_process_report(tmp_path, capsys, demo_recording):

@@ -250,24 +250,27 @@ def test_a_walks_path_gives_its_distance_and_bad_paths_name_the_step(tmp_path):
     f = tmp_path / "paths.toml"
     f.write_text(
         '[[step]]\nkind = "walk"\nlabel = "there"\npath = [["straight", 10]]\n'
-        '[[step]]\nkind = "walk"\nlabel = "no path"\n'
+        '[[step]]\nkind = "baseline"\nseconds = 10\n'
         '[[step]]\nkind = "walk"\nlabel = "back"\nexpected_distance_m = 11\n'
         'path = [["turn", 180], ["straight", 10]]\n'
     )
     p = Protocol.load(f)
-    assert [w.expected_distance_m for w in p.walks] == [10.0, None, 11.0]  # the path's length
+    assert [w.expected_distance_m for w in p.walks] == [10.0, 11.0]  # the path's length
     assert Protocol.from_dict(p.to_dict()) == p
     known = p.known_path()
     assert known is not None
-    assert [w["label"] for w in known["walks"]] == ["there", "back"]  # a walk without: left out
+    assert [w["label"] for w in known["walks"]] == ["there", "back"]
     assert known["walks"][1]["path_xy_m"] == [[0.0, 10.0], [0.0, 0.0]]  # back where it began
     assert Protocol.load("free").known_path() is None
     cases = {
-        'kind = "walk"\nlabel = "w"\npath = [["jump", 2]]': r"step 1: path\[0\]: unknown path "
+        'kind = "walk"\nlabel = "w"\npath = [["jump", 2]]': r"step 1: path\[1\]: unknown path "
         "element 'jump'",
         'kind = "walk"\nlabel = "w"\npath = [["turn", 90]]': "the path has no straight leg",
         'kind = "walk"\nlabel = "w"\npath = "8 m"': "expected a non-empty list",
         'kind = "baseline"\nseconds = 5\npath = [["straight", 8]]': "a baseline has no path",
+        # where a walk without a path ends is not known, and the next walk's path starts there
+        'kind = "walk"\nlabel = "w"\npath = [["straight", 8]]\n[[step]]\nkind = "walk"\n'
+        'label = "warm-up"': "step 2: the walk 'warm-up' has no path while other walks have one",
     }
     for text, message in cases.items():
         f.write_text("[[step]]\n" + text)

@@ -103,6 +103,22 @@ def test_map_frame_holds_strides_until_two_metres_then_along_the_known_path() ->
     np.testing.assert_allclose(seg.end, [0, 0.9], atol=1e-9)
 
 
+def test_a_known_path_with_a_first_leg_under_two_metres_is_followed_on_the_map() -> None:
+    """1 m north, then 10 m west: the unit's chord at 2 m already holds the corner. Turned onto
+    the first leg's direction, the 10 m leg was drawn some 70° off (north-north-west)."""
+    known = np.array([[0.0, 0.0], [0.0, 1.0], [-10.0, 1.0]])
+    walked = np.array([[0, 0], [0, 1.0], [-0.8, 1.0], [-1.6, 1.0], [-2.4, 1.0], [-4, 1.0],
+                       [-6, 1.0], [-8, 1.0], [-10, 1.0]])  # fmt: skip
+    for angle in (0.0, 2.0, -1.0):
+        c, s = math.cos(angle), math.sin(angle)
+        nav = walked @ np.array([[c, s], [-s, c]]) + [7.0, -2.0]
+        frame = MapFrame(heading_rad=first_heading(known), path_xy_m=known)
+        segs = [seg for st in _strides(nav) for seg in frame.add(st)] + frame.finish()
+        drawn = np.array([segs[0].start] + [g.end for g in segs])
+        np.testing.assert_allclose(drawn, walked, atol=1e-9)
+    assert first_heading(known) == pytest.approx(math.radians(150.0))  # its chord at 2 m
+
+
 def test_bounds_hold_everything_with_a_margin_in_a_wide_view() -> None:
     b = Bounds()
     b.add([[0, 0], [-8, 8], [2, -8]])

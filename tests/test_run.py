@@ -502,6 +502,45 @@ def test_an_input_begun_anywhere_in_a_swing_starts_with_no_stance() -> None:
     assert all(abs(got - contact) < 0.15 for got, contact in firsts), firsts
 
 
+def test_a_walk_with_a_known_path_gets_how_far_off_it_it_went() -> None:
+    """The demo walk against its path: the truth's, a protocol's under the same label (also
+    redone), none for a walk cut short or of another label."""
+    from shimmerlive.cockpit.protocol import Protocol
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.sim import load_scenario, simulate
+
+    res = simulate(load_scenario("demo"), seed=2)
+    info = DeviceInfo(device="r", sample_rate_hz=res.sample_rate_hz, placement="ankle")
+    loop = '[["straight", 8], ["turn", 90], ["straight", 8], ["turn", 180], ["straight", 8], '
+    loop += '["turn", -90], ["straight", 8]]'
+    protocol = Protocol.from_toml(
+        f'[[step]]\nkind = "walk"\nlabel = "demo walk 100 ppm"\npath = {loop}\n'
+    )
+
+    def summary(label: str, known: Any = None, truth: Any = None, end_s: float | None = None):
+        records = [Label(label, 0.0), *_sim_records(res)]
+        if end_s is not None:
+            records = [r for r in records if not isinstance(r, SampleBlock) or r.t_s[0] < end_s]
+        run = Run([MemorySource("mem", "live", [info], records)], known_path=known, truth=truth,
+                  assess_walk=default_assessor())  # fmt: skip
+        (walk,) = run.run_to_end().walk_summaries
+        return walk
+
+    by_truth = summary("demo walk 100 ppm", truth=res.truth.to_json())
+    assert by_truth.path_rms_m is not None and by_truth.path_end_error_m is not None
+    assert by_truth.path_rms_m < 0.15  # the estimate follows the 32 m loop to within decimetres
+    # the loop ends where it began: its end error is the walk's closure, measured on the path
+    assert by_truth.path_end_error_m == pytest.approx(by_truth.closure_error_m, abs=1e-6)
+    known = protocol.known_path()
+    by_protocol = summary("demo walk 100 ppm", known=known)
+    assert by_protocol.path_rms_m == pytest.approx(by_truth.path_rms_m, abs=1e-9)
+    redone = summary("demo walk 100 ppm (redo 2)", known=known)
+    assert redone.path_rms_m == pytest.approx(by_truth.path_rms_m, abs=1e-9)
+    assert summary("another walk", known=known).path_rms_m is None
+    cut = summary("demo walk 100 ppm", known=known, end_s=25.0)
+    assert cut.verdict == "attention" and cut.path_rms_m is None and cut.path_end_error_m is None
+
+
 def _sim_records(res: Any, gap: tuple[float, float] | None = None, *, start_s: float = 0.0) -> list:
     """A simulation's samples as one unit's blocks of 51, from ``start_s`` on (its time then
     starts at 0), with no samples from ``gap[0]`` to ``gap[1]`` and a link gap for them (none

@@ -80,8 +80,8 @@ def _write(tmp_path: Path, text: str) -> str:
     [
         (("seed = 4", "seed = 4\ncolour = 3"), "colour"),
         (("cadence_ppm = 100", "cadence_ppm = -70"), "cadence_ppm"),
-        (('["turn", 90]', '["spin", 90]'), "path[1]"),
-        (('["straight", 4]', '["straight", "far"]'), "path[0]"),
+        (('["turn", 90]', '["spin", 90]'), "path[2]"),
+        (('["straight", 4]', '["straight", "far"]'), "path[1]"),
         (('path = [["straight", 4], ["turn", 90], ["straight", 2]]', 'path = "north"'), "path"),
         (("seconds = 2", 'seconds = "two"'), "seconds"),
         (('placement = "foot"', 'placement = "wrist"'), "placement"),

@@ -157,6 +157,15 @@ class Protocol:
         if not isinstance(raw_steps, list):
             raise ConfigError(f"{source}: steps are [[step]] tables")
         steps = tuple(_parse_step(s, f"{source}: step {i + 1}") for i, s in enumerate(raw_steps))
+        with_path = [s.path is not None for s in steps if s.kind == "walk"]
+        if any(with_path) and not all(with_path):
+            # where a walk without one ends is not known, and the next path starts there
+            i, step = next((i, s) for i, s in enumerate(steps) if s.kind == "walk" and not s.path)
+            raise ConfigError(
+                f"{source}: step {i + 1}: the walk {step.label!r} has no path while other walks "
+                "have one: give it a path too (each walk's path starts where the walk before "
+                "ended), or give none"
+            )
         return cls(name=name, steps=steps, description=str(data.get("description", "")))
 
     def to_dict(self) -> dict[str, Any]:
@@ -207,6 +216,8 @@ def _positive(value: Any, what: str, where: str) -> float | None:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"{where}: {what} must be a number")
     v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f"{where}: {what} must be a finite number (got {value})")
     if not (math.isfinite(v) and v > 0):
         raise ConfigError(f"{where}: {what} must be positive (got {value})")
     least, most = _LEAST.get(what, 0.0), _MOST.get(what, math.inf)

@@ -519,6 +519,8 @@ def walk_csv_row(s: WalkSummary) -> dict[str, Any]:
         "expected_distance_m": clean(s.expected_distance_m),
         "distance_error_percent": clean(_pct(s.distance_m, s.expected_distance_m)),
         "closure_error_m": clean(s.closure_error_m),
+        "path_rms_m": clean(s.path_rms_m),
+        "path_end_error_m": clean(s.path_end_error_m),
     }
 
 
@@ -526,7 +528,8 @@ CSV_COLUMNS = (
     "device", "walk", "label", "start_s", "end_s", "verdict", "reasons", "target_ppm",
     "step_frequency_ppm", "step_frequency_error_ppm", "step_frequency_error_percent", "strides",
     "stride_length_mean_m", "stride_length_sd_m", "velocity_mps", "distance_m",
-    "expected_distance_m", "distance_error_percent", "closure_error_m",
+    "expected_distance_m", "distance_error_percent", "closure_error_m", "path_rms_m",
+    "path_end_error_m",
 )  # fmt: skip
 """The per-walk CSV's columns: the keys of :func:`walk_csv_row`, in order."""
 

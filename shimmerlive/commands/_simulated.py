@@ -47,13 +47,14 @@ def write_simulated_recording(
     side: str | None = None,
 ) -> SimulatedSession:
     """Simulate ``scenario_name`` (built-in name or TOML path) and write ``out_path`` (.mcap)."""
+    from shimmerlive.compose import KNOWN_PATH_KEY, known_path_text
     from shimmerlive.device.firmware import session_handshake
     from shimmerlive.device.unit import StreamDecoder, encode_packets
     from shimmerlive.errors import OutputError, RecordingWriteError
     from shimmerlive.files import PendingFile, describe_os_error, write_atomically
     from shimmerlive.pipeline.run import check_outputs
     from shimmerlive.sim import load_scenario, simulate
-    from shimmerlive.sim.truth import walk_labels
+    from shimmerlive.sim.truth import known_path_of, walk_labels
     from shimmerlive.sinks.mcap_recorder import McapRecorder
     from shimmerlive.sinks.recorder_sink import SalvageableFile
 
@@ -78,6 +79,8 @@ def write_simulated_recording(
         "scenario": str(scenario_name),
         "seed": str(res.seed),
         "simulated": "true",
+        # the walked path, for the map and the path figures of `process`
+        KNOWN_PATH_KEY: known_path_text(known_path_of(truth)),
     }
     decoder = StreamDecoder(info)
     sim_clock = [0.0]  # flushes follow simulated time, so a seed gives the same file bytes

@@ -80,7 +80,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--protocol",
         metavar="thesis|free|FILE.toml",
         help="run a protocol: its steps label the session (baselines end by their countdown, a "
-        "walk when the subject stands again, or press n), a metronome beats each walk's target",
+        "walk when the subject stands again, or press n), a metronome beats each walk's target, "
+        "and the walks' paths, when it gives them, are drawn on the map and measured against",
     )
     add_session_record_options(session)
     session.add_argument(

@@ -415,12 +415,21 @@ def _known_path(spec: str) -> dict[str, Any]:
     from shimmerlive.cockpit.protocol import BUILTIN_PROTOCOLS, Protocol
     from shimmerlive.sim.truth import read_known_path
 
-    if spec not in BUILTIN_PROTOCOLS and not spec.lower().endswith(".toml"):
-        return read_known_path(spec)
+    what = (
+        "give a truth JSON (`simulate --truth`) or a protocol "
+        f"({' or '.join(BUILTIN_PROTOCOLS)}, or a protocol .toml file)"
+    )
+    if spec not in BUILTIN_PROTOCOLS:
+        if os.path.isdir(spec):
+            raise InputError(f"--known-path {spec}: is a folder; {what}")
+        if not os.path.exists(spec):
+            raise InputError(f"--known-path {spec}: no such file; {what}")
+        if not spec.lower().endswith(".toml"):
+            return read_known_path(spec)
     known = Protocol.load(spec).known_path()
     if known is None:
         raise ConfigError(
-            f"--known-path {spec}: no walk of the protocol has a path; give its walks a "
-            'path = [["straight", 8], ["turn", 90], …] or pass the truth JSON'
+            f"--known-path {spec}: the protocol has no walk with a path; give its walks a "
+            'path = [["straight", 8], ["turn", 90], …], or pass a truth JSON'
         )
     return known

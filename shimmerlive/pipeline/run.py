@@ -35,6 +35,7 @@ import logging
 import math
 import os
 import queue
+import re
 import threading
 import time
 from collections import deque
@@ -46,6 +47,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shimmerlive.algorithms import DeviceResult, EngineOutput
+from shimmerlive.algorithms.pathfit import PathFit, fit_to_path
 from shimmerlive.algorithms.still import StillCheck, check_still
 from shimmerlive.algorithms.walks import labels_that_may_name
 from shimmerlive.device.unit import imu_sensors
@@ -88,6 +90,9 @@ logger = logging.getLogger(__name__)
 #: a stance this long reaching the end of the input: the subject stood at the end, the last
 #: walk was complete (walking stances last 0.4–1 s)
 STANDING_AT_END_S = 1.2
+#: a redone protocol walk's label ends so (``cockpit.protocol.StepState.text``): "walk 70 ppm
+#: #1 (redo)", "… (redo 2)"
+_REDO = re.compile(r" \(redo(?: \d+)?\)$")
 #: standing stance phases (of :data:`STANDING_AT_END_S` or more) kept per unit, to tell a walk's
 #: start cut by a link gap (walking stances are never kept: a walk of more strides than this
 #: pushed the standing before it out)
@@ -1220,9 +1225,36 @@ class Run:
             span_s = (beats[-1].host_time_ns - beats[0].host_time_ns) * 1e-9
             given = 60.0 * (len(beats) - 1) / span_s if span_s > 0 else None
             summary = replace(summary, metronome_ppm=given, metronome_beats=len(beats))
+        fit = self._path_fit(walk, strides, label, facts)
+        if fit is not None:
+            summary = replace(summary, path_rms_m=fit.rms_m, path_end_error_m=fit.end_error_m)
         with self._status_lock:
             self._status.walks.append(summary)
         self._to_sinks("log_item", summary)
+
+    def _path_fit(
+        self, walk: Walk, strides: Sequence[Stride], label: Label | None, facts: WalkFacts
+    ) -> PathFit | None:
+        """The walk against its known path (the truth's, else the protocol's walk of its
+        label), when the walk is whole: a cut walk or one the filter restarted in does not
+        follow its path from its start."""
+        known = self.truth or self.known_path
+        if not known or label is None or not strides:
+            return None
+        if facts.cut_short or facts.cut_start or facts.link_cut or walk.filter_restarts:
+            return None
+        text = _REDO.sub("", label.text)  # a redone walk walks its path again
+        path = next(
+            (w.get("path_xy_m") for w in known.get("walks", ()) if w.get("label") == text), None
+        )
+        if not path:
+            return None
+        first = strides[0]
+        h = math.radians(first.heading_deg)
+        end = np.asarray(first.position_xy_m, dtype=float)
+        start = end - first.length_m * np.array([math.cos(h), math.sin(h)])
+        points = np.vstack([start, [s.position_xy_m for s in strides]])
+        return fit_to_path(points, np.asarray(path, dtype=float))
 
     def _note_data_gaps(self, block: SampleBlock) -> None:
         """The holes in a file's samples: a jump of the sample counter, a time step of more

@@ -232,7 +232,7 @@ def _path(source: str, key: str, value: Any) -> tuple[PathStep, ...]:
         )
     steps: list[PathStep] = []
     for i, item in enumerate(value):
-        k = f"{key}[{i}]"
+        k = f"{key}[{i + 1}]"  # numbered from 1, as the segments and the steps are
         if (
             not isinstance(item, list)
             or len(item) != 2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -174,6 +175,18 @@ def read_known_path(path: str) -> dict[str, Any]:
         got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
         raise InputError(f"{path}: not a {TRUTH_SCHEMA} file (schema {got!r}); {fix}")
     return known_path_from_doc(doc, where=path, fix=fix)
+
+
+def known_path_of(truth: Mapping[str, Any]) -> dict[str, Any]:
+    """The walks' known paths of a truth JSON (``{"walks": [{"label", "target_ppm",
+    "path_xy_m"}]}``): what a simulated recording keeps for the map and the path figures."""
+    walks = []
+    for w in truth.get("walks", ()):
+        walk = {"label": w.get("label", ""), "path_xy_m": w.get("path_xy_m", [])}
+        if w.get("target_ppm") is not None:
+            walk["target_ppm"] = w["target_ppm"]
+        walks.append(walk)
+    return {"walks": walks}
 
 
 def known_path_from_doc(doc: Any, *, where: str, fix: str) -> dict[str, Any]:

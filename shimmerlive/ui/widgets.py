@@ -1044,6 +1044,7 @@ WALK_COLUMNS = (
     "m/s",
     "distance m",
     "closure m",
+    "off path m",
     "verdict",
     "reasons",
 )
@@ -1051,7 +1052,8 @@ WALK_COLUMNS = (
 
 class WalkTable(QtWidgets.QTableWidget):
     """One row per walk: label, target and measured cadence with its error, strides, stride
-    length mean ± SD, speed, distance against the expected one, closure, verdict and reasons."""
+    length mean ± SD, speed, distance against the expected one, closure, how far off its known
+    path the walk went (RMS / end), verdict and reasons."""
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(0, len(WALK_COLUMNS), parent)
@@ -1119,6 +1121,9 @@ class WalkTable(QtWidgets.QTableWidget):
             num(s.velocity_mps, ".2f"),
             dist,
             num(s.closure_error_m, ".2f"),
+            "—"
+            if s.path_rms_m is None or s.path_end_error_m is None
+            else f"{num(s.path_rms_m, '.2f')} / {num(s.path_end_error_m, '.2f')}",
             s.verdict,
             "; ".join(s.reasons),
         )

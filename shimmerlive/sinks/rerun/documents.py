@@ -65,13 +65,16 @@ class WalkRow:
     expected_distance_m: float | None = None
     verdict: str = ""
     reasons: tuple[str, ...] = ()
+    path_rms_m: float | None = None
+    path_end_error_m: float | None = None
 
     @classmethod
     def from_summary(cls, s: WalkSummary) -> WalkRow:
         return cls(
             s.device, s.walk, s.label, s.strides, s.step_frequency_ppm, s.stride_length_mean_m,
             s.stride_length_sd_m, s.velocity_mps, s.distance_m, s.target_ppm,
-            s.expected_distance_m, s.verdict, tuple(s.reasons),
+            s.expected_distance_m, s.verdict, tuple(s.reasons), s.path_rms_m,
+            s.path_end_error_m,
         )  # fmt: skip
 
     @classmethod
@@ -96,8 +99,8 @@ def walk_table(rows: Iterable[WalkRow]) -> str:
     """Markdown: one row per walk and unit, in the order the walks ended."""
     lines = [
         "| unit | walk | label | strides | steps/min (target) | stride, m | m/s | distance, m | "
-        "verdict |",
-        "|---|---:|---|---:|---:|---:|---:|---:|---|",
+        "off the path: RMS / end, m | verdict |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|---|",
     ]
     for r in rows:
         target = f" ({_num(r.target_ppm, 0)})" if r.target_ppm is not None else ""
@@ -105,6 +108,9 @@ def walk_table(rows: Iterable[WalkRow]) -> str:
         expected = (
             f" ({_num(r.expected_distance_m, 1)})" if r.expected_distance_m is not None else ""
         )
+        off = "–"
+        if r.path_rms_m is not None and r.path_end_error_m is not None:
+            off = f"{_num(r.path_rms_m, 2)} / {_num(r.path_end_error_m, 2)}"
         verdict = r.verdict or "–"
         if r.reasons:
             verdict += ": " + "; ".join(r.reasons)
@@ -112,10 +118,10 @@ def walk_table(rows: Iterable[WalkRow]) -> str:
             f"| {_cell(r.device)} | {r.walk + 1} | {_cell(r.label) or '–'} | {r.strides} | "
             f"{_num(r.step_frequency_ppm, 1)}{target} | "
             f"{_num(r.stride_length_mean_m, 2)}{sd} | {_num(r.velocity_mps, 2)} | "
-            f"{_num(r.distance_m, 1)}{expected} | {_cell(verdict)} |"
+            f"{_num(r.distance_m, 1)}{expected} | {off} | {_cell(verdict)} |"
         )
     if len(lines) == 2:
-        lines.append("| | | no walk has ended yet | | | | | | |")
+        lines.append("| | | no walk has ended yet | | | | | | | |")
     return "\n".join(lines) + "\n"
 
 

@@ -2,10 +2,11 @@
 
 The navigation frame of a unit has an arbitrary heading (no compass) and starts wherever the
 first stance was. The map shows every unit's path starting at one point — the origin, or the
-known path's start — with its first metres leaving north (up), or along the known path's first
-leg when the path is known. The rotation is fixed once the unit is ``align_after_m`` from its
-start; strides before that are held back and then released with their own times, so every
-stride is drawn exactly once. The report keeps the navigation-frame positions.
+known path's start — with its first metres leaving north (up), or along the known path when it
+is known. The rotation is fixed once the unit is ``align_after_m`` from its start, turning the
+chord from its start to where it is then onto the known path's chord of the same length;
+strides before that are held back and then released with their own times, so every stride is
+drawn exactly once. The report keeps the navigation-frame positions.
 
 The 2D view's image coordinates have y pointing down, so :func:`to_view` turns (east, north)
 into (east, −north).
@@ -50,14 +51,30 @@ def to_view(xy: FloatArray | Sequence[Sequence[float]]) -> FloatArray:
     return a
 
 
-def first_heading(path_xy_m: FloatArray | Sequence[Sequence[float]]) -> float | None:
-    """Direction (rad from east) of the first leg of a path, ``None`` when it has none."""
+def first_heading(
+    path_xy_m: FloatArray | Sequence[Sequence[float]], within_m: float = ALIGN_AFTER_M
+) -> float | None:
+    """Direction (rad from east) from a path's start to where it first gets ``within_m`` from
+    its start (its farthest point when it never does): the direction the map turns a unit's
+    first ``within_m`` to, the same chord on both. ``None`` for a path that never leaves its
+    start. (The first leg's direction, taken before, turned a path whose first leg is shorter
+    than ``within_m`` by the corner after it: a 1 m leg then a 90° turn drew the walk 70° off.)"""
     pts = np.asarray(path_xy_m, dtype=float).reshape(-1, 2)
-    for p in pts[1:]:
-        d = p - pts[0]
-        if math.hypot(d[0], d[1]) > 1e-6:
-            return math.atan2(float(d[1]), float(d[0]))
-    return None
+    if len(pts) < 2:
+        return None
+    rel = pts - pts[0]
+    far = np.hypot(rel[:, 0], rel[:, 1])
+    if float(far.max()) <= 1e-6:
+        return None
+    k = int(np.argmax(far >= within_m)) if float(far.max()) >= within_m else int(np.argmax(far))
+    point = rel[k]
+    if k > 0 and far[k] > within_m:  # on the leg into it: where that leg crosses within_m
+        a, d = rel[k - 1], rel[k] - rel[k - 1]
+        # |a + s d| = within_m for s in (0, 1]: the larger root of a quadratic in s
+        qa, qb, qc = float(d @ d), 2.0 * float(a @ d), float(a @ a) - within_m**2
+        s = (-qb + math.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0))) / (2.0 * qa)
+        point = a + min(max(s, 0.0), 1.0) * d
+    return math.atan2(float(point[1]), float(point[0]))
 
 
 @dataclass
@@ -106,9 +123,13 @@ class MapFrame:
         heading_rad: float | None = None,
         origin_xy: tuple[float, float] = (0.0, 0.0),
         align_after_m: float = ALIGN_AFTER_M,
+        path_xy_m: FloatArray | None = None,
     ) -> None:
         self.target_heading = NORTH if heading_rad is None else heading_rad
         self.origin = np.asarray(origin_xy, dtype=float)
+        #: the known path: the unit's chord from its start is turned onto the path's chord of
+        #: the same length (:func:`first_heading`), not onto a heading fixed beforehand
+        self.path = path_xy_m
         self.align_after_m = align_after_m
         self._start: FloatArray | None = None  # navigation frame
         self._last_end: FloatArray | None = None
@@ -116,11 +137,18 @@ class MapFrame:
         self._rot: FloatArray | None = None
         self._held: list[tuple[float, FloatArray, FloatArray, float]] = []
 
-    def retarget(self, *, heading_rad: float | None, origin_xy: tuple[float, float]) -> None:
+    def retarget(
+        self,
+        *,
+        heading_rad: float | None,
+        origin_xy: tuple[float, float],
+        path_xy_m: FloatArray | None = None,
+    ) -> None:
         """A known path came in before the rotation was fixed: start there, along its leg."""
         if self._rot is None:
             self.target_heading = NORTH if heading_rad is None else heading_rad
             self.origin = np.asarray(origin_xy, dtype=float)
+            self.path = path_xy_m
 
     @property
     def aligned(self) -> bool:
@@ -169,8 +197,11 @@ class MapFrame:
 
     def _fix_rotation(self, d: FloatArray) -> None:
         a = 0.0
-        if math.hypot(d[0], d[1]) > 1e-9:
-            a = self.target_heading - math.atan2(float(d[1]), float(d[0]))
+        reach = math.hypot(d[0], d[1])
+        if reach > 1e-9:
+            target = None if self.path is None else first_heading(self.path, within_m=reach)
+            target = self.target_heading if target is None else target
+            a = target - math.atan2(float(d[1]), float(d[0]))
         self._rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
 
     def _map(self, p: FloatArray) -> tuple[float, float]:

@@ -798,7 +798,11 @@ class RerunSink(Sink):
             if frame.aligned:
                 logger.warning("Rerun: the known path came after %s's map was drawn", dev)
             else:
-                frame.retarget(heading_rad=self._truth_heading, origin_xy=self._truth_origin)
+                frame.retarget(
+                    heading_rad=self._truth_heading,
+                    origin_xy=self._truth_origin,
+                    path_xy_m=strips[0],
+                )
         for strip in strips:
             self._bounds.add(strip)
         if self._opened:
@@ -858,7 +862,9 @@ class RerunSink(Sink):
         frame = self._frames.get(device)
         if frame is None:
             frame = self._frames[device] = MapFrame(
-                heading_rad=self._truth_heading, origin_xy=self._truth_origin
+                heading_rad=self._truth_heading,
+                origin_xy=self._truth_origin,
+                path_xy_m=self._truth_paths[0] if self._truth_paths else None,
             )
         return frame
 

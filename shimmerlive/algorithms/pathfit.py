@@ -1,0 +1,91 @@
+"""A walk's trajectory against the path it was asked to walk (pure: numpy only).
+
+A protocol's walk may give its path (docs/panel.md, "Protocol files"). A walk is started on the
+path's start; without a compass its heading is free. :func:`fit_to_path` turns the walk's
+positions about their start to lie as close as they can to the path (the rotation that
+minimises the summed squared distances to the path, by alternating closest points and the
+best rotation, from a start along the path's first leg) and gives:
+
+- ``rms_m``: the RMS distance of the turned positions to the path: how well the walk's shape
+  follows the path;
+- ``end_error_m``: the distance from the turned walk's end to the path's end: how far the
+  estimate ended from where the subject did (on a closed loop, the closure error measured
+  against the path rather than against the walk's own start).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shimmerlive.records import FloatArray
+
+#: the walk's first heading is taken from its first position this far from its start (m)
+FIRST_LEG_M = 1.0
+ITERATIONS = 50
+
+
+@dataclass(frozen=True, slots=True)
+class PathFit:
+    rms_m: float
+    end_error_m: float
+    rotation_deg: float  # how far the walk was turned (positive left)
+
+
+def closest_points(points: FloatArray, path: FloatArray) -> FloatArray:
+    """For each of ``points`` (n × 2) the nearest point of the polyline ``path`` (m × 2)."""
+    a, b = path[:-1], path[1:]
+    ab = b - a  # (m-1) × 2
+    length2 = np.einsum("ij,ij->i", ab, ab)
+    rel = points[:, None, :] - a[None, :, :]  # n × (m-1) × 2
+    s = np.einsum("nij,ij->ni", rel, ab) / np.where(length2 > 0, length2, 1.0)
+    s = np.clip(np.where(length2 > 0, s, 0.0), 0.0, 1.0)
+    foot = a[None, :, :] + s[:, :, None] * ab[None, :, :]
+    d2 = np.einsum("nij,nij->ni", points[:, None, :] - foot, points[:, None, :] - foot)
+    best = np.argmin(d2, axis=1)
+    out: FloatArray = foot[np.arange(len(points)), best]
+    return out
+
+
+def fit_to_path(positions: FloatArray, path: FloatArray) -> PathFit | None:
+    """The walk's ``positions`` (n × 2, its start first; metres, any heading) turned about
+    their start, put on ``path``'s start (m × 2), to lie closest to the path. ``None`` when
+    either is too short to fit (under 2 points, or no point 1 m from the start)."""
+    p = np.asarray(positions, dtype=float).reshape(-1, 2)
+    q = np.asarray(path, dtype=float).reshape(-1, 2)
+    if len(p) < 2 or len(q) < 2 or not np.all(np.isfinite(p)):
+        return None
+    rel = p - p[0]
+    far = np.nonzero(np.hypot(rel[:, 0], rel[:, 1]) >= FIRST_LEG_M)[0]
+    legs = np.nonzero(np.hypot(*(q[1:] - q[0]).T) > 1e-9)[0]
+    if not len(far) or not len(legs):
+        return None
+    walked = rel[far[0]]
+    leg = q[legs[0] + 1] - q[0]
+    theta = math.atan2(leg[1], leg[0]) - math.atan2(walked[1], walked[0])
+    target = q - q[0]
+    for _ in range(ITERATIONS):
+        turned = _turn(rel, theta)
+        near = closest_points(turned, target)
+        # the best rotation about the start of ``rel`` onto ``near``
+        step = math.atan2(
+            float(np.sum(turned[:, 0] * near[:, 1] - turned[:, 1] * near[:, 0])),
+            float(np.sum(turned[:, 0] * near[:, 0] + turned[:, 1] * near[:, 1])),
+        )
+        theta += step
+        if abs(step) < 1e-9:
+            break
+    turned = _turn(rel, theta)
+    near = closest_points(turned, target)
+    rms = math.sqrt(float(np.mean(np.sum((turned - near) ** 2, axis=1))))
+    end = float(np.hypot(*(turned[-1] - target[-1])))
+    angle = (math.degrees(theta) + 180.0) % 360.0 - 180.0
+    return PathFit(rms_m=rms, end_error_m=end, rotation_deg=angle)
+
+
+def _turn(xy: FloatArray, theta: float) -> FloatArray:
+    c, s = math.cos(theta), math.sin(theta)
+    out: FloatArray = xy @ np.array([[c, s], [-s, c]])
+    return out

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from shimmerlive.algorithms.pathfit import closest_points, fit_to_path
+from shimmerlive.algorithms.pathfit import MAX_LEGS, closest_points, fit_to_path
 
 LOOP = np.array([[0, 0], [0, 8], [-8, 8], [0, 8], [0, 0]], dtype=float)  # the thesis path
 
@@ -73,3 +73,11 @@ def test_too_short_a_walk_or_path_has_no_fit():
     assert fit_to_path(np.array([[0.0, 0.0], [0.3, 0.2]]), LOOP) is None  # never 1 m away
     assert fit_to_path(_along(LOOP), np.array([[0.0, 0.0]])) is None
     assert fit_to_path(np.array([[0.0, 0.0], [np.nan, 2.0]]), LOOP) is None
+    # a path of more legs than a gait protocol has is not fitted: the fit costs points × legs
+    # on the analysis thread at the walk's end
+    circle = np.c_[
+        np.cos(np.linspace(0, 2 * np.pi, MAX_LEGS + 2)),
+        np.sin(np.linspace(0, 2 * np.pi, MAX_LEGS + 2)),
+    ]
+    assert fit_to_path(_along(LOOP), circle) is None
+    assert fit_to_path(_along(LOOP), circle[: MAX_LEGS + 1]) is not None

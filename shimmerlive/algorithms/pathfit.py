@@ -25,6 +25,13 @@ from shimmerlive.records import FloatArray
 #: the walk's first heading is taken from its first position this far from its start (m)
 FIRST_LEG_M = 1.0
 ITERATIONS = 50
+#: a path of more legs is not fitted (a walk's end must not stall the live analysis: the
+#: fit costs points × legs; a gait protocol's path has tens of legs)
+MAX_LEGS = 200
+#: the rotation is found on at most this many of the walk's positions, evenly spread
+FIT_POINTS = 500
+#: point-segment pairs worked on at once by :func:`closest_points`
+PAIRS_PER_PIECE = 100_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,27 +42,34 @@ class PathFit:
 
 
 def closest_points(points: FloatArray, path: FloatArray) -> FloatArray:
-    """For each of ``points`` (n × 2) the nearest point of the polyline ``path`` (m × 2)."""
+    """For each of ``points`` (n × 2) the nearest point of the polyline ``path`` (m × 2), in
+    pieces of points so that a long path (a circle in 1 m legs) holds memory to a few MB."""
     a, b = path[:-1], path[1:]
     ab = b - a  # (m-1) × 2
     length2 = np.einsum("ij,ij->i", ab, ab)
-    rel = points[:, None, :] - a[None, :, :]  # n × (m-1) × 2
-    s = np.einsum("nij,ij->ni", rel, ab) / np.where(length2 > 0, length2, 1.0)
-    s = np.clip(np.where(length2 > 0, s, 0.0), 0.0, 1.0)
-    foot = a[None, :, :] + s[:, :, None] * ab[None, :, :]
-    d2 = np.einsum("nij,nij->ni", points[:, None, :] - foot, points[:, None, :] - foot)
-    best = np.argmin(d2, axis=1)
-    out: FloatArray = foot[np.arange(len(points)), best]
+    safe = np.where(length2 > 0, length2, 1.0)
+    out: FloatArray = np.empty_like(points, dtype=float)
+    per = max(1, PAIRS_PER_PIECE // max(1, len(ab)))
+    for lo in range(0, len(points), per):
+        pts = points[lo : lo + per]
+        rel = pts[:, None, :] - a[None, :, :]  # k × (m-1) × 2
+        s = np.einsum("nij,ij->ni", rel, ab) / safe
+        s = np.clip(np.where(length2 > 0, s, 0.0), 0.0, 1.0)
+        foot = a[None, :, :] + s[:, :, None] * ab[None, :, :]
+        diff = pts[:, None, :] - foot
+        best = np.argmin(np.einsum("nij,nij->ni", diff, diff), axis=1)
+        out[lo : lo + per] = foot[np.arange(len(pts)), best]
     return out
 
 
 def fit_to_path(positions: FloatArray, path: FloatArray) -> PathFit | None:
     """The walk's ``positions`` (n × 2, its start first; metres, any heading) turned about
     their start, put on ``path``'s start (m × 2), to lie closest to the path. ``None`` when
-    either is too short to fit (under 2 points, or no point 1 m from the start)."""
+    either is too short to fit (under 2 points, or no point 1 m from the start), or the path
+    has more than :data:`MAX_LEGS` legs."""
     p = np.asarray(positions, dtype=float).reshape(-1, 2)
     q = np.asarray(path, dtype=float).reshape(-1, 2)
-    if len(p) < 2 or len(q) < 2 or not np.all(np.isfinite(p)):
+    if len(p) < 2 or not 2 <= len(q) <= MAX_LEGS + 1 or not np.all(np.isfinite(p)):
         return None
     rel = p - p[0]
     far = np.nonzero(np.hypot(rel[:, 0], rel[:, 1]) >= FIRST_LEG_M)[0]
@@ -66,8 +80,9 @@ def fit_to_path(positions: FloatArray, path: FloatArray) -> PathFit | None:
     leg = q[legs[0] + 1] - q[0]
     theta = math.atan2(leg[1], leg[0]) - math.atan2(walked[1], walked[0])
     target = q - q[0]
+    some = rel[np.unique(np.linspace(0, len(rel) - 1, min(len(rel), FIT_POINTS)).astype(int))]
     for _ in range(ITERATIONS):
-        turned = _turn(rel, theta)
+        turned = _turn(some, theta)
         near = closest_points(turned, target)
         # the best rotation about the start of ``rel`` onto ``near``
         step = math.atan2(

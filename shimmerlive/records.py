@@ -314,6 +314,17 @@ class Label:
         return self.text == other.text and self.start_s == other.start_s
 
 
+#: a redone protocol walk's label ends so (``cockpit.protocol.StepState.text``): "walk 70 ppm
+#: #1 (redo)", "… (redo 2)"
+_REDO = re.compile(r" \(redo(?: \d+)?\)$")
+
+
+def without_redo(text: str) -> str:
+    """A walk label without its redo mark: the protocol step's own label, which names the
+    walk's path ("walk 70 ppm #1 (redo 2)" → "walk 70 ppm #1")."""
+    return _REDO.sub("", text)
+
+
 _PPM = re.compile(r"(\d+(?:\.\d+)?)\s*(?:ppm|steps/min)\b", re.IGNORECASE)
 
 

@@ -40,6 +40,16 @@ def test_a_walk_on_its_path_at_any_heading_and_place_fits_it():
     assert fit.rotation_deg == pytest.approx(-123.0)
 
 
+@pytest.mark.parametrize("first_m", [0.3, 0.8, 1.5])
+def test_a_short_first_leg_does_not_turn_the_fit_off(first_m):
+    """A first leg shorter than the metre the walk's heading is taken over: started from that
+    leg's direction the fit settled 150° off (RMS 5.8 m for a walk exactly on its path)."""
+    path = np.array([[0.0, 0.0], [0.0, first_m], [-4.0, first_m + 6.9], [-12.0, first_m + 6.9]])
+    for deg in (0.0, 100.0, -140.0):
+        fit = fit_to_path(_turned(_along(path, 0.5), deg, (2.0, -1.0)), path)
+        assert fit is not None and fit.rms_m < 1e-6 and fit.end_error_m < 1e-6, (deg, fit)
+
+
 @pytest.mark.parametrize("deg", [-170.0, -60.0, 0.0, 60.0, 170.0])
 def test_a_long_walk_ends_as_far_past_the_path_s_end_as_it_is_long(deg):
     """A straight 20 m walked 5 % long ends 1 m past the end; the walk's shape is the path's,

@@ -314,6 +314,9 @@ def test_process_draws_the_known_path_of_a_simulated_recording(tmp_path, capsys,
         # an integer too large for a float (an internal error: OverflowError)
         ('{"schema": "shimmerlive.truth/1", "walks": [{"path_xy_m": [[0, 1' + "9" * 400 + ']]}]}',
          "walks[1].path_xy_m is not a list of [x, y] numbers"),
+        # finite but beyond any walk: the map's bounds and the path fit overflowed
+        ('{"schema": "shimmerlive.truth/1", "walks": [{"path_xy_m": [[0, 1e308], [0, -1e308]]}]}',
+         "walks[1].path_xy_m is not a list of [x, y] numbers within 100000 m"),
     ]:  # fmt: skip
         bad.write_text(text)
         code, _, err = _run(capsys, "process", str(rec), "--known-path", str(bad), "--save",

@@ -271,6 +271,12 @@ def test_a_walks_path_gives_its_distance_and_bad_paths_name_the_step(tmp_path):
         # where a walk without a path ends is not known, and the next walk's path starts there
         'kind = "walk"\nlabel = "w"\npath = [["straight", 8]]\n[[step]]\nkind = "walk"\n'
         'label = "warm-up"': "step 2: the walk 'warm-up' has no path while other walks have one",
+        'kind = "walk"\nlabel = "w"\npath = [["straight", 8]]\n[[step]]\nkind = "walk"\n'
+        'label = "w"\npath = [["straight", 9]]': "step 2: the walk 'w' has the label of an earlier",
+        # integers of 400 digits (TOML takes them; float() overflowed: an internal error)
+        'kind = "walk"\nlabel = "w"\npath = [["straight", 1' + "9" * 400 + "]]": "out of range",
+        'kind = "walk"\nlabel = "w"\ntarget_ppm = 1' + "9" * 400: "target_ppm is too large",
+        'kind = "walk"\nlabel = "w"\nexpected_distance_m = inf': "must be a finite number",
     }
     for text, message in cases.items():
         f.write_text("[[step]]\n" + text)

@@ -3,6 +3,7 @@ chunking, the walk table and status, and what a failing or disconnected output l
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import socket
 import threading
@@ -325,6 +326,24 @@ def test_map_without_a_known_path_starts_at_the_origin_heading_north(tmp_path: P
     np.testing.assert_allclose(pts, [[0, 0], [0, -1], [0, -2], [0, -3], [0, -4]], atol=1e-6)
     t = times_ns(tmp_path / "s.rrd", "/map/right/trajectory")
     assert t.tolist() == [1e9 * (k + 1) for k in range(4)]  # the held stride at its own time
+
+
+def test_a_unit_s_map_starts_on_the_path_of_the_walk_it_first_walks(tmp_path: Path) -> None:
+    """A protocol whose first walk was skipped: the map put the second walk's estimate on the
+    first walk's path (its start, its first leg), the thesis loop's turned-round twin."""
+    first = [[0.0, 0.0], [0.0, 8.0]]  # north
+    second = [[0.0, 8.0], [8.0, 8.0]]  # then east, from where the first ended
+    known = {"walks": [{"label": "one", "path_xy_m": first}, {"label": "two", "path_xy_m": second}]}
+    sink = RerunSink(str(tmp_path / "s.rrd"), application="test")
+    ctx = RunContext((DeviceInfo(DEV, sample_rate_hz=51.2),), "default", {}, "x", "mcap")
+    sink.open(dataclasses.replace(ctx, known_path=known))
+    sink.log_item(Label("two (redo)", 0.0, None, kind="walk"))  # only the second walk, redone
+    strides = [_stride(k, (6.0 + k, 5.0)) for k in range(4)]  # its navigation frame: east
+    sink.log_output(DEV, EngineOutput(strides=strides))
+    _end(sink)
+    segs = _strips(tmp_path / "s.rrd", "/map/right/trajectory")
+    pts = np.array([segs[0][0]] + [s[1] for s in segs])
+    np.testing.assert_allclose(pts, [[0, -8], [1, -8], [2, -8], [3, -8], [4, -8]], atol=1e-6)
 
 
 def test_walk_summary_status_and_gaps_reach_the_table_and_the_log(tmp_path: Path) -> None:

@@ -541,6 +541,33 @@ def test_a_walk_with_a_known_path_gets_how_far_off_it_it_went() -> None:
     assert cut.verdict == "attention" and cut.path_rms_m is None and cut.path_end_error_m is None
 
 
+def test_a_label_under_which_the_subject_stopped_halfway_gets_no_path_figures() -> None:
+    """Two walks under one label whose path is the whole loop: each half was measured against
+    the whole path from its start (the second 11 m off at its end)."""
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.sim import parse_scenario, simulate
+
+    scenario = parse_scenario(
+        'sample_rate_hz = 51.2\nseed = 4\n[sensor]\nplacement = "ankle"\nside = "right"\n'
+        '[[segment]]\nkind = "stand"\nseconds = 10\n'
+        '[[segment]]\nkind = "walk"\nlabel = "L"\ncadence_ppm = 100\n'
+        'path = [["straight", 8], ["turn", 90], ["straight", 8]]\n'
+        '[[segment]]\nkind = "stand"\nseconds = 15\n'
+        '[[segment]]\nkind = "walk"\nlabel = "L"\ncadence_ppm = 100\n'
+        'path = [["turn", 180], ["straight", 8], ["turn", -90], ["straight", 8]]\n'
+        '[[segment]]\nkind = "stand"\nseconds = 10\n'
+    )
+    res = simulate(scenario)
+    info = DeviceInfo(device="r", sample_rate_hz=51.2, placement="ankle")
+    loop = [[0, 0], [0, 8], [-8, 8], [0, 8], [0, 0]]
+    known = {"walks": [{"label": "L", "path_xy_m": loop}]}
+    run = Run([MemorySource("mem", "live", [info], [Label("L", 0.0), *_sim_records(res)])],
+              known_path=known, assess_walk=default_assessor())  # fmt: skip
+    walks = run.run_to_end().walk_summaries
+    assert len(walks) == 2 and all(w.label == "L" for w in walks)
+    assert [(w.path_rms_m, w.path_end_error_m) for w in walks] == [(None, None)] * 2
+
+
 def _sim_records(res: Any, gap: tuple[float, float] | None = None, *, start_s: float = 0.0) -> list:
     """A simulation's samples as one unit's blocks of 51, from ``start_s`` on (its time then
     starts at 0), with no samples from ``gap[0]`` to ``gap[1]`` and a link gap for them (none

@@ -16,6 +16,7 @@ best rotation, from a start along the path's first leg) and gives:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,6 +63,32 @@ def closest_points(points: FloatArray, path: FloatArray) -> FloatArray:
     return out
 
 
+def first_heading(
+    path_xy_m: FloatArray | Sequence[Sequence[float]], within_m: float = 2.0
+) -> float | None:
+    """Direction (rad from east) from a path's start to where it first gets ``within_m`` from
+    its start (its farthest point when it never does): the direction the map turns a unit's
+    first ``within_m`` to, the same chord on both. ``None`` for a path that never leaves its
+    start. (The first leg's direction, taken before, turned a path whose first leg is shorter
+    than ``within_m`` by the corner after it: a 1 m leg then a 90° turn drew the walk 70° off.)"""
+    pts = np.asarray(path_xy_m, dtype=float).reshape(-1, 2)
+    if len(pts) < 2:
+        return None
+    rel = pts - pts[0]
+    far = np.hypot(rel[:, 0], rel[:, 1])
+    if float(far.max()) <= 1e-6:
+        return None
+    k = int(np.argmax(far >= within_m)) if float(far.max()) >= within_m else int(np.argmax(far))
+    point = rel[k]
+    if k > 0 and far[k] > within_m:  # on the leg into it: where that leg crosses within_m
+        a, d = rel[k - 1], rel[k] - rel[k - 1]
+        # |a + s d| = within_m for s in (0, 1]: the larger root of a quadratic in s
+        qa, qb, qc = float(d @ d), 2.0 * float(a @ d), float(a @ a) - within_m**2
+        s = (-qb + math.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0))) / (2.0 * qa)
+        point = a + min(max(s, 0.0), 1.0) * d
+    return math.atan2(float(point[1]), float(point[0]))
+
+
 def fit_to_path(positions: FloatArray, path: FloatArray) -> PathFit | None:
     """The walk's ``positions`` (n × 2, its start first; metres, any heading) turned about
     their start, put on ``path``'s start (m × 2), to lie closest to the path. ``None`` when
@@ -72,13 +99,17 @@ def fit_to_path(positions: FloatArray, path: FloatArray) -> PathFit | None:
     if len(p) < 2 or not 2 <= len(q) <= MAX_LEGS + 1 or not np.all(np.isfinite(p)):
         return None
     rel = p - p[0]
-    far = np.nonzero(np.hypot(rel[:, 0], rel[:, 1]) >= FIRST_LEG_M)[0]
-    legs = np.nonzero(np.hypot(*(q[1:] - q[0]).T) > 1e-9)[0]
-    if not len(far) or not len(legs):
+    reach = np.hypot(rel[:, 0], rel[:, 1])
+    far = np.nonzero(reach >= FIRST_LEG_M)[0]
+    if not len(far):
         return None
     walked = rel[far[0]]
-    leg = q[legs[0] + 1] - q[0]
-    theta = math.atan2(leg[1], leg[0]) - math.atan2(walked[1], walked[0])
+    # from the path's chord of the same length (its first leg's direction was a poor start
+    # when that leg is shorter: the fit settled on a rotation 150° off)
+    chord = first_heading(q, within_m=float(reach[far[0]]))
+    if chord is None:
+        return None
+    theta = chord - math.atan2(walked[1], walked[0])
     target = q - q[0]
     some = rel[np.unique(np.linspace(0, len(rel) - 1, min(len(rel), FIT_POINTS)).astype(int))]
     for _ in range(ITERATIONS):

@@ -157,6 +157,14 @@ class Protocol:
         if not isinstance(raw_steps, list):
             raise ConfigError(f"{source}: steps are [[step]] tables")
         steps = tuple(_parse_step(s, f"{source}: step {i + 1}") for i, s in enumerate(raw_steps))
+        paths: dict[str, tuple[PathStep, ...] | None] = {}
+        for i, s in enumerate(steps):
+            if s.kind == "walk" and paths.setdefault(s.label, s.path) != s.path:
+                raise ConfigError(
+                    f"{source}: step {i + 1}: the walk {s.label!r} has the label of an earlier "
+                    "walk with another path: give it its own label (a walk's path is found by "
+                    "its label)"
+                )
         with_path = [s.path is not None for s in steps if s.kind == "walk"]
         if any(with_path) and not all(with_path):
             # where a walk without one ends is not known, and the next path starts there
@@ -215,7 +223,10 @@ def _positive(value: Any, what: str, where: str) -> float | None:
         return None
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"{where}: {what} must be a number")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer of hundreds of digits (TOML allows it)
+        raise ConfigError(f"{where}: {what} is too large a number") from None
     if not math.isfinite(v):
         raise ConfigError(f"{where}: {what} must be a finite number (got {value})")
     if not (math.isfinite(v) and v > 0):

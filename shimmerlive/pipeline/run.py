@@ -35,7 +35,6 @@ import logging
 import math
 import os
 import queue
-import re
 import threading
 import time
 from collections import deque
@@ -77,6 +76,7 @@ from shimmerlive.records import (
     Walk,
     WalkSummary,
     merge_label,
+    without_redo,
 )
 from shimmerlive.sinks.base import EXIT_CODES, OUTPUT_FAILED_EXIT, RunContext, RunEnd, RunItem, Sink
 from shimmerlive.sources.base import Source
@@ -90,9 +90,9 @@ logger = logging.getLogger(__name__)
 #: a stance this long reaching the end of the input: the subject stood at the end, the last
 #: walk was complete (walking stances last 0.4–1 s)
 STANDING_AT_END_S = 1.2
-#: a redone protocol walk's label ends so (``cockpit.protocol.StepState.text``): "walk 70 ppm
-#: #1 (redo)", "… (redo 2)"
-_REDO = re.compile(r" \(redo(?: \d+)?\)$")
+#: a walk is measured against its known path only when its distance is within this share of
+#: the path's length (else it walked part of it, or another way)
+PATH_LENGTH_TOLERANCE = 0.25
 #: standing stance phases (of :data:`STANDING_AT_END_S` or more) kept per unit, to tell a walk's
 #: start cut by a link gap (walking stances are never kept: a walk of more strides than this
 #: pushed the standing before it out)
@@ -430,6 +430,7 @@ class Run:
         self.session_record = dict(session or {})
         self.truth = truth
         self.known_path = known_path
+        self._path_fitted: set[tuple[str, str, float]] = set()  # (unit, label, its start)
         self.assess_walk = assess_walk
         self.source_path = source_path
         self.source_format = source_format
@@ -1225,7 +1226,11 @@ class Run:
             span_s = (beats[-1].host_time_ns - beats[0].host_time_ns) * 1e-9
             given = 60.0 * (len(beats) - 1) / span_s if span_s > 0 else None
             summary = replace(summary, metronome_ppm=given, metronome_beats=len(beats))
-        fit = self._path_fit(walk, strides, label, facts)
+        try:
+            fit = self._path_fit(walk, strides, label, facts)
+        except Exception as exc:  # a figure of the row: never the run's end
+            logger.error("path fit failed: %s", exc, exc_info=True)
+            fit = None
         if fit is not None:
             summary = replace(summary, path_rms_m=fit.rms_m, path_end_error_m=fit.end_error_m)
         with self._status_lock:
@@ -1237,17 +1242,27 @@ class Run:
     ) -> PathFit | None:
         """The walk against its known path (the truth's, else the protocol's walk of its
         label), when the walk is whole: a cut walk or one the filter restarted in does not
-        follow its path from its start."""
+        follow its path from its start. Only the unit's first walk under the label, and only
+        when it is about as long as the path: a label under which the subject stopped halfway
+        (two walks) measured each half against the whole path (11 m off at the end)."""
         known = self.truth or self.known_path
         if not known or label is None or not strides:
             return None
         if facts.cut_short or facts.cut_start or facts.link_cut or walk.filter_restarts:
             return None
-        text = _REDO.sub("", label.text)  # a redone walk walks its path again
+        key = (walk.device, label.text, label.start_s)
+        if key in self._path_fitted:
+            return None
+        self._path_fitted.add(key)
+        text = without_redo(label.text)  # a redone walk walks its path again
         path = next(
             (w.get("path_xy_m") for w in known.get("walks", ()) if w.get("label") == text), None
         )
         if not path:
+            return None
+        xy = np.asarray(path, dtype=float).reshape(-1, 2)
+        length = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
+        if not abs(walk.distance_m - length) <= PATH_LENGTH_TOLERANCE * length:
             return None
         first = strides[0]
         h = math.radians(first.heading_deg)

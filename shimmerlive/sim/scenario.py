@@ -199,7 +199,10 @@ def _number(
 ) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise _fail(source, key, f"expected a number, got {value!r}", f"write a number in {unit}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer of hundreds of digits (TOML allows it)
+        v = math.inf
     bad = (v <= lo if lo_open else v < lo) or v > hi or not math.isfinite(v)
     if bad:
         lo_txt = f"> {lo:g}" if lo_open else f">= {lo:g}"
@@ -241,7 +244,10 @@ def _path(source: str, key: str, value: Any) -> tuple[PathStep, ...]:
             or not isinstance(item[1], int | float)
         ):
             raise _fail(source, k, f"cannot parse {item!r}", example)
-        kind, amount = item[0], float(item[1])
+        try:
+            kind, amount = item[0], float(item[1])
+        except OverflowError:  # an integer of hundreds of digits
+            kind, amount = item[0], math.inf
         if kind == "straight":
             _number(source, k, amount, lo=0.0, hi=10000.0, unit="m", lo_open=True)
             steps.append(("straight", amount))

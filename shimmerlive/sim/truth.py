@@ -189,6 +189,11 @@ def known_path_of(truth: Mapping[str, Any]) -> dict[str, Any]:
     return {"walks": walks}
 
 
+#: a known path's coordinates are within this of its frame's origin (100 km; 1e308 made the
+#: map's bounds and the path fit overflow)
+MAX_COORDINATE_M = 1e5
+
+
 def known_path_from_doc(doc: Any, *, where: str, fix: str) -> dict[str, Any]:
     """``{"walks": [{"label", "target_ppm", "path_xy_m"}]}`` checked out of an untrusted JSON
     object (a truth file's, a recording's ``known_path`` metadata); a bad one is an
@@ -206,10 +211,16 @@ def known_path_from_doc(doc: Any, *, where: str, fix: str) -> dict[str, Any]:
             raise InputError(f"{where} is not an object; {fix}")
         label, target, pts = w.get("label", ""), w.get("target_ppm"), w.get("path_xy_m", [])
         ok_pts = isinstance(pts, list) and all(
-            isinstance(p, list) and len(p) == 2 and all(map(_finite_number, p)) for p in pts
+            isinstance(p, list)
+            and len(p) == 2
+            and all(_finite_number(v) and abs(v) <= MAX_COORDINATE_M for v in p)
+            for p in pts
         )
         if not ok_pts:
-            raise InputError(f"{where}.path_xy_m is not a list of [x, y] numbers; {fix}")
+            raise InputError(
+                f"{where}.path_xy_m is not a list of [x, y] numbers within "
+                f"{MAX_COORDINATE_M:g} m; {fix}"
+            )
         if not isinstance(label, str):
             raise InputError(f"{where}.label is not text; {fix}")
         if target is not None and not (_finite_number(target) and target > 0):

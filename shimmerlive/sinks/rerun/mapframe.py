@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from shimmerlive.algorithms.pathfit import first_heading
 from shimmerlive.records import FloatArray, Stride
 
 #: distance from the start after which the map's rotation of a unit is fixed
@@ -49,32 +50,6 @@ def to_view(xy: FloatArray | Sequence[Sequence[float]]) -> FloatArray:
     a = np.array(xy, dtype=float).reshape(-1, 2)
     a[:, 1] = -a[:, 1]
     return a
-
-
-def first_heading(
-    path_xy_m: FloatArray | Sequence[Sequence[float]], within_m: float = ALIGN_AFTER_M
-) -> float | None:
-    """Direction (rad from east) from a path's start to where it first gets ``within_m`` from
-    its start (its farthest point when it never does): the direction the map turns a unit's
-    first ``within_m`` to, the same chord on both. ``None`` for a path that never leaves its
-    start. (The first leg's direction, taken before, turned a path whose first leg is shorter
-    than ``within_m`` by the corner after it: a 1 m leg then a 90° turn drew the walk 70° off.)"""
-    pts = np.asarray(path_xy_m, dtype=float).reshape(-1, 2)
-    if len(pts) < 2:
-        return None
-    rel = pts - pts[0]
-    far = np.hypot(rel[:, 0], rel[:, 1])
-    if float(far.max()) <= 1e-6:
-        return None
-    k = int(np.argmax(far >= within_m)) if float(far.max()) >= within_m else int(np.argmax(far))
-    point = rel[k]
-    if k > 0 and far[k] > within_m:  # on the leg into it: where that leg crosses within_m
-        a, d = rel[k - 1], rel[k] - rel[k - 1]
-        # |a + s d| = within_m for s in (0, 1]: the larger root of a quadratic in s
-        qa, qb, qc = float(d @ d), 2.0 * float(a @ d), float(a @ a) - within_m**2
-        s = (-qb + math.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0))) / (2.0 * qa)
-        point = a + min(max(s, 0.0), 1.0) * d
-    return math.atan2(float(point[1]), float(point[0]))
 
 
 @dataclass

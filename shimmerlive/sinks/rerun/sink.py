@@ -37,6 +37,7 @@ from shimmerlive.records import (
     UnitStatus,
     WalkSummary,
     cadence_in_text,
+    without_redo,
 )
 from shimmerlive.report import two_unit_lines
 from shimmerlive.sinks.base import RunContext, RunEnd, RunItem, Sink
@@ -442,6 +443,9 @@ class RerunSink(Sink):
         self._shown_tops: dict[str, float] = {}
         self._layouts: _LayoutSender | None = None
         self._truth_heading: float | None = None
+        #: each walk's known path by its label: a unit's map starts on the path of the walk it
+        #: first walks (a skipped first walk put the second one's estimate on the first path)
+        self._truth_by_label: dict[str, npt.NDArray[Any]] = {}
         self._truth_origin = (0.0, 0.0)
         self._seen: dict[str, list[float]] = {}  # samples, lost, first t, last t, last seq
         # rows dated after the newest sample (a protocol's labels given at the start): sent when
@@ -474,6 +478,10 @@ class RerunSink(Sink):
                 if w.get("target_ppm") is not None
             }
             self._set_truth([w["path_xy_m"] for w in walks if "path_xy_m" in w])
+            for w in walks:
+                path = np.asarray(w.get("path_xy_m") or [], dtype=float).reshape(-1, 2)
+                if len(path) >= 2:
+                    self._truth_by_label.setdefault(str(w.get("label", "")), path)
         # the file and the memory recording get their layout once, at the end (a layout is
         # about 230 kB in the file), fitted to what was drawn
         if self.path is not None:
@@ -858,15 +866,32 @@ class RerunSink(Sink):
         for o in self.outlets:
             o.log_static(entity, *archetypes)
 
-    def _frame(self, device: str) -> MapFrame:
+    def _frame(self, device: str, t_s: float | None = None) -> MapFrame:
         frame = self._frames.get(device)
         if frame is None:
-            frame = self._frames[device] = MapFrame(
-                heading_rad=self._truth_heading,
-                origin_xy=self._truth_origin,
-                path_xy_m=self._truth_paths[0] if self._truth_paths else None,
-            )
+            path = self._known_path_at(t_s)
+            if path is None:
+                frame = MapFrame(
+                    heading_rad=self._truth_heading,
+                    origin_xy=self._truth_origin,
+                    path_xy_m=self._truth_paths[0] if self._truth_paths else None,
+                )
+            else:
+                origin = (float(path[0, 0]), float(path[0, 1]))
+                frame = MapFrame(heading_rad=first_heading(path), origin_xy=origin, path_xy_m=path)
+            self._frames[device] = frame
         return frame
+
+    def _known_path_at(self, t_s: float | None) -> npt.NDArray[Any] | None:
+        """The known path of the walk whose label is in force at ``t_s`` (``None`` when none)."""
+        if t_s is None or not self._truth_by_label:
+            return None
+        for lab in self._labels.values():
+            if lab.start_s <= t_s and (lab.end_s is None or t_s <= lab.end_s):
+                path = self._truth_by_label.get(without_redo(lab.text))
+                if path is not None:
+                    return path
+        return None
 
     def _target_for(self, text: str) -> float | None:
         for lab in self._labels.values():
@@ -1097,7 +1122,7 @@ class RerunSink(Sink):
             {"v": np.array([s.cadence_ppm for s in strides])},
         )
         self._raise_tops(strides)
-        frame = self._frame(device)
+        frame = self._frame(device, strides[0].start_s)
         segments = []
         for s in strides:
             since = frame.last_end_s

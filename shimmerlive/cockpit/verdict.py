@@ -580,8 +580,9 @@ def format_walk_row(s: WalkSummary) -> str:
 def format_walk_table(summaries: Sequence[WalkSummary], *, reasons: bool = True) -> str:
     """The session summary: one line per walk (device, label, target and measured ppm with the
     error, strides, stride length mean ± SD, speed, distance against the expected, closure,
-    verdict), then each walk's reasons below the table (numbered by row). A reason every walk
-    shares (the ``thesis`` preset's warning) is said once, above the table."""
+    how far off its known path it ended when a walk has one, verdict), then each walk's reasons
+    below the table (numbered by row). A reason every walk shares (the ``thesis`` preset's
+    warning) is said once, above the table."""
     if not summaries:
         return "no walk"
     # in time order, then by unit, as the report's summary and the walks CSV: each walk's
@@ -589,8 +590,11 @@ def format_walk_table(summaries: Sequence[WalkSummary], *, reasons: bool = True)
     summaries = sorted(summaries, key=lambda s: (s.start_s, s.device))
     shared = set(summaries[0].reasons).intersection(*(s.reasons for s in summaries[1:]))
     shared_first = [r for r in summaries[0].reasons if r in shared and r == THESIS_WARNING]
+    # how far off its known path each walk ended, when any walk had one (a protocol's paths)
+    on_path = any(s.path_end_error_m is not None for s in summaries)
     cols = ("#", "device", "walk", "target", "ppm", "error", "strides", "stride m", "m/s",
-            "dist m", "expected", "closure m", "verdict")  # fmt: skip
+            "dist m", "expected", "closure m", *(["off path m"] if on_path else []),
+            "verdict")  # fmt: skip
     rows = []
     for i, s in enumerate(summaries, 1):
         rows.append(
@@ -607,11 +611,12 @@ def format_walk_table(summaries: Sequence[WalkSummary], *, reasons: bool = True)
                 _num(s.distance_m, ".1f"),
                 _num(s.expected_distance_m, "g"),
                 _num(s.closure_error_m, ".2f"),
+                *([_num(s.path_end_error_m, ".2f")] if on_path else []),
                 s.verdict,
             )
         )
     widths = [max(len(c), *(len(r[k]) for r in rows)) for k, c in enumerate(cols)]
-    left = {1, 2, 12}
+    left = {1, 2, len(cols) - 1}
 
     def line(cells: Sequence[str]) -> str:
         return "  ".join(

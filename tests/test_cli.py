@@ -303,8 +303,19 @@ def test_process_draws_the_known_path_of_a_simulated_recording(tmp_path, capsys,
     (strips,) = [s for s in column(out, "/map/truth", "LineStrips2D:strips") if s]
     path = json.loads(truth.read_text())["walks"][0]["path_xy_m"]
     assert len(strips[0]) == len(path)
-    code, _, err = _run(capsys, "process", str(rec), "--known-path", str(truth))
-    assert code == 2 and "give --save OUT.rrd too" in err
+    # without --save the walks are still measured against it
+    report = tmp_path / "k.json"
+    code, _, err = _run(capsys, "process", str(rec), "--known-path", str(truth), "--report",
+                        str(report))  # fmt: skip
+    assert code == 0, err
+    (walk,) = json.loads(report.read_text())["summary"]["walks"]
+    assert walk["path_rms_m"] is not None and walk["path_end_error_m"] is not None
+    # the recording keeps its known path; none leaves it off
+    code, _, err = _run(capsys, "process", str(rec), "--known-path", "none", "--report",
+                        str(report), "--overwrite")  # fmt: skip
+    assert code == 0, err
+    (walk,) = json.loads(report.read_text())["summary"]["walks"]
+    assert walk["path_rms_m"] is None and walk["path_end_error_m"] is None
     bad = tmp_path / "bad.json"
     for text, words in [
         ('{"schema": "shimmerlive.report/1"}', "not a shimmerlive.truth/1 file"),
@@ -336,6 +347,9 @@ def test_process_draws_the_known_path_of_a_simulated_recording(tmp_path, capsys,
     assert code == 0, err
     (from_protocol,) = [s for s in column(out, "/map/truth", "LineStrips2D:strips") if s]
     assert np.allclose(from_protocol[0], strips[0], atol=1e-6)
+    # each walk's path carries its label (shown on hover: an out-and-back's walks overlap)
+    (names,) = [n for n in column(out, "/map/truth", "LineStrips2D:labels") if n]
+    assert list(names) == ["demo walk 100 ppm"]
     code, _, err = _run(capsys, "process", str(rec), "--known-path", "free", "--save",
                         str(tmp_path / "f.rrd"))  # fmt: skip
     assert code == 3 and "the protocol has no walk with a path" in err

@@ -81,6 +81,15 @@ def test_hangup_mid_stream_is_survived_and_the_gap_counted(tmp_path):
     # data after the reconnection arrived
     last = max(b.t_s[-1] for b in r.samples[r.devices[0].device])
     assert last > 25.0
+    # the recording's reconnection is counted when it is analysed again (its units table said
+    # 0 reconnects)
+    again = tmp_path / "again.rrd"
+    assert main(["process", str(rec), "--save", str(again)]) == 0
+    from tests.rrd_helpers import column
+
+    table = column(again, "/session/status", "TextDocument:text")[-1][0]
+    row = next(line for line in table.splitlines() if line.startswith("| right |"))
+    assert [c.strip() for c in row.split("|")][5] == "1", table  # reconnects
 
 
 def test_dropped_packets_are_lost_samples_not_link_gaps(tmp_path, capsys):

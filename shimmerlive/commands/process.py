@@ -44,10 +44,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--save", metavar="OUT.rrd", help="write a Rerun recording of the analysis")
     p.add_argument(
         "--known-path",
-        metavar="TRUTH.json|PROTOCOL",
-        help="with --save: draw the path walked on the map, from the truth JSON of a simulated "
-        "session (`simulate --truth`, `demo`) or from the walks' paths of a protocol (a built-in "
-        "name such as thesis, or a protocol .toml file), for every input",
+        metavar="TRUTH.json|PROTOCOL|none",
+        help="the path walked, from the truth JSON of a simulated session (`simulate --truth`, "
+        "`demo`) or from the walks' paths of a protocol (a built-in name such as thesis, or a "
+        "protocol .toml file), for every input: each walk is measured against it (the report's "
+        "path_rms_m, path_end_error_m) and, with --save, it is drawn on the map; instead of the "
+        "one a recording keeps; none: no known path",
     )
     p.add_argument("--config", metavar="FILE.toml", help="processing settings (preset, [settings])")
     add_preset_option(p, default=None)
@@ -127,10 +129,6 @@ def run(args: argparse.Namespace) -> int:
                 f"--{flag.replace('_', '-')} with several inputs{held} needs '{{name}}' in the "
                 f"path (e.g. out/{{name}}.{ext})"
             )
-    if args.known_path and not args.save:
-        raise UsageError(
-            f"--known-path {args.known_path} is drawn on the Rerun map: give --save OUT.rrd too"
-        )
     if args.known_path:
         args.known_path = _known_path(args.known_path)
     cfg = load_processing_config(args.config) if args.config else ProcessingConfig()
@@ -415,6 +413,8 @@ def _known_path(spec: str) -> dict[str, Any]:
     from shimmerlive.cockpit.protocol import BUILTIN_PROTOCOLS, Protocol
     from shimmerlive.sim.truth import read_known_path
 
+    if spec == "none":  # not even the recording's own
+        return {"walks": []}
     what = (
         "give a truth JSON (`simulate --truth`) or a protocol "
         f"({' or '.join(BUILTIN_PROTOCOLS)}, or a protocol .toml file)"

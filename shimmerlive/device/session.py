@@ -53,6 +53,10 @@ from shimmerlive.records import (
     SampleBlock,
 )
 
+#: the end of the reason of the link gap a reconnection leaves (``"hung up; reconnected"``): a
+#: recording's reconnections are counted from it when it is replayed
+RECONNECTED = "reconnected"
+
 logger = logging.getLogger(__name__)
 
 T = TypeVar("T")
@@ -850,7 +854,7 @@ class DeviceSession:
         last = self._last_data_ns
         self._forget_link(why)
         self._last_data_ns = last
-        self._open_gap(f"{kind}; reconnected")
+        self._open_gap(f"{kind}; {RECONNECTED}")
         if not self.settings.reconnect:
             self.streaming = False
             raise self._lost_for_good(

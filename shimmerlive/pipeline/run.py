@@ -49,6 +49,7 @@ from shimmerlive.algorithms import DeviceResult, EngineOutput
 from shimmerlive.algorithms.pathfit import PathFit, fit_to_path
 from shimmerlive.algorithms.still import StillCheck, check_still
 from shimmerlive.algorithms.walks import labels_that_may_name
+from shimmerlive.device.session import RECONNECTED
 from shimmerlive.device.unit import imu_sensors
 from shimmerlive.errors import (
     DeviceTimeout,
@@ -1093,6 +1094,9 @@ class Run:
                 st = self._status
                 if item.kind == "link":
                     st.gaps[d] = st.gaps.get(d, 0) + 1
+                    if not self._live and item.reason.endswith(f"; {RECONNECTED}"):
+                        # a recording's reconnection (live, the session counts them)
+                        st.reconnects[d] = st.reconnects.get(d, 0) + 1
                 elif item.kind == "packets":
                     st.lost_packets[d] = st.lost_packets.get(d, 0) + 1
                 st.gap_samples[d] = st.gap_samples.get(d, 0) + item.lost_samples

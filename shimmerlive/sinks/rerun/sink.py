@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import logging
 import math
 import os
@@ -412,6 +413,7 @@ class RerunSink(Sink):
         self._frames: dict[str, MapFrame] = {}
         self._bounds = Bounds()
         self._truth_paths: list[npt.NDArray[Any]] = []
+        self._truth_labels: list[str] = []
         self._truth_targets: dict[str, float] = {}
         self._compress: dict[tuple[str, str], _RunCompressor] = {}
         self._styled: set[str] = set()
@@ -477,7 +479,10 @@ class RerunSink(Sink):
                 for w in walks
                 if w.get("target_ppm") is not None
             }
-            self._set_truth([w["path_xy_m"] for w in walks if "path_xy_m" in w])
+            with_path = [w for w in walks if "path_xy_m" in w]
+            self._set_truth(
+                [w["path_xy_m"] for w in with_path], [str(w.get("label", "")) for w in with_path]
+            )
             for w in walks:
                 path = np.asarray(w.get("path_xy_m") or [], dtype=float).reshape(-1, 2)
                 if len(path) >= 2:
@@ -795,11 +800,16 @@ class RerunSink(Sink):
         if self._set_truth(path_xy_m):
             self._log_truth()
 
-    def _set_truth(self, path_xy_m: Sequence[Sequence[Sequence[float]]]) -> bool:
-        strips = [np.asarray(p, dtype=float).reshape(-1, 2) for p in path_xy_m if len(p) >= 2]
+    def _set_truth(
+        self, path_xy_m: Sequence[Sequence[Sequence[float]]], labels: Sequence[str] = ()
+    ) -> bool:
+        named = list(itertools.zip_longest(path_xy_m, labels[: len(path_xy_m)], fillvalue=""))
+        kept = [(np.asarray(p, dtype=float).reshape(-1, 2), t) for p, t in named if len(p) >= 2]
+        strips = [s for s, _ in kept]
         if not strips:
             return False
         self._truth_paths = strips
+        self._truth_labels = [str(t) for _, t in kept]
         self._truth_heading = first_heading(strips[0])
         self._truth_origin = (float(strips[0][0, 0]), float(strips[0][0, 1]))
         for dev, frame in self._frames.items():
@@ -830,6 +840,10 @@ class RerunSink(Sink):
                     # 2.5 cm it vanished on a 40 m map
                     radii=rr.Radius.ui_points(1.0),
                     draw_order=25.0,
+                    # each walk's label on hover (an out-and-back's walks lie on each other);
+                    # shown always, nine on the thesis loop covered it
+                    labels=self._truth_labels if any(self._truth_labels) else None,
+                    show_labels=False,
                 ),
             )
         self._log_start()

@@ -199,7 +199,8 @@ def test_the_session_table_and_the_live_row():
     # walks with a known path: how far off it each ended, before the verdict (none: "—")
     on = format_walk_table([replace(a, path_rms_m=0.05, path_end_error_m=0.31), b]).splitlines()
     assert on[0].split()[-4:] == ["off", "path", "m", "verdict"]
-    assert on[2].split()[-2:] == ["0.31", "valid"] and on[3].split()[-2:] == ["—", "invalid"]
+    assert on[2].split()[-4:] == ["0.05", "/", "0.31", "valid"]
+    assert on[3].split()[-2:] == ["—", "invalid"]
 
 
 def test_the_per_walk_csv(tmp_path):

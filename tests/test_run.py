@@ -566,6 +566,24 @@ def test_a_label_under_which_the_subject_stopped_halfway_gets_no_path_figures() 
     walks = run.run_to_end().walk_summaries
     assert len(walks) == 2 and all(w.label == "L" for w in walks)
     assert [(w.path_rms_m, w.path_end_error_m) for w in walks] == [(None, None)] * 2
+    # a few steps to the start line first: the whole walk after them is still measured
+    stray = parse_scenario(
+        'sample_rate_hz = 51.2\nseed = 4\n[sensor]\nplacement = "ankle"\nside = "right"\n'
+        '[[segment]]\nkind = "stand"\nseconds = 10\n'
+        '[[segment]]\nkind = "walk"\nlabel = "L"\ncadence_ppm = 100\n'
+        'path = [["straight", 3]]\n'
+        '[[segment]]\nkind = "stand"\nseconds = 15\n'
+        '[[segment]]\nkind = "walk"\nlabel = "L"\ncadence_ppm = 100\n'
+        'path = [["straight", 8], ["turn", 90], ["straight", 8], ["turn", 180], ["straight", 8], '
+        '["turn", -90], ["straight", 8]]\n'
+        '[[segment]]\nkind = "stand"\nseconds = 10\n'
+    )
+    records = [Label("L", 0.0), *_sim_records(simulate(stray))]
+    run = Run([MemorySource("mem", "live", [info], records)], known_path=known,
+              assess_walk=default_assessor())  # fmt: skip
+    short, whole = run.run_to_end().walk_summaries
+    assert short.path_rms_m is None and whole.path_rms_m is not None
+    assert whole.path_end_error_m is not None and whole.path_end_error_m < 1.0
 
 
 def _sim_records(res: Any, gap: tuple[float, float] | None = None, *, start_s: float = 0.0) -> list:

@@ -577,6 +577,12 @@ def format_walk_row(s: WalkSummary) -> str:
     return head + "".join(f"\n    {reason}" for reason in s.reasons)
 
 
+def _off_path(s: WalkSummary) -> str:
+    if s.path_rms_m is None or s.path_end_error_m is None:
+        return "—"
+    return f"{_num(s.path_rms_m, '.2f')} / {_num(s.path_end_error_m, '.2f')}"
+
+
 def format_walk_table(summaries: Sequence[WalkSummary], *, reasons: bool = True) -> str:
     """The session summary: one line per walk (device, label, target and measured ppm with the
     error, strides, stride length mean ± SD, speed, distance against the expected, closure,
@@ -611,7 +617,8 @@ def format_walk_table(summaries: Sequence[WalkSummary], *, reasons: bool = True)
                 _num(s.distance_m, ".1f"),
                 _num(s.expected_distance_m, "g"),
                 _num(s.closure_error_m, ".2f"),
-                *([_num(s.path_end_error_m, ".2f")] if on_path else []),
+                # RMS / end, as in the panel and the viewer (on a loop the end is the closure)
+                *([_off_path(s)] if on_path else []),
                 s.verdict,
             )
         )

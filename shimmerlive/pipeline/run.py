@@ -1257,7 +1257,6 @@ class Run:
         key = (walk.device, label.text, label.start_s)
         if key in self._path_fitted:
             return None
-        self._path_fitted.add(key)
         text = without_redo(label.text)  # a redone walk walks its path again
         path = next(
             (w.get("path_xy_m") for w in known.get("walks", ()) if w.get("label") == text), None
@@ -1267,7 +1266,8 @@ class Run:
         xy = np.asarray(path, dtype=float).reshape(-1, 2)
         length = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
         if not abs(walk.distance_m - length) <= PATH_LENGTH_TOLERANCE * length:
-            return None
+            return None  # a few steps to the start line do not keep the walk after them out
+        self._path_fitted.add(key)
         first = strides[0]
         h = math.radians(first.heading_deg)
         end = np.asarray(first.position_xy_m, dtype=float)

@@ -422,10 +422,14 @@ def recorded_session(source: Source) -> dict[str, Any]:
     live run did; ``{}`` for other inputs."""
     from shimmerlive.sinks.recorder_sink import session_from_metadata
 
+    return session_from_metadata(_recording_metadata(source))
+
+
+def _recording_metadata(source: Source) -> dict[str, str]:
+    """A recording's session metadata (``{}`` for other inputs)."""
     inner = getattr(source, "inner", source)  # a resampled recording
-    recording = getattr(inner, "recording", None)
-    metadata = getattr(recording, "metadata", None)
-    return session_from_metadata(metadata) if isinstance(metadata, dict) else {}
+    metadata = getattr(getattr(inner, "recording", None), "metadata", None)
+    return metadata if isinstance(metadata, dict) else {}
 
 
 #: the recording's metadata key of the walks' known paths (a protocol's), as JSON
@@ -450,9 +454,7 @@ def recorded_known_path(source: Source) -> dict[str, Any] | None:
     from shimmerlive.errors import InputError
     from shimmerlive.sim.truth import known_path_from_doc
 
-    inner = getattr(source, "inner", source)  # a resampled recording
-    metadata = getattr(getattr(inner, "recording", None), "metadata", None)
-    text = metadata.get(KNOWN_PATH_KEY) if isinstance(metadata, dict) else None
+    text = _recording_metadata(source).get(KNOWN_PATH_KEY)
     if not isinstance(text, str):
         return None
     where = f"{source.path}: the recorded known path"

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shimmerlive.records import FloatArray
+from shimmerlive.records import FloatArray, Stride
 
 #: the walk's first heading is taken from its first position this far from its start (m)
 FIRST_LEG_M = 1.0
@@ -40,6 +40,16 @@ class PathFit:
     rms_m: float
     end_error_m: float
     rotation_deg: float  # how far the walk was turned (positive left)
+
+
+def stride_start_xy(stride: Stride) -> FloatArray:
+    """Where a stride began: its end minus its displacement (its end when that is not known)."""
+    h = math.radians(stride.heading_deg)
+    d = stride.length_m * np.array([math.cos(h), math.sin(h)])
+    out: FloatArray = np.asarray(stride.position_xy_m, dtype=float) - (
+        d if np.all(np.isfinite(d)) else 0.0
+    )
+    return out
 
 
 def closest_points(points: FloatArray, path: FloatArray) -> FloatArray:

@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shimmerlive.algorithms import DeviceResult, EngineOutput
-from shimmerlive.algorithms.pathfit import PathFit, fit_to_path
+from shimmerlive.algorithms.pathfit import PathFit, fit_to_path, stride_start_xy
 from shimmerlive.algorithms.still import StillCheck, check_still
 from shimmerlive.algorithms.walks import labels_that_may_name
 from shimmerlive.device.session import RECONNECTED
@@ -1268,11 +1268,7 @@ class Run:
         if not abs(walk.distance_m - length) <= PATH_LENGTH_TOLERANCE * length:
             return None  # a few steps to the start line do not keep the walk after them out
         self._path_fitted.add(key)
-        first = strides[0]
-        h = math.radians(first.heading_deg)
-        end = np.asarray(first.position_xy_m, dtype=float)
-        start = end - first.length_m * np.array([math.cos(h), math.sin(h)])
-        points = np.vstack([start, [s.position_xy_m for s in strides]])
+        points = np.vstack([stride_start_xy(strides[0]), [s.position_xy_m for s in strides]])
         return fit_to_path(points, np.asarray(path, dtype=float))
 
     def _note_data_gaps(self, block: SampleBlock) -> None:

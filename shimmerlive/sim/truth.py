@@ -180,13 +180,7 @@ def read_known_path(path: str) -> dict[str, Any]:
 def known_path_of(truth: Mapping[str, Any]) -> dict[str, Any]:
     """The walks' known paths of a truth JSON (``{"walks": [{"label", "target_ppm",
     "path_xy_m"}]}``): what a simulated recording keeps for the map and the path figures."""
-    walks = []
-    for w in truth.get("walks", ()):
-        walk = {"label": w.get("label", ""), "path_xy_m": w.get("path_xy_m", [])}
-        if w.get("target_ppm") is not None:
-            walk["target_ppm"] = w["target_ppm"]
-        walks.append(walk)
-    return {"walks": walks}
+    return known_path_from_doc(truth, where="the simulation's truth", fix="a bug")
 
 
 #: a known path's coordinates are within this of its frame's origin (100 km; 1e308 made the

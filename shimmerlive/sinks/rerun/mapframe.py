@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shimmerlive.algorithms.pathfit import first_heading
+from shimmerlive.algorithms.pathfit import first_heading, stride_start_xy
 from shimmerlive.records import FloatArray, Stride
 
 #: distance from the start after which the map's rotation of a unit is fixed
@@ -115,8 +115,8 @@ class MapFrame:
     def retarget(
         self,
         *,
-        heading_rad: float | None,
         origin_xy: tuple[float, float],
+        heading_rad: float | None = None,
         path_xy_m: FloatArray | None = None,
     ) -> None:
         """A known path came in before the rotation was fixed: start there, along its leg."""
@@ -144,10 +144,8 @@ class MapFrame:
         if self._last_end is not None and (gap <= GAP_TOLERANCE_S or not after_gap):
             start = self._last_end
             gap = 0.0
-        else:  # the first stride starts where the foot stood: end minus its displacement
-            h = math.radians(stride.heading_deg)
-            d = stride.length_m * np.array([math.cos(h), math.sin(h)])
-            start = end - (d if np.all(np.isfinite(d)) else 0.0)
+        else:  # the first stride starts where the foot stood
+            start = stride_start_xy(stride)
             if self._start is None:
                 self._start = start
         self._last_end = end

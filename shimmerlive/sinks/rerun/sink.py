@@ -61,7 +61,6 @@ from shimmerlive.sinks.rerun.mapframe import (
     GAP_TOLERANCE_S,
     Bounds,
     MapFrame,
-    first_heading,
     to_view,
 )
 from shimmerlive.sinks.viewer import Viewer
@@ -444,7 +443,6 @@ class RerunSink(Sink):
         self._link_gaps: dict[str, list[float]] = {}  # each unit's link gaps' starts
         self._shown_tops: dict[str, float] = {}
         self._layouts: _LayoutSender | None = None
-        self._truth_heading: float | None = None
         #: each walk's known path by its label: a unit's map starts on the path of the walk it
         #: first walks (a skipped first walk put the second one's estimate on the first path)
         self._truth_by_label: dict[str, npt.NDArray[Any]] = {}
@@ -810,17 +808,12 @@ class RerunSink(Sink):
             return False
         self._truth_paths = strips
         self._truth_labels = [str(t) for _, t in kept]
-        self._truth_heading = first_heading(strips[0])
         self._truth_origin = (float(strips[0][0, 0]), float(strips[0][0, 1]))
         for dev, frame in self._frames.items():
             if frame.aligned:
                 logger.warning("Rerun: the known path came after %s's map was drawn", dev)
             else:
-                frame.retarget(
-                    heading_rad=self._truth_heading,
-                    origin_xy=self._truth_origin,
-                    path_xy_m=strips[0],
-                )
+                frame.retarget(origin_xy=self._truth_origin, path_xy_m=strips[0])
         for strip in strips:
             self._bounds.add(strip)
         if self._opened:
@@ -884,16 +877,10 @@ class RerunSink(Sink):
         frame = self._frames.get(device)
         if frame is None:
             path = self._known_path_at(t_s)
-            if path is None:
-                frame = MapFrame(
-                    heading_rad=self._truth_heading,
-                    origin_xy=self._truth_origin,
-                    path_xy_m=self._truth_paths[0] if self._truth_paths else None,
-                )
-            else:
-                origin = (float(path[0, 0]), float(path[0, 1]))
-                frame = MapFrame(heading_rad=first_heading(path), origin_xy=origin, path_xy_m=path)
-            self._frames[device] = frame
+            if path is None and self._truth_paths:
+                path = self._truth_paths[0]
+            origin = self._truth_origin if path is None else (float(path[0, 0]), float(path[0, 1]))
+            frame = self._frames[device] = MapFrame(origin_xy=origin, path_xy_m=path)
         return frame
 
     def _known_path_at(self, t_s: float | None) -> npt.NDArray[Any] | None:

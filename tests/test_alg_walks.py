@@ -123,6 +123,28 @@ def test_a_filter_restart_between_two_strides_of_a_walk_leaves_it_without_closur
     assert second.filter_restarts == 0 and second.closure_error_m == pytest.approx(3 * 1.2)
 
 
+def test_a_data_gap_over_a_label_change_closes_the_walk_before_it() -> None:
+    """A link down from one labelled walk into the next (the subject ended the first, stood
+    and began the second, unseen): the strides on both sides had been one walk of 38 strides
+    under the second walk's label. A gap with no label change in it splits nothing."""
+    sp = WalkSplitter("r", WalkSettings(baseline_min_s=5.0))
+    sp.add_label(Label("walk 1", start_s=9.0, end_s=30.0))
+    for i in range(3):
+        sp.add_stride(_stride(i, 10.0 + i, 1.0, 1.2 * i))
+    assert sp.restart(13.0, 19.0) is None  # walk 1 goes on
+    for i in range(3, 6):
+        sp.add_stride(_stride(i, 16.0 + i, 1.0, 1.2 * i))
+    sp.add_label(Label("walk 2", start_s=60.0))
+    first = sp.restart(22.0, 80.0)
+    assert first is not None and (first.label, first.strides) == ("walk 1", 6)
+    assert first.filter_restarts == 1  # the short gap inside it
+    for i in range(6, 9):
+        sp.add_stride(_stride(i, 74.0 + i, 1.0, 1.2 * i))
+    second = sp.finish()
+    assert second is not None and (second.label, second.strides) == ("walk 2", 3)
+    assert second.filter_restarts == 0 and second.closure_error_m == pytest.approx(3 * 1.2)
+
+
 def _timed_walk(
     contact_timing: bool, spans: list[tuple[float, float]], contacts: list[float]
 ) -> Walk | None:

@@ -735,8 +735,10 @@ class DefaultEngine:
         t = b.sl("t", a, u + 1)
         acc = b.sl("acc", a, u + 1)
         gyr = b.sl("gyro", a, u + 1)
-        if float(_max(t[1:] - t[:-1])) > s.max_gap_s:
-            self._restart_after_gap(ev, w0, u)
+        steps = t[1:] - t[:-1]
+        if float(_max(steps)) > s.max_gap_s:
+            k = int(np.argmax(steps))
+            self._restart_after_gap(ev, w0, u, (float(t[k]), float(t[k + 1])), out)
             return
         wa, wb = w0 - a, u - a + 1
         r = gyr[wa:wb] - self.ins.bg
@@ -793,14 +795,21 @@ class DefaultEngine:
         small = float(np.linalg.norm(mean)) < math.radians(s.start_bias_max_dps)
         return steady and (standing or small)
 
-    def _restart_after_gap(self, ev: Instant, w0: int, u: int) -> None:
-        """A data gap inside the segment: no stride across it; the filter restarts at this
-        stance, its tilt from gravity, keeping its position, its heading and its sensor biases
-        (the same unit a few seconds later: a bias learnt again in a walking stance was the
-        shank's turn, 33 deg/s, and every stride after the gap went wrong)."""
+    def _restart_after_gap(
+        self, ev: Instant, w0: int, u: int, gap_s: tuple[float, float], out: EngineOutput
+    ) -> None:
+        """A data gap (from its last sample before to its first after, ``gap_s``) inside the
+        segment: no stride across it; the filter restarts at this stance, its tilt from
+        gravity, keeping its position, its heading and its sensor biases (the same unit a few
+        seconds later: a bias learnt again in a walking stance was the shank's turn, 33 deg/s,
+        and every stride after the gap went wrong). A label change in the gap closes the walk
+        in progress (:meth:`WalkSplitter.restart`)."""
         b = self.buf
         self.gap_restarts += 1
-        self.splitter.restart()
+        walk = self.splitter.restart(*gap_s)
+        if walk is not None:
+            self.walks.append(walk)
+            out.walks.append(walk)
         if self.gap_restarts <= MAX_GAP_WARNINGS:
             logger.warning(
                 "%s: data gap before %.2f s; the filter restarts at this stance%s",

@@ -13,7 +13,8 @@ Call order, on the processing thread, in time order:
   ``baseline_min_s`` the walk in progress is closed and returned;
 - :meth:`WalkSplitter.add_label` whenever a session label comes into force;
 - :meth:`WalkSplitter.restart` whenever the position is anchored anew (the filter restarted
-  after a data gap): a walk with strides on both sides of it has no closure;
+  after a data gap): a walk with strides on both sides of it has no closure; a label that
+  began or ended inside the gap closes the walk in progress (the walk it named ended unseen);
 - :meth:`WalkSplitter.finish` at the end of input (closes the walk in progress).
 
 Strides that start or end inside a baseline are counted in the walk's distance but not in its
@@ -356,11 +357,25 @@ class WalkSplitter:
         self._after_baseline = True
         return self._close()
 
-    def restart(self) -> None:
-        """The position was anchored anew (the filter restarted after a data gap, keeping its
-        last position and heading, the motion over the gap unseen). If the walk in progress
-        goes on after it, its start and end are not connected: its closure is not known."""
+    def restart(self, gap_start_s: float = math.nan, gap_end_s: float = math.nan) -> Walk | None:
+        """The position was anchored anew (the filter restarted after a data gap from
+        ``gap_start_s`` to ``gap_end_s``, keeping its last position and heading, the motion over
+        the gap unseen). If the walk in progress goes on after it, its start and end are not
+        connected: its closure is not known.
+
+        A session label that began or ended inside the gap says the walk before it ended there
+        (the subject stood and walked the next, unseen): the walk in progress is closed and
+        returned (a link down for a minute had joined two protocol walks into one row under the
+        second's label). Without a label the gap splits nothing: a walk goes on through it."""
+        if self._open.strides and any(
+            gap_start_s < t < gap_end_s
+            for lab in self.labels
+            for t in (lab.start_s, lab.end_s)
+            if t is not None
+        ):
+            return self._close()
         self._restarted = True
+        return None
 
     def end_still(self) -> None:
         """The still phase in progress ended (walking resumes)."""

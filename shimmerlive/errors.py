@@ -47,13 +47,15 @@ class OutputError(ShimmerliveError):
 class RecordingWriteError(RecordingError, OutputError):
     """A recording (.mcap) cannot be created or written (a full disk): an output's error (exit 5),
     caught where recordings' errors are. ``reason``: the system's words ("No space left on
-    device") and the fix, for a caller that words its own message."""
+    device") and the fix, for a caller that words its own message; ``cause``: the system's
+    words alone."""
 
     exit_code = 5
 
-    def __init__(self, message: str, reason: str = "") -> None:
+    def __init__(self, message: str, reason: str = "", cause: str = "") -> None:
         super().__init__(message)
         self.reason = reason or message
+        self.cause = cause or self.reason
 
 
 class DeviceError(ShimmerliveError):

@@ -23,6 +23,11 @@ from shimmerlive import records
 SCHEMA_VERSION = "shimmerlive.recording/1"
 """Value of the MCAP header profile and of the ``schema`` metadata key of a v1 recording."""
 
+STOPPED_METADATA = "shimmerlive.stopped"
+"""The metadata record a recording stopped early by a write error (a full disk) ends with, its
+``reason`` in words: the salvaged file is a valid MCAP, and only this record tells it from one
+closed at the run's end."""
+
 PROFILE_PREFIX = "shimmerlive.recording/"
 PROTO_PACKAGE = "shimmerlive.recording.v1"
 PROTO_FILE = "shimmerlive/recording/v1/recording.proto"

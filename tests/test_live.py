@@ -455,3 +455,53 @@ def test_the_free_protocol_leaves_a_simulated_walk_its_scenario_s_label(tmp_path
         100.0,
         32.0,
     )
+
+
+def test_a_recording_stopped_by_a_full_disk_says_so_when_it_is_read(tmp_path, monkeypatch, capsys):
+    """A full disk mid-run: the recording is cut back and closed as a valid MCAP, which then
+    read as whole (``process`` said nothing of the 20 s it lacks). It ends with a record of
+    why it stopped, and every reader of it warns how far it reaches."""
+    import errno
+
+    from shimmerlive import files
+
+    class SmallDisk:
+        """The part file's unbuffered file, on a disk of ``room`` bytes."""
+
+        room = 120_000
+
+        def __init__(self, file):  # type: ignore[no-untyped-def]
+            self._buffered = file  # kept: its collection would close the file under it
+            self._file = getattr(file, "raw", file)
+
+        @property
+        def raw(self):  # type: ignore[no-untyped-def]
+            return self
+
+        def write(self, data):  # type: ignore[no-untyped-def]
+            if self._file.tell() + len(data) > self.room:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            return self._file.write(data)
+
+        def __getattr__(self, name):  # type: ignore[no-untyped-def]
+            return getattr(self._file, name)
+
+    opened = files.PendingFile.__init__
+
+    def small_disk(self, *a, **kw):  # type: ignore[no-untyped-def]
+        opened(self, *a, **kw)
+        if str(self.path).endswith(".mcap"):
+            self.file = SmallDisk(self.file)
+
+    monkeypatch.setattr(files.PendingFile, "__init__", small_disk)
+    rec = tmp_path / "s.mcap"
+    code = main(["live", "--simulate", "demo", "--speed", "20", "--headless", "--record", str(rec)])
+    assert code == 5
+    assert "No space left on device" in capsys.readouterr().err
+    r = read_recording(rec)
+    assert r.complete  # a valid MCAP, footer and all
+    (warning,) = r.warnings
+    assert "stopped early (No space left on device)" in warning and "sensor time" in warning
+    monkeypatch.undo()
+    assert main(["process", str(rec)]) == 0
+    assert "the recording stopped early" in capsys.readouterr().err

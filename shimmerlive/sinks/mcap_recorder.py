@@ -485,6 +485,7 @@ class McapRecorder:
             f"cannot write recording {self.path}: {reason}{hint}; recording stopped, "
             "the data written before this point stays readable",
             reason + hint,
+            reason,
         )
 
     def _channel(

@@ -22,6 +22,7 @@ import threading
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from shimmerlive import recording_schema as rs
 from shimmerlive.errors import OutputError, RecordingError
 from shimmerlive.files import PendingFile
 from shimmerlive.records import (
@@ -92,26 +93,35 @@ class SalvageableFile:
         if not self.failed:
             self._raw.flush()
 
-    def salvage(self) -> int:
-        """Cut the file back to a record boundary and end it with a footer; the bytes kept."""
+    def salvage(self, reason: str = "") -> int:
+        """Cut the file back to a record boundary and end it with a footer; the bytes kept.
+
+        Before the footer goes a ``shimmerlive.stopped`` metadata record with ``reason`` (why the
+        recording stopped early), so that a reader can tell the file from one closed at the
+        run's end; at a boundary with no room for it the footer goes alone."""
         from mcap.data_stream import RecordBuilder
-        from mcap.records import DataEnd, Footer
+        from mcap.records import DataEnd, Footer, Metadata
         from mcap.writer import MCAP0_MAGIC
 
-        builder = RecordBuilder()
-        DataEnd(data_section_crc=0).write(builder)
-        Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(builder)
-        tail = builder.end() + MCAP0_MAGIC
+        def tail(marked: bool) -> bytes:
+            builder = RecordBuilder()
+            if marked:
+                Metadata(name=rs.STOPPED_METADATA, metadata={"reason": reason}).write(builder)
+            DataEnd(data_section_crc=0).write(builder)
+            Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(builder)
+            return bytes(builder.end()) + MCAP0_MAGIC
+
         for offset in reversed(self._boundaries):
-            try:
-                self._raw.seek(offset)
-                self._raw.truncate(offset)
-                self._write_all(tail)
-                os.fsync(self._raw.fileno())
-            except OSError:
-                continue
-            self._pos = offset + len(tail)
-            return offset
+            for end in (tail(True), tail(False)):
+                try:
+                    self._raw.seek(offset)
+                    self._raw.truncate(offset)
+                    self._write_all(end)
+                    os.fsync(self._raw.fileno())
+                except OSError:
+                    continue
+                self._pos = offset + len(end)
+                return offset
         raise OSError("no room left even for the recording's footer")
 
 
@@ -300,8 +310,10 @@ class RecorderSink(Sink):
         except RecordingError as exc:
             self._error = self._error or exc
         if self._error is not None or tracked.failed:
+            error = self._error
+            reason = getattr(error, "cause", str(error)) if error is not None else "write error"
             try:
-                self.kept_bytes = tracked.salvage()
+                self.kept_bytes = tracked.salvage(reason)
             except OSError as exc:
                 logger.error("%s: could not be closed cleanly (%s); kept as %s", self.path, exc,
                              pending.temp)  # fmt: skip

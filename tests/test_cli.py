@@ -568,12 +568,12 @@ def test_an_output_that_fails_is_said_when_it_fails():
     term = TerminalStatus(out, every_s=60.0)
     status = Status()
     term.tick(status)
-    status.sink_errors.append("recording s.mcap failed and was dropped: No space left on device")
+    status.sink_errors.append("recording s.mcap failed: No space left on device")
     term.tick(status)
     term.tick(status)
     warned = [line for line in out.getvalue().splitlines() if "warning" in line]
     assert warned == [
-        "shimmerlive: warning: recording s.mcap failed and was dropped: No space left on device; "
+        "shimmerlive: warning: recording s.mcap failed: No space left on device; "
         "the run goes on without it"
     ]
 

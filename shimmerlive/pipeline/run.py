@@ -1394,10 +1394,10 @@ class Run:
 
     def _drop(self, sink: Sink, exc: BaseException) -> None:
         if isinstance(exc, ShimmerliveError):
-            msg = f"{sink.name} failed and was dropped: {exc}"
+            msg = f"{sink.name} failed: {exc}"
             logger.info("%s", msg)  # the command line or the panel shows it once
         else:
-            msg = f"{sink.name} failed and was dropped: {type(exc).__name__}: {exc}"
+            msg = f"{sink.name} failed: {type(exc).__name__}: {exc}"
             logger.error("%s", msg, exc_info=exc)
         if sink in self.sinks:
             self.sinks.remove(sink)

@@ -1,5 +1,6 @@
 """``shimmerlive emulate`` / ``ports`` commands and the fault SPEC parser."""
 
+import os
 import subprocess
 import sys
 
@@ -149,6 +150,21 @@ def test_emulate_link_refuses_a_path_that_is_not_its_own_link(tmp_path, capsys):
     stale.symlink_to("/dev/pts/999999")
     assert main(["emulate", "--link", str(stale), "--duration", "0.2"]) == 0
     assert not stale.exists() and not stale.is_symlink()  # removed again at the end
+
+
+def test_emulate_link_refuses_a_link_another_emulator_serves(tmp_path, capsys):
+    """A second ``emulate --link`` on a link a running emulator serves replaced it, and the
+    live run reading the first lost its unit to a reconnection to the second."""
+    from shimmerlive.cli import main
+    from shimmerlive.device.emulator import EmulatedShimmer
+
+    link = tmp_path / "right.pty"
+    with EmulatedShimmer(link=str(link)) as first:
+        served = os.readlink(link)
+        assert main(["emulate", "--link", str(link), "--duration", "0.1"]) == 2
+        err = capsys.readouterr().err
+        assert "another emulator is serving this port" in err and served in err
+        assert os.readlink(link) == served and first.connected.is_set()
 
 
 def test_two_emulators_on_their_own_links_are_two_units(tmp_path):

@@ -84,6 +84,13 @@ def claim_link(path: str) -> None:
             f"--link {path}: the path exists and is not an emulator's port link; remove it or "
             "choose another path"
         )
+    if os.path.exists(target):
+        # a killed emulator's pseudo-terminal is gone with it; this one is open (another
+        # emulator serving the link, whose live run would have lost its unit to this one)
+        raise UsageError(
+            f"--link {path}: another emulator is serving this port ({target} is open); stop it "
+            "or choose another path"
+        )
 
 
 # --- serving it on a pty -----------------------------------------------------------------------

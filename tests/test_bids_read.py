@@ -54,6 +54,20 @@ def test_the_export_reads_back_to_the_same_strides_and_labels(tmp_path, capsys):
     assert a["summary"]["walks"][0]["expected_distance_m"] is not None  # was lost on the way
 
 
+def test_a_hole_in_an_export_is_counted_at_the_rate_the_sidecar_declares(tmp_path):
+    """A recording with a link gap, exported and read back: its samples missing were counted
+    "at 51.2007 Hz" (the rate its latencies give) beside the SamplingFrequency of 51.2."""
+    assert main(["export", str(SAMPLE_RECORDING), "--format", "bids-motion", "-o",
+                 str(tmp_path / "ds")]) == 0  # fmt: skip
+    (motion,) = (tmp_path / "ds").rglob("*_motion.tsv")
+    rows = motion.read_text().splitlines(keepends=True)
+    motion.write_text("".join(rows[:500] + rows[700:]))  # 200 rows, 3.9 s, cut out
+    source = open_source(str(motion))
+    (note,) = [w for w in source.warnings if "skips samples" in w]
+    assert "200 samples missing at 51.2 Hz" in note, note
+    assert source.devices[0].sample_rate_hz == 51.2
+
+
 def test_a_dataset_folder_is_every_recording_under_it(tmp_path, capsys):
     """A BIDS dataset folder was refused as "a directory without SD data files"."""
     ds = tmp_path / "ds"

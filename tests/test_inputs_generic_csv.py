@@ -903,6 +903,14 @@ def test_a_hole_of_over_half_a_second_in_the_time_column_is_a_link_gap(tmp_path,
     items = list(open_source(path, InputOptions(csv_time="t")).items())
     gaps = [i for i in items if isinstance(i, LinkGap)]
     assert gaps == [LinkGap("walk", 3.99, 6.0, 200, "no samples in the file for 2.01 s")]
+    # the warning offers --resample only for the holes it interpolates over (it keeps a link
+    # gap a hole): it said "--resample HZ interpolates over them" of this one too
+    (note,) = [w for w in open_source(path, InputOptions(csv_time="t")).warnings if "skips" in w]
+    assert "interpolates over those up to 0.5 s; the longer ones are link gaps" in note, note
+    hole_only = "\n".join(f"{ti:.6f},0,0,9.81,0,0,0" for ti in t[(t < 4.0) | (t >= 6.0)])
+    alone = _write(tmp_path, "t,ax,ay,az,gx,gy,gz\n" + hole_only + "\n", "alone.csv")
+    (note,) = [w for w in open_source(alone, InputOptions(csv_time="t")).warnings if "skips" in w]
+    assert "--resample" not in note and "gaps over 0.5 s are link gaps" in note, note
     assert gaps[0].kind == "link"
     k = items.index(gaps[0])  # the blocks end at the hole and go on after it
     assert items[k - 1].t_s[-1] == pytest.approx(3.99) and items[k + 1].t_s[0] == 6.0

@@ -41,6 +41,9 @@ class InputOptions:
     input_format: str | None = None  # None: detect from content
     csv_time: str | None = None  # column with time in seconds
     rate_hz: float | None = None  # constant rate when there is no time column
+    #: the rate a file declares beside its time column (BIDS' SamplingFrequency): taken over
+    #: the timestamps' estimate when within 2 % of it (not a command-line option)
+    nominal_rate_hz: float | None = None
     csv_acc: tuple[str, str, str] | None = None
     csv_gyro: tuple[str, str, str] | None = None
     csv_mag: tuple[str, str, str] | None = None

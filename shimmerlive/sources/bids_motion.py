@@ -371,15 +371,13 @@ class BidsMotionSource:
                 )
             if options.rate_hz is None:
                 options = replace(options, rate_hz=rate)
+        elif rate is not None:
+            options = replace(options, nominal_rate_hz=rate)
         found = _TRACKSYS.search(os.path.basename(self.path))
         tracksys = found.group(1) if found else os.path.basename(self.path)[: -len(SUFFIX)]
         for point, chans in points.items():
             label = tracksys if len(points) == 1 or not point else point
             self._data.append(self._read_point(rows, label, point, latency[:1], chans, options))
-        if rate is not None:  # the nominal rate the file gives, over one from its latencies
-            for d in self._data:
-                if abs(d.info.sample_rate_hz / rate - 1.0) < 0.02:
-                    d.info = replace(d.info, sample_rate_hz=rate)
         self.devices = [d.info for d in self._data]
 
     def _read_point(
@@ -418,7 +416,8 @@ class BidsMotionSource:
         shift = 2  # the two rows put above the file's own
         warnings: list[str] = []
         try:
-            (arrays,) = read_generic_text(self.path, text, options, warnings)
+            # its messages name the device as the run does ("right", not the file's stem)
+            (arrays,) = read_generic_text(self.path, text, replace(options, device=label), warnings)
         except InputError as exc:
             raise InputError(_unshift(str(exc), self.path, shift)) from None
         self.warnings.extend(_unshift(w, self.path, shift) for w in warnings)

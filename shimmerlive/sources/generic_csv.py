@@ -1226,6 +1226,9 @@ def _device_from_columns(
             "interpolates over them"
         )
     rate = float(options.rate_hz) if options.rate_hz else estimate_rate_hz(t_s)
+    nominal = options.nominal_rate_hz
+    if not options.rate_hz and nominal and abs(rate / nominal - 1.0) < NOMINAL_RATE_TOLERANCE:
+        rate = float(nominal)  # the rate the file declares, over its timestamps' 51.2007 Hz
     seq = None
     if ccol is not None:
         seq = skipped_samples(path, label, t_s, rate, warnings, f"the sample counter {ccol.name}")
@@ -1258,6 +1261,9 @@ def _device_from_columns(
     )
 
 
+#: a rate estimated from the timestamps within this of the one a file declares is that one
+NOMINAL_RATE_TOLERANCE = 0.02
+
 #: an interval this many times the median one skips samples (jitter stays below it)
 SKIP_FACTOR = 1.5
 
@@ -1289,12 +1295,21 @@ def skipped_samples(
     seq = np.concatenate([[0], np.cumsum(steps)]).astype(np.int64)
     missing = int(seq[-1]) - (len(t_s) - 1)
     longest = float(dt.max()) / rate_hz
+    gaps_s = np.diff(t_s)[skips]
+    if longest <= BRIDGED_GAP_S:
+        fix = "--resample HZ interpolates over them"
+    elif bool(np.any(gaps_s <= BRIDGED_GAP_S)):
+        fix = (
+            f"--resample HZ interpolates over those up to {BRIDGED_GAP_S:g} s; the longer ones "
+            "are link gaps (no stride or closure across them)"
+        )
+    else:  # resampling keeps a link gap a hole (it made up strides over one)
+        fix = f"gaps over {BRIDGED_GAP_S:g} s are link gaps (no stride or closure across them)"
     warnings.append(
         f"{path}: {label}: {what} skips samples {_times(int(skips.sum()))} "
         f"({missing} sample{'' if missing == 1 else 's'} missing at {rate_hz:.6g} Hz, "
         f"{100 * missing / (seq[-1] + 1):.1f} % of the span; the longest gap {longest:.3g} s): "
-        "they are counted as lost; "
-        "--resample HZ interpolates over them"
+        f"they are counted as lost; {fix}"
     )
     return seq
 

@@ -657,6 +657,23 @@ def test_viewer_gone_costs_no_data(tmp_path: Path) -> None:
     assert len(scalars(tmp_path / "s.rrd", "/right/imu/gyro")) == n
 
 
+def test_units_of_unknown_placement_log_no_empty_session_record(tmp_path: Path) -> None:
+    """Two units on ports given no placement: the session record held only their empty
+    placements, which Rerun drops, and the terminal got a RerunWarning and a Rust WARN line."""
+    import warnings
+
+    from shimmerlive.sinks.rerun import paths as P
+    from tests.rrd_helpers import column
+
+    sink = RerunSink(str(tmp_path / "s.rrd"), application="test")
+    units = (DeviceInfo("left", side="left"), DeviceInfo("right", side="right"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RerunWarning fails the test
+        sink.open(RunContext(units, "default", {}, "x", "live"))
+        _end(sink)
+    assert column(tmp_path / "s.rrd", P.SESSION_INFO, "placement.left") == []
+
+
 def test_two_units_share_the_map_and_the_gait_plots(tmp_path: Path) -> None:
     sink = RerunSink(str(tmp_path / "two.rrd"), application="test")
     # the left unit streams its accelerometer and gyroscope only (a generic CSV), the right

@@ -914,7 +914,9 @@ class RerunSink(Sink):
             if value in (None, "") or value == {}:
                 continue
             if isinstance(value, dict):  # where each unit was worn: a field per unit, in words
-                session.update({f"{key}.{unit}": str(w) for unit, w in value.items()})
+                # (a unit of unknown placement has none: Rerun drops an empty text, and a
+                # record of empty texts only was a warning on the terminal)
+                session.update({f"{key}.{unit}": str(w) for unit, w in value.items() if w})
             else:
                 session[key] = str(value)
         if session:

@@ -53,13 +53,15 @@ class ClockFit:
     window_s
         Sensor time the fit looks back over (older reads are forgotten).
     refit_every
-        Refit after this many new reads (the fit costs a few hundred µs on a full window).
+        Refit after this many new reads (always over a stretch's first 50). A fit of a full
+        window costs about 0.8 ms: one every 20 reads was 46 µs of every live read (a fifth
+        of the reader's own work); every 100, at 33 reads a second, is a fit every 3 s.
     min_span_s
         Below this span of sensor time the slope is not estimated (taken as 1).
     """
 
     def __init__(
-        self, *, window_s: float = 300.0, refit_every: int = 20, min_span_s: float = 0.5
+        self, *, window_s: float = 300.0, refit_every: int = 100, min_span_s: float = 0.5
     ) -> None:
         self.window_s = float(window_s)
         self.refit_every = max(1, int(refit_every))
@@ -209,9 +211,12 @@ class ClockFit:
         return self._ref_h + np.rint(rel * 1e9).astype(np.int64)
 
     def estimate(self) -> ClockEstimate | None:
-        """The current fit (``None`` before the first read)."""
+        """The fit of every read so far (``None`` before the first read); refitted first if
+        reads came since the last fit (which may be up to ``refit_every`` reads old)."""
         if not self.ready or self._ref_t is None:
             return None
+        if self._since_fit:
+            self._fit()
         offset = self._ref_h + round((self._a - self._b * self._ref_t) * 1e9)
         return ClockEstimate(
             offset_ns=int(offset),

@@ -429,7 +429,24 @@ def _wake_table(reads: int = 400) -> str:
             "back to back" if not spacing_ms else f"one every {spacing_ms:g} ms (a sleep between)"
         )
         rows.append([what, f"{cpu_ns / reads / 1000:.0f} µs"])
+    rows.append(["the clock fit's share of one read, back to back", f"{_clock_fit_us():.0f} µs"])
     return markdown_table(["decode of one read (1 or 2 packets)", "CPU per read"], rows)
+
+
+def _clock_fit_us(reads: int = 6000) -> float:
+    """The reader's clock fit (``ClockFit.add``) per read, amortised over its refits, with a
+    full window (5 min of reads every 30 ms, jittered as a link delivers them)."""
+    from shimmerlive.device.clock import ClockFit
+
+    rng = np.random.default_rng(1)
+    fit = ClockFit()
+    n = int(300 / 0.03)
+    for i in range(n):
+        fit.add(i * 0.03, int(1e9 + (i * 0.03 * 1.00002 + rng.uniform(0, 0.004)) * 1e9))
+    t = time.thread_time_ns()
+    for i in range(n, n + reads):
+        fit.add(i * 0.03, int(1e9 + (i * 0.03 * 1.00002 + rng.uniform(0, 0.004)) * 1e9))
+    return (time.thread_time_ns() - t) / reads / 1000
 
 
 #: the threads rerun-sdk starts (the gRPC client, the recording stream, the batcher)

@@ -249,3 +249,19 @@ def test_a_live_demo_with_lsl_delivers_every_recorded_sample_to_an_inlet(tmp_pat
     assert len(gate.rows) == len(accel) == end.results[0].samples > 2500
     got = np.asarray(gate.rows, dtype=float)[:, :3]
     np.testing.assert_allclose(got, accel, rtol=1e-6, atol=1e-4)  # float32 on the wire
+
+
+@pytest.mark.parametrize("scope", ["machine", "lab"])
+def test_liblsl_writes_no_info_lines_to_the_terminal(scope) -> None:
+    """liblsl's start-up printed two INFO lines (its configuration, its git build) before the
+    run's own first line; its log is at warnings now."""
+    import subprocess
+    import sys
+
+    argv = ["live", "--simulate", "demo", "--headless", "--speed", "20", "--duration", "3"]
+    done = subprocess.run(
+        [sys.executable, "-m", "shimmerlive", *argv, "--lsl", "--lsl-scope", scope],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "INFO|" not in done.stderr and "shimmerlive: connected" in done.stderr, done.stderr

@@ -103,11 +103,16 @@ def _configure(scope: str) -> Any:
         ) from None
     with _config_lock:
         if _configured_scope is None:
+            # liblsl's log at warnings and errors: its INFO lines (its configuration, its build)
+            # went to the terminal at every start
+            quiet = "[log]\nlevel = -1\n"
             if scope == "machine":
                 pylsl.set_config_content(
                     "[multicast]\nResolveScope = machine\nListenAddress = 127.0.0.1\n"
-                    "[ports]\nIPv6 = disable\n"
+                    "[ports]\nIPv6 = disable\n" + quiet
                 )
+            else:
+                pylsl.set_config_content(quiet)
             _configured_scope = scope
         elif _configured_scope != scope:
             logger.warning(

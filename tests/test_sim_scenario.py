@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shimmerlive.errors import ConfigError
+from shimmerlive.errors import ConfigError, UsageError
 from shimmerlive.sim import (
     TRUTH_SCHEMA,
     ErrorModel,
@@ -116,8 +116,8 @@ def test_broken_toml_and_missing_files(tmp_path: Path) -> None:
         load_scenario(_write(tmp_path, "sample_rate_hz = = 3"))
     with pytest.raises(ConfigError, match="not found"):
         load_scenario(str(tmp_path / "nope.toml"))
-    with pytest.raises(ConfigError, match="unknown scenario 'marathon'"):
-        load_scenario("marathon")
+    with pytest.raises(UsageError, match="unknown scenario 'marathon'"):
+        load_scenario("marathon")  # the argument is wrong (exit 2), not a file (exit 3)
 
 
 def test_defaults_and_types() -> None:

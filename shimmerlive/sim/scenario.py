@@ -15,7 +15,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
-from shimmerlive.errors import ConfigError
+from shimmerlive.errors import ConfigError, UsageError
 
 Placement = Literal["ankle", "foot"]
 Side = Literal["left", "right"]
@@ -144,9 +144,11 @@ def load_scenario(name_or_path: str) -> Scenario:
 
     Raises
     ------
+    UsageError
+        The name is none of the built-in scenarios' and no file.
     ConfigError
-        The name is unknown, the file cannot be read, or its content is invalid; the message
-        names the file, the key and the fix.
+        The file cannot be read, or its content is invalid; the message names the file, the
+        key and the fix.
     """
     if name_or_path in BUILTIN_SCENARIOS:
         text = (
@@ -158,7 +160,9 @@ def load_scenario(name_or_path: str) -> Scenario:
     path = Path(name_or_path)
     if not path.is_file():
         if path.suffix.lower() != ".toml" and not path.exists():
-            raise ConfigError(
+            # a name that is none of the built-in ones: the argument is wrong (exit 2), where
+            # a scenario file that is missing or bad is a bad input (exit 3)
+            raise UsageError(
                 f"unknown scenario '{name_or_path}': use one of "
                 f"{', '.join(BUILTIN_SCENARIOS)} or the path of a scenario .toml file"
             )

@@ -143,6 +143,13 @@ def test_a_data_gap_over_a_label_change_closes_the_walk_before_it() -> None:
     second = sp.finish()
     assert second is not None and (second.label, second.strides) == ("walk 2", 3)
     assert second.filter_restarts == 0 and second.closure_error_m == pytest.approx(3 * 1.2)
+    # a label set while the link is down is stamped with the newest sample's time: the gap's
+    # start (the panel's Next, an LSL marker)
+    sp = WalkSplitter("r", WalkSettings(baseline_min_s=5.0))
+    for i in range(3):
+        sp.add_stride(_stride(i, 10.0 + i, 1.0, 1.2 * i))
+    sp.add_label(Label("walk 2", start_s=13.0))
+    assert sp.restart(13.0, 40.0) is not None
 
 
 def _timed_walk(

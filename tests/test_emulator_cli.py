@@ -163,8 +163,19 @@ def test_emulate_link_refuses_a_link_another_emulator_serves(tmp_path, capsys):
         served = os.readlink(link)
         assert main(["emulate", "--link", str(link), "--duration", "0.1"]) == 2
         err = capsys.readouterr().err
-        assert "another emulator is serving this port" in err and served in err
+        assert "another emulator is serving this port" in err
         assert os.readlink(link) == served and first.connected.is_set()
+    # a killed emulator's link, its pty number another program's since: taken over (the pty's
+    # being open had been taken for an emulator serving it)
+    import pty
+
+    mine, theirs = pty.openpty()
+    try:
+        link.symlink_to(os.ttyname(theirs))
+        assert main(["emulate", "--link", str(link), "--duration", "0.1"]) == 0
+    finally:
+        os.close(mine)
+        os.close(theirs)
 
 
 def test_two_emulators_on_their_own_links_are_two_units(tmp_path):

@@ -737,8 +737,10 @@ class DefaultEngine:
         gyr = b.sl("gyro", a, u + 1)
         steps = t[1:] - t[:-1]
         if float(_max(steps)) > s.max_gap_s:
-            k = int(np.argmax(steps))
-            self._restart_after_gap(ev, w0, u, (float(t[k]), float(t[k + 1])), out)
+            # from the first gap's start to the last one's end
+            big = np.flatnonzero(steps > s.max_gap_s)
+            gap_s = (float(t[big[0]]), float(t[big[-1] + 1]))
+            self._restart_after_gap(ev, w0, u, gap_s, out)
             return
         wa, wb = w0 - a, u - a + 1
         r = gyr[wa:wb] - self.ins.bg

@@ -367,8 +367,10 @@ class WalkSplitter:
         (the subject stood and walked the next, unseen): the walk in progress is closed and
         returned (a link down for a minute had joined two protocol walks into one row under the
         second's label). Without a label the gap splits nothing: a walk goes on through it."""
+        # from the gap's last sample on: a label set while the link is down is stamped with
+        # the newest sample's time, the gap's start (the panel's Next, an LSL marker)
         if self._open.strides and any(
-            gap_start_s < t < gap_end_s
+            gap_start_s <= t < gap_end_s
             for lab in self.labels
             for t in (lab.start_s, lab.end_s)
             if t is not None

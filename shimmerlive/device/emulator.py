@@ -10,6 +10,8 @@ pty and opens a new one).
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import hashlib
 import logging
 import math
 import os
@@ -70,27 +72,40 @@ def check_emulation(*, speed: float, drift_ppm: float = 0.0, clock_offset_s: flo
         )
 
 
-def claim_link(path: str) -> None:
+def claim_link(path: str) -> int:
     """Check that ``path`` may become the port's symlink: absent, or a symlink to a pseudo-
-    terminal (an emulator's port link, perhaps left by one that was killed). Anything else is
-    refused with a :class:`UsageError`, never replaced."""
+    terminal (an emulator's port link, perhaps left by one that was killed), and that no other
+    emulator serves it. Anything else is refused with a :class:`UsageError`, never replaced.
+
+    Returns the descriptor of the link's lock (:func:`link_lock_path`), held while the link is
+    served and closed at the end: the lock, not the pseudo-terminal, says whether an emulator
+    serves the link (a killed emulator's pty number is soon another program's)."""
     if not os.path.lexists(path):
         if not os.path.isdir(os.path.dirname(path) or "."):
             raise UsageError(f"--link {path}: folder does not exist; create it or choose another")
-        return
-    target = os.readlink(path) if os.path.islink(path) else None
-    if target is None or not target.startswith(("/dev/pts/", "/dev/tty")):
+    else:
+        target = os.readlink(path) if os.path.islink(path) else None
+        if target is None or not target.startswith(("/dev/pts/", "/dev/tty")):
+            raise UsageError(
+                f"--link {path}: the path exists and is not an emulator's port link; remove it "
+                "or choose another path"
+            )
+    fd = os.open(link_lock_path(path), os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
         raise UsageError(
-            f"--link {path}: the path exists and is not an emulator's port link; remove it or "
-            "choose another path"
-        )
-    if os.path.exists(target):
-        # a killed emulator's pseudo-terminal is gone with it; this one is open (another
-        # emulator serving the link, whose live run would have lost its unit to this one)
-        raise UsageError(
-            f"--link {path}: another emulator is serving this port ({target} is open); stop it "
-            "or choose another path"
-        )
+            f"--link {path}: another emulator is serving this port; stop it or choose another path"
+        ) from None
+    return fd
+
+
+def link_lock_path(path: str) -> str:
+    """The lock file of the emulator serving the link ``path`` (in the temporary folder, named
+    after the link's absolute path: nothing is left beside the link)."""
+    key = hashlib.sha1(os.path.abspath(path).encode()).hexdigest()[:16]
+    return os.path.join(tempfile.gettempdir(), f"shimmerlive-link-{key}.lock")
 
 
 # --- serving it on a pty -----------------------------------------------------------------------
@@ -148,6 +163,7 @@ class EmulatedShimmer:
         self.hangups = 0
         self.tx_log: list[bytes] = []  # bytes the unit sent (for tests), when ``record_tx``
         self.record_tx = False
+        self._link_lock = -1  # the --link's lock (claim_link), held while serving it
         self.connected = threading.Event()  # set while the link is up
         self.streamed = threading.Event()  # set once a data packet was sent
 
@@ -162,7 +178,7 @@ class EmulatedShimmer:
     def start(self) -> EmulatedShimmer:
         if self._link_given:
             link = os.path.abspath(self._link_given)
-            claim_link(link)
+            self._link_lock = claim_link(link)
         else:
             self._tmpdir = tempfile.mkdtemp(prefix="shimmerlive-emu-")
             link = os.path.join(self._tmpdir, "shimmer")
@@ -182,6 +198,10 @@ class EmulatedShimmer:
         with contextlib.suppress(OSError):
             if os.path.islink(self.port) and os.readlink(self.port) == own:
                 os.unlink(self.port)  # only our own link (another emulator may have taken it)
+        if self._link_lock >= 0:  # the link is free for another emulator
+            with contextlib.suppress(OSError):
+                os.close(self._link_lock)
+            self._link_lock = -1
         if self._tmpdir:
             with contextlib.suppress(OSError):
                 os.rmdir(self._tmpdir)

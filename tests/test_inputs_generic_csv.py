@@ -911,6 +911,12 @@ def test_a_hole_of_over_half_a_second_in_the_time_column_is_a_link_gap(tmp_path,
     alone = _write(tmp_path, "t,ax,ay,az,gx,gy,gz\n" + hole_only + "\n", "alone.csv")
     (note,) = [w for w in open_source(alone, InputOptions(csv_time="t")).warnings if "skips" in w]
     assert "--resample" not in note and "gaps over 0.5 s are link gaps" in note, note
+    # with --resample given, the short holes are filled, not lost (it said "counted as lost;
+    # --resample HZ interpolates over them" of a run that had resampled them)
+    resampled = InputOptions(csv_time="t", resample_hz=50.0)
+    (note,) = [w for w in open_source(path, resampled).warnings if "skips" in w]
+    assert "--resample interpolates over those up to 0.5 s; gaps over 0.5 s are link gaps" in note
+    assert "they are counted as lost" not in note, note
     assert gaps[0].kind == "link"
     k = items.index(gaps[0])  # the blocks end at the hole and go on after it
     assert items[k - 1].t_s[-1] == pytest.approx(3.99) and items[k + 1].t_s[0] == 6.0

@@ -298,7 +298,18 @@ def _read(path: str, options: InputOptions, warnings: list[str]) -> list[DeviceA
         dcols = [c for c in numeric if c.device == dev]
         label = options.device if options.device and len(device_names) == 1 else dev
         out.append(
-            _device(path, dev, label, dcols, values, pos, warnings, names_line, first_data_line)
+            _device(
+                path,
+                dev,
+                label,
+                dcols,
+                values,
+                pos,
+                warnings,
+                names_line,
+                first_data_line,
+                resampling=bool(options.resample_hz),
+            )
         )
     return out
 
@@ -332,6 +343,7 @@ def _device(
     warnings: list[str],
     names_line: int,
     first_data_line: int,
+    resampling: bool = False,
 ) -> DeviceArrays:
     def col(c: ConsensysColumn) -> FloatArray:
         return values[:, pos[c.index]]
@@ -477,7 +489,11 @@ def _device(
     )
     # the device clock skips the samples of packets lost on the way (a host clock, regularised
     # above, cannot tell them from its own jitter)
-    seq = None if host_time else skipped_samples(path, dev, t_s, rate, warnings, tcol.header)
+    seq = (
+        None
+        if host_time
+        else skipped_samples(path, dev, t_s, rate, warnings, tcol.header, resampling=resampling)
+    )
     return DeviceArrays(info=info, t_s=t_s, channels=channels, units=units, seq=seq)
 
 

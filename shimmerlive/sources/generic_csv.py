@@ -1231,9 +1231,13 @@ def _device_from_columns(
         rate = float(nominal)  # the rate the file declares, over its timestamps' 51.2007 Hz
     seq = None
     if ccol is not None:
-        seq = skipped_samples(path, label, t_s, rate, warnings, f"the sample counter {ccol.name}")
+        seq = skipped_samples(
+            path, label, t_s, rate, warnings, f"the sample counter {ccol.name}",
+            resampling=bool(options.resample_hz),
+        )  # fmt: skip
     elif not options.rate_hz:
-        seq = skipped_samples(path, label, t_s, rate, warnings)
+        resampling = bool(options.resample_hz)
+        seq = skipped_samples(path, label, t_s, rate, warnings, resampling=resampling)
     # where each axis clips: a Shimmer3 low-noise accelerometer (Accel_LN columns) at its ±2 g,
     # any other channel where the data show flat tops (algorithms/saturation.py)
     levels = channel_levels(channels, rate, known_ln="accel_ln" in chosen)
@@ -1275,6 +1279,8 @@ def skipped_samples(
     rate_hz: float,
     warnings: list[str],
     what: str = "the time column",
+    *,
+    resampling: bool = False,
 ) -> IntArray | None:
     """Sample numbers when the time column (or a sample counter) skips samples (a logger that
     lost packets): an interval over :data:`SKIP_FACTOR` × the nominal one, or over what the
@@ -1296,20 +1302,27 @@ def skipped_samples(
     missing = int(seq[-1]) - (len(t_s) - 1)
     longest = float(dt.max()) / rate_hz
     gaps_s = np.diff(t_s)[skips]
-    if longest <= BRIDGED_GAP_S:
-        fix = "--resample HZ interpolates over them"
-    elif bool(np.any(gaps_s <= BRIDGED_GAP_S)):
-        fix = (
-            f"--resample HZ interpolates over those up to {BRIDGED_GAP_S:g} s; the longer ones "
-            "are link gaps (no stride or closure across them)"
+    links = f"gaps over {BRIDGED_GAP_S:g} s are link gaps (no stride or closure across them)"
+    short = bool(np.any(gaps_s <= BRIDGED_GAP_S))
+    if resampling:  # resampling fills the short holes and keeps a link gap a hole
+        fate = "--resample interpolates over them" if longest <= BRIDGED_GAP_S else (
+            f"--resample interpolates over those up to {BRIDGED_GAP_S:g} s; {links}, their "
+            "samples counted as lost" if short else f"{links}, their samples counted as lost"
+        )  # fmt: skip
+    elif longest <= BRIDGED_GAP_S:
+        fate = "they are counted as lost; --resample HZ interpolates over them"
+    elif short:
+        fate = (
+            f"they are counted as lost; --resample HZ interpolates over those up to "
+            f"{BRIDGED_GAP_S:g} s; the longer ones are link gaps (no stride or closure across them)"
         )
     else:  # resampling keeps a link gap a hole (it made up strides over one)
-        fix = f"gaps over {BRIDGED_GAP_S:g} s are link gaps (no stride or closure across them)"
+        fate = f"they are counted as lost; {links}"
     warnings.append(
         f"{path}: {label}: {what} skips samples {_times(int(skips.sum()))} "
         f"({missing} sample{'' if missing == 1 else 's'} missing at {rate_hz:.6g} Hz, "
         f"{100 * missing / (seq[-1] + 1):.1f} % of the span; the longest gap {longest:.3g} s): "
-        f"they are counted as lost; {fix}"
+        f"{fate}"
     )
     return seq
 

@@ -503,5 +503,14 @@ def test_a_recording_stopped_by_a_full_disk_says_so_when_it_is_read(tmp_path, mo
     (warning,) = r.warnings
     assert "stopped early (No space left on device)" in warning and "sensor time" in warning
     monkeypatch.undo()
-    assert main(["process", str(rec)]) == 0
+    report = tmp_path / "r.json"
+    assert main(["process", str(rec), "--report", str(report)]) == 0
     assert "the recording stopped early" in capsys.readouterr().err
+    # the report keeps it too (a later reader of the JSON had no trace of the cut)
+    (said,) = json.loads(report.read_text())["source"]["warnings"]
+    assert "stopped early (No space left on device)" in said
+    # an export of it says so as well (it read as a whole session)
+    for extra in ([], ["--resample", "102.4"]):
+        again = tmp_path / f"again{len(extra)}.mcap"
+        assert main(["export", str(rec), "-o", str(again), *extra]) == 0
+        assert read_recording(again).stopped_reason == "No space left on device"

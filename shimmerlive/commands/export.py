@@ -262,6 +262,11 @@ def export_mcap(
                 rec.write_label(item)
             elif isinstance(item, LinkGap):
                 rec.write_event(item)
+        # a recording a full disk stopped early: its export says so as well (it read as whole)
+        inner = getattr(source, "inner", source)  # under --resample
+        stopped = getattr(getattr(inner, "recording", None), "stopped_reason", None)
+        if stopped is not None:
+            rec.mark_stopped(stopped)
     err = rec.error
     if err is not None:
         raise err

@@ -1452,6 +1452,11 @@ class Run:
             units_lost=dict(self._units_lost),
         )
         report["failed_outputs"] = list(self._failed)  # always there, [] when none failed
+        # what the inputs said of themselves (a recording cut by a full disk, samples skipped):
+        # the terminal showed it once, and the report had no trace of it
+        report["source"]["warnings"] = [
+            str(w) for src in self.sources for w in getattr(src, "warnings", ())
+        ]
         for sink in list(self.sinks):
             try:
                 sink.finish(end)

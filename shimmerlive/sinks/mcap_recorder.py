@@ -391,6 +391,15 @@ class McapRecorder:
 
         self._guard(write)
 
+    def mark_stopped(self, reason: str) -> None:
+        """A ``shimmerlive.stopped`` metadata record: what this file holds stopped early, for
+        ``reason`` (an export of a recording a full disk cut keeps saying so)."""
+
+        def write() -> None:
+            self._writer.add_metadata(rs.STOPPED_METADATA, {"reason": reason})
+
+        self._guard(write)
+
     def add_session_metadata(self, metadata: Mapping[str, str]) -> None:
         """Another ``session`` metadata record (a reader takes the later one's values): the
         session record as it stands at the end, when it changed during the run (notes)."""

@@ -89,6 +89,9 @@ class Recording:
     link_events: dict[str, list[tuple[int, LinkEvent]]] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     complete: bool = False
+    #: why a recording stopped early (its ``shimmerlive.stopped`` record: a full disk); None
+    #: for one closed at its run's end
+    stopped_reason: str | None = None
     flush_interval_s: float | None = None
     #: devices whose messages were read with the summary's channel records (their channels
     #: were defined in a corrupt record: the raw stream's start, with its first configuration,
@@ -731,6 +734,7 @@ class _Reader:
             )
         rec.samples = _Samples(self.collectors)
         rec.labels = sorted(self.labels, key=lambda lab: lab.start_s)
+        rec.stopped_reason = self.stopped_reason
         if self.stopped_reason is not None:
             # a salvaged file reads as whole: only this record says the session went on
             rec.warnings.append(

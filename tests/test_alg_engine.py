@@ -256,6 +256,24 @@ def test_accel_in_g_is_reported_as_unit_problem() -> None:
         run_engine(t, acc / G * 1000, gyr, fs)
 
 
+def test_a_first_stance_not_at_rest_waits_for_one_that_is(caplog) -> None:
+    """A file that starts while running: its first contact's mean acceleration (15.8 m/s²)
+    was "acceleration at rest", exit 3 with no fix. No unit mix-up explains it, so the filter
+    starts at the first stance that is at rest; with none at all the end says so."""
+    fs = 51.2
+    t, acc, gyr, truth = synth_walk(fs, strides=8)
+    jolted = acc.copy()
+    jolted[t < 2.0] += [0.0, 0.0, 6.0]  # the first stance: 1.6 g
+    with caplog.at_level("WARNING"):
+        res, _ = run_engine(t, jolted, gyr, fs)
+    assert any("is not at rest (its mean acceleration is 15." in r.message for r in caplog.records)
+    walking = [s for s in res.strides if s.length_m > 0.3]
+    assert len(walking) >= 5 and walking[0].start_s > 1.5
+    assert np.mean([abs(s.length_m - truth["length_m"]) for s in walking]) < 0.05
+    with pytest.raises(InputError, match=r"no stance at rest: the mean acceleration of each"):
+        run_engine(t, acc * 1.6, gyr, fs)
+
+
 def test_gyro_in_rad_per_s_is_reported() -> None:
     fs = 51.2
     t, acc, gyr, _ = synth_walk(fs, strides=5, gyro_bias_dps=(0, 0, 0))

@@ -298,6 +298,7 @@ class DefaultEngine:
         self.lost_samples = 0
         self.nonfinite_samples = 0
         self.gap_restarts = 0
+        self._not_at_rest: list[float] = []  # the first stances' mean |acc|, none at rest
         self._warned_nonfinite = False
         self._last_seq: int | None = None
         self._first_t: float | None = None
@@ -577,6 +578,7 @@ class DefaultEngine:
         if walk is not None:
             self.walks.append(walk)
             out.walks.append(walk)
+        self._check_started()
         return out
 
     # -- detection ----------------------------------------------------------------------------
@@ -718,7 +720,8 @@ class DefaultEngine:
         if not self.ins.started:
             acc = b.sl("acc", w0, u + 1)
             gyr = b.sl("gyro", w0, u + 1)
-            self._check_units(acc)
+            if not self._at_rest(acc, self._t(u)):
+                return  # not a stance at rest: the filter starts at a later one
             self.ins.start(acc, gyr, still=self._still_start(gyr, ev.kind))
             self._last_u = u
             self._prev_kind = ev.kind
@@ -857,14 +860,44 @@ class DefaultEngine:
                 "(use --gyro-unit deg/s)"
             )
 
-    def _check_units(self, acc: FloatArray) -> None:
+    def _at_rest(self, acc: FloatArray, t_s: float) -> bool:
+        """Whether the first stance's window is at rest: its mean acceleration about gravity.
+        A mean that a unit mix-up explains (g, mg, read twice) is an :class:`InputError`; one
+        no mix-up explains is a stance not at rest (a file that starts while running: a
+        running contact's mean read "acceleration at rest is 15.8 m/s²", with no fix), and
+        the filter starts at the first stance that is at rest (:meth:`_check_started` says if
+        none came)."""
         g = self.s.gravity_mps2
         mag = float(np.linalg.norm(acc.mean(axis=0)))
         if abs(mag - g) <= self.s.units_tolerance * g:
-            return
-        raise InputError(self._units_message(mag, "acceleration at rest"))
+            return True
+        if self._units_hint(mag):
+            raise InputError(self._units_message(mag, "acceleration at rest"))
+        if not self._not_at_rest:
+            logger.warning(
+                "%s: the first stance, at %.2f s, is not at rest (its mean acceleration is "
+                "%.3g m/s², gravity %.2f): the analysis starts at the first stance that is "
+                "(the recording starts in motion?)",
+                self.info.device, t_s, mag, g,
+            )  # fmt: skip
+        self._not_at_rest.append(mag)
+        return False
 
-    def _units_message(self, mag: float, what: str) -> str:
+    def _check_started(self) -> None:
+        """At the end: stances were found, none at rest (:meth:`_at_rest`)."""
+        if self.ins.started or not self._not_at_rest:
+            return
+        lo, hi = min(self._not_at_rest), max(self._not_at_rest)
+        g = self.s.gravity_mps2
+        raise InputError(
+            f"{self.info.device}: no stance at rest: the mean acceleration of each of the "
+            f"{len(self._not_at_rest)} stances found is {lo:.3g}–{hi:.3g} m/s², where gravity "
+            f"is {g:.2f} m/s² (a recording that never stands or steps still, or an accelerometer "
+            "in units the analysis cannot tell: give --acc-unit)"
+        )
+
+    def _units_hint(self, mag: float) -> str:
+        """A unit mix-up that explains a mean acceleration of ``mag`` at rest ("" for none)."""
         g = self.s.gravity_mps2
         hint = ""
         if abs(mag - 1.0) < 0.25:
@@ -879,6 +912,11 @@ class DefaultEngine:
             hint = "; it looks like mg, not m/s² (use --acc-unit mg)"
         elif mag < 0.1:
             hint = "; the accelerometer reads zero (channel disabled or uncalibrated?)"
+        return hint
+
+    def _units_message(self, mag: float, what: str) -> str:
+        g = self.s.gravity_mps2
+        hint = self._units_hint(mag)
         return f"{self.info.device}: {what} is {mag:.3g} m/s², expected about {g:.2f} m/s²{hint}"
 
     def _poses(self, seg: SegmentResult, a: int, out: EngineOutput) -> None:

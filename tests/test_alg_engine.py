@@ -274,6 +274,23 @@ def test_a_first_stance_not_at_rest_waits_for_one_that_is(caplog) -> None:
         run_engine(t, acc * 1.6, gyr, fs)
 
 
+@pytest.mark.parametrize(
+    ("source_format", "fix"),
+    [("csv", "name its columns with --csv-acc and --csv-gyro"),
+     ("shimmer-sd", "the unit recorded without them: enable both on the unit and record again"),
+     ("consensys", "the unit recorded without them")],
+)  # fmt: skip
+def test_a_missing_gyroscope_s_fix_fits_the_input(source_format, fix) -> None:
+    """An SD-card log or a Consensys export without a gyroscope was told to name its columns
+    with --csv-acc and --csv-gyro, options of the generic CSV reader only."""
+    t, acc, _, _ = synth_walk(51.2, strides=3)
+    info = DeviceInfo(device="r", sample_rate_hz=51.2, extra={"source_format": source_format})
+    eng = DefaultEngine(info)
+    with pytest.raises(InputError, match="needs a gyroscope") as err:
+        eng.update(SampleBlock("r", t, np.arange(len(t)), {"accel_ln": acc}))
+    assert fix in str(err.value)
+
+
 def test_gyro_in_rad_per_s_is_reported() -> None:
     fs = 51.2
     t, acc, gyr, _ = synth_walk(fs, strides=5, gyro_bias_dps=(0, 0, 0))

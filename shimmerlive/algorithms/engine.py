@@ -424,10 +424,15 @@ class DefaultEngine:
         gyro = ch.get("gyro")
         if gyro is None or (ln is None and wr is None):
             have = ", ".join(sorted(ch)) or "no channel"
+            # a CSV may have them under other names; a unit's own file holds what it recorded
+            fix = (
+                "name its columns with --csv-acc and --csv-gyro"
+                if self.info.extra.get("source_format") == "csv"
+                else "the unit recorded without them: enable both on the unit and record again"
+            )
             raise InputError(
                 f"{block.device}: the default preset needs a gyroscope and an "
-                f"accelerometer channel (accel_ln or accel_wr), and the input has {have}: "
-                "enable both on the unit (a file: name its columns with --csv-acc and --csv-gyro)"
+                f"accelerometer channel (accel_ln or accel_wr), and the input has {have}: {fix}"
             )
         acc: FloatArray
         acc_finite = False  # known to hold only finite values

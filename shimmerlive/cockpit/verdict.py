@@ -322,7 +322,7 @@ def summarise_walk(
                 (
                     "invalid",
                     f"{what} is beyond any walk ({limit}): check the sampling rate and the "
-                    "units of the input",
+                    "units of the input, and that the motion was walking",
                 )
             )
     lo, hi = r.cadence_range_ppm
@@ -356,7 +356,7 @@ def summarise_walk(
                 "attention",
                 f"steps of {0.5 * sl_mean:.2f} m at {ppm:.0f} steps/min are far shorter than any "
                 f"walk takes at that cadence (walk ratio {walk_ratio:.4f} m/(steps/min), adults "
-                "0.004-0.008): check the sampling rate",
+                "0.004-0.008): check the sampling rate, and that the motion was walking",
             )
         )
     if label is not None and label.kind == "baseline":

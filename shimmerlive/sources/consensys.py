@@ -553,8 +553,8 @@ def _regularise_host_time(
     line = t_s[0] + period * np.arange(n)
     if float(np.max(np.abs(t_s - line))) <= max(0.25, 10 * period):
         warnings.append(
-            f"{path}: {header} holds host times (jittery or repeated); samples placed at the "
-            f"constant rate they fit, {1 / period:.6g} Hz"
+            f"{path}: {header} holds Unix times in whole ms (jittery or repeated); samples "
+            f"placed at the constant rate they fit, {1 / period:.6g} Hz"
         )
         return line - line[0]
     return t_s

@@ -276,7 +276,7 @@ def test_host_unix_times_with_repeats_are_put_on_the_constant_rate(tmp_path):
     assert np.all(np.diff(d["t"]) > 0)
     assert src.devices[0].sample_rate_hz == pytest.approx(51.2, rel=2e-3)
     assert np.max(np.abs(d["t"] - (true_ms - true_ms[0]) / 1000)) < 0.015
-    assert any("host times" in w for w in src.warnings)
+    assert any("Unix times in whole ms (jittery or repeated)" in w for w in src.warnings)
 
 
 def test_formatted_unix_time_alone(tmp_path):

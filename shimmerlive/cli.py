@@ -213,6 +213,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         run_module = sys.modules.get("shimmerlive.commands._run")  # loaded by a run's command
         if run_module is not None:
             run_module.remove_empty_created_folders()
+        _forget_handled_interrupt()
+
+
+def _forget_handled_interrupt() -> None:
+    """CPython notes a KeyboardInterrupt that leaves code run from a string (``exec(text)``,
+    as ``dataclasses`` builds its methods while a module is imported) as unhandled, even when
+    a caller handles it, and the interpreter then ends by SIGINT (exit -2) after the command
+    returned 130 with its line. Code run from a string clears that note: the command's own
+    exit code stands (an uncaught KeyboardInterrupt still ends by the signal)."""
+    exec("None")  # a constant: it clears the interpreter's note
 
 
 def _main(argv: Sequence[str] | None) -> int:
@@ -236,8 +246,11 @@ def _main(argv: Sequence[str] | None) -> int:
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2
-    from shimmerlive.commands._run import signals_interrupt
-
+    try:
+        from shimmerlive.commands._run import signals_interrupt  # the pipeline: 0.3 s
+    except KeyboardInterrupt:  # it printed a traceback
+        print("shimmerlive: interrupted", file=sys.stderr)  # noqa: T201
+        return 130
     try:
         # a signal before a run takes it over (a unit's handshake, reading an input) ends the
         # command with its own exit code and a line (SIGTERM killed it without a word)

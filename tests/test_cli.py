@@ -896,3 +896,44 @@ def test_a_resample_rate_beyond_any_sensor_is_a_usage_error(capsys):
     assert "above 10000 Hz resampling only makes samples" in capsys.readouterr().err
     assert main(["process", str(SAMPLE_RECORDING), "--resample", "2"]) == 2
     assert "below 5 Hz no stride is left to see" in capsys.readouterr().err
+
+
+def test_a_ctrl_c_in_a_command_s_first_moments_is_exit_130_not_a_traceback(capsys, monkeypatch):
+    """Ctrl-C while the pipeline's modules were imported (the first 0.3 s of `process` or
+    `live`) printed a KeyboardInterrupt traceback and ended by the signal (exit -2)."""
+    import types
+
+    class Importing(types.ModuleType):
+        def __getattr__(self, name):  # type: ignore[no-untyped-def]
+            if name == "remove_empty_created_folders":
+                return lambda: None
+            raise KeyboardInterrupt  # the signal arrives while the module is imported
+
+    monkeypatch.setitem(sys.modules, "shimmerlive.commands._run", Importing("_run"))
+    assert main(["process", "x.mcap"]) == 130
+    assert capsys.readouterr().err == "shimmerlive: interrupted\n"
+
+
+def test_an_interrupt_handled_inside_code_run_from_a_string_leaves_the_exit_code(tmp_path):
+    """CPython takes a KeyboardInterrupt that left ``exec(text)`` (as ``dataclasses`` runs
+    while a module is imported) for unhandled, even once handled, and a ``python -m`` process
+    ended by SIGINT after the command had returned 130 with its line."""
+    (tmp_path / "quirk.py").write_text(
+        "import sys\n"
+        "from shimmerlive.cli import _forget_handled_interrupt\n"
+        "try:\n"
+        "    exec('raise KeyboardInterrupt')\n"
+        "except KeyboardInterrupt:\n"
+        "    pass\n"
+        "if sys.argv[1] == 'forget':\n"
+        "    _forget_handled_interrupt()\n"
+        "raise SystemExit(130)\n"
+    )
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), *sys.path]))
+    codes = {
+        how: subprocess.run(
+            [sys.executable, "-m", "quirk", how], cwd=tmp_path, env=env, timeout=60
+        ).returncode
+        for how in ("keep", "forget")
+    }
+    assert codes == {"keep": -2, "forget": 130}  # the quirk, and what clears it

@@ -65,15 +65,21 @@ def _signal_when_streaming(proc: subprocess.Popen[str], tmp: Path, signum: int) 
     proc.send_signal(signum)
 
 
-def _check_mcap(path: Path) -> int:
-    """Readable by the mcap package's seeking reader and by the project's reader; samples."""
+def _check_mcap(path: Path, *, stopped: bool = False) -> int:
+    """Readable by the mcap package's seeking reader and by the project's reader; samples.
+    ``stopped``: a write error stopped it, which its reader says (and nothing else)."""
     from mcap.reader import make_reader
 
     with path.open("rb") as f:
         messages = sum(1 for _ in make_reader(f).iter_messages())
     assert messages > 0
     rec = read_recording(path)
-    assert rec.complete and not rec.warnings, rec.warnings
+    assert rec.complete, rec.warnings
+    if stopped:
+        (said,) = rec.warnings
+        assert rec.stopped_reason and "the recording stopped early" in said, said
+    else:
+        assert not rec.warnings, rec.warnings
     return sum(len(b) for blocks in rec.samples.values() for b in blocks)
 
 
@@ -122,7 +128,7 @@ def test_every_way_a_run_ends_leaves_complete_files_and_says_why(tmp_path, case)
     leftovers = {p.name for p in tmp_path.glob("*.part")}
     assert leftovers == ({"s.rrd.part"} if failed == "s.rrd" else set())
 
-    samples = _check_mcap(tmp_path / "s.mcap")
+    samples = _check_mcap(tmp_path / "s.mcap", stopped=failed == "s.mcap")
     if failed == "s.mcap":
         assert "recording" in err and 0 < samples < dev["samples"]
         assert any("s.mcap" in f for f in report["failed_outputs"])

@@ -801,18 +801,22 @@ def test_a_link_gap_while_walking_splits_no_walk():
     assert result.walks[0].start_s < 9.0 and result.walks[0].end_s > 15.0
 
 
-def test_a_link_gap_over_a_label_change_ends_the_walk_before_it():
+@pytest.mark.parametrize("preset", ["default", "thesis"])
+def test_a_link_gap_over_a_label_change_ends_the_walk_before_it(preset):
     """The link down from mid walk A to mid walk B (the standing between them unseen), with
-    the walks labelled: the strides on both sides had been one walk under walk B's label. The
-    labels' changes inside the gap end walk A at it."""
+    the walks labelled: the strides on both sides had been one walk under walk B's label (the
+    thesis preset's: walk A's). The labels' changes inside the gap end walk A at it, in every
+    preset (the thesis's own stride across the gap begins walk B)."""
     records, rate = _two_walks_with_a_gap(12.0, 28.0)
     labels = [Label("walk A", 5.0, 17.4), Label("walk B", 25.4, 37.9)]
     info = DeviceInfo(device="r", sample_rate_hz=rate, placement="ankle")
-    (result,) = Run([MemorySource("mem", "live", [info], labels + records)]).run_to_end().results
-    assert [(w.label, w.end_s < 12.0, w.start_s > 28.0) for w in result.walks] == [
-        ("walk A", True, False),
-        ("walk B", False, True),
+    source = MemorySource("mem", "live", [info], labels + records)
+    (result,) = Run([source], preset=preset).run_to_end().results
+    assert [(w.label, w.end_s < 12.0 + 1e-6) for w in result.walks] == [
+        ("walk A", True),
+        ("walk B", False),
     ]
+    assert result.walks[1].end_s > 28.0
 
 
 def test_a_walk_the_filter_restarted_in_shows_no_closure_and_says_why(tmp_path):

@@ -43,6 +43,7 @@ from shimmerlive.algorithms.thesis_settings import (
 from shimmerlive.algorithms.walks import WalkSettings, WalkSplitter, summarise_walk
 from shimmerlive.errors import ConfigError, InputError
 from shimmerlive.records import (
+    BRIDGED_GAP_S,
     DeviceInfo,
     FloatArray,
     GaitEvent,
@@ -289,6 +290,8 @@ class ThesisEngine:
         self._baseline_n = max(1, math.ceil(s.baseline_min_s * self.fs - 1e-9))
         self._keep = max(256, 2 * s.midstance_search_samples + 4 * self._w + self._look + 8)
         self._splitter = WalkSplitter(info.device, WalkSettings(baseline_min_s=s.baseline_min_s))
+        self._data_gaps: list[tuple[float, float]] = []  # (last sample before, first after)
+        self._t_last: float | None = None
         self._accel_name: str | None = None
 
         # sample buffers, row 0 is global sample index self._b0
@@ -462,6 +465,12 @@ class ThesisEngine:
             self.lost_samples += lost
             self._last_seq = int(seq[-1])
         k = acc.shape[0]
+        # the data gaps (a link down), for the walks only: the thesis's strides go across them
+        t = np.asarray(block.t_s, dtype=float)
+        times = t if self._t_last is None else np.concatenate([[self._t_last], t])
+        for i in np.flatnonzero(np.diff(times) > BRIDGED_GAP_S):
+            self._data_gaps.append((float(times[i]), float(times[i + 1])))
+        self._t_last = float(t[-1])
         cg = _accumulate(self._cg_last, gyr)
         ca = _accumulate(self._ca_last, acc)
         self._cg_last, self._ca_last = cg[-1].copy(), ca[-1].copy()
@@ -867,6 +876,14 @@ class ThesisEngine:
             heading_deg=math.degrees(math.atan2(dy, dx)),
             position_xy_m=(st.pos[0], st.pos[1]),
         )
+        # a link gap the stride spans, over which a session label began or ended: the walk
+        # before it ended unseen (WalkSplitter.restart), as in the default preset
+        while self._data_gaps and self._data_gaps[0][1] <= t1:
+            gap = self._data_gaps.pop(0)
+            if gap[0] >= t0 - 1e-9:
+                walk = self._splitter.gap(*gap)
+                if walk is not None:
+                    out.walks.append(self._seed_walk(walk))
         if not self._splitter.pending_strides:
             self._walk_start_xy = (p_pos[0], p_pos[1])
         stride = self._splitter.add_stride(stride, start_xy_m=(p_pos[0], p_pos[1]))

@@ -15,6 +15,7 @@ Call order, on the processing thread, in time order:
 - :meth:`WalkSplitter.restart` whenever the position is anchored anew (the filter restarted
   after a data gap): a walk with strides on both sides of it has no closure; a label that
   began or ended inside the gap closes the walk in progress (the walk it named ended unseen);
+  :meth:`WalkSplitter.gap` does the latter alone (a preset whose strides go across gaps);
 - :meth:`WalkSplitter.finish` at the end of input (closes the walk in progress).
 
 Strides that start or end inside a baseline are counted in the walk's distance but not in its
@@ -361,12 +362,19 @@ class WalkSplitter:
         """The position was anchored anew (the filter restarted after a data gap from
         ``gap_start_s`` to ``gap_end_s``, keeping its last position and heading, the motion over
         the gap unseen). If the walk in progress goes on after it, its start and end are not
-        connected: its closure is not known.
+        connected: its closure is not known. A label change in the gap closes the walk in
+        progress first (:meth:`gap`), which is returned."""
+        walk = self.gap(gap_start_s, gap_end_s)
+        if walk is None:
+            self._restarted = True
+        return walk
 
-        A session label that began or ended inside the gap says the walk before it ended there
-        (the subject stood and walked the next, unseen): the walk in progress is closed and
-        returned (a link down for a minute had joined two protocol walks into one row under the
-        second's label). Without a label the gap splits nothing: a walk goes on through it."""
+    def gap(self, gap_start_s: float, gap_end_s: float) -> Walk | None:
+        """A data gap from ``gap_start_s`` (its last sample before) to ``gap_end_s``. A session
+        label that began or ended inside it says the walk before it ended there (the subject
+        stood and walked the next, unseen): the walk in progress is closed and returned (a
+        link down for a minute had joined two protocol walks into one row under the second's
+        label). Without a label change the gap splits nothing: a walk goes on through it."""
         # from the gap's last sample on: a label set while the link is down is stamped with
         # the newest sample's time, the gap's start (the panel's Next, an LSL marker)
         if self._open.strides and any(
@@ -376,7 +384,6 @@ class WalkSplitter:
             if t is not None
         ):
             return self._close()
-        self._restarted = True
         return None
 
     def end_still(self) -> None:

@@ -233,6 +233,11 @@ def _main(argv: Sequence[str] | None) -> int:
         print("shimmerlive: interrupted", file=sys.stderr)  # noqa: T201
         return 130
     args.verbose = _verbosity(args)
+    if not args.verbose:
+        # Rerun's own log lines (ANSI-coloured, e.g. its file writer's "Failed to write: No
+        # space left on device") came before the command's one line saying the same; -v, or a
+        # RUST_LOG of one's own, keeps them
+        os.environ.setdefault("RUST_LOG", "off")
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # the terminal's lines read as the command's own ("shimmerlive: warning: …"); with -v the
     # logger's name says which part spoke

@@ -51,7 +51,8 @@ def _live(
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=dict(os.environ, PYTHONUNBUFFERED="1", RUST_LOG="off"),
+        # no RUST_LOG: the command keeps Rerun's own log lines off the terminal itself
+        env={k: v for k, v in dict(os.environ, PYTHONUNBUFFERED="1").items() if k != "RUST_LOG"},
         preexec_fn=_limit_files(limit_bytes),
     )
 
@@ -137,6 +138,9 @@ def test_every_way_a_run_ends_leaves_complete_files_and_says_why(tmp_path, case)
     if failed == "s.rrd":
         assert not (tmp_path / "s.rrd").exists()
         assert "could not be written completely" in err
+        # one line says it: Rerun's own ANSI-coloured WARN lines and the flush's and the
+        # close's warnings came before it
+        assert "\x1b[" not in err and "WARN" not in err and "flush did not finish" not in err, err
         assert any("s.rrd" in f for f in report["failed_outputs"])
     elif rrd:
         _check_rrd(tmp_path / "s.rrd")

@@ -731,7 +731,8 @@ class RerunSink(Sink):
                 o.rec.flush(timeout_sec=2.0 if o in self._viewer_outlets else 10.0)
             except Exception as exc:  # viewer gone / timeout: the file has the data
                 flushed = False
-                logger.warning("Rerun %s: flush did not finish: %s", o.name, exc)
+                # (the run's end says what became of the file; -v shows this)
+                logger.info("Rerun %s: flush did not finish: %s", o.name, exc)
             if flushed:
                 try:
                     o.rec.disconnect()  # a file gets its footer
@@ -742,7 +743,7 @@ class RerunSink(Sink):
                 closer.start()
                 closer.join(DISCONNECT_WAIT_S)
                 if closer.is_alive():
-                    logger.warning("Rerun %s: did not close within %g s", o.name, DISCONNECT_WAIT_S)
+                    logger.info("Rerun %s: did not close within %g s", o.name, DISCONNECT_WAIT_S)
                     # rerun's exit handler would wait for that writer too: the process could
                     # not end (what was written stays in the part file)
                     rr.unregister_shutdown()

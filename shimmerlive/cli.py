@@ -205,6 +205,11 @@ def _lenient_output() -> Iterator[None]:
         sys.stdout, sys.stderr = out, err
 
 
+#: set beside the RUST_LOG=off the command sets itself (not the user's own RUST_LOG): a viewer
+#: it starts gets its own log, which says why it could not open (``sinks.viewer.viewer_env``)
+QUIET_RUST_MARK = "SHIMMERLIVE_QUIET_RUST"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         with _interruptible(), _lenient_output():
@@ -213,6 +218,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         run_module = sys.modules.get("shimmerlive.commands._run")  # loaded by a run's command
         if run_module is not None:
             run_module.remove_empty_created_folders()
+        if os.environ.pop(QUIET_RUST_MARK, None) == "1":  # the environment as it was
+            os.environ.pop("RUST_LOG", None)
         _forget_handled_interrupt()
 
 
@@ -233,11 +240,12 @@ def _main(argv: Sequence[str] | None) -> int:
         print("shimmerlive: interrupted", file=sys.stderr)  # noqa: T201
         return 130
     args.verbose = _verbosity(args)
-    if not args.verbose:
-        # Rerun's own log lines (ANSI-coloured, e.g. its file writer's "Failed to write: No
-        # space left on device") came before the command's one line saying the same; -v, or a
-        # RUST_LOG of one's own, keeps them
-        os.environ.setdefault("RUST_LOG", "off")
+    # Rerun's own log lines (ANSI-coloured, e.g. its file writer's "Failed to write: No space
+    # left on device") came before the command's one line saying the same; -v, or a RUST_LOG
+    # of one's own, keeps them
+    if not args.verbose and "RUST_LOG" not in os.environ:
+        os.environ["RUST_LOG"] = "off"
+        os.environ[QUIET_RUST_MARK] = "1"  # the viewer's process gets its log back
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # the terminal's lines read as the command's own ("shimmerlive: warning: …"); with -v the
     # logger's name says which part spoke

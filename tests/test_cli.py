@@ -937,3 +937,27 @@ def test_an_interrupt_handled_inside_code_run_from_a_string_leaves_the_exit_code
         for how in ("keep", "forget")
     }
     assert codes == {"keep": -2, "forget": 130}  # the quirk, and what clears it
+
+
+def test_rerun_s_own_log_is_off_for_the_command_and_on_for_its_viewer(monkeypatch, capsys):
+    """The command's RUST_LOG=off (Rerun's ANSI-coloured lines before its own one) reaches no
+    viewer it starts (whose log says why it could not open) and leaves the environment as it
+    was; a user's own RUST_LOG is kept."""
+    from shimmerlive.sinks.viewer import viewer_env
+
+    seen = {}
+
+    def command(args):  # type: ignore[no-untyped-def]
+        seen["command"] = os.environ.get("RUST_LOG")
+        seen["viewer"] = viewer_env().get("RUST_LOG")
+        return 0
+
+    from shimmerlive.commands import ports
+
+    monkeypatch.setattr(ports, "run", command)  # `ports` runs the probe above
+    monkeypatch.delenv("RUST_LOG", raising=False)
+    assert main(["ports"]) == 0
+    assert seen == {"command": "off", "viewer": None} and "RUST_LOG" not in os.environ
+    monkeypatch.setenv("RUST_LOG", "info")
+    assert main(["ports"]) == 0
+    assert seen == {"command": "info", "viewer": "info"}

@@ -19,6 +19,7 @@ from shimmerlive.sinks.viewer import (
     check_memory_limit,
     require_display,
     viewer_command,
+    viewer_env,
 )
 
 
@@ -92,6 +93,7 @@ def _open_rrd(path: Path, memory_limit: str) -> int:
             stdin=subprocess.DEVNULL,
             stdout=log,
             stderr=log,
+            env=viewer_env(),
         )
         code = _wait_closing_on_sigterm(proc)
         if code in (130, 143):  # closed on a signal to this command

@@ -93,6 +93,16 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def viewer_env() -> dict[str, str]:
+    """The environment a viewer process starts with: this one, less the ``RUST_LOG=off`` the
+    command set for its own Rerun log (``cli.QUIET_RUST_MARK``): the viewer's log says why it
+    could not open a window, and a user's own RUST_LOG stays."""
+    env = dict(os.environ)
+    if env.pop("SHIMMERLIVE_QUIET_RUST", None) == "1":
+        env.pop("RUST_LOG", None)
+    return env
+
+
 def viewer_command(
     *,
     port: int | None = None,
@@ -153,6 +163,7 @@ class Viewer:
                 stdin=subprocess.DEVNULL,
                 stdout=self.log or subprocess.DEVNULL,
                 stderr=self.log or subprocess.DEVNULL,
+                env=viewer_env(),
             )
             self.spawned += 1
             logger.info("Rerun viewer started on %s (pid %d)", self.url, self.process.pid)

@@ -256,22 +256,27 @@ def test_accel_in_g_is_reported_as_unit_problem() -> None:
         run_engine(t, acc / G * 1000, gyr, fs)
 
 
-def test_a_first_stance_not_at_rest_waits_for_one_that_is(caplog) -> None:
-    """A file that starts while running: its first contact's mean acceleration (15.8 m/s²)
-    was "acceleration at rest", exit 3 with no fix. No unit mix-up explains it, so the filter
-    starts at the first stance that is at rest; with none at all the end says so."""
+def test_a_first_contact_not_at_rest_waits_for_a_stance_that_is(caplog) -> None:
+    """A file that starts while moving: its first contact's mean acceleration (1.6 g) was
+    "acceleration at rest", exit 3 with no fix. No unit mix-up explains it, so the filter
+    starts at the first stance that is at rest; with none at all the end says so. Standing,
+    the same mean is the units' or the calibration's fault: an error still (a walking contact
+    taken instead had made 1.6 m strides of 1.25 m ones, valid)."""
     fs = 51.2
-    t, acc, gyr, truth = synth_walk(fs, strides=8)
+    t, acc, gyr, truth = synth_walk(fs, strides=8, stand_s=0.0)  # it starts in a stance
     jolted = acc.copy()
-    jolted[t < 2.0] += [0.0, 0.0, 6.0]  # the first stance: 1.6 g
+    jolted[t < 0.5] += [0.0, 0.0, 6.0]  # that first contact: 1.6 g
     with caplog.at_level("WARNING"):
         res, _ = run_engine(t, jolted, gyr, fs)
     assert any("is not at rest (its mean acceleration is 15." in r.message for r in caplog.records)
     walking = [s for s in res.strides if s.length_m > 0.3]
-    assert len(walking) >= 5 and walking[0].start_s > 1.5
+    assert len(walking) >= 6 and walking[0].start_s > 0.5  # from the next stance on
     assert np.mean([abs(s.length_m - truth["length_m"]) for s in walking]) < 0.05
     with pytest.raises(InputError, match=r"no stance at rest: the mean acceleration of each"):
         run_engine(t, acc * 1.6, gyr, fs)
+    t2, acc2, gyr2, _ = synth_walk(fs, strides=4)  # standing first
+    with pytest.raises(InputError, match=r"acceleration while standing is 15.\d m/s².*units"):
+        run_engine(t2, acc2 * 1.6, gyr2, fs)
 
 
 @pytest.mark.parametrize(

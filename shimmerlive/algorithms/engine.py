@@ -725,8 +725,8 @@ class DefaultEngine:
         if not self.ins.started:
             acc = b.sl("acc", w0, u + 1)
             gyr = b.sl("gyro", w0, u + 1)
-            if not self._at_rest(acc, self._t(u)):
-                return  # not a stance at rest: the filter starts at a later one
+            if not self._at_rest(acc, self._t(u), standing=ev.kind == "still"):
+                return  # a contact not at rest: the filter starts at a later stance
             self.ins.start(acc, gyr, still=self._still_start(gyr, ev.kind))
             self._last_u = u
             self._prev_kind = ev.kind
@@ -865,19 +865,25 @@ class DefaultEngine:
                 "(use --gyro-unit deg/s)"
             )
 
-    def _at_rest(self, acc: FloatArray, t_s: float) -> bool:
+    def _at_rest(self, acc: FloatArray, t_s: float, *, standing: bool) -> bool:
         """Whether the first stance's window is at rest: its mean acceleration about gravity.
-        A mean that a unit mix-up explains (g, mg, read twice) is an :class:`InputError`; one
-        no mix-up explains is a stance not at rest (a file that starts while running: a
-        running contact's mean read "acceleration at rest is 15.8 m/s²", with no fix), and
-        the filter starts at the first stance that is at rest (:meth:`_check_started` says if
-        none came)."""
+        Standing (a still phase), or a mean that a unit mix-up explains (g, mg, read twice),
+        is an :class:`InputError` otherwise: the units or the calibration are wrong (an
+        accelerometer scaled by 1.6 would be analysed from a later contact into 1.6 m
+        strides). A walking contact whose mean no mix-up explains is not at rest (a file that
+        starts while running: "acceleration at rest is 15.8 m/s²", with no fix), and the
+        filter starts at the first stance that is (:meth:`_check_started` says if none came)."""
         g = self.s.gravity_mps2
         mag = float(np.linalg.norm(acc.mean(axis=0)))
         if abs(mag - g) <= self.s.units_tolerance * g:
             return True
         if self._units_hint(mag):
             raise InputError(self._units_message(mag, "acceleration at rest"))
+        if standing:
+            raise InputError(
+                self._units_message(mag, "acceleration while standing")
+                + ": check the accelerometer's units (--acc-unit) and its calibration"
+            )
         if not self._not_at_rest:
             logger.warning(
                 "%s: the first stance, at %.2f s, is not at rest (its mean acceleration is "

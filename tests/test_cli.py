@@ -727,6 +727,20 @@ def test_process_together_analyses_two_units_files_as_one_session(tmp_path, caps
     with walks.open(newline="") as f:
         in_csv = [row["device"] for row in csv.DictReader(f)]
     assert printed == in_csv and len(in_csv) == 2
+    # one foot analysed as a foot, the other as an ankle: their lengths come from two models
+    # (a 5-7 % "asymmetry" of one symmetric walk, with no word); times still compare
+    placed = []
+    for name, where in ((left, "foot"), (right, "ankle")):
+        lines = (tmp_path / os.path.basename(name)).read_text().splitlines()  # says where worn
+        out = tmp_path / f"placed_{where}_{os.path.basename(name)}"
+        out.write_text("\n".join([lines[0] + ",placement"] + [f"{ln},{where}" for ln in lines[1:]]))
+        placed.append(str(out))
+    mixed = tmp_path / "mixed.json"
+    assert main(["process", *placed, "--together", "--report", str(mixed), "--quiet"]) == 0
+    (pair,) = json.loads(mixed.read_text())["bilateral"]
+    asym = pair["asymmetry"]
+    assert asym["stride_length_si_percent"] is None and asym["stride_time_si_percent"] is not None
+    assert "different placements (left foot, right ankle)" in asym["stride_length_reason"]
     # a file given twice, or one input only, is refused
     assert main(["process", left, left, "--together", *common]) == 2
     assert main(["process", left, "--together", *common]) == 2

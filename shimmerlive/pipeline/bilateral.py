@@ -278,6 +278,7 @@ def walk_parameters(
         return per_walk, []
     common = clock is not None and clock.known(left.device) and clock.known(right.device)
     not_real_time = _not_real_time(clock, (left.device, right.device)) if common else ""
+    mixed = _mixed_placements(devices, left.device, right.device)
     bilateral = []
     for wl in left.walks:
         match = max(right.walks, key=lambda wr: _overlap(wl, wr), default=None)
@@ -286,6 +287,10 @@ def walk_parameters(
         ls = _walk_strides(left, wl.index, clock if common else None)
         rs = _walk_strides(right, match.index, clock if common else None)
         asym = asymmetry(ls, rs)
+        if mixed and asym.get("stride_length_si_percent") is not None:
+            # lengths of two methods: no asymmetry of the walk (a false 5-7 % with no word)
+            asym["stride_length_si_percent"] = None
+            asym["stride_length_reason"] = mixed
         steps = two_unit_parameters(ls, rs)
         if not_real_time:
             steps.update(dict.fromkeys(TWO_UNIT_FIELDS))
@@ -311,6 +316,22 @@ def walk_parameters(
 MAX_CLOCK_RATE_ERROR = 0.01
 #: the sensor time the rate is judged over at least (50 ms of delivery jitter is 0.25 % of it)
 MIN_RATE_SPAN_S = 20.0
+
+
+def _analysed_as(info: DeviceInfo) -> str:
+    return "ankle" if info.placement.strip().lower() == "ankle" else "foot"
+
+
+def _mixed_placements(devices: Sequence[DeviceInfo], left: str, right: str) -> str:
+    """Why the two units' stride lengths do not compare ("" when they do): analysed as a foot
+    and as an ankle, each has its own model's lengths."""
+    by = {d.device: _analysed_as(d) for d in devices}
+    if by.get(left) == by.get(right):
+        return ""
+    return (
+        f"the units are analysed with different placements (left {by.get(left)}, right "
+        f"{by.get(right)}): their stride lengths come from two models, not one walk's two feet"
+    )
 
 
 def _not_real_time(clock: ClockMap | None, devices: Sequence[str]) -> str:

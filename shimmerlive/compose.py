@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -118,10 +119,14 @@ class RunOptions:
         labels = [label for label, _ in self.ports]
         if not self.simulate and len(set(labels)) != len(labels):
             raise UsageError("two units have the same label; give each its own (e.g. left, right)")
+        # compared as the files they name: a link and its pseudo-terminal, or ./X and X, are
+        # one port (the second open was blamed on "another program")
         ports = [port for _, port in self.ports]
-        if not self.simulate and len(set(ports)) != len(ports):
-            twice = next(p for p in ports if ports.count(p) > 1)
-            raise UsageError(f"the same port is chosen twice ({twice}); give each unit its own")
+        real = [os.path.realpath(p) if os.path.exists(p) else p for p in ports]
+        if not self.simulate and len(set(real)) != len(real):
+            i, j = next((i, j) for i in range(len(real)) for j in range(i) if real[i] == real[j])
+            same = ports[j] if ports[i] == ports[j] else f"{ports[j]} and {ports[i]}"
+            raise UsageError(f"the same port is chosen twice ({same}); give each unit its own")
         check_speed(self.speed)
         check_rate(self.rate_hz)
         if not (0 < self.reconnect_for_s < float("inf")):

@@ -352,11 +352,14 @@ def two_unit_lines(
     ``steps``), or why they are not given; each starts with ``prefix`` and the walk's label
     (under a "Both feet" heading the prefix is left out)."""
     out = []
+    said = ""  # a reason said in full once (it was printed whole for each of 9 walks)
     for b in bilateral:
         steps = b.get("steps") or {}
         head = f"{prefix}{b.get('label') or 'walk'}:"
         if steps.get("reason") and steps.get("step_time_lr_s") is None:
-            out.append(f"{head} no step or support times ({steps['reason']})")
+            why = "the same reason" if steps["reason"] == said else steps["reason"]
+            said = steps["reason"]
+            out.append(f"{head} no step or support times ({why})")
             continue
 
         def num(key: str, fmt: str, unit: str, steps: Mapping[str, Any] = steps) -> str:

@@ -399,6 +399,17 @@ def test_placement_choices_that_cannot_apply_are_usage_errors_named_before_any_w
     assert main(["live", "--headless", "--port", f"right={port}", "--port", f"left={port}"]) == 2
     assert f"the same port is chosen twice ({port})" in capsys.readouterr().err
     assert "where the unit is worn" not in caplog.text
+    # the same port by two names: a link and what it points to (the second open was blamed on
+    # "another program (another shimmerlive live, panel or serial terminal)", exit 4)
+    (tmp_path / "u").write_text("")
+    (tmp_path / "link").symlink_to(tmp_path / "u")
+    link = str(tmp_path / "link")
+    assert main(["live", "--headless", "--port", f"right={port}", "--port", f"left={link}"]) == 2
+    assert f"the same port is chosen twice ({port} and {link})" in capsys.readouterr().err
+    # --simulate twice streams one unit: said, not dropped without a word
+    with pytest.raises(SystemExit) as exc:
+        main(["live", "--simulate", "demo", "--simulate", "demo", "--headless"])
+    assert exc.value.code == 2 and "--simulate is given twice" in capsys.readouterr().err
     code = main(["live", "--headless", "--port", f"right={port}", "--placement", "left=ankle"])
     assert code == 2 and "no unit is labelled 'left' (units: right)" in capsys.readouterr().err
     # two placements for one unit: the last had won, without a word; the same one twice is fine

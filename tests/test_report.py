@@ -161,6 +161,9 @@ def test_the_terminal_table_gives_each_two_foot_walk_its_step_and_support_times(
     )
     assert lines[1] == "both feet, w2: no step or support times (the two units move in phase)"
     assert two_unit_lines(walks, prefix="")[1].startswith("w2: no step")
+    # the same reason again is said in full once (it was printed whole for each of 9 walks)
+    again = two_unit_lines([*walks, {"label": "w3", "steps": withheld}])
+    assert again[2] == "both feet, w3: no step or support times (the same reason)"
     # a figure left out beside given ones says why (it printed "double support —" alone)
     partial = steps | {"double_support_percent": None, "reason": "no double support measured"}
     assert two_unit_lines([{"label": "w3", "steps": partial}])[0].endswith(

@@ -11,6 +11,20 @@ from shimmerlive.commands._input_options import add_preset_option, add_session_r
 from shimmerlive.errors import ShimmerliveError, UsageError
 
 
+class _OneSimulate(argparse.Action):
+    """``--simulate`` given twice is refused: one emulated unit streams (the second had been
+    dropped without a word by a user after two simulated feet)."""
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
+        if getattr(namespace, self.dest, None) is not None:
+            parser.error(
+                "--simulate is given twice: it streams one emulated unit; for two, run "
+                "`shimmerlive emulate --scenario demo --side left --link L` and the same with "
+                "`--side right --link R`, then give --port left=L --port right=R"
+            )
+        setattr(namespace, self.dest, values)
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "live",
@@ -30,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--simulate",
         nargs="?",
         const="demo",
+        action=_OneSimulate,
         metavar="SCENARIO",
         help="stream a simulated scenario from an emulated unit (default: demo)",
     )

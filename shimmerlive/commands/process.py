@@ -256,7 +256,8 @@ def _run_together(args: argparse.Namespace, preset: str, cfg: Any, options: Any)
             if info.device in owner:
                 raise UsageError(
                     f"{owner[info.device]} and {source.path} both hold a device {info.device!r}: "
-                    "--together needs each unit once (rename a file, or choose with --device)"
+                    "--together needs each unit once, as the units of one session are (two "
+                    "recordings of one unit are analysed one at a time, without --together)"
                 )
             owner[info.device] = source.path
         _warn(analysis_warnings(source))

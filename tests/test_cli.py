@@ -556,6 +556,25 @@ def test_the_terminal_status_line_is_not_repeated_while_nothing_changes():
     assert len(lines) == 2 and "100 samples" in lines[0] and "151 samples" in lines[1]
 
 
+def test_two_units_on_one_side_are_said_at_the_start():
+    """``--port Left=… --port left=…``: both units on the left, no both-feet figures, and
+    nothing said of it."""
+    import io
+    import types
+
+    from shimmerlive.commands._terminal import TerminalStatus
+    from shimmerlive.records import DeviceInfo
+
+    units = [DeviceInfo("Left", side="left"), DeviceInfo("left", side="left")]
+    out = io.StringIO()
+    TerminalStatus(out).started(types.SimpleNamespace(devices=units, sources=[]))  # type: ignore[arg-type]
+    assert "warning: Left, left are all on the left: the both-feet figures" in out.getvalue()
+    out = io.StringIO()
+    pair = [DeviceInfo("left", side="left"), DeviceInfo("right", side="right")]
+    TerminalStatus(out).started(types.SimpleNamespace(devices=pair, sources=[]))  # type: ignore[arg-type]
+    assert "warning" not in out.getvalue()
+
+
 def test_an_output_that_fails_is_said_when_it_fails():
     """A full disk stopped the recording 16 s in; the status lines went on as before and the
     error came only when the run ended."""

@@ -142,6 +142,16 @@ class TerminalStatus:
                 f"{_port_of(run, info.device)} ({info.sample_rate_hz:g} Hz{where})"
             )
         self._channels = {info.device: set(streamed_sensors(info)) for info in run.devices}
+        # two units on one side get no both-feet figures: said now, not by their absence at
+        # the end ("Left" and "left" are both the left foot)
+        from shimmerlive.pipeline.bilateral import units_by_side
+
+        for side, units in units_by_side(run.devices).items():
+            if len(units) > 1:
+                self._line(
+                    f"warning: {', '.join(units)} are all on the {side}: the both-feet figures "
+                    "(asymmetry, step and support times) need one left and one right unit"
+                )
         self._line("streaming; press Ctrl-C to stop (everything is written when it stops)")
         self._next = time.monotonic() + self.every_s
 

@@ -867,11 +867,11 @@ class DefaultEngine:
 
     def _at_rest(self, acc: FloatArray, t_s: float, *, standing: bool) -> bool:
         """Whether the first stance's window is at rest: its mean acceleration about gravity.
-        Standing (a still phase), or a mean that a unit mix-up explains (g, mg, read twice),
-        is an :class:`InputError` otherwise: the units or the calibration are wrong (an
-        accelerometer scaled by 1.6 would be analysed from a later contact into 1.6 m
-        strides). A walking contact whose mean no mix-up explains is not at rest (a file that
-        starts while running: "acceleration at rest is 15.8 m/s²", with no fix), and the
+        A mean off gravity is an :class:`InputError` when a unit mix-up explains it (g, mg,
+        read twice) or the unit stands (a still phase): the units or the calibration are
+        wrong (an accelerometer scaled by 1.6 would be analysed from a later contact into
+        1.6 m strides). A walking contact whose mean nothing explains is not at rest (a file
+        that starts while running: "acceleration at rest is 15.8 m/s²", with no fix), and the
         filter starts at the first stance that is (:meth:`_check_started` says if none came)."""
         g = self.s.gravity_mps2
         mag = float(np.linalg.norm(acc.mean(axis=0)))

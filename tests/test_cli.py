@@ -357,7 +357,7 @@ def test_process_draws_the_known_path_of_a_simulated_recording(tmp_path, capsys,
         code, _, err = _run(capsys, "process", str(rec), "--known-path", given, "--save",
                             str(tmp_path / "f.rrd"))  # fmt: skip
         assert code == 3 and f"--known-path {given}: {words}; give a truth JSON" in err, err
-        assert "or a protocol (thesis or free, or a protocol .toml file)" in err
+        assert "or a protocol whose walks have paths (thesis, or a protocol .toml file)" in err
 
 
 def test_replay_through_the_live_threads_gives_the_process_report(tmp_path, capsys, demo_recording):

@@ -29,7 +29,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--headless", action="store_true", help="no viewer: files only")
     p.add_argument("--out", default="demo-out", metavar="DIR", help="output folder (demo-out)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S s of the walk")
+    p.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="stop after S s of sensor time (the standing before the walk included)",
+    )
     p.add_argument(
         "--speed",
         type=float,

@@ -72,9 +72,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--headless",
         action="store_true",
-        help="no panel, no viewer: files and the terminal only (with a display and without "
-        "it, live opens the control panel, which runs the session and stays open, showing its "
-        "results, until it is closed)",
+        help="no panel, no viewer: files and the terminal only (without --headless, live opens "
+        "the control panel when there is a display, which runs the session and stays open, "
+        "showing its results, until it is closed; with no display it runs headless)",
     )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S s of sensor time")
     p.add_argument("--label", metavar="TEXT", help="session label in force from the start")
@@ -314,7 +314,10 @@ def run(args: argparse.Namespace) -> int:
         from shimmerlive.cockpit.metronome import Metronome
 
         metronome = Metronome()
-        terminal.note(f"metronome: {metronome.status}")
+        # on the terminal no beat is shown: what the panel's line says of it does not hold here
+        status = metronome.status.replace("the metronome beat is shown, not heard", "no click")
+        status = status.replace("the beat is shown, not heard", "no click")
+        terminal.note(f"metronome: {status}")
     driver = ProtocolDriver(
         protocol,
         run,

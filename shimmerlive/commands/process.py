@@ -416,9 +416,11 @@ def _known_path(spec: str) -> dict[str, Any]:
 
     if spec == "none":  # not even the recording's own
         return {"walks": []}
+    # the built-in protocols whose walks have paths (free's have none)
+    with_paths = [name for name in BUILTIN_PROTOCOLS if Protocol.load(name).known_path()]
     what = (
-        "give a truth JSON (`simulate --truth`) or a protocol "
-        f"({' or '.join(BUILTIN_PROTOCOLS)}, or a protocol .toml file)"
+        "give a truth JSON (`simulate --truth`) or a protocol whose walks have paths "
+        f"({' or '.join(with_paths)}, or a protocol .toml file)"
     )
     if spec not in BUILTIN_PROTOCOLS:
         if os.path.isdir(spec):

@@ -488,6 +488,10 @@ def test_an_output_that_is_a_device_pipe_or_link_is_refused_and_left_alone(
         code, _, err = _run(capsys, "process", str(rec), "--report", str(out), "--overwrite")
         assert code == 2 and why in err
     assert stat.S_ISFIFO(os.lstat(fifo).st_mode) and os.readlink(link) == os.devnull
+    # a device whose name has no extension is named as a device (it was told to "end in .csv
+    # (e.g. /dev/full.csv)")
+    code, _, err = _run(capsys, "process", str(rec), "--csv", "/dev/full", "--overwrite")
+    assert code == 2 and "/dev/full: is not a regular file" in err and ".csv" not in err
 
 
 def test_a_rate_a_shimmer3_cannot_sample_at_is_exit_2_everywhere(capsys, tmp_path):

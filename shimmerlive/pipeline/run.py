@@ -260,6 +260,8 @@ def check_output_kinds(
             given_as = " and ".join(_flag(a, flags) for a in same)
             raise UsageError(f"{given_as} both name {value}; each output needs its own file name")
         ext, what = OUTPUT_KINDS[attr]
+        if real.exists() and not real.is_file() and not real.is_dir():
+            continue  # a device, pipe or socket: check_outputs says so (not "end in .csv")
         if os.path.splitext(value)[1].lower() != ext:
             flag = _flag(attr, flags)
             stem = os.path.splitext(value)[0]

@@ -255,7 +255,7 @@ def test_a_signal_while_a_unit_is_set_up_ends_the_command_with_its_code(
     −15), and Ctrl-C there said "files closed" of files never made."""
     # a port whose unit never answers: the handshake waits
     returncode, err = _signal_live_on_a_silent_port(
-        signum, 2.0, ["--record", str(tmp_path / "r.mcap")]
+        signum, 0.3, ["--record", str(tmp_path / "r.mcap")]
     )  # started, talking to the port
     assert returncode == code, err
     last = err.strip().splitlines()[-1]
@@ -275,8 +275,11 @@ def test_a_signal_while_a_unit_is_set_up_ends_the_command_with_its_code(
 def _signal_live_on_a_silent_port(
     signum: int, after_s: float, more: list[str] | None = None, *, still_running: bool = True
 ) -> tuple[int, str]:
-    """`live` on a pseudo-terminal nobody answers, sent ``signum`` after ``after_s`` (checked
-    to be running then, with ``still_running``): its return code and its standard error."""
+    """`live` on a pseudo-terminal nobody answers, sent ``signum`` after ``after_s`` (with
+    ``still_running``: ``after_s`` after its first command reached the port, the handshake
+    under way, and checked to be running then): its return code and its standard error."""
+    import select
+
     master, slave = os.openpty()
     try:
         proc = subprocess.Popen(
@@ -284,6 +287,11 @@ def _signal_live_on_a_silent_port(
              "--placement", "ankle", "--headless", *(more or [])],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
+        if still_running:
+            # its first command to the unit, not a fixed time: on a fresh clone (no compiled
+            # modules yet) 2 s could still be its imports
+            ready, _, _ = select.select([master], [], [], 60.0)
+            assert ready, "live sent the unit nothing within 60 s"
         time.sleep(after_s)
         if still_running:
             assert proc.poll() is None, proc.communicate()

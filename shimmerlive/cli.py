@@ -205,11 +205,6 @@ def _lenient_output() -> Iterator[None]:
         sys.stdout, sys.stderr = out, err
 
 
-#: set beside the RUST_LOG=off the command sets itself (not the user's own RUST_LOG): a viewer
-#: it starts gets its own log, which says why it could not open (``sinks.viewer.viewer_env``)
-QUIET_RUST_MARK = "SHIMMERLIVE_QUIET_RUST"
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         with _interruptible(), _lenient_output():
@@ -218,9 +213,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         run_module = sys.modules.get("shimmerlive.commands._run")  # loaded by a run's command
         if run_module is not None:
             run_module.remove_empty_created_folders()
-        if os.environ.pop(QUIET_RUST_MARK, None) == "1":  # the environment as it was
-            os.environ.pop("RUST_LOG", None)
+        _unquiet_rust()
         _forget_handled_interrupt()
+
+
+def _unquiet_rust() -> None:
+    """The environment as it was before the command set ``RUST_LOG=off`` (if it did)."""
+    viewer = sys.modules.get("shimmerlive.sinks.viewer")  # loaded when the command set it
+    if viewer is not None and os.environ.pop(viewer.QUIET_RUST_MARK, None) == "1":
+        os.environ.pop("RUST_LOG", None)
 
 
 def _forget_handled_interrupt() -> None:
@@ -244,6 +245,8 @@ def _main(argv: Sequence[str] | None) -> int:
     # left on device") came before the command's one line saying the same; -v, or a RUST_LOG
     # of one's own, keeps them
     if not args.verbose and "RUST_LOG" not in os.environ:
+        from shimmerlive.sinks.viewer import QUIET_RUST_MARK
+
         os.environ["RUST_LOG"] = "off"
         os.environ[QUIET_RUST_MARK] = "1"  # the viewer's process gets its log back
     level = logging.WARNING - 10 * min(args.verbose, 2)

@@ -328,6 +328,12 @@ def without_redo(text: str) -> str:
 _PPM = re.compile(r"(\d+(?:\.\d+)?)\s*(?:ppm|steps/min)\b", re.IGNORECASE)
 
 
+def analysed_as(info: DeviceInfo) -> str:
+    """Where the analysis takes ``info``'s unit to be worn: ``ankle`` when it says so, else
+    ``foot`` (the default preset's model for any other or no placement)."""
+    return "ankle" if info.placement.strip().lower() == "ankle" else "foot"
+
+
 def session_with_placement(
     record: Mapping[str, Any], devices: Sequence[DeviceInfo]
 ) -> dict[str, Any]:

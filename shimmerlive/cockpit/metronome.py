@@ -162,6 +162,17 @@ class AudioClick:
                 self.stream = None
 
 
+#: the end of :func:`audio_output`'s line without audio, as the panel shows it (its beat)
+_SHOWN_NOT_HEARD = ("the metronome beat is shown, not heard", "the beat is shown, not heard")
+
+
+def without_display(status: str) -> str:
+    """:func:`audio_output`'s line for a terminal, where no beat is shown: "no click"."""
+    for words in _SHOWN_NOT_HEARD:
+        status = status.replace(words, "no click")
+    return status
+
+
 def audio_output() -> tuple[AudioClick | None, str]:
     """The audio output if there is one, else ``None``; and one line saying which."""
     try:

@@ -311,13 +311,10 @@ def run(args: argparse.Namespace) -> int:
     elif args.simulate and args.speed != 1:
         terminal.note(f"no metronome: the emulated unit runs at ×{args.speed:g} real time")
     else:
-        from shimmerlive.cockpit.metronome import Metronome
+        from shimmerlive.cockpit.metronome import Metronome, without_display
 
         metronome = Metronome()
-        # on the terminal no beat is shown: what the panel's line says of it does not hold here
-        status = metronome.status.replace("the metronome beat is shown, not heard", "no click")
-        status = status.replace("the beat is shown, not heard", "no click")
-        terminal.note(f"metronome: {status}")
+        terminal.note(f"metronome: {without_display(metronome.status)}")
     driver = ProtocolDriver(
         protocol,
         run,

@@ -416,17 +416,19 @@ def _known_path(spec: str) -> dict[str, Any]:
 
     if spec == "none":  # not even the recording's own
         return {"walks": []}
-    # the built-in protocols whose walks have paths (free's have none)
-    with_paths = [name for name in BUILTIN_PROTOCOLS if Protocol.load(name).known_path()]
-    what = (
-        "give a truth JSON (`simulate --truth`) or a protocol whose walks have paths "
-        f"({' or '.join(with_paths)}, or a protocol .toml file)"
-    )
+
+    def what() -> str:  # the built-in protocols whose walks have paths (free's have none)
+        with_paths = [name for name in BUILTIN_PROTOCOLS if Protocol.load(name).known_path()]
+        return (
+            "give a truth JSON (`simulate --truth`) or a protocol whose walks have paths "
+            f"({' or '.join(with_paths)}, or a protocol .toml file)"
+        )
+
     if spec not in BUILTIN_PROTOCOLS:
         if os.path.isdir(spec):
-            raise InputError(f"--known-path {spec}: is a folder; {what}")
+            raise InputError(f"--known-path {spec}: is a folder; {what()}")
         if not os.path.exists(spec):
-            raise InputError(f"--known-path {spec}: no such file; {what}")
+            raise InputError(f"--known-path {spec}: no such file; {what()}")
         if not spec.lower().endswith(".toml"):
             return read_known_path(spec)
     known = Protocol.load(spec).known_path()

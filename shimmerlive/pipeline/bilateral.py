@@ -24,7 +24,7 @@ from shimmerlive.algorithms.gait_params import (
     two_unit_parameters,
     variability,
 )
-from shimmerlive.records import DeviceInfo, SampleBlock, Stride, Walk
+from shimmerlive.records import DeviceInfo, SampleBlock, Stride, Walk, analysed_as
 
 #: the shortest span of sensor time over which a clock drift is reported (s)
 MIN_DRIFT_SPAN_S = 60.0
@@ -318,14 +318,10 @@ MAX_CLOCK_RATE_ERROR = 0.01
 MIN_RATE_SPAN_S = 20.0
 
 
-def _analysed_as(info: DeviceInfo) -> str:
-    return "ankle" if info.placement.strip().lower() == "ankle" else "foot"
-
-
 def _mixed_placements(devices: Sequence[DeviceInfo], left: str, right: str) -> str:
     """Why the two units' stride lengths do not compare ("" when they do): analysed as a foot
     and as an ankle, each has its own model's lengths."""
-    by = {d.device: _analysed_as(d) for d in devices}
+    by = {d.device: analysed_as(d) for d in devices}
     if by.get(left) == by.get(right):
         return ""
     return (

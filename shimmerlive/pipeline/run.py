@@ -76,6 +76,7 @@ from shimmerlive.records import (
     UnitStatus,
     Walk,
     WalkSummary,
+    analysed_as,
     merge_label,
     session_with_placement,
     without_redo,
@@ -1477,7 +1478,7 @@ class Run:
                 d["placement"] = info.placement
                 # what the analysis took it for: a unit whose placement no one gave is
                 # analysed as foot-mounted, and the report said only "" (a warning at the run)
-                d["analysed_as"] = "ankle" if info.placement.strip().lower() == "ankle" else "foot"
+                d["analysed_as"] = analysed_as(info)
                 d["side"] = info.side
                 # the unit lost for good (its reconnection given up): why; null while it was not
                 d["lost_for_good"] = self._lost_why(info.device)

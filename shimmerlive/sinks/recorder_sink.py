@@ -111,8 +111,9 @@ class SalvageableFile:
             Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(builder)
             return bytes(builder.end()) + MCAP0_MAGIC
 
+        ends = (tail(True), tail(False))
         for offset in reversed(self._boundaries):
-            for end in (tail(True), tail(False)):
+            for end in ends:
                 try:
                     self._raw.seek(offset)
                     self._raw.truncate(offset)

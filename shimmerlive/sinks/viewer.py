@@ -93,12 +93,17 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+#: set beside the RUST_LOG=off a command sets itself (not the user's own RUST_LOG): a viewer it
+#: starts gets its own log back (:func:`viewer_env`)
+QUIET_RUST_MARK = "SHIMMERLIVE_QUIET_RUST"
+
+
 def viewer_env() -> dict[str, str]:
     """The environment a viewer process starts with: this one, less the ``RUST_LOG=off`` the
-    command set for its own Rerun log (``cli.QUIET_RUST_MARK``): the viewer's log says why it
+    command set for its own Rerun log (:data:`QUIET_RUST_MARK`): the viewer's log says why it
     could not open a window, and a user's own RUST_LOG stays."""
     env = dict(os.environ)
-    if env.pop("SHIMMERLIVE_QUIET_RUST", None) == "1":
+    if env.pop(QUIET_RUST_MARK, None) == "1":
         env.pop("RUST_LOG", None)
     return env
 

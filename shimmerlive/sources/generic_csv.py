@@ -1230,13 +1230,13 @@ def _device_from_columns(
     if not options.rate_hz and nominal and abs(rate / nominal - 1.0) < NOMINAL_RATE_TOLERANCE:
         rate = float(nominal)  # the rate the file declares, over its timestamps' 51.2007 Hz
     seq = None
+    resampling = bool(options.resample_hz)
     if ccol is not None:
         seq = skipped_samples(
             path, label, t_s, rate, warnings, f"the sample counter {ccol.name}",
-            resampling=bool(options.resample_hz),
+            resampling=resampling,
         )  # fmt: skip
     elif not options.rate_hz:
-        resampling = bool(options.resample_hz)
         seq = skipped_samples(path, label, t_s, rate, warnings, resampling=resampling)
     # where each axis clips: a Shimmer3 low-noise accelerometer (Accel_LN columns) at its ±2 g,
     # any other channel where the data show flat tops (algorithms/saturation.py)
@@ -1301,14 +1301,18 @@ def skipped_samples(
     seq = np.concatenate([[0], np.cumsum(steps)]).astype(np.int64)
     missing = int(seq[-1]) - (len(t_s) - 1)
     longest = float(dt.max()) / rate_hz
-    gaps_s = np.diff(t_s)[skips]
     links = f"gaps over {BRIDGED_GAP_S:g} s are link gaps (no stride or closure across them)"
-    short = bool(np.any(gaps_s <= BRIDGED_GAP_S))
-    if resampling:  # resampling fills the short holes and keeps a link gap a hole
-        fate = "--resample interpolates over them" if longest <= BRIDGED_GAP_S else (
+    short = bool(np.any(dt[skips] <= BRIDGED_GAP_S * rate_hz))
+    # resampling fills the short holes and keeps a link gap a hole
+    if resampling and longest <= BRIDGED_GAP_S:
+        fate = "--resample interpolates over them"
+    elif resampling and short:
+        fate = (
             f"--resample interpolates over those up to {BRIDGED_GAP_S:g} s; {links}, their "
-            "samples counted as lost" if short else f"{links}, their samples counted as lost"
-        )  # fmt: skip
+            "samples counted as lost"
+        )
+    elif resampling:
+        fate = f"{links}, their samples counted as lost"
     elif longest <= BRIDGED_GAP_S:
         fate = "they are counted as lost; --resample HZ interpolates over them"
     elif short:

@@ -434,7 +434,6 @@ class _Reader:
         self.first_log_ns: int | None = None
         self.last_log_ns: int | None = None
         self.data_end = False
-        self.stopped_reason: str | None = None  # a shimmerlive.stopped record's reason
         self._routes: dict[int, tuple[Any, ...]] = {}
 
     # records -----------------------------------------------------------------------------
@@ -463,7 +462,7 @@ class _Reader:
         elif rec.name == "session":
             self.rec.metadata.update(rec.metadata)
         elif rec.name == rs.STOPPED_METADATA:
-            self.stopped_reason = rec.metadata.get("reason", "") or "a write error"
+            self.rec.stopped_reason = rec.metadata.get("reason", "") or "a write error"
 
     def message(self, channel_id: int, log_time: int, data: bytes) -> None:
         """One message (outside a chunk, or inside one whose samples did not all decode)."""
@@ -734,11 +733,10 @@ class _Reader:
             )
         rec.samples = _Samples(self.collectors)
         rec.labels = sorted(self.labels, key=lambda lab: lab.start_s)
-        rec.stopped_reason = self.stopped_reason
-        if self.stopped_reason is not None:
+        if rec.stopped_reason is not None:
             # a salvaged file reads as whole: only this record says the session went on
             rec.warnings.append(
-                f"{self.path}: the recording stopped early ({self.stopped_reason}) and holds "
+                f"{self.path}: the recording stopped early ({rec.stopped_reason}) and holds "
                 f"the session up to {self.readable_until()} only"
             )
         known = {info.device for info in rec.devices}

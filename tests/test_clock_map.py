@@ -180,3 +180,25 @@ def test_a_link_gap_s_host_timed_step_is_no_drift():
     for q in (10.0, 50.0):  # each stretch mapped by its own offset
         true_h = np.interp(q + (0.05 if q > 30 else 0.0), t, 1.7e9 + 2.0 + t / (1 + 25e-6))
         assert abs(stretches.to_host_s("u", q) - true_h - 0.008) < 0.003
+
+
+def test_one_unit_s_times_onto_another_s_clock_across_its_clock_restart():
+    """``onto``: the right unit's sensor times on the left unit's clock, through each one's fit
+    (drift and offset); the left's clock restarted in a link gap (its times after it 40 s on,
+    the host's 1 s), so the stretch in force at each host time is the one used."""
+    clock = ClockMap()
+    for block in _blocks("right", drift_ppm=-30.0, start_host_s=1000.0, seed=1):
+        clock.add(block)
+    rate = 51.2
+    for part, (t_first, host_first) in enumerate(((0.0, 1000.5), (340.0, 1301.5))):
+        if part:
+            clock.new_stretch("left")
+        n = int(299 * rate)
+        t = t_first + np.arange(n) / rate
+        host = host_first + (t - t_first) / (1 + 30e-6) + 0.02
+        clock.add(SampleBlock("left", t, np.arange(n), {}, host_time_ns=(host * 1e9)))
+    right_t = np.array([100.0, 400.0])
+    host = np.array([clock.to_host_s("right", float(x)) for x in right_t])
+    want = np.array([0.0, 340.0]) + (host - np.array([1000.52, 1301.52])) * (1 + 30e-6)
+    np.testing.assert_allclose(clock.onto("left", "right", right_t), want, atol=0.002)
+    np.testing.assert_array_equal(clock.onto("left", "left", right_t), right_t)

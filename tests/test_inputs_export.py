@@ -254,3 +254,53 @@ def test_every_file_source_tells_how_many_samples_it_holds(tmp_path):
     resampled = open_source(GAITMAP, InputOptions(rate_hz=204.8, resample_hz=51.2))
     held = sum(len(b) for b in resampled.items() if isinstance(b, SampleBlock))
     assert _total_samples(resampled) == pytest.approx(held, rel=0.01)
+
+
+def test_a_two_unit_export_keeps_the_units_on_one_time_base(tmp_path):
+    """Two units whose clocks start 0.39 s apart and drift ±40 ppm, with host receive times
+    (a live recording of two feet). The CSV's ``time_s`` puts both on one time base, so the
+    file read back gives the recording's step and support times; each unit's time from its own
+    first sample had put the feet 0.39 s apart (every step time off by it, with no word)."""
+    from shimmerlive.compose import default_assessor
+    from shimmerlive.pipeline.run import Run
+    from shimmerlive.records import DeviceInfo
+    from shimmerlive.sim import load_scenario, simulate
+    from shimmerlive.sim.scenario import with_side
+    from shimmerlive.sources.base import MemorySource
+    from shimmerlive.sources.csv_export import write_calibrated_csv
+
+    demo = load_scenario("demo")
+    res = {side: simulate(with_side(demo, side)) for side in ("left", "right")}
+    late = {"left": 0, "right": 20}  # the right unit's first sample 20 samples later
+    ppm = {"left": 40e-6, "right": -40e-6}
+    rng = np.random.default_rng(5)
+    records = []
+    for a in range(0, len(res["left"].t_s), 51):
+        for side, r in res.items():
+            lo, hi = max(a, late[side]), a + 51
+            t = np.asarray(r.t_s)[lo:hi]
+            if not len(t):
+                continue
+            device_t = (t - r.t_s[late[side]]) * (1.0 + ppm[side])
+            host = 1.7e9 + t + 0.02 + rng.uniform(-0.005, 0.005, len(t))
+            part = {k: np.asarray(v, dtype=float)[lo:hi] for k, v in r.channels.items()}
+            seq = np.arange(lo, lo + len(t)) - late[side]
+            records.append(SampleBlock(side, device_t, seq, part, host_time_ns=host * 1e9))
+    infos = [DeviceInfo(device=s, sample_rate_hz=51.2, placement="ankle", side=s) for s in res]
+    source = MemorySource("two.mcap", "recording", infos, records)
+
+    def steps(src) -> dict:
+        (pair,) = Run([src], assess_walk=default_assessor()).run_to_end().report["bilateral"]
+        assert pair["steps"]["reason"] is None, pair["steps"]["reason"]
+        return pair["steps"]
+
+    want = steps(source)
+    out = tmp_path / "two.csv"
+    write_calibrated_csv(source, out)
+    back = open_source(str(out))
+    firsts = {d: v["t"][0] for d, v in _samples(back).items()}
+    assert firsts["left"] == 0.0 and firsts["right"] == pytest.approx(20 / 51.2, abs=0.005)
+    got = steps(back)
+    for name in ("step_time_lr_s", "step_time_rl_s", "double_support_s"):
+        assert got[name] == pytest.approx(want[name], abs=0.003), name
+    assert not source.warnings  # the fit's pass over the source repeated none

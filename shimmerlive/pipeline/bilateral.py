@@ -206,6 +206,28 @@ class ClockMap:
         rate, offset = fit.line()
         return fit.t0 + (host_s - fit.h0 - offset) / rate if rate else math.nan
 
+    def onto(self, ref: str, device: str, t_s: np.ndarray) -> np.ndarray:
+        """``device``'s sensor times ``t_s`` (one stretch between link gaps: a block) on
+        ``ref``'s clock: through the host time, each unit's offset and rate from its own fit,
+        ``ref``'s stretch the one in force at that host time. Both must be :meth:`known`."""
+        fit, rfit = self.fits[device], self.fits[ref]
+        assert fit.t0 is not None and fit.h0 is not None
+        assert rfit.t0 is not None and rfit.h0 is not None
+        t = np.asarray(t_s, dtype=np.float64)
+        if device == ref:
+            return t
+        rate, offset = fit.line(float(t[0]) if len(t) else None)
+        host = fit.h0 + offset + rate * (t - fit.t0)
+        rrate = 1.0 + (rfit._slope() if rfit.n >= 2 else 0.0)
+        stretches = [s for s in rfit.stretches if s.n]
+        offsets = np.array([(s.sh - (rrate - 1.0) * s.st) / s.n for s in stretches])
+        t0, h0 = rfit.t0, rfit.h0
+        starts = np.array(
+            [h0 + o + rrate * (s.start_t - t0) for s, o in zip(stretches, offsets, strict=True)]
+        )
+        k = np.clip(np.searchsorted(starts, host, side="right") - 1, 0, len(stretches) - 1)
+        return rfit.t0 + (host - rfit.h0 - offsets[k]) / rrate
+
     def summary(self, device: str) -> dict[str, Any] | None:
         """Drift (ppm) and residual (ms, RMS) of the device clock against the host's, over
         ``span_s`` of sensor time. Under :data:`MIN_DRIFT_SPAN_S` the drift is ``None``: tens

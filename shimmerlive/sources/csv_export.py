@@ -11,7 +11,10 @@ does not have is an empty cell. The accelerometer of a device read from another 
 is ``Acc_X``, ``Acc_Y``, ``Acc_Z``, so that the file reads back as that device's. When the
 source knows the devices' placement, a last text column ``placement`` (``ankle``/``foot``)
 holds it. ``time_s`` is the device time from its first
-sample. Numbers have 15 significant digits. The generic CSV reader reads this file back (the
+sample; with two or more units whose samples carry host receive times (a recording), every
+unit's time is on the first unit's clock, from the earliest sample of any unit
+(:func:`common_time`), as the report's two-unit figures put them. Numbers have 15 significant
+digits. The generic CSV reader reads this file back (the
 ``device`` column splits the rows per device).
 """
 
@@ -28,7 +31,7 @@ from typing import IO
 import numpy as np
 
 from shimmerlive.errors import OutputError
-from shimmerlive.records import CHANNEL_UNITS, SampleBlock, samples_are_points
+from shimmerlive.records import CHANNEL_UNITS, LinkGap, SampleBlock, samples_are_points
 from shimmerlive.sources.base import Source, SourceItem
 
 logger = logging.getLogger(__name__)
@@ -113,6 +116,7 @@ def write_calibrated_csv(
     if placements:
         names.append("placement")
         units.append("")
+    when = common_time(source) if len(source.devices) > 1 else None
 
     close = False
     if isinstance(out, str | os.PathLike):
@@ -137,7 +141,8 @@ def write_calibrated_csv(
             if n == 0:
                 return
             fields: list[str] = [_literal(block.device), TIME_FORMAT]
-            arrays: list[np.ndarray] = [np.asarray(block.t_s, dtype=np.float64).reshape(n, 1)]
+            t = np.asarray(block.t_s, dtype=np.float64) if when is None else when(block)
+            arrays: list[np.ndarray] = [t.reshape(n, 1)]
             for c in order:
                 width, _ = channels[c]
                 v = block.channels.get(c)
@@ -179,6 +184,44 @@ def write_calibrated_csv(
         if close:
             f.close()
     return counts
+
+
+def common_time(source: Source) -> Callable[[SampleBlock], np.ndarray] | None:
+    """For a source of two or more units: each block's times on one time base, the first
+    unit's clock from the earliest sample of any unit. Each unit's clock is put on the host's
+    by the line fitted through its samples' host receive times (offset per stretch between
+    link gaps, and drift: the report's ``clock``), then onto the first unit's. Without host
+    times for every unit, ``None``: the units' times are taken to share one base, as the
+    analysis takes them (a file's own time column).
+
+    Two units whose exports each started at 0 put the left foot's strides 16 ms to seconds
+    away from the right's, and every figure made from both (step times, double support) was
+    off by it, with no word. The source is read once more for the fit (its warnings are not
+    repeated)."""
+    from shimmerlive.pipeline.bilateral import ClockMap
+
+    clock = ClockMap()
+    first: dict[str, float] = {}
+    kept = len(source.warnings)
+    for item in source.items():
+        if isinstance(item, SampleBlock) and len(item):
+            clock.add(item)
+            first.setdefault(item.device, float(item.t_s[0]))
+        elif isinstance(item, LinkGap) and item.kind == "link":
+            clock.new_stretch(item.device)  # as the analysis fits it (pipeline/run.py)
+    del source.warnings[kept:]  # the export's own pass gives them again
+    devices = [d.device for d in source.devices if d.device in first]
+    if len(devices) < 2:
+        return None
+    if not all(clock.known(d) for d in devices):
+        return None  # the units' times are taken to share one base, as the analysis does
+    ref = devices[0]
+    origin = min(float(clock.onto(ref, d, np.array([first[d]]))[0]) for d in devices)
+
+    def when(block: SampleBlock) -> np.ndarray:
+        return clock.onto(ref, block.device, np.asarray(block.t_s, dtype=np.float64)) - origin
+
+    return when
 
 
 def _reason(exc: OSError) -> str:

@@ -602,6 +602,7 @@ class DeviceArrays:
     units: dict[str, str]
     repeated_timestamps: int = 0  # rows merged into the row before (same time)
     seq: IntArray | None = None  # sample numbers on the rate's grid (None: 0, 1, …)
+    first_s: float = math.nan  # the file's time of its first sample (s), when it has a time
 
 
 def total_of(data: list[DeviceArrays]) -> int | None:
@@ -871,7 +872,22 @@ def read_generic_text(
             if where in ("ankle", "foot"):
                 data.info = replace(data.info, placement=where)
         out.append(data)
+    on_one_time_base(out)
     return out
+
+
+def on_one_time_base(data: list[DeviceArrays]) -> None:
+    """Devices of one file timed by its time column keep the file's time base: each device's
+    times from the earliest first sample of any (in place). Each from its own first sample put
+    two units a start offset apart (a two-unit export of a recording: their step times off by
+    it)."""
+    firsts = [d.first_s for d in data]
+    if len(data) < 2 or not all(math.isfinite(f) for f in firsts):
+        return
+    origin = min(firsts)
+    for d in data:
+        if d.first_s > origin:
+            d.t_s = d.t_s + (d.first_s - origin)
 
 
 #: a note of the sampling rate; only words that name sampling (a filter's "cutoff frequency:
@@ -1261,7 +1277,13 @@ def _device_from_columns(
         "%s: %s: %d samples at %.6g Hz, channels %s", path, label, n, rate, ", ".join(channels)
     )
     return DeviceArrays(
-        info=info, t_s=t_s, channels=channels, units=units, repeated_timestamps=repeated, seq=seq
+        info=info,
+        t_s=t_s,
+        channels=channels,
+        units=units,
+        repeated_timestamps=repeated,
+        seq=seq,
+        first_s=float(orig[0]) * scale if tcol is not None and orig is not None else math.nan,
     )
 
 

@@ -27,7 +27,7 @@ class CountingEngine:
 
     preset = "counting"
 
-    def __init__(self, info, settings=None):
+    def __init__(self, info, settings=None, *, session_walks=None):
         self.info = info
         self.n = 0
         self.labels: list[str] = []
@@ -905,3 +905,38 @@ def test_two_units_lost_at_once_are_both_lost():
     run.stop("sighup")
     run._check_readers()
     assert run._units_lost == {} and run._stopped_by == "sighup"
+
+
+@pytest.mark.parametrize("preset", ["default", "thesis"])
+def test_a_unit_that_missed_a_walk_names_its_later_walks_as_the_other_unit_does(preset):
+    """Three unlabelled walks; the left unit's link down from the standing before the second
+    to the standing after it. The left's third walk was its second, "walk 2", beside the
+    right's "walk 3" of the same time (a table or a join by name paired the wrong walks). The
+    unlabelled walks are named by the session's count of walks, shared by the units."""
+    from dataclasses import replace as with_device
+
+    from shimmerlive.sim import parse_scenario, simulate
+    from shimmerlive.sim.scenario import with_side
+
+    # TWO_WALKS (5 s standing, walk A, 8 s, walk B) with 8 s standing and a walk C after
+    three = TWO_WALKS.rstrip().removesuffix("seconds = 5") + (
+        'seconds = 8\n[[segment]]\nkind = "walk"\nlabel = "walk C"\ncadence_ppm = 100\n'
+        'path = [["straight", 12]]\n[[segment]]\nkind = "stand"\nseconds = 5\n'
+    )
+    scenario = parse_scenario(three)
+    right = _sim_records(simulate(with_side(scenario, "right"), seed=3))
+    left = [
+        with_device(r, device="l")
+        for r in _sim_records(simulate(with_side(scenario, "left"), seed=3), (21.0, 41.0))
+    ]
+    infos = [DeviceInfo(device=d, sample_rate_hz=51.2, placement="ankle") for d in ("r", "l")]
+    source = MemorySource("mem", "live", infos, sorted(right + left, key=_item_start))
+    results = {r.device: r for r in Run([source], preset=preset).run_to_end().results}
+    names = {d: [w.label for w in r.walks] for d, r in results.items()}
+    assert names["r"] == ["walk 1", "walk 2", "walk 3"]
+    assert names["l"] == ["walk 1", "walk 3"]
+    assert [w.index for w in results["l"].walks] == [0, 1]  # a unit's own count stays
+
+
+def _item_start(item: Any) -> float:
+    return float(item.t_s[0]) if isinstance(item, SampleBlock) else float(item.start_s)

@@ -78,7 +78,9 @@ class DeviceResult:
 
 
 class GaitEngine(Protocol):
-    """One preset's online gait analysis for one device."""
+    """One preset's online gait analysis for one device. A preset's class is made as
+    ``cls(info, settings, session_walks=...)`` (:func:`~shimmerlive.algorithms.create_engine`;
+    ``session_walks``: the walk numbers its units share, ``None`` for its own)."""
 
     preset: str
 

@@ -34,7 +34,7 @@ from shimmerlive.algorithms.contacts import ContactParams, find_contacts
 from shimmerlive.algorithms.gait_params import stance_time_s, stride_shape_fields
 from shimmerlive.algorithms.ins import Ins, InsNoise, SegmentResult, StanceMeasurement, yaw_between
 from shimmerlive.algorithms.lever import LeverArmEstimate
-from shimmerlive.algorithms.walks import WalkSettings, WalkSplitter, label_for
+from shimmerlive.algorithms.walks import SessionWalks, WalkSettings, WalkSplitter, label_for
 from shimmerlive.algorithms.zupt import (
     Baseline,
     Instant,
@@ -272,7 +272,13 @@ class DefaultEngine:
 
     preset = "default"
 
-    def __init__(self, info: DeviceInfo, settings: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        info: DeviceInfo,
+        settings: Mapping[str, Any] | None = None,
+        *,
+        session_walks: SessionWalks | None = None,
+    ) -> None:
         self.info = info
         self.s = DefaultSettings.from_mapping(settings)
         lever = self.s.zupt_lever_arm_m
@@ -312,6 +318,7 @@ class DefaultEngine:
                 steady_state_trim=self.s.steady_state_trim_strides,
                 contact_timing=self.s.step_frequency_from_contacts,
             ),
+            session_walks,
         )
         hidden, curvature, floor = impact_model(info, above_pivot=lever > 0)
         if self.s.impact_hidden >= 0:  # set: the curvature and floor by source follow it
@@ -1020,7 +1027,10 @@ class DefaultEngine:
             if span > 0:
                 rate = (self.samples + self.lost_samples - 1) / span
         walks = [
-            dataclasses.replace(w, label=label_for(self.labels, w.start_s, w.end_s, w.index))
+            dataclasses.replace(
+                w,
+                label=label_for(self.labels, w.start_s, w.end_s, self.splitter.number(w.index)),
+            )
             for w in self.walks
         ]
         return DeviceResult(

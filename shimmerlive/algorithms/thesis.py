@@ -40,7 +40,12 @@ from shimmerlive.algorithms.thesis_settings import (
     ThesisSettings,
     parse_thesis_settings,
 )
-from shimmerlive.algorithms.walks import WalkSettings, WalkSplitter, summarise_walk
+from shimmerlive.algorithms.walks import (
+    SessionWalks,
+    WalkSettings,
+    WalkSplitter,
+    summarise_walk,
+)
 from shimmerlive.errors import ConfigError, InputError
 from shimmerlive.records import (
     BRIDGED_GAP_S,
@@ -254,7 +259,13 @@ class ThesisEngine:
 
     preset = "thesis"
 
-    def __init__(self, info: DeviceInfo, settings: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        info: DeviceInfo,
+        settings: Mapping[str, Any] | None = None,
+        *,
+        session_walks: SessionWalks | None = None,
+    ) -> None:
         self.info = info
         self._s = s = parse_thesis_settings(settings)
         fs = s.sample_rate_hz or info.sample_rate_hz
@@ -289,7 +300,9 @@ class ThesisEngine:
         self._mpd = s.min_peak_distance_samples
         self._baseline_n = max(1, math.ceil(s.baseline_min_s * self.fs - 1e-9))
         self._keep = max(256, 2 * s.midstance_search_samples + 4 * self._w + self._look + 8)
-        self._splitter = WalkSplitter(info.device, WalkSettings(baseline_min_s=s.baseline_min_s))
+        self._splitter = WalkSplitter(
+            info.device, WalkSettings(baseline_min_s=s.baseline_min_s), session_walks
+        )
         self._data_gaps: list[tuple[float, float]] = []  # (last sample before, first after)
         self._t_last: float | None = None
         self._accel_name: str | None = None
@@ -415,7 +428,7 @@ class ThesisEngine:
             w = summarise_walk(
                 self.info.device,
                 self._splitter.current_index,
-                f"walk {self._splitter.current_index + 1}",
+                f"walk {self._splitter.number(self._splitter.current_index) + 1}",
                 pending,
                 start_xy_m=self._walk_start_xy,
             )

@@ -33,7 +33,14 @@ from dataclasses import dataclass, field, replace
 
 from shimmerlive.records import Label, Stride, Walk, merge_label
 
-__all__ = ["WalkSettings", "WalkSplitter", "contact_times", "label_for", "summarise_walk"]
+__all__ = [
+    "SessionWalks",
+    "WalkSettings",
+    "WalkSplitter",
+    "contact_times",
+    "label_for",
+    "summarise_walk",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,6 +77,34 @@ class _OpenWalk:
     restarts: int = 0  # filter restarts between two of its strides
 
 
+class SessionWalks:
+    """The session's walk numbers, shared by the units of one run: the name ``walk N`` of a
+    walk without a label. A unit's walk that overlaps in time a numbered walk of another unit
+    (and none of its own walks already has that number) takes its number; any other walk the
+    next number. One unit's walks are numbered 0, 1, … as before; two units that missed no
+    walk number theirs alike. A unit that missed a walk (its link down for the whole walk)
+    had its later walks numbered one short of the other unit's: "left, walk 2" beside "right,
+    walk 3", the same walk."""
+
+    def __init__(self) -> None:
+        self._walks: list[tuple[float, float, set[str]]] = []
+
+    def number(self, device: str, start_s: float, end_s: float) -> int:
+        """The session number (from 0) of ``device``'s walk from ``start_s`` to ``end_s``."""
+        best, best_overlap = -1, 0.0
+        for k, (a, b, devices) in enumerate(self._walks):
+            overlap = min(b, end_s) - max(a, start_s)
+            if device not in devices and overlap > best_overlap:
+                best, best_overlap = k, overlap
+        if best < 0:
+            self._walks.append((start_s, end_s, {device}))
+            return len(self._walks) - 1
+        a, b, devices = self._walks[best]
+        devices.add(device)
+        self._walks[best] = (min(a, start_s), max(b, end_s), devices)
+        return best
+
+
 def labels_that_may_name(labels: Sequence[Label], start_s: float, end_s: float) -> list[Label]:
     """``labels`` without the protocol's baseline steps that ended in the first half of the
     walk ``[start_s, end_s]`` (see :func:`label_for`)."""
@@ -83,7 +118,8 @@ def labels_that_may_name(labels: Sequence[Label], start_s: float, end_s: float) 
 
 def label_for(labels: list[Label], start_s: float, end_s: float, index: int) -> str:
     """The label overlapping [start_s, end_s] most (ties go to the latest), else the label in
-    force when the walk started, else ``walk N`` (N = index + 1).
+    force when the walk started, else ``walk N`` (N = index + 1: the session's walk number,
+    :class:`SessionWalks`).
 
     A protocol's baseline step that ended in the first half of the walk does not name it:
     the walk took the first stride out of that standing before the step ended (its first
@@ -291,9 +327,17 @@ class WalkSplitter:
         :class:`WalkSettings`.
     """
 
-    def __init__(self, device: str, settings: WalkSettings | None = None) -> None:
+    def __init__(
+        self,
+        device: str,
+        settings: WalkSettings | None = None,
+        session: SessionWalks | None = None,
+    ) -> None:
         self.device = device
         self.settings = settings or WalkSettings()
+        #: the run's walk numbers (one per splitter when the unit is analysed alone)
+        self.session = session or SessionWalks()
+        self._numbers: list[int] = []  # per walk index, its session number
         self.labels: list[Label] = []
         self.walks: list[Walk] = []
         self._open = _OpenWalk()
@@ -413,7 +457,9 @@ class WalkSplitter:
         if not any(timing):
             timing = [True] * len(walk.strides)
         index = self.current_index
-        label = label_for(self.labels, walk.strides[0].start_s, walk.strides[-1].end_s, index)
+        start_s, end_s = walk.strides[0].start_s, walk.strides[-1].end_s
+        self._numbers.append(self.session.number(self.device, start_s, end_s))
+        label = label_for(self.labels, start_s, end_s, self.number(index))
         assert walk.start_xy_m is not None
         timed_s = (
             contact_times(walk.strides, timing, walk.linked)
@@ -432,6 +478,13 @@ class WalkSplitter:
         )
         self.walks.append(summary)
         return summary
+
+    def number(self, index: int) -> int:
+        """The session number of the unit's walk ``index`` (of the walk in progress: the next
+        number the unit would take, as without other units)."""
+        if index < len(self._numbers):
+            return self._numbers[index]
+        return max(self._numbers, default=-1) + 1 + (index - len(self._numbers))
 
     @property
     def pending_strides(self) -> list[Stride]:

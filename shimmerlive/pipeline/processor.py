@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from shimmerlive.algorithms import DeviceResult, EngineOutput, GaitEngine, create_engine
+from shimmerlive.algorithms.walks import SessionWalks
 from shimmerlive.records import DeviceInfo, Label, LinkGap, SampleBlock, Stride, merge_label
 
 logger = logging.getLogger(__name__)
@@ -31,8 +32,11 @@ class Processor:
     _finished: set[str] = field(default_factory=set, init=False)
 
     def __post_init__(self) -> None:
+        numbers = SessionWalks()  # the units' unlabelled walks named by one count
         for info in self.devices:
-            self._engines[info.device] = create_engine(self.preset, info, self.settings)
+            self._engines[info.device] = create_engine(
+                self.preset, info, self.settings, session_walks=numbers
+            )
             self._strides[info.device] = []
 
     @property

@@ -15,10 +15,12 @@ import pytest
 from shimmerlive.algorithms.saturation import (
     ACCEL_LN_FULL_SCALE,
     EXTRA_KEY,
+    decode_axes,
     decode_levels,
     encode_levels,
     flat_top_levels,
     known_levels,
+    unmixed_levels,
 )
 from shimmerlive.cli import main
 from shimmerlive.pipeline.clipping import ClipCounter
@@ -142,6 +144,65 @@ def test_flat_tops_are_found_on_float_and_quantised_data_and_shared_by_the_axes(
     assert counter.update(block) == {"gyro": expected} and expected > 0
 
 
+#: a unit's own gyroscope calibration (Consensys's): the Shimmer3's axis swap with a few % of
+#: cross talk (the alignment matrix), per-axis sensitivity at ±250 deg/s and offsets, in counts
+_ALIGNMENT = np.array([[0.02, -0.99, -0.03], [-1.0, 0.015, 0.02], [-0.01, 0.03, -0.99]])
+_SENSITIVITY = np.diag([131.0, 130.2, 131.9])
+_OFFSET = np.array([12.0, -30.0, 5.0])
+
+
+def _through_a_mixing_calibration(gyro: np.ndarray) -> tuple[np.ndarray, int]:
+    """Angular rates (deg/s) as the unit's 16-bit chip counts them, clipped at its rails and
+    calibrated back as Consensys does (``R⁻¹ K⁻¹ (raw − b)``); and how many samples clipped."""
+    gain = _SENSITIVITY @ _ALIGNMENT
+    raw = np.rint(gyro @ gain.T + _OFFSET)
+    held = np.clip(raw, -32768, 32767)
+    back = np.linalg.solve(gain, (held - _OFFSET).T).T
+    return back, int(np.count_nonzero((held != raw).any(axis=1)))
+
+
+def test_a_gyroscope_rail_the_calibration_mixed_is_found(demo_walk, tmp_path, capsys):
+    """The demo ankle walk's gyroscope through a unit's own calibration at ±250 deg/s: the chip
+    clips on 123 samples, but each calibrated axis mixes in a few % of the others, so no
+    calibrated axis sits at one value. It read "valid" with no clipping counted (34.6 m for
+    a 32 m walk). The rail is found on the plane its samples share: the clipped samples are
+    counted (those within 1 % of the rail, as for a unit), the walk needs attention."""
+    gyro, clipped = _through_a_mixing_calibration(demo_walk["gyro"])
+    assert clipped == 123
+    (lo, hi), axes = unmixed_levels(gyro, 51.2)
+    assert axes is not None and np.allclose(np.diag(axes), 1.0)
+    assert np.all(np.abs(axes - np.diag(np.diag(axes))) <= 0.05)  # a few % mixed in
+    path = _consensys_walk(tmp_path / "S_Calibrated_SD.csv", demo_walk["t"],
+                           demo_walk["accel_ln"], gyro)  # fmt: skip
+    report = _process(path, tmp_path, "--placement", "ankle")
+    (dev,) = report["devices"]
+    assert dev["clipped_samples"]["accel_ln"] == DEMO_LN_CLIPPED
+    assert clipped <= dev["clipped_samples"]["gyro"] <= 1.1 * clipped
+    (walk,) = report["summary"]["walks"]
+    assert walk["verdict"] == "attention"
+    assert any("gyroscope clipped" in r for r in walk["reasons"])
+    assert sum("gyro clipped on" in w for w in _clip_warnings(capsys.readouterr().err)) == 1
+    # the same calibration on a range the walk stays within: no rail, nothing counted
+    wide, none = _through_a_mixing_calibration(demo_walk["gyro"] / 4.0)
+    assert none == 0
+    (lo, hi), axes = unmixed_levels(wide, 51.2)
+    assert axes is None and np.all(lo == -np.inf) and np.all(hi == np.inf)
+
+
+def test_the_axes_of_a_mixed_rail_travel_with_the_levels():
+    x = np.clip(_gait_like(), -300.0, 300.0) @ np.linalg.inv(np.eye(3) + 0.03).T
+    levels, axes = unmixed_levels(x, 100.0)
+    assert axes is not None
+    text = encode_levels({"gyro": levels}, {"gyro": axes})
+    np.testing.assert_array_equal(decode_axes(text)["gyro"], axes)
+    assert list(decode_levels(text)) == ["gyro"]  # the axes are no levels of their own
+    info = DeviceInfo("d", channels=("gyro",), extra={EXTRA_KEY: text})
+    block = SampleBlock("d", np.arange(len(x)) / 100.0, np.arange(len(x)), {"gyro": x})
+    expected = int(np.count_nonzero((np.abs(x @ axes.T) >= 0.99 * levels[1]).any(axis=1)))
+    assert ClipCounter(info).update(block) == {"gyro": expected} and expected > 0
+    assert not decode_axes("gyro@axes=1,2,3")  # not a square: left out
+
+
 def test_no_false_positive_on_quantised_periodic_constant_or_standing_data():
     rng = np.random.default_rng(3)
     t = np.arange(6000) / 100.0
@@ -161,6 +222,8 @@ def test_no_false_positive_on_quantised_periodic_constant_or_standing_data():
     for name, data in cases.items():
         lo, hi = flat_top_levels(data, 100.0)
         assert np.all(lo == -np.inf) and np.all(hi == np.inf), name
+        (lo, hi), axes = unmixed_levels(data, 100.0)  # nor a plane the calibration mixed
+        assert axes is None and np.all(lo == -np.inf) and np.all(hi == np.inf), name
 
 
 def test_a_known_range_holds_unless_the_data_go_far_beyond_it():

@@ -40,6 +40,17 @@ so its clip levels come from what the file says, else from the data:
   The axes of one sensor share its range: a level found on one axis applies to the others'
   same sign too (an axis that reaches it only for single samples still clips there).
 
+- **a rail the calibration mixed** (:func:`unmixed_levels`): a unit's own calibration
+  (Consensys's, from its alignment matrix) makes each calibrated axis a mix of the chip's
+  three axes, so a chip axis at its rail is no calibrated axis at a constant value: the
+  samples at it lie on a plane ``v_a − m · v_others = c`` with a small ``m`` (a few % of cross
+  talk). A gyroscope clipped on 123 samples of an ankle walk read "valid". Per axis and sign
+  where the rule above finds nothing, the plane through three of the samples near the axis's
+  extreme that the most of them share (:data:`MIX_TRIES` trials, fixed seed; ``|m|`` at most
+  :data:`MAX_MIX`, every sample near the extreme on or below it) is refitted on those samples,
+  and the mixed coordinate ``v · w`` (``w = e_a ∓ m``) must pass every test of the rule above.
+  The levels then apply to ``v · w``: the channel's ``axes`` (one row ``w`` per axis).
+
 A sample then clips when any axis is within 1 % of its level (``FULL_SCALE_MARGIN``, as for a
 unit). The levels travel in the device's ``extra["clip_levels"]`` (:func:`encode_levels`), so a
 recording made from the file counts the same.
@@ -86,6 +97,17 @@ RESOLUTION_VALUES = 16
 TOLERANCE = 1e-9
 #: the key of the levels in ``DeviceInfo.extra``
 EXTRA_KEY = "clip_levels"
+#: a mixed rail's plane takes in at most this much of each other axis (a calibration's cross
+#: talk is a few %)
+MAX_MIX = 0.15
+#: planes tried through three samples near the extreme, and the most of those samples used
+#: (the highest; with a third of them at the rail, a trial is all rail 1 time in 27)
+MIX_TRIES = 300
+MIX_CANDIDATES = 400
+#: a sample near the extreme lies on a tried plane within this fraction of its level
+MIX_TOLERANCE = 1e-6
+#: the suffix of a channel's axes in the encoded levels (``gyro@axes=…``)
+AXES_SUFFIX = "@axes"
 
 Levels = tuple[FloatArray, FloatArray]
 """Per axis, the lower and the upper clip level (``-inf`` / ``inf``: that side does not clip)."""
@@ -170,6 +192,81 @@ def flat_top_levels(values: FloatArray, rate_hz: float = 0.0) -> Levels:
     return lo, hi
 
 
+def _mixed_rail(v: FloatArray, a: int, sign: float, rate_hz: float) -> FloatArray | None:
+    """The row ``w`` (``w[a] = 1``) whose coordinate ``sign · v · w`` is flat-topped at a rail
+    the calibration mixed (module docstring), else None."""
+    finite = np.isfinite(v).all(axis=1)
+    x = sign * v[:, a]
+    if np.count_nonzero(finite) < MIN_HITS:
+        return None
+    top = float(x[finite].max())
+    if top <= 0:
+        return None
+    near = np.flatnonzero(finite & (x >= EXTREME_FRACTION * top))
+    if len(near) < MIN_HITS:
+        return None
+    near = near[np.argsort(-x[near], kind="stable")[:MIX_CANDIDATES]]
+    others = [j for j in range(v.shape[1]) if j != a]
+    vo, y = v[near][:, others], x[near]
+    design = np.column_stack([np.ones(len(near)), vo])
+    # every trial at once: a plane through each of MIX_TRIES triples of those samples
+    picks = np.random.default_rng(0).integers(0, len(near), size=(MIX_TRIES, len(others) + 1))
+    systems = design[picks]
+    with np.errstate(invalid="ignore", over="ignore"):  # triples not far from one line out
+        scale = np.prod(np.linalg.norm(systems, axis=2), axis=1)
+        solvable = np.abs(np.linalg.det(systems)) > 1e-9 * scale
+    if not solvable.any():
+        return None
+    sol = np.linalg.solve(systems[solvable], y[picks[solvable]][..., None])[..., 0]
+    c, m = sol[:, 0], sol[:, 1:]
+    keep = (c > 0) & np.all(np.abs(m) <= MAX_MIX, axis=1)
+    if not keep.any():
+        return None
+    c, m = c[keep], m[keep]
+    r = y[None, :] - m @ vo.T
+    tol = (MIX_TOLERANCE * c)[:, None]
+    on = np.abs(r - c[:, None]) <= tol
+    counts = np.where(np.any(r > c[:, None] + tol, axis=1), 0, on.sum(axis=1))  # none beyond
+    k = int(np.argmax(counts))
+    if counts[k] < MIN_RUNS * MIN_RUN:
+        return None
+    best = on[k]
+    sol = np.linalg.lstsq(design[best], y[best], rcond=None)[0]
+    m = sol[1:]
+    if not np.all(np.abs(m) <= MAX_MIX):
+        return None
+    w = np.zeros(v.shape[1])
+    w[a] = 1.0
+    w[others] = -sign * m
+    return w if _flat_top(sign * (v @ w), rate_hz) is not None else None
+
+
+def unmixed_levels(values: FloatArray, rate_hz: float = 0.0) -> tuple[Levels, FloatArray | None]:
+    """:func:`flat_top_levels`, with the rails a calibration mixed found where those are
+    not (module docstring): ``(levels, axes)``, the levels of ``values @ axes.T`` (``axes``
+    None: of ``values`` itself)."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v.reshape(len(v), -1)
+    lo, hi = flat_top_levels(v, rate_hz)
+    k = v.shape[1]
+    if k < 2 or (np.isfinite(lo).all() and np.isfinite(hi).all()):
+        return (lo, hi), None
+    axes = np.eye(k)
+    mixed = False
+    for a in range(k):
+        if np.isfinite(hi[a]) and np.isfinite(lo[a]):
+            continue
+        for sign in (1.0, -1.0):
+            w = _mixed_rail(v, a, sign, rate_hz)
+            if w is not None:
+                axes[a], mixed = w, True
+                break
+    if not mixed:
+        return (lo, hi), None
+    lo, hi = flat_top_levels(v @ axes.T, rate_hz)
+    return (lo, hi), axes
+
+
 def known_levels(values: FloatArray, full_scale: float, rate_hz: float = 0.0) -> Levels:
     """±``full_scale`` on every axis of a channel whose range is known, when its peak is
     :data:`KNOWN_RANGE_REACHED` to :data:`KNOWN_RANGE_SLACK` × the full scale; else the data
@@ -193,40 +290,70 @@ LEVEL_CHANNELS = ("accel_ln", "accel_wr", "gyro", "mag")
 
 def channel_levels(
     channels: Mapping[str, FloatArray], rate_hz: float, *, known_ln: bool
-) -> dict[str, Levels]:
-    """The clip levels of a file's IMU channels: the low-noise accelerometer at the Shimmer3's
+) -> tuple[dict[str, Levels], dict[str, FloatArray]]:
+    """The clip levels of a file's IMU channels, and the axes of those whose rails the
+    calibration mixed (:func:`unmixed_levels`): the low-noise accelerometer at the Shimmer3's
     ±2 g when ``known_ln`` (the file names it ``Accel_LN``), every other channel by the data
     rule."""
-    return {
-        name: (
-            known_levels(channels[name], ACCEL_LN_FULL_SCALE, rate_hz)
-            if name == "accel_ln" and known_ln
-            else flat_top_levels(channels[name], rate_hz)
-        )
-        for name in LEVEL_CHANNELS
-        if name in channels
-    }
+    levels: dict[str, Levels] = {}
+    axes: dict[str, FloatArray] = {}
+    for name in LEVEL_CHANNELS:
+        if name not in channels:
+            continue
+        if name == "accel_ln" and known_ln:
+            levels[name] = known_levels(channels[name], ACCEL_LN_FULL_SCALE, rate_hz)
+            continue
+        levels[name], mix = unmixed_levels(channels[name], rate_hz)
+        if mix is not None:
+            axes[name] = mix
+    return levels, axes
 
 
-def encode_levels(levels: Mapping[str, Levels]) -> str:
-    """``"accel_ln=lo_x,lo_y,lo_z,hi_x,hi_y,hi_z;gyro=…"`` (``inf``: that side never clips)."""
-    return ";".join(
+def encode_levels(
+    levels: Mapping[str, Levels], axes: Mapping[str, FloatArray] | None = None
+) -> str:
+    """``"accel_ln=lo_x,lo_y,lo_z,hi_x,hi_y,hi_z;gyro=…;gyro@axes=w_xx,w_xy,…"`` (``inf``:
+    that side never clips; ``@axes``: the rows the levels apply to, row by row)."""
+    parts = [
         f"{name}=" + ",".join(repr(float(x)) for x in (*lo, *hi))
         for name, (lo, hi) in levels.items()
-    )
+    ]
+    parts += [
+        f"{name}{AXES_SUFFIX}=" + ",".join(repr(float(x)) for x in np.ravel(w))
+        for name, w in (axes or {}).items()
+    ]
+    return ";".join(parts)
 
 
-def decode_levels(text: str) -> dict[str, Levels]:
-    """The levels of :func:`encode_levels` (malformed entries are skipped)."""
-    out: dict[str, Levels] = {}
+def _entries(text: str) -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
     for part in text.split(";"):
         name, _, numbers = part.partition("=")
         try:
             xs = np.array([float(x) for x in numbers.split(",")], dtype=np.float64)
         except ValueError:
             continue
-        if not name.strip() or len(xs) % 2 or not len(xs):
+        if name.strip() and len(xs):
+            out[name.strip()] = xs
+    return out
+
+
+def decode_levels(text: str) -> dict[str, Levels]:
+    """The levels of :func:`encode_levels` (malformed entries are skipped)."""
+    out: dict[str, Levels] = {}
+    for name, xs in _entries(text).items():
+        if AXES_SUFFIX in name or len(xs) % 2:
             continue
         k = len(xs) // 2
-        out[name.strip()] = (xs[:k], xs[k:])
+        out[name] = (xs[:k], xs[k:])
+    return out
+
+
+def decode_axes(text: str) -> dict[str, FloatArray]:
+    """The channels' axes of :func:`encode_levels` (k × k; malformed entries are skipped)."""
+    out: dict[str, FloatArray] = {}
+    for name, xs in _entries(text).items():
+        k = round(len(xs) ** 0.5)
+        if name.endswith(AXES_SUFFIX) and k * k == len(xs) and np.isfinite(xs).all():
+            out[name.removesuffix(AXES_SUFFIX)] = xs.reshape(k, k)
     return out

@@ -17,7 +17,7 @@ import logging
 
 import numpy as np
 
-from shimmerlive.algorithms.saturation import EXTRA_KEY, decode_levels
+from shimmerlive.algorithms.saturation import EXTRA_KEY, decode_axes, decode_levels
 from shimmerlive.device.calibration import (
     GYRO_RANGES_DPS,
     LN_RANGE_G,
@@ -61,6 +61,8 @@ class ClipCounter:
         #: per channel, a |value| under which no sample can clip (a block inside is not counted)
         self._safe: dict[str, float] = {}
         self._levels: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        #: an imported channel's axes whose rails its calibration mixed (levels of v @ axes.T)
+        self._axes: dict[str, np.ndarray] = {}
         if not info.channels:
             return
         if not info.inquiry:  # an imported file: the levels its source found
@@ -94,7 +96,9 @@ class ClipCounter:
 
     def _imported(self, info: DeviceInfo) -> None:
         margin = 1.0 - FULL_SCALE_MARGIN
-        for sensor, (lo, hi) in decode_levels(info.extra.get(EXTRA_KEY, "")).items():
+        text = info.extra.get(EXTRA_KEY, "")
+        axes = decode_axes(text)
+        for sensor, (lo, hi) in decode_levels(text).items():
             if sensor not in CLIP_CHANNELS or sensor not in info.channels:
                 continue
             with np.errstate(invalid="ignore"):
@@ -102,7 +106,12 @@ class ClipCounter:
                 hi_at = np.where(np.isfinite(hi), hi - margin * np.abs(hi), np.inf)
             self._levels[sensor] = (lo_at, hi_at)
             self.counts[sensor] = 0
-            self._safe[sensor] = _safe_level(np.minimum(-lo_at, hi_at), np.ones_like(lo_at))
+            gain = np.ones_like(lo_at)
+            w = axes.get(sensor)
+            if w is not None and w.shape == (len(lo_at), len(lo_at)):
+                self._axes[sensor] = w
+                gain = np.abs(w).sum(axis=1)  # |v @ w_a| is at most gain_a · max |v|
+            self._safe[sensor] = _safe_level(np.minimum(-lo_at, hi_at), gain)
 
     def update(self, block: SampleBlock) -> dict[str, int]:
         """Count the block's clipped samples; returns this block's counts (channels with any)."""
@@ -115,6 +124,9 @@ class ClipCounter:
             v = np.asarray(values, dtype=np.float64).reshape(len(block), -1)
             if v.shape[1] != len(lo_at) or self._inside(sensor, v):
                 continue
+            w = self._axes.get(sensor)
+            if w is not None:
+                v = v @ w.T
             self._count(sensor, np.asarray(((v <= lo_at) | (v >= hi_at)).any(axis=1)), new)
         for sensor, (calibration, lo, hi, span) in self._limits.items():
             values = block.channels.get(sensor)

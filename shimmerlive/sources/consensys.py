@@ -475,9 +475,9 @@ def _device(
     # where each axis clips: the low-noise accelerometer at its fixed ±2 g; the wide-range
     # accelerometer, gyroscope and magnetometer (whose ranges the export does not keep) where
     # the data show flat tops (algorithms/saturation.py)
-    levels = channel_levels(channels, rate, known_ln=True)
+    levels, mixed = channel_levels(channels, rate, known_ln=True)
     if levels:
-        extra[CLIP_LEVELS_KEY] = encode_levels(levels)
+        extra[CLIP_LEVELS_KEY] = encode_levels(levels, mixed)
     extra[PEAKS_KEY] = encode_peaks(channels)  # the plots' ranges (the export has none)
     info = DeviceInfo(
         device=label,

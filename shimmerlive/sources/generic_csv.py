@@ -1256,7 +1256,7 @@ def _device_from_columns(
         seq = skipped_samples(path, label, t_s, rate, warnings, resampling=resampling)
     # where each axis clips: a Shimmer3 low-noise accelerometer (Accel_LN columns) at its ±2 g,
     # any other channel where the data show flat tops (algorithms/saturation.py)
-    levels = channel_levels(channels, rate, known_ln="accel_ln" in chosen)
+    levels, mixed = channel_levels(channels, rate, known_ln="accel_ln" in chosen)
     info = DeviceInfo(
         device=label,
         name=label,
@@ -1269,7 +1269,7 @@ def _device_from_columns(
                 f"{_named_kind(k, v)}=" + ",".join(c.name for c in v) for k, v in chosen.items()
             ),
             **({"repeated_timestamps": str(repeated)} if repeated else {}),
-            **({CLIP_LEVELS_KEY: encode_levels(levels)} if levels else {}),
+            **({CLIP_LEVELS_KEY: encode_levels(levels, mixed)} if levels else {}),
             PEAKS_KEY: encode_peaks(channels),
         },
     )

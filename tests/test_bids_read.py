@@ -292,3 +292,30 @@ def test_a_folder_s_hidden_files_are_left_out_and_its_links_followed(tmp_path, c
     assert [Path(p).name for p in recordings_in(str(linked))] == [motion.name]
     capsys.readouterr()
     assert main(["export", str(linked), "-o", str(tmp_path / "x.csv")]) == 0
+
+
+@needs_gaitmap
+def test_device_reads_one_unit_of_a_dataset_or_names_the_ones_there(tmp_path, capsys):
+    """``--device`` was ignored for BIDS-motion input: ``process DATASET --device L`` analysed
+    every unit, and a recording of another unit was analysed under its own name. A dataset's
+    recordings of that unit are read (by their tracksys- names); a recording without it is one
+    line naming the units it holds."""
+    ds = tmp_path / "ds"
+    assert main(["export", str(GAITMAP_CSV), "--rate", "204.8", "--format", "bids-motion",
+                 "-o", str(ds)]) == 0  # fmt: skip
+    out = tmp_path / "out"
+    out.mkdir()
+    capsys.readouterr()
+    assert main(["process", str(ds), "--device", "rightsensor", "--quiet",
+                 "--report", str(out / "{name}.json")]) == 0  # fmt: skip
+    (name,) = [p.name for p in out.iterdir()]
+    report = json.loads((out / name).read_text())
+    assert "tracksys-rightsensor" in name and [d["id"] for d in report["devices"]] == [
+        "rightsensor"
+    ]
+    (left,) = ds.rglob("*tracksys-leftsensor_motion.tsv")
+    capsys.readouterr()
+    assert main(["process", str(left), "--device", "rightsensor"]) == 2
+    err = capsys.readouterr().err
+    assert "--device rightsensor is not one of the devices in the recording (leftsensor)" in err
+    assert "Traceback" not in err

@@ -203,6 +203,12 @@ def test_the_axes_of_a_mixed_rail_travel_with_the_levels():
     assert not decode_axes("gyro@axes=1,2,3")  # not a square: left out
 
 
+def _three_signals() -> np.ndarray:
+    """One second of three axes that are no linear mix of one another."""
+    one = _gait_like(100)[:, 0]
+    return np.column_stack([one, np.roll(one, 17), 40.0 * np.sin(np.arange(100) / 7.0)])
+
+
 def test_no_false_positive_on_quantised_periodic_constant_or_standing_data():
     rng = np.random.default_rng(3)
     t = np.arange(6000) / 100.0
@@ -211,6 +217,8 @@ def test_no_false_positive_on_quantised_periodic_constant_or_standing_data():
         "coarse quantised peaks": np.round(_gait_like() / 25.0) * 25.0,
         "exactly periodic": np.tile(_gait_like(100), (60, 1)),
         "exactly periodic, integer": np.round(np.tile(_gait_like(100), (60, 1))),
+        # a walk played again and again (an emulator's loop), its three axes not in one line
+        "exactly periodic, three signals": np.tile(_three_signals(), (60, 1)),
         "constant column": np.full((6000, 3), 9.81),
         # a logger that writes a constant while the unit stands, which is its axis's extreme
         "constant while standing": np.where(

@@ -1102,3 +1102,33 @@ def test_samples_lost_after_a_walk_s_end_are_not_the_walk_s(tmp_path):
     inside = (t > end - 5.0) & (t < end - 4.95)  # and inside the walk they are counted
     within = _the_walk_of(tmp_path / "within.csv", t[~inside], right[~inside])
     assert any("10 samples lost" in r for r in within["reasons"]), within["reasons"]
+
+
+def test_device_picks_a_unit_a_device_column_names_or_names_the_ones_there(tmp_path, capsys):
+    """A file with a device column (a unit's export) holding the left unit: ``--device right``
+    analysed it as ``left`` with no word. It is one line naming the file's units (exit 2), as
+    for a recording; a file of one unnamed device still takes ``--device`` as its label."""
+    from shimmerlive.cli import main
+
+    t = np.arange(300) / 100.0
+    rows = "\n".join(f"left,{x:.2f},0,0,9.81,0,0,0" for x in t)
+    named = tmp_path / "L.csv"
+    named.write_text("device,time_s,Acc_X,Acc_Y,Acc_Z,Gyro_X,Gyro_Y,Gyro_Z\n" + rows + "\n")
+    with pytest.raises(
+        UsageError, match=r"--device right is not one of the devices in the file \(left\)"
+    ):
+        open_source(str(named), InputOptions(device="right"))
+    assert [d.device for d in open_source(str(named), InputOptions(device="left")).devices] == [
+        "left"
+    ]
+    assert main(["process", str(named), "--device", "right"]) == 2
+    assert "is not one of the devices in the file (left)" in capsys.readouterr().err
+    bare = tmp_path / "walk.csv"
+    bare.write_text(
+        "time_s,Acc_X,Acc_Y,Acc_Z,Gyro_X,Gyro_Y,Gyro_Z\n"
+        + "\n".join(f"{x:.2f},0,0,9.81,0,0,0" for x in t)
+        + "\n"
+    )
+    assert [d.device for d in open_source(str(bare), InputOptions(device="right")).devices] == [
+        "right"
+    ]

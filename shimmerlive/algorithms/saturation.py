@@ -47,7 +47,9 @@ so its clip levels come from what the file says, else from the data:
   talk). A gyroscope clipped on 123 samples of an ankle walk read "valid". Per axis and sign
   where the rule above finds nothing, the plane through three of the samples near the axis's
   extreme that the most of them share (:data:`MIX_TRIES` trials, fixed seed; ``|m|`` at most
-  :data:`MAX_MIX`, every sample near the extreme on or below it) is refitted on those samples,
+  :data:`MAX_MIX`, every sample near the extreme on or below it, at least six distinct samples
+  on it: an input that repeats itself exactly puts its copies of three points on any plane
+  through them) is refitted on those samples,
   and the mixed coordinate ``v · w`` (``w = e_a ∓ m``) must pass every test of the rule above.
   The levels then apply to ``v · w``: the channel's ``axes`` (one row ``w`` per axis).
 
@@ -231,6 +233,11 @@ def _mixed_rail(v: FloatArray, a: int, sign: float, rate_hz: float) -> FloatArra
     if counts[k] < MIN_RUNS * MIN_RUN:
         return None
     best = on[k]
+    if len(np.unique(vo[best], axis=0)) < MIN_RUNS * MIN_RUN:
+        # three points fix a plane: an input that repeats itself exactly (an emulator's walk
+        # played again and again) put 27 samples on one, three points 9 times over; a rail
+        # holds samples whose other axes differ
+        return None
     sol = np.linalg.lstsq(design[best], y[best], rcond=None)[0]
     m = sol[1:]
     if not np.all(np.abs(m) <= MAX_MIX):

@@ -95,9 +95,12 @@ def run(args: argparse.Namespace) -> int:
     from shimmerlive.compose import build_file_run
     from shimmerlive.config import ProcessingConfig, load_processing_config
     from shimmerlive.pipeline.run import check_outputs
+    from shimmerlive.sources.bids_motion import recordings_of
     from shimmerlive.sources.detect import folder_recordings, open_source
 
     given = [(path, folder_recordings(path)) for path in args.files]
+    if getattr(args, "device", None):  # a folder's recordings of that unit (one per unit)
+        given = [(path, recordings_of(found, args.device)) for path, found in given]
     args.files = [f for path, found in given for f in (found or [path])]
     several = len(args.files) > 1
     counts = {path: len(found) for path, found in given if found}

@@ -24,7 +24,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
 from shimmerlive.cockpit.protocol import free_label
-from shimmerlive.errors import InputError
+from shimmerlive.errors import InputError, UsageError
 from shimmerlive.records import DeviceInfo, Label, cadence_in_text
 from shimmerlive.sources.base import InputOptions, SourceItem, item_time
 from shimmerlive.sources.generic_csv import (
@@ -82,6 +82,16 @@ def recordings_in(folder: str) -> list[str]:
         dirs[:] = sorted(d for d in dirs if not d.startswith(".") and d not in _NOT_RAW)
         found += [os.path.join(top, n) for n in sorted(names) if is_bids_motion(n) and n[0] != "."]
     return found
+
+
+def recordings_of(paths: list[str], device: str) -> list[str]:
+    """Of a folder's recordings, those of ``device`` by their ``tracksys-`` name (a unit per
+    tracking system, as the export writes them); all when none is (their devices may be the
+    tracked points inside, which ``--device`` then picks or names)."""
+    mine = [
+        p for p in paths if (m := _TRACKSYS.search(os.path.basename(p))) and m.group(1) == device
+    ]
+    return mine or paths
 
 
 @dataclass(frozen=True)
@@ -375,8 +385,18 @@ class BidsMotionSource:
             options = replace(options, nominal_rate_hz=rate)
         found = _TRACKSYS.search(os.path.basename(self.path))
         tracksys = found.group(1) if found else os.path.basename(self.path)[: -len(SUFFIX)]
-        for point, chans in points.items():
-            label = tracksys if len(points) == 1 or not point else point
+        named = {
+            (tracksys if len(points) == 1 or not point else point): (point, chans)
+            for point, chans in points.items()
+        }
+        if options.device:  # the one device to read (it had been ignored: every unit read)
+            if options.device not in named:
+                raise UsageError(
+                    f"{self.path}: --device {options.device} is not one of the devices in the "
+                    f"recording ({', '.join(named)})"
+                )
+            named = {options.device: named[options.device]}
+        for label, (point, chans) in named.items():
             self._data.append(self._read_point(rows, label, point, latency[:1], chans, options))
         self.devices = [d.info for d in self._data]
 

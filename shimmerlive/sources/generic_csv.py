@@ -849,7 +849,9 @@ def read_generic_text(
         else:
             default = options.device or os.path.splitext(os.path.basename(path))[0] or "imu"
             selections = [(default, np.arange(len(values)), cols)]
-    if options.device and len(selections) > 1:
+    # a file that names its devices (a device column, or several): --device picks one; only
+    # a file of one unnamed device takes it as its label
+    if options.device and (len(selections) > 1 or device_col is not None):
         chosen = [s for s in selections if s[0] == options.device]
         if not chosen:
             raise UsageError(

@@ -940,3 +940,58 @@ def test_a_unit_that_missed_a_walk_names_its_later_walks_as_the_other_unit_does(
 
 def _item_start(item: Any) -> float:
     return float(item.t_s[0]) if isinstance(item, SampleBlock) else float(item.start_s)
+
+
+def _two_feet_records(host_shift_s: dict[str, float], names: dict[str, str]) -> list:
+    """The demo walk's two feet (``with_side``), each unit's samples with host receive times
+    ``host_shift_s[side]`` after a common start, its device time from its own first sample."""
+    from shimmerlive.sim import load_scenario, simulate
+    from shimmerlive.sim.scenario import with_side
+
+    demo = load_scenario("demo")
+    res = {side: simulate(with_side(demo, side)) for side in ("left", "right")}
+    records = []
+    for a in range(0, len(res["left"].t_s), 51):
+        for side, r in res.items():
+            t = np.asarray(r.t_s)[a : a + 51]
+            host = (1.7e9 + host_shift_s[side] + t + 0.02) * 1e9
+            part = {k: np.asarray(v, dtype=float)[a : a + 51] for k, v in r.channels.items()}
+            seq = np.arange(a, a + len(t))
+            records.append(SampleBlock(names[side], t, seq, part, host_time_ns=host))
+    return records
+
+
+def test_two_units_of_different_sessions_are_not_paired_and_a_note_says_why():
+    """A left and a right unit's files from two sessions 5 minutes apart, analysed together:
+    their walks overlapped in sensor time (each from 0), so they were paired, and the figures
+    read "not measured: step_time_lr_s, … (no contact of the other foot between the steps)"
+    beside support times of strides minutes apart. On the host's clock no walk overlaps: no
+    pair, and a note says so."""
+    from shimmerlive.compose import default_assessor
+
+    records = _two_feet_records({"left": 300.0, "right": 0.0}, {"left": "L", "right": "R"})
+    infos = [
+        DeviceInfo(device=n, sample_rate_hz=51.2, placement="ankle", side=s)
+        for n, s in (("L", "left"), ("R", "right"))
+    ]
+    report = (
+        Run([MemorySource("mem", "live", infos, records)], assess_walk=default_assessor())
+        .run_to_end()
+        .report
+    )
+    assert "bilateral" not in report
+    assert any("no walk of L overlaps one of R on the host's clock" in n for n in report["notes"])
+    # the same two feet walked together are paired as before
+    together = _two_feet_records({"left": 0.0, "right": 0.0}, {"left": "L", "right": "R"})
+    end = Run([MemorySource("mem", "live", infos, together)]).run_to_end()
+    assert len(end.report["bilateral"]) == 1 and not end.report["notes"]
+
+
+def test_two_units_without_a_side_get_a_note_for_the_both_feet_figures():
+    """Two units labelled dev1 and dev2 (bare ports): no both-feet figures, and no word why."""
+    records = _two_feet_records({"left": 0.0, "right": 0.0}, {"left": "dev1", "right": "dev2"})
+    infos = [DeviceInfo(device=n, sample_rate_hz=51.2, placement="ankle") for n in ("dev1", "dev2")]
+    report = Run([MemorySource("mem", "live", infos, records)]).run_to_end().report
+    assert "bilateral" not in report
+    (note,) = [n for n in report["notes"] if "both-feet" in n]
+    assert "no unit here has a side (dev1, dev2)" in note and "--port left=PORT" in note

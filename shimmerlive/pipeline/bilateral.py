@@ -275,14 +275,34 @@ def _overlap(a: Walk, b: Walk) -> float:
     return min(a.end_s, b.end_s) - max(a.start_s, b.start_s)
 
 
+def _common_overlap(clock: ClockMap, a: Walk, b: Walk) -> float:
+    """How long two units' walks overlap on the host's clock (s)."""
+    ha = clock.to_host_s(a.device, a.start_s), clock.to_host_s(a.device, a.end_s)
+    hb = clock.to_host_s(b.device, b.start_s), clock.to_host_s(b.device, b.end_s)
+    return min(ha[1], hb[1]) - max(ha[0], hb[0])
+
+
+#: why a run of two or more units has no both-feet figures
+NO_SIDES = (
+    "no both-feet figures (asymmetry, step and support times): they need one unit on the left "
+    "and one on the right, and no unit here has a side ({units}); name them left and right "
+    "(live --port left=PORT --port right=PORT; a file's device or name with left or right)"
+)
+NOT_TOGETHER = (
+    "no both-feet figures: no walk of {left} overlaps one of {right} {base} (not walked together)"
+)
+
+
 def walk_parameters(
     results: Sequence[DeviceResult],
     devices: Sequence[DeviceInfo],
     clock: ClockMap | None = None,
+    notes: list[str] | None = None,
 ) -> tuple[dict[tuple[str, int], dict[str, Any]], list[dict[str, Any]]]:
     """``(per_walk, bilateral)``: per ``(device, walk index)`` its ``variability`` and
     ``asymmetry`` objects; and, for a left and a right unit, one object per pair of walks that
-    overlap in time (their asymmetry, step and support times)."""
+    overlap in time (their asymmetry, step and support times; on the host's clock when both
+    units have one). Why two or more units with walks got no pair is added to ``notes``."""
     per_walk: dict[tuple[str, int], dict[str, Any]] = {}
     by_device = {r.device: r for r in results}
     for r in results:
@@ -293,6 +313,9 @@ def walk_parameters(
                 "asymmetry": {"reason": "needs a left and a right unit"},
             }
     sides = units_by_side(devices)
+    walked = [r.device for r in results if r.walks]
+    if notes is not None and len(walked) > 1 and not sides:
+        notes.append(NO_SIDES.format(units=", ".join(walked)))  # the figures went with no word
     if len(sides.get("left", [])) != 1 or len(sides.get("right", [])) != 1:
         return per_walk, []  # no pair, or more than one: which left goes with which right?
     left, right = by_device.get(sides["left"][0]), by_device.get(sides["right"][0])
@@ -302,9 +325,15 @@ def walk_parameters(
     not_real_time = _not_real_time(clock, (left.device, right.device)) if common else ""
     mixed = _mixed_placements(devices, left.device, right.device)
     bilateral = []
+
+    def overlap(wl: Walk, wr: Walk) -> float:
+        # on one time base: two files of different sessions, each from 0 on its own clock,
+        # were paired by their sensor times and got support times from strides minutes apart
+        return _common_overlap(clock, wl, wr) if common and clock else _overlap(wl, wr)
+
     for wl in left.walks:
-        match = max(right.walks, key=lambda wr: _overlap(wl, wr), default=None)
-        if match is None or _overlap(wl, match) <= 0:
+        match = max(right.walks, key=lambda wr: overlap(wl, wr), default=None)
+        if match is None or overlap(wl, match) <= 0:
             continue
         ls = _walk_strides(left, wl.index, clock if common else None)
         rs = _walk_strides(right, match.index, clock if common else None)
@@ -330,6 +359,9 @@ def walk_parameters(
         bilateral.append(both)
         per_walk[(left.device, wl.index)]["asymmetry"] = asym
         per_walk[(right.device, match.index)]["asymmetry"] = asym
+    if notes is not None and not bilateral and left.walks and right.walks:
+        base = "on the host's clock" if common else "in time"
+        notes.append(NOT_TOGETHER.format(left=left.device, right=right.device, base=base))
     return per_walk, bilateral
 
 

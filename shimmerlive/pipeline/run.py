@@ -1423,7 +1423,8 @@ class Run:
         results = self._results if self._results is not None else self.processor.results()
         stopped_by = self._stopped_by or "end"
         status = self.status()
-        per_walk, bilateral = walk_parameters(results, self.devices, self.clock)
+        why_not: list[str] = []  # why two units got no both-feet figures
+        per_walk, bilateral = walk_parameters(results, self.devices, self.clock, why_not)
         extras = self._device_extras(status)
         # the walks in time order, then by unit: live they end in the order the units close
         # them, offline unit by unit; the report and the table are the same either way (by
@@ -1445,6 +1446,7 @@ class Run:
             walk_extras=per_walk,
             bilateral=bilateral,
         )
+        report["notes"] += why_not
         end = RunEnd(
             stopped_by=stopped_by,
             results=results,

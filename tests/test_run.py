@@ -711,19 +711,13 @@ def test_a_scenario_s_two_feet_give_the_two_unit_figures():
     feet alternate and the step and support times come out as the simulator made them (with
     the side changed only, the two units moved in phase and every two-unit figure was null)."""
     from shimmerlive.compose import default_assessor
-    from shimmerlive.sim import load_scenario, simulate
     from shimmerlive.sim.gait import stance_fraction
-    from shimmerlive.sim.scenario import with_side
 
-    demo = load_scenario("demo")
-    res = {side: simulate(with_side(demo, side)) for side in ("left", "right")}
-    records = []
-    for a in range(0, len(res["left"].t_s), 51):
-        for side, r in res.items():
-            t = np.asarray(r.t_s)[a : a + 51]
-            part = {k: np.asarray(v, dtype=float)[a : a + 51] for k, v in r.channels.items()}
-            records.append(SampleBlock(side, t, np.arange(a, a + len(t)), part))
-    infos = [DeviceInfo(device=s, sample_rate_hz=51.2, placement="ankle", side=s) for s in res]
+    records = _two_feet_records(None, {"left": "left", "right": "right"})
+    infos = [
+        DeviceInfo(device=s, sample_rate_hz=51.2, placement="ankle", side=s)
+        for s in ("left", "right")
+    ]
     run = Run([MemorySource("mem", "live", infos, records)], assess_walk=default_assessor())
     (pair,) = run.run_to_end().report["bilateral"]
     steps = pair["steps"]
@@ -942,9 +936,10 @@ def _item_start(item: Any) -> float:
     return float(item.t_s[0]) if isinstance(item, SampleBlock) else float(item.start_s)
 
 
-def _two_feet_records(host_shift_s: dict[str, float], names: dict[str, str]) -> list:
+def _two_feet_records(host_shift_s: dict[str, float] | None, names: dict[str, str]) -> list:
     """The demo walk's two feet (``with_side``), each unit's samples with host receive times
-    ``host_shift_s[side]`` after a common start, its device time from its own first sample."""
+    ``host_shift_s[side]`` after a common start (none when ``None``), its device time from its
+    own first sample."""
     from shimmerlive.sim import load_scenario, simulate
     from shimmerlive.sim.scenario import with_side
 
@@ -954,7 +949,7 @@ def _two_feet_records(host_shift_s: dict[str, float], names: dict[str, str]) -> 
     for a in range(0, len(res["left"].t_s), 51):
         for side, r in res.items():
             t = np.asarray(r.t_s)[a : a + 51]
-            host = (1.7e9 + host_shift_s[side] + t + 0.02) * 1e9
+            host = None if host_shift_s is None else (1.7e9 + host_shift_s[side] + t + 0.02) * 1e9
             part = {k: np.asarray(v, dtype=float)[a : a + 51] for k, v in r.channels.items()}
             seq = np.arange(a, a + len(t))
             records.append(SampleBlock(names[side], t, seq, part, host_time_ns=host))

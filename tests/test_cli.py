@@ -998,3 +998,27 @@ def test_rerun_s_own_log_is_off_for_the_command_and_on_for_its_viewer(monkeypatc
     monkeypatch.setenv("RUST_LOG", "info")
     assert main(["ports"]) == 0
     assert seen == {"command": "info", "viewer": "info"}
+
+
+def test_a_known_path_no_walk_is_named_for_says_so(tmp_path, capsys):
+    """``--known-path thesis`` on a file whose walks are under none of its labels (a CSV
+    export keeps no labels: ``walk 1``) measured nothing against it, with no word. A note in
+    the report and under the table says so, and what names a walk's path."""
+    from tests.paths import SAMPLE_RECORDING
+
+    csv_file = tmp_path / "demo.csv"
+    assert _run(capsys, "export", str(SAMPLE_RECORDING), "-o", str(csv_file))[0] == 0
+    report = tmp_path / "r.json"
+    code, out, err = _run(capsys, "process", str(csv_file), "--known-path", "thesis",
+                          "--report", str(report))  # fmt: skip
+    assert code == 0, err
+    (note,) = json.loads(report.read_text())["notes"]
+    assert "no walk here is under one of those labels (walk 1)" in note
+    assert "walk 70 ppm #1" in note and "no session labels" in note
+    assert "note: the known path's walks are" in out
+    # the recording itself: its walk under its recorded path's label, measured, no note
+    code, _, err = _run(capsys, "process", str(SAMPLE_RECORDING), "--report", str(report),
+                        "--overwrite")  # fmt: skip
+    assert code == 0, err
+    again = json.loads(report.read_text())
+    assert again["notes"] == [] and again["summary"]["walks"][0]["path_rms_m"] is not None

@@ -35,6 +35,7 @@ import logging
 import math
 import os
 import queue
+import re
 import threading
 import time
 from collections import deque
@@ -1270,6 +1271,29 @@ class Run:
             self._status.walks.append(summary)
         self._to_sinks("log_item", summary)
 
+    def _known_path_unused(self, walks: Sequence[WalkSummary]) -> list[str]:
+        """A note when a known path was given (``--known-path``) and no walk is named as one
+        of its walks: nothing was measured against it, and nothing said so."""
+        if self.truth or not self.known_path or not walks:
+            return []
+        named = [
+            str(w.get("label")) for w in self.known_path.get("walks", ()) if w.get("path_xy_m")
+        ]
+        if not named or any(without_redo(w.label) in named for w in walks):
+            return []
+        have = sorted({w.label for w in walks})
+        unlabelled = all(re.fullmatch(r"walk \d+", lab) for lab in have)
+        return [
+            f"the known path's walks are {', '.join(named)}, and no walk here is under one of "
+            f"those labels ({', '.join(have)}): none was measured against it (a walk is "
+            "measured against the path of the walk its label names"
+            + (
+                "; this input has no session labels, which an export to CSV does not keep)"
+                if unlabelled
+                else ")"
+            )
+        ]
+
     def _path_fit(
         self, walk: Walk, strides: Sequence[Stride], label: Label | None, facts: WalkFacts
     ) -> PathFit | None:
@@ -1446,7 +1470,7 @@ class Run:
             walk_extras=per_walk,
             bilateral=bilateral,
         )
-        report["notes"] += why_not
+        report["notes"] += why_not + self._known_path_unused(walks)
         end = RunEnd(
             stopped_by=stopped_by,
             results=results,

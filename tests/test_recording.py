@@ -726,3 +726,30 @@ def test_replayed_samples_carry_the_recorded_host_times(tmp_path: Path) -> None:
     assert hosts is not None
     assert np.array_equal(hosts[:30], np.zeros(30, np.int64))
     assert np.array_equal(hosts[30:], 5_000_000_000 + np.arange(30, 60) * 19_531_250)
+
+
+def test_a_damaged_record_s_hole_is_a_link_gap_as_in_its_csv(tmp_path: Path) -> None:
+    """A record in the middle of the demo recording damaged: its second of samples missing
+    was counted as lost samples but no link gap (``link_gaps`` 0), while the CSV export of the
+    same samples counted one. Both now count one link gap and the same samples lost."""
+    import json
+
+    from shimmerlive.cli import main
+    from tests.paths import SAMPLE_RECORDING
+
+    data = bytearray(SAMPLE_RECORDING.read_bytes())
+    data[len(data) // 2 : len(data) // 2 + 8] = b"\xff" * 8
+    bad = tmp_path / "damaged.mcap"
+    bad.write_bytes(bytes(data))
+    csv_file = tmp_path / "damaged.csv"
+    assert main(["export", str(bad), "-o", str(csv_file), "--quiet"]) == 0
+    devices = {}
+    for name in (bad, csv_file):
+        out = tmp_path / f"{name.suffix[1:]}.json"
+        assert main(["process", str(name), "--quiet", "--report", str(out)]) == 0
+        report = json.loads(out.read_text())
+        (dev,) = report["devices"]
+        devices[name.suffix] = (dev["lost_samples"], dev["link_gaps"])
+        (walk,) = report["summary"]["walks"]
+        assert any("in 1 link gap" in r for r in walk["reasons"]), walk["reasons"]
+    assert devices[".mcap"] == devices[".csv"] and devices[".mcap"][0] > 25

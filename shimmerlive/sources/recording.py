@@ -39,6 +39,7 @@ from shimmerlive.device.unit import StreamDecoder
 from shimmerlive.errors import ProtocolError, RecordingError, UsageError
 from shimmerlive.files import being_written
 from shimmerlive.records import (
+    BRIDGED_GAP_S,
     CHANNEL_UNITS,
     IMU_CHANNELS,
     CalibrationChange,
@@ -1017,6 +1018,45 @@ def _split(blocks: Iterable[SampleBlock], max_samples: int) -> Iterator[SampleBl
 _item_time = item_time
 
 
+def _with_holes(
+    device: str, blocks: Iterable[SampleBlock], recorded: list[tuple[float, float]]
+) -> Iterator[SampleBlock | LinkGap]:
+    """``blocks``, with a link gap where samples are missing over more than
+    :data:`~shimmerlive.records.BRIDGED_GAP_S` and no recorded link gap covers the hole (a
+    damaged record's samples skipped; a block that spans it is cut there): a CSV of the same
+    samples counted it as a link gap, the recording as lost samples only."""
+    last: tuple[int, float] | None = None
+    for block in blocks:
+        n = len(block)
+        if not n:
+            yield block
+            continue
+        seq = np.asarray(block.seq, dtype=np.int64)
+        t = np.asarray(block.t_s, dtype=np.float64)
+        if last is not None:
+            seq = np.concatenate([[last[0]], seq])
+            t = np.concatenate([[last[1]], t])
+        holes = [
+            int(k)
+            for k in np.flatnonzero((np.diff(seq) > 1) & (np.diff(t) > BRIDGED_GAP_S))
+            if not any(a < t[k + 1] and t[k] < b for a, b in recorded)
+        ]
+        shift = 0 if last is None else 1  # index k + 1 in (seq, t) is block sample k + 1 - shift
+        start = 0
+        for k in holes:
+            cut = k + 1 - shift
+            if cut > start:
+                yield block.slice(start, cut)
+            yield LinkGap(
+                device, float(t[k]), float(t[k + 1]), int(seq[k + 1] - seq[k] - 1),
+                f"no samples in the recording for {t[k + 1] - t[k]:.3g} s (a damaged "
+                "record's skipped)",
+            )  # fmt: skip
+            start = cut
+        yield block if start == 0 else block.slice(start, n)
+        last = (int(block.seq[-1]), float(block.t_s[-1]))
+
+
 class RecordingSource:
     """A :class:`~shimmerlive.sources.base.Source` over a recording (format ``"mcap"``).
 
@@ -1130,14 +1170,19 @@ class RecordingSource:
     def items(self) -> Iterator[SourceItem]:
         """Sample blocks of all devices, labels and link gaps, in time order."""
         streams: list[Iterable[SourceItem]] = []
+        replayed = {d.device for d in self.devices}
+        recorded = [e for e in self.recording.events if isinstance(e, LinkGap)]
         for info in self.devices:
             mode = self._plan.get(info.device)
+            blocks: Iterable[SampleBlock] | None = None
             if mode == "raw":
-                streams.append(self._decode_raw(info))
+                blocks = self._decode_raw(info)
             elif mode == "calibrated":
-                streams.append(_split(self.recording.samples[info.device], self.max_block_samples))
+                blocks = _split(self.recording.samples[info.device], self.max_block_samples)
+            if blocks is not None:
+                gaps = [(g.start_s, g.end_s) for g in recorded if g.device == info.device]
+                streams.append(_with_holes(info.device, blocks, gaps))
         others: list[SourceItem] = [*self.recording.labels]
-        replayed = {d.device for d in self.devices}
         others += [
             e
             for e in self.recording.events

@@ -323,6 +323,8 @@ def test_both_units_lost_for_good_end_the_run_as_unit_lost(tmp_path):
         end = run.run_to_end()
     assert end.stopped_by == "unit_lost" and end.exit_code == 4
     assert sorted(end.units_lost) == ["left", "right"]
+    # the last one lost is named as the first was, not by its port alone
+    assert end.message.split(":", 1)[0] in ("left", "right"), end.message
     devices = json.loads((tmp_path / "r.json").read_text())["devices"]
     assert all("lost for good" in d["lost_for_good"] for d in devices)
 

@@ -676,11 +676,18 @@ class Run:
             if r is not reader and r.error is None and r.is_alive()
         ]
         if not others:
-            self.stop("unit_lost", message=why)
+            # named as the first one was ("right: …", not only its port)
+            self.stop(
+                "unit_lost", message=why if why.startswith(f"{device}:") else f"{device}: {why}"
+            )
             return
-        logger.warning(
-            "%s: lost for good, the run goes on with %s (%s)", device, ", ".join(others), why
-        )
+        reconnecting = {
+            getattr(src, "label", None)
+            for src in self.sources
+            if getattr(getattr(src, "session", None), "reconnecting", False)
+        }
+        going = ", ".join(f"{d} (reconnecting)" if d in reconnecting else d for d in others)
+        logger.warning("%s: lost for good, the run goes on with %s (%s)", device, going, why)
 
     @property
     def stop_reason(self) -> str | None:

@@ -201,6 +201,20 @@ def test_exported_recording_replays_without_a_raw_channel_warning(tmp_path):
     assert rec.warnings == []
 
 
+def test_a_recording_s_mcap_export_says_once_that_the_raw_bytes_stay_behind(tmp_path, capsys):
+    """``export LIVE.mcap -o OUT.mcap`` keeps the calibrated samples only; it said nothing, and
+    every later read of OUT.mcap warned per unit "it has no raw channel". The export says it
+    once; its replay does not."""
+    from tests.paths import SAMPLE_RECORDING
+
+    out = tmp_path / "copy.mcap"
+    assert main(["export", str(SAMPLE_RECORDING), "-o", str(out), "--quiet"]) == 0
+    assert "the raw bytes the units sent are not copied" in capsys.readouterr().err
+    rec = open_source(str(out))
+    assert rec.plan == {"right": "calibrated"}  # type: ignore[attr-defined]
+    assert rec.warnings == []
+
+
 def test_csv_export_keeps_the_placement_for_the_analysis(tmp_path):
     out = tmp_path / "out.csv"
     sd = _sd(tmp_path)

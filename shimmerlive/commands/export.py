@@ -16,6 +16,7 @@ import os
 import re
 import sys
 from collections.abc import Callable
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 from shimmerlive.commands._input_options import add_input_options, input_options_from_args
@@ -131,6 +132,13 @@ def run(args: argparse.Namespace) -> int:
         raise OutputError(f"{exc}; nothing was written to it") from None
     for w in source.warnings:
         print(f"shimmerlive: warning: {w}", file=sys.stderr)  # noqa: T201
+    if ext == ".mcap" and "raw" in getattr(source, "plan", {}).values():
+        print(  # noqa: T201
+            f"shimmerlive: note: {out} holds the calibrated samples: the raw bytes the units "
+            f"sent are not copied into it, so its replay is not the live decoding bit for bit; "
+            f"keep {args.file} for that",
+            file=sys.stderr,
+        )
     labels = getattr(getattr(source, "recording", None), "labels", None) or []
     if ext == ".csv" and labels:
         print(  # noqa: T201
@@ -239,6 +247,7 @@ def export_mcap(
     from shimmerlive.records import Label, LinkGap, SampleBlock
     from shimmerlive.sinks.mcap_recorder import McapRecorder
     from shimmerlive.sinks.recorder_sink import SalvageableFile
+    from shimmerlive.sources.recording import EXPORTED_KEY
 
     counts: dict[str, int] = {}
     total = 0
@@ -250,7 +259,8 @@ def export_mcap(
         background_flush=False,
     ) as rec:
         for info in source.devices:
-            rec.add_device(info)
+            # the reader then replays its calibrated samples without asking for raw bytes
+            rec.add_device(replace(info, extra={**info.extra, EXPORTED_KEY: source.format}))
         for item in source.items():
             if isinstance(item, SampleBlock):
                 rec.write_samples(item)

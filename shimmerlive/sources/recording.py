@@ -823,6 +823,10 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
 _IMPORTED_FORMATS = ("consensys", "shimmer-sd", "csv", "bids-motion")
 """``DeviceInfo.extra["source_format"]`` of samples ``export`` brought from another format."""
 
+#: ``DeviceInfo.extra`` key of a device ``export`` wrote from a recording (its calibrated
+#: samples only; the export said so)
+EXPORTED_KEY = "exported_from"
+
 MAX_CORRUPT_RECORDS = 20
 
 ORPHAN_BYTES = 256 << 20
@@ -1129,7 +1133,10 @@ class RecordingSource:
                 problem = "it has no raw channel"
             if has_samples:
                 self._plan[dev] = "calibrated"
-                imported = info.extra.get("source_format", "") in _IMPORTED_FORMATS
+                imported = (
+                    info.extra.get("source_format", "") in _IMPORTED_FORMATS
+                    or EXPORTED_KEY in info.extra  # a recording's export: said when written
+                )
                 if imported and not has_raw:
                     # `shimmerlive export` of a file: the calibrated channel is all there is.
                     logger.info("%s: device %r: imported samples (no raw channel)", self.path, dev)

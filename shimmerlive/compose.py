@@ -214,6 +214,20 @@ def parse_port(spec: str, index: int) -> tuple[str, str]:
     return f"dev{index + 1}", spec
 
 
+def parse_ports(specs: Sequence[str]) -> tuple[tuple[str, str], ...]:
+    """Every ``--port`` (:func:`parse_port`), each label once."""
+    ports = tuple(parse_port(spec, i) for i, spec in enumerate(specs))
+    seen: dict[str, str] = {}
+    for label, port in ports:
+        if label in seen:
+            raise UsageError(
+                f"--port {label}={seen[label]} and --port {label}={port}: two units labelled "
+                f"{label}; give each its own label (e.g. --port left=PORT --port right=PORT)"
+            )
+        seen[label] = port
+    return ports
+
+
 # -- sinks ---------------------------------------------------------------------------------------
 
 

@@ -1022,3 +1022,10 @@ def test_a_known_path_no_walk_is_named_for_says_so(tmp_path, capsys):
     assert code == 0, err
     again = json.loads(report.read_text())
     assert again["notes"] == [] and again["summary"]["walks"][0]["path_rms_m"] is not None
+
+
+def test_two_ports_with_one_label_are_named(capsys):
+    """ "two --port options have the same label; give each LABEL=PORT" named neither."""
+    code, _, err = _run(capsys, "live", "--port", "left=/dev/null", "--port", "left=/dev/zero")
+    assert code == 2
+    assert "--port left=/dev/null and --port left=/dev/zero: two units labelled left" in err

@@ -170,13 +170,11 @@ def _protocol_name(spec: str | None) -> str:
 def options_from_args(args: argparse.Namespace, *, headless: bool) -> Any:
     """The run the command line asks for."""
 
-    from shimmerlive.compose import RunOptions, parse_placement, parse_port, wall_clock_label
+    from shimmerlive.compose import RunOptions, parse_placement, parse_ports, wall_clock_label
 
     if args.duration is not None and not (0 < args.duration < float("inf")):
         raise UsageError("--duration must be a positive number of seconds")
-    ports = () if args.simulate else tuple(parse_port(spec, i) for i, spec in enumerate(args.port))
-    if len({lab for lab, _ in ports}) != len(ports):
-        raise UsageError("two --port options have the same label; give each LABEL=PORT")
+    ports = () if args.simulate else parse_ports(args.port)
     if args.label and args.protocol:
         # the --label, in force from the start, stood over every step: the protocol's walks
         # lost their names, targets and expected distances, without a word

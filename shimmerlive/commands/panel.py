@@ -91,14 +91,12 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("choose --port or --simulate, not both")
     from shimmerlive.cockpit.protocol import Protocol
     from shimmerlive.cockpit.session_record import SessionRecord
-    from shimmerlive.compose import parse_port
+    from shimmerlive.compose import parse_ports
     from shimmerlive.ui import SessionChoice, run_panel
     from shimmerlive.ui.session import next_free_path
 
     _check_outputs(args)
-    ports = tuple(parse_port(spec, i) for i, spec in enumerate(args.port))
-    if len({label for label, _ in ports}) != len(ports):
-        raise UsageError("two --port options have the same label; give each LABEL=PORT")
+    ports = parse_ports(args.port)
     # a simulated scenario labels its own walks unless a protocol with steps is asked for
     # (`--protocol free` has none: the demo's walk lost its name and target with it)
     default_protocol = "free" if args.simulate and not args.protocol else "thesis"

@@ -122,7 +122,7 @@ class RunEnd:
         return {
             device: why
             for device, why in self.units_lost.items()
-            if self.stopped_by != "unit_lost" or why != self.message
+            if self.stopped_by != "unit_lost" or self.message not in (why, f"{device}: {why}")
         }
 
     @property

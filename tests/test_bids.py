@@ -593,3 +593,14 @@ def test_the_subject_is_the_recording_s_code_unless_given(tmp_path, capsys, monk
                  str(tmp_path / "c"), "--subject", "Anna"]) == 2  # fmt: skip
     assert "never the person's name" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
+
+
+def test_an_export_says_the_recording_s_known_path_stays_behind(tmp_path, capsys):
+    """The demo recording keeps its walk's path; BIDS-motion has no place for it, and the
+    export dropped it with no word (the CSV export says its labels stay behind)."""
+    assert main(["export", str(SAMPLE_RECORDING), "--format", "bids-motion", "-o",
+                 str(tmp_path / "ds"), "--quiet"]) == 0  # fmt: skip
+    assert "holds no known path" in capsys.readouterr().err
+    assert main(["export", str(GAITMAP_CSV), "--rate", "204.8", "--format", "bids-motion",
+                 "-o", str(tmp_path / "gm"), "--quiet"]) == 0  # fmt: skip
+    assert "known path" not in capsys.readouterr().err  # a file without one: nothing to say

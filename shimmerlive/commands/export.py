@@ -215,6 +215,15 @@ def _run_bids(args: argparse.Namespace) -> int:
             reason = how or end.message or end.stopped_by
             print(f"shimmerlive: {reason}; nothing was written to {out}", file=sys.stderr)  # noqa: T201
         return end.exit_code or OutputError.exit_code
+    from shimmerlive.compose import recorded_known_path
+
+    if recorded_known_path(source):  # as the CSV says its labels stay behind
+        print(  # noqa: T201
+            f"shimmerlive: note: {out} holds no known path: the walks' paths {args.file} keeps "
+            "(for the map and the off-path figures) are not part of BIDS-motion; process "
+            f"{args.file} itself, or give --known-path when processing the dataset",
+            file=sys.stderr,
+        )
     if not args.quiet:
         summary = ", ".join(
             f"{dev}: {counted(n, 'sample')}, {counted(sink.events.get(dev, 0), 'event')}"

@@ -71,7 +71,7 @@ def test_an_emulator_at_speed_reports_its_speed_not_a_drift():
 def test_a_unit_clock_that_does_not_run_at_real_time_is_named():
     """An emulator at --speed 4 sends 4 s of its clock per second of the host's: step and
     support times on host time would be a quarter of the walk's (0.3 s gait cycles), so the
-    two-unit figures are withheld with a reason naming the unit."""
+    units' clocks are named (both feet then go on the left unit's own clock)."""
     from shimmerlive.pipeline.bilateral import _not_real_time
 
     clock = ClockMap()

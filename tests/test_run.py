@@ -936,10 +936,12 @@ def _item_start(item: Any) -> float:
     return float(item.t_s[0]) if isinstance(item, SampleBlock) else float(item.start_s)
 
 
-def _two_feet_records(host_shift_s: dict[str, float] | None, names: dict[str, str]) -> list:
+def _two_feet_records(
+    host_shift_s: dict[str, float] | None, names: dict[str, str], speed: float = 1.0
+) -> list:
     """The demo walk's two feet (``with_side``), each unit's samples with host receive times
-    ``host_shift_s[side]`` after a common start (none when ``None``), its device time from its
-    own first sample."""
+    ``host_shift_s[side]`` after a common start (none when ``None``; at ``speed`` × real time,
+    as emulators at --speed), its device time from its own first sample."""
     from shimmerlive.sim import load_scenario, simulate
     from shimmerlive.sim.scenario import with_side
 
@@ -949,7 +951,11 @@ def _two_feet_records(host_shift_s: dict[str, float] | None, names: dict[str, st
     for a in range(0, len(res["left"].t_s), 51):
         for side, r in res.items():
             t = np.asarray(r.t_s)[a : a + 51]
-            host = None if host_shift_s is None else (1.7e9 + host_shift_s[side] + t + 0.02) * 1e9
+            host = (
+                None
+                if host_shift_s is None
+                else (1.7e9 + host_shift_s[side] + t / speed + 0.02) * 1e9
+            )
             part = {k: np.asarray(v, dtype=float)[a : a + 51] for k, v in r.channels.items()}
             seq = np.arange(a, a + len(t))
             records.append(SampleBlock(names[side], t, seq, part, host_time_ns=host))
@@ -990,3 +996,26 @@ def test_two_units_without_a_side_get_a_note_for_the_both_feet_figures():
     assert "bilateral" not in report
     (note,) = [n for n in report["notes"] if "both-feet" in n]
     assert "no unit here has a side (dev1, dev2)" in note and "--port left=PORT" in note
+
+
+def test_two_emulators_at_speed_get_the_step_times_of_real_time():
+    """Two units at 4 × real time (emulators at --speed 4): on host time their step times
+    would be a quarter of the walk's, so they were withheld, while the CSV export of the same
+    session (one unit's clock) gave them. Both feet now go on the left unit's own clock through
+    the host-time fits: the figures of the same walk at real time."""
+    infos = [
+        DeviceInfo(device=s, sample_rate_hz=51.2, placement="ankle", side=s)
+        for s in ("left", "right")
+    ]
+    names = {"left": "left", "right": "right"}
+    steps = {}
+    for speed in (1.0, 4.0):
+        records = _two_feet_records({"left": 0.0, "right": 0.0}, names, speed=speed)
+        (pair,) = (
+            Run([MemorySource("mem", "live", infos, records)]).run_to_end().report["bilateral"]
+        )
+        steps[speed] = pair["steps"]
+        assert pair["steps"]["reason"] is None, pair["steps"]["reason"]
+    assert "left's clock, through host time" in pair["time_base"]
+    for name in ("step_time_lr_s", "step_time_rl_s", "double_support_percent", "gait_cycle_s"):
+        assert steps[4.0][name] == pytest.approx(steps[1.0][name], rel=1e-6), name

@@ -18,7 +18,6 @@ import numpy as np
 
 from shimmerlive.algorithms.base import DeviceResult
 from shimmerlive.algorithms.gait_params import (
-    TWO_UNIT_FIELDS,
     asymmetry,
     on_common_time,
     two_unit_parameters,
@@ -335,24 +334,33 @@ def walk_parameters(
         match = max(right.walks, key=lambda wr: overlap(wl, wr), default=None)
         if match is None or overlap(wl, match) <= 0:
             continue
-        ls = _walk_strides(left, wl.index, clock if common else None)
-        rs = _walk_strides(right, match.index, clock if common else None)
+        if not_real_time and clock is not None:
+            # a clock not at real time (an emulator at --speed): both feet on the left unit's
+            # own clock, through each one's host-time fit (host time would be the sped-up one)
+            ls = [s for s in left.strides if s.walk == wl.index]
+            rs = on_common_time(
+                [s for s in right.strides if s.walk == match.index],
+                lambda t: float(clock.onto(left.device, right.device, np.array([t]))[0]),
+            )
+        else:
+            ls = _walk_strides(left, wl.index, clock if common else None)
+            rs = _walk_strides(right, match.index, clock if common else None)
         asym = asymmetry(ls, rs)
         if mixed and asym.get("stride_length_si_percent") is not None:
             # lengths of two methods: no asymmetry of the walk (a false 5-7 % with no word)
             asym["stride_length_si_percent"] = None
             asym["stride_length_reason"] = mixed
         steps = two_unit_parameters(ls, rs)
+        base = "host time" if common else "sensor time (no host times)"
         if not_real_time:
-            steps.update(dict.fromkeys(TWO_UNIT_FIELDS))
-            steps["reason"] = not_real_time
+            base = f"{left.device}'s clock, through host time ({not_real_time})"
         both = {
             "label": wl.label,
             "left_device": left.device,
             "right_device": right.device,
             "left_walk": wl.index,
             "right_walk": match.index,
-            "time_base": "host time" if common else "sensor time (no host times)",
+            "time_base": base,
             "asymmetry": asym,
             "steps": steps,
         }
@@ -400,10 +408,7 @@ def _not_real_time(clock: ClockMap | None, devices: Sequence[str]) -> str:
             )
     if not off:
         return ""
-    return (
-        f"{'; '.join(off)} (an emulator at --speed, or a clock that does not run at real time): "
-        "step and support times need both feet on one real-time base"
-    )
+    return f"{'; '.join(off)}: an emulator at --speed, or a clock that does not run at real time"
 
 
 def _walk_strides(result: DeviceResult, walk: int, clock: ClockMap | None) -> list[Stride]:

@@ -319,3 +319,6 @@ def test_device_reads_one_unit_of_a_dataset_or_names_the_ones_there(tmp_path, ca
     err = capsys.readouterr().err
     assert "--device rightsensor is not one of the devices in the recording (leftsensor)" in err
     assert "Traceback" not in err
+    # a command that reads one recording takes the folder's recording of that unit
+    assert main(["export", str(ds), "--device", "leftsensor", "-o", str(tmp_path / "l.csv"),
+                 "--quiet"]) == 0  # fmt: skip

@@ -184,8 +184,10 @@ def test_a_link_gap_s_host_timed_step_is_no_drift():
 
 def test_one_unit_s_times_onto_another_s_clock_across_its_clock_restart():
     """``onto``: the right unit's sensor times on the left unit's clock, through each one's fit
-    (drift and offset); the left's clock restarted in a link gap (its times after it 40 s on,
-    the host's 1 s), so the stretch in force at each host time is the one used."""
+    (drift and offset). The left's clock restarted in a link gap (its times after it 40 s on,
+    the host's 1 s): one line, the left's first stretch, so the times keep increasing (the
+    left's stretch in force had put the right's times 40 ms back at its gap, and the CSV of
+    them did not read back); the left's own times after the restart go onto that line too."""
     clock = ClockMap()
     for block in _blocks("right", drift_ppm=-30.0, start_host_s=1000.0, seed=1):
         clock.add(block)
@@ -197,8 +199,14 @@ def test_one_unit_s_times_onto_another_s_clock_across_its_clock_restart():
         t = t_first + np.arange(n) / rate
         host = host_first + (t - t_first) / (1 + 30e-6) + 0.02
         clock.add(SampleBlock("left", t, np.arange(n), {}, host_time_ns=(host * 1e9)))
-    right_t = np.array([100.0, 400.0])
-    host = np.array([clock.to_host_s("right", float(x)) for x in right_t])
-    want = np.array([0.0, 340.0]) + (host - np.array([1000.52, 1301.52])) * (1 + 30e-6)
-    np.testing.assert_allclose(clock.onto("left", "right", right_t), want, atol=0.002)
-    np.testing.assert_array_equal(clock.onto("left", "left", right_t), right_t)
+    right_t = np.arange(0.0, 600.0, 1 / rate)
+    host = np.array([clock.to_host_s("right", float(x)) for x in right_t[::500]])
+    want = (host - 1000.52) * (1 + 30e-6)  # on the left's first-stretch line
+    mapped = clock.onto("left", "right", right_t)
+    np.testing.assert_allclose(mapped[::500], want, atol=0.002)
+    assert np.all(np.diff(mapped) > 0)
+    # the left's own times: its sensor time before the gap, its host time's after it
+    after = (1301.52 + 50.0 / (1 + 30e-6) - 1000.52) * (1 + 30e-6)
+    np.testing.assert_allclose(
+        clock.onto("left", "left", np.array([100.0, 390.0])), [100.0, after], atol=0.002
+    )

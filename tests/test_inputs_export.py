@@ -318,3 +318,40 @@ def test_a_two_unit_export_keeps_the_units_on_one_time_base(tmp_path):
     for name in ("step_time_lr_s", "step_time_rl_s", "double_support_s"):
         assert got[name] == pytest.approx(want[name], abs=0.003), name
     assert not source.warnings  # the fit's pass over the source repeated none
+
+
+def test_a_two_unit_export_keeps_time_increasing_across_the_first_unit_s_link_gap(tmp_path):
+    """The first unit's link down for 5 s, its receive delay 60 ms longer after it: the other
+    unit's times went onto the first unit's clock by its stretch in force, 40 ms back at the
+    gap, and the CSV did not read back ("goes back in time"). One line maps them all."""
+    from shimmerlive.records import DeviceInfo, LinkGap
+    from shimmerlive.sim import load_scenario, simulate
+    from shimmerlive.sim.scenario import with_side
+    from shimmerlive.sources.base import MemorySource
+    from shimmerlive.sources.csv_export import write_calibrated_csv
+
+    demo = load_scenario("demo")
+    res = {side: simulate(with_side(demo, side)) for side in ("left", "right")}
+    n = len(res["left"].t_s)
+    gap = (int(n * 0.4), int(n * 0.4) + 256)
+    rng = np.random.default_rng(5)
+    records: list = []
+    for a in range(0, n, 51):
+        for side, r in res.items():
+            if side == "left" and gap[0] <= a < gap[1]:
+                continue
+            idx = np.arange(a, min(a + 51, n))
+            t = np.asarray(r.t_s)[idx]
+            late = side == "left" and a >= gap[1]
+            host = 1.7e9 + t + 0.02 + (0.06 if late else 0.0) + rng.uniform(-0.003, 0.003, len(t))
+            if late and a < gap[1] + 51:
+                records.append(LinkGap("left", float(r.t_s[gap[0] - 1]), float(t[0]),
+                                       gap[1] - gap[0], "link lost"))  # fmt: skip
+            part = {k: np.asarray(v, dtype=float)[idx] for k, v in r.channels.items()}
+            records.append(SampleBlock(side, t, idx, part, host_time_ns=host * 1e9))
+    infos = [DeviceInfo(device=s, sample_rate_hz=51.2, placement="ankle", side=s) for s in res]
+    out = tmp_path / "two.csv"
+    write_calibrated_csv(MemorySource("two.mcap", "recording", infos, records), out)
+    back = _samples(open_source(str(out)))  # read back: no time going backwards
+    for dev in ("left", "right"):
+        assert np.all(np.diff(back[dev]["t"]) > 0), dev

@@ -1132,3 +1132,19 @@ def test_device_picks_a_unit_a_device_column_names_or_names_the_ones_there(tmp_p
     assert [d.device for d in open_source(str(bare), InputOptions(device="right")).devices] == [
         "right"
     ]
+
+
+def test_devices_of_one_file_keep_its_time_base_and_far_apart_starts_are_said(tmp_path):
+    """Two devices in one file (a device column), the right one's rows from 30 s on: its times
+    stay 30 s after the left's (each had started at 0), and a start that far apart is said."""
+    rows = [f"left,{k / 100:.2f},0,0,9.81,0,0,0" for k in range(300)]
+    rows += [f"right,{30 + k / 100:.2f},0,0,9.81,0,0,0" for k in range(300)]
+    path = tmp_path / "two.csv"
+    path.write_text("device,time_s,Acc_X,Acc_Y,Acc_Z,Gyro_X,Gyro_Y,Gyro_Z\n" + "\n".join(rows))
+    src = open_source(str(path))
+    first = {
+        b.device: float(b.t_s[0]) for b in reversed(list(src.items())) if isinstance(b, SampleBlock)
+    }
+    assert first == {"left": 0.0, "right": pytest.approx(30.0)}
+    (said,) = [w for w in src.warnings if "starts 30.0 s after left" in w]
+    assert "kept apart" in said

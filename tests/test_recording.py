@@ -753,3 +753,23 @@ def test_a_damaged_record_s_hole_is_a_link_gap_as_in_its_csv(tmp_path: Path) -> 
         (walk,) = report["summary"]["walks"]
         assert any("in 1 link gap" in r for r in walk["reasons"]), walk["reasons"]
     assert devices[".mcap"] == devices[".csv"] and devices[".mcap"][0] > 25
+
+
+def test_a_hole_a_recorded_gap_touches_is_not_counted_twice() -> None:
+    """``_with_holes``: a hole of 2 s in the samples is a link gap unless a recorded one
+    covers it; a recorded gap stamped at the first sample after the hole (start = end) covers
+    it too (it had made two link gaps of one hole)."""
+    from shimmerlive.records import LinkGap
+    from shimmerlive.sources.recording import _with_holes
+
+    t = np.concatenate([np.arange(100), np.arange(200, 300)]) / 50.0
+    seq = np.concatenate([np.arange(100), np.arange(200, 300)])
+    block = SampleBlock("right", t, seq, {})
+    for recorded, added in (([], 1), ([(4.0, 4.0)], 0), ([(1.98, 4.0)], 0), ([(9.0, 9.5)], 1)):
+        items = list(_with_holes("right", [block], recorded))
+        gaps = [i for i in items if isinstance(i, LinkGap)]
+        assert len(gaps) == added, recorded
+        blocks = [i for i in items if isinstance(i, SampleBlock)]
+        assert sum(len(b) for b in blocks) == 200
+        if added:
+            assert (gaps[0].start_s, gaps[0].end_s, gaps[0].lost_samples) == (1.98, 4.0, 100)

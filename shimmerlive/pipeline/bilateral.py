@@ -205,27 +205,31 @@ class ClockMap:
         rate, offset = fit.line()
         return fit.t0 + (host_s - fit.h0 - offset) / rate if rate else math.nan
 
-    def onto(self, ref: str, device: str, t_s: np.ndarray) -> np.ndarray:
-        """``device``'s sensor times ``t_s`` (one stretch between link gaps: a block) on
-        ``ref``'s clock: through the host time, each unit's offset and rate from its own fit,
-        ``ref``'s stretch the one in force at that host time. Both must be :meth:`known`."""
-        fit, rfit = self.fits[device], self.fits[ref]
+    def to_host_array(self, device: str, t_s: np.ndarray) -> np.ndarray:
+        """:meth:`to_host_s` of many sensor times, each by the stretch that holds it."""
+        fit = self.fits[device]
         assert fit.t0 is not None and fit.h0 is not None
-        assert rfit.t0 is not None and rfit.h0 is not None
         t = np.asarray(t_s, dtype=np.float64)
-        if device == ref:
-            return t
-        rate, offset = fit.line(float(t[0]) if len(t) else None)
-        host = fit.h0 + offset + rate * (t - fit.t0)
-        rrate = 1.0 + (rfit._slope() if rfit.n >= 2 else 0.0)
-        stretches = [s for s in rfit.stretches if s.n]
-        offsets = np.array([(s.sh - (rrate - 1.0) * s.st) / s.n for s in stretches])
-        t0, h0 = rfit.t0, rfit.h0
-        starts = np.array(
-            [h0 + o + rrate * (s.start_t - t0) for s, o in zip(stretches, offsets, strict=True)]
-        )
-        k = np.clip(np.searchsorted(starts, host, side="right") - 1, 0, len(stretches) - 1)
-        return rfit.t0 + (host - rfit.h0 - offsets[k]) / rrate
+        slope = fit._slope() if fit.n >= 2 else 0.0
+        stretches = [x for x in fit.stretches if x.n] or fit.stretches[:1]
+        offsets = np.array([(x.sh - slope * x.st) / x.n if x.n else 0.0 for x in stretches])
+        starts = np.array([x.start_t for x in stretches])
+        k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(stretches) - 1)
+        return fit.h0 + offsets[k] + (1.0 + slope) * (t - fit.t0)
+
+    def onto(self, ref: str, device: str, t_s: np.ndarray) -> np.ndarray:
+        """``device``'s sensor times ``t_s`` on ``ref``'s clock: each time onto the host's by
+        ``device``'s fit (the offset of the stretch that holds it), then back through one line,
+        ``ref``'s first stretch with its rate, so the result keeps increasing across either
+        unit's link gaps (``ref``'s own times before its first gap are its sensor times; a
+        clock restarted in a gap is put back on that line). Both must be :meth:`known`."""
+        rfit = self.fits[ref]
+        assert rfit.t0 is not None and rfit.h0 is not None
+        rslope = rfit._slope() if rfit.n >= 2 else 0.0
+        first = next((x for x in rfit.stretches if x.n), rfit.stretches[0])
+        offset = (first.sh - rslope * first.st) / first.n if first.n else 0.0
+        host = self.to_host_array(device, t_s)
+        return rfit.t0 + (host - rfit.h0 - offset) / (1.0 + rslope)
 
     def summary(self, device: str) -> dict[str, Any] | None:
         """Drift (ppm) and residual (ms, RMS) of the device clock against the host's, over
@@ -337,10 +341,9 @@ def walk_parameters(
         if not_real_time and clock is not None:
             # a clock not at real time (an emulator at --speed): both feet on the left unit's
             # own clock, through each one's host-time fit (host time would be the sped-up one)
-            ls = [s for s in left.strides if s.walk == wl.index]
-            rs = on_common_time(
-                [s for s in right.strides if s.walk == match.index],
-                lambda t: float(clock.onto(left.device, right.device, np.array([t]))[0]),
+            ls, rs = (
+                _on_clock_of(clock, left.device, r.device, [s for s in r.strides if s.walk == i])
+                for r, i in ((left, wl.index), (right, match.index))
             )
         else:
             ls = _walk_strides(left, wl.index, clock if common else None)
@@ -409,6 +412,15 @@ def _not_real_time(clock: ClockMap | None, devices: Sequence[str]) -> str:
     if not off:
         return ""
     return f"{'; '.join(off)}: an emulator at --speed, or a clock that does not run at real time"
+
+
+def _on_clock_of(clock: ClockMap, ref: str, device: str, strides: list[Stride]) -> list[Stride]:
+    """``device``'s strides on ``ref``'s clock (:meth:`ClockMap.onto`)."""
+
+    def onto(t: float) -> float:
+        return float(clock.onto(ref, device, np.array([t]))[0])
+
+    return on_common_time(strides, onto)
 
 
 def _walk_strides(result: DeviceResult, walk: int, clock: ClockMap | None) -> list[Stride]:

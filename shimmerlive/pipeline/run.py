@@ -1288,7 +1288,7 @@ class Run:
         ]
         if not named or any(without_redo(w.label) in named for w in walks):
             return []
-        have = sorted({w.label for w in walks})
+        have = list(dict.fromkeys(w.label for w in walks))  # in time order
         unlabelled = all(re.fullmatch(r"walk \d+", lab) for lab in have)
         return [
             f"the known path's walks are {', '.join(named)}, and no walk here is under one of "

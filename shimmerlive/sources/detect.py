@@ -148,10 +148,15 @@ def folder_recordings(path: str) -> list[str]:
     return recordings_in(path)
 
 
-def _one_recording_in(path: str) -> str:
+def _one_recording_in(path: str, device: str | None = None) -> str:
     """A folder given where one input is read (``replay``, ``export``): its one BIDS-motion
-    recording; else ``path`` (an SD session folder, a file)."""
+    recording (of ``device``, by its tracksys- name, when given); else ``path`` (an SD session
+    folder, a file)."""
+    from shimmerlive.sources.bids_motion import recordings_of
+
     found = folder_recordings(path)
+    if device and found:
+        found = recordings_of(found, device)
     if len(found) > 1:
         names = ", ".join(os.path.relpath(f, path) for f in found[:3])
         raise InputError(
@@ -174,7 +179,7 @@ def open_source(path: str, options: InputOptions | None = None) -> Source:
         An unknown ``--input-format``.
     """
     opts = options or InputOptions()
-    path = _one_recording_in(path)
+    path = _one_recording_in(path, opts.device)
     fmt = opts.input_format
     if fmt is not None:
         fmt = _ALIASES.get(fmt.lower(), fmt.lower())

@@ -874,22 +874,37 @@ def read_generic_text(
             if where in ("ankle", "foot"):
                 data.info = replace(data.info, placement=where)
         out.append(data)
-    on_one_time_base(out)
+    on_one_time_base(out, path, warnings)
     return out
 
 
-def on_one_time_base(data: list[DeviceArrays]) -> None:
+#: devices of one file whose first samples are this far apart on its time column are said to be
+#: (s): kept apart, as the file times them, but a file of units each on its own clock would
+#: need one file per unit
+APART_S = 10.0
+
+
+def on_one_time_base(
+    data: list[DeviceArrays], path: str = "", warnings: list[str] | None = None
+) -> None:
     """Devices of one file timed by its time column keep the file's time base: each device's
     times from the earliest first sample of any (in place). Each from its own first sample put
     two units a start offset apart (a two-unit export of a recording: their step times off by
-    it)."""
+    it). Starts more than :data:`APART_S` apart are warned about."""
     firsts = [d.first_s for d in data]
     if len(data) < 2 or not all(math.isfinite(f) for f in firsts):
         return
     origin = min(firsts)
+    first = data[firsts.index(origin)].info.device
     for d in data:
         if d.first_s > origin:
             d.t_s = d.t_s + (d.first_s - origin)
+            if warnings is not None and d.first_s - origin > APART_S:
+                warnings.append(
+                    f"{path}: {d.info.device} starts {d.first_s - origin:.1f} s after {first} on "
+                    "the file's time column: kept apart on that one time base (units each "
+                    "timed by its own clock need a file each)"
+                )
 
 
 #: a note of the sampling rate; only words that name sampling (a filter's "cutoff frequency:

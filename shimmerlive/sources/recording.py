@@ -1043,7 +1043,9 @@ def _with_holes(
         holes = [
             int(k)
             for k in np.flatnonzero((np.diff(seq) > 1) & (np.diff(t) > BRIDGED_GAP_S))
-            if not any(a < t[k + 1] and t[k] < b for a, b in recorded)
+            # a recorded gap that touches the hole covers it (one stamped at the first sample
+            # after it, start = end, made it two)
+            if not any(a <= t[k + 1] and t[k] <= b for a, b in recorded)
         ]
         shift = 0 if last is None else 1  # index k + 1 in (seq, t) is block sample k + 1 - shift
         start = 0

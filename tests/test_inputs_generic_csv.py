@@ -1148,3 +1148,85 @@ def test_devices_of_one_file_keep_its_time_base_and_far_apart_starts_are_said(tm
     assert first == {"left": 0.0, "right": pytest.approx(30.0)}
     (said,) = [w for w in src.warnings if "starts 30.0 s after left" in w]
     assert "kept apart" in said
+
+
+def test_groups_timed_by_their_own_clocks_keep_their_own_starts(tmp_path):
+    """Two feet in groups of one file, each with its own time column (its own clock, 6.3 s
+    apart on them, the rows simultaneous): each from its own first sample, as the rows go.
+    Put on one time base the right foot was 6.3 s late and the both-feet figures refused."""
+    head = "Right Foot,,,,,,,Left Foot,,,,,,\n" + ",".join(
+        ["Time (ms)", "AccX", "AccY", "AccZ", "GyroX", "GyroY", "GyroZ"] * 2
+    )
+    rows = [f"{50121 + 10 * k},0,0,1,0,0,0,{43848 + 10 * k},0,0,1,0,0,0" for k in range(300)]
+    path = tmp_path / "feet.csv"
+    path.write_text(head + "\n" + "\n".join(rows) + "\n")
+    src = open_source(str(path), InputOptions(acc_unit="g"))
+    first = {}
+    for b in src.items():
+        if isinstance(b, SampleBlock):
+            first.setdefault(b.device, float(b.t_s[0]))
+    assert first == {"Right Foot": 0.0, "Left Foot": 0.0}
+    assert not any("starts" in w for w in src.warnings)
+
+
+def test_a_blank_line_after_every_row_is_no_row_and_lines_keep_their_numbers(tmp_path):
+    """A file written with a blank line after every row (CRLF CRLF) read as "no numeric data
+    rows found after the header". Blank lines are no rows; a message names the line of the
+    file, blank lines counted."""
+    rows = [f"{k / 100:.2f},0,0,9.81,0,0,0" for k in range(300)]
+    plain = tmp_path / "plain.csv"
+    plain.write_text("t,ax,ay,az,gx,gy,gz\n" + "\n".join(rows) + "\n")
+    spaced = tmp_path / "spaced.csv"
+    spaced.write_bytes(("t,ax,ay,az,gx,gy,gz\r\n\r\n" + "\r\n\r\n".join(rows) + "\r\n").encode())
+    a = [b for b in open_source(str(plain)).items() if isinstance(b, SampleBlock)]
+    b = [b for b in open_source(str(spaced)).items() if isinstance(b, SampleBlock)]
+    np.testing.assert_array_equal(
+        np.concatenate([x.t_s for x in a]), np.concatenate([x.t_s for x in b])
+    )
+    bad = rows[:]
+    bad[100] = "0.50,0,0,9.81,0,0,0"  # back in time: row 101, line 3 + 2 × 100 of the file
+    spaced.write_bytes(("t,ax,ay,az,gx,gy,gz\r\n\r\n" + "\r\n\r\n".join(bad) + "\r\n").encode())
+    with pytest.raises(InputError, match=r"line 203: t 0\.5 goes back in time"):
+        open_source(str(spaced))
+
+
+def test_side_suffixes_are_two_devices_and_another_sensor_s_columns_are_said(tmp_path):
+    """acc_x_L … gyr_z_R: the right side's columns were dropped without a word and the L read
+    as an unknown unit; they are a left and a right device. A second sensor's columns named
+    acc2_x … (no device for them) are not read, and a warning names them."""
+    rows = "\n".join(f"{k / 100:.2f}" + ",0,0,9.81,0,0,0" * 2 for k in range(300))
+    sides = tmp_path / "feet.csv"
+    names = [f"{s}_{a}_{side}" for side in "LR" for s in ("acc", "gyr") for a in "xyz"]
+    sides.write_text("time," + ",".join(names) + "\n" + rows + "\n")
+    src = open_source(str(sides))
+    assert [(d.device, d.side) for d in src.devices] == [("left", "left"), ("right", "right")]
+    assert not any("unit l not known" in w for w in src.warnings), src.warnings
+    two = tmp_path / "two.csv"
+    names = [f"{s}{n}_{a}" for n in ("", "2") for s in ("acc", "gyr") for a in "xyz"]
+    two.write_text("time," + ",".join(names) + "\n" + rows + "\n")
+    src = open_source(str(two))
+    assert len(src.devices) == 1
+    (said,) = [w for w in src.warnings if "look like another sensor's" in w]
+    assert "acc2_x, acc2_y, acc2_z, gyr2_x, gyr2_y, gyr2_z" in said
+
+
+def test_raw_counts_are_named_as_raw_counts(tmp_path):
+    """An MPU6050's int16 counts: the gyro's 32768 read "looks like deg/s read as rad/s (use
+    --gyro-unit deg/s)", the option already given. Whole numbers that large are raw counts."""
+    rows = "\n".join(
+        f"{k / 100:.2f},-6040,120,16384,{(k * 97) % 65536 - 32768},5,-3" for k in range(300)
+    )
+    path = tmp_path / "mpu.csv"
+    path.write_text("t,ax,ay,az,gx,gy,gz\n" + rows + "\n")
+    with pytest.raises(
+        InputError, match=r"line 2: ax = -6040 m/s² .*whole numbers, as a chip's raw counts"
+    ):
+        open_source(str(path))
+    with pytest.raises(
+        InputError,
+        match=r"gx, gy, gz: the angular rate reaches 32768 deg/s; the values are whole numbers",
+    ):
+        open_source(
+            str(path),
+            InputOptions(acc_unit="mg", gyro_unit="deg/s", units_given=frozenset({"acc", "gyro"})),
+        )

@@ -517,7 +517,7 @@ def classify(name: str) -> tuple[str, str, str]:
     if not m:
         return "", "", unit
     base = m.group("base").strip("_")
-    if m.group("unit"):
+    if m.group("unit") and m.group("unit") not in _SIDE_SUFFIXES:  # acc_x_L: a side, no unit
         unit = unit or m.group("unit")
     axis = m.group("axis")
     if base in _ACC_LN_BASES:
@@ -531,6 +531,31 @@ def classify(name: str) -> tuple[str, str, str]:
     if base in _MAG_BASES:
         return "mag", axis, unit
     return "", "", unit
+
+
+#: a last part of an IMU column's name that is a side (``acc_x_L``), not a unit
+_SIDE_SUFFIXES = {"l": "left", "r": "right", "left": "left", "right": "right"}
+
+
+def side_suffix(name: str) -> str:
+    """``left`` / ``right`` for an IMU column whose name ends in a side (``acc_x_L``,
+    ``gyr_z_right``), else ``""``."""
+    base = _norm(_split_name(name)[0])
+    if not classify(name)[0] or "_" not in base:
+        return ""
+    return _SIDE_SUFFIXES.get(base.rsplit("_", 1)[-1], "")
+
+
+#: the bases of IMU columns, for a name with a number after its base (``acc2_x``: a second
+#: sensor, not read)
+_NUMBERED_IMU = re.compile(r"^(?P<base>[a-z]+?)_?\d+_?[xyz]$")
+
+
+def looks_like_another_imu(name: str) -> bool:
+    """A column named as an IMU axis with a number after its base (``acc2_x``, ``gyro_1_z``):
+    another sensor's, which the file gives no device for."""
+    m = _NUMBERED_IMU.match(_norm(_split_name(name)[0]))
+    return m is not None and classify(f"{m.group('base')}_x")[0] != ""
 
 
 #: names of a column that numbers the samples (an IMU logger's packet counter)
@@ -603,6 +628,7 @@ class DeviceArrays:
     repeated_timestamps: int = 0  # rows merged into the row before (same time)
     seq: IntArray | None = None  # sample numbers on the rate's grid (None: 0, 1, …)
     first_s: float = math.nan  # the file's time of its first sample (s), when it has a time
+    time_column: int = -1  # the column that timed it (-1: none)
 
 
 def total_of(data: list[DeviceArrays]) -> int | None:
@@ -664,6 +690,11 @@ def read_generic_text(
     lines = text.splitlines()
     if not any(ln.strip() for ln in lines):
         raise InputError(f"{path}: empty file")
+    # blank lines are no rows (a file written with a blank line after every row read as "no
+    # numeric data rows"); messages still name the lines of the file
+    kept = [i for i, ln in enumerate(lines) if ln.strip()]
+    if len(kept) < len(lines):
+        lines = [lines[i] for i in kept]
     if lines and lines[0].strip().strip('"').lower().startswith("sep="):
         raise InputError(
             f"{path}: line 1: a Consensys export (sep= line); use --input-format consensys"
@@ -688,7 +719,10 @@ def read_generic_text(
         and header_n - first < MAX_HEADER_ROWS
         and len(rows[first - 1]) >= 2
         and abs(len(rows[first - 1]) - width) <= 1
-        and 2 * sum(1 for c in rows[first - 1] if c.strip()) >= len(rows[first - 1])
+        and (
+            2 * sum(1 for c in rows[first - 1] if c.strip()) >= len(rows[first - 1])
+            or _merged_group_row(rows[first - 1], rows[header_n - 1], decimal_comma)
+        )
     ):
         first -= 1
     if header_n and first == header_n and len(rows[header_n - 1]) >= 2:
@@ -729,6 +763,10 @@ def read_generic_text(
         header = header[:-1]
     names = [c.strip() for c in header[-1]]
     groups = [c.strip() for c in header[0]] if len(header) >= 2 else [""] * len(names)
+    if len({g for g in groups if g}) > 1:
+        # a group row written once per group, over its first column (a spreadsheet's merged
+        # cells): the name holds for the empty cells after it ("two columns are named AccX")
+        groups = [prev for prev in itertools.accumulate(groups, _carried)]
     by_node = False
     if len(header) < 2:
         # "node:channel" names of two or more nodes (a SensorConnect log of several units):
@@ -752,6 +790,12 @@ def read_generic_text(
         elif len(nodes) > 1 and not whole:
             groups = prefixes
             by_node = True
+        else:
+            # acc_x_L … acc_x_R: each side's columns a device (the right side's were dropped
+            # without a word, and its "L" read as an unknown unit)
+            sides = [side_suffix(n) for n in names]
+            if {"left", "right"} <= set(sides):
+                groups = sides
     ncols = len(names)
     cols = [
         _Col(
@@ -775,7 +819,7 @@ def read_generic_text(
                 "own name"
             )
     data_rows = rows[header_n:]
-    first_line = header_n + 1
+    first_line = _LineNumbers([i + 1 for i in kept[header_n:]] or [header_n + 1])
     device_col = next((c for c in cols if _norm(c.name) == "device"), None)
     first_row = data_rows[0]
     text_cols = {
@@ -887,24 +931,30 @@ APART_S = 10.0
 def on_one_time_base(
     data: list[DeviceArrays], path: str = "", warnings: list[str] | None = None
 ) -> None:
-    """Devices of one file timed by its time column keep the file's time base: each device's
-    times from the earliest first sample of any (in place). Each from its own first sample put
-    two units a start offset apart (a two-unit export of a recording: their step times off by
-    it). Starts more than :data:`APART_S` apart are warned about."""
-    firsts = [d.first_s for d in data]
-    if len(data) < 2 or not all(math.isfinite(f) for f in firsts):
-        return
-    origin = min(firsts)
-    first = data[firsts.index(origin)].info.device
+    """Devices of one file timed by one time column (a device column's rows) keep the file's
+    time base: each device's times from the earliest first sample of any (in place). Each from
+    its own first sample put two units a start offset apart (a two-unit export of a recording:
+    their step times off by it). Devices timed by columns of their own (a group each, its
+    own clock: two feet 6.3 s apart on theirs) keep their own starts. Starts more than
+    :data:`APART_S` apart are warned about."""
+    shared: dict[int, list[DeviceArrays]] = {}
     for d in data:
-        if d.first_s > origin:
-            d.t_s = d.t_s + (d.first_s - origin)
-            if warnings is not None and d.first_s - origin > APART_S:
-                warnings.append(
-                    f"{path}: {d.info.device} starts {d.first_s - origin:.1f} s after {first} on "
-                    "the file's time column: kept apart on that one time base (units each "
-                    "timed by its own clock need a file each)"
-                )
+        if d.time_column >= 0 and math.isfinite(d.first_s):
+            shared.setdefault(d.time_column, []).append(d)
+    for group in shared.values():
+        if len(group) < 2:
+            continue
+        origin = min(d.first_s for d in group)
+        first = next(d.info.device for d in group if d.first_s == origin)
+        for d in group:
+            if d.first_s > origin:
+                d.t_s = d.t_s + (d.first_s - origin)
+                if warnings is not None and d.first_s - origin > APART_S:
+                    warnings.append(
+                        f"{path}: {d.info.device} starts {d.first_s - origin:.1f} s after "
+                        f"{first} on the file's time column: kept apart on that one time base "
+                        "(units each timed by its own clock need a file each)"
+                    )
 
 
 #: a note of the sampling rate; only words that name sampling (a filter's "cutoff frequency:
@@ -914,6 +964,44 @@ _RATE_NOTE = re.compile(
     r"([0-9]+(?:[.,][0-9]+)?)\s*hz\b",
     re.IGNORECASE,
 )
+
+
+class _LineNumbers(int):
+    """The 1-based line number in the file of the first data row; plus a data row's index, the
+    line of that row (blank lines were left out before the rows were split)."""
+
+    _lines: Sequence[int]
+
+    def __new__(cls, lines: Sequence[int]) -> _LineNumbers:
+        obj = int.__new__(cls, lines[0])
+        obj._lines = lines
+        return obj
+
+    def __add__(self, other: object) -> int:
+        if not isinstance(other, int):
+            return NotImplemented
+        k = int(other)
+        return self._lines[k] if 0 <= k < len(self._lines) else int(self) + k
+
+    __radd__ = __add__
+
+
+def _carried(prev: str, cell: str) -> str:
+    return cell or prev
+
+
+def _merged_group_row(row: Sequence[str], names: Sequence[str], decimal_comma: bool) -> bool:
+    """A group row written once per group (a spreadsheet's merged cells: "Right Foot" over the
+    first of its columns, the rest empty) above names that repeat (each group's AccX): two or
+    more names and no number in it. Without it the repeated names were an error."""
+    filled = [c.strip() for c in row if c.strip()]
+    named = [n.strip() for n in names if n.strip()]
+    return (
+        len(filled) >= 2
+        and bool(row[0].strip())
+        and len(set(named)) < len(named)
+        and not any(_cell_ok(c, decimal_comma) for c in filled)
+    )
 
 
 def _no_separator(path: str, lines: Sequence[str]) -> None:
@@ -1214,6 +1302,14 @@ def _device_from_columns(
             mag_units = {table_u for h in hints if (table_u := _MAG_UNITS.get(h)) is not None}
             if len(mag_units) == 1:
                 arr = arr * mag_units.pop()
+        if kind == "gyro" and _raw_counts(arr):
+            with np.errstate(invalid="ignore"):
+                peak = float(np.nanmax(np.abs(arr)))
+            if peak > RAW_RATE_DPS:  # the engine's "deg/s read as rad/s" repeated --gyro-unit
+                raise InputError(
+                    f"{path}: {', '.join(c.name for c in ccols)}: the angular rate reaches "
+                    f"{peak:.6g} deg/s; {RAW_COUNTS_HINT}"
+                )
         try:
             _check_values(path, name, arr, ccols, idx, first_line)
         except InputError as exc:
@@ -1231,6 +1327,13 @@ def _device_from_columns(
         units[name] = CHANNEL_UNITS[name]
     # --- battery and (with a units row) any other numeric column, by name
     used = {c.index for v in chosen.values() for c in v}
+    others = [c.name for c in cols if c.index not in used and looks_like_another_imu(c.name)]
+    if others:
+        warnings.append(
+            f"{path}: {label}: columns {', '.join(others[:6])}{', …' if len(others) > 6 else ''} "
+            "look like another sensor's and are not read: give each sensor its own file, or "
+            "a device column (or a group row over each sensor's columns)"
+        )
     if tcol is not None:
         used.add(tcol.index)
     for c in cols:
@@ -1301,6 +1404,7 @@ def _device_from_columns(
         repeated_timestamps=repeated,
         seq=seq,
         first_s=float(orig[0]) * scale if tcol is not None and orig is not None else math.nan,
+        time_column=tcol.index if tcol is not None else -1,
     )
 
 
@@ -1492,6 +1596,27 @@ def _check_rate(what: str, rate_hz: float, hint: str = "") -> None:
     raise InputError(f"{problem}; {hint}" if hint else problem)
 
 
+#: what a column of a chip's raw counts needs (no unit option scales them)
+RAW_COUNTS_HINT = (
+    "the values are whole numbers, as a chip's raw counts (up to ±32768 for 16 bits): convert "
+    "them to a unit (divide by the counts per g, or per deg/s, of the range it was set to)"
+)
+#: an angular rate beyond this (deg/s) in whole numbers is raw counts, not a rate
+RAW_RATE_DPS = 4000.0
+
+
+def _raw_counts(arr: FloatArray) -> bool:
+    """Whether a channel's values are all whole numbers, some of them over 1000 (a chip's
+    counts: no calibrated unit is that coarse that large)."""
+    with np.errstate(invalid="ignore"):
+        finite = arr[np.isfinite(arr)]
+    return (
+        bool(len(finite))
+        and float(np.abs(finite).max()) > 1000.0
+        and bool(np.all(finite == np.round(finite)))
+    )
+
+
 def _check_values(
     path: str, name: str, arr: FloatArray, ccols: Sequence[_Col], idx: np.ndarray, first_line: int
 ) -> None:
@@ -1510,6 +1635,8 @@ def _check_values(
         typical = float(np.nanmedian(np.sqrt(np.einsum("ij,ij->i", arr, arr))))
     if unit == "m/s²" and 700.0 < typical < 1400.0:  # |a| about 1000 at rest: milli-g
         hint = f"|a| is typically {typical:.0f}: it looks like mg (use --acc-unit mg)"
+    elif _raw_counts(arr):
+        hint = RAW_COUNTS_HINT
     raise InputError(
         f"{path}: line {first_line + int(idx[row])}: {ccols[axis].name} = {arr[row, axis]:.6g} "
         f"{unit} is not a possible reading (at most ±{limit:g} {unit}); {hint}"

@@ -1230,3 +1230,24 @@ def test_raw_counts_are_named_as_raw_counts(tmp_path):
             str(path),
             InputOptions(acc_unit="mg", gyro_unit="deg/s", units_given=frozenset({"acc", "gyro"})),
         )
+
+
+def test_gravity_free_acceleration_is_said_to_hold_no_gravity(tmp_path, capsys):
+    """A phone's linear acceleration (gravity removed) at the ankle: its rest read 1.22 m/s²,
+    "it looks like g (use --acc-unit g)", and with that the strides came out 14.8 m. Readings
+    whose mean is far below their magnitude hold no gravity, and the error says so."""
+    from shimmerlive.cli import main
+    from tests.paths import SAMPLE_RECORDING
+
+    blocks = [b for b in open_source(str(SAMPLE_RECORDING)).items() if isinstance(b, SampleBlock)]
+    t = np.concatenate([b.t_s for b in blocks])
+    acc = np.concatenate([b.channels["accel_wr"] for b in blocks])
+    gyro = np.concatenate([b.channels["gyro"] for b in blocks])
+    kernel = np.ones(51) / 51  # a second's mean: the gravity a phone's fusion takes out
+    gravity = np.column_stack([np.convolve(acc[:, k], kernel, mode="same") for k in range(3)])
+    path = tmp_path / "linear.csv"
+    np.savetxt(path, np.column_stack([t, acc - gravity, gyro]), delimiter=",", fmt="%.6f",
+               header="t,ax,ay,az,gx,gy,gz", comments="")  # fmt: skip
+    assert main(["process", str(path), "--placement", "ankle"]) == 3
+    err = capsys.readouterr().err
+    assert "the readings hold no gravity" in err and "looks like g" not in err

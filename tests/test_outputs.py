@@ -172,9 +172,11 @@ def test_what_a_killed_run_left_is_kept_when_a_new_run_writes_the_same_name(tmp_
     assert read_recording(rec).complete and not part.exists()
     assert "it is kept as" in caplog.text and "k.mcap.unfinished-1.part" in caplog.text
     assert "shimmerlive process" in caplog.text  # a recording: say how to use it
-    # the killed run's lock went with it: reading the kept file says it was not closed
+    # the killed run's lock went with it: reading the kept file says it was not closed (or,
+    # when the kill cut a record, where it ends), not that a run is still writing it
     recording = read_recording(kept)
-    assert any("was not closed" in w for w in recording.warnings)
+    assert any("was not closed" in w or "ends mid-" in w for w in recording.warnings)
+    assert not any("still writing" in w for w in recording.warnings)
 
 
 def test_a_partial_file_says_whether_a_run_is_still_writing_it(tmp_path, caplog):

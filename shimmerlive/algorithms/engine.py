@@ -86,6 +86,11 @@ FIRST_SAMPLES_S = 0.1
 #: Shimmer3's gyro (±2000 deg/s; a walking foot peaks at 500-1000 deg/s). ``IMPLAUSIBLE_RATES``
 #: samples beyond it (not one glitch) make the unit an input error (deg/s read as rad/s)
 MAX_PLAUSIBLE_RATE_DPS = 4000.0
+#: readings whose mean is less than this share of their mean magnitude hold no gravity: with
+#: gravity in them 0.70-1.0 on 50 real foot and ankle units (gaitmap, IPOL, Shimmer3 files of
+#: other labs, MicroStrain, NGIMU), over their first 200 and 1000 samples and the whole file;
+#: 0.29-0.34 for a phone's gravity-free linear acceleration
+NO_GRAVITY_SHARE = 0.5
 IMPLAUSIBLE_RATES = 10
 
 
@@ -305,6 +310,8 @@ class DefaultEngine:
         self.nonfinite_samples = 0
         self.gap_restarts = 0
         self._not_at_rest: list[float] = []  # the first stances' mean |acc|, none at rest
+        self._acc_sum = np.zeros(3)  # the readings' sum and their magnitudes' before the start
+        self._acc_norm_sum = 0.0
         self._warned_nonfinite = False
         self._last_seq: int | None = None
         self._first_t: float | None = None
@@ -522,6 +529,9 @@ class DefaultEngine:
                 self._pending_t, self._pending_a, self._pending_g = [], [], []
             self._setup()
         self._check_rates(gyro)
+        if not self.ins.started:  # for the units hint: is gravity in the readings at all?
+            self._acc_sum += acc.sum(axis=0)
+            self._acc_norm_sum += float(np.sqrt(_sum(acc * acc, axis=1)).sum())
         self._note_gaps(t)
         self.buf.append(t=t, acc=acc, gyro=gyro)
         self._detect(out, final=False)
@@ -918,6 +928,17 @@ class DefaultEngine:
         """A unit mix-up that explains a mean acceleration of ``mag`` at rest ("" for none)."""
         g = self.s.gravity_mps2
         hint = ""
+        norms = self._acc_norm_sum
+        if norms > 0 and float(np.linalg.norm(self._acc_sum)) < NO_GRAVITY_SHARE * norms:
+            # the mean reading is near zero while the readings are not: no gravity in them (a
+            # phone's gravity-free linear acceleration read "looks like g", and with
+            # --acc-unit g gave 14.8 m strides)
+            return (
+                "; the readings hold no gravity: their mean is "
+                f"{float(np.linalg.norm(self._acc_sum)) / norms:.0%} of their mean magnitude "
+                "(linear acceleration with gravity removed, as a phone's linear-acceleration "
+                "sensor gives?): the analysis needs the accelerometer's own readings"
+            )
         if abs(mag - 1.0) < 0.25:
             hint = "; it looks like g, not m/s² (use --acc-unit g)"
         elif abs(mag - g * g) < 0.25 * g * g:

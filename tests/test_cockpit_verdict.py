@@ -246,7 +246,7 @@ def test_assess_walk_is_the_runs_walk_assessor():
     s = assess_walk(_walk(), _strides(), facts, channels=("accel_ln", "accel_wr", "gyro"))
     assert [r for r in s.reasons if "clipped" in r] == [
         "gyroscope clipped on 150 samples (the orientation, stride length and path are off; "
-        "set its range to ±2000 deg/s, as `live` does by default)"
+        "record with its widest range: ±2000 deg/s on a Shimmer3, as `live` sets it by default)"
     ]
 
 

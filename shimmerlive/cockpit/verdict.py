@@ -433,8 +433,8 @@ def summarise_walk(
             (
                 "attention",
                 f"gyroscope clipped on {counted(gyro_clipped, 'sample')} (the orientation, "
-                "stride length and path are off; set its range to ±2000 deg/s, as `live` does "
-                "by default)",
+                "stride length and path are off; record with its widest range: ±2000 deg/s "
+                "on a Shimmer3, as `live` sets it by default)",
             )
         )
     if baseline_still is False:

@@ -827,11 +827,23 @@ def gaitmap_rows(
 LOOP_ENV = "SHIMMERLIVE_LOOP_DATA"
 
 
-def loop_files(data_dir: str | None) -> list[Path]:
-    d = data_dir or os.environ.get(LOOP_ENV)
-    if not d or not Path(d).is_dir():
-        return []
-    return sorted(Path(d).glob("SensorConnectData_*.csv"))
+#: the NGIMU loop walks of xioTechnologies/Gait-Tracking (their README: the foot ends where
+#: it started)
+NGIMU_LOOPS = ("short_walk.csv", "long_walk.csv")
+
+
+def loop_files(data_dirs: Sequence[str] | str | None) -> list[Path]:
+    """The loop walks in the folders given (``--data``, more than once; else ``$LOOP_ENV``,
+    folders joined by ``os.pathsep``): MicroStrain's ``SensorConnectData_*.csv`` and the
+    NGIMU walks :data:`NGIMU_LOOPS`."""
+    given = [data_dirs] if isinstance(data_dirs, str) else list(data_dirs or [])
+    dirs = given or [d for d in os.environ.get(LOOP_ENV, "").split(os.pathsep) if d]
+    out: list[Path] = []
+    for d in dirs:
+        if Path(d).is_dir():
+            out += sorted(Path(d).glob("SensorConnectData_*.csv"))
+            out += [Path(d) / n for n in NGIMU_LOOPS if (Path(d) / n).is_file()]
+    return out
 
 
 def loop_rows(
@@ -851,10 +863,18 @@ def loop_rows(
         gyr = tuple(c for c in cols if c.endswith(("scaledGyroX", "scaledGyroY", "scaledGyroZ")))
         native_strides: list = []
         for rate in (None, 51.2):
-            opts = InputOptions(
-                csv_time="Time", csv_acc=acc, csv_gyro=gyr, acc_unit="g", gyro_unit="rad/s",
-                placement="foot",
-            )  # fmt: skip
+            opts = (
+                InputOptions(
+                    csv_time="Time",
+                    csv_acc=acc,
+                    csv_gyro=gyr,
+                    acc_unit="g",
+                    gyro_unit="rad/s",
+                    placement="foot",
+                )
+                if acc
+                else InputOptions(placement="foot")  # NGIMU: the names give units and axes
+            )
             probe = open_source(str(f), opts)
             native = probe.devices[0].sample_rate_hz
             target = float(rate or round(native))
@@ -947,7 +967,12 @@ def main() -> int:
     g.add_argument("--full", action="store_true", help="the whole product (1200 cells)")
     ap.add_argument("--tuning", action="store_true", help="the tuning seeds (1, 2, 3)")
     ap.add_argument("--seeds", type=int, nargs="+", help="other seeds")
-    ap.add_argument("--data", help=f"folder of the real loop walks (else ${LOOP_ENV})")
+    ap.add_argument(
+        "--data",
+        action="append",
+        default=[],
+        help=f"a folder of real loop walks; more than once (else ${LOOP_ENV})",
+    )
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="override a default-preset setting (for tuning)")  # fmt: skip
@@ -1128,9 +1153,12 @@ def main() -> int:
         else:
             lrows, _ = loop_rows(files, settings)
             parts.append(
-                "### (d) Real loop walks (MicroStrain foot IMU, another lab)\n\n"
-                f"{len(files)} walks round rectangular circuits that end where they start; "
-                "read by the generic CSV input (`--csv-time Time`, g and rad/s) and put on a "
+                "### (d) Real loop walks (MicroStrain and NGIMU foot IMUs, other labs)\n\n"
+                f"{len(files)} walks round circuits that end where they start (the "
+                "MicroStrain circuits rectangular; the NGIMU walks `short_walk.csv`, "
+                "`long_walk.csv`, by their README ending where they started); read by the "
+                "generic CSV input (MicroStrain: `--csv-time Time`, g and rad/s; NGIMU: no "
+                "options, the column names give the units) and put on a "
                 "grid by `--resample` at the native rate and at 51.2 Hz. Closure = distance "
                 "from the first to the last position, in % of the preset's distance (sum of "
                 "stride lengths) for both methods; RtsKalman runs on the same resampled "

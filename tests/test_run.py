@@ -758,6 +758,13 @@ seconds = 5
 """
 
 
+#: TWO_WALKS (5 s standing, walk A, 8 s, walk B) with 8 s standing and a walk C after
+THREE_WALKS = TWO_WALKS.rstrip().removesuffix("seconds = 5") + (
+    'seconds = 8\n[[segment]]\nkind = "walk"\nlabel = "walk C"\ncadence_ppm = 100\n'
+    'path = [["straight", 12]]\n[[segment]]\nkind = "stand"\nseconds = 5\n'
+)
+
+
 def _two_walks_with_a_gap(gap_start_s: float, gap_end_s: float) -> tuple[list, float]:
     """Two walks (5 - 17.4 s and 25.4 - 37.9 s, 8 s standing between) of one unit, with no
     samples from ``gap_start_s`` to ``gap_end_s`` (a link gap)."""
@@ -912,12 +919,7 @@ def test_a_unit_that_missed_a_walk_names_its_later_walks_as_the_other_unit_does(
     from shimmerlive.sim import parse_scenario, simulate
     from shimmerlive.sim.scenario import with_side
 
-    # TWO_WALKS (5 s standing, walk A, 8 s, walk B) with 8 s standing and a walk C after
-    three = TWO_WALKS.rstrip().removesuffix("seconds = 5") + (
-        'seconds = 8\n[[segment]]\nkind = "walk"\nlabel = "walk C"\ncadence_ppm = 100\n'
-        'path = [["straight", 12]]\n[[segment]]\nkind = "stand"\nseconds = 5\n'
-    )
-    scenario = parse_scenario(three)
+    scenario = parse_scenario(THREE_WALKS)
     right = _sim_records(simulate(with_side(scenario, "right"), seed=3))
     left = [
         with_device(r, device="l")
@@ -1019,3 +1021,29 @@ def test_two_emulators_at_speed_get_the_step_times_of_real_time():
     assert "left's clock, through host time" in pair["time_base"]
     for name in ("step_time_lr_s", "step_time_rl_s", "double_support_percent", "gait_cycle_s"):
         assert steps[4.0][name] == pytest.approx(steps[1.0][name], rel=1e-6), name
+
+
+def test_a_unit_that_connected_later_names_its_walks_by_the_host_s_clock():
+    """The right unit connected 20 s after the left (its sensor time starts 20 s later): by
+    their sensor times its first walk overlapped the left's second and took its number
+    ("walk 2" for the first walk walked). The walks are matched on the host's clock."""
+    from dataclasses import replace as moved
+
+    from shimmerlive.sim import parse_scenario, simulate
+    from shimmerlive.sim.scenario import with_side
+
+    scenario = parse_scenario(THREE_WALKS)
+    records = []
+    for side, late in (("left", 0.0), ("right", 20.0)):
+        res = simulate(with_side(scenario, side), seed=3)
+        for r in _sim_records(res, start_s=late):  # its samples from 20 s on, time from 0
+            if isinstance(r, SampleBlock):
+                host = (1.7e9 + late + np.asarray(r.t_s) + 0.02) * 1e9
+                records.append(moved(r, device=side, host_time_ns=host))
+    infos = [
+        DeviceInfo(device=d, sample_rate_hz=51.2, placement="ankle") for d in ("left", "right")
+    ]
+    source = MemorySource("mem", "live", infos, sorted(records, key=_item_start))
+    results = {r.device: r for r in Run([source]).run_to_end().results}
+    assert [w.label for w in results["left"].walks] == ["walk 1", "walk 2", "walk 3"]
+    assert [w.label for w in results["right"].walks] == ["walk 2", "walk 3"]

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import statistics
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 from shimmerlive.records import Label, Stride, Walk, merge_label
@@ -88,9 +88,18 @@ class SessionWalks:
 
     def __init__(self) -> None:
         self._walks: list[tuple[float, float, set[str]]] = []
+        #: a device's sensor time on one time base for all units (the host's clock; NaN where
+        #: not known): the units' sensor times each start at their own first sample, a unit
+        #: that connected 30 s after the other 30 s apart. Set by the run; without it, or when
+        #: it does not know a device, sensor time.
+        self.to_common: Callable[[str, float], float] | None = None
 
     def number(self, device: str, start_s: float, end_s: float) -> int:
         """The session number (from 0) of ``device``'s walk from ``start_s`` to ``end_s``."""
+        if self.to_common is not None:
+            a, b = self.to_common(device, start_s), self.to_common(device, end_s)
+            if math.isfinite(a) and math.isfinite(b):
+                start_s, end_s = a, b
         best, best_overlap = -1, 0.0
         for k, (a, b, devices) in enumerate(self._walks):
             overlap = min(b, end_s) - max(a, start_s)

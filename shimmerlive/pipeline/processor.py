@@ -30,9 +30,11 @@ class Processor:
     _engines: dict[str, GaitEngine] = field(default_factory=dict, init=False)
     _strides: dict[str, list[Stride]] = field(default_factory=dict, init=False)
     _finished: set[str] = field(default_factory=set, init=False)
+    walk_numbers: SessionWalks = field(init=False)
 
     def __post_init__(self) -> None:
-        numbers = SessionWalks()  # the units' unlabelled walks named by one count
+        #: the units' unlabelled walks named by one count (its ``to_common`` the run's clocks)
+        self.walk_numbers = numbers = SessionWalks()
         for info in self.devices:
             self._engines[info.device] = create_engine(
                 self.preset, info, self.settings, session_walks=numbers

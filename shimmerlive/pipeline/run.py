@@ -584,6 +584,7 @@ class Run:
                     sink.close()
             raise
         self.processor = Processor(preset=self.preset, devices=self.devices, settings=self.settings)
+        self.processor.walk_numbers.to_common = self._on_host_clock
         self.context = RunContext(
             devices=tuple(self.devices),
             preset=self.preset,
@@ -1277,6 +1278,11 @@ class Run:
         with self._status_lock:
             self._status.walks.append(summary)
         self._to_sinks("log_item", summary)
+
+    def _on_host_clock(self, device: str, t_s: float) -> float:
+        """A sensor time of ``device`` on the host's clock (NaN without host receive times:
+        a file's units are numbered by their sensor times)."""
+        return self.clock.to_host_s(device, t_s) if self.clock.known(device) else math.nan
 
     def _known_path_unused(self, walks: Sequence[WalkSummary]) -> list[str]:
         """A note when a known path was given (``--known-path``) and no walk is named as one

@@ -44,6 +44,10 @@ class _Sums:
     sth: float = 0.0
     shh: float = 0.0
 
+    def offset(self, slope: float) -> float:
+        """The stretch's own offset on a line of ``slope`` (rate − 1), 0 when it is empty."""
+        return (self.sh - slope * self.st) / self.n if self.n else 0.0
+
     def centred(self) -> tuple[float, float, float]:
         """(Sxx, Sxy, Syy) about the stretch's own means."""
         if self.n == 0:
@@ -143,7 +147,7 @@ class _Fit:
         """(rate − 1, offset of the stretch of ``t_s``): the line of y against x."""
         slope = self._slope() if self.n >= 2 else 0.0
         s = self._stretch(t_s)
-        return slope, ((s.sh - slope * s.st) / s.n if s.n else 0.0)
+        return slope, s.offset(slope)
 
     def line(self, t_s: float | None = None) -> tuple[float, float]:
         """(rate, offset) in the shifted coordinates: h − h0 = offset + rate · (t − t0), the
@@ -212,7 +216,7 @@ class ClockMap:
         t = np.asarray(t_s, dtype=np.float64)
         slope = fit._slope() if fit.n >= 2 else 0.0
         stretches = [x for x in fit.stretches if x.n] or fit.stretches[:1]
-        offsets = np.array([(x.sh - slope * x.st) / x.n if x.n else 0.0 for x in stretches])
+        offsets = np.array([x.offset(slope) for x in stretches])
         starts = np.array([x.start_t for x in stretches])
         k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(stretches) - 1)
         return fit.h0 + offsets[k] + (1.0 + slope) * (t - fit.t0)
@@ -227,9 +231,8 @@ class ClockMap:
         assert rfit.t0 is not None and rfit.h0 is not None
         rslope = rfit._slope() if rfit.n >= 2 else 0.0
         first = next((x for x in rfit.stretches if x.n), rfit.stretches[0])
-        offset = (first.sh - rslope * first.st) / first.n if first.n else 0.0
         host = self.to_host_array(device, t_s)
-        return rfit.t0 + (host - rfit.h0 - offset) / (1.0 + rslope)
+        return rfit.t0 + (host - rfit.h0 - first.offset(rslope)) / (1.0 + rslope)
 
     def summary(self, device: str) -> dict[str, Any] | None:
         """Drift (ppm) and residual (ms, RMS) of the device clock against the host's, over

@@ -473,6 +473,7 @@ class Run:
         self._failed: list[str] = []  # outputs that failed (exit 5)
         #: units lost for good (device → the one-line why), in the order they were lost
         self._units_lost: dict[str, str] = {}
+        self._ending_unit = ""  # the unit whose loss ended the run
         self._lost_lock = threading.Lock()
         self._finished_devices: set[str] = set()  # engines finished before the run's end
         #: units a replayed recording says were lost for good (its run's loss, not this one's)
@@ -677,6 +678,8 @@ class Run:
             if r is not reader and r.error is None and r.is_alive()
         ]
         if not others:
+            if not self._stop_requested.is_set():  # the first reason given counts
+                self._ending_unit = device
             # named as the first one was ("right: …", not only its port)
             self.stop(
                 "unit_lost", message=why if why.startswith(f"{device}:") else f"{device}: {why}"
@@ -741,6 +744,7 @@ class Run:
                 message=self._message or (f"{err}" if err else "the run did not finish"),
                 failed_outputs=list(self._failed) or ["the outputs were not finished"],
                 units_lost=dict(self._units_lost),
+                ending_unit=self._ending_unit,
             )
         return end
 
@@ -1492,6 +1496,7 @@ class Run:
             walk_summaries=walks,
             message=self._message,
             units_lost=dict(self._units_lost),
+            ending_unit=self._ending_unit,
         )
         report["failed_outputs"] = list(self._failed)  # always there, [] when none failed
         # what the inputs said of themselves (a recording cut by a full disk, samples skipped):

@@ -114,16 +114,15 @@ class RunEnd:
     failed_outputs: list[str] = field(default_factory=list)
     #: the units lost for good (device → why), also those the run went on without
     units_lost: dict[str, str] = field(default_factory=dict)
+    #: the unit whose loss ended the run (``stopped_by`` ``"unit_lost"``)
+    ending_unit: str = ""
 
     @property
     def units_left_behind(self) -> dict[str, str]:
         """The units lost for good that the run went on without (device → why): all of
         :attr:`units_lost` but the one whose loss ended the run."""
-        return {
-            device: why
-            for device, why in self.units_lost.items()
-            if self.stopped_by != "unit_lost" or self.message not in (why, f"{device}: {why}")
-        }
+        ended = self.ending_unit if self.stopped_by == "unit_lost" else None
+        return {device: why for device, why in self.units_lost.items() if device != ended}
 
     @property
     def exit_code(self) -> int:

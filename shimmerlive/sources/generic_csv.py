@@ -517,7 +517,7 @@ def classify(name: str) -> tuple[str, str, str]:
     if not m:
         return "", "", unit
     base = m.group("base").strip("_")
-    if m.group("unit") and m.group("unit") not in _SIDE_SUFFIXES:  # acc_x_L: a side, no unit
+    if m.group("unit") and m.group("unit") not in _SIDE_WORDS:  # acc_x_L: a side, no unit
         unit = unit or m.group("unit")
     axis = m.group("axis")
     if base in _ACC_LN_BASES:
@@ -533,17 +533,13 @@ def classify(name: str) -> tuple[str, str, str]:
     return "", "", unit
 
 
-#: a last part of an IMU column's name that is a side (``acc_x_L``), not a unit
-_SIDE_SUFFIXES = {"l": "left", "r": "right", "left": "left", "right": "right"}
-
-
 def side_suffix(name: str) -> str:
     """``left`` / ``right`` for an IMU column whose name ends in a side (``acc_x_L``,
     ``gyr_z_right``), else ``""``."""
     base = _norm(_split_name(name)[0])
     if not classify(name)[0] or "_" not in base:
         return ""
-    return _SIDE_SUFFIXES.get(base.rsplit("_", 1)[-1], "")
+    return _SIDE_WORDS.get(base.rsplit("_", 1)[-1], "")
 
 
 #: the bases of IMU columns, for a name with a number after its base (``acc2_x``: a second
@@ -766,7 +762,7 @@ def read_generic_text(
     if len({g for g in groups if g}) > 1:
         # a group row written once per group, over its first column (a spreadsheet's merged
         # cells): the name holds for the empty cells after it ("two columns are named AccX")
-        groups = [prev for prev in itertools.accumulate(groups, _carried)]
+        groups = list(itertools.accumulate(groups, _carried))
     by_node = False
     if len(header) < 2:
         # "node:channel" names of two or more nodes (a SensorConnect log of several units):
